@@ -1,0 +1,1 @@
+"""teleid's command-line interface (click commands, one small module per command)."""
