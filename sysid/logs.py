@@ -212,7 +212,7 @@ def _attr_float(attrs, key, path) -> float:
     return v
 
 
-def _safe_dataset(h5, group, name: str, path: Path, where: str):
+def safe_dataset(group, name: str, path: Path, where: str):
     """Return ``group[name]`` if it is a plain hard-linked, contiguous/chunked in-file dataset."""
     import h5py
 
@@ -281,8 +281,8 @@ def _read_hdf5(path: Path) -> Recording:
                     raise InputError(f"{path}: trials/{name} is not a group in this file")
                 g = group[name]
                 where = f"trials/{name}"
-                f_ds = _safe_dataset(h5, g, "force", path, where)
-                x_ds = _safe_dataset(h5, g, kind, path, where) if kind in g else _safe_dataset(h5, g, "position", path, where)
+                f_ds = safe_dataset(g, "force", path, where)
+                x_ds = safe_dataset(g, kind, path, where) if kind in g else safe_dataset(g, "position", path, where)
                 if f_ds.shape != x_ds.shape:
                     raise InputError(f"{path}: {where}: force has {f_ds.size} samples but {x_ds.name.split('/')[-1]} has {x_ds.size}")
                 force, out = _check_pair(f_ds[()], x_ds[()], f"{path}: {where}", x_ds.name.split("/")[-1])

@@ -339,32 +339,50 @@ def _simulate_linear(model: FullModel, F, xu, vu, dt) -> np.ndarray:
 
 
 def _simulate_nonlinear(model: FullModel, fc, backlash, F, xu, vu, dt, substeps) -> np.ndarray:
-    mm, mh, km, bm, ku, bu = model.vector()
-    half_gap = backlash / 2.0
-    v_eps = 1e-4
-    h = dt / substeps
+    """Fixed-step RK4 with friction and backlash; inputs held over each servo period.
 
-    def deriv(x, f, xu_k, vu_k):
-        xm, vm, xh, vh = x
+    The state is four scalars, so the loop runs on Python floats (far faster than numpy on
+    4-element arrays); trials are independent and run one after another.
+    """
+    mm, mh, km, bm, ku, bu = (float(v) for v in model.vector())
+    g = backlash / 2.0
+    inv_v_eps = 1.0 / 1e-4
+    h = dt / substeps
+    h2, h6 = 0.5 * h, h / 6.0
+    tanh = math.tanh
+
+    def accel(xm, vm, xh, vh, f, xu_k, vu_k):
         d = xm - xh
-        if half_gap > 0:
-            d = np.sign(d) * np.maximum(np.abs(d) - half_gap, 0.0)
+        if d > g:
+            d -= g
+        elif d < -g:
+            d += g
+        else:
+            d = 0.0
         f_tr = km * d + bm * (vm - vh)
-        f_fr = fc * np.tanh(vm / v_eps) if fc > 0 else 0.0
-        am = (f - f_tr - f_fr) / mm
-        ah = (f_tr - ku * (xh - xu_k) - bu * (vh - vu_k)) / mh
-        return np.array([vm, am, vh, ah])
+        f_m = f - f_tr - (fc * tanh(vm * inv_v_eps) if fc else 0.0)
+        return f_m / mm, (f_tr - ku * (xh - xu_k) - bu * (vh - vu_k)) / mh
 
     n_trials, n = F.shape
-    x = np.zeros((4, n_trials))
     out = np.empty((n_trials, n))
-    for k in range(n):
-        out[:, k] = x[0]
-        f, a, b = F[:, k], xu[:, k], vu[:, k]
-        for _ in range(substeps):
-            k1 = deriv(x, f, a, b)
-            k2 = deriv(x + 0.5 * h * k1, f, a, b)
-            k3 = deriv(x + 0.5 * h * k2, f, a, b)
-            k4 = deriv(x + h * k3, f, a, b)
-            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    for trial in range(n_trials):
+        xm = vm = xh = vh = 0.0
+        Fs, XU, VU = F[trial].tolist(), xu[trial].tolist(), vu[trial].tolist()
+        row = [0.0] * n
+        for k in range(n):
+            row[k] = xm
+            f, a, b = Fs[k], XU[k], VU[k]
+            for _ in range(substeps):
+                am1, ah1 = accel(xm, vm, xh, vh, f, a, b)
+                vm2, vh2 = vm + h2 * am1, vh + h2 * ah1
+                am2, ah2 = accel(xm + h2 * vm, vm2, xh + h2 * vh, vh2, f, a, b)
+                vm3, vh3 = vm + h2 * am2, vh + h2 * ah2
+                am3, ah3 = accel(xm + h2 * vm2, vm3, xh + h2 * vh2, vh3, f, a, b)
+                vm4, vh4 = vm + h * am3, vh + h * ah3
+                am4, ah4 = accel(xm + h * vm3, vm4, xh + h * vh3, vh4, f, a, b)
+                xm += h6 * (vm + 2 * vm2 + 2 * vm3 + vm4)
+                xh += h6 * (vh + 2 * vh2 + 2 * vh3 + vh4)
+                vm += h6 * (am1 + 2 * am2 + 2 * am3 + am4)
+                vh += h6 * (ah1 + 2 * ah2 + 2 * ah3 + ah4)
+        out[trial] = row
     return out

@@ -1,0 +1,65 @@
+"""``teleid export``: discretise the cancellation model for the servo loop (paper Sec. 6)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+DEFAULT_RATE_HZ = 5000.0
+
+
+@click.command()
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="FILTER.json to write.")
+@click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Loop rate [Hz] (default: the model's loop.rate_hz, else 5000).")
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+              help="Prewarp the Tustin map at this frequency [Hz] (below Nyquist).")
+@click.option("--c-header", "c_header_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write a self-contained C99 header implementing the filter.")
+@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
+def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
+    """Write the Tustin-discretised cancellation filter of MODEL.json (and optionally a C header).
+
+    The filter maps the applied motor force [N] to the predicted induced motor position [m]
+    (lfilter convention, a[0] = 1); subtract its output from the measured position before
+    commanding the slave (Eq. 5).
+    """
+    from sysid.discretize import discretize_reduced
+    from sysid.errors import InputError
+    from sysid.export import c_header, load_filter, write_c_header, write_filter
+    from sysid.files import check_outputs
+    from sysid.logs import provenance
+    from sysid.modelfile import load_model
+
+    check_outputs([output, c_header_path], force=force)
+    mf = load_model(model)
+    if mf.reduced is None:
+        raise InputError(f"{model}: holds no reduced model (section 'reduced' is null); refit with --model reduced or both")
+    if rate_hz is None:
+        rate_hz = mf.loop.rate_hz if mf.loop is not None else DEFAULT_RATE_HZ
+    tf = discretize_reduced(mf.reduced, rate_hz, prewarp_hz=prewarp_hz)
+    prov = provenance(
+        "export",
+        model=str(model),
+        model_created=(mf.raw.get("provenance") or {}).get("created") if isinstance(mf.raw.get("provenance"), dict) else None,
+        rate_hz=float(rate_hz),
+        prewarp_hz=prewarp_hz,
+    )
+    write_filter(output, tf, reduced=mf.reduced, provenance=prov, force=force)
+    filt = load_filter(output)  # what a user will load: proves the file validates
+    if c_header_path is not None:
+        write_c_header(c_header_path, c_header(filt, model_source=str(model), provenance=prov), force=force)
+
+    poles = filt.poles()
+    r = mf.reduced
+    click.echo(f"Cancellation filter from {model}: m = {r.mass:.6g} kg, b = {r.damping:.6g} N s/m, "
+               f"k = {r.stiffness:.6g} N/m (resonance {r.resonance_hz:.4g} Hz)")
+    warp = "no prewarp" if prewarp_hz is None else f"prewarped at {prewarp_hz:g} Hz"
+    click.echo(f"  Tustin at {rate_hz:g} Hz, {warp}")
+    click.echo("  b = [" + ", ".join(f"{v:.10g}" for v in filt.b) + "]")
+    click.echo("  a = [" + ", ".join(f"{v:.10g}" for v in filt.a) + "]")
+    click.echo(f"  poles |z| = {', '.join(f'{abs(p):.6f}' for p in poles)} (inside the unit circle)")
+    click.echo(f"Wrote {output}" + (f" and {c_header_path}" if c_header_path else ""))

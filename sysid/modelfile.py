@@ -1,0 +1,265 @@
+"""Reading and validating ``MODEL.json``, the file ``teleid fit`` writes (the one reader of it).
+
+Schema ``teleid-model``, version 1 (the writer is :mod:`sysid.fit`; the contract is issue 3)::
+
+    {"schema": "teleid-model", "schema_version": 1, "units": {...}, "sample_rate_hz": F,
+     "full": {"parameters": {motor_mass, handle_mass, transmission_stiffness,
+                             transmission_damping, user_stiffness, user_damping},
+              "uncertainties": {...}, "resonances_hz": [...], "band_hz": [lo, hi],
+              "quality": {...}} or null,
+     "reduced": {"parameters": {mass, damping, stiffness}, "resonance_hz": F,
+                 "band_hz": [lo, hi], "tuned_for_loop": null or {...}} or null,
+     "loop": {"rate_hz": F, "delay_samples": N}            (optional),
+     "provenance": {...}}
+
+A model file may come from anywhere, so reading is defensive: every problem raises one
+:class:`~sysid.errors.InputError` whose one-line message names the file and the field
+(``MODEL.json: reduced.parameters.mass = 0 must be positive``). Physical parameters must be finite
+and strictly positive: a zero or negative mass, damping or stiffness has no physical meaning in
+Fig. 7 and would give the cancellation filter a pole on or outside the unit circle. Keys outside the
+contract are kept in :attr:`ModelFile.raw` and otherwise ignored.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import InputError
+from .models import FULL_PARAMETER_NAMES, REDUCED_PARAMETER_NAMES, FullModel, ReducedModel
+
+MODEL_SCHEMA = "teleid-model"
+MODEL_SCHEMA_VERSION = 1
+MAX_MODEL_BYTES = 16 * 1024 * 1024  # a model file is a few kB; refuse to parse anything huge
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """The servo loop a model was identified or tuned for (MODEL.json ``loop``)."""
+
+    rate_hz: float
+    delay_samples: int
+
+
+@dataclass(frozen=True)
+class ModelFile:
+    """A validated MODEL.json.
+
+    Attributes
+    ----------
+    full, reduced : FullModel or None, ReducedModel or None
+        The fitted full model (Fig. 7a) and the cancellation model (Fig. 7b, Eq. 7); at least one
+        is present.
+    sample_rate_hz : float
+        Sample rate of the logs the model was fitted to [Hz].
+    loop : LoopSpec or None
+        The servo loop recorded in the file, if any.
+    band_hz : tuple (lo, hi) or None
+        The band of interest: the reduced model's ``band_hz`` if given, else the full model's.
+    full_band_hz, reduced_band_hz : tuple or None
+        The bands each model was fitted over [Hz].
+    resonances_hz : tuple of float
+        The full model's resonances as written (ascending), else computed from its parameters.
+    source : str
+        The file name, for messages.
+    raw : dict
+        The parsed JSON object, unchanged.
+    """
+
+    full: FullModel | None
+    reduced: ReducedModel | None
+    sample_rate_hz: float
+    loop: LoopSpec | None = None
+    band_hz: tuple[float, float] | None = None
+    full_band_hz: tuple[float, float] | None = None
+    reduced_band_hz: tuple[float, float] | None = None
+    resonances_hz: tuple[float, ...] = ()
+    source: str = "model"
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def structural_resonance_hz(self) -> float | None:
+        """The structural (highest) mode of the full model, else the reduced model's resonance."""
+        if self.resonances_hz:
+            return float(self.resonances_hz[-1])
+        if self.reduced is not None and self.reduced.resonance_hz > 0:
+            return self.reduced.resonance_hz
+        return None
+
+
+def load_model(path: Path | str) -> ModelFile:
+    """Read and validate a MODEL.json file.
+
+    Parameters
+    ----------
+    path : path
+        The file written by ``teleid fit``.
+
+    Returns
+    -------
+    ModelFile
+
+    Raises
+    ------
+    InputError
+        A missing, empty, binary, malformed or out-of-contract file; the message names the file
+        and the field.
+    """
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise InputError(f"{path}: is a directory, not a model file")
+        size = path.stat().st_size
+        if size > MAX_MODEL_BYTES:
+            raise InputError(f"{path}: {size} bytes is too large for a model file (limit {MAX_MODEL_BYTES})")
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read model file ({exc.strerror or exc})") from None
+    if not data.strip():
+        raise InputError(f"{path}: empty file (expected a teleid-model JSON object)")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file (expected a teleid-model JSON object)") from None
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
+    return model_from_dict(d, source=str(path))
+
+
+def model_from_dict(d, *, source: str = "model") -> ModelFile:
+    """Validate a parsed MODEL.json object (see the module docstring); ``source`` names it in errors."""
+    if not isinstance(d, dict):
+        raise InputError(f"{source}: expected a JSON object at the top level, got {type(d).__name__}")
+    schema = d.get("schema")
+    if schema != MODEL_SCHEMA:
+        raise InputError(f"{source}: schema is {schema!r}, expected {MODEL_SCHEMA!r}")
+    version = d.get("schema_version")
+    if isinstance(version, bool) or version != MODEL_SCHEMA_VERSION:
+        raise InputError(
+            f"{source}: schema_version {version!r} is not supported (expected {MODEL_SCHEMA_VERSION})"
+        )
+    if "sample_rate_hz" not in d:
+        raise InputError(f"{source}: missing key 'sample_rate_hz'")
+    fs = _positive(d["sample_rate_hz"], "sample_rate_hz", source)
+
+    for key in ("full", "reduced"):
+        if key not in d:
+            raise InputError(f"{source}: missing section {key!r} (write null when that model was not fitted)")
+    full = full_band = None
+    resonances: tuple[float, ...] = ()
+    if d["full"] is not None:
+        sec = _section(d["full"], "full", source)
+        params = _parameters(sec, "full", FULL_PARAMETER_NAMES, source)
+        full = FullModel(**params)
+        full_band = _band(sec, "full", source, fs)
+        if "resonances_hz" in sec:
+            resonances = _resonances(sec["resonances_hz"], "full.resonances_hz", source)
+        else:
+            resonances = tuple(full.resonances_hz())
+    reduced = reduced_band = None
+    if d["reduced"] is not None:
+        sec = _section(d["reduced"], "reduced", source)
+        params = _parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source)
+        reduced = ReducedModel(**params)
+        reduced_band = _band(sec, "reduced", source, fs)
+        if sec.get("resonance_hz") is not None:
+            _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
+    if full is None and reduced is None:
+        raise InputError(f"{source}: holds neither a full nor a reduced model (both sections are null)")
+
+    loop = None
+    if d.get("loop") is not None:
+        sec = _section(d["loop"], "loop", source)
+        for key in ("rate_hz", "delay_samples"):
+            if key not in sec:
+                raise InputError(f"{source}: missing key 'loop.{key}'")
+        rate = _positive(sec["rate_hz"], "loop.rate_hz", source)
+        delay = _finite(sec["delay_samples"], "loop.delay_samples", source)
+        if delay < 0 or delay != int(delay) or delay > 1000:
+            raise InputError(f"{source}: loop.delay_samples = {delay!r} must be a whole number of samples (0-1000)")
+        loop = LoopSpec(rate_hz=rate, delay_samples=int(delay))
+
+    return ModelFile(
+        full=full,
+        reduced=reduced,
+        sample_rate_hz=fs,
+        loop=loop,
+        band_hz=reduced_band or full_band,
+        full_band_hz=full_band,
+        reduced_band_hz=reduced_band,
+        resonances_hz=resonances,
+        source=source,
+        raw=d,
+    )
+
+
+# ------------------------------------------------------------------------------------------ helpers
+
+
+def _section(value, name: str, source: str) -> dict:
+    if not isinstance(value, dict):
+        raise InputError(f"{source}: section {name!r} must be a JSON object or null, got {type(value).__name__}")
+    return value
+
+
+def _finite(value, where: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{source}: {where} = {value!r} is not a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{source}: {where} = {value!r} is not finite")
+    return v
+
+
+def _positive(value, where: str, source: str) -> float:
+    v = _finite(value, where, source)
+    if v <= 0:
+        raise InputError(f"{source}: {where} = {value!r} must be positive")
+    return v
+
+
+def _parameters(sec: dict, name: str, names, source: str) -> dict[str, float]:
+    if "parameters" not in sec:
+        raise InputError(f"{source}: missing key '{name}.parameters'")
+    params = sec["parameters"]
+    if not isinstance(params, dict):
+        raise InputError(f"{source}: {name}.parameters must be a JSON object")
+    out = {}
+    for key in names:
+        if key not in params:
+            raise InputError(f"{source}: missing parameter '{name}.parameters.{key}'")
+        out[key] = _positive(params[key], f"{name}.parameters.{key}", source)
+    return out
+
+
+def _band(sec: dict, name: str, source: str, fs_hz: float) -> tuple[float, float] | None:
+    band = sec.get("band_hz")
+    if band is None:
+        return None
+    where = f"{name}.band_hz"
+    if not isinstance(band, list) or len(band) != 2:
+        raise InputError(f"{source}: {where} = {band!r} must be a list [lo, hi] in Hz")
+    lo = _finite(band[0], f"{where}[0]", source)
+    hi = _finite(band[1], f"{where}[1]", source)
+    if not 0 <= lo < hi:
+        raise InputError(f"{source}: {where} = {band!r} must satisfy 0 <= lo < hi")
+    if hi > fs_hz / 2 * (1 + 1e-9):
+        raise InputError(f"{source}: {where} upper edge {hi!r} Hz is above Nyquist ({fs_hz / 2:g} Hz)")
+    return (lo, hi)
+
+
+def _resonances(value, where: str, source: str) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise InputError(f"{source}: {where} must be a list of frequencies in Hz")
+    out = tuple(_positive(v, f"{where}[{i}]", source) for i, v in enumerate(value))
+    if any(b < a for a, b in zip(out, out[1:])):
+        raise InputError(f"{source}: {where} = {list(out)!r} must be ascending")
+    return out
