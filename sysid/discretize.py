@@ -79,7 +79,7 @@ def tustin(num, den, fs_hz: float, *, prewarp_hz: float | None = None) -> tuple[
     if prewarp_hz is not None:
         prewarp_hz = float(prewarp_hz)
         nyquist = fs_hz / 2
-        if not np.isfinite(prewarp_hz) or prewarp_hz <= 0:
+        if np.isnan(prewarp_hz) or prewarp_hz <= 0:
             raise ParameterError(f"prewarp frequency {prewarp_hz!r} Hz must be positive")
         if prewarp_hz >= nyquist:
             raise ParameterError(

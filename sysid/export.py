@@ -226,7 +226,7 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
     if len(a) != len(b):
         raise InputError(f"{source}: b has {len(b)} coefficients but a has {len(a)}; they must match")
     if a[0] != 1.0:
-        raise InputError(f"{source}: a[0] = {a[0]!r} must be 1 (lfilter's normalised convention)")
+        raise InputError(f"{source}: a[0] = {float(a[0])!r} must be 1 (lfilter's normalised convention)")
     check_stable(b, a, where=f"{source}: filter", error=InputError)
     if "sos" in d and d["sos"] is not None:
         _check_sos(d["sos"], b, a, source)

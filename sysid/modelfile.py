@@ -263,3 +263,46 @@ def _resonances(value, where: str, source: str) -> tuple[float, ...]:
     if any(b < a for a, b in zip(out, out[1:])):
         raise InputError(f"{source}: {where} = {list(out)!r} must be ascending")
     return out
+
+
+def model_dict(
+    full: FullModel | None,
+    reduced: ReducedModel | None,
+    *,
+    sample_rate_hz: float,
+    reduced_band_hz=None,
+    full_band_hz=None,
+    loop: LoopSpec | None = None,
+    provenance: dict | None = None,
+) -> dict:
+    """A minimal MODEL.json object in the contract's layout (for tests and hand-made models).
+
+    ``teleid fit`` writes richer files (uncertainties, quality); :func:`model_from_dict` accepts both.
+    """
+    d: dict = {
+        "schema": MODEL_SCHEMA,
+        "schema_version": MODEL_SCHEMA_VERSION,
+        "units": {"mass": "kg", "stiffness": "N/m", "damping": "N s/m", "frequency": "Hz"},
+        "sample_rate_hz": float(sample_rate_hz),
+        "full": None,
+        "reduced": None,
+        "provenance": dict(provenance or {}),
+    }
+    if full is not None:
+        d["full"] = {
+            "parameters": full.parameters(),
+            "uncertainties": {},
+            "resonances_hz": full.resonances_hz(),
+            "band_hz": None if full_band_hz is None else [float(v) for v in full_band_hz],
+            "quality": {},
+        }
+    if reduced is not None:
+        d["reduced"] = {
+            "parameters": reduced.parameters(),
+            "resonance_hz": reduced.resonance_hz,
+            "band_hz": None if reduced_band_hz is None else [float(v) for v in reduced_band_hz],
+            "tuned_for_loop": None,
+        }
+    if loop is not None:
+        d["loop"] = {"rate_hz": float(loop.rate_hz), "delay_samples": int(loop.delay_samples)}
+    return d
