@@ -1,0 +1,145 @@
+"""The simulated testbed: exact ZOH behaviour, the physics of its modes, parameter-file validation."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.signal import cont2discrete, dlsim
+
+from sysid.errors import InputError
+from sysid.excitation import SweepDesign, swept_sine
+from sysid.loop import master_zoh_response
+from sysid.testbed import DEFAULT_TESTBED, load_testbed, simulate_master, testbed_from_dict
+
+from .conftest import DATA
+
+FS = 5000.0
+
+
+def _rel_rms(a, b):
+    return np.sqrt(np.mean((a - b) ** 2)) / np.sqrt(np.mean(b**2))
+
+
+def test_ideal_recording_equals_exact_zoh_discretisation(rng):
+    """With every non-ideality off, the recorded position is the exact ZOH response of the 4th-order
+    model (reference: scipy's cont2discrete + dlsim, an independent implementation)."""
+    tb = DEFAULT_TESTBED.ideal()
+    force = swept_sine(SweepDesign()).force_n + 0.3 * rng.standard_normal(15000)
+    x = simulate_master(tb, force, FS)
+    A, B, C, D = tb.master_model().state_space()
+    Ad, Bd, Cd, Dd, _ = cont2discrete((A, B[:, :1], C, D[:, :1]), 1 / FS, method="zoh")
+    _, y, _ = dlsim((Ad, Bd, Cd, Dd, 1 / FS), force)
+    assert _rel_rms(x, y[:, 0]) < 1e-6  # the issue's bound; round-off alone is ~1e-12
+    assert x[0] == 0.0  # position k is sampled before force k acts: the master starts at rest
+
+
+def test_nonlinear_integrator_matches_exact_solution_when_nonlinearities_vanish():
+    """The RK4 path (used with friction or backlash) converges to the exact ZOH solution: with a
+    negligible backlash it must agree to RK4 accuracy (h = 20 us, error ~ (w h)^4)."""
+    tb = DEFAULT_TESTBED.ideal()
+    tb_nl = replace(tb, master=replace(tb.master, backlash=1e-15))
+    force = swept_sine(SweepDesign(duration_s=1.0)).force_n
+    exact = simulate_master(tb, force, FS)
+    rk4 = simulate_master(tb_nl, force, FS)
+    assert _rel_rms(rk4, exact) < 1e-6
+
+
+def test_backlash_and_friction_change_the_response():
+    tb = DEFAULT_TESTBED.ideal()
+    force = swept_sine(SweepDesign(duration_s=1.0)).force_n
+    lin = simulate_master(tb, force, FS)
+    bl = simulate_master(replace(tb, master=replace(tb.master, backlash=2e-5, coulomb_friction=0.05)), force, FS)
+    assert _rel_rms(bl, lin) > 0.01
+
+
+def test_plain_dft_ratio_with_settling_tail_matches_analytic_response():
+    """A noise-free record with a tail long enough for the hand mode to decay (time constant
+    1/(zeta w) = 0.15 s; 2 s gives e^-13) is effectively periodic, so DFT(x)/DFT(F) is exact."""
+    tb = DEFAULT_TESTBED.ideal()
+    design = SweepDesign(tail_s=2.0)
+    exc = swept_sine(design)
+    x = simulate_master(tb, exc.force_n, FS)
+    f = np.fft.rfftfreq(x.size, 1 / FS)
+    H = np.fft.rfft(x) / np.fft.rfft(exc.force_n)
+    band = (f >= 1) & (f <= 150)
+    # The sampled system's analytic response is the ZOH transfer function at exp(j w T)...
+    truth_zoh = master_zoh_response(tb.master_model(), f[band], FS)
+    np.testing.assert_allclose(H[band], truth_zoh, rtol=0.02)
+    # ...whose magnitude is the continuous model's to within the hold's sinc (< 0.4 % at 150 Hz).
+    truth_c = tb.master_model().response(f[band])
+    np.testing.assert_allclose(np.abs(H[band]), np.abs(truth_c), rtol=0.02)
+
+
+def test_default_modes_match_the_paper():
+    modes = DEFAULT_TESTBED.master_model().modes()
+    assert len(modes) == 2
+    assert 2.5 < modes[0].frequency_hz < 3.5  # paper: biomechanical resonance at 3 Hz
+    assert 65 < modes[1].frequency_hz < 80  # paper: structural resonance at 70 Hz
+    # Analytic two-mass approximations (data/README.md).
+    m = DEFAULT_TESTBED.master_model()
+    f_hand = np.sqrt(m.user_stiffness / (m.motor_mass + m.handle_mass)) / (2 * np.pi)
+    f_struct = np.sqrt(m.transmission_stiffness * (1 / m.motor_mass + 1 / m.handle_mass)) / (2 * np.pi)
+    assert modes[0].frequency_hz == pytest.approx(f_hand, rel=0.02)
+    assert modes[1].frequency_hz == pytest.approx(f_struct, rel=0.02)
+
+
+def test_recording_is_deterministic_for_a_seed():
+    force = swept_sine(SweepDesign(duration_s=0.5)).force_n
+    a = simulate_master(DEFAULT_TESTBED, force, FS, rng=np.random.default_rng(3))
+    b = simulate_master(DEFAULT_TESTBED, force, FS, rng=np.random.default_rng(3))
+    c = simulate_master(DEFAULT_TESTBED, force, FS, rng=np.random.default_rng(4))
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_encoder_quantisation():
+    force = swept_sine(SweepDesign(duration_s=0.5)).force_n
+    x = simulate_master(DEFAULT_TESTBED, force, FS, rng=np.random.default_rng(0))
+    counts = x / DEFAULT_TESTBED.master.encoder_resolution
+    np.testing.assert_allclose(counts, np.round(counts), atol=1e-6)
+
+
+def test_bundled_file_equals_defaults():
+    assert load_testbed(DATA / "testbed.json") == replace(DEFAULT_TESTBED, name="default")
+    assert load_testbed(None) is DEFAULT_TESTBED
+
+
+def _tb_dict():
+    return json.loads(json.dumps(DEFAULT_TESTBED.to_dict()))
+
+
+@pytest.mark.parametrize(
+    "mutate, fragment",
+    [
+        (lambda d: d.pop("slave"), "missing section 'slave'"),
+        (lambda d: d["master"].pop("motor_mass"), "missing parameter master.motor_mass"),
+        (lambda d: d["master"].__setitem__("motor_mass", -1.0), "master.motor_mass = -1.0 must be positive"),
+        (lambda d: d["user"].__setitem__("stiffness", 0), "user.stiffness = 0 must be positive"),
+        (lambda d: d["master"].__setitem__("backlash", -1e-6), "must not be negative"),
+        (lambda d: d["slave"].__setitem__("kp", "stiff"), "slave.kp = 'stiff' is not a number"),
+        (lambda d: d["loop"].__setitem__("delay_samples", 1.5), "whole number of samples"),
+        (lambda d: d.__setitem__("schema", "other"), "schema is 'other'"),
+    ],
+)
+def test_testbed_validation(mutate, fragment):
+    d = _tb_dict()
+    mutate(d)
+    with pytest.raises(InputError) as info:
+        testbed_from_dict(d, source="tb.json")
+    assert fragment in str(info.value) and "tb.json" in str(info.value)
+
+
+def test_testbed_file_errors(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        load_testbed(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        load_testbed(bad)
+    bad.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(InputError):
+        load_testbed(bad)
+    d = _tb_dict()
+    d["environment"]["position"] = -0.02  # the wall may sit on either side of the origin
+    assert testbed_from_dict(d).environment.position == -0.02
