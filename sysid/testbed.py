@@ -318,23 +318,34 @@ def simulate_master(
     return xm.reshape(np.shape(force_n))
 
 
-def _simulate_linear(model: FullModel, F, xu, vu, dt) -> np.ndarray:
-    """Exact ZOH recursion in modal coordinates (see the module docstring)."""
+def _simulate_linear(model: FullModel, F, xu, vu, dt, chunk: int = 1 << 16) -> np.ndarray:
+    """Exact ZOH recursion in modal coordinates (see the module docstring).
+
+    Runs in chunks of ``chunk`` samples, carrying each mode's state across chunks, so memory stays
+    small for hour-long records.
+    """
     from scipy.signal import lfilter
 
     A, B, C, _ = model.state_space()
     Ad, Bd = zoh_matrices(A, B, dt)
     lam, V = np.linalg.eig(Ad)
-    Vinv = np.linalg.inv(V)
-    G = Vinv @ Bd  # modal input matrix (4 x 3)
+    G = np.linalg.solve(V, Bd)  # modal input matrix (4 x 3)
     H = (C @ V).ravel()  # modal output row
-    u = np.stack([F, xu, vu], axis=-1)  # (trials, n, 3)
-    drive = u @ G.T  # (trials, n, 4): modal input at each sample
+    n_trials, n = F.shape
     xm = np.zeros(F.shape)
-    for i in range(4):
-        # z_i[k+1] = lam_i z_i[k] + drive_i[k], z_i[0] = 0  ->  z_i = lfilter([0, 1], [1, -lam_i], drive_i)
-        z = lfilter([0.0, 1.0], [1.0, -lam[i]], drive[..., i], axis=-1)
-        xm += (H[i] * z).real
+    for trial in range(n_trials):
+        z_state = np.zeros(4, dtype=complex)
+        for start in range(0, n, chunk):
+            stop = min(start + chunk, n)
+            u = np.stack([F[trial, start:stop], xu[trial, start:stop], vu[trial, start:stop]])
+            drive = G @ u  # (4, m): modal input at each sample
+            acc = np.zeros(stop - start)
+            for i in range(4):
+                # z_i[k+1] = lam_i z_i[k] + drive_i[k]: output z_i[k] is lfilter([0, 1], [1, -lam_i]).
+                z, zf = lfilter([0.0, 1.0], [1.0, -lam[i]], drive[i], zi=[z_state[i]])
+                z_state[i] = zf[0]
+                acc += (H[i] * z).real
+            xm[trial, start:stop] = acc
     return xm
 
 
