@@ -1,0 +1,128 @@
+"""``make demo``: the whole pipeline on the bundled simulated testbed, with plots and a report.
+
+Runs, in one process, exactly the commands a user would type (they are printed as they run):
+excite -> record -> fit (plain, and tuned to the loop) -> verify -> export -> run-controller
+(Fig. 12 at one gain, and the sweep of stable limits), then writes ``report.md`` with the table of
+limits and links to the four paper figures.
+
+Usage: ``python -m cli.demo OUTDIR``
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from cli.main import cli
+
+TESTBED = Path(__file__).resolve().parent.parent / "data" / "testbed.json"
+
+
+def run(args: list[str]) -> None:
+    print("$ teleid " + " ".join(shlex.quote(a) for a in args), flush=True)
+    t0 = time.perf_counter()
+    try:
+        cli.main(args=args, prog_name="teleid", standalone_mode=False)
+    except SystemExit as exc:  # click's ctx.exit inside a command
+        if exc.code not in (0, None):
+            raise SystemExit(f"demo step failed (exit {exc.code}): teleid {' '.join(args)}") from None
+    print(f"  ({time.perf_counter() - t0:.1f} s)\n", flush=True)
+
+
+def main(outdir: str) -> None:
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    o = lambda name: str(out / name)  # noqa: E731
+    f = ["--force"]
+    tb = str(TESTBED)
+    run(["excite", "-o", o("sweep.h5"), "--csv", o("sweep.csv"), "--plot", o("excitation.png"), *f])
+    run(["record", "-e", o("sweep.h5"), "-o", o("log.h5"), "--seed", "1", "--plot", o("fig9-record.png"), *f])
+    run(["fit", o("log.h5"), "-o", o("model.json"), "--etfe-out", o("etfe.h5"), "--plot", o("fig10-fit.png"), *f])
+    run(["fit", o("log.h5"), "-o", o("model-tuned.json"), "--loop", tb, *f])
+    run(["verify", o("model.json"), o("log.h5"), "--loop", tb, "--json", o("verify.json"),
+         "--plot", o("fig11-cancellation.png"), *f])
+    run(["verify", o("model-tuned.json"), o("log.h5"), "--loop", tb, "--json", o("verify-tuned.json"), *f])
+    run(["export", o("model.json"), "-o", o("filter.json"), "--c-header", o("teleid_cancel.h"), *f])
+    run(["export", o("model-tuned.json"), "-o", o("filter-tuned.json"), "--c-header", o("teleid_cancel_tuned.h"), *f])
+    run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", "standard,cancellation",
+         "--lambda", "8", "-o", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
+    run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--sweep", "1:40:1",
+         "--json", o("sweep.json"), *f])
+    run(["run-controller", "--testbed", tb, "--filter", o("filter-tuned.json"), "--compensators", "standard,cancellation",
+         "--sweep", "1:200:2", "--json", o("sweep-tuned.json"), *f])
+    report = write_report(out)
+    print(f"demo outputs are in {out.resolve()}/ (report: {report})")
+
+
+def _load(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def write_report(out: Path) -> Path:
+    model = _load(out / "model.json")
+    tuned = _load(out / "model-tuned.json")
+    ver = _load(out / "verify.json")
+    ver_t = _load(out / "verify-tuned.json")
+    sweep = _load(out / "sweep.json")
+    sweep_t = _load(out / "sweep-tuned.json")
+    full = model["full"]
+    red, red_t = model["reduced"], tuned["reduced"]
+    lines = [
+        "# teleid demo report",
+        "",
+        "Pipeline on the bundled simulated testbed (`data/testbed.json`), the paper's protocol:",
+        "3 s swept sine 200 -> 0.1 Hz at 5 kHz, 3 trials.",
+        "",
+        "## Identification (paper Sec. 5)",
+        "",
+        f"- full model resonances: {', '.join(f'{r:.2f} Hz' for r in full['resonances_hz'])}",
+        "- full model parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in full["parameters"].items()),
+        f"- reduced model (plain fit): " + ", ".join(f"{k} = {v:.4g}" for k, v in red["parameters"].items())
+        + f"; resonance {red['resonance_hz']:.1f} Hz, band {red['band_hz'][0]:.0f}-{red['band_hz'][1]:.0f} Hz",
+        f"- reduced model (tuned to the loop): " + ", ".join(f"{k} = {v:.4g}" for k, v in red_t["parameters"].items())
+        + f"; resonance {red_t['resonance_hz']:.1f} Hz",
+        "",
+        "## Attenuation of the internal loop (paper Fig. 11)",
+        "",
+        "| model | band [Hz] | model min | model median | data min | data median |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, v in (("plain fit", ver), ("tuned to loop", ver_t)):
+        a = v["attenuation"]
+        lines.append(f"| {name} | {a['band_hz'][0]:.0f}-{a['band_hz'][1]:.0f} | {a['model_min']:.2f} | "
+                     f"{a['model_median']:.2f} | {a['data_min']:.2f} | {a['data_median']:.2f} |")
+    lines += ["", "## Largest stable force-feedback gain λ at hard contact (µ = 1; paper Sec. 6)", "",
+              f"Criterion: {sweep.get('criterion', '')}", "",
+              "| compensator | simulated λ_max | predicted λ_max (linear loop) |", "| --- | --- | --- |"]
+    for comp, lam in sweep["lambda_max"].items():
+        lines.append(f"| {comp} (plain fit) | {_fmt(lam)} | {_fmt(sweep['predicted_lambda_max'].get(comp))} |")
+    if "cancellation" in sweep_t["lambda_max"]:
+        lines.append(f"| cancellation (tuned to the loop) | {_fmt(sweep_t['lambda_max']['cancellation'])} | "
+                     f"{_fmt(sweep_t['predicted_lambda_max'].get('cancellation'))} |")
+    if "transparency" in sweep:
+        lines += ["", "## Transparency at a common λ", "", "```", json.dumps(sweep["transparency"], indent=2), "```"]
+    lines += ["", "## Figures", "",
+              "- Fig. 9, swept sine input and master response: `fig9-record.png`",
+              "- Fig. 10, ETFE with the full and the reduced model: `fig10-fit.png`",
+              "- Fig. 11, raw and cancelled response: `fig11-cancellation.png`",
+              "- Fig. 12, slave position at hard contact with and without cancellation: `fig12-contact.png`",
+              "", "Warnings from verify:", ""]
+    lines += [f"- {w}" for w in ver.get("warnings", [])] or ["- none"]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, (int, float)):
+        return f"{v:.1f}"
+    return str(v)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "demo-out")
