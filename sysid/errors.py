@@ -24,3 +24,7 @@ class FitError(TeleidError, RuntimeError):
 
 class OutputExistsError(TeleidError, FileExistsError):
     """An output file exists and overwriting it was not asked for (``--force``)."""
+
+
+class NumericalError(TeleidError, ValueError):
+    """A computation produced a non-finite number that must not reach an output file."""

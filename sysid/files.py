@@ -1,8 +1,12 @@
 """Writing outputs safely: refuse to overwrite unless asked, write atomically, never write NaN.
 
 A crash, a kill or an exception midway through writing must leave the previous file intact and no
-stray temporary file: every writer here writes to a temporary file in the target's directory and
-renames it into place with :func:`os.replace`, which is atomic on POSIX and Windows.
+stray temporary file. :func:`atomic_file` writes into an *unnamed* file in the target's directory
+(Linux ``O_TMPFILE``): until it is complete it has no name, so even SIGKILL leaves nothing behind.
+When complete it is linked in: directly as the target when there is none, otherwise under a
+temporary name that :func:`os.replace` (atomic on POSIX) renames onto the target. Where unnamed
+files are unavailable (another OS or file system, or no right to link them) it falls back to a
+named temporary file, removed on any exception.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from collections.abc import Callable, Iterable
 from contextlib import contextmanager
 from pathlib import Path
 
-from .errors import InputError, OutputExistsError
+from .errors import InputError, NumericalError, OutputExistsError
 
 TMP_PREFIX = ".teleid-tmp-"
 
@@ -40,12 +44,74 @@ def check_outputs(paths: Iterable[Path | str | None], *, force: bool) -> None:
             raise InputError(f"{path}: output directory {parent} does not exist")
 
 
+_AT_FDCWD = -100
+_AT_EMPTY_PATH = 0x1000
+
+
+def _link_fd(fd: int, dest: Path) -> bool:
+    """Give the unnamed file ``fd`` the name ``dest`` (which must not exist). False if impossible."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.linkat(fd, b"", _AT_FDCWD, os.fsencode(dest), _AT_EMPTY_PATH) == 0:
+            return True
+    except (OSError, AttributeError):
+        pass
+    try:  # unprivileged route where /proc allows it
+        os.link(f"/proc/self/fd/{fd}", dest)
+        return True
+    except OSError:
+        return False
+
+
+@contextmanager
+def atomic_file(path: Path | str, *, force: bool = False):
+    """Yield an open, seekable binary file; it replaces ``path`` only if the block succeeds.
+
+    ``h5py.File(fh, "w")``, ``figure.savefig(fh, format="png")`` and ``fh.write(bytes)`` all work.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path}: output exists; use --force to overwrite it")
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd = os.open(directory, os.O_TMPFILE | os.O_RDWR, 0o666)
+    except (AttributeError, OSError):
+        with atomic_path(path, force=force) as tmp, open(tmp, "w+b") as fh:
+            yield fh
+        return
+    with os.fdopen(fd, "w+b") as fh:
+        yield fh
+        fh.flush()
+        os.fsync(fh.fileno())
+        if path.exists():
+            os.fchmod(fh.fileno(), path.stat().st_mode & 0o777)
+        if not path.exists() and _link_fd(fh.fileno(), path):
+            return
+        tmp = directory / f"{TMP_PREFIX}{os.getpid()}-{id(fh):x}{path.suffix}"
+        if _link_fd(fh.fileno(), tmp):
+            try:
+                os.replace(tmp, path)
+            except BaseException:
+                tmp.unlink(missing_ok=True)
+                raise
+            return
+        # Linking is not allowed here: copy the finished content through a named temporary file.
+        fh.seek(0)
+        with atomic_path(path, force=True) as named, open(named, "wb") as out:
+            while chunk := fh.read(1 << 20):
+                out.write(chunk)
+            out.flush()
+            os.fsync(out.fileno())
+
+
 @contextmanager
 def atomic_path(path: Path | str, *, force: bool = False):
-    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
+    """Yield a named temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
 
-    The temporary file is removed if the block raises (including KeyboardInterrupt), so the old file
-    stays intact and nothing is left behind.
+    For writers that need a file name. The temporary file is removed if the block raises (including
+    KeyboardInterrupt); unlike :func:`atomic_file`, a SIGKILL midway leaves it behind.
     """
     path = Path(path)
     if path.exists() and not force:
@@ -73,11 +139,8 @@ def _umask() -> int:
 
 def write_bytes_atomic(path: Path | str, data: bytes, *, force: bool = False) -> None:
     """Write ``data`` to ``path`` atomically."""
-    with atomic_path(path, force=force) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+    with atomic_file(path, force=force) as fh:
+        fh.write(data)
 
 
 def write_text_atomic(path: Path | str, text: str, *, force: bool = False) -> None:
@@ -87,7 +150,7 @@ def write_text_atomic(path: Path | str, text: str, *, force: bool = False) -> No
 
 def _check_finite(obj, where: str = "$") -> None:
     if isinstance(obj, float) and not math.isfinite(obj):
-        raise ValueError(f"refusing to write a non-finite number at {where}")
+        raise NumericalError(f"refusing to write a non-finite number at {where}")
     if isinstance(obj, dict):
         for k, v in obj.items():
             _check_finite(v, f"{where}.{k}")
@@ -103,7 +166,10 @@ def write_json_atomic(path: Path | str, obj, *, force: bool = False) -> None:
     write_text_atomic(path, text, force=force)
 
 
-def write_with(path: Path | str, writer: Callable[[Path], None], *, force: bool = False) -> None:
-    """Call ``writer(tmp_path)`` to produce the file, then rename it onto ``path``."""
-    with atomic_path(path, force=force) as tmp:
-        writer(tmp)
+def write_with(path: Path | str, writer: Callable, *, force: bool = False) -> None:
+    """Call ``writer(fh)`` with an open binary file (see :func:`atomic_file`) to produce ``path``.
+
+    ``h5py.File(fh, "w")`` accepts the file object as it would a name.
+    """
+    with atomic_file(path, force=force) as fh:
+        writer(fh)

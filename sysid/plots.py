@@ -20,11 +20,11 @@ def _plt():
 
 def save(fig, path) -> None:
     """Save a figure atomically (no half-written PNG if interrupted) and close it."""
-    from .files import atomic_path
+    from .files import atomic_file
 
     plt = _plt()
-    with atomic_path(path, force=True) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
+    with atomic_file(path, force=True) as fh:
+        fig.savefig(fh, dpi=120, format="png")
     plt.close(fig)
 
 
@@ -50,5 +50,44 @@ def record_plot(time_s, force_n, position_m):
     a2.plot(time_s, np.asarray(position_m) * 1e3, lw=0.7, color="C1")
     a2.set_ylabel("motor position xm [mm]")
     a2.set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def cancellation_plot(result, *, ax=None):
+    """The paper's Fig. 11: magnitude of the raw and the cancelled master response, data and model.
+
+    ``result`` is a :class:`sysid.verify.VerifyResult`; the lower panel shows the attenuation
+    factor |Gf| / |Gf - Ghat| (data and model) with the band of interest shaded.
+    """
+    plt = _plt()
+    if ax is None:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True,
+                                     gridspec_kw={"height_ratios": [3, 2]})
+    else:
+        a1, a2 = ax
+        fig = a1.figure
+    r = result
+    a1.loglog(r.f_hz, np.abs(r.etfe_raw), ".", ms=2, color="C0", alpha=0.6, label="data: raw position")
+    a1.loglog(r.f_hz, np.abs(r.etfe_cancelled), ".", ms=2, color="C3", alpha=0.6,
+              label="data: with cancellation")
+    a1.loglog(r.model_f_hz, np.abs(r.model_raw_grid), "-", color="C0", lw=1.2, label="full model")
+    a1.loglog(r.model_f_hz, np.abs(r.model_cancelled_grid), "-", color="C3", lw=1.2,
+              label="full model with cancellation")
+    a1.set_ylabel("|xm / Ff| [m/N]")
+    a1.set_title("Induced master motion with and without cancellation (paper Fig. 11)")
+    a1.legend(fontsize=8, loc="lower left")
+    a2.loglog(r.f_hz, r.attenuation_data, ".", ms=2, color="C2", alpha=0.6, label="data")
+    a2.loglog(r.model_f_hz, np.abs(r.model_raw_grid) / np.abs(r.model_cancelled_grid), "-",
+              color="k", lw=1.0, label="model")
+    a2.axhline(1.0, color="0.5", lw=0.8, ls=":")
+    a2.set_ylabel("attenuation |Gf| / |Gf - Ĝf|")
+    a2.set_xlabel("frequency [Hz]")
+    a2.legend(fontsize=8, loc="upper left")
+    for a in (a1, a2):
+        a.axvspan(*r.band_hz, color="0.9", zorder=0)
+        if r.structural_hz:
+            a.axvline(r.structural_hz, color="0.6", lw=0.8, ls="--")
+        a.grid(True, which="both", lw=0.3, alpha=0.5)
     fig.tight_layout()
     return fig
