@@ -186,26 +186,29 @@ def lambda_max(
 
 @dataclass(frozen=True)
 class Margins:
-    gain_margin: float  # factor by which lam may still grow (lambda_max / lam); inf if none
-    phase_margin_deg: float  # at the first unity-gain crossing of lam*L1 (nan if |lam L1| < 1 everywhere)
-    crossover_hz: float
+    gain_margin: float  # factor by which lam may still grow (lambda_max / lam); inf if never unstable
+    phase_margin_deg: float  # smallest over the unity-gain crossings of lam*L1 (nan if there are none)
+    crossover_hz: float  # where that smallest phase margin occurs
 
 
 def margins(f_hz, L1, lam: float) -> Margins:
-    """Gain and phase margins of the loop lam * L1."""
+    """Gain and phase margins of the loop lam * L1 sampled on the ascending grid ``f_hz``.
+
+    The phase margin at a unity-gain crossing is 180 deg - |arg(lam L1)| (arg in (-180, 180]):
+    how far the locus passes from -1 there.
+    """
     f_hz = np.asarray(f_hz, dtype=float)
     L = lam * np.asarray(L1, dtype=complex)
-    lim = lambda_max_from_response(f_hz, L1)
-    gm = lim.lambda_max / lam
+    gm = lambda_max_from_response(f_hz, L1).lambda_max / lam
     mag = np.abs(L)
-    idx = np.nonzero((mag[:-1] >= 1) & (mag[1:] < 1) | (mag[:-1] < 1) & (mag[1:] >= 1))[0]
+    above = mag >= 1
+    idx = np.nonzero(above[:-1] != above[1:])[0]
     if len(idx) == 0:
         return Margins(float(gm), float("nan"), float("nan"))
-    pms = []
+    best = (np.inf, np.nan)
     for i in idx:
         t = (1 - mag[i]) / (mag[i + 1] - mag[i])
-        ph = np.angle(L[i] + t * (L[i + 1] - L[i]), deg=True)
-        pms.append((180.0 + ph if ph <= 0 else 180.0 - ph + 0 * ph, f_hz[i] + t * (f_hz[i + 1] - f_hz[i])))
-    # The margin that matters is the smallest over all unity-gain crossings.
-    pm, fc = min(pms, key=lambda p: ((p[0] + 180) % 360) - 180 if p[0] > 180 else p[0])
-    return Margins(float(gm), float(pm), float(fc))
+        pm = 180.0 - abs(np.angle(L[i] + t * (L[i + 1] - L[i]), deg=True))
+        if pm < best[0]:
+            best = (pm, f_hz[i] + t * (f_hz[i + 1] - f_hz[i]))
+    return Margins(float(gm), float(best[0]), float(best[1]))
