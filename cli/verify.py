@@ -1,0 +1,103 @@
+"""``teleid verify``: how much the cancellation attenuates the internal loop (paper Fig. 11, Eq. 6)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from cli.common import force_option
+
+
+@click.command()
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("--loop", "loop_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="TESTBED.json: also predict the contact loop's stability (slave, wall, rate, delay).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the results as JSON.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the paper's Fig. 11 as PNG.")
+@click.option("--min-attenuation", "min_attenuation", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Exit with status 1 when the data-based median attenuation is below this.")
+@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
+              help="Band of interest [Hz] (default: around the structural mode and the loop's crossover).")
+@click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="Force-feedback gain at which --loop reports gain and phase margins.")
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+              help="Prewarp the Tustin map as `teleid export --prewarp-hz` does [Hz].")
+@click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
+              help="ETFE boxcar width [bins], as in `teleid fit`.")
+@click.option("--input", "input_name", default=None, help="Force column/variable in CSV or MATLAB logs.")
+@click.option("--output", "output_name", default=None, help="Position column/variable in CSV or MATLAB logs.")
+@click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Sample rate [Hz] of logs that carry none.")
+@force_option
+def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_hz, lam, prewarp_hz, smooth,
+           input_name, output_name, rate_hz, force):
+    """Check the cancellation of MODEL.json against LOG files: attenuation from the model and the data.
+
+    Data-based: the exported filter's prediction is subtracted from each trial's logged position
+    and the ETFE of what remains is compared with the ETFE of the raw position. Model-based: the
+    fitted full model |Gf| / |Gf - Ghat|. Both are summarised over the band of interest.
+    """
+    from cli.common import command_line
+    from sysid.files import check_outputs, write_json_atomic
+    from sysid.logs import provenance, read_log
+    from sysid.modelfile import load_model
+    from sysid.testbed import load_testbed
+    from sysid.verify import verify as run_verify
+
+    check_outputs([json_path, plot_path], force=force)
+    mf = load_model(model)
+    rec = read_log(list(logs), input_name=input_name, output_name=output_name, rate_hz=rate_hz)
+    testbed = load_testbed(loop_path) if loop_path is not None else None
+    result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz, smooth=smooth)
+
+    passed = None if min_attenuation is None else result.data_median >= min_attenuation
+    if json_path is not None:
+        d = result.to_dict()
+        d["check"] = None if min_attenuation is None else {"min_attenuation": min_attenuation, "passed": passed}
+        d["provenance"] = provenance(command_line(), model=str(model), logs=[str(p) for p in logs],
+                                     loop=None if loop_path is None else str(loop_path))
+        write_json_atomic(json_path, d, force=force)
+    if plot_path is not None:
+        from sysid.plots import cancellation_plot, save
+
+        save(cancellation_plot(result), plot_path)
+
+    _summary(result, model, logs)
+    if passed is False:
+        click.echo(
+            f"FAIL: data-based median attenuation {result.data_median:.3g} is below --min-attenuation "
+            f"{min_attenuation:g}",
+            err=True,
+        )
+        click.get_current_context().exit(1)
+    if passed:
+        click.echo(f"PASS: data-based median attenuation {result.data_median:.3g} >= {min_attenuation:g}")
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.3g}"
+
+
+def _summary(r, model, logs) -> None:
+    lo, hi = r.band_hz
+    click.echo(f"Cancellation of {model} on {len(logs)} log(s), {r.n_trials} trial(s), "
+               f"{r.filter.sample_rate_hz:g} Hz")
+    click.echo(f"  band {lo:.4g}-{hi:.4g} Hz ({r.band_source}), {r.n_band_bins} bins")
+    click.echo(f"  attenuation |Gf|/|Gf - Ghat|   min   median   at mode ({_fmt(r.structural_hz)} Hz)")
+    click.echo(f"    data                    {r.data_min:7.3g} {r.data_median:8.3g} {_fmt(r.data_at_mode):>9}")
+    click.echo(f"    model                   {r.model_min:7.3g} {r.model_median:8.3g} {_fmt(r.model_at_mode):>9}")
+    s = r.stability
+    if s is not None:
+        click.echo(f"  contact loop at {s.rate_hz:g} Hz, delay {s.delay_samples}: largest stable lambda "
+                   f"{s.lambda_max_standard:.3g} (standard, at {s.frequency_standard_hz:.4g} Hz) -> "
+                   f"{s.lambda_max_cancellation:.3g} (cancellation, at {s.frequency_cancellation_hz:.4g} Hz), "
+                   f"ratio {s.ratio:.3g}")
+        for name, m in (("standard", s.margins_standard), ("cancellation", s.margins_cancellation)):
+            click.echo(f"    at lambda = {m.lam:g}, {name}: gain margin {m.gain_margin:.3g}, phase margin "
+                       f"{_fmt(m.phase_margin_deg)} deg at {_fmt(m.crossover_hz)} Hz")
+    for w in r.warnings:
+        click.echo(f"  warning: {w}")
