@@ -100,10 +100,12 @@ class FrequencyResponse:
     n_periods: int = 0  # periods per trial averaged (0: not periodic)
     period_samples: int = 0
     output_kind: str = "position"
+    record_samples: int = 0  # samples per averaged record (bin spacing fs/record_samples)
 
     @property
     def df_hz(self) -> float:
-        return float(np.min(np.diff(self.f_hz))) if self.f_hz.size > 1 else float("nan")
+        """Bin spacing [Hz]."""
+        return self.sample_rate_hz / self.record_samples
 
 
 # ----------------------------------------------------------------------------------- helpers
@@ -414,6 +416,7 @@ def etfe(
         n_periods=n_periods,
         period_samples=period,
         output_kind=output_kind,
+        record_samples=n,
     )
 
 

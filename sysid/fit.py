@@ -1,0 +1,526 @@
+"""Fits of the full and the reduced master model to an ETFE (paper Sec. 5, Fig. 7, Eq. 7).
+
+Sampling convention. The log records position[k] = xm(kT) before force[k] acts and the force is
+held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discretisation of its
+transfer function, Gf_zoh(e^{jwT}) (:func:`sysid.loop.master_zoh_response`), not Gf(jw). Near
+200 Hz at 5 kHz the two differ by about half a sample of delay (7 deg), as much phase as the
+structural mode's damping gives it. Both fits therefore compare the *ZOH-sampled* response of the
+continuous-time model with the ETFE; the parameters stay the continuous, physical ones.
+
+Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, fitted by
+weighted complex least squares (``scipy.optimize.least_squares``, real and imaginary parts)
+
+    r_k = sqrt(w_k) (G_zoh(f_k; p) e^{-j w_k tau} - G_k) / sqrt(sigma_k^2 + (rho |G_k|)^2)
+
+over the trustworthy band: sigma_k the ETFE's standard error, rho = 2 % a floor for model error,
+w_k = (f_{k+1} - f_{k-1}) / (2 f_k) so that every decade weighs the same however many bins it has.
+The start comes from features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2),
+the structural peak and the antiresonance of |G| w^2, and the low-frequency compliance 1/ku,
+which fix mm, km, mh, ku through the exact relations of the 4th-order model
+
+    wa^2 = (km + ku)/mh,   w1^2 w2^2 = km ku/(mm mh),   w1^2 + w2^2 = wa^2 + km/mm,
+
+and a few damping ratios are tried from there (the best cost wins). When the data show no peak
+with an antiresonance below it, the model is reported as not supported rather than fitted.
+
+Reduced model (Fig. 7b, Eq. 7): Ghat = 1/(m s^2 + b s + k) fitted to the ETFE over a band around
+the structural mode (default: from the geometric mean of antiresonance and resonance to three
+times the resonance), with the same weights, subject to the cancellation never reversing the
+loop: |Gf - Ghat| <= (1 - margin) |Gf| on the band (Eq. 6), as a penalty on violations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import FitError, InputError, ParameterError
+from .etfe import FrequencyResponse
+from .models import FULL_PARAMETER_NAMES, REDUCED_PARAMETER_NAMES, FullModel, ReducedModel
+
+MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
+SIGN_MARGIN = 0.05  # reduced model: |Gf - Ghat| <= (1 - margin) |Gf| on its band
+PENALTY_WEIGHT = 30.0
+MIN_FIT_BINS = 8
+PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|G| w^2)
+
+
+@dataclass(frozen=True)
+class FullFit:
+    """Result of :func:`fit_full`."""
+
+    model: FullModel | None
+    uncertainties: dict
+    band_hz: tuple[float, float]
+    nrmse: float
+    supported: bool
+    message: str
+    delay_s: float = 0.0
+    delay_uncertainty_s: float = 0.0
+    resonances_hz: tuple = ()
+    damping_ratios: tuple = ()
+    antiresonance_hz: float = float("nan")
+
+
+@dataclass(frozen=True)
+class ReducedFit:
+    """Result of :func:`fit_reduced` (and of :func:`tune_reduced_for_loop`)."""
+
+    model: ReducedModel
+    uncertainties: dict
+    band_hz: tuple[float, float]
+    nrmse: float
+    max_overestimate: float  # max over the band of |Gf - Ghat| / |Gf| (must stay < 1)
+    tuned_for_loop: dict | None = None
+    notes: tuple = field(default_factory=tuple)
+
+
+# ------------------------------------------------------------------------------------ responses
+
+
+def tf_zoh_response(num, den, f_hz, fs_hz: float) -> np.ndarray:
+    """ZOH discretisation of a strictly proper G(s) = num/den with distinct poles, at exp(jwT).
+
+    With G(s)/s = G(0)/s + sum_i r_i / (p_i (s - p_i)), r_i = num(p_i)/den'(p_i), the sampled step
+    response is G(0) + sum_i (r_i/p_i) e^{p_i k T}, hence
+
+        G_zoh(z) = G(0) + (1 - z^-1) sum_i (r_i/p_i) / (1 - e^{p_i T} z^-1),
+
+    the same as :func:`sysid.loop.ss_zoh_response` (position sampled before the held force acts)
+    but without a matrix exponential per call. A pole at s = 0 (a free mass) is handled by the
+    state-space route.
+    """
+    from .loop import ss_zoh_response
+
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    poles = np.roots(den)
+    T = 1.0 / fs_hz
+    zi = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) * T)
+    dpoly = np.polyder(den)
+    sep = np.min(np.abs(poles[:, None] - poles[None, :]) + np.eye(poles.size) * 1e300) if poles.size > 1 else 1.0
+    if np.min(np.abs(poles)) < 1e-9 * max(np.max(np.abs(poles)), 1.0) or sep < 1e-6 * np.max(np.abs(poles)):
+        from scipy.signal import tf2ss
+
+        A, B, C, D = tf2ss(num, den)
+        return ss_zoh_response(A, B, C, D, f_hz, fs_hz)[:, 0, 0]
+    r = np.polyval(num, poles) / np.polyval(dpoly, poles)
+    g0 = np.polyval(num, 0.0) / np.polyval(den, 0.0)
+    terms = (r / poles)[None, :] / (1.0 - np.exp(poles * T)[None, :] * zi[:, None])
+    return g0 + (1.0 - zi) * terms.sum(axis=1)
+
+
+def full_response(model: FullModel, f_hz, fs_hz: float, delay_s: float = 0.0) -> np.ndarray:
+    """ZOH-sampled response of the full model [m/N], optionally delayed by ``delay_s``."""
+    f_hz = np.asarray(f_hz, dtype=float)
+    num, den = model.tf()
+    return tf_zoh_response(num, den, f_hz, fs_hz) * np.exp(-2j * np.pi * f_hz * delay_s)
+
+
+def reduced_response(model: ReducedModel, f_hz, fs_hz: float) -> np.ndarray:
+    """ZOH-sampled response of 1/(m s^2 + b s + k) [m/N] (same convention as the ETFE)."""
+    num, den = model.tf()
+    return tf_zoh_response(num, den, f_hz, fs_hz)
+
+
+# ------------------------------------------------------------------------------------- helpers
+
+
+def _log_weights(f_hz: np.ndarray) -> np.ndarray:
+    f = np.asarray(f_hz, dtype=float)
+    if f.size < 2:
+        return np.ones_like(f)
+    edges = np.empty(f.size + 1)
+    edges[1:-1] = 0.5 * (f[1:] + f[:-1])
+    edges[0] = f[0] - (edges[1] - f[0])
+    edges[-1] = f[-1] + (f[-1] - edges[-2])
+    w = np.diff(edges) / f
+    return w / w.mean()
+
+
+def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
+                 max_relative_uncertainty: float = 0.3) -> np.ndarray:
+    """Bins whose estimate can be believed: coherence (where known) and standard error bounded,
+    and, for a non-periodic record, at least 3 cycles in the record (bins k >= 3): below that the
+    transient and the response cannot be told apart (the local windows are one-sided and the
+    sweep reaches those frequencies only in its last cycles)."""
+    rel = fr.uncertainty / np.maximum(np.abs(fr.raw_response), 1e-300)
+    ok = rel <= max_relative_uncertainty
+    coh = fr.coherence
+    ok &= np.where(np.isnan(coh), True, coh >= min_coherence)
+    ok &= np.isfinite(fr.raw_response)
+    if fr.leakage != "periodic" and fr.record_samples:
+        ok &= fr.f_hz >= 3 * fr.df_hz * (1 - 1e-9)
+    return ok
+
+
+def _check_band(band, fr: FrequencyResponse) -> tuple[float, float]:
+    lo, hi = (float(v) for v in band)
+    nyq = fr.sample_rate_hz / 2
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0:
+        raise ParameterError(f"band ({lo:g}, {hi:g}) Hz must have a positive, finite lower edge")
+    if hi <= lo:
+        raise ParameterError(f"band ({lo:g}, {hi:g}) Hz is empty: the upper edge must exceed the lower")
+    if lo >= nyq:
+        raise ParameterError(f"band lower edge {lo:g} Hz must be below Nyquist ({nyq:g} Hz)")
+    if hi > nyq:
+        raise ParameterError(f"band upper edge {hi:g} Hz is above Nyquist ({nyq:g} Hz)")
+    return lo, hi
+
+
+def _select(fr: FrequencyResponse, band, trusted: np.ndarray) -> np.ndarray:
+    lo, hi = band
+    sel = (fr.f_hz >= lo) & (fr.f_hz <= hi) & trusted
+    if sel.sum() < MIN_FIT_BINS:
+        in_band = int(((fr.f_hz >= lo) & (fr.f_hz <= hi)).sum())
+        raise FitError(
+            f"only {int(sel.sum())} trustworthy bins with input energy in {lo:g}-{hi:g} Hz "
+            f"({in_band} with energy; at least {MIN_FIT_BINS} needed): no excitation in the band?"
+        )
+    return sel
+
+
+def _features(fr: FrequencyResponse, sel: np.ndarray):
+    """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance."""
+    from scipy.signal import find_peaks
+
+    f = fr.f_hz[sel]
+    H = np.abs(fr.response[sel]) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
+    # Resample log H on a log-frequency grid (60 per decade) so peak tests do not depend on df.
+    grid = np.geomspace(f[0], f[-1], max(int(60 * np.log10(f[-1] / f[0])), 8))
+    logH = np.interp(np.log(grid), np.log(f), np.log(np.maximum(H, 1e-300)))
+    peaks, props = find_peaks(logH, prominence=PEAK_PROMINENCE)
+    dips, _ = find_peaks(-logH, prominence=PEAK_PROMINENCE / 2)
+    best = None
+    for p, prom in sorted(zip(peaks, props["prominences"]), key=lambda t: -t[1]):
+        lower = dips[dips < p]
+        if lower.size == 0:
+            continue  # no antiresonance inside the band below this peak
+        a = int(lower[-1])
+        if logH[p] - logH[a] < PEAK_PROMINENCE:
+            continue
+        best = (grid[p], grid[a])
+        break
+    top = f >= f[-1] / 1.5 if best is None else f >= max(2.0 * best[0], f[-1] / 1.5)
+    if top.sum() < 3:
+        top = f >= np.quantile(f, 0.8)
+    mm = float(np.median(1.0 / H[top]))
+    low = f <= f[0] * 1.5
+    compliance = float(np.median(np.abs(fr.response[sel][low])))
+    return best, mm, compliance
+
+
+def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.ndarray:
+    w2, wa = 2 * np.pi * f_struct, 2 * np.pi * f_anti
+    ku = 1.0 / compliance
+    w1sq = 0.0
+    for _ in range(50):
+        km = mm * max(w1sq + w2**2 - wa**2, 0.05 * w2**2)
+        mh = (km + ku) / wa**2
+        w1sq = km * ku / (mm * mh * w2**2)
+    mu = mm * mh / (mm + mh)
+    bm = 2 * zeta_s * np.sqrt(km * mu)
+    bu = 2 * zeta_h * np.sqrt(ku * (mm + mh))
+    return np.array([mm, mh, km, bm, ku, bu])
+
+
+def _damping_ratios(model: FullModel) -> tuple[tuple, tuple]:
+    modes = model.modes()
+    return tuple(m.frequency_hz for m in modes), tuple(m.damping_ratio for m in modes)
+
+
+# ------------------------------------------------------------------------------------ full fit
+
+
+def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFit:
+    """Fit the six physical parameters of the full model to ``fr`` (module docstring).
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+    band : (lo_hz, hi_hz), optional
+        Fit band; default the trustworthy bins up to 0.45 of the sample rate.
+    delay : bool
+        Fit a pure delay tau >= 0 as well (measurement latency), up to 20 samples.
+
+    Returns
+    -------
+    FullFit
+        ``supported=False`` (and ``model=None`` when no fit was attempted) with the reason when the
+        data do not show the model's two modes.
+    """
+    from scipy.optimize import least_squares
+
+    fs = fr.sample_rate_hz
+    trusted = trusted_bins(fr)
+    if band is None:
+        f_ok = fr.f_hz[trusted]
+        if f_ok.size < MIN_FIT_BINS:
+            raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed)")
+        band = (float(f_ok[0]), float(min(f_ok[-1], 0.45 * fs)))
+    band = _check_band(band, fr)
+    sel = _select(fr, band, trusted)
+    f = fr.f_hz[sel]
+    G = fr.raw_response[sel]
+    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * np.abs(G)) ** 2)
+    sw = np.sqrt(_log_weights(f)) / sigma
+
+    feat, mm0, compliance = _features(fr, sel)
+    if feat is None:
+        return FullFit(
+            model=None, uncertainties={}, band_hz=band, nrmse=float("nan"), supported=False,
+            message=(
+                f"no structural resonance in {band[0]:.3g}-{band[1]:.3g} Hz: |G| w^2 shows no peak "
+                "with an antiresonance below it, so the data do not support the two-mass model"
+            ),
+        )
+    f_struct, f_anti = feat
+
+    def model_of(theta):
+        return FullModel.from_vector(np.exp(theta[:6]))
+
+    def resid(theta):
+        tau = theta[6] if delay else 0.0
+        r = (full_response(model_of(theta), f, fs, tau) - G) * sw
+        return np.concatenate([r.real, r.imag])
+
+    best = None
+    for zs in (0.02, 0.1):
+        for zh in (0.2, 0.6):
+            p0 = _full_from_features(mm0, f_struct, f_anti, compliance, zs, zh)
+            theta0 = np.log(p0)
+            lb, ub = np.full(6, -np.inf), np.full(6, np.inf)
+            if delay:
+                theta0 = np.append(theta0, 0.0)
+                lb, ub = np.append(lb, 0.0), np.append(ub, 20.0 / fs)
+            try:
+                sol = least_squares(resid, theta0, bounds=(lb, ub), x_scale="jac", max_nfev=400,
+                                    xtol=1e-10, ftol=1e-10)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            if best is None or sol.cost < best.cost:
+                best = sol
+    if best is None or not np.isfinite(best.cost):
+        raise FitError("the full-model fit did not converge from any starting point")
+    theta = best.x
+    model = model_of(theta)
+    tau = float(theta[6]) if delay else 0.0
+    Gm = full_response(model, f, fs, tau)
+    w = _log_weights(f)
+    nrmse = float(np.sqrt(np.sum(w * np.abs(Gm - G) ** 2) / np.sum(w * np.abs(G) ** 2)))
+    # 1-sigma from the Jacobian, scaled by the residual variance (the weights are relative).
+    J = best.jac
+    dof = max(J.shape[0] - J.shape[1], 1)
+    s2 = 2 * best.cost / dof
+    try:
+        cov = np.linalg.pinv(J.T @ J) * s2
+    except np.linalg.LinAlgError:
+        cov = np.full((J.shape[1], J.shape[1]), np.inf)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    params = model.vector()
+    unc = {n: float(params[i] * sd[i]) for i, n in enumerate(FULL_PARAMETER_NAMES)}
+    res_hz, zetas = _damping_ratios(model)
+    messages = []
+    if len(res_hz) < 2:
+        messages.append("the fitted model has fewer than two resonant modes")
+    elif not (band[0] <= res_hz[-1] <= band[1]):
+        messages.append(f"the fitted structural resonance {res_hz[-1]:.4g} Hz lies outside the band")
+    if nrmse > 0.3:
+        messages.append(f"normalised error {nrmse:.2f} exceeds 0.3")
+    rel = np.array([unc[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
+    if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
+        messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
+    supported = not messages
+    message = "fit supported by the data" if supported else "; ".join(messages)
+    return FullFit(
+        model=model, uncertainties=unc, band_hz=band, nrmse=nrmse, supported=supported,
+        message=message, delay_s=tau, delay_uncertainty_s=float(sd[6]) if delay else 0.0,
+        resonances_hz=res_hz, damping_ratios=zetas, antiresonance_hz=float(f_anti),
+    )
+
+
+# --------------------------------------------------------------------------------- reduced fit
+
+
+def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[float, float]:
+    """Around the structural mode: sqrt(f_anti f_res) to 3 f_res (clipped to the data)."""
+    trusted = trusted_bins(fr)
+    f_ok = fr.f_hz[trusted]
+    if f_ok.size < MIN_FIT_BINS:
+        raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed)")
+    top = float(min(f_ok[-1], 0.45 * fr.sample_rate_hz))
+    if full is not None and full.supported and len(full.resonances_hz) >= 2:
+        f_res = full.resonances_hz[-1]
+        f_anti = np.sqrt((full.model.transmission_stiffness + full.model.user_stiffness)
+                         / full.model.handle_mass) / (2 * np.pi)
+        lo = float(np.sqrt(min(f_anti, f_res) * f_res))
+        hi = float(min(3 * f_res, top))
+        if hi > lo:
+            return lo, hi
+    return float(f_ok[0]), top
+
+
+def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
+                margin: float = SIGN_MARGIN) -> ReducedFit:
+    """Fit Ghat = 1/(m s^2 + b s + k) to ``fr`` over ``band`` (module docstring).
+
+    The reference for the no-reversal constraint |Gf - Ghat| <= (1 - margin)|Gf| is the full
+    model when it is supported (smooth, noise-free), else the smoothed ETFE.
+    """
+    from scipy.optimize import least_squares
+
+    fs = fr.sample_rate_hz
+    if band is None:
+        band = default_reduced_band(full, fr)
+    band = _check_band(band, fr)
+    sel = _select(fr, band, trusted_bins(fr))
+    f = fr.f_hz[sel]
+    G = fr.raw_response[sel]
+    if full is not None and full.supported:
+        ref = full_response(full.model, f, fs, full.delay_s)
+    else:
+        ref = fr.response[sel]
+    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * np.abs(G)) ** 2)
+    lw = _log_weights(f)
+    sw = np.sqrt(lw) / sigma
+    pw = PENALTY_WEIGHT * np.sqrt(lw)
+
+    H = np.abs(G) * (2 * np.pi * f) ** 2
+    top = f >= np.quantile(f, 0.8)
+    m0 = float(np.median(1.0 / H[top]))
+    if full is not None and full.supported:
+        f_res = full.resonances_hz[-1]
+    else:
+        peak = int(np.argmax(H))
+        f_res = float(f[peak]) if 0 < peak < f.size - 1 else f[0] / 10.0
+    k0 = m0 * (2 * np.pi * f_res) ** 2
+
+    def model_of(theta):
+        return ReducedModel(*np.exp(theta))
+
+    def resid(theta):
+        Gh = reduced_response(model_of(theta), f, fs)
+        r = (Gh - G) * sw
+        over = np.abs(ref - Gh) / np.abs(ref) - (1.0 - margin)
+        return np.concatenate([r.real, r.imag, pw * np.maximum(over, 0.0)])
+
+    best = None
+    for zeta in (0.02, 0.1, 0.4):
+        for kscale in (1.0, 0.5):
+            theta0 = np.log([m0, 2 * zeta * np.sqrt(k0 * kscale * m0), k0 * kscale])
+            try:
+                sol = least_squares(resid, theta0, x_scale="jac", max_nfev=300)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            if best is None or sol.cost < best.cost:
+                best = sol
+    if best is None:
+        raise FitError("the reduced-model fit did not converge from any starting point")
+    model = model_of(best.x)
+    Gh = reduced_response(model, f, fs)
+    nrmse = float(np.sqrt(np.sum(lw * np.abs(Gh - G) ** 2) / np.sum(lw * np.abs(G) ** 2)))
+    over = float(np.max(np.abs(ref - Gh) / np.abs(ref)))
+    J = best.jac[: 2 * f.size]
+    dof = max(J.shape[0] - 3, 1)
+    r = best.fun[: 2 * f.size]
+    cov = np.linalg.pinv(J.T @ J) * (r @ r) / dof
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    p = np.exp(best.x)
+    unc = {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
+    return ReducedFit(model=model, uncertainties=unc, band_hz=band, nrmse=nrmse,
+                      max_overestimate=over)
+
+
+# ------------------------------------------------------------------------------- loop tuning
+
+GRIP_STIFFNESS_SCALES = (0.5, 1.0, 2.0)
+GRIP_DAMPING_SCALES = (0.5, 1.0, 2.0)
+GRIP_HAND_MASS_SCALES = (0.7, 1.0, 1.3)
+
+
+def grip_set(master: FullModel, hand_mass_kg: float) -> list[FullModel]:
+    """The grips the tuned model must keep stable: hand stiffness and damping x0.5, x1, x2 and the
+    hand's mass x0.7, x1, x1.3 (27 masters). ``handle_mass`` includes the hand's mass, so only the
+    hand's share ``hand_mass_kg`` (at most the fitted handle mass) is varied."""
+    from dataclasses import replace
+
+    hand = min(max(hand_mass_kg, 0.0), 0.95 * master.handle_mass)
+    out = []
+    for sk in GRIP_STIFFNESS_SCALES:
+        for sb in GRIP_DAMPING_SCALES:
+            for sm in GRIP_HAND_MASS_SCALES:
+                out.append(replace(
+                    master,
+                    user_stiffness=master.user_stiffness * sk,
+                    user_damping=master.user_damping * sb,
+                    handle_mass=master.handle_mass + (sm - 1.0) * hand,
+                ))
+    return out
+
+
+def cancellation_ba(model: ReducedModel, rate_hz: float):
+    """Tustin discretisation of Ghat at the loop rate (the filter export writes)."""
+    from scipy.signal import bilinear
+
+    num, den = model.tf()
+    return bilinear(num, den, fs=rate_hz)
+
+
+def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_path: str = "",
+                          max_evaluations: int = 300) -> ReducedFit:
+    """Choose (m, b, k) maximising the worst-case predicted stable force gain over :func:`grip_set`.
+
+    lambda_max comes from :func:`sysid.loop.lambda_max` with the cancellation filter of
+    :func:`cancellation_ba` at ``testbed.loop.rate_hz`` (Eq. 6 in discrete time, with the slave,
+    the wall and the loop delay). Nelder-Mead on log-parameters from the band fit.
+    """
+    from scipy.optimize import minimize
+
+    from .loop import Compensation, default_grid, lambda_max
+
+    if full is None or full.model is None or not full.supported:
+        raise FitError("--loop needs a supported full-model fit (the grips are variants of it)")
+    grips = grip_set(full.model, testbed.user.mass)
+    grid = default_grid(testbed.loop.rate_hz, n=2500)
+    nominal = full.model
+    cap = 1e6
+
+    def lam(model: ReducedModel, master: FullModel) -> float:
+        comp = Compensation(cancel_ba=cancellation_ba(model, testbed.loop.rate_hz))
+        return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
+
+    def worst(theta):
+        model = ReducedModel(*np.exp(theta))
+        return min(lam(model, g) for g in grips)
+
+    theta0 = np.log([start.model.mass, start.model.damping, start.model.stiffness])
+    starts = [theta0, theta0 + np.log([0.9, 1.0, 0.9]), theta0 + np.log([0.8, 2.0, 0.8])]
+    best_theta, best_val = theta0, worst(theta0)
+    for t0 in starts:
+        res = minimize(lambda t: -worst(t), t0, method="Nelder-Mead",
+                       options={"maxfev": max_evaluations // len(starts), "xatol": 1e-3, "fatol": 1e-3})
+        if -res.fun > best_val:
+            best_theta, best_val = res.x, -res.fun
+    model = ReducedModel(*np.exp(best_theta))
+    start_worst = worst(theta0)
+    uncompensated = min(
+        min(lambda_max(g, testbed, f_hz=grid).lambda_max, cap) for g in grips
+    )
+    info = {
+        "testbed": testbed_path,
+        "lambda_max_nominal": float(lam(model, nominal)),
+        "lambda_max_worst": float(best_val),
+        "lambda_max_worst_band_fit": float(start_worst),
+        "lambda_max_worst_uncompensated": float(uncompensated),
+        "grip_set": {
+            "user_stiffness_scales": list(GRIP_STIFFNESS_SCALES),
+            "user_damping_scales": list(GRIP_DAMPING_SCALES),
+            "hand_mass_scales": list(GRIP_HAND_MASS_SCALES),
+            "hand_mass_kg": float(min(testbed.user.mass, 0.95 * nominal.handle_mass)),
+            "n_grips": len(grips),
+        },
+    }
+    return ReducedFit(model=model, uncertainties=start.uncertainties, band_hz=start.band_hz,
+                      nrmse=start.nrmse, max_overestimate=start.max_overestimate,
+                      tuned_for_loop=info, notes=("uncertainties are those of the band fit",))
