@@ -1,0 +1,488 @@
+"""``make bench``: the figures of issue 7, each with its target and whether it holds, as one table.
+
+Run as ``.venv/bin/python benchmarks/run.py [--quick] [--out DIR]``. Every command is timed as a whole
+process (``subprocess``), the way a user meets it, with the wall time from ``time.perf_counter`` and the
+child's own CPU time and peak resident set size from ``os.wait4``'s resource usage. Inputs are made
+with teleid itself (``teleid excite`` + ``teleid record``) and cached in ``bench-out/`` (gitignored), so
+only the first run pays for the 30-minute recording.
+
+A figure whose command does not exist yet prints "not available" instead of failing. The machine is
+shared (2 cores); the header prints the load average, and each timed figure is the median of several
+runs interleaved with its comparison, so a burst of load hits both sides alike.
+
+Figures (issue 7)
+-----------------
+* ``teleid --help``, ``teleid fit --help``: median wall time of ``HELP_RUNS`` runs, target <= 0.3 s.
+* ``teleid fit`` on 3 CSV trials of the paper protocol vs ``benchmarks/baseline_fit.py`` (the plain
+  numpy/scipy script): median of ``FIT_RUNS`` interleaved runs each; target ratio <= 0.5; both
+  results' resonance errors against ``DEFAULT_TESTBED.master_model().resonances_hz()``.
+* ``teleid fit`` on a 30-minute, 5 kHz, 3-trial HDF5 log (a 1800 s log sweep 200 -> 0.1 Hz): wall
+  time <= 8 s, peak RSS <= 1.5 GB.
+* ``teleid run-controller --sweep 1:40:1`` over the five compensators: <= 15 s.
+* One 3 s contact simulation through :mod:`sysid.simulate`: >= 50x faster than real time.
+* The Python controller's ``step``: median <= 20 us per call; the C header from ``teleid export
+  --c-header`` compiled with ``cc -O2``: ns per step over a million steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+DEFAULT_OUT = ROOT / "bench-out"
+BASELINE = Path(__file__).resolve().parent / "baseline_fit.py"
+COMPENSATORS = ("standard", "cancellation", "damping", "command_filter", "force_filter")
+
+HELP_RUNS = 7
+FIT_RUNS = 3
+HELP_TARGET_S = 0.3
+FIT_RATIO_TARGET = 0.5
+LONG_TARGET_S = 8.0
+LONG_RSS_TARGET_B = 1.5e9
+SWEEP_TARGET_S = 15.0
+REALTIME_TARGET = 50.0
+STEP_TARGET_US = 20.0
+C_STEPS = 1_000_000
+LONG_DURATION_S = 1800.0
+TIMEOUT_S = 300.0
+
+NA = "not available"
+
+
+# ------------------------------------------------------------------------------------------ data
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One row of the table: what was measured, the target, and whether it holds (None: no target
+    or not measured)."""
+
+    name: str
+    measured: str
+    target: str = "-"
+    holds: bool | None = None
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Run:
+    """A finished child process: wall time [s], its CPU time (user + sys) [s], peak RSS [bytes]."""
+
+    cmd: tuple[str, ...]
+    returncode: int
+    wall_s: float
+    cpu_s: float
+    max_rss_b: int
+    stdout: str
+    stderr: str
+
+    @property
+    def ok(self) -> bool:
+        return self.returncode == 0
+
+    def failure(self) -> str:
+        text = (self.stderr.strip() or self.stdout.strip()).splitlines()
+        return f"exit {self.returncode}: {text[-1][:160] if text else ''}"
+
+
+def teleid_cmd() -> list[str]:
+    """The ``teleid`` console script of the running interpreter's environment."""
+    script = Path(sys.executable).parent / "teleid"
+    if script.exists():
+        return [str(script)]
+    return [sys.executable, "-c", "from cli.main import cli; cli()"]
+
+
+def run_timed(cmd, *, cwd=None, timeout_s: float = TIMEOUT_S) -> Run:
+    """Run ``cmd`` as a child process; return its wall time, CPU time and peak RSS.
+
+    ``os.wait4`` gives the resource usage of this one child (ru_maxrss in KiB on Linux), unlike
+    ``RUSAGE_CHILDREN``, which is the maximum over every child so far.
+    """
+    cmd = [str(c) for c in cmd]
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd)
+        timer = threading.Timer(timeout_s, proc.kill)
+        timer.start()
+        try:
+            _, status, usage = os.wait4(proc.pid, 0)
+        finally:
+            timer.cancel()
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        stdout = out.read().decode(errors="replace")
+        stderr = err.read().decode(errors="replace")
+    if proc.returncode < 0:
+        stderr += f"\nkilled by signal {-proc.returncode} (timeout {timeout_s:g} s?)"
+    return Run(tuple(cmd), proc.returncode, wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024,
+               stdout, stderr)
+
+
+def command_available(name: str) -> bool:
+    """True when ``teleid NAME --help`` succeeds (the command's module has landed)."""
+    return run_timed([*teleid_cmd(), name, "--help"], timeout_s=60).ok
+
+
+def paper_log(out: Path, *, duration_s: float = 3.0, name: str = "paper", seed: int = 1) -> Path:
+    """3 trials of the paper protocol on the default testbed, made with ``teleid excite`` and
+    ``teleid record`` (cached: reused when present)."""
+    log = out / f"{name}.h5"
+    if log.exists():
+        return log
+    sweep = out / f"{name}-sweep.h5"
+    tele = teleid_cmd()
+    for cmd in (
+        [*tele, "excite", "--duration", str(duration_s), "-o", sweep, "--force"],
+        [*tele, "record", "-e", sweep, "-o", log, "--trials", "3", "--seed", str(seed), "--force"],
+    ):
+        r = run_timed(cmd, timeout_s=600)
+        if not r.ok:
+            raise RuntimeError(f"making {log}: {' '.join(r.cmd)}: {r.failure()}")
+    return log
+
+
+def csv_trials(log: Path, out: Path) -> list[Path]:
+    """One ``time,force,position`` CSV per trial of ``log`` (sysid.logs.write_csv_trial), cached."""
+    import numpy as np
+
+    from sysid.logs import read_log, write_csv_trial
+
+    rec = read_log([log])
+    paths = []
+    for i, trial in enumerate(rec.trials):
+        path = out / f"{log.stem}-trial{i + 1}.csv"
+        if not path.exists():
+            t = np.arange(len(trial.force)) / rec.sample_rate_hz
+            write_csv_trial(path, t, trial.force, trial.output, output_kind=rec.output_kind)
+        paths.append(path)
+    return paths
+
+
+def truth_hz() -> list[float]:
+    from sysid.testbed import DEFAULT_TESTBED
+
+    return DEFAULT_TESTBED.master_model().resonances_hz()
+
+
+def resonance_errors(found_hz, truth) -> str:
+    """'bio +0.3 %, struct -1.2 %' (relative errors of the full model's two resonances)."""
+    found = sorted(float(f) for f in (found_hz or []))
+    if len(found) != len(truth):
+        return f"{len(found)} resonances {', '.join(f'{f:.1f}' for f in found)} Hz (truth has {len(truth)})"
+    parts = [f"{label} {f:.2f} Hz ({100 * (f - t) / t:+.1f} %)" for label, f, t in zip(("bio", "struct"), found, truth)]
+    return ", ".join(parts)
+
+
+def median(values) -> float:
+    return float(statistics.median(values))
+
+
+# --------------------------------------------------------------------------------------- figures
+
+
+def fig_help() -> list[Figure]:
+    rows = []
+    tele = teleid_cmd()
+    for args in (["--help"], ["fit", "--help"]):
+        label = "teleid " + " ".join(args)
+        run_timed([*tele, *args])  # warm the byte-code cache
+        runs = [run_timed([*tele, *args]) for _ in range(HELP_RUNS)]
+        if not all(r.ok for r in runs):
+            rows.append(Figure(label, NA, f"<= {HELP_TARGET_S} s", None, runs[0].failure()))
+            continue
+        t = median(r.wall_s for r in runs)
+        rows.append(Figure(label, f"{t:.3f} s", f"<= {HELP_TARGET_S} s", t <= HELP_TARGET_S,
+                           f"median of {HELP_RUNS}; min {min(r.wall_s for r in runs):.3f} s"))
+    return rows
+
+
+def fit_command(inputs, model: Path, extra=()) -> list[str]:
+    return [*teleid_cmd(), "fit", *map(str, inputs), "-o", str(model), "--force", *extra]
+
+
+def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int = FIT_RUNS) -> tuple[list[Figure], Path | None]:
+    truth = truth_hz()
+    base_json = out / "baseline-model.json"
+    model_json = out / "paper-model.json"
+    base_cmd = [sys.executable, str(BASELINE), *map(str, csvs), "-o", str(base_json)]
+    fit_cmd = fit_command(csvs, model_json)
+    base_runs, fit_runs = [], []
+    for i in range(runs + 1):  # the first round warms caches and is not counted
+        b = run_timed(base_cmd)
+        if not b.ok:
+            raise RuntimeError(f"baseline failed: {b.failure()}")
+        f = run_timed(fit_cmd) if fit_ok else None
+        if i:
+            base_runs.append(b)
+            if f is not None:
+                fit_runs.append(f)
+    tb = median(r.wall_s for r in base_runs)
+    base = json.loads(base_json.read_text())
+    rows = [Figure("baseline_fit.py, 3 CSV trials", f"{tb:.2f} s", "-", None,
+                   f"median of {runs}; CPU {median(r.cpu_s for r in base_runs):.2f} s")]
+    model_path = None
+    if not fit_ok:
+        rows.insert(0, Figure("teleid fit, 3 CSV trials", NA, f"<= {FIT_RATIO_TARGET} x baseline", None, "cli/fit.py not there"))
+    elif not all(r.ok for r in fit_runs):
+        bad = next(r for r in fit_runs if not r.ok)
+        rows.insert(0, Figure("teleid fit, 3 CSV trials", "failed", f"<= {FIT_RATIO_TARGET} x baseline", False, bad.failure()))
+    else:
+        tf = median(r.wall_s for r in fit_runs)
+        ratio = tf / tb
+        rows.insert(0, Figure("teleid fit, 3 CSV trials", f"{tf:.2f} s", "-", None,
+                              f"median of {runs}; CPU {median(r.cpu_s for r in fit_runs):.2f} s"))
+        rows.append(Figure("fit / baseline time ratio", f"{ratio:.2f}", f"<= {FIT_RATIO_TARGET}", ratio <= FIT_RATIO_TARGET))
+        model = json.loads(model_json.read_text())
+        full = model.get("full") or {}
+        rows.append(Figure("teleid fit resonance errors", resonance_errors(full.get("resonances_hz"), truth), "-", None,
+                           f"reduced {(model.get('reduced') or {}).get('resonance_hz', float('nan')):.2f} Hz"))
+        model_path = model_json
+    rows.append(Figure("baseline resonance errors", resonance_errors(base["full"]["resonances_hz"], truth), "-", None,
+                       f"reduced {base['reduced']['resonance_hz']:.2f} Hz"))
+    return rows, model_path
+
+
+def fig_long(out: Path, *, fit_ok: bool) -> list[Figure]:
+    label_t, label_m = "teleid fit, 30 min x 3 trials HDF5", "  peak RSS of that fit"
+    if not fit_ok:
+        return [Figure(label_t, NA, f"<= {LONG_TARGET_S:g} s"), Figure(label_m, NA, "<= 1.5 GB")]
+    log = paper_log(out, duration_s=LONG_DURATION_S, name="long-30min")
+    r = run_timed(fit_command([log], out / "long-model.json"))
+    if not r.ok:
+        return [Figure(label_t, "failed", f"<= {LONG_TARGET_S:g} s", False, r.failure())]
+    size = log.stat().st_size / 1e6
+    return [
+        Figure(label_t, f"{r.wall_s:.2f} s", f"<= {LONG_TARGET_S:g} s", r.wall_s <= LONG_TARGET_S,
+               f"1800 s log sweep 200->0.1 Hz, 3 x 9e6 samples, {size:.0f} MB file; CPU {r.cpu_s:.2f} s"),
+        Figure(label_m, f"{r.max_rss_b / 1e9:.2f} GB", "<= 1.5 GB", r.max_rss_b <= LONG_RSS_TARGET_B,
+               f"one trial's force+position as float64 = {2 * 9e6 * 8 / 1e6:.0f} MB"),
+    ]
+
+
+def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None, str]:
+    """FILTER.json and C header from ``teleid export`` of ``model`` (teleid fit's output), or, when
+    the fit is not available, of a hand-made MODEL.json holding the baseline's reduced model."""
+    note = ""
+    if model is None:
+        from sysid.modelfile import model_dict
+        from sysid.models import ReducedModel
+
+        base = json.loads((out / "baseline-model.json").read_text())
+        p = base["reduced"]["parameters"]
+        model = out / "baseline-reduced-model.json"
+        model.write_text(json.dumps(model_dict(None, ReducedModel(p["mass"], p["damping"], p["stiffness"]),
+                                               sample_rate_hz=5000.0)))
+        note = "model: the baseline's reduced fit (teleid fit not available)"
+    filt, header = out / "filter.json", out / "cancel.h"
+    r = run_timed([*teleid_cmd(), "export", model, "-o", filt, "--c-header", header, "--force"])
+    if not r.ok:
+        return None, None, f"teleid export: {r.failure()}"
+    return filt, header, note
+
+
+def fig_sweep(out: Path, filt: Path | None) -> list[Figure]:
+    label = "teleid run-controller --sweep 1:40:1, 5 compensators"
+    target = f"<= {SWEEP_TARGET_S:g} s"
+    if not command_available("run-controller"):
+        return [Figure(label, NA, target, None, "cli/run_controller.py not there")]
+    cmd = [*teleid_cmd(), "run-controller", "--sweep", "1:40:1", "--compensators", ",".join(COMPENSATORS),
+           "--json", out / "sweep.json", "--force"]
+    if filt is not None:
+        cmd += ["--filter", filt]
+    r = run_timed(cmd, timeout_s=TIMEOUT_S)
+    if not r.ok:
+        return [Figure(label, "failed", target, False, r.failure())]
+    note = f"CPU {r.cpu_s:.2f} s"
+    try:
+        lam = json.loads((out / "sweep.json").read_text()).get("lambda_max", {})
+        note += "; lambda_max " + ", ".join(f"{k} {v:g}" for k, v in lam.items() if isinstance(v, (int, float)))
+    except (OSError, ValueError, AttributeError):
+        pass
+    return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= SWEEP_TARGET_S, note)]
+
+
+def fig_contact(filt: Path | None) -> list[Figure]:
+    """One 3 s contact simulation in this process, through sysid.simulate's API."""
+    label, target = "3 s contact simulation, speed vs real time", f">= {REALTIME_TARGET:g} x"
+    try:
+        from benchmarks import api
+    except ImportError:
+        import api  # run as a script: benchmarks/ is sys.path[0]
+    sim = api.contact_simulation(filt)
+    if sim is None:
+        return [Figure(label, NA, target, None, "sysid/simulate.py not there (or no known entry point)")]
+    run, what = sim
+    run()  # warm-up: imports, first-call set-up
+    times = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t0)
+    t = median(times)
+    speed = 3.0 / t
+    return [Figure(label, f"{speed:.0f} x ({1e3 * t:.0f} ms)", target, speed >= REALTIME_TARGET, f"median of 5; {what}")]
+
+
+def fig_step(filt: Path | None) -> list[Figure]:
+    label, target = "Python controller step", f"<= {STEP_TARGET_US:g} us"
+    try:
+        from benchmarks import api
+    except ImportError:
+        import api
+    made = api.controller_stepper(filt)
+    if made is None:
+        return [Figure(label, NA, target, None, "sysid/controller.py not there (or no known step API)")]
+    step, what = made
+    n, reps = 2000, 15
+    per = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            step()
+        per.append((time.perf_counter() - t0) / n)
+    us = 1e6 * median(per)
+    return [Figure(label, f"{us:.1f} us", target, us <= STEP_TARGET_US,
+                   f"median over {reps} blocks of {n} calls; {what}")]
+
+
+C_DRIVER = r"""
+#include <stdio.h>
+#include <time.h>
+#include "cancel.h"
+
+int main(void)
+{
+    enum { N = %d, REPS = 7 };
+    static double force[1024];
+    volatile double sink = 0.0;
+    double best = 1e30;
+    unsigned s = 12345u;
+    for (int i = 0; i < 1024; ++i) {
+        s = 1664525u * s + 1013904223u;
+        force[i] = ((double)(s >> 8) / 16777216.0 - 0.5) * 2.0;
+    }
+    for (int r = 0; r < REPS; ++r) {
+        teleid_cancel_t f;
+        struct timespec t0, t1;
+        double acc = 0.0;
+        teleid_cancel_init(&f);
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (long k = 0; k < N; ++k) {
+            acc += teleid_cancel_step(&f, force[k & 1023]);
+        }
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        sink += acc;
+        double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / N;
+        if (ns < best) best = ns;
+    }
+    printf("%%.3f\n", best);
+    return sink == 12345.678 ? 1 : 0;
+}
+"""
+
+
+def fig_c_filter(header: Path | None, note: str) -> list[Figure]:
+    label = "exported C filter step (cc -O2)"
+    cc = shutil.which("cc")
+    if header is None or cc is None:
+        return [Figure(label, NA, "print ns", None, note or "no C compiler")]
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        shutil.copy(header, tmp / "cancel.h")
+        (tmp / "driver.c").write_text(C_DRIVER % C_STEPS)
+        build = run_timed([cc, "-O2", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-o", tmp / "driver", tmp / "driver.c"])
+        if not build.ok:
+            return [Figure(label, "failed", "print ns", None, "cc: " + build.failure())]
+        r = run_timed([tmp / "driver"])
+    if not r.ok:
+        return [Figure(label, "failed", "print ns", None, r.failure())]
+    ns = float(r.stdout.strip())
+    return [Figure(label, f"{ns:.2f} ns", "print ns", None,
+                   f"best of 7 x {C_STEPS:,} steps, data-dependent input; {note}".rstrip("; "))]
+
+
+# ----------------------------------------------------------------------------------------- table
+
+
+def table(rows: list[Figure]) -> str:
+    mark = {True: "yes", False: "NO", None: "-"}
+    head = ("Figure", "Measured", "Target", "Holds", "Notes")
+    body = [(r.name, r.measured, r.target, mark[r.holds], r.note) for r in rows]
+    widths = [max(len(x[i]) for x in [head, *body]) for i in range(4)]
+    lines = []
+    for i, row in enumerate([head, *body]):
+        lines.append(" | ".join(c.ljust(w) for c, w in zip(row[:4], widths)) + " | " + row[4])
+        if i == 0:
+            lines.append("-+-".join("-" * w for w in widths) + "-+-" + "-" * 5)
+    return "\n".join(lines)
+
+
+def machine() -> str:
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    return (f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {os.cpu_count()} CPUs, load average {load}, "
+            f"Python {sys.version.split()[0]}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="teleid benchmark suite (issue 7)")
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="cache and output folder (default bench-out/)")
+    ap.add_argument("--skip-long", action="store_true", help="leave out the 30-minute recording")
+    args = ap.parse_args(argv)
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"teleid benchmarks: {machine()}", flush=True)
+
+    rows: list[Figure] = []
+
+    def section(title, fn, *a, **k):
+        print(f"  {title} ...", flush=True)
+        t0 = time.perf_counter()
+        result = fn(*a, **k)
+        print(f"    ({time.perf_counter() - t0:.1f} s)", flush=True)
+        return result
+
+    rows += section("help", fig_help)
+    fit_ok = command_available("fit")
+    log = section("paper log", paper_log, out)
+    csvs = csv_trials(log, out)
+    fit_rows, model = section("fit vs baseline", fig_fit_vs_baseline, out, csvs, fit_ok=fit_ok)
+    rows += fit_rows
+    if not args.skip_long:
+        rows += section("30-minute recording", fig_long, out, fit_ok=fit_ok)
+    filt, header, note = section("export", filter_file, out, model)
+    rows += section("run-controller sweep", fig_sweep, out, filt)
+    rows += section("contact simulation", fig_contact, filt)
+    rows += section("controller step", fig_step, filt)
+    rows += section("C filter", fig_c_filter, header, note)
+
+    text = table(rows)
+    print()
+    print(text)
+    (out / "bench.json").write_text(json.dumps({"machine": machine(), "figures": [asdict(r) for r in rows]}, indent=2))
+    (out / "bench.txt").write_text(f"{machine()}\n\n{text}\n")
+    missed = [r.name for r in rows if r.holds is False]
+    missing = [r.name for r in rows if r.measured == NA]
+    print(f"\n{len(missed)} target(s) missed" + (": " + "; ".join(missed) if missed else "")
+          + (f"; not available: {'; '.join(missing)}" if missing else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+"""The benchmark code imports, its baseline runs on a tiny input, and its harness measures what it says.
+
+No timing is asserted: times belong to ``make bench`` on a known machine, not to a test.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+
+import numpy as np
+import pytest
+
+from benchmarks import baseline_fit, run
+from sysid.excitation import SweepDesign, swept_sine
+from sysid.logs import write_csv_trial
+from sysid.testbed import DEFAULT_TESTBED, simulate_master
+
+
+@pytest.fixture
+def tiny_csvs(tmp_path):
+    """Two noise-free trials: a 1 s log sweep 200 -> 1 Hz and a 1 s settling tail (10,000 samples).
+
+    With the tail the record is (to 1e-9) a steady-state period, so even the plain DFT ratio of the
+    baseline is free of leakage and must find the testbed's structural mode.
+    """
+    design = SweepDesign(f_start_hz=200.0, f_stop_hz=1.0, duration_s=1.0, tail_s=1.0)
+    exc = swept_sine(design)
+    tb = DEFAULT_TESTBED.ideal()
+    position = simulate_master(tb, exc.force_n, exc.sample_rate_hz)
+    paths = []
+    for i in range(2):
+        p = tmp_path / f"trial{i}.csv"
+        write_csv_trial(p, exc.time_s, exc.force_n, position)
+        paths.append(p)
+    return paths
+
+
+def test_baseline_runs_on_a_tiny_input_and_finds_the_structural_mode(tiny_csvs, tmp_path, capsys):
+    out = tmp_path / "base.json"
+    with np.errstate(all="ignore"):  # the plain script's random starts overflow on the way, as a user's would
+        assert baseline_fit.main([*map(str, tiny_csvs), "-o", str(out), "--band", "2", "150"]) == 0
+    result = json.loads(out.read_text())
+    truth = DEFAULT_TESTBED.master_model().resonances_hz()
+    # The structural mode is a sharp peak (damping ratio 0.03) sampled every 0.5 Hz with no leakage:
+    # 2 % allows the ZOH's half-sample phase lag the hand-written continuous model does not have.
+    np.testing.assert_allclose(result["full"]["resonances_hz"][-1], truth[-1], rtol=0.02)
+    # The reduced model (Eq. 7) is a fit of one mode to a two-mode response over 0.5-2x the peak: its
+    # resonance is near the structural one but not equal by construction, so only its band is checked.
+    lo, hi = result["reduced"]["band_hz"]
+    assert lo < truth[-1] < hi
+    a = np.asarray(result["filter"]["a"])
+    assert a[0] == 1.0 and np.all(np.abs(np.roots(a)) < 1), "bilinear of a positive m, b, k is stable"
+    assert "full-model resonances" in capsys.readouterr().out
+
+
+def test_run_timed_reports_the_childs_own_peak_memory_and_exit_status():
+    big = run.run_timed([sys.executable, "-c", "import numpy as np; a = np.ones(40_000_000); print(a.sum())"])
+    small = run.run_timed([sys.executable, "-c", "import sys; sys.exit(3)"])
+    assert big.ok and big.stdout.strip() == "40000000.0"
+    assert big.max_rss_b > 320e6, "40e6 float64 ones are 320 MB resident"
+    assert small.returncode == 3 and small.max_rss_b < big.max_rss_b, "per-child, not the maximum over children"
+
+
+def test_a_missing_command_is_reported_not_available():
+    assert not run.command_available("no-such-command")
+    assert run.command_available("excite")
+
+
+def test_resonance_errors_and_table():
+    text = run.resonance_errors([72.72, 2.97], [3.0, 72.0])
+    assert text == "bio 2.97 Hz (-1.0 %), struct 72.72 Hz (+1.0 %)"
+    assert "1 resonances" in run.resonance_errors([72.0], [3.0, 72.0])
+    rows = [run.Figure("a", "1 s", "<= 2 s", True), run.Figure("bb", run.NA, "-", None, "why")]
+    lines = run.table(rows).splitlines()
+    assert lines[2].split(" | ")[3].strip() == "yes" and lines[3].split(" | ")[1].strip() == run.NA
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_c_filter_driver_compiles_and_times_an_exported_header(tmp_path):
+    from sysid.discretize import discretize_reduced
+    from sysid.export import c_header
+    from sysid.models import ReducedModel
+
+    header = tmp_path / "cancel.h"
+    header.write_text(c_header(discretize_reduced(ReducedModel(0.12, 2.0, 18000.0), 5000.0)))
+    (row,) = run.fig_c_filter(header, "")
+    assert row.measured.endswith(" ns"), row
+    assert float(row.measured.split()[0]) > 0
