@@ -26,6 +26,8 @@ from cli.common import force_option
               help="Force-feedback gain at which --loop reports gain and phase margins.")
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
               help="Prewarp the Tustin map as `teleid export --prewarp-hz` does [Hz].")
+@click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Verify this exported FILTER.json instead of discretising the model (same rate as the logs).")
 @click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
               help="ETFE boxcar width [bins], as in `teleid fit`.")
 @click.option("--input", "input_name", default=None, help="Force column/variable in CSV or MATLAB logs.")
@@ -33,8 +35,8 @@ from cli.common import force_option
 @click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Sample rate [Hz] of logs that carry none.")
 @force_option
-def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_hz, lam, prewarp_hz, smooth,
-           input_name, output_name, rate_hz, force):
+def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_hz, lam, prewarp_hz, filter_path,
+           smooth, input_name, output_name, rate_hz, force):
     """Check the cancellation of MODEL.json against LOG files: attenuation from the model and the data.
 
     Data-based: the exported filter's prediction is subtracted from each trial's logged position
@@ -52,14 +54,21 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     mf = load_model(model)
     rec = read_log(list(logs), input_name=input_name, output_name=output_name, rate_hz=rate_hz)
     testbed = load_testbed(loop_path) if loop_path is not None else None
-    result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz, smooth=smooth)
+    filter_tf = None
+    if filter_path is not None:
+        from sysid.export import load_filter
+
+        filter_tf = load_filter(filter_path).as_tf()
+    result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz, smooth=smooth,
+                        filter_tf=filter_tf)
 
     passed = None if min_attenuation is None else result.data_median >= min_attenuation
     if json_path is not None:
         d = result.to_dict()
         d["check"] = None if min_attenuation is None else {"min_attenuation": min_attenuation, "passed": passed}
         d["provenance"] = provenance(command_line(), model=str(model), logs=[str(p) for p in logs],
-                                     loop=None if loop_path is None else str(loop_path))
+                                     loop=None if loop_path is None else str(loop_path),
+                                     filter=None if filter_path is None else str(filter_path))
         write_json_atomic(json_path, d, force=force)
     if plot_path is not None:
         from sysid.plots import cancellation_plot, save

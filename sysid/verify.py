@@ -246,8 +246,16 @@ def default_band(model: ModelFile, fs_hz: float, *, limit_hz: list[float] = ()) 
     return (float(lo), float(hi)), source
 
 
+def _check_filter_rate(tf: DiscreteTF, fs_hz: float, what: str) -> None:
+    if abs(tf.sample_rate_hz - fs_hz) > 1e-9 * fs_hz:
+        raise InputError(
+            f"the filter runs at {tf.sample_rate_hz:g} Hz but {what} at {fs_hz:g} Hz; export it at "
+            f"{fs_hz:g} Hz (teleid export --rate {fs_hz:g}) or verify without --filter"
+        )
+
+
 def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float | None = None,
-              f_hz=None) -> tuple[StabilityReport, DiscreteTF]:
+              f_hz=None, filter_tf: DiscreteTF | None = None) -> tuple[StabilityReport, DiscreteTF]:
     """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``."""
     from .loop import Compensation, contact_loop_response, default_grid, lambda_max_from_response, margins
 
@@ -256,7 +264,11 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
     if not (np.isfinite(lam) and lam > 0):
         raise ParameterError(f"lambda {lam!r} must be positive")
     fs = testbed.loop.rate_hz
-    tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
+    if filter_tf is None:
+        tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
+    else:
+        _check_filter_rate(filter_tf, fs, "the testbed's loop")
+        tf = filter_tf
     if f_hz is None:
         f_hz = default_grid(fs, n=20000)
     L_std = contact_loop_response(model.full, testbed, f_hz)
@@ -300,6 +312,7 @@ def verify(
     lam: float = 1.0,
     prewarp_hz: float | None = None,
     smooth: int = 5,
+    filter_tf: DiscreteTF | None = None,
 ) -> VerifyResult:
     """Model- and data-based attenuation of the internal loop, with warnings and (optionally) stability.
 
@@ -319,6 +332,10 @@ def verify(
         Prewarp of the Tustin map, as given to ``teleid export``.
     smooth : int
         ETFE boxcar width in bins (as ``teleid fit --smooth``).
+    filter_tf : DiscreteTF, optional
+        An exported filter (``teleid export``, :func:`sysid.export.load_filter`) to verify instead
+        of discretising the model's reduced model; its rate must be the logs' rate (and the
+        testbed's loop rate, with ``testbed``).
 
     Returns
     -------
@@ -348,10 +365,18 @@ def verify(
         raise InputError(f"{model.source}: holds no full model (section 'full' is null); "
                          "the model-based attenuation needs one")
 
-    tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
+    if filter_tf is None:
+        tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
+    else:
+        if prewarp_hz is not None:
+            raise ParameterError("give either a filter or a prewarp frequency, not both (the filter has its own)")
+        _check_filter_rate(filter_tf, fs, "the logs")
+        if testbed is not None:
+            _check_filter_rate(filter_tf, testbed.loop.rate_hz, "the testbed's loop")
+        tf = filter_tf
     stab = None
     if testbed is not None:
-        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz)
+        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, filter_tf=filter_tf)
 
     F = np.array([t.force for t in recording.trials])
     X = np.array([t.output for t in recording.trials])

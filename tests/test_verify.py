@@ -287,3 +287,21 @@ def test_cli_refuses_velocity_logs(tmp_path):
     write_log(log, {"t": (force, np.cumsum(force) * 1e-6)}, sample_rate_hz=FS, output_kind="velocity")
     res = run("verify", write_model(tmp_path / "m.json"), log)
     assert res.exit_code == 1 and "position logs" in res.output
+
+
+def test_cli_verifies_an_exported_filter_and_checks_its_rate(tmp_path):
+    model = write_model(tmp_path / "m.json")
+    filt = tmp_path / "f.json"
+    assert run("export", model, "-o", filt).exit_code == 0
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert run("verify", model, FIXTURE, "--json", a).exit_code == 0
+    res = run("verify", model, FIXTURE, "--filter", filt, "--json", b)
+    assert res.exit_code == 0, res.output
+    # export and verify share one discretisation: identical figures.
+    assert json.loads(a.read_text())["attenuation"] == json.loads(b.read_text())["attenuation"]
+    assert run("export", model, "-o", filt, "--rate", 4000, "--force").exit_code == 0
+    res = run("verify", model, FIXTURE, "--filter", filt)
+    assert res.exit_code == 1 and "filter runs at 4000 Hz but the logs at 5000 Hz" in res.output
+    assert run("export", model, "-o", filt, "--force").exit_code == 0
+    res = run("verify", model, FIXTURE, "--filter", filt, "--prewarp-hz", 72)
+    assert res.exit_code == 1 and "not both" in res.output
