@@ -101,6 +101,7 @@ class FrequencyResponse:
     period_samples: int = 0
     output_kind: str = "position"
     record_samples: int = 0  # samples per averaged record (bin spacing fs/record_samples)
+    intersample: str = "zoh"  # "zoh": force held by a DAC (teleid logs); "bl": both sampled, band-limited
 
     @property
     def df_hz(self) -> float:
@@ -245,6 +246,7 @@ def etfe(
     detrend: bool = False,
     min_input_fraction: float = 1e-4,
     min_records: int = 1,
+    intersample: str = "zoh",
 ) -> FrequencyResponse:
     """Estimate the force -> position frequency response from one or more records.
 
@@ -276,6 +278,11 @@ def etfe(
         Keep bins whose mean input power is at least this fraction of the largest.
     min_records : int
         Refuse fewer records (trials x periods) than this.
+    intersample : {"zoh", "bl"}
+        How the force behaves between samples, recorded for the fit: "zoh" (held by the DAC over
+        the period, the teleid log convention: the ETFE then equals the ZOH-discretised response)
+        or "bl" (force and output sampled at the same instants from band-limited signals, as in
+        the Silverbox benchmark: the ETFE then equals the continuous response below Nyquist).
 
     Returns
     -------
@@ -283,10 +290,12 @@ def etfe(
 
     Notes
     -----
-    Uncertainty: with M >= 2 records the standard error of the complex mean,
-    sigma^2(k) = sum_r |G_r(k) - G(k)|^2 / (M (M - 1)), averaged over the smoothing window and
-    divided by its width (independent bins); with one record the spread of the raw ratio about
-    its smoothed value inside the window stands in for the spread over records. Coherence:
+    Uncertainty (of ``raw_response``, per bin): with M >= 2 records the standard error of the
+    complex mean, s^2(k) = sum_r |G_r(k) - G(k)|^2 / (M (M - 1)); with one record the spread of
+    the raw ratio about its local mean stands in for the spread over records. Because output noise
+    is smooth in frequency and the input power P(k) is not, the estimate is regularised as
+    sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins (the error of a ratio is noise
+    over input). For "h1" it is further divided by sqrt(window width). Coherence:
     |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
     """
     if estimator not in ESTIMATORS:
@@ -295,6 +304,8 @@ def etfe(
         raise ParameterError(f"leakage {leakage!r} is not one of {', '.join(LEAKAGE_METHODS)}")
     if output_kind not in ("position", "velocity", "acceleration"):
         raise ParameterError(f"output kind {output_kind!r} is not position, velocity or acceleration")
+    if intersample not in ("zoh", "bl"):
+        raise ParameterError(f"intersample {intersample!r} is not 'zoh' or 'bl'")
     if not (np.isfinite(fs_hz) and fs_hz > 0):
         raise ParameterError(f"sample rate {fs_hz!r} Hz must be positive and finite")
     if int(smooth) != smooth or smooth < 1:
@@ -368,27 +379,31 @@ def etfe(
     width = 2 * h + 1
     ratios = Xk / Uk
     raw = ratios.mean(axis=0)
+    # Output noise is smooth across bins, the input power is not (multisine harmonics, sweep
+    # ripple): estimate the noise power N(k) = var(k) |F(k)|^2 locally and divide by |F(k)|^2.
+    hv = np.maximum(h, 2)
     if n_rec >= 2:
         var = np.sum(np.abs(ratios - raw) ** 2, axis=0) / (n_rec * (n_rec - 1))
     else:
-        local = boxcar(raw.real, h) + 1j * boxcar(raw.imag, h)
-        var = boxcar(np.abs(raw - local) ** 2, h) * width / np.maximum(width - 1, 1)
+        local = boxcar(raw.real, hv) + 1j * boxcar(raw.imag, hv)
+        var = np.abs(raw - local) ** 2 * (2 * hv + 1) / (2 * hv)
+    var = boxcar(var * power, hv) / power
     sxf = boxcar(np.sum(Xk * Uk.conj(), axis=0), h)
     sff = boxcar(np.sum(np.abs(Uk) ** 2, axis=0), h)
     sxx = boxcar(np.sum(np.abs(Xk) ** 2, axis=0), h)
     coherence = np.abs(sxf) ** 2 / (sxx * sff)
     coherence = np.where(n_rec * width >= 2, np.clip(coherence, 0.0, 1.0), np.nan)
 
+    uncertainty = np.sqrt(var)
     if estimator == "etfe":
         mag = boxcar(np.abs(raw), h)
         phase = boxcar(np.unwrap(np.angle(raw)), h)
-        uncertainty = np.sqrt(boxcar(var, h) / width)
     else:
         h1 = sxf / sff
         raw = h1
         mag = np.abs(h1)
         phase = np.unwrap(np.angle(h1))
-        uncertainty = np.sqrt(boxcar(var, h) / width)
+        uncertainty = uncertainty / np.sqrt(width)
 
     order = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
     if order:
@@ -417,6 +432,7 @@ def etfe(
         period_samples=period,
         output_kind=output_kind,
         record_samples=n,
+        intersample=intersample,
     )
 
 
@@ -433,7 +449,7 @@ def etfe_from_recording(recording, **options) -> FrequencyResponse:
         [t.output for t in recording.trials],
         recording.sample_rate_hz,
         output_kind=recording.output_kind,
-        **options,
+        **{"intersample": recording.attrs.get("intersample", "zoh"), **options},
     )
 
 

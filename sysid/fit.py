@@ -12,7 +12,8 @@ weighted complex least squares (``scipy.optimize.least_squares``, real and imagi
 
     r_k = sqrt(w_k) (G_zoh(f_k; p) e^{-j w_k tau} - G_k) / sqrt(sigma_k^2 + (rho |G_k|)^2)
 
-over the trustworthy band: sigma_k the ETFE's standard error, rho = 2 % a floor for model error,
+over the trustworthy band: sigma_k the ETFE's standard error, rho = 2 % a floor for model error
+(relative to the smoothed magnitude, so that a bin made small by noise gains no weight),
 w_k = (f_{k+1} - f_{k-1}) / (2 f_k) so that every decade weighs the same however many bins it has.
 The start comes from features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2),
 the structural peak and the antiresonance of |G| w^2, and the low-frequency compliance 1/ku,
@@ -111,15 +112,20 @@ def tf_zoh_response(num, den, f_hz, fs_hz: float) -> np.ndarray:
     return g0 + (1.0 - zi) * terms.sum(axis=1)
 
 
-def full_response(model: FullModel, f_hz, fs_hz: float, delay_s: float = 0.0) -> np.ndarray:
-    """ZOH-sampled response of the full model [m/N], optionally delayed by ``delay_s``."""
+def full_response(model: FullModel, f_hz, fs_hz: float, delay_s: float = 0.0, *,
+                  intersample: str = "zoh") -> np.ndarray:
+    """ZOH-sampled (or, for ``intersample="bl"``, continuous) response of the full model [m/N],
+    optionally delayed by ``delay_s``."""
     f_hz = np.asarray(f_hz, dtype=float)
     num, den = model.tf()
-    return tf_zoh_response(num, den, f_hz, fs_hz) * np.exp(-2j * np.pi * f_hz * delay_s)
+    G = tf_zoh_response(num, den, f_hz, fs_hz) if intersample == "zoh" else model.response(f_hz)
+    return G * np.exp(-2j * np.pi * f_hz * delay_s)
 
 
-def reduced_response(model: ReducedModel, f_hz, fs_hz: float) -> np.ndarray:
-    """ZOH-sampled response of 1/(m s^2 + b s + k) [m/N] (same convention as the ETFE)."""
+def reduced_response(model: ReducedModel, f_hz, fs_hz: float, *, intersample: str = "zoh") -> np.ndarray:
+    """ZOH-sampled (or continuous, "bl") response of 1/(m s^2 + b s + k) [m/N], as the ETFE."""
+    if intersample != "zoh":
+        return model.response(f_hz)
     num, den = model.tf()
     return tf_zoh_response(num, den, f_hz, fs_hz)
 
@@ -137,6 +143,11 @@ def _log_weights(f_hz: np.ndarray) -> np.ndarray:
     edges[-1] = f[-1] + (f[-1] - edges[-2])
     w = np.diff(edges) / f
     return w / w.mean()
+
+
+def _relative_rms(model, data, magnitude, w) -> float:
+    """sqrt(sum w |model - data|^2 / |data_smoothed|^2 / sum w): error relative to the response."""
+    return float(np.sqrt(np.sum(w * np.abs(model - data) ** 2 / magnitude**2) / np.sum(w)))
 
 
 def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
@@ -263,7 +274,7 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
     sel = _select(fr, band, trusted)
     f = fr.f_hz[sel]
     G = fr.raw_response[sel]
-    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * np.abs(G)) ** 2)
+    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2)
     sw = np.sqrt(_log_weights(f)) / sigma
 
     feat, mm0, compliance = _features(fr, sel)
@@ -282,7 +293,7 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
 
     def resid(theta):
         tau = theta[6] if delay else 0.0
-        r = (full_response(model_of(theta), f, fs, tau) - G) * sw
+        r = (full_response(model_of(theta), f, fs, tau, intersample=fr.intersample) - G) * sw
         return np.concatenate([r.real, r.imag])
 
     best = None
@@ -306,9 +317,9 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
     theta = best.x
     model = model_of(theta)
     tau = float(theta[6]) if delay else 0.0
-    Gm = full_response(model, f, fs, tau)
+    Gm = full_response(model, f, fs, tau, intersample=fr.intersample)
     w = _log_weights(f)
-    nrmse = float(np.sqrt(np.sum(w * np.abs(Gm - G) ** 2) / np.sum(w * np.abs(G) ** 2)))
+    nrmse = _relative_rms(Gm, G, fr.magnitude[sel], w)
     # 1-sigma from the Jacobian, scaled by the residual variance (the weights are relative).
     J = best.jac
     dof = max(J.shape[0] - J.shape[1], 1)
@@ -344,21 +355,45 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
 
 
 def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[float, float]:
-    """Around the structural mode: sqrt(f_anti f_res) to 3 f_res (clipped to the data)."""
+    """The band the reduced model must match, around the structural mode (Sec. 4 of the paper).
+
+    * Full model supported: sqrt(f_anti f_res) to 3 f_res (clipped to the trustworthy data): the
+      structural mode and the loop's crossover, leaving out the hand's mode.
+    * Otherwise, if |G| w^2 has a resonance peak at least a decade above the lowest trustworthy
+      bin (a single-mode device such as the Silverbox): f_peak/2 to 3 f_peak.
+    * Otherwise (no resonance, e.g. EMPS): the top decade of the trustworthy data, where the
+      crossover lies; the model is meant to be small below it anyway.
+    """
+    from scipy.signal import find_peaks
+
     trusted = trusted_bins(fr)
     f_ok = fr.f_hz[trusted]
     if f_ok.size < MIN_FIT_BINS:
         raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed)")
     top = float(min(f_ok[-1], 0.45 * fr.sample_rate_hz))
+    bottom = float(f_ok[0])
     if full is not None and full.supported and len(full.resonances_hz) >= 2:
         f_res = full.resonances_hz[-1]
         f_anti = np.sqrt((full.model.transmission_stiffness + full.model.user_stiffness)
                          / full.model.handle_mass) / (2 * np.pi)
-        lo = float(np.sqrt(min(f_anti, f_res) * f_res))
+        lo = float(max(np.sqrt(min(f_anti, f_res) * f_res), bottom))
         hi = float(min(3 * f_res, top))
         if hi > lo:
             return lo, hi
-    return float(f_ok[0]), top
+    H = np.abs(fr.response[trusted]) * (2 * np.pi * f_ok) ** 2
+    grid = np.geomspace(f_ok[0], f_ok[-1], max(int(60 * np.log10(f_ok[-1] / f_ok[0])), 8))
+    logH = np.interp(np.log(grid), np.log(f_ok), np.log(np.maximum(H, 1e-300)))
+    peaks, props = find_peaks(logH, prominence=PEAK_PROMINENCE)
+    # A resonance within a decade of the lowest trustworthy bin is not told apart from drift and
+    # closed-loop effects (EMPS shows such a bump at 1 Hz from its position controller).
+    keep = grid[peaks] >= 10 * bottom
+    peaks, prominences = peaks[keep], props["prominences"][keep]
+    if peaks.size:
+        f_peak = float(grid[peaks[int(np.argmax(prominences))]])
+        lo, hi = max(f_peak / 2, bottom), min(3 * f_peak, top)
+        if hi > lo:
+            return float(lo), float(hi)
+    return float(max(top / 10, bottom)), top
 
 
 def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
@@ -366,7 +401,8 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     """Fit Ghat = 1/(m s^2 + b s + k) to ``fr`` over ``band`` (module docstring).
 
     The reference for the no-reversal constraint |Gf - Ghat| <= (1 - margin)|Gf| is the full
-    model when it is supported (smooth, noise-free), else the smoothed ETFE.
+    model when it is supported (smooth, noise-free), else the ETFE (raw for averaged periods,
+    smoothed otherwise).
     """
     from scipy.optimize import least_squares
 
@@ -378,10 +414,12 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     f = fr.f_hz[sel]
     G = fr.raw_response[sel]
     if full is not None and full.supported:
-        ref = full_response(full.model, f, fs, full.delay_s)
+        ref = full_response(full.model, f, fs, full.delay_s, intersample=fr.intersample)
+    elif fr.leakage == "periodic":
+        ref = G  # steady-state periods: the raw mean is already clean
     else:
         ref = fr.response[sel]
-    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * np.abs(G)) ** 2)
+    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2)
     lw = _log_weights(f)
     sw = np.sqrt(lw) / sigma
     pw = PENALTY_WEIGHT * np.sqrt(lw)
@@ -400,7 +438,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         return ReducedModel(*np.exp(theta))
 
     def resid(theta):
-        Gh = reduced_response(model_of(theta), f, fs)
+        Gh = reduced_response(model_of(theta), f, fs, intersample=fr.intersample)
         r = (Gh - G) * sw
         over = np.abs(ref - Gh) / np.abs(ref) - (1.0 - margin)
         return np.concatenate([r.real, r.imag, pw * np.maximum(over, 0.0)])
@@ -418,8 +456,8 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     if best is None:
         raise FitError("the reduced-model fit did not converge from any starting point")
     model = model_of(best.x)
-    Gh = reduced_response(model, f, fs)
-    nrmse = float(np.sqrt(np.sum(lw * np.abs(Gh - G) ** 2) / np.sum(lw * np.abs(G) ** 2)))
+    Gh = reduced_response(model, f, fs, intersample=fr.intersample)
+    nrmse = _relative_rms(Gh, G, fr.magnitude[sel], lw)
     over = float(np.max(np.abs(ref - Gh) / np.abs(ref)))
     J = best.jac[: 2 * f.size]
     dof = max(J.shape[0] - 3, 1)
