@@ -91,3 +91,32 @@ def cancellation_plot(result, *, ax=None):
         a.grid(True, which="both", lw=0.3, alpha=0.5)
     fig.tight_layout()
     return fig
+
+
+def fit_plot(fr, curves, *, title="Master frequency response and fitted models (paper Fig. 10)"):
+    """The paper's Fig. 10: ETFE magnitude and phase against log frequency with the fitted models.
+
+    ``fr`` is a :class:`sysid.etfe.FrequencyResponse`; ``curves`` is a sequence of
+    ``(label, response)`` pairs, each a complex response [m/N] already evaluated on ``fr.f_hz``.
+    """
+    plt = _plt()
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    a1.loglog(fr.f_hz, np.abs(fr.raw_response), ".", ms=2, color="0.6", label="ETFE (unsmoothed)")
+    a1.loglog(fr.f_hz, fr.magnitude, "-", lw=1.2, color="k", label=f"ETFE ({fr.smooth_bins}-bin boxcar)")
+    a2.semilogx(fr.f_hz, np.degrees(fr.phase), "-", lw=1.2, color="k")
+    for i, (label, response) in enumerate(curves):
+        response = np.asarray(response)
+        a1.loglog(fr.f_hz, np.abs(response), "--", lw=1.2, color=f"C{i}", label=label)
+        # Put the model's unwrapped phase on the ETFE's branch at the lowest frequency.
+        ph = np.unwrap(np.angle(response))
+        ph += 2 * np.pi * np.round((fr.phase[0] - ph[0]) / (2 * np.pi))
+        a2.semilogx(fr.f_hz, np.degrees(ph), "--", lw=1.2, color=f"C{i}")
+    a1.set_ylabel("magnitude |Xm/Ff| [m/N]")
+    a1.set_title(title)
+    a1.legend(fontsize=8)
+    a1.grid(True, which="both", alpha=0.3)
+    a2.set_ylabel("phase [deg]")
+    a2.set_xlabel("frequency [Hz]")
+    a2.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    return fig
