@@ -1,0 +1,200 @@
+"""``teleid fit``: ETFE of force -> position logs and fits of the full and the reduced master model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .common import command_line, force_option
+
+UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "damping": "N s/m",
+         "frequency": "Hz", "time": "s"}
+
+
+@click.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "out", type=click.Path(dir_okay=False, path_type=Path), required=True, metavar="MODEL.json",
+              help="MODEL.json to write.")
+@click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
+              help="Boxcar width of the ETFE smoothing [bins].")
+@click.option("--estimator", type=click.Choice(["etfe", "h1"]), default="etfe", show_default=True,
+              help="etfe: the paper's mean of DFT ratios; h1: cross- over auto-spectrum.")
+@click.option("--log-smooth", is_flag=True, help="Smooth over a constant relative bandwidth (SMOOTH % of f).")
+@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
+              help="Fit band of the reduced model [Hz] (default: around the structural mode).")
+@click.option("--full-band", "full_band_hz", type=(float, float), default=None, metavar="LO HI",
+              help="Fit band of the full model [Hz] (default: every trustworthy bin).")
+@click.option("--loop", "loop_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="TESTBED.json: tune the reduced model for the largest worst-case stable force gain.")
+@click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
+@click.option("--input", "input_name", default=None, help="Force column/variable of CSV or MATLAB logs (a*b: product).")
+@click.option("--output", "output_name", default=None, help="Output column/variable of CSV or MATLAB logs.")
+@click.option("--output-kind", type=click.Choice(["position", "velocity", "acceleration"]), default=None,
+              help="What the output measures (converted to position in the frequency domain).")
+@click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Sample rate [Hz] of logs that carry none.")
+@click.option("--delay", is_flag=True, help="Fit a pure time delay too (measurement latency).")
+@click.option("--detrend", is_flag=True, help="Remove each record's mean force and output first (offsets).")
+@click.option("--intersample", type=click.Choice(["zoh", "bl"]), default=None,
+              help="Force between samples: zoh = held (teleid logs), bl = band-limited (default: from the file).")
+@click.option("--etfe-out", "etfe_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the paper's Fig. 10 as PNG.")
+@force_option
+def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, which, input_name, output_name,
+        output_kind, rate_hz, delay, detrend, intersample, etfe_path, plot_path, force):
+    """Estimate the master's frequency response from LOG files and fit its models (paper Sec. 5).
+
+    The ETFE is the paper's: per trial DFT(position)/DFT(force), averaged in the complex domain,
+    magnitude and phase smoothed by a boxcar, with the record's end-point leakage removed. The full
+    model (Fig. 7a) and the reduced cancellation model (Eq. 7) are fitted to it.
+    """
+    from sysid.errors import FitError, InputError
+    from sysid.etfe import etfe_from_recording, write_etfe
+    from sysid.files import check_outputs, write_json_atomic
+    from sysid.fit import (fit_full, fit_reduced, full_response, reduced_response, tune_reduced_for_loop)
+    from sysid.logs import provenance, read_log
+
+    check_outputs([out, etfe_path, plot_path], force=force)
+    testbed = None
+    if loop_path is not None:
+        from sysid.testbed import load_testbed
+
+        testbed = load_testbed(loop_path)
+        if which == "full":
+            raise click.UsageError("--loop tunes the reduced model; it needs --model reduced or both")
+    rec = read_log(list(logs), input_name=input_name, output_name=output_name, output_kind=output_kind,
+                   rate_hz=rate_hz)
+    options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
+    if intersample is not None:
+        options["intersample"] = intersample
+    fr = etfe_from_recording(rec, **options)
+    if fr.n_trials * fr.smooth_bins < 2:
+        raise InputError(
+            f"too few records to average: {fr.n_trials} trial(s) of a non-periodic excitation with "
+            f"--smooth {fr.smooth_bins} leave no spread to estimate (record at least 2 trials or smooth)"
+        )
+
+    full = fit_full(fr, band=full_band_hz, delay=delay)
+    reduced = None
+    if which in ("reduced", "both"):
+        reduced = fit_reduced(fr, band=band_hz, full=full)
+        if testbed is not None:
+            if not full.supported:
+                raise FitError(f"--loop needs a supported full-model fit: {full.message}")
+            reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path))
+    elif not full.supported:
+        raise FitError(f"the full model is not supported by the data: {full.message}")
+
+    doc = model_document(fr, full if which in ("full", "both") else None, full, reduced, testbed,
+                         provenance(command_line(), inputs=[str(p) for p in logs],
+                                    options={**options, "band_hz": band_hz, "full_band_hz": full_band_hz,
+                                             "loop": None if loop_path is None else str(loop_path),
+                                             "model": which, "delay": delay, "intersample": fr.intersample,
+                                             "input": input_name, "output": output_name,
+                                             "output_kind": rec.output_kind, "rate_hz": rate_hz}))
+    if etfe_path is not None:
+        write_etfe(etfe_path, fr, attrs={"tool_version": doc["provenance"]["tool_version"],
+                                         "command": doc["provenance"]["command"]}, force=force)
+    write_json_atomic(out, doc, force=force)
+    if plot_path is not None:
+        from sysid import plots
+
+        curves = []
+        if full.model is not None:
+            curves.append(("full model", full_response(full.model, fr.f_hz, fr.sample_rate_hz, full.delay_s,
+                                                       intersample=fr.intersample)))
+        if reduced is not None:
+            curves.append(("reduced (cancellation) model",
+                           reduced_response(reduced.model, fr.f_hz, fr.sample_rate_hz, intersample=fr.intersample)))
+        plots.save(plots.fit_plot(fr, curves), plot_path)
+    click.echo(summary(fr, full, reduced, out, etfe_path, plot_path))
+
+
+def _clean(d):
+    """Turn numpy scalars into floats; NaN (e.g. unknown uncertainty) becomes None, never written."""
+    import math
+
+    if isinstance(d, dict):
+        return {k: _clean(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [_clean(v) for v in d]
+    if hasattr(d, "item") and not isinstance(d, (str, bytes)):
+        d = d.item()
+    if isinstance(d, float) and not math.isfinite(d):
+        return None
+    return d
+
+
+def model_document(fr, full_out, full, reduced, testbed, prov) -> dict:
+    """The MODEL.json object (contract: issue 3)."""
+    doc = {
+        "schema": "teleid-model",
+        "schema_version": 1,
+        "units": UNITS,
+        "sample_rate_hz": fr.sample_rate_hz,
+        "full": None,
+        "reduced": None,
+        "etfe": {"estimator": fr.estimator, "smooth_bins": fr.smooth_bins, "log_smooth": fr.log_smooth,
+                 "leakage": fr.leakage, "n_records": fr.n_trials, "period_samples": fr.period_samples,
+                 "intersample": fr.intersample, "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]},
+        "full_verdict": {"supported": bool(full.supported), "message": full.message},
+    }
+    if full_out is not None and full_out.model is not None:
+        doc["full"] = {
+            "parameters": full_out.model.parameters(),
+            "uncertainties": full_out.uncertainties,
+            "resonances_hz": list(full_out.resonances_hz),
+            "damping_ratios": list(full_out.damping_ratios),
+            "band_hz": list(full_out.band_hz),
+            "delay_s": full_out.delay_s,
+            "quality": {"nrmse": full_out.nrmse, "supported": bool(full_out.supported),
+                        "message": full_out.message},
+        }
+    if reduced is not None:
+        doc["reduced"] = {
+            "parameters": reduced.model.parameters(),
+            "uncertainties": reduced.uncertainties,
+            "resonance_hz": reduced.model.resonance_hz,
+            "damping_ratio": reduced.model.damping_ratio,
+            "band_hz": list(reduced.band_hz),
+            "quality": {"nrmse": reduced.nrmse, "max_overestimate": reduced.max_overestimate},
+            "tuned_for_loop": reduced.tuned_for_loop,
+        }
+    if testbed is not None:
+        doc["loop"] = {"rate_hz": testbed.loop.rate_hz, "delay_samples": testbed.loop.delay_samples}
+    doc["provenance"] = prov
+    return _clean(doc)
+
+
+def summary(fr, full, reduced, out, etfe_path, plot_path) -> str:
+    lines = [
+        f"ETFE: {fr.n_trials} record(s){' (periods of ' + str(fr.period_samples) + ' samples)' if fr.period_samples else ''}, "
+        f"{fr.f_hz.size} bins {fr.f_hz[0]:.3g}-{fr.f_hz[-1]:.4g} Hz at {fr.sample_rate_hz:g} Hz, "
+        f"{fr.estimator}, smooth {fr.smooth_bins}{' (log)' if fr.log_smooth else ''}, leakage: {fr.leakage}",
+    ]
+    if full.model is not None:
+        p, u = full.model.parameters(), full.uncertainties
+        modes = ", ".join(f"{f:.4g} Hz (zeta {z:.3f})" for f, z in zip(full.resonances_hz, full.damping_ratios))
+        lines.append(f"full model {full.band_hz[0]:.3g}-{full.band_hz[1]:.4g} Hz: modes {modes}; "
+                     f"nrmse {full.nrmse:.3f}; {'supported' if full.supported else 'NOT SUPPORTED: ' + full.message}")
+        for k in p:
+            lines.append(f"  {k:24s} {p[k]:12.5g} +- {u[k]:.2g}")
+        if full.delay_s:
+            lines.append(f"  {'delay_s':24s} {full.delay_s:12.5g} +- {full.delay_uncertainty_s:.2g}")
+    else:
+        lines.append(f"full model: not fitted — {full.message}")
+    if reduced is not None:
+        m = reduced.model
+        lines.append(f"reduced model {reduced.band_hz[0]:.3g}-{reduced.band_hz[1]:.4g} Hz: m = {m.mass:.5g} kg, "
+                     f"b = {m.damping:.5g} N s/m, k = {m.stiffness:.5g} N/m (resonance {m.resonance_hz:.4g} Hz); "
+                     f"nrmse {reduced.nrmse:.3f}, max |Gf-Ghat|/|Gf| {reduced.max_overestimate:.2f}")
+        t = reduced.tuned_for_loop
+        if t:
+            lines.append(f"  tuned for {t['testbed']}: worst-case lambda_max {t['lambda_max_worst']:.3g} over "
+                         f"{t['grip_set']['n_grips']} grips (band fit {t['lambda_max_worst_band_fit']:.3g}, "
+                         f"no cancellation {t['lambda_max_worst_uncompensated']:.3g}); nominal {t['lambda_max_nominal']:.3g}")
+    lines.append(f"wrote {out}" + "".join(f", {p}" for p in (etfe_path, plot_path) if p is not None))
+    return "\n".join(lines)
