@@ -144,8 +144,11 @@ DEFAULT_TESTBED = Testbed(
         force_limit=20.0,
     ),
     user=UserParams(stiffness=160.0, damping=6.0, drift=5e-5, mass=0.25),
-    slave=SlaveParams(mass=0.5, kp=2000.0, kd=10.0, force_sensor_noise=0.01, encoder_resolution=1e-6),
-    environment=EnvironmentParams(stiffness=20000.0, damping=5.0, position=0.01),
+    # Slave and wall (issue 5): the same kind of joystick pressed on a stiff force sensor, calibrated
+    # so the standard contact loop goes unstable at lambda ~5.6 just above the structural mode
+    # (74 Hz); see data/README.md and sysid/simulate.py for the reasoning.
+    slave=SlaveParams(mass=0.12, kp=150.0, kd=0.1, force_sensor_noise=0.005, encoder_resolution=1e-6),
+    environment=EnvironmentParams(stiffness=30000.0, damping=20.0, position=0.01),
     loop=LoopParams(rate_hz=5000.0, delay_samples=1),
 )
 
