@@ -506,56 +506,82 @@ def cancellation_ba(model: ReducedModel, rate_hz: float):
 
 
 def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_path: str = "",
-                          max_evaluations: int = 300) -> ReducedFit:
+                          n_grid: int = 2500) -> ReducedFit:
     """Choose (m, b, k) maximising the worst-case predicted stable force gain over :func:`grip_set`.
 
-    lambda_max comes from :func:`sysid.loop.lambda_max` with the cancellation filter of
-    :func:`cancellation_ba` at ``testbed.loop.rate_hz`` (Eq. 6 in discrete time, with the slave,
-    the wall and the loop delay). Nelder-Mead on log-parameters from the band fit.
+    The paper's "future work": the cancellation model is chosen for the loop it will run in rather
+    than for its fit. The objective is min over the 27 grips of lambda_max, the Nyquist limit of the
+    discrete contact loop with cancellation (Eq. 6 with the slave on the wall, the loop rate and its
+    delay; :mod:`sysid.loop`), the model discretised by Tustin at ``testbed.loop.rate_hz`` exactly
+    as export does (:func:`cancellation_ba`).
+
+    Search: Gf_zoh of every grip and the slave's Gs are evaluated once on the loop's frequency
+    grid, and each candidate costs one filter response and 27 crossing searches
+    (``lambda_max_from_response`` on L1 = (Gf - Ghat) z^-d Gs, the same product
+    ``contact_loop_response`` forms). A grid over mass (x0.25..x4 of the band fit), resonance
+    (x0.7..x1.4) and damping ratio (0.005..0.4) is followed by Nelder-Mead from the three best
+    points. The winner and the band fit are then re-evaluated with :func:`sysid.loop.lambda_max`
+    itself, and those are the numbers reported.
     """
     from scipy.optimize import minimize
 
-    from .loop import Compensation, default_grid, lambda_max
+    from .loop import (Compensation, default_grid, filter_response, lambda_max, lambda_max_from_response,
+                       master_zoh_response, slave_contact_response)
 
     if full is None or full.model is None or not full.supported:
         raise FitError("--loop needs a supported full-model fit (the grips are variants of it)")
+    rate = testbed.loop.rate_hz
     grips = grip_set(full.model, testbed.user.mass)
-    grid = default_grid(testbed.loop.rate_hz, n=2500)
-    nominal = full.model
-    cap = 1e6
+    grid = default_grid(rate, n=n_grid)
+    zi = np.exp(-2j * np.pi * grid / rate)
+    Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, grid) * zi**testbed.loop.delay_samples
+    Gfs = [master_zoh_response(g, grid, rate) for g in grips]
+    cap = 1e6  # lambda_max is infinite when the locus never crosses the negative real axis
 
-    def lam(model: ReducedModel, master: FullModel) -> float:
-        comp = Compensation(cancel_ba=cancellation_ba(model, testbed.loop.rate_hz))
+    def worst_of(model: ReducedModel) -> float:
+        Gh = filter_response(*cancellation_ba(model, rate), grid, rate)
+        return min(min(lambda_max_from_response(grid, (Gf - Gh) * Gs).lambda_max, cap) for Gf in Gfs)
+
+    def from_theta(theta) -> ReducedModel:
+        m, fr, zeta = np.exp(theta)
+        k = m * (2 * np.pi * fr) ** 2
+        return ReducedModel(m, 2 * zeta * np.sqrt(k * m), k)
+
+    m0 = start.model.mass
+    f0 = start.model.resonance_hz if start.model.resonance_hz > 0 else full.resonances_hz[-1]
+    cands = []
+    for m in m0 * np.geomspace(0.25, 4.0, 13):
+        for fr in f0 * np.geomspace(0.7, 1.4, 15):
+            for zeta in (0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2, 0.4):
+                theta = np.log([m, fr, zeta])
+                cands.append((worst_of(from_theta(theta)), tuple(theta)))
+    cands.sort(key=lambda c: -c[0])
+    best_val, best_theta = cands[0][0], np.array(cands[0][1])
+    for val, theta in cands[:3]:
+        res = minimize(lambda t: -worst_of(from_theta(t)), np.array(theta), method="Nelder-Mead",
+                       options={"maxfev": 150, "xatol": 1e-3, "fatol": 1e-3})
+        if -res.fun > best_val:
+            best_val, best_theta = -res.fun, res.x
+    model = from_theta(best_theta)
+
+    def official(cand: ReducedModel | None, master: FullModel) -> float:
+        comp = Compensation() if cand is None else Compensation(cancel_ba=cancellation_ba(cand, rate))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
 
-    def worst(theta):
-        model = ReducedModel(*np.exp(theta))
-        return min(lam(model, g) for g in grips)
-
-    theta0 = np.log([start.model.mass, start.model.damping, start.model.stiffness])
-    starts = [theta0, theta0 + np.log([0.9, 1.0, 0.9]), theta0 + np.log([0.8, 2.0, 0.8])]
-    best_theta, best_val = theta0, worst(theta0)
-    for t0 in starts:
-        res = minimize(lambda t: -worst(t), t0, method="Nelder-Mead",
-                       options={"maxfev": max_evaluations // len(starts), "xatol": 1e-3, "fatol": 1e-3})
-        if -res.fun > best_val:
-            best_theta, best_val = res.x, -res.fun
-    model = ReducedModel(*np.exp(best_theta))
-    start_worst = worst(theta0)
-    uncompensated = min(
-        min(lambda_max(g, testbed, f_hz=grid).lambda_max, cap) for g in grips
-    )
     info = {
         "testbed": testbed_path,
-        "lambda_max_nominal": float(lam(model, nominal)),
-        "lambda_max_worst": float(best_val),
-        "lambda_max_worst_band_fit": float(start_worst),
-        "lambda_max_worst_uncompensated": float(uncompensated),
+        "lambda_max_nominal": official(model, full.model),
+        "lambda_max_worst": min(official(model, g) for g in grips),
+        "lambda_max_nominal_band_fit": official(start.model, full.model),
+        "lambda_max_worst_band_fit": min(official(start.model, g) for g in grips),
+        "lambda_max_nominal_uncompensated": official(None, full.model),
+        "lambda_max_worst_uncompensated": min(official(None, g) for g in grips),
+        "lambda_cap": cap,
         "grip_set": {
             "user_stiffness_scales": list(GRIP_STIFFNESS_SCALES),
             "user_damping_scales": list(GRIP_DAMPING_SCALES),
             "hand_mass_scales": list(GRIP_HAND_MASS_SCALES),
-            "hand_mass_kg": float(min(testbed.user.mass, 0.95 * nominal.handle_mass)),
+            "hand_mass_kg": float(min(testbed.user.mass, 0.95 * full.model.handle_mass)),
             "n_grips": len(grips),
         },
     }
