@@ -162,10 +162,17 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
     k = np.arange(nb)
     start = np.clip(k - R, 0, nb - w)
     offs = np.arange(w)
+    # Residual projector of a degree-2 polynomial fit for each position of k in its window.
+    proj = []
+    for j in range(w):
+        Pj = ((offs - j) / R)[:, None] ** np.arange(degree + 1)[None, :]
+        proj.append(np.eye(w) - Pj @ np.linalg.pinv(Pj))
+    proj = np.array(proj)
     out = np.empty(nb, dtype=complex)
     weight = np.empty(nb)
     for c0 in range(0, nb, chunk):
         kk = k[c0:c0 + chunk]
+        pos = kk - start[c0:c0 + chunk]
         idx = start[c0:c0 + chunk, None] + offs[None, :]
         r = (idx - kk[:, None]) / R  # (b, w)
         P = r[:, :, None] ** np.arange(degree + 1)[None, None, :]  # (b, w, d+1)
@@ -174,10 +181,14 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
         K = np.concatenate([Uw[:, :, None] * P, Pm.astype(complex), -Xw[:, :, None] * P[:, :, 1:]], axis=2)
         scale = np.linalg.norm(K, axis=1, keepdims=True)
         scale[scale == 0] = 1.0
-        theta = np.einsum("bij,bj->bi", np.linalg.pinv(K / scale), Xw) / scale[:, 0, :]
-        T = theta[:, degree + 1]  # M(0)
-        coef = np.einsum("bij,bj->bi", np.linalg.pinv(P), Uw)
-        resid = Uw - np.einsum("bij,bj->bi", P, coef)
+        Q, Rm = np.linalg.qr(K / scale)
+        diag = np.abs(np.diagonal(Rm, axis1=1, axis2=2))
+        ok = diag.min(axis=1) > 1e-12 * np.maximum(diag.max(axis=1), 1e-300)
+        Rm[~ok] = np.eye(Rm.shape[1])  # rank-deficient window (no input): no transient estimate
+        rhs = np.einsum("bji,bj->bi", Q.conj(), Xw)
+        theta = np.linalg.solve(Rm, rhs[..., None])[..., 0] / scale[:, 0, :]
+        T = np.where(ok, theta[:, degree + 1], 0.0)  # M(0)
+        resid = np.einsum("bij,bj->bi", proj[pos], Uw)
         norm = np.linalg.norm(Uw, axis=1)
         rho = np.linalg.norm(resid, axis=1) / np.where(norm > 0, norm, 1.0)
         weight[c0:c0 + chunk] = np.clip((rho - 0.4) / 0.2, 0.0, 1.0)
@@ -363,13 +374,18 @@ def etfe(
     f_all = np.fft.rfftfreq(n, 1.0 / fs_hz)[1:]
     if n % 2 == 0:  # drop Nyquist: a real bin, half the information
         Uf, Xf, f_all = Uf[:, :-1], Xf[:, :-1], f_all[:-1]
-    if leakage_used == "transient":
-        Xf = np.array([X - local_rational_transient(X, U) for X, U in zip(Xf, Uf)])
-
     power = np.mean(np.abs(Uf) ** 2, axis=0)
     if power.size == 0 or power.max() == 0:
         raise InputError("the force has no energy at any frequency above DC")
     keep = power >= min_input_fraction * power.max()
+    if leakage_used == "transient":
+        # Only the bins kept (and the windows around them) need the transient estimate.
+        ik = np.flatnonzero(keep)
+        a = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0)
+        b = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, Xf.shape[1])
+        Xf = Xf.copy()
+        for i in range(n_rec):
+            Xf[i, a:b] -= local_rational_transient(Xf[i, a:b], Uf[i, a:b])
     f_hz = f_all[keep]
     Uk, Xk, power = Uf[:, keep], Xf[:, keep], power[keep]
     if f_hz.size < 3:
