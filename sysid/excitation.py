@@ -171,6 +171,8 @@ def read_excitation(path) -> Excitation:
                 raise InputError(f"{path}: sample_rate_hz = {fs} must be positive and finite")
             ds = safe_dataset(h5, "force", path, "")
             force = check_signal(ds[()], f"{path}: force")
+            if not np.any(force):
+                raise InputError(f"{path}: force is zero everywhere; there is nothing to play")
             attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h5.attrs.items()}
     except InputError:
         raise
