@@ -4,6 +4,7 @@ Two estimates of the attenuation factor A(f) = |Gf| / |Gf - Ghat|, both in the s
 the log (rate fs), so that model and data describe the same thing:
 
 Model-based
+    (Not computed, with a warning, when MODEL.json holds no full model.)
     Gf is the fitted full model's zero-order-hold response at fs (:func:`sysid.loop.master_zoh_response`:
     the log holds each force sample over a period and samples the position at the period's start)
     and Ghat is the cancellation filter's own (b, a) (:func:`sysid.loop.filter_response`).
@@ -361,10 +362,6 @@ def verify(
     fs = float(recording.sample_rate_hz)
     if band_hz is not None:
         band_hz = check_band(band_hz, fs)
-    if model.full is None:
-        raise InputError(f"{model.source}: holds no full model (section 'full' is null); "
-                         "the model-based attenuation needs one")
-
     if filter_tf is None:
         tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
     else:
@@ -401,7 +398,12 @@ def verify(
             f"{raw.df_hz:.3g} Hz); widen the band or excite it"
         )
 
-    Gf, Gc = model_responses(model, tf, f)
+    warnings = []
+    if model.full is not None:
+        Gf, Gc = model_responses(model, tf, f)
+    else:  # data-based figures only
+        Gf = Gc = np.full(f.shape, np.nan + 0j)
+        warnings.append(f"{model.source} holds no full model: the model-based figures are not computed")
     att_model = attenuation(Gf, Gc)
     att_data = attenuation(raw.response, can.response)
     fb = f[in_band]
@@ -409,8 +411,10 @@ def verify(
     at_mode_model = _window_median(fb, att_model[in_band], fr) if fr and band_hz[0] <= fr <= band_hz[1] else None
     at_mode_data = _window_median(fb, att_data[in_band], fr) if fr and band_hz[0] <= fr <= band_hz[1] else None
 
-    warnings = []
-    for who, r, c, a in (("model", Gf, Gc, att_model), ("data", raw.response, can.response, att_data)):
+    checks = [("data", raw.response, can.response, att_data)]
+    if model.full is not None:
+        checks.insert(0, ("model", Gf, Gc, att_model))
+    for who, r, c, a in checks:
         over = frequency_ranges(fb, sign_change(r[in_band], c[in_band]))
         if over:
             warnings.append(
@@ -429,7 +433,10 @@ def verify(
         warnings.append(f"the structural resonance {fr:.4g} Hz lies outside the band {band_hz[0]:.4g}-{band_hz[1]:.4g} Hz")
 
     grid = np.geomspace(max(f[0], 0.1), min(f[-1], fs / 2 * 0.999), MODEL_GRID_POINTS)
-    g_raw, g_can = model_responses(model, tf, grid)
+    if model.full is not None:
+        g_raw, g_can = model_responses(model, tf, grid)
+    else:
+        g_raw = g_can = np.full(grid.shape, np.nan + 0j)
     return VerifyResult(
         band_hz=(float(band_hz[0]), float(band_hz[1])),
         band_source=band_source,
@@ -441,8 +448,8 @@ def verify(
         model_cancelled=Gc,
         attenuation_data=att_data,
         attenuation_model=att_model,
-        model_min=float(np.min(att_model[in_band])),
-        model_median=float(np.median(att_model[in_band])),
+        model_min=float(np.min(att_model[in_band])) if model.full is not None else float("nan"),
+        model_median=float(np.median(att_model[in_band])) if model.full is not None else float("nan"),
         data_min=float(np.min(att_data[in_band])),
         data_median=float(np.median(att_data[in_band])),
         model_at_mode=at_mode_model,

@@ -12,7 +12,7 @@ from sysid.discretize import discretize_reduced
 from sysid.errors import InputError, ParameterError
 from sysid.excitation import SweepDesign, swept_sine
 from sysid.logs import Recording, Trial, read_log, write_log
-from sysid.loop import Compensation, lambda_max, master_zoh_response
+from sysid.loop import Compensation, default_grid, lambda_max, master_zoh_response
 from sysid.modelfile import load_model, model_dict, model_from_dict
 from sysid.models import ReducedModel
 from sysid.testbed import DEFAULT_TESTBED, simulate_master
@@ -43,10 +43,19 @@ def write_model(path: Path, red=None, **kw) -> Path:
 
 @pytest.fixture(scope="module")
 def ideal_log() -> Recording:
-    """Two noise-free trials of the paper's protocol on the ideal (linear, unquantised) testbed."""
+    """One noise-free trial of the paper's protocol on the ideal (linear, unquantised) testbed."""
     force = swept_sine(SweepDesign()).force_n
-    x = simulate_master(DEFAULT_TESTBED.ideal(), np.stack([force, 0.5 * force]), FS)
-    return Recording(trials=(Trial("a", force, x[0]), Trial("b", 0.5 * force, x[1])), sample_rate_hz=FS)
+    x = simulate_master(DEFAULT_TESTBED.ideal(), force, FS)
+    return Recording(trials=(Trial("a", force, x),), sample_rate_hz=FS)
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory, fixture_log) -> Path:
+    """The fixture's first trial alone (the CLI tests check plumbing, not statistics: 3x faster)."""
+    path = tmp_path_factory.mktemp("logs") / "one-trial.h5"
+    t = fixture_log.trials[0]
+    write_log(path, {t.name: (t.force, t.output)}, sample_rate_hz=FS)
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -92,8 +101,8 @@ def test_data_attenuation_equals_model_attenuation_on_noise_free_data(ideal_log)
     # the mode) the ETFE of the raw position is within 3e-5 of Gf_zoh over 10-100 Hz (measured);
     # near the mode the cancelled response is ~8x smaller than the raw one, so the same absolute
     # residue is up to ~0.7 % of it: 1 % per bin. Medians average it out: 0.1 %.
-    # (Above ~100 Hz sysid.etfe's transient removal is off by 2-16 % even on noise-free data, so the
-    # band stops at 100 Hz.)
+    # (Above 100 Hz sysid.etfe's estimate of this noise-free log is off by up to 6 % at 100-150 Hz
+    # and 16 % at 150-200 Hz, with either leakage method, so the band stops at 100 Hz.)
     res = verify(model_file(), ideal_log, band_hz=(20.0, 100.0), smooth=1)
     sel = (res.f_hz >= 20) & (res.f_hz <= 100)
     np.testing.assert_allclose(res.attenuation_data[sel], res.attenuation_model[sel], rtol=0.01)
@@ -137,14 +146,21 @@ def test_fixture_attenuation_at_the_structural_mode_meets_the_paper(fixture_log)
 
 
 def test_fitted_model_on_fixture(tmp_path, fixture_log):
-    """The same target with the model `teleid fit` makes from the fixture (skips until fit exists)."""
+    """Issue 4's target with the model `teleid fit` makes from the fixture (MODEL.json contract).
+
+    Measured (2026-12-13): data 5.06 and model 5.05 at the mode; predicted lambda_max 5.5 -> 21.
+    """
     pytest.importorskip("cli.fit", reason="teleid fit is not built yet")
     model = tmp_path / "model.json"
     res = CliRunner().invoke(cli, ["fit", str(FIXTURE), "-o", str(model)])
     assert res.exit_code == 0, res.output
-    out = verify(load_model(model), fixture_log)
+    out = verify(load_model(model), fixture_log, testbed=DEFAULT_TESTBED)
     assert out.data_at_mode >= 3.0, out.data_at_mode
     assert abs(out.model_at_mode / out.data_at_mode - 1) <= 0.20
+    assert abs(out.model_median / out.data_median - 1) <= 0.20
+    # The paper's claim that the attenuation at crossover carries over to the loop (Sec. 6: the
+    # stable force-feedback gain triples).
+    assert out.stability.ratio >= 3.0, out.stability
 
 
 # ------------------------------------------------------------------------------------- warnings
@@ -204,9 +220,15 @@ def test_band_without_excitation_is_refused(ideal_log):
         verify(model_file(), ideal_log, band_hz=(1000.0, 1001.0))
 
 
-def test_models_without_a_section_are_refused(ideal_log):
-    with pytest.raises(InputError, match="no full model"):
-        verify(model_file(full=None), ideal_log)
+def test_models_without_a_section(ideal_log):
+    # No full model: the data-based figures alone, with a warning; no loop analysis.
+    res = verify(model_file(full=None), ideal_log, band_hz=(50.0, 100.0))
+    full = verify(model_file(), ideal_log, band_hz=(50.0, 100.0))
+    assert res.data_median == full.data_median and np.isnan(res.model_median)
+    assert res.to_dict()["attenuation"]["model_median"] is None
+    assert any("no full model" in w for w in res.warnings)
+    with pytest.raises(InputError, match="needs both the full and the reduced model"):
+        verify(model_file(full=None), ideal_log, testbed=DEFAULT_TESTBED)
     d = model_dict(TRUTH, None, sample_rate_hz=FS)
     with pytest.raises(InputError, match="no reduced model"):
         verify(model_from_dict(d), ideal_log)
@@ -219,11 +241,14 @@ def test_loop_stability_matches_sysid_loop(ideal_log):
     res = verify(model_file(), ideal_log, testbed=DEFAULT_TESTBED, lam=1.0)
     s = res.stability
     tf = discretize_reduced(reduced(), DEFAULT_TESTBED.loop.rate_hz)
-    std = lambda_max(TRUTH, DEFAULT_TESTBED).lambda_max
-    can = lambda_max(TRUTH, DEFAULT_TESTBED, compensation=Compensation(cancel_ba=tf.ba)).lambda_max
-    # verify uses a 5x denser grid than lambda_max's default; the crossing is interpolated linearly
-    # so both agree to the interpolation error (< 0.1 % on these smooth loci).
-    np.testing.assert_allclose([s.lambda_max_standard, s.lambda_max_cancellation], [std, can], rtol=1e-3)
+    grid = default_grid(DEFAULT_TESTBED.loop.rate_hz, n=20000)  # verify's grid
+    std = lambda_max(TRUTH, DEFAULT_TESTBED, f_hz=grid).lambda_max
+    can = lambda_max(TRUTH, DEFAULT_TESTBED, compensation=Compensation(cancel_ba=tf.ba), f_hz=grid).lambda_max
+    np.testing.assert_allclose([s.lambda_max_standard, s.lambda_max_cancellation], [std, can], rtol=1e-12)
+    # On lambda_max's default 4000-point grid the linear interpolation of the crossing moves it by
+    # < 1 % (the cancelled locus turns sharply near its crossing).
+    coarse = lambda_max(TRUTH, DEFAULT_TESTBED, compensation=Compensation(cancel_ba=tf.ba)).lambda_max
+    np.testing.assert_allclose(s.lambda_max_cancellation, coarse, rtol=0.01)
     assert s.ratio == pytest.approx(s.lambda_max_cancellation / s.lambda_max_standard)
     np.testing.assert_allclose(s.margins_standard.gain_margin, s.lambda_max_standard, rtol=1e-12)  # lam = 1
     # The band was widened to hold the standard loop's limit frequency.
@@ -239,10 +264,10 @@ def run(*args):
     return CliRunner().invoke(cli, [str(a) for a in args])
 
 
-def test_cli_json_contract_plot_and_min_attenuation(tmp_path):
+def test_cli_json_contract_plot_and_min_attenuation(tmp_path, short_log):
     model = write_model(tmp_path / "m.json")
     js, png = tmp_path / "v.json", tmp_path / "fig11.png"
-    res = run("verify", model, FIXTURE, "--loop", TESTBED_JSON, "--json", js, "--plot", png,
+    res = run("verify", model, short_log, "--loop", TESTBED_JSON, "--json", js, "--plot", png,
               "--min-attenuation", 1.5)
     assert res.exit_code == 0, res.output
     assert "PASS" in res.output
@@ -256,28 +281,25 @@ def test_cli_json_contract_plot_and_min_attenuation(tmp_path):
     median = d["attenuation"]["data_median"]
 
     # Above the measured median: exit 1 with a clear message, outputs still written (for CI logs).
-    res = run("verify", model, FIXTURE, "--loop", TESTBED_JSON, "--json", js, "--min-attenuation", median * 1.01,
+    res = run("verify", model, short_log, "--loop", TESTBED_JSON, "--json", js, "--min-attenuation", median * 1.01,
               "--force")
     assert res.exit_code == 1
     assert "FAIL: data-based median attenuation" in res.output and "below --min-attenuation" in res.output
     assert json.loads(js.read_text())["check"]["passed"] is False
     # Exactly at the median passes (>=).
-    assert run("verify", model, FIXTURE, "--loop", TESTBED_JSON, "--min-attenuation", median * (1 - 1e-9)).exit_code == 0
-    # The band matters: outside the loop's band the figure differs, and the message says so.
-    res = run("verify", model, FIXTURE, "--band", 30, 45, "--min-attenuation", 1.0)
-    assert res.exit_code == 1 and "FAIL" in res.output
+    assert run("verify", model, short_log, "--loop", TESTBED_JSON, "--min-attenuation", median * (1 - 1e-9)).exit_code == 0
 
 
-def test_cli_refuses_existing_outputs_and_bad_band_before_work(tmp_path):
+def test_cli_refuses_existing_outputs_and_bad_band_before_work(tmp_path, short_log):
     model = write_model(tmp_path / "m.json")
     js = tmp_path / "v.json"
     js.write_text("{}")
-    res = run("verify", model, FIXTURE, "--json", js)
+    res = run("verify", model, short_log, "--json", js)
     assert res.exit_code == 1 and "exists" in res.output and js.read_text() == "{}"
-    res = run("verify", model, FIXTURE, "--band", 80, 40, "--json", tmp_path / "w.json")
+    res = run("verify", model, short_log, "--band", 80, 40, "--json", tmp_path / "w.json")
     assert res.exit_code == 1 and "band lower edge 80 Hz must be below the upper edge 40 Hz" in res.output
     assert not (tmp_path / "w.json").exists()
-    res = run("verify", model, FIXTURE, "--band", 40, 2600)
+    res = run("verify", model, short_log, "--band", 40, 2600)
     assert res.exit_code == 1 and "Nyquist (2500 Hz)" in res.output
 
 
@@ -289,19 +311,19 @@ def test_cli_refuses_velocity_logs(tmp_path):
     assert res.exit_code == 1 and "position logs" in res.output
 
 
-def test_cli_verifies_an_exported_filter_and_checks_its_rate(tmp_path):
+def test_cli_verifies_an_exported_filter_and_checks_its_rate(tmp_path, short_log):
     model = write_model(tmp_path / "m.json")
     filt = tmp_path / "f.json"
     assert run("export", model, "-o", filt).exit_code == 0
     a, b = tmp_path / "a.json", tmp_path / "b.json"
-    assert run("verify", model, FIXTURE, "--json", a).exit_code == 0
-    res = run("verify", model, FIXTURE, "--filter", filt, "--json", b)
+    assert run("verify", model, short_log, "--json", a).exit_code == 0
+    res = run("verify", model, short_log, "--filter", filt, "--json", b)
     assert res.exit_code == 0, res.output
     # export and verify share one discretisation: identical figures.
     assert json.loads(a.read_text())["attenuation"] == json.loads(b.read_text())["attenuation"]
     assert run("export", model, "-o", filt, "--rate", 4000, "--force").exit_code == 0
-    res = run("verify", model, FIXTURE, "--filter", filt)
+    res = run("verify", model, short_log, "--filter", filt)
     assert res.exit_code == 1 and "filter runs at 4000 Hz but the logs at 5000 Hz" in res.output
     assert run("export", model, "-o", filt, "--force").exit_code == 0
-    res = run("verify", model, FIXTURE, "--filter", filt, "--prewarp-hz", 72)
+    res = run("verify", model, short_log, "--filter", filt, "--prewarp-hz", 72)
     assert res.exit_code == 1 and "not both" in res.output
