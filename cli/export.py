@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from cli.common import force_option
+
 DEFAULT_RATE_HZ = 5000.0
 
 
@@ -19,7 +21,7 @@ DEFAULT_RATE_HZ = 5000.0
               help="Prewarp the Tustin map at this frequency [Hz] (below Nyquist).")
 @click.option("--c-header", "c_header_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write a self-contained C99 header implementing the filter.")
-@click.option("--force", is_flag=True, help="Overwrite existing outputs.")
+@force_option
 def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
     """Write the Tustin-discretised cancellation filter of MODEL.json (and optionally a C header).
 

@@ -375,11 +375,18 @@ def verify(
     if testbed is not None:
         stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, filter_tf=filter_tf)
 
+    for t in recording.trials:
+        if np.all(t.force == t.force[0]):
+            raise InputError(f"{t.source or 'log'}: trial {t.name}: the force is constant (no excitation); "
+                             "nothing to verify")
     F = np.array([t.force for t in recording.trials])
     X = np.array([t.output for t in recording.trials])
     Xmu = cancelled_positions(F, X, tf)
-    raw = etfe(F, X, fs, smooth=smooth)
-    can = etfe(F, Xmu, fs, smooth=smooth)
+    try:
+        raw = etfe(F, X, fs, smooth=smooth)
+        can = etfe(F, Xmu, fs, smooth=smooth)
+    except InputError as exc:
+        raise InputError(f"{', '.join(recording.sources) or 'log'}: {exc}") from None
     if not np.array_equal(raw.f_hz, can.f_hz):  # same force, same kept bins; guard anyway
         raise InputError("internal: ETFE bins of the raw and the cancelled positions differ")
     f = raw.f_hz

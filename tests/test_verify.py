@@ -327,3 +327,12 @@ def test_cli_verifies_an_exported_filter_and_checks_its_rate(tmp_path, short_log
     assert run("export", model, "-o", filt, "--force").exit_code == 0
     res = run("verify", model, short_log, "--filter", filt, "--prewarp-hz", 72)
     assert res.exit_code == 1 and "not both" in res.output
+
+
+def test_log_without_excitation_is_refused_naming_the_file(tmp_path):
+    log = tmp_path / "still.h5"
+    n = 3000
+    write_log(log, {"t0": (np.zeros(n), np.zeros(n))}, sample_rate_hz=FS)
+    res = run("verify", write_model(tmp_path / "m.json"), log, "--json", tmp_path / "v.json")
+    assert res.exit_code == 1 and str(log) in res.output and "constant" in res.output
+    assert not (tmp_path / "v.json").exists()
