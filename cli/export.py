@@ -29,6 +29,7 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
     (lfilter convention, a[0] = 1); subtract its output from the measured position before
     commanding the slave (Eq. 5).
     """
+    from cli.common import command_line
     from sysid.discretize import discretize_reduced
     from sysid.errors import InputError
     from sysid.export import c_header, load_filter, write_c_header, write_filter
@@ -44,7 +45,7 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
         rate_hz = mf.loop.rate_hz if mf.loop is not None else DEFAULT_RATE_HZ
     tf = discretize_reduced(mf.reduced, rate_hz, prewarp_hz=prewarp_hz)
     prov = provenance(
-        "export",
+        command_line(),
         model=str(model),
         model_created=(mf.raw.get("provenance") or {}).get("created") if isinstance(mf.raw.get("provenance"), dict) else None,
         rate_hz=float(rate_hz),

@@ -231,7 +231,7 @@ def test_export_cli_without_prewarp_writes_scipy_bilinear(tmp_path):
     np.testing.assert_array_equal(d["a"], a_ref)
     np.testing.assert_array_equal(d["b"], np.concatenate([b_ref, np.zeros(3 - len(b_ref))]))
     assert d["sample_rate_hz"] == 5000.0 and d["prewarp_hz"] is None
-    assert d["provenance"]["command"] == "export" and d["provenance"]["model"] == str(model)
+    assert d["provenance"]["command"].startswith("teleid") and d["provenance"]["model"] == str(model)
     assert "Wrote" in res.output
     # Refuses to overwrite without --force, and overwrites with it.
     res = run("export", model, "-o", out)
