@@ -106,3 +106,32 @@ def test_tustin_maps_stable_continuous_poles_inside_and_keeps_dc_gain():
     # ... and s = infinity to z = -1: the response at Nyquist is 1/(m (2 fs)^2 ...) -> finite, and
     # for a strictly proper model the discrete filter has a zero at z = -1 (b(-1) = 0).
     np.testing.assert_allclose(np.polyval(b[::-1], -1.0), 0.0, atol=1e-12 * np.abs(b).max())
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    mass=st.floats(1e-3, 100.0),
+    f0_hz=st.floats(1.0, 1000.0),
+    zeta=st.floats(1e-3, 2.0),
+    fs_hz=st.sampled_from([1000.0, 2000.0, 5000.0, 10000.0, 40000.0]),
+    warp_fraction=st.floats(0.001, 0.9),
+)
+def test_any_physical_reduced_model_gives_a_stable_filter_exact_at_the_prewarp(mass, f0_hz, zeta, fs_hz, warp_fraction):
+    # Tustin maps the open left half-plane into the unit disc, so every positive (m, b, k) gives a
+    # stable filter; prewarped at f_w it is exact there (python-control's test_sample_system_prewarp).
+    k = mass * (2 * np.pi * f0_hz) ** 2
+    red = ReducedModel(mass=mass, damping=2 * zeta * np.sqrt(k * mass), stiffness=k)
+    f_w = warp_fraction * fs_hz / 2
+    try:
+        tf = discretize_reduced(red, fs_hz, prewarp_hz=f_w)
+    except ParameterError as exc:  # only a pole within 1e-9 of the circle may be refused
+        assert "unit circle" in str(exc)
+        assert zeta * 2 * np.pi * f0_hz / fs_hz < 1e-6
+        return
+    assert np.all(np.abs(tf.poles()) < 1)
+    # Exact in exact arithmetic; the rounding of (b, a) near a pole pair of radius r is amplified by
+    # ~1/(1 - r). Measured worst case over 20000 random draws from these ranges: 2.9e-11.
+    np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=1e-9)
