@@ -190,6 +190,19 @@ def resonance_errors(found_hz, truth) -> str:
     return ", ".join(parts)
 
 
+def parameter_errors(params) -> str:
+    """'worst parameter motor_mass +75 %' against the testbed's true full model."""
+    from sysid.testbed import DEFAULT_TESTBED
+
+    truth = DEFAULT_TESTBED.master_model().parameters()
+    try:
+        errs = {k: (float(params[k]) - v) / v for k, v in truth.items()}
+    except (KeyError, TypeError, ValueError):
+        return "parameters missing"
+    worst = max(errs, key=lambda k: abs(errs[k]))
+    return f"worst parameter {worst} {100 * errs[worst]:+.1f} %"
+
+
 def median(values) -> float:
     return float(statistics.median(values))
 
@@ -252,10 +265,11 @@ def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int 
         model = json.loads(model_json.read_text())
         full = model.get("full") or {}
         rows.append(Figure("teleid fit resonance errors", resonance_errors(full.get("resonances_hz"), truth), "-", None,
+                           f"{parameter_errors(full.get('parameters'))}; "
                            f"reduced {(model.get('reduced') or {}).get('resonance_hz', float('nan')):.2f} Hz"))
         model_path = model_json
     rows.append(Figure("baseline resonance errors", resonance_errors(base["full"]["resonances_hz"], truth), "-", None,
-                       f"reduced {base['reduced']['resonance_hz']:.2f} Hz"))
+                       f"{parameter_errors(base['full']['parameters'])}; reduced {base['reduced']['resonance_hz']:.2f} Hz"))
     return rows, model_path
 
 
@@ -337,7 +351,7 @@ def fig_contact(filt: Path | None) -> list[Figure]:
         times.append(time.perf_counter() - t0)
     t = median(times)
     speed = 3.0 / t
-    return [Figure(label, f"{speed:.0f} x ({1e3 * t:.0f} ms)", target, speed >= REALTIME_TARGET, f"median of 5; {what}")]
+    return [Figure(label, f"{speed:.1f} x ({1e3 * t:.0f} ms)", target, speed >= REALTIME_TARGET, f"median of 5; {what}")]
 
 
 def fig_step(filt: Path | None) -> list[Figure]:
