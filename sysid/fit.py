@@ -202,13 +202,17 @@ def _features(fr: FrequencyResponse, sel: np.ndarray):
     grid = np.geomspace(f[0], f[-1], max(int(60 * np.log10(f[-1] / f[0])), 8))
     logH = np.interp(np.log(grid), np.log(f), np.log(np.maximum(H, 1e-300)))
     peaks, props = find_peaks(logH, prominence=PEAK_PROMINENCE)
-    dips, _ = find_peaks(-logH, prominence=PEAK_PROMINENCE / 2)
+    dips, _ = find_peaks(-logH, prominence=0.05)
+    small, _ = find_peaks(logH, prominence=0.1)  # lesser humps, e.g. a heavily damped hand mode
     best = None
     for p, prom in sorted(zip(peaks, props["prominences"]), key=lambda t: -t[1]):
-        lower = dips[dips < p]
-        if lower.size == 0:
+        # The antiresonance: the deepest dip between the next hump below this peak and the peak.
+        below = small[small < p]
+        lo = int(below[-1]) if below.size else 0
+        cand = dips[(dips > lo) & (dips < p)]
+        if cand.size == 0:
             continue  # no antiresonance inside the band below this peak
-        a = int(lower[-1])
+        a = int(cand[np.argmin(logH[cand])])
         if logH[p] - logH[a] < PEAK_PROMINENCE:
             continue
         best = (grid[p], grid[a])
