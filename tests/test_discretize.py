@@ -132,6 +132,11 @@ def test_any_physical_reduced_model_gives_a_stable_filter_exact_at_the_prewarp(m
         assert zeta * 2 * np.pi * f0_hz / fs_hz < 1e-6
         return
     assert np.all(np.abs(tf.poles()) < 1)
-    # Exact in exact arithmetic; the rounding of (b, a) near a pole pair of radius r is amplified by
-    # ~1/(1 - r). Measured worst case over 20000 random draws from these ranges: 2.9e-11.
-    np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=1e-9)
+    # Exact in exact arithmetic. Rounding each coefficient by eps changes b(z)/a(z) by at most
+    # eps (sum|b|/|b(z)| + sum|a|/|a(z)|): the condition number, large when the prewarp sits on a
+    # lightly damped resonance at a low f0/fs (|a(z)| ~ (1 - r) sin(w0 T)). 20 eps of it covers the
+    # rounding of the bilinear map and of tan() as well.
+    zi = np.exp(-2j * np.pi * f_w / fs_hz)
+    b, a = np.array(tf.b), np.array(tf.a)
+    cond = (np.abs(b).sum() / abs(np.polyval(b[::-1], zi)) + np.abs(a).sum() / abs(np.polyval(a[::-1], zi)))
+    np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=max(20 * np.finfo(float).eps * cond, 1e-13))
