@@ -120,3 +120,31 @@ def fit_plot(fr, curves, *, title="Master frequency response and fitted models (
     a2.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def contact_plot(trace, names, *, window_s: float | None = None):
+    """The paper's Fig. 12: slave position at hard contact, one trace per compensator.
+
+    ``trace`` is a :class:`sysid.simulate.Trace` with ``slave_position_m`` (and, if recorded,
+    ``contact_force_n``); the plot starts shortly before the first touch of any run.
+    """
+    plt = _plt()
+    t = trace.time_s
+    xs = trace["slave_position_m"]
+    wall = trace.wall_m
+    touched = [np.nonzero(xs[i] > wall)[0] for i in range(xs.shape[0])]
+    first = min((tt[0] for tt in touched if tt.size), default=0)
+    t0 = max(t[first] - 0.05, 0.0)
+    t1 = t[-1] if window_s is None else t0 + window_s
+    sel = (t >= t0) & (t <= t1)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, nm in enumerate(names):
+        ax.plot(t[sel], (xs[i, sel] - wall) * 1e3, lw=0.9, label=f"{nm} (lambda = {trace.lam[i]:g})")
+    ax.axhline(0.0, color="k", lw=0.6, ls="--")
+    ax.text(t[sel][0], 0.0, " wall", va="bottom", fontsize=8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("slave position - wall [mm]")
+    ax.set_title("Slave at hard contact, with and without cancellation (paper Fig. 12)")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,260 @@
+"""``teleid run-controller``: the position-force teleoperator at hard contact (paper Sec. 6, Fig. 12)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from cli.common import command_line, force_option
+
+NAMES = ("standard", "cancellation", "damping", "command_filter", "force_filter")
+
+
+def _parse_compensators(text: str) -> tuple[str, ...]:
+    from sysid.errors import ParameterError
+
+    names = tuple(s.strip() for s in text.split(",") if s.strip())
+    if not names:
+        raise ParameterError("--compensators is empty; give a comma-separated list of " + ", ".join(NAMES))
+    for nm in names:
+        if nm not in NAMES:
+            raise ParameterError(f"--compensators: {nm!r} is not one of {', '.join(NAMES)}")
+    if len(set(names)) != len(names):
+        raise ParameterError(f"--compensators names a compensator twice ({text})")
+    return names
+
+
+def _parse_sweep(text: str):
+    import numpy as np
+
+    from sysid.errors import ParameterError
+
+    parts = text.split(":")
+    try:
+        lo, hi, step = (float(p) for p in parts)
+    except ValueError:
+        raise ParameterError(f"--sweep {text!r} must be LO:HI:STEP, three numbers (e.g. 1:40:1)") from None
+    if not all(np.isfinite(v) for v in (lo, hi, step)):
+        raise ParameterError(f"--sweep {text!r}: LO, HI and STEP must be finite")
+    if lo <= 0 or hi < lo or step <= 0:
+        raise ParameterError(f"--sweep {text!r}: need 0 < LO <= HI and STEP > 0")
+    n = int(np.floor((hi - lo) / step + 1e-9)) + 1
+    if n > 2000:
+        raise ParameterError(f"--sweep {text!r} has {n} gains; the limit is 2000")
+    return lo + step * np.arange(n)
+
+
+def _cancel_filter(filter_path, testbed):
+    """(b, a, description) of the cancellation filter: the file's, or the default from the truth."""
+    from sysid.errors import InputError
+    from sysid.simulate import reduced_from_truth, tustin_ba
+
+    fs = testbed.loop.rate_hz
+    if filter_path is not None:
+        from sysid.export import load_filter
+
+        filt = load_filter(filter_path)
+        if abs(filt.sample_rate_hz - fs) > 1e-9 * fs:
+            raise InputError(
+                f"{filter_path}: sample_rate_hz = {filt.sample_rate_hz} differs from the loop rate {fs} Hz"
+            )
+        return (filt.b, filt.a), f"{filter_path}"
+    red = reduced_from_truth(testbed.master_model())
+    desc = (
+        "default (no --filter): Tustin of the testbed's true structural mode, "
+        f"m={red.mass:.4g} kg, b={red.damping:.4g} N s/m, k={red.stiffness:.4g} N/m"
+    )
+    return tustin_ba(red, fs), desc
+
+
+def _write_trace(path, trace, names, attrs, force):
+    import h5py
+    import numpy as np
+
+    from sysid.files import write_with
+    from sysid.simulate import TRACE_SIGNALS
+
+    units = {s: ("m" if s.endswith("_m") else "N") for s in TRACE_SIGNALS}
+
+    def writer(tmp):
+        with h5py.File(tmp, "w") as h:
+            h.attrs["schema"] = "teleid-trace"
+            h.attrs["schema_version"] = 1
+            h.attrs["sample_rate_hz"] = trace.rate_hz
+            h.attrs["wall_position_m"] = trace.wall_m
+            for k, v in attrs.items():
+                h.attrs[k] = v
+            t = h.create_dataset("time", data=trace.time_s)
+            t.attrs["unit"] = "s"
+            for i, nm in enumerate(names):
+                g = h.create_group(f"runs/{nm}")
+                g.attrs["lambda"] = float(trace.lam[i])
+                g.attrs["fault"] = bool(trace.fault[i])
+                g.attrs["fault_tick"] = int(trace.fault_tick[i])
+                g.attrs["saturated_ticks"] = int(trace.saturated_ticks[i])
+                for s in TRACE_SIGNALS:
+                    if s in trace.signals:
+                        ds = g.create_dataset(s, data=np.asarray(trace.signals[s][i]), compression="gzip")
+                        ds.attrs["unit"] = units[s]
+
+    write_with(path, writer, force=force)
+
+
+def _none_if_nan(x):
+    import math
+
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+@click.command("run-controller")
+@click.option("--testbed", "testbed_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Testbed JSON (default: the bundled data/testbed.json values).")
+@click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              help="Cancellation filter FILTER.json from `teleid export`.")
+@click.option("--compensators", default=",".join(NAMES), show_default=True,
+              help="Comma-separated list of: " + ", ".join(NAMES) + ".")
+@click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True),
+              help="One run per compensator at this force-feedback gain.")
+@click.option("--sweep", "sweep_text", help="LO:HI:STEP: find each compensator's largest stable gain.")
+@click.option("--mu", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="Position scale.")
+@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=2.0, show_default=True,
+              help="Seconds simulated per run.")
+@click.option("--approach-speed", type=click.FloatRange(min=0, min_open=True), default=0.03, show_default=True,
+              help="m/s of the hand's intended path toward the wall.")
+@click.option("--press-depth", type=click.FloatRange(min=0, min_open=True), default=0.02, show_default=True,
+              help="m beyond the wall where the hand's intended path stops (press and hold).")
+@click.option("--damping", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="N s/m of local damping for the damping compensator (default 5).")
+@click.option("--command-cutoff", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Hz, low-pass of the command filter (default 60).")
+@click.option("--force-cutoff", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Hz, low-pass of the force filter (default 60).")
+@click.option("--transparency-lambda", type=click.FloatRange(min=0, min_open=True), default=4.0,
+              show_default=True, help="The common gain of the transparency table.")
+@click.option("--seed", type=int, default=1, show_default=True, help="Seed of sensor and actuator noise.")
+@click.option("-o", "--output", "trace_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="TRACE.h5 (with --lambda).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), help="Results as JSON.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Fig. 12 (with --lambda): slave position at contact, with and without cancellation.")
+@force_option
+def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu, duration, approach_speed,
+                   press_depth, damping, command_cutoff, force_cutoff, transparency_lambda, seed, trace_path,
+                   json_path, plot_path, force):
+    """Run the teleoperator at hard contact with each compensator.
+
+    With --lambda: one run per compensator (trace, Fig. 12). With --sweep: the largest stable gain of
+    each, found by simulation (criterion in the JSON) and predicted from the linear loop.
+    """
+    import numpy as np
+
+    from sysid import __version__
+    from sysid.controller import (DEFAULT_COMMAND_CUTOFF_HZ, DEFAULT_DAMPING_NS_PER_M, DEFAULT_FORCE_CUTOFF_HZ,
+                                  compensation_for)
+    from sysid.errors import ParameterError
+    from sysid.files import check_outputs, write_json_atomic
+    from sysid.simulate import (CRITERION_TEXT, ContactScenario, contact_stable, predicted_limits, simulate,
+                                sweep, transparency)
+    from sysid.testbed import load_testbed
+
+    if (lam is None) == (sweep_text is None):
+        raise click.UsageError("give exactly one of --lambda L and --sweep LO:HI:STEP")
+    if sweep_text is not None and (trace_path is not None or plot_path is not None):
+        raise click.UsageError("-o/--output and --plot go with --lambda (one run per compensator)")
+    names = _parse_compensators(compensators)
+    grid = _parse_sweep(sweep_text) if sweep_text is not None else None
+    check_outputs([trace_path, json_path, plot_path], force=force)
+
+    testbed = load_testbed(testbed_path)
+    fs = testbed.loop.rate_hz
+    scenario = ContactScenario(approach_speed_m_s=approach_speed, press_depth_m=press_depth, duration_s=duration)
+    scenario.check()
+    cancel_ba, cancel_desc = (None, None)
+    if "cancellation" in names:
+        cancel_ba, cancel_desc = _cancel_filter(filter_path, testbed)
+        click.echo(f"cancellation filter: {cancel_desc}")
+    elif filter_path is not None:
+        raise ParameterError("--filter given but 'cancellation' is not among --compensators")
+    tunings = {
+        "damping_ns_per_m": damping or DEFAULT_DAMPING_NS_PER_M,
+        "command_cutoff_hz": command_cutoff or DEFAULT_COMMAND_CUTOFF_HZ,
+        "force_cutoff_hz": force_cutoff or DEFAULT_FORCE_CUTOFF_HZ,
+    }
+    comps = {nm: compensation_for(nm, fs, cancel_ba=cancel_ba, **tunings) for nm in names}
+    rng = np.random.default_rng(seed)
+
+    predicted = predicted_limits(testbed, comps, mu=mu)
+    result = {
+        "tool_version": __version__,
+        "command": command_line(),
+        "testbed": str(testbed_path) if testbed_path else "default",
+        "cancellation_filter": cancel_desc,
+        "mu": mu,
+        "seed": seed,
+        "scenario": {"approach_speed_m_s": approach_speed, "press_depth_m": press_depth,
+                     "start_gap_m": scenario.start_gap_m, "duration_s": duration},
+        "tunings": tunings,
+        "criterion": CRITERION_TEXT,
+        "predicted_lambda_max": {nm: _none_if_nan(p.lambda_max) for nm, p in predicted.items()},
+        "predicted_frequency_hz": {nm: _none_if_nan(p.frequency_hz) for nm, p in predicted.items()},
+    }
+
+    if grid is not None:
+        n_ticks = int(round(duration * fs))
+        with click.progressbar(length=n_ticks, label=f"simulating {len(names) * grid.size} runs") as bar:
+            res = sweep(testbed, comps, grid, mu=mu, scenario=scenario, rng=rng, progress=bar.update)
+        result["sweep"] = {"lo": float(grid[0]), "hi": float(grid[-1]), "step": float(grid[1] - grid[0])
+                           if grid.size > 1 else 0.0, "n": int(grid.size)}
+        result["lambda_max"] = {nm: _none_if_nan(res.lambda_max[nm]) for nm in names}
+        result["lambda_max_censored"] = res.censored
+        result["stable"] = {nm: [bool(s) for s in res.stable[i]] for i, nm in enumerate(names)}
+        click.echo(f"{'compensator':<16}{'simulated':>11}{'predicted':>11}{'sim/pred':>10}{'x standard':>12}")
+        std = res.lambda_max.get("standard")
+        for nm in names:
+            s, p = res.lambda_max[nm], predicted[nm].lambda_max
+            mark = "+" if res.censored[nm] else ""
+            ratio = f"{s / std:.1f}" if std and np.isfinite(std) and np.isfinite(s) else "-"
+            click.echo(f"{nm:<16}{s:>10.3g}{mark:1}{p:>11.3g}{s / p:>10.2f}{ratio:>12}")
+        if any(res.censored.values()):
+            click.echo("+ stable over the whole sweep: the limit lies above HI")
+    else:
+        lam_arr = np.full(len(names), lam)
+        tr = simulate(testbed, lam=lam_arr, compensation=[comps[nm] for nm in names], mu=mu, scenario=scenario,
+                      rng=rng, names=names)
+        v = contact_stable(tr)
+        result["lambda"] = lam
+        result["stable"] = {nm: bool(v.stable[i]) for i, nm in enumerate(names)}
+        result["max_gap_m"] = {nm: float(v.max_gap_m[i]) for i, nm in enumerate(names)}
+        result["oscillation_rms_m"] = {nm: float(v.oscillation_rms_m[i]) for i, nm in enumerate(names)}
+        result["fault"] = {nm: bool(tr.fault[i]) for i, nm in enumerate(names)}
+        result["saturated_ticks"] = {nm: int(tr.saturated_ticks[i]) for i, nm in enumerate(names)}
+        for i, nm in enumerate(names):
+            click.echo(f"{nm:<16} lambda={lam:g}: {'stable' if v.stable[i] else 'UNSTABLE'} "
+                       f"(max gap {v.max_gap_m[i] * 1e6:.1f} um, oscillation {v.oscillation_rms_m[i] * 1e6:.2f} um rms;"
+                       f" predicted limit {predicted[nm].lambda_max:.3g})")
+        if trace_path is not None:
+            _write_trace(trace_path, tr, names, {"command": command_line(), "tool_version": __version__,
+                                                 "lambda": lam, "mu": mu}, force)
+            click.echo(f"trace: {trace_path}")
+        if plot_path is not None:
+            from sysid import plots
+
+            plots.save(plots.contact_plot(tr, names), plot_path)
+            click.echo(f"plot: {plot_path}")
+
+    if json_path is not None:
+        tp = transparency(testbed, comps, lam=transparency_lambda, mu=mu)
+        result["transparency_lambda"] = transparency_lambda
+        result["transparency"] = {
+            nm: {
+                "tracking_rms_error_m": t.tracking_rms_error_m,
+                "tracking_rms_error_ratio": t.tracking_rms_error_ratio,
+                "tracking_lag_s": t.tracking_lag_s,
+                "felt_hf_share": _none_if_nan(t.felt_hf_share),
+            }
+            for nm, t in tp.items()
+        }
+        write_json_atomic(json_path, result, force=force)
+        click.echo(f"results: {json_path}")

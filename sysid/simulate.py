@@ -1,0 +1,604 @@
+"""The teleoperator in closed loop: master with the hand, PD-servoed slave, unilateral wall, controller.
+
+Plant (integrated exactly between servo ticks)
+-----------------------------------------------
+* Master with the hand: state [xm, vm, xh, vh], inputs [Ff, xu, vu] (:meth:`FullModel.state_space`).
+  Over each period T the motor force is held (ZOH) and the hand's anchor (the user's intended
+  path) is held at its value at the middle of the period (second-order accurate for a smooth path),
+  so x[k+1] = Ad x[k] + Bd u[k] with (Ad, Bd) = the exact ZOH matrices (one matrix exponential).
+* Slave: a mass ms driven by its servo force u (held) and, when it presses on the wall, by the
+  contact force Fc = ke p + be v (p = xs - x_wall > 0, and only while Fc > 0: the wall pushes, never
+  pulls). Each contact mode (free, in contact) is linear and advanced with its own exact ZOH matrices.
+  The mode is chosen at the start of the period; if the state at the end of the period disagrees
+  with that mode (contact made or lost within the period), that period is redone with ``substeps``
+  exact sub-steps, choosing the mode at the start of each (the switching instant is then resolved to
+  T/substeps).
+* Sensors at each tick k (sampled at kT): the encoders are quantised to their resolution, the force
+  sensor reads Fc(kT) plus white noise. Actuators: the master command passes the DAC (quantised to
+  ``force_resolution``, clipped at ``force_limit``) and gains white actuator noise. Both commands act
+  ``loop.delay_samples`` ticks after the measurements they were computed from (:mod:`sysid.loop`).
+
+Everything is vectorised over a batch (e.g. every force gain and compensator of a sweep at once):
+the Python loop runs over ticks only.
+
+The user's intended path (:class:`ContactScenario`)
+---------------------------------------------------
+The hand's anchor starts ``start_gap_m`` (in slave coordinates) before the wall, accelerates to
+``approach_speed_m_s`` (raised-cosine velocity ramp of ``ramp_s``), strikes the wall, and stops
+``press_depth_m`` beyond it (press), then holds until ``duration_s``. The master, hand and slave
+start at rest on the path. :class:`TrackingScenario` is a free-space sinusoid for transparency.
+
+Stability criterion (:func:`contact_stable`)
+--------------------------------------------
+After the hand's path has stopped, the impact transient gets ``settle_s`` = 0.5 s. Over the rest of
+the run (the *window*) a contact is stable when both hold:
+
+1. contact is kept: the slave never separates from the wall by more than ``gap_tol_m`` = 20 um
+   (twenty encoder counts: a visible bounce; sub-micron separations while pressing with a few
+   millinewtons at high gain are sensor-noise jitter, not a lost contact), and
+2. the oscillation has decayed: the rms of the slave position above 20 Hz over the last 0.25 s is
+   below ``osc_tol_m`` = 3 um.
+
+An unstable contact loop grows until the motor saturates and the slave bounces (millimetres), so
+clearly unstable runs fail (1) by two orders of magnitude; a clearly stable one decays to the
+noise floor (well below 1 um). Near the limit the decay is slow, and (2) asks that the impact's
+ringing (tens of um) fall by an order of magnitude within 0.5-1.5 s: a damping ratio of the
+dominant pole of ~0.005 or more.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .controller import Controller
+from .errors import ParameterError
+from .loop import Compensation
+from .testbed import Testbed, zoh_matrices
+
+SETTLE_S = 0.5
+GAP_TOL_M = 20e-6
+OSC_TOL_M = 3e-6
+OSC_BAND_HZ = 20.0
+OSC_WINDOW_S = 0.25
+
+
+@dataclass(frozen=True)
+class ContactScenario:
+    """Approach, strike, press and hold (slave coordinates; the master path is this / mu)."""
+
+    start_gap_m: float = 0.002
+    approach_speed_m_s: float = 0.03
+    press_depth_m: float = 0.02
+    ramp_s: float = 0.02
+    duration_s: float = 2.0
+
+    def check(self) -> None:
+        for name in ("start_gap_m", "approach_speed_m_s", "press_depth_m", "ramp_s", "duration_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ParameterError(f"scenario {name}={v!r} must be positive")
+        if self.hold_start_s + SETTLE_S + 2 * OSC_WINDOW_S > self.duration_s:
+            raise ParameterError(
+                f"scenario duration_s={self.duration_s} s is too short: the hold starts at "
+                f"{self.hold_start_s:.3f} s and the criterion needs {SETTLE_S + 2 * OSC_WINDOW_S} s more"
+            )
+
+    @property
+    def distance_m(self) -> float:
+        return self.start_gap_m + self.press_depth_m
+
+    @property
+    def hold_start_s(self) -> float:
+        """When the hand's anchor stops (the ramps cover v*ramp/2 each, the cruise the rest)."""
+        v, r = self.approach_speed_m_s, self.ramp_s
+        cruise = max(self.distance_m - v * r, 0.0) / v
+        return 2 * r + cruise
+
+    def path(self, t_s: np.ndarray, wall_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Anchor position and velocity (slave coordinates) at the times ``t_s``."""
+        v, r = self.approach_speed_m_s, self.ramp_s
+        D = self.distance_m
+        if D < v * r:  # too short to reach full speed: scale the speed down
+            v = D / r
+        t_cruise = max(D - v * r, 0.0) / v
+        t1, t2, t3 = r, r + t_cruise, 2 * r + t_cruise
+        t = np.asarray(t_s, dtype=float)
+        vel = np.where(
+            t < t1,
+            0.5 * v * (1 - np.cos(np.pi * np.clip(t, 0, None) / r)),
+            np.where(t < t2, v, np.where(t < t3, 0.5 * v * (1 + np.cos(np.pi * (t - t2) / r)), 0.0)),
+        )
+        # Closed-form integral of the velocity profile.
+        tc = np.clip(t, 0, t1)
+        pos = 0.5 * v * (tc - r / np.pi * np.sin(np.pi * tc / r))
+        pos = pos + v * np.clip(t - t1, 0, t_cruise)
+        td = np.clip(t - t2, 0, r)
+        pos = pos + 0.5 * v * (td + r / np.pi * np.sin(np.pi * td / r))
+        return wall_m - self.start_gap_m + pos, vel
+
+
+@dataclass(frozen=True)
+class TrackingScenario:
+    """Free-space sinusoid of the hand's anchor (the wall is out of reach) for transparency."""
+
+    frequency_hz: float = 2.0
+    amplitude_m: float = 0.005
+    duration_s: float = 2.0
+
+    def check(self) -> None:
+        for name in ("frequency_hz", "amplitude_m", "duration_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ParameterError(f"scenario {name}={v!r} must be positive")
+
+    def path(self, t_s, wall_m):
+        w = 2 * np.pi * self.frequency_hz
+        t = np.asarray(t_s, dtype=float)
+        # Start from rest: the amplitude ramps in over the first period (raised cosine).
+        T0 = 1.0 / self.frequency_hz
+        env = np.where(t < T0, 0.5 * (1 - np.cos(np.pi * np.clip(t, 0, None) / T0)), 1.0)
+        denv = np.where(t < T0, 0.5 * np.pi / T0 * np.sin(np.pi * np.clip(t, 0, None) / T0), 0.0)
+        base = wall_m - 0.05  # 5 cm away from the wall
+        x = base + self.amplitude_m * env * np.sin(w * t)
+        v = self.amplitude_m * (denv * np.sin(w * t) + env * w * np.cos(w * t))
+        return x, v
+
+
+TRACE_SIGNALS = (
+    "master_position_m",
+    "handle_position_m",
+    "slave_position_m",
+    "slave_command_m",
+    "sensed_force_n",
+    "feedback_force_n",
+    "contact_force_n",
+    "hand_force_n",
+    "cancel_estimate_m",
+    "intended_position_m",
+)
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A batch of closed-loop runs: time [s] and, per signal, an array (batch, n_ticks).
+
+    ``master_position_m``/``slave_position_m`` are the true positions at kT (the controller saw them
+    quantised); ``sensed_force_n`` is the force sensor reading, ``feedback_force_n`` the master
+    force actually applied over [kT, (k+1)T), ``contact_force_n`` the true wall force,
+    ``hand_force_n`` the force of the hand on the handle (what the user feels), ``intended_position_m``
+    the hand's anchor in slave coordinates.
+    """
+
+    time_s: np.ndarray
+    signals: dict
+    lam: np.ndarray
+    names: tuple
+    fault: np.ndarray
+    fault_tick: np.ndarray
+    saturated_ticks: np.ndarray
+    wall_m: float
+    hold_start_s: float
+    rate_hz: float
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.signals[key]
+
+
+def _slave_matrices(ms, ke, be, h):
+    Af = np.array([[0.0, 1.0], [0.0, 0.0]])
+    Ac = np.array([[0.0, 1.0], [-ke / ms, -be / ms]])
+    B = np.array([[0.0], [1.0 / ms]])
+    Pf, Gf = zoh_matrices(Af, B, h)
+    Pc, Gc = zoh_matrices(Ac, B, h)
+    return Pf, Gf[:, 0], Pc, Gc[:, 0]
+
+
+def _advance_slave(p, v, u, in_contact, mats, ke, be):
+    """One exact step of each mode (state relative to the wall), chosen per element."""
+    Pf, Gf, Pc, Gc = mats
+    pf = Pf[0, 0] * p + Pf[0, 1] * v + Gf[0] * u
+    vf = Pf[1, 0] * p + Pf[1, 1] * v + Gf[1] * u
+    pc = Pc[0, 0] * p + Pc[0, 1] * v + Gc[0] * u
+    vc = Pc[1, 0] * p + Pc[1, 1] * v + Gc[1] * u
+    return np.where(in_contact, pc, pf), np.where(in_contact, vc, vf)
+
+
+def _contact(p, v, ke, be):
+    return (p > 0) & (ke * p + be * v > 0)
+
+
+def _always(p, v, ke, be):
+    return np.ones(np.shape(p), dtype=bool)
+
+
+def _quantize(x, step):
+    return x if step <= 0 else step * np.round(x / step)
+
+
+def simulate(
+    testbed: Testbed,
+    *,
+    lam,
+    compensation=Compensation(),
+    mu: float = 1.0,
+    scenario=ContactScenario(),
+    rng: np.random.Generator | None = None,
+    names=None,
+    record=TRACE_SIGNALS,
+    substeps: int = 20,
+    fault_at_tick: int | None = None,
+    bilateral: bool = False,
+    progress=None,
+) -> Trace:
+    """Run a batch of closed loops on the testbed; see the module docstring.
+
+    Parameters
+    ----------
+    testbed : Testbed
+        Plant, sensors, slave servo gains, loop rate and delay.
+    lam : float or array (batch,)
+        Force-feedback gains.
+    compensation : Compensation or sequence (batch,)
+        Compensator of each run (:func:`sysid.controller.compensation_for`).
+    mu : float
+        Position scale.
+    scenario : ContactScenario or TrackingScenario
+    rng : numpy Generator
+        Source of sensor and actuator noise (required when the testbed has noise).
+    record : sequence of signal names
+        Which of :data:`TRACE_SIGNALS` to keep (a sweep keeps only what the criterion needs).
+    substeps : int
+        Sub-steps of a period in which the contact mode switches.
+    fault_at_tick : int, optional
+        Inject a NaN into the force sensor reading at this tick (to exercise the safe state).
+    bilateral : bool
+        A wall that pulls as well as pushes (always in contact): the linear plant of
+        :mod:`sysid.loop`, for checking the simulation against the linear analysis.
+    progress : callable, optional
+        Called with the number of ticks done, every few hundred ticks.
+
+    Returns
+    -------
+    Trace
+    """
+    scenario.check()
+    if not np.isfinite(mu) or mu <= 0:
+        raise ParameterError(f"{mu=} must be positive")
+    if substeps < 1:
+        raise ParameterError(f"{substeps=} must be at least 1")
+    unknown = set(record) - set(TRACE_SIGNALS)
+    if unknown:
+        raise ParameterError(f"unknown trace signals {sorted(unknown)}; known: {', '.join(TRACE_SIGNALS)}")
+    lam_arr = np.atleast_1d(np.asarray(lam, dtype=float))
+    comps = [compensation] if isinstance(compensation, Compensation) else list(compensation)
+    n_batch = max(lam_arr.size, len(comps))
+    lam_arr = np.broadcast_to(lam_arr, (n_batch,)).copy()
+    if len(comps) == 1:
+        comps = comps * n_batch
+    if len(comps) != n_batch:
+        raise ParameterError(f"lam ({lam_arr.size}) and compensation ({len(comps)}) sizes differ")
+    m, sl, env, loop = testbed.master, testbed.slave, testbed.environment, testbed.loop
+    noisy = m.actuator_noise > 0 or sl.force_sensor_noise > 0
+    if noisy and rng is None:
+        raise ParameterError("simulate needs an rng for the testbed's sensor and actuator noise")
+
+    fs = loop.rate_hz
+    T = 1.0 / fs
+    n = int(round(scenario.duration_s * fs))
+    d = loop.delay_samples
+    ctrl = Controller.from_testbed(testbed, lam=lam_arr, mu=mu, compensation=comps)
+
+    # Master with the hand: exact ZOH matrices.
+    A, B, _, _ = testbed.master_model().state_space()
+    Ad, Bd = zoh_matrices(A, B, T)
+    t = np.arange(n) * T
+    xw = env.position
+    xu, _ = scenario.path(t, xw)
+    xu_mid, vu_mid = scenario.path(t + 0.5 * T, xw)
+    xu, xu_mid, vu_mid = xu / mu, xu_mid / mu, vu_mid / mu  # the anchor in master coordinates
+    drive = (np.outer(Bd[:, 1], xu_mid) + np.outer(Bd[:, 2], vu_mid))  # (4, n)
+    bF = Bd[:, 0:1]
+    X = np.zeros((4, n_batch))
+    X[0] = X[2] = xu[0]
+    ku, bu = testbed.user.stiffness, testbed.user.damping
+
+    # Slave: state relative to the wall, starting at rest on the commanded path.
+    ms, ke, be = sl.mass, env.stiffness, env.damping
+    mats = _slave_matrices(ms, ke, be, T)
+    sub_mats = _slave_matrices(ms, ke, be, T / substeps)
+    p = np.full(n_batch, mu * xu[0] - xw)
+    v = np.zeros(n_batch)
+
+    sensor_noise = sl.force_sensor_noise * rng.standard_normal((n, n_batch)) if sl.force_sensor_noise > 0 else None
+    act_noise = m.actuator_noise * rng.standard_normal((n, n_batch)) if m.actuator_noise > 0 else None
+
+    out = {name: np.empty((n_batch, n)) for name in record}
+    rec = out.get
+    fifo_F = [np.zeros(n_batch) for _ in range(d)]
+    fifo_u = [np.zeros(n_batch) for _ in range(d)]
+    enc_m, enc_s, dac, flim = m.encoder_resolution, sl.encoder_resolution, m.force_resolution, m.force_limit
+    contact_of = _always if bilateral else _contact
+    for k in range(n):
+        xm_true = X[0]
+        xs_true = p + xw
+        in_contact = contact_of(p, v, ke, be)
+        Fc = np.where(in_contact, ke * p + be * v, 0.0)
+        Fs = Fc + sensor_noise[k] if sensor_noise is not None else Fc
+        if fault_at_tick is not None and k == fault_at_tick:
+            Fs = np.full(n_batch, np.nan)
+        cmd = ctrl.step((_quantize(xm_true, enc_m), _quantize(xs_true, enc_s), Fs))
+        if d:
+            F_app = fifo_F.pop(0)
+            fifo_F.append(cmd.master_force_n)
+            u_app = fifo_u.pop(0)
+            fifo_u.append(cmd.slave_force_n)
+        else:
+            F_app, u_app = cmd.master_force_n, cmd.slave_force_n
+        F_act = np.clip(_quantize(F_app, dac), -flim, flim)
+        if act_noise is not None:
+            F_act = F_act + act_noise[k]
+        if out:
+            if (s := rec("master_position_m")) is not None:
+                s[:, k] = xm_true
+            if (s := rec("handle_position_m")) is not None:
+                s[:, k] = X[2]
+            if (s := rec("slave_position_m")) is not None:
+                s[:, k] = xs_true
+            if (s := rec("slave_command_m")) is not None:
+                s[:, k] = cmd.slave_command_m
+            if (s := rec("sensed_force_n")) is not None:
+                s[:, k] = Fs
+            if (s := rec("feedback_force_n")) is not None:
+                s[:, k] = F_act
+            if (s := rec("contact_force_n")) is not None:
+                s[:, k] = Fc
+            if (s := rec("hand_force_n")) is not None:
+                s[:, k] = ku * (X[2] - xu[k]) + bu * (X[3] - vu_mid[k])
+            if (s := rec("cancel_estimate_m")) is not None:
+                s[:, k] = cmd.cancel_estimate_m
+            if (s := rec("intended_position_m")) is not None:
+                s[:, k] = mu * xu[k]
+        # Advance the plant over [kT, (k+1)T).
+        X = Ad @ X + bF * F_act + drive[:, k : k + 1]
+        p1, v1 = _advance_slave(p, v, u_app, in_contact, mats, ke, be)
+        switched = contact_of(p1, v1, ke, be) != in_contact
+        if switched.any():
+            idx = np.nonzero(switched)[0]
+            ps, vs_, us = p[idx], v[idx], u_app[idx]
+            for _ in range(substeps):
+                ps, vs_ = _advance_slave(ps, vs_, us, contact_of(ps, vs_, ke, be), sub_mats, ke, be)
+            p1[idx], v1[idx] = ps, vs_
+        p, v = p1, v1
+        if progress is not None and (k + 1) % 500 == 0:
+            progress(500)
+    if progress is not None and n % 500:
+        progress(n % 500)
+    st = ctrl.state
+    return Trace(
+        time_s=t,
+        signals=out,
+        lam=lam_arr,
+        names=tuple(names) if names is not None else tuple("" for _ in range(n_batch)),
+        fault=np.asarray(st.fault).copy(),
+        fault_tick=np.asarray(st.fault_tick).copy(),
+        saturated_ticks=np.asarray(st.saturated_ticks).copy(),
+        wall_m=xw,
+        hold_start_s=getattr(scenario, "hold_start_s", 0.0),
+        rate_hz=fs,
+    )
+
+
+@dataclass(frozen=True)
+class ContactVerdict:
+    """Per run of a batch: the criterion's two measures and the verdict."""
+
+    stable: np.ndarray  # bool
+    max_gap_m: np.ndarray  # largest separation from the wall in the window
+    oscillation_rms_m: np.ndarray  # slave position rms above 20 Hz over the last 0.25 s
+    window_s: tuple
+    criterion: str = field(default="")
+
+
+CRITERION_TEXT = (
+    f"stable if, from {SETTLE_S} s after the hand's path stops to the end of the run, the slave never "
+    f"separates from the wall by more than {GAP_TOL_M * 1e6:.0f} um (contact kept) and the rms of its "
+    f"position above {OSC_BAND_HZ:.0f} Hz over the last {OSC_WINDOW_S} s is below {OSC_TOL_M * 1e6:.0f} um "
+    "(the impact's oscillation has decayed)"
+)
+
+
+def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float = GAP_TOL_M,
+                   osc_tol_m: float = OSC_TOL_M) -> ContactVerdict:
+    """Apply the stability criterion of the module docstring to each run of a contact trace."""
+    from scipy.signal import butter, sosfiltfilt
+
+    xs = trace["slave_position_m"]
+    fs = trace.rate_hz
+    t0 = trace.hold_start_s + settle_s
+    i0 = int(np.ceil(t0 * fs))
+    n = xs.shape[1]
+    if i0 >= n - int(OSC_WINDOW_S * fs):
+        raise ParameterError(f"the run ({n / fs:.2f} s) is too short for the criterion's window from {t0:.2f} s")
+    w = xs[:, i0:]
+    ok_num = np.all(np.isfinite(w), axis=1)
+    w = np.where(np.isfinite(w), w, 0.0)
+    max_gap = np.max(trace.wall_m - w, axis=1)
+    sos = butter(4, OSC_BAND_HZ, btype="highpass", fs=fs, output="sos")
+    hp = sosfiltfilt(sos, w, axis=1)
+    tail = hp[:, -int(OSC_WINDOW_S * fs):]
+    osc = np.sqrt(np.mean(tail**2, axis=1))
+    stable = ok_num & (max_gap <= gap_tol_m) & (osc <= osc_tol_m) & ~trace.fault
+    return ContactVerdict(stable=stable, max_gap_m=np.where(ok_num, max_gap, np.inf),
+                          oscillation_rms_m=np.where(ok_num, osc, np.inf), window_s=(t0, n / fs),
+                          criterion=CRITERION_TEXT)
+
+
+# ------------------------------------------------------------------------------------ sweeps
+
+
+def reduced_from_truth(master) -> "ReducedModel":
+    """The structural mode of the true Gf as a reduced model (the default cancellation model).
+
+    Notes
+    -----
+    Gf(s) = sum over the two pole pairs of r/(s - p) + conj; the structural pair's term is
+    (n1 s + n0)/(s^2 + c1 s + w^2) with n1 ~ 0 for light damping, so G_hat = 1/(m s^2 + b s + k)
+    with m = 1/n0, b = c1/n0, k = w^2/n0 (paper Eq. 7: the mode the cancellation must capture).
+    """
+    from scipy.signal import residue
+
+    from .models import ReducedModel
+
+    num, den = master.tf()
+    r, p, _ = residue(num, den)
+    i = int(np.argmax(np.abs(p) * (p.imag > 0)))
+    pi, ri = p[i], r[i]
+    n0 = -2.0 * (ri * np.conj(pi)).real
+    w2, c1 = abs(pi) ** 2, -2.0 * pi.real
+    return ReducedModel(mass=float(1 / n0), damping=float(c1 / n0), stiffness=float(w2 / n0))
+
+
+def tustin_ba(model, fs_hz: float) -> tuple:
+    """(b, a) of the Tustin discretisation of G_hat = 1/(m s^2 + b s + k), as ``teleid export`` writes."""
+    from scipy.signal import bilinear
+
+    num, den = model.tf()
+    b, a = bilinear(num, den, fs=fs_hz)
+    return (b / a[0], a / a[0])
+
+
+def predicted_limits(testbed: Testbed, compensations: dict, *, mu: float = 1.0) -> dict:
+    """lambda_max of each named compensation from the linear loop (:func:`sysid.loop.lambda_max`),
+    on the testbed's true master, with the same discrete delays and filters as the simulation."""
+    from .loop import lambda_max
+
+    master = testbed.master_model()
+    return {name: lambda_max(master, testbed, mu=mu, compensation=c) for name, c in compensations.items()}
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    lam_grid: np.ndarray
+    names: tuple
+    stable: np.ndarray  # (n_compensators, n_lambda) bool
+    max_gap_m: np.ndarray
+    oscillation_rms_m: np.ndarray
+    lambda_max: dict  # name -> largest grid gain below the first unstable one (nan: none stable)
+    censored: dict  # name -> True when every gain of the grid was stable (the limit lies above)
+    criterion: str
+
+
+def sweep(
+    testbed: Testbed,
+    compensations: dict,
+    lam_grid,
+    *,
+    mu: float = 1.0,
+    scenario: ContactScenario = ContactScenario(),
+    rng: np.random.Generator | None = None,
+    progress=None,
+) -> SweepResult:
+    """Largest stable gain of each compensator: every (compensator, lambda) pair in one batch run.
+
+    The simulated limit of a compensator is the largest grid gain below its first unstable one
+    (:func:`contact_stable`); islands of stability above a failure do not count.
+    """
+    lam_grid = np.asarray(lam_grid, dtype=float)
+    names = tuple(compensations)
+    lam = np.tile(lam_grid, len(names))
+    comps = [compensations[nm] for nm in names for _ in lam_grid]
+    tr = simulate(testbed, lam=lam, compensation=comps, mu=mu, scenario=scenario, rng=rng,
+                  record=("slave_position_m",), progress=progress)
+    v = contact_stable(tr)
+    shape = (len(names), lam_grid.size)
+    stable = v.stable.reshape(shape)
+    lmax, cens = {}, {}
+    for i, nm in enumerate(names):
+        bad = np.nonzero(~stable[i])[0]
+        first = bad[0] if bad.size else lam_grid.size
+        lmax[nm] = float(lam_grid[first - 1]) if first > 0 else float("nan")
+        cens[nm] = bool(first == lam_grid.size)
+    return SweepResult(lam_grid, names, stable, v.max_gap_m.reshape(shape), v.oscillation_rms_m.reshape(shape),
+                       lmax, cens, v.criterion)
+
+
+@dataclass(frozen=True)
+class Transparency:
+    """The price of a stabiliser at a common gain (see :func:`transparency`)."""
+
+    tracking_rms_error_m: float
+    tracking_rms_error_ratio: float  # rms error / rms of the master motion
+    tracking_lag_s: float
+    felt_hf_share: float
+
+
+def transparency(
+    testbed: Testbed,
+    compensations: dict,
+    *,
+    lam: float,
+    mu: float = 1.0,
+    tracking: TrackingScenario = TrackingScenario(),
+    contact: ContactScenario = ContactScenario(),
+    band_hz: float = 20.0,
+) -> dict:
+    """Free-space tracking and felt high-frequency force of each compensator at the gain ``lam``.
+
+    Notes
+    -----
+    Runs on ``testbed.ideal()`` (no noise, no quantisation), so the figures measure the compensator,
+    not the sensors.
+
+    * Tracking: the hand's anchor moves as a 2 Hz sinusoid in free space; over the last whole
+      periods, the rms of xs - mu xm (the slave's error in following the master) and the lag
+      arg(X_m/X_s)/(2 pi f) of the 2 Hz Fourier coefficients.
+    * Feel: in the contact scenario, over 0.3 s from the first touch, the energy above ``band_hz`` of
+      the hand's force on the handle (what the user feels: ku (xh - xu) + bu (vh - vu)) divided by
+      that of lam Fs, the contact force scaled by the gain. The paper's claim is that cancellation keeps
+      this share and the filters lose it.
+    """
+    names = tuple(compensations)
+    comps = [compensations[nm] for nm in names]
+    ideal = testbed.ideal()
+    fs = testbed.loop.rate_hz
+    tr = simulate(ideal, lam=np.full(len(names), lam), compensation=comps, mu=mu, scenario=tracking,
+                  record=("master_position_m", "slave_position_m"))
+    f0 = tracking.frequency_hz
+    per = int(round(fs / f0))
+    n_per = int((tracking.duration_s - 1.0 / f0) * f0) - 1
+    if n_per < 1:
+        raise ParameterError(f"tracking duration {tracking.duration_s} s leaves no whole period after the ramp")
+    xs = tr["slave_position_m"][:, -n_per * per:]
+    xr = mu * tr["master_position_m"][:, -n_per * per:]
+    err = xs - xr
+    err = err - err.mean(axis=1, keepdims=True)
+    t = np.arange(xs.shape[1]) / fs
+    ph = np.exp(-2j * np.pi * f0 * t)
+    cs, cr = (xs * ph).sum(axis=1), (xr * ph).sum(axis=1)
+    lag = np.angle(cr / cs) / (2 * np.pi * f0)
+    rms_e = np.sqrt(np.mean(err**2, axis=1))
+    rms_r = np.sqrt(np.mean((xr - xr.mean(axis=1, keepdims=True)) ** 2, axis=1))
+
+    tc = simulate(ideal, lam=np.full(len(names), lam), compensation=comps, mu=mu, scenario=contact,
+                  record=("contact_force_n", "hand_force_n"))
+    Fc = tc["contact_force_n"]
+    share = np.full(len(names), np.nan)
+    for i in range(len(names)):
+        touch = np.nonzero(Fc[i] > 0)[0]
+        if touch.size == 0:
+            continue
+        i0 = touch[0]
+        i1 = min(i0 + int(0.3 * fs), Fc.shape[1])
+        felt = tc["hand_force_n"][i, i0:i1]
+        ref = lam * Fc[i, i0:i1]
+        f = np.fft.rfftfreq(i1 - i0, 1 / fs)
+        hf = f > band_hz
+        e_felt = np.sum(np.abs(np.fft.rfft(felt - felt.mean()))[hf] ** 2)
+        e_ref = np.sum(np.abs(np.fft.rfft(ref - ref.mean()))[hf] ** 2)
+        share[i] = e_felt / e_ref if e_ref > 0 else np.nan
+    return {
+        nm: Transparency(float(rms_e[i]), float(rms_e[i] / rms_r[i]), float(lag[i]), float(share[i]))
+        for i, nm in enumerate(names)
+    }
