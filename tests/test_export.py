@@ -273,3 +273,14 @@ def test_export_cli_refuses_bad_models_without_output(tmp_path):
     assert res.exit_code == 1 and "no reduced model" in res.output
     assert not out.exists()
     assert [x.name for x in tmp_path.iterdir()] == ["bad.json"]  # no temporary left behind
+
+
+def test_export_cli_refuses_an_existing_header_before_writing_anything(tmp_path):
+    model = write_model(tmp_path / "m.json")
+    out, hdr = tmp_path / "f.json", tmp_path / "cancel.h"
+    hdr.write_text("/* mine */\n")
+    res = run("export", model, "-o", out, "--c-header", hdr)
+    assert res.exit_code == 1 and str(hdr) in res.output and "exists" in res.output
+    assert not out.exists() and hdr.read_text() == "/* mine */\n"
+    res = run("export", model, "-o", out, "--c-header", out)
+    assert res.exit_code == 1 and "named twice" in res.output

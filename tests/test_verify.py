@@ -163,6 +163,19 @@ def test_fitted_model_on_fixture(tmp_path, fixture_log):
     assert out.stability.ratio >= 3.0, out.stability
 
 
+def test_fitted_model_on_the_backlash_fixture(tmp_path):
+    """Paper Sec. 7: with transmission backlash the cancellation still helps (measured: data 5.2,
+    model 4.0 at the mode). The linear full model describes this device less well, so only the
+    data-based figure is held to the paper's factor of three here."""
+    pytest.importorskip("cli.fit", reason="teleid fit is not built yet")
+    log = FIXTURE.with_name("backlash.h5")
+    model = tmp_path / "model.json"
+    res = CliRunner().invoke(cli, ["fit", str(log), "-o", str(model)])
+    assert res.exit_code == 0, res.output
+    out = verify(load_model(model), read_log(log))
+    assert out.data_at_mode >= 3.0 and out.data_median >= 3.0, (out.data_at_mode, out.data_median)
+
+
 # ------------------------------------------------------------------------------------- warnings
 
 
