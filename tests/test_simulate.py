@@ -1,0 +1,133 @@
+"""The closed-loop simulator against the linear analysis, the criterion, and the safety behaviour."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.signal import butter, hilbert, sosfiltfilt
+
+from sysid.controller import compensation_for
+from sysid.loop import Compensation, lambda_max
+from sysid.simulate import (ContactScenario, contact_stable, reduced_from_truth, simulate, sweep, tustin_ba)
+from sysid.testbed import DEFAULT_TESTBED, zoh_matrices
+
+TB = DEFAULT_TESTBED
+FS = TB.loop.rate_hz
+
+
+def closed_loop_matrix(testbed, lam, *, mu=1.0, cancel_ba=None):
+    """Phi of the linear (always-in-contact) closed loop, built here from the equations, independently
+    of sysid.simulate: state [Xm(4), p, v, Ff fifo (d), u fifo (d), e_prev, cancel filter state]."""
+    A, B, _, _ = testbed.master_model().state_space()
+    Ad, Bd = zoh_matrices(A, B, 1 / FS)
+    sl, env = testbed.slave, testbed.environment
+    Ac = np.array([[0, 1], [-env.stiffness / sl.mass, -env.damping / sl.mass]])
+    Pc, Gc = zoh_matrices(Ac, np.array([[0], [1 / sl.mass]]), 1 / FS)
+    d = testbed.loop.delay_samples
+    b, a = cancel_ba if cancel_ba is not None else (np.zeros(3), np.array([1.0, 0, 0]))
+    nz = len(a) - 1
+    n = 6 + 2 * d + 1 + nz
+
+    def step(s):
+        Xm, p, v = s[:4], s[4], s[5]
+        fF, fu, e_prev, z = s[6:6 + d], s[6 + d:6 + 2 * d], s[6 + 2 * d], s[7 + 2 * d:].copy()
+        Fs = env.stiffness * p + env.damping * v
+        F = -lam * Fs
+        F_app = fF[0] if d else F
+        xhat = b[0] * F_app + z[0]
+        for i in range(nz - 1):
+            z[i] = z[i + 1] + b[i + 1] * F_app - a[i + 1] * xhat
+        z[nz - 1] = b[nz] * F_app - a[nz] * xhat
+        e = mu * (Xm[0] - xhat) - p
+        u = sl.kp * e + sl.kd * FS * (e - e_prev)
+        u_app = fu[0] if d else u
+        out = np.zeros(n)
+        out[:4] = Ad @ Xm + Bd[:, 0] * F_app
+        out[4:6] = Pc @ np.array([p, v]) + Gc[:, 0] * u_app
+        out[6:6 + d] = np.append(fF[1:], F)
+        out[6 + d:6 + 2 * d] = np.append(fu[1:], u)
+        out[6 + 2 * d] = e
+        out[7 + 2 * d:] = z
+        return out
+
+    return np.column_stack([step(col) for col in np.eye(n)])
+
+
+def spectral_radius(testbed, lam, **kw):
+    return np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(testbed, lam, **kw))))
+
+
+@pytest.mark.parametrize("with_cancellation", [False, True])
+def test_eigenvalues_cross_the_unit_circle_at_the_nyquist_limit(with_cancellation):
+    ba = tustin_ba(reduced_from_truth(TB.master_model()), FS) if with_cancellation else None
+    lim = lambda_max(TB.master_model(), TB, compensation=Compensation(cancel_ba=ba)).lambda_max
+    # Two independent routes to the same limit: Nyquist of L1 (sysid.loop) and the closed-loop
+    # eigenvalues; 2 % brackets the grid interpolation of the Nyquist crossing.
+    assert spectral_radius(TB, 0.98 * lim, cancel_ba=ba) < 1.0 < spectral_radius(TB, 1.02 * lim, cancel_ba=ba)
+
+
+def test_linear_contact_decays_at_the_dominant_pole_rate():
+    lam = 4.5
+    eig = np.linalg.eigvals(closed_loop_matrix(TB, lam))
+    # The dominant pole is the lightly damped contact-loop mode near the structural resonance.
+    osc = eig[np.abs(eig.imag) > 1e-6]
+    z = osc[np.argmax(np.abs(osc))]
+    rate_s = FS * np.log(np.abs(z))  # envelope exponent [1/s]
+    f_hz = abs(np.angle(z)) * FS / (2 * np.pi)
+    tr = simulate(TB.ideal(), lam=lam, bilateral=True, record=("slave_position_m",),
+                  scenario=ContactScenario(duration_s=3.0))
+    x = sosfiltfilt(butter(4, [f_hz / 1.5, f_hz * 1.5], "bandpass", fs=FS, output="sos"), tr["slave_position_m"][0])
+    env = np.abs(hilbert(x))
+    t = tr.time_s
+    sel = (t > tr.hold_start_s + 0.2) & (t < 2.0)  # clear of the zero-phase filter's end transient
+    slope = np.polyfit(t[sel], np.log(env[sel]), 1)[0]
+    # 3 %: the next-slowest oscillating mode decays 35x faster and lies outside the band; what is
+    # left is the envelope estimate's ripple (the match is 0.1 % in practice).
+    np.testing.assert_allclose(slope, rate_s, rtol=0.03)
+
+
+def test_criterion_separates_clearly_stable_and_unstable(rng):
+    tr = simulate(TB, lam=np.array([2.0, 12.0]), rng=rng, record=("slave_position_m",))
+    v = contact_stable(tr)
+    assert v.stable[0] and not v.stable[1]
+    # Clearly: the stable run stays pressed (never off the wall) and rings far below the tolerance;
+    # the unstable one leaves the wall or rings at several times the tolerances.
+    assert v.max_gap_m[0] < 0 and v.oscillation_rms_m[0] < 0.1 * 3e-6
+    assert v.max_gap_m[1] > 20e-6 or v.oscillation_rms_m[1] > 3 * 3e-6
+
+
+def test_safe_state_on_a_nan_force_reading(rng):
+    tr = simulate(TB, lam=np.array([3.0, 3.0]), rng=rng, fault_at_tick=3000)
+    assert np.all(tr.fault) and np.all(tr.fault_tick == 3000)
+    F = tr["feedback_force_n"]
+    d = TB.loop.delay_samples
+    assert np.any(np.abs(F[:, 2000:3000]) > 0.05)  # force feedback was on, in contact
+    # From the fault on, the commands are zero; the applied force is zero once the delay line empties
+    # (all that remains is the DAC's actuator noise).
+    assert np.all(np.abs(F[:, 3000 + d + 1:]) < 6 * TB.master.actuator_noise)
+
+
+def test_saturation_bounds_the_applied_force():
+    tr = simulate(TB.ideal(), lam=np.array([40.0]), record=("feedback_force_n",))
+    assert tr.saturated_ticks[0] > 0
+    assert np.max(np.abs(tr["feedback_force_n"])) <= TB.master.force_limit
+
+
+def test_scenario_path_integrates_its_velocity_and_ends_pressed():
+    sc = ContactScenario()
+    t = np.linspace(0, sc.duration_s, 200001)
+    x, v = sc.path(t, 0.01)
+    # Trapezoidal integral of the velocity on a 10 us grid: error ~1e-12 m.
+    np.testing.assert_allclose(x - x[0], np.concatenate([[0], np.cumsum((v[1:] + v[:-1]) / 2 * np.diff(t))]),
+                               atol=1e-9)
+    assert x[0] == pytest.approx(0.01 - sc.start_gap_m)
+    assert x[-1] == pytest.approx(0.01 + sc.press_depth_m, rel=1e-12)
+    assert v.max() == pytest.approx(sc.approach_speed_m_s, rel=1e-6)
+
+
+def test_standard_limit_by_simulation_matches_the_prediction(rng):
+    pred = lambda_max(TB.master_model(), TB).lambda_max
+    res = sweep(TB, {"standard": compensation_for("standard", FS)}, np.arange(4.0, 7.01, 0.5), rng=rng)
+    # Issue 5's agreement criterion: within 20 % (here the grid step, 0.5, is 9 % of the limit).
+    assert abs(res.lambda_max["standard"] - pred) <= 0.2 * pred
+    assert 4 <= pred <= 6  # the calibration of the testbed (issue 5)
