@@ -62,6 +62,11 @@ class ModelFile:
         The bands each model was fitted over [Hz].
     resonances_hz : tuple of float
         The full model's resonances as written (ascending), else computed from its parameters.
+    full_delay_s : float
+        Measurement latency fitted with the full model (``full.delay_s``, ``teleid fit --delay``).
+    intersample : {"zoh", "bl"}
+        How the fit sampled the model (``etfe.intersample``): "zoh" (force held over each period,
+        the default) or "bl" (band-limited input: the continuous response).
     source : str
         The file name, for messages.
     raw : dict
@@ -76,6 +81,8 @@ class ModelFile:
     full_band_hz: tuple[float, float] | None = None
     reduced_band_hz: tuple[float, float] | None = None
     resonances_hz: tuple[float, ...] = ()
+    full_delay_s: float = 0.0
+    intersample: str = "zoh"
     source: str = "model"
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -155,6 +162,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
             raise InputError(f"{source}: missing section {key!r} (write null when that model was not fitted)")
     full = full_band = None
     resonances: tuple[float, ...] = ()
+    delay_s = 0.0
     if d["full"] is not None:
         sec = _section(d["full"], "full", source)
         params = _parameters(sec, "full", FULL_PARAMETER_NAMES, source)
@@ -164,6 +172,10 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
             resonances = _resonances(sec["resonances_hz"], "full.resonances_hz", source)
         else:
             resonances = tuple(full.resonances_hz())
+        if sec.get("delay_s") is not None:
+            delay_s = _finite(sec["delay_s"], "full.delay_s", source)
+            if not 0 <= delay_s < 1:
+                raise InputError(f"{source}: full.delay_s = {delay_s!r} must lie in [0, 1) s")
     reduced = reduced_band = None
     if d["reduced"] is not None:
         sec = _section(d["reduced"], "reduced", source)
@@ -187,6 +199,13 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
             raise InputError(f"{source}: loop.delay_samples = {delay!r} must be a whole number of samples (0-1000)")
         loop = LoopSpec(rate_hz=rate, delay_samples=int(delay))
 
+    intersample = "zoh"
+    etfe_sec = d.get("etfe")
+    if isinstance(etfe_sec, dict) and etfe_sec.get("intersample") is not None:
+        intersample = etfe_sec["intersample"]
+        if intersample not in ("zoh", "bl"):
+            raise InputError(f"{source}: etfe.intersample = {intersample!r} is not 'zoh' or 'bl'")
+
     return ModelFile(
         full=full,
         reduced=reduced,
@@ -196,6 +215,8 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         full_band_hz=full_band,
         reduced_band_hz=reduced_band,
         resonances_hz=resonances,
+        full_delay_s=delay_s,
+        intersample=intersample,
         source=source,
         raw=d,
     )

@@ -179,13 +179,24 @@ def cancelled_positions(forces, positions, tf: DiscreteTF) -> np.ndarray:
 
 
 def model_responses(model: ModelFile, tf: DiscreteTF, f_hz) -> tuple[np.ndarray, np.ndarray]:
-    """(Gf_zoh, Gf_zoh - Ghat) at ``f_hz`` in the filter's sampled domain."""
+    """(Gf, Gf - Ghat) at ``f_hz`` in the filter's sampled domain.
+
+    Gf is sampled as the fit sampled it (zero-order hold, or the continuous response for a
+    band-limited input) and carries the fitted measurement delay, e^{-j w tau}: it is what the
+    logged position shows, from which the filter's prediction is subtracted.
+    """
     from .loop import master_zoh_response
 
     if model.full is None:
         raise InputError(f"{model.source}: holds no full model (section 'full' is null); "
                          "the model-based attenuation needs one")
-    Gf = master_zoh_response(model.full, f_hz, tf.sample_rate_hz)
+    f_hz = np.asarray(f_hz, dtype=float)
+    if model.intersample == "zoh":
+        Gf = master_zoh_response(model.full, f_hz, tf.sample_rate_hz)
+    else:
+        Gf = model.full.response(f_hz)
+    if model.full_delay_s:
+        Gf = Gf * np.exp(-2j * np.pi * f_hz * model.full_delay_s)
     return Gf, Gf - tf.response(f_hz)
 
 

@@ -77,6 +77,7 @@ def _mutated(tmp_path, mutate) -> Path:
         (lambda d: d["reduced"].update(band_hz=[200, 40]), "reduced.band_hz"),
         (lambda d: d["reduced"].update(band_hz=[40, 4000]), "above Nyquist"),
         (lambda d: d.update(loop={"rate_hz": 5000.0}), "loop.delay_samples"),
+        (lambda d: d["full"].update(delay_s=-1e-3), "full.delay_s = -0.001 must lie in [0, 1) s"),
         (lambda d: d.update(loop={"rate_hz": 5000.0, "delay_samples": 1.5}), "whole number"),
     ],
 )

@@ -112,6 +112,24 @@ def test_data_attenuation_equals_model_attenuation_on_noise_free_data(ideal_log)
     np.testing.assert_allclose(res.etfe_cancelled[sel], res.model_cancelled[sel], rtol=0.01)
 
 
+def test_model_side_follows_the_fits_delay_and_intersample(ideal_log):
+    # A fitted latency tau multiplies Gf by e^{-j w tau}; "bl" uses the continuous response.
+    d = model_dict(TRUTH, reduced(), sample_rate_hz=FS)
+    d["full"]["delay_s"] = 2e-4
+    d["etfe"] = {"intersample": "bl"}
+    mf = model_from_dict(d)
+    f = np.array([50.0, 72.0, 100.0])
+    tf = discretize_reduced(reduced(), FS)
+    from sysid.verify import model_responses
+
+    Gf, Gc = model_responses(mf, tf, f)
+    np.testing.assert_allclose(Gf, TRUTH.response(f) * np.exp(-2j * np.pi * f * 2e-4), rtol=1e-12)
+    np.testing.assert_allclose(Gc, Gf - tf.response(f), rtol=1e-12)
+    d["etfe"] = {"intersample": "foh"}
+    with pytest.raises(InputError, match="etfe.intersample = 'foh'"):
+        model_from_dict(d)
+
+
 def test_perfect_cancellation_model_would_give_unbounded_attenuation():
     # If the "device" were the reduced model itself, Gf - Ghat is only Tustin-vs-ZOH mismatch:
     # the attenuation grows as frequency falls (both discretisations agree to O((wT)^2)).
