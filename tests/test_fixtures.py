@@ -47,3 +47,16 @@ def test_fixture_protocol_is_the_papers():
     rec = read_log(DATA / "paper-testbed.h5")
     assert rec.n_trials == 3 and rec.sample_rate_hz == 5000.0
     assert all(len(t) == 15000 for t in rec.trials)  # 3 s at 5 kHz
+
+
+def test_backlash_testbed_differs_from_default_only_in_backlash_and_friction():
+    import json
+
+    a = json.loads((DATA / "testbed.json").read_text())
+    b = json.loads((DATA / "testbed-backlash.json").read_text())
+    assert b["master"]["backlash"] > 0 and b["master"]["coulomb_friction"] > 0
+    for d in (a, b):
+        d.pop("name")
+        d["master"].pop("backlash")
+        d["master"].pop("coulomb_friction")
+    assert a == b
