@@ -16,9 +16,29 @@ def same_log(a, b):
     print(f"ok: {b} reproduces {a} exactly")
 
 
+def resonances(model_path, testbed_path, rel_tol):
+    from sysid.testbed import load_testbed
+
+    truth = load_testbed(testbed_path).master_model().resonances_hz()
+    fitted = json.loads(open(model_path).read())["full"]["resonances_hz"]
+    assert len(fitted) == len(truth), f"{model_path}: {len(fitted)} resonances, truth has {len(truth)}"
+    for f, t in zip(fitted, truth):
+        err = abs(f / t - 1)
+        assert err <= float(rel_tol), f"{model_path}: resonance {f:.3f} Hz is {err:.1%} from {t:.3f} Hz"
+    print(f"ok: {model_path} resonances {['%.3f' % f for f in fitted]} Hz within {float(rel_tol):.0%} of {testbed_path}")
+
+
+def attenuation(verify_path):
+    a = json.loads(open(verify_path).read())["attenuation"]
+    data, model = a["data_at_mode"], a["model_at_mode"]
+    assert data >= 3, f"data-based attenuation at the structural mode {data:.2f} < 3"
+    assert abs(model / data - 1) <= 0.2, f"model-based {model:.2f} is not within 20 % of data-based {data:.2f}"
+    print(f"ok: attenuation at the mode: data {data:.2f}, model {model:.2f}")
+
+
 def main(argv):
     cmd, *args = argv
-    {"same-log": same_log}[cmd](*args)
+    {"same-log": same_log, "resonances": resonances, "attenuation": attenuation}[cmd](*args)
 
 
 if __name__ == "__main__":
