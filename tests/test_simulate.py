@@ -131,3 +131,39 @@ def test_standard_limit_by_simulation_matches_the_prediction(rng):
     # Issue 5's agreement criterion: within 20 % (here the grid step, 0.5, is 9 % of the limit).
     assert abs(res.lambda_max["standard"] - pred) <= 0.2 * pred
     assert 4 <= pred <= 6  # the calibration of the testbed (issue 5)
+
+
+def test_cli_sweep_json_contract(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    out = tmp_path / "sweep.json"
+    r = CliRunner().invoke(cli, ["run-controller", "--compensators", "standard", "--sweep", "4:6:2",
+                                 "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    assert d["lambda_max"]["standard"] == 4.0  # 4 stable, 6 unstable (predicted 5.56)
+    assert d["predicted_lambda_max"]["standard"] == pytest.approx(5.56, abs=0.01)
+    assert "contact" in d["criterion"]
+    assert set(d["transparency"]["standard"]) >= {"tracking_rms_error_m", "tracking_lag_s", "felt_hf_share"}
+    r = CliRunner().invoke(cli, ["run-controller", "--compensators", "standard", "--sweep", "4:6:2",
+                                 "--json", str(out)])
+    assert r.exit_code == 1 and "--force" in r.output  # refuses to overwrite
+
+
+@pytest.mark.parametrize("args, code, text", [
+    (["--lambda", "3", "--sweep", "1:4:1"], 2, "exactly one"),
+    (["--sweep", "1:4"], 1, "LO:HI:STEP"),
+    (["--sweep", "5:1:1"], 1, "LO <= HI"),
+    (["--lambda", "3", "--compensators", "standard,bogus"], 1, "not one of"),
+])
+def test_cli_refuses_bad_options(args, code, text):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    r = CliRunner().invoke(cli, ["run-controller", *args])
+    assert r.exit_code == code and text in r.output, r.output
