@@ -27,11 +27,15 @@ Leakage of the non-periodic record (``leakage="transient"``, the default)
        least squares; T(k) ~ -M(0), applied only where the window can separate the two (see
        :func:`local_rational_transient`; near the start of a sweep it cannot, but there the
        remaining transient is already small);
-    3. form the paper's ratio (X(k) - T_hat(k)) / F(k) per trial.
+    3. where the local model cannot separate the two, use instead the record with the cubic that
+       also matches its end slopes removed (:func:`remove_hermite`: the slope jump's term
+       T/(1 - z^-1)^2, which dominates there for a device still coasting at the end);
+    4. form the paper's ratio (X(k) - T_hat(k)) / F(k) per trial.
 
-    On a noise-free simulated log of the paper protocol this brings the error from hundreds of % to
-    below 0.1 % between 1 and 150 Hz (tests/test_etfe.py); steps 1-2 change nothing for a record that
-    already settles (T ~ 0). ``leakage="line"`` does step 1 only, ``"none"`` the paper's bare ratio.
+    On a noise-free simulated log of the paper protocol this brings the error of the unsmoothed
+    estimate from hundreds of % to at most 1.3 % between 1 and 150 Hz (tests/test_etfe.py); the
+    steps change nothing for a record that already settles (T ~ 0). ``leakage="line"`` does
+    step 1 only, ``"none"`` the paper's bare ratio.
 
 Periodic excitation (``periodic="auto"``)
     When the force repeats with a period P (whole periods of a multisine), the segment of whole
@@ -140,6 +144,41 @@ def remove_line(x: np.ndarray) -> np.ndarray:
     return x - x[..., :1] - (x[..., -1:] - x[..., :1]) * ramp
 
 
+def end_slopes(x: np.ndarray, fs_hz: float, *, window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes [unit/s] at the first and last sample of each record, from quadratic least-squares
+    fits over ``window`` samples at each end (default 2 ms, at least 8 samples)."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    w = window or max(8, int(round(0.002 * fs_hz)))
+    w = min(w, x.shape[-1] // 4)
+    t = np.arange(w) / fs_hz
+    V = np.vander(t, 3)  # columns t^2, t, 1
+    pinv = np.linalg.pinv(V)
+    start = (pinv @ x[:, :w].T)[1]  # slope at t = 0
+    c = pinv @ x[:, -w:].T
+    end = 2 * c[0] * t[-1] + c[1]  # slope at the last sample
+    return start, end
+
+
+def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
+    """Subtract the cubic that joins the records' end points with their end slopes.
+
+    After it the periodic extension of each record is continuous in value and slope, so the two
+    leading terms of the leakage, jump/(1 - z^-1) and slope jump T/(1 - z^-1)^2, are gone (the
+    second matters for a free mass still coasting at the end of the record).
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    n = x.shape[-1]
+    s = np.arange(n) / (n - 1)
+    dur = (n - 1) / fs_hz
+    v0, v1 = end_slopes(x, fs_hz)
+    dx = (x[:, -1] - x[:, 0])[:, None]
+    h01 = 3 * s**2 - 2 * s**3  # 0 -> 1, flat at both ends
+    h10 = s**3 - 2 * s**2 + s  # slope 1 at the start
+    h11 = s**3 - s**2  # slope 1 at the end
+    trend = dx * h01 + dur * (v0[:, None] * h10 + v1[:, None] * h11)
+    return x - x[:, :1] - trend
+
+
 def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = LRM_HALF_WIDTH,
                              degree: int = LRM_DEGREE, transient_degree: int = 1,
                              chunk: int = 20000, with_weight: bool = False):
@@ -150,8 +189,9 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
     and D(0) = 1. T(k) = M(0), weighted by how well the window separates G U from T: the two are
     told apart only where U is not itself close to a low-order polynomial over the window (a sweep
     turns too slowly near its start), so with rho = the relative residual of U after a degree-2
-    polynomial fit over the window, the estimate is applied in full for rho >= 0.6, not at all for
-    rho <= 0.4 (there only the end-point line is removed) and linearly in between.
+    polynomial fit over the window, the estimate is applied in full for rho >= 0.8, not at all for
+    rho <= 0.6 and linearly in between (``with_weight=True`` also returns that weight; the caller
+    falls back to the end-slope cubic where it is below 1).
     """
     nb = X.size
     R = half_width
@@ -191,7 +231,7 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
         resid = np.einsum("bij,bj->bi", proj[pos], Uw)
         norm = np.linalg.norm(Uw, axis=1)
         rho = np.linalg.norm(resid, axis=1) / np.where(norm > 0, norm, 1.0)
-        weight[c0:c0 + chunk] = np.clip((rho - 0.4) / 0.2, 0.0, 1.0)
+        weight[c0:c0 + chunk] = np.clip((rho - 0.6) / 0.2, 0.0, 1.0)
         out[c0:c0 + chunk] = T * weight[c0:c0 + chunk]
     return (out, weight) if with_weight else out
 
@@ -367,7 +407,9 @@ def etfe(
     if n_rec < min_records:
         raise InputError(f"{n_rec} record(s) to average, at least {min_records} needed")
 
-    if leakage_used in ("transient", "line"):
+    if leakage_used == "transient":
+        Yh = remove_hermite(Y, fs_hz)
+    if leakage_used in ("line", "transient"):
         Y = remove_line(Y)
     Uf = np.fft.rfft(F, axis=1)[:, 1:]
     Xf = np.fft.rfft(Y, axis=1)[:, 1:]
@@ -383,9 +425,14 @@ def etfe(
         ik = np.flatnonzero(keep)
         a = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0)
         b = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, Xf.shape[1])
+        Xh = np.fft.rfft(Yh, axis=1)[:, 1 : Xf.shape[1] + 1]
         Xf = Xf.copy()
         for i in range(n_rec):
-            Xf[i, a:b] -= local_rational_transient(Xf[i, a:b], Uf[i, a:b])
+            T, w_sep = local_rational_transient(Xf[i, a:b], Uf[i, a:b], with_weight=True)
+            Th = local_rational_transient(Xh[i, a:b], Uf[i, a:b])
+            # Separable bins: line + local rational transient; elsewhere (the top of a sweep) the
+            # end-slope cubic removes the next term of the leakage the local model cannot see.
+            Xf[i, a:b] = w_sep * (Xf[i, a:b] - T) + (1.0 - w_sep) * (Xh[i, a:b] - Th)
     f_hz = f_all[keep]
     Uk, Xk, power = Uf[:, keep], Xf[:, keep], power[keep]
     if f_hz.size < 3:

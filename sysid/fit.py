@@ -44,6 +44,10 @@ MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
 SIGN_MARGIN = 0.05  # reduced model: |Gf - Ghat| <= (1 - margin) |Gf| on its band
 PENALTY_WEIGHT = 30.0
 MIN_FIT_BINS = 8
+# Relative rms misfit above which the full model is "not supported". Linear simulated devices give
+# 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model order or
+# a second unmodelled mode gives more.
+MAX_SUPPORTED_NRMSE = 0.5
 PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|G| w^2)
 
 
@@ -341,8 +345,8 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
         messages.append("the fitted model has fewer than two resonant modes")
     elif not (band[0] <= res_hz[-1] <= band[1]):
         messages.append(f"the fitted structural resonance {res_hz[-1]:.4g} Hz lies outside the band")
-    if nrmse > 0.3:
-        messages.append(f"normalised error {nrmse:.2f} exceeds 0.3")
+    if nrmse > MAX_SUPPORTED_NRMSE:
+        messages.append(f"normalised error {nrmse:.2f} exceeds {MAX_SUPPORTED_NRMSE}")
     rel = np.array([unc[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")

@@ -47,13 +47,11 @@ def test_transient_removal_recovers_the_sampled_response(ideal_logs):
     tb, F, x = ideal_logs
     fr = etfe(F, x, FS, smooth=1)
     G = master_zoh_response(tb.master_model(), fr.f_hz, FS)
-    # Noise-free: what is left is the part of the record's transient that the local rational
-    # model cannot separate. Measured: <= 1.3 % from 1 Hz to 70 Hz (both modes included), growing
-    # to 5.8 % at 150 Hz where the sweep had just started and turns too slowly per bin.
-    low = _band(fr, 1.0, 70.0)
-    np.testing.assert_allclose(fr.raw_response[low], G[low], rtol=0.02)
-    high = _band(fr, 70.0, 150.0)
-    np.testing.assert_allclose(fr.raw_response[high], G[high], rtol=0.07)
+    # Noise-free: what is left is the part of the record's transient that neither the local
+    # rational model nor the end-slope cubic removes. Measured: <= 1.3 % from 1 Hz to 150 Hz
+    # (largest at the 1 Hz edge and next to the modes).
+    sel = _band(fr, 1.0, 150.0)
+    np.testing.assert_allclose(fr.raw_response[sel], G[sel], rtol=0.02)
     # The paper's bare ratio on the same record is off by far more than that above 10 Hz.
     plain = etfe(F, x, FS, smooth=1, leakage="none")
     err = np.abs(plain.raw_response / G - 1)
