@@ -125,6 +125,9 @@ def _none_if_nan(x):
               help="m/s of the hand's intended path toward the wall.")
 @click.option("--press-depth", type=click.FloatRange(min=0, min_open=True), default=0.02, show_default=True,
               help="m beyond the wall where the hand's intended path stops (press and hold).")
+@click.option("--wall", type=click.Choice(["unilateral", "bilateral"]), default="unilateral", show_default=True,
+              help="unilateral: the wall only pushes (contact can be lost); bilateral: it also pulls, the "
+                   "linear plant of the predicted limits (the slave then starts on the wall).")
 @click.option("--damping", type=click.FloatRange(min=0, min_open=True), default=None,
               help="N s/m of local damping for the damping compensator (default 5).")
 @click.option("--command-cutoff", type=click.FloatRange(min=0, min_open=True), default=None,
@@ -141,7 +144,7 @@ def _none_if_nan(x):
               help="Fig. 12 (with --lambda): slave position at contact, with and without cancellation.")
 @force_option
 def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu, duration, approach_speed,
-                   press_depth, damping, command_cutoff, force_cutoff, transparency_lambda, seed, trace_path,
+                   press_depth, wall, damping, command_cutoff, force_cutoff, transparency_lambda, seed, trace_path,
                    json_path, plot_path, force):
     """Run the teleoperator at hard contact with each compensator.
 
@@ -169,7 +172,9 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
 
     testbed = load_testbed(testbed_path)
     fs = testbed.loop.rate_hz
-    scenario = ContactScenario(approach_speed_m_s=approach_speed, press_depth_m=press_depth, duration_s=duration)
+    bilateral = wall == "bilateral"
+    scenario = ContactScenario(approach_speed_m_s=approach_speed, press_depth_m=press_depth, duration_s=duration,
+                               **({"start_gap_m": 1e-6} if bilateral else {}))
     scenario.check()
     cancel_ba, cancel_desc = (None, None)
     if "cancellation" in names:
@@ -193,6 +198,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
         "cancellation_filter": cancel_desc,
         "mu": mu,
         "seed": seed,
+        "wall": wall,
         "scenario": {"approach_speed_m_s": approach_speed, "press_depth_m": press_depth,
                      "start_gap_m": scenario.start_gap_m, "duration_s": duration},
         "tunings": tunings,
@@ -204,7 +210,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
     if grid is not None:
         n_ticks = int(round(duration * fs))
         with click.progressbar(length=n_ticks, label=f"simulating {len(names) * grid.size} runs") as bar:
-            res = sweep(testbed, comps, grid, mu=mu, scenario=scenario, rng=rng, progress=bar.update)
+            res = sweep(testbed, comps, grid, mu=mu, scenario=scenario, rng=rng, bilateral=bilateral,
+                        progress=bar.update)
         result["sweep"] = {"lo": float(grid[0]), "hi": float(grid[-1]), "step": float(grid[1] - grid[0])
                            if grid.size > 1 else 0.0, "n": int(grid.size)}
         result["lambda_max"] = {nm: _none_if_nan(res.lambda_max[nm]) for nm in names}
@@ -222,7 +229,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
     else:
         lam_arr = np.full(len(names), lam)
         tr = simulate(testbed, lam=lam_arr, compensation=[comps[nm] for nm in names], mu=mu, scenario=scenario,
-                      rng=rng, names=names)
+                      rng=rng, names=names, bilateral=bilateral)
         v = contact_stable(tr)
         result["lambda"] = lam
         result["stable"] = {nm: bool(v.stable[i]) for i, nm in enumerate(names)}

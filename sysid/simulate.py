@@ -11,8 +11,8 @@ Plant (integrated exactly between servo ticks)
   pulls). Each contact mode (free, in contact) is linear and advanced with its own exact ZOH matrices.
   The mode is chosen at the start of the period; if the state at the end of the period disagrees
   with that mode (contact made or lost within the period), that period is redone with ``substeps``
-  exact sub-steps, choosing the mode at the start of each (the switching instant is then resolved to
-  T/substeps).
+  (default 8) exact sub-steps, choosing the mode at the start of each (the switching instant is then
+  resolved to T/8 = 25 us: at a 30 mm/s strike, under 1 um of penetration).
 * Sensors at each tick k (sampled at kT): the encoders are quantised to their resolution, the force
   sensor reads Fc(kT) plus white noise. Actuators: the master command passes the DAC (quantised to
   ``force_resolution``, clipped at ``force_limit``) and gains white actuator noise. Both commands act
@@ -187,22 +187,20 @@ class Trace:
 
 
 def _slave_matrices(ms, ke, be, h):
+    """[[Phi | Gamma]] (2 x 3) of each contact mode over h: [p, v](t+h) = M @ [p, v, u](t)."""
     Af = np.array([[0.0, 1.0], [0.0, 0.0]])
     Ac = np.array([[0.0, 1.0], [-ke / ms, -be / ms]])
     B = np.array([[0.0], [1.0 / ms]])
-    Pf, Gf = zoh_matrices(Af, B, h)
-    Pc, Gc = zoh_matrices(Ac, B, h)
-    return Pf, Gf[:, 0], Pc, Gc[:, 0]
+    Mf = np.hstack(zoh_matrices(Af, B, h))
+    Mc = np.hstack(zoh_matrices(Ac, B, h))
+    return Mf, Mc
 
 
-def _advance_slave(p, v, u, in_contact, mats, ke, be):
-    """One exact step of each mode (state relative to the wall), chosen per element."""
-    Pf, Gf, Pc, Gc = mats
-    pf = Pf[0, 0] * p + Pf[0, 1] * v + Gf[0] * u
-    vf = Pf[1, 0] * p + Pf[1, 1] * v + Gf[1] * u
-    pc = Pc[0, 0] * p + Pc[0, 1] * v + Gc[0] * u
-    vc = Pc[1, 0] * p + Pc[1, 1] * v + Gc[1] * u
-    return np.where(in_contact, pc, pf), np.where(in_contact, vc, vf)
+def _advance_slave(Z, in_contact, mats):
+    """One exact step of each mode for Z = [p, v, u] (3, n) (state relative to the wall), chosen
+    per element; returns [p, v] (2, n)."""
+    Mf, Mc = mats
+    return np.where(in_contact, Mc @ Z, Mf @ Z)
 
 
 def _contact(p, v, ke, be):
@@ -227,7 +225,7 @@ def simulate(
     rng: np.random.Generator | None = None,
     names=None,
     record=TRACE_SIGNALS,
-    substeps: int = 20,
+    substeps: int = 8,
     fault_at_tick: int | None = None,
     bilateral: bool = False,
     progress=None,
@@ -310,6 +308,7 @@ def simulate(
     sub_mats = _slave_matrices(ms, ke, be, T / substeps)
     p = np.full(n_batch, mu * xu[0] - xw)
     v = np.zeros(n_batch)
+    Z = np.empty((3, n_batch))
 
     sensor_noise = sl.force_sensor_noise * rng.standard_normal((n, n_batch)) if sl.force_sensor_noise > 0 else None
     act_noise = m.actuator_noise * rng.standard_normal((n, n_batch)) if m.actuator_noise > 0 else None
@@ -362,14 +361,15 @@ def simulate(
                 s[:, k] = mu * xu[k]
         # Advance the plant over [kT, (k+1)T).
         X = Ad @ X + bF * F_act + drive[:, k : k + 1]
-        p1, v1 = _advance_slave(p, v, u_app, in_contact, mats, ke, be)
+        Z[0], Z[1], Z[2] = p, v, u_app
+        p1, v1 = _advance_slave(Z, in_contact, mats)
         switched = contact_of(p1, v1, ke, be) != in_contact
         if switched.any():
             idx = np.nonzero(switched)[0]
-            ps, vs_, us = p[idx], v[idx], u_app[idx]
+            Zs = Z[:, idx]
             for _ in range(substeps):
-                ps, vs_ = _advance_slave(ps, vs_, us, contact_of(ps, vs_, ke, be), sub_mats, ke, be)
-            p1[idx], v1[idx] = ps, vs_
+                Zs[:2] = _advance_slave(Zs, contact_of(Zs[0], Zs[1], ke, be), sub_mats)
+            p1[idx], v1[idx] = Zs[0], Zs[1]
         p, v = p1, v1
         if progress is not None and (k + 1) % 500 == 0:
             progress(500)
@@ -498,6 +498,7 @@ def sweep(
     mu: float = 1.0,
     scenario: ContactScenario = ContactScenario(),
     rng: np.random.Generator | None = None,
+    bilateral: bool = False,
     progress=None,
 ) -> SweepResult:
     """Largest stable gain of each compensator: every (compensator, lambda) pair in one batch run.
@@ -510,7 +511,7 @@ def sweep(
     lam = np.tile(lam_grid, len(names))
     comps = [compensations[nm] for nm in names for _ in lam_grid]
     tr = simulate(testbed, lam=lam, compensation=comps, mu=mu, scenario=scenario, rng=rng,
-                  record=("slave_position_m",), progress=progress)
+                  record=("slave_position_m",), bilateral=bilateral, progress=progress)
     v = contact_stable(tr)
     shape = (len(names), lam_grid.size)
     stable = v.stable.reshape(shape)
