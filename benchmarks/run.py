@@ -16,8 +16,9 @@ Figures (issue 7)
 * ``teleid fit`` on 3 CSV trials of the paper protocol vs ``benchmarks/baseline_fit.py`` (the plain
   numpy/scipy script): median of ``FIT_RUNS`` interleaved runs each; target ratio <= 0.5; both
   results' resonance errors against ``DEFAULT_TESTBED.master_model().resonances_hz()``.
-* ``teleid fit`` on a 30-minute, 5 kHz, 3-trial HDF5 log (a 1800 s log sweep 200 -> 0.1 Hz): wall
-  time <= 8 s, peak RSS <= 1.5 GB.
+* ``teleid fit`` on 30-minute, 5 kHz, 3-trial HDF5 logs, one a single 1800 s log sweep 200 -> 0.1 Hz
+  (``teleid excite --duration 1800`` + ``teleid record``), one the paper's 3 s sweep repeated 600
+  times (periodic): wall time <= 8 s, peak RSS <= 1.5 GB each.
 * ``teleid run-controller --sweep 1:40:1`` over the five compensators: <= 15 s.
 * One 3 s contact simulation through :mod:`sysid.simulate`: >= 50x faster than real time.
 * The Python controller's ``step``: median <= 20 us per call; the C header from ``teleid export
@@ -261,33 +262,84 @@ def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int 
         ratio = tf / tb
         rows.insert(0, Figure("teleid fit, 3 CSV trials", f"{tf:.2f} s", "-", None,
                               f"median of {runs}; CPU {median(r.cpu_s for r in fit_runs):.2f} s"))
-        rows.append(Figure("fit / baseline time ratio", f"{ratio:.2f}", f"<= {FIT_RATIO_TARGET}", ratio <= FIT_RATIO_TARGET))
+        cpu_ratio = median(r.cpu_s for r in fit_runs) / median(r.cpu_s for r in base_runs)
+        rows.append(Figure("fit / baseline time ratio", f"{ratio:.2f}", f"<= {FIT_RATIO_TARGET}", ratio <= FIT_RATIO_TARGET,
+                           f"wall; CPU-time ratio {cpu_ratio:.2f}; best-of-{runs} ratio "
+                           f"{min(r.wall_s for r in fit_runs) / min(r.wall_s for r in base_runs):.2f}"))
         model = json.loads(model_json.read_text())
         full = model.get("full") or {}
         rows.append(Figure("teleid fit resonance errors", resonance_errors(full.get("resonances_hz"), truth), "-", None,
                            f"{parameter_errors(full.get('parameters'))}; "
                            f"reduced {(model.get('reduced') or {}).get('resonance_hz', float('nan')):.2f} Hz"))
         model_path = model_json
+    rows += import_floor(runs)
     rows.append(Figure("baseline resonance errors", resonance_errors(base["full"]["resonances_hz"], truth), "-", None,
                        f"{parameter_errors(base['full']['parameters'])}; reduced {base['reduced']['resonance_hz']:.2f} Hz"))
     return rows, model_path
 
 
+def repeated_sweep_log(out: Path) -> Path:
+    """30 minutes of the paper's 3 s sweep played back to back (600 periods), 3 trials, one HDF5 log,
+    made with sysid.testbed.simulate_master and sysid.logs.write_log (cached)."""
+    log = out / "long-30min-repeated.h5"
+    if log.exists():
+        return log
+    import numpy as np
+
+    from sysid.excitation import SweepDesign, swept_sine
+    from sysid.logs import provenance, write_log
+    from sysid.testbed import DEFAULT_TESTBED, simulate_master
+
+    exc = swept_sine(SweepDesign())
+    repeats = round(LONG_DURATION_S / SweepDesign().duration_s)
+    rng = np.random.default_rng(3)
+    trials = {}
+    for i in range(3):  # one trial at a time keeps the generator's memory to one record
+        force = np.tile(exc.force_n, repeats)
+        trials[f"trial-{i + 1:03d}"] = (force, simulate_master(DEFAULT_TESTBED, force, exc.sample_rate_hz, rng=rng))
+    write_log(log, trials, sample_rate_hz=exc.sample_rate_hz,
+              attrs=provenance("benchmarks/run.py", note=f"paper sweep repeated {repeats} times"))
+    return log
+
+
+def import_floor(runs: int) -> list[Figure]:
+    """What a process pays before any work: importing numpy + scipy.optimize, with and without
+    scipy.signal (the baseline needs both; a fit that avoids scipy.signal saves the difference)."""
+    rows = []
+    for mods in ("numpy, scipy.optimize", "numpy, scipy.optimize, scipy.signal"):
+        rs = [run_timed([sys.executable, "-c", f"import {mods}"]) for _ in range(runs)]
+        rows.append(Figure(f"  import floor: {mods}", f"{median(r.wall_s for r in rs):.2f} s", "-", None,
+                           f"python -c 'import ...', median of {runs}; CPU {median(r.cpu_s for r in rs):.2f} s"))
+    return rows
+
+
 def fig_long(out: Path, *, fit_ok: bool) -> list[Figure]:
-    label_t, label_m = "teleid fit, 30 min x 3 trials HDF5", "  peak RSS of that fit"
-    if not fit_ok:
-        return [Figure(label_t, NA, f"<= {LONG_TARGET_S:g} s"), Figure(label_m, NA, "<= 1.5 GB")]
-    log = paper_log(out, duration_s=LONG_DURATION_S, name="long-30min")
-    r = run_timed(fit_command([log], out / "long-model.json"))
-    if not r.ok:
-        return [Figure(label_t, "failed", f"<= {LONG_TARGET_S:g} s", False, r.failure())]
-    size = log.stat().st_size / 1e6
-    return [
-        Figure(label_t, f"{r.wall_s:.2f} s", f"<= {LONG_TARGET_S:g} s", r.wall_s <= LONG_TARGET_S,
-               f"1800 s log sweep 200->0.1 Hz, 3 x 9e6 samples, {size:.0f} MB file; CPU {r.cpu_s:.2f} s"),
-        Figure(label_m, f"{r.max_rss_b / 1e9:.2f} GB", "<= 1.5 GB", r.max_rss_b <= LONG_RSS_TARGET_B,
-               f"one trial's force+position as float64 = {2 * 9e6 * 8 / 1e6:.0f} MB"),
-    ]
+    """``teleid fit`` on two 30-minute logs: one 1800 s log sweep (teleid excite + record) and the
+    paper's 3 s sweep repeated 600 times (a periodic excitation, averaged per period)."""
+    rows = []
+    cases = (
+        ("log sweep 200->0.1 Hz over 1800 s", lambda: paper_log(out, duration_s=LONG_DURATION_S, name="long-30min")),
+        ("paper sweep x 600 (periodic)", lambda: repeated_sweep_log(out)),
+    )
+    for what, make in cases:
+        label_t = f"teleid fit, 30 min x 3 trials HDF5: {what}"
+        label_m = "  peak RSS of that fit"
+        if not fit_ok:
+            rows += [Figure(label_t, NA, f"<= {LONG_TARGET_S:g} s"), Figure(label_m, NA, "<= 1.5 GB")]
+            continue
+        log = make()
+        r = run_timed(fit_command([log], out / f"{log.stem}-model.json"))
+        rss = Figure(label_m, f"{r.max_rss_b / 1e9:.2f} GB", "<= 1.5 GB", r.max_rss_b <= LONG_RSS_TARGET_B,
+                     f"the log's arrays: 3 x 2 x 9e6 float64 = {3 * 2 * 9e6 * 8 / 1e9:.2f} GB")
+        if not r.ok:
+            rows += [Figure(label_t, "failed", f"<= {LONG_TARGET_S:g} s", False,
+                            f"after {r.wall_s:.1f} s: {r.failure()}"), rss]
+            continue
+        model = json.loads((out / f"{log.stem}-model.json").read_text())
+        res = resonance_errors((model.get("full") or {}).get("resonances_hz"), truth_hz())
+        rows += [Figure(label_t, f"{r.wall_s:.2f} s", f"<= {LONG_TARGET_S:g} s", r.wall_s <= LONG_TARGET_S,
+                        f"CPU {r.cpu_s:.2f} s; {res}"), rss]
+    return rows
 
 
 def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None, str]:
@@ -344,14 +396,16 @@ def fig_contact(filt: Path | None) -> list[Figure]:
         return [Figure(label, NA, target, None, "sysid/simulate.py not there (or no known entry point)")]
     run, what = sim
     run()  # warm-up: imports, first-call set-up
-    times = []
+    times, cpu = [], []
     for _ in range(5):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     t = median(times)
     speed = 3.0 / t
-    return [Figure(label, f"{speed:.1f} x ({1e3 * t:.0f} ms)", target, speed >= REALTIME_TARGET, f"median of 5; {what}")]
+    return [Figure(label, f"{speed:.1f} x ({1e3 * t:.0f} ms)", target, speed >= REALTIME_TARGET,
+                   f"median of 5 (CPU {1e3 * median(cpu):.0f} ms, {1e6 * median(cpu) / 15000:.0f} us per 5 kHz tick); {what}")]
 
 
 def fig_step(filt: Path | None) -> list[Figure]:
