@@ -260,6 +260,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                 "tracking_rms_error_ratio": t.tracking_rms_error_ratio,
                 "tracking_lag_s": t.tracking_lag_s,
                 "felt_hf_share": _none_if_nan(t.felt_hf_share),
+                "displayed_hf_share": _none_if_nan(t.displayed_hf_share),
             }
             for nm, t in tp.items()
         }

@@ -532,7 +532,8 @@ class Transparency:
     tracking_rms_error_m: float
     tracking_rms_error_ratio: float  # rms error / rms of the master motion
     tracking_lag_s: float
-    felt_hf_share: float
+    felt_hf_share: float  # hand force on the handle (after the master's mechanics)
+    displayed_hf_share: float  # motor force Ff (what the controller displays)
 
 
 def transparency(
@@ -557,8 +558,9 @@ def transparency(
       arg(X_m/X_s)/(2 pi f) of the 2 Hz Fourier coefficients.
     * Feel: in the contact scenario, over 0.3 s from the first touch, the energy above ``band_hz`` of
       the hand's force on the handle (what the user feels: ku (xh - xu) + bu (vh - vu)) divided by
-      that of lam Fs, the contact force scaled by the gain. The paper's claim is that cancellation keeps
-      this share and the filters lose it.
+      that of lam Fs, the contact force scaled by the gain (``felt_hf_share``); the same for the motor
+      force Ff the controller displays (``displayed_hf_share``: 1 for a delay-only display). The
+      paper's claim is that cancellation keeps these shares and the filters lose them.
     """
     names = tuple(compensations)
     comps = [compensations[nm] for nm in names]
@@ -583,23 +585,28 @@ def transparency(
     rms_r = np.sqrt(np.mean((xr - xr.mean(axis=1, keepdims=True)) ** 2, axis=1))
 
     tc = simulate(ideal, lam=np.full(len(names), lam), compensation=comps, mu=mu, scenario=contact,
-                  record=("contact_force_n", "hand_force_n"))
+                  record=("contact_force_n", "hand_force_n", "feedback_force_n"))
     Fc = tc["contact_force_n"]
     share = np.full(len(names), np.nan)
+    shown = np.full(len(names), np.nan)
     for i in range(len(names)):
         touch = np.nonzero(Fc[i] > 0)[0]
         if touch.size == 0:
             continue
         i0 = touch[0]
         i1 = min(i0 + int(0.3 * fs), Fc.shape[1])
-        felt = tc["hand_force_n"][i, i0:i1]
         ref = lam * Fc[i, i0:i1]
         f = np.fft.rfftfreq(i1 - i0, 1 / fs)
         hf = f > band_hz
-        e_felt = np.sum(np.abs(np.fft.rfft(felt - felt.mean()))[hf] ** 2)
-        e_ref = np.sum(np.abs(np.fft.rfft(ref - ref.mean()))[hf] ** 2)
-        share[i] = e_felt / e_ref if e_ref > 0 else np.nan
+
+        def energy(x):
+            return np.sum(np.abs(np.fft.rfft(x - x.mean()))[hf] ** 2)
+
+        e_ref = energy(ref)
+        if e_ref > 0:
+            share[i] = energy(tc["hand_force_n"][i, i0:i1]) / e_ref
+            shown[i] = energy(-tc["feedback_force_n"][i, i0:i1]) / e_ref
     return {
-        nm: Transparency(float(rms_e[i]), float(rms_e[i] / rms_r[i]), float(lag[i]), float(share[i]))
+        nm: Transparency(float(rms_e[i]), float(rms_e[i] / rms_r[i]), float(lag[i]), float(share[i]), float(shown[i]))
         for i, nm in enumerate(names)
     }
