@@ -137,7 +137,7 @@ def contact_plot(trace, names, *, window_s: float | None = None):
     t0 = max(t[first] - 0.05, 0.0)
     t1 = t[-1] if window_s is None else t0 + window_s
     sel = (t >= t0) & (t <= t1)
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, (ax, az) = plt.subplots(2, 1, figsize=(8, 6))
     for i, nm in enumerate(names):
         ax.plot(t[sel], (xs[i, sel] - wall) * 1e3, lw=0.9, label=f"{nm} (lambda = {trace.lam[i]:g})")
     ax.axhline(0.0, color="k", lw=0.6, ls="--")
@@ -146,5 +146,12 @@ def contact_plot(trace, names, *, window_s: float | None = None):
     ax.set_ylabel("slave position - wall [mm]")
     ax.set_title("Slave at hard contact, with and without cancellation (paper Fig. 12)")
     ax.legend(loc="best", fontsize=8)
+    # The hold, at micrometre scale: where the contact loop's oscillation shows.
+    hold = t >= trace.hold_start_s
+    for i, nm in enumerate(names):
+        az.plot(t[hold], (xs[i, hold] - wall) * 1e6, lw=0.7, label=nm)
+    az.set_xlabel("time [s]")
+    az.set_ylabel("slave position - wall [um]")
+    az.set_title("Press and hold (zoom)", fontsize=9)
     fig.tight_layout()
     return fig
