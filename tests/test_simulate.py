@@ -167,3 +167,18 @@ def test_cli_refuses_bad_options(args, code, text):
 
     r = CliRunner().invoke(cli, ["run-controller", *args])
     assert r.exit_code == code and text in r.output, r.output
+
+
+@pytest.mark.parametrize("lam, bilateral", [(3.0, False), (12.0, False), (4.5, True)])
+def test_single_run_loop_equals_the_batch_loop(lam, bilateral):
+    # Quantisation on, noise off (noise draws depend on the batch's shape).
+    tb = replace(TB, master=replace(TB.master, actuator_noise=0.0), slave=replace(TB.slave, force_sensor_noise=0.0))
+    ba = tustin_ba(reduced_from_truth(TB.master_model()), FS)
+    comp = compensation_for("cancellation", FS, cancel_ba=ba)
+    one = simulate(tb, lam=lam, compensation=comp, bilateral=bilateral)
+    two = simulate(tb, lam=np.array([lam, 2.0]), compensation=comp, bilateral=bilateral)
+    for name, x in one.signals.items():
+        # The two loops differ only in the order of floating-point sums (matmul vs explicit):
+        # 1e-9 m / 1e-6 N absolute, far below one encoder count or DAC step.
+        np.testing.assert_allclose(x[0], two[name][0], atol=1e-9 if name.endswith("_m") else 1e-6, err_msg=name)
+    np.testing.assert_array_equal(one.saturated_ticks, two.saturated_ticks[:1])
