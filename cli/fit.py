@@ -54,7 +54,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.errors import FitError, InputError
     from sysid.etfe import etfe_from_recording, write_etfe
     from sysid.files import check_outputs, write_json_atomic
-    from sysid.fit import (fit_full, fit_reduced, full_response, reduced_response, tune_reduced_for_loop)
+    from sysid.fit import (cancellation_response, fit_full, fit_reduced, full_response, tune_reduced_for_loop)
     from sysid.logs import provenance, read_log
 
     check_outputs([out, etfe_path, plot_path], force=force)
@@ -108,7 +108,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
                                                        intersample=fr.intersample)))
         if reduced is not None:
             curves.append(("reduced (cancellation) model",
-                           reduced_response(reduced.model, fr.f_hz, fr.sample_rate_hz, intersample=fr.intersample)))
+                           cancellation_response(reduced.model, fr.f_hz, fr.sample_rate_hz,
+                                                 intersample=fr.intersample)))
         plots.save(plots.fit_plot(fr, curves), plot_path)
     click.echo(summary(fr, full, reduced, out, etfe_path, plot_path))
 
