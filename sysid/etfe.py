@@ -313,7 +313,8 @@ def etfe(
     estimator : {"etfe", "h1"}
         "etfe" (paper): mean over records of X/F, then boxcar of magnitude and phase.
         "h1": sum X F* / sum |F|^2 over records and the smoothing window (cross over auto
-        spectrum), magnitude and phase not smoothed again.
+        spectrum), magnitude and phase not smoothed again; ``raw_response`` is the same sum over
+        records only (per bin).
     smooth : int
         Boxcar width in bins (odd numbers centre the window; 1 = no smoothing).
     log_smooth : bool
@@ -346,7 +347,7 @@ def etfe(
     the raw ratio about its local mean stands in for the spread over records. Because output noise
     is smooth in frequency and the input power P(k) is not, the estimate is regularised as
     sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins (the error of a ratio is noise
-    over input). For "h1" it is further divided by sqrt(window width). Coherence:
+    over input). Coherence:
     |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
     """
     if estimator not in ESTIMATORS:
@@ -462,11 +463,10 @@ def etfe(
         mag = boxcar(np.abs(raw), h)
         phase = boxcar(np.unwrap(np.angle(raw)), h)
     else:
-        h1 = sxf / sff
-        raw = h1
+        h1 = sxf / sff  # smoothed cross- over auto-spectrum
+        raw = np.sum(Xk * Uk.conj(), axis=0) / np.sum(np.abs(Uk) ** 2, axis=0)  # per bin, unsmoothed
         mag = np.abs(h1)
         phase = np.unwrap(np.angle(h1))
-        uncertainty = uncertainty / np.sqrt(width)
 
     order = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
     if order:

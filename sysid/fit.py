@@ -600,8 +600,15 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
         comp = Compensation() if cand is None else Compensation(cancel_ba=cancellation_ba(cand, rate))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
 
+    band = (grid >= start.band_hz[0]) & (grid <= start.band_hz[1])
+    Gn = master_zoh_response(full.model, grid[band], rate)
+    Gh = filter_response(*cancellation_ba(model, rate), grid[band], rate)
     info = {
         "testbed": testbed_path,
+        # Not constrained: the objective is the loop's own stability limit, and the model that
+        # maximises it over-estimates |Gf| on part of the band (|Gf - Ghat| > |Gf| there). With
+        # that constraint kept the best worst case found on the default testbed is 7.3 (vs 60).
+        "max_overestimate_nominal": float(np.max(np.abs(1.0 - Gh / Gn))),
         "lambda_max_nominal": official(model, full.model),
         "lambda_max_worst": min(official(model, g) for g in grips),
         "lambda_max_nominal_band_fit": official(start.model, full.model),
