@@ -37,7 +37,8 @@ the run (the *window*) a contact is stable when both hold:
    (twenty encoder counts: a visible bounce; sub-micron separations while pressing with a few
    millinewtons at high gain are sensor-noise jitter, not a lost contact), and
 2. the oscillation has decayed: the rms of the slave position above 20 Hz over the last 0.25 s is
-   below ``osc_tol_m`` = 3 um.
+   below ``osc_tol_m`` = 3 um, and it is not growing: not more than twice its rms over the first
+   0.25 s of the window (unless it is below 0.2 um, the floor set by sensor-noise jitter).
 
 An unstable contact loop grows until the motor saturates and the slave bounces (millimetres), so
 clearly unstable runs fail (1) by two orders of magnitude; a clearly stable one decays to the
@@ -62,6 +63,8 @@ GAP_TOL_M = 20e-6
 OSC_TOL_M = 3e-6
 OSC_BAND_HZ = 20.0
 OSC_WINDOW_S = 0.25
+GROWTH_FACTOR = 2.0
+GROWTH_FLOOR_M = 0.2e-6
 
 
 @dataclass(frozen=True)
@@ -497,7 +500,8 @@ CRITERION_TEXT = (
     f"stable if, from {SETTLE_S} s after the hand's path stops to the end of the run, the slave never "
     f"separates from the wall by more than {GAP_TOL_M * 1e6:.0f} um (contact kept) and the rms of its "
     f"position above {OSC_BAND_HZ:.0f} Hz over the last {OSC_WINDOW_S} s is below {OSC_TOL_M * 1e6:.0f} um "
-    "(the impact's oscillation has decayed)"
+    f"and not above {GROWTH_FACTOR:g}x its rms over the window's first {OSC_WINDOW_S} s (unless below "
+    f"{GROWTH_FLOOR_M * 1e6:.1f} um) (the impact's oscillation has decayed, and is not growing)"
 )
 
 
@@ -519,9 +523,11 @@ def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float
     max_gap = np.max(trace.wall_m - w, axis=1)
     sos = butter(4, OSC_BAND_HZ, btype="highpass", fs=fs, output="sos")
     hp = sosfiltfilt(sos, w, axis=1)
-    tail = hp[:, -int(OSC_WINDOW_S * fs):]
-    osc = np.sqrt(np.mean(tail**2, axis=1))
-    stable = ok_num & (max_gap <= gap_tol_m) & (osc <= osc_tol_m) & ~trace.fault
+    nw = int(OSC_WINDOW_S * fs)
+    osc = np.sqrt(np.mean(hp[:, -nw:] ** 2, axis=1))
+    osc0 = np.sqrt(np.mean(hp[:, nw // 4: nw // 4 + nw] ** 2, axis=1))  # past the filter's start transient
+    growing = (osc > GROWTH_FACTOR * osc0) & (osc > GROWTH_FLOOR_M)
+    stable = ok_num & (max_gap <= gap_tol_m) & (osc <= osc_tol_m) & ~growing & ~trace.fault
     return ContactVerdict(stable=stable, max_gap_m=np.where(ok_num, max_gap, np.inf),
                           oscillation_rms_m=np.where(ok_num, osc, np.inf), window_s=(t0, n / fs),
                           criterion=CRITERION_TEXT)
