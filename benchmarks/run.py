@@ -7,14 +7,16 @@ with teleid itself (``teleid excite`` + ``teleid record``) and cached in ``bench
 only the first run pays for the 30-minute recording.
 
 A figure whose command does not exist yet prints "not available" instead of failing. The machine is
-shared (2 cores); the header prints the load average, and each timed figure is the median of several
-runs interleaved with its comparison, so a burst of load hits both sides alike.
+shared (2 cores) and other work only ever adds time, so a timed figure is the fastest of several runs
+(interleaved with its comparison, so a burst of load hits both sides alike), with the median and the
+child's CPU time in the notes; the two ``--help`` figures are medians, as issue 7 asks. The header
+prints the load average.
 
 Figures (issue 7)
 -----------------
 * ``teleid --help``, ``teleid fit --help``: median wall time of ``HELP_RUNS`` runs, target <= 0.3 s.
 * ``teleid fit`` on 3 CSV trials of the paper protocol vs ``benchmarks/baseline_fit.py`` (the plain
-  numpy/scipy script): median of ``FIT_RUNS`` interleaved runs each; target ratio <= 0.5; both
+  numpy/scipy script): fastest of ``FIT_RUNS`` interleaved runs each; target ratio <= 0.5; both
   results' resonance errors against ``DEFAULT_TESTBED.master_model().resonances_hz()``.
 * ``teleid fit`` on 30-minute, 5 kHz, 3-trial HDF5 logs, one a single 1800 s log sweep 200 -> 0.1 Hz
   (``teleid excite --duration 1800`` + ``teleid record``), one the paper's 3 s sweep repeated 600
@@ -49,7 +51,8 @@ BASELINE = Path(__file__).resolve().parent / "baseline_fit.py"
 COMPENSATORS = ("standard", "cancellation", "damping", "command_filter", "force_filter")
 
 HELP_RUNS = 7
-FIT_RUNS = 3
+FIT_RUNS = 5
+SWEEP_RUNS = 2
 HELP_TARGET_S = 0.3
 FIT_RATIO_TARGET = 0.5
 LONG_TARGET_S = 8.0
@@ -208,6 +211,12 @@ def median(values) -> float:
     return float(statistics.median(values))
 
 
+def spread(runs: list[Run]) -> str:
+    """'fastest of 5, median 2.31 s, CPU 2.02 s' for the note of a best-of-N figure."""
+    return (f"fastest of {len(runs)}, median {median(r.wall_s for r in runs):.2f} s, "
+            f"CPU {min(r.cpu_s for r in runs):.2f} s")
+
+
 # --------------------------------------------------------------------------------------- figures
 
 
@@ -247,10 +256,9 @@ def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int 
             base_runs.append(b)
             if f is not None:
                 fit_runs.append(f)
-    tb = median(r.wall_s for r in base_runs)
+    tb = min(r.wall_s for r in base_runs)
     base = json.loads(base_json.read_text())
-    rows = [Figure("baseline_fit.py, 3 CSV trials", f"{tb:.2f} s", "-", None,
-                   f"median of {runs}; CPU {median(r.cpu_s for r in base_runs):.2f} s")]
+    rows = [Figure("baseline_fit.py, 3 CSV trials", f"{tb:.2f} s", "-", None, spread(base_runs))]
     model_path = None
     if not fit_ok:
         rows.insert(0, Figure("teleid fit, 3 CSV trials", NA, f"<= {FIT_RATIO_TARGET} x baseline", None, "cli/fit.py not there"))
@@ -258,14 +266,13 @@ def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int 
         bad = next(r for r in fit_runs if not r.ok)
         rows.insert(0, Figure("teleid fit, 3 CSV trials", "failed", f"<= {FIT_RATIO_TARGET} x baseline", False, bad.failure()))
     else:
-        tf = median(r.wall_s for r in fit_runs)
+        tf = min(r.wall_s for r in fit_runs)
         ratio = tf / tb
-        rows.insert(0, Figure("teleid fit, 3 CSV trials", f"{tf:.2f} s", "-", None,
-                              f"median of {runs}; CPU {median(r.cpu_s for r in fit_runs):.2f} s"))
-        cpu_ratio = median(r.cpu_s for r in fit_runs) / median(r.cpu_s for r in base_runs)
+        rows.insert(0, Figure("teleid fit, 3 CSV trials", f"{tf:.2f} s", "-", None, spread(fit_runs)))
+        cpu_ratio = min(r.cpu_s for r in fit_runs) / min(r.cpu_s for r in base_runs)
+        med_ratio = median(r.wall_s for r in fit_runs) / median(r.wall_s for r in base_runs)
         rows.append(Figure("fit / baseline time ratio", f"{ratio:.2f}", f"<= {FIT_RATIO_TARGET}", ratio <= FIT_RATIO_TARGET,
-                           f"wall; CPU-time ratio {cpu_ratio:.2f}; best-of-{runs} ratio "
-                           f"{min(r.wall_s for r in fit_runs) / min(r.wall_s for r in base_runs):.2f}"))
+                           f"fastest wall times; ratio of medians {med_ratio:.2f}, of CPU times {cpu_ratio:.2f}"))
         model = json.loads(model_json.read_text())
         full = model.get("full") or {}
         rows.append(Figure("teleid fit resonance errors", resonance_errors(full.get("resonances_hz"), truth), "-", None,
@@ -308,8 +315,8 @@ def import_floor(runs: int) -> list[Figure]:
     rows = []
     for mods in ("numpy, scipy.optimize", "numpy, scipy.optimize, scipy.signal"):
         rs = [run_timed([sys.executable, "-c", f"import {mods}"]) for _ in range(runs)]
-        rows.append(Figure(f"  import floor: {mods}", f"{median(r.wall_s for r in rs):.2f} s", "-", None,
-                           f"python -c 'import ...', median of {runs}; CPU {median(r.cpu_s for r in rs):.2f} s"))
+        rows.append(Figure(f"  import floor: {mods}", f"{min(r.wall_s for r in rs):.2f} s", "-", None,
+                           "python -c 'import ...'; " + spread(rs)))
     return rows
 
 
@@ -372,10 +379,12 @@ def fig_sweep(out: Path, filt: Path | None) -> list[Figure]:
            "--json", out / "sweep.json", "--force"]
     if filt is not None:
         cmd += ["--filter", filt]
-    r = run_timed(cmd, timeout_s=TIMEOUT_S)
-    if not r.ok:
-        return [Figure(label, "failed", target, False, r.failure())]
-    note = f"CPU {r.cpu_s:.2f} s"
+    runs = [run_timed(cmd, timeout_s=TIMEOUT_S) for _ in range(SWEEP_RUNS)]
+    bad = [r for r in runs if not r.ok]
+    if bad:
+        return [Figure(label, "failed", target, False, bad[0].failure())]
+    r = min(runs, key=lambda r: r.wall_s)
+    note = spread(runs)
     try:
         lam = json.loads((out / "sweep.json").read_text()).get("lambda_max", {})
         note += "; lambda_max " + ", ".join(f"{k} {v:g}" for k, v in lam.items() if isinstance(v, (int, float)))
@@ -402,10 +411,11 @@ def fig_contact(filt: Path | None) -> list[Figure]:
         run()
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
-    t = median(times)
+    t = min(times)
     speed = 3.0 / t
     return [Figure(label, f"{speed:.1f} x ({1e3 * t:.0f} ms)", target, speed >= REALTIME_TARGET,
-                   f"median of 5 (CPU {1e3 * median(cpu):.0f} ms, {1e6 * median(cpu) / 15000:.0f} us per 5 kHz tick); {what}")]
+                   f"fastest of 5, median {1e3 * median(times):.0f} ms, CPU {1e3 * min(cpu):.0f} ms = "
+                   f"{1e6 * min(cpu) / 15000:.1f} us per 5 kHz tick; {what}")]
 
 
 def fig_step(filt: Path | None) -> list[Figure]:
