@@ -45,6 +45,16 @@ clearly unstable runs fail (1) by two orders of magnitude; a clearly stable one 
 noise floor (well below 1 um). Near the limit the decay is slow, and (2) asks that the impact's
 ringing (tens of um) fall by an order of magnitude within 0.5-1.5 s: a damping ratio of the
 dominant pole of ~0.005 or more.
+
+What the unilateral wall adds to the linear analysis
+----------------------------------------------------
+With ``bilateral=True`` (a wall that also pulls: the plant of :mod:`sysid.loop`) the simulated limits
+of all five compensators agree with the Nyquist predictions within ~10 %. With the real, unilateral
+wall a second limit appears that no linear loop shows: at the strike, lam times the impact force
+(~2 N at 30 mm/s) saturates the motor at its 20 N limit and kicks the master and hand back by
+millimetres; the slave is pulled off the wall and strikes again (make-and-break, the paper's Sec. 2
+momentum argument). On the bundled testbed this caps every compensator near lam ~ 10-17 whatever
+its linear limit.
 """
 
 from __future__ import annotations
