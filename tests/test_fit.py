@@ -13,7 +13,8 @@ from scipy.signal import chirp
 from cli.main import cli
 from sysid.errors import FitError, InputError, ParameterError
 from sysid.etfe import etfe, etfe_from_recording
-from sysid.fit import fit_full, fit_reduced, full_response, reduced_response, tf_zoh_response
+from sysid.fit import (cancellation_response, fit_full, fit_reduced, full_response, reduced_response,
+                       tf_zoh_response)
 from sysid.logs import read_log, write_log
 from sysid.loop import master_zoh_response
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, ReducedModel
@@ -58,15 +59,16 @@ def test_paper_fixture_full_model(paper_fit):
     truth, fr, full, _ = paper_fit
     assert full.supported, full.message
     # Issue 3: resonances within 1 %, masses and stiffnesses within 5 %, dampings within 15 %
-    # (measured: 0.1 %, 0.01 %; <= 0.2 %; <= 0.4 %).
+    # (measured: 0.07 % and 0.00 %; <= 0.2 %; <= 0.1 %).
     np.testing.assert_allclose(full.resonances_hz, truth.resonances_hz(), rtol=0.01)
     p, t = full.model.parameters(), truth.parameters()
     for name in ("motor_mass", "handle_mass", "transmission_stiffness", "user_stiffness"):
         np.testing.assert_allclose(p[name], t[name], rtol=0.05, err_msg=name)
     for name in ("transmission_damping", "user_damping"):
         np.testing.assert_allclose(p[name], t[name], rtol=0.15, err_msg=name)
-    # The reported 1-sigma uncertainties are small but not absurdly so: every parameter is within
-    # 5 sigma of the truth... or the uncertainty covers at least the 0.5 % bias of the ETFE.
+    # The reported 1-sigma uncertainties describe the noise, not the ETFE's small deterministic
+    # bias: every parameter is within 5 sigma plus 0.5 % of the truth (measured 0.5-5.8 sigma,
+    # errors <= 0.2 %).
     for name in FULL_PARAMETER_NAMES:
         assert abs(p[name] - t[name]) < 5 * full.uncertainties[name] + 0.005 * t[name], name
 
@@ -82,7 +84,8 @@ def test_backlash_fixture_resonances():
 def test_zoh_convention_matters_for_damping(paper_fit):
     truth, fr, full, _ = paper_fit
     # Fitting the continuous response to the ZOH-sampled ETFE (the half-sample delay ignored)
-    # biases the structural damping; the ZOH fit does not. Measured: ZOH 0.4 %, continuous 14 %.
+    # biases the structural damping more than the ZOH fit does. Measured: ZOH -0.14 %,
+    # continuous -1.3 % (the other parameters absorb most of the half-sample delay).
     fr_bl = replace(fr, intersample="bl")
     wrong = fit_full(fr_bl)
     z_true = truth.modes()[1].damping_ratio
@@ -152,16 +155,16 @@ def test_reduced_model_cancels_without_reversing_the_loop(paper_fit):
     assert 40 < lo < 72 < hi
     f = np.geomspace(lo, hi, 400)
     Gf = master_zoh_response(truth, f, FS)
-    Gh = reduced_response(red.model, f, FS)
+    Gh = cancellation_response(red.model, f, FS)  # the Tustin filter export writes
     # Eq. 6: |Gf - Ghat| < |Gf| over the band against the TRUE master, so the cancelled loop gain
-    # keeps its sign (measured max 0.53).
+    # stays below the uncancelled one (measured max 0.54).
     assert np.max(np.abs(Gf - Gh) / np.abs(Gf)) < 1.0
-    # ... and it attenuates at the structural mode (measured 0.3 of the uncancelled gain).
+    # ... and it attenuates at the structural mode (measured 0.10 of the uncancelled gain).
     at = np.abs(Gf - Gh) / np.abs(Gf)
     assert np.min(at[(f > 65) & (f < 80)]) < 0.5
-    # Deliberately small below 10 Hz (measured <= 0.1 of |Gf| at 1-10 Hz).
+    # Deliberately small below 10 Hz (measured <= 0.054 of |Gf| at 1-10 Hz).
     fl = np.geomspace(1, 10, 50)
-    assert np.all(np.abs(reduced_response(red.model, fl, FS)) < 0.2 * np.abs(master_zoh_response(truth, fl, FS)))
+    assert np.all(np.abs(cancellation_response(red.model, fl, FS)) < 0.2 * np.abs(master_zoh_response(truth, fl, FS)))
 
 
 def test_pure_mass_damper_has_no_structural_resonance(rng):
@@ -254,7 +257,7 @@ def test_cli_loop_tuning_beats_the_band_fit_for_every_grip(runner, tmp_path):
     t = d["reduced"]["tuned_for_loop"]
     assert t["grip_set"]["n_grips"] == 27 and d["loop"]["rate_hz"] == FS
     # The tuned model must keep every grip more stable than no cancellation and than the band fit
-    # (measured worst case 59.7 vs 5.1 uncancelled and 4.6 band fit; nominal 85 vs 5.5).
+    # (measured worst case 59.8 vs 5.1 uncancelled and 4.6 band fit; nominal 85 vs 5.6 and 25.0).
     assert t["lambda_max_worst"] >= t["lambda_max_worst_band_fit"]
     assert t["lambda_max_worst"] > 3 * t["lambda_max_worst_uncompensated"]
 
