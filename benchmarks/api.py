@@ -56,6 +56,31 @@ def contact_simulation(filter_path):
     return run, f"sysid.simulate.simulate, cancellation, lambda {CONTACT_LAMBDA:g}, {what}"
 
 
+def contact_batch(filter_path, n_runs: int = 40):
+    """``n_runs`` 3 s contact runs in one batch (standard and cancellation over a range of gains), the
+    way a sweep runs them: context for the single-run figure, per run."""
+    sim = _module("sysid.simulate")
+    ctl = _module("sysid.controller")
+    if sim is None or ctl is None or not hasattr(sim, "simulate"):
+        return None
+    import numpy as np
+
+    from sysid.testbed import DEFAULT_TESTBED
+
+    tb = DEFAULT_TESTBED
+    ba, what = cancel_ba(filter_path, tb)
+    half = n_runs // 2
+    comps = ([ctl.compensation_for("standard", tb.loop.rate_hz)] * half
+             + [ctl.compensation_for("cancellation", tb.loop.rate_hz, cancel_ba=ba)] * (n_runs - half))
+    lam = np.concatenate([np.linspace(1, 8, half), np.linspace(1, 30, n_runs - half)])
+    scenario = sim.ContactScenario(duration_s=3.0)
+
+    def run():
+        sim.simulate(tb, lam=lam, compensation=comps, scenario=scenario, rng=np.random.default_rng(0))
+
+    return run, f"batch of {n_runs} (standard and cancellation, several gains), {what}"
+
+
 def controller_stepper(filter_path):
     """One ``Controller.step`` of a scalar cancellation controller on varying measurements."""
     ctl = _module("sysid.controller")

@@ -418,6 +418,29 @@ def fig_contact(filt: Path | None) -> list[Figure]:
                    f"{1e6 * min(cpu) / 15000:.1f} us per 5 kHz tick; {what}")]
 
 
+def fig_contact_batch(filt: Path | None) -> list[Figure]:
+    """Context for the single-run figure: the same 3 s run inside a batch, per run."""
+    try:
+        from benchmarks import api
+    except ImportError:
+        import api
+    made = api.contact_batch(filt)
+    if made is None:
+        return []
+    run, what = made
+    run()
+    times, cpu = [], []
+    for _ in range(3):
+        t0, c0 = time.perf_counter(), time.process_time()
+        run()
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    n = 40
+    t = min(times)
+    return [Figure("  the same run in a batch of 40, per run", f"{3.0 * n / t:.0f} x ({1e3 * t / n:.0f} ms)", "-", None,
+                   f"fastest of 3, CPU {1e3 * min(cpu):.0f} ms for {n} runs; {what}")]
+
+
 def fig_step(filt: Path | None) -> list[Figure]:
     label, target = "Python controller step", f"<= {STEP_TARGET_US:g} us"
     try:
@@ -547,6 +570,7 @@ def main(argv=None) -> int:
     filt, header, note = section("export", filter_file, out, model)
     rows += section("run-controller sweep", fig_sweep, out, filt)
     rows += section("contact simulation", fig_contact, filt)
+    rows += section("contact simulation, batch", fig_contact_batch, filt)
     rows += section("controller step", fig_step, filt)
     rows += section("C filter", fig_c_filter, header, note)
 
