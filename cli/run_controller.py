@@ -172,16 +172,18 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
 
     testbed = load_testbed(testbed_path)
     fs = testbed.loop.rate_hz
-    bilateral = wall == "bilateral"
-    scenario = ContactScenario(approach_speed_m_s=approach_speed, press_depth_m=press_depth, duration_s=duration,
-                               **({"start_gap_m": 1e-6} if bilateral else {}))
-    scenario.check()
     cancel_ba, cancel_desc = (None, None)
     if "cancellation" in names:
         cancel_ba, cancel_desc = _cancel_filter(filter_path, testbed)
-        click.echo(f"cancellation filter: {cancel_desc}")
     elif filter_path is not None:
         raise ParameterError("--filter given but 'cancellation' is not among --compensators")
+    bilateral = wall == "bilateral"
+    scenario = ContactScenario(approach_speed_m_s=approach_speed, press_depth_m=press_depth, duration_s=duration,
+                               **({"start_gap_m": 1e-6} if bilateral else {}))
+    # A sweep needs the criterion's window; a single run may be shorter (then it has no verdict).
+    scenario.check(for_criterion=grid is not None)
+    if cancel_desc:
+        click.echo(f"cancellation filter: {cancel_desc}")
     tunings = {
         "damping_ns_per_m": damping or DEFAULT_DAMPING_NS_PER_M,
         "command_cutoff_hz": command_cutoff or DEFAULT_COMMAND_CUTOFF_HZ,
@@ -230,17 +232,22 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
         lam_arr = np.full(len(names), lam)
         tr = simulate(testbed, lam=lam_arr, compensation=[comps[nm] for nm in names], mu=mu, scenario=scenario,
                       rng=rng, names=names, bilateral=bilateral)
-        v = contact_stable(tr)
         result["lambda"] = lam
-        result["stable"] = {nm: bool(v.stable[i]) for i, nm in enumerate(names)}
-        result["max_gap_m"] = {nm: float(v.max_gap_m[i]) for i, nm in enumerate(names)}
-        result["oscillation_rms_m"] = {nm: float(v.oscillation_rms_m[i]) for i, nm in enumerate(names)}
         result["fault"] = {nm: bool(tr.fault[i]) for i, nm in enumerate(names)}
         result["saturated_ticks"] = {nm: int(tr.saturated_ticks[i]) for i, nm in enumerate(names)}
-        for i, nm in enumerate(names):
-            click.echo(f"{nm:<16} lambda={lam:g}: {'stable' if v.stable[i] else 'UNSTABLE'} "
-                       f"(max gap {v.max_gap_m[i] * 1e6:.1f} um, oscillation {v.oscillation_rms_m[i] * 1e6:.2f} um rms;"
-                       f" predicted limit {predicted[nm].lambda_max:.3g})")
+        if scenario.long_enough:
+            v = contact_stable(tr)
+            result["stable"] = {nm: bool(v.stable[i]) for i, nm in enumerate(names)}
+            result["max_gap_m"] = {nm: float(v.max_gap_m[i]) for i, nm in enumerate(names)}
+            result["oscillation_rms_m"] = {nm: float(v.oscillation_rms_m[i]) for i, nm in enumerate(names)}
+            for i, nm in enumerate(names):
+                click.echo(f"{nm:<16} lambda={lam:g}: {'stable' if v.stable[i] else 'UNSTABLE'} (max gap "
+                           f"{v.max_gap_m[i] * 1e6:.1f} um, oscillation {v.oscillation_rms_m[i] * 1e6:.2f} um rms;"
+                           f" predicted limit {predicted[nm].lambda_max:.3g})")
+        else:
+            result["stable"] = {nm: None for nm in names}
+            click.echo(f"--duration {duration} s ends before the criterion's window (hold from "
+                       f"{scenario.hold_start_s:.2f} s + 1.0 s): no stability verdict")
         if trace_path is not None:
             _write_trace(trace_path, tr, names, {"command": command_line(), "tool_version": __version__,
                                                  "lambda": lam, "mu": mu}, force)

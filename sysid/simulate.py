@@ -87,16 +87,22 @@ class ContactScenario:
     ramp_s: float = 0.02
     duration_s: float = 2.0
 
-    def check(self) -> None:
+    def check(self, *, for_criterion: bool = True) -> None:
+        """Refuse non-positive values; with ``for_criterion``, a run too short for the criterion."""
         for name in ("start_gap_m", "approach_speed_m_s", "press_depth_m", "ramp_s", "duration_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ParameterError(f"scenario {name}={v!r} must be positive")
-        if self.hold_start_s + SETTLE_S + 2 * OSC_WINDOW_S > self.duration_s:
+        if for_criterion and not self.long_enough:
             raise ParameterError(
                 f"scenario duration_s={self.duration_s} s is too short: the hold starts at "
                 f"{self.hold_start_s:.3f} s and the criterion needs {SETTLE_S + 2 * OSC_WINDOW_S} s more"
             )
+
+    @property
+    def long_enough(self) -> bool:
+        """Whether the run leaves the criterion its window after the hold starts."""
+        return self.hold_start_s + SETTLE_S + 2 * OSC_WINDOW_S <= self.duration_s
 
     @property
     def distance_m(self) -> float:
@@ -140,7 +146,7 @@ class TrackingScenario:
     amplitude_m: float = 0.005
     duration_s: float = 2.0
 
-    def check(self) -> None:
+    def check(self, *, for_criterion: bool = False) -> None:
         for name in ("frequency_hz", "amplitude_m", "duration_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -357,7 +363,7 @@ def simulate(
     -------
     Trace
     """
-    scenario.check()
+    scenario.check(for_criterion=False)
     if not np.isfinite(mu) or mu <= 0:
         raise ParameterError(f"{mu=} must be positive")
     if substeps < 1:
@@ -614,6 +620,7 @@ def sweep(
     The simulated limit of a compensator is the largest grid gain below its first unstable one
     (:func:`contact_stable`); islands of stability above a failure do not count.
     """
+    scenario.check(for_criterion=True)
     lam_grid = np.asarray(lam_grid, dtype=float)
     names = tuple(compensations)
     lam = np.tile(lam_grid, len(names))
