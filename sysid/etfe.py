@@ -58,6 +58,7 @@ ESTIMATORS = ("etfe", "h1")
 LEAKAGE_METHODS = ("transient", "line", "none")
 LRM_HALF_WIDTH = 6  # R: 13 bins per local window, 8 complex unknowns (degree 2 each)
 LRM_DEGREE = 2
+SEPARABLE_RHO = (0.4, 0.6)  # local-model transient weight 0 below, 1 above (local_rational_transient)
 MIN_PERIODS = 3  # auto-detected periodic segments: one dropped as transient, >= 2 averaged
 MIN_PERIOD_SAMPLES = 32
 PERIODIC_TOLERANCE = 0.02  # |F[k+P] - F[k]| relative to the force's peak, over the segment
@@ -189,8 +190,9 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
     and D(0) = 1. T(k) = M(0), weighted by how well the window separates G U from T: the two are
     told apart only where U is not itself close to a low-order polynomial over the window (a sweep
     turns too slowly near its start), so with rho = the relative residual of U after a degree-2
-    polynomial fit over the window, the estimate is applied in full for rho >= 0.8, not at all for
-    rho <= 0.6 and linearly in between (``with_weight=True`` also returns that weight; the caller
+    polynomial fit over the window, the estimate is applied in full for rho >= 0.6, not at all for
+    rho <= 0.4 and linearly in between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves the noise
+    blow-ups near 100 Hz on noisy sweeps but leaves 2.5 % errors on noise-free cancelled records) (``with_weight=True`` also returns that weight; the caller
     falls back to the end-slope cubic where it is below 1).
     """
     nb = X.size
@@ -231,7 +233,7 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
         resid = np.einsum("bij,bj->bi", proj[pos], Uw)
         norm = np.linalg.norm(Uw, axis=1)
         rho = np.linalg.norm(resid, axis=1) / np.where(norm > 0, norm, 1.0)
-        weight[c0:c0 + chunk] = np.clip((rho - 0.6) / 0.2, 0.0, 1.0)
+        weight[c0:c0 + chunk] = np.clip((rho - SEPARABLE_RHO[0]) / (SEPARABLE_RHO[1] - SEPARABLE_RHO[0]), 0.0, 1.0)
         out[c0:c0 + chunk] = T * weight[c0:c0 + chunk]
     return (out, weight) if with_weight else out
 

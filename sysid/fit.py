@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import FitError, InputError, ParameterError
+from .errors import FitError, ParameterError
 from .etfe import FrequencyResponse
 from .models import FULL_PARAMETER_NAMES, REDUCED_PARAMETER_NAMES, FullModel, ReducedModel
 
