@@ -8,7 +8,7 @@ Leakage of the non-periodic record (``leakage="transient"``, the default)
     The paper's sweep ends at 0.1 Hz with the master still moving, so the record is not a period of
     a steady state. For a linear system started at rest, the DFT of the record over bins k is exactly
 
-        X(k) = G(z_k) F(k) - T(z_k),   T(z) = sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N),
+        X(k) = G(z_k) F(k) + T(z_k),   T(z) = -sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N),
 
     where x_free is the free response that the record's final state would have produced after the
     end (its "tail"; Pintelon & Schoukens, System Identification, 2nd ed., Sec. 2.6 and 7.2). T is a
@@ -24,9 +24,8 @@ Leakage of the non-periodic record (``leakage="transient"``, the default)
        IFAC SYSID 2012; the LPM of Pintelon et al., MSSP 2010, with a local denominator so that it
        follows lightly damped modes): on the 2R+1 bins around k, X(k+r) D(r) = N(r) F(k+r) + M(r)
        with polynomials N, D of degree 2 and M of degree 1 in r (D(0) = 1), solved by linear
-       least squares; T(k) ~ -M(0), applied only where the window can separate the two (see
-       :func:`local_rational_transient`; near the start of a sweep it cannot, but there the
-       remaining transient is already small);
+       least squares; T(k) ~ M(0), applied only where the window can separate the two (see
+       :func:`local_rational_transient`; near the start of a sweep it cannot);
     3. where the local model cannot separate the two, use instead the record with the cubic that
        also matches its end slopes removed (:func:`remove_hermite`: the slope jump's term
        T/(1 - z^-1)^2, which dominates there for a device still coasting at the end);
@@ -56,7 +55,7 @@ from .errors import InputError, ParameterError
 
 ESTIMATORS = ("etfe", "h1")
 LEAKAGE_METHODS = ("transient", "line", "none")
-LRM_HALF_WIDTH = 6  # R: 13 bins per local window, 8 complex unknowns (degree 2 each)
+LRM_HALF_WIDTH = 6  # R: 13 bins per local window, 8 complex unknowns (N, D of degree 2, M of 1)
 LRM_DEGREE = 2
 SEPARABLE_RHO = (0.4, 0.6)  # local-model transient weight 0 below, 1 above (local_rational_transient)
 MIN_PERIODS = 3  # auto-detected periodic segments: one dropped as transient, >= 2 averaged
