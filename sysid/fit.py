@@ -4,8 +4,11 @@ Sampling convention. The log records position[k] = xm(kT) before force[k] acts a
 held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discretisation of its
 transfer function, Gf_zoh(e^{jwT}) (:func:`sysid.loop.master_zoh_response`), not Gf(jw). Near
 200 Hz at 5 kHz the two differ by about half a sample of delay (7 deg), as much phase as the
-structural mode's damping gives it. Both fits therefore compare the *ZOH-sampled* response of the
-continuous-time model with the ETFE; the parameters stay the continuous, physical ones.
+structural mode's damping gives it. The full fit therefore compares the *ZOH-sampled* response of
+the continuous-time model with the ETFE (the parameters stay the continuous, physical ones); for
+band-limited data (``FrequencyResponse.intersample == "bl"``, e.g. Silverbox) the continuous
+response. Both fits use the unsmoothed trial mean ``raw_response``, so the boxcar does not widen
+the lightly damped peak.
 
 Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, fitted by
 weighted complex least squares (``scipy.optimize.least_squares``, real and imaginary parts)
@@ -26,10 +29,11 @@ with an antiresonance below it, the model is reported as not supported rather th
 
 Reduced model (Fig. 7b, Eq. 7): Ghat = 1/(m s^2 + b s + k) fitted to the ETFE over a band around
 the structural mode (default: from the geometric mean of antiresonance and resonance to three
-times the resonance), with the same weights, subject to the cancellation never reversing the
-loop on the band (Eq. 6): |Gf - Ghat| <= (1 - margin)|Gf| and Re((Gf - Ghat)/Gf) >= margin, i.e.
-never above the true response in magnitude nor in its in-phase part, as stiff penalties on
-violations. The reduced model is a cancellation filter, so for device logs it is compared in the
+times the resonance), with the same weights, subject to the cancellation never making the loop
+larger on the band (Eq. 6): |Gf - Ghat| <= (1 - margin)|Gf|, as a penalty on violations. (A
+stricter half-plane condition Re((Gf - Ghat)/Gf) >= 0 everywhere on the band was tried: on the
+default testbed it cuts the attenuation at the mode from 5.5 to 2.1 and the stable gain from 25
+to 7.8, so it is not imposed.) The reduced model is a cancellation filter, so for device logs it is compared in the
 form it runs in: its Tustin discretisation at the log's rate (:func:`cancellation_response`; the
 ZOH half-sample delay of the device then shows as a residual the fit trades off, instead of a
 phase error that export would add afterwards). For band-limited data the continuous model.
