@@ -325,12 +325,12 @@ def fig_long(out: Path, *, fit_ok: bool) -> list[Figure]:
     paper's 3 s sweep repeated 600 times (a periodic excitation, averaged per period)."""
     rows = []
     cases = (
-        ("log sweep 200->0.1 Hz over 1800 s", lambda: paper_log(out, duration_s=LONG_DURATION_S, name="long-30min")),
-        ("paper sweep x 600 (periodic)", lambda: repeated_sweep_log(out)),
+        ("log sweep 200->0.1 Hz over 1800 s", "log sweep", lambda: paper_log(out, duration_s=LONG_DURATION_S, name="long-30min")),
+        ("paper sweep x 600 (periodic)", "sweep x 600", lambda: repeated_sweep_log(out)),
     )
-    for what, make in cases:
+    for what, short, make in cases:
         label_t = f"teleid fit, 30 min x 3 trials HDF5: {what}"
-        label_m = "  peak RSS of that fit"
+        label_m = f"  peak RSS of that fit ({short})"
         if not fit_ok:
             rows += [Figure(label_t, NA, f"<= {LONG_TARGET_S:g} s"), Figure(label_m, NA, "<= 1.5 GB")]
             continue
@@ -579,8 +579,8 @@ def main(argv=None) -> int:
     print(text)
     (out / "bench.json").write_text(json.dumps({"machine": machine(), "figures": [asdict(r) for r in rows]}, indent=2))
     (out / "bench.txt").write_text(f"{machine()}\n\n{text}\n")
-    missed = [r.name for r in rows if r.holds is False]
-    missing = [r.name for r in rows if r.measured == NA]
+    missed = [r.name.strip() for r in rows if r.holds is False]
+    missing = [r.name.strip() for r in rows if r.measured == NA]
     print(f"\n{len(missed)} target(s) missed" + (": " + "; ".join(missed) if missed else "")
           + (f"; not available: {'; '.join(missing)}" if missing else ""))
     return 0
