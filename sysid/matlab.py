@@ -44,8 +44,10 @@ def _load_v5(path: Path) -> dict:
 
     try:
         raw = scipy.io.loadmat(path, squeeze_me=False, struct_as_record=True)
-    except (ValueError, TypeError, OSError, NotImplementedError) as exc:
-        raise InputError(f"{path}: not a readable MATLAB file ({str(exc).splitlines()[0][:200]})") from None
+    except Exception as exc:  # noqa: BLE001 - any parser failure on a damaged file is bad input
+        # (scipy raises MatReadError, ValueError, struct.error, zlib.error, ... on damaged files)
+        text = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+        raise InputError(f"{path}: not a readable MATLAB file ({text})") from None
     return {k: v for k, v in raw.items() if not k.startswith("__")}
 
 
@@ -75,8 +77,9 @@ def _load_v73(path: Path, names: set[str]) -> dict:
                 out[name] = ds[()]
     except InputError:
         raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise InputError(f"{path}: damaged or unreadable MATLAB 7.3 file ({str(exc).splitlines()[0][:200]})") from None
+    except Exception as exc:  # noqa: BLE001 - h5py raises many types on damaged files
+        text = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
+        raise InputError(f"{path}: damaged or unreadable MATLAB 7.3 file ({text})") from None
     return out
 
 
@@ -93,6 +96,9 @@ def _variable(data: dict, expr: str, path: Path) -> np.ndarray:
         if arr.size != 1 and min(arr.shape) != 1:
             raise InputError(f"{path}: variable {name!r} has shape {arr.shape}; expected a vector")
         arr = arr.astype(float).reshape(-1) if arr.size != 1 else arr.astype(float).reshape(())
+        if value is not None and value.ndim and arr.ndim and value.size != arr.size:
+            raise InputError(f"{path}: cannot multiply in {expr!r}: {name!r} has {arr.size} samples, "
+                             f"the rest {value.size}")
         value = arr if value is None else value * arr
     return np.asarray(value)
 
