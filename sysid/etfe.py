@@ -502,6 +502,10 @@ def etfe(
 
 def etfe_from_recording(recording, **options) -> FrequencyResponse:
     """:func:`etfe` on the trials of a :class:`sysid.logs.Recording` (all trials equally long)."""
+    for t in recording.trials:
+        if np.all(t.force == t.force[0]):
+            where = f"{t.source}: trial {t.name}" if t.source else f"trial {t.name}"
+            raise InputError(f"{where}: the force is constant (zero excitation): nothing to estimate")
     lengths = {len(t) for t in recording.trials}
     if len(lengths) != 1:
         raise InputError(
