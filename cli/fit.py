@@ -143,7 +143,12 @@ def model_document(fr, full_out, full, reduced, testbed, prov) -> dict:
                  "intersample": fr.intersample, "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]},
         "full_verdict": {"supported": bool(full.supported), "message": full.message},
     }
-    if full_out is not None and full_out.model is not None:
+    if full_out is not None and full_out.model is not None and not full_out.supported:
+        # Written for the record but not as "full": readers would otherwise use a rejected model.
+        doc["full_verdict"]["rejected_fit"] = {"parameters": full_out.model.parameters(),
+                                               "resonances_hz": list(full_out.resonances_hz),
+                                               "nrmse": full_out.nrmse}
+    if full_out is not None and full_out.model is not None and full_out.supported:
         doc["full"] = {
             "parameters": full_out.model.parameters(),
             "uncertainties": full_out.uncertainties,

@@ -456,8 +456,9 @@ def etfe(
     sxf = boxcar(np.sum(Xk * Uk.conj(), axis=0), h)
     sff = boxcar(np.sum(np.abs(Uk) ** 2, axis=0), h)
     sxx = boxcar(np.sum(np.abs(Xk) ** 2, axis=0), h)
-    coherence = np.abs(sxf) ** 2 / (sxx * sff)
-    coherence = np.where(n_rec * width >= 2, np.clip(coherence, 0.0, 1.0), np.nan)
+    den = sxx * sff
+    coherence = np.abs(sxf) ** 2 / np.where(den > 0, den, 1.0)
+    coherence = np.where((n_rec * width >= 2) & (den > 0), np.clip(coherence, 0.0, 1.0), np.nan)
 
     uncertainty = np.sqrt(var)
     if estimator == "etfe":

@@ -57,6 +57,7 @@ MIN_FIT_BINS = 8
 # 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model order or
 # a second unmodelled mode gives more.
 MAX_SUPPORTED_NRMSE = 0.5
+MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
 PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|G| w^2)
 
 
@@ -264,6 +265,27 @@ def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.
     return np.array([mm, mh, km, bm, ku, bu])
 
 
+def _single_mode_cost(f, G, sw, fs, intersample, m0, f_res) -> float:
+    """Least-squares cost of the best 1/(m s^2 + b s + k) under the full fit's weights."""
+    from scipy.optimize import least_squares
+
+    def resid(theta):
+        r = (reduced_response(ReducedModel(*np.exp(theta)), f, fs, intersample=intersample) - G) * sw
+        return np.concatenate([r.real, r.imag])
+
+    best = np.inf
+    k0 = m0 * (2 * np.pi * f_res) ** 2
+    for scale in (1.0, 3.0):  # the motor mass alone, or more of the mass moving
+        for zeta in (0.03, 0.3):
+            m = m0 * scale
+            theta0 = np.log([m, 2 * zeta * np.sqrt(k0 * scale * m), k0 * scale])
+            try:
+                best = min(best, least_squares(resid, theta0, x_scale="jac", max_nfev=200).cost)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+    return float(best)
+
+
 def _damping_ratios(model: FullModel) -> tuple[tuple, tuple]:
     modes = model.modes()
     return tuple(m.frequency_hz for m in modes), tuple(m.damping_ratio for m in modes)
@@ -370,6 +392,16 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
     rel = np.array([unc[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
+    # Model order: a single mass-spring-damper fitted over the same bins with the same weights must
+    # explain clearly less (weighted squared error at least MIN_ORDER_GAIN times larger); else the
+    # second mode is not in the data (e.g. a one-mode device whose low-frequency noise the extra
+    # mode absorbs).
+    single_cost = _single_mode_cost(f, G, sw, fs, fr.intersample, mm0, f_struct)
+    if single_cost < MIN_ORDER_GAIN * best.cost:
+        messages.append(
+            f"a single mass-spring-damper explains the data almost as well (weighted error "
+            f"{single_cost / max(best.cost, 1e-300):.2f}x the two-mass model's, below {MIN_ORDER_GAIN:g}x)"
+        )
     supported = not messages
     message = "fit supported by the data" if supported else "; ".join(messages)
     return FullFit(

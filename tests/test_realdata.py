@@ -68,3 +68,15 @@ def test_cli_on_matlab_files(realdata, tmp_path):
     d = json.loads(out.read_text())
     assert d["full"] is None and "no structural resonance" in d["full_verdict"]["message"]
     assert abs(d["reduced"]["parameters"]["mass"] / 95.11 - 1) < 0.15
+
+
+def test_silverbox_snls_is_one_mode_and_its_resonance_moves_down(realdata):
+    # README: noise of rising amplitude, then multisines; the resonance moves with amplitude
+    # (about 68-70 Hz). The two-mass model must be rejected (it only absorbs low-frequency noise
+    # with an invented 0.8 Hz mode: measured no gain over one mode, 1.00x), and the one-mode
+    # resonance must sit below the small-signal Schroeder value (measured 69.8 Hz vs 72.7 Hz).
+    fr = etfe_from_recording(read_log(realdata / "silverbox" / "SNLS80mV.mat"), detrend=True)
+    full = fit_full(fr)
+    assert not full.supported and "single mass-spring-damper" in full.message
+    red = fit_reduced(fr, full=full)
+    assert 67.0 <= red.model.resonance_hz <= 71.0
