@@ -36,9 +36,29 @@ def attenuation(verify_path):
     print(f"ok: attenuation at the mode: data {data:.2f}, model {model:.2f}")
 
 
+def controller(rc_path):
+    lim = json.loads(open(rc_path).read())["lambda_max"]
+    std, can = lim["standard"], lim["cancellation"]
+    assert 4 <= std <= 6, f"standard lambda_max {std} is outside the paper's 4-6"
+    assert can >= 3 * std, f"cancellation lambda_max {can} is below 3x the standard's {std}"
+    print(f"ok: lambda_max standard {std}, cancellation {can} ({can / std:.1f}x)")
+
+
+def prediction(rc_path, rel_tol):
+    d = json.loads(open(rc_path).read())
+    for comp, sim in d["lambda_max"].items():
+        pred = d["predicted_lambda_max"][comp]
+        assert sim is not None and pred is not None, f"{comp}: no limit found (sim {sim}, predicted {pred})"
+        err = abs(sim / pred - 1)
+        assert err <= float(rel_tol), f"{comp}: simulated {sim} vs predicted {pred:.2f} ({err:.0%})"
+    print("ok: simulated and predicted limits agree: " + ", ".join(
+        f"{c} {d['lambda_max'][c]} / {d['predicted_lambda_max'][c]:.1f}" for c in d["lambda_max"]))
+
+
 def main(argv):
     cmd, *args = argv
-    {"same-log": same_log, "resonances": resonances, "attenuation": attenuation}[cmd](*args)
+    {"same-log": same_log, "resonances": resonances, "attenuation": attenuation,
+     "controller": controller, "prediction": prediction}[cmd](*args)
 
 
 if __name__ == "__main__":
