@@ -103,7 +103,16 @@ def write_report(out: Path) -> Path:
         lines.append(f"| cancellation (tuned to the loop) | {_fmt(sweep_t['lambda_max']['cancellation'])} | "
                      f"{_fmt(sweep_t['predicted_lambda_max'].get('cancellation'))} |")
     if "transparency" in sweep:
-        lines += ["", "## Transparency at a common λ", "", "```", json.dumps(sweep["transparency"], indent=2), "```"]
+        lines += ["", "## Transparency: the price of each stabiliser at a common λ", "",
+                  "Free-space 2 Hz tracking (rms error as a share of the motion, and lag), and the share of the",
+                  "slave's contact-force energy above 20 Hz that the controller displays and that the hand feels.", "",
+                  "| compensator | tracking rms error | lag [ms] | HF force displayed | HF force felt |",
+                  "| --- | --- | --- | --- | --- |"]
+        for comp, t in sweep["transparency"].items():
+            if not isinstance(t, dict):
+                continue
+            lines.append(f"| {comp} | {t['tracking_rms_error_ratio']:.1%} | {1e3 * t['tracking_lag_s']:.2f} | "
+                         f"{t['displayed_hf_share']:.2f} | {t['felt_hf_share']:.1%} |")
     lines += ["", "## Figures", "",
               "- Fig. 9, swept sine input and master response: `fig9-record.png`",
               "- Fig. 10, ETFE with the full and the reduced model: `fig10-fit.png`",
