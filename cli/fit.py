@@ -166,7 +166,10 @@ def model_document(fr, full_out, full, reduced, testbed, prov) -> dict:
             "resonance_hz": reduced.model.resonance_hz,
             "damping_ratio": reduced.model.damping_ratio,
             "band_hz": list(reduced.band_hz),
-            "quality": {"nrmse": reduced.nrmse, "max_overestimate": reduced.max_overestimate},
+            "quality": {"nrmse": reduced.nrmse, "max_overestimate": reduced.max_overestimate,
+                        # Eq. 6 keeps its sign on the band where Re(Ghat/Gf) < 1
+                        "max_re_ratio": reduced.max_re_ratio, "sign_limit": 1.0 - reduced.sign_margin,
+                        "notes": list(reduced.notes)},
             "tuned_for_loop": reduced.tuned_for_loop,
         }
     if testbed is not None:
@@ -196,11 +199,16 @@ def summary(fr, full, reduced, out, etfe_path, plot_path) -> str:
         m = reduced.model
         lines.append(f"reduced model {reduced.band_hz[0]:.3g}-{reduced.band_hz[1]:.4g} Hz: m = {m.mass:.5g} kg, "
                      f"b = {m.damping:.5g} N s/m, k = {m.stiffness:.5g} N/m (resonance {m.resonance_hz:.4g} Hz); "
-                     f"nrmse {reduced.nrmse:.3f}, max |Gf-Ghat|/|Gf| {reduced.max_overestimate:.2f}")
+                     f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f} "
+                     f"(Eq. 6 keeps its sign below 1)")
         t = reduced.tuned_for_loop
         if t:
             lines.append(f"  tuned for {t['testbed']}: worst-case lambda_max {t['lambda_max_worst']:.3g} over "
                          f"{t['grip_set']['n_grips']} grips (band fit {t['lambda_max_worst_band_fit']:.3g}, "
                          f"no cancellation {t['lambda_max_worst_uncompensated']:.3g}); nominal {t['lambda_max_nominal']:.3g}")
+            s = t["sign_rule"]
+            if not s["imposed"] and s["lambda_max_worst_sign_safe"] is not None:
+                lines.append(f"  Eq. 6 sign rule not imposed (max Re(Ghat/Gf) {s['max_re_ratio_nominal']:.2f}); "
+                             f"the sign-safe optimum reaches worst case {s['lambda_max_worst_sign_safe']:.3g}")
     lines.append(f"wrote {out}" + "".join(f", {p}" for p in (etfe_path, plot_path) if p is not None))
     return "\n".join(lines)

@@ -27,16 +27,16 @@ which fix mm, km, mh, ku through the exact relations of the 4th-order model
 and a few damping ratios are tried from there (the best cost wins). When the data show no peak
 with an antiresonance below it, the model is reported as not supported rather than fitted.
 
-Reduced model (Fig. 7b, Eq. 7): Ghat = 1/(m s^2 + b s + k) fitted to the ETFE over a band around
-the structural mode (default: from the geometric mean of antiresonance and resonance to three
-times the resonance), with the same weights, subject to the cancellation never making the loop
-larger on the band (Eq. 6): |Gf - Ghat| <= (1 - margin)|Gf|, as a penalty on violations. (A
-stricter half-plane condition Re((Gf - Ghat)/Gf) >= 0 everywhere on the band was tried: on the
-default testbed it cuts the attenuation at the mode from 5.5 to 2.1 and the stable gain from 25
-to 7.8, so it is not imposed.) The reduced model is a cancellation filter, so for device logs it is compared in the
-form it runs in: its Tustin discretisation at the log's rate (:func:`cancellation_response`; the
-ZOH half-sample delay of the device then shows as a residual the fit trades off, instead of a
-phase error that export would add afterwards). For band-limited data the continuous model.
+Reduced model (Fig. 7b, Eq. 7): Ghat = 1/(m s^2 + b s + k), a cancellation filter, compared in
+the form it runs in (for device logs its Tustin discretisation at the log's rate, so the ZOH
+half-sample delay of the device shows as a residual the fit trades off instead of a phase error
+that export would add afterwards; for band-limited data the continuous model). With a supported
+full model (:func:`fit_reduced`): default band 0.8 to 3 times the structural resonance, weighted
+least squares emphasising the bins at the mode, subject to Eq. 6 keeping its sign on the band,
+Re(Ghat/Gf) <= 1 - 5 % with Gf the full model (SLSQP). On the default testbed that gives an
+attenuation of 5.3-5.4 at the mode and a contact-loop lambda_max of 27 (vs 25 for the former
+fit, whose |Gf - Ghat| <= 0.95|Gf| bound let Eq. 6 change sign at 52-67 and 74-77 Hz). Without
+one (Silverbox, EMPS), the former least squares with |Gf - Ghat| <= 0.95|Gf| against the ETFE.
 """
 
 from __future__ import annotations
@@ -50,8 +50,12 @@ from .etfe import FrequencyResponse
 from .models import FULL_PARAMETER_NAMES, REDUCED_PARAMETER_NAMES, FullModel, ReducedModel
 
 MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
-SIGN_MARGIN = 0.05  # reduced model: |Gf - Ghat| <= (1 - margin) |Gf| on its band
-PENALTY_WEIGHT = 30.0  # per unit of violation, against data residuals of ~1/MODEL_ERROR_FLOOR = 50 per unit error
+SIGN_MARGIN = 0.05  # reduced model: Re(Ghat/Gf) <= 1 - margin on its band (Eq. 6 keeps its sign)
+BAND_LOW_FACTOR = 0.8  # default reduced band: 0.8 f_res ...
+BAND_HIGH_FACTOR = 3.0  # ... to 3 f_res (default_reduced_band)
+MODE_EMPHASIS = 10.0  # extra weight at the structural mode in the reduced fit ...
+MODE_WIDTH = 0.05  # ... over a Gaussian of this relative width in log frequency
+PENALTY_WEIGHT = 30.0  # no full model: per unit of violation of |Gf - Ghat| <= (1 - margin)|Gf|
 MIN_FIT_BINS = 8
 # Relative rms misfit above which the full model is "not supported". Linear simulated devices give
 # 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model order or
@@ -86,7 +90,9 @@ class ReducedFit:
     uncertainties: dict
     band_hz: tuple[float, float]
     nrmse: float
-    max_overestimate: float  # max over the band of |Gf - Ghat| / |Gf| (must stay < 1)
+    max_overestimate: float  # max over the band of |Gf - Ghat| / |Gf|
+    max_re_ratio: float = float("nan")  # max over the band of Re(Ghat/Gf) (Eq. 6 keeps its sign below 1)
+    sign_margin: float = SIGN_MARGIN
     tuned_for_loop: dict | None = None
     notes: tuple = field(default_factory=tuple)
 
@@ -417,8 +423,15 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
 def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[float, float]:
     """The band the reduced model must match, around the structural mode (Sec. 4 of the paper).
 
-    * Full model supported: sqrt(f_anti f_res) to 3 f_res (clipped to the trustworthy data): the
-      structural mode and the loop's crossover, leaving out the hand's mode.
+    * Full model supported: BAND_LOW_FACTOR (0.8) x f_res to 3 f_res, clipped to the trustworthy
+      data (f_res the fitted structural resonance). The band carries the no-sign-change rule
+      (:func:`fit_reduced`), so its lower edge is a design choice: between the antiresonance and
+      the mode Gf rises from ~0 through the spring line, and a 1/(m s^2 + b s + k), which has no
+      zero, lies above it there; keeping Re(Ghat/Gf) <= 1 down to the antiresonance's side forces
+      a stiffer, heavier model away from the mode. Measured on the default testbed (true Gf):
+      band from 0.8 f_res (58 Hz) gives attenuation 5.5 at the mode and a contact-loop lambda_max
+      of 32; from 52 Hz (the old geometric mean of antiresonance and resonance) 3.6 and 20. Below
+      0.8 f_res the internal loop is set by the hand's mode, where Ghat is deliberately small.
     * Otherwise, if |G| w^2 has a resonance peak at least a decade above the lowest trustworthy
       bin (a single-mode device such as the Silverbox): f_peak/2 to 3 f_peak.
     * Otherwise (no resonance, e.g. EMPS): the top decade of the trustworthy data, where the
@@ -434,10 +447,8 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
     bottom = float(f_ok[0])
     if full is not None and full.supported and len(full.resonances_hz) >= 2:
         f_res = full.resonances_hz[-1]
-        f_anti = np.sqrt((full.model.transmission_stiffness + full.model.user_stiffness)
-                         / full.model.handle_mass) / (2 * np.pi)
-        lo = float(max(np.sqrt(min(f_anti, f_res) * f_res), bottom))
-        hi = float(min(3 * f_res, top))
+        lo = float(max(BAND_LOW_FACTOR * f_res, bottom))
+        hi = float(min(BAND_HIGH_FACTOR * f_res, top))
         if hi > lo:
             return lo, hi
     H = np.abs(fr.response[trusted]) * (2 * np.pi * f_ok) ** 2
@@ -456,26 +467,40 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
     return float(max(top / 10, bottom)), top
 
 
-def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
-                margin: float = SIGN_MARGIN) -> ReducedFit:
-    """Fit Ghat = 1/(m s^2 + b s + k) to ``fr`` over ``band`` (module docstring).
+def tustin_reduced_response(model: ReducedModel, f_hz, fs_hz: float) -> np.ndarray:
+    """The Tustin filter of Ghat at exp(jwT), evaluated directly [m/N].
 
-    The reference for the no-reversal constraint |Gf - Ghat| <= (1 - margin)|Gf| is the full
-    model when it is supported (smooth, noise-free), else the ETFE (raw for averaged periods,
-    smoothed otherwise).
+    Notes
+    -----
+    The bilinear map s = 2 fs (z - 1)/(z + 1) sends z = e^{jwT} to s_w = j 2 fs tan(wT/2), so the
+    filter's response is Ghat(s_w) = 1/(m s_w^2 + b s_w + k): the same numbers as
+    ``filter_response(*cancellation_ba(model, fs), f, fs)`` (to rounding) without forming (b, a).
     """
+    s = 2j * fs_hz * np.tan(np.pi * np.asarray(f_hz, dtype=float) / fs_hz)
+    return 1.0 / ((model.mass * s + model.damping) * s + model.stiffness)
+
+
+def _reduced_from_theta(theta) -> ReducedModel:
+    """theta = log(m, f_r, zeta) -> (m, b, k): positive by construction, resonance explicit."""
+    m, f_r, zeta = np.exp(theta)
+    k = m * (2 * np.pi * f_r) ** 2
+    return ReducedModel(m, 2 * zeta * np.sqrt(k * m), k)
+
+
+def _fit_reduced_no_full_model(fr: FrequencyResponse, band, margin: float) -> ReducedFit:
+    """The reduced fit without a supported full model (Silverbox, EMPS): least squares with a soft
+    penalty keeping |Gf - Ghat| <= (1 - margin)|Gf| against the ETFE (raw for averaged periods,
+    smoothed otherwise). Eq. 6's sign rule is not imposed: its only reference would be the
+    noisy ETFE, which made it infeasible (Silverbox SNLS) or biased (a simulated rigid axis:
+    4.8 kg for 2.5 kg),
+    and these devices have no structural mode whose phase could turn the cancelled loop."""
     from scipy.optimize import least_squares
 
     fs = fr.sample_rate_hz
-    if band is None:
-        band = default_reduced_band(full, fr)
-    band = _check_band(band, fr)
     sel = _select(fr, band, trusted_bins(fr))
     f = fr.f_hz[sel]
     G = fr.raw_response[sel]
-    if full is not None and full.supported:
-        ref = full_response(full.model, f, fs, full.delay_s, intersample=fr.intersample)
-    elif fr.leakage == "periodic":
+    if fr.leakage == "periodic":
         ref = G  # steady-state periods: the raw mean is already clean
     else:
         ref = fr.response[sel]
@@ -487,11 +512,8 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     H = np.abs(G) * (2 * np.pi * f) ** 2
     top = f >= np.quantile(f, 0.8)
     m0 = float(np.median(1.0 / H[top]))
-    if full is not None and full.supported:
-        f_res = full.resonances_hz[-1]
-    else:
-        peak = int(np.argmax(H))
-        f_res = float(f[peak]) if 0 < peak < f.size - 1 else f[0] / 10.0
+    peak = int(np.argmax(H))
+    f_res = float(f[peak]) if 0 < peak < f.size - 1 else f[0] / 10.0
     k0 = m0 * (2 * np.pi * f_res) ** 2
 
     def model_of(theta):
@@ -527,8 +549,142 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     p = np.exp(best.x)
     unc = {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
+    return ReducedFit(model=model, uncertainties=unc, band_hz=band, nrmse=nrmse, max_overestimate=over,
+                      max_re_ratio=float(np.max(np.real(Gh / ref))), sign_margin=margin,
+                      notes=("no supported full model: Eq. 6's sign rule not imposed",))
+
+
+def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
+                margin: float = SIGN_MARGIN) -> ReducedFit:
+    """Fit Ghat = 1/(m s^2 + b s + k) to ``fr`` over ``band``, accurate at the structural mode and
+    never reversing the cancelled loop gain (Eq. 6) on the band.
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+    band : (lo_hz, hi_hz), optional
+        Default :func:`default_reduced_band` (0.8 to 3 times the structural resonance).
+    full : FullFit, optional
+        The full fit; when supported it is the reference Gf of the sign constraint. Without a
+        supported one, :func:`_fit_reduced_no_full_model` (no sign rule: see there).
+    margin : float
+        The constraint is Re(Ghat/Gf) <= 1 - margin on the band.
+
+    Returns
+    -------
+    ReducedFit
+
+    Notes
+    -----
+    With theta = log(m, f_r, zeta) (k = m (2 pi f_r)^2, b = 2 zeta sqrt(k m)), solve (SLSQP)
+
+        min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
+        s.t. Re(Ghat_T(f_j) / Gf(f_j)) <= 1 - margin   for every f_j in the band,
+
+    Ghat_T the Tustin filter at the log's rate (:func:`tustin_reduced_response`; the continuous
+    model for band-limited data), G_k the unsmoothed ETFE, w_k the log-frequency weights times
+    1 + MODE_EMPHASIS exp(-(ln(f/f_res))^2 / (2 MODE_WIDTH^2)): the bins within a few per cent
+    of the structural mode dominate, since that is where Eq. 6 needs the cancellation (the
+    attenuation |Gf|/|Gf - Ghat| there is what the fit maximises in effect, 1/A^2 being the
+    relative squared error).
+
+    The constraint is Eq. 6's sign: L1 ~ (Gf - Ghat) z^-d Gs keeps the sign of the uncancelled
+    loop where Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf) > 0; ``teleid verify`` warns where it fails.
+    Its reference Gf is the supported full model's ZOH response, not the ETFE: smooth and
+    noise-free, so the constraint does not chase noise (the margin of 5 % covers the full model's
+    own error, <= 0.2 % in its parameters on the fixture). It is evaluated on the fit's bins plus
+    a 200-point log grid over the band, so gaps in the trustworthy data leave it checked.
+    """
+    from scipy.optimize import minimize
+
+    fs = fr.sample_rate_hz
+    if band is None:
+        band = default_reduced_band(full, fr)
+    band = _check_band(band, fr)
+    if not (full is not None and full.supported and full.model is not None):
+        return _fit_reduced_no_full_model(fr, band, margin)
+    sel = _select(fr, band, trusted_bins(fr))
+    f = fr.f_hz[sel]
+    G = fr.raw_response[sel]
+    fc = np.union1d(f, np.geomspace(band[0], band[1], 200))
+    ref = full_response(full.model, fc, fs, full.delay_s, intersample=fr.intersample)
+    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2)
+    lw = _log_weights(f)
+
+    H = np.abs(G) * (2 * np.pi * f) ** 2
+    top = f >= np.quantile(f, 0.8)
+    m0 = float(np.median(1.0 / H[top]))
+    f_res = full.resonances_hz[-1]
+    emphasis = 1.0 + MODE_EMPHASIS * np.exp(-0.5 * (np.log(f / f_res) / MODE_WIDTH) ** 2)
+    sw = np.sqrt(lw * emphasis) / sigma
+    scale = float(np.sum(np.abs(G * sw) ** 2))
+
+    def response(model, freqs):
+        if fr.intersample != "zoh":
+            return model.response(freqs)
+        return tustin_reduced_response(model, freqs, fs)
+
+    def objective(theta):
+        r = (response(_reduced_from_theta(theta), f) - G) * sw
+        return float(np.sum(r.real**2 + r.imag**2)) / scale
+
+    def slack(theta):
+        return (1.0 - margin) - np.real(response(_reduced_from_theta(theta), fc) / ref)
+
+    f_top = min(band[1], 0.45 * fs)
+    bounds = [(np.log(m0 / 10), np.log(m0 * 100)), (np.log(band[0] / 10), np.log(f_top)), (np.log(1e-3), 0.0)]
+    f_start = float(np.clip(f_res, np.exp(bounds[1][0]) * 1.01, f_top * 0.99))
+    best = None
+    with np.errstate(all="ignore"):
+        for mscale in (1.0, 1.0 / 0.57, 3.0):
+            for zeta in (0.02, 0.1, 0.4):
+                theta0 = np.log([m0 * mscale, f_start, zeta])
+                try:
+                    sol = minimize(objective, theta0, method="SLSQP", bounds=bounds,
+                                   constraints=[{"type": "ineq", "fun": slack}],
+                                   options={"maxiter": 200, "ftol": 1e-10})
+                except (ValueError, np.linalg.LinAlgError):
+                    continue
+                if not np.all(np.isfinite(sol.x)) or not np.isfinite(sol.fun):
+                    continue
+                feasible = float(np.min(slack(sol.x))) >= -1e-6
+                key = (not feasible, sol.fun if feasible else -float(np.min(slack(sol.x))))
+                if best is None or key < best[0]:
+                    best = (key, sol)
+    if best is None:
+        raise FitError("the reduced-model fit did not converge from any starting point")
+    feasible = not best[0][0]
+    sol = best[1]
+    model = _reduced_from_theta(sol.x)
+    Gh = response(model, f)
+    nrmse = _relative_rms(Gh, G, fr.magnitude[sel], lw)
+    ratio = response(model, fc) / ref
+    over = float(np.max(np.abs(1.0 - ratio)))
+    max_re = float(np.max(ratio.real))
+    notes = ()
+    if not feasible:
+        notes = (f"no 1/(m s^2 + b s + k) keeps Re(Ghat/Gf) <= {1 - margin:g} on the band "
+                 f"(closest: {max_re:.3f}); Eq. 6 changes sign somewhere on it",)
+    # 1-sigma from the Jacobian of the unemphasised, unconstrained residuals (log parameters).
+    sw0 = np.sqrt(lw) / sigma
+    p = np.array([model.mass, model.damping, model.stiffness])
+
+    def resid(logp):
+        r = (response(ReducedModel(*np.exp(logp)), f) - G) * sw0
+        return np.concatenate([r.real, r.imag])
+
+    r0 = resid(np.log(p))
+    J = np.empty((r0.size, 3))
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = 1e-6
+        J[:, i] = (resid(np.log(p) + d) - resid(np.log(p) - d)) / 2e-6
+    dof = max(r0.size - 3, 1)
+    cov = np.linalg.pinv(J.T @ J) * (r0 @ r0) / dof
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    unc = {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
     return ReducedFit(model=model, uncertainties=unc, band_hz=band, nrmse=nrmse,
-                      max_overestimate=over)
+                      max_overestimate=over, max_re_ratio=max_re, sign_margin=margin, notes=notes)
 
 
 # ------------------------------------------------------------------------------- loop tuning
@@ -590,6 +746,16 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     (x0.7..x1.4) and damping ratio (0.005..0.4) is followed by Nelder-Mead from the three best
     points. The winner and the band fit are then re-evaluated with :func:`sysid.loop.lambda_max`
     itself, and those are the numbers reported.
+
+    Eq. 6's sign rule (Re(Ghat/Gf) <= 1 - SIGN_MARGIN on the band, nominal Gf, as
+    :func:`fit_reduced` keeps it) is NOT imposed here, by decision: the search is run both ways
+    on the same candidates and both results are reported in ``tuned_for_loop``. On the default
+    testbed (data/paper-testbed.h5) the sign-safe optimum has a worst-case lambda_max of 7.4
+    (nominal 8.4) against 59.6 (nominal 85.6) without the rule: the rule costs a factor of 8 of
+    the stable gain, while the quantity it stands for (a loop that stays stable) is exactly what
+    the Nyquist limit over the 27 grips already guarantees. The tuned model therefore over-
+    estimates |Gf| on the band (``teleid verify`` says so), and ``sign_rule`` in the result
+    records this with the sign-safe alternative's numbers.
     """
     from scipy.optimize import minimize
 
@@ -606,9 +772,15 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     Gfs = [master_zoh_response(g, grid, rate) for g in grips]
     cap = 1e6  # lambda_max is infinite when the locus never crosses the negative real axis
 
+    band = (grid >= start.band_hz[0]) & (grid <= start.band_hz[1])
+    Gn = master_zoh_response(full.model, grid[band], rate)
+
     def worst_of(model: ReducedModel) -> float:
-        Gh = filter_response(*cancellation_ba(model, rate), grid, rate)
+        Gh = tustin_reduced_response(model, grid, rate)  # = the exported filter's response
         return min(min(lambda_max_from_response(grid, (Gf - Gh) * Gs).lambda_max, cap) for Gf in Gfs)
+
+    def max_re(model: ReducedModel) -> float:
+        return float(np.max(np.real(tustin_reduced_response(model, grid[band], rate) / Gn)))
 
     def from_theta(theta) -> ReducedModel:
         m, fr, zeta = np.exp(theta)
@@ -618,32 +790,55 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     m0 = start.model.mass
     f0 = start.model.resonance_hz if start.model.resonance_hz > 0 else full.resonances_hz[-1]
     cands = []
-    for m in m0 * np.geomspace(0.25, 4.0, 13):
-        for fr in f0 * np.geomspace(0.7, 1.4, 15):
-            for zeta in (0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2, 0.4):
-                theta = np.log([m, fr, zeta])
-                cands.append((worst_of(from_theta(theta)), tuple(theta)))
-    cands.sort(key=lambda c: -c[0])
-    best_val, best_theta = cands[0][0], np.array(cands[0][1])
-    for val, theta in cands[:3]:
-        res = minimize(lambda t: -worst_of(from_theta(t)), np.array(theta), method="Nelder-Mead",
-                       options={"maxfev": 150, "xatol": 1e-3, "fatol": 1e-3})
-        if -res.fun > best_val:
-            best_val, best_theta = -res.fun, res.x
+    with np.errstate(all="ignore"):
+        for m in m0 * np.geomspace(0.25, 4.0, 13):
+            for fr in f0 * np.geomspace(0.7, 1.4, 15):
+                for zeta in (0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2, 0.4):
+                    theta = np.log([m, fr, zeta])
+                    cand = from_theta(theta)
+                    cands.append((worst_of(cand), max_re(cand), tuple(theta)))
+
+    def best_of(limit: float):
+        """Best worst case among candidates with max Re(Ghat/Gf) <= limit, refined by Nelder-Mead."""
+        ok = sorted((c for c in cands if c[1] <= limit), key=lambda c: -c[0])
+        if not ok:
+            return 0.0, None
+
+        def cost(t):
+            cand = from_theta(t)
+            return -worst_of(cand) if max_re(cand) <= limit else 0.0
+
+        val, theta = ok[0][0], np.array(ok[0][2])
+        with np.errstate(all="ignore"):
+            for v0, _, t0 in ok[:3]:
+                res = minimize(cost, np.array(t0), method="Nelder-Mead",
+                               options={"maxfev": 150, "xatol": 1e-3, "fatol": 1e-3})
+                if -res.fun > val:
+                    val, theta = -res.fun, res.x
+        return val, theta
+
+    best_val, best_theta = best_of(np.inf)
+    safe_val, safe_theta = best_of(1.0 - SIGN_MARGIN)
     model = from_theta(best_theta)
 
     def official(cand: ReducedModel | None, master: FullModel) -> float:
         comp = Compensation() if cand is None else Compensation(cancel_ba=cancellation_ba(cand, rate))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
 
-    band = (grid >= start.band_hz[0]) & (grid <= start.band_hz[1])
-    Gn = master_zoh_response(full.model, grid[band], rate)
     Gh = filter_response(*cancellation_ba(model, rate), grid[band], rate)
+    safe = None if safe_theta is None else from_theta(safe_theta)
     info = {
         "testbed": testbed_path,
-        # Not constrained: the objective is the loop's own stability limit, and the model that
-        # maximises it over-estimates |Gf| on part of the band (|Gf - Ghat| > |Gf| there). With
-        # that constraint kept the best worst case found on the default testbed is 7.3 (vs 60).
+        # Eq. 6's sign rule is not imposed (docstring): both optima are reported.
+        "sign_rule": {
+            "imposed": False,
+            "reason": "it costs most of the worst-case stable gain; the Nyquist limit over the grips is the criterion",
+            "max_re_ratio_nominal": float(np.max(np.real(Gh / Gn))),
+            "limit": 1.0 - SIGN_MARGIN,
+            "lambda_max_worst_sign_safe": None if safe is None else min(official(safe, g) for g in grips),
+            "lambda_max_nominal_sign_safe": None if safe is None else official(safe, full.model),
+            "sign_safe_parameters": None if safe is None else safe.parameters(),
+        },
         "max_overestimate_nominal": float(np.max(np.abs(1.0 - Gh / Gn))),
         "lambda_max_nominal": official(model, full.model),
         "lambda_max_worst": min(official(model, g) for g in grips),
@@ -661,5 +856,6 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
         },
     }
     return ReducedFit(model=model, uncertainties=start.uncertainties, band_hz=start.band_hz,
-                      nrmse=start.nrmse, max_overestimate=start.max_overestimate,
-                      tuned_for_loop=info, notes=("uncertainties are those of the band fit",))
+                      nrmse=start.nrmse, max_overestimate=info["max_overestimate_nominal"],
+                      max_re_ratio=info["sign_rule"]["max_re_ratio_nominal"], sign_margin=SIGN_MARGIN,
+                      tuned_for_loop=info, notes=("uncertainties and nrmse are those of the band fit",))
