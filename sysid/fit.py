@@ -772,15 +772,17 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     Gfs = [master_zoh_response(g, grid, rate) for g in grips]
     cap = 1e6  # lambda_max is infinite when the locus never crosses the negative real axis
 
-    band = (grid >= start.band_hz[0]) & (grid <= start.band_hz[1])
-    Gn = master_zoh_response(full.model, grid[band], rate)
+    # The sign rule is checked on a finer grid than the loop's: a candidate's lightly damped peak
+    # can fall between the loop grid's points (the Nyquist search interpolates; this cannot).
+    f_band = np.geomspace(start.band_hz[0], start.band_hz[1], 1000)
+    Gn = master_zoh_response(full.model, f_band, rate)
 
     def worst_of(model: ReducedModel) -> float:
         Gh = tustin_reduced_response(model, grid, rate)  # = the exported filter's response
         return min(min(lambda_max_from_response(grid, (Gf - Gh) * Gs).lambda_max, cap) for Gf in Gfs)
 
     def max_re(model: ReducedModel) -> float:
-        return float(np.max(np.real(tustin_reduced_response(model, grid[band], rate) / Gn)))
+        return float(np.max(np.real(tustin_reduced_response(model, f_band, rate) / Gn)))
 
     def from_theta(theta) -> ReducedModel:
         m, fr, zeta = np.exp(theta)
@@ -825,7 +827,7 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
         comp = Compensation() if cand is None else Compensation(cancel_ba=cancellation_ba(cand, rate))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
 
-    Gh = filter_response(*cancellation_ba(model, rate), grid[band], rate)
+    Gh = filter_response(*cancellation_ba(model, rate), f_band, rate)
     safe = None if safe_theta is None else from_theta(safe_theta)
     info = {
         "testbed": testbed_path,

@@ -151,20 +151,76 @@ def test_zoh_response_matches_state_space():
 def test_reduced_model_cancels_without_reversing_the_loop(paper_fit):
     truth, fr, full, red = paper_fit
     lo, hi = red.band_hz
-    # Default band around the structural mode: from between antiresonance and resonance upwards.
-    assert 40 < lo < 72 < hi
-    f = np.geomspace(lo, hi, 400)
+    # Default band: 0.8 to 3 times the fitted structural resonance, clipped to the data (207 Hz).
+    f_res = full.resonances_hz[-1]
+    np.testing.assert_allclose(red.band_hz, (0.8 * f_res, min(3 * f_res, fr.f_hz[-1])), rtol=0.01)
+    f = np.geomspace(lo, hi, 2000)
     Gf = master_zoh_response(truth, f, FS)
     Gh = cancellation_response(red.model, f, FS)  # the Tustin filter export writes
-    # Eq. 6: |Gf - Ghat| < |Gf| over the band against the TRUE master, so the cancelled loop gain
-    # stays below the uncancelled one (measured max 0.54).
-    assert np.max(np.abs(Gf - Gh) / np.abs(Gf)) < 1.0
-    # ... and it attenuates at the structural mode (measured 0.10 of the uncancelled gain).
-    at = np.abs(Gf - Gh) / np.abs(Gf)
-    assert np.min(at[(f > 65) & (f < 80)]) < 0.5
-    # Deliberately small below 10 Hz (measured <= 0.054 of |Gf| at 1-10 Hz).
+    # Issue 3 / Eq. 6: never above the TRUE response so that the cancelled loop gain changes sign,
+    # Re(Ghat/Gf) <= 1 on the band; the fit keeps 0.95 against its full model (measured 0.950
+    # against the truth; the former fit reached 1.4 and verify warned at 52-67 and 74-77 Hz).
+    assert np.max(np.real(Gh / Gf)) < 1.0
+    # ... and attenuates at the structural mode by more than the paper's 3 (measured 5.3).
+    at = np.abs(Gf) / np.abs(Gf - Gh)
+    assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 3.0
+    # Deliberately small below 10 Hz (measured <= 0.04 of |Gf| at 1-10 Hz).
     fl = np.geomspace(1, 10, 50)
     assert np.all(np.abs(cancellation_response(red.model, fl, FS)) < 0.2 * np.abs(master_zoh_response(truth, fl, FS)))
+
+
+def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
+    # Noise-free logs of the ideal default testbed, and the exact master as the full model: the
+    # reduced fit, judged on the true Gf and the true contact loop (data/testbed.json).
+    from sysid.fit import FullFit, cancellation_ba
+    from sysid.loop import Compensation, lambda_max
+    from sysid.testbed import load_testbed
+
+    truth = DEFAULT_TESTBED.master_model()
+    F = np.tile(sweep(), (2, 1))
+    fr = etfe(F, simulate_master(DEFAULT_TESTBED.ideal(), F, FS), FS)
+    modes = truth.modes()
+    exact = FullFit(model=truth, uncertainties={}, band_hz=(1.0, 207.0), nrmse=0.0, supported=True,
+                    message="the truth", resonances_hz=tuple(m.frequency_hz for m in modes),
+                    damping_ratios=tuple(m.damping_ratio for m in modes))
+    red = fit_reduced(fr, full=exact)
+    f = np.geomspace(*red.band_hz, 2000)
+    Gf = master_zoh_response(truth, f, FS)
+    Gh = cancellation_response(red.model, f, FS)
+    # The constraint holds with its margin against the reference it was given (measured 0.9502:
+    # the constraint is enforced on the fit's bins and a 200-point grid, this grid is finer).
+    assert np.max(np.real(Gh / Gf)) < 0.955
+    f_res = modes[-1].frequency_hz
+    at = np.abs(Gf) / np.abs(Gf - Gh)
+    # Measured 5.2 at the mode (the lead's hand-tuned sign-safe model: 5.5), median 2.7.
+    assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 4.0
+    tb = load_testbed(DATA / "testbed.json")
+    std = lambda_max(truth, tb).lambda_max
+    can = lambda_max(truth, tb, compensation=Compensation(cancel_ba=cancellation_ba(red.model, FS))).lambda_max
+    # Issue 4's stability ratio on the true loop: measured 23.9 / 5.56 = 4.3.
+    assert can > 3 * std
+
+
+def test_cli_fit_then_verify_on_the_fixture(runner, tmp_path):
+    # Issue 3 + 4 on data/paper-testbed.h5, through the commands a user runs.
+    model, report = tmp_path / "m.json", tmp_path / "v.json"
+    res = runner.invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(model)])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(cli, ["verify", str(model), str(DATA / "paper-testbed.h5"), "--loop",
+                              str(DATA / "testbed.json"), "--json", str(report)])
+    assert res.exit_code == 0, res.output
+    v = json.loads(report.read_text())
+    # No sign change of Eq. 6 anywhere in the band, from the model or from the data.
+    assert not [w for w in v["warnings"] if "changes sign" in w], v["warnings"]
+    att = v["attenuation"]
+    # Data-based attenuation at the mode >= 3 (measured 5.43), model-based within 20 % of it
+    # (measured 5.30, -2.4 %).
+    assert att["data_at_mode"] >= 3.0
+    assert abs(att["model_at_mode"] / att["data_at_mode"] - 1) <= 0.2
+    # Stability ratio >= 3 (measured 26.7 / 5.54 = 4.8).
+    assert v["stability"]["ratio"] >= 3.0
+    d = json.loads(model.read_text())
+    assert d["reduced"]["quality"]["max_re_ratio"] <= 0.95 + 1e-6
 
 
 def test_pure_mass_damper_has_no_structural_resonance(rng):
@@ -257,9 +313,21 @@ def test_cli_loop_tuning_beats_the_band_fit_for_every_grip(runner, tmp_path):
     t = d["reduced"]["tuned_for_loop"]
     assert t["grip_set"]["n_grips"] == 27 and d["loop"]["rate_hz"] == FS
     # The tuned model must keep every grip more stable than no cancellation and than the band fit
-    # (measured worst case 59.8 vs 5.1 uncancelled and 4.6 band fit; nominal 85 vs 5.6 and 25.0).
+    # (measured worst case 59.6 vs 5.1 uncancelled and 4.4 band fit; nominal 85.6 vs 5.5 and 26.8).
     assert t["lambda_max_worst"] >= t["lambda_max_worst_band_fit"]
     assert t["lambda_max_worst"] > 3 * t["lambda_max_worst_uncompensated"]
+    # Eq. 6's sign rule is not imposed for --loop (it costs most of the gain: the sign-safe optimum
+    # reaches a worst case of 7.4); both are reported, and the sign-safe model does keep the rule
+    # against the fitted full model.
+    s = t["sign_rule"]
+    assert s["imposed"] is False and s["max_re_ratio_nominal"] > 1.0
+    assert t["lambda_max_worst_uncompensated"] < s["lambda_max_worst_sign_safe"] < t["lambda_max_worst"]
+    from sysid.modelfile import load_model
+
+    full = load_model(out).full
+    f = np.geomspace(*d["reduced"]["band_hz"], 500)
+    safe = ReducedModel(**s["sign_safe_parameters"])
+    assert np.max(np.real(cancellation_response(safe, f, FS) / master_zoh_response(full, f, FS))) <= 0.951
 
 
 def _log(tmp_path, name, force, position):
