@@ -71,22 +71,26 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     if intersample is not None:
         options["intersample"] = intersample
     fr = etfe_from_recording(rec, **options)
+    where = ", ".join(str(p) for p in logs)
     if fr.n_trials * fr.smooth_bins < 2:
         raise InputError(
-            f"too few records to average: {fr.n_trials} trial(s) of a non-periodic excitation with "
+            f"{where}: too few records to average: {fr.n_trials} trial(s) of a non-periodic excitation with "
             f"--smooth {fr.smooth_bins} leave no spread to estimate (record at least 2 trials or smooth)"
         )
 
-    full = fit_full(fr, band=full_band_hz, delay=delay)
-    reduced = None
-    if which in ("reduced", "both"):
-        reduced = fit_reduced(fr, band=band_hz, full=full)
-        if testbed is not None:
-            if not full.supported:
-                raise FitError(f"--loop needs a supported full-model fit: {full.message}")
-            reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path))
-    elif not full.supported:
-        raise FitError(f"the full model is not supported by the data: {full.message}")
+    try:
+        full = fit_full(fr, band=full_band_hz, delay=delay)
+        reduced = None
+        if which in ("reduced", "both"):
+            reduced = fit_reduced(fr, band=band_hz, full=full)
+            if testbed is not None:
+                if not full.supported:
+                    raise FitError(f"--loop needs a supported full-model fit: {full.message}")
+                reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path))
+        elif not full.supported:
+            raise FitError(f"the full model is not supported by the data: {full.message}")
+    except FitError as exc:  # name the logs the data came from
+        raise FitError(f"{where}: {exc}") from None
 
     doc = model_document(fr, full if which in ("full", "both") else None, full, reduced, testbed,
                          provenance(command_line(), inputs=[str(p) for p in logs],

@@ -502,24 +502,34 @@ def etfe(
 
 
 def etfe_from_recording(recording, **options) -> FrequencyResponse:
-    """:func:`etfe` on the trials of a :class:`sysid.logs.Recording` (all trials equally long)."""
+    """:func:`etfe` on the trials of a :class:`sysid.logs.Recording` (all trials equally long).
+
+    Errors about the data name the file(s) and, where one trial is at fault, the trial.
+    """
     for t in recording.trials:
         if np.all(t.force == t.force[0]):
             where = f"{t.source}: trial {t.name}" if t.source else f"trial {t.name}"
             raise InputError(f"{where}: the force is constant (zero excitation): nothing to estimate")
+    where = ", ".join(recording.sources) or ", ".join(dict.fromkeys(t.source for t in recording.trials if t.source))
     lengths = {len(t) for t in recording.trials}
     if len(lengths) != 1:
+        each = ", ".join(f"{t.source + ': ' if t.source else ''}{t.name} {len(t)}" for t in recording.trials)
         raise InputError(
-            f"trials have different lengths {sorted(lengths)}; the ETFE averages bins of equal "
+            f"trials have different lengths ({each} samples); the ETFE averages bins of equal "
             "records (cut the logs to one length)"
         )
-    return etfe(
-        [t.force for t in recording.trials],
-        [t.output for t in recording.trials],
-        recording.sample_rate_hz,
-        output_kind=recording.output_kind,
-        **{"intersample": recording.attrs.get("intersample", "zoh"), **options},
-    )
+    try:
+        return etfe(
+            [t.force for t in recording.trials],
+            [t.output for t in recording.trials],
+            recording.sample_rate_hz,
+            output_kind=recording.output_kind,
+            **{"intersample": recording.attrs.get("intersample", "zoh"), **options},
+        )
+    except InputError as exc:
+        if where and not str(exc).startswith(where):
+            raise InputError(f"{where}: {exc}") from None
+        raise
 
 
 def _as_records(values, what: str) -> np.ndarray:

@@ -175,3 +175,26 @@ def test_bad_inputs_raise_clear_errors(ideal_logs):
         etfe(F, x, FS, smooth=0)
     with pytest.raises(InputError, match="record"):
         etfe(F[:1], x[:1], FS, min_records=2)
+
+
+# ------------------------------------------------------------------------ errors name the file
+
+
+def test_recording_errors_name_the_file_and_trial(rng):
+    from sysid.etfe import etfe_from_recording
+    from sysid.logs import Recording, Trial
+
+    F = paper_sweep()
+    x = 1e-4 * rng.standard_normal(F.size)
+    good = Trial("t0", F, x, source="a.h5")
+    flat = Trial("t1", np.zeros_like(F), x, source="b.h5")
+    # A constant force in one trial: that file and that trial are named (issue 6).
+    with pytest.raises(InputError, match=r"b\.h5: trial t1: the force is constant"):
+        etfe_from_recording(Recording(trials=(good, flat), sample_rate_hz=FS, sources=("a.h5", "b.h5")))
+    # Unequal lengths: each trial's file and length.
+    short = Trial("t2", F[:-10], x[:-10], source="c.h5")
+    with pytest.raises(InputError, match=r"c\.h5: t2 14990"):
+        etfe_from_recording(Recording(trials=(good, short), sample_rate_hz=FS, sources=("a.h5", "c.h5")))
+    # An error raised inside the estimator (too few records here) names the recording's files.
+    with pytest.raises(InputError, match=r"^a\.h5: 1 record\(s\) to average, at least 2"):
+        etfe_from_recording(Recording(trials=(good,), sample_rate_hz=FS, sources=("a.h5",)), min_records=2)

@@ -418,3 +418,20 @@ def test_mat_v73_is_read_and_links_are_refused(tmp_path):
             read_log(bad, input_name="u", output_name="y2", rate_hz=FS)
     with pytest.raises(InputError, match="--rate"):
         read_log(path, input_name="u", output_name="y")
+
+
+@pytest.mark.parametrize("content", [b"", b"MATLAB 5.0 MAT-file", None], ids=["empty", "header only", "truncated"])
+def test_damaged_mat_is_an_input_error_naming_the_file(tmp_path, content):
+    import scipy.io
+
+    path = tmp_path / "bad.mat"
+    if content is None:  # a real v5 file cut in the middle of its data
+        F, x = _two_mass_record(2000)
+        scipy.io.savemat(path, {"u": F[None, :], "y": x[None, :]})
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    else:
+        path.write_bytes(content)
+    # scipy raises MatReadError, ValueError, ... on these; the reader must turn every one into
+    # the project's InputError with the file's name.
+    with pytest.raises(InputError, match="bad.mat"):
+        read_log(path, input_name="u", output_name="y", rate_hz=FS)
