@@ -20,6 +20,8 @@ from .common import command_line, force_option
 @force_option
 def record(excitation, out, testbed, trials, seed, ideal, plot_path, force):
     """Play EXCITATION on the simulated master held by a hand and write a teleid log."""
+    import json
+
     import numpy as np
 
     from sysid.excitation import read_excitation
@@ -37,7 +39,7 @@ def record(excitation, out, testbed, trials, seed, ideal, plot_path, force):
     positions = simulate_master(tb, forces, exc.sample_rate_hz, rng=rng)
     names = [f"trial-{i + 1:03d}" for i in range(trials)]
     attrs = provenance(command_line(), testbed=str(testbed) if testbed else "bundled default", seed=seed)
-    attrs["testbed_json"] = __import__("json").dumps(tb.to_dict())
+    attrs["testbed_json"] = json.dumps(tb.to_dict())
     attrs["excitation"] = str(excitation)
     write_log(
         out,

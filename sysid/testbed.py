@@ -37,6 +37,7 @@ from .errors import InputError
 from .models import FullModel
 
 TESTBED_SCHEMA = "teleid-testbed"
+MAX_TESTBED_BYTES = 1 << 20  # a testbed file is under 2 kB; refuse to parse anything huge
 
 
 @dataclass(frozen=True)
@@ -225,15 +226,23 @@ def load_testbed(path: Path | str | None) -> Testbed:
         return DEFAULT_TESTBED
     path = Path(path)
     try:
+        if path.is_dir():
+            raise InputError(f"{path}: is a directory, not a testbed file")
+        if path.stat().st_size > MAX_TESTBED_BYTES:
+            raise InputError(f"{path}: too large for a testbed file (limit {MAX_TESTBED_BYTES} bytes)")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read testbed file ({exc})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file (expected testbed JSON)") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read testbed file ({exc.strerror or exc})") from None
     try:
         d = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
     return testbed_from_dict(d, source=str(path))
 
 
