@@ -143,3 +143,14 @@ def test_testbed_file_errors(tmp_path):
     d = _tb_dict()
     d["environment"]["position"] = -0.02  # the wall may sit on either side of the origin
     assert testbed_from_dict(d).environment.position == -0.02
+
+
+def test_huge_testbed_file_is_refused_before_parsing(tmp_path):
+    big = tmp_path / "big.json"
+    big.write_text('{"pad": "' + "x" * (2 << 20) + '"}')
+    with pytest.raises(InputError, match="too large for a testbed file"):
+        load_testbed(big)
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 100000 + "]" * 100000)
+    with pytest.raises(InputError):
+        load_testbed(deep)
