@@ -60,6 +60,7 @@ its linear limit.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -317,6 +318,76 @@ def _loop_scalar(ctrl, n, d, Ad, Bd, drive, xu, vu_mid, X0, p, mats, sub_mats, s
     return out, p, v
 
 
+@lru_cache(maxsize=4)
+def _discretised(testbed: Testbed, scenario, n: int, T: float, mu: float, substeps: int) -> tuple:
+    """What a run needs of the plant and the path, computed once per (testbed, scenario, rate, mu):
+    (t, xu, vu_mid, Ad, Bd, drive, slave matrices over T and over T/substeps), read-only arrays.
+
+    Notes
+    -----
+    Master with the hand: exact ZOH matrices (Ad, Bd) over T. The hand's anchor is held at its
+    value at the middle of each period, so the path's part of x[k+1] is
+    drive[:, k] = Bd[:, 1] xu(kT + T/2) + Bd[:, 2] vu(kT + T/2), in master coordinates (/ mu).
+    Memoised (the inputs are frozen dataclasses and floats): a sweep, the transparency runs and
+    repeated single runs re-use one matrix exponential per mode rather than five per call.
+    """
+    sl, env = testbed.slave, testbed.environment
+    A, B, _, _ = testbed.master_model().state_space()
+    Ad, Bd = zoh_matrices(A, B, T)
+    t = np.arange(n) * T
+    xw = env.position
+    xu, _ = scenario.path(t, xw)
+    xu_mid, vu_mid = scenario.path(t + 0.5 * T, xw)
+    xu, xu_mid, vu_mid = xu / mu, xu_mid / mu, vu_mid / mu  # the anchor in master coordinates
+    drive = (np.outer(Bd[:, 1], xu_mid) + np.outer(Bd[:, 2], vu_mid))  # (4, n)
+    ms, ke, be = sl.mass, env.stiffness, env.damping
+    mats = _slave_matrices(ms, ke, be, T)
+    sub_mats = _slave_matrices(ms, ke, be, T / substeps)
+    out = (t, xu, vu_mid, Ad, Bd, drive, *mats, *sub_mats)
+    for a in out:
+        a.flags.writeable = False
+    return out[:6] + (out[6:8], out[8:10])
+
+
+def _run_scalar(ctrl, n, Ad, Bd, drive, xu, vu_mid, X0, p0, mats, sub_mats, substeps, ke, be, xw, ku, bu, mu,
+                enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress):
+    """A batch of one through :mod:`sysid.scalar_loop`; the trace signals as (1, n) arrays."""
+    from . import scalar_loop
+
+    sub_f, sub_c = sub_mats
+
+    def substep(p, v, u):
+        """The reference loop's sub-stepping on the same (3, 1) array and matrix products (so the
+        same bits), choosing each sub-step's mode on floats instead of evaluating both modes."""
+        Z = np.array([[p], [v], [u]])
+        for _ in range(substeps):
+            zp, zv = float(Z[0, 0]), float(Z[1, 0])
+            Z[:2] = (sub_c if (zp > 0 and ke * zp + be * zv > 0) else sub_f) @ Z
+        return float(Z[0, 0]), float(Z[1, 0])
+
+    want = set(record)
+    rec = [s for s in TRACE_SIGNALS if s in want and s not in ("hand_force_n", "intended_position_m")]
+    if "hand_force_n" in want:
+        rec += [s for s in ("handle_position_m", "_vh") if s not in rec]
+    got, fault, fault_tick, sat = scalar_loop.run(
+        ctrl, n=n, Ad=Ad, Bd=Bd, drive=drive, X0=X0, p0=p0, mats=mats, substep=substep, ke=ke, be=be, xw=xw,
+        enc_m=enc_m, enc_s=enc_s, dac=dac, flim=flim,
+        sensor_noise=None if sensor_noise is None else sensor_noise[:, 0],
+        act_noise=None if act_noise is None else act_noise[:, 0],
+        fault_at_tick=fault_at_tick, bilateral=bilateral, record=rec, progress=progress)
+    arr = {name: np.array(vals, dtype=float) for name, vals in got.items()}
+    out = {}
+    for name in dict.fromkeys(record):
+        if name == "hand_force_n":  # the reference loop's ku (x2 - xu[k]) + bu (x3 - vu[k]), elementwise
+            x = ku * (arr["handle_position_m"] - xu) + bu * (arr["_vh"] - vu_mid)
+        elif name == "intended_position_m":
+            x = mu * xu
+        else:
+            x = arr[name]
+        out[name] = x[None, :]
+    return out, fault, fault_tick, sat
+
+
 def simulate(
     testbed: Testbed,
     *,
@@ -331,6 +402,7 @@ def simulate(
     fault_at_tick: int | None = None,
     bilateral: bool = False,
     progress=None,
+    _reference_loop: bool = False,
 ) -> Trace:
     """Run a batch of closed loops on the testbed; see the module docstring.
 
@@ -358,6 +430,9 @@ def simulate(
         :mod:`sysid.loop`, for checking the simulation against the linear analysis.
     progress : callable, optional
         Called with the number of ticks done, every few hundred ticks.
+    _reference_loop : bool
+        For a batch of one, run the reference loop that calls :meth:`Controller.step` each tick
+        instead of the inlined one of :mod:`sysid.scalar_loop` (the two are bit-identical; tests).
 
     Returns
     -------
@@ -388,26 +463,19 @@ def simulate(
     T = 1.0 / fs
     n = int(round(scenario.duration_s * fs))
     d = loop.delay_samples
-    ctrl = Controller.from_testbed(testbed, lam=lam_arr, mu=mu, compensation=comps)
+    if n_batch == 1:  # one run: the same loop on Python floats, several times faster
+        ctrl = Controller.from_testbed(testbed, lam=float(lam_arr[0]), mu=mu, compensation=comps[0])
+    else:
+        ctrl = Controller.from_testbed(testbed, lam=lam_arr, mu=mu, compensation=comps)
 
-    # Master with the hand: exact ZOH matrices.
-    A, B, _, _ = testbed.master_model().state_space()
-    Ad, Bd = zoh_matrices(A, B, T)
-    t = np.arange(n) * T
     xw = env.position
-    xu, _ = scenario.path(t, xw)
-    xu_mid, vu_mid = scenario.path(t + 0.5 * T, xw)
-    xu, xu_mid, vu_mid = xu / mu, xu_mid / mu, vu_mid / mu  # the anchor in master coordinates
-    drive = (np.outer(Bd[:, 1], xu_mid) + np.outer(Bd[:, 2], vu_mid))  # (4, n)
+    t, xu, vu_mid, Ad, Bd, drive, mats, sub_mats = _discretised(testbed, scenario, n, T, mu, substeps)
     bF = Bd[:, 0:1]
     X = np.zeros((4, n_batch))
     X[0] = X[2] = xu[0]
     ku, bu = testbed.user.stiffness, testbed.user.damping
-
-    # Slave: state relative to the wall, starting at rest on the commanded path.
     ms, ke, be = sl.mass, env.stiffness, env.damping
-    mats = _slave_matrices(ms, ke, be, T)
-    sub_mats = _slave_matrices(ms, ke, be, T / substeps)
+    # Slave: state relative to the wall, starting at rest on the commanded path.
     p = np.full(n_batch, mu * xu[0] - xw)
     v = np.zeros(n_batch)
     Z = np.empty((3, n_batch))
@@ -415,21 +483,28 @@ def simulate(
     sensor_noise = sl.force_sensor_noise * rng.standard_normal((n, n_batch)) if sl.force_sensor_noise > 0 else None
     act_noise = m.actuator_noise * rng.standard_normal((n, n_batch)) if m.actuator_noise > 0 else None
 
-    out = {name: np.empty((n_batch, n)) for name in record}
-    rec = out.get
-    fifo_F = [np.zeros(n_batch) for _ in range(d)]
-    fifo_u = [np.zeros(n_batch) for _ in range(d)]
     enc_m, enc_s, dac, flim = m.encoder_resolution, sl.encoder_resolution, m.force_resolution, m.force_limit
     contact_of = _always if bilateral else _contact
-    if n_batch == 1:  # one run: the same loop on Python floats, several times faster
-        ctrl = Controller.from_testbed(testbed, lam=float(lam_arr[0]), mu=mu, compensation=comps[0])
-        out, p_, v_ = _loop_scalar(
+    if n_batch == 1 and _reference_loop:
+        out, _, _ = _loop_scalar(
             ctrl, n, d, Ad, Bd, drive, xu, vu_mid, X[:, 0], float(p[0]), mats, sub_mats, substeps, ke, be, xw,
+            ku, bu, mu, enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress,
+        )
+        st = ctrl.state
+        fault, fault_tick, sat = st.fault, st.fault_tick, st.saturated_ticks
+        n_loop = 0
+    elif n_batch == 1:
+        out, fault, fault_tick, sat = _run_scalar(
+            ctrl, n, Ad, Bd, drive, xu, vu_mid, X[:, 0], float(p[0]), mats, sub_mats, substeps, ke, be, xw,
             ku, bu, mu, enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress,
         )
         n_loop = 0
     else:
         n_loop = n
+        out = {name: np.empty((n_batch, n)) for name in record}
+        rec = out.get
+        fifo_F = [np.zeros(n_batch) for _ in range(d)]
+        fifo_u = [np.zeros(n_batch) for _ in range(d)]
     for k in range(n_loop):
         xm_true = X[0]
         xs_true = p + xw
@@ -486,15 +561,17 @@ def simulate(
             progress(500)
     if progress is not None and n % 500:
         progress(n % 500)
-    st = ctrl.state
+    if n_loop:
+        st = ctrl.state
+        fault, fault_tick, sat = st.fault, st.fault_tick, st.saturated_ticks
     return Trace(
-        time_s=t,
+        time_s=t.copy(),
         signals=out,
         lam=lam_arr,
         names=tuple(names) if names is not None else tuple("" for _ in range(n_batch)),
-        fault=np.atleast_1d(np.asarray(st.fault)).copy(),
-        fault_tick=np.atleast_1d(np.asarray(st.fault_tick)).copy(),
-        saturated_ticks=np.atleast_1d(np.asarray(st.saturated_ticks)).copy(),
+        fault=np.atleast_1d(np.asarray(fault)).copy(),
+        fault_tick=np.atleast_1d(np.asarray(fault_tick)).copy(),
+        saturated_ticks=np.atleast_1d(np.asarray(sat)).copy(),
         wall_m=xw,
         hold_start_s=getattr(scenario, "hold_start_s", 0.0),
         rate_hz=fs,

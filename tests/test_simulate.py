@@ -182,3 +182,43 @@ def test_single_run_loop_equals_the_batch_loop(lam, bilateral):
         # 1e-9 m / 1e-6 N absolute, far below one encoder count or DAC step.
         np.testing.assert_allclose(x[0], two[name][0], atol=1e-9 if name.endswith("_m") else 1e-6, err_msg=name)
     np.testing.assert_array_equal(one.saturated_ticks, two.saturated_ticks[:1])
+
+
+@pytest.mark.parametrize("name, lam, delay, bilateral, fault_at", [
+    ("standard", 3.0, 1, False, None),
+    ("cancellation", 12.0, 1, False, None),  # strikes and bounces: contact made and lost, sub-steps
+    ("cancellation", 40.0, 0, False, None),  # saturates
+    ("damping", 4.5, 2, True, None),
+    ("command_filter", 8.0, 6, False, 2500),  # a delay line longer than the unrolled one; a fault
+    ("force_filter", 5.0, 1, False, None),
+])
+def test_inlined_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, bilateral, fault_at):
+    # sysid.scalar_loop inlines Controller.step and keeps every operation and its order, so the
+    # traces, fault and saturation counts are equal bit for bit (noise and quantisation on).
+    tb = replace(TB, loop=replace(TB.loop, delay_samples=delay))
+    comp = compensation_for(name, FS, cancel_ba=tustin_ba(reduced_from_truth(TB.master_model()), FS))
+    kw = dict(lam=lam, compensation=comp, bilateral=bilateral, fault_at_tick=fault_at,
+              scenario=ContactScenario(duration_s=1.0))
+    fast = simulate(tb, rng=np.random.default_rng(7), **kw)
+    ref = simulate(tb, rng=np.random.default_rng(7), _reference_loop=True, **kw)
+    assert fast.signals.keys() == ref.signals.keys()
+    for sig, x in ref.signals.items():
+        np.testing.assert_array_equal(fast[sig], x, err_msg=sig)
+    for attr in ("fault", "fault_tick", "saturated_ticks"):
+        np.testing.assert_array_equal(getattr(fast, attr), getattr(ref, attr), err_msg=attr)
+    if fault_at is not None:
+        assert fast.fault[0] and fast.fault_tick[0] == fault_at
+    if lam == 40.0:
+        assert fast.saturated_ticks[0] > 0
+
+
+def test_inlined_loop_with_a_high_order_filter_and_scaled_position():
+    # A 4th-order force filter and mu != 1 exercise the generated TDF2 and scaling lines.
+    comp = compensation_for("force_filter", FS, filter_order=4)
+    kw = dict(lam=3.0, compensation=comp, mu=0.5, record=("slave_position_m", "feedback_force_n", "hand_force_n"),
+              scenario=ContactScenario(duration_s=0.6))
+    fast = simulate(TB, rng=np.random.default_rng(3), **kw)
+    ref = simulate(TB, rng=np.random.default_rng(3), _reference_loop=True, **kw)
+    assert list(fast.signals) == list(ref.signals) == list(kw["record"])
+    for sig, x in ref.signals.items():
+        np.testing.assert_array_equal(fast[sig], x, err_msg=sig)
