@@ -33,8 +33,8 @@ half-sample delay of the device shows as a residual the fit trades off instead o
 that export would add afterwards; for band-limited data the continuous model). With a supported
 full model (:func:`fit_reduced`): default band 0.8 to 3 times the structural resonance, weighted
 least squares emphasising the bins at the mode, subject to Eq. 6 keeping its sign on the band,
-Re(Ghat/Gf) <= 1 - 5 % with Gf the full model (SLSQP). On the default testbed that gives an
-attenuation of 5.3-5.4 at the mode and a contact-loop lambda_max of 27 (vs 25 for the former
+Re(Ghat/Gf) <= 1 - 10 % with Gf the full model (SLSQP). On data/paper-testbed.h5 that gives an
+attenuation of 4.4-4.5 at the mode and a contact-loop lambda_max of 29 (vs 25 for the former
 fit, whose |Gf - Ghat| <= 0.95|Gf| bound let Eq. 6 change sign at 52-67 and 74-77 Hz). Without
 one (Silverbox, EMPS), the former least squares with |Gf - Ghat| <= 0.95|Gf| against the ETFE.
 """
@@ -50,7 +50,14 @@ from .etfe import FrequencyResponse
 from .models import FULL_PARAMETER_NAMES, REDUCED_PARAMETER_NAMES, FullModel, ReducedModel
 
 MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
-SIGN_MARGIN = 0.05  # reduced model: Re(Ghat/Gf) <= 1 - margin on its band (Eq. 6 keeps its sign)
+# Reduced model: Re(Ghat/Gf) <= 1 - SIGN_MARGIN on its band (Eq. 6 keeps its sign). Measured on the
+# fixtures (verify's data-based check, smoothed ETFE): 0.05 leaves sign changes in the data of
+# data/backlash.h5 at 58, 60 and 71-73 Hz (friction and backlash move the measured response off
+# the linear full model by more than 5 % near the mode); 0.1 leaves none on either fixture, for
+# an attenuation at the mode of 4.5 instead of 5.4 on data/paper-testbed.h5 (lambda_max 29
+# instead of 27); 0.15 gives 3.9.
+SIGN_MARGIN = 0.1
+NO_FULL_MODEL_MARGIN = 0.05  # without a full model: |Gf - Ghat| <= (1 - margin)|Gf| vs the ETFE
 BAND_LOW_FACTOR = 0.8  # default reduced band: 0.8 f_res ...
 BAND_HIGH_FACTOR = 3.0  # ... to 3 f_res (default_reduced_band)
 MODE_EMPHASIS = 10.0  # extra weight at the structural mode in the reduced fit ...
@@ -555,7 +562,7 @@ def _fit_reduced_no_full_model(fr: FrequencyResponse, band, margin: float) -> Re
 
 
 def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
-                margin: float = SIGN_MARGIN) -> ReducedFit:
+                margin: float | None = None) -> ReducedFit:
     """Fit Ghat = 1/(m s^2 + b s + k) to ``fr`` over ``band``, accurate at the structural mode and
     never reversing the cancelled loop gain (Eq. 6) on the band.
 
@@ -567,8 +574,9 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     full : FullFit, optional
         The full fit; when supported it is the reference Gf of the sign constraint. Without a
         supported one, :func:`_fit_reduced_no_full_model` (no sign rule: see there).
-    margin : float
-        The constraint is Re(Ghat/Gf) <= 1 - margin on the band.
+    margin : float, optional
+        The constraint is Re(Ghat/Gf) <= 1 - margin on the band; default SIGN_MARGIN (0.1), and
+        NO_FULL_MODEL_MARGIN (0.05) for the |Gf - Ghat| bound without a full model.
 
     Returns
     -------
@@ -591,8 +599,9 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     The constraint is Eq. 6's sign: L1 ~ (Gf - Ghat) z^-d Gs keeps the sign of the uncancelled
     loop where Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf) > 0; ``teleid verify`` warns where it fails.
     Its reference Gf is the supported full model's ZOH response, not the ETFE: smooth and
-    noise-free, so the constraint does not chase noise (the margin of 5 % covers the full model's
-    own error, <= 0.2 % in its parameters on the fixture). It is evaluated on the fit's bins plus
+    noise-free, so the constraint does not chase noise (the margin of 10 % covers the full model's
+    own error, <= 0.2 % in its parameters on the fixture, and the nonlinear device's departure
+    from it: see SIGN_MARGIN). It is evaluated on the fit's bins plus
     a 200-point log grid over the band, so gaps in the trustworthy data leave it checked.
     """
     from scipy.optimize import minimize
@@ -602,7 +611,8 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         band = default_reduced_band(full, fr)
     band = _check_band(band, fr)
     if not (full is not None and full.supported and full.model is not None):
-        return _fit_reduced_no_full_model(fr, band, margin)
+        return _fit_reduced_no_full_model(fr, band, NO_FULL_MODEL_MARGIN if margin is None else margin)
+    margin = SIGN_MARGIN if margin is None else float(margin)
     sel = _select(fr, band, trusted_bins(fr))
     f = fr.f_hz[sel]
     G = fr.raw_response[sel]
@@ -750,8 +760,8 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     Eq. 6's sign rule (Re(Ghat/Gf) <= 1 - SIGN_MARGIN on the band, nominal Gf, as
     :func:`fit_reduced` keeps it) is NOT imposed here, by decision: the search is run both ways
     on the same candidates and both results are reported in ``tuned_for_loop``. On the default
-    testbed (data/paper-testbed.h5) the sign-safe optimum has a worst-case lambda_max of 7.4
-    (nominal 8.4) against 59.6 (nominal 85.6) without the rule: the rule costs a factor of 8 of
+    testbed (data/paper-testbed.h5) the sign-safe optimum has a worst-case lambda_max of 7.2
+    (nominal 8.1) against 59.7 (nominal 84.8) without the rule: the rule costs a factor of 8 of
     the stable gain, while the quantity it stands for (a loop that stays stable) is exactly what
     the Nyquist limit over the 27 grips already guarantees. The tuned model therefore over-
     estimates |Gf| on the band (``teleid verify`` says so), and ``sign_rule`` in the result

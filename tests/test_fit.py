@@ -158,10 +158,10 @@ def test_reduced_model_cancels_without_reversing_the_loop(paper_fit):
     Gf = master_zoh_response(truth, f, FS)
     Gh = cancellation_response(red.model, f, FS)  # the Tustin filter export writes
     # Issue 3 / Eq. 6: never above the TRUE response so that the cancelled loop gain changes sign,
-    # Re(Ghat/Gf) <= 1 on the band; the fit keeps 0.95 against its full model (measured 0.950
+    # Re(Ghat/Gf) <= 1 on the band; the fit keeps 0.9 against its full model (measured 0.900
     # against the truth; the former fit reached 1.4 and verify warned at 52-67 and 74-77 Hz).
     assert np.max(np.real(Gh / Gf)) < 1.0
-    # ... and attenuates at the structural mode by more than the paper's 3 (measured 5.3).
+    # ... and attenuates at the structural mode by more than the paper's 3 (measured 4.4).
     at = np.abs(Gf) / np.abs(Gf - Gh)
     assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 3.0
     # Deliberately small below 10 Hz (measured <= 0.04 of |Gf| at 1-10 Hz).
@@ -187,17 +187,18 @@ def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
     f = np.geomspace(*red.band_hz, 2000)
     Gf = master_zoh_response(truth, f, FS)
     Gh = cancellation_response(red.model, f, FS)
-    # The constraint holds with its margin against the reference it was given (measured 0.9502:
+    # The constraint holds with its margin against the reference it was given (measured 0.9004:
     # the constraint is enforced on the fit's bins and a 200-point grid, this grid is finer).
-    assert np.max(np.real(Gh / Gf)) < 0.955
+    assert np.max(np.real(Gh / Gf)) < 0.905
     f_res = modes[-1].frequency_hz
     at = np.abs(Gf) / np.abs(Gf - Gh)
-    # Measured 5.2 at the mode (the lead's hand-tuned sign-safe model: 5.5), median 2.7.
-    assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 4.0
+    # Measured 4.4 at the mode, median 2.5 (margin 0.1; the lead's hand-tuned model with
+    # max Re(Ghat/Gf) = 0.97 reached 5.5).
+    assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 3.5
     tb = load_testbed(DATA / "testbed.json")
     std = lambda_max(truth, tb).lambda_max
     can = lambda_max(truth, tb, compensation=Compensation(cancel_ba=cancellation_ba(red.model, FS))).lambda_max
-    # Issue 4's stability ratio on the true loop: measured 23.9 / 5.56 = 4.3.
+    # Issue 4's stability ratio on the true loop: measured 25.2 / 5.56 = 4.5.
     assert can > 3 * std
 
 
@@ -213,14 +214,14 @@ def test_cli_fit_then_verify_on_the_fixture(runner, tmp_path):
     # No sign change of Eq. 6 anywhere in the band, from the model or from the data.
     assert not [w for w in v["warnings"] if "changes sign" in w], v["warnings"]
     att = v["attenuation"]
-    # Data-based attenuation at the mode >= 3 (measured 5.43), model-based within 20 % of it
-    # (measured 5.30, -2.4 %).
+    # Data-based attenuation at the mode >= 3 (measured 4.51), model-based within 20 % of it
+    # (measured 4.42, -2 %).
     assert att["data_at_mode"] >= 3.0
     assert abs(att["model_at_mode"] / att["data_at_mode"] - 1) <= 0.2
-    # Stability ratio >= 3 (measured 26.7 / 5.54 = 4.8).
+    # Stability ratio >= 3 (measured 28.8 / 5.54 = 5.2).
     assert v["stability"]["ratio"] >= 3.0
-    d = json.loads(model.read_text())
-    assert d["reduced"]["quality"]["max_re_ratio"] <= 0.95 + 1e-6
+    q = json.loads(model.read_text())["reduced"]["quality"]
+    assert q["sign_limit"] == 0.9 and q["max_re_ratio"] <= q["sign_limit"] + 1e-6
 
 
 def test_pure_mass_damper_has_no_structural_resonance(rng):
@@ -313,11 +314,11 @@ def test_cli_loop_tuning_beats_the_band_fit_for_every_grip(runner, tmp_path):
     t = d["reduced"]["tuned_for_loop"]
     assert t["grip_set"]["n_grips"] == 27 and d["loop"]["rate_hz"] == FS
     # The tuned model must keep every grip more stable than no cancellation and than the band fit
-    # (measured worst case 59.6 vs 5.1 uncancelled and 4.4 band fit; nominal 85.6 vs 5.5 and 26.8).
+    # (measured worst case 59.7 vs 5.1 uncancelled and 4.4 band fit; nominal 84.8 vs 5.5 and 28.8).
     assert t["lambda_max_worst"] >= t["lambda_max_worst_band_fit"]
     assert t["lambda_max_worst"] > 3 * t["lambda_max_worst_uncompensated"]
     # Eq. 6's sign rule is not imposed for --loop (it costs most of the gain: the sign-safe optimum
-    # reaches a worst case of 7.4); both are reported, and the sign-safe model does keep the rule
+    # reaches a worst case of 7.2); both are reported, and the sign-safe model does keep the rule
     # against the fitted full model.
     s = t["sign_rule"]
     assert s["imposed"] is False and s["max_re_ratio_nominal"] > 1.0
@@ -327,7 +328,7 @@ def test_cli_loop_tuning_beats_the_band_fit_for_every_grip(runner, tmp_path):
     full = load_model(out).full
     f = np.geomspace(*d["reduced"]["band_hz"], 500)
     safe = ReducedModel(**s["sign_safe_parameters"])
-    assert np.max(np.real(cancellation_response(safe, f, FS) / master_zoh_response(full, f, FS))) <= 0.951
+    assert np.max(np.real(cancellation_response(safe, f, FS) / master_zoh_response(full, f, FS))) <= s["limit"] + 1e-3
 
 
 def _log(tmp_path, name, force, position):
