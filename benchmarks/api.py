@@ -29,7 +29,7 @@ def cancel_ba(filter_path, testbed):
 
         tf = load_filter(filter_path).as_tf()
         return (tf.b, tf.a), f"filter {filter_path.name}"
-    from sysid.simulate import reduced_from_truth, tustin_ba
+    from sysid.sweep import reduced_from_truth, tustin_ba
 
     return tustin_ba(reduced_from_truth(testbed.master_model()), testbed.loop.rate_hz), "filter from the true master"
 

@@ -48,7 +48,7 @@ def _parse_sweep(text: str):
 def _cancel_filter(filter_path, testbed):
     """(b, a, description) of the cancellation filter: the file's, or the default from the truth."""
     from sysid.errors import InputError
-    from sysid.simulate import reduced_from_truth, tustin_ba
+    from sysid.sweep import reduced_from_truth, tustin_ba
 
     fs = testbed.loop.rate_hz
     if filter_path is not None:
@@ -158,8 +158,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                                   compensation_for)
     from sysid.errors import ParameterError
     from sysid.files import check_outputs, write_json_atomic
-    from sysid.simulate import (CRITERION_TEXT, ContactScenario, contact_stable, predicted_limits, simulate,
-                                sweep, transparency)
+    from sysid.simulate import ContactScenario, simulate
+    from sysid.sweep import CRITERION_TEXT, contact_stable, predicted_limits, sweep, transparency
     from sysid.testbed import load_testbed
 
     if (lam is None) == (sweep_text is None):

@@ -2,7 +2,7 @@
 
 :func:`sysid.simulate.simulate` runs a single run through :func:`run`. The loop does exactly the
 arithmetic of :meth:`sysid.controller.Controller.step` and of the plant update in
-:func:`sysid.simulate._loop_scalar` (the reference loop, which calls ``Controller.step``), in the same
+:func:`reference_loop` (the reference loop :func:`reference_loop`, which calls ``Controller.step``), in the same
 order, so the two give bit-identical traces (``tests/test_simulate.py`` checks it). What makes it
 fast is only how the work is laid out:
 
@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from .controller import Controller
+from .simulate import TRACE_SIGNALS, _advance_slave, _contact
 
 _MAGIC = 6755399441055744.0  # 1.5 * 2**52
 _TRICK_LIMIT = 2.0**50
@@ -338,3 +339,123 @@ def run(ctrl: Controller, *, n, Ad, Bd, drive, X0, p0, mats, substep, ke, be, xw
     P["p"], P["v"] = float(p0), 0.0
     return _compiled(key)(P)
 
+
+def run_single(ctrl, n, Ad, Bd, drive, xu, vu_mid, X0, p0, mats, sub_mats, substeps, ke, be, xw, ku, bu, mu,
+                enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress):
+    """A batch of one through :func:`run`; the trace signals as (1, n) arrays, like the batch loop's."""
+    sub_f, sub_c = sub_mats
+
+    def substep(p, v, u):
+        """The reference loop's sub-stepping on the same (3, 1) array and matrix products (so the
+        same bits), choosing each sub-step's mode on floats instead of evaluating both modes."""
+        Z = np.array([[p], [v], [u]])
+        for _ in range(substeps):
+            zp, zv = float(Z[0, 0]), float(Z[1, 0])
+            Z[:2] = (sub_c if (zp > 0 and ke * zp + be * zv > 0) else sub_f) @ Z
+        return float(Z[0, 0]), float(Z[1, 0])
+
+    want = set(record)
+    rec = [s for s in TRACE_SIGNALS if s in want and s not in ("hand_force_n", "intended_position_m")]
+    if "hand_force_n" in want:
+        rec += [s for s in ("handle_position_m", "_vh") if s not in rec]
+    got, fault, fault_tick, sat = run(
+        ctrl, n=n, Ad=Ad, Bd=Bd, drive=drive, X0=X0, p0=p0, mats=mats, substep=substep, ke=ke, be=be, xw=xw,
+        enc_m=enc_m, enc_s=enc_s, dac=dac, flim=flim,
+        sensor_noise=None if sensor_noise is None else sensor_noise[:, 0],
+        act_noise=None if act_noise is None else act_noise[:, 0],
+        fault_at_tick=fault_at_tick, bilateral=bilateral, record=rec, progress=progress)
+    arr = {name: np.array(vals, dtype=float) for name, vals in got.items()}
+    out = {}
+    for name in dict.fromkeys(record):
+        if name == "hand_force_n":  # the reference loop's ku (x2 - xu[k]) + bu (x3 - vu[k]), elementwise
+            x = ku * (arr["handle_position_m"] - xu) + bu * (arr["_vh"] - vu_mid)
+        elif name == "intended_position_m":
+            x = mu * xu
+        else:
+            x = arr[name]
+        out[name] = x[None, :]
+    return out, fault, fault_tick, sat
+
+
+def reference_loop(ctrl, n, d, Ad, Bd, drive, xu, vu_mid, X0, p, mats, sub_mats, substeps, ke, be, xw, ku, bu, mu,
+                 enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress):
+    """The tick loop of :func:`sysid.simulate.simulate` for a batch of one, on Python floats, calling
+    :meth:`Controller.step` each tick: the reference that :func:`run` must equal bit for bit."""
+    a = Ad.tolist()
+    bF = Bd[:, 0].tolist()
+    dr = [drive[i].tolist() for i in range(4)]
+    x0, x1, x2, x3 = (float(v) for v in X0)
+    v = 0.0
+    (f00, f01, f02), (f10, f11, f12) = mats[0].tolist()
+    (c00, c01, c02), (c10, c11, c12) = mats[1].tolist()
+    sn = sensor_noise[:, 0].tolist() if sensor_noise is not None else None
+    an = act_noise[:, 0].tolist() if act_noise is not None else None
+    fifo_F, fifo_u = [0.0] * d, [0.0] * d
+    keep = {name: [] for name in record}
+    r_xm, r_xh, r_xs, r_xc, r_fs, r_ff, r_fc, r_hand, r_hat, r_xu = (
+        keep.get(nm) for nm in TRACE_SIGNALS)
+    step = ctrl.step
+    xu_l, vu_l = xu.tolist(), vu_mid.tolist()
+
+    def q(x, res):
+        return res * round(x / res) if res > 0 else x
+
+    for k in range(n):
+        inc = bilateral or (p > 0 and ke * p + be * v > 0)
+        Fc = ke * p + be * v if inc else 0.0
+        Fs = Fc + sn[k] if sn is not None else Fc
+        if fault_at_tick is not None and k == fault_at_tick:
+            Fs = float("nan")
+        cmd = step((q(x0, enc_m), q(p + xw, enc_s), Fs))
+        if d:
+            F_app = fifo_F.pop(0)
+            fifo_F.append(cmd.master_force_n)
+            u_app = fifo_u.pop(0)
+            fifo_u.append(cmd.slave_force_n)
+        else:
+            F_app, u_app = cmd.master_force_n, cmd.slave_force_n
+        F = q(F_app, dac)
+        F = flim if F > flim else (-flim if F < -flim else F)
+        if an is not None:
+            F += an[k]
+        if r_xm is not None:
+            r_xm.append(x0)
+        if r_xh is not None:
+            r_xh.append(x2)
+        if r_xs is not None:
+            r_xs.append(p + xw)
+        if r_xc is not None:
+            r_xc.append(cmd.slave_command_m)
+        if r_fs is not None:
+            r_fs.append(Fs)
+        if r_ff is not None:
+            r_ff.append(F)
+        if r_fc is not None:
+            r_fc.append(Fc)
+        if r_hand is not None:
+            r_hand.append(ku * (x2 - xu_l[k]) + bu * (x3 - vu_l[k]))
+        if r_hat is not None:
+            r_hat.append(cmd.cancel_estimate_m)
+        if r_xu is not None:
+            r_xu.append(mu * xu_l[k])
+        a0, a1, a2, a3 = a
+        x0, x1, x2, x3 = (
+            a0[0] * x0 + a0[1] * x1 + a0[2] * x2 + a0[3] * x3 + bF[0] * F + dr[0][k],
+            a1[0] * x0 + a1[1] * x1 + a1[2] * x2 + a1[3] * x3 + bF[1] * F + dr[1][k],
+            a2[0] * x0 + a2[1] * x1 + a2[2] * x2 + a2[3] * x3 + bF[2] * F + dr[2][k],
+            a3[0] * x0 + a3[1] * x1 + a3[2] * x2 + a3[3] * x3 + bF[3] * F + dr[3][k],
+        )
+        if inc:
+            p1, v1 = c00 * p + c01 * v + c02 * u_app, c10 * p + c11 * v + c12 * u_app
+        else:
+            p1, v1 = f00 * p + f01 * v + f02 * u_app, f10 * p + f11 * v + f12 * u_app
+        if not bilateral and (p1 > 0 and ke * p1 + be * v1 > 0) != inc:
+            Z = np.array([[p], [v], [u_app]])
+            for _ in range(substeps):
+                Z[:2] = _advance_slave(Z, _contact(Z[0], Z[1], ke, be), sub_mats)
+            p1, v1 = float(Z[0, 0]), float(Z[1, 0])
+        p, v = p1, v1
+        if progress is not None and (k + 1) % 500 == 0:
+            progress(500)
+    out = {name: np.asarray(vals, dtype=float)[None, :] for name, vals in keep.items()}
+    return out, p, v

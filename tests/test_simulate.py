@@ -8,7 +8,8 @@ from scipy.signal import butter, hilbert, sosfiltfilt
 
 from sysid.controller import compensation_for
 from sysid.loop import Compensation, lambda_max
-from sysid.simulate import (ContactScenario, contact_stable, reduced_from_truth, simulate, sweep, tustin_ba)
+from sysid.simulate import ContactScenario, simulate
+from sysid.sweep import contact_stable, reduced_from_truth, sweep, tustin_ba
 from sysid.testbed import DEFAULT_TESTBED, zoh_matrices
 
 TB = DEFAULT_TESTBED
