@@ -158,7 +158,8 @@ class Trace:
     quantised); ``sensed_force_n`` is the force sensor reading, ``feedback_force_n`` the master
     force actually applied over [kT, (k+1)T), ``contact_force_n`` the true wall force,
     ``hand_force_n`` the force of the hand on the handle (what the user feels), ``intended_position_m``
-    the hand's anchor in slave coordinates.
+    the hand's anchor in slave coordinates. ``hold_start_s`` is the contact scenario's (the latest
+    of them when the runs have several scenarios; 0 for tracking only).
     """
 
     time_s: np.ndarray
@@ -264,7 +265,9 @@ def simulate(
         Compensator of each run (:func:`sysid.controller.compensation_for`).
     mu : float
         Position scale.
-    scenario : ContactScenario or TrackingScenario
+    scenario : ContactScenario or TrackingScenario, or a sequence of them (batch,)
+        The hand's intended path; a sequence gives each run its own (all of the same duration),
+        e.g. the tracking and the contact runs of :func:`sysid.sweep.transparency` in one batch.
     rng : numpy Generator
         Source of sensor and actuator noise (required when the testbed has noise).
     record : sequence of signal names
@@ -286,7 +289,9 @@ def simulate(
     -------
     Trace
     """
-    scenario.check(for_criterion=False)
+    scens = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
+    for sc in scens:
+        sc.check(for_criterion=False)
     if not np.isfinite(mu) or mu <= 0:
         raise ParameterError(f"{mu=} must be positive")
     if substeps < 1:
@@ -302,6 +307,8 @@ def simulate(
         comps = comps * n_batch
     if len(comps) != n_batch:
         raise ParameterError(f"lam ({lam_arr.size}) and compensation ({len(comps)}) sizes differ")
+    if len(scens) not in (1, n_batch):
+        raise ParameterError(f"{len(scens)} scenarios for a batch of {n_batch} runs: give one, or one per run")
     m, sl, env, loop = testbed.master, testbed.slave, testbed.environment, testbed.loop
     noisy = m.actuator_noise > 0 or sl.force_sensor_noise > 0
     if noisy and rng is None:
@@ -309,7 +316,9 @@ def simulate(
 
     fs = loop.rate_hz
     T = 1.0 / fs
-    n = int(round(scenario.duration_s * fs))
+    n = int(round(scens[0].duration_s * fs))
+    if any(int(round(sc.duration_s * fs)) != n for sc in scens):
+        raise ParameterError("the scenarios of one batch must have the same duration_s")
     d = loop.delay_samples
     if n_batch == 1:  # one run: the same loop on Python floats, several times faster
         ctrl = Controller.from_testbed(testbed, lam=float(lam_arr[0]), mu=mu, compensation=comps[0])
@@ -317,14 +326,20 @@ def simulate(
         ctrl = Controller.from_testbed(testbed, lam=lam_arr, mu=mu, compensation=comps)
 
     xw = env.position
-    t, xu, vu_mid, Ad, Bd, drive, mats, sub_mats = _discretised(testbed, scenario, n, T, mu, substeps)
+    t, xu, vu_mid, Ad, Bd, drive, mats, sub_mats = _discretised(testbed, scens[0], n, T, mu, substeps)
+    if len(set(scens)) > 1:  # per run: path (n, batch) and drive (n, 4, batch)
+        parts = [_discretised(testbed, sc, n, T, mu, substeps) for sc in scens]
+        xu, vu_mid = np.stack([q[1] for q in parts], axis=1), np.stack([q[2] for q in parts], axis=1)
+        drive_t = np.stack([q[5].T for q in parts], axis=2)
+    else:
+        drive_t = drive.T[:, :, None]  # drive_t[k] = drive[:, k:k+1]
     bF = Bd[:, 0:1]
     X = np.zeros((4, n_batch))
     X[0] = X[2] = xu[0]
     ku, bu = testbed.user.stiffness, testbed.user.damping
     ms, ke, be = sl.mass, env.stiffness, env.damping
     # Slave: state relative to the wall, starting at rest on the commanded path.
-    p = np.full(n_batch, mu * xu[0] - xw)
+    p = np.broadcast_to(mu * xu[0] - xw, (n_batch,)).astype(float)
     v = np.zeros(n_batch)
     Z = np.empty((3, n_batch))
 
@@ -398,7 +413,7 @@ def simulate(
             if (s := rec("intended_position_m")) is not None:
                 s[:, k] = mu * xu[k]
         # Advance the plant over [kT, (k+1)T).
-        X = Ad @ X + bF * F_act + drive[:, k : k + 1]
+        X = Ad @ X + bF * F_act + drive_t[k]
         Z[0], Z[1], Z[2] = p, v, u_app
         p1, v1 = _advance_slave(Z, in_contact, mats)
         switched = contact_of(p1, v1, ke, be) != in_contact
@@ -425,7 +440,7 @@ def simulate(
         fault_tick=np.atleast_1d(np.asarray(fault_tick)).copy(),
         saturated_ticks=np.atleast_1d(np.asarray(sat)).copy(),
         wall_m=xw,
-        hold_start_s=getattr(scenario, "hold_start_s", 0.0),
+        hold_start_s=max(getattr(sc, "hold_start_s", 0.0) for sc in scens),
         rate_hz=fs,
     )
 

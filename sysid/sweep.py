@@ -229,8 +229,21 @@ def transparency(
     comps = [compensations[nm] for nm in names]
     ideal = testbed.ideal()
     fs = testbed.loop.rate_hz
-    tr = simulate(ideal, lam=np.full(len(names), lam), compensation=comps, mu=mu, scenario=tracking,
-                  record=("master_position_m", "slave_position_m"))
+    nc = len(names)
+    if int(round(tracking.duration_s * fs)) == int(round(contact.duration_s * fs)):
+        # One batch for both scenarios: a tick of the batch loop costs about the same for 5 runs
+        # as for 10, so this halves the time. The runs are independent, element by element.
+        both = simulate(ideal, lam=np.full(2 * nc, lam), compensation=comps * 2, mu=mu,
+                        scenario=[tracking] * nc + [contact] * nc,
+                        record=("master_position_m", "slave_position_m", "contact_force_n", "hand_force_n",
+                                "feedback_force_n"))
+        tr = {k: v[:nc] for k, v in both.signals.items()}
+        tc = {k: v[nc:] for k, v in both.signals.items()}
+    else:
+        tr = simulate(ideal, lam=np.full(nc, lam), compensation=comps, mu=mu, scenario=tracking,
+                      record=("master_position_m", "slave_position_m")).signals
+        tc = simulate(ideal, lam=np.full(nc, lam), compensation=comps, mu=mu, scenario=contact,
+                      record=("contact_force_n", "hand_force_n", "feedback_force_n")).signals
     f0 = tracking.frequency_hz
     per = int(round(fs / f0))
     n_per = int((tracking.duration_s - 1.0 / f0) * f0) - 1
@@ -247,8 +260,6 @@ def transparency(
     rms_e = np.sqrt(np.mean(err**2, axis=1))
     rms_r = np.sqrt(np.mean((xr - xr.mean(axis=1, keepdims=True)) ** 2, axis=1))
 
-    tc = simulate(ideal, lam=np.full(len(names), lam), compensation=comps, mu=mu, scenario=contact,
-                  record=("contact_force_n", "hand_force_n", "feedback_force_n"))
     Fc = tc["contact_force_n"]
     share = np.full(len(names), np.nan)
     shown = np.full(len(names), np.nan)

@@ -7,6 +7,7 @@ import pytest
 from scipy.signal import butter, hilbert, sosfiltfilt
 
 from sysid.controller import compensation_for
+from sysid.errors import ParameterError
 from sysid.loop import Compensation, lambda_max
 from sysid.simulate import ContactScenario, simulate
 from sysid.sweep import contact_stable, reduced_from_truth, sweep, tustin_ba
@@ -223,3 +224,24 @@ def test_inlined_loop_with_a_high_order_filter_and_scaled_position():
     assert list(fast.signals) == list(ref.signals) == list(kw["record"])
     for sig, x in ref.signals.items():
         np.testing.assert_array_equal(fast[sig], x, err_msg=sig)
+
+
+def test_a_batch_with_one_scenario_per_run_equals_separate_batches():
+    from sysid.simulate import TrackingScenario
+
+    tb = TB.ideal()
+    track, contact = TrackingScenario(), ContactScenario()
+    sig = ("slave_position_m", "hand_force_n", "contact_force_n")
+    both = simulate(tb, lam=np.array([4.0, 4.0, 6.0]), scenario=[track, contact, contact], record=sig)
+    a = simulate(tb, lam=np.array([4.0, 2.0]), scenario=track, record=sig)
+    b = simulate(tb, lam=np.array([4.0, 6.0]), scenario=contact, record=sig)
+    for s in sig:
+        # The runs of a batch are independent; only the matrix products' blocking could change with
+        # the batch's width, which moves the last bit at most (1e-12 relative, 1e-18 absolute).
+        np.testing.assert_allclose(both[s][0], a[s][0], rtol=1e-12, atol=1e-18, err_msg=s)
+        np.testing.assert_allclose(both[s][1:], b[s], rtol=1e-12, atol=1e-18, err_msg=s)
+    assert both.hold_start_s == contact.hold_start_s
+    with pytest.raises(ParameterError, match="same duration"):
+        simulate(tb, lam=np.array([4.0, 4.0]), scenario=[track, ContactScenario(duration_s=3.0)])
+    with pytest.raises(ParameterError, match="one per run"):
+        simulate(tb, lam=np.array([4.0, 4.0, 4.0]), scenario=[track, contact])
