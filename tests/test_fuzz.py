@@ -7,6 +7,7 @@ The only failures allowed are clean project errors (TeleidError from the library
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import numpy as np
@@ -125,7 +126,13 @@ def test_random_arguments_give_clean_results(tmp_path, docs, command, extra):
         "export": ["export", str(d / "m.json"), "-o", str(out / "f.json")],
         "run-controller": ["run-controller", "--filter", str(d / "f.json"), "--lambda", "2", "--duration", "1"],
     }[command]
-    result = CliRunner().invoke(cli, base + extra)
+    # Relative outputs a random argument list may name (e.g. `--output --force`) land in `out`.
+    cwd = os.getcwd()
+    os.chdir(out)
+    try:
+        result = CliRunner().invoke(cli, base + extra)
+    finally:
+        os.chdir(cwd)
     if result.exception is not None and not isinstance(result.exception, SystemExit):
         raise AssertionError(f"teleid {' '.join(base + extra)} raised {result.exception!r}") from result.exception
     assert result.exit_code in (0, 1, 2), result.output
