@@ -52,7 +52,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     model (Fig. 7a) and the reduced cancellation model (Eq. 7) are fitted to it.
     """
     from sysid.errors import FitError, InputError
-    from sysid.etfe import etfe_from_recording, write_etfe
+    from sysid.etfe import etfe_from_recording, thin_response, write_etfe
     from sysid.files import check_outputs, write_json_atomic
     from sysid.fit import (cancellation_response, fit_full, fit_reduced, full_response, tune_reduced_for_loop)
     from sysid.logs import provenance, read_log
@@ -78,11 +78,14 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
             f"--smooth {fr.smooth_bins} leave no spread to estimate (record at least 2 trials or smooth)"
         )
 
+    # The fits see at most ~2000 log-spaced bin groups (the same bins for records up to that many
+    # kept bins): their cost no longer grows with the record's length. --etfe-out, --plot: all bins.
+    fit_fr = thin_response(fr)
     try:
-        full = fit_full(fr, band=full_band_hz, delay=delay)
+        full = fit_full(fit_fr, band=full_band_hz, delay=delay)
         reduced = None
         if which in ("reduced", "both"):
-            reduced = fit_reduced(fr, band=band_hz, full=full)
+            reduced = fit_reduced(fit_fr, band=band_hz, full=full)
             if testbed is not None:
                 if not full.supported:
                     raise FitError(f"--loop needs a supported full-model fit: {full.message}")
@@ -143,7 +146,7 @@ def model_document(fr, full_out, full, reduced, testbed, prov) -> dict:
         "full": None,
         "reduced": None,
         "etfe": {"estimator": fr.estimator, "smooth_bins": fr.smooth_bins, "log_smooth": fr.log_smooth,
-                 "leakage": fr.leakage, "n_records": fr.n_trials, "period_samples": fr.period_samples,
+                 "leakage": fr.leakage, "n_records": fr.n_trials, "n_bins": int(fr.f_hz.size), "period_samples": fr.period_samples,
                  "intersample": fr.intersample, "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]},
         "full_verdict": {"supported": bool(full.supported), "message": full.message},
     }

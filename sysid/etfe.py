@@ -42,7 +42,13 @@ Periodic excitation (``periodic="auto"``)
     period is treated as one record (steady state: no leakage, no transient removal).
 
 Bins are kept where the input has energy: mean |F(k)|^2 at least ``min_input_fraction`` of its
-maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible).
+maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible). With
+``leakage="transient"``, bins below the lowest one where the local model separates the response
+from the transient in every record are dropped too: there the input is smooth in frequency (the
+last half-cycles of a long sweep act as a pulse whose spectrum is flat below the sweep's end
+frequency), the transient is largest, and nothing removes it (a 1800 s sweep to 0.1 Hz gave errors
+of 100-10^4 % below 0.1 Hz and 8 % at 0.1-0.2 Hz, where the spread over identical trials claimed
+1-5 %). On the paper's 3 s records every bin is separable (nothing is dropped).
 """
 
 from __future__ import annotations
@@ -61,6 +67,13 @@ SEPARABLE_RHO = (0.4, 0.6)  # local-model transient weight 0 below, 1 above (loc
 MIN_PERIODS = 3  # auto-detected periodic segments: one dropped as transient, >= 2 averaged
 MIN_PERIOD_SAMPLES = 32
 PERIODIC_TOLERANCE = 0.02  # |F[k+P] - F[k]| relative to the force's peak, over the segment
+# Whole periods must cover at least this fraction of the record (detect_period: a lead-in of up to
+# a fifth of the record, e.g. idle samples before a multisine starts, is allowed; local coincidences
+# of a slow sweep covered 0.1-0.7 % of a 30-minute record).
+MIN_PERIODIC_COVERAGE = 0.8
+DETECT_PREFIX_SAMPLES = 2**20  # candidate periods come from the autocorrelation of this prefix
+LRM_ALL_BINS = 20000  # up to this many bins the transient is estimated at every bin ...
+LRM_RELATIVE_STEP = 1.0 / 500  # ... beyond, at centres k (1 + 1/500)^i apart, interpolated between
 
 
 @dataclass(frozen=True)
@@ -181,7 +194,7 @@ def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
 
 def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = LRM_HALF_WIDTH,
                              degree: int = LRM_DEGREE, transient_degree: int = 1,
-                             chunk: int = 20000, with_weight: bool = False):
+                             chunk: int = 20000, with_weight: bool = False, at=None):
     """Estimate the transient T(k) in X(k) = G F(k) + T(k) by the local rational method.
 
     On the bins k + r, |r| <= R (windows shifted inwards at the ends), solve in least squares
@@ -192,15 +205,16 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
     polynomial fit over the window, the estimate is applied in full for rho >= 0.6, not at all for
     rho <= 0.4 and linearly in between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves the noise
     blow-ups near 100 Hz on noisy sweeps but leaves 2.5 % errors on noise-free cancelled records) (``with_weight=True`` also returns that weight; the caller
-    falls back to the end-slope cubic where it is below 1).
+    falls back to the end-slope cubic where it is below 1). ``at`` (bin indices) evaluates only
+    those window centres; the result then has one value per entry of ``at``.
     """
     nb = X.size
     R = half_width
     w = 2 * R + 1
+    k = np.arange(nb) if at is None else np.asarray(at, dtype=int)
     if nb < w:
-        zero = np.zeros(nb, dtype=complex)
-        return (zero, np.zeros(nb)) if with_weight else zero
-    k = np.arange(nb)
+        zero = np.zeros(k.size, dtype=complex)
+        return (zero, np.zeros(k.size)) if with_weight else zero
     start = np.clip(k - R, 0, nb - w)
     offs = np.arange(w)
     # Residual projector of a degree-2 polynomial fit for each position of k in its window.
@@ -209,9 +223,9 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
         Pj = ((offs - j) / R)[:, None] ** np.arange(degree + 1)[None, :]
         proj.append(np.eye(w) - Pj @ np.linalg.pinv(Pj))
     proj = np.array(proj)
-    out = np.empty(nb, dtype=complex)
-    weight = np.empty(nb)
-    for c0 in range(0, nb, chunk):
+    out = np.empty(k.size, dtype=complex)
+    weight = np.empty(k.size)
+    for c0 in range(0, k.size, chunk):
         kk = k[c0:c0 + chunk]
         pos = kk - start[c0:c0 + chunk]
         idx = start[c0:c0 + chunk, None] + offs[None, :]
@@ -237,23 +251,144 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
     return (out, weight) if with_weight else out
 
 
+def _power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
+    """S_p(k) = sum_{i<n} (i/(n-1))^p w^i, w = exp(-j 2 pi k/n), for p = 0..degree (bins k != 0).
+
+    Notes
+    -----
+    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p with u_i = i/(n-1),
+    w^n = 1 and u^p - (u - h)^p = -sum_{q<p} C(p,q) u^q (-h)^{p-q}, h = 1/(n-1):
+    S_0 = 0 and S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w). No cancellation
+    beyond the terms' own size, so exact to rounding for records of any length.
+    """
+    from math import comb
+
+    h = 1.0 / (n - 1)
+    inv = 1.0 / (1.0 - np.exp(-2j * np.pi * np.asarray(k, dtype=float) / n))
+    S = [np.zeros(np.size(k), dtype=complex)]
+    for p in range(1, degree + 1):
+        acc = sum(comb(p, q) * (-h) ** (p - q) * S[q] for q in range(p))
+        S.append(((-h) ** p - 1.0 - acc) * inv)
+    return S
+
+
+def _line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int) -> np.ndarray:
+    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi (index i is bin i + 1), without the copy:
+    DFT(x) minus the ramp's DFT (x[-1] - x[0]) S_1 (:func:`_power_sums`; constants leave k != 0)."""
+    n = x.size
+    X = np.fft.rfft(x)[1 + lo : 1 + hi]
+    k = np.arange(lo + 1, hi + 1)
+    return X - (x[-1] - x[0]) * _power_sums(n, k, 1)[1]
+
+
+def _hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int) -> np.ndarray:
+    """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi, in closed form.
+
+    The difference is the cubic dx (s - h01) - dur (v0 h10 + v1 h11) in s = i/(n-1) (see
+    :func:`remove_hermite`): coefficients c1 = dx - dur v0, c2 = -3 dx + dur (2 v0 + v1),
+    c3 = 2 dx - dur (v0 + v1), and its DFT is sum_p c_p S_p(k)."""
+    n = x.size
+    dur = (n - 1) / fs_hz
+    v0, v1 = (float(v[0]) for v in end_slopes(x[None, :], fs_hz))
+    dx = float(x[-1] - x[0])
+    c = (0.0, dx - dur * v0, -3 * dx + dur * (2 * v0 + v1), 2 * dx - dur * (v0 + v1))
+    S = _power_sums(n, np.arange(lo + 1, hi + 1), 3)
+    return c[1] * S[1] + c[2] * S[2] + c[3] * S[3]
+
+
+def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
+    """Window centres for the transient of ``nbw`` bins starting at bin ``first_bin``: None (every
+    bin) up to LRM_ALL_BINS bins, else every bin k up to 1/LRM_RELATIVE_STEP and then bins about
+    k LRM_RELATIVE_STEP apart (the last bin included)."""
+    if nbw <= LRM_ALL_BINS:
+        return None
+    out, i = [], 0
+    while i < nbw:
+        out.append(i)
+        i += max(1, int((first_bin + i) * LRM_RELATIVE_STEP))
+    if out[-1] != nbw - 1:
+        out.append(nbw - 1)
+    return np.array(out)
+
+
+def _transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin: int):
+    """X - T_hat (module docstring, steps 2-3) on one record's bins, and the separability weight.
+
+    T is a rational function of z with the system's poles: over a long record (bin spacing fs/n
+    far below the modes' bandwidths) it changes by a small fraction from one bin to the next, so
+    beyond LRM_ALL_BINS bins the local model is solved at centres a relative 0.2 % of frequency
+    apart (:func:`_lrm_centres`: 0.14 Hz at the default testbed's 72 Hz mode, whose half-power
+    half-width is 2.2 Hz) and T, T_h and the separability weight are interpolated linearly
+    between them. Shorter records (every fixture) use every bin, as before."""
+    at = _lrm_centres(x.size, first_bin)
+    T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
+    Th = local_rational_transient(xh, u, at=at)
+    if at is not None:
+        allk = np.arange(x.size)
+
+        def interp(v):
+            return np.interp(allk, at, v.real) + 1j * np.interp(allk, at, v.imag)
+
+        T, Th, w_sep = interp(T), interp(Th), np.interp(allk, at, w_sep)
+    # Separable bins: line + local rational transient; elsewhere (the top of a sweep) the
+    # end-slope cubic removes the next term of the leakage the local model cannot see.
+    return w_sep * (x - T) + (1.0 - w_sep) * (xh - Th), w_sep
+
+
+def _periodic_run(f: np.ndarray, period: int, atol: float) -> tuple[int, int]:
+    """Longest run of whole periods of ``period`` samples over which every sample of ``f`` agrees
+    with the one a period later to ``atol``: ``(start, n_periods)``, n_periods 0 when none."""
+    if period <= 0 or f.size <= period:
+        return 0, 0
+    ok = np.abs(f[period:] - f[:-period]) <= atol  # sample k agrees with k + P
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], ok, [False]])))
+    if edges.size == 0:
+        return 0, 0
+    runs = edges[1::2] - edges[::2]
+    j = int(np.argmax(runs))
+    return int(edges[2 * j]), int(runs[j]) // period + 1  # a run of length L covers L + P samples
+
+
 def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
-                  min_periods: int = MIN_PERIODS) -> tuple[int, int, int]:
+                  min_periods: int = MIN_PERIODS, min_coverage: float = MIN_PERIODIC_COVERAGE,
+                  prefix: int = DETECT_PREFIX_SAMPLES) -> tuple[int, int, int]:
     """Find whole periods of a repeating excitation in one record.
 
     Returns ``(period, start, n_periods)`` of the longest run of at least ``min_periods`` whole
-    periods over which |F[k+P] - F[k]| stays below ``tolerance`` times the force's peak, or
-    ``(0, 0, 0)`` when the force does not repeat. Candidate periods are the strongest peaks of the
-    force's autocorrelation (lags from 32 samples to a third of the record).
+    periods over which |F[k+P] - F[k]| stays below ``tolerance`` times the force's peak at every
+    sample, provided those periods cover at least ``min_coverage`` of the record; else
+    ``(0, 0, 0)``. Candidate periods are the strongest peaks of the autocorrelation of the first
+    ``prefix`` samples (lags from 32 samples to a third of the prefix); the best candidate whose
+    run reaches the end of the prefix is then checked, in one pass, over the whole record (a
+    30-minute record at 5 kHz: 0.3 s instead of 3.5 s of autocorrelation per trial). Periods
+    longer than a third of the prefix (70 s at 5 kHz) are therefore not detected.
+
+    Notes
+    -----
+    The coverage rule is what makes the answer mean "this record is periodic": a slow sweep agrees
+    with itself one cycle later wherever it changes frequency slowly, so without it a 1800 s log
+    sweep was declared periodic with 9 "periods" of 951 samples covering 0.1 % of the record (and
+    the ETFE then used that 0.1 %). A periodic excitation is designed to fill the record; 80 %
+    leaves room for a lead-in (idle or settling samples before it starts) or a trailing partial
+    period, and the samples outside the periods are discarded, so below that the non-periodic
+    estimator, which uses every sample, is the better choice anyway. The agreement test is per
+    sample over the whole run (every period equals the next to ``tolerance`` of the peak), so a
+    candidate is accepted only if the repetition holds throughout, not on average.
     """
     f = np.asarray(force, dtype=float)
-    f = f - f.mean()
     n = f.size
-    peak = np.max(np.abs(f))
-    if peak == 0 or n < min_periods * MIN_PERIOD_SAMPLES:
+    if n < min_periods * MIN_PERIOD_SAMPLES:
         return 0, 0, 0
-    spec = np.fft.rfft(f, 2 * n)
-    ac = np.fft.irfft(np.abs(spec) ** 2)[: n // min_periods + 1]
+    mean = float(f.mean())
+    peak = max(float(f.max()) - mean, mean - float(f.min()))
+    if not peak > 0:
+        return 0, 0, 0
+    atol = tolerance * peak
+    head = f[:prefix] - np.mean(f[:prefix])
+    m = head.size
+    spec = np.fft.rfft(head, 2 * m)
+    ac = np.fft.irfft(np.abs(spec) ** 2)[: m // min_periods + 1]
+    del spec
     if ac[0] <= 0:
         return 0, 0, 0
     lags = np.arange(ac.size)
@@ -266,18 +401,17 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
     cand = cand[np.argsort(ac[cand])[::-1][:8]]
     best = (0, 0, 0)
     for P in sorted(int(c) for c in cand):
-        ok = np.abs(f[P:] - f[:-P]) <= tolerance * peak  # sample k agrees with k + P
-        # longest run of agreeing samples
-        padded = np.concatenate([[False], ok, [False]])
-        edges = np.flatnonzero(np.diff(padded.astype(int)))
-        if edges.size == 0:
-            continue
-        runs = edges[1::2] - edges[::2]
-        j = int(np.argmax(runs))
-        run, s = int(runs[j]), int(edges[2 * j])
-        periods = run // P + 1  # a run of length L covers L + P samples
-        if periods >= min_periods and periods * P > best[2] * best[0]:
+        s, periods = _periodic_run(head, P, atol)
+        # On a cut prefix the run must reach its end (a periodic record goes on beyond it; the
+        # coverage is checked over the whole record below); on a whole record, the coverage.
+        fills = s + (periods + 1) * P >= m if n > m else periods * P >= min_coverage * m
+        if periods >= min_periods and fills and periods * P > best[2] * best[0]:
             best = (P, s, periods)
+    if best[0] and n > m:  # verify the prefix's candidate over the whole record
+        s, periods = _periodic_run(f, best[0], atol)
+        best = (best[0], s, periods)
+    if best[2] < min_periods or best[0] * best[2] < min_coverage * n:
+        return 0, 0, 0
     return best
 
 
@@ -364,79 +498,114 @@ def etfe(
     if int(smooth) != smooth or smooth < 1:
         raise ParameterError(f"smooth = {smooth!r} bins must be a whole number >= 1")
     smooth = int(smooth)
+    # Records stay 1-D views of the caller's arrays (a 30-minute trial is 72 MB): no stacked copy.
     F = _as_records(force_n, "force")
     Y = _as_records(output, "output")
-    if F.shape != Y.shape:
-        raise InputError(f"force records have shape {F.shape} but output records {Y.shape}")
-    if not np.all(np.isfinite(F)) or not np.all(np.isfinite(Y)):
-        raise InputError("force and output must be finite (NaN or infinite samples found)")
-    if np.all(F == F[:, :1]):
+    if len(F) != len(Y) or F[0].size != Y[0].size:
+        raise InputError(f"force records have shape {(len(F), F[0].size)} but output records {(len(Y), Y[0].size)}")
+    for row in (*F, *Y):
+        if not np.all(np.isfinite(row)):
+            raise InputError("force and output must be finite (NaN or infinite samples found)")
+    if all(np.all(row == row[0]) for row in F):
         raise InputError("the force is constant (zero excitation): nothing to estimate")
-    if detrend:
-        F = F - F.mean(axis=1, keepdims=True)
-        Y = Y - Y.mean(axis=1, keepdims=True)
+    if detrend:  # (a constant only moves the DC bin, which is dropped; kept for the record)
+        F = [row - row.mean() for row in F]
+        Y = [row - row.mean() for row in Y]
 
     period, n_periods = 0, 0
+    found = []
     if periodic is not None:
         if periodic == "auto":
-            found = [detect_period(row) for row in F]
-            Ps = {p[0] for p in found}
-            if len(Ps) == 1 and found[0][0] > 0:
-                period = found[0][0]
+            # Candidate and check on the first trial; the other trials must repeat with the same
+            # period over most of their length too (one pass each).
+            first = detect_period(F[0])
+            if first[0] > 0:
+                found = [first]
+                atol = PERIODIC_TOLERANCE * np.max(np.abs(F[0] - F[0].mean()))
+                for row in F[1:]:
+                    s, m = _periodic_run(row, first[0], atol)
+                    if m < MIN_PERIODS or m * first[0] < MIN_PERIODIC_COVERAGE * row.size:
+                        found = []
+                        break
+                    found.append((first[0], s, m))
+                period = first[0] if found else 0
         else:
             period = int(periodic)
-            if period < MIN_PERIOD_SAMPLES or period > F.shape[1] // 2:
+            if period < MIN_PERIOD_SAMPLES or period > F[0].size // 2:
                 raise ParameterError(
                     f"period {period} samples must be between {MIN_PERIOD_SAMPLES} and half the "
-                    f"record ({F.shape[1] // 2})"
+                    f"record ({F[0].size // 2})"
                 )
-            found = [(period, 0, F.shape[1] // period) for _ in F]
+            found = [(period, 0, F[0].size // period) for _ in F]
     if period:
-        Fs, Ys = [], []
+        # Blocks of whole steady-state periods as (m, P) views; the first period (settling
+        # transient) is dropped.
+        Fb, Yb = [], []
         for row_f, row_y, (P, s, m) in zip(F, Y, found):
             if m < 2:
                 raise InputError(f"only {m} whole period(s) of {P} samples: at least 2 are needed")
-            # Drop the first period (settling transient), keep whole steady-state periods.
-            segs = range(s + P, s + m * P, P) if m >= 3 else range(s, s + m * P, P)
-            Fs.extend(row_f[a:a + P] for a in segs)
-            Ys.extend(row_y[a:a + P] for a in segs)
-        n_periods = len(Fs) // F.shape[0]
-        F, Y = np.array(Fs), np.array(Ys)
+            a0, cnt = (s + P, m - 1) if m >= 3 else (s, m)
+            Fb.append(row_f[a0:a0 + cnt * P].reshape(cnt, P))
+            Yb.append(row_y[a0:a0 + cnt * P].reshape(cnt, P))
+        n_periods = sum(blk.shape[0] for blk in Fb) // len(F)
         leakage_used = "periodic"
     else:
+        Fb, Yb = [row[None, :] for row in F], [row[None, :] for row in Y]
         leakage_used = leakage
-    n_rec, n = F.shape
+    n_rec = sum(blk.shape[0] for blk in Fb)
+    n = Fb[0].shape[1]
     if n_rec < min_records:
         raise InputError(f"{n_rec} record(s) to average, at least {min_records} needed")
 
-    if leakage_used == "transient":
-        Yh = remove_hermite(Y, fs_hz)
-    if leakage_used in ("line", "transient"):
-        Y = remove_line(Y)
-    Uf = np.fft.rfft(F, axis=1)[:, 1:]
-    Xf = np.fft.rfft(Y, axis=1)[:, 1:]
-    f_all = np.fft.rfftfreq(n, 1.0 / fs_hz)[1:]
-    if n % 2 == 0:  # drop Nyquist: a real bin, half the information
-        Uf, Xf, f_all = Uf[:, :-1], Xf[:, :-1], f_all[:-1]
-    power = np.mean(np.abs(Uf) ** 2, axis=0)
+    nb = (n - 1) // 2  # bins 1..nb: DC and (n even) Nyquist, a real bin, dropped
+    f_all = np.fft.rfftfreq(n, 1.0 / fs_hz)[1 : nb + 1]
+    # Pass 1: the input spectra, one block (trial) per task, and the mean input power. numpy's FFT
+    # releases the GIL, so two threads use both cores (30-minute trials: 0.6 s per transform).
+    # Trials that replay the same force (teleid record) share one transform.
+    from concurrent.futures import ThreadPoolExecutor
+
+    same = [next((j for j in range(i) if Fb[j].shape == Fb[i].shape and np.array_equal(Fb[j], Fb[i])), i)
+            for i in range(len(Fb))]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        distinct = dict(zip(sorted(set(same)), pool.map(lambda i: np.fft.rfft(Fb[i], axis=1)[:, 1 : nb + 1],
+                                                        sorted(set(same)))))
+    Ub = [distinct[j] for j in same]
+    del distinct
+    power = sum(np.sum(np.abs(u) ** 2, axis=0) for u in Ub) / n_rec
     if power.size == 0 or power.max() == 0:
         raise InputError("the force has no energy at any frequency above DC")
     keep = power >= min_input_fraction * power.max()
+    ik = np.flatnonzero(keep)
+    lo = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0) if ik.size else 0
+    hi = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, nb) if ik.size else 0
+    # Pass 2: the output spectra, leakage handled per record, only the kept bins retained.
+    def output_spectrum(u, blk):
+        if leakage_used not in ("line", "transient"):
+            return np.fft.rfft(blk, axis=1)[:, 1 : nb + 1][:, lo:hi], None
+        row = blk[0]
+        x = _line_removed_spectrum(row, nb, lo, hi)
+        if leakage_used == "line":
+            return x[None, :], None
+        xh = x + _hermite_minus_line_spectrum(row, fs_hz, lo, hi)
+        x, w_sep = _transient_corrected(x, xh, u[0, lo:hi], lo + 1)
+        return x[None, :], w_sep
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        done = list(pool.map(output_spectrum, Ub, Yb))
+    Xw_rows = [x for x, _ in done]
+    w_sum = sum(w for _, w in done) if leakage_used == "transient" else None
+    del done
     if leakage_used == "transient":
-        # Only the bins kept (and the windows around them) need the transient estimate.
-        ik = np.flatnonzero(keep)
-        a = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0)
-        b = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, Xf.shape[1])
-        Xh = np.fft.rfft(Yh, axis=1)[:, 1 : Xf.shape[1] + 1]
-        Xf = Xf.copy()
-        for i in range(n_rec):
-            T, w_sep = local_rational_transient(Xf[i, a:b], Uf[i, a:b], with_weight=True)
-            Th = local_rational_transient(Xh[i, a:b], Uf[i, a:b])
-            # Separable bins: line + local rational transient; elsewhere (the top of a sweep) the
-            # end-slope cubic removes the next term of the leakage the local model cannot see.
-            Xf[i, a:b] = w_sep * (Xf[i, a:b] - T) + (1.0 - w_sep) * (Xh[i, a:b] - Th)
+        # Below the lowest bin where the local model separates G F from T in every record, the
+        # input is itself smooth (a sweep's end acting as a pulse below its last frequency), the
+        # transient, largest at low frequency, cannot be removed there, and those bins are dropped.
+        full_w = np.flatnonzero(w_sum >= n_rec * (1 - 1e-12))
+        keep[: lo + (int(full_w[0]) if full_w.size else 0)] = False
+    Uk_rows = [u[:, keep] for u in Ub]
+    Xk_rows = [x[:, keep[lo:hi]] for x in Xw_rows]
+    del Ub, Xw_rows
     f_hz = f_all[keep]
-    Uk, Xk, power = Uf[:, keep], Xf[:, keep], power[keep]
+    Uk, Xk, power = np.concatenate(Uk_rows), np.concatenate(Xk_rows), power[keep]
     if f_hz.size < 3:
         raise InputError(f"only {f_hz.size} frequency bins carry input energy; at least 3 are needed")
 
@@ -532,16 +701,80 @@ def etfe_from_recording(recording, **options) -> FrequencyResponse:
         raise
 
 
-def _as_records(values, what: str) -> np.ndarray:
+FIT_MAX_BINS = 2000  # thin_response: log-spaced groups over the kept band
+
+
+def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> FrequencyResponse:
+    """``fr`` averaged over at most ``max_bins`` log-spaced groups of adjacent bins, for fitting.
+
+    A 30-minute record at 5 kHz has 360,000 kept bins 1/1800 Hz apart: a least-squares fit on all
+    of them costs 1,400 evaluations x 360,000 bins (95 s) for the information of far fewer, since
+    the response changes over a fraction of a mode's bandwidth, not over 1/1800 Hz. The groups
+    have edges ``geomspace(f_min, f_max, max_bins + 1)``, so where bins are sparser than that
+    grid (every record up to ~2000 kept bins, e.g. the paper's 3 s protocol) each bin is its own
+    group and ``fr`` is returned unchanged.
+
+    Notes
+    -----
+    Per group g of n_g bins: f, raw_response, magnitude, phase, coherence and input power are the
+    means over the group; the response is magnitude exp(j phase); the uncertainty is that of a
+    mean of independent bins, sigma_g = sqrt(sum sigma_k^2) / n_g (output noise is independent
+    from bin to bin). Averaging a response over a relative width r biases it by about
+    (r / zeta)^2 / 24 of its value at a mode of damping ratio zeta (the curvature of a Lorentzian):
+    with 2000 groups over 0.1-200 Hz, r = 0.38 %, i.e. 0.07 % at the default testbed's 72 Hz mode
+    (zeta 0.03), far below the 1 % the fits must meet.
+    """
+    f = fr.f_hz
+    if f.size <= max_bins:
+        return fr
+    edges = np.geomspace(f[0], f[-1], max_bins + 1)
+    g = np.clip(np.searchsorted(edges, f, side="right") - 1, 0, max_bins - 1)
+    starts = np.flatnonzero(np.concatenate([[True], g[1:] != g[:-1]]))
+    if starts.size == f.size:
+        return fr
+    counts = np.diff(np.append(starts, f.size))
+
+    def mean(v):
+        return np.add.reduceat(v, starts) / counts
+
+    from dataclasses import replace
+
+    mag, phase = mean(fr.magnitude), mean(fr.phase)
+    return replace(
+        fr,
+        f_hz=mean(f),
+        response=mag * np.exp(1j * phase),
+        magnitude=mag,
+        phase=phase,
+        uncertainty=np.sqrt(np.add.reduceat(fr.uncertainty**2, starts)) / counts,
+        coherence=mean(fr.coherence),
+        raw_response=mean(fr.raw_response),
+        input_power=mean(fr.input_power),
+    )
+
+
+def _as_records(values, what: str) -> list[np.ndarray]:
+    """The records as a list of 1-D float64 arrays: views of the caller's arrays where they already
+    are float64 (rows of a 2-D array, or a sequence of 1-D arrays), never one stacked copy."""
     try:
-        arr = np.atleast_2d(np.asarray(values, dtype=float))
+        if isinstance(values, np.ndarray) or not isinstance(values, (list, tuple)):
+            arr = np.atleast_2d(np.asarray(values, dtype=float))
+            rows = list(arr) if arr.ndim == 2 else None
+            shape = arr.shape
+        else:
+            rows = [np.asarray(v, dtype=float) for v in values]
+            shape = (len(rows), *rows[0].shape) if rows else (0,)
+            if not rows or any(r.ndim != 1 for r in rows):
+                rows = None
+            elif any(r.size != rows[0].size for r in rows):
+                raise ValueError
     except (ValueError, TypeError):
         raise InputError(f"{what} records must be numeric arrays of equal length") from None
-    if arr.ndim != 2:
-        raise InputError(f"{what}: expected (n_trials, n) samples, got shape {arr.shape}")
-    if arr.shape[1] < 2 * LRM_HALF_WIDTH + 8:
-        raise InputError(f"{what}: {arr.shape[1]} samples per record is too few")
-    return arr
+    if rows is None:
+        raise InputError(f"{what}: expected (n_trials, n) samples, got shape {shape}")
+    if rows[0].size < 2 * LRM_HALF_WIDTH + 8:
+        raise InputError(f"{what}: {rows[0].size} samples per record is too few")
+    return rows
 
 
 def write_etfe(path, fr: FrequencyResponse, *, attrs: dict | None = None, force: bool = False) -> None:

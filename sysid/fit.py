@@ -230,10 +230,48 @@ def _select(fr: FrequencyResponse, band, trusted: np.ndarray) -> np.ndarray:
     return sel
 
 
+def find_peaks(x, *, prominence: float):
+    """Local maxima of ``x`` with at least ``prominence``: ``(indices, {"prominences": ...})``.
+
+    The same answer as ``scipy.signal.find_peaks(x, prominence=prominence)`` (tests/
+    test_long_records.py checks it on random sequences), in numpy and plain loops over the few
+    hundred points of a log-frequency grid: importing scipy.signal costs ~0.9 s (it pulls in
+    scipy.stats), more than the rest of a fit of the paper's protocol.
+
+    Notes
+    -----
+    A peak is a sample above its left neighbour and not below its right one, a flat top counting
+    once at its middle (left + right) // 2. Its prominence is x[p] - max(min_left, min_right), the
+    minima taken over the stretches on either side up to the first sample higher than x[p] (or the
+    end); peaks with prominence >= ``prominence`` are kept.
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    peaks = []
+    i = 1
+    while i < n - 1:
+        if x[i - 1] < x[i]:
+            ahead = i + 1
+            while ahead < n - 1 and x[ahead] == x[i]:
+                ahead += 1
+            if x[ahead] < x[i]:
+                peaks.append((i + ahead - 1) // 2)
+                i = ahead
+        i += 1
+    peaks = np.array(peaks, dtype=int)
+    prom = np.empty(peaks.size)
+    for j, p in enumerate(peaks):
+        higher_left = np.flatnonzero(x[:p] > x[p])
+        higher_right = np.flatnonzero(x[p + 1:] > x[p])
+        lo = higher_left[-1] + 1 if higher_left.size else 0
+        hi = p + 1 + higher_right[0] if higher_right.size else n
+        prom[j] = x[p] - max(x[lo:p + 1].min(), x[p:hi].min())
+    keep = prom >= prominence
+    return peaks[keep], {"prominences": prom[keep]}
+
+
 def _features(fr: FrequencyResponse, sel: np.ndarray):
     """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance."""
-    from scipy.signal import find_peaks
-
     f = fr.f_hz[sel]
     H = np.abs(fr.response[sel]) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
     # Resample log H on a log-frequency grid (60 per decade) so peak tests do not depend on df.
@@ -444,8 +482,6 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
     * Otherwise (no resonance, e.g. EMPS): the top decade of the trustworthy data, where the
       crossover lies; the model is meant to be small below it anyway.
     """
-    from scipy.signal import find_peaks
-
     trusted = trusted_bins(fr)
     f_ok = fr.f_hz[trusted]
     if f_ok.size < MIN_FIT_BINS:
