@@ -19,7 +19,10 @@ Plant (integrated exactly between servo ticks)
   ``loop.delay_samples`` ticks after the measurements they were computed from (:mod:`sysid.loop`).
 
 Everything is vectorised over a batch (e.g. every force gain and compensator of a sweep at once):
-the Python loop runs over ticks only.
+the Python loop runs over ticks only. A batch of one runs instead through :mod:`sysid.scalar_loop`,
+the same arithmetic on Python floats with the controller inlined (bit-identical to calling
+:meth:`Controller.step`; about 3 us per tick against ~130 us for a batch tick). The plant's ZOH
+matrices and the path are computed once per (testbed, scenario, mu) and re-used.
 
 The user's intended path (:class:`ContactScenario`)
 ---------------------------------------------------
