@@ -384,7 +384,7 @@ class Controller:
         sat = np.abs(F) > lim
         if sat.any():
             st.saturated_ticks = st.saturated_ticks + sat
-            F = np.clip(F, -lim, lim)
+            F = np.minimum(np.maximum(F, -lim), lim)  # np.clip's values, without its overhead
         if not live.all():
             F = np.where(live, F, 0.0)
         if self.delay_samples:
@@ -397,7 +397,8 @@ class Controller:
         e = xc - xs
         if st.e_prev is None:
             st.e_prev = e.copy()
-        u = np.clip(self.kp * e + self.kd_fs * (e - st.e_prev), -self.slave_force_limit_n, self.slave_force_limit_n)
+        slim = self.slave_force_limit_n
+        u = np.minimum(np.maximum(self.kp * e + self.kd_fs * (e - st.e_prev), -slim), slim)
         if not live.all():
             u = np.where(live, u, 0.0)
         st.xm_prev, st.e_prev = xm, e

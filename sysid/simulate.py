@@ -378,7 +378,8 @@ def simulate(
     for k in range(n_loop):
         xm_true = X[0]
         xs_true = p + xw
-        in_contact = contact_of(p, v, ke, be)
+        if k == 0:
+            in_contact = contact_of(p, v, ke, be)
         Fc = np.where(in_contact, ke * p + be * v, 0.0)
         Fs = Fc + sensor_noise[k] if sensor_noise is not None else Fc
         if fault_at_tick is not None and k == fault_at_tick:
@@ -391,7 +392,7 @@ def simulate(
             fifo_u.append(cmd.slave_force_n)
         else:
             F_app, u_app = cmd.master_force_n, cmd.slave_force_n
-        F_act = np.clip(_quantize(F_app, dac), -flim, flim)
+        F_act = np.minimum(np.maximum(_quantize(F_app, dac), -flim), flim)  # np.clip's values, faster
         if act_noise is not None:
             F_act = F_act + act_noise[k]
         if out:
@@ -419,14 +420,16 @@ def simulate(
         X = Ad @ X + bF * F_act + drive_t[k]
         Z[0], Z[1], Z[2] = p, v, u_app
         p1, v1 = _advance_slave(Z, in_contact, mats)
-        switched = contact_of(p1, v1, ke, be) != in_contact
+        next_contact = contact_of(p1, v1, ke, be)
+        switched = next_contact != in_contact
         if switched.any():
             idx = np.nonzero(switched)[0]
             Zs = Z[:, idx]
             for _ in range(substeps):
                 Zs[:2] = _advance_slave(Zs, contact_of(Zs[0], Zs[1], ke, be), sub_mats)
             p1[idx], v1[idx] = Zs[0], Zs[1]
-        p, v = p1, v1
+            next_contact[idx] = contact_of(Zs[0], Zs[1], ke, be)
+        p, v, in_contact = p1, v1, next_contact  # the mode of the next period, from the same values
         if progress is not None and (k + 1) % 500 == 0:
             progress(500)
     if progress is not None and n % 500:
