@@ -141,7 +141,7 @@ def _body(key, first: bool) -> list[str]:
     B.append("    xhat = 0.0")
     B.append("else:")
     C = []
-    if first:  # Controller.step's first tick: no velocity yet, no error history
+    if first and damped:  # Controller.step's first tick: no velocity yet, no error history
         C.append("xm_prev = xm")
     if ident_force:
         y = "Fs"
@@ -176,7 +176,8 @@ def _body(key, first: bool) -> list[str]:
     C.append("u = kp * e + kd_fs * (e - e_prev)")
     C.append("if u > slim or u < nslim:")
     C.append("    u = slim if u > 0 else nslim")
-    C.append("xm_prev = xm")
+    if damped:
+        C.append("xm_prev = xm")
     C.append("e_prev = e")
     B.extend("    " + c for c in C)
     # The hardware: the delay line, the DAC, the actuator noise.
