@@ -682,8 +682,11 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     f_start = float(np.clip(f_res, np.exp(bounds[1][0]) * 1.01, f_top * 0.99))
     best = None
     with np.errstate(all="ignore"):
+        # Three masses (the high-frequency asymptote's, and heavier: the sign rule wants Ghat below
+        # Gf above the mode) at the mode; on the fixtures all nine of (x1, x1.75, x3) x zeta (0.02,
+        # 0.1, 0.4) reached the same optimum, zeta 0.02 in the fewest iterations.
         for mscale in (1.0, 1.0 / 0.57, 3.0):
-            for zeta in (0.02, 0.1, 0.4):
+            for zeta in (0.02,):
                 theta0 = np.log([m0 * mscale, f_start, zeta])
                 try:
                     sol = minimize(objective, theta0, method="SLSQP", bounds=bounds,
