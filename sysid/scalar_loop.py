@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from .controller import Controller
+from .errors import ParameterError
 from .simulate import TRACE_SIGNALS, _advance_slave, _contact
 
 _MAGIC = 6755399441055744.0  # 1.5 * 2**52
@@ -297,7 +298,7 @@ def run(ctrl: Controller, *, n, Ad, Bd, drive, X0, p0, mats, substep, ke, be, xw
     ``substep(p, v, u)`` redoes a period whose contact mode switched.
     """
     if ctrl.batch:
-        raise ValueError("scalar_loop.run needs a scalar Controller")
+        raise ParameterError(f"scalar_loop.run needs a scalar Controller (got a batch of {ctrl.n})")
     fb, fa = ctrl._force
     cb, ca = ctrl._cancel
     mb, ma = ctrl._command
@@ -312,7 +313,8 @@ def run(ctrl: Controller, *, n, Ad, Bd, drive, X0, p0, mats, substep, ke, be, xw
         "n": int(n), "nlam": -ctrl.lam, "lim": ctrl.force_limit_n, "nlim": -ctrl.force_limit_n,
         "slim": ctrl.slave_force_limit_n, "nslim": -ctrl.slave_force_limit_n, "kp": ctrl.kp, "kd_fs": ctrl.kd_fs,
         "pr": ctrl.position_range_m, "npr": -ctrl.position_range_m, "fr": ctrl.force_range_n,
-        "nfr": -ctrl.force_range_n, "xw": float(xw), "flim": float(flim), "nflim": -float(flim), "ke": float(ke), "be": float(be), "MAGIC": _MAGIC, "NAN": float("nan"),
+        "nfr": -ctrl.force_range_n, "xw": float(xw), "flim": float(flim), "nflim": -float(flim), "ke": float(ke),
+        "be": float(be), "MAGIC": _MAGIC, "NAN": float("nan"),
         "enc_m": float(enc_m), "enc_s": float(enc_s), "dac": float(dac), "damp_fs": ctrl._damp_fs, "mu": ctrl.mu,
         "d": ctrl.delay_samples, "fault_at_tick": fault_at_tick, "progress": progress, "substep": substep,
         "block": 500,
@@ -342,7 +344,7 @@ def run(ctrl: Controller, *, n, Ad, Bd, drive, X0, p0, mats, substep, ke, be, xw
 
 
 def run_single(ctrl, n, Ad, Bd, drive, xu, vu_mid, X0, p0, mats, sub_mats, substeps, ke, be, xw, ku, bu, mu,
-                enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress):
+               enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress):
     """A batch of one through :func:`run`; the trace signals as (1, n) arrays, like the batch loop's."""
     sub_f, sub_c = sub_mats
 
@@ -379,7 +381,7 @@ def run_single(ctrl, n, Ad, Bd, drive, xu, vu_mid, X0, p0, mats, sub_mats, subst
 
 
 def reference_loop(ctrl, n, d, Ad, Bd, drive, xu, vu_mid, X0, p, mats, sub_mats, substeps, ke, be, xw, ku, bu, mu,
-                 enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress):
+                   enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress):
     """The tick loop of :func:`sysid.simulate.simulate` for a batch of one, on Python floats, calling
     :meth:`Controller.step` each tick: the reference that :func:`run` must equal bit for bit."""
     a = Ad.tolist()
