@@ -272,11 +272,12 @@ def _power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
     return S
 
 
-def _line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int) -> np.ndarray:
+def _line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None) -> np.ndarray:
     """DFT of :func:`remove_line` (x) at bins lo+1 .. hi (index i is bin i + 1), without the copy:
-    DFT(x) minus the ramp's DFT (x[-1] - x[0]) S_1 (:func:`_power_sums`; constants leave k != 0)."""
+    DFT(x) minus the ramp's DFT (x[-1] - x[0]) S_1 (:func:`_power_sums`; constants leave k != 0).
+    ``spectrum``: DFT(x) at bins 1 .. nb if already computed."""
     n = x.size
-    X = np.fft.rfft(x)[1 + lo : 1 + hi]
+    X = (np.fft.rfft(x)[1:] if spectrum is None else spectrum)[lo:hi]
     k = np.arange(lo + 1, hi + 1)
     return X - (x[-1] - x[0]) * _power_sums(n, k, 1)[1]
 
@@ -559,39 +560,49 @@ def etfe(
 
     nb = (n - 1) // 2  # bins 1..nb: DC and (n even) Nyquist, a real bin, dropped
     f_all = np.fft.rfftfreq(n, 1.0 / fs_hz)[1 : nb + 1]
-    # Pass 1: the input spectra, one block (trial) per task, and the mean input power. numpy's FFT
-    # releases the GIL, so two threads use both cores (30-minute trials: 0.6 s per transform).
-    # Trials that replay the same force (teleid record) share one transform.
+    # All transforms (inputs first, then outputs) on two threads: numpy's FFT releases the GIL
+    # (30-minute trials: 0.6 s per transform). Trials that replay the same force (teleid record)
+    # share one transform. Then the mean input power, the kept bins, and per record the leakage
+    # handling on the kept range only.
     from concurrent.futures import ThreadPoolExecutor
 
     same = [next((j for j in range(i) if Fb[j].shape == Fb[i].shape and np.array_equal(Fb[j], Fb[i])), i)
             for i in range(len(Fb))]
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        distinct = dict(zip(sorted(set(same)), pool.map(lambda i: np.fft.rfft(Fb[i], axis=1)[:, 1 : nb + 1],
-                                                        sorted(set(same)))))
-    Ub = [distinct[j] for j in same]
-    del distinct
-    power = sum(np.sum(np.abs(u) ** 2, axis=0) for u in Ub) / n_rec
-    if power.size == 0 or power.max() == 0:
-        raise InputError("the force has no energy at any frequency above DC")
-    keep = power >= min_input_fraction * power.max()
-    ik = np.flatnonzero(keep)
-    lo = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0) if ik.size else 0
-    hi = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, nb) if ik.size else 0
-    # Pass 2: the output spectra, leakage handled per record, only the kept bins retained.
-    def output_spectrum(u, blk):
-        if leakage_used not in ("line", "transient"):
-            return np.fft.rfft(blk, axis=1)[:, 1 : nb + 1][:, lo:hi], None
-        row = blk[0]
-        x = _line_removed_spectrum(row, nb, lo, hi)
-        if leakage_used == "line":
-            return x[None, :], None
-        xh = x + _hermite_minus_line_spectrum(row, fs_hz, lo, hi)
-        x, w_sep = _transient_corrected(x, xh, u[0, lo:hi], lo + 1)
-        return x[None, :], w_sep
+    spectra = [None] * len(Yb)
+
+    def transform_output(i):
+        spectra[i] = np.fft.rfft(Yb[i], axis=1)[:, 1 : nb + 1]
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        done = list(pool.map(output_spectrum, Ub, Yb))
+        ufut = {j: pool.submit(lambda b: np.fft.rfft(b, axis=1)[:, 1 : nb + 1], Fb[j]) for j in sorted(set(same))}
+        xfut = [pool.submit(transform_output, i) for i in range(len(Yb))]
+        distinct = {j: fut.result() for j, fut in ufut.items()}
+        Ub = [distinct[j] for j in same]
+        # sum over records of |F|^2, each distinct block once times the records that share it
+        power = sum(same.count(j) * np.sum(u.real**2 + u.imag**2, axis=0) for j, u in distinct.items()) / n_rec
+        del distinct, ufut
+        if power.size == 0 or power.max() == 0:
+            raise InputError("the force has no energy at any frequency above DC")
+        keep = power >= min_input_fraction * power.max()
+        ik = np.flatnonzero(keep)
+        lo = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0)
+        hi = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, nb)
+
+        def output_spectrum(i):
+            xfut[i].result()  # submitted earlier, so already running or done: no wait on the queue
+            X, spectra[i] = spectra[i], None
+            if leakage_used not in ("line", "transient"):
+                return X[:, lo:hi], None
+            row = Yb[i][0]
+            x = _line_removed_spectrum(row, nb, lo, hi, spectrum=X[0])
+            del X
+            if leakage_used == "line":
+                return x[None, :], None
+            xh = x + _hermite_minus_line_spectrum(row, fs_hz, lo, hi)
+            x, w_sep = _transient_corrected(x, xh, Ub[i][0, lo:hi], lo + 1)
+            return x[None, :], w_sep
+
+        done = list(pool.map(output_spectrum, range(len(Yb))))
     Xw_rows = [x for x, _ in done]
     w_sum = sum(w for _, w in done) if leakage_used == "transient" else None
     del done
