@@ -25,7 +25,9 @@ Leakage of the non-periodic record (``leakage="transient"``, the default)
        follows lightly damped modes): on the 2R+1 bins around k, X(k+r) D(r) = N(r) F(k+r) + M(r)
        with polynomials N, D of degree 2 and M of degree 1 in r (D(0) = 1), solved by linear
        least squares; T(k) ~ M(0), applied only where the window can separate the two (see
-       :func:`local_rational_transient`; near the start of a sweep it cannot);
+       :func:`local_rational_transient`; near the start of a sweep it cannot). Beyond
+       LRM_ALL_BINS kept bins (long records) it is solved at centres 0.2 % of frequency apart
+       and interpolated (:func:`_transient_corrected`: T is smooth on that scale);
     3. where the local model cannot separate the two, use instead the record with the cubic that
        also matches its end slopes removed (:func:`remove_hermite`: the slope jump's term
        T/(1 - z^-1)^2, which dominates there for a device still coasting at the end);
@@ -39,7 +41,9 @@ Leakage of the non-periodic record (``leakage="transient"``, the default)
 Periodic excitation (``periodic="auto"``)
     When the force repeats with a period P (whole periods of a multisine), the segment of whole
     periods is found, the first period is dropped as the settling transient, and every remaining
-    period is treated as one record (steady state: no leakage, no transient removal).
+    period is treated as one record (steady state: no leakage, no transient removal). The
+    periods must cover at least 80 % of every trial (:func:`detect_period` says why); they are
+    taken as views, ``trial[s:s + m P].reshape(m, P)``, never copied.
 
 Bins are kept where the input has energy: mean |F(k)|^2 at least ``min_input_fraction`` of its
 maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible). With
