@@ -276,17 +276,19 @@ def _power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
     return S
 
 
-def _line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None) -> np.ndarray:
+def _line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None, sums=None) -> np.ndarray:
     """DFT of :func:`remove_line` (x) at bins lo+1 .. hi (index i is bin i + 1), without the copy:
     DFT(x) minus the ramp's DFT (x[-1] - x[0]) S_1 (:func:`_power_sums`; constants leave k != 0).
-    ``spectrum``: DFT(x) at bins 1 .. nb if already computed."""
+    ``spectrum``: DFT(x) at bins 1 .. nb if already computed; ``sums``: :func:`_power_sums` of
+    these bins (shared by records of one length)."""
     n = x.size
     X = (np.fft.rfft(x)[1:] if spectrum is None else spectrum)[lo:hi]
     k = np.arange(lo + 1, hi + 1)
-    return X - (x[-1] - x[0]) * _power_sums(n, k, 1)[1]
+    S = _power_sums(n, k, 1) if sums is None else sums
+    return X - (x[-1] - x[0]) * S[1]
 
 
-def _hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int) -> np.ndarray:
+def _hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, sums=None) -> np.ndarray:
     """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi, in closed form.
 
     The difference is the cubic dx (s - h01) - dur (v0 h10 + v1 h11) in s = i/(n-1) (see
@@ -297,7 +299,7 @@ def _hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int) 
     v0, v1 = (float(v[0]) for v in end_slopes(x[None, :], fs_hz))
     dx = float(x[-1] - x[0])
     c = (0.0, dx - dur * v0, -3 * dx + dur * (2 * v0 + v1), 2 * dx - dur * (v0 + v1))
-    S = _power_sums(n, np.arange(lo + 1, hi + 1), 3)
+    S = _power_sums(n, np.arange(lo + 1, hi + 1), 3) if sums is None else sums
     return c[1] * S[1] + c[2] * S[2] + c[3] * S[3]
 
 
@@ -592,17 +594,19 @@ def etfe(
         lo = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0)
         hi = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, nb)
 
+        sums = _power_sums(n, np.arange(lo + 1, hi + 1), 3) if leakage_used in ("line", "transient") else None
+
         def output_spectrum(i):
             xfut[i].result()  # submitted earlier, so already running or done: no wait on the queue
             X, spectra[i] = spectra[i], None
             if leakage_used not in ("line", "transient"):
                 return X[:, lo:hi], None
             row = Yb[i][0]
-            x = _line_removed_spectrum(row, nb, lo, hi, spectrum=X[0])
+            x = _line_removed_spectrum(row, nb, lo, hi, spectrum=X[0], sums=sums)
             del X
             if leakage_used == "line":
                 return x[None, :], None
-            xh = x + _hermite_minus_line_spectrum(row, fs_hz, lo, hi)
+            xh = x + _hermite_minus_line_spectrum(row, fs_hz, lo, hi, sums=sums)
             x, w_sep = _transient_corrected(x, xh, Ub[i][0, lo:hi], lo + 1)
             return x[None, :], w_sep
 
