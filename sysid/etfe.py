@@ -75,6 +75,12 @@ PERIODIC_TOLERANCE = 0.02  # |F[k+P] - F[k]| relative to the force's peak, over 
 # a fifth of the record, e.g. idle samples before a multisine starts, is allowed; local coincidences
 # of a slow sweep covered 0.1-0.7 % of a 30-minute record).
 MIN_PERIODIC_COVERAGE = 0.8
+# A shorter periodic segment is accepted only when it is broadband, like one multisine section of a
+# longer test record (Silverbox's Schroeder section: 10 periods, 8.6 % of the file). A slow sweep
+# agrees with itself one cycle later too, but that "period" holds a single sinusoid; requiring
+# many excited harmonics tells the two apart.
+MIN_PARTIAL_COVERAGE = 0.05
+MIN_PARTIAL_HARMONICS = 8  # harmonics of the period within 20 dB of its strongest one
 DETECT_PREFIX_SAMPLES = 2**20  # candidate periods come from the autocorrelation of this prefix
 LRM_ALL_BINS = 20000  # up to this many bins the transient is estimated at every bin ...
 LRM_RELATIVE_STEP = 1.0 / 500  # ... beyond, at centres k (1 + 1/500)^i apart, interpolated between
@@ -372,6 +378,10 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
 
     Notes
     -----
+    A shorter run (down to ``MIN_PARTIAL_COVERAGE`` of the record) is accepted when one period is
+    broadband (at least ``MIN_PARTIAL_HARMONICS`` harmonics within 20 dB of the strongest): a
+    multisine section of a longer test record, as in the Silverbox data.
+
     The coverage rule is what makes the answer mean "this record is periodic": a slow sweep agrees
     with itself one cycle later wherever it changes frequency slowly, so without it a 1800 s log
     sweep was declared periodic with 9 "periods" of 951 samples covering 0.1 % of the record (and
@@ -386,6 +396,16 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
     n = f.size
     if n < min_periods * MIN_PERIOD_SAMPLES:
         return 0, 0, 0
+
+    def broadband(start: int, P: int) -> bool:
+        seg = f[start:start + P]
+        power = np.abs(np.fft.rfft(seg - seg.mean()))[1:] ** 2
+        return power.size > 0 and np.count_nonzero(power >= 1e-2 * power.max()) >= MIN_PARTIAL_HARMONICS
+
+    def enough(start: int, P: int, periods: int, total: int) -> bool:
+        cover = periods * P
+        return cover >= min_coverage * total or (cover >= MIN_PARTIAL_COVERAGE * total and broadband(start, P))
+
     mean = float(f.mean())
     peak = max(float(f.max()) - mean, mean - float(f.min()))
     if not peak > 0:
@@ -411,13 +431,13 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
         s, periods = _periodic_run(head, P, atol)
         # On a cut prefix the run must reach its end (a periodic record goes on beyond it; the
         # coverage is checked over the whole record below); on a whole record, the coverage.
-        fills = s + (periods + 1) * P >= m if n > m else periods * P >= min_coverage * m
+        fills = s + (periods + 1) * P >= m if n > m else enough(s, P, periods, m)
         if periods >= min_periods and fills and periods * P > best[2] * best[0]:
             best = (P, s, periods)
     if best[0] and n > m:  # verify the prefix's candidate over the whole record
         s, periods = _periodic_run(f, best[0], atol)
         best = (best[0], s, periods)
-    if best[2] < min_periods or best[0] * best[2] < min_coverage * n:
+    if best[2] < min_periods or not enough(best[1], best[0], best[2], n):
         return 0, 0, 0
     return best
 

@@ -61,13 +61,22 @@ def test_repeated_multisine_is_periodic_within_noise(rng):
     assert (P2, m2) == (P, m) and abs(s2 - lead.size) <= 2
 
 
-def test_repetition_that_stops_after_the_prefix_is_refused(rng):
+def test_repetition_that_stops_after_the_prefix(rng):
     # Periodic over the prefix, a different signal after 40 % of the record: the candidate from
-    # the prefix fails the whole-record check (periods cover 40 % < MIN_PERIODIC_COVERAGE).
+    # the prefix is checked over the whole record, where its run ends after 24 periods. A broadband
+    # (multisine) section is still used as such (the Silverbox case); a single sinusoid is not.
     P = 5000
-    f = np.concatenate([np.tile(multisine(P, rng), 24), np.tile(multisine(P, rng), 36) * rng.permutation(P * 36) / (P * 36)])
+    tail = np.tile(multisine(P, rng), 36) * rng.permutation(P * 36) / (P * 36)
+    f = np.concatenate([np.tile(multisine(P, rng), 24), tail])
     assert detect_period(f[: 24 * P]) == (P, 0, 24)
-    assert detect_period(f, prefix=2**16) == (0, 0, 0)
+    assert detect_period(f, prefix=2**16) == (P, 0, 24)
+    t = np.arange(24 * P)
+    sine = np.sin(2 * np.pi * 7 * t / P)  # periodic with P too, but one harmonic of it
+    g = np.concatenate([sine, tail])
+    assert detect_period(g, prefix=2**16) == (0, 0, 0)
+    # A broadband section shorter than MIN_PARTIAL_COVERAGE is not used.
+    h = np.concatenate([np.tile(multisine(P, rng), 3), np.tile(tail, 3)])
+    assert detect_period(h) == (0, 0, 0)
 
 
 def test_periodic_etfe_uses_views_and_matches_the_analytic_response(rng):
