@@ -87,13 +87,18 @@ def write_report(out: Path) -> Path:
         "",
         "## Attenuation of the internal loop (paper Fig. 11)",
         "",
-        "| model | band [Hz] | model min | model median | data min | data median |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| model | band [Hz] | at the mode: data | model | data min | data median | model median |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, v in (("plain fit", ver), ("tuned to loop", ver_t)):
         a = v["attenuation"]
-        lines.append(f"| {name} | {a['band_hz'][0]:.0f}-{a['band_hz'][1]:.0f} | {a['model_min']:.2f} | "
-                     f"{a['model_median']:.2f} | {a['data_min']:.2f} | {a['data_median']:.2f} |")
+        lines.append(f"| {name} | {a['band_hz'][0]:.0f}-{a['band_hz'][1]:.0f} | {a['data_at_mode']:.2f} | "
+                     f"{a['model_at_mode']:.2f} | {a['data_min']:.2f} | {a['data_median']:.2f} | "
+                     f"{a['model_median']:.2f} |")
+        st = v.get("stability")
+        if st:
+            lines.append(f"|   stability ({name}) | λ_max {st['lambda_max_standard']:.2f} -> "
+                         f"{st['lambda_max_cancellation']:.2f} | ratio {st['ratio']:.2f} | | | | |")
     lines += ["", "## Largest stable force-feedback gain λ at hard contact (µ = 1; paper Sec. 6)", "",
               f"Criterion: {sweep.get('criterion', '')}", "",
               "| compensator | simulated λ_max | predicted λ_max (linear loop) |", "| --- | --- | --- |"]
