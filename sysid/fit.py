@@ -64,6 +64,11 @@ MODE_EMPHASIS = 10.0  # extra weight at the structural mode in the reduced fit .
 MODE_WIDTH = 0.05  # ... over a Gaussian of this relative width in log frequency
 PENALTY_WEIGHT = 30.0  # no full model: per unit of violation of |Gf - Ghat| <= (1 - margin)|Gf|
 MIN_FIT_BINS = 8
+NO_DATA_HINT = ("hint: the force must excite the band and the position must respond to it; raise the "
+                "excitation amplitude, lengthen the record or average more trials, or choose --band "
+                "where the input has energy")
+NO_CONVERGENCE_HINT = ("hint: fit over a band where the response is well above the noise (--band / "
+                       "--full-band), raise the excitation level, or fit --model reduced only")
 # Relative rms misfit above which the full model is "not supported". Linear simulated devices give
 # 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model order or
 # a second unmodelled mode gives more.
@@ -369,7 +374,8 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
     if band is None:
         f_ok = fr.f_hz[trusted]
         if f_ok.size < MIN_FIT_BINS:
-            raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed)")
+            raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed); "
+                       f"{NO_DATA_HINT}")
         band = (float(f_ok[0]), float(min(f_ok[-1], 0.45 * fs)))
     band = _check_band(band, fr)
     sel = _select(fr, band, trusted)
@@ -414,7 +420,7 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
             if best is None or sol.cost < best.cost:
                 best = sol
     if best is None or not np.isfinite(best.cost):
-        raise FitError("the full-model fit did not converge from any starting point")
+        raise FitError(f"the full-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
     theta = best.x
     model = model_of(theta)
     tau = float(theta[6]) if delay else 0.0
@@ -485,7 +491,8 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
     trusted = trusted_bins(fr)
     f_ok = fr.f_hz[trusted]
     if f_ok.size < MIN_FIT_BINS:
-        raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed)")
+        raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed); "
+                       f"{NO_DATA_HINT}")
     top = float(min(f_ok[-1], 0.45 * fr.sample_rate_hz))
     bottom = float(f_ok[0])
     if full is not None and full.supported and len(full.resonances_hz) >= 2:
@@ -580,7 +587,7 @@ def _fit_reduced_no_full_model(fr: FrequencyResponse, band, margin: float) -> Re
             if best is None or sol.cost < best.cost:
                 best = sol
     if best is None:
-        raise FitError("the reduced-model fit did not converge from any starting point")
+        raise FitError(f"the reduced-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
     model = model_of(best.x)
     Gh = cancellation_response(model, f, fs, intersample=fr.intersample)
     nrmse = _relative_rms(Gh, G, fr.magnitude[sel], lw)
@@ -701,7 +708,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
                 if best is None or key < best[0]:
                     best = (key, sol)
     if best is None:
-        raise FitError("the reduced-model fit did not converge from any starting point")
+        raise FitError(f"the reduced-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
     feasible = not best[0][0]
     sol = best[1]
     model = _reduced_from_theta(sol.x)

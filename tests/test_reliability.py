@@ -300,3 +300,17 @@ def test_excite_bad_values_clean(tmp_path):
     out.mkdir()
     for args in (["--f-start", "0"], ["--duration", "0.001"], ["--rate", "-5"], ["--f-stop", "2600"]):
         _assert_clean_error(_run(["excite", "-o", str(out / "e.h5"), *args]), out)
+
+
+def test_fit_on_data_without_a_response_says_why_with_a_hint(tmp_path):
+    """Position unrelated to the force (pure noise): no trustworthy bins; the fit refuses with the
+    reason and a hint, and writes nothing."""
+    rng = np.random.default_rng(5)
+    log = tmp_path / "noise.h5"
+    write_log(log, {f"t{i}": (rng.standard_normal(15000), 1e-5 * rng.standard_normal(15000)) for i in range(3)},
+              sample_rate_hz=5000.0)
+    out = tmp_path / "out"
+    out.mkdir()
+    r = _run(["fit", str(log), "-o", str(out / "m.json")])
+    _assert_clean_error(r, out, must_name=log)
+    assert "hint:" in r.output and "excitation" in r.output
