@@ -43,7 +43,15 @@ def _load_v5(path: Path) -> dict:
     import scipy.io
 
     try:
+        # Declared sizes first (whosmat reads the headers only): refuse huge arrays before loadmat
+        # would allocate them.
+        for name, shape, _cls in scipy.io.whosmat(path):
+            size = int(np.prod(shape, dtype=np.int64)) if len(shape) else 1
+            if size > MAX_SAMPLES:
+                raise InputError(f"{path}: variable {name!r} declares {size} elements, above the limit {MAX_SAMPLES}")
         raw = scipy.io.loadmat(path, squeeze_me=False, struct_as_record=True)
+    except InputError:
+        raise
     except Exception as exc:  # noqa: BLE001 - any parser failure on a damaged file is bad input
         # (scipy raises MatReadError, ValueError, struct.error, zlib.error, ... on damaged files)
         text = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]

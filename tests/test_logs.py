@@ -271,3 +271,21 @@ def test_random_arrays_give_only_project_errors(tmp_path, force, position, rate)
     t = rec.trials[0]
     assert np.isfinite(t.force).all() and np.isfinite(t.output).all() and t.force.size >= MIN_SAMPLES
     assert rec.sample_rate_hz > 0 and np.isfinite(rec.sample_rate_hz)
+
+
+def test_mat_v5_huge_declared_size_refused_before_loading(tmp_path):
+    """A v5 .mat whose array header declares 2e9 elements (patched into a small valid file):
+    refused from the header, before scipy would allocate it."""
+    import struct
+
+    from scipy.io import savemat
+
+    good = tmp_path / "good.mat"
+    savemat(good, {"force": np.ones((1, 150)), "position": np.zeros((1, 150))})
+    data = good.read_bytes()
+    dims = struct.pack("<ii", 1, 150)
+    assert data.count(dims) == 2
+    bad = tmp_path / "huge.mat"
+    bad.write_bytes(data.replace(dims, struct.pack("<ii", 1, 2_000_000_000), 1))
+    with pytest.raises(InputError, match="declares 2000000000 elements"):
+        read_log(bad, rate_hz=1000.0)
