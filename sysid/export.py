@@ -174,28 +174,10 @@ def load_filter(path) -> DiscreteFilter:
         coefficient, a[0] != 1, b and a of different lengths, ``sos`` disagreeing with (b, a), or a
         pole on or outside the unit circle; the message names the file and the field.
     """
-    path = Path(path)
+    from .files import read_json
+
     src = str(path)
-    try:
-        if path.is_dir():
-            raise InputError(f"{path}: is a directory, not a filter file")
-        if path.stat().st_size > MAX_FILTER_BYTES:
-            raise InputError(f"{path}: too large for a filter file (limit {MAX_FILTER_BYTES} bytes)")
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read filter file ({exc.strerror or exc})") from None
-    if not data.strip():
-        raise InputError(f"{path}: empty file (expected a teleid-filter JSON object)")
-    try:
-        d = json.loads(data.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file (expected a teleid-filter JSON object)") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    except RecursionError:
-        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
+    d = read_json(path, what="filter", max_bytes=MAX_FILTER_BYTES)
     return filter_from_dict(d, source=src)
 
 

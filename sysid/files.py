@@ -1,4 +1,4 @@
-"""Writing outputs safely: refuse to overwrite unless asked, write atomically, never write NaN.
+"""Reading small inputs and writing outputs safely: refuse to overwrite unless asked, write atomically, never write NaN.
 
 A crash, a kill or an exception midway through writing must leave the previous file intact and no
 stray temporary file. :func:`atomic_file` writes into an *unnamed* file in the target's directory
@@ -22,6 +22,36 @@ from pathlib import Path
 from .errors import InputError, NumericalError, OutputExistsError
 
 TMP_PREFIX = ".teleid-tmp-"
+
+
+def read_json(path: Path | str, *, what: str, max_bytes: int):
+    """Parse a small JSON input file defensively; every problem is one InputError naming the file.
+
+    ``what`` names the expected content in messages ("model", "filter", "testbed"); files larger than
+    ``max_bytes`` are refused before they are read.
+    """
+    path = Path(path)
+    try:
+        if path.is_dir():
+            raise InputError(f"{path}: is a directory, not a {what} file")
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise InputError(f"{path}: {size} bytes is too large for a {what} file (limit {max_bytes})")
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read {what} file ({exc.strerror or exc})") from None
+    if not data.strip():
+        raise InputError(f"{path}: empty file (expected a {what} JSON object)")
+    try:
+        return json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file (expected a {what} JSON object)") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
 
 
 def check_outputs(paths: Iterable[Path | str | None], *, force: bool) -> None:

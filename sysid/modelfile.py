@@ -22,7 +22,6 @@ contract are kept in :attr:`ModelFile.raw` and otherwise ignored.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,30 +113,9 @@ def load_model(path: Path | str) -> ModelFile:
         A missing, empty, binary, malformed or out-of-contract file; the message names the file
         and the field.
     """
-    path = Path(path)
-    try:
-        if path.is_dir():
-            raise InputError(f"{path}: is a directory, not a model file")
-        size = path.stat().st_size
-        if size > MAX_MODEL_BYTES:
-            raise InputError(f"{path}: {size} bytes is too large for a model file (limit {MAX_MODEL_BYTES})")
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read model file ({exc.strerror or exc})") from None
-    if not data.strip():
-        raise InputError(f"{path}: empty file (expected a teleid-model JSON object)")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file (expected a teleid-model JSON object)") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    except RecursionError:
-        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
+    from .files import read_json
+
+    d = read_json(path, what="model", max_bytes=MAX_MODEL_BYTES)
     return model_from_dict(d, source=str(path))
 
 

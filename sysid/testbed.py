@@ -26,7 +26,6 @@ white actuator noise, encoder quantisation of the recorded position (round to th
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
@@ -224,25 +223,9 @@ def load_testbed(path: Path | str | None) -> Testbed:
     """Read a testbed JSON file; ``None`` gives the bundled default."""
     if path is None:
         return DEFAULT_TESTBED
-    path = Path(path)
-    try:
-        if path.is_dir():
-            raise InputError(f"{path}: is a directory, not a testbed file")
-        if path.stat().st_size > MAX_TESTBED_BYTES:
-            raise InputError(f"{path}: too large for a testbed file (limit {MAX_TESTBED_BYTES} bytes)")
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: no such file") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file (expected testbed JSON)") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read testbed file ({exc.strerror or exc})") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
-    except RecursionError:
-        raise InputError(f"{path}: not valid JSON (nested too deeply)") from None
+    from .files import read_json
+
+    d = read_json(path, what="testbed", max_bytes=MAX_TESTBED_BYTES)
     return testbed_from_dict(d, source=str(path))
 
 
