@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .logs import MAX_SAMPLES, OUTPUT_KINDS, Recording, Trial, _check_pair, uniform_rate
+from .logs import MAX_SAMPLES, OUTPUT_KINDS, Recording, Trial, _check_pair, safe_dataset, uniform_rate
 
 SILVERBOX_RATE_HZ = 1e7 / 2**14
 _TIME_NAMES = ("t", "time")
@@ -66,22 +66,9 @@ def _load_v73(path: Path, names: set[str]) -> dict:
     try:
         with h5py.File(path, "r") as h5:
             for name in names:
-                link = h5.get(name, getlink=True)
-                if link is None:
+                if h5.get(name, getlink=True) is None:
                     continue
-                if not isinstance(link, h5py.HardLink):
-                    raise InputError(f"{path}: variable {name!r} is a {type(link).__name__}; links are refused")
-                ds = h5[name]
-                if not isinstance(ds, h5py.Dataset):
-                    raise InputError(f"{path}: variable {name!r} is not a numeric array")
-                if ds.is_virtual:
-                    raise InputError(f"{path}: variable {name!r} is a virtual dataset; refused (it reads other files)")
-                if ds.external:
-                    raise InputError(f"{path}: variable {name!r} uses external storage; refused (it reads other files)")
-                if ds.dtype.kind not in "fiu":
-                    raise InputError(f"{path}: variable {name!r} has dtype {ds.dtype}, not numeric")
-                if ds.size > MAX_SAMPLES:
-                    raise InputError(f"{path}: variable {name!r} declares {ds.size} samples, above {MAX_SAMPLES}")
+                ds = safe_dataset(h5, name, path, "", max_ndim=2, label=f"variable {name!r}")
                 out[name] = ds[()]
     except InputError:
         raise
