@@ -346,8 +346,13 @@ def simulate(
     v = np.zeros(n_batch)
     Z = np.empty((3, n_batch))
 
-    sensor_noise = sl.force_sensor_noise * rng.standard_normal((n, n_batch)) if sl.force_sensor_noise > 0 else None
-    act_noise = m.actuator_noise * rng.standard_normal((n, n_batch)) if m.actuator_noise > 0 else None
+    # Common random numbers: every run of a batch sees the same noise sequences, so a run's result
+    # does not depend on which other runs share its batch (a sweep compares gains and compensators
+    # under one disturbance, and a single run equals the same run inside any batch).
+    sensor_noise = (np.broadcast_to(sl.force_sensor_noise * rng.standard_normal((n, 1)), (n, n_batch))
+                    if sl.force_sensor_noise > 0 else None)
+    act_noise = (np.broadcast_to(m.actuator_noise * rng.standard_normal((n, 1)), (n, n_batch))
+                 if m.actuator_noise > 0 else None)
 
     enc_m, enc_s, dac, flim = m.encoder_resolution, sl.encoder_resolution, m.force_resolution, m.force_limit
     contact_of = _always if bilateral else _contact
