@@ -393,13 +393,19 @@ def fig_sweep(out: Path, filt: Path | None) -> list[Figure]:
     return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= SWEEP_TARGET_S, note)]
 
 
-def fig_contact(filt: Path | None) -> list[Figure]:
-    """One 3 s contact simulation in this process, through sysid.simulate's API."""
-    label, target = "3 s contact simulation, speed vs real time", f">= {REALTIME_TARGET:g} x"
+def _api():
+    """benchmarks/api.py, whether this file runs as a script (benchmarks/ on sys.path) or a module."""
     try:
         from benchmarks import api
     except ImportError:
         import api  # run as a script: benchmarks/ is sys.path[0]
+    return api
+
+
+def fig_contact(filt: Path | None) -> list[Figure]:
+    """One 3 s contact simulation in this process, through sysid.simulate's API."""
+    label, target = "3 s contact simulation, speed vs real time", f">= {REALTIME_TARGET:g} x"
+    api = _api()
     sim = api.contact_simulation(filt)
     if sim is None:
         return [Figure(label, NA, target, None, "sysid/simulate.py not there (or no known entry point)")]
@@ -420,10 +426,7 @@ def fig_contact(filt: Path | None) -> list[Figure]:
 
 def fig_contact_batch(filt: Path | None) -> list[Figure]:
     """Context for the single-run figure: the same 3 s run inside a batch, per run."""
-    try:
-        from benchmarks import api
-    except ImportError:
-        import api
+    api = _api()
     made = api.contact_batch(filt)
     if made is None:
         return []
@@ -443,10 +446,7 @@ def fig_contact_batch(filt: Path | None) -> list[Figure]:
 
 def fig_step(filt: Path | None) -> list[Figure]:
     label, target = "Python controller step", f"<= {STEP_TARGET_US:g} us"
-    try:
-        from benchmarks import api
-    except ImportError:
-        import api
+    api = _api()
     made = api.controller_stepper(filt)
     if made is None:
         return [Figure(label, NA, target, None, "sysid/controller.py not there (or no known step API)")]
