@@ -129,9 +129,15 @@ def contact_loop_response(
 
 
 def default_grid(fs_hz: float, n: int = 4000, f_min_hz: float = 0.05) -> np.ndarray:
-    """Log-spaced frequencies from ``f_min_hz`` up to just below Nyquist, plus Nyquist itself."""
-    f = np.geomspace(f_min_hz, fs_hz / 2 * (1 - 1e-9), n - 1)
-    return np.append(f, fs_hz / 2)
+    """DC, then log-spaced frequencies from ``f_min_hz`` up to just below Nyquist, plus Nyquist itself.
+
+    Both ends are points where a real-coefficient locus is real, and both can be where it crosses the
+    negative real axis: Nyquist through the delay, DC through a static positive feedback (a
+    cancellation filter whose static gain exceeds the master's, e.g. one that models a softer hand
+    than the user's, makes L1(1) < 0: the press force then runs away, without any oscillation).
+    """
+    f = np.geomspace(f_min_hz, fs_hz / 2 * (1 - 1e-9), n - 2)
+    return np.concatenate([[0.0], f, [fs_hz / 2]])
 
 
 @dataclass(frozen=True)
@@ -146,13 +152,16 @@ def lambda_max_from_response(f_hz, L1) -> StabilityLimit:
     """Smallest lam at which -1/lam meets the locus L1 (sampled on an ascending grid ``f_hz``).
 
     Crossings of the negative real axis are located by linear interpolation of L1 between adjacent
-    grid points (use a grid dense enough to resolve the resonances); a grid point exactly at Nyquist,
-    where the locus is real, counts when Re L1 < 0.
+    grid points (use a grid dense enough to resolve the resonances); grid points exactly at DC and at
+    Nyquist, where the locus is real, count when Re L1 < 0 (a real closed-loop pole leaving the unit
+    circle at z = 1 or z = -1). :func:`default_grid` includes both.
     """
     f_hz = np.asarray(f_hz, dtype=float)
     L1 = np.asarray(L1, dtype=complex)
     im = L1.imag
     best = (np.inf, np.nan)
+    if f_hz[0] == 0.0 and L1[0].real < 0:
+        best = (-1.0 / L1[0].real, 0.0)
     idx = np.nonzero(np.signbit(im[:-1]) != np.signbit(im[1:]))[0]
     for i in idx:
         denom = im[i] - im[i + 1]

@@ -5,7 +5,10 @@ import pytest
 from scipy.signal import cont2discrete, freqz, ss2tf
 
 from sysid.loop import (
+    Compensation,
+    default_grid,
     filter_response,
+    lambda_max,
     lambda_max_from_response,
     margins,
     master_zoh_response,
@@ -100,3 +103,40 @@ def test_margins_of_discrete_integrator():
     assert m.crossover_hz == pytest.approx(wc * FS / (2 * np.pi), rel=1e-4)
     assert m.phase_margin_deg == pytest.approx(90 - np.degrees(wc) / 2, abs=1e-3)
     assert m.gain_margin == pytest.approx((2 / g) / lam, rel=1e-6)
+
+
+def test_lambda_max_finds_a_static_positive_feedback_at_dc():
+    """L1 = -g (1 - a) z^-1 / (1 - a z^-1) (a low-pass fed back with the wrong sign): the closed-loop
+    pole z = a + lam g (1 - a) leaves the unit circle at z = +1 when lam = 1/g, where L1(1) = -g. The
+    locus never crosses the negative real axis at any w > 0, so only the DC point can show it."""
+    g, a = 0.25, 0.9
+    f = default_grid(FS, n=3000)
+    assert f[0] == 0.0 and f[-1] == FS / 2
+    lim = lambda_max_from_response(f, filter_response([0.0, -g * (1 - a)], [1.0, -a], f, FS))
+    assert lim.lambda_max == pytest.approx(1 / g, rel=1e-12)
+    assert lim.frequency_hz == 0.0
+    # With the right sign the pole z = a - lam g (1 - a) leaves at z = -1 instead, at (1 + a)/(g (1 - a)).
+    right = lambda_max_from_response(f, filter_response([0.0, g * (1 - a)], [1.0, -a], f, FS))
+    assert right.lambda_max == pytest.approx((1 + a) / (g * (1 - a)), rel=1e-9)
+    assert right.frequency_hz == pytest.approx(FS / 2)
+
+
+def test_cancelling_a_softer_hand_than_the_users_is_a_static_instability():
+    """A cancellation filter that models the hand softer than it is over-predicts the master's static
+    compliance: L1(1) = mu (Gf(0) - Ghat(0)) Gs(0) < 0 with Gf(0) = 1/ku + 1/km and
+    Gs(0) = ke kp / (ke + kp) (the PD-servoed slave on the wall at rest), so lambda_max = -1/L1(1)."""
+    from dataclasses import replace
+
+    from scipy.signal import bilinear
+
+    tb = DEFAULT_TESTBED
+    true = tb.master_model()
+    soft = replace(true, user_stiffness=true.user_stiffness / 2)
+    num, den = soft.tf()
+    b, a = bilinear(num, den, fs=tb.loop.rate_hz)
+    lim = lambda_max(true, tb, compensation=Compensation(cancel_ba=(b / a[0], a / a[0])))
+    ku, km = true.user_stiffness, true.transmission_stiffness
+    kp, ke = tb.slave.kp, tb.environment.stiffness
+    L0 = ((1 / ku + 1 / km) - (2 / ku + 1 / km)) * ke * kp / (ke + kp)
+    assert lim.frequency_hz == 0.0
+    assert lim.lambda_max == pytest.approx(-1 / L0, rel=1e-6)
