@@ -175,6 +175,7 @@ class Trace:
     wall_m: float
     hold_start_s: float
     rate_hz: float
+    force_limit_n: float = np.inf  # the master motor's saturation (testbed.master.force_limit)
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.signals[key]
@@ -453,6 +454,7 @@ def simulate(
         wall_m=xw,
         hold_start_s=max(getattr(sc, "hold_start_s", 0.0) for sc in scens),
         rate_hz=fs,
+        force_limit_n=float(testbed.master.force_limit),
     )
 
 

@@ -13,7 +13,11 @@ the run (the *window*) a contact is stable when both hold:
    millinewtons at high gain are sensor-noise jitter, not a lost contact), and
 2. the oscillation has decayed: the rms of the slave position above 20 Hz over the last 0.25 s is
    below ``osc_tol_m`` = 3 um, and it is not growing: not more than twice its rms over the first
-   0.25 s of the window (unless it is below 0.2 um, the floor set by sensor-noise jitter).
+   0.25 s of the window (unless it is below 0.2 um, the floor set by sensor-noise jitter), and
+3. the loop is in force: the master's motor never reaches its force limit in the window (within
+   1 %). A loop that has run away statically (a cancellation filter that over-predicts the master's
+   static compliance, :func:`sysid.loop.lambda_max_from_response` at DC) ends pressed and quiet,
+   held by a saturated motor: (1) and (2) alone would call it stable.
 
 An unstable contact loop grows until the motor saturates and the slave bounces (millimetres), so
 clearly unstable runs fail (1) by two orders of magnitude; a clearly stable one decays to the
@@ -49,6 +53,7 @@ OSC_BAND_HZ = 20.0
 OSC_WINDOW_S = 0.25
 GROWTH_FACTOR = 2.0
 GROWTH_FLOOR_M = 0.2e-6
+SATURATION_SHARE = 0.99  # |Ff| at or above this share of the force limit counts as saturated
 CRITERION_SPAN_S = SETTLE_S + 2 * OSC_WINDOW_S  # what a run needs after the hold starts
 
 
@@ -60,6 +65,7 @@ class ContactVerdict:
     max_gap_m: np.ndarray  # largest separation from the wall in the window
     oscillation_rms_m: np.ndarray  # slave position rms above 20 Hz over the last 0.25 s
     window_s: tuple
+    saturated_share: np.ndarray = None  # share of the window's ticks with the master motor at its limit
     criterion: str = field(default="")
 
 
@@ -68,7 +74,9 @@ CRITERION_TEXT = (
     f"separates from the wall by more than {GAP_TOL_M * 1e6:.0f} um (contact kept) and the rms of its "
     f"position above {OSC_BAND_HZ:.0f} Hz over the last {OSC_WINDOW_S} s is below {OSC_TOL_M * 1e6:.0f} um "
     f"and not above {GROWTH_FACTOR:g}x its rms over the window's first {OSC_WINDOW_S} s (unless below "
-    f"{GROWTH_FLOOR_M * 1e6:.1f} um) (the impact's oscillation has decayed, and is not growing)"
+    f"{GROWTH_FLOOR_M * 1e6:.1f} um) (the impact's oscillation has decayed, and is not growing), and the "
+    f"master's motor never reaches {SATURATION_SHARE:.0%} of its force limit in that window (the loop "
+    f"is in force, not held by saturation)"
 )
 
 
@@ -77,6 +85,8 @@ def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float
     """Apply the stability criterion of the module docstring to each run of a contact trace."""
     from scipy.signal import butter, sosfiltfilt
 
+    if "feedback_force_n" not in trace.signals or "slave_position_m" not in trace.signals:
+        raise ParameterError("the criterion needs slave_position_m and feedback_force_n recorded")
     xs = trace["slave_position_m"]
     fs = trace.rate_hz
     t0 = trace.hold_start_s + settle_s
@@ -94,10 +104,13 @@ def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float
     osc = np.sqrt(np.mean(hp[:, -nw:] ** 2, axis=1))
     osc0 = np.sqrt(np.mean(hp[:, nw // 4: nw // 4 + nw] ** 2, axis=1))  # past the filter's start transient
     growing = (osc > GROWTH_FACTOR * osc0) & (osc > GROWTH_FLOOR_M)
-    stable = ok_num & (max_gap <= gap_tol_m) & (osc <= osc_tol_m) & ~growing & ~trace.fault
+    ff = np.abs(trace["feedback_force_n"][:, i0:])
+    sat_share = np.mean(~(ff < SATURATION_SHARE * trace.force_limit_n), axis=1)  # NaN counts as saturated
+    stable = (ok_num & (max_gap <= gap_tol_m) & (osc <= osc_tol_m) & ~growing & ~trace.fault
+              & (sat_share == 0))
     return ContactVerdict(stable=stable, max_gap_m=np.where(ok_num, max_gap, np.inf),
                           oscillation_rms_m=np.where(ok_num, osc, np.inf), window_s=(t0, n / fs),
-                          criterion=CRITERION_TEXT)
+                          criterion=CRITERION_TEXT, saturated_share=sat_share)
 
 
 def reduced_from_truth(master) -> "ReducedModel":
@@ -174,7 +187,7 @@ def sweep(
     lam = np.tile(lam_grid, len(names))
     comps = [compensations[nm] for nm in names for _ in lam_grid]
     tr = simulate(testbed, lam=lam, compensation=comps, mu=mu, scenario=scenario, rng=rng,
-                  record=("slave_position_m",), bilateral=bilateral, progress=progress)
+                  record=("slave_position_m", "feedback_force_n"), bilateral=bilateral, progress=progress)
     v = contact_stable(tr)
     shape = (len(names), lam_grid.size)
     stable = v.stable.reshape(shape)

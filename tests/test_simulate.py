@@ -89,7 +89,7 @@ def test_linear_contact_decays_at_the_dominant_pole_rate():
 
 
 def test_criterion_separates_clearly_stable_and_unstable(rng):
-    tr = simulate(TB, lam=np.array([2.0, 12.0]), rng=rng, record=("slave_position_m",))
+    tr = simulate(TB, lam=np.array([2.0, 12.0]), rng=rng, record=("slave_position_m", "feedback_force_n"))
     v = contact_stable(tr)
     assert v.stable[0] and not v.stable[1]
     # Clearly: the stable run stays pressed (never off the wall) and rings far below the tolerance;
@@ -245,3 +245,25 @@ def test_a_batch_with_one_scenario_per_run_equals_separate_batches():
         simulate(tb, lam=np.array([4.0, 4.0]), scenario=[track, ContactScenario(duration_s=3.0)])
     with pytest.raises(ParameterError, match="one per run"):
         simulate(tb, lam=np.array([4.0, 4.0, 4.0]), scenario=[track, contact])
+
+
+def test_criterion_catches_a_static_runaway_held_by_saturation(rng):
+    """Cancelling a hand half as stiff as the user's over-predicts the master's static compliance: the
+    loop is a static positive feedback, unstable above lambda_max = -1/L1(1) = 1.07 (sysid.loop, at
+    DC). Above it the press force runs away until both motors saturate, and the run ends pressed and
+    quiet: only the criterion's saturation clause tells it from a stable contact."""
+    from scipy.signal import bilinear
+
+    true = TB.master_model()
+    num, den = replace(true, user_stiffness=true.user_stiffness / 2).tf()
+    b, a = bilinear(num, den, fs=TB.loop.rate_hz)
+    comp = compensation_for("cancellation", TB.loop.rate_hz, cancel_ba=(b / a[0], a / a[0]))
+    lim = lambda_max(true, TB, compensation=comp)
+    assert lim.frequency_hz == 0.0 and 1.0 < lim.lambda_max < 1.2
+    tr = simulate(TB, lam=np.array([0.8, 1.5]), compensation=[comp, comp], rng=rng,
+                  record=("slave_position_m", "feedback_force_n"))
+    v = contact_stable(tr)
+    assert v.stable[0] and v.saturated_share[0] == 0
+    assert not v.stable[1]
+    assert v.max_gap_m[1] < 0 and v.oscillation_rms_m[1] < 0.1 * 3e-6  # pressed and quiet ...
+    assert v.saturated_share[1] == 1.0  # ... because the motor is pinned at its limit
