@@ -101,12 +101,25 @@ def write_report(out: Path) -> Path:
                          f"{st['lambda_max_cancellation']:.2f} | ratio {st['ratio']:.2f} | | | | |")
     lines += ["", "## Largest stable force-feedback gain λ at hard contact (µ = 1; paper Sec. 6)", "",
               f"Criterion: {sweep.get('criterion', '')}", "",
-              "| compensator | simulated λ_max | predicted λ_max (linear loop) |", "| --- | --- | --- |"]
+              "| compensator | simulated λ_max | predicted λ_max (linear loop) | the next gain fails by |",
+              "| --- | --- | --- | --- |"]
+
+    def how(d: dict, comp: str) -> str:
+        f = d.get("failure", {}).get(comp)
+        if not f:
+            return "(stable over the sweep)"
+        at = f" at {f['frequency_hz']:.0f} Hz" if f.get("frequency_hz") is not None else ""
+        return f"{f['mode']}{at}"
+
     for comp, lam in sweep["lambda_max"].items():
-        lines.append(f"| {comp} (plain fit) | {_fmt(lam)} | {_fmt(sweep['predicted_lambda_max'].get(comp))} |")
+        lines.append(f"| {comp} (plain fit) | {_fmt(lam)} | {_fmt(sweep['predicted_lambda_max'].get(comp))} | "
+                     f"{how(sweep, comp)} |")
     if "cancellation" in sweep_t["lambda_max"]:
         lines.append(f"| cancellation (tuned to the loop) | {_fmt(sweep_t['lambda_max']['cancellation'])} | "
-                     f"{_fmt(sweep_t['predicted_lambda_max'].get('cancellation'))} |")
+                     f"{_fmt(sweep_t['predicted_lambda_max'].get('cancellation'))} | {how(sweep_t, 'cancellation')} |")
+    lines += ["", "A failure near the predicted crossing frequency (tens of hertz) is the linear loop's instability;",
+              "contact lost at a few hertz is the unilateral wall's make-and-break bounce, which the linear loop",
+              "does not model (see `sysid/sweep.py`)."]
     if "transparency" in sweep:
         lines += ["", "## Transparency: the price of each stabiliser at a common λ", "",
                   "Free-space 2 Hz tracking (rms error as a share of the motion, and lag), and the share of the",

@@ -219,13 +219,17 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
         result["lambda_max"] = {nm: _none_if_nan(res.lambda_max[nm]) for nm in names}
         result["lambda_max_censored"] = res.censored
         result["stable"] = {nm: [bool(s) for s in res.stable[i]] for i, nm in enumerate(names)}
-        click.echo(f"{'compensator':<16}{'simulated':>11}{'predicted':>11}{'sim/pred':>10}{'x standard':>12}")
+        result["failure"] = {nm: f.to_dict() for nm, f in res.failure.items()}
+        click.echo(f"{'compensator':<16}{'simulated':>11}{'predicted':>11}{'sim/pred':>10}{'x standard':>12}"
+                   f"  {'first unstable run'}")
         std = res.lambda_max.get("standard")
         for nm in names:
             s, p = res.lambda_max[nm], predicted[nm].lambda_max
             mark = "+" if res.censored[nm] else ""
             ratio = f"{s / std:.1f}" if std and np.isfinite(std) and np.isfinite(s) else "-"
-            click.echo(f"{nm:<16}{s:>10.3g}{mark:1}{p:>11.3g}{s / p:>10.2f}{ratio:>12}")
+            fl = res.failure.get(nm)
+            how = f"  {fl.lam:g}: {fl.mode} at {fl.frequency_hz:.0f} Hz" if fl is not None else ""
+            click.echo(f"{nm:<16}{s:>10.3g}{mark:1}{p:>11.3g}{s / p:>10.2f}{ratio:>12}{how}")
         if any(res.censored.values()):
             click.echo("+ stable over the whole sweep: the limit lies above HI")
     else:

@@ -33,7 +33,17 @@ wall a second limit appears that no linear loop shows: at the strike, lam times 
 (~2 N at 30 mm/s) saturates the motor at its 20 N limit and kicks the master and hand back by
 millimetres; the slave is pulled off the wall and strikes again (make-and-break, the paper's Sec. 2
 momentum argument). On the bundled testbed this caps every compensator near lam ~ 10-17 whatever
-its linear limit.
+its linear limit. :func:`failure_of` tells the two apart in a sweep: the first unstable run of the
+standard controller and of ``damping`` oscillates near the Nyquist crossing (71 Hz, predicted 74),
+that of ``cancellation``, ``command_filter`` and ``force_filter`` loses contact at 5-7 Hz.
+
+The bounce is a momentum limit: with a slave four times lighter on a wall four times softer (the
+same contact mode, so the linear loop moves by under 3 %) the cancellation's simulated limit
+roughly doubles (tests/test_simulate.py). Cancellation cannot remove it without cancelling the
+master's response in the hand's band (below ~40 Hz), and there the loop gain is of order lam
+(lam kp |Gf| ~ 1.3 lam at the 3 Hz mode): a model of that band good enough to help is the hand
+itself, which changes with the grip, and every such model tried (the full model with a design
+hand, high-passed or partial) lost its worst-case Nyquist limit over the grips to lam 1-7.
 """
 
 from __future__ import annotations
@@ -154,6 +164,74 @@ def predicted_limits(testbed: Testbed, compensations: dict, *, mu: float = 1.0) 
 
 
 @dataclass(frozen=True)
+class Failure:
+    """How the first unstable run of a compensator's sweep failed (see :func:`failure_of`)."""
+
+    lam: float  # the first unstable gain of the grid
+    mode: str  # "contact lost", "oscillating", "motor saturated" or "safe state"
+    frequency_hz: float  # dominant frequency of the slave's motion in the criterion's window
+    max_gap_m: float
+    oscillation_rms_m: float
+    saturated_share: float
+
+    def to_dict(self) -> dict:
+        def num(x):
+            return float(x) if np.isfinite(x) else None
+
+        return {"lambda": self.lam, "mode": self.mode, "frequency_hz": num(self.frequency_hz),
+                "max_gap_m": num(self.max_gap_m), "oscillation_rms_m": num(self.oscillation_rms_m),
+                "saturated_share": num(self.saturated_share)}
+
+
+def dominant_frequency_hz(x: np.ndarray, fs_hz: float, *, f_min_hz: float = 1.0) -> float:
+    """Frequency of the largest peak above ``f_min_hz`` of a Hann-windowed, detrended record [Hz].
+
+    Notes
+    -----
+    The resolution is fs/len(x) (2 Hz over a 0.5 s window); nan for a constant or non-finite record.
+    """
+    x = np.asarray(x, dtype=float)
+    if x.size < 8 or not np.all(np.isfinite(x)):
+        return float("nan")
+    t = np.arange(x.size)
+    x = x - np.polyval(np.polyfit(t, x, 1), t)
+    X = np.abs(np.fft.rfft(x * np.hanning(x.size)))
+    f = np.fft.rfftfreq(x.size, 1.0 / fs_hz)
+    band = f >= f_min_hz
+    if not np.any(X[band] > 0):
+        return float("nan")
+    return float(f[band][np.argmax(X[band])])
+
+
+def failure_of(trace: Trace, verdict: ContactVerdict, i: int) -> Failure:
+    """Classify run ``i`` of a contact trace that the criterion called unstable.
+
+    Notes
+    -----
+    The mode names the first clause that failed, in the order a user would look for them: the
+    safe state (a fault), the contact lost (make-and-break, the unilateral wall's own limit), the
+    motor saturated with the contact kept (a static runaway), else an oscillation that has not
+    decayed. The dominant frequency of the slave's motion over the criterion's window says which
+    loop is to blame: near the Nyquist crossing of :func:`sysid.loop.lambda_max` for the linear
+    instability, at the hand's few hertz for the bouncing the linear loop does not model.
+    """
+    fs = trace.rate_hz
+    i0 = int(np.ceil(verdict.window_s[0] * fs))
+    gap, osc = float(verdict.max_gap_m[i]), float(verdict.oscillation_rms_m[i])
+    sat = float(verdict.saturated_share[i]) if verdict.saturated_share is not None else float("nan")
+    if trace.fault[i]:
+        mode = "safe state"
+    elif not gap <= GAP_TOL_M:
+        mode = "contact lost"
+    elif sat > 0:
+        mode = "motor saturated"
+    else:
+        mode = "oscillating"
+    f = dominant_frequency_hz(trace["slave_position_m"][i, i0:], fs)
+    return Failure(float(trace.lam[i]), mode, f, gap, osc, sat)
+
+
+@dataclass(frozen=True)
 class SweepResult:
     lam_grid: np.ndarray
     names: tuple
@@ -163,6 +241,7 @@ class SweepResult:
     lambda_max: dict  # name -> largest grid gain below the first unstable one (nan: none stable)
     censored: dict  # name -> True when every gain of the grid was stable (the limit lies above)
     criterion: str
+    failure: dict = field(default_factory=dict)  # name -> Failure of its first unstable run (absent if none)
 
 
 def sweep(
@@ -191,14 +270,16 @@ def sweep(
     v = contact_stable(tr)
     shape = (len(names), lam_grid.size)
     stable = v.stable.reshape(shape)
-    lmax, cens = {}, {}
+    lmax, cens, fail = {}, {}, {}
     for i, nm in enumerate(names):
         bad = np.nonzero(~stable[i])[0]
         first = bad[0] if bad.size else lam_grid.size
         lmax[nm] = float(lam_grid[first - 1]) if first > 0 else float("nan")
         cens[nm] = bool(first == lam_grid.size)
+        if bad.size:
+            fail[nm] = failure_of(tr, v, i * lam_grid.size + first)
     return SweepResult(lam_grid, names, stable, v.max_gap_m.reshape(shape), v.oscillation_rms_m.reshape(shape),
-                       lmax, cens, v.criterion)
+                       lmax, cens, v.criterion, fail)
 
 
 @dataclass(frozen=True)

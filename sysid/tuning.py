@@ -62,7 +62,7 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     :func:`fit_reduced` keeps it) is NOT imposed here, by decision: the search is run both ways
     on the same candidates and both results are reported in ``tuned_for_loop``. On the default
     testbed (data/paper-testbed.h5) the sign-safe optimum has a worst-case lambda_max of 7.2
-    (nominal 8.1) against 59.7 (nominal 84.8) without the rule: the rule costs a factor of 8 of
+    (nominal 8.1) against 59.7 (nominal 84.3) without the rule: the rule costs a factor of 8 of
     the stable gain, while the quantity it stands for (a loop that stays stable) is exactly what
     the Nyquist limit over the 27 grips already guarantees. The tuned model therefore over-
     estimates |Gf| on the band (``teleid verify`` says so), and ``sign_rule`` in the result

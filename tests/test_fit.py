@@ -314,7 +314,7 @@ def test_cli_loop_tuning_beats_the_band_fit_for_every_grip(runner, tmp_path):
     t = d["reduced"]["tuned_for_loop"]
     assert t["grip_set"]["n_grips"] == 27 and d["loop"]["rate_hz"] == FS
     # The tuned model must keep every grip more stable than no cancellation and than the band fit
-    # (measured worst case 59.7 vs 5.1 uncancelled and 4.4 band fit; nominal 84.8 vs 5.5 and 28.8).
+    # (measured worst case 59.7 vs 5.1 uncancelled and 4.4 band fit; nominal 84.3 vs 5.5 and 28.8).
     assert t["lambda_max_worst"] >= t["lambda_max_worst_band_fit"]
     assert t["lambda_max_worst"] > 3 * t["lambda_max_worst_uncompensated"]
     # Eq. 6's sign rule is not imposed for --loop (it costs most of the gain: the sign-safe optimum

@@ -150,6 +150,9 @@ def test_cli_sweep_json_contract(tmp_path):
     assert d["lambda_max"]["standard"] == 4.0  # 4 stable, 6 unstable (predicted 5.56)
     assert d["predicted_lambda_max"]["standard"] == pytest.approx(5.56, abs=0.01)
     assert "contact" in d["criterion"]
+    assert d["failure"]["standard"]["lambda"] == 6.0
+    assert d["failure"]["standard"]["mode"] in ("contact lost", "oscillating")
+    assert 60 < d["failure"]["standard"]["frequency_hz"] < 85  # the structural mode's loop (73.9 Hz)
     assert set(d["transparency"]["standard"]) >= {"tracking_rms_error_m", "tracking_lag_s", "felt_hf_share"}
     r = CliRunner().invoke(cli, ["run-controller", "--compensators", "standard", "--sweep", "4:6:2",
                                  "--json", str(out)])
@@ -267,3 +270,53 @@ def test_criterion_catches_a_static_runaway_held_by_saturation(rng):
     assert not v.stable[1]
     assert v.max_gap_m[1] < 0 and v.oscillation_rms_m[1] < 0.1 * 3e-6  # pressed and quiet ...
     assert v.saturated_share[1] == 1.0  # ... because the motor is pinned at its limit
+
+
+def test_dominant_frequency_of_a_sine_on_a_trend():
+    """A 37 Hz sine riding on a ramp over 0.75 s at 5 kHz (the criterion's window): the peak is
+    the sine's bin, within the resolution fs/n = 1.33 Hz."""
+    from sysid.sweep import dominant_frequency_hz
+
+    t = np.arange(3750) / FS
+    x = 1e-3 * t + 2e-6 * np.sin(2 * np.pi * 37.0 * t + 0.3)
+    assert abs(dominant_frequency_hz(x, FS) - 37.0) <= FS / t.size
+    assert np.isnan(dominant_frequency_hz(np.zeros(100), FS))
+
+
+def test_sweep_says_how_each_limit_is_reached(rng):
+    """The standard loop fails as the linear analysis predicts, by an oscillation near the Nyquist
+    crossing (73.9 Hz, by the structural mode); the cancellation of the true structural mode fails
+    on the unilateral wall by the make-and-break bounce at the hand's few hertz (measured 18, failing
+    at 20 by bouncing 9 mm at 5.4 Hz), which no linear loop shows: its Nyquist limit is 91, at 69 Hz."""
+    cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
+    comps = {"standard": compensation_for("standard", FS),
+             "cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
+    pred = {nm: lambda_max(TB.master_model(), TB, compensation=c) for nm, c in comps.items()}
+    res = sweep(TB, comps, np.arange(4.0, 40.1, 2.0), rng=rng)
+    std, can = res.failure["standard"], res.failure["cancellation"]
+    assert abs(std.frequency_hz - pred["standard"].frequency_hz) <= 0.1 * pred["standard"].frequency_hz
+    assert can.mode == "contact lost" and can.frequency_hz < 10.0
+    assert can.max_gap_m > 50 * 20e-6  # millimetres off the wall, not a sub-tolerance jitter
+    assert res.lambda_max["cancellation"] < 0.8 * pred["cancellation"].lambda_max
+    assert pred["cancellation"].frequency_hz > 50.0  # the linear loop's crossing is at the structural mode
+
+
+def test_the_unilateral_limit_is_a_momentum_limit(rng):
+    """The bounce that caps cancellation on the one-sided wall scales with the slave's mass, as the
+    paper's momentum argument says, while the linear loop does not see it: a slave four times
+    lighter on a wall four times softer (same contact mode, ke/ms, and damping ratio; ke >> kp keeps
+    Fs/xc ~ kp) leaves the Nyquist limit within 3 % (measured 91.1 -> 90.6) and raises the simulated
+    one (measured 16 -> 30)."""
+    cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
+    comps = {"cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
+    light = replace(TB, slave=replace(TB.slave, mass=TB.slave.mass / 4),
+                    environment=replace(TB.environment, stiffness=TB.environment.stiffness / 4,
+                                        damping=TB.environment.damping / 4))
+    grid = np.arange(10.0, 40.1, 2.0)
+    heavy_sim = sweep(TB, comps, grid, rng=rng).lambda_max["cancellation"]
+    light_sim = sweep(light, comps, grid, rng=np.random.default_rng(20261213)).lambda_max["cancellation"]
+    heavy_pred = lambda_max(TB.master_model(), TB, compensation=comps["cancellation"]).lambda_max
+    light_pred = lambda_max(light.master_model(), light, compensation=comps["cancellation"]).lambda_max
+    assert abs(light_pred / heavy_pred - 1) < 0.03
+    assert light_sim >= 1.3 * heavy_sim
+    assert light_sim < light_pred  # still the bounce, not the linear loop
