@@ -26,8 +26,9 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
     """Write the Tustin-discretised cancellation filter of MODEL.json (and optionally a C header).
 
     The filter maps the applied motor force [N] to the predicted induced motor position [m]
-    (lfilter convention, a[0] = 1); subtract its output from the measured position before
-    commanding the slave (Eq. 5).
+    (lfilter convention, a[0] = 1; other units if the model's log had them, named in the file's
+    input and output); subtract its output from the measured position before commanding the slave
+    (Eq. 5).
     """
     from cli.common import command_line
     from sysid.discretize import discretize_reduced
@@ -51,15 +52,17 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
         rate_hz=float(rate_hz),
         prewarp_hz=prewarp_hz,
     )
-    write_filter(output, tf, reduced=mf.reduced, provenance=prov, force=force)
+    u = mf.units
+    write_filter(output, tf, reduced=mf.reduced, provenance=prov, force=force, position_unit=u["position"],
+                 force_unit=u["force"])
     filt = load_filter(output)  # what a user will load: proves the file validates
     if c_header_path is not None:
         write_c_header(c_header_path, c_header(filt, model_source=str(model), provenance=prov), force=force)
 
     poles = filt.poles()
     r = mf.reduced
-    click.echo(f"Cancellation filter from {model}: m = {r.mass:.6g} kg, b = {r.damping:.6g} N s/m, "
-               f"k = {r.stiffness:.6g} N/m (resonance {r.resonance_hz:.4g} Hz)")
+    click.echo(f"Cancellation filter from {model}: m = {r.mass:.6g} {u['mass']}, b = {r.damping:.6g} {u['damping']}, "
+               f"k = {r.stiffness:.6g} {u['stiffness']} (resonance {r.resonance_hz:.4g} Hz)")
     warp = "no prewarp" if prewarp_hz is None else f"prewarped at {prewarp_hz:g} Hz"
     click.echo(f"  Tustin at {rate_hz:g} Hz, {warp}")
     click.echo("  b = [" + ", ".join(f"{v:.10g}" for v in filt.b) + "]")

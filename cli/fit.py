@@ -8,8 +8,8 @@ import click
 
 from .common import command_line, force_option
 
-UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "damping": "N s/m",
-         "frequency": "Hz", "time": "s"}
+LOG_POSITION_UNITS = ("m", "rad", "V")  # V: a voltage measured instead of a position (e.g. Silverbox)
+LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor current instead of a force
 
 
 @click.command()
@@ -32,6 +32,10 @@ UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "dampi
 @click.option("--output", "output_name", default=None, help="Output column/variable of CSV or MATLAB logs.")
 @click.option("--output-kind", type=click.Choice(["position", "velocity", "acceleration"]), default=None,
               help="What the output measures (converted to position in the frequency domain).")
+@click.option("--position-unit", type=click.Choice(LOG_POSITION_UNITS), default=None,
+              help="Unit of the output of CSV or MATLAB logs (default m; HDF5 logs declare theirs).")
+@click.option("--force-unit", type=click.Choice(LOG_FORCE_UNITS), default=None,
+              help="Unit of the input of CSV or MATLAB logs (default N; HDF5 logs declare theirs).")
 @click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Sample rate [Hz] of logs that carry none.")
 @click.option("--delay", is_flag=True, help="Fit a pure time delay too (measurement latency).")
@@ -44,7 +48,7 @@ UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "dampi
               help="Write the paper's Fig. 10 as PNG.")
 @force_option
 def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, which, input_name, output_name,
-        output_kind, rate_hz, delay, detrend, intersample, etfe_path, plot_path, force):
+        output_kind, position_unit, force_unit, rate_hz, delay, detrend, intersample, etfe_path, plot_path, force):
     """Estimate the master's frequency response from LOG files and fit its models (paper Sec. 5).
 
     The ETFE is the paper's: per trial DFT(position)/DFT(force), averaged in the complex domain,
@@ -57,6 +61,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.fit import cancellation_response, fit_full, fit_reduced, full_response
     from sysid.tuning import tune_reduced_for_loop
     from sysid.logs import provenance, read_log
+    from sysid.modelfile import units_for_log
 
     check_outputs([out, etfe_path, plot_path], force=force)
     testbed = None
@@ -68,6 +73,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
             raise click.UsageError("--loop tunes the reduced model; it needs --model reduced or both")
     rec = read_log(list(logs), input_name=input_name, output_name=output_name, output_kind=output_kind,
                    rate_hz=rate_hz)
+    rec = _with_units(rec, logs, position_unit, force_unit)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     if intersample is not None:
         options["intersample"] = intersample
@@ -102,7 +108,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
                                              "loop": None if loop_path is None else str(loop_path),
                                              "model": which, "delay": delay, "intersample": fr.intersample,
                                              "input": input_name, "output": output_name,
-                                             "output_kind": rec.output_kind, "rate_hz": rate_hz}))
+                                             "output_kind": rec.output_kind, "rate_hz": rate_hz}),
+                         units=units_for_log(rec.position_unit, rec.force_unit))
     if etfe_path is not None:
         write_etfe(etfe_path, fr, attrs={"tool_version": doc["provenance"]["tool_version"],
                                          "command": doc["provenance"]["command"]}, force=force)
@@ -137,12 +144,29 @@ def _clean(d):
     return d
 
 
-def model_document(fr, full_out, full, reduced, testbed, prov) -> dict:
-    """The MODEL.json object (contract: issue 3)."""
+def _with_units(rec, logs, position_unit, force_unit):
+    """The recording with the units given on the command line; an HDF5 log's own units win, and a
+    contradiction is refused (a log in rad fitted as metres would give a wrong model silently)."""
+    from dataclasses import replace
+
+    from sysid.errors import InputError
+
+    declared = [p for p in logs if p.suffix.lower() in (".h5", ".hdf5")]
+    for name, given, have in (("position", position_unit, rec.position_unit), ("force", force_unit, rec.force_unit)):
+        if given is not None and declared and given != have:
+            raise InputError(f"{declared[0]}: the log declares {name}_unit {have!r}, --{name}-unit says {given!r}")
+    return replace(rec, position_unit=position_unit or rec.position_unit, force_unit=force_unit or rec.force_unit)
+
+
+def model_document(fr, full_out, full, reduced, testbed, prov, units=None) -> dict:
+    """The MODEL.json object (contract: issue 3); ``units`` from :func:`sysid.modelfile.units_for_log`."""
+    from sysid.modelfile import DEFAULT_UNITS
+
+    units = dict(DEFAULT_UNITS) if units is None else units
     doc = {
         "schema": "teleid-model",
         "schema_version": 1,
-        "units": UNITS,
+        "units": units,
         "sample_rate_hz": fr.sample_rate_hz,
         "full": None,
         "reduced": None,

@@ -134,8 +134,10 @@ class DiscreteFilter:
 # ---------------------------------------------------------------------------------------- FILTER.json
 
 
-def filter_dict(tf: DiscreteTF, *, reduced: ReducedModel | None, provenance: dict | None = None) -> dict:
-    """The FILTER.json object for a discretised cancellation filter (module docstring)."""
+def filter_dict(tf: DiscreteTF, *, reduced: ReducedModel | None, provenance: dict | None = None,
+                position_unit: str = "m", force_unit: str = "N") -> dict:
+    """The FILTER.json object for a discretised cancellation filter (module docstring); ``input`` and
+    ``output`` name the units of the model it came from (m and N unless the log said otherwise)."""
     from scipy.signal import tf2sos
 
     check_stable(tf.b, tf.a, where="cancellation filter")
@@ -149,17 +151,17 @@ def filter_dict(tf: DiscreteTF, *, reduced: ReducedModel | None, provenance: dic
         "b": [float(v) for v in tf.b],
         "a": [float(v) for v in tf.a],
         "sos": [[float(v) for v in row] for row in sos],
-        "input": "force [N]",
-        "output": "position [m]",
+        "input": f"force [{force_unit}]",
+        "output": f"position [{position_unit}]",
         "reduced": None if reduced is None else reduced.parameters(),
         "provenance": dict(provenance or {}),
     }
 
 
 def write_filter(path, tf: DiscreteTF, *, reduced: ReducedModel | None, provenance: dict | None = None,
-                 force: bool = False) -> dict:
+                 force: bool = False, position_unit: str = "m", force_unit: str = "N") -> dict:
     """Write FILTER.json atomically (refusing an unstable filter); return the object written."""
-    d = filter_dict(tf, reduced=reduced, provenance=provenance)
+    d = filter_dict(tf, reduced=reduced, provenance=provenance, position_unit=position_unit, force_unit=force_unit)
     write_json_atomic(path, d, force=force)
     return d
 

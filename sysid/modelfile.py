@@ -31,6 +31,8 @@ from .models import FULL_PARAMETER_NAMES, REDUCED_PARAMETER_NAMES, FullModel, Re
 
 MODEL_SCHEMA = "teleid-model"
 MODEL_SCHEMA_VERSION = 1
+DEFAULT_UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "damping": "N s/m",
+                 "frequency": "Hz", "time": "s"}
 MAX_MODEL_BYTES = 16 * 1024 * 1024  # a model file is a few kB; refuse to parse anything huge
 
 
@@ -83,6 +85,7 @@ class ModelFile:
     full_delay_s: float = 0.0
     intersample: str = "zoh"
     source: str = "model"
+    units: dict = field(default_factory=lambda: dict(DEFAULT_UNITS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -185,6 +188,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
             raise InputError(f"{source}: etfe.intersample = {intersample!r} is not 'zoh' or 'bl'")
 
     return ModelFile(
+        units=_units(d.get("units"), source),
         full=full,
         reduced=reduced,
         sample_rate_hz=fs,
@@ -200,7 +204,41 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
     )
 
 
+ROTARY_UNITS = {"position": "rad", "force": "N m", "mass": "kg m^2", "stiffness": "N m/rad",
+                "damping": "N m s/rad", "frequency": "Hz", "time": "s"}
+
+
+def units_for_log(position_unit: str, force_unit: str) -> dict:
+    """MODEL.json ``units`` for a log's position and force units.
+
+    The model's parameters are a force per position (stiffness), per velocity (damping) and per
+    acceleration (mass), so their units follow the log's: kg, N/m, N s/m for a linear axis in metres
+    and newtons; kg m^2, N m/rad, N m s/rad for a rotary one; F s^2/X, F/X, F s/X otherwise.
+    """
+    if (position_unit, force_unit) == ("m", "N"):
+        return dict(DEFAULT_UNITS)
+    if (position_unit, force_unit) == ("rad", "N m"):
+        return dict(ROTARY_UNITS)
+    X, F = position_unit, force_unit
+    return {"position": X, "force": F, "mass": f"{F} s^2/{X}", "stiffness": f"{F}/{X}", "damping": f"{F} s/{X}",
+            "frequency": "Hz", "time": "s"}
+
+
 # ------------------------------------------------------------------------------------------ helpers
+
+
+def _units(u, source: str) -> dict:
+    """The ``units`` section over the defaults (m, N, kg, N/m, N s/m, Hz); short strings only."""
+    out = dict(DEFAULT_UNITS)
+    if u is None:
+        return out
+    if not isinstance(u, dict):
+        raise InputError(f"{source}: 'units' must be an object, got {type(u).__name__}")
+    for k, v in u.items():
+        if not (isinstance(k, str) and isinstance(v, str) and len(v) <= 32 and v.isprintable()):
+            raise InputError(f"{source}: units.{k} must be a short printable string, got {v!r:.40}")
+        out[k] = v
+    return out
 
 
 def _section(value, name: str, source: str) -> dict:
@@ -281,7 +319,7 @@ def model_dict(
     d: dict = {
         "schema": MODEL_SCHEMA,
         "schema_version": MODEL_SCHEMA_VERSION,
-        "units": {"mass": "kg", "stiffness": "N/m", "damping": "N s/m", "frequency": "Hz"},
+        "units": dict(DEFAULT_UNITS),
         "sample_rate_hz": float(sample_rate_hz),
         "full": None,
         "reduced": None,

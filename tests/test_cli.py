@@ -95,3 +95,43 @@ def test_record_plot_is_written(tmp_path):
 def test_record_refuses_a_log_as_excitation():
     r = CliRunner().invoke(cli, ["record", "-e", str(DATA / "paper-testbed.h5"), "-o", "/nonexistent/x.h5"])
     assert r.exit_code == 1 and "schema is 'teleid-log', expected 'teleid-excitation'" in r.output
+
+
+def test_fit_model_units_follow_the_log(tmp_path):
+    """A CSV log of a rotary axis (rad, N m) gives a model in kg m^2, N m/rad, N m s/rad and a
+    filter from force [N m] to position [rad]; a log that declares its units (HDF5) refuses a
+    contradicting option; a MODEL.json whose units are not short strings is refused."""
+    import json
+
+    from sysid.logs import write_csv_trial
+
+    rec = read_log([DATA / "paper-testbed.h5"])
+    paths = []
+    for i, tr in enumerate(rec.trials):
+        p = tmp_path / f"t{i}.csv"
+        write_csv_trial(p, np.arange(tr.force.size) / rec.sample_rate_hz, tr.force, tr.output)
+        paths.append(str(p))
+    out = tmp_path / "m.json"
+    r = CliRunner().invoke(cli, ["fit", *paths, "-o", str(out), "--position-unit", "rad", "--force-unit", "N m"])
+    assert r.exit_code == 0, r.output
+    u = json.loads(out.read_text())["units"]
+    assert (u["position"], u["force"], u["mass"], u["stiffness"], u["damping"]) == \
+        ("rad", "N m", "kg m^2", "N m/rad", "N m s/rad")
+    r = CliRunner().invoke(cli, ["export", str(out), "-o", str(tmp_path / "f.json")])
+    assert r.exit_code == 0, r.output
+    assert "kg m^2" in r.output and "N m/rad" in r.output
+    f = json.loads((tmp_path / "f.json").read_text())
+    assert (f["input"], f["output"]) == ("force [N m]", "position [rad]")
+    r = CliRunner().invoke(cli, ["fit", paths[0], paths[1], "-o", str(tmp_path / "v.json"), "--position-unit", "V",
+                                 "--force-unit", "V"])
+    assert r.exit_code == 0, r.output
+    u = json.loads((tmp_path / "v.json").read_text())["units"]
+    assert (u["mass"], u["stiffness"], u["damping"]) == ("V s^2/V", "V/V", "V s/V")
+    r = CliRunner().invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(tmp_path / "x.json"),
+                                 "--position-unit", "rad"])
+    assert r.exit_code == 1 and "declares position_unit 'm'" in r.output
+    d = json.loads(out.read_text())
+    d["units"]["mass"] = "x" * 1000
+    (tmp_path / "bad.json").write_text(json.dumps(d))
+    r = CliRunner().invoke(cli, ["export", str(tmp_path / "bad.json"), "-o", str(tmp_path / "g.json")])
+    assert r.exit_code == 1 and "units.mass" in r.output
