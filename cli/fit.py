@@ -54,7 +54,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.errors import FitError, InputError
     from sysid.etfe import etfe_from_recording, thin_response, write_etfe
     from sysid.files import check_outputs, write_json_atomic
-    from sysid.fit import cancellation_response, fit_full, fit_reduced, full_response
+    from sysid.fit import fit_full, full_response
+    from sysid.fit_reduced import cancellation_response, fit_reduced
     from sysid.tuning import tune_reduced_for_loop
     from sysid.logs import provenance, read_log
 

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import FitError
-from .fit import SIGN_MARGIN, FullFit, ReducedFit, cancellation_ba, tustin_reduced_response
+from .fit import FullFit
+from .fit_reduced import SIGN_MARGIN, ReducedFit, cancellation_ba, tustin_reduced_response
 from .models import FullModel, ReducedModel
 
 GRIP_STIFFNESS_SCALES = (0.5, 1.0, 2.0)

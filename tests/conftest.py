@@ -1,4 +1,5 @@
-"""Shared fixtures: a seeded rng, paths to the bundled data and to the shared real data."""
+"""Shared fixtures: a seeded rng, paths to the bundled data and to the shared real data, and the
+inputs both fit test modules (test_fit.py, test_fit_reduced.py) use."""
 
 from pathlib import Path
 
@@ -8,6 +9,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "data"
 REALDATA = ROOT.parent / "shared" / "realdata"
+FS = 5000.0  # sample rate of the fit tests' logs [Hz]
 
 
 @pytest.fixture
@@ -27,3 +29,61 @@ def realdata() -> Path:
     if not REALDATA.is_dir():
         pytest.skip(f"real data folder {REALDATA} is absent (it is not part of the repository)")
     return REALDATA
+
+
+def sweep(amp=1.0, f_top=200.0, duration_s=3.0, fs_hz=FS):
+    from scipy.signal import chirp
+
+    n = int(round(duration_s * fs_hz))
+    t = np.arange(n) / fs_hz
+    f = amp * chirp(t, f_top, duration_s, 0.1, method="logarithmic")
+    m = int(0.01 * fs_hz)
+    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
+    f[:m] *= ramp
+    f[-m:] *= ramp[::-1]
+    return f
+
+
+def fixture_truth(path: Path):
+    """The master the fixture was recorded on, from the testbed stored in its provenance."""
+    import json
+
+    import h5py
+
+    from sysid.testbed import testbed_from_dict
+
+    with h5py.File(path, "r") as h5:
+        tb = testbed_from_dict(json.loads(h5.attrs["testbed_json"]))
+    return tb.master_model()
+
+
+def rigid_axis_etfe():
+    """ETFE of an EMPS-like rigid axis, 1/(M s^2 + B s) with M = 2.5 kg, noise-free: no structural mode."""
+    from dataclasses import replace
+
+    from sysid.etfe import etfe
+    from sysid.testbed import DEFAULT_TESTBED, simulate_master
+
+    tb = DEFAULT_TESTBED.ideal()
+    # A stiff, critically damped coupling: no mode below Nyquist and none aliased into the band.
+    master = replace(tb.master, motor_mass=2.0, handle_mass=0.5, transmission_stiffness=1e8,
+                     transmission_damping=2 * np.sqrt(1e8 * 0.4))
+    user = replace(tb.user, stiffness=1e-3, damping=20.0, mass=0.0)
+    tb = replace(tb, master=master, user=user)
+    F = np.tile(sweep(20.0), (2, 1))
+    x = simulate_master(tb, F, FS)
+    return etfe(F, x, FS)
+
+
+@pytest.fixture(scope="module")
+def paper_fit():
+    """(true master, ETFE, full fit, reduced fit) of data/paper-testbed.h5, as ``teleid fit`` makes them."""
+    from sysid.etfe import etfe_from_recording
+    from sysid.fit import fit_full
+    from sysid.fit_reduced import fit_reduced
+    from sysid.logs import read_log
+
+    path = DATA / "paper-testbed.h5"
+    fr = etfe_from_recording(read_log(path))
+    full = fit_full(fr)
+    return fixture_truth(path), fr, full, fit_reduced(fr, full=full)

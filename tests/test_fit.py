@@ -1,55 +1,24 @@
-"""Fits (sysid.fit) and `teleid fit`: accuracy on the fixtures and on random devices, the reduced
-model's constraints, loop tuning, foreign logs and bad inputs."""
+"""The full fit (sysid.fit) and `teleid fit`: accuracy on the fixtures and on random devices, loop
+tuning, foreign logs and bad inputs. The reduced fit's own tests are in test_fit_reduced.py."""
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from scipy.signal import chirp
 
 from cli.main import cli
-from sysid.errors import FitError, InputError, ParameterError
+from sysid.errors import InputError
 from sysid.etfe import etfe, etfe_from_recording
-from sysid.fit import (cancellation_response, fit_full, fit_reduced, full_response, reduced_response,
-                       tf_zoh_response)
+from sysid.fit import fit_full, full_response, reduced_response, tf_zoh_response
+from sysid.fit_reduced import cancellation_response
 from sysid.logs import read_log, write_log
 from sysid.loop import master_zoh_response
-from sysid.models import FULL_PARAMETER_NAMES, FullModel, ReducedModel
-from sysid.testbed import DEFAULT_TESTBED, simulate_master, testbed_from_dict
+from sysid.models import FULL_PARAMETER_NAMES, ReducedModel
+from sysid.testbed import DEFAULT_TESTBED, simulate_master
 
-DATA = Path(__file__).resolve().parent.parent / "data"
-FS = 5000.0
-
-
-def sweep(amp=1.0, f_top=200.0, duration_s=3.0, fs_hz=FS):
-    n = int(round(duration_s * fs_hz))
-    t = np.arange(n) / fs_hz
-    f = amp * chirp(t, f_top, duration_s, 0.1, method="logarithmic")
-    m = int(0.01 * fs_hz)
-    ramp = 0.5 - 0.5 * np.cos(np.pi * np.arange(m) / m)
-    f[:m] *= ramp
-    f[-m:] *= ramp[::-1]
-    return f
-
-
-def fixture_truth(path: Path) -> FullModel:
-    """The master the fixture was recorded on, from the testbed stored in its provenance."""
-    import h5py
-
-    with h5py.File(path, "r") as h5:
-        tb = testbed_from_dict(json.loads(h5.attrs["testbed_json"]))
-    return tb.master_model()
-
-
-@pytest.fixture(scope="module")
-def paper_fit():
-    path = DATA / "paper-testbed.h5"
-    fr = etfe_from_recording(read_log(path))
-    full = fit_full(fr)
-    return fixture_truth(path), fr, full, fit_reduced(fr, full=full)
+from .conftest import DATA, FS, fixture_truth, rigid_axis_etfe, sweep
 
 
 # ------------------------------------------------------------------------------ fixture accuracy
@@ -148,60 +117,6 @@ def test_zoh_response_matches_state_space():
                                reduced_response(ReducedModel(0.15, 4.7, 31000.0), f, FS), rtol=1e-12)
 
 
-def test_reduced_model_cancels_without_reversing_the_loop(paper_fit):
-    truth, fr, full, red = paper_fit
-    lo, hi = red.band_hz
-    # Default band: 0.8 to 3 times the fitted structural resonance, clipped to the data (207 Hz).
-    f_res = full.resonances_hz[-1]
-    np.testing.assert_allclose(red.band_hz, (0.8 * f_res, min(3 * f_res, fr.f_hz[-1])), rtol=0.01)
-    f = np.geomspace(lo, hi, 2000)
-    Gf = master_zoh_response(truth, f, FS)
-    Gh = cancellation_response(red.model, f, FS)  # the Tustin filter export writes
-    # Issue 3 / Eq. 6: never above the TRUE response so that the cancelled loop gain changes sign,
-    # Re(Ghat/Gf) <= 1 on the band; the fit keeps 0.9 against its full model (measured 0.900
-    # against the truth; the former fit reached 1.4 and verify warned at 52-67 and 74-77 Hz).
-    assert np.max(np.real(Gh / Gf)) < 1.0
-    # ... and attenuates at the structural mode by more than the paper's 3 (measured 4.4).
-    at = np.abs(Gf) / np.abs(Gf - Gh)
-    assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 3.0
-    # Deliberately small below 10 Hz (measured <= 0.04 of |Gf| at 1-10 Hz).
-    fl = np.geomspace(1, 10, 50)
-    assert np.all(np.abs(cancellation_response(red.model, fl, FS)) < 0.2 * np.abs(master_zoh_response(truth, fl, FS)))
-
-
-def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
-    # Noise-free logs of the ideal default testbed, and the exact master as the full model: the
-    # reduced fit, judged on the true Gf and the true contact loop (data/testbed.json).
-    from sysid.fit import FullFit, cancellation_ba
-    from sysid.loop import Compensation, lambda_max
-    from sysid.testbed import load_testbed
-
-    truth = DEFAULT_TESTBED.master_model()
-    F = np.tile(sweep(), (2, 1))
-    fr = etfe(F, simulate_master(DEFAULT_TESTBED.ideal(), F, FS), FS)
-    modes = truth.modes()
-    exact = FullFit(model=truth, uncertainties={}, band_hz=(1.0, 207.0), nrmse=0.0, supported=True,
-                    message="the truth", resonances_hz=tuple(m.frequency_hz for m in modes),
-                    damping_ratios=tuple(m.damping_ratio for m in modes))
-    red = fit_reduced(fr, full=exact)
-    f = np.geomspace(*red.band_hz, 2000)
-    Gf = master_zoh_response(truth, f, FS)
-    Gh = cancellation_response(red.model, f, FS)
-    # The constraint holds with its margin against the reference it was given (measured 0.9004:
-    # the constraint is enforced on the fit's bins and a 200-point grid, this grid is finer).
-    assert np.max(np.real(Gh / Gf)) < 0.905
-    f_res = modes[-1].frequency_hz
-    at = np.abs(Gf) / np.abs(Gf - Gh)
-    # Measured 4.4 at the mode, median 2.5 (margin 0.1; the lead's hand-tuned model with
-    # max Re(Ghat/Gf) = 0.97 reached 5.5).
-    assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 3.5
-    tb = load_testbed(DATA / "testbed.json")
-    std = lambda_max(truth, tb).lambda_max
-    can = lambda_max(truth, tb, compensation=Compensation(cancel_ba=cancellation_ba(red.model, FS))).lambda_max
-    # Issue 4's stability ratio on the true loop: measured 25.2 / 5.56 = 4.5.
-    assert can > 3 * std
-
-
 def test_cli_fit_then_verify_on_the_fixture(runner, tmp_path):
     # Issue 3 + 4 on data/paper-testbed.h5, through the commands a user runs.
     model, report = tmp_path / "m.json", tmp_path / "v.json"
@@ -224,23 +139,11 @@ def test_cli_fit_then_verify_on_the_fixture(runner, tmp_path):
     assert q["sign_limit"] == 0.9 and q["max_re_ratio"] <= q["sign_limit"] + 1e-6
 
 
-def test_pure_mass_damper_has_no_structural_resonance(rng):
+def test_pure_mass_damper_has_no_structural_resonance():
     # An EMPS-like rigid axis, 1/(M s^2 + B s): the fit must say so instead of inventing a mode.
-    tb = DEFAULT_TESTBED.ideal()
-    # A stiff, critically damped coupling: no mode below Nyquist and none aliased into the band.
-    master = replace(tb.master, motor_mass=2.0, handle_mass=0.5, transmission_stiffness=1e8,
-                     transmission_damping=2 * np.sqrt(1e8 * 0.4))
-    user = replace(tb.user, stiffness=1e-3, damping=20.0, mass=0.0)
-    tb = replace(tb, master=master, user=user)
-    F = np.tile(sweep(20.0), (2, 1))
-    x = simulate_master(tb, F, FS)
-    fr = etfe(F, x, FS)
-    full = fit_full(fr)
+    full = fit_full(rigid_axis_etfe())
     assert not full.supported and full.model is None
     assert "no structural resonance" in full.message
-    red = fit_reduced(fr, full=full)
-    # Top decade of the data: a mass of 2.5 kg (measured 0.1 % off).
-    np.testing.assert_allclose(red.model.mass, 2.5, rtol=0.02)
 
 
 def test_delay_term_recovers_a_measurement_latency():
@@ -255,16 +158,6 @@ def test_delay_term_recovers_a_measurement_latency():
     # to 10 % (measured 1.89 samples, 5 %), the resonances to 0.5 % (measured 0.04 %).
     np.testing.assert_allclose(full.delay_s, lag / FS, rtol=0.1)
     np.testing.assert_allclose(full.resonances_hz, tb.master_model().resonances_hz(), rtol=0.005)
-
-
-def test_band_errors():
-    fr = etfe_from_recording(read_log(DATA / "paper-testbed.h5"))
-    with pytest.raises(ParameterError, match="empty"):
-        fit_reduced(fr, band=(100.0, 50.0))
-    with pytest.raises(ParameterError, match="Nyquist"):
-        fit_reduced(fr, band=(100.0, 3000.0))
-    with pytest.raises(FitError, match="no excitation"):
-        fit_reduced(fr, band=(500.0, 1000.0))
 
 
 # ------------------------------------------------------------------------------------------ CLI

@@ -11,7 +11,8 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from sysid.etfe import etfe_from_recording
-from sysid.fit import fit_full, fit_reduced
+from sysid.fit import fit_full
+from sysid.fit_reduced import fit_reduced
 from sysid.logs import read_log
 
 
