@@ -5,45 +5,15 @@ force; the trials averaged in the complex domain; magnitude and phase smoothed w
 ``smooth`` bins. Two things are added because the paper's protocol needs them:
 
 Leakage of the non-periodic record (``leakage="transient"``, the default)
-    The paper's sweep ends at 0.1 Hz with the master still moving, so the record is not a period of
-    a steady state. For a linear system started at rest, the DFT of the record over bins k is exactly
-
-        X(k) = G(z_k) F(k) + T(z_k),   T(z) = -sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N),
-
-    where x_free is the free response that the record's final state would have produced after the
-    end (its "tail"; Pintelon & Schoukens, System Identification, 2nd ed., Sec. 2.6 and 7.2). T is a
-    rational function of z with the system's poles: smooth in frequency, and large (its leading term
-    is the end-point jump x[N-1] - x[0] divided by 1 - z^-1), so the plain ratio X/F is swamped by it
-    above ~10 Hz where F and G are small. The sweep's own spectrum is not smooth in the same way: its
-    phase turns by 2 pi tau(f)/T_rec per bin (tau = the time the sweep passes f), so G F and T can be
-    told apart locally. We therefore
-
-    1. subtract from the response the straight line through its end points, which removes the jump
-       (the 1/(1 - z^-1) term, the bulk of T) and leaves a continuous periodic extension;
-    2. estimate what is left of T bin by bin with the local rational method (McKelvey & Guerin,
-       IFAC SYSID 2012; the LPM of Pintelon et al., MSSP 2010, with a local denominator so that it
-       follows lightly damped modes): on the 2R+1 bins around k, X(k+r) D(r) = N(r) F(k+r) + M(r)
-       with polynomials N, D of degree 2 and M of degree 1 in r (D(0) = 1), solved by linear
-       least squares; T(k) ~ M(0), applied only where the window can separate the two (see
-       :func:`local_rational_transient`; near the start of a sweep it cannot). Beyond
-       LRM_ALL_BINS kept bins (long records) it is solved at centres 0.2 % of frequency apart
-       and interpolated (:func:`_transient_corrected`: T is smooth on that scale);
-    3. where the local model cannot separate the two, use instead the record with the cubic that
-       also matches its end slopes removed (:func:`remove_hermite`: the slope jump's term
-       T/(1 - z^-1)^2, which dominates there for a device still coasting at the end);
-    4. form the paper's ratio (X(k) - T_hat(k)) / F(k) per trial.
-
-    On a noise-free simulated log of the paper protocol this brings the error of the unsmoothed
-    estimate from hundreds of % to at most 1.3 % between 1 and 150 Hz (tests/test_etfe.py); the
-    steps change nothing for a record that already settles (T ~ 0). ``leakage="line"`` does
-    step 1 only, ``"none"`` the paper's bare ratio.
+    The record does not end in a steady state, so its DFT holds a transient term besides G F. The
+    end-point line is removed, the remaining transient estimated bin by bin by a local rational
+    model, or where that cannot separate it from G F, the end-slope cubic removed instead; then
+    the paper's ratio is formed (the derivation and the methods: :mod:`sysid.leakage`).
+    ``leakage="line"`` removes the line only, ``"none"`` gives the paper's bare ratio.
 
 Periodic excitation (``periodic="auto"``)
-    When the force repeats with a period P (whole periods of a multisine), the segment of whole
-    periods is found, the first period is dropped as the settling transient, and every remaining
-    period is treated as one record (steady state: no leakage, no transient removal). The
-    periods must cover at least 80 % of every trial (:func:`detect_period` says why); they are
-    taken as views, ``trial[s:s + m P].reshape(m, P)``, never copied.
+    When the force repeats, every whole steady-state period after the first is one record, with
+    no leakage to remove (detection and its limits: :mod:`sysid.periodic`).
 
 Bins are kept where the input has energy: mean |F(k)|^2 at least ``min_input_fraction`` of its
 maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible). With
@@ -62,28 +32,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError, ParameterError
+from .leakage import (
+    LRM_HALF_WIDTH,
+    _hermite_minus_line_spectrum,
+    _line_removed_spectrum,
+    _power_sums,
+    _transient_corrected,
+)
+from .periodic import (
+    MIN_PERIOD_SAMPLES,
+    MIN_PERIODIC_COVERAGE,
+    MIN_PERIODS,
+    PERIODIC_TOLERANCE,
+    _periodic_run,
+    detect_period,
+)
 
 ESTIMATORS = ("etfe", "h1")
 LEAKAGE_METHODS = ("transient", "line", "none")
-LRM_HALF_WIDTH = 6  # R: 13 bins per local window, 8 complex unknowns (N, D of degree 2, M of 1)
-LRM_DEGREE = 2
-SEPARABLE_RHO = (0.4, 0.6)  # local-model transient weight 0 below, 1 above (local_rational_transient)
-MIN_PERIODS = 3  # auto-detected periodic segments: one dropped as transient, >= 2 averaged
-MIN_PERIOD_SAMPLES = 32
-PERIODIC_TOLERANCE = 0.02  # |F[k+P] - F[k]| relative to the force's peak, over the segment
-# Whole periods must cover at least this fraction of the record (detect_period: a lead-in of up to
-# a fifth of the record, e.g. idle samples before a multisine starts, is allowed; local coincidences
-# of a slow sweep covered 0.1-0.7 % of a 30-minute record).
-MIN_PERIODIC_COVERAGE = 0.8
-# A shorter periodic segment is accepted only when it is broadband, like one multisine section of a
-# longer test record (Silverbox's Schroeder section: 10 periods, 8.6 % of the file). A slow sweep
-# agrees with itself one cycle later too, but that "period" holds a single sinusoid; requiring
-# many excited harmonics tells the two apart.
-MIN_PARTIAL_COVERAGE = 0.05
-MIN_PARTIAL_HARMONICS = 8  # harmonics of the period within 20 dB of its strongest one
-DETECT_PREFIX_SAMPLES = 2**20  # candidate periods come from the autocorrelation of this prefix
-LRM_ALL_BINS = 20000  # up to this many bins the transient is estimated at every bin ...
-LRM_RELATIVE_STEP = 1.0 / 500  # ... beyond, at centres k (1 + 1/500)^i apart, interpolated between
 
 
 @dataclass(frozen=True)
@@ -159,288 +125,6 @@ def _half_widths(f_hz: np.ndarray, smooth: int, log_smooth: bool) -> np.ndarray:
     return np.maximum(0, np.round(f_hz * smooth / 200.0 / df)).astype(int)
 
 
-def remove_line(x: np.ndarray) -> np.ndarray:
-    """Subtract the straight line joining the first and last samples (rows are records)."""
-    x = np.asarray(x, dtype=float)
-    n = x.shape[-1]
-    ramp = np.arange(n) / (n - 1)
-    return x - x[..., :1] - (x[..., -1:] - x[..., :1]) * ramp
-
-
-def end_slopes(x: np.ndarray, fs_hz: float, *, window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Slopes [unit/s] at the first and last sample of each record, from quadratic least-squares
-    fits over ``window`` samples at each end (default 2 ms, at least 8 samples)."""
-    x = np.atleast_2d(np.asarray(x, dtype=float))
-    w = window or max(8, int(round(0.002 * fs_hz)))
-    w = min(w, x.shape[-1] // 4)
-    t = np.arange(w) / fs_hz
-    V = np.vander(t, 3)  # columns t^2, t, 1
-    pinv = np.linalg.pinv(V)
-    start = (pinv @ x[:, :w].T)[1]  # slope at t = 0
-    c = pinv @ x[:, -w:].T
-    end = 2 * c[0] * t[-1] + c[1]  # slope at the last sample
-    return start, end
-
-
-def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
-    """Subtract the cubic that joins the records' end points with their end slopes.
-
-    After it the periodic extension of each record is continuous in value and slope, so the two
-    leading terms of the leakage, jump/(1 - z^-1) and slope jump T/(1 - z^-1)^2, are gone (the
-    second matters for a free mass still coasting at the end of the record).
-    """
-    x = np.atleast_2d(np.asarray(x, dtype=float))
-    n = x.shape[-1]
-    s = np.arange(n) / (n - 1)
-    dur = (n - 1) / fs_hz
-    v0, v1 = end_slopes(x, fs_hz)
-    dx = (x[:, -1] - x[:, 0])[:, None]
-    h01 = 3 * s**2 - 2 * s**3  # 0 -> 1, flat at both ends
-    h10 = s**3 - 2 * s**2 + s  # slope 1 at the start
-    h11 = s**3 - s**2  # slope 1 at the end
-    trend = dx * h01 + dur * (v0[:, None] * h10 + v1[:, None] * h11)
-    return x - x[:, :1] - trend
-
-
-def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = LRM_HALF_WIDTH,
-                             degree: int = LRM_DEGREE, transient_degree: int = 1,
-                             chunk: int = 20000, with_weight: bool = False, at=None):
-    """Estimate the transient T(k) in X(k) = G F(k) + T(k) by the local rational method.
-
-    On the bins k + r, |r| <= R (windows shifted inwards at the ends), solve in least squares
-    X D(r) = N(r) U + M(r) with N, D polynomials of ``degree`` and M of ``transient_degree`` in r/R
-    and D(0) = 1. T(k) = M(0), weighted by how well the window separates G U from T: the two are
-    told apart only where U is not itself close to a low-order polynomial over the window (a sweep
-    turns too slowly near its start), so with rho = the relative residual of U after a degree-2
-    polynomial fit over the window, the estimate is applied in full for rho >= 0.6, not at all for
-    rho <= 0.4 and linearly in between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves the noise
-    blow-ups near 100 Hz on noisy sweeps but leaves 2.5 % errors on noise-free cancelled records) (``with_weight=True`` also returns that weight; the caller
-    falls back to the end-slope cubic where it is below 1). ``at`` (bin indices) evaluates only
-    those window centres; the result then has one value per entry of ``at``.
-    """
-    nb = X.size
-    R = half_width
-    w = 2 * R + 1
-    k = np.arange(nb) if at is None else np.asarray(at, dtype=int)
-    if nb < w:
-        zero = np.zeros(k.size, dtype=complex)
-        return (zero, np.zeros(k.size)) if with_weight else zero
-    start = np.clip(k - R, 0, nb - w)
-    offs = np.arange(w)
-    # Residual projector of a degree-2 polynomial fit for each position of k in its window.
-    proj = []
-    for j in range(w):
-        Pj = ((offs - j) / R)[:, None] ** np.arange(degree + 1)[None, :]
-        proj.append(np.eye(w) - Pj @ np.linalg.pinv(Pj))
-    proj = np.array(proj)
-    out = np.empty(k.size, dtype=complex)
-    weight = np.empty(k.size)
-    for c0 in range(0, k.size, chunk):
-        kk = k[c0:c0 + chunk]
-        pos = kk - start[c0:c0 + chunk]
-        idx = start[c0:c0 + chunk, None] + offs[None, :]
-        r = (idx - kk[:, None]) / R  # (b, w)
-        P = r[:, :, None] ** np.arange(degree + 1)[None, None, :]  # (b, w, d+1)
-        Pm = P[:, :, : transient_degree + 1]
-        Uw, Xw = U[idx], X[idx]
-        K = np.concatenate([Uw[:, :, None] * P, Pm.astype(complex), -Xw[:, :, None] * P[:, :, 1:]], axis=2)
-        scale = np.linalg.norm(K, axis=1, keepdims=True)
-        scale[scale == 0] = 1.0
-        Q, Rm = np.linalg.qr(K / scale)
-        diag = np.abs(np.diagonal(Rm, axis1=1, axis2=2))
-        ok = diag.min(axis=1) > 1e-12 * np.maximum(diag.max(axis=1), 1e-300)
-        Rm[~ok] = np.eye(Rm.shape[1])  # rank-deficient window (no input): no transient estimate
-        rhs = np.einsum("bji,bj->bi", Q.conj(), Xw)
-        theta = np.linalg.solve(Rm, rhs[..., None])[..., 0] / scale[:, 0, :]
-        T = np.where(ok, theta[:, degree + 1], 0.0)  # M(0)
-        resid = np.einsum("bij,bj->bi", proj[pos], Uw)
-        norm = np.linalg.norm(Uw, axis=1)
-        rho = np.linalg.norm(resid, axis=1) / np.where(norm > 0, norm, 1.0)
-        weight[c0:c0 + chunk] = np.clip((rho - SEPARABLE_RHO[0]) / (SEPARABLE_RHO[1] - SEPARABLE_RHO[0]), 0.0, 1.0)
-        out[c0:c0 + chunk] = T * weight[c0:c0 + chunk]
-    return (out, weight) if with_weight else out
-
-
-def _power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
-    """S_p(k) = sum_{i<n} (i/(n-1))^p w^i, w = exp(-j 2 pi k/n), for p = 0..degree (bins k != 0).
-
-    Notes
-    -----
-    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p with u_i = i/(n-1),
-    w^n = 1 and u^p - (u - h)^p = -sum_{q<p} C(p,q) u^q (-h)^{p-q}, h = 1/(n-1):
-    S_0 = 0 and S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w). No cancellation
-    beyond the terms' own size, so exact to rounding for records of any length.
-    """
-    from math import comb
-
-    h = 1.0 / (n - 1)
-    inv = 1.0 / (1.0 - np.exp(-2j * np.pi * np.asarray(k, dtype=float) / n))
-    S = [np.zeros(np.size(k), dtype=complex)]
-    for p in range(1, degree + 1):
-        acc = sum(comb(p, q) * (-h) ** (p - q) * S[q] for q in range(p))
-        S.append(((-h) ** p - 1.0 - acc) * inv)
-    return S
-
-
-def _line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None, sums=None) -> np.ndarray:
-    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi (index i is bin i + 1), without the copy:
-    DFT(x) minus the ramp's DFT (x[-1] - x[0]) S_1 (:func:`_power_sums`; constants leave k != 0).
-    ``spectrum``: DFT(x) at bins 1 .. nb if already computed; ``sums``: :func:`_power_sums` of
-    these bins (shared by records of one length)."""
-    n = x.size
-    X = (np.fft.rfft(x)[1:] if spectrum is None else spectrum)[lo:hi]
-    k = np.arange(lo + 1, hi + 1)
-    S = _power_sums(n, k, 1) if sums is None else sums
-    return X - (x[-1] - x[0]) * S[1]
-
-
-def _hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, sums=None) -> np.ndarray:
-    """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi, in closed form.
-
-    The difference is the cubic dx (s - h01) - dur (v0 h10 + v1 h11) in s = i/(n-1) (see
-    :func:`remove_hermite`): coefficients c1 = dx - dur v0, c2 = -3 dx + dur (2 v0 + v1),
-    c3 = 2 dx - dur (v0 + v1), and its DFT is sum_p c_p S_p(k)."""
-    n = x.size
-    dur = (n - 1) / fs_hz
-    v0, v1 = (float(v[0]) for v in end_slopes(x[None, :], fs_hz))
-    dx = float(x[-1] - x[0])
-    c = (0.0, dx - dur * v0, -3 * dx + dur * (2 * v0 + v1), 2 * dx - dur * (v0 + v1))
-    S = _power_sums(n, np.arange(lo + 1, hi + 1), 3) if sums is None else sums
-    return c[1] * S[1] + c[2] * S[2] + c[3] * S[3]
-
-
-def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
-    """Window centres for the transient of ``nbw`` bins starting at bin ``first_bin``: None (every
-    bin) up to LRM_ALL_BINS bins, else every bin k up to 1/LRM_RELATIVE_STEP and then bins about
-    k LRM_RELATIVE_STEP apart (the last bin included)."""
-    if nbw <= LRM_ALL_BINS:
-        return None
-    out, i = [], 0
-    while i < nbw:
-        out.append(i)
-        i += max(1, int((first_bin + i) * LRM_RELATIVE_STEP))
-    if out[-1] != nbw - 1:
-        out.append(nbw - 1)
-    return np.array(out)
-
-
-def _transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin: int):
-    """X - T_hat (module docstring, steps 2-3) on one record's bins, and the separability weight.
-
-    T is a rational function of z with the system's poles: over a long record (bin spacing fs/n
-    far below the modes' bandwidths) it changes by a small fraction from one bin to the next, so
-    beyond LRM_ALL_BINS bins the local model is solved at centres a relative 0.2 % of frequency
-    apart (:func:`_lrm_centres`: 0.14 Hz at the default testbed's 72 Hz mode, whose half-power
-    half-width is 2.2 Hz) and T, T_h and the separability weight are interpolated linearly
-    between them. Shorter records (every fixture) use every bin, as before."""
-    at = _lrm_centres(x.size, first_bin)
-    T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
-    Th = local_rational_transient(xh, u, at=at)
-    if at is not None:
-        allk = np.arange(x.size)
-
-        def interp(v):
-            return np.interp(allk, at, v.real) + 1j * np.interp(allk, at, v.imag)
-
-        T, Th, w_sep = interp(T), interp(Th), np.interp(allk, at, w_sep)
-    # Separable bins: line + local rational transient; elsewhere (the top of a sweep) the
-    # end-slope cubic removes the next term of the leakage the local model cannot see.
-    return w_sep * (x - T) + (1.0 - w_sep) * (xh - Th), w_sep
-
-
-def _periodic_run(f: np.ndarray, period: int, atol: float) -> tuple[int, int]:
-    """Longest run of whole periods of ``period`` samples over which every sample of ``f`` agrees
-    with the one a period later to ``atol``: ``(start, n_periods)``, n_periods 0 when none."""
-    if period <= 0 or f.size <= period:
-        return 0, 0
-    ok = np.abs(f[period:] - f[:-period]) <= atol  # sample k agrees with k + P
-    edges = np.flatnonzero(np.diff(np.concatenate([[False], ok, [False]])))
-    if edges.size == 0:
-        return 0, 0
-    runs = edges[1::2] - edges[::2]
-    j = int(np.argmax(runs))
-    return int(edges[2 * j]), int(runs[j]) // period + 1  # a run of length L covers L + P samples
-
-
-def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
-                  min_periods: int = MIN_PERIODS, min_coverage: float = MIN_PERIODIC_COVERAGE,
-                  prefix: int = DETECT_PREFIX_SAMPLES) -> tuple[int, int, int]:
-    """Find whole periods of a repeating excitation in one record.
-
-    Returns ``(period, start, n_periods)`` of the longest run of at least ``min_periods`` whole
-    periods over which |F[k+P] - F[k]| stays below ``tolerance`` times the force's peak at every
-    sample, provided those periods cover at least ``min_coverage`` of the record; else
-    ``(0, 0, 0)``. Candidate periods are the strongest peaks of the autocorrelation of the first
-    ``prefix`` samples (lags from 32 samples to a third of the prefix); the best candidate whose
-    run reaches the end of the prefix is then checked, in one pass, over the whole record (a
-    30-minute record at 5 kHz: 0.3 s instead of 3.5 s of autocorrelation per trial). Periods
-    longer than a third of the prefix (70 s at 5 kHz) are therefore not detected.
-
-    Notes
-    -----
-    A shorter run (down to ``MIN_PARTIAL_COVERAGE`` of the record) is accepted when one period is
-    broadband (at least ``MIN_PARTIAL_HARMONICS`` harmonics within 20 dB of the strongest): a
-    multisine section of a longer test record, as in the Silverbox data.
-
-    The coverage rule is what makes the answer mean "this record is periodic": a slow sweep agrees
-    with itself one cycle later wherever it changes frequency slowly, so without it a 1800 s log
-    sweep was declared periodic with 9 "periods" of 951 samples covering 0.1 % of the record (and
-    the ETFE then used that 0.1 %). A periodic excitation is designed to fill the record; 80 %
-    leaves room for a lead-in (idle or settling samples before it starts) or a trailing partial
-    period, and the samples outside the periods are discarded, so below that the non-periodic
-    estimator, which uses every sample, is the better choice anyway. The agreement test is per
-    sample over the whole run (every period equals the next to ``tolerance`` of the peak), so a
-    candidate is accepted only if the repetition holds throughout, not on average.
-    """
-    f = np.asarray(force, dtype=float)
-    n = f.size
-    if n < min_periods * MIN_PERIOD_SAMPLES:
-        return 0, 0, 0
-
-    def broadband(start: int, P: int) -> bool:
-        seg = f[start:start + P]
-        power = np.abs(np.fft.rfft(seg - seg.mean()))[1:] ** 2
-        return power.size > 0 and np.count_nonzero(power >= 1e-2 * power.max()) >= MIN_PARTIAL_HARMONICS
-
-    def enough(start: int, P: int, periods: int, total: int) -> bool:
-        cover = periods * P
-        return cover >= min_coverage * total or (cover >= MIN_PARTIAL_COVERAGE * total and broadband(start, P))
-
-    mean = float(f.mean())
-    peak = max(float(f.max()) - mean, mean - float(f.min()))
-    if not peak > 0:
-        return 0, 0, 0
-    atol = tolerance * peak
-    head = f[:prefix] - np.mean(f[:prefix])
-    m = head.size
-    spec = np.fft.rfft(head, 2 * m)
-    ac = np.fft.irfft(np.abs(spec) ** 2)[: m // min_periods + 1]
-    del spec
-    if ac[0] <= 0:
-        return 0, 0, 0
-    lags = np.arange(ac.size)
-    is_peak = np.zeros(ac.size, bool)
-    is_peak[1:-1] = (ac[1:-1] > ac[:-2]) & (ac[1:-1] >= ac[2:])
-    is_peak &= lags >= MIN_PERIOD_SAMPLES
-    cand = lags[is_peak]
-    if cand.size == 0:
-        return 0, 0, 0
-    cand = cand[np.argsort(ac[cand])[::-1][:8]]
-    best = (0, 0, 0)
-    for P in sorted(int(c) for c in cand):
-        s, periods = _periodic_run(head, P, atol)
-        # On a cut prefix the run must reach its end (a periodic record goes on beyond it; the
-        # coverage is checked over the whole record below); on a whole record, the coverage.
-        fills = s + (periods + 1) * P >= m if n > m else enough(s, P, periods, m)
-        if periods >= min_periods and fills and periods * P > best[2] * best[0]:
-            best = (P, s, periods)
-    if best[0] and n > m:  # verify the prefix's candidate over the whole record
-        s, periods = _periodic_run(f, best[0], atol)
-        best = (best[0], s, periods)
-    if best[2] < min_periods or not enough(best[1], best[0], best[2], n):
-        return 0, 0, 0
-    return best
-
 
 # ----------------------------------------------------------------------------------- estimator
 
@@ -482,10 +166,10 @@ def etfe(
     log_smooth : bool
         Constant relative bandwidth instead: the window spans f (1 +- smooth/200).
     leakage : {"transient", "line", "none"}
-        Handling of the non-periodic record (module docstring).
+        Handling of the non-periodic record (module docstring; :mod:`sysid.leakage`).
     periodic : "auto", int or None
-        "auto" detects whole periods of the force; an int gives the period in samples; None treats
-        each trial as one non-periodic record.
+        "auto" detects whole periods of the force (:func:`sysid.periodic.detect_period`); an int
+        gives the period in samples; None treats each trial as one non-periodic record.
     detrend : bool
         Remove each record's mean force and output first (offset errors, e.g. Silverbox).
     min_input_fraction : float

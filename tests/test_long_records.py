@@ -8,9 +8,12 @@ import pytest
 from scipy.signal import chirp
 
 import sysid.etfe as E
-from sysid.etfe import detect_period, etfe, remove_hermite, remove_line, thin_response
+import sysid.leakage as L
+from sysid.etfe import etfe, thin_response
+from sysid.leakage import remove_hermite, remove_line
 from sysid.fit import find_peaks, fit_full
 from sysid.loop import master_zoh_response
+from sysid.periodic import detect_period
 from sysid.testbed import DEFAULT_TESTBED, simulate_master
 
 FS = 5000.0
@@ -106,13 +109,13 @@ def test_closed_form_leakage_terms_equal_the_transforms_of_the_detrended_records
     x = np.cumsum(rng.standard_normal(n)) * 1e-6 + 0.3
     nb = (n - 1) // 2
     lo, hi = 5, 40_000
-    line = E._line_removed_spectrum(x, nb, lo, hi)
+    line = L._line_removed_spectrum(x, nb, lo, hi)
     ref = np.fft.rfft(remove_line(x))[1 + lo : 1 + hi]
     scale = np.max(np.abs(ref))
     # Exact identities (constants and the ramp have closed-form DFTs): agreement to rounding of
     # a 2e5-point FFT, 1e-10 of the largest bin.
     np.testing.assert_allclose(line, ref, atol=1e-10 * scale, rtol=0)
-    herm = line + E._hermite_minus_line_spectrum(x, FS, lo, hi)
+    herm = line + L._hermite_minus_line_spectrum(x, FS, lo, hi)
     ref_h = np.fft.rfft(remove_hermite(x, FS)[0])[1 + lo : 1 + hi]
     np.testing.assert_allclose(herm, ref_h, atol=1e-10 * np.max(np.abs(ref_h)), rtol=0)
 
@@ -127,7 +130,7 @@ def long_sweep_logs():
 def test_decimated_transient_estimate_matches_the_per_bin_one(long_sweep_logs, monkeypatch):
     F, x = long_sweep_logs
     every = etfe(F, x, FS, smooth=1)  # 12,000 kept bins: every bin
-    monkeypatch.setattr(E, "LRM_ALL_BINS", 2000)
+    monkeypatch.setattr(L, "LRM_ALL_BINS", 2000)
     decim = etfe(F, x, FS, smooth=1)  # centres 0.2 % apart above bin 500, interpolated
     assert np.array_equal(every.f_hz, decim.f_hz)
     G = master_zoh_response(DEFAULT_TESTBED.master_model(), every.f_hz, FS)
@@ -151,7 +154,7 @@ def test_bins_below_the_sweep_are_dropped(long_sweep_logs):
 
 def test_fit_on_the_thinned_long_sweep_finds_the_modes(long_sweep_logs, monkeypatch):
     F, x = long_sweep_logs
-    monkeypatch.setattr(E, "LRM_ALL_BINS", 2000)
+    monkeypatch.setattr(L, "LRM_ALL_BINS", 2000)
     fr = etfe(F, x, FS)
     thin = thin_response(fr)
     assert fr.f_hz.size > 10_000 and thin.f_hz.size <= E.FIT_MAX_BINS
