@@ -21,6 +21,19 @@ from cli.main import cli
 TESTBED = Path(__file__).resolve().parent.parent / "data" / "testbed.json"
 
 
+GRIP_STIFFNESS_SCALES = (0.5, 2.0)
+
+
+def _grip_testbed(out: Path, scale: float) -> Path:
+    """data/testbed.json with the hand's stiffness scaled (the user changed grip), written to ``out``."""
+    d = json.loads(TESTBED.read_text())
+    d["user"]["stiffness"] *= scale
+    d["name"] = f"{d.get('name', 'default')}-grip-x{scale:g}"
+    path = out / f"testbed-grip-x{scale:g}.json"
+    path.write_text(json.dumps(d, indent=2) + "\n")
+    return path
+
+
 def run(args: list[str]) -> None:
     print("$ teleid " + " ".join(shlex.quote(a) for a in args), flush=True)
     t0 = time.perf_counter()
@@ -53,6 +66,10 @@ def main(outdir: str) -> None:
          "--json", o("sweep.json"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter-tuned.json"), "--compensators", "standard,cancellation",
          "--sweep", "1:200:2", "--json", o("sweep-tuned.json"), *f])
+    for scale in GRIP_STIFFNESS_SCALES:  # issue 5: the tuned filter with the hand half and twice as stiff
+        grip = _grip_testbed(out, scale)
+        run(["run-controller", "--testbed", str(grip), "--filter", o("filter-tuned.json"), "--compensators",
+             "standard,cancellation", "--sweep", "1:100:1", "--json", o(f"sweep-tuned-grip-x{scale:g}.json"), *f])
     report = write_report(out)
     print(f"demo outputs are in {out.resolve()}/ (report: {report})")
 
@@ -120,6 +137,18 @@ def write_report(out: Path) -> Path:
     lines += ["", "A failure near the predicted crossing frequency (tens of hertz) is the linear loop's instability;",
               "contact lost at a few hertz is the unilateral wall's make-and-break bounce, which the linear loop",
               "does not model (see `sysid/sweep.py`)."]
+    grips = [(scale, out / f"sweep-tuned-grip-x{scale:g}.json") for scale in GRIP_STIFFNESS_SCALES]
+    if all(p.exists() for _, p in grips):
+        lines += ["", "### The tuned filter when the user changes grip", "",
+                  "The same filter (tuned for the nominal hand) on the testbed with the hand's stiffness scaled:", "",
+                  "| hand stiffness | standard simulated | tuned cancellation simulated (x standard) | "
+                  "predicted | the next gain fails by |", "| --- | --- | --- | --- | --- |"]
+        for scale, p in [(1.0, out / "sweep-tuned.json"), *grips]:
+            d = _load(p)
+            std, can = d["lambda_max"].get("standard"), d["lambda_max"].get("cancellation")
+            ratio = f" ({can / std:.1f}x)" if std and can else ""
+            lines.append(f"| x{scale:g} | {_fmt(std)} | {_fmt(can)}{ratio} | "
+                         f"{_fmt(d['predicted_lambda_max'].get('cancellation'))} | {how(d, 'cancellation')} |")
     if "transparency" in sweep:
         lines += ["", "## Transparency: the price of each stabiliser at a common λ", "",
                   "Free-space 2 Hz tracking (rms error as a share of the motion, and lag), and the share of the",
