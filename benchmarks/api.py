@@ -34,19 +34,27 @@ def cancel_ba(filter_path, testbed):
     return tustin_ba(reduced_from_truth(testbed.master_model()), testbed.loop.rate_hz), "filter from the true master"
 
 
-def contact_simulation(filter_path):
-    """One 3 s contact run (approach, strike, press, hold) on the default testbed: cancellation at
-    lambda = 5, every trace signal recorded, noise on (the work of one ``--lambda`` run)."""
+def _contact_setup(filter_path):
+    """(sysid.simulate, sysid.controller, the default testbed, cancellation (b, a), its description),
+    or None while the simulator is not there."""
     sim = _module("sysid.simulate")
     ctl = _module("sysid.controller")
     if sim is None or ctl is None or not hasattr(sim, "simulate"):
         return None
-    import numpy as np
-
     from sysid.testbed import DEFAULT_TESTBED
 
-    tb = DEFAULT_TESTBED
-    ba, what = cancel_ba(filter_path, tb)
+    return (sim, ctl, DEFAULT_TESTBED, *cancel_ba(filter_path, DEFAULT_TESTBED))
+
+
+def contact_simulation(filter_path):
+    """One 3 s contact run (approach, strike, press, hold) on the default testbed: cancellation at
+    lambda = 5, every trace signal recorded, noise on (the work of one ``--lambda`` run)."""
+    setup = _contact_setup(filter_path)
+    if setup is None:
+        return None
+    import numpy as np
+
+    sim, ctl, tb, ba, what = setup
     comp = ctl.compensation_for("cancellation", tb.loop.rate_hz, cancel_ba=ba)
     scenario = sim.ContactScenario(duration_s=3.0)
 
@@ -59,16 +67,12 @@ def contact_simulation(filter_path):
 def contact_batch(filter_path, n_runs: int = 40):
     """``n_runs`` 3 s contact runs in one batch (standard and cancellation over a range of gains), the
     way a sweep runs them: context for the single-run figure, per run."""
-    sim = _module("sysid.simulate")
-    ctl = _module("sysid.controller")
-    if sim is None or ctl is None or not hasattr(sim, "simulate"):
+    setup = _contact_setup(filter_path)
+    if setup is None:
         return None
     import numpy as np
 
-    from sysid.testbed import DEFAULT_TESTBED
-
-    tb = DEFAULT_TESTBED
-    ba, what = cancel_ba(filter_path, tb)
+    sim, ctl, tb, ba, what = setup
     half = n_runs // 2
     comps = ([ctl.compensation_for("standard", tb.loop.rate_hz)] * half
              + [ctl.compensation_for("cancellation", tb.loop.rate_hz, cancel_ba=ba)] * (n_runs - half))

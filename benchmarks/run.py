@@ -402,6 +402,19 @@ def _api():
     return api
 
 
+def _timed_in_process(run, reps: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU times [s] of ``reps`` calls of ``run()``, after one warm-up call (imports,
+    first-call set-up)."""
+    run()
+    times, cpu = [], []
+    for _ in range(reps):
+        t0, c0 = time.perf_counter(), time.process_time()
+        run()
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return times, cpu
+
+
 def fig_contact(filt: Path | None) -> list[Figure]:
     """One 3 s contact simulation in this process, through sysid.simulate's API."""
     label, target = "3 s contact simulation, speed vs real time", f">= {REALTIME_TARGET:g} x"
@@ -410,13 +423,7 @@ def fig_contact(filt: Path | None) -> list[Figure]:
     if sim is None:
         return [Figure(label, NA, target, None, "sysid/simulate.py not there (or no known entry point)")]
     run, what = sim
-    run()  # warm-up: imports, first-call set-up
-    times, cpu = [], []
-    for _ in range(5):
-        t0, c0 = time.perf_counter(), time.process_time()
-        run()
-        times.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
+    times, cpu = _timed_in_process(run, 5)
     t = min(times)
     speed = 3.0 / t
     return [Figure(label, f"{speed:.1f} x ({1e3 * t:.0f} ms)", target, speed >= REALTIME_TARGET,
@@ -431,13 +438,7 @@ def fig_contact_batch(filt: Path | None) -> list[Figure]:
     if made is None:
         return []
     run, what = made
-    run()
-    times, cpu = [], []
-    for _ in range(3):
-        t0, c0 = time.perf_counter(), time.process_time()
-        run()
-        times.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
+    times, cpu = _timed_in_process(run, 3)
     n = 40
     t = min(times)
     return [Figure("  the same run in a batch of 40, per run", f"{3.0 * n / t:.0f} x ({1e3 * t / n:.0f} ms)", "-", None,
