@@ -75,8 +75,9 @@ class ContactVerdict:
     max_gap_m: np.ndarray  # largest separation from the wall in the window
     oscillation_rms_m: np.ndarray  # slave position rms above 20 Hz over the last 0.25 s
     window_s: tuple
-    saturated_share: np.ndarray = None  # share of the window's ticks with the master motor at its limit
+    saturated_share: np.ndarray  # share of the window's ticks with the master motor at its limit
     criterion: str = field(default="")
+    gap_tol_m: float = GAP_TOL_M  # the contact clause's tolerance the verdict was computed with
 
 
 CRITERION_TEXT = (
@@ -120,7 +121,7 @@ def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float
               & (sat_share == 0))
     return ContactVerdict(stable=stable, max_gap_m=np.where(ok_num, max_gap, np.inf),
                           oscillation_rms_m=np.where(ok_num, osc, np.inf), window_s=(t0, n / fs),
-                          criterion=CRITERION_TEXT, saturated_share=sat_share)
+                          criterion=CRITERION_TEXT, saturated_share=sat_share, gap_tol_m=gap_tol_m)
 
 
 def reduced_from_truth(master) -> "ReducedModel":
@@ -218,10 +219,10 @@ def failure_of(trace: Trace, verdict: ContactVerdict, i: int) -> Failure:
     fs = trace.rate_hz
     i0 = int(np.ceil(verdict.window_s[0] * fs))
     gap, osc = float(verdict.max_gap_m[i]), float(verdict.oscillation_rms_m[i])
-    sat = float(verdict.saturated_share[i]) if verdict.saturated_share is not None else float("nan")
+    sat = float(verdict.saturated_share[i])
     if trace.fault[i]:
         mode = "safe state"
-    elif not gap <= GAP_TOL_M:
+    elif not gap <= verdict.gap_tol_m:
         mode = "contact lost"
     elif sat > 0:
         mode = "motor saturated"
