@@ -147,7 +147,8 @@ def reduced_from_truth(master) -> "ReducedModel":
 
 
 def tustin_ba(model, fs_hz: float) -> tuple:
-    """(b, a) of the Tustin discretisation of G_hat = 1/(m s^2 + b s + k), as ``teleid export`` writes."""
+    """(b, a) of the Tustin discretisation of a model's tf() (the reduced G_hat = 1/(m s^2 + b s + k) as
+    ``teleid export`` writes it, or any other model with ``tf()``)."""
     from scipy.signal import bilinear
 
     num, den = model.tf()

@@ -127,14 +127,12 @@ def test_cancelling_a_softer_hand_than_the_users_is_a_static_instability():
     Gs(0) = ke kp / (ke + kp) (the PD-servoed slave on the wall at rest), so lambda_max = -1/L1(1)."""
     from dataclasses import replace
 
-    from scipy.signal import bilinear
+    from sysid.sweep import tustin_ba
 
     tb = DEFAULT_TESTBED
     true = tb.master_model()
     soft = replace(true, user_stiffness=true.user_stiffness / 2)
-    num, den = soft.tf()
-    b, a = bilinear(num, den, fs=tb.loop.rate_hz)
-    lim = lambda_max(true, tb, compensation=Compensation(cancel_ba=(b / a[0], a / a[0])))
+    lim = lambda_max(true, tb, compensation=Compensation(cancel_ba=tustin_ba(soft, tb.loop.rate_hz)))
     ku, km = true.user_stiffness, true.transmission_stiffness
     kp, ke = tb.slave.kp, tb.environment.stiffness
     L0 = ((1 / ku + 1 / km) - (2 / ku + 1 / km)) * ke * kp / (ke + kp)

@@ -255,12 +255,9 @@ def test_criterion_catches_a_static_runaway_held_by_saturation(rng):
     loop is a static positive feedback, unstable above lambda_max = -1/L1(1) = 1.07 (sysid.loop, at
     DC). Above it the press force runs away until both motors saturate, and the run ends pressed and
     quiet: only the criterion's saturation clause tells it from a stable contact."""
-    from scipy.signal import bilinear
-
     true = TB.master_model()
-    num, den = replace(true, user_stiffness=true.user_stiffness / 2).tf()
-    b, a = bilinear(num, den, fs=TB.loop.rate_hz)
-    comp = compensation_for("cancellation", TB.loop.rate_hz, cancel_ba=(b / a[0], a / a[0]))
+    soft = tustin_ba(replace(true, user_stiffness=true.user_stiffness / 2), TB.loop.rate_hz)
+    comp = compensation_for("cancellation", TB.loop.rate_hz, cancel_ba=soft)
     lim = lambda_max(true, TB, compensation=comp)
     assert lim.frequency_hz == 0.0 and 1.0 < lim.lambda_max < 1.2
     tr = simulate(TB, lam=np.array([0.8, 1.5]), compensation=[comp, comp], rng=rng,
