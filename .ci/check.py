@@ -7,7 +7,7 @@ import numpy as np
 
 
 def same_log(a, b):
-    from sysid.logs import read_log
+    from sysid.io.logs import read_log
 
     ra, rb = read_log(a), read_log(b)
     assert ra.n_trials == rb.n_trials, "trial count differs"
@@ -17,7 +17,7 @@ def same_log(a, b):
 
 
 def resonances(model_path, testbed_path, rel_tol):
-    from sysid.testbed import load_testbed
+    from sysid.io.testbed_file import load_testbed
 
     truth = load_testbed(testbed_path).master_model().resonances_hz()
     fitted = json.loads(open(model_path).read())["full"]["resonances_hz"]

@@ -22,7 +22,7 @@ Figures (issue 7)
   (``teleid excite --duration 1800`` + ``teleid record``), one the paper's 3 s sweep repeated 600
   times (periodic): wall time <= 8 s, peak RSS <= 1.5 GB each.
 * ``teleid run-controller --sweep 1:40:1`` over the five compensators: <= 15 s.
-* One 3 s contact simulation through :mod:`sysid.simulate`: >= 50x faster than real time.
+* One 3 s contact simulation through :mod:`sysid.teleoperation.simulate`: >= 50x faster than real time.
 * The Python controller's ``step``: median <= 20 us per call; the C header from ``teleid export
   --c-header`` compiled with ``cc -O2``: ns per step over a million steps.
 """
@@ -111,32 +111,61 @@ def teleid_cmd() -> list[str]:
     return [sys.executable, "-c", "from cli.main import cli; cli()"]
 
 
+# Runs the measured command and reports its resource usage on the file descriptor it is given. The measured
+# command must not be spawned by this (possibly large) process: on Linux a vfork'd child inherits the
+# parent's peak RSS at exec (exec folds the old address space's high-water mark into the new
+# process's ru_maxrss), so a 40 MB command started from an 800 MB pytest process reported 800 MB.
+# This launcher is a fresh interpreter of ~10 MB, so what it reports is the command's own peak.
+_LAUNCHER = """
+import os, sys, time
+t0 = time.perf_counter()
+fd, cmd = int(sys.argv[1]), sys.argv[2:]
+pid = os.posix_spawnp(cmd[0], cmd, os.environ)
+_, status, ru = os.wait4(pid, 0)
+wall = time.perf_counter() - t0
+os.write(fd, f"{wall!r} {ru.ru_utime + ru.ru_stime!r} {ru.ru_maxrss}".encode())
+code = os.waitstatus_to_exitcode(status)
+sys.exit(code if code >= 0 else 128 - code)
+"""
+
+
 def run_timed(cmd, *, cwd=None, timeout_s: float = TIMEOUT_S) -> Run:
     """Run ``cmd`` as a child process; return its wall time, CPU time and peak RSS.
 
-    ``os.wait4`` gives the resource usage of this one child (ru_maxrss in KiB on Linux), unlike
-    ``RUSAGE_CHILDREN``, which is the maximum over every child so far.
+    The command is started by a small launcher process (``_LAUNCHER``) that times it and reads its
+    resource usage with ``os.wait4`` (ru_maxrss in KiB on Linux): the usage of that one command,
+    unlike ``RUSAGE_CHILDREN`` (the maximum over every child so far), and not inflated by this
+    process's own peak memory. A timeout kills the launcher's whole process group.
     """
+    import signal
+
     cmd = [str(c) for c in cmd]
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, cwd=cwd)
-        timer = threading.Timer(timeout_s, proc.kill)
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err, tempfile.TemporaryFile() as usage:
+        fd = usage.fileno()
+        proc = subprocess.Popen([sys.executable, "-S", "-c", _LAUNCHER, str(fd), *cmd], stdout=out, stderr=err,
+                                stdin=subprocess.DEVNULL, cwd=cwd, pass_fds=(fd,), start_new_session=True)
+        timer = threading.Timer(timeout_s, lambda: os.killpg(proc.pid, signal.SIGKILL))
         timer.start()
         try:
-            _, status, usage = os.wait4(proc.pid, 0)
+            proc.wait()
         finally:
             timer.cancel()
-        wall = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(status)
-        out.seek(0)
-        err.seek(0)
+        for f in (out, err, usage):
+            f.seek(0)
         stdout = out.read().decode(errors="replace")
         stderr = err.read().decode(errors="replace")
-    if proc.returncode < 0:
-        stderr += f"\nkilled by signal {-proc.returncode} (timeout {timeout_s:g} s?)"
-    return Run(tuple(cmd), proc.returncode, wall, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024,
-               stdout, stderr)
+        fields = usage.read().decode().split()
+    returncode = proc.returncode
+    if len(fields) == 3:
+        wall, cpu, rss_kib = float(fields[0]), float(fields[1]), int(fields[2])
+        if returncode > 128:  # the launcher's 128 + signal: the command was killed
+            returncode = 128 - returncode
+    else:  # the launcher itself was killed (timeout) before the command ended
+        wall, cpu, rss_kib = float(timeout_s), float("nan"), 0
+        returncode = -signal.SIGKILL
+    if returncode < 0:
+        stderr += f"\nkilled by signal {-returncode} (timeout {timeout_s:g} s?)"
+    return Run(tuple(cmd), returncode, wall, cpu, rss_kib * 1024, stdout, stderr)
 
 
 def command_available(name: str) -> bool:
@@ -163,10 +192,10 @@ def paper_log(out: Path, *, duration_s: float = 3.0, name: str = "paper", seed: 
 
 
 def csv_trials(log: Path, out: Path) -> list[Path]:
-    """One ``time,force,position`` CSV per trial of ``log`` (sysid.logs.write_csv_trial), cached."""
+    """One ``time,force,position`` CSV per trial of ``log`` (sysid.io.logs.write_csv_trial), cached."""
     import numpy as np
 
-    from sysid.logs import read_log, write_csv_trial
+    from sysid.io.logs import read_log, write_csv_trial
 
     rec = read_log([log])
     paths = []
@@ -287,15 +316,17 @@ def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int 
 
 def repeated_sweep_log(out: Path) -> Path:
     """30 minutes of the paper's 3 s sweep played back to back (600 periods), 3 trials, one HDF5 log,
-    made with sysid.testbed.simulate_master and sysid.logs.write_log (cached)."""
+    made with sysid.simulated_rig.simulate_master and sysid.io.logs.write_log (cached)."""
     log = out / "long-30min-repeated.h5"
     if log.exists():
         return log
     import numpy as np
 
-    from sysid.excitation import SweepDesign, swept_sine
-    from sysid.logs import provenance, write_log
-    from sysid.testbed import DEFAULT_TESTBED, simulate_master
+    from sysid.identification.excitation import SweepDesign, swept_sine
+    from sysid.io.logs import write_log
+    from sysid.io.provenance import provenance
+    from sysid.simulated_rig import simulate_master
+    from sysid.testbed import DEFAULT_TESTBED
 
     exc = swept_sine(SweepDesign())
     repeats = round(LONG_DURATION_S / SweepDesign().duration_s)
@@ -354,7 +385,7 @@ def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None
     the fit is not available, of a hand-made MODEL.json holding the baseline's reduced model."""
     note = ""
     if model is None:
-        from sysid.modelfile import model_dict
+        from sysid.io.model_file import model_dict
         from sysid.models import ReducedModel
 
         base = json.loads((out / "baseline-model.json").read_text())
@@ -416,12 +447,12 @@ def _timed_in_process(run, reps: int) -> tuple[list[float], list[float]]:
 
 
 def fig_contact(filt: Path | None) -> list[Figure]:
-    """One 3 s contact simulation in this process, through sysid.simulate's API."""
+    """One 3 s contact simulation in this process, through sysid.teleoperation.simulate's API."""
     label, target = "3 s contact simulation, speed vs real time", f">= {REALTIME_TARGET:g} x"
     api = _api()
     sim = api.contact_simulation(filt)
     if sim is None:
-        return [Figure(label, NA, target, None, "sysid/simulate.py not there (or no known entry point)")]
+        return [Figure(label, NA, target, None, "sysid/teleoperation/simulate.py not there (or no known entry point)")]
     run, what = sim
     times, cpu = _timed_in_process(run, 5)
     t = min(times)
@@ -450,7 +481,7 @@ def fig_step(filt: Path | None) -> list[Figure]:
     api = _api()
     made = api.controller_stepper(filt)
     if made is None:
-        return [Figure(label, NA, target, None, "sysid/controller.py not there (or no known step API)")]
+        return [Figure(label, NA, target, None, "sysid/teleoperation/controller.py not there (or no known step API)")]
     step, what = made
     n, reps = 2000, 15
     per = []

@@ -136,7 +136,7 @@ def write_report(out: Path) -> Path:
                      f"{_fmt(sweep_t['predicted_lambda_max'].get('cancellation'))} | {how(sweep_t, 'cancellation')} |")
     lines += ["", "A failure near the predicted crossing frequency (tens of hertz) is the linear loop's instability;",
               "contact lost at a few hertz is the unilateral wall's make-and-break bounce, which the linear loop",
-              "does not model (see `sysid/sweep.py`)."]
+              "does not model (see `sysid/teleoperation/criterion.py`)."]
     grips = [(scale, out / f"sweep-tuned-grip-x{scale:g}.json") for scale in GRIP_STIFFNESS_SCALES]
     if all(p.exists() for _, p in grips):
         lines += ["", "### The tuned filter when the user changes grip", "",

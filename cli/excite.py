@@ -24,9 +24,10 @@ from .common import command_line, force_option
 @force_option
 def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, out, csv_path, plot_path, force):
     """Design a swept-sine excitation and write it as HDF5 (and optionally CSV)."""
-    from sysid.excitation import SweepDesign, swept_sine, write_excitation
-    from sysid.files import check_outputs
-    from sysid.logs import provenance
+    from sysid.identification.excitation import SweepDesign, swept_sine
+    from sysid.io.atomic import check_outputs
+    from sysid.io.excitation_file import write_excitation
+    from sysid.io.provenance import provenance
 
     design = SweepDesign(
         f_start_hz=f_start, f_stop_hz=f_stop, duration_s=duration, sample_rate_hz=rate,
@@ -51,7 +52,7 @@ def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, out, c
 
 
 def _write_force_csv(path, exc, *, force):
-    from sysid.files import write_text_atomic
+    from sysid.io.atomic import write_text_atomic
 
     t = exc.time_s
     lines = ["time,force"] + [f"{ti!r},{fi!r}" for ti, fi in zip(t.tolist(), exc.force_n.tolist())]

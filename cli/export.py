@@ -31,12 +31,13 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
     (Eq. 5).
     """
     from cli.common import command_line
-    from sysid.discretize import discretize_reduced
+    from sysid.cancellation.filter_design import discretize_reduced
     from sysid.errors import InputError
-    from sysid.export import c_header, load_filter, write_c_header, write_filter
-    from sysid.files import check_outputs
-    from sysid.logs import provenance
-    from sysid.modelfile import load_model
+    from sysid.io.atomic import check_outputs
+    from sysid.io.c_header import c_header, write_c_header
+    from sysid.io.filter_file import load_filter, write_filter
+    from sysid.io.model_file import load_model
+    from sysid.io.provenance import provenance
 
     check_outputs([output, c_header_path], force=force)
     mf = load_model(model)

@@ -55,19 +55,22 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     magnitude and phase smoothed by a boxcar, with the record's end-point leakage removed. The full
     model (Fig. 7a) and the reduced cancellation model (Eq. 7) are fitted to it.
     """
+    from sysid.cancellation.loop_tuning import tune_reduced_for_loop
     from sysid.errors import FitError, InputError
-    from sysid.etfe import etfe_from_recording, thin_response, write_etfe
-    from sysid.files import check_outputs, write_json_atomic
-    from sysid.fit import fit_full, full_response
-    from sysid.fit_reduced import cancellation_response, fit_reduced
-    from sysid.tuning import tune_reduced_for_loop
-    from sysid.logs import provenance, read_log
-    from sysid.modelfile import units_for_log
+    from sysid.identification.etfe import etfe_from_recording, thin_response
+    from sysid.identification.full_fit import fit_full
+    from sysid.identification.reduced_fit import fit_reduced
+    from sysid.identification.sampled_models import cancellation_response, full_response
+    from sysid.io.atomic import check_outputs, write_json_atomic
+    from sysid.io.etfe_file import write_etfe
+    from sysid.io.logs import read_log
+    from sysid.io.model_file import model_document, units_for_log
+    from sysid.io.provenance import provenance
 
     check_outputs([out, etfe_path, plot_path], force=force)
     testbed = None
     if loop_path is not None:
-        from sysid.testbed import load_testbed
+        from sysid.io.testbed_file import load_testbed
 
         testbed = load_testbed(loop_path)
         if which == "full":
@@ -130,19 +133,6 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     click.echo(summary(fr, full, reduced, out, etfe_path, plot_path))
 
 
-def _clean(d):
-    """Turn numpy scalars into floats; NaN (e.g. unknown uncertainty) becomes None, never written."""
-    import math
-
-    if isinstance(d, dict):
-        return {k: _clean(v) for k, v in d.items()}
-    if isinstance(d, (list, tuple)):
-        return [_clean(v) for v in d]
-    if hasattr(d, "item") and not isinstance(d, (str, bytes)):
-        d = d.item()
-    if isinstance(d, float) and not math.isfinite(d):
-        return None
-    return d
 
 
 def _with_units(rec, logs, position_unit, force_unit):
@@ -159,56 +149,6 @@ def _with_units(rec, logs, position_unit, force_unit):
     return replace(rec, position_unit=position_unit or rec.position_unit, force_unit=force_unit or rec.force_unit)
 
 
-def model_document(fr, full_out, full, reduced, testbed, prov, units=None) -> dict:
-    """The MODEL.json object (contract: issue 3); ``units`` from :func:`sysid.modelfile.units_for_log`."""
-    from sysid.modelfile import DEFAULT_UNITS
-
-    units = dict(DEFAULT_UNITS) if units is None else units
-    doc = {
-        "schema": "teleid-model",
-        "schema_version": 1,
-        "units": units,
-        "sample_rate_hz": fr.sample_rate_hz,
-        "full": None,
-        "reduced": None,
-        "etfe": {"estimator": fr.estimator, "smooth_bins": fr.smooth_bins, "log_smooth": fr.log_smooth,
-                 "leakage": fr.leakage, "n_records": fr.n_trials, "n_bins": int(fr.f_hz.size), "period_samples": fr.period_samples,
-                 "intersample": fr.intersample, "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]},
-        "full_verdict": {"supported": bool(full.supported), "message": full.message},
-    }
-    if full_out is not None and full_out.model is not None and not full_out.supported:
-        # Written for the record but not as "full": readers would otherwise use a rejected model.
-        doc["full_verdict"]["rejected_fit"] = {"parameters": full_out.model.parameters(),
-                                               "resonances_hz": list(full_out.resonances_hz),
-                                               "nrmse": full_out.nrmse}
-    if full_out is not None and full_out.model is not None and full_out.supported:
-        doc["full"] = {
-            "parameters": full_out.model.parameters(),
-            "uncertainties": full_out.uncertainties,
-            "resonances_hz": list(full_out.resonances_hz),
-            "damping_ratios": list(full_out.damping_ratios),
-            "band_hz": list(full_out.band_hz),
-            "delay_s": full_out.delay_s,
-            "quality": {"nrmse": full_out.nrmse, "supported": bool(full_out.supported),
-                        "message": full_out.message},
-        }
-    if reduced is not None:
-        doc["reduced"] = {
-            "parameters": reduced.model.parameters(),
-            "uncertainties": reduced.uncertainties,
-            "resonance_hz": reduced.model.resonance_hz,
-            "damping_ratio": reduced.model.damping_ratio,
-            "band_hz": list(reduced.band_hz),
-            "quality": {"nrmse": reduced.nrmse, "max_overestimate": reduced.max_overestimate,
-                        # Eq. 6 keeps its sign on the band where Re(Ghat/Gf) < 1
-                        "max_re_ratio": reduced.max_re_ratio, "sign_limit": 1.0 - reduced.sign_margin,
-                        "notes": list(reduced.notes)},
-            "tuned_for_loop": reduced.tuned_for_loop,
-        }
-    if testbed is not None:
-        doc["loop"] = {"rate_hz": testbed.loop.rate_hz, "delay_samples": testbed.loop.delay_samples}
-    doc["provenance"] = prov
-    return _clean(doc)
 
 
 def summary(fr, full, reduced, out, etfe_path, plot_path) -> str:

@@ -24,10 +24,12 @@ def record(excitation, out, testbed, trials, seed, ideal, plot_path, force):
 
     import numpy as np
 
-    from sysid.excitation import read_excitation
-    from sysid.files import check_outputs
-    from sysid.logs import provenance, write_log
-    from sysid.testbed import load_testbed, simulate_master
+    from sysid.io.atomic import check_outputs
+    from sysid.io.excitation_file import read_excitation
+    from sysid.io.logs import write_log
+    from sysid.io.provenance import provenance
+    from sysid.io.testbed_file import load_testbed
+    from sysid.simulated_rig import simulate_master
 
     tb = load_testbed(testbed)
     if ideal:

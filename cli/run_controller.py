@@ -8,12 +8,17 @@ import click
 
 from cli.common import command_line, force_option
 
-NAMES = ("standard", "cancellation", "damping", "command_filter", "force_filter")
+# The names of sysid.teleoperation.compensators.COMPENSATORS, spelled out for the help text (this module
+# imports no numpy at import time); tests/cli/test_cli.py checks the two agree.
+COMPENSATOR_HELP = "standard, cancellation, damping, command_filter, force_filter"
 
 
 def _parse_compensators(text: str) -> tuple[str, ...]:
     from sysid.errors import ParameterError
+    from sysid.teleoperation.compensators import COMPENSATORS as NAMES
 
+    if text == "all":
+        return NAMES
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     if not names:
         raise ParameterError("--compensators is empty; give a comma-separated list of " + ", ".join(NAMES))
@@ -47,12 +52,12 @@ def _parse_sweep(text: str):
 
 def _cancel_filter(filter_path, testbed):
     """(b, a, description) of the cancellation filter: the file's, or the default from the truth."""
+    from sysid.cancellation.filter_design import reduced_from_truth, tustin_ba
     from sysid.errors import InputError
-    from sysid.sweep import reduced_from_truth, tustin_ba
 
     fs = testbed.loop.rate_hz
     if filter_path is not None:
-        from sysid.export import load_filter
+        from sysid.io.filter_file import load_filter
 
         filt = load_filter(filter_path)
         if abs(filt.sample_rate_hz - fs) > 1e-9 * fs:
@@ -68,37 +73,6 @@ def _cancel_filter(filter_path, testbed):
     return tustin_ba(red, fs), desc
 
 
-def _write_trace(path, trace, names, attrs, force):
-    import h5py
-    import numpy as np
-
-    from sysid.files import write_with
-    from sysid.simulate import TRACE_SIGNALS
-
-    units = {s: ("m" if s.endswith("_m") else "N") for s in TRACE_SIGNALS}
-
-    def writer(tmp):
-        with h5py.File(tmp, "w") as h:
-            h.attrs["schema"] = "teleid-trace"
-            h.attrs["schema_version"] = 1
-            h.attrs["sample_rate_hz"] = trace.rate_hz
-            h.attrs["wall_position_m"] = trace.wall_m
-            for k, v in attrs.items():
-                h.attrs[k] = v
-            t = h.create_dataset("time", data=trace.time_s)
-            t.attrs["unit"] = "s"
-            for i, nm in enumerate(names):
-                g = h.create_group(f"runs/{nm}")
-                g.attrs["lambda"] = float(trace.lam[i])
-                g.attrs["fault"] = bool(trace.fault[i])
-                g.attrs["fault_tick"] = int(trace.fault_tick[i])
-                g.attrs["saturated_ticks"] = int(trace.saturated_ticks[i])
-                for s in TRACE_SIGNALS:
-                    if s in trace.signals:
-                        ds = g.create_dataset(s, data=np.asarray(trace.signals[s][i]), compression="gzip")
-                        ds.attrs["unit"] = units[s]
-
-    write_with(path, writer, force=force)
 
 
 def _none_if_nan(x):
@@ -112,8 +86,8 @@ def _none_if_nan(x):
               help="Testbed JSON (default: the bundled data/testbed.json values).")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Cancellation filter FILTER.json from `teleid export`.")
-@click.option("--compensators", default=",".join(NAMES), show_default=True,
-              help="Comma-separated list of: " + ", ".join(NAMES) + ".")
+@click.option("--compensators", default="all", show_default=True,
+              help="Comma-separated list of: " + COMPENSATOR_HELP + " (all: every one).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True),
               help="One run per compensator at this force-feedback gain.")
 @click.option("--sweep", "sweep_text", help="LO:HI:STEP: find each compensator's largest stable gain.")
@@ -154,13 +128,20 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
     import numpy as np
 
     from sysid import __version__
-    from sysid.controller import (DEFAULT_COMMAND_CUTOFF_HZ, DEFAULT_DAMPING_NS_PER_M, DEFAULT_FORCE_CUTOFF_HZ,
-                                  compensation_for)
     from sysid.errors import ParameterError
-    from sysid.files import check_outputs, write_json_atomic
-    from sysid.simulate import ContactScenario, simulate
-    from sysid.sweep import CRITERION_TEXT, contact_stable, predicted_limits, sweep, transparency
-    from sysid.testbed import load_testbed
+    from sysid.io.atomic import check_outputs, write_json_atomic
+    from sysid.io.testbed_file import load_testbed
+    from sysid.io.trace_file import write_trace
+    from sysid.teleoperation.compensators import (
+        DEFAULT_COMMAND_CUTOFF_HZ,
+        DEFAULT_DAMPING_NS_PER_M,
+        DEFAULT_FORCE_CUTOFF_HZ,
+        compensation_for,
+    )
+    from sysid.teleoperation.criterion import CRITERION_TEXT, contact_stable
+    from sysid.teleoperation.gain_sweep import predicted_limits, sweep, transparency
+    from sysid.teleoperation.scenarios import ContactScenario
+    from sysid.teleoperation.simulate import simulate
 
     if (lam is None) == (sweep_text is None):
         raise click.UsageError("give exactly one of --lambda L and --sweep LO:HI:STEP")
@@ -253,8 +234,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
             click.echo(f"--duration {duration} s ends before the criterion's window (hold from "
                        f"{scenario.hold_start_s:.2f} s + 1.0 s): no stability verdict")
         if trace_path is not None:
-            _write_trace(trace_path, tr, names, {"command": command_line(), "tool_version": __version__,
-                                                 "lambda": lam, "mu": mu}, force)
+            write_trace(trace_path, tr, names, {"command": command_line(), "tool_version": __version__,
+                                                 "lambda": lam, "mu": mu}, force=force)
             click.echo(f"trace: {trace_path}")
         if plot_path is not None:
             from sysid import plots

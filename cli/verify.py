@@ -44,11 +44,12 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     fitted full model |Gf| / |Gf - Ghat|. Both are summarised over the band of interest.
     """
     from cli.common import command_line
-    from sysid.files import check_outputs, write_json_atomic
-    from sysid.logs import provenance, read_log
-    from sysid.modelfile import load_model
-    from sysid.testbed import load_testbed
-    from sysid.verify import verify as run_verify
+    from sysid.cancellation.verify import verify as run_verify
+    from sysid.io.atomic import check_outputs, write_json_atomic
+    from sysid.io.logs import read_log
+    from sysid.io.model_file import load_model
+    from sysid.io.provenance import provenance
+    from sysid.io.testbed_file import load_testbed
 
     check_outputs([json_path, plot_path], force=force)
     mf = load_model(model)
@@ -56,7 +57,7 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     testbed = load_testbed(loop_path) if loop_path is not None else None
     filter_tf = None
     if filter_path is not None:
-        from sysid.export import load_filter
+        from sysid.io.filter_file import load_filter
 
         filter_tf = load_filter(filter_path).as_tf()
     result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz, smooth=smooth,

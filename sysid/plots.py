@@ -20,7 +20,7 @@ def _plt():
 
 def save(fig, path) -> None:
     """Save a figure atomically (no half-written PNG if interrupted) and close it."""
-    from .files import atomic_file
+    from sysid.io.atomic import atomic_file
 
     plt = _plt()
     with atomic_file(path, force=True) as fh:
@@ -57,7 +57,7 @@ def record_plot(time_s, force_n, position_m):
 def cancellation_plot(result, *, ax=None):
     """The paper's Fig. 11: magnitude of the raw and the cancelled master response, data and model.
 
-    ``result`` is a :class:`sysid.verify.VerifyResult`; the lower panel shows the attenuation
+    ``result`` is a :class:`sysid.cancellation.verify.VerifyResult`; the lower panel shows the attenuation
     factor |Gf| / |Gf - Ghat| (data and model) with the band of interest shaded.
     """
     plt = _plt()
@@ -96,7 +96,7 @@ def cancellation_plot(result, *, ax=None):
 def fit_plot(fr, curves, *, title="Master frequency response and fitted models (paper Fig. 10)"):
     """The paper's Fig. 10: ETFE magnitude and phase against log frequency with the fitted models.
 
-    ``fr`` is a :class:`sysid.etfe.FrequencyResponse`; ``curves`` is a sequence of
+    ``fr`` is a :class:`sysid.frequency_response.FrequencyResponse`; ``curves`` is a sequence of
     ``(label, response)`` pairs, each a complex response [m/N] already evaluated on ``fr.f_hz``.
     """
     plt = _plt()
@@ -125,7 +125,7 @@ def fit_plot(fr, curves, *, title="Master frequency response and fitted models (
 def contact_plot(trace, names, *, window_s: float | None = None):
     """The paper's Fig. 12: slave position at hard contact, one trace per compensator.
 
-    ``trace`` is a :class:`sysid.simulate.Trace` with ``slave_position_m`` (and, if recorded,
+    ``trace`` is a :class:`sysid.trace.Trace` with ``slave_position_m`` (and, if recorded,
     ``contact_force_n``); the plot starts shortly before the first touch of any run.
     """
     plt = _plt()
@@ -155,3 +155,4 @@ def contact_plot(trace, names, *, window_s: float | None = None):
     az.set_title("Press and hold (zoom)", fontsize=9)
     fig.tight_layout()
     return fig
+

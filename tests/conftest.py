@@ -61,8 +61,9 @@ def rigid_axis_etfe():
     """ETFE of an EMPS-like rigid axis, 1/(M s^2 + B s) with M = 2.5 kg, noise-free: no structural mode."""
     from dataclasses import replace
 
-    from sysid.etfe import etfe
-    from sysid.testbed import DEFAULT_TESTBED, simulate_master
+    from sysid.identification.etfe import etfe
+    from sysid.simulated_rig import simulate_master
+    from sysid.testbed import DEFAULT_TESTBED
 
     tb = DEFAULT_TESTBED.ideal()
     # A stiff, critically damped coupling: no mode below Nyquist and none aliased into the band.
@@ -78,10 +79,10 @@ def rigid_axis_etfe():
 @pytest.fixture(scope="module")
 def paper_fit():
     """(true master, ETFE, full fit, reduced fit) of data/paper-testbed.h5, as ``teleid fit`` makes them."""
-    from sysid.etfe import etfe_from_recording
-    from sysid.fit import fit_full
-    from sysid.fit_reduced import fit_reduced
-    from sysid.logs import read_log
+    from sysid.identification.etfe import etfe_from_recording
+    from sysid.identification.full_fit import fit_full
+    from sysid.identification.reduced_fit import fit_reduced
+    from sysid.io.logs import read_log
 
     path = DATA / "paper-testbed.h5"
     fr = etfe_from_recording(read_log(path))

@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 
 from benchmarks import baseline_fit, run
-from sysid.excitation import SweepDesign, swept_sine
-from sysid.logs import write_csv_trial
-from sysid.testbed import DEFAULT_TESTBED, simulate_master
+from sysid.identification.excitation import SweepDesign, swept_sine
+from sysid.io.logs import write_csv_trial
+from sysid.simulated_rig import simulate_master
+from sysid.testbed import DEFAULT_TESTBED
 
 
 @pytest.fixture
@@ -79,8 +80,8 @@ def test_resonance_errors_and_table():
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
 def test_c_filter_driver_compiles_and_times_an_exported_header(tmp_path):
-    from sysid.discretize import discretize_reduced
-    from sysid.export import c_header
+    from sysid.cancellation.filter_design import discretize_reduced
+    from sysid.io.c_header import c_header
     from sysid.models import ReducedModel
 
     header = tmp_path / "cancel.h"

@@ -8,8 +8,7 @@ import numpy as np
 from click.testing import CliRunner
 
 from cli.main import cli
-
-from .conftest import DATA
+from tests.conftest import DATA
 
 
 def _strip_time(obj):

@@ -8,9 +8,8 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
-from sysid.logs import read_log
-
-from .conftest import DATA, ROOT
+from sysid.io.logs import read_log
+from tests.conftest import DATA, ROOT
 
 README = (DATA / "README.md").read_text()
 COMMANDS = re.findall(r"`(teleid (?:excite|record) [^`]+)`", README)

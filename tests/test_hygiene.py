@@ -4,10 +4,10 @@ import ast
 
 import pytest
 
-from .conftest import ROOT
+from tests.conftest import ROOT
 
-SOURCES = sorted((ROOT / "sysid").glob("*.py")) + sorted((ROOT / "cli").glob("*.py"))
-# sysid/scalar_loop.py compiles the single-run tick loop from its own templates, once per
+SOURCES = sorted((ROOT / "sysid").rglob("*.py")) + sorted((ROOT / "cli").glob("*.py"))
+# sysid/teleoperation/scalar_loop.py compiles the single-run tick loop from its own templates, once per
 # configuration (filter orders, delay, which terms are present, which of the constant TRACE_SIGNALS
 # are recorded); every number reaches the loop as a value in a dict, never as source text, so no
 # byte of any input file is ever compiled. test_scalar_loop_source_holds_no_input_data checks that.
@@ -51,9 +51,10 @@ def test_scalar_loop_source_holds_no_input_data():
 
     import numpy as np
 
-    import sysid.scalar_loop as sl
-    from sysid.controller import compensation_for
-    from sysid.simulate import ContactScenario, simulate
+    import sysid.teleoperation.scalar_loop as sl
+    from sysid.teleoperation.compensators import compensation_for
+    from sysid.teleoperation.scenarios import ContactScenario
+    from sysid.teleoperation.simulate import simulate
     from sysid.testbed import DEFAULT_TESTBED
 
     sources = []

@@ -10,10 +10,10 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
-from sysid.etfe import etfe_from_recording
-from sysid.fit import fit_full
-from sysid.fit_reduced import fit_reduced
-from sysid.logs import read_log
+from sysid.identification.etfe import etfe_from_recording
+from sysid.identification.full_fit import fit_full
+from sysid.identification.reduced_fit import fit_reduced
+from sysid.io.logs import read_log
 
 
 def test_silverbox_schroeder_reduced_resonance(realdata):

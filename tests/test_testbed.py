@@ -8,11 +8,12 @@ import pytest
 from scipy.signal import cont2discrete, dlsim
 
 from sysid.errors import InputError
-from sysid.excitation import SweepDesign, swept_sine
-from sysid.loop import master_zoh_response
-from sysid.testbed import DEFAULT_TESTBED, load_testbed, simulate_master, testbed_from_dict
-
-from .conftest import DATA
+from sysid.identification.excitation import SweepDesign, swept_sine
+from sysid.io.testbed_file import load_testbed
+from sysid.simulated_rig import simulate_master
+from sysid.teleoperation.internal_loop import master_zoh_response
+from sysid.testbed import DEFAULT_TESTBED, testbed_from_dict
+from tests.conftest import DATA
 
 FS = 5000.0
 

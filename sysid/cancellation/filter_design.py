@@ -1,0 +1,95 @@
+"""Discretising the cancellation model for the servo loop (paper Sec. 6: "a Tustin approximation").
+
+One function, :func:`discretize_reduced`, makes the (b, a) that ``teleid export`` writes, that
+``teleid verify`` runs on the logged force, and that :mod:`sysid.teleoperation.internal_loop` evaluates in Eq. 6, so the
+three always agree. :func:`check_stable` is the pole check every filter passes before it is written
+or loaded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sysid.errors import ParameterError
+from sysid.models import ReducedModel
+from sysid.sampled import (
+    DiscreteTF,
+    check_stable,
+    tustin,
+)
+
+
+def discretize_reduced(
+    reduced: ReducedModel, fs_hz: float, *, prewarp_hz: float | None = None
+) -> DiscreteTF:
+    """The cancellation filter Ghat(z): Tustin discretisation of Eq. 7 at the loop rate.
+
+    Parameters
+    ----------
+    reduced : ReducedModel
+        Ghat_f(s) = 1/(m s^2 + b s + k); every parameter must be finite and positive.
+    fs_hz : float
+        The servo loop rate [Hz].
+    prewarp_hz : float, optional
+        See :func:`tustin`.
+
+    Returns
+    -------
+    DiscreteTF
+        Second order: b and a have three coefficients each; its poles are checked to lie inside
+        the unit circle.
+
+    Raises
+    ------
+    ParameterError
+        A non-positive or non-finite parameter, a bad rate or prewarp frequency, or an unstable
+        result.
+    """
+    for name, value in reduced.parameters().items():
+        if not np.isfinite(value) or value <= 0:
+            raise ParameterError(
+                f"reduced model {name} = {value!r} must be positive (a cancellation filter needs "
+                "positive mass, damping and stiffness)"
+            )
+    b, a = tustin(*reduced.tf(), fs_hz, prewarp_hz=prewarp_hz)
+    check_stable(b, a, where="cancellation filter")
+    return DiscreteTF(
+        b=tuple(float(v) for v in b),
+        a=tuple(float(v) for v in a),
+        sample_rate_hz=float(fs_hz),
+        method="tustin",
+        prewarp_hz=None if prewarp_hz is None else float(prewarp_hz),
+    )
+
+
+def reduced_from_truth(master) -> "ReducedModel":
+    """The structural mode of the true Gf as a reduced model (the default cancellation model).
+
+    Notes
+    -----
+    Gf(s) = sum over the two pole pairs of r/(s - p) + conj; the structural pair's term is
+    (n1 s + n0)/(s^2 + c1 s + w^2) with n1 ~ 0 for light damping, so G_hat = 1/(m s^2 + b s + k)
+    with m = 1/n0, b = c1/n0, k = w^2/n0 (paper Eq. 7: the mode the cancellation must capture).
+    """
+    from scipy.signal import residue
+
+    from sysid.models import ReducedModel
+
+    num, den = master.tf()
+    r, p, _ = residue(num, den)
+    i = int(np.argmax(np.abs(p) * (p.imag > 0)))
+    pi, ri = p[i], r[i]
+    n0 = -2.0 * (ri * np.conj(pi)).real
+    w2, c1 = abs(pi) ** 2, -2.0 * pi.real
+    return ReducedModel(mass=float(1 / n0), damping=float(c1 / n0), stiffness=float(w2 / n0))
+
+
+def tustin_ba(model, fs_hz: float) -> tuple:
+    """(b, a) of the Tustin discretisation of a model's tf() (the reduced G_hat = 1/(m s^2 + b s + k) as
+    ``teleid export`` writes it, or any other model with ``tf()``)."""
+    from scipy.signal import bilinear
+
+    num, den = model.tf()
+    b, a = bilinear(num, den, fs=fs_hz)
+    return (b / a[0], a / a[0])
+

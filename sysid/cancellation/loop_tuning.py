@@ -1,0 +1,188 @@
+"""Tuning the cancellation model to the actual contact loop (``teleid fit --loop``).
+
+The paper leaves this as future work ("characterization of the one-dof testbed's slave and loop
+transfer functions to better focus the cancellation model at the frequency of contact instability").
+Here the reduced model Ghat_f = 1/(m s^2 + b s + k) is chosen to maximise the *worst-case* predicted
+largest stable force-feedback gain (sysid.teleoperation.internal_loop: Eq. 6 with the slave, wall, loop rate and delay, the
+filter discretised with Tustin as export writes it) over a set of grips around the fitted hand.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sysid.errors import FitError
+from sysid.identification.full_fit import FullFit
+from sysid.identification.reduced_fit import SIGN_MARGIN, ReducedFit
+from sysid.identification.sampled_models import cancellation_ba, tustin_reduced_response
+from sysid.models import FullModel, ReducedModel
+
+GRIP_STIFFNESS_SCALES = (0.5, 1.0, 2.0)
+
+
+GRIP_DAMPING_SCALES = (0.5, 1.0, 2.0)
+
+
+GRIP_HAND_MASS_SCALES = (0.7, 1.0, 1.3)
+
+
+def grip_set(master: FullModel, hand_mass_kg: float) -> list[FullModel]:
+    """The grips the tuned model must keep stable: hand stiffness and damping x0.5, x1, x2 and the
+    hand's mass x0.7, x1, x1.3 (27 masters). ``handle_mass`` includes the hand's mass, so only the
+    hand's share ``hand_mass_kg`` (at most the fitted handle mass) is varied."""
+    from dataclasses import replace
+
+    hand = min(max(hand_mass_kg, 0.0), 0.95 * master.handle_mass)
+    out = []
+    for sk in GRIP_STIFFNESS_SCALES:
+        for sb in GRIP_DAMPING_SCALES:
+            for sm in GRIP_HAND_MASS_SCALES:
+                out.append(replace(
+                    master,
+                    user_stiffness=master.user_stiffness * sk,
+                    user_damping=master.user_damping * sb,
+                    handle_mass=master.handle_mass + (sm - 1.0) * hand,
+                ))
+    return out
+
+
+def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_path: str = "",
+                          n_grid: int = 2500) -> ReducedFit:
+    """Choose (m, b, k) maximising the worst-case predicted stable force gain over :func:`grip_set`.
+
+    The paper's "future work": the cancellation model is chosen for the loop it will run in rather
+    than for its fit. The objective is min over the 27 grips of lambda_max, the Nyquist limit of the
+    discrete contact loop with cancellation (Eq. 6 with the slave on the wall, the loop rate and its
+    delay; :mod:`sysid.teleoperation.internal_loop`), the model discretised by Tustin at ``testbed.loop.rate_hz`` exactly
+    as export does (:func:`cancellation_ba`).
+
+    Search: Gf_zoh of every grip and the slave's Gs are evaluated once on the loop's frequency
+    grid, and each candidate costs one filter response and 27 crossing searches
+    (``lambda_max_from_response`` on L1 = (Gf - Ghat) z^-d Gs, the same product
+    ``contact_loop_response`` forms). A grid over mass (x0.25..x4 of the band fit), resonance
+    (x0.7..x1.4) and damping ratio (0.005..0.4) is followed by Nelder-Mead from the three best
+    points. The winner and the band fit are then re-evaluated with :func:`sysid.teleoperation.internal_loop.lambda_max`
+    itself, and those are the numbers reported.
+
+    Eq. 6's sign rule (Re(Ghat/Gf) <= 1 - SIGN_MARGIN on the band, nominal Gf, as
+    :func:`fit_reduced` keeps it) is NOT imposed here, by decision: the search is run both ways
+    on the same candidates and both results are reported in ``tuned_for_loop``. On the default
+    testbed (data/paper-testbed.h5) the sign-safe optimum has a worst-case lambda_max of 7.2
+    (nominal 8.1) against 59.7 (nominal 84.3) without the rule: the rule costs a factor of 8 of
+    the stable gain, while the quantity it stands for (a loop that stays stable) is exactly what
+    the Nyquist limit over the 27 grips already guarantees. The tuned model therefore over-
+    estimates |Gf| on the band (``teleid verify`` says so), and ``sign_rule`` in the result
+    records this with the sign-safe alternative's numbers.
+    """
+    from scipy.optimize import minimize
+
+    from sysid.sampled import filter_response
+    from sysid.teleoperation.internal_loop import (
+        Compensation,
+        default_grid,
+        lambda_max,
+        lambda_max_from_response,
+        master_zoh_response,
+        slave_contact_response,
+    )
+
+    if full is None or full.model is None or not full.supported:
+        raise FitError("--loop needs a supported full-model fit (the grips are variants of it)")
+    rate = testbed.loop.rate_hz
+    grips = grip_set(full.model, testbed.user.mass)
+    grid = default_grid(rate, n=n_grid)
+    zi = np.exp(-2j * np.pi * grid / rate)
+    Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, grid) * zi**testbed.loop.delay_samples
+    Gfs = [master_zoh_response(g, grid, rate) for g in grips]
+    cap = 1e6  # lambda_max is infinite when the locus never crosses the negative real axis
+
+    # The sign rule is checked on a finer grid than the loop's: a candidate's lightly damped peak
+    # can fall between the loop grid's points (the Nyquist search interpolates; this cannot).
+    f_band = np.geomspace(start.band_hz[0], start.band_hz[1], 1000)
+    Gn = master_zoh_response(full.model, f_band, rate)
+
+    def worst_of(model: ReducedModel) -> float:
+        Gh = tustin_reduced_response(model, grid, rate)  # = the exported filter's response
+        return min(min(lambda_max_from_response(grid, (Gf - Gh) * Gs).lambda_max, cap) for Gf in Gfs)
+
+    def max_re(model: ReducedModel) -> float:
+        return float(np.max(np.real(tustin_reduced_response(model, f_band, rate) / Gn)))
+
+    def from_theta(theta) -> ReducedModel:
+        m, fr, zeta = np.exp(theta)
+        k = m * (2 * np.pi * fr) ** 2
+        return ReducedModel(m, 2 * zeta * np.sqrt(k * m), k)
+
+    m0 = start.model.mass
+    f0 = start.model.resonance_hz if start.model.resonance_hz > 0 else full.resonances_hz[-1]
+    cands = []
+    with np.errstate(all="ignore"):
+        for m in m0 * np.geomspace(0.25, 4.0, 13):
+            for fr in f0 * np.geomspace(0.7, 1.4, 15):
+                for zeta in (0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2, 0.4):
+                    theta = np.log([m, fr, zeta])
+                    cand = from_theta(theta)
+                    cands.append((worst_of(cand), max_re(cand), tuple(theta)))
+
+    def best_of(limit: float):
+        """Best worst case among candidates with max Re(Ghat/Gf) <= limit, refined by Nelder-Mead."""
+        ok = sorted((c for c in cands if c[1] <= limit), key=lambda c: -c[0])
+        if not ok:
+            return 0.0, None
+
+        def cost(t):
+            cand = from_theta(t)
+            return -worst_of(cand) if max_re(cand) <= limit else 0.0
+
+        val, theta = ok[0][0], np.array(ok[0][2])
+        with np.errstate(all="ignore"):
+            for v0, _, t0 in ok[:3]:
+                res = minimize(cost, np.array(t0), method="Nelder-Mead",
+                               options={"maxfev": 150, "xatol": 1e-3, "fatol": 1e-3})
+                if -res.fun > val:
+                    val, theta = -res.fun, res.x
+        return val, theta
+
+    best_val, best_theta = best_of(np.inf)
+    safe_val, safe_theta = best_of(1.0 - SIGN_MARGIN)
+    model = from_theta(best_theta)
+
+    def official(cand: ReducedModel | None, master: FullModel) -> float:
+        comp = Compensation() if cand is None else Compensation(cancel_ba=cancellation_ba(cand, rate))
+        return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
+
+    Gh = filter_response(*cancellation_ba(model, rate), f_band, rate)
+    safe = None if safe_theta is None else from_theta(safe_theta)
+    info = {
+        "testbed": testbed_path,
+        # Eq. 6's sign rule is not imposed (docstring): both optima are reported.
+        "sign_rule": {
+            "imposed": False,
+            "reason": "it costs most of the worst-case stable gain; the Nyquist limit over the grips is the criterion",
+            "max_re_ratio_nominal": float(np.max(np.real(Gh / Gn))),
+            "limit": 1.0 - SIGN_MARGIN,
+            "lambda_max_worst_sign_safe": None if safe is None else min(official(safe, g) for g in grips),
+            "lambda_max_nominal_sign_safe": None if safe is None else official(safe, full.model),
+            "sign_safe_parameters": None if safe is None else safe.parameters(),
+        },
+        "max_overestimate_nominal": float(np.max(np.abs(1.0 - Gh / Gn))),
+        "lambda_max_nominal": official(model, full.model),
+        "lambda_max_worst": min(official(model, g) for g in grips),
+        "lambda_max_nominal_band_fit": official(start.model, full.model),
+        "lambda_max_worst_band_fit": min(official(start.model, g) for g in grips),
+        "lambda_max_nominal_uncompensated": official(None, full.model),
+        "lambda_max_worst_uncompensated": min(official(None, g) for g in grips),
+        "lambda_cap": cap,
+        "grip_set": {
+            "user_stiffness_scales": list(GRIP_STIFFNESS_SCALES),
+            "user_damping_scales": list(GRIP_DAMPING_SCALES),
+            "hand_mass_scales": list(GRIP_HAND_MASS_SCALES),
+            "hand_mass_kg": float(min(testbed.user.mass, 0.95 * full.model.handle_mass)),
+            "n_grips": len(grips),
+        },
+    }
+    return ReducedFit(model=model, uncertainties=start.uncertainties, band_hz=start.band_hz,
+                      nrmse=start.nrmse, max_overestimate=info["max_overestimate_nominal"],
+                      max_re_ratio=info["sign_rule"]["max_re_ratio_nominal"], sign_margin=SIGN_MARGIN,
+                      tuned_for_loop=info, notes=("uncertainties and nrmse are those of the band fit",))
+

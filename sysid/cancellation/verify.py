@@ -1,0 +1,493 @@
+"""Verifying the cancellation: how much it attenuates the internal loop (paper Sec. 5, Fig. 11; Eq. 6).
+
+Two estimates of the attenuation factor A(f) = |Gf| / |Gf - Ghat|, both in the sampled domain of
+the log (rate fs), so that model and data describe the same thing:
+
+Model-based
+    (Not computed, with a warning, when MODEL.json holds no full model.)
+    Gf is the fitted full model's zero-order-hold response at fs (:func:`sysid.teleoperation.internal_loop.master_zoh_response`:
+    the log holds each force sample over a period and samples the position at the period's start)
+    and Ghat is the cancellation filter's own (b, a) (:func:`sysid.sampled.filter_response`).
+Data-based (as the paper does it)
+    For each trial, x_hat = lfilter(b, a, F) with the filter ``teleid export`` writes (the same
+    :func:`sysid.cancellation.filter_design.discretize_reduced`), x_mu = x - x_hat (Eq. 5); then the ETFE of x_mu and
+    of the raw x with :func:`sysid.identification.etfe.etfe` (same estimator, smoothing and leakage handling as the
+    fit), and A = |ETFE(x)| / |ETFE(x_mu)| bin by bin.
+
+Both are summarised over the band of interest (minimum and median over the ETFE's bins in the band,
+so both use the same frequencies) and around the structural mode (median over the bins within
++-5 % of it: one bin is noisy, the mode's peak is narrow). Warnings name the frequency ranges
+where, inside the band,
+
+* the cancellation over-estimates the response so that Eq. 6 changes sign:
+  Re((Gf - Ghat)/Gf) < 0, i.e. the cancelled loop gain points the other way than the plain one;
+* the cancellation amplifies the loop: A < 1.
+
+Default band: the reduced model's ``band_hz`` from MODEL.json (the band the fit made it accurate
+over), else [2/3, 3/2] times the structural resonance; with a testbed (``--loop``) it is widened to
+contain the frequencies where the standard and the cancelled loops reach their stability limit
+(the Nyquist locus's negative-real-axis crossings, within +-20 %) — the loop's crossover, where the
+paper wants the attenuation. It never extends past 0.95 of Nyquist or past the ETFE's last bin.
+
+Stability (with a testbed): lam_max of the discrete contact loop (:func:`sysid.teleoperation.internal_loop.lambda_max`)
+without and with cancellation (the filter discretised at the testbed's loop rate), their ratio,
+and the gain and phase margins of both loops at a given lam.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sysid.cancellation.filter_design import discretize_reduced
+from sysid.errors import InputError, ParameterError
+from sysid.io.model_file import ModelFile
+from sysid.sampled import DiscreteTF
+
+MODE_WINDOW = 0.05  # relative half-width of the "at the structural mode" window
+
+
+DEFAULT_BAND_FACTORS = (2.0 / 3.0, 1.5)
+
+
+CROSSOVER_MARGIN = 1.2  # the band contains each stability-limit frequency within this factor
+
+
+BAND_NYQUIST_FRACTION = 0.95
+
+
+MODEL_GRID_POINTS = 600
+
+
+@dataclass(frozen=True)
+class LoopMargins:
+    lam: float
+    gain_margin: float  # lam_max / lam (inf if never unstable)
+    phase_margin_deg: float  # nan when |lam L1| < 1 everywhere
+    crossover_hz: float
+
+
+@dataclass(frozen=True)
+class StabilityReport:
+    """Predicted stability of the contact loop (Eq. 1 and Eq. 6, discrete, with delay)."""
+
+    lambda_max_standard: float
+    lambda_max_cancellation: float
+    ratio: float
+    frequency_standard_hz: float
+    frequency_cancellation_hz: float
+    rate_hz: float
+    delay_samples: int
+    margins_standard: LoopMargins
+    margins_cancellation: LoopMargins
+
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """Everything ``teleid verify`` reports and plots (arrays over the ETFE's bins unless noted)."""
+
+    band_hz: tuple[float, float]
+    band_source: str
+    structural_hz: float | None
+    f_hz: np.ndarray
+    etfe_raw: np.ndarray  # smoothed ETFE of the logged position [m/N]
+    etfe_cancelled: np.ndarray  # smoothed ETFE of x - x_hat [m/N]
+    model_raw: np.ndarray  # Gf_zoh at f_hz
+    model_cancelled: np.ndarray  # Gf_zoh - Ghat at f_hz
+    attenuation_data: np.ndarray
+    attenuation_model: np.ndarray
+    model_min: float
+    model_median: float
+    data_min: float
+    data_median: float
+    model_at_mode: float | None
+    data_at_mode: float | None
+    n_band_bins: int
+    filter: DiscreteTF
+    model_f_hz: np.ndarray  # a log grid for plotting the model
+    model_raw_grid: np.ndarray
+    model_cancelled_grid: np.ndarray
+    warnings: tuple[str, ...] = ()
+    stability: StabilityReport | None = None
+    n_trials: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """The ``--json`` object (issue 4 contract plus extra keys; non-finite numbers as null)."""
+        att = {
+            "band_hz": [float(self.band_hz[0]), float(self.band_hz[1])],
+            "band_source": self.band_source,
+            "model_min": _num(self.model_min),
+            "model_median": _num(self.model_median),
+            "data_min": _num(self.data_min),
+            "data_median": _num(self.data_median),
+            "structural_hz": _num(self.structural_hz),
+            "model_at_mode": _num(self.model_at_mode),
+            "data_at_mode": _num(self.data_at_mode),
+            "mode_window": MODE_WINDOW,
+            "n_bins": int(self.n_band_bins),
+            "sample_rate_hz": float(self.filter.sample_rate_hz),
+        }
+        d = {
+            "attenuation": att,
+            "warnings": list(self.warnings),
+            "filter": {"b": list(self.filter.b), "a": list(self.filter.a),
+                       "sample_rate_hz": self.filter.sample_rate_hz, "prewarp_hz": self.filter.prewarp_hz},
+            "n_trials": int(self.n_trials),
+        }
+        if self.stability is not None:
+            s = self.stability
+            d["stability"] = {
+                "lambda_max_standard": _num(s.lambda_max_standard),
+                "lambda_max_cancellation": _num(s.lambda_max_cancellation),
+                "ratio": _num(s.ratio),
+                "frequency_standard_hz": _num(s.frequency_standard_hz),
+                "frequency_cancellation_hz": _num(s.frequency_cancellation_hz),
+                "rate_hz": s.rate_hz,
+                "delay_samples": s.delay_samples,
+                "margins": {
+                    name: {
+                        "lambda": m.lam,
+                        "gain_margin": _num(m.gain_margin),
+                        "phase_margin_deg": _num(m.phase_margin_deg),
+                        "crossover_hz": _num(m.crossover_hz),
+                    }
+                    for name, m in (("standard", s.margins_standard), ("cancellation", s.margins_cancellation))
+                },
+            }
+        d.update(self.extra)
+        return d
+
+
+def _num(v):
+    if v is None:
+        return None
+    v = float(v)
+    return v if np.isfinite(v) else None
+
+
+def attenuation(raw, cancelled) -> np.ndarray:
+    """A = |raw| / |cancelled| (inf where the cancellation is perfect)."""
+    raw = np.abs(np.asarray(raw))
+    cancelled = np.abs(np.asarray(cancelled))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(cancelled > 0, raw / np.where(cancelled > 0, cancelled, 1.0), np.inf)
+
+
+def cancelled_positions(forces, positions, tf: DiscreteTF) -> np.ndarray:
+    """x_mu = x - lfilter(b, a, F) per trial (Eq. 5 with the exported filter), shape (trials, n)."""
+    from scipy.signal import lfilter
+
+    F = np.atleast_2d(np.asarray(forces, dtype=float))
+    X = np.atleast_2d(np.asarray(positions, dtype=float))
+    return X - lfilter(np.array(tf.b), np.array(tf.a), F, axis=-1)
+
+
+def model_responses(model: ModelFile, tf: DiscreteTF, f_hz) -> tuple[np.ndarray, np.ndarray]:
+    """(Gf, Gf - Ghat) at ``f_hz`` in the filter's sampled domain.
+
+    Gf is sampled as the fit sampled it (zero-order hold, or the continuous response for a
+    band-limited input) and carries the fitted measurement delay, e^{-j w tau}: it is what the
+    logged position shows, from which the filter's prediction is subtracted.
+    """
+    from sysid.teleoperation.internal_loop import master_zoh_response
+
+    if model.full is None:
+        raise InputError(f"{model.source}: holds no full model (section 'full' is null); "
+                         "the model-based attenuation needs one")
+    f_hz = np.asarray(f_hz, dtype=float)
+    if model.intersample == "zoh":
+        Gf = master_zoh_response(model.full, f_hz, tf.sample_rate_hz)
+    else:
+        Gf = model.full.response(f_hz)
+    if model.full_delay_s:
+        Gf = Gf * np.exp(-2j * np.pi * f_hz * model.full_delay_s)
+    return Gf, Gf - tf.response(f_hz)
+
+
+def sign_change(raw, cancelled) -> np.ndarray:
+    """Where Eq. 6 changes sign: Re((Gf - Ghat)/Gf) < 0 (the model over-estimates the response)."""
+    raw = np.asarray(raw)
+    cancelled = np.asarray(cancelled)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.real(cancelled * np.conj(raw)) < 0
+
+
+def frequency_ranges(f_hz, mask) -> list[tuple[float, float]]:
+    """Contiguous runs of ``mask`` as (first, last) frequencies."""
+    f_hz = np.asarray(f_hz)
+    mask = np.asarray(mask, dtype=bool)
+    padded = np.concatenate([[False], mask, [False]]).astype(int)
+    edges = np.flatnonzero(np.diff(padded))
+    return [(float(f_hz[s]), float(f_hz[e - 1])) for s, e in zip(edges[::2], edges[1::2])]
+
+
+def _describe(ranges, limit: int = 4) -> str:
+    parts = [f"{lo:.4g} Hz" if lo == hi else f"{lo:.4g}-{hi:.4g} Hz" for lo, hi in ranges[:limit]]
+    more = len(ranges) - limit
+    return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
+
+
+def check_band(band_hz, fs_hz: float) -> tuple[float, float]:
+    lo, hi = (float(v) for v in band_hz)
+    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0:
+        raise ParameterError(f"band {lo!r}-{hi!r} Hz must be finite and non-negative")
+    if lo >= hi:
+        raise ParameterError(f"band lower edge {lo:g} Hz must be below the upper edge {hi:g} Hz")
+    if hi >= fs_hz / 2:
+        raise ParameterError(f"band upper edge {hi:g} Hz must be below Nyquist ({fs_hz / 2:g} Hz)")
+    return lo, hi
+
+
+def default_band(model: ModelFile, fs_hz: float, *, limit_hz: list[float] = ()) -> tuple[tuple[float, float], str]:
+    """The band of interest and where it came from (module docstring)."""
+    if model.reduced_band_hz is not None:
+        lo, hi = model.reduced_band_hz
+        source = "reduced model's band_hz"
+    else:
+        fr = model.structural_resonance_hz
+        if fr is None:
+            raise InputError(f"{model.source}: no structural resonance to centre the band on; give --band LO HI")
+        lo, hi = fr * DEFAULT_BAND_FACTORS[0], fr * DEFAULT_BAND_FACTORS[1]
+        source = f"[{DEFAULT_BAND_FACTORS[0]:.3g}, {DEFAULT_BAND_FACTORS[1]:.3g}] x structural resonance"
+    widened = False
+    for f in limit_hz:
+        if f is not None and np.isfinite(f):
+            if f / CROSSOVER_MARGIN < lo:
+                lo, widened = f / CROSSOVER_MARGIN, True
+            if f * CROSSOVER_MARGIN > hi:
+                hi, widened = f * CROSSOVER_MARGIN, True
+    if widened:
+        source += ", widened to the loop's stability-limit frequencies"
+    hi = min(hi, BAND_NYQUIST_FRACTION * fs_hz / 2)
+    return (float(lo), float(hi)), source
+
+
+def _check_filter_rate(tf: DiscreteTF, fs_hz: float, what: str) -> None:
+    if abs(tf.sample_rate_hz - fs_hz) > 1e-9 * fs_hz:
+        raise InputError(
+            f"the filter runs at {tf.sample_rate_hz:g} Hz but {what} at {fs_hz:g} Hz; export it at "
+            f"{fs_hz:g} Hz (teleid export --rate {fs_hz:g}) or verify without --filter"
+        )
+
+
+def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float | None = None,
+              f_hz=None, filter_tf: DiscreteTF | None = None) -> tuple[StabilityReport, DiscreteTF]:
+    """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``."""
+    from sysid.teleoperation.internal_loop import (
+        Compensation,
+        contact_loop_response,
+        default_grid,
+        lambda_max_from_response,
+        margins,
+    )
+
+    if model.full is None or model.reduced is None:
+        raise InputError(f"{model.source}: the loop analysis needs both the full and the reduced model")
+    if not (np.isfinite(lam) and lam > 0):
+        raise ParameterError(f"lambda {lam!r} must be positive")
+    fs = testbed.loop.rate_hz
+    if filter_tf is None:
+        tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
+    else:
+        _check_filter_rate(filter_tf, fs, "the testbed's loop")
+        tf = filter_tf
+    if f_hz is None:
+        f_hz = default_grid(fs, n=20000)
+    L_std = contact_loop_response(model.full, testbed, f_hz)
+    L_can = contact_loop_response(model.full, testbed, f_hz, compensation=Compensation(cancel_ba=tf.ba))
+    lim_s = lambda_max_from_response(f_hz, L_std)
+    lim_c = lambda_max_from_response(f_hz, L_can)
+    ms, mc = margins(f_hz, L_std, lam), margins(f_hz, L_can, lam)
+    ratio = lim_c.lambda_max / lim_s.lambda_max if np.isfinite(lim_s.lambda_max) else float("nan")
+    report = StabilityReport(
+        lambda_max_standard=lim_s.lambda_max,
+        lambda_max_cancellation=lim_c.lambda_max,
+        ratio=float(ratio),
+        frequency_standard_hz=lim_s.frequency_hz,
+        frequency_cancellation_hz=lim_c.frequency_hz,
+        rate_hz=float(fs),
+        delay_samples=int(testbed.loop.delay_samples),
+        margins_standard=LoopMargins(lam, ms.gain_margin, ms.phase_margin_deg, ms.crossover_hz),
+        margins_cancellation=LoopMargins(lam, mc.gain_margin, mc.phase_margin_deg, mc.crossover_hz),
+    )
+    return report, tf
+
+
+def _window_median(f_hz, values, centre_hz) -> float | None:
+    if centre_hz is None:
+        return None
+    sel = np.abs(np.asarray(f_hz) - centre_hz) <= MODE_WINDOW * centre_hz
+    if not sel.any():
+        return None
+    return float(np.median(np.asarray(values)[sel]))
+
+
+def verify(
+    model: ModelFile,
+    recording,
+    *,
+    band_hz=None,
+    testbed=None,
+    lam: float = 1.0,
+    prewarp_hz: float | None = None,
+    smooth: int = 5,
+    filter_tf: DiscreteTF | None = None,
+) -> VerifyResult:
+    """Model- and data-based attenuation of the internal loop, with warnings and (optionally) stability.
+
+    Parameters
+    ----------
+    model : ModelFile
+        Needs the reduced model (the filter) and the full model (the model-based figure).
+    recording : sysid.io.recording.Recording
+        The logs: force [N] in, position [m] out, all trials equally long.
+    band_hz : (lo, hi), optional
+        Overrides the default band (module docstring); lo < hi < Nyquist.
+    testbed : sysid.testbed.Testbed, optional
+        Adds the loop analysis (slave, wall, loop rate, delay).
+    lam : float
+        Force-feedback gain at which margins are reported.
+    prewarp_hz : float, optional
+        Prewarp of the Tustin map, as given to ``teleid export``.
+    smooth : int
+        ETFE boxcar width in bins (as ``teleid fit --smooth``).
+    filter_tf : DiscreteTF, optional
+        An exported filter (``teleid export``, :func:`sysid.io.filter_file.load_filter`) to verify instead
+        of discretising the model's reduced model; its rate must be the logs' rate (and the
+        testbed's loop rate, with ``testbed``).
+
+    Returns
+    -------
+    VerifyResult
+
+    Notes
+    -----
+    A(f) = |Gf(e^{jwT})| / |Gf(e^{jwT}) - Ghat(e^{jwT})| (Eq. 6 over Eq. 1 at equal mu, lam, Gs);
+    from data, A = |ETFE(x)| / |ETFE(x - lfilter(b, a, F))|. See the module docstring.
+    """
+    from sysid.identification.etfe import etfe
+
+    if model.reduced is None:
+        raise InputError(f"{model.source}: holds no reduced model (section 'reduced' is null); nothing to verify")
+    if recording.output_kind != "position":
+        raise InputError(
+            f"{', '.join(recording.sources) or 'log'}: output kind is {recording.output_kind!r}; verify needs "
+            "position logs (the cancellation subtracts a predicted position)"
+        )
+    lengths = {len(t) for t in recording.trials}
+    if len(lengths) != 1:
+        raise InputError(f"trials have different lengths {sorted(lengths)}; cut the logs to one length")
+    fs = float(recording.sample_rate_hz)
+    if band_hz is not None:
+        band_hz = check_band(band_hz, fs)
+    if filter_tf is None:
+        tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
+    else:
+        if prewarp_hz is not None:
+            raise ParameterError("give either a filter or a prewarp frequency, not both (the filter has its own)")
+        _check_filter_rate(filter_tf, fs, "the logs")
+        if testbed is not None:
+            _check_filter_rate(filter_tf, testbed.loop.rate_hz, "the testbed's loop")
+        tf = filter_tf
+    stab = None
+    if testbed is not None:
+        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, filter_tf=filter_tf)
+
+    for t in recording.trials:
+        if np.all(t.force == t.force[0]):
+            raise InputError(f"{t.source or 'log'}: trial {t.name}: the force is constant (no excitation); "
+                             "nothing to verify")
+    F = np.array([t.force for t in recording.trials])
+    X = np.array([t.output for t in recording.trials])
+    Xmu = cancelled_positions(F, X, tf)
+    try:
+        raw = etfe(F, X, fs, smooth=smooth)
+        can = etfe(F, Xmu, fs, smooth=smooth)
+    except InputError as exc:
+        raise InputError(f"{', '.join(recording.sources) or 'log'}: {exc}") from None
+    if not np.array_equal(raw.f_hz, can.f_hz):  # same force, same kept bins; guard anyway
+        raise InputError("internal: ETFE bins of the raw and the cancelled positions differ")
+    f = raw.f_hz
+
+    if band_hz is None:
+        limits = [] if stab is None else [stab.frequency_standard_hz, stab.frequency_cancellation_hz]
+        band_hz, band_source = default_band(model, fs, limit_hz=limits)
+        band_hz = (band_hz[0], min(band_hz[1], float(f[-1])))
+    else:
+        band_source = "--band"
+    in_band = (f >= band_hz[0]) & (f <= band_hz[1])
+    if in_band.sum() < 3:
+        raise InputError(
+            f"only {int(in_band.sum())} ETFE bin(s) with input energy lie in the band "
+            f"{band_hz[0]:g}-{band_hz[1]:g} Hz (bins from {f[0]:.3g} to {f[-1]:.4g} Hz every "
+            f"{raw.df_hz:.3g} Hz); widen the band or excite it"
+        )
+
+    warnings = []
+    if model.full is not None:
+        Gf, Gc = model_responses(model, tf, f)
+    else:  # data-based figures only
+        Gf = Gc = np.full(f.shape, np.nan + 0j)
+        warnings.append(f"{model.source} holds no full model: the model-based figures are not computed")
+    att_model = attenuation(Gf, Gc)
+    att_data = attenuation(raw.response, can.response)
+    fb = f[in_band]
+    fr = model.structural_resonance_hz
+    at_mode_model = _window_median(fb, att_model[in_band], fr) if fr and band_hz[0] <= fr <= band_hz[1] else None
+    at_mode_data = _window_median(fb, att_data[in_band], fr) if fr and band_hz[0] <= fr <= band_hz[1] else None
+
+    checks = [("data", raw.response, can.response, att_data)]
+    if model.full is not None:
+        checks.insert(0, ("model", Gf, Gc, att_model))
+    for who, r, c, a in checks:
+        over = frequency_ranges(fb, sign_change(r[in_band], c[in_band]))
+        if over:
+            warnings.append(
+                f"{who}: the cancellation over-estimates the response so that Eq. 6 changes sign "
+                f"(Re((Gf - Ghat)/Gf) < 0) at {_describe(over)}"
+            )
+        amp = frequency_ranges(fb, a[in_band] < 1)
+        if amp:
+            warnings.append(f"{who}: the cancellation amplifies the loop (attenuation < 1) at {_describe(amp)}")
+    if stab is not None and np.isfinite(stab.ratio) and stab.ratio < 1:
+        warnings.append(
+            f"loop: cancellation lowers the largest stable force-feedback gain from "
+            f"{stab.lambda_max_standard:.3g} to {stab.lambda_max_cancellation:.3g}"
+        )
+    if fr is not None and not band_hz[0] <= fr <= band_hz[1]:
+        warnings.append(f"the structural resonance {fr:.4g} Hz lies outside the band {band_hz[0]:.4g}-{band_hz[1]:.4g} Hz")
+
+    grid = np.geomspace(max(f[0], 0.1), min(f[-1], fs / 2 * 0.999), MODEL_GRID_POINTS)
+    if model.full is not None:
+        g_raw, g_can = model_responses(model, tf, grid)
+    else:
+        g_raw = g_can = np.full(grid.shape, np.nan + 0j)
+    return VerifyResult(
+        band_hz=(float(band_hz[0]), float(band_hz[1])),
+        band_source=band_source,
+        structural_hz=fr,
+        f_hz=f,
+        etfe_raw=raw.response,
+        etfe_cancelled=can.response,
+        model_raw=Gf,
+        model_cancelled=Gc,
+        attenuation_data=att_data,
+        attenuation_model=att_model,
+        model_min=float(np.min(att_model[in_band])) if model.full is not None else float("nan"),
+        model_median=float(np.median(att_model[in_band])) if model.full is not None else float("nan"),
+        data_min=float(np.min(att_data[in_band])),
+        data_median=float(np.median(att_data[in_band])),
+        model_at_mode=at_mode_model,
+        data_at_mode=at_mode_data,
+        n_band_bins=int(in_band.sum()),
+        filter=tf,
+        model_f_hz=grid,
+        model_raw_grid=g_raw,
+        model_cancelled_grid=g_can,
+        warnings=tuple(warnings),
+        stability=stab,
+        n_trials=len(recording.trials),
+    )
+

@@ -1,0 +1,247 @@
+"""Leakage and transient removal for the ETFE of a non-periodic record (paper Sec. 5).
+
+The paper's sweep ends at 0.1 Hz with the master still moving, so the record is not a period of
+a steady state. For a linear system started at rest, the DFT of the record over bins k is exactly
+
+    X(k) = G(z_k) F(k) + T(z_k),   T(z) = -sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N),
+
+where x_free is the free response that the record's final state would have produced after the
+end (its "tail"; Pintelon & Schoukens, System Identification, 2nd ed., Sec. 2.6 and 7.2). T is a
+rational function of z with the system's poles: smooth in frequency, and large (its leading term
+is the end-point jump x[N-1] - x[0] divided by 1 - z^-1), so the plain ratio X/F is swamped by it
+above ~10 Hz where F and G are small. The sweep's own spectrum is not smooth in the same way: its
+phase turns by 2 pi tau(f)/T_rec per bin (tau = the time the sweep passes f), so G F and T can be
+told apart locally. We therefore
+
+1. subtract from the response the straight line through its end points, which removes the jump
+   (the 1/(1 - z^-1) term, the bulk of T) and leaves a continuous periodic extension;
+2. estimate what is left of T bin by bin with the local rational method (McKelvey & Guerin,
+   IFAC SYSID 2012; the LPM of Pintelon et al., MSSP 2010, with a local denominator so that it
+   follows lightly damped modes): on the 2R+1 bins around k, X(k+r) D(r) = N(r) F(k+r) + M(r)
+   with polynomials N, D of degree 2 and M of degree 1 in r (D(0) = 1), solved by linear
+   least squares; T(k) ~ M(0), applied only where the window can separate the two (see
+   :func:`local_rational_transient`; near the start of a sweep it cannot). Beyond
+   LRM_ALL_BINS kept bins (long records) it is solved at centres 0.2 % of frequency apart
+   and interpolated (:func:`transient_corrected`: T is smooth on that scale);
+3. where the local model cannot separate the two, use instead the record with the cubic that
+   also matches its end slopes removed (:func:`remove_hermite`: the slope jump's term
+   T/(1 - z^-1)^2, which dominates there for a device still coasting at the end);
+4. form the paper's ratio (X(k) - T_hat(k)) / F(k) per trial.
+
+On a noise-free simulated log of the paper protocol this brings the error of the unsmoothed
+estimate from hundreds of % to at most 1.3 % between 1 and 150 Hz (tests/test_etfe.py); the
+steps change nothing for a record that already settles (T ~ 0). ``leakage="line"`` does
+step 1 only, ``"none"`` the paper's bare ratio.
+
+Steps 1-3 are here, on one record's samples or DFT bins (:func:`line_removed_spectrum` and
+:func:`hermite_minus_line_spectrum` give the DFTs of steps 1 and 3 in closed form, without
+a detrended copy); step 4 and the choice of ``leakage`` are :func:`sysid.identification.etfe.etfe`'s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LRM_HALF_WIDTH = 6  # R: 13 bins per local window, 8 complex unknowns (N, D of degree 2, M of 1)
+
+
+LRM_DEGREE = 2
+
+
+SEPARABLE_RHO = (0.4, 0.6)  # local-model transient weight 0 below, 1 above (local_rational_transient)
+
+
+LRM_ALL_BINS = 20000  # up to this many bins the transient is estimated at every bin ...
+
+
+LRM_RELATIVE_STEP = 1.0 / 500  # ... beyond, at centres k (1 + 1/500)^i apart, interpolated between
+
+
+def remove_line(x: np.ndarray) -> np.ndarray:
+    """Subtract the straight line joining the first and last samples (rows are records)."""
+    x = np.asarray(x, dtype=float)
+    n = x.shape[-1]
+    ramp = np.arange(n) / (n - 1)
+    return x - x[..., :1] - (x[..., -1:] - x[..., :1]) * ramp
+
+
+def end_slopes(x: np.ndarray, fs_hz: float, *, window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes [unit/s] at the first and last sample of each record, from quadratic least-squares
+    fits over ``window`` samples at each end (default 2 ms, at least 8 samples)."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    w = window or max(8, int(round(0.002 * fs_hz)))
+    w = min(w, x.shape[-1] // 4)
+    t = np.arange(w) / fs_hz
+    V = np.vander(t, 3)  # columns t^2, t, 1
+    pinv = np.linalg.pinv(V)
+    start = (pinv @ x[:, :w].T)[1]  # slope at t = 0
+    c = pinv @ x[:, -w:].T
+    end = 2 * c[0] * t[-1] + c[1]  # slope at the last sample
+    return start, end
+
+
+def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
+    """Subtract the cubic that joins the records' end points with their end slopes.
+
+    After it the periodic extension of each record is continuous in value and slope, so the two
+    leading terms of the leakage, jump/(1 - z^-1) and slope jump T/(1 - z^-1)^2, are gone (the
+    second matters for a free mass still coasting at the end of the record).
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    n = x.shape[-1]
+    s = np.arange(n) / (n - 1)
+    dur = (n - 1) / fs_hz
+    v0, v1 = end_slopes(x, fs_hz)
+    dx = (x[:, -1] - x[:, 0])[:, None]
+    h01 = 3 * s**2 - 2 * s**3  # 0 -> 1, flat at both ends
+    h10 = s**3 - 2 * s**2 + s  # slope 1 at the start
+    h11 = s**3 - s**2  # slope 1 at the end
+    trend = dx * h01 + dur * (v0[:, None] * h10 + v1[:, None] * h11)
+    return x - x[:, :1] - trend
+
+
+def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = LRM_HALF_WIDTH,
+                             degree: int = LRM_DEGREE, transient_degree: int = 1,
+                             chunk: int = 20000, with_weight: bool = False, at=None):
+    """Estimate the transient T(k) in X(k) = G F(k) + T(k) by the local rational method.
+
+    On the bins k + r, |r| <= R (windows shifted inwards at the ends), solve in least squares
+    X D(r) = N(r) U + M(r) with N, D polynomials of ``degree`` and M of ``transient_degree`` in r/R
+    and D(0) = 1. T(k) = M(0), weighted by how well the window separates G U from T: the two are
+    told apart only where U is not itself close to a low-order polynomial over the window (a sweep
+    turns too slowly near its start), so with rho = the relative residual of U after a degree-2
+    polynomial fit over the window, the estimate is applied in full for rho >= 0.6, not at all for
+    rho <= 0.4 and linearly in between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves the noise
+    blow-ups near 100 Hz on noisy sweeps but leaves 2.5 % errors on noise-free cancelled records) (``with_weight=True`` also returns that weight; the caller
+    falls back to the end-slope cubic where it is below 1). ``at`` (bin indices) evaluates only
+    those window centres; the result then has one value per entry of ``at``.
+    """
+    nb = X.size
+    R = half_width
+    w = 2 * R + 1
+    k = np.arange(nb) if at is None else np.asarray(at, dtype=int)
+    if nb < w:
+        zero = np.zeros(k.size, dtype=complex)
+        return (zero, np.zeros(k.size)) if with_weight else zero
+    start = np.clip(k - R, 0, nb - w)
+    offs = np.arange(w)
+    # Residual projector of a degree-2 polynomial fit for each position of k in its window.
+    proj = []
+    for j in range(w):
+        Pj = ((offs - j) / R)[:, None] ** np.arange(degree + 1)[None, :]
+        proj.append(np.eye(w) - Pj @ np.linalg.pinv(Pj))
+    proj = np.array(proj)
+    out = np.empty(k.size, dtype=complex)
+    weight = np.empty(k.size)
+    for c0 in range(0, k.size, chunk):
+        kk = k[c0:c0 + chunk]
+        pos = kk - start[c0:c0 + chunk]
+        idx = start[c0:c0 + chunk, None] + offs[None, :]
+        r = (idx - kk[:, None]) / R  # (b, w)
+        P = r[:, :, None] ** np.arange(degree + 1)[None, None, :]  # (b, w, d+1)
+        Pm = P[:, :, : transient_degree + 1]
+        Uw, Xw = U[idx], X[idx]
+        K = np.concatenate([Uw[:, :, None] * P, Pm.astype(complex), -Xw[:, :, None] * P[:, :, 1:]], axis=2)
+        scale = np.linalg.norm(K, axis=1, keepdims=True)
+        scale[scale == 0] = 1.0
+        Q, Rm = np.linalg.qr(K / scale)
+        diag = np.abs(np.diagonal(Rm, axis1=1, axis2=2))
+        ok = diag.min(axis=1) > 1e-12 * np.maximum(diag.max(axis=1), 1e-300)
+        Rm[~ok] = np.eye(Rm.shape[1])  # rank-deficient window (no input): no transient estimate
+        rhs = np.einsum("bji,bj->bi", Q.conj(), Xw)
+        theta = np.linalg.solve(Rm, rhs[..., None])[..., 0] / scale[:, 0, :]
+        T = np.where(ok, theta[:, degree + 1], 0.0)  # M(0)
+        resid = np.einsum("bij,bj->bi", proj[pos], Uw)
+        norm = np.linalg.norm(Uw, axis=1)
+        rho = np.linalg.norm(resid, axis=1) / np.where(norm > 0, norm, 1.0)
+        weight[c0:c0 + chunk] = np.clip((rho - SEPARABLE_RHO[0]) / (SEPARABLE_RHO[1] - SEPARABLE_RHO[0]), 0.0, 1.0)
+        out[c0:c0 + chunk] = T * weight[c0:c0 + chunk]
+    return (out, weight) if with_weight else out
+
+
+def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
+    """S_p(k) = sum_{i<n} (i/(n-1))^p w^i, w = exp(-j 2 pi k/n), for p = 0..degree (bins k != 0).
+
+    Notes
+    -----
+    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p with u_i = i/(n-1),
+    w^n = 1 and u^p - (u - h)^p = -sum_{q<p} C(p,q) u^q (-h)^{p-q}, h = 1/(n-1):
+    S_0 = 0 and S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w). No cancellation
+    beyond the terms' own size, so exact to rounding for records of any length.
+    """
+    from math import comb
+
+    h = 1.0 / (n - 1)
+    inv = 1.0 / (1.0 - np.exp(-2j * np.pi * np.asarray(k, dtype=float) / n))
+    S = [np.zeros(np.size(k), dtype=complex)]
+    for p in range(1, degree + 1):
+        acc = sum(comb(p, q) * (-h) ** (p - q) * S[q] for q in range(p))
+        S.append(((-h) ** p - 1.0 - acc) * inv)
+    return S
+
+
+def line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None, sums=None) -> np.ndarray:
+    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi (index i is bin i + 1), without the copy:
+    DFT(x) minus the ramp's DFT (x[-1] - x[0]) S_1 (:func:`power_sums`; constants leave k != 0).
+    ``spectrum``: DFT(x) at bins 1 .. nb if already computed; ``sums``: :func:`power_sums` of
+    these bins (shared by records of one length)."""
+    n = x.size
+    X = (np.fft.rfft(x)[1:] if spectrum is None else spectrum)[lo:hi]
+    k = np.arange(lo + 1, hi + 1)
+    S = power_sums(n, k, 1) if sums is None else sums
+    return X - (x[-1] - x[0]) * S[1]
+
+
+def hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, sums=None) -> np.ndarray:
+    """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi, in closed form.
+
+    The difference is the cubic dx (s - h01) - dur (v0 h10 + v1 h11) in s = i/(n-1) (see
+    :func:`remove_hermite`): coefficients c1 = dx - dur v0, c2 = -3 dx + dur (2 v0 + v1),
+    c3 = 2 dx - dur (v0 + v1), and its DFT is sum_p c_p S_p(k)."""
+    n = x.size
+    dur = (n - 1) / fs_hz
+    v0, v1 = (float(v[0]) for v in end_slopes(x[None, :], fs_hz))
+    dx = float(x[-1] - x[0])
+    c = (0.0, dx - dur * v0, -3 * dx + dur * (2 * v0 + v1), 2 * dx - dur * (v0 + v1))
+    S = power_sums(n, np.arange(lo + 1, hi + 1), 3) if sums is None else sums
+    return c[1] * S[1] + c[2] * S[2] + c[3] * S[3]
+
+
+def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
+    """Window centres for the transient of ``nbw`` bins starting at bin ``first_bin``: None (every
+    bin) up to LRM_ALL_BINS bins, else every bin k up to 1/LRM_RELATIVE_STEP and then bins about
+    k LRM_RELATIVE_STEP apart (the last bin included)."""
+    if nbw <= LRM_ALL_BINS:
+        return None
+    out, i = [], 0
+    while i < nbw:
+        out.append(i)
+        i += max(1, int((first_bin + i) * LRM_RELATIVE_STEP))
+    if out[-1] != nbw - 1:
+        out.append(nbw - 1)
+    return np.array(out)
+
+
+def transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin: int):
+    """X - T_hat (module docstring, steps 2-3) on one record's bins, and the separability weight.
+
+    T is a rational function of z with the system's poles: over a long record (bin spacing fs/n
+    far below the modes' bandwidths) it changes by a small fraction from one bin to the next, so
+    beyond LRM_ALL_BINS bins the local model is solved at centres a relative 0.2 % of frequency
+    apart (:func:`_lrm_centres`: 0.14 Hz at the default testbed's 72 Hz mode, whose half-power
+    half-width is 2.2 Hz) and T, T_h and the separability weight are interpolated linearly
+    between them. Shorter records (every fixture) use every bin, as before."""
+    at = _lrm_centres(x.size, first_bin)
+    T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
+    Th = local_rational_transient(xh, u, at=at)
+    if at is not None:
+        allk = np.arange(x.size)
+
+        def interp(v):
+            return np.interp(allk, at, v.real) + 1j * np.interp(allk, at, v.imag)
+
+        T, Th, w_sep = interp(T), interp(Th), np.interp(allk, at, w_sep)
+    # Separable bins: line + local rational transient; elsewhere (the top of a sweep) the
+    # end-slope cubic removes the next term of the leakage the local model cannot see.
+    return w_sep * (x - T) + (1.0 - w_sep) * (xh - Th), w_sep
+

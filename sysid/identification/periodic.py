@@ -1,0 +1,143 @@
+"""Detection of a periodic excitation: whole periods of the force in one record (paper Sec. 5).
+
+When the force repeats with a period P (whole periods of a multisine), the segment of whole
+periods is found, the first period is dropped as the settling transient, and every remaining
+period is treated as one record (steady state: no leakage, no transient removal). The
+periods must cover at least 80 % of every trial (:func:`detect_period` says why); they are
+taken as views, ``trial[s:s + m P].reshape(m, P)``, never copied.
+
+A period P holds over a run of whole periods where |F[k+P] - F[k]| <= tolerance max|F - mean(F)|
+at every sample k of the run (:func:`periodic_run`); candidate periods are the peaks of the
+autocorrelation sum_k f[k] f[k+P] of the mean-removed start of the record, computed by FFT
+(:func:`detect_period`). Whole periods of a steady state have no transient term in their DFT, so
+the methods of :mod:`sysid.identification.leakage` are not needed for them. A broadband periodic section of a
+longer record is accepted too, as in the Silverbox benchmark (Wigren & Schoukens, ECC 2013).
+Dropping the first period and averaging the others as records is :func:`sysid.identification.etfe.etfe`'s
+(``periodic="auto"``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MIN_PERIODS = 3  # auto-detected periodic segments: one dropped as transient, >= 2 averaged
+
+
+MIN_PERIOD_SAMPLES = 32
+
+
+PERIODIC_TOLERANCE = 0.02  # |F[k+P] - F[k]| relative to the force's peak, over the segment
+
+
+# Whole periods must cover at least this fraction of the record (detect_period: a lead-in of up to
+# a fifth of the record, e.g. idle samples before a multisine starts, is allowed; local coincidences
+# of a slow sweep covered 0.1-0.7 % of a 30-minute record).
+MIN_PERIODIC_COVERAGE = 0.8
+
+
+# A shorter periodic segment is accepted only when it is broadband, like one multisine section of a
+# longer test record (Silverbox's Schroeder section: 10 periods, 8.6 % of the file). A slow sweep
+# agrees with itself one cycle later too, but that "period" holds a single sinusoid; requiring
+# many excited harmonics tells the two apart.
+MIN_PARTIAL_COVERAGE = 0.05
+
+
+MIN_PARTIAL_HARMONICS = 8  # harmonics of the period within 20 dB of its strongest one
+
+
+DETECT_PREFIX_SAMPLES = 2**20  # candidate periods come from the autocorrelation of this prefix
+
+
+def periodic_run(f: np.ndarray, period: int, atol: float) -> tuple[int, int]:
+    """Longest run of whole periods of ``period`` samples over which every sample of ``f`` agrees
+    with the one a period later to ``atol``: ``(start, n_periods)``, n_periods 0 when none."""
+    if period <= 0 or f.size <= period:
+        return 0, 0
+    ok = np.abs(f[period:] - f[:-period]) <= atol  # sample k agrees with k + P
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], ok, [False]])))
+    if edges.size == 0:
+        return 0, 0
+    runs = edges[1::2] - edges[::2]
+    j = int(np.argmax(runs))
+    return int(edges[2 * j]), int(runs[j]) // period + 1  # a run of length L covers L + P samples
+
+
+def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
+                  min_periods: int = MIN_PERIODS, min_coverage: float = MIN_PERIODIC_COVERAGE,
+                  prefix: int = DETECT_PREFIX_SAMPLES) -> tuple[int, int, int]:
+    """Find whole periods of a repeating excitation in one record.
+
+    Returns ``(period, start, n_periods)`` of the longest run of at least ``min_periods`` whole
+    periods over which |F[k+P] - F[k]| stays below ``tolerance`` times the force's peak at every
+    sample, provided those periods cover at least ``min_coverage`` of the record; else
+    ``(0, 0, 0)``. Candidate periods are the strongest peaks of the autocorrelation of the first
+    ``prefix`` samples (lags from 32 samples to a third of the prefix); the best candidate whose
+    run reaches the end of the prefix is then checked, in one pass, over the whole record (a
+    30-minute record at 5 kHz: 0.3 s instead of 3.5 s of autocorrelation per trial). Periods
+    longer than a third of the prefix (70 s at 5 kHz) are therefore not detected.
+
+    Notes
+    -----
+    A shorter run (down to ``MIN_PARTIAL_COVERAGE`` of the record) is accepted when one period is
+    broadband (at least ``MIN_PARTIAL_HARMONICS`` harmonics within 20 dB of the strongest): a
+    multisine section of a longer test record, as in the Silverbox data.
+
+    The coverage rule is what makes the answer mean "this record is periodic": a slow sweep agrees
+    with itself one cycle later wherever it changes frequency slowly, so without it a 1800 s log
+    sweep was declared periodic with 9 "periods" of 951 samples covering 0.1 % of the record (and
+    the ETFE then used that 0.1 %). A periodic excitation is designed to fill the record; 80 %
+    leaves room for a lead-in (idle or settling samples before it starts) or a trailing partial
+    period, and the samples outside the periods are discarded, so below that the non-periodic
+    estimator, which uses every sample, is the better choice anyway. The agreement test is per
+    sample over the whole run (every period equals the next to ``tolerance`` of the peak), so a
+    candidate is accepted only if the repetition holds throughout, not on average.
+    """
+    f = np.asarray(force, dtype=float)
+    n = f.size
+    if n < min_periods * MIN_PERIOD_SAMPLES:
+        return 0, 0, 0
+
+    def broadband(start: int, P: int) -> bool:
+        seg = f[start:start + P]
+        power = np.abs(np.fft.rfft(seg - seg.mean()))[1:] ** 2
+        return power.size > 0 and np.count_nonzero(power >= 1e-2 * power.max()) >= MIN_PARTIAL_HARMONICS
+
+    def enough(start: int, P: int, periods: int, total: int) -> bool:
+        cover = periods * P
+        return cover >= min_coverage * total or (cover >= MIN_PARTIAL_COVERAGE * total and broadband(start, P))
+
+    mean = float(f.mean())
+    peak = max(float(f.max()) - mean, mean - float(f.min()))
+    if not peak > 0:
+        return 0, 0, 0
+    atol = tolerance * peak
+    head = f[:prefix] - np.mean(f[:prefix])
+    m = head.size
+    spec = np.fft.rfft(head, 2 * m)
+    ac = np.fft.irfft(np.abs(spec) ** 2)[: m // min_periods + 1]
+    del spec
+    if ac[0] <= 0:
+        return 0, 0, 0
+    lags = np.arange(ac.size)
+    is_peak = np.zeros(ac.size, bool)
+    is_peak[1:-1] = (ac[1:-1] > ac[:-2]) & (ac[1:-1] >= ac[2:])
+    is_peak &= lags >= MIN_PERIOD_SAMPLES
+    cand = lags[is_peak]
+    if cand.size == 0:
+        return 0, 0, 0
+    cand = cand[np.argsort(ac[cand])[::-1][:8]]
+    best = (0, 0, 0)
+    for P in sorted(int(c) for c in cand):
+        s, periods = periodic_run(head, P, atol)
+        # On a cut prefix the run must reach its end (a periodic record goes on beyond it; the
+        # coverage is checked over the whole record below); on a whole record, the coverage.
+        fills = s + (periods + 1) * P >= m if n > m else enough(s, P, periods, m)
+        if periods >= min_periods and fills and periods * P > best[2] * best[0]:
+            best = (P, s, periods)
+    if best[0] and n > m:  # verify the prefix's candidate over the whole record
+        s, periods = periodic_run(f, best[0], atol)
+        best = (best[0], s, periods)
+    if best[2] < min_periods or not enough(best[1], best[0], best[2], n):
+        return 0, 0, 0
+    return best
+

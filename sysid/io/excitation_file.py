@@ -1,0 +1,111 @@
+"""Excitation design: the paper's swept sine (Sec. 5, Fig. 9) and the file that carries it.
+
+The paper's protocol: a 3 s swept sine from 200 Hz down to 0.1 Hz, played by the motor at the 5 kHz
+servo rate, the response logged by the motor encoder. The sweep is ``scipy.signal.chirp``; a short
+cosine taper at both ends avoids a force step at switch-on, and an optional tail of zero force lets the
+response settle so the record becomes (nearly) periodic for the DFT.
+
+File format (``teleid-excitation``): HDF5 with dataset ``force`` [N] and root attributes
+``schema``, ``schema_version``, ``sample_rate_hz`` and every design parameter (``f_start_hz``,
+``f_stop_hz``, ``duration_s``, ``amplitude_n``, ``shape``, ``fade_s``, ``tail_s``) plus provenance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sysid.errors import InputError
+from sysid.io.atomic import write_with
+from sysid.io.hdf5 import safe_dataset
+from sysid.io.recording import check_signal
+
+EXCITATION_SCHEMA = "teleid-excitation"
+
+
+@dataclass(frozen=True)
+class Excitation:
+    force_n: np.ndarray
+    sample_rate_hz: float
+    design: object | None = None  # the design dataclass that made it; its fields become attributes
+    attrs: dict | None = None
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return np.arange(self.force_n.size) / self.sample_rate_hz
+
+
+def write_excitation(path, exc: Excitation, *, attrs: dict | None = None, force: bool = False) -> None:
+    """Write the excitation HDF5 file atomically."""
+    import h5py
+
+    def writer(tmp: Path) -> None:
+        with h5py.File(tmp, "w") as h5:
+            for k, v in (attrs or {}).items():
+                h5.attrs[k] = v
+            h5.attrs["schema"] = EXCITATION_SCHEMA
+            h5.attrs["schema_version"] = 1
+            h5.attrs["sample_rate_hz"] = float(exc.sample_rate_hz)
+            if exc.design is not None:
+                for k, v in asdict(exc.design).items():
+                    if k != "sample_rate_hz":
+                        h5.attrs[k] = v
+            h5.create_dataset("force", data=exc.force_n).attrs["unit"] = "N"
+
+    write_with(path, writer, force=force)
+
+
+def read_excitation(path) -> Excitation:
+    """Read an excitation: a teleid-excitation HDF5 file or a ``time,force`` CSV table."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if path.suffix.lower() == ".csv":
+        return _read_excitation_csv(path)
+    import h5py
+
+    try:
+        h5 = h5py.File(path, "r")
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable HDF5 file ({str(exc).splitlines()[0][:200]})") from None
+    try:
+        with h5:
+            schema = h5.attrs.get("schema")
+            if isinstance(schema, bytes):
+                schema = schema.decode("utf-8", "replace")
+            if schema != EXCITATION_SCHEMA:
+                raise InputError(f"{path}: schema is {schema!r}, expected {EXCITATION_SCHEMA!r}")
+            try:
+                fs = float(h5.attrs["sample_rate_hz"])
+            except (KeyError, TypeError, ValueError):
+                raise InputError(f"{path}: missing or non-numeric root attribute 'sample_rate_hz'") from None
+            if not (math.isfinite(fs) and fs > 0):
+                raise InputError(f"{path}: sample_rate_hz = {fs} must be positive and finite")
+            ds = safe_dataset(h5, "force", path, "")
+            force = check_signal(ds[()], f"{path}: force")
+            if not np.any(force):
+                raise InputError(f"{path}: force is zero everywhere; there is nothing to play")
+            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h5.attrs.items()}
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise InputError(f"{path}: damaged or unreadable HDF5 content ({str(exc).splitlines()[0][:200]})") from None
+    return Excitation(force_n=force, sample_rate_hz=fs, attrs=attrs)
+
+
+def _read_excitation_csv(path: Path) -> Excitation:
+    from sysid.io.recording import uniform_rate
+
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True, dtype=float, invalid_raise=True)
+    except (ValueError, OSError) as exc:
+        raise InputError(f"{path}: malformed CSV ({str(exc).splitlines()[0][:200]})") from None
+    names = data.dtype.names or ()
+    if "time" not in names or "force" not in names:
+        raise InputError(f"{path}: an excitation table needs columns 'time' and 'force' (has {', '.join(names)})")
+    fs = uniform_rate(data["time"], f"{path}: column 'time'")
+    return Excitation(force_n=check_signal(data["force"], f"{path}: column 'force'"), sample_rate_hz=fs)
+

@@ -1,0 +1,403 @@
+"""``MODEL.json``, the file ``teleid fit`` writes: its schema, its writer and its validating reader.
+
+Schema ``teleid-model``, version 1 (written by :func:`model_document`, read by :func:`load_model`)::
+
+    {"schema": "teleid-model", "schema_version": 1, "units": {...}, "sample_rate_hz": F,
+     "full": {"parameters": {motor_mass, handle_mass, transmission_stiffness,
+                             transmission_damping, user_stiffness, user_damping},
+              "uncertainties": {...}, "resonances_hz": [...], "band_hz": [lo, hi],
+              "quality": {...}} or null,
+     "reduced": {"parameters": {mass, damping, stiffness}, "resonance_hz": F,
+                 "band_hz": [lo, hi], "tuned_for_loop": null or {...}} or null,
+     "loop": {"rate_hz": F, "delay_samples": N}            (optional),
+     "provenance": {...}}
+
+A model file may come from anywhere, so reading is defensive: every problem raises one
+:class:`~sysid.errors.InputError` whose one-line message names the file and the field
+(``MODEL.json: reduced.parameters.mass = 0 must be positive``). Physical parameters must be finite
+and strictly positive: a zero or negative mass, damping or stiffness has no physical meaning in
+Fig. 7 and would give the cancellation filter a pole on or outside the unit circle. Keys outside the
+contract are kept in :attr:`ModelFile.raw` and otherwise ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sysid.errors import InputError
+from sysid.io.atomic import json_safe
+from sysid.models import (
+    FULL_PARAMETER_NAMES,
+    REDUCED_PARAMETER_NAMES,
+    FullModel,
+    ReducedModel,
+)
+
+MODEL_SCHEMA = "teleid-model"
+
+
+MODEL_SCHEMA_VERSION = 1
+
+
+DEFAULT_UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "damping": "N s/m",
+                 "frequency": "Hz", "time": "s"}
+
+
+MAX_MODEL_BYTES = 16 * 1024 * 1024  # a model file is a few kB; refuse to parse anything huge
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """The servo loop a model was identified or tuned for (MODEL.json ``loop``)."""
+
+    rate_hz: float
+    delay_samples: int
+
+
+@dataclass(frozen=True)
+class ModelFile:
+    """A validated MODEL.json.
+
+    Attributes
+    ----------
+    full, reduced : FullModel or None, ReducedModel or None
+        The fitted full model (Fig. 7a) and the cancellation model (Fig. 7b, Eq. 7); at least one
+        is present.
+    sample_rate_hz : float
+        Sample rate of the logs the model was fitted to [Hz].
+    loop : LoopSpec or None
+        The servo loop recorded in the file, if any.
+    band_hz : tuple (lo, hi) or None
+        The band of interest: the reduced model's ``band_hz`` if given, else the full model's.
+    full_band_hz, reduced_band_hz : tuple or None
+        The bands each model was fitted over [Hz].
+    resonances_hz : tuple of float
+        The full model's resonances as written (ascending), else computed from its parameters.
+    full_delay_s : float
+        Measurement latency fitted with the full model (``full.delay_s``, ``teleid fit --delay``).
+    intersample : {"zoh", "bl"}
+        How the fit sampled the model (``etfe.intersample``): "zoh" (force held over each period,
+        the default) or "bl" (band-limited input: the continuous response).
+    source : str
+        The file name, for messages.
+    raw : dict
+        The parsed JSON object, unchanged.
+    """
+
+    full: FullModel | None
+    reduced: ReducedModel | None
+    sample_rate_hz: float
+    loop: LoopSpec | None = None
+    band_hz: tuple[float, float] | None = None
+    full_band_hz: tuple[float, float] | None = None
+    reduced_band_hz: tuple[float, float] | None = None
+    resonances_hz: tuple[float, ...] = ()
+    full_delay_s: float = 0.0
+    intersample: str = "zoh"
+    source: str = "model"
+    units: dict = field(default_factory=lambda: dict(DEFAULT_UNITS))
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def structural_resonance_hz(self) -> float | None:
+        """The structural (highest) mode of the full model, else the reduced model's resonance."""
+        if self.resonances_hz:
+            return float(self.resonances_hz[-1])
+        if self.reduced is not None and self.reduced.resonance_hz > 0:
+            return self.reduced.resonance_hz
+        return None
+
+
+def load_model(path: Path | str) -> ModelFile:
+    """Read and validate a MODEL.json file.
+
+    Parameters
+    ----------
+    path : path
+        The file written by ``teleid fit``.
+
+    Returns
+    -------
+    ModelFile
+
+    Raises
+    ------
+    InputError
+        A missing, empty, binary, malformed or out-of-contract file; the message names the file
+        and the field.
+    """
+    from sysid.io.atomic import read_json
+
+    d = read_json(path, what="model", max_bytes=MAX_MODEL_BYTES)
+    return model_from_dict(d, source=str(path))
+
+
+def model_from_dict(d, *, source: str = "model") -> ModelFile:
+    """Validate a parsed MODEL.json object (see the module docstring); ``source`` names it in errors."""
+    if not isinstance(d, dict):
+        raise InputError(f"{source}: expected a JSON object at the top level, got {type(d).__name__}")
+    schema = d.get("schema")
+    if schema != MODEL_SCHEMA:
+        raise InputError(f"{source}: schema is {schema!r}, expected {MODEL_SCHEMA!r}")
+    version = d.get("schema_version")
+    if isinstance(version, bool) or version != MODEL_SCHEMA_VERSION:
+        raise InputError(
+            f"{source}: schema_version {version!r} is not supported (expected {MODEL_SCHEMA_VERSION})"
+        )
+    if "sample_rate_hz" not in d:
+        raise InputError(f"{source}: missing key 'sample_rate_hz'")
+    fs = _positive(d["sample_rate_hz"], "sample_rate_hz", source)
+
+    for key in ("full", "reduced"):
+        if key not in d:
+            raise InputError(f"{source}: missing section {key!r} (write null when that model was not fitted)")
+    full = full_band = None
+    resonances: tuple[float, ...] = ()
+    delay_s = 0.0
+    if d["full"] is not None:
+        sec = _section(d["full"], "full", source)
+        params = _parameters(sec, "full", FULL_PARAMETER_NAMES, source)
+        full = FullModel(**params)
+        full_band = _band(sec, "full", source, fs)
+        if "resonances_hz" in sec:
+            resonances = _resonances(sec["resonances_hz"], "full.resonances_hz", source)
+        else:
+            resonances = tuple(full.resonances_hz())
+        if sec.get("delay_s") is not None:
+            delay_s = _finite(sec["delay_s"], "full.delay_s", source)
+            if not 0 <= delay_s < 1:
+                raise InputError(f"{source}: full.delay_s = {delay_s!r} must lie in [0, 1) s")
+    reduced = reduced_band = None
+    if d["reduced"] is not None:
+        sec = _section(d["reduced"], "reduced", source)
+        params = _parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source)
+        reduced = ReducedModel(**params)
+        reduced_band = _band(sec, "reduced", source, fs)
+        if sec.get("resonance_hz") is not None:
+            _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
+    if full is None and reduced is None:
+        raise InputError(f"{source}: holds neither a full nor a reduced model (both sections are null)")
+
+    loop = None
+    if d.get("loop") is not None:
+        sec = _section(d["loop"], "loop", source)
+        for key in ("rate_hz", "delay_samples"):
+            if key not in sec:
+                raise InputError(f"{source}: missing key 'loop.{key}'")
+        rate = _positive(sec["rate_hz"], "loop.rate_hz", source)
+        delay = _finite(sec["delay_samples"], "loop.delay_samples", source)
+        if delay < 0 or delay != int(delay) or delay > 1000:
+            raise InputError(f"{source}: loop.delay_samples = {delay!r} must be a whole number of samples (0-1000)")
+        loop = LoopSpec(rate_hz=rate, delay_samples=int(delay))
+
+    intersample = "zoh"
+    etfe_sec = d.get("etfe")
+    if isinstance(etfe_sec, dict) and etfe_sec.get("intersample") is not None:
+        intersample = etfe_sec["intersample"]
+        if intersample not in ("zoh", "bl"):
+            raise InputError(f"{source}: etfe.intersample = {intersample!r} is not 'zoh' or 'bl'")
+
+    return ModelFile(
+        units=_units(d.get("units"), source),
+        full=full,
+        reduced=reduced,
+        sample_rate_hz=fs,
+        loop=loop,
+        band_hz=reduced_band or full_band,
+        full_band_hz=full_band,
+        reduced_band_hz=reduced_band,
+        resonances_hz=resonances,
+        full_delay_s=delay_s,
+        intersample=intersample,
+        source=source,
+        raw=d,
+    )
+
+
+ROTARY_UNITS = {"position": "rad", "force": "N m", "mass": "kg m^2", "stiffness": "N m/rad",
+                "damping": "N m s/rad", "frequency": "Hz", "time": "s"}
+
+
+def units_for_log(position_unit: str, force_unit: str) -> dict:
+    """MODEL.json ``units`` for a log's position and force units.
+
+    The model's parameters are a force per position (stiffness), per velocity (damping) and per
+    acceleration (mass), so their units follow the log's: kg, N/m, N s/m for a linear axis in metres
+    and newtons; kg m^2, N m/rad, N m s/rad for a rotary one; F s^2/X, F/X, F s/X otherwise.
+    """
+    if (position_unit, force_unit) == ("m", "N"):
+        return dict(DEFAULT_UNITS)
+    if (position_unit, force_unit) == ("rad", "N m"):
+        return dict(ROTARY_UNITS)
+    X, F = position_unit, force_unit
+    return {"position": X, "force": F, "mass": f"{F} s^2/{X}", "stiffness": f"{F}/{X}", "damping": f"{F} s/{X}",
+            "frequency": "Hz", "time": "s"}
+
+
+def _units(u, source: str) -> dict:
+    """The ``units`` section over the defaults (m, N, kg, N/m, N s/m, Hz); short strings only."""
+    out = dict(DEFAULT_UNITS)
+    if u is None:
+        return out
+    if not isinstance(u, dict):
+        raise InputError(f"{source}: 'units' must be an object, got {type(u).__name__}")
+    for k, v in u.items():
+        if not (isinstance(k, str) and isinstance(v, str) and len(v) <= 32 and v.isprintable()):
+            raise InputError(f"{source}: units.{k} must be a short printable string, got {v!r:.40}")
+        out[k] = v
+    return out
+
+
+def _section(value, name: str, source: str) -> dict:
+    if not isinstance(value, dict):
+        raise InputError(f"{source}: section {name!r} must be a JSON object or null, got {type(value).__name__}")
+    return value
+
+
+def _finite(value, where: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{source}: {where} = {value!r} is not a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{source}: {where} = {value!r} is not finite")
+    return v
+
+
+def _positive(value, where: str, source: str) -> float:
+    v = _finite(value, where, source)
+    if v <= 0:
+        raise InputError(f"{source}: {where} = {value!r} must be positive")
+    return v
+
+
+def _parameters(sec: dict, name: str, names, source: str) -> dict[str, float]:
+    if "parameters" not in sec:
+        raise InputError(f"{source}: missing key '{name}.parameters'")
+    params = sec["parameters"]
+    if not isinstance(params, dict):
+        raise InputError(f"{source}: {name}.parameters must be a JSON object")
+    out = {}
+    for key in names:
+        if key not in params:
+            raise InputError(f"{source}: missing parameter '{name}.parameters.{key}'")
+        out[key] = _positive(params[key], f"{name}.parameters.{key}", source)
+    return out
+
+
+def _band(sec: dict, name: str, source: str, fs_hz: float) -> tuple[float, float] | None:
+    band = sec.get("band_hz")
+    if band is None:
+        return None
+    where = f"{name}.band_hz"
+    if not isinstance(band, list) or len(band) != 2:
+        raise InputError(f"{source}: {where} = {band!r} must be a list [lo, hi] in Hz")
+    lo = _finite(band[0], f"{where}[0]", source)
+    hi = _finite(band[1], f"{where}[1]", source)
+    if not 0 <= lo < hi:
+        raise InputError(f"{source}: {where} = {band!r} must satisfy 0 <= lo < hi")
+    if hi > fs_hz / 2 * (1 + 1e-9):
+        raise InputError(f"{source}: {where} upper edge {hi!r} Hz is above Nyquist ({fs_hz / 2:g} Hz)")
+    return (lo, hi)
+
+
+def _resonances(value, where: str, source: str) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise InputError(f"{source}: {where} must be a list of frequencies in Hz")
+    out = tuple(_positive(v, f"{where}[{i}]", source) for i, v in enumerate(value))
+    if any(b < a for a, b in zip(out, out[1:])):
+        raise InputError(f"{source}: {where} = {list(out)!r} must be ascending")
+    return out
+
+
+def model_dict(
+    full: FullModel | None,
+    reduced: ReducedModel | None,
+    *,
+    sample_rate_hz: float,
+    reduced_band_hz=None,
+    full_band_hz=None,
+    loop: LoopSpec | None = None,
+    provenance: dict | None = None,
+) -> dict:
+    """A minimal MODEL.json object in the contract's layout (for tests and hand-made models).
+
+    ``teleid fit`` writes richer files (uncertainties, quality); :func:`model_from_dict` accepts both.
+    """
+    d: dict = {
+        "schema": MODEL_SCHEMA,
+        "schema_version": MODEL_SCHEMA_VERSION,
+        "units": dict(DEFAULT_UNITS),
+        "sample_rate_hz": float(sample_rate_hz),
+        "full": None,
+        "reduced": None,
+        "provenance": dict(provenance or {}),
+    }
+    if full is not None:
+        d["full"] = {
+            "parameters": full.parameters(),
+            "uncertainties": {},
+            "resonances_hz": full.resonances_hz(),
+            "band_hz": None if full_band_hz is None else [float(v) for v in full_band_hz],
+            "quality": {},
+        }
+    if reduced is not None:
+        d["reduced"] = {
+            "parameters": reduced.parameters(),
+            "resonance_hz": reduced.resonance_hz,
+            "band_hz": None if reduced_band_hz is None else [float(v) for v in reduced_band_hz],
+            "tuned_for_loop": None,
+        }
+    if loop is not None:
+        d["loop"] = {"rate_hz": float(loop.rate_hz), "delay_samples": int(loop.delay_samples)}
+    return d
+
+def model_document(fr, full_out, full, reduced, testbed, prov, units=None) -> dict:
+    """The MODEL.json object (contract: issue 3); ``units`` from :func:`units_for_log`."""
+    units = dict(DEFAULT_UNITS) if units is None else units
+    doc = {
+        "schema": MODEL_SCHEMA,
+        "schema_version": MODEL_SCHEMA_VERSION,
+        "units": units,
+        "sample_rate_hz": fr.sample_rate_hz,
+        "full": None,
+        "reduced": None,
+        "etfe": {"estimator": fr.estimator, "smooth_bins": fr.smooth_bins, "log_smooth": fr.log_smooth,
+                 "leakage": fr.leakage, "n_records": fr.n_trials, "n_bins": int(fr.f_hz.size), "period_samples": fr.period_samples,
+                 "intersample": fr.intersample, "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]},
+        "full_verdict": {"supported": bool(full.supported), "message": full.message},
+    }
+    if full_out is not None and full_out.model is not None and not full_out.supported:
+        # Written for the record but not as "full": readers would otherwise use a rejected model.
+        doc["full_verdict"]["rejected_fit"] = {"parameters": full_out.model.parameters(),
+                                               "resonances_hz": list(full_out.resonances_hz),
+                                               "nrmse": full_out.nrmse}
+    if full_out is not None and full_out.model is not None and full_out.supported:
+        doc["full"] = {
+            "parameters": full_out.model.parameters(),
+            "uncertainties": full_out.uncertainties,
+            "resonances_hz": list(full_out.resonances_hz),
+            "damping_ratios": list(full_out.damping_ratios),
+            "band_hz": list(full_out.band_hz),
+            "delay_s": full_out.delay_s,
+            "quality": {"nrmse": full_out.nrmse, "supported": bool(full_out.supported),
+                        "message": full_out.message},
+        }
+    if reduced is not None:
+        doc["reduced"] = {
+            "parameters": reduced.model.parameters(),
+            "uncertainties": reduced.uncertainties,
+            "resonance_hz": reduced.model.resonance_hz,
+            "damping_ratio": reduced.model.damping_ratio,
+            "band_hz": list(reduced.band_hz),
+            "quality": {"nrmse": reduced.nrmse, "max_overestimate": reduced.max_overestimate,
+                        # Eq. 6 keeps its sign on the band where Re(Ghat/Gf) < 1
+                        "max_re_ratio": reduced.max_re_ratio, "sign_limit": 1.0 - reduced.sign_margin,
+                        "notes": list(reduced.notes)},
+            "tuned_for_loop": reduced.tuned_for_loop,
+        }
+    if testbed is not None:
+        doc["loop"] = {"rate_hz": testbed.loop.rate_hz, "delay_samples": testbed.loop.delay_samples}
+    doc["provenance"] = prov
+    return json_safe(doc)

@@ -1,0 +1,49 @@
+"""A batch of closed-loop runs of the teleoperator: the simulator's output, the TRACE file's content."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TRACE_SIGNALS = (
+    "master_position_m",
+    "handle_position_m",
+    "slave_position_m",
+    "slave_command_m",
+    "sensed_force_n",
+    "feedback_force_n",
+    "contact_force_n",
+    "hand_force_n",
+    "cancel_estimate_m",
+    "intended_position_m",
+)
+
+
+@dataclass(frozen=True)
+class Trace:
+    """A batch of closed-loop runs: time [s] and, per signal, an array (batch, n_ticks).
+
+    ``master_position_m``/``slave_position_m`` are the true positions at kT (the controller saw them
+    quantised); ``sensed_force_n`` is the force sensor reading, ``feedback_force_n`` the master
+    force actually applied over [kT, (k+1)T), ``contact_force_n`` the true wall force,
+    ``hand_force_n`` the force of the hand on the handle (what the user feels), ``intended_position_m``
+    the hand's anchor in slave coordinates. ``hold_start_s`` is the contact scenario's (the latest
+    of them when the runs have several scenarios; 0 for tracking only).
+    """
+
+    time_s: np.ndarray
+    signals: dict
+    lam: np.ndarray
+    names: tuple
+    fault: np.ndarray
+    fault_tick: np.ndarray
+    saturated_ticks: np.ndarray
+    wall_m: float
+    hold_start_s: float
+    rate_hz: float
+    force_limit_n: float = np.inf  # the master motor's saturation (testbed.master.force_limit)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.signals[key]
+

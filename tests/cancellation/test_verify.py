@@ -1,0 +1,382 @@
+"""`teleid verify`: model- and data-based attenuation (Eq. 6, Fig. 11), warnings, stability, CLI."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli.main import cli
+from sysid.cancellation.filter_design import discretize_reduced
+from sysid.cancellation.verify import (
+    attenuation,
+    cancelled_positions,
+    sign_change,
+    verify,
+)
+from sysid.errors import InputError, ParameterError
+from sysid.identification.excitation import SweepDesign, swept_sine
+from sysid.io.logs import read_log, write_log
+from sysid.io.model_file import load_model, model_dict, model_from_dict
+from sysid.io.recording import Recording, Trial
+from sysid.models import ReducedModel
+from sysid.simulated_rig import simulate_master
+from sysid.teleoperation.internal_loop import (
+    Compensation,
+    default_grid,
+    lambda_max,
+    master_zoh_response,
+)
+from sysid.testbed import DEFAULT_TESTBED
+from tests.conftest import DATA
+
+FIXTURE = DATA / "paper-testbed.h5"
+TESTBED_JSON = DATA / "testbed.json"
+FS = 5000.0
+TRUTH = DEFAULT_TESTBED.master_model()
+F_MODE = TRUTH.resonances_hz()[-1]  # ~72 Hz (testbed docstring)
+
+
+def reduced(mass=None, zeta=0.05) -> ReducedModel:
+    """The brief's truth-based cancellation model: the motor mass on a spring tuned to the mode."""
+    m = TRUTH.motor_mass if mass is None else mass
+    k = m * (2 * np.pi * F_MODE) ** 2
+    return ReducedModel(mass=m, damping=2 * zeta * np.sqrt(k * m), stiffness=k)
+
+
+def model_file(red=None, full=TRUTH, **kw):
+    return model_from_dict(model_dict(full, red or reduced(), sample_rate_hz=FS, **kw), source="MODEL.json")
+
+
+def write_model(path: Path, red=None, **kw) -> Path:
+    path.write_text(json.dumps(model_dict(TRUTH, red or reduced(), sample_rate_hz=FS, **kw)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def ideal_log() -> Recording:
+    """One noise-free trial of the paper's protocol on the ideal (linear, unquantised) testbed."""
+    force = swept_sine(SweepDesign()).force_n
+    x = simulate_master(DEFAULT_TESTBED.ideal(), force, FS)
+    return Recording(trials=(Trial("a", force, x),), sample_rate_hz=FS)
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory, fixture_log) -> Path:
+    """The fixture's first trial alone (the CLI tests check plumbing, not statistics: 3x faster)."""
+    path = tmp_path_factory.mktemp("logs") / "one-trial.h5"
+    t = fixture_log.trials[0]
+    write_log(path, {t.name: (t.force, t.output)}, sample_rate_hz=FS)
+    return path
+
+
+@pytest.fixture(scope="module")
+def fixture_log() -> Recording:
+    return read_log(FIXTURE)
+
+
+# ------------------------------------------------------------------------------------ the pieces
+
+
+def test_attenuation_and_sign_change_on_hand_made_numbers():
+    raw = np.array([1.0, 1.0, 1.0 + 0j, 2.0])
+    canc = np.array([0.5, -0.25, 1j, 0.0])
+    np.testing.assert_array_equal(attenuation(raw, canc), [2.0, 4.0, 1.0, np.inf])
+    # Eq. 6 changes sign when Re(canc/raw) < 0: only the second entry.
+    np.testing.assert_array_equal(sign_change(raw, canc), [False, True, False, False])
+
+
+def test_cancelled_positions_subtract_the_exported_filter(rng):
+    tf = discretize_reduced(reduced(), FS)
+    force = rng.standard_normal((2, 500))
+    x = rng.standard_normal((2, 500))
+    from scipy.signal import lfilter
+
+    np.testing.assert_array_equal(cancelled_positions(force, x, tf), x - lfilter(tf.b, tf.a, force, axis=-1))
+
+
+# ------------------------------------------------------------------------------- physics checks
+
+
+def test_model_attenuation_is_eq6_over_eq1_in_the_sampled_domain(ideal_log):
+    res = verify(model_file(), ideal_log)
+    f = res.f_hz
+    Gf = master_zoh_response(TRUTH, f, FS)
+    Gh = discretize_reduced(reduced(), FS).response(f)
+    # The same formula evaluated independently: equal to rounding.
+    np.testing.assert_allclose(res.attenuation_model, np.abs(Gf) / np.abs(Gf - Gh), rtol=1e-12)
+
+
+def test_data_attenuation_equals_model_attenuation_on_noise_free_data(ideal_log):
+    # On an exact linear simulation (exact ZOH, no noise) the only difference is the ETFE's leakage
+    # residue. Unsmoothed (smooth=1, so the boxcar does not blur the narrow dip of |Gf - Ghat| next to
+    # the mode) the ETFE of the raw position is within 3e-5 of Gf_zoh over 10-100 Hz (measured);
+    # near the mode the cancelled response is ~8x smaller than the raw one, so the same absolute
+    # residue is up to ~0.7 % of it: 1 % per bin. Medians average it out: 0.1 %.
+    # (Above 100 Hz sysid.identification.etfe's estimate of this noise-free log is off by up to 6 % at 100-150 Hz
+    # and 16 % at 150-200 Hz, with either leakage method, so the band stops at 100 Hz.)
+    res = verify(model_file(), ideal_log, band_hz=(20.0, 100.0), smooth=1)
+    sel = (res.f_hz >= 20) & (res.f_hz <= 100)
+    np.testing.assert_allclose(res.attenuation_data[sel], res.attenuation_model[sel], rtol=0.01)
+    np.testing.assert_allclose(res.data_median, res.model_median, rtol=1e-3)
+    np.testing.assert_allclose(res.data_at_mode, res.model_at_mode, rtol=5e-3)
+    # ... and the cancelled ETFE is Gf_zoh - Ghat itself, phase included, not just its magnitude.
+    np.testing.assert_allclose(res.etfe_cancelled[sel], res.model_cancelled[sel], rtol=0.01)
+
+
+def test_model_side_follows_the_fits_delay_and_intersample(ideal_log):
+    # A fitted latency tau multiplies Gf by e^{-j w tau}; "bl" uses the continuous response.
+    d = model_dict(TRUTH, reduced(), sample_rate_hz=FS)
+    d["full"]["delay_s"] = 2e-4
+    d["etfe"] = {"intersample": "bl"}
+    mf = model_from_dict(d)
+    f = np.array([50.0, 72.0, 100.0])
+    tf = discretize_reduced(reduced(), FS)
+    from sysid.cancellation.verify import model_responses
+
+    Gf, Gc = model_responses(mf, tf, f)
+    np.testing.assert_allclose(Gf, TRUTH.response(f) * np.exp(-2j * np.pi * f * 2e-4), rtol=1e-12)
+    np.testing.assert_allclose(Gc, Gf - tf.response(f), rtol=1e-12)
+    d["etfe"] = {"intersample": "foh"}
+    with pytest.raises(InputError, match="etfe.intersample = 'foh'"):
+        model_from_dict(d)
+
+
+def test_perfect_cancellation_model_would_give_unbounded_attenuation():
+    # If the "device" were the reduced model itself, Gf - Ghat is only Tustin-vs-ZOH mismatch:
+    # the attenuation grows as frequency falls (both discretisations agree to O((wT)^2)).
+    from sysid.sampled import filter_response
+
+    red = reduced()
+    tf = discretize_reduced(red, FS)
+    f = np.array([5.0, 50.0])
+    from sysid.sampled import ss_zoh_response
+
+    A = np.array([[0, 1], [-red.stiffness / red.mass, -red.damping / red.mass]])
+    B = np.array([[0], [1 / red.mass]])
+    H = ss_zoh_response(A, B, [[1, 0]], [[0]], f, FS)[:, 0, 0]
+    att = attenuation(H, H - filter_response(tf.b, tf.a, f, FS))
+    assert att[0] > att[1] > 10
+
+
+# --------------------------------------------------------------------- the issue's target (fixture)
+
+
+def test_fixture_attenuation_at_the_structural_mode_meets_the_paper(fixture_log):
+    """Issue 4: data-based >= 3 at the structural mode, model-based within 20 %.
+
+    Made with the truth-based cancellation model (motor mass, resonance at the structural mode,
+    zeta = 0.05) until `teleid fit` lands; see test_fitted_model_on_fixture for the fitted one.
+    """
+    res = verify(model_file(), fixture_log)
+    assert res.data_at_mode >= 3.0, res.data_at_mode
+    assert abs(res.model_at_mode / res.data_at_mode - 1) <= 0.20
+    assert abs(res.model_median / res.data_median - 1) <= 0.20
+    assert res.structural_hz == pytest.approx(F_MODE)
+
+
+def test_fitted_model_on_fixture(tmp_path, fixture_log):
+    """Issue 4's target with the model `teleid fit` makes from the fixture (MODEL.json contract).
+
+    Measured (2026-12-13): data 5.06 and model 5.05 at the mode; predicted lambda_max 5.5 -> 21.
+    """
+    pytest.importorskip("cli.fit", reason="teleid fit is not built yet")
+    model = tmp_path / "model.json"
+    res = CliRunner().invoke(cli, ["fit", str(FIXTURE), "-o", str(model)])
+    assert res.exit_code == 0, res.output
+    out = verify(load_model(model), fixture_log, testbed=DEFAULT_TESTBED)
+    assert out.data_at_mode >= 3.0, out.data_at_mode
+    assert abs(out.model_at_mode / out.data_at_mode - 1) <= 0.20
+    assert abs(out.model_median / out.data_median - 1) <= 0.20
+    # The paper's claim that the attenuation at crossover carries over to the loop (Sec. 6: the
+    # stable force-feedback gain triples).
+    assert out.stability.ratio >= 3.0, out.stability
+
+
+def test_fitted_model_on_the_backlash_fixture(tmp_path):
+    """Paper Sec. 7: with transmission backlash the cancellation still helps (measured: data 5.2,
+    model 4.0 at the mode). The linear full model describes this device less well, so only the
+    data-based figure is held to the paper's factor of three here."""
+    pytest.importorskip("cli.fit", reason="teleid fit is not built yet")
+    log = FIXTURE.with_name("backlash.h5")
+    model = tmp_path / "model.json"
+    res = CliRunner().invoke(cli, ["fit", str(log), "-o", str(model)])
+    assert res.exit_code == 0, res.output
+    out = verify(load_model(model), read_log(log))
+    assert out.data_at_mode >= 3.0 and out.data_median >= 3.0, (out.data_at_mode, out.data_median)
+
+
+# ------------------------------------------------------------------------------------- warnings
+
+
+def test_warns_where_the_model_over_estimates_and_amplifies(ideal_log):
+    # Half the motor mass: Ghat ~ 2 Gf at high frequency, so Gf - Ghat ~ -Gf: Eq. 6 changes sign.
+    res = verify(model_file(reduced(mass=0.5 * TRUTH.motor_mass)), ideal_log, band_hz=(100.0, 150.0))
+    text = " | ".join(res.warnings)
+    assert "model: the cancellation over-estimates" in text and "data: the cancellation over-estimates" in text
+    assert "Eq. 6 changes sign" in text
+    # |Gf - Ghat| ~ |Gf| there: attenuation about 1, not a useful cancellation.
+    assert res.model_median < 1.5
+
+
+def test_no_warnings_where_the_cancellation_works(ideal_log):
+    modal = reduced(mass=TRUTH.motor_mass * (TRUTH.motor_mass + TRUTH.handle_mass) / TRUTH.handle_mass)
+    res = verify(model_file(modal), ideal_log, band_hz=(68.0, 110.0))
+    assert res.warnings == ()
+    assert res.model_min > 1 and res.data_min > 1
+
+
+def test_amplification_warning_near_the_antiresonance(ideal_log):
+    # Gf has a zero near 38 Hz (testbed docstring): any non-zero Ghat amplifies there.
+    res = verify(model_file(), ideal_log, band_hz=(30.0, 45.0))
+    assert any("amplifies the loop" in w and "Hz" in w for w in res.warnings)
+    assert res.model_min < 1 and res.data_min < 1
+
+
+# ----------------------------------------------------------------------------------------- bands
+
+
+def test_default_band_comes_from_the_reduced_model_then_the_mode(ideal_log):
+    res = verify(model_file(reduced_band_hz=[50.0, 150.0]), ideal_log)
+    assert res.band_hz == (50.0, 150.0) and "band_hz" in res.band_source
+    res = verify(model_file(), ideal_log)
+    np.testing.assert_allclose(res.band_hz, (F_MODE * 2 / 3, F_MODE * 1.5), rtol=1e-12)
+
+
+@pytest.mark.parametrize("band, fragment", [((100.0, 50.0), "below the upper edge"),
+                                            ((50.0, 50.0), "below the upper edge"),
+                                            ((50.0, 2500.0), "Nyquist (2500 Hz)"),
+                                            ((-1.0, 50.0), "non-negative")])
+def test_bad_bands_are_refused(ideal_log, band, fragment):
+    with pytest.raises(ParameterError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        verify(model_file(), ideal_log, band_hz=band)
+
+
+def test_structural_mode_outside_the_band_is_a_warning(ideal_log):
+    res = verify(model_file(), ideal_log, band_hz=(100.0, 150.0))
+    assert any("structural resonance 71.99 Hz lies outside the band" in w for w in res.warnings)
+    assert res.model_at_mode is None and res.data_at_mode is None
+
+
+def test_band_without_excitation_is_refused(ideal_log):
+    with pytest.raises(InputError, match="bin"):
+        verify(model_file(), ideal_log, band_hz=(1000.0, 1001.0))
+
+
+def test_models_without_a_section(ideal_log):
+    # No full model: the data-based figures alone, with a warning; no loop analysis.
+    res = verify(model_file(full=None), ideal_log, band_hz=(50.0, 100.0))
+    full = verify(model_file(), ideal_log, band_hz=(50.0, 100.0))
+    assert res.data_median == full.data_median and np.isnan(res.model_median)
+    assert res.to_dict()["attenuation"]["model_median"] is None
+    assert any("no full model" in w for w in res.warnings)
+    with pytest.raises(InputError, match="needs both the full and the reduced model"):
+        verify(model_file(full=None), ideal_log, testbed=DEFAULT_TESTBED)
+    d = model_dict(TRUTH, None, sample_rate_hz=FS)
+    with pytest.raises(InputError, match="no reduced model"):
+        verify(model_from_dict(d), ideal_log)
+
+
+# -------------------------------------------------------------------------------------- stability
+
+
+def test_loop_stability_matches_sysid_loop(ideal_log):
+    res = verify(model_file(), ideal_log, testbed=DEFAULT_TESTBED, lam=1.0)
+    s = res.stability
+    tf = discretize_reduced(reduced(), DEFAULT_TESTBED.loop.rate_hz)
+    grid = default_grid(DEFAULT_TESTBED.loop.rate_hz, n=20000)  # verify's grid
+    std = lambda_max(TRUTH, DEFAULT_TESTBED, f_hz=grid).lambda_max
+    can = lambda_max(TRUTH, DEFAULT_TESTBED, compensation=Compensation(cancel_ba=tf.ba), f_hz=grid).lambda_max
+    np.testing.assert_allclose([s.lambda_max_standard, s.lambda_max_cancellation], [std, can], rtol=1e-12)
+    # On lambda_max's default 4000-point grid the linear interpolation of the crossing moves it by
+    # < 1 % (the cancelled locus turns sharply near its crossing).
+    coarse = lambda_max(TRUTH, DEFAULT_TESTBED, compensation=Compensation(cancel_ba=tf.ba)).lambda_max
+    np.testing.assert_allclose(s.lambda_max_cancellation, coarse, rtol=0.01)
+    assert s.ratio == pytest.approx(s.lambda_max_cancellation / s.lambda_max_standard)
+    np.testing.assert_allclose(s.margins_standard.gain_margin, s.lambda_max_standard, rtol=1e-12)  # lam = 1
+    # The band was widened to hold the standard loop's limit frequency.
+    assert res.band_hz[0] <= s.frequency_standard_hz <= res.band_hz[1]
+    if s.ratio < 1:
+        assert any(w.startswith("loop:") for w in res.warnings)
+
+
+# -------------------------------------------------------------------------------------------- CLI
+
+
+def run(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+def test_cli_json_contract_plot_and_min_attenuation(tmp_path, short_log):
+    model = write_model(tmp_path / "m.json")
+    js, png = tmp_path / "v.json", tmp_path / "fig11.png"
+    res = run("verify", model, short_log, "--loop", TESTBED_JSON, "--json", js, "--plot", png,
+              "--min-attenuation", 1.5)
+    assert res.exit_code == 0, res.output
+    assert "PASS" in res.output
+    d = json.loads(js.read_text())
+    for key in ("band_hz", "model_min", "model_median", "data_min", "data_median"):
+        assert key in d["attenuation"]
+    for key in ("lambda_max_standard", "lambda_max_cancellation", "ratio"):
+        assert isinstance(d["stability"][key], float)
+    assert isinstance(d["warnings"], list) and d["check"] == {"min_attenuation": 1.5, "passed": True}
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    median = d["attenuation"]["data_median"]
+
+    # Above the measured median: exit 1 with a clear message, outputs still written (for CI logs).
+    res = run("verify", model, short_log, "--loop", TESTBED_JSON, "--json", js, "--min-attenuation", median * 1.01,
+              "--force")
+    assert res.exit_code == 1
+    assert "FAIL: data-based median attenuation" in res.output and "below --min-attenuation" in res.output
+    assert json.loads(js.read_text())["check"]["passed"] is False
+    # Exactly at the median passes (>=).
+    assert run("verify", model, short_log, "--loop", TESTBED_JSON, "--min-attenuation", median * (1 - 1e-9)).exit_code == 0
+
+
+def test_cli_refuses_existing_outputs_and_bad_band_before_work(tmp_path, short_log):
+    model = write_model(tmp_path / "m.json")
+    js = tmp_path / "v.json"
+    js.write_text("{}")
+    res = run("verify", model, short_log, "--json", js)
+    assert res.exit_code == 1 and "exists" in res.output and js.read_text() == "{}"
+    res = run("verify", model, short_log, "--band", 80, 40, "--json", tmp_path / "w.json")
+    assert res.exit_code == 1 and "band lower edge 80 Hz must be below the upper edge 40 Hz" in res.output
+    assert not (tmp_path / "w.json").exists()
+    res = run("verify", model, short_log, "--band", 40, 2600)
+    assert res.exit_code == 1 and "Nyquist (2500 Hz)" in res.output
+
+
+def test_cli_refuses_velocity_logs(tmp_path):
+    force = swept_sine(SweepDesign(duration_s=0.5)).force_n
+    log = tmp_path / "vel.h5"
+    write_log(log, {"t": (force, np.cumsum(force) * 1e-6)}, sample_rate_hz=FS, output_kind="velocity")
+    res = run("verify", write_model(tmp_path / "m.json"), log)
+    assert res.exit_code == 1 and "position logs" in res.output
+
+
+def test_cli_verifies_an_exported_filter_and_checks_its_rate(tmp_path, short_log):
+    model = write_model(tmp_path / "m.json")
+    filt = tmp_path / "f.json"
+    assert run("export", model, "-o", filt).exit_code == 0
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    assert run("verify", model, short_log, "--json", a).exit_code == 0
+    res = run("verify", model, short_log, "--filter", filt, "--json", b)
+    assert res.exit_code == 0, res.output
+    # export and verify share one discretisation: identical figures.
+    assert json.loads(a.read_text())["attenuation"] == json.loads(b.read_text())["attenuation"]
+    assert run("export", model, "-o", filt, "--rate", 4000, "--force").exit_code == 0
+    res = run("verify", model, short_log, "--filter", filt)
+    assert res.exit_code == 1 and "filter runs at 4000 Hz but the logs at 5000 Hz" in res.output
+    assert run("export", model, "-o", filt, "--force").exit_code == 0
+    res = run("verify", model, short_log, "--filter", filt, "--prewarp-hz", 72)
+    assert res.exit_code == 1 and "not both" in res.output
+
+
+def test_log_without_excitation_is_refused_naming_the_file(tmp_path):
+    log = tmp_path / "still.h5"
+    n = 3000
+    write_log(log, {"t0": (np.zeros(n), np.zeros(n))}, sample_rate_hz=FS)
+    res = run("verify", write_model(tmp_path / "m.json"), log, "--json", tmp_path / "v.json")
+    assert res.exit_code == 1 and str(log) in res.output and "constant" in res.output
+    assert not (tmp_path / "v.json").exists()

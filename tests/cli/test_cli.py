@@ -1,0 +1,136 @@
+"""The command group: version, instant help, error conversion, overwrite protection, record."""
+
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+from click.testing import CliRunner
+
+from cli.main import cli
+from sysid import __version__
+from sysid.io.logs import read_log
+from tests.conftest import DATA, ROOT
+
+
+def test_version():
+    r = CliRunner().invoke(cli, ["--version"])
+    assert r.exit_code == 0 and __version__ in r.output
+
+
+def test_help_lists_commands_without_heavy_imports():
+    """`teleid --help` must stay instant: no scipy, matplotlib or h5py at import or listing time."""
+    code = (
+        "import sys; from click.testing import CliRunner; from cli.main import cli; "
+        "r = CliRunner().invoke(cli, ['--help']); assert r.exit_code == 0, r.output; "
+        "heavy = [m for m in ('scipy', 'matplotlib', 'h5py') if m in sys.modules]; "
+        "print(r.output); assert not heavy, heavy"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    for name in ("excite", "record"):
+        assert name in out.stdout
+
+
+def test_project_error_is_one_line_without_traceback(tmp_path):
+    r = CliRunner().invoke(cli, ["record", "-e", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "o.h5")])
+    assert r.exit_code == 1
+    assert r.output.strip().count("\n") == 0
+    assert r.output.startswith("Error: ") and "missing.h5: no such file" in r.output
+    assert "Traceback" not in r.output
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_debug_shows_the_exception(tmp_path):
+    r = CliRunner().invoke(cli, ["--debug", "record", "-e", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "o.h5")])
+    assert r.exit_code != 0 and r.exception is not None
+    assert "no such file" in str(r.exception)
+
+
+def test_usage_error_exit_status_2(tmp_path):
+    r = CliRunner().invoke(cli, ["excite"])  # -o is required
+    assert r.exit_code == 2
+
+
+def test_outputs_are_never_overwritten_without_force(tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "exc.h5"
+    out.write_bytes(b"precious")
+    r = runner.invoke(cli, ["excite", "-o", str(out)])
+    assert r.exit_code == 1 and "output exists; use --force" in r.output
+    assert out.read_bytes() == b"precious"
+    r = runner.invoke(cli, ["excite", "-o", str(out), "--force"])
+    assert r.exit_code == 0, r.output
+    assert out.read_bytes()[:4] == b"\x89HDF"
+    assert not list(tmp_path.glob(".teleid-tmp-*"))
+
+
+def test_record_writes_a_valid_log_deterministically(tmp_path):
+    runner = CliRunner()
+    exc = tmp_path / "e.h5"
+    assert runner.invoke(cli, ["excite", "-o", str(exc), "--duration", "0.5"]).exit_code == 0
+    for name, seed in (("a", 5), ("b", 5), ("c", 6)):
+        r = runner.invoke(cli, ["record", "-e", str(exc), "-o", str(tmp_path / f"{name}.h5"), "--trials", "2", "--seed", str(seed)])
+        assert r.exit_code == 0, r.output
+    a, b, c = (read_log(tmp_path / f"{n}.h5") for n in "abc")
+    assert a.n_trials == 2 and a.sample_rate_hz == 5000.0
+    np.testing.assert_array_equal(a.trials[1].output, b.trials[1].output)
+    assert not np.array_equal(a.trials[1].output, c.trials[1].output)
+    assert not np.array_equal(a.trials[0].output, a.trials[1].output)  # independent noise per trial
+    with h5py.File(tmp_path / "a.h5") as h5:
+        for key in ("tool_version", "command", "testbed", "seed", "created"):
+            assert key in h5.attrs
+
+
+def test_record_plot_is_written(tmp_path):
+    runner = CliRunner()
+    exc = tmp_path / "e.h5"
+    runner.invoke(cli, ["excite", "-o", str(exc), "--duration", "0.5"])
+    r = runner.invoke(cli, ["record", "-e", str(exc), "-o", str(tmp_path / "l.h5"), "--plot", str(tmp_path / "f9.png")])
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "f9.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_record_refuses_a_log_as_excitation():
+    r = CliRunner().invoke(cli, ["record", "-e", str(DATA / "paper-testbed.h5"), "-o", "/nonexistent/x.h5"])
+    assert r.exit_code == 1 and "schema is 'teleid-log', expected 'teleid-excitation'" in r.output
+
+
+def test_fit_model_units_follow_the_log(tmp_path):
+    """A CSV log of a rotary axis (rad, N m) gives a model in kg m^2, N m/rad, N m s/rad and a
+    filter from force [N m] to position [rad]; a log that declares its units (HDF5) refuses a
+    contradicting option; a MODEL.json whose units are not short strings is refused."""
+    import json
+
+    from sysid.io.logs import write_csv_trial
+
+    rec = read_log([DATA / "paper-testbed.h5"])
+    paths = []
+    for i, tr in enumerate(rec.trials):
+        p = tmp_path / f"t{i}.csv"
+        write_csv_trial(p, np.arange(tr.force.size) / rec.sample_rate_hz, tr.force, tr.output)
+        paths.append(str(p))
+    out = tmp_path / "m.json"
+    r = CliRunner().invoke(cli, ["fit", *paths, "-o", str(out), "--position-unit", "rad", "--force-unit", "N m"])
+    assert r.exit_code == 0, r.output
+    u = json.loads(out.read_text())["units"]
+    assert (u["position"], u["force"], u["mass"], u["stiffness"], u["damping"]) == \
+        ("rad", "N m", "kg m^2", "N m/rad", "N m s/rad")
+    r = CliRunner().invoke(cli, ["export", str(out), "-o", str(tmp_path / "f.json")])
+    assert r.exit_code == 0, r.output
+    assert "kg m^2" in r.output and "N m/rad" in r.output
+    f = json.loads((tmp_path / "f.json").read_text())
+    assert (f["input"], f["output"]) == ("force [N m]", "position [rad]")
+    r = CliRunner().invoke(cli, ["fit", paths[0], paths[1], "-o", str(tmp_path / "v.json"), "--position-unit", "V",
+                                 "--force-unit", "V"])
+    assert r.exit_code == 0, r.output
+    u = json.loads((tmp_path / "v.json").read_text())["units"]
+    assert (u["mass"], u["stiffness"], u["damping"]) == ("V s^2/V", "V/V", "V s/V")
+    r = CliRunner().invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(tmp_path / "x.json"),
+                                 "--position-unit", "rad"])
+    assert r.exit_code == 1 and "declares position_unit 'm'" in r.output
+    d = json.loads(out.read_text())
+    d["units"]["mass"] = "x" * 1000
+    (tmp_path / "bad.json").write_text(json.dumps(d))
+    r = CliRunner().invoke(cli, ["export", str(tmp_path / "bad.json"), "-o", str(tmp_path / "g.json")])
+    assert r.exit_code == 1 and "units.mass" in r.output

@@ -1,0 +1,287 @@
+"""FILTER.json write/read, the Python stepper, MODEL.json validation and `teleid export`."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from scipy.signal import bilinear, lfilter
+
+from cli.main import cli
+from sysid.cancellation.filter_design import discretize_reduced
+from sysid.errors import InputError
+from sysid.io.filter_file import DiscreteFilter, filter_dict, load_filter, write_filter
+from sysid.io.model_file import LoopSpec, load_model, model_dict
+from sysid.models import ReducedModel
+from sysid.testbed import DEFAULT_TESTBED
+
+FS = 5000.0
+
+
+def truth_reduced() -> ReducedModel:
+    full = DEFAULT_TESTBED.master_model()
+    m = full.motor_mass
+    k = m * (2 * np.pi * full.resonances_hz()[-1]) ** 2
+    return ReducedModel(mass=m, damping=2 * 0.05 * np.sqrt(k * m), stiffness=k)
+
+
+def write_model(path: Path, *, loop=None, **changes) -> Path:
+    d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=FS,
+                   reduced_band_hz=[40.0, 200.0], loop=loop)
+    d.update(changes)
+    path.write_text(json.dumps(d))
+    return path
+
+
+def run(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args])
+
+
+# ------------------------------------------------------------------------------------- MODEL.json
+
+
+def test_model_round_trips(tmp_path):
+    mf = load_model(write_model(tmp_path / "m.json", loop=LoopSpec(4000.0, 2)))
+    assert mf.full == DEFAULT_TESTBED.master_model()
+    assert mf.reduced == truth_reduced()
+    assert mf.sample_rate_hz == FS and mf.loop == LoopSpec(4000.0, 2)
+    assert mf.band_hz == (40.0, 200.0)
+    np.testing.assert_allclose(mf.structural_resonance_hz, 71.99, atol=0.01)  # testbed docstring: ~72 Hz
+
+
+def _mutated(tmp_path, mutate) -> Path:
+    d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=FS)
+    mutate(d)
+    p = tmp_path / "bad.json"
+    p.write_text(json.dumps(d))
+    return p
+
+
+@pytest.mark.parametrize(
+    "mutate, fragment",
+    [
+        (lambda d: d.update(schema="teleid-log"), "schema is 'teleid-log'"),
+        (lambda d: d.update(schema_version=2), "schema_version 2"),
+        (lambda d: d.pop("sample_rate_hz"), "'sample_rate_hz'"),
+        (lambda d: d.pop("reduced"), "section 'reduced'"),
+        (lambda d: d.update(full=None, reduced=None), "neither"),
+        (lambda d: d["reduced"]["parameters"].pop("mass"), "reduced.parameters.mass"),
+        (lambda d: d["reduced"]["parameters"].update(mass="heavy"), "reduced.parameters.mass = 'heavy' is not a number"),
+        (lambda d: d["reduced"]["parameters"].update(damping=0), "reduced.parameters.damping = 0 must be positive"),
+        (lambda d: d["reduced"]["parameters"].update(stiffness=-3.0), "reduced.parameters.stiffness = -3.0 must be positive"),
+        (lambda d: d["full"]["parameters"].update(motor_mass=0.0), "full.parameters.motor_mass = 0.0 must be positive"),
+        (lambda d: d["full"]["parameters"].update(user_damping=True), "full.parameters.user_damping = True is not a number"),
+        (lambda d: d["full"].update(parameters=[1, 2]), "full.parameters must be a JSON object"),
+        (lambda d: d.update(full="yes"), "section 'full' must be a JSON object"),
+        (lambda d: d["reduced"].update(band_hz=[200, 40]), "reduced.band_hz"),
+        (lambda d: d["reduced"].update(band_hz=[40, 4000]), "above Nyquist"),
+        (lambda d: d.update(loop={"rate_hz": 5000.0}), "loop.delay_samples"),
+        (lambda d: d["full"].update(delay_s=-1e-3), "full.delay_s = -0.001 must lie in [0, 1) s"),
+        (lambda d: d.update(loop={"rate_hz": 5000.0, "delay_samples": 1.5}), "whole number"),
+    ],
+)
+def test_model_errors_name_the_field(tmp_path, mutate, fragment):
+    p = _mutated(tmp_path, mutate)
+    with pytest.raises(InputError) as exc:
+        load_model(p)
+    msg = str(exc.value)
+    assert str(p) in msg and fragment in msg and "\n" not in msg
+
+
+def test_model_non_finite_number_is_refused(tmp_path):
+    d = model_dict(None, truth_reduced(), sample_rate_hz=FS)
+    text = json.dumps(d).replace(json.dumps(truth_reduced().mass), "NaN", 1)  # Python's json writes NaN
+    p = tmp_path / "nan.json"
+    p.write_text(text)
+    with pytest.raises(InputError, match=r"reduced.parameters.mass = nan is not finite"):
+        load_model(p)
+
+
+@pytest.mark.parametrize(
+    "content, fragment",
+    [(b"", "empty file"), (b"  \n", "empty file"), (bytes(range(256)) * 4, "not a UTF-8"),
+     (b"{not json", "not valid JSON"), (b"[1, 2]", "JSON object"), (b"[" * 100000, "not valid JSON")],
+)
+def test_model_bad_files(tmp_path, content, fragment):
+    p = tmp_path / "m.json"
+    p.write_bytes(content)
+    with pytest.raises(InputError, match=fragment):
+        load_model(p)
+    with pytest.raises(InputError, match="no such file"):
+        load_model(tmp_path / "missing.json")
+
+
+# ------------------------------------------------------------------------------------ FILTER.json
+
+
+def test_filter_json_round_trips(tmp_path):
+    red = truth_reduced()
+    tf = discretize_reduced(red, FS, prewarp_hz=72.0)
+    written = write_filter(tmp_path / "f.json", tf, reduced=red, provenance={"command": "test"})
+    d = json.loads((tmp_path / "f.json").read_text())
+    assert d == written
+    assert d["schema"] == "teleid-filter" and d["schema_version"] == 1 and d["method"] == "tustin"
+    assert d["prewarp_hz"] == 72.0 and d["sample_rate_hz"] == FS and d["a"][0] == 1.0
+    assert d["reduced"] == red.parameters()
+    filt = load_filter(tmp_path / "f.json")
+    # JSON floats are written with repr: the coefficients come back bit for bit.
+    np.testing.assert_array_equal(filt.b, tf.b)
+    np.testing.assert_array_equal(filt.a, tf.a)
+    assert filt.sample_rate_hz == FS and filt.prewarp_hz == 72.0 and filt.reduced == red
+    # sos describes the same filter (tf2sos of a biquad: one section equal to (b, a)).
+    np.testing.assert_allclose(np.ravel(d["sos"]), list(tf.b) + list(tf.a), rtol=1e-12)
+
+
+def test_write_filter_refuses_unstable(tmp_path):
+    from sysid.errors import ParameterError
+    from sysid.sampled import DiscreteTF
+
+    bad = DiscreteTF(b=(1.0, 0.0, 0.0), a=(1.0, -2.0, 1.0201), sample_rate_hz=FS)  # |p| = 1.01
+    with pytest.raises(ParameterError, match="unit circle"):
+        write_filter(tmp_path / "f.json", bad, reduced=None)
+    assert not (tmp_path / "f.json").exists()
+
+
+def _filter_file(tmp_path, mutate) -> Path:
+    d = filter_dict(discretize_reduced(truth_reduced(), FS), reduced=truth_reduced())
+    mutate(d)
+    p = tmp_path / "f.json"
+    p.write_text(json.dumps(d))
+    return p
+
+
+@pytest.mark.parametrize(
+    "mutate, fragment",
+    [
+        (lambda d: d.update(a=[1.0, -2.0, 1.0201], sos=None), "outside the unit circle"),
+        (lambda d: d.update(a=[1.0, -2.0, 1.0201]), "outside the unit circle"),
+        (lambda d: d.update(a=[1.0, -1.0, 0.0], sos=None), "on or outside"),
+        (lambda d: d.update(a=[2.0] + d["a"][1:], sos=None), "a[0] = 2.0 must be 1"),
+        (lambda d: d.update(b=d["b"][:2]), "b has 2 coefficients but a has 3"),
+        (lambda d: d.update(b=[1.0, "x", 0.0]), "b[1] = 'x' is not a number"),
+        (lambda d: d.update(schema="teleid-model"), "schema is 'teleid-model'"),
+        (lambda d: d.update(schema_version=3), "schema_version 3"),
+        (lambda d: d.pop("prewarp_hz"), "missing key 'prewarp_hz'"),
+        (lambda d: d.update(prewarp_hz=2500.0), "prewarp_hz = 2500.0"),
+        (lambda d: d.update(method="zoh"), "method 'zoh'"),
+        (lambda d: d.update(sample_rate_hz=0), "sample_rate_hz = 0.0 must be positive"),
+        (lambda d: d.update(sos=[[1, 2, 3, 1, 0, 0]]), "sos does not describe the same filter"),
+        (lambda d: d.update(b=[0.0] * 40, a=[1.0] + [0.0] * 39, sos=None), "at most 33"),
+    ],
+)
+def test_load_filter_refuses_bad_files(tmp_path, mutate, fragment):
+    p = _filter_file(tmp_path, mutate)
+    with pytest.raises(InputError) as exc:
+        load_filter(p)
+    assert fragment in str(exc.value) and str(p) in str(exc.value)
+
+
+def test_load_filter_refuses_nan_and_garbage(tmp_path):
+    p = tmp_path / "f.json"
+    d = filter_dict(discretize_reduced(truth_reduced(), FS), reduced=None)
+    p.write_text(json.dumps(d).replace('"b": [', '"b": [NaN, ', 1).replace(
+        '"sos"', '"x"'))
+    with pytest.raises(InputError, match="not finite|not a number"):
+        load_filter(p)
+    p.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
+    with pytest.raises(InputError, match="UTF-8"):
+        load_filter(p)
+
+
+# ---------------------------------------------------------------------------------------- stepper
+
+
+def test_stepper_equals_lfilter_bit_for_bit(rng):
+    filt = DiscreteFilter(*discretize_reduced(truth_reduced(), FS).ba, FS)
+    force = rng.standard_normal(2000)
+    ref = lfilter(filt.b, filt.a, force)
+    stepped = np.array([filt.step(f) for f in force])
+    # Same recursion, same order of operations as scipy's C loop: identical doubles.
+    np.testing.assert_array_equal(stepped, ref)
+    np.testing.assert_array_equal(filt.lfilter(force), ref)
+    filt.reset()
+    np.testing.assert_array_equal(filt.state, np.zeros(2))
+    assert filt.step(force[0]) == ref[0]
+
+
+def test_stepper_response_is_the_reduced_model_at_low_frequency():
+    red = truth_reduced()
+    filt = DiscreteFilter(*discretize_reduced(red, FS).ba, FS)
+    f = np.array([1.0, 10.0, 50.0])
+    # Tustin's frequency warping: w_d = 2 fs tan(w T/2) ~ w (1 + (w T)^2/12); at 50 Hz the relative
+    # shift is 1e-4 and the resonance (72 Hz, zeta 0.05) amplifies it to ~1e-3.
+    np.testing.assert_allclose(filt.response(f), red.response(f), rtol=2e-3)
+
+
+def test_stepper_refuses_unstable_coefficients():
+    with pytest.raises(Exception, match="unit circle"):
+        DiscreteFilter([1.0, 0.0, 0.0], [1.0, -2.0, 1.0201], FS)
+
+
+# ------------------------------------------------------------------------------------------ CLI
+
+
+def test_export_cli_without_prewarp_writes_scipy_bilinear(tmp_path):
+    model = write_model(tmp_path / "m.json")
+    out = tmp_path / "f.json"
+    res = run("export", model, "-o", out)
+    assert res.exit_code == 0, res.output
+    d = json.loads(out.read_text())
+    b_ref, a_ref = bilinear(*truth_reduced().tf(), fs=5000.0)
+    np.testing.assert_array_equal(d["a"], a_ref)
+    np.testing.assert_array_equal(d["b"], np.concatenate([b_ref, np.zeros(3 - len(b_ref))]))
+    assert d["sample_rate_hz"] == 5000.0 and d["prewarp_hz"] is None
+    assert d["provenance"]["command"].startswith("teleid") and d["provenance"]["model"] == str(model)
+    assert "Wrote" in res.output
+    # Refuses to overwrite without --force, and overwrites with it.
+    res = run("export", model, "-o", out)
+    assert res.exit_code == 1 and "exists" in res.output
+    assert run("export", model, "-o", out, "--force").exit_code == 0
+
+
+def test_export_cli_rate_precedence_and_prewarp(tmp_path):
+    model = write_model(tmp_path / "m.json", loop=LoopSpec(2000.0, 1))
+    out = tmp_path / "f.json"
+    assert run("export", model, "-o", out).exit_code == 0
+    assert json.loads(out.read_text())["sample_rate_hz"] == 2000.0  # model's loop
+    assert run("export", model, "-o", out, "--rate", 8000, "--prewarp-hz", 72, "--force").exit_code == 0
+    d = json.loads(out.read_text())
+    assert d["sample_rate_hz"] == 8000.0 and d["prewarp_hz"] == 72.0
+    filt = load_filter(out)
+    np.testing.assert_allclose(filt.response([72.0])[0], truth_reduced().response(72.0), rtol=1e-9)
+
+
+@pytest.mark.parametrize("prewarp", ["2500", "3000", "0", "-1"])
+def test_export_cli_refuses_prewarp_outside_range(tmp_path, prewarp):
+    model = write_model(tmp_path / "m.json")
+    out = tmp_path / "f.json"
+    res = run("export", model, "-o", out, "--prewarp-hz", prewarp)
+    assert res.exit_code == 1
+    assert res.output.startswith("Error: prewarp frequency")
+    if float(prewarp) >= 2500:
+        assert "Nyquist (2500 Hz" in res.output
+    assert not out.exists()
+
+
+def test_export_cli_refuses_bad_models_without_output(tmp_path):
+    p = _mutated(tmp_path, lambda d: d["reduced"]["parameters"].update(stiffness=0.0))
+    out = tmp_path / "f.json"
+    res = run("export", p, "-o", out)
+    assert res.exit_code == 1 and "reduced.parameters.stiffness = 0.0 must be positive" in res.output
+    p = _mutated(tmp_path, lambda d: d.update(reduced=None))
+    res = run("export", p, "-o", out)
+    assert res.exit_code == 1 and "no reduced model" in res.output
+    assert not out.exists()
+    assert [x.name for x in tmp_path.iterdir()] == ["bad.json"]  # no temporary left behind
+
+
+def test_export_cli_refuses_an_existing_header_before_writing_anything(tmp_path):
+    model = write_model(tmp_path / "m.json")
+    out, hdr = tmp_path / "f.json", tmp_path / "cancel.h"
+    hdr.write_text("/* mine */\n")
+    res = run("export", model, "-o", out, "--c-header", hdr)
+    assert res.exit_code == 1 and str(hdr) in res.output and "exists" in res.output
+    assert not out.exists() and hdr.read_text() == "/* mine */\n"
+    res = run("export", model, "-o", out, "--c-header", out)
+    assert res.exit_code == 1 and "named twice" in res.output

@@ -1,0 +1,323 @@
+"""The closed-loop simulator against the linear analysis, the criterion, and the safety behaviour."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.signal import butter, hilbert, sosfiltfilt
+
+from sysid.cancellation.filter_design import reduced_from_truth, tustin_ba
+from sysid.errors import ParameterError
+from sysid.sampled import zoh_matrices
+from sysid.teleoperation.compensators import compensation_for
+from sysid.teleoperation.criterion import contact_stable
+from sysid.teleoperation.gain_sweep import sweep
+from sysid.teleoperation.internal_loop import Compensation, lambda_max
+from sysid.teleoperation.scenarios import ContactScenario
+from sysid.teleoperation.simulate import simulate
+from sysid.testbed import DEFAULT_TESTBED
+
+TB = DEFAULT_TESTBED
+FS = TB.loop.rate_hz
+
+
+def closed_loop_matrix(testbed, lam, *, mu=1.0, cancel_ba=None):
+    """Phi of the linear (always-in-contact) closed loop, built here from the equations, independently
+    of sysid.teleoperation.simulate: state [Xm(4), p, v, Ff fifo (d), u fifo (d), e_prev, cancel filter state]."""
+    A, B, _, _ = testbed.master_model().state_space()
+    Ad, Bd = zoh_matrices(A, B, 1 / FS)
+    sl, env = testbed.slave, testbed.environment
+    Ac = np.array([[0, 1], [-env.stiffness / sl.mass, -env.damping / sl.mass]])
+    Pc, Gc = zoh_matrices(Ac, np.array([[0], [1 / sl.mass]]), 1 / FS)
+    d = testbed.loop.delay_samples
+    b, a = cancel_ba if cancel_ba is not None else (np.zeros(3), np.array([1.0, 0, 0]))
+    nz = len(a) - 1
+    n = 6 + 2 * d + 1 + nz
+
+    def step(s):
+        Xm, p, v = s[:4], s[4], s[5]
+        fF, fu, e_prev, z = s[6:6 + d], s[6 + d:6 + 2 * d], s[6 + 2 * d], s[7 + 2 * d:].copy()
+        Fs = env.stiffness * p + env.damping * v
+        F = -lam * Fs
+        F_app = fF[0] if d else F
+        xhat = b[0] * F_app + z[0]
+        for i in range(nz - 1):
+            z[i] = z[i + 1] + b[i + 1] * F_app - a[i + 1] * xhat
+        z[nz - 1] = b[nz] * F_app - a[nz] * xhat
+        e = mu * (Xm[0] - xhat) - p
+        u = sl.kp * e + sl.kd * FS * (e - e_prev)
+        u_app = fu[0] if d else u
+        out = np.zeros(n)
+        out[:4] = Ad @ Xm + Bd[:, 0] * F_app
+        out[4:6] = Pc @ np.array([p, v]) + Gc[:, 0] * u_app
+        out[6:6 + d] = np.append(fF[1:], F)
+        out[6 + d:6 + 2 * d] = np.append(fu[1:], u)
+        out[6 + 2 * d] = e
+        out[7 + 2 * d:] = z
+        return out
+
+    return np.column_stack([step(col) for col in np.eye(n)])
+
+
+def spectral_radius(testbed, lam, **kw):
+    return np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(testbed, lam, **kw))))
+
+
+@pytest.mark.parametrize("with_cancellation", [False, True])
+def test_eigenvalues_cross_the_unit_circle_at_the_nyquist_limit(with_cancellation):
+    ba = tustin_ba(reduced_from_truth(TB.master_model()), FS) if with_cancellation else None
+    lim = lambda_max(TB.master_model(), TB, compensation=Compensation(cancel_ba=ba)).lambda_max
+    # Two independent routes to the same limit: Nyquist of L1 (sysid.teleoperation.internal_loop) and the closed-loop
+    # eigenvalues; 2 % brackets the grid interpolation of the Nyquist crossing.
+    assert spectral_radius(TB, 0.98 * lim, cancel_ba=ba) < 1.0 < spectral_radius(TB, 1.02 * lim, cancel_ba=ba)
+
+
+def test_linear_contact_decays_at_the_dominant_pole_rate():
+    lam = 4.5
+    eig = np.linalg.eigvals(closed_loop_matrix(TB, lam))
+    # The dominant pole is the lightly damped contact-loop mode near the structural resonance.
+    osc = eig[np.abs(eig.imag) > 1e-6]
+    z = osc[np.argmax(np.abs(osc))]
+    rate_s = FS * np.log(np.abs(z))  # envelope exponent [1/s]
+    f_hz = abs(np.angle(z)) * FS / (2 * np.pi)
+    tr = simulate(TB.ideal(), lam=lam, bilateral=True, record=("slave_position_m",),
+                  scenario=ContactScenario(duration_s=3.0))
+    x = sosfiltfilt(butter(4, [f_hz / 1.5, f_hz * 1.5], "bandpass", fs=FS, output="sos"), tr["slave_position_m"][0])
+    env = np.abs(hilbert(x))
+    t = tr.time_s
+    sel = (t > tr.hold_start_s + 0.2) & (t < 2.0)  # clear of the zero-phase filter's end transient
+    slope = np.polyfit(t[sel], np.log(env[sel]), 1)[0]
+    # 3 %: the next-slowest oscillating mode decays 35x faster and lies outside the band; what is
+    # left is the envelope estimate's ripple (the match is 0.1 % in practice).
+    np.testing.assert_allclose(slope, rate_s, rtol=0.03)
+
+
+def test_criterion_separates_clearly_stable_and_unstable(rng):
+    tr = simulate(TB, lam=np.array([2.0, 12.0]), rng=rng, record=("slave_position_m", "feedback_force_n"))
+    v = contact_stable(tr)
+    assert v.stable[0] and not v.stable[1]
+    # Clearly: the stable run stays pressed (never off the wall) and rings far below the tolerance;
+    # the unstable one leaves the wall or rings at several times the tolerances.
+    assert v.max_gap_m[0] < 0 and v.oscillation_rms_m[0] < 0.1 * 3e-6
+    assert v.max_gap_m[1] > 20e-6 or v.oscillation_rms_m[1] > 3 * 3e-6
+
+
+def test_safe_state_on_a_nan_force_reading(rng):
+    tr = simulate(TB, lam=np.array([3.0, 3.0]), rng=rng, fault_at_tick=3000)
+    assert np.all(tr.fault) and np.all(tr.fault_tick == 3000)
+    F = tr["feedback_force_n"]
+    d = TB.loop.delay_samples
+    assert np.any(np.abs(F[:, 2000:3000]) > 0.05)  # force feedback was on, in contact
+    # From the fault on, the commands are zero; the applied force is zero once the delay line empties
+    # (all that remains is the DAC's actuator noise).
+    assert np.all(np.abs(F[:, 3000 + d + 1:]) < 6 * TB.master.actuator_noise)
+
+
+def test_saturation_bounds_the_applied_force():
+    tr = simulate(TB.ideal(), lam=np.array([40.0]), record=("feedback_force_n",))
+    assert tr.saturated_ticks[0] > 0
+    assert np.max(np.abs(tr["feedback_force_n"])) <= TB.master.force_limit
+
+
+def test_scenario_path_integrates_its_velocity_and_ends_pressed():
+    sc = ContactScenario()
+    t = np.linspace(0, sc.duration_s, 200001)
+    x, v = sc.path(t, 0.01)
+    # Trapezoidal integral of the velocity on a 10 us grid: error ~1e-12 m.
+    np.testing.assert_allclose(x - x[0], np.concatenate([[0], np.cumsum((v[1:] + v[:-1]) / 2 * np.diff(t))]),
+                               atol=1e-9)
+    assert x[0] == pytest.approx(0.01 - sc.start_gap_m)
+    assert x[-1] == pytest.approx(0.01 + sc.press_depth_m, rel=1e-12)
+    assert v.max() == pytest.approx(sc.approach_speed_m_s, rel=1e-6)
+
+
+def test_standard_limit_by_simulation_matches_the_prediction(rng):
+    pred = lambda_max(TB.master_model(), TB).lambda_max
+    res = sweep(TB, {"standard": compensation_for("standard", FS)}, np.arange(4.0, 7.01, 0.5), rng=rng)
+    # Issue 5's agreement criterion: within 20 % (here the grid step, 0.5, is 9 % of the limit).
+    assert abs(res.lambda_max["standard"] - pred) <= 0.2 * pred
+    assert 4 <= pred <= 6  # the calibration of the testbed (issue 5)
+
+
+def test_cli_sweep_json_contract(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    out = tmp_path / "sweep.json"
+    r = CliRunner().invoke(cli, ["run-controller", "--compensators", "standard", "--sweep", "4:6:2",
+                                 "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    assert d["lambda_max"]["standard"] == 4.0  # 4 stable, 6 unstable (predicted 5.56)
+    assert d["predicted_lambda_max"]["standard"] == pytest.approx(5.56, abs=0.01)
+    assert "contact" in d["criterion"]
+    assert d["failure"]["standard"]["lambda"] == 6.0
+    assert d["failure"]["standard"]["mode"] in ("contact lost", "oscillating")
+    assert 60 < d["failure"]["standard"]["frequency_hz"] < 85  # the structural mode's loop (73.9 Hz)
+    assert set(d["transparency"]["standard"]) >= {"tracking_rms_error_m", "tracking_lag_s", "felt_hf_share"}
+    r = CliRunner().invoke(cli, ["run-controller", "--compensators", "standard", "--sweep", "4:6:2",
+                                 "--json", str(out)])
+    assert r.exit_code == 1 and "--force" in r.output  # refuses to overwrite
+
+
+@pytest.mark.parametrize("args, code, text", [
+    (["--lambda", "3", "--sweep", "1:4:1"], 2, "exactly one"),
+    (["--sweep", "1:4"], 1, "LO:HI:STEP"),
+    (["--sweep", "5:1:1"], 1, "LO <= HI"),
+    (["--lambda", "3", "--compensators", "standard,bogus"], 1, "not one of"),
+])
+def test_cli_refuses_bad_options(args, code, text):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    r = CliRunner().invoke(cli, ["run-controller", *args])
+    assert r.exit_code == code and text in r.output, r.output
+
+
+@pytest.mark.parametrize("lam, bilateral", [(3.0, False), (12.0, False), (4.5, True)])
+def test_single_run_loop_equals_the_batch_loop(lam, bilateral):
+    # Quantisation on, noise off (noise draws depend on the batch's shape).
+    tb = replace(TB, master=replace(TB.master, actuator_noise=0.0), slave=replace(TB.slave, force_sensor_noise=0.0))
+    ba = tustin_ba(reduced_from_truth(TB.master_model()), FS)
+    comp = compensation_for("cancellation", FS, cancel_ba=ba)
+    one = simulate(tb, lam=lam, compensation=comp, bilateral=bilateral)
+    two = simulate(tb, lam=np.array([lam, 2.0]), compensation=comp, bilateral=bilateral)
+    for name, x in one.signals.items():
+        # The two loops differ only in the order of floating-point sums (matmul vs explicit):
+        # 1e-9 m / 1e-6 N absolute, far below one encoder count or DAC step.
+        np.testing.assert_allclose(x[0], two[name][0], atol=1e-9 if name.endswith("_m") else 1e-6, err_msg=name)
+    np.testing.assert_array_equal(one.saturated_ticks, two.saturated_ticks[:1])
+
+
+@pytest.mark.parametrize("name, lam, delay, bilateral, fault_at", [
+    ("standard", 3.0, 1, False, None),
+    ("cancellation", 12.0, 1, False, None),  # strikes and bounces: contact made and lost, sub-steps
+    ("cancellation", 40.0, 0, False, None),  # saturates
+    ("damping", 4.5, 2, True, None),
+    ("command_filter", 8.0, 6, False, 2500),  # a delay line longer than the unrolled one; a fault
+    ("force_filter", 5.0, 1, False, None),
+])
+def test_inlined_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, bilateral, fault_at):
+    # sysid.teleoperation.scalar_loop inlines Controller.step and keeps every operation and its order, so the
+    # traces, fault and saturation counts are equal bit for bit (noise and quantisation on).
+    tb = replace(TB, loop=replace(TB.loop, delay_samples=delay))
+    comp = compensation_for(name, FS, cancel_ba=tustin_ba(reduced_from_truth(TB.master_model()), FS))
+    kw = dict(lam=lam, compensation=comp, bilateral=bilateral, fault_at_tick=fault_at,
+              scenario=ContactScenario(duration_s=1.0))
+    fast = simulate(tb, rng=np.random.default_rng(7), **kw)
+    ref = simulate(tb, rng=np.random.default_rng(7), _reference_loop=True, **kw)
+    assert fast.signals.keys() == ref.signals.keys()
+    for sig, x in ref.signals.items():
+        np.testing.assert_array_equal(fast[sig], x, err_msg=sig)
+    for attr in ("fault", "fault_tick", "saturated_ticks"):
+        np.testing.assert_array_equal(getattr(fast, attr), getattr(ref, attr), err_msg=attr)
+    if fault_at is not None:
+        assert fast.fault[0] and fast.fault_tick[0] == fault_at
+    if lam == 40.0:
+        assert fast.saturated_ticks[0] > 0
+
+
+def test_inlined_loop_with_a_high_order_filter_and_scaled_position():
+    # A 4th-order force filter and mu != 1 exercise the generated TDF2 and scaling lines.
+    comp = compensation_for("force_filter", FS, filter_order=4)
+    kw = dict(lam=3.0, compensation=comp, mu=0.5, record=("slave_position_m", "feedback_force_n", "hand_force_n"),
+              scenario=ContactScenario(duration_s=0.6))
+    fast = simulate(TB, rng=np.random.default_rng(3), **kw)
+    ref = simulate(TB, rng=np.random.default_rng(3), _reference_loop=True, **kw)
+    assert list(fast.signals) == list(ref.signals) == list(kw["record"])
+    for sig, x in ref.signals.items():
+        np.testing.assert_array_equal(fast[sig], x, err_msg=sig)
+
+
+def test_a_batch_with_one_scenario_per_run_equals_separate_batches():
+    from sysid.teleoperation.scenarios import TrackingScenario
+
+    tb = TB.ideal()
+    track, contact = TrackingScenario(), ContactScenario()
+    sig = ("slave_position_m", "hand_force_n", "contact_force_n")
+    both = simulate(tb, lam=np.array([4.0, 4.0, 6.0]), scenario=[track, contact, contact], record=sig)
+    a = simulate(tb, lam=np.array([4.0, 2.0]), scenario=track, record=sig)
+    b = simulate(tb, lam=np.array([4.0, 6.0]), scenario=contact, record=sig)
+    for s in sig:
+        # The runs of a batch are independent; only the matrix products' blocking could change with
+        # the batch's width, which moves the last bit at most (1e-12 relative, 1e-18 absolute).
+        np.testing.assert_allclose(both[s][0], a[s][0], rtol=1e-12, atol=1e-18, err_msg=s)
+        np.testing.assert_allclose(both[s][1:], b[s], rtol=1e-12, atol=1e-18, err_msg=s)
+    assert both.hold_start_s == contact.hold_start_s
+    with pytest.raises(ParameterError, match="same duration"):
+        simulate(tb, lam=np.array([4.0, 4.0]), scenario=[track, ContactScenario(duration_s=3.0)])
+    with pytest.raises(ParameterError, match="one per run"):
+        simulate(tb, lam=np.array([4.0, 4.0, 4.0]), scenario=[track, contact])
+
+
+def test_criterion_catches_a_static_runaway_held_by_saturation(rng):
+    """Cancelling a hand half as stiff as the user's over-predicts the master's static compliance: the
+    loop is a static positive feedback, unstable above lambda_max = -1/L1(1) = 1.07 (sysid.teleoperation.internal_loop, at
+    DC). Above it the press force runs away until both motors saturate, and the run ends pressed and
+    quiet: only the criterion's saturation clause tells it from a stable contact."""
+    true = TB.master_model()
+    soft = tustin_ba(replace(true, user_stiffness=true.user_stiffness / 2), TB.loop.rate_hz)
+    comp = compensation_for("cancellation", TB.loop.rate_hz, cancel_ba=soft)
+    lim = lambda_max(true, TB, compensation=comp)
+    assert lim.frequency_hz == 0.0 and 1.0 < lim.lambda_max < 1.2
+    tr = simulate(TB, lam=np.array([0.8, 1.5]), compensation=[comp, comp], rng=rng,
+                  record=("slave_position_m", "feedback_force_n"))
+    v = contact_stable(tr)
+    assert v.stable[0] and v.saturated_share[0] == 0
+    assert not v.stable[1]
+    assert v.max_gap_m[1] < 0 and v.oscillation_rms_m[1] < 0.1 * 3e-6  # pressed and quiet ...
+    assert v.saturated_share[1] == 1.0  # ... because the motor is pinned at its limit
+
+
+def test_dominant_frequency_of_a_sine_on_a_trend():
+    """A 37 Hz sine riding on a ramp over 0.75 s at 5 kHz (the criterion's window): the peak is
+    the sine's bin, within the resolution fs/n = 1.33 Hz."""
+    from sysid.teleoperation.criterion import dominant_frequency_hz
+
+    t = np.arange(3750) / FS
+    x = 1e-3 * t + 2e-6 * np.sin(2 * np.pi * 37.0 * t + 0.3)
+    assert abs(dominant_frequency_hz(x, FS) - 37.0) <= FS / t.size
+    assert np.isnan(dominant_frequency_hz(np.zeros(100), FS))
+
+
+def test_sweep_says_how_each_limit_is_reached(rng):
+    """The standard loop fails as the linear analysis predicts, by an oscillation near the Nyquist
+    crossing (73.9 Hz, by the structural mode); the cancellation of the true structural mode fails
+    on the unilateral wall by the make-and-break bounce at the hand's few hertz (measured 18, failing
+    at 20 by bouncing 9 mm at 5.4 Hz), which no linear loop shows: its Nyquist limit is 91, at 69 Hz."""
+    cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
+    comps = {"standard": compensation_for("standard", FS),
+             "cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
+    pred = {nm: lambda_max(TB.master_model(), TB, compensation=c) for nm, c in comps.items()}
+    res = sweep(TB, comps, np.arange(4.0, 40.1, 2.0), rng=rng)
+    std, can = res.failure["standard"], res.failure["cancellation"]
+    assert abs(std.frequency_hz - pred["standard"].frequency_hz) <= 0.1 * pred["standard"].frequency_hz
+    assert can.mode == "contact lost" and can.frequency_hz < 10.0
+    assert can.max_gap_m > 50 * 20e-6  # millimetres off the wall, not a sub-tolerance jitter
+    assert res.lambda_max["cancellation"] < 0.8 * pred["cancellation"].lambda_max
+    assert pred["cancellation"].frequency_hz > 50.0  # the linear loop's crossing is at the structural mode
+
+
+def test_the_unilateral_limit_is_a_momentum_limit(rng):
+    """The bounce that caps cancellation on the one-sided wall scales with the slave's mass, as the
+    paper's momentum argument says, while the linear loop does not see it: a slave four times
+    lighter on a wall four times softer (same contact mode, ke/ms, and damping ratio; ke >> kp keeps
+    Fs/xc ~ kp) leaves the Nyquist limit within 3 % (measured 91.1 -> 90.6) and raises the simulated
+    one (measured 16 -> 30)."""
+    cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
+    comps = {"cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
+    light = replace(TB, slave=replace(TB.slave, mass=TB.slave.mass / 4),
+                    environment=replace(TB.environment, stiffness=TB.environment.stiffness / 4,
+                                        damping=TB.environment.damping / 4))
+    grid = np.arange(10.0, 40.1, 2.0)
+    heavy_sim = sweep(TB, comps, grid, rng=rng).lambda_max["cancellation"]
+    light_sim = sweep(light, comps, grid, rng=np.random.default_rng(20261213)).lambda_max["cancellation"]
+    heavy_pred = lambda_max(TB.master_model(), TB, compensation=comps["cancellation"]).lambda_max
+    light_pred = lambda_max(light.master_model(), light, compensation=comps["cancellation"]).lambda_max
+    assert abs(light_pred / heavy_pred - 1) < 0.03
+    assert light_sim >= 1.3 * heavy_sim
+    assert light_sim < light_pred  # still the bounce, not the linear loop

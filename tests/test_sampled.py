@@ -1,0 +1,144 @@
+"""Tustin discretisation of the cancellation model and the pole check (sysid.sampled)."""
+
+import numpy as np
+import pytest
+from scipy.signal import bilinear
+
+from sysid.cancellation.filter_design import discretize_reduced
+from sysid.errors import InputError, ParameterError
+from sysid.models import ReducedModel
+from sysid.sampled import POLE_RADIUS_LIMIT, check_stable, tustin
+from sysid.testbed import DEFAULT_TESTBED
+
+FS = 5000.0
+
+
+def paper_reduced() -> ReducedModel:
+    """Motor mass on a spring tuned to the testbed's structural mode, lightly damped (zeta = 0.05)."""
+    full = DEFAULT_TESTBED.master_model()
+    m = full.motor_mass
+    k = m * (2 * np.pi * full.resonances_hz()[-1]) ** 2
+    return ReducedModel(mass=m, damping=2 * 0.05 * np.sqrt(k * m), stiffness=k)
+
+
+def test_without_prewarp_equals_scipy_bilinear():
+    red = paper_reduced()
+    tf = discretize_reduced(red, FS)
+    b_ref, a_ref = bilinear(*red.tf(), fs=FS)
+    # bilinear already normalises a[0] = 1; the only difference allowed is b's zero padding.
+    np.testing.assert_array_equal(tf.a, a_ref)
+    np.testing.assert_array_equal(tf.b, np.concatenate([b_ref, np.zeros(3 - len(b_ref))]))
+    assert tf.a[0] == 1.0 and len(tf.b) == len(tf.a) == 3
+    assert tf.prewarp_hz is None and tf.method == "tustin"
+
+
+@pytest.mark.parametrize("prewarp_hz", [10.0, 72.0, 400.0, 2000.0])
+def test_prewarp_matches_continuous_response_at_prewarp_frequency(prewarp_hz):
+    # python-control's test_sample_system_prewarp: H_d(e^{j w0 T}) = H(j w0).
+    red = paper_reduced()
+    tf = discretize_reduced(red, FS, prewarp_hz=prewarp_hz)
+    Hd = tf.response([prewarp_hz])[0]
+    Hc = red.response(prewarp_hz)
+    # Exact in exact arithmetic; 1e-9 relative covers the rounding of tan() and of the coefficients
+    # near the lightly damped resonance (condition number ~ 1/zeta^2 ~ 400).
+    np.testing.assert_allclose(Hd, Hc, rtol=1e-9)
+
+
+def test_prewarp_changes_the_filter_and_plain_tustin_is_off_at_high_frequency():
+    # Guards the test above against a prewarp that does nothing: at 2 kHz plain Tustin is warped.
+    red = paper_reduced()
+    f = 2000.0
+    plain = discretize_reduced(red, FS).response([f])[0]
+    assert abs(plain / red.response(f) - 1) > 0.1
+
+
+@pytest.mark.parametrize("prewarp_hz", [0.0, -5.0, FS / 2, FS, float("inf"), float("nan")])
+def test_prewarp_outside_zero_to_nyquist_is_refused(prewarp_hz):
+    with pytest.raises(ParameterError) as exc:
+        discretize_reduced(paper_reduced(), FS, prewarp_hz=prewarp_hz)
+    msg = str(exc.value)
+    assert "prewarp" in msg
+    if prewarp_hz >= FS / 2:
+        assert "Nyquist (2500 Hz" in msg
+
+
+@pytest.mark.parametrize("field", ["mass", "damping", "stiffness"])
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan")])
+def test_non_positive_parameters_are_refused(field, value):
+    params = paper_reduced().parameters()
+    params[field] = value
+    with pytest.raises(ParameterError, match=field):
+        discretize_reduced(ReducedModel(**params), FS)
+
+
+@pytest.mark.parametrize("fs", [0.0, -1.0, float("inf")])
+def test_bad_rate_is_refused(fs):
+    with pytest.raises(ParameterError, match="sample rate"):
+        discretize_reduced(paper_reduced(), fs)
+
+
+def test_pole_check_refuses_unstable_and_marginal_filters():
+    # A resonator with poles at radius 1.01 (outside), and an integrator (pole exactly at z = 1).
+    r, th = 1.01, 0.1
+    a_unstable = [1.0, -2 * r * np.cos(th), r**2]
+    with pytest.raises(ParameterError, match=r"outside the unit circle"):
+        check_stable([1.0, 0.0, 0.0], a_unstable)
+    with pytest.raises(ParameterError, match=r"on or outside"):
+        check_stable([1.0, 0.0], [1.0, -1.0])
+    with pytest.raises(InputError):
+        check_stable([1.0, 0.0], [1.0, -1.0], error=InputError)
+    with pytest.raises(ParameterError, match="a\\[0\\] = 0"):
+        check_stable([1.0], [0.0, 1.0])
+
+
+def test_pole_check_accepts_a_stable_filter_and_returns_its_poles():
+    r, th = 0.99, 0.1
+    poles = check_stable([1.0, 0.0, 0.0], [1.0, -2 * r * np.cos(th), r**2])
+    np.testing.assert_allclose(sorted(np.abs(poles)), [r, r], rtol=1e-12)  # rounding of roots only
+    assert POLE_RADIUS_LIMIT < 1
+
+
+def test_tustin_maps_stable_continuous_poles_inside_and_keeps_dc_gain():
+    red = paper_reduced()
+    b, a = tustin(*red.tf(), FS)
+    assert np.all(np.abs(np.roots(a)) < 1)
+    # Tustin maps s = 0 to z = 1: the static gain 1/k is kept (to rounding).
+    np.testing.assert_allclose(np.sum(b) / np.sum(a), 1 / red.stiffness, rtol=1e-9)
+    # ... and s = infinity to z = -1: the response at Nyquist is 1/(m (2 fs)^2 ...) -> finite, and
+    # for a strictly proper model the discrete filter has a zero at z = -1 (b(-1) = 0).
+    np.testing.assert_allclose(np.polyval(b[::-1], -1.0), 0.0, atol=1e-12 * np.abs(b).max())
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    mass=st.floats(1e-3, 100.0),
+    f0_hz=st.floats(1.0, 1000.0),
+    zeta=st.floats(1e-3, 2.0),
+    fs_hz=st.sampled_from([1000.0, 2000.0, 5000.0, 10000.0, 40000.0]),
+    warp_fraction=st.floats(0.001, 0.9),
+)
+def test_any_physical_reduced_model_gives_a_stable_filter_exact_at_the_prewarp(mass, f0_hz, zeta, fs_hz, warp_fraction):
+    # Tustin maps the open left half-plane into the unit disc, so every positive (m, b, k) gives a
+    # stable filter; prewarped at f_w it is exact there (python-control's test_sample_system_prewarp).
+    k = mass * (2 * np.pi * f0_hz) ** 2
+    red = ReducedModel(mass=mass, damping=2 * zeta * np.sqrt(k * mass), stiffness=k)
+    f_w = warp_fraction * fs_hz / 2
+    try:
+        tf = discretize_reduced(red, fs_hz, prewarp_hz=f_w)
+    except ParameterError as exc:  # only a pole within 1e-9 of the circle may be refused
+        assert "unit circle" in str(exc)
+        assert zeta * 2 * np.pi * f0_hz / fs_hz < 1e-6
+        return
+    assert np.all(np.abs(tf.poles()) < 1)
+    # Exact in exact arithmetic. Rounding each coefficient by eps changes b(z)/a(z) by at most
+    # eps (sum|b|/|b(z)| + sum|a|/|a(z)|): the condition number, large when the prewarp sits on a
+    # lightly damped resonance at a low f0/fs (|a(z)| ~ (1 - r) sin(w0 T)). 20 eps of it covers the
+    # rounding of the bilinear map and of tan() as well.
+    zi = np.exp(-2j * np.pi * f_w / fs_hz)
+    b, a = np.array(tf.b), np.array(tf.a)
+    cond = (np.abs(b).sum() / abs(np.polyval(b[::-1], zi)) + np.abs(a).sum() / abs(np.polyval(a[::-1], zi)))
+    np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=max(20 * np.finfo(float).eps * cond, 1e-13))
