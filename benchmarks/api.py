@@ -17,9 +17,9 @@ def cancel_ba(filter_path, testbed):
 
         tf = load_filter(filter_path).as_tf()
         return (tf.b, tf.a), f"filter {filter_path.name}"
-    from sysid.cancellation.filter_design import reduced_from_truth, tustin_ba
+    from sysid.cancellation.filter_design import default_cancellation_filter
 
-    return tustin_ba(reduced_from_truth(testbed.master_model()), testbed.loop.rate_hz), "filter from the true master"
+    return default_cancellation_filter(testbed)[0], "filter from the true master"
 
 
 def _contact_setup(filter_path):

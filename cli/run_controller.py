@@ -52,7 +52,7 @@ def _parse_sweep(text: str):
 
 def _cancel_filter(filter_path, testbed):
     """(b, a, description) of the cancellation filter: the file's, or the default from the truth."""
-    from sysid.cancellation.filter_design import reduced_from_truth, tustin_ba
+    from sysid.cancellation.filter_design import default_cancellation_filter
     from sysid.errors import InputError
 
     fs = testbed.loop.rate_hz
@@ -65,12 +65,7 @@ def _cancel_filter(filter_path, testbed):
                 f"{filter_path}: sample_rate_hz = {filt.sample_rate_hz} differs from the loop rate {fs} Hz"
             )
         return (filt.b, filt.a), f"{filter_path}"
-    red = reduced_from_truth(testbed.master_model())
-    desc = (
-        "default (no --filter): Tustin of the testbed's true structural mode, "
-        f"m={red.mass:.4g} kg, b={red.damping:.4g} N s/m, k={red.stiffness:.4g} N/m"
-    )
-    return tustin_ba(red, fs), desc
+    return default_cancellation_filter(testbed)
 
 
 

@@ -93,3 +93,17 @@ def tustin_ba(model, fs_hz: float) -> tuple:
     b, a = bilinear(num, den, fs=fs_hz)
     return (b / a[0], a / a[0])
 
+
+
+def default_cancellation_filter(testbed) -> tuple[tuple, str]:
+    """The cancellation filter a simulation uses when the user gives none: ``((b, a), description)``.
+
+    The Tustin map, at the testbed's loop rate, of :func:`reduced_from_truth` of the testbed's true
+    master: what a perfect identification of the structural mode would export.
+    """
+    red = reduced_from_truth(testbed.master_model())
+    desc = (
+        "default (no --filter): Tustin of the testbed's true structural mode, "
+        f"m={red.mass:.4g} kg, b={red.damping:.4g} N s/m, k={red.stiffness:.4g} N/m"
+    )
+    return tustin_ba(red, testbed.loop.rate_hz), desc
