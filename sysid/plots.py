@@ -6,7 +6,13 @@ the figure; the CLI saves it. Axes carry units; Bode plots use log frequency.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+
+from sysid.errors import ParameterError
+
+PLOT_FORMATS = ("png", "pdf", "svg")
 
 
 def _plt():
@@ -18,14 +24,69 @@ def _plt():
     return plt
 
 
+# ------------------------------------------------------------------------------------- saving
+
+
+def check_plot_path(path) -> str:
+    """The matplotlib format a plot file's extension names (``"png"``, ``"pdf"`` or ``"svg"``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its extension is matched case-insensitively.
+
+    Returns
+    -------
+    str
+        The format, lower case.
+
+    Raises
+    ------
+    ParameterError
+        If the extension is none of :data:`PLOT_FORMATS`; the message names it and the allowed ones.
+    """
+    suffix = Path(path).suffix
+    fmt = suffix[1:].lower()
+    if fmt not in PLOT_FORMATS:
+        what = f"extension {suffix!r}" if suffix else "no extension"
+        allowed = ", ".join(f".{f}" for f in PLOT_FORMATS)
+        raise ParameterError(f"{path}: {what} is not a plot format; name the file {allowed}")
+    return fmt
+
+
 def save(fig, path) -> None:
-    """Save a figure atomically (no half-written PNG if interrupted) and close it."""
+    """Write ``fig`` to ``path`` atomically, in the format its extension names.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or os.PathLike
+        ``.png``, ``.pdf`` or ``.svg`` (any case). An existing file is replaced: the commands refuse
+        existing outputs (``--force``) before any work is done.
+
+    Raises
+    ------
+    ParameterError
+        For any other extension, before anything is written (:func:`check_plot_path`).
+
+    Notes
+    -----
+    The file appears complete or not at all (:func:`sysid.io.atomic.atomic_file`). PDF and SVG
+    carry no creation date and SVG ids are salted with a constant, so the same figure gives the
+    same bytes.
+    """
+    import matplotlib
+
     from sysid.io.atomic import atomic_file
 
-    plt = _plt()
-    with atomic_file(path, force=True) as fh:
-        fig.savefig(fh, dpi=120, format="png")
-    plt.close(fig)
+    fmt = check_plot_path(path)
+    metadata = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt)
+    with matplotlib.rc_context({"svg.hashsalt": "teleid"}), atomic_file(path, force=True) as fh:
+        fig.savefig(fh, format=fmt, dpi=120, metadata=metadata)
+    _plt().close(fig)
+
+
+# ------------------------------------------------------------------------------------- figures
 
 
 def excitation_plot(exc):
