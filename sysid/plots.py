@@ -1,11 +1,28 @@
-"""All plotting lives here (the one module that imports matplotlib).
+"""All plotting lives here (the one module that imports matplotlib, and only inside its functions).
 
-Functions take result objects or arrays, never compute identification results themselves, and return
-the figure; the CLI saves it. Axes carry units; Bode plots use log frequency.
+Functions take result objects or arrays the library already produced, never compute identification
+results themselves, and return a :class:`matplotlib.figure.Figure`; the CLI saves it with
+:func:`save`, whose format follows the file's extension (png, pdf or svg). The figures are not
+registered with pyplot (no GUI, no global state; PNG is rendered by Agg). Axes carry units, Bode
+plots use log frequency, and log axes carry plain tick labels (6, 20, 100, 0.5).
+
+The paper's figures (Kuchenbecker & Niemeyer, IMECE 2004):
+
+* Fig. 9, :func:`record_plot`: the swept-sine force and the master's response against time.
+* Fig. 10, :func:`fit_plot`: ETFE magnitude, phase and coherence with the fitted models.
+* Fig. 11, :func:`cancellation_plot`: induced master motion with and without cancellation.
+* Fig. 12, :func:`contact_plot`: the slave at hard contact, with and without cancellation.
+
+and two more: :func:`sweep_plot` (largest stable gain per compensator and the transparency it
+costs) and :func:`loop_gain_plot` (the contact loop's gain, Eq. 1 and Eq. 6, with its margins).
 """
 
 from __future__ import annotations
 
+import functools
+import textwrap
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,14 +31,11 @@ from sysid.errors import ParameterError
 
 PLOT_FORMATS = ("png", "pdf", "svg")
 
+COHERENCE_THRESHOLD = 0.5  # bins at or above it are "coherent": their phase is unwrapped (fit_plot)
 
-def _plt():
-    import matplotlib
+BAND_COLORS = ("tab:cyan", "tab:olive", "tab:purple")  # fit bands, apart from the models' C0, C1, ...
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+NYQUIST_WINDOW = 2.0  # half-width of the Nyquist plot's window around the origin, at least
 
 
 # ------------------------------------------------------------------------------------- saving
@@ -83,36 +97,411 @@ def save(fig, path) -> None:
     metadata = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt)
     with matplotlib.rc_context({"svg.hashsalt": "teleid"}), atomic_file(path, force=True) as fh:
         fig.savefig(fh, format=fmt, dpi=120, metadata=metadata)
-    _plt().close(fig)
 
 
-# ------------------------------------------------------------------------------------- figures
+# ------------------------------------------------------------------------------------- helpers
+
+
+def _figure(figsize, nrows: int = 1, ncols: int = 1, **kw):
+    """A constrained-layout Figure and its axes (not registered with pyplot)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+def _axes_from(ax, n: int, what: str) -> list:
+    if isinstance(ax, np.ndarray):
+        axes = list(ax.ravel())
+    else:
+        axes = list(ax) if isinstance(ax, Sequence) else [ax]
+    if len(axes) != n:
+        raise ParameterError(f"{what} draws on {n} axes; ax= holds {len(axes)}")
+    return axes
+
+
+def _plain(x: float) -> str:
+    return f"{x:g}"
+
+
+@functools.cache
+def _plain_log_formatter_class():
+    from matplotlib import ticker
+
+    class PlainLogFormatter(ticker.LogFormatter):
+        """matplotlib's choice of which log ticks to label, written as plain numbers (6, 20, 0.5)."""
+
+        def __call__(self, x, pos=None):
+            return _plain(x) if super().__call__(x, pos) else ""
+
+    return PlainLogFormatter
+
+
+def _plain_log_ticks(ax, which: str = "xy") -> None:
+    """Plain tick labels on the log axes of ``ax`` (no 6x10^0), decades and, on short axes, minors."""
+    cls = _plain_log_formatter_class()
+    for name in which:
+        axis = ax.xaxis if name == "x" else ax.yaxis
+        if axis.get_scale() != "log":
+            continue
+        axis.set_major_formatter(cls(labelOnlyBase=False))
+        axis.set_minor_formatter(cls(labelOnlyBase=False))
+
+
+def _ratio_unit(numerator: str, denominator: str) -> str:
+    """``m/N``, ``V/V``, ``rad/(N m)``: a compound unit in parentheses."""
+    def wrap(u: str) -> str:
+        return f"({u})" if any(c in u for c in " /*") else u
+
+    return f"{wrap(numerator)}/{wrap(denominator)}"
+
+
+def _check_units(units) -> tuple[str, str]:
+    if isinstance(units, Mapping):
+        units = (units.get("position"), units.get("force"))
+    units = tuple(units)
+    if len(units) != 2 or not all(isinstance(u, str) and u for u in units):
+        raise ParameterError(f"units {units!r} must be two non-empty strings: (position unit, force unit)")
+    return units[0], units[1]
+
+
+def _wrap_rad(x):
+    """Angles wrapped into [-pi, pi]."""
+    return np.angle(np.exp(1j * np.asarray(x)))
+
+
+def _wrap_label(text: str, width: int = 64) -> str:
+    """Legend text broken into lines (a long reason must not widen the legend past its axes)."""
+    return textwrap.fill(text, width, subsequent_indent="  ")
+
+
+def _proxy(label: str, **kw):
+    """A legend entry not drawn on any axes."""
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], label=label, **kw)
+
+
+# ------------------------------------------------------------------------------------- Fig. 9
 
 
 def excitation_plot(exc):
-    """The excitation force against time."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 3))
+    """The excitation force against time.
+
+    Parameters
+    ----------
+    exc : sysid.identification.excitation.Excitation
+        Uses ``time_s`` [s] and ``force_n`` [N].
+    """
+    fig, axes = _figure((8, 3))
+    ax = axes[0, 0]
     ax.plot(exc.time_s, exc.force_n, lw=0.5)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("force [N]")
     ax.set_title("Excitation")
-    fig.tight_layout()
     return fig
 
 
 def record_plot(time_s, force_n, position_m):
-    """The paper's Fig. 9: swept-sine force input and the motor position response against time."""
-    plt = _plt()
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    """The paper's Fig. 9: swept-sine force input and the motor position response against time.
+
+    Parameters
+    ----------
+    time_s, force_n, position_m : (n,) array_like
+        Time [s], force [N] and motor position [m] of one trial.
+    """
+    fig, axes = _figure((8, 5), 2, 1, sharex=True)
+    a1, a2 = axes[:, 0]
     a1.plot(time_s, force_n, lw=0.5)
     a1.set_ylabel("force Ff [N]")
     a1.set_title("Swept sine input and master response (paper Fig. 9)")
     a2.plot(time_s, np.asarray(position_m) * 1e3, lw=0.7, color="C1")
     a2.set_ylabel("motor position xm [mm]")
     a2.set_xlabel("time [s]")
-    fig.tight_layout()
     return fig
+
+
+# ------------------------------------------------------------------------------------- Fig. 10
+
+
+@dataclass(frozen=True)
+class ModelCurve:
+    """A fitted model's response for :func:`fit_plot`, on the model's own (dense, log) grid.
+
+    Attributes
+    ----------
+    label : str
+        Legend text, e.g. ``"full model"``.
+    f_hz : (m,) array_like or None
+        Frequencies [Hz], ascending; e.g. ``np.geomspace(fr.f_hz[0], fr.f_hz[-1], 600)``.
+    response : (m,) array_like of complex or None
+        The model's response at ``f_hz`` in the log's units (position per force), as the fit
+        compares it with the ETFE (e.g. :func:`sysid.identification.sampled_models.full_response`).
+    supported : bool
+        False: the data do not support the model; it is not drawn, and the legend says so.
+    reason : str
+        Why it is not supported (e.g. the fit's ``message``), shown in the legend.
+    """
+
+    label: str
+    f_hz: np.ndarray | None = None
+    response: np.ndarray | None = None
+    supported: bool = True
+    reason: str = ""
+
+
+def _model_curves(curves, fr) -> list[ModelCurve]:
+    """ModelCurve objects, checked; a ``(label, response)`` pair is a response on ``fr.f_hz``."""
+    out = []
+    for c in curves:
+        if not isinstance(c, ModelCurve):
+            try:
+                label, response = c
+            except (TypeError, ValueError):
+                raise ParameterError(f"model curve {c!r:.60} must be a ModelCurve or a (label, response) pair") from None
+            c = ModelCurve(str(label), fr.f_hz, response)
+        if c.supported:
+            if c.f_hz is None or c.response is None:
+                raise ParameterError(f"model curve {c.label!r}: a drawn model needs f_hz and response")
+            f = np.asarray(c.f_hz, dtype=float)
+            r = np.asarray(c.response, dtype=complex)
+            if f.ndim != 1 or f.shape != r.shape or f.size < 2:
+                raise ParameterError(f"model curve {c.label!r}: f_hz {f.shape} and response {r.shape} must be "
+                                     "one-dimensional, of one length, at least 2 points")
+            if np.any(f <= 0) or np.any(np.diff(f) <= 0):
+                raise ParameterError(f"model curve {c.label!r}: f_hz must be positive and ascending (log axis)")
+            c = ModelCurve(c.label, f, r, True, c.reason)
+        out.append(c)
+    return out
+
+
+def _check_bands(bands) -> list[tuple[str, tuple[float, float]]]:
+    out = []
+    for b in bands:
+        try:
+            label, (lo, hi) = b
+            lo, hi = float(lo), float(hi)
+        except (TypeError, ValueError):
+            raise ParameterError(f"fit band {b!r:.60} must be (label, (lo_hz, hi_hz))") from None
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+            raise ParameterError(f"fit band {label!r}: {lo!r}-{hi!r} Hz must be finite with 0 <= lo < hi")
+        out.append((str(label), (lo, hi)))
+    return out
+
+
+def display_phase_deg(f_hz, response, coherence, *, threshold: float = COHERENCE_THRESHOLD):
+    """The phase :func:`fit_plot` draws: unwrapped over coherent bins, the rest wrapped near them.
+
+    Parameters
+    ----------
+    f_hz : (n,) array_like
+        Bin frequencies [Hz], ascending.
+    response : (n,) array_like of complex
+        The response whose phase is shown.
+    coherence : (n,) array_like
+        Coherence per bin (NaN: unknown).
+    threshold : float
+        A bin is coherent when its coherence is finite and at least this.
+
+    Returns
+    -------
+    phase_deg : (n,) ndarray
+        Phase [deg]; NaN where the response is not finite.
+    coherent : (n,) ndarray of bool
+
+    Notes
+    -----
+    The rule, chosen so that noise can never drag the axis away (an unwrap through incoherent bins
+    accumulates a 360 deg step at every noisy sign flip: -11 000 deg on a noisy record):
+
+    1. coherent bins: ``np.unwrap`` of their wrapped phase, taken in frequency order as one
+       sequence (across gaps of incoherent bins), starting in [-180, 180] at the first;
+    2. other finite bins: their wrapped phase moved by a multiple of 360 deg to lie within
+       +-180 deg of the coherent curve, linearly interpolated at their frequency (held beyond its
+       ends);
+    3. no coherent bin at all: every phase wrapped into [-180, 180].
+
+    The displayed phase therefore spans at most the coherent curve's range plus 180 deg either side.
+    """
+    f = np.asarray(f_hz, dtype=float)
+    r = np.asarray(response, dtype=complex)
+    coh = np.asarray(coherence, dtype=float)
+    if not (f.shape == r.shape == coh.shape and f.ndim == 1):
+        raise ParameterError(f"f_hz {f.shape}, response {r.shape} and coherence {coh.shape} must be one "
+                             "length, one-dimensional")
+    finite = np.isfinite(r)
+    with np.errstate(invalid="ignore"):
+        coherent = finite & np.isfinite(coh) & (coh >= threshold)
+    wrapped = np.angle(np.where(finite, r, 0.0))
+    phase = np.full(f.shape, np.nan)
+    idx = np.flatnonzero(coherent)
+    rest = np.flatnonzero(finite & ~coherent)
+    if idx.size:
+        phase[idx] = np.unwrap(wrapped[idx])
+        if rest.size:
+            ref = np.interp(f[rest], f[idx], phase[idx])
+            phase[rest] = ref + _wrap_rad(wrapped[rest] - ref)
+    else:
+        phase[rest] = wrapped[rest]
+    return np.degrees(phase), coherent
+
+
+def _align_deg(f_model, phase_model_deg, f_data, phase_data_deg, coherent):
+    """The model's unwrapped phase moved by a multiple of 360 deg onto the data's displayed branch."""
+    sel = coherent & (f_data >= f_model[0]) & (f_data <= f_model[-1])
+    if sel.any():
+        diff = phase_data_deg[sel] - np.interp(f_data[sel], f_model, phase_model_deg)
+        k = np.round(np.median(diff) / 360.0)
+    else:
+        k = -np.round(phase_model_deg[0] / 360.0)
+    return phase_model_deg + 360.0 * k
+
+
+def _phase_ticks(ax) -> None:
+    from matplotlib import ticker
+
+    lo, hi = ax.get_ylim()
+    step = 90.0 * max(1, int(np.ceil((hi - lo) / 720.0)))
+    ax.yaxis.set_major_locator(ticker.MultipleLocator(step))
+
+
+def fit_plot(
+    fr,
+    curves=(),
+    *,
+    units=("m", "N"),
+    db: bool = False,
+    bands=(),
+    coherence_threshold: float = COHERENCE_THRESHOLD,
+    title: str = "Master frequency response and fitted models (paper Fig. 10)",
+    ax=None,
+):
+    """The paper's Fig. 10: ETFE magnitude, phase and coherence against log frequency, with the models.
+
+    Parameters
+    ----------
+    fr : sysid.frequency_response.FrequencyResponse
+        The ETFE: ``f_hz``, ``raw_response`` (dots) with ``uncertainty`` (shaded, +-1 sigma),
+        ``response``/``magnitude`` (smoothed, line), ``coherence`` (bottom panel).
+    curves : sequence of ModelCurve
+        The fitted models, each on its own grid. Unsupported ones are not drawn; the legend reads
+        ``"<label>: not supported (<reason>)"``. A ``(label, response)`` pair is accepted too: a
+        response already evaluated at ``fr.f_hz``.
+    units : (str, str) or mapping
+        The log's position and force units, e.g. ``("m", "N")``, ``("V", "V")``, ``("rad", "N m")``
+        (MODEL.json's ``units`` section works too); the magnitude axis reads position/force.
+    db : bool
+        Magnitude in dB re 1 position unit per force unit instead of absolute (log axis).
+    bands : sequence of (str, (float, float))
+        Fit bands to shade, e.g. ``[("full-model fit band", full.band_hz),
+        ("reduced-model fit band", reduced.band_hz)]`` [Hz].
+    coherence_threshold : float
+        Bins below it are not unwrapped (:func:`display_phase_deg`, which states the rule).
+    title : str
+    ax : sequence of 3 Axes, optional
+        Magnitude, phase and coherence axes to draw on (a new figure otherwise).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Notes
+    -----
+    Where ``|raw| - uncertainty`` is not positive the band's lower edge is drawn a decade below the
+    estimate (a log axis has no zero): the magnitude there is compatible with none.
+    """
+    pos_unit, force_unit = _check_units(units)
+    unit = _ratio_unit(pos_unit, force_unit)
+    models = _model_curves(curves, fr)
+    bands = _check_bands(bands)
+    f = np.asarray(fr.f_hz, dtype=float)
+    if ax is None:
+        fig, axes = _figure((8, 8.5), 3, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.2]})
+        a1, a2, a3 = axes[:, 0]
+    else:
+        a1, a2, a3 = _axes_from(ax, 3, "fit_plot")
+        fig = a1.figure
+
+    raw = np.abs(np.asarray(fr.raw_response))
+    u = np.asarray(fr.uncertainty, dtype=float)
+    upper = raw + u
+    lower = np.where(raw - u > 0, raw - u, raw / 10.0)
+
+    def mag(x):
+        x = np.asarray(x, dtype=float)
+        if not db:
+            return x
+        with np.errstate(divide="ignore"):
+            return 20.0 * np.log10(x)
+
+    plot = a1.semilogx if db else a1.loglog
+    a1.fill_between(f, mag(lower), mag(upper), color="0.82", lw=0, label="ETFE ±1σ (unsmoothed)")
+    plot(f, mag(raw), ".", ms=2, color="0.45", label="ETFE (unsmoothed)")
+    plot(f, mag(fr.magnitude), "-", lw=1.2, color="k", label=f"ETFE ({fr.smooth_bins}-bin smoothing)")
+
+    ph, coherent = display_phase_deg(f, fr.response, fr.coherence, threshold=coherence_threshold)
+    a2.semilogx(f[coherent], ph[coherent], "-", lw=1.2, color="k",
+                label=f"ETFE, coherence ≥ {coherence_threshold:g} (unwrapped across these bins)")
+    if np.any(~coherent & np.isfinite(ph)):
+        a2.semilogx(f[~coherent], ph[~coherent], ".", ms=2, color="0.6",
+                    label=f"ETFE, coherence < {coherence_threshold:g} (wrapped to within 180° of the curve)")
+
+    extra = []
+    for i, c in enumerate(models):
+        color = f"C{i}"
+        if not c.supported:
+            why = f" ({c.reason})" if c.reason else ""
+            extra.append(_proxy(_wrap_label(f"{c.label}: not supported{why}"), ls="none", color=color))
+            continue
+        fm = np.asarray(c.f_hz, dtype=float)
+        resp = np.asarray(c.response, dtype=complex)
+        plot(fm, mag(np.abs(resp)), "--", lw=1.3, color=color, label=c.label)
+        pm = _align_deg(fm, np.degrees(np.unwrap(np.angle(resp))), f, ph, coherent)
+        a2.semilogx(fm, pm, "--", lw=1.3, color=color, label=c.label)
+
+    coh = np.asarray(fr.coherence, dtype=float)
+    if np.any(np.isfinite(coh)):
+        a3.semilogx(f, coh, "-", lw=0.8, color="k", label="coherence")
+    else:
+        a3.text(0.5, 0.5, "coherence unknown (one record, no smoothing)", transform=a3.transAxes,
+                ha="center", va="center", fontsize=8)
+        a3.set_xscale("log")
+    a3.axhline(coherence_threshold, color="C3", lw=0.8, ls=":", label=f"unwrap threshold {coherence_threshold:g}")
+    a3.set_ylim(0.0, 1.05)
+
+    for j, (label, (lo, hi)) in enumerate(bands):
+        for a in (a1, a2, a3):
+            a.axvspan(lo, hi, color=BAND_COLORS[j % len(BAND_COLORS)], alpha=0.12, lw=0, zorder=0,
+                      label=f"{label} {lo:.3g}-{hi:.4g} Hz" if a is a1 else None)
+
+    a1.set_ylabel(f"magnitude |Xm/Ff| [dB re 1 {unit}]" if db else f"magnitude |Xm/Ff| [{unit}]")
+    a1.set_title(title)
+    handles, _ = a1.get_legend_handles_labels()
+    a1.legend(handles=handles + extra, fontsize=7, loc="best")
+    a2.set_ylabel("phase of Xm/Ff [deg]")
+    a2.legend(fontsize=7, loc="best")
+    _phase_ticks(a2)
+    a3.set_ylabel("coherence [-]")
+    a3.set_xlabel("frequency [Hz]")
+    a3.legend(fontsize=7, loc="lower left")
+    for a in (a1, a2, a3):
+        a.grid(True, which="both", lw=0.3, alpha=0.5)
+        _plain_log_ticks(a)
+    return fig
+
+
+
+# ------------------------------------------------------------------------------------- not yet reworked
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def cancellation_plot(result, *, ax=None):
@@ -154,35 +543,6 @@ def cancellation_plot(result, *, ax=None):
     return fig
 
 
-def fit_plot(fr, curves, *, title="Master frequency response and fitted models (paper Fig. 10)"):
-    """The paper's Fig. 10: ETFE magnitude and phase against log frequency with the fitted models.
-
-    ``fr`` is a :class:`sysid.frequency_response.FrequencyResponse`; ``curves`` is a sequence of
-    ``(label, response)`` pairs, each a complex response [m/N] already evaluated on ``fr.f_hz``.
-    """
-    plt = _plt()
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    a1.loglog(fr.f_hz, np.abs(fr.raw_response), ".", ms=2, color="0.6", label="ETFE (unsmoothed)")
-    a1.loglog(fr.f_hz, fr.magnitude, "-", lw=1.2, color="k", label=f"ETFE ({fr.smooth_bins}-bin boxcar)")
-    a2.semilogx(fr.f_hz, np.degrees(fr.phase), "-", lw=1.2, color="k")
-    for i, (label, response) in enumerate(curves):
-        response = np.asarray(response)
-        a1.loglog(fr.f_hz, np.abs(response), "--", lw=1.2, color=f"C{i}", label=label)
-        # Put the model's unwrapped phase on the ETFE's branch at the lowest frequency.
-        ph = np.unwrap(np.angle(response))
-        ph += 2 * np.pi * np.round((fr.phase[0] - ph[0]) / (2 * np.pi))
-        a2.semilogx(fr.f_hz, np.degrees(ph), "--", lw=1.2, color=f"C{i}")
-    a1.set_ylabel("magnitude |Xm/Ff| [m/N]")
-    a1.set_title(title)
-    a1.legend(fontsize=8)
-    a1.grid(True, which="both", alpha=0.3)
-    a2.set_ylabel("phase [deg]")
-    a2.set_xlabel("frequency [Hz]")
-    a2.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    return fig
-
-
 def contact_plot(trace, names, *, window_s: float | None = None):
     """The paper's Fig. 12: slave position at hard contact, one trace per compensator.
 
@@ -216,4 +576,3 @@ def contact_plot(trace, names, *, window_s: float | None = None):
     az.set_title("Press and hold (zoom)", fontsize=9)
     fig.tight_layout()
     return fig
-

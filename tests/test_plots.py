@@ -2,14 +2,17 @@
 figures (units, legends, panels), unsupported models named but not drawn, plain log tick labels."""
 
 import ast
+from dataclasses import replace
 
 import click
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from cli.common import plot_option
 from sysid import plots
 from sysid.errors import ParameterError
+from sysid.frequency_response import FrequencyResponse
 from tests.conftest import ROOT
 
 MAGIC = {"png": b"\x89PNG\r\n\x1a\n", "pdf": b"%PDF"}
@@ -114,3 +117,127 @@ def test_only_sysid_plots_imports_matplotlib_and_only_inside_functions():
                 if any(n.split(".")[0] == "matplotlib" for n in names):
                     assert path.name == "plots.py" and path.parent.name == "sysid", path
                     assert node not in top, f"{path.name}:{node.lineno} imports matplotlib at module level"
+
+
+# ----------------------------------------------------------------------------------------- Fig. 10
+
+
+@pytest.fixture(scope="module")
+def fig10_inputs(paper_fit):
+    """The fixture's ETFE and fits, with both models on a dense log grid, as ``teleid fit`` makes them."""
+    from sysid.identification.sampled_models import cancellation_response, full_response
+
+    _, fr, full, reduced = paper_fit
+    grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 600)
+    full_curve = plots.ModelCurve("full model", grid, full_response(full.model, grid, fr.sample_rate_hz,
+                                                                    full.delay_s, intersample=fr.intersample))
+    red_curve = plots.ModelCurve("reduced (cancellation) model", grid,
+                                 cancellation_response(reduced.model, grid, fr.sample_rate_hz,
+                                                       intersample=fr.intersample))
+    bands = [("full-model fit band", full.band_hz), ("reduced-model fit band", reduced.band_hz)]
+    return fr, full_curve, red_curve, bands
+
+
+def test_fit_plot_panels_units_legends_and_models_on_their_own_grid(fig10_inputs):
+    fr, full_curve, red_curve, bands = fig10_inputs
+    fig = plots.fit_plot(fr, [full_curve, red_curve], units=("m", "N"), bands=bands)
+    a1, a2, a3 = fig.axes
+    assert a1.get_ylabel().endswith("[m/N]")
+    assert a2.get_ylabel().endswith("[deg]")
+    assert a3.get_ylabel().startswith("coherence") and a3.get_ylim() == (0.0, 1.05)
+    assert a3.get_xlabel() == "frequency [Hz]"
+    assert all(a.get_xscale() == "log" for a in (a1, a2, a3)) and a1.get_yscale() == "log"
+    texts = _legend_texts(a1)
+    for want in ("ETFE ±1σ (unsmoothed)", "full model", "reduced (cancellation) model"):
+        assert want in texts
+    assert any(t.startswith("full-model fit band 1-") for t in texts)
+    assert any(t.startswith("reduced-model fit band") for t in texts)
+    _legend_texts(a2), _legend_texts(a3)
+    # The models are drawn on their 600-point grid, not kinked at the ETFE's bins.
+    np.testing.assert_array_equal(_line(a1, "full model").get_xdata(), full_curve.f_hz)
+    np.testing.assert_array_equal(_line(a2, "reduced").get_xdata(), red_curve.f_hz)
+    # The uncertainty band spans raw +- uncertainty (where the lower edge is positive).
+    (band,) = [c for c in a1.collections if c.get_label() == "ETFE ±1σ (unsmoothed)"]
+    ys = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
+    raw = np.abs(fr.raw_response)
+    assert ys.max() == pytest.approx(np.max(raw + fr.uncertainty))
+
+
+def test_fit_plot_units_come_from_the_caller_and_db_is_a_flag(fig10_inputs):
+    fr, full_curve, _, _ = fig10_inputs
+    fig = plots.fit_plot(fr, [full_curve], units=("rad", "N m"), db=True)
+    a1 = fig.axes[0]
+    assert a1.get_ylabel() == "magnitude |Xm/Ff| [dB re 1 rad/(N m)]" and a1.get_yscale() == "linear"
+    line = _line(a1, "full model")
+    np.testing.assert_allclose(line.get_ydata(), 20 * np.log10(np.abs(full_curve.response)))
+    assert "[V/V]" in plots.fit_plot(fr, units={"position": "V", "force": "V"}).axes[0].get_ylabel()
+
+
+def test_unsupported_model_is_named_in_the_legend_but_not_drawn(fig10_inputs):
+    fr, full_curve, red_curve, _ = fig10_inputs
+    unsupported = replace(full_curve, supported=False, reason="mode outside the excited band")
+    not_fitted = plots.ModelCurve("second mode", supported=False)
+    fig = plots.fit_plot(fr, [unsupported, red_curve, not_fitted])
+    labels = [ln.get_label() for ax in fig.axes for ln in ax.get_lines()]
+    assert not any(lb.startswith(("full model", "second mode")) for lb in labels)
+    assert any(lb.startswith("reduced") for lb in labels)
+    texts = _legend_texts(fig.axes[0])
+    assert "full model: not supported (mode outside the excited band)" in texts
+    assert "second mode: not supported" in texts
+
+
+def test_fit_plot_still_takes_responses_at_the_etfe_bins(fig10_inputs):
+    fr, _, _, _ = fig10_inputs
+    fig = plots.fit_plot(fr, [("model", fr.response)])
+    np.testing.assert_array_equal(_line(fig.axes[0], "model").get_xdata(), fr.f_hz)
+    with pytest.raises(ParameterError, match="'bad'"):
+        plots.fit_plot(fr, [plots.ModelCurve("bad", fr.f_hz, fr.response[:-1])])
+
+
+@pytest.fixture(scope="module")
+def noisy_record():
+    """A known response (the default testbed's master and a 2 ms delay: phase 0 to about -470 deg)
+    whose every other bin, chosen at random, is replaced by a random phase with coherence 0.05."""
+    from sysid.testbed import DEFAULT_TESTBED
+
+    rng = np.random.default_rng(11)
+    f = 0.1 * np.arange(1, 4001)
+    truth = DEFAULT_TESTBED.master_model().response(f) * np.exp(-2j * np.pi * f * 0.002)
+    bad = rng.random(f.size) < 0.5
+    noisy = np.where(bad, np.abs(truth) * np.exp(2j * np.pi * rng.random(f.size)), truth)
+    coherence = np.where(bad, 0.05, 0.97)
+    fr = FrequencyResponse(
+        f_hz=f, response=noisy, magnitude=np.abs(noisy), phase=np.unwrap(np.angle(noisy)),
+        uncertainty=0.1 * np.abs(noisy), coherence=coherence, raw_response=noisy,
+        input_power=np.ones(f.size), n_trials=3, sample_rate_hz=1000.0, record_samples=10000)
+    return fr, truth, bad
+
+
+def test_fit_plot_phase_stays_readable_on_a_noisy_record(noisy_record):
+    fr, truth, bad = noisy_record
+    true_phase = np.degrees(np.unwrap(np.angle(truth)))
+    assert abs(true_phase[0]) < 5 and true_phase.min() < -400
+    naive = np.degrees(np.unwrap(np.angle(fr.response)))  # what unwrapping every bin gives
+    assert naive.min() < -720 or naive.max() > 360
+    fig = plots.fit_plot(fr)
+    a2 = fig.axes[1]
+    lo, hi = a2.get_ylim()
+    assert -720 <= lo < hi <= 360, (lo, hi)
+    for line in a2.get_lines():
+        y = np.asarray(line.get_ydata(), dtype=float)
+        assert np.all((y >= -720) & (y <= 360)), line.get_label()
+    coherent = _line(a2, "ETFE, coherence ≥")
+    np.testing.assert_array_equal(coherent.get_xdata(), fr.f_hz[~bad])
+    # The coherent part is unwrapped exactly as the truth (a tiny rounding from the angle's round trip).
+    np.testing.assert_allclose(coherent.get_ydata(), true_phase[~bad], atol=1e-9)
+    scattered = _line(a2, "ETFE, coherence <")
+    ref = np.interp(fr.f_hz[bad], fr.f_hz[~bad], true_phase[~bad])
+    assert np.all(np.abs(np.asarray(scattered.get_ydata()) - ref) <= 180 + 1e-9)
+
+
+def test_display_phase_without_coherent_bins_is_wrapped():
+    f = np.arange(1.0, 6.0)
+    r = np.exp(-1j * np.radians([10, 200, 400, 700, 1000]))
+    ph, coherent = plots.display_phase_deg(f, r, np.full(5, np.nan))
+    assert not coherent.any()
+    np.testing.assert_allclose(ph, [-10, 160, -40, 20, 80], atol=1e-9)
