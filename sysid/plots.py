@@ -491,6 +491,259 @@ def fit_plot(
     return fig
 
 
+# ------------------------------------------------------------------------------------- Fig. 11
+
+
+def _loop_arrays(stability):
+    """(f_hz, L1 standard, L1 cancellation) carried by a StabilityReport, or None."""
+    names = ("f_hz", "loop_standard", "loop_cancellation")
+    if stability is None or not all(getattr(stability, n, None) is not None for n in names):
+        return None
+    return tuple(np.asarray(getattr(stability, n)) for n in names)
+
+
+def cancellation_plot(result, *, units=("m", "N"), loop: bool | None = None, ax=None):
+    """The paper's Fig. 11: magnitude of the raw and the cancelled master response, data and model.
+
+    Parameters
+    ----------
+    result : sysid.cancellation.verify.VerifyResult
+        Uses ``f_hz``, ``etfe_raw``, ``etfe_cancelled``, ``attenuation_data``, ``model_f_hz``,
+        ``model_raw_grid``, ``model_cancelled_grid``, ``band_hz``, ``band_source``,
+        ``structural_hz`` and, for the loop-gain panels, ``stability``.
+    units : (str, str) or mapping
+        The log's position and force units.
+    loop : bool, optional
+        Add the loop gain |lam L1| and its phase (Eq. 1 and Eq. 6, as :func:`loop_gain_plot`) below.
+        None: when ``result.stability`` carries the loop's arrays (``f_hz``, ``loop_standard``,
+        ``loop_cancellation``: L1 per unit gain).
+    ax : sequence of 2 (or, with the loop, 4) Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Notes
+    -----
+    The lower panel is the attenuation factor A = |Gf| / |Gf - Ghat| (data and model), the ratio of
+    the loop gains of Eq. 1 and Eq. 6 at equal mu, lam and Gs. Missing model curves (MODEL.json
+    without a full model) are named in the legend, not drawn.
+    """
+    pos_unit, force_unit = _check_units(units)
+    r = result
+    arrays = _loop_arrays(r.stability)
+    if loop is None:
+        loop = arrays is not None
+    if loop and arrays is None:
+        raise ParameterError("the loop-gain panels need result.stability with f_hz, loop_standard and "
+                             "loop_cancellation (verify with a testbed)")
+    n = 4 if loop else 2
+    if ax is None:
+        ratios = [3, 2, 2, 1.5] if loop else [3, 2]
+        fig, axes = _figure((8, 10.5 if loop else 6.5), n, 1, sharex=True, gridspec_kw={"height_ratios": ratios})
+        panels = list(axes[:, 0])
+    else:
+        panels = _axes_from(ax, n, "cancellation_plot")
+        fig = panels[0].figure
+    a1, a2 = panels[:2]
+
+    have_model = bool(np.any(np.isfinite(r.model_raw_grid)))
+    a1.loglog(r.f_hz, np.abs(r.etfe_raw), ".", ms=2, color="C0", alpha=0.6, label="data: raw position")
+    a1.loglog(r.f_hz, np.abs(r.etfe_cancelled), ".", ms=2, color="C3", alpha=0.6,
+              label="data: with cancellation")
+    a2.loglog(r.f_hz, r.attenuation_data, ".", ms=2, color="C2", alpha=0.6, label="data")
+    extra1, extra2 = [], []
+    if have_model:
+        a1.loglog(r.model_f_hz, np.abs(r.model_raw_grid), "-", color="C0", lw=1.2, label="full model")
+        a1.loglog(r.model_f_hz, np.abs(r.model_cancelled_grid), "-", color="C3", lw=1.2,
+                  label="full model with cancellation")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a2.loglog(r.model_f_hz, np.abs(r.model_raw_grid) / np.abs(r.model_cancelled_grid), "-",
+                      color="k", lw=1.0, label="model")
+    else:
+        extra1.append(_proxy("full model: not available (MODEL.json holds none)", ls="none"))
+        extra2.append(_proxy("model: not available", ls="none"))
+    a2.axhline(1.0, color="0.5", lw=0.8, ls=":", label="no attenuation")
+    unit = _ratio_unit(pos_unit, force_unit)
+    a1.set_ylabel(f"|Xm/Ff| [{unit}]")
+    a1.set_title("Induced master motion with and without cancellation (paper Fig. 11)")
+    a2.set_ylabel("attenuation |Gf| / |Gf - Ĝf| [-]")
+
+    lo, hi = r.band_hz
+    for j, a in enumerate(panels):
+        a.axvspan(lo, hi, color="0.9", zorder=0,
+                  label=_wrap_label(f"band of interest {lo:.3g}-{hi:.4g} Hz ({r.band_source})") if j < 2 else None)
+        if r.structural_hz:
+            a.axvline(r.structural_hz, color="0.5", lw=0.8, ls="--",
+                      label=f"structural mode {r.structural_hz:.4g} Hz" if j < 2 else None)
+    if loop:
+        f, Ls, Lc = arrays
+        # The ETFE's frequency range, where Fig. 11 has data (the loop's crossovers lie within it).
+        shown = (f >= r.f_hz[0]) & (f <= r.f_hz[-1])
+        _loop_bode(panels[2], panels[3], f[shown], Ls[shown], Lc[shown], r.stability.margins_standard.lam,
+                   r.stability)
+    panels[-1].set_xlabel("frequency [Hz]")
+    for a, extra in zip(panels, [extra1, extra2] + [[]] * (n - 2)):
+        handles, _ = a.get_legend_handles_labels()
+        a.legend(handles=handles + extra, fontsize=7, loc="best")
+        a.grid(True, which="both", lw=0.3, alpha=0.5)
+        _plain_log_ticks(a)
+    return fig
+
+
+# ------------------------------------------------------------------------------------- loop gain
+
+
+def _check_loop(f_hz, loop_standard, loop_cancellation, lam, stability):
+    f = np.asarray(f_hz, dtype=float)
+    Ls = np.asarray(loop_standard, dtype=complex)
+    Lc = np.asarray(loop_cancellation, dtype=complex)
+    if not (f.ndim == 1 and f.shape == Ls.shape == Lc.shape and f.size >= 2):
+        raise ParameterError(f"f_hz {f.shape}, loop_standard {Ls.shape} and loop_cancellation {Lc.shape} must "
+                             "be one-dimensional, of one length, at least 2 points")
+    if np.any(f < 0) or np.any(np.diff(f) <= 0):
+        raise ParameterError("f_hz must be non-negative and ascending")
+    lam = float(lam)
+    if not (np.isfinite(lam) and lam > 0):
+        raise ParameterError(f"lambda {lam!r} must be positive and finite")
+    if stability is not None:
+        for m in (stability.margins_standard, stability.margins_cancellation):
+            if abs(m.lam - lam) > 1e-9 * lam:
+                raise ParameterError(f"the margins were computed at lambda {m.lam:g}, not at {lam:g}")
+    return f, Ls, Lc, lam
+
+
+def _loops(stability):
+    """(name, colour, margins, lambda_max, frequency of lambda_max) of both loops (None without a report)."""
+    s = stability
+    return [
+        ("standard (Eq. 1)", "C0", None if s is None else s.margins_standard,
+         None if s is None else s.lambda_max_standard, None if s is None else s.frequency_standard_hz),
+        ("cancellation (Eq. 6)", "C3", None if s is None else s.margins_cancellation,
+         None if s is None else s.lambda_max_cancellation, None if s is None else s.frequency_cancellation_hz),
+    ]
+
+
+def _margin_text(m, lam_max) -> str:
+    parts = []
+    if m is not None:
+        gm = "inf" if not np.isfinite(m.gain_margin) else f"{m.gain_margin:.3g}"
+        parts.append(f"GM {gm}")
+        if np.isfinite(m.phase_margin_deg):
+            parts.append(f"PM {m.phase_margin_deg:.3g}° at {m.crossover_hz:.3g} Hz")
+    if lam_max is not None and np.isfinite(lam_max):
+        parts.append(f"λmax {lam_max:.3g}")
+    return f": {', '.join(parts)}" if parts else ""
+
+
+def _loop_bode(a_mag, a_ph, f, Ls, Lc, lam, stability) -> None:
+    """|lam L1| and its phase for both loops, with the gain and phase margins marked."""
+    pos = f > 0
+    for (name, color, m, lam_max, f180), L in zip(_loops(stability), (Ls, Lc)):
+        L = lam * L[pos]
+        fp = f[pos]
+        a_mag.loglog(fp, np.abs(L), "-", lw=1.1, color=color, label=f"{name}{_margin_text(m, lam_max)}")
+        phase = np.degrees(np.unwrap(np.angle(L)))
+        phase -= 360.0 * np.round(phase[0] / 360.0)  # start in [-180, 180]
+        a_ph.semilogx(fp, phase, "-", lw=1.1, color=color, label=name)
+        if m is None:
+            continue
+        if np.isfinite(m.gain_margin) and f180 is not None and np.isfinite(f180) and f180 > 0:
+            # At the phase crossover |lam L1| = 1/GM: the gain margin is the gap up to 1.
+            a_mag.plot([f180, f180], [1.0 / m.gain_margin, 1.0], "-", color=color, lw=2.5, alpha=0.7)
+            a_mag.plot([f180], [1.0 / m.gain_margin], "v", color=color, ms=5)
+        if np.isfinite(m.phase_margin_deg) and np.isfinite(m.crossover_hz) and m.crossover_hz > 0:
+            pc = float(np.interp(m.crossover_hz, fp, phase))
+            ref = 180.0 * (2.0 * np.round((pc + 180.0) / 360.0) - 1.0)  # the nearest odd multiple of 180
+            a_ph.plot([m.crossover_hz, m.crossover_hz], [ref, pc], "-", color=color, lw=2.5, alpha=0.7)
+            a_ph.plot([m.crossover_hz], [pc], "o", color=color, ms=4)
+    a_mag.axhline(1.0, color="k", lw=0.7, ls=":", label="|λ L1| = 1")
+    a_mag.set_ylabel(f"loop gain |λ L1| at λ = {lam:g} [-]")
+    lo, hi = a_ph.get_ylim()
+    odd = [y for y in 360.0 * np.arange(np.floor(lo / 360.0), np.ceil(hi / 360.0) + 1) - 180.0 if lo <= y <= hi]
+    for j, y in enumerate(odd):
+        a_ph.axhline(y, color="k", lw=0.7, ls=":", label="-180 deg (mod 360)" if j == 0 else None)
+    a_ph.set_ylim(lo, hi)
+    a_ph.set_ylabel("phase of λ L1 [deg]")
+    _phase_ticks(a_ph)
+
+
+def loop_gain_plot(f_hz, loop_standard, loop_cancellation, lam: float, *, stability=None, ax=None):
+    """The contact loop's gain without (Eq. 1) and with cancellation (Eq. 6): Bode and Nyquist.
+
+    Parameters
+    ----------
+    f_hz : (n,) array_like
+        Frequencies [Hz], ascending from 0 (DC) to Nyquist, dense enough for the resonances, e.g.
+        :func:`sysid.teleoperation.internal_loop.default_grid` as
+        :func:`sysid.cancellation.verify.stability` uses.
+    loop_standard, loop_cancellation : (n,) array_like of complex
+        L1(e^{jwT}) per unit force-feedback gain of the standard and of the cancelling loop, from
+        :func:`sysid.teleoperation.internal_loop.contact_loop_response` (without and with
+        ``Compensation(cancel_ba=...)``).
+    lam : float
+        The force-feedback gain drawn (lam L1), the one the margins were computed at.
+    stability : sysid.cancellation.verify.StabilityReport, optional
+        Its margins (``margins_standard``, ``margins_cancellation`` at ``lam``) and limits
+        (``lambda_max_*``, ``frequency_*_hz``) are marked; without it only the loci are drawn.
+    ax : sequence of 3 Axes, optional
+        Bode magnitude, Bode phase and Nyquist axes.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Notes
+    -----
+    The loop closes unstably when lam L1 reaches -1, i.e. L1 = -1/lam (the Nyquist point). The gain
+    margin GM = lam_max/lam shows as the gap between |lam L1| = 1/GM and 1 at the phase crossover,
+    and on the Nyquist plot as the locus's crossing of the negative real axis at -1/GM; the phase
+    margin as the gap between the phase and -180 deg (mod 360) where |lam L1| = 1.
+    """
+    f, Ls, Lc, lam = _check_loop(f_hz, loop_standard, loop_cancellation, lam, stability)
+    if ax is None:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(11, 6), layout="constrained")
+        grid = fig.add_gridspec(2, 2, width_ratios=[3, 2])
+        a_mag = fig.add_subplot(grid[0, 0])
+        a_ph = fig.add_subplot(grid[1, 0], sharex=a_mag)
+        a_ny = fig.add_subplot(grid[:, 1])
+    else:
+        a_mag, a_ph, a_ny = _axes_from(ax, 3, "loop_gain_plot")
+        fig = a_mag.figure
+    _loop_bode(a_mag, a_ph, f, Ls, Lc, lam, stability)
+    a_mag.set_title(f"Contact loop gain at λ = {lam:g}")
+    a_ph.set_xlabel("frequency [Hz]")
+
+    reach = NYQUIST_WINDOW
+    for (name, color, m, _, _), L in zip(_loops(stability), (Ls, Lc)):
+        L = lam * L
+        a_ny.plot(L.real, L.imag, "-", lw=1.0, color=color, label=name)
+        a_ny.plot(L.real, -L.imag, ":", lw=0.6, color=color)
+        if m is not None and np.isfinite(m.gain_margin) and m.gain_margin > 0:
+            a_ny.plot([-1.0 / m.gain_margin], [0.0], "v", color=color, ms=6,
+                      label=f"{name.split()[0]}: crossing at -1/GM = {-1.0 / m.gain_margin:.3g}")
+            reach = max(reach, 1.3 / m.gain_margin)
+    t = np.linspace(0, 2 * np.pi, 361)
+    a_ny.plot(np.cos(t), np.sin(t), color="0.6", lw=0.6, ls="--", label="|λ L1| = 1")
+    a_ny.plot([-1.0], [0.0], "k+", ms=10, mew=1.5, label=f"-1 (L1 = -1/λ = {-1.0 / lam:.3g})")
+    reach = min(reach, 10.0)
+    a_ny.set_xlim(-reach, reach)
+    a_ny.set_ylim(-reach, reach)
+    a_ny.set_aspect("equal", adjustable="box")
+    a_ny.axhline(0, color="0.8", lw=0.5)
+    a_ny.axvline(0, color="0.8", lw=0.5)
+    a_ny.set_xlabel("Re λ L1 [-]")
+    a_ny.set_ylabel("Im λ L1 [-]")
+    a_ny.set_title("Nyquist (dotted: negative frequencies)", fontsize=9)
+    for a in (a_mag, a_ph, a_ny):
+        a.legend(fontsize=7, loc="best")
+        a.grid(True, which="both", lw=0.3, alpha=0.5)
+        _plain_log_ticks(a)
+    return fig
+
+
 
 # ------------------------------------------------------------------------------------- not yet reworked
 
@@ -502,45 +755,6 @@ def _plt():
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def cancellation_plot(result, *, ax=None):
-    """The paper's Fig. 11: magnitude of the raw and the cancelled master response, data and model.
-
-    ``result`` is a :class:`sysid.cancellation.verify.VerifyResult`; the lower panel shows the attenuation
-    factor |Gf| / |Gf - Ghat| (data and model) with the band of interest shaded.
-    """
-    plt = _plt()
-    if ax is None:
-        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True,
-                                     gridspec_kw={"height_ratios": [3, 2]})
-    else:
-        a1, a2 = ax
-        fig = a1.figure
-    r = result
-    a1.loglog(r.f_hz, np.abs(r.etfe_raw), ".", ms=2, color="C0", alpha=0.6, label="data: raw position")
-    a1.loglog(r.f_hz, np.abs(r.etfe_cancelled), ".", ms=2, color="C3", alpha=0.6,
-              label="data: with cancellation")
-    a1.loglog(r.model_f_hz, np.abs(r.model_raw_grid), "-", color="C0", lw=1.2, label="full model")
-    a1.loglog(r.model_f_hz, np.abs(r.model_cancelled_grid), "-", color="C3", lw=1.2,
-              label="full model with cancellation")
-    a1.set_ylabel("|xm / Ff| [m/N]")
-    a1.set_title("Induced master motion with and without cancellation (paper Fig. 11)")
-    a1.legend(fontsize=8, loc="lower left")
-    a2.loglog(r.f_hz, r.attenuation_data, ".", ms=2, color="C2", alpha=0.6, label="data")
-    a2.loglog(r.model_f_hz, np.abs(r.model_raw_grid) / np.abs(r.model_cancelled_grid), "-",
-              color="k", lw=1.0, label="model")
-    a2.axhline(1.0, color="0.5", lw=0.8, ls=":")
-    a2.set_ylabel("attenuation |Gf| / |Gf - Ĝf|")
-    a2.set_xlabel("frequency [Hz]")
-    a2.legend(fontsize=8, loc="upper left")
-    for a in (a1, a2):
-        a.axvspan(*r.band_hz, color="0.9", zorder=0)
-        if r.structural_hz:
-            a.axvline(r.structural_hz, color="0.6", lw=0.8, ls="--")
-        a.grid(True, which="both", lw=0.3, alpha=0.5)
-    fig.tight_layout()
-    return fig
 
 
 def contact_plot(trace, names, *, window_s: float | None = None):

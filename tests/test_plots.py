@@ -3,6 +3,7 @@ figures (units, legends, panels), unsupported models named but not drawn, plain 
 
 import ast
 from dataclasses import replace
+from types import SimpleNamespace
 
 import click
 import numpy as np
@@ -13,7 +14,7 @@ from cli.common import plot_option
 from sysid import plots
 from sysid.errors import ParameterError
 from sysid.frequency_response import FrequencyResponse
-from tests.conftest import ROOT
+from tests.conftest import DATA, ROOT
 
 MAGIC = {"png": b"\x89PNG\r\n\x1a\n", "pdf": b"%PDF"}
 
@@ -241,3 +242,94 @@ def test_display_phase_without_coherent_bins_is_wrapped():
     ph, coherent = plots.display_phase_deg(f, r, np.full(5, np.nan))
     assert not coherent.any()
     np.testing.assert_allclose(ph, [-10, 160, -40, 20, 80], atol=1e-9)
+
+
+# ----------------------------------------------------------------------------------------- Fig. 11 and loop gain
+
+
+@pytest.fixture(scope="module")
+def verified():
+    """``teleid verify --loop`` on the fixture's first trial with the true master and a mode-tuned filter."""
+    from sysid.cancellation.verify import verify
+    from sysid.io.logs import read_log
+    from sysid.io.model_file import model_dict, model_from_dict
+    from sysid.io.recording import Recording
+    from sysid.models import ReducedModel
+    from sysid.testbed import DEFAULT_TESTBED
+
+    truth = DEFAULT_TESTBED.master_model()
+    m = truth.motor_mass
+    k = m * (2 * np.pi * truth.resonances_hz()[-1]) ** 2
+    red = ReducedModel(mass=m, damping=0.1 * np.sqrt(k * m), stiffness=k)
+    model = model_from_dict(model_dict(truth, red, sample_rate_hz=5000.0), source="MODEL.json")
+    rec = read_log(DATA / "paper-testbed.h5")
+    rec = Recording(trials=rec.trials[:1], sample_rate_hz=rec.sample_rate_hz)
+    return verify(model, rec, testbed=DEFAULT_TESTBED, lam=4.0), model
+
+
+@pytest.fixture(scope="module")
+def loop_arrays(verified):
+    """L1 of Eq. 1 and Eq. 6 on the grid stability() uses (coarser: 4000 points), as the lead will store them."""
+    from sysid.teleoperation.internal_loop import (
+        Compensation,
+        contact_loop_response,
+        default_grid,
+    )
+    from sysid.testbed import DEFAULT_TESTBED
+
+    result, model = verified
+    f = default_grid(DEFAULT_TESTBED.loop.rate_hz, n=4000)
+    std = contact_loop_response(model.full, DEFAULT_TESTBED, f)
+    can = contact_loop_response(model.full, DEFAULT_TESTBED, f, compensation=Compensation(cancel_ba=result.filter.ba))
+    return f, std, can
+
+
+def test_cancellation_plot_legends_and_plain_tick_labels(verified):
+    result, _ = verified
+    fig = plots.cancellation_plot(result)
+    a1, a2 = fig.axes
+    for ax in (a1, a2):
+        texts = _legend_texts(ax)
+        assert any(t.startswith("band of interest ") and "Hz" in t for t in texts), texts
+        assert any(t.startswith("structural mode ") for t in texts), texts
+    assert a1.get_ylabel().endswith("[m/N]") and a2.get_xlabel() == "frequency [Hz]"
+    ticks = _tick_texts(fig)
+    assert ticks and not [t for t in ticks if "×" in t or "^" in t or "times" in t or "$" in t], ticks
+    assert {"1", "10", "100"} <= set(ticks)
+
+
+def test_cancellation_plot_adds_the_loop_gain_when_the_report_carries_it(verified, loop_arrays):
+    result, _ = verified
+    f, std, can = loop_arrays
+    stab = SimpleNamespace(**vars(result.stability), f_hz=f, loop_standard=std, loop_cancellation=can)
+    fig = plots.cancellation_plot(replace(result, stability=stab))
+    assert len(fig.axes) == 4
+    assert fig.axes[2].get_ylabel().startswith("loop gain |λ L1|")
+    assert any(t.startswith("standard (Eq. 1): GM ") for t in _legend_texts(fig.axes[2]))
+    assert not [t for t in _tick_texts(fig) if "×" in t or "^" in t]
+    with pytest.raises(ParameterError, match="loop_standard"):
+        plots.cancellation_plot(result, loop=True)
+
+
+def test_loop_gain_plot_marks_margins_and_the_critical_point(verified, loop_arrays):
+    result, _ = verified
+    f, std, can = loop_arrays
+    s = result.stability
+    fig = plots.loop_gain_plot(f, std, can, 4.0, stability=s)
+    a_mag, a_ph, a_ny = fig.axes
+    assert a_mag.get_xscale() == "log" and a_ph.get_xlabel() == "frequency [Hz]"
+    assert a_ph.get_ylabel().endswith("[deg]") and a_ny.get_xlabel() == "Re λ L1 [-]"
+    texts = _all_legend_text(fig)
+    gm = s.margins_standard.gain_margin
+    assert f"GM {gm:.3g}" in texts and f"PM {s.margins_standard.phase_margin_deg:.3g}°" in texts
+    assert f"λmax {s.lambda_max_cancellation:.3g}" in texts
+    critical = _line(a_ny, "-1 (L1 = -1/λ")
+    assert list(critical.get_xdata()) == [-1.0]
+    crossing = _line(a_ny, "standard: crossing at -1/GM")
+    assert crossing.get_xdata()[0] == pytest.approx(-1 / gm)
+    # The locus drawn is lam * L1, the one that must not reach -1.
+    np.testing.assert_allclose(_line(a_ny, "standard (Eq. 1)").get_xdata(), 4.0 * std.real)
+    with pytest.raises(ParameterError, match="lambda 4"):
+        plots.loop_gain_plot(f, std, can, 5.0, stability=s)
+    with pytest.raises(ParameterError, match="one length"):
+        plots.loop_gain_plot(f, std[:-1], can, 4.0)
