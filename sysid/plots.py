@@ -744,49 +744,78 @@ def loop_gain_plot(f_hz, loop_standard, loop_cancellation, lam: float, *, stabil
     return fig
 
 
-
-# ------------------------------------------------------------------------------------- not yet reworked
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+# ------------------------------------------------------------------------------------- Fig. 12
 
 
-def contact_plot(trace, names, *, window_s: float | None = None):
-    """The paper's Fig. 12: slave position at hard contact, one trace per compensator.
+def contact_plot(trace, names, *, window_s: float | None = None, ax=None):
+    """The paper's Fig. 12: slave position at hard contact, one run per controller, each at its gain.
 
-    ``trace`` is a :class:`sysid.trace.Trace` with ``slave_position_m`` (and, if recorded,
-    ``contact_force_n``); the plot starts shortly before the first touch of any run.
+    Parameters
+    ----------
+    trace : sysid.trace.Trace
+        A batch of runs with ``slave_position_m``; ``lam`` holds each run's gain (they may differ,
+        e.g. the standard controller at its predicted limit and cancellation at three times it),
+        ``fault`` marks runs that went to the safe state.
+    names : sequence of str
+        The controller of each run (``trace.names``).
+    window_s : float, optional
+        Seconds shown in panel (a) from 50 ms before the first touch (default: to the end).
+    ax : sequence of 1 + len(names) Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        (a) every run, position beyond the wall in mm, from before the first touch; (b), (c), ...:
+        one run each during the press and hold (from ``trace.hold_start_s``), in micrometres on a
+        common scale, where the contact loop's oscillation shows.
     """
-    plt = _plt()
-    t = trace.time_s
-    xs = trace["slave_position_m"]
-    wall = trace.wall_m
-    touched = [np.nonzero(xs[i] > wall)[0] for i in range(xs.shape[0])]
+    names = [str(n) for n in names]
+    t = np.asarray(trace.time_s, dtype=float)
+    xs = np.asarray(trace["slave_position_m"], dtype=float)
+    if xs.ndim != 2 or xs.shape[0] != len(names):
+        raise ParameterError(f"{len(names)} name(s) for a trace of {xs.shape[0]} run(s)")
+    lam = np.broadcast_to(np.asarray(trace.lam, dtype=float), (len(names),))
+    if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
+        raise ParameterError(f"window_s {window_s!r} must be positive")
+    wall = float(trace.wall_m)
+    n = len(names)
+    if ax is None:
+        fig, axes = _figure((8, 2.6 + 2.0 * n), 1 + n, 1, gridspec_kw={"height_ratios": [1.5] + [1] * n})
+        panels = list(axes[:, 0])
+        for a in panels[2:]:  # each its own scale: a bounce in mm beside an oscillation in um
+            a.sharex(panels[1])
+    else:
+        panels = _axes_from(ax, 1 + n, "contact_plot")
+        fig = panels[0].figure
+
+    touched = [np.flatnonzero(xs[i] > wall) for i in range(n)]
     first = min((tt[0] for tt in touched if tt.size), default=0)
-    t0 = max(t[first] - 0.05, 0.0)
+    t0 = max(t[first] - 0.05, t[0])
     t1 = t[-1] if window_s is None else t0 + window_s
     sel = (t >= t0) & (t <= t1)
-    fig, (ax, az) = plt.subplots(2, 1, figsize=(8, 6))
-    for i, nm in enumerate(names):
-        ax.plot(t[sel], (xs[i, sel] - wall) * 1e3, lw=0.9, label=f"{nm} (lambda = {trace.lam[i]:g})")
-    ax.axhline(0.0, color="k", lw=0.6, ls="--")
-    ax.text(t[sel][0], 0.0, " wall", va="bottom", fontsize=8)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("slave position - wall [mm]")
-    ax.set_title("Slave at hard contact, with and without cancellation (paper Fig. 12)")
-    ax.legend(loc="best", fontsize=8)
-    # The hold, at micrometre scale: where the contact loop's oscillation shows.
-    hold = t >= trace.hold_start_s
-    for i, nm in enumerate(names):
-        az.plot(t[hold], (xs[i, hold] - wall) * 1e6, lw=0.7, label=nm)
-    az.set_xlabel("time [s]")
-    az.set_ylabel("slave position - wall [um]")
-    az.set_title("Press and hold (zoom)", fontsize=9)
-    fig.tight_layout()
+    hold = t >= trace.hold_start_s if trace.hold_start_s < t[-1] else sel
+    fault = np.broadcast_to(np.asarray(getattr(trace, "fault", False), dtype=bool), (n,))
+
+    def label(i):
+        return f"{names[i]}, λ = {lam[i]:.3g}" + (" (safe state)" if fault[i] else "")
+
+    a = panels[0]
+    for i in range(n):
+        a.plot(t[sel], (xs[i, sel] - wall) * 1e3, lw=0.9, color=f"C{i}", label=label(i))
+    a.axhline(0.0, color="k", lw=0.6, ls="--", label="wall (above: in contact)")
+    if t0 < trace.hold_start_s < t1:
+        a.axvline(trace.hold_start_s, color="0.5", lw=0.7, ls=":", label="hand's path stops (hold)")
+    a.set_xlabel("time [s]")
+    a.set_ylabel("slave position - wall [mm]")
+    a.set_title("(a) Slave at hard contact, with and without cancellation (paper Fig. 12)", loc="left", fontsize=10)
+    for i, a in enumerate(panels[1:]):
+        a.plot(t[hold], (xs[i, hold] - wall) * 1e6, lw=0.7, color=f"C{i}", label=label(i))
+        a.axhline(0.0, color="k", lw=0.6, ls="--", label="wall (above: in contact)")
+        a.set_ylabel("position - wall [µm]")
+        a.set_title(f"({chr(ord('b') + i)}) {names[i]}, λ = {lam[i]:.3g}: press and hold",
+                    loc="left", fontsize=9)
+    panels[-1].set_xlabel("time [s]")
+    for a in panels:
+        a.legend(fontsize=7, loc="best")
+        a.grid(True, lw=0.3, alpha=0.5)
     return fig

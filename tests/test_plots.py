@@ -333,3 +333,48 @@ def test_loop_gain_plot_marks_margins_and_the_critical_point(verified, loop_arra
         plots.loop_gain_plot(f, std, can, 5.0, stability=s)
     with pytest.raises(ParameterError, match="one length"):
         plots.loop_gain_plot(f, std[:-1], can, 4.0)
+
+
+# ----------------------------------------------------------------------------------------- Fig. 12
+
+
+@pytest.fixture(scope="module")
+def contact_trace():
+    """Standard at its predicted limit and cancellation at three times it, one batch, 1 s."""
+    from sysid.cancellation.filter_design import default_cancellation_filter
+    from sysid.teleoperation.compensators import compensation_for
+    from sysid.teleoperation.internal_loop import lambda_max
+    from sysid.teleoperation.scenarios import ContactScenario
+    from sysid.teleoperation.simulate import simulate
+    from sysid.testbed import DEFAULT_TESTBED as tb
+
+    fs = tb.loop.rate_hz
+    ba, _ = default_cancellation_filter(tb)
+    comps = [compensation_for("standard", fs), compensation_for("cancellation", fs, cancel_ba=ba)]
+    limit = lambda_max(tb.master_model(), tb, compensation=comps[0]).lambda_max
+    names = ("standard", "cancellation")
+    return simulate(tb, lam=np.array([limit, 3 * limit]), compensation=comps, scenario=ContactScenario(duration_s=1.0),
+                    rng=np.random.default_rng(1), names=names), names
+
+
+def test_contact_plot_labelled_panels_each_run_at_its_own_gain(contact_trace):
+    tr, names = contact_trace
+    assert tr.lam[1] == pytest.approx(3 * tr.lam[0])
+    fig = plots.contact_plot(tr, names)
+    assert len(fig.axes) == 3
+    titles = [ax.get_title(loc="left") for ax in fig.axes]
+    assert [t[:3] for t in titles] == ["(a)", "(b)", "(c)"]
+    assert "standard" in titles[1] and "cancellation" in titles[2]
+    assert fig.axes[0].get_ylabel().endswith("[mm]")
+    assert all(ax.get_ylabel().endswith("[µm]") for ax in fig.axes[1:])
+    assert all(ax.get_xlabel() == "time [s]" for ax in (fig.axes[0], fig.axes[2]))
+    a_texts = _legend_texts(fig.axes[0])
+    for i, nm in enumerate(names):
+        assert f"{nm}, λ = {tr.lam[i]:.3g}" in a_texts
+        assert f"{nm}, λ = {tr.lam[i]:.3g}" in _legend_texts(fig.axes[1 + i])
+    # The hold panels show micrometres of the very data of panel (a).
+    hold = _line(fig.axes[1], "standard")
+    np.testing.assert_allclose(hold.get_ydata(), (tr["slave_position_m"][0][tr.time_s >= tr.hold_start_s]
+                                                  - tr.wall_m) * 1e6)
+    with pytest.raises(ParameterError, match="1 name"):
+        plots.contact_plot(tr, names[:1])
