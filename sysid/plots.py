@@ -819,3 +819,108 @@ def contact_plot(trace, names, *, window_s: float | None = None, ax=None):
         a.legend(fontsize=7, loc="best")
         a.grid(True, lw=0.3, alpha=0.5)
     return fig
+
+
+# ------------------------------------------------------------------------------------- gain sweep
+
+
+def _num_or_nan(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def sweep_plot(result: Mapping, *, ax=None):
+    """Largest stable gain per compensator, predicted beside simulated, and the transparency it costs.
+
+    Parameters
+    ----------
+    result : mapping
+        The JSON object ``teleid run-controller --sweep --json`` writes. Uses ``lambda_max`` and
+        ``predicted_lambda_max`` (name -> gain, None: none stable / no predicted limit),
+        ``lambda_max_censored`` (name -> True when stable to the sweep's end), ``failure``
+        (name -> {lambda, mode, frequency_hz, ...} of the first unstable run), ``sweep`` ({lo, hi,
+        ...}) and, for panel (b), ``transparency`` (name -> {tracking_rms_error_ratio,
+        felt_hf_share, displayed_hf_share, ...}) at ``transparency_lambda``.
+    ax : sequence of 1 or 2 Axes, optional
+        Panel (a) and, when ``result`` has ``transparency``, panel (b).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    for key in ("lambda_max", "predicted_lambda_max"):
+        if key not in result:
+            raise ParameterError(f"the sweep result has no {key!r}: pass the object run-controller --sweep writes")
+    names = list(result["lambda_max"])
+    transp = result.get("transparency")
+    n_panels = 2 if transp else 1
+    if ax is None:
+        fig, axes = _figure((max(7.0, 1.6 * len(names) + 2), 4.0 * n_panels), n_panels, 1)
+        panels = list(axes[:, 0])
+    else:
+        panels = _axes_from(ax, n_panels, "sweep_plot")
+        fig = panels[0].figure
+    sim = np.array([_num_or_nan(result["lambda_max"][nm]) for nm in names])
+    pred = np.array([_num_or_nan(result["predicted_lambda_max"].get(nm)) for nm in names])
+    censored = result.get("lambda_max_censored", {})
+    failure = result.get("failure", {})
+    x = np.arange(len(names))
+    w = 0.38
+    marked = False
+    a = panels[0]
+    top = np.nanmax(np.concatenate([sim, pred, [f["lambda"] for f in failure.values()], [1.0]]))
+    bp = a.bar(x - w / 2, np.nan_to_num(pred, nan=0.0), w, color="0.75", hatch="//", edgecolor="0.4",
+               label="predicted (linear loop)")
+    bs = a.bar(x + w / 2, np.nan_to_num(sim, nan=0.0), w, color="C0",
+               label="simulated (largest stable gain of the sweep)")
+    a.bar_label(bp, [f"{v:.3g}" if np.isfinite(v) else "" for v in pred], label_type="center", fontsize=7)
+    a.bar_label(bs, [f"{v:.3g}" if np.isfinite(v) else "" for v in sim], label_type="center", fontsize=7,
+                color="w")
+    for i, nm in enumerate(names):
+        if not np.isfinite(pred[i]):
+            a.text(x[i] - w / 2, 0.02 * top, "no limit", rotation=90, ha="center", va="bottom", fontsize=7)
+        if not np.isfinite(sim[i]):
+            a.text(x[i] + w / 2, 0.02 * top, "none stable", rotation=90, ha="center", va="bottom", fontsize=7)
+        elif censored.get(nm):
+            a.annotate("stable to the sweep's end", (x[i] + w / 2, sim[i]), xytext=(0, 3),
+                       textcoords="offset points", ha="center", va="bottom", fontsize=7)
+        fl = failure.get(nm)
+        if fl is not None:
+            a.plot([x[i] + w / 2], [fl["lambda"]], "x", color="C3", ms=7, mew=1.5,
+                   label=None if marked else "first unstable gain (failure mode, frequency)")
+            marked = True
+            fhz = fl.get("frequency_hz")
+            how = fl["mode"] + (f", {fhz:.0f} Hz" if fhz is not None else "")
+            a.annotate(f"λ {fl['lambda']:g}: {how}", (x[i] + w / 2, fl["lambda"]), xytext=(0, 6),
+                       textcoords="offset points", ha="center", va="bottom", fontsize=7, color="C3")
+    sw = result.get("sweep")
+    if sw and "hi" in sw:
+        a.axhline(sw["hi"], color="0.5", lw=0.7, ls=":", label=f"sweep {sw['lo']:g} to {sw['hi']:g}")
+    a.set_xticks(x, names)
+    a.set_ylim(0, 1.25 * top)
+    a.set_ylabel("largest stable gain λmax [-]")
+    a.set_title("(a) Stable force-feedback gain per compensator", loc="left", fontsize=10)
+    a.legend(fontsize=7, loc="upper right")
+    a.grid(True, axis="y", lw=0.3, alpha=0.5)
+
+    if transp:
+        b = panels[1]
+        keys = [("tracking_rms_error_ratio", "tracking rms error / rms motion"),
+                ("felt_hf_share", "felt high-frequency force share"),
+                ("displayed_hf_share", "displayed high-frequency force share")]
+        w3 = 0.8 / len(keys)
+        for j, (key, text) in enumerate(keys):
+            vals = np.array([_num_or_nan(transp.get(nm, {}).get(key)) for nm in names]) * 100.0
+            pos = x - 0.4 + w3 * (j + 0.5)
+            b.bar(pos, np.nan_to_num(vals, nan=0.0), w3, color=f"C{j + 1}", label=text)
+            for p, v in zip(pos, vals):
+                if not np.isfinite(v):
+                    b.text(p, 0.0, "n/a", ha="center", va="bottom", fontsize=7)
+        b.set_xticks(x, names)
+        b.set_ylabel("share [%]")
+        b.set_ylim(0, 1.3 * max(100.0, b.get_ylim()[1]))
+        lam_t = result.get("transparency_lambda")
+        at = f" at λ = {lam_t:g}" if lam_t is not None else ""
+        b.set_title(f"(b) Transparency{at}", loc="left", fontsize=10)
+        b.legend(fontsize=7, loc="upper center", ncol=3)
+        b.grid(True, axis="y", lw=0.3, alpha=0.5)
+    return fig

@@ -2,6 +2,7 @@
 figures (units, legends, panels), unsupported models named but not drawn, plain log tick labels."""
 
 import ast
+import json
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -378,3 +379,46 @@ def test_contact_plot_labelled_panels_each_run_at_its_own_gain(contact_trace):
                                                   - tr.wall_m) * 1e6)
     with pytest.raises(ParameterError, match="1 name"):
         plots.contact_plot(tr, names[:1])
+
+
+# ----------------------------------------------------------------------------------------- gain sweep
+
+
+@pytest.fixture(scope="module")
+def sweep_result() -> dict:
+    """The JSON ``run-controller --sweep 2:30:2 --json`` writes on the fixtures (tests/golden)."""
+    return json.loads((ROOT / "tests" / "golden" / "sweep.json.golden.json").read_text())
+
+
+def test_sweep_plot_limits_failures_and_transparency(sweep_result):
+    d = sweep_result
+    fig = plots.sweep_plot(d)
+    a, b = fig.axes
+    names = list(d["lambda_max"])
+    assert [t.get_text() for t in a.get_xticklabels()] == names
+    pred, sim = a.containers[0], a.containers[1]
+    np.testing.assert_allclose([p.get_height() for p in pred], [d["predicted_lambda_max"][n] for n in names])
+    np.testing.assert_allclose([p.get_height() for p in sim], [d["lambda_max"][n] for n in names])
+    texts = _legend_texts(a)
+    assert "predicted (linear loop)" in texts and any(t.startswith("simulated") for t in texts)
+    notes = [t.get_text() for t in a.texts]
+    for nm, fl in d["failure"].items():
+        assert any(t.startswith(f"λ {fl['lambda']:g}: {fl['mode']}") for t in notes), (nm, notes)
+    assert a.get_ylabel().endswith("[-]") and b.get_ylabel().endswith("[%]")
+    assert "λ = 4" in b.get_title(loc="left") and len(_legend_texts(b)) == 3
+    share = b.containers[1]  # felt high-frequency share, in percent
+    np.testing.assert_allclose([p.get_height() for p in share],
+                               [100 * d["transparency"][n]["felt_hf_share"] for n in names])
+
+
+def test_sweep_plot_without_transparency_and_with_open_limits(sweep_result):
+    d = {k: v for k, v in sweep_result.items() if k != "transparency"}
+    d["lambda_max"] = {**d["lambda_max"], "standard": None}
+    d["predicted_lambda_max"] = {**d["predicted_lambda_max"], "damping": None}
+    d["lambda_max_censored"] = {**d["lambda_max_censored"], "cancellation": True}
+    fig = plots.sweep_plot(d)
+    assert len(fig.axes) == 1
+    notes = [t.get_text() for t in fig.axes[0].texts]
+    assert {"none stable", "no limit", "stable to the sweep's end"} <= set(notes)
+    with pytest.raises(ParameterError, match="predicted_lambda_max"):
+        plots.sweep_plot({"lambda_max": {}})
