@@ -1,158 +1,926 @@
-"""All plotting lives here (the one module that imports matplotlib).
+"""All plotting lives here (the one module that imports matplotlib, and only inside its functions).
 
-Functions take result objects or arrays, never compute identification results themselves, and return
-the figure; the CLI saves it. Axes carry units; Bode plots use log frequency.
+Functions take result objects or arrays the library already produced, never compute identification
+results themselves, and return a :class:`matplotlib.figure.Figure`; the CLI saves it with
+:func:`save`, whose format follows the file's extension (png, pdf or svg). The figures are not
+registered with pyplot (no GUI, no global state; PNG is rendered by Agg). Axes carry units, Bode
+plots use log frequency, and log axes carry plain tick labels (6, 20, 100, 0.5).
+
+The paper's figures (Kuchenbecker & Niemeyer, IMECE 2004):
+
+* Fig. 9, :func:`record_plot`: the swept-sine force and the master's response against time.
+* Fig. 10, :func:`fit_plot`: ETFE magnitude, phase and coherence with the fitted models.
+* Fig. 11, :func:`cancellation_plot`: induced master motion with and without cancellation.
+* Fig. 12, :func:`contact_plot`: the slave at hard contact, with and without cancellation.
+
+and two more: :func:`sweep_plot` (largest stable gain per compensator and the transparency it
+costs) and :func:`loop_gain_plot` (the contact loop's gain, Eq. 1 and Eq. 6, with its margins).
 """
 
 from __future__ import annotations
 
+import functools
+import textwrap
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
 import numpy as np
 
+from sysid.errors import ParameterError
 
-def _plt():
-    import matplotlib
+PLOT_FORMATS = ("png", "pdf", "svg")
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+COHERENCE_THRESHOLD = 0.5  # bins at or above it are "coherent": their phase is unwrapped (fit_plot)
 
-    return plt
+BAND_COLORS = ("tab:cyan", "tab:olive", "tab:purple")  # fit bands, apart from the models' C0, C1, ...
+
+NYQUIST_WINDOW = 2.0  # half-width of the Nyquist plot's window around the origin, at least
+
+
+# ------------------------------------------------------------------------------------- saving
+
+
+def check_plot_path(path) -> str:
+    """The matplotlib format a plot file's extension names (``"png"``, ``"pdf"`` or ``"svg"``).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write; its extension is matched case-insensitively.
+
+    Returns
+    -------
+    str
+        The format, lower case.
+
+    Raises
+    ------
+    ParameterError
+        If the extension is none of :data:`PLOT_FORMATS`; the message names it and the allowed ones.
+    """
+    suffix = Path(path).suffix
+    fmt = suffix[1:].lower()
+    if fmt not in PLOT_FORMATS:
+        what = f"extension {suffix!r}" if suffix else "no extension"
+        allowed = ", ".join(f".{f}" for f in PLOT_FORMATS)
+        raise ParameterError(f"{path}: {what} is not a plot format; name the file {allowed}")
+    return fmt
 
 
 def save(fig, path) -> None:
-    """Save a figure atomically (no half-written PNG if interrupted) and close it."""
+    """Write ``fig`` to ``path`` atomically, in the format its extension names.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or os.PathLike
+        ``.png``, ``.pdf`` or ``.svg`` (any case). An existing file is replaced: the commands refuse
+        existing outputs (``--force``) before any work is done.
+
+    Raises
+    ------
+    ParameterError
+        For any other extension, before anything is written (:func:`check_plot_path`).
+
+    Notes
+    -----
+    The file appears complete or not at all (:func:`sysid.io.atomic.atomic_file`). PDF and SVG
+    carry no creation date and SVG ids are salted with a constant, so the same figure gives the
+    same bytes.
+    """
+    import matplotlib
+
     from sysid.io.atomic import atomic_file
 
-    plt = _plt()
-    with atomic_file(path, force=True) as fh:
-        fig.savefig(fh, dpi=120, format="png")
-    plt.close(fig)
+    fmt = check_plot_path(path)
+    metadata = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}.get(fmt)
+    with matplotlib.rc_context({"svg.hashsalt": "teleid"}), atomic_file(path, force=True) as fh:
+        fig.savefig(fh, format=fmt, dpi=120, metadata=metadata)
+
+
+# ------------------------------------------------------------------------------------- helpers
+
+
+def _figure(figsize, nrows: int = 1, ncols: int = 1, **kw):
+    """A constrained-layout Figure and its axes (not registered with pyplot)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+def _axes_from(ax, n: int, what: str) -> list:
+    if isinstance(ax, np.ndarray):
+        axes = list(ax.ravel())
+    else:
+        axes = list(ax) if isinstance(ax, Sequence) else [ax]
+    if len(axes) != n:
+        raise ParameterError(f"{what} draws on {n} axes; ax= holds {len(axes)}")
+    return axes
+
+
+def _plain(x: float) -> str:
+    return f"{x:g}"
+
+
+@functools.cache
+def _plain_log_formatter_class():
+    from matplotlib import ticker
+
+    class PlainLogFormatter(ticker.LogFormatter):
+        """matplotlib's choice of which log ticks to label, written as plain numbers (6, 20, 0.5)."""
+
+        def __call__(self, x, pos=None):
+            return _plain(x) if super().__call__(x, pos) else ""
+
+    return PlainLogFormatter
+
+
+def _plain_log_ticks(ax, which: str = "xy") -> None:
+    """Plain tick labels on the log axes of ``ax`` (no 6x10^0), decades and, on short axes, minors."""
+    cls = _plain_log_formatter_class()
+    for name in which:
+        axis = ax.xaxis if name == "x" else ax.yaxis
+        if axis.get_scale() != "log":
+            continue
+        axis.set_major_formatter(cls(labelOnlyBase=False))
+        axis.set_minor_formatter(cls(labelOnlyBase=False))
+
+
+def _ratio_unit(numerator: str, denominator: str) -> str:
+    """``m/N``, ``V/V``, ``rad/(N m)``: a compound unit in parentheses."""
+    def wrap(u: str) -> str:
+        return f"({u})" if any(c in u for c in " /*") else u
+
+    return f"{wrap(numerator)}/{wrap(denominator)}"
+
+
+def _check_units(units) -> tuple[str, str]:
+    if isinstance(units, Mapping):
+        units = (units.get("position"), units.get("force"))
+    units = tuple(units)
+    if len(units) != 2 or not all(isinstance(u, str) and u for u in units):
+        raise ParameterError(f"units {units!r} must be two non-empty strings: (position unit, force unit)")
+    return units[0], units[1]
+
+
+def _wrap_rad(x):
+    """Angles wrapped into [-pi, pi]."""
+    return np.angle(np.exp(1j * np.asarray(x)))
+
+
+def _wrap_label(text: str, width: int = 64) -> str:
+    """Legend text broken into lines (a long reason must not widen the legend past its axes)."""
+    return textwrap.fill(text, width, subsequent_indent="  ")
+
+
+def _proxy(label: str, **kw):
+    """A legend entry not drawn on any axes."""
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], label=label, **kw)
+
+
+# ------------------------------------------------------------------------------------- Fig. 9
 
 
 def excitation_plot(exc):
-    """The excitation force against time."""
-    plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 3))
+    """The excitation force against time.
+
+    Parameters
+    ----------
+    exc : sysid.identification.excitation.Excitation
+        Uses ``time_s`` [s] and ``force_n`` [N].
+    """
+    fig, axes = _figure((8, 3))
+    ax = axes[0, 0]
     ax.plot(exc.time_s, exc.force_n, lw=0.5)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("force [N]")
     ax.set_title("Excitation")
-    fig.tight_layout()
     return fig
 
 
 def record_plot(time_s, force_n, position_m):
-    """The paper's Fig. 9: swept-sine force input and the motor position response against time."""
-    plt = _plt()
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    """The paper's Fig. 9: swept-sine force input and the motor position response against time.
+
+    Parameters
+    ----------
+    time_s, force_n, position_m : (n,) array_like
+        Time [s], force [N] and motor position [m] of one trial.
+    """
+    fig, axes = _figure((8, 5), 2, 1, sharex=True)
+    a1, a2 = axes[:, 0]
     a1.plot(time_s, force_n, lw=0.5)
     a1.set_ylabel("force Ff [N]")
     a1.set_title("Swept sine input and master response (paper Fig. 9)")
     a2.plot(time_s, np.asarray(position_m) * 1e3, lw=0.7, color="C1")
     a2.set_ylabel("motor position xm [mm]")
     a2.set_xlabel("time [s]")
-    fig.tight_layout()
     return fig
 
 
-def cancellation_plot(result, *, ax=None):
+# ------------------------------------------------------------------------------------- Fig. 10
+
+
+@dataclass(frozen=True)
+class ModelCurve:
+    """A fitted model's response for :func:`fit_plot`, on the model's own (dense, log) grid.
+
+    Attributes
+    ----------
+    label : str
+        Legend text, e.g. ``"full model"``.
+    f_hz : (m,) array_like or None
+        Frequencies [Hz], ascending; e.g. ``np.geomspace(fr.f_hz[0], fr.f_hz[-1], 600)``.
+    response : (m,) array_like of complex or None
+        The model's response at ``f_hz`` in the log's units (position per force), as the fit
+        compares it with the ETFE (e.g. :func:`sysid.identification.sampled_models.full_response`).
+    supported : bool
+        False: the data do not support the model; it is not drawn, and the legend says so.
+    reason : str
+        Why it is not supported (e.g. the fit's ``message``), shown in the legend.
+    """
+
+    label: str
+    f_hz: np.ndarray | None = None
+    response: np.ndarray | None = None
+    supported: bool = True
+    reason: str = ""
+
+
+def _model_curves(curves, fr) -> list[ModelCurve]:
+    """ModelCurve objects, checked; a ``(label, response)`` pair is a response on ``fr.f_hz``."""
+    out = []
+    for c in curves:
+        if not isinstance(c, ModelCurve):
+            try:
+                label, response = c
+            except (TypeError, ValueError):
+                raise ParameterError(f"model curve {c!r:.60} must be a ModelCurve or a (label, response) pair") from None
+            c = ModelCurve(str(label), fr.f_hz, response)
+        if c.supported:
+            if c.f_hz is None or c.response is None:
+                raise ParameterError(f"model curve {c.label!r}: a drawn model needs f_hz and response")
+            f = np.asarray(c.f_hz, dtype=float)
+            r = np.asarray(c.response, dtype=complex)
+            if f.ndim != 1 or f.shape != r.shape or f.size < 2:
+                raise ParameterError(f"model curve {c.label!r}: f_hz {f.shape} and response {r.shape} must be "
+                                     "one-dimensional, of one length, at least 2 points")
+            if np.any(f <= 0) or np.any(np.diff(f) <= 0):
+                raise ParameterError(f"model curve {c.label!r}: f_hz must be positive and ascending (log axis)")
+            c = ModelCurve(c.label, f, r, True, c.reason)
+        out.append(c)
+    return out
+
+
+def _check_bands(bands) -> list[tuple[str, tuple[float, float]]]:
+    out = []
+    for b in bands:
+        try:
+            label, (lo, hi) = b
+            lo, hi = float(lo), float(hi)
+        except (TypeError, ValueError):
+            raise ParameterError(f"fit band {b!r:.60} must be (label, (lo_hz, hi_hz))") from None
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi):
+            raise ParameterError(f"fit band {label!r}: {lo!r}-{hi!r} Hz must be finite with 0 <= lo < hi")
+        out.append((str(label), (lo, hi)))
+    return out
+
+
+def display_phase_deg(f_hz, response, coherence, *, threshold: float = COHERENCE_THRESHOLD):
+    """The phase :func:`fit_plot` draws: unwrapped over coherent bins, the rest wrapped near them.
+
+    Parameters
+    ----------
+    f_hz : (n,) array_like
+        Bin frequencies [Hz], ascending.
+    response : (n,) array_like of complex
+        The response whose phase is shown.
+    coherence : (n,) array_like
+        Coherence per bin (NaN: unknown).
+    threshold : float
+        A bin is coherent when its coherence is finite and at least this.
+
+    Returns
+    -------
+    phase_deg : (n,) ndarray
+        Phase [deg]; NaN where the response is not finite.
+    coherent : (n,) ndarray of bool
+
+    Notes
+    -----
+    The rule, chosen so that noise can never drag the axis away (an unwrap through incoherent bins
+    accumulates a 360 deg step at every noisy sign flip: -11 000 deg on a noisy record):
+
+    1. coherent bins: ``np.unwrap`` of their wrapped phase, taken in frequency order as one
+       sequence (across gaps of incoherent bins), starting in [-180, 180] at the first;
+    2. other finite bins: their wrapped phase moved by a multiple of 360 deg to lie within
+       +-180 deg of the coherent curve, linearly interpolated at their frequency (held beyond its
+       ends);
+    3. no coherent bin at all: every phase wrapped into [-180, 180].
+
+    The displayed phase therefore spans at most the coherent curve's range plus 180 deg either side.
+    """
+    f = np.asarray(f_hz, dtype=float)
+    r = np.asarray(response, dtype=complex)
+    coh = np.asarray(coherence, dtype=float)
+    if not (f.shape == r.shape == coh.shape and f.ndim == 1):
+        raise ParameterError(f"f_hz {f.shape}, response {r.shape} and coherence {coh.shape} must be one "
+                             "length, one-dimensional")
+    finite = np.isfinite(r)
+    with np.errstate(invalid="ignore"):
+        coherent = finite & np.isfinite(coh) & (coh >= threshold)
+    wrapped = np.angle(np.where(finite, r, 0.0))
+    phase = np.full(f.shape, np.nan)
+    idx = np.flatnonzero(coherent)
+    rest = np.flatnonzero(finite & ~coherent)
+    if idx.size:
+        phase[idx] = np.unwrap(wrapped[idx])
+        if rest.size:
+            ref = np.interp(f[rest], f[idx], phase[idx])
+            phase[rest] = ref + _wrap_rad(wrapped[rest] - ref)
+    else:
+        phase[rest] = wrapped[rest]
+    return np.degrees(phase), coherent
+
+
+def _align_deg(f_model, phase_model_deg, f_data, phase_data_deg, coherent):
+    """The model's unwrapped phase moved by a multiple of 360 deg onto the data's displayed branch."""
+    sel = coherent & (f_data >= f_model[0]) & (f_data <= f_model[-1])
+    if sel.any():
+        diff = phase_data_deg[sel] - np.interp(f_data[sel], f_model, phase_model_deg)
+        k = np.round(np.median(diff) / 360.0)
+    else:
+        k = -np.round(phase_model_deg[0] / 360.0)
+    return phase_model_deg + 360.0 * k
+
+
+def _phase_ticks(ax) -> None:
+    from matplotlib import ticker
+
+    lo, hi = ax.get_ylim()
+    step = 90.0 * max(1, int(np.ceil((hi - lo) / 720.0)))
+    ax.yaxis.set_major_locator(ticker.MultipleLocator(step))
+
+
+def fit_plot(
+    fr,
+    curves=(),
+    *,
+    units=("m", "N"),
+    db: bool = False,
+    bands=(),
+    coherence_threshold: float = COHERENCE_THRESHOLD,
+    title: str = "Master frequency response and fitted models (paper Fig. 10)",
+    ax=None,
+):
+    """The paper's Fig. 10: ETFE magnitude, phase and coherence against log frequency, with the models.
+
+    Parameters
+    ----------
+    fr : sysid.frequency_response.FrequencyResponse
+        The ETFE: ``f_hz``, ``raw_response`` (dots) with ``uncertainty`` (shaded, +-1 sigma),
+        ``response``/``magnitude`` (smoothed, line), ``coherence`` (bottom panel).
+    curves : sequence of ModelCurve
+        The fitted models, each on its own grid. Unsupported ones are not drawn; the legend reads
+        ``"<label>: not supported (<reason>)"``. A ``(label, response)`` pair is accepted too: a
+        response already evaluated at ``fr.f_hz``.
+    units : (str, str) or mapping
+        The log's position and force units, e.g. ``("m", "N")``, ``("V", "V")``, ``("rad", "N m")``
+        (MODEL.json's ``units`` section works too); the magnitude axis reads position/force.
+    db : bool
+        Magnitude in dB re 1 position unit per force unit instead of absolute (log axis).
+    bands : sequence of (str, (float, float))
+        Fit bands to shade, e.g. ``[("full-model fit band", full.band_hz),
+        ("reduced-model fit band", reduced.band_hz)]`` [Hz].
+    coherence_threshold : float
+        Bins below it are not unwrapped (:func:`display_phase_deg`, which states the rule).
+    title : str
+    ax : sequence of 3 Axes, optional
+        Magnitude, phase and coherence axes to draw on (a new figure otherwise).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Notes
+    -----
+    Where ``|raw| - uncertainty`` is not positive the band's lower edge is drawn a decade below the
+    estimate (a log axis has no zero): the magnitude there is compatible with none.
+    """
+    pos_unit, force_unit = _check_units(units)
+    unit = _ratio_unit(pos_unit, force_unit)
+    models = _model_curves(curves, fr)
+    bands = _check_bands(bands)
+    f = np.asarray(fr.f_hz, dtype=float)
+    if ax is None:
+        fig, axes = _figure((8, 8.5), 3, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.2]})
+        a1, a2, a3 = axes[:, 0]
+    else:
+        a1, a2, a3 = _axes_from(ax, 3, "fit_plot")
+        fig = a1.figure
+
+    raw = np.abs(np.asarray(fr.raw_response))
+    u = np.asarray(fr.uncertainty, dtype=float)
+    upper = raw + u
+    lower = np.where(raw - u > 0, raw - u, raw / 10.0)
+
+    def mag(x):
+        x = np.asarray(x, dtype=float)
+        if not db:
+            return x
+        with np.errstate(divide="ignore"):
+            return 20.0 * np.log10(x)
+
+    plot = a1.semilogx if db else a1.loglog
+    a1.fill_between(f, mag(lower), mag(upper), color="0.82", lw=0, label="ETFE ±1σ (unsmoothed)")
+    plot(f, mag(raw), ".", ms=2, color="0.45", label="ETFE (unsmoothed)")
+    plot(f, mag(fr.magnitude), "-", lw=1.2, color="k", label=f"ETFE ({fr.smooth_bins}-bin smoothing)")
+
+    ph, coherent = display_phase_deg(f, fr.response, fr.coherence, threshold=coherence_threshold)
+    a2.semilogx(f[coherent], ph[coherent], "-", lw=1.2, color="k",
+                label=f"ETFE, coherence ≥ {coherence_threshold:g} (unwrapped across these bins)")
+    if np.any(~coherent & np.isfinite(ph)):
+        a2.semilogx(f[~coherent], ph[~coherent], ".", ms=2, color="0.6",
+                    label=f"ETFE, coherence < {coherence_threshold:g} (wrapped to within 180° of the curve)")
+
+    extra = []
+    for i, c in enumerate(models):
+        color = f"C{i}"
+        if not c.supported:
+            why = f" ({c.reason})" if c.reason else ""
+            extra.append(_proxy(_wrap_label(f"{c.label}: not supported{why}"), ls="none", color=color))
+            continue
+        fm = np.asarray(c.f_hz, dtype=float)
+        resp = np.asarray(c.response, dtype=complex)
+        plot(fm, mag(np.abs(resp)), "--", lw=1.3, color=color, label=c.label)
+        pm = _align_deg(fm, np.degrees(np.unwrap(np.angle(resp))), f, ph, coherent)
+        a2.semilogx(fm, pm, "--", lw=1.3, color=color, label=c.label)
+
+    coh = np.asarray(fr.coherence, dtype=float)
+    if np.any(np.isfinite(coh)):
+        a3.semilogx(f, coh, "-", lw=0.8, color="k", label="coherence")
+    else:
+        a3.text(0.5, 0.5, "coherence unknown (one record, no smoothing)", transform=a3.transAxes,
+                ha="center", va="center", fontsize=8)
+        a3.set_xscale("log")
+    a3.axhline(coherence_threshold, color="C3", lw=0.8, ls=":", label=f"unwrap threshold {coherence_threshold:g}")
+    a3.set_ylim(0.0, 1.05)
+
+    for j, (label, (lo, hi)) in enumerate(bands):
+        for a in (a1, a2, a3):
+            a.axvspan(lo, hi, color=BAND_COLORS[j % len(BAND_COLORS)], alpha=0.12, lw=0, zorder=0,
+                      label=f"{label} {lo:.3g}-{hi:.4g} Hz" if a is a1 else None)
+
+    a1.set_ylabel(f"magnitude |Xm/Ff| [dB re 1 {unit}]" if db else f"magnitude |Xm/Ff| [{unit}]")
+    a1.set_title(title)
+    handles, _ = a1.get_legend_handles_labels()
+    a1.legend(handles=handles + extra, fontsize=7, loc="best")
+    a2.set_ylabel("phase of Xm/Ff [deg]")
+    a2.legend(fontsize=7, loc="best")
+    _phase_ticks(a2)
+    a3.set_ylabel("coherence [-]")
+    a3.set_xlabel("frequency [Hz]")
+    a3.legend(fontsize=7, loc="lower left")
+    for a in (a1, a2, a3):
+        a.grid(True, which="both", lw=0.3, alpha=0.5)
+        _plain_log_ticks(a)
+    return fig
+
+
+# ------------------------------------------------------------------------------------- Fig. 11
+
+
+def _loop_arrays(stability):
+    """(f_hz, L1 standard, L1 cancellation) carried by a StabilityReport, or None."""
+    names = ("f_hz", "loop_standard", "loop_cancellation")
+    if stability is None or not all(getattr(stability, n, None) is not None for n in names):
+        return None
+    return tuple(np.asarray(getattr(stability, n)) for n in names)
+
+
+def cancellation_plot(result, *, units=("m", "N"), loop: bool | None = None, ax=None):
     """The paper's Fig. 11: magnitude of the raw and the cancelled master response, data and model.
 
-    ``result`` is a :class:`sysid.cancellation.verify.VerifyResult`; the lower panel shows the attenuation
-    factor |Gf| / |Gf - Ghat| (data and model) with the band of interest shaded.
+    Parameters
+    ----------
+    result : sysid.cancellation.verify.VerifyResult
+        Uses ``f_hz``, ``etfe_raw``, ``etfe_cancelled``, ``attenuation_data``, ``model_f_hz``,
+        ``model_raw_grid``, ``model_cancelled_grid``, ``band_hz``, ``band_source``,
+        ``structural_hz`` and, for the loop-gain panels, ``stability``.
+    units : (str, str) or mapping
+        The log's position and force units.
+    loop : bool, optional
+        Add the loop gain |lam L1| and its phase (Eq. 1 and Eq. 6, as :func:`loop_gain_plot`) below.
+        None: when ``result.stability`` carries the loop's arrays (``f_hz``, ``loop_standard``,
+        ``loop_cancellation``: L1 per unit gain).
+    ax : sequence of 2 (or, with the loop, 4) Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Notes
+    -----
+    The lower panel is the attenuation factor A = |Gf| / |Gf - Ghat| (data and model), the ratio of
+    the loop gains of Eq. 1 and Eq. 6 at equal mu, lam and Gs. Missing model curves (MODEL.json
+    without a full model) are named in the legend, not drawn.
     """
-    plt = _plt()
-    if ax is None:
-        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True,
-                                     gridspec_kw={"height_ratios": [3, 2]})
-    else:
-        a1, a2 = ax
-        fig = a1.figure
+    pos_unit, force_unit = _check_units(units)
     r = result
+    arrays = _loop_arrays(r.stability)
+    if loop is None:
+        loop = arrays is not None
+    if loop and arrays is None:
+        raise ParameterError("the loop-gain panels need result.stability with f_hz, loop_standard and "
+                             "loop_cancellation (verify with a testbed)")
+    n = 4 if loop else 2
+    if ax is None:
+        ratios = [3, 2, 2, 1.5] if loop else [3, 2]
+        fig, axes = _figure((8, 10.5 if loop else 6.5), n, 1, sharex=True, gridspec_kw={"height_ratios": ratios})
+        panels = list(axes[:, 0])
+    else:
+        panels = _axes_from(ax, n, "cancellation_plot")
+        fig = panels[0].figure
+    a1, a2 = panels[:2]
+
+    have_model = bool(np.any(np.isfinite(r.model_raw_grid)))
     a1.loglog(r.f_hz, np.abs(r.etfe_raw), ".", ms=2, color="C0", alpha=0.6, label="data: raw position")
     a1.loglog(r.f_hz, np.abs(r.etfe_cancelled), ".", ms=2, color="C3", alpha=0.6,
               label="data: with cancellation")
-    a1.loglog(r.model_f_hz, np.abs(r.model_raw_grid), "-", color="C0", lw=1.2, label="full model")
-    a1.loglog(r.model_f_hz, np.abs(r.model_cancelled_grid), "-", color="C3", lw=1.2,
-              label="full model with cancellation")
-    a1.set_ylabel("|xm / Ff| [m/N]")
-    a1.set_title("Induced master motion with and without cancellation (paper Fig. 11)")
-    a1.legend(fontsize=8, loc="lower left")
     a2.loglog(r.f_hz, r.attenuation_data, ".", ms=2, color="C2", alpha=0.6, label="data")
-    a2.loglog(r.model_f_hz, np.abs(r.model_raw_grid) / np.abs(r.model_cancelled_grid), "-",
-              color="k", lw=1.0, label="model")
-    a2.axhline(1.0, color="0.5", lw=0.8, ls=":")
-    a2.set_ylabel("attenuation |Gf| / |Gf - Ĝf|")
-    a2.set_xlabel("frequency [Hz]")
-    a2.legend(fontsize=8, loc="upper left")
-    for a in (a1, a2):
-        a.axvspan(*r.band_hz, color="0.9", zorder=0)
+    extra1, extra2 = [], []
+    if have_model:
+        a1.loglog(r.model_f_hz, np.abs(r.model_raw_grid), "-", color="C0", lw=1.2, label="full model")
+        a1.loglog(r.model_f_hz, np.abs(r.model_cancelled_grid), "-", color="C3", lw=1.2,
+                  label="full model with cancellation")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            a2.loglog(r.model_f_hz, np.abs(r.model_raw_grid) / np.abs(r.model_cancelled_grid), "-",
+                      color="k", lw=1.0, label="model")
+    else:
+        extra1.append(_proxy("full model: not available (MODEL.json holds none)", ls="none"))
+        extra2.append(_proxy("model: not available", ls="none"))
+    a2.axhline(1.0, color="0.5", lw=0.8, ls=":", label="no attenuation")
+    unit = _ratio_unit(pos_unit, force_unit)
+    a1.set_ylabel(f"|Xm/Ff| [{unit}]")
+    a1.set_title("Induced master motion with and without cancellation (paper Fig. 11)")
+    a2.set_ylabel("attenuation |Gf| / |Gf - Ĝf| [-]")
+
+    lo, hi = r.band_hz
+    for j, a in enumerate(panels):
+        a.axvspan(lo, hi, color="0.9", zorder=0,
+                  label=_wrap_label(f"band of interest {lo:.3g}-{hi:.4g} Hz ({r.band_source})") if j < 2 else None)
         if r.structural_hz:
-            a.axvline(r.structural_hz, color="0.6", lw=0.8, ls="--")
+            a.axvline(r.structural_hz, color="0.5", lw=0.8, ls="--",
+                      label=f"structural mode {r.structural_hz:.4g} Hz" if j < 2 else None)
+    if loop:
+        f, Ls, Lc = arrays
+        # The ETFE's frequency range, where Fig. 11 has data (the loop's crossovers lie within it).
+        shown = (f >= r.f_hz[0]) & (f <= r.f_hz[-1])
+        _loop_bode(panels[2], panels[3], f[shown], Ls[shown], Lc[shown], r.stability.margins_standard.lam,
+                   r.stability)
+    panels[-1].set_xlabel("frequency [Hz]")
+    for a, extra in zip(panels, [extra1, extra2] + [[]] * (n - 2)):
+        handles, _ = a.get_legend_handles_labels()
+        a.legend(handles=handles + extra, fontsize=7, loc="best")
         a.grid(True, which="both", lw=0.3, alpha=0.5)
-    fig.tight_layout()
+        _plain_log_ticks(a)
     return fig
 
 
-def fit_plot(fr, curves, *, title="Master frequency response and fitted models (paper Fig. 10)"):
-    """The paper's Fig. 10: ETFE magnitude and phase against log frequency with the fitted models.
+# ------------------------------------------------------------------------------------- loop gain
 
-    ``fr`` is a :class:`sysid.frequency_response.FrequencyResponse`; ``curves`` is a sequence of
-    ``(label, response)`` pairs, each a complex response [m/N] already evaluated on ``fr.f_hz``.
+
+def _check_loop(f_hz, loop_standard, loop_cancellation, lam, stability):
+    f = np.asarray(f_hz, dtype=float)
+    Ls = np.asarray(loop_standard, dtype=complex)
+    Lc = np.asarray(loop_cancellation, dtype=complex)
+    if not (f.ndim == 1 and f.shape == Ls.shape == Lc.shape and f.size >= 2):
+        raise ParameterError(f"f_hz {f.shape}, loop_standard {Ls.shape} and loop_cancellation {Lc.shape} must "
+                             "be one-dimensional, of one length, at least 2 points")
+    if np.any(f < 0) or np.any(np.diff(f) <= 0):
+        raise ParameterError("f_hz must be non-negative and ascending")
+    lam = float(lam)
+    if not (np.isfinite(lam) and lam > 0):
+        raise ParameterError(f"lambda {lam!r} must be positive and finite")
+    if stability is not None:
+        for m in (stability.margins_standard, stability.margins_cancellation):
+            if abs(m.lam - lam) > 1e-9 * lam:
+                raise ParameterError(f"the margins were computed at lambda {m.lam:g}, not at {lam:g}")
+    return f, Ls, Lc, lam
+
+
+def _loops(stability):
+    """(name, colour, margins, lambda_max, frequency of lambda_max) of both loops (None without a report)."""
+    s = stability
+    return [
+        ("standard (Eq. 1)", "C0", None if s is None else s.margins_standard,
+         None if s is None else s.lambda_max_standard, None if s is None else s.frequency_standard_hz),
+        ("cancellation (Eq. 6)", "C3", None if s is None else s.margins_cancellation,
+         None if s is None else s.lambda_max_cancellation, None if s is None else s.frequency_cancellation_hz),
+    ]
+
+
+def _margin_text(m, lam_max) -> str:
+    parts = []
+    if m is not None:
+        gm = "inf" if not np.isfinite(m.gain_margin) else f"{m.gain_margin:.3g}"
+        parts.append(f"GM {gm}")
+        if np.isfinite(m.phase_margin_deg):
+            parts.append(f"PM {m.phase_margin_deg:.3g}° at {m.crossover_hz:.3g} Hz")
+    if lam_max is not None and np.isfinite(lam_max):
+        parts.append(f"λmax {lam_max:.3g}")
+    return f": {', '.join(parts)}" if parts else ""
+
+
+def _loop_bode(a_mag, a_ph, f, Ls, Lc, lam, stability) -> None:
+    """|lam L1| and its phase for both loops, with the gain and phase margins marked."""
+    pos = f > 0
+    for (name, color, m, lam_max, f180), L in zip(_loops(stability), (Ls, Lc)):
+        L = lam * L[pos]
+        fp = f[pos]
+        a_mag.loglog(fp, np.abs(L), "-", lw=1.1, color=color, label=f"{name}{_margin_text(m, lam_max)}")
+        phase = np.degrees(np.unwrap(np.angle(L)))
+        phase -= 360.0 * np.round(phase[0] / 360.0)  # start in [-180, 180]
+        a_ph.semilogx(fp, phase, "-", lw=1.1, color=color, label=name)
+        if m is None:
+            continue
+        if np.isfinite(m.gain_margin) and f180 is not None and np.isfinite(f180) and f180 > 0:
+            # At the phase crossover |lam L1| = 1/GM: the gain margin is the gap up to 1.
+            a_mag.plot([f180, f180], [1.0 / m.gain_margin, 1.0], "-", color=color, lw=2.5, alpha=0.7)
+            a_mag.plot([f180], [1.0 / m.gain_margin], "v", color=color, ms=5)
+        if np.isfinite(m.phase_margin_deg) and np.isfinite(m.crossover_hz) and m.crossover_hz > 0:
+            pc = float(np.interp(m.crossover_hz, fp, phase))
+            ref = 180.0 * (2.0 * np.round((pc + 180.0) / 360.0) - 1.0)  # the nearest odd multiple of 180
+            a_ph.plot([m.crossover_hz, m.crossover_hz], [ref, pc], "-", color=color, lw=2.5, alpha=0.7)
+            a_ph.plot([m.crossover_hz], [pc], "o", color=color, ms=4)
+    a_mag.axhline(1.0, color="k", lw=0.7, ls=":", label="|λ L1| = 1")
+    a_mag.set_ylabel(f"loop gain |λ L1| at λ = {lam:g} [-]")
+    lo, hi = a_ph.get_ylim()
+    odd = [y for y in 360.0 * np.arange(np.floor(lo / 360.0), np.ceil(hi / 360.0) + 1) - 180.0 if lo <= y <= hi]
+    for j, y in enumerate(odd):
+        a_ph.axhline(y, color="k", lw=0.7, ls=":", label="-180 deg (mod 360)" if j == 0 else None)
+    a_ph.set_ylim(lo, hi)
+    a_ph.set_ylabel("phase of λ L1 [deg]")
+    _phase_ticks(a_ph)
+
+
+def loop_gain_plot(f_hz, loop_standard, loop_cancellation, lam: float, *, stability=None, ax=None):
+    """The contact loop's gain without (Eq. 1) and with cancellation (Eq. 6): Bode and Nyquist.
+
+    Parameters
+    ----------
+    f_hz : (n,) array_like
+        Frequencies [Hz], ascending from 0 (DC) to Nyquist, dense enough for the resonances, e.g.
+        :func:`sysid.teleoperation.internal_loop.default_grid` as
+        :func:`sysid.cancellation.verify.stability` uses.
+    loop_standard, loop_cancellation : (n,) array_like of complex
+        L1(e^{jwT}) per unit force-feedback gain of the standard and of the cancelling loop, from
+        :func:`sysid.teleoperation.internal_loop.contact_loop_response` (without and with
+        ``Compensation(cancel_ba=...)``).
+    lam : float
+        The force-feedback gain drawn (lam L1), the one the margins were computed at.
+    stability : sysid.cancellation.verify.StabilityReport, optional
+        Its margins (``margins_standard``, ``margins_cancellation`` at ``lam``) and limits
+        (``lambda_max_*``, ``frequency_*_hz``) are marked; without it only the loci are drawn.
+    ax : sequence of 3 Axes, optional
+        Bode magnitude, Bode phase and Nyquist axes.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Notes
+    -----
+    The loop closes unstably when lam L1 reaches -1, i.e. L1 = -1/lam (the Nyquist point). The gain
+    margin GM = lam_max/lam shows as the gap between |lam L1| = 1/GM and 1 at the phase crossover,
+    and on the Nyquist plot as the locus's crossing of the negative real axis at -1/GM; the phase
+    margin as the gap between the phase and -180 deg (mod 360) where |lam L1| = 1.
     """
-    plt = _plt()
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    a1.loglog(fr.f_hz, np.abs(fr.raw_response), ".", ms=2, color="0.6", label="ETFE (unsmoothed)")
-    a1.loglog(fr.f_hz, fr.magnitude, "-", lw=1.2, color="k", label=f"ETFE ({fr.smooth_bins}-bin boxcar)")
-    a2.semilogx(fr.f_hz, np.degrees(fr.phase), "-", lw=1.2, color="k")
-    for i, (label, response) in enumerate(curves):
-        response = np.asarray(response)
-        a1.loglog(fr.f_hz, np.abs(response), "--", lw=1.2, color=f"C{i}", label=label)
-        # Put the model's unwrapped phase on the ETFE's branch at the lowest frequency.
-        ph = np.unwrap(np.angle(response))
-        ph += 2 * np.pi * np.round((fr.phase[0] - ph[0]) / (2 * np.pi))
-        a2.semilogx(fr.f_hz, np.degrees(ph), "--", lw=1.2, color=f"C{i}")
-    a1.set_ylabel("magnitude |Xm/Ff| [m/N]")
-    a1.set_title(title)
-    a1.legend(fontsize=8)
-    a1.grid(True, which="both", alpha=0.3)
-    a2.set_ylabel("phase [deg]")
-    a2.set_xlabel("frequency [Hz]")
-    a2.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
+    f, Ls, Lc, lam = _check_loop(f_hz, loop_standard, loop_cancellation, lam, stability)
+    if ax is None:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(11, 6), layout="constrained")
+        grid = fig.add_gridspec(2, 2, width_ratios=[3, 2])
+        a_mag = fig.add_subplot(grid[0, 0])
+        a_ph = fig.add_subplot(grid[1, 0], sharex=a_mag)
+        a_ny = fig.add_subplot(grid[:, 1])
+    else:
+        a_mag, a_ph, a_ny = _axes_from(ax, 3, "loop_gain_plot")
+        fig = a_mag.figure
+    _loop_bode(a_mag, a_ph, f, Ls, Lc, lam, stability)
+    a_mag.set_title(f"Contact loop gain at λ = {lam:g}")
+    a_ph.set_xlabel("frequency [Hz]")
+
+    reach = NYQUIST_WINDOW
+    for (name, color, m, _, _), L in zip(_loops(stability), (Ls, Lc)):
+        L = lam * L
+        a_ny.plot(L.real, L.imag, "-", lw=1.0, color=color, label=name)
+        a_ny.plot(L.real, -L.imag, ":", lw=0.6, color=color)
+        if m is not None and np.isfinite(m.gain_margin) and m.gain_margin > 0:
+            a_ny.plot([-1.0 / m.gain_margin], [0.0], "v", color=color, ms=6,
+                      label=f"{name.split()[0]}: crossing at -1/GM = {-1.0 / m.gain_margin:.3g}")
+            reach = max(reach, 1.3 / m.gain_margin)
+    t = np.linspace(0, 2 * np.pi, 361)
+    a_ny.plot(np.cos(t), np.sin(t), color="0.6", lw=0.6, ls="--", label="|λ L1| = 1")
+    a_ny.plot([-1.0], [0.0], "k+", ms=10, mew=1.5, label=f"-1 (L1 = -1/λ = {-1.0 / lam:.3g})")
+    reach = min(reach, 10.0)
+    a_ny.set_xlim(-reach, reach)
+    a_ny.set_ylim(-reach, reach)
+    a_ny.set_aspect("equal", adjustable="box")
+    a_ny.axhline(0, color="0.8", lw=0.5)
+    a_ny.axvline(0, color="0.8", lw=0.5)
+    a_ny.set_xlabel("Re λ L1 [-]")
+    a_ny.set_ylabel("Im λ L1 [-]")
+    a_ny.set_title("Nyquist (dotted: negative frequencies)", fontsize=9)
+    for a in (a_mag, a_ph, a_ny):
+        a.legend(fontsize=7, loc="best")
+        a.grid(True, which="both", lw=0.3, alpha=0.5)
+        _plain_log_ticks(a)
     return fig
 
 
-def contact_plot(trace, names, *, window_s: float | None = None):
-    """The paper's Fig. 12: slave position at hard contact, one trace per compensator.
+# ------------------------------------------------------------------------------------- Fig. 12
 
-    ``trace`` is a :class:`sysid.trace.Trace` with ``slave_position_m`` (and, if recorded,
-    ``contact_force_n``); the plot starts shortly before the first touch of any run.
+
+def contact_plot(trace, names, *, window_s: float | None = None, ax=None):
+    """The paper's Fig. 12: slave position at hard contact, one run per controller, each at its gain.
+
+    Parameters
+    ----------
+    trace : sysid.trace.Trace
+        A batch of runs with ``slave_position_m``; ``lam`` holds each run's gain (they may differ,
+        e.g. the standard controller at its predicted limit and cancellation at three times it),
+        ``fault`` marks runs that went to the safe state.
+    names : sequence of str
+        The controller of each run (``trace.names``).
+    window_s : float, optional
+        Seconds shown in panel (a) from 50 ms before the first touch (default: to the end).
+    ax : sequence of 1 + len(names) Axes, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        (a) every run, position beyond the wall in mm, from before the first touch; (b), (c), ...:
+        one run each during the press and hold (from ``trace.hold_start_s``), in micrometres on a
+        common scale, where the contact loop's oscillation shows.
     """
-    plt = _plt()
-    t = trace.time_s
-    xs = trace["slave_position_m"]
-    wall = trace.wall_m
-    touched = [np.nonzero(xs[i] > wall)[0] for i in range(xs.shape[0])]
+    names = [str(n) for n in names]
+    t = np.asarray(trace.time_s, dtype=float)
+    xs = np.asarray(trace["slave_position_m"], dtype=float)
+    if xs.ndim != 2 or xs.shape[0] != len(names):
+        raise ParameterError(f"{len(names)} name(s) for a trace of {xs.shape[0]} run(s)")
+    lam = np.broadcast_to(np.asarray(trace.lam, dtype=float), (len(names),))
+    if window_s is not None and not (np.isfinite(window_s) and window_s > 0):
+        raise ParameterError(f"window_s {window_s!r} must be positive")
+    wall = float(trace.wall_m)
+    n = len(names)
+    if ax is None:
+        fig, axes = _figure((8, 2.6 + 2.0 * n), 1 + n, 1, gridspec_kw={"height_ratios": [1.5] + [1] * n})
+        panels = list(axes[:, 0])
+        for a in panels[2:]:  # each its own scale: a bounce in mm beside an oscillation in um
+            a.sharex(panels[1])
+    else:
+        panels = _axes_from(ax, 1 + n, "contact_plot")
+        fig = panels[0].figure
+
+    touched = [np.flatnonzero(xs[i] > wall) for i in range(n)]
     first = min((tt[0] for tt in touched if tt.size), default=0)
-    t0 = max(t[first] - 0.05, 0.0)
+    t0 = max(t[first] - 0.05, t[0])
     t1 = t[-1] if window_s is None else t0 + window_s
     sel = (t >= t0) & (t <= t1)
-    fig, (ax, az) = plt.subplots(2, 1, figsize=(8, 6))
-    for i, nm in enumerate(names):
-        ax.plot(t[sel], (xs[i, sel] - wall) * 1e3, lw=0.9, label=f"{nm} (lambda = {trace.lam[i]:g})")
-    ax.axhline(0.0, color="k", lw=0.6, ls="--")
-    ax.text(t[sel][0], 0.0, " wall", va="bottom", fontsize=8)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("slave position - wall [mm]")
-    ax.set_title("Slave at hard contact, with and without cancellation (paper Fig. 12)")
-    ax.legend(loc="best", fontsize=8)
-    # The hold, at micrometre scale: where the contact loop's oscillation shows.
-    hold = t >= trace.hold_start_s
-    for i, nm in enumerate(names):
-        az.plot(t[hold], (xs[i, hold] - wall) * 1e6, lw=0.7, label=nm)
-    az.set_xlabel("time [s]")
-    az.set_ylabel("slave position - wall [um]")
-    az.set_title("Press and hold (zoom)", fontsize=9)
-    fig.tight_layout()
+    hold = t >= trace.hold_start_s if trace.hold_start_s < t[-1] else sel
+    fault = np.broadcast_to(np.asarray(getattr(trace, "fault", False), dtype=bool), (n,))
+
+    def label(i):
+        return f"{names[i]}, λ = {lam[i]:.3g}" + (" (safe state)" if fault[i] else "")
+
+    a = panels[0]
+    for i in range(n):
+        a.plot(t[sel], (xs[i, sel] - wall) * 1e3, lw=0.9, color=f"C{i}", label=label(i))
+    a.axhline(0.0, color="k", lw=0.6, ls="--", label="wall (above: in contact)")
+    if t0 < trace.hold_start_s < t1:
+        a.axvline(trace.hold_start_s, color="0.5", lw=0.7, ls=":", label="hand's path stops (hold)")
+    a.set_xlabel("time [s]")
+    a.set_ylabel("slave position - wall [mm]")
+    a.set_title("(a) Slave at hard contact, with and without cancellation (paper Fig. 12)", loc="left", fontsize=10)
+    for i, a in enumerate(panels[1:]):
+        a.plot(t[hold], (xs[i, hold] - wall) * 1e6, lw=0.7, color=f"C{i}", label=label(i))
+        a.axhline(0.0, color="k", lw=0.6, ls="--", label="wall (above: in contact)")
+        a.set_ylabel("position - wall [µm]")
+        a.set_title(f"({chr(ord('b') + i)}) {names[i]}, λ = {lam[i]:.3g}: press and hold",
+                    loc="left", fontsize=9)
+    panels[-1].set_xlabel("time [s]")
+    for a in panels:
+        a.legend(fontsize=7, loc="best")
+        a.grid(True, lw=0.3, alpha=0.5)
     return fig
 
+
+# ------------------------------------------------------------------------------------- gain sweep
+
+
+def _num_or_nan(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def sweep_plot(result: Mapping, *, ax=None):
+    """Largest stable gain per compensator, predicted beside simulated, and the transparency it costs.
+
+    Parameters
+    ----------
+    result : mapping
+        The JSON object ``teleid run-controller --sweep --json`` writes. Uses ``lambda_max`` and
+        ``predicted_lambda_max`` (name -> gain, None: none stable / no predicted limit),
+        ``lambda_max_censored`` (name -> True when stable to the sweep's end), ``failure``
+        (name -> {lambda, mode, frequency_hz, ...} of the first unstable run), ``sweep`` ({lo, hi,
+        ...}) and, for panel (b), ``transparency`` (name -> {tracking_rms_error_ratio,
+        felt_hf_share, displayed_hf_share, ...}) at ``transparency_lambda``.
+    ax : sequence of 1 or 2 Axes, optional
+        Panel (a) and, when ``result`` has ``transparency``, panel (b).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    for key in ("lambda_max", "predicted_lambda_max"):
+        if key not in result:
+            raise ParameterError(f"the sweep result has no {key!r}: pass the object run-controller --sweep writes")
+    names = list(result["lambda_max"])
+    transp = result.get("transparency")
+    n_panels = 2 if transp else 1
+    if ax is None:
+        fig, axes = _figure((max(7.0, 1.6 * len(names) + 2), 4.0 * n_panels), n_panels, 1)
+        panels = list(axes[:, 0])
+    else:
+        panels = _axes_from(ax, n_panels, "sweep_plot")
+        fig = panels[0].figure
+    sim = np.array([_num_or_nan(result["lambda_max"][nm]) for nm in names])
+    pred = np.array([_num_or_nan(result["predicted_lambda_max"].get(nm)) for nm in names])
+    censored = result.get("lambda_max_censored", {})
+    failure = result.get("failure", {})
+    x = np.arange(len(names))
+    w = 0.38
+    marked = False
+    a = panels[0]
+    top = np.nanmax(np.concatenate([sim, pred, [f["lambda"] for f in failure.values()], [1.0]]))
+    bp = a.bar(x - w / 2, np.nan_to_num(pred, nan=0.0), w, color="0.75", hatch="//", edgecolor="0.4",
+               label="predicted (linear loop)")
+    bs = a.bar(x + w / 2, np.nan_to_num(sim, nan=0.0), w, color="C0",
+               label="simulated (largest stable gain of the sweep)")
+    a.bar_label(bp, [f"{v:.3g}" if np.isfinite(v) else "" for v in pred], label_type="center", fontsize=7)
+    a.bar_label(bs, [f"{v:.3g}" if np.isfinite(v) else "" for v in sim], label_type="center", fontsize=7,
+                color="w")
+    for i, nm in enumerate(names):
+        if not np.isfinite(pred[i]):
+            a.text(x[i] - w / 2, 0.02 * top, "no limit", rotation=90, ha="center", va="bottom", fontsize=7)
+        if not np.isfinite(sim[i]):
+            a.text(x[i] + w / 2, 0.02 * top, "none stable", rotation=90, ha="center", va="bottom", fontsize=7)
+        elif censored.get(nm):
+            a.annotate("stable to the sweep's end", (x[i] + w / 2, sim[i]), xytext=(0, 3),
+                       textcoords="offset points", ha="center", va="bottom", fontsize=7)
+        fl = failure.get(nm)
+        if fl is not None:
+            a.plot([x[i] + w / 2], [fl["lambda"]], "x", color="C3", ms=7, mew=1.5,
+                   label=None if marked else "first unstable gain (failure mode, frequency)")
+            marked = True
+            fhz = fl.get("frequency_hz")
+            how = fl["mode"] + (f", {fhz:.0f} Hz" if fhz is not None else "")
+            a.annotate(f"λ {fl['lambda']:g}: {how}", (x[i] + w / 2, fl["lambda"]), xytext=(0, 6),
+                       textcoords="offset points", ha="center", va="bottom", fontsize=7, color="C3")
+    sw = result.get("sweep")
+    if sw and "hi" in sw:
+        a.axhline(sw["hi"], color="0.5", lw=0.7, ls=":", label=f"sweep {sw['lo']:g} to {sw['hi']:g}")
+    a.set_xticks(x, names)
+    a.set_ylim(0, 1.25 * top)
+    a.set_ylabel("largest stable gain λmax [-]")
+    a.set_title("(a) Stable force-feedback gain per compensator", loc="left", fontsize=10)
+    a.legend(fontsize=7, loc="upper right")
+    a.grid(True, axis="y", lw=0.3, alpha=0.5)
+
+    if transp:
+        b = panels[1]
+        keys = [("tracking_rms_error_ratio", "tracking rms error / rms motion"),
+                ("felt_hf_share", "felt high-frequency force share"),
+                ("displayed_hf_share", "displayed high-frequency force share")]
+        w3 = 0.8 / len(keys)
+        for j, (key, text) in enumerate(keys):
+            vals = np.array([_num_or_nan(transp.get(nm, {}).get(key)) for nm in names]) * 100.0
+            pos = x - 0.4 + w3 * (j + 0.5)
+            b.bar(pos, np.nan_to_num(vals, nan=0.0), w3, color=f"C{j + 1}", label=text)
+            for p, v in zip(pos, vals):
+                if not np.isfinite(v):
+                    b.text(p, 0.0, "n/a", ha="center", va="bottom", fontsize=7)
+        b.set_xticks(x, names)
+        b.set_ylabel("share [%]")
+        b.set_ylim(0, 1.3 * max(100.0, b.get_ylim()[1]))
+        lam_t = result.get("transparency_lambda")
+        at = f" at λ = {lam_t:g}" if lam_t is not None else ""
+        b.set_title(f"(b) Transparency{at}", loc="left", fontsize=10)
+        b.legend(fontsize=7, loc="upper center", ncol=3)
+        b.grid(True, axis="y", lw=0.3, alpha=0.5)
+    return fig
