@@ -48,7 +48,6 @@ if str(ROOT) not in sys.path:
 
 DEFAULT_OUT = ROOT / "bench-out"
 BASELINE = Path(__file__).resolve().parent / "baseline_fit.py"
-COMPENSATORS = ("standard", "cancellation", "damping", "command_filter", "force_filter")
 
 HELP_RUNS = 7
 FIT_RUNS = 5
@@ -406,6 +405,8 @@ def fig_sweep(out: Path, filt: Path | None) -> list[Figure]:
     target = f"<= {SWEEP_TARGET_S:g} s"
     if not command_available("run-controller"):
         return [Figure(label, NA, target, None, "cli/run_controller.py not there")]
+    from sysid.teleoperation.compensators import COMPENSATORS
+
     cmd = [*teleid_cmd(), "run-controller", "--sweep", "1:40:1", "--compensators", ",".join(COMPENSATORS),
            "--json", out / "sweep.json", "--force"]
     if filt is not None:

@@ -7,24 +7,23 @@ from pathlib import Path
 import click
 
 from cli.common import command_line, force_option
+from sysid.teleoperation.compensators import COMPENSATORS
 
-# The names of sysid.teleoperation.compensators.COMPENSATORS, spelled out for the help text (this module
-# imports no numpy at import time); tests/cli/test_cli.py checks the two agree.
-COMPENSATOR_HELP = "standard, cancellation, damping, command_filter, force_filter"
+# sysid.teleoperation.compensators imports no numpy, so the help text costs nothing at import time.
+COMPENSATOR_HELP = ", ".join(COMPENSATORS)
 
 
 def _parse_compensators(text: str) -> tuple[str, ...]:
     from sysid.errors import ParameterError
-    from sysid.teleoperation.compensators import COMPENSATORS as NAMES
 
     if text == "all":
-        return NAMES
+        return COMPENSATORS
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     if not names:
-        raise ParameterError("--compensators is empty; give a comma-separated list of " + ", ".join(NAMES))
+        raise ParameterError("--compensators is empty; give a comma-separated list of " + COMPENSATOR_HELP)
     for nm in names:
-        if nm not in NAMES:
-            raise ParameterError(f"--compensators: {nm!r} is not one of {', '.join(NAMES)}")
+        if nm not in COMPENSATORS:
+            raise ParameterError(f"--compensators: {nm!r} is not one of {COMPENSATOR_HELP}")
     if len(set(names)) != len(names):
         raise ParameterError(f"--compensators names a compensator twice ({text})")
     return names

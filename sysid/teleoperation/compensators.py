@@ -1,11 +1,18 @@
-"""The compensators the teleoperator can run (paper Sec. 3 and Eq. 5) and their default tunings."""
+"""The compensators the teleoperator can run (paper Sec. 3 and Eq. 5) and their default tunings.
+
+A :class:`Compensation` says what is added to the standard position-force loop; the names in
+:data:`COMPENSATORS` (a contract: the CLI and the JSON use them) pick one with its default tuning
+(:func:`compensation_for`). This module imports nothing heavy at import time, so the command line
+can list the names in its help without loading numpy.
+"""
 
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import dataclass
 
 from sysid.errors import ParameterError
-from sysid.teleoperation.internal_loop import Compensation
+
+__all__ = ["COMPENSATORS", "STANDARD", "Compensation", "compensation_for", "butter_ba"]
 
 COMPENSATORS = ("standard", "cancellation", "damping", "command_filter", "force_filter")
 
@@ -21,6 +28,37 @@ DEFAULT_FORCE_CUTOFF_HZ = 60.0
 
 
 DEFAULT_FILTER_ORDER = 2
+
+
+@dataclass(frozen=True)
+class Compensation:
+    """What the controller adds to the standard loop. Filters are (b, a) in powers of z^-1.
+
+    Attributes
+    ----------
+    cancel_ba : (b, a) or None
+        G_hat(z), the exported cancellation filter [m/N] (Eq. 5); None: no cancellation.
+    command_filter_ba : (b, a) or None
+        K_mu(z), a filter on the slave's position command (Eq. 3); None: K_mu = 1.
+    force_filter_ba : (b, a) or None
+        K_lam(z), a filter on the fed-back force (Eq. 4); None: K_lam = 1.
+    damping : float
+        b_d [N s/m], local viscous feedback on the master from the encoder's backward difference
+        (Eq. 2).
+
+    Notes
+    -----
+    Nothing is checked here: :class:`sysid.teleoperation.controller.ControllerParams` normalises
+    and checks the filters once, before a controller runs them.
+    """
+
+    cancel_ba: tuple | None = None
+    command_filter_ba: tuple | None = None
+    force_filter_ba: tuple | None = None
+    damping: float = 0.0
+
+
+STANDARD = Compensation()  # the standard loop: nothing added (Eq. 1)
 
 
 def butter_ba(cutoff_hz: float, fs_hz: float, *, order: int = DEFAULT_FILTER_ORDER) -> tuple:
@@ -45,7 +83,7 @@ def compensation_for(
     force_cutoff_hz: float = DEFAULT_FORCE_CUTOFF_HZ,
     filter_order: int = DEFAULT_FILTER_ORDER,
 ) -> Compensation:
-    """The :class:`sysid.teleoperation.internal_loop.Compensation` of a named compensator, with its default tuning.
+    """The :class:`Compensation` of a named compensator, with its default tuning.
 
     Parameters
     ----------
@@ -75,10 +113,12 @@ def compensation_for(
     if name not in COMPENSATORS:
         raise ParameterError(f"compensator {name!r} is not one of {', '.join(COMPENSATORS)}")
     if name == "standard":
-        return Compensation()
+        return STANDARD
     if name == "cancellation":
         if cancel_ba is None:
             raise ParameterError("the cancellation compensator needs a filter (cancel_ba)")
+        import numpy as np  # here, not at the top: see the module docstring
+
         b, a = (np.asarray(v, dtype=float) for v in cancel_ba)
         return Compensation(cancel_ba=(b, a))
     if name == "damping":
@@ -88,4 +128,3 @@ def compensation_for(
     if name == "command_filter":
         return Compensation(command_filter_ba=butter_ba(command_cutoff_hz, fs_hz, order=filter_order))
     return Compensation(force_filter_ba=butter_ba(force_cutoff_hz, fs_hz, order=filter_order))
-

@@ -39,7 +39,7 @@ import numpy as np
 
 from sysid.errors import ParameterError
 from sysid.sampled import tdf2_step
-from sysid.teleoperation.internal_loop import Compensation
+from sysid.teleoperation.compensators import Compensation
 
 # Sensor values beyond these are impossible on a desktop joystick pair and mean a broken sensor.
 DEFAULT_POSITION_RANGE_M = 0.5

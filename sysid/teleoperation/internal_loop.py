@@ -33,6 +33,7 @@ import numpy as np
 
 from sysid.models import FullModel
 from sysid.sampled import filter_response, ss_zoh_response, z_at
+from sysid.teleoperation.compensators import STANDARD, Compensation
 from sysid.testbed import EnvironmentParams, LoopParams, SlaveParams, Testbed
 
 
@@ -60,23 +61,13 @@ def slave_contact_response(
     return delay * K * PF / (1.0 + delay * K * Px)
 
 
-@dataclass(frozen=True)
-class Compensation:
-    """What the controller adds to the standard loop. Filters are (b, a) in powers of z^-1."""
-
-    cancel_ba: tuple | None = None  # Ghat(z): the exported cancellation filter [m/N]
-    command_filter_ba: tuple | None = None  # K_mu(z)
-    force_filter_ba: tuple | None = None  # K_lam(z)
-    damping: float = 0.0  # N s/m, local viscous feedback on the master (backward difference)
-
-
 def contact_loop_response(
     master: FullModel,
     testbed: Testbed,
     f_hz,
     *,
     mu: float = 1.0,
-    compensation: Compensation = Compensation(),
+    compensation: Compensation = STANDARD,
 ) -> np.ndarray:
     """L1(e^{jwT}), the internal loop's return ratio per unit force-feedback gain (module docstring)."""
     f_hz = np.atleast_1d(np.asarray(f_hz, dtype=float))
@@ -154,7 +145,7 @@ def lambda_max(
     testbed: Testbed,
     *,
     mu: float = 1.0,
-    compensation: Compensation = Compensation(),
+    compensation: Compensation = STANDARD,
     f_hz=None,
 ) -> StabilityLimit:
     """Predicted largest stable lam of the contact loop (see the module docstring)."""

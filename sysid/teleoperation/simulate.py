@@ -43,8 +43,8 @@ import numpy as np
 
 from sysid.errors import ParameterError
 from sysid.sampled import zoh_matrices
+from sysid.teleoperation.compensators import Compensation
 from sysid.teleoperation.controller import Controller
-from sysid.teleoperation.internal_loop import Compensation
 from sysid.teleoperation.plant import (
     advance_slave,
     always_contact,

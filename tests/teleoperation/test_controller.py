@@ -5,9 +5,12 @@ import pytest
 from scipy.signal import bilinear, butter, lfilter
 
 from sysid.errors import ParameterError
-from sysid.teleoperation.compensators import COMPENSATORS, compensation_for
+from sysid.teleoperation.compensators import (
+    COMPENSATORS,
+    Compensation,
+    compensation_for,
+)
 from sysid.teleoperation.controller import Controller, Measurements
-from sysid.teleoperation.internal_loop import Compensation
 
 FS = 5000.0
 

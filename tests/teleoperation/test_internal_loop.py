@@ -5,8 +5,8 @@ import pytest
 from scipy.signal import cont2discrete, freqz, ss2tf
 
 from sysid.sampled import filter_response, ss_zoh_response
+from sysid.teleoperation.compensators import Compensation
 from sysid.teleoperation.internal_loop import (
-    Compensation,
     default_grid,
     lambda_max,
     lambda_max_from_response,

@@ -9,10 +9,10 @@ from scipy.signal import butter, hilbert, sosfiltfilt
 from sysid.cancellation.filter_design import reduced_from_truth, tustin_ba
 from sysid.errors import ParameterError
 from sysid.sampled import zoh_matrices
-from sysid.teleoperation.compensators import compensation_for
+from sysid.teleoperation.compensators import Compensation, compensation_for
 from sysid.teleoperation.criterion import contact_stable
 from sysid.teleoperation.gain_sweep import sweep
-from sysid.teleoperation.internal_loop import Compensation, lambda_max
+from sysid.teleoperation.internal_loop import lambda_max
 from sysid.teleoperation.scenarios import ContactScenario
 from sysid.teleoperation.simulate import simulate
 from sysid.testbed import DEFAULT_TESTBED
