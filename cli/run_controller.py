@@ -67,14 +67,6 @@ def _cancel_filter(filter_path, testbed):
     return default_cancellation_filter(testbed)
 
 
-
-
-def _none_if_nan(x):
-    import math
-
-    return None if x is None or not math.isfinite(x) else float(x)
-
-
 @click.command("run-controller")
 @click.option("--testbed", "testbed_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Testbed JSON (default: the bundled data/testbed.json values).")
@@ -123,7 +115,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
 
     from sysid import __version__
     from sysid.errors import ParameterError
-    from sysid.io.atomic import check_outputs, write_json_atomic
+    from sysid.io.atomic import check_outputs, json_safe, write_json_atomic
     from sysid.io.testbed_file import load_testbed
     from sysid.io.trace_file import write_trace
     from sysid.teleoperation.compensators import (
@@ -180,8 +172,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                      "start_gap_m": scenario.start_gap_m, "duration_s": duration},
         "tunings": tunings,
         "criterion": CRITERION_TEXT,
-        "predicted_lambda_max": {nm: _none_if_nan(p.lambda_max) for nm, p in predicted.items()},
-        "predicted_frequency_hz": {nm: _none_if_nan(p.frequency_hz) for nm, p in predicted.items()},
+        "predicted_lambda_max": json_safe({nm: p.lambda_max for nm, p in predicted.items()}),
+        "predicted_frequency_hz": json_safe({nm: p.frequency_hz for nm, p in predicted.items()}),
     }
 
     if grid is not None:
@@ -191,7 +183,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                         progress=bar.update)
         result["sweep"] = {"lo": float(grid[0]), "hi": float(grid[-1]), "step": float(grid[1] - grid[0])
                            if grid.size > 1 else 0.0, "n": int(grid.size)}
-        result["lambda_max"] = {nm: _none_if_nan(res.lambda_max[nm]) for nm in names}
+        result["lambda_max"] = json_safe({nm: res.lambda_max[nm] for nm in names})
         result["lambda_max_censored"] = res.censored
         result["stable"] = {nm: [bool(s) for s in res.stable[i]] for i, nm in enumerate(names)}
         result["failure"] = {nm: f.to_dict() for nm, f in res.failure.items()}
@@ -245,8 +237,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                 "tracking_rms_error_m": t.tracking_rms_error_m,
                 "tracking_rms_error_ratio": t.tracking_rms_error_ratio,
                 "tracking_lag_s": t.tracking_lag_s,
-                "felt_hf_share": _none_if_nan(t.felt_hf_share),
-                "displayed_hf_share": _none_if_nan(t.displayed_hf_share),
+                "felt_hf_share": json_safe(t.felt_hf_share),
+                "displayed_hf_share": json_safe(t.displayed_hf_share),
             }
             for nm, t in tp.items()
         }
