@@ -88,7 +88,8 @@ class TrackingScenario:
             if not (np.isfinite(v) and v > 0):
                 raise ParameterError(f"scenario {name}={v!r} must be positive")
 
-    def path(self, t_s, wall_m):
+    def path(self, t_s, wall_m) -> tuple[np.ndarray, np.ndarray]:
+        """Anchor position and velocity (slave coordinates) at the times ``t_s``."""
         w = 2 * np.pi * self.frequency_hz
         t = np.asarray(t_s, dtype=float)
         # Start from rest: the amplitude ramps in over the first period (raised cosine).
@@ -100,3 +101,9 @@ class TrackingScenario:
         v = self.amplitude_m * (denv * np.sin(w * t) + env * w * np.cos(w * t))
         return x, v
 
+
+
+DEFAULT_CONTACT = ContactScenario()
+
+
+DEFAULT_TRACKING = TrackingScenario()

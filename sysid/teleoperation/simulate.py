@@ -8,43 +8,60 @@ Plant (integrated exactly between servo ticks)
   so x[k+1] = Ad x[k] + Bd u[k] with (Ad, Bd) = the exact ZOH matrices (one matrix exponential).
 * Slave: a mass ms driven by its servo force u (held) and, when it presses on the wall, by the
   contact force Fc = ke p + be v (p = xs - x_wall > 0, and only while Fc > 0: the wall pushes, never
-  pulls). Each contact mode (free, in contact) is linear and advanced with its own exact ZOH matrices.
-  The mode is chosen at the start of the period; if the state at the end of the period disagrees
-  with that mode (contact made or lost within the period), that period is redone with ``substeps``
-  (default 8) exact sub-steps, choosing the mode at the start of each (the switching instant is then
-  resolved to T/8 = 25 us: at a 30 mm/s strike, under 1 um of penetration).
+  pulls). Each contact mode (free, in contact) is linear and advanced with its own exact ZOH matrices
+  (:mod:`sysid.teleoperation.plant`). The mode is chosen at the start of the period; if the state at
+  the end of the period disagrees with that mode (contact made or lost within the period), that
+  period is redone with ``substeps`` (default 8) exact sub-steps, choosing the mode at the start of
+  each (the switching instant is then resolved to T/8 = 25 us: at a 30 mm/s strike, under 1 um of
+  penetration).
 * Sensors at each tick k (sampled at kT): the encoders are quantised to their resolution, the force
   sensor reads Fc(kT) plus white noise. Actuators: the master command passes the DAC (quantised to
   ``force_resolution``, clipped at ``force_limit``) and gains white actuator noise. Both commands act
-  ``loop.delay_samples`` ticks after the measurements they were computed from (:mod:`sysid.teleoperation.internal_loop`).
+  ``loop.delay_samples`` ticks after the measurements they were computed from
+  (:mod:`sysid.teleoperation.internal_loop`).
 
-Everything is vectorised over a batch (e.g. every force gain and compensator of a sweep at once):
-the Python loop runs over ticks only. A batch of one runs instead through :mod:`sysid.teleoperation.scalar_loop`,
-the same arithmetic on Python floats with the controller inlined (bit-identical to calling
-:meth:`Controller.step`; about 3 us per tick against ~130 us for a batch tick). The plant's ZOH
-matrices and the path are computed once per (testbed, scenario, mu) and re-used.
+How a run is computed
+---------------------
+:func:`simulate` checks its arguments and gathers everything the runs need into one frozen plan
+(:class:`_Plan`: the discretised plant, the path, the noise sequences, each run's
+:class:`~sysid.teleoperation.controller.ControllerParams`, what to record), runs the tick loop, and
+packs the recorded signals into a :class:`~sysid.trace.Trace`. Two loops run the same model:
 
-The user's intended path (:class:`ContactScenario`)
----------------------------------------------------
+* a batch (e.g. every gain and compensator of a sweep) ticks a
+  :class:`~sysid.teleoperation.controller.BatchController` on numpy arrays, one element per run:
+  the Python loop runs over ticks only (about 130 us per tick, almost whatever the batch's size);
+* a single run ticks on Python floats (a few us per tick), with the arithmetic of
+  :meth:`Controller.step <sysid.teleoperation.controller.Controller.step>` written out in the loop
+  operation for operation, so that its trace is bit-identical to a loop that calls ``step`` each
+  tick (``tests/teleoperation/test_simulate.py`` holds that loop and checks it).
+
+The plant's ZOH matrices and the path are memoised per (testbed, scenario, rate, mu): a sweep, the
+transparency runs and repeated single runs compute them once.
+
+The user's intended path (:mod:`sysid.teleoperation.scenarios`)
+---------------------------------------------------------------
 The hand's anchor starts ``start_gap_m`` (in slave coordinates) before the wall, accelerates to
 ``approach_speed_m_s`` (raised-cosine velocity ramp of ``ramp_s``), strikes the wall, and stops
 ``press_depth_m`` beyond it (press), then holds until ``duration_s``. The master, hand and slave
-start at rest on the path. :class:`TrackingScenario` is a free-space sinusoid for transparency.
+start at rest on the path. ``TrackingScenario`` is a free-space sinusoid for transparency.
 
-The stability criterion, the sweeps of stable gains and the transparency figures built on these
-runs are in :mod:`sysid.teleoperation.gain_sweep`.
+The stability criterion is in :mod:`sysid.teleoperation.criterion`, the sweeps of stable gains and
+the transparency figures built on these runs in :mod:`sysid.teleoperation.gain_sweep`.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
 from sysid.errors import ParameterError
-from sysid.sampled import zoh_matrices
-from sysid.teleoperation.compensators import Compensation
-from sysid.teleoperation.controller import Controller
+from sysid.sampled import tdf2_step, zoh_matrices
+from sysid.teleoperation.compensators import STANDARD, Compensation
+from sysid.teleoperation.controller import BatchController, ControllerParams
 from sysid.teleoperation.plant import (
     advance_slave,
     always_contact,
@@ -52,57 +69,35 @@ from sysid.teleoperation.plant import (
     slave_matrices,
     wall_contact,
 )
-from sysid.teleoperation.scenarios import ContactScenario
+from sysid.teleoperation.scenarios import (
+    DEFAULT_CONTACT,
+    ContactScenario,
+    TrackingScenario,
+)
 from sysid.testbed import Testbed
 from sysid.trace import TRACE_SIGNALS, Trace
 
+__all__ = ["simulate"]
 
-@lru_cache(maxsize=4)
-def _discretised(testbed: Testbed, scenario, n: int, T: float, mu: float, substeps: int) -> tuple:
-    """What a run needs of the plant and the path, computed once per (testbed, scenario, rate, mu):
-    (t, xu, vu_mid, Ad, Bd, drive, slave matrices over T and over T/substeps), read-only arrays.
+Scenario = ContactScenario | TrackingScenario
 
-    Notes
-    -----
-    Master with the hand: exact ZOH matrices (Ad, Bd) over T. The hand's anchor is held at its
-    value at the middle of each period, so the path's part of x[k+1] is
-    drive[:, k] = Bd[:, 1] xu(kT + T/2) + Bd[:, 2] vu(kT + T/2), in master coordinates (/ mu).
-    Memoised (the inputs are frozen dataclasses and floats): a sweep, the transparency runs and
-    repeated single runs re-use one matrix exponential per mode rather than five per call.
-    """
-    sl, env = testbed.slave, testbed.environment
-    A, B, _, _ = testbed.master_model().state_space()
-    Ad, Bd = zoh_matrices(A, B, T)
-    t = np.arange(n) * T
-    xw = env.position
-    xu, _ = scenario.path(t, xw)
-    xu_mid, vu_mid = scenario.path(t + 0.5 * T, xw)
-    xu, xu_mid, vu_mid = xu / mu, xu_mid / mu, vu_mid / mu  # the anchor in master coordinates
-    drive = (np.outer(Bd[:, 1], xu_mid) + np.outer(Bd[:, 2], vu_mid))  # (4, n)
-    ms, ke, be = sl.mass, env.stiffness, env.damping
-    mats = slave_matrices(ms, ke, be, T)
-    sub_mats = slave_matrices(ms, ke, be, T / substeps)
-    out = (t, xu, vu_mid, Ad, Bd, drive, *mats, *sub_mats)
-    for a in out:
-        a.flags.writeable = False
-    return out[:6] + (out[6:8], out[8:10])
+PROGRESS_TICKS = 500  # how often the progress callback hears of the ticks done
 
 
 def simulate(
     testbed: Testbed,
     *,
     lam,
-    compensation=Compensation(),
+    compensation: Compensation | Sequence[Compensation] = STANDARD,
     mu: float = 1.0,
-    scenario=ContactScenario(),
+    scenario: Scenario | Sequence[Scenario] = DEFAULT_CONTACT,
     rng: np.random.Generator | None = None,
-    names=None,
-    record=TRACE_SIGNALS,
+    names: Sequence[str] | None = None,
+    record: Sequence[str] = TRACE_SIGNALS,
     substeps: int = 8,
     fault_at_tick: int | None = None,
     bilateral: bool = False,
-    progress=None,
-    _reference_loop: bool = False,
+    progress: Callable[[int], object] | None = None,
 ) -> Trace:
     """Run a batch of closed loops on the testbed; see the module docstring.
 
@@ -118,125 +113,269 @@ def simulate(
         Position scale.
     scenario : ContactScenario or TrackingScenario, or a sequence of them (batch,)
         The hand's intended path; a sequence gives each run its own (all of the same duration),
-        e.g. the tracking and the contact runs of :func:`sysid.teleoperation.gain_sweep.transparency` in one batch.
+        e.g. the tracking and the contact runs of :func:`sysid.teleoperation.gain_sweep.transparency`
+        in one batch.
     rng : numpy Generator
-        Source of sensor and actuator noise (required when the testbed has noise).
+        Source of sensor and actuator noise (required when the testbed has noise). Every run of a
+        batch sees the same noise sequences (common random numbers), so a run's result does not
+        depend on which other runs share its batch.
+    names : sequence of str, optional
+        A name per run, kept in the trace.
     record : sequence of signal names
-        Which of :data:`TRACE_SIGNALS` to keep (a sweep keeps only what the criterion needs).
+        Which of :data:`sysid.trace.TRACE_SIGNALS` to keep (a sweep keeps only what the criterion
+        needs).
     substeps : int
         Sub-steps of a period in which the contact mode switches.
     fault_at_tick : int, optional
         Inject a NaN into the force sensor reading at this tick (to exercise the safe state).
     bilateral : bool
         A wall that pulls as well as pushes (always in contact): the linear plant of
-        :mod:`sysid.teleoperation.internal_loop`, for checking the simulation against the linear analysis.
+        :mod:`sysid.teleoperation.internal_loop`, for checking the simulation against the linear
+        analysis.
     progress : callable, optional
-        Called with the number of ticks done, every few hundred ticks.
-    _reference_loop : bool
-        For a batch of one, run the reference loop that calls :meth:`Controller.step` each tick
-        instead of the inlined one of :mod:`sysid.teleoperation.scalar_loop` (the two are bit-identical; tests).
+        Called with the number of ticks done since its last call, every few hundred ticks.
 
     Returns
     -------
     Trace
+        Per run and recorded signal, the samples at kT, k = 0 ... duration_s fs - 1.
+
+    Notes
+    -----
+    Per tick k: sensors at kT, the controller's step (Eq. 1-5, :mod:`sysid.teleoperation.controller`),
+    the commands through the delay line and the DAC, then the plant over [kT, (k+1)T):
+    x[k+1] = Ad x[k] + Bd [Ff_applied[k], xu(kT + T/2), vu(kT + T/2)] for the master with the hand,
+    and the slave's exact step in its contact mode (module docstring).
+
+    Examples
+    --------
+    Two gains of the standard controller on the noise-free testbed, 1.2 s each:
+
+    >>> import numpy as np
+    >>> from sysid.teleoperation.scenarios import ContactScenario
+    >>> from sysid.teleoperation.simulate import simulate
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> trace = simulate(DEFAULT_TESTBED.ideal(), lam=np.array([2.0, 4.0]),
+    ...                  scenario=ContactScenario(duration_s=1.2), record=("contact_force_n",))
+    >>> trace["contact_force_n"].shape  # (runs, ticks at 5 kHz)
+    (2, 6000)
+    >>> bool(trace["contact_force_n"][0, -1] > 0)  # pressing on the wall at the end
+    True
     """
-    scens = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
-    for sc in scens:
+    plan = _plan(testbed, lam=lam, compensation=compensation, mu=mu, scenario=scenario, rng=rng, names=names,
+                 record=record, substeps=substeps, fault_at_tick=fault_at_tick, bilateral=bilateral)
+    run = _single_run(plan, progress) if plan.n_runs == 1 else _batch_run(plan, progress)
+    return _trace(plan, run)
+
+
+@dataclass(frozen=True)
+class _Plant:
+    """The plant over one period T of the testbed's loop (read-only arrays)."""
+
+    Ad: np.ndarray  # (4, 4) master with the hand, state [xm, vm, xh, vh]
+    Bd: np.ndarray  # (4, 3) its inputs [Ff, xu, vu]
+    slave: tuple[np.ndarray, np.ndarray]  # [[Phi | Gamma]] (2, 3), free and in contact, over T
+    slave_sub: tuple[np.ndarray, np.ndarray]  # the same over T / substeps
+
+
+@dataclass(frozen=True)
+class _Path:
+    """The hand's anchor over a run, in master coordinates (the slave's path / mu), read-only."""
+
+    xu: np.ndarray  # (n,) at kT
+    vu_mid: np.ndarray  # (n,) velocity at kT + T/2
+    drive: np.ndarray  # (4, n) the anchor's part of x[k+1]: Bd[:, 1] xu(kT + T/2) + Bd[:, 2] vu(kT + T/2)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Everything the runs of one :func:`simulate` call need, checked and computed before the first tick.
+
+    Arrays with a ``runs`` axis have one column per run, or a single column shared by every run.
+    """
+
+    n_runs: int
+    n_ticks: int
+    rate_hz: float
+    time_s: np.ndarray  # (n,) kT
+    names: tuple[str, ...]  # one per run
+    controllers: tuple[ControllerParams, ...]  # one per run
+    plant: _Plant
+    xu: np.ndarray  # (n,) or (n, runs): the anchor at kT, master coordinates
+    vu_mid: np.ndarray  # (n,) or (n, runs)
+    drive: np.ndarray  # (n, 4, runs or 1)
+    xw: float  # the wall's surface [m]
+    ke: float  # the wall's stiffness [N/m] and damping [N s/m]
+    be: float
+    ku: float  # the hand's stiffness [N/m] and damping [N s/m] (for the felt force)
+    bu: float
+    mu: float
+    encoder_m: float  # master encoder step [m] (0: not quantised)
+    encoder_s: float  # slave encoder step [m]
+    dac_n: float  # DAC step [N]
+    force_limit_n: float  # the master motor's saturation [N]
+    sensor_noise_n: np.ndarray | None  # (n,) force sensor noise, common to every run
+    actuator_noise_n: np.ndarray | None  # (n,) master actuator noise, common to every run
+    fault_at_tick: int | None
+    bilateral: bool
+    substeps: int
+    record: tuple[str, ...]
+    hold_start_s: float  # the latest of the contact scenarios' (0 for tracking only)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """What the tick loop returns: the recorded signals (runs, n) and the controllers' counters (runs,)."""
+
+    signals: dict[str, np.ndarray]
+    fault: np.ndarray
+    fault_tick: np.ndarray
+    saturated_ticks: np.ndarray
+
+
+def _read_only(*arrays: np.ndarray) -> None:
+    for a in arrays:
+        a.flags.writeable = False
+
+
+@lru_cache(maxsize=4)
+def _plant(testbed: Testbed, period_s: float, substeps: int) -> _Plant:
+    """Exact ZOH matrices of the master with the hand and of both slave modes over T and T/substeps.
+
+    Memoised (the testbed is a frozen dataclass): a sweep, the transparency runs and repeated single
+    runs share one matrix exponential per mode.
+    """
+    A, B, _, _ = testbed.master_model().state_space()
+    Ad, Bd = zoh_matrices(A, B, period_s)
+    ms, ke, be = testbed.slave.mass, testbed.environment.stiffness, testbed.environment.damping
+    slave = slave_matrices(ms, ke, be, period_s)
+    slave_sub = slave_matrices(ms, ke, be, period_s / substeps)
+    _read_only(Ad, Bd, *slave, *slave_sub)
+    return _Plant(Ad, Bd, slave, slave_sub)
+
+
+@lru_cache(maxsize=8)
+def _path(testbed: Testbed, scenario: Scenario, n_ticks: int, period_s: float, substeps: int, mu: float) -> _Path:
+    """The scenario's anchor at kT and at the middle of each period, and its drive of the master
+    (:class:`_Path`), memoised like :func:`_plant` (whose Bd it uses)."""
+    Bd = _plant(testbed, period_s, substeps).Bd
+    t = np.arange(n_ticks) * period_s
+    xw = testbed.environment.position
+    xu, _ = scenario.path(t, xw)
+    xu_mid, vu_mid = scenario.path(t + 0.5 * period_s, xw)
+    xu, xu_mid, vu_mid = xu / mu, xu_mid / mu, vu_mid / mu
+    drive = np.outer(Bd[:, 1], xu_mid) + np.outer(Bd[:, 2], vu_mid)
+    _read_only(xu, vu_mid, drive)
+    return _Path(xu, vu_mid, drive)
+
+
+def _batch_of(lam, compensation) -> tuple[np.ndarray, list[Compensation]]:
+    """(gains, compensations), one per run: a single value is shared by every run."""
+    lam_arr = np.atleast_1d(np.asarray(lam, dtype=float))
+    if lam_arr.ndim != 1:
+        raise ParameterError(f"lam must be a number or a 1-D array (got shape {lam_arr.shape})")
+    comps = [compensation] if isinstance(compensation, Compensation) else list(compensation)
+    if not comps or not all(isinstance(c, Compensation) for c in comps):
+        raise ParameterError("compensation must be a Compensation or a sequence of them")
+    n = max(lam_arr.size, len(comps))
+    if lam_arr.size not in (1, n) or len(comps) not in (1, n):
+        raise ParameterError(f"lam ({lam_arr.size}) and compensation ({len(comps)}) sizes differ")
+    return np.broadcast_to(lam_arr, (n,)).copy(), comps * n if len(comps) == 1 else comps
+
+
+def _plan(testbed: Testbed, *, lam, compensation, mu: float, scenario, rng: np.random.Generator | None,
+          names: Sequence[str] | None, record: Sequence[str], substeps: int, fault_at_tick: int | None,
+          bilateral: bool) -> _Plan:
+    """Check every argument of :func:`simulate` and compute what its runs need."""
+    scenarios: list[Scenario] = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
+    for sc in scenarios:
         sc.check(for_criterion=False)
-    if not np.isfinite(mu) or mu <= 0:
+    if not (math.isfinite(mu) and mu > 0):
         raise ParameterError(f"{mu=} must be positive")
     if substeps < 1:
         raise ParameterError(f"{substeps=} must be at least 1")
     unknown = set(record) - set(TRACE_SIGNALS)
     if unknown:
         raise ParameterError(f"unknown trace signals {sorted(unknown)}; known: {', '.join(TRACE_SIGNALS)}")
-    lam_arr = np.atleast_1d(np.asarray(lam, dtype=float))
-    comps = [compensation] if isinstance(compensation, Compensation) else list(compensation)
-    n_batch = max(lam_arr.size, len(comps))
-    lam_arr = np.broadcast_to(lam_arr, (n_batch,)).copy()
-    if len(comps) == 1:
-        comps = comps * n_batch
-    if len(comps) != n_batch:
-        raise ParameterError(f"lam ({lam_arr.size}) and compensation ({len(comps)}) sizes differ")
-    if len(scens) not in (1, n_batch):
-        raise ParameterError(f"{len(scens)} scenarios for a batch of {n_batch} runs: give one, or one per run")
-    m, sl, env, loop = testbed.master, testbed.slave, testbed.environment, testbed.loop
-    noisy = m.actuator_noise > 0 or sl.force_sensor_noise > 0
-    if noisy and rng is None:
+    lams, comps = _batch_of(lam, compensation)
+    n_runs = lams.size
+    if len(scenarios) not in (1, n_runs):
+        raise ParameterError(f"{len(scenarios)} scenarios for a batch of {n_runs} runs: give one, or one per run")
+    names = ("",) * n_runs if names is None else tuple(names)
+    if len(names) != n_runs:
+        raise ParameterError(f"{len(names)} names for a batch of {n_runs} runs")
+    master, slave, env = testbed.master, testbed.slave, testbed.environment
+    if (master.actuator_noise > 0 or slave.force_sensor_noise > 0) and rng is None:
         raise ParameterError("simulate needs an rng for the testbed's sensor and actuator noise")
-
-    fs = loop.rate_hz
+    fs = testbed.loop.rate_hz
     T = 1.0 / fs
-    n = int(round(scens[0].duration_s * fs))
-    if any(int(round(sc.duration_s * fs)) != n for sc in scens):
+    n = int(round(scenarios[0].duration_s * fs))
+    if any(int(round(sc.duration_s * fs)) != n for sc in scenarios):
         raise ParameterError("the scenarios of one batch must have the same duration_s")
-    d = loop.delay_samples
-    if n_batch == 1:  # one run: the same loop on Python floats, several times faster
-        ctrl = Controller.from_testbed(testbed, lam=float(lam_arr[0]), mu=mu, compensation=comps[0])
-    else:
-        ctrl = Controller.from_testbed(testbed, lam=lam_arr, mu=mu, compensation=comps)
+    controllers = tuple(ControllerParams.from_testbed(testbed, lam=float(g), mu=mu, compensation=c)
+                        for g, c in zip(lams, comps, strict=True))
 
-    xw = env.position
-    t, xu, vu_mid, Ad, Bd, drive, mats, sub_mats = _discretised(testbed, scens[0], n, T, mu, substeps)
-    if len(set(scens)) > 1:  # per run: path (n, batch) and drive (n, 4, batch)
-        parts = [_discretised(testbed, sc, n, T, mu, substeps) for sc in scens]
-        xu, vu_mid = np.stack([q[1] for q in parts], axis=1), np.stack([q[2] for q in parts], axis=1)
-        drive_t = np.stack([q[5].T for q in parts], axis=2)
+    plant = _plant(testbed, T, substeps)
+    if len(set(scenarios)) > 1:
+        paths = [_path(testbed, sc, n, T, substeps, mu) for sc in scenarios]
+        xu = np.stack([q.xu for q in paths], axis=1)
+        vu_mid = np.stack([q.vu_mid for q in paths], axis=1)
+        drive = np.stack([q.drive.T for q in paths], axis=2)
     else:
-        drive_t = drive.T[:, :, None]  # drive_t[k] = drive[:, k:k+1]
-    bF = Bd[:, 0:1]
-    X = np.zeros((4, n_batch))
+        path = _path(testbed, scenarios[0], n, T, substeps, mu)
+        xu, vu_mid, drive = path.xu, path.vu_mid, path.drive.T[:, :, None]
+
+    # Common random numbers: one sequence for every run of the batch (see simulate's rng).
+    sensor_noise = None
+    if slave.force_sensor_noise > 0:
+        assert rng is not None
+        sensor_noise = slave.force_sensor_noise * rng.standard_normal(n)
+    actuator_noise = None
+    if master.actuator_noise > 0:
+        assert rng is not None
+        actuator_noise = master.actuator_noise * rng.standard_normal(n)
+
+    return _Plan(
+        n_runs=n_runs, n_ticks=n, rate_hz=fs, time_s=np.arange(n) * T, names=names, controllers=controllers,
+        plant=plant,
+        xu=xu, vu_mid=vu_mid, drive=drive, xw=env.position, ke=env.stiffness, be=env.damping,
+        ku=testbed.user.stiffness, bu=testbed.user.damping, mu=float(mu),
+        encoder_m=master.encoder_resolution, encoder_s=slave.encoder_resolution, dac_n=master.force_resolution,
+        force_limit_n=master.force_limit, sensor_noise_n=sensor_noise, actuator_noise_n=actuator_noise,
+        fault_at_tick=fault_at_tick, bilateral=bilateral, substeps=substeps, record=tuple(record),
+        hold_start_s=max(getattr(sc, "hold_start_s", 0.0) for sc in scenarios),
+    )
+
+
+def _batch_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
+    """The tick loop on numpy arrays over the batch (module docstring)."""
+    ctrl = BatchController(plan.controllers)
+    n, runs, d = plan.n_ticks, plan.n_runs, plan.controllers[0].delay_samples
+    Ad, bF = plan.plant.Ad, plan.plant.Bd[:, 0:1]
+    mats, sub_mats = plan.plant.slave, plan.plant.slave_sub
+    xu, vu_mid, drive = plan.xu, plan.vu_mid, plan.drive
+    xw, ke, be, ku, bu, mu = plan.xw, plan.ke, plan.be, plan.ku, plan.bu, plan.mu
+    enc_m, enc_s, dac, flim = plan.encoder_m, plan.encoder_s, plan.dac_n, plan.force_limit_n
+    sensor_noise, act_noise, fault_at = plan.sensor_noise_n, plan.actuator_noise_n, plan.fault_at_tick
+    contact_of = always_contact if plan.bilateral else wall_contact
+
+    X = np.zeros((4, runs))
     X[0] = X[2] = xu[0]
-    ku, bu = testbed.user.stiffness, testbed.user.damping
-    ms, ke, be = sl.mass, env.stiffness, env.damping
-    # Slave: state relative to the wall, starting at rest on the commanded path.
-    p = np.broadcast_to(mu * xu[0] - xw, (n_batch,)).astype(float)
-    v = np.zeros(n_batch)
-    Z = np.empty((3, n_batch))
-
-    # Common random numbers: every run of a batch sees the same noise sequences, so a run's result
-    # does not depend on which other runs share its batch (a sweep compares gains and compensators
-    # under one disturbance, and a single run equals the same run inside any batch).
-    sensor_noise = (np.broadcast_to(sl.force_sensor_noise * rng.standard_normal((n, 1)), (n, n_batch))
-                    if sl.force_sensor_noise > 0 else None)
-    act_noise = (np.broadcast_to(m.actuator_noise * rng.standard_normal((n, 1)), (n, n_batch))
-                 if m.actuator_noise > 0 else None)
-
-    enc_m, enc_s, dac, flim = m.encoder_resolution, sl.encoder_resolution, m.force_resolution, m.force_limit
-    contact_of = always_contact if bilateral else wall_contact
-    if n_batch == 1 and _reference_loop:
-        from sysid.teleoperation.scalar_loop import reference_loop
-
-        out, _, _ = reference_loop(
-            ctrl, n, d, Ad, Bd, drive, xu, vu_mid, X[:, 0], float(p[0]), mats, sub_mats, substeps, ke, be, xw,
-            ku, bu, mu, enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress,
-        )
-        st = ctrl.state
-        fault, fault_tick, sat = st.fault, st.fault_tick, st.saturated_ticks
-        n_loop = 0
-    elif n_batch == 1:
-        from sysid.teleoperation.scalar_loop import run_single
-
-        out, fault, fault_tick, sat = run_single(
-            ctrl, n, Ad, Bd, drive, xu, vu_mid, X[:, 0], float(p[0]), mats, sub_mats, substeps, ke, be, xw,
-            ku, bu, mu, enc_m, enc_s, dac, flim, sensor_noise, act_noise, fault_at_tick, bilateral, record, progress,
-        )
-        n_loop = 0
-    else:
-        n_loop = n
-        out = {name: np.empty((n_batch, n)) for name in record}
-        rec = out.get
-        fifo_F = [np.zeros(n_batch) for _ in range(d)]
-        fifo_u = [np.zeros(n_batch) for _ in range(d)]
-    for k in range(n_loop):
+    p = np.broadcast_to(mu * xu[0] - xw, (runs,)).astype(float)  # the slave, relative to the wall
+    v = np.zeros(runs)
+    Z = np.empty((3, runs))
+    in_contact = contact_of(p, v, ke, be)
+    out = {name: np.empty((runs, n)) for name in plan.record}
+    rec = out.get
+    fifo_F = [np.zeros(runs) for _ in range(d)]
+    fifo_u = [np.zeros(runs) for _ in range(d)]
+    for k in range(n):
         xm_true = X[0]
         xs_true = p + xw
-        if k == 0:
-            in_contact = contact_of(p, v, ke, be)
         Fc = np.where(in_contact, ke * p + be * v, 0.0)
         Fs = Fc + sensor_noise[k] if sensor_noise is not None else Fc
-        if fault_at_tick is not None and k == fault_at_tick:
-            Fs = np.full(n_batch, np.nan)
+        if k == fault_at:
+            Fs = np.full(runs, np.nan)
         cmd = ctrl.step((quantize(xm_true, enc_m), quantize(xs_true, enc_s), Fs))
         if d:
             F_app = fifo_F.pop(0)
@@ -269,38 +408,175 @@ def simulate(
                 s[:, k] = cmd.cancel_estimate_m
             if (s := rec("intended_position_m")) is not None:
                 s[:, k] = mu * xu[k]
-        # Advance the plant over [kT, (k+1)T).
-        X = Ad @ X + bF * F_act + drive_t[k]
+        # The plant over [kT, (k+1)T).
+        X = Ad @ X + bF * F_act + drive[k]
         Z[0], Z[1], Z[2] = p, v, u_app
         p1, v1 = advance_slave(Z, in_contact, mats)
         next_contact = contact_of(p1, v1, ke, be)
         switched = next_contact != in_contact
-        if switched.any():
+        if switched.any():  # redo those periods in sub-steps
             idx = np.nonzero(switched)[0]
             Zs = Z[:, idx]
-            for _ in range(substeps):
+            for _ in range(plan.substeps):
                 Zs[:2] = advance_slave(Zs, contact_of(Zs[0], Zs[1], ke, be), sub_mats)
             p1[idx], v1[idx] = Zs[0], Zs[1]
             next_contact[idx] = contact_of(Zs[0], Zs[1], ke, be)
         p, v, in_contact = p1, v1, next_contact  # the mode of the next period, from the same values
-        if progress is not None and (k + 1) % 500 == 0:
-            progress(500)
-    if progress is not None and n % 500:
-        progress(n % 500)
-    if n_loop:
-        st = ctrl.state
-        fault, fault_tick, sat = st.fault, st.fault_tick, st.saturated_ticks
-    return Trace(
-        time_s=t.copy(),
-        signals=out,
-        lam=lam_arr,
-        names=tuple(names) if names is not None else tuple("" for _ in range(n_batch)),
-        fault=np.atleast_1d(np.asarray(fault)).copy(),
-        fault_tick=np.atleast_1d(np.asarray(fault_tick)).copy(),
-        saturated_ticks=np.atleast_1d(np.asarray(sat)).copy(),
-        wall_m=xw,
-        hold_start_s=max(getattr(sc, "hold_start_s", 0.0) for sc in scens),
-        rate_hz=fs,
-        force_limit_n=float(testbed.master.force_limit),
-    )
+        if progress is not None and (k + 1) % PROGRESS_TICKS == 0:
+            progress(PROGRESS_TICKS)
+    if progress is not None and n % PROGRESS_TICKS:
+        progress(n % PROGRESS_TICKS)
+    st = ctrl.state
+    return _Run(out, st.fault.copy(), st.fault_tick.copy(), st.saturated_ticks.copy())
 
+
+def _single_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
+    """The tick loop of one run on Python floats, with :meth:`Controller.step`'s arithmetic written out.
+
+    Every number is a local variable (no attribute lookups, no numpy scalars in the loop), which
+    is what makes it about 40 times faster than the batch loop for one run. The controller's part
+    keeps ``Controller.step``'s operations and their order; where ``step`` skips an identity filter
+    (b = a = [1]: y = x exactly) or the cancellation, so does this loop. The controller's delay
+    line of applied forces is the hardware's (both hold the last d commands; after a fault the
+    controller reads it no more). The quantisers equal :func:`sysid.teleoperation.plant.quantize`:
+    Python's ``round`` and numpy's both round half to even; a non-finite value passes unchanged.
+    Sub-steps run on the (3, 1) array and matrix products of the batch loop, so the same bits.
+    """
+    c = plan.controllers[0]
+    n, d = plan.n_ticks, c.delay_samples
+    # The controller (ControllerParams; Controller.step's order of operations).
+    nlam, mu, kp, kd_fs, damp_fs = -c.lam, c.mu, c.kp, c.kd_fs, c.damping_fs
+    lim, slim = c.force_limit_n, c.slave_force_limit_n
+    pr, fr = c.position_range_m, c.force_range_n
+    force_f = None if c.force_filter.is_identity else c.force_filter
+    command_f = None if c.command_filter.is_identity else c.command_filter
+    cancel_f = c.cancel_filter
+    force_z = [0.0] * c.force_filter.order
+    command_z = [0.0] * c.command_filter.order
+    cancel_z = [0.0] * (cancel_f.order if cancel_f is not None else 0)
+    xm_prev: float | None = None
+    e_prev: float | None = None
+    fault, fault_tick, saturated = False, -1, 0
+    # The plant (Python floats).
+    (a00, a01, a02, a03), (a10, a11, a12, a13), (a20, a21, a22, a23), (a30, a31, a32, a33) = plan.plant.Ad.tolist()
+    b0, b1, b2, b3 = plan.plant.Bd[:, 0].tolist()
+    dr0, dr1, dr2, dr3 = (plan.drive[:, i, 0].tolist() for i in range(4))
+    (f00, f01, f02), (f10, f11, f12) = plan.plant.slave[0].tolist()
+    (c00, c01, c02), (c10, c11, c12) = plan.plant.slave[1].tolist()
+    sub_free, sub_contact = plan.plant.slave_sub
+    xw, ke, be, bilateral, substeps = plan.xw, plan.ke, plan.be, plan.bilateral, plan.substeps
+    enc_m, enc_s, dac, flim = plan.encoder_m, plan.encoder_s, plan.dac_n, plan.force_limit_n
+    sn = plan.sensor_noise_n.tolist() if plan.sensor_noise_n is not None else None
+    an = plan.actuator_noise_n.tolist() if plan.actuator_noise_n is not None else None
+    fault_at = -1 if plan.fault_at_tick is None else plan.fault_at_tick
+    ring_F, ring_u = [0.0] * d, [0.0] * d  # the hardware's delay lines: slot k % d holds tick k - d
+    r_xm, r_xh, r_vh, r_xs, r_xc, r_fs, r_ff, r_fc, r_hat = ([0.0] * n for _ in range(9))
+
+    x0 = x2 = float(plan.xu[0])
+    x1 = x3 = 0.0
+    p, v = plan.mu * float(plan.xu[0]) - xw, 0.0
+    inc = bilateral or (p > 0 and ke * p + be * v > 0)
+    inf = math.inf
+    for k in range(n):
+        # Sensors at kT.
+        Fc = ke * p + be * v if inc else 0.0
+        Fs = Fc + sn[k] if sn is not None else Fc
+        if k == fault_at:
+            Fs = math.nan
+        xs_true = p + xw
+        xm = enc_m * round(x0 / enc_m) if enc_m > 0 and abs(x0) < inf else x0
+        xs = enc_s * round(xs_true / enc_s) if enc_s > 0 and abs(xs_true) < inf else xs_true
+        # The controller: Controller.step.
+        if fault or not (abs(xm) <= pr and abs(xs) <= pr and abs(Fs) <= fr):
+            if not fault:
+                fault, fault_tick = True, k
+            F = u = xc = xhat = 0.0
+        else:
+            if xm_prev is None:
+                xm_prev = xm
+            y = Fs if force_f is None else tdf2_step(force_f.b, force_f.a, force_z, Fs)
+            F = nlam * y - damp_fs * (xm - xm_prev)
+            if F > lim or F < -lim:
+                F = lim if F > 0 else -lim
+                saturated += 1
+            applied = ring_F[k % d] if d else F
+            xhat = 0.0 if cancel_f is None else tdf2_step(cancel_f.b, cancel_f.a, cancel_z, applied)
+            xc = mu * (xm - xhat)
+            if command_f is not None:
+                xc = tdf2_step(command_f.b, command_f.a, command_z, xc)
+            e = xc - xs
+            if e_prev is None:
+                e_prev = e
+            u = kp * e + kd_fs * (e - e_prev)
+            if u > slim or u < -slim:
+                u = slim if u > 0 else -slim
+            xm_prev, e_prev = xm, e
+        # The hardware: the delay line, the DAC, the actuator noise.
+        if d:
+            i = k % d
+            F_app, ring_F[i] = ring_F[i], F
+            u_app, ring_u[i] = ring_u[i], u
+        else:
+            F_app, u_app = F, u
+        Fa = dac * round(F_app / dac) if dac > 0 and abs(F_app) < inf else F_app
+        Fa = flim if Fa > flim else (-flim if Fa < -flim else Fa)
+        if an is not None:
+            Fa += an[k]
+        r_xm[k], r_xh[k], r_vh[k], r_xs[k], r_xc[k] = x0, x2, x3, xs_true, xc
+        r_fs[k], r_ff[k], r_fc[k], r_hat[k] = Fs, Fa, Fc, xhat
+        # The plant over [kT, (k+1)T): the master with the hand (exact ZOH), then the slave.
+        x0, x1, x2, x3 = (
+            a00 * x0 + a01 * x1 + a02 * x2 + a03 * x3 + b0 * Fa + dr0[k],
+            a10 * x0 + a11 * x1 + a12 * x2 + a13 * x3 + b1 * Fa + dr1[k],
+            a20 * x0 + a21 * x1 + a22 * x2 + a23 * x3 + b2 * Fa + dr2[k],
+            a30 * x0 + a31 * x1 + a32 * x2 + a33 * x3 + b3 * Fa + dr3[k],
+        )
+        if inc:
+            p1, v1 = c00 * p + c01 * v + c02 * u_app, c10 * p + c11 * v + c12 * u_app
+        else:
+            p1, v1 = f00 * p + f01 * v + f02 * u_app, f10 * p + f11 * v + f12 * u_app
+        if not bilateral:
+            inc1 = p1 > 0 and ke * p1 + be * v1 > 0
+            if inc1 != inc:  # the mode switched within the period: redo it in sub-steps
+                Z = np.array([[p], [v], [u_app]])
+                for _ in range(substeps):
+                    zp, zv = float(Z[0, 0]), float(Z[1, 0])
+                    Z[:2] = (sub_contact if zp > 0 and ke * zp + be * zv > 0 else sub_free) @ Z
+                p1, v1 = float(Z[0, 0]), float(Z[1, 0])
+                inc1 = p1 > 0 and ke * p1 + be * v1 > 0
+            inc = inc1
+        p, v = p1, v1
+        if progress is not None and (k + 1) % PROGRESS_TICKS == 0:
+            progress(PROGRESS_TICKS)
+    if progress is not None and n % PROGRESS_TICKS:
+        progress(n % PROGRESS_TICKS)
+
+    kept = {"master_position_m": r_xm, "handle_position_m": r_xh, "slave_position_m": r_xs,
+            "slave_command_m": r_xc, "sensed_force_n": r_fs, "feedback_force_n": r_ff,
+            "contact_force_n": r_fc, "cancel_estimate_m": r_hat}
+    signals = {}
+    for name in plan.record:
+        if name == "hand_force_n":  # the batch loop's ku (xh - xu[k]) + bu (vh - vu[k]), elementwise
+            x = plan.ku * (np.array(r_xh) - plan.xu) + plan.bu * (np.array(r_vh) - plan.vu_mid)
+        elif name == "intended_position_m":
+            x = plan.mu * plan.xu
+        else:
+            x = np.array(kept[name], dtype=float)
+        signals[name] = x[None, :]
+    return _Run(signals, np.array([fault]), np.array([fault_tick]), np.array([saturated]))
+
+
+def _trace(plan: _Plan, run: _Run) -> Trace:
+    return Trace(
+        time_s=plan.time_s.copy(),
+        signals=run.signals,
+        lam=np.array([c.lam for c in plan.controllers]),
+        names=plan.names,
+        fault=run.fault,
+        fault_tick=run.fault_tick,
+        saturated_ticks=run.saturated_ticks,
+        wall_m=plan.xw,
+        hold_start_s=plan.hold_start_s,
+        rate_hz=plan.rate_hz,
+        force_limit_n=float(plan.force_limit_n),
+    )

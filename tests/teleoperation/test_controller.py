@@ -7,18 +7,30 @@ from scipy.signal import bilinear, butter, lfilter
 from sysid.errors import ParameterError
 from sysid.teleoperation.compensators import (
     COMPENSATORS,
+    STANDARD,
     Compensation,
     compensation_for,
 )
-from sysid.teleoperation.controller import Controller, Measurements
+from sysid.teleoperation.controller import (
+    BatchController,
+    Controller,
+    ControllerParams,
+    Measurements,
+)
+from sysid.testbed import DEFAULT_TESTBED
 
 FS = 5000.0
 
 
-def make(lam=3.0, compensation=Compensation(), delay=1, **kw):
-    opts = dict(rate_hz=FS, delay_samples=delay, lam=lam, mu=1.0, kp=150.0, kd=0.1, force_limit_n=20.0)
+def params(lam=3.0, compensation=STANDARD, delay=1, **kw):
+    opts = dict(rate_hz=FS, delay_samples=delay, lam=lam, mu=1.0, kp=150.0, kd=0.1, force_limit_n=20.0,
+                slave_force_limit_n=20.0)
     opts.update(kw)
-    return Controller(compensation=compensation, **opts)
+    return ControllerParams(compensation=compensation, **opts)
+
+
+def make(lam=3.0, compensation=STANDARD, delay=1, **kw):
+    return Controller(params(lam, compensation, delay, **kw))
 
 
 def cancel_ba():
@@ -33,10 +45,14 @@ def random_measurements(rng, n):
     return xm, xs, fs
 
 
+def run(c, xm, xs, fs):
+    return [c.step(Measurements(*m)) for m in zip(xm, xs, fs, strict=True)]
+
+
 def test_standard_is_minus_lambda_times_force_and_pd_on_error(rng):
     c = make(lam=4.0)
     xm, xs, fs = random_measurements(rng, 50)
-    out = [c.step(Measurements(*m)) for m in zip(xm, xs, fs)]
+    out = run(c, xm, xs, fs)
     F = np.array([o.master_force_n for o in out])
     u = np.array([o.slave_force_n for o in out])
     # Eq. 1's feedback, Ff = -lam Fs (no filter, no damping): exact.
@@ -51,7 +67,7 @@ def test_cancellation_runs_on_the_applied_force(rng, delay):
     b, a = cancel_ba()
     c = make(lam=5.0, compensation=Compensation(cancel_ba=(b, a)), delay=delay)
     xm, xs, fs = random_measurements(rng, 200)
-    out = [c.step((x, y, f)) for x, y, f in zip(xm, xs, fs)]
+    out = run(c, xm, xs, fs)
     F = np.array([o.master_force_n for o in out])
     applied = np.concatenate([np.zeros(delay), F[: len(F) - delay]])
     xhat = np.array([o.cancel_estimate_m for o in out])
@@ -61,35 +77,41 @@ def test_cancellation_runs_on_the_applied_force(rng, delay):
     np.testing.assert_allclose(xc, xm - xhat, rtol=1e-12, atol=1e-18)
 
 
-def test_batch_equals_scalar_controllers(rng):
+def test_batch_equals_scalar_controllers_exactly(rng):
     b, a = cancel_ba()
-    names = COMPENSATORS
-    comps = [compensation_for(nm, FS, cancel_ba=(b, a)) for nm in names]
-    lams = np.array([2.0, 9.0, 4.0, 6.0, 30.0])
-    batch = make(lam=lams, compensation=comps)
-    singles = [make(lam=float(l), compensation=cp) for l, cp in zip(lams, comps)]
+    comps = [compensation_for(nm, FS, cancel_ba=(b, a)) for nm in COMPENSATORS]
+    lams = [2.0, 9.0, 4.0, 6.0, 30.0]  # 30 saturates the master's motor
+    each = [params(lam=lam, compensation=cp) for lam, cp in zip(lams, comps, strict=True)]
+    batch = BatchController(each)
+    singles = [Controller(p) for p in each]
     xm, xs, fs = random_measurements(rng, 300)
+    fs[150] = np.nan  # a broken force sensor reading: every element latches its safe state
     for k in range(300):
         ob = batch.step((np.full(5, xm[k]), np.full(5, xs[k]), np.full(5, fs[k])))
         for i, s in enumerate(singles):
             os_ = s.step((xm[k], xs[k], fs[k]))
-            # Same operations on floats and on arrays: agreement to rounding.
-            np.testing.assert_allclose(ob.master_force_n[i], os_.master_force_n, rtol=1e-12, atol=1e-15)
-            np.testing.assert_allclose(ob.slave_force_n[i], os_.slave_force_n, rtol=1e-12, atol=1e-12)
+            # Element i does Controller.step's operations in its order: equal bit for bit. In the
+            # safe state only the motor commands and the flag are defined (both zero the forces;
+            # the batch keeps its filters running on zeros, so its xc and x_hat are not zero).
+            fields = os_._fields if k < 150 else ("master_force_n", "slave_force_n", "fault")
+            for field in fields:
+                assert getattr(ob, field)[i] == getattr(os_, field), (k, i, field)
+    np.testing.assert_array_equal(batch.state.fault_tick, [150] * 5)
+    assert singles[-1].state.saturated_ticks > 0
 
 
 def test_filters_and_damping_follow_their_equations(rng):
     xm, xs, fs = random_measurements(rng, 100)
     kb, ka = butter(2, 60.0, fs=FS)
     c = make(lam=3.0, compensation=Compensation(force_filter_ba=(kb, ka)))
-    F = np.array([c.step((x, y, f)).master_force_n for x, y, f in zip(xm, xs, fs)])
+    F = np.array([o.master_force_n for o in run(c, xm, xs, fs)])
     np.testing.assert_allclose(F, -3.0 * lfilter(kb, ka, fs), rtol=1e-10, atol=1e-14)  # Eq. 4
     c = make(lam=3.0, compensation=Compensation(damping=5.0))
-    F = np.array([c.step((x, y, f)).master_force_n for x, y, f in zip(xm, xs, fs)])
+    F = np.array([o.master_force_n for o in run(c, xm, xs, fs)])
     v = np.concatenate([[0.0], np.diff(xm)]) * FS
     np.testing.assert_allclose(F, -3.0 * fs - 5.0 * v, rtol=1e-10, atol=1e-14)  # Eq. 2
     c = make(lam=3.0, compensation=Compensation(command_filter_ba=(kb, ka)))
-    xc = np.array([c.step((x, y, f)).slave_command_m for x, y, f in zip(xm, xs, fs)])
+    xc = np.array([o.slave_command_m for o in run(c, xm, xs, fs)])
     np.testing.assert_allclose(xc, lfilter(kb, ka, xm), rtol=1e-10, atol=1e-18)  # Eq. 3
 
 
@@ -122,12 +144,26 @@ def test_safe_state_latches_on_bad_sensor_values(bad):
 
 
 def test_batch_safe_state_is_per_element():
-    c = make(lam=np.array([2.0, 3.0, 4.0]))
+    c = BatchController([params(lam=lam) for lam in (2.0, 3.0, 4.0)])
     c.step((np.zeros(3), np.zeros(3), np.full(3, 0.1)))
     out = c.step((np.zeros(3), np.zeros(3), np.array([0.1, np.nan, 0.1])))
     np.testing.assert_array_equal(out.fault, [False, True, False])
     np.testing.assert_allclose(out.master_force_n, [-0.2, 0.0, -0.4], rtol=1e-15)
     np.testing.assert_array_equal(c.state.fault_tick, [-1, 1, -1])
+
+
+def test_params_normalise_the_filters_once():
+    b, a = cancel_ba()
+    p = params(compensation=Compensation(cancel_ba=(2 * b[:2], 2 * a)))  # b shorter than a, a[0] = 2
+    assert p.cancel_filter is not None
+    assert p.cancel_filter.a[0] == 1.0 and len(p.cancel_filter.b) == len(p.cancel_filter.a) == 3
+    assert p.cancel_filter.b[2] == 0.0
+    assert p.force_filter.is_identity and p.command_filter.is_identity
+    assert params().cancel_filter is None
+    tb = DEFAULT_TESTBED
+    q = ControllerParams.from_testbed(tb, lam=2.0)
+    assert (q.rate_hz, q.delay_samples, q.kp, q.force_limit_n) == (tb.loop.rate_hz, tb.loop.delay_samples,
+                                                                   tb.slave.kp, tb.master.force_limit)
 
 
 def test_bad_options_are_refused():
@@ -141,5 +177,13 @@ def test_bad_options_are_refused():
         make(compensation=Compensation(cancel_ba=([1.0], [1.0, -1.5])))
     with pytest.raises(ParameterError, match="delay_samples"):
         make(delay=1.5)
-    with pytest.raises(ParameterError, match="sizes differ"):
-        make(lam=np.ones(3), compensation=[Compensation()] * 2)
+    with pytest.raises(ParameterError, match="lam"):
+        make(lam=-1.0)
+    with pytest.raises(ParameterError, match="mu"):
+        make(mu=0.0)
+    with pytest.raises(ParameterError, match="local damping"):
+        make(compensation=Compensation(damping=float("nan")))
+    with pytest.raises(ParameterError, match="share delay_samples"):
+        BatchController([params(delay=1), params(delay=2)])
+    with pytest.raises(ParameterError, match="ControllerParams"):
+        Controller(Compensation())

@@ -10,12 +10,15 @@ from sysid.cancellation.filter_design import reduced_from_truth, tustin_ba
 from sysid.errors import ParameterError
 from sysid.sampled import zoh_matrices
 from sysid.teleoperation.compensators import Compensation, compensation_for
+from sysid.teleoperation.controller import Controller
 from sysid.teleoperation.criterion import contact_stable
 from sysid.teleoperation.gain_sweep import sweep
 from sysid.teleoperation.internal_loop import lambda_max
+from sysid.teleoperation.plant import advance_slave, wall_contact
 from sysid.teleoperation.scenarios import ContactScenario
 from sysid.teleoperation.simulate import simulate
 from sysid.testbed import DEFAULT_TESTBED
+from sysid.trace import TRACE_SIGNALS
 
 TB = DEFAULT_TESTBED
 FS = TB.loop.rate_hz
@@ -193,44 +196,111 @@ def test_single_run_loop_equals_the_batch_loop(lam, bilateral):
     np.testing.assert_array_equal(one.saturated_ticks, two.saturated_ticks[:1])
 
 
+def reference_loop(testbed, **kw):
+    """A single run of simulate's model, on Python floats, calling Controller.step every tick: the
+    reference that the library's single-run loop must equal bit for bit. It takes simulate's plan
+    (the discretised plant, path and noise) and replaces only the tick loop."""
+    from sysid.teleoperation.simulate import _plan
+
+    plan = _plan(testbed, names=None, substeps=kw.pop("substeps", 8), **kw)
+    assert plan.n_runs == 1
+    ctrl = Controller(plan.controllers[0])
+    n, d = plan.n_ticks, ctrl.params.delay_samples
+    a = plan.plant.Ad.tolist()
+    bF = plan.plant.Bd[:, 0].tolist()
+    dr = [plan.drive[:, i, 0].tolist() for i in range(4)]
+    (f00, f01, f02), (f10, f11, f12) = plan.plant.slave[0].tolist()
+    (c00, c01, c02), (c10, c11, c12) = plan.plant.slave[1].tolist()
+    sn = plan.sensor_noise_n.tolist() if plan.sensor_noise_n is not None else None
+    an = plan.actuator_noise_n.tolist() if plan.actuator_noise_n is not None else None
+    xw, ke, be, ku, bu, mu = plan.xw, plan.ke, plan.be, plan.ku, plan.bu, plan.mu
+    xu, vu = plan.xu.tolist(), plan.vu_mid.tolist()
+    x0 = x2 = xu[0]
+    x1 = x3 = v = 0.0
+    p = mu * xu[0] - xw
+    fifo_F, fifo_u = [0.0] * d, [0.0] * d
+    keep = {name: [] for name in TRACE_SIGNALS}
+
+    def q(x, res):  # sysid.teleoperation.plant.quantize, on floats
+        return res * round(x / res) if res > 0 else x
+
+    for k in range(n):
+        inc = plan.bilateral or (p > 0 and ke * p + be * v > 0)
+        Fc = ke * p + be * v if inc else 0.0
+        Fs = Fc + sn[k] if sn is not None else Fc
+        if k == plan.fault_at_tick:
+            Fs = float("nan")
+        cmd = ctrl.step((q(x0, plan.encoder_m), q(p + xw, plan.encoder_s), Fs))
+        if d:
+            F_app = fifo_F.pop(0)
+            fifo_F.append(cmd.master_force_n)
+            u_app = fifo_u.pop(0)
+            fifo_u.append(cmd.slave_force_n)
+        else:
+            F_app, u_app = cmd.master_force_n, cmd.slave_force_n
+        F = q(F_app, plan.dac_n)
+        flim = plan.force_limit_n
+        F = flim if F > flim else (-flim if F < -flim else F)
+        if an is not None:
+            F += an[k]
+        for name, value in zip(TRACE_SIGNALS, (
+                x0, x2, p + xw, cmd.slave_command_m, Fs, F, Fc, ku * (x2 - xu[k]) + bu * (x3 - vu[k]),
+                cmd.cancel_estimate_m, mu * xu[k]), strict=True):
+            keep[name].append(value)
+        x0, x1, x2, x3 = (a[i][0] * x0 + a[i][1] * x1 + a[i][2] * x2 + a[i][3] * x3 + bF[i] * F + dr[i][k]
+                          for i in range(4))
+        if inc:
+            p1, v1 = c00 * p + c01 * v + c02 * u_app, c10 * p + c11 * v + c12 * u_app
+        else:
+            p1, v1 = f00 * p + f01 * v + f02 * u_app, f10 * p + f11 * v + f12 * u_app
+        if not plan.bilateral and (p1 > 0 and ke * p1 + be * v1 > 0) != inc:
+            Z = np.array([[p], [v], [u_app]])
+            for _ in range(plan.substeps):
+                Z[:2] = advance_slave(Z, wall_contact(Z[0], Z[1], ke, be), plan.plant.slave_sub)
+            p1, v1 = float(Z[0, 0]), float(Z[1, 0])
+        p, v = p1, v1
+    st = ctrl.state
+    signals = {name: np.array(keep[name])[None, :] for name in plan.record}
+    return signals, (st.fault, st.fault_tick, st.saturated_ticks)
+
+
 @pytest.mark.parametrize("name, lam, delay, bilateral, fault_at", [
     ("standard", 3.0, 1, False, None),
     ("cancellation", 12.0, 1, False, None),  # strikes and bounces: contact made and lost, sub-steps
     ("cancellation", 40.0, 0, False, None),  # saturates
     ("damping", 4.5, 2, True, None),
-    ("command_filter", 8.0, 6, False, 2500),  # a delay line longer than the unrolled one; a fault
+    ("command_filter", 8.0, 6, False, 2500),  # a long delay line; a fault
     ("force_filter", 5.0, 1, False, None),
 ])
-def test_inlined_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, bilateral, fault_at):
-    # sysid.teleoperation.scalar_loop inlines Controller.step and keeps every operation and its order, so the
-    # traces, fault and saturation counts are equal bit for bit (noise and quantisation on).
+def test_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, bilateral, fault_at):
+    # simulate's single-run loop writes Controller.step out and keeps every operation and its order,
+    # so the traces, fault and saturation counts are equal bit for bit (noise and quantisation on).
     tb = replace(TB, loop=replace(TB.loop, delay_samples=delay))
     comp = compensation_for(name, FS, cancel_ba=tustin_ba(reduced_from_truth(TB.master_model()), FS))
-    kw = dict(lam=lam, compensation=comp, bilateral=bilateral, fault_at_tick=fault_at,
-              scenario=ContactScenario(duration_s=1.0))
+    kw = dict(lam=lam, compensation=comp, bilateral=bilateral, fault_at_tick=fault_at, mu=1.0,
+              scenario=ContactScenario(duration_s=1.0), record=TRACE_SIGNALS)
     fast = simulate(tb, rng=np.random.default_rng(7), **kw)
-    ref = simulate(tb, rng=np.random.default_rng(7), _reference_loop=True, **kw)
-    assert fast.signals.keys() == ref.signals.keys()
-    for sig, x in ref.signals.items():
-        np.testing.assert_array_equal(fast[sig], x, err_msg=sig)
-    for attr in ("fault", "fault_tick", "saturated_ticks"):
-        np.testing.assert_array_equal(getattr(fast, attr), getattr(ref, attr), err_msg=attr)
+    ref, counts = reference_loop(tb, rng=np.random.default_rng(7), **kw)
+    assert fast.signals.keys() == ref.keys()
+    for sig, x in ref.items():
+        np.testing.assert_array_equal(fast[sig].view(np.uint64), x.view(np.uint64), err_msg=sig)  # and signs of 0
+    assert (fast.fault[0], fast.fault_tick[0], fast.saturated_ticks[0]) == counts
     if fault_at is not None:
         assert fast.fault[0] and fast.fault_tick[0] == fault_at
     if lam == 40.0:
         assert fast.saturated_ticks[0] > 0
 
 
-def test_inlined_loop_with_a_high_order_filter_and_scaled_position():
-    # A 4th-order force filter and mu != 1 exercise the generated TDF2 and scaling lines.
+def test_single_run_loop_with_a_high_order_filter_and_scaled_position():
+    # A 4th-order force filter, mu != 1 and a subset of the signals.
     comp = compensation_for("force_filter", FS, filter_order=4)
     kw = dict(lam=3.0, compensation=comp, mu=0.5, record=("slave_position_m", "feedback_force_n", "hand_force_n"),
-              scenario=ContactScenario(duration_s=0.6))
+              scenario=ContactScenario(duration_s=0.6), bilateral=False, fault_at_tick=None)
     fast = simulate(TB, rng=np.random.default_rng(3), **kw)
-    ref = simulate(TB, rng=np.random.default_rng(3), _reference_loop=True, **kw)
-    assert list(fast.signals) == list(ref.signals) == list(kw["record"])
-    for sig, x in ref.signals.items():
-        np.testing.assert_array_equal(fast[sig], x, err_msg=sig)
+    ref, _ = reference_loop(TB, rng=np.random.default_rng(3), **kw)
+    assert list(fast.signals) == list(ref) == list(kw["record"])
+    for sig, x in ref.items():
+        np.testing.assert_array_equal(fast[sig].view(np.uint64), x.view(np.uint64), err_msg=sig)
 
 
 def test_a_batch_with_one_scenario_per_run_equals_separate_batches():
