@@ -79,12 +79,12 @@ def contact_loop_response(
     path = Gf.copy()
     c = compensation
     if c.cancel_ba is not None:
-        path = path - filter_response(*c.cancel_ba, f_hz, fs)
+        b, a = c.cancel_ba
+        path = path - filter_response(b, a, f_hz, fs)
     L = mu * path * zi**d * Gs
-    if c.command_filter_ba is not None:
-        L = L * filter_response(*c.command_filter_ba, f_hz, fs)
-    if c.force_filter_ba is not None:
-        L = L * filter_response(*c.force_filter_ba, f_hz, fs)
+    for ba in (c.command_filter_ba, c.force_filter_ba):  # K_mu and K_lam
+        if ba is not None:
+            L = L * filter_response(ba[0], ba[1], f_hz, fs)
     if c.damping:
         L = L / (1.0 + zi**d * c.damping * fs * (1.0 - zi) * Gf)
     return L
