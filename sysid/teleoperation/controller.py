@@ -416,8 +416,9 @@ class BatchController:
     Element i does the arithmetic of ``Controller(params[i])``, operation for operation, so the two
     agree exactly for the same inputs. An element without cancellation runs the zero filter; a lower
     order filter is zero-padded to the batch's highest order. A latched fault zeroes that element's
-    force commands, as in :class:`Controller`; its filters keep running on zero inputs (so they
-    stay finite), so its ``slave_command_m`` and ``cancel_estimate_m`` decay instead of being zero.
+    force commands and stops its saturation count, as in :class:`Controller`; its filters keep
+    running on zero inputs (so they stay finite), so its ``slave_command_m`` and
+    ``cancel_estimate_m`` decay instead of being zero.
     """
 
     def __init__(self, params: Sequence[ControllerParams]):
@@ -485,6 +486,8 @@ class BatchController:
         lim = self._limit
         F = -self.lam * tdf2_step(self._force[0], self._force[1], st.force_z, fs_n) - self._damping_fs * (xm - xm_prev)
         sat = np.abs(F) > lim
+        if not all_live:
+            sat &= live  # a faulted element commands zero: it is never clipped
         if sat.any():
             st.saturated_ticks = st.saturated_ticks + sat
             F = np.minimum(np.maximum(F, -lim), lim)  # np.clip's values, without its overhead

@@ -96,6 +96,7 @@ def test_batch_equals_scalar_controllers_exactly(rng):
             fields = os_._fields if k < 150 else ("master_force_n", "slave_force_n", "fault")
             for field in fields:
                 assert getattr(ob, field)[i] == getattr(os_, field), (k, i, field)
+    np.testing.assert_array_equal(batch.state.saturated_ticks, [s.state.saturated_ticks for s in singles])
     np.testing.assert_array_equal(batch.state.fault_tick, [150] * 5)
     assert singles[-1].state.saturated_ticks > 0
 
