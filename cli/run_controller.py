@@ -220,8 +220,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
             click.echo(f"--duration {duration} s ends before the criterion's window (hold from "
                        f"{scenario.hold_start_s:.2f} s + 1.0 s): no stability verdict")
         if trace_path is not None:
-            write_trace(trace_path, tr, names, {"command": command_line(), "tool_version": __version__,
-                                                 "lambda": lam, "mu": mu}, force=force)
+            write_trace(trace_path, tr, attrs={"command": command_line(), "tool_version": __version__,
+                                               "lambda": lam, "mu": mu}, force=force)
             click.echo(f"trace: {trace_path}")
         if plot_path is not None:
             from sysid import plots

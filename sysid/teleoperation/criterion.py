@@ -115,6 +115,9 @@ def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float
 
     if "feedback_force_n" not in trace.signals or "slave_position_m" not in trace.signals:
         raise ParameterError("the criterion needs slave_position_m and feedback_force_n recorded")
+    if not np.isfinite(trace.hold_start_s):
+        raise ParameterError(f"the trace's hold_start_s = {trace.hold_start_s} does not say when the hand's path "
+                             "stops; the criterion's window starts from it")
     xs = trace["slave_position_m"]
     fs = trace.rate_hz
     t0 = trace.hold_start_s + settle_s
