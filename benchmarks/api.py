@@ -84,7 +84,8 @@ def controller_stepper(filter_path):
     c = Controller.from_testbed(tb, lam=CONTACT_LAMBDA, compensation=comp)
     t = np.arange(4096) / tb.loop.rate_hz
     meas = [Measurements(float(a), float(b), float(f)) for a, b, f in
-            zip(1e-3 * np.sin(2 * np.pi * 2 * t), 1e-3 * np.sin(2 * np.pi * 2 * t - 0.1), 0.5 + 0.1 * np.sin(2 * np.pi * 30 * t))]
+            zip(1e-3 * np.sin(2 * np.pi * 2 * t), 1e-3 * np.sin(2 * np.pi * 2 * t - 0.1),
+                0.5 + 0.1 * np.sin(2 * np.pi * 30 * t), strict=True)]
     state = {"i": 0}
 
     def step():

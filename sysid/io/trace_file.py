@@ -11,9 +11,9 @@ window starts 0.5 s later), ``force_limit_n`` (the master motor's saturation) an
 signal of :data:`sysid.trace.TRACE_SIGNALS`, as long as ``time``, with a ``unit`` attribute ("m" or
 "N"). The signals may hold NaN (the force sensor's reading when it broke).
 
-Files written before ``hold_start_s``, ``force_limit_n`` and ``index`` were added read with
-``hold_start_s = nan`` (no criterion can be applied), ``force_limit_n = inf`` and the runs in name
-order.
+A file without ``hold_start_s``, ``force_limit_n`` or the runs' ``index`` reads with
+``hold_start_s = nan`` (no stability criterion can be applied to it), ``force_limit_n = inf`` and
+the runs in name order.
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ that of ``cancellation``, ``command_filter`` and ``force_filter`` loses contact 
 
 The bounce is a momentum limit: with a slave four times lighter on a wall four times softer (the
 same contact mode, so the linear loop moves by under 3 %) the cancellation's simulated limit
-roughly doubles (tests/test_simulate.py). Cancellation cannot remove it without cancelling the
+roughly doubles (tests/teleoperation/test_simulate.py). Cancellation cannot remove it without cancelling the
 master's response in the hand's band (below ~40 Hz), and there the loop gain is of order lam
 (lam kp |Gf| ~ 1.3 lam at the 3 Hz mode): a model of that band good enough to help is the hand
 itself, which changes with the grip, and every such model tried (the full model with a design

@@ -1,58 +1,115 @@
-"""Sweeps of the force-feedback gain: each compensator's largest stable gain, and the transparency it costs."""
+"""Sweeps of the force-feedback gain: each compensator's largest stable gain, and the transparency it costs.
+
+:func:`sweep` runs every (compensator, gain) pair of a grid in one batch of
+:func:`sysid.teleoperation.simulate.simulate` and applies the stability criterion of
+:mod:`sysid.teleoperation.criterion`; :func:`predicted_limits` gives the linear loop's answer to
+compare with (:mod:`sysid.teleoperation.internal_loop`); :func:`transparency` measures what a
+stabiliser costs at a common gain.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from sysid.errors import ParameterError
-from sysid.teleoperation.criterion import (
-    contact_stable,
-    failure_of,
+from sysid.teleoperation.compensators import Compensation
+from sysid.teleoperation.criterion import Failure, contact_stable, failure_of
+from sysid.teleoperation.internal_loop import StabilityLimit, lambda_max
+from sysid.teleoperation.scenarios import (
+    DEFAULT_CONTACT,
+    DEFAULT_TRACKING,
+    ContactScenario,
+    TrackingScenario,
 )
-from sysid.teleoperation.scenarios import ContactScenario, TrackingScenario
 from sysid.teleoperation.simulate import simulate
 from sysid.testbed import Testbed
 
+__all__ = ["sweep", "SweepResult", "predicted_limits", "transparency", "Transparency"]
 
-def predicted_limits(testbed: Testbed, compensations: dict, *, mu: float = 1.0) -> dict:
+
+def predicted_limits(testbed: Testbed, compensations: dict[str, Compensation], *,
+                     mu: float = 1.0) -> dict[str, StabilityLimit]:
     """lambda_max of each named compensation from the linear loop (:func:`sysid.teleoperation.internal_loop.lambda_max`),
     on the testbed's true master, with the same discrete delays and filters as the simulation."""
-    from sysid.teleoperation.internal_loop import lambda_max
-
     master = testbed.master_model()
     return {name: lambda_max(master, testbed, mu=mu, compensation=c) for name, c in compensations.items()}
 
 
 @dataclass(frozen=True)
 class SweepResult:
+    """Each compensator's verdicts over the gain grid (rows in the order of ``names``)."""
+
     lam_grid: np.ndarray
-    names: tuple
+    names: tuple[str, ...]
     stable: np.ndarray  # (n_compensators, n_lambda) bool
     max_gap_m: np.ndarray
     oscillation_rms_m: np.ndarray
-    lambda_max: dict  # name -> largest grid gain below the first unstable one (nan: none stable)
-    censored: dict  # name -> True when every gain of the grid was stable (the limit lies above)
+    lambda_max: dict[str, float]  # largest grid gain below the first unstable one (nan: none stable)
+    censored: dict[str, bool]  # True when every gain of the grid was stable (the limit lies above)
     criterion: str
-    failure: dict = field(default_factory=dict)  # name -> Failure of its first unstable run (absent if none)
+    failure: dict[str, Failure] = field(default_factory=dict)  # its first unstable run (absent if none)
 
 
 def sweep(
     testbed: Testbed,
-    compensations: dict,
+    compensations: dict[str, Compensation],
     lam_grid,
     *,
     mu: float = 1.0,
-    scenario: ContactScenario = ContactScenario(),
+    scenario: ContactScenario = DEFAULT_CONTACT,
     rng: np.random.Generator | None = None,
     bilateral: bool = False,
-    progress=None,
+    progress: Callable[[int], object] | None = None,
 ) -> SweepResult:
     """Largest stable gain of each compensator: every (compensator, lambda) pair in one batch run.
 
-    The simulated limit of a compensator is the largest grid gain below its first unstable one
-    (:func:`contact_stable`); islands of stability above a failure do not count.
+    Parameters
+    ----------
+    testbed : Testbed
+    compensations : dict
+        Name -> :class:`~sysid.teleoperation.compensators.Compensation`.
+    lam_grid : array (n,)
+        Force-feedback gains, ascending.
+    mu : float
+        Position scale.
+    scenario : ContactScenario
+        The strike; it must leave the criterion its window after the hold starts.
+    rng : numpy Generator
+        Noise source (required when the testbed has noise); every run sees the same noise.
+    bilateral : bool
+        A wall that also pulls (the linear loop's plant).
+    progress : callable, optional
+        Called with the number of ticks done since its last call.
+
+    Returns
+    -------
+    SweepResult
+
+    Notes
+    -----
+    The simulated limit of a compensator is lambda_max = lam_grid[j - 1], j the first gain that
+    :func:`~sysid.teleoperation.criterion.contact_stable` calls unstable; islands of stability
+    above a failure do not count. ``failure`` says how that first unstable run failed
+    (:func:`~sysid.teleoperation.criterion.failure_of`).
+
+    Examples
+    --------
+    The standard controller (predicted limit 5.6) at lambda = 8 on the noise-free testbed, with a
+    short strike (the criterion's window starts 0.5 s after the hold):
+
+    >>> from sysid.teleoperation.compensators import STANDARD
+    >>> from sysid.teleoperation.gain_sweep import sweep
+    >>> from sysid.teleoperation.scenarios import ContactScenario
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> strike = ContactScenario(approach_speed_m_s=0.05, press_depth_m=0.005, duration_s=1.2)
+    >>> res = sweep(DEFAULT_TESTBED.ideal(), {"standard": STANDARD}, [8.0], scenario=strike)
+    >>> res.lambda_max["standard"]  # no gain of the grid is stable
+    nan
+    >>> res.failure["standard"].mode
+    'contact lost'
     """
     scenario.check(for_criterion=True)
     lam_grid = np.asarray(lam_grid, dtype=float)
@@ -93,8 +150,8 @@ def transparency(
     *,
     lam: float,
     mu: float = 1.0,
-    tracking: TrackingScenario = TrackingScenario(),
-    contact: ContactScenario = ContactScenario(),
+    tracking: TrackingScenario = DEFAULT_TRACKING,
+    contact: ContactScenario = DEFAULT_CONTACT,
     band_hz: float = 20.0,
 ) -> dict:
     """Free-space tracking and felt high-frequency force of each compensator at the gain ``lam``.
@@ -158,18 +215,18 @@ def transparency(
         i0 = touch[0]
         i1 = min(i0 + int(0.3 * fs), Fc.shape[1])
         ref = lam * Fc[i, i0:i1]
-        f = np.fft.rfftfreq(i1 - i0, 1 / fs)
-        hf = f > band_hz
-
-        def energy(x):
-            return np.sum(np.abs(np.fft.rfft(x - x.mean()))[hf] ** 2)
-
-        e_ref = energy(ref)
+        hf = np.fft.rfftfreq(i1 - i0, 1 / fs) > band_hz
+        e_ref = _energy(ref, hf)
         if e_ref > 0:
-            share[i] = energy(tc["hand_force_n"][i, i0:i1]) / e_ref
-            shown[i] = energy(-tc["feedback_force_n"][i, i0:i1]) / e_ref
+            share[i] = _energy(tc["hand_force_n"][i, i0:i1], hf) / e_ref
+            shown[i] = _energy(-tc["feedback_force_n"][i, i0:i1], hf) / e_ref
     return {
         nm: Transparency(float(rms_e[i]), float(rms_e[i] / rms_r[i]), float(lag[i]), float(share[i]), float(shown[i]))
         for i, nm in enumerate(names)
     }
 
+
+
+def _energy(x: np.ndarray, band: np.ndarray) -> float:
+    """Energy of the mean-free record ``x`` in the DFT bins where ``band`` is true."""
+    return np.sum(np.abs(np.fft.rfft(x - x.mean()))[band] ** 2)

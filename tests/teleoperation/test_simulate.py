@@ -137,9 +137,9 @@ def test_scenario_path_integrates_its_velocity_and_ends_pressed():
 def test_standard_limit_by_simulation_matches_the_prediction(rng):
     pred = lambda_max(TB.master_model(), TB).lambda_max
     res = sweep(TB, {"standard": compensation_for("standard", FS)}, np.arange(4.0, 7.01, 0.5), rng=rng)
-    # Issue 5's agreement criterion: within 20 % (here the grid step, 0.5, is 9 % of the limit).
+    # Simulation and linear analysis agree within 20 % (here the grid step, 0.5, is 9 % of the limit).
     assert abs(res.lambda_max["standard"] - pred) <= 0.2 * pred
-    assert 4 <= pred <= 6  # the calibration of the testbed (issue 5)
+    assert 4 <= pred <= 6  # the calibration of the testbed (data/README.md)
 
 
 def test_cli_sweep_json_contract(tmp_path):
