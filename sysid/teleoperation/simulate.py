@@ -29,8 +29,8 @@ packs the recorded signals into a :class:`~sysid.trace.Trace`. Two loops run the
 
 * a batch (e.g. every gain and compensator of a sweep) ticks a
   :class:`~sysid.teleoperation.controller.BatchController` on numpy arrays, one element per run:
-  the Python loop runs over ticks only (about 130 us per tick, almost whatever the batch's size);
-* a single run ticks on Python floats (a few us per tick), with the arithmetic of
+  the Python loop runs over ticks only (about 50 us per tick, nearly whatever the batch's size);
+* a single run ticks on Python floats (about 2.5 us per tick), with the arithmetic of
   :meth:`Controller.step <sysid.teleoperation.controller.Controller.step>` written out in the loop
   operation for operation, so that its trace is bit-identical to a loop that calls ``step`` each
   tick (``tests/teleoperation/test_simulate.py`` holds that loop and checks it).
@@ -433,14 +433,22 @@ def _batch_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
 def _single_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
     """The tick loop of one run on Python floats, with :meth:`Controller.step`'s arithmetic written out.
 
+    Notes
+    -----
     Every number is a local variable (no attribute lookups, no numpy scalars in the loop), which
-    is what makes it about 40 times faster than the batch loop for one run. The controller's part
-    keeps ``Controller.step``'s operations and their order; where ``step`` skips an identity filter
-    (b = a = [1]: y = x exactly) or the cancellation, so does this loop. The controller's delay
-    line of applied forces is the hardware's (both hold the last d commands; after a fault the
-    controller reads it no more). The quantisers equal :func:`sysid.teleoperation.plant.quantize`:
-    Python's ``round`` and numpy's both round half to even; a non-finite value passes unchanged.
-    Sub-steps run on the (3, 1) array and matrix products of the batch loop, so the same bits.
+    is what makes it about 20 times faster than the batch loop for one run.
+
+    * The controller's part keeps ``Controller.step``'s operations and their order; where ``step``
+      skips an identity filter (b = a = [1]: y = x exactly) or the cancellation, so does this loop.
+    * The controller's delay line of applied forces is the hardware's: both hold the last d
+      commands (after a fault the controller reads it no more).
+    * The quantisers equal :func:`sysid.teleoperation.plant.quantize`: Python's ``round`` and
+      numpy's both round half to even; a non-finite value passes unchanged (and latches the safe state).
+    * A period whose contact mode switches is redone in sub-steps with numpy's matrix product on a
+      (3, 1) array, as :func:`sysid.teleoperation.plant.advance_slave` does for a batch of one.
+
+    The batch loop sums the master's matrix product in another order, so the two loops agree to
+    rounding, not bit for bit.
     """
     c = plan.controllers[0]
     n, d = plan.n_ticks, c.delay_samples
