@@ -7,24 +7,23 @@ from pathlib import Path
 import click
 
 from cli.common import command_line, force_option
+from sysid.teleoperation.compensators import COMPENSATORS
 
-# The names of sysid.teleoperation.compensators.COMPENSATORS, spelled out for the help text (this module
-# imports no numpy at import time); tests/cli/test_cli.py checks the two agree.
-COMPENSATOR_HELP = "standard, cancellation, damping, command_filter, force_filter"
+# sysid.teleoperation.compensators imports no numpy, so the help text costs nothing at import time.
+COMPENSATOR_HELP = ", ".join(COMPENSATORS)
 
 
 def _parse_compensators(text: str) -> tuple[str, ...]:
     from sysid.errors import ParameterError
-    from sysid.teleoperation.compensators import COMPENSATORS as NAMES
 
     if text == "all":
-        return NAMES
+        return COMPENSATORS
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     if not names:
-        raise ParameterError("--compensators is empty; give a comma-separated list of " + ", ".join(NAMES))
+        raise ParameterError("--compensators is empty; give a comma-separated list of " + COMPENSATOR_HELP)
     for nm in names:
-        if nm not in NAMES:
-            raise ParameterError(f"--compensators: {nm!r} is not one of {', '.join(NAMES)}")
+        if nm not in COMPENSATORS:
+            raise ParameterError(f"--compensators: {nm!r} is not one of {COMPENSATOR_HELP}")
     if len(set(names)) != len(names):
         raise ParameterError(f"--compensators names a compensator twice ({text})")
     return names
@@ -66,14 +65,6 @@ def _cancel_filter(filter_path, testbed):
             )
         return (filt.b, filt.a), f"{filter_path}"
     return default_cancellation_filter(testbed)
-
-
-
-
-def _none_if_nan(x):
-    import math
-
-    return None if x is None or not math.isfinite(x) else float(x)
 
 
 @click.command("run-controller")
@@ -124,7 +115,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
 
     from sysid import __version__
     from sysid.errors import ParameterError
-    from sysid.io.atomic import check_outputs, write_json_atomic
+    from sysid.io.atomic import check_outputs, json_safe, write_json_atomic
     from sysid.io.testbed_file import load_testbed
     from sysid.io.trace_file import write_trace
     from sysid.teleoperation.compensators import (
@@ -181,8 +172,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                      "start_gap_m": scenario.start_gap_m, "duration_s": duration},
         "tunings": tunings,
         "criterion": CRITERION_TEXT,
-        "predicted_lambda_max": {nm: _none_if_nan(p.lambda_max) for nm, p in predicted.items()},
-        "predicted_frequency_hz": {nm: _none_if_nan(p.frequency_hz) for nm, p in predicted.items()},
+        "predicted_lambda_max": json_safe({nm: p.lambda_max for nm, p in predicted.items()}),
+        "predicted_frequency_hz": json_safe({nm: p.frequency_hz for nm, p in predicted.items()}),
     }
 
     if grid is not None:
@@ -192,7 +183,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                         progress=bar.update)
         result["sweep"] = {"lo": float(grid[0]), "hi": float(grid[-1]), "step": float(grid[1] - grid[0])
                            if grid.size > 1 else 0.0, "n": int(grid.size)}
-        result["lambda_max"] = {nm: _none_if_nan(res.lambda_max[nm]) for nm in names}
+        result["lambda_max"] = json_safe({nm: res.lambda_max[nm] for nm in names})
         result["lambda_max_censored"] = res.censored
         result["stable"] = {nm: [bool(s) for s in res.stable[i]] for i, nm in enumerate(names)}
         result["failure"] = {nm: f.to_dict() for nm, f in res.failure.items()}
@@ -229,8 +220,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
             click.echo(f"--duration {duration} s ends before the criterion's window (hold from "
                        f"{scenario.hold_start_s:.2f} s + 1.0 s): no stability verdict")
         if trace_path is not None:
-            write_trace(trace_path, tr, names, {"command": command_line(), "tool_version": __version__,
-                                                 "lambda": lam, "mu": mu}, force=force)
+            write_trace(trace_path, tr, attrs={"command": command_line(), "tool_version": __version__,
+                                               "lambda": lam, "mu": mu}, force=force)
             click.echo(f"trace: {trace_path}")
         if plot_path is not None:
             from sysid import plots
@@ -246,8 +237,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                 "tracking_rms_error_m": t.tracking_rms_error_m,
                 "tracking_rms_error_ratio": t.tracking_rms_error_ratio,
                 "tracking_lag_s": t.tracking_lag_s,
-                "felt_hf_share": _none_if_nan(t.felt_hf_share),
-                "displayed_hf_share": _none_if_nan(t.displayed_hf_share),
+                "felt_hf_share": json_safe(t.felt_hf_share),
+                "displayed_hf_share": json_safe(t.displayed_hf_share),
             }
             for nm, t in tp.items()
         }

@@ -40,7 +40,7 @@ that of ``cancellation``, ``command_filter`` and ``force_filter`` loses contact 
 
 The bounce is a momentum limit: with a slave four times lighter on a wall four times softer (the
 same contact mode, so the linear loop moves by under 3 %) the cancellation's simulated limit
-roughly doubles (tests/test_simulate.py). Cancellation cannot remove it without cancelling the
+roughly doubles (tests/teleoperation/test_simulate.py). Cancellation cannot remove it without cancelling the
 master's response in the hand's band (below ~40 Hz), and there the loop gain is of order lam
 (lam kp |Gf| ~ 1.3 lam at the 3 Hz mode): a model of that band good enough to help is the hand
 itself, which changes with the grip, and every such model tried (the full model with a design
@@ -54,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysid.errors import ParameterError
+from sysid.io.atomic import json_safe
 from sysid.trace import Trace
 
 SETTLE_S = 0.5
@@ -114,6 +115,9 @@ def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float
 
     if "feedback_force_n" not in trace.signals or "slave_position_m" not in trace.signals:
         raise ParameterError("the criterion needs slave_position_m and feedback_force_n recorded")
+    if not np.isfinite(trace.hold_start_s):
+        raise ParameterError(f"the trace's hold_start_s = {trace.hold_start_s} does not say when the hand's path "
+                             "stops; the criterion's window starts from it")
     xs = trace["slave_position_m"]
     fs = trace.rate_hz
     t0 = trace.hold_start_s + settle_s
@@ -152,12 +156,10 @@ class Failure:
     saturated_share: float
 
     def to_dict(self) -> dict:
-        def num(x):
-            return float(x) if np.isfinite(x) else None
-
-        return {"lambda": self.lam, "mode": self.mode, "frequency_hz": num(self.frequency_hz),
-                "max_gap_m": num(self.max_gap_m), "oscillation_rms_m": num(self.oscillation_rms_m),
-                "saturated_share": num(self.saturated_share)}
+        """The JSON form (``failure.<compensator>``); a non-finite number becomes null."""
+        return json_safe({"lambda": self.lam, "mode": self.mode, "frequency_hz": self.frequency_hz,
+                          "max_gap_m": self.max_gap_m, "oscillation_rms_m": self.oscillation_rms_m,
+                          "saturated_share": self.saturated_share})
 
 
 def dominant_frequency_hz(x: np.ndarray, fs_hz: float, *, f_min_hz: float = 1.0) -> float:

@@ -33,6 +33,7 @@ import numpy as np
 
 from sysid.models import FullModel
 from sysid.sampled import filter_response, ss_zoh_response, z_at
+from sysid.teleoperation.compensators import STANDARD, Compensation
 from sysid.testbed import EnvironmentParams, LoopParams, SlaveParams, Testbed
 
 
@@ -60,23 +61,13 @@ def slave_contact_response(
     return delay * K * PF / (1.0 + delay * K * Px)
 
 
-@dataclass(frozen=True)
-class Compensation:
-    """What the controller adds to the standard loop. Filters are (b, a) in powers of z^-1."""
-
-    cancel_ba: tuple | None = None  # Ghat(z): the exported cancellation filter [m/N]
-    command_filter_ba: tuple | None = None  # K_mu(z)
-    force_filter_ba: tuple | None = None  # K_lam(z)
-    damping: float = 0.0  # N s/m, local viscous feedback on the master (backward difference)
-
-
 def contact_loop_response(
     master: FullModel,
     testbed: Testbed,
     f_hz,
     *,
     mu: float = 1.0,
-    compensation: Compensation = Compensation(),
+    compensation: Compensation = STANDARD,
 ) -> np.ndarray:
     """L1(e^{jwT}), the internal loop's return ratio per unit force-feedback gain (module docstring)."""
     f_hz = np.atleast_1d(np.asarray(f_hz, dtype=float))
@@ -88,12 +79,12 @@ def contact_loop_response(
     path = Gf.copy()
     c = compensation
     if c.cancel_ba is not None:
-        path = path - filter_response(*c.cancel_ba, f_hz, fs)
+        b, a = c.cancel_ba
+        path = path - filter_response(b, a, f_hz, fs)
     L = mu * path * zi**d * Gs
-    if c.command_filter_ba is not None:
-        L = L * filter_response(*c.command_filter_ba, f_hz, fs)
-    if c.force_filter_ba is not None:
-        L = L * filter_response(*c.force_filter_ba, f_hz, fs)
+    for ba in (c.command_filter_ba, c.force_filter_ba):  # K_mu and K_lam
+        if ba is not None:
+            L = L * filter_response(ba[0], ba[1], f_hz, fs)
     if c.damping:
         L = L / (1.0 + zi**d * c.damping * fs * (1.0 - zi) * Gf)
     return L
@@ -154,7 +145,7 @@ def lambda_max(
     testbed: Testbed,
     *,
     mu: float = 1.0,
-    compensation: Compensation = Compensation(),
+    compensation: Compensation = STANDARD,
     f_hz=None,
 ) -> StabilityLimit:
     """Predicted largest stable lam of the contact loop (see the module docstring)."""
