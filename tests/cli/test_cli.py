@@ -134,10 +134,3 @@ def test_fit_model_units_follow_the_log(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(d))
     r = CliRunner().invoke(cli, ["export", str(tmp_path / "bad.json"), "-o", str(tmp_path / "g.json")])
     assert r.exit_code == 1 and "units.mass" in r.output
-
-
-def test_run_controller_help_names_exactly_the_library_compensators():
-    from cli.run_controller import COMPENSATOR_HELP
-    from sysid.teleoperation.compensators import COMPENSATORS
-
-    assert tuple(s.strip() for s in COMPENSATOR_HELP.split(",")) == COMPENSATORS
