@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sysid.checks import check_prewarp, check_rate
 from sysid.errors import ParameterError
 
 # A pole this close to the unit circle counts as on it: its time constant (> 1e9 samples) makes the
@@ -72,16 +73,9 @@ def tustin(num, den, fs_hz: float, *, prewarp_hz: float | None = None) -> tuple[
     from scipy.signal import bilinear
 
     fs_hz = check_rate(fs_hz)
+    prewarp_hz = check_prewarp(prewarp_hz, fs_hz)
     fs_eff = fs_hz
     if prewarp_hz is not None:
-        prewarp_hz = float(prewarp_hz)
-        nyquist = fs_hz / 2
-        if np.isnan(prewarp_hz) or prewarp_hz <= 0:
-            raise ParameterError(f"prewarp frequency {prewarp_hz!r} Hz must be positive")
-        if prewarp_hz >= nyquist:
-            raise ParameterError(
-                f"prewarp frequency {prewarp_hz:g} Hz must be below Nyquist ({nyquist:g} Hz at {fs_hz:g} Hz)"
-            )
         w0 = 2 * np.pi * prewarp_hz
         fs_eff = w0 / (2 * np.tan(w0 / (2 * fs_hz)))
     b, a = bilinear(np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float)), fs=fs_eff)
@@ -130,15 +124,6 @@ def check_stable(b, a, *, where: str = "filter", error=ParameterError) -> np.nda
                 f"circle (must be below {POLE_RADIUS_LIMIT!r}); the filter would be unstable"
             )
     return poles
-
-
-def check_rate(fs_hz) -> float:
-    fs = float(fs_hz)
-    if not np.isfinite(fs) or fs <= 0:
-        raise ParameterError(f"sample rate {fs_hz!r} Hz must be positive and finite")
-    if fs > 1e6:
-        raise ParameterError(f"sample rate {fs:g} Hz exceeds 1 MHz")
-    return fs
 
 
 def z_at(f_hz: np.ndarray, fs_hz: float) -> np.ndarray:

@@ -57,9 +57,9 @@ def test_prewarp_outside_zero_to_nyquist_is_refused(prewarp_hz):
     with pytest.raises(ParameterError) as exc:
         discretize_reduced(paper_reduced(), FS, prewarp_hz=prewarp_hz)
     msg = str(exc.value)
-    assert "prewarp" in msg
-    if prewarp_hz >= FS / 2:
-        assert "Nyquist (2500 Hz" in msg
+    assert msg.startswith(f"prewarp_hz = {prewarp_hz!r} ")
+    if FS / 2 <= prewarp_hz < float("inf"):
+        assert "must be below Nyquist (2500 Hz" in msg
 
 
 @pytest.mark.parametrize("field", ["mass", "damping", "stiffness"])
@@ -73,7 +73,7 @@ def test_non_positive_parameters_are_refused(field, value):
 
 @pytest.mark.parametrize("fs", [0.0, -1.0, float("inf")])
 def test_bad_rate_is_refused(fs):
-    with pytest.raises(ParameterError, match="sample rate"):
+    with pytest.raises(ParameterError, match=r"fs_hz = .* must be positive|is not finite"):
         discretize_reduced(paper_reduced(), fs)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.errors import ParameterError
+from sysid.checks import check_positive
 from sysid.models import ReducedModel
 from sysid.sampled import (
     DiscreteTF,
@@ -46,11 +46,7 @@ def discretize_reduced(
         result.
     """
     for name, value in reduced.parameters().items():
-        if not np.isfinite(value) or value <= 0:
-            raise ParameterError(
-                f"reduced model {name} = {value!r} must be positive (a cancellation filter needs "
-                "positive mass, damping and stiffness)"
-            )
+        check_positive(value, f"reduced model {name}")
     b, a = tustin(*reduced.tf(), fs_hz, prewarp_hz=prewarp_hz)
     check_stable(b, a, where="cancellation filter")
     return DiscreteTF(

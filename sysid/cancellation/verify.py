@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysid.cancellation.filter_design import discretize_reduced
+from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
 from sysid.io.model_file import ModelFile
 from sysid.sampled import DiscreteTF
@@ -229,17 +230,6 @@ def _describe(ranges, limit: int = 4) -> str:
     return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
 
 
-def check_band(band_hz, fs_hz: float) -> tuple[float, float]:
-    lo, hi = (float(v) for v in band_hz)
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0:
-        raise ParameterError(f"band {lo!r}-{hi!r} Hz must be finite and non-negative")
-    if lo >= hi:
-        raise ParameterError(f"band lower edge {lo:g} Hz must be below the upper edge {hi:g} Hz")
-    if hi >= fs_hz / 2:
-        raise ParameterError(f"band upper edge {hi:g} Hz must be below Nyquist ({fs_hz / 2:g} Hz)")
-    return lo, hi
-
-
 def default_band(model: ModelFile, fs_hz: float, *, limit_hz: list[float] = ()) -> tuple[tuple[float, float], str]:
     """The band of interest and where it came from (module docstring)."""
     if model.reduced_band_hz is not None:
@@ -285,8 +275,7 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
 
     if model.full is None or model.reduced is None:
         raise InputError(f"{model.source}: the loop analysis needs both the full and the reduced model")
-    if not (np.isfinite(lam) and lam > 0):
-        raise ParameterError(f"lambda {lam!r} must be positive")
+    lam = check_positive(lam, "lam")
     fs = testbed.loop.rate_hz
     if filter_tf is None:
         tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.errors import FitError, ParameterError
+from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 
 MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
@@ -53,20 +53,6 @@ def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
     if fr.leakage != "periodic" and fr.record_samples:
         ok &= fr.f_hz >= 3 * fr.df_hz * (1 - 1e-9)
     return ok
-
-
-def check_fit_band(band, fr: FrequencyResponse) -> tuple[float, float]:
-    lo, hi = (float(v) for v in band)
-    nyq = fr.sample_rate_hz / 2
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo <= 0:
-        raise ParameterError(f"band ({lo:g}, {hi:g}) Hz must have a positive, finite lower edge")
-    if hi <= lo:
-        raise ParameterError(f"band ({lo:g}, {hi:g}) Hz is empty: the upper edge must exceed the lower")
-    if lo >= nyq:
-        raise ParameterError(f"band lower edge {lo:g} Hz must be below Nyquist ({nyq:g} Hz)")
-    if hi > nyq:
-        raise ParameterError(f"band upper edge {hi:g} Hz is above Nyquist ({nyq:g} Hz)")
-    return lo, hi
 
 
 def select_bins(fr: FrequencyResponse, band, trusted: np.ndarray) -> np.ndarray:

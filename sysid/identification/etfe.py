@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sysid.checks import check_choice, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.leakage import (
@@ -51,6 +52,9 @@ ESTIMATORS = ("etfe", "h1")
 
 
 LEAKAGE_METHODS = ("transient", "line", "none")
+
+
+INTERSAMPLE = ("zoh", "bl")  # force held by a DAC (teleid logs), or band-limited and sampled
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
@@ -140,16 +144,11 @@ def etfe(
     over input). Coherence:
     |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
     """
-    if estimator not in ESTIMATORS:
-        raise ParameterError(f"estimator {estimator!r} is not one of {', '.join(ESTIMATORS)}")
-    if leakage not in LEAKAGE_METHODS:
-        raise ParameterError(f"leakage {leakage!r} is not one of {', '.join(LEAKAGE_METHODS)}")
-    if output_kind not in ("position", "velocity", "acceleration"):
-        raise ParameterError(f"output kind {output_kind!r} is not position, velocity or acceleration")
-    if intersample not in ("zoh", "bl"):
-        raise ParameterError(f"intersample {intersample!r} is not 'zoh' or 'bl'")
-    if not (np.isfinite(fs_hz) and fs_hz > 0):
-        raise ParameterError(f"sample rate {fs_hz!r} Hz must be positive and finite")
+    check_choice(estimator, ESTIMATORS, "estimator")
+    check_choice(leakage, LEAKAGE_METHODS, "leakage")
+    check_output_kind(output_kind)
+    check_choice(intersample, INTERSAMPLE, "intersample")
+    fs_hz = check_rate(fs_hz)
     if int(smooth) != smooth or smooth < 1:
         raise ParameterError(f"smooth = {smooth!r} bins must be a whole number >= 1")
     smooth = int(smooth)

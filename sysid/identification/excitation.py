@@ -12,11 +12,11 @@ File format (``teleid-excitation``): HDF5 with dataset ``force`` [N] and root at
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from sysid.checks import check_choice, check_number, check_positive, check_rate
 from sysid.errors import ParameterError
 from sysid.io.excitation_file import (
     Excitation,
@@ -43,35 +43,31 @@ class SweepDesign:
     tail_s: float = 0.0
 
     def validate(self) -> "SweepDesign":
-        fs = self.sample_rate_hz
-        for name in ("f_start_hz", "f_stop_hz", "duration_s", "sample_rate_hz", "amplitude_n"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ParameterError(f"{name}={v!r} must be a positive finite number")
+        fs = check_rate(self.sample_rate_hz, "sample_rate_hz")
+        for name in ("f_start_hz", "f_stop_hz", "duration_s", "amplitude_n"):
+            check_positive(getattr(self, name), name)
         for name in ("fade_s", "tail_s"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ParameterError(f"{name}={v!r} must be zero or positive")
+            if check_number(getattr(self, name), name) < 0:
+                raise ParameterError(f"{name} = {getattr(self, name)!r} must be zero or positive")
         nyquist = fs / 2
         for name in ("f_start_hz", "f_stop_hz"):
             v = getattr(self, name)
             if v >= nyquist:
-                raise ParameterError(f"{name}={v:g} must be below Nyquist ({nyquist:g} Hz at {fs:g} Hz)")
+                raise ParameterError(f"{name} = {v:g} must be below Nyquist ({nyquist:g} Hz at {fs:g} Hz)")
         if self.f_start_hz == self.f_stop_hz:
             raise ParameterError(f"f_start_hz and f_stop_hz are both {self.f_start_hz:g}: a sweep needs two frequencies")
-        if self.shape not in SHAPES:
-            raise ParameterError(f"shape={self.shape!r} must be one of {', '.join(SHAPES)}")
+        check_choice(self.shape, SHAPES, "shape")
         n = round(self.duration_s * fs)
         if n < MIN_EXCITATION_SAMPLES:
             raise ParameterError(
-                f"duration_s={self.duration_s:g} at {fs:g} Hz gives {n} samples; at least "
+                f"duration_s = {self.duration_s:g} at {fs:g} Hz gives {n} samples; at least "
                 f"{MIN_EXCITATION_SAMPLES} are needed (duration >= {MIN_EXCITATION_SAMPLES / fs:g} s)"
             )
         total = n + round(self.tail_s * fs)
         if total > MAX_SAMPLES:
             raise ParameterError(f"duration and tail give {total} samples, above the limit {MAX_SAMPLES}")
         if 2 * self.fade_s > self.duration_s:
-            raise ParameterError(f"fade_s={self.fade_s:g} must be at most half the duration ({self.duration_s / 2:g} s)")
+            raise ParameterError(f"fade_s = {self.fade_s:g} must be at most half the duration ({self.duration_s / 2:g} s)")
         return self
 
     def instantaneous_frequency_hz(self, t_s) -> np.ndarray:

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sysid.checks import check_band
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import (
@@ -44,7 +45,6 @@ from sysid.identification.bins import (
     MODEL_ERROR_FLOOR,
     NO_CONVERGENCE_HINT,
     NO_DATA_HINT,
-    check_fit_band,
     log_weights,
     relative_rms,
     select_bins,
@@ -179,7 +179,7 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
             raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed); "
                        f"{NO_DATA_HINT}")
         band = (float(f_ok[0]), float(min(f_ok[-1], 0.45 * fs)))
-    band = check_fit_band(band, fr)
+    band = check_band(band, fr.sample_rate_hz)
     sel = select_bins(fr, band, trusted)
     f = fr.f_hz[sel]
     G = fr.raw_response[sel]

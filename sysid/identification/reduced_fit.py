@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sysid.checks import check_band
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import (
@@ -45,7 +46,6 @@ from sysid.identification.bins import (
     MODEL_ERROR_FLOOR,
     NO_CONVERGENCE_HINT,
     NO_DATA_HINT,
-    check_fit_band,
     log_weights,
     relative_rms,
     select_bins,
@@ -270,7 +270,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     fs = fr.sample_rate_hz
     if band is None:
         band = default_reduced_band(full, fr)
-    band = check_fit_band(band, fr)
+    band = check_band(band, fr.sample_rate_hz)
     if not (full is not None and full.supported and full.model is not None):
         return _fit_reduced_no_full_model(fr, band, NO_FULL_MODEL_MARGIN if margin is None else margin)
     margin = SIGN_MARGIN if margin is None else float(margin)

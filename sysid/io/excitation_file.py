@@ -12,12 +12,12 @@ File format (``teleid-excitation``): HDF5 with dataset ``force`` [N] and root at
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from sysid.checks import check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import write_with
 from sysid.io.hdf5 import safe_dataset
@@ -82,8 +82,7 @@ def read_excitation(path) -> Excitation:
                 fs = float(h5.attrs["sample_rate_hz"])
             except (KeyError, TypeError, ValueError):
                 raise InputError(f"{path}: missing or non-numeric root attribute 'sample_rate_hz'") from None
-            if not (math.isfinite(fs) and fs > 0):
-                raise InputError(f"{path}: sample_rate_hz = {fs} must be positive and finite")
+            fs = check_rate(fs, f"{path}: sample_rate_hz", error=InputError)
             ds = safe_dataset(h5, "force", path, "")
             force = check_signal(ds[()], f"{path}: force")
             if not np.any(force):

@@ -18,10 +18,9 @@ recursion for a hard real-time loop.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from sysid.checks import check_choice, check_number, check_prewarp, check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import write_json_atomic
 from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
@@ -197,16 +196,9 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
     for key in ("sample_rate_hz", "method", "prewarp_hz", "b", "a"):
         if key not in d:
             raise InputError(f"{source}: missing key {key!r}")
-    fs = _number(d["sample_rate_hz"], "sample_rate_hz", source)
-    if fs <= 0:
-        raise InputError(f"{source}: sample_rate_hz = {fs!r} must be positive")
-    if d["method"] not in METHODS:
-        raise InputError(f"{source}: method {d['method']!r} is not one of {', '.join(METHODS)}")
-    prewarp = d["prewarp_hz"]
-    if prewarp is not None:
-        prewarp = _number(prewarp, "prewarp_hz", source)
-        if not 0 < prewarp < fs / 2:
-            raise InputError(f"{source}: prewarp_hz = {prewarp!r} must lie between 0 and Nyquist ({fs / 2:g} Hz)")
+    fs = check_rate(d["sample_rate_hz"], f"{source}: sample_rate_hz", error=InputError)
+    check_choice(d["method"], METHODS, f"{source}: method", error=InputError)
+    prewarp = check_prewarp(d["prewarp_hz"], fs, f"{source}: prewarp_hz", error=InputError)
     b = _coefficients(d["b"], "b", source)
     a = _coefficients(d["a"], "a", source)
     if len(a) != len(b):
@@ -232,11 +224,7 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
 
 
 def _number(v, where: str, source: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise InputError(f"{source}: {where} = {v!r} is not a number")
-    if not math.isfinite(v):
-        raise InputError(f"{source}: {where} = {v!r} is not finite")
-    return float(v)
+    return check_number(v, f"{source}: {where}", error=InputError)
 
 
 def _coefficients(v, where: str, source: str) -> np.ndarray:

@@ -26,13 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from sysid.checks import OUTPUT_KINDS, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import write_with
 from sysid.io.hdf5 import safe_dataset
 from sysid.io.recording import (
     FORCE_UNITS,
     MIN_SAMPLES,
-    OUTPUT_KINDS,
     POSITION_UNITS,
     RATE_TOLERANCE,
     Recording,
@@ -77,10 +77,10 @@ def read_log(
     paths = [Path(p) for p in paths]
     if not paths:
         raise InputError("no input files given")
-    if output_kind is not None and output_kind not in OUTPUT_KINDS:
-        raise ParameterError(f"output kind {output_kind!r} is not one of {', '.join(OUTPUT_KINDS)}")
-    if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
-        raise ParameterError(f"rate {rate_hz!r} Hz must be positive and finite")
+    if output_kind is not None:
+        check_output_kind(output_kind)
+    if rate_hz is not None:
+        rate_hz = check_rate(rate_hz, "rate_hz")
     parts = []
     for path in paths:
         suffix = path.suffix.lower()
@@ -175,9 +175,7 @@ def _read_hdf5(path: Path) -> Recording:
             version = _attr_float(attrs, "schema_version", path)
             if version != LOG_SCHEMA_VERSION:
                 raise InputError(f"{path}: schema_version {version:g} is not supported (expected {LOG_SCHEMA_VERSION})")
-            fs = _attr_float(attrs, "sample_rate_hz", path)
-            if not fs > 0:
-                raise InputError(f"{path}: sample_rate_hz = {fs} must be positive")
+            fs = check_rate(_attr_float(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
             pos_unit = _attr_str(attrs, "position_unit", path)
             if pos_unit not in POSITION_UNITS:
                 raise InputError(f"{path}: position_unit {pos_unit!r} is not one of {POSITION_UNITS}")
@@ -185,8 +183,7 @@ def _read_hdf5(path: Path) -> Recording:
             if force_unit not in FORCE_UNITS:
                 raise InputError(f"{path}: force_unit {force_unit!r} is not one of {FORCE_UNITS}")
             kind = _attr_str(attrs, "output_kind", path, default="position")
-            if kind not in OUTPUT_KINDS:
-                raise InputError(f"{path}: output_kind {kind!r} is not one of {OUTPUT_KINDS}")
+            check_output_kind(kind, f"{path}: output_kind", error=InputError)
             link = h5.get("trials", getlink=True)
             if link is None:
                 raise InputError(f"{path}: missing group 'trials'")
@@ -329,8 +326,8 @@ def write_log(
     """
     import h5py
 
-    if output_kind not in OUTPUT_KINDS:
-        raise ParameterError(f"output kind {output_kind!r} is not one of {OUTPUT_KINDS}")
+    check_output_kind(output_kind)
+    check_rate(sample_rate_hz, "sample_rate_hz")
     if position_unit not in POSITION_UNITS or force_unit not in FORCE_UNITS:
         raise ParameterError(f"units {position_unit!r}/{force_unit!r} are not in {POSITION_UNITS}/{FORCE_UNITS}")
     checked = {}

@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sysid.checks import OUTPUT_KINDS, check_output_kind, check_rate
 from sysid.errors import InputError
 from sysid.io.hdf5 import safe_dataset
 from sysid.io.recording import (
     MAX_SAMPLES,
-    OUTPUT_KINDS,
     Recording,
     Trial,
     check_pair,
@@ -121,8 +121,10 @@ def read_mat(path, input_name=None, output_name=None, output_kind=None, rate_hz=
         Missing or non-vector variables, unequal lengths, non-finite samples, no sample rate.
     """
     path = Path(path)
-    if output_kind is not None and output_kind not in OUTPUT_KINDS:
-        raise InputError(f"output kind {output_kind!r} is not one of {', '.join(OUTPUT_KINDS)}")
+    if output_kind is not None:
+        check_output_kind(output_kind)
+    if rate_hz is not None:
+        rate_hz = check_rate(rate_hz, "rate_hz")
     known = {"V1", "V2", "vir", "gtau", "qm", "force", "position", "velocity", "acceleration", *_TIME_NAMES}
     wanted = known | _names_in(input_name) | _names_in(output_name)
     data = _load_v73(path, wanted) if _is_hdf5(path) else _load_v5(path)

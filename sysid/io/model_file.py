@@ -22,10 +22,10 @@ contract are kept in :attr:`ModelFile.raw` and otherwise ignored.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sysid.checks import check_band, check_number, check_positive, check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import json_safe
 from sysid.models import (
@@ -148,7 +148,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         )
     if "sample_rate_hz" not in d:
         raise InputError(f"{source}: missing key 'sample_rate_hz'")
-    fs = _positive(d["sample_rate_hz"], "sample_rate_hz", source)
+    fs = check_rate(d["sample_rate_hz"], f"{source}: sample_rate_hz", error=InputError)
 
     for key in ("full", "reduced"):
         if key not in d:
@@ -257,19 +257,11 @@ def _section(value, name: str, source: str) -> dict:
 
 
 def _finite(value, where: str, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{source}: {where} = {value!r} is not a number")
-    v = float(value)
-    if not math.isfinite(v):
-        raise InputError(f"{source}: {where} = {value!r} is not finite")
-    return v
+    return check_number(value, f"{source}: {where}", error=InputError)
 
 
 def _positive(value, where: str, source: str) -> float:
-    v = _finite(value, where, source)
-    if v <= 0:
-        raise InputError(f"{source}: {where} = {value!r} must be positive")
-    return v
+    return check_positive(value, f"{source}: {where}", error=InputError)
 
 
 def _parameters(sec: dict, name: str, names, source: str) -> dict[str, float]:
@@ -290,16 +282,9 @@ def _band(sec: dict, name: str, source: str, fs_hz: float) -> tuple[float, float
     band = sec.get("band_hz")
     if band is None:
         return None
-    where = f"{name}.band_hz"
-    if not isinstance(band, list) or len(band) != 2:
-        raise InputError(f"{source}: {where} = {band!r} must be a list [lo, hi] in Hz")
-    lo = _finite(band[0], f"{where}[0]", source)
-    hi = _finite(band[1], f"{where}[1]", source)
-    if not 0 <= lo < hi:
-        raise InputError(f"{source}: {where} = {band!r} must satisfy 0 <= lo < hi")
-    if hi > fs_hz / 2 * (1 + 1e-9):
-        raise InputError(f"{source}: {where} upper edge {hi!r} Hz is above Nyquist ({fs_hz / 2:g} Hz)")
-    return (lo, hi)
+    if not isinstance(band, list):
+        raise InputError(f"{source}: {name}.band_hz = {band!r} must be a list [lo, hi] in Hz")
+    return check_band(band, fs_hz, f"{source}: {name}.band_hz", error=InputError)
 
 
 def _resonances(value, where: str, source: str) -> tuple[float, ...]:

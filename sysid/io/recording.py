@@ -6,10 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sysid.checks import check_rate
 from sysid.errors import InputError
-
-OUTPUT_KINDS = ("position", "velocity", "acceleration")
-
 
 POSITION_UNITS = ("m", "rad")
 
@@ -97,5 +95,5 @@ def uniform_rate(time_s: np.ndarray, where: str) -> float:
         raise InputError(
             f"{where}: time is not uniform (step {dt[i]:.6g} s at row {i + 1}, expected {step:.6g} s)"
         )
-    return 1.0 / step
+    return check_rate(1.0 / step, f"{where}: sample rate", error=InputError)
 

@@ -244,10 +244,11 @@ def test_default_band_comes_from_the_reduced_model_then_the_mode(ideal_log):
     np.testing.assert_allclose(res.band_hz, (F_MODE * 2 / 3, F_MODE * 1.5), rtol=1e-12)
 
 
-@pytest.mark.parametrize("band, fragment", [((100.0, 50.0), "below the upper edge"),
-                                            ((50.0, 50.0), "below the upper edge"),
-                                            ((50.0, 2500.0), "Nyquist (2500 Hz)"),
-                                            ((-1.0, 50.0), "non-negative")])
+@pytest.mark.parametrize("band, fragment", [((100.0, 50.0), "band_hz = (100, 50) Hz is empty"),
+                                            ((50.0, 50.0), "band_hz = (50, 50) Hz is empty"),
+                                            ((50.0, 2600.0), "above Nyquist (2500 Hz)"),
+                                            ((-1.0, 50.0), "the lower edge must be positive"),
+                                            ((0.0, 50.0), "the lower edge must be positive")])
 def test_bad_bands_are_refused(ideal_log, band, fragment):
     with pytest.raises(ParameterError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
         verify(model_file(), ideal_log, band_hz=band)
@@ -341,7 +342,7 @@ def test_cli_refuses_existing_outputs_and_bad_band_before_work(tmp_path, short_l
     res = run("verify", model, short_log, "--json", js)
     assert res.exit_code == 1 and "exists" in res.output and js.read_text() == "{}"
     res = run("verify", model, short_log, "--band", 80, 40, "--json", tmp_path / "w.json")
-    assert res.exit_code == 1 and "band lower edge 80 Hz must be below the upper edge 40 Hz" in res.output
+    assert res.exit_code == 1 and "band_hz = (80, 40) Hz is empty: the upper edge must exceed the lower" in res.output
     assert not (tmp_path / "w.json").exists()
     res = run("verify", model, short_log, "--band", 40, 2600)
     assert res.exit_code == 1 and "Nyquist (2500 Hz)" in res.output

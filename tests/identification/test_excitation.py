@@ -83,15 +83,15 @@ def test_fade_and_tail():
     [
         ({"f_start_hz": 3000.0}, "below Nyquist (2500 Hz"),
         ({"f_stop_hz": 2600.0}, "below Nyquist"),
-        ({"f_start_hz": -1.0}, "f_start_hz=-1.0 must be a positive"),
-        ({"f_stop_hz": 0.0}, "f_stop_hz=0.0 must be a positive"),
+        ({"f_start_hz": -1.0}, "f_start_hz = -1.0 must be positive"),
+        ({"f_stop_hz": 0.0}, "f_stop_hz = 0.0 must be positive"),
         ({"duration_s": 0.01}, "at least 300 are needed"),
-        ({"amplitude_n": 0.0}, "amplitude_n=0.0"),
+        ({"amplitude_n": 0.0}, "amplitude_n = 0.0"),
         ({"fade_s": 2.0}, "at most half the duration"),
-        ({"tail_s": -1.0}, "tail_s=-1.0"),
-        ({"shape": "cubic"}, "shape='cubic'"),
+        ({"tail_s": -1.0}, "tail_s = -1.0"),
+        ({"shape": "cubic"}, "shape = 'cubic'"),
         ({"f_start_hz": 10.0, "f_stop_hz": 10.0}, "needs two frequencies"),
-        ({"sample_rate_hz": float("nan")}, "sample_rate_hz=nan"),
+        ({"sample_rate_hz": float("nan")}, "sample_rate_hz = nan"),
     ],
 )
 def test_design_validation_names_value_and_limit(kwargs, fragment):
@@ -120,7 +120,7 @@ def test_cli_refuses_bad_values_without_output(tmp_path):
     out = tmp_path / "exc.h5"
     r = runner.invoke(cli, ["excite", "-o", str(out), "--f-start", "4000"])
     assert r.exit_code == 1
-    assert "Error: f_start_hz=4000 must be below Nyquist (2500 Hz" in r.output
+    assert "Error: f_start_hz = 4000 must be below Nyquist (2500 Hz" in r.output
     assert not out.exists()
 
 

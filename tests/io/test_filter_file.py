@@ -164,8 +164,8 @@ def _filter_file(tmp_path, mutate) -> Path:
         (lambda d: d.update(schema_version=3), "schema_version 3"),
         (lambda d: d.pop("prewarp_hz"), "missing key 'prewarp_hz'"),
         (lambda d: d.update(prewarp_hz=2500.0), "prewarp_hz = 2500.0"),
-        (lambda d: d.update(method="zoh"), "method 'zoh'"),
-        (lambda d: d.update(sample_rate_hz=0), "sample_rate_hz = 0.0 must be positive"),
+        (lambda d: d.update(method="zoh"), "method = 'zoh' is not one of tustin"),
+        (lambda d: d.update(sample_rate_hz=0), "sample_rate_hz = 0 must be positive"),
         (lambda d: d.update(sos=[[1, 2, 3, 1, 0, 0]]), "sos does not describe the same filter"),
         (lambda d: d.update(b=[0.0] * 40, a=[1.0] + [0.0] * 39, sos=None), "at most 33"),
     ],
@@ -258,7 +258,7 @@ def test_export_cli_refuses_prewarp_outside_range(tmp_path, prewarp):
     out = tmp_path / "f.json"
     res = run("export", model, "-o", out, "--prewarp-hz", prewarp)
     assert res.exit_code == 1
-    assert res.output.startswith("Error: prewarp frequency")
+    assert res.output.startswith(f"Error: prewarp_hz = {float(prewarp)!r} must be")
     if float(prewarp) >= 2500:
         assert "Nyquist (2500 Hz" in res.output
     assert not out.exists()
