@@ -65,26 +65,79 @@ def tustin(num, den, fs_hz: float, *, prewarp_hz: float | None = None) -> tuple[
 
     Notes
     -----
-    Without prewarping, s = 2 fs (z - 1)/(z + 1) (``scipy.signal.bilinear``). With prewarping at
-    w0 = 2 pi f0, s = (w0 / tan(w0 T/2)) (z - 1)/(z + 1), i.e. ``bilinear`` with the effective rate
-    fs' = w0 / (2 tan(w0 T/2)); then z = e^{j w0 T} maps to s = j w0 exactly, so H_d(e^{j w0 T}) =
-    H(j w0) (Franklin, Powell & Workman, *Digital Control of Dynamic Systems*, 3rd ed., Sec. 6.3.2).
-    """
-    from scipy.signal import bilinear
+    s = c (z - 1)/(z + 1) with c = 2 fs without prewarping (``scipy.signal.bilinear``) and
+    c = w0 / tan(w0 T/2) prewarped at w0 = 2 pi f0 (``bilinear`` at the rate c/2); then z = e^{j w0 T}
+    maps to s = j w0 exactly, so H_d(e^{j w0 T}) = H(j w0) (Franklin, Powell & Workman, *Digital
+    Control of Dynamic Systems*, 3rd ed., Sec. 6.3.2). :func:`tustin_response` evaluates the same
+    map without forming (b, a).
 
+    ``bilinear`` drops numerator coefficients below 1e-14 as leading zeros (its ``normalize``); a
+    1/(m s^2 + b s + k) at a high rate has coefficients ~1/(4 m fs^2) (6e-15 for 1000 kg at 200 kHz)
+    and would lose one. Then the numerator is transformed again at a power-of-two scale, which is
+    exact: a filter that kept its coefficients is unchanged to the bit.
+
+    Examples
+    --------
+    The paper's reduced model at the 5 kHz loop rate, prewarped at its 72 Hz resonance:
+
+    >>> import numpy as np
+    >>> from sysid.sampled import filter_response, tustin
+    >>> num, den = [1.0], [0.12, 5.4, 24_500.0]
+    >>> b, a = tustin(num, den, 5000.0, prewarp_hz=72.0)
+    >>> len(b), len(a), float(a[0])
+    (3, 3, 1.0)
+    >>> h_d = filter_response(b, a, [72.0], 5000.0)[0]
+    >>> h_c = 1.0 / np.polyval(den, 2j * np.pi * 72.0)
+    >>> bool(np.isclose(h_d, h_c, rtol=1e-12))
+    True
+    """
     fs_hz = check_rate(fs_hz)
-    prewarp_hz = check_prewarp(prewarp_hz, fs_hz)
-    fs_eff = fs_hz
-    if prewarp_hz is not None:
-        w0 = 2 * np.pi * prewarp_hz
-        fs_eff = w0 / (2 * np.tan(w0 / (2 * fs_hz)))
-    b, a = bilinear(np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float)), fs=fs_eff)
-    b = np.atleast_1d(b).astype(float)
-    a = np.atleast_1d(a).astype(float)
-    n = max(len(b), len(a))
-    b = np.concatenate([b, np.zeros(n - len(b))])
-    a = np.concatenate([a, np.zeros(n - len(a))])
+    scale = _tustin_scale(fs_hz, check_prewarp(prewarp_hz, fs_hz))
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    b, a = _bilinear(num, den, scale)
+    if b.size < a.size:
+        gain = 2.0 ** -np.frexp(np.max(np.abs(b)))[1]
+        b, a = _bilinear(num * gain, den, scale)
+        b = np.concatenate([np.zeros(a.size - b.size), b / gain])
     return b / a[0], a / a[0]
+
+
+def tustin_response(num, den, f_hz, fs_hz: float, *, prewarp_hz: float | None = None) -> np.ndarray:
+    """The response of :func:`tustin` (num, den, fs_hz, prewarp_hz) at z = e^{j 2 pi f / fs}.
+
+    Notes
+    -----
+    The map s = c (z - 1)/(z + 1) sends z = e^{jwT} to s_w = j c tan(wT/2), so the filter's response
+    is H(s_w), evaluated here directly with the same c as :func:`tustin` (2 fs, or w0 / tan(w0 T/2)
+    prewarped): the numbers of ``filter_response(*tustin(...), f, fs)`` to rounding, without the
+    coefficients (the fits and the loop tuning call it thousands of times).
+    """
+    fs_hz = check_rate(fs_hz)
+    scale = _tustin_scale(fs_hz, check_prewarp(prewarp_hz, fs_hz))
+    s = 1j * scale * np.tan(np.pi * np.asarray(f_hz, dtype=float) / fs_hz)
+    return np.polyval(np.asarray(num, dtype=float), s) / np.polyval(np.asarray(den, dtype=float), s)
+
+
+def _tustin_scale(fs_hz: float, prewarp_hz: float | None) -> float:
+    """c in s = c (z - 1)/(z + 1): 2 fs, or w0 / tan(w0 T/2) to be exact at w0 = 2 pi prewarp_hz."""
+    if prewarp_hz is None:
+        return 2.0 * fs_hz
+    w0 = 2 * np.pi * prewarp_hz
+    return float(w0 / np.tan(w0 / (2 * fs_hz)))
+
+
+def _bilinear(num: np.ndarray, den: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.signal.bilinear`` for s = scale (z - 1)/(z + 1), its coefficient warning silenced
+    (:func:`tustin` restores what it would drop)."""
+    import warnings
+
+    from scipy.signal import BadCoefficients, bilinear
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BadCoefficients)
+        b, a = bilinear(num, den, fs=scale / 2)
+    return np.atleast_1d(b).astype(float), np.atleast_1d(a).astype(float)
 
 
 def check_stable(b, a, *, where: str = "filter", error=ParameterError) -> np.ndarray:

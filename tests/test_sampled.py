@@ -142,3 +142,46 @@ def test_any_physical_reduced_model_gives_a_stable_filter_exact_at_the_prewarp(m
     b, a = np.array(tf.b), np.array(tf.a)
     cond = (np.abs(b).sum() / abs(np.polyval(b[::-1], zi)) + np.abs(a).sum() / abs(np.polyval(a[::-1], zi)))
     np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=max(20 * np.finfo(float).eps * cond, 1e-13))
+
+
+@pytest.mark.parametrize("prewarp_hz", [None, 72.0, 1500.0])
+def test_tustin_response_is_the_filters_response_from_the_same_map(prewarp_hz):
+    # tustin_response evaluates the map s = c (z - 1)/(z + 1) itself; filter_response evaluates the
+    # coefficients tustin() made with the same c. They agree to the rounding of the coefficients,
+    # amplified near the lightly damped mode (zeta 0.05: condition ~1/zeta^2 = 400).
+    from sysid.sampled import filter_response, tustin_response
+
+    red = paper_reduced()
+    f = np.geomspace(0.5, FS / 2 * 0.99, 400)
+    direct = tustin_response(*red.tf(), f, FS, prewarp_hz=prewarp_hz)
+    via_ba = filter_response(*tustin(*red.tf(), FS, prewarp_hz=prewarp_hz), f, FS)
+    np.testing.assert_allclose(direct, via_ba, rtol=1e-10)
+
+
+@pytest.mark.parametrize("prewarp_hz", [10.0, 72.0, 400.0, 2000.0])
+def test_tustin_response_at_the_prewarp_frequency_is_the_continuous_response(prewarp_hz):
+    # python-control's test_sample_system_prewarp, for the evaluator the loop tuning uses: z = e^{j w0 T}
+    # maps to s = j w0, exactly up to the rounding of tan() (1e-12 relative covers it).
+    from sysid.sampled import tustin_response
+
+    red = paper_reduced()
+    got = tustin_response(*red.tf(), [prewarp_hz], FS, prewarp_hz=prewarp_hz)[0]
+    np.testing.assert_allclose(got, red.response(prewarp_hz), rtol=1e-12)
+    if prewarp_hz >= 400.0:  # and without the prewarp it is off there: the test can fail
+        plain = tustin_response(*red.tf(), [prewarp_hz], FS)[0]
+        assert abs(plain / red.response(prewarp_hz) - 1) > 1e-3
+
+
+def test_tustin_keeps_numerator_coefficients_scipy_would_drop():
+    # 1000 kg, 1 MN/m at 200 kHz: the numerator is ~6e-15 (1 : 2 : 1), below the 1e-14 that
+    # scipy.signal.bilinear's normalize() drops as a leading zero. Tustin keeps s = 0 -> z = 1, so
+    # the static gain is 1/k; the filter's is 1/k to the rounding of a(1) = 2e-8 (1e-7 relative).
+    num, den = [1.0], [1000.0, 10.0, 1e6]
+    b, a = tustin(num, den, 2e5)
+    assert len(b) == 3
+    np.testing.assert_allclose(b / b[0], [1.0, 2.0, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(np.sum(b) / np.sum(a), 1e-6, rtol=1e-6)
+    # A well-scaled numerator gives the same filter scaled: the power-of-two rescue is exact.
+    b2, a2 = tustin([2.0**40], den, 2e5)
+    np.testing.assert_array_equal(a2, a)
+    np.testing.assert_array_equal(b2 / 2.0**40, b)

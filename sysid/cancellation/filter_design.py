@@ -80,15 +80,10 @@ def reduced_from_truth(master) -> "ReducedModel":
     return ReducedModel(mass=float(1 / n0), damping=float(c1 / n0), stiffness=float(w2 / n0))
 
 
-def tustin_ba(model, fs_hz: float) -> tuple:
+def tustin_ba(model, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """(b, a) of the Tustin discretisation of a model's tf() (the reduced G_hat = 1/(m s^2 + b s + k) as
-    ``teleid export`` writes it, or any other model with ``tf()``)."""
-    from scipy.signal import bilinear
-
-    num, den = model.tf()
-    b, a = bilinear(num, den, fs=fs_hz)
-    return (b / a[0], a / a[0])
-
+    ``teleid export`` writes it, or any other model with ``tf()``): :func:`sysid.sampled.tustin`."""
+    return tustin(*model.tf(), fs_hz)
 
 
 def default_cancellation_filter(testbed) -> tuple[tuple, str]:

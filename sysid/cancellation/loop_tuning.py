@@ -14,8 +14,8 @@ import numpy as np
 from sysid.errors import FitError
 from sysid.identification.full_fit import FullFit
 from sysid.identification.reduced_fit import SIGN_MARGIN, ReducedFit
-from sysid.identification.sampled_models import cancellation_ba, tustin_reduced_response
 from sysid.models import FullModel, ReducedModel
+from sysid.sampled import filter_response, tustin, tustin_response
 
 GRIP_STIFFNESS_SCALES = (0.5, 1.0, 2.0)
 
@@ -54,7 +54,7 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     than for its fit. The objective is min over the 27 grips of lambda_max, the Nyquist limit of the
     discrete contact loop with cancellation (Eq. 6 with the slave on the wall, the loop rate and its
     delay; :mod:`sysid.teleoperation.internal_loop`), the model discretised by Tustin at ``testbed.loop.rate_hz`` exactly
-    as export does (:func:`cancellation_ba`).
+    as export does (:func:`sysid.sampled.tustin`).
 
     Search: Gf_zoh of every grip and the slave's Gs are evaluated once on the loop's frequency
     grid, and each candidate costs one filter response and 27 crossing searches
@@ -76,7 +76,6 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     """
     from scipy.optimize import minimize
 
-    from sysid.sampled import filter_response
     from sysid.teleoperation.internal_loop import (
         Compensation,
         default_grid,
@@ -102,11 +101,11 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     Gn = master_zoh_response(full.model, f_band, rate)
 
     def worst_of(model: ReducedModel) -> float:
-        Gh = tustin_reduced_response(model, grid, rate)  # = the exported filter's response
+        Gh = tustin_response(*model.tf(), grid, rate)  # = the exported filter's response
         return min(min(lambda_max_from_response(grid, (Gf - Gh) * Gs).lambda_max, cap) for Gf in Gfs)
 
     def max_re(model: ReducedModel) -> float:
-        return float(np.max(np.real(tustin_reduced_response(model, f_band, rate) / Gn)))
+        return float(np.max(np.real(tustin_response(*model.tf(), f_band, rate) / Gn)))
 
     def from_theta(theta) -> ReducedModel:
         m, fr, zeta = np.exp(theta)
@@ -148,10 +147,10 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     model = from_theta(best_theta)
 
     def official(cand: ReducedModel | None, master: FullModel) -> float:
-        comp = Compensation() if cand is None else Compensation(cancel_ba=cancellation_ba(cand, rate))
+        comp = Compensation() if cand is None else Compensation(cancel_ba=tustin(*cand.tf(), rate))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
 
-    Gh = filter_response(*cancellation_ba(model, rate), f_band, rate)
+    Gh = filter_response(*tustin(*model.tf(), rate), f_band, rate)
     safe = None if safe_theta is None else from_theta(safe_theta)
     info = {
         "testbed": testbed_path,

@@ -2,8 +2,8 @@
 
 Reduced model (Fig. 7b, Eq. 7): Ghat = 1/(m s^2 + b s + k), a cancellation filter, compared in
 the form it runs in. For device logs that is its Tustin discretisation at the log's rate,
-s = 2 fs (z - 1)/(z + 1) (:func:`tustin_reduced_response`; :func:`cancellation_ba` is the filter
-export writes), so the ZOH half-sample delay of the device (:mod:`sysid.identification.full_fit`) shows as a residual
+s = 2 fs (z - 1)/(z + 1) (:func:`sysid.identification.sampled_models.cancellation_response`, the
+response of the filter export writes), so the ZOH half-sample delay of the device (:mod:`sysid.identification.full_fit`) shows as a residual
 the fit trades off instead of a phase error that export would add afterwards; for band-limited
 data it is the continuous model. The parameters are theta = log(m, f_r, zeta), with
 k = m (2 pi f_r)^2 and b = 2 zeta sqrt(k m): positive by construction, the resonance explicit.
@@ -56,9 +56,9 @@ from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
 from sysid.identification.sampled_models import (
     cancellation_response,
     full_response,
-    tustin_reduced_response,
 )
 from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
+from sysid.sampled import tustin_response
 
 # Reduced model: Re(Ghat/Gf) <= 1 - SIGN_MARGIN on its band (Eq. 6 keeps its sign). Measured on the
 # fixtures (verify's data-based check, smoothed ETFE): 0.05 leaves sign changes in the data of
@@ -250,7 +250,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
         s.t. Re(Ghat_T(f_j) / Gf(f_j)) <= 1 - margin   for every f_j in the band,
 
-    Ghat_T the Tustin filter at the log's rate (:func:`tustin_reduced_response`; the continuous
+    Ghat_T the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_response`; the continuous
     model for band-limited data), G_k the unsmoothed ETFE, w_k the log-frequency weights times
     1 + MODE_EMPHASIS exp(-(ln(f/f_res))^2 / (2 MODE_WIDTH^2)): the bins within a few per cent
     of the structural mode dominate, since that is where Eq. 6 needs the cancellation (the
@@ -293,7 +293,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     def response(model, freqs):
         if fr.intersample != "zoh":
             return model.response(freqs)
-        return tustin_reduced_response(model, freqs, fs)
+        return tustin_response(*model.tf(), freqs, fs)
 
     def objective(theta):
         r = (response(_reduced_from_theta(theta), f) - G) * sw

@@ -41,8 +41,8 @@ def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
     # Noise-free logs of the ideal default testbed, and the exact master as the full model: the
     # reduced fit, judged on the true Gf and the true contact loop (data/testbed.json).
     from sysid.identification.full_fit import FullFit
-    from sysid.identification.sampled_models import cancellation_ba
     from sysid.io.testbed_file import load_testbed
+    from sysid.sampled import tustin
     from sysid.teleoperation.internal_loop import Compensation, lambda_max
 
     truth = DEFAULT_TESTBED.master_model()
@@ -66,7 +66,7 @@ def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
     assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 3.5
     tb = load_testbed(DATA / "testbed.json")
     std = lambda_max(truth, tb).lambda_max
-    can = lambda_max(truth, tb, compensation=Compensation(cancel_ba=cancellation_ba(red.model, FS))).lambda_max
+    can = lambda_max(truth, tb, compensation=Compensation(cancel_ba=tustin(*red.model.tf(), FS))).lambda_max
     # Issue 4's stability ratio on the true loop: measured 25.2 / 5.56 = 4.5.
     assert can > 3 * std
 
