@@ -15,8 +15,7 @@ def cancel_ba(filter_path, testbed):
     if filter_path is not None:
         from sysid.io.filter_file import load_filter
 
-        tf = load_filter(filter_path).as_tf()
-        return (tf.b, tf.a), f"filter {filter_path.name}"
+        return load_filter(filter_path).ba, f"filter {filter_path.name}"
     from sysid.cancellation.filter_design import default_cancellation_filter
 
     return default_cancellation_filter(testbed)[0], "filter from the true master"

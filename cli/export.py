@@ -54,8 +54,7 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
         prewarp_hz=prewarp_hz,
     )
     u = mf.units
-    write_filter(output, tf, reduced=mf.reduced, provenance=prov, force=force, position_unit=u["position"],
-                 force_unit=u["force"])
+    write_filter(output, tf, provenance=prov, force=force, position_unit=u["position"], force_unit=u["force"])
     filt = load_filter(output)  # what a user will load: proves the file validates
     if c_header_path is not None:
         write_c_header(c_header_path, c_header(filt, model_source=str(model), provenance=prov), force=force)

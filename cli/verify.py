@@ -55,13 +55,13 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     mf = load_model(model)
     rec = read_log(list(logs), input_name=input_name, output_name=output_name, rate_hz=rate_hz)
     testbed = load_testbed(loop_path) if loop_path is not None else None
-    filter_tf = None
+    cancellation_filter = None
     if filter_path is not None:
         from sysid.io.filter_file import load_filter
 
-        filter_tf = load_filter(filter_path).as_tf()
+        cancellation_filter = load_filter(filter_path)
     result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz, smooth=smooth,
-                        filter_tf=filter_tf)
+                        cancellation_filter=cancellation_filter)
 
     passed = None if min_attenuation is None else result.data_median >= min_attenuation
     if json_path is not None:

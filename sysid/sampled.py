@@ -1,48 +1,108 @@
-"""The sampled-data toolbox: zero-order-hold and Tustin discretisation, discrete responses, the TDF2 step.
+"""The sampled-data toolbox: zero-order-hold and Tustin discretisation, discrete responses, the filter.
 
-Every stage that turns a continuous model into what a 5 kHz loop or a log sees uses these: the fits,
-the exported filter and its C header, the simulator and the Nyquist prediction.
+Every stage that turns a continuous model into what a 5 kHz loop or a log sees uses these, so that
+the fits, the exported filter and its C header, the simulator and the Nyquist prediction cannot
+drift apart:
+
+* zero-order hold (the log and the plant: the force is held over each period):
+  :func:`zoh_matrices`, :func:`ss_zoh_response`, :func:`tf_zoh_response`;
+* Tustin (the cancellation filter, paper Sec. 6): :func:`tustin` makes (b, a), optionally
+  prewarped, and :func:`tustin_response` evaluates the same map directly;
+* discrete filters: :func:`filter_response`, :func:`check_stable`, :func:`tdf2_step` (one sample of
+  the transposed direct form II, in ``scipy.signal.lfilter``'s order of operations) and
+  :class:`DiscreteFilter`, the filter ``teleid export`` writes and the controller runs.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 import numpy as np
 
 from sysid.checks import check_prewarp, check_rate
 from sysid.errors import ParameterError
+from sysid.models import ReducedModel
+
+__all__ = [
+    "POLE_RADIUS_LIMIT",
+    "DiscreteFilter",
+    "check_stable",
+    "filter_response",
+    "ss_zoh_response",
+    "tdf2_step",
+    "tf_zoh_response",
+    "tustin",
+    "tustin_response",
+    "z_at",
+    "zoh_matrices",
+]
 
 # A pole this close to the unit circle counts as on it: its time constant (> 1e9 samples) makes the
 # filter an integrator in double precision, which would let the cancellation drift without bound.
 POLE_RADIUS_LIMIT = 1.0 - 1e-9
 
 
-@dataclass(frozen=True)
-class DiscreteTF:
-    """A discrete transfer function in powers of z^-1 (``scipy.signal.lfilter`` convention).
+# ------------------------------------------------------------------------------- zero-order hold
 
-    ``b`` and ``a`` have equal length, ``a[0] == 1``; input force [N], output position [m].
+
+def zoh_matrices(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: (Ad, Bd) from expm([[A, B], [0, 0]] dt)."""
+    from scipy.linalg import expm
+
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = expm(M * dt_s)
+    return E[:n, :n], E[:n, n:]
+
+
+def ss_zoh_response(A, B, C, D, f_hz, fs_hz: float) -> np.ndarray:
+    """Frequency response C (zI - Ad)^-1 Bd + D of the ZOH discretisation, at z = exp(j 2 pi f/fs).
+
+    Returns an array of shape (len(f), n_outputs, n_inputs).
     """
+    Ad, Bd = zoh_matrices(np.asarray(A, float), np.asarray(B, float), 1.0 / fs_hz)
+    z = z_at(np.atleast_1d(f_hz), fs_hz)
+    # Diagonalise once: (zI - Ad)^-1 = V diag(1/(z - lam)) V^-1.
+    lam, V = np.linalg.eig(Ad)
+    left = np.asarray(C) @ V  # (p, n)
+    right = np.linalg.solve(V, Bd)  # (n, m)
+    inv = 1.0 / (z[:, None] - lam[None, :])  # (nf, n)
+    return np.einsum("pn,fn,nm->fpm", left, inv, right) + np.asarray(D)[None]
 
-    b: tuple[float, ...]
-    a: tuple[float, ...]
-    sample_rate_hz: float
-    method: str = "tustin"
-    prewarp_hz: float | None = None
 
-    @property
-    def ba(self) -> tuple[np.ndarray, np.ndarray]:
-        return np.array(self.b), np.array(self.a)
+def tf_zoh_response(num, den, f_hz, fs_hz: float) -> np.ndarray:
+    """ZOH discretisation of a strictly proper G(s) = num/den with distinct poles, at exp(jwT).
 
-    def poles(self) -> np.ndarray:
-        return np.roots(self.a)
+    With G(s)/s = G(0)/s + sum_i r_i / (p_i (s - p_i)), r_i = num(p_i)/den'(p_i), the sampled step
+    response is G(0) + sum_i (r_i/p_i) e^{p_i k T}, hence
 
-    def response(self, f_hz) -> np.ndarray:
-        """H(e^{j 2 pi f / fs}) [m/N]."""
-        from sysid.sampled import filter_response
+        G_zoh(z) = G(0) + (1 - z^-1) sum_i (r_i/p_i) / (1 - e^{p_i T} z^-1),
 
-        return filter_response(self.b, self.a, f_hz, self.sample_rate_hz)
+    the same as :func:`ss_zoh_response` (position sampled before the held force acts)
+    but without a matrix exponential per call. A pole at s = 0 (a free mass) is handled by the
+    state-space route.
+    """
+    num = np.atleast_1d(np.asarray(num, dtype=float))
+    den = np.atleast_1d(np.asarray(den, dtype=float))
+    poles = np.roots(den)
+    T = 1.0 / fs_hz
+    zi = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) * T)
+    dpoly = np.polyder(den)
+    sep = np.min(np.abs(poles[:, None] - poles[None, :]) + np.eye(poles.size) * 1e300) if poles.size > 1 else 1.0
+    if np.min(np.abs(poles)) < 1e-9 * max(np.max(np.abs(poles)), 1.0) or sep < 1e-6 * np.max(np.abs(poles)):
+        from scipy.signal import tf2ss
+
+        A, B, C, D = tf2ss(num, den)
+        return ss_zoh_response(A, B, C, D, f_hz, fs_hz)[:, 0, 0]
+    r = np.polyval(num, poles) / np.polyval(dpoly, poles)
+    g0 = np.polyval(num, 0.0) / np.polyval(den, 0.0)
+    terms = (r / poles)[None, :] / (1.0 - np.exp(poles * T)[None, :] * zi[:, None])
+    return g0 + (1.0 - zi) * terms.sum(axis=1)
+
+
+# ---------------------------------------------------------------------------------------- Tustin
 
 
 def tustin(num, den, fs_hz: float, *, prewarp_hz: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -140,6 +200,23 @@ def _bilinear(num: np.ndarray, den: np.ndarray, scale: float) -> tuple[np.ndarra
     return np.atleast_1d(b).astype(float), np.atleast_1d(a).astype(float)
 
 
+# ------------------------------------------------------------------------------- discrete filters
+
+
+def z_at(f_hz, fs_hz: float) -> np.ndarray:
+    """z = exp(j 2 pi f / fs) at the frequencies ``f_hz``."""
+    return np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) / fs_hz)
+
+
+def filter_response(b, a, f_hz, fs_hz: float) -> np.ndarray:
+    """Response b(z^-1)/a(z^-1) at z = exp(j 2 pi f / fs) of a filter in powers of z^-1
+    (``scipy.signal.lfilter``'s convention)."""
+    zi = 1.0 / z_at(np.atleast_1d(f_hz), fs_hz)  # z^-1
+    b = np.asarray(b, dtype=float)
+    a = np.asarray(a, dtype=float)
+    return np.polyval(b[::-1], zi) / np.polyval(a[::-1], zi)
+
+
 def check_stable(b, a, *, where: str = "filter", error=ParameterError) -> np.ndarray:
     """Refuse a discrete filter with a pole on or outside the unit circle; return its poles.
 
@@ -179,82 +256,19 @@ def check_stable(b, a, *, where: str = "filter", error=ParameterError) -> np.nda
     return poles
 
 
-def z_at(f_hz: np.ndarray, fs_hz: float) -> np.ndarray:
-    return np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) / fs_hz)
+def tdf2_step(b: Sequence[float], a: Sequence[float], z: list[float], x: float) -> float:
+    """One transposed-direct-form-II step (scipy.signal.lfilter's order of operations); updates z.
 
+    Notes
+    -----
+    With n = len(z) = len(a) - 1 and a[0] = 1::
 
-def ss_zoh_response(A, B, C, D, f_hz, fs_hz) -> np.ndarray:
-    """Frequency response C (zI - Ad)^-1 Bd + D of the ZOH discretisation, at z = exp(j 2 pi f/fs).
+        y      = z[0] + b[0] x
+        z[i]   = z[i+1] + b[i+1] x - a[i+1] y   (i = 0 .. n-2)
+        z[n-1] = b[n] x - a[n] y
 
-    Returns an array of shape (len(f), n_outputs, n_inputs).
+    the recursion ``lfilter`` and the generated C header run, so the three agree to the last bit.
     """
-    Ad, Bd = zoh_matrices(np.asarray(A, float), np.asarray(B, float), 1.0 / fs_hz)
-    z = z_at(np.atleast_1d(f_hz), fs_hz)
-    n = Ad.shape[0]
-    # Diagonalise once: (zI - Ad)^-1 = V diag(1/(z - lam)) V^-1.
-    lam, V = np.linalg.eig(Ad)
-    left = np.asarray(C) @ V  # (p, n)
-    right = np.linalg.solve(V, Bd)  # (n, m)
-    inv = 1.0 / (z[:, None] - lam[None, :])  # (nf, n)
-    H = np.einsum("pn,fn,nm->fpm", left, inv, right) + np.asarray(D)[None]
-    del n
-    return H
-
-
-def filter_response(b, a, f_hz, fs_hz) -> np.ndarray:
-    """Response of a discrete filter given in powers of z^-1 (scipy.signal.lfilter convention)."""
-    zi = 1.0 / z_at(np.atleast_1d(f_hz), fs_hz)  # z^-1
-    b = np.asarray(b, dtype=float)
-    a = np.asarray(a, dtype=float)
-    return np.polyval(b[::-1], zi) / np.polyval(a[::-1], zi)
-
-
-def zoh_matrices(A: np.ndarray, B: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: (Ad, Bd) from expm([[A, B], [0, 0]] dt)."""
-    from scipy.linalg import expm
-
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    E = expm(M * dt_s)
-    return E[:n, :n], E[:n, n:]
-
-
-def tf_zoh_response(num, den, f_hz, fs_hz: float) -> np.ndarray:
-    """ZOH discretisation of a strictly proper G(s) = num/den with distinct poles, at exp(jwT).
-
-    With G(s)/s = G(0)/s + sum_i r_i / (p_i (s - p_i)), r_i = num(p_i)/den'(p_i), the sampled step
-    response is G(0) + sum_i (r_i/p_i) e^{p_i k T}, hence
-
-        G_zoh(z) = G(0) + (1 - z^-1) sum_i (r_i/p_i) / (1 - e^{p_i T} z^-1),
-
-    the same as :func:`sysid.sampled.ss_zoh_response` (position sampled before the held force acts)
-    but without a matrix exponential per call. A pole at s = 0 (a free mass) is handled by the
-    state-space route.
-    """
-    from sysid.sampled import ss_zoh_response
-
-    num = np.atleast_1d(np.asarray(num, dtype=float))
-    den = np.atleast_1d(np.asarray(den, dtype=float))
-    poles = np.roots(den)
-    T = 1.0 / fs_hz
-    zi = np.exp(-2j * np.pi * np.asarray(f_hz, dtype=float) * T)
-    dpoly = np.polyder(den)
-    sep = np.min(np.abs(poles[:, None] - poles[None, :]) + np.eye(poles.size) * 1e300) if poles.size > 1 else 1.0
-    if np.min(np.abs(poles)) < 1e-9 * max(np.max(np.abs(poles)), 1.0) or sep < 1e-6 * np.max(np.abs(poles)):
-        from scipy.signal import tf2ss
-
-        A, B, C, D = tf2ss(num, den)
-        return ss_zoh_response(A, B, C, D, f_hz, fs_hz)[:, 0, 0]
-    r = np.polyval(num, poles) / np.polyval(dpoly, poles)
-    g0 = np.polyval(num, 0.0) / np.polyval(den, 0.0)
-    terms = (r / poles)[None, :] / (1.0 - np.exp(poles * T)[None, :] * zi[:, None])
-    return g0 + (1.0 - zi) * terms.sum(axis=1)
-
-
-def tdf2_step(b, a, z, x):
-    """One transposed-direct-form-II step (scipy.signal.lfilter's order of operations); updates z."""
     y = z[0] + b[0] * x if z else b[0] * x
     n = len(z)
     for i in range(n - 1):
@@ -263,3 +277,98 @@ def tdf2_step(b, a, z, x):
         z[n - 1] = b[n] * x - a[n] * y
     return y
 
+
+class DiscreteFilter:
+    """A stable discrete filter H(z) = b(z^-1)/a(z^-1): evaluated, or run one sample at a time.
+
+    Parameters
+    ----------
+    b, a : array_like
+        Coefficients in powers of z^-1 (``scipy.signal.lfilter``'s convention); padded to equal
+        length and normalised to a[0] = 1. A non-finite coefficient, a[0] = 0 or a pole on or
+        outside the unit circle is refused (:func:`check_stable`, :class:`ParameterError`).
+    sample_rate_hz : float
+        The rate the filter runs at [Hz].
+    method : str
+        How it was made from a continuous model ("tustin").
+    prewarp_hz : float or None
+        The Tustin prewarp frequency [Hz], None without.
+    reduced : ReducedModel, optional
+        The continuous model it discretises, when known.
+
+    Notes
+    -----
+    :meth:`step` runs :func:`tdf2_step` on the filter's delay line, the one mutable part of the
+    object (:attr:`state` copies it, :meth:`reset` zeroes it); :meth:`lfilter` filters a whole
+    sequence from rest with ``scipy.signal.lfilter`` and leaves the delay line alone. For the
+    cancellation filter the input is the applied motor force [N] and the output the predicted
+    induced motor position [m].
+
+    Examples
+    --------
+    >>> from sysid.sampled import DiscreteFilter
+    >>> filt = DiscreteFilter([0.5, 0.5], [1.0, 0.0], 1000.0)
+    >>> [filt.step(x) for x in (1.0, 0.0, 0.0)]
+    [0.5, 0.5, 0.0]
+    >>> float(abs(filt.response([0.0])[0]))
+    1.0
+    """
+
+    def __init__(self, b, a, sample_rate_hz: float, *, method: str = "tustin",
+                 prewarp_hz: float | None = None, reduced: ReducedModel | None = None):
+        b = np.array(b, dtype=float)
+        a = np.array(a, dtype=float)
+        check_stable(b, a, where="filter")
+        if a[0] != 1.0:
+            b, a = b / a[0], a / a[0]
+        n = max(len(a), len(b))
+        self.b = np.concatenate([b, np.zeros(n - len(b))])
+        self.a = np.concatenate([a, np.zeros(n - len(a))])
+        self.b.flags.writeable = False
+        self.a.flags.writeable = False
+        self.sample_rate_hz = check_rate(sample_rate_hz, "sample_rate_hz")
+        self.method = method
+        self.prewarp_hz = None if prewarp_hz is None else float(prewarp_hz)
+        self.reduced = reduced
+        self._b = [float(v) for v in self.b]
+        self._a = [float(v) for v in self.a]
+        self._s = [0.0] * (n - 1)
+
+    @property
+    def ba(self) -> tuple[np.ndarray, np.ndarray]:
+        """(b, a), e.g. for ``Compensation(cancel_ba=...)``."""
+        return self.b, self.a
+
+    @property
+    def order(self) -> int:
+        return len(self.a) - 1
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the delay line (length :attr:`order`)."""
+        return np.array(self._s)
+
+    def poles(self) -> np.ndarray:
+        return np.roots(self.a)
+
+    def response(self, f_hz) -> np.ndarray:
+        """H(e^{j 2 pi f / fs}) at the frequencies ``f_hz`` (:func:`filter_response`)."""
+        return filter_response(self.b, self.a, f_hz, self.sample_rate_hz)
+
+    def reset(self) -> None:
+        """Zero the delay line (the filter at rest)."""
+        self._s = [0.0] * self.order
+
+    def step(self, x: float) -> float:
+        """Advance one sample: the output for the input ``x`` (:func:`tdf2_step`)."""
+        return tdf2_step(self._b, self._a, self._s, float(x))
+
+    def lfilter(self, x) -> np.ndarray:
+        """Filter a whole sequence (last axis) from rest: ``scipy.signal.lfilter(b, a, x)``."""
+        from scipy.signal import lfilter
+
+        return lfilter(self.b, self.a, np.asarray(x, dtype=float), axis=-1)
+
+    def __repr__(self) -> str:
+        return (f"DiscreteFilter(b={self._b!r}, a={self._a!r}, sample_rate_hz={self.sample_rate_hz!r}, "
+                f"method={self.method!r}, prewarp_hz={self.prewarp_hz!r})")

@@ -185,3 +185,62 @@ def test_tustin_keeps_numerator_coefficients_scipy_would_drop():
     b2, a2 = tustin([2.0**40], den, 2e5)
     np.testing.assert_array_equal(a2, a)
     np.testing.assert_array_equal(b2 / 2.0**40, b)
+
+
+# ------------------------------------------------------------------------------- DiscreteFilter
+
+
+def test_filter_steps_bit_for_bit_as_lfilter_and_resets(rng):
+    from scipy.signal import lfilter
+
+    filt = discretize_reduced(paper_reduced(), FS)
+    force = rng.standard_normal(2000)
+    ref = lfilter(filt.b, filt.a, force)
+    stepped = np.array([filt.step(f) for f in force])
+    # tdf2_step is scipy's recursion in scipy's order of operations: identical doubles.
+    np.testing.assert_array_equal(stepped, ref)
+    np.testing.assert_array_equal(filt.lfilter(force), ref)  # from rest, whatever the state
+    assert filt.state.shape == (2,) and np.any(filt.state != 0)
+    filt.reset()
+    np.testing.assert_array_equal(filt.state, np.zeros(2))
+    assert filt.step(force[0]) == ref[0]
+
+
+def test_filter_normalises_pads_and_keeps_its_coefficients_read_only():
+    from sysid.sampled import DiscreteFilter
+
+    filt = DiscreteFilter([2.0], [2.0, -1.0], 1000.0, prewarp_hz=100)
+    np.testing.assert_array_equal(filt.b, [1.0, 0.0])
+    np.testing.assert_array_equal(filt.a, [1.0, -0.5])
+    assert filt.order == 1 and filt.prewarp_hz == 100.0 and filt.reduced is None
+    np.testing.assert_allclose(filt.poles(), [0.5])
+    np.testing.assert_allclose(filt.response([0.0]), [2.0])  # 1 / (1 - 0.5) at z = 1
+    with pytest.raises(ValueError):
+        filt.b[0] = 3.0
+    assert "prewarp_hz=100.0" in repr(filt)
+
+
+def test_filter_of_the_reduced_model_knows_its_model_and_map():
+    red = paper_reduced()
+    filt = discretize_reduced(red, FS, prewarp_hz=72.0)
+    assert filt.reduced == red and filt.method == "tustin" and filt.prewarp_hz == 72.0
+    b, a = tustin(*red.tf(), FS, prewarp_hz=72.0)
+    np.testing.assert_array_equal(filt.b, b)
+    np.testing.assert_array_equal(filt.a, a)
+    # Tustin's frequency warping: w_d = 2 fs tan(w T/2) ~ w (1 + (w T)^2/12); at 50 Hz the relative
+    # shift is 1e-4 and the resonance (72 Hz, zeta 0.05) amplifies it to ~1e-3.
+    f = np.array([1.0, 10.0, 50.0])
+    np.testing.assert_allclose(discretize_reduced(red, FS).response(f), red.response(f), rtol=2e-3)
+
+
+@pytest.mark.parametrize("b, a, fragment", [
+    ([1.0, 0.0, 0.0], [1.0, -2.0, 1.0201], "outside the unit circle"),  # |p| = 1.01
+    ([1.0, 0.0], [1.0, -1.0], "on or outside"),  # an integrator
+    ([1.0], [0.0, 1.0], "a[0] = 0"),
+    ([float("nan")], [1.0], "finite"),
+])
+def test_filter_refuses_what_it_cannot_run(b, a, fragment):
+    from sysid.sampled import DiscreteFilter
+
+    with pytest.raises(ParameterError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+        DiscreteFilter(b, a, FS)

@@ -1,9 +1,9 @@
 """Discretising the cancellation model for the servo loop (paper Sec. 6: "a Tustin approximation").
 
-One function, :func:`discretize_reduced`, makes the (b, a) that ``teleid export`` writes, that
-``teleid verify`` runs on the logged force, and that :mod:`sysid.teleoperation.internal_loop` evaluates in Eq. 6, so the
-three always agree. :func:`check_stable` is the pole check every filter passes before it is written
-or loaded.
+One function, :func:`discretize_reduced`, makes the filter that ``teleid export`` writes, that
+``teleid verify`` runs on the logged force, and that :mod:`sysid.teleoperation.internal_loop`
+evaluates in Eq. 6, so the three always agree: the Tustin map of :func:`sysid.sampled.tustin`, its
+poles checked by :func:`sysid.sampled.check_stable` before the filter is written or loaded.
 """
 
 from __future__ import annotations
@@ -12,16 +12,14 @@ import numpy as np
 
 from sysid.checks import check_positive
 from sysid.models import ReducedModel
-from sysid.sampled import (
-    DiscreteTF,
-    check_stable,
-    tustin,
-)
+from sysid.sampled import DiscreteFilter, check_stable, tustin
+
+__all__ = ["default_cancellation_filter", "discretize_reduced", "reduced_from_truth", "tustin_ba"]
 
 
 def discretize_reduced(
     reduced: ReducedModel, fs_hz: float, *, prewarp_hz: float | None = None
-) -> DiscreteTF:
+) -> DiscreteFilter:
     """The cancellation filter Ghat(z): Tustin discretisation of Eq. 7 at the loop rate.
 
     Parameters
@@ -31,13 +29,13 @@ def discretize_reduced(
     fs_hz : float
         The servo loop rate [Hz].
     prewarp_hz : float, optional
-        See :func:`tustin`.
+        See :func:`sysid.sampled.tustin`.
 
     Returns
     -------
-    DiscreteTF
-        Second order: b and a have three coefficients each; its poles are checked to lie inside
-        the unit circle.
+    DiscreteFilter
+        Second order: b and a have three coefficients each, its poles inside the unit circle;
+        ``reduced`` is the model given.
 
     Raises
     ------
@@ -49,16 +47,10 @@ def discretize_reduced(
         check_positive(value, f"reduced model {name}")
     b, a = tustin(*reduced.tf(), fs_hz, prewarp_hz=prewarp_hz)
     check_stable(b, a, where="cancellation filter")
-    return DiscreteTF(
-        b=tuple(float(v) for v in b),
-        a=tuple(float(v) for v in a),
-        sample_rate_hz=float(fs_hz),
-        method="tustin",
-        prewarp_hz=None if prewarp_hz is None else float(prewarp_hz),
-    )
+    return DiscreteFilter(b, a, fs_hz, method="tustin", prewarp_hz=prewarp_hz, reduced=reduced)
 
 
-def reduced_from_truth(master) -> "ReducedModel":
+def reduced_from_truth(master) -> ReducedModel:
     """The structural mode of the true Gf as a reduced model (the default cancellation model).
 
     Notes
@@ -68,8 +60,6 @@ def reduced_from_truth(master) -> "ReducedModel":
     with m = 1/n0, b = c1/n0, k = w^2/n0 (paper Eq. 7: the mode the cancellation must capture).
     """
     from scipy.signal import residue
-
-    from sysid.models import ReducedModel
 
     num, den = master.tf()
     r, p, _ = residue(num, den)

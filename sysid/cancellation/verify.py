@@ -44,7 +44,7 @@ from sysid.cancellation.filter_design import discretize_reduced
 from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
 from sysid.io.model_file import ModelFile
-from sysid.sampled import DiscreteTF
+from sysid.sampled import DiscreteFilter
 
 MODE_WINDOW = 0.05  # relative half-width of the "at the structural mode" window
 
@@ -105,7 +105,7 @@ class VerifyResult:
     model_at_mode: float | None
     data_at_mode: float | None
     n_band_bins: int
-    filter: DiscreteTF
+    filter: DiscreteFilter
     model_f_hz: np.ndarray  # a log grid for plotting the model
     model_raw_grid: np.ndarray
     model_cancelled_grid: np.ndarray
@@ -133,7 +133,7 @@ class VerifyResult:
         d = {
             "attenuation": att,
             "warnings": list(self.warnings),
-            "filter": {"b": list(self.filter.b), "a": list(self.filter.a),
+            "filter": {"b": self.filter.b.tolist(), "a": self.filter.a.tolist(),
                        "sample_rate_hz": self.filter.sample_rate_hz, "prewarp_hz": self.filter.prewarp_hz},
             "n_trials": int(self.n_trials),
         }
@@ -176,16 +176,16 @@ def attenuation(raw, cancelled) -> np.ndarray:
         return np.where(cancelled > 0, raw / np.where(cancelled > 0, cancelled, 1.0), np.inf)
 
 
-def cancelled_positions(forces, positions, tf: DiscreteTF) -> np.ndarray:
+def cancelled_positions(forces, positions, tf: DiscreteFilter) -> np.ndarray:
     """x_mu = x - lfilter(b, a, F) per trial (Eq. 5 with the exported filter), shape (trials, n)."""
     from scipy.signal import lfilter
 
     F = np.atleast_2d(np.asarray(forces, dtype=float))
     X = np.atleast_2d(np.asarray(positions, dtype=float))
-    return X - lfilter(np.array(tf.b), np.array(tf.a), F, axis=-1)
+    return X - lfilter(tf.b, tf.a, F, axis=-1)
 
 
-def model_responses(model: ModelFile, tf: DiscreteTF, f_hz) -> tuple[np.ndarray, np.ndarray]:
+def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz) -> tuple[np.ndarray, np.ndarray]:
     """(Gf, Gf - Ghat) at ``f_hz`` in the filter's sampled domain.
 
     Gf is sampled as the fit sampled it (zero-order hold, or the continuous response for a
@@ -254,7 +254,7 @@ def default_band(model: ModelFile, fs_hz: float, *, limit_hz: list[float] = ()) 
     return (float(lo), float(hi)), source
 
 
-def _check_filter_rate(tf: DiscreteTF, fs_hz: float, what: str) -> None:
+def _check_filter_rate(tf: DiscreteFilter, fs_hz: float, what: str) -> None:
     if abs(tf.sample_rate_hz - fs_hz) > 1e-9 * fs_hz:
         raise InputError(
             f"the filter runs at {tf.sample_rate_hz:g} Hz but {what} at {fs_hz:g} Hz; export it at "
@@ -263,7 +263,7 @@ def _check_filter_rate(tf: DiscreteTF, fs_hz: float, what: str) -> None:
 
 
 def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float | None = None,
-              f_hz=None, filter_tf: DiscreteTF | None = None) -> tuple[StabilityReport, DiscreteTF]:
+              f_hz=None, cancellation_filter: DiscreteFilter | None = None) -> tuple[StabilityReport, DiscreteFilter]:
     """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``."""
     from sysid.teleoperation.internal_loop import (
         Compensation,
@@ -277,11 +277,11 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
         raise InputError(f"{model.source}: the loop analysis needs both the full and the reduced model")
     lam = check_positive(lam, "lam")
     fs = testbed.loop.rate_hz
-    if filter_tf is None:
+    if cancellation_filter is None:
         tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
     else:
-        _check_filter_rate(filter_tf, fs, "the testbed's loop")
-        tf = filter_tf
+        _check_filter_rate(cancellation_filter, fs, "the testbed's loop")
+        tf = cancellation_filter
     if f_hz is None:
         f_hz = default_grid(fs, n=20000)
     L_std = contact_loop_response(model.full, testbed, f_hz)
@@ -322,7 +322,7 @@ def verify(
     lam: float = 1.0,
     prewarp_hz: float | None = None,
     smooth: int = 5,
-    filter_tf: DiscreteTF | None = None,
+    cancellation_filter: DiscreteFilter | None = None,
 ) -> VerifyResult:
     """Model- and data-based attenuation of the internal loop, with warnings and (optionally) stability.
 
@@ -342,7 +342,7 @@ def verify(
         Prewarp of the Tustin map, as given to ``teleid export``.
     smooth : int
         ETFE boxcar width in bins (as ``teleid fit --smooth``).
-    filter_tf : DiscreteTF, optional
+    cancellation_filter : DiscreteFilter, optional
         An exported filter (``teleid export``, :func:`sysid.io.filter_file.load_filter`) to verify instead
         of discretising the model's reduced model; its rate must be the logs' rate (and the
         testbed's loop rate, with ``testbed``).
@@ -371,18 +371,18 @@ def verify(
     fs = float(recording.sample_rate_hz)
     if band_hz is not None:
         band_hz = check_band(band_hz, fs)
-    if filter_tf is None:
+    if cancellation_filter is None:
         tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
     else:
         if prewarp_hz is not None:
             raise ParameterError("give either a filter or a prewarp frequency, not both (the filter has its own)")
-        _check_filter_rate(filter_tf, fs, "the logs")
+        _check_filter_rate(cancellation_filter, fs, "the logs")
         if testbed is not None:
-            _check_filter_rate(filter_tf, testbed.loop.rate_hz, "the testbed's loop")
-        tf = filter_tf
+            _check_filter_rate(cancellation_filter, testbed.loop.rate_hz, "the testbed's loop")
+        tf = cancellation_filter
     stab = None
     if testbed is not None:
-        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, filter_tf=filter_tf)
+        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, cancellation_filter=cancellation_filter)
 
     for t in recording.trials:
         if np.all(t.force == t.force[0]):

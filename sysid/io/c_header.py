@@ -9,11 +9,9 @@ import re
 import numpy as np
 
 from sysid.io.atomic import write_text_atomic
-from sysid.io.filter_file import (
-    DiscreteFilter,
-)
-from sysid.models import ReducedModel
-from sysid.sampled import DiscreteTF, check_stable
+from sysid.sampled import DiscreteFilter, check_stable
+
+__all__ = ["c_header", "comment_safe", "write_c_header"]
 
 _UNSAFE = re.compile(r"[^\x20-\x7e]")
 
@@ -46,25 +44,20 @@ def _c_double(v: float) -> str:
     return r
 
 
-def c_header(filt: DiscreteFilter | DiscreteTF, *, model_source: str = "", reduced: ReducedModel | None = None,
-             provenance: dict | None = None, guard: str = "TELEID_CANCEL_H") -> str:
-    """A self-contained C99 header implementing the cancellation filter (issue 4 contract).
+def c_header(filt: DiscreteFilter, *, model_source: str = "", provenance: dict | None = None,
+             guard: str = "TELEID_CANCEL_H") -> str:
+    """A self-contained C99 header implementing the cancellation filter.
 
     The header defines ``teleid_cancel_t`` (the delay line), ``teleid_cancel_init`` and
     ``teleid_cancel_step`` (one sample: applied force [N] in, predicted induced position [m] out),
     in transposed direct form II with double arithmetic, in lfilter's order of operations (see
-    :class:`DiscreteFilter`). It includes no header and calls no library function. Coefficients
-    are printed with ``repr``, the shortest literal that reads back to the same double. Every
-    string copied into the comment passes :func:`comment_safe`.
+    :func:`sysid.sampled.tdf2_step`). It includes no header and calls no library function.
+    Coefficients are printed with ``repr``, the shortest literal that reads back to the same
+    double. The filter's reduced model, ``model_source`` and ``provenance`` go into the comment,
+    every string through :func:`comment_safe`.
     """
-    if isinstance(filt, DiscreteFilter):
-        b, a = list(filt._b), list(filt._a)
-        fs, prewarp = filt.sample_rate_hz, filt.prewarp_hz
-        reduced = reduced or filt.reduced
-        provenance = provenance if provenance is not None else filt.provenance
-    else:
-        b, a = list(filt.b), list(filt.a)
-        fs, prewarp = filt.sample_rate_hz, filt.prewarp_hz
+    b, a = [float(v) for v in filt.b], [float(v) for v in filt.a]
+    fs, prewarp, reduced = filt.sample_rate_hz, filt.prewarp_hz, filt.reduced
     check_stable(b, a, where="cancellation filter")
     if a[0] != 1.0:
         raise ValueError("c_header expects a normalised filter (a[0] = 1)")
@@ -148,5 +141,6 @@ def c_header(filt: DiscreteFilter | DiscreteTF, *, model_source: str = "", reduc
 
 
 def write_c_header(path, text: str, *, force: bool = False) -> None:
+    """Write the header text of :func:`c_header` atomically."""
     write_text_atomic(path, text, force=force)
 

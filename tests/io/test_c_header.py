@@ -13,9 +13,9 @@ from scipy.signal import lfilter
 from cli.main import cli
 from sysid.cancellation.filter_design import discretize_reduced
 from sysid.io.c_header import c_header, comment_safe
-from sysid.io.filter_file import DiscreteFilter
 from sysid.io.model_file import model_dict
 from sysid.models import ReducedModel
+from sysid.sampled import DiscreteFilter
 from sysid.testbed import DEFAULT_TESTBED
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
@@ -67,8 +67,7 @@ def run_driver(exe: Path, force: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("prewarp_hz", [None, 72.0])
 def test_header_matches_lfilter_on_random_force(tmp_path, rng, prewarp_hz):
     tf = discretize_reduced(truth_reduced(), 5000.0, prewarp_hz=prewarp_hz)
-    filt = DiscreteFilter(*tf.ba, 5000.0, prewarp_hz=prewarp_hz, reduced=truth_reduced())
-    exe = build(tmp_path, c_header(filt, model_source="MODEL.json", provenance={"command": "export"}))
+    exe = build(tmp_path, c_header(tf, model_source="MODEL.json", provenance={"command": "export"}))
     force = rng.standard_normal(5000) * 2.0
     got = run_driver(exe, force)
     ref = lfilter(tf.b, tf.a, force)
@@ -94,11 +93,11 @@ def test_header_of_a_higher_order_filter_uses_its_loop(tmp_path, rng):
 def test_coefficients_are_printed_to_round_trip():
     tf = discretize_reduced(truth_reduced(), 5000.0)
     text = c_header(tf)
-    for v in tf.b + tf.a:
+    for v in [*tf.b, *tf.a]:
         assert repr(float(v)) in text
     line = next(s for s in text.splitlines() if "static const double b[" in s)
     values = [float(x) for x in line.split("{")[1].split("}")[0].split(",")]
-    assert values == list(tf.b)
+    assert values == tf.b.tolist()
 
 
 def test_header_has_no_includes_and_no_allocation():

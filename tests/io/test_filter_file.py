@@ -6,14 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from scipy.signal import bilinear, lfilter
+from scipy.signal import bilinear
 
 from cli.main import cli
 from sysid.cancellation.filter_design import discretize_reduced
 from sysid.errors import InputError
-from sysid.io.filter_file import DiscreteFilter, filter_dict, load_filter, write_filter
+from sysid.io.filter_file import filter_dict, load_filter, write_filter
 from sysid.io.model_file import LoopSpec, load_model, model_dict
 from sysid.models import ReducedModel
+from sysid.sampled import DiscreteFilter
 from sysid.testbed import DEFAULT_TESTBED
 
 FS = 5000.0
@@ -118,7 +119,7 @@ def test_model_bad_files(tmp_path, content, fragment):
 def test_filter_json_round_trips(tmp_path):
     red = truth_reduced()
     tf = discretize_reduced(red, FS, prewarp_hz=72.0)
-    written = write_filter(tmp_path / "f.json", tf, reduced=red, provenance={"command": "test"})
+    written = write_filter(tmp_path / "f.json", tf, provenance={"command": "test"})
     d = json.loads((tmp_path / "f.json").read_text())
     assert d == written
     assert d["schema"] == "teleid-filter" and d["schema_version"] == 1 and d["method"] == "tustin"
@@ -129,22 +130,13 @@ def test_filter_json_round_trips(tmp_path):
     np.testing.assert_array_equal(filt.b, tf.b)
     np.testing.assert_array_equal(filt.a, tf.a)
     assert filt.sample_rate_hz == FS and filt.prewarp_hz == 72.0 and filt.reduced == red
+    assert filt.method == "tustin" and type(filt) is type(tf)  # one filter class, written and read
     # sos describes the same filter (tf2sos of a biquad: one section equal to (b, a)).
     np.testing.assert_allclose(np.ravel(d["sos"]), list(tf.b) + list(tf.a), rtol=1e-12)
 
 
-def test_write_filter_refuses_unstable(tmp_path):
-    from sysid.errors import ParameterError
-    from sysid.sampled import DiscreteTF
-
-    bad = DiscreteTF(b=(1.0, 0.0, 0.0), a=(1.0, -2.0, 1.0201), sample_rate_hz=FS)  # |p| = 1.01
-    with pytest.raises(ParameterError, match="unit circle"):
-        write_filter(tmp_path / "f.json", bad, reduced=None)
-    assert not (tmp_path / "f.json").exists()
-
-
 def _filter_file(tmp_path, mutate) -> Path:
-    d = filter_dict(discretize_reduced(truth_reduced(), FS), reduced=truth_reduced())
+    d = filter_dict(discretize_reduced(truth_reduced(), FS))
     mutate(d)
     p = tmp_path / "f.json"
     p.write_text(json.dumps(d))
@@ -179,7 +171,7 @@ def test_load_filter_refuses_bad_files(tmp_path, mutate, fragment):
 
 def test_load_filter_refuses_nan_and_garbage(tmp_path):
     p = tmp_path / "f.json"
-    d = filter_dict(discretize_reduced(truth_reduced(), FS), reduced=None)
+    d = filter_dict(DiscreteFilter(*discretize_reduced(truth_reduced(), FS).ba, FS))
     p.write_text(json.dumps(d).replace('"b": [', '"b": [NaN, ', 1).replace(
         '"sos"', '"x"'))
     with pytest.raises(InputError, match="not finite|not a number"):
@@ -187,36 +179,6 @@ def test_load_filter_refuses_nan_and_garbage(tmp_path):
     p.write_bytes(b"\x89PNG\r\n\x1a\n\x00\xff")
     with pytest.raises(InputError, match="UTF-8"):
         load_filter(p)
-
-
-# ---------------------------------------------------------------------------------------- stepper
-
-
-def test_stepper_equals_lfilter_bit_for_bit(rng):
-    filt = DiscreteFilter(*discretize_reduced(truth_reduced(), FS).ba, FS)
-    force = rng.standard_normal(2000)
-    ref = lfilter(filt.b, filt.a, force)
-    stepped = np.array([filt.step(f) for f in force])
-    # Same recursion, same order of operations as scipy's C loop: identical doubles.
-    np.testing.assert_array_equal(stepped, ref)
-    np.testing.assert_array_equal(filt.lfilter(force), ref)
-    filt.reset()
-    np.testing.assert_array_equal(filt.state, np.zeros(2))
-    assert filt.step(force[0]) == ref[0]
-
-
-def test_stepper_response_is_the_reduced_model_at_low_frequency():
-    red = truth_reduced()
-    filt = DiscreteFilter(*discretize_reduced(red, FS).ba, FS)
-    f = np.array([1.0, 10.0, 50.0])
-    # Tustin's frequency warping: w_d = 2 fs tan(w T/2) ~ w (1 + (w T)^2/12); at 50 Hz the relative
-    # shift is 1e-4 and the resonance (72 Hz, zeta 0.05) amplifies it to ~1e-3.
-    np.testing.assert_allclose(filt.response(f), red.response(f), rtol=2e-3)
-
-
-def test_stepper_refuses_unstable_coefficients():
-    with pytest.raises(Exception, match="unit circle"):
-        DiscreteFilter([1.0, 0.0, 0.0], [1.0, -2.0, 1.0201], FS)
 
 
 # ------------------------------------------------------------------------------------------ CLI
