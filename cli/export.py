@@ -46,6 +46,10 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
     if rate_hz is None:
         rate_hz = mf.loop.rate_hz if mf.loop is not None else DEFAULT_RATE_HZ
     tf = discretize_reduced(mf.reduced, rate_hz, prewarp_hz=prewarp_hz)
+    if mf.tuned_for_loop and mf.tuned_prewarp_hz != tf.prewarp_hz:
+        click.echo(f"warning: {model} was tuned (fit --loop) for a Tustin filter {_prewarp(mf.tuned_prewarp_hz)}; "
+                   f"this one is {_prewarp(tf.prewarp_hz)}, a filter whose stability the tuning did not check "
+                   f"(export with {_prewarp_option(mf.tuned_prewarp_hz)})", err=True)
     prov = provenance(
         command_line(),
         model=str(model),
@@ -69,3 +73,11 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
     click.echo("  a = [" + ", ".join(f"{v:.10g}" for v in filt.a) + "]")
     click.echo(f"  poles |z| = {', '.join(f'{abs(p):.6f}' for p in poles)} (inside the unit circle)")
     click.echo(f"Wrote {output}" + (f" and {c_header_path}" if c_header_path else ""))
+
+
+def _prewarp(prewarp_hz) -> str:
+    return "without prewarp" if prewarp_hz is None else f"prewarped at {prewarp_hz:g} Hz"
+
+
+def _prewarp_option(prewarp_hz) -> str:
+    return "no --prewarp-hz" if prewarp_hz is None else f"--prewarp-hz {prewarp_hz:g}"

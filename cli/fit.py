@@ -27,6 +27,8 @@ LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor curre
               help="Fit band of the full model [Hz] (default: every trustworthy bin).")
 @click.option("--loop", "loop_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="TESTBED.json: tune the reduced model for the largest worst-case stable force gain.")
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+              help="With --loop: tune for the filter `teleid export --prewarp-hz` will make [Hz].")
 @click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
 @click.option("--input", "input_name", default=None, help="Force column/variable of CSV or MATLAB logs (a*b: product).")
 @click.option("--output", "output_name", default=None, help="Output column/variable of CSV or MATLAB logs.")
@@ -47,8 +49,9 @@ LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor curre
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the paper's Fig. 10 as PNG.")
 @force_option
-def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, which, input_name, output_name,
-        output_kind, position_unit, force_unit, rate_hz, delay, detrend, intersample, etfe_path, plot_path, force):
+def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, prewarp_hz, which, input_name,
+        output_name, output_kind, position_unit, force_unit, rate_hz, delay, detrend, intersample, etfe_path, plot_path,
+        force):
     """Estimate the master's frequency response from LOG files and fit its models (paper Sec. 5).
 
     The ETFE is the paper's: per trial DFT(position)/DFT(force), averaged in the complex domain,
@@ -56,6 +59,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     model (Fig. 7a) and the reduced cancellation model (Eq. 7) are fitted to it.
     """
     from sysid.cancellation.loop_tuning import tune_reduced_for_loop
+    from sysid.checks import check_prewarp
     from sysid.errors import FitError, InputError
     from sysid.identification.etfe import etfe_from_recording, thin_response
     from sysid.identification.full_fit import fit_full
@@ -75,6 +79,9 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         testbed = load_testbed(loop_path)
         if which == "full":
             raise click.UsageError("--loop tunes the reduced model; it needs --model reduced or both")
+        check_prewarp(prewarp_hz, testbed.loop.rate_hz)
+    elif prewarp_hz is not None:
+        raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     rec = read_log(list(logs), input_name=input_name, output_name=output_name, output_kind=output_kind,
                    rate_hz=rate_hz)
     rec = _with_units(rec, logs, position_unit, force_unit)
@@ -100,7 +107,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
             if testbed is not None:
                 if not full.supported:
                     raise FitError(f"--loop needs a supported full-model fit: {full.message}")
-                reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path))
+                reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path),
+                                                prewarp_hz=prewarp_hz)
         elif not full.supported:
             raise FitError(f"the full model is not supported by the data: {full.message}")
     except FitError as exc:  # name the logs the data came from

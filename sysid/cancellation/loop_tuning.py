@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sysid.checks import check_prewarp
 from sysid.errors import FitError
 from sysid.identification.full_fit import FullFit
 from sysid.identification.reduced_fit import SIGN_MARGIN, ReducedFit
@@ -47,14 +48,16 @@ def grip_set(master: FullModel, hand_mass_kg: float) -> list[FullModel]:
 
 
 def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_path: str = "",
-                          n_grid: int = 2500) -> ReducedFit:
+                          prewarp_hz: float | None = None, n_grid: int = 2500) -> ReducedFit:
     """Choose (m, b, k) maximising the worst-case predicted stable force gain over :func:`grip_set`.
 
     The paper's "future work": the cancellation model is chosen for the loop it will run in rather
     than for its fit. The objective is min over the 27 grips of lambda_max, the Nyquist limit of the
     discrete contact loop with cancellation (Eq. 6 with the slave on the wall, the loop rate and its
-    delay; :mod:`sysid.teleoperation.internal_loop`), the model discretised by Tustin at ``testbed.loop.rate_hz`` exactly
-    as export does (:func:`sysid.sampled.tustin`).
+    delay; :mod:`sysid.teleoperation.internal_loop`), the model discretised by Tustin at
+    ``testbed.loop.rate_hz`` exactly as export does (:func:`sysid.sampled.tustin`), prewarped at
+    ``prewarp_hz`` when export is to prewarp (``teleid export --prewarp-hz``; recorded in
+    ``tuned_for_loop``, and export warns when its prewarp differs).
 
     Search: Gf_zoh of every grip and the slave's Gs are evaluated once on the loop's frequency
     grid, and each candidate costs one filter response and 27 crossing searches
@@ -88,6 +91,7 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     if full is None or full.model is None or not full.supported:
         raise FitError("--loop needs a supported full-model fit (the grips are variants of it)")
     rate = testbed.loop.rate_hz
+    prewarp_hz = check_prewarp(prewarp_hz, rate)
     grips = grip_set(full.model, testbed.user.mass)
     grid = default_grid(rate, n=n_grid)
     zi = np.exp(-2j * np.pi * grid / rate)
@@ -101,11 +105,11 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     Gn = master_zoh_response(full.model, f_band, rate)
 
     def worst_of(model: ReducedModel) -> float:
-        Gh = tustin_response(*model.tf(), grid, rate)  # = the exported filter's response
+        Gh = tustin_response(*model.tf(), grid, rate, prewarp_hz=prewarp_hz)  # = the exported filter's
         return min(min(lambda_max_from_response(grid, (Gf - Gh) * Gs).lambda_max, cap) for Gf in Gfs)
 
     def max_re(model: ReducedModel) -> float:
-        return float(np.max(np.real(tustin_response(*model.tf(), f_band, rate) / Gn)))
+        return float(np.max(np.real(tustin_response(*model.tf(), f_band, rate, prewarp_hz=prewarp_hz) / Gn)))
 
     def from_theta(theta) -> ReducedModel:
         m, fr, zeta = np.exp(theta)
@@ -147,13 +151,14 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     model = from_theta(best_theta)
 
     def official(cand: ReducedModel | None, master: FullModel) -> float:
-        comp = Compensation() if cand is None else Compensation(cancel_ba=tustin(*cand.tf(), rate))
+        comp = Compensation() if cand is None else Compensation(cancel_ba=tustin(*cand.tf(), rate, prewarp_hz=prewarp_hz))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
 
-    Gh = filter_response(*tustin(*model.tf(), rate), f_band, rate)
+    Gh = filter_response(*tustin(*model.tf(), rate, prewarp_hz=prewarp_hz), f_band, rate)
     safe = None if safe_theta is None else from_theta(safe_theta)
     info = {
         "testbed": testbed_path,
+        "prewarp_hz": prewarp_hz,  # the Tustin prewarp of the filter the tuning evaluated
         # Eq. 6's sign rule is not imposed (docstring): both optima are reported.
         "sign_rule": {
             "imposed": False,

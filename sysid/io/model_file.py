@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sysid.checks import check_band, check_number, check_positive, check_rate
+from sysid.checks import check_band, check_number, check_positive, check_prewarp, check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import json_safe
 from sysid.models import (
@@ -80,6 +80,11 @@ class ModelFile:
     intersample : {"zoh", "bl"}
         How the fit sampled the model (``etfe.intersample``): "zoh" (force held over each period,
         the default) or "bl" (band-limited input: the continuous response).
+    tuned_for_loop : bool
+        The reduced model was tuned to a contact loop (``teleid fit --loop``) rather than fitted.
+    tuned_prewarp_hz : float or None
+        The Tustin prewarp of the filter that tuning evaluated (``reduced.tuned_for_loop.prewarp_hz``;
+        None without prewarp, and for files that predate the key): the filter to export.
     source : str
         The file name, for messages.
     raw : dict
@@ -96,6 +101,8 @@ class ModelFile:
     resonances_hz: tuple[float, ...] = ()
     full_delay_s: float = 0.0
     intersample: str = "zoh"
+    tuned_for_loop: bool = False
+    tuned_prewarp_hz: float | None = None
     source: str = "model"
     units: dict = field(default_factory=lambda: dict(DEFAULT_UNITS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
@@ -169,7 +176,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
             delay_s = _finite(sec["delay_s"], "full.delay_s", source)
             if not 0 <= delay_s < 1:
                 raise InputError(f"{source}: full.delay_s = {delay_s!r} must lie in [0, 1) s")
-    reduced = reduced_band = None
+    reduced = reduced_band = tuning = None
     if d["reduced"] is not None:
         sec = _section(d["reduced"], "reduced", source)
         params = _parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source)
@@ -177,6 +184,8 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         reduced_band = _band(sec, "reduced", source, fs)
         if sec.get("resonance_hz") is not None:
             _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
+        if sec.get("tuned_for_loop") is not None:
+            tuning = _section(sec["tuned_for_loop"], "reduced.tuned_for_loop", source)
     if full is None and reduced is None:
         raise InputError(f"{source}: holds neither a full nor a reduced model (both sections are null)")
 
@@ -191,6 +200,11 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         if delay < 0 or delay != int(delay) or delay > 1000:
             raise InputError(f"{source}: loop.delay_samples = {delay!r} must be a whole number of samples (0-1000)")
         loop = LoopSpec(rate_hz=rate, delay_samples=int(delay))
+    tuned_prewarp = None
+    if tuning is not None and tuning.get("prewarp_hz") is not None:
+        where = f"{source}: reduced.tuned_for_loop.prewarp_hz"
+        tuned_prewarp = (check_prewarp(tuning["prewarp_hz"], loop.rate_hz, where, error=InputError)
+                         if loop is not None else check_positive(tuning["prewarp_hz"], where, error=InputError))
 
     intersample = "zoh"
     etfe_sec = d.get("etfe")
@@ -211,6 +225,8 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         resonances_hz=resonances,
         full_delay_s=delay_s,
         intersample=intersample,
+        tuned_for_loop=tuning is not None,
+        tuned_prewarp_hz=tuned_prewarp,
         source=source,
         raw=d,
     )
