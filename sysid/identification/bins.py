@@ -1,11 +1,38 @@
-"""Which ETFE bins a fit may use, and how they are weighted: shared by the full and the reduced fit."""
+"""Which ETFE bins a fit may use, and how they are weighted: shared by the full and the reduced fit.
+
+A fit compares a model with the unsmoothed trial mean ``raw_response`` over the trustworthy bins of
+its band (:func:`trusted_bins`, :func:`fit_bins`), each bin weighted by
+
+    w_k / (sigma_k^2 + (rho |G_k|)^2),
+
+sigma_k the ETFE's standard error, rho = :data:`MODEL_ERROR_FLOOR` a floor for model error (relative
+to the smoothed magnitude, so that a bin made small by noise gains no weight), and
+w_k = (f_{k+1} - f_{k-1}) / (2 f_k) (:func:`log_weights`) so that every decade weighs the same however
+many bins it has.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from sysid.checks import check_band
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
+
+__all__ = [
+    "MIN_FIT_BINS",
+    "MODEL_ERROR_FLOOR",
+    "NO_CONVERGENCE_HINT",
+    "NO_DATA_HINT",
+    "FitBins",
+    "fit_bins",
+    "log_weights",
+    "relative_rms",
+    "select_bins",
+    "trusted_bins",
+]
 
 MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
 
@@ -23,6 +50,7 @@ NO_CONVERGENCE_HINT = ("hint: fit over a band where the response is well above t
 
 
 def log_weights(f_hz: np.ndarray) -> np.ndarray:
+    """w_k = (f_{k+1} - f_{k-1}) / (2 f_k), normalised to mean 1 (end bins mirrored)."""
     f = np.asarray(f_hz, dtype=float)
     if f.size < 2:
         return np.ones_like(f)
@@ -56,6 +84,7 @@ def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
 
 
 def select_bins(fr: FrequencyResponse, band, trusted: np.ndarray) -> np.ndarray:
+    """The trusted bins inside ``band`` (a boolean mask); at least :data:`MIN_FIT_BINS` or FitError."""
     lo, hi = band
     sel = (fr.f_hz >= lo) & (fr.f_hz <= hi) & trusted
     if sel.sum() < MIN_FIT_BINS:
@@ -66,3 +95,51 @@ def select_bins(fr: FrequencyResponse, band, trusted: np.ndarray) -> np.ndarray:
         )
     return sel
 
+
+
+@dataclass(frozen=True)
+class FitBins:
+    """What a fit sees of an ETFE over its band (module docstring).
+
+    Attributes
+    ----------
+    band_hz : (lo, hi)
+        The band, checked.
+    f_hz, response, smoothed, magnitude : (n,) arrays
+        Frequencies [Hz], unsmoothed (``raw_response``) and smoothed response [m/N] and the
+        smoothed magnitude of the selected bins.
+    sigma : (n,) float
+        sqrt(sigma_k^2 + (rho |G_k|)^2), the denominator of the weights.
+    log_weight : (n,) float
+        :func:`log_weights` of ``f_hz``.
+    fs_hz : float
+    intersample : {"zoh", "bl"}
+    """
+
+    band_hz: tuple[float, float]
+    f_hz: np.ndarray
+    response: np.ndarray
+    smoothed: np.ndarray
+    magnitude: np.ndarray
+    sigma: np.ndarray
+    log_weight: np.ndarray
+    fs_hz: float
+    intersample: str
+
+
+def fit_bins(fr: FrequencyResponse, band, trusted: np.ndarray | None = None) -> FitBins:
+    """The selected bins of ``fr`` in ``band`` (checked: 0 < lo < hi <= Nyquist) with their weights."""
+    band = check_band(band, fr.sample_rate_hz)
+    sel = select_bins(fr, band, trusted_bins(fr) if trusted is None else trusted)
+    f = fr.f_hz[sel]
+    return FitBins(
+        band_hz=band,
+        f_hz=f,
+        response=fr.raw_response[sel],
+        smoothed=fr.response[sel],
+        magnitude=fr.magnitude[sel],
+        sigma=np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2),
+        log_weight=log_weights(f),
+        fs_hz=fr.sample_rate_hz,
+        intersample=fr.intersample,
+    )

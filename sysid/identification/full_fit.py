@@ -1,7 +1,8 @@
 """Fit of the full master model to an ETFE (paper Sec. 5, Fig. 7a), and what both fits share.
 
-The reduced cancellation model (Fig. 7b, Eq. 7) is fitted in :mod:`sysid.identification.reduced_fit`, which uses
-the band checks, bin selection, weights and the full model's response defined here.
+The reduced cancellation model (Fig. 7b, Eq. 7) is fitted in :mod:`sysid.identification.reduced_fit`;
+both take their bins and weights from :mod:`sysid.identification.bins` and solve with
+:mod:`sysid.identification.least_squares`.
 
 Sampling convention. The log records position[k] = xm(kT) before force[k] acts and the force is
 held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discretisation of its
@@ -18,10 +19,7 @@ weighted complex least squares (``scipy.optimize.least_squares``, real and imagi
 
     r_k = sqrt(w_k) (G_zoh(f_k; p) e^{-j w_k tau} - G_k) / sqrt(sigma_k^2 + (rho |G_k|)^2)
 
-over the trustworthy band: sigma_k the ETFE's standard error, rho = 2 % a floor for model error
-(relative to the smoothed magnitude, so that a bin made small by noise gains no weight),
-w_k = (f_{k+1} - f_{k-1}) / (2 f_k) so that every decade weighs the same however many bins it has.
-The start comes from features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2),
+over the trustworthy band (sigma_k, rho and w_k: :mod:`sysid.identification.bins`). The start comes from features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2),
 the structural peak and the antiresonance of |G| w^2, and the low-frequency compliance 1/ku,
 which fix mm, km, mh, ku through the exact relations of the 4th-order model
 
@@ -37,22 +35,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sysid.checks import check_band
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import (
     MIN_FIT_BINS,
-    MODEL_ERROR_FLOOR,
     NO_CONVERGENCE_HINT,
     NO_DATA_HINT,
-    log_weights,
+    FitBins,
+    fit_bins,
     relative_rms,
-    select_bins,
     trusted_bins,
 )
+from sysid.identification.least_squares import best_of_starts, standard_errors
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
 from sysid.identification.sampled_models import full_response, reduced_response
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, ReducedModel
+
+__all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "FullFit", "fit_full"]
 
 # Relative rms misfit above which the full model is "not supported". Linear simulated devices give
 # 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model order or
@@ -61,6 +60,9 @@ MAX_SUPPORTED_NRMSE = 0.5
 
 
 MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
+
+
+MAX_DELAY_SAMPLES = 20  # fit_full(delay=True): the latency searched, 0 to this many sample periods
 
 
 @dataclass(frozen=True)
@@ -80,10 +82,74 @@ class FullFit:
     antiresonance_hz: float = float("nan")
 
 
-def _features(fr: FrequencyResponse, sel: np.ndarray):
-    """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance."""
-    f = fr.f_hz[sel]
-    H = np.abs(fr.response[sel]) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
+@dataclass(frozen=True)
+class _Features:
+    """What the start values are computed from (:func:`_structural_features`)."""
+
+    structural_hz: float
+    antiresonance_hz: float
+    motor_mass: float
+    compliance: float
+
+
+def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFit:
+    """Fit the six physical parameters of the full model to ``fr`` (module docstring).
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+    band : (lo_hz, hi_hz), optional
+        Fit band; default the trustworthy bins up to 0.45 of the sample rate.
+    delay : bool
+        Fit a pure delay tau >= 0 as well (measurement latency), up to 20 samples.
+
+    Returns
+    -------
+    FullFit
+        ``supported=False`` (and ``model=None`` when no fit was attempted) with the reason when the
+        data do not show the model's two modes.
+
+    Examples
+    --------
+    A noise-free log of the bundled testbed (modes at 3.0 and 72.0 Hz):
+
+    >>> from sysid.identification.etfe import etfe
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.identification.full_fit import fit_full
+    >>> from sysid.simulated_rig import simulate_master
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> exc = swept_sine(SweepDesign())  # the paper's 3 s sweep at 5 kHz
+    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
+    >>> full = fit_full(etfe(exc.force_n, x, exc.sample_rate_hz))
+    >>> full.supported, [round(f, 1) for f in full.resonances_hz]
+    (True, [3.0, 72.0])
+    """
+    trusted = trusted_bins(fr)
+    bins = fit_bins(fr, _default_band(fr, trusted) if band is None else band, trusted)
+    features = _structural_features(bins)
+    if features is None:
+        lo, hi = bins.band_hz
+        return FullFit(
+            model=None, uncertainties={}, band_hz=bins.band_hz, nrmse=float("nan"), supported=False,
+            message=(f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no peak "
+                     "with an antiresonance below it, so the data do not support the two-mass model"),
+        )
+    return _judged(bins, features, _fitted(bins, features, delay), delay)
+
+
+def _default_band(fr: FrequencyResponse, trusted: np.ndarray) -> tuple[float, float]:
+    f_ok = fr.f_hz[trusted]
+    if f_ok.size < MIN_FIT_BINS:
+        raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed); "
+                       f"{NO_DATA_HINT}")
+    return float(f_ok[0]), float(min(f_ok[-1], 0.45 * fr.sample_rate_hz))
+
+
+def _structural_features(bins: FitBins) -> _Features | None:
+    """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance; None
+    without a peak that has an antiresonance below it."""
+    f = bins.f_hz
+    H = np.abs(bins.smoothed) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
     # Resample log H on a log-frequency grid (60 per decade) so peak tests do not depend on df.
     grid = np.geomspace(f[0], f[-1], max(int(60 * np.log10(f[-1] / f[0])), 8))
     logH = np.interp(np.log(grid), np.log(f), np.log(np.maximum(H, 1e-300)))
@@ -103,13 +169,15 @@ def _features(fr: FrequencyResponse, sel: np.ndarray):
             continue
         best = (grid[p], grid[a])
         break
-    top = f >= f[-1] / 1.5 if best is None else f >= max(2.0 * best[0], f[-1] / 1.5)
+    if best is None:
+        return None
+    top = f >= max(2.0 * best[0], f[-1] / 1.5)
     if top.sum() < 3:
         top = f >= np.quantile(f, 0.8)
-    mm = float(np.median(1.0 / H[top]))
     low = f <= f[0] * 1.5
-    compliance = float(np.median(np.abs(fr.response[sel][low])))
-    return best, mm, compliance
+    return _Features(structural_hz=float(best[0]), antiresonance_hz=float(best[1]),
+                     motor_mass=float(np.median(1.0 / H[top])),
+                     compliance=float(np.median(np.abs(bins.smoothed[low]))))
 
 
 def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.ndarray:
@@ -126,121 +194,56 @@ def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.
     return np.array([mm, mh, km, bm, ku, bu])
 
 
-def _single_mode_cost(f, G, sw, fs, intersample, m0, f_res) -> float:
-    """Least-squares cost of the best 1/(m s^2 + b s + k) under the full fit's weights."""
-    from scipy.optimize import least_squares
-
-    def resid(theta):
-        r = (reduced_response(ReducedModel(*np.exp(theta)), f, fs, intersample=intersample) - G) * sw
-        return np.concatenate([r.real, r.imag])
-
-    best = np.inf
-    k0 = m0 * (2 * np.pi * f_res) ** 2
-    for scale in (1.0, 3.0):  # the motor mass alone, or more of the mass moving
-        for zeta in (0.03, 0.3):
-            m = m0 * scale
-            theta0 = np.log([m, 2 * zeta * np.sqrt(k0 * scale * m), k0 * scale])
-            try:
-                best = min(best, least_squares(resid, theta0, x_scale="jac", max_nfev=200).cost)
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-    return float(best)
-
-
-def _damping_ratios(model: FullModel) -> tuple[tuple, tuple]:
-    modes = model.modes()
-    return tuple(m.frequency_hz for m in modes), tuple(m.damping_ratio for m in modes)
-
-
-def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFit:
-    """Fit the six physical parameters of the full model to ``fr`` (module docstring).
-
-    Parameters
-    ----------
-    fr : FrequencyResponse
-    band : (lo_hz, hi_hz), optional
-        Fit band; default the trustworthy bins up to 0.45 of the sample rate.
-    delay : bool
-        Fit a pure delay tau >= 0 as well (measurement latency), up to 20 samples.
-
-    Returns
-    -------
-    FullFit
-        ``supported=False`` (and ``model=None`` when no fit was attempted) with the reason when the
-        data do not show the model's two modes.
-    """
-    from scipy.optimize import least_squares
-
-    fs = fr.sample_rate_hz
-    trusted = trusted_bins(fr)
-    if band is None:
-        f_ok = fr.f_hz[trusted]
-        if f_ok.size < MIN_FIT_BINS:
-            raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed); "
-                       f"{NO_DATA_HINT}")
-        band = (float(f_ok[0]), float(min(f_ok[-1], 0.45 * fs)))
-    band = check_band(band, fr.sample_rate_hz)
-    sel = select_bins(fr, band, trusted)
-    f = fr.f_hz[sel]
-    G = fr.raw_response[sel]
-    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2)
-    sw = np.sqrt(log_weights(f)) / sigma
-
-    feat, mm0, compliance = _features(fr, sel)
-    if feat is None:
-        return FullFit(
-            model=None, uncertainties={}, band_hz=band, nrmse=float("nan"), supported=False,
-            message=(
-                f"no structural resonance in {band[0]:.3g}-{band[1]:.3g} Hz: |G| w^2 shows no peak "
-                "with an antiresonance below it, so the data do not support the two-mass model"
-            ),
-        )
-    f_struct, f_anti = feat
-
-    def model_of(theta):
-        return FullModel.from_vector(np.exp(theta[:6]))
+def _fitted(bins: FitBins, features: _Features, delay: bool):
+    """The weighted complex least squares of the module docstring from four damping starts."""
+    f, G, fs = bins.f_hz, bins.response, bins.fs_hz
+    sw = np.sqrt(bins.log_weight) / bins.sigma
 
     def resid(theta):
         tau = theta[6] if delay else 0.0
-        r = (full_response(model_of(theta), f, fs, tau, intersample=fr.intersample) - G) * sw
+        r = (full_response(FullModel.from_vector(np.exp(theta[:6])), f, fs, tau, intersample=bins.intersample) - G) * sw
         return np.concatenate([r.real, r.imag])
 
-    best = None
+    lb, ub = np.full(6, -np.inf), np.full(6, np.inf)
+    if delay:
+        lb, ub = np.append(lb, 0.0), np.append(ub, MAX_DELAY_SAMPLES / fs)
+    starts = []
     for zs in (0.02, 0.1):
         for zh in (0.2, 0.6):
-            p0 = _full_from_features(mm0, f_struct, f_anti, compliance, zs, zh)
-            theta0 = np.log(p0)
-            lb, ub = np.full(6, -np.inf), np.full(6, np.inf)
-            if delay:
-                theta0 = np.append(theta0, 0.0)
-                lb, ub = np.append(lb, 0.0), np.append(ub, 20.0 / fs)
-            try:
-                sol = least_squares(resid, theta0, bounds=(lb, ub), x_scale="jac", max_nfev=400,
-                                    xtol=1e-10, ftol=1e-10)
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-            if best is None or sol.cost < best.cost:
-                best = sol
+            theta0 = np.log(_full_from_features(features.motor_mass, features.structural_hz,
+                                                features.antiresonance_hz, features.compliance, zs, zh))
+            starts.append(np.append(theta0, 0.0) if delay else theta0)
+    best = best_of_starts(resid, starts, bounds=(lb, ub), max_nfev=400, xtol=1e-10, ftol=1e-10)
     if best is None or not np.isfinite(best.cost):
         raise FitError(f"the full-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
-    theta = best.x
-    model = model_of(theta)
-    tau = float(theta[6]) if delay else 0.0
-    Gm = full_response(model, f, fs, tau, intersample=fr.intersample)
-    w = log_weights(f)
-    nrmse = relative_rms(Gm, G, fr.magnitude[sel], w)
-    # 1-sigma from the Jacobian, scaled by the residual variance (the weights are relative).
-    J = best.jac
-    dof = max(J.shape[0] - J.shape[1], 1)
-    s2 = 2 * best.cost / dof
-    try:
-        cov = np.linalg.pinv(J.T @ J) * s2
-    except np.linalg.LinAlgError:
-        cov = np.full((J.shape[1], J.shape[1]), np.inf)
-    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    return best
+
+
+def _judged(bins: FitBins, features: _Features, sol, delay: bool) -> FullFit:
+    """The fitted model with its uncertainties, and whether the data support it."""
+    model = FullModel.from_vector(np.exp(sol.x[:6]))
+    tau = float(sol.x[6]) if delay else 0.0
+    Gm = full_response(model, bins.f_hz, bins.fs_hz, tau, intersample=bins.intersample)
+    nrmse = relative_rms(Gm, bins.response, bins.magnitude, bins.log_weight)
+    sd = standard_errors(sol.jac, sol.fun)
     params = model.vector()
     unc = {n: float(params[i] * sd[i]) for i, n in enumerate(FULL_PARAMETER_NAMES)}
-    res_hz, zetas = _damping_ratios(model)
+    modes = model.modes()
+    res_hz, zetas = tuple(m.frequency_hz for m in modes), tuple(m.damping_ratio for m in modes)
+    messages = _doubts(bins, features, model, unc, res_hz, nrmse, sol.cost)
+    supported = not messages
+    return FullFit(
+        model=model, uncertainties=unc, band_hz=bins.band_hz, nrmse=nrmse, supported=supported,
+        message="fit supported by the data" if supported else "; ".join(messages), delay_s=tau,
+        delay_uncertainty_s=float(sd[6]) if delay else 0.0, resonances_hz=res_hz, damping_ratios=zetas,
+        antiresonance_hz=features.antiresonance_hz,
+    )
+
+
+def _doubts(bins: FitBins, features: _Features, model: FullModel, unc: dict, res_hz: tuple, nrmse: float,
+            cost: float) -> list[str]:
+    """Why the data do not support the fitted two-mass model (empty when they do)."""
+    band = bins.band_hz
     messages = []
     if len(res_hz) < 2:
         messages.append("the fitted model has fewer than two resonant modes")
@@ -248,6 +251,7 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
         messages.append(f"the fitted structural resonance {res_hz[-1]:.4g} Hz lies outside the band")
     if nrmse > MAX_SUPPORTED_NRMSE:
         messages.append(f"normalised error {nrmse:.2f} exceeds {MAX_SUPPORTED_NRMSE}")
+    params = model.vector()
     rel = np.array([unc[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
@@ -255,17 +259,30 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFi
     # explain clearly less (weighted squared error at least MIN_ORDER_GAIN times larger); else the
     # second mode is not in the data (e.g. a one-mode device whose low-frequency noise the extra
     # mode absorbs).
-    single_cost = _single_mode_cost(f, G, sw, fs, fr.intersample, mm0, f_struct)
-    if single_cost < MIN_ORDER_GAIN * best.cost:
+    single_cost = _single_mode_cost(bins, features)
+    if single_cost < MIN_ORDER_GAIN * cost:
         messages.append(
             f"a single mass-spring-damper explains the data almost as well (weighted error "
-            f"{single_cost / max(best.cost, 1e-300):.2f}x the two-mass model's, below {MIN_ORDER_GAIN:g}x)"
+            f"{single_cost / max(cost, 1e-300):.2f}x the two-mass model's, below {MIN_ORDER_GAIN:g}x)"
         )
-    supported = not messages
-    message = "fit supported by the data" if supported else "; ".join(messages)
-    return FullFit(
-        model=model, uncertainties=unc, band_hz=band, nrmse=nrmse, supported=supported,
-        message=message, delay_s=tau, delay_uncertainty_s=float(sd[6]) if delay else 0.0,
-        resonances_hz=res_hz, damping_ratios=zetas, antiresonance_hz=float(f_anti),
-    )
+    return messages
 
+
+def _single_mode_cost(bins: FitBins, features: _Features) -> float:
+    """Least-squares cost of the best 1/(m s^2 + b s + k) under the full fit's weights."""
+    f, G, fs = bins.f_hz, bins.response, bins.fs_hz
+    sw = np.sqrt(bins.log_weight) / bins.sigma
+
+    def resid(theta):
+        r = (reduced_response(ReducedModel(*np.exp(theta)), f, fs, intersample=bins.intersample) - G) * sw
+        return np.concatenate([r.real, r.imag])
+
+    m0 = features.motor_mass
+    k0 = m0 * (2 * np.pi * features.structural_hz) ** 2
+    starts = []
+    for scale in (1.0, 3.0):  # the motor mass alone, or more of the mass moving
+        for zeta in (0.03, 0.3):
+            m = m0 * scale
+            starts.append(np.log([m, 2 * zeta * np.sqrt(k0 * scale * m), k0 * scale]))
+    best = best_of_starts(resid, starts, max_nfev=200)
+    return np.inf if best is None else float(best.cost)

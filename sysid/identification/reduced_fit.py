@@ -38,20 +38,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sysid.checks import check_band
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import (
     MIN_FIT_BINS,
-    MODEL_ERROR_FLOOR,
     NO_CONVERGENCE_HINT,
     NO_DATA_HINT,
-    log_weights,
+    FitBins,
+    fit_bins,
     relative_rms,
-    select_bins,
     trusted_bins,
 )
 from sysid.identification.full_fit import FullFit
+from sysid.identification.least_squares import (
+    best_of_starts,
+    central_jacobian,
+    standard_errors,
+)
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
 from sysid.identification.sampled_models import (
     cancellation_response,
@@ -155,73 +158,6 @@ def _reduced_from_theta(theta) -> ReducedModel:
     return ReducedModel(m, 2 * zeta * np.sqrt(k * m), k)
 
 
-def _fit_reduced_no_full_model(fr: FrequencyResponse, band, margin: float) -> ReducedFit:
-    """The reduced fit without a supported full model (Silverbox, EMPS): least squares with a soft
-    penalty keeping |Gf - Ghat| <= (1 - margin)|Gf| against the ETFE (raw for averaged periods,
-    smoothed otherwise). Eq. 6's sign rule is not imposed: its only reference would be the
-    noisy ETFE, which made it infeasible (Silverbox SNLS) or biased (a simulated rigid axis:
-    4.8 kg for 2.5 kg),
-    and these devices have no structural mode whose phase could turn the cancelled loop."""
-    from scipy.optimize import least_squares
-
-    fs = fr.sample_rate_hz
-    sel = select_bins(fr, band, trusted_bins(fr))
-    f = fr.f_hz[sel]
-    G = fr.raw_response[sel]
-    if fr.leakage == "periodic":
-        ref = G  # steady-state periods: the raw mean is already clean
-    else:
-        ref = fr.response[sel]
-    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2)
-    lw = log_weights(f)
-    sw = np.sqrt(lw) / sigma
-    pw = PENALTY_WEIGHT * np.sqrt(lw)
-
-    H = np.abs(G) * (2 * np.pi * f) ** 2
-    top = f >= np.quantile(f, 0.8)
-    m0 = float(np.median(1.0 / H[top]))
-    peak = int(np.argmax(H))
-    f_res = float(f[peak]) if 0 < peak < f.size - 1 else f[0] / 10.0
-    k0 = m0 * (2 * np.pi * f_res) ** 2
-
-    def model_of(theta):
-        return ReducedModel(*np.exp(theta))
-
-    def resid(theta):
-        Gh = cancellation_response(model_of(theta), f, fs, intersample=fr.intersample)
-        r = (Gh - G) * sw
-        rho = Gh / ref
-        over = np.abs(1.0 - rho) - (1.0 - margin)  # |Gf - Ghat| <= (1 - margin)|Gf|
-        return np.concatenate([r.real, r.imag, pw * np.maximum(over, 0.0)])
-
-    best = None
-    for zeta in (0.02, 0.1, 0.4):
-        for kscale in (1.0, 0.5):
-            theta0 = np.log([m0, 2 * zeta * np.sqrt(k0 * kscale * m0), k0 * kscale])
-            try:
-                sol = least_squares(resid, theta0, x_scale="jac", max_nfev=300)
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-            if best is None or sol.cost < best.cost:
-                best = sol
-    if best is None:
-        raise FitError(f"the reduced-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
-    model = model_of(best.x)
-    Gh = cancellation_response(model, f, fs, intersample=fr.intersample)
-    nrmse = relative_rms(Gh, G, fr.magnitude[sel], lw)
-    over = float(np.max(np.abs(ref - Gh) / np.abs(ref)))
-    J = best.jac[: 2 * f.size]
-    dof = max(J.shape[0] - 3, 1)
-    r = best.fun[: 2 * f.size]
-    cov = np.linalg.pinv(J.T @ J) * (r @ r) / dof
-    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-    p = np.exp(best.x)
-    unc = {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
-    return ReducedFit(model=model, uncertainties=unc, band_hz=band, nrmse=nrmse, max_overestimate=over,
-                      max_re_ratio=float(np.max(np.real(Gh / ref))), sign_margin=margin,
-                      notes=("no supported full model: Eq. 6's sign rule not imposed",))
-
-
 def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
                 margin: float | None = None) -> ReducedFit:
     """Fit Ghat = 1/(m s^2 + b s + k) to ``fr`` over ``band``, accurate at the structural mode and
@@ -265,35 +201,34 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     from it: see SIGN_MARGIN). It is evaluated on the fit's bins plus
     a 200-point log grid over the band, so gaps in the trustworthy data leave it checked.
     """
-    from scipy.optimize import minimize
-
-    fs = fr.sample_rate_hz
     if band is None:
         band = default_reduced_band(full, fr)
-    band = check_band(band, fr.sample_rate_hz)
-    if not (full is not None and full.supported and full.model is not None):
-        return _fit_reduced_no_full_model(fr, band, NO_FULL_MODEL_MARGIN if margin is None else margin)
-    margin = SIGN_MARGIN if margin is None else float(margin)
-    sel = select_bins(fr, band, trusted_bins(fr))
-    f = fr.f_hz[sel]
-    G = fr.raw_response[sel]
+    bins = fit_bins(fr, band)
+    if full is None or not full.supported or full.model is None:
+        return _fit_without_full_model(bins, NO_FULL_MODEL_MARGIN if margin is None else float(margin),
+                                       periodic=fr.leakage == "periodic")
+    return _fit_sign_safe(bins, full, SIGN_MARGIN if margin is None else float(margin))
+
+
+def _fit_sign_safe(bins: FitBins, full: FullFit, margin: float) -> ReducedFit:
+    """The constrained fit of :func:`fit_reduced`'s Notes, reference Gf the full model."""
+    from scipy.optimize import minimize
+
+    assert full.model is not None
+    f, G, fs, band = bins.f_hz, bins.response, bins.fs_hz, bins.band_hz
     fc = np.union1d(f, np.geomspace(band[0], band[1], 200))
-    ref = full_response(full.model, fc, fs, full.delay_s, intersample=fr.intersample)
-    sigma = np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2)
-    lw = log_weights(f)
+    ref = full_response(full.model, fc, fs, full.delay_s, intersample=bins.intersample)
 
     H = np.abs(G) * (2 * np.pi * f) ** 2
     top = f >= np.quantile(f, 0.8)
     m0 = float(np.median(1.0 / H[top]))
     f_res = full.resonances_hz[-1]
     emphasis = 1.0 + MODE_EMPHASIS * np.exp(-0.5 * (np.log(f / f_res) / MODE_WIDTH) ** 2)
-    sw = np.sqrt(lw * emphasis) / sigma
+    sw = np.sqrt(bins.log_weight * emphasis) / bins.sigma
     scale = float(np.sum(np.abs(G * sw) ** 2))
 
     def response(model, freqs):
-        if fr.intersample != "zoh":
-            return model.response(freqs)
-        return tustin_response(*model.tf(), freqs, fs)
+        return _filter_response(model, freqs, bins)
 
     def objective(theta):
         r = (response(_reduced_from_theta(theta), f) - G) * sw
@@ -311,52 +246,94 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         # Gf above the mode) at the mode; on the fixtures all nine of (x1, x1.75, x3) x zeta (0.02,
         # 0.1, 0.4) reached the same optimum, zeta 0.02 in the fewest iterations.
         for mscale in (1.0, 1.0 / 0.57, 3.0):
-            for zeta in (0.02,):
-                theta0 = np.log([m0 * mscale, f_start, zeta])
-                try:
-                    sol = minimize(objective, theta0, method="SLSQP", bounds=bounds,
-                                   constraints=[{"type": "ineq", "fun": slack}],
-                                   options={"maxiter": 200, "ftol": 1e-10})
-                except (ValueError, np.linalg.LinAlgError):
-                    continue
-                if not np.all(np.isfinite(sol.x)) or not np.isfinite(sol.fun):
-                    continue
-                feasible = float(np.min(slack(sol.x))) >= -1e-6
-                key = (not feasible, sol.fun if feasible else -float(np.min(slack(sol.x))))
-                if best is None or key < best[0]:
-                    best = (key, sol)
+            theta0 = np.log([m0 * mscale, f_start, 0.02])
+            try:
+                sol = minimize(objective, theta0, method="SLSQP", bounds=bounds,
+                               constraints=[{"type": "ineq", "fun": slack}],
+                               options={"maxiter": 200, "ftol": 1e-10})
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            if not np.all(np.isfinite(sol.x)) or not np.isfinite(sol.fun):
+                continue
+            feasible = float(np.min(slack(sol.x))) >= -1e-6
+            key = (not feasible, sol.fun if feasible else -float(np.min(slack(sol.x))))
+            if best is None or key < best[0]:
+                best = (key, sol)
     if best is None:
         raise FitError(f"the reduced-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
     feasible = not best[0][0]
-    sol = best[1]
-    model = _reduced_from_theta(sol.x)
-    Gh = response(model, f)
-    nrmse = relative_rms(Gh, G, fr.magnitude[sel], lw)
+    model = _reduced_from_theta(best[1].x)
+    nrmse = relative_rms(response(model, f), G, bins.magnitude, bins.log_weight)
     ratio = response(model, fc) / ref
-    over = float(np.max(np.abs(1.0 - ratio)))
     max_re = float(np.max(ratio.real))
-    notes = ()
+    notes: tuple[str, ...] = ()
     if not feasible:
         notes = (f"no 1/(m s^2 + b s + k) keeps Re(Ghat/Gf) <= {1 - margin:g} on the band "
                  f"(closest: {max_re:.3f}); Eq. 6 changes sign somewhere on it",)
-    # 1-sigma from the Jacobian of the unemphasised, unconstrained residuals (log parameters).
-    sw0 = np.sqrt(lw) / sigma
+    return ReducedFit(model=model, uncertainties=_uncertainties(model, bins), band_hz=band, nrmse=nrmse,
+                      max_overestimate=float(np.max(np.abs(1.0 - ratio))), max_re_ratio=max_re,
+                      sign_margin=margin, notes=notes)
+
+
+def _uncertainties(model: ReducedModel, bins: FitBins) -> dict[str, float]:
+    """1-sigma errors of (m, b, k) from the Jacobian of the unemphasised, unconstrained residuals in
+    log parameters (:func:`sysid.identification.least_squares.standard_errors`)."""
+    sw0 = np.sqrt(bins.log_weight) / bins.sigma
     p = np.array([model.mass, model.damping, model.stiffness])
 
     def resid(logp):
-        r = (response(ReducedModel(*np.exp(logp)), f) - G) * sw0
+        r = (_filter_response(ReducedModel(*np.exp(logp)), bins.f_hz, bins) - bins.response) * sw0
         return np.concatenate([r.real, r.imag])
 
-    r0 = resid(np.log(p))
-    J = np.empty((r0.size, 3))
-    for i in range(3):
-        d = np.zeros(3)
-        d[i] = 1e-6
-        J[:, i] = (resid(np.log(p) + d) - resid(np.log(p) - d)) / 2e-6
-    dof = max(r0.size - 3, 1)
-    cov = np.linalg.pinv(J.T @ J) * (r0 @ r0) / dof
-    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
-    unc = {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
-    return ReducedFit(model=model, uncertainties=unc, band_hz=band, nrmse=nrmse,
-                      max_overestimate=over, max_re_ratio=max_re, sign_margin=margin, notes=notes)
+    sd = standard_errors(central_jacobian(resid, np.log(p)), resid(np.log(p)))
+    return {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
 
+
+def _filter_response(model: ReducedModel, f_hz, bins: FitBins) -> np.ndarray:
+    """Ghat as the fit compares it: the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_response`),
+    the continuous model for band-limited data."""
+    if bins.intersample != "zoh":
+        return model.response(f_hz)
+    return tustin_response(*model.tf(), f_hz, bins.fs_hz)
+
+
+def _fit_without_full_model(bins: FitBins, margin: float, *, periodic: bool) -> ReducedFit:
+    """The reduced fit without a supported full model (Silverbox, EMPS): least squares with a soft
+    penalty keeping |Gf - Ghat| <= (1 - margin)|Gf| against the ETFE (raw for averaged periods,
+    smoothed otherwise). Eq. 6's sign rule is not imposed: its only reference would be the
+    noisy ETFE, which made it infeasible (Silverbox SNLS) or biased (a simulated rigid axis:
+    4.8 kg for 2.5 kg), and these devices have no structural mode whose phase could turn the
+    cancelled loop."""
+    f, G, fs = bins.f_hz, bins.response, bins.fs_hz
+    ref = G if periodic else bins.smoothed  # steady-state periods: the raw mean is already clean
+    sw = np.sqrt(bins.log_weight) / bins.sigma
+    pw = PENALTY_WEIGHT * np.sqrt(bins.log_weight)
+
+    H = np.abs(G) * (2 * np.pi * f) ** 2
+    top = f >= np.quantile(f, 0.8)
+    m0 = float(np.median(1.0 / H[top]))
+    peak = int(np.argmax(H))
+    f_res = float(f[peak]) if 0 < peak < f.size - 1 else f[0] / 10.0
+    k0 = m0 * (2 * np.pi * f_res) ** 2
+
+    def resid(theta):
+        Gh = cancellation_response(ReducedModel(*np.exp(theta)), f, fs, intersample=bins.intersample)
+        r = (Gh - G) * sw
+        over = np.abs(1.0 - Gh / ref) - (1.0 - margin)  # |Gf - Ghat| <= (1 - margin)|Gf|
+        return np.concatenate([r.real, r.imag, pw * np.maximum(over, 0.0)])
+
+    starts = [np.log([m0, 2 * zeta * np.sqrt(k0 * kscale * m0), k0 * kscale])
+              for zeta in (0.02, 0.1, 0.4) for kscale in (1.0, 0.5)]
+    best = best_of_starts(resid, starts, max_nfev=300)
+    if best is None:
+        raise FitError(f"the reduced-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
+    model = ReducedModel(*np.exp(best.x))
+    Gh = cancellation_response(model, f, fs, intersample=bins.intersample)
+    n = 2 * f.size  # the data's residuals, without the penalty's
+    sd = standard_errors(best.jac[:n], best.fun[:n])
+    p = np.exp(best.x)
+    return ReducedFit(model=model, uncertainties={name: float(p[i] * sd[i]) for i, name in enumerate(REDUCED_PARAMETER_NAMES)},
+                      band_hz=bins.band_hz, nrmse=relative_rms(Gh, G, bins.magnitude, bins.log_weight),
+                      max_overestimate=float(np.max(np.abs(ref - Gh) / np.abs(ref))),
+                      max_re_ratio=float(np.max(np.real(Gh / ref))), sign_margin=margin,
+                      notes=("no supported full model: Eq. 6's sign rule not imposed",))
