@@ -68,7 +68,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.io.atomic import check_outputs, write_json_atomic
     from sysid.io.etfe_file import write_etfe
     from sysid.io.logs import read_log
-    from sysid.io.model_file import model_document, units_for_log
+    from sysid.io.model_file import LoopSpec, model_document, units_for_log
     from sysid.io.provenance import provenance
 
     check_outputs([out, etfe_path, plot_path], force=force)
@@ -114,13 +114,13 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     except FitError as exc:  # name the logs the data came from
         raise FitError(f"{where}: {exc}") from None
 
-    doc = model_document(fr, full if which in ("full", "both") else None, full, reduced, testbed,
-                         provenance(command_line(), inputs=[str(p) for p in logs],
-                                    options={**options, "band_hz": band_hz, "full_band_hz": full_band_hz,
-                                             "loop": None if loop_path is None else str(loop_path),
-                                             "model": which, "delay": delay, "intersample": fr.intersample,
-                                             "input": input_name, "output": output_name,
-                                             "output_kind": rec.output_kind, "rate_hz": rate_hz}),
+    prov = provenance(command_line(), inputs=[str(p) for p in logs],
+                      options={**options, "band_hz": band_hz, "full_band_hz": full_band_hz,
+                               "loop": None if loop_path is None else str(loop_path), "model": which,
+                               "delay": delay, "intersample": fr.intersample, "input": input_name,
+                               "output": output_name, "output_kind": rec.output_kind, "rate_hz": rate_hz})
+    loop = None if testbed is None else LoopSpec(testbed.loop.rate_hz, testbed.loop.delay_samples)
+    doc = model_document(fr, full, reduced, write_full=which in ("full", "both"), loop=loop, provenance=prov,
                          units=units_for_log(rec.position_unit, rec.force_unit))
     if etfe_path is not None:
         write_etfe(etfe_path, fr, attrs={"tool_version": doc["provenance"]["tool_version"],

@@ -56,3 +56,10 @@ class FrequencyResponse:
         """Bin spacing [Hz]."""
         return self.sample_rate_hz / self.record_samples
 
+    def to_dict(self) -> dict:
+        """MODEL.json's ``etfe`` section: how the estimate was made, and its bins' extent."""
+        return {"estimator": self.estimator, "smooth_bins": self.smooth_bins, "log_smooth": self.log_smooth,
+                "leakage": self.leakage, "n_records": self.n_trials, "n_bins": int(self.f_hz.size),
+                "period_samples": self.period_samples, "intersample": self.intersample,
+                "f_hz": [float(self.f_hz[0]), float(self.f_hz[-1])]}
+

@@ -43,6 +43,7 @@ import numpy as np
 from sysid.cancellation.filter_design import discretize_reduced
 from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
+from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
 from sysid.sampled import DiscreteFilter
 
@@ -83,6 +84,23 @@ class StabilityReport:
     margins_standard: LoopMargins
     margins_cancellation: LoopMargins
 
+    def to_dict(self) -> dict:
+        """verify's ``stability`` section (infinite margins stay floats until json_safe)."""
+        return {
+            "lambda_max_standard": self.lambda_max_standard,
+            "lambda_max_cancellation": self.lambda_max_cancellation,
+            "ratio": self.ratio,
+            "frequency_standard_hz": self.frequency_standard_hz,
+            "frequency_cancellation_hz": self.frequency_cancellation_hz,
+            "rate_hz": self.rate_hz,
+            "delay_samples": self.delay_samples,
+            "margins": {
+                name: {"lambda": m.lam, "gain_margin": m.gain_margin, "phase_margin_deg": m.phase_margin_deg,
+                       "crossover_hz": m.crossover_hz}
+                for name, m in (("standard", self.margins_standard), ("cancellation", self.margins_cancellation))
+            },
+        }
+
 
 @dataclass(frozen=True)
 class VerifyResult:
@@ -115,17 +133,18 @@ class VerifyResult:
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """The ``--json`` object (issue 4 contract plus extra keys; non-finite numbers as null)."""
+        """The ``--json`` object (README: ``attenuation``, ``warnings``, ``stability`` and more keys);
+        non-finite numbers become null (:func:`sysid.io.atomic.json_safe`)."""
         att = {
             "band_hz": [float(self.band_hz[0]), float(self.band_hz[1])],
             "band_source": self.band_source,
-            "model_min": _num(self.model_min),
-            "model_median": _num(self.model_median),
-            "data_min": _num(self.data_min),
-            "data_median": _num(self.data_median),
-            "structural_hz": _num(self.structural_hz),
-            "model_at_mode": _num(self.model_at_mode),
-            "data_at_mode": _num(self.data_at_mode),
+            "model_min": self.model_min,
+            "model_median": self.model_median,
+            "data_min": self.data_min,
+            "data_median": self.data_median,
+            "structural_hz": self.structural_hz,
+            "model_at_mode": self.model_at_mode,
+            "data_at_mode": self.data_at_mode,
             "mode_window": MODE_WINDOW,
             "n_bins": int(self.n_band_bins),
             "sample_rate_hz": float(self.filter.sample_rate_hz),
@@ -138,34 +157,9 @@ class VerifyResult:
             "n_trials": int(self.n_trials),
         }
         if self.stability is not None:
-            s = self.stability
-            d["stability"] = {
-                "lambda_max_standard": _num(s.lambda_max_standard),
-                "lambda_max_cancellation": _num(s.lambda_max_cancellation),
-                "ratio": _num(s.ratio),
-                "frequency_standard_hz": _num(s.frequency_standard_hz),
-                "frequency_cancellation_hz": _num(s.frequency_cancellation_hz),
-                "rate_hz": s.rate_hz,
-                "delay_samples": s.delay_samples,
-                "margins": {
-                    name: {
-                        "lambda": m.lam,
-                        "gain_margin": _num(m.gain_margin),
-                        "phase_margin_deg": _num(m.phase_margin_deg),
-                        "crossover_hz": _num(m.crossover_hz),
-                    }
-                    for name, m in (("standard", s.margins_standard), ("cancellation", s.margins_cancellation))
-                },
-            }
+            d["stability"] = self.stability.to_dict()
         d.update(self.extra)
-        return d
-
-
-def _num(v):
-    if v is None:
-        return None
-    v = float(v)
-    return v if np.isfinite(v) else None
+        return json_safe(d)
 
 
 def attenuation(raw, cancelled) -> np.ndarray:

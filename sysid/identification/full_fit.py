@@ -81,6 +81,28 @@ class FullFit:
     damping_ratios: tuple = ()
     antiresonance_hz: float = float("nan")
 
+    def to_dict(self) -> dict | None:
+        """MODEL.json's ``full`` section: None unless the fit is supported (readers would use it)."""
+        if self.model is None or not self.supported:
+            return None
+        return {
+            "parameters": self.model.parameters(),
+            "uncertainties": self.uncertainties,
+            "resonances_hz": list(self.resonances_hz),
+            "damping_ratios": list(self.damping_ratios),
+            "band_hz": list(self.band_hz),
+            "delay_s": self.delay_s,
+            "quality": {"nrmse": self.nrmse, "supported": bool(self.supported), "message": self.message},
+        }
+
+    def verdict_dict(self, *, with_rejected_fit: bool = True) -> dict:
+        """MODEL.json's ``full_verdict``: supported or not and why, with a rejected fit for the record."""
+        d: dict = {"supported": bool(self.supported), "message": self.message}
+        if with_rejected_fit and self.model is not None and not self.supported:
+            d["rejected_fit"] = {"parameters": self.model.parameters(), "resonances_hz": list(self.resonances_hz),
+                                 "nrmse": self.nrmse}
+        return d
+
 
 @dataclass(frozen=True)
 class _Features:

@@ -104,6 +104,21 @@ class ReducedFit:
     tuned_for_loop: dict | None = None
     notes: tuple = field(default_factory=tuple)
 
+    def to_dict(self) -> dict:
+        """MODEL.json's ``reduced`` section."""
+        return {
+            "parameters": self.model.parameters(),
+            "uncertainties": self.uncertainties,
+            "resonance_hz": self.model.resonance_hz,
+            "damping_ratio": self.model.damping_ratio,
+            "band_hz": list(self.band_hz),
+            "quality": {"nrmse": self.nrmse, "max_overestimate": self.max_overestimate,
+                        # Eq. 6 keeps its sign on the band where Re(Ghat/Gf) < 1
+                        "max_re_ratio": self.max_re_ratio, "sign_limit": 1.0 - self.sign_margin,
+                        "notes": list(self.notes)},
+            "tuned_for_loop": self.tuned_for_loop,
+        }
+
 
 def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[float, float]:
     """The band the reduced model must match, around the structural mode (Sec. 4 of the paper).

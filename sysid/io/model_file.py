@@ -55,6 +55,9 @@ class LoopSpec:
     rate_hz: float
     delay_samples: int
 
+    def to_dict(self) -> dict:
+        return {"rate_hz": float(self.rate_hz), "delay_samples": int(self.delay_samples)}
+
 
 @dataclass(frozen=True)
 class ModelFile:
@@ -351,54 +354,39 @@ def model_dict(
             "tuned_for_loop": None,
         }
     if loop is not None:
-        d["loop"] = {"rate_hz": float(loop.rate_hz), "delay_samples": int(loop.delay_samples)}
+        d["loop"] = loop.to_dict()
     return d
 
-def model_document(fr, full_out, full, reduced, testbed, prov, units=None) -> dict:
-    """The MODEL.json object (contract: issue 3); ``units`` from :func:`units_for_log`."""
-    units = dict(DEFAULT_UNITS) if units is None else units
+def model_document(fr, full, reduced, *, write_full: bool = True, loop: LoopSpec | None = None,
+                   provenance: dict, units: dict | None = None) -> dict:
+    """The MODEL.json object ``teleid fit`` writes (module docstring), from the results' own sections.
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+        The ETFE (its ``to_dict()`` is the ``etfe`` section).
+    full : FullFit
+        The full fit; its verdict is always written, its model (``to_dict()``) when ``write_full``
+        and supported.
+    reduced : ReducedFit or None
+        The reduced fit (``to_dict()``), None when not fitted.
+    loop : LoopSpec, optional
+        The servo loop a model was tuned for.
+    provenance : dict
+    units : dict, optional
+        From :func:`units_for_log`; default m and N.
+    """
     doc = {
         "schema": MODEL_SCHEMA,
         "schema_version": MODEL_SCHEMA_VERSION,
-        "units": units,
+        "units": dict(DEFAULT_UNITS) if units is None else units,
         "sample_rate_hz": fr.sample_rate_hz,
-        "full": None,
-        "reduced": None,
-        "etfe": {"estimator": fr.estimator, "smooth_bins": fr.smooth_bins, "log_smooth": fr.log_smooth,
-                 "leakage": fr.leakage, "n_records": fr.n_trials, "n_bins": int(fr.f_hz.size), "period_samples": fr.period_samples,
-                 "intersample": fr.intersample, "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]},
-        "full_verdict": {"supported": bool(full.supported), "message": full.message},
+        "full": full.to_dict() if write_full else None,
+        "reduced": None if reduced is None else reduced.to_dict(),
+        "etfe": fr.to_dict(),
+        "full_verdict": full.verdict_dict(with_rejected_fit=write_full),
     }
-    if full_out is not None and full_out.model is not None and not full_out.supported:
-        # Written for the record but not as "full": readers would otherwise use a rejected model.
-        doc["full_verdict"]["rejected_fit"] = {"parameters": full_out.model.parameters(),
-                                               "resonances_hz": list(full_out.resonances_hz),
-                                               "nrmse": full_out.nrmse}
-    if full_out is not None and full_out.model is not None and full_out.supported:
-        doc["full"] = {
-            "parameters": full_out.model.parameters(),
-            "uncertainties": full_out.uncertainties,
-            "resonances_hz": list(full_out.resonances_hz),
-            "damping_ratios": list(full_out.damping_ratios),
-            "band_hz": list(full_out.band_hz),
-            "delay_s": full_out.delay_s,
-            "quality": {"nrmse": full_out.nrmse, "supported": bool(full_out.supported),
-                        "message": full_out.message},
-        }
-    if reduced is not None:
-        doc["reduced"] = {
-            "parameters": reduced.model.parameters(),
-            "uncertainties": reduced.uncertainties,
-            "resonance_hz": reduced.model.resonance_hz,
-            "damping_ratio": reduced.model.damping_ratio,
-            "band_hz": list(reduced.band_hz),
-            "quality": {"nrmse": reduced.nrmse, "max_overestimate": reduced.max_overestimate,
-                        # Eq. 6 keeps its sign on the band where Re(Ghat/Gf) < 1
-                        "max_re_ratio": reduced.max_re_ratio, "sign_limit": 1.0 - reduced.sign_margin,
-                        "notes": list(reduced.notes)},
-            "tuned_for_loop": reduced.tuned_for_loop,
-        }
-    if testbed is not None:
-        doc["loop"] = {"rate_hz": testbed.loop.rate_hz, "delay_samples": testbed.loop.delay_samples}
-    doc["provenance"] = prov
+    if loop is not None:
+        doc["loop"] = loop.to_dict()
+    doc["provenance"] = provenance
     return json_safe(doc)
