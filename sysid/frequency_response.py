@@ -6,6 +6,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = ["ESTIMATORS", "INTERSAMPLE", "LEAKAGE_METHODS", "FrequencyResponse"]
+
+ESTIMATORS = ("etfe", "h1")  # the paper's mean of DFT ratios, or cross- over auto-spectrum
+
+
+LEAKAGE_METHODS = ("transient", "line", "none")  # for a non-periodic record; "periodic" otherwise
+
+
+INTERSAMPLE = ("zoh", "bl")  # force held by a DAC (teleid logs), or band-limited and sampled
+
 
 @dataclass(frozen=True)
 class FrequencyResponse:

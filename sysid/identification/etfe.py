@@ -31,7 +31,7 @@ import numpy as np
 
 from sysid.checks import check_choice, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
-from sysid.frequency_response import FrequencyResponse
+from sysid.frequency_response import ESTIMATORS, INTERSAMPLE, LEAKAGE_METHODS, FrequencyResponse
 from sysid.identification.leakage import (
     LRM_HALF_WIDTH,
     hermite_minus_line_spectrum,
@@ -48,13 +48,6 @@ from sysid.identification.periodic import (
     periodic_run,
 )
 
-ESTIMATORS = ("etfe", "h1")
-
-
-LEAKAGE_METHODS = ("transient", "line", "none")
-
-
-INTERSAMPLE = ("zoh", "bl")  # force held by a DAC (teleid logs), or band-limited and sampled
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:

@@ -1,12 +1,51 @@
-"""The ETFE as an HDF5 file (``teleid fit --etfe-out``)."""
+"""The ETFE as an HDF5 file (``teleid fit --etfe-out``): its schema, writer and validating reader.
+
+Schema ``teleid-etfe``, version 1. Root attributes ``schema``, ``schema_version``,
+``sample_rate_hz`` and how the estimate was made (``estimator``, ``smooth_bins``, ``log_smooth``,
+``leakage``, ``n_trials``, ``n_periods``, ``period_samples``, ``output_kind``, ``record_samples``,
+``intersample``: the fields of :class:`~sysid.frequency_response.FrequencyResponse`) plus provenance;
+1-D datasets over the kept bins, each with a ``unit``: ``f_hz`` [Hz], ``response`` and
+``raw_response`` (complex) [m/N], ``magnitude`` [m/N], ``phase`` [rad], ``uncertainty`` [m/N],
+``coherence`` [1] and ``input_power`` [N^2].
+
+Files written before ``input_power`` and the attributes after ``n_trials`` existed read with NaN
+input power and the defaults of :class:`~sysid.frequency_response.FrequencyResponse`.
+"""
 
 from __future__ import annotations
 
-from sysid.frequency_response import FrequencyResponse
+from pathlib import Path
+
+import numpy as np
+
+from sysid.checks import OUTPUT_KINDS, check_choice, check_rate
+from sysid.errors import InputError
+from sysid.frequency_response import ESTIMATORS, INTERSAMPLE, LEAKAGE_METHODS, FrequencyResponse
+from sysid.io.hdf5 import first_line, float_attr, safe_dataset, str_attr
+
+__all__ = ["ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "read_etfe", "write_etfe"]
+
+ETFE_SCHEMA = "teleid-etfe"
+
+
+ETFE_SCHEMA_VERSION = 1
+
+
+_REAL = (("f_hz", "Hz"), ("magnitude", "m/N"), ("phase", "rad"), ("uncertainty", "m/N"), ("coherence", "1"))
+
+
+_COMPLEX = (("response", "m/N"), ("raw_response", "m/N"))
+
+
+_COUNTS = ("smooth_bins", "n_trials")
+
+
+_LATER_COUNTS = ("n_periods", "period_samples", "record_samples")  # absent from the first files
 
 
 def write_etfe(path, fr: FrequencyResponse, *, attrs: dict | None = None, force: bool = False) -> None:
-    """Write ``fr`` as HDF5: f_hz, response (complex), magnitude, phase, uncertainty, coherence."""
+    """Write ``fr`` atomically as a ``teleid-etfe`` HDF5 file (module docstring); ``attrs`` (provenance)
+    become root attributes and may not override the schema's."""
     import h5py
 
     from sysid.io.atomic import write_with
@@ -15,24 +54,103 @@ def write_etfe(path, fr: FrequencyResponse, *, attrs: dict | None = None, force:
         with h5py.File(tmp, "w") as h5:
             for k, v in (attrs or {}).items():
                 h5.attrs[k] = v
-            h5.attrs["schema"] = "teleid-etfe"
-            h5.attrs["schema_version"] = 1
+            h5.attrs["schema"] = ETFE_SCHEMA
+            h5.attrs["schema_version"] = ETFE_SCHEMA_VERSION
             h5.attrs["sample_rate_hz"] = fr.sample_rate_hz
-            h5.attrs["estimator"] = fr.estimator
-            h5.attrs["smooth_bins"] = fr.smooth_bins
+            for key in ("estimator", "leakage", "output_kind", "intersample"):
+                h5.attrs[key] = getattr(fr, key)
             h5.attrs["log_smooth"] = fr.log_smooth
-            h5.attrs["leakage"] = fr.leakage
-            h5.attrs["n_trials"] = fr.n_trials
-            for name, data, unit in (
-                ("f_hz", fr.f_hz, "Hz"),
-                ("response", fr.response, "m/N"),
-                ("magnitude", fr.magnitude, "m/N"),
-                ("phase", fr.phase, "rad"),
-                ("uncertainty", fr.uncertainty, "m/N"),
-                ("coherence", fr.coherence, "1"),
-                ("raw_response", fr.raw_response, "m/N"),
-            ):
-                h5.create_dataset(name, data=data).attrs["unit"] = unit
+            for key in (*_COUNTS, *_LATER_COUNTS):
+                h5.attrs[key] = getattr(fr, key)
+            for name, unit in (*_REAL, *_COMPLEX, ("input_power", "N^2")):
+                h5.create_dataset(name, data=getattr(fr, name)).attrs["unit"] = unit
 
     write_with(path, writer, force=force)
 
+
+def read_etfe(path) -> FrequencyResponse:
+    """Read and validate a ``teleid-etfe`` file back into the :class:`FrequencyResponse` it holds.
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file, a wrong schema or version, a missing, linked, non-numeric or
+        wrongly shaped dataset, datasets of different lengths, or a bad attribute; the message names
+        the file and the field.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from sysid.identification.etfe import etfe
+    >>> from sysid.io.etfe_file import read_etfe, write_etfe
+    >>> rng = np.random.default_rng(0)
+    >>> force = rng.standard_normal((2, 4096))
+    >>> position = 1e-3 * np.roll(force, 1, axis=1)  # one sample of delay
+    >>> fr = etfe(force, position, 1000.0, smooth=1, leakage="none")
+    >>> path = Path(tempfile.mkdtemp()) / "etfe.h5"
+    >>> write_etfe(path, fr)
+    >>> back = read_etfe(path)
+    >>> bool(np.array_equal(back.raw_response, fr.raw_response)), back.n_trials, back.df_hz
+    (True, 2, 0.244140625)
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    try:
+        h5 = h5py.File(path, "r")
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable HDF5 file ({first_line(exc)})") from None
+    try:
+        with h5:
+            return _frequency_response(h5, path)
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise InputError(f"{path}: damaged or unreadable HDF5 content ({first_line(exc)})") from None
+
+
+def _frequency_response(h5, path: Path) -> FrequencyResponse:
+    attrs = h5.attrs
+    schema = str_attr(attrs, "schema", path)
+    if schema != ETFE_SCHEMA:
+        raise InputError(f"{path}: schema is {schema!r}, expected {ETFE_SCHEMA!r}")
+    version = float_attr(attrs, "schema_version", path)
+    if version != ETFE_SCHEMA_VERSION:
+        raise InputError(f"{path}: schema_version {version:g} is not supported (expected {ETFE_SCHEMA_VERSION})")
+    arrays = {name: np.asarray(safe_dataset(h5, name, path, "")[()], dtype=float) for name, _ in _REAL}
+    arrays.update({name: np.asarray(safe_dataset(h5, name, path, "", kinds="c")[()], dtype=complex)
+                   for name, _ in _COMPLEX})
+    n = arrays["f_hz"].size
+    arrays["input_power"] = (np.asarray(safe_dataset(h5, "input_power", path, "")[()], dtype=float)
+                             if "input_power" in h5 else np.full(n, np.nan))
+    for name, values in arrays.items():
+        if values.size != n:
+            raise InputError(f"{path}: {name} has {values.size} values but f_hz has {n}")
+    counts = {key: _count(attrs, key, path) for key in _COUNTS}
+    counts.update({key: _count(attrs, key, path) for key in _LATER_COUNTS if key in attrs})
+
+    def choice(key, choices, default=None):
+        return check_choice(str_attr(attrs, key, path, default=default), choices, f"{path}: {key}", error=InputError)
+
+    return FrequencyResponse(
+        **arrays,
+        **counts,
+        sample_rate_hz=check_rate(float_attr(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz",
+                                  error=InputError),
+        estimator=choice("estimator", ESTIMATORS),
+        log_smooth=bool(float_attr(attrs, "log_smooth", path)),
+        leakage=choice("leakage", (*LEAKAGE_METHODS, "periodic")),
+        output_kind=choice("output_kind", OUTPUT_KINDS, "position"),
+        intersample=choice("intersample", INTERSAMPLE, "zoh"),
+    )
+
+
+def _count(attrs, key: str, path: Path) -> int:
+    v = float_attr(attrs, key, path)
+    if v < 0 or v != int(v):
+        raise InputError(f"{path}: root attribute {key!r} = {v!r} must be a whole number >= 0")
+    return int(v)

@@ -29,7 +29,7 @@ import numpy as np
 from sysid.checks import OUTPUT_KINDS, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import write_with
-from sysid.io.hdf5 import safe_dataset
+from sysid.io.hdf5 import first_line, float_attr, safe_dataset, str_attr
 from sysid.io.recording import (
     FORCE_UNITS,
     MIN_SAMPLES,
@@ -129,60 +129,30 @@ def _combine(parts: list[Recording]) -> Recording:
     )
 
 
-def _attr_str(attrs, key, path, default=None) -> str:
-    if key not in attrs:
-        if default is not None:
-            return default
-        raise InputError(f"{path}: missing root attribute {key!r}")
-    v = attrs[key]
-    if isinstance(v, bytes):
-        v = v.decode("utf-8", "replace")
-    if isinstance(v, np.ndarray) and v.size == 1:
-        v = v.item()
-        if isinstance(v, bytes):
-            v = v.decode("utf-8", "replace")
-    if not isinstance(v, str):
-        raise InputError(f"{path}: root attribute {key!r} = {v!r} is not a string")
-    return v
-
-
-def _attr_float(attrs, key, path) -> float:
-    if key not in attrs:
-        raise InputError(f"{path}: missing root attribute {key!r}")
-    v = attrs[key]
-    try:
-        v = float(np.asarray(v).reshape(-1)[0]) if np.asarray(v).size == 1 else None
-    except (TypeError, ValueError):
-        v = None
-    if v is None or not np.isfinite(v):
-        raise InputError(f"{path}: root attribute {key!r} = {attrs[key]!r} is not a finite number")
-    return v
-
-
 def _read_hdf5(path: Path) -> Recording:
     import h5py
 
     try:
         h5 = h5py.File(path, "r")
     except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable HDF5 file ({_first_line(exc)})") from None
+        raise InputError(f"{path}: not a readable HDF5 file ({first_line(exc)})") from None
     try:
         with h5:
             attrs = h5.attrs
-            schema = _attr_str(attrs, "schema", path)
+            schema = str_attr(attrs, "schema", path)
             if schema != LOG_SCHEMA:
                 raise InputError(f"{path}: schema is {schema!r}, expected {LOG_SCHEMA!r}")
-            version = _attr_float(attrs, "schema_version", path)
+            version = float_attr(attrs, "schema_version", path)
             if version != LOG_SCHEMA_VERSION:
                 raise InputError(f"{path}: schema_version {version:g} is not supported (expected {LOG_SCHEMA_VERSION})")
-            fs = check_rate(_attr_float(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
-            pos_unit = _attr_str(attrs, "position_unit", path)
+            fs = check_rate(float_attr(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
+            pos_unit = str_attr(attrs, "position_unit", path)
             if pos_unit not in POSITION_UNITS:
                 raise InputError(f"{path}: position_unit {pos_unit!r} is not one of {POSITION_UNITS}")
-            force_unit = _attr_str(attrs, "force_unit", path)
+            force_unit = str_attr(attrs, "force_unit", path)
             if force_unit not in FORCE_UNITS:
                 raise InputError(f"{path}: force_unit {force_unit!r} is not one of {FORCE_UNITS}")
-            kind = _attr_str(attrs, "output_kind", path, default="position")
+            kind = str_attr(attrs, "output_kind", path, default="position")
             check_output_kind(kind, f"{path}: output_kind", error=InputError)
             link = h5.get("trials", getlink=True)
             if link is None:
@@ -214,7 +184,7 @@ def _read_hdf5(path: Path) -> Recording:
     except InputError:
         raise
     except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise InputError(f"{path}: damaged or unreadable HDF5 content ({_first_line(exc)})") from None
+        raise InputError(f"{path}: damaged or unreadable HDF5 content ({first_line(exc)})") from None
     return Recording(
         trials=tuple(trials),
         sample_rate_hz=fs,
@@ -241,7 +211,7 @@ def _read_csv(path: Path, input_name, output_name, output_kind, rate_hz) -> Reco
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a UTF-8 text file") from None
     except OSError as exc:
-        raise InputError(f"{path}: cannot read ({_first_line(exc)})") from None
+        raise InputError(f"{path}: cannot read ({first_line(exc)})") from None
     if not header_line.strip():
         raise InputError(f"{path}: empty file (a header row naming time, force and position is needed)")
     names = [_column_key(c) for c in header_line.rstrip("\r\n").split(",")]
@@ -273,7 +243,7 @@ def _read_csv(path: Path, input_name, output_name, output_kind, rate_hz) -> Reco
             warnings.simplefilter("error")
             data = np.loadtxt(body.splitlines(), delimiter=",", dtype=np.float64, ndmin=2)
     except ValueError as exc:
-        msg = _first_line(exc)
+        msg = first_line(exc)
         m = re.search(r"at row (\d+), column (\d+)", msg)
         if m:
             row, col = int(m.group(1)) + 2, int(m.group(2))
@@ -302,11 +272,6 @@ def _read_csv(path: Path, input_name, output_name, output_kind, rate_hz) -> Reco
         output_kind=kind,
         sources=(str(path),),
     )
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0][:300]
 
 
 def write_log(
