@@ -27,11 +27,18 @@ of 100-10^4 % below 0.1 Hz and 8 % at 0.1-0.2 Hz, where the spread over identica
 
 from __future__ import annotations
 
+from dataclasses import dataclass, replace
+
 import numpy as np
 
 from sysid.checks import check_choice, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
-from sysid.frequency_response import ESTIMATORS, INTERSAMPLE, LEAKAGE_METHODS, FrequencyResponse
+from sysid.frequency_response import (
+    ESTIMATORS,
+    INTERSAMPLE,
+    LEAKAGE_METHODS,
+    FrequencyResponse,
+)
 from sysid.identification.leakage import (
     LRM_HALF_WIDTH,
     hermite_minus_line_spectrum,
@@ -47,7 +54,6 @@ from sysid.identification.periodic import (
     detect_period,
     periodic_run,
 )
-
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
@@ -68,6 +74,73 @@ def _half_widths(f_hz: np.ndarray, smooth: int, log_smooth: bool) -> np.ndarray:
     # Constant relative bandwidth: the window spans f (1 +- smooth/200), i.e. smooth % of f.
     df = np.median(np.diff(f_hz)) if f_hz.size > 1 else 1.0
     return np.maximum(0, np.round(f_hz * smooth / 200.0 / df)).astype(int)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """The options of :func:`etfe`, checked."""
+
+    fs_hz: float
+    output_kind: str
+    estimator: str
+    smooth: int
+    log_smooth: bool
+    leakage: str
+    periodic: str | int | None
+    detrend: bool
+    min_input_fraction: float
+    min_records: int
+    intersample: str
+
+    def __post_init__(self):
+        check_choice(self.estimator, ESTIMATORS, "estimator")
+        check_choice(self.leakage, LEAKAGE_METHODS, "leakage")
+        check_output_kind(self.output_kind)
+        check_choice(self.intersample, INTERSAMPLE, "intersample")
+        object.__setattr__(self, "fs_hz", check_rate(self.fs_hz))
+        if int(self.smooth) != self.smooth or self.smooth < 1:
+            raise ParameterError(f"smooth = {self.smooth!r} bins must be a whole number >= 1")
+        object.__setattr__(self, "smooth", int(self.smooth))
+
+
+@dataclass(frozen=True)
+class _Blocks:
+    """The records to average: per trial an (m, P) view of its samples (m periods, or one record)."""
+
+    forces: list[np.ndarray]
+    outputs: list[np.ndarray]
+    period: int  # samples per period, 0 when not periodic
+    n_periods: int  # periods per trial averaged
+    leakage: str  # "periodic", or the plan's method for a non-periodic record
+
+    @property
+    def n_records(self) -> int:
+        return sum(blk.shape[0] for blk in self.forces)
+
+    @property
+    def record_samples(self) -> int:
+        return self.forces[0].shape[1]
+
+
+@dataclass(frozen=True)
+class _Spectra:
+    """The kept bins: frequencies, input and output DFTs of every record, mean input power."""
+
+    f_hz: np.ndarray
+    U: np.ndarray  # (records, bins)
+    X: np.ndarray
+    power: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Window:
+    """The range of bins lo+1 .. hi the leakage removal works on (the kept bins and the local
+    model's half-windows around them), with their power sums (:func:`power_sums`)."""
+
+    lo: int
+    hi: int
+    n_bins: int  # bins 1 .. n_bins of the DFT
+    sums: list | None
 
 
 def etfe(
@@ -136,16 +209,41 @@ def etfe(
     sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins (the error of a ratio is noise
     over input). Coherence:
     |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
+
+    The stages, in the paper's order: check the options (:class:`_Plan`), take the records
+    (:func:`_records`), cut whole periods when the force repeats (:func:`_blocks`), transform and
+    keep the bins with input energy, the leakage removed per record (:func:`_kept_spectra`), then
+    average, smooth and convert to position (:func:`_estimate`).
+
+    Examples
+    --------
+    The paper's protocol on the bundled testbed, noise-free: the structural mode at 72 Hz.
+
+    >>> import numpy as np
+    >>> from sysid.identification.etfe import etfe
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.simulated_rig import simulate_master
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> exc = swept_sine(SweepDesign())
+    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
+    >>> fr = etfe(exc.force_n, x, exc.sample_rate_hz)
+    >>> fr.n_trials, fr.leakage, fr.df_hz
+    (1, 'transient', 0.3333333333333333)
+    >>> H = np.abs(fr.response) * (2 * np.pi * fr.f_hz) ** 2  # |G| w^2 peaks at the structural mode
+    >>> near = (fr.f_hz > 30) & (fr.f_hz < 150)
+    >>> round(float(fr.f_hz[near][np.argmax(H[near])]))
+    72
     """
-    check_choice(estimator, ESTIMATORS, "estimator")
-    check_choice(leakage, LEAKAGE_METHODS, "leakage")
-    check_output_kind(output_kind)
-    check_choice(intersample, INTERSAMPLE, "intersample")
-    fs_hz = check_rate(fs_hz)
-    if int(smooth) != smooth or smooth < 1:
-        raise ParameterError(f"smooth = {smooth!r} bins must be a whole number >= 1")
-    smooth = int(smooth)
-    # Records stay 1-D views of the caller's arrays (a 30-minute trial is 72 MB): no stacked copy.
+    plan = _Plan(fs_hz, output_kind, estimator, smooth, log_smooth, leakage, periodic, detrend,
+                 min_input_fraction, min_records, intersample)
+    forces, outputs = _records(force_n, output, detrend=plan.detrend)
+    blocks = _blocks(forces, outputs, plan)
+    return _estimate(_kept_spectra(blocks, plan), blocks, plan)
+
+
+def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The force and output records as 1-D views of the caller's arrays (a 30-minute trial is 72 MB:
+    no stacked copy), checked finite and excited, their means removed with ``detrend``."""
     F = _as_records(force_n, "force")
     Y = _as_records(output, "output")
     if len(F) != len(Y) or F[0].size != Y[0].size:
@@ -158,138 +256,176 @@ def etfe(
     if detrend:  # (a constant only moves the DC bin, which is dropped; kept for the record)
         F = [row - row.mean() for row in F]
         Y = [row - row.mean() for row in Y]
+    return F, Y
 
-    period, n_periods = 0, 0
-    found = []
-    if periodic is not None:
-        if periodic == "auto":
-            # Candidate and check on the first trial; the other trials must repeat with the same
-            # period over most of their length too (one pass each).
-            first = detect_period(F[0])
-            if first[0] > 0:
-                found = [first]
-                atol = PERIODIC_TOLERANCE * np.max(np.abs(F[0] - F[0].mean()))
-                for row in F[1:]:
-                    s, m = periodic_run(row, first[0], atol)
-                    if m < MIN_PERIODS or m * first[0] < MIN_PERIODIC_COVERAGE * row.size:
-                        found = []
-                        break
-                    found.append((first[0], s, m))
-                period = first[0] if found else 0
-        else:
-            period = int(periodic)
-            if period < MIN_PERIOD_SAMPLES or period > F[0].size // 2:
-                raise ParameterError(
-                    f"period {period} samples must be between {MIN_PERIOD_SAMPLES} and half the "
-                    f"record ({F[0].size // 2})"
-                )
-            found = [(period, 0, F[0].size // period) for _ in F]
-    if period:
-        # Blocks of whole steady-state periods as (m, P) views; the first period (settling
-        # transient) is dropped.
+
+def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
+    """Every whole steady-state period after the first as a record when the force repeats
+    (:func:`_periods`), else each trial as one record."""
+    found = _periods(F, plan.periodic)
+    if found:
+        # (m, P) views; the first period (settling transient) is dropped.
         Fb, Yb = [], []
-        for row_f, row_y, (P, s, m) in zip(F, Y, found):
+        for row_f, row_y, (P, s, m) in zip(F, Y, found, strict=True):
             if m < 2:
                 raise InputError(f"only {m} whole period(s) of {P} samples: at least 2 are needed")
             a0, cnt = (s + P, m - 1) if m >= 3 else (s, m)
             Fb.append(row_f[a0:a0 + cnt * P].reshape(cnt, P))
             Yb.append(row_y[a0:a0 + cnt * P].reshape(cnt, P))
-        n_periods = sum(blk.shape[0] for blk in Fb) // len(F)
-        leakage_used = "periodic"
+        blocks = _Blocks(Fb, Yb, period=found[0][0], n_periods=sum(blk.shape[0] for blk in Fb) // len(F),
+                         leakage="periodic")
     else:
-        Fb, Yb = [row[None, :] for row in F], [row[None, :] for row in Y]
-        leakage_used = leakage
-    n_rec = sum(blk.shape[0] for blk in Fb)
-    n = Fb[0].shape[1]
-    if n_rec < min_records:
-        raise InputError(f"{n_rec} record(s) to average, at least {min_records} needed")
+        blocks = _Blocks([row[None, :] for row in F], [row[None, :] for row in Y], period=0, n_periods=0,
+                         leakage=plan.leakage)
+    if blocks.n_records < plan.min_records:
+        raise InputError(f"{blocks.n_records} record(s) to average, at least {plan.min_records} needed")
+    return blocks
 
-    nb = (n - 1) // 2  # bins 1..nb: DC and (n even) Nyquist, a real bin, dropped
-    f_all = np.fft.rfftfreq(n, 1.0 / fs_hz)[1 : nb + 1]
-    # All transforms (inputs first, then outputs) on two threads: numpy's FFT releases the GIL
-    # (30-minute trials: 0.6 s per transform). Trials that replay the same force (teleid record)
-    # share one transform. Then the mean input power, the kept bins, and per record the leakage
-    # handling on the kept range only.
+
+def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int, int, int]]:
+    """(period, start, whole periods) per trial, or [] for a non-periodic excitation.
+
+    "auto": the candidate and its check come from the first trial
+    (:func:`sysid.identification.periodic.detect_period`); the other trials must repeat with the
+    same period over most of their length too (one pass each).
+    """
+    if periodic is None:
+        return []
+    if periodic == "auto":
+        first = detect_period(F[0])
+        if first[0] <= 0:
+            return []
+        found = [first]
+        atol = PERIODIC_TOLERANCE * np.max(np.abs(F[0] - F[0].mean()))
+        for row in F[1:]:
+            s, m = periodic_run(row, first[0], atol)
+            if m < MIN_PERIODS or m * first[0] < MIN_PERIODIC_COVERAGE * row.size:
+                return []
+            found.append((first[0], s, m))
+        return found
+    period = int(periodic)
+    if period < MIN_PERIOD_SAMPLES or period > F[0].size // 2:
+        raise ParameterError(
+            f"period {period} samples must be between {MIN_PERIOD_SAMPLES} and half the "
+            f"record ({F[0].size // 2})"
+        )
+    return [(period, 0, F[0].size // period) for _ in F]
+
+
+def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
+    """DFTs of every record, the bins with input energy, the leakage removed record by record.
+
+    All transforms (inputs first, then outputs) run on two threads: numpy's FFT releases the GIL
+    (30-minute trials: 0.6 s per transform). Trials that replay the same force (``teleid record``)
+    share one transform. While the outputs transform, the mean input power chooses the kept bins;
+    then each record's leakage is handled on the kept range only (:func:`_leakage_removed`).
+    DC and, for an even length, Nyquist (a real bin) are dropped: bins 1 .. (n - 1) // 2.
+    """
     from concurrent.futures import ThreadPoolExecutor
 
+    Fb, Yb, n_rec, n = blocks.forces, blocks.outputs, blocks.n_records, blocks.record_samples
+    nb = (n - 1) // 2
     same = [next((j for j in range(i) if Fb[j].shape == Fb[i].shape and np.array_equal(Fb[j], Fb[i])), i)
             for i in range(len(Fb))]
-    spectra = [None] * len(Yb)
+    spectra: list[np.ndarray | None] = [None] * len(Yb)
 
     def transform_output(i):
-        spectra[i] = np.fft.rfft(Yb[i], axis=1)[:, 1 : nb + 1]
+        spectra[i] = _dft_bins(Yb[i], nb)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
-        ufut = {j: pool.submit(lambda b: np.fft.rfft(b, axis=1)[:, 1 : nb + 1], Fb[j]) for j in sorted(set(same))}
+        ufut = {j: pool.submit(_dft_bins, Fb[j], nb) for j in sorted(set(same))}
         xfut = [pool.submit(transform_output, i) for i in range(len(Yb))]
         distinct = {j: fut.result() for j, fut in ufut.items()}
         Ub = [distinct[j] for j in same]
         # sum over records of |F|^2, each distinct block once times the records that share it
         power = sum(same.count(j) * np.sum(u.real**2 + u.imag**2, axis=0) for j, u in distinct.items()) / n_rec
         del distinct, ufut
-        if power.size == 0 or power.max() == 0:
-            raise InputError("the force has no energy at any frequency above DC")
-        keep = power >= min_input_fraction * power.max()
-        ik = np.flatnonzero(keep)
-        lo = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0)
-        hi = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, nb)
-
-        sums = power_sums(n, np.arange(lo + 1, hi + 1), 3) if leakage_used in ("line", "transient") else None
+        keep = _with_input_energy(power, plan.min_input_fraction)
+        window = _leakage_window(keep, n, blocks.leakage)
 
         def output_spectrum(i):
             xfut[i].result()  # submitted earlier, so already running or done: no wait on the queue
             X, spectra[i] = spectra[i], None
-            if leakage_used not in ("line", "transient"):
-                return X[:, lo:hi], None
-            row = Yb[i][0]
-            x = line_removed_spectrum(row, nb, lo, hi, spectrum=X[0], sums=sums)
-            del X
-            if leakage_used == "line":
-                return x[None, :], None
-            xh = x + hermite_minus_line_spectrum(row, fs_hz, lo, hi, sums=sums)
-            x, w_sep = transient_corrected(x, xh, Ub[i][0, lo:hi], lo + 1)
-            return x[None, :], w_sep
+            return _leakage_removed(X, Yb[i][0], Ub[i][0], window, blocks.leakage, plan.fs_hz)
 
         done = list(pool.map(output_spectrum, range(len(Yb))))
     Xw_rows = [x for x, _ in done]
-    w_sum = sum(w for _, w in done) if leakage_used == "transient" else None
-    del done
-    if leakage_used == "transient":
+    if blocks.leakage == "transient":
         # Below the lowest bin where the local model separates G F from T in every record, the
         # input is itself smooth (a sweep's end acting as a pulse below its last frequency), the
         # transient, largest at low frequency, cannot be removed there, and those bins are dropped.
+        w_sum = sum(w for _, w in done)
         full_w = np.flatnonzero(w_sum >= n_rec * (1 - 1e-12))
-        keep[: lo + (int(full_w[0]) if full_w.size else 0)] = False
-    Uk_rows = [u[:, keep] for u in Ub]
-    Xk_rows = [x[:, keep[lo:hi]] for x in Xw_rows]
-    del Ub, Xw_rows
-    f_hz = f_all[keep]
-    Uk, Xk, power = np.concatenate(Uk_rows), np.concatenate(Xk_rows), power[keep]
+        keep[: window.lo + (int(full_w[0]) if full_w.size else 0)] = False
+    del done
+    f_hz = np.fft.rfftfreq(n, 1.0 / plan.fs_hz)[1 : nb + 1][keep]
     if f_hz.size < 3:
         raise InputError(f"only {f_hz.size} frequency bins carry input energy; at least 3 are needed")
+    return _Spectra(f_hz=f_hz, U=_taken(Ub, keep), X=_taken(Xw_rows, keep[window.lo:window.hi]),
+                    power=power[keep])
 
-    h = _half_widths(f_hz, smooth, log_smooth)
-    width = 2 * h + 1
+
+def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
+    """The masked columns of every block, stacked; each block is released from ``rows`` as it is
+    taken, so a long record's full spectra and their kept copies are not all held at once."""
+    parts = []
+    while rows:
+        parts.append(rows.pop(0)[:, mask])
+    return np.concatenate(parts)
+
+
+def _dft_bins(block: np.ndarray, nb: int) -> np.ndarray:
+    """DFT of each row at bins 1 .. nb."""
+    return np.fft.rfft(block, axis=1)[:, 1 : nb + 1]
+
+
+def _with_input_energy(power: np.ndarray, min_input_fraction: float) -> np.ndarray:
+    """Bins whose mean input power is at least ``min_input_fraction`` of the largest."""
+    if power.size == 0 or power.max() == 0:
+        raise InputError("the force has no energy at any frequency above DC")
+    return power >= min_input_fraction * power.max()
+
+
+def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
+    ik = np.flatnonzero(keep)
+    nb = keep.size
+    lo = max(int(ik[0]) - 2 * LRM_HALF_WIDTH, 0)
+    hi = min(int(ik[-1]) + 2 * LRM_HALF_WIDTH + 1, nb)
+    sums = power_sums(n, np.arange(lo + 1, hi + 1), 3) if leakage in ("line", "transient") else None
+    return _Window(lo=lo, hi=hi, n_bins=nb, sums=sums)
+
+
+def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Window, leakage: str,
+                     fs_hz: float) -> tuple[np.ndarray, np.ndarray | None]:
+    """One record's output DFT on the window's bins with its leakage handled (module docstring),
+    and, for "transient", the local model's separability weight per bin."""
+    lo, hi = window.lo, window.hi
+    if leakage not in ("line", "transient"):
+        return X[:, lo:hi], None
+    x = line_removed_spectrum(y, window.n_bins, lo, hi, spectrum=X[0], sums=window.sums)
+    if leakage == "line":
+        return x[None, :], None
+    xh = x + hermite_minus_line_spectrum(y, fs_hz, lo, hi, sums=window.sums)
+    x, w_sep = transient_corrected(x, xh, u[lo:hi], lo + 1)
+    return x[None, :], w_sep
+
+
+def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyResponse:
+    """The paper's average of X/F over records, smoothed, with its spread and coherence (:func:`etfe`'s
+    Notes), converted to position."""
+    f_hz, Uk, Xk, power, n_rec = spectra.f_hz, spectra.U, spectra.X, spectra.power, blocks.n_records
+    h = _half_widths(f_hz, plan.smooth, plan.log_smooth)
     ratios = Xk / Uk
     raw = ratios.mean(axis=0)
-    # Output noise is smooth across bins, the input power is not (multisine harmonics, sweep
-    # ripple): estimate the noise power N(k) = var(k) |F(k)|^2 locally and divide by |F(k)|^2.
-    hv = np.maximum(h, 2)
-    if n_rec >= 2:
-        var = np.sum(np.abs(ratios - raw) ** 2, axis=0) / (n_rec * (n_rec - 1))
-    else:
-        local = boxcar(raw.real, hv) + 1j * boxcar(raw.imag, hv)
-        var = np.abs(raw - local) ** 2 * (2 * hv + 1) / (2 * hv)
-    var = boxcar(var * power, hv) / power
+    uncertainty = np.sqrt(_variance(ratios, raw, power, h, n_rec))
+    del ratios
     sxf = boxcar(np.sum(Xk * Uk.conj(), axis=0), h)
     sff = boxcar(np.sum(np.abs(Uk) ** 2, axis=0), h)
     sxx = boxcar(np.sum(np.abs(Xk) ** 2, axis=0), h)
     den = sxx * sff
     coherence = np.abs(sxf) ** 2 / np.where(den > 0, den, 1.0)
-    coherence = np.where((n_rec * width >= 2) & (den > 0), np.clip(coherence, 0.0, 1.0), np.nan)
-
-    uncertainty = np.sqrt(var)
-    if estimator == "etfe":
+    coherence = np.where((n_rec * (2 * h + 1) >= 2) & (den > 0), np.clip(coherence, 0.0, 1.0), np.nan)
+    if plan.estimator == "etfe":
         mag = boxcar(np.abs(raw), h)
         phase = boxcar(np.unwrap(np.angle(raw)), h)
     else:
@@ -297,18 +433,16 @@ def etfe(
         raw = np.sum(Xk * Uk.conj(), axis=0) / np.sum(np.abs(Uk) ** 2, axis=0)  # per bin, unsmoothed
         mag = np.abs(h1)
         phase = np.unwrap(np.angle(h1))
-
-    order = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
+    order = {"position": 0, "velocity": 1, "acceleration": 2}[plan.output_kind]
     if order:
         jw = (2j * np.pi * f_hz) ** order
         raw = raw / jw
         mag = mag / np.abs(jw)
         phase = phase - order * np.pi / 2
         uncertainty = uncertainty / np.abs(jw)
-    response = mag * np.exp(1j * phase)
     return FrequencyResponse(
         f_hz=f_hz,
-        response=response,
+        response=mag * np.exp(1j * phase),
         magnitude=mag,
         phase=phase,
         uncertainty=uncertainty,
@@ -316,17 +450,30 @@ def etfe(
         raw_response=raw,
         input_power=power,
         n_trials=n_rec,
-        sample_rate_hz=float(fs_hz),
-        estimator=estimator,
-        smooth_bins=smooth,
-        log_smooth=bool(log_smooth),
-        leakage=leakage_used,
-        n_periods=n_periods,
-        period_samples=period,
-        output_kind=output_kind,
-        record_samples=n,
-        intersample=intersample,
+        sample_rate_hz=plan.fs_hz,
+        estimator=plan.estimator,
+        smooth_bins=plan.smooth,
+        log_smooth=bool(plan.log_smooth),
+        leakage=blocks.leakage,
+        n_periods=blocks.n_periods,
+        period_samples=blocks.period,
+        output_kind=plan.output_kind,
+        record_samples=blocks.record_samples,
+        intersample=plan.intersample,
     )
+
+
+def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndarray, n_rec: int) -> np.ndarray:
+    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes). Output noise is smooth across bins, the
+    input power is not (multisine harmonics, sweep ripple): the noise power var(k) |F(k)|^2 is
+    estimated locally and divided by |F(k)|^2."""
+    hv = np.maximum(h, 2)
+    if n_rec >= 2:
+        var = np.sum(np.abs(ratios - raw) ** 2, axis=0) / (n_rec * (n_rec - 1))
+    else:
+        local = boxcar(raw.real, hv) + 1j * boxcar(raw.imag, hv)
+        var = np.abs(raw - local) ** 2 * (2 * hv + 1) / (2 * hv)
+    return boxcar(var * power, hv) / power
 
 
 def etfe_from_recording(recording, **options) -> FrequencyResponse:
@@ -395,8 +542,6 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
 
     def mean(v):
         return np.add.reduceat(v, starts) / counts
-
-    from dataclasses import replace
 
     mag, phase = mean(fr.magnitude), mean(fr.phase)
     return replace(
