@@ -6,6 +6,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = ["ESTIMATORS", "INTERSAMPLE", "LEAKAGE_METHODS", "FrequencyResponse"]
+
+ESTIMATORS = ("etfe", "h1")  # the paper's mean of DFT ratios, or cross- over auto-spectrum
+
+
+LEAKAGE_METHODS = ("transient", "line", "none")  # for a non-periodic record; "periodic" otherwise
+
+
+INTERSAMPLE = ("zoh", "bl")  # force held by a DAC (teleid logs), or band-limited and sampled
+
 
 @dataclass(frozen=True)
 class FrequencyResponse:
@@ -55,4 +65,11 @@ class FrequencyResponse:
     def df_hz(self) -> float:
         """Bin spacing [Hz]."""
         return self.sample_rate_hz / self.record_samples
+
+    def to_dict(self) -> dict:
+        """MODEL.json's ``etfe`` section: how the estimate was made, and its bins' extent."""
+        return {"estimator": self.estimator, "smooth_bins": self.smooth_bins, "log_smooth": self.log_smooth,
+                "leakage": self.leakage, "n_records": self.n_trials, "n_bins": int(self.f_hz.size),
+                "period_samples": self.period_samples, "intersample": self.intersample,
+                "f_hz": [float(self.f_hz[0]), float(self.f_hz[-1])]}
 

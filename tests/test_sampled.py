@@ -57,9 +57,9 @@ def test_prewarp_outside_zero_to_nyquist_is_refused(prewarp_hz):
     with pytest.raises(ParameterError) as exc:
         discretize_reduced(paper_reduced(), FS, prewarp_hz=prewarp_hz)
     msg = str(exc.value)
-    assert "prewarp" in msg
-    if prewarp_hz >= FS / 2:
-        assert "Nyquist (2500 Hz" in msg
+    assert msg.startswith(f"prewarp_hz = {prewarp_hz!r} ")
+    if FS / 2 <= prewarp_hz < float("inf"):
+        assert "must be below Nyquist (2500 Hz" in msg
 
 
 @pytest.mark.parametrize("field", ["mass", "damping", "stiffness"])
@@ -73,7 +73,7 @@ def test_non_positive_parameters_are_refused(field, value):
 
 @pytest.mark.parametrize("fs", [0.0, -1.0, float("inf")])
 def test_bad_rate_is_refused(fs):
-    with pytest.raises(ParameterError, match="sample rate"):
+    with pytest.raises(ParameterError, match=r"fs_hz = .* must be positive|is not finite"):
         discretize_reduced(paper_reduced(), fs)
 
 
@@ -142,3 +142,105 @@ def test_any_physical_reduced_model_gives_a_stable_filter_exact_at_the_prewarp(m
     b, a = np.array(tf.b), np.array(tf.a)
     cond = (np.abs(b).sum() / abs(np.polyval(b[::-1], zi)) + np.abs(a).sum() / abs(np.polyval(a[::-1], zi)))
     np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=max(20 * np.finfo(float).eps * cond, 1e-13))
+
+
+@pytest.mark.parametrize("prewarp_hz", [None, 72.0, 1500.0])
+def test_tustin_response_is_the_filters_response_from_the_same_map(prewarp_hz):
+    # tustin_response evaluates the map s = c (z - 1)/(z + 1) itself; filter_response evaluates the
+    # coefficients tustin() made with the same c. They agree to the rounding of the coefficients,
+    # amplified near the lightly damped mode (zeta 0.05: condition ~1/zeta^2 = 400).
+    from sysid.sampled import filter_response, tustin_response
+
+    red = paper_reduced()
+    f = np.geomspace(0.5, FS / 2 * 0.99, 400)
+    direct = tustin_response(*red.tf(), f, FS, prewarp_hz=prewarp_hz)
+    via_ba = filter_response(*tustin(*red.tf(), FS, prewarp_hz=prewarp_hz), f, FS)
+    np.testing.assert_allclose(direct, via_ba, rtol=1e-10)
+
+
+@pytest.mark.parametrize("prewarp_hz", [10.0, 72.0, 400.0, 2000.0])
+def test_tustin_response_at_the_prewarp_frequency_is_the_continuous_response(prewarp_hz):
+    # python-control's test_sample_system_prewarp, for the evaluator the loop tuning uses: z = e^{j w0 T}
+    # maps to s = j w0, exactly up to the rounding of tan() (1e-12 relative covers it).
+    from sysid.sampled import tustin_response
+
+    red = paper_reduced()
+    got = tustin_response(*red.tf(), [prewarp_hz], FS, prewarp_hz=prewarp_hz)[0]
+    np.testing.assert_allclose(got, red.response(prewarp_hz), rtol=1e-12)
+    if prewarp_hz >= 400.0:  # and without the prewarp it is off there: the test can fail
+        plain = tustin_response(*red.tf(), [prewarp_hz], FS)[0]
+        assert abs(plain / red.response(prewarp_hz) - 1) > 1e-3
+
+
+def test_tustin_keeps_numerator_coefficients_scipy_would_drop():
+    # 1000 kg, 1 MN/m at 200 kHz: the numerator is ~6e-15 (1 : 2 : 1), below the 1e-14 that
+    # scipy.signal.bilinear's normalize() drops as a leading zero. Tustin keeps s = 0 -> z = 1, so
+    # the static gain is 1/k; the filter's is 1/k to the rounding of a(1) = 2e-8 (1e-7 relative).
+    num, den = [1.0], [1000.0, 10.0, 1e6]
+    b, a = tustin(num, den, 2e5)
+    assert len(b) == 3
+    np.testing.assert_allclose(b / b[0], [1.0, 2.0, 1.0], rtol=1e-12)
+    np.testing.assert_allclose(np.sum(b) / np.sum(a), 1e-6, rtol=1e-6)
+    # A well-scaled numerator gives the same filter scaled: the power-of-two rescue is exact.
+    b2, a2 = tustin([2.0**40], den, 2e5)
+    np.testing.assert_array_equal(a2, a)
+    np.testing.assert_array_equal(b2 / 2.0**40, b)
+
+
+# ------------------------------------------------------------------------------- DiscreteFilter
+
+
+def test_filter_steps_bit_for_bit_as_lfilter_and_resets(rng):
+    from scipy.signal import lfilter
+
+    filt = discretize_reduced(paper_reduced(), FS)
+    force = rng.standard_normal(2000)
+    ref = lfilter(filt.b, filt.a, force)
+    stepped = np.array([filt.step(f) for f in force])
+    # tdf2_step is scipy's recursion in scipy's order of operations: identical doubles.
+    np.testing.assert_array_equal(stepped, ref)
+    np.testing.assert_array_equal(filt.lfilter(force), ref)  # from rest, whatever the state
+    assert filt.state.shape == (2,) and np.any(filt.state != 0)
+    filt.reset()
+    np.testing.assert_array_equal(filt.state, np.zeros(2))
+    assert filt.step(force[0]) == ref[0]
+
+
+def test_filter_normalises_pads_and_keeps_its_coefficients_read_only():
+    from sysid.sampled import DiscreteFilter
+
+    filt = DiscreteFilter([2.0], [2.0, -1.0], 1000.0, prewarp_hz=100)
+    np.testing.assert_array_equal(filt.b, [1.0, 0.0])
+    np.testing.assert_array_equal(filt.a, [1.0, -0.5])
+    assert filt.order == 1 and filt.prewarp_hz == 100.0 and filt.reduced is None
+    np.testing.assert_allclose(filt.poles(), [0.5])
+    np.testing.assert_allclose(filt.response([0.0]), [2.0])  # 1 / (1 - 0.5) at z = 1
+    with pytest.raises(ValueError):
+        filt.b[0] = 3.0
+    assert "prewarp_hz=100.0" in repr(filt)
+
+
+def test_filter_of_the_reduced_model_knows_its_model_and_map():
+    red = paper_reduced()
+    filt = discretize_reduced(red, FS, prewarp_hz=72.0)
+    assert filt.reduced == red and filt.method == "tustin" and filt.prewarp_hz == 72.0
+    b, a = tustin(*red.tf(), FS, prewarp_hz=72.0)
+    np.testing.assert_array_equal(filt.b, b)
+    np.testing.assert_array_equal(filt.a, a)
+    # Tustin's frequency warping: w_d = 2 fs tan(w T/2) ~ w (1 + (w T)^2/12); at 50 Hz the relative
+    # shift is 1e-4 and the resonance (72 Hz, zeta 0.05) amplifies it to ~1e-3.
+    f = np.array([1.0, 10.0, 50.0])
+    np.testing.assert_allclose(discretize_reduced(red, FS).response(f), red.response(f), rtol=2e-3)
+
+
+@pytest.mark.parametrize("b, a, fragment", [
+    ([1.0, 0.0, 0.0], [1.0, -2.0, 1.0201], "outside the unit circle"),  # |p| = 1.01
+    ([1.0, 0.0], [1.0, -1.0], "on or outside"),  # an integrator
+    ([1.0], [0.0, 1.0], "a[0] = 0"),
+    ([float("nan")], [1.0], "finite"),
+])
+def test_filter_refuses_what_it_cannot_run(b, a, fragment):
+    from sysid.sampled import DiscreteFilter
+
+    with pytest.raises(ParameterError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
+        DiscreteFilter(b, a, FS)

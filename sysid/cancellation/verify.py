@@ -41,9 +41,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysid.cancellation.filter_design import discretize_reduced
+from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
+from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
-from sysid.sampled import DiscreteTF
+from sysid.sampled import DiscreteFilter
 
 MODE_WINDOW = 0.05  # relative half-width of the "at the structural mode" window
 
@@ -82,6 +84,23 @@ class StabilityReport:
     margins_standard: LoopMargins
     margins_cancellation: LoopMargins
 
+    def to_dict(self) -> dict:
+        """verify's ``stability`` section (infinite margins stay floats until json_safe)."""
+        return {
+            "lambda_max_standard": self.lambda_max_standard,
+            "lambda_max_cancellation": self.lambda_max_cancellation,
+            "ratio": self.ratio,
+            "frequency_standard_hz": self.frequency_standard_hz,
+            "frequency_cancellation_hz": self.frequency_cancellation_hz,
+            "rate_hz": self.rate_hz,
+            "delay_samples": self.delay_samples,
+            "margins": {
+                name: {"lambda": m.lam, "gain_margin": m.gain_margin, "phase_margin_deg": m.phase_margin_deg,
+                       "crossover_hz": m.crossover_hz}
+                for name, m in (("standard", self.margins_standard), ("cancellation", self.margins_cancellation))
+            },
+        }
+
 
 @dataclass(frozen=True)
 class VerifyResult:
@@ -104,7 +123,7 @@ class VerifyResult:
     model_at_mode: float | None
     data_at_mode: float | None
     n_band_bins: int
-    filter: DiscreteTF
+    filter: DiscreteFilter
     model_f_hz: np.ndarray  # a log grid for plotting the model
     model_raw_grid: np.ndarray
     model_cancelled_grid: np.ndarray
@@ -114,17 +133,18 @@ class VerifyResult:
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """The ``--json`` object (issue 4 contract plus extra keys; non-finite numbers as null)."""
+        """The ``--json`` object (README: ``attenuation``, ``warnings``, ``stability`` and more keys);
+        non-finite numbers become null (:func:`sysid.io.atomic.json_safe`)."""
         att = {
             "band_hz": [float(self.band_hz[0]), float(self.band_hz[1])],
             "band_source": self.band_source,
-            "model_min": _num(self.model_min),
-            "model_median": _num(self.model_median),
-            "data_min": _num(self.data_min),
-            "data_median": _num(self.data_median),
-            "structural_hz": _num(self.structural_hz),
-            "model_at_mode": _num(self.model_at_mode),
-            "data_at_mode": _num(self.data_at_mode),
+            "model_min": self.model_min,
+            "model_median": self.model_median,
+            "data_min": self.data_min,
+            "data_median": self.data_median,
+            "structural_hz": self.structural_hz,
+            "model_at_mode": self.model_at_mode,
+            "data_at_mode": self.data_at_mode,
             "mode_window": MODE_WINDOW,
             "n_bins": int(self.n_band_bins),
             "sample_rate_hz": float(self.filter.sample_rate_hz),
@@ -132,39 +152,14 @@ class VerifyResult:
         d = {
             "attenuation": att,
             "warnings": list(self.warnings),
-            "filter": {"b": list(self.filter.b), "a": list(self.filter.a),
+            "filter": {"b": self.filter.b.tolist(), "a": self.filter.a.tolist(),
                        "sample_rate_hz": self.filter.sample_rate_hz, "prewarp_hz": self.filter.prewarp_hz},
             "n_trials": int(self.n_trials),
         }
         if self.stability is not None:
-            s = self.stability
-            d["stability"] = {
-                "lambda_max_standard": _num(s.lambda_max_standard),
-                "lambda_max_cancellation": _num(s.lambda_max_cancellation),
-                "ratio": _num(s.ratio),
-                "frequency_standard_hz": _num(s.frequency_standard_hz),
-                "frequency_cancellation_hz": _num(s.frequency_cancellation_hz),
-                "rate_hz": s.rate_hz,
-                "delay_samples": s.delay_samples,
-                "margins": {
-                    name: {
-                        "lambda": m.lam,
-                        "gain_margin": _num(m.gain_margin),
-                        "phase_margin_deg": _num(m.phase_margin_deg),
-                        "crossover_hz": _num(m.crossover_hz),
-                    }
-                    for name, m in (("standard", s.margins_standard), ("cancellation", s.margins_cancellation))
-                },
-            }
+            d["stability"] = self.stability.to_dict()
         d.update(self.extra)
-        return d
-
-
-def _num(v):
-    if v is None:
-        return None
-    v = float(v)
-    return v if np.isfinite(v) else None
+        return json_safe(d)
 
 
 def attenuation(raw, cancelled) -> np.ndarray:
@@ -175,16 +170,16 @@ def attenuation(raw, cancelled) -> np.ndarray:
         return np.where(cancelled > 0, raw / np.where(cancelled > 0, cancelled, 1.0), np.inf)
 
 
-def cancelled_positions(forces, positions, tf: DiscreteTF) -> np.ndarray:
+def cancelled_positions(forces, positions, tf: DiscreteFilter) -> np.ndarray:
     """x_mu = x - lfilter(b, a, F) per trial (Eq. 5 with the exported filter), shape (trials, n)."""
     from scipy.signal import lfilter
 
     F = np.atleast_2d(np.asarray(forces, dtype=float))
     X = np.atleast_2d(np.asarray(positions, dtype=float))
-    return X - lfilter(np.array(tf.b), np.array(tf.a), F, axis=-1)
+    return X - lfilter(tf.b, tf.a, F, axis=-1)
 
 
-def model_responses(model: ModelFile, tf: DiscreteTF, f_hz) -> tuple[np.ndarray, np.ndarray]:
+def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz) -> tuple[np.ndarray, np.ndarray]:
     """(Gf, Gf - Ghat) at ``f_hz`` in the filter's sampled domain.
 
     Gf is sampled as the fit sampled it (zero-order hold, or the continuous response for a
@@ -229,17 +224,6 @@ def _describe(ranges, limit: int = 4) -> str:
     return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
 
 
-def check_band(band_hz, fs_hz: float) -> tuple[float, float]:
-    lo, hi = (float(v) for v in band_hz)
-    if not (np.isfinite(lo) and np.isfinite(hi)) or lo < 0:
-        raise ParameterError(f"band {lo!r}-{hi!r} Hz must be finite and non-negative")
-    if lo >= hi:
-        raise ParameterError(f"band lower edge {lo:g} Hz must be below the upper edge {hi:g} Hz")
-    if hi >= fs_hz / 2:
-        raise ParameterError(f"band upper edge {hi:g} Hz must be below Nyquist ({fs_hz / 2:g} Hz)")
-    return lo, hi
-
-
 def default_band(model: ModelFile, fs_hz: float, *, limit_hz: list[float] = ()) -> tuple[tuple[float, float], str]:
     """The band of interest and where it came from (module docstring)."""
     if model.reduced_band_hz is not None:
@@ -264,7 +248,7 @@ def default_band(model: ModelFile, fs_hz: float, *, limit_hz: list[float] = ()) 
     return (float(lo), float(hi)), source
 
 
-def _check_filter_rate(tf: DiscreteTF, fs_hz: float, what: str) -> None:
+def _check_filter_rate(tf: DiscreteFilter, fs_hz: float, what: str) -> None:
     if abs(tf.sample_rate_hz - fs_hz) > 1e-9 * fs_hz:
         raise InputError(
             f"the filter runs at {tf.sample_rate_hz:g} Hz but {what} at {fs_hz:g} Hz; export it at "
@@ -273,7 +257,7 @@ def _check_filter_rate(tf: DiscreteTF, fs_hz: float, what: str) -> None:
 
 
 def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float | None = None,
-              f_hz=None, filter_tf: DiscreteTF | None = None) -> tuple[StabilityReport, DiscreteTF]:
+              f_hz=None, cancellation_filter: DiscreteFilter | None = None) -> tuple[StabilityReport, DiscreteFilter]:
     """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``."""
     from sysid.teleoperation.internal_loop import (
         Compensation,
@@ -285,14 +269,13 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
 
     if model.full is None or model.reduced is None:
         raise InputError(f"{model.source}: the loop analysis needs both the full and the reduced model")
-    if not (np.isfinite(lam) and lam > 0):
-        raise ParameterError(f"lambda {lam!r} must be positive")
+    lam = check_positive(lam, "lam")
     fs = testbed.loop.rate_hz
-    if filter_tf is None:
+    if cancellation_filter is None:
         tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
     else:
-        _check_filter_rate(filter_tf, fs, "the testbed's loop")
-        tf = filter_tf
+        _check_filter_rate(cancellation_filter, fs, "the testbed's loop")
+        tf = cancellation_filter
     if f_hz is None:
         f_hz = default_grid(fs, n=20000)
     L_std = contact_loop_response(model.full, testbed, f_hz)
@@ -333,7 +316,7 @@ def verify(
     lam: float = 1.0,
     prewarp_hz: float | None = None,
     smooth: int = 5,
-    filter_tf: DiscreteTF | None = None,
+    cancellation_filter: DiscreteFilter | None = None,
 ) -> VerifyResult:
     """Model- and data-based attenuation of the internal loop, with warnings and (optionally) stability.
 
@@ -353,7 +336,7 @@ def verify(
         Prewarp of the Tustin map, as given to ``teleid export``.
     smooth : int
         ETFE boxcar width in bins (as ``teleid fit --smooth``).
-    filter_tf : DiscreteTF, optional
+    cancellation_filter : DiscreteFilter, optional
         An exported filter (``teleid export``, :func:`sysid.io.filter_file.load_filter`) to verify instead
         of discretising the model's reduced model; its rate must be the logs' rate (and the
         testbed's loop rate, with ``testbed``).
@@ -382,18 +365,18 @@ def verify(
     fs = float(recording.sample_rate_hz)
     if band_hz is not None:
         band_hz = check_band(band_hz, fs)
-    if filter_tf is None:
+    if cancellation_filter is None:
         tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
     else:
         if prewarp_hz is not None:
             raise ParameterError("give either a filter or a prewarp frequency, not both (the filter has its own)")
-        _check_filter_rate(filter_tf, fs, "the logs")
+        _check_filter_rate(cancellation_filter, fs, "the logs")
         if testbed is not None:
-            _check_filter_rate(filter_tf, testbed.loop.rate_hz, "the testbed's loop")
-        tf = filter_tf
+            _check_filter_rate(cancellation_filter, testbed.loop.rate_hz, "the testbed's loop")
+        tf = cancellation_filter
     stab = None
     if testbed is not None:
-        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, filter_tf=filter_tf)
+        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, cancellation_filter=cancellation_filter)
 
     for t in recording.trials:
         if np.all(t.force == t.force[0]):

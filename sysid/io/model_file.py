@@ -22,10 +22,10 @@ contract are kept in :attr:`ModelFile.raw` and otherwise ignored.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sysid.checks import check_band, check_number, check_positive, check_prewarp, check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import json_safe
 from sysid.models import (
@@ -55,6 +55,9 @@ class LoopSpec:
     rate_hz: float
     delay_samples: int
 
+    def to_dict(self) -> dict:
+        return {"rate_hz": float(self.rate_hz), "delay_samples": int(self.delay_samples)}
+
 
 @dataclass(frozen=True)
 class ModelFile:
@@ -80,6 +83,11 @@ class ModelFile:
     intersample : {"zoh", "bl"}
         How the fit sampled the model (``etfe.intersample``): "zoh" (force held over each period,
         the default) or "bl" (band-limited input: the continuous response).
+    tuned_for_loop : bool
+        The reduced model was tuned to a contact loop (``teleid fit --loop``) rather than fitted.
+    tuned_prewarp_hz : float or None
+        The Tustin prewarp of the filter that tuning evaluated (``reduced.tuned_for_loop.prewarp_hz``;
+        None without prewarp, and for files that predate the key): the filter to export.
     source : str
         The file name, for messages.
     raw : dict
@@ -96,6 +104,8 @@ class ModelFile:
     resonances_hz: tuple[float, ...] = ()
     full_delay_s: float = 0.0
     intersample: str = "zoh"
+    tuned_for_loop: bool = False
+    tuned_prewarp_hz: float | None = None
     source: str = "model"
     units: dict = field(default_factory=lambda: dict(DEFAULT_UNITS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
@@ -148,7 +158,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         )
     if "sample_rate_hz" not in d:
         raise InputError(f"{source}: missing key 'sample_rate_hz'")
-    fs = _positive(d["sample_rate_hz"], "sample_rate_hz", source)
+    fs = check_rate(d["sample_rate_hz"], f"{source}: sample_rate_hz", error=InputError)
 
     for key in ("full", "reduced"):
         if key not in d:
@@ -169,7 +179,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
             delay_s = _finite(sec["delay_s"], "full.delay_s", source)
             if not 0 <= delay_s < 1:
                 raise InputError(f"{source}: full.delay_s = {delay_s!r} must lie in [0, 1) s")
-    reduced = reduced_band = None
+    reduced = reduced_band = tuning = None
     if d["reduced"] is not None:
         sec = _section(d["reduced"], "reduced", source)
         params = _parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source)
@@ -177,6 +187,8 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         reduced_band = _band(sec, "reduced", source, fs)
         if sec.get("resonance_hz") is not None:
             _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
+        if sec.get("tuned_for_loop") is not None:
+            tuning = _section(sec["tuned_for_loop"], "reduced.tuned_for_loop", source)
     if full is None and reduced is None:
         raise InputError(f"{source}: holds neither a full nor a reduced model (both sections are null)")
 
@@ -191,6 +203,11 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         if delay < 0 or delay != int(delay) or delay > 1000:
             raise InputError(f"{source}: loop.delay_samples = {delay!r} must be a whole number of samples (0-1000)")
         loop = LoopSpec(rate_hz=rate, delay_samples=int(delay))
+    tuned_prewarp = None
+    if tuning is not None and tuning.get("prewarp_hz") is not None:
+        where = f"{source}: reduced.tuned_for_loop.prewarp_hz"
+        tuned_prewarp = (check_prewarp(tuning["prewarp_hz"], loop.rate_hz, where, error=InputError)
+                         if loop is not None else check_positive(tuning["prewarp_hz"], where, error=InputError))
 
     intersample = "zoh"
     etfe_sec = d.get("etfe")
@@ -211,6 +228,8 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         resonances_hz=resonances,
         full_delay_s=delay_s,
         intersample=intersample,
+        tuned_for_loop=tuning is not None,
+        tuned_prewarp_hz=tuned_prewarp,
         source=source,
         raw=d,
     )
@@ -257,19 +276,11 @@ def _section(value, name: str, source: str) -> dict:
 
 
 def _finite(value, where: str, source: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{source}: {where} = {value!r} is not a number")
-    v = float(value)
-    if not math.isfinite(v):
-        raise InputError(f"{source}: {where} = {value!r} is not finite")
-    return v
+    return check_number(value, f"{source}: {where}", error=InputError)
 
 
 def _positive(value, where: str, source: str) -> float:
-    v = _finite(value, where, source)
-    if v <= 0:
-        raise InputError(f"{source}: {where} = {value!r} must be positive")
-    return v
+    return check_positive(value, f"{source}: {where}", error=InputError)
 
 
 def _parameters(sec: dict, name: str, names, source: str) -> dict[str, float]:
@@ -290,16 +301,9 @@ def _band(sec: dict, name: str, source: str, fs_hz: float) -> tuple[float, float
     band = sec.get("band_hz")
     if band is None:
         return None
-    where = f"{name}.band_hz"
-    if not isinstance(band, list) or len(band) != 2:
-        raise InputError(f"{source}: {where} = {band!r} must be a list [lo, hi] in Hz")
-    lo = _finite(band[0], f"{where}[0]", source)
-    hi = _finite(band[1], f"{where}[1]", source)
-    if not 0 <= lo < hi:
-        raise InputError(f"{source}: {where} = {band!r} must satisfy 0 <= lo < hi")
-    if hi > fs_hz / 2 * (1 + 1e-9):
-        raise InputError(f"{source}: {where} upper edge {hi!r} Hz is above Nyquist ({fs_hz / 2:g} Hz)")
-    return (lo, hi)
+    if not isinstance(band, list):
+        raise InputError(f"{source}: {name}.band_hz = {band!r} must be a list [lo, hi] in Hz")
+    return check_band(band, fs_hz, f"{source}: {name}.band_hz", error=InputError)
 
 
 def _resonances(value, where: str, source: str) -> tuple[float, ...]:
@@ -350,54 +354,39 @@ def model_dict(
             "tuned_for_loop": None,
         }
     if loop is not None:
-        d["loop"] = {"rate_hz": float(loop.rate_hz), "delay_samples": int(loop.delay_samples)}
+        d["loop"] = loop.to_dict()
     return d
 
-def model_document(fr, full_out, full, reduced, testbed, prov, units=None) -> dict:
-    """The MODEL.json object (contract: issue 3); ``units`` from :func:`units_for_log`."""
-    units = dict(DEFAULT_UNITS) if units is None else units
+def model_document(fr, full, reduced, *, write_full: bool = True, loop: LoopSpec | None = None,
+                   provenance: dict, units: dict | None = None) -> dict:
+    """The MODEL.json object ``teleid fit`` writes (module docstring), from the results' own sections.
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+        The ETFE (its ``to_dict()`` is the ``etfe`` section).
+    full : FullFit
+        The full fit; its verdict is always written, its model (``to_dict()``) when ``write_full``
+        and supported.
+    reduced : ReducedFit or None
+        The reduced fit (``to_dict()``), None when not fitted.
+    loop : LoopSpec, optional
+        The servo loop a model was tuned for.
+    provenance : dict
+    units : dict, optional
+        From :func:`units_for_log`; default m and N.
+    """
     doc = {
         "schema": MODEL_SCHEMA,
         "schema_version": MODEL_SCHEMA_VERSION,
-        "units": units,
+        "units": dict(DEFAULT_UNITS) if units is None else units,
         "sample_rate_hz": fr.sample_rate_hz,
-        "full": None,
-        "reduced": None,
-        "etfe": {"estimator": fr.estimator, "smooth_bins": fr.smooth_bins, "log_smooth": fr.log_smooth,
-                 "leakage": fr.leakage, "n_records": fr.n_trials, "n_bins": int(fr.f_hz.size), "period_samples": fr.period_samples,
-                 "intersample": fr.intersample, "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]},
-        "full_verdict": {"supported": bool(full.supported), "message": full.message},
+        "full": full.to_dict() if write_full else None,
+        "reduced": None if reduced is None else reduced.to_dict(),
+        "etfe": fr.to_dict(),
+        "full_verdict": full.verdict_dict(with_rejected_fit=write_full),
     }
-    if full_out is not None and full_out.model is not None and not full_out.supported:
-        # Written for the record but not as "full": readers would otherwise use a rejected model.
-        doc["full_verdict"]["rejected_fit"] = {"parameters": full_out.model.parameters(),
-                                               "resonances_hz": list(full_out.resonances_hz),
-                                               "nrmse": full_out.nrmse}
-    if full_out is not None and full_out.model is not None and full_out.supported:
-        doc["full"] = {
-            "parameters": full_out.model.parameters(),
-            "uncertainties": full_out.uncertainties,
-            "resonances_hz": list(full_out.resonances_hz),
-            "damping_ratios": list(full_out.damping_ratios),
-            "band_hz": list(full_out.band_hz),
-            "delay_s": full_out.delay_s,
-            "quality": {"nrmse": full_out.nrmse, "supported": bool(full_out.supported),
-                        "message": full_out.message},
-        }
-    if reduced is not None:
-        doc["reduced"] = {
-            "parameters": reduced.model.parameters(),
-            "uncertainties": reduced.uncertainties,
-            "resonance_hz": reduced.model.resonance_hz,
-            "damping_ratio": reduced.model.damping_ratio,
-            "band_hz": list(reduced.band_hz),
-            "quality": {"nrmse": reduced.nrmse, "max_overestimate": reduced.max_overestimate,
-                        # Eq. 6 keeps its sign on the band where Re(Ghat/Gf) < 1
-                        "max_re_ratio": reduced.max_re_ratio, "sign_limit": 1.0 - reduced.sign_margin,
-                        "notes": list(reduced.notes)},
-            "tuned_for_loop": reduced.tuned_for_loop,
-        }
-    if testbed is not None:
-        doc["loop"] = {"rate_hz": testbed.loop.rate_hz, "delay_samples": testbed.loop.delay_samples}
-    doc["provenance"] = prov
+    if loop is not None:
+        doc["loop"] = loop.to_dict()
+    doc["provenance"] = provenance
     return json_safe(doc)
