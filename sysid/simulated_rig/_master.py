@@ -1,11 +1,8 @@
-"""The simulated master the recorder plays an excitation on (``teleid record``), held by a hand.
+"""The bundled master held by a hand, logging its motor encoder (:func:`simulate_master`).
 
-The parameters are a :class:`sysid.testbed.Testbed`.
-
-Master simulation (:func:`simulate_master`)
--------------------------------------------
-State [xm, vm, xh, vh]; inputs: motor force Ff (held constant over each servo period, as a DAC does)
-and the hand's anchor xu (the user's slow voluntary drift), see :meth:`FullModel.state_space`.
+The parameters are a :class:`sysid.testbed.Testbed`. State [xm, vm, xh, vh]; inputs: motor force Ff
+(held constant over each servo period, as a DAC does) and the hand's anchor xu (the user's slow
+voluntary drift), see :meth:`FullModel.state_space`.
 
 * Linear case (no Coulomb friction, no backlash): the state is advanced with the exact zero-order-hold
   discretisation x[k+1] = Ad x[k] + Bd u[k], Ad = expm(A T), Bd = int_0^T expm(A t) dt B, computed
@@ -20,26 +17,31 @@ and the hand's anchor xu (the user's slow voluntary drift), see :meth:`FullModel
 
 Non-idealities applied in both cases: force quantisation to the DAC step before the motor, additive
 white actuator noise, encoder quantisation of the recorded position (round to the nearest count).
+
+The exact modal recursion (:class:`ModalChain`, :func:`run_modal`) is shared with the measurement
+chain of :mod:`sysid.simulated_rig._chain`.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from sysid.errors import ParameterError
 from sysid.models import FullModel
 from sysid.sampled import zoh_matrices
-from sysid.testbed import (
-    Testbed,
-)
+from sysid.testbed import Testbed
 
 
-def drift_signal(n: int, fs_hz: float, rms_m: float, rng: np.random.Generator) -> np.ndarray:
+def drift_signal(n: int, fs_hz: float, rms_m: float, rng: np.random.Generator | None) -> np.ndarray:
     """Slow voluntary motion: white noise through a 2nd-order Butterworth low-pass at 0.5 Hz, scaled
-    to ``rms_m`` (so its content lies below 1 Hz)."""
+    to ``rms_m`` (so its content lies below 1 Hz); zeros when ``rms_m`` is zero (``rng`` unused)."""
     if rms_m == 0 or n == 0:
         return np.zeros(n)
+    if rng is None:
+        raise ParameterError(f"drift_signal needs an rng for {rms_m=} m of drift")
     from scipy.signal import butter, sosfilt
 
     sos = butter(2, 0.5, fs=fs_hz, output="sos")
@@ -51,7 +53,7 @@ def drift_signal(n: int, fs_hz: float, rms_m: float, rng: np.random.Generator) -
     return w * (rms_m / std) if std > 0 else w
 
 
-def _quantize(x: np.ndarray, step: float) -> np.ndarray:
+def quantize(x: np.ndarray, step: float) -> np.ndarray:
     return x if step <= 0 else step * np.round(x / step)
 
 
@@ -89,11 +91,11 @@ def simulate_master(
     dt = 1.0 / fs_hz
     noisy = m.actuator_noise > 0 or testbed.user.drift > 0
     if noisy and rng is None:
-        raise ValueError("simulate_master needs an rng for actuator noise and drift")
+        raise ParameterError("simulate_master needs an rng for actuator noise and drift")
 
-    applied = _quantize(force, m.force_resolution)
+    applied = quantize(force, m.force_resolution)
     applied = np.clip(applied, -m.force_limit, m.force_limit)
-    if m.actuator_noise > 0:
+    if m.actuator_noise > 0 and rng is not None:
         applied = applied + m.actuator_noise * rng.standard_normal(applied.shape)
     xu = np.stack([drift_signal(n, fs_hz, testbed.user.drift, rng) for _ in range(n_trials)])
     vu = np.gradient(xu, dt, axis=1) if n > 1 else np.zeros_like(xu)
@@ -102,43 +104,66 @@ def simulate_master(
     if m.coulomb_friction == 0 and m.backlash == 0:
         xm = _simulate_linear(model, applied, xu, vu, dt)
     else:
-        xm = _simulate_nonlinear(model, m.coulomb_friction, m.backlash, applied, xu, vu, dt, substeps)
-    xm = _quantize(xm, m.encoder_resolution)
+        xm = simulate_nonlinear(model, m.coulomb_friction, m.backlash, applied, xu, vu, dt, substeps)
+    xm = quantize(xm, m.encoder_resolution)
     return xm.reshape(np.shape(force_n))
 
 
-def _simulate_linear(model: FullModel, F, xu, vu, dt, chunk: int = 1 << 16) -> np.ndarray:
-    """Exact ZOH recursion in modal coordinates (see the module docstring).
+def _simulate_linear(model: FullModel, F, xu, vu, dt) -> np.ndarray:
+    """Exact ZOH recursion in modal coordinates (see the module docstring)."""
+    A, B, C, _ = model.state_space()
+    Ad, Bd = zoh_matrices(A, B, dt)
+    modal = modal_form(Ad, Bd, C, np.zeros((1, B.shape[1])), lag=0)
+    return np.stack([run_modal(modal, (F[t], xu[t], vu[t])) for t in range(F.shape[0])])
+
+
+@dataclass(frozen=True)
+class ModalChain:
+    """y[k] = Re sum_i left_i z_i[k - lag] + direct . u[k - lag], z_i[k+1] = lam_i z_i[k] + right_i . u[k]."""
+
+    lam: np.ndarray  # (n,) eigenvalues of Ad
+    left: np.ndarray  # (n,) output row in modal coordinates
+    right: np.ndarray  # (n, m) modal input matrix
+    direct: np.ndarray  # (m,) feedthrough
+    lag: int  # output delay in samples
+
+
+def modal_form(Ad, Bd, Cd, Dd, *, lag: int) -> ModalChain:
+    lam, V = np.linalg.eig(Ad)
+    return ModalChain(lam, (Cd @ V).ravel(), np.linalg.solve(V, Bd), np.asarray(Dd, float).ravel(), lag)
+
+
+def run_modal(modal: ModalChain, inputs, chunk: int = 1 << 16) -> np.ndarray:
+    """One trial through the modal recursion; ``inputs`` is a sequence of m equal-length rows.
 
     Runs in chunks of ``chunk`` samples, carrying each mode's state across chunks, so memory stays
     small for hour-long records.
     """
     from scipy.signal import lfilter
 
-    A, B, C, _ = model.state_space()
-    Ad, Bd = zoh_matrices(A, B, dt)
-    lam, V = np.linalg.eig(Ad)
-    G = np.linalg.solve(V, Bd)  # modal input matrix (4 x 3)
-    H = (C @ V).ravel()  # modal output row
-    n_trials, n = F.shape
-    xm = np.zeros(F.shape)
-    for trial in range(n_trials):
-        z_state = np.zeros(4, dtype=complex)
-        for start in range(0, n, chunk):
-            stop = min(start + chunk, n)
-            u = np.stack([F[trial, start:stop], xu[trial, start:stop], vu[trial, start:stop]])
-            drive = G @ u  # (4, m): modal input at each sample
-            acc = np.zeros(stop - start)
-            for i in range(4):
-                # z_i[k+1] = lam_i z_i[k] + drive_i[k]: output z_i[k] is lfilter([0, 1], [1, -lam_i]).
-                z, zf = lfilter([0.0, 1.0], [1.0, -lam[i]], drive[i], zi=[z_state[i]])
-                z_state[i] = zf[0]
-                acc += (H[i] * z).real
-            xm[trial, start:stop] = acc
-    return xm
+    n = len(inputs[0])
+    out = np.zeros(n)
+    z_state = np.zeros(modal.lam.size, dtype=complex)
+    feedthrough = bool(np.any(modal.direct))
+    for start in range(0, n, chunk):
+        stop = min(start + chunk, n)
+        u = np.stack([row[start:stop] for row in inputs])
+        drive = modal.right @ u  # (n_modes, m): modal input at each sample
+        acc = np.zeros(stop - start)
+        if feedthrough:
+            acc += modal.direct @ u
+        for i in range(modal.lam.size):
+            # z_i[k+1] = lam_i z_i[k] + drive_i[k]: output z_i[k] is lfilter([0, 1], [1, -lam_i]).
+            z, zf = lfilter([0.0, 1.0], [1.0, -modal.lam[i]], drive[i], zi=[z_state[i]])
+            z_state[i] = zf[0]
+            acc += (modal.left[i] * z).real
+        out[start:stop] = acc
+    if modal.lag:
+        out = np.concatenate([np.zeros(min(modal.lag, n)), out[: max(n - modal.lag, 0)]])
+    return out
 
 
-def _simulate_nonlinear(model: FullModel, fc, backlash, F, xu, vu, dt, substeps) -> np.ndarray:
+def simulate_nonlinear(model: FullModel, fc, backlash, F, xu, vu, dt, substeps) -> np.ndarray:
     """Fixed-step RK4 with friction and backlash; inputs held over each servo period.
 
     The state is four scalars, so the loop runs on Python floats (far faster than numpy on
@@ -186,4 +211,3 @@ def _simulate_nonlinear(model: FullModel, fc, backlash, F, xu, vu, dt, substeps)
                 vh += h6 * (ah1 + 2 * ah2 + 2 * ah3 + ah4)
         out[trial] = row
     return out
-

@@ -1,0 +1,41 @@
+"""The simulated rigs the recorder plays an excitation on (``teleid record``).
+
+Two simulators share one exact modal recursion:
+
+* :func:`simulate_master`, the bundled master held by a hand, logging its motor encoder (the
+  testbed's ``master`` and ``user`` sections);
+* :func:`simulate_rig`, the same plant (or any :class:`~sysid.models.FullModel` or single mode)
+  seen through a measurement chain like a real rig's: a drive with an amplifier pole, saturation,
+  a velocity or acceleration sensor with AC coupling and roll-off, latency, noise. A
+  :class:`Rig` describes it; :func:`rig_from_testbed` derives one from a testbed that declares a
+  ``drive`` or ``sensor`` section; :func:`rig_response` is its exact sampled frequency response
+  (what an ideal ETFE converges to); :func:`random_rig` draws random rigs with a protocol for
+  property tests.
+
+Examples
+--------
+>>> import numpy as np
+>>> from sysid.simulated_rig import random_rig, rig_response
+>>> case = random_rig(3)
+>>> y = case.run()
+>>> y.shape == case.command_n.shape
+True
+"""
+
+from sysid.simulated_rig._chain import MAX_LATENCY_S, Rig, RigTruth, rig_response, rig_truth, simulate_rig
+from sysid.simulated_rig._master import drift_signal, simulate_master
+from sysid.simulated_rig._random import EXCITATION_KINDS, RigCase, random_rig
+
+__all__ = [
+    "EXCITATION_KINDS",
+    "MAX_LATENCY_S",
+    "Rig",
+    "RigCase",
+    "RigTruth",
+    "drift_signal",
+    "random_rig",
+    "rig_response",
+    "rig_truth",
+    "simulate_master",
+    "simulate_rig",
+]

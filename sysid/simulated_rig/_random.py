@@ -1,0 +1,142 @@
+"""Random rigs with the protocol that identifies them, for property tests (:func:`random_rig`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from sysid.checks import check_choice
+from sysid.models import FullModel, ReducedModel
+from sysid.simulated_rig._chain import Rig, RigTruth, rig_truth, simulate_rig
+from sysid.waveforms import multisine_bins, multisine_wave, random_binary_wave, random_phases, swept_sine_wave
+
+EXCITATION_KINDS = ("log", "linear", "binary", "multisine")  # the protocols random_rig draws
+
+
+@dataclass(frozen=True, eq=False)
+class RigCase:
+    """A random rig with the protocol that identifies it (:func:`random_rig`).
+
+    ``command_n`` (n_trials, n) is what each trial plays; :meth:`run` plays it. ``hold_samples``
+    applies to the binary protocol, ``periods`` to the multisine (both are recorded for every kind).
+    """
+
+    rig: Rig
+    truth: RigTruth
+    fs_hz: float
+    command_n: np.ndarray
+    excitation: str
+    f_lo_hz: float
+    f_hi_hz: float
+    duration_s: float
+    hold_samples: int
+    periods: int
+    noise_rel: float
+    seed: int
+
+    def run(self) -> np.ndarray:
+        """The logged outputs (n_trials, n), deterministic in :attr:`seed`."""
+        return simulate_rig(self.rig, self.command_n, self.fs_hz, rng=np.random.default_rng(self.seed))
+
+
+def random_rig(seed: int, *, plant: str = "single") -> RigCase:
+    """Draw a random rig and protocol for property tests (deterministic in ``seed``).
+
+    Parameters
+    ----------
+    seed : int
+    plant : {"single", "two-mass"}
+        One lightly damped mode at 30-400 Hz (damping ratio 0.02-0.15, mass 5 g - 0.5 kg), or a
+        two-mass master held by a hand with its structural mode at 30-300 Hz.
+
+    Returns
+    -------
+    RigCase
+        The rig, its truth (:class:`RigTruth`), the sample rate and the commands.
+
+    Notes
+    -----
+    Draws (log-uniform where a range is given): fs from {1, 2, 5, 10, 20, 40} kHz with
+    fs >= 10 f_res; latency uniform on 0-3 ms, whole samples on half the rigs, zero on a quarter;
+    a drive pole at max(50 Hz, 1-5 f_res) on half (none above 0.4 fs); the output kind uniform, an
+    accelerometer in g; velocity and acceleration outputs AC-coupled on half (corner 5-20 Hz,
+    at most f_res/4, order 1 or 2); the protocol uniform over log and linear sweeps f_lo -> f_hi
+    (10 ms fades), random binary (a new sign every round(fs / (8 f_hi)) samples, a new sequence
+    per trial) and a four-period random-phase multisine on [f_lo, f_hi]; f_hi = min(4 f_res,
+    0.4 fs), f_lo = max(0.5 Hz, f_res/20) (0.5 Hz for two masses); 3, 5 or 10 trials of 2 or 4 s;
+    unit amplitude; white output noise of 0.3-5 % of the noise-free output's standard deviation.
+    The draws are the research prototype's, in its order, so a seed gives the rig it gave there.
+    """
+    check_choice(plant, ("single", "two-mass"), "plant")
+    rng = np.random.default_rng(seed)
+
+    def log_uniform(lo: float, hi: float) -> float:
+        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+    model: FullModel | ReducedModel
+    if plant == "single":
+        f_res = log_uniform(30.0, 400.0)
+        zeta = log_uniform(0.02, 0.15)
+        mass = log_uniform(0.005, 0.5)
+        k = mass * (2 * np.pi * f_res) ** 2
+        model = ReducedModel(mass, 2 * zeta * np.sqrt(k * mass), k)
+    else:
+        model = _random_two_mass(log_uniform)
+        f_res = model.modes()[-1].frequency_hz
+    fs = float(rng.choice([f for f in (1e3, 2e3, 5e3, 1e4, 2e4, 4e4) if f >= 10 * f_res]))
+    latency = rng.uniform(0.0, 3e-3)
+    if rng.random() < 0.5:
+        latency = round(latency * fs) / fs
+    if rng.random() < 0.25:
+        latency = 0.0
+    pole = float(max(50.0, f_res * log_uniform(1.0, 5.0))) if rng.random() < 0.5 else None
+    if pole is not None and pole > 0.4 * fs:
+        pole = None
+    output = str(rng.choice(["position", "velocity", "acceleration"]))
+    highpass, highpass_order = None, 1
+    if output != "position" and rng.random() < 0.5:
+        highpass = min(log_uniform(5.0, 20.0), f_res / 4)
+        highpass_order = int(rng.choice([1, 2]))
+    kind = str(rng.choice(EXCITATION_KINDS))
+    f_hi = min(4 * f_res, 0.4 * fs)
+    f_lo = max(0.5, f_res / 20) if plant == "single" else 0.5
+    n_trials = int(rng.choice([3, 5, 10]))
+    duration = float(rng.choice([2.0, 4.0]))
+    hold = int(max(1, round(fs / (8 * f_hi))))
+    noise_rel = log_uniform(0.003, 0.05)
+    rig = Rig(plant=model, drive_pole_hz=pole, latency_s=float(latency), output_kind=output,
+              highpass_hz=highpass, highpass_order=highpass_order,
+              sensor_gain=1.0 / 9.81 if output == "acceleration" else 1.0)
+    command = _random_protocol(kind, fs, duration, n_trials, f_lo, f_hi, hold, np.random.default_rng(seed + 7919))
+    clean = simulate_rig(rig, command, fs)
+    rig = replace(rig, noise_rms=noise_rel * float(np.std(clean)))
+    return RigCase(rig=rig, truth=rig_truth(rig), fs_hz=fs, command_n=command, excitation=kind, f_lo_hz=f_lo,
+                   f_hi_hz=f_hi, duration_s=duration, hold_samples=hold, periods=4, noise_rel=noise_rel, seed=seed)
+
+
+def _random_protocol(kind: str, fs: float, duration: float, n_trials: int, f_lo: float, f_hi: float,
+                     hold: int, rng: np.random.Generator) -> np.ndarray:
+    n = round(duration * fs)
+    if kind == "binary":
+        return np.stack([random_binary_wave(n, hold, rng) for _ in range(n_trials)])
+    if kind == "multisine":
+        period = n // 4
+        bins = multisine_bins(period, fs, f_lo, f_hi)
+        one = multisine_wave(period, bins, random_phases(bins.size, rng), periods=4)
+    else:
+        one = swept_sine_wave(duration, fs, f_lo, f_hi, shape=kind, fade_s=0.01)
+    return np.tile(one, (n_trials, 1))
+
+
+def _random_two_mass(log_uniform) -> FullModel:
+    """mm 0.05-0.5 kg, mh (0.3-3) mm, hand 50-1000 N/m, structural mode 30-300 Hz, transmission
+    damping ratio 0.01-0.08, hand damping ratio 0.2-0.6 (all log-uniform)."""
+    mm = log_uniform(0.05, 0.5)
+    mh = mm * log_uniform(0.3, 3.0)
+    ku = log_uniform(50.0, 1000.0)
+    f_struct = log_uniform(30.0, 300.0)
+    mu = mm * mh / (mm + mh)
+    km = mu * (2 * np.pi * f_struct) ** 2  # the structural mode for ku << km
+    zeta_s, zeta_h = log_uniform(0.01, 0.08), log_uniform(0.2, 0.6)
+    return FullModel(mm, mh, km, 2 * zeta_s * np.sqrt(km * mu), ku, 2 * zeta_h * np.sqrt(ku * (mm + mh)))
