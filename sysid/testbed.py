@@ -4,6 +4,24 @@ It stands in for the paper's pair of Impulse Engine joysticks (Sec. 5, Fig. 8). 
 (``data/testbed.json``) is a contract: sections ``master``, ``user``, ``slave``, ``environment``,
 ``loop`` with the keys below, in SI units for a linear axis (kg, N/m, N s/m, m, N). The master is
 simulated by :mod:`sysid.simulated_rig`, the closed loop by :mod:`sysid.teleoperation.simulate`.
+
+Two optional sections put the master behind a measurement chain like a real rig's (absent: the
+motor force is the command and the motor encoder is logged, as before); ``teleid record`` then
+plays on :func:`sysid.simulated_rig.simulate_rig`:
+
+* ``drive``: ``pole_hz`` (the amplifier's or coil's electrical pole, force = gain p/(s + p)
+  command; absent: none), ``gain`` (N of force per N of command, default 1), ``saturation`` (N:
+  the drive clips the command at +-saturation; absent: only ``master.force_limit``).
+* ``sensor``: ``output_kind`` (``"position"``, ``"velocity"`` or ``"acceleration"`` of the motor,
+  default position), ``latency_s`` (pure delay of the measurement, s, 0-1, any fraction of a
+  sample), ``gain`` (logged units per m, m/s or m/s^2, default 1), ``highpass_hz`` and
+  ``highpass_order`` (AC coupling: s/(s + h) for order 1, a 2nd-order Butterworth for 2),
+  ``lowpass_hz`` and ``lowpass_order`` (Butterworth roll-off, order 1-8, default 2), ``noise``
+  (white noise on the logged output, rms in its units), ``resolution`` (its quantisation step;
+  absent: ``master.encoder_resolution`` for a position output, none otherwise).
+
+Their keys are optional; an unknown key is refused (a misspelt ``latency_s`` would silently
+simulate none), and ``null`` means absent.
 """
 
 from __future__ import annotations
@@ -11,11 +29,15 @@ from __future__ import annotations
 import math
 from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
+from sysid.checks import OUTPUT_KINDS
 from sysid.errors import InputError
 from sysid.models import FullModel
 
 TESTBED_SCHEMA = "teleid-testbed"
+
+MAX_LATENCY_S = 1.0  # s; a measurement latency is milliseconds, a second is a mistake in the units
 
 
 @dataclass(frozen=True)
@@ -63,6 +85,26 @@ class LoopParams:
 
 
 @dataclass(frozen=True)
+class DriveParams:
+    pole_hz: float | None = None  # Hz, amplifier / coil electrical pole
+    gain: float = 1.0  # N of force per N of command
+    saturation: float | None = None  # N of command, the drive's clip
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    output_kind: str = "position"  # what is logged: position, velocity or acceleration of the motor
+    latency_s: float = 0.0  # s, pure delay of the measurement
+    gain: float = 1.0  # logged units per m, m/s or m/s^2
+    highpass_hz: float | None = None  # Hz, AC coupling
+    highpass_order: int = 1  # 1: s/(s+h); 2: Butterworth
+    lowpass_hz: float | None = None  # Hz, Butterworth roll-off
+    lowpass_order: int = 2
+    noise: float = 0.0  # rms of white noise on the logged output, in its units
+    resolution: float | None = None  # quantisation step of the logged output; None: see the module docstring
+
+
+@dataclass(frozen=True)
 class Testbed:
     master: MasterParams
     user: UserParams
@@ -70,6 +112,20 @@ class Testbed:
     environment: EnvironmentParams
     loop: LoopParams
     name: str = "default"
+    drive: DriveParams | None = None
+    sensor: SensorParams | None = None
+
+    @property
+    def has_chain(self) -> bool:
+        """True when a ``drive`` or ``sensor`` section puts the master behind a measurement chain."""
+        return self.drive is not None or self.sensor is not None
+
+    def command_limit(self) -> tuple[float, str]:
+        """The largest command the drive passes unclipped [N], and the parameter that sets it."""
+        limit, where = self.master.force_limit, "master.force_limit"
+        if self.drive is not None and self.drive.saturation is not None and self.drive.saturation < limit:
+            limit, where = self.drive.saturation, "drive.saturation"
+        return limit, where
 
     def master_model(self) -> FullModel:
         """The linear master-with-hand model the recorder simulates (the fit's ground truth).
@@ -86,7 +142,7 @@ class Testbed:
             user_damping=u.damping,
         )
 
-    def ideal(self) -> "Testbed":
+    def ideal(self) -> Testbed:
         """The same testbed with every non-ideality of the master and the sensors switched off."""
         master = replace(
             self.master,
@@ -98,12 +154,17 @@ class Testbed:
         )
         user = replace(self.user, drift=0.0)
         slave = replace(self.slave, force_sensor_noise=0.0, encoder_resolution=0.0)
-        return replace(self, master=master, user=user, slave=slave, name=self.name + "-ideal")
+        sensor = None if self.sensor is None else replace(self.sensor, noise=0.0, resolution=0.0)
+        return replace(self, master=master, user=user, slave=slave, sensor=sensor, name=self.name + "-ideal")
 
     def to_dict(self) -> dict:
-        d = {"schema": TESTBED_SCHEMA, "schema_version": 1, "name": self.name}
+        d: dict = {"schema": TESTBED_SCHEMA, "schema_version": 1, "name": self.name}
         for section in _SECTIONS:
             d[section] = asdict(getattr(self, section))
+        for section in _CHAIN_SECTIONS:
+            params = getattr(self, section)
+            if params is not None:
+                d[section] = {k: v for k, v in asdict(params).items() if v is not None}
         return d
 
 
@@ -171,7 +232,7 @@ def testbed_from_dict(d: dict, *, source: str = "testbed") -> Testbed:
         raw = d.get(section)
         if not isinstance(raw, dict):
             raise InputError(f"{source}: missing section {section!r}")
-        values = {}
+        values: dict[str, float | int] = {}
         for f in fields(cls):
             key = f.name
             if key not in raw:
@@ -200,5 +261,75 @@ def testbed_from_dict(d: dict, *, source: str = "testbed") -> Testbed:
     if sections["loop"].rate_hz > 1e6:
         raise InputError(f"{source}: loop.rate_hz = {sections['loop'].rate_hz} exceeds 1 MHz")
     name = d.get("name", Path(source).stem)
-    return Testbed(**sections, name=str(name)[:200])
+    return Testbed(**sections, name=str(name)[:200], drive=_drive_from_dict(d.get("drive"), source),
+                   sensor=_sensor_from_dict(d.get("sensor"), source))
+
+
+_CHAIN_SECTIONS = {"drive": DriveParams, "sensor": SensorParams}
+
+def _chain_values(raw, section: str, source: str) -> dict[str, Any] | None:
+    """The section's keys checked for type (numbers finite, optional ones may be null), or None."""
+    if raw is None:
+        return None
+    cls = _CHAIN_SECTIONS[section]
+    if not isinstance(raw, dict):
+        raise InputError(f"{source}: section {section!r} must be a JSON object")
+    known = [f.name for f in fields(cls)]
+    for key in raw:
+        if key not in known:
+            raise InputError(f"{source}: {section}.{key} is not a parameter of {section} ({', '.join(known)})")
+    values: dict[str, Any] = {}
+    for key, v in raw.items():
+        if v is None:
+            continue
+        if key == "output_kind":
+            if v not in OUTPUT_KINDS:
+                raise InputError(f"{source}: {section}.{key} = {v!r} is not one of {', '.join(OUTPUT_KINDS)}")
+            values[key] = v
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"{source}: {section}.{key} = {v!r} is not a number")
+        if not math.isfinite(v):
+            raise InputError(f"{source}: {section}.{key} = {v!r} is not finite")
+        values[key] = v
+    return values
+
+
+def _chain_check(values: dict, section: str, source: str, *, positive=(), non_negative=()) -> None:
+    for key in positive:
+        if key in values and values[key] <= 0:
+            raise InputError(f"{source}: {section}.{key} = {values[key]!r} must be positive")
+    for key in non_negative:
+        if key in values and values[key] < 0:
+            raise InputError(f"{source}: {section}.{key} = {values[key]!r} must not be negative")
+
+
+def _drive_from_dict(raw, source: str) -> DriveParams | None:
+    values = _chain_values(raw, "drive", source)
+    if values is None:
+        return None
+    _chain_check(values, "drive", source, positive=("pole_hz", "gain", "saturation"))
+    return DriveParams(**{k: float(v) for k, v in values.items()})
+
+
+def _sensor_from_dict(raw, source: str) -> SensorParams | None:
+    values = _chain_values(raw, "sensor", source)
+    if values is None:
+        return None
+    _chain_check(values, "sensor", source, positive=("gain", "highpass_hz", "lowpass_hz"),
+                 non_negative=("latency_s", "noise", "resolution"))
+    if values.get("latency_s", 0.0) > MAX_LATENCY_S:
+        raise InputError(f"{source}: sensor.latency_s = {values['latency_s']!r} exceeds {MAX_LATENCY_S:g} s")
+    for key, allowed in (("highpass_order", (1, 2)), ("lowpass_order", range(1, 9))):
+        if key in values:
+            if values[key] != int(values[key]) or int(values[key]) not in allowed:
+                raise InputError(f"{source}: sensor.{key} = {values[key]!r} must be one of "
+                                 f"{', '.join(str(v) for v in allowed)}")
+            values[key] = int(values[key])
+    if "highpass_hz" in values and "lowpass_hz" in values and values["highpass_hz"] >= values["lowpass_hz"]:
+        raise InputError(f"{source}: sensor.highpass_hz = {values['highpass_hz']!r} must be below "
+                         f"sensor.lowpass_hz = {values['lowpass_hz']!r}")
+    typed: dict[str, Any] = {k: v if k in ("output_kind", "highpass_order", "lowpass_order") else float(v)
+                             for k, v in values.items()}
+    return SensorParams(**typed)
 

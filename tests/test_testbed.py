@@ -155,3 +155,86 @@ def test_huge_testbed_file_is_refused_before_parsing(tmp_path):
     deep.write_text("[" * 100000 + "]" * 100000)
     with pytest.raises(InputError):
         load_testbed(deep)
+
+
+# ------------------------------------------------------------------ the drive and sensor sections
+
+CHAIN = {"drive": {"pole_hz": 300.0, "gain": 0.95, "saturation": 8.0},
+         "sensor": {"output_kind": "velocity", "latency_s": 1.2e-3, "highpass_hz": 0.5, "highpass_order": 1,
+                    "lowpass_hz": 2000.0, "lowpass_order": 2, "gain": 1.0, "noise": 2e-5}}
+
+
+def test_testbed_without_chain_sections_is_unchanged():
+    d = DEFAULT_TESTBED.to_dict()
+    assert "drive" not in d and "sensor" not in d
+    assert not DEFAULT_TESTBED.has_chain
+    assert DEFAULT_TESTBED.command_limit() == (20.0, "master.force_limit")
+    assert json.loads((DATA / "testbed.json").read_text()) == d | {"name": "default"}
+
+
+def test_chain_sections_round_trip_and_give_the_rig():
+    from sysid.simulated_rig import rig_from_testbed
+
+    d = _tb_dict() | CHAIN
+    tb = testbed_from_dict(d, source="tb.json")
+    assert tb.has_chain and tb.command_limit() == (8.0, "drive.saturation")
+    assert tb.to_dict() == d | {"name": tb.name}  # absent keys (resolution) stay absent
+    assert testbed_from_dict(tb.to_dict()) == tb
+    rig = rig_from_testbed(tb)
+    assert (rig.drive_pole_hz, rig.drive_gain, rig.force_limit_n) == (300.0, 0.95, 8.0)
+    assert (rig.output_kind, rig.latency_s, rig.highpass_hz, rig.lowpass_hz, rig.noise_rms) == \
+        ("velocity", 1.2e-3, 0.5, 2000.0, 2e-5)
+    assert rig.resolution == 0.0  # a velocity sensor is not the encoder
+    assert rig.actuator_noise_n == DEFAULT_TESTBED.master.actuator_noise and rig.drift_m == DEFAULT_TESTBED.user.drift
+    ideal = rig_from_testbed(tb.ideal())
+    assert ideal.noise_rms == 0.0 and ideal.drift_m == 0.0 and ideal.latency_s == 1.2e-3
+    position = testbed_from_dict(_tb_dict() | {"sensor": {"latency_s": 2e-4}})
+    assert rig_from_testbed(position).resolution == DEFAULT_TESTBED.master.encoder_resolution
+    assert position.drive is None and position.command_limit() == (20.0, "master.force_limit")
+
+
+def test_rig_of_a_testbed_without_chain_is_simulate_master():
+    """The bundled testbed's rig is the master the recorder always played (noise-free: the two
+    readouts of the same exact ZOH state agree to rounding)."""
+    from sysid.simulated_rig import rig_from_testbed, simulate_rig
+
+    tb = DEFAULT_TESTBED.ideal()
+    force = swept_sine(SweepDesign(duration_s=1.0)).force_n
+    expected = simulate_master(tb, force, FS)
+    np.testing.assert_allclose(simulate_rig(rig_from_testbed(tb), force, FS), expected, rtol=0,
+                               atol=1e-10 * np.max(np.abs(expected)))
+
+
+@pytest.mark.parametrize(
+    "section, key, value, fragment",
+    [
+        ("drive", "pole_hz", -1.0, "drive.pole_hz = -1.0 must be positive"),
+        ("drive", "gain", 0, "drive.gain = 0 must be positive"),
+        ("drive", "saturation", "high", "drive.saturation = 'high' is not a number"),
+        ("drive", "pole", 300.0, "drive.pole is not a parameter of drive (pole_hz, gain, saturation)"),
+        ("sensor", "output_kind", "speed",
+         "sensor.output_kind = 'speed' is not one of position, velocity, acceleration"),
+        ("sensor", "latency_s", -1e-3, "sensor.latency_s = -0.001 must not be negative"),
+        ("sensor", "latency_s", 1.5, "sensor.latency_s = 1.5 exceeds 1 s"),
+        ("sensor", "latency", 1e-3, "sensor.latency is not a parameter of sensor (output_kind, latency_s, gain, "
+                                    "highpass_hz, highpass_order, lowpass_hz, lowpass_order, noise, resolution)"),
+        ("sensor", "highpass_order", 3, "sensor.highpass_order = 3 must be one of 1, 2"),
+        ("sensor", "lowpass_order", 2.5, "sensor.lowpass_order = 2.5 must be one of 1, 2, 3, 4, 5, 6, 7, 8"),
+        ("sensor", "highpass_hz", 5000.0, "sensor.highpass_hz = 5000.0 must be below sensor.lowpass_hz = 2000.0"),
+        ("sensor", "noise", float("inf"), "sensor.noise = inf is not finite"),
+        ("sensor", "gain", True, "sensor.gain = True is not a number"),
+    ],
+)
+def test_chain_section_validation(section, key, value, fragment):
+    d = _tb_dict() | json.loads(json.dumps(CHAIN))
+    d[section][key] = value
+    with pytest.raises(InputError) as info:
+        testbed_from_dict(d, source="tb.json")
+    assert str(info.value) == f"tb.json: {fragment}"
+
+
+def test_chain_section_must_be_an_object_and_null_means_absent():
+    with pytest.raises(InputError, match="tb.json: section 'sensor' must be a JSON object"):
+        testbed_from_dict(_tb_dict() | {"sensor": [1, 2]}, source="tb.json")
+    tb = testbed_from_dict(_tb_dict() | {"drive": {"pole_hz": None, "saturation": 5.0}})
+    assert tb.drive is not None and tb.drive.pole_hz is None and tb.drive.saturation == 5.0

@@ -14,26 +14,31 @@ Two simulators share one exact modal recursion:
 
 Examples
 --------
->>> import numpy as np
->>> from sysid.simulated_rig import random_rig, rig_response
+A random rig for a property test: its protocol, the logged outputs, the truth to compare with.
+
+>>> from sysid.simulated_rig import random_rig
 >>> case = random_rig(3)
+>>> case.excitation, case.rig.output_kind, case.fs_hz
+('binary', 'velocity', 40000.0)
 >>> y = case.run()
 >>> y.shape == case.command_n.shape
 True
+>>> round(case.truth.resonance_hz, 1), round(case.truth.latency_s * 1e3, 3)
+(37.5, 0.275)
 """
 
-from sysid.simulated_rig._chain import MAX_LATENCY_S, Rig, RigTruth, rig_response, rig_truth, simulate_rig
+from sysid.simulated_rig._chain import Rig, RigTruth, rig_from_testbed, rig_response, rig_truth, simulate_rig
 from sysid.simulated_rig._master import drift_signal, simulate_master
 from sysid.simulated_rig._random import EXCITATION_KINDS, RigCase, random_rig
 
 __all__ = [
     "EXCITATION_KINDS",
-    "MAX_LATENCY_S",
     "Rig",
     "RigCase",
     "RigTruth",
     "drift_signal",
     "random_rig",
+    "rig_from_testbed",
     "rig_response",
     "rig_truth",
     "simulate_master",

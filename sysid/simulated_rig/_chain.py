@@ -38,9 +38,7 @@ from sysid.errors import ParameterError
 from sysid.models import FullModel, ReducedModel
 from sysid.sampled import zoh_matrices
 from sysid.simulated_rig._master import ModalChain, drift_signal, modal_form, quantize, run_modal, simulate_nonlinear
-
-MAX_LATENCY_S = 1.0  # a measurement latency is milliseconds; a second is a mistake in the units
-
+from sysid.testbed import MAX_LATENCY_S, DriveParams, SensorParams, Testbed
 
 _DERIVATIVE = {"position": 0, "velocity": 1, "acceleration": 2}
 
@@ -153,6 +151,26 @@ def rig_truth(rig: Rig) -> RigTruth:
                     latency_s=rig.latency_s, effective_delay_s=rig.latency_s + group_delay,
                     drive_pole_hz=rig.drive_pole_hz, output_kind=rig.output_kind,
                     highpass_hz=rig.highpass_hz, highpass_order=rig.highpass_order)
+
+
+def rig_from_testbed(testbed: Testbed) -> Rig:
+    """The rig of a testbed: its master and hand behind its ``drive`` and ``sensor`` sections.
+
+    The master's DAC step, actuator noise, friction, backlash and the hand's drift carry over; the
+    command is clipped at :meth:`Testbed.command_limit` (the smaller of ``master.force_limit`` and
+    ``drive.saturation``). An absent section is the ideal one (the motor encoder, no latency).
+    """
+    m, drive, sensor = testbed.master, testbed.drive or DriveParams(), testbed.sensor or SensorParams()
+    resolution = sensor.resolution
+    if resolution is None:
+        resolution = m.encoder_resolution if sensor.output_kind == "position" else 0.0
+    return Rig(plant=testbed.master_model(), drive_pole_hz=drive.pole_hz, drive_gain=drive.gain,
+               force_limit_n=testbed.command_limit()[0], force_resolution_n=m.force_resolution,
+               actuator_noise_n=m.actuator_noise, coulomb_friction_n=m.coulomb_friction, backlash_m=m.backlash,
+               drift_m=testbed.user.drift, latency_s=sensor.latency_s, output_kind=sensor.output_kind,
+               sensor_gain=sensor.gain, highpass_hz=sensor.highpass_hz, highpass_order=sensor.highpass_order,
+               lowpass_hz=sensor.lowpass_hz, lowpass_order=sensor.lowpass_order, noise_rms=sensor.noise,
+               resolution=resolution)
 
 
 def rig_response(rig: Rig, f_hz, fs_hz: float) -> np.ndarray:
