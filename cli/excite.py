@@ -1,4 +1,10 @@
-"""``teleid excite``: design the identification excitation (the paper's swept sine by default)."""
+"""``teleid excite``: design the identification excitation (the paper's swept sine by default).
+
+``--shape log|linear`` is the swept sine, ``binary`` a random binary signal, ``multisine`` whole
+periods of a multisine; for the last two ``--f-start`` and ``--f-stop`` are the band's edges, in
+either order. ``--force-limit`` warns, before the file is written, when the design's peak force
+exceeds what the drive it is meant for passes.
+"""
 
 from __future__ import annotations
 
@@ -8,33 +14,68 @@ import click
 
 from .common import command_line, force_option
 
+SWEEP_SHAPES = ("log", "linear")
+
+# The options that shape only some designs, and the shapes they belong to; giving one to another
+# shape is refused rather than ignored.
+SHAPE_OPTIONS = {
+    "fade": SWEEP_SHAPES,
+    "tail": SWEEP_SHAPES + ("binary",),
+    "hold": ("binary",),
+    "seed": ("binary", "multisine"),
+    "periods": ("multisine",),
+    "phases": ("multisine",),
+}
+
 
 @click.command()
-@click.option("--f-start", type=float, default=200.0, show_default=True, help="Start frequency [Hz].")
-@click.option("--f-stop", type=float, default=0.1, show_default=True, help="Stop frequency [Hz].")
-@click.option("--duration", type=float, default=3.0, show_default=True, help="Sweep duration [s].")
+@click.option("--f-start", type=float, default=200.0, show_default=True,
+              help="Start frequency [Hz]; for binary and multisine, one edge of the band.")
+@click.option("--f-stop", type=float, default=0.1, show_default=True,
+              help="Stop frequency [Hz]; for binary and multisine, the other edge of the band.")
+@click.option("--duration", type=float, default=3.0, show_default=True,
+              help="Duration [s] of the sweep, the binary signal, or all periods of the multisine.")
 @click.option("--rate", type=float, default=5000.0, show_default=True, help="Sample (servo) rate [Hz].")
-@click.option("--amplitude", type=float, default=1.0, show_default=True, help="Force amplitude [N].")
-@click.option("--shape", type=click.Choice(["log", "linear"]), default="log", show_default=True)
-@click.option("--fade", type=float, default=0.01, show_default=True, help="Cosine taper at both ends [s].")
-@click.option("--tail", type=float, default=0.0, show_default=True, help="Zero force appended to let the response settle [s].")
-@click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True, help="Excitation file (.h5).")
-@click.option("--csv", "csv_path", type=click.Path(dir_okay=False, path_type=Path), help="Also write a time,force table.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), help="Plot the force against time (PNG).")
+@click.option("--amplitude", type=float, default=1.0, show_default=True, help="Force amplitude (peak) [N].")
+@click.option("--shape", type=click.Choice(["log", "linear", "binary", "multisine"]), default="log",
+              show_default=True)
+@click.option("--fade", type=float, default=None, help="Cosine taper at both ends of a sweep [s]  [default: 0.01]")
+@click.option("--tail", type=float, default=None,
+              help="Zero force appended to let the response settle [s]  [default: 0]")
+@click.option("--hold", type=int, default=None,
+              help="Binary: samples between sign decisions  [default: floor(rate / (8 f_hi))]")
+@click.option("--periods", type=int, default=None, help="Multisine: whole periods in --duration  [default: 4]")
+@click.option("--phases", type=click.Choice(["random", "schroeder"]), default=None,
+              help="Multisine: random or Schroeder phases  [default: random]")
+@click.option("--seed", type=click.IntRange(0), default=None, help="Binary and random multisine: seed  [default: 1]")
+@click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Warn when the peak force exceeds this drive limit [N].")
+@click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Excitation file (.h5).")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Also write a time,force table.")
+@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Plot the force against time (PNG).")
 @force_option
-def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, out, csv_path, plot_path, force):
-    """Design a swept-sine excitation and write it as HDF5 (and optionally CSV)."""
-    from sysid.identification.excitation import SweepDesign, swept_sine
+def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, hold, periods, phases, seed, force_limit,
+           out, csv_path, plot_path, force):
+    """Design an excitation and write it as HDF5 (and optionally CSV)."""
+    from sysid.identification.excitation import peak_force_n
     from sysid.io.atomic import check_outputs
     from sysid.io.excitation_file import write_excitation
     from sysid.io.provenance import provenance
 
-    design = SweepDesign(
-        f_start_hz=f_start, f_stop_hz=f_stop, duration_s=duration, sample_rate_hz=rate,
-        amplitude_n=amplitude, shape=shape, fade_s=fade, tail_s=tail,
-    ).validate()
+    given = {"fade": fade, "tail": tail, "hold": hold, "seed": seed, "periods": periods, "phases": phases}
+    for name, value in given.items():
+        if value is not None and shape not in SHAPE_OPTIONS[name]:
+            raise click.UsageError(f"--{name} applies to --shape {' or '.join(SHAPE_OPTIONS[name])}, not {shape}")
+    design, make = _design(shape, f_start, f_stop, duration, rate, amplitude, given)
     check_outputs([out, csv_path, plot_path], force=force)
-    exc = swept_sine(design)
+    exc = make(design)
+    peak = peak_force_n(exc)
+    if force_limit is not None and peak > force_limit:
+        click.echo(f"warning: the excitation's peak {peak:g} N exceeds --force-limit {force_limit:g} N; "
+                   "a drive with that limit will clip it", err=True)
     write_excitation(out, exc, attrs=provenance(command_line()), force=force)
     if csv_path is not None:
         _write_force_csv(csv_path, exc, force=force)
@@ -42,13 +83,54 @@ def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, out, c
         from sysid import plots
 
         plots.save(plots.excitation_plot(exc), plot_path)
-    click.echo(
-        f"wrote {out}: {shape} sweep {f_start:g} -> {f_stop:g} Hz over {duration:g} s"
-        f" (+{tail:g} s tail) at {rate:g} Hz, {exc.force_n.size} samples, amplitude {amplitude:g} N"
-    )
+    click.echo(f"wrote {out}: {_summary(exc)}")
     for p in (csv_path, plot_path):
         if p is not None:
             click.echo(f"wrote {p}")
+
+
+def _design(shape, f_start, f_stop, duration, rate, amplitude, given):
+    """The validated design of ``shape`` and the function that generates it."""
+    from sysid.identification.excitation import (
+        BinaryDesign,
+        MultisineDesign,
+        SweepDesign,
+        multisine,
+        random_binary,
+        swept_sine,
+    )
+
+    common = {"duration_s": duration, "sample_rate_hz": rate, "amplitude_n": amplitude}
+    band = {"f_lo_hz": min(f_start, f_stop), "f_hi_hz": max(f_start, f_stop)}
+    seed = 1 if given["seed"] is None else given["seed"]
+    tail = 0.0 if given["tail"] is None else given["tail"]
+    if shape == "binary":
+        return BinaryDesign(**band, **common, hold_samples=given["hold"], seed=seed, tail_s=tail).validate(), \
+            random_binary
+    if shape == "multisine":
+        design = MultisineDesign(**band, **common, periods=4 if given["periods"] is None else given["periods"],
+                                 phases=given["phases"] or "random", seed=seed)
+        return design.validate(), multisine
+    fade = 0.01 if given["fade"] is None else given["fade"]
+    design = SweepDesign(f_start_hz=f_start, f_stop_hz=f_stop, shape=shape, fade_s=fade, tail_s=tail, **common)
+    return design.validate(), swept_sine
+
+
+def _summary(exc) -> str:
+    d, n, fs = exc.design, exc.force_n.size, exc.sample_rate_hz
+    if d.shape == "binary":
+        return (f"random binary +-{d.amplitude_n:g} N, a new sign every {d.hold_samples} samples (flat to "
+                f"{fs / (8 * d.hold_samples):.4g} Hz, band {d.f_lo_hz:g}-{d.f_hi_hz:g} Hz), seed {d.seed}, "
+                f"{d.duration_s:g} s (+{d.tail_s:g} s tail) at {fs:g} Hz, {n} samples")
+    if d.shape == "multisine":
+        a = exc.attrs
+        phases = f"random-phase (seed {d.seed})" if d.phases == "random" else "Schroeder-phase"
+        return (f"{phases} multisine on {a['last_bin'] - a['first_bin'] + 1} bins "
+                f"{a['first_bin'] * a['bin_spacing_hz']:g}-{a['last_bin'] * a['bin_spacing_hz']:g} Hz "
+                f"(every {a['bin_spacing_hz']:g} Hz), {d.periods} periods of {d.duration_s / d.periods:g} s "
+                f"at {fs:g} Hz, {n} samples, peak {d.amplitude_n:g} N")
+    return (f"{d.shape} sweep {d.f_start_hz:g} -> {d.f_stop_hz:g} Hz over {d.duration_s:g} s"
+            f" (+{d.tail_s:g} s tail) at {fs:g} Hz, {n} samples, amplitude {d.amplitude_n:g} N")
 
 
 def _write_force_csv(path, exc, *, force):

@@ -1,19 +1,26 @@
-"""Excitation design: the paper's swept sine (Sec. 5, Fig. 9) and the file that carries it.
+"""The excitation file (``teleid excite`` writes it, ``teleid record`` plays it) and its reader.
 
-The paper's protocol: a 3 s swept sine from 200 Hz down to 0.1 Hz, played by the motor at the 5 kHz
-servo rate, the response logged by the motor encoder. The sweep is ``scipy.signal.chirp``; a short
-cosine taper at both ends avoids a force step at switch-on, and an optional tail of zero force lets the
-response settle so the record becomes (nearly) periodic for the DFT.
+File format (``teleid-excitation``, schema version 1): HDF5 with dataset ``force`` [N] and root
+attributes ``schema``, ``schema_version``, ``sample_rate_hz``, every parameter of the design that made
+it, the values derived from the design, and provenance. ``shape`` says which design:
 
-File format (``teleid-excitation``): HDF5 with dataset ``force`` [N] and root attributes
-``schema``, ``schema_version``, ``sample_rate_hz`` and every design parameter (``f_start_hz``,
-``f_stop_hz``, ``duration_s``, ``amplitude_n``, ``shape``, ``fade_s``, ``tail_s``) plus provenance.
+* ``"log"`` or ``"linear"`` (swept sine): ``f_start_hz``, ``f_stop_hz``, ``duration_s``,
+  ``amplitude_n``, ``fade_s``, ``tail_s``;
+* ``"binary"`` (random binary): ``f_lo_hz``, ``f_hi_hz``, ``duration_s``, ``amplitude_n``,
+  ``hold_samples``, ``seed``, ``tail_s``;
+* ``"multisine"``: ``f_lo_hz``, ``f_hi_hz``, ``duration_s``, ``amplitude_n`` (the peak),
+  ``periods``, ``phases`` (``"random"`` or ``"schroeder"``), ``seed``, and derived
+  ``period_samples``, ``first_bin``, ``last_bin`` (every DFT bin of a period between them is
+  excited), ``bin_spacing_hz``.
+
+A ``time,force`` CSV table is read too (the sample rate from its uniform time column).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,8 +37,8 @@ EXCITATION_SCHEMA = "teleid-excitation"
 class Excitation:
     force_n: np.ndarray
     sample_rate_hz: float
-    design: object | None = None  # the design dataclass that made it; its fields become attributes
-    attrs: dict | None = None
+    design: Any = None  # the design dataclass that made it; its fields become attributes
+    attrs: dict | None = None  # values derived from the design (written), or every root attribute (read)
 
     @property
     def time_s(self) -> np.ndarray:
@@ -53,6 +60,8 @@ def write_excitation(path, exc: Excitation, *, attrs: dict | None = None, force:
                 for k, v in asdict(exc.design).items():
                     if k != "sample_rate_hz":
                         h5.attrs[k] = v
+                for k, v in (exc.attrs or {}).items():
+                    h5.attrs[k] = v
             h5.create_dataset("force", data=exc.force_n).attrs["unit"] = "N"
 
     write_with(path, writer, force=force)
