@@ -34,7 +34,7 @@ def _steady_ratio(rig, fs, period, f_lo, f_hi, periods, rng):
 @pytest.mark.parametrize(
     "rig, fs, period, periods",
     [
-        # the prototype's two checks: a velocity sensor behind a drive pole with 1.23 ms of latency...
+        # a velocity sensor behind a drive pole with 1.23 ms of latency...
         (Rig(plant=MODE, drive_pole_hz=300.0, latency_s=1.23e-3, output_kind="velocity"), 5000.0, 1000, 6),
         # ...and a two-mass device seen by an AC-coupled accelerometer (2nd-order 10 Hz high-pass,
         # 2 kHz low-pass) behind a pole, 0.37 ms of latency; the hand mode (3 Hz, time constant

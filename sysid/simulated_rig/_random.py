@@ -66,7 +66,7 @@ def random_rig(seed: int, *, plant: str = "single") -> RigCase:
     per trial) and a four-period random-phase multisine on [f_lo, f_hi]; f_hi = min(4 f_res,
     0.4 fs), f_lo = max(0.5 Hz, f_res/20) (0.5 Hz for two masses); 3, 5 or 10 trials of 2 or 4 s;
     unit amplitude; white output noise of 0.3-5 % of the noise-free output's standard deviation.
-    The draws are the research prototype's, in its order, so a seed gives the rig it gave there.
+    The draws are made in a fixed order, so a seed always gives the same rig and protocol.
     """
     check_choice(plant, ("single", "two-mass"), "plant")
     rng = np.random.default_rng(seed)
