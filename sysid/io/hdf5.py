@@ -29,7 +29,8 @@ def safe_dataset(group, name: str, path: Path, where: str, *, max_ndim: int = 1,
     if link is None:
         raise InputError(f"{path}: missing dataset {what}")
     if not isinstance(link, h5py.HardLink):
-        raise InputError(f"{path}: {what} is a {type(link).__name__}; links are refused (they can point at other files)")
+        raise InputError(f"{path}: {what} is a {type(link).__name__}; links are refused "
+                         "(they can point at other files)")
     ds = group[name]
     if not isinstance(ds, h5py.Dataset):
         raise InputError(f"{path}: {what} is not a dataset")
