@@ -83,8 +83,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     elif prewarp_hz is not None:
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     rec = read_log(list(logs), input_name=input_name, output_name=output_name, output_kind=output_kind,
-                   rate_hz=rate_hz)
-    rec = _with_units(rec, logs, position_unit, force_unit)
+                   rate_hz=rate_hz, position_unit=position_unit, force_unit=force_unit)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     if intersample is not None:
         options["intersample"] = intersample
@@ -139,24 +138,6 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
                                                  intersample=fr.intersample)))
         plots.save(plots.fit_plot(fr, curves), plot_path)
     click.echo(summary(fr, full, reduced, out, etfe_path, plot_path))
-
-
-
-
-def _with_units(rec, logs, position_unit, force_unit):
-    """The recording with the units given on the command line; an HDF5 log's own units win, and a
-    contradiction is refused (a log in rad fitted as metres would give a wrong model silently)."""
-    from dataclasses import replace
-
-    from sysid.errors import InputError
-
-    declared = [p for p in logs if p.suffix.lower() in (".h5", ".hdf5")]
-    for name, given, have in (("position", position_unit, rec.position_unit), ("force", force_unit, rec.force_unit)):
-        if given is not None and declared and given != have:
-            raise InputError(f"{declared[0]}: the log declares {name}_unit {have!r}, --{name}-unit says {given!r}")
-    return replace(rec, position_unit=position_unit or rec.position_unit, force_unit=force_unit or rec.force_unit)
-
-
 
 
 def summary(fr, full, reduced, out, etfe_path, plot_path) -> str:

@@ -1,26 +1,29 @@
 """`teleid fit` on real measurements of other people's systems (../shared/realdata, see its README).
 
-The tests skip where that folder is absent (a user's clone); the data are never copied here.
+The tests skip where that folder is absent (a user's clone); the data are never copied here. The
+files are read like anyone's: their variables are named with the generic options and the rate is
+given where the file has none; nothing is recognised by its names.
 """
-
-import json
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
 
-from cli.main import cli
 from sysid.identification.etfe import etfe_from_recording
 from sysid.identification.full_fit import fit_full
 from sysid.identification.reduced_fit import fit_reduced
 from sysid.io.logs import read_log
 
+SILVERBOX_RATE_HZ = 1e7 / 2**14  # realdata README: the files carry no rate
+SILVERBOX = {"input_name": "V1", "output_name": "V2", "rate_hz": SILVERBOX_RATE_HZ}
+EMPS = {"input_name": "vir*gtau", "output_name": "qm"}  # force = gtau * vir [N]; time t gives the rate
+
 
 def test_silverbox_schroeder_reduced_resonance(realdata):
-    rec = read_log(realdata / "silverbox" / "Schroeder80mV.mat")
-    assert rec.sample_rate_hz == pytest.approx(1e7 / 2**14)
-    assert rec.attrs["intersample"] == "bl"  # both voltages sampled by one ADC
-    fr = etfe_from_recording(rec, detrend=True)
+    rec = read_log(realdata / "silverbox" / "Schroeder80mV.mat", **SILVERBOX)
+    assert rec.sample_rate_hz == SILVERBOX_RATE_HZ and rec.warnings == ()
+    assert "intersample" not in rec.attrs  # the reader says nothing about it: the fit decides
+    # Both voltages are sampled by one ADC from band-limited signals (realdata README).
+    fr = etfe_from_recording(rec, detrend=True, intersample="bl")
     # README: a 1024-sample Schroeder period repeated 11 times from sample 10584; the first is
     # dropped as the transient, so 10 periods should be averaged (we find 10 whole periods that
     # agree to 2 % of the peak and average 9 of them).
@@ -36,15 +39,15 @@ def test_silverbox_schroeder_reduced_resonance(realdata):
 
 
 def test_emps_mass_and_no_structural_resonance(realdata):
-    rec = read_log(realdata / "emps" / "DATA_EMPS.mat")  # force vir*gtau, position qm, time t
-    assert rec.sample_rate_hz == pytest.approx(1000.0, rel=1e-3)
+    rec = read_log(realdata / "emps" / "DATA_EMPS.mat", **EMPS)
+    assert rec.sample_rate_hz == pytest.approx(1000.0, rel=1e-3) and rec.warnings == ()
     fr = etfe_from_recording(rec)
     full = fit_full(fr)
     # Issue 3: no structural resonance in the data, and the fit must not invent one.
     assert not full.supported and full.model is None
     assert "no structural resonance" in full.message
     red = fit_reduced(fr, full=full)
-    # Issue 3: mass within 15 % of the published 95.11 kg (measured 99.3 kg, +4 %, from the top
+    # Issue 3: mass within 15 % of the published 95.11 kg (measured 99.5 kg, +5 %, from the top
     # decade 3.6-36 Hz; the closed-loop controller biases the estimate below ~2 Hz).
     np.testing.assert_allclose(red.model.mass, 95.11, rtol=0.15)
     # "Stiffness near 0": the spring is negligible against the mass in the band (measured
@@ -53,22 +56,14 @@ def test_emps_mass_and_no_structural_resonance(realdata):
     assert red.model.stiffness < 0.1 * red.model.mass * w_lo**2
 
 
-def test_cli_on_matlab_files(realdata, tmp_path):
-    runner = CliRunner()
-    out = tmp_path / "sb.json"
-    res = runner.invoke(cli, ["fit", str(realdata / "silverbox" / "Schroeder80mV.mat"), "-o", str(out),
-                              "--detrend"])
-    assert res.exit_code == 0, res.output
-    d = json.loads(out.read_text())
-    assert d["full"] is None and d["full_verdict"]["supported"] is False
-    assert abs(d["reduced"]["resonance_hz"] - 72.0) <= 2.0
-    out = tmp_path / "emps.json"
-    res = runner.invoke(cli, ["fit", str(realdata / "emps" / "DATA_EMPS.mat"), "-o", str(out),
-                              "--input", "vir*gtau", "--output", "qm"])
-    assert res.exit_code == 0, res.output
-    d = json.loads(out.read_text())
-    assert d["full"] is None and "no structural resonance" in d["full_verdict"]["message"]
-    assert abs(d["reduced"]["parameters"]["mass"] / 95.11 - 1) < 0.15
+def test_real_drive_signals_are_not_taken_as_saturated(realdata):
+    # The flat-top detector's false-positive check on real drives (sysid.io.saturation.flat_top).
+    from sysid.io.saturation import flat_top
+
+    for name in ("Schroeder80mV.mat", "SNLS80mV.mat"):
+        assert flat_top(read_log(realdata / "silverbox" / name, **SILVERBOX).trials[0].force) is None
+    for name in ("DATA_EMPS.mat", "DATA_EMPS_PULSES.mat"):
+        assert flat_top(read_log(realdata / "emps" / name, **EMPS).trials[0].force) is None
 
 
 def test_silverbox_snls_is_one_mode_and_its_resonance_moves_down(realdata):
@@ -76,7 +71,8 @@ def test_silverbox_snls_is_one_mode_and_its_resonance_moves_down(realdata):
     # (about 68-70 Hz). The two-mass model must be rejected (it only absorbs low-frequency noise
     # with an invented 0.8 Hz mode: measured no gain over one mode, 1.00x), and the one-mode
     # resonance must sit below the small-signal Schroeder value (measured 69.8 Hz vs 72.7 Hz).
-    fr = etfe_from_recording(read_log(realdata / "silverbox" / "SNLS80mV.mat"), detrend=True)
+    rec = read_log(realdata / "silverbox" / "SNLS80mV.mat", **SILVERBOX)
+    fr = etfe_from_recording(rec, detrend=True, intersample="bl")
     full = fit_full(fr)
     assert not full.supported and "single mass-spring-damper" in full.message
     red = fit_reduced(fr, full=full)

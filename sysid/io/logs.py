@@ -8,43 +8,72 @@ HDF5 (``.h5``/``.hdf5``), several trials per file:
     default "position") and provenance (``tool_version``, ``command``, ``testbed``, ``seed``,
     ``created``); groups ``trials/<name>/`` with 1-D float datasets ``force`` (motor force command
     Ff) and ``position`` (motor encoder reading xm) of equal length. Trials are read in name order.
-CSV (``.csv``), one trial per file: a header row naming ``time`` [s], ``force`` and one of
-    ``position``, ``velocity``, ``acceleration`` (the output kind follows the column name). The
-    sample rate comes from the time column, which must be uniform.
+CSV (``.csv``), one trial per file:
+    a header row naming the columns, then one row per sample; comments, delimiters and units in
+    the header as :mod:`sysid.io.csv_table` reads them. The force, output and time columns are
+    found by :func:`sysid.io.recording.conventional_names` unless named. The time's unit (s, ms,
+    us, ns) converts it to seconds; the force's and the output's give the log's units, which
+    ``force_unit``/``position_unit`` must not contradict. The sample rate comes from the time
+    column (:func:`sysid.io.recording.rate_from_time`: steps off the median by up to 5 % are
+    jitter, accepted with a warning; dropped samples and time in ms or µs are refused with the
+    fix), or from ``rate_hz``, which overrides the time column.
 MATLAB (``.mat``, v5 and v7.3): see :mod:`sysid.io.matlab`.
 
-Reading is defensive: a file someone hands us may be truncated, hostile or simply wrong. HDF5 soft,
-external and user-defined links, external raw storage and virtual datasets are refused (they would
-make us read other files); declared sizes are checked before any array is allocated; every sample
-must be finite. Each problem raises :class:`InputError` naming the file and the field.
+Every trial's force then passes :func:`sysid.io.saturation.check_drive` (a saturated drive is
+refused). Reading is defensive: a file someone hands us may be truncated, hostile or simply wrong.
+HDF5 soft, external and user-defined links, external raw storage and virtual datasets are refused
+(they would make us read other files); declared sizes are checked before any array is allocated;
+every sample must be finite. Each problem raises :class:`InputError` naming the file and the field;
+what is sound but worth knowing is in :attr:`Recording.warnings`.
 """
 
 from __future__ import annotations
 
-import re
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
-from sysid.checks import OUTPUT_KINDS, check_output_kind, check_rate
+from sysid.checks import OUTPUT_KINDS, check_choice, check_output_kind, check_positive, check_rate
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import write_with
+from sysid.io.csv_table import TIME_UNITS, Table, column_key, declared_units, read_table
 from sysid.io.hdf5 import first_line, float_attr, safe_dataset, str_attr
 from sysid.io.recording import (
     FORCE_UNITS,
-    MIN_SAMPLES,
+    FOREIGN_FORCE_UNITS,
+    FOREIGN_POSITION_UNITS,
     POSITION_UNITS,
     RATE_TOLERANCE,
     Recording,
     Trial,
     check_pair,
-    uniform_rate,
+    conventional_names,
+    overridden_rate,
+    rate_from_time,
+    time_name,
 )
+from sysid.io.saturation import check_drive
+
+__all__ = ["LOG_SCHEMA", "LOG_SCHEMA_VERSION", "read_log", "write_csv_trial", "write_log"]
 
 LOG_SCHEMA = "teleid-log"
 
 
 LOG_SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class _ReadOptions:
+    """What ``read_log`` was told about the files, checked once."""
+
+    input_name: str | None
+    output_name: str | None
+    output_kind: str | None
+    rate_hz: float | None
+    position_unit: str | None
+    force_unit: str | None
+    force_limit: float | None
 
 
 def read_log(
@@ -54,6 +83,9 @@ def read_log(
     output_name: str | None = None,
     output_kind: str | None = None,
     rate_hz: float | None = None,
+    position_unit: str | None = None,
+    force_unit: str | None = None,
+    force_limit: float | None = None,
 ) -> Recording:
     """Read trials from HDF5 logs, CSV tables and MATLAB files into one :class:`Recording`.
 
@@ -61,44 +93,108 @@ def read_log(
     ----------
     paths : path or sequence of paths
     input_name, output_name : str, optional
-        Column or variable names of the force and the output in foreign files (CSV, MATLAB).
+        Column or variable names of the force and the output in foreign files (CSV, MATLAB; a
+        MATLAB name may be a product ``"vir*gtau"``). Without them, the conventional names
+        (:func:`sysid.io.recording.conventional_names`) are looked for.
     output_kind : {"position", "velocity", "acceleration"}, optional
         What the output measures when its name does not say so.
     rate_hz : float, optional
-        Sample rate for files that carry none (a CSV without a time column, a MATLAB file).
+        Sample rate [Hz] of foreign files; it overrides a time column (with a warning when they
+        differ by more than 1 %). Required where a file has no time column.
+    position_unit : {"m", "rad", "V"}, optional
+        Unit of the output of foreign files (default m). A unit the file declares (HDF5
+        attributes, a CSV header) must agree.
+    force_unit : {"N", "N m", "V", "A"}, optional
+        Unit of the force of foreign files (default N), likewise.
+    force_limit : float, optional
+        The largest |force| the drive delivers, in the log's force unit: a larger sample or a
+        flat top at it is refused (:func:`sysid.io.saturation.check_drive`).
+
+    Returns
+    -------
+    Recording
+        The trials of all files in order, with ``warnings`` from every file.
 
     Raises
     ------
     InputError
         For any unreadable or invalid file, naming the file and the problem.
+    ParameterError
+        For an option out of range.
+
+    Examples
+    --------
+    A foreign CSV: semicolons, a comment, unit-suffixed headers and conventional names.
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from sysid.io.logs import read_log
+    >>> path = Path(tempfile.mkdtemp()) / "rig.csv"
+    >>> rows = [f"{k / 1000!r};{np.sin(k / 7):.6f};{np.cos(k / 7):.6f}" for k in range(500)]
+    >>> _ = path.write_text("# rig 3, 2026-12-14\\ntime (s);u [N];y [m]\\n" + "\\n".join(rows))
+    >>> rec = read_log(path)
+    >>> print(f"{rec.sample_rate_hz:.6g} Hz, {rec.n_trials} trial, {rec.output_kind} in {rec.position_unit}")
+    1000 Hz, 1 trial, position in m
+    >>> print(rec.warnings[0].removeprefix(f"{path}: "))
+    took 'u' as the force and 'y' as the output by name; --input-column/--output-column choose others
     """
     if isinstance(paths, (str, Path)):
         paths = [paths]
     paths = [Path(p) for p in paths]
     if not paths:
         raise InputError("no input files given")
-    if output_kind is not None:
-        check_output_kind(output_kind)
-    if rate_hz is not None:
-        rate_hz = check_rate(rate_hz, "rate_hz")
-    parts = []
-    for path in paths:
-        suffix = path.suffix.lower()
-        if not path.exists():
-            raise InputError(f"{path}: no such file")
-        if path.is_dir():
-            raise InputError(f"{path}: is a directory, not a log file")
-        if suffix in (".h5", ".hdf5"):
-            parts.append(_read_hdf5(path))
-        elif suffix == ".csv":
-            parts.append(_read_csv(path, input_name, output_name, output_kind, rate_hz))
-        elif suffix == ".mat":
-            from sysid.io.matlab import read_mat
+    options = _ReadOptions(
+        input_name=input_name,
+        output_name=output_name,
+        output_kind=None if output_kind is None else check_output_kind(output_kind),
+        rate_hz=None if rate_hz is None else check_rate(rate_hz, "rate_hz"),
+        position_unit=None if position_unit is None else check_choice(position_unit, FOREIGN_POSITION_UNITS,
+                                                                      "position_unit"),
+        force_unit=None if force_unit is None else check_choice(force_unit, FOREIGN_FORCE_UNITS, "force_unit"),
+        force_limit=None if force_limit is None else check_positive(force_limit, "force_limit"),
+    )
+    return _combine([_checked_drive(_read_one(path, options), options.force_limit) for path in paths])
 
-            parts.append(read_mat(path, input_name, output_name, output_kind, rate_hz))
-        else:
-            raise InputError(f"{path}: unknown log format {suffix!r} (expected .h5, .csv or .mat)")
-    return _combine(parts)
+
+def _read_one(path: Path, options: _ReadOptions) -> Recording:
+    if not path.exists():
+        raise InputError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, not a log file")
+    suffix = path.suffix.lower()
+    if suffix in (".h5", ".hdf5"):
+        rec = _read_hdf5(path)
+        declared = {"position": rec.position_unit, "force": rec.force_unit}
+    elif suffix == ".csv":
+        rec, declared = _read_csv(path, options)
+    elif suffix == ".mat":
+        from sysid.io.matlab import read_mat
+
+        rec = read_mat(path, input_name=options.input_name, output_name=options.output_name,
+                       output_kind=options.output_kind, rate_hz=options.rate_hz)
+        declared = {}
+    else:
+        raise InputError(f"{path}: unknown log format {suffix!r} (expected .h5, .csv or .mat)")
+    return _with_units(rec, path, declared, options)
+
+
+def _with_units(rec: Recording, path: Path, declared: dict[str, str], options: _ReadOptions) -> Recording:
+    """The units the file declares, else the options', else m and N; a contradiction is refused
+    (a log in rad fitted as metres would give a wrong model silently)."""
+    units = []
+    for name, given, default in (("position", options.position_unit, "m"), ("force", options.force_unit, "N")):
+        have = declared.get(name)
+        if given is not None and have is not None and given != have:
+            raise InputError(f"{path}: the log declares {name}_unit {have!r}, --{name}-unit says {given!r}")
+        units.append(have or given or default)
+    return replace(rec, position_unit=units[0], force_unit=units[1])
+
+
+def _checked_drive(rec: Recording, force_limit: float | None) -> Recording:
+    found = [w for t in rec.trials
+             for w in check_drive(t.force, f"{t.source}: trial {t.name}", force_limit=force_limit)]
+    return replace(rec, warnings=(*rec.warnings, *found)) if found else rec
 
 
 def _combine(parts: list[Recording]) -> Recording:
@@ -126,6 +222,7 @@ def _combine(parts: list[Recording]) -> Recording:
         output_kind=first.output_kind,
         sources=tuple(s for rec in parts for s in rec.sources),
         attrs=dict(first.attrs),
+        warnings=tuple(w for rec in parts for w in rec.warnings),
     )
 
 
@@ -172,9 +269,10 @@ def _read_hdf5(path: Path) -> Recording:
                 where = f"trials/{name}"
                 f_ds = safe_dataset(g, "force", path, where)
                 x_ds = safe_dataset(g, kind, path, where) if kind in g else safe_dataset(g, "position", path, where)
+                out_name = x_ds.name.split("/")[-1]
                 if f_ds.shape != x_ds.shape:
-                    raise InputError(f"{path}: {where}: force has {f_ds.size} samples but {x_ds.name.split('/')[-1]} has {x_ds.size}")
-                force, out = check_pair(f_ds[()], x_ds[()], f"{path}: {where}", x_ds.name.split("/")[-1])
+                    raise InputError(f"{path}: {where}: force has {f_ds.size} samples but {out_name} has {x_ds.size}")
+                force, out = check_pair(f_ds[()], x_ds[()], f"{path}: {where}", out_name)
                 trials.append(Trial(name=str(name), force=force, output=out, source=str(path)))
             provenance = {}
             for k in ("tool_version", "command", "testbed", "seed", "created"):
@@ -196,82 +294,45 @@ def _read_hdf5(path: Path) -> Recording:
     )
 
 
-_UNIT_SUFFIX = re.compile(r"\s*[\[(].*[\])]\s*$")
+# ------------------------------------------------------------------------------------------- CSV
 
 
-def _column_key(name: str) -> str:
-    return _UNIT_SUFFIX.sub("", name.strip().strip('"').strip("'")).strip().lower()
-
-
-def _read_csv(path: Path, input_name, output_name, output_kind, rate_hz) -> Recording:
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            header_line = fh.readline()
-            body = fh.read()
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({first_line(exc)})") from None
-    if not header_line.strip():
-        raise InputError(f"{path}: empty file (a header row naming time, force and position is needed)")
-    names = [_column_key(c) for c in header_line.rstrip("\r\n").split(",")]
-    if len(set(names)) != len(names):
-        raise InputError(f"{path}: repeated column names in header {names}")
-    want_in = _column_key(input_name) if input_name else "force"
-    if want_in not in names:
-        raise InputError(f"{path}: missing column {want_in!r} (header has {', '.join(names)})")
-    if output_name:
-        want_out = _column_key(output_name)
-        if want_out not in names:
-            raise InputError(f"{path}: missing column {want_out!r} (header has {', '.join(names)})")
-        kind = output_kind or (want_out if want_out in OUTPUT_KINDS else "position")
-    else:
-        present = [k for k in OUTPUT_KINDS if k in names]
-        if not present:
-            raise InputError(
-                f"{path}: missing column 'position' (or 'velocity' / 'acceleration'); header has {', '.join(names)}"
-            )
-        if len(present) > 1:
-            raise InputError(f"{path}: several output columns {present}; name one with --output")
-        want_out = present[0]
-        kind = output_kind or want_out
-    n_cols = len(names)
-    try:
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            data = np.loadtxt(body.splitlines(), delimiter=",", dtype=np.float64, ndmin=2)
-    except ValueError as exc:
-        msg = first_line(exc)
-        m = re.search(r"at row (\d+), column (\d+)", msg)
-        if m:
-            row, col = int(m.group(1)) + 2, int(m.group(2))
-            cname = names[col - 1] if 0 < col <= n_cols else "?"
-            raise InputError(f"{path}: non-numeric value in column {cname!r} at line {row}") from None
-        raise InputError(f"{path}: malformed CSV ({msg})") from None
-    except UserWarning:
-        data = np.empty((0, n_cols))
-    if data.size == 0:
-        raise InputError(f"{path}: no data rows below the header (at least {MIN_SAMPLES} needed)")
-    if data.shape[1] != n_cols:
-        raise InputError(f"{path}: rows have {data.shape[1]} values but the header names {n_cols} columns")
-    col = {name: data[:, i] for i, name in enumerate(names)}
-    if "time" in col:
-        fs = uniform_rate(col["time"], f"{path}: column 'time'")
-        if rate_hz is not None and abs(fs - rate_hz) > 1e-3 * rate_hz:
-            raise InputError(f"{path}: time column gives {fs:g} Hz but --rate is {rate_hz:g} Hz")
-    elif rate_hz is not None:
-        fs = float(rate_hz)
-    else:
-        raise InputError(f"{path}: missing column 'time' (or give the sample rate with --rate)")
-    force, out = check_pair(col[want_in], col[want_out], str(path), want_out)
-    return Recording(
+def _read_csv(path: Path, options: _ReadOptions) -> tuple[Recording, dict[str, str]]:
+    """One trial from a CSV table (:mod:`sysid.io.csv_table`), with the units its header declares."""
+    table = read_table(path)
+    fs, time_warnings = _csv_rate(path, table, time_name(table.keys, str(path)), options.rate_hz)
+    in_key, out_key, warnings = conventional_names(
+        table.keys, str(path),
+        input_name=column_key(options.input_name) if options.input_name else None,
+        output_name=column_key(options.output_name) if options.output_name else None)
+    for key in (in_key, out_key):
+        if key not in table.keys:
+            raise InputError(f"{path}: missing column {key!r} (header has {', '.join(table.keys)})")
+    kind = options.output_kind or (out_key if out_key in OUTPUT_KINDS else "position")
+    force, out = check_pair(table.column(in_key), table.column(out_key), str(path), out_key)
+    rec = Recording(
         trials=(Trial(name=path.stem, force=force, output=out, source=str(path)),),
         sample_rate_hz=fs,
         output_kind=kind,
         sources=(str(path),),
+        warnings=(*warnings, *time_warnings),
     )
+    return rec, declared_units(table, in_key, out_key, kind, str(path))
+
+
+def _csv_rate(path: Path, table: Table, time_key: str | None, rate_hz: float | None) -> tuple[float, tuple[str, ...]]:
+    if time_key is None:
+        if rate_hz is None:
+            raise InputError(f"{path}: no time column ('time' or 't') and no --rate: give the sample rate with --rate")
+        return rate_hz, ()
+    unit = table.unit(time_key)
+    if unit is not None and unit not in TIME_UNITS:
+        raise InputError(f"{path}: column {time_key!r} is in {unit!r}; time units teleid reads: s, ms, us, ns")
+    t = table.column(time_key) * TIME_UNITS[unit or "s"]
+    where = f"{path}: column {time_key!r}"
+    if rate_hz is None:
+        return rate_from_time(t, where, row=lambda i: f"line {table.lines[i]}")
+    return rate_hz, overridden_rate(t, rate_hz, where)
 
 
 def write_log(

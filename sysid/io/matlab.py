@@ -1,20 +1,23 @@
 """Reading MATLAB ``.mat`` files (v5 via scipy.io.loadmat, v7.3 via h5py) as a :class:`Recording`.
 
-One file is one trial. Variables are named with ``input_name`` (the force) and ``output_name``; a
-name may be a product of variables, ``"vir*gtau"``, for a drive signal times a scalar gain. Without
-names, two published layouts are recognised and otherwise ``force`` and ``position`` (or the
-``output_kind``) are looked for:
+One file is one trial, read by the rules every foreign log follows (README.md, "File formats"):
 
-* Silverbox benchmark (Wigren & Schoukens 2013): input ``V1``, output ``V2`` (both in V), sample
-  rate 1e7 / 2**14 Hz (the files carry none). Both are sampled by one ADC from band-limited
-  signals, so the recording is marked ``attrs["intersample"] = "bl"`` (the fit then compares the
-  continuous response, not the ZOH one; at 610 Hz the two differ by 21 deg at 72 Hz).
-* EMPS benchmark (Janot et al. 2019): force ``vir*gtau`` [N], position ``qm`` [m], time ``t`` [s].
+* The force and the output are the variables named by ``input_name`` and ``output_name``; a name
+  may be a product of variables, ``"vir*gtau"``, for a drive signal times a scalar gain. A name
+  not given is found by the conventional-name rule
+  (:func:`sysid.io.recording.conventional_names`: ``force``/``input``/``u`` and
+  ``position``/``velocity``/``acceleration``/``output``/``y``, any case), else the file is
+  refused with its variables listed.
+* The sample rate comes from a variable named ``t`` or ``time`` (any case; in seconds, by
+  :func:`sysid.io.recording.rate_from_time`), or from ``rate_hz``, which overrides it. A file
+  with neither is refused, naming ``--rate``: a MAT file has no place for a rate.
+* Nothing is recognised by a dataset's variable names, lengths or origin, and the reader states
+  nothing about how the force behaved between samples (``attrs`` has no ``"intersample"``): that
+  is decided from the data or by ``teleid fit --intersample``.
 
-The sample rate comes from a time variable (``t`` or ``time``, which must be uniform), else from
-``rate_hz``, else from the recognised layout. v7.3 files get the same refusals as teleid logs (no
-soft, external or user-defined links, no external storage, no virtual datasets), since they would
-make us read other files.
+v7.3 files get the same refusals as teleid logs (no soft, external or user-defined links, no
+external storage, no virtual datasets), since they would make us read other files; declared sizes
+are checked before any array is read.
 """
 
 from __future__ import annotations
@@ -25,19 +28,96 @@ import numpy as np
 
 from sysid.checks import OUTPUT_KINDS, check_output_kind, check_rate
 from sysid.errors import InputError
-from sysid.io.hdf5 import safe_dataset
+from sysid.io.hdf5 import first_line, safe_dataset
 from sysid.io.recording import (
     MAX_SAMPLES,
     Recording,
     Trial,
     check_pair,
-    uniform_rate,
+    conventional_names,
+    overridden_rate,
+    rate_from_time,
+    time_name,
 )
 
-SILVERBOX_RATE_HZ = 1e7 / 2**14
+__all__ = ["read_mat"]
 
 
-_TIME_NAMES = ("t", "time")
+def read_mat(path, *, input_name: str | None = None, output_name: str | None = None,
+             output_kind: str | None = None, rate_hz: float | None = None) -> Recording:
+    """Read one MATLAB file as a one-trial :class:`Recording` (rules in the module docstring).
+
+    Parameters
+    ----------
+    path : path
+    input_name, output_name : str, optional
+        The force and output variables, or products of variables (``"vir*gtau"``).
+    output_kind : {"position", "velocity", "acceleration"}, optional
+        What the output measures (default: the output's name if it is one of these, else
+        position).
+    rate_hz : float, optional
+        Sample rate [Hz]; overrides a time variable.
+
+    Returns
+    -------
+    Recording
+        ``attrs`` holds the ``input_name`` and ``output_name`` used; ``warnings`` the names taken
+        by convention and the time base's findings.
+
+    Raises
+    ------
+    InputError
+        An unreadable file; no sample rate; no force or output by name or by convention;
+        missing, non-numeric or non-vector variables; unequal lengths; non-finite samples.
+    """
+    path = Path(path)
+    if output_kind is not None:
+        check_output_kind(output_kind)
+    if rate_hz is not None:
+        rate_hz = check_rate(rate_hz, "rate_hz")
+    v73 = _is_hdf5(path)
+    names = _names_v73(path) if v73 else _names_v5(path)
+    t_name = time_name(names, str(path), what="variable")
+    if t_name is None and rate_hz is None:
+        raise _no_rate(path)
+    input_name, output_name, warnings = conventional_names(names, str(path), input_name=input_name,
+                                                           output_name=output_name, what="variable")
+    wanted = _names_in(input_name) | _names_in(output_name) | ({t_name} if t_name else set())
+    data = _load_v73(path, wanted) if v73 else _load_v5(path, wanted)
+    force = _variable(data, input_name, path, names)
+    out = _variable(data, output_name, path, names)
+    if force.ndim == 0 or out.ndim == 0:
+        raise InputError(f"{path}: {input_name!r} and {output_name!r} must be vectors, not scalars")
+    force, out = check_pair(force, out, str(path), output_name)
+    fs, time_warnings = _rate(data, t_name, force.size, rate_hz, path, names)
+    kind = output_kind or (output_name.lower() if output_name.lower() in OUTPUT_KINDS else "position")
+    return Recording(
+        trials=(Trial(name=path.stem, force=force, output=out, source=str(path)),),
+        sample_rate_hz=fs,
+        output_kind=kind,
+        sources=(str(path),),
+        attrs={"input_name": input_name, "output_name": output_name},
+        warnings=(*warnings, *time_warnings),
+    )
+
+
+def _rate(data: dict, t_name: str | None, n: int, rate_hz: float | None, path: Path,
+          names: list[str]) -> tuple[float, tuple[str, ...]]:
+    if t_name is None:
+        if rate_hz is None:
+            raise _no_rate(path)
+        return rate_hz, ()
+    t = _variable(data, t_name, path, names)
+    where = f"{path}: variable {t_name!r}"
+    if t.ndim == 0 or t.size != n:
+        raise InputError(f"{where} has {t.size} samples, the force {n}")
+    if rate_hz is not None:
+        return rate_hz, overridden_rate(t, rate_hz, where)
+    return rate_from_time(t, where, row=lambda i: f"sample {i}")
+
+
+def _no_rate(path: Path) -> InputError:
+    return InputError(f"{path}: no time variable ('t' or 'time') and no --rate: give the sample rate with --rate")
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -49,24 +129,44 @@ def _is_hdf5(path: Path) -> bool:
         return False
 
 
-def _load_v5(path: Path) -> dict:
+def _unreadable(path: Path, exc: BaseException) -> InputError:
+    return InputError(f"{path}: not a readable MATLAB file ({first_line(exc)[:200]})")
+
+
+def _names_v5(path: Path) -> list[str]:
+    """The variables of a v5 file in file order, their declared sizes checked from the headers."""
     import scipy.io
 
     try:
-        # Declared sizes first (whosmat reads the headers only): refuse huge arrays before loadmat
-        # would allocate them.
-        for name, shape, _cls in scipy.io.whosmat(path):
-            size = int(np.prod(shape, dtype=np.int64)) if len(shape) else 1
-            if size > MAX_SAMPLES:
-                raise InputError(f"{path}: variable {name!r} declares {size} elements, above the limit {MAX_SAMPLES}")
-        raw = scipy.io.loadmat(path, squeeze_me=False, struct_as_record=True)
-    except InputError:
-        raise
+        found = scipy.io.whosmat(path)
+    except Exception as exc:  # noqa: BLE001 - scipy raises MatReadError, ValueError, struct.error, zlib.error...
+        raise _unreadable(path, exc) from None
+    for name, shape, _cls in found:
+        size = int(np.prod(shape, dtype=np.int64)) if len(shape) else 1
+        if size > MAX_SAMPLES:
+            raise InputError(f"{path}: variable {name!r} declares {size} elements, above the limit {MAX_SAMPLES}")
+    return [name for name, _shape, _cls in found]
+
+
+def _load_v5(path: Path, names: set[str]) -> dict:
+    import scipy.io
+
+    try:
+        raw = scipy.io.loadmat(path, squeeze_me=False, struct_as_record=True, variable_names=sorted(names))
     except Exception as exc:  # noqa: BLE001 - any parser failure on a damaged file is bad input
-        # (scipy raises MatReadError, ValueError, struct.error, zlib.error, ... on damaged files)
-        text = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
-        raise InputError(f"{path}: not a readable MATLAB file ({text})") from None
+        raise _unreadable(path, exc) from None
     return {k: v for k, v in raw.items() if not k.startswith("__")}
+
+
+def _names_v73(path: Path) -> list[str]:
+    """The top-level variables of a v7.3 file (HDF5 lists them sorted by name)."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as h5:
+            return [k for k in h5.keys() if not k.startswith("#")]  # '#refs#' and '#subsystem#' are MATLAB's
+    except Exception as exc:  # noqa: BLE001 - h5py raises many types on damaged files
+        raise InputError(f"{path}: damaged or unreadable MATLAB 7.3 file ({first_line(exc)[:200]})") from None
 
 
 def _load_v73(path: Path, names: set[str]) -> dict:
@@ -83,17 +183,16 @@ def _load_v73(path: Path, names: set[str]) -> dict:
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001 - h5py raises many types on damaged files
-        text = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:200]
-        raise InputError(f"{path}: damaged or unreadable MATLAB 7.3 file ({text})") from None
+        raise InputError(f"{path}: damaged or unreadable MATLAB 7.3 file ({first_line(exc)[:200]})") from None
     return out
 
 
-def _variable(data: dict, expr: str, path: Path) -> np.ndarray:
+def _variable(data: dict, expr: str, path: Path, names: list[str]) -> np.ndarray:
     """A variable, or the product of variables ``a*b*...`` (scalars broadcast)."""
     value = None
     for name in (p.strip() for p in expr.split("*")):
         if name not in data:
-            have = ", ".join(sorted(data)) or "none"
+            have = ", ".join(repr(n) for n in names) or "none"
             raise InputError(f"{path}: missing variable {name!r} (file has {have})")
         arr = np.asarray(data[name])
         if arr.dtype.kind not in "fiu":
@@ -108,69 +207,5 @@ def _variable(data: dict, expr: str, path: Path) -> np.ndarray:
     return np.asarray(value)
 
 
-def _names_in(expr: str | None) -> set[str]:
-    return {p.strip() for p in expr.split("*")} if expr else set()
-
-
-def read_mat(path, input_name=None, output_name=None, output_kind=None, rate_hz=None) -> Recording:
-    """Read one MATLAB file as a one-trial :class:`Recording` (module docstring).
-
-    Raises
-    ------
-    InputError
-        Missing or non-vector variables, unequal lengths, non-finite samples, no sample rate.
-    """
-    path = Path(path)
-    if output_kind is not None:
-        check_output_kind(output_kind)
-    if rate_hz is not None:
-        rate_hz = check_rate(rate_hz, "rate_hz")
-    known = {"V1", "V2", "vir", "gtau", "qm", "force", "position", "velocity", "acceleration", *_TIME_NAMES}
-    wanted = known | _names_in(input_name) | _names_in(output_name)
-    data = _load_v73(path, wanted) if _is_hdf5(path) else _load_v5(path)
-    layout_rate = None
-    intersample = "zoh"
-    if input_name is None and output_name is None and {"V1", "V2"} <= data.keys():
-        input_name, output_name, layout_rate = "V1", "V2", SILVERBOX_RATE_HZ
-        intersample = "bl"  # both voltages sampled by the same ADC from band-limited signals
-    elif input_name is None and output_name is None and {"vir", "gtau", "qm"} <= data.keys():
-        input_name, output_name = "vir*gtau", "qm"
-    kind = output_kind or (output_name if output_name in OUTPUT_KINDS else "position")
-    if input_name is None:
-        input_name = "force"
-    if output_name is None:
-        present = [k for k in OUTPUT_KINDS if k in data]
-        if len(present) != 1:
-            raise InputError(
-                f"{path}: name the force and output variables with --input/--output "
-                f"(file has {', '.join(sorted(data)) or 'no variables'})"
-            )
-        output_name = present[0]
-        kind = output_kind or output_name
-    force = _variable(data, input_name, path)
-    out = _variable(data, output_name, path)
-    if force.ndim == 0 or out.ndim == 0:
-        raise InputError(f"{path}: {input_name!r} and {output_name!r} must be vectors, not scalars")
-    force, out = check_pair(force, out, str(path), output_name)
-    time_name = next((n for n in _TIME_NAMES if n in data), None)
-    if time_name is not None:
-        t = _variable(data, time_name, path)
-        if t.ndim == 0 or t.size != force.size:
-            raise InputError(f"{path}: time variable {time_name!r} has {t.size} samples, force {force.size}")
-        fs = uniform_rate(t, f"{path}: variable {time_name!r}")
-        if rate_hz is not None and abs(fs - rate_hz) > 1e-3 * rate_hz:
-            raise InputError(f"{path}: time variable gives {fs:g} Hz but --rate is {rate_hz:g} Hz")
-    elif rate_hz is not None:
-        fs = float(rate_hz)
-    elif layout_rate is not None:
-        fs = layout_rate
-    else:
-        raise InputError(f"{path}: no time variable ('t' or 'time'); give the sample rate with --rate")
-    return Recording(
-        trials=(Trial(name=path.stem, force=force, output=out, source=str(path)),),
-        sample_rate_hz=float(fs),
-        output_kind=kind,
-        sources=(str(path),),
-        attrs={"input_name": input_name, "output_name": output_name, "intersample": intersample},
-    )
-
+def _names_in(expr: str) -> set[str]:
+    return {p.strip() for p in expr.split("*")}
