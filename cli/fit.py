@@ -6,8 +6,9 @@ from pathlib import Path
 
 import click
 
-from .common import command_line, force_option
+from .common import column_options, command_line, echo_warnings, force_option
 
+# sysid.io.recording.FOREIGN_*_UNITS, spelt out so `teleid fit --help` imports no numpy.
 LOG_POSITION_UNITS = ("m", "rad", "V")  # V: a voltage measured instead of a position (e.g. Silverbox)
 LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor current instead of a force
 
@@ -30,8 +31,7 @@ LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor curre
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
               help="With --loop: tune for the filter `teleid export --prewarp-hz` will make [Hz].")
 @click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
-@click.option("--input", "input_name", default=None, help="Force column/variable of CSV or MATLAB logs (a*b: product).")
-@click.option("--output", "output_name", default=None, help="Output column/variable of CSV or MATLAB logs.")
+@column_options
 @click.option("--output-kind", type=click.Choice(["position", "velocity", "acceleration"]), default=None,
               help="What the output measures (converted to position in the frequency domain).")
 @click.option("--position-unit", type=click.Choice(LOG_POSITION_UNITS), default=None,
@@ -39,7 +39,9 @@ LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor curre
 @click.option("--force-unit", type=click.Choice(LOG_FORCE_UNITS), default=None,
               help="Unit of the input of CSV or MATLAB logs (default N; HDF5 logs declare theirs).")
 @click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Sample rate [Hz] of logs that carry none.")
+              help="Sample rate [Hz] of CSV or MATLAB logs; overrides their time column.")
+@click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="The drive's largest |force| (log's force unit): a log above it or flat-topped at it is refused.")
 @click.option("--delay", is_flag=True, help="Fit a pure time delay too (measurement latency).")
 @click.option("--detrend", is_flag=True, help="Remove each record's mean force and output first (offsets).")
 @click.option("--intersample", type=click.Choice(["zoh", "bl"]), default=None,
@@ -50,8 +52,8 @@ LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor curre
               help="Write the paper's Fig. 10 as PNG.")
 @force_option
 def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, prewarp_hz, which, input_name,
-        output_name, output_kind, position_unit, force_unit, rate_hz, delay, detrend, intersample, etfe_path, plot_path,
-        force):
+        output_name, output_kind, position_unit, force_unit, rate_hz, force_limit, delay, detrend, intersample,
+        etfe_path, plot_path, force):
     """Estimate the master's frequency response from LOG files and fit its models (paper Sec. 5).
 
     The ETFE is the paper's: per trial DFT(position)/DFT(force), averaged in the complex domain,
@@ -83,7 +85,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     elif prewarp_hz is not None:
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     rec = read_log(list(logs), input_name=input_name, output_name=output_name, output_kind=output_kind,
-                   rate_hz=rate_hz, position_unit=position_unit, force_unit=force_unit)
+                   rate_hz=rate_hz, position_unit=position_unit, force_unit=force_unit, force_limit=force_limit)
+    echo_warnings(rec)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     if intersample is not None:
         options["intersample"] = intersample

@@ -5,9 +5,13 @@ files are read like anyone's: their variables are named with the generic options
 given where the file has none; nothing is recognised by its names.
 """
 
+import json
+
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from cli.main import cli
 from sysid.identification.etfe import etfe_from_recording
 from sysid.identification.full_fit import fit_full
 from sysid.identification.reduced_fit import fit_reduced
@@ -64,6 +68,48 @@ def test_real_drive_signals_are_not_taken_as_saturated(realdata):
         assert flat_top(read_log(realdata / "silverbox" / name, **SILVERBOX).trials[0].force) is None
     for name in ("DATA_EMPS.mat", "DATA_EMPS_PULSES.mat"):
         assert flat_top(read_log(realdata / "emps" / name, **EMPS).trials[0].force) is None
+
+
+def _fit(tmp_path, path, *options):
+    out = tmp_path / f"{path.stem}.json"
+    res = CliRunner().invoke(cli, ["fit", str(path), "-o", str(out), "--force", *options])
+    return res, (json.loads(out.read_text()) if res.exit_code == 0 else None)
+
+
+SILVERBOX_FLAGS = ["--input-column", "V1", "--output-column", "V2", "--rate", "610.35"]
+
+
+def test_cli_silverbox_through_the_generic_flags(realdata, tmp_path):
+    # Issue 11: 72 +- 2 Hz through the generic flags (measured 72.74 Hz, as the old path gave).
+    res, d = _fit(tmp_path, realdata / "silverbox" / "Schroeder80mV.mat", *SILVERBOX_FLAGS, "--intersample", "bl")
+    assert res.exit_code == 0, res.output
+    assert d["full"] is None and d["full_verdict"]["supported"] is False
+    assert abs(d["reduced"]["resonance_hz"] - 72.0) <= 2.0
+
+
+@pytest.mark.xfail(strict=True, reason="intersample from data not implemented yet")
+def test_cli_silverbox_through_the_generic_flags_chooses_the_intersample_from_data(realdata, tmp_path):
+    # Without --intersample the fit assumes a held force (zoh) and gives 76.7 Hz (measured).
+    res, d = _fit(tmp_path, realdata / "silverbox" / "Schroeder80mV.mat", *SILVERBOX_FLAGS)
+    assert res.exit_code == 0, res.output
+    assert abs(d["reduced"]["resonance_hz"] - 72.0) <= 2.0
+
+
+def test_cli_silverbox_without_flags_is_refused_for_want_of_a_rate(realdata, tmp_path):
+    path = realdata / "silverbox" / "Schroeder80mV.mat"
+    res, _ = _fit(tmp_path, path)
+    assert res.exit_code == 1
+    assert res.stderr == (f"Error: {path}: no time variable ('t' or 'time') and no --rate: give the sample rate "
+                          "with --rate\n")
+
+
+def test_cli_emps_through_the_generic_flags(realdata, tmp_path):
+    # Issue 11: mass within 15 % of 95.11 kg and no structural resonance (measured 99.5 kg).
+    res, d = _fit(tmp_path, realdata / "emps" / "DATA_EMPS.mat", "--input-column", "vir*gtau", "--output-column", "qm")
+    assert res.exit_code == 0, res.output
+    assert d["full"] is None and "no structural resonance" in d["full_verdict"]["message"]
+    assert abs(d["reduced"]["parameters"]["mass"] / 95.11 - 1) < 0.15
+    assert "warning:" not in res.stderr
 
 
 def test_silverbox_snls_is_one_mode_and_its_resonance_moves_down(realdata):

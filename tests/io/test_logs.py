@@ -637,3 +637,67 @@ def test_read_log_example_runs():
     result = doctest.testmod(sysid.io.logs, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 5 and result.failed == 0
 
+
+# ------------------------------------------------------------------------- the CLI's read options
+
+
+@pytest.fixture(scope="module")
+def foreign_csvs(tmp_path_factory):
+    """The bundled fixture's trials as foreign CSVs: columns t, u, y (conventional, not teleid's)."""
+    from pathlib import Path
+
+    data = Path(__file__).resolve().parents[2] / "data"
+    rec = read_log(data / "paper-testbed.h5")
+    d = tmp_path_factory.mktemp("foreign")
+    paths = []
+    for i, tr in enumerate(rec.trials):
+        p = d / f"trial{i}.csv"
+        rows = zip(np.arange(tr.force.size) / rec.sample_rate_hz, tr.force, tr.output)
+        p.write_text("t,u,y\n" + "\n".join(f"{float(a)!r},{float(b)!r},{float(c)!r}" for a, b, c in rows) + "\n")
+        paths.append(str(p))
+    return paths
+
+
+def _fit(args):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    return CliRunner().invoke(cli, ["fit", *args])
+
+
+def test_cli_prints_each_warning_on_stderr(foreign_csvs, tmp_path):
+    res = _fit([*foreign_csvs[:2], "-o", str(tmp_path / "m.json")])
+    assert res.exit_code == 0, res.output
+    expected = [f"warning: {p}: took 'u' as the force and 'y' as the output by name; "
+                "--input-column/--output-column choose others" for p in foreign_csvs[:2]]
+    assert res.stderr.splitlines() == expected
+    assert "warning: " not in res.stdout
+
+
+def test_cli_column_options_and_their_old_names(foreign_csvs, tmp_path):
+    new = _fit([foreign_csvs[0], foreign_csvs[1], "-o", str(tmp_path / "a.json"),
+                "--input-column", "u", "--output-column", "y"])
+    old = _fit([foreign_csvs[0], foreign_csvs[1], "-o", str(tmp_path / "b.json"), "--input", "u", "--output", "y"])
+    assert new.exit_code == 0 and old.exit_code == 0, new.output + old.output
+    assert new.stderr == old.stderr == ""  # named: nothing taken by convention
+    a, b = ((tmp_path / n).read_text() for n in ("a.json", "b.json"))
+    assert a.split('"provenance"')[0] == b.split('"provenance"')[0]
+    both = _fit([foreign_csvs[0], "-o", str(tmp_path / "c.json"), "--input-column", "u", "--input", "y"])
+    assert both.exit_code == 2 and "--input is the old name of --input-column; give one of them" in both.output
+    assert "--input-column" in _fit(["--help"]).output and "--input " not in _fit(["--help"]).output
+
+
+def test_cli_force_limit_refuses_a_log_above_it(foreign_csvs, tmp_path):
+    res = _fit([foreign_csvs[0], "-o", str(tmp_path / "m.json"), "--force-limit", "0.5"])
+    assert res.exit_code == 1
+    assert res.stderr.splitlines()[-1].startswith(f"Error: {foreign_csvs[0]}: trial trial0: |force| reaches ")
+    assert "above --force-limit 0.5): a drive cannot apply more than its limit" in res.stderr
+
+
+def test_cli_unit_choices_are_the_readers():
+    # cli/fit.py spells them out so that `teleid fit --help` imports no numpy.
+    from cli.fit import LOG_FORCE_UNITS, LOG_POSITION_UNITS
+    from sysid.io.recording import FOREIGN_FORCE_UNITS, FOREIGN_POSITION_UNITS
+
+    assert (LOG_POSITION_UNITS, LOG_FORCE_UNITS) == (FOREIGN_POSITION_UNITS, FOREIGN_FORCE_UNITS)
