@@ -70,7 +70,24 @@ class Table:
 
 
 def read_table(path: Path) -> Table:
-    """The numeric table of a CSV file (module docstring), checked row by row."""
+    """The numeric table of a CSV file (rules in the module docstring), checked row by row.
+
+    Parameters
+    ----------
+    path : Path
+
+    Returns
+    -------
+    Table
+        Column keys and header units, the values as float64, each row's line in the file.
+
+    Raises
+    ------
+    InputError
+        Not UTF-8, no header, repeated names, no rows, a row with the wrong number of values
+        (naming its line), a non-numeric value (naming its column and line), decimal commas
+        mixed with decimal points.
+    """
     try:
         text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
@@ -155,10 +172,29 @@ def _decimal_points(path: Path, rows: list[str], numbers: list[int]) -> list[str
 
 
 def declared_units(table: Table, in_key: str, out_key: str, kind: str, where: str) -> dict[str, str]:
-    """``{"force": ..., "position": ...}`` as the header's units state them (teleid units only).
+    """The force and position units the header states for the force and output columns.
 
-    A unit teleid does not read (``mm``, ``lbf``, ``counts``) is refused rather than ignored: a
-    position in mm fitted as metres gives a mass a million times off.
+    Parameters
+    ----------
+    table : Table
+    in_key, out_key : str
+        The force and output columns.
+    kind : {"position", "velocity", "acceleration"}
+        What the output measures: its unit is a length unit, per s or per s^2.
+    where : str
+        The file, for messages.
+
+    Returns
+    -------
+    dict
+        ``"force"`` (N, N m, V or A) and ``"position"`` (m, rad or V), each only where the
+        header states it.
+
+    Raises
+    ------
+    InputError
+        A unit teleid does not read (``mm``, ``lbf``, ``counts``): refused rather than ignored,
+        since a position in mm fitted as metres gives a mass a thousand times off.
     """
     declared = {}
     unit = table.unit(in_key)

@@ -274,8 +274,24 @@ def _check_plausible(fs_hz: float, step: float, where: str) -> None:
 
 
 def overridden_rate(time_s, rate_hz: float, where: str) -> tuple[str, ...]:
-    """The warning when ``--rate`` overrides a time column that says otherwise (by more than 1 %).
+    """The warning when ``--rate`` overrides a time column that says otherwise.
 
+    Parameters
+    ----------
+    time_s : array_like
+        The time column [s], not otherwise checked.
+    rate_hz : float
+        The rate the user gave.
+    where : str
+        The file and column, for the message.
+
+    Returns
+    -------
+    tuple of str
+        One warning when the column's median step gives a rate more than 1 % from ``rate_hz``.
+
+    Notes
+    -----
     The user's rate wins: it is how a log with a broken time column (dropped stamps, a clock in
     the wrong unit) is read when the samples themselves are uniform.
     """
@@ -302,7 +318,27 @@ def uniform_rate(time_s: np.ndarray, where: str) -> float:
 
 
 def time_name(names: Sequence[str], where: str, *, what: str = "column") -> str | None:
-    """The one variable named ``time`` or ``t`` (any case), or None; two of them are refused."""
+    """The time variable of a foreign file.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The file's column or variable names.
+    where : str
+        The file, for messages.
+    what : str
+        "column" or "variable", for messages.
+
+    Returns
+    -------
+    str or None
+        The one name that is ``time`` or ``t`` in any case (:data:`TIME_NAMES`), or None.
+
+    Raises
+    ------
+    InputError
+        Two such names.
+    """
     hits = [n for n in names if n.lower() in TIME_NAMES]
     if len(hits) > 1:
         raise InputError(f"{where}: {what}s {_quoted(hits)} could each be the time; keep one")
