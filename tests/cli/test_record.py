@@ -2,6 +2,7 @@
 
 import json
 
+import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -63,7 +64,9 @@ def test_record_warns_before_clipping_and_logs_the_commanded_force(tmp_path, cha
     r5 = CliRunner().invoke(cli, ["record", "-e", str(exc5), "-o", str(tmp_path / "l5.h5"), "--testbed",
                                   str(chain_testbed)])
     assert r5.exit_code == 0 and r5.stderr == ""
-    np.testing.assert_array_equal(rec.trials[0].output, read_log(tmp_path / "l5.h5").trials[0].output)
+    # read_log would refuse the flat-topped 5 N command as a clipped drive (sysid.io.saturation): read it raw
+    with h5py.File(tmp_path / "l5.h5", "r") as h5:
+        np.testing.assert_array_equal(rec.trials[0].output, h5["trials/trial-001"][rec.output_kind][()])
 
 
 def test_record_warns_about_the_masters_force_limit_too(tmp_path):
