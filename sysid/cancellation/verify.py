@@ -215,7 +215,7 @@ def frequency_ranges(f_hz, mask) -> list[tuple[float, float]]:
     mask = np.asarray(mask, dtype=bool)
     padded = np.concatenate([[False], mask, [False]]).astype(int)
     edges = np.flatnonzero(np.diff(padded))
-    return [(float(f_hz[s]), float(f_hz[e - 1])) for s, e in zip(edges[::2], edges[1::2])]
+    return [(float(f_hz[s]), float(f_hz[e - 1])) for s, e in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def _describe(ranges, limit: int = 4) -> str:
@@ -349,9 +349,60 @@ def verify(
     -----
     A(f) = |Gf(e^{jwT})| / |Gf(e^{jwT}) - Ghat(e^{jwT})| (Eq. 6 over Eq. 1 at equal mu, lam, Gs);
     from data, A = |ETFE(x)| / |ETFE(x - lfilter(b, a, F))|. See the module docstring.
-    """
-    from sysid.identification.etfe import etfe
 
+    Examples
+    --------
+    The testbed's own structural mode as the reduced model, on a noise-free log of the paper's sweep:
+
+    >>> import numpy as np
+    >>> from sysid.cancellation.filter_design import reduced_from_truth
+    >>> from sysid.cancellation.verify import verify
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.io.model_file import model_dict, model_from_dict
+    >>> from sysid.io.recording import Recording, Trial
+    >>> from sysid.simulated_rig import simulate_master
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> truth = DEFAULT_TESTBED.master_model()
+    >>> model = model_from_dict(model_dict(truth, reduced_from_truth(truth), sample_rate_hz=5000.0))
+    >>> exc = swept_sine(SweepDesign())
+    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
+    >>> result = verify(model, Recording((Trial("t1", exc.force_n, x),), exc.sample_rate_hz))
+    >>> [round(f) for f in result.band_hz], bool(result.data_at_mode > 10)
+    ([48, 108], True)
+    """
+    fs = _checked_logs(model, recording)
+    if band_hz is not None:
+        band_hz = check_band(band_hz, fs)
+    tf = _filter_to_verify(model, fs, prewarp_hz, cancellation_filter, testbed)
+    stab = None
+    if testbed is not None:
+        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, cancellation_filter=cancellation_filter)
+    cmp = _compared(model, recording, tf, smooth)
+    band = _band_of_interest(model, cmp, band_hz, stab)
+    return _result(model, cmp, band, tf, stab, n_trials=len(recording.trials))
+
+
+@dataclass(frozen=True)
+class _Band:
+    hz: tuple[float, float]
+    source: str
+
+
+@dataclass(frozen=True)
+class _Comparison:
+    """The ETFE's bins, with the data's and the model's response before and after cancellation."""
+
+    fs_hz: float
+    f_hz: np.ndarray
+    df_hz: float
+    data_raw: np.ndarray  # smoothed ETFE of x
+    data_cancelled: np.ndarray  # smoothed ETFE of x - x_hat
+    model_raw: np.ndarray  # Gf (NaN without a full model)
+    model_cancelled: np.ndarray  # Gf - Ghat
+
+
+def _checked_logs(model: ModelFile, recording) -> float:
+    """The logs' rate, once the model has a filter to verify and the logs are equal-length positions."""
     if model.reduced is None:
         raise InputError(f"{model.source}: holds no reduced model (section 'reduced' is null); nothing to verify")
     if recording.output_kind != "position":
@@ -362,76 +413,132 @@ def verify(
     lengths = {len(t) for t in recording.trials}
     if len(lengths) != 1:
         raise InputError(f"trials have different lengths {sorted(lengths)}; cut the logs to one length")
-    fs = float(recording.sample_rate_hz)
-    if band_hz is not None:
-        band_hz = check_band(band_hz, fs)
-    if cancellation_filter is None:
-        tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
-    else:
-        if prewarp_hz is not None:
-            raise ParameterError("give either a filter or a prewarp frequency, not both (the filter has its own)")
-        _check_filter_rate(cancellation_filter, fs, "the logs")
-        if testbed is not None:
-            _check_filter_rate(cancellation_filter, testbed.loop.rate_hz, "the testbed's loop")
-        tf = cancellation_filter
-    stab = None
-    if testbed is not None:
-        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, cancellation_filter=cancellation_filter)
-
     for t in recording.trials:
         if np.all(t.force == t.force[0]):
             raise InputError(f"{t.source or 'log'}: trial {t.name}: the force is constant (no excitation); "
                              "nothing to verify")
+    return float(recording.sample_rate_hz)
+
+
+def _filter_to_verify(model: ModelFile, fs_hz: float, prewarp_hz: float | None,
+                      given: DiscreteFilter | None, testbed) -> DiscreteFilter:
+    """The exported filter given, at the logs' (and the loop's) rate, else the model's discretised."""
+    if given is None:
+        assert model.reduced is not None
+        return discretize_reduced(model.reduced, fs_hz, prewarp_hz=prewarp_hz)
+    if prewarp_hz is not None:
+        raise ParameterError("give either a filter or a prewarp frequency, not both (the filter has its own)")
+    _check_filter_rate(given, fs_hz, "the logs")
+    if testbed is not None:
+        _check_filter_rate(given, testbed.loop.rate_hz, "the testbed's loop")
+    return given
+
+
+def _compared(model: ModelFile, recording, tf: DiscreteFilter, smooth: int) -> _Comparison:
+    """The paper's Fig. 11: the ETFE of the logged position and of x - lfilter(b, a, F) (Eq. 5), and
+    the model's Gf and Gf - Ghat on the same bins."""
+    from sysid.identification.etfe import etfe
+
+    fs = float(recording.sample_rate_hz)
     F = np.array([t.force for t in recording.trials])
     X = np.array([t.output for t in recording.trials])
-    Xmu = cancelled_positions(F, X, tf)
     try:
         raw = etfe(F, X, fs, smooth=smooth)
-        can = etfe(F, Xmu, fs, smooth=smooth)
+        can = etfe(F, cancelled_positions(F, X, tf), fs, smooth=smooth)
     except InputError as exc:
         raise InputError(f"{', '.join(recording.sources) or 'log'}: {exc}") from None
     if not np.array_equal(raw.f_hz, can.f_hz):  # same force, same kept bins; guard anyway
         raise InputError("internal: ETFE bins of the raw and the cancelled positions differ")
-    f = raw.f_hz
+    Gf, Gc = _model_curves(model, tf, raw.f_hz)
+    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc)
 
+
+def _model_curves(model: ModelFile, tf: DiscreteFilter, f_hz) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`model_responses`, or NaN where the file holds no full model."""
+    if model.full is None:
+        nan = np.full(np.shape(f_hz), np.nan + 0j)
+        return nan, nan
+    return model_responses(model, tf, f_hz)
+
+
+def _band_of_interest(model: ModelFile, cmp: _Comparison, band_hz, stab: StabilityReport | None) -> _Band:
+    """``--band`` if given, else :func:`default_band` up to the ETFE's last bin; at least 3 bins in it."""
+    f = cmp.f_hz
     if band_hz is None:
         limits = [] if stab is None else [stab.frequency_standard_hz, stab.frequency_cancellation_hz]
-        band_hz, band_source = default_band(model, fs, limit_hz=limits)
-        band_hz = (band_hz[0], min(band_hz[1], float(f[-1])))
+        (lo, hi), source = default_band(model, cmp.fs_hz, limit_hz=limits)
+        band = _Band((lo, min(hi, float(f[-1]))), source)
     else:
-        band_source = "--band"
-    in_band = (f >= band_hz[0]) & (f <= band_hz[1])
-    if in_band.sum() < 3:
+        band = _Band(band_hz, "--band")
+    n_in = int(np.sum((f >= band.hz[0]) & (f <= band.hz[1])))
+    if n_in < 3:
         raise InputError(
-            f"only {int(in_band.sum())} ETFE bin(s) with input energy lie in the band "
-            f"{band_hz[0]:g}-{band_hz[1]:g} Hz (bins from {f[0]:.3g} to {f[-1]:.4g} Hz every "
-            f"{raw.df_hz:.3g} Hz); widen the band or excite it"
+            f"only {n_in} ETFE bin(s) with input energy lie in the band {band.hz[0]:g}-{band.hz[1]:g} Hz "
+            f"(bins from {f[0]:.3g} to {f[-1]:.4g} Hz every {cmp.df_hz:.3g} Hz); widen the band or excite it"
         )
+    return band
 
+
+def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter, stab: StabilityReport | None,
+            *, n_trials: int) -> VerifyResult:
+    """The attenuations summarised over the band and at the mode, the warnings, the model on a grid."""
+    lo, hi = band.hz
+    in_band = (cmp.f_hz >= lo) & (cmp.f_hz <= hi)
+    fb = cmp.f_hz[in_band]
+    att_model = attenuation(cmp.model_raw, cmp.model_cancelled)
+    att_data = attenuation(cmp.data_raw, cmp.data_cancelled)
+    f_mode = model.structural_resonance_hz
+    mode_in_band = bool(f_mode) and lo <= f_mode <= hi
+    has_model = model.full is not None
+    grid = np.geomspace(max(cmp.f_hz[0], 0.1), min(cmp.f_hz[-1], cmp.fs_hz / 2 * 0.999), MODEL_GRID_POINTS)
+    g_raw, g_can = _model_curves(model, tf, grid)
+    return VerifyResult(
+        band_hz=(float(lo), float(hi)),
+        band_source=band.source,
+        structural_hz=f_mode,
+        f_hz=cmp.f_hz,
+        etfe_raw=cmp.data_raw,
+        etfe_cancelled=cmp.data_cancelled,
+        model_raw=cmp.model_raw,
+        model_cancelled=cmp.model_cancelled,
+        attenuation_data=att_data,
+        attenuation_model=att_model,
+        model_min=float(np.min(att_model[in_band])) if has_model else float("nan"),
+        model_median=float(np.median(att_model[in_band])) if has_model else float("nan"),
+        data_min=float(np.min(att_data[in_band])),
+        data_median=float(np.median(att_data[in_band])),
+        model_at_mode=_window_median(fb, att_model[in_band], f_mode) if mode_in_band else None,
+        data_at_mode=_window_median(fb, att_data[in_band], f_mode) if mode_in_band else None,
+        n_band_bins=int(in_band.sum()),
+        filter=tf,
+        model_f_hz=grid,
+        model_raw_grid=g_raw,
+        model_cancelled_grid=g_can,
+        warnings=tuple(_warnings(model, cmp, in_band, band, stab)),
+        stability=stab,
+        n_trials=n_trials,
+    )
+
+
+def _warnings(model: ModelFile, cmp: _Comparison, in_band: np.ndarray, band: _Band,
+              stab: StabilityReport | None) -> list[str]:
+    """Where, inside the band, the cancellation reverses Eq. 6 or amplifies (model, then data), a
+    loop it destabilises, a structural mode outside the band (module docstring)."""
     warnings = []
-    if model.full is not None:
-        Gf, Gc = model_responses(model, tf, f)
-    else:  # data-based figures only
-        Gf = Gc = np.full(f.shape, np.nan + 0j)
+    checks = [("data", cmp.data_raw, cmp.data_cancelled)]
+    if model.full is None:
         warnings.append(f"{model.source} holds no full model: the model-based figures are not computed")
-    att_model = attenuation(Gf, Gc)
-    att_data = attenuation(raw.response, can.response)
-    fb = f[in_band]
-    fr = model.structural_resonance_hz
-    at_mode_model = _window_median(fb, att_model[in_band], fr) if fr and band_hz[0] <= fr <= band_hz[1] else None
-    at_mode_data = _window_median(fb, att_data[in_band], fr) if fr and band_hz[0] <= fr <= band_hz[1] else None
-
-    checks = [("data", raw.response, can.response, att_data)]
-    if model.full is not None:
-        checks.insert(0, ("model", Gf, Gc, att_model))
-    for who, r, c, a in checks:
-        over = frequency_ranges(fb, sign_change(r[in_band], c[in_band]))
+    else:
+        checks.insert(0, ("model", cmp.model_raw, cmp.model_cancelled))
+    fb = cmp.f_hz[in_band]
+    for who, raw, cancelled in checks:
+        over = frequency_ranges(fb, sign_change(raw[in_band], cancelled[in_band]))
         if over:
             warnings.append(
                 f"{who}: the cancellation over-estimates the response so that Eq. 6 changes sign "
                 f"(Re((Gf - Ghat)/Gf) < 0) at {_describe(over)}"
             )
-        amp = frequency_ranges(fb, a[in_band] < 1)
+        amp = frequency_ranges(fb, attenuation(raw, cancelled)[in_band] < 1)
         if amp:
             warnings.append(f"{who}: the cancellation amplifies the loop (attenuation < 1) at {_describe(amp)}")
     if stab is not None and np.isfinite(stab.ratio) and stab.ratio < 1:
@@ -439,38 +546,7 @@ def verify(
             f"loop: cancellation lowers the largest stable force-feedback gain from "
             f"{stab.lambda_max_standard:.3g} to {stab.lambda_max_cancellation:.3g}"
         )
-    if fr is not None and not band_hz[0] <= fr <= band_hz[1]:
-        warnings.append(f"the structural resonance {fr:.4g} Hz lies outside the band {band_hz[0]:.4g}-{band_hz[1]:.4g} Hz")
-
-    grid = np.geomspace(max(f[0], 0.1), min(f[-1], fs / 2 * 0.999), MODEL_GRID_POINTS)
-    if model.full is not None:
-        g_raw, g_can = model_responses(model, tf, grid)
-    else:
-        g_raw = g_can = np.full(grid.shape, np.nan + 0j)
-    return VerifyResult(
-        band_hz=(float(band_hz[0]), float(band_hz[1])),
-        band_source=band_source,
-        structural_hz=fr,
-        f_hz=f,
-        etfe_raw=raw.response,
-        etfe_cancelled=can.response,
-        model_raw=Gf,
-        model_cancelled=Gc,
-        attenuation_data=att_data,
-        attenuation_model=att_model,
-        model_min=float(np.min(att_model[in_band])) if model.full is not None else float("nan"),
-        model_median=float(np.median(att_model[in_band])) if model.full is not None else float("nan"),
-        data_min=float(np.min(att_data[in_band])),
-        data_median=float(np.median(att_data[in_band])),
-        model_at_mode=at_mode_model,
-        data_at_mode=at_mode_data,
-        n_band_bins=int(in_band.sum()),
-        filter=tf,
-        model_f_hz=grid,
-        model_raw_grid=g_raw,
-        model_cancelled_grid=g_can,
-        warnings=tuple(warnings),
-        stability=stab,
-        n_trials=len(recording.trials),
-    )
-
+    f_mode, (lo, hi) = model.structural_resonance_hz, band.hz
+    if f_mode is not None and not lo <= f_mode <= hi:
+        warnings.append(f"the structural resonance {f_mode:.4g} Hz lies outside the band {lo:.4g}-{hi:.4g} Hz")
+    return warnings
