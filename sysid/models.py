@@ -24,6 +24,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+__all__ = ["FULL_PARAMETER_NAMES", "REDUCED_PARAMETER_NAMES", "FullModel", "Mode", "ReducedModel"]
+
 FULL_PARAMETER_NAMES = (
     "motor_mass",
     "handle_mass",
@@ -136,10 +138,18 @@ class ReducedModel:
     damping: float
     stiffness: float
 
+    @classmethod
+    def from_resonance(cls, mass, resonance_hz, damping_ratio) -> ReducedModel:
+        """The model of mass m resonating at f_r with damping ratio zeta: k = m (2 pi f_r)^2,
+        b = 2 zeta sqrt(k m) (the fits' parameters, positive by construction in log form)."""
+        k = mass * (2 * np.pi * resonance_hz) ** 2
+        return cls(mass, 2 * damping_ratio * np.sqrt(k * mass), k)
+
     def parameters(self) -> dict[str, float]:
         return {k: float(v) for k, v in asdict(self).items()}
 
     def tf(self) -> tuple[np.ndarray, np.ndarray]:
+        """Numerator and denominator of Ghat(s) in descending powers of s."""
         return np.array([1.0]), np.array([self.mass, self.damping, self.stiffness], dtype=float)
 
     def response(self, f_hz) -> np.ndarray:

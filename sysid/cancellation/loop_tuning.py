@@ -9,6 +9,8 @@ filter discretised with Tustin as export writes it) over a set of grips around t
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from sysid.checks import check_prewarp
@@ -17,6 +19,17 @@ from sysid.identification.full_fit import FullFit
 from sysid.identification.reduced_fit import SIGN_MARGIN, ReducedFit
 from sysid.models import FullModel, ReducedModel
 from sysid.sampled import filter_response, tustin, tustin_response
+from sysid.teleoperation.internal_loop import (
+    Compensation,
+    default_grid,
+    lambda_max,
+    lambda_max_from_response,
+    master_zoh_response,
+    slave_contact_response,
+)
+
+__all__ = ["GRIP_DAMPING_SCALES", "GRIP_HAND_MASS_SCALES", "GRIP_STIFFNESS_SCALES", "LAMBDA_CAP", "grip_set",
+           "tune_reduced_for_loop"]
 
 GRIP_STIFFNESS_SCALES = (0.5, 1.0, 2.0)
 
@@ -25,6 +38,9 @@ GRIP_DAMPING_SCALES = (0.5, 1.0, 2.0)
 
 
 GRIP_HAND_MASS_SCALES = (0.7, 1.0, 1.3)
+
+
+LAMBDA_CAP = 1e6  # lambda_max is infinite when the locus never crosses the negative real axis
 
 
 def grip_set(master: FullModel, hand_mass_kg: float) -> list[FullModel]:
@@ -77,106 +93,44 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     estimates |Gf| on the band (``teleid verify`` says so), and ``sign_rule`` in the result
     records this with the sign-safe alternative's numbers.
     """
-    from scipy.optimize import minimize
-
-    from sysid.teleoperation.internal_loop import (
-        Compensation,
-        default_grid,
-        lambda_max,
-        lambda_max_from_response,
-        master_zoh_response,
-        slave_contact_response,
-    )
-
     if full is None or full.model is None or not full.supported:
         raise FitError("--loop needs a supported full-model fit (the grips are variants of it)")
     rate = testbed.loop.rate_hz
-    prewarp_hz = check_prewarp(prewarp_hz, rate)
     grips = grip_set(full.model, testbed.user.mass)
-    grid = default_grid(rate, n=n_grid)
-    zi = np.exp(-2j * np.pi * grid / rate)
-    Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, grid) * zi**testbed.loop.delay_samples
-    Gfs = [master_zoh_response(g, grid, rate) for g in grips]
-    cap = 1e6  # lambda_max is infinite when the locus never crosses the negative real axis
-
-    # The sign rule is checked on a finer grid than the loop's: a candidate's lightly damped peak
-    # can fall between the loop grid's points (the Nyquist search interpolates; this cannot).
-    f_band = np.geomspace(start.band_hz[0], start.band_hz[1], 1000)
-    Gn = master_zoh_response(full.model, f_band, rate)
-
-    def worst_of(model: ReducedModel) -> float:
-        Gh = tustin_response(*model.tf(), grid, rate, prewarp_hz=prewarp_hz)  # = the exported filter's
-        return min(min(lambda_max_from_response(grid, (Gf - Gh) * Gs).lambda_max, cap) for Gf in Gfs)
-
-    def max_re(model: ReducedModel) -> float:
-        return float(np.max(np.real(tustin_response(*model.tf(), f_band, rate, prewarp_hz=prewarp_hz) / Gn)))
-
-    def from_theta(theta) -> ReducedModel:
-        m, fr, zeta = np.exp(theta)
-        k = m * (2 * np.pi * fr) ** 2
-        return ReducedModel(m, 2 * zeta * np.sqrt(k * m), k)
-
-    m0 = start.model.mass
-    f0 = start.model.resonance_hz if start.model.resonance_hz > 0 else full.resonances_hz[-1]
-    cands = []
-    with np.errstate(all="ignore"):
-        for m in m0 * np.geomspace(0.25, 4.0, 13):
-            for fr in f0 * np.geomspace(0.7, 1.4, 15):
-                for zeta in (0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2, 0.4):
-                    theta = np.log([m, fr, zeta])
-                    cand = from_theta(theta)
-                    cands.append((worst_of(cand), max_re(cand), tuple(theta)))
-
-    def best_of(limit: float):
-        """Best worst case among candidates with max Re(Ghat/Gf) <= limit, refined by Nelder-Mead."""
-        ok = sorted((c for c in cands if c[1] <= limit), key=lambda c: -c[0])
-        if not ok:
-            return 0.0, None
-
-        def cost(t):
-            cand = from_theta(t)
-            return -worst_of(cand) if max_re(cand) <= limit else 0.0
-
-        val, theta = ok[0][0], np.array(ok[0][2])
-        with np.errstate(all="ignore"):
-            for v0, _, t0 in ok[:3]:
-                res = minimize(cost, np.array(t0), method="Nelder-Mead",
-                               options={"maxfev": 150, "xatol": 1e-3, "fatol": 1e-3})
-                if -res.fun > val:
-                    val, theta = -res.fun, res.x
-        return val, theta
-
-    best_val, best_theta = best_of(np.inf)
-    safe_val, safe_theta = best_of(1.0 - SIGN_MARGIN)
-    model = from_theta(best_theta)
+    loops = _ContactLoops.evaluated(testbed, grips, full.model, start.band_hz, check_prewarp(prewarp_hz, rate), n_grid)
+    candidates = _grid_search(loops, start, full)
+    model = _refined(loops, candidates, np.inf)
+    assert model is not None  # without a limit every candidate qualifies
+    safe = _refined(loops, candidates, 1.0 - SIGN_MARGIN)
 
     def official(cand: ReducedModel | None, master: FullModel) -> float:
-        comp = Compensation() if cand is None else Compensation(cancel_ba=tustin(*cand.tf(), rate, prewarp_hz=prewarp_hz))
-        return min(lambda_max(master, testbed, compensation=comp, f_hz=grid).lambda_max, cap)
+        comp = Compensation() if cand is None else Compensation(cancel_ba=tustin(*cand.tf(), rate, prewarp_hz=loops.prewarp_hz))
+        return min(lambda_max(master, testbed, compensation=comp, f_hz=loops.grid).lambda_max, LAMBDA_CAP)
 
-    Gh = filter_response(*tustin(*model.tf(), rate, prewarp_hz=prewarp_hz), f_band, rate)
-    safe = None if safe_theta is None else from_theta(safe_theta)
+    ratio = filter_response(*tustin(*model.tf(), rate, prewarp_hz=loops.prewarp_hz), loops.f_band, rate) / loops.nominal
+    max_re_ratio = float(np.max(np.real(ratio)))
+    max_overestimate = float(np.max(np.abs(1.0 - ratio)))
     info = {
         "testbed": testbed_path,
-        "prewarp_hz": prewarp_hz,  # the Tustin prewarp of the filter the tuning evaluated
+        "prewarp_hz": loops.prewarp_hz,  # the Tustin prewarp of the filter the tuning evaluated
         # Eq. 6's sign rule is not imposed (docstring): both optima are reported.
         "sign_rule": {
             "imposed": False,
             "reason": "it costs most of the worst-case stable gain; the Nyquist limit over the grips is the criterion",
-            "max_re_ratio_nominal": float(np.max(np.real(Gh / Gn))),
+            "max_re_ratio_nominal": max_re_ratio,
             "limit": 1.0 - SIGN_MARGIN,
             "lambda_max_worst_sign_safe": None if safe is None else min(official(safe, g) for g in grips),
             "lambda_max_nominal_sign_safe": None if safe is None else official(safe, full.model),
             "sign_safe_parameters": None if safe is None else safe.parameters(),
         },
-        "max_overestimate_nominal": float(np.max(np.abs(1.0 - Gh / Gn))),
+        "max_overestimate_nominal": max_overestimate,
         "lambda_max_nominal": official(model, full.model),
         "lambda_max_worst": min(official(model, g) for g in grips),
         "lambda_max_nominal_band_fit": official(start.model, full.model),
         "lambda_max_worst_band_fit": min(official(start.model, g) for g in grips),
         "lambda_max_nominal_uncompensated": official(None, full.model),
         "lambda_max_worst_uncompensated": min(official(None, g) for g in grips),
-        "lambda_cap": cap,
+        "lambda_cap": LAMBDA_CAP,
         "grip_set": {
             "user_stiffness_scales": list(GRIP_STIFFNESS_SCALES),
             "user_damping_scales": list(GRIP_DAMPING_SCALES),
@@ -186,7 +140,83 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
         },
     }
     return ReducedFit(model=model, uncertainties=start.uncertainties, band_hz=start.band_hz,
-                      nrmse=start.nrmse, max_overestimate=info["max_overestimate_nominal"],
-                      max_re_ratio=info["sign_rule"]["max_re_ratio_nominal"], sign_margin=SIGN_MARGIN,
-                      tuned_for_loop=info, notes=("uncertainties and nrmse are those of the band fit",))
+                      nrmse=start.nrmse, max_overestimate=max_overestimate, max_re_ratio=max_re_ratio,
+                      sign_margin=SIGN_MARGIN, tuned_for_loop=info,
+                      notes=("uncertainties and nrmse are those of the band fit",))
 
+
+@dataclass(frozen=True)
+class _ContactLoops:
+    """The responses a candidate is judged against, evaluated once (:func:`tune_reduced_for_loop`)."""
+
+    rate_hz: float
+    prewarp_hz: float | None
+    grid: np.ndarray  # the loop's frequency grid [Hz]
+    slave: np.ndarray  # Gs z^-d on the grid
+    masters: list[np.ndarray]  # Gf_zoh of every grip on the grid
+    f_band: np.ndarray  # a finer grid over the band fit's band, for the sign rule
+    nominal: np.ndarray  # Gf_zoh of the fitted master on f_band
+
+    @classmethod
+    def evaluated(cls, testbed, grips: list[FullModel], master: FullModel, band_hz, prewarp_hz: float | None,
+                  n_grid: int) -> _ContactLoops:
+        rate = testbed.loop.rate_hz
+        grid = default_grid(rate, n=n_grid)
+        zi = np.exp(-2j * np.pi * grid / rate)
+        Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, grid) * zi**testbed.loop.delay_samples
+        # The sign rule is checked on a finer grid than the loop's: a candidate's lightly damped peak
+        # can fall between the loop grid's points (the Nyquist search interpolates; this cannot).
+        f_band = np.geomspace(band_hz[0], band_hz[1], 1000)
+        return cls(rate_hz=rate, prewarp_hz=prewarp_hz, grid=grid, slave=Gs,
+                   masters=[master_zoh_response(g, grid, rate) for g in grips], f_band=f_band,
+                   nominal=master_zoh_response(master, f_band, rate))
+
+    def worst_lambda(self, model: ReducedModel) -> float:
+        """min over the grips of lambda_max of L1 = (Gf - Ghat) z^-d Gs, Ghat the exported filter."""
+        Gh = tustin_response(*model.tf(), self.grid, self.rate_hz, prewarp_hz=self.prewarp_hz)
+        return min(min(lambda_max_from_response(self.grid, (Gf - Gh) * self.slave).lambda_max, LAMBDA_CAP)
+                   for Gf in self.masters)
+
+    def max_re_ratio(self, model: ReducedModel) -> float:
+        """max over the band of Re(Ghat/Gf), nominal Gf (Eq. 6 keeps its sign below 1)."""
+        Gh = tustin_response(*model.tf(), self.f_band, self.rate_hz, prewarp_hz=self.prewarp_hz)
+        return float(np.max(np.real(Gh / self.nominal)))
+
+
+def _grid_search(loops: _ContactLoops, start: ReducedFit, full: FullFit) -> list[tuple[float, float, tuple]]:
+    """(worst lambda_max, max Re(Ghat/Gf), theta) over mass x0.25..x4 of the band fit, resonance
+    x0.7..x1.4 and damping ratio 0.005..0.4, theta = log(m, f_r, zeta)."""
+    m0 = start.model.mass
+    f0 = start.model.resonance_hz if start.model.resonance_hz > 0 else full.resonances_hz[-1]
+    candidates = []
+    with np.errstate(all="ignore"):
+        for m in m0 * np.geomspace(0.25, 4.0, 13):
+            for fr in f0 * np.geomspace(0.7, 1.4, 15):
+                for zeta in (0.005, 0.01, 0.02, 0.03, 0.05, 0.1, 0.2, 0.4):
+                    theta = np.log([m, fr, zeta])
+                    cand = ReducedModel.from_resonance(*np.exp(theta))
+                    candidates.append((loops.worst_lambda(cand), loops.max_re_ratio(cand), tuple(theta)))
+    return candidates
+
+
+def _refined(loops: _ContactLoops, candidates: list[tuple[float, float, tuple]], limit: float) -> ReducedModel | None:
+    """The best worst case among the candidates with max Re(Ghat/Gf) <= limit, refined by
+    Nelder-Mead from the three best; None when no candidate keeps the limit."""
+    from scipy.optimize import minimize
+
+    ok = sorted((c for c in candidates if c[1] <= limit), key=lambda c: -c[0])
+    if not ok:
+        return None
+
+    def cost(t):
+        cand = ReducedModel.from_resonance(*np.exp(t))
+        return -loops.worst_lambda(cand) if loops.max_re_ratio(cand) <= limit else 0.0
+
+    val, theta = ok[0][0], np.array(ok[0][2])
+    with np.errstate(all="ignore"):
+        for _, _, t0 in ok[:3]:
+            res = minimize(cost, np.array(t0), method="Nelder-Mead",
+                           options={"maxfev": 150, "xatol": 1e-3, "fatol": 1e-3})
+            if -res.fun > val:
+                val, theta = -res.fun, res.x
+    return ReducedModel.from_resonance(*np.exp(theta))

@@ -23,11 +23,11 @@ keeps the sign of the uncancelled loop where Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf
 reference Gf is the supported full model's response (:func:`sysid.identification.sampled_models.full_response`), smooth and
 noise-free, not the ETFE; SIGN_MARGIN = 10 % covers the full model's own error and the nonlinear
 device's departure from it. On data/paper-testbed.h5 that gives an attenuation of 4.4-4.5 at the
-mode and a contact-loop lambda_max of 29 (vs 25 for the former fit, whose |Gf - Ghat| <= 0.95|Gf|
-bound let Eq. 6 change sign at 52-67 and 74-77 Hz).
+mode and a contact-loop lambda_max of 29 (a bound |Gf - Ghat| <= 0.95|Gf| instead gives 25 and
+lets Eq. 6 change sign at 52-67 and 74-77 Hz).
 
-Without a supported full model (Silverbox, EMPS): the former least squares with
-|Gf - Ghat| <= 0.95|Gf| against the ETFE (:func:`_fit_reduced_no_full_model`), no sign rule.
+Without a supported full model (Silverbox, EMPS): least squares with |Gf - Ghat| <= 0.95|Gf|
+against the ETFE (:func:`_fit_without_full_model`), no sign rule.
 ``teleid fit --loop`` starts from this fit and tunes the model to a contact loop instead
 (:func:`sysid.cancellation.loop_tuning.tune_reduced_for_loop`, which also returns a :class:`ReducedFit`).
 """
@@ -62,6 +62,19 @@ from sysid.identification.sampled_models import (
 )
 from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
 from sysid.sampled import tustin_response
+
+__all__ = [
+    "BAND_HIGH_FACTOR",
+    "BAND_LOW_FACTOR",
+    "MODE_EMPHASIS",
+    "MODE_WIDTH",
+    "NO_FULL_MODEL_MARGIN",
+    "PENALTY_WEIGHT",
+    "SIGN_MARGIN",
+    "ReducedFit",
+    "default_reduced_band",
+    "fit_reduced",
+]
 
 # Reduced model: Re(Ghat/Gf) <= 1 - SIGN_MARGIN on its band (Eq. 6 keeps its sign). Measured on the
 # fixtures (verify's data-based check, smoothed ETFE): 0.05 leaves sign changes in the data of
@@ -130,7 +143,7 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
       zero, lies above it there; keeping Re(Ghat/Gf) <= 1 down to the antiresonance's side forces
       a stiffer, heavier model away from the mode. Measured on the default testbed (true Gf):
       band from 0.8 f_res (58 Hz) gives attenuation 5.5 at the mode and a contact-loop lambda_max
-      of 32; from 52 Hz (the old geometric mean of antiresonance and resonance) 3.6 and 20. Below
+      of 32; from 52 Hz (the geometric mean of antiresonance and resonance) 3.6 and 20. Below
       0.8 f_res the internal loop is set by the hand's mode, where Ghat is deliberately small.
     * Otherwise, if |G| w^2 has a resonance peak at least a decade above the lowest trustworthy
       bin (a single-mode device such as the Silverbox): f_peak/2 to 3 f_peak.
@@ -168,9 +181,7 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
 
 def _reduced_from_theta(theta) -> ReducedModel:
     """theta = log(m, f_r, zeta) -> (m, b, k): positive by construction, resonance explicit."""
-    m, f_r, zeta = np.exp(theta)
-    k = m * (2 * np.pi * f_r) ** 2
-    return ReducedModel(m, 2 * zeta * np.sqrt(k * m), k)
+    return ReducedModel.from_resonance(*np.exp(theta))
 
 
 def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
@@ -185,7 +196,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         Default :func:`default_reduced_band` (0.8 to 3 times the structural resonance).
     full : FullFit, optional
         The full fit; when supported it is the reference Gf of the sign constraint. Without a
-        supported one, :func:`_fit_reduced_no_full_model` (no sign rule: see there).
+        supported one, :func:`_fit_without_full_model` (no sign rule: see there).
     margin : float, optional
         The constraint is Re(Ghat/Gf) <= 1 - margin on the band; default SIGN_MARGIN (0.1), and
         NO_FULL_MODEL_MARGIN (0.05) for the |Gf - Ghat| bound without a full model.
@@ -215,6 +226,24 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     own error, <= 0.2 % in its parameters on the fixture, and the nonlinear device's departure
     from it: see SIGN_MARGIN). It is evaluated on the fit's bins plus
     a 200-point log grid over the band, so gaps in the trustworthy data leave it checked.
+
+    Examples
+    --------
+    A noise-free log of the bundled testbed (structural mode 72.0 Hz): the model is fitted over
+    0.8-3 times the mode and keeps Re(Ghat/Gf) at the limit 0.9 there.
+
+    >>> from sysid.identification.etfe import etfe
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.identification.full_fit import fit_full
+    >>> from sysid.identification.reduced_fit import fit_reduced
+    >>> from sysid.simulated_rig import simulate_master
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> exc = swept_sine(SweepDesign())
+    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
+    >>> fr = etfe(exc.force_n, x, exc.sample_rate_hz)
+    >>> red = fit_reduced(fr, full=fit_full(fr))
+    >>> [round(f) for f in red.band_hz], round(red.model.resonance_hz, 1), round(red.max_re_ratio, 3)
+    ([58, 207], 72.6, 0.9)
     """
     if band is None:
         band = default_reduced_band(full, fr)
