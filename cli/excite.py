@@ -55,5 +55,5 @@ def _write_force_csv(path, exc, *, force):
     from sysid.io.atomic import write_text_atomic
 
     t = exc.time_s
-    lines = ["time,force"] + [f"{ti!r},{fi!r}" for ti, fi in zip(t.tolist(), exc.force_n.tolist())]
+    lines = ["time,force"] + [f"{ti!r},{fi!r}" for ti, fi in zip(t.tolist(), exc.force_n.tolist(), strict=True)]
     write_text_atomic(path, "\n".join(lines) + "\n", force=force)

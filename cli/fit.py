@@ -97,7 +97,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         )
 
     # The fits see at most ~2000 log-spaced bin groups (the same bins for records up to that many
-    # kept bins): their cost no longer grows with the record's length. --etfe-out, --plot: all bins.
+    # kept bins): their cost does not grow with the record's length. --etfe-out, --plot: all bins.
     fit_fr = thin_response(fr)
     try:
         full = fit_full(fit_fr, band=full_band_hz, delay=delay)
@@ -167,7 +167,7 @@ def summary(fr, full, reduced, out, etfe_path, plot_path) -> str:
     ]
     if full.model is not None:
         p, u = full.model.parameters(), full.uncertainties
-        modes = ", ".join(f"{f:.4g} Hz (zeta {z:.3f})" for f, z in zip(full.resonances_hz, full.damping_ratios))
+        modes = ", ".join(f"{f:.4g} Hz (zeta {z:.3f})" for f, z in zip(full.resonances_hz, full.damping_ratios, strict=True))
         lines.append(f"full model {full.band_hz[0]:.3g}-{full.band_hz[1]:.4g} Hz: modes {modes}; "
                      f"nrmse {full.nrmse:.3f}; {'supported' if full.supported else 'NOT SUPPORTED: ' + full.message}")
         for k in p:

@@ -31,7 +31,7 @@ def test_ideal_recording_equals_exact_zoh_discretisation(rng):
     A, B, C, D = tb.master_model().state_space()
     Ad, Bd, Cd, Dd, _ = cont2discrete((A, B[:, :1], C, D[:, :1]), 1 / FS, method="zoh")
     _, y, _ = dlsim((Ad, Bd, Cd, Dd, 1 / FS), force)
-    assert _rel_rms(x, y[:, 0]) < 1e-6  # the bound; round-off alone is ~1e-12
+    assert _rel_rms(x, y[:, 0]) < 1e-6  # the required bound; round-off alone is ~1e-12
     assert x[0] == 0.0  # position k is sampled before force k acts: the master starts at rest
 
 

@@ -73,7 +73,8 @@ def reduced_from_truth(master) -> ReducedModel:
 def tustin_ba(model, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
     """(b, a) of the Tustin discretisation of a model's tf() (the reduced G_hat = 1/(m s^2 + b s + k) as
     ``teleid export`` writes it, or any other model with ``tf()``): :func:`sysid.sampled.tustin`."""
-    return tustin(*model.tf(), fs_hz)
+    num, den = model.tf()
+    return tustin(num, den, fs_hz)
 
 
 def default_cancellation_filter(testbed) -> tuple[tuple, str]:

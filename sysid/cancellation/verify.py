@@ -36,6 +36,7 @@ and the gain and phase margins of both loops at a given lam.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +47,25 @@ from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
 from sysid.sampled import DiscreteFilter
+
+__all__ = [
+    "BAND_NYQUIST_FRACTION",
+    "CROSSOVER_MARGIN",
+    "DEFAULT_BAND_FACTORS",
+    "MODEL_GRID_POINTS",
+    "MODE_WINDOW",
+    "LoopMargins",
+    "StabilityReport",
+    "VerifyResult",
+    "attenuation",
+    "cancelled_positions",
+    "default_band",
+    "frequency_ranges",
+    "model_responses",
+    "sign_change",
+    "stability",
+    "verify",
+]
 
 MODE_WINDOW = 0.05  # relative half-width of the "at the structural mode" window
 
@@ -224,7 +244,8 @@ def _describe(ranges, limit: int = 4) -> str:
     return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
 
 
-def default_band(model: ModelFile, fs_hz: float, *, limit_hz: list[float] = ()) -> tuple[tuple[float, float], str]:
+def default_band(model: ModelFile, fs_hz: float, *,
+                 limit_hz: Sequence[float | None] = ()) -> tuple[tuple[float, float], str]:
     """The band of interest and where it came from (module docstring)."""
     if model.reduced_band_hz is not None:
         lo, hi = model.reduced_band_hz
@@ -488,7 +509,7 @@ def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter,
     att_model = attenuation(cmp.model_raw, cmp.model_cancelled)
     att_data = attenuation(cmp.data_raw, cmp.data_cancelled)
     f_mode = model.structural_resonance_hz
-    mode_in_band = bool(f_mode) and lo <= f_mode <= hi
+    mode_in_band = f_mode is not None and f_mode != 0 and lo <= f_mode <= hi
     has_model = model.full is not None
     grid = np.geomspace(max(cmp.f_hz[0], 0.1), min(cmp.f_hz[-1], cmp.fs_hz / 2 * 0.999), MODEL_GRID_POINTS)
     g_raw, g_can = _model_curves(model, tf, grid)

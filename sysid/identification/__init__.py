@@ -1,0 +1,17 @@
+"""Identifying the master from its logs (paper Sec. 5): the excitation, the ETFE (with ``leakage`` and
+``periodic``), the bins and weights a fit uses, the sampled models, the least squares, and the full
+and reduced fits. Import from the modules.
+"""
+
+__all__ = [
+    "bins",
+    "etfe",
+    "excitation",
+    "full_fit",
+    "leakage",
+    "least_squares",
+    "peaks",
+    "periodic",
+    "reduced_fit",
+    "sampled_models",
+]

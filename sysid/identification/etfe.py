@@ -55,6 +55,8 @@ from sysid.identification.periodic import (
     periodic_run,
 )
 
+__all__ = ["FIT_MAX_BINS", "boxcar", "etfe", "etfe_from_recording", "thin_response"]
+
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
     """Centred moving average with per-sample half widths, shrinking at the ends (no padding)."""

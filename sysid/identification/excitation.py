@@ -23,6 +23,8 @@ from sysid.io.excitation_file import (
 )
 from sysid.io.recording import MAX_SAMPLES
 
+__all__ = ["MIN_EXCITATION_SAMPLES", "SHAPES", "SweepDesign", "swept_sine"]
+
 MIN_EXCITATION_SAMPLES = 300  # "a few hundred": the shortest record a spectrum can be built from
 
 
@@ -88,6 +90,15 @@ def swept_sine(design: SweepDesign) -> Excitation:
     ``scipy.signal.chirp`` (method "logarithmic": f(t) = f0 (f1/f0)^(t/t1); "linear":
     f(t) = f0 + (f1 - f0) t/t1) and w a raised-cosine taper of length ``fade_s`` at both ends.
     The sine phase (chirp's phi = -90 deg) makes the force start at zero.
+
+    Examples
+    --------
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> exc = swept_sine(SweepDesign())  # the paper's: 3 s, 200 -> 0.1 Hz at 5 kHz, 1 N
+    >>> exc.force_n.size, exc.sample_rate_hz, float(exc.force_n[0])
+    (15000, 5000.0, 0.0)
+    >>> swept_sine(SweepDesign(tail_s=2.0)).force_n.size  # 2 s of rest appended
+    25000
     """
     from scipy.signal import chirp
 

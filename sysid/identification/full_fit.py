@@ -179,7 +179,7 @@ def _structural_features(bins: FitBins) -> _Features | None:
     dips, _ = find_peaks(-logH, prominence=0.05)
     small, _ = find_peaks(logH, prominence=0.1)  # lesser humps, e.g. a heavily damped hand mode
     best = None
-    for p, prom in sorted(zip(peaks, props["prominences"]), key=lambda t: -t[1]):
+    for p, _ in sorted(zip(peaks, props["prominences"], strict=True), key=lambda t: -t[1]):
         # The antiresonance: the deepest dip between the next hump below this peak and the peak.
         below = small[small < p]
         lo = int(below[-1]) if below.size else 0

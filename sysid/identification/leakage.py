@@ -42,6 +42,22 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = [
+    "LRM_ALL_BINS",
+    "LRM_DEGREE",
+    "LRM_HALF_WIDTH",
+    "LRM_RELATIVE_STEP",
+    "SEPARABLE_RHO",
+    "end_slopes",
+    "hermite_minus_line_spectrum",
+    "line_removed_spectrum",
+    "local_rational_transient",
+    "power_sums",
+    "remove_hermite",
+    "remove_line",
+    "transient_corrected",
+]
+
 LRM_HALF_WIDTH = 6  # R: 13 bins per local window, 8 complex unknowns (N, D of degree 2, M of 1)
 
 
@@ -126,11 +142,11 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
     start = np.clip(k - R, 0, nb - w)
     offs = np.arange(w)
     # Residual projector of a degree-2 polynomial fit for each position of k in its window.
-    proj = []
+    projectors = []
     for j in range(w):
         Pj = ((offs - j) / R)[:, None] ** np.arange(degree + 1)[None, :]
-        proj.append(np.eye(w) - Pj @ np.linalg.pinv(Pj))
-    proj = np.array(proj)
+        projectors.append(np.eye(w) - Pj @ np.linalg.pinv(Pj))
+    proj = np.array(projectors)
     out = np.empty(k.size, dtype=complex)
     weight = np.empty(k.size)
     for c0 in range(0, k.size, chunk):
@@ -230,7 +246,7 @@ def transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin:
     beyond LRM_ALL_BINS bins the local model is solved at centres a relative 0.2 % of frequency
     apart (:func:`_lrm_centres`: 0.14 Hz at the default testbed's 72 Hz mode, whose half-power
     half-width is 2.2 Hz) and T, T_h and the separability weight are interpolated linearly
-    between them. Shorter records (every fixture) use every bin, as before."""
+    between them. Shorter records (every fixture) use every bin."""
     at = _lrm_centres(x.size, first_bin)
     T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
     Th = local_rational_transient(xh, u, at=at)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["PEAK_PROMINENCE", "find_peaks"]
+
 PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|G| w^2)
 
 
@@ -24,7 +26,7 @@ def find_peaks(x, *, prominence: float):
     """
     x = np.asarray(x, dtype=float)
     n = x.size
-    peaks = []
+    found: list[int] = []
     i = 1
     while i < n - 1:
         if x[i - 1] < x[i]:
@@ -32,10 +34,10 @@ def find_peaks(x, *, prominence: float):
             while ahead < n - 1 and x[ahead] == x[i]:
                 ahead += 1
             if x[ahead] < x[i]:
-                peaks.append((i + ahead - 1) // 2)
+                found.append((i + ahead - 1) // 2)
                 i = ahead
         i += 1
-    peaks = np.array(peaks, dtype=int)
+    peaks = np.array(found, dtype=int)
     prom = np.empty(peaks.size)
     for j, p in enumerate(peaks):
         higher_left = np.flatnonzero(x[:p] > x[p])

@@ -20,6 +20,18 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = [
+    "DETECT_PREFIX_SAMPLES",
+    "MIN_PARTIAL_COVERAGE",
+    "MIN_PARTIAL_HARMONICS",
+    "MIN_PERIODIC_COVERAGE",
+    "MIN_PERIODS",
+    "MIN_PERIOD_SAMPLES",
+    "PERIODIC_TOLERANCE",
+    "detect_period",
+    "periodic_run",
+]
+
 MIN_PERIODS = 3  # auto-detected periodic segments: one dropped as transient, >= 2 averaged
 
 
@@ -100,7 +112,7 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
     def broadband(start: int, P: int) -> bool:
         seg = f[start:start + P]
         power = np.abs(np.fft.rfft(seg - seg.mean()))[1:] ** 2
-        return power.size > 0 and np.count_nonzero(power >= 1e-2 * power.max()) >= MIN_PARTIAL_HARMONICS
+        return bool(power.size > 0 and np.count_nonzero(power >= 1e-2 * power.max()) >= MIN_PARTIAL_HARMONICS)
 
     def enough(start: int, P: int, periods: int, total: int) -> bool:
         cover = periods * P

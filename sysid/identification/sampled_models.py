@@ -10,6 +10,8 @@ from sysid.models import (
 )
 from sysid.sampled import filter_response, tf_zoh_response, tustin
 
+__all__ = ["cancellation_response", "full_response", "reduced_response"]
+
 
 def full_response(model: FullModel, f_hz, fs_hz: float, delay_s: float = 0.0, *,
                   intersample: str = "zoh") -> np.ndarray:

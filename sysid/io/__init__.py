@@ -1,0 +1,21 @@
+"""Every file format teleid reads or writes: one module per format holds its reader, its writer and its
+schema constant (logs, with ``matlab``, ``recording`` and ``hdf5``; ``excitation_file``, ``model_file``,
+``filter_file``, ``c_header``, ``etfe_file``, ``trace_file``, ``testbed_file``), beside ``atomic`` (safe
+writes) and ``provenance``. Import from the modules.
+"""
+
+__all__ = [
+    "atomic",
+    "c_header",
+    "etfe_file",
+    "excitation_file",
+    "filter_file",
+    "hdf5",
+    "logs",
+    "matlab",
+    "model_file",
+    "provenance",
+    "recording",
+    "testbed_file",
+    "trace_file",
+]

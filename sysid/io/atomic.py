@@ -21,6 +21,19 @@ from pathlib import Path
 
 from sysid.errors import InputError, NumericalError, OutputExistsError
 
+__all__ = [
+    "TMP_PREFIX",
+    "atomic_file",
+    "atomic_path",
+    "check_outputs",
+    "json_safe",
+    "read_json",
+    "write_bytes_atomic",
+    "write_json_atomic",
+    "write_text_atomic",
+    "write_with",
+]
+
 TMP_PREFIX = ".teleid-tmp-"
 
 

@@ -20,10 +20,15 @@ import numpy as np
 
 from sysid.checks import OUTPUT_KINDS, check_choice, check_rate
 from sysid.errors import InputError
-from sysid.frequency_response import ESTIMATORS, INTERSAMPLE, LEAKAGE_METHODS, FrequencyResponse
+from sysid.frequency_response import (
+    ESTIMATORS,
+    INTERSAMPLE,
+    LEAKAGE_METHODS,
+    FrequencyResponse,
+)
 from sysid.io.hdf5 import first_line, float_attr, safe_dataset, str_attr
 
-__all__ = ["ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "read_etfe", "write_etfe"]
+__all__ = ["ARRAYS", "ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "UNITS", "read_etfe", "write_etfe"]
 
 ETFE_SCHEMA = "teleid-etfe"
 
@@ -31,13 +36,11 @@ ETFE_SCHEMA = "teleid-etfe"
 ETFE_SCHEMA_VERSION = 1
 
 
-_REAL = (("f_hz", "Hz"), ("magnitude", "m/N"), ("phase", "rad"), ("uncertainty", "m/N"), ("coherence", "1"))
+UNITS = {"f_hz": "Hz", "response": "m/N", "raw_response": "m/N", "magnitude": "m/N", "phase": "rad",
+         "uncertainty": "m/N", "coherence": "1", "input_power": "N^2"}
 
 
-_COMPLEX = (("response", "m/N"), ("raw_response", "m/N"))
-
-
-_COUNTS = ("smooth_bins", "n_trials")
+ARRAYS = tuple(UNITS)  # the datasets, one per array field of FrequencyResponse
 
 
 _LATER_COUNTS = ("n_periods", "period_samples", "record_samples")  # absent from the first files
@@ -60,9 +63,9 @@ def write_etfe(path, fr: FrequencyResponse, *, attrs: dict | None = None, force:
             for key in ("estimator", "leakage", "output_kind", "intersample"):
                 h5.attrs[key] = getattr(fr, key)
             h5.attrs["log_smooth"] = fr.log_smooth
-            for key in (*_COUNTS, *_LATER_COUNTS):
+            for key in ("smooth_bins", "n_trials", *_LATER_COUNTS):
                 h5.attrs[key] = getattr(fr, key)
-            for name, unit in (*_REAL, *_COMPLEX, ("input_power", "N^2")):
+            for name, unit in UNITS.items():
                 h5.create_dataset(name, data=getattr(fr, name)).attrs["unit"] = unit
 
     write_with(path, writer, force=force)
@@ -121,32 +124,40 @@ def _frequency_response(h5, path: Path) -> FrequencyResponse:
     version = float_attr(attrs, "schema_version", path)
     if version != ETFE_SCHEMA_VERSION:
         raise InputError(f"{path}: schema_version {version:g} is not supported (expected {ETFE_SCHEMA_VERSION})")
-    arrays = {name: np.asarray(safe_dataset(h5, name, path, "")[()], dtype=float) for name, _ in _REAL}
-    arrays.update({name: np.asarray(safe_dataset(h5, name, path, "", kinds="c")[()], dtype=complex)
-                   for name, _ in _COMPLEX})
-    n = arrays["f_hz"].size
-    arrays["input_power"] = (np.asarray(safe_dataset(h5, "input_power", path, "")[()], dtype=float)
-                             if "input_power" in h5 else np.full(n, np.nan))
-    for name, values in arrays.items():
-        if values.size != n:
-            raise InputError(f"{path}: {name} has {values.size} values but f_hz has {n}")
-    counts = {key: _count(attrs, key, path) for key in _COUNTS}
-    counts.update({key: _count(attrs, key, path) for key in _LATER_COUNTS if key in attrs})
+    def real(name):
+        return np.asarray(safe_dataset(h5, name, path, "")[()], dtype=float)
+
+    def complex_(name):
+        return np.asarray(safe_dataset(h5, name, path, "", kinds="c")[()], dtype=complex)
 
     def choice(key, choices, default=None):
         return check_choice(str_attr(attrs, key, path, default=default), choices, f"{path}: {key}", error=InputError)
 
-    return FrequencyResponse(
-        **arrays,
-        **counts,
+    f_hz = real("f_hz")
+    fr = FrequencyResponse(
+        f_hz=f_hz,
+        response=complex_("response"),
+        magnitude=real("magnitude"),
+        phase=real("phase"),
+        uncertainty=real("uncertainty"),
+        coherence=real("coherence"),
+        raw_response=complex_("raw_response"),
+        input_power=real("input_power") if "input_power" in h5 else np.full(f_hz.size, np.nan),
+        n_trials=_count(attrs, "n_trials", path),
         sample_rate_hz=check_rate(float_attr(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz",
                                   error=InputError),
         estimator=choice("estimator", ESTIMATORS),
+        smooth_bins=_count(attrs, "smooth_bins", path),
         log_smooth=bool(float_attr(attrs, "log_smooth", path)),
         leakage=choice("leakage", (*LEAKAGE_METHODS, "periodic")),
         output_kind=choice("output_kind", OUTPUT_KINDS, "position"),
         intersample=choice("intersample", INTERSAMPLE, "zoh"),
+        **{key: _count(attrs, key, path) for key in _LATER_COUNTS if key in attrs},
     )
+    for name in ARRAYS:
+        if getattr(fr, name).size != f_hz.size:
+            raise InputError(f"{path}: {name} has {getattr(fr, name).size} values but f_hz has {f_hz.size}")
+    return fr
 
 
 def _count(attrs, key: str, path: Path) -> int:

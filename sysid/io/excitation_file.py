@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,11 @@ from sysid.io.atomic import write_with
 from sysid.io.hdf5 import safe_dataset
 from sysid.io.recording import check_signal
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+__all__ = ["EXCITATION_SCHEMA", "Excitation", "read_excitation", "write_excitation"]
+
 EXCITATION_SCHEMA = "teleid-excitation"
 
 
@@ -30,7 +36,7 @@ EXCITATION_SCHEMA = "teleid-excitation"
 class Excitation:
     force_n: np.ndarray
     sample_rate_hz: float
-    design: object | None = None  # the design dataclass that made it; its fields become attributes
+    design: DataclassInstance | None = None  # the design that made it; its fields become attributes
     attrs: dict | None = None
 
     @property

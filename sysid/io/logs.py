@@ -41,6 +41,8 @@ from sysid.io.recording import (
     uniform_rate,
 )
 
+__all__ = ["LOG_SCHEMA", "LOG_SCHEMA_VERSION", "read_log", "write_csv_trial", "write_log"]
+
 LOG_SCHEMA = "teleid-log"
 
 
@@ -71,6 +73,21 @@ def read_log(
     ------
     InputError
         For any unreadable or invalid file, naming the file and the problem.
+    ParameterError
+        A bad ``output_kind`` or ``rate_hz``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from sysid.io.logs import read_log, write_log
+    >>> path = Path(tempfile.mkdtemp()) / "log.h5"
+    >>> force = np.sin(np.arange(5000) / 50.0)
+    >>> write_log(path, {"trial-001": (force, 1e-3 * force)}, sample_rate_hz=5000.0)
+    >>> rec = read_log(path)
+    >>> rec.n_trials, rec.sample_rate_hz, rec.position_unit, len(rec.trials[0])
+    (1, 5000.0, 'm', 5000)
     """
     if isinstance(paths, (str, Path)):
         paths = [paths]
@@ -256,16 +273,16 @@ def _read_csv(path: Path, input_name, output_name, output_kind, rate_hz) -> Reco
         raise InputError(f"{path}: no data rows below the header (at least {MIN_SAMPLES} needed)")
     if data.shape[1] != n_cols:
         raise InputError(f"{path}: rows have {data.shape[1]} values but the header names {n_cols} columns")
-    col = {name: data[:, i] for i, name in enumerate(names)}
-    if "time" in col:
-        fs = uniform_rate(col["time"], f"{path}: column 'time'")
+    columns = {name: data[:, i] for i, name in enumerate(names)}
+    if "time" in columns:
+        fs = uniform_rate(columns["time"], f"{path}: column 'time'")
         if rate_hz is not None and abs(fs - rate_hz) > 1e-3 * rate_hz:
             raise InputError(f"{path}: time column gives {fs:g} Hz but --rate is {rate_hz:g} Hz")
     elif rate_hz is not None:
         fs = float(rate_hz)
     else:
         raise InputError(f"{path}: missing column 'time' (or give the sample rate with --rate)")
-    force, out = check_pair(col[want_in], col[want_out], str(path), want_out)
+    force, out = check_pair(columns[want_in], columns[want_out], str(path), want_out)
     return Recording(
         trials=(Trial(name=path.stem, force=force, output=out, source=str(path)),),
         sample_rate_hz=fs,

@@ -34,6 +34,8 @@ from sysid.io.recording import (
     uniform_rate,
 )
 
+__all__ = ["SILVERBOX_RATE_HZ", "read_mat"]
+
 SILVERBOX_RATE_HZ = 1e7 / 2**14
 
 

@@ -25,7 +25,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sysid.checks import check_band, check_number, check_positive, check_prewarp, check_rate
+from sysid.checks import (
+    check_band,
+    check_number,
+    check_positive,
+    check_prewarp,
+    check_rate,
+)
 from sysid.errors import InputError
 from sysid.io.atomic import json_safe
 from sysid.models import (
@@ -34,6 +40,21 @@ from sysid.models import (
     FullModel,
     ReducedModel,
 )
+
+__all__ = [
+    "DEFAULT_UNITS",
+    "MAX_MODEL_BYTES",
+    "MODEL_SCHEMA",
+    "MODEL_SCHEMA_VERSION",
+    "ROTARY_UNITS",
+    "LoopSpec",
+    "ModelFile",
+    "load_model",
+    "model_dict",
+    "model_document",
+    "model_from_dict",
+    "units_for_log",
+]
 
 MODEL_SCHEMA = "teleid-model"
 
@@ -137,6 +158,21 @@ def load_model(path: Path | str) -> ModelFile:
     InputError
         A missing, empty, binary, malformed or out-of-contract file; the message names the file
         and the field.
+
+    Examples
+    --------
+    >>> import json
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from sysid.io.model_file import load_model, model_dict
+    >>> from sysid.models import ReducedModel
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> path = Path(tempfile.mkdtemp()) / "model.json"
+    >>> doc = model_dict(DEFAULT_TESTBED.master_model(), ReducedModel(0.12, 5.4, 24_500.0), sample_rate_hz=5000.0)
+    >>> _ = path.write_text(json.dumps(doc))
+    >>> mf = load_model(path)
+    >>> round(mf.structural_resonance_hz, 1), mf.reduced.mass, mf.tuned_for_loop
+    (72.0, 0.12, False)
     """
     from sysid.io.atomic import read_json
 
@@ -310,7 +346,7 @@ def _resonances(value, where: str, source: str) -> tuple[float, ...]:
     if not isinstance(value, list):
         raise InputError(f"{source}: {where} must be a list of frequencies in Hz")
     out = tuple(_positive(v, f"{where}[{i}]", source) for i, v in enumerate(value))
-    if any(b < a for a, b in zip(out, out[1:])):
+    if any(b < a for a, b in zip(out, out[1:], strict=False)):
         raise InputError(f"{source}: {where} = {list(out)!r} must be ascending")
     return out
 

@@ -6,6 +6,8 @@ import datetime as _dt
 
 from sysid import __version__
 
+__all__ = ["provenance"]
+
 
 def provenance(command: str, **extra) -> dict:
     """Attributes recording who made a file and how."""

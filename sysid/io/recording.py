@@ -9,6 +9,19 @@ import numpy as np
 from sysid.checks import check_rate
 from sysid.errors import InputError
 
+__all__ = [
+    "FORCE_UNITS",
+    "MAX_SAMPLES",
+    "MIN_SAMPLES",
+    "POSITION_UNITS",
+    "RATE_TOLERANCE",
+    "Recording",
+    "Trial",
+    "check_pair",
+    "check_signal",
+    "uniform_rate",
+]
+
 POSITION_UNITS = ("m", "rad")
 
 

@@ -10,6 +10,8 @@ from sysid.testbed import (
     testbed_from_dict,
 )
 
+__all__ = ["MAX_TESTBED_BYTES", "load_testbed"]
+
 MAX_TESTBED_BYTES = 1 << 20  # a testbed file is under 2 kB; refuse to parse anything huge
 
 

@@ -160,14 +160,14 @@ def test_perfect_cancellation_model_would_give_unbounded_attenuation():
     assert att[0] > att[1] > 10
 
 
-# --------------------------------------------------------------------- the issue's target (fixture)
+# ---------------------------------------------------------------- the attenuation target (fixture)
 
 
 def test_fixture_attenuation_at_the_structural_mode_meets_the_paper(fixture_log):
-    """Issue 4: data-based >= 3 at the structural mode, model-based within 20 %.
+    """Target: data-based >= 3 at the structural mode (the paper's factor), model-based within 20 %.
 
     Made with the truth-based cancellation model (motor mass, resonance at the structural mode,
-    zeta = 0.05) until `teleid fit` lands; see test_fitted_model_on_fixture for the fitted one.
+    zeta = 0.05); test_fitted_model_on_fixture checks the fitted one.
     """
     res = verify(model_file(), fixture_log)
     assert res.data_at_mode >= 3.0, res.data_at_mode
@@ -177,11 +177,10 @@ def test_fixture_attenuation_at_the_structural_mode_meets_the_paper(fixture_log)
 
 
 def test_fitted_model_on_fixture(tmp_path, fixture_log):
-    """Issue 4's target with the model `teleid fit` makes from the fixture (MODEL.json contract).
+    """The same target with the model `teleid fit` makes from the fixture, through MODEL.json.
 
     Measured (2026-12-13): data 5.06 and model 5.05 at the mode; predicted lambda_max 5.5 -> 21.
     """
-    pytest.importorskip("cli.fit", reason="teleid fit is not built yet")
     model = tmp_path / "model.json"
     res = CliRunner().invoke(cli, ["fit", str(FIXTURE), "-o", str(model)])
     assert res.exit_code == 0, res.output
@@ -198,7 +197,6 @@ def test_fitted_model_on_the_backlash_fixture(tmp_path):
     """Paper Sec. 7: with transmission backlash the cancellation still helps (measured: data 5.2,
     model 4.0 at the mode). The linear full model describes this device less well, so only the
     data-based figure is held to the paper's factor of three here."""
-    pytest.importorskip("cli.fit", reason="teleid fit is not built yet")
     log = FIXTURE.with_name("backlash.h5")
     model = tmp_path / "model.json"
     res = CliRunner().invoke(cli, ["fit", str(log), "-o", str(model)])

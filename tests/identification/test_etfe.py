@@ -146,7 +146,7 @@ def test_recording_errors_name_the_file_and_trial(rng):
     x = 1e-4 * rng.standard_normal(F.size)
     good = Trial("t0", F, x, source="a.h5")
     flat = Trial("t1", np.zeros_like(F), x, source="b.h5")
-    # A constant force in one trial: that file and that trial are named (issue 6).
+    # A constant force in one trial: that file and that trial are named.
     with pytest.raises(InputError, match=r"b\.h5: trial t1: the force is constant"):
         etfe_from_recording(Recording(trials=(good, flat), sample_rate_hz=FS, sources=("a.h5", "b.h5")))
     # Unequal lengths: each trial's file and length.

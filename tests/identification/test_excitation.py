@@ -54,7 +54,6 @@ def test_log_sweep_spends_equal_time_per_decade():
     fs = design.sample_rate_hz
     # Count zero crossings in the first and second decade below 200 Hz; a log sweep gives ten times
     # fewer cycles in the decade that is ten times lower.
-    t = np.arange(x.size) / fs
     t_20 = 3.0 * np.log(200 / 20) / np.log(2000)
     t_2 = 3.0 * np.log(200 / 2) / np.log(2000)
     zc = np.nonzero(np.signbit(x[:-1]) != np.signbit(x[1:]))[0] / fs

@@ -31,7 +31,7 @@ from tests.conftest import DATA, FS, fixture_truth, rigid_axis_etfe, sweep
 def test_paper_fixture_full_model(paper_fit):
     truth, fr, full, _ = paper_fit
     assert full.supported, full.message
-    # Issue 3: resonances within 1 %, masses and stiffnesses within 5 %, dampings within 15 %
+    # Target: resonances within 1 %, masses and stiffnesses within 5 %, dampings within 15 %
     # (measured: 0.07 % and 0.00 %; <= 0.2 %; <= 0.1 %).
     np.testing.assert_allclose(full.resonances_hz, truth.resonances_hz(), rtol=0.01)
     p, t = full.model.parameters(), truth.parameters()
@@ -50,7 +50,7 @@ def test_backlash_fixture_resonances():
     path = DATA / "backlash.h5"
     full = fit_full(etfe_from_recording(read_log(path)))
     assert full.supported, full.message
-    # Issue 3: within 3 % with backlash and friction (measured -0.5 % and -1.5 %).
+    # Target: within 3 % with backlash and friction (measured -0.5 % and -1.5 %).
     np.testing.assert_allclose(full.resonances_hz, fixture_truth(path).resonances_hz(), rtol=0.03)
 
 
@@ -103,7 +103,7 @@ def test_random_devices_resonances_within_3_percent():
         assert full.supported, f"device {i} ({truth} Hz): {full.message}"
         errors.append(np.max(np.abs(np.array(full.resonances_hz) / truth - 1)))
         print(i, nonlinear, np.round(truth, 2), f"{errors[-1]:.4f}", f"nrmse {full.nrmse:.3f}")
-    # Issue 3: both resonances within 3 % for every device (measured worst 2.1 %, a nonlinear one;
+    # Target: both resonances within 3 % for every device (measured worst 2.1 %, a nonlinear one;
     # linear devices <= 0.7 %).
     assert max(errors) < 0.03, errors
 
@@ -122,7 +122,8 @@ def test_zoh_response_matches_state_space():
 
 
 def test_cli_fit_then_verify_on_the_fixture(runner, tmp_path):
-    # Issue 3 + 4 on data/paper-testbed.h5, through the commands a user runs.
+    # The identification and attenuation targets on data/paper-testbed.h5, through the commands a
+    # user runs.
     model, report = tmp_path / "m.json", tmp_path / "v.json"
     res = runner.invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(model)])
     assert res.exit_code == 0, res.output
@@ -230,7 +231,7 @@ def test_cli_loop_tuning_beats_the_band_fit_for_every_grip(runner, tmp_path):
 
 def _log(tmp_path, name, force, position):
     path = tmp_path / name
-    write_log(path, {f"t{i}": (f, x) for i, (f, x) in enumerate(zip(force, position))}, sample_rate_hz=FS)
+    write_log(path, {f"t{i}": (f, x) for i, (f, x) in enumerate(zip(force, position, strict=True))}, sample_rate_hz=FS)
     return path
 
 

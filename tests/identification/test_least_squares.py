@@ -3,7 +3,11 @@
 import numpy as np
 import pytest
 
-from sysid.identification.least_squares import best_of_starts, central_jacobian, standard_errors
+from sysid.identification.least_squares import (
+    best_of_starts,
+    central_jacobian,
+    standard_errors,
+)
 
 
 def test_best_of_starts_keeps_the_lowest_cost_and_skips_failing_starts():

@@ -1,4 +1,4 @@
-"""Long records (issue 7, issue 3): period detection that means "periodic", the ETFE's long-record
+"""Long records: period detection that means "periodic", the ETFE's long-record
 paths (no stacked copies, closed-form leakage terms, decimated transient estimate, thinned fit grid)
 and the numpy peak finder. Records of 2-3 x 10^5 samples exercise the code paths of 30-minute logs
 (the prefix detection is run with a short prefix, the decimated transient with a low threshold)."""
@@ -44,8 +44,8 @@ def multisine(period, rng):
 
 
 def test_slow_sweep_is_not_called_periodic():
-    # 150 s at 2 kHz, 10 -> 5 Hz: successive cycles agree to 2 % of the peak for a while (the
-    # former detector returned 11 "periods" of 267 samples, 1 % of the record); whole periods do
+    # 150 s at 2 kHz, 10 -> 5 Hz: successive cycles agree to 2 % of the peak for a while (a
+    # detector without the coverage rule returns 11 "periods" of 267 samples, 1 % of the record); whole periods do
     # not cover most of the record, so it is not periodic.
     f = log_sweep(150.0, 2000.0, 10.0, 5.0)
     assert detect_period(f) == (0, 0, 0)
@@ -163,7 +163,7 @@ def test_fit_on_the_thinned_long_sweep_finds_the_modes(long_sweep_logs, monkeypa
     assert np.all(np.diff(thin.f_hz) > 0)
     full = fit_full(thin)
     truth = DEFAULT_TESTBED.master_model().resonances_hz()
-    # Issue 3's criterion for data/paper-testbed.h5: both resonances within 1 % (measured:
+    # The identification target for data/paper-testbed.h5: both resonances within 1 % (measured:
     # 3.0010 and 71.993 Hz against 3.0006 and 71.992 Hz).
     np.testing.assert_allclose(full.resonances_hz, truth, rtol=0.01)
     assert full.supported

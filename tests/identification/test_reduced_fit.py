@@ -25,9 +25,10 @@ def test_reduced_model_cancels_without_reversing_the_loop(paper_fit):
     f = np.geomspace(lo, hi, 2000)
     Gf = master_zoh_response(truth, f, FS)
     Gh = cancellation_response(red.model, f, FS)  # the Tustin filter export writes
-    # Issue 3 / Eq. 6: never above the TRUE response so that the cancelled loop gain changes sign,
+    # Eq. 6: never above the TRUE response so that the cancelled loop gain changes sign,
     # Re(Ghat/Gf) <= 1 on the band; the fit keeps 0.9 against its full model (measured 0.900
-    # against the truth; the former fit reached 1.4 and verify warned at 52-67 and 74-77 Hz).
+    # against the truth; a |Gf - Ghat| <= 0.95|Gf| bound instead reaches 1.4, and verify warns at
+    # 52-67 and 74-77 Hz).
     assert np.max(np.real(Gh / Gf)) < 1.0
     # ... and attenuates at the structural mode by more than the paper's 3 (measured 4.4).
     at = np.abs(Gf) / np.abs(Gf - Gh)
@@ -67,7 +68,8 @@ def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
     tb = load_testbed(DATA / "testbed.json")
     std = lambda_max(truth, tb).lambda_max
     can = lambda_max(truth, tb, compensation=Compensation(cancel_ba=tustin(*red.model.tf(), FS))).lambda_max
-    # Issue 4's stability ratio on the true loop: measured 25.2 / 5.56 = 4.5.
+    # The stability target (cancellation at least triples lambda_max) on the true loop: measured
+    # 25.2 / 5.56 = 4.5.
     assert can > 3 * std
 
 

@@ -72,7 +72,7 @@ def test_header_matches_lfilter_on_random_force(tmp_path, rng, prewarp_hz):
     got = run_driver(exe, force)
     ref = lfilter(tf.b, tf.a, force)
     assert got.shape == ref.shape
-    # Issue 4: 1e-12 relative. %.17g and repr() round-trip doubles exactly, and the header uses
+    # Required: 1e-12 relative. %.17g and repr() round-trip doubles exactly, and the header uses
     # lfilter's order of operations, so the only slack is in the compiler's floating-point contraction.
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
 

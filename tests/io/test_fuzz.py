@@ -1,4 +1,4 @@
-"""Issue 6: hypothesis drives the loaders and the CLI with random files and arguments.
+"""hypothesis drives the loaders and the CLI with random files and arguments.
 
 The only failures allowed are clean project errors (TeleidError from the library; exit status 1 with
 ``Error: ...`` or a click usage error, status 2, from the CLI) — never a traceback.

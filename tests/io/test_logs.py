@@ -77,7 +77,7 @@ def test_csv_output_kind_follows_column_name(tmp_path, rng, kind):
 
 def test_csv_foreign_names_and_rate(tmp_path, rng):
     path = tmp_path / "foreign.csv"
-    rows = "\n".join(f"{a!r},{b!r}" for a, b in zip(rng.standard_normal(N).tolist(), rng.standard_normal(N).tolist()))
+    rows = "\n".join(f"{a!r},{b!r}" for a, b in zip(rng.standard_normal(N).tolist(), rng.standard_normal(N).tolist(), strict=True))
     path.write_text("u [V],y [m]\n" + rows + "\n")
     rec = read_log(path, input_name="u", output_name="y", rate_hz=1000.0)
     assert rec.sample_rate_hz == 1000.0 and rec.n_trials == 1
