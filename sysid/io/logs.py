@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sysid.checks import OUTPUT_KINDS, check_output_kind, check_rate
+from sysid.checks import OUTPUT_KINDS, check_choice, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import write_with
 from sysid.io.hdf5 import first_line, float_attr, safe_dataset, str_attr
@@ -163,12 +163,10 @@ def _read_hdf5(path: Path) -> Recording:
             if version != LOG_SCHEMA_VERSION:
                 raise InputError(f"{path}: schema_version {version:g} is not supported (expected {LOG_SCHEMA_VERSION})")
             fs = check_rate(float_attr(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
-            pos_unit = str_attr(attrs, "position_unit", path)
-            if pos_unit not in POSITION_UNITS:
-                raise InputError(f"{path}: position_unit {pos_unit!r} is not one of {POSITION_UNITS}")
-            force_unit = str_attr(attrs, "force_unit", path)
-            if force_unit not in FORCE_UNITS:
-                raise InputError(f"{path}: force_unit {force_unit!r} is not one of {FORCE_UNITS}")
+            pos_unit = check_choice(str_attr(attrs, "position_unit", path), POSITION_UNITS, f"{path}: position_unit",
+                                    error=InputError)
+            force_unit = check_choice(str_attr(attrs, "force_unit", path), FORCE_UNITS, f"{path}: force_unit",
+                                      error=InputError)
             kind = str_attr(attrs, "output_kind", path, default="position")
             check_output_kind(kind, f"{path}: output_kind", error=InputError)
             link = h5.get("trials", getlink=True)
@@ -310,8 +308,8 @@ def write_log(
 
     check_output_kind(output_kind)
     check_rate(sample_rate_hz, "sample_rate_hz")
-    if position_unit not in POSITION_UNITS or force_unit not in FORCE_UNITS:
-        raise ParameterError(f"units {position_unit!r}/{force_unit!r} are not in {POSITION_UNITS}/{FORCE_UNITS}")
+    check_choice(position_unit, POSITION_UNITS, "position_unit")
+    check_choice(force_unit, FORCE_UNITS, "force_unit")
     checked = {}
     for name, (f, x) in trials.items():
         if not name or "/" in name or name in (".", ".."):

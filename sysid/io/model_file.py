@@ -8,9 +8,15 @@ Schema ``teleid-model``, version 1 (written by :func:`model_document`, read by :
               "uncertainties": {...}, "resonances_hz": [...], "band_hz": [lo, hi],
               "quality": {...}} or null,
      "reduced": {"parameters": {mass, damping, stiffness}, "resonance_hz": F,
-                 "band_hz": [lo, hi], "tuned_for_loop": null or {...}} or null,
+                 "band_hz": [lo, hi],
+                 "tuned_for_loop": null or {"prewarp_hz": null or F, ...}} or null,
+     "etfe": {...}, "full_verdict": {"supported": bool, "message": str},
      "loop": {"rate_hz": F, "delay_samples": N}            (optional),
      "provenance": {...}}
+
+The sections come from the results themselves (``FullFit.to_dict()``, ``ReducedFit.to_dict()``,
+``FrequencyResponse.to_dict()``); ``tuned_for_loop.prewarp_hz`` is the Tustin prewarp of the filter
+``teleid fit --loop`` tuned for, which ``teleid export`` compares with its own.
 
 A model file may come from anywhere, so reading is defensive: every problem raises one
 :class:`~sysid.errors.InputError` whose one-line message names the file and the field

@@ -136,7 +136,7 @@ HDF5_CASES = {
     "missing schema": (dict(drop=("schema",), trials={"a": _good()}), "missing root attribute 'schema'"),
     "schema version": (dict(attrs={"schema_version": 9}, trials={"a": _good()}), "schema_version 9 is not supported"),
     "missing rate": (dict(drop=("sample_rate_hz",), trials={"a": _good()}), "missing root attribute 'sample_rate_hz'"),
-    "bad unit": (dict(attrs={"position_unit": "furlong"}, trials={"a": _good()}), "position_unit 'furlong'"),
+    "bad unit": (dict(attrs={"position_unit": "furlong"}, trials={"a": _good()}), "position_unit = 'furlong' is not one of m, rad"),
     "no trials": (dict(trials={}), "holds no trials"),
     "missing dataset": (dict(trials={"a": {"force": np.ones(N)}}), "missing dataset trials/a/position"),
     "2-D dataset": (dict(trials={"a": {"force": np.ones((N, 2)), "position": np.ones(N)}}), "expected a 1-D dataset"),
