@@ -23,17 +23,18 @@ keeps the sign of the uncancelled loop where Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf
 reference Gf is the supported full model's response (:func:`sysid.identification.sampled_models.full_response`), smooth and
 noise-free, not the ETFE; SIGN_MARGIN = 10 % covers the full model's own error and the nonlinear
 device's departure from it. On data/paper-testbed.h5 that gives an attenuation of 4.4-4.5 at the
-mode and a contact-loop lambda_max of 29 (vs 25 for the former fit, whose |Gf - Ghat| <= 0.95|Gf|
-bound let Eq. 6 change sign at 52-67 and 74-77 Hz).
+mode and a contact-loop lambda_max of 29 (a bound |Gf - Ghat| <= 0.95|Gf| instead gives 25 and
+lets Eq. 6 change sign at 52-67 and 74-77 Hz).
 
-Without a supported full model (Silverbox, EMPS): the former least squares with
-|Gf - Ghat| <= 0.95|Gf| against the ETFE (:func:`_fit_reduced_no_full_model`), no sign rule.
+Without a supported full model (Silverbox, EMPS): least squares with |Gf - Ghat| <= 0.95|Gf|
+against the ETFE (:func:`_fit_without_full_model`), no sign rule.
 ``teleid fit --loop`` starts from this fit and tunes the model to a contact loop instead
 (:func:`sysid.cancellation.loop_tuning.tune_reduced_for_loop`, which also returns a :class:`ReducedFit`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,7 +62,20 @@ from sysid.identification.sampled_models import (
     full_response,
 )
 from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
-from sysid.sampled import tustin_response
+from sysid.sampled import tustin_s
+
+__all__ = [
+    "BAND_HIGH_FACTOR",
+    "BAND_LOW_FACTOR",
+    "MODE_EMPHASIS",
+    "MODE_WIDTH",
+    "NO_FULL_MODEL_MARGIN",
+    "PENALTY_WEIGHT",
+    "SIGN_MARGIN",
+    "ReducedFit",
+    "default_reduced_band",
+    "fit_reduced",
+]
 
 # Reduced model: Re(Ghat/Gf) <= 1 - SIGN_MARGIN on its band (Eq. 6 keeps its sign). Measured on the
 # fixtures (verify's data-based check, smoothed ETFE): 0.05 leaves sign changes in the data of
@@ -130,7 +144,7 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
       zero, lies above it there; keeping Re(Ghat/Gf) <= 1 down to the antiresonance's side forces
       a stiffer, heavier model away from the mode. Measured on the default testbed (true Gf):
       band from 0.8 f_res (58 Hz) gives attenuation 5.5 at the mode and a contact-loop lambda_max
-      of 32; from 52 Hz (the old geometric mean of antiresonance and resonance) 3.6 and 20. Below
+      of 32; from 52 Hz (the geometric mean of antiresonance and resonance) 3.6 and 20. Below
       0.8 f_res the internal loop is set by the hand's mode, where Ghat is deliberately small.
     * Otherwise, if |G| w^2 has a resonance peak at least a decade above the lowest trustworthy
       bin (a single-mode device such as the Silverbox): f_peak/2 to 3 f_peak.
@@ -168,9 +182,7 @@ def default_reduced_band(full: FullFit | None, fr: FrequencyResponse) -> tuple[f
 
 def _reduced_from_theta(theta) -> ReducedModel:
     """theta = log(m, f_r, zeta) -> (m, b, k): positive by construction, resonance explicit."""
-    m, f_r, zeta = np.exp(theta)
-    k = m * (2 * np.pi * f_r) ** 2
-    return ReducedModel(m, 2 * zeta * np.sqrt(k * m), k)
+    return ReducedModel.from_resonance(*np.exp(theta))
 
 
 def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None,
@@ -185,7 +197,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         Default :func:`default_reduced_band` (0.8 to 3 times the structural resonance).
     full : FullFit, optional
         The full fit; when supported it is the reference Gf of the sign constraint. Without a
-        supported one, :func:`_fit_reduced_no_full_model` (no sign rule: see there).
+        supported one, :func:`_fit_without_full_model` (no sign rule: see there).
     margin : float, optional
         The constraint is Re(Ghat/Gf) <= 1 - margin on the band; default SIGN_MARGIN (0.1), and
         NO_FULL_MODEL_MARGIN (0.05) for the |Gf - Ghat| bound without a full model.
@@ -201,7 +213,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
         s.t. Re(Ghat_T(f_j) / Gf(f_j)) <= 1 - margin   for every f_j in the band,
 
-    Ghat_T the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_response`; the continuous
+    Ghat_T the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_s`; the continuous
     model for band-limited data), G_k the unsmoothed ETFE, w_k the log-frequency weights times
     1 + MODE_EMPHASIS exp(-(ln(f/f_res))^2 / (2 MODE_WIDTH^2)): the bins within a few per cent
     of the structural mode dominate, since that is where Eq. 6 needs the cancellation (the
@@ -215,6 +227,24 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
     own error, <= 0.2 % in its parameters on the fixture, and the nonlinear device's departure
     from it: see SIGN_MARGIN). It is evaluated on the fit's bins plus
     a 200-point log grid over the band, so gaps in the trustworthy data leave it checked.
+
+    Examples
+    --------
+    A noise-free log of the bundled testbed (structural mode 72.0 Hz): the model is fitted over
+    0.8-3 times the mode and keeps Re(Ghat/Gf) at the limit 0.9 there.
+
+    >>> from sysid.identification.etfe import etfe
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.identification.full_fit import fit_full
+    >>> from sysid.identification.reduced_fit import fit_reduced
+    >>> from sysid.simulated_rig import simulate_master
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> exc = swept_sine(SweepDesign())
+    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
+    >>> fr = etfe(exc.force_n, x, exc.sample_rate_hz)
+    >>> red = fit_reduced(fr, full=fit_full(fr))
+    >>> [round(f) for f in red.band_hz], round(red.model.resonance_hz, 1), round(red.max_re_ratio, 3)
+    ([58, 207], 72.6, 0.9)
     """
     if band is None:
         band = default_reduced_band(full, fr)
@@ -242,15 +272,14 @@ def _fit_sign_safe(bins: FitBins, full: FullFit, margin: float) -> ReducedFit:
     sw = np.sqrt(bins.log_weight * emphasis) / bins.sigma
     scale = float(np.sum(np.abs(G * sw) ** 2))
 
-    def response(model, freqs):
-        return _filter_response(model, freqs, bins)
+    at_f, at_fc = _compared_at(bins, f), _compared_at(bins, fc)
 
     def objective(theta):
-        r = (response(_reduced_from_theta(theta), f) - G) * sw
+        r = (at_f(_reduced_from_theta(theta)) - G) * sw
         return float(np.sum(r.real**2 + r.imag**2)) / scale
 
     def slack(theta):
-        return (1.0 - margin) - np.real(response(_reduced_from_theta(theta), fc) / ref)
+        return (1.0 - margin) - np.real(at_fc(_reduced_from_theta(theta)) / ref)
 
     f_top = min(band[1], 0.45 * fs)
     bounds = [(np.log(m0 / 10), np.log(m0 * 100)), (np.log(band[0] / 10), np.log(f_top)), (np.log(1e-3), 0.0)]
@@ -278,8 +307,8 @@ def _fit_sign_safe(bins: FitBins, full: FullFit, margin: float) -> ReducedFit:
         raise FitError(f"the reduced-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
     feasible = not best[0][0]
     model = _reduced_from_theta(best[1].x)
-    nrmse = relative_rms(response(model, f), G, bins.magnitude, bins.log_weight)
-    ratio = response(model, fc) / ref
+    nrmse = relative_rms(at_f(model), G, bins.magnitude, bins.log_weight)
+    ratio = at_fc(model) / ref
     max_re = float(np.max(ratio.real))
     notes: tuple[str, ...] = ()
     if not feasible:
@@ -295,21 +324,24 @@ def _uncertainties(model: ReducedModel, bins: FitBins) -> dict[str, float]:
     log parameters (:func:`sysid.identification.least_squares.standard_errors`)."""
     sw0 = np.sqrt(bins.log_weight) / bins.sigma
     p = np.array([model.mass, model.damping, model.stiffness])
+    at_f = _compared_at(bins, bins.f_hz)
 
     def resid(logp):
-        r = (_filter_response(ReducedModel(*np.exp(logp)), bins.f_hz, bins) - bins.response) * sw0
+        r = (at_f(ReducedModel(*np.exp(logp))) - bins.response) * sw0
         return np.concatenate([r.real, r.imag])
 
     sd = standard_errors(central_jacobian(resid, np.log(p)), resid(np.log(p)))
     return {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
 
 
-def _filter_response(model: ReducedModel, f_hz, bins: FitBins) -> np.ndarray:
-    """Ghat as the fit compares it: the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_response`),
-    the continuous model for band-limited data."""
+def _compared_at(bins: FitBins, f_hz) -> Callable[[ReducedModel], np.ndarray]:
+    """Ghat at ``f_hz`` as the fit compares it, for any candidate: the Tustin filter at the log's
+    rate, the model at the warped points :func:`sysid.sampled.tustin_s` (computed once here), or the
+    continuous model for band-limited data."""
     if bins.intersample != "zoh":
-        return model.response(f_hz)
-    return tustin_response(*model.tf(), f_hz, bins.fs_hz)
+        return lambda model: model.response(f_hz)
+    s = tustin_s(f_hz, bins.fs_hz)
+    return lambda model: model.at(s)
 
 
 def _fit_without_full_model(bins: FitBins, margin: float, *, periodic: bool) -> ReducedFit:

@@ -30,6 +30,8 @@ from sysid.io.atomic import write_with
 from sysid.io.hdf5 import safe_dataset
 from sysid.io.recording import check_signal
 
+__all__ = ["EXCITATION_SCHEMA", "Excitation", "read_excitation", "write_excitation"]
+
 EXCITATION_SCHEMA = "teleid-excitation"
 
 
