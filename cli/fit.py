@@ -58,15 +58,12 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     magnitude and phase smoothed by a boxcar, with the record's end-point leakage removed. The full
     model (Fig. 7a) and the reduced cancellation model (Eq. 7) are fitted to it.
     """
-    from sysid.cancellation.loop_tuning import tune_reduced_for_loop
     from sysid.checks import check_prewarp
     from sysid.errors import FitError, InputError
     from sysid.identification.etfe import etfe_from_recording, thin_response
     from sysid.identification.full_fit import fit_full
     from sysid.identification.reduced_fit import fit_reduced
-    from sysid.identification.sampled_models import cancellation_response, full_response
     from sysid.io.atomic import check_outputs, write_json_atomic
-    from sysid.io.etfe_file import write_etfe
     from sysid.io.logs import read_log
     from sysid.io.model_file import LoopSpec, model_document, units_for_log
     from sysid.io.provenance import provenance
@@ -107,6 +104,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
             if testbed is not None:
                 if not full.supported:
                     raise FitError(f"--loop needs a supported full-model fit: {full.message}")
+                from sysid.cancellation.loop_tuning import tune_reduced_for_loop
+
                 reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path),
                                                 prewarp_hz=prewarp_hz)
         elif not full.supported:
@@ -123,11 +122,17 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     doc = model_document(fr, full, reduced, write_full=which in ("full", "both"), loop=loop, provenance=prov,
                          units=units_for_log(rec.position_unit, rec.force_unit))
     if etfe_path is not None:
+        from sysid.io.etfe_file import write_etfe
+
         write_etfe(etfe_path, fr, attrs={"tool_version": doc["provenance"]["tool_version"],
                                          "command": doc["provenance"]["command"]}, force=force)
     write_json_atomic(out, doc, force=force)
     if plot_path is not None:
         from sysid import plots
+        from sysid.identification.sampled_models import (
+            cancellation_response,
+            full_response,
+        )
 
         curves = []
         if full.model is not None:
