@@ -31,7 +31,7 @@ with an antiresonance below it, the model is reported as not supported rather th
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -242,39 +242,38 @@ def _fitted(bins: FitBins, features: _Features, delay: bool):
 
 
 def _judged(bins: FitBins, features: _Features, sol, delay: bool) -> FullFit:
-    """The fitted model with its uncertainties, and whether the data support it."""
+    """The fitted model with its uncertainties, and whether the data support it (:func:`_doubts`)."""
     model = FullModel.from_vector(np.exp(sol.x[:6]))
     tau = float(sol.x[6]) if delay else 0.0
     Gm = full_response(model, bins.f_hz, bins.fs_hz, tau, intersample=bins.intersample)
-    nrmse = relative_rms(Gm, bins.response, bins.magnitude, bins.log_weight)
     sd = standard_errors(sol.jac, sol.fun)
     params = model.vector()
-    unc = {n: float(params[i] * sd[i]) for i, n in enumerate(FULL_PARAMETER_NAMES)}
     modes = model.modes()
-    res_hz, zetas = tuple(m.frequency_hz for m in modes), tuple(m.damping_ratio for m in modes)
-    messages = _doubts(bins, features, model, unc, res_hz, nrmse, sol.cost)
-    supported = not messages
-    return FullFit(
-        model=model, uncertainties=unc, band_hz=bins.band_hz, nrmse=nrmse, supported=supported,
-        message="fit supported by the data" if supported else "; ".join(messages), delay_s=tau,
-        delay_uncertainty_s=float(sd[6]) if delay else 0.0, resonances_hz=res_hz, damping_ratios=zetas,
-        antiresonance_hz=features.antiresonance_hz,
+    fit = FullFit(
+        model=model, uncertainties={n: float(params[i] * sd[i]) for i, n in enumerate(FULL_PARAMETER_NAMES)},
+        band_hz=bins.band_hz, nrmse=relative_rms(Gm, bins.response, bins.magnitude, bins.log_weight),
+        supported=True, message="fit supported by the data", delay_s=tau,
+        delay_uncertainty_s=float(sd[6]) if delay else 0.0, resonances_hz=tuple(m.frequency_hz for m in modes),
+        damping_ratios=tuple(m.damping_ratio for m in modes), antiresonance_hz=features.antiresonance_hz,
     )
+    doubts = _doubts(fit, bins, features, sol.cost)
+    return replace(fit, supported=False, message="; ".join(doubts)) if doubts else fit
 
 
-def _doubts(bins: FitBins, features: _Features, model: FullModel, unc: dict, res_hz: tuple, nrmse: float,
-            cost: float) -> list[str]:
+def _doubts(fit: FullFit, bins: FitBins, features: _Features, cost: float) -> list[str]:
     """Why the data do not support the fitted two-mass model (empty when they do)."""
-    band = bins.band_hz
+    assert fit.model is not None
+    lo, hi = fit.band_hz
+    res_hz = fit.resonances_hz
     messages = []
     if len(res_hz) < 2:
         messages.append("the fitted model has fewer than two resonant modes")
-    elif not (band[0] <= res_hz[-1] <= band[1]):
+    elif not (lo <= res_hz[-1] <= hi):
         messages.append(f"the fitted structural resonance {res_hz[-1]:.4g} Hz lies outside the band")
-    if nrmse > MAX_SUPPORTED_NRMSE:
-        messages.append(f"normalised error {nrmse:.2f} exceeds {MAX_SUPPORTED_NRMSE}")
-    params = model.vector()
-    rel = np.array([unc[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
+    if fit.nrmse > MAX_SUPPORTED_NRMSE:
+        messages.append(f"normalised error {fit.nrmse:.2f} exceeds {MAX_SUPPORTED_NRMSE}")
+    params = fit.model.vector()
+    rel = np.array([fit.uncertainties[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
     # Model order: a single mass-spring-damper fitted over the same bins with the same weights must
