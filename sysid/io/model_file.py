@@ -33,12 +33,14 @@ from pathlib import Path
 
 from sysid.checks import (
     check_band,
+    check_choice,
     check_number,
     check_positive,
     check_prewarp,
     check_rate,
 )
 from sysid.errors import InputError
+from sysid.frequency_response import INTERSAMPLE
 from sysid.io.atomic import json_safe
 from sysid.models import (
     FULL_PARAMETER_NAMES,
@@ -201,80 +203,102 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
     if "sample_rate_hz" not in d:
         raise InputError(f"{source}: missing key 'sample_rate_hz'")
     fs = check_rate(d["sample_rate_hz"], f"{source}: sample_rate_hz", error=InputError)
-
     for key in ("full", "reduced"):
         if key not in d:
             raise InputError(f"{source}: missing section {key!r} (write null when that model was not fitted)")
-    full = full_band = None
-    resonances: tuple[float, ...] = ()
-    delay_s = 0.0
-    if d["full"] is not None:
-        sec = _section(d["full"], "full", source)
-        params = _parameters(sec, "full", FULL_PARAMETER_NAMES, source)
-        full = FullModel(**params)
-        full_band = _band(sec, "full", source, fs)
-        if "resonances_hz" in sec:
-            resonances = _resonances(sec["resonances_hz"], "full.resonances_hz", source)
-        else:
-            resonances = tuple(full.resonances_hz())
-        if sec.get("delay_s") is not None:
-            delay_s = _finite(sec["delay_s"], "full.delay_s", source)
-            if not 0 <= delay_s < 1:
-                raise InputError(f"{source}: full.delay_s = {delay_s!r} must lie in [0, 1) s")
-    reduced = reduced_band = tuning = None
-    if d["reduced"] is not None:
-        sec = _section(d["reduced"], "reduced", source)
-        params = _parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source)
-        reduced = ReducedModel(**params)
-        reduced_band = _band(sec, "reduced", source, fs)
-        if sec.get("resonance_hz") is not None:
-            _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
-        if sec.get("tuned_for_loop") is not None:
-            tuning = _section(sec["tuned_for_loop"], "reduced.tuned_for_loop", source)
+    full = None if d["full"] is None else _full_section(_section(d["full"], "full", source), fs, source)
+    reduced = None if d["reduced"] is None else _reduced_section(_section(d["reduced"], "reduced", source), fs,
+                                                                   source)
     if full is None and reduced is None:
         raise InputError(f"{source}: holds neither a full nor a reduced model (both sections are null)")
-
-    loop = None
-    if d.get("loop") is not None:
-        sec = _section(d["loop"], "loop", source)
-        for key in ("rate_hz", "delay_samples"):
-            if key not in sec:
-                raise InputError(f"{source}: missing key 'loop.{key}'")
-        rate = _positive(sec["rate_hz"], "loop.rate_hz", source)
-        delay = _finite(sec["delay_samples"], "loop.delay_samples", source)
-        if delay < 0 or delay != int(delay) or delay > 1000:
-            raise InputError(f"{source}: loop.delay_samples = {delay!r} must be a whole number of samples (0-1000)")
-        loop = LoopSpec(rate_hz=rate, delay_samples=int(delay))
-    tuned_prewarp = None
-    if tuning is not None and tuning.get("prewarp_hz") is not None:
-        where = f"{source}: reduced.tuned_for_loop.prewarp_hz"
-        tuned_prewarp = (check_prewarp(tuning["prewarp_hz"], loop.rate_hz, where, error=InputError)
-                         if loop is not None else check_positive(tuning["prewarp_hz"], where, error=InputError))
-
+    loop = None if d.get("loop") is None else _loop_section(_section(d["loop"], "loop", source), source)
+    tuning = None if reduced is None else reduced.tuning
+    full_band = None if full is None else full.band_hz
+    reduced_band = None if reduced is None else reduced.band_hz
     intersample = "zoh"
     etfe_sec = d.get("etfe")
     if isinstance(etfe_sec, dict) and etfe_sec.get("intersample") is not None:
-        intersample = etfe_sec["intersample"]
-        if intersample not in ("zoh", "bl"):
-            raise InputError(f"{source}: etfe.intersample = {intersample!r} is not 'zoh' or 'bl'")
-
+        intersample = check_choice(etfe_sec["intersample"], INTERSAMPLE, f"{source}: etfe.intersample",
+                                   error=InputError)
     return ModelFile(
         units=_units(d.get("units"), source),
-        full=full,
-        reduced=reduced,
+        full=None if full is None else full.model,
+        reduced=None if reduced is None else reduced.model,
         sample_rate_hz=fs,
         loop=loop,
         band_hz=reduced_band or full_band,
         full_band_hz=full_band,
         reduced_band_hz=reduced_band,
-        resonances_hz=resonances,
-        full_delay_s=delay_s,
+        resonances_hz=() if full is None else full.resonances_hz,
+        full_delay_s=0.0 if full is None else full.delay_s,
         intersample=intersample,
         tuned_for_loop=tuning is not None,
-        tuned_prewarp_hz=tuned_prewarp,
+        tuned_prewarp_hz=None if tuning is None else _tuned_prewarp(tuning, loop, source),
         source=source,
         raw=d,
     )
+
+
+@dataclass(frozen=True)
+class _FullSection:
+    model: FullModel
+    band_hz: tuple[float, float] | None
+    resonances_hz: tuple[float, ...]
+    delay_s: float
+
+
+@dataclass(frozen=True)
+class _ReducedSection:
+    model: ReducedModel
+    band_hz: tuple[float, float] | None
+    tuning: dict | None
+
+
+def _full_section(sec: dict, fs_hz: float, source: str) -> _FullSection:
+    model = FullModel(**_parameters(sec, "full", FULL_PARAMETER_NAMES, source))
+    if "resonances_hz" in sec:
+        resonances = _resonances(sec["resonances_hz"], "full.resonances_hz", source)
+    else:
+        resonances = tuple(model.resonances_hz())
+    delay_s = 0.0
+    if sec.get("delay_s") is not None:
+        delay_s = _finite(sec["delay_s"], "full.delay_s", source)
+        if not 0 <= delay_s < 1:
+            raise InputError(f"{source}: full.delay_s = {delay_s!r} must lie in [0, 1) s")
+    return _FullSection(model, _band(sec, "full", source, fs_hz), resonances, delay_s)
+
+
+def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
+    model = ReducedModel(**_parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source))
+    band = _band(sec, "reduced", source, fs_hz)
+    if sec.get("resonance_hz") is not None:
+        _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
+    tuning = None
+    if sec.get("tuned_for_loop") is not None:
+        tuning = _section(sec["tuned_for_loop"], "reduced.tuned_for_loop", source)
+    return _ReducedSection(model, band, tuning)
+
+
+def _loop_section(sec: dict, source: str) -> LoopSpec:
+    for key in ("rate_hz", "delay_samples"):
+        if key not in sec:
+            raise InputError(f"{source}: missing key 'loop.{key}'")
+    rate = _positive(sec["rate_hz"], "loop.rate_hz", source)
+    delay = _finite(sec["delay_samples"], "loop.delay_samples", source)
+    if delay < 0 or delay != int(delay) or delay > 1000:
+        raise InputError(f"{source}: loop.delay_samples = {delay!r} must be a whole number of samples (0-1000)")
+    return LoopSpec(rate_hz=rate, delay_samples=int(delay))
+
+
+def _tuned_prewarp(tuning: dict, loop: LoopSpec | None, source: str) -> float | None:
+    """``reduced.tuned_for_loop.prewarp_hz``: below the loop's Nyquist when the file names the loop."""
+    value = tuning.get("prewarp_hz")
+    if value is None:
+        return None
+    where = f"{source}: reduced.tuned_for_loop.prewarp_hz"
+    if loop is None:
+        return check_positive(value, where, error=InputError)
+    return check_prewarp(value, loop.rate_hz, where, error=InputError)
 
 
 ROTARY_UNITS = {"position": "rad", "force": "N m", "mass": "kg m^2", "stiffness": "N m/rad",
