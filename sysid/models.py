@@ -153,8 +153,14 @@ class ReducedModel:
         return np.array([1.0]), np.array([self.mass, self.damping, self.stiffness], dtype=float)
 
     def response(self, f_hz) -> np.ndarray:
+        """Complex Ghat(j 2 pi f) [m/N]."""
         s = 2j * np.pi * np.asarray(f_hz, dtype=float)
         return 1.0 / (self.mass * s**2 + self.damping * s + self.stiffness)
+
+    def at(self, s) -> np.ndarray:
+        """Ghat(s) = 1/((m s + b) s + k) at complex s, e.g. a Tustin filter's warped frequencies
+        (:func:`sysid.sampled.tustin_s`)."""
+        return 1.0 / ((self.mass * s + self.damping) * s + self.stiffness)
 
     @property
     def resonance_hz(self) -> float:

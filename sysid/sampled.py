@@ -33,6 +33,7 @@ __all__ = [
     "tf_zoh_response",
     "tustin",
     "tustin_response",
+    "tustin_s",
     "z_at",
     "zoh_matrices",
 ]
@@ -168,15 +169,34 @@ def tustin_response(num, den, f_hz, fs_hz: float, *, prewarp_hz: float | None = 
 
     Notes
     -----
-    The map s = c (z - 1)/(z + 1) sends z = e^{jwT} to s_w = j c tan(wT/2), so the filter's response
-    is H(s_w), evaluated here directly with the same c as :func:`tustin` (2 fs, or w0 / tan(w0 T/2)
-    prewarped): the numbers of ``filter_response(*tustin(...), f, fs)`` to rounding, without the
-    coefficients (the fits and the loop tuning call it thousands of times).
+    The map s = c (z - 1)/(z + 1) sends z = e^{jwT} to s_w = j c tan(wT/2) (:func:`tustin_s`), so the
+    filter's response is H(s_w), evaluated here directly with the same c as :func:`tustin` (2 fs, or
+    w0 / tan(w0 T/2) prewarped): the numbers of ``filter_response(*tustin(...), f, fs)`` to rounding,
+    without the coefficients.
+    """
+    s = tustin_s(f_hz, fs_hz, prewarp_hz=prewarp_hz)
+    return np.asarray(_horner(num, s) / _horner(den, s))
+
+
+def tustin_s(f_hz, fs_hz: float, *, prewarp_hz: float | None = None) -> np.ndarray:
+    """s_w = j c tan(pi f / fs): where the continuous H(s) equals :func:`tustin`'s filter at e^{j 2 pi f/fs}.
+
+    The fits and the loop tuning evaluate thousands of candidate models on fixed frequencies: they
+    compute these points once and evaluate each model at them (``ReducedModel.at``).
     """
     fs_hz = check_rate(fs_hz)
     scale = _tustin_scale(fs_hz, check_prewarp(prewarp_hz, fs_hz))
-    s = 1j * scale * np.tan(np.pi * np.asarray(f_hz, dtype=float) / fs_hz)
-    return np.polyval(np.asarray(num, dtype=float), s) / np.polyval(np.asarray(den, dtype=float), s)
+    return 1j * scale * np.tan(np.pi * np.asarray(f_hz, dtype=float) / fs_hz)
+
+
+def _horner(coefficients, s):
+    """p(s) for coefficients in descending powers, ((p0 s + p1) s + p2) ...: ``numpy.polyval`` without
+    its zero start."""
+    c = np.asarray(coefficients, dtype=float).ravel().tolist()
+    y = c[0]
+    for v in c[1:]:
+        y = y * s + v
+    return y
 
 
 def _tustin_scale(fs_hz: float, prewarp_hz: float | None) -> float:

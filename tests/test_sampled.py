@@ -244,3 +244,15 @@ def test_filter_refuses_what_it_cannot_run(b, a, fragment):
 
     with pytest.raises(ParameterError, match=fragment.replace("[", r"\[").replace("]", r"\]")):
         DiscreteFilter(b, a, FS)
+
+
+def test_a_model_at_the_warped_points_is_the_tustin_response():
+    # The fits evaluate candidates as ReducedModel.at(tustin_s(f)); it is tustin_response's arithmetic
+    # (Horner from the leading coefficient), so the two agree to the bit, prewarped or not.
+    from sysid.sampled import tustin_response, tustin_s
+
+    red = paper_reduced()
+    f = np.geomspace(1.0, 2000.0, 300)
+    for prewarp_hz in (None, 72.0):
+        np.testing.assert_array_equal(red.at(tustin_s(f, FS, prewarp_hz=prewarp_hz)),
+                                      tustin_response(*red.tf(), f, FS, prewarp_hz=prewarp_hz))

@@ -18,7 +18,7 @@ from sysid.errors import FitError
 from sysid.identification.full_fit import FullFit
 from sysid.identification.reduced_fit import SIGN_MARGIN, ReducedFit
 from sysid.models import FullModel, ReducedModel
-from sysid.sampled import filter_response, tustin, tustin_response
+from sysid.sampled import filter_response, tustin, tustin_s
 from sysid.teleoperation.internal_loop import (
     Compensation,
     default_grid,
@@ -156,6 +156,8 @@ class _ContactLoops:
     masters: list[np.ndarray]  # Gf_zoh of every grip on the grid
     f_band: np.ndarray  # a finer grid over the band fit's band, for the sign rule
     nominal: np.ndarray  # Gf_zoh of the fitted master on f_band
+    s_grid: np.ndarray  # tustin_s of grid and of f_band: where Ghat(s) is the exported filter's response
+    s_band: np.ndarray
 
     @classmethod
     def evaluated(cls, testbed, grips: list[FullModel], master: FullModel, band_hz, prewarp_hz: float | None,
@@ -169,17 +171,19 @@ class _ContactLoops:
         f_band = np.geomspace(band_hz[0], band_hz[1], 1000)
         return cls(rate_hz=rate, prewarp_hz=prewarp_hz, grid=grid, slave=Gs,
                    masters=[master_zoh_response(g, grid, rate) for g in grips], f_band=f_band,
-                   nominal=master_zoh_response(master, f_band, rate))
+                   nominal=master_zoh_response(master, f_band, rate),
+                   s_grid=tustin_s(grid, rate, prewarp_hz=prewarp_hz),
+                   s_band=tustin_s(f_band, rate, prewarp_hz=prewarp_hz))
 
     def worst_lambda(self, model: ReducedModel) -> float:
         """min over the grips of lambda_max of L1 = (Gf - Ghat) z^-d Gs, Ghat the exported filter."""
-        Gh = tustin_response(*model.tf(), self.grid, self.rate_hz, prewarp_hz=self.prewarp_hz)
+        Gh = model.at(self.s_grid)
         return min(min(lambda_max_from_response(self.grid, (Gf - Gh) * self.slave).lambda_max, LAMBDA_CAP)
                    for Gf in self.masters)
 
     def max_re_ratio(self, model: ReducedModel) -> float:
         """max over the band of Re(Ghat/Gf), nominal Gf (Eq. 6 keeps its sign below 1)."""
-        Gh = tustin_response(*model.tf(), self.f_band, self.rate_hz, prewarp_hz=self.prewarp_hz)
+        Gh = model.at(self.s_band)
         return float(np.max(np.real(Gh / self.nominal)))
 
 

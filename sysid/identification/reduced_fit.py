@@ -34,6 +34,7 @@ against the ETFE (:func:`_fit_without_full_model`), no sign rule.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,7 +62,7 @@ from sysid.identification.sampled_models import (
     full_response,
 )
 from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
-from sysid.sampled import tustin_response
+from sysid.sampled import tustin_s
 
 __all__ = [
     "BAND_HIGH_FACTOR",
@@ -212,7 +213,7 @@ def fit_reduced(fr: FrequencyResponse, *, band=None, full: FullFit | None = None
         min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
         s.t. Re(Ghat_T(f_j) / Gf(f_j)) <= 1 - margin   for every f_j in the band,
 
-    Ghat_T the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_response`; the continuous
+    Ghat_T the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_s`; the continuous
     model for band-limited data), G_k the unsmoothed ETFE, w_k the log-frequency weights times
     1 + MODE_EMPHASIS exp(-(ln(f/f_res))^2 / (2 MODE_WIDTH^2)): the bins within a few per cent
     of the structural mode dominate, since that is where Eq. 6 needs the cancellation (the
@@ -271,15 +272,14 @@ def _fit_sign_safe(bins: FitBins, full: FullFit, margin: float) -> ReducedFit:
     sw = np.sqrt(bins.log_weight * emphasis) / bins.sigma
     scale = float(np.sum(np.abs(G * sw) ** 2))
 
-    def response(model, freqs):
-        return _filter_response(model, freqs, bins)
+    at_f, at_fc = _compared_at(bins, f), _compared_at(bins, fc)
 
     def objective(theta):
-        r = (response(_reduced_from_theta(theta), f) - G) * sw
+        r = (at_f(_reduced_from_theta(theta)) - G) * sw
         return float(np.sum(r.real**2 + r.imag**2)) / scale
 
     def slack(theta):
-        return (1.0 - margin) - np.real(response(_reduced_from_theta(theta), fc) / ref)
+        return (1.0 - margin) - np.real(at_fc(_reduced_from_theta(theta)) / ref)
 
     f_top = min(band[1], 0.45 * fs)
     bounds = [(np.log(m0 / 10), np.log(m0 * 100)), (np.log(band[0] / 10), np.log(f_top)), (np.log(1e-3), 0.0)]
@@ -307,8 +307,8 @@ def _fit_sign_safe(bins: FitBins, full: FullFit, margin: float) -> ReducedFit:
         raise FitError(f"the reduced-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
     feasible = not best[0][0]
     model = _reduced_from_theta(best[1].x)
-    nrmse = relative_rms(response(model, f), G, bins.magnitude, bins.log_weight)
-    ratio = response(model, fc) / ref
+    nrmse = relative_rms(at_f(model), G, bins.magnitude, bins.log_weight)
+    ratio = at_fc(model) / ref
     max_re = float(np.max(ratio.real))
     notes: tuple[str, ...] = ()
     if not feasible:
@@ -324,21 +324,24 @@ def _uncertainties(model: ReducedModel, bins: FitBins) -> dict[str, float]:
     log parameters (:func:`sysid.identification.least_squares.standard_errors`)."""
     sw0 = np.sqrt(bins.log_weight) / bins.sigma
     p = np.array([model.mass, model.damping, model.stiffness])
+    at_f = _compared_at(bins, bins.f_hz)
 
     def resid(logp):
-        r = (_filter_response(ReducedModel(*np.exp(logp)), bins.f_hz, bins) - bins.response) * sw0
+        r = (at_f(ReducedModel(*np.exp(logp))) - bins.response) * sw0
         return np.concatenate([r.real, r.imag])
 
     sd = standard_errors(central_jacobian(resid, np.log(p)), resid(np.log(p)))
     return {n: float(p[i] * sd[i]) for i, n in enumerate(REDUCED_PARAMETER_NAMES)}
 
 
-def _filter_response(model: ReducedModel, f_hz, bins: FitBins) -> np.ndarray:
-    """Ghat as the fit compares it: the Tustin filter at the log's rate (:func:`sysid.sampled.tustin_response`),
-    the continuous model for band-limited data."""
+def _compared_at(bins: FitBins, f_hz) -> Callable[[ReducedModel], np.ndarray]:
+    """Ghat at ``f_hz`` as the fit compares it, for any candidate: the Tustin filter at the log's
+    rate, the model at the warped points :func:`sysid.sampled.tustin_s` (computed once here), or the
+    continuous model for band-limited data."""
     if bins.intersample != "zoh":
-        return model.response(f_hz)
-    return tustin_response(*model.tf(), f_hz, bins.fs_hz)
+        return lambda model: model.response(f_hz)
+    s = tustin_s(f_hz, bins.fs_hz)
+    return lambda model: model.at(s)
 
 
 def _fit_without_full_model(bins: FitBins, margin: float, *, periodic: bool) -> ReducedFit:
