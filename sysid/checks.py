@@ -108,10 +108,10 @@ def check_prewarp(prewarp_hz, fs_hz: float, name: str = "prewarp_hz", *,
     return f
 
 
-def check_choice(value, choices: Sequence[str], name: str, *, error: type[Exception] = ParameterError) -> str:
-    """One of ``choices``."""
-    if value not in choices:
-        raise error(f"{name} = {value!r} is not one of {', '.join(choices)}")
+def check_choice(value, choices: Sequence, name: str, *, error: type[Exception] = ParameterError):
+    """One of ``choices`` (a bool never passes for the number 1 or 0)."""
+    if isinstance(value, bool) or value not in choices or not any(type(value) is type(c) for c in choices):
+        raise error(f"{name} = {value!r} is not one of {', '.join(str(c) for c in choices)}")
     return value
 
 

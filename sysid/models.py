@@ -24,7 +24,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["FULL_PARAMETER_NAMES", "REDUCED_PARAMETER_NAMES", "FullModel", "Mode", "ReducedModel"]
+from sysid.errors import ParameterError
+
+__all__ = ["FULL_PARAMETER_NAMES", "REDUCED_PARAMETER_NAMES", "FullModel", "MeasurementChain", "Mode", "ReducedModel"]
 
 FULL_PARAMETER_NAMES = (
     "motor_mass",
@@ -172,3 +174,68 @@ class ReducedModel:
         if self.stiffness <= 0:
             return float("inf")
         return float(self.damping / (2 * np.sqrt(self.stiffness * self.mass)))
+
+
+@dataclass(frozen=True)
+class MeasurementChain:
+    """What lies between the logged force command and the logged output, besides the device.
+
+    A real rig adds to Gf(s) a pure delay (computation, communication, filtering in the sensor), a
+    drive that does not turn the command into force instantly, and sometimes an AC-coupled sensor.
+    The log then measures
+
+        H(s) = e^{-s tau} Gf(s) D(s) S(s),   D(s) = 1/(1 + s/(2 pi p)),
+        S(s) = s/(s + 2 pi h) (order 1) or a 2nd-order Butterworth high-pass at h (order 2),
+
+    sampled with the command held over each period. The cancellation filter carries the drive
+    pole (it acts on every force the loop commands) and the delay when it is the drive's
+    (``teleid export`` decides), never the sensor's high-pass.
+
+    Attributes
+    ----------
+    delay_s : float
+        tau >= 0 [s].
+    drive_pole_hz : float or None
+        p [Hz], None for a drive that applies the command at once.
+    highpass_hz : float or None
+        h [Hz], None for a DC-coupled sensor.
+    highpass_order : {1, 2}
+    """
+
+    delay_s: float = 0.0
+    drive_pole_hz: float | None = None
+    highpass_hz: float | None = None
+    highpass_order: int = 1
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.delay_s) and self.delay_s >= 0):
+            raise ParameterError(f"delay_s = {self.delay_s!r} must be finite and >= 0")
+        for name in ("drive_pole_hz", "highpass_hz"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ParameterError(f"{name} = {v!r} must be positive (or None)")
+        if self.highpass_order not in (1, 2):
+            raise ParameterError(f"highpass_order = {self.highpass_order!r} must be 1 or 2")
+
+    def drive_tf(self) -> tuple[np.ndarray, np.ndarray]:
+        """D(s) as (num, den) in descending powers of s (1 without a drive pole)."""
+        if self.drive_pole_hz is None:
+            return np.array([1.0]), np.array([1.0])
+        return np.array([1.0]), np.array([1.0 / (2 * np.pi * self.drive_pole_hz), 1.0])
+
+    def sensor_tf(self) -> tuple[np.ndarray, np.ndarray]:
+        """S(s) as (num, den) in descending powers of s (1 for a DC-coupled sensor)."""
+        if self.highpass_hz is None:
+            return np.array([1.0]), np.array([1.0])
+        w = 2 * np.pi * self.highpass_hz
+        if self.highpass_order == 1:
+            return np.array([1.0, 0.0]), np.array([1.0, w])
+        return np.array([1.0, 0.0, 0.0]), np.array([1.0, np.sqrt(2.0) * w, w * w])
+
+    def apply(self, num, den, *, sensor: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(num, den) of the rational part G(s) D(s) [S(s)] (the delay is kept separate)."""
+        n, d = np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
+        factors = [self.drive_tf()] + ([self.sensor_tf()] if sensor else [])
+        for fn, fd in factors:
+            n, d = np.polymul(n, fn), np.polymul(d, fd)
+        return n, d

@@ -256,3 +256,81 @@ def test_a_model_at_the_warped_points_is_the_tustin_response():
     for prewarp_hz in (None, 72.0):
         np.testing.assert_array_equal(red.at(tustin_s(f, FS, prewarp_hz=prewarp_hz)),
                                       tustin_response(*red.tf(), f, FS, prewarp_hz=prewarp_hz))
+
+
+# ------------------------------------------------------------------ delayed zero-order hold
+
+
+def _fine_simulation(num, den, fs_hz, delay_s, u, m=40):
+    """The held input through G(s) simulated exactly on a grid m times finer, the output read at
+    kT - tau: an independent construction of what zoh_filter and zoh_response describe (tau a
+    whole number of fine steps)."""
+    from scipy.signal import tf2ss
+
+    from sysid.sampled import zoh_matrices
+
+    A, B, C, _ = tf2ss(num, den)
+    Ad, Bd = zoh_matrices(A, B, 1.0 / (fs_hz * m))
+    lag = int(round(delay_s * fs_hz * m))
+    x = np.zeros(A.shape[0])
+    fine = np.empty(u.size * m)
+    for k in range(u.size):
+        for j in range(m):
+            fine[k * m + j] = (C @ x)[0]
+            x = Ad @ x + Bd[:, 0] * u[k]
+    idx = np.arange(u.size) * m - lag
+    return np.where(idx >= 0, fine[np.clip(idx, 0, None)], 0.0)
+
+
+@pytest.mark.parametrize("delay_samples", [0.0, 3.0, 2.25, 0.6])
+def test_zoh_filter_reproduces_the_held_input_through_the_delayed_plant(rng, delay_samples):
+    from scipy.signal import lfilter
+
+    from sysid.sampled import zoh_filter
+
+    fs = 2000.0
+    num, den = [1.0], np.polymul([0.05, 3.0, 1.2e4], [1.0 / (2 * np.pi * 300.0), 1.0])  # mode x drive pole
+    u = rng.standard_normal(300)
+    filt = zoh_filter(num, den, fs, delay_s=delay_samples / fs)
+    expected = _fine_simulation(num, den, fs, delay_samples / fs, u)
+    # the fine simulation is exact for a held input; what remains is rounding of 12000 steps
+    np.testing.assert_allclose(lfilter(filt.b, filt.a, u), expected, rtol=0, atol=1e-9 * np.max(np.abs(expected)))
+    assert np.flatnonzero(filt.b)[0] == int(np.floor(delay_samples)) + 1
+
+
+def test_zoh_response_is_the_filters_response_and_the_plain_zoh_without_delay():
+    from sysid.sampled import tf_zoh_response, zoh_filter, zoh_response
+
+    fs = 5000.0
+    num, den = [1.0], [0.12, 2.0, 2.4e4]
+    f = np.geomspace(1.0, 2400.0, 50)
+    np.testing.assert_allclose(zoh_response(num, den, f, fs), tf_zoh_response(num, den, f, fs), rtol=1e-13)
+    for tau in (0.0, 1 / fs, 0.00137):
+        np.testing.assert_allclose(zoh_filter(num, den, fs, delay_s=tau).response(f),
+                                   zoh_response(num, den, f, fs, delay_s=tau), rtol=1e-9)
+    # a whole-sample delay is exactly z^-d
+    np.testing.assert_allclose(zoh_response(num, den, f, fs, delay_s=4 / fs),
+                               tf_zoh_response(num, den, f, fs) * np.exp(-2j * np.pi * f * 4 / fs), rtol=1e-12)
+
+
+def test_zoh_response_of_a_velocity_sensor_is_the_derivative_divided_by_jw():
+    from sysid.sampled import zoh_response
+
+    fs = 10000.0
+    num, den = [1.0], [0.1, 1.0, 1e4]
+    f = np.geomspace(1.0, 4000.0, 40)
+    v = zoh_response(num, den, f, fs, delay_s=3.3e-4, output_order=1)
+    direct = zoh_response([1.0, 0.0], den, f, fs, delay_s=3.3e-4) / (2j * np.pi * f)
+    np.testing.assert_allclose(v, direct, rtol=1e-12)
+    # far below the sample rate the sampled derivative over j w is the position response (to O(wT))
+    low = f < fs / 200
+    x = zoh_response(num, den, f, fs, delay_s=3.3e-4)
+    np.testing.assert_allclose(v[low], x[low], rtol=0.02)
+
+
+def test_zoh_filter_refuses_a_free_mass():
+    from sysid.errors import ParameterError
+    from sysid.sampled import zoh_filter
+
+    with pytest.raises(ParameterError, match="on or outside the unit circle"):
+        zoh_filter([1.0], [95.0, 200.0, 0.0], 1000.0)

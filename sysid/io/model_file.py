@@ -14,6 +14,13 @@ Schema ``teleid-model``, version 1 (written by :func:`model_document`, read by :
      "loop": {"rate_hz": F, "delay_samples": N}            (optional),
      "provenance": {...}}
 
+Both model sections may also carry the measurement chain the fit found between the force command
+and the logged output (:class:`sysid.models.MeasurementChain`): ``delay_s`` and
+``delay_uncertainty_s`` [s], ``drive_pole_hz`` and ``drive_pole_uncertainty_hz`` (null: no drive
+pole), ``sensor_highpass`` (null or ``{"hz": F, "order": 1|2}``), and ``quality.verdict`` (one of
+:data:`VERDICTS`) with ``quality.reason``. Files without these keys read as a model with no delay,
+no drive pole, a DC-coupled sensor and no verdict (``None``: written by an older teleid).
+
 The sections come from the results themselves (``FullFit.to_dict()``, ``ReducedFit.to_dict()``,
 ``FrequencyResponse.to_dict()``); ``tuned_for_loop.prewarp_hz`` is the Tustin prewarp of the filter
 ``teleid fit --loop`` tuned for, which ``teleid export`` compares with its own.
@@ -46,6 +53,7 @@ from sysid.models import (
     FULL_PARAMETER_NAMES,
     REDUCED_PARAMETER_NAMES,
     FullModel,
+    MeasurementChain,
     ReducedModel,
 )
 
@@ -62,12 +70,17 @@ __all__ = [
     "model_document",
     "model_from_dict",
     "units_for_log",
+    "VERDICTS",
 ]
 
 MODEL_SCHEMA = "teleid-model"
 
 
 MODEL_SCHEMA_VERSION = 1
+
+# quality.verdict of a model: explains the data within their uncertainty ("good"), has the right
+# structure but a misfit beyond it ("poor"), or is not supported by the data ("unsupported").
+VERDICTS = ("good", "poor", "unsupported")
 
 
 DEFAULT_UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "damping": "N s/m",
@@ -107,8 +120,12 @@ class ModelFile:
         The bands each model was fitted over [Hz].
     resonances_hz : tuple of float
         The full model's resonances as written (ascending), else computed from its parameters.
-    full_delay_s : float
-        Measurement latency fitted with the full model (``full.delay_s``, ``teleid fit --delay``).
+    full_chain, reduced_chain : MeasurementChain
+        The delay, drive pole and sensor high-pass fitted with each model (none when absent).
+    full_verdict, reduced_verdict : str or None
+        ``quality.verdict`` of each model (:data:`VERDICTS`); None when the file has none.
+    full_quality, reduced_quality : dict
+        Each model's ``quality`` section as written (empty when absent).
     intersample : {"zoh", "bl"}
         How the fit sampled the model (``etfe.intersample``): "zoh" (force held over each period,
         the default) or "bl" (band-limited input: the continuous response).
@@ -131,13 +148,23 @@ class ModelFile:
     full_band_hz: tuple[float, float] | None = None
     reduced_band_hz: tuple[float, float] | None = None
     resonances_hz: tuple[float, ...] = ()
-    full_delay_s: float = 0.0
+    full_chain: MeasurementChain = field(default_factory=MeasurementChain)
+    reduced_chain: MeasurementChain = field(default_factory=MeasurementChain)
+    full_verdict: str | None = None
+    reduced_verdict: str | None = None
+    full_quality: dict = field(default_factory=dict)
+    reduced_quality: dict = field(default_factory=dict)
     intersample: str = "zoh"
     tuned_for_loop: bool = False
     tuned_prewarp_hz: float | None = None
     source: str = "model"
     units: dict = field(default_factory=lambda: dict(DEFAULT_UNITS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def full_delay_s(self) -> float:
+        """The delay fitted with the full model [s] (0 without one)."""
+        return self.full_chain.delay_s
 
     @property
     def structural_resonance_hz(self) -> float | None:
@@ -230,7 +257,12 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         full_band_hz=full_band,
         reduced_band_hz=reduced_band,
         resonances_hz=() if full is None else full.resonances_hz,
-        full_delay_s=0.0 if full is None else full.delay_s,
+        full_chain=MeasurementChain() if full is None else full.chain,
+        reduced_chain=MeasurementChain() if reduced is None else reduced.chain,
+        full_verdict=None if full is None else full.verdict,
+        reduced_verdict=None if reduced is None else reduced.verdict,
+        full_quality={} if full is None else full.quality,
+        reduced_quality={} if reduced is None else reduced.quality,
         intersample=intersample,
         tuned_for_loop=tuning is not None,
         tuned_prewarp_hz=None if tuning is None else _tuned_prewarp(tuning, loop, source),
@@ -244,7 +276,9 @@ class _FullSection:
     model: FullModel
     band_hz: tuple[float, float] | None
     resonances_hz: tuple[float, ...]
-    delay_s: float
+    chain: MeasurementChain
+    verdict: str | None
+    quality: dict
 
 
 @dataclass(frozen=True)
@@ -252,6 +286,42 @@ class _ReducedSection:
     model: ReducedModel
     band_hz: tuple[float, float] | None
     tuning: dict | None
+    chain: MeasurementChain
+    verdict: str | None
+    quality: dict
+
+
+def _chain(sec: dict, name: str, source: str) -> MeasurementChain:
+    """The section's measurement chain: delay_s, drive_pole_hz, sensor_highpass (all optional)."""
+    delay_s = 0.0
+    if sec.get("delay_s") is not None:
+        delay_s = _finite(sec["delay_s"], f"{name}.delay_s", source)
+        if not 0 <= delay_s < 1:
+            raise InputError(f"{source}: {name}.delay_s = {delay_s!r} must lie in [0, 1) s")
+    pole = None
+    if sec.get("drive_pole_hz") is not None:
+        pole = _positive(sec["drive_pole_hz"], f"{name}.drive_pole_hz", source)
+    hp_hz, hp_order = None, 1
+    if sec.get("sensor_highpass") is not None:
+        hp = _section(sec["sensor_highpass"], f"{name}.sensor_highpass", source)
+        for key in ("hz", "order"):
+            if key not in hp:
+                raise InputError(f"{source}: missing key '{name}.sensor_highpass.{key}'")
+        hp_hz = _positive(hp["hz"], f"{name}.sensor_highpass.hz", source)
+        hp_order = check_choice(hp["order"], (1, 2), f"{source}: {name}.sensor_highpass.order", error=InputError)
+    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole, highpass_hz=hp_hz, highpass_order=hp_order)
+
+
+def _quality(sec: dict, name: str, source: str) -> tuple[str | None, dict]:
+    """(quality.verdict or None, the quality section) of a model section."""
+    quality = sec.get("quality")
+    if quality is None:
+        return None, {}
+    quality = _section(quality, f"{name}.quality", source)
+    verdict = quality.get("verdict")
+    if verdict is not None:
+        verdict = check_choice(verdict, VERDICTS, f"{source}: {name}.quality.verdict", error=InputError)
+    return verdict, quality
 
 
 def _full_section(sec: dict, fs_hz: float, source: str) -> _FullSection:
@@ -260,12 +330,9 @@ def _full_section(sec: dict, fs_hz: float, source: str) -> _FullSection:
         resonances = _resonances(sec["resonances_hz"], "full.resonances_hz", source)
     else:
         resonances = tuple(model.resonances_hz())
-    delay_s = 0.0
-    if sec.get("delay_s") is not None:
-        delay_s = _finite(sec["delay_s"], "full.delay_s", source)
-        if not 0 <= delay_s < 1:
-            raise InputError(f"{source}: full.delay_s = {delay_s!r} must lie in [0, 1) s")
-    return _FullSection(model, _band(sec, "full", source, fs_hz), resonances, delay_s)
+    verdict, quality = _quality(sec, "full", source)
+    return _FullSection(model, _band(sec, "full", source, fs_hz), resonances, _chain(sec, "full", source), verdict,
+                        quality)
 
 
 def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
@@ -276,7 +343,8 @@ def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
     tuning = None
     if sec.get("tuned_for_loop") is not None:
         tuning = _section(sec["tuned_for_loop"], "reduced.tuned_for_loop", source)
-    return _ReducedSection(model, band, tuning)
+    verdict, quality = _quality(sec, "reduced", source)
+    return _ReducedSection(model, band, tuning, _chain(sec, "reduced", source), verdict, quality)
 
 
 def _loop_section(sec: dict, source: str) -> LoopSpec:
@@ -390,8 +458,15 @@ def model_dict(
     full_band_hz=None,
     loop: LoopSpec | None = None,
     provenance: dict | None = None,
+    full_chain: MeasurementChain | None = None,
+    reduced_chain: MeasurementChain | None = None,
+    full_verdict: str | None = None,
+    reduced_verdict: str | None = None,
 ) -> dict:
     """A minimal MODEL.json object in the contract's layout (for tests and hand-made models).
+
+    A chain and a verdict are written only when given (``quality.reason`` then says the model
+    was made by hand).
 
     ``teleid fit`` writes richer files (uncertainties, quality); :func:`model_from_dict` accepts both.
     """
@@ -419,9 +494,28 @@ def model_dict(
             "band_hz": None if reduced_band_hz is None else [float(v) for v in reduced_band_hz],
             "tuned_for_loop": None,
         }
+    for key, chain, verdict in (("full", full_chain, full_verdict), ("reduced", reduced_chain, reduced_verdict)):
+        if d[key] is None:
+            continue
+        if chain is not None:
+            d[key].update(_chain_dict(chain))
+        if verdict is not None:
+            d[key].setdefault("quality", {}).update({"verdict": verdict, "reason": "made by hand"})
     if loop is not None:
         d["loop"] = loop.to_dict()
     return d
+
+
+def _chain_dict(chain: MeasurementChain) -> dict:
+    """The MODEL.json keys of a measurement chain (uncertainties unknown: null)."""
+    return {
+        "delay_s": float(chain.delay_s),
+        "delay_uncertainty_s": None,
+        "drive_pole_hz": chain.drive_pole_hz,
+        "drive_pole_uncertainty_hz": None,
+        "sensor_highpass": None if chain.highpass_hz is None else {"hz": chain.highpass_hz,
+                                                                    "order": chain.highpass_order},
+    }
 
 def model_document(fr, full, reduced, *, write_full: bool = True, loop: LoopSpec | None = None,
                    provenance: dict, units: dict | None = None) -> dict:

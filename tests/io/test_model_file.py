@@ -1,0 +1,55 @@
+"""MODEL.json's measurement-chain and verdict keys: read when present, defaults when absent, every
+bad value refused with the field named."""
+
+import pytest
+
+from sysid.errors import InputError
+from sysid.io.model_file import model_dict, model_from_dict
+from sysid.models import MeasurementChain, ReducedModel
+from sysid.testbed import DEFAULT_TESTBED
+
+REDUCED = ReducedModel(0.12, 5.4, 24_500.0)
+
+
+def test_a_file_without_chain_or_verdict_reads_as_no_delay_no_pole_and_no_verdict():
+    mf = model_from_dict(model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0))
+    assert mf.reduced_chain == MeasurementChain() and mf.full_chain == MeasurementChain()
+    assert mf.reduced_verdict is None and mf.full_verdict is None and mf.full_delay_s == 0.0
+
+
+def test_chain_and_verdict_round_trip():
+    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0, highpass_hz=0.5, highpass_order=2)
+    d = model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0, full_chain=chain,
+                   reduced_chain=MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0), full_verdict="poor",
+                   reduced_verdict="good")
+    mf = model_from_dict(d)
+    assert mf.full_chain == chain and mf.full_delay_s == 1.2e-3
+    assert mf.reduced_chain == MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    assert (mf.full_verdict, mf.reduced_verdict) == ("poor", "good")
+    assert mf.reduced_quality["reason"] == "made by hand"
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("delay_s", -1e-3, "reduced.delay_s = -0.001 must lie in [0, 1) s"),
+    ("drive_pole_hz", 0.0, "reduced.drive_pole_hz"),
+    ("sensor_highpass", {"hz": 5.0, "order": 3}, "reduced.sensor_highpass.order"),
+    ("sensor_highpass", {"hz": 5.0}, "missing key 'reduced.sensor_highpass.order'"),
+    ("quality", {"verdict": "fine"}, "reduced.quality.verdict"),
+])
+def test_bad_chain_or_verdict_values_are_refused_naming_the_field(key, value, message):
+    d = model_dict(None, REDUCED, sample_rate_hz=5000.0)
+    d["reduced"][key] = value
+    with pytest.raises(InputError, match=message.replace("[", r"\[").replace("(", r"\(").replace(")", r"\)")):
+        model_from_dict(d, source="m.json")
+
+
+def test_the_chain_factors_multiply_the_model():
+    import numpy as np
+
+    chain = MeasurementChain(drive_pole_hz=100.0, highpass_hz=2.0, highpass_order=1)
+    num, den = chain.apply(*REDUCED.tf())
+    s = 2j * np.pi * 30.0
+    expected = REDUCED.at(s) / (1 + s / (2 * np.pi * 100.0)) * s / (s + 2 * np.pi * 2.0)
+    assert np.isclose(np.polyval(num, s) / np.polyval(den, s), expected, rtol=1e-12)
+    num, den = chain.apply(*REDUCED.tf(), sensor=False)
+    assert np.isclose(np.polyval(num, s) / np.polyval(den, s), REDUCED.at(s) / (1 + s / (2 * np.pi * 100.0)))
