@@ -48,22 +48,24 @@ def command_line() -> str:
     return " ".join(shlex.quote(a) for a in ["teleid", *sys.argv[1:]])
 
 
-def column_options(func):
-    """``--input-column`` and ``--output-column`` (stored as ``input_name``, ``output_name``).
+# Units a foreign log's output and input may be in: V for a voltage measured instead of a position
+# (e.g. an electronic circuit), V or A for a drive voltage or a motor current instead of a force.
+LOG_POSITION_UNITS = ("m", "rad", "V")
+LOG_FORCE_UNITS = ("N", "N m", "V", "A")
 
-    The old names ``--input`` and ``--output`` still work, hidden, as aliases; giving both names
-    of one option with different values is a usage error.
-    """
+
+def log_options(func):
+    """The options that say how to read foreign logs (CSV, MATLAB), shared by every command that
+    reads logs: ``--input-column``, ``--output-column``, ``--output-kind``, ``--position-unit``,
+    ``--force-unit``, ``--rate`` and ``--force-limit``. The command receives them as one dict
+    ``log_read`` of :func:`sysid.io.logs.read_log`'s keyword arguments."""
 
     @functools.wraps(func)
-    def command(*args, input_alias=None, output_alias=None, **kwargs):
-        for name, new, old, value in (("input_name", "--input-column", "--input", input_alias),
-                                      ("output_name", "--output-column", "--output", output_alias)):
-            if value is None:
-                continue
-            if kwargs.get(name) not in (None, value):
-                raise click.UsageError(f"{old} is the old name of {new}; give one of them")
-            kwargs[name] = value
+    def command(*args, input_name, output_name, output_kind, position_unit, force_unit, rate_hz, force_limit,
+                **kwargs):
+        kwargs["log_read"] = {"input_name": input_name, "output_name": output_name, "output_kind": output_kind,
+                              "rate_hz": rate_hz, "position_unit": position_unit, "force_unit": force_unit,
+                              "force_limit": force_limit}
         return func(*args, **kwargs)
 
     for option in reversed((
@@ -73,11 +75,30 @@ def column_options(func):
         click.option("--output-column", "output_name", default=None, metavar="NAME",
                      help="Output column/variable of CSV or MATLAB logs (default: the one named position, velocity, "
                           "acceleration, output or y)."),
-        click.option("--input", "input_alias", default=None, hidden=True),
-        click.option("--output", "output_alias", default=None, hidden=True),
+        click.option("--output-kind", type=click.Choice(["position", "velocity", "acceleration"]), default=None,
+                     help="What the output measures (converted to position in the frequency domain)."),
+        click.option("--position-unit", type=click.Choice(LOG_POSITION_UNITS), default=None,
+                     help="Unit of the output of CSV or MATLAB logs (default m; HDF5 logs declare theirs)."),
+        click.option("--force-unit", type=click.Choice(LOG_FORCE_UNITS), default=None,
+                     help="Unit of the input of CSV or MATLAB logs (default N; HDF5 logs declare theirs)."),
+        click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
+                     help="Sample rate [Hz] of logs without a time column; overrides one that is there."),
+        click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
+                     help="The drive's force limit: a log that exceeds it is refused, a flat top below it "
+                          "is accepted with a warning."),
     )):
         command = option(command)
     return command
+
+
+def read_logs(paths, log_read: dict):
+    """:func:`sysid.io.logs.read_log` with the options of :func:`log_options`; the reader's warnings
+    are printed, one ``warning: <text>`` line each, on stderr."""
+    from sysid.io.logs import read_log
+
+    recording = read_log(list(paths), **log_read)
+    echo_warnings(recording)
+    return recording
 
 
 def echo_warnings(recording) -> None:

@@ -55,9 +55,9 @@ def main(outdir: str) -> None:
     run(["record", "-e", o("sweep.h5"), "-o", o("log.h5"), "--seed", "1", "--plot", o("fig9-record.png"), *f])
     run(["fit", o("log.h5"), "-o", o("model.json"), "--etfe-out", o("etfe.h5"), "--plot", o("fig10-fit.png"), *f])
     run(["fit", o("log.h5"), "-o", o("model-tuned.json"), "--loop", tb, *f])
-    run(["verify", o("model.json"), o("log.h5"), "--loop", tb, "--json", o("verify.json"),
+    run(["verify", o("model.json"), o("log.h5"), "--loop", tb, "-o", o("verify.json"),
          "--plot", o("fig11-cancellation.png"), *f])
-    run(["verify", o("model-tuned.json"), o("log.h5"), "--loop", tb, "--json", o("verify-tuned.json"), *f])
+    run(["verify", o("model-tuned.json"), o("log.h5"), "--loop", tb, "-o", o("verify-tuned.json"), *f])
     run(["export", o("model.json"), "-o", o("filter.json"), "--c-header", o("teleid_cancel.h"), *f])
     run(["export", o("model-tuned.json"), "-o", o("filter-tuned.json"), "--c-header", o("teleid_cancel_tuned.h"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", "standard,cancellation",
@@ -97,9 +97,9 @@ def write_report(out: Path) -> Path:
         "",
         f"- full model resonances: {', '.join(f'{r:.2f} Hz' for r in full['resonances_hz'])}",
         "- full model parameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in full["parameters"].items()),
-        f"- reduced model (plain fit): " + ", ".join(f"{k} = {v:.4g}" for k, v in red["parameters"].items())
+        "- reduced model (plain fit): " + ", ".join(f"{k} = {v:.4g}" for k, v in red["parameters"].items())
         + f"; resonance {red['resonance_hz']:.1f} Hz, band {red['band_hz'][0]:.0f}-{red['band_hz'][1]:.0f} Hz",
-        f"- reduced model (tuned to the loop): " + ", ".join(f"{k} = {v:.4g}" for k, v in red_t["parameters"].items())
+        "- reduced model (tuned to the loop): " + ", ".join(f"{k} = {v:.4g}" for k, v in red_t["parameters"].items())
         + f"; resonance {red_t['resonance_hz']:.1f} Hz",
         "",
         "## Attenuation of the internal loop (paper Fig. 11)",

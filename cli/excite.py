@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from .common import command_line, force_option
+from .common import command_line, force_option, plot_option
 
 SWEEP_SHAPES = ("log", "linear")
 
@@ -54,8 +54,7 @@ SHAPE_OPTIONS = {
               help="Excitation file (.h5).")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False, path_type=Path),
               help="Also write a time,force table.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Plot the force against time (PNG).")
+@plot_option("Plot the force against time (png, pdf or svg, from the extension).")
 @force_option
 def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, hold, periods, phases, seed, force_limit,
            out, csv_path, plot_path, force):

@@ -6,16 +6,15 @@ from pathlib import Path
 
 import click
 
-from .common import column_options, command_line, echo_warnings, force_option
+from .common import command_line, force_option, log_options, plot_option, read_logs
 
 # sysid.io.recording.FOREIGN_*_UNITS, spelt out so `teleid fit --help` imports no numpy.
-LOG_POSITION_UNITS = ("m", "rad", "V")  # V: a voltage measured instead of a position (e.g. Silverbox)
-LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor current instead of a force
 
 
 @click.command()
 @click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("-o", "out", type=click.Path(dir_okay=False, path_type=Path), required=True, metavar="MODEL.json",
+@click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              metavar="MODEL.json",
               help="MODEL.json to write.")
 @click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
               help="Boxcar width of the ETFE smoothing [bins].")
@@ -31,29 +30,17 @@ LOG_FORCE_UNITS = ("N", "N m", "V", "A")  # V, A: a drive voltage or motor curre
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
               help="With --loop: tune for the filter `teleid export --prewarp-hz` will make [Hz].")
 @click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
-@column_options
-@click.option("--output-kind", type=click.Choice(["position", "velocity", "acceleration"]), default=None,
-              help="What the output measures (converted to position in the frequency domain).")
-@click.option("--position-unit", type=click.Choice(LOG_POSITION_UNITS), default=None,
-              help="Unit of the output of CSV or MATLAB logs (default m; HDF5 logs declare theirs).")
-@click.option("--force-unit", type=click.Choice(LOG_FORCE_UNITS), default=None,
-              help="Unit of the input of CSV or MATLAB logs (default N; HDF5 logs declare theirs).")
-@click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Sample rate [Hz] of CSV or MATLAB logs; overrides their time column.")
-@click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="The drive's largest |force| (log's force unit): a log above it or flat-topped at it is refused.")
+@log_options
 @click.option("--delay", is_flag=True, help="Fit a pure time delay too (measurement latency).")
 @click.option("--detrend", is_flag=True, help="Remove each record's mean force and output first (offsets).")
 @click.option("--intersample", type=click.Choice(["zoh", "bl"]), default=None,
               help="Force between samples: zoh = held (teleid logs), bl = band-limited (default: from the file).")
 @click.option("--etfe-out", "etfe_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the paper's Fig. 10 as PNG.")
+@plot_option("Write the paper's Fig. 10 (png, pdf or svg, from the extension).")
 @force_option
-def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, prewarp_hz, which, input_name,
-        output_name, output_kind, position_unit, force_unit, rate_hz, force_limit, delay, detrend, intersample,
-        etfe_path, plot_path, force):
+def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, prewarp_hz, which, log_read,
+        delay, detrend, intersample, etfe_path, plot_path, force):
     """Estimate the master's frequency response from LOG files and fit its models (paper Sec. 5).
 
     The ETFE is the paper's: per trial DFT(position)/DFT(force), averaged in the complex domain,
@@ -66,7 +53,6 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.identification.full_fit import fit_full
     from sysid.identification.reduced_fit import fit_reduced
     from sysid.io.atomic import check_outputs, write_json_atomic
-    from sysid.io.logs import read_log
     from sysid.io.model_file import LoopSpec, model_document, units_for_log
     from sysid.io.provenance import provenance
 
@@ -81,9 +67,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         check_prewarp(prewarp_hz, testbed.loop.rate_hz)
     elif prewarp_hz is not None:
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
-    rec = read_log(list(logs), input_name=input_name, output_name=output_name, output_kind=output_kind,
-                   rate_hz=rate_hz, position_unit=position_unit, force_unit=force_unit, force_limit=force_limit)
-    echo_warnings(rec)
+    rec = read_logs(logs, log_read)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     if intersample is not None:
         options["intersample"] = intersample
@@ -118,8 +102,9 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     prov = provenance(command_line(), inputs=[str(p) for p in logs],
                       options={**options, "band_hz": band_hz, "full_band_hz": full_band_hz,
                                "loop": None if loop_path is None else str(loop_path), "model": which,
-                               "delay": delay, "intersample": fr.intersample, "input": input_name,
-                               "output": output_name, "output_kind": rec.output_kind, "rate_hz": rate_hz})
+                               "delay": delay, "intersample": fr.intersample, "input": log_read["input_name"],
+                               "output": log_read["output_name"], "output_kind": rec.output_kind,
+                               "rate_hz": log_read["rate_hz"]})
     loop = None if testbed is None else LoopSpec(testbed.loop.rate_hz, testbed.loop.delay_samples)
     doc = model_document(fr, full, reduced, write_full=which in ("full", "both"), loop=loop, provenance=prov,
                          units=units_for_log(rec.position_unit, rec.force_unit))
@@ -130,21 +115,28 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
                                          "command": doc["provenance"]["command"]}, force=force)
     write_json_atomic(out, doc, force=force)
     if plot_path is not None:
+        import numpy as np
+
         from sysid import plots
         from sysid.identification.sampled_models import (
             cancellation_response,
             full_response,
         )
 
+        # models on their own dense log grid, so a lightly damped peak is drawn, not sampled at the bins
+        grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 800)
         curves = []
         if full.model is not None:
-            curves.append(("full model", full_response(full.model, fr.f_hz, fr.sample_rate_hz, full.delay_s,
-                                                       intersample=fr.intersample)))
+            curves.append(plots.ModelCurve("full model", grid, full_response(
+                full.model, grid, fr.sample_rate_hz, full.delay_s, intersample=fr.intersample),
+                supported=bool(full.supported), reason=full.message))
         if reduced is not None:
-            curves.append(("reduced (cancellation) model",
-                           cancellation_response(reduced.model, fr.f_hz, fr.sample_rate_hz,
-                                                 intersample=fr.intersample)))
-        plots.save(plots.fit_plot(fr, curves), plot_path)
+            curves.append(plots.ModelCurve("reduced (cancellation) model", grid, cancellation_response(
+                reduced.model, grid, fr.sample_rate_hz, intersample=fr.intersample)))
+        bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
+        if reduced is not None:
+            bands.append(("reduced-model fit band", reduced.band_hz))
+        plots.save(plots.fit_plot(fr, curves, units=(rec.position_unit, rec.force_unit), bands=bands), plot_path)
     click.echo(summary(fr, full, reduced, out, etfe_path, plot_path))
 
 

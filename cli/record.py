@@ -13,7 +13,7 @@ from pathlib import Path
 
 import click
 
-from .common import command_line, force_option
+from .common import command_line, force_option, plot_option
 
 
 @click.command()
@@ -27,7 +27,7 @@ from .common import command_line, force_option
 @click.option("--seed", type=click.IntRange(0), default=1, show_default=True, help="Seed of the noise and drift.")
 @click.option("--ideal", is_flag=True,
               help="Switch off every non-ideality (noise, quantisation, friction, backlash, drift).")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), help="The paper's Fig. 9 (PNG).")
+@plot_option("The paper's Fig. 9 (png, pdf or svg, from the extension).")
 @force_option
 def record(excitation, out, testbed, trials, seed, ideal, plot_path, force):
     """Play EXCITATION on the simulated master held by a hand and write a teleid log."""

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cli.common import command_line, force_option
+from cli.common import command_line, force_option, plot_option
 from sysid.teleoperation.compensators import COMPENSATORS
 
 # sysid.teleoperation.compensators imports no numpy, so the help text costs nothing at import time.
@@ -49,6 +49,44 @@ def _parse_sweep(text: str):
     return lo + step * np.arange(n)
 
 
+def _parse_lambdas(text: str, names) -> dict:
+    """``NAME=L,...`` -> {name: gain}: every compensator run named once, each gain positive."""
+    import math
+
+    from sysid.errors import ParameterError
+
+    out = {}
+    for part in (s.strip() for s in text.split(",") if s.strip()):
+        name, sep, value = part.partition("=")
+        name = name.strip()
+        try:
+            gain = float(value) if sep else float("nan")
+        except ValueError:
+            gain = float("nan")
+        if not (math.isfinite(gain) and gain > 0):
+            raise ParameterError(f"--lambdas: {part!r} must be NAME=GAIN with a positive gain")
+        if name not in names:
+            raise ParameterError(f"--lambdas: {name!r} is not among the compensators run ({', '.join(names)})")
+        if name in out:
+            raise ParameterError(f"--lambdas names {name!r} twice")
+        out[name] = gain
+    missing = [nm for nm in names if nm not in out]
+    if missing:
+        raise ParameterError(f"--lambdas gives no gain for {', '.join(missing)} (or choose --compensators)")
+    return out
+
+
+def _default_lambdas(names, predicted) -> dict:
+    """The paper's Fig. 12 comparison: the standard controller at its limit (the predicted one,
+    rounded down to a whole gain: where its contact starts to ring) and every other compensator
+    at three times that (the paper: lambda 5 against beyond 15)."""
+    import math
+
+    limit = predicted["standard"].lambda_max if "standard" in predicted else None
+    base = math.floor(limit) if limit is not None and math.isfinite(limit) and limit >= 1 else 1.0
+    return {nm: float(base if nm == "standard" else 3 * base) for nm in names}
+
+
 def _cancel_filter(filter_path, testbed):
     """(b, a, description) of the cancellation filter: the file's, or the default from the truth."""
     from sysid.cancellation.filter_design import default_cancellation_filter
@@ -76,6 +114,10 @@ def _cancel_filter(filter_path, testbed):
               help="Comma-separated list of: " + COMPENSATOR_HELP + " (all: every one).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True),
               help="One run per compensator at this force-feedback gain.")
+@click.option("--lambdas", "lambdas_text", metavar="NAME=L,...",
+              help="One run per compensator, each at its own gain (e.g. standard=5,cancellation=15). Without "
+                   "--lambda, --lambdas or --sweep: the standard at its predicted limit rounded down, every "
+                   "other compensator at three times that (the paper's Fig. 12).")
 @click.option("--sweep", "sweep_text", help="LO:HI:STEP: find each compensator's largest stable gain.")
 @click.option("--mu", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Position scale.")
@@ -100,16 +142,17 @@ def _cancel_filter(filter_path, testbed):
 @click.option("-o", "--output", "trace_path", type=click.Path(dir_okay=False, path_type=Path),
               help="TRACE.h5 (with --lambda).")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), help="Results as JSON.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="Fig. 12 (with --lambda): slave position at contact, with and without cancellation.")
+@plot_option("Fig. 12 (single runs): slave position at contact, each compensator at its gain; with --sweep: "
+             "the stable gains, predicted beside simulated, and the transparency (png, pdf or svg).")
 @force_option
-def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu, duration, approach_speed,
+def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, sweep_text, mu, duration, approach_speed,
                    press_depth, wall, damping, command_cutoff, force_cutoff, transparency_lambda, seed, trace_path,
                    json_path, plot_path, force):
     """Run the teleoperator at hard contact with each compensator.
 
-    With --lambda: one run per compensator (trace, Fig. 12). With --sweep: the largest stable gain of
-    each, found by simulation (criterion in the JSON) and predicted from the linear loop.
+    Single runs (--lambda, --lambdas, or the default gains): one run per compensator (trace, Fig. 12).
+    With --sweep: the largest stable gain of each, found by simulation (criterion in the JSON) and
+    predicted from the linear loop.
     """
     import numpy as np
 
@@ -129,11 +172,12 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
     from sysid.teleoperation.scenarios import ContactScenario
     from sysid.teleoperation.simulate import simulate
 
-    if (lam is None) == (sweep_text is None):
-        raise click.UsageError("give exactly one of --lambda L and --sweep LO:HI:STEP")
-    if sweep_text is not None and (trace_path is not None or plot_path is not None):
-        raise click.UsageError("-o/--output and --plot go with --lambda (one run per compensator)")
+    if sum(v is not None for v in (lam, lambdas_text, sweep_text)) > 1:
+        raise click.UsageError("give at most one of --lambda L, --lambdas NAME=L,... and --sweep LO:HI:STEP")
+    if sweep_text is not None and trace_path is not None:
+        raise click.UsageError("-o/--output (TRACE.h5) goes with single runs, not with --sweep")
     names = _parse_compensators(compensators)
+    per_run = _parse_lambdas(lambdas_text, names) if lambdas_text is not None else None
     grid = _parse_sweep(sweep_text) if sweep_text is not None else None
     check_outputs([trace_path, json_path, plot_path], force=force)
 
@@ -200,10 +244,17 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
         if any(res.censored.values()):
             click.echo("+ stable over the whole sweep: the limit lies above HI")
     else:
-        lam_arr = np.full(len(names), lam)
+        if per_run is None and lam is not None:
+            per_run = {nm: lam for nm in names}
+        if per_run is None:
+            per_run = _default_lambdas(names, predicted)
+            click.echo("gains: " + ", ".join(f"{nm} {g:g}" for nm, g in per_run.items())
+                       + " (the standard at its predicted limit rounded down, the others at three times that)")
+        lam_arr = np.array([per_run[nm] for nm in names])
         tr = simulate(testbed, lam=lam_arr, compensation=[comps[nm] for nm in names], mu=mu, scenario=scenario,
                       rng=rng, names=names, bilateral=bilateral)
-        result["lambda"] = lam
+        result["lambda"] = lam_arr[0] if np.all(lam_arr == lam_arr[0]) else None
+        result["lambdas"] = {nm: float(per_run[nm]) for nm in names}
         result["fault"] = {nm: bool(tr.fault[i]) for i, nm in enumerate(names)}
         result["saturated_ticks"] = {nm: int(tr.saturated_ticks[i]) for i, nm in enumerate(names)}
         if scenario.long_enough:
@@ -212,7 +263,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
             result["max_gap_m"] = {nm: float(v.max_gap_m[i]) for i, nm in enumerate(names)}
             result["oscillation_rms_m"] = {nm: float(v.oscillation_rms_m[i]) for i, nm in enumerate(names)}
             for i, nm in enumerate(names):
-                click.echo(f"{nm:<16} lambda={lam:g}: {'stable' if v.stable[i] else 'UNSTABLE'} (max gap "
+                click.echo(f"{nm:<16} lambda={per_run[nm]:g}: {'stable' if v.stable[i] else 'UNSTABLE'} (max gap "
                            f"{v.max_gap_m[i] * 1e6:.1f} um, oscillation {v.oscillation_rms_m[i] * 1e6:.2f} um rms;"
                            f" predicted limit {predicted[nm].lambda_max:.3g})")
         else:
@@ -221,7 +272,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
                        f"{scenario.hold_start_s:.2f} s + 1.0 s): no stability verdict")
         if trace_path is not None:
             write_trace(trace_path, tr, attrs={"command": command_line(), "tool_version": __version__,
-                                               "lambda": lam, "mu": mu}, force=force)
+                                               "lambda": float(lam_arr[0]), "mu": mu}, force=force)
             click.echo(f"trace: {trace_path}")
         if plot_path is not None:
             from sysid import plots
@@ -229,7 +280,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
             plots.save(plots.contact_plot(tr, names), plot_path)
             click.echo(f"plot: {plot_path}")
 
-    if json_path is not None:
+    if json_path is not None or (plot_path is not None and grid is not None):
         tp = transparency(testbed, comps, lam=transparency_lambda, mu=mu)
         result["transparency_lambda"] = transparency_lambda
         result["transparency"] = {
@@ -242,5 +293,11 @@ def run_controller(testbed_path, filter_path, compensators, lam, sweep_text, mu,
             }
             for nm, t in tp.items()
         }
+    if plot_path is not None and grid is not None:
+        from sysid import plots
+
+        plots.save(plots.sweep_plot(json_safe(result)), plot_path)
+        click.echo(f"plot: {plot_path}")
+    if json_path is not None:
         write_json_atomic(json_path, result, force=force)
         click.echo(f"results: {json_path}")

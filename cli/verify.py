@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cli.common import force_option
+from cli.common import force_option, log_options, plot_option, read_logs
 
 
 @click.command()
@@ -14,10 +14,9 @@ from cli.common import force_option
 @click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("--loop", "loop_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="TESTBED.json: also predict the contact loop's stability (slave, wall, rate, delay).")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the results as JSON.")
-@click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the paper's Fig. 11 as PNG.")
+@click.option("-o", "--output", "--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              metavar="VERIFY.json", help="Write the results as JSON (--json is the same option).")
+@plot_option("Write the paper's Fig. 11 (png, pdf or svg, from the extension).")
 @click.option("--min-attenuation", "min_attenuation", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Exit with status 1 when the data-based median attenuation is below this.")
 @click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
@@ -30,13 +29,10 @@ from cli.common import force_option
               help="Verify this exported FILTER.json instead of discretising the model (same rate as the logs).")
 @click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
               help="ETFE boxcar width [bins], as in `teleid fit`.")
-@click.option("--input", "input_name", default=None, help="Force column/variable in CSV or MATLAB logs.")
-@click.option("--output", "output_name", default=None, help="Position column/variable in CSV or MATLAB logs.")
-@click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Sample rate [Hz] of logs that carry none.")
+@log_options
 @force_option
 def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_hz, lam, prewarp_hz, filter_path,
-           smooth, input_name, output_name, rate_hz, force):
+           smooth, log_read, force):
     """Check the cancellation of MODEL.json against LOG files: attenuation from the model and the data.
 
     Data-based: the exported filter's prediction is subtracted from each trial's logged position
@@ -46,14 +42,13 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     from cli.common import command_line
     from sysid.cancellation.verify import verify as run_verify
     from sysid.io.atomic import check_outputs, write_json_atomic
-    from sysid.io.logs import read_log
     from sysid.io.model_file import load_model
     from sysid.io.provenance import provenance
     from sysid.io.testbed_file import load_testbed
 
     check_outputs([json_path, plot_path], force=force)
     mf = load_model(model)
-    rec = read_log(list(logs), input_name=input_name, output_name=output_name, rate_hz=rate_hz)
+    rec = read_logs(logs, log_read)
     testbed = load_testbed(loop_path) if loop_path is not None else None
     cancellation_filter = None
     if filter_path is not None:

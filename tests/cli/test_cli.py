@@ -134,3 +134,19 @@ def test_fit_model_units_follow_the_log(tmp_path):
     (tmp_path / "bad.json").write_text(json.dumps(d))
     r = CliRunner().invoke(cli, ["export", str(tmp_path / "bad.json"), "-o", str(tmp_path / "g.json")])
     assert r.exit_code == 1 and "units.mass" in r.output
+
+
+def test_output_is_the_output_file_of_fit_and_verify(tmp_path):
+    """`--output` names the file a command writes, in fit and verify alike (issue: verify used to
+    take `--output` as a column name, exit 0 and write nothing)."""
+    runner = CliRunner()
+    model, report = tmp_path / "m.json", tmp_path / "x.json"
+    res = runner.invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "--output", str(model)])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(cli, ["verify", str(model), str(DATA / "paper-testbed.h5"), "--output", str(report)])
+    assert res.exit_code == 0, res.output
+    assert model.exists() and report.exists()
+    for command in ("fit", "verify"):
+        text = runner.invoke(cli, [command, "--help"]).output
+        assert "--input-column" in text and "--output-column" in text
+        assert "--input " not in text and "--input," not in text

@@ -1,5 +1,7 @@
 """The log format: round trips, every bad input with a one-line error, hostile files, fuzzing."""
 
+import re
+
 import h5py
 import numpy as np
 import pytest
@@ -675,17 +677,17 @@ def test_cli_prints_each_warning_on_stderr(foreign_csvs, tmp_path):
     assert "warning: " not in res.stdout
 
 
-def test_cli_column_options_and_their_old_names(foreign_csvs, tmp_path):
-    new = _fit([foreign_csvs[0], foreign_csvs[1], "-o", str(tmp_path / "a.json"),
+def test_cli_column_options_are_named_for_columns_and_output_is_the_output_file(foreign_csvs, tmp_path):
+    res = _fit([foreign_csvs[0], foreign_csvs[1], "--output", str(tmp_path / "a.json"),
                 "--input-column", "u", "--output-column", "y"])
-    old = _fit([foreign_csvs[0], foreign_csvs[1], "-o", str(tmp_path / "b.json"), "--input", "u", "--output", "y"])
-    assert new.exit_code == 0 and old.exit_code == 0, new.output + old.output
-    assert new.stderr == old.stderr == ""  # named: nothing taken by convention
-    a, b = ((tmp_path / n).read_text() for n in ("a.json", "b.json"))
-    assert a.split('"provenance"')[0] == b.split('"provenance"')[0]
-    both = _fit([foreign_csvs[0], "-o", str(tmp_path / "c.json"), "--input-column", "u", "--input", "y"])
-    assert both.exit_code == 2 and "--input is the old name of --input-column; give one of them" in both.output
-    assert "--input-column" in _fit(["--help"]).output and "--input " not in _fit(["--help"]).output
+    assert res.exit_code == 0, res.output
+    assert res.stderr == ""  # named: nothing taken by convention
+    assert (tmp_path / "a.json").exists()
+    old = _fit([foreign_csvs[0], "-o", str(tmp_path / "b.json"), "--input", "u"])
+    assert old.exit_code == 2 and "No such option '--input'" in old.output
+    helptext = _fit(["--help"]).output
+    assert "--input-column" in helptext and "--output-column" in helptext
+    assert not re.search(r"--input[ ,]", helptext) and "-o, --output MODEL.json" in helptext
 
 
 def test_cli_force_limit_refuses_a_log_above_it(foreign_csvs, tmp_path):
@@ -697,7 +699,7 @@ def test_cli_force_limit_refuses_a_log_above_it(foreign_csvs, tmp_path):
 
 def test_cli_unit_choices_are_the_readers():
     # cli/fit.py spells them out so that `teleid fit --help` imports no numpy.
-    from cli.fit import LOG_FORCE_UNITS, LOG_POSITION_UNITS
+    from cli.common import LOG_FORCE_UNITS, LOG_POSITION_UNITS
     from sysid.io.recording import FOREIGN_FORCE_UNITS, FOREIGN_POSITION_UNITS
 
     assert (LOG_POSITION_UNITS, LOG_FORCE_UNITS) == (FOREIGN_POSITION_UNITS, FOREIGN_FORCE_UNITS)

@@ -167,7 +167,11 @@ def test_cli_sweep_json_contract(tmp_path):
 
 
 @pytest.mark.parametrize("args, code, text", [
-    (["--lambda", "3", "--sweep", "1:4:1"], 2, "exactly one"),
+    (["--lambda", "3", "--sweep", "1:4:1"], 2, "at most one of"),
+    (["--lambdas", "standard=3", "--lambda", "3"], 2, "at most one of"),
+    (["--lambdas", "standard=3", "--compensators", "standard,cancellation"], 1, "no gain for cancellation"),
+    (["--lambdas", "standard=-3", "--compensators", "standard"], 1, "a positive gain"),
+    (["--lambdas", "damping=3", "--compensators", "standard"], 1, "not among the compensators run"),
     (["--sweep", "1:4"], 1, "LO:HI:STEP"),
     (["--sweep", "5:1:1"], 1, "LO <= HI"),
     (["--lambda", "3", "--compensators", "standard,bogus"], 1, "not one of"),
@@ -391,3 +395,25 @@ def test_the_unilateral_limit_is_a_momentum_limit(rng):
     assert abs(light_pred / heavy_pred - 1) < 0.03
     assert light_sim >= 1.3 * heavy_sim
     assert light_sim < light_pred  # still the bounce, not the linear loop
+
+
+def test_cli_default_gains_are_the_papers_comparison_and_lambdas_sets_each(tmp_path):
+    """Without a gain, Fig. 12's runs put the standard controller at its predicted limit rounded down
+    (5.56 -> 5 on the default testbed) and cancellation at three times that; --lambdas sets each."""
+    import json
+
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    out = tmp_path / "r.json"
+    r = CliRunner().invoke(cli, ["run-controller", "--compensators", "standard,cancellation", "--duration", "0.3",
+                                 "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    assert d["lambdas"] == {"standard": 5.0, "cancellation": 15.0} and d["lambda"] is None
+    assert "gains: standard 5, cancellation 15" in r.output
+    r = CliRunner().invoke(cli, ["run-controller", "--compensators", "standard,cancellation", "--duration", "0.3",
+                                 "--lambdas", "standard=2,cancellation=7", "--json", str(out), "--force"])
+    assert r.exit_code == 0, r.output
+    assert json.loads(out.read_text())["lambdas"] == {"standard": 2.0, "cancellation": 7.0}
