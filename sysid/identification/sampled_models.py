@@ -4,13 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from sysid.checks import check_positive
 from sysid.models import (
     FullModel,
+    MeasurementChain,
     ReducedModel,
 )
-from sysid.sampled import filter_response, tf_zoh_response, tustin
+from sysid.sampled import DiscreteFilter, check_stable, filter_response, tf_zoh_response, tustin, zoh_filter
 
-__all__ = ["cancellation_response", "full_response", "reduced_response"]
+__all__ = ["CANCELLATION_METHODS", "cancellation_filter", "cancellation_response", "full_response",
+           "reduced_response"]
+
+# How a reduced model becomes the filter the loop runs: "tustin" (paper Sec. 6) for the bare
+# 1/(m s^2 + b s + k), "zoh" (the exact sampled chain) when it carries a delay or a drive pole.
+CANCELLATION_METHODS = ("tustin", "zoh")
 
 
 def full_response(model: FullModel, f_hz, fs_hz: float, delay_s: float = 0.0, *,
@@ -43,3 +50,62 @@ def cancellation_response(model: ReducedModel, f_hz, fs_hz: float, *, intersampl
     if intersample != "zoh":
         return model.response(f_hz)
     return filter_response(*tustin(*model.tf(), fs_hz), f_hz, fs_hz)
+
+
+def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: MeasurementChain | None = None,
+                        prewarp_hz: float | None = None, include_delay: bool = True) -> DiscreteFilter:
+    """The cancellation filter Ghat(z) the loop runs at ``fs_hz``: the one discretisation shared by
+    the reduced fit, ``teleid export``, ``teleid verify`` and the loop tuning.
+
+    Parameters
+    ----------
+    reduced : ReducedModel
+        Ghat(s) = 1/(m s^2 + b s + k); every parameter positive.
+    fs_hz : float
+        The loop rate [Hz].
+    chain : MeasurementChain, optional
+        The delay and drive pole fitted with the model (the sensor's high-pass is never part of the
+        filter: it is in the identification's sensor, not in the loop's force path).
+    prewarp_hz : float, optional
+        Tustin prewarp [Hz]; only for a model without delay and drive pole.
+    include_delay : bool
+        Carry the chain's delay (a drive or loop latency the real-time loop also has); False drops it
+        (a latency of the identification's own sensor).
+
+    Returns
+    -------
+    DiscreteFilter
+        Without delay and drive pole: the Tustin map of Eq. 7 (``method="tustin"``, three
+        coefficients each, paper Sec. 6). Otherwise the exact zero-order-hold discretisation of
+        e^{-s tau} Ghat(s) D(s) with the force held over each tick and the prediction read before
+        the tick's force acts (:func:`sysid.sampled.zoh_filter`, ``method="zoh"``): the whole
+        samples of tau are leading zeros of ``b``, the fractional part is in its other
+        coefficients, so (b, a) keep ``scipy.signal.lfilter``'s convention and the C header runs it
+        unchanged.
+
+    Examples
+    --------
+    >>> from sysid.identification.sampled_models import cancellation_filter
+    >>> from sysid.models import MeasurementChain, ReducedModel
+    >>> m = ReducedModel(0.12, 5.4, 24_500.0)
+    >>> cancellation_filter(m, 5000.0).method, cancellation_filter(m, 5000.0).order
+    ('tustin', 2)
+    >>> filt = cancellation_filter(m, 5000.0, chain=MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0))
+    >>> filt.method, filt.order, int((filt.b == 0).sum())
+    ('zoh', 10, 7)
+    """
+    for name, value in reduced.parameters().items():
+        check_positive(value, f"reduced model {name}")
+    chain = MeasurementChain() if chain is None else chain
+    delay_s = chain.delay_s if include_delay else 0.0
+    if delay_s == 0.0 and chain.drive_pole_hz is None:
+        b, a = tustin(*reduced.tf(), fs_hz, prewarp_hz=prewarp_hz)
+        check_stable(b, a, where="cancellation filter")
+        return DiscreteFilter(b, a, fs_hz, method="tustin", prewarp_hz=prewarp_hz, reduced=reduced)
+    if prewarp_hz is not None:
+        from sysid.errors import ParameterError
+
+        raise ParameterError("prewarp_hz applies to the Tustin filter of a model without delay or drive pole; "
+                             "this model's filter is the exact sampled chain (no prewarp)")
+    num, den = chain.apply(*reduced.tf(), sensor=False)
+    return zoh_filter(num, den, fs_hz, delay_s=delay_s, reduced=reduced)
