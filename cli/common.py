@@ -3,9 +3,13 @@ and the command line for provenance."""
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
 import shlex
 import sys
+import threading
+import time
 from pathlib import Path
 
 import click
@@ -105,3 +109,43 @@ def echo_warnings(recording) -> None:
     """Each of the recording's warnings as ``warning: <text>`` on stderr."""
     for text in recording.warnings:
         click.echo(f"warning: {text}", err=True)
+
+
+@contextlib.contextmanager
+def working(label: str, *, delay_s: float = 1.0, interval_s: float = 0.2):
+    """A spinner on stderr while a step that may take seconds runs: ``| label 3.4 s``.
+
+    It appears only after ``delay_s`` (short steps stay quiet) and only when stderr is a terminal,
+    or when the environment sets ``TELEID_PROGRESS=1``; the line is cleared when the step ends.
+    """
+    stream = sys.stderr
+    enabled = os.environ.get("TELEID_PROGRESS") == "1" or (hasattr(stream, "isatty") and stream.isatty())
+    if not enabled:
+        yield
+        return
+    done = threading.Event()
+    start = time.perf_counter()
+    shown = [False]
+
+    def spin():
+        frames = "|/-\\"
+        i = 0
+        if done.wait(delay_s):
+            return
+        while not done.is_set():
+            shown[0] = True
+            stream.write(f"\r{frames[i % 4]} {label} {time.perf_counter() - start:.1f} s")
+            stream.flush()
+            i += 1
+            done.wait(interval_s)
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
+        if shown[0]:
+            stream.write("\r" + " " * (len(label) + 16) + "\r")
+            stream.flush()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import click
 
-from .common import command_line, force_option, plot_option
+from .common import command_line, force_option, plot_option, working
 
 SWEEP_SHAPES = ("log", "linear")
 
@@ -77,7 +77,8 @@ def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, hold, 
                    "a drive with that limit will clip it", err=True)
     write_excitation(out, exc, attrs=provenance(command_line()), force=force)
     if csv_path is not None:
-        _write_force_csv(csv_path, exc, force=force)
+        with working(f"writing {csv_path}"):
+            _write_force_csv(csv_path, exc, force=force)
     if plot_path is not None:
         from sysid import plots
 

@@ -30,12 +30,14 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
     input and output); subtract its output from the measured position before commanding the slave
     (Eq. 5).
     """
+    import json
+
     from cli.common import command_line
     from sysid.cancellation.filter_design import discretize_reduced
     from sysid.errors import InputError
     from sysid.io.atomic import check_outputs
     from sysid.io.c_header import c_header, write_c_header
-    from sysid.io.filter_file import load_filter, write_filter
+    from sysid.io.filter_file import filter_from_dict, write_filter
     from sysid.io.model_file import load_model
     from sysid.io.provenance import provenance
 
@@ -58,8 +60,11 @@ def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
         prewarp_hz=prewarp_hz,
     )
     u = mf.units
-    write_filter(output, tf, provenance=prov, force=force, position_unit=u["position"], force_unit=u["force"])
-    filt = load_filter(output)  # what a user will load: proves the file validates
+    written = write_filter(output, tf, provenance=prov, force=force, position_unit=u["position"],
+                           force_unit=u["force"])
+    # what a user will load (the file lands only when the whole command has succeeded): the JSON
+    # text read back through the same validation as load_filter
+    filt = filter_from_dict(json.loads(json.dumps(written)), source=str(output))
     if c_header_path is not None:
         write_c_header(c_header_path, c_header(filt, model_source=str(model), provenance=prov), force=force)
 

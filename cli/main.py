@@ -2,7 +2,9 @@
 
 Subcommand modules are imported only when that subcommand runs (or when ``--help`` lists them, which
 imports no scientific library), so ``teleid --help`` stays instant. Project errors become a one-line
-``Error: ...`` on stderr with exit status 1; ``--debug`` shows the traceback instead.
+``Error: ...`` on stderr with exit status 1; ``--debug`` shows the traceback instead. Every command
+runs inside :func:`sysid.io.atomic.all_or_nothing`: its outputs land together or not at all, and
+Ctrl-C ends it with one line and exit status 130 (the shell's convention for SIGINT).
 """
 
 from __future__ import annotations
@@ -48,9 +50,25 @@ class LazyGroup(click.Group):
 
     def invoke(self, ctx):
         from sysid.errors import TeleidError
+        from sysid.io.atomic import all_or_nothing
 
         try:
-            return super().invoke(ctx)
+            # A command's outputs land together when it succeeds, or none of them (sysid.io.atomic). A
+            # deliberate exit after the work (verify --min-attenuation failing its check) still lands them.
+            deliberate = None
+            with all_or_nothing():
+                try:
+                    result = super().invoke(ctx)
+                except click.exceptions.Exit as exc:
+                    deliberate = exc
+            if deliberate is not None:
+                raise deliberate
+            return result
+        except KeyboardInterrupt:
+            if ctx.params.get("debug"):
+                raise
+            click.echo("Interrupted: no output was written.", err=True)
+            ctx.exit(130)
         except TeleidError as exc:
             if ctx.params.get("debug"):
                 raise

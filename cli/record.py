@@ -13,7 +13,7 @@ from pathlib import Path
 
 import click
 
-from .common import command_line, force_option, plot_option
+from .common import command_line, force_option, plot_option, working
 
 
 @click.command()
@@ -55,12 +55,13 @@ def record(excitation, out, testbed, trials, seed, ideal, plot_path, force):
         click.echo(warning, err=True)
     rng = np.random.default_rng(seed)
     forces = np.tile(exc.force_n, (trials, 1))
-    if rig is None:
-        positions = simulate_master(tb, forces, exc.sample_rate_hz, rng=rng)
-        output_kind = "position"
-    else:
-        positions = simulate_rig(rig, forces, exc.sample_rate_hz, rng=rng)
-        output_kind = rig.output_kind
+    with working(f"simulating {trials} trial(s) of {exc.force_n.size / exc.sample_rate_hz:g} s"):
+        if rig is None:
+            positions = simulate_master(tb, forces, exc.sample_rate_hz, rng=rng)
+            output_kind = "position"
+        else:
+            positions = simulate_rig(rig, forces, exc.sample_rate_hz, rng=rng)
+            output_kind = rig.output_kind
     names = [f"trial-{i + 1:03d}" for i in range(trials)]
     attrs = provenance(command_line(), testbed=str(testbed) if testbed else "bundled default", seed=seed)
     attrs["testbed_json"] = json.dumps(tb.to_dict())

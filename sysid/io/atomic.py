@@ -7,22 +7,32 @@ When complete it is linked in: directly as the target when there is none, otherw
 temporary name that :func:`os.replace` (atomic on POSIX) renames onto the target. Where unnamed
 files are unavailable (another OS or file system, or no right to link them) it falls back to a
 named temporary file, removed on any exception.
+
+A command that writes several outputs (``teleid fit -o m.json --etfe-out e.h5 --plot f.png``) runs
+inside :func:`all_or_nothing`: each output is written completely as above, but none is linked in
+until the whole command has succeeded, and then all are; an exception or Ctrl-C (KeyboardInterrupt)
+anywhere before that leaves none of them, so the re-run does not trip over half the outputs.
 """
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 import os
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Iterable
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 from sysid.errors import InputError, NumericalError, OutputExistsError
 
 __all__ = [
     "TMP_PREFIX",
+    "all_or_nothing",
     "atomic_file",
     "atomic_path",
     "check_outputs",
@@ -110,9 +120,118 @@ def _link_fd(fd: int, dest: Path) -> bool:
         return False
 
 
+@dataclass
+class _Staged:
+    """A finished output waiting to be linked in: an unnamed file's descriptor, or a named temporary."""
+
+    path: Path
+    fd: int | None = None
+    tmp: Path | None = None
+
+    def commit(self) -> None:
+        if self.fd is not None:
+            try:
+                _install_fd(self.fd, self.path)
+            finally:
+                os.close(self.fd)
+                self.fd = None
+        elif self.tmp is not None:
+            os.replace(self.tmp, self.path)
+            self.tmp = None
+
+    def discard(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+        if self.tmp is not None:
+            self.tmp.unlink(missing_ok=True)
+            self.tmp = None
+
+
+_STAGED: contextvars.ContextVar[list[_Staged] | None] = contextvars.ContextVar("teleid_staged_outputs", default=None)
+
+
+@contextmanager
+def all_or_nothing():
+    """Outputs written by :func:`atomic_file` and :func:`atomic_path` inside the block land together
+    when the block succeeds, and none of them when it raises (KeyboardInterrupt included).
+
+    Nested blocks join the outermost one. While the finished outputs are linked in, SIGINT is
+    ignored (in the main thread), so an interrupt cannot leave some of them in place.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from sysid.io.atomic import all_or_nothing, write_text_atomic
+    >>> d = Path(tempfile.mkdtemp())
+    >>> try:
+    ...     with all_or_nothing():
+    ...         write_text_atomic(d / "a.txt", "first")
+    ...         raise KeyboardInterrupt
+    ... except KeyboardInterrupt:
+    ...     pass
+    >>> (d / "a.txt").exists()
+    False
+    """
+    if _STAGED.get() is not None:
+        yield
+        return
+    staged: list[_Staged] = []
+    token = _STAGED.set(staged)
+    try:
+        yield
+    except BaseException:
+        for s in staged:
+            s.discard()
+        raise
+    else:
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            for s in staged:
+                s.commit()
+        except BaseException:
+            for s in staged:
+                s.discard()
+            raise
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
+    finally:
+        _STAGED.reset(token)
+
+
+def _install_fd(fd: int, path: Path) -> None:
+    """Give the finished unnamed file ``fd`` the name ``path`` (replacing what is there)."""
+    directory = path.parent if str(path.parent) else Path(".")
+    if path.exists():
+        os.fchmod(fd, path.stat().st_mode & 0o777)
+    if not path.exists() and _link_fd(fd, path):
+        return
+    tmp = directory / f"{TMP_PREFIX}{os.getpid()}-{fd:x}-{id(path):x}{path.suffix}"
+    if _link_fd(fd, tmp):
+        try:
+            os.replace(tmp, path)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return
+    # Linking is not allowed here: copy the finished content through a named temporary file.
+    with os.fdopen(os.dup(fd), "rb") as src:
+        src.seek(0)
+        with _named_temporary(path) as named, open(named, "wb") as out:
+            while chunk := src.read(1 << 20):
+                out.write(chunk)
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(named, path)
+
+
 @contextmanager
 def atomic_file(path: Path | str, *, force: bool = False):
-    """Yield an open, seekable binary file; it replaces ``path`` only if the block succeeds.
+    """Yield an open, seekable binary file; it replaces ``path`` only if the block succeeds (and,
+    inside :func:`all_or_nothing`, only once the whole group has).
 
     ``h5py.File(fh, "w")``, ``figure.savefig(fh, format="png")`` and ``fh.write(bytes)`` all work.
     """
@@ -130,37 +249,17 @@ def atomic_file(path: Path | str, *, force: bool = False):
         yield fh
         fh.flush()
         os.fsync(fh.fileno())
-        if path.exists():
-            os.fchmod(fh.fileno(), path.stat().st_mode & 0o777)
-        if not path.exists() and _link_fd(fh.fileno(), path):
-            return
-        tmp = directory / f"{TMP_PREFIX}{os.getpid()}-{id(fh):x}{path.suffix}"
-        if _link_fd(fh.fileno(), tmp):
-            try:
-                os.replace(tmp, path)
-            except BaseException:
-                tmp.unlink(missing_ok=True)
-                raise
-            return
-        # Linking is not allowed here: copy the finished content through a named temporary file.
-        fh.seek(0)
-        with atomic_path(path, force=True) as named, open(named, "wb") as out:
-            while chunk := fh.read(1 << 20):
-                out.write(chunk)
-            out.flush()
-            os.fsync(out.fileno())
+        staged = _STAGED.get()
+        if staged is not None:
+            staged.append(_Staged(path, fd=os.dup(fh.fileno())))
+        else:
+            _install_fd(fh.fileno(), path)
 
 
 @contextmanager
-def atomic_path(path: Path | str, *, force: bool = False):
-    """Yield a named temporary path beside ``path``; rename it onto ``path`` if the block succeeds.
-
-    For writers that need a file name. The temporary file is removed if the block raises (including
-    KeyboardInterrupt); unlike :func:`atomic_file`, a SIGKILL midway leaves it behind.
-    """
-    path = Path(path)
-    if path.exists() and not force:
-        raise OutputExistsError(f"{path}: output exists; use --force to overwrite it")
+def _named_temporary(path: Path):
+    """A named temporary file beside ``path``, with the mode a plain open() would give (or the old
+    file's); removed if the block raises."""
     directory = path.parent if str(path.parent) else Path(".")
     fd, tmp_name = tempfile.mkstemp(prefix=TMP_PREFIX, suffix=path.suffix, dir=directory)
     os.close(fd)
@@ -170,10 +269,29 @@ def atomic_path(path: Path | str, *, force: bool = False):
         mode = path.stat().st_mode & 0o777 if path.exists() else 0o666 & ~_umask()
         os.chmod(tmp, mode)
         yield tmp
-        os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+@contextmanager
+def atomic_path(path: Path | str, *, force: bool = False):
+    """Yield a named temporary path beside ``path``; rename it onto ``path`` if the block succeeds
+    (inside :func:`all_or_nothing`: when the whole group has).
+
+    For writers that need a file name. The temporary file is removed if the block raises (including
+    KeyboardInterrupt); unlike :func:`atomic_file`, a SIGKILL midway leaves it behind.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise OutputExistsError(f"{path}: output exists; use --force to overwrite it")
+    with _named_temporary(path) as tmp:
+        yield tmp
+        staged = _STAGED.get()
+        if staged is not None:
+            staged.append(_Staged(path, tmp=tmp))
+        else:
+            os.replace(tmp, path)
 
 
 def _umask() -> int:

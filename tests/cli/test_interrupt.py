@@ -1,0 +1,107 @@
+"""All or nothing: a command's outputs land together or not at all; Ctrl-C (SIGINT) ends it with one
+line and exit status 130, leaving none of them."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from click.testing import CliRunner
+
+from cli.main import cli
+from tests.conftest import DATA, ROOT
+
+MESSAGE = "Interrupted: no output was written."
+
+
+def test_an_interrupt_during_the_plot_leaves_no_model_and_no_etfe(tmp_path, monkeypatch):
+    """Ctrl-C arriving while Fig. 10 is drawn, after MODEL.json and the ETFE file are written: none
+    of the three outputs exists afterwards, and a re-run is not refused."""
+    import sysid.plots
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sysid.plots, "save", interrupted)
+    outs = [tmp_path / "m.json", tmp_path / "e.h5", tmp_path / "f.png"]
+    args = ["fit", str(DATA / "paper-testbed.h5"), "-o", str(outs[0]), "--etfe-out", str(outs[1]),
+            "--plot", str(outs[2])]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 130, res.output
+    assert res.stderr.strip().splitlines()[-1] == MESSAGE
+    assert not any(p.exists() for p in outs) and list(tmp_path.iterdir()) == []
+    monkeypatch.undo()
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 0, res.output
+    assert all(p.exists() for p in outs)
+
+
+def test_an_error_after_the_first_output_leaves_none(tmp_path, monkeypatch):
+    import sysid.plots
+    from sysid.errors import NumericalError
+
+    def failing(*args, **kwargs):
+        raise NumericalError("a plot that cannot be drawn")
+
+    monkeypatch.setattr(sysid.plots, "save", failing)
+    outs = [tmp_path / "sweep.h5", tmp_path / "sweep.csv", tmp_path / "sweep.png"]
+    res = CliRunner().invoke(cli, ["excite", "-o", str(outs[0]), "--csv", str(outs[1]), "--plot", str(outs[2])])
+    assert res.exit_code == 1 and "a plot that cannot be drawn" in res.output
+    assert not any(p.exists() for p in outs)
+
+
+def _interrupt_when_working(args, cwd, label):
+    """Start ``teleid ARGS``, send SIGINT once its spinner says the long step has started."""
+    env = dict(os.environ, TELEID_PROGRESS="1")
+    proc = subprocess.Popen([sys.executable, "-c", "from cli.main import cli; cli()", *args], cwd=cwd, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    seen = ""
+    deadline = time.monotonic() + 120
+    os.set_blocking(proc.stderr.fileno(), False)
+    while label not in seen:
+        assert proc.poll() is None, f"the command ended before its long step: {seen}"
+        assert time.monotonic() < deadline, seen
+        chunk = proc.stderr.read()
+        seen += (chunk or b"").decode(errors="replace")
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=120)
+    os.set_blocking(proc.stderr.fileno(), True)
+    return proc.returncode, seen + proc.stderr.read().decode(errors="replace")
+
+
+@pytest.mark.parametrize("command", ["record", "excite"])
+def test_sigint_exits_130_and_leaves_no_output(tmp_path, command):
+    sweep = tmp_path / "long.h5"
+    if command == "record":
+        subprocess.run([sys.executable, "-c", "from cli.main import cli; cli()", "excite", "-o", str(sweep),
+                        "--duration", "300"], cwd=ROOT, check=True, capture_output=True)
+        outs = [tmp_path / "log.h5", tmp_path / "fig9.png"]
+        args, label = ["record", "-e", str(sweep), "-o", str(outs[0]), "--plot", str(outs[1])], "simulating"
+    else:
+        outs = [tmp_path / "x.h5", tmp_path / "x.csv"]
+        args, label = ["excite", "-o", str(outs[0]), "--csv", str(outs[1]), "--duration", "600"], "writing"
+    code, stderr = _interrupt_when_working(args, ROOT, label)
+    assert code == 130, stderr
+    assert stderr.rstrip().endswith(MESSAGE)
+    assert not any(p.exists() for p in outs), [p.name for p in tmp_path.iterdir()]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ([sweep.name] if command == "record" else [])
+
+
+def test_the_spinner_shows_only_for_long_steps(monkeypatch, capsys):
+    from cli.common import working
+
+    monkeypatch.setenv("TELEID_PROGRESS", "1")
+    with working("quick", delay_s=0.5):
+        pass
+    assert capsys.readouterr().err == ""
+    with working("slow step", delay_s=0.05, interval_s=0.02):
+        time.sleep(0.3)
+    err = capsys.readouterr().err
+    assert "slow step" in err and err.endswith("\r")
+    monkeypatch.delenv("TELEID_PROGRESS")
+    with working("not a terminal", delay_s=0.0, interval_s=0.01):
+        time.sleep(0.05)
+    assert capsys.readouterr().err == ""
