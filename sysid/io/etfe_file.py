@@ -26,7 +26,7 @@ from sysid.frequency_response import (
     LEAKAGE_METHODS,
     FrequencyResponse,
 )
-from sysid.io.hdf5 import first_line, float_attr, safe_dataset, str_attr
+from sysid.io.hdf5 import float_attr, open_checked, safe_dataset, str_attr
 
 __all__ = ["ARRAYS", "ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "UNITS", "read_etfe", "write_etfe"]
 
@@ -98,32 +98,12 @@ def read_etfe(path) -> FrequencyResponse:
     >>> bool(np.array_equal(back.raw_response, fr.raw_response)), back.n_trials, back.df_hz
     (True, 2, 0.244140625)
     """
-    import h5py
-
-    path = Path(path)
-    if not path.exists():
-        raise InputError(f"{path}: no such file")
-    try:
-        h5 = h5py.File(path, "r")
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable HDF5 file ({first_line(exc)})") from None
-    try:
-        with h5:
-            return _frequency_response(h5, path)
-    except InputError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise InputError(f"{path}: damaged or unreadable HDF5 content ({first_line(exc)})") from None
+    with open_checked(path, schema=ETFE_SCHEMA, version=ETFE_SCHEMA_VERSION) as h5:
+        return _frequency_response(h5, Path(path))
 
 
 def _frequency_response(h5, path: Path) -> FrequencyResponse:
     attrs = h5.attrs
-    schema = str_attr(attrs, "schema", path)
-    if schema != ETFE_SCHEMA:
-        raise InputError(f"{path}: schema is {schema!r}, expected {ETFE_SCHEMA!r}")
-    version = float_attr(attrs, "schema_version", path)
-    if version != ETFE_SCHEMA_VERSION:
-        raise InputError(f"{path}: schema_version {version:g} is not supported (expected {ETFE_SCHEMA_VERSION})")
     def real(name):
         return np.asarray(safe_dataset(h5, name, path, "")[()], dtype=float)
 

@@ -27,12 +27,13 @@ import numpy as np
 from sysid.checks import check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import write_with
-from sysid.io.hdf5 import safe_dataset
+from sysid.io.hdf5 import float_attr, open_checked, safe_dataset
 from sysid.io.recording import check_signal
 
-__all__ = ["EXCITATION_SCHEMA", "Excitation", "read_excitation", "write_excitation"]
+__all__ = ["EXCITATION_SCHEMA", "EXCITATION_SCHEMA_VERSION", "Excitation", "read_excitation", "write_excitation"]
 
 EXCITATION_SCHEMA = "teleid-excitation"
+EXCITATION_SCHEMA_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ def write_excitation(path, exc: Excitation, *, attrs: dict | None = None, force:
             for k, v in (attrs or {}).items():
                 h5.attrs[k] = v
             h5.attrs["schema"] = EXCITATION_SCHEMA
-            h5.attrs["schema_version"] = 1
+            h5.attrs["schema_version"] = EXCITATION_SCHEMA_VERSION
             h5.attrs["sample_rate_hz"] = float(exc.sample_rate_hz)
             if exc.design is not None:
                 for k, v in asdict(exc.design).items():
@@ -76,33 +77,12 @@ def read_excitation(path) -> Excitation:
         raise InputError(f"{path}: no such file")
     if path.suffix.lower() == ".csv":
         return _read_excitation_csv(path)
-    import h5py
-
-    try:
-        h5 = h5py.File(path, "r")
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable HDF5 file ({str(exc).splitlines()[0][:200]})") from None
-    try:
-        with h5:
-            schema = h5.attrs.get("schema")
-            if isinstance(schema, bytes):
-                schema = schema.decode("utf-8", "replace")
-            if schema != EXCITATION_SCHEMA:
-                raise InputError(f"{path}: schema is {schema!r}, expected {EXCITATION_SCHEMA!r}")
-            try:
-                fs = float(h5.attrs["sample_rate_hz"])
-            except (KeyError, TypeError, ValueError):
-                raise InputError(f"{path}: missing or non-numeric root attribute 'sample_rate_hz'") from None
-            fs = check_rate(fs, f"{path}: sample_rate_hz", error=InputError)
-            ds = safe_dataset(h5, "force", path, "")
-            force = check_signal(ds[()], f"{path}: force")
-            if not np.any(force):
-                raise InputError(f"{path}: force is zero everywhere; there is nothing to play")
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h5.attrs.items()}
-    except InputError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise InputError(f"{path}: damaged or unreadable HDF5 content ({str(exc).splitlines()[0][:200]})") from None
+    with open_checked(path, schema=EXCITATION_SCHEMA, version=EXCITATION_SCHEMA_VERSION) as h5:
+        fs = check_rate(float_attr(h5.attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
+        force = check_signal(safe_dataset(h5, "force", path, "")[()], f"{path}: force")
+        if not np.any(force):
+            raise InputError(f"{path}: force is zero everywhere; there is nothing to play")
+        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h5.attrs.items()}
     return Excitation(force_n=force, sample_rate_hz=fs, attrs=attrs)
 
 

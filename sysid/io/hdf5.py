@@ -1,7 +1,11 @@
-"""Reading HDF5 defensively: one check for every dataset teleid reads from a file someone handed it."""
+"""Reading HDF5 defensively: one opener, one group check and one check for every dataset and attribute
+teleid reads from a file someone handed it (logs, ETFE files, traces, MATLAB 7.3 files)."""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +13,50 @@ import numpy as np
 from sysid.errors import InputError
 from sysid.io.recording import MAX_SAMPLES
 
-__all__ = ["first_line", "float_attr", "safe_dataset", "str_attr"]
+__all__ = ["first_line", "float_attr", "hard_group", "open_checked", "safe_dataset", "str_attr"]
+
+
+@contextmanager
+def open_checked(path, *, schema: str, version: int) -> Iterator:
+    """Open the HDF5 file ``path`` for reading, check its ``schema`` and ``schema_version`` root
+    attributes, and yield it; every failure, inside the block too, is one :class:`InputError`
+    naming the file ("no such file", "not a readable HDF5 file", "schema is ...", "damaged or
+    unreadable HDF5 content (...)")."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file" if not path.exists() else f"{path}: is not a file")
+    try:
+        h5 = h5py.File(path, "r")
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable HDF5 file ({first_line(exc)})") from None
+    try:
+        with h5:
+            found = str_attr(h5.attrs, "schema", path)
+            if found != schema:
+                raise InputError(f"{path}: schema is {found!r}, expected {schema!r}")
+            found_version = float_attr(h5.attrs, "schema_version", path)
+            if found_version != version:
+                raise InputError(f"{path}: schema_version {found_version:g} is not supported (expected {version})")
+            yield h5
+    except InputError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
+        raise InputError(f"{path}: damaged or unreadable HDF5 content ({first_line(exc)})") from None
+
+
+def hard_group(parent, name: str, path, *, where: str | None = None):
+    """``parent[name]`` if it is a group hard-linked in this file (a link could point elsewhere)."""
+    import h5py
+
+    where = where or name
+    link = parent.get(name, getlink=True)
+    if link is None:
+        raise InputError(f"{path}: missing group {where!r}")
+    if not isinstance(link, h5py.HardLink) or not isinstance(parent[name], h5py.Group):
+        raise InputError(f"{path}: {where!r} is not a group in this file")
+    return parent[name]
 
 
 def safe_dataset(group, name: str, path: Path, where: str, *, max_ndim: int = 1, label: str | None = None,
@@ -49,12 +96,12 @@ def safe_dataset(group, name: str, path: Path, where: str, *, max_ndim: int = 1,
     return ds
 
 
-def str_attr(attrs, key: str, path, default: str | None = None) -> str:
-    """A string root attribute (bytes decoded); InputError naming the file if missing or not a string."""
+def str_attr(attrs, key: str, path, default: str | None = None, *, what: str = "root attribute") -> str:
+    """A string attribute (bytes decoded); InputError naming the file if missing or not a string."""
     if key not in attrs:
         if default is not None:
             return default
-        raise InputError(f"{path}: missing root attribute {key!r}")
+        raise InputError(f"{path}: missing {what} {key!r}")
     v = attrs[key]
     if isinstance(v, bytes):
         v = v.decode("utf-8", "replace")
@@ -63,21 +110,26 @@ def str_attr(attrs, key: str, path, default: str | None = None) -> str:
         if isinstance(v, bytes):
             v = v.decode("utf-8", "replace")
     if not isinstance(v, str):
-        raise InputError(f"{path}: root attribute {key!r} = {v!r} is not a string")
+        raise InputError(f"{path}: {what} {key!r} = {v!r} is not a string")
     return v
 
 
-def float_attr(attrs, key: str, path) -> float:
-    """A finite numeric root attribute; InputError naming the file if missing or not a finite number."""
+def float_attr(attrs, key: str, path, *, default: float | None = None, finite: bool = True,
+               what: str = "root attribute") -> float:
+    """A numeric attribute, finite unless ``finite=False`` (then +-inf pass, NaN never); ``default``
+    when it is missing, else InputError naming the file; a string is not a number."""
     if key not in attrs:
-        raise InputError(f"{path}: missing root attribute {key!r}")
-    v = attrs[key]
-    try:
-        v = float(np.asarray(v).reshape(-1)[0]) if np.asarray(v).size == 1 else None
-    except (TypeError, ValueError):
-        v = None
-    if v is None or not np.isfinite(v):
-        raise InputError(f"{path}: root attribute {key!r} = {attrs[key]!r} is not a finite number")
+        if default is not None:
+            return default
+        raise InputError(f"{path}: missing {what} {key!r}")
+    raw = attrs[key]
+    arr = np.asarray(raw)
+    v = None
+    if arr.size == 1 and arr.dtype.kind in "biuf":
+        v = float(arr.reshape(-1)[0])
+    if v is None or math.isnan(v) or (finite and math.isinf(v)):
+        shown = arr.reshape(-1)[0].item() if arr.size == 1 and arr.dtype.kind != "O" else raw
+        raise InputError(f"{path}: {what} {key!r} = {shown!r} is not a{' finite' if finite else ''} number")
     return v
 
 

@@ -38,7 +38,7 @@ from sysid.checks import OUTPUT_KINDS, check_choice, check_output_kind, check_po
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import write_with
 from sysid.io.csv_table import TIME_UNITS, Table, column_key, declared_units, read_table
-from sysid.io.hdf5 import first_line, float_attr, safe_dataset, str_attr
+from sysid.io.hdf5 import float_attr, hard_group, open_checked, safe_dataset, str_attr
 from sysid.io.recording import (
     FORCE_UNITS,
     FOREIGN_FORCE_UNITS,
@@ -229,60 +229,35 @@ def _combine(parts: list[Recording]) -> Recording:
 
 
 def _read_hdf5(path: Path) -> Recording:
-    import h5py
-
-    try:
-        h5 = h5py.File(path, "r")
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable HDF5 file ({first_line(exc)})") from None
-    try:
-        with h5:
-            attrs = h5.attrs
-            schema = str_attr(attrs, "schema", path)
-            if schema != LOG_SCHEMA:
-                raise InputError(f"{path}: schema is {schema!r}, expected {LOG_SCHEMA!r}")
-            version = float_attr(attrs, "schema_version", path)
-            if version != LOG_SCHEMA_VERSION:
-                raise InputError(f"{path}: schema_version {version:g} is not supported (expected {LOG_SCHEMA_VERSION})")
-            fs = check_rate(float_attr(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
-            pos_unit = check_choice(str_attr(attrs, "position_unit", path), POSITION_UNITS, f"{path}: position_unit",
-                                    error=InputError)
-            force_unit = check_choice(str_attr(attrs, "force_unit", path), FORCE_UNITS, f"{path}: force_unit",
-                                      error=InputError)
-            kind = str_attr(attrs, "output_kind", path, default="position")
-            check_output_kind(kind, f"{path}: output_kind", error=InputError)
-            link = h5.get("trials", getlink=True)
-            if link is None:
-                raise InputError(f"{path}: missing group 'trials'")
-            if not isinstance(link, h5py.HardLink) or not isinstance(h5["trials"], h5py.Group):
-                raise InputError(f"{path}: 'trials' is not a group in this file")
-            group = h5["trials"]
-            names = sorted(group.keys())
-            if not names:
-                raise InputError(f"{path}: group 'trials' holds no trials")
-            trials = []
-            for name in names:
-                tl = group.get(name, getlink=True)
-                if not isinstance(tl, h5py.HardLink) or not isinstance(group[name], h5py.Group):
-                    raise InputError(f"{path}: trials/{name} is not a group in this file")
-                g = group[name]
-                where = f"trials/{name}"
-                f_ds = safe_dataset(g, "force", path, where)
-                x_ds = safe_dataset(g, kind, path, where) if kind in g else safe_dataset(g, "position", path, where)
-                out_name = x_ds.name.split("/")[-1]
-                if f_ds.shape != x_ds.shape:
-                    raise InputError(f"{path}: {where}: force has {f_ds.size} samples but {out_name} has {x_ds.size}")
-                force, out = check_pair(f_ds[()], x_ds[()], f"{path}: {where}", out_name)
-                trials.append(Trial(name=str(name), force=force, output=out, source=str(path)))
-            provenance = {}
-            for k in ("tool_version", "command", "testbed", "seed", "created"):
-                if k in attrs:
-                    v = attrs[k]
-                    provenance[k] = v.decode() if isinstance(v, bytes) else (v.item() if hasattr(v, "item") else v)
-    except InputError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise InputError(f"{path}: damaged or unreadable HDF5 content ({first_line(exc)})") from None
+    with open_checked(path, schema=LOG_SCHEMA, version=LOG_SCHEMA_VERSION) as h5:
+        attrs = h5.attrs
+        fs = check_rate(float_attr(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
+        pos_unit = check_choice(str_attr(attrs, "position_unit", path), POSITION_UNITS, f"{path}: position_unit",
+                                error=InputError)
+        force_unit = check_choice(str_attr(attrs, "force_unit", path), FORCE_UNITS, f"{path}: force_unit",
+                                  error=InputError)
+        kind = str_attr(attrs, "output_kind", path, default="position")
+        check_output_kind(kind, f"{path}: output_kind", error=InputError)
+        group = hard_group(h5, "trials", path)
+        names = sorted(group.keys())
+        if not names:
+            raise InputError(f"{path}: group 'trials' holds no trials")
+        trials = []
+        for name in names:
+            where = f"trials/{name}"
+            g = hard_group(group, name, path, where=where)
+            f_ds = safe_dataset(g, "force", path, where)
+            x_ds = safe_dataset(g, kind, path, where) if kind in g else safe_dataset(g, "position", path, where)
+            out_name = x_ds.name.split("/")[-1]
+            if f_ds.shape != x_ds.shape:
+                raise InputError(f"{path}: {where}: force has {f_ds.size} samples but {out_name} has {x_ds.size}")
+            force, out = check_pair(f_ds[()], x_ds[()], f"{path}: {where}", out_name)
+            trials.append(Trial(name=str(name), force=force, output=out, source=str(path)))
+        provenance = {}
+        for k in ("tool_version", "command", "testbed", "seed", "created"):
+            if k in attrs:
+                v = attrs[k]
+                provenance[k] = v.decode() if isinstance(v, bytes) else (v.item() if hasattr(v, "item") else v)
     return Recording(
         trials=tuple(trials),
         sample_rate_hz=fs,

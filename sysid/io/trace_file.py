@@ -25,7 +25,7 @@ import numpy as np
 
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import write_with
-from sysid.io.hdf5 import safe_dataset
+from sysid.io.hdf5 import float_attr, hard_group, open_checked, safe_dataset, str_attr
 from sysid.trace import TRACE_SIGNALS, Trace
 
 __all__ = ["TRACE_SCHEMA", "TRACE_SCHEMA_VERSION", "read_trace", "write_trace"]
@@ -96,38 +96,18 @@ def read_trace(path) -> Trace:
         :func:`sysid.io.hdf5.safe_dataset`), signals of another length than ``time`` or with
         another unit, runs that record different signals.
     """
-    import h5py
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file" if not path.exists() else f"{path}: is not a file")
-    try:
-        h5 = h5py.File(path, "r")
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: not a readable HDF5 file ({_first_line(exc)})") from None
-    try:
-        with h5:
-            return _read(h5, path)
-    except InputError:
-        raise
-    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as exc:
-        raise InputError(f"{path}: damaged or unreadable HDF5 content ({_first_line(exc)})") from None
+    with open_checked(path, schema=TRACE_SCHEMA, version=TRACE_SCHEMA_VERSION) as h5:
+        return _read(h5, Path(path))
 
 
 def _read(h5, path: Path) -> Trace:
     attrs = h5.attrs
-    schema = _attr_str(attrs, "schema", path)
-    if schema != TRACE_SCHEMA:
-        raise InputError(f"{path}: schema is {schema!r}, expected {TRACE_SCHEMA!r}")
-    version = _attr_number(attrs, "schema_version", path)
-    if version != TRACE_SCHEMA_VERSION:
-        raise InputError(f"{path}: schema_version {version:g} is not supported (expected {TRACE_SCHEMA_VERSION})")
-    rate = _attr_number(attrs, "sample_rate_hz", path)
+    rate = float_attr(attrs, "sample_rate_hz", path)
     if not rate > 0:
         raise InputError(f"{path}: sample_rate_hz = {rate} must be positive")
-    wall = _attr_number(attrs, "wall_position_m", path)
-    hold = _attr_number(attrs, "hold_start_s", path, default=math.nan)
-    limit = _attr_number(attrs, "force_limit_n", path, default=math.inf, finite=False)
+    wall = float_attr(attrs, "wall_position_m", path)
+    hold = float_attr(attrs, "hold_start_s", path, default=math.nan)
+    limit = float_attr(attrs, "force_limit_n", path, default=math.inf, finite=False)
     if not limit > 0:
         raise InputError(f"{path}: force_limit_n = {limit} must be positive")
     time_ds = safe_dataset(h5, "time", path, "", label="time")
@@ -135,12 +115,12 @@ def _read(h5, path: Path) -> Trace:
     time_s = np.asarray(time_ds[()], dtype=float)
     if n == 0 or not np.all(np.isfinite(time_s)):
         raise InputError(f"{path}: time must hold at least one sample, all finite")
-    runs = _group(h5, "runs", path)
-    entries = [(name, _group(runs, name, path, where=f"runs/{name}")) for name in sorted(runs.keys())]
+    runs = hard_group(h5, "runs", path)
+    entries = [(name, hard_group(runs, name, path, where=f"runs/{name}")) for name in sorted(runs.keys())]
     if not entries:
         raise InputError(f"{path}: group 'runs' holds no runs")
     if all("index" in g.attrs for _, g in entries):
-        entries.sort(key=lambda e: _whole(_run_attr(e[1], "index", path, e[0]), path, f"runs/{e[0]} index"))
+        entries.sort(key=lambda e: _whole(_run_number(e[1], "index", path, e[0]), path, f"runs/{e[0]} index"))
     recorded = [s for s in TRACE_SIGNALS if s in entries[0][1]]
     signals = {s: np.empty((len(entries), n)) for s in recorded}
     lam, fault, fault_tick, saturated = [], [], [], []
@@ -153,17 +133,17 @@ def _read(h5, path: Path) -> Trace:
             ds = safe_dataset(g, s, path, where)
             if ds.size != n:
                 raise InputError(f"{path}: {where}/{s} has {ds.size} samples but time has {n}")
-            unit = _attr_str(ds.attrs, "unit", path, what=f"{where}/{s} attribute")
+            unit = str_attr(ds.attrs, "unit", path, what=f"{where}/{s} attribute")
             if unit != UNITS[s]:
                 raise InputError(f"{path}: {where}/{s} is in {unit!r}, expected {UNITS[s]!r}")
             signals[s][i] = ds[()]
-        gain = _run_attr(g, "lambda", path, name)
+        gain = _run_number(g, "lambda", path, name)
         if not gain >= 0:
             raise InputError(f"{path}: {where} lambda = {gain} must be non-negative")
         lam.append(gain)
-        fault.append(bool(_run_attr(g, "fault", path, name)))
-        fault_tick.append(_whole(_run_attr(g, "fault_tick", path, name), path, f"{where} fault_tick", minimum=-1))
-        saturated.append(_whole(_run_attr(g, "saturated_ticks", path, name), path, f"{where} saturated_ticks"))
+        fault.append(bool(_run_number(g, "fault", path, name)))
+        fault_tick.append(_whole(_run_number(g, "fault_tick", path, name), path, f"{where} fault_tick", minimum=-1))
+        saturated.append(_whole(_run_number(g, "saturated_ticks", path, name), path, f"{where} saturated_ticks"))
     return Trace(
         time_s=time_s,
         signals=signals,
@@ -179,65 +159,14 @@ def _read(h5, path: Path) -> Trace:
     )
 
 
-def _group(parent, name: str, path: Path, *, where: str | None = None):
-    """``parent[name]`` if it is a group hard-linked in this file."""
-    import h5py
-
-    where = where or name
-    link = parent.get(name, getlink=True)
-    if link is None:
-        raise InputError(f"{path}: missing group {where!r}")
-    if not isinstance(link, h5py.HardLink) or not isinstance(parent[name], h5py.Group):
-        raise InputError(f"{path}: {where!r} is not a group in this file")
-    return parent[name]
 
 
-def _scalar(value):
-    """An HDF5 attribute as a Python scalar (bytes decoded), or None when it is not one value."""
-    arr = np.asarray(value)
-    if arr.size != 1:
-        return None
-    v = arr.reshape(-1)[0].item() if arr.dtype.kind != "O" else arr.reshape(-1)[0]
-    return v.decode("utf-8", "replace") if isinstance(v, bytes) else v
-
-
-def _attr_str(attrs, key: str, path: Path, *, what: str = "root attribute") -> str:
-    if key not in attrs:
-        raise InputError(f"{path}: missing {what} {key!r}")
-    v = _scalar(attrs[key])
-    if not isinstance(v, str):
-        raise InputError(f"{path}: {what} {key!r} = {attrs[key]!r} is not a string")
-    return v
-
-
-def _attr_number(attrs, key: str, path: Path, *, default: float | None = None, finite: bool = True) -> float:
-    if key not in attrs:
-        if default is not None:
-            return default
-        raise InputError(f"{path}: missing root attribute {key!r}")
-    v = _scalar(attrs[key])
-    if isinstance(v, str) or not isinstance(v, (int, float)) or math.isnan(v) or (finite and math.isinf(v)):
-        shown = attrs[key] if v is None else v
-        raise InputError(f"{path}: root attribute {key!r} = {shown!r} is not a{' finite' if finite else ''} number")
-    return float(v)
-
-
-def _run_attr(group, key: str, path: Path, name: str) -> float:
-    if key not in group.attrs:
-        raise InputError(f"{path}: runs/{name} has no attribute {key!r}")
-    v = _scalar(group.attrs[key])
-    if isinstance(v, str) or not isinstance(v, (bool, int, float)) or not math.isfinite(v):
-        shown = group.attrs[key] if v is None else v
-        raise InputError(f"{path}: runs/{name} attribute {key!r} = {shown!r} is not a finite number")
-    return float(v)
+def _run_number(group, key: str, path: Path, name: str) -> float:
+    """A run's finite numeric attribute (``runs/<name>``)."""
+    return float_attr(group.attrs, key, path, what=f"runs/{name} attribute")
 
 
 def _whole(v: float, path: Path, what: str, *, minimum: int = 0) -> int:
     if not v.is_integer() or v < minimum:
         raise InputError(f"{path}: {what} = {v:g} must be a whole number >= {minimum}")
     return int(v)
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0][:300]

@@ -217,7 +217,7 @@ def test_soft_link_trials_group_is_refused(tmp_path):
     _write_raw_log(path, trials={"a": _good()})
     with h5py.File(path, "a") as h5:
         h5["trials/b"] = h5py.SoftLink("/trials/a")
-    with pytest.raises(InputError, match="trials/b is not a group in this file"):
+    with pytest.raises(InputError, match="'trials/b' is not a group in this file"):
         read_log(path)
 
 

@@ -87,7 +87,7 @@ def _written(tmp_path, trace):
     (lambda h: h.attrs.__setitem__("wall_position_m", np.nan), "'wall_position_m' = nan is not a finite number"),
     (lambda h: h.__delitem__("time"), "missing dataset time"),
     (lambda h: h.__delitem__("runs"), "missing group 'runs'"),
-    (lambda h: h["runs/damping"].attrs.__delitem__("lambda"), "runs/damping has no attribute 'lambda'"),
+    (lambda h: h["runs/damping"].attrs.__delitem__("lambda"), "missing runs/damping attribute 'lambda'"),
     (lambda h: h["runs/damping"].attrs.__setitem__("fault_tick", 2.5), "fault_tick = 2.5 must be a whole number"),
     (lambda h: h["runs/damping/slave_position_m"].attrs.__setitem__("unit", "mm"), "is in 'mm', expected 'm'"),
     (lambda h: h["runs/damping"].__delitem__("hand_force_n"), "runs/damping records"),
