@@ -43,9 +43,39 @@ def plot_option(help_text: str):
                         help=help_text)
 
 
+# sysid.testbed.BUNDLED_TESTBEDS's names, spelt out so `--help` imports no numpy (a test checks they agree).
+BUNDLED_TESTBED_NAMES = ("default", "backlash", "realistic")
+
+
+class TestbedSource(click.ParamType):
+    """A testbed or loop file that exists, or the name of a bundled testbed (:data:`BUNDLED_TESTBED_NAMES`).
+
+    The value is a :class:`pathlib.Path` for a file, a str for a name (an existing file of that name
+    wins); anything else is a usage error (exit status 2).
+    """
+
+    name = "testbed"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, Path) or Path(value).is_file():
+            return Path(value)
+        if value in BUNDLED_TESTBED_NAMES:
+            return str(value)
+        self.fail(f"{value!r} is neither an existing file nor a bundled testbed ({', '.join(BUNDLED_TESTBED_NAMES)})",
+                  param, ctx)
+
+
+ARGV_META_KEY = "teleid.argv"
+
+
 def command_line() -> str:
-    """The command as typed, for provenance attributes."""
-    return " ".join(shlex.quote(a) for a in ["teleid", *sys.argv[1:]])
+    """The command as invoked, for provenance attributes: ``teleid`` and the arguments the command
+    group parsed (stored by :mod:`cli.main` in ``ctx.meta``), so a command run from Python (``make
+    demo``, click's test runner) records its own arguments; outside a click command, ``sys.argv``."""
+    ctx = click.get_current_context(silent=True)
+    argv = None if ctx is None else ctx.meta.get(ARGV_META_KEY)
+    args = list(sys.argv[1:]) if argv is None else list(argv)
+    return " ".join(shlex.quote(a) for a in ["teleid", *args])
 
 
 # Units a foreign log's output and input may be in: V for a voltage measured instead of a position
@@ -105,3 +135,9 @@ def echo_warnings(recording) -> None:
     """Each of the recording's warnings as ``warning: <text>`` on stderr."""
     for text in recording.warnings:
         click.echo(f"warning: {text}", err=True)
+
+
+def echo_notes(notes) -> None:
+    """Each note (something ignored on purpose, e.g. a loop file's master) as ``note: <text>`` on stderr."""
+    for text in notes:
+        click.echo(f"note: {text}", err=True)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .common import command_line, force_option, log_options, plot_option, read_logs
+from .common import TestbedSource, command_line, echo_notes, force_option, log_options, plot_option, read_logs
 
 # sysid.io.recording.FOREIGN_*_UNITS, spelt out so `teleid fit --help` imports no numpy.
 
@@ -25,8 +25,9 @@ from .common import command_line, force_option, log_options, plot_option, read_l
               help="Fit band of the reduced model [Hz] (default: around the structural mode).")
 @click.option("--full-band", "full_band_hz", type=(float, float), default=None, metavar="LO HI",
               help="Fit band of the full model [Hz] (default: every trustworthy bin).")
-@click.option("--loop", "loop_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="TESTBED.json: tune the reduced model for the largest worst-case stable force gain.")
+@click.option("--loop", "loop_path", type=TestbedSource(), default=None, metavar="LOOP.json|NAME",
+              help="Loop file (slave, environment, loop) or a bundled testbed's name (default, backlash, "
+                   "realistic): tune the reduced model for the largest worst-case stable force gain.")
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
               help="With --loop: tune for the filter `teleid export --prewarp-hz` will make [Hz].")
 @click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
@@ -59,9 +60,11 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     check_outputs([out, etfe_path, plot_path], force=force)
     testbed = None
     if loop_path is not None:
-        from sysid.io.testbed_file import load_testbed
+        from sysid.io.testbed_file import load_loop
 
-        testbed = load_testbed(loop_path)
+        loop_file = load_loop(loop_path)
+        echo_notes(loop_file.notes)
+        testbed = loop_file.testbed
         if which == "full":
             raise click.UsageError("--loop tunes the reduced model; it needs --model reduced or both")
         check_prewarp(prewarp_hz, testbed.loop.rate_hz)

@@ -21,6 +21,7 @@ COMMANDS = {
     "verify": "cli.verify:verify",
     "export": "cli.export:export",
     "run-controller": "cli.run_controller:run_controller",
+    "testbed": "cli.testbed:testbed",
 }
 
 
@@ -30,6 +31,12 @@ def one_line(exc: BaseException) -> str:
 
 
 class LazyGroup(click.Group):
+    def parse_args(self, ctx, args):
+        from cli.common import ARGV_META_KEY
+
+        ctx.meta[ARGV_META_KEY] = list(args)  # what cli.common.command_line records as provenance
+        return super().parse_args(ctx, args)
+
     def list_commands(self, ctx):
         return sorted(COMMANDS)
 

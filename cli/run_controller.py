@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cli.common import command_line, force_option, plot_option
+from cli.common import TestbedSource, command_line, force_option, plot_option
 from sysid.teleoperation.compensators import COMPENSATORS
 
 # sysid.teleoperation.compensators imports no numpy, so the help text costs nothing at import time.
@@ -106,8 +106,9 @@ def _cancel_filter(filter_path, testbed):
 
 
 @click.command("run-controller")
-@click.option("--testbed", "testbed_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
-              help="Testbed JSON (default: the bundled data/testbed.json values).")
+@click.option("--testbed", "testbed_path", type=TestbedSource(), metavar="TESTBED.json|NAME",
+              help="Testbed file (e.g. from `teleid testbed`) or a bundled testbed's name: default, backlash, "
+                   "realistic (default: default).")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Cancellation filter FILTER.json from `teleid export`.")
 @click.option("--compensators", default="all", show_default=True,

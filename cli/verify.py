@@ -6,14 +6,15 @@ from pathlib import Path
 
 import click
 
-from cli.common import force_option, log_options, plot_option, read_logs
+from cli.common import TestbedSource, echo_notes, force_option, log_options, plot_option, read_logs
 
 
 @click.command()
 @click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.option("--loop", "loop_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
-              help="TESTBED.json: also predict the contact loop's stability (slave, wall, rate, delay).")
+@click.option("--loop", "loop_path", type=TestbedSource(), default=None, metavar="LOOP.json|NAME",
+              help="Loop file (slave, environment, loop) or a bundled testbed's name: also predict the contact "
+                   "loop's stability (slave, wall, rate, delay).")
 @click.option("-o", "--output", "--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               metavar="VERIFY.json", help="Write the results as JSON (--json is the same option).")
 @plot_option("Write the paper's Fig. 11 (png, pdf or svg, from the extension).")
@@ -44,12 +45,16 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     from sysid.io.atomic import check_outputs, write_json_atomic
     from sysid.io.model_file import load_model
     from sysid.io.provenance import provenance
-    from sysid.io.testbed_file import load_testbed
+    from sysid.io.testbed_file import load_loop
 
     check_outputs([json_path, plot_path], force=force)
     mf = load_model(model)
     rec = read_logs(logs, log_read)
-    testbed = load_testbed(loop_path) if loop_path is not None else None
+    testbed = None
+    if loop_path is not None:
+        loop_file = load_loop(loop_path)
+        echo_notes(loop_file.notes)
+        testbed = loop_file.testbed
     cancellation_filter = None
     if filter_path is not None:
         from sysid.io.filter_file import load_filter

@@ -35,6 +35,23 @@ from sysid.checks import OUTPUT_KINDS
 from sysid.errors import InputError
 from sysid.models import FullModel
 
+__all__ = [
+    "BUNDLED_TESTBEDS",
+    "DEFAULT_TESTBED",
+    "MAX_LATENCY_S",
+    "TESTBED_SCHEMA",
+    "DriveParams",
+    "EnvironmentParams",
+    "LoopParams",
+    "MasterParams",
+    "SensorParams",
+    "SlaveParams",
+    "Testbed",
+    "UserParams",
+    "bundled_testbed",
+    "testbed_from_dict",
+]
+
 TESTBED_SCHEMA = "teleid-testbed"
 
 MAX_LATENCY_S = 1.0  # s; a measurement latency is milliseconds, a second is a mistake in the units
@@ -191,6 +208,35 @@ DEFAULT_TESTBED = Testbed(
     environment=EnvironmentParams(stiffness=30000.0, damping=20.0, position=0.01),
     loop=LoopParams(rate_hz=5000.0, delay_samples=1),
 )
+
+
+# The bundled testbeds by name (``--testbed NAME``, ``--loop NAME`` from any directory); each is the
+# file of the same name in data/ (``default``: testbed.json, else testbed-NAME.json), which a test
+# checks against these values.
+BUNDLED_TESTBEDS: dict[str, Testbed] = {
+    "default": DEFAULT_TESTBED,
+    "backlash": replace(DEFAULT_TESTBED, name="backlash",
+                        master=replace(DEFAULT_TESTBED.master, backlash=1e-5, coulomb_friction=0.05)),
+    "realistic": replace(
+        DEFAULT_TESTBED, name="realistic",
+        drive=DriveParams(pole_hz=400.0, gain=1.0, saturation=5.0),
+        sensor=SensorParams(output_kind="velocity", latency_s=0.0012, gain=1.0, highpass_hz=0.5, highpass_order=1,
+                            noise=0.0002),
+    ),
+}
+
+
+def bundled_testbed(name: str) -> Testbed:
+    """The bundled testbed called ``name`` (:data:`BUNDLED_TESTBEDS`).
+
+    Raises
+    ------
+    InputError
+        An unknown name; the message lists the known ones.
+    """
+    if name not in BUNDLED_TESTBEDS:
+        raise InputError(f"{name!r} is not a bundled testbed ({', '.join(BUNDLED_TESTBEDS)}) nor an existing file")
+    return BUNDLED_TESTBEDS[name]
 
 
 _SECTIONS = {
