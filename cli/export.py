@@ -8,71 +8,168 @@ import click
 
 from cli.common import force_option
 
-DEFAULT_RATE_HZ = 5000.0
-
 
 @click.command()
 @click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="FILTER.json to write.")
 @click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Loop rate [Hz] (default: the model's loop.rate_hz, else 5000).")
+              help="Loop rate [Hz] (default: the loop's rate for a model tuned with fit --loop, else the log's "
+                   "sample rate). The continuous model is discretised at this rate.")
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
-              help="Prewarp the Tustin map at this frequency [Hz] (below Nyquist).")
+              help="Prewarp the Tustin map at this frequency [Hz] (below Nyquist; models without delay or "
+                   "drive pole).")
+@click.option("--without-delay", is_flag=True,
+              help="Leave the fitted delay out of the filter: it is the identification sensor's latency, which "
+                   "the loop's encoder does not have (default: a drive or loop latency, kept).")
+@click.option("--accept-poor", is_flag=True,
+              help="Export a reduced model whose quality.verdict is not 'good' (or that has none), with a warning.")
 @click.option("--c-header", "c_header_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also write a self-contained C99 header implementing the filter.")
+@click.option("--prefix", default=None, metavar="NAME",
+              help="C prefix of the header's type, functions, macros and include guard (default: from the "
+                   "header's file name), so one program can include one header per axis.")
+@click.option("--c-type", "c_type", type=click.Choice(["double", "float"]), default="double", show_default=True,
+              help="The header's arithmetic; float for microcontrollers (its deviation from double is printed).")
+@click.option("--mat", "mat_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the filter as a MATLAB file (b, a, sos, rate, reduced parameters).")
 @force_option
-def export(model, output, rate_hz, prewarp_hz, c_header_path, force):
-    """Write the Tustin-discretised cancellation filter of MODEL.json (and optionally a C header).
+def export(model, output, rate_hz, prewarp_hz, without_delay, accept_poor, c_header_path, prefix, c_type, mat_path,
+           force):
+    """Write the cancellation filter of MODEL.json (and optionally a C header and a MATLAB file).
 
     The filter maps the applied motor force [N] to the predicted induced motor position [m]
     (lfilter convention, a[0] = 1; other units if the model's log had them, named in the file's
     input and output); subtract its output from the measured position before commanding the slave
-    (Eq. 5).
+    (Eq. 5). A bare reduced model is discretised with Tustin (paper Sec. 6); one fitted with a delay
+    or a drive pole with the exact zero-order hold of that chain, the delay inside b.
     """
     from cli.common import command_line
-    from sysid.cancellation.filter_design import discretize_reduced
-    from sysid.errors import InputError
+    from sysid.cancellation.filter_design import export_plan, model_filter
+    from sysid.errors import InputError, ParameterError
     from sysid.io.atomic import check_outputs
-    from sysid.io.c_header import c_header, write_c_header
-    from sysid.io.filter_file import load_filter, write_filter
+    from sysid.io.c_header import c_header, c_prefix, check_prefix, write_c_header
+    from sysid.io.filter_file import filter_from_dict, write_filter
     from sysid.io.model_file import load_model
     from sysid.io.provenance import provenance
 
-    check_outputs([output, c_header_path], force=force)
+    if prefix is not None and c_header_path is None:
+        raise click.UsageError("--prefix names the C header's symbols; it needs --c-header")
+    if c_type != "double" and c_header_path is None:
+        raise click.UsageError("--c-type chooses the C header's arithmetic; it needs --c-header")
+    check_outputs([output, c_header_path, mat_path], force=force)
+    if c_header_path is not None:
+        prefix = check_prefix(prefix if prefix is not None else c_prefix(c_header_path.name))
     mf = load_model(model)
     if mf.reduced is None:
-        raise InputError(f"{model}: holds no reduced model (section 'reduced' is null); refit with --model reduced or both")
-    if rate_hz is None:
-        rate_hz = mf.loop.rate_hz if mf.loop is not None else DEFAULT_RATE_HZ
-    tf = discretize_reduced(mf.reduced, rate_hz, prewarp_hz=prewarp_hz)
-    if mf.tuned_for_loop and mf.tuned_prewarp_hz != tf.prewarp_hz:
-        click.echo(f"warning: {model} was tuned (fit --loop) for a Tustin filter {_prewarp(mf.tuned_prewarp_hz)}; "
-                   f"this one is {_prewarp(tf.prewarp_hz)}, a filter whose stability the tuning did not check "
-                   f"(export with {_prewarp_option(mf.tuned_prewarp_hz)})", err=True)
+        raise InputError(f"{model}: holds no reduced model (section 'reduced' is null); "
+                         "refit with --model reduced or both")
+    warnings = _verdict_warnings(mf, model, accept_poor)
+    plan = export_plan(mf, rate_hz)
+    rate = plan.rate_hz
+    if prewarp_hz is not None and (mf.reduced_chain.drive_pole_hz is not None
+                                   or (mf.reduced_chain.delay_s and not without_delay)):
+        raise ParameterError(f"--prewarp-hz {prewarp_hz:g}: {model}'s reduced model carries a delay or a drive pole, "
+                             "whose filter is the exact sampled chain (no prewarp)")
+    filt = model_filter(mf, rate, prewarp_hz=prewarp_hz, include_delay=not without_delay)
+    if mf.tuned_for_loop and mf.tuned_prewarp_hz != filt.prewarp_hz:
+        warnings.append(f"{model} was tuned (fit --loop) for a Tustin filter {_prewarp(mf.tuned_prewarp_hz)}; "
+                        f"this one is {_prewarp(filt.prewarp_hz)}, a filter whose stability the tuning did not "
+                        f"check (export with {_prewarp_option(mf.tuned_prewarp_hz)})")
+    if mf.tuned_for_loop and mf.loop is not None and abs(rate - mf.loop.rate_hz) > 1e-9 * rate:
+        warnings.append(f"{model} was tuned (fit --loop) for a loop at {mf.loop.rate_hz:g} Hz; this filter runs at "
+                        f"{rate:g} Hz, a filter whose stability the tuning did not check")
     prov = provenance(
         command_line(),
         model=str(model),
-        model_created=(mf.raw.get("provenance") or {}).get("created") if isinstance(mf.raw.get("provenance"), dict) else None,
-        rate_hz=float(rate_hz),
+        model_created=_created(mf.raw),
+        rate_hz=float(rate),
+        rate_source=plan.source,
         prewarp_hz=prewarp_hz,
+        include_delay=not without_delay,
     )
     u = mf.units
-    write_filter(output, tf, provenance=prov, force=force, position_unit=u["position"], force_unit=u["force"])
-    filt = load_filter(output)  # what a user will load: proves the file validates
+    written = write_filter(output, filt, provenance=prov, force=force, position_unit=u["position"],
+                           force_unit=u["force"], model_chain=mf.reduced_chain)
+    filt = filter_from_dict(written, source=str(output))  # what a user will load: proves the file validates
+    deviation = None
     if c_header_path is not None:
-        write_c_header(c_header_path, c_header(filt, model_source=str(model), provenance=prov), force=force)
+        if c_type == "float":
+            from sysid.sampled import float32_deviation
 
-    poles = filt.poles()
-    r = mf.reduced
+            deviation = float32_deviation(filt)
+            if deviation[1] > 0.01:
+                warnings.append(f"in float the filter deviates from the double one by {deviation[1]:.2g} of its "
+                                "largest output over a random force: use --c-type double")
+        write_c_header(c_header_path, c_header(filt, model_source=str(model), provenance=prov, prefix=prefix,
+                                               c_type=c_type, float_deviation=deviation), force=force)
+    if mat_path is not None:
+        from sysid.io.filter_mat import write_filter_mat
+
+        write_filter_mat(mat_path, written, force=force)
+
+    _summary(mf, model, filt, plan, without_delay, c_header_path, prefix, c_type, deviation)
+    click.echo("Wrote " + ", ".join(str(p) for p in (output, c_header_path, mat_path) if p is not None))
+    for text in warnings:
+        click.echo(f"warning: {text}", err=True)
+
+
+def _verdict_warnings(mf, model, accept_poor: bool) -> list[str]:
+    """Refuse a reduced model whose verdict is not 'good' (or that has none) unless ``accept_poor``;
+    with it, the warning to print."""
+    from sysid.errors import InputError
+
+    verdict = mf.reduced_verdict
+    if verdict == "good":
+        return []
+    reason = mf.reduced_quality.get("reason")
+    why = ("has no quality.verdict (written by an older teleid: refit it with this teleid); " if verdict is None
+           else f"has quality.verdict {verdict!r}{f' ({reason})' if reason else ''}; ")
+    if not accept_poor:
+        raise InputError(f"{model}: the reduced model {why}a filter from it may cancel the wrong motion. "
+                         "Fix the identification, or export anyway with --accept-poor")
+    return [f"{model}: the reduced model {why.rstrip('; ')}; exported because of --accept-poor"]
+
+
+def _summary(mf, model, filt, plan, without_delay, c_header_path, prefix, c_type, deviation) -> None:
+    r, u = mf.reduced, mf.units
     click.echo(f"Cancellation filter from {model}: m = {r.mass:.6g} {u['mass']}, b = {r.damping:.6g} {u['damping']}, "
                f"k = {r.stiffness:.6g} {u['stiffness']} (resonance {r.resonance_hz:.4g} Hz)")
-    warp = "no prewarp" if prewarp_hz is None else f"prewarped at {prewarp_hz:g} Hz"
-    click.echo(f"  Tustin at {rate_hz:g} Hz, {warp}")
-    click.echo("  b = [" + ", ".join(f"{v:.10g}" for v in filt.b) + "]")
-    click.echo("  a = [" + ", ".join(f"{v:.10g}" for v in filt.a) + "]")
+    if filt.method == "tustin":
+        warp = "no prewarp" if filt.prewarp_hz is None else f"prewarped at {filt.prewarp_hz:g} Hz"
+        how = f"Tustin, {warp}"
+    else:
+        how = "exact zero-order hold of the delayed chain"
+    click.echo(f"  {how}, at {filt.sample_rate_hz:g} Hz ({plan.source}; the log: {mf.sample_rate_hz:g} Hz)")
+    chain = mf.reduced_chain
+    if chain.delay_s:
+        if without_delay:
+            click.echo(f"  fitted delay {chain.delay_s * 1e3:.4g} ms left out (--without-delay)")
+        else:
+            steps = filt.delay_s * filt.sample_rate_hz
+            click.echo(f"  delay {filt.delay_s * 1e3:.4g} ms = {steps:.4g} samples at {filt.sample_rate_hz:g} Hz, "
+                       f"inside b ({int(steps + 1e-9) + 1} leading zeros, the fraction in the other coefficients)")
+    if chain.drive_pole_hz is not None:
+        click.echo(f"  drive pole {chain.drive_pole_hz:.4g} Hz")
+    if filt.order <= 8:
+        click.echo("  b = [" + ", ".join(f"{v:.10g}" for v in filt.b) + "]")
+        click.echo("  a = [" + ", ".join(f"{v:.10g}" for v in filt.a) + "]")
+    else:
+        click.echo(f"  order {filt.order}: b and a have {filt.order + 1} coefficients each (see the file)")
+    poles = [p for p in filt.poles() if p != 0]
     click.echo(f"  poles |z| = {', '.join(f'{abs(p):.6f}' for p in poles)} (inside the unit circle)")
-    click.echo(f"Wrote {output}" + (f" and {c_header_path}" if c_header_path else ""))
+    if c_header_path is not None:
+        click.echo(f"  C header: {c_type}, prefix {prefix} ({prefix}_t, {prefix}_init, {prefix}_step, "
+                   f"{prefix.upper()}_H)")
+        if deviation is not None:
+            from sysid.io.c_header import deviation_text
+
+            click.echo(f"  float vs double: worst deviation {deviation_text(deviation)} [{u['position']}]")
+
+
+def _created(raw: dict):
+    prov = raw.get("provenance")
+    return prov.get("created") if isinstance(prov, dict) else None
 
 
 def _prewarp(prewarp_hz) -> str:

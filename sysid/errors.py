@@ -28,3 +28,7 @@ class OutputExistsError(TeleidError, FileExistsError):
 
 class NumericalError(TeleidError, ValueError):
     """A computation produced a non-finite number that must not reach an output file."""
+
+
+class MissingDependencyError(TeleidError, ImportError):
+    """An optional package a feature needs is not installed (the message says how to install it)."""

@@ -21,13 +21,15 @@ import numpy as np
 
 from sysid.checks import check_prewarp, check_rate
 from sysid.errors import ParameterError
-from sysid.models import ReducedModel
+from sysid.models import MeasurementChain, ReducedModel
 
 __all__ = [
     "POLE_RADIUS_LIMIT",
     "DiscreteFilter",
     "check_stable",
     "filter_response",
+    "float32_deviation",
+    "lfilter_float32",
     "ss_zoh_response",
     "tdf2_step",
     "tf_zoh_response",
@@ -448,6 +450,62 @@ def tdf2_step(b: Sequence[float], a: Sequence[float], z: list[float], x: float) 
     return y
 
 
+def lfilter_float32(b, a, x) -> np.ndarray:
+    """The filter run in single precision, as the C header with ``float`` runs it: :func:`tdf2_step`'s
+    recursion with every coefficient, input, state and product rounded to IEEE float32.
+
+    Notes
+    -----
+    Each state update is (s[i+1] + x b[i+1]) - y a[i+1], left to right, in float32 (C's evaluation
+    with ``FLT_EVAL_METHOD == 0``, e.g. SSE on x86-64, and no contraction into fused multiply-adds,
+    which ``-std=c99`` leaves off in GCC). Vectorised over the state, one Python step per sample.
+    """
+    f32 = np.float32
+    b32 = np.asarray(b, dtype=f32)
+    a32 = np.asarray(a, dtype=f32)
+    x32 = np.asarray(x, dtype=f32).ravel()
+    n = b32.size - 1
+    y = np.empty(x32.size, dtype=f32)
+    z = np.zeros(max(n, 1), dtype=f32)
+    bm, am = b32[1:n], a32[1:n]
+    bn, an = b32[n], a32[n]
+    b0 = b32[0]
+    for k, xk in enumerate(x32):
+        yk = f32(z[0] + b0 * xk) if n else f32(b0 * xk)
+        if n > 1:
+            z[:-1] = z[1:] + xk * bm - yk * am
+        if n:
+            z[n - 1] = xk * bn - yk * an
+        y[k] = yk
+    return y
+
+
+def float32_deviation(filt: DiscreteFilter, *, n_samples: int = 100_000, force_rms: float = 1.0,
+                      seed: int = 0) -> tuple[float, float]:
+    """Worst deviation of the single-precision filter (:func:`lfilter_float32`) from the double one.
+
+    Parameters
+    ----------
+    filt : DiscreteFilter
+    n_samples : int
+        Length of the random force sequence [samples].
+    force_rms : float
+        Its rms (white, Gaussian) in the filter's input unit.
+    seed : int
+        Of ``numpy.random.default_rng``: the figure is reproducible.
+
+    Returns
+    -------
+    worst, relative : float
+        max |y_float - y_double| in the output's unit, and that over max |y_double|.
+    """
+    x = force_rms * np.random.default_rng(seed).standard_normal(n_samples)
+    y64 = filt.lfilter(np.asarray(x, dtype=np.float32).astype(float))
+    dev = float(np.max(np.abs(lfilter_float32(filt.b, filt.a, x).astype(float) - y64)))
+    peak = float(np.max(np.abs(y64)))
+    return dev, dev / peak if peak > 0 else float("inf")
+
+
 class DiscreteFilter:
     """A stable discrete filter H(z) = b(z^-1)/a(z^-1): evaluated, or run one sample at a time.
 
@@ -465,6 +523,8 @@ class DiscreteFilter:
         The Tustin prewarp frequency [Hz], None without.
     reduced : ReducedModel, optional
         The continuous model it discretises, when known.
+    chain : MeasurementChain, optional
+        The delay and drive pole discretised with ``reduced`` (what the filter carries; None: none).
 
     Notes
     -----
@@ -485,7 +545,8 @@ class DiscreteFilter:
     """
 
     def __init__(self, b, a, sample_rate_hz: float, *, method: str = "tustin",
-                 prewarp_hz: float | None = None, reduced: ReducedModel | None = None):
+                 prewarp_hz: float | None = None, reduced: ReducedModel | None = None,
+                 chain: MeasurementChain | None = None):
         b = np.array(b, dtype=float)
         a = np.array(a, dtype=float)
         check_stable(b, a, where="filter")
@@ -500,6 +561,7 @@ class DiscreteFilter:
         self.method = method
         self.prewarp_hz = None if prewarp_hz is None else float(prewarp_hz)
         self.reduced = reduced
+        self.chain = chain
         self._b = [float(v) for v in self.b]
         self._a = [float(v) for v in self.a]
         self._s = [0.0] * (n - 1)
@@ -538,6 +600,36 @@ class DiscreteFilter:
         from scipy.signal import lfilter
 
         return lfilter(self.b, self.a, np.asarray(x, dtype=float), axis=-1)
+
+    @property
+    def delay_s(self) -> float:
+        """The delay the filter carries [s] (:attr:`chain`'s; 0 without)."""
+        return 0.0 if self.chain is None else self.chain.delay_s
+
+    def to_control(self):
+        """The filter as a python-control ``TransferFunction`` in z with ``dt = 1/sample_rate_hz``.
+
+        python-control is optional (not a dependency of teleid).
+
+        Raises
+        ------
+        MissingDependencyError
+            python-control is not installed; the message says ``pip install control`` (also an
+            ImportError).
+
+        Notes
+        -----
+        b and a have equal length n + 1, so b(z^-1)/a(z^-1) = (b0 z^n + ... + bn)/(a0 z^n + ... + an):
+        the same coefficient lists in python-control's descending powers of z.
+        """
+        try:
+            import control
+        except ImportError as exc:
+            from sysid.errors import MissingDependencyError
+
+            raise MissingDependencyError("DiscreteFilter.to_control needs python-control, which teleid does "
+                                         "not install: pip install control") from exc
+        return control.TransferFunction(self.b.tolist(), self.a.tolist(), 1.0 / self.sample_rate_hz)
 
     def __repr__(self) -> str:
         return (f"DiscreteFilter(b={self._b!r}, a={self._a!r}, sample_rate_hz={self.sample_rate_hz!r}, "

@@ -1,20 +1,34 @@
 """Discretising the cancellation model for the servo loop (paper Sec. 6: "a Tustin approximation").
 
-One function, :func:`discretize_reduced`, makes the filter that ``teleid export`` writes, that
-``teleid verify`` runs on the logged force, and that :mod:`sysid.teleoperation.internal_loop`
-evaluates in Eq. 6, so the three always agree: the Tustin map of :func:`sysid.sampled.tustin`, its
-poles checked by :func:`sysid.sampled.check_stable` before the filter is written or loaded.
+Every filter here is :func:`sysid.identification.sampled_models.cancellation_filter`'s, the one
+discretisation the fits, ``teleid export``, ``teleid verify`` and the loop analysis share:
+
+* :func:`discretize_reduced`: a bare reduced model Ghat(s) = 1/(m s^2 + b s + k) (Eq. 7), Tustin;
+* :func:`model_filter`: the reduced model of a MODEL.json with the measurement chain fitted with
+  it (Tustin without delay and drive pole; otherwise the exact zero-order-hold discretisation of
+  e^{-s tau} Ghat(s) D(s), whose delay is whole samples of leading zeros of b and a fraction in its
+  other coefficients), at any rate: the continuous model is re-discretised and the delay
+  re-expressed at that rate;
+* :func:`export_plan`: the rate ``teleid export`` uses by default and why.
+
+Poles are checked by :func:`sysid.sampled.check_stable` before a filter is written or loaded.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from sysid.checks import check_positive
-from sysid.models import ReducedModel
-from sysid.sampled import DiscreteFilter, check_stable, tustin
+from sysid.checks import check_rate
+from sysid.errors import InputError
+from sysid.identification.sampled_models import cancellation_filter
+from sysid.io.model_file import ModelFile
+from sysid.models import MeasurementChain, ReducedModel
+from sysid.sampled import DiscreteFilter, tustin
 
-__all__ = ["default_cancellation_filter", "discretize_reduced", "reduced_from_truth", "tustin_ba"]
+__all__ = ["ExportPlan", "default_cancellation_filter", "discretize_reduced", "export_plan", "model_filter",
+           "reduced_from_truth", "tustin_ba"]
 
 
 def discretize_reduced(
@@ -43,11 +57,79 @@ def discretize_reduced(
         A non-positive or non-finite parameter, a bad rate or prewarp frequency, or an unstable
         result.
     """
-    for name, value in reduced.parameters().items():
-        check_positive(value, f"reduced model {name}")
-    b, a = tustin(*reduced.tf(), fs_hz, prewarp_hz=prewarp_hz)
-    check_stable(b, a, where="cancellation filter")
-    return DiscreteFilter(b, a, fs_hz, method="tustin", prewarp_hz=prewarp_hz, reduced=reduced)
+    return cancellation_filter(reduced, fs_hz, prewarp_hz=prewarp_hz)
+
+
+def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = None,
+                 include_delay: bool = True) -> DiscreteFilter:
+    """The cancellation filter of a MODEL.json's reduced model with its measurement chain, at ``fs_hz``.
+
+    Parameters
+    ----------
+    model : ModelFile
+        Its ``reduced`` model and ``reduced_chain`` (delay tau, drive pole p; the sensor's high-pass
+        is never part of the filter: it is in the identification's sensor, not in the loop).
+    fs_hz : float
+        The loop rate [Hz]; any rate (the continuous model is discretised there).
+    prewarp_hz : float, optional
+        Tustin prewarp [Hz]; only for a filter without delay and drive pole.
+    include_delay : bool
+        Carry the fitted delay (a drive or loop latency the real-time loop also has); False leaves it
+        out (a latency of the identification's own sensor, which the loop's encoder does not have).
+
+    Returns
+    -------
+    DiscreteFilter
+        ``chain`` is what the filter carries: the fitted drive pole, and the fitted delay unless
+        ``include_delay`` is False.
+
+    Notes
+    -----
+    Without delay and drive pole: Tustin, s = 2 fs (z - 1)/(z + 1) (paper Sec. 6). Otherwise the exact
+    ZOH discretisation of e^{-s tau} Ghat(s) D(s), D(s) = 1/(1 + s/(2 pi p)), with tau = (d + phi) T
+    at this rate: b = [0] * (d + 1) + [the fraction phi's coefficients] (:func:`sysid.sampled.zoh_filter`).
+
+    Examples
+    --------
+    >>> from sysid.cancellation.filter_design import model_filter
+    >>> from sysid.io.model_file import model_dict, model_from_dict
+    >>> from sysid.models import MeasurementChain, ReducedModel
+    >>> chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    >>> mf = model_from_dict(model_dict(None, ReducedModel(0.2, 5.0, 4e4), sample_rate_hz=40_000.0,
+    ...                                 reduced_chain=chain))
+    >>> [int((model_filter(mf, fs).b == 0).sum()) for fs in (40_000.0, 5_000.0)]  # 48 and 6 samples late
+    [49, 7]
+    >>> model_filter(mf, 5000.0, include_delay=False).delay_s
+    0.0
+    """
+    if model.reduced is None:
+        raise InputError(f"{model.source}: holds no reduced model (section 'reduced' is null); "
+                         "refit with --model reduced or both")
+    fs_hz = check_rate(fs_hz)
+    fitted = model.reduced_chain
+    carried = MeasurementChain(delay_s=fitted.delay_s if include_delay else 0.0, drive_pole_hz=fitted.drive_pole_hz)
+    filt = cancellation_filter(model.reduced, fs_hz, chain=carried, prewarp_hz=prewarp_hz)
+    return DiscreteFilter(filt.b, filt.a, fs_hz, method=filt.method, prewarp_hz=filt.prewarp_hz, reduced=filt.reduced,
+                          chain=carried)
+
+
+@dataclass(frozen=True)
+class ExportPlan:
+    """The rate ``teleid export`` discretises at, and why (:func:`export_plan`)."""
+
+    rate_hz: float
+    source: str  # "--rate", "the loop it was tuned for" or "the log's sample rate"
+
+
+def export_plan(model: ModelFile, rate_hz: float | None = None) -> ExportPlan:
+    """The export rate: ``rate_hz`` when given; else the loop's rate when the reduced model was tuned
+    for a loop (``teleid fit --loop``), else the sample rate of the log it was fitted to (the rate
+    the fit validated the filter at)."""
+    if rate_hz is not None:
+        return ExportPlan(check_rate(rate_hz, "--rate"), "--rate")
+    if model.tuned_for_loop and model.loop is not None:
+        return ExportPlan(model.loop.rate_hz, "the loop it was tuned for")
+    return ExportPlan(model.sample_rate_hz, "the log's sample rate")
 
 
 def reduced_from_truth(master) -> ReducedModel:

@@ -1,4 +1,8 @@
-"""The cancellation filter as a self-contained C99 header for a hard real-time loop."""
+"""The cancellation filter as a self-contained C99 header for a hard real-time loop.
+
+Every name the header defines carries its prefix (``--prefix``, default from the header's file name):
+one program can include one header per axis, each with its own coefficients.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +12,12 @@ import re
 
 import numpy as np
 
+from sysid.errors import ParameterError
 from sysid.io.atomic import write_text_atomic
 from sysid.sampled import DiscreteFilter, check_stable
 
-__all__ = ["c_header", "comment_safe", "write_c_header"]
+__all__ = ["C_TYPES", "c_header", "c_prefix", "check_prefix", "comment_safe", "deviation_text", "round_up",
+           "write_c_header"]
 
 _UNSAFE = re.compile(r"[^\x20-\x7e]")
 
@@ -44,39 +50,125 @@ def _c_double(v: float) -> str:
     return r
 
 
+def _c_float(v: float) -> str:
+    """A C float literal (``f`` suffix) that reads back to exactly float32(v): the shortest repr of the
+    rounded value, which round-trips through float32 as it does through double."""
+    v32 = np.float32(v)
+    if not np.isfinite(v32):
+        raise ValueError(f"coefficient {v!r} does not fit a C float")
+    r = repr(float(v32))
+    for digits in range(6, 10):  # the shortest form that reads back to the same float32
+        candidate = f"{float(v32):.{digits}g}"
+        if np.float32(float(candidate)) == v32:
+            r = candidate
+            break
+    if "e" not in r and "." not in r:
+        r += ".0"
+    return r + "f"
+
+
+C_TYPES = ("double", "float")
+
+
+def round_up(x: float, digits: int = 2) -> float:
+    """``x`` rounded up to ``digits`` significant digits (a printed bound never below the measurement)."""
+    if not (math.isfinite(x) and x > 0):
+        return x
+    scale = 10.0 ** (math.floor(math.log10(x)) - digits + 1)
+    return math.ceil(x / scale * (1 - 1e-12)) * scale
+
+
+def deviation_text(deviation: tuple[float, float]) -> str:
+    """The float filter's worst deviation (:func:`sysid.sampled.float32_deviation`) as printed in the
+    header's comment and by ``teleid export``, each figure rounded up."""
+    worst, rel = deviation
+    return (f"{round_up(worst):.2g} per unit rms of a random force over 100000 ticks "
+            f"({round_up(rel):.2g} of the largest output)")
+
+
+def c_prefix(name: str) -> str:
+    """A C identifier prefix from a header's file name: ``teleid_cancel.h`` -> ``teleid_cancel``,
+    ``axis-2.h`` -> ``axis_2`` (lower case; characters other than letters, digits and ``_`` become ``_``,
+    a leading digit gets ``h_``)."""
+    stem = re.sub(r"[^0-9A-Za-z_]", "_", name.rsplit("/", 1)[-1].split(".", 1)[0]).lower()
+    stem = re.sub(r"_+", "_", stem).strip("_") or "teleid_cancel"
+    return "h_" + stem if stem[0].isdigit() else stem
+
+
+def check_prefix(prefix: str) -> str:
+    """``prefix`` if it is a valid C identifier prefix: a letter or ``_`` then letters, digits, ``_``."""
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,62}", prefix or ""):
+        raise ParameterError(f"prefix {prefix!r} is not a C identifier (letters, digits, _; not starting "
+                             "with a digit; at most 63 characters)")
+    return prefix
+
+
 def c_header(filt: DiscreteFilter, *, model_source: str = "", provenance: dict | None = None,
-             guard: str = "TELEID_CANCEL_H") -> str:
+             prefix: str = "teleid_cancel", c_type: str = "double",
+             float_deviation: tuple[float, float] | None = None) -> str:
     """A self-contained C99 header implementing the cancellation filter.
 
-    The header defines ``teleid_cancel_t`` (the delay line), ``teleid_cancel_init`` and
-    ``teleid_cancel_step`` (one sample: applied force [N] in, predicted induced position [m] out),
-    in transposed direct form II with double arithmetic, in lfilter's order of operations (see
-    :func:`sysid.sampled.tdf2_step`). It includes no header and calls no library function.
-    Coefficients are printed with ``repr``, the shortest literal that reads back to the same
-    double. The filter's reduced model, ``model_source`` and ``provenance`` go into the comment,
-    every string through :func:`comment_safe`.
+    Parameters
+    ----------
+    filt : DiscreteFilter
+        Normalised (a[0] = 1), stable.
+    model_source : str
+        The MODEL.json it came from, for the comment.
+    provenance : dict, optional
+        Written into the comment, each value through :func:`comment_safe`.
+    prefix : str
+        Names everything the header defines, so one program can include one header per axis:
+        the type ``<prefix>_t``, the functions ``<prefix>_init`` and ``<prefix>_step``, the macros
+        ``<PREFIX>_ORDER``, ``<PREFIX>_SAMPLE_RATE_HZ``, ``<PREFIX>_DELAY_SAMPLES`` and the include
+        guard ``<PREFIX>_H`` (upper case).
+    c_type : {"double", "float"}
+        The arithmetic: ``float`` for microcontrollers without a double unit, its coefficients
+        rounded to float32.
+    float_deviation : (worst, relative), optional
+        For ``float``: :func:`sysid.sampled.float32_deviation`, written into the comment.
+
+    Notes
+    -----
+    Transposed direct form II in lfilter's order of operations (:func:`sysid.sampled.tdf2_step`);
+    no header included, no library function called. Double coefficients are printed with
+    ``repr``, the shortest literal that reads back to the same double; float ones with the shortest
+    that reads back to the same float32.
     """
     b, a = [float(v) for v in filt.b], [float(v) for v in filt.a]
     fs, prewarp, reduced = filt.sample_rate_hz, filt.prewarp_hz, filt.reduced
     check_stable(b, a, where="cancellation filter")
     if a[0] != 1.0:
         raise ValueError("c_header expects a normalised filter (a[0] = 1)")
+    if c_type not in C_TYPES:
+        raise ParameterError(f"c_type {c_type!r} is not one of {', '.join(C_TYPES)}")
+    name = check_prefix(prefix)
+    macro = name.upper()
+    guard = f"{macro}_H"
+    lit = _c_double if c_type == "double" else _c_float
+    T = c_type
     n = len(a) - 1
-    if not re.fullmatch(r"[A-Z_][A-Z0-9_]*", guard):
-        raise ValueError(f"include guard {guard!r} is not a valid C macro name")
+    delay_samples = filt.delay_s * fs
     poles = np.roots(a)
+    method = {"tustin": "Tustin (bilinear)", "zoh": "exact zero-order hold of the delayed chain"}.get(filt.method,
+                                                                                                       filt.method)
     lines = [
         "/*",
         " * teleid cancellation filter: predicted induced master motion (paper Eq. 5-7).",
         " * Generated by `teleid export`; do not edit by hand.",
         " *",
-        " * x_hat[k] = teleid_cancel_step(&f, F[k]): F = motor force applied in servo tick k [N],",
+        f" * x_hat[k] = {name}_step(&f, F[k]): F = motor force applied in servo tick k [N],",
         " * x_hat = predicted motor position induced by it [m]; command the slave with",
-        " * xc = mu * (xm - x_hat) (Eq. 5). Call once per tick, at the loop rate below.",
+        " * xc = mu * (xm - x_hat) (Eq. 5). Call once per tick, at the loop rate below, with the force",
+        " * the motor applies this tick (with d ticks of loop delay: the command of d ticks ago).",
         " *",
         f" * Sample rate: {_c_double(fs)} Hz",
-        f" * Method: Tustin (bilinear), prewarp: {'none' if prewarp is None else _c_double(prewarp) + ' Hz'}",
+        f" * Method: {method}, prewarp: {'none' if prewarp is None else _c_double(prewarp) + ' Hz'}",
     ]
+    chain = filt.chain
+    if chain is not None:
+        lines.append(f" * Delay carried: {_c_double(filt.delay_s)} s = {delay_samples:.6g} samples (leading zeros "
+                     "of b and its fraction); drive pole: "
+                     + ("none" if chain.drive_pole_hz is None else f"{_c_double(chain.drive_pole_hz)} Hz"))
     if reduced is not None:
         lines += [
             " * Reduced model Ghat(s) = 1 / (m s^2 + b s + k):",
@@ -84,50 +176,57 @@ def c_header(filt: DiscreteFilter, *, model_source: str = "", provenance: dict |
             f"k = {_c_double(reduced.stiffness)} N/m",
             f" *   resonance {reduced.resonance_hz:.6g} Hz, damping ratio {reduced.damping_ratio:.6g}",
         ]
-    lines.append(" * Poles (z): " + ", ".join(f"{p.real:.9g}{p.imag:+.9g}j (|p| = {abs(p):.12g})" for p in poles))
+    lines.append(" * Poles (z): " + ", ".join(f"{p.real:.9g}{p.imag:+.9g}j (|p| = {abs(p):.12g})"
+                                            for p in poles if p != 0))
     lines.append(" * b (z^-1 powers): " + ", ".join(_c_double(v) for v in b))
     lines.append(" * a (z^-1 powers): " + ", ".join(_c_double(v) for v in a))
+    if c_type == "float":
+        lines.append(" * Arithmetic: float (coefficients rounded to float32).")
+        if float_deviation is not None:
+            lines.append(f" * Worst deviation from the double filter: {deviation_text(float_deviation)}.")
     if model_source:
         lines.append(f" * Model file: {comment_safe(model_source)}")
     for key, value in (provenance or {}).items():
         if isinstance(value, (dict, list)):
             value = json.dumps(value, sort_keys=True)
         lines.append(f" * {comment_safe(key, limit=40)}: {comment_safe(value)}")
+    zero = lit(0.0)
     lines += [
         " *",
-        " * Transposed direct form II, double precision, no allocation, no library calls:",
+        f" * Transposed direct form II, {c_type} precision, no allocation, no library calls:",
         " *   y = s[0] + b[0] x;  s[i] = s[i+1] + x b[i+1] - y a[i+1];  s[n-1] = x b[n] - y a[n]",
         " * (the order of operations of scipy.signal.lfilter, which it reproduces).",
         " */",
         f"#ifndef {guard}",
         f"#define {guard}",
         "",
-        f"#define TELEID_CANCEL_ORDER {n}",
-        f"#define TELEID_CANCEL_SAMPLE_RATE_HZ {_c_double(fs)}",
+        f"#define {macro}_ORDER {n}",
+        f"#define {macro}_SAMPLE_RATE_HZ {_c_double(fs)}",
+        f"#define {macro}_DELAY_SAMPLES {_c_double(delay_samples)}",
         "",
         "typedef struct {",
-        f"    double s[{max(n, 1)}]; /* delay-line state */",
-        "} teleid_cancel_t;",
+        f"    {T} s[{max(n, 1)}]; /* delay-line state */",
+        f"}} {name}_t;",
         "",
         "/* Put the filter at rest (zero state). */",
-        "static inline void teleid_cancel_init(teleid_cancel_t *f)",
+        f"static inline void {name}_init({name}_t *f)",
         "{",
         "    int i;",
         f"    for (i = 0; i < {max(n, 1)}; ++i) {{",
-        "        f->s[i] = 0.0;",
+        f"        f->s[i] = {zero};",
         "    }",
         "}",
         "",
         "/* One servo tick: applied force [N] -> predicted induced motor position [m]. */",
-        "static inline double teleid_cancel_step(teleid_cancel_t *f, double force)",
+        f"static inline {T} {name}_step({name}_t *f, {T} force)",
         "{",
-        f"    static const double b[{n + 1}] = {{{', '.join(_c_double(v) for v in b)}}};",
-        f"    static const double a[{n + 1}] = {{{', '.join(_c_double(v) for v in a)}}};",
+        f"    static const {T} b[{n + 1}] = {{{', '.join(lit(v) for v in b)}}};",
+        f"    static const {T} a[{n + 1}] = {{{', '.join(lit(v) for v in a)}}};",
     ]
     if n == 0:
         lines += ["    (void)a;", "    (void)f;", "    return b[0] * force;", "}"]
     else:
-        lines += ["    const double y = f->s[0] + b[0] * force;"]
+        lines += [f"    const {T} y = f->s[0] + b[0] * force;"]
         if n > 1:
             lines += [
                 "    int i;",

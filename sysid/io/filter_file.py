@@ -7,7 +7,19 @@ Schema ``teleid-filter``, version 1::
      "b": [b0, b1, b2], "a": [1.0, a1, a2],      # powers of z^-1, lfilter's convention
      "sos": [[b0, b1, b2, 1.0, a1, a2]],          # scipy.signal.sosfilt's convention
      "input": "force [N]", "output": "position [m]",
-     "reduced": {"mass": ..., "damping": ..., "stiffness": ...}, "provenance": {...}}
+     "reduced": {"mass": ..., "damping": ..., "stiffness": ...},
+     "delay_s": 0.0, "delay_samples": 0.0, "drive_pole_hz": null,
+     "chain": {"delay_s": ..., "drive_pole_hz": ..., "sensor_highpass": ..., "delay_in_filter": true},
+     "provenance": {...}}
+
+``method`` is ``"tustin"`` (a bare reduced model, paper Sec. 6) or ``"zoh"`` (the exact
+zero-order-hold discretisation of a reduced model with a delay or a drive pole). ``delay_s`` and
+``drive_pole_hz`` are what the filter carries: the delay is inside ``b`` (``delay_samples`` =
+delay_s x sample_rate_hz: its whole samples are leading zeros of ``b`` beyond the one every
+prediction has, its fraction is in the other coefficients), so (b, a) keep lfilter's convention.
+``chain`` is the reduced model's measurement chain as fitted, and whether its delay was put in
+the filter (``teleid export --without-delay`` leaves it out). Files without these keys (written by
+an older teleid) read as a filter without delay or drive pole.
 
 The filter maps the applied motor force F[k] (N) to the predicted induced motor position
 x_hat[k] (m), x_hat = lfilter(b, a, F) (see :mod:`sysid.teleoperation.internal_loop` for the timing
@@ -23,10 +35,11 @@ import numpy as np
 from sysid.checks import check_choice, check_number, check_prewarp, check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import read_json, write_json_atomic
-from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
+from sysid.models import REDUCED_PARAMETER_NAMES, MeasurementChain, ReducedModel
 from sysid.sampled import DiscreteFilter, check_stable
 
 __all__ = [
+    "filter_sos",
     "FILTER_SCHEMA",
     "FILTER_SCHEMA_VERSION",
     "MAX_FILTER_BYTES",
@@ -44,24 +57,26 @@ FILTER_SCHEMA = "teleid-filter"
 FILTER_SCHEMA_VERSION = 1
 
 
-METHODS = ("tustin",)
+METHODS = ("tustin", "zoh")
 
 
-MAX_ORDER = 32  # far above the second order we write; bounds what a hostile file can make us do
+# A 3 ms delay at 40 kHz is 120 samples of leading zeros on a third-order filter; 1024 leaves room
+# for a 25 ms delay there and bounds what a hostile file can make us do.
+MAX_ORDER = 1024
 
 
 MAX_FILTER_BYTES = 1024 * 1024
 
 
 def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, position_unit: str = "m",
-                force_unit: str = "N") -> dict:
+                force_unit: str = "N", model_chain: MeasurementChain | None = None) -> dict:
     """The FILTER.json object for a cancellation filter (module docstring); ``input`` and ``output``
     name the units of the model it came from (m and N unless the log said otherwise), ``reduced`` is
-    the filter's own model."""
-    from scipy.signal import tf2sos
-
+    the filter's own model, ``model_chain`` the chain fitted with it (default: what the filter
+    carries)."""
     check_stable(filt.b, filt.a, where="cancellation filter")
-    sos = tf2sos(filt.b, filt.a)
+    carried = filt.chain or MeasurementChain()
+    fitted = carried if model_chain is None else model_chain
     return {
         "schema": FILTER_SCHEMA,
         "schema_version": FILTER_SCHEMA_VERSION,
@@ -70,18 +85,60 @@ def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, positio
         "prewarp_hz": filt.prewarp_hz,
         "b": [float(v) for v in filt.b],
         "a": [float(v) for v in filt.a],
-        "sos": [[float(v) for v in row] for row in sos],
+        "sos": [[float(v) for v in row] for row in filter_sos(filt.b, filt.a)],
         "input": f"force [{force_unit}]",
         "output": f"position [{position_unit}]",
         "reduced": None if filt.reduced is None else filt.reduced.parameters(),
+        "delay_s": float(carried.delay_s),
+        "delay_samples": float(carried.delay_s * filt.sample_rate_hz),
+        "drive_pole_hz": carried.drive_pole_hz,
+        "chain": {
+            "delay_s": float(fitted.delay_s),
+            "drive_pole_hz": fitted.drive_pole_hz,
+            "sensor_highpass": None if fitted.highpass_hz is None else {"hz": fitted.highpass_hz,
+                                                                        "order": fitted.highpass_order},
+            "delay_in_filter": bool(carried.delay_s > 0 or fitted.delay_s == 0),
+        },
         "provenance": dict(provenance or {}),
     }
 
 
+def filter_sos(b, a) -> np.ndarray:
+    """Second-order sections (scipy.signal.sosfilt's convention) of the filter b(z^-1)/a(z^-1).
+
+    Notes
+    -----
+    b = [0] * d + b' (the delay's leading zeros) and a = a' + [0, ...]: the sections are those of
+    ``scipy.signal.tf2sos`` for the rational part b'/a' followed by d / 2 sections z^-2 =
+    [0, 0, 1, 1, 0, 0] (and one z^-1 = [0, 1, 0, 1, 0, 0] for odd d), which is exact; ``tf2sos`` of
+    the whole (b, a) would factor a polynomial with a hundred roots at the origin and lose the filter.
+    """
+    import warnings
+
+    from scipy.signal import BadCoefficients, tf2sos
+
+    b = np.asarray(b, dtype=float)
+    a = np.asarray(a, dtype=float)
+    d = int(np.flatnonzero(b)[0]) if np.any(b) else 0
+    b_rat = np.trim_zeros(b[d:], "b")
+    a_rat = np.trim_zeros(a, "b")
+    n = max(b_rat.size, a_rat.size)
+    b_rat = np.concatenate([b_rat, np.zeros(n - b_rat.size)])
+    a_rat = np.concatenate([a_rat, np.zeros(n - a_rat.size)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BadCoefficients)  # tiny numerators (1/(m s^2) at a high rate) are fine
+        sections = [tf2sos(b_rat, a_rat)] if n > 1 else [np.array([[b_rat[0], 0.0, 0.0, 1.0, 0.0, 0.0]])]
+    sections += [np.array([[0.0, 0.0, 1.0, 1.0, 0.0, 0.0]])] * (d // 2)
+    if d % 2:
+        sections.append(np.array([[0.0, 1.0, 0.0, 1.0, 0.0, 0.0]]))
+    return np.vstack(sections)
+
+
 def write_filter(path, filt: DiscreteFilter, *, provenance: dict | None = None, force: bool = False,
-                 position_unit: str = "m", force_unit: str = "N") -> dict:
-    """Write FILTER.json atomically; return the object written."""
-    d = filter_dict(filt, provenance=provenance, position_unit=position_unit, force_unit=force_unit)
+                 position_unit: str = "m", force_unit: str = "N", model_chain: MeasurementChain | None = None) -> dict:
+    """Write FILTER.json atomically (:func:`filter_dict`); return the object written."""
+    d = filter_dict(filt, provenance=provenance, position_unit=position_unit, force_unit=force_unit,
+                    model_chain=model_chain)
     write_json_atomic(path, d, force=force)
     return d
 
@@ -149,7 +206,24 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
                 raise InputError(f"{source}: missing key 'reduced.{key}'")
             vals[key] = _number(r[key], f"reduced.{key}", source)
         reduced = ReducedModel(**vals)
-    return DiscreteFilter(b, a, fs, method=d["method"], prewarp_hz=prewarp, reduced=reduced)
+    chain = _carried_chain(d, fs, source)
+    if d["method"] == "zoh" and prewarp is not None:
+        raise InputError(f"{source}: prewarp_hz = {prewarp!r} with method 'zoh'; a prewarp belongs to a Tustin filter")
+    return DiscreteFilter(b, a, fs, method=d["method"], prewarp_hz=prewarp, reduced=reduced, chain=chain)
+
+
+def _carried_chain(d: dict, fs_hz: float, source: str) -> MeasurementChain | None:
+    """``delay_s`` and ``drive_pole_hz`` (optional keys) as the chain the filter carries, None without."""
+    delay_s = 0.0 if d.get("delay_s") is None else _number(d["delay_s"], "delay_s", source)
+    if not 0.0 <= delay_s < (MAX_ORDER + 1) / fs_hz:
+        raise InputError(f"{source}: delay_s = {delay_s!r} must lie in [0, {(MAX_ORDER + 1) / fs_hz:g}) s "
+                         f"({MAX_ORDER + 1} samples)")
+    pole = None if d.get("drive_pole_hz") is None else _number(d["drive_pole_hz"], "drive_pole_hz", source)
+    if pole is not None and pole <= 0:
+        raise InputError(f"{source}: drive_pole_hz = {pole!r} must be positive")
+    if delay_s == 0.0 and pole is None:
+        return None
+    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole)
 
 
 def _number(v, where: str, source: str) -> float:
@@ -168,10 +242,14 @@ def _check_sos(sos, b, a, source: str) -> None:
     if not isinstance(sos, list) or not all(isinstance(r, list) and len(r) == 6 for r in sos) or not sos:
         raise InputError(f"{source}: sos must be a list of sections of 6 numbers each")
     rows = np.array([[_number(c, f"sos[{i}][{j}]", source) for j, c in enumerate(r)] for i, r in enumerate(sos)])
-    from scipy.signal import sos2tf
-
-    bs, as_ = sos2tf(rows)
-    n = max(len(bs), len(b))
+    # The product of the sections with np.convolve, which keeps leading zeros (a delay), where
+    # scipy.signal.sos2tf's np.polymul drops them.
+    bs, as_ = np.array([1.0]), np.array([1.0])
+    for row in rows:
+        bs, as_ = np.convolve(bs, row[:3]), np.convolve(as_, row[3:])
+    bs, as_ = np.trim_zeros(bs, "b"), np.trim_zeros(as_, "b")
+    b, a = np.trim_zeros(b, "b"), np.trim_zeros(a, "b")
+    n = max(len(bs), len(b), len(as_), len(a))
     pad = lambda c: np.concatenate([c, np.zeros(n - len(c))])  # noqa: E731
     scale = max(np.max(np.abs(b)), np.max(np.abs(a)))
     # sos and (b, a) are two roundings of one filter: they must agree to float precision.

@@ -13,6 +13,7 @@ from sysid.errors import ParameterError
 from sysid.io.testbed_file import load_testbed
 from sysid.teleoperation.internal_loop import Compensation, default_grid, lambda_max
 from tests.conftest import DATA
+from tests.verdicts import with_verdict
 
 N_GRID = 400  # a coarse loop grid keeps each tuning near 2 s; the default is 2500
 
@@ -55,6 +56,7 @@ def test_cli_records_the_prewarp_and_export_warns_when_it_differs(tmp_path):
                               str(DATA / "testbed.json"), "--prewarp-hz", "72"])
     assert res.exit_code == 0, res.output
     assert json.loads(model.read_text())["reduced"]["tuned_for_loop"]["prewarp_hz"] == 72.0
+    with_verdict(model)
     res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "same.json"), "--prewarp-hz", "72"])
     assert res.exit_code == 0 and "warning" not in res.output
     res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "plain.json")])
@@ -69,7 +71,7 @@ def test_export_of_a_model_tuned_without_prewarp_warns_about_a_prewarp(tmp_path)
     from sysid.testbed import DEFAULT_TESTBED
 
     reduced = ReducedModel(mass=0.12, damping=5.4, stiffness=24_500.0)
-    d = model_dict(DEFAULT_TESTBED.master_model(), reduced, sample_rate_hz=5000.0)
+    d = model_dict(DEFAULT_TESTBED.master_model(), reduced, sample_rate_hz=5000.0, reduced_verdict="good")
     d["reduced"]["tuned_for_loop"] = {"testbed": "x.json"}  # written before the key existed: no prewarp
     model = tmp_path / "m.json"
     model.write_text(json.dumps(d))

@@ -50,6 +50,7 @@ def model_file(red=None, full=TRUTH, **kw):
 
 
 def write_model(path: Path, red=None, **kw) -> Path:
+    kw.setdefault("reduced_verdict", "good")
     path.write_text(json.dumps(model_dict(TRUTH, red or reduced(), sample_rate_hz=FS, **kw)))
     return path
 

@@ -18,6 +18,7 @@ from click.testing import CliRunner
 from cli.main import cli
 from sysid.io.logs import read_log, write_csv_trial, write_log
 from tests.conftest import DATA
+from tests.verdicts import with_verdict
 
 RUNNER = CliRunner()
 HAS_CONTROLLER = cli.get_command(None, "run-controller") is not None
@@ -35,6 +36,7 @@ def good(tmp_path_factory):
     shutil.copy(DATA / "paper-testbed.h5", log)
     r = _run(["fit", str(log), "-o", str(d / "model.json")])
     assert r.exit_code == 0, r.output
+    with_verdict(d / "model.json")
     r = _run(["export", str(d / "model.json"), "-o", str(d / "filter.json")])
     assert r.exit_code == 0, r.output
     rec = read_log(log)
@@ -159,6 +161,10 @@ TESTBED_CASES = _json_cases("testbed", "master", "motor_mass")
 # omit it, so only a wrong schema is refused.
 del TESTBED_CASES["missing schema"]
 TESTBED_CASES["negative slave gain"] = _edited("testbed", lambda d: d["slave"].__setitem__("kp", -100.0))
+# A loop file (fit --loop, verify --loop) is read for its slave, wall and loop; its master is ignored.
+LOOP_CASES = _json_cases("testbed", "slave", "kp")
+del LOOP_CASES["missing schema"]
+LOOP_CASES["missing loop section"] = _edited("testbed", lambda d: d.pop("environment"))
 FILTER_CASES = {k: v for k, v in _json_cases("filter", "", "b").items() if "parameter" not in k}
 FILTER_CASES["poles outside unit circle"] = _edited("filter", lambda d: d.update(a=[1.0, -2.5, 1.5625], sos=None))
 FILTER_CASES["missing coefficients"] = _edited("filter", lambda d: d.pop("b"))
@@ -214,11 +220,11 @@ SLOTS = [
     # (command label, builder, keyword of the slot, suffix of the bad file, cases)
     ("fit", _fit, "log", ".h5", LOG_H5_CASES),
     ("fit", _fit, "log", ".csv", LOG_CSV_CASES),
-    ("fit", _fit, "testbed", ".json", TESTBED_CASES),
+    ("fit", _fit, "testbed", ".json", LOOP_CASES),
     ("verify", _verify, "log", ".h5", LOG_H5_CASES),
     ("verify", _verify, "log", ".csv", LOG_CSV_CASES),
     ("verify", _verify, "model", ".json", MODEL_CASES),
-    ("verify", _verify, "testbed", ".json", TESTBED_CASES),
+    ("verify", _verify, "testbed", ".json", LOOP_CASES),
     ("verify", _verify, "filt", ".json", FILTER_CASES),
     ("export", _export, "model", ".json", MODEL_CASES),
     ("record", _record, "excitation", ".h5", EXCITATION_CASES),

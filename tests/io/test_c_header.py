@@ -140,13 +140,14 @@ def test_hostile_names_cannot_inject_code(tmp_path, rng):
 
 @needs_cc
 def test_export_cli_writes_a_header_that_compiles(tmp_path, rng):
-    d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=5000.0)
+    d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=5000.0, reduced_verdict="good")
     weird_dir = tmp_path / "we*"  # the path then contains "*/" and a newline
     weird_dir.mkdir()
     model = weird_dir / "model\n#error injected.json"
     model.write_text(json.dumps(d))
     out, hdr = tmp_path / "f.json", tmp_path / "cancel.h"
-    res = CliRunner().invoke(cli, ["export", str(model), "-o", str(out), "--c-header", str(hdr)])
+    res = CliRunner().invoke(cli, ["export", str(model), "-o", str(out), "--c-header", str(hdr),
+                                   "--prefix", "teleid_cancel"])
     assert res.exit_code == 0, res.output
     text = hdr.read_text()
     assert "we* /model #error injected.json" in text
@@ -156,3 +157,95 @@ def test_export_cli_writes_a_header_that_compiles(tmp_path, rng):
     force = rng.standard_normal(500)
     ref = lfilter(coeffs["b"], coeffs["a"], force)
     np.testing.assert_allclose(run_driver(exe, force), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+
+
+# ------------------------------------------------------------------- headers that coexist, float
+
+TWO_AXES = r"""
+#include <stdio.h>
+#include "axis_x.h"
+#include "axis-y.h"
+
+int main(void)
+{
+    axis_x_t fx;
+    axis_y_t fy;
+    double x;
+    axis_x_init(&fx);
+    axis_y_init(&fy);
+    while (scanf("%lf", &x) == 1) {
+        printf("%.17g %.17g\n", axis_x_step(&fx, x), axis_y_step(&fy, -x));
+    }
+    return AXIS_X_ORDER + AXIS_Y_ORDER == 2 + AXIS_Y_ORDER ? 0 : 1;
+}
+"""
+
+
+def _model_file(path: Path, reduced: ReducedModel, **kw) -> Path:
+    path.write_text(json.dumps(model_dict(None, reduced, sample_rate_hz=5000.0, reduced_verdict="good", **kw)))
+    return path
+
+
+@needs_cc
+def test_two_headers_with_different_prefixes_compile_together_and_each_runs_its_own_filter(tmp_path, rng):
+    """Two axes in one program (issue 12): with one name for everything, the second header would be
+    skipped by its include guard and the second axis would run the first axis's coefficients."""
+    from sysid.models import MeasurementChain
+
+    x_model = _model_file(tmp_path / "x.json", truth_reduced())
+    y_model = _model_file(tmp_path / "y.json", ReducedModel(0.3, 8.0, 9.0e4),
+                          reduced_chain=MeasurementChain(delay_s=0.9e-3, drive_pole_hz=300.0))
+    for model, name in ((x_model, "axis_x"), (y_model, "axis-y")):
+        res = CliRunner().invoke(cli, ["export", str(model), "-o", str(tmp_path / f"{name}.json"),
+                                       "--c-header", str(tmp_path / f"{name}.h")])
+        assert res.exit_code == 0, res.output
+    assert "#define AXIS_Y_H" in (tmp_path / "axis-y.h").read_text()  # the default prefix: the file's name
+    (tmp_path / "two.c").write_text(TWO_AXES)
+    exe = tmp_path / "two"
+    proc = subprocess.run([CC, *STRICT, "-I", str(tmp_path), "-o", str(exe), str(tmp_path / "two.c")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    force = rng.standard_normal(3000)
+    out = subprocess.run([str(exe)], input="\n".join(repr(float(v)) for v in force) + "\n", capture_output=True,
+                         text=True, timeout=60)
+    got = np.array([[float(v) for v in line.split()] for line in out.stdout.splitlines()])
+    for col, name, sign in ((0, "axis_x", 1.0), (1, "axis-y", -1.0)):
+        d = json.loads((tmp_path / f"{name}.json").read_text())
+        ref = lfilter(d["b"], d["a"], sign * force)
+        # Same tolerance and reason as test_header_matches_lfilter_on_random_force.
+        np.testing.assert_allclose(got[:, col], ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
+    assert json.loads((tmp_path / "axis-y.json").read_text())["method"] == "zoh"
+
+
+@needs_cc
+def test_float_header_deviates_from_double_by_no_more_than_it_prints(tmp_path, rng):
+    model = _model_file(tmp_path / "m.json", truth_reduced())
+    res = CliRunner().invoke(cli, ["export", str(model), "-o", str(tmp_path / "f.json"), "--c-header",
+                                   str(tmp_path / "cancel.h"), "--prefix", "teleid_cancel", "--c-type", "float"])
+    assert res.exit_code == 0, res.output
+    text = (tmp_path / "cancel.h").read_text()
+    assert "static inline float teleid_cancel_step(teleid_cancel_t *f, float force)" in text
+    line = next(s for s in text.splitlines() if "Worst deviation from the double filter" in s)
+    printed = float(line.split(": ")[1].split(" ")[0])
+    assert f"worst deviation {line.split(': ')[1].split(' ')[0]} per unit rms" in res.output
+    d = json.loads((tmp_path / "f.json").read_text())
+    exe = build(tmp_path, text)
+    # A force like the one the figure was computed on (white, 1 N rms), shorter and of another seed:
+    # its worst deviation must not exceed the printed worst case of the longer sequence.
+    force = rng.standard_normal(20000)
+    dev = np.max(np.abs(run_driver(exe, force) - lfilter(d["b"], d["a"], force)))
+    assert 0 < dev <= printed
+    # and the float arithmetic is really float: far coarser than the double header's 1e-12.
+    assert dev > 1e-7 * np.abs(lfilter(d["b"], d["a"], force)).max()
+
+
+def test_prefix_from_the_file_name_and_refused_prefixes():
+    from sysid.errors import ParameterError
+    from sysid.io.c_header import c_prefix, check_prefix
+
+    assert c_prefix("teleid_cancel.h") == "teleid_cancel"
+    assert c_prefix("Axis-2 left.h") == "axis_2_left"
+    assert c_prefix("3dof.h") == "h_3dof"
+    for bad in ("2x", "a-b", "", "x" * 64):
+        with pytest.raises(ParameterError, match="not a C identifier"):
+            check_prefix(bad)

@@ -29,7 +29,7 @@ def truth_reduced() -> ReducedModel:
 
 def write_model(path: Path, *, loop=None, **changes) -> Path:
     d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=FS,
-                   reduced_band_hz=[40.0, 200.0], loop=loop)
+                   reduced_band_hz=[40.0, 200.0], loop=loop, reduced_verdict="good")
     d.update(changes)
     path.write_text(json.dumps(d))
     return path
@@ -156,10 +156,13 @@ def _filter_file(tmp_path, mutate) -> Path:
         (lambda d: d.update(schema_version=3), "schema_version 3"),
         (lambda d: d.pop("prewarp_hz"), "missing key 'prewarp_hz'"),
         (lambda d: d.update(prewarp_hz=2500.0), "prewarp_hz = 2500.0"),
-        (lambda d: d.update(method="zoh"), "method = 'zoh' is not one of tustin"),
+        (lambda d: d.update(method="thiran"), "method = 'thiran' is not one of tustin, zoh"),
+        (lambda d: d.update(method="zoh", prewarp_hz=72.0), "prewarp_hz = 72.0 with method 'zoh'"),
+        (lambda d: d.update(delay_s=-1e-3), "delay_s = -0.001 must lie in [0, 0.205"),
+        (lambda d: d.update(drive_pole_hz=0.0), "drive_pole_hz = 0.0 must be positive"),
         (lambda d: d.update(sample_rate_hz=0), "sample_rate_hz = 0 must be positive"),
         (lambda d: d.update(sos=[[1, 2, 3, 1, 0, 0]]), "sos does not describe the same filter"),
-        (lambda d: d.update(b=[0.0] * 40, a=[1.0] + [0.0] * 39, sos=None), "at most 33"),
+        (lambda d: d.update(b=[0.0] * 1040, a=[1.0] + [0.0] * 1039, sos=None), "at most 1025"),
     ],
 )
 def test_load_filter_refuses_bad_files(tmp_path, mutate, fragment):
@@ -203,10 +206,18 @@ def test_export_cli_without_prewarp_writes_scipy_bilinear(tmp_path):
 
 
 def test_export_cli_rate_precedence_and_prewarp(tmp_path):
+    """Default: the loop's rate for a model tuned for that loop, else the log's; --rate overrides."""
     model = write_model(tmp_path / "m.json", loop=LoopSpec(2000.0, 1))
     out = tmp_path / "f.json"
     assert run("export", model, "-o", out).exit_code == 0
-    assert json.loads(out.read_text())["sample_rate_hz"] == 2000.0  # model's loop
+    assert json.loads(out.read_text())["sample_rate_hz"] == FS  # not tuned: the log's rate
+    tuned = json.loads(model.read_text())
+    tuned["reduced"]["tuned_for_loop"] = {"testbed": "loop.json", "prewarp_hz": None}
+    model.write_text(json.dumps(tuned))
+    res = run("export", model, "-o", out, "--force")
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["sample_rate_hz"] == 2000.0  # the loop it was tuned for
+    assert "at 2000 Hz (the loop it was tuned for" in res.output
     assert run("export", model, "-o", out, "--rate", 8000, "--prewarp-hz", 72, "--force").exit_code == 0
     d = json.loads(out.read_text())
     assert d["sample_rate_hz"] == 8000.0 and d["prewarp_hz"] == 72.0
@@ -247,3 +258,136 @@ def test_export_cli_refuses_an_existing_header_before_writing_anything(tmp_path)
     assert not out.exists() and hdr.read_text() == "/* mine */\n"
     res = run("export", model, "-o", out, "--c-header", out)
     assert res.exit_code == 1 and "named twice" in res.output
+
+
+# ---------------------------------------------------------------- the rate, the delay, MATLAB, control
+
+
+def _chain_model(path: Path, fs_hz: float, chain=None) -> Path:
+    from sysid.models import MeasurementChain
+
+    d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=fs_hz, reduced_verdict="good",
+                   reduced_chain=chain or MeasurementChain())
+    path.write_text(json.dumps(d))
+    return path
+
+
+@pytest.mark.parametrize("delayed", [False, True])
+def test_a_40_khz_model_exports_at_40_khz_and_at_the_rate_asked(tmp_path, delayed):
+    """Issue 12: the default rate is the log's (40 kHz), not 5 kHz; --rate re-discretises the continuous
+    model (and re-expresses a fitted delay) at its rate."""
+    from sysid.models import MeasurementChain
+    from sysid.sampled import tustin_response, zoh_response
+
+    chain = MeasurementChain(delay_s=1.23e-3, drive_pole_hz=400.0) if delayed else None
+    model = _chain_model(tmp_path / "m.json", 40_000.0, chain)
+    red = truth_reduced()
+    for args, fs in (((), 40_000.0), (("--rate", 5000), 5000.0)):
+        out = tmp_path / f"f{fs:g}.json"
+        res = run("export", model, "-o", out, *args)
+        assert res.exit_code == 0, res.output
+        assert f"at {fs:g} Hz" in res.output
+        filt = load_filter(out)
+        assert filt.sample_rate_hz == fs
+        f = np.linspace(1.0, fs / 10, 4000)  # below a fifth of Nyquist
+        if delayed:
+            # The exact sampled chain: within 1 % of the continuous e^{-s tau} Ghat(s) D(s) sampled with
+            # the force held (required); it is exact to rounding (research11 C: attenuation ~1e12).
+            num, den = chain.apply(*red.tf(), sensor=False)
+            ref = zoh_response(num, den, f, fs, delay_s=chain.delay_s)
+            assert filt.method == "zoh" and abs(filt.delay_s - 1.23e-3) < 1e-15
+            assert int(np.flatnonzero(filt.b)[0]) == int(1.23e-3 * fs + 1e-9) + 1
+            np.testing.assert_allclose(filt.response(f), ref, rtol=0.01)
+            np.testing.assert_allclose(filt.response(f), ref, rtol=1e-8)
+        else:
+            # Tustin is the continuous model at the warped frequency c tan(w T / 2) at this rate (to
+            # rounding): a filter discretised at another rate than it is labelled with fails this.
+            assert filt.method == "tustin"
+            np.testing.assert_allclose(filt.response(f), tustin_response(*red.tf(), f, fs), rtol=1e-9)
+            # Against the plain continuous response Ghat(j w) Tustin is off by its frequency warping,
+            # tan(x)/x with x = pi f / fs: ~ 1 - (x / tan x)^2 far above the mode (6.5 % at fs / 10)
+            # and the mode's shift near it; the 1 % of issue 12 is not reachable with Tustin there.
+            # Far above the mode (Ghat ~ 1/(m s^2)) the error is that warping, within 2 %:
+            x = np.pi * f / fs
+            far = f > 10 * red.resonance_hz
+            np.testing.assert_allclose(np.abs(filt.response(f[far]) / red.response(f[far])),
+                                       (x[far] / np.tan(x[far])) ** 2, rtol=0.02)
+
+
+def test_without_delay_leaves_the_fitted_delay_out_and_says_so(tmp_path):
+    from sysid.models import MeasurementChain
+
+    model = _chain_model(tmp_path / "m.json", 5000.0, MeasurementChain(delay_s=1.2e-3))
+    res = run("export", model, "-o", tmp_path / "f.json", "--without-delay")
+    assert res.exit_code == 0, res.output
+    d = json.loads((tmp_path / "f.json").read_text())
+    assert d["method"] == "tustin" and d["delay_s"] == 0.0 and len(d["b"]) == 3
+    assert d["chain"] == {"delay_s": 1.2e-3, "drive_pole_hz": None, "sensor_highpass": None, "delay_in_filter": False}
+    assert "left out (--without-delay)" in res.output
+    res = run("export", model, "-o", tmp_path / "g.json")
+    g = json.loads((tmp_path / "g.json").read_text())
+    assert g["method"] == "zoh" and g["delay_s"] == 1.2e-3 and g["delay_samples"] == pytest.approx(6.0)
+    assert g["chain"]["delay_in_filter"] is True and g["b"][:7] == [0.0] * 7
+
+
+def test_a_long_delay_at_a_high_rate_fits_the_file(tmp_path):
+    """3 ms at 40 kHz: 120 samples of delay in b (issue 11: raise MAX_ORDER); the file reads back."""
+    from sysid.models import MeasurementChain
+
+    model = _chain_model(tmp_path / "m.json", 40_000.0, MeasurementChain(delay_s=3e-3, drive_pole_hz=400.0))
+    assert run("export", model, "-o", tmp_path / "f.json").exit_code == 0
+    filt = load_filter(tmp_path / "f.json")
+    assert filt.order == 124 and int(np.flatnonzero(filt.b)[0]) == 121
+
+
+@pytest.mark.parametrize("verdict, accepted", [("good", True), ("poor", False), ("unsupported", False),
+                                                (None, False)])
+def test_export_refuses_a_model_that_is_not_good_unless_accept_poor(tmp_path, verdict, accepted):
+    d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=FS, reduced_verdict=verdict)
+    model = tmp_path / "m.json"
+    model.write_text(json.dumps(d))
+    res = run("export", model, "-o", tmp_path / "f.json")
+    assert (res.exit_code == 0) is accepted, res.output
+    if not accepted:
+        assert res.output.startswith("Error: ") and "--accept-poor" in res.output
+        assert ("older teleid" in res.output) is (verdict is None)
+        assert not (tmp_path / "f.json").exists()
+        res = run("export", model, "-o", tmp_path / "f.json", "--accept-poor")
+        assert res.exit_code == 0 and "warning: " in res.output and "--accept-poor" in res.output
+
+
+def test_mat_file_has_the_json_filter(tmp_path):
+    from scipy.io import loadmat
+
+    from sysid.io.filter_mat import read_filter_mat
+    from sysid.models import MeasurementChain
+
+    model = _chain_model(tmp_path / "m.json", 5000.0, MeasurementChain(delay_s=0.5e-3, drive_pole_hz=500.0))
+    res = run("export", model, "-o", tmp_path / "f.json", "--mat", tmp_path / "f.mat")
+    assert res.exit_code == 0, res.output
+    d = json.loads((tmp_path / "f.json").read_text())
+    raw = loadmat(tmp_path / "f.mat")  # what MATLAB's load reads: a v5 MAT-file
+    np.testing.assert_array_equal(raw["b"].ravel(), d["b"])
+    np.testing.assert_array_equal(raw["a"].ravel(), d["a"])
+    np.testing.assert_array_equal(raw["sos"], d["sos"])
+    m = read_filter_mat(tmp_path / "f.mat")
+    assert m["sample_rate_hz"] == 5000.0 and m["method"] == "zoh" and m["delay_s"] == 0.5e-3
+    assert np.isnan(m["prewarp_hz"]) and m["mass"] == truth_reduced().mass and m["drive_pole_hz"] == 500.0
+
+
+def test_discrete_filter_to_python_control(monkeypatch):
+    """python-control is optional: with it (here a stand-in recording its arguments) the filter becomes
+    a TransferFunction in z with dt = 1/fs; without it, a clear error naming `pip install control`."""
+    import sys
+    import types
+
+    from sysid.errors import MissingDependencyError
+
+    filt = discretize_reduced(truth_reduced(), FS)
+    fake = types.ModuleType("control")
+    fake.TransferFunction = lambda num, den, dt: ("tf", num, den, dt)
+    monkeypatch.setitem(sys.modules, "control", fake)
+    assert filt.to_control() == ("tf", filt.b.tolist(), filt.a.tolist(), 1.0 / FS)
+    monkeypatch.setitem(sys.modules, "control", None)  # import control now raises ImportError
+    with pytest.raises(MissingDependencyError, match="pip install control"):
+        filt.to_control()
