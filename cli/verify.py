@@ -17,11 +17,13 @@ from cli.common import TestbedSource, echo_notes, force_option, log_options, plo
                    "loop's stability (slave, wall, rate, delay).")
 @click.option("-o", "--output", "--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               metavar="VERIFY.json", help="Write the results as JSON (--json is the same option).")
-@plot_option("Write the paper's Fig. 11 (png, pdf or svg, from the extension).")
+@plot_option("Write the paper's Fig. 11, with --loop also the loop gain (png, pdf or svg, from the extension).")
 @click.option("--min-attenuation", "min_attenuation", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Exit with status 1 when the data-based median attenuation is below this.")
+              help="Exit with status 1 when the data-based median attenuation over the fit band (or --band) is "
+                   "below this.")
 @click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
-              help="Band of interest [Hz] (default: around the structural mode and the loop's crossover).")
+              help="Band of interest [Hz] (default: from the lowest frequency with data to the loop's crossover "
+                   "with --loop, else to the highest).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Force-feedback gain at which --loop reports gain and phase margins.")
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
@@ -30,15 +32,20 @@ from cli.common import TestbedSource, echo_notes, force_option, log_options, plo
               help="Verify this exported FILTER.json instead of discretising the model (same rate as the logs).")
 @click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
               help="ETFE boxcar width [bins], as in `teleid fit`.")
+@click.option("--without-delay", is_flag=True,
+              help="Verify the filter `teleid export --without-delay` makes (the fitted delay left out).")
 @log_options
 @force_option
 def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_hz, lam, prewarp_hz, filter_path,
-           smooth, log_read, force):
+           smooth, without_delay, log_read, force):
     """Check the cancellation of MODEL.json against LOG files: attenuation from the model and the data.
 
-    Data-based: the exported filter's prediction is subtracted from each trial's logged position
-    and the ETFE of what remains is compared with the ETFE of the raw position. Model-based: the
-    fitted full model |Gf| / |Gf - Ghat|. Both are summarised over the band of interest.
+    Data-based: the exported filter's prediction is subtracted from each trial's logged output (a
+    velocity or acceleration log: the prediction as that sensor measures it) and the ETFE of what
+    remains is compared with the ETFE of the raw output. Model-based: the fitted full model
+    |Gf| / |Gf - Ghat|. Both are summarised over the band of interest and the fit band; every
+    amplification and sign change in the band is a warning. Use held-out trials (not those the
+    model was fitted to) for an honest figure.
     """
     from cli.common import command_line
     from sysid.cancellation.verify import verify as run_verify
@@ -61,12 +68,14 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
 
         cancellation_filter = load_filter(filter_path)
     result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz, smooth=smooth,
-                        cancellation_filter=cancellation_filter)
-
-    passed = None if min_attenuation is None else result.data_median >= min_attenuation
+                        cancellation_filter=cancellation_filter, include_delay=not without_delay)
+    checked = result.check_figures
+    passed = None if min_attenuation is None else checked.data_median >= min_attenuation
     if json_path is not None:
         d = result.to_dict()
-        d["check"] = None if min_attenuation is None else {"min_attenuation": min_attenuation, "passed": passed}
+        d["check"] = None if min_attenuation is None else {"min_attenuation": min_attenuation, "passed": passed,
+                                                           "band_hz": list(checked.band_hz),
+                                                           "data_median": checked.data_median}
         d["provenance"] = provenance(command_line(), model=str(model), logs=[str(p) for p in logs],
                                      loop=None if loop_path is None else str(loop_path),
                                      filter=None if filter_path is None else str(filter_path))
@@ -77,15 +86,16 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         save(cancellation_plot(result), plot_path)
 
     _summary(result, model, logs)
+    where = f"over {checked.band_hz[0]:.4g}-{checked.band_hz[1]:.4g} Hz ({checked.source})"
     if passed is False:
         click.echo(
-            f"FAIL: data-based median attenuation {result.data_median:.3g} is below --min-attenuation "
+            f"FAIL: data-based median attenuation {checked.data_median:.3g} {where} is below --min-attenuation "
             f"{min_attenuation:g}",
             err=True,
         )
         click.get_current_context().exit(1)
     if passed:
-        click.echo(f"PASS: data-based median attenuation {result.data_median:.3g} >= {min_attenuation:g}")
+        click.echo(f"PASS: data-based median attenuation {checked.data_median:.3g} {where} >= {min_attenuation:g}")
 
 
 def _fmt(v) -> str:
@@ -100,6 +110,11 @@ def _summary(r, model, logs) -> None:
     click.echo(f"  attenuation |Gf|/|Gf - Ghat|   min   median   at mode ({_fmt(r.structural_hz)} Hz)")
     click.echo(f"    data                    {r.data_min:7.3g} {r.data_median:8.3g} {_fmt(r.data_at_mode):>9}")
     click.echo(f"    model                   {r.model_min:7.3g} {r.model_median:8.3g} {_fmt(r.model_at_mode):>9}")
+    fb = r.fit_band
+    if fb is not None and not r.band_given:
+        click.echo(f"  fit band {fb.band_hz[0]:.4g}-{fb.band_hz[1]:.4g} Hz ({fb.source}), {fb.n_bins} bins: "
+                   f"data min {fb.data_min:.3g}, median {fb.data_median:.3g}; model min {fb.model_min:.3g}, "
+                   f"median {fb.model_median:.3g}")
     s = r.stability
     if s is not None:
         click.echo(f"  contact loop at {s.rate_hz:g} Hz, delay {s.delay_samples}: largest stable lambda "
@@ -110,4 +125,4 @@ def _summary(r, model, logs) -> None:
             click.echo(f"    at lambda = {m.lam:g}, {name}: gain margin {m.gain_margin:.3g}, phase margin "
                        f"{_fmt(m.phase_margin_deg)} deg at {_fmt(m.crossover_hz)} Hz")
     for w in r.warnings:
-        click.echo(f"  warning: {w}")
+        click.echo(f"warning: {w}", err=True)

@@ -287,7 +287,7 @@ def loop_arrays(verified):
 
 def test_cancellation_plot_legends_and_plain_tick_labels(verified):
     result, _ = verified
-    fig = plots.cancellation_plot(result)
+    fig = plots.cancellation_plot(result, loop=False)
     a1, a2 = fig.axes
     for ax in (a1, a2):
         texts = _legend_texts(ax)
@@ -302,14 +302,15 @@ def test_cancellation_plot_legends_and_plain_tick_labels(verified):
 def test_cancellation_plot_adds_the_loop_gain_when_the_report_carries_it(verified, loop_arrays):
     result, _ = verified
     f, std, can = loop_arrays
-    stab = SimpleNamespace(**vars(result.stability), f_hz=f, loop_standard=std, loop_cancellation=can)
+    stab = SimpleNamespace(**{**vars(result.stability), "f_hz": f, "loop_standard": std, "loop_cancellation": can})
     fig = plots.cancellation_plot(replace(result, stability=stab))
     assert len(fig.axes) == 4
     assert fig.axes[2].get_ylabel().startswith("loop gain |λ L1|")
     assert any(t.startswith("standard (Eq. 1): GM ") for t in _legend_texts(fig.axes[2]))
     assert not [t for t in _tick_texts(fig) if "×" in t or "^" in t]
+    bare = replace(result, stability=replace(result.stability, f_hz=None, loop_standard=None, loop_cancellation=None))
     with pytest.raises(ParameterError, match="loop_standard"):
-        plots.cancellation_plot(result, loop=True)
+        plots.cancellation_plot(bare, loop=True)
 
 
 def test_loop_gain_plot_marks_margins_and_the_critical_point(verified, loop_arrays):

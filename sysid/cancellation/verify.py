@@ -5,33 +5,42 @@ the log (rate fs), so that model and data describe the same thing:
 
 Model-based
     (Not computed, with a warning, when MODEL.json holds no full model.)
-    Gf is the fitted full model's zero-order-hold response at fs (:func:`sysid.teleoperation.internal_loop.master_zoh_response`:
-    the log holds each force sample over a period and samples the position at the period's start)
-    and Ghat is the cancellation filter's own (b, a) (:func:`sysid.sampled.filter_response`).
+    Gf is the fitted full model's zero-order-hold response at fs (:func:`model_responses`: the log
+    holds each force sample over a period and samples the position at the period's start), through
+    the fitted drive pole and, when the filter carries it, the fitted delay; Ghat is the
+    cancellation filter's own (b, a) (:func:`sysid.sampled.filter_response`).
 Data-based (as the paper does it)
-    For each trial, x_hat = lfilter(b, a, F) with the filter ``teleid export`` writes (the same
-    :func:`sysid.cancellation.filter_design.discretize_reduced`), x_mu = x - x_hat (Eq. 5); then the ETFE of x_mu and
-    of the raw x with :func:`sysid.identification.etfe.etfe` (same estimator, smoothing and leakage handling as the
-    fit), and A = |ETFE(x)| / |ETFE(x_mu)| bin by bin.
+    For each trial, y_hat = lfilter(b, a, F) with the filter ``teleid export`` writes
+    (:func:`sysid.cancellation.filter_design.model_filter`), y_mu = y - y_hat (Eq. 5); then the ETFE of
+    y_mu and of the raw y with :func:`sysid.identification.etfe.etfe` (same estimator, smoothing and
+    leakage handling as the fit), and A = |ETFE(y)| / |ETFE(y_mu)| bin by bin. y is what the log
+    measures: for a position log without a sensor high-pass, the filter itself predicts it; for a
+    velocity or acceleration log, or a sensor with a high-pass, or a delay left out of the filter
+    (``--without-delay``), y_hat is the exact sampled prediction of the measurement,
+    e^{-s tau} s^n Ghat(s) D(s) S(s) (:func:`measurement_filter`), and both ETFEs are converted to
+    position as ``teleid fit`` converts them (divided by (j w)^n): the sensor's S and delay are in y
+    and in y_hat alike, so A is the loop's.
 
 Both are summarised over the band of interest (minimum and median over the ETFE's bins in the band,
 so both use the same frequencies) and around the structural mode (median over the bins within
-+-5 % of it: one bin is noisy, the mode's peak is narrow). Warnings name the frequency ranges
-where, inside the band,
++-5 % of it: one bin is noisy, the mode's peak is narrow); the same figures over the reduced model's
+fit band are reported separately (``fit_band``), the band where the model claims to work.
+
+Default band: from the lowest frequency with data to the internal loop's crossover with a testbed
+(``--loop``: the highest frequency where the standard or the cancelled loop reaches its stability
+limit, the Nyquist locus's negative-real-axis crossing, times 1.2), else to the highest frequency
+with data; never past 0.95 of Nyquist. The loop lives over that whole range: a model that is
+accurate at its fit band and amplifies the loop elsewhere (near the antiresonance, where Gf is
+small and any Ghat is large) is caught there. Warnings name every frequency range in the band where
 
 * the cancellation over-estimates the response so that Eq. 6 changes sign:
   Re((Gf - Ghat)/Gf) < 0, i.e. the cancelled loop gain points the other way than the plain one;
-* the cancellation amplifies the loop: A < 1.
-
-Default band: the reduced model's ``band_hz`` from MODEL.json (the band the fit made it accurate
-over), else [2/3, 3/2] times the structural resonance; with a testbed (``--loop``) it is widened to
-contain the frequencies where the standard and the cancelled loops reach their stability limit
-(the Nyquist locus's negative-real-axis crossings, within +-20 %) — the loop's crossover, where the
-paper wants the attenuation. It never extends past 0.95 of Nyquist or past the ETFE's last bin.
+* the cancellation amplifies the loop: A < 1 (with the worst value and where it is).
 
 Stability (with a testbed): lam_max of the discrete contact loop (:func:`sysid.teleoperation.internal_loop.lambda_max`)
 without and with cancellation (the filter discretised at the testbed's loop rate), their ratio,
-and the gain and phase margins of both loops at a given lam.
+the gain and phase margins of both loops at a given lam, and the loop gains L1 themselves (for the
+loop-gain figure).
 """
 
 from __future__ import annotations
@@ -41,12 +50,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sysid.cancellation.filter_design import discretize_reduced
+from sysid.cancellation.filter_design import model_filter
 from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
-from sysid.sampled import DiscreteFilter
+from sysid.sampled import DiscreteFilter, tustin, zoh_filter, zoh_response
 
 __all__ = [
     "BAND_NYQUIST_FRACTION",
@@ -54,13 +63,16 @@ __all__ = [
     "DEFAULT_BAND_FACTORS",
     "MODEL_GRID_POINTS",
     "MODE_WINDOW",
+    "BandFigures",
     "LoopMargins",
     "StabilityReport",
     "VerifyResult",
     "attenuation",
     "cancelled_positions",
     "default_band",
+    "fit_band",
     "frequency_ranges",
+    "measurement_filter",
     "model_responses",
     "sign_change",
     "stability",
@@ -103,9 +115,13 @@ class StabilityReport:
     delay_samples: int
     margins_standard: LoopMargins
     margins_cancellation: LoopMargins
+    f_hz: np.ndarray | None = field(default=None, repr=False)  # the grid L1 was evaluated on [Hz]
+    loop_standard: np.ndarray | None = field(default=None, repr=False)  # L1 per unit gain, Eq. 1
+    loop_cancellation: np.ndarray | None = field(default=None, repr=False)  # L1 per unit gain, Eq. 6
 
     def to_dict(self) -> dict:
-        """verify's ``stability`` section (infinite margins stay floats until json_safe)."""
+        """verify's ``stability`` section (infinite margins stay floats until json_safe); the loop
+        gains' arrays are for the figure, not the JSON."""
         return {
             "lambda_max_standard": self.lambda_max_standard,
             "lambda_max_cancellation": self.lambda_max_cancellation,
@@ -120,6 +136,24 @@ class StabilityReport:
                 for name, m in (("standard", self.margins_standard), ("cancellation", self.margins_cancellation))
             },
         }
+
+
+@dataclass(frozen=True)
+class BandFigures:
+    """The attenuation summarised over one band (the reduced model's fit band, in ``fit_band``)."""
+
+    band_hz: tuple[float, float]
+    source: str
+    model_min: float
+    model_median: float
+    data_min: float
+    data_median: float
+    n_bins: int
+
+    def to_dict(self) -> dict:
+        return {"band_hz": [float(self.band_hz[0]), float(self.band_hz[1])], "band_source": self.source,
+                "model_min": self.model_min, "model_median": self.model_median, "data_min": self.data_min,
+                "data_median": self.data_median, "n_bins": int(self.n_bins)}
 
 
 @dataclass(frozen=True)
@@ -150,7 +184,19 @@ class VerifyResult:
     warnings: tuple[str, ...] = ()
     stability: StabilityReport | None = None
     n_trials: int = 0
+    fit_band: BandFigures | None = None  # the same figures over the reduced model's fit band
+    band_given: bool = False  # the band is --band's
     extra: dict = field(default_factory=dict)
+
+    @property
+    def check_figures(self) -> BandFigures:
+        """The figures ``--min-attenuation`` checks: over ``--band`` when given, else over the fit band
+        (where the model claims to work; the whole range's median mixes in bins the cancellation
+        is not meant to touch), else over the band."""
+        if self.fit_band is not None and not self.band_given:
+            return self.fit_band
+        return BandFigures(self.band_hz, self.band_source, self.model_min, self.model_median, self.data_min,
+                           self.data_median, self.n_band_bins)
 
     def to_dict(self) -> dict:
         """The ``--json`` object (README: ``attenuation``, ``warnings``, ``stability`` and more keys);
@@ -176,6 +222,8 @@ class VerifyResult:
                        "sample_rate_hz": self.filter.sample_rate_hz, "prewarp_hz": self.filter.prewarp_hz},
             "n_trials": int(self.n_trials),
         }
+        if self.fit_band is not None:
+            att["fit_band"] = self.fit_band.to_dict()
         if self.stability is not None:
             d["stability"] = self.stability.to_dict()
         d.update(self.extra)
@@ -199,12 +247,14 @@ def cancelled_positions(forces, positions, tf: DiscreteFilter) -> np.ndarray:
     return X - lfilter(tf.b, tf.a, F, axis=-1)
 
 
-def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz) -> tuple[np.ndarray, np.ndarray]:
+def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz, *, include_delay: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """(Gf, Gf - Ghat) at ``f_hz`` in the filter's sampled domain.
 
     Gf is sampled as the fit sampled it (zero-order hold, or the continuous response for a
-    band-limited input) and carries the fitted measurement delay, e^{-j w tau}: it is what the
-    logged position shows, from which the filter's prediction is subtracted.
+    band-limited input), through the fitted drive pole D(s) and, with ``include_delay``, the fitted
+    delay e^{-s tau}: the motion the loop's position reading shows, from which the filter's
+    prediction is subtracted (the sensor's high-pass is the identification's, not the loop's).
     """
     from sysid.teleoperation.internal_loop import master_zoh_response
 
@@ -212,13 +262,47 @@ def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz) -> tuple[np.ndar
         raise InputError(f"{model.source}: holds no full model (section 'full' is null); "
                          "the model-based attenuation needs one")
     f_hz = np.asarray(f_hz, dtype=float)
-    if model.intersample == "zoh":
-        Gf = master_zoh_response(model.full, f_hz, tf.sample_rate_hz)
+    chain = model.full_chain
+    delay_s = chain.delay_s if include_delay else 0.0
+    fs = tf.sample_rate_hz
+    if model.intersample != "zoh":
+        num, den = chain.apply(*model.full.tf(), sensor=False)
+        s = 2j * np.pi * f_hz
+        Gf = np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * delay_s)
+    elif chain.drive_pole_hz is None:
+        Gf = master_zoh_response(model.full, f_hz, fs)
+        if delay_s:
+            Gf = Gf * np.exp(-2j * np.pi * f_hz * delay_s)
     else:
-        Gf = model.full.response(f_hz)
-    if model.full_delay_s:
-        Gf = Gf * np.exp(-2j * np.pi * f_hz * model.full_delay_s)
+        Gf = zoh_response(*chain.apply(*model.full.tf(), sensor=False), f_hz, fs, delay_s=delay_s)
     return Gf, Gf - tf.response(f_hz)
+
+
+def measurement_filter(model: ModelFile, loop_filter: DiscreteFilter, output_kind: str) -> DiscreteFilter:
+    """The filter whose output is the cancellation's prediction as the log measures it.
+
+    The loop filter itself for a position log whose sensor has no high-pass, when the filter
+    carries the fitted delay (or there is none). Otherwise s^n Ghat(s) D(s) S(s) (n = 1 or 2 for a
+    velocity or acceleration sensor, D the drive pole, S the sensor's fitted high-pass) discretised
+    as the loop filter is: with Tustin (the same prewarp) when the loop filter is Tustin and the
+    data have no delay it lacks, so that the data-based figure keeps the loop filter's own
+    discretisation error; else exactly, zero-order hold with the fitted delay tau
+    (:func:`sysid.sampled.zoh_filter`).
+    """
+    assert model.reduced is not None
+    chain = model.reduced_chain
+    n = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
+    delay_in_filter = abs(loop_filter.delay_s - chain.delay_s) <= 1e-12
+    if n == 0 and chain.highpass_hz is None and delay_in_filter:
+        return loop_filter
+    num, den = chain.apply(*model.reduced.tf(), sensor=True)
+    if n:
+        num = np.polymul(num, np.r_[1.0, np.zeros(n)])
+    fs = loop_filter.sample_rate_hz
+    if loop_filter.method == "tustin" and delay_in_filter:
+        b, a = tustin(num, den, fs, prewarp_hz=loop_filter.prewarp_hz)
+        return DiscreteFilter(b, a, fs, method="tustin", prewarp_hz=loop_filter.prewarp_hz, reduced=model.reduced)
+    return zoh_filter(num, den, fs, delay_s=chain.delay_s, reduced=model.reduced)
 
 
 def sign_change(raw, cancelled) -> np.ndarray:
@@ -244,9 +328,41 @@ def _describe(ranges, limit: int = 4) -> str:
     return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
 
 
-def default_band(model: ModelFile, fs_hz: float, *,
-                 limit_hz: Sequence[float | None] = ()) -> tuple[tuple[float, float], str]:
-    """The band of interest and where it came from (module docstring)."""
+def default_band(model: ModelFile, fs_hz: float, *, limit_hz: Sequence[float | None] = (),
+                 f_data_hz: tuple[float, float] | None = None) -> tuple[tuple[float, float], str]:
+    """The band of interest and where it came from (module docstring).
+
+    Parameters
+    ----------
+    model : ModelFile
+    fs_hz : float
+        The logs' rate [Hz].
+    limit_hz : sequence of float
+        The loop's stability-limit frequencies (standard, cancelled) [Hz]; empty without a loop.
+    f_data_hz : (lo, hi), optional
+        The lowest and highest frequencies with data; without, the fit band (:func:`fit_band`).
+    """
+    if f_data_hz is None:
+        return fit_band(model, fs_hz)
+    lo, hi = f_data_hz
+    source = "from the lowest frequency with data"
+    limits = [f for f in limit_hz if f is not None and np.isfinite(f) and f > 0]
+    if limits:
+        crossover = CROSSOVER_MARGIN * max(limits)
+        if crossover < hi:
+            hi = crossover
+            source += f" to the loop's crossover ({CROSSOVER_MARGIN:g} x {max(limits):.4g} Hz)"
+        else:
+            source += " to the highest (below the loop's crossover)"
+    else:
+        source += " to the highest"
+    hi = min(hi, BAND_NYQUIST_FRACTION * fs_hz / 2)
+    return (float(lo), float(hi)), source
+
+
+def fit_band(model: ModelFile, fs_hz: float) -> tuple[tuple[float, float], str]:
+    """The band the reduced model was fitted over (MODEL.json's ``reduced.band_hz``), else [2/3, 3/2]
+    times the structural resonance; never past 0.95 of Nyquist."""
     if model.reduced_band_hz is not None:
         lo, hi = model.reduced_band_hz
         source = "reduced model's band_hz"
@@ -256,17 +372,7 @@ def default_band(model: ModelFile, fs_hz: float, *,
             raise InputError(f"{model.source}: no structural resonance to centre the band on; give --band LO HI")
         lo, hi = fr * DEFAULT_BAND_FACTORS[0], fr * DEFAULT_BAND_FACTORS[1]
         source = f"[{DEFAULT_BAND_FACTORS[0]:.3g}, {DEFAULT_BAND_FACTORS[1]:.3g}] x structural resonance"
-    widened = False
-    for f in limit_hz:
-        if f is not None and np.isfinite(f):
-            if f / CROSSOVER_MARGIN < lo:
-                lo, widened = f / CROSSOVER_MARGIN, True
-            if f * CROSSOVER_MARGIN > hi:
-                hi, widened = f * CROSSOVER_MARGIN, True
-    if widened:
-        source += ", widened to the loop's stability-limit frequencies"
-    hi = min(hi, BAND_NYQUIST_FRACTION * fs_hz / 2)
-    return (float(lo), float(hi)), source
+    return (float(lo), float(min(hi, BAND_NYQUIST_FRACTION * fs_hz / 2))), source
 
 
 def _check_filter_rate(tf: DiscreteFilter, fs_hz: float, what: str) -> None:
@@ -278,8 +384,14 @@ def _check_filter_rate(tf: DiscreteFilter, fs_hz: float, what: str) -> None:
 
 
 def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float | None = None,
-              f_hz=None, cancellation_filter: DiscreteFilter | None = None) -> tuple[StabilityReport, DiscreteFilter]:
-    """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``."""
+              f_hz=None, cancellation_filter: DiscreteFilter | None = None,
+              include_delay: bool = True) -> tuple[StabilityReport, DiscreteFilter]:
+    """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``.
+
+    The master is the fitted full model (the testbed gives the slave, the wall, the loop's rate and
+    delay); the filter is the model's at the loop's rate (or ``cancellation_filter``). The report
+    carries L1 of both loops on the grid ``f_hz`` for the loop-gain figure.
+    """
     from sysid.teleoperation.internal_loop import (
         Compensation,
         contact_loop_response,
@@ -293,7 +405,7 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
     lam = check_positive(lam, "lam")
     fs = testbed.loop.rate_hz
     if cancellation_filter is None:
-        tf = discretize_reduced(model.reduced, fs, prewarp_hz=prewarp_hz)
+        tf = model_filter(model, fs, prewarp_hz=prewarp_hz, include_delay=include_delay)
     else:
         _check_filter_rate(cancellation_filter, fs, "the testbed's loop")
         tf = cancellation_filter
@@ -315,6 +427,9 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
         delay_samples=int(testbed.loop.delay_samples),
         margins_standard=LoopMargins(lam, ms.gain_margin, ms.phase_margin_deg, ms.crossover_hz),
         margins_cancellation=LoopMargins(lam, mc.gain_margin, mc.phase_margin_deg, mc.crossover_hz),
+        f_hz=np.asarray(f_hz, dtype=float),
+        loop_standard=L_std,
+        loop_cancellation=L_can,
     )
     return report, tf
 
@@ -338,6 +453,7 @@ def verify(
     prewarp_hz: float | None = None,
     smooth: int = 5,
     cancellation_filter: DiscreteFilter | None = None,
+    include_delay: bool = True,
 ) -> VerifyResult:
     """Model- and data-based attenuation of the internal loop, with warnings and (optionally) stability.
 
@@ -346,11 +462,14 @@ def verify(
     model : ModelFile
         Needs the reduced model (the filter) and the full model (the model-based figure).
     recording : sysid.io.recording.Recording
-        The logs: force [N] in, position [m] out, all trials equally long.
+        The logs: force [N] in; position [m], velocity or acceleration out (converted as the fit
+        converts them); all trials equally long. Held-out trials of the rig (not those the model
+        was fitted to) make an honest check.
     band_hz : (lo, hi), optional
         Overrides the default band (module docstring); lo < hi < Nyquist.
     testbed : sysid.testbed.Testbed, optional
-        Adds the loop analysis (slave, wall, loop rate, delay).
+        Adds the loop analysis (slave, wall, loop rate, delay) and ends the default band at the
+        loop's crossover.
     lam : float
         Force-feedback gain at which margins are reported.
     prewarp_hz : float, optional
@@ -360,7 +479,9 @@ def verify(
     cancellation_filter : DiscreteFilter, optional
         An exported filter (``teleid export``, :func:`sysid.io.filter_file.load_filter`) to verify instead
         of discretising the model's reduced model; its rate must be the logs' rate (and the
-        testbed's loop rate, with ``testbed``).
+        testbed's loop rate, with ``testbed``); position logs only.
+    include_delay : bool
+        As ``teleid export --without-delay``: whether the filter carries the fitted delay.
 
     Returns
     -------
@@ -369,7 +490,7 @@ def verify(
     Notes
     -----
     A(f) = |Gf(e^{jwT})| / |Gf(e^{jwT}) - Ghat(e^{jwT})| (Eq. 6 over Eq. 1 at equal mu, lam, Gs);
-    from data, A = |ETFE(x)| / |ETFE(x - lfilter(b, a, F))|. See the module docstring.
+    from data, A = |ETFE(y)| / |ETFE(y - y_hat)|. See the module docstring.
 
     Examples
     --------
@@ -388,17 +509,19 @@ def verify(
     >>> exc = swept_sine(SweepDesign())
     >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
     >>> result = verify(model, Recording((Trial("t1", exc.force_n, x),), exc.sample_rate_hz))
-    >>> [round(f) for f in result.band_hz], bool(result.data_at_mode > 10)
+    >>> [round(f) for f in result.fit_band.band_hz], bool(result.data_at_mode > 10)
     ([48, 108], True)
     """
-    fs = _checked_logs(model, recording)
+    fs = _checked_logs(model, recording, cancellation_filter)
     if band_hz is not None:
         band_hz = check_band(band_hz, fs)
-    tf = _filter_to_verify(model, fs, prewarp_hz, cancellation_filter, testbed)
+    tf = _filter_to_verify(model, fs, prewarp_hz, cancellation_filter, testbed, include_delay)
     stab = None
     if testbed is not None:
-        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, cancellation_filter=cancellation_filter)
-    cmp = _compared(model, recording, tf, smooth)
+        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, cancellation_filter=cancellation_filter,
+                            include_delay=include_delay)
+    cmp = _compared(model, recording, tf, measurement_filter(model, tf, recording.output_kind), smooth,
+                    include_delay)
     band = _band_of_interest(model, cmp, band_hz, stab)
     return _result(model, cmp, band, tf, stab, n_trials=len(recording.trials))
 
@@ -407,6 +530,7 @@ def verify(
 class _Band:
     hz: tuple[float, float]
     source: str
+    given: bool = False
 
 
 @dataclass(frozen=True)
@@ -416,20 +540,22 @@ class _Comparison:
     fs_hz: float
     f_hz: np.ndarray
     df_hz: float
-    data_raw: np.ndarray  # smoothed ETFE of x
-    data_cancelled: np.ndarray  # smoothed ETFE of x - x_hat
+    data_raw: np.ndarray  # smoothed ETFE of y, as position
+    data_cancelled: np.ndarray  # smoothed ETFE of y - y_hat, as position
     model_raw: np.ndarray  # Gf (NaN without a full model)
     model_cancelled: np.ndarray  # Gf - Ghat
+    include_delay: bool
 
 
-def _checked_logs(model: ModelFile, recording) -> float:
-    """The logs' rate, once the model has a filter to verify and the logs are equal-length positions."""
+def _checked_logs(model: ModelFile, recording, given: DiscreteFilter | None) -> float:
+    """The logs' rate, once the model has a filter to verify and the logs are equal-length records."""
     if model.reduced is None:
         raise InputError(f"{model.source}: holds no reduced model (section 'reduced' is null); nothing to verify")
-    if recording.output_kind != "position":
+    if given is not None and recording.output_kind != "position":
         raise InputError(
-            f"{', '.join(recording.sources) or 'log'}: output kind is {recording.output_kind!r}; verify needs "
-            "position logs (the cancellation subtracts a predicted position)"
+            f"{', '.join(recording.sources) or 'log'}: output kind is {recording.output_kind!r}; an exported "
+            "filter predicts a position, which such a log does not measure: verify without --filter (the "
+            "model's prediction is then sampled as the sensor measures it)"
         )
     lengths = {len(t) for t in recording.trials}
     if len(lengths) != 1:
@@ -442,11 +568,10 @@ def _checked_logs(model: ModelFile, recording) -> float:
 
 
 def _filter_to_verify(model: ModelFile, fs_hz: float, prewarp_hz: float | None,
-                      given: DiscreteFilter | None, testbed) -> DiscreteFilter:
-    """The exported filter given, at the logs' (and the loop's) rate, else the model's discretised."""
+                      given: DiscreteFilter | None, testbed, include_delay: bool) -> DiscreteFilter:
+    """The exported filter given, at the logs' (and the loop's) rate, else the model's at the logs' rate."""
     if given is None:
-        assert model.reduced is not None
-        return discretize_reduced(model.reduced, fs_hz, prewarp_hz=prewarp_hz)
+        return model_filter(model, fs_hz, prewarp_hz=prewarp_hz, include_delay=include_delay)
     if prewarp_hz is not None:
         raise ParameterError("give either a filter or a prewarp frequency, not both (the filter has its own)")
     _check_filter_rate(given, fs_hz, "the logs")
@@ -455,54 +580,75 @@ def _filter_to_verify(model: ModelFile, fs_hz: float, prewarp_hz: float | None,
     return given
 
 
-def _compared(model: ModelFile, recording, tf: DiscreteFilter, smooth: int) -> _Comparison:
-    """The paper's Fig. 11: the ETFE of the logged position and of x - lfilter(b, a, F) (Eq. 5), and
-    the model's Gf and Gf - Ghat on the same bins."""
+def _compared(model: ModelFile, recording, tf: DiscreteFilter, measured: DiscreteFilter, smooth: int,
+              include_delay: bool) -> _Comparison:
+    """The paper's Fig. 11: the ETFE of the logged output and of y - lfilter(b, a, F) (Eq. 5) with the
+    measurement's filter, both as position, and the model's Gf and Gf - Ghat on the same bins."""
     from sysid.identification.etfe import etfe
 
     fs = float(recording.sample_rate_hz)
     F = np.array([t.force for t in recording.trials])
-    X = np.array([t.output for t in recording.trials])
+    Y = np.array([t.output for t in recording.trials])
+    options = {"smooth": smooth, "output_kind": recording.output_kind,
+               "intersample": recording.attrs.get("intersample", "zoh")}
     try:
-        raw = etfe(F, X, fs, smooth=smooth)
-        can = etfe(F, cancelled_positions(F, X, tf), fs, smooth=smooth)
+        raw = etfe(F, Y, fs, **options)
+        can = etfe(F, cancelled_positions(F, Y, measured), fs, **options)
     except InputError as exc:
         raise InputError(f"{', '.join(recording.sources) or 'log'}: {exc}") from None
     if not np.array_equal(raw.f_hz, can.f_hz):  # same force, same kept bins; guard anyway
-        raise InputError("internal: ETFE bins of the raw and the cancelled positions differ")
-    Gf, Gc = _model_curves(model, tf, raw.f_hz)
-    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc)
+        raise InputError("internal: ETFE bins of the raw and the cancelled outputs differ")
+    Gf, Gc = _model_curves(model, tf, raw.f_hz, include_delay)
+    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc, include_delay)
 
 
-def _model_curves(model: ModelFile, tf: DiscreteFilter, f_hz) -> tuple[np.ndarray, np.ndarray]:
+def _model_curves(model: ModelFile, tf: DiscreteFilter, f_hz, include_delay: bool) -> tuple[np.ndarray, np.ndarray]:
     """:func:`model_responses`, or NaN where the file holds no full model."""
     if model.full is None:
         nan = np.full(np.shape(f_hz), np.nan + 0j)
         return nan, nan
-    return model_responses(model, tf, f_hz)
+    return model_responses(model, tf, f_hz, include_delay=include_delay)
 
 
 def _band_of_interest(model: ModelFile, cmp: _Comparison, band_hz, stab: StabilityReport | None) -> _Band:
-    """``--band`` if given, else :func:`default_band` up to the ETFE's last bin; at least 3 bins in it."""
+    """``--band`` if given, else :func:`default_band` over the ETFE's bins; at least 3 bins in it."""
     f = cmp.f_hz
     if band_hz is None:
         limits = [] if stab is None else [stab.frequency_standard_hz, stab.frequency_cancellation_hz]
-        (lo, hi), source = default_band(model, cmp.fs_hz, limit_hz=limits)
-        band = _Band((lo, min(hi, float(f[-1]))), source)
+        (lo, hi), source = default_band(model, cmp.fs_hz, limit_hz=limits, f_data_hz=(float(f[0]), float(f[-1])))
+        band = _Band((lo, hi), source)
     else:
-        band = _Band(band_hz, "--band")
-    n_in = int(np.sum((f >= band.hz[0]) & (f <= band.hz[1])))
+        band = _Band(band_hz, "--band", given=True)
+    _enough_bins(cmp, band.hz)
+    return band
+
+
+def _enough_bins(cmp: _Comparison, band_hz) -> int:
+    f = cmp.f_hz
+    n_in = int(np.sum((f >= band_hz[0]) & (f <= band_hz[1])))
     if n_in < 3:
         raise InputError(
-            f"only {n_in} ETFE bin(s) with input energy lie in the band {band.hz[0]:g}-{band.hz[1]:g} Hz "
+            f"only {n_in} ETFE bin(s) with input energy lie in the band {band_hz[0]:g}-{band_hz[1]:g} Hz "
             f"(bins from {f[0]:.3g} to {f[-1]:.4g} Hz every {cmp.df_hz:.3g} Hz); widen the band or excite it"
         )
-    return band
+    return n_in
+
+
+def _figures(cmp: _Comparison, att_model, att_data, band_hz, source: str, has_model: bool) -> BandFigures:
+    sel = (cmp.f_hz >= band_hz[0]) & (cmp.f_hz <= band_hz[1])
+    nan = float("nan")
+    return BandFigures(
+        band_hz=(float(band_hz[0]), float(band_hz[1])), source=source,
+        model_min=float(np.min(att_model[sel])) if has_model else nan,
+        model_median=float(np.median(att_model[sel])) if has_model else nan,
+        data_min=float(np.min(att_data[sel])), data_median=float(np.median(att_data[sel])), n_bins=int(sel.sum()),
+    )
 
 
 def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter, stab: StabilityReport | None,
             *, n_trials: int) -> VerifyResult:
-    """The attenuations summarised over the band and at the mode, the warnings, the model on a grid."""
+    """The attenuations summarised over the band, the fit band and at the mode, the warnings, the
+    model on a grid."""
     lo, hi = band.hz
     in_band = (cmp.f_hz >= lo) & (cmp.f_hz <= hi)
     fb = cmp.f_hz[in_band]
@@ -511,8 +657,17 @@ def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter,
     f_mode = model.structural_resonance_hz
     mode_in_band = f_mode is not None and f_mode != 0 and lo <= f_mode <= hi
     has_model = model.full is not None
+    figures = _figures(cmp, att_model, att_data, band.hz, band.source, has_model)
+    fit = None
+    try:
+        fit_hz, fit_source = fit_band(model, cmp.fs_hz)
+        fit_hz = (fit_hz[0], min(fit_hz[1], float(cmp.f_hz[-1])))
+        if np.sum((cmp.f_hz >= fit_hz[0]) & (cmp.f_hz <= fit_hz[1])) >= 3:
+            fit = _figures(cmp, att_model, att_data, fit_hz, fit_source, has_model)
+    except InputError:  # no fit band and no resonance to centre one on
+        fit = None
     grid = np.geomspace(max(cmp.f_hz[0], 0.1), min(cmp.f_hz[-1], cmp.fs_hz / 2 * 0.999), MODEL_GRID_POINTS)
-    g_raw, g_can = _model_curves(model, tf, grid)
+    g_raw, g_can = _model_curves(model, tf, grid, cmp.include_delay)
     return VerifyResult(
         band_hz=(float(lo), float(hi)),
         band_source=band.source,
@@ -524,10 +679,10 @@ def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter,
         model_cancelled=cmp.model_cancelled,
         attenuation_data=att_data,
         attenuation_model=att_model,
-        model_min=float(np.min(att_model[in_band])) if has_model else float("nan"),
-        model_median=float(np.median(att_model[in_band])) if has_model else float("nan"),
-        data_min=float(np.min(att_data[in_band])),
-        data_median=float(np.median(att_data[in_band])),
+        model_min=figures.model_min,
+        model_median=figures.model_median,
+        data_min=figures.data_min,
+        data_median=figures.data_median,
         model_at_mode=_window_median(fb, att_model[in_band], f_mode) if mode_in_band else None,
         data_at_mode=_window_median(fb, att_data[in_band], f_mode) if mode_in_band else None,
         n_band_bins=int(in_band.sum()),
@@ -538,13 +693,15 @@ def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter,
         warnings=tuple(_warnings(model, cmp, in_band, band, stab)),
         stability=stab,
         n_trials=n_trials,
+        fit_band=fit,
+        band_given=band.given,
     )
 
 
 def _warnings(model: ModelFile, cmp: _Comparison, in_band: np.ndarray, band: _Band,
               stab: StabilityReport | None) -> list[str]:
-    """Where, inside the band, the cancellation reverses Eq. 6 or amplifies (model, then data), a
-    loop it destabilises, a structural mode outside the band (module docstring)."""
+    """Where, anywhere in the band, the cancellation reverses Eq. 6 or amplifies (model, then data),
+    a loop it destabilises, a structural mode outside the band (module docstring)."""
     warnings = []
     checks = [("data", cmp.data_raw, cmp.data_cancelled)]
     if model.full is None:
@@ -559,9 +716,13 @@ def _warnings(model: ModelFile, cmp: _Comparison, in_band: np.ndarray, band: _Ba
                 f"{who}: the cancellation over-estimates the response so that Eq. 6 changes sign "
                 f"(Re((Gf - Ghat)/Gf) < 0) at {_describe(over)}"
             )
-        amp = frequency_ranges(fb, attenuation(raw, cancelled)[in_band] < 1)
+        att = attenuation(raw, cancelled)[in_band]
+        amp = frequency_ranges(fb, att < 1)
         if amp:
-            warnings.append(f"{who}: the cancellation amplifies the loop (attenuation < 1) at {_describe(amp)}")
+            worst = int(np.argmin(att))
+            warnings.append(f"{who}: the cancellation amplifies the loop (attenuation < 1) at {_describe(amp)} "
+                            f"(down to {att[worst]:.2g}, a {1 / att[worst]:.2g}-fold amplification, at "
+                            f"{fb[worst]:.4g} Hz)")
     if stab is not None and np.isfinite(stab.ratio) and stab.ratio < 1:
         warnings.append(
             f"loop: cancellation lowers the largest stable force-feedback gain from "

@@ -236,11 +236,55 @@ def test_amplification_warning_near_the_antiresonance(ideal_log):
 # ----------------------------------------------------------------------------------------- bands
 
 
-def test_default_band_comes_from_the_reduced_model_then_the_mode(ideal_log):
+def test_default_band_spans_the_data_or_ends_at_the_loops_crossover(ideal_log):
+    """Issue 12: the loop lives from the lowest frequency with data up to its crossover; the fit band's
+    figures are reported beside (the reduced model's band_hz, else [2/3, 3/2] x the mode)."""
     res = verify(model_file(reduced_band_hz=[50.0, 150.0]), ideal_log)
-    assert res.band_hz == (50.0, 150.0) and "band_hz" in res.band_source
+    assert res.band_hz == (res.f_hz[0], res.f_hz[-1]) and "lowest frequency with data" in res.band_source
+    assert res.fit_band.band_hz == (50.0, 150.0) and "band_hz" in res.fit_band.source
+    sel = (res.f_hz >= 50.0) & (res.f_hz <= 150.0)
+    assert res.fit_band.data_median == pytest.approx(float(np.median(res.attenuation_data[sel])))
     res = verify(model_file(), ideal_log)
-    np.testing.assert_allclose(res.band_hz, (F_MODE * 2 / 3, F_MODE * 1.5), rtol=1e-12)
+    np.testing.assert_allclose(res.fit_band.band_hz, (F_MODE * 2 / 3, F_MODE * 1.5), rtol=1e-12)
+    looped = verify(model_file(), ideal_log, testbed=DEFAULT_TESTBED)
+    s = looped.stability
+    top = 1.2 * max(s.frequency_standard_hz, s.frequency_cancellation_hz)
+    assert looped.band_hz == (res.f_hz[0], pytest.approx(top)) and "crossover" in looped.band_source
+    assert looped.to_dict()["attenuation"]["fit_band"]["band_hz"] == list(res.fit_band.band_hz)
+
+
+def test_plain_fit_warns_of_the_amplification_near_the_antiresonance_by_default(tmp_path, fixture_log):
+    """Issue 12: the plain fit amplifies the internal loop about fivefold near the 38 Hz antiresonance,
+    outside its fit band; the default band must see it (model and data alike)."""
+    model = tmp_path / "model.json"
+    assert CliRunner().invoke(cli, ["fit", str(FIXTURE), "-o", str(model)]).exit_code == 0
+    res = verify(load_model(model), fixture_log, testbed=DEFAULT_TESTBED)
+    for who in ("model", "data"):
+        amp = next(w for w in res.warnings if w.startswith(f"{who}: the cancellation amplifies"))
+        at = float(amp.split(" at ")[-1].split(" Hz")[0])
+        assert 33.0 <= at <= 43.0, amp  # the antiresonance sqrt((km+ku)/(mh+mhand))/2pi = 38 Hz (data/README.md)
+        fold = float(amp.split("a ")[-1].split("-fold")[0])
+        assert fold >= 4.0, amp
+    assert res.fit_band.data_min > 1.0  # in its fit band the model does not amplify
+
+
+def test_velocity_log_gives_the_position_logs_attenuation(ideal_log):
+    """verify reads what fit reads: a velocity log (the same master, the same force, its exact sampled
+    velocity) gives the attenuation of the position log, the prediction sampled as that sensor measures."""
+    from scipy.signal import cont2discrete, dlsim
+
+    A, B, _, _ = TRUTH.state_space()
+    F = ideal_log.trials[0].force
+    Ad, Bd, Cd, Dd, _ = cont2discrete((A, B[:, :1], np.array([[0.0, 1.0, 0.0, 0.0]]), np.zeros((1, 1))), 1 / FS)
+    _, v, _ = dlsim((Ad, Bd, Cd, Dd, 1 / FS), F)
+    vel = Recording((Trial("t1", F, v[:, 0]),), FS, output_kind="velocity")
+    pos = verify(model_file(), ideal_log, band_hz=(50.0, 100.0))
+    got = verify(model_file(), vel, band_hz=(50.0, 100.0))
+    # 2 %: the two ETFEs differ by their leakage correction of an unsettled record (the velocity's
+    # transient is not the position's), not by the cancellation.
+    np.testing.assert_allclose(got.data_at_mode, pos.data_at_mode, rtol=0.02)
+    np.testing.assert_allclose(got.data_median, pos.data_median, rtol=0.02)
+    assert got.model_at_mode == pytest.approx(pos.model_at_mode, rel=1e-12)  # the model side is the same
 
 
 @pytest.mark.parametrize("band, fragment", [((100.0, 50.0), "band_hz = (100, 50) Hz is empty"),
@@ -320,9 +364,12 @@ def test_cli_json_contract_plot_and_min_attenuation(tmp_path, short_log):
         assert key in d["attenuation"]
     for key in ("lambda_max_standard", "lambda_max_cancellation", "ratio"):
         assert isinstance(d["stability"][key], float)
-    assert isinstance(d["warnings"], list) and d["check"] == {"min_attenuation": 1.5, "passed": True}
+    fit = d["attenuation"]["fit_band"]
+    assert isinstance(d["warnings"], list) and d["check"] == {"min_attenuation": 1.5, "passed": True,
+                                                              "band_hz": fit["band_hz"],
+                                                              "data_median": fit["data_median"]}
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    median = d["attenuation"]["data_median"]
+    median = fit["data_median"]  # --min-attenuation checks the fit band (without --band)
 
     # Above the measured median: exit 1 with a clear message, outputs still written (for CI logs).
     res = run("verify", model, short_log, "--loop", TESTBED_JSON, "--json", js, "--min-attenuation", median * 1.01,
@@ -347,12 +394,14 @@ def test_cli_refuses_existing_outputs_and_bad_band_before_work(tmp_path, short_l
     assert res.exit_code == 1 and "Nyquist (2500 Hz)" in res.output
 
 
-def test_cli_refuses_velocity_logs(tmp_path):
+def test_cli_refuses_an_exported_filter_on_a_velocity_log(tmp_path):
     force = swept_sine(SweepDesign(duration_s=0.5)).force_n
     log = tmp_path / "vel.h5"
     write_log(log, {"t": (force, np.cumsum(force) * 1e-6)}, sample_rate_hz=FS, output_kind="velocity")
-    res = run("verify", write_model(tmp_path / "m.json"), log)
-    assert res.exit_code == 1 and "position logs" in res.output
+    model = write_model(tmp_path / "m.json")
+    assert run("export", model, "-o", tmp_path / "f.json").exit_code == 0
+    res = run("verify", model, log, "--filter", tmp_path / "f.json")
+    assert res.exit_code == 1 and "verify without --filter" in res.output
 
 
 def test_cli_verifies_an_exported_filter_and_checks_its_rate(tmp_path, short_log):
@@ -380,3 +429,63 @@ def test_log_without_excitation_is_refused_naming_the_file(tmp_path):
     res = run("verify", write_model(tmp_path / "m.json"), log, "--json", tmp_path / "v.json")
     assert res.exit_code == 1 and str(log) in res.output and "constant" in res.output
     assert not (tmp_path / "v.json").exists()
+
+
+# ------------------------------------------------------------------- held-out trials against the truth
+
+
+def _held_out(tmp_path, log: Path, fit_args=()):
+    """Fit on all but the last trial of ``log`` (through the CLI), return (model, recording of the last)."""
+    rec = read_log(log)
+    fit_log, check_log = tmp_path / "fit.h5", tmp_path / "check.h5"
+    write_log(fit_log, {t.name: (t.force, t.output) for t in rec.trials[:-1]}, sample_rate_hz=rec.sample_rate_hz,
+              output_kind=rec.output_kind)
+    write_log(check_log, {rec.trials[-1].name: (rec.trials[-1].force, rec.trials[-1].output)},
+              sample_rate_hz=rec.sample_rate_hz, output_kind=rec.output_kind)
+    model = tmp_path / "model.json"
+    res = CliRunner().invoke(cli, ["fit", str(fit_log), "-o", str(model), *fit_args])
+    assert res.exit_code == 0, res.output
+    return load_model(model), read_log(check_log)
+
+
+def _truth_attenuation_at_mode(testbed, result, output_kind: str, prediction) -> float:
+    """|H| / |H - P| at the mode (median over the bins within +-5 %), independent of the data: H the testbed's true
+    response as its log measures it (zero-order hold, drive pole, latency, sensor high-pass; divided
+    by (j w)^n), P the prediction verify subtracted, as the same sensor measures it."""
+    from sysid.models import MeasurementChain
+    from sysid.sampled import zoh_response
+
+    fs = result.filter.sample_rate_hz
+    f_mode = result.structural_hz
+    f = result.f_hz[np.abs(result.f_hz - f_mode) <= 0.05 * f_mode]  # the bins verify's figure is the median of
+    drive, sensor = testbed.drive, testbed.sensor
+    chain = MeasurementChain(drive_pole_hz=None if drive is None else drive.pole_hz,
+                             highpass_hz=None if sensor is None else sensor.highpass_hz,
+                             highpass_order=1 if sensor is None else sensor.highpass_order)
+    n = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
+    H = zoh_response(*chain.apply(*testbed.master_model().tf()), f, fs,
+                     delay_s=0.0 if sensor is None else sensor.latency_s, output_order=n)
+    return float(np.median(np.abs(H) / np.abs(H - prediction(f))))
+
+
+@pytest.mark.parametrize("log, testbed_name, fit_args", [
+    ("paper-testbed.h5", "default", ()),
+    # End to end on the realistic rig (velocity sensor, drive pole, latency, AC coupling): the lead
+    # re-checks the figures once the fit models that chain.
+    ("realistic-rig.h5", "realistic", ("--delay",)),
+])
+def test_held_out_trial_attenuation_matches_the_truth(tmp_path, log, testbed_name, fit_args):
+    """Issue 11: verify on a trial the model was not fitted to reports a data-based attenuation within
+    20 % of the one computed from the testbed's true device and the same prediction (no data)."""
+    from sysid.cancellation.verify import measurement_filter
+    from sysid.io.testbed_file import load_testbed
+
+    model, check = _held_out(tmp_path, DATA / log, fit_args)
+    res = verify(model, check)
+    meas = measurement_filter(model, res.filter, check.output_kind)
+    n = {"position": 0, "velocity": 1, "acceleration": 2}[check.output_kind]
+    truth = _truth_attenuation_at_mode(load_testbed(testbed_name), res, check.output_kind,
+                                       lambda f: meas.response(f) / (2j * np.pi * f) ** n)
+    assert res.n_trials == 1
+    print(f"{log}: data-based {res.data_at_mode:.3f}, from the truth {truth:.3f}")
+    assert abs(res.data_at_mode / truth - 1) <= 0.20, (res.data_at_mode, truth)
