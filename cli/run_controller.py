@@ -88,9 +88,11 @@ def _default_lambdas(names, predicted) -> dict:
 
 
 def _cancel_filter(filter_path, testbed):
-    """(b, a, description) of the cancellation filter: the file's, or the default from the truth."""
+    """((b, a), description, warnings) of the cancellation filter: the file's, or the default from the
+    truth; a file's filter that does not match the testbed's master is warned about."""
     from sysid.cancellation.filter_design import default_cancellation_filter
     from sysid.errors import InputError
+    from sysid.teleoperation.device_testbed import filter_device_mismatch
 
     fs = testbed.loop.rate_hz
     if filter_path is not None:
@@ -101,8 +103,10 @@ def _cancel_filter(filter_path, testbed):
             raise InputError(
                 f"{filter_path}: sample_rate_hz = {filt.sample_rate_hz} differs from the loop rate {fs} Hz"
             )
-        return (filt.b, filt.a), f"{filter_path}"
-    return default_cancellation_filter(testbed)
+        mismatch = filter_device_mismatch(filt.reduced, testbed)
+        return (filt.b, filt.a), f"{filter_path}", [f"{filter_path}: {mismatch}"] if mismatch else []
+    ba, desc = default_cancellation_filter(testbed)
+    return ba, desc, []
 
 
 @click.command("run-controller")
@@ -184,9 +188,13 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
 
     testbed = load_testbed(testbed_path)
     fs = testbed.loop.rate_hz
+    from sysid.teleoperation.device_testbed import simulation_notes
+
     cancel_ba, cancel_desc = (None, None)
+    warnings = simulation_notes(testbed)
     if "cancellation" in names:
-        cancel_ba, cancel_desc = _cancel_filter(filter_path, testbed)
+        cancel_ba, cancel_desc, filter_warnings = _cancel_filter(filter_path, testbed)
+        warnings += filter_warnings
     elif filter_path is not None:
         raise ParameterError("--filter given but 'cancellation' is not among --compensators")
     bilateral = wall == "bilateral"
@@ -196,6 +204,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
     scenario.check(for_criterion=grid is not None)
     if cancel_desc:
         click.echo(f"cancellation filter: {cancel_desc}")
+    for text in warnings:
+        click.echo(f"warning: {text}", err=True)
     tunings = {
         "damping_ns_per_m": damping or DEFAULT_DAMPING_NS_PER_M,
         "command_cutoff_hz": command_cutoff or DEFAULT_COMMAND_CUTOFF_HZ,
@@ -219,6 +229,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
         "criterion": CRITERION_TEXT,
         "predicted_lambda_max": json_safe({nm: p.lambda_max for nm, p in predicted.items()}),
         "predicted_frequency_hz": json_safe({nm: p.frequency_hz for nm, p in predicted.items()}),
+        "warnings": list(warnings),
     }
 
     if grid is not None:

@@ -1,0 +1,69 @@
+"""``teleid testbed``: a simulated testbed of the user's own device, from its fitted model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from cli.common import TestbedSource, echo_notes, force_option
+
+
+@click.command()
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              metavar="TESTBED.json", help="Testbed file to write.")
+@click.option("--loop", "loop_path", type=TestbedSource(), default="default", show_default=True,
+              metavar="LOOP.json|NAME",
+              help="Slave, wall, loop rate and delay (a loop file or a bundled testbed's name).")
+@click.option("--name", default=None, help="The testbed's name (default: the output file's stem).")
+@click.option("--accept-poor", is_flag=True,
+              help="Use a full model whose quality.verdict is not 'good' (or that has none), with a warning.")
+@force_option
+def testbed(model, output, loop_path, name, accept_poor, force):
+    """Write TESTBED.json: the master and hand of MODEL.json's fitted full model, the loop of LOOP.json.
+
+    `teleid run-controller --testbed TESTBED.json` then simulates the identified device. The masses
+    line up with MODEL.json's: master.handle_mass is the fitted handle_mass (handle and hand), with
+    user.mass = 0; the fitted delay and drive pole become sensor.latency_s and drive.pole_hz.
+    """
+    from cli.common import command_line
+    from sysid.errors import InputError
+    from sysid.io.atomic import check_outputs
+    from sysid.io.model_file import load_model
+    from sysid.io.provenance import provenance
+    from sysid.io.testbed_file import load_loop, write_testbed
+    from sysid.teleoperation.device_testbed import simulation_notes, testbed_from_model
+
+    check_outputs([output], force=force)
+    mf = load_model(model)
+    if mf.full is None:
+        raise InputError(f"{model}: holds no full model (section 'full' is null): a testbed needs the master's "
+                         "two-mass model; refit with --model full or both")
+    warnings = []
+    if mf.full_verdict != "good":
+        why = ("has no quality.verdict (written by an older teleid: refit it with this teleid)"
+               if mf.full_verdict is None else f"has quality.verdict {mf.full_verdict!r}")
+        if not accept_poor:
+            raise InputError(f"{model}: the full model {why}; a testbed from it may simulate another device. "
+                             "Fix the identification, or use it anyway with --accept-poor")
+        warnings.append(f"{model}: the full model {why}; used because of --accept-poor")
+    loop = load_loop(loop_path)
+    echo_notes(loop.notes)
+    tb = testbed_from_model(mf.full, loop.testbed, chain=mf.full_chain, name=name or output.stem)
+    warnings += simulation_notes(tb)
+    source = {"model": str(model), "loop": str(loop_path), "full_parameters": mf.full.parameters(),
+              "mapping": "master.handle_mass = the fitted handle_mass (handle and hand), user.mass = 0; "
+                         "master_model() is the fitted full model",
+              "provenance": provenance(command_line(), model=str(model), loop=str(loop_path))}
+    write_testbed(output, tb, extra={"source": source}, force=force)
+    modes = ", ".join(f"{f:.4g} Hz" for f in tb.master_model().resonances_hz())
+    click.echo(f"Testbed {tb.name!r} from {model}: master modes {modes}; slave, wall and loop from {loop.source} "
+               f"({tb.loop.rate_hz:g} Hz, delay {tb.loop.delay_samples})")
+    p = tb.master
+    click.echo(f"  motor {p.motor_mass:.4g} kg, handle and hand {p.handle_mass:.4g} kg, transmission "
+               f"{p.transmission_stiffness:.4g} N/m, {p.transmission_damping:.4g} N s/m; hand {tb.user.stiffness:.4g} "
+               f"N/m, {tb.user.damping:.4g} N s/m")
+    click.echo(f"Wrote {output}")
+    for text in warnings:
+        click.echo(f"warning: {text}", err=True)

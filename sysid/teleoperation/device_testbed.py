@@ -1,0 +1,126 @@
+"""A simulated testbed of the user's own device, from its fitted model, and the checks a simulation warns with.
+
+``teleid testbed MODEL.json --loop LOOP.json`` writes a testbed whose master and hand are the fitted
+full model (paper Fig. 7a) and whose slave, wall, rate and delay are the loop file's, so that
+``teleid run-controller --testbed`` simulates the identified device with the user's own slave and
+wall instead of the bundled 72 Hz master.
+
+The masses line up key by key. The fitted ``handle_mass`` is the handle *and the hand* moving with it
+(the fit cannot tell them apart); the testbed's ``master.handle_mass`` excludes the hand's
+``user.mass``, and :meth:`sysid.testbed.Testbed.master_model` adds them back. The testbed of a fitted
+device therefore has
+
+==================================  ====================================================
+MODEL.json ``full.parameters``       TESTBED.json
+==================================  ====================================================
+``motor_mass``                       ``master.motor_mass``
+``handle_mass`` (handle + hand)      ``master.handle_mass``, with ``user.mass`` = 0
+``transmission_stiffness``           ``master.transmission_stiffness``
+``transmission_damping``             ``master.transmission_damping``
+``user_stiffness``                   ``user.stiffness``
+``user_damping``                     ``user.damping``
+``delay_s`` (fitted)                 ``sensor.latency_s``
+``drive_pole_hz`` (fitted)           ``drive.pole_hz``
+==================================  ====================================================
+
+so ``testbed.master_model()`` is the fitted model exactly. What a fit does not see (encoder step,
+DAC step, actuator noise, force limit, the hand's drift) is the loop file's (default: the bundled
+testbed's); friction and backlash are zero (the fitted model is linear).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from sysid.models import FullModel, MeasurementChain, ReducedModel
+from sysid.testbed import DriveParams, SensorParams, Testbed
+
+__all__ = ["FILTER_RESONANCE_TOLERANCE", "filter_device_mismatch", "simulation_notes",
+           "testbed_from_model"]
+
+# A cancellation model whose resonance is this far from the testbed's structural mode (relative) was
+# not identified on it: a loop tuning moves it by a few per cent (data/paper-testbed.h5: 71 Hz for a
+# 72 Hz mode). Its mass is no test: the fit's is the mode's modal mass, the tuning's can be half of it.
+FILTER_RESONANCE_TOLERANCE = 0.15
+
+
+def testbed_from_model(full: FullModel, loop: Testbed, *, chain: MeasurementChain | None = None,
+                       name: str = "fitted") -> Testbed:
+    """The testbed whose master and hand are ``full`` and whose slave, wall and loop are ``loop``'s.
+
+    Parameters
+    ----------
+    full : FullModel
+        The fitted full model (MODEL.json ``full``).
+    loop : Testbed
+        Gives ``slave``, ``environment``, ``loop`` and the unfitted master properties (encoder, DAC,
+        actuator noise, force limit, the hand's drift); e.g. :func:`sysid.io.testbed_file.load_loop`'s.
+    chain : MeasurementChain, optional
+        The fitted delay and drive pole, written as ``sensor.latency_s`` and ``drive.pole_hz``
+        (played by ``teleid record``; see :func:`simulation_notes` for the loop simulation).
+    name : str
+
+    Returns
+    -------
+    Testbed
+        ``master_model() == full`` (module docstring's mapping).
+
+    Examples
+    --------
+    >>> from sysid.teleoperation.device_testbed import testbed_from_model
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> fitted = DEFAULT_TESTBED.master_model()
+    >>> tb = testbed_from_model(fitted, DEFAULT_TESTBED)
+    >>> tb.master_model() == fitted, tb.master.handle_mass, tb.user.mass
+    (True, 0.33, 0.0)
+    """
+    p = full.parameters()
+    master = replace(loop.master, motor_mass=p["motor_mass"], handle_mass=p["handle_mass"],
+                     transmission_stiffness=p["transmission_stiffness"],
+                     transmission_damping=p["transmission_damping"], coulomb_friction=0.0, backlash=0.0)
+    user = replace(loop.user, stiffness=p["user_stiffness"], damping=p["user_damping"], mass=0.0)
+    chain = chain or MeasurementChain()
+    drive = None if chain.drive_pole_hz is None else DriveParams(pole_hz=chain.drive_pole_hz)
+    sensor = None if chain.delay_s == 0 else SensorParams(latency_s=chain.delay_s)
+    return Testbed(master=master, user=user, slave=loop.slave, environment=loop.environment, loop=loop.loop,
+                   name=name, drive=drive, sensor=sensor)
+
+
+def filter_device_mismatch(reduced: ReducedModel | None, testbed: Testbed) -> str | None:
+    """Why a cancellation filter looks identified on another device than ``testbed``'s master, or None.
+
+    Compares the filter's reduced model (Eq. 7), which captures the structural mode, with the
+    testbed's true master: its resonance with the master's highest mode, within
+    :data:`FILTER_RESONANCE_TOLERANCE`.
+    """
+    if reduced is None:
+        return None
+    modes = testbed.master_model().resonances_hz()
+    if not modes:
+        return None
+    f_true, f_fit = modes[-1], reduced.resonance_hz
+    if abs(f_fit / f_true - 1) <= FILTER_RESONANCE_TOLERANCE:
+        return None
+    return (f"the cancellation filter's model resonates at {f_fit:.4g} Hz, testbed {testbed.name!r}'s master at "
+            f"{f_true:.4g} Hz (more than {FILTER_RESONANCE_TOLERANCE:.0%} apart): it was fitted on another device, "
+            "so this simulation does not predict that device (simulate it with `teleid testbed MODEL.json -o "
+            "TESTBED.json` and --testbed TESTBED.json)")
+
+
+def simulation_notes(testbed: Testbed) -> list[str]:
+    """Warnings for what the contact simulation and its linear prediction leave out of ``testbed``.
+
+    The loop simulation (:mod:`sysid.teleoperation.simulate`) and the Nyquist prediction model the
+    master as ``master_model()`` with the loop's own delay; a testbed's ``drive`` (pole, saturation)
+    and ``sensor`` (latency, kind, high-pass) sections describe the identification rig that
+    ``teleid record`` plays, and are not simulated here.
+    """
+    left_out = []
+    if testbed.drive is not None and testbed.drive.pole_hz is not None:
+        left_out.append(f"drive pole {testbed.drive.pole_hz:g} Hz")
+    if testbed.sensor is not None and testbed.sensor.latency_s:
+        left_out.append(f"latency {testbed.sensor.latency_s * 1e3:.4g} ms")
+    if not left_out:
+        return []
+    return [f"testbed {testbed.name!r} has a {' and a '.join(left_out)}, which the contact simulation and its "
+            "prediction do not model (teleid record plays them): its limits are those of the master without them"]

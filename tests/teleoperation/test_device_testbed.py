@@ -1,0 +1,118 @@
+"""A testbed of the user's own device: fit -> `teleid testbed` -> `teleid run-controller` predicts and
+simulates that device, not the bundled 72 Hz master; a filter from another device is warned about."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli.main import cli
+from sysid.identification.excitation import SweepDesign, swept_sine
+from sysid.io.logs import write_log
+from sysid.io.testbed_file import load_testbed, write_testbed
+from sysid.models import MeasurementChain, ReducedModel
+from sysid.simulated_rig import simulate_master
+from sysid.teleoperation.device_testbed import filter_device_mismatch, simulation_notes, testbed_from_model
+from sysid.teleoperation.internal_loop import lambda_max
+from sysid.testbed import DEFAULT_TESTBED as D
+from tests.verdicts import with_verdict
+
+# Three devices of different modes beside the bundled one (structural 72 Hz, hand 3 Hz), all with
+# the bundled slave, wall and loop.
+DEVICES = {
+    "stiff-cable": replace(D, name="stiff-cable", master=replace(D.master, transmission_stiffness=42000.0)),
+    "soft-cable": replace(D, name="soft-cable", master=replace(D.master, transmission_stiffness=8000.0,
+                                                                handle_mass=0.1)),
+    "heavy-motor": replace(D, name="heavy-motor",
+                           master=replace(D.master, motor_mass=0.3, transmission_stiffness=30000.0),
+                           user=replace(D.user, stiffness=400.0, damping=8.0)),
+}
+
+
+def run(*args):
+    res = CliRunner().invoke(cli, [str(a) for a in args])
+    assert res.exit_code == 0, res.output
+    return res
+
+
+def test_the_testbed_of_a_fitted_model_is_that_model_with_the_loops_slave_and_wall():
+    fitted = replace(D.master_model(), motor_mass=0.2, transmission_stiffness=30000.0)
+    loop = replace(D, slave=replace(D.slave, mass=0.05), loop=replace(D.loop, rate_hz=8000.0))
+    tb = testbed_from_model(fitted, loop, chain=MeasurementChain(delay_s=1e-3, drive_pole_hz=300.0))
+    assert tb.master_model() == fitted  # the masses line up: handle_mass includes the hand, user.mass = 0
+    assert tb.master.handle_mass == fitted.handle_mass and tb.user.mass == 0.0
+    assert (tb.slave, tb.environment, tb.loop) == (loop.slave, loop.environment, loop.loop)
+    assert tb.drive.pole_hz == 300.0 and tb.sensor.latency_s == 1e-3
+    assert len(simulation_notes(tb)) == 1 and "do not model" in simulation_notes(tb)[0]
+
+
+def test_a_filter_from_another_device_is_named():
+    own = ReducedModel.from_resonance(D.master.motor_mass, D.master_model().resonances_hz()[-1], 0.05)
+    assert filter_device_mismatch(own, D) is None
+    other = ReducedModel.from_resonance(0.12, 110.0, 0.05)
+    assert "fitted on another device" in filter_device_mismatch(other, D)
+
+
+@pytest.fixture(scope="module")
+def paper_sweep():
+    return swept_sine(SweepDesign())
+
+
+@pytest.mark.parametrize("name", list(DEVICES))
+def test_fit_testbed_run_controller_predicts_and_simulates_the_users_device(tmp_path, name, paper_sweep):
+    """Issue 12: the standard controller's predicted limit on the fitted device is within 15 % of the
+    limit computed on the true device with the same loop, the simulated one within 20 % of the
+    simulation of the true device.
+
+    The simulations use the wall that also pulls (--wall bilateral), the plant whose limit is the
+    loop's. On the one-sided wall the first failure is a bounce whose threshold is ragged for the
+    soft-cable device: stable and unstable gains alternate from lambda ~ 5 and the first unstable
+    one moves with the noise seed on the true device itself (4.5 with seed 1, 5.5 with seed 2;
+    7.5 on the fitted device), so no 20 % agreement can be asked of it there.
+    """
+    true = DEVICES[name]
+    rng = np.random.default_rng(7)
+    F = paper_sweep.force_n
+    trials = {f"t{i}": (F, simulate_master(true, F, paper_sweep.sample_rate_hz, rng=rng)) for i in range(3)}
+    log, model, fitted_tb, true_tb = (tmp_path / n for n in ("log.h5", "model.json", "fitted.json", "true.json"))
+    write_log(log, trials, sample_rate_hz=paper_sweep.sample_rate_hz)
+    run("fit", log, "-o", model)
+    res = run("testbed", with_verdict(model), "-o", fitted_tb, "--loop", "default")
+    assert "Wrote" in res.output
+    write_testbed(true_tb, true)
+    sweeps = {}
+    for which, path in (("fitted", fitted_tb), ("true", true_tb)):
+        out = tmp_path / f"{which}-sweep.json"
+        run("run-controller", "--testbed", path, "--compensators", "standard", "--sweep", "1:30:0.5", "--json", out,
+            "--wall", "bilateral")
+        sweeps[which] = json.loads(out.read_text())
+    truth = lambda_max(true.master_model(), true).lambda_max
+    predicted = sweeps["fitted"]["predicted_lambda_max"]["standard"]
+    assert abs(predicted / truth - 1) <= 0.15, (predicted, truth)
+    sim_fit, sim_true = sweeps["fitted"]["lambda_max"]["standard"], sweeps["true"]["lambda_max"]["standard"]
+    assert sim_fit is not None and sim_true is not None
+    assert abs(sim_fit / sim_true - 1) <= 0.20, (sim_fit, sim_true)
+    # Not the bundled master's figures: the device's own.
+    assert abs(predicted / lambda_max(D.master_model(), D).lambda_max - 1) > 0.5
+    print(f"{name}: predicted {predicted:.3g} (true {truth:.3g}), simulated {sim_fit:g} (true device {sim_true:g})")
+
+
+def test_run_controller_warns_when_the_filter_was_fitted_on_another_device(tmp_path):
+    from sysid.cancellation.filter_design import discretize_reduced
+    from sysid.io.filter_file import write_filter
+
+    filt = tmp_path / "f.json"
+    write_filter(filt, discretize_reduced(ReducedModel.from_resonance(0.12, 110.0, 0.05), 5000.0))
+    res = CliRunner().invoke(cli, ["run-controller", "--filter", str(filt), "--compensators", "standard,cancellation",
+                                   "--lambda", "2", "--duration", "0.2", "--json", str(tmp_path / "r.json")])
+    assert res.exit_code == 0, res.output
+    assert "warning: " in res.output and "fitted on another device" in res.output
+    assert any("another device" in w for w in json.loads((tmp_path / "r.json").read_text())["warnings"])
+    fitted = tmp_path / "tb.json"
+    write_testbed(fitted, DEVICES["stiff-cable"])
+    res = CliRunner().invoke(cli, ["run-controller", "--testbed", str(fitted), "--filter", str(filt),
+                                   "--compensators", "cancellation", "--lambda", "2", "--duration", "0.2"])
+    assert res.exit_code == 0 and "another device" not in res.output  # 110 Hz: that device's own mode
+    assert load_testbed(fitted) == DEVICES["stiff-cable"]
