@@ -55,10 +55,53 @@ def prediction(rc_path, rel_tol):
         f"{c} {d['lambda_max'][c]} / {d['predicted_lambda_max'][c]:.1f}" for c in d["lambda_max"]))
 
 
+def structural(model_path, testbed, rel_tol):
+    """The fitted structural (highest) resonance within rel_tol of the testbed's true one."""
+    from sysid.io.testbed_file import load_testbed
+
+    truth = load_testbed(testbed).master_model().resonances_hz()[-1]
+    fitted = json.loads(open(model_path).read())["full"]["resonances_hz"][-1]
+    err = abs(fitted / truth - 1)
+    assert err <= float(rel_tol), f"{model_path}: structural resonance {fitted:.3f} Hz is {err:.1%} from {truth:.3f} Hz"
+    print(f"ok: {model_path} structural resonance {fitted:.3f} Hz, truth {truth:.3f} Hz ({err:.2%})")
+
+
+def attenuation_truth(verify_path, model_path, testbed, log_path, rel_tol):
+    """verify's data-based attenuation at the mode against |H| / |H - P| from the testbed's truth: H the
+    true device as its log measures it (ZOH, drive pole, latency, high-pass; divided by (j w)^n), P
+    the prediction verify subtracted, on the log's bins within +-5 % of the mode; no data involved."""
+    from sysid.cancellation.filter_design import model_filter
+    from sysid.cancellation.verify import MODE_WINDOW, measurement_filter
+    from sysid.identification.etfe import etfe_from_recording
+    from sysid.io.logs import read_log
+    from sysid.io.model_file import load_model
+    from sysid.io.testbed_file import load_testbed
+    from sysid.models import MeasurementChain
+    from sysid.sampled import zoh_response
+
+    a = json.loads(open(verify_path).read())["attenuation"]
+    tb, model, rec = load_testbed(testbed), load_model(model_path), read_log(log_path)
+    fs = rec.sample_rate_hz
+    f_bins = etfe_from_recording(rec).f_hz
+    f = f_bins[np.abs(f_bins - a["structural_hz"]) <= MODE_WINDOW * a["structural_hz"]]
+    n = {"position": 0, "velocity": 1, "acceleration": 2}[rec.output_kind]
+    chain = MeasurementChain(drive_pole_hz=tb.drive.pole_hz if tb.drive else None,
+                             highpass_hz=tb.sensor.highpass_hz if tb.sensor else None,
+                             highpass_order=tb.sensor.highpass_order if tb.sensor else 1)
+    H = zoh_response(*chain.apply(*tb.master_model().tf()), f, fs,
+                     delay_s=tb.sensor.latency_s if tb.sensor else 0.0, output_order=n)
+    P = measurement_filter(model, model_filter(model, fs), rec.output_kind).response(f) / (2j * np.pi * f) ** n
+    truth = float(np.median(np.abs(H) / np.abs(H - P)))
+    data = a["data_at_mode"]
+    assert abs(data / truth - 1) <= float(rel_tol), f"data-based {data:.3f} vs {truth:.3f} from the truth"
+    print(f"ok: attenuation at the mode: data {data:.3f}, from the testbed's truth {truth:.3f}")
+
+
 def main(argv):
     cmd, *args = argv
     {"same-log": same_log, "resonances": resonances, "attenuation": attenuation,
-     "controller": controller, "prediction": prediction}[cmd](*args)
+     "controller": controller, "prediction": prediction, "structural": structural,
+     "attenuation-truth": attenuation_truth}[cmd](*args)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """``make demo``: the whole pipeline on the bundled simulated testbed, with plots and a report.
 
-Runs, in one process, exactly the commands a user would type (they are printed as they run):
+Runs, in one process, exactly the commands a user would type (they are printed as they run, and
+each file records its own as provenance):
 excite -> record -> fit (plain, and tuned to the loop) -> verify -> export -> run-controller
 (Fig. 12 at one gain, and the sweep of stable limits), then writes ``report.md`` with the table of
 limits and links to the four paper figures.
@@ -18,15 +19,14 @@ from pathlib import Path
 
 from cli.main import cli
 
-TESTBED = Path(__file__).resolve().parent.parent / "data" / "testbed.json"
-
-
 GRIP_STIFFNESS_SCALES = (0.5, 2.0)
 
 
 def _grip_testbed(out: Path, scale: float) -> Path:
-    """data/testbed.json with the hand's stiffness scaled (the user changed grip), written to ``out``."""
-    d = json.loads(TESTBED.read_text())
+    """The bundled testbed with the hand's stiffness scaled (the user changed grip), written to ``out``."""
+    from sysid.testbed import DEFAULT_TESTBED
+
+    d = DEFAULT_TESTBED.to_dict()
     d["user"]["stiffness"] *= scale
     d["name"] = f"{d.get('name', 'default')}-grip-x{scale:g}"
     path = out / f"testbed-grip-x{scale:g}.json"
@@ -50,7 +50,7 @@ def main(outdir: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     o = lambda name: str(out / name)  # noqa: E731
     f = ["--force"]
-    tb = str(TESTBED)
+    tb = "default"  # the bundled testbed by name (data/testbed.json), as a user types it anywhere
     run(["excite", "-o", o("sweep.h5"), "--csv", o("sweep.csv"), "--plot", o("excitation.png"), *f])
     run(["record", "-e", o("sweep.h5"), "-o", o("log.h5"), "--seed", "1", "--plot", o("fig9-record.png"), *f])
     run(["fit", o("log.h5"), "-o", o("model.json"), "--etfe-out", o("etfe.h5"), "--plot", o("fig10-fit.png"), *f])
@@ -67,8 +67,8 @@ def main(outdir: str) -> None:
          "--lambda", "8", "-o", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--sweep", "1:40:1",
          "--json", o("sweep.json"), *f])
-    run(["run-controller", "--testbed", tb, "--filter", o("filter-tuned.json"), "--compensators", "standard,cancellation",
-         "--sweep", "1:200:2", "--json", o("sweep-tuned.json"), *f])
+    run(["run-controller", "--testbed", tb, "--filter", o("filter-tuned.json"), "--compensators",
+         "standard,cancellation", "--sweep", "1:200:2", "--json", o("sweep-tuned.json"), *f])
     for scale in GRIP_STIFFNESS_SCALES:  # issue 5: the tuned filter with the hand half and twice as stiff
         grip = _grip_testbed(out, scale)
         run(["run-controller", "--testbed", str(grip), "--filter", o("filter-tuned.json"), "--compensators",
@@ -168,8 +168,9 @@ def write_report(out: Path) -> Path:
               "- Fig. 10, ETFE with the full and the reduced model: `fig10-fit.png`",
               "- Fig. 11, raw and cancelled response: `fig11-cancellation.png`",
               "- Fig. 12, slave position at hard contact with and without cancellation: `fig12-contact.png`",
-              "", "Warnings from verify:", ""]
-    lines += [f"- {w}" for w in ver.get("warnings", [])] or ["- none"]
+              "", "Warnings from verify (every verify the demo runs, over its whole band):", ""]
+    for name, v in (("plain fit", ver), ("tuned to loop", ver_t)):
+        lines += [f"- {name}: {w}" for w in v.get("warnings", [])] or [f"- {name}: none"]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
