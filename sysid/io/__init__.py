@@ -1,6 +1,6 @@
 """Every file format teleid reads or writes: one module per format holds its reader, its writer and its
 schema constant (logs, with ``matlab``, ``recording`` and ``hdf5``; ``excitation_file``, ``model_file``,
-``filter_file``, ``c_header``, ``etfe_file``, ``trace_file``, ``testbed_file``), beside ``atomic`` (safe
+``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``, ``trace_file``, ``testbed_file``), beside ``atomic`` (safe
 writes) and ``provenance``. Import from the modules.
 """
 
@@ -10,6 +10,7 @@ __all__ = [
     "etfe_file",
     "excitation_file",
     "filter_file",
+    "filter_mat",
     "hdf5",
     "logs",
     "matlab",

@@ -249,3 +249,33 @@ def test_prefix_from_the_file_name_and_refused_prefixes():
     for bad in ("2x", "a-b", "", "x" * 64):
         with pytest.raises(ParameterError, match="not a C identifier"):
             check_prefix(bad)
+
+
+@needs_cc
+def test_the_readme_c_example_feeds_the_filter_the_force_applied_this_tick(tmp_path, rng):
+    """README's C example compiles with a header of that prefix, and its filter sees the command of
+    LOOP_DELAY ticks ago (the force the motor applies this tick), not this tick's."""
+    import re
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    example = re.search(r"```c\n(#include \"axis_x.h\".*?)```", readme, re.S).group(1)
+    tf = discretize_reduced(truth_reduced(), 5000.0)
+    (tmp_path / "axis_x.h").write_text(c_header(tf, prefix="axis_x"))
+    driver = example + r"""
+#include <stdio.h>
+int main(void)
+{
+    double f_slave, x, f_cmd;
+    servo_start();
+    while (scanf("%lf", &f_slave) == 1) {
+        x = servo_tick(0.0, f_slave, 1.0, 1.0, &f_cmd);
+        printf("%.17g\n", -x); /* x_measured = 0: -x_cmd is the filter's output */
+    }
+    return 0;
+}
+"""
+    exe = build(tmp_path, (tmp_path / "axis_x.h").read_text(), driver.replace('"axis_x.h"', '"cancel.h"'))
+    f_slave = rng.standard_normal(500)
+    applied = np.concatenate([[0.0], -f_slave[:-1]])  # lambda = 1, one tick of delay
+    ref = lfilter(tf.b, tf.a, applied)
+    np.testing.assert_allclose(run_driver(exe, f_slave), ref, rtol=1e-12, atol=1e-12 * np.abs(ref).max())
