@@ -394,7 +394,8 @@ def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None
                                                sample_rate_hz=5000.0)))
         note = "model: the baseline's reduced fit (teleid fit not available)"
     filt, header = out / "filter.json", out / "cancel.h"
-    r = run_timed([*teleid_cmd(), "export", model, "-o", filt, "--c-header", header, "--force"])
+    r = run_timed([*teleid_cmd(), "export", model, "-o", filt, "--c-header", header, "--prefix", "teleid_cancel",
+                   "--accept-poor", "--force"])
     if not r.ok:
         return None, None, f"teleid export: {r.failure()}"
     return filt, header, note

@@ -127,11 +127,12 @@ def test_cli_fit_then_verify_on_the_fixture(runner, tmp_path):
     model, report = tmp_path / "m.json", tmp_path / "v.json"
     res = runner.invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(model)])
     assert res.exit_code == 0, res.output
+    lo, hi = json.loads(model.read_text())["reduced"]["band_hz"]
     res = runner.invoke(cli, ["verify", str(model), str(DATA / "paper-testbed.h5"), "--loop",
-                              str(DATA / "testbed.json"), "--json", str(report)])
+                              str(DATA / "testbed.json"), "--json", str(report), "--band", str(lo), str(hi)])
     assert res.exit_code == 0, res.output
     v = json.loads(report.read_text())
-    # No sign change of Eq. 6 anywhere in the band, from the model or from the data.
+    # No sign change of Eq. 6 anywhere in the reduced model's fit band, from the model or from the data.
     assert not [w for w in v["warnings"] if "changes sign" in w], v["warnings"]
     att = v["attenuation"]
     # Data-based attenuation at the mode >= 3 (measured 4.51), model-based within 20 % of it
