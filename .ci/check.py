@@ -25,7 +25,8 @@ def resonances(model_path, testbed_path, rel_tol):
     for f, t in zip(fitted, truth):
         err = abs(f / t - 1)
         assert err <= float(rel_tol), f"{model_path}: resonance {f:.3f} Hz is {err:.1%} from {t:.3f} Hz"
-    print(f"ok: {model_path} resonances {['%.3f' % f for f in fitted]} Hz within {float(rel_tol):.0%} of {testbed_path}")
+    listed = [f"{f:.3f}" for f in fitted]
+    print(f"ok: {model_path} resonances {listed} Hz within {float(rel_tol):.0%} of {testbed_path}")
 
 
 def attenuation(verify_path):

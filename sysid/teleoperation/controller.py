@@ -42,9 +42,9 @@ or a force beyond ``force_range_n``) latches a fault: from that tick on both for
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 
@@ -52,6 +52,10 @@ from sysid.errors import ParameterError
 from sysid.sampled import check_stable, tdf2_step
 from sysid.teleoperation.compensators import STANDARD, Compensation
 from sysid.testbed import Testbed
+
+# tdf2_step on the batch: coefficients, state and input are arrays over the batch, and the same
+# operations run element by element.
+_batch_tdf2_step = cast(Callable[..., np.ndarray], tdf2_step)
 
 __all__ = [
     "Controller",
@@ -437,7 +441,8 @@ class BatchController:
             return np.array([getattr(p, name) for p in params], dtype=float)
 
         self.lam = column("lam")
-        self._mu, self._kp, self._kd_fs, self._damping_fs = column("mu"), column("kp"), column("kd_fs"), column("damping_fs")
+        self._mu, self._kp = column("mu"), column("kp")
+        self._kd_fs, self._damping_fs = column("kd_fs"), column("damping_fs")
         self._limit, self._slave_limit = column("force_limit_n"), column("slave_force_limit_n")
         self._position_range, self._force_range = column("position_range_m"), column("force_range_n")
         self._force = _stacked([p.force_filter for p in params])
@@ -484,7 +489,8 @@ class BatchController:
             fs_n = np.where(live, fs_n, 0.0)
         xm_prev = xm if st.xm_prev is None else st.xm_prev
         lim = self._limit
-        F = -self.lam * tdf2_step(self._force[0], self._force[1], st.force_z, fs_n) - self._damping_fs * (xm - xm_prev)
+        F = (-self.lam * _batch_tdf2_step(self._force[0], self._force[1], st.force_z, fs_n)
+             - self._damping_fs * (xm - xm_prev))
         sat = np.abs(F) > lim
         if not all_live:
             sat &= live  # a faulted element commands zero: it is never clipped
@@ -499,10 +505,10 @@ class BatchController:
         else:
             applied = F
         if self._has_cancel:
-            xhat = tdf2_step(self._cancel[0], self._cancel[1], st.cancel_z, applied)
+            xhat = _batch_tdf2_step(self._cancel[0], self._cancel[1], st.cancel_z, applied)
         else:
             xhat = np.zeros(self.n)
-        xc = tdf2_step(self._command[0], self._command[1], st.command_z, self._mu * (xm - xhat))
+        xc = _batch_tdf2_step(self._command[0], self._command[1], st.command_z, self._mu * (xm - xhat))
         e = xc - xs
         e_prev = e if st.e_prev is None else st.e_prev
         slim = self._slave_limit

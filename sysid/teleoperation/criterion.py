@@ -28,7 +28,8 @@ dominant pole of ~0.005 or more.
 
 What the unilateral wall adds to the linear analysis
 ----------------------------------------------------
-With ``bilateral=True`` (a wall that also pulls: the plant of :mod:`sysid.teleoperation.internal_loop`) the simulated limits
+With ``bilateral=True`` (a wall that also pulls: the plant of :mod:`sysid.teleoperation.internal_loop`) the
+simulated limits
 of all five compensators agree with the Nyquist predictions within ~10 %. With the real, unilateral
 wall a second limit appears that no linear loop shows: at the strike, lam times the impact force
 (~2 N at 30 mm/s) saturates the motor at its 20 N limit and kicks the master and hand back by

@@ -32,7 +32,8 @@ __all__ = ["sweep", "SweepResult", "predicted_limits", "transparency", "Transpar
 
 def predicted_limits(testbed: Testbed, compensations: dict[str, Compensation], *,
                      mu: float = 1.0) -> dict[str, StabilityLimit]:
-    """lambda_max of each named compensation from the linear loop (:func:`sysid.teleoperation.internal_loop.lambda_max`),
+    """lambda_max of each named compensation from the linear loop
+    (:func:`sysid.teleoperation.internal_loop.lambda_max`),
     on the testbed's true master, with the same discrete delays and filters as the simulation."""
     master = testbed.master_model()
     return {name: lambda_max(master, testbed, mu=mu, compensation=c) for name, c in compensations.items()}

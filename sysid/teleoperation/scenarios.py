@@ -35,7 +35,8 @@ class ContactScenario:
 
     @property
     def long_enough(self) -> bool:
-        """Whether the run leaves the criterion (:mod:`sysid.teleoperation.gain_sweep`) its window after the hold starts."""
+        """Whether the run leaves the criterion (:mod:`sysid.teleoperation.gain_sweep`) its window after the
+        hold starts."""
         from sysid.teleoperation.criterion import CRITERION_SPAN_S
 
         return self.hold_start_s + CRITERION_SPAN_S <= self.duration_s

@@ -378,7 +378,8 @@ def test_cli_json_contract_plot_and_min_attenuation(tmp_path, short_log):
     assert "FAIL: data-based median attenuation" in res.output and "below --min-attenuation" in res.output
     assert json.loads(js.read_text())["check"]["passed"] is False
     # Exactly at the median passes (>=).
-    assert run("verify", model, short_log, "--loop", TESTBED_JSON, "--min-attenuation", median * (1 - 1e-9)).exit_code == 0
+    res = run("verify", model, short_log, "--loop", TESTBED_JSON, "--min-attenuation", median * (1 - 1e-9))
+    assert res.exit_code == 0
 
 
 def test_cli_refuses_existing_outputs_and_bad_band_before_work(tmp_path, short_log):

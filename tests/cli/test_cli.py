@@ -71,7 +71,8 @@ def test_record_writes_a_valid_log_deterministically(tmp_path):
     exc = tmp_path / "e.h5"
     assert runner.invoke(cli, ["excite", "-o", str(exc), "--duration", "0.5"]).exit_code == 0
     for name, seed in (("a", 5), ("b", 5), ("c", 6)):
-        r = runner.invoke(cli, ["record", "-e", str(exc), "-o", str(tmp_path / f"{name}.h5"), "--trials", "2", "--seed", str(seed)])
+        r = runner.invoke(cli, ["record", "-e", str(exc), "-o", str(tmp_path / f"{name}.h5"), "--trials", "2",
+                                "--seed", str(seed)])
         assert r.exit_code == 0, r.output
     a, b, c = (read_log(tmp_path / f"{n}.h5") for n in "abc")
     assert a.n_trials == 2 and a.sample_rate_hz == 5000.0

@@ -155,7 +155,8 @@ def _at(d, dotted):
 
 
 MODEL_CASES = _json_cases("model", "reduced.parameters", "mass")
-MODEL_CASES["full-model negative stiffness"] = _edited("model", lambda d: d["full"]["parameters"].__setitem__("transmission_stiffness", -5.0))
+MODEL_CASES["full-model negative stiffness"] = _edited(
+    "model", lambda d: d["full"]["parameters"].__setitem__("transmission_stiffness", -5.0))
 TESTBED_CASES = _json_cases("testbed", "master", "motor_mass")
 # The testbed contract (issue 2) names its sections, not a schema key: files other tools write may
 # omit it, so only a wrong schema is refused.
