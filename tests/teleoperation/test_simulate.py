@@ -332,7 +332,8 @@ def test_criterion_catches_a_static_runaway_held_by_saturation(rng):
     """Cancelling a hand half as stiff as the user's over-predicts the master's static compliance: the
     loop is a static positive feedback, unstable above lambda_max = -1/L1(1) = 1.07
     (sysid.teleoperation.internal_loop, at DC). Above it the press force runs away until both motors
-    saturate, and the run ends pressed and quiet: only the criterion's saturation clause tells it from a stable contact."""
+    saturate, and the run ends pressed and quiet: only the criterion's saturation clause tells it from a
+    stable contact."""
     true = TB.master_model()
     soft = tustin_ba(replace(true, user_stiffness=true.user_stiffness / 2), TB.loop.rate_hz)
     comp = compensation_for("cancellation", TB.loop.rate_hz, cancel_ba=soft)
