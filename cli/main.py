@@ -23,6 +23,7 @@ COMMANDS = {
     "verify": "cli.verify:verify",
     "export": "cli.export:export",
     "run-controller": "cli.run_controller:run_controller",
+    "testbed": "cli.testbed:testbed",
 }
 
 
@@ -32,6 +33,12 @@ def one_line(exc: BaseException) -> str:
 
 
 class LazyGroup(click.Group):
+    def parse_args(self, ctx, args):
+        from cli.common import ARGV_META_KEY
+
+        ctx.meta[ARGV_META_KEY] = list(args)  # what cli.common.command_line records as provenance
+        return super().parse_args(ctx, args)
+
     def list_commands(self, ctx):
         return sorted(COMMANDS)
 

@@ -11,6 +11,7 @@ from cli.main import cli
 from sysid import __version__
 from sysid.io.logs import read_log
 from tests.conftest import DATA, ROOT
+from tests.verdicts import with_verdict
 
 
 def test_version():
@@ -70,7 +71,8 @@ def test_record_writes_a_valid_log_deterministically(tmp_path):
     exc = tmp_path / "e.h5"
     assert runner.invoke(cli, ["excite", "-o", str(exc), "--duration", "0.5"]).exit_code == 0
     for name, seed in (("a", 5), ("b", 5), ("c", 6)):
-        r = runner.invoke(cli, ["record", "-e", str(exc), "-o", str(tmp_path / f"{name}.h5"), "--trials", "2", "--seed", str(seed)])
+        r = runner.invoke(cli, ["record", "-e", str(exc), "-o", str(tmp_path / f"{name}.h5"), "--trials", "2",
+                                "--seed", str(seed)])
         assert r.exit_code == 0, r.output
     a, b, c = (read_log(tmp_path / f"{n}.h5") for n in "abc")
     assert a.n_trials == 2 and a.sample_rate_hz == 5000.0
@@ -116,7 +118,7 @@ def test_fit_model_units_follow_the_log(tmp_path):
     u = json.loads(out.read_text())["units"]
     assert (u["position"], u["force"], u["mass"], u["stiffness"], u["damping"]) == \
         ("rad", "N m", "kg m^2", "N m/rad", "N m s/rad")
-    r = CliRunner().invoke(cli, ["export", str(out), "-o", str(tmp_path / "f.json")])
+    r = CliRunner().invoke(cli, ["export", str(with_verdict(out)), "-o", str(tmp_path / "f.json")])
     assert r.exit_code == 0, r.output
     assert "kg m^2" in r.output and "N m/rad" in r.output
     f = json.loads((tmp_path / "f.json").read_text())
