@@ -166,10 +166,44 @@ def zoh_response(num, den, f_hz, fs_hz: float, *, delay_s: float = 0.0, output_o
     if phi == 0.0 and np.trim_zeros(num, "f").size < den.size:
         H = tf_zoh_response(num, den, f, fs_hz) * zi**d
     else:
-        H = _modified_z_response(num, den, f, T, d, phi)
+        H = _modified_z_residues(num, den, f, T, d, phi)
+        if H is None:
+            H = _modified_z_response(num, den, f, T, d, phi)
     if output_order:
         H = H / (2j * np.pi * f) ** output_order
     return H
+
+
+def _modified_z_residues(num, den, f, T, d, phi) -> np.ndarray | None:
+    """The Notes' residue form of :func:`zoh_response`, or None for repeated poles or a pole at s = 0.
+
+    The fits evaluate it thousands of times: it needs one ``numpy.roots`` and no matrix exponential.
+    The feed-through D of a biproper G is split off first; the strictly proper rest has residues
+    r_i at its poles p_i."""
+    num = np.trim_zeros(num, "f")
+    if num.size == 0:
+        return np.zeros(f.size, dtype=complex)
+    feed = 0.0
+    if num.size >= den.size:
+        feed = num[0] / den[0]
+        num = np.trim_zeros(np.polysub(num, feed * den), "f")
+        if num.size == 0:
+            num = np.zeros(1)
+    poles = np.roots(den)
+    scale = max(float(np.max(np.abs(poles))), 1.0) if poles.size else 1.0
+    if poles.size == 0 or np.min(np.abs(poles)) < 1e-9 * scale:
+        return None
+    if poles.size > 1:
+        gaps = np.where(np.eye(poles.size, dtype=bool), np.inf, np.abs(poles[:, None] - poles[None, :]))
+        if np.min(gaps) < 1e-6 * scale:
+            return None
+    r = np.polyval(num, poles) / np.polyval(np.polyder(den), poles)
+    g0 = np.polyval(num, 0.0) / np.polyval(den, 0.0)
+    lam = np.exp(poles * T)
+    zi = np.exp(-2j * np.pi * f * T)
+    c = (r / poles) * lam ** (1.0 - phi)
+    inner = (1.0 - zi) * np.sum(c[None, :] / (1.0 - lam[None, :] * zi[:, None]), axis=1)
+    return zi ** (d + 1) * (feed + np.real(g0) + inner)
 
 
 def _modified_z_response(num, den, f, T, d, phi) -> np.ndarray:
