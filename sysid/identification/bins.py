@@ -32,6 +32,7 @@ __all__ = [
     "relative_rms",
     "select_bins",
     "trusted_bins",
+    "usable_bins",
 ]
 
 MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
@@ -80,6 +81,30 @@ def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
     ok &= np.isfinite(fr.raw_response)
     if fr.leakage != "periodic" and fr.record_samples:
         ok &= fr.f_hz >= 3 * fr.df_hz * (1 - 1e-9)
+    return ok
+
+
+MIN_POWER_FRACTION = 1e-3  # usable_bins: input power against the median of the upper half
+
+
+MAX_FRACTION_OF_RATE = 0.45  # usable_bins: the highest usable bin, as a fraction of the sample rate
+
+
+def usable_bins(fr: FrequencyResponse) -> np.ndarray:
+    """The bins that may steer a chain fit: :func:`trusted_bins` with input energy, below 0.45 fs.
+
+    Besides the trusted-bin rules (coherence >= 0.5 where defined, standard error <= 30 % of |G|,
+    at least 3 cycles per non-periodic record), a bin needs an input power of at least
+    :data:`MIN_POWER_FRACTION` of the median power of the better-excited half of the bins (a random
+    binary signal's spectral nulls, a sweep's unexcited ends, an AC-coupled sensor's dead band below
+    its corner, where the output is noise divided by a small input) and must lie below
+    :data:`MAX_FRACTION_OF_RATE` of the sample rate (an anti-alias filter's roll-off, the hold's
+    sinc null). A 30 % limit on the relative error, not 20 %: the antiresonance of a two-mass device
+    is small in |G| and noisy, and its bins are still where the full model's start comes from."""
+    ok = trusted_bins(fr)
+    power = fr.input_power
+    ok &= power >= MIN_POWER_FRACTION * np.median(power[power >= np.quantile(power, 0.5)])
+    ok &= fr.f_hz <= MAX_FRACTION_OF_RATE * fr.sample_rate_hz
     return ok
 
 

@@ -95,7 +95,7 @@ class _Plan:
     intersample: str
 
     def __post_init__(self):
-        check_choice(self.estimator, ESTIMATORS, "estimator")
+        check_choice(self.estimator, (*ESTIMATORS, "auto"), "estimator")
         check_choice(self.leakage, LEAKAGE_METHODS, "leakage")
         check_output_kind(self.output_kind)
         check_choice(self.intersample, INTERSAMPLE, "intersample")
@@ -172,11 +172,15 @@ def etfe(
         Sample rate [Hz].
     output_kind : {"position", "velocity", "acceleration"}
         The estimate is converted to position by dividing by (j w)^1 or (j w)^2.
-    estimator : {"etfe", "h1"}
+    estimator : {"etfe", "h1", "auto"}
         "etfe" (paper): mean over records of X/F, then boxcar of magnitude and phase.
         "h1": sum X F* / sum |F|^2 over records and the smoothing window (cross over auto
         spectrum), magnitude and phase not smoothed again; ``raw_response`` is the same sum over
-        records only (per bin).
+        records only (per bin). "auto": "etfe" when every record plays the same force (the two
+        then agree bin by bin), "h1" when the force differs from record to record (random
+        excitation: the mean of ratios is dominated by the records whose |F| is small at a bin,
+        and its spread overstates the error, which hides a missing factor of the model from the
+        structure test).
     smooth : int
         Boxcar width in bins (odd numbers centre the window; 1 = no smoothing).
     log_smooth : bool
@@ -209,7 +213,10 @@ def etfe(
     the raw ratio about its local mean stands in for the spread over records. Because output noise
     is smooth in frequency and the input power P(k) is not, the estimate is regularised as
     sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins (the error of a ratio is noise
-    over input). Coherence:
+    over input). For "h1" with M >= 2 records the error is that of the least-squares ratio itself,
+    sigma^2(k) = <sum_r |X_r - H1 F_r|^2>(k) / ((M - 1) sum_r |F_r(k)|^2), the noise power smoothed
+    the same way: the spread of the ratios X_r/F_r overstates it where |F_r| varies from record to
+    record (random excitation: about 1.7x on random binary logs). Coherence:
     |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
 
     The stages, in the paper's order: check the options (:class:`_Plan`), take the records
@@ -240,7 +247,16 @@ def etfe(
                  min_input_fraction, min_records, intersample)
     forces, outputs = _records(force_n, output, detrend=plan.detrend)
     blocks = _blocks(forces, outputs, plan)
+    if plan.estimator == "auto":
+        plan = replace(plan, estimator="etfe" if _same_force(blocks) else "h1")
     return _estimate(_kept_spectra(blocks, plan), blocks, plan)
+
+
+def _same_force(blocks: _Blocks) -> bool:
+    """Every record plays the same force (a repeated sweep or multisine), so that the mean of the
+    ratios X_r/F_r and H1 = sum X_r F_r* / sum |F_r|^2 are the same estimate."""
+    first = blocks.forces[0][0]
+    return all(np.array_equal(row, first) for blk in blocks.forces for row in blk)
 
 
 def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -432,7 +448,11 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         phase = boxcar(np.unwrap(np.angle(raw)), h)
     else:
         h1 = sxf / sff  # smoothed cross- over auto-spectrum
-        raw = np.sum(Xk * Uk.conj(), axis=0) / np.sum(np.abs(Uk) ** 2, axis=0)  # per bin, unsmoothed
+        suu = np.sum(np.abs(Uk) ** 2, axis=0)
+        raw = np.sum(Xk * Uk.conj(), axis=0) / suu  # per bin, unsmoothed
+        if n_rec >= 2:  # the least-squares error of H1 itself (the ratios' spread overstates it)
+            residual = np.sum(np.abs(Xk - raw * Uk) ** 2, axis=0)
+            uncertainty = np.sqrt(boxcar(residual, np.maximum(h, 2)) / ((n_rec - 1) * suu))
         mag = np.abs(h1)
         phase = np.unwrap(np.angle(h1))
     order = {"position": 0, "velocity": 1, "acceleration": 2}[plan.output_kind]

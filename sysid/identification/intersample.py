@@ -1,0 +1,86 @@
+"""What the force did between its samples: held by a DAC (zero-order hold) or band-limited, from the data.
+
+A log of a held command (every teleid log, a rig's drive fed by a DAC) measures the ZOH-sampled
+response, which lags the continuous one by half a sample and more (:mod:`sysid.sampled`); a log
+of band-limited signals sampled together (a benchmark such as Silverbox, both channels through
+the same anti-alias filters and ADC) measures the continuous response itself. Assuming the wrong
+one moves a resonance by several per cent at a few samples per period (Silverbox: 76.7 Hz held,
+72.7 Hz band-limited).
+
+:func:`choose_intersample` decides from the data, in this order:
+
+1. ``given`` (``--intersample``) wins.
+2. A command with more than NYQUIST_POWER_FRACTION of its power above 0.4 fs is a digital sequence
+   played through a DAC (a band-limited signal has none there): held.
+3. Otherwise the reduced model with a delay is fitted over the band around the dominant mode both
+   ways. A held input lags the band-limited model by half a sample at least, so the band-limited
+   assumption is chosen only when the held model's delay sits at zero, the band-limited fit's
+   delay is below a quarter of a sample (data that lead what a hold can give) and it explains the
+   data significantly better (:func:`sysid.identification.structure_search.better`). Anything else
+   is held, the convention of teleid's logs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+from sysid.errors import FitError
+from sysid.frequency_response import FrequencyResponse
+from sysid.identification.band import dominant_mode, reduced_band
+from sysid.identification.bins import MIN_FIT_BINS, usable_bins
+from sysid.identification.chain_fit import ChainData, Structure, fit_structure, zoh_delay_floor_s
+from sysid.identification.delay_start import reduced_starts
+from sysid.identification.structure_search import better
+
+__all__ = ["NYQUIST_POWER_FRACTION", "IntersampleChoice", "choose_intersample"]
+
+NYQUIST_POWER_FRACTION = 1e-3
+
+
+@dataclass(frozen=True)
+class IntersampleChoice:
+    """``intersample`` ("zoh" or "bl") and the reason in words."""
+
+    intersample: str
+    reason: str
+
+
+def choose_intersample(fr: FrequencyResponse, *, given: str | None = None) -> IntersampleChoice:
+    """The intersample behaviour of ``fr``'s force (module docstring)."""
+    if given is not None:
+        return IntersampleChoice(given, "given with --intersample")
+    fs = fr.sample_rate_hz
+    power = fr.input_power
+    high = fr.f_hz > 0.4 * fs
+    share = float(power[high].sum() / max(power.sum(), 1e-300))
+    if share > NYQUIST_POWER_FRACTION:
+        return IntersampleChoice("zoh", f"the force has {100 * share:.2g} % of its power above 0.4 fs: a digital "
+                                        "sequence held by a DAC")
+    usable = usable_bins(fr)
+    try:
+        band = reduced_band(fr, usable, dominant_mode(fr, usable)).band_hz
+    except FitError:
+        return IntersampleChoice("zoh", "too few usable bins to tell; held, teleid's convention")
+    mask = usable & (fr.f_hz >= band[0]) & (fr.f_hz <= band[1])
+    if mask.sum() < MIN_FIT_BINS:
+        return IntersampleChoice("zoh", "too few usable bins to tell; held, teleid's convention")
+    structure = Structure(delay=True)
+    held_data = ChainData.from_response(replace(fr, intersample="zoh"), mask)
+    try:
+        held = fit_structure(held_data, structure, reduced_starts(held_data, structure, n_keep=1), max_nfev=100)
+    except FitError:
+        return IntersampleChoice("zoh", "no reduced fit to compare; held, teleid's convention")
+    T = 1.0 / fs
+    if held.delay_s > 10 * zoh_delay_floor_s(fs) + 1e-3 * T:
+        return IntersampleChoice("zoh", f"a held force explains the phase with a delay of {held.delay_s * 1e3:.3g} ms")
+    bl_data = ChainData.from_response(replace(fr, intersample="bl"), mask)
+    try:
+        limited = fit_structure(bl_data, structure, reduced_starts(bl_data, structure, n_keep=1), max_nfev=100)
+    except FitError:
+        return IntersampleChoice("zoh", "no band-limited fit to compare; held, teleid's convention")
+    if limited.delay_s < 0.25 * T and better(limited, held):
+        return IntersampleChoice("bl", f"the response leads what a held force gives (band-limited fit chi_rms "
+                                       f"{limited.chi_rms:.3g} against {held.chi_rms:.3g} held, delay "
+                                       f"{limited.delay_s / T:.2f} samples)")
+    return IntersampleChoice("zoh", "a held force explains the data as well as a band-limited one")
+

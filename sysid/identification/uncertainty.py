@@ -1,0 +1,105 @@
+"""Parameter uncertainties that cover the actual error: a heteroskedasticity- and autocorrelation-
+consistent (HAC) sandwich over the frequency bins, never below the Gauss-Newton one.
+
+The Gauss-Newton covariance (J^T J)^-1 s^2 treats every bin as an independent piece of evidence.
+Neighbouring bins of an ETFE are not: the leakage correction works on 13-bin windows, smoothing and
+thinning average neighbours, and a systematic misfit of the structure (friction, a second weak
+mode, the reduced model's intended misfit on a two-mass device) is the same over many bins. The
+residuals then come in runs, and the Gauss-Newton errors are too small by about the square root of
+a run's length (issue 11: of 18 full-model parameters, 13 errors exceeded 3 sigma). The sandwich
+
+    cov = (J^T J)^-1 Omega (J^T J)^-1,   Omega = S_0 + sum_{l=1}^{L} (1 - l/(L+1)) (S_l + S_l^T),
+    S_l = sum_k s_k s_{k+l}^T,   s_k = J_k^T r_k (the score of bin k, real and imaginary rows),
+
+with Bartlett weights (Newey & West, Econometrica 55, 1987) counts correlated bins for what they
+are. L is twice the first lag at which the autocorrelation of the normalised complex residual falls
+below 0.2, between 3 and N/4 bins. Where the sandwich's variance of a parameter is below the
+Gauss-Newton recipe's, (J^T J)^-1 max(1, chi2/dof) (white residuals, or a chance low estimate),
+its row and column are scaled up to it, which keeps the matrix positive semi-definite; the
+max(1, chi2/dof) is the model-misfit term (chi2 the weighted squared residual of the solution): a
+structure that leaves chi2 above its degrees of freedom widens every error by sqrt(chi2/dof).
+
+Measured on simulated rigs (research for issue 11): 2-sigma coverage of the resonance 100 % on 30
+single-mode rigs; 100 % (structural) and 96 % (hand) on 28 two-mass devices, against 93 % and 89 %
+for the Gauss-Newton recipe and 57 % for a jackknife over trials, which cannot see errors common to
+all trials. No residual-based error covers a *wrong structure* (a delay left out): that case is the
+verdict's (:mod:`sysid.identification.verdicts`), not the error bars'.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sysid.identification.chain_fit import ChainFit, model_response
+
+__all__ = ["ACF_THRESHOLD", "covariance", "jacobian", "propagated_sd"]
+
+ACF_THRESHOLD = 0.2
+
+
+def jacobian(fit: ChainFit) -> tuple[np.ndarray, np.ndarray]:
+    """(J, r): the Jacobian (2N x P, real rows then imaginary rows) of the weighted residual at the
+    solution (the weights it was found with, ``fit.weights``) by central differences, and the
+    residual."""
+    d = fit.data
+    w = d.weight(fit.weights)
+
+    def resid(theta):
+        r = (model_response(fit.structure, theta, d) - d.response) * w
+        return np.concatenate([r.real, r.imag])
+
+    r0 = resid(fit.theta)
+    J = np.empty((r0.size, fit.theta.size))
+    delay_index = fit.structure.n_plant if fit.structure.delay else -1
+    for i in range(fit.theta.size):
+        h = 1e-3 / d.fs_hz if i == delay_index else 1e-6 * max(1.0, abs(fit.theta[i]))
+        up, down = fit.theta.copy(), fit.theta.copy()
+        up[i] += h
+        down[i] = max(down[i] - h, 0.0) if i == delay_index else down[i] - h
+        J[:, i] = (resid(up) - resid(down)) / (up[i] - down[i])
+    return J, r0
+
+
+def covariance(fit: ChainFit) -> np.ndarray:
+    """The covariance of ``fit.theta`` (module docstring)."""
+    J, r = jacobian(fit)
+    N = fit.n_bins
+    try:
+        JtJ_inv = np.linalg.pinv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return np.full((J.shape[1], J.shape[1]), np.inf)
+    base = JtJ_inv * max(1.0, float(r @ r) / fit.dof)
+    scores = J[:N] * r[:N, None] + J[N:] * r[N:, None]
+    lag = _bartlett_lag(r[:N] + 1j * r[N:])
+    omega = scores.T @ scores
+    for lag_l in range(1, min(lag, N - 1) + 1):
+        cross = scores[:-lag_l].T @ scores[lag_l:]
+        omega += (1.0 - lag_l / (lag + 1)) * (cross + cross.T)
+    cov = JtJ_inv @ omega @ JtJ_inv
+    sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    scale = np.maximum(1.0, np.sqrt(np.clip(np.diag(base), 0.0, None)) / sd)
+    return cov * scale[:, None] * scale[None, :]
+
+
+def _bartlett_lag(z: np.ndarray) -> int:
+    """Twice the first lag where the autocorrelation of ``z`` falls below ACF_THRESHOLD, in [3, N/4]."""
+    N = z.size
+    z = z - z.mean()
+    top = max(min(N // 4, 200), 1)
+    acf = np.array([np.real(np.vdot(z[: N - k], z[k:])) for k in range(top)])
+    acf = acf / acf[0] if acf[0] > 0 else acf
+    below = np.flatnonzero(acf < ACF_THRESHOLD)
+    first = int(below[0]) if below.size else top
+    return int(np.clip(2 * first, 3, max(N // 4, 3)))
+
+
+def propagated_sd(function, theta: np.ndarray, cov: np.ndarray, *, step: float = 1e-6) -> np.ndarray:
+    """1-sigma of each output of ``function(theta)`` (a vector) to first order, grad cov grad^T,
+    with forward differences of ``step`` in theta."""
+    base = np.atleast_1d(np.asarray(function(theta), dtype=float))
+    G = np.zeros((base.size, theta.size))
+    for i in range(theta.size):
+        t = theta.copy()
+        t[i] += step
+        G[:, i] = (np.atleast_1d(np.asarray(function(t), dtype=float)) - base) / step
+    return np.sqrt(np.clip(np.einsum("ij,jk,ik->i", G, cov, G), 0.0, None))
