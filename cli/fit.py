@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import click
@@ -18,8 +19,9 @@ from .common import command_line, force_option, log_options, plot_option, read_l
               help="MODEL.json to write.")
 @click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
               help="Boxcar width of the ETFE smoothing [bins].")
-@click.option("--estimator", type=click.Choice(["etfe", "h1"]), default="etfe", show_default=True,
-              help="etfe: the paper's mean of DFT ratios; h1: cross- over auto-spectrum.")
+@click.option("--estimator", type=click.Choice(["auto", "etfe", "h1"]), default="auto", show_default=True,
+              help="etfe: the paper's mean of DFT ratios; h1: cross- over auto-spectrum; auto: etfe when every "
+                   "trial plays the same force, else h1.")
 @click.option("--log-smooth", is_flag=True, help="Smooth over a constant relative bandwidth (SMOOTH % of f).")
 @click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
               help="Fit band of the reduced model [Hz] (default: around the structural mode).")
@@ -31,10 +33,11 @@ from .common import command_line, force_option, log_options, plot_option, read_l
               help="With --loop: tune for the filter `teleid export --prewarp-hz` will make [Hz].")
 @click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
 @log_options
-@click.option("--delay", is_flag=True, help="Fit a pure time delay too (measurement latency).")
+@click.option("--delay/--no-delay", default=None,
+              help="Always fit a pure time delay (measurement latency), or never (default: when the phase shows one).")
 @click.option("--detrend", is_flag=True, help="Remove each record's mean force and output first (offsets).")
 @click.option("--intersample", type=click.Choice(["zoh", "bl"]), default=None,
-              help="Force between samples: zoh = held (teleid logs), bl = band-limited (default: from the file).")
+              help="Force between samples: zoh = held by a DAC, bl = band-limited (default: chosen from the data).")
 @click.option("--etfe-out", "etfe_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
 @plot_option("Write the paper's Fig. 10 (png, pdf or svg, from the extension).")
@@ -50,8 +53,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.checks import check_prewarp
     from sysid.errors import FitError, InputError
     from sysid.identification.etfe import etfe_from_recording, thin_response
-    from sysid.identification.full_fit import fit_full
-    from sysid.identification.reduced_fit import fit_reduced
+    from sysid.identification.identify import identify
     from sysid.io.atomic import check_outputs, write_json_atomic
     from sysid.io.model_file import LoopSpec, model_document, units_for_log
     from sysid.io.provenance import provenance
@@ -69,9 +71,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     rec = read_logs(logs, log_read)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
-    if intersample is not None:
-        options["intersample"] = intersample
-    fr = etfe_from_recording(rec, **options)
+    fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))
     where = ", ".join(str(p) for p in logs)
     if fr.n_trials * fr.smooth_bins < 2:
         raise InputError(
@@ -83,26 +83,25 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     # kept bins): their cost does not grow with the record's length. --etfe-out, --plot: all bins.
     fit_fr = thin_response(fr)
     try:
-        full = fit_full(fit_fr, band=full_band_hz, delay=delay)
-        reduced = None
-        if which in ("reduced", "both"):
-            reduced = fit_reduced(fit_fr, band=band_hz, full=full)
-            if testbed is not None:
-                if not full.supported:
-                    raise FitError(f"--loop needs a supported full-model fit: {full.message}")
-                from sysid.cancellation.loop_tuning import tune_reduced_for_loop
+        result = identify(fit_fr, model=which, band_hz=band_hz, full_band_hz=full_band_hz, delay=delay,
+                          intersample=intersample)
+        full, reduced, choice = result.full, result.reduced, result.intersample
+        if reduced is not None and testbed is not None:
+            if not full.structure_supported:
+                raise FitError(f"--loop needs a full model whose structure the data support: {full.message}")
+            from sysid.cancellation.loop_tuning import tune_reduced_for_loop
 
-                reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path),
-                                                prewarp_hz=prewarp_hz)
-        elif not full.supported:
-            raise FitError(f"the full model is not supported by the data: {full.message}")
+            reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path), prewarp_hz=prewarp_hz)
     except FitError as exc:  # name the logs the data came from
         raise FitError(f"{where}: {exc}") from None
+    if choice.intersample != fr.intersample:
+        fr = replace(fr, intersample=choice.intersample)
 
     prov = provenance(command_line(), inputs=[str(p) for p in logs],
                       options={**options, "band_hz": band_hz, "full_band_hz": full_band_hz,
                                "loop": None if loop_path is None else str(loop_path), "model": which,
-                               "delay": delay, "intersample": fr.intersample, "input": log_read["input_name"],
+                               "delay": delay, "intersample": fr.intersample,
+                               "intersample_reason": choice.reason, "input": log_read["input_name"],
                                "output": log_read["output_name"], "output_kind": rec.output_kind,
                                "rate_hz": log_read["rate_hz"]})
     loop = None if testbed is None else LoopSpec(testbed.loop.rate_hz, testbed.loop.delay_samples)
@@ -118,51 +117,92 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         import numpy as np
 
         from sysid import plots
-        from sysid.identification.sampled_models import (
-            cancellation_response,
-            full_response,
-        )
+        from sysid.identification.sampled_models import measured_response
 
         # models on their own dense log grid, so a lightly damped peak is drawn, not sampled at the bins
         grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 800)
         curves = []
         if full.model is not None:
-            curves.append(plots.ModelCurve("full model", grid, full_response(
-                full.model, grid, fr.sample_rate_hz, full.delay_s, intersample=fr.intersample),
-                supported=bool(full.supported), reason=full.message))
+            curves.append(plots.ModelCurve("full model", grid, measured_response(
+                full.model, grid, fr.sample_rate_hz, chain=full.chain, output_kind=fr.output_kind,
+                intersample=fr.intersample), supported=bool(full.supported), reason=full.message))
         if reduced is not None:
-            curves.append(plots.ModelCurve("reduced (cancellation) model", grid, cancellation_response(
-                reduced.model, grid, fr.sample_rate_hz, intersample=fr.intersample)))
+            curves.append(plots.ModelCurve("reduced (cancellation) model", grid, measured_response(
+                reduced.model, grid, fr.sample_rate_hz, chain=reduced.chain, output_kind=fr.output_kind,
+                intersample=fr.intersample)))
         bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
         if reduced is not None:
             bands.append(("reduced-model fit band", reduced.band_hz))
         plots.save(plots.fit_plot(fr, curves, units=(rec.position_unit, rec.force_unit), bands=bands), plot_path)
-    click.echo(summary(fr, full, reduced, out, etfe_path, plot_path))
+    click.echo(summary(fr, full, reduced, choice, doc["units"], out, etfe_path, plot_path))
+    for text in _warnings(full, reduced, which):
+        click.echo(f"warning: {text}", err=True)
 
 
-def summary(fr, full, reduced, out, etfe_path, plot_path) -> str:
+VERDICT_WORDS = {"good": "GOOD", "poor": "POOR (use with care)", "unsupported": "UNSUPPORTED"}
+
+
+def _chain_words(chain, delay_sd, pole_sd, detected, units) -> str:
+    t = units.get("time", "s")
+    parts = []
+    if chain.delay_s > 0:
+        sd = f" +- {delay_sd * 1e3:.2g}" if delay_sd is not None else ""
+        parts.append(f"delay {chain.delay_s * 1e3:.4g}{sd} m{t}{' (detected from the phase)' if detected else ''}")
+    if chain.drive_pole_hz is not None:
+        sd = f" +- {pole_sd:.2g}" if pole_sd is not None else ""
+        parts.append(f"drive pole {chain.drive_pole_hz:.4g}{sd} Hz")
+    if chain.highpass_hz is not None:
+        parts.append(f"sensor high-pass {chain.highpass_hz:.3g} Hz (order {chain.highpass_order})")
+    return "; ".join(parts) if parts else "no delay, drive pole or sensor high-pass"
+
+
+def _warnings(full, reduced, which) -> list[str]:
+    out = []
+    if reduced is not None:
+        out += [n for n in reduced.notes if "sign rule" in n]
+        if reduced.verdict in ("poor", "unsupported"):
+            out.append(f"the reduced model is {reduced.verdict}: {reduced.quality.reason}")
+    if which in ("full", "both") and full.model is not None and full.verdict == "poor":
+        out.append(f"the full model is poor: {full.quality.reason}")
+    return out
+
+
+def summary(fr, full, reduced, intersample, units, out, etfe_path, plot_path) -> str:
+    """The terminal summary: the ETFE, the intersample choice, each model with its band, chain,
+    1-sigma uncertainties in the log's units and verdict in words."""
     lines = [
         f"ETFE: {fr.n_trials} record(s){' (periods of ' + str(fr.period_samples) + ' samples)' if fr.period_samples else ''}, "
         f"{fr.f_hz.size} bins {fr.f_hz[0]:.3g}-{fr.f_hz[-1]:.4g} Hz at {fr.sample_rate_hz:g} Hz, "
         f"{fr.estimator}, smooth {fr.smooth_bins}{' (log)' if fr.log_smooth else ''}, leakage: {fr.leakage}",
+        f"intersample: {intersample.intersample} ({intersample.reason})",
     ]
     if full.model is not None:
         p, u = full.model.parameters(), full.uncertainties
-        modes = ", ".join(f"{f:.4g} Hz (zeta {z:.3f})" for f, z in zip(full.resonances_hz, full.damping_ratios, strict=True))
+        sds = full.resonance_uncertainties_hz or (None,) * len(full.resonances_hz)
+        modes = ", ".join(f"{f:.4g}{'' if s is None else f' +- {s:.2g}'} Hz (zeta {z:.3f})"
+                          for f, s, z in zip(full.resonances_hz, sds, full.damping_ratios, strict=True))
         lines.append(f"full model {full.band_hz[0]:.3g}-{full.band_hz[1]:.4g} Hz: modes {modes}; "
-                     f"nrmse {full.nrmse:.3f}; {'supported' if full.supported else 'NOT SUPPORTED: ' + full.message}")
+                     f"nrmse {full.nrmse:.3f}; " + _quality_words(full.quality))
+        lines.append("  chain: " + _chain_words(full.chain, full.delay_uncertainty_s, full.drive_pole_uncertainty_hz,
+                                                full.delay_detected, units))
+        unit = {"motor_mass": "mass", "handle_mass": "mass", "transmission_stiffness": "stiffness",
+                "user_stiffness": "stiffness", "transmission_damping": "damping", "user_damping": "damping"}
         for k in p:
-            lines.append(f"  {k:24s} {p[k]:12.5g} +- {u[k]:.2g}")
-        if full.delay_s:
-            lines.append(f"  {'delay_s':24s} {full.delay_s:12.5g} +- {full.delay_uncertainty_s:.2g}")
+            lines.append(f"  {k:24s} {p[k]:12.5g} +- {u[k]:.2g} {units.get(unit[k], '')}")
     else:
         lines.append(f"full model: not fitted — {full.message}")
     if reduced is not None:
-        m = reduced.model
-        lines.append(f"reduced model {reduced.band_hz[0]:.3g}-{reduced.band_hz[1]:.4g} Hz: m = {m.mass:.5g} kg, "
-                     f"b = {m.damping:.5g} N s/m, k = {m.stiffness:.5g} N/m (resonance {m.resonance_hz:.4g} Hz); "
-                     f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f} "
-                     f"(Eq. 6 keeps its sign below 1)")
+        m, u = reduced.model, reduced.uncertainties
+        res_sd = "" if reduced.resonance_uncertainty_hz is None else f" +- {reduced.resonance_uncertainty_hz:.2g}"
+        lines.append(f"reduced model {reduced.band_hz[0]:.3g}-{reduced.band_hz[1]:.4g} Hz ({reduced.band_reason}): "
+                     f"resonance {m.resonance_hz:.4g}{res_sd} Hz, zeta {m.damping_ratio:.3g}; "
+                     f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f}; "
+                     + _quality_words(reduced.quality))
+        lines.append(f"  m = {m.mass:.5g} +- {u['mass']:.2g} {units['mass']}, "
+                     f"b = {m.damping:.5g} +- {u['damping']:.2g} {units['damping']}, "
+                     f"k = {m.stiffness:.5g} +- {u['stiffness']:.2g} {units['stiffness']}")
+        lines.append("  chain: " + _chain_words(reduced.chain, reduced.delay_uncertainty_s,
+                                                reduced.drive_pole_uncertainty_hz, reduced.delay_detected, units))
         t = reduced.tuned_for_loop
         if t:
             lines.append(f"  tuned for {t['testbed']}: worst-case lambda_max {t['lambda_max_worst']:.3g} over "
@@ -174,3 +214,9 @@ def summary(fr, full, reduced, out, etfe_path, plot_path) -> str:
                              f"the sign-safe optimum reaches worst case {s['lambda_max_worst_sign_safe']:.3g}")
     lines.append(f"wrote {out}" + "".join(f", {p}" for p in (etfe_path, plot_path) if p is not None))
     return "\n".join(lines)
+
+
+def _quality_words(quality) -> str:
+    if quality is None:
+        return "no verdict"
+    return f"verdict {VERDICT_WORDS[quality.verdict]}: {quality.reason}"

@@ -87,12 +87,19 @@ def test_cli_silverbox_through_the_generic_flags(realdata, tmp_path):
     assert abs(d["reduced"]["resonance_hz"] - 72.0) <= 2.0
 
 
-@pytest.mark.xfail(strict=True, reason="intersample from data not implemented yet")
 def test_cli_silverbox_through_the_generic_flags_chooses_the_intersample_from_data(realdata, tmp_path):
-    # Without --intersample the fit assumes a held force (zoh) and gives 76.7 Hz (measured).
+    # A held force would give 76.7 Hz (measured with --intersample zoh and no delay); the data lead
+    # what a hold gives, so the band-limited assumption is chosen, and the result is the one with
+    # --intersample bl (measured 72.49 Hz both ways).
     res, d = _fit(tmp_path, realdata / "silverbox" / "Schroeder80mV.mat", *SILVERBOX_FLAGS)
     assert res.exit_code == 0, res.output
+    assert d["etfe"]["intersample"] == "bl" and "intersample: bl (the response leads" in res.stdout
+    _, given = _fit(tmp_path, realdata / "silverbox" / "Schroeder80mV.mat", *SILVERBOX_FLAGS, "--intersample", "bl")
     assert abs(d["reduced"]["resonance_hz"] - 72.0) <= 2.0
+    assert d["reduced"]["resonance_hz"] == given["reduced"]["resonance_hz"]
+    # A nonlinear (Duffing) device averaged over 9 periods: one linear mode misses it by far more
+    # than the noise (measured chi_rms 279), which the verdict says instead of calling it good.
+    assert d["reduced"]["quality"]["verdict"] == "poor"
 
 
 def test_cli_silverbox_without_flags_is_refused_for_want_of_a_rate(realdata, tmp_path):
@@ -104,12 +111,20 @@ def test_cli_silverbox_without_flags_is_refused_for_want_of_a_rate(realdata, tmp
 
 
 def test_cli_emps_through_the_generic_flags(realdata, tmp_path):
-    # Issue 11: mass within 15 % of 95.11 kg and no structural resonance (measured 99.5 kg).
+    # Issue 11: mass within 15 % of 95.11 kg and no structural resonance (measured 97.1 kg).
     res, d = _fit(tmp_path, realdata / "emps" / "DATA_EMPS.mat", "--input-column", "vir*gtau", "--output-column", "qm")
     assert res.exit_code == 0, res.output
-    assert d["full"] is None and "no structural resonance" in d["full_verdict"]["message"]
+    # No structural resonance: the full model is refused. (The closed loop's force differs from
+    # period to period, so H1 is used; its smoothed curve shows a bump at 10 Hz that a two-mass fit
+    # then tries and the verdict rejects: one mode, undetermined parameters, no gain over one mass.)
+    assert d["full"] is None and d["full_verdict"]["verdict"] == "unsupported"
+    assert d["etfe"]["estimator"] == "h1"
     assert abs(d["reduced"]["parameters"]["mass"] / 95.11 - 1) < 0.15
-    assert "warning:" not in res.stderr
+    # The reader takes the named columns without a warning; the only warnings are the verdict's: a
+    # mass-damper misses a closed-loop axis by more than the noise (measured chi_rms 21, "poor").
+    warned = [line for line in res.stderr.splitlines() if line.startswith("warning:")]
+    assert all(w.startswith(("warning: the reduced model is poor", "warning: Eq. 6's sign rule")) for w in warned)
+    assert d["reduced"]["quality"]["verdict"] == "poor"
 
 
 def test_silverbox_snls_is_one_mode_and_its_resonance_moves_down(realdata):

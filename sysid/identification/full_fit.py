@@ -1,37 +1,46 @@
-"""Fit of the full master model to an ETFE (paper Sec. 5, Fig. 7a), and what both fits share.
+"""Fit of the full master model to an ETFE (paper Sec. 5, Fig. 7a), with the rig's measurement chain.
 
 The reduced cancellation model (Fig. 7b, Eq. 7) is fitted in :mod:`sysid.identification.reduced_fit`;
-both take their bins and weights from :mod:`sysid.identification.bins` and solve with
-:mod:`sysid.identification.least_squares`.
+both take their bins from :mod:`sysid.identification.bins` and the chain's structures from
+:mod:`sysid.identification.chain_fit`.
 
 Sampling convention. The log records position[k] = xm(kT) before force[k] acts and the force is
 held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discretisation of its
-transfer function, Gf_zoh(e^{jwT}) (:func:`sysid.teleoperation.internal_loop.master_zoh_response`), not Gf(jw). Near
-200 Hz at 5 kHz the two differ by about half a sample of delay (7 deg), as much phase as the
-structural mode's damping gives it. The full fit therefore compares the *ZOH-sampled* response of
-the continuous-time model with the ETFE (the parameters stay the continuous, physical ones); for
-band-limited data (``FrequencyResponse.intersample == "bl"``, e.g. Silverbox) the continuous
-response. Both fits use the unsmoothed trial mean ``raw_response``, so the boxcar does not widen
-the lightly damped peak.
+transfer function (with the chain: e^{-s tau} Gf D S sampled by the modified z-transform,
+:func:`sysid.sampled.zoh_response`), not Gf(jw). Near 200 Hz at 5 kHz the two differ by about half
+a sample of delay (7 deg), as much phase as the structural mode's damping gives it. The parameters
+stay the continuous, physical ones; for band-limited data (``intersample == "bl"``, e.g.
+Silverbox) the continuous response. The fit uses the unsmoothed trial mean ``raw_response``.
 
-Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, fitted by
-weighted complex least squares (``scipy.optimize.least_squares``, real and imaginary parts)
-
-    r_k = sqrt(w_k) (G_zoh(f_k; p) e^{-j w_k tau} - G_k) / sqrt(sigma_k^2 + (rho |G_k|)^2)
-
-over the trustworthy band (sigma_k, rho and w_k: :mod:`sysid.identification.bins`). The start comes from features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2),
-the structural peak and the antiresonance of |G| w^2, and the low-frequency compliance 1/ku,
-which fix mm, km, mh, ku through the exact relations of the 4th-order model
+Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, and the chain's
+factors (:class:`sysid.identification.chain_fit.Structure`), fitted by complex least squares over
+the usable bins (:func:`sysid.identification.bins.usable_bins`) in two stages: first with a 2 %
+floor on the ETFE's sigma and log-frequency weights (robust against a noisy structural band being
+traded for precise low-frequency bins), then with the ETFE's sigma alone, from there (so that
+chi_rms measures the misfit against the noise). The start comes from features that cannot be
+mistaken: the high-frequency asymptote 1/(mm w^2), the structural peak and the antiresonance of
+|G| w^2, and the low-frequency compliance 1/ku, which fix mm, km, mh, ku through the exact
+relations of the 4th-order model
 
     wa^2 = (km + ku)/mh,   w1^2 w2^2 = km ku/(mm mh),   w1^2 + w2^2 = wa^2 + km/mm,
 
-and a few damping ratios are tried from there (the best cost wins). When the data show no peak
-with an antiresonance below it, the model is reported as not supported rather than fitted.
+and a few damping ratios are tried from there; the delay starts from the grid of
+:mod:`sysid.identification.delay_start` on the structural band. The structures are tried in the
+order bare, + delay, + drive pole (+ the sensor's AC coupling for velocity and acceleration
+outputs), each larger one kept when the F test of :mod:`sysid.identification.structure_search`
+supports it. When the data show no peak with an antiresonance below it, the model is reported as
+unsupported rather than fitted.
+
+Verdict (:mod:`sysid.identification.verdicts`): "unsupported" when the data do not show the two
+masses (no structural feature, fewer than two fitted modes, the structural mode outside the band,
+a parameter undetermined, or one mass-spring-damper with the same chain explaining the data almost
+as well); else "good" when it explains the data within their uncertainty, "poor" when not. Only a
+"good" model is ``supported``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,30 +53,46 @@ from sysid.identification.bins import (
     FitBins,
     fit_bins,
     relative_rms,
-    trusted_bins,
+    usable_bins,
 )
-from sysid.identification.least_squares import best_of_starts, standard_errors
+from sysid.identification.chain_fit import (
+    OUTPUT_ORDER,
+    ChainData,
+    ChainFit,
+    Structure,
+    extended,
+    fit_structure,
+    model_response,
+)
+from sysid.identification.delay_start import reduced_starts
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
-from sysid.identification.sampled_models import full_response, reduced_response
-from sysid.models import FULL_PARAMETER_NAMES, FullModel, ReducedModel
+from sysid.identification.structure_search import better, f_statistic
+from sysid.identification.uncertainty import covariance, propagated_sd
+from sysid.identification.verdicts import CHI_GOOD, Quality, median_coherence, structure_verdict
+from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
 
 __all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "FullFit", "fit_full"]
 
-# Relative rms misfit above which the full model is "not supported". Linear simulated devices give
-# 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model order or
-# a second unmodelled mode gives more.
+# Relative rms misfit above which the two-mass structure is "unsupported". Linear simulated devices
+# give 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model
+# order or a second unmodelled mode gives more.
 MAX_SUPPORTED_NRMSE = 0.5
 
 
 MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
 
 
-MAX_DELAY_SAMPLES = 20  # fit_full(delay=True): the latency searched, 0 to this many sample periods
-
-
 @dataclass(frozen=True)
 class FullFit:
-    """Result of :func:`fit_full`."""
+    """Result of :func:`fit_full`.
+
+    ``supported`` is True only for a "good" model (it explains the data within their
+    uncertainty); :attr:`structure_supported` also for a "poor" one (the data show the two masses,
+    but the fit misses them by more than their noise, e.g. friction and backlash).
+    ``uncertainties`` are 1-sigma in the log's units, ``resonance_uncertainties_hz`` those of
+    ``resonances_hz``; ``alternative`` names a structure that explains the data significantly
+    better, with its F statistic (None when there is none).
+    """
 
     model: FullModel | None
     uncertainties: dict
@@ -76,29 +101,61 @@ class FullFit:
     supported: bool
     message: str
     delay_s: float = 0.0
-    delay_uncertainty_s: float = 0.0
+    delay_uncertainty_s: float | None = 0.0
     resonances_hz: tuple = ()
     damping_ratios: tuple = ()
     antiresonance_hz: float = float("nan")
+    chain: MeasurementChain = field(default_factory=MeasurementChain)
+    drive_pole_uncertainty_hz: float | None = None
+    resonance_uncertainties_hz: tuple = ()
+    quality: Quality | None = None
+    structure: str = "full"
+    alternative: tuple[str, float] | None = None
+    delay_detected: bool = False
+
+    @property
+    def verdict(self) -> str:
+        if self.quality is not None:
+            return self.quality.verdict
+        return "good" if self.supported else "unsupported"
+
+    @property
+    def structure_supported(self) -> bool:
+        """The data show the two-mass structure (verdict "good" or "poor")."""
+        return self.model is not None and self.verdict != "unsupported"
 
     def to_dict(self) -> dict | None:
-        """MODEL.json's ``full`` section: None unless the fit is supported (readers would use it)."""
-        if self.model is None or not self.supported:
+        """MODEL.json's ``full`` section: None when the structure is unsupported (readers would use it)."""
+        if not self.structure_supported:
             return None
+        assert self.model is not None
+        c = self.chain
+        quality = {"nrmse": self.nrmse, "supported": bool(self.supported), "message": self.message}
+        if self.quality is not None:
+            quality.update(self.quality.to_dict())
         return {
             "parameters": self.model.parameters(),
             "uncertainties": self.uncertainties,
             "resonances_hz": list(self.resonances_hz),
+            "resonance_uncertainties_hz": list(self.resonance_uncertainties_hz),
             "damping_ratios": list(self.damping_ratios),
             "band_hz": list(self.band_hz),
-            "delay_s": self.delay_s,
-            "quality": {"nrmse": self.nrmse, "supported": bool(self.supported), "message": self.message},
+            "structure": self.structure,
+            "delay_s": float(c.delay_s),
+            "delay_uncertainty_s": self.delay_uncertainty_s,
+            "delay_detected": self.delay_detected,
+            "drive_pole_hz": c.drive_pole_hz,
+            "drive_pole_uncertainty_hz": self.drive_pole_uncertainty_hz,
+            "sensor_highpass": None if c.highpass_hz is None else {"hz": c.highpass_hz, "order": c.highpass_order},
+            "quality": quality,
         }
 
     def verdict_dict(self, *, with_rejected_fit: bool = True) -> dict:
-        """MODEL.json's ``full_verdict``: supported or not and why, with a rejected fit for the record."""
-        d: dict = {"supported": bool(self.supported), "message": self.message}
-        if with_rejected_fit and self.model is not None and not self.supported:
+        """MODEL.json's ``full_verdict``: the verdict and why, with a rejected fit for the record."""
+        reason = self.quality.reason if self.quality is not None else self.message
+        d: dict = {"verdict": self.verdict, "reason": reason, "supported": bool(self.supported),
+                   "message": self.message}
+        if with_rejected_fit and self.model is not None and not self.structure_supported:
             d["rejected_fit"] = {"parameters": self.model.parameters(), "resonances_hz": list(self.resonances_hz),
                                  "nrmse": self.nrmse}
         return d
@@ -112,59 +169,6 @@ class _Features:
     antiresonance_hz: float
     motor_mass: float
     compliance: float
-
-
-def fit_full(fr: FrequencyResponse, *, band=None, delay: bool = False) -> FullFit:
-    """Fit the six physical parameters of the full model to ``fr`` (module docstring).
-
-    Parameters
-    ----------
-    fr : FrequencyResponse
-    band : (lo_hz, hi_hz), optional
-        Fit band; default the trustworthy bins up to 0.45 of the sample rate.
-    delay : bool
-        Fit a pure delay tau >= 0 as well (measurement latency), up to 20 samples.
-
-    Returns
-    -------
-    FullFit
-        ``supported=False`` (and ``model=None`` when no fit was attempted) with the reason when the
-        data do not show the model's two modes.
-
-    Examples
-    --------
-    A noise-free log of the bundled testbed (modes at 3.0 and 72.0 Hz):
-
-    >>> from sysid.identification.etfe import etfe
-    >>> from sysid.identification.excitation import SweepDesign, swept_sine
-    >>> from sysid.identification.full_fit import fit_full
-    >>> from sysid.simulated_rig import simulate_master
-    >>> from sysid.testbed import DEFAULT_TESTBED
-    >>> exc = swept_sine(SweepDesign())  # the paper's 3 s sweep at 5 kHz
-    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
-    >>> full = fit_full(etfe(exc.force_n, x, exc.sample_rate_hz))
-    >>> full.supported, [round(f, 1) for f in full.resonances_hz]
-    (True, [3.0, 72.0])
-    """
-    trusted = trusted_bins(fr)
-    bins = fit_bins(fr, _default_band(fr, trusted) if band is None else band, trusted)
-    features = _structural_features(bins)
-    if features is None:
-        lo, hi = bins.band_hz
-        return FullFit(
-            model=None, uncertainties={}, band_hz=bins.band_hz, nrmse=float("nan"), supported=False,
-            message=(f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no peak "
-                     "with an antiresonance below it, so the data do not support the two-mass model"),
-        )
-    return _judged(bins, features, _fitted(bins, features, delay), delay)
-
-
-def _default_band(fr: FrequencyResponse, trusted: np.ndarray) -> tuple[float, float]:
-    f_ok = fr.f_hz[trusted]
-    if f_ok.size < MIN_FIT_BINS:
-        raise FitError(f"only {f_ok.size} trustworthy bins in the ETFE (at least {MIN_FIT_BINS} needed); "
-                       f"{NO_DATA_HINT}")
-    return float(f_ok[0]), float(min(f_ok[-1], 0.45 * fr.sample_rate_hz))
 
 
 def _structural_features(bins: FitBins) -> _Features | None:
@@ -216,51 +220,210 @@ def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.
     return np.array([mm, mh, km, bm, ku, bu])
 
 
-def _fitted(bins: FitBins, features: _Features, delay: bool):
-    """The weighted complex least squares of the module docstring from four damping starts."""
-    f, G, fs = bins.f_hz, bins.response, bins.fs_hz
-    sw = np.sqrt(bins.log_weight) / bins.sigma
 
-    def resid(theta):
-        tau = theta[6] if delay else 0.0
-        r = (full_response(FullModel.from_vector(np.exp(theta[:6])), f, fs, tau, intersample=bins.intersample) - G) * sw
-        return np.concatenate([r.real, r.imag])
 
-    lb, ub = np.full(6, -np.inf), np.full(6, np.inf)
-    if delay:
-        lb, ub = np.append(lb, 0.0), np.append(ub, MAX_DELAY_SAMPLES / fs)
-    starts = []
+def fit_full(fr: FrequencyResponse, *, band=None, delay: bool | None = None) -> FullFit:
+    """Fit the six physical parameters of the full model and the rig's chain to ``fr`` (module docstring).
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+    band : (lo_hz, hi_hz), optional
+        Fit band; default the usable bins (:func:`sysid.identification.bins.usable_bins`).
+    delay : bool or None
+        None: a pure delay (measurement latency) is added when the data support it; True: always;
+        False: never (a better structure with a delay is then named by the verdict).
+
+    Returns
+    -------
+    FullFit
+        ``model=None`` with the reason when the data show no structural resonance; otherwise the
+        fit with its verdict (``quality``).
+
+    Examples
+    --------
+    A noise-free log of the bundled testbed (modes at 3.0 and 72.0 Hz):
+
+    >>> from sysid.identification.etfe import etfe
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.identification.full_fit import fit_full
+    >>> from sysid.simulated_rig import simulate_master
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> exc = swept_sine(SweepDesign())  # the paper's 3 s sweep at 5 kHz
+    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
+    >>> full = fit_full(etfe(exc.force_n, x, exc.sample_rate_hz))
+    >>> full.structure_supported, [round(f, 1) for f in full.resonances_hz]
+    (True, [3.0, 72.0])
+    """
+    usable = usable_bins(fr)
+    bins = fit_bins(fr, _default_band(fr, usable) if band is None else band, usable)
+    features = _structural_features(bins)
+    if features is None:
+        lo, hi = bins.band_hz
+        message = (f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no peak "
+                   "with an antiresonance below it, so the data do not support the two-mass model")
+        return FullFit(model=None, uncertainties={}, band_hz=bins.band_hz, nrmse=float("nan"), supported=False,
+                       message=message, quality=Quality("unsupported", message))
+    in_band = usable & (fr.f_hz >= bins.band_hz[0]) & (fr.f_hz <= bins.band_hz[1])
+    data = ChainData.from_response(fr, in_band)
+    chosen, fits = _ladder(data, features, delay, highpass=OUTPUT_ORDER[fr.output_kind] > 0)
+    return _judged(chosen, fits, bins, features, delay)
+
+
+def _default_band(fr: FrequencyResponse, usable: np.ndarray) -> tuple[float, float]:
+    f_ok = fr.f_hz[usable]
+    if f_ok.size < MIN_FIT_BINS:
+        raise FitError(f"only {f_ok.size} usable bins in the ETFE (at least {MIN_FIT_BINS} needed); "
+                       f"{NO_DATA_HINT}")
+    return float(f_ok[0]), float(f_ok[-1])
+
+
+def _ladder(data: ChainData, features: _Features, delay: bool | None, *,
+            highpass: bool) -> tuple[ChainFit, list[tuple[ChainFit, bool]]]:
+    """Fit the full structures in order and choose one (module docstring): (chosen, [(fit, eligible)])."""
+    rungs: list[tuple[Structure, bool]] = []
+    if delay is not True:
+        rungs.append((Structure("full"), True))
+    if delay is False:
+        rungs += [(Structure("full", pole=True), True), (Structure("full", delay=True), False)]
+    else:
+        rungs += [(Structure("full", delay=True), True), (Structure("full", delay=True, pole=True), True)]
+        if highpass:
+            rungs += [(Structure("full", delay=True, highpass=2), True),
+                      (Structure("full", delay=True, highpass=1), True)]
+    start = _chain_start(data, features)
+    fits: list[tuple[ChainFit, bool]] = []
+    for structure, eligible in rungs:
+        done = [f for f, ok in fits if ok]
+        if eligible and len(done) >= 2 and min(f.chi_rms for f in done) <= CHI_GOOD:
+            continue
+        nested = sorted((f for f, _ in fits if f.structure.nests(structure)), key=lambda f: f.chi2)[:1]
+        starts = [extended(f, structure) for f in nested] + _feature_starts(features, structure, start, data)
+        try:
+            fits.append((fit_structure(data, structure, starts, robust_first=True, max_starts=2, good_enough=None,
+                                       max_nfev=200), eligible))
+        except FitError:
+            continue
+    candidates = sorted((f for f, ok in fits if ok), key=lambda f: f.structure.n_params)
+    if not candidates:
+        raise FitError(f"the full-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
+    chosen = candidates[0]
+    for fit in candidates[1:]:
+        if better(fit, chosen):
+            chosen = fit
+    return chosen, fits
+
+
+@dataclass(frozen=True)
+class _ChainStart:
+    """The chain's start values: delay [s], drive pole [Hz], high-pass corner [Hz]."""
+
+    delay_s: float
+    pole_hz: float
+    highpass_hz: float
+
+
+def _chain_start(data: ChainData, features: _Features) -> _ChainStart:
+    """The delay and pole of the best delay-grid start of a reduced chain over 0.8-3 x the
+    structural peak (one mode dominates there), the high-pass a quarter of the lowest bin."""
+    f_s = features.structural_hz
+    near = (data.f_hz >= 0.8 * f_s) & (data.f_hz <= 3 * f_s)
+    pole_hz = 10 * data.band_hz[1]
+    tau = 0.0
+    if near.sum() >= MIN_FIT_BINS:
+        band = data.subset(near)
+        starts = reduced_starts(band, Structure(delay=True), n_keep=1)
+        if starts:
+            tau = float(starts[0][3])
+        with_pole = reduced_starts(band, Structure(delay=True, pole=True), n_keep=1)
+        if with_pole:
+            pole_hz = float(np.exp(with_pole[0][4]))
+    return _ChainStart(delay_s=tau, pole_hz=pole_hz, highpass_hz=data.f_hz[0] / 4)
+
+
+def _feature_starts(features: _Features, structure: Structure, start: _ChainStart, data: ChainData) -> list:
+    """The feature start (module docstring) for four damping guesses, with the chain's start values."""
+    out = []
     for zs in (0.02, 0.1):
         for zh in (0.2, 0.6):
-            theta0 = np.log(_full_from_features(features.motor_mass, features.structural_hz,
-                                                features.antiresonance_hz, features.compliance, zs, zh))
-            starts.append(np.append(theta0, 0.0) if delay else theta0)
-    best = best_of_starts(resid, starts, bounds=(lb, ub), max_nfev=400, xtol=1e-10, ftol=1e-10)
-    if best is None or not np.isfinite(best.cost):
-        raise FitError(f"the full-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
-    return best
+            theta = list(np.log(_full_from_features(features.motor_mass, features.structural_hz,
+                                                    features.antiresonance_hz, features.compliance, zs, zh)))
+            if structure.delay:
+                theta.append(start.delay_s)
+            if structure.pole:
+                theta.append(np.log(start.pole_hz))
+            if structure.highpass:
+                theta.append(np.log(start.highpass_hz))
+            out.append(np.array(theta))
+    return out
 
 
-def _judged(bins: FitBins, features: _Features, sol, delay: bool) -> FullFit:
-    """The fitted model with its uncertainties, and whether the data support it (:func:`_doubts`)."""
-    model = FullModel.from_vector(np.exp(sol.x[:6]))
-    tau = float(sol.x[6]) if delay else 0.0
-    Gm = full_response(model, bins.f_hz, bins.fs_hz, tau, intersample=bins.intersample)
-    sd = standard_errors(sol.jac, sol.fun)
+def _judged(fit: ChainFit, fits: list[tuple[ChainFit, bool]], bins: FitBins, features: _Features,
+            delay: bool | None) -> FullFit:
+    """The chosen fit with its uncertainties and verdict (module docstring)."""
+    model = fit.plant
+    assert isinstance(model, FullModel)
+    chain = fit.chain
+    cov = covariance(fit)
     params = model.vector()
+    sd_theta = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     modes = model.modes()
-    fit = FullFit(
-        model=model, uncertainties={n: float(params[i] * sd[i]) for i, n in enumerate(FULL_PARAMETER_NAMES)},
+    n_modes = len(modes)
+
+    def mode_frequencies(theta):
+        m = FullModel.from_vector(np.exp(theta[:6])).modes()
+        return [x.frequency_hz for x in m] if len(m) == n_modes else [np.nan] * n_modes
+
+    resonance_sd = propagated_sd(mode_frequencies, fit.theta, cov) if n_modes else np.zeros(0)
+    Gm = model_response(fit.structure, fit.theta, fit.data, bins.f_hz)
+    i = 6
+    delay_sd = pole_sd = None
+    if fit.structure.delay:
+        delay_sd, i = float(sd_theta[i]), i + 1
+    if fit.structure.pole:
+        pole_sd = float(np.exp(fit.theta[i]) * sd_theta[i])
+    alternative = None
+    for other, _ in fits:
+        if other is not fit and better(other, fit):
+            F = f_statistic(fit, other)
+            if alternative is None or F > alternative[1]:
+                alternative = (other.structure.label(), F)
+    coherence = median_coherence(fit.data.coherence)
+    result = FullFit(
+        model=model, uncertainties={n: float(params[k] * sd_theta[k]) for k, n in enumerate(FULL_PARAMETER_NAMES)},
         band_hz=bins.band_hz, nrmse=relative_rms(Gm, bins.response, bins.magnitude, bins.log_weight),
-        supported=True, message="fit supported by the data", delay_s=tau,
-        delay_uncertainty_s=float(sd[6]) if delay else 0.0, resonances_hz=tuple(m.frequency_hz for m in modes),
-        damping_ratios=tuple(m.damping_ratio for m in modes), antiresonance_hz=features.antiresonance_hz,
+        supported=True, message="fit supported by the data", delay_s=chain.delay_s, delay_uncertainty_s=delay_sd,
+        resonances_hz=tuple(m.frequency_hz for m in modes), damping_ratios=tuple(m.damping_ratio for m in modes),
+        antiresonance_hz=features.antiresonance_hz, chain=chain, drive_pole_uncertainty_hz=pole_sd,
+        resonance_uncertainties_hz=tuple(float(v) for v in resonance_sd), structure=fit.structure.label(),
+        alternative=alternative,
+        delay_detected=bool(fit.structure.delay and delay is None and delay_sd is not None
+                            and chain.delay_s > 3 * delay_sd),
     )
-    doubts = _doubts(fit, bins, features, sol.cost)
-    return replace(fit, supported=False, message="; ".join(doubts)) if doubts else fit
+    numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
+               "n_bins": fit.n_bins, "structure": fit.structure.label(),
+               "alternative": None if alternative is None else {"structure": alternative[0],
+                                                                "f_statistic": alternative[1]},
+               "f_statistics": {o.structure.label(): _f_between(fit, o) for o, _ in fits if o is not fit}}
+    gain = _order_gain(fit)
+    numbers["order_gain"] = gain
+    doubts = _doubts(result, gain)
+    if doubts:
+        message = "; ".join(doubts)
+        return replace(result, supported=False, message=message, quality=Quality("unsupported", message, numbers))
+    quality = structure_verdict(what="full model", chi_rms=fit.chi_rms, chi_median=fit.chi_median,
+                                coherence=coherence, alternative=alternative, numbers=numbers)
+    supported = quality.verdict == "good"
+    return replace(result, supported=supported, quality=quality,
+                   message="fit supported by the data" if supported else quality.reason)
 
 
-def _doubts(fit: FullFit, bins: FitBins, features: _Features, cost: float) -> list[str]:
+def _f_between(a: ChainFit, b: ChainFit) -> float:
+    small, big = (a, b) if a.structure.n_params <= b.structure.n_params else (b, a)
+    return f_statistic(small, big)
+
+
+def _doubts(fit: FullFit, gain: float) -> list[str]:
     """Why the data do not support the fitted two-mass model (empty when they do)."""
     assert fit.model is not None
     lo, hi = fit.band_hz
@@ -276,34 +439,44 @@ def _doubts(fit: FullFit, bins: FitBins, features: _Features, cost: float) -> li
     rel = np.array([fit.uncertainties[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
-    # Model order: a single mass-spring-damper fitted over the same bins with the same weights must
-    # explain clearly less (weighted squared error at least MIN_ORDER_GAIN times larger); else the
-    # second mode is not in the data (e.g. a one-mode device whose low-frequency noise the extra
-    # mode absorbs).
-    single_cost = _single_mode_cost(bins, features)
-    if single_cost < MIN_ORDER_GAIN * cost:
+    if gain < MIN_ORDER_GAIN:
         messages.append(
-            f"a single mass-spring-damper explains the data almost as well (weighted error "
-            f"{single_cost / max(cost, 1e-300):.2f}x the two-mass model's, below {MIN_ORDER_GAIN:g}x)"
+            f"a single mass-spring-damper explains the data almost as well (weighted error {gain:.2f}x the "
+            f"two-mass model's, below {MIN_ORDER_GAIN:g}x)"
         )
     return messages
 
 
-def _single_mode_cost(bins: FitBins, features: _Features) -> float:
-    """Least-squares cost of the best 1/(m s^2 + b s + k) under the full fit's weights."""
-    f, G, fs = bins.f_hz, bins.response, bins.fs_hz
-    sw = np.sqrt(bins.log_weight) / bins.sigma
+def _order_gain(fit: ChainFit) -> float:
+    """The weighted squared error of one mass-spring-damper with the same chain factors over the
+    same bins, over the two-mass model's (the weights the two-mass solution was found with): the
+    second mode must explain clearly more (MIN_ORDER_GAIN), else it is not in the data (e.g. a
+    one-mode device whose low-frequency noise the extra mode absorbs)."""
+    single = _single_mode(fit)
+    if single is None:
+        return np.inf
+    w = fit.data.weight(fit.weights)
+    cost = float(np.sum(np.abs((single.response() - fit.data.response) * w) ** 2))
+    return cost / max(fit.cost, 1e-300)
 
-    def resid(theta):
-        r = (reduced_response(ReducedModel(*np.exp(theta)), f, fs, intersample=bins.intersample) - G) * sw
-        return np.concatenate([r.real, r.imag])
 
-    m0 = features.motor_mass
-    k0 = m0 * (2 * np.pi * features.structural_hz) ** 2
+def _single_mode(fit: ChainFit) -> ChainFit | None:
+    """One mode with the full fit's chain factors, fitted as the full fit was (same weights)."""
+    s = fit.structure
+    # a bare full model is compared with the ZOH-sampled single mode (not the Tustin filter)
+    single = Structure("reduced", delay=True, pole=s.pole, highpass=s.highpass)
+    _, tau, pole, hp = s.split(fit.theta)
+    plant = fit.plant
+    assert isinstance(plant, FullModel)
     starts = []
-    for scale in (1.0, 3.0):  # the motor mass alone, or more of the mass moving
-        for zeta in (0.03, 0.3):
-            m = m0 * scale
-            starts.append(np.log([m, 2 * zeta * np.sqrt(k0 * scale * m), k0 * scale]))
-    best = best_of_starts(resid, starts, max_nfev=200)
-    return np.inf if best is None else float(best.cost)
+    for mass in (plant.motor_mass, plant.motor_mass + plant.handle_mass):
+        for f_r in (fit.data.band_hz[0] * 2, np.sqrt(plant.transmission_stiffness / plant.motor_mass) / (2 * np.pi)):
+            for zeta in (0.03, 0.3):
+                theta = [np.log(1 / mass), np.log(f_r), np.log(zeta), max(tau, 1e-9)]
+                theta += ([np.log(pole)] if pole else []) + ([np.log(hp)] if hp else [])
+                starts.append(np.array(theta))
+    try:
+        return fit_structure(fit.data, single, starts, robust_first=fit.weights == "robust", max_starts=2,
+                             good_enough=None, max_nfev=150)
+    except FitError:
+        return None

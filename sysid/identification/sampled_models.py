@@ -10,10 +10,18 @@ from sysid.models import (
     MeasurementChain,
     ReducedModel,
 )
-from sysid.sampled import DiscreteFilter, check_stable, filter_response, tf_zoh_response, tustin, zoh_filter
+from sysid.sampled import (
+    DiscreteFilter,
+    check_stable,
+    filter_response,
+    tf_zoh_response,
+    tustin,
+    zoh_filter,
+    zoh_response,
+)
 
 __all__ = ["CANCELLATION_METHODS", "cancellation_filter", "cancellation_response", "full_response",
-           "reduced_response"]
+           "measured_response", "reduced_response"]
 
 # How a reduced model becomes the filter the loop runs: "tustin" (paper Sec. 6) for the bare
 # 1/(m s^2 + b s + k), "zoh" (the exact sampled chain) when it carries a delay or a drive pole.
@@ -50,6 +58,27 @@ def cancellation_response(model: ReducedModel, f_hz, fs_hz: float, *, intersampl
     if intersample != "zoh":
         return model.response(f_hz)
     return filter_response(*tustin(*model.tf(), fs_hz), f_hz, fs_hz)
+
+
+def measured_response(model: FullModel | ReducedModel, f_hz, fs_hz: float, *, chain: MeasurementChain,
+                      output_kind: str = "position", intersample: str = "zoh") -> np.ndarray:
+    """The model as a log measures it through ``chain``, position-normalised like the ETFE [m/N].
+
+    A reduced model without delay or drive pole is the Tustin filter it runs as
+    (:func:`cancellation_response`); otherwise the exact sampled e^{-s tau} G(s) D(s) S(s) with the
+    sensor's derivative (:func:`sysid.sampled.zoh_response`), divided by (j w)^n; for band-limited
+    data the continuous chain.
+    """
+    f_hz = np.asarray(f_hz, dtype=float)
+    bare = chain.delay_s == 0 and chain.drive_pole_hz is None and chain.highpass_hz is None
+    if isinstance(model, ReducedModel) and bare:
+        return cancellation_response(model, f_hz, fs_hz, intersample=intersample)
+    num, den = chain.apply(*model.tf(), sensor=True)
+    if intersample != "zoh":
+        s = 2j * np.pi * f_hz
+        return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * chain.delay_s)
+    order = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
+    return zoh_response(num, den, f_hz, fs_hz, delay_s=chain.delay_s, output_order=order)
 
 
 def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: MeasurementChain | None = None,

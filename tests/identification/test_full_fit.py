@@ -49,21 +49,24 @@ def test_paper_fixture_full_model(paper_fit):
 def test_backlash_fixture_resonances():
     path = DATA / "backlash.h5"
     full = fit_full(etfe_from_recording(read_log(path)))
-    assert full.supported, full.message
+    # The two masses are in the data, but friction and backlash make a linear model miss them by
+    # far more than their noise (measured chi_rms 34): "poor", not "good", and so not supported.
+    assert full.structure_supported and full.verdict == "poor" and not full.supported, full.message
+    assert full.quality.numbers["chi_rms"] > 2.0
     # Target: within 3 % with backlash and friction (measured -0.5 % and -1.5 %).
     np.testing.assert_allclose(full.resonances_hz, fixture_truth(path).resonances_hz(), rtol=0.03)
 
 
-def test_zoh_convention_matters_for_damping(paper_fit):
+def test_zoh_convention_shows_as_half_a_sample(paper_fit):
     truth, fr, full, _ = paper_fit
-    # Fitting the continuous response to the ZOH-sampled ETFE (the half-sample delay ignored)
-    # biases the structural damping more than the ZOH fit does. Measured: ZOH -0.14 %,
-    # continuous -1.3 % (the other parameters absorb most of the half-sample delay).
-    fr_bl = replace(fr, intersample="bl")
-    wrong = fit_full(fr_bl)
-    z_true = truth.modes()[1].damping_ratio
-    assert abs(full.damping_ratios[1] / z_true - 1) < 0.03
-    assert abs(wrong.damping_ratios[1] / z_true - 1) > 3 * abs(full.damping_ratios[1] / z_true - 1)
+    # The log samples the position before the held force acts, so its ETFE lags the continuous
+    # response by half a sample (the zero-order hold). Fitted as band-limited data, the continuous
+    # model needs exactly that as a delay to explain it (measured 0.508 samples, the zero-latency
+    # fixture's ZOH fit 0 samples); the modes then agree (measured 0.003 %).
+    wrong = fit_full(replace(fr, intersample="bl"))
+    assert wrong.structure == "full+delay" and full.delay_s == 0.0
+    np.testing.assert_allclose(wrong.delay_s * FS, 0.5, atol=0.05)
+    np.testing.assert_allclose(wrong.resonances_hz, full.resonances_hz, rtol=1e-3)
 
 
 # -------------------------------------------------------------------------------- property test
@@ -100,9 +103,10 @@ def test_random_devices_resonances_within_3_percent():
         x = simulate_master(tb, F, FS, rng=rng, substeps=5)
         full = fit_full(etfe(F, x, FS))
         truth = tb.master_model().resonances_hz()
-        assert full.supported, f"device {i} ({truth} Hz): {full.message}"
+        assert full.structure_supported, f"device {i} ({truth} Hz): {full.message}"
         errors.append(np.max(np.abs(np.array(full.resonances_hz) / truth - 1)))
-        print(i, nonlinear, np.round(truth, 2), f"{errors[-1]:.4f}", f"nrmse {full.nrmse:.3f}")
+        print(i, nonlinear, np.round(truth, 2), f"{errors[-1]:.4f}", f"nrmse {full.nrmse:.3f}", full.verdict,
+              f"chi {full.quality.numbers['chi_rms']:.2f}")
     # Target: both resonances within 3 % for every device (measured worst 2.1 %, a nonlinear one;
     # linear devices <= 0.7 %).
     assert max(errors) < 0.03, errors
