@@ -27,8 +27,9 @@ relations of the 4th-order model
 and a few damping ratios are tried from there; the delay starts from the grid of
 :mod:`sysid.identification.delay_start` on the structural band. The structures are tried in the
 order bare, + delay, + drive pole (+ the sensor's AC coupling for velocity and acceleration
-outputs), each larger one kept when the F test of :mod:`sysid.identification.structure_search`
-supports it. When the data show no peak with an antiresonance below it, the model is reported as
+outputs) on at most 400 log-spaced bins, each larger one kept when the F test of
+:mod:`sysid.identification.structure_search` supports it, and the chosen one is refitted on all
+the bins. When the data show no peak with an antiresonance below it, the model is reported as
 unsupported rather than fitted.
 
 Verdict (:mod:`sysid.identification.verdicts`): "unsupported" when the data do not show the two
@@ -80,6 +81,9 @@ MAX_SUPPORTED_NRMSE = 0.5
 
 
 MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
+
+
+LADDER_MAX_BINS = 400  # the structures are compared on at most this many log-spaced bins
 
 
 @dataclass(frozen=True)
@@ -266,8 +270,20 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool | None = None) -> 
                        message=message, quality=Quality("unsupported", message))
     in_band = usable & (fr.f_hz >= bins.band_hz[0]) & (fr.f_hz <= bins.band_hz[1])
     data = ChainData.from_response(fr, in_band)
-    chosen, fits = _ladder(data, features, delay, highpass=OUTPUT_ORDER[fr.output_kind] > 0)
-    return _judged(chosen, fits, bins, features, delay)
+    chosen, fits = _ladder(data.thinned(LADDER_MAX_BINS), features, delay,
+                           highpass=OUTPUT_ORDER[fr.output_kind] > 0)
+    final = chosen if chosen.n_bins == data.f_hz.size else _polished(chosen, data)
+    return _judged(final, chosen, fits, bins, features, delay)
+
+
+def _polished(fit: ChainFit, data: ChainData) -> ChainFit:
+    """The structure the ladder chose, refitted on all the band's bins from its solution."""
+    try:
+        return fit_structure(data, fit.structure, [fit.theta], robust_first=fit.weights == "robust", max_starts=1,
+                             good_enough=None, max_nfev=200)
+    except FitError:
+        return replace(fit, data=data, chi2=float(np.sum(np.abs(
+            (model_response(fit.structure, fit.theta, data) - data.response) / data.sigma) ** 2)))
 
 
 def _default_band(fr: FrequencyResponse, usable: np.ndarray) -> tuple[float, float]:
@@ -358,9 +374,10 @@ def _feature_starts(features: _Features, structure: Structure, start: _ChainStar
     return out
 
 
-def _judged(fit: ChainFit, fits: list[tuple[ChainFit, bool]], bins: FitBins, features: _Features,
-            delay: bool | None) -> FullFit:
-    """The chosen fit with its uncertainties and verdict (module docstring)."""
+def _judged(fit: ChainFit, chosen: ChainFit, fits: list[tuple[ChainFit, bool]], bins: FitBins,
+            features: _Features, delay: bool | None) -> FullFit:
+    """The final fit with its uncertainties and verdict (module docstring); ``chosen`` is the same
+    structure on the ladder's bins, against which the other ``fits`` are compared."""
     model = fit.plant
     assert isinstance(model, FullModel)
     chain = fit.chain
@@ -384,8 +401,8 @@ def _judged(fit: ChainFit, fits: list[tuple[ChainFit, bool]], bins: FitBins, fea
         pole_sd = float(np.exp(fit.theta[i]) * sd_theta[i])
     alternative = None
     for other, _ in fits:
-        if other is not fit and better(other, fit):
-            F = f_statistic(fit, other)
+        if other is not chosen and better(other, chosen):
+            F = f_statistic(chosen, other)
             if alternative is None or F > alternative[1]:
                 alternative = (other.structure.label(), F)
     coherence = median_coherence(fit.data.coherence)
@@ -404,7 +421,7 @@ def _judged(fit: ChainFit, fits: list[tuple[ChainFit, bool]], bins: FitBins, fea
                "n_bins": fit.n_bins, "structure": fit.structure.label(),
                "alternative": None if alternative is None else {"structure": alternative[0],
                                                                 "f_statistic": alternative[1]},
-               "f_statistics": {o.structure.label(): _f_between(fit, o) for o, _ in fits if o is not fit}}
+               "f_statistics": {o.structure.label(): _f_between(chosen, o) for o, _ in fits if o is not chosen}}
     gain = _order_gain(fit)
     numbers["order_gain"] = gain
     doubts = _doubts(result, gain)

@@ -13,8 +13,8 @@ one moves a resonance by several per cent at a few samples per period (Silverbox
 2. A command with more than NYQUIST_POWER_FRACTION of its power above 0.4 fs is a digital sequence
    played through a DAC (a band-limited signal has none there): held.
 3. Otherwise the reduced model with a delay is fitted over the band around the dominant mode both
-   ways. A held input lags the band-limited model by half a sample at least, so the band-limited
-   assumption is chosen only when the held model's delay sits at zero, the band-limited fit's
+   ways (on at most 150 log-spaced bins: a test, not the fit). A held input lags the
+   band-limited model by half a sample at least, so the band-limited assumption is chosen only when the held model's delay sits at zero, the band-limited fit's
    delay is below a quarter of a sample (data that lead what a hold can give) and it explains the
    data significantly better (:func:`sysid.identification.structure_search.better`). Anything else
    is held, the convention of teleid's logs.
@@ -35,6 +35,9 @@ from sysid.identification.structure_search import better
 __all__ = ["NYQUIST_POWER_FRACTION", "IntersampleChoice", "choose_intersample"]
 
 NYQUIST_POWER_FRACTION = 1e-3
+
+
+TEST_MAX_BINS = 150  # the comparison's fits use at most this many log-spaced bins of the band
 
 
 @dataclass(frozen=True)
@@ -65,17 +68,17 @@ def choose_intersample(fr: FrequencyResponse, *, given: str | None = None) -> In
     if mask.sum() < MIN_FIT_BINS:
         return IntersampleChoice("zoh", "too few usable bins to tell; held, teleid's convention")
     structure = Structure(delay=True)
-    held_data = ChainData.from_response(replace(fr, intersample="zoh"), mask)
+    held_data = ChainData.from_response(replace(fr, intersample="zoh"), mask).thinned(TEST_MAX_BINS)
     try:
-        held = fit_structure(held_data, structure, reduced_starts(held_data, structure, n_keep=1), max_nfev=100)
+        held = fit_structure(held_data, structure, reduced_starts(held_data, structure, n_keep=1), max_nfev=60)
     except FitError:
         return IntersampleChoice("zoh", "no reduced fit to compare; held, teleid's convention")
     T = 1.0 / fs
     if held.delay_s > 10 * zoh_delay_floor_s(fs) + 1e-3 * T:
         return IntersampleChoice("zoh", f"a held force explains the phase with a delay of {held.delay_s * 1e3:.3g} ms")
-    bl_data = ChainData.from_response(replace(fr, intersample="bl"), mask)
+    bl_data = ChainData.from_response(replace(fr, intersample="bl"), mask).thinned(TEST_MAX_BINS)
     try:
-        limited = fit_structure(bl_data, structure, reduced_starts(bl_data, structure, n_keep=1), max_nfev=100)
+        limited = fit_structure(bl_data, structure, reduced_starts(bl_data, structure, n_keep=1), max_nfev=60)
     except FitError:
         return IntersampleChoice("zoh", "no band-limited fit to compare; held, teleid's convention")
     if limited.delay_s < 0.25 * T and better(limited, held):

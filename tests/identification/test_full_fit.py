@@ -93,23 +93,48 @@ def _random_device(rng, nonlinear):
     return replace(DEFAULT_TESTBED, master=master, user=user), amp, max(200.0, 2.5 * f2)
 
 
-def test_random_devices_resonances_within_3_percent():
+@pytest.fixture(scope="module")
+def random_devices():
+    """(nonlinear, true resonances, FullFit) of 20 random two-mass devices, 4 with friction and backlash."""
     rng = np.random.default_rng(3)
-    errors = []
+    out = []
     for i in range(20):
         nonlinear = i % 5 == 4  # 4 of 20 with friction and backlash
         tb, amp, f_top = _random_device(rng, nonlinear)
         F = np.tile(sweep(amp, f_top, duration_s=4.0), (3, 1))
         x = simulate_master(tb, F, FS, rng=rng, substeps=5)
         full = fit_full(etfe(F, x, FS))
-        truth = tb.master_model().resonances_hz()
+        out.append((nonlinear, np.array(tb.master_model().resonances_hz()), full))
+    return out
+
+
+def test_random_devices_resonances_within_3_percent(random_devices):
+    errors = []
+    for i, (nonlinear, truth, full) in enumerate(random_devices):
         assert full.structure_supported, f"device {i} ({truth} Hz): {full.message}"
         errors.append(np.max(np.abs(np.array(full.resonances_hz) / truth - 1)))
         print(i, nonlinear, np.round(truth, 2), f"{errors[-1]:.4f}", f"nrmse {full.nrmse:.3f}", full.verdict,
               f"chi {full.quality.numbers['chi_rms']:.2f}")
     # Target: both resonances within 3 % for every device (measured worst 2.1 %, a nonlinear one;
-    # linear devices <= 0.7 %).
+    # linear devices <= 0.6 %, the hand's mode).
     assert max(errors) < 0.03, errors
+
+
+def test_random_devices_structural_mode_and_its_uncertainty(random_devices):
+    # Issue 11: the structural resonance within 0.5 % on the devices without friction or backlash
+    # (measured <= 0.004 %), and the true resonances (both modes, every device) inside the reported
+    # 2 sigma on at least 90 % of the cases (HAC covariance with the misfit term). Measured 36 of
+    # 40: all 32 modes of the linear devices (z <= 1.71); the 4 misses are the structural modes of
+    # the devices with friction and backlash (z 5.2-8.7, errors 0.6-2.1 %): the nonlinearity moves
+    # the mode off the linear truth, a model error no residual-based sigma contains; 3 of those 4
+    # models are "poor", and their verdict says the stated uncertainties exclude it.
+    structural = [abs(full.resonances_hz[-1] / truth[-1] - 1) for nonlinear, truth, full in random_devices
+                  if not nonlinear]
+    assert max(structural) <= 0.005, structural
+    z = np.concatenate([np.abs(np.array(full.resonances_hz) - truth) / np.array(full.resonance_uncertainties_hz)
+                        for _, truth, full in random_devices])
+    print(np.round(np.sort(z), 2))
+    assert np.mean(z <= 2.0) >= 0.9, z
 
 
 # ---------------------------------------------------------------------------- model properties
@@ -338,3 +363,4 @@ def test_damaged_mat_is_an_input_error_naming_the_file(tmp_path, content):
     # the project's InputError with the file's name.
     with pytest.raises(InputError, match="bad.mat"):
         read_log(path, input_name="u", output_name="y", rate_hz=FS)
+

@@ -1,0 +1,81 @@
+"""Identification through a rig's measurement chain (issue 11): random simulated rigs with latency,
+drive poles, velocity and acceleration sensors (AC-coupled or not) and every excitation kind.
+
+The rigs come from :func:`sysid.simulated_rig.random_rig` (single mode at 30-400 Hz; the draws are
+listed in its docstring), seeds 0-23 taken in order, none left out. Each is identified as
+``teleid fit --model reduced`` does it: the ETFE with the automatic estimator, thinned, then
+:func:`sysid.identification.identify.identify`.
+"""
+
+import numpy as np
+import pytest
+
+from sysid.identification.etfe import etfe, thin_response
+from sysid.identification.identify import identify
+from sysid.identification.reduced_fit import fit_reduced
+from sysid.simulated_rig import random_rig
+
+SEEDS = range(24)
+
+
+@pytest.fixture(scope="module")
+def identified():
+    """(case, Identification, fit with the delay switched off or None) for every seed."""
+    out = []
+    for seed in SEEDS:
+        case = random_rig(seed)
+        fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind=case.rig.output_kind,
+                                estimator="auto"))
+        result = identify(fr, model="reduced")
+        off = None
+        if case.truth.latency_s > 0:
+            off = fit_reduced(result.fr, full=result.full, delay=False)
+        out.append((case, result, off))
+    return out
+
+
+def test_the_rigs_cover_the_issue(identified):
+    # The property must hold over the variety the issue names, not over an easy subset.
+    cases = [c for c, _, _ in identified]
+    assert {c.rig.output_kind for c in cases} == {"position", "velocity", "acceleration"}
+    assert {c.excitation for c in cases} >= {"log", "linear", "binary", "multisine"}
+    assert any(c.rig.drive_pole_hz for c in cases) and any(c.rig.drive_pole_hz is None for c in cases)
+    assert any(c.rig.highpass_hz for c in cases)
+    latencies = [c.truth.latency_s for c in cases]
+    assert min(latencies) == 0.0 and max(latencies) > 2.5e-3
+
+
+def test_reduced_model_delay_and_verdict_on_random_rigs(identified):
+    # Issue 11's targets per rig: resonance within 3 %, damping ratio within 20 %, delay within
+    # 0.1 ms, verdict "good". Measured on these 24: resonance <= 0.0014 %, damping ratio <= 0.15 %,
+    # delay <= 0.016 ms; chi_rms 0.95-2.01.
+    failures = []
+    for case, result, _ in identified:
+        red, truth = result.reduced, case.truth
+        errors = (red.model.resonance_hz / truth.resonance_hz - 1, red.model.damping_ratio / truth.damping_ratio - 1,
+                  red.chain.delay_s - truth.effective_delay_s)
+        print(case.seed, case.excitation, case.rig.output_kind, red.structure, [f"{e:+.2e}" for e in errors],
+              red.verdict, f"chi {red.quality.numbers['chi_rms']:.2f}")
+        if not (abs(errors[0]) <= 0.03 and abs(errors[1]) <= 0.2 and abs(errors[2]) <= 1e-4 and red.verdict == "good"):
+            failures.append((case.seed, errors, red.verdict))
+    assert not failures, failures
+
+
+def test_a_structure_without_the_delay_is_never_good(identified):
+    # The same logs with the delay switched off, on every rig that has a latency: the structure
+    # cannot represent them and must not be called "good" (measured: "poor" on all 18, chi_rms
+    # 13.6-3750, the delay named as the better structure where the fit is otherwise close).
+    verdicts = [(case.seed, off.verdict, off.quality.reason) for case, _, off in identified if off is not None]
+    assert len(verdicts) >= 15
+    assert all(v != "good" for _, v, _ in verdicts), verdicts
+
+
+def test_resonance_uncertainty_covers_the_error(identified):
+    # The true resonance within the reported 2 sigma on at least 90 % of the rigs (HAC covariance,
+    # sysid.identification.uncertainty). Measured: 24 of 24, z = |error|/sigma 0.04-1.63. Also check
+    # that sigma is not simply huge: the median z is at least a tenth.
+    z = np.array([abs(r.reduced.model.resonance_hz - c.truth.resonance_hz) / r.reduced.resonance_uncertainty_hz
+                  for c, r, _ in identified])
+    print(np.round(np.sort(z), 2))
+    assert np.mean(z <= 2.0) >= 0.9, z
+    assert np.median(z) >= 0.1, z
