@@ -21,6 +21,9 @@ Figures (issue 7)
 * ``teleid fit`` on 30-minute, 5 kHz, 3-trial HDF5 logs, one a single 1800 s log sweep 200 -> 0.1 Hz
   (``teleid excite --duration 1800`` + ``teleid record``), one the paper's 3 s sweep repeated 600
   times (periodic): wall time <= 8 s, peak RSS <= 1.5 GB each.
+* ``teleid fit`` on a rig-size log (issue 11): 3 trials x 4 s at 40 kHz of a linear chirp 0.5-1000 Hz
+  recorded on ``data/testbed-realistic.json`` (velocity sensor, 1.2 ms latency, 400 Hz drive pole):
+  fastest of ``RIG_RUNS``, target <= 2 s.
 * ``teleid run-controller --sweep 1:40:1`` over the five compensators: <= 15 s.
 * One 3 s contact simulation through :mod:`sysid.teleoperation.simulate`: >= 50x faster than real time.
 * The Python controller's ``step``: median <= 20 us per call; the C header from ``teleid export
@@ -61,6 +64,8 @@ REALTIME_TARGET = 50.0
 STEP_TARGET_US = 20.0
 C_STEPS = 1_000_000
 LONG_DURATION_S = 1800.0
+RIG_TARGET_S = 2.0
+RIG_RUNS = 3
 TIMEOUT_S = 300.0
 
 NA = "not available"
@@ -379,6 +384,42 @@ def fig_long(out: Path, *, fit_ok: bool) -> list[Figure]:
     return rows
 
 
+def rig_log(out: Path) -> Path:
+    """The rig-size log: ``teleid excite`` (linear chirp 0.5-1000 Hz, 4 s at 40 kHz) played on the
+    realistic testbed by ``teleid record`` (3 trials), cached."""
+    log = out / "rig-40khz.h5"
+    if log.exists():
+        return log
+    exc = out / "rig-40khz-excitation.h5"
+    for cmd in ([*teleid_cmd(), "excite", "-o", exc, "--rate", "40000", "--duration", "4", "--shape", "linear",
+                 "--f-start", "0.5", "--f-stop", "1000", "--force"],
+                [*teleid_cmd(), "record", "-e", exc, "-o", log, "--testbed", ROOT / "data" / "testbed-realistic.json",
+                 "--trials", "3", "--seed", "1", "--force"]):
+        r = run_timed(cmd)
+        if not r.ok:
+            raise RuntimeError(f"making the rig log: {r.failure()}")
+    return log
+
+
+def fig_rig(out: Path, *, fit_ok: bool) -> list[Figure]:
+    """``teleid fit`` on the rig-size log, whole process (issue 11)."""
+    label, target = "teleid fit, rig-size log: 3 x 4 s at 40 kHz, velocity, 1.2 ms", f"<= {RIG_TARGET_S:g} s"
+    if not fit_ok:
+        return [Figure(label, NA, target)]
+    log = rig_log(out)
+    model = out / "rig-40khz-model.json"
+    runs = [run_timed(fit_command([log], model)) for _ in range(RIG_RUNS)]
+    bad = [r for r in runs if not r.ok]
+    if bad:
+        return [Figure(label, "failed", target, False, bad[0].failure())]
+    r = min(runs, key=lambda r: r.wall_s)
+    red = json.loads(model.read_text()).get("reduced") or {}
+    return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= RIG_TARGET_S,
+                   f"{spread(runs)}; delay {1e3 * red.get('delay_s', float('nan')):.3f} ms (1.2), drive pole "
+                   f"{red.get('drive_pole_hz') or float('nan'):.0f} Hz (400), verdict "
+                   f"{(red.get('quality') or {}).get('verdict')}")]
+
+
 def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None, str]:
     """FILTER.json and C header from ``teleid export`` of ``model`` (teleid fit's output), or, when
     the fit is not available, of a hand-made MODEL.json holding the baseline's reduced model."""
@@ -598,6 +639,7 @@ def main(argv=None) -> int:
     csvs = csv_trials(log, out)
     fit_rows, model = section("fit vs baseline", fig_fit_vs_baseline, out, csvs, fit_ok=fit_ok)
     rows += fit_rows
+    rows += section("rig-size log", fig_rig, out, fit_ok=fit_ok)
     if not args.skip_long:
         rows += section("30-minute recording", fig_long, out, fit_ok=fit_ok)
     filt, header, note = section("export", filter_file, out, model)

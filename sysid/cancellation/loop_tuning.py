@@ -3,13 +3,15 @@
 The paper leaves this as future work ("characterization of the one-dof testbed's slave and loop
 transfer functions to better focus the cancellation model at the frequency of contact instability").
 Here the reduced model Ghat_f = 1/(m s^2 + b s + k) is chosen to maximise the *worst-case* predicted
-largest stable force-feedback gain (sysid.teleoperation.internal_loop: Eq. 6 with the slave, wall, loop rate and delay, the
-filter discretised with Tustin as export writes it) over a set of grips around the fitted hand.
+largest stable force-feedback gain (sysid.teleoperation.internal_loop: Eq. 6 with the slave, wall, loop rate
+and delay) over a set of grips around the fitted hand, the filter discretised as export writes it:
+Tustin for a bare model, the exact sampled chain (its delay and drive pole, which then act on the
+grips' masters in the loop too) when the band fit carries one.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -17,8 +19,9 @@ from sysid.checks import check_prewarp
 from sysid.errors import FitError
 from sysid.identification.full_fit import FullFit
 from sysid.identification.reduced_fit import SIGN_MARGIN, ReducedFit
-from sysid.models import FullModel, ReducedModel
-from sysid.sampled import filter_response, tustin, tustin_s
+from sysid.identification.verdicts import Quality
+from sysid.models import FullModel, MeasurementChain, ReducedModel
+from sysid.sampled import tustin, tustin_s, zoh_response
 from sysid.teleoperation.internal_loop import (
     Compensation,
     default_grid,
@@ -47,7 +50,6 @@ def grip_set(master: FullModel, hand_mass_kg: float) -> list[FullModel]:
     """The grips the tuned model must keep stable: hand stiffness and damping x0.5, x1, x2 and the
     hand's mass x0.7, x1, x1.3 (27 masters). ``handle_mass`` includes the hand's mass, so only the
     hand's share ``hand_mass_kg`` (at most the fitted handle mass) is varied."""
-    from dataclasses import replace
 
     hand = min(max(hand_mass_kg, 0.0), 0.95 * master.handle_mass)
     out = []
@@ -93,21 +95,31 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     estimates |Gf| on the band (``teleid verify`` says so), and ``sign_rule`` in the result
     records this with the sign-safe alternative's numbers.
     """
-    if full is None or full.model is None or not full.supported:
-        raise FitError("--loop needs a supported full-model fit (the grips are variants of it)")
+    if full is None or full.model is None or not full.structure_supported:
+        raise FitError("--loop needs a full model whose two-mass structure the data support (the grips are "
+                       "variants of it)")
     rate = testbed.loop.rate_hz
+    chain = start.chain
+    if _has_chain(chain) and prewarp_hz is not None:
+        raise FitError(f"--prewarp-hz {prewarp_hz:g}: the reduced model carries a delay or drive pole, so its filter "
+                       "is the exact sampled chain, which has no prewarp")
     grips = grip_set(full.model, testbed.user.mass)
-    loops = _ContactLoops.evaluated(testbed, grips, full.model, start.band_hz, check_prewarp(prewarp_hz, rate), n_grid)
+    loops = _ContactLoops.evaluated(testbed, grips, full.model, start.band_hz, check_prewarp(prewarp_hz, rate), n_grid,
+                                    chain)
     candidates = _grid_search(loops, start, full)
     model = _refined(loops, candidates, np.inf)
     assert model is not None  # without a limit every candidate qualifies
     safe = _refined(loops, candidates, 1.0 - SIGN_MARGIN)
 
     def official(cand: ReducedModel | None, master: FullModel) -> float:
+        if _has_chain(chain):  # the loop through the drive's chain, the filter export writes for it
+            Gf = _chain_response(master, chain, loops.grid, rate)
+            Gh = 0.0 if cand is None else _chain_response(cand, chain, loops.grid, rate)
+            return min(lambda_max_from_response(loops.grid, (Gf - Gh) * loops.slave).lambda_max, LAMBDA_CAP)
         comp = Compensation() if cand is None else Compensation(cancel_ba=tustin(*cand.tf(), rate, prewarp_hz=loops.prewarp_hz))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=loops.grid).lambda_max, LAMBDA_CAP)
 
-    ratio = filter_response(*tustin(*model.tf(), rate, prewarp_hz=loops.prewarp_hz), loops.f_band, rate) / loops.nominal
+    ratio = loops.filter_at_band(model) / loops.nominal
     max_re_ratio = float(np.max(np.real(ratio)))
     max_overestimate = float(np.max(np.abs(1.0 - ratio)))
     info = {
@@ -139,10 +151,19 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
             "n_grips": len(grips),
         },
     }
-    return ReducedFit(model=model, uncertainties=start.uncertainties, band_hz=start.band_hz,
-                      nrmse=start.nrmse, max_overestimate=max_overestimate, max_re_ratio=max_re_ratio,
-                      sign_margin=SIGN_MARGIN, tuned_for_loop=info,
-                      notes=("uncertainties and nrmse are those of the band fit",))
+    quality = None
+    if start.quality is not None:
+        # The band fit's verdict carries over (the tuning starts from its data and chain); the reason
+        # says what the tuned model is, since its sign rule is not the band fit's.
+        quality = Quality(start.quality.verdict,
+                          f"tuned for the contact loop: worst-case lambda_max {info['lambda_max_worst']:.3g} over "
+                          f"{len(grips)} grips, Eq. 6's sign rule not imposed (max Re(Ghat/Gf) {max_re_ratio:.3g}); "
+                          f"the band fit it starts from: {start.quality.reason}",
+                          {**start.quality.numbers, "band_fit_verdict": start.quality.verdict})
+    return replace(start, model=model, max_overestimate=max_overestimate, max_re_ratio=max_re_ratio,
+                   sign_margin=SIGN_MARGIN, tuned_for_loop=info, quality=quality,
+                   notes=("uncertainties and nrmse are those of the band fit",),
+                   resonance_uncertainty_hz=None, damping_ratio_uncertainty=None)
 
 
 @dataclass(frozen=True)
@@ -159,9 +180,11 @@ class _ContactLoops:
     s_grid: np.ndarray  # tustin_s of grid and of f_band: where Ghat(s) is the exported filter's response
     s_band: np.ndarray
 
+    chain: MeasurementChain  # the reduced model's chain: the loop runs through it (none: Tustin)
+
     @classmethod
     def evaluated(cls, testbed, grips: list[FullModel], master: FullModel, band_hz, prewarp_hz: float | None,
-                  n_grid: int) -> _ContactLoops:
+                  n_grid: int, chain: MeasurementChain) -> _ContactLoops:
         rate = testbed.loop.rate_hz
         grid = default_grid(rate, n=n_grid)
         zi = np.exp(-2j * np.pi * grid / rate)
@@ -169,22 +192,47 @@ class _ContactLoops:
         # The sign rule is checked on a finer grid than the loop's: a candidate's lightly damped peak
         # can fall between the loop grid's points (the Nyquist search interpolates; this cannot).
         f_band = np.geomspace(band_hz[0], band_hz[1], 1000)
-        return cls(rate_hz=rate, prewarp_hz=prewarp_hz, grid=grid, slave=Gs,
-                   masters=[master_zoh_response(g, grid, rate) for g in grips], f_band=f_band,
-                   nominal=master_zoh_response(master, f_band, rate),
-                   s_grid=tustin_s(grid, rate, prewarp_hz=prewarp_hz),
-                   s_band=tustin_s(f_band, rate, prewarp_hz=prewarp_hz))
+        if _has_chain(chain):
+            masters = [_chain_response(g, chain, grid, rate) for g in grips]
+            nominal = _chain_response(master, chain, f_band, rate)
+        else:
+            masters = [master_zoh_response(g, grid, rate) for g in grips]
+            nominal = master_zoh_response(master, f_band, rate)
+        return cls(rate_hz=rate, prewarp_hz=prewarp_hz, grid=grid, slave=Gs, masters=masters, f_band=f_band,
+                   nominal=nominal, s_grid=tustin_s(grid, rate, prewarp_hz=prewarp_hz),
+                   s_band=tustin_s(f_band, rate, prewarp_hz=prewarp_hz), chain=chain)
+
+    def filter_at_grid(self, model: ReducedModel) -> np.ndarray:
+        """Ghat as the exported filter, on the loop's grid: Tustin, or the exact sampled chain."""
+        if _has_chain(self.chain):
+            return _chain_response(model, self.chain, self.grid, self.rate_hz)
+        return model.at(self.s_grid)
+
+    def filter_at_band(self, model: ReducedModel) -> np.ndarray:
+        if _has_chain(self.chain):
+            return _chain_response(model, self.chain, self.f_band, self.rate_hz)
+        return model.at(self.s_band)
 
     def worst_lambda(self, model: ReducedModel) -> float:
         """min over the grips of lambda_max of L1 = (Gf - Ghat) z^-d Gs, Ghat the exported filter."""
-        Gh = model.at(self.s_grid)
+        Gh = self.filter_at_grid(model)
         return min(min(lambda_max_from_response(self.grid, (Gf - Gh) * self.slave).lambda_max, LAMBDA_CAP)
                    for Gf in self.masters)
 
     def max_re_ratio(self, model: ReducedModel) -> float:
         """max over the band of Re(Ghat/Gf), nominal Gf (Eq. 6 keeps its sign below 1)."""
-        Gh = model.at(self.s_band)
-        return float(np.max(np.real(Gh / self.nominal)))
+        return float(np.max(np.real(self.filter_at_band(model) / self.nominal)))
+
+
+def _has_chain(chain: MeasurementChain) -> bool:
+    return chain.delay_s > 0 or chain.drive_pole_hz is not None
+
+
+def _chain_response(model: FullModel | ReducedModel, chain: MeasurementChain, f_hz, rate_hz: float) -> np.ndarray:
+    """e^{-s tau} G(s) D(s) sampled with the force held over each loop tick (the drive's delay and pole
+    act on every force the loop commands; the sensor's high-pass does not): the response of
+    :func:`sysid.identification.sampled_models.cancellation_filter` for a reduced model."""
+    return zoh_response(*chain.apply(*model.tf(), sensor=False), f_hz, rate_hz, delay_s=chain.delay_s)
 
 
 def _grid_search(loops: _ContactLoops, start: ReducedFit, full: FullFit) -> list[tuple[float, float, tuple]]:
