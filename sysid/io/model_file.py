@@ -21,6 +21,17 @@ pole), ``sensor_highpass`` (null or ``{"hz": F, "order": 1|2}``), and ``quality.
 :data:`VERDICTS`) with ``quality.reason``. Files without these keys read as a model with no delay,
 no drive pole, a DC-coupled sensor and no verdict (``None``: written by an older teleid).
 
+``teleid fit`` writes besides: ``structure`` (the fitted factors, e.g. ``"reduced+delay+pole"``),
+``delay_detected`` (the delay was added by the data's F test), ``quality.{chi_rms, chi_median,
+coherence_median, n_bins}`` and the verdict rule's own numbers (``alternative``, ``f_statistics``,
+``order_gain``, or for the cancellation rule ``attenuation_at_mode_low``, ``sign_violations``),
+``full.resonance_uncertainties_hz``, ``reduced.{resonance_uncertainty_hz,
+damping_ratio_uncertainty, band_reason}`` and ``full_verdict.{verdict, reason}``. They are kept in
+:attr:`ModelFile.full_quality` / :attr:`ModelFile.reduced_quality` and :attr:`ModelFile.raw`. A
+reduced chain fitted with its delay at zero has ``delay_s`` = 1e-10 of a sample period: the empty
+chain (``delay_s`` 0, no drive pole) is the Tustin filter, any other chain the exact sampled one
+(:func:`sysid.identification.sampled_models.cancellation_filter`).
+
 The sections come from the results themselves (``FullFit.to_dict()``, ``ReducedFit.to_dict()``,
 ``FrequencyResponse.to_dict()``); ``tuned_for_loop.prewarp_hz`` is the Tustin prewarp of the filter
 ``teleid fit --loop`` tuned for, which ``teleid export`` compares with its own.

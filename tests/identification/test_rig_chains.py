@@ -79,3 +79,28 @@ def test_resonance_uncertainty_covers_the_error(identified):
     print(np.round(np.sort(z), 2))
     assert np.mean(z <= 2.0) >= 0.9, z
     assert np.median(z) >= 0.1, z
+
+
+def test_the_exported_filter_is_the_model_the_fit_compared(identified):
+    # fit, export and verify cannot drift: for a position output (no sensor dynamics) the reduced
+    # model as the fit compared it with the ETFE is, to rounding, the response of the filter
+    # cancellation_filter makes from MODEL.json's chain; and the chain survives the file.
+    from sysid.identification.sampled_models import cancellation_filter, measured_response
+    from sysid.io.model_file import model_document, model_from_dict
+
+    checked = 0
+    for case, result, _ in identified:
+        red = result.reduced
+        if case.rig.output_kind != "position" or red.chain.delay_s == 0:
+            continue
+        f = np.geomspace(*red.band_hz, 50)
+        compared = measured_response(red.model, f, case.fs_hz, chain=red.chain, output_kind="position")
+        filt = cancellation_filter(red.model, case.fs_hz, chain=red.chain)
+        # rtol: the filter's coefficients come from a Vandermonde solve (measured <= 1e-9)
+        np.testing.assert_allclose(filt.response(f), compared, rtol=1e-7)
+        doc = model_document(result.fr, result.full, red, write_full=False, provenance={})
+        mf = model_from_dict(doc)
+        assert mf.reduced_chain == red.chain and mf.reduced_verdict == red.verdict
+        assert doc["reduced"]["quality"]["chi_rms"] > 0 and doc["reduced"]["delay_uncertainty_s"] > 0
+        checked += 1
+    assert checked >= 5
