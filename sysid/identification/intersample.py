@@ -16,8 +16,9 @@ one moves a resonance by several per cent at a few samples per period (Silverbox
    ways (on at most 150 log-spaced bins: a test, not the fit). A held input lags the
    band-limited model by half a sample at least, so the band-limited assumption is chosen only
    when the held model's delay sits at zero, the band-limited fit's delay is below a quarter of a
-   sample (data that lead what a hold can give) and it explains the data significantly better (:func:`sysid.identification.structure_search.better`). Anything else
-   is held, the convention of teleid's logs.
+   sample (data that lead what a hold can give) and it explains the data significantly better
+   (:func:`sysid.identification.structure_search.better`). Anything else is held, the convention
+   of teleid's logs.
 """
 
 from __future__ import annotations
