@@ -122,7 +122,7 @@ def test_random_devices_resonances_within_3_percent(random_devices):
 
 def test_random_devices_structural_mode_and_its_uncertainty(random_devices):
     # Issue 11: the structural resonance within 0.5 % on the devices without friction or backlash
-    # (measured <= 0.004 %), and the true resonances (both modes, every device) inside the reported
+    # (measured <= 0.0051 %), and the true resonances (both modes, every device) inside the reported
     # 2 sigma on at least 90 % of the cases (HAC covariance with the misfit term). Measured 36 of
     # 40: all 32 modes of the linear devices (z <= 1.71); the 4 misses are the structural modes of
     # the devices with friction and backlash (z 5.2-8.7, errors 0.6-2.1 %): the nonlinearity moves
