@@ -49,21 +49,24 @@ def test_paper_fixture_full_model(paper_fit):
 def test_backlash_fixture_resonances():
     path = DATA / "backlash.h5"
     full = fit_full(etfe_from_recording(read_log(path)))
-    assert full.supported, full.message
+    # The two masses are in the data, but friction and backlash make a linear model miss them by
+    # far more than their noise (measured chi_rms 34): "poor", not "good", and so not supported.
+    assert full.structure_supported and full.verdict == "poor" and not full.supported, full.message
+    assert full.quality.numbers["chi_rms"] > 2.0
     # Target: within 3 % with backlash and friction (measured -0.5 % and -1.5 %).
     np.testing.assert_allclose(full.resonances_hz, fixture_truth(path).resonances_hz(), rtol=0.03)
 
 
-def test_zoh_convention_matters_for_damping(paper_fit):
+def test_zoh_convention_shows_as_half_a_sample(paper_fit):
     truth, fr, full, _ = paper_fit
-    # Fitting the continuous response to the ZOH-sampled ETFE (the half-sample delay ignored)
-    # biases the structural damping more than the ZOH fit does. Measured: ZOH -0.14 %,
-    # continuous -1.3 % (the other parameters absorb most of the half-sample delay).
-    fr_bl = replace(fr, intersample="bl")
-    wrong = fit_full(fr_bl)
-    z_true = truth.modes()[1].damping_ratio
-    assert abs(full.damping_ratios[1] / z_true - 1) < 0.03
-    assert abs(wrong.damping_ratios[1] / z_true - 1) > 3 * abs(full.damping_ratios[1] / z_true - 1)
+    # The log samples the position before the held force acts, so its ETFE lags the continuous
+    # response by half a sample (the zero-order hold). Fitted as band-limited data, the continuous
+    # model needs exactly that as a delay to explain it (measured 0.508 samples, the zero-latency
+    # fixture's ZOH fit 0 samples); the modes then agree (measured 0.003 %).
+    wrong = fit_full(replace(fr, intersample="bl"))
+    assert wrong.structure == "full+delay" and full.delay_s == 0.0
+    np.testing.assert_allclose(wrong.delay_s * FS, 0.5, atol=0.05)
+    np.testing.assert_allclose(wrong.resonances_hz, full.resonances_hz, rtol=1e-3)
 
 
 # -------------------------------------------------------------------------------- property test
@@ -90,22 +93,48 @@ def _random_device(rng, nonlinear):
     return replace(DEFAULT_TESTBED, master=master, user=user), amp, max(200.0, 2.5 * f2)
 
 
-def test_random_devices_resonances_within_3_percent():
+@pytest.fixture(scope="module")
+def random_devices():
+    """(nonlinear, true resonances, FullFit) of 20 random two-mass devices, 4 with friction and backlash."""
     rng = np.random.default_rng(3)
-    errors = []
+    out = []
     for i in range(20):
         nonlinear = i % 5 == 4  # 4 of 20 with friction and backlash
         tb, amp, f_top = _random_device(rng, nonlinear)
         F = np.tile(sweep(amp, f_top, duration_s=4.0), (3, 1))
         x = simulate_master(tb, F, FS, rng=rng, substeps=5)
         full = fit_full(etfe(F, x, FS))
-        truth = tb.master_model().resonances_hz()
-        assert full.supported, f"device {i} ({truth} Hz): {full.message}"
+        out.append((nonlinear, np.array(tb.master_model().resonances_hz()), full))
+    return out
+
+
+def test_random_devices_resonances_within_3_percent(random_devices):
+    errors = []
+    for i, (nonlinear, truth, full) in enumerate(random_devices):
+        assert full.structure_supported, f"device {i} ({truth} Hz): {full.message}"
         errors.append(np.max(np.abs(np.array(full.resonances_hz) / truth - 1)))
-        print(i, nonlinear, np.round(truth, 2), f"{errors[-1]:.4f}", f"nrmse {full.nrmse:.3f}")
+        print(i, nonlinear, np.round(truth, 2), f"{errors[-1]:.4f}", f"nrmse {full.nrmse:.3f}", full.verdict,
+              f"chi {full.quality.numbers['chi_rms']:.2f}")
     # Target: both resonances within 3 % for every device (measured worst 2.1 %, a nonlinear one;
-    # linear devices <= 0.7 %).
+    # linear devices <= 0.6 %, the hand's mode).
     assert max(errors) < 0.03, errors
+
+
+def test_random_devices_structural_mode_and_its_uncertainty(random_devices):
+    # Issue 11: the structural resonance within 0.5 % on the devices without friction or backlash
+    # (measured <= 0.0051 %), and the true resonances (both modes, every device) inside the reported
+    # 2 sigma on at least 90 % of the cases (HAC covariance with the misfit term). Measured 36 of
+    # 40: all 32 modes of the linear devices (z <= 1.71); the 4 misses are the structural modes of
+    # the devices with friction and backlash (z 5.2-8.7, errors 0.6-2.1 %): the nonlinearity moves
+    # the mode off the linear truth, a model error no residual-based sigma contains; 3 of those 4
+    # models are "poor", and their verdict says the stated uncertainties exclude it.
+    structural = [abs(full.resonances_hz[-1] / truth[-1] - 1) for nonlinear, truth, full in random_devices
+                  if not nonlinear]
+    assert max(structural) <= 0.005, structural
+    z = np.concatenate([np.abs(np.array(full.resonances_hz) - truth) / np.array(full.resonance_uncertainties_hz)
+                        for _, truth, full in random_devices])
+    print(np.round(np.sort(z), 2))
+    assert np.mean(z <= 2.0) >= 0.9, z
 
 
 # ---------------------------------------------------------------------------- model properties
@@ -335,3 +364,25 @@ def test_damaged_mat_is_an_input_error_naming_the_file(tmp_path, content):
     # the project's InputError with the file's name.
     with pytest.raises(InputError, match="bad.mat"):
         read_log(path, input_name="u", output_name="y", rate_hz=FS)
+
+
+
+def test_cli_realistic_rig_finds_its_chain(runner, tmp_path):
+    # data/realistic-rig.h5: the default master behind a 400 Hz drive pole and 1.2 ms of latency,
+    # an AC-coupled (0.5 Hz) velocity sensor, a multisine. Without any flag the delay and the pole
+    # are detected (measured 1.203 ms, 414 Hz: the 0.5 Hz high-pass it does not model leaves a
+    # little phase that the pole takes up), the modes come out right (measured 3.20 Hz, 72.00 Hz; the
+    # hand mode is the one the high-pass touches) and the summary says it in words.
+    model = tmp_path / "m.json"
+    res = runner.invoke(cli, ["fit", str(DATA / "realistic-rig.h5"), "-o", str(model)])
+    assert res.exit_code == 0, res.output
+    d = json.loads(model.read_text())
+    full, red = d["full"], d["reduced"]
+    np.testing.assert_allclose(full["delay_s"], 1.2e-3, atol=0.05e-3)  # within 0.05 ms
+    np.testing.assert_allclose(full["drive_pole_hz"], 400.0, rtol=0.1)
+    np.testing.assert_allclose(full["resonances_hz"][-1], 72.0, rtol=0.005)
+    assert full["delay_detected"] and full["quality"]["verdict"] in ("good", "poor")
+    assert (red["delay_s"], red["drive_pole_hz"]) == (full["delay_s"], full["drive_pole_hz"])
+    assert red["quality"]["verdict"] == "good" and red["quality"]["rule"] == "cancellation (two-mass device)"
+    assert "intersample: zoh" in res.stdout and "detected from the phase" in res.stdout
+    assert "verdict GOOD" in res.stdout
