@@ -436,7 +436,7 @@ def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None
         note = "model: the baseline's reduced fit (teleid fit not available)"
     filt, header = out / "filter.json", out / "cancel.h"
     r = run_timed([*teleid_cmd(), "export", model, "-o", filt, "--c-header", header, "--prefix", "teleid_cancel",
-                   "--accept-poor", "--force"])
+                   "--force"])
     if not r.ok:
         return None, None, f"teleid export: {r.failure()}"
     return filt, header, note

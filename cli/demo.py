@@ -58,11 +58,9 @@ def main(outdir: str) -> None:
     run(["verify", o("model.json"), o("log.h5"), "--loop", tb, "-o", o("verify.json"),
          "--plot", o("fig11-cancellation.png"), *f])
     run(["verify", o("model-tuned.json"), o("log.h5"), "--loop", tb, "-o", o("verify-tuned.json"), *f])
-    # --accept-poor: the fit's quality.verdict decides what export accepts; a fit that writes none is
-    # exported with a warning.
-    run(["export", o("model.json"), "-o", o("filter.json"), "--c-header", o("teleid_cancel.h"), "--accept-poor", *f])
+    run(["export", o("model.json"), "-o", o("filter.json"), "--c-header", o("teleid_cancel.h"), *f])
     run(["export", o("model-tuned.json"), "-o", o("filter-tuned.json"), "--c-header", o("teleid_cancel_tuned.h"),
-         "--accept-poor", *f])
+         *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", "standard,cancellation",
          "--lambda", "8", "-o", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--sweep", "1:40:1",

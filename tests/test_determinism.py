@@ -38,7 +38,7 @@ def test_pipeline_is_deterministic_and_finite(tmp_path):
         d.mkdir()
         steps = [
             ["fit", str(DATA / "paper-testbed.h5"), "-o", str(d / "m.json"), "--etfe-out", str(d / "e.h5")],
-            ["export", str(d / "m.json"), "-o", str(d / "f.json"), "--accept-poor"],
+            ["export", str(d / "m.json"), "-o", str(d / "f.json")],
             ["verify", str(d / "m.json"), str(DATA / "paper-testbed.h5"), "--loop", str(DATA / "testbed.json"),
              "--json", str(d / "v.json")],
             ["run-controller", "--filter", str(d / "f.json"), "--compensators", "standard,cancellation",

@@ -13,7 +13,6 @@ from sysid.errors import ParameterError
 from sysid.io.testbed_file import load_testbed
 from sysid.teleoperation.internal_loop import Compensation, default_grid, lambda_max
 from tests.conftest import DATA
-from tests.verdicts import with_verdict
 
 N_GRID = 400  # a coarse loop grid keeps each tuning near 2 s; the default is 2500
 
@@ -56,7 +55,7 @@ def test_cli_records_the_prewarp_and_export_warns_when_it_differs(tmp_path):
                               str(DATA / "testbed.json"), "--prewarp-hz", "72"])
     assert res.exit_code == 0, res.output
     assert json.loads(model.read_text())["reduced"]["tuned_for_loop"]["prewarp_hz"] == 72.0
-    with_verdict(model)
+    model
     res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "same.json"), "--prewarp-hz", "72"])
     assert res.exit_code == 0 and "warning" not in res.output
     res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "plain.json")])

@@ -11,7 +11,6 @@ from cli.main import cli
 from sysid import __version__
 from sysid.io.logs import read_log
 from tests.conftest import DATA, ROOT
-from tests.verdicts import with_verdict
 
 
 def test_version():
@@ -118,7 +117,7 @@ def test_fit_model_units_follow_the_log(tmp_path):
     u = json.loads(out.read_text())["units"]
     assert (u["position"], u["force"], u["mass"], u["stiffness"], u["damping"]) == \
         ("rad", "N m", "kg m^2", "N m/rad", "N m s/rad")
-    r = CliRunner().invoke(cli, ["export", str(with_verdict(out)), "-o", str(tmp_path / "f.json")])
+    r = CliRunner().invoke(cli, ["export", str(out), "-o", str(tmp_path / "f.json")])
     assert r.exit_code == 0, r.output
     assert "kg m^2" in r.output and "N m/rad" in r.output
     f = json.loads((tmp_path / "f.json").read_text())

@@ -18,7 +18,6 @@ from click.testing import CliRunner
 from cli.main import cli
 from sysid.io.logs import read_log, write_csv_trial, write_log
 from tests.conftest import DATA
-from tests.verdicts import with_verdict
 
 RUNNER = CliRunner()
 HAS_CONTROLLER = cli.get_command(None, "run-controller") is not None
@@ -36,7 +35,6 @@ def good(tmp_path_factory):
     shutil.copy(DATA / "paper-testbed.h5", log)
     r = _run(["fit", str(log), "-o", str(d / "model.json")])
     assert r.exit_code == 0, r.output
-    with_verdict(d / "model.json")
     r = _run(["export", str(d / "model.json"), "-o", str(d / "filter.json")])
     assert r.exit_code == 0, r.output
     rec = read_log(log)

@@ -24,7 +24,7 @@ COMMANDS = [
     ("model-backlash.json", ["fit", "{data}/backlash.h5", "-o", "{out}/model-backlash.json"]),
     ("model-tuned.json", ["fit", "{data}/paper-testbed.h5", "-o", "{out}/model-tuned.json",
                           "--loop", "{data}/testbed.json"]),
-    ("filter.json", ["export", "{out}/model.json", "-o", "{out}/filter.json", "--accept-poor",
+    ("filter.json", ["export", "{out}/model.json", "-o", "{out}/filter.json",
                      "--c-header", "{out}/teleid_cancel.h"]),
     ("verify.json", ["verify", "{out}/model.json", "{data}/paper-testbed.h5", "--loop", "{data}/testbed.json",
                      "--json", "{out}/verify.json"]),

@@ -22,7 +22,6 @@ from sysid.io.model_file import load_model, model_from_dict
 from sysid.io.testbed_file import load_testbed
 from sysid.testbed import testbed_from_dict
 from tests.conftest import DATA
-from tests.verdicts import with_verdict
 
 FUZZ = settings(max_examples=60, deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -69,7 +68,7 @@ def docs(tmp_path_factory):
     d = tmp_path_factory.mktemp("docs")
     runner = CliRunner()
     assert runner.invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(d / "m.json")]).exit_code == 0
-    with_verdict(d / "m.json")
+    d / "m.json"
     assert runner.invoke(cli, ["export", str(d / "m.json"), "-o", str(d / "f.json")]).exit_code == 0
     return {"model": json.loads((d / "m.json").read_text()), "filter": json.loads((d / "f.json").read_text()),
             "testbed": json.loads((DATA / "testbed.json").read_text()), "dir": d}

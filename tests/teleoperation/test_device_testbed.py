@@ -17,7 +17,6 @@ from sysid.simulated_rig import simulate_master
 from sysid.teleoperation.device_testbed import filter_device_mismatch, simulation_notes, testbed_from_model
 from sysid.teleoperation.internal_loop import lambda_max
 from sysid.testbed import DEFAULT_TESTBED as D
-from tests.verdicts import with_verdict
 
 # Three devices of different modes beside the bundled one (structural 72 Hz, hand 3 Hz), all with
 # the bundled slave, wall and loop.
@@ -79,7 +78,7 @@ def test_fit_testbed_run_controller_predicts_and_simulates_the_users_device(tmp_
     log, model, fitted_tb, true_tb = (tmp_path / n for n in ("log.h5", "model.json", "fitted.json", "true.json"))
     write_log(log, trials, sample_rate_hz=paper_sweep.sample_rate_hz)
     run("fit", log, "-o", model)
-    res = run("testbed", with_verdict(model), "-o", fitted_tb, "--loop", "default")
+    res = run("testbed", model, "-o", fitted_tb, "--loop", "default")
     assert "Wrote" in res.output
     write_testbed(true_tb, true)
     sweeps = {}
