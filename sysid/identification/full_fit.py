@@ -26,8 +26,10 @@ relations of the 4th-order model
 
 and a few damping ratios are tried from there; the delay starts from the grid of
 :mod:`sysid.identification.delay_start` on the structural band. The structures are tried in the
-order bare, + delay, + drive pole (+ the sensor's AC coupling for velocity and acceleration
-outputs) on at most 400 log-spaced bins, each larger one kept when the F test of
+order bare, + delay, + drive pole (for velocity and acceleration outputs then + the sensor's AC
+coupling of order 2 or 1, with and without the pole: a velocity sensor AC-coupled at 0.5 Hz behind
+a 400 Hz drive pole needs all four factors, or the hand mode takes up the coupling's phase lead and
+lands 7 % high) on at most 400 log-spaced bins, each larger one kept when the F test of
 :mod:`sysid.identification.structure_search` supports it, and the chosen one is refitted on all
 the bins. When the data show no peak with an antiresonance below it, the model is reported as
 unsupported rather than fitted.
@@ -306,7 +308,9 @@ def _ladder(data: ChainData, features: _Features, delay: bool | None, *,
         rungs += [(Structure("full", delay=True), True), (Structure("full", delay=True, pole=True), True)]
         if highpass:
             rungs += [(Structure("full", delay=True, highpass=2), True),
-                      (Structure("full", delay=True, highpass=1), True)]
+                      (Structure("full", delay=True, highpass=1), True),
+                      (Structure("full", delay=True, pole=True, highpass=1), True),
+                      (Structure("full", delay=True, pole=True, highpass=2), True)]
     start = _chain_start(data, features)
     fits: list[tuple[ChainFit, bool]] = []
     for structure, eligible in rungs:

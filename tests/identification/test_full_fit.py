@@ -369,19 +369,25 @@ def test_damaged_mat_is_an_input_error_naming_the_file(tmp_path, content):
 
 def test_cli_realistic_rig_finds_its_chain(runner, tmp_path):
     # data/realistic-rig.h5: the default master behind a 400 Hz drive pole and 1.2 ms of latency,
-    # an AC-coupled (0.5 Hz) velocity sensor, a multisine. Without any flag the delay and the pole
-    # are detected (measured 1.203 ms, 414 Hz: the 0.5 Hz high-pass it does not model leaves a
-    # little phase that the pole takes up), the modes come out right (measured 3.20 Hz, 72.00 Hz; the
-    # hand mode is the one the high-pass touches) and the summary says it in words.
+    # an AC-coupled (0.5 Hz, first order) velocity sensor, a multisine. Without any flag every factor
+    # of the chain is found (measured 1.200 ms, 398.9 Hz, 0.513 Hz) and both modes come out right
+    # (2.986 Hz and 71.99 Hz against 3.001 and 71.99): before the ladder stacked the high-pass on the
+    # pole, the unmodelled 9.5 degrees of phase lead at 3 Hz put the hand mode at 3.20 Hz, 10 sigma off.
+    from sysid.testbed import bundled_testbed
+
+    truth = bundled_testbed("realistic").master_model().resonances_hz()
     model = tmp_path / "m.json"
     res = runner.invoke(cli, ["fit", str(DATA / "realistic-rig.h5"), "-o", str(model)])
     assert res.exit_code == 0, res.output
     d = json.loads(model.read_text())
     full, red = d["full"], d["reduced"]
     np.testing.assert_allclose(full["delay_s"], 1.2e-3, atol=0.05e-3)  # within 0.05 ms
-    np.testing.assert_allclose(full["drive_pole_hz"], 400.0, rtol=0.1)
-    np.testing.assert_allclose(full["resonances_hz"][-1], 72.0, rtol=0.005)
-    assert full["delay_detected"] and full["quality"]["verdict"] in ("good", "poor")
+    np.testing.assert_allclose(full["drive_pole_hz"], 400.0, rtol=0.05)
+    assert full["sensor_highpass"]["order"] == 1
+    np.testing.assert_allclose(full["sensor_highpass"]["hz"], 0.5, rtol=0.2)
+    for fitted, sigma, true in zip(full["resonances_hz"], full["resonance_uncertainties_hz"], truth):
+        assert abs(fitted - true) <= 2 * sigma + 1e-3 * true, (fitted, sigma, true)  # within 2 sigma (+0.1 %)
+    assert full["delay_detected"] and full["quality"]["verdict"] == "good"
     assert (red["delay_s"], red["drive_pole_hz"]) == (full["delay_s"], full["drive_pole_hz"])
     assert red["quality"]["verdict"] == "good" and red["quality"]["rule"] == "cancellation (two-mass device)"
     assert "intersample: zoh" in res.stdout and "detected from the phase" in res.stdout
