@@ -69,10 +69,9 @@ def export(model, output, rate_hz, prewarp_hz, without_delay, accept_poor, c_hea
     warnings = _verdict_warnings(mf, model, accept_poor)
     plan = export_plan(mf, rate_hz)
     rate = plan.rate_hz
-    if prewarp_hz is not None and (mf.reduced_chain.drive_pole_hz is not None
-                                   or (mf.reduced_chain.delay_s and not without_delay)):
-        raise ParameterError(f"--prewarp-hz {prewarp_hz:g}: {model}'s reduced model carries a delay or a drive pole, "
-                             "whose filter is the exact sampled chain (no prewarp)")
+    if prewarp_hz is not None and mf.reduced_filter_method != "tustin":
+        raise ParameterError(f"--prewarp-hz {prewarp_hz:g}: {model}'s reduced model was fitted as the exact sampled "
+                             "chain (a delay or a drive pole; filter_method 'zoh'), which has no prewarp")
     filt = model_filter(mf, rate, prewarp_hz=prewarp_hz, include_delay=not without_delay)
     if mf.tuned_for_loop and mf.tuned_prewarp_hz != filt.prewarp_hz:
         warnings.append(f"{model} was tuned (fit --loop) for a Tustin filter {_prewarp(mf.tuned_prewarp_hz)}; "

@@ -24,9 +24,11 @@ from sysid.errors import ParameterError
 from sysid.models import MeasurementChain, ReducedModel
 
 __all__ = [
+    "CANCELLATION_METHODS",
     "POLE_RADIUS_LIMIT",
     "DiscreteFilter",
     "check_stable",
+    "default_filter_method",
     "filter_response",
     "float32_deviation",
     "lfilter_float32",
@@ -41,6 +43,18 @@ __all__ = [
     "z_at",
     "zoh_matrices",
 ]
+
+# How a reduced model becomes the filter the loop runs: "tustin" (paper Sec. 6) for the bare
+# 1/(m s^2 + b s + k), "zoh" (the exact sampled chain) when the fit compared the data with the
+# sampled chain (a delay, a drive pole or a sensor high-pass in the fitted structure).
+CANCELLATION_METHODS = ("tustin", "zoh")
+
+
+def default_filter_method(chain: MeasurementChain) -> str:
+    """The filter method of a model that does not name one: "tustin" without delay and drive pole,
+    else "zoh" (a MODEL.json without ``reduced.filter_method``, or a model made by hand)."""
+    return "tustin" if chain.delay_s == 0 and chain.drive_pole_hz is None else "zoh"
+
 
 # A pole this close to the unit circle counts as on it: its time constant (> 1e9 samples) makes the
 # filter an integrator in double precision, which would let the cancellation drift without bound.
@@ -283,8 +297,12 @@ def zoh_filter(num, den, fs_hz: float, *, delay_s: float = 0.0, reduced: Reduced
         values = (inner[0] + (C @ Bp)[0, 0] + D[0, 0]) * np.polyval(a[::-1], q)
     else:
         values = np.full(1, D[0, 0], dtype=complex)
-    coeffs = np.linalg.solve(np.vander(q, n + 1, increasing=True), values)
-    b = np.concatenate([np.zeros(d + 1), np.real(coeffs)])
+    coeffs = np.real(np.linalg.solve(np.vander(q, n + 1, increasing=True), values))
+    if phi == 0.0 and n and D[0, 0] == 0.0:
+        # a whole number of samples of a strictly proper G: the q^n term is the fraction's, zero
+        # (to rounding)
+        coeffs = coeffs[:n]
+    b = np.concatenate([np.zeros(d + 1), coeffs])
     a = np.concatenate([a, np.zeros(b.size - a.size)])
     return DiscreteFilter(b, a, fs_hz, method="zoh", reduced=reduced)
 

@@ -25,7 +25,7 @@ from sysid.errors import InputError
 from sysid.identification.sampled_models import cancellation_filter
 from sysid.io.model_file import ModelFile
 from sysid.models import MeasurementChain, ReducedModel
-from sysid.sampled import DiscreteFilter, tustin
+from sysid.sampled import DiscreteFilter, default_filter_method, tustin
 
 __all__ = ["ExportPlan", "default_cancellation_filter", "discretize_reduced", "export_plan", "model_filter",
            "reduced_from_truth", "tustin_ba"]
@@ -85,7 +85,8 @@ def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = N
 
     Notes
     -----
-    Without delay and drive pole: Tustin, s = 2 fs (z - 1)/(z + 1) (paper Sec. 6). Otherwise the exact
+    The method is the model's ``reduced_filter_method``, the one its fit compared with the data, also
+    when the delay is left out. Tustin: s = 2 fs (z - 1)/(z + 1) (paper Sec. 6). Otherwise the exact
     ZOH discretisation of e^{-s tau} Ghat(s) D(s), D(s) = 1/(1 + s/(2 pi p)), with tau = (d + phi) T
     at this rate: b = [0] * (d + 1) + [the fraction phi's coefficients] (:func:`sysid.sampled.zoh_filter`).
 
@@ -108,7 +109,8 @@ def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = N
     fs_hz = check_rate(fs_hz)
     fitted = model.reduced_chain
     carried = MeasurementChain(delay_s=fitted.delay_s if include_delay else 0.0, drive_pole_hz=fitted.drive_pole_hz)
-    filt = cancellation_filter(model.reduced, fs_hz, chain=carried, prewarp_hz=prewarp_hz)
+    filt = cancellation_filter(model.reduced, fs_hz, chain=carried, prewarp_hz=prewarp_hz,
+                               method=model.reduced_filter_method or default_filter_method(fitted))
     return DiscreteFilter(filt.b, filt.a, fs_hz, method=filt.method, prewarp_hz=filt.prewarp_hz, reduced=filt.reduced,
                           chain=carried)
 

@@ -100,19 +100,20 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
                        "variants of it)")
     rate = testbed.loop.rate_hz
     chain = start.chain
-    if _has_chain(chain) and prewarp_hz is not None:
+    sampled = start.filter_method == "zoh"
+    if sampled and prewarp_hz is not None:
         raise FitError(f"--prewarp-hz {prewarp_hz:g}: the reduced model carries a delay or drive pole, so its filter "
                        "is the exact sampled chain, which has no prewarp")
     grips = grip_set(full.model, testbed.user.mass)
     loops = _ContactLoops.evaluated(testbed, grips, full.model, start.band_hz, check_prewarp(prewarp_hz, rate), n_grid,
-                                    chain)
+                                    chain, sampled)
     candidates = _grid_search(loops, start, full)
     model = _refined(loops, candidates, np.inf)
     assert model is not None  # without a limit every candidate qualifies
     safe = _refined(loops, candidates, 1.0 - SIGN_MARGIN)
 
     def official(cand: ReducedModel | None, master: FullModel) -> float:
-        if _has_chain(chain):  # the loop through the drive's chain, the filter export writes for it
+        if sampled:  # the loop through the drive's chain, the filter export writes for it
             Gf = _chain_response(master, chain, loops.grid, rate)
             Gh = 0.0 if cand is None else _chain_response(cand, chain, loops.grid, rate)
             return min(lambda_max_from_response(loops.grid, (Gf - Gh) * loops.slave).lambda_max, LAMBDA_CAP)
@@ -180,11 +181,12 @@ class _ContactLoops:
     s_grid: np.ndarray  # tustin_s of grid and of f_band: where Ghat(s) is the exported filter's response
     s_band: np.ndarray
 
-    chain: MeasurementChain  # the reduced model's chain: the loop runs through it (none: Tustin)
+    chain: MeasurementChain  # the reduced model's chain: the loop runs through it
+    sampled: bool  # the filter is the exact sampled chain (method "zoh"), else Tustin
 
     @classmethod
     def evaluated(cls, testbed, grips: list[FullModel], master: FullModel, band_hz, prewarp_hz: float | None,
-                  n_grid: int, chain: MeasurementChain) -> _ContactLoops:
+                  n_grid: int, chain: MeasurementChain, sampled: bool) -> _ContactLoops:
         rate = testbed.loop.rate_hz
         grid = default_grid(rate, n=n_grid)
         zi = np.exp(-2j * np.pi * grid / rate)
@@ -192,7 +194,7 @@ class _ContactLoops:
         # The sign rule is checked on a finer grid than the loop's: a candidate's lightly damped peak
         # can fall between the loop grid's points (the Nyquist search interpolates; this cannot).
         f_band = np.geomspace(band_hz[0], band_hz[1], 1000)
-        if _has_chain(chain):
+        if sampled:
             masters = [_chain_response(g, chain, grid, rate) for g in grips]
             nominal = _chain_response(master, chain, f_band, rate)
         else:
@@ -200,16 +202,16 @@ class _ContactLoops:
             nominal = master_zoh_response(master, f_band, rate)
         return cls(rate_hz=rate, prewarp_hz=prewarp_hz, grid=grid, slave=Gs, masters=masters, f_band=f_band,
                    nominal=nominal, s_grid=tustin_s(grid, rate, prewarp_hz=prewarp_hz),
-                   s_band=tustin_s(f_band, rate, prewarp_hz=prewarp_hz), chain=chain)
+                   s_band=tustin_s(f_band, rate, prewarp_hz=prewarp_hz), chain=chain, sampled=sampled)
 
     def filter_at_grid(self, model: ReducedModel) -> np.ndarray:
         """Ghat as the exported filter, on the loop's grid: Tustin, or the exact sampled chain."""
-        if _has_chain(self.chain):
+        if self.sampled:
             return _chain_response(model, self.chain, self.grid, self.rate_hz)
         return model.at(self.s_grid)
 
     def filter_at_band(self, model: ReducedModel) -> np.ndarray:
-        if _has_chain(self.chain):
+        if self.sampled:
             return _chain_response(model, self.chain, self.f_band, self.rate_hz)
         return model.at(self.s_band)
 
@@ -222,10 +224,6 @@ class _ContactLoops:
     def max_re_ratio(self, model: ReducedModel) -> float:
         """max over the band of Re(Ghat/Gf), nominal Gf (Eq. 6 keeps its sign below 1)."""
         return float(np.max(np.real(self.filter_at_band(model) / self.nominal)))
-
-
-def _has_chain(chain: MeasurementChain) -> bool:
-    return chain.delay_s > 0 or chain.drive_pole_hz is not None
 
 
 def _chain_response(model: FullModel | ReducedModel, chain: MeasurementChain, f_hz, rate_hz: float) -> np.ndarray:

@@ -45,7 +45,6 @@ __all__ = [
     "ChainFit",
     "Structure",
     "fit_structure",
-    "zoh_delay_floor_s",
 ]
 
 OUTPUT_ORDER = {"position": 0, "velocity": 1, "acceleration": 2}
@@ -64,19 +63,6 @@ MAX_DELAY_SAMPLES = 200
 
 
 INACTIVE_POLE_FACTOR = 100.0  # a pole added to a fit starts this factor above the band (extended)
-
-
-# The smallest delay of the exact sampled reduced chain, in sample periods. MODEL.json's empty chain
-# (delay_s == 0, no drive pole) is the Tustin filter (cancellation_filter); a chain fitted with its
-# delay at zero is the exact zero-order-hold model, so its delay is kept a hair above zero. At 1e-10
-# of a period the response is the undelayed ZOH response to rounding (zoh_response treats phase
-# fractions below 1e-9 as zero).
-ZOH_DELAY_FLOOR_SAMPLES = 1e-10
-
-
-def zoh_delay_floor_s(fs_hz: float) -> float:
-    """The smallest delay [s] of an exact sampled reduced chain at ``fs_hz`` (see the constant)."""
-    return ZOH_DELAY_FLOOR_SAMPLES / fs_hz
 
 
 @dataclass(frozen=True)
@@ -149,11 +135,16 @@ class Structure:
             return ReducedModel.from_resonance(1.0 / g, f_r, zeta)
         return FullModel.from_vector(np.exp(p))
 
-    def chain(self, theta, *, fs_hz: float) -> MeasurementChain:
-        """The fitted :class:`MeasurementChain` (the delay of a reduced chain at least the ZOH floor)."""
+    @property
+    def filter_method(self) -> str:
+        """How a reduced model of this structure runs as the cancellation filter: "tustin" when bare
+        (:func:`model_response` compares the Tustin filter with the data), else "zoh" (the exact
+        sampled chain, also when its delay is fitted at zero)."""
+        return "tustin" if self.bare else "zoh"
+
+    def chain(self, theta) -> MeasurementChain:
+        """The fitted :class:`MeasurementChain`."""
         _, tau, pole, hp = self.split(theta)
-        if self.plant == "reduced" and not self.bare:
-            tau = max(tau, zoh_delay_floor_s(fs_hz))
         return MeasurementChain(delay_s=float(tau), drive_pole_hz=pole, highpass_hz=hp,
                                 highpass_order=self.highpass or 1)
 
@@ -294,7 +285,7 @@ class ChainFit:
 
     @property
     def chain(self) -> MeasurementChain:
-        return self.structure.chain(self.theta, fs_hz=self.data.fs_hz)
+        return self.structure.chain(self.theta)
 
     @property
     def delay_s(self) -> float:
@@ -314,8 +305,7 @@ def bounds(structure: Structure, data: ChainData) -> tuple[np.ndarray, np.ndarra
         lb[2], ub[2] = np.log(1e-3), np.log(5.0)
     i = structure.n_plant
     if structure.delay:
-        floor = zoh_delay_floor_s(data.fs_hz) if structure.plant == "reduced" else 0.0
-        lb[i], ub[i] = floor, max_delay_s(data.fs_hz)
+        lb[i], ub[i] = 0.0, max_delay_s(data.fs_hz)
         i += 1
     if structure.pole:
         lb[i], ub[i] = np.log(f_lo / 4), np.log(max(2.0 * data.fs_hz, 2 * INACTIVE_POLE_FACTOR * f_hi))
@@ -432,8 +422,7 @@ def extended(fit: ChainFit, structure: Structure, *, pole_hz: float | None = Non
     p0 = pole if pole is not None else (pole_hz if pole_hz is not None else INACTIVE_POLE_FACTOR * f_hi)
     if structure.delay:
         lag = 1.0 / (2 * np.pi * p0) if new_pole else 0.0
-        floor = zoh_delay_floor_s(fit.data.fs_hz) if structure.plant == "reduced" else 0.0
-        theta.append(max(tau - lag, floor))
+        theta.append(max(tau - lag, 0.0))
     if structure.pole:
         theta.append(np.log(p0))
     if structure.highpass:

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.identification.chain_fit import ChainData, Structure, max_delay_s, zoh_delay_floor_s
+from sysid.identification.chain_fit import ChainData, Structure, max_delay_s
 
 __all__ = ["COARSE_PHASE_RAD", "GRID_MAX_BINS", "reduced_starts"]
 
@@ -119,7 +119,7 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, hig
     zeta = float(np.clip(b / (2 * np.sqrt(k * m)), 2e-3, 3.0)) if b > 0 else 0.05
     theta = [np.log(1.0 / m), np.log(np.sqrt(k / m) / (2 * np.pi)), np.log(zeta)]
     if structure.delay:
-        theta.append(max(tau, zoh_delay_floor_s(data.fs_hz)))
+        theta.append(max(tau, 0.0))
     if pole_hz is not None:
         theta.append(np.log(pole_hz))
     if structure.highpass:

@@ -29,7 +29,7 @@ from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import dominant_mode, reduced_band
 from sysid.identification.bins import MIN_FIT_BINS, usable_bins
-from sysid.identification.chain_fit import ChainData, Structure, fit_structure, zoh_delay_floor_s
+from sysid.identification.chain_fit import ChainData, Structure, fit_structure
 from sysid.identification.delay_start import reduced_starts
 from sysid.identification.structure_search import better
 
@@ -75,7 +75,7 @@ def choose_intersample(fr: FrequencyResponse, *, given: str | None = None) -> In
     except FitError:
         return IntersampleChoice("zoh", "no reduced fit to compare; held, teleid's convention")
     T = 1.0 / fs
-    if held.delay_s > 10 * zoh_delay_floor_s(fs) + 1e-3 * T:
+    if held.delay_s > 1e-3 * T:
         return IntersampleChoice("zoh", f"a held force explains the phase with a delay of {held.delay_s * 1e3:.3g} ms")
     bl_data = ChainData.from_response(replace(fr, intersample="bl"), mask).thinned(TEST_MAX_BINS)
     try:

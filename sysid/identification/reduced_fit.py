@@ -74,7 +74,7 @@ from sysid.identification.verdicts import (
     structure_verdict,
 )
 from sysid.models import REDUCED_PARAMETER_NAMES, MeasurementChain, ReducedModel
-from sysid.sampled import tustin_s, zoh_response
+from sysid.sampled import default_filter_method, tustin_s, zoh_response
 
 __all__ = [
     "BAND_HIGH_FACTOR",
@@ -119,7 +119,11 @@ class ReducedFit:
         full model, else the smoothed ETFE).
     chain : MeasurementChain
         The delay, drive pole and sensor high-pass fitted with the model (the filter is
-        ``cancellation_filter(model, fs, chain=chain)``).
+        ``cancellation_filter(model, fs, chain=chain, method=filter_method)``).
+    filter_method : {"tustin", "zoh"}
+        The discretisation the fit compared with the data, which the filter therefore uses: the
+        Tustin map for the bare model, the exact sampled chain for a fitted delay (also one fitted
+        at zero), drive pole or, without a full model, a sensor high-pass.
     delay_uncertainty_s, drive_pole_uncertainty_hz : float or None
         1-sigma of the chain's delay and pole (None when not fitted, or fixed from the full model).
     resonance_uncertainty_hz, damping_ratio_uncertainty : float or None
@@ -143,6 +147,7 @@ class ReducedFit:
     tuned_for_loop: dict | None = None
     notes: tuple = field(default_factory=tuple)
     chain: MeasurementChain = field(default_factory=MeasurementChain)
+    filter_method: str = "tustin"
     delay_uncertainty_s: float | None = None
     drive_pole_uncertainty_hz: float | None = None
     resonance_uncertainty_hz: float | None = None
@@ -175,6 +180,7 @@ class ReducedFit:
             "band_hz": list(self.band_hz),
             "band_reason": self.band_reason,
             "structure": self.structure,
+            "filter_method": self.filter_method,
             "delay_s": float(c.delay_s),
             "delay_uncertainty_s": self.delay_uncertainty_s,
             "delay_detected": self.delay_detected,
@@ -300,7 +306,7 @@ def _fit_single_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoi
         model=model, uncertainties=sd["parameters"], band_hz=bins.band_hz,
         nrmse=relative_rms(Gm, data.response, np.abs(data.smoothed), _log_weights(data.f_hz)),
         max_overestimate=float(np.max(np.abs(1.0 - Gm / data.smoothed))), max_re_ratio=check["max_re_ratio"],
-        sign_margin=0.0, notes=tuple(notes), chain=chain,
+        sign_margin=0.0, notes=tuple(notes), chain=chain, filter_method=structure.filter_method,
         delay_uncertainty_s=sd["delay_s"] if structure.delay else None,
         drive_pole_uncertainty_hz=sd["drive_pole_hz"] if structure.pole else None,
         resonance_uncertainty_hz=sd["resonance_hz"], damping_ratio_uncertainty=sd["damping_ratio"],
@@ -421,7 +427,8 @@ def _fit_sign_safe(bins: FitBins, fr: FrequencyResponse, full: FullFit, margin: 
     quality = _cancellation_quality(bins, fr, full, model, Gm)
     return ReducedFit(model=model, uncertainties=_uncertainties(model, bins, measured_at_f), band_hz=band, nrmse=nrmse,
                       max_overestimate=float(np.max(np.abs(1.0 - ratio))), max_re_ratio=max_re,
-                      sign_margin=margin, notes=tuple(notes), chain=chain, quality=quality,
+                      sign_margin=margin, notes=tuple(notes), chain=chain,
+                      filter_method=default_filter_method(chain), quality=quality,
                       band_reason=choice.reason, structure=_chain_label(chain))
 
 
@@ -484,7 +491,7 @@ def _as_filter(bins: FitBins, f_hz, chain: MeasurementChain):
     :func:`sysid.identification.sampled_models.cancellation_filter`, position, no sensor)."""
     if bins.intersample != "zoh":
         return lambda model: model.response(f_hz) * np.exp(-2j * np.pi * np.asarray(f_hz) * chain.delay_s)
-    if chain.delay_s == 0 and chain.drive_pole_hz is None:
+    if default_filter_method(chain) == "tustin":
         s = tustin_s(f_hz, bins.fs_hz)
         return lambda model: model.at(s)
     return lambda model: zoh_response(*chain.apply(*model.tf(), sensor=False), f_hz, bins.fs_hz,

@@ -5,14 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from sysid.checks import check_positive
+from sysid.errors import ParameterError
 from sysid.models import (
     FullModel,
     MeasurementChain,
     ReducedModel,
 )
 from sysid.sampled import (
+    CANCELLATION_METHODS,
     DiscreteFilter,
     check_stable,
+    default_filter_method,
     filter_response,
     tf_zoh_response,
     tustin,
@@ -20,13 +23,7 @@ from sysid.sampled import (
     zoh_response,
 )
 
-__all__ = ["CANCELLATION_METHODS", "cancellation_filter", "cancellation_response", "full_response",
-           "measured_response", "reduced_response"]
-
-# How a reduced model becomes the filter the loop runs: "tustin" (paper Sec. 6) for the bare
-# 1/(m s^2 + b s + k), "zoh" (the exact sampled chain) when it carries a delay or a drive pole.
-CANCELLATION_METHODS = ("tustin", "zoh")
-
+__all__ = ["cancellation_filter", "cancellation_response", "full_response", "measured_response", "reduced_response"]
 
 def full_response(model: FullModel, f_hz, fs_hz: float, delay_s: float = 0.0, *,
                   intersample: str = "zoh") -> np.ndarray:
@@ -61,17 +58,19 @@ def cancellation_response(model: ReducedModel, f_hz, fs_hz: float, *, intersampl
 
 
 def measured_response(model: FullModel | ReducedModel, f_hz, fs_hz: float, *, chain: MeasurementChain,
-                      output_kind: str = "position", intersample: str = "zoh") -> np.ndarray:
+                      output_kind: str = "position", intersample: str = "zoh",
+                      method: str | None = None) -> np.ndarray:
     """The model as a log measures it through ``chain``, position-normalised like the ETFE [m/N].
 
-    A reduced model without delay or drive pole is the Tustin filter it runs as
-    (:func:`cancellation_response`); otherwise the exact sampled e^{-s tau} G(s) D(s) S(s) with the
-    sensor's derivative (:func:`sysid.sampled.zoh_response`), divided by (j w)^n; for band-limited
-    data the continuous chain.
+    A reduced model whose filter is Tustin (``method``, default :func:`default_filter_method`) and
+    whose sensor has no high-pass is the Tustin filter it runs as (:func:`cancellation_response`);
+    otherwise the exact sampled e^{-s tau} G(s) D(s) S(s) with the sensor's derivative
+    (:func:`sysid.sampled.zoh_response`), divided by (j w)^n; for band-limited data the continuous
+    chain.
     """
     f_hz = np.asarray(f_hz, dtype=float)
-    bare = chain.delay_s == 0 and chain.drive_pole_hz is None and chain.highpass_hz is None
-    if isinstance(model, ReducedModel) and bare:
+    method = default_filter_method(chain) if method is None else method
+    if isinstance(model, ReducedModel) and method == "tustin" and chain.highpass_hz is None:
         return cancellation_response(model, f_hz, fs_hz, intersample=intersample)
     num, den = chain.apply(*model.tf(), sensor=True)
     if intersample != "zoh":
@@ -82,7 +81,8 @@ def measured_response(model: FullModel | ReducedModel, f_hz, fs_hz: float, *, ch
 
 
 def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: MeasurementChain | None = None,
-                        prewarp_hz: float | None = None, include_delay: bool = True) -> DiscreteFilter:
+                        prewarp_hz: float | None = None, include_delay: bool = True,
+                        method: str | None = None) -> DiscreteFilter:
     """The cancellation filter Ghat(z) the loop runs at ``fs_hz``: the one discretisation shared by
     the reduced fit, ``teleid export``, ``teleid verify`` and the loop tuning.
 
@@ -99,13 +99,16 @@ def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: Measureme
         Tustin prewarp [Hz]; only for a model without delay and drive pole.
     include_delay : bool
         Carry the chain's delay (a drive or loop latency the real-time loop also has); False drops it
-        (a latency of the identification's own sensor).
+        (a latency of the identification's own sensor); the method stays the one of the chain.
+    method : {"tustin", "zoh"}, optional
+        The discretisation the fit compared the data with (``ReducedFit.filter_method``); default
+        :func:`default_filter_method` of ``chain``. "tustin" needs a chain without delay and pole.
 
     Returns
     -------
     DiscreteFilter
-        Without delay and drive pole: the Tustin map of Eq. 7 (``method="tustin"``, three
-        coefficients each, paper Sec. 6). Otherwise the exact zero-order-hold discretisation of
+        "tustin": the Tustin map of Eq. 7 (three coefficients each, paper Sec. 6). "zoh": the exact
+        zero-order-hold discretisation of
         e^{-s tau} Ghat(s) D(s) with the force held over each tick and the prediction read before
         the tick's force acts (:func:`sysid.sampled.zoh_filter`, ``method="zoh"``): the whole
         samples of tau are leading zeros of ``b``, the fractional part is in its other
@@ -120,20 +123,26 @@ def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: Measureme
     >>> cancellation_filter(m, 5000.0).method, cancellation_filter(m, 5000.0).order
     ('tustin', 2)
     >>> filt = cancellation_filter(m, 5000.0, chain=MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0))
-    >>> filt.method, filt.order, int((filt.b == 0).sum())
-    ('zoh', 10, 7)
+    >>> filt.method, filt.order, int((filt.b == 0).sum())  # 6 whole samples: z^-7 times 3 coefficients
+    ('zoh', 9, 7)
+    >>> cancellation_filter(m, 5000.0, method="zoh").method  # the bare model as a sampled chain fitted it
+    'zoh'
     """
     for name, value in reduced.parameters().items():
         check_positive(value, f"reduced model {name}")
     chain = MeasurementChain() if chain is None else chain
+    method = default_filter_method(chain) if method is None else method
+    if method not in CANCELLATION_METHODS:
+        raise ParameterError(f"filter method {method!r}: expected one of {', '.join(CANCELLATION_METHODS)}")
     delay_s = chain.delay_s if include_delay else 0.0
-    if delay_s == 0.0 and chain.drive_pole_hz is None:
+    if method == "tustin":
+        if chain.delay_s != 0.0 or chain.drive_pole_hz is not None:
+            raise ParameterError("the Tustin filter is the bare 1/(m s^2 + b s + k); a model with a delay or a "
+                                 "drive pole runs as the exact sampled chain (method 'zoh')")
         b, a = tustin(*reduced.tf(), fs_hz, prewarp_hz=prewarp_hz)
         check_stable(b, a, where="cancellation filter")
         return DiscreteFilter(b, a, fs_hz, method="tustin", prewarp_hz=prewarp_hz, reduced=reduced)
     if prewarp_hz is not None:
-        from sysid.errors import ParameterError
-
         raise ParameterError("prewarp_hz applies to the Tustin filter of a model without delay or drive pole; "
                              "this model's filter is the exact sampled chain (no prewarp)")
     num, den = chain.apply(*reduced.tf(), sensor=False)

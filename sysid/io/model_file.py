@@ -27,10 +27,13 @@ coherence_median, n_bins}`` and the verdict rule's own numbers (``alternative``,
 ``order_gain``, or for the cancellation rule ``attenuation_at_mode_low``, ``sign_violations``),
 ``full.resonance_uncertainties_hz``, ``reduced.{resonance_uncertainty_hz,
 damping_ratio_uncertainty, band_reason}`` and ``full_verdict.{verdict, reason}``. They are kept in
-:attr:`ModelFile.full_quality` / :attr:`ModelFile.reduced_quality` and :attr:`ModelFile.raw`. A
-reduced chain fitted with its delay at zero has ``delay_s`` = 1e-10 of a sample period: the empty
-chain (``delay_s`` 0, no drive pole) is the Tustin filter, any other chain the exact sampled one
-(:func:`sysid.identification.sampled_models.cancellation_filter`).
+:attr:`ModelFile.full_quality` / :attr:`ModelFile.reduced_quality` and :attr:`ModelFile.raw`.
+
+``reduced.filter_method`` (``"tustin"`` or ``"zoh"``) is the discretisation the fit compared with
+the data and therefore the one of the exported filter
+(:func:`sysid.identification.sampled_models.cancellation_filter`): Tustin for the bare model, the
+exact sampled chain for a fitted delay (also one fitted at zero) or drive pole. Files without the
+key read as Tustin when the chain has neither delay nor drive pole, else the sampled chain.
 
 The sections come from the results themselves (``FullFit.to_dict()``, ``ReducedFit.to_dict()``,
 ``FrequencyResponse.to_dict()``); ``tuned_for_loop.prewarp_hz`` is the Tustin prewarp of the filter
@@ -60,6 +63,7 @@ from sysid.checks import (
 from sysid.errors import InputError
 from sysid.frequency_response import INTERSAMPLE
 from sysid.io.atomic import json_safe
+from sysid.sampled import CANCELLATION_METHODS, default_filter_method
 from sysid.models import (
     FULL_PARAMETER_NAMES,
     REDUCED_PARAMETER_NAMES,
@@ -133,6 +137,10 @@ class ModelFile:
         The full model's resonances as written (ascending), else computed from its parameters.
     full_chain, reduced_chain : MeasurementChain
         The delay, drive pole and sensor high-pass fitted with each model (none when absent).
+    reduced_filter_method : {"tustin", "zoh"} or None
+        How the reduced model runs as the cancellation filter (``reduced.filter_method``; for files
+        without the key, "tustin" when the chain has neither delay nor drive pole, else "zoh").
+        None without a reduced model.
     full_verdict, reduced_verdict : str or None
         ``quality.verdict`` of each model (:data:`VERDICTS`); None when the file has none.
     full_quality, reduced_quality : dict
@@ -161,6 +169,7 @@ class ModelFile:
     resonances_hz: tuple[float, ...] = ()
     full_chain: MeasurementChain = field(default_factory=MeasurementChain)
     reduced_chain: MeasurementChain = field(default_factory=MeasurementChain)
+    reduced_filter_method: str | None = None
     full_verdict: str | None = None
     reduced_verdict: str | None = None
     full_quality: dict = field(default_factory=dict)
@@ -270,6 +279,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         resonances_hz=() if full is None else full.resonances_hz,
         full_chain=MeasurementChain() if full is None else full.chain,
         reduced_chain=MeasurementChain() if reduced is None else reduced.chain,
+        reduced_filter_method=None if reduced is None else reduced.filter_method,
         full_verdict=None if full is None else full.verdict,
         reduced_verdict=None if reduced is None else reduced.verdict,
         full_quality={} if full is None else full.quality,
@@ -300,6 +310,7 @@ class _ReducedSection:
     chain: MeasurementChain
     verdict: str | None
     quality: dict
+    filter_method: str
 
 
 def _chain(sec: dict, name: str, source: str) -> MeasurementChain:
@@ -355,7 +366,15 @@ def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
     if sec.get("tuned_for_loop") is not None:
         tuning = _section(sec["tuned_for_loop"], "reduced.tuned_for_loop", source)
     verdict, quality = _quality(sec, "reduced", source)
-    return _ReducedSection(model, band, tuning, _chain(sec, "reduced", source), verdict, quality)
+    chain = _chain(sec, "reduced", source)
+    method = default_filter_method(chain)
+    if sec.get("filter_method") is not None:
+        method = check_choice(sec["filter_method"], CANCELLATION_METHODS, f"{source}: reduced.filter_method",
+                              error=InputError)
+        if method == "tustin" and default_filter_method(chain) != "tustin":
+            raise InputError(f"{source}: reduced.filter_method is 'tustin' but the reduced model carries a delay or "
+                             "a drive pole, whose filter is the exact sampled chain ('zoh')")
+    return _ReducedSection(model, band, tuning, chain, verdict, quality, method)
 
 
 def _loop_section(sec: dict, source: str) -> LoopSpec:

@@ -91,16 +91,21 @@ def test_the_exported_filter_is_the_model_the_fit_compared(identified):
     checked = 0
     for case, result, _ in identified:
         red = result.reduced
-        if case.rig.output_kind != "position" or red.chain.delay_s == 0:
+        if case.rig.output_kind != "position":
             continue
+        # a fitted delay, pole or high-pass (also a delay fitted at zero) is the exact sampled chain
+        assert red.filter_method == ("tustin" if red.structure == "reduced" else "zoh"), red.structure
         f = np.geomspace(*red.band_hz, 50)
-        compared = measured_response(red.model, f, case.fs_hz, chain=red.chain, output_kind="position")
-        filt = cancellation_filter(red.model, case.fs_hz, chain=red.chain)
+        compared = measured_response(red.model, f, case.fs_hz, chain=red.chain, output_kind="position",
+                                     method=red.filter_method)
+        filt = cancellation_filter(red.model, case.fs_hz, chain=red.chain, method=red.filter_method)
+        assert filt.method == red.filter_method
         # rtol: the filter's coefficients come from a Vandermonde solve (measured <= 1e-9)
         np.testing.assert_allclose(filt.response(f), compared, rtol=1e-7)
         doc = model_document(result.fr, result.full, red, write_full=False, provenance={})
         mf = model_from_dict(doc)
         assert mf.reduced_chain == red.chain and mf.reduced_verdict == red.verdict
+        assert mf.reduced_filter_method == red.filter_method
         assert doc["reduced"]["quality"]["chi_rms"] > 0 and doc["reduced"]["delay_uncertainty_s"] > 0
         checked += 1
     assert checked >= 5

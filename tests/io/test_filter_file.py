@@ -319,12 +319,18 @@ def test_a_40_khz_model_exports_at_40_khz_and_at_the_rate_asked(tmp_path, delaye
 
 def test_without_delay_leaves_the_fitted_delay_out_and_says_so(tmp_path):
     from sysid.models import MeasurementChain
+    from sysid.sampled import tf_zoh_response
 
     model = _chain_model(tmp_path / "m.json", 5000.0, MeasurementChain(delay_s=1.2e-3))
     res = run("export", model, "-o", tmp_path / "f.json", "--without-delay")
     assert res.exit_code == 0, res.output
     d = json.loads((tmp_path / "f.json").read_text())
-    assert d["method"] == "tustin" and d["delay_s"] == 0.0 and len(d["b"]) == 3
+    # The fit compared the sampled chain with the data, so the filter stays that chain, the delay
+    # left out: the held-force response of Ghat (not Tustin, which that fit never saw).
+    assert d["method"] == "zoh" and d["delay_s"] == 0.0 and len(d["b"]) == 3 and d["b"][0] == 0.0
+    filt = load_filter(tmp_path / "f.json")
+    f = np.geomspace(1.0, 1000.0, 200)
+    np.testing.assert_allclose(filt.response(f), tf_zoh_response(*truth_reduced().tf(), f, 5000.0), rtol=1e-9)
     assert d["chain"] == {"delay_s": 1.2e-3, "drive_pole_hz": None, "sensor_highpass": None, "delay_in_filter": False}
     assert "left out (--without-delay)" in res.output
     res = run("export", model, "-o", tmp_path / "g.json")
@@ -334,13 +340,15 @@ def test_without_delay_leaves_the_fitted_delay_out_and_says_so(tmp_path):
 
 
 def test_a_long_delay_at_a_high_rate_fits_the_file(tmp_path):
-    """3 ms at 40 kHz: 120 samples of delay in b (issue 11: raise MAX_ORDER); the file reads back."""
+    """3 ms at 40 kHz: 120 samples of delay in b; the file reads back. A whole number of samples
+    leaves no fraction: b is z^-121 times the plain ZOH numerator of the third-order chain (two
+    coefficients), order 123."""
     from sysid.models import MeasurementChain
 
     model = _chain_model(tmp_path / "m.json", 40_000.0, MeasurementChain(delay_s=3e-3, drive_pole_hz=400.0))
     assert run("export", model, "-o", tmp_path / "f.json").exit_code == 0
     filt = load_filter(tmp_path / "f.json")
-    assert filt.order == 124 and int(np.flatnonzero(filt.b)[0]) == 121
+    assert filt.order == 123 and int(np.flatnonzero(filt.b)[0]) == 121
 
 
 @pytest.mark.parametrize("verdict, accepted", [("good", True), ("poor", False), ("unsupported", False),
@@ -394,3 +402,22 @@ def test_discrete_filter_to_python_control(monkeypatch):
     monkeypatch.setitem(sys.modules, "control", None)  # import control now raises ImportError
     with pytest.raises(MissingDependencyError, match="pip install control"):
         filt.to_control()
+
+
+def test_a_delay_fitted_at_zero_exports_the_sampled_chain_the_fit_compared(tmp_path):
+    """filter_method "zoh" with delay_s 0: the filter is the held-force ZOH of Ghat, not Tustin, and a
+    Tustin prewarp is refused."""
+    from sysid.sampled import tf_zoh_response
+
+    d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=5000.0, reduced_verdict="good")
+    d["reduced"]["filter_method"] = "zoh"
+    model = tmp_path / "m.json"
+    model.write_text(json.dumps(d))
+    assert run("export", model, "-o", tmp_path / "f.json").exit_code == 0
+    filt = load_filter(tmp_path / "f.json")
+    f = np.geomspace(1.0, 1000.0, 100)
+    assert filt.method == "zoh" and filt.delay_s == 0.0
+    np.testing.assert_allclose(filt.response(f), tf_zoh_response(*truth_reduced().tf(), f, 5000.0), rtol=1e-9)
+    res = run("export", model, "-o", tmp_path / "g.json", "--prewarp-hz", "70")
+    assert res.exit_code != 0 and "filter_method 'zoh'" in res.output
+    assert not (tmp_path / "g.json").exists()

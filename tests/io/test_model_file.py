@@ -29,6 +29,30 @@ def test_chain_and_verdict_round_trip():
     assert mf.reduced_quality["reason"] == "made by hand"
 
 
+@pytest.mark.parametrize("chain, expected", [
+    (MeasurementChain(), "tustin"),
+    (MeasurementChain(highpass_hz=0.5), "tustin"),
+    (MeasurementChain(delay_s=1e-3), "zoh"),
+    (MeasurementChain(drive_pole_hz=400.0), "zoh"),
+])
+def test_a_file_without_filter_method_reads_it_from_the_chain(chain, expected):
+    mf = model_from_dict(model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=chain))
+    assert mf.reduced_filter_method == expected
+
+
+def test_filter_method_is_read_and_a_tustin_filter_with_a_delay_is_refused():
+    d = model_dict(None, REDUCED, sample_rate_hz=5000.0)
+    d["reduced"]["filter_method"] = "zoh"  # a delay fitted at zero: the sampled chain all the same
+    assert model_from_dict(d).reduced_filter_method == "zoh"
+    d = model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=MeasurementChain(delay_s=1e-3))
+    d["reduced"]["filter_method"] = "tustin"
+    with pytest.raises(InputError, match="reduced.filter_method is 'tustin' but the reduced model carries a delay"):
+        model_from_dict(d)
+    d["reduced"]["filter_method"] = "bilinear"
+    with pytest.raises(InputError, match="reduced.filter_method"):
+        model_from_dict(d)
+
+
 @pytest.mark.parametrize("key, value, message", [
     ("delay_s", -1e-3, "reduced.delay_s = -0.001 must lie in [0, 1) s"),
     ("drive_pole_hz", 0.0, "reduced.drive_pole_hz"),
