@@ -273,7 +273,8 @@ def fit_command(inputs, model: Path, extra=()) -> list[str]:
     return [*teleid_cmd(), "fit", *map(str, inputs), "-o", str(model), "--force", *extra]
 
 
-def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int = FIT_RUNS) -> tuple[list[Figure], Path | None]:
+def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool,
+                        runs: int = FIT_RUNS) -> tuple[list[Figure], Path | None]:
     truth = truth_hz()
     base_json = out / "baseline-model.json"
     model_json = out / "paper-model.json"
@@ -294,17 +295,20 @@ def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int 
     rows = [Figure("baseline_fit.py, 3 CSV trials", f"{tb:.2f} s", "-", None, spread(base_runs))]
     model_path = None
     if not fit_ok:
-        rows.insert(0, Figure("teleid fit, 3 CSV trials", NA, f"<= {FIT_RATIO_TARGET} x baseline", None, "cli/fit.py not there"))
+        rows.insert(0, Figure("teleid fit, 3 CSV trials", NA, f"<= {FIT_RATIO_TARGET} x baseline", None,
+                              "cli/fit.py not there"))
     elif not all(r.ok for r in fit_runs):
         bad = next(r for r in fit_runs if not r.ok)
-        rows.insert(0, Figure("teleid fit, 3 CSV trials", "failed", f"<= {FIT_RATIO_TARGET} x baseline", False, bad.failure()))
+        rows.insert(0, Figure("teleid fit, 3 CSV trials", "failed", f"<= {FIT_RATIO_TARGET} x baseline", False,
+                              bad.failure()))
     else:
         tf = min(r.wall_s for r in fit_runs)
         ratio = tf / tb
         rows.insert(0, Figure("teleid fit, 3 CSV trials", f"{tf:.2f} s", "-", None, spread(fit_runs)))
         cpu_ratio = min(r.cpu_s for r in fit_runs) / min(r.cpu_s for r in base_runs)
         med_ratio = median(r.wall_s for r in fit_runs) / median(r.wall_s for r in base_runs)
-        rows.append(Figure("fit / baseline time ratio", f"{ratio:.2f}", f"<= {FIT_RATIO_TARGET}", ratio <= FIT_RATIO_TARGET,
+        rows.append(Figure("fit / baseline time ratio", f"{ratio:.2f}", f"<= {FIT_RATIO_TARGET}",
+                           ratio <= FIT_RATIO_TARGET,
                            f"fastest wall times; ratio of medians {med_ratio:.2f}, of CPU times {cpu_ratio:.2f}"))
         model = json.loads(model_json.read_text())
         full = model.get("full") or {}
@@ -314,7 +318,8 @@ def fig_fit_vs_baseline(out: Path, csvs: list[Path], *, fit_ok: bool, runs: int 
         model_path = model_json
     rows += import_floor(runs)
     rows.append(Figure("baseline resonance errors", resonance_errors(base["full"]["resonances_hz"], truth), "-", None,
-                       f"{parameter_errors(base['full']['parameters'])}; reduced {base['reduced']['resonance_hz']:.2f} Hz"))
+                       f"{parameter_errors(base['full']['parameters'])}; "
+                       f"reduced {base['reduced']['resonance_hz']:.2f} Hz"))
     return rows, model_path
 
 
@@ -360,7 +365,8 @@ def fig_long(out: Path, *, fit_ok: bool) -> list[Figure]:
     paper's 3 s sweep repeated 600 times (a periodic excitation, averaged per period)."""
     rows = []
     cases = (
-        ("log sweep 200->0.1 Hz over 1800 s", "log sweep", lambda: paper_log(out, duration_s=LONG_DURATION_S, name="long-30min")),
+        ("log sweep 200->0.1 Hz over 1800 s", "log sweep",
+         lambda: paper_log(out, duration_s=LONG_DURATION_S, name="long-30min")),
         ("paper sweep x 600 (periodic)", "sweep x 600", lambda: repeated_sweep_log(out)),
     )
     for what, short, make in cases:

@@ -62,7 +62,7 @@ class FullModel:
         return {k: float(v) for k, v in asdict(self).items()}
 
     @classmethod
-    def from_vector(cls, p) -> "FullModel":
+    def from_vector(cls, p) -> FullModel:
         return cls(*[float(v) for v in p])
 
     def vector(self) -> np.ndarray:

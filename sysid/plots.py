@@ -259,7 +259,8 @@ def _model_curves(curves, fr) -> list[ModelCurve]:
             try:
                 label, response = c
             except (TypeError, ValueError):
-                raise ParameterError(f"model curve {c!r:.60} must be a ModelCurve or a (label, response) pair") from None
+                raise ParameterError(f"model curve {c!r:.60} must be a ModelCurve or a (label, response) "
+                                     "pair") from None
             c = ModelCurve(str(label), fr.f_hz, response)
         if c.supported:
             if c.f_hz is None or c.response is None:

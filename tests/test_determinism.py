@@ -30,6 +30,13 @@ def _no_nan(obj, where="$"):
             _no_nan(v, f"{where}[{i}]")
 
 
+def _datasets(group):
+    """(path, dataset) of every dataset below an HDF5 group."""
+    found = []
+    group.visititems(lambda name, obj: found.append((name, obj)) if isinstance(obj, h5py.Dataset) else None)
+    return found
+
+
 def test_pipeline_is_deterministic_and_finite(tmp_path):
     runner = CliRunner()
     results = []
@@ -53,8 +60,7 @@ def test_pipeline_is_deterministic_and_finite(tmp_path):
         with h5py.File(d / "e.h5") as h5:
             etfe = {k: h5[k][()] for k in h5.keys()}
         with h5py.File(d / "t.h5") as h5:
-            trace = {}
-            h5.visititems(lambda n, o: trace.__setitem__(n, o[()]) if isinstance(o, h5py.Dataset) else None)
+            trace = {name: obj[()] for name, obj in _datasets(h5)}
         for arrays in (etfe, trace):
             for k, v in arrays.items():
                 if np.issubdtype(np.asarray(v).dtype, np.inexact):

@@ -16,7 +16,8 @@ def test_no_pickle_no_eval(path):
     tree = ast.parse(path.read_text())
     for node in ast.walk(tree):
         if isinstance(node, (ast.Import, ast.ImportFrom)):
-            names = [a.name for a in node.names] + ([node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            names = [a.name for a in node.names]
+            names += [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
             assert not any(n.split(".")[0] in ("pickle", "marshal", "shelve", "dill") for n in names), ast.dump(node)
         if isinstance(node, ast.Call):
             f = node.func
@@ -33,9 +34,11 @@ def test_cli_modules_import_heavy_libraries_only_inside_commands(path):
     tree = ast.parse(path.read_text())
     for node in tree.body:  # module level only
         if isinstance(node, (ast.Import, ast.ImportFrom)):
-            names = [a.name for a in node.names] + ([node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            names = [a.name for a in node.names]
+            names += [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
             for n in names:
-                assert n.split(".")[0] not in ("scipy", "matplotlib", "h5py", "numpy"), f"{path.name} imports {n} at module level"
+                heavy = ("scipy", "matplotlib", "h5py", "numpy")
+                assert n.split(".")[0] not in heavy, f"{path.name} imports {n} at module level"
 
 
 def test_run_controller_reads_the_compensator_names_without_numpy():

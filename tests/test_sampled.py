@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.signal import bilinear
 
 from sysid.cancellation.filter_design import discretize_reduced
@@ -109,8 +111,6 @@ def test_tustin_maps_stable_continuous_poles_inside_and_keeps_dc_gain():
     np.testing.assert_allclose(np.polyval(b[::-1], -1.0), 0.0, atol=1e-12 * np.abs(b).max())
 
 
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st
 
 
 @settings(max_examples=60, deadline=None)
@@ -141,7 +141,8 @@ def test_any_physical_reduced_model_gives_a_stable_filter_exact_at_the_prewarp(m
     zi = np.exp(-2j * np.pi * f_w / fs_hz)
     b, a = np.array(tf.b), np.array(tf.a)
     cond = (np.abs(b).sum() / abs(np.polyval(b[::-1], zi)) + np.abs(a).sum() / abs(np.polyval(a[::-1], zi)))
-    np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=max(20 * np.finfo(float).eps * cond, 1e-13))
+    rtol = max(20 * np.finfo(float).eps * cond, 1e-13)
+    np.testing.assert_allclose(tf.response([f_w])[0], red.response(f_w), rtol=rtol)
 
 
 @pytest.mark.parametrize("prewarp_hz", [None, 72.0, 1500.0])

@@ -117,7 +117,9 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
             Gf = _chain_response(master, chain, loops.grid, rate)
             Gh = 0.0 if cand is None else _chain_response(cand, chain, loops.grid, rate)
             return min(lambda_max_from_response(loops.grid, (Gf - Gh) * loops.slave).lambda_max, LAMBDA_CAP)
-        comp = Compensation() if cand is None else Compensation(cancel_ba=tustin(*cand.tf(), rate, prewarp_hz=loops.prewarp_hz))
+        comp = Compensation()
+        if cand is not None:
+            comp = Compensation(cancel_ba=tustin(*cand.tf(), rate, prewarp_hz=loops.prewarp_hz))
         return min(lambda_max(master, testbed, compensation=comp, f_hz=loops.grid).lambda_max, LAMBDA_CAP)
 
     ratio = loops.filter_at_band(model) / loops.nominal
@@ -190,7 +192,8 @@ class _ContactLoops:
         rate = testbed.loop.rate_hz
         grid = default_grid(rate, n=n_grid)
         zi = np.exp(-2j * np.pi * grid / rate)
-        Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, grid) * zi**testbed.loop.delay_samples
+        Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, grid)
+        Gs = Gs * zi**testbed.loop.delay_samples
         # The sign rule is checked on a finer grid than the loop's: a candidate's lightly damped peak
         # can fall between the loop grid's points (the Nyquist search interpolates; this cannot).
         f_band = np.geomspace(band_hz[0], band_hz[1], 1000)

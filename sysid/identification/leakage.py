@@ -128,9 +128,10 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
     turns too slowly near its start), so with rho = the relative residual of U after a degree-2
     polynomial fit over the window, the estimate is applied in full for rho >= 0.6, not at all for
     rho <= 0.4 and linearly in between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves the noise
-    blow-ups near 100 Hz on noisy sweeps but leaves 2.5 % errors on noise-free cancelled records) (``with_weight=True`` also returns that weight; the caller
-    falls back to the end-slope cubic where it is below 1). ``at`` (bin indices) evaluates only
-    those window centres; the result then has one value per entry of ``at``.
+    blow-ups near 100 Hz on noisy sweeps but leaves 2.5 % errors on noise-free cancelled records)
+    (``with_weight=True`` also returns that weight; the caller falls back to the end-slope cubic
+    where it is below 1). ``at`` (bin indices) evaluates only those window centres; the result then
+    has one value per entry of ``at``.
     """
     nb = X.size
     R = half_width

@@ -63,7 +63,6 @@ from sysid.checks import (
 from sysid.errors import InputError
 from sysid.frequency_response import INTERSAMPLE
 from sysid.io.atomic import json_safe
-from sysid.sampled import CANCELLATION_METHODS, default_filter_method
 from sysid.models import (
     FULL_PARAMETER_NAMES,
     REDUCED_PARAMETER_NAMES,
@@ -71,6 +70,7 @@ from sysid.models import (
     MeasurementChain,
     ReducedModel,
 )
+from sysid.sampled import CANCELLATION_METHODS, default_filter_method
 
 __all__ = [
     "DEFAULT_UNITS",

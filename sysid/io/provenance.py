@@ -14,7 +14,7 @@ def provenance(command: str, **extra) -> dict:
     d = {
         "tool_version": __version__,
         "command": command,
-        "created": _dt.datetime.now(_dt.timezone.utc).replace(microsecond=0).isoformat(),
+        "created": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
     }
     d.update({k: v for k, v in extra.items() if v is not None})
     return d

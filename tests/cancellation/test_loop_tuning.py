@@ -55,7 +55,6 @@ def test_cli_records_the_prewarp_and_export_warns_when_it_differs(tmp_path):
                               str(DATA / "testbed.json"), "--prewarp-hz", "72"])
     assert res.exit_code == 0, res.output
     assert json.loads(model.read_text())["reduced"]["tuned_for_loop"]["prewarp_hz"] == 72.0
-    model
     res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "same.json"), "--prewarp-hz", "72"])
     assert res.exit_code == 0 and "warning" not in res.output
     res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "plain.json")])

@@ -107,7 +107,8 @@ WORDS = ["--force", "--band", "40", "120", "-5", "1e9", "nan", "--smooth", "0", 
          "reduced", "--estimator", "h1", "--rate", "--lambda", "--sweep", "1:3:1", "3:1:1", "a:b",
          "--compensators", "standard,bogus", "--duration", "0.01", "--mu", "-1", "--min-attenuation",
          "--prewarp-hz", "2500", "100", "--f-start", "--f-stop", "--amplitude", "--tail", "--shape", "cubic",
-         "--trials", "--seed", "--output-kind", "velocity", "--input-column", "force", "--output-column", "position", "--output",
+         "--trials", "--seed", "--output-kind", "velocity", "--input-column", "force", "--output-column", "position",
+         "--output",
          "--log-smooth", "--detrend", "--wall", "bilateral"]
 
 

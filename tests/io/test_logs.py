@@ -80,7 +80,8 @@ def test_csv_output_kind_follows_column_name(tmp_path, rng, kind):
 
 def test_csv_foreign_names_and_rate(tmp_path, rng):
     path = tmp_path / "foreign.csv"
-    rows = "\n".join(f"{a!r},{b!r}" for a, b in zip(rng.standard_normal(N).tolist(), rng.standard_normal(N).tolist(), strict=True))
+    u, y = rng.standard_normal(N).tolist(), rng.standard_normal(N).tolist()
+    rows = "\n".join(f"{a!r},{b!r}" for a, b in zip(u, y, strict=True))
     path.write_text("u [V],y [m]\n" + rows + "\n")
     rec = read_log(path, input_name="u", output_name="y", rate_hz=1000.0)
     assert rec.sample_rate_hz == 1000.0 and rec.n_trials == 1
@@ -147,7 +148,8 @@ HDF5_CASES = {
     "missing schema": (dict(drop=("schema",), trials={"a": _good()}), "missing root attribute 'schema'"),
     "schema version": (dict(attrs={"schema_version": 9}, trials={"a": _good()}), "schema_version 9 is not supported"),
     "missing rate": (dict(drop=("sample_rate_hz",), trials={"a": _good()}), "missing root attribute 'sample_rate_hz'"),
-    "bad unit": (dict(attrs={"position_unit": "furlong"}, trials={"a": _good()}), "position_unit = 'furlong' is not one of m, rad"),
+    "bad unit": (dict(attrs={"position_unit": "furlong"}, trials={"a": _good()}),
+                 "position_unit = 'furlong' is not one of m, rad"),
     "no trials": (dict(trials={}), "holds no trials"),
     "missing dataset": (dict(trials={"a": {"force": np.ones(N)}}), "missing dataset trials/a/position"),
     "2-D dataset": (dict(trials={"a": {"force": np.ones((N, 2)), "position": np.ones(N)}}), "expected a 1-D dataset"),
