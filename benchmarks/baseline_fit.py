@@ -1,4 +1,4 @@
-"""The plain script a competent new user would write for the paper's identification (issue 7's baseline).
+"""The plain script a competent new user would write for the paper's identification (the benchmark's baseline).
 
 It does the job of ``teleid fit`` on CSV trials with numpy and scipy only, the way the paper
 describes it (Sec. 5) and without teleid's additions (no leakage handling, no input-energy weighting,

@@ -1,4 +1,4 @@
-"""``make bench``: the figures of issue 7, each with its target and whether it holds, as one table.
+"""``make bench``: the performance figures, each with its target and whether it holds, as one table.
 
 Run as ``.venv/bin/python benchmarks/run.py [--quick] [--out DIR]``. Every command is timed as a whole
 process (``subprocess``), the way a user meets it, with the wall time from ``time.perf_counter`` and the
@@ -9,11 +9,11 @@ only the first run pays for the 30-minute recording.
 A figure whose command does not exist yet prints "not available" instead of failing. The machine is
 shared (2 cores) and other work only ever adds time, so a timed figure is the fastest of several runs
 (interleaved with its comparison, so a burst of load hits both sides alike), with the median and the
-child's CPU time in the notes; the two ``--help`` figures are medians, as issue 7 asks. The header
+child's CPU time in the notes; the two ``--help`` figures are medians. The header
 prints the load average.
 
-Figures (issue 7)
------------------
+Figures
+-------
 * ``teleid --help``, ``teleid fit --help``: median wall time of ``HELP_RUNS`` runs, target <= 0.3 s.
 * ``teleid fit`` on 3 CSV trials of the paper protocol vs ``benchmarks/baseline_fit.py`` (the plain
   numpy/scipy script): fastest of ``FIT_RUNS`` interleaved runs each; target ratio <= 0.5; both
@@ -21,7 +21,7 @@ Figures (issue 7)
 * ``teleid fit`` on 30-minute, 5 kHz, 3-trial HDF5 logs, one a single 1800 s log sweep 200 -> 0.1 Hz
   (``teleid excite --duration 1800`` + ``teleid record``), one the paper's 3 s sweep repeated 600
   times (periodic): wall time <= 8 s, peak RSS <= 1.5 GB each.
-* ``teleid fit`` on a rig-size log (issue 11): 3 trials x 4 s at 40 kHz of a linear chirp 0.5-1000 Hz
+* ``teleid fit`` on a rig-size log: 3 trials x 4 s at 40 kHz of a linear chirp 0.5-1000 Hz
   recorded on ``data/testbed-realistic.json`` (velocity sensor, 1.2 ms latency, 400 Hz drive pole):
   fastest of ``RIG_RUNS``, target <= 2 s.
 * ``teleid run-controller --sweep 1:40:1`` over the five compensators: <= 15 s.
@@ -408,7 +408,7 @@ def rig_log(out: Path) -> Path:
 
 
 def fig_rig(out: Path, *, fit_ok: bool) -> list[Figure]:
-    """``teleid fit`` on the rig-size log, whole process (issue 11)."""
+    """``teleid fit`` on the rig-size log, whole process."""
     label, target = "teleid fit, rig-size log: 3 x 4 s at 40 kHz, velocity, 1.2 ms", f"<= {RIG_TARGET_S:g} s"
     if not fit_ok:
         return [Figure(label, NA, target)]
@@ -623,7 +623,7 @@ def machine() -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description="teleid benchmark suite (issue 7)")
+    ap = argparse.ArgumentParser(description="teleid benchmark suite")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="cache and output folder (default bench-out/)")
     ap.add_argument("--skip-long", action="store_true", help="leave out the 30-minute recording")
     args = ap.parse_args(argv)

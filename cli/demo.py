@@ -67,7 +67,7 @@ def main(outdir: str) -> None:
          "--json", o("sweep.json"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter-tuned.json"), "--compensators",
          "standard,cancellation", "--sweep", "1:200:2", "--json", o("sweep-tuned.json"), *f])
-    for scale in GRIP_STIFFNESS_SCALES:  # issue 5: the tuned filter with the hand half and twice as stiff
+    for scale in GRIP_STIFFNESS_SCALES:  # the tuned filter with the hand half and twice as stiff
         grip = _grip_testbed(out, scale)
         run(["run-controller", "--testbed", str(grip), "--filter", o("filter-tuned.json"), "--compensators",
              "standard,cancellation", "--sweep", "1:100:1", "--json", o(f"sweep-tuned-grip-x{scale:g}.json"), *f])

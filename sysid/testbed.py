@@ -6,7 +6,7 @@ It stands in for the paper's pair of Impulse Engine joysticks (Sec. 5, Fig. 8). 
 simulated by :mod:`sysid.simulated_rig`, the closed loop by :mod:`sysid.teleoperation.simulate`.
 
 Two optional sections put the master behind a measurement chain like a real rig's (absent: the
-motor force is the command and the motor encoder is logged, as before); ``teleid record`` then
+motor force is the command and the motor encoder is logged); ``teleid record`` then
 plays on :func:`sysid.simulated_rig.simulate_rig`:
 
 * ``drive``: ``pole_hz`` (the amplifier's or coil's electrical pole, force = gain p/(s + p)
@@ -201,7 +201,7 @@ DEFAULT_TESTBED = Testbed(
         force_limit=20.0,
     ),
     user=UserParams(stiffness=160.0, damping=6.0, drift=5e-5, mass=0.25),
-    # Slave and wall (issue 5): the same kind of joystick pressed on a stiff force sensor, calibrated
+    # Slave and wall: the same kind of joystick pressed on a stiff force sensor, calibrated
     # so the standard contact loop goes unstable at lambda ~5.6 just above the structural mode
     # (74 Hz); see data/README.md and sysid/teleoperation/criterion.py for the reasoning.
     slave=SlaveParams(mass=0.12, kp=150.0, kd=0.1, force_sensor_noise=0.005, encoder_resolution=1e-6),

@@ -6,7 +6,8 @@ Neighbouring bins of an ETFE are not: the leakage correction works on 13-bin win
 thinning average neighbours, and a systematic misfit of the structure (friction, a second weak
 mode, the reduced model's intended misfit on a two-mass device) is the same over many bins. The
 residuals then come in runs, and the Gauss-Newton errors are too small by about the square root of
-a run's length (issue 11: of 18 full-model parameters, 13 errors exceeded 3 sigma). The sandwich
+a run's length (on three held-out simulated devices, 13 of 18 full-model parameter errors exceeded
+3 Gauss-Newton sigma). The sandwich
 
     cov = (J^T J)^-1 Omega (J^T J)^-1,   Omega = S_0 + sum_{l=1}^{L} (1 - l/(L+1)) (S_l + S_l^T),
     S_l = sum_k s_k s_{k+l}^T,   s_k = J_k^T r_k (the score of bin k, real and imaginary rows),
@@ -19,7 +20,7 @@ its row and column are scaled up to it, which keeps the matrix positive semi-def
 max(1, chi2/dof) is the model-misfit term (chi2 the weighted squared residual of the solution): a
 structure that leaves chi2 above its degrees of freedom widens every error by sqrt(chi2/dof).
 
-Measured on simulated rigs (research for issue 11): 2-sigma coverage of the resonance 100 % on 30
+Measured on simulated rigs: 2-sigma coverage of the resonance 100 % on 30
 single-mode rigs; 100 % (structural) and 96 % (hand) on 28 two-mass devices, against 93 % and 89 %
 for the Gauss-Newton recipe and 57 % for a jackknife over trials, which cannot see errors common to
 all trials. No residual-based error covers a *wrong structure* (a delay left out): that case is the

@@ -17,7 +17,7 @@ The statistics come from the ETFE with its own 1-sigma error sigma_k: chi_rms = 
 its robust twin chi_median, the F statistic of the best alternative structure
 (:mod:`sysid.identification.structure_search`) and the median coherence over the band. nrmse does
 not separate right from wrong structures (a fit with a delay left out reached 0.024); the misfit
-relative to the noise does (research for issue 11: correct fits chi 0.49-1.27 on 56 random rigs,
+relative to the noise does (measured: correct fits chi 0.49-1.27 on 56 random simulated rigs,
 fits with the delay switched off chi >= 9.9 on clean rigs with latency >= 0.2 ms).
 
 The reduced model of a two-mass device is approximate by design (one mode for two), so no chi rule
