@@ -141,6 +141,19 @@ def echo_warnings(recording) -> None:
         click.echo(f"warning: {text}", err=True)
 
 
+def _progress_shown(stream) -> bool:
+    """Progress is shown on a terminal, or anywhere when the environment sets ``TELEID_PROGRESS=1``."""
+    return os.environ.get("TELEID_PROGRESS") == "1" or (hasattr(stream, "isatty") and stream.isatty())
+
+
+def progress_bar(length: int, label: str):
+    """A :func:`click.progressbar` of ``length`` steps on stderr (never stdout: results may be piped),
+    shown under :func:`working`'s rule. On stderr that is not a terminal (``TELEID_PROGRESS=1``),
+    click prints only the label, once."""
+    stream = sys.stderr
+    return click.progressbar(length=length, label=label, file=stream, hidden=not _progress_shown(stream))
+
+
 @contextlib.contextmanager
 def working(label: str, *, delay_s: float = 1.0, interval_s: float = 0.2):
     """A spinner on stderr while a step that may take seconds runs: ``| label 3.4 s``.
@@ -149,8 +162,7 @@ def working(label: str, *, delay_s: float = 1.0, interval_s: float = 0.2):
     or when the environment sets ``TELEID_PROGRESS=1``; the line is cleared when the step ends.
     """
     stream = sys.stderr
-    enabled = os.environ.get("TELEID_PROGRESS") == "1" or (hasattr(stream, "isatty") and stream.isatty())
-    if not enabled:
+    if not _progress_shown(stream):
         yield
         return
     done = threading.Event()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cli.common import TestbedSource, command_line, force_option, plot_option
+from cli.common import TestbedSource, command_line, force_option, plot_option, progress_bar, working
 from sysid.teleoperation.compensators import COMPENSATORS
 
 # sysid.teleoperation.compensators imports no numpy, so the help text costs nothing at import time.
@@ -232,9 +232,9 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
         "warnings": list(warnings),
     }
 
+    n_ticks = int(round(duration * fs))  # what simulate's progress callback counts, all runs at once
     if grid is not None:
-        n_ticks = int(round(duration * fs))
-        with click.progressbar(length=n_ticks, label=f"simulating {len(names) * grid.size} runs") as bar:
+        with progress_bar(n_ticks, f"simulating {len(names) * grid.size} runs") as bar:
             res = sweep(testbed, comps, grid, mu=mu, scenario=scenario, rng=rng, bilateral=bilateral,
                         progress=bar.update)
         result["sweep"] = {"lo": float(grid[0]), "hi": float(grid[-1]), "step": float(grid[1] - grid[0])
@@ -263,8 +263,9 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
             click.echo("gains: " + ", ".join(f"{nm} {g:g}" for nm, g in per_run.items())
                        + " (the standard at its predicted limit rounded down, the others at three times that)")
         lam_arr = np.array([per_run[nm] for nm in names])
-        tr = simulate(testbed, lam=lam_arr, compensation=[comps[nm] for nm in names], mu=mu, scenario=scenario,
-                      rng=rng, names=names, bilateral=bilateral)
+        with progress_bar(n_ticks, f"simulating {len(names)} run(s) of {duration:g} s") as bar:
+            tr = simulate(testbed, lam=lam_arr, compensation=[comps[nm] for nm in names], mu=mu,
+                          scenario=scenario, rng=rng, names=names, bilateral=bilateral, progress=bar.update)
         result["lambda"] = lam_arr[0] if np.all(lam_arr == lam_arr[0]) else None
         result["lambdas"] = {nm: float(per_run[nm]) for nm in names}
         result["fault"] = {nm: bool(tr.fault[i]) for i, nm in enumerate(names)}
@@ -289,11 +290,13 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
         if plot_path is not None:
             from sysid import plots
 
-            plots.save(plots.contact_plot(tr, names), plot_path)
+            with working(f"drawing {plot_path}"):
+                plots.save(plots.contact_plot(tr, names), plot_path)
             click.echo(f"plot: {plot_path}")
 
     if json_path is not None or (plot_path is not None and grid is not None):
-        tp = transparency(testbed, comps, lam=transparency_lambda, mu=mu)
+        with working("measuring the transparency"):
+            tp = transparency(testbed, comps, lam=transparency_lambda, mu=mu)
         result["transparency_lambda"] = transparency_lambda
         result["transparency"] = {
             nm: {
@@ -308,7 +311,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
     if plot_path is not None and grid is not None:
         from sysid import plots
 
-        plots.save(plots.sweep_plot(json_safe(result)), plot_path)
+        with working(f"drawing {plot_path}"):
+            plots.save(plots.sweep_plot(json_safe(result)), plot_path)
         click.echo(f"plot: {plot_path}")
     if json_path is not None:
         write_json_atomic(json_path, result, force=force)
