@@ -7,7 +7,16 @@ from pathlib import Path
 
 import click
 
-from .common import TestbedSource, command_line, echo_notes, force_option, log_options, plot_option, read_logs
+from .common import (
+    TestbedSource,
+    command_line,
+    echo_notes,
+    force_option,
+    log_options,
+    plot_option,
+    read_logs,
+    working,
+)
 
 # sysid.io.recording.FOREIGN_*_UNITS, spelt out so `teleid fit --help` imports no numpy.
 
@@ -74,7 +83,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     rec = read_logs(logs, log_read)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
-    fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))
+    with working("estimating the frequency response"):
+        fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))
     where = ", ".join(str(p) for p in logs)
     if fr.n_trials * fr.smooth_bins < 2:
         raise InputError(
@@ -85,16 +95,19 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     # The fits see at most ~2000 log-spaced bin groups (the same bins for records up to that many
     # kept bins): their cost does not grow with the record's length. --etfe-out, --plot: all bins.
     fit_fr = thin_response(fr)
+    step = "fitting the models" + ("" if testbed is None else ", then tuning for the loop")
     try:
-        result = identify(fit_fr, model=which, band_hz=band_hz, full_band_hz=full_band_hz, delay=delay,
-                          intersample=intersample)
-        full, reduced, choice = result.full, result.reduced, result.intersample
-        if reduced is not None and testbed is not None:
-            if not full.structure_supported:
-                raise FitError(f"--loop needs a full model whose structure the data support: {full.message}")
-            from sysid.cancellation.loop_tuning import tune_reduced_for_loop
+        with working(step):  # seconds; the loop's tuning adds several more
+            result = identify(fit_fr, model=which, band_hz=band_hz, full_band_hz=full_band_hz, delay=delay,
+                              intersample=intersample)
+            full, reduced, choice = result.full, result.reduced, result.intersample
+            if reduced is not None and testbed is not None:
+                if not full.structure_supported:
+                    raise FitError(f"--loop needs a full model whose structure the data support: {full.message}")
+                from sysid.cancellation.loop_tuning import tune_reduced_for_loop
 
-            reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path), prewarp_hz=prewarp_hz)
+                reduced = tune_reduced_for_loop(reduced, full, testbed, testbed_path=str(loop_path),
+                                                prewarp_hz=prewarp_hz)
     except FitError as exc:  # name the logs the data came from
         raise FitError(f"{where}: {exc}") from None
     if choice.intersample != fr.intersample:
@@ -117,29 +130,35 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
                                          "command": doc["provenance"]["command"]}, force=force)
     write_json_atomic(out, doc, force=force)
     if plot_path is not None:
-        import numpy as np
-
-        from sysid import plots
-        from sysid.identification.sampled_models import measured_response
-
-        # models on their own dense log grid, so a lightly damped peak is drawn, not sampled at the bins
-        grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 800)
-        curves = []
-        if full.model is not None:
-            curves.append(plots.ModelCurve("full model", grid, measured_response(
-                full.model, grid, fr.sample_rate_hz, chain=full.chain, output_kind=fr.output_kind,
-                intersample=fr.intersample), supported=bool(full.supported), reason=full.message))
-        if reduced is not None:
-            curves.append(plots.ModelCurve("reduced (cancellation) model", grid, measured_response(
-                reduced.model, grid, fr.sample_rate_hz, chain=reduced.chain, output_kind=fr.output_kind,
-                intersample=fr.intersample)))
-        bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
-        if reduced is not None:
-            bands.append(("reduced-model fit band", reduced.band_hz))
-        plots.save(plots.fit_plot(fr, curves, units=(rec.position_unit, rec.force_unit), bands=bands), plot_path)
+        with working(f"drawing {plot_path}"):  # every bin of a long log
+            _plot(plot_path, fr, full, reduced, rec)
     click.echo(summary(fr, full, reduced, choice, doc["units"], out, etfe_path, plot_path))
     for text in _warnings(full, reduced, which):
         click.echo(f"warning: {text}", err=True)
+
+
+def _plot(plot_path, fr, full, reduced, rec) -> None:
+    """Fig. 10: the ETFE with the fitted models and their bands, written to ``plot_path``."""
+    import numpy as np
+
+    from sysid import plots
+    from sysid.identification.sampled_models import measured_response
+
+    # models on their own dense log grid, so a lightly damped peak is drawn, not sampled at the bins
+    grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 800)
+    curves = []
+    if full.model is not None:
+        curves.append(plots.ModelCurve("full model", grid, measured_response(
+            full.model, grid, fr.sample_rate_hz, chain=full.chain, output_kind=fr.output_kind,
+            intersample=fr.intersample), supported=bool(full.supported), reason=full.message))
+    if reduced is not None:
+        curves.append(plots.ModelCurve("reduced (cancellation) model", grid, measured_response(
+            reduced.model, grid, fr.sample_rate_hz, chain=reduced.chain, output_kind=fr.output_kind,
+            intersample=fr.intersample)))
+    bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
+    if reduced is not None:
+        bands.append(("reduced-model fit band", reduced.band_hz))
+    plots.save(plots.fit_plot(fr, curves, units=(rec.position_unit, rec.force_unit), bands=bands), plot_path)
 
 
 VERDICT_WORDS = {"good": "GOOD", "poor": "POOR (use with care)", "unsupported": "UNSUPPORTED"}

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cli.common import TestbedSource, echo_notes, force_option, log_options, plot_option, read_logs
+from cli.common import TestbedSource, echo_notes, force_option, log_options, plot_option, read_logs, working
 
 
 @click.command()
@@ -67,8 +67,9 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         from sysid.io.filter_file import load_filter
 
         cancellation_filter = load_filter(filter_path)
-    result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz, smooth=smooth,
-                        cancellation_filter=cancellation_filter, include_delay=not without_delay)
+    with working(f"verifying the cancellation on {rec.n_trials} trial(s)"):  # ETFEs, filter, loop: seconds
+        result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz,
+                            smooth=smooth, cancellation_filter=cancellation_filter, include_delay=not without_delay)
     checked = result.check_figures
     passed = None if min_attenuation is None else checked.data_median >= min_attenuation
     if json_path is not None:
@@ -83,7 +84,8 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     if plot_path is not None:
         from sysid.plots import cancellation_plot, save
 
-        save(cancellation_plot(result), plot_path)
+        with working(f"drawing {plot_path}"):
+            save(cancellation_plot(result), plot_path)
 
     _summary(result, model, logs)
     where = f"over {checked.band_hz[0]:.4g}-{checked.band_hz[1]:.4g} Hz ({checked.source})"
