@@ -192,8 +192,9 @@ def _warnings(full, reduced, which) -> list[str]:
 def summary(fr, full, reduced, intersample, units, out, etfe_path, plot_path) -> str:
     """The terminal summary: the ETFE, the intersample choice, each model with its band, chain,
     1-sigma uncertainties in the log's units and verdict in words."""
+    periods = f" (periods of {fr.period_samples} samples)" if fr.period_samples else ""
     lines = [
-        f"ETFE: {fr.n_trials} record(s){' (periods of ' + str(fr.period_samples) + ' samples)' if fr.period_samples else ''}, "
+        f"ETFE: {fr.n_trials} record(s){periods}, "
         f"{fr.f_hz.size} bins {fr.f_hz[0]:.3g}-{fr.f_hz[-1]:.4g} Hz at {fr.sample_rate_hz:g} Hz, "
         f"{fr.estimator}, smooth {fr.smooth_bins}{' (log)' if fr.log_smooth else ''}, leakage: {fr.leakage}",
         f"intersample: {intersample.intersample} ({intersample.reason})",
@@ -229,7 +230,8 @@ def summary(fr, full, reduced, intersample, units, out, etfe_path, plot_path) ->
         if t:
             lines.append(f"  tuned for {t['testbed']}: worst-case lambda_max {t['lambda_max_worst']:.3g} over "
                          f"{t['grip_set']['n_grips']} grips (band fit {t['lambda_max_worst_band_fit']:.3g}, "
-                         f"no cancellation {t['lambda_max_worst_uncompensated']:.3g}); nominal {t['lambda_max_nominal']:.3g}")
+                         f"no cancellation {t['lambda_max_worst_uncompensated']:.3g}); "
+                         f"nominal {t['lambda_max_nominal']:.3g}")
             s = t["sign_rule"]
             if not s["imposed"] and s["lambda_max_worst_sign_safe"] is not None:
                 lines.append(f"  Eq. 6 sign rule not imposed (max Re(Ghat/Gf) {s['max_re_ratio_nominal']:.2f}); "
