@@ -90,6 +90,24 @@ def test_sigint_exits_130_and_leaves_no_output(tmp_path, command):
     assert sorted(p.name for p in tmp_path.iterdir()) == ([sweep.name] if command == "record" else [])
 
 
+
+def test_sigint_during_the_fit_exits_130_and_leaves_no_model_etfe_or_figure(tmp_path):
+    """Issue 14: Ctrl-C while ``fit -o --etfe-out --plot`` runs. A 60 s log fitted with ``--loop``
+    keeps the fit's spinner up for seconds (the bundled logs fit in about one, before it shows)."""
+    teleid = [sys.executable, "-c", "from cli.main import cli; cli()"]
+    sweep, log = tmp_path / "long.h5", tmp_path / "log.h5"
+    subprocess.run([*teleid, "excite", "-o", str(sweep), "--duration", "60"], cwd=ROOT, check=True,
+                   capture_output=True)
+    subprocess.run([*teleid, "record", "-e", str(sweep), "-o", str(log)], cwd=ROOT, check=True, capture_output=True)
+    outs = [tmp_path / "m.json", tmp_path / "e.h5", tmp_path / "f.png"]
+    args = ["fit", str(log), "--loop", "default", "-o", str(outs[0]), "--etfe-out", str(outs[1]),
+            "--plot", str(outs[2])]
+    code, stderr = _interrupt_when_working(args, ROOT, "fitting the models")
+    assert code == 130, stderr
+    assert stderr.rstrip().endswith(MESSAGE)
+    assert not any(p.exists() for p in outs), [p.name for p in tmp_path.iterdir()]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([sweep.name, log.name])
+
 def test_the_spinner_shows_only_for_long_steps(monkeypatch, capsys):
     from cli.common import working
 
