@@ -1,15 +1,99 @@
 """``make demo``: the whole pipeline runs and its report states what the JSON files measured."""
 
 import json
+from pathlib import Path
 
+import sysid.plots
 from cli import demo
 from sysid.testbed import DEFAULT_TESTBED
 
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+FIGURES = ("excitation.png", "fig9-record.png", "fig10-fit.png", "fig11-cancellation.png", "fig12-contact.png")
 
-def test_demo_writes_the_figures_and_a_report_that_follows_the_measurements(tmp_path, capsys):
+
+def _axes_texts(fig) -> list[dict]:
+    """Per axes of ``fig``: its x and y labels, its titles and its legend's entries (None: no legend)."""
+    out = []
+    for a in fig.axes:
+        legend = a.get_legend()
+        out.append({"xlabel": a.get_xlabel(), "ylabel": a.get_ylabel(),
+                    "title": " ".join(a.get_title(loc) for loc in ("left", "center", "right")).strip(),
+                    "legend": None if legend is None else [t.get_text() for t in legend.get_texts()]})
+    return out
+
+
+def _record_figures(monkeypatch) -> dict[str, list[dict]]:
+    """file name -> :func:`_axes_texts` of each figure the commands save (a PNG's pixels carry no labels)."""
+    saved = {}
+    save = sysid.plots.save
+
+    def recording_save(fig, path):
+        saved[Path(path).name] = _axes_texts(fig)
+        save(fig, path)
+
+    monkeypatch.setattr(sysid.plots, "save", recording_save)
+    return saved
+
+
+def _check_figures(out: Path, saved: dict[str, list[dict]]) -> None:
+    """Issue 14: the demo's figures exist, are PNGs, and carry the axes labels and legends they should."""
+    assert sorted(saved) == sorted(FIGURES)  # the demo's sweeps write JSON, no sweep figure
+    for name in FIGURES:
+        data = (out / name).read_bytes()
+        assert data.startswith(PNG_MAGIC) and len(data) > 10_000, name
+    for name, axes in saved.items():
+        assert all(a["ylabel"] for a in axes), (name, axes)
+        assert axes[-1]["xlabel"], name  # the bottom panel names the shared x axis
+
+    model = json.loads((out / "model.json").read_text())
+    ver = json.loads((out / "verify.json").read_text())["attenuation"]
+
+    mag, phase, coh = saved["fig10-fit.png"]
+    assert mag["ylabel"] == "magnitude |Xm/Ff| [m/N]" and "Fig. 10" in mag["title"]
+    assert phase["ylabel"] == "phase of Xm/Ff [deg]" and coh["ylabel"] == "coherence [-]"
+    assert coh["xlabel"] == "frequency [Hz]"
+    assert all(a["legend"] for a in (mag, phase, coh))
+    for entry in ("ETFE (unsmoothed)", "full model", "reduced (cancellation) model"):
+        assert entry in mag["legend"], mag["legend"]
+    for label, key in (("full-model fit band", "full"), ("reduced-model fit band", "reduced")):
+        lo, hi = model[key]["band_hz"]
+        assert f"{label} {lo:.3g}-{hi:.4g} Hz" in mag["legend"], mag["legend"]
+    assert "full model" in phase["legend"] and "coherence" in coh["legend"]
+
+    fig11 = saved["fig11-cancellation.png"]
+    assert len(fig11) == 4  # with --loop: the loop gain and its phase below Fig. 11's two panels
+    response, attenuation, loop_gain, loop_phase = fig11
+    assert response["ylabel"] == "|Xm/Ff| [m/N]" and "Fig. 11" in response["title"]
+    assert attenuation["ylabel"].startswith("attenuation |Gf| / |Gf - Ĝf|")
+    assert loop_gain["ylabel"].startswith("loop gain") and loop_phase["ylabel"].startswith("phase of")
+    assert loop_phase["xlabel"] == "frequency [Hz]"
+    lo, hi = ver["band_hz"]
+    for panel in (response, attenuation):
+        entries = [" ".join(e.split()) for e in panel["legend"]]  # long entries are wrapped
+        assert any(e.startswith(f"band of interest {lo:.3g}-{hi:.4g} Hz") for e in entries), entries
+        assert f"structural mode {ver['structural_hz']:.4g} Hz" in entries, entries
+    assert {"data: raw position", "data: with cancellation", "full model"} <= set(response["legend"])
+    assert all(a["legend"] for a in fig11)
+
+    overview, *holds = saved["fig12-contact.png"]
+    assert [h["title"].split(",")[0] for h in holds] == ["(b) standard", "(c) cancellation"]
+    assert overview["ylabel"] == "slave position - wall [mm]" and "Fig. 12" in overview["title"]
+    assert all(h["ylabel"] == "position - wall [µm]" for h in holds)
+    assert overview["xlabel"] == holds[-1]["xlabel"] == "time [s]"
+    for name in ("standard", "cancellation"):
+        assert f"{name}, λ = 8" in overview["legend"], overview["legend"]
+    for panel, name in zip(holds, ("standard", "cancellation"), strict=True):
+        assert panel["legend"] == [f"{name}, λ = 8", "wall (above: in contact)"], panel["legend"]
+
+    (force, position) = saved["fig9-record.png"]
+    assert force["ylabel"] == "force Ff [N]" and position["ylabel"] == "motor position xm [mm]"
+    assert saved["excitation.png"][0]["xlabel"] == "time [s]"
+
+
+def test_demo_writes_the_figures_and_a_report_that_follows_the_measurements(tmp_path, capsys, monkeypatch):
+    saved = _record_figures(monkeypatch)
     demo.main(str(tmp_path))
-    for fig in ("fig9-record.png", "fig10-fit.png", "fig11-cancellation.png", "fig12-contact.png"):
-        assert (tmp_path / fig).stat().st_size > 10_000, fig
+    _check_figures(tmp_path, saved)
     report = (tmp_path / "report.md").read_text()
     sweep = json.loads((tmp_path / "sweep.json").read_text())
     for comp, lam in sweep["lambda_max"].items():
