@@ -36,7 +36,7 @@ def _record_figures(monkeypatch) -> dict[str, list[dict]]:
 
 
 def _check_figures(out: Path, saved: dict[str, list[dict]]) -> None:
-    """Issue 14: the demo's figures exist, are PNGs, and carry the axes labels and legends they should."""
+    """The demo's figures exist, are PNGs, and carry the axes labels and legends they should."""
     assert sorted(saved) == sorted(FIGURES)  # the demo's sweeps write JSON, no sweep figure
     for name in FIGURES:
         data = (out / name).read_bytes()

@@ -92,7 +92,7 @@ def test_sigint_exits_130_and_leaves_no_output(tmp_path, command):
 
 
 def test_sigint_during_the_fit_exits_130_and_leaves_no_model_etfe_or_figure(tmp_path):
-    """Issue 14: Ctrl-C while ``fit -o --etfe-out --plot`` runs. A 60 s log fitted with ``--loop``
+    """Ctrl-C while ``fit -o --etfe-out --plot`` runs. A 60 s log fitted with ``--loop``
     keeps the fit's spinner up for seconds (the bundled logs fit in about one, before it shows)."""
     teleid = [sys.executable, "-c", "from cli.main import cli; cli()"]
     sweep, log = tmp_path / "long.h5", tmp_path / "log.h5"
