@@ -110,7 +110,7 @@ def write_report(out: Path) -> Path:
     ]
     for name, v in (("plain fit", ver), ("tuned to loop", ver_t)):
         a = v["attenuation"]
-        lines.append(f"| {name} | {a['band_hz'][0]:.0f}-{a['band_hz'][1]:.0f} | {a['data_at_mode']:.2f} | "
+        lines.append(f"| {name} | {a['band_hz'][0]:.3g}-{a['band_hz'][1]:.3g} | {a['data_at_mode']:.2f} | "
                      f"{a['model_at_mode']:.2f} | {a['data_min']:.2f} | {a['data_median']:.2f} | "
                      f"{a['model_median']:.2f} |")
         st = v.get("stability")
