@@ -61,8 +61,10 @@ def main(outdir: str) -> None:
     run(["export", o("model.json"), "-o", o("filter.json"), "--c-header", o("teleid_cancel.h"), *f])
     run(["export", o("model-tuned.json"), "-o", o("filter-tuned.json"), "--c-header", o("teleid_cancel_tuned.h"),
          *f])
+    # Fig. 12 as the paper compares: the standard controller at its limit, cancellation at three times
+    # that (run-controller's default gains without --lambda)
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", "standard,cancellation",
-         "--lambda", "8", "-o", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
+         "-o", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--sweep", "1:40:1",
          "--json", o("sweep.json"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter-tuned.json"), "--compensators",

@@ -217,6 +217,19 @@ class MeasurementChain:
         if self.highpass_order not in (1, 2):
             raise ParameterError(f"highpass_order = {self.highpass_order!r} must be 1 or 2")
 
+    def to_dict(self, *, delay_uncertainty_s: float | None = None,
+                drive_pole_uncertainty_hz: float | None = None) -> dict:
+        """MODEL.json's chain keys (``delay_s``, ``drive_pole_hz``, ``sensor_highpass`` and the two
+        uncertainties, null when unknown)."""
+        return {
+            "delay_s": float(self.delay_s),
+            "delay_uncertainty_s": delay_uncertainty_s,
+            "drive_pole_hz": self.drive_pole_hz,
+            "drive_pole_uncertainty_hz": drive_pole_uncertainty_hz,
+            "sensor_highpass": None if self.highpass_hz is None else {"hz": self.highpass_hz,
+                                                                       "order": self.highpass_order},
+        }
+
     def drive_tf(self) -> tuple[np.ndarray, np.ndarray]:
         """D(s) as (num, den) in descending powers of s (1 without a drive pole)."""
         if self.drive_pole_hz is None:

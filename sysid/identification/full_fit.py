@@ -135,7 +135,6 @@ class FullFit:
         if not self.structure_supported:
             return None
         assert self.model is not None
-        c = self.chain
         quality = {"nrmse": self.nrmse, "supported": bool(self.supported), "message": self.message}
         if self.quality is not None:
             quality.update(self.quality.to_dict())
@@ -147,12 +146,9 @@ class FullFit:
             "damping_ratios": list(self.damping_ratios),
             "band_hz": list(self.band_hz),
             "structure": self.structure,
-            "delay_s": float(c.delay_s),
-            "delay_uncertainty_s": self.delay_uncertainty_s,
+            **self.chain.to_dict(delay_uncertainty_s=self.delay_uncertainty_s,
+                                 drive_pole_uncertainty_hz=self.drive_pole_uncertainty_hz),
             "delay_detected": self.delay_detected,
-            "drive_pole_hz": c.drive_pole_hz,
-            "drive_pole_uncertainty_hz": self.drive_pole_uncertainty_hz,
-            "sensor_highpass": None if c.highpass_hz is None else {"hz": c.highpass_hz, "order": c.highpass_order},
             "quality": quality,
         }
 

@@ -169,7 +169,6 @@ class ReducedFit:
                    "notes": list(self.notes)}
         if self.quality is not None:
             quality.update(self.quality.to_dict())
-        c = self.chain
         return {
             "parameters": self.model.parameters(),
             "uncertainties": self.uncertainties,
@@ -181,12 +180,9 @@ class ReducedFit:
             "band_reason": self.band_reason,
             "structure": self.structure,
             "filter_method": self.filter_method,
-            "delay_s": float(c.delay_s),
-            "delay_uncertainty_s": self.delay_uncertainty_s,
+            **self.chain.to_dict(delay_uncertainty_s=self.delay_uncertainty_s,
+                                 drive_pole_uncertainty_hz=self.drive_pole_uncertainty_hz),
             "delay_detected": self.delay_detected,
-            "drive_pole_hz": c.drive_pole_hz,
-            "drive_pole_uncertainty_hz": self.drive_pole_uncertainty_hz,
-            "sensor_highpass": None if c.highpass_hz is None else {"hz": c.highpass_hz, "order": c.highpass_order},
             "quality": quality,
             "tuned_for_loop": self.tuned_for_loop,
         }

@@ -528,24 +528,13 @@ def model_dict(
         if d[key] is None:
             continue
         if chain is not None:
-            d[key].update(_chain_dict(chain))
+            d[key].update(chain.to_dict())
         if verdict is not None:
             d[key].setdefault("quality", {}).update({"verdict": verdict, "reason": "made by hand"})
     if loop is not None:
         d["loop"] = loop.to_dict()
     return d
 
-
-def _chain_dict(chain: MeasurementChain) -> dict:
-    """The MODEL.json keys of a measurement chain (uncertainties unknown: null)."""
-    return {
-        "delay_s": float(chain.delay_s),
-        "delay_uncertainty_s": None,
-        "drive_pole_hz": chain.drive_pole_hz,
-        "drive_pole_uncertainty_hz": None,
-        "sensor_highpass": None if chain.highpass_hz is None else {"hz": chain.highpass_hz,
-                                                                    "order": chain.highpass_order},
-    }
 
 def model_document(fr, full, reduced, *, write_full: bool = True, loop: LoopSpec | None = None,
                    provenance: dict, units: dict | None = None) -> dict:

@@ -80,10 +80,11 @@ def _check_figures(out: Path, saved: dict[str, list[dict]]) -> None:
     assert overview["ylabel"] == "slave position - wall [mm]" and "Fig. 12" in overview["title"]
     assert all(h["ylabel"] == "position - wall [µm]" for h in holds)
     assert overview["xlabel"] == holds[-1]["xlabel"] == "time [s]"
-    for name in ("standard", "cancellation"):
-        assert f"{name}, λ = 8" in overview["legend"], overview["legend"]
-    for panel, name in zip(holds, ("standard", "cancellation"), strict=True):
-        assert panel["legend"] == [f"{name}, λ = 8", "wall (above: in contact)"], panel["legend"]
+    # the paper's comparison: the standard at its limit (floor of the predicted 5.6), cancellation at 3x
+    for name, lam in (("standard", 5), ("cancellation", 15)):
+        assert f"{name}, λ = {lam}" in overview["legend"], overview["legend"]
+    for panel, (name, lam) in zip(holds, (("standard", 5), ("cancellation", 15)), strict=True):
+        assert panel["legend"] == [f"{name}, λ = {lam}", "wall (above: in contact)"], panel["legend"]
 
     (force, position) = saved["fig9-record.png"]
     assert force["ylabel"] == "force Ff [N]" and position["ylabel"] == "motor position xm [mm]"
@@ -107,7 +108,7 @@ def test_demo_writes_the_figures_and_a_report_that_follows_the_measurements(tmp_
         assert f"| x{scale:g} | {d['lambda_max']['standard']:.1f} | {d['lambda_max']['cancellation']:.1f}" in report
     assert "## Transparency" in report and "Warnings from verify" in report
     # Every verify's warnings are in the report, among them the plain fit's amplification near the
-    # 38 Hz antiresonance (issue 12: the report said "none" while verify warned).
+    # 38 Hz antiresonance.
     for name, file in (("plain fit", "verify.json"), ("tuned to loop", "verify-tuned.json")):
         warnings = json.loads((tmp_path / file).read_text())["warnings"]
         for w in warnings:
