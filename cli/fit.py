@@ -154,7 +154,7 @@ def _plot(plot_path, fr, full, reduced, rec) -> None:
     if reduced is not None:
         curves.append(plots.ModelCurve("reduced (cancellation) model", grid, measured_response(
             reduced.model, grid, fr.sample_rate_hz, chain=reduced.chain, output_kind=fr.output_kind,
-            intersample=fr.intersample)))
+            intersample=fr.intersample, method=reduced.filter_method)))
     bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
     if reduced is not None:
         bands.append(("reduced-model fit band", reduced.band_hz))
