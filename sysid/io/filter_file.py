@@ -122,12 +122,26 @@ def filter_sos(b, a) -> np.ndarray:
     d = int(np.flatnonzero(b)[0]) if np.any(b) else 0
     b_rat = np.trim_zeros(b[d:], "b")
     a_rat = np.trim_zeros(a, "b")
+    # tf2sos normalises with an absolute threshold: a numerator's coefficient below 1e-14 counts as a
+    # leading zero and is dropped, which advances the filter by a sample (a delay just short of a
+    # whole number of samples leaves a first coefficient ~1e-10 of the others, in a b ~1e-8). On the
+    # numerator scaled to a largest coefficient of 1, with the scale put back on the first section,
+    # every coefficient is kept and the product of the sections is (b, a) to rounding; a leading
+    # coefficient below 1e-14 of the largest is rounding, and counts as one more sample of delay.
+    scale = float(np.max(np.abs(b_rat))) if b_rat.size else 1.0
+    while b_rat.size > 1 and abs(b_rat[0]) <= 1e-14 * scale:
+        b_rat, d = b_rat[1:], d + 1
     n = max(b_rat.size, a_rat.size)
     b_rat = np.concatenate([b_rat, np.zeros(n - b_rat.size)])
     a_rat = np.concatenate([a_rat, np.zeros(n - a_rat.size)])
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", BadCoefficients)  # tiny numerators (1/(m s^2) at a high rate) are fine
-        sections = [tf2sos(b_rat, a_rat)] if n > 1 else [np.array([[b_rat[0], 0.0, 0.0, 1.0, 0.0, 0.0]])]
+        warnings.simplefilter("ignore", BadCoefficients)
+        if n > 1:
+            rational = tf2sos(b_rat / scale, a_rat)
+            rational[0, :3] *= scale
+        else:
+            rational = np.array([[b_rat[0], 0.0, 0.0, 1.0, 0.0, 0.0]])
+    sections = [rational]
     sections += [np.array([[0.0, 0.0, 1.0, 1.0, 0.0, 0.0]])] * (d // 2)
     if d % 2:
         sections.append(np.array([[0.0, 1.0, 0.0, 1.0, 0.0, 0.0]]))

@@ -13,7 +13,7 @@ from sysid.cancellation.filter_design import discretize_reduced
 from sysid.errors import InputError
 from sysid.io.filter_file import filter_dict, load_filter, write_filter
 from sysid.io.model_file import LoopSpec, load_model, model_dict
-from sysid.models import ReducedModel
+from sysid.models import MeasurementChain, ReducedModel
 from sysid.sampled import DiscreteFilter
 from sysid.testbed import DEFAULT_TESTBED
 
@@ -421,3 +421,24 @@ def test_a_delay_fitted_at_zero_exports_the_sampled_chain_the_fit_compared(tmp_p
     res = run("export", model, "-o", tmp_path / "g.json", "--prewarp-hz", "70")
     assert res.exit_code != 0 and "filter_method 'zoh'" in res.output
     assert not (tmp_path / "g.json").exists()
+
+
+@pytest.mark.parametrize("delay_samples", [5.99993, 6.00007, 6.5, 0.99999])
+@pytest.mark.parametrize("fs_hz", [5000.0, 40_000.0])
+def test_sections_keep_a_tiny_first_coefficient_and_run_as_b_and_a(delay_samples, fs_hz, rng):
+    """A delay just short of a whole number of samples leaves a first numerator coefficient ~1e-10 of
+    the others (1.19986 ms at 5 kHz, fitted on data/realistic-rig.h5): the sections must keep it, not
+    advance the filter by a sample, and the file must read back."""
+    from scipy.signal import lfilter, sosfilt
+
+    from sysid.io.filter_file import filter_dict, filter_from_dict, filter_sos
+    from sysid.sampled import zoh_filter
+
+    num, den = MeasurementChain(drive_pole_hz=400.0).apply(*truth_reduced().tf(), sensor=False)
+    filt = zoh_filter(num, den, fs_hz, delay_s=delay_samples / fs_hz, reduced=truth_reduced())
+    sos = filter_sos(filt.b, filt.a)
+    force = rng.standard_normal(20_000)
+    ref = lfilter(filt.b, filt.a, force)
+    np.testing.assert_allclose(sosfilt(sos, force), ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)))
+    back = filter_from_dict(json.loads(json.dumps(filter_dict(filt))), source="f.json")
+    np.testing.assert_array_equal(back.b, filt.b)
