@@ -1,15 +1,92 @@
-"""The slave on the unilateral wall, advanced exactly between servo ticks, and the sensors' quantisation.
+"""The plant between servo ticks: the master's drive chain, the slave on the wall, the sensors' quantisation.
 
-Used by the batch loop of :mod:`sysid.teleoperation.simulate` (its single-run loop does the same
+Used by the loops of :mod:`sysid.teleoperation.simulate` (the single-run loop does the batch loop's
 arithmetic on floats). The slave's state is relative to the wall: p = xs - x_wall (p > 0 presses
 into it) and v = dp/dt.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 from sysid.sampled import zoh_matrices
+
+
+@dataclass(frozen=True)
+class DriveChain:
+    """The master with the hand behind a delayed drive with a first-order pole, over one period T.
+
+    State [xm, vm, xh, vh, fd] (fd the drive's force; identically 0 without a pole), and per tick k
+
+        x[k+1] = Ad x[k] + b_early F[k - d - 1] + b_late F[k - d] + b_noise n[k] + (the hand's anchor),
+
+    F the held force command, n the actuator noise at the motor (after the drive, held over the period).
+    The anchor's terms are the master's own (the drive's state does not see the anchor).
+    Arrays are read-only.
+    """
+
+    Ad: np.ndarray  # (5, 5)
+    b_early: np.ndarray  # (5,) the command of tick k - d - 1, acting over the first phi T
+    b_late: np.ndarray  # (5,) the command of tick k - d, over the rest of the period
+    b_noise: np.ndarray  # (5,)
+    delay_ticks: int  # d
+
+
+def drive_chain(A: np.ndarray, B: np.ndarray, period_s: float, *, delay_s: float,
+                pole_hz: float | None) -> DriveChain:
+    """Exact sampled motor-force path e^{-s tau} D(s) of the master (A, B), D(s) = 1/(1 + s/(2 pi p)).
+
+    Parameters
+    ----------
+    A, B : ndarray
+        :meth:`sysid.models.FullModel.state_space`'s (4, 4) and (4, 3); B[:, 0] is the motor force's.
+    period_s : float
+        T [s].
+    delay_s : float
+        tau >= 0 [s], whole and fractional periods.
+    pole_hz : float or None
+        p [Hz]; None: the drive applies the command at once.
+
+    Notes
+    -----
+    With tau = (d + phi) T (0 <= phi < 1, split as :func:`sysid.sampled.zoh_response` splits it),
+    over [kT, (k+1)T) the drive sees command k - d - 1 for the first phi T and command k - d for the
+    rest. Two exact ZOH sub-steps of the augmented system (Aa, Ba) (the pole's state appended,
+    fd' = 2 pi p (F - fd), the motor pushed by fd), (A1, B1) over phi T and (A2, B2) over (1 - phi) T, give
+
+        b_early = A2 B1,   b_late = B2,   Ad = expm(Aa T) (= A2 A1),
+
+    so x[k] sampled at kT has the response z^-d (b_early z^-1 + b_late) through (zI - Ad)^-1: the
+    exact ZOH response of e^{-s tau} Gf(s) D(s), the cancellation filter's chain
+    (:func:`sysid.sampled.zoh_response`, Franklin, Powell & Workman, Sec. 4.4.5).
+    """
+    Aa = np.zeros((5, 5))
+    Aa[:4, :4] = A
+    noise = np.zeros((5, 1))
+    noise[:4, 0] = B[:, 0]
+    if pole_hz is None:
+        command = noise  # the command is the motor force; fd stays 0
+    else:
+        wp = 2 * math.pi * pole_hz
+        Aa[:4, 4] = B[:, 0]
+        Aa[4, 4] = -wp
+        command = np.zeros((5, 1))
+        command[4, 0] = wp
+    steps = delay_s / period_s
+    d = int(math.floor(steps + 1e-9))
+    phi = steps - d
+    if phi < 1e-9:
+        phi = 0.0
+    Ad, Bd = zoh_matrices(Aa, np.hstack([command, noise]), period_s)
+    _, B1 = zoh_matrices(Aa, command, phi * period_s)
+    A2, B2 = zoh_matrices(Aa, command, (1.0 - phi) * period_s)
+    chain = DriveChain(Ad=Ad, b_early=A2 @ B1[:, 0], b_late=B2[:, 0].copy(), b_noise=Bd[:, 1].copy(), delay_ticks=d)
+    for a in (chain.Ad, chain.b_early, chain.b_late, chain.b_noise):
+        a.flags.writeable = False
+    return chain
 
 
 def slave_matrices(ms: float, ke: float, be: float, h: float) -> tuple[np.ndarray, np.ndarray]:
