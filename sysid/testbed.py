@@ -33,7 +33,7 @@ from typing import Any
 
 from sysid.checks import OUTPUT_KINDS
 from sysid.errors import InputError
-from sysid.models import FullModel
+from sysid.models import FullModel, MeasurementChain
 
 __all__ = [
     "BUNDLED_TESTBEDS",
@@ -143,6 +143,19 @@ class Testbed:
         if self.drive is not None and self.drive.saturation is not None and self.drive.saturation < limit:
             limit, where = self.drive.saturation, "drive.saturation"
         return limit, where
+
+    def drive_chain(self) -> MeasurementChain:
+        """The delay and drive pole on the master's motor-force path, as the internal loop sees them.
+
+        ``sensor.latency_s`` and ``drive.pole_hz`` (absent: none). In the loop force command -> motor
+        force -> master motion -> encoder, a sensor's latency and a drive's are the same delay in
+        Gf, and a fitted delay cannot tell them apart (:func:`testbed_from_model
+        <sysid.teleoperation.device_testbed.testbed_from_model>` writes it as ``sensor.latency_s``):
+        the contact simulation and its prediction put it before the drive. The sensor's kind, gain,
+        filters and noise are the identification's sensor, not the loop's encoder.
+        """
+        return MeasurementChain(delay_s=0.0 if self.sensor is None else self.sensor.latency_s,
+                                drive_pole_hz=None if self.drive is None else self.drive.pole_hz)
 
     def master_model(self) -> FullModel:
         """The linear master-with-hand model the recorder simulates (the fit's ground truth).

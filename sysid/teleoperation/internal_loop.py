@@ -3,7 +3,9 @@
 The controller runs at ``fs`` with ``d`` servo periods of computation delay; every signal crossing it
 is sampled, and every actuator holds its command over a period (zero-order hold). At tick k:
 
-* master:  xm[k] = Gf_zoh(z) Ff_applied[k],   Ff_applied[k] = Ff_cmd[k - d]
+* master:  xm[k] = Gf_zoh(z) Ff_applied[k],   Ff_applied[k] = Ff_cmd[k - d]; Gf_zoh is the exact
+           sampled e^{-s tau} Gf(s) D(s) when the testbed has a latency tau or a drive pole
+           (D(s) = 1/(1 + s/(2 pi p)), :meth:`sysid.testbed.Testbed.drive_chain`)
 * slave:   e[k] = xc[k] - xs[k],  u[k] = kp e[k] + kd (e[k] - e[k-1]) fs   (PD servo on the
            tracking error, applied at k + d);
            xs, Fs = ZOH responses of the slave pressed on the wall, ms s^2 + be s + ke, to u;
@@ -31,14 +33,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sysid.models import FullModel
-from sysid.sampled import filter_response, ss_zoh_response, z_at
+from sysid.models import FullModel, MeasurementChain
+from sysid.sampled import filter_response, ss_zoh_response, z_at, zoh_response
 from sysid.teleoperation.compensators import STANDARD, Compensation
 from sysid.testbed import EnvironmentParams, LoopParams, SlaveParams, Testbed
 
 
-def master_zoh_response(model: FullModel, f_hz, fs_hz) -> np.ndarray:
-    """Gf_zoh(e^{jwT}): sampled motor position per unit of held motor force [m/N]."""
+def master_zoh_response(model: FullModel, f_hz, fs_hz, *, chain: MeasurementChain | None = None) -> np.ndarray:
+    """Gf_zoh(e^{jwT}): sampled motor position per unit of held force command [m/N].
+
+    With a ``chain`` that has a delay tau or a drive pole p, the exact sampled response of
+    e^{-s tau} Gf(s) D(s), D(s) = 1/(1 + s/(2 pi p)) (:func:`sysid.sampled.zoh_response`, the chain of
+    the exported cancellation filter and of the simulated drive,
+    :func:`sysid.teleoperation.plant.drive_chain`); the sensor's high-pass is not on this path.
+    """
+    if chain is not None and (chain.delay_s > 0 or chain.drive_pole_hz is not None):
+        return zoh_response(*chain.apply(*model.tf(), sensor=False), f_hz, fs_hz, delay_s=chain.delay_s)
     A, B, C, D = model.state_space()
     return ss_zoh_response(A, B[:, :1], C, D[:, :1], f_hz, fs_hz)[:, 0, 0]
 
@@ -69,12 +79,16 @@ def contact_loop_response(
     mu: float = 1.0,
     compensation: Compensation = STANDARD,
 ) -> np.ndarray:
-    """L1(e^{jwT}), the internal loop's return ratio per unit force-feedback gain (module docstring)."""
+    """L1(e^{jwT}), the internal loop's return ratio per unit force-feedback gain (module docstring).
+
+    ``master`` is seen through the testbed's drive chain (:meth:`sysid.testbed.Testbed.drive_chain`:
+    its latency and drive pole), as the simulation drives it.
+    """
     f_hz = np.atleast_1d(np.asarray(f_hz, dtype=float))
     fs = testbed.loop.rate_hz
     d = testbed.loop.delay_samples
     zi = 1.0 / z_at(f_hz, fs)
-    Gf = master_zoh_response(master, f_hz, fs)
+    Gf = master_zoh_response(master, f_hz, fs, chain=testbed.drive_chain())
     Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, f_hz)
     path = Gf.copy()
     c = compensation
