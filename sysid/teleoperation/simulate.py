@@ -6,6 +6,16 @@ Plant (integrated exactly between servo ticks)
   Over each period T the motor force is held (ZOH) and the hand's anchor (the user's intended
   path) is held at its value at the middle of the period (second-order accurate for a smooth path),
   so x[k+1] = Ad x[k] + Bd u[k] with (Ad, Bd) = the exact ZOH matrices (one matrix exponential).
+* The master's drive chain (a testbed with ``sensor.latency_s`` tau or ``drive.pole_hz`` p,
+  :meth:`~sysid.testbed.Testbed.drive_chain`): the held motor force command reaches the motor
+  delayed by tau and through D(s) = 1/(1 + s/(2 pi p)), as a real rig's amplifier and latency put
+  them in the internal loop and as the exported cancellation filter models them. The master's state
+  gains the drive's force, and a period is two exact ZOH sub-steps when tau is a fraction of a period
+  (:func:`sysid.teleoperation.plant.drive_chain`), so the sampled master is exactly the ZOH response
+  of e^{-s tau} Gf(s) D(s). The saturation (``master.force_limit``, or the drive's smaller
+  ``drive.saturation``) clips the command, before the chain; the actuator noise acts at the motor,
+  after it. The latency is put on the drive whichever side of the device it was measured on: in
+  the loop force command -> encoder both are the same delay in Gf, and a fit cannot tell them apart.
 * Slave: a mass ms driven by its servo force u (held) and, when it presses on the wall, by the
   contact force Fc = ke p + be v (p = xs - x_wall > 0, and only while Fc > 0: the wall pushes, never
   pulls). Each contact mode (free, in contact) is linear and advanced with its own exact ZOH matrices
@@ -63,8 +73,10 @@ from sysid.sampled import tdf2_step, zoh_matrices
 from sysid.teleoperation.compensators import STANDARD, Compensation
 from sysid.teleoperation.controller import BatchController, ControllerParams
 from sysid.teleoperation.plant import (
+    DriveChain,
     advance_slave,
     always_contact,
+    drive_chain,
     quantize,
     slave_matrices,
     wall_contact,
@@ -144,8 +156,9 @@ def simulate(
     -----
     Per tick k: sensors at kT, the controller's step (Eq. 1-5, :mod:`sysid.teleoperation.controller`),
     the commands through the delay line and the DAC, then the plant over [kT, (k+1)T):
-    x[k+1] = Ad x[k] + Bd [Ff_applied[k], xu(kT + T/2), vu(kT + T/2)] for the master with the hand,
-    and the slave's exact step in its contact mode (module docstring).
+    x[k+1] = Ad x[k] + Bd [Ff_applied[k], xu(kT + T/2), vu(kT + T/2)] for the master with the hand
+    (through the drive chain when the testbed has one), and the slave's exact step in its contact
+    mode (module docstring).
 
     Examples
     --------
@@ -176,6 +189,7 @@ class _Plant:
     Bd: np.ndarray  # (4, 3) its inputs [Ff, xu, vu]
     slave: tuple[np.ndarray, np.ndarray]  # [[Phi | Gamma]] (2, 3), free and in contact, over T
     slave_sub: tuple[np.ndarray, np.ndarray]  # the same over T / substeps
+    chain: DriveChain | None  # the master behind the testbed's latency and drive pole (None: neither)
 
 
 @dataclass(frozen=True)
@@ -203,7 +217,7 @@ class _Plan:
     plant: _Plant
     xu: np.ndarray  # (n,) or (n, runs): the anchor at kT, master coordinates
     vu_mid: np.ndarray  # (n,) or (n, runs)
-    drive: np.ndarray  # (n, 4, runs or 1)
+    drive: np.ndarray  # (n, 4, runs or 1); (n, 5, ...) with the drive chain (its state is not driven)
     xw: float  # the wall's surface [m]
     ke: float  # the wall's stiffness [N/m] and damping [N s/m]
     be: float
@@ -213,7 +227,7 @@ class _Plan:
     encoder_m: float  # master encoder step [m] (0: not quantised)
     encoder_s: float  # slave encoder step [m]
     dac_n: float  # DAC step [N]
-    force_limit_n: float  # the master motor's saturation [N]
+    force_limit_n: float  # the command's saturation [N]: the motor's, or the drive's if smaller
     sensor_noise_n: np.ndarray | None  # (n,) force sensor noise, common to every run
     actuator_noise_n: np.ndarray | None  # (n,) master actuator noise, common to every run
     fault_at_tick: int | None
@@ -240,18 +254,23 @@ def _read_only(*arrays: np.ndarray) -> None:
 
 @lru_cache(maxsize=4)
 def _plant(testbed: Testbed, period_s: float, substeps: int) -> _Plant:
-    """Exact ZOH matrices of the master with the hand and of both slave modes over T and T/substeps.
+    """Exact ZOH matrices of the master with the hand (and its drive chain) and of both slave modes
+    over T and T/substeps.
 
     Memoised (the testbed is a frozen dataclass): a sweep, the transparency runs and repeated single
     runs share one matrix exponential per mode.
     """
     A, B, _, _ = testbed.master_model().state_space()
     Ad, Bd = zoh_matrices(A, B, period_s)
+    chain = None
+    drive = testbed.drive_chain()
+    if drive.delay_s > 0 or drive.drive_pole_hz is not None:
+        chain = drive_chain(A, B, period_s, delay_s=drive.delay_s, pole_hz=drive.drive_pole_hz)
     ms, ke, be = testbed.slave.mass, testbed.environment.stiffness, testbed.environment.damping
     slave = slave_matrices(ms, ke, be, period_s)
     slave_sub = slave_matrices(ms, ke, be, period_s / substeps)
     _read_only(Ad, Bd, *slave, *slave_sub)
-    return _Plant(Ad, Bd, slave, slave_sub)
+    return _Plant(Ad, Bd, slave, slave_sub, chain)
 
 
 @lru_cache(maxsize=8)
@@ -324,6 +343,8 @@ def _plan(testbed: Testbed, *, lam, compensation, mu: float, scenario, rng: np.r
     else:
         path = _path(testbed, scenarios[0], n, T, substeps, mu)
         xu, vu_mid, drive = path.xu, path.vu_mid, path.drive.T[:, :, None]
+    if plant.chain is not None:  # the anchor does not drive the drive's force
+        drive = np.concatenate([drive, np.zeros((n, 1, drive.shape[2]))], axis=1)
 
     # Common random numbers: one sequence for every run of the batch (see simulate's rng).
     sensor_noise = None
@@ -341,7 +362,7 @@ def _plan(testbed: Testbed, *, lam, compensation, mu: float, scenario, rng: np.r
         xu=xu, vu_mid=vu_mid, drive=drive, xw=env.position, ke=env.stiffness, be=env.damping,
         ku=testbed.user.stiffness, bu=testbed.user.damping, mu=float(mu),
         encoder_m=master.encoder_resolution, encoder_s=slave.encoder_resolution, dac_n=master.force_resolution,
-        force_limit_n=master.force_limit, sensor_noise_n=sensor_noise, actuator_noise_n=actuator_noise,
+        force_limit_n=testbed.command_limit()[0], sensor_noise_n=sensor_noise, actuator_noise_n=actuator_noise,
         fault_at_tick=fault_at_tick, bilateral=bilateral, substeps=substeps, record=tuple(record),
         hold_start_s=max(getattr(sc, "hold_start_s", 0.0) for sc in scenarios),
     )
@@ -351,7 +372,15 @@ def _batch_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
     """The tick loop on numpy arrays over the batch (module docstring)."""
     ctrl = BatchController(plan.controllers)
     n, runs, d = plan.n_ticks, plan.n_runs, plan.controllers[0].delay_samples
-    Ad, bF = plan.plant.Ad, plan.plant.Bd[:, 0:1]
+    chain = plan.plant.chain
+    if chain is None:
+        Ad, bF = plan.plant.Ad, plan.plant.Bd[:, 0:1]
+        X = np.zeros((4, runs))
+    else:
+        Ad, b_early, b_late, b_noise = chain.Ad, chain.b_early[:, None], chain.b_late[:, None], chain.b_noise[:, None]
+        X = np.zeros((5, runs))
+        m = chain.delay_ticks + 1
+        held = [np.zeros(runs) for _ in range(m)]  # the drive's delay line: slot k % m holds tick k - m
     mats, sub_mats = plan.plant.slave, plan.plant.slave_sub
     xu, vu_mid, drive = plan.xu, plan.vu_mid, plan.drive
     xw, ke, be, ku, bu, mu = plan.xw, plan.ke, plan.be, plan.ku, plan.bu, plan.mu
@@ -359,7 +388,6 @@ def _batch_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
     sensor_noise, act_noise, fault_at = plan.sensor_noise_n, plan.actuator_noise_n, plan.fault_at_tick
     contact_of = always_contact if plan.bilateral else wall_contact
 
-    X = np.zeros((4, runs))
     X[0] = X[2] = xu[0]
     p = np.broadcast_to(mu * xu[0] - xw, (runs,)).astype(float)  # the slave, relative to the wall
     v = np.zeros(runs)
@@ -385,6 +413,10 @@ def _batch_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
         else:
             F_app, u_app = cmd.master_force_n, cmd.slave_force_n
         F_act = np.minimum(np.maximum(quantize(F_app, dac), -flim), flim)  # np.clip's values, faster
+        if chain is not None:
+            i = k % m
+            early, held[i] = held[i], F_act
+            late = held[(k + 1) % m]
         if act_noise is not None:
             F_act = F_act + act_noise[k]
         if out:
@@ -409,7 +441,12 @@ def _batch_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
             if (s := rec("intended_position_m")) is not None:
                 s[:, k] = mu * xu[k]
         # The plant over [kT, (k+1)T).
-        X = Ad @ X + bF * F_act + drive[k]
+        if chain is None:
+            X = Ad @ X + bF * F_act + drive[k]
+        else:
+            X = Ad @ X + b_early * early + b_late * late + drive[k]
+            if act_noise is not None:
+                X = X + b_noise * act_noise[k]
         Z[0], Z[1], Z[2] = p, v, u_app
         p1, v1 = advance_slave(Z, in_contact, mats)
         next_contact = contact_of(p1, v1, ke, be)
@@ -478,10 +515,19 @@ def _single_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
     an = plan.actuator_noise_n.tolist() if plan.actuator_noise_n is not None else None
     fault_at = -1 if plan.fault_at_tick is None else plan.fault_at_tick
     ring_F, ring_u = [0.0] * d, [0.0] * d  # the hardware's delay lines: slot k % d holds tick k - d
+    chain = plan.plant.chain
+    if chained := chain is not None:  # the master behind the drive: state [xm, vm, xh, vh, fd]
+        ((g00, g01, g02, g03, g04), (g10, g11, g12, g13, g14), (g20, g21, g22, g23, g24),
+         (g30, g31, g32, g33, g34), (g40, g41, g42, g43, g44)) = chain.Ad.tolist()
+        e0, e1, e2, e3, e4 = chain.b_early.tolist()
+        l0, l1, l2, l3, l4 = chain.b_late.tolist()
+        n0, n1, n2, n3, n4 = chain.b_noise.tolist()
+        m = chain.delay_ticks + 1
+        held = [0.0] * m  # the drive's delay line: slot k % m holds tick k - m
     r_xm, r_xh, r_vh, r_xs, r_xc, r_fs, r_ff, r_fc, r_hat = ([0.0] * n for _ in range(9))
 
     x0 = x2 = float(plan.xu[0])
-    x1 = x3 = 0.0
+    x1 = x3 = x4 = 0.0
     p, v = plan.mu * float(plan.xu[0]) - xw, 0.0
     inc = bilateral or (p > 0 and ke * p + be * v > 0)
     inf = math.inf
@@ -528,17 +574,31 @@ def _single_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
             F_app, u_app = F, u
         Fa = dac * round(F_app / dac) if dac > 0 and abs(F_app) < inf else F_app
         Fa = flim if Fa > flim else (-flim if Fa < -flim else Fa)
+        if chained:
+            i = k % m
+            early, held[i] = held[i], Fa
+            late = held[(k + 1) % m]
+            na = an[k] if an is not None else 0.0
         if an is not None:
             Fa += an[k]
         r_xm[k], r_xh[k], r_vh[k], r_xs[k], r_xc[k] = x0, x2, x3, xs_true, xc
         r_fs[k], r_ff[k], r_fc[k], r_hat[k] = Fs, Fa, Fc, xhat
         # The plant over [kT, (k+1)T): the master with the hand (exact ZOH), then the slave.
-        x0, x1, x2, x3 = (
-            a00 * x0 + a01 * x1 + a02 * x2 + a03 * x3 + b0 * Fa + dr0[k],
-            a10 * x0 + a11 * x1 + a12 * x2 + a13 * x3 + b1 * Fa + dr1[k],
-            a20 * x0 + a21 * x1 + a22 * x2 + a23 * x3 + b2 * Fa + dr2[k],
-            a30 * x0 + a31 * x1 + a32 * x2 + a33 * x3 + b3 * Fa + dr3[k],
-        )
+        if chained:
+            x0, x1, x2, x3, x4 = (
+                g00 * x0 + g01 * x1 + g02 * x2 + g03 * x3 + g04 * x4 + e0 * early + l0 * late + n0 * na + dr0[k],
+                g10 * x0 + g11 * x1 + g12 * x2 + g13 * x3 + g14 * x4 + e1 * early + l1 * late + n1 * na + dr1[k],
+                g20 * x0 + g21 * x1 + g22 * x2 + g23 * x3 + g24 * x4 + e2 * early + l2 * late + n2 * na + dr2[k],
+                g30 * x0 + g31 * x1 + g32 * x2 + g33 * x3 + g34 * x4 + e3 * early + l3 * late + n3 * na + dr3[k],
+                g40 * x0 + g41 * x1 + g42 * x2 + g43 * x3 + g44 * x4 + e4 * early + l4 * late + n4 * na,
+            )
+        else:
+            x0, x1, x2, x3 = (
+                a00 * x0 + a01 * x1 + a02 * x2 + a03 * x3 + b0 * Fa + dr0[k],
+                a10 * x0 + a11 * x1 + a12 * x2 + a13 * x3 + b1 * Fa + dr1[k],
+                a20 * x0 + a21 * x1 + a22 * x2 + a23 * x3 + b2 * Fa + dr2[k],
+                a30 * x0 + a31 * x1 + a32 * x2 + a33 * x3 + b3 * Fa + dr3[k],
+            )
         if inc:
             p1, v1 = c00 * p + c01 * v + c02 * u_app, c10 * p + c11 * v + c12 * u_app
         else:

@@ -17,11 +17,13 @@ from sysid.teleoperation.internal_loop import lambda_max
 from sysid.teleoperation.plant import advance_slave, wall_contact
 from sysid.teleoperation.scenarios import ContactScenario
 from sysid.teleoperation.simulate import simulate
-from sysid.testbed import DEFAULT_TESTBED
+from sysid.testbed import DEFAULT_TESTBED, DriveParams, SensorParams
 from sysid.trace import TRACE_SIGNALS
 
 TB = DEFAULT_TESTBED
 FS = TB.loop.rate_hz
+# The bundled testbed's master behind a drive pole and a latency of 6.15 ticks (whole and fractional).
+CHAINED = replace(TB, name="chained", drive=DriveParams(pole_hz=400.0), sensor=SensorParams(latency_s=0.00123))
 
 
 def closed_loop_matrix(testbed, lam, *, mu=1.0, cancel_ba=None):
@@ -213,6 +215,12 @@ def reference_loop(testbed, **kw):
     a = plan.plant.Ad.tolist()
     bF = plan.plant.Bd[:, 0].tolist()
     dr = [plan.drive[:, i, 0].tolist() for i in range(4)]
+    chain = plan.plant.chain
+    if chain is not None:  # the master behind the drive: state [xm, vm, xh, vh, fd], F[k-m] and F[k-m+1] act
+        g, e, la, bn = chain.Ad.tolist(), chain.b_early.tolist(), chain.b_late.tolist(), chain.b_noise.tolist()
+        m = chain.delay_ticks + 1
+        history = [0.0] * m  # F of ticks k - m ... k - 1
+        x4 = 0.0
     (f00, f01, f02), (f10, f11, f12) = plan.plant.slave[0].tolist()
     (c00, c01, c02), (c10, c11, c12) = plan.plant.slave[1].tolist()
     sn = plan.sensor_noise_n.tolist() if plan.sensor_noise_n is not None else None
@@ -245,14 +253,25 @@ def reference_loop(testbed, **kw):
         F = q(F_app, plan.dac_n)
         flim = plan.force_limit_n
         F = flim if F > flim else (-flim if F < -flim else F)
+        if chain is not None:
+            history.append(F)
+            early, late = history[0], history[1]
+            history.pop(0)
         if an is not None:
             F += an[k]
         for name, value in zip(TRACE_SIGNALS, (
                 x0, x2, p + xw, cmd.slave_command_m, Fs, F, Fc, ku * (x2 - xu[k]) + bu * (x3 - vu[k]),
                 cmd.cancel_estimate_m, mu * xu[k]), strict=True):
             keep[name].append(value)
-        x0, x1, x2, x3 = (a[i][0] * x0 + a[i][1] * x1 + a[i][2] * x2 + a[i][3] * x3 + bF[i] * F + dr[i][k]
-                          for i in range(4))
+        if chain is None:
+            x0, x1, x2, x3 = (a[i][0] * x0 + a[i][1] * x1 + a[i][2] * x2 + a[i][3] * x3 + bF[i] * F + dr[i][k]
+                              for i in range(4))
+        else:
+            na = an[k] if an is not None else 0.0
+            x0, x1, x2, x3, x4 = [g[i][0] * x0 + g[i][1] * x1 + g[i][2] * x2 + g[i][3] * x3 + g[i][4] * x4
+                                  + e[i] * early + la[i] * late + bn[i] * na + dr[i][k] for i in range(4)] + [
+                g[4][0] * x0 + g[4][1] * x1 + g[4][2] * x2 + g[4][3] * x3 + g[4][4] * x4
+                + e[4] * early + la[4] * late + bn[4] * na]
         if inc:
             p1, v1 = c00 * p + c01 * v + c02 * u_app, c10 * p + c11 * v + c12 * u_app
         else:
@@ -276,10 +295,10 @@ def reference_loop(testbed, **kw):
     ("command_filter", 8.0, 6, False, 2500),  # a long delay line; a fault
     ("force_filter", 5.0, 1, False, None),
 ])
-def test_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, bilateral, fault_at):
+def test_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, bilateral, fault_at, testbed=TB):
     # simulate's single-run loop writes Controller.step out and keeps every operation and its order,
     # so the traces, fault and saturation counts are equal bit for bit (noise and quantisation on).
-    tb = replace(TB, loop=replace(TB.loop, delay_samples=delay))
+    tb = replace(testbed, loop=replace(testbed.loop, delay_samples=delay))
     comp = compensation_for(name, FS, cancel_ba=tustin_ba(reduced_from_truth(TB.master_model()), FS))
     kw = dict(lam=lam, compensation=comp, bilateral=bilateral, fault_at_tick=fault_at, mu=1.0,
               scenario=ContactScenario(duration_s=1.0), record=TRACE_SIGNALS)
@@ -293,6 +312,66 @@ def test_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, b
         assert fast.fault[0] and fast.fault_tick[0] == fault_at
     if lam == 40.0:
         assert fast.saturated_ticks[0] > 0
+
+
+@pytest.mark.parametrize("name, lam, delay, bilateral", [
+    ("standard", 3.0, 1, False),
+    ("cancellation", 12.0, 1, False),
+    ("damping", 4.5, 2, True),
+])
+def test_single_run_loop_is_bit_identical_to_controller_step_through_a_drive_chain(name, lam, delay, bilateral):
+    test_single_run_loop_is_bit_identical_to_controller_step(name, lam, delay, bilateral, None, testbed=CHAINED)
+
+
+@pytest.mark.parametrize("testbed", [CHAINED, replace(CHAINED, drive=None), replace(CHAINED, sensor=None)],
+                         ids=["pole-and-latency", "latency", "pole"])
+@pytest.mark.parametrize("batch", [False, True])
+def test_the_simulated_master_is_the_chained_zoh_response_to_the_commanded_force(testbed, batch):
+    # The master's motion is its response to the hand's anchor (the master alone, zero force) plus the
+    # exported-filter form of e^{-s tau} Gf(s) D(s) (sysid.sampled.zoh_filter) run on the recorded
+    # command: an independent route through scipy's lfilter. Noise and quantisation off.
+    from scipy.signal import lfilter
+
+    from sysid.sampled import zoh_filter
+    from sysid.teleoperation.simulate import _plan
+
+    tb = testbed.ideal()
+    sc = ContactScenario(duration_s=0.6)
+    comp = compensation_for("cancellation", FS, cancel_ba=tustin_ba(reduced_from_truth(TB.master_model()), FS))
+    lam = np.array([3.0, 8.0]) if batch else 3.0
+    tr = simulate(tb, lam=lam, compensation=comp, scenario=sc, record=("master_position_m", "feedback_force_n"))
+    plan = _plan(tb, lam=3.0, compensation=comp, mu=1.0, scenario=sc, rng=None, names=None,
+                 record=("master_position_m",), substeps=8, fault_at_tick=None, bilateral=False)
+    x = np.array([plan.xu[0], 0.0, plan.xu[0], 0.0])
+    anchor = np.empty(plan.n_ticks)
+    for k in range(plan.n_ticks):
+        anchor[k] = x[0]
+        x = plan.plant.Ad @ x + plan.drive[k, :4, 0]
+    chain = tb.drive_chain()
+    filt = zoh_filter(*chain.apply(*tb.master_model().tf(), sensor=False), FS, delay_s=chain.delay_s)
+    for r in range(tr["master_position_m"].shape[0]):
+        forced = lfilter(filt.b, filt.a, tr["feedback_force_n"][r])
+        assert np.max(np.abs(forced)) > 1e-4  # the force moves the master by a tenth of a millimetre or more
+        # 1e-9 m: the direct-form filter's rounding with poles within 4e-3 of z = 1 (3e-10 in
+        # practice); one tick of delay too many or too few errs by 1e-5 m.
+        np.testing.assert_allclose(tr["master_position_m"][r], anchor + forced, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("lam", [3.0, 12.0])
+def test_single_run_loop_equals_the_batch_loop_through_a_drive_chain(lam):
+    tb = replace(CHAINED, master=replace(CHAINED.master, actuator_noise=0.0),
+                 slave=replace(CHAINED.slave, force_sensor_noise=0.0))
+    one = simulate(tb, lam=lam)
+    two = simulate(tb, lam=np.array([lam, 2.0]))
+    for name, x in one.signals.items():
+        # As without the chain: the loops differ only in the order of floating-point sums.
+        np.testing.assert_allclose(x[0], two[name][0], atol=1e-9 if name.endswith("_m") else 1e-6, err_msg=name)
+
+
+def test_the_drives_saturation_clips_the_command():
+    tb = replace(TB, drive=DriveParams(saturation=5.0)).ideal()
+    tr = simulate(tb, lam=np.array([40.0]), record=("feedback_force_n",))
+    assert tr.force_limit_n == 5.0 and np.max(np.abs(tr["feedback_force_n"])) == 5.0
 
 
 def test_single_run_loop_with_a_high_order_filter_and_scaled_position():
