@@ -137,3 +137,40 @@ def test_cancelling_a_softer_hand_than_the_users_is_a_static_instability():
     L0 = ((1 / ku + 1 / km) - (2 / ku + 1 / km)) * ke * kp / (ke + kp)
     assert lim.frequency_hz == 0.0
     assert lim.lambda_max == pytest.approx(-1 / L0, rel=1e-6)
+
+
+def test_the_contact_loop_sees_the_master_through_the_testbeds_drive_chain():
+    from dataclasses import replace
+
+    from sysid.models import MeasurementChain
+    from sysid.sampled import zoh_response
+    from sysid.teleoperation.internal_loop import contact_loop_response
+    from sysid.testbed import DriveParams, SensorParams
+
+    tb = replace(DEFAULT_TESTBED, drive=DriveParams(pole_hz=400.0), sensor=SensorParams(latency_s=0.00123))
+    m = tb.master_model()
+    chain = MeasurementChain(delay_s=0.00123, drive_pole_hz=400.0)
+    assert tb.drive_chain() == chain
+    Gf = zoh_response(*chain.apply(*m.tf(), sensor=False), F, FS, delay_s=0.00123)
+    np.testing.assert_allclose(master_zoh_response(m, F, FS, chain=chain), Gf, rtol=1e-12)
+    # L1 is linear in Gf (standard controller): the chained loop over the bare one is Gf_chain / Gf.
+    ratio = contact_loop_response(m, tb, F) / contact_loop_response(m, DEFAULT_TESTBED, F)
+    np.testing.assert_allclose(ratio, Gf / master_zoh_response(m, F, FS), rtol=1e-9)
+
+
+def test_a_latency_or_a_drive_pole_lowers_the_standard_controllers_limit():
+    from dataclasses import replace
+
+    from sysid.testbed import DriveParams, SensorParams
+
+    def limit(latency_s=0.0, pole_hz=None):
+        tb = replace(DEFAULT_TESTBED, sensor=SensorParams(latency_s=latency_s), drive=DriveParams(pole_hz=pole_hz))
+        return lambda_max(tb.master_model(), tb).lambda_max
+
+    # More phase lag at the structural mode, where the locus crosses the negative real axis, brings
+    # the crossing closer to -1/lam: the limit falls with every added lag.
+    by_latency = [limit(t) for t in (0.0, 0.1e-3, 0.3e-3, 0.6e-3)]
+    assert all(a > b for a, b in zip(by_latency, by_latency[1:], strict=False)), by_latency
+    by_pole = [limit(0.0, p) for p in (None, 2000.0, 800.0, 400.0)]
+    assert all(a > b for a, b in zip(by_pole, by_pole[1:], strict=False)), by_pole
+    assert limit(0.6e-3, 400.0) < min(by_latency[-1], by_pole[-1])
