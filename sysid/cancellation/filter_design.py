@@ -164,12 +164,17 @@ def tustin_ba(model, fs_hz: float) -> tuple[np.ndarray, np.ndarray]:
 def default_cancellation_filter(testbed) -> tuple[tuple, str]:
     """The cancellation filter a simulation uses when the user gives none: ``((b, a), description)``.
 
-    The Tustin map, at the testbed's loop rate, of :func:`reduced_from_truth` of the testbed's true
-    master: what a perfect identification of the structural mode would export.
+    :func:`reduced_from_truth` of the testbed's true master at the loop rate, as a perfect
+    identification of the structural mode would export it: the Tustin map, or, when the testbed
+    drives its master through a latency or a drive pole (:meth:`sysid.testbed.Testbed.drive_chain`),
+    the exact sampled chain :func:`sysid.identification.sampled_models.cancellation_filter` makes.
     """
     red = reduced_from_truth(testbed.master_model())
-    desc = (
-        "default (no --filter): Tustin of the testbed's true structural mode, "
-        f"m={red.mass:.4g} kg, b={red.damping:.4g} N s/m, k={red.stiffness:.4g} N/m"
-    )
-    return tustin_ba(red, testbed.loop.rate_hz), desc
+    chain = testbed.drive_chain()
+    params = f"m={red.mass:.4g} kg, b={red.damping:.4g} N s/m, k={red.stiffness:.4g} N/m"
+    if chain.delay_s == 0 and chain.drive_pole_hz is None:
+        desc = f"default (no --filter): Tustin of the testbed's true structural mode, {params}"
+        return tustin_ba(red, testbed.loop.rate_hz), desc
+    filt = cancellation_filter(red, testbed.loop.rate_hz, chain=chain)
+    return filt.ba, (f"default (no --filter): the testbed's true structural mode through its drive chain (delay "
+                     f"{chain.delay_s * 1e3:.4g} ms, drive pole {chain.drive_pole_hz or 'none'} Hz), ZOH, {params}")
