@@ -57,7 +57,8 @@ def testbed_from_model(full: FullModel, loop: Testbed, *, chain: MeasurementChai
         actuator noise, force limit, the hand's drift); e.g. :func:`sysid.io.testbed_file.load_loop`'s.
     chain : MeasurementChain, optional
         The fitted delay and drive pole, written as ``sensor.latency_s`` and ``drive.pole_hz``
-        (played by ``teleid record``; see :func:`simulation_notes` for the loop simulation).
+        (played by ``teleid record``, and on the master's motor-force path of the contact
+        simulation and its prediction: :meth:`sysid.testbed.Testbed.drive_chain`).
     name : str
 
     Returns
@@ -110,17 +111,14 @@ def filter_device_mismatch(reduced: ReducedModel | None, testbed: Testbed) -> st
 def simulation_notes(testbed: Testbed) -> list[str]:
     """Warnings for what the contact simulation and its linear prediction leave out of ``testbed``.
 
-    The loop simulation (:mod:`sysid.teleoperation.simulate`) and the Nyquist prediction model the
-    master as ``master_model()`` with the loop's own delay; a testbed's ``drive`` (pole, saturation)
-    and ``sensor`` (latency, kind, high-pass) sections describe the identification rig that
-    ``teleid record`` plays, and are not simulated here.
+    Both drive the master through the testbed's latency and drive pole
+    (:meth:`sysid.testbed.Testbed.drive_chain`) and clip the command at
+    :meth:`~sysid.testbed.Testbed.command_limit`. A drive gain other than 1 is not simulated (a fit
+    absorbs it into the masses, so a fitted device's testbed has none). The sensor's kind, gain,
+    filters and noise describe the identification's sensor that ``teleid record`` plays; the loop
+    reads the motor encoder (``master.encoder_resolution``).
     """
-    left_out = []
-    if testbed.drive is not None and testbed.drive.pole_hz is not None:
-        left_out.append(f"drive pole {testbed.drive.pole_hz:g} Hz")
-    if testbed.sensor is not None and testbed.sensor.latency_s:
-        left_out.append(f"latency {testbed.sensor.latency_s * 1e3:.4g} ms")
-    if not left_out:
+    if testbed.drive is None or testbed.drive.gain == 1.0:
         return []
-    return [f"testbed {testbed.name!r} has a {' and a '.join(left_out)}, which the contact simulation and its "
-            "prediction do not model (teleid record plays them): its limits are those of the master without them"]
+    return [f"testbed {testbed.name!r} has a drive gain of {testbed.drive.gain:g}, which the contact simulation "
+            "and its prediction do not model (teleid record plays it): its limits are those of a unit gain"]

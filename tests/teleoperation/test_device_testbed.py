@@ -16,7 +16,9 @@ from sysid.models import MeasurementChain, ReducedModel
 from sysid.simulated_rig import simulate_master
 from sysid.teleoperation.device_testbed import filter_device_mismatch, simulation_notes, testbed_from_model
 from sysid.teleoperation.internal_loop import lambda_max
+from sysid.testbed import BUNDLED_TESTBEDS, DriveParams
 from sysid.testbed import DEFAULT_TESTBED as D
+from tests.conftest import DATA
 
 # Three devices of different modes beside the bundled one (structural 72 Hz, hand 3 Hz), all with
 # the bundled slave, wall and loop.
@@ -44,7 +46,9 @@ def test_the_testbed_of_a_fitted_model_is_that_model_with_the_loops_slave_and_wa
     assert tb.master.handle_mass == fitted.handle_mass and tb.user.mass == 0.0
     assert (tb.slave, tb.environment, tb.loop) == (loop.slave, loop.environment, loop.loop)
     assert tb.drive.pole_hz == 300.0 and tb.sensor.latency_s == 1e-3
-    assert len(simulation_notes(tb)) == 1 and "do not model" in simulation_notes(tb)[0]
+    assert tb.drive_chain() == MeasurementChain(delay_s=1e-3, drive_pole_hz=300.0)
+    assert simulation_notes(tb) == []  # the delay and the pole are simulated and predicted
+    assert "drive gain of 2" in simulation_notes(replace(tb, drive=DriveParams(pole_hz=300.0, gain=2.0)))[0]
 
 
 def test_a_filter_from_another_device_is_named():
@@ -115,3 +119,56 @@ def test_run_controller_warns_when_the_filter_was_fitted_on_another_device(tmp_p
                                    "--compensators", "cancellation", "--lambda", "2", "--duration", "0.2"])
     assert res.exit_code == 0 and "another device" not in res.output  # 110 Hz: that device's own mode
     assert load_testbed(fitted) == DEVICES["stiff-cable"]
+
+
+def test_fit_testbed_run_controller_on_a_device_behind_a_latency_and_a_drive_pole(tmp_path):
+    """data/realistic-rig.h5 (the bundled master behind a 400 Hz drive pole and 1.2 ms of latency):
+    the fitted testbed carries both, and run-controller predicts and simulates them (bilateral wall),
+    its default cancellation filter (the true structural mode) through the same chain.
+
+    The true device is data/testbed-realistic.json without its 5 N drive saturation (the fitted
+    testbed has the loop file's 20 N), so that both loops are the same linear loop.
+    """
+    from sysid.identification.sampled_models import cancellation_filter
+    from sysid.io.model_file import load_model
+    from sysid.teleoperation.compensators import Compensation
+
+    model, fitted_tb, true_tb = tmp_path / "model.json", tmp_path / "fitted.json", tmp_path / "true.json"
+    run("fit", DATA / "realistic-rig.h5", "-o", model)
+    res = run("testbed", model, "-o", fitted_tb, "--loop", "default")
+    assert "warning" not in res.output, res.output
+    fitted = load_testbed(fitted_tb)
+    assert fitted.drive_chain().delay_s > 1e-3 and fitted.drive_chain().drive_pole_hz is not None
+    true = replace(BUNDLED_TESTBEDS["realistic"], drive=DriveParams(pole_hz=400.0))
+    write_testbed(true_tb, true)
+    sweeps = {}
+    for which, tb in (("fitted", fitted_tb), ("true", true_tb)):
+        out = tmp_path / f"{which}-sweep.json"
+        res = run("run-controller", "--testbed", tb, "--compensators", "standard,cancellation",
+                  "--sweep", "1:40:0.5", "--json", out, "--wall", "bilateral", "--duration", "3")
+        assert "do not model" not in res.output, res.output
+        sweeps[which] = json.loads(out.read_text())
+    predicted, simulated = sweeps["fitted"]["predicted_lambda_max"], sweeps["fitted"]["lambda_max"]
+    # The prediction sees the chain: the fitted device's standard limit is the true chained device's
+    # within 15 % (the tolerance of the devices without a chain above), and below the bare master's
+    # (5.56): the latency and the pole take phase at the structural mode.
+    truth = lambda_max(true.master_model(), true).lambda_max
+    assert abs(predicted["standard"] / truth - 1) <= 0.15, (predicted, truth)
+    assert predicted["standard"] < 0.9 * lambda_max(D.master_model(), D).lambda_max
+    # Simulation and prediction of the chained loop agree within 20 % (as on the bundled testbed,
+    # test_simulate.py: a finite run needs a margin to see a slow growth near the limit; the
+    # cancellation's limiting mode is near 15 Hz, so the runs last 3 s), and the simulated fitted
+    # device is the simulated true one within 20 %.
+    for name in ("standard", "cancellation"):
+        assert abs(simulated[name] / predicted[name] - 1) <= 0.20, (name, simulated, predicted)
+        assert abs(simulated[name] / sweeps["true"]["lambda_max"][name] - 1) <= 0.20, (name, sweeps)
+    # The fitted model's filter with the fitted delay cancels the master that has it: it keeps more
+    # of the gain than the same filter without the delay (export --without-delay).
+    mf = load_model(model)
+    fs = fitted.loop.rate_hz
+    limits = {keep: lambda_max(fitted.master_model(), fitted, compensation=Compensation(
+        cancel_ba=cancellation_filter(mf.reduced, fs, chain=mf.full_chain, include_delay=keep, method="zoh").ba
+    )).lambda_max for keep in (True, False)}
+    assert limits[True] > 1.2 * limits[False], limits
+    print(f"chained: predicted {predicted}, simulated {simulated}; the fitted filter with and without "
+          f"its delay: {limits}")
