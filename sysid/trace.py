@@ -26,7 +26,8 @@ class Trace:
 
     ``master_position_m``/``slave_position_m`` are the true positions at kT (the controller saw them
     quantised); ``sensed_force_n`` is the force sensor reading, ``feedback_force_n`` the master
-    force actually applied over [kT, (k+1)T), ``contact_force_n`` the true wall force,
+    force actually applied over [kT, (k+1)T) (behind a testbed's drive chain: the command the drive
+    receives, plus the actuator noise), ``contact_force_n`` the true wall force,
     ``hand_force_n`` the force of the hand on the handle (what the user feels), ``intended_position_m``
     the hand's anchor in slave coordinates. ``hold_start_s`` is the contact scenario's (the latest
     of them when the runs have several scenarios; 0 for tracking only).

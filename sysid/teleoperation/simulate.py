@@ -574,17 +574,17 @@ def _single_run(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
             F_app, u_app = F, u
         Fa = dac * round(F_app / dac) if dac > 0 and abs(F_app) < inf else F_app
         Fa = flim if Fa > flim else (-flim if Fa < -flim else Fa)
-        if chained:
-            i = k % m
-            early, held[i] = held[i], Fa
-            late = held[(k + 1) % m]
-            na = an[k] if an is not None else 0.0
+        F_cmd = Fa  # what the drive chain receives; the actuator noise acts after it
         if an is not None:
             Fa += an[k]
         r_xm[k], r_xh[k], r_vh[k], r_xs[k], r_xc[k] = x0, x2, x3, xs_true, xc
         r_fs[k], r_ff[k], r_fc[k], r_hat[k] = Fs, Fa, Fc, xhat
         # The plant over [kT, (k+1)T): the master with the hand (exact ZOH), then the slave.
         if chained:
+            i = k % m
+            early, held[i] = held[i], F_cmd
+            late = held[(k + 1) % m]
+            na = an[k] if an is not None else 0.0
             x0, x1, x2, x3, x4 = (
                 g00 * x0 + g01 * x1 + g02 * x2 + g03 * x3 + g04 * x4 + e0 * early + l0 * late + n0 * na + dr0[k],
                 g10 * x0 + g11 * x1 + g12 * x2 + g13 * x3 + g14 * x4 + e1 * early + l1 * late + n1 * na + dr1[k],
