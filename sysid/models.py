@@ -248,7 +248,9 @@ class MeasurementChain:
     def apply(self, num, den, *, sensor: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(num, den) of the rational part G(s) D(s) [S(s)] (the delay is kept separate)."""
         n, d = np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
-        factors = [self.drive_tf()] + ([self.sensor_tf()] if sensor else [])
-        for fn, fd in factors:
-            n, d = np.polymul(n, fn), np.polymul(d, fd)
+        if self.drive_pole_hz is not None:  # np.convolve is np.polymul without its poly1d overhead
+            d = np.convolve(d, self.drive_tf()[1])
+        if sensor and self.highpass_hz is not None:
+            fn, fd = self.sensor_tf()
+            n, d = np.convolve(n, fn), np.convolve(d, fd)
         return n, d
