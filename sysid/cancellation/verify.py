@@ -55,6 +55,7 @@ from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
+from sysid.models import MeasurementChain
 from sysid.sampled import DiscreteFilter, tustin, zoh_filter, zoh_response
 
 __all__ = [
@@ -388,10 +389,13 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
               include_delay: bool = True) -> tuple[StabilityReport, DiscreteFilter]:
     """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``.
 
-    The master is the fitted full model (the testbed gives the slave, the wall, the loop's rate and
-    delay); the filter is the model's at the loop's rate (or ``cancellation_filter``). The report
-    carries L1 of both loops on the grid ``f_hz`` for the loop-gain figure.
+    The master is the fitted full model behind its fitted drive chain (its delay, unless
+    ``include_delay`` is False, and drive pole: a real rig's latency is in the internal loop as it
+    is in the filter); the testbed gives the slave, the wall, the loop's rate and delay. The filter
+    is the model's at the loop's rate (or ``cancellation_filter``). The report carries L1 of both
+    loops on the grid ``f_hz`` for the loop-gain figure.
     """
+    from sysid.teleoperation.device_testbed import testbed_from_model
     from sysid.teleoperation.internal_loop import (
         Compensation,
         contact_loop_response,
@@ -411,8 +415,11 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
         tf = cancellation_filter
     if f_hz is None:
         f_hz = default_grid(fs, n=20000)
-    L_std = contact_loop_response(model.full, testbed, f_hz)
-    L_can = contact_loop_response(model.full, testbed, f_hz, compensation=Compensation(cancel_ba=tf.ba))
+    fitted = model.full_chain
+    chain = MeasurementChain(delay_s=fitted.delay_s if include_delay else 0.0, drive_pole_hz=fitted.drive_pole_hz)
+    device = testbed_from_model(model.full, testbed, chain=chain, name="verify")
+    L_std = contact_loop_response(model.full, device, f_hz)
+    L_can = contact_loop_response(model.full, device, f_hz, compensation=Compensation(cancel_ba=tf.ba))
     lim_s = lambda_max_from_response(f_hz, L_std)
     lim_c = lambda_max_from_response(f_hz, L_can)
     ms, mc = margins(f_hz, L_std, lam), margins(f_hz, L_can, lam)

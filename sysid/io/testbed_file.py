@@ -15,7 +15,7 @@ ignored with a note.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from sysid.errors import InputError
@@ -117,7 +117,8 @@ def load_loop(source: Path | str) -> LoopFile:
     """
     where = testbed_source(source)
     if isinstance(where, str):
-        return LoopFile(bundled_testbed(where), (), where)
+        # a bundled testbed's drive and sensor belong to its master, which the fitted model replaces
+        return LoopFile(replace(bundled_testbed(where), drive=None, sensor=None), (), where)
     from sysid.io.atomic import read_json
 
     d = read_json(where, what="loop", max_bytes=MAX_TESTBED_BYTES)

@@ -345,6 +345,29 @@ def test_loop_stability_matches_sysid_loop(ideal_log):
         assert any(w.startswith("loop:") for w in res.warnings)
 
 
+def test_the_loop_runs_through_the_models_fitted_latency_and_drive_pole(ideal_log):
+    """A fitted delay and drive pole are in the rig's internal loop as they are in the filter: the
+    loop analysis sees the master through them (the loop file has none of its own), and
+    --without-delay leaves the delay out of both."""
+    from dataclasses import replace
+
+    from sysid.models import MeasurementChain
+    from sysid.testbed import DriveParams, SensorParams
+
+    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    mf = model_from_dict(model_dict(TRUTH, reduced(), sample_rate_hz=FS, full_chain=chain, reduced_chain=chain))
+    grid = default_grid(DEFAULT_TESTBED.loop.rate_hz, n=20000)
+    for include_delay, delay_s in ((True, 1.2e-3), (False, 0.0)):
+        res = verify(mf, ideal_log, testbed=DEFAULT_TESTBED, include_delay=include_delay)
+        device = replace(DEFAULT_TESTBED, drive=DriveParams(pole_hz=400.0),
+                         sensor=SensorParams(latency_s=delay_s) if delay_s else None)
+        std = lambda_max(TRUTH, device, f_hz=grid).lambda_max
+        assert res.stability.lambda_max_standard == pytest.approx(std, rel=1e-12)
+    # the delay lowers the standard limit below the bare loop's
+    bare = lambda_max(TRUTH, DEFAULT_TESTBED, f_hz=grid).lambda_max
+    assert verify(mf, ideal_log, testbed=DEFAULT_TESTBED).stability.lambda_max_standard < 0.9 * bare
+
+
 # -------------------------------------------------------------------------------------------- CLI
 
 

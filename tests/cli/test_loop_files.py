@@ -27,6 +27,16 @@ def test_the_cli_spells_the_bundled_names_as_the_library_does():
     assert BUNDLED_TESTBED_NAMES == tuple(BUNDLED_TESTBEDS)
 
 
+def test_a_bundled_loop_brings_no_drive_chain_the_fitted_master_would_not_have():
+    """--loop realistic gives that testbed's slave, wall and loop; its drive pole and latency belong
+    to its master, which the fitted model replaces (as a loop file's drive and sensor sections)."""
+    tb = BUNDLED_TESTBEDS["realistic"]
+    assert tb.drive is not None and tb.sensor is not None
+    loop = load_loop("realistic").testbed
+    assert loop.drive is None and loop.sensor is None
+    assert (loop.slave, loop.environment, loop.loop) == (tb.slave, tb.environment, tb.loop)
+
+
 def _loop_only(tmp_path, **extra):
     d = DEFAULT_TESTBED.to_dict()
     path = tmp_path / "loop.json"
