@@ -19,13 +19,17 @@ from cli.common import TestbedSource, echo_notes, force_option
 @click.option("--name", default=None, help="The testbed's name (default: the output file's stem).")
 @click.option("--accept-poor", is_flag=True,
               help="Use a full model whose quality.verdict is not 'good' (or that has none), with a warning.")
+@click.option("--without-delay", is_flag=True,
+              help="Leave the fitted delay out of the device: a latency of the identification's own sensor, "
+                   "which the loop's encoder does not have (as export --without-delay).")
 @force_option
-def testbed(model, output, loop_path, name, accept_poor, force):
+def testbed(model, output, loop_path, name, accept_poor, without_delay, force):
     """Write TESTBED.json: the master and hand of MODEL.json's fitted full model, the loop of LOOP.json.
 
     `teleid run-controller --testbed TESTBED.json` then simulates the identified device. The masses
     line up with MODEL.json's: master.handle_mass is the fitted handle_mass (handle and hand), with
-    user.mass = 0; the fitted delay and drive pole become sensor.latency_s and drive.pole_hz.
+    user.mass = 0; the fitted delay and drive pole become sensor.latency_s and drive.pole_hz, both
+    on the master's motor-force path in the simulation (--without-delay: the pole only).
     """
     from cli.common import command_line
     from sysid.errors import InputError
@@ -33,6 +37,7 @@ def testbed(model, output, loop_path, name, accept_poor, force):
     from sysid.io.model_file import load_model
     from sysid.io.provenance import provenance
     from sysid.io.testbed_file import load_loop, write_testbed
+    from sysid.models import MeasurementChain
     from sysid.teleoperation.device_testbed import simulation_notes, testbed_from_model
 
     check_outputs([output], force=force)
@@ -50,11 +55,14 @@ def testbed(model, output, loop_path, name, accept_poor, force):
         warnings.append(f"{model}: the full model {why}; used because of --accept-poor")
     loop = load_loop(loop_path)
     echo_notes(loop.notes)
-    tb = testbed_from_model(mf.full, loop.testbed, chain=mf.full_chain, name=name or output.stem)
+    fitted = mf.full_chain
+    chain = MeasurementChain(delay_s=0.0 if without_delay else fitted.delay_s, drive_pole_hz=fitted.drive_pole_hz)
+    tb = testbed_from_model(mf.full, loop.testbed, chain=chain, name=name or output.stem)
     warnings += simulation_notes(tb)
     source = {"model": str(model), "loop": str(loop_path), "full_parameters": mf.full.parameters(),
               "mapping": "master.handle_mass = the fitted handle_mass (handle and hand), user.mass = 0; "
                          "master_model() is the fitted full model",
+              "include_delay": not without_delay,
               "provenance": provenance(command_line(), model=str(model), loop=str(loop_path))}
     write_testbed(output, tb, extra={"source": source}, force=force)
     modes = ", ".join(f"{f:.4g} Hz" for f in tb.master_model().resonances_hz())
@@ -64,6 +72,12 @@ def testbed(model, output, loop_path, name, accept_poor, force):
     click.echo(f"  motor {p.motor_mass:.4g} kg, handle and hand {p.handle_mass:.4g} kg, transmission "
                f"{p.transmission_stiffness:.4g} N/m, {p.transmission_damping:.4g} N s/m; hand {tb.user.stiffness:.4g} "
                f"N/m, {tb.user.damping:.4g} N s/m")
+    if fitted.delay_s or fitted.drive_pole_hz is not None:
+        parts = [] if without_delay or not fitted.delay_s else [f"latency {fitted.delay_s * 1e3:.4g} ms"]
+        parts += [] if fitted.drive_pole_hz is None else [f"drive pole {fitted.drive_pole_hz:.4g} Hz"]
+        left = (f"; the fitted {fitted.delay_s * 1e3:.4g} ms delay left out (--without-delay)"
+                if without_delay and fitted.delay_s else "")
+        click.echo(f"  drive chain: {', '.join(parts) or 'none'}{left}")
     click.echo(f"Wrote {output}")
     for text in warnings:
         click.echo(f"warning: {text}", err=True)

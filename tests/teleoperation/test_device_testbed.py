@@ -172,3 +172,21 @@ def test_fit_testbed_run_controller_on_a_device_behind_a_latency_and_a_drive_pol
     assert limits[True] > 1.2 * limits[False], limits
     print(f"chained: predicted {predicted}, simulated {simulated}; the fitted filter with and without "
           f"its delay: {limits}")
+
+
+def test_without_delay_leaves_the_fitted_latency_out_of_the_device(tmp_path):
+    """A latency of the identification's own sensor is not in the loop: --without-delay keeps the
+    drive pole and drops the delay, and says so."""
+    from sysid.io.model_file import model_dict
+
+    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    model = tmp_path / "m.json"
+    model.write_text(json.dumps(model_dict(D.master_model(), None, sample_rate_hz=5000.0, full_chain=chain,
+                                           full_verdict="good")))
+    for flag, delay_s in (((), 1.2e-3), (("--without-delay",), 0.0)):
+        out = tmp_path / f"tb{len(flag)}.json"
+        res = run("testbed", model, "-o", out, *flag)
+        tb = load_testbed(out)
+        assert tb.drive_chain() == MeasurementChain(delay_s=delay_s, drive_pole_hz=400.0)
+        assert json.loads(out.read_text())["source"]["include_delay"] is (not flag)
+        assert ("delay left out (--without-delay)" in res.output) is bool(flag)
