@@ -181,15 +181,16 @@ class MeasurementChain:
     """What lies between the logged force command and the logged output, besides the device.
 
     A real rig adds to Gf(s) a pure delay (computation, communication, filtering in the sensor), a
-    drive that does not turn the command into force instantly, and sometimes an AC-coupled sensor.
-    The log then measures
+    drive that does not turn the command into force instantly, and sometimes an AC-coupled sensor
+    with an anti-alias roll-off. The log then measures
 
-        H(s) = e^{-s tau} Gf(s) D(s) S(s),   D(s) = 1/(1 + s/(2 pi p)),
+        H(s) = e^{-s tau} Gf(s) D(s) S(s) L(s),   D(s) = 1/(1 + s/(2 pi p)),
         S(s) = s/(s + 2 pi h) (order 1) or a 2nd-order Butterworth high-pass at h (order 2),
+        L(s) = 1/(1 + s/(2 pi l)) (order 1) or a 2nd-order Butterworth low-pass at l (order 2),
 
     sampled with the command held over each period. The cancellation filter carries the drive
     pole (it acts on every force the loop commands) and the delay when it is the drive's
-    (``teleid export`` decides), never the sensor's high-pass.
+    (``teleid export`` decides), never the sensor's high-pass or low-pass.
 
     Attributes
     ----------
@@ -200,27 +201,39 @@ class MeasurementChain:
     highpass_hz : float or None
         h [Hz], None for a DC-coupled sensor.
     highpass_order : {1, 2}
+    lowpass_hz : float or None
+        l [Hz], None for a sensor without a roll-off in the band.
+    lowpass_order : {1, 2}
     """
 
     delay_s: float = 0.0
     drive_pole_hz: float | None = None
     highpass_hz: float | None = None
     highpass_order: int = 1
+    lowpass_hz: float | None = None
+    lowpass_order: int = 2
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.delay_s) and self.delay_s >= 0):
             raise ParameterError(f"delay_s = {self.delay_s!r} must be finite and >= 0")
-        for name in ("drive_pole_hz", "highpass_hz"):
+        for name in ("drive_pole_hz", "highpass_hz", "lowpass_hz"):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ParameterError(f"{name} = {v!r} must be positive (or None)")
         if self.highpass_order not in (1, 2):
             raise ParameterError(f"highpass_order = {self.highpass_order!r} must be 1 or 2")
+        if self.lowpass_order not in (1, 2):
+            raise ParameterError(f"lowpass_order = {self.lowpass_order!r} must be 1 or 2")
+
+    @property
+    def has_sensor_dynamics(self) -> bool:
+        """The sensor has a high-pass or a low-pass (S(s) L(s) is not 1)."""
+        return self.highpass_hz is not None or self.lowpass_hz is not None
 
     def to_dict(self, *, delay_uncertainty_s: float | None = None,
                 drive_pole_uncertainty_hz: float | None = None) -> dict:
-        """MODEL.json's chain keys (``delay_s``, ``drive_pole_hz``, ``sensor_highpass`` and the two
-        uncertainties, null when unknown)."""
+        """MODEL.json's chain keys (``delay_s``, ``drive_pole_hz``, ``sensor_highpass``,
+        ``sensor_lowpass`` and the two uncertainties, null when unknown)."""
         return {
             "delay_s": float(self.delay_s),
             "delay_uncertainty_s": delay_uncertainty_s,
@@ -228,6 +241,7 @@ class MeasurementChain:
             "drive_pole_uncertainty_hz": drive_pole_uncertainty_hz,
             "sensor_highpass": None if self.highpass_hz is None else {"hz": self.highpass_hz,
                                                                        "order": self.highpass_order},
+            "sensor_lowpass": None if self.lowpass_hz is None else {"hz": self.lowpass_hz, "order": self.lowpass_order},
         }
 
     def drive_tf(self) -> tuple[np.ndarray, np.ndarray]:
@@ -237,6 +251,15 @@ class MeasurementChain:
         return np.array([1.0]), np.array([1.0 / (2 * np.pi * self.drive_pole_hz), 1.0])
 
     def sensor_tf(self) -> tuple[np.ndarray, np.ndarray]:
+        """S(s) L(s) as (num, den) in descending powers of s (1 for a DC-coupled sensor without
+        a roll-off)."""
+        num, den = self.highpass_tf()
+        if self.lowpass_hz is not None:
+            ln, ld = self.lowpass_tf()
+            num, den = np.convolve(num, ln), np.convolve(den, ld)
+        return num, den
+
+    def highpass_tf(self) -> tuple[np.ndarray, np.ndarray]:
         """S(s) as (num, den) in descending powers of s (1 for a DC-coupled sensor)."""
         if self.highpass_hz is None:
             return np.array([1.0]), np.array([1.0])
@@ -245,12 +268,25 @@ class MeasurementChain:
             return np.array([1.0, 0.0]), np.array([1.0, w])
         return np.array([1.0, 0.0, 0.0]), np.array([1.0, np.sqrt(2.0) * w, w * w])
 
+    def lowpass_tf(self) -> tuple[np.ndarray, np.ndarray]:
+        """L(s) as (num, den) in descending powers of s: w/(s + w) or the Butterworth
+        w^2/(s^2 + sqrt(2) w s + w^2), w = 2 pi l (1 without a low-pass)."""
+        if self.lowpass_hz is None:
+            return np.array([1.0]), np.array([1.0])
+        w = 2 * np.pi * self.lowpass_hz
+        if self.lowpass_order == 1:
+            return np.array([w]), np.array([1.0, w])
+        return np.array([w * w]), np.array([1.0, np.sqrt(2.0) * w, w * w])
+
     def apply(self, num, den, *, sensor: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(num, den) of the rational part G(s) D(s) [S(s)] (the delay is kept separate)."""
+        """(num, den) of the rational part G(s) D(s) [S(s) L(s)] (the delay is kept separate)."""
         n, d = np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
         if self.drive_pole_hz is not None:  # np.convolve is np.polymul without its poly1d overhead
             d = np.convolve(d, self.drive_tf()[1])
         if sensor and self.highpass_hz is not None:
-            fn, fd = self.sensor_tf()
+            fn, fd = self.highpass_tf()
+            n, d = np.convolve(n, fn), np.convolve(d, fd)
+        if sensor and self.lowpass_hz is not None:
+            fn, fd = self.lowpass_tf()
             n, d = np.convolve(n, fn), np.convolve(d, fd)
         return n, d

@@ -294,7 +294,7 @@ def measurement_filter(model: ModelFile, loop_filter: DiscreteFilter, output_kin
     chain = model.reduced_chain
     n = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
     delay_in_filter = abs(loop_filter.delay_s - chain.delay_s) <= 1e-12
-    if n == 0 and chain.highpass_hz is None and delay_in_filter:
+    if n == 0 and not chain.has_sensor_dynamics and delay_in_filter:
         return loop_filter
     num, den = chain.apply(*model.reduced.tf(), sensor=True)
     if n:

@@ -9,7 +9,7 @@ What the position-normalised ETFE measures is therefore
 
 Z{.} the exact sampled response of the held command (the modified z-transform,
 :func:`sysid.sampled.zoh_response`), P the reduced 1/(m s^2 + b s + k) or the full two-mass model,
-D(s) = p/(s + p) the drive pole, S the sensor's high-pass, n = 0, 1, 2 for position, velocity or
+D(s) = p/(s + p) the drive pole, S the sensor's high-pass (and low-pass), n = 0, 1, 2 for position, velocity or
 acceleration (the ETFE divides by (j w)^n). For band-limited data (``intersample="bl"``) the
 continuous e^{-s tau} P D S is used instead.
 
@@ -65,6 +65,9 @@ MAX_DELAY_SAMPLES = 200
 INACTIVE_POLE_FACTOR = 100.0  # a pole added to a fit starts this factor above the band (extended)
 
 
+INACTIVE_LOWPASS_FACTOR = 10.0  # a sensor low-pass added to a fit starts this factor above the band
+
+
 @dataclass(frozen=True)
 class Structure:
     """Which factors of the measured chain a fit carries.
@@ -81,12 +84,16 @@ class Structure:
     highpass : {0, 1, 2}
         The sensor's AC coupling: none, s/(s + h), or a 2nd-order Butterworth high-pass at h
         (theta entry log h).
+    lowpass : {0, 1, 2}
+        The sensor's roll-off: none, 1/(1 + s/l), or a 2nd-order Butterworth low-pass at l (theta
+        entry log l, the last).
     """
 
     plant: str = "reduced"
     delay: bool = False
     pole: bool = False
     highpass: int = 0
+    lowpass: int = 0
 
     @property
     def n_plant(self) -> int:
@@ -94,17 +101,19 @@ class Structure:
 
     @property
     def n_params(self) -> int:
-        return self.n_plant + int(self.delay) + int(self.pole) + int(self.highpass > 0)
+        return self.n_plant + int(self.delay) + int(self.pole) + int(self.highpass > 0) + int(self.lowpass > 0)
 
     @property
     def bare(self) -> bool:
         """No chain factor at all."""
-        return not (self.delay or self.pole or self.highpass)
+        return not (self.delay or self.pole or self.highpass or self.lowpass)
 
     def label(self) -> str:
         parts = [self.plant] + (["delay"] if self.delay else []) + (["pole"] if self.pole else [])
         if self.highpass:
             parts.append(f"highpass{self.highpass}")
+        if self.lowpass:
+            parts.append(f"lowpass{self.lowpass}")
         return "+".join(parts)
 
     def nests(self, bigger: Structure) -> bool:
@@ -112,6 +121,8 @@ class Structure:
         if self.plant != bigger.plant or self.n_params >= bigger.n_params:
             return False
         if (self.delay and not bigger.delay) or (self.pole and not bigger.pole):
+            return False
+        if self.lowpass and self.lowpass != bigger.lowpass:
             return False
         return not self.highpass or self.highpass == bigger.highpass
 
@@ -127,6 +138,10 @@ class Structure:
         if self.highpass:
             hp = float(np.exp(theta[i]))
         return theta[: self.n_plant], tau, pole, hp
+
+    def lowpass_hz(self, theta) -> float | None:
+        """The sensor low-pass corner [Hz] of theta (its last entry), None without a low-pass."""
+        return float(np.exp(np.asarray(theta, dtype=float)[-1])) if self.lowpass else None
 
     def plant_model(self, theta) -> ReducedModel | FullModel:
         p = np.asarray(theta, dtype=float)[: self.n_plant]
@@ -146,7 +161,8 @@ class Structure:
         """The fitted :class:`MeasurementChain`."""
         _, tau, pole, hp = self.split(theta)
         return MeasurementChain(delay_s=float(tau), drive_pole_hz=pole, highpass_hz=hp,
-                                highpass_order=self.highpass or 1)
+                                highpass_order=self.highpass or 1, lowpass_hz=self.lowpass_hz(theta),
+                                lowpass_order=self.lowpass or 2)
 
 
 @dataclass(frozen=True)
@@ -225,7 +241,8 @@ def model_response(structure: Structure, theta, data: ChainData, f_hz=None) -> n
         return plant.response(f) if data.intersample != "zoh" else plant.at(tustin_s(f, data.fs_hz))
     _, tau, pole, hp = structure.split(theta)
     chain = MeasurementChain(delay_s=max(tau, 0.0), drive_pole_hz=pole, highpass_hz=hp,
-                             highpass_order=structure.highpass or 1)
+                             highpass_order=structure.highpass or 1, lowpass_hz=structure.lowpass_hz(theta),
+                             lowpass_order=structure.lowpass or 2)
     num, den = chain.apply(*plant.tf(), sensor=True)
     if data.intersample != "zoh":
         s = 2j * np.pi * f
@@ -296,7 +313,10 @@ def bounds(structure: Structure, data: ChainData) -> tuple[np.ndarray, np.ndarra
     """Box bounds of theta: the reduced mode between f_lo/20 and Nyquist, damping ratio 1e-3..5,
     the delay 0 .. min(5 ms, 200 periods), a pole between f_lo/4 and the larger of 2 fs and
     200 f_hi (a fast amplifier's pole lies above Nyquist), a high-pass corner between 0.05 Hz and
-    f_hi."""
+    f_hi, a low-pass corner between f_hi/20 (a roll-off inside the band's top decades: the full
+    model's band reaches well above an anti-alias corner) and the larger of fs and
+    2 INACTIVE_LOWPASS_FACTOR f_hi (an analog roll-off may lie above Nyquist; its start,
+    INACTIVE_LOWPASS_FACTOR f_hi, stays inside)."""
     n = structure.n_params
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     f_lo, f_hi = data.band_hz
@@ -312,6 +332,9 @@ def bounds(structure: Structure, data: ChainData) -> tuple[np.ndarray, np.ndarra
         i += 1
     if structure.highpass:
         lb[i], ub[i] = np.log(0.05), np.log(f_hi)
+        i += 1
+    if structure.lowpass:
+        lb[i], ub[i] = np.log(f_hi / 20), np.log(max(data.fs_hz, 2 * INACTIVE_LOWPASS_FACTOR * f_hi))
     return lb, ub
 
 
@@ -407,26 +430,38 @@ def fit_structure(data: ChainData, structure: Structure, starts, *, robust_first
     return ChainFit(structure=structure, theta=theta, chi2=chi2, data=data, nfev=int(best.nfev), weights=weights)
 
 
-def extended(fit: ChainFit, structure: Structure, *, pole_hz: float | None = None) -> np.ndarray:
+def extended(fit: ChainFit, structure: Structure, *, pole_hz: float | None = None,
+             lowpass_hz: float | None = None) -> np.ndarray:
     """A start for a larger nested ``structure`` from a smaller fit, its new factors nearly
     inactive: a pole p a hundred times above the band with the delay shortened by its
     low-frequency lag 1/(2 pi p) (a pole's phase is -w/p + O(w^3) and its magnitude
     1 - (w/p)^2/2, so the start's response is the fit's to 5e-5; a pole ten times above the band
     droops 0.5 % at its top, many sigma on precise data, and led the solver into a shorter
     delay's local minimum), a high-pass ten times below the band. ``pole_hz`` starts a new pole
-    there instead (the delay shortened by its lag likewise)."""
+    there instead (the delay shortened by its lag likewise). A new sensor low-pass starts at
+    ``lowpass_hz`` (default INACTIVE_LOWPASS_FACTOR f_hi) with the delay shortened by its
+    low-frequency lag, 1/(2 pi l) for order 1 and sqrt(2)/(2 pi l) for the Butterworth (whose
+    magnitude then droops (f/l)^4/2, 5e-5 at the band's top at 10 f_hi; its phase error is
+    O((f/l)^3), 5e-4 rad there)."""
     plant, tau, pole, hp = fit.structure.split(fit.theta)
+    lp = fit.structure.lowpass_hz(fit.theta)
     f_lo, f_hi = fit.data.band_hz
     theta = list(plant)
     new_pole = structure.pole and pole is None
     p0 = pole if pole is not None else (pole_hz if pole_hz is not None else INACTIVE_POLE_FACTOR * f_hi)
+    new_lowpass = structure.lowpass and lp is None
+    l0 = lp if lp is not None else (lowpass_hz if lowpass_hz is not None else INACTIVE_LOWPASS_FACTOR * f_hi)
     if structure.delay:
         lag = 1.0 / (2 * np.pi * p0) if new_pole else 0.0
+        if new_lowpass:
+            lag += (np.sqrt(2.0) if structure.lowpass == 2 else 1.0) / (2 * np.pi * l0)
         theta.append(max(tau - lag, 0.0))
     if structure.pole:
         theta.append(np.log(p0))
     if structure.highpass:
         theta.append(np.log(hp if hp is not None else f_lo / 10))
+    if structure.lowpass:
+        theta.append(np.log(l0))
     return np.array(theta, dtype=float)
 
 

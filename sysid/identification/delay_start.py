@@ -4,7 +4,7 @@ A delay's phase -w tau wraps many times over a band (1.2 ms at 1 kHz is 7.5 turn
 solver started at tau = 0 finds the nearest wrap, not the delay. Here tau runs over a grid
 0 .. tau_max with a step of ``COARSE_PHASE_RAD`` of phase at the band's top frequency; at each tau
 the ETFE with the delay and the zero-order hold's half sample removed,
-Y = G e^{s (tau + T/2)} (the known high-pass corner divided out), is fitted by
+Y = G e^{s (tau + T/2)} (the assumed high-pass and low-pass corners divided out), is fitted by
 1/D(s), D a quadratic (or a cubic: the mode times the drive pole) solved *linearly* from the
 equation error |w (1 - Y D)| (Levy), re-weighted twice by 1/|D_prev| (Sanathanan-Koerner),
 w = |Y|/sigma. Each tau is scored by the output error of e^{-s tau}/D against Y, the best three
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.identification.chain_fit import ChainData, Structure, max_delay_s
+from sysid.identification.chain_fit import INACTIVE_LOWPASS_FACTOR, ChainData, Structure, max_delay_s
 
 __all__ = ["COARSE_PHASE_RAD", "GRID_MAX_BINS", "reduced_starts"]
 
@@ -27,11 +27,12 @@ GRID_MAX_BINS = 200  # the grid's fits use at most this many log-spaced bins
 
 
 def reduced_starts(data: ChainData, structure: Structure, *, highpass_hz: float | None = None,
-                   n_keep: int = 3) -> list[np.ndarray]:
+                   lowpass_hz: float | None = None, n_keep: int = 3) -> list[np.ndarray]:
     """Up to ``n_keep`` start vectors theta for a reduced ``structure`` (module docstring), best first.
 
     ``highpass_hz`` is the corner assumed for a structure with a high-pass (divided out of the data
-    before the linear fits); the structure without delay gets one start, at tau = 0.
+    before the linear fits), ``lowpass_hz`` likewise the corner assumed for a structure with a sensor
+    low-pass (default: ten times the band's top); the structure without delay gets one start, at tau = 0.
     """
     d = data.thinned(GRID_MAX_BINS)
     f, G, sigma = d.f_hz, d.response, d.sigma
@@ -41,6 +42,10 @@ def reduced_starts(data: ChainData, structure: Structure, *, highpass_hz: float 
     if structure.highpass and highpass_hz is not None:
         h = 2 * np.pi * highpass_hz
         Y0 = Y0 / (s / (s + h) if structure.highpass == 1 else s * s / (s * s + np.sqrt(2.0) * h * s + h * h))
+    if structure.lowpass:
+        lowpass_hz = lowpass_hz if lowpass_hz is not None else INACTIVE_LOWPASS_FACTOR * d.band_hz[1]
+        w = 2 * np.pi * lowpass_hz
+        Y0 = Y0 * ((1 + s / w) if structure.lowpass == 1 else (1 + np.sqrt(2.0) * s / w + (s / w) ** 2))
     weight = np.abs(Y0) / sigma
     degree = 3 if structure.pole else 2
     scored: dict[float, tuple[float, np.ndarray]] = {}
@@ -65,7 +70,8 @@ def reduced_starts(data: ChainData, structure: Structure, *, highpass_hz: float 
         score(0.0)
     taus = np.array(sorted(scored))
     costs = np.array([scored[t][0] for t in taus])
-    return [_theta(scored[taus[i]][1], float(taus[i]), structure, d, highpass_hz) for i in _minima(costs)[:n_keep]]
+    return [_theta(scored[taus[i]][1], float(taus[i]), structure, d, highpass_hz, lowpass_hz)
+            for i in _minima(costs)[:n_keep]]
 
 
 def _minima(costs: np.ndarray) -> list[int]:
@@ -94,7 +100,8 @@ def _levy_denominator(f, Y, weight, degree: int, *, sk_iterations: int = 2) -> n
     return a / w0 ** np.arange(degree + 1)
 
 
-def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, highpass_hz: float | None) -> np.ndarray:
+def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, highpass_hz: float | None,
+           lowpass_hz: float | None = None) -> np.ndarray:
     """theta of a reduced ``structure`` from D(s) = sum a_j s^j (ascending) and the delay."""
     f_lo, f_hi = data.band_hz
     if structure.pole:
@@ -124,4 +131,6 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, hig
         theta.append(np.log(pole_hz))
     if structure.highpass:
         theta.append(np.log(highpass_hz if highpass_hz is not None else f_lo / 4))
+    if structure.lowpass:
+        theta.append(np.log(lowpass_hz if lowpass_hz is not None else INACTIVE_LOWPASS_FACTOR * f_hi))
     return np.array(theta, dtype=float)

@@ -432,6 +432,8 @@ def _chain_label(chain: MeasurementChain) -> str:
     parts = ["reduced"] + (["delay"] if chain.delay_s > 0 else []) + (["pole"] if chain.drive_pole_hz else [])
     if chain.highpass_hz:
         parts.append(f"highpass{chain.highpass_order}")
+    if chain.lowpass_hz:
+        parts.append(f"lowpass{chain.lowpass_order}")
     return "+".join(parts)
 
 
@@ -469,7 +471,7 @@ def _as_measured(bins: FitBins, f_hz, chain: MeasurementChain, output_order: int
     """Ghat at ``f_hz`` as the log measures it, for any candidate: the Tustin filter without a
     chain (its points :func:`sysid.sampled.tustin_s` computed once), the exact sampled chain with
     the sensor's derivative and high-pass otherwise; the continuous model for band-limited data."""
-    if chain.delay_s == 0 and chain.drive_pole_hz is None and chain.highpass_hz is None:
+    if chain.delay_s == 0 and chain.drive_pole_hz is None and not chain.has_sensor_dynamics:
         return _as_filter(bins, f_hz, chain)
     if bins.intersample != "zoh":
         s = 2j * np.pi * np.asarray(f_hz)

@@ -70,7 +70,7 @@ def measured_response(model: FullModel | ReducedModel, f_hz, fs_hz: float, *, ch
     """
     f_hz = np.asarray(f_hz, dtype=float)
     method = default_filter_method(chain) if method is None else method
-    if isinstance(model, ReducedModel) and method == "tustin" and chain.highpass_hz is None:
+    if isinstance(model, ReducedModel) and method == "tustin" and not chain.has_sensor_dynamics:
         return cancellation_response(model, f_hz, fs_hz, intersample=intersample)
     num, den = chain.apply(*model.tf(), sensor=True)
     if intersample != "zoh":

@@ -14,6 +14,18 @@ a structure explains the data (chi_rms <= CHI_STOP) and at least three rungs wer
 
 With ``delay=False`` the delay rungs are still fitted, but only as alternatives: a structure that
 cannot represent the data then has a significantly better alternative, which its verdict names.
+
+A sensor's low-pass (an anti-alias roll-off, :data:`LOWPASS_RUNGS`: order 2 or 1, with or without the
+drive pole, with each high-pass the sensor may have) is tried only after the ladder, and only when
+its best eligible structure still misses the data (not :func:`sysid.identification.verdicts.explains`,
+the verdict's own test: chi_rms > 2 unless the median says a few bins alone miss). Inside the band
+its lag looks like a longer delay and its droop like a stiffer mode, so without it such a log is
+fitted "poor" with the roll-off's group delay in the delay; on a log the ladder explains, nothing
+changes, not even the time it takes. The rungs start from the best nested fits with the low-pass
+ten times above the band (their response to 5e-5, :func:`extended`), from corners at 1 and 3 times
+the band's top, and from the delay grid with those corners divided out; they join the F test like
+any other rung. They stop once one explains the data (chi_rms <= CHI_STOP), order 2 (the usual
+anti-alias filter) before order 1.
 """
 
 from __future__ import annotations
@@ -23,8 +35,10 @@ from dataclasses import dataclass
 from sysid.errors import FitError
 from sysid.identification.chain_fit import ChainData, ChainFit, Structure, extended, f_statistic, fit_structure
 from sysid.identification.delay_start import reduced_starts
+from sysid.identification.verdicts import explains
 
-__all__ = ["CHI_STOP", "F_CRIT", "MIN_CHI2_DROP", "REDUCED_LADDER", "StructureSearch", "better", "search_reduced"]
+__all__ = ["CHI_STOP", "F_CRIT", "LOWPASS_RUNGS", "MIN_CHI2_DROP", "REDUCED_LADDER", "StructureSearch", "better",
+           "search_reduced"]
 
 F_CRIT = 30.0
 
@@ -44,6 +58,13 @@ REDUCED_LADDER = (
     Structure(delay=True, pole=True, highpass=1),
     Structure(delay=True, pole=True, highpass=2),
 )
+
+
+LOWPASS_RUNGS = tuple(Structure(delay=True, pole=pole, highpass=hp, lowpass=lp)
+                      for lp in (2, 1) for pole in (False, True) for hp in (0, 1, 2))
+
+
+LOWPASS_CORNERS = (1.0, 3.0)  # starts of a low-pass inside the band's reach: these times its top
 
 
 @dataclass(frozen=True)
@@ -130,6 +151,11 @@ def search_reduced(data: ChainData, *, delay: bool | None = None, highpass: bool
         except FitError:
             continue
         eligible.append(is_eligible)
+    explained = any(explains(f.chi_rms, f.chi_median) for f, ok in zip(fits, eligible) if ok)
+    if delay is not False and fits and not explained:
+        for fit in _lowpass_fits(data, fits, highpass=highpass):
+            fits.append(fit)
+            eligible.append(True)
     candidates = sorted((f for f, ok in zip(fits, eligible) if ok), key=lambda f: f.structure.n_params)
     if not candidates:
         raise FitError("the reduced-model fit did not converge for any structure")
@@ -138,3 +164,27 @@ def search_reduced(data: ChainData, *, delay: bool | None = None, highpass: bool
         if better(fit, chosen):
             chosen = fit
     return StructureSearch(chosen=chosen, fits=tuple(fits), eligible=tuple(eligible))
+
+
+def _lowpass_fits(data: ChainData, fits: list[ChainFit], *, highpass: bool) -> list[ChainFit]:
+    """The :data:`LOWPASS_RUNGS` fitted after the ladder's ``fits`` (module docstring)."""
+    f_hi = data.band_hz[1]
+    out: list[ChainFit] = []
+    for structure in LOWPASS_RUNGS:
+        if structure.highpass and not highpass:
+            continue
+        if any(f.chi_rms <= CHI_STOP for f in out):
+            break
+        nested = sorted((f for f in fits + out if f.structure.nests(structure)), key=lambda f: f.chi2)[:2]
+        starts = [extended(f, structure) for f in nested]
+        if nested:
+            starts += [extended(nested[0], structure, lowpass_hz=k * f_hi) for k in LOWPASS_CORNERS]
+        for k in LOWPASS_CORNERS:
+            corners = (data.f_hz[0] / 2, data.f_hz[0] / 6) if structure.highpass else (None,)
+            for corner in corners:
+                starts += reduced_starts(data, structure, highpass_hz=corner, lowpass_hz=k * f_hi, n_keep=2)
+        try:
+            out.append(fit_structure(data, structure, starts))
+        except FitError:
+            continue
+    return out

@@ -17,9 +17,11 @@ Schema ``teleid-model``, version 1 (written by :func:`model_document`, read by :
 Both model sections may also carry the measurement chain the fit found between the force command
 and the logged output (:class:`sysid.models.MeasurementChain`): ``delay_s`` and
 ``delay_uncertainty_s`` [s], ``drive_pole_hz`` and ``drive_pole_uncertainty_hz`` (null: no drive
-pole), ``sensor_highpass`` (null or ``{"hz": F, "order": 1|2}``), and ``quality.verdict`` (one of
+pole), ``sensor_highpass`` and ``sensor_lowpass`` (each null or ``{"hz": F, "order": 1|2}``; a
+low-pass is the sensor's roll-off, never part of the filter), and ``quality.verdict`` (one of
 :data:`VERDICTS`) with ``quality.reason``. Files without these keys read as a model with no delay,
-no drive pole, a DC-coupled sensor and no verdict (``None``: written by an older teleid).
+no drive pole, a DC-coupled sensor without low-pass and no verdict (``None``: written by an older
+teleid).
 
 ``teleid fit`` writes besides: ``structure`` (the fitted factors, e.g. ``"reduced+delay+pole"``),
 ``delay_detected`` (the delay was added by the data's F test), ``quality.{chi_rms, chi_median,
@@ -314,7 +316,8 @@ class _ReducedSection:
 
 
 def _chain(sec: dict, name: str, source: str) -> MeasurementChain:
-    """The section's measurement chain: delay_s, drive_pole_hz, sensor_highpass (all optional)."""
+    """The section's measurement chain: delay_s, drive_pole_hz, sensor_highpass, sensor_lowpass (all
+    optional)."""
     delay_s = 0.0
     if sec.get("delay_s") is not None:
         delay_s = _finite(sec["delay_s"], f"{name}.delay_s", source)
@@ -323,15 +326,26 @@ def _chain(sec: dict, name: str, source: str) -> MeasurementChain:
     pole = None
     if sec.get("drive_pole_hz") is not None:
         pole = _positive(sec["drive_pole_hz"], f"{name}.drive_pole_hz", source)
-    hp_hz, hp_order = None, 1
-    if sec.get("sensor_highpass") is not None:
-        hp = _section(sec["sensor_highpass"], f"{name}.sensor_highpass", source)
-        for key in ("hz", "order"):
-            if key not in hp:
-                raise InputError(f"{source}: missing key '{name}.sensor_highpass.{key}'")
-        hp_hz = _positive(hp["hz"], f"{name}.sensor_highpass.hz", source)
-        hp_order = check_choice(hp["order"], (1, 2), f"{source}: {name}.sensor_highpass.order", error=InputError)
-    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole, highpass_hz=hp_hz, highpass_order=hp_order)
+    hp_hz, hp_order = _sensor_filter(sec, f"{name}.sensor_highpass", "sensor_highpass", source, (None, 1))
+    lp_hz, lp_order = _sensor_filter(sec, f"{name}.sensor_lowpass", "sensor_lowpass", source, (None, 2))
+    if hp_hz is not None and lp_hz is not None and hp_hz >= lp_hz:
+        raise InputError(f"{source}: {name}.sensor_highpass.hz = {hp_hz!r} must be below "
+                         f"{name}.sensor_lowpass.hz = {lp_hz!r}")
+    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole, highpass_hz=hp_hz, highpass_order=hp_order,
+                            lowpass_hz=lp_hz, lowpass_order=lp_order)
+
+
+def _sensor_filter(sec: dict, where: str, key: str, source: str,
+                   default: tuple[None, int]) -> tuple[float | None, int]:
+    """(corner [Hz], order) of a ``{"hz": F, "order": 1|2}`` entry, ``default`` when null or absent."""
+    if sec.get(key) is None:
+        return default
+    entry = _section(sec[key], where, source)
+    for k in ("hz", "order"):
+        if k not in entry:
+            raise InputError(f"{source}: missing key '{where}.{k}'")
+    return (_positive(entry["hz"], f"{where}.hz", source),
+            check_choice(entry["order"], (1, 2), f"{source}: {where}.order", error=InputError))
 
 
 def _quality(sec: dict, name: str, source: str) -> tuple[str | None, dict]:

@@ -56,7 +56,9 @@ def test_reduced_model_delay_and_verdict_on_random_rigs(identified):
                   red.chain.delay_s - truth.effective_delay_s)
         print(case.seed, case.excitation, case.rig.output_kind, red.structure, [f"{e:+.2e}" for e in errors],
               red.verdict, f"chi {red.quality.numbers['chi_rms']:.2f}")
-        if not (abs(errors[0]) <= 0.03 and abs(errors[1]) <= 0.2 and abs(errors[2]) <= 1e-4 and red.verdict == "good"):
+        # none of these sensors rolls off: the low-pass rung is not chosen (nor tried: every fit is good)
+        if not (abs(errors[0]) <= 0.03 and abs(errors[1]) <= 0.2 and abs(errors[2]) <= 1e-4 and red.verdict == "good"
+                and "lowpass" not in red.structure):
             failures.append((case.seed, errors, red.verdict))
     assert not failures, failures
 

@@ -77,3 +77,31 @@ def test_the_chain_factors_multiply_the_model():
     assert np.isclose(np.polyval(num, s) / np.polyval(den, s), expected, rtol=1e-12)
     num, den = chain.apply(*REDUCED.tf(), sensor=False)
     assert np.isclose(np.polyval(num, s) / np.polyval(den, s), REDUCED.at(s) / (1 + s / (2 * np.pi * 100.0)))
+
+
+def test_the_sensor_lowpass_round_trips_and_an_older_file_reads_as_none():
+    chain = MeasurementChain(delay_s=3e-3, drive_pole_hz=400.0, highpass_hz=20.0, highpass_order=2,
+                             lowpass_hz=300.0, lowpass_order=2)
+    d = model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0, full_chain=chain,
+                   reduced_chain=MeasurementChain(lowpass_hz=800.0, lowpass_order=1))
+    assert d["full"]["sensor_lowpass"] == {"hz": 300.0, "order": 2}
+    mf = model_from_dict(d)
+    assert mf.full_chain == chain and mf.reduced_chain == MeasurementChain(lowpass_hz=800.0, lowpass_order=1)
+    # a low-pass is the sensor's, so like the high-pass it does not make the filter the sampled chain
+    assert mf.reduced_filter_method == "tustin"
+    del d["full"]["sensor_lowpass"]
+    assert model_from_dict(d).full_chain.lowpass_hz is None
+
+
+@pytest.mark.parametrize("value, message", [
+    ({"hz": 300.0, "order": 3}, "reduced.sensor_lowpass.order"),
+    ({"order": 2}, "missing key 'reduced.sensor_lowpass.hz'"),
+    ({"hz": -300.0, "order": 2}, "reduced.sensor_lowpass.hz"),
+    ({"hz": 0.1, "order": 2}, "reduced.sensor_highpass.hz = 0.5 must be below reduced.sensor_lowpass.hz = 0.1"),
+    ([300.0, 2], "reduced.sensor_lowpass"),
+])
+def test_a_bad_sensor_lowpass_is_refused_naming_the_field(value, message):
+    d = model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=MeasurementChain(highpass_hz=0.5))
+    d["reduced"]["sensor_lowpass"] = value
+    with pytest.raises(InputError, match=message):
+        model_from_dict(d, source="m.json")
