@@ -282,9 +282,10 @@ def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz, *, include_delay
 def measurement_filter(model: ModelFile, loop_filter: DiscreteFilter, output_kind: str) -> DiscreteFilter:
     """The filter whose output is the cancellation's prediction as the log measures it.
 
-    The loop filter itself for a position log whose sensor has no high-pass, when the filter
-    carries the fitted delay (or there is none). Otherwise s^n Ghat(s) D(s) S(s) (n = 1 or 2 for a
-    velocity or acceleration sensor, D the drive pole, S the sensor's fitted high-pass) discretised
+    The loop filter itself for a position log whose sensor has no high-pass or low-pass, when the
+    filter carries the fitted delay (or there is none). Otherwise s^n Ghat(s) D(s) S(s) L(s) (n = 1
+    or 2 for a velocity or acceleration sensor, D the drive pole, S and L the sensor's fitted
+    high-pass and low-pass) discretised
     as the loop filter is: with Tustin (the same prewarp) when the loop filter is Tustin and the
     data have no delay it lacks, so that the data-based figure keeps the loop filter's own
     discretisation error; else exactly, zero-order hold with the fitted delay tau

@@ -31,7 +31,10 @@ coupling of order 2 or 1, with and without the pole: a velocity sensor AC-couple
 a 400 Hz drive pole needs all four factors, or the hand mode takes up the coupling's phase lead and
 lands 7 % high) on at most 400 log-spaced bins, each larger one kept when the F test of
 :mod:`sysid.identification.structure_search` supports it, and the chosen one is refitted on all
-the bins. When the data show no peak with an antiresonance below it, the model is reported as
+the bins. When none of these structures explains the data, the full model with a sensor low-pass
+(an anti-alias roll-off, order 2) is tried as well (:func:`_lowpass_fits`), from starts whose
+features see the ETFE with an assumed chain divided out; it is kept only when the F test
+chooses it. When the data show no peak with an antiresonance below it, the model is reported as
 unsupported rather than fitted.
 
 Verdict (:mod:`sysid.identification.verdicts`): "unsupported" when the data do not show the two
@@ -71,7 +74,7 @@ from sysid.identification.delay_start import reduced_starts
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
 from sysid.identification.structure_search import better, f_statistic
 from sysid.identification.uncertainty import covariance, propagated_sd
-from sysid.identification.verdicts import CHI_GOOD, Quality, median_coherence, structure_verdict
+from sysid.identification.verdicts import CHI_GOOD, Quality, explains, median_coherence, structure_verdict
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
 
 __all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "FullFit", "fit_full"]
@@ -268,8 +271,14 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool | None = None) -> 
                        message=message, quality=Quality("unsupported", message))
     in_band = usable & (fr.f_hz >= bins.band_hz[0]) & (fr.f_hz <= bins.band_hz[1])
     data = ChainData.from_response(fr, in_band)
-    chosen, fits = _ladder(data.thinned(LADDER_MAX_BINS), features, delay,
-                           highpass=OUTPUT_ORDER[fr.output_kind] > 0)
+    thinned = data.thinned(LADDER_MAX_BINS)
+    highpass = OUTPUT_ORDER[fr.output_kind] > 0
+    chosen, fits = _ladder(thinned, features, delay, highpass=highpass)
+    if delay is not False and not any(explains(f.chi_rms, f.chi_median) for f, ok in fits if ok):
+        extra = [(f, True) for f in _lowpass_fits(thinned, bins, features, fits, highpass=highpass)]
+        with_lowpass = _choose(fits + extra)
+        if with_lowpass.structure.lowpass:  # else the fit stays as it was, its record too
+            chosen, fits = with_lowpass, fits + extra
     final = chosen if chosen.n_bins == data.f_hz.size else _polished(chosen, data)
     return _judged(final, chosen, fits, bins, features, delay)
 
@@ -320,6 +329,11 @@ def _ladder(data: ChainData, features: _Features, delay: bool | None, *,
                                        max_nfev=200), eligible))
         except FitError:
             continue
+    return _choose(fits), fits
+
+
+def _choose(fits: list[tuple[ChainFit, bool]]) -> ChainFit:
+    """The smallest eligible structure, replaced by each larger one that is :func:`better`."""
     candidates = sorted((f for f, ok in fits if ok), key=lambda f: f.structure.n_params)
     if not candidates:
         raise FitError(f"the full-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
@@ -327,7 +341,51 @@ def _ladder(data: ChainData, features: _Features, delay: bool | None, *,
     for fit in candidates[1:]:
         if better(fit, chosen):
             chosen = fit
-    return chosen, fits
+    return chosen
+
+
+LOWPASS_GRID = ((8.0, 4.0), (4.0, 4.0), (8.0, 8.0), (4.0, 8.0))  # (f_s / high-pass, low-pass / f_s) starts
+
+
+def _lowpass_fits(data: ChainData, bins: FitBins, features: _Features, fits: list[tuple[ChainFit, bool]], *,
+                  highpass: bool) -> list[ChainFit]:
+    """The full model with delay, drive pole, the sensor's high-pass (when it may have one) and a
+    2nd-order sensor low-pass, tried when the ladder's structures all miss the data (module docstring).
+
+    A roll-off near the structural mode and a 2nd-order AC coupling near the hand mode bend |G| w^2
+    at both ends, so the features' motor mass and compliance are wrong by orders of magnitude (25 kg
+    for 0.12 kg behind a 300 Hz roll-off). The starts therefore take the features of the ETFE with
+    an assumed chain divided out: the drive pole of :func:`_chain_start`, high-pass corners at f_s/8
+    and f_s/4 and low-pass corners at 4 f_s and 8 f_s (f_s the structural peak), besides the best
+    nested fit with the low-pass ten times above the band.
+    """
+    start = _chain_start(data, features)
+    s = 2j * np.pi * bins.f_hz
+    out = []
+    for order in ((2, 1) if highpass else (0,)):
+        structure = Structure("full", delay=True, pole=True, highpass=order, lowpass=2)
+        nested = sorted((f for f, _ in fits if f.structure.nests(structure)), key=lambda f: f.chi2)[:1]
+        starts = [extended(f, structure) for f in nested]
+        for hp_ratio, lp_ratio in LOWPASS_GRID:
+            hp_hz = features.structural_hz / hp_ratio if order else None
+            lp_hz = features.structural_hz * lp_ratio
+            chain = MeasurementChain(drive_pole_hz=start.pole_hz, highpass_hz=hp_hz, highpass_order=order or 1,
+                                     lowpass_hz=lp_hz, lowpass_order=2)
+            num, den = chain.apply([1.0], [1.0])
+            seen = _structural_features(replace(bins, smoothed=bins.smoothed * np.polyval(den, s) / np.polyval(num, s)))
+            if seen is None:
+                continue
+            # the grid's delay took up the lags of the pole and the low-pass assumed here
+            lag = 1.0 / (2 * np.pi * start.pole_hz) + np.sqrt(2.0) / (2 * np.pi * lp_hz)
+            assumed = replace(start, delay_s=max(start.delay_s - lag, 0.0),
+                              highpass_hz=hp_hz if hp_hz is not None else start.highpass_hz)
+            starts += [np.r_[theta, np.log(lp_hz)] for theta in _feature_starts(seen, structure, assumed, data)]
+        try:
+            out.append(fit_structure(data, structure, starts, robust_first=True, max_starts=3, good_enough=None,
+                                     max_nfev=200))
+        except FitError:
+            continue
+    return out
 
 
 @dataclass(frozen=True)
@@ -481,8 +539,9 @@ def _single_mode(fit: ChainFit) -> ChainFit | None:
     """One mode with the full fit's chain factors, fitted as the full fit was (same weights)."""
     s = fit.structure
     # a bare full model is compared with the ZOH-sampled single mode (not the Tustin filter)
-    single = Structure("reduced", delay=True, pole=s.pole, highpass=s.highpass)
+    single = Structure("reduced", delay=True, pole=s.pole, highpass=s.highpass, lowpass=s.lowpass)
     _, tau, pole, hp = s.split(fit.theta)
+    lp = s.lowpass_hz(fit.theta)
     plant = fit.plant
     assert isinstance(plant, FullModel)
     starts = []
@@ -490,7 +549,7 @@ def _single_mode(fit: ChainFit) -> ChainFit | None:
         for f_r in (fit.data.band_hz[0] * 2, np.sqrt(plant.transmission_stiffness / plant.motor_mass) / (2 * np.pi)):
             for zeta in (0.03, 0.3):
                 theta = [np.log(1 / mass), np.log(f_r), np.log(zeta), max(tau, 1e-9)]
-                theta += ([np.log(pole)] if pole else []) + ([np.log(hp)] if hp else [])
+                theta += ([np.log(pole)] if pole else []) + ([np.log(hp)] if hp else []) + ([np.log(lp)] if lp else [])
                 starts.append(np.array(theta))
     try:
         return fit_structure(fit.data, single, starts, robust_first=fit.weights == "robust", max_starts=2,

@@ -63,8 +63,9 @@ def measured_response(model: FullModel | ReducedModel, f_hz, fs_hz: float, *, ch
     """The model as a log measures it through ``chain``, position-normalised like the ETFE [m/N].
 
     A reduced model whose filter is Tustin (``method``, default :func:`default_filter_method`) and
-    whose sensor has no high-pass is the Tustin filter it runs as (:func:`cancellation_response`);
-    otherwise the exact sampled e^{-s tau} G(s) D(s) S(s) with the sensor's derivative
+    whose sensor has no high-pass or low-pass is the Tustin filter it runs as
+    (:func:`cancellation_response`); otherwise the exact sampled e^{-s tau} G(s) D(s) S(s) L(s) with
+    the sensor's derivative
     (:func:`sysid.sampled.zoh_response`), divided by (j w)^n; for band-limited data the continuous
     chain.
     """

@@ -25,7 +25,8 @@ changes, not even the time it takes. The rungs start from the best nested fits w
 ten times above the band (their response to 5e-5, :func:`extended`), from corners at 1 and 3 times
 the band's top, and from the delay grid with those corners divided out; they join the F test like
 any other rung. They stop once one explains the data (chi_rms <= CHI_STOP), order 2 (the usual
-anti-alias filter) before order 1.
+anti-alias filter) before order 1. Unless a low-pass structure is chosen, its fits are dropped and
+the search's record (its alternatives, its F statistics) is the ladder's alone.
 """
 
 from __future__ import annotations
@@ -151,11 +152,18 @@ def search_reduced(data: ChainData, *, delay: bool | None = None, highpass: bool
         except FitError:
             continue
         eligible.append(is_eligible)
+    chosen = _choose(fits, eligible)
     explained = any(explains(f.chi_rms, f.chi_median) for f, ok in zip(fits, eligible) if ok)
-    if delay is not False and fits and not explained:
-        for fit in _lowpass_fits(data, fits, highpass=highpass):
-            fits.append(fit)
-            eligible.append(True)
+    if delay is not False and not explained:
+        extra = _lowpass_fits(data, fits, highpass=highpass)
+        with_lowpass = _choose(fits + extra, eligible + [True] * len(extra))
+        if with_lowpass.structure.lowpass:  # else the search stays as it was, its record too
+            chosen, fits, eligible = with_lowpass, fits + extra, eligible + [True] * len(extra)
+    return StructureSearch(chosen=chosen, fits=tuple(fits), eligible=tuple(eligible))
+
+
+def _choose(fits: list[ChainFit], eligible: list[bool]) -> ChainFit:
+    """The smallest eligible structure, replaced by each larger one that is :func:`better`."""
     candidates = sorted((f for f, ok in zip(fits, eligible) if ok), key=lambda f: f.structure.n_params)
     if not candidates:
         raise FitError("the reduced-model fit did not converge for any structure")
@@ -163,7 +171,7 @@ def search_reduced(data: ChainData, *, delay: bool | None = None, highpass: bool
     for fit in candidates[1:]:
         if better(fit, chosen):
             chosen = fit
-    return StructureSearch(chosen=chosen, fits=tuple(fits), eligible=tuple(eligible))
+    return chosen
 
 
 def _lowpass_fits(data: ChainData, fits: list[ChainFit], *, highpass: bool) -> list[ChainFit]:

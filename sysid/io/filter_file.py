@@ -9,7 +9,8 @@ Schema ``teleid-filter``, version 1::
      "input": "force [N]", "output": "position [m]",
      "reduced": {"mass": ..., "damping": ..., "stiffness": ...},
      "delay_s": 0.0, "delay_samples": 0.0, "drive_pole_hz": null,
-     "chain": {"delay_s": ..., "drive_pole_hz": ..., "sensor_highpass": ..., "delay_in_filter": true},
+     "chain": {"delay_s": ..., "drive_pole_hz": ..., "sensor_highpass": ..., "sensor_lowpass": ...,
+               "delay_in_filter": true},
      "provenance": {...}}
 
 ``method`` is ``"tustin"`` (a bare reduced model, paper Sec. 6) or ``"zoh"`` (the exact
@@ -17,7 +18,8 @@ zero-order-hold discretisation of a reduced model with a delay or a drive pole).
 ``drive_pole_hz`` are what the filter carries: the delay is inside ``b`` (``delay_samples`` =
 delay_s x sample_rate_hz: its whole samples are leading zeros of ``b`` beyond the one every
 prediction has, its fraction is in the other coefficients), so (b, a) keep lfilter's convention.
-``chain`` is the reduced model's measurement chain as fitted, and whether its delay was put in
+``chain`` is the reduced model's measurement chain as fitted (the sensor's high-pass and low-pass
+are recorded there only: the filter never carries them), and whether its delay was put in
 the filter (``teleid export --without-delay`` leaves it out). Files without these keys (written by
 an older teleid) read as a filter without delay or drive pole.
 
@@ -97,6 +99,8 @@ def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, positio
             "drive_pole_hz": fitted.drive_pole_hz,
             "sensor_highpass": None if fitted.highpass_hz is None else {"hz": fitted.highpass_hz,
                                                                         "order": fitted.highpass_order},
+            "sensor_lowpass": None if fitted.lowpass_hz is None else {"hz": fitted.lowpass_hz,
+                                                                      "order": fitted.lowpass_order},
             "delay_in_filter": bool(carried.delay_s > 0 or fitted.delay_s == 0),
         },
         "provenance": dict(provenance or {}),

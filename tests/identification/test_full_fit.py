@@ -392,3 +392,37 @@ def test_cli_realistic_rig_finds_its_chain(runner, tmp_path):
     assert red["quality"]["verdict"] == "good" and red["quality"]["rule"] == "cancellation (two-mass device)"
     assert "intersample: zoh" in res.stdout and "detected from the phase" in res.stdout
     assert "verdict GOOD" in res.stdout
+
+
+# ------------------------------------------------------------------------------ sensor low-pass
+
+
+def test_an_accelerometer_behind_an_anti_alias_lowpass_is_fitted_through_it(tmp_path):
+    # The realistic testbed logged by an accelerometer with 3 ms latency, AC-coupled at 20 Hz (order
+    # 2) and rolled off at 300 Hz (order 2); binary excitation, 10 trials, as `teleid fit` runs it.
+    # Without the low-pass factor the full fit found modes 1.0 and 17.5 Hz ("unsupported"), and the
+    # reduced one, fitted as a single mode, chi_rms 659 ("poor"), its delay 4.4 ms (the roll-off's
+    # lag) and a 50 Hz order-1 high-pass. Measured with it: full modes 2.85 and 71.99 Hz, delay
+    # 2.999 ms, pole 396 Hz, high-pass 19.7 Hz, low-pass 301 Hz (chi_rms 17.8: "poor"; the true
+    # model and chain score chi_rms 8.1 on these bins, median 1.03); reduced 72.17 Hz, "good".
+    tb = json.loads((DATA / "testbed-realistic.json").read_text())
+    tb["sensor"].update(output_kind="acceleration", latency_s=0.003, highpass_hz=20.0, highpass_order=2,
+                        lowpass_hz=300.0, lowpass_order=2)
+    (tmp_path / "tb.json").write_text(json.dumps(tb))
+    ex, log, out = (str(tmp_path / n) for n in ("ex.h5", "log.h5", "m.json"))
+    for args in (["excite", "--shape", "binary", "-o", ex],
+                 ["record", "-e", ex, "--testbed", str(tmp_path / "tb.json"), "--trials", "10", "-o", log],
+                 ["fit", log, "-o", out]):
+        r = CliRunner().invoke(cli, args, catch_exceptions=False)
+        assert r.exit_code == 0, r.output
+    assert "sensor low-pass 301 Hz (order 2)" in r.output
+    doc = json.loads((tmp_path / "m.json").read_text())
+    full, red = doc["full"], doc["reduced"]
+    # targets: the structural mode within 3 % in both models, the chain's factors within 10 %, the
+    # delay within 0.1 ms of the latency (no longer the latency plus the roll-off's group delay)
+    assert full["resonances_hz"][-1] == pytest.approx(72.0, rel=0.03)
+    assert red["resonance_hz"] == pytest.approx(72.0, rel=0.03)
+    assert full["sensor_lowpass"]["order"] == 2 and full["sensor_lowpass"]["hz"] == pytest.approx(300.0, rel=0.1)
+    assert full["sensor_highpass"]["order"] == 2 and full["sensor_highpass"]["hz"] == pytest.approx(20.0, rel=0.1)
+    assert abs(full["delay_s"] - 0.003) <= 1e-4
+    assert red["sensor_lowpass"] == full["sensor_lowpass"] and red["quality"]["verdict"] == "good"
