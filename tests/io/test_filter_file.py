@@ -331,7 +331,8 @@ def test_without_delay_leaves_the_fitted_delay_out_and_says_so(tmp_path):
     filt = load_filter(tmp_path / "f.json")
     f = np.geomspace(1.0, 1000.0, 200)
     np.testing.assert_allclose(filt.response(f), tf_zoh_response(*truth_reduced().tf(), f, 5000.0), rtol=1e-9)
-    assert d["chain"] == {"delay_s": 1.2e-3, "drive_pole_hz": None, "sensor_highpass": None, "delay_in_filter": False}
+    assert d["chain"] == {"delay_s": 1.2e-3, "drive_pole_hz": None, "sensor_highpass": None, "sensor_lowpass": None,
+                          "delay_in_filter": False}
     assert "left out (--without-delay)" in res.output
     res = run("export", model, "-o", tmp_path / "g.json")
     g = json.loads((tmp_path / "g.json").read_text())
