@@ -33,9 +33,9 @@ lands 7 % high) on at most 400 log-spaced bins, each larger one kept when the F 
 :mod:`sysid.identification.structure_search` supports it, and the chosen one is refitted on all
 the bins. When none of these structures explains the data, the full model with a sensor low-pass
 (an anti-alias roll-off, order 2) is tried as well (:func:`_lowpass_fits`), from starts whose
-features see the ETFE with an assumed chain divided out; it is kept only when the F test
-chooses it. When the data show no peak with an antiresonance below it, the model is reported as
-unsupported rather than fitted.
+features see the ETFE with an assumed chain divided out, each also refitted without the low-pass
+(:func:`_rescued`); they are kept only when the F test chooses one of them. When the data show
+no peak with an antiresonance below it, the model is reported as unsupported rather than fitted.
 
 Verdict (:mod:`sysid.identification.verdicts`): "unsupported" when the data do not show the two
 masses (no structural feature, fewer than two fitted modes, the structural mode outside the band,
@@ -275,10 +275,9 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool | None = None) -> 
     highpass = OUTPUT_ORDER[fr.output_kind] > 0
     chosen, fits = _ladder(thinned, features, delay, highpass=highpass)
     if delay is not False and not any(explains(f.chi_rms, f.chi_median) for f, ok in fits if ok):
-        extra = [(f, True) for f in _lowpass_fits(thinned, bins, features, fits, highpass=highpass)]
-        with_lowpass = _choose(fits + extra)
-        if with_lowpass.structure.lowpass:  # else the fit stays as it was, its record too
-            chosen, fits = with_lowpass, fits + extra
+        rescued = _rescued(fits, _lowpass_fits(thinned, bins, features, fits, highpass=highpass))
+        if all(_choose(rescued) is not f for f, _ in fits):  # else the fit stays as it was, its record too
+            chosen, fits = _choose(rescued), rescued
     final = chosen if chosen.n_bins == data.f_hz.size else _polished(chosen, data)
     return _judged(final, chosen, fits, bins, features, delay)
 
@@ -342,6 +341,34 @@ def _choose(fits: list[tuple[ChainFit, bool]]) -> ChainFit:
         if better(fit, chosen):
             chosen = fit
     return chosen
+
+
+def _rescued(fits: list[tuple[ChainFit, bool]], lowpass: list[ChainFit]) -> list[tuple[ChainFit, bool]]:
+    """The ladder's ``fits`` with the low-pass fits added, and each low-pass fit's structure
+    without the low-pass refitted from its solution (the delay lengthened by the low-pass's lag):
+    the low-pass starts can find a basin the ladder's starts missed, also for a sensor without a
+    roll-off (its corner then runs to the upper bound), and the F test must see that basin without
+    the low-pass too. A refit replaces the ladder's fit of its structure when its chi2 is lower."""
+    out = list(fits)
+    for fit in lowpass:
+        out.append((fit, True))
+        s = fit.structure
+        bare = Structure(s.plant, delay=s.delay, pole=s.pole, highpass=s.highpass)
+        theta = np.array(fit.theta[:-1], dtype=float)
+        lp = s.lowpass_hz(fit.theta)
+        assert lp is not None
+        theta[bare.n_plant] += np.sqrt(2.0) / (2 * np.pi * lp)  # the delay entry (every rung has one)
+        try:
+            refit = fit_structure(fit.data, bare, [theta], robust_first=fit.weights == "robust", max_starts=1,
+                                  good_enough=None, max_nfev=200)
+        except FitError:
+            continue
+        same = [i for i, (f, _) in enumerate(out) if f.structure == bare]
+        if not same:
+            out.append((refit, True))
+        elif refit.chi2 < out[same[0]][0].chi2:
+            out[same[0]] = (refit, out[same[0]][1])
+    return out
 
 
 LOWPASS_GRID = ((8.0, 4.0), (4.0, 4.0), (8.0, 8.0), (4.0, 8.0))  # (f_s / high-pass, low-pass / f_s) starts

@@ -397,7 +397,8 @@ def test_cli_realistic_rig_finds_its_chain(runner, tmp_path):
 # ------------------------------------------------------------------------------ sensor low-pass
 
 
-def test_an_accelerometer_behind_an_anti_alias_lowpass_is_fitted_through_it(tmp_path):
+@pytest.mark.parametrize("lowpass_hz", [300.0, None])
+def test_an_accelerometer_behind_an_anti_alias_lowpass_is_fitted_through_it(tmp_path, lowpass_hz):
     # The realistic testbed logged by an accelerometer with 3 ms latency, AC-coupled at 20 Hz (order
     # 2) and rolled off at 300 Hz (order 2); binary excitation, 10 trials, as `teleid fit` runs it.
     # Without the low-pass factor the full fit found modes 1.0 and 17.5 Hz ("unsupported"), and the
@@ -405,9 +406,13 @@ def test_an_accelerometer_behind_an_anti_alias_lowpass_is_fitted_through_it(tmp_
     # lag) and a 50 Hz order-1 high-pass. Measured with it: full modes 2.85 and 71.99 Hz, delay
     # 2.999 ms, pole 396 Hz, high-pass 19.7 Hz, low-pass 301 Hz (chi_rms 17.8: "poor"; the true
     # model and chain score chi_rms 8.1 on these bins, median 1.03); reduced 72.17 Hz, "good".
+    # The same sensor without the roll-off (None) was "poor" too (full chi_rms 617, high-pass 2.4 Hz):
+    # the low-pass rung's starts find its basin, and its refit without the low-pass wins there
+    # (measured: modes 2.86 and 71.98 Hz, delay 3.000 ms, high-pass 19.7 Hz, no low-pass; reduced "good").
     tb = json.loads((DATA / "testbed-realistic.json").read_text())
-    tb["sensor"].update(output_kind="acceleration", latency_s=0.003, highpass_hz=20.0, highpass_order=2,
-                        lowpass_hz=300.0, lowpass_order=2)
+    tb["sensor"].update(output_kind="acceleration", latency_s=0.003, highpass_hz=20.0, highpass_order=2)
+    if lowpass_hz is not None:
+        tb["sensor"].update(lowpass_hz=lowpass_hz, lowpass_order=2)
     (tmp_path / "tb.json").write_text(json.dumps(tb))
     ex, log, out = (str(tmp_path / n) for n in ("ex.h5", "log.h5", "m.json"))
     for args in (["excite", "--shape", "binary", "-o", ex],
@@ -415,14 +420,17 @@ def test_an_accelerometer_behind_an_anti_alias_lowpass_is_fitted_through_it(tmp_
                  ["fit", log, "-o", out]):
         r = CliRunner().invoke(cli, args, catch_exceptions=False)
         assert r.exit_code == 0, r.output
-    assert "sensor low-pass 301 Hz (order 2)" in r.output
+    assert ("sensor low-pass 301 Hz (order 2)" in r.output) == (lowpass_hz is not None)
     doc = json.loads((tmp_path / "m.json").read_text())
     full, red = doc["full"], doc["reduced"]
     # targets: the structural mode within 3 % in both models, the chain's factors within 10 %, the
     # delay within 0.1 ms of the latency (no longer the latency plus the roll-off's group delay)
     assert full["resonances_hz"][-1] == pytest.approx(72.0, rel=0.03)
     assert red["resonance_hz"] == pytest.approx(72.0, rel=0.03)
-    assert full["sensor_lowpass"]["order"] == 2 and full["sensor_lowpass"]["hz"] == pytest.approx(300.0, rel=0.1)
+    if lowpass_hz is None:
+        assert full["sensor_lowpass"] is None
+    else:
+        assert full["sensor_lowpass"]["order"] == 2 and full["sensor_lowpass"]["hz"] == pytest.approx(300.0, rel=0.1)
     assert full["sensor_highpass"]["order"] == 2 and full["sensor_highpass"]["hz"] == pytest.approx(20.0, rel=0.1)
     assert abs(full["delay_s"] - 0.003) <= 1e-4
     assert red["sensor_lowpass"] == full["sensor_lowpass"] and red["quality"]["verdict"] == "good"
