@@ -177,7 +177,7 @@ def _chain_words(chain, delay_sd, pole_sd, detected, units) -> str:
         parts.append(f"sensor high-pass {chain.highpass_hz:.3g} Hz (order {chain.highpass_order})")
     if chain.lowpass_hz is not None:
         parts.append(f"sensor low-pass {chain.lowpass_hz:.3g} Hz (order {chain.lowpass_order})")
-    return "; ".join(parts) if parts else "no delay, drive pole or sensor high-pass"
+    return "; ".join(parts) if parts else "no delay, drive pole or sensor filter"
 
 
 def _warnings(full, reduced, which) -> list[str]:
