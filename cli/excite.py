@@ -46,7 +46,7 @@ SHAPE_OPTIONS = {
               help="Binary: samples between sign decisions  [default: floor(rate / (8 f_hi))]")
 @click.option("--periods", type=int, default=None, help="Multisine: whole periods in --duration  [default: 4]")
 @click.option("--phases", type=click.Choice(["random", "schroeder"]), default=None,
-              help="Multisine: random or Schroeder phases  [default: random]")
+              help="Multisine phases: random, or Schroeder's low-crest-factor design (1970)  [default: random]")
 @click.option("--seed", type=click.IntRange(0), default=None, help="Binary and random multisine: seed  [default: 1]")
 @click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Warn when the peak force exceeds this drive limit [N].")

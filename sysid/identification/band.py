@@ -9,8 +9,8 @@ the most prominent peak that has an antiresonance (a dip of prominence ln 1.6) b
 itself ln 1.6 prominent is preferred: that is the structural mode of a two-mass device, while the
 hand's mode below it, measured against the deep antiresonance, is often the more prominent one.
 A peak must lie an octave above the lowest usable bin with at least 16 usable bins below it:
-near the bottom of the data drift and closed-loop effects make bumps that are not modes (EMPS shows
-one at 1.4 Hz, 9 times its lowest bin but with 4 bins below it, from its position controller),
+near the bottom of the data drift and closed-loop effects make bumps that are not modes (a real closed-loop
+positioning axis shows one at 1.4 Hz, 9 times its lowest bin but with 4 bins below it, from its position controller),
 while an AC-coupled sensor's masked dead band can leave a real mode at 9 times the lowest usable
 bin with a hundred bins below it.
 

@@ -191,7 +191,7 @@ def etfe(
         "auto" detects whole periods of the force (:func:`sysid.identification.periodic.detect_period`); an int
         gives the period in samples; None treats each trial as one non-periodic record.
     detrend : bool
-        Remove each record's mean force and output first (offset errors, e.g. Silverbox).
+        Remove each record's mean force and output first (offset errors of a voltage logger).
     min_input_fraction : float
         Keep bins whose mean input power is at least this fraction of the largest.
     min_records : int
@@ -199,8 +199,9 @@ def etfe(
     intersample : {"zoh", "bl"}
         How the force behaves between samples, recorded for the fit: "zoh" (held by the DAC over
         the period, the teleid log convention: the ETFE then equals the ZOH-discretised response)
-        or "bl" (force and output sampled at the same instants from band-limited signals, as in
-        the Silverbox benchmark: the ETFE then equals the continuous response below Nyquist).
+        or "bl" (force and output sampled at the same instants from band-limited signals, as a
+        two-channel ADC behind matched anti-alias filters logs them: the ETFE then equals the
+        continuous response below Nyquist).
 
     Returns
     -------

@@ -9,8 +9,8 @@ held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discret
 transfer function (with the chain: e^{-s tau} Gf D S sampled by the modified z-transform,
 :func:`sysid.sampled.zoh_response`), not Gf(jw). Near 200 Hz at 5 kHz the two differ by about half
 a sample of delay (7 deg), as much phase as the structural mode's damping gives it. The parameters
-stay the continuous, physical ones; for band-limited data (``intersample == "bl"``, e.g.
-Silverbox) the continuous response. The fit uses the unsmoothed trial mean ``raw_response``.
+stay the continuous, physical ones; for band-limited data (``intersample == "bl"``) the
+continuous response. The fit uses the unsmoothed trial mean ``raw_response``.
 
 Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, and the chain's
 factors (:class:`sysid.identification.chain_fit.Structure`), fitted by complex least squares over

@@ -2,10 +2,10 @@
 
 A log of a held command (every teleid log, a rig's drive fed by a DAC) measures the ZOH-sampled
 response, which lags the continuous one by half a sample and more (:mod:`sysid.sampled`); a log
-of band-limited signals sampled together (a benchmark such as Silverbox, both channels through
-the same anti-alias filters and ADC) measures the continuous response itself. Assuming the wrong
-one moves a resonance by several per cent at a few samples per period (Silverbox: 76.7 Hz held,
-72.7 Hz band-limited).
+of band-limited signals sampled together (both channels through the
+same anti-alias filters and ADC) measures the continuous response itself. Assuming the wrong
+one moves a resonance by several per cent at a few samples per period (measured on a real circuit
+at 610 Hz: 76.7 Hz held, 72.7 Hz band-limited).
 
 :func:`choose_intersample` decides from the data, in this order:
 

@@ -11,7 +11,7 @@ at every sample k of the run (:func:`periodic_run`); candidate periods are the p
 autocorrelation sum_k f[k] f[k+P] of the mean-removed start of the record, computed by FFT
 (:func:`detect_period`). Whole periods of a steady state have no transient term in their DFT, so
 the methods of :mod:`sysid.identification.leakage` are not needed for them. A broadband periodic section of a
-longer record is accepted too, as in the Silverbox benchmark (Wigren & Schoukens, ECC 2013).
+longer record is accepted too (a multisine section inside a longer test record).
 Dropping the first period and averaging the others as records is :func:`sysid.identification.etfe.etfe`'s
 (``periodic="auto"``).
 """
@@ -48,7 +48,7 @@ MIN_PERIODIC_COVERAGE = 0.8
 
 
 # A shorter periodic segment is accepted only when it is broadband, like one multisine section of a
-# longer test record (Silverbox's Schroeder section: 10 periods, 8.6 % of the file). A slow sweep
+# longer test record (measured on a real one: 10 periods, 8.6 % of the file). A slow sweep
 # agrees with itself one cycle later too, but that "period" holds a single sinusoid; requiring
 # many excited harmonics tells the two apart.
 MIN_PARTIAL_COVERAGE = 0.05
@@ -92,7 +92,7 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
     -----
     A shorter run (down to ``MIN_PARTIAL_COVERAGE`` of the record) is accepted when one period is
     broadband (at least ``MIN_PARTIAL_HARMONICS`` harmonics within 20 dB of the strongest): a
-    multisine section of a longer test record, as in the Silverbox data.
+    multisine section of a longer test record.
 
     The coverage rule is what makes the answer mean "this record is periodic": a slow sweep agrees
     with itself one cycle later wherever it changes frequency slowly, so without it a 1800 s log

@@ -50,7 +50,7 @@ def cancellation_response(model: ReducedModel, f_hz, fs_hz: float, *, intersampl
 
     :func:`sysid.sampled.tustin_response` gives the same numbers to rounding from the map itself; the
     fit without a full model keeps this form because its least squares (default tolerances) moves
-    by 1e-6 relative with the last bits of its residuals (EMPS: 99.5393 kg or 99.5392 kg).
+    by 1e-6 relative with the last bits of its residuals (a real closed-loop axis of ~100 kg: 99.5393 kg or 99.5392 kg).
     """
     if intersample != "zoh":
         return model.response(f_hz)

@@ -55,7 +55,7 @@ POSITION_UNITS = ("m", "rad")  # what a teleid HDF5 log may declare
 FORCE_UNITS = ("N", "N m")
 
 
-# A CSV or MATLAB log may also hold a voltage for the position (e.g. Silverbox) and a drive
+# A CSV or MATLAB log may also hold a voltage for the position (a circuit benchmark) and a drive
 # voltage or motor current for the force; the model's units then say F s^2/X and so on.
 FOREIGN_POSITION_UNITS = (*POSITION_UNITS, "V")
 
@@ -377,8 +377,8 @@ def conventional_names(names: Sequence[str], where: str, *, input_name: str | No
     -----
     The rule, for any file: a name not given is the one variable whose name, in any case, is in
     :data:`INPUT_NAMES` (the force) or :data:`OUTPUT_NAMES` (the output). Variables are never
-    taken by their order: a MATLAB 7.3 file lists them sorted by name and Silverbox's
-    SNLS80mV.mat stores V2 before V1, so "the first is the input" would fit the inverse system
+    taken by their order: a MATLAB 7.3 file lists them sorted by name, and real files store
+    the output before the input (V2 before V1), so "the first is the input" would fit the inverse system
     on a real file.
     """
     by_key: dict[str, list[str]] = {}

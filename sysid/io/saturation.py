@@ -61,7 +61,7 @@ def flat_top(force: np.ndarray) -> FlatTop | None:
 
     Measured (tests/io/test_logs.py and the real data): no flag on sines, sweeps (the paper's),
     multisines, Gaussian and uniform noise, 5- and 8-bit quantised sines, binary and ternary
-    sequences, Silverbox's and EMPS's drive signals (largest ratio 0.87 against the threshold 5);
+    sequences, the drive signals of two real benchmark recordings (largest ratio 0.87 against the threshold 5);
     flagged: a sweep clipped at 95 % of its peak, noise and multisines clipped at 60-70 %.
     Missed: noise or multisines clipped above 80 % of their peak (at most 0.2 % of the samples
     pinned) and plateaus blurred by noise above about 0.1 % of the range.
