@@ -72,7 +72,7 @@ from sysid.identification.chain_fit import (
 )
 from sysid.identification.delay_start import reduced_starts
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
-from sysid.identification.structure_search import better, f_statistic
+from sysid.identification.structure_search import better, choose, f_statistic
 from sysid.identification.uncertainty import covariance, propagated_sd
 from sysid.identification.verdicts import CHI_GOOD, Quality, explains, median_coherence, structure_verdict
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
@@ -276,8 +276,9 @@ def fit_full(fr: FrequencyResponse, *, band=None, delay: bool | None = None) -> 
     chosen, fits = _ladder(thinned, features, delay, highpass=highpass)
     if delay is not False and not any(explains(f.chi_rms, f.chi_median) for f, ok in fits if ok):
         rescued = _rescued(fits, _lowpass_fits(thinned, bins, features, fits, highpass=highpass))
-        if all(_choose(rescued) is not f for f, _ in fits):  # else the fit stays as it was, its record too
-            chosen, fits = _choose(rescued), rescued
+        best = _choose(rescued)
+        if all(best is not f for f, _ in fits):  # else the fit stays as it was, its record too
+            chosen, fits = best, rescued
     final = chosen if chosen.n_bins == data.f_hz.size else _polished(chosen, data)
     return _judged(final, chosen, fits, bins, features, delay)
 
@@ -332,14 +333,10 @@ def _ladder(data: ChainData, features: _Features, delay: bool | None, *,
 
 
 def _choose(fits: list[tuple[ChainFit, bool]]) -> ChainFit:
-    """The smallest eligible structure, replaced by each larger one that is :func:`better`."""
-    candidates = sorted((f for f, ok in fits if ok), key=lambda f: f.structure.n_params)
-    if not candidates:
+    """:func:`sysid.identification.structure_search.choose` over the ladder's (fit, eligible) pairs."""
+    chosen = choose([f for f, _ in fits], [ok for _, ok in fits])
+    if chosen is None:
         raise FitError(f"the full-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
-    chosen = candidates[0]
-    for fit in candidates[1:]:
-        if better(fit, chosen):
-            chosen = fit
     return chosen
 
 

@@ -39,7 +39,7 @@ from sysid.identification.delay_start import reduced_starts
 from sysid.identification.verdicts import explains
 
 __all__ = ["CHI_STOP", "F_CRIT", "LOWPASS_RUNGS", "MIN_CHI2_DROP", "REDUCED_LADDER", "StructureSearch", "better",
-           "search_reduced"]
+           "choose", "search_reduced"]
 
 F_CRIT = 30.0
 
@@ -162,15 +162,23 @@ def search_reduced(data: ChainData, *, delay: bool | None = None, highpass: bool
     return StructureSearch(chosen=chosen, fits=tuple(fits), eligible=tuple(eligible))
 
 
-def _choose(fits: list[ChainFit], eligible: list[bool]) -> ChainFit:
-    """The smallest eligible structure, replaced by each larger one that is :func:`better`."""
-    candidates = sorted((f for f, ok in zip(fits, eligible) if ok), key=lambda f: f.structure.n_params)
+def choose(fits, eligible) -> ChainFit | None:
+    """The smallest eligible structure of ``fits``, replaced by each larger one that is
+    :func:`better` (None when none is eligible); the rule of the reduced and the full ladder."""
+    candidates = sorted((f for f, ok in zip(fits, eligible, strict=True) if ok), key=lambda f: f.structure.n_params)
     if not candidates:
-        raise FitError("the reduced-model fit did not converge for any structure")
+        return None
     chosen = candidates[0]
     for fit in candidates[1:]:
         if better(fit, chosen):
             chosen = fit
+    return chosen
+
+
+def _choose(fits: list[ChainFit], eligible: list[bool]) -> ChainFit:
+    chosen = choose(fits, eligible)
+    if chosen is None:
+        raise FitError("the reduced-model fit did not converge for any structure")
     return chosen
 
 
