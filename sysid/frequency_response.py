@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ESTIMATORS", "INTERSAMPLE", "LEAKAGE_METHODS", "FrequencyResponse"]
+__all__ = ["ESTIMATORS", "INTERSAMPLE", "LEAKAGE_METHODS", "FrequencyResponse", "RecordSpectra"]
 
 ESTIMATORS = ("etfe", "h1")  # the paper's mean of DFT ratios, or cross- over auto-spectrum
 
@@ -15,6 +15,40 @@ LEAKAGE_METHODS = ("transient", "line", "none")  # for a non-periodic record; "p
 
 
 INTERSAMPLE = ("zoh", "bl")  # force held by a DAC (teleid logs), or band-limited and sampled
+
+
+@dataclass(frozen=True)
+class RecordSpectra:
+    """Each record's own spectra at the kept bins, for predicting one record from the others.
+
+    Per record r and bin (or group of adjacent bins, :func:`sysid.identification.etfe.thin_response`)
+    k, with X the output's and U the force's DFT (leakage removed), both position-normalised
+    (X divided by (j w)^n):
+
+    Attributes
+    ----------
+    sxu : (R, n) complex
+        sum over the group of X U*.
+    suu : (R, n) float
+        sum of |U|^2.
+    sxx : (R, n) float
+        sum of |X|^2.
+    counts : (n,) int
+        Bins in each group (1 before thinning).
+    """
+
+    sxu: np.ndarray
+    suu: np.ndarray
+    sxx: np.ndarray
+    counts: np.ndarray
+
+    @property
+    def n_records(self) -> int:
+        return int(self.sxu.shape[0])
+
+    def subset(self, mask) -> RecordSpectra:
+        m = np.asarray(mask)
+        return RecordSpectra(self.sxu[:, m], self.suu[:, m], self.sxx[:, m], self.counts[m])
 
 
 @dataclass(frozen=True)
@@ -39,6 +73,8 @@ class FrequencyResponse:
         Mean |F(k)|^2 over records [N^2], unscaled DFT.
     n_trials : int
         Records averaged (trials times periods).
+    records : RecordSpectra or None
+        The records' own spectra (None where the estimate did not keep them).
     """
 
     f_hz: np.ndarray
@@ -60,16 +96,9 @@ class FrequencyResponse:
     output_kind: str = "position"
     record_samples: int = 0  # samples per averaged record (bin spacing fs/record_samples)
     intersample: str = "zoh"  # "zoh": force held by a DAC (teleid logs); "bl": both sampled, band-limited
+    records: RecordSpectra | None = field(default=None, repr=False)
 
     @property
     def df_hz(self) -> float:
         """Bin spacing [Hz]."""
         return self.sample_rate_hz / self.record_samples
-
-    def to_dict(self) -> dict:
-        """MODEL.json's ``etfe`` section: how the estimate was made, and its bins' extent."""
-        return {"estimator": self.estimator, "smooth_bins": self.smooth_bins, "log_smooth": self.log_smooth,
-                "leakage": self.leakage, "n_records": self.n_trials, "n_bins": int(self.f_hz.size),
-                "period_samples": self.period_samples, "intersample": self.intersample,
-                "f_hz": [float(self.f_hz[0]), float(self.f_hz[-1])]}
-

@@ -20,7 +20,7 @@ Reduced model (Fig. 7b, Eq. 7): Ghat_f(s) = 1/(m s^2 + b s + k).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -134,39 +134,83 @@ class FullModel:
 
 @dataclass(frozen=True)
 class ReducedModel:
-    """Paper Eq. 7: Ghat_f(s) = 1/(m s^2 + b s + k); kg, N s/m, N/m."""
+    """Paper Eq. 7: Ghat_f(s) = 1/(m s^2 + b s + k); kg, N s/m, N/m.
+
+    The cancellation model may carry more where the data show it: an antiresonance below the mode
+    and the mass line above it (the motor against the rest of the device, as a two-mass master seen
+    at its motor), kept small below the band by a second-order leak at ``leak_hz`` instead of the
+    free mass's double integrator (the paper's model is "deliberately small below 10 Hz"):
+
+        Ghat(s) = 1/(m s^2 + b s + k) * (s^2 + 2 zeta_z w_z s + w_z^2) / (s^2 + sqrt(2) w_l s + w_l^2),
+
+    w_z = 2 pi ``antiresonance_hz``, zeta_z = ``antiresonance_damping``, w_l = 2 pi ``leak_hz``. Above
+    the antiresonance the factor tends to 1, so the model's mass, damping and stiffness keep their
+    meaning at the mode; ``antiresonance_hz = None`` is Eq. 7 itself.
+    """
 
     mass: float
     damping: float
     stiffness: float
+    antiresonance_hz: float | None = None
+    antiresonance_damping: float | None = None
+    leak_hz: float | None = None
+
+    def __post_init__(self) -> None:
+        parts = (self.antiresonance_hz, self.antiresonance_damping, self.leak_hz)
+        if any(v is None for v in parts) and not all(v is None for v in parts):
+            raise ParameterError("antiresonance_hz, antiresonance_damping and leak_hz come together (or none)")
 
     @classmethod
-    def from_resonance(cls, mass, resonance_hz, damping_ratio) -> ReducedModel:
+    def from_resonance(cls, mass, resonance_hz, damping_ratio, **zeros) -> ReducedModel:
         """The model of mass m resonating at f_r with damping ratio zeta: k = m (2 pi f_r)^2,
         b = 2 zeta sqrt(k m) (the fits' parameters, positive by construction in log form)."""
         k = mass * (2 * np.pi * resonance_hz) ** 2
-        return cls(mass, 2 * damping_ratio * np.sqrt(k * mass), k)
+        return cls(mass, 2 * damping_ratio * np.sqrt(k * mass), k, **zeros)
+
+    @property
+    def has_antiresonance(self) -> bool:
+        return self.antiresonance_hz is not None
 
     def parameters(self) -> dict[str, float]:
-        return {k: float(v) for k, v in asdict(self).items()}
+        """mass, damping, stiffness (the mode's; :attr:`zeros` holds the antiresonance)."""
+        return {"mass": float(self.mass), "damping": float(self.damping), "stiffness": float(self.stiffness)}
+
+    @property
+    def zeros(self) -> dict | None:
+        """``{"hz", "damping_ratio", "leak_hz"}`` of the antiresonance factor, None for Eq. 7."""
+        if self.antiresonance_hz is None:
+            return None
+        return {"hz": float(self.antiresonance_hz), "damping_ratio": float(self.antiresonance_damping),
+                "leak_hz": float(self.leak_hz)}
+
+    def mode(self) -> ReducedModel:
+        """Eq. 7 alone: the mode without the antiresonance factor."""
+        return ReducedModel(self.mass, self.damping, self.stiffness)
 
     def tf(self) -> tuple[np.ndarray, np.ndarray]:
         """Numerator and denominator of Ghat(s) in descending powers of s."""
-        return np.array([1.0]), np.array([self.mass, self.damping, self.stiffness], dtype=float)
+        den = np.array([self.mass, self.damping, self.stiffness], dtype=float)
+        if self.antiresonance_hz is None:
+            return np.array([1.0]), den
+        wz, wl = 2 * np.pi * self.antiresonance_hz, 2 * np.pi * self.leak_hz
+        num = np.array([1.0, 2 * self.antiresonance_damping * wz, wz * wz])
+        return num, np.convolve(den, [1.0, np.sqrt(2.0) * wl, wl * wl])
 
     def response(self, f_hz) -> np.ndarray:
         """Complex Ghat(j 2 pi f) [m/N]."""
-        s = 2j * np.pi * np.asarray(f_hz, dtype=float)
-        return 1.0 / (self.mass * s**2 + self.damping * s + self.stiffness)
+        return self.at(2j * np.pi * np.asarray(f_hz, dtype=float))
 
     def at(self, s) -> np.ndarray:
-        """Ghat(s) = 1/((m s + b) s + k) at complex s, e.g. a Tustin filter's warped frequencies
-        (:func:`sysid.sampled.tustin_s`)."""
-        return 1.0 / ((self.mass * s + self.damping) * s + self.stiffness)
+        """Ghat(s) at complex s, e.g. a Tustin filter's warped frequencies (:func:`sysid.sampled.tustin_s`)."""
+        g = 1.0 / ((self.mass * s + self.damping) * s + self.stiffness)
+        if self.antiresonance_hz is None:
+            return g
+        wz, wl = 2 * np.pi * self.antiresonance_hz, 2 * np.pi * self.leak_hz
+        return g * (s * s + 2 * self.antiresonance_damping * wz * s + wz * wz) / (s * s + np.sqrt(2.0) * wl * s + wl * wl)
 
     @property
     def resonance_hz(self) -> float:
-        """Undamped natural frequency sqrt(k/m)/(2 pi) [Hz] (0 for a free mass)."""
+        """Undamped natural frequency sqrt(k/m)/(2 pi) of the mode [Hz] (0 for a free mass)."""
         return float(np.sqrt(max(self.stiffness, 0.0) / self.mass) / (2 * np.pi))
 
     @property
@@ -180,83 +224,95 @@ class ReducedModel:
 class MeasurementChain:
     """What lies between the logged force command and the logged output, besides the device.
 
-    A real rig adds to Gf(s) a pure delay (computation, communication, filtering in the sensor), a
-    drive that does not turn the command into force instantly, and sometimes an AC-coupled sensor
-    with an anti-alias roll-off. The log then measures
+    A real rig adds to Gf(s) a delay (computation, communication, a sensor's filtering), a drive
+    that does not turn the command into force at once, and a sensor that may measure velocity or
+    acceleration, be AC-coupled, roll off, have its own gain, sign and latency. The log then measures
 
-        H(s) = e^{-s tau} Gf(s) D(s) S(s) L(s),   D(s) = 1/(1 + s/(2 pi p)),
-        S(s) = s/(s + 2 pi h) (order 1) or a 2nd-order Butterworth high-pass at h (order 2),
-        L(s) = 1/(1 + s/(2 pi l)) (order 1) or a 2nd-order Butterworth low-pass at l (order 2),
+        H(s) = g e^{-s (tau + tau_s)} Gf(s) D(s) R(s) S(s) L(s) s^n,
 
-    sampled with the command held over each period. The cancellation filter carries the drive
-    pole (it acts on every force the loop commands) and the delay when it is the drive's
-    (``teleid export`` decides), never the sensor's high-pass or low-pass.
+    sampled with the command held over each period, n = 0, 1, 2 for a position, velocity or
+    acceleration output. The factors, and where each belongs:
 
-    Attributes
-    ----------
-    delay_s : float
-        tau >= 0 [s].
-    drive_pole_hz : float or None
-        p [Hz], None for a drive that applies the command at once.
-    highpass_hz : float or None
-        h [Hz], None for a DC-coupled sensor.
-    highpass_order : {1, 2}
-    lowpass_hz : float or None
-        l [Hz], None for a sensor without a roll-off in the band.
-    lowpass_order : {1, 2}
+    the device's (the cancellation filter carries them: every force the loop commands meets them)
+        tau = ``delay_s`` (a drive or loop latency; ``teleid export --without-delay`` says it is the
+        sensor's instead), D(s) = 1/(1 + s/(2 pi p)) the drive's pole ``drive_pole_hz``, and
+        R(s) = w_r^2/(s^2 + 2 zeta_r w_r s + w_r^2) a second-order roll-off ``drive_rolloff_hz``
+        with damping ``drive_rolloff_damping`` (an amplifier's, or any roll-off near the mode that
+        is not declared as the sensor's: the data cannot tell where a lag sits);
+    the sensor's (never in the filter: the loop reads its own encoder)
+        tau_s = ``sensor_latency_s``, g = ``polarity`` * ``sensor_gain`` (the wiring's sign and the
+        logged units per SI unit), S(s) = s/(s + 2 pi h) or a 2nd-order Butterworth high-pass at h =
+        ``highpass_hz`` (AC coupling), L(s) = 1/(1 + s/(2 pi l)) or a 2nd-order Butterworth
+        low-pass at l = ``lowpass_hz`` (an anti-alias roll-off).
     """
 
     delay_s: float = 0.0
     drive_pole_hz: float | None = None
+    drive_rolloff_hz: float | None = None
+    drive_rolloff_damping: float | None = None
+    sensor_latency_s: float = 0.0
+    polarity: int = 1
+    sensor_gain: float = 1.0
     highpass_hz: float | None = None
     highpass_order: int = 1
     lowpass_hz: float | None = None
     lowpass_order: int = 2
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.delay_s) and self.delay_s >= 0):
-            raise ParameterError(f"delay_s = {self.delay_s!r} must be finite and >= 0")
-        for name in ("drive_pole_hz", "highpass_hz", "lowpass_hz"):
+        for name in ("delay_s", "sensor_latency_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ParameterError(f"{name} = {v!r} must be finite and >= 0")
+        for name in ("drive_pole_hz", "drive_rolloff_hz", "drive_rolloff_damping", "highpass_hz", "lowpass_hz"):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ParameterError(f"{name} = {v!r} must be positive (or None)")
+        if (self.drive_rolloff_hz is None) != (self.drive_rolloff_damping is None):
+            raise ParameterError("drive_rolloff_hz and drive_rolloff_damping come together (or neither)")
+        if self.polarity not in (1, -1):
+            raise ParameterError(f"polarity = {self.polarity!r} must be 1 or -1")
+        if not (np.isfinite(self.sensor_gain) and self.sensor_gain > 0):
+            raise ParameterError(f"sensor_gain = {self.sensor_gain!r} must be positive (the sign is the polarity)")
         if self.highpass_order not in (1, 2):
             raise ParameterError(f"highpass_order = {self.highpass_order!r} must be 1 or 2")
         if self.lowpass_order not in (1, 2):
             raise ParameterError(f"lowpass_order = {self.lowpass_order!r} must be 1 or 2")
 
     @property
+    def measured_delay_s(self) -> float:
+        """The delay the log sees: the device's and the sensor's latency together [s]."""
+        return self.delay_s + self.sensor_latency_s
+
+    @property
     def has_sensor_dynamics(self) -> bool:
         """The sensor has a high-pass or a low-pass (S(s) L(s) is not 1)."""
         return self.highpass_hz is not None or self.lowpass_hz is not None
 
-    def to_dict(self, *, delay_uncertainty_s: float | None = None,
-                drive_pole_uncertainty_hz: float | None = None) -> dict:
-        """MODEL.json's chain keys (``delay_s``, ``drive_pole_hz``, ``sensor_highpass``,
-        ``sensor_lowpass`` and the two uncertainties, null when unknown)."""
-        return {
-            "delay_s": float(self.delay_s),
-            "delay_uncertainty_s": delay_uncertainty_s,
-            "drive_pole_hz": self.drive_pole_hz,
-            "drive_pole_uncertainty_hz": drive_pole_uncertainty_hz,
-            "sensor_highpass": None if self.highpass_hz is None else {"hz": self.highpass_hz,
-                                                                       "order": self.highpass_order},
-            "sensor_lowpass": None if self.lowpass_hz is None else {"hz": self.lowpass_hz, "order": self.lowpass_order},
-        }
+    @property
+    def has_drive_dynamics(self) -> bool:
+        """The filter carries more than the bare model: a delay, a drive pole or a roll-off."""
+        return self.delay_s > 0 or self.drive_pole_hz is not None or self.drive_rolloff_hz is not None
+
+    def drive(self, *, include_delay: bool = True) -> MeasurementChain:
+        """The device's factors alone, what the cancellation filter and the contact loop carry (the
+        delay only with ``include_delay``)."""
+        return MeasurementChain(delay_s=self.delay_s if include_delay else 0.0, drive_pole_hz=self.drive_pole_hz,
+                                drive_rolloff_hz=self.drive_rolloff_hz,
+                                drive_rolloff_damping=self.drive_rolloff_damping)
+
+    def with_delay_as_sensor_latency(self) -> MeasurementChain:
+        """The same log's chain with the device's delay declared the sensor's (``--without-delay``)."""
+        return replace(self, delay_s=0.0, sensor_latency_s=self.measured_delay_s)
 
     def drive_tf(self) -> tuple[np.ndarray, np.ndarray]:
-        """D(s) as (num, den) in descending powers of s (1 without a drive pole)."""
-        if self.drive_pole_hz is None:
-            return np.array([1.0]), np.array([1.0])
-        return np.array([1.0]), np.array([1.0 / (2 * np.pi * self.drive_pole_hz), 1.0])
-
-    def sensor_tf(self) -> tuple[np.ndarray, np.ndarray]:
-        """S(s) L(s) as (num, den) in descending powers of s (1 for a DC-coupled sensor without
-        a roll-off)."""
-        num, den = self.highpass_tf()
-        if self.lowpass_hz is not None:
-            ln, ld = self.lowpass_tf()
-            num, den = np.convolve(num, ln), np.convolve(den, ld)
+        """D(s) R(s) as (num, den) in descending powers of s (1 without a drive pole or roll-off)."""
+        num, den = np.array([1.0]), np.array([1.0])
+        if self.drive_pole_hz is not None:
+            den = np.array([1.0 / (2 * np.pi * self.drive_pole_hz), 1.0])
+        if self.drive_rolloff_hz is not None:
+            w = 2 * np.pi * self.drive_rolloff_hz
+            num = num * w * w
+            den = np.convolve(den, [1.0, 2 * self.drive_rolloff_damping * w, w * w])
         return num, den
 
     def highpass_tf(self) -> tuple[np.ndarray, np.ndarray]:
@@ -279,14 +335,12 @@ class MeasurementChain:
         return np.array([w * w]), np.array([1.0, np.sqrt(2.0) * w, w * w])
 
     def apply(self, num, den, *, sensor: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(num, den) of the rational part G(s) D(s) [S(s) L(s)] (the delay is kept separate)."""
+        """(num, den) of the rational part G(s) D(s) R(s) [g S(s) L(s)] (the delays are kept separate;
+        ``sensor=False``: the device's factors only, as the filter carries them)."""
         n, d = np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
-        if self.drive_pole_hz is not None:  # np.convolve is np.polymul without its poly1d overhead
-            d = np.convolve(d, self.drive_tf()[1])
-        if sensor and self.highpass_hz is not None:
-            fn, fd = self.highpass_tf()
+        parts = [self.drive_tf()] + ([self.highpass_tf(), self.lowpass_tf()] if sensor else [])
+        for fn, fd in parts:  # np.convolve is np.polymul without its poly1d overhead
             n, d = np.convolve(n, fn), np.convolve(d, fd)
-        if sensor and self.lowpass_hz is not None:
-            fn, fd = self.lowpass_tf()
-            n, d = np.convolve(n, fn), np.convolve(d, fd)
+        if sensor:
+            n = n * (self.polarity * self.sensor_gain)
         return n, d

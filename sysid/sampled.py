@@ -32,6 +32,7 @@ __all__ = [
     "filter_response",
     "float32_deviation",
     "lfilter_float32",
+    "modified_z_from_poles",
     "ss_zoh_response",
     "tdf2_step",
     "tf_zoh_response",
@@ -51,9 +52,9 @@ CANCELLATION_METHODS = ("tustin", "zoh")
 
 
 def default_filter_method(chain: MeasurementChain) -> str:
-    """The filter method of a model that does not name one: "tustin" without delay and drive pole,
-    else "zoh" (a MODEL.json without ``reduced.filter_method``, or a model made by hand)."""
-    return "tustin" if chain.delay_s == 0 and chain.drive_pole_hz is None else "zoh"
+    """The filter method of a model made by hand: "tustin" when the filter carries no delay, drive
+    pole or roll-off, else "zoh"."""
+    return "zoh" if chain.has_drive_dynamics else "tustin"
 
 
 # A pole this close to the unit circle counts as on it: its time constant (> 1e9 samples) makes the
@@ -191,20 +192,11 @@ def zoh_response(num, den, f_hz, fs_hz: float, *, delay_s: float = 0.0, output_o
 
 
 def _modified_z_residues(num, den, f, T, d, phi) -> np.ndarray | None:
-    """The Notes' residue form of :func:`zoh_response`, or None for repeated poles or a pole at s = 0.
-
-    The fits evaluate it thousands of times: it needs one ``numpy.roots`` and no matrix exponential.
-    The feed-through D of a biproper G is split off first; the strictly proper rest has residues
-    r_i at its poles p_i."""
+    """The Notes' residue form of :func:`zoh_response` (:func:`modified_z_from_poles` with the poles of
+    ``den``), or None for repeated poles or a pole at s = 0."""
     num = np.trim_zeros(num, "f")
     if num.size == 0:
         return np.zeros(f.size, dtype=complex)
-    feed = 0.0
-    if num.size >= den.size:
-        feed = num[0] / den[0]
-        num = np.trim_zeros(np.polysub(num, feed * den), "f")
-        if num.size == 0:
-            num = np.zeros(1)
     poles = np.roots(den)
     scale = max(float(np.max(np.abs(poles))), 1.0) if poles.size else 1.0
     if poles.size == 0 or np.min(np.abs(poles)) < 1e-9 * scale:
@@ -213,13 +205,123 @@ def _modified_z_residues(num, den, f, T, d, phi) -> np.ndarray | None:
         gaps = np.where(np.eye(poles.size, dtype=bool), np.inf, np.abs(poles[:, None] - poles[None, :]))
         if np.min(gaps) < 1e-6 * scale:
             return None
-    r = np.polyval(num, poles) / np.polyval(np.polyder(den), poles)
-    g0 = np.polyval(num, 0.0) / np.polyval(den, 0.0)
+    return modified_z_from_poles(num[None, :], poles[None, :], np.array([den[0]]), f, 1.0 / T,
+                                 np.array([(d + phi) * T]))[0]
+
+
+def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, output_order: int = 0) -> np.ndarray:
+    """:func:`zoh_response` of many models at once, each given by its numerator and its poles.
+
+    The fits evaluate thousands of candidate models whose poles they know in closed form (a mode,
+    a drive pole, a sensor's Butterworth filters), so no ``numpy.roots`` is needed, and one call
+    evaluates a whole finite-difference Jacobian.
+
+    Parameters
+    ----------
+    num : (B, m + 1) float
+        Numerators in descending powers of s (m <= n).
+    poles : (B, n) complex
+        The distinct poles of each model (conjugate pairs complete), none at s = 0.
+    lead : (B,) float
+        The denominators' leading coefficients: den(s) = lead prod_i (s - p_i).
+    f_hz : (N,) float
+    fs_hz : float
+    delay_s : (B,) float
+        tau >= 0 of each model [s].
+    output_order : {0, 1, 2}
+        As :func:`zoh_response`: s^n times the model, the result divided by (j w)^n.
+
+    Returns
+    -------
+    (B, N) complex
+
+    Notes
+    -----
+    The residue form of :func:`zoh_response`'s Notes, with tau = (d + phi) T:
+
+        H(z) = z^-(d+1) [ D + G(0) + (1 - z^-1) sum_i (r_i / p_i) lam_i^(1-phi) / (1 - lam_i z^-1) ],
+
+    r_i = num(p_i) / (lead prod_{j != i} (p_i - p_j)) for the strictly proper part, D the
+    feed-through num_0 / lead of a biproper model, lam_i = e^{p_i T}. For phi = 0 it equals
+    z^-d times the plain ZOH response (sum_i r_i/p_i = -G(0)), so one formula serves every delay.
+    Two poles closer than 1e-7 of their size (a drive pole on a sensor's corner) would make the
+    residues cancel each other; the second is moved by 2e-6 of its size (with its conjugate),
+    which changes the response by about as much.
+    """
+    num = np.atleast_2d(np.asarray(num, dtype=float))
+    poles = np.array(np.atleast_2d(poles), dtype=complex)
+    lead = np.asarray(lead, dtype=float).reshape(-1)
+    f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+    T = 1.0 / fs_hz
+    if output_order:
+        num = np.concatenate([num, np.zeros((num.shape[0], output_order))], axis=1)
+    n = poles.shape[1]
+    if num.shape[1] > n + 1:
+        raise ParameterError(f"a numerator of degree {num.shape[1] - 1} over {n} poles is not proper")
+    _separate(poles)
+    feed = np.zeros(num.shape[0])
+    if num.shape[1] == n + 1:  # biproper: split off the feed-through
+        feed = num[:, 0] / lead
+        num = num[:, 1:] - feed[:, None] * lead[:, None] * _poly_from_roots(poles)[:, 1:]
+    gaps = poles[:, :, None] - poles[:, None, :]
+    gaps[:, np.arange(n), np.arange(n)] = 1.0
+    r = _polyval_rows(num, poles) / (lead[:, None] * np.prod(gaps, axis=2))
+    g0 = np.real(num[:, -1] / (lead * np.prod(-poles, axis=1))) if num.shape[1] else np.zeros(num.shape[0])
+    steps = np.asarray(delay_s, dtype=float).reshape(-1) * fs_hz
+    d = np.floor(steps + 1e-9)
+    phi = np.where(steps - d < 1e-9, 0.0, steps - d)
     lam = np.exp(poles * T)
-    zi = np.exp(-2j * np.pi * f * T)
-    c = (r / poles) * lam ** (1.0 - phi)
-    inner = (1.0 - zi) * np.sum(c[None, :] / (1.0 - lam[None, :] * zi[:, None]), axis=1)
-    return zi ** (d + 1) * (feed + np.real(g0) + inner)
+    c = (r / poles) * np.exp(poles * T * (1.0 - phi)[:, None])
+    wT = 2 * np.pi * f * T
+    zi = np.exp(-1j * wT)
+    terms = lam[:, :, None] * zi[None, None, :]  # (B, n, N), in place from here: the fits' hot path
+    np.subtract(1.0, terms, out=terms)
+    np.divide(c[:, :, None], terms, out=terms)
+    H = terms.sum(axis=1)
+    H *= (1.0 - zi)[None, :]
+    H += (feed + g0)[:, None]
+    whole, rows = np.unique(d, return_inverse=True)  # a Jacobian's rows share one or two delays
+    H *= np.exp(-1j * wT[None, :] * (whole + 1.0)[:, None])[rows.reshape(-1)]
+    if output_order:
+        H /= (1j * wT * fs_hz) ** output_order
+    return H
+
+
+def _separate(poles: np.ndarray) -> None:
+    """Move, in place, the later of two poles closer than 1e-7 of their size (and its conjugate) by 2e-6."""
+    n = poles.shape[1]
+    if n < 2:
+        return
+    size = np.maximum(np.abs(poles), 1e-300)
+    gaps = np.abs(poles[:, :, None] - poles[:, None, :]) / size[:, :, None]
+    gaps[:, np.arange(n), np.arange(n)] = np.inf
+    for b in np.flatnonzero(np.min(gaps.reshape(poles.shape[0], -1), axis=1) < 1e-7):
+        for _ in range(n):
+            g = np.abs(poles[b][:, None] - poles[b][None, :]) / np.abs(poles[b])[:, None]
+            np.fill_diagonal(g, np.inf)
+            i, j = np.unravel_index(np.argmin(g), g.shape)
+            if g[i, j] >= 1e-7:
+                break
+            k = max(i, j)
+            mates = np.flatnonzero(np.abs(poles[b] - np.conj(poles[b][k])) <= 1e-12 * np.abs(poles[b][k]))
+            poles[b, [k, *[m for m in mates if m != k]]] *= 1.0 + 2e-6
+
+
+def _poly_from_roots(poles: np.ndarray) -> np.ndarray:
+    """Coefficients (descending, leading 1) of prod_i (s - p_i) for each row, real."""
+    out = np.ones((poles.shape[0], 1), dtype=complex)
+    for i in range(poles.shape[1]):
+        out = np.concatenate([out, np.zeros((poles.shape[0], 1))], axis=1) \
+            - np.concatenate([np.zeros((poles.shape[0], 1)), out * poles[:, i:i + 1]], axis=1)
+    return out.real
+
+
+def _polyval_rows(coefficients: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """p_b(x_bj) for each row b of descending ``coefficients`` (B, m) at ``x`` (B, n) (Horner)."""
+    y = np.zeros(x.shape, dtype=complex)
+    for k in range(coefficients.shape[1]):
+        y = y * x + coefficients[:, k:k + 1]
+    return y
 
 
 def _modified_z_response(num, den, f, T, d, phi) -> np.ndarray:
@@ -244,7 +346,8 @@ def _modified_z_response(num, den, f, T, d, phi) -> np.ndarray:
     return zi ** (d + 1) * (inner + (C @ Bp)[0, 0] + D[0, 0])
 
 
-def zoh_filter(num, den, fs_hz: float, *, delay_s: float = 0.0, reduced: ReducedModel | None = None) -> DiscreteFilter:
+def zoh_filter(num, den, fs_hz: float, *, delay_s: float = 0.0, reduced: ReducedModel | None = None,
+               chain: MeasurementChain | None = None) -> DiscreteFilter:
     """The filter whose response is exactly :func:`zoh_response` (position output): (b, a) of the
     held input through e^{-s tau} G(s) sampled at kT - tau.
 
@@ -304,7 +407,7 @@ def zoh_filter(num, den, fs_hz: float, *, delay_s: float = 0.0, reduced: Reduced
         coeffs = coeffs[:n]
     b = np.concatenate([np.zeros(d + 1), coeffs])
     a = np.concatenate([a, np.zeros(b.size - a.size)])
-    return DiscreteFilter(b, a, fs_hz, method="zoh", reduced=reduced)
+    return DiscreteFilter(b, a, fs_hz, method="zoh", reduced=reduced, chain=chain)
 
 
 # ---------------------------------------------------------------------------------------- Tustin

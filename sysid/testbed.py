@@ -14,7 +14,8 @@ plays on :func:`sysid.simulated_rig.simulate_rig`:
   the drive clips the command at +-saturation; absent: only ``master.force_limit``).
 * ``sensor``: ``output_kind`` (``"position"``, ``"velocity"`` or ``"acceleration"`` of the motor,
   default position), ``latency_s`` (pure delay of the measurement, s, 0-1, any fraction of a
-  sample), ``gain`` (logged units per m, m/s or m/s^2, default 1), ``highpass_hz`` and
+  sample), ``gain`` (logged units per m, m/s or m/s^2, default 1; negative for a sensor or drive
+  wired the other way round), ``highpass_hz`` and
   ``highpass_order`` (AC coupling: s/(s + h) for order 1, a 2nd-order Butterworth for 2),
   ``lowpass_hz`` and ``lowpass_order`` (Butterworth roll-off, order 1-8, default 2), ``noise``
   (white noise on the logged output, rms in its units), ``resolution`` (its quantisation step;
@@ -49,6 +50,7 @@ __all__ = [
     "Testbed",
     "UserParams",
     "bundled_testbed",
+    "sensor_from_dict",
     "testbed_from_dict",
 ]
 
@@ -371,12 +373,19 @@ def _drive_from_dict(raw, source: str) -> DriveParams | None:
     return DriveParams(**{k: float(v) for k, v in values.items()})
 
 
+def sensor_from_dict(raw, source: str) -> SensorParams | None:
+    """A ``sensor`` section (the module docstring's keys), checked; None for null."""
+    return _sensor_from_dict(raw, source)
+
+
 def _sensor_from_dict(raw, source: str) -> SensorParams | None:
     values = _chain_values(raw, "sensor", source)
     if values is None:
         return None
-    _chain_check(values, "sensor", source, positive=("gain", "highpass_hz", "lowpass_hz"),
+    _chain_check(values, "sensor", source, positive=("highpass_hz", "lowpass_hz"),
                  non_negative=("latency_s", "noise", "resolution"))
+    if values.get("gain") == 0:  # negative: the sensor (or the drive) is wired the other way round
+        raise InputError(f"{source}: sensor.gain = 0 must not be zero")
     if values.get("latency_s", 0.0) > MAX_LATENCY_S:
         raise InputError(f"{source}: sensor.latency_s = {values['latency_s']!r} exceeds {MAX_LATENCY_S:g} s")
     for key, allowed in (("highpass_order", (1, 2)), ("lowpass_order", range(1, 9))):

@@ -25,7 +25,7 @@ from sysid.errors import InputError
 from sysid.identification.sampled_models import cancellation_filter
 from sysid.io.model_file import ModelFile
 from sysid.models import MeasurementChain, ReducedModel
-from sysid.sampled import DiscreteFilter, default_filter_method, tustin
+from sysid.sampled import DiscreteFilter, tustin
 
 __all__ = ["ExportPlan", "default_cancellation_filter", "discretize_reduced", "export_plan", "model_filter",
            "reduced_from_truth", "tustin_ba"]
@@ -108,11 +108,8 @@ def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = N
                          "refit with --model reduced or both")
     fs_hz = check_rate(fs_hz)
     fitted = model.reduced_chain
-    carried = MeasurementChain(delay_s=fitted.delay_s if include_delay else 0.0, drive_pole_hz=fitted.drive_pole_hz)
-    filt = cancellation_filter(model.reduced, fs_hz, chain=carried, prewarp_hz=prewarp_hz,
-                               method=model.reduced_filter_method or default_filter_method(fitted))
-    return DiscreteFilter(filt.b, filt.a, fs_hz, method=filt.method, prewarp_hz=filt.prewarp_hz, reduced=filt.reduced,
-                          chain=carried)
+    return cancellation_filter(model.reduced, fs_hz, chain=fitted, prewarp_hz=prewarp_hz, include_delay=include_delay,
+                               method=model.reduced_filter_method)
 
 
 @dataclass(frozen=True)
@@ -172,7 +169,7 @@ def default_cancellation_filter(testbed) -> tuple[tuple, str]:
     red = reduced_from_truth(testbed.master_model())
     chain = testbed.drive_chain()
     params = f"m={red.mass:.4g} kg, b={red.damping:.4g} N s/m, k={red.stiffness:.4g} N/m"
-    if chain.delay_s == 0 and chain.drive_pole_hz is None:
+    if not chain.has_drive_dynamics:
         desc = f"default (no --filter): Tustin of the testbed's true structural mode, {params}"
         return tustin_ba(red, testbed.loop.rate_hz), desc
     filt = cancellation_filter(red, testbed.loop.rate_hz, chain=chain)

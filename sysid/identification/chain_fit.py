@@ -1,29 +1,31 @@
 """A master model fitted together with the measurement chain a real rig's log adds to it.
 
-A rig's log does not see the device's Gf(s) alone. Between the logged force command and the logged
-output lie a latency, a drive that turns the command into force through a pole, and a sensor that
-may measure velocity or acceleration and be AC-coupled (:class:`sysid.models.MeasurementChain`).
-What the position-normalised ETFE measures is therefore
+A rig's log does not see the device's Gf(s) alone (:class:`sysid.models.MeasurementChain`). What the
+position-normalised ETFE measures is
 
-    M(f) = Z{ e^{-s tau} P(s) D(s) S(s) s^n } / (j w)^n,
+    M(f) = Z{ g e^{-s (tau + tau_s)} P(s) D(s) R(s) S(s) L(s) s^n } / (j w)^n,
 
 Z{.} the exact sampled response of the held command (the modified z-transform,
-:func:`sysid.sampled.zoh_response`), P the reduced 1/(m s^2 + b s + k) or the full two-mass model,
-D(s) = p/(s + p) the drive pole, S the sensor's high-pass (and low-pass), n = 0, 1, 2 for position, velocity or
-acceleration (the ETFE divides by (j w)^n). For band-limited data (``intersample="bl"``) the
-continuous e^{-s tau} P D S is used instead.
+:func:`sysid.sampled.modified_z_from_poles`), P the reduced model (Eq. 7, with or without its
+antiresonance factor) or the full two-mass model, D the drive's pole and R its roll-off, S and L the
+sensor's high-pass and low-pass, g the sensor's gain and polarity, n = 0, 1, 2 for position,
+velocity or acceleration. For band-limited data (``intersample="bl"``) the continuous response.
 
-Which factors a fit carries is its :class:`Structure`. The bare reduced structure (no delay, no
-pole) is compared in the form the cancellation runs as, the Tustin filter at the log's rate
-(paper Sec. 6; :func:`sysid.identification.sampled_models.cancellation_filter`): a reduced chain with
-a delay or a pole runs as the exact sampled chain, and its fit compares exactly that (for a
-position output without high-pass, to rounding, the response of the exported filter).
+Which factors a fit carries is its :class:`Structure`; what is known and held fixed (the log's
+sampling, the chain's polarity, the factors the user declared with ``teleid fit --sensor`` and
+``--delay-ms``) is its :class:`Context`. Every factor has its parameters, its bounds and its place
+in the chain in one table, :data:`FACTORS`. A fitted sensor filter stays outside the band it is
+fitted over (a high-pass corner below it, a low-pass corner above it): a sensor filter inside the
+band is not a sensor, it is the fit explaining the device away; an undeclared roll-off inside the
+band is the device's (R), which the filter then carries.
 
-The fit minimises chi^2 = sum_k |M_k - G_k|^2 / sigma_k^2 over the bins it is given, sigma_k the
-ETFE's own 1-sigma error (no model-error floor: chi_rms = sqrt(chi^2 / (N - P/2)) is then ~1 when
-the structure explains the data to their noise; every complex bin counts once and each of the P
-real parameters absorbs half a bin), by ``scipy.optimize.least_squares`` over bounded parameters,
-from starts made by :mod:`sysid.identification.delay_start`.
+The bare reduced structure (no factor, nothing declared) is compared in the form the cancellation
+runs as, the Tustin filter at the log's rate (paper Sec. 6); every other reduced structure runs
+as the exact sampled chain, and its fit compares exactly that.
+
+The fit minimises sum_k |w_k (M_k - G_k)|^2 over the bins it is given (w_k = 1/sigma_k, or the
+robust weights of :meth:`ChainData.weight`) by ``scipy.optimize.least_squares`` over bounded
+parameters, its Jacobian by forward differences evaluated in one batched call.
 """
 
 from __future__ import annotations
@@ -33,24 +35,27 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from sysid.errors import FitError
-from sysid.frequency_response import FrequencyResponse
+from sysid.frequency_response import FrequencyResponse, RecordSpectra
 from sysid.models import FullModel, MeasurementChain, ReducedModel
-from sysid.sampled import tustin_s, zoh_response
+from sysid.sampled import modified_z_from_poles, tustin_s
 
 __all__ = [
+    "FACTORS",
     "MAX_DELAY_S",
     "MAX_DELAY_SAMPLES",
     "OUTPUT_ORDER",
     "ChainData",
     "ChainFit",
+    "Context",
     "Structure",
+    "at_bound",
+    "bounds",
     "fit_structure",
+    "max_delay_s",
+    "responses",
 ]
 
 OUTPUT_ORDER = {"position": 0, "velocity": 1, "acceleration": 2}
-
-
-ROBUST_FALLBACK_CHI = 5.0  # fit_structure(robust_first=True): above this chi_rms the robust stage is kept
 
 
 SIGMA_FLOOR = 1e-9  # of |G|: a numerical floor only (noise-free data), far below any measured error
@@ -62,36 +67,47 @@ MAX_DELAY_S = 5e-3  # the delay searched: 0 .. 5 ms, and at most MAX_DELAY_SAMPL
 MAX_DELAY_SAMPLES = 200
 
 
-INACTIVE_POLE_FACTOR = 100.0  # a pole added to a fit starts this factor above the band (extended)
+ROBUST_FALLBACK_CHI = 5.0  # fit_structure(robust_first=True): above this chi_rms the robust stage is kept
 
 
-INACTIVE_LOWPASS_FACTOR = 10.0  # a sensor low-pass added to a fit starts this factor above the band
+LEAK_FACTOR = 10.0  # the antiresonance factor's leak lies this factor below the band
+
+
+# The chain's factors: name -> (parameters in theta, where it belongs). "device": the cancellation
+# filter carries it; "sensor": the identification's sensor, never in the filter; "model": the
+# filter's own class.
+FACTORS = {
+    "antiresonance": (("log antiresonance_hz", "log antiresonance_damping"), "model"),
+    "delay": (("delay_s",), "device"),
+    "pole": (("log drive_pole_hz",), "device"),
+    "rolloff": (("log drive_rolloff_hz", "log drive_rolloff_damping"), "device"),
+    "highpass": (("log highpass_hz",), "sensor"),
+    "lowpass": (("log lowpass_hz",), "sensor"),
+}
 
 
 @dataclass(frozen=True)
 class Structure:
-    """Which factors of the measured chain a fit carries.
+    """Which factors of the measured chain a fit carries (theta in the order of :data:`FACTORS`).
 
     Attributes
     ----------
     plant : {"reduced", "full"}
         1/(m s^2 + b s + k) with theta[:3] = log(1/m, f_r, zeta), or the six-parameter full model
         with theta[:6] = log(parameters).
-    delay : bool
-        A pure delay tau >= 0 [s] (theta entry in seconds, not logged).
-    pole : bool
-        A drive pole p [Hz] (theta entry log p).
-    highpass : {0, 1, 2}
-        The sensor's AC coupling: none, s/(s + h), or a 2nd-order Butterworth high-pass at h
-        (theta entry log h).
-    lowpass : {0, 1, 2}
-        The sensor's roll-off: none, 1/(1 + s/l), or a 2nd-order Butterworth low-pass at l (theta
-        entry log l, the last).
+    antiresonance : bool
+        The reduced model's antiresonance factor (:class:`sysid.models.ReducedModel`).
+    delay, pole, rolloff : bool
+        The device's delay, drive pole and second-order roll-off.
+    highpass, lowpass : {0, 1, 2}
+        The sensor's high-pass and low-pass, of order 1 or 2 (0: none).
     """
 
     plant: str = "reduced"
+    antiresonance: bool = False
     delay: bool = False
     pole: bool = False
+    rolloff: bool = False
     highpass: int = 0
     lowpass: int = 0
 
@@ -99,70 +115,112 @@ class Structure:
     def n_plant(self) -> int:
         return 3 if self.plant == "reduced" else 6
 
+    def factors(self) -> tuple[str, ...]:
+        """The factors present, in theta's order."""
+        return tuple(name for name in FACTORS if getattr(self, name))
+
+    def index(self) -> dict[str, int]:
+        """name -> the position of the factor's first parameter in theta."""
+        out, i = {}, self.n_plant
+        for name in self.factors():
+            out[name] = i
+            i += len(FACTORS[name][0])
+        return out
+
     @property
     def n_params(self) -> int:
-        return self.n_plant + int(self.delay) + int(self.pole) + int(self.highpass > 0) + int(self.lowpass > 0)
+        return self.n_plant + sum(len(FACTORS[name][0]) for name in self.factors())
 
     @property
     def bare(self) -> bool:
-        """No chain factor at all."""
-        return not (self.delay or self.pole or self.highpass or self.lowpass)
+        """No factor at all."""
+        return not self.factors()
 
     def label(self) -> str:
-        parts = [self.plant] + (["delay"] if self.delay else []) + (["pole"] if self.pole else [])
-        if self.highpass:
-            parts.append(f"highpass{self.highpass}")
-        if self.lowpass:
-            parts.append(f"lowpass{self.lowpass}")
+        parts = [self.plant]
+        for name in self.factors():
+            order = getattr(self, name)
+            parts.append(f"{name}{order}" if name in ("highpass", "lowpass") else name)
         return "+".join(parts)
 
-    def nests(self, bigger: Structure) -> bool:
-        """``self`` is ``bigger`` with some of its factors removed."""
-        if self.plant != bigger.plant or self.n_params >= bigger.n_params:
-            return False
-        if (self.delay and not bigger.delay) or (self.pole and not bigger.pole):
-            return False
-        if self.lowpass and self.lowpass != bigger.lowpass:
-            return False
-        return not self.highpass or self.highpass == bigger.highpass
+    def plus(self, name: str, order: int = 1) -> Structure:
+        """This structure with the factor ``name`` (of ``order`` for a sensor filter)."""
+        return replace(self, **{name: order if name in ("highpass", "lowpass") else True})
 
-    def split(self, theta) -> tuple[np.ndarray, float, float | None, float | None]:
-        """theta -> (plant part, tau [s], drive pole [Hz] or None, high-pass corner [Hz] or None)."""
-        theta = np.asarray(theta, dtype=float)
-        i = self.n_plant
-        tau, pole, hp = 0.0, None, None
-        if self.delay:
-            tau, i = float(theta[i]), i + 1
+    def plant_model(self, theta, context: Context | None = None) -> ReducedModel | FullModel:
+        p = np.asarray(theta, dtype=float)
+        if self.plant == "full":
+            return FullModel.from_vector(np.exp(p[:6]))
+        g, f_r, zeta = np.exp(p[:3])
+        zeros = {}
+        if self.antiresonance:
+            i = self.index()["antiresonance"]
+            leak = context.leak_hz if context is not None else None
+            zeros = {"antiresonance_hz": float(np.exp(p[i])), "antiresonance_damping": float(np.exp(p[i + 1])),
+                     "leak_hz": float(leak)}
+        return ReducedModel.from_resonance(1.0 / g, f_r, zeta, **zeros)
+
+    def chain(self, theta, context: Context) -> MeasurementChain:
+        """The :class:`MeasurementChain` of ``theta``: the fitted factors with the context's fixed ones."""
+        p, idx = np.asarray(theta, dtype=float), self.index()
+        fixed = context.sensor
+        chain = replace(fixed, delay_s=float(p[idx["delay"]]) if self.delay else context.delay_s,
+                        polarity=context.polarity)
         if self.pole:
-            pole, i = float(np.exp(theta[i])), i + 1
+            chain = replace(chain, drive_pole_hz=float(np.exp(p[idx["pole"]])))
+        if self.rolloff:
+            i = idx["rolloff"]
+            chain = replace(chain, drive_rolloff_hz=float(np.exp(p[i])), drive_rolloff_damping=float(np.exp(p[i + 1])))
         if self.highpass:
-            hp = float(np.exp(theta[i]))
-        return theta[: self.n_plant], tau, pole, hp
+            chain = replace(chain, highpass_hz=float(np.exp(p[idx["highpass"]])), highpass_order=self.highpass)
+        if self.lowpass:
+            chain = replace(chain, lowpass_hz=float(np.exp(p[idx["lowpass"]])), lowpass_order=self.lowpass)
+        return chain
 
-    def lowpass_hz(self, theta) -> float | None:
-        """The sensor low-pass corner [Hz] of theta (its last entry), None without a low-pass."""
-        return float(np.exp(np.asarray(theta, dtype=float)[-1])) if self.lowpass else None
+    def filter_method(self, context: Context) -> str:
+        """How a reduced model of this structure runs as the cancellation filter: "tustin" when it and
+        the context carry nothing (the model is then compared as its Tustin filter), else "zoh" (the
+        exact sampled chain, also when a delay is fitted at zero)."""
+        return "tustin" if self.bare and context.bare and self.plant == "reduced" else "zoh"
 
-    def plant_model(self, theta) -> ReducedModel | FullModel:
-        p = np.asarray(theta, dtype=float)[: self.n_plant]
-        if self.plant == "reduced":
-            g, f_r, zeta = np.exp(p)
-            return ReducedModel.from_resonance(1.0 / g, f_r, zeta)
-        return FullModel.from_vector(np.exp(p))
+
+@dataclass(frozen=True)
+class Context:
+    """What a fit holds fixed.
+
+    Attributes
+    ----------
+    fs_hz : float
+        The log's sample rate [Hz].
+    output_order : {0, 1, 2}
+        Position, velocity or acceleration output.
+    intersample : {"zoh", "bl"}
+    polarity : {1, -1}
+        The chain's sign (found from the data, or declared).
+    sensor : MeasurementChain
+        The sensor's declared factors: gain, latency, high-pass, low-pass (the device's fields unused).
+    delay_s : float
+        The device's delay when the structure does not fit one: 0, or the one ``--delay-ms`` fixes.
+    delay_known : bool
+        ``delay_s`` is known (declared): no structure fits a delay.
+    leak_hz : float or None
+        Where an antiresonance factor's leak lies (LEAK_FACTOR below the band).
+    """
+
+    fs_hz: float
+    output_order: int = 0
+    intersample: str = "zoh"
+    polarity: int = 1
+    sensor: MeasurementChain = field(default_factory=MeasurementChain)
+    delay_s: float = 0.0
+    delay_known: bool = False
+    leak_hz: float | None = None
 
     @property
-    def filter_method(self) -> str:
-        """How a reduced model of this structure runs as the cancellation filter: "tustin" when bare
-        (:func:`model_response` compares the Tustin filter with the data), else "zoh" (the exact
-        sampled chain, also when its delay is fitted at zero)."""
-        return "tustin" if self.bare else "zoh"
-
-    def chain(self, theta) -> MeasurementChain:
-        """The fitted :class:`MeasurementChain`."""
-        _, tau, pole, hp = self.split(theta)
-        return MeasurementChain(delay_s=float(tau), drive_pole_hz=pole, highpass_hz=hp,
-                                highpass_order=self.highpass or 1, lowpass_hz=self.lowpass_hz(theta),
-                                lowpass_order=self.lowpass or 2)
+    def bare(self) -> bool:
+        """Nothing declared that the Tustin form could not carry."""
+        s = self.sensor
+        return self.delay_s == 0 and s.sensor_latency_s == 0 and not s.has_sensor_dynamics
 
 
 @dataclass(frozen=True)
@@ -180,9 +238,10 @@ class ChainData:
         The smoothed ETFE (for start values and peak tests).
     coherence : (n,) float
         NaN where undefined.
-    fs_hz : float
-    output_order : {0, 1, 2}
-    intersample : {"zoh", "bl"}
+    band_hz : (lo, hi)
+        The band the bins were taken from (the sensor filters' bounds).
+    records : RecordSpectra or None
+        The records' own spectra on these bins (held-out prediction, :mod:`sysid.identification.heldout`).
     """
 
     f_hz: np.ndarray
@@ -190,34 +249,35 @@ class ChainData:
     sigma: np.ndarray
     smoothed: np.ndarray
     coherence: np.ndarray
-    fs_hz: float
-    output_order: int = 0
-    intersample: str = "zoh"
+    band_hz: tuple[float, float]
+    records: RecordSpectra | None = None
 
     @classmethod
-    def from_response(cls, fr: FrequencyResponse, mask: np.ndarray | None = None) -> ChainData:
+    def from_response(cls, fr: FrequencyResponse, mask: np.ndarray | None = None,
+                      band_hz: tuple[float, float] | None = None) -> ChainData:
         sel = np.ones(fr.f_hz.size, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         # A noise-free (simulated) ETFE has sigma = 0; SIGMA_FLOOR of |G| keeps the weights finite.
         sigma = np.maximum(fr.uncertainty[sel], SIGMA_FLOOR * np.abs(fr.response[sel]))
-        return cls(f_hz=fr.f_hz[sel], response=fr.raw_response[sel], sigma=sigma,
-                   smoothed=fr.response[sel], coherence=fr.coherence[sel], fs_hz=fr.sample_rate_hz,
-                   output_order=OUTPUT_ORDER[fr.output_kind], intersample=fr.intersample)
+        f = fr.f_hz[sel]
+        band = (float(f[0]), float(f[-1])) if band_hz is None else (float(band_hz[0]), float(band_hz[1]))
+        return cls(f_hz=f, response=fr.raw_response[sel], sigma=sigma, smoothed=fr.response[sel],
+                   coherence=fr.coherence[sel], band_hz=band,
+                   records=None if fr.records is None else fr.records.subset(sel))
 
     def subset(self, mask) -> ChainData:
         m = np.asarray(mask)
         return replace(self, f_hz=self.f_hz[m], response=self.response[m], sigma=self.sigma[m],
-                       smoothed=self.smoothed[m], coherence=self.coherence[m])
+                       smoothed=self.smoothed[m], coherence=self.coherence[m],
+                       records=None if self.records is None else self.records.subset(m))
 
     def thinned(self, max_bins: int) -> ChainData:
         """At most ``max_bins`` bins, picked log-spaced (for the structure search, not the final fit)."""
         if self.f_hz.size <= max_bins:
             return self
         pick = np.unique(np.searchsorted(self.f_hz, np.geomspace(self.f_hz[0], self.f_hz[-1], max_bins)))
-        return self.subset(np.clip(pick, 0, self.f_hz.size - 1))
-
-    @property
-    def band_hz(self) -> tuple[float, float]:
-        return float(self.f_hz[0]), float(self.f_hz[-1])
+        keep = np.zeros(self.f_hz.size, dtype=bool)
+        keep[np.clip(pick, 0, self.f_hz.size - 1)] = True
+        return self.subset(keep)
 
     def weight(self, kind: str) -> np.ndarray:
         """Per-bin weights of the residual: "sigma", 1/sigma_k; "robust", sqrt(w_k) /
@@ -231,23 +291,120 @@ class ChainData:
         return np.sqrt(log_weights(self.f_hz)) / np.sqrt(self.sigma**2 + floor**2)
 
 
-def model_response(structure: Structure, theta, data: ChainData, f_hz=None) -> np.ndarray:
-    """M(f) of the module docstring for ``structure`` at ``theta`` (default at the data's bins)."""
-    f = data.f_hz if f_hz is None else np.asarray(f_hz, dtype=float)
-    plant = structure.plant_model(theta)
-    if structure.plant == "reduced" and structure.bare:
-        assert isinstance(plant, ReducedModel)
-        # the Tustin filter the bare model runs as (continuous for band-limited data)
-        return plant.response(f) if data.intersample != "zoh" else plant.at(tustin_s(f, data.fs_hz))
-    _, tau, pole, hp = structure.split(theta)
-    chain = MeasurementChain(delay_s=max(tau, 0.0), drive_pole_hz=pole, highpass_hz=hp,
-                             highpass_order=structure.highpass or 1, lowpass_hz=structure.lowpass_hz(theta),
-                             lowpass_order=structure.lowpass or 2)
-    num, den = chain.apply(*plant.tf(), sensor=True)
-    if data.intersample != "zoh":
-        s = 2j * np.pi * f
-        return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * tau)
-    return zoh_response(num, den, f, data.fs_hz, delay_s=max(tau, 0.0), output_order=data.output_order)
+# ------------------------------------------------------------------------------------ responses
+
+
+def _pair(w: np.ndarray, zeta: np.ndarray) -> np.ndarray:
+    """The poles (B, 2) of s^2 + 2 zeta w s + w^2 (complex pair, or two real poles for zeta > 1)."""
+    root = np.sqrt(np.asarray(zeta * zeta - 1.0, dtype=complex))
+    return np.stack([w * (-zeta + root), w * (-zeta - root)], axis=1)
+
+
+def _polymul_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise products of polynomials (descending coefficients): (B, i) x (B, j) -> (B, i + j - 1)."""
+    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
+    for j in range(b.shape[1]):
+        out[:, j:j + a.shape[1]] += a * b[:, j:j + 1]
+    return out
+
+
+@dataclass
+class _Factored:
+    """A batch of rational functions num(s) / (lead prod (s - p)), with their delays."""
+
+    num: np.ndarray  # (B, m)
+    poles: list  # of (B, k) arrays
+    lead: np.ndarray  # (B,)
+    delay_s: np.ndarray  # (B,)
+
+    def times(self, num: np.ndarray, poles: np.ndarray | None = None) -> None:
+        self.num = _polymul_rows(self.num, num)
+        if poles is not None:
+            self.poles.append(poles)
+
+    def continuous(self, s: np.ndarray) -> np.ndarray:
+        P = np.concatenate(self.poles, axis=1)
+        num = np.zeros((self.num.shape[0], s.size), dtype=complex)
+        for k in range(self.num.shape[1]):
+            num = num * s[None, :] + self.num[:, k:k + 1]
+        den = self.lead[:, None] * np.prod(s[None, :, None] - P[:, None, :], axis=2)
+        return num / den * np.exp(-s[None, :] * self.delay_s[:, None])
+
+
+def _factored(structure: Structure, thetas: np.ndarray, context: Context) -> _Factored:
+    """The batch's models in factored form: plant, then each factor of :data:`FACTORS`, then the
+    context's declared sensor factors and gain."""
+    B = thetas.shape[0]
+    idx = structure.index()
+    if structure.plant == "reduced":
+        g, f_r, zeta = np.exp(thetas[:, 0]), np.exp(thetas[:, 1]), np.exp(thetas[:, 2])
+        out = _Factored(g[:, None], [_pair(2 * np.pi * f_r, zeta)], np.ones(B), np.zeros(B))
+    else:
+        mm, mh, km, bm, ku, bu = np.exp(thetas[:, :6]).T
+        den = np.stack([mm * mh, mm * (bm + bu) + mh * bm, mm * (km + ku) + mh * km + bm * bu,
+                        bm * ku + km * bu, km * ku], axis=1)
+        companion = np.zeros((B, 4, 4))
+        companion[:, 0, :] = -den[:, 1:] / den[:, :1]
+        companion[:, 1:, :3] = np.eye(3)
+        out = _Factored(np.stack([mh, bm + bu, km + ku], axis=1), [np.linalg.eigvals(companion)], den[:, 0],
+                        np.zeros(B))
+    if structure.antiresonance:
+        i = idx["antiresonance"]
+        wz, zz = 2 * np.pi * np.exp(thetas[:, i]), np.exp(thetas[:, i + 1])
+        wl = np.full(B, 2 * np.pi * context.leak_hz)
+        out.times(np.stack([np.ones(B), 2 * zz * wz, wz * wz], axis=1), _pair(wl, np.full(B, np.sqrt(0.5))))
+    out.delay_s = thetas[:, idx["delay"]].copy() if structure.delay else np.full(B, context.delay_s)
+    if structure.pole:
+        w = 2 * np.pi * np.exp(thetas[:, idx["pole"]])
+        out.times(w[:, None], -w[:, None] + 0j)
+    if structure.rolloff:
+        i = idx["rolloff"]
+        w, zeta = 2 * np.pi * np.exp(thetas[:, i]), np.exp(thetas[:, i + 1])
+        out.times((w * w)[:, None], _pair(w, zeta))
+    hp = (np.exp(thetas[:, idx["highpass"]]), structure.highpass) if structure.highpass else None
+    lp = (np.exp(thetas[:, idx["lowpass"]]), structure.lowpass) if structure.lowpass else None
+    s = context.sensor
+    if s.highpass_hz is not None:
+        hp = (np.full(B, s.highpass_hz), s.highpass_order)
+    if s.lowpass_hz is not None:
+        lp = (np.full(B, s.lowpass_hz), s.lowpass_order)
+    if hp is not None:
+        w, order = 2 * np.pi * hp[0], hp[1]
+        if order == 1:
+            out.times(np.stack([np.ones(B), np.zeros(B)], axis=1), -w[:, None] + 0j)
+        else:
+            out.times(np.stack([np.ones(B), np.zeros(B), np.zeros(B)], axis=1), _pair(w, np.full(B, np.sqrt(0.5))))
+    if lp is not None:
+        w, order = 2 * np.pi * lp[0], lp[1]
+        if order == 1:
+            out.times(w[:, None], -w[:, None] + 0j)
+        else:
+            out.times((w * w)[:, None], _pair(w, np.full(B, np.sqrt(0.5))))
+    out.num = out.num * (context.polarity * s.sensor_gain)
+    out.delay_s = out.delay_s + s.sensor_latency_s
+    return out
+
+
+def responses(structure: Structure, thetas, f_hz, context: Context) -> np.ndarray:
+    """M(f) of the module docstring for each row of ``thetas`` (B, P) at ``f_hz``: (B, N)."""
+    thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
+    f = np.asarray(f_hz, dtype=float)
+    if structure.filter_method(context) == "tustin" and context.intersample == "zoh":
+        # the Tustin filter the bare model runs as
+        s = tustin_s(f, context.fs_hz)
+        g, f_r, zeta = np.exp(thetas[:, 0]), np.exp(thetas[:, 1]), np.exp(thetas[:, 2])
+        w = 2 * np.pi * f_r
+        return context.polarity * context.sensor.sensor_gain * g[:, None] / (
+            s[None, :] ** 2 + (2 * zeta * w)[:, None] * s[None, :] + (w * w)[:, None])
+    fac = _factored(structure, thetas, context)
+    if context.intersample != "zoh":
+        return fac.continuous(2j * np.pi * f)
+    poles = np.concatenate(fac.poles, axis=1)
+    return modified_z_from_poles(fac.num, poles, fac.lead, f, context.fs_hz, np.maximum(fac.delay_s, 0.0),
+                                 output_order=context.output_order)
+
+
+# ------------------------------------------------------------------------------------ the fit
 
 
 @dataclass(frozen=True)
@@ -255,14 +412,14 @@ class ChainFit:
     """One structure fitted to one set of bins (:func:`fit_structure`).
 
     ``chi2`` is sum |M - G|^2 / sigma^2 with the ETFE's sigma; ``weights`` names the weights of the
-    solution ("sigma", or "robust": a 2 % floor and log-frequency weights, see
-    :func:`fit_structure`).
+    solution ("sigma", or "robust": a 2 % floor and log-frequency weights).
     """
 
     structure: Structure
     theta: np.ndarray
     chi2: float
     data: ChainData = field(repr=False)
+    context: Context = field(repr=False)
     nfev: int = 0
     weights: str = "sigma"
 
@@ -272,11 +429,12 @@ class ChainFit:
 
     @property
     def dof(self) -> float:
+        """Every complex bin counts once and each real parameter absorbs half a bin."""
         return max(self.n_bins - 0.5 * self.structure.n_params, 1.0)
 
     @property
     def chi_rms(self) -> float:
-        """sqrt(chi^2 / dof): ~1 when the model explains the data to the ETFE's noise."""
+        """sqrt(chi^2 / dof): ~1 when the model explains the data to the spread of the trials."""
         return float(np.sqrt(self.chi2 / self.dof))
 
     @property
@@ -286,7 +444,7 @@ class ChainFit:
         return float(np.sqrt(np.median(np.abs(self.normalised_residual()) ** 2) / np.log(2.0)))
 
     def response(self, f_hz=None) -> np.ndarray:
-        return model_response(self.structure, self.theta, self.data, f_hz)
+        return responses(self.structure, self.theta, self.data.f_hz if f_hz is None else f_hz, self.context)[0]
 
     def normalised_residual(self) -> np.ndarray:
         return (self.response() - self.data.response) / self.data.sigma
@@ -298,71 +456,96 @@ class ChainFit:
 
     @property
     def plant(self) -> ReducedModel | FullModel:
-        return self.structure.plant_model(self.theta)
+        return self.structure.plant_model(self.theta, self.context)
 
     @property
     def chain(self) -> MeasurementChain:
-        return self.structure.chain(self.theta)
+        return self.structure.chain(self.theta, self.context)
 
-    @property
-    def delay_s(self) -> float:
-        return self.structure.split(self.theta)[1]
+    def refit(self, data: ChainData, **options) -> ChainFit:
+        """This structure refitted on other bins, from this solution."""
+        return fit_structure(data, self.structure, self.context, [self.theta],
+                             **{"robust_first": self.weights == "robust", "max_starts": 1, **options})
 
 
-def bounds(structure: Structure, data: ChainData) -> tuple[np.ndarray, np.ndarray]:
-    """Box bounds of theta: the reduced mode between f_lo/20 and Nyquist, damping ratio 1e-3..5,
-    the delay 0 .. min(5 ms, 200 periods), a pole between f_lo/4 and the larger of 2 fs and
-    200 f_hi (a fast amplifier's pole lies above Nyquist), a high-pass corner between 0.05 Hz and
-    f_hi, a low-pass corner between f_hi/20 (a roll-off inside the band's top decades: the full
-    model's band reaches well above an anti-alias corner) and the larger of fs and
-    2 INACTIVE_LOWPASS_FACTOR f_hi (an analog roll-off may lie above Nyquist; its start,
-    INACTIVE_LOWPASS_FACTOR f_hi, stays inside)."""
+def bounds(structure: Structure, data: ChainData, context: Context) -> tuple[np.ndarray, np.ndarray]:
+    """Box bounds of theta, f_lo and f_hi the band's edges.
+
+    The reduced mode between f_lo/20 and Nyquist, damping ratio 1e-3..5; the antiresonance between
+    twice its leak and f_hi, damping ratio 1e-3..2; the delay 0 .. min(5 ms, 200 periods); a drive
+    pole or roll-off between f_lo/4 and the larger of 2 fs and 200 f_hi (a fast amplifier's pole
+    lies above Nyquist), the roll-off's damping ratio 0.2-0.95 (two distinct poles); the sensor's
+    high-pass corner between 0.01 Hz and f_lo and its low-pass corner between f_hi and the larger of
+    2 fs and 200 f_hi: outside the band.
+    """
     n = structure.n_params
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     f_lo, f_hi = data.band_hz
+    fast = np.log(max(2.0 * context.fs_hz, 200.0 * f_hi))
     if structure.plant == "reduced":
-        lb[1], ub[1] = np.log(f_lo / 20), np.log(0.5 * data.fs_hz)
+        lb[1], ub[1] = np.log(f_lo / 20), np.log(0.5 * context.fs_hz)
         lb[2], ub[2] = np.log(1e-3), np.log(5.0)
-    i = structure.n_plant
-    if structure.delay:
-        lb[i], ub[i] = 0.0, max_delay_s(data.fs_hz)
-        i += 1
-    if structure.pole:
-        lb[i], ub[i] = np.log(f_lo / 4), np.log(max(2.0 * data.fs_hz, 2 * INACTIVE_POLE_FACTOR * f_hi))
-        i += 1
-    if structure.highpass:
-        lb[i], ub[i] = np.log(0.05), np.log(f_hi)
-        i += 1
-    if structure.lowpass:
-        lb[i], ub[i] = np.log(f_hi / 20), np.log(max(data.fs_hz, 2 * INACTIVE_LOWPASS_FACTOR * f_hi))
+    for name, i in structure.index().items():
+        if name == "antiresonance":
+            lb[i:i + 2] = np.log(2 * context.leak_hz), np.log(1e-3)
+            ub[i:i + 2] = np.log(f_hi), np.log(2.0)
+        elif name == "delay":
+            lb[i], ub[i] = 0.0, max_delay_s(context.fs_hz)
+        elif name == "pole":
+            lb[i], ub[i] = np.log(f_lo / 4), fast
+        elif name == "rolloff":
+            lb[i:i + 2] = np.log(f_lo / 4), np.log(0.2)
+            ub[i:i + 2] = fast, np.log(0.95)
+        elif name == "highpass":
+            lb[i], ub[i] = np.log(0.01), np.log(f_lo)
+        elif name == "lowpass":
+            lb[i], ub[i] = np.log(f_hi), fast
     return lb, ub
+
+
+def at_bound(fit: ChainFit) -> dict[str, tuple[str, float]]:
+    """The parameters of ``fit`` at (within 1e-6 of) a bound: name -> ("lower" or "upper", the bound),
+    in the parameter's own units (Hz, s, or a damping ratio)."""
+    lb, ub = bounds(fit.structure, fit.data, fit.context)
+    names = list(PLANT_NAMES[fit.structure.plant]) + [n for f in fit.structure.factors() for n in FACTORS[f][0]]
+    out = {}
+    for k, name in enumerate(names):
+        for side, edge in (("lower", lb[k]), ("upper", ub[k])):
+            if np.isfinite(edge) and abs(fit.theta[k] - edge) <= 1e-6 * max(1.0, abs(edge)):
+                logged = name.startswith("log ")
+                out[name.removeprefix("log ")] = (side, float(np.exp(edge)) if logged else float(edge))
+    return out
+
+
+PLANT_NAMES = {"reduced": ("log inverse_mass", "log resonance_hz", "log damping_ratio"),
+               "full": tuple(f"log {n}" for n in ("motor_mass", "handle_mass", "transmission_stiffness",
+                                                  "transmission_damping", "user_stiffness", "user_damping"))}
 
 
 def max_delay_s(fs_hz: float) -> float:
     return float(min(MAX_DELAY_S, MAX_DELAY_SAMPLES / fs_hz))
 
 
-def fit_structure(data: ChainData, structure: Structure, starts, *, robust_first: bool = False,
-                  max_nfev: int = 300, max_starts: int = 4, good_enough: float | None = 1.2) -> ChainFit:
+def fit_structure(data: ChainData, structure: Structure, context: Context, starts, *, robust_first: bool = False,
+                  max_nfev: int = 200, max_starts: int = 3) -> ChainFit:
     """Weighted complex least squares of ``structure`` from the best of ``starts``.
 
     Parameters
     ----------
     data : ChainData
     structure : Structure
+    context : Context
     starts : sequence of array_like
         Start vectors theta; the first (e.g. a smaller nested fit, extended) is always polished,
-        then the others in the order of their initial cost, at most ``max_starts`` in all, and
-        none once the weighted rms residual of the best is below ``good_enough`` (1.2: within the
-        noise; a laxer 3 stopped at a delay that had taken up a drive pole's lag, chi 2.7, where
-        the next start found the pole, chi 1.0).
+        then the others in the order of their initial cost, at most ``max_starts`` in all.
     robust_first : bool
         Solve first with a 2 % floor on sigma and log-frequency weights, then polish with pure
         sigma from there: on low-SNR two-mass data a pure-sigma fit from the feature start can
         trade the noisy structural band for the precise low-frequency bins. The polished solution
-        is kept when its chi_rms is at most ROBUST_FALLBACK_CHI, else the robust one.
+        is kept when its chi_rms is at most ROBUST_FALLBACK_CHI, else the robust one (the misfit,
+        not the noise, then decides, and the robust weights treat every decade alike).
     max_nfev : int
-        Evaluations for the first start (a third, at least 50, for the others).
+        Evaluations for the first start (a third, at least 40, for the others).
 
     Returns
     -------
@@ -375,98 +558,74 @@ def fit_structure(data: ChainData, structure: Structure, starts, *, robust_first
     """
     from scipy.optimize import least_squares
 
-    lb, ub = bounds(structure, data)
+    lb, ub = bounds(structure, data, context)
     inner = np.where(np.isfinite(ub - lb), 1e-9 * (ub - lb), 0.0)  # strictly inside, as TRF wants
     starts = [np.clip(np.asarray(t, dtype=float), lb + inner, ub - inner) for t in starts]
     if not starts:
         raise FitError(f"no start values for the {structure.label()} fit")
-
-    def residual_fn(weight):
-        def resid(theta):
-            r = (model_response(structure, theta, data) - data.response) * weight
-            return np.concatenate([r.real, r.imag])
-        return resid
-
     pure = data.weight("sigma")
-    first = residual_fn(data.weight("robust") if robust_first else pure)
+    first = _Residual(structure, data, context, data.weight("robust") if robust_first else pure)
     with np.errstate(all="ignore"):
         if len(starts) > max_starts:
-            c0 = [float(np.sum(first(t) ** 2)) for t in starts]
+            c0 = first.costs(np.array(starts))
             order = [0] + [i for i in np.argsort(c0) if i != 0]
             starts = [starts[i] for i in order[:max_starts]]
         best = None
         for k, theta0 in enumerate(starts):
-            if best is not None and good_enough is not None:
-                if 2 * best.cost / max(2 * data.f_hz.size - structure.n_params, 1) <= good_enough**2:
-                    break
-            try:
-                sol = least_squares(first, theta0, bounds=(lb, ub), x_scale="jac", xtol=1e-10, ftol=1e-10,
-                                    max_nfev=max_nfev if k == 0 else max(max_nfev // 3, 50))
-            except (ValueError, np.linalg.LinAlgError):
-                continue
-            if np.isfinite(sol.cost) and (best is None or sol.cost < best.cost):
+            sol = _solve(first, theta0, (lb, ub), max_nfev if k == 0 else max(max_nfev // 3, 40))
+            if sol is not None and (best is None or sol.cost < best.cost):
                 best = sol
-    if best is None:
-        raise FitError(f"the {structure.label()} fit did not converge from any starting point")
-    weights = "robust" if robust_first else "sigma"
-    if robust_first:
-        with np.errstate(all="ignore"):
-            try:
-                polished = least_squares(residual_fn(pure), best.x, bounds=(lb, ub), x_scale="jac", xtol=1e-10,
-                                         ftol=1e-10, max_nfev=max_nfev)
-            except (ValueError, np.linalg.LinAlgError):
-                polished = None
-        # The pure-sigma solution is the efficient one when the structure explains the data. When it
-        # still misses them by far more than their noise (friction, backlash), the misfit and not the
-        # noise decides, and the robust stage, which weighs the relative error evenly per decade, is
-        # the better estimate (random devices with friction and backlash: worst mode error 2.1 %
-        # robust, 3.6 % pure sigma).
-        if polished is not None and np.isfinite(polished.cost):
+        if best is None:
+            raise FitError(f"the {structure.label()} fit did not converge from any starting point")
+        weights = "robust" if robust_first else "sigma"
+        if robust_first:
+            polished = _solve(_Residual(structure, data, context, pure), best.x, (lb, ub), max_nfev)
             dof = max(data.f_hz.size - 0.5 * structure.n_params, 1.0)
-            if 2 * polished.cost / dof <= ROBUST_FALLBACK_CHI**2:
+            if polished is not None and 2 * polished.cost / dof <= ROBUST_FALLBACK_CHI**2:
                 best, weights = polished, "sigma"
     theta = best.x
-    chi2 = float(np.sum(np.abs((model_response(structure, theta, data) - data.response) / data.sigma) ** 2))
-    return ChainFit(structure=structure, theta=theta, chi2=chi2, data=data, nfev=int(best.nfev), weights=weights)
+    chi2 = float(np.sum(np.abs((responses(structure, theta, data.f_hz, context)[0] - data.response) / data.sigma) ** 2))
+    return ChainFit(structure=structure, theta=theta, chi2=chi2, data=data, context=context, nfev=int(best.nfev),
+                    weights=weights)
 
 
-def extended(fit: ChainFit, structure: Structure, *, pole_hz: float | None = None,
-             lowpass_hz: float | None = None) -> np.ndarray:
-    """A start for a larger nested ``structure`` from a smaller fit, its new factors nearly
-    inactive: a pole p a hundred times above the band with the delay shortened by its
-    low-frequency lag 1/(2 pi p) (a pole's phase is -w/p + O(w^3) and its magnitude
-    1 - (w/p)^2/2, so the start's response is the fit's to 5e-5; a pole ten times above the band
-    droops 0.5 % at its top, many sigma on precise data, and led the solver into a shorter
-    delay's local minimum), a high-pass ten times below the band. ``pole_hz`` starts a new pole
-    there instead (the delay shortened by its lag likewise). A new sensor low-pass starts at
-    ``lowpass_hz`` (default INACTIVE_LOWPASS_FACTOR f_hi) with the delay shortened by its
-    low-frequency lag, 1/(2 pi l) for order 1 and sqrt(2)/(2 pi l) for the Butterworth (whose
-    magnitude then droops (f/l)^4/2, 5e-5 at the band's top at 10 f_hi; its phase error is
-    O((f/l)^3), 5e-4 rad there)."""
-    plant, tau, pole, hp = fit.structure.split(fit.theta)
-    lp = fit.structure.lowpass_hz(fit.theta)
-    f_lo, f_hi = fit.data.band_hz
-    theta = list(plant)
-    new_pole = structure.pole and pole is None
-    p0 = pole if pole is not None else (pole_hz if pole_hz is not None else INACTIVE_POLE_FACTOR * f_hi)
-    new_lowpass = structure.lowpass and lp is None
-    l0 = lp if lp is not None else (lowpass_hz if lowpass_hz is not None else INACTIVE_LOWPASS_FACTOR * f_hi)
-    if structure.delay:
-        lag = 1.0 / (2 * np.pi * p0) if new_pole else 0.0
-        if new_lowpass:
-            lag += (np.sqrt(2.0) if structure.lowpass == 2 else 1.0) / (2 * np.pi * l0)
-        theta.append(max(tau - lag, 0.0))
-    if structure.pole:
-        theta.append(np.log(p0))
-    if structure.highpass:
-        theta.append(np.log(hp if hp is not None else f_lo / 10))
-    if structure.lowpass:
-        theta.append(np.log(l0))
-    return np.array(theta, dtype=float)
+class _Residual:
+    """The weighted residual (real and imaginary parts stacked) and its forward-difference Jacobian,
+    both from one batched evaluation of :func:`responses`."""
+
+    def __init__(self, structure: Structure, data: ChainData, context: Context, weight: np.ndarray):
+        self.structure, self.data, self.context, self.weight = structure, data, context, weight
+        self._cache: tuple[bytes, np.ndarray] | None = None
+
+    def complex(self, thetas: np.ndarray) -> np.ndarray:
+        M = responses(self.structure, thetas, self.data.f_hz, self.context)
+        return (M - self.data.response[None, :]) * self.weight[None, :]
+
+    def costs(self, thetas: np.ndarray) -> np.ndarray:
+        return np.sum(np.abs(self.complex(thetas)) ** 2, axis=1)
+
+    def __call__(self, theta: np.ndarray) -> np.ndarray:
+        r = self.complex(theta[None, :])[0]
+        return np.concatenate([r.real, r.imag])
+
+    def jacobian(self, theta: np.ndarray) -> np.ndarray:
+        step = np.where(np.arange(theta.size) == self._delay_index(), 1e-3 / self.context.fs_hz,
+                        1e-7 * np.maximum(1.0, np.abs(theta)))
+        rows = np.vstack([theta, theta + np.diag(step)])
+        r = self.complex(rows)
+        d = (r[1:] - r[0][None, :]) / step[:, None]
+        return np.concatenate([d.real, d.imag], axis=1).T
+
+    def _delay_index(self) -> int:
+        return self.structure.index().get("delay", -1)
 
 
-def f_statistic(small: ChainFit, big: ChainFit) -> float:
-    """F of a nested pair: ((chi2_small - chi2_big) / (dp / 2)) / (chi2_big / dof_big), dp the extra
-    real parameters (half a complex bin each, as in :attr:`ChainFit.dof`)."""
-    dp = max(big.structure.n_params - small.structure.n_params, 1)
-    return float(((small.chi2 - big.chi2) / (0.5 * dp)) / max(big.chi2 / big.dof, 1e-300))
+def _solve(residual: _Residual, theta0: np.ndarray, bounds_: tuple[np.ndarray, np.ndarray], max_nfev: int):
+    from scipy.optimize import least_squares
+
+    try:
+        sol = least_squares(residual, theta0, jac=residual.jacobian, bounds=bounds_, x_scale="jac", xtol=1e-10,
+                            ftol=1e-10, max_nfev=max_nfev)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    return sol if np.isfinite(sol.cost) else None

@@ -1,24 +1,30 @@
-"""Start values for a reduced chain fit: a grid over the delay, the denominator solved linearly at each.
+"""Start values for a reduced chain fit, and the chain's polarity: a grid over the delay, the
+denominator solved linearly at each.
 
 A delay's phase -w tau wraps many times over a band (1.2 ms at 1 kHz is 7.5 turns), so a local
 solver started at tau = 0 finds the nearest wrap, not the delay. Here tau runs over a grid
 0 .. tau_max with a step of ``COARSE_PHASE_RAD`` of phase at the band's top frequency; at each tau
-the ETFE with the delay and the zero-order hold's half sample removed,
-Y = G e^{s (tau + T/2)} (the assumed high-pass and low-pass corners divided out), is fitted by
-1/D(s), D a quadratic (or a cubic: the mode times the drive pole) solved *linearly* from the
-equation error |w (1 - Y D)| (Levy), re-weighted twice by 1/|D_prev| (Sanathanan-Koerner),
-w = |Y|/sigma. Each tau is scored by the output error of e^{-s tau}/D against Y, the best three
-coarse minima are refined tenfold, and the best minima become starts (a cubic is factored into
-its real pole and its mode).
+the ETFE with the delay, the zero-order hold's half sample and every factor assumed known divided
+out (the declared sensor and gain, the corners assumed for a high-pass, low-pass or roll-off),
+Y = G e^{s (tau + T/2)} / F(s), is fitted by 1/D(s), D a quadratic (or a cubic: the mode times the
+drive pole) solved *linearly* from the equation error |w (1 - Y D)| (Levy), re-weighted twice by
+1/|D_prev| (Sanathanan-Koerner), w = |Y|/sigma. Each tau is scored by the output error of
+e^{-s tau}/D against Y, the best three coarse minima are refined tenfold, and the best minima become
+starts (a cubic is factored into its real pole and its mode).
+
+The linear solve leaves D's sign free, so a rig whose drive or sensor is wired the other way round
+comes out with a negative mass: :func:`polarity` reads the chain's sign from there.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from sysid.identification.chain_fit import INACTIVE_LOWPASS_FACTOR, ChainData, Structure, max_delay_s
+from sysid.identification.chain_fit import ChainData, Context, Structure, max_delay_s
 
-__all__ = ["COARSE_PHASE_RAD", "GRID_MAX_BINS", "reduced_starts"]
+__all__ = ["COARSE_PHASE_RAD", "GRID_MAX_BINS", "polarity", "reduced_starts"]
 
 COARSE_PHASE_RAD = 0.25  # grid step: this much phase at the band's top frequency
 
@@ -26,26 +32,44 @@ COARSE_PHASE_RAD = 0.25  # grid step: this much phase at the band's top frequenc
 GRID_MAX_BINS = 200  # the grid's fits use at most this many log-spaced bins
 
 
-def reduced_starts(data: ChainData, structure: Structure, *, highpass_hz: float | None = None,
-                   lowpass_hz: float | None = None, n_keep: int = 3) -> list[np.ndarray]:
+def polarity(data: ChainData, context: Context) -> int:
+    """The sign of the chain: the sign of the mass line 1/(m s^2) of the best delay-grid fit of a
+    mode with the context's declared factors (module docstring)."""
+    _, scored = _grid(data, Structure(delay=True), replace(context, polarity=1), {})
+    best = min(scored.values(), key=lambda v: v[0])
+    return -1 if best[1][2] < 0 else 1
+
+
+def reduced_starts(data: ChainData, structure: Structure, context: Context, *, assumed: dict | None = None,
+                   n_keep: int = 3) -> list[np.ndarray]:
     """Up to ``n_keep`` start vectors theta for a reduced ``structure`` (module docstring), best first.
 
-    ``highpass_hz`` is the corner assumed for a structure with a high-pass (divided out of the data
-    before the linear fits), ``lowpass_hz`` likewise the corner assumed for a structure with a sensor
-    low-pass (default: ten times the band's top); the structure without delay gets one start, at tau = 0.
+    ``assumed`` gives start values [Hz] for the factors the linear fit cannot represent:
+    "highpass", "lowpass" and "rolloff" corners (their responses divided out of the data first),
+    "antiresonance" (a zero pair at that frequency, damping 0.05). Unnamed ones start a decade
+    outside the band (sensor filters) or at twice its top (the roll-off), where they are nearly
+    inactive. The structure without delay gets one start, at tau = 0.
     """
+    assumed = _assumed(data, structure, context, assumed or {})
+    taus, scored = _grid(data, structure, context, assumed)
+    costs = np.array([scored[t][0] for t in taus])
+    return [_theta(scored[taus[i]][1], float(taus[i]), structure, data, context, assumed)
+            for i in _minima(costs)[:n_keep]]
+
+
+def _assumed(data: ChainData, structure: Structure, context: Context, given: dict) -> dict:
+    f_lo, f_hi = data.band_hz
+    out = {"highpass": f_lo / 10, "lowpass": 10 * f_hi, "rolloff": 2 * f_hi, "antiresonance": f_lo,
+           **{k: v for k, v in given.items() if v is not None}}
+    return out
+
+
+def _grid(data: ChainData, structure: Structure, context: Context, assumed: dict):
     d = data.thinned(GRID_MAX_BINS)
     f, G, sigma = d.f_hz, d.response, d.sigma
     s = 2j * np.pi * f
-    half = 0.5 / d.fs_hz if d.intersample == "zoh" else 0.0
-    Y0 = G * np.exp(s * half)
-    if structure.highpass and highpass_hz is not None:
-        h = 2 * np.pi * highpass_hz
-        Y0 = Y0 / (s / (s + h) if structure.highpass == 1 else s * s / (s * s + np.sqrt(2.0) * h * s + h * h))
-    if structure.lowpass:
-        lowpass_hz = lowpass_hz if lowpass_hz is not None else INACTIVE_LOWPASS_FACTOR * d.band_hz[1]
-        w = 2 * np.pi * lowpass_hz
-        Y0 = Y0 * ((1 + s / w) if structure.lowpass == 1 else (1 + np.sqrt(2.0) * s / w + (s / w) ** 2))
+    half = 0.5 / context.fs_hz if context.intersample == "zoh" else 0.0
+    Y0 = G * np.exp(s * (half + context.sensor.sensor_latency_s)) / _known(s, structure, context, assumed)
     weight = np.abs(Y0) / sigma
     degree = 3 if structure.pole else 2
     scored: dict[float, tuple[float, np.ndarray]] = {}
@@ -61,17 +85,37 @@ def reduced_starts(data: ChainData, structure: Structure, *, highpass_hz: float 
 
     if structure.delay:
         step = COARSE_PHASE_RAD / (2 * np.pi * f[-1])
-        taus = np.arange(0.0, max_delay_s(d.fs_hz) + step, step)
+        taus = np.arange(0.0, max_delay_s(context.fs_hz) + step, step)
         costs = np.array([score(float(t)) for t in taus])
         for i in _minima(costs)[:3]:
             for t in np.linspace(max(taus[i] - step, 0.0), taus[i] + step, 21):
                 score(float(t))
     else:
-        score(0.0)
-    taus = np.array(sorted(scored))
-    costs = np.array([scored[t][0] for t in taus])
-    return [_theta(scored[taus[i]][1], float(taus[i]), structure, d, highpass_hz, lowpass_hz)
-            for i in _minima(costs)[:n_keep]]
+        score(context.delay_s)
+    return np.array(sorted(scored)), scored
+
+
+def _known(s: np.ndarray, structure: Structure, context: Context, assumed: dict) -> np.ndarray:
+    """The response of every factor the linear fit does not solve for, at s (module docstring)."""
+    c = context.sensor
+    out = np.full(s.size, complex(context.polarity * c.sensor_gain))
+    hp = (c.highpass_hz, c.highpass_order) if c.highpass_hz is not None else (
+        (assumed["highpass"], structure.highpass) if structure.highpass else None)
+    lp = (c.lowpass_hz, c.lowpass_order) if c.lowpass_hz is not None else (
+        (assumed["lowpass"], structure.lowpass) if structure.lowpass else None)
+    if hp is not None:
+        h = 2 * np.pi * hp[0]
+        out = out * (s / (s + h) if hp[1] == 1 else s * s / (s * s + np.sqrt(2.0) * h * s + h * h))
+    if lp is not None:
+        w = 2 * np.pi * lp[0]
+        out = out / ((1 + s / w) if lp[1] == 1 else (1 + np.sqrt(2.0) * s / w + (s / w) ** 2))
+    if structure.rolloff:
+        w = 2 * np.pi * assumed["rolloff"]
+        out = out / (1 + np.sqrt(2.0) * s / w + (s / w) ** 2)
+    if structure.antiresonance:
+        wz, wl = 2 * np.pi * assumed["antiresonance"], 2 * np.pi * context.leak_hz
+        out = out * (s * s + 0.1 * wz * s + wz * wz) / (s * s + np.sqrt(2.0) * wl * s + wl * wl)
+    return out
 
 
 def _minima(costs: np.ndarray) -> list[int]:
@@ -100,9 +144,10 @@ def _levy_denominator(f, Y, weight, degree: int, *, sk_iterations: int = 2) -> n
     return a / w0 ** np.arange(degree + 1)
 
 
-def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, highpass_hz: float | None,
-           lowpass_hz: float | None = None) -> np.ndarray:
-    """theta of a reduced ``structure`` from D(s) = sum a_j s^j (ascending) and the delay."""
+def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, context: Context,
+           assumed: dict) -> np.ndarray:
+    """theta of a reduced ``structure`` from D(s) = sum a_j s^j (ascending) and the delay; the sign
+    of D is the polarity's, already divided out when the context's polarity is right."""
     f_lo, f_hi = data.band_hz
     if structure.pole:
         roots = np.roots(a[::-1])
@@ -120,17 +165,24 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, hig
     else:
         k, b, m = a[0], a[1], a[2]
         pole_hz = None
-    m = abs(m) if m != 0 else 1e-9
+    if m < 0:  # the polarity's sign (the context's is wrong): the mode's magnitude is what starts
+        m, b, k = -m, -b, -k
+    m = m if m != 0 else 1e-9
     if k <= 0:
         k = m * (2 * np.pi * np.sqrt(f_lo * f_hi)) ** 2
     zeta = float(np.clip(b / (2 * np.sqrt(k * m)), 2e-3, 3.0)) if b > 0 else 0.05
     theta = [np.log(1.0 / m), np.log(np.sqrt(k / m) / (2 * np.pi)), np.log(zeta)]
-    if structure.delay:
-        theta.append(max(tau, 0.0))
-    if pole_hz is not None:
-        theta.append(np.log(pole_hz))
-    if structure.highpass:
-        theta.append(np.log(highpass_hz if highpass_hz is not None else f_lo / 4))
-    if structure.lowpass:
-        theta.append(np.log(lowpass_hz if lowpass_hz is not None else INACTIVE_LOWPASS_FACTOR * f_hi))
+    for name in structure.factors():
+        if name == "antiresonance":
+            theta += [np.log(assumed["antiresonance"]), np.log(0.05)]
+        elif name == "delay":
+            theta.append(max(tau, 0.0))
+        elif name == "pole":
+            theta.append(np.log(pole_hz))
+        elif name == "rolloff":
+            theta += [np.log(assumed["rolloff"]), np.log(np.sqrt(0.5))]
+        elif name == "highpass":
+            theta.append(np.log(min(assumed["highpass"], f_lo)))
+        elif name == "lowpass":
+            theta.append(np.log(max(assumed["lowpass"], f_hi)))
     return np.array(theta, dtype=float)

@@ -38,6 +38,7 @@ from sysid.frequency_response import (
     INTERSAMPLE,
     LEAKAGE_METHODS,
     FrequencyResponse,
+    RecordSpectra,
 )
 from sysid.identification.leakage import (
     LRM_HALF_WIDTH,
@@ -458,12 +459,15 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         mag = np.abs(h1)
         phase = np.unwrap(np.angle(h1))
     order = {"position": 0, "velocity": 1, "acceleration": 2}[plan.output_kind]
+    sxu, sxx = Xk * Uk.conj(), np.abs(Xk) ** 2
     if order:
         jw = (2j * np.pi * f_hz) ** order
         raw = raw / jw
         mag = mag / np.abs(jw)
         phase = phase - order * np.pi / 2
         uncertainty = uncertainty / np.abs(jw)
+        sxu, sxx = sxu / jw, sxx / np.abs(jw) ** 2
+    records = RecordSpectra(sxu=sxu, suu=np.abs(Uk) ** 2, sxx=sxx, counts=np.ones(f_hz.size, dtype=int))
     return FrequencyResponse(
         f_hz=f_hz,
         response=mag * np.exp(1j * phase),
@@ -484,6 +488,7 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         output_kind=plan.output_kind,
         record_samples=blocks.record_samples,
         intersample=plan.intersample,
+        records=records,
     )
 
 
@@ -549,7 +554,8 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
     Per group g of n_g bins: f, raw_response, magnitude, phase, coherence and input power are the
     means over the group; the response is magnitude exp(j phase); the uncertainty is that of a
     mean of independent bins, sigma_g = sqrt(sum sigma_k^2) / n_g (output noise is independent
-    from bin to bin). Averaging a response over a relative width r biases it by about
+    from bin to bin); the records' spectra (:class:`sysid.frequency_response.RecordSpectra`) are
+    summed over the group. Averaging a response over a relative width r biases it by about
     (r / zeta)^2 / 24 of its value at a mode of damping ratio zeta (the curvature of a Lorentzian):
     with 2000 groups over 0.1-200 Hz, r = 0.38 %, i.e. 0.07 % at the default testbed's 72 Hz mode
     (zeta 0.03), far below the 1 % the fits must meet.
@@ -568,6 +574,12 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
         return np.add.reduceat(v, starts) / counts
 
     mag, phase = mean(fr.magnitude), mean(fr.phase)
+    records = fr.records
+    if records is not None:
+        def total(v):
+            return np.add.reduceat(v, starts, axis=-1)
+
+        records = RecordSpectra(total(records.sxu), total(records.suu), total(records.sxx), total(records.counts))
     return replace(
         fr,
         f_hz=mean(f),
@@ -578,6 +590,7 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
         coherence=mean(fr.coherence),
         raw_response=mean(fr.raw_response),
         input_power=mean(fr.input_power),
+        records=records,
     )
 
 

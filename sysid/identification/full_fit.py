@@ -1,47 +1,34 @@
 """Fit of the full master model to an ETFE (paper Sec. 5, Fig. 7a), with the rig's measurement chain.
 
-The reduced cancellation model (Fig. 7b, Eq. 7) is fitted in :mod:`sysid.identification.reduced_fit`;
-both take their bins from :mod:`sysid.identification.bins` and the chain's structures from
-:mod:`sysid.identification.chain_fit`.
+What differs from the reduced model (:mod:`sysid.identification.reduced_fit`) is said here; the
+search for the chain's factors, its choice rule and the held-out figures are the shared ones
+(:mod:`sysid.identification.structure_search`, :mod:`sysid.identification.heldout`).
 
 Sampling convention. The log records position[k] = xm(kT) before force[k] acts and the force is
 held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discretisation of its
-transfer function (with the chain: e^{-s tau} Gf D S sampled by the modified z-transform,
-:func:`sysid.sampled.zoh_response`), not Gf(jw). Near 200 Hz at 5 kHz the two differ by about half
-a sample of delay (7 deg), as much phase as the structural mode's damping gives it. The parameters
-stay the continuous, physical ones; for band-limited data (``intersample == "bl"``) the
-continuous response. The fit uses the unsmoothed trial mean ``raw_response``.
+transfer function through the chain (:mod:`sysid.identification.chain_fit`), not Gf(jw). The
+parameters stay the continuous, physical ones; for band-limited data the continuous response.
 
-Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, and the chain's
-factors (:class:`sysid.identification.chain_fit.Structure`), fitted by complex least squares over
-the usable bins (:func:`sysid.identification.bins.usable_bins`) in two stages: first with a 2 %
+Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, over every usable
+bin (:func:`sysid.identification.bins.usable_bins`; ``band``), each fit solved first with a 2 %
 floor on the ETFE's sigma and log-frequency weights (robust against a noisy structural band being
-traded for precise low-frequency bins), then with the ETFE's sigma alone, from there (so that
-chi_rms measures the misfit against the noise). The start comes from features that cannot be
-mistaken: the high-frequency asymptote 1/(mm w^2), the structural peak and the antiresonance of
-|G| w^2, and the low-frequency compliance 1/ku, which fix mm, km, mh, ku through the exact
-relations of the 4th-order model
+traded for precise low-frequency bins), then with the ETFE's sigma alone. The search runs on at
+most 400 log-spaced bins, the chosen structure is then refitted on all of them. Its starts come from
+features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2), the structural peak and
+the antiresonance of |G| w^2, and the low-frequency compliance 1/ku, which fix mm, km, mh, ku
+through the exact relations of the 4th-order model
 
     wa^2 = (km + ku)/mh,   w1^2 w2^2 = km ku/(mm mh),   w1^2 + w2^2 = wa^2 + km/mm,
 
-and a few damping ratios are tried from there; the delay starts from the grid of
-:mod:`sysid.identification.delay_start` on the structural band. The structures are tried in the
-order bare, + delay, + drive pole (for velocity and acceleration outputs then + the sensor's AC
-coupling of order 2 or 1, with and without the pole: a velocity sensor AC-coupled at 0.5 Hz behind
-a 400 Hz drive pole needs all four factors, or the hand mode takes up the coupling's phase lead and
-lands 7 % high) on at most 400 log-spaced bins, each larger one kept when the F test of
-:mod:`sysid.identification.structure_search` supports it, and the chosen one is refitted on all
-the bins. When none of these structures explains the data, the full model with a sensor low-pass
-(an anti-alias roll-off, order 2) is tried as well (:func:`_lowpass_fits`), from starts whose
-features see the ETFE with an assumed chain divided out, each also refitted without the low-pass
-(:func:`_rescued`); they are kept only when the F test chooses one of them. When the data show
-no peak with an antiresonance below it, the model is reported as unsupported rather than fitted.
+with a few damping ratios, and the chain's start values (delay, drive pole) from the delay grid on
+the structural band. When the data show no peak with an antiresonance below it, the model is
+reported as unsupported rather than fitted.
 
 Verdict (:mod:`sysid.identification.verdicts`): "unsupported" when the data do not show the two
 masses (no structural feature, fewer than two fitted modes, the structural mode outside the band,
-a parameter undetermined, or one mass-spring-damper with the same chain explaining the data almost
-as well); else "good" when it explains the data within their uncertainty, "poor" when not. Only a
-"good" model is ``supported``.
+a mass or stiffness undetermined, or one mass-spring-damper with the same chain explaining the
+data almost as well); else "good" when it predicts held-out records within 5 % beyond their noise,
+"poor" when not. Only a "good" model is ``supported``.
 """
 
 from __future__ import annotations
@@ -52,29 +39,15 @@ import numpy as np
 
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
-from sysid.identification.bins import (
-    MIN_FIT_BINS,
-    NO_CONVERGENCE_HINT,
-    NO_DATA_HINT,
-    FitBins,
-    fit_bins,
-    relative_rms,
-    usable_bins,
-)
-from sysid.identification.chain_fit import (
-    OUTPUT_ORDER,
-    ChainData,
-    ChainFit,
-    Structure,
-    extended,
-    fit_structure,
-    model_response,
-)
+from sysid.identification.bins import MIN_FIT_BINS, NO_DATA_HINT, FitBins, fit_bins, relative_rms, usable_bins
+from sysid.identification.chain_fit import ChainData, ChainFit, Context, Structure, fit_structure
 from sysid.identification.delay_start import reduced_starts
+from sysid.identification.fitted import FittedChain, fitted_chain
+from sysid.identification.heldout import HeldOut, held_out
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
-from sysid.identification.structure_search import better, choose, f_statistic
+from sysid.identification.structure_search import FULL_RUNGS, SearchPlan, search
 from sysid.identification.uncertainty import covariance, propagated_sd
-from sysid.identification.verdicts import CHI_GOOD, Quality, explains, median_coherence, structure_verdict
+from sysid.identification.verdicts import Quality, median_coherence, model_verdict
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
 
 __all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "FullFit", "fit_full"]
@@ -88,19 +61,18 @@ MAX_SUPPORTED_NRMSE = 0.5
 MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
 
 
-LADDER_MAX_BINS = 400  # the structures are compared on at most this many log-spaced bins
+SEARCH_MAX_BINS = 400  # the structures are compared on at most this many log-spaced bins
 
 
 @dataclass(frozen=True)
 class FullFit:
     """Result of :func:`fit_full`.
 
-    ``supported`` is True only for a "good" model (it explains the data within their
-    uncertainty); :attr:`structure_supported` also for a "poor" one (the data show the two masses,
-    but the fit misses them by more than their noise, e.g. friction and backlash).
+    ``supported`` is True only for a "good" model; :attr:`structure_supported` also for a "poor"
+    one (the data show the two masses, but the fit misses them, e.g. friction and backlash).
     ``uncertainties`` are 1-sigma in the log's units, ``resonance_uncertainties_hz`` those of
-    ``resonances_hz``; ``alternative`` names a structure that explains the data significantly
-    better, with its F statistic (None when there is none).
+    ``resonances_hz``; ``fitted`` is the chain the data supported, with its uncertainties and the
+    structures tried.
     """
 
     model: FullModel | None
@@ -109,18 +81,21 @@ class FullFit:
     nrmse: float
     supported: bool
     message: str
-    delay_s: float = 0.0
-    delay_uncertainty_s: float | None = 0.0
     resonances_hz: tuple = ()
     damping_ratios: tuple = ()
     antiresonance_hz: float = float("nan")
-    chain: MeasurementChain = field(default_factory=MeasurementChain)
-    drive_pole_uncertainty_hz: float | None = None
     resonance_uncertainties_hz: tuple = ()
     quality: Quality | None = None
-    structure: str = "full"
-    alternative: tuple[str, float] | None = None
-    delay_detected: bool = False
+    fitted: FittedChain | None = None
+    heldout: HeldOut | None = None
+
+    @property
+    def chain(self) -> MeasurementChain:
+        return MeasurementChain() if self.fitted is None else self.fitted.chain
+
+    @property
+    def structure(self) -> str:
+        return "full" if self.fitted is None else self.fitted.structure
 
     @property
     def verdict(self) -> str:
@@ -133,37 +108,89 @@ class FullFit:
         """The data show the two-mass structure (verdict "good" or "poor")."""
         return self.model is not None and self.verdict != "unsupported"
 
-    def to_dict(self) -> dict | None:
-        """MODEL.json's ``full`` section: None when the structure is unsupported (readers would use it)."""
-        if not self.structure_supported:
-            return None
-        assert self.model is not None
-        quality = {"nrmse": self.nrmse, "supported": bool(self.supported), "message": self.message}
-        if self.quality is not None:
-            quality.update(self.quality.to_dict())
-        return {
-            "parameters": self.model.parameters(),
-            "uncertainties": self.uncertainties,
-            "resonances_hz": list(self.resonances_hz),
-            "resonance_uncertainties_hz": list(self.resonance_uncertainties_hz),
-            "damping_ratios": list(self.damping_ratios),
-            "band_hz": list(self.band_hz),
-            "structure": self.structure,
-            **self.chain.to_dict(delay_uncertainty_s=self.delay_uncertainty_s,
-                                 drive_pole_uncertainty_hz=self.drive_pole_uncertainty_hz),
-            "delay_detected": self.delay_detected,
-            "quality": quality,
-        }
 
-    def verdict_dict(self, *, with_rejected_fit: bool = True) -> dict:
-        """MODEL.json's ``full_verdict``: the verdict and why, with a rejected fit for the record."""
-        reason = self.quality.reason if self.quality is not None else self.message
-        d: dict = {"verdict": self.verdict, "reason": reason, "supported": bool(self.supported),
-                   "message": self.message}
-        if with_rejected_fit and self.model is not None and not self.structure_supported:
-            d["rejected_fit"] = {"parameters": self.model.parameters(), "resonances_hz": list(self.resonances_hz),
-                                 "nrmse": self.nrmse}
-        return d
+def unsupported(band_hz: tuple[float, float], message: str) -> FullFit:
+    """A full model the data cannot carry, with the reason."""
+    return FullFit(model=None, uncertainties={}, band_hz=band_hz, nrmse=float("nan"), supported=False,
+                   message=message, quality=Quality("unsupported", message))
+
+
+def fit_full(fr: FrequencyResponse, context: Context, *, band=None, delay: bool | None = None) -> FullFit:
+    """Fit the six physical parameters of the full model and the rig's chain to ``fr`` (module docstring).
+
+    Parameters
+    ----------
+    fr : FrequencyResponse
+    context : Context
+        The chain's polarity and declared factors (:func:`sysid.identification.identify.identify`).
+    band : (lo_hz, hi_hz), optional
+        Fit band; default every usable bin (:func:`sysid.identification.bins.usable_bins`).
+    delay : bool or None
+        None: a delay is added when held-out records show it; True: always; False: never (a
+        structure with a delay is then fitted as the alternative the verdict weighs).
+
+    Returns
+    -------
+    FullFit
+        ``model=None`` with the reason when the data show no structural resonance; otherwise the
+        fit with its verdict (``quality``).
+
+    Examples
+    --------
+    A noise-free log of the bundled testbed (modes at 3.0 and 72.0 Hz):
+
+    >>> from sysid.identification.chain_fit import Context
+    >>> from sysid.identification.etfe import etfe
+    >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.identification.full_fit import fit_full
+    >>> from sysid.simulated_rig import simulate_master
+    >>> from sysid.testbed import DEFAULT_TESTBED
+    >>> exc = swept_sine(SweepDesign())  # the paper's 3 s sweep at 5 kHz
+    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
+    >>> full = fit_full(etfe(exc.force_n, x, exc.sample_rate_hz), Context(5000.0))
+    >>> full.structure_supported, [round(f, 1) for f in full.resonances_hz]
+    (True, [3.0, 72.0])
+    """
+    usable = usable_bins(fr)
+    bins = fit_bins(fr, _default_band(fr, usable) if band is None else band, usable)
+    features = _structural_features(bins)
+    if features is None:
+        lo, hi = bins.band_hz
+        return unsupported(bins.band_hz, f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no peak "
+                                         "with an antiresonance below it, so the data do not support the two-mass model")
+    in_band = usable & (fr.f_hz >= bins.band_hz[0]) & (fr.f_hz <= bins.band_hz[1])
+    data = ChainData.from_response(fr, in_band, bins.band_hz)
+    found = search(data.thinned(SEARCH_MAX_BINS), context, _plan(data, context, features, delay))
+    chosen = found.chosen.fit
+    final = chosen if chosen.n_bins == data.f_hz.size else chosen.refit(data, max_nfev=150)
+    return _judged(final, found, bins, features, delay)
+
+
+def _plan(data: ChainData, context: Context, features: _Features, delay: bool | None) -> SearchPlan:
+    """The full model's ladder: bare or delayed first (``delay``), then :data:`FULL_RUNGS` (no sensor
+    high-pass on a position sensor, none of what the context declares)."""
+    chain_start = _chain_start(data, context, features)
+    fixed_delay = delay is True or context.delay_known
+    rungs = [r for r in FULL_RUNGS
+             if not (r.factor == "delay" and fixed_delay)
+             and not (r.factor == "highpass" and (context.output_order == 0 or context.sensor.highpass_hz is not None))
+             and not (r.factor == "lowpass" and context.sensor.lowpass_hz is not None)]
+
+    def starts(structure: Structure, chosen: ChainFit | None) -> list:
+        return _feature_starts(features, structure, chain_start, data)
+
+    first = Structure("full", delay=delay is True and not context.delay_known)
+    return SearchPlan(first=first, rungs=rungs, starts=starts,
+                      excluded=frozenset({"delay"}) if delay is False else frozenset(),
+                      fit_options={"robust_first": True, "max_starts": 2, "max_nfev": 150})
+
+
+def _default_band(fr: FrequencyResponse, usable: np.ndarray) -> tuple[float, float]:
+    f_ok = fr.f_hz[usable]
+    if f_ok.size < MIN_FIT_BINS:
+        raise FitError(f"only {f_ok.size} usable bins in the ETFE (at least {MIN_FIT_BINS} needed); "
+                       f"{NO_DATA_HINT}")
+    return float(f_ok[0]), float(f_ok[-1])
 
 
 @dataclass(frozen=True)
@@ -225,193 +252,6 @@ def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.
     return np.array([mm, mh, km, bm, ku, bu])
 
 
-
-
-def fit_full(fr: FrequencyResponse, *, band=None, delay: bool | None = None) -> FullFit:
-    """Fit the six physical parameters of the full model and the rig's chain to ``fr`` (module docstring).
-
-    Parameters
-    ----------
-    fr : FrequencyResponse
-    band : (lo_hz, hi_hz), optional
-        Fit band; default the usable bins (:func:`sysid.identification.bins.usable_bins`).
-    delay : bool or None
-        None: a pure delay (measurement latency) is added when the data support it; True: always;
-        False: never (a better structure with a delay is then named by the verdict).
-
-    Returns
-    -------
-    FullFit
-        ``model=None`` with the reason when the data show no structural resonance; otherwise the
-        fit with its verdict (``quality``).
-
-    Examples
-    --------
-    A noise-free log of the bundled testbed (modes at 3.0 and 72.0 Hz):
-
-    >>> from sysid.identification.etfe import etfe
-    >>> from sysid.identification.excitation import SweepDesign, swept_sine
-    >>> from sysid.identification.full_fit import fit_full
-    >>> from sysid.simulated_rig import simulate_master
-    >>> from sysid.testbed import DEFAULT_TESTBED
-    >>> exc = swept_sine(SweepDesign())  # the paper's 3 s sweep at 5 kHz
-    >>> x = simulate_master(DEFAULT_TESTBED.ideal(), exc.force_n, exc.sample_rate_hz)
-    >>> full = fit_full(etfe(exc.force_n, x, exc.sample_rate_hz))
-    >>> full.structure_supported, [round(f, 1) for f in full.resonances_hz]
-    (True, [3.0, 72.0])
-    """
-    usable = usable_bins(fr)
-    bins = fit_bins(fr, _default_band(fr, usable) if band is None else band, usable)
-    features = _structural_features(bins)
-    if features is None:
-        lo, hi = bins.band_hz
-        message = (f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no peak "
-                   "with an antiresonance below it, so the data do not support the two-mass model")
-        return FullFit(model=None, uncertainties={}, band_hz=bins.band_hz, nrmse=float("nan"), supported=False,
-                       message=message, quality=Quality("unsupported", message))
-    in_band = usable & (fr.f_hz >= bins.band_hz[0]) & (fr.f_hz <= bins.band_hz[1])
-    data = ChainData.from_response(fr, in_band)
-    thinned = data.thinned(LADDER_MAX_BINS)
-    highpass = OUTPUT_ORDER[fr.output_kind] > 0
-    chosen, fits = _ladder(thinned, features, delay, highpass=highpass)
-    if delay is not False and not any(explains(f.chi_rms, f.chi_median) for f, ok in fits if ok):
-        rescued = _rescued(fits, _lowpass_fits(thinned, bins, features, fits, highpass=highpass))
-        best = _choose(rescued)
-        if all(best is not f for f, _ in fits):  # else the fit stays as it was, its record too
-            chosen, fits = best, rescued
-    final = chosen if chosen.n_bins == data.f_hz.size else _polished(chosen, data)
-    return _judged(final, chosen, fits, bins, features, delay)
-
-
-def _polished(fit: ChainFit, data: ChainData) -> ChainFit:
-    """The structure the ladder chose, refitted on all the band's bins from its solution."""
-    try:
-        return fit_structure(data, fit.structure, [fit.theta], robust_first=fit.weights == "robust", max_starts=1,
-                             good_enough=None, max_nfev=200)
-    except FitError:
-        return replace(fit, data=data, chi2=float(np.sum(np.abs(
-            (model_response(fit.structure, fit.theta, data) - data.response) / data.sigma) ** 2)))
-
-
-def _default_band(fr: FrequencyResponse, usable: np.ndarray) -> tuple[float, float]:
-    f_ok = fr.f_hz[usable]
-    if f_ok.size < MIN_FIT_BINS:
-        raise FitError(f"only {f_ok.size} usable bins in the ETFE (at least {MIN_FIT_BINS} needed); "
-                       f"{NO_DATA_HINT}")
-    return float(f_ok[0]), float(f_ok[-1])
-
-
-def _ladder(data: ChainData, features: _Features, delay: bool | None, *,
-            highpass: bool) -> tuple[ChainFit, list[tuple[ChainFit, bool]]]:
-    """Fit the full structures in order and choose one (module docstring): (chosen, [(fit, eligible)])."""
-    rungs: list[tuple[Structure, bool]] = []
-    if delay is not True:
-        rungs.append((Structure("full"), True))
-    if delay is False:
-        rungs += [(Structure("full", pole=True), True), (Structure("full", delay=True), False)]
-    else:
-        rungs += [(Structure("full", delay=True), True), (Structure("full", delay=True, pole=True), True)]
-        if highpass:
-            rungs += [(Structure("full", delay=True, highpass=2), True),
-                      (Structure("full", delay=True, highpass=1), True),
-                      (Structure("full", delay=True, pole=True, highpass=1), True),
-                      (Structure("full", delay=True, pole=True, highpass=2), True)]
-    start = _chain_start(data, features)
-    fits: list[tuple[ChainFit, bool]] = []
-    for structure, eligible in rungs:
-        done = [f for f, ok in fits if ok]
-        if eligible and len(done) >= 2 and min(f.chi_rms for f in done) <= CHI_GOOD:
-            continue
-        nested = sorted((f for f, _ in fits if f.structure.nests(structure)), key=lambda f: f.chi2)[:1]
-        starts = [extended(f, structure) for f in nested] + _feature_starts(features, structure, start, data)
-        try:
-            fits.append((fit_structure(data, structure, starts, robust_first=True, max_starts=2, good_enough=None,
-                                       max_nfev=200), eligible))
-        except FitError:
-            continue
-    return _choose(fits), fits
-
-
-def _choose(fits: list[tuple[ChainFit, bool]]) -> ChainFit:
-    """:func:`sysid.identification.structure_search.choose` over the ladder's (fit, eligible) pairs."""
-    chosen = choose([f for f, _ in fits], [ok for _, ok in fits])
-    if chosen is None:
-        raise FitError(f"the full-model fit did not converge from any starting point; {NO_CONVERGENCE_HINT}")
-    return chosen
-
-
-def _rescued(fits: list[tuple[ChainFit, bool]], lowpass: list[ChainFit]) -> list[tuple[ChainFit, bool]]:
-    """The ladder's ``fits`` with the low-pass fits added, and each low-pass fit's structure
-    without the low-pass refitted from its solution (the delay lengthened by the low-pass's lag):
-    the low-pass starts can find a basin the ladder's starts missed, also for a sensor without a
-    roll-off (its corner then runs to the upper bound), and the F test must see that basin without
-    the low-pass too. A refit replaces the ladder's fit of its structure when its chi2 is lower."""
-    out = list(fits)
-    for fit in lowpass:
-        out.append((fit, True))
-        s = fit.structure
-        bare = Structure(s.plant, delay=s.delay, pole=s.pole, highpass=s.highpass)
-        theta = np.array(fit.theta[:-1], dtype=float)
-        lp = s.lowpass_hz(fit.theta)
-        assert lp is not None
-        theta[bare.n_plant] += np.sqrt(2.0) / (2 * np.pi * lp)  # the delay entry (every rung has one)
-        try:
-            refit = fit_structure(fit.data, bare, [theta], robust_first=fit.weights == "robust", max_starts=1,
-                                  good_enough=None, max_nfev=200)
-        except FitError:
-            continue
-        same = [i for i, (f, _) in enumerate(out) if f.structure == bare]
-        if not same:
-            out.append((refit, True))
-        elif refit.chi2 < out[same[0]][0].chi2:
-            out[same[0]] = (refit, out[same[0]][1])
-    return out
-
-
-LOWPASS_GRID = ((8.0, 4.0), (4.0, 4.0), (8.0, 8.0), (4.0, 8.0))  # (f_s / high-pass, low-pass / f_s) starts
-
-
-def _lowpass_fits(data: ChainData, bins: FitBins, features: _Features, fits: list[tuple[ChainFit, bool]], *,
-                  highpass: bool) -> list[ChainFit]:
-    """The full model with delay, drive pole, the sensor's high-pass (when it may have one) and a
-    2nd-order sensor low-pass, tried when the ladder's structures all miss the data (module docstring).
-
-    A roll-off near the structural mode and a 2nd-order AC coupling near the hand mode bend |G| w^2
-    at both ends, so the features' motor mass and compliance are wrong by orders of magnitude (25 kg
-    for 0.12 kg behind a 300 Hz roll-off). The starts therefore take the features of the ETFE with
-    an assumed chain divided out: the drive pole of :func:`_chain_start`, high-pass corners at f_s/8
-    and f_s/4 and low-pass corners at 4 f_s and 8 f_s (f_s the structural peak), besides the best
-    nested fit with the low-pass ten times above the band.
-    """
-    start = _chain_start(data, features)
-    s = 2j * np.pi * bins.f_hz
-    out = []
-    for order in ((2, 1) if highpass else (0,)):
-        structure = Structure("full", delay=True, pole=True, highpass=order, lowpass=2)
-        nested = sorted((f for f, _ in fits if f.structure.nests(structure)), key=lambda f: f.chi2)[:1]
-        starts = [extended(f, structure) for f in nested]
-        for hp_ratio, lp_ratio in LOWPASS_GRID:
-            hp_hz = features.structural_hz / hp_ratio if order else None
-            lp_hz = features.structural_hz * lp_ratio
-            chain = MeasurementChain(drive_pole_hz=start.pole_hz, highpass_hz=hp_hz, highpass_order=order or 1,
-                                     lowpass_hz=lp_hz, lowpass_order=2)
-            num, den = chain.apply([1.0], [1.0])
-            seen = _structural_features(replace(bins, smoothed=bins.smoothed * np.polyval(den, s) / np.polyval(num, s)))
-            if seen is None:
-                continue
-            # the grid's delay took up the lags of the pole and the low-pass assumed here
-            lag = 1.0 / (2 * np.pi * start.pole_hz) + np.sqrt(2.0) / (2 * np.pi * lp_hz)
-            assumed = replace(start, delay_s=max(start.delay_s - lag, 0.0),
-                              highpass_hz=hp_hz if hp_hz is not None else start.highpass_hz)
-            starts += [np.r_[theta, np.log(lp_hz)] for theta in _feature_starts(seen, structure, assumed, data)]
-        try:
-            out.append(fit_structure(data, structure, starts, robust_first=True, max_starts=3, good_enough=None,
-                                     max_nfev=200))
-        except FitError:
-            continue
-    return out
-
-
 @dataclass(frozen=True)
 class _ChainStart:
     """The chain's start values: delay [s], drive pole [Hz], high-pass corner [Hz]."""
@@ -421,19 +261,20 @@ class _ChainStart:
     highpass_hz: float
 
 
-def _chain_start(data: ChainData, features: _Features) -> _ChainStart:
+def _chain_start(data: ChainData, context: Context, features: _Features) -> _ChainStart:
     """The delay and pole of the best delay-grid start of a reduced chain over 0.8-3 x the
     structural peak (one mode dominates there), the high-pass a quarter of the lowest bin."""
     f_s = features.structural_hz
     near = (data.f_hz >= 0.8 * f_s) & (data.f_hz <= 3 * f_s)
     pole_hz = 10 * data.band_hz[1]
-    tau = 0.0
+    tau = context.delay_s
     if near.sum() >= MIN_FIT_BINS:
         band = data.subset(near)
-        starts = reduced_starts(band, Structure(delay=True), n_keep=1)
+        band = replace(band, band_hz=(float(band.f_hz[0]), float(band.f_hz[-1])))
+        starts = reduced_starts(band, Structure(delay=True), context, n_keep=1)
         if starts:
             tau = float(starts[0][3])
-        with_pole = reduced_starts(band, Structure(delay=True, pole=True), n_keep=1)
+        with_pole = reduced_starts(band, Structure(delay=True, pole=True), context, n_keep=1)
         if with_pole:
             pole_hz = float(np.exp(with_pole[0][4]))
     return _ChainStart(delay_s=tau, pole_hz=pole_hz, highpass_hz=data.f_hz[0] / 4)
@@ -441,31 +282,34 @@ def _chain_start(data: ChainData, features: _Features) -> _ChainStart:
 
 def _feature_starts(features: _Features, structure: Structure, start: _ChainStart, data: ChainData) -> list:
     """The feature start (module docstring) for four damping guesses, with the chain's start values."""
+    f_lo, f_hi = data.band_hz
     out = []
     for zs in (0.02, 0.1):
         for zh in (0.2, 0.6):
             theta = list(np.log(_full_from_features(features.motor_mass, features.structural_hz,
                                                     features.antiresonance_hz, features.compliance, zs, zh)))
-            if structure.delay:
-                theta.append(start.delay_s)
-            if structure.pole:
-                theta.append(np.log(start.pole_hz))
-            if structure.highpass:
-                theta.append(np.log(start.highpass_hz))
+            for name in structure.factors():
+                if name == "delay":
+                    theta.append(start.delay_s)
+                elif name == "pole":
+                    theta.append(np.log(start.pole_hz))
+                elif name == "rolloff":
+                    theta += [np.log(2 * features.structural_hz), np.log(np.sqrt(0.5))]
+                elif name == "highpass":
+                    theta.append(np.log(min(start.highpass_hz, f_lo)))
+                elif name == "lowpass":
+                    theta.append(np.log(10 * f_hi))
             out.append(np.array(theta))
     return out
 
 
-def _judged(fit: ChainFit, chosen: ChainFit, fits: list[tuple[ChainFit, bool]], bins: FitBins,
-            features: _Features, delay: bool | None) -> FullFit:
-    """The final fit with its uncertainties and verdict (module docstring); ``chosen`` is the same
-    structure on the ladder's bins, against which the other ``fits`` are compared."""
+def _judged(fit: ChainFit, found, bins: FitBins, features: _Features, delay: bool | None) -> FullFit:
+    """The final fit with its uncertainties, held-out figures and verdict (module docstring)."""
     model = fit.plant
     assert isinstance(model, FullModel)
-    chain = fit.chain
     cov = covariance(fit)
-    params = model.vector()
     sd_theta = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    params = model.vector()
     modes = model.modes()
     n_modes = len(modes)
 
@@ -474,52 +318,30 @@ def _judged(fit: ChainFit, chosen: ChainFit, fits: list[tuple[ChainFit, bool]], 
         return [x.frequency_hz for x in m] if len(m) == n_modes else [np.nan] * n_modes
 
     resonance_sd = propagated_sd(mode_frequencies, fit.theta, cov) if n_modes else np.zeros(0)
-    Gm = model_response(fit.structure, fit.theta, fit.data, bins.f_hz)
-    i = 6
-    delay_sd = pole_sd = None
-    if fit.structure.delay:
-        delay_sd, i = float(sd_theta[i]), i + 1
-    if fit.structure.pole:
-        pole_sd = float(np.exp(fit.theta[i]) * sd_theta[i])
-    alternative = None
-    for other, _ in fits:
-        if other is not chosen and better(other, chosen):
-            F = f_statistic(chosen, other)
-            if alternative is None or F > alternative[1]:
-                alternative = (other.structure.label(), F)
-    coherence = median_coherence(fit.data.coherence)
+    Gm = fit.response(bins.f_hz)
+    heldout = held_out(fit)
+    fitted = fitted_chain(fit, found, cov, delay)
     result = FullFit(
         model=model, uncertainties={n: float(params[k] * sd_theta[k]) for k, n in enumerate(FULL_PARAMETER_NAMES)},
         band_hz=bins.band_hz, nrmse=relative_rms(Gm, bins.response, bins.magnitude, bins.log_weight),
-        supported=True, message="fit supported by the data", delay_s=chain.delay_s, delay_uncertainty_s=delay_sd,
+        supported=True, message="fit supported by the data",
         resonances_hz=tuple(m.frequency_hz for m in modes), damping_ratios=tuple(m.damping_ratio for m in modes),
-        antiresonance_hz=features.antiresonance_hz, chain=chain, drive_pole_uncertainty_hz=pole_sd,
-        resonance_uncertainties_hz=tuple(float(v) for v in resonance_sd), structure=fit.structure.label(),
-        alternative=alternative,
-        delay_detected=bool(fit.structure.delay and delay is None and delay_sd is not None
-                            and chain.delay_s > 3 * delay_sd),
+        antiresonance_hz=features.antiresonance_hz, resonance_uncertainties_hz=tuple(float(v) for v in resonance_sd),
+        fitted=fitted, heldout=heldout,
     )
-    numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
-               "n_bins": fit.n_bins, "structure": fit.structure.label(),
-               "alternative": None if alternative is None else {"structure": alternative[0],
-                                                                "f_statistic": alternative[1]},
-               "f_statistics": {o.structure.label(): _f_between(chosen, o) for o, _ in fits if o is not chosen}}
+    coherence = median_coherence(fit.data.coherence)
     gain = _order_gain(fit)
-    numbers["order_gain"] = gain
+    numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
+               "n_bins": fit.n_bins, "structure": fit.structure.label(), "order_gain": gain}
     doubts = _doubts(result, gain)
     if doubts:
         message = "; ".join(doubts)
         return replace(result, supported=False, message=message, quality=Quality("unsupported", message, numbers))
-    quality = structure_verdict(what="full model", chi_rms=fit.chi_rms, chi_median=fit.chi_median,
-                                coherence=coherence, alternative=alternative, numbers=numbers)
+    quality = model_verdict(what="full model", systematic=heldout.systematic, method=heldout.method,
+                            coherence=coherence, alternative=fitted.alternative, numbers=numbers)
     supported = quality.verdict == "good"
     return replace(result, supported=supported, quality=quality,
                    message="fit supported by the data" if supported else quality.reason)
-
-
-def _f_between(a: ChainFit, b: ChainFit) -> float:
-    small, big = (a, b) if a.structure.n_params <= b.structure.n_params else (b, a)
-    return f_statistic(small, big)
 
 
 def _doubts(fit: FullFit, gain: float) -> list[str]:
@@ -560,23 +382,34 @@ def _order_gain(fit: ChainFit) -> float:
 
 
 def _single_mode(fit: ChainFit) -> ChainFit | None:
-    """One mode with the full fit's chain factors, fitted as the full fit was (same weights)."""
+    """One mode with the full fit's chain factors, fitted as the full fit was (same weights); a bare
+    full model is compared with the sampled single mode with a delay (not its Tustin filter)."""
     s = fit.structure
-    # a bare full model is compared with the ZOH-sampled single mode (not the Tustin filter)
-    single = Structure("reduced", delay=True, pole=s.pole, highpass=s.highpass, lowpass=s.lowpass)
-    _, tau, pole, hp = s.split(fit.theta)
-    lp = s.lowpass_hz(fit.theta)
+    single = Structure("reduced", delay=True, pole=s.pole, rolloff=s.rolloff, highpass=s.highpass, lowpass=s.lowpass)
     plant = fit.plant
     assert isinstance(plant, FullModel)
+    chain_part = list(_chain_params(fit, single))
     starts = []
     for mass in (plant.motor_mass, plant.motor_mass + plant.handle_mass):
         for f_r in (fit.data.band_hz[0] * 2, np.sqrt(plant.transmission_stiffness / plant.motor_mass) / (2 * np.pi)):
             for zeta in (0.03, 0.3):
-                theta = [np.log(1 / mass), np.log(f_r), np.log(zeta), max(tau, 1e-9)]
-                theta += ([np.log(pole)] if pole else []) + ([np.log(hp)] if hp else []) + ([np.log(lp)] if lp else [])
-                starts.append(np.array(theta))
+                starts.append(np.array([np.log(1 / mass), np.log(f_r), np.log(zeta), *chain_part]))
     try:
-        return fit_structure(fit.data, single, starts, robust_first=fit.weights == "robust", max_starts=2,
-                             good_enough=None, max_nfev=150)
+        return fit_structure(fit.data, single, fit.context, starts, robust_first=fit.weights == "robust",
+                             max_starts=2, max_nfev=100)
     except FitError:
         return None
+
+
+def _chain_params(fit: ChainFit, single: Structure) -> np.ndarray:
+    """The full fit's chain parameters laid out for ``single`` (its delay 1e-9 s when it had none)."""
+    idx = fit.structure.index()
+    out = []
+    for name in single.factors():
+        if name == "delay":
+            out.append(fit.theta[idx["delay"]] if "delay" in idx else max(fit.context.delay_s, 1e-9))
+        else:
+            n = 2 if name == "rolloff" else 1
+            out += list(fit.theta[idx[name]:idx[name] + n])
+    return np.array(out, dtype=float)
+

@@ -1,15 +1,18 @@
-"""The identification as ``teleid fit`` runs it: the intersample choice, the full model, the reduced model.
+"""The identification as ``teleid fit`` runs it: the intersample choice, the chain's polarity, the
+full model, the reduced model.
 
 One function, :func:`identify`, so that the command, the tests and a user's script get the same
 models from the same ETFE:
 
 1. the intersample behaviour of the force, given or from the data
    (:func:`sysid.identification.intersample.choose_intersample`);
-2. the full model (:func:`sysid.identification.full_fit.fit_full`), when asked for or as the reduced
+2. what the user knows of the chain (:class:`FitOptions`: a declared sensor, a fixed delay) and the
+   chain's polarity, declared or read from the data (:func:`sysid.identification.delay_start.polarity`);
+3. the full model (:func:`sysid.identification.full_fit.fit_full`), when asked for or as the reduced
    model's reference; a full fit that cannot be made is recorded as unsupported with its reason,
    never an error of the whole identification (the reduced model does not depend on it);
-3. the reduced model (:func:`sysid.identification.reduced_fit.fit_reduced`): against the full model
-   when its two-mass structure is supported, else the single-mode chain ladder.
+4. the reduced model (:func:`sysid.identification.reduced_fit.fit_reduced`): against the full model
+   when its two-mass structure is supported, else the search for a single mode.
 """
 
 from __future__ import annotations
@@ -19,40 +22,79 @@ from dataclasses import dataclass, replace
 from sysid.checks import check_choice
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
-from sysid.identification.full_fit import FullFit, fit_full
+from sysid.identification.bins import usable_bins
+from sysid.identification.band import dominant_mode, reduced_band
+from sysid.identification.chain_fit import OUTPUT_ORDER, ChainData, Context
+from sysid.identification.delay_start import polarity
+from sysid.identification.full_fit import FullFit, fit_full, unsupported
 from sysid.identification.intersample import IntersampleChoice, choose_intersample
 from sysid.identification.reduced_fit import ReducedFit, fit_reduced
-from sysid.identification.verdicts import Quality
+from sysid.identification.verdicts import MIN_ATTENUATION
+from sysid.models import MeasurementChain
 
-__all__ = ["Identification", "identify"]
+__all__ = ["FitOptions", "Identification", "identify"]
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """What ``teleid fit`` lets the user say (all optional).
+
+    Attributes
+    ----------
+    model : {"both", "full", "reduced"}
+    band_hz, full_band_hz : (lo, hi) or None
+        The reduced and the full model's bands (default from the data).
+    delay : bool or None
+        None: each model gets a delay when held-out records show it; True: always; False: never.
+    delay_s : float or None
+        The device's delay, known (``--delay-ms``): held fixed, not fitted.
+    intersample : {"zoh", "bl"} or None
+        Given; default chosen from the data.
+    sensor : MeasurementChain or None
+        The sensor's declared factors (``--sensor``): gain, latency, high-pass, low-pass held fixed.
+    polarity : {1, -1} or None
+        The chain's sign, declared (a negative sensor gain); None: read from the data.
+    min_attenuation : float
+        The cancellation model's held-out attenuation for a "good" verdict.
+    """
+
+    model: str = "both"
+    band_hz: tuple[float, float] | None = None
+    full_band_hz: tuple[float, float] | None = None
+    delay: bool | None = None
+    delay_s: float | None = None
+    intersample: str | None = None
+    sensor: MeasurementChain | None = None
+    polarity: int | None = None
+    min_attenuation: float = MIN_ATTENUATION
+
+    def __post_init__(self) -> None:
+        check_choice(self.model, ("both", "full", "reduced"), "model")
+        if self.delay_s is not None and self.delay is False:
+            raise FitError("a known delay (delay_s) and delay=False contradict each other")
 
 
 @dataclass(frozen=True)
 class Identification:
     """The models of one ETFE: ``fr`` carries the chosen intersample; ``reduced`` is None for
-    ``model="full"``."""
+    ``model="full"``; ``polarity_source`` is "declared" or "data"."""
 
     fr: FrequencyResponse
     intersample: IntersampleChoice
     full: FullFit
     reduced: ReducedFit | None
+    context: Context
+    polarity_source: str = "data"
 
 
-def identify(fr: FrequencyResponse, *, model: str = "both", band_hz=None, full_band_hz=None,
-             delay: bool | None = None, intersample: str | None = None) -> Identification:
+def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Identification:
     """Fit the models ``teleid fit`` writes (module docstring).
 
     Parameters
     ----------
     fr : FrequencyResponse
         The ETFE (thinned for fitting: :func:`sysid.identification.etfe.thin_response`).
-    model : {"both", "full", "reduced"}
-    band_hz, full_band_hz : (lo, hi), optional
-        The reduced and the full model's bands (default from the data).
-    delay : bool or None
-        None: each model gets a delay when the data support it; True: always; False: never.
-    intersample : {"zoh", "bl"}, optional
-        Given; default chosen from the data.
+    options : FitOptions
 
     Returns
     -------
@@ -75,25 +117,42 @@ def identify(fr: FrequencyResponse, *, model: str = "both", band_hz=None, full_b
     >>> round(result.reduced.model.resonance_hz, 1)
     72.1
     """
-    check_choice(model, ("both", "full", "reduced"), "model")
-    choice = choose_intersample(fr, given=intersample)
+    choice = choose_intersample(fr, given=options.intersample)
     if choice.intersample != fr.intersample:
         fr = replace(fr, intersample=choice.intersample)
-    full = _full_or_unsupported(fr, full_band_hz, delay)
-    if model == "full":
+    context, source = _context(fr, options)
+    delay = None if options.delay_s is not None else options.delay
+    full = _full_or_unsupported(fr, context, options, delay)
+    if options.model == "full":
         if not full.structure_supported:
             raise FitError(f"the full model is not supported by the data: {full.message}")
-        return Identification(fr, choice, full, None)
-    return Identification(fr, choice, full, fit_reduced(fr, band=band_hz, full=full, delay=delay))
+        return Identification(fr, choice, full, None, context, source)
+    reduced = fit_reduced(fr, context, band=options.band_hz, full=full, delay=delay,
+                          min_attenuation=options.min_attenuation)
+    return Identification(fr, choice, full, reduced, context, source)
 
 
-def _full_or_unsupported(fr: FrequencyResponse, band_hz, delay: bool | None) -> FullFit:
+def _context(fr: FrequencyResponse, options: FitOptions) -> tuple[Context, str]:
+    """The fits' context: the log's sampling, the declared sensor and delay, and the polarity."""
+    sensor = options.sensor if options.sensor is not None else MeasurementChain()
+    context = Context(fs_hz=fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=fr.intersample,
+                      sensor=sensor, delay_s=0.0 if options.delay_s is None else float(options.delay_s),
+                      delay_known=options.delay_s is not None)
+    if options.polarity is not None:
+        return replace(context, polarity=options.polarity), "declared"
+    usable = usable_bins(fr)
+    band = reduced_band(fr, usable, dominant_mode(fr, usable)).band_hz if options.band_hz is None else options.band_hz
+    sel = usable & (fr.f_hz >= band[0]) & (fr.f_hz <= band[1])
+    if sel.sum() < 8:
+        return context, "data"
+    return replace(context, polarity=polarity(ChainData.from_response(fr, sel, band), context)), "data"
+
+
+def _full_or_unsupported(fr: FrequencyResponse, context: Context, options: FitOptions, delay) -> FullFit:
     """:func:`fit_full`, or an unsupported FullFit naming why it could not be made."""
     try:
-        return fit_full(fr, band=band_hz, delay=delay)
+        return fit_full(fr, context, band=options.full_band_hz, delay=delay)
     except FitError as exc:
-        if band_hz is not None:
+        if options.full_band_hz is not None:
             raise
-        message = f"the full-model fit failed: {exc}"
-        return FullFit(model=None, uncertainties={}, band_hz=(float(fr.f_hz[0]), float(fr.f_hz[-1])),
-                       nrmse=float("nan"), supported=False, message=message, quality=Quality("unsupported", message))
+        return unsupported((float(fr.f_hz[0]), float(fr.f_hz[-1])), f"the full-model fit failed: {exc}")

@@ -16,9 +16,9 @@ at 610 Hz: 76.7 Hz held, 72.7 Hz band-limited).
    ways (on at most 150 log-spaced bins: a test, not the fit). A held input lags the
    band-limited model by half a sample at least, so the band-limited assumption is chosen only
    when the held model's delay sits at zero, the band-limited fit's delay is below a quarter of a
-   sample (data that lead what a hold can give) and it explains the data significantly better
-   (:func:`sysid.identification.structure_search.better`). Anything else is held, the convention
-   of teleid's logs.
+   sample (data that lead what a hold can give) and it predicts held-out records better by the
+   search's rule (:data:`sysid.identification.structure_search.MIN_IMPROVEMENT`). Anything else is
+   held, the convention of teleid's logs.
 """
 
 from __future__ import annotations
@@ -29,9 +29,10 @@ from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import dominant_mode, reduced_band
 from sysid.identification.bins import MIN_FIT_BINS, usable_bins
-from sysid.identification.chain_fit import ChainData, Structure, fit_structure
+from sysid.identification.chain_fit import OUTPUT_ORDER, ChainData, ChainFit, Context, Structure, fit_structure
 from sysid.identification.delay_start import reduced_starts
-from sysid.identification.structure_search import better
+from sysid.identification.heldout import held_out
+from sysid.identification.structure_search import MIN_IMPROVEMENT
 
 __all__ = ["NYQUIST_POWER_FRACTION", "IntersampleChoice", "choose_intersample"]
 
@@ -69,22 +70,30 @@ def choose_intersample(fr: FrequencyResponse, *, given: str | None = None) -> In
     if mask.sum() < MIN_FIT_BINS:
         return IntersampleChoice("zoh", "too few usable bins to tell; held, teleid's convention")
     structure = Structure(delay=True)
-    held_data = ChainData.from_response(replace(fr, intersample="zoh"), mask).thinned(TEST_MAX_BINS)
-    try:
-        held = fit_structure(held_data, structure, reduced_starts(held_data, structure, n_keep=1), max_nfev=60)
-    except FitError:
+    held = _fit(fr, mask, "zoh")
+    if held is None:
         return IntersampleChoice("zoh", "no reduced fit to compare; held, teleid's convention")
     T = 1.0 / fs
-    if held.delay_s > 1e-3 * T:
-        return IntersampleChoice("zoh", f"a held force explains the phase with a delay of {held.delay_s * 1e3:.3g} ms")
-    bl_data = ChainData.from_response(replace(fr, intersample="bl"), mask).thinned(TEST_MAX_BINS)
-    try:
-        limited = fit_structure(bl_data, structure, reduced_starts(bl_data, structure, n_keep=1), max_nfev=60)
-    except FitError:
+    held_delay = held.chain.delay_s
+    if held_delay > 1e-3 * T:
+        return IntersampleChoice("zoh", f"a held force explains the phase with a delay of {held_delay * 1e3:.3g} ms")
+    limited = _fit(fr, mask, "bl")
+    if limited is None:
         return IntersampleChoice("zoh", "no band-limited fit to compare; held, teleid's convention")
-    if limited.delay_s < 0.25 * T and better(limited, held):
-        return IntersampleChoice("bl", f"the response leads what a held force gives (band-limited fit chi_rms "
-                                       f"{limited.chi_rms:.3g} against {held.chi_rms:.3g} held, delay "
-                                       f"{limited.delay_s / T:.2f} samples)")
+    chi_held, chi_bl = held_out(held).chi2, held_out(limited).chi2
+    if limited.chain.delay_s < 0.25 * T and chi_bl <= (1.0 - MIN_IMPROVEMENT) * chi_held:
+        return IntersampleChoice("bl", f"the response leads what a held force gives (band-limited held-out chi2 "
+                                       f"{chi_bl:.3g} against {chi_held:.3g} held, delay "
+                                       f"{limited.chain.delay_s / T:.2f} samples)")
     return IntersampleChoice("zoh", "a held force explains the data as well as a band-limited one")
 
+
+def _fit(fr: FrequencyResponse, mask, intersample: str) -> ChainFit | None:
+    """The reduced model with a delay over the band's bins, the force held or band-limited."""
+    structure = Structure(delay=True)
+    data = ChainData.from_response(replace(fr, intersample=intersample), mask).thinned(TEST_MAX_BINS)
+    context = Context(fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=intersample)
+    try:
+        return fit_structure(data, structure, context, reduced_starts(data, structure, context, n_keep=1), max_nfev=60)
+    except FitError:
+        return None

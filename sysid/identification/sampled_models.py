@@ -16,46 +16,13 @@ from sysid.sampled import (
     DiscreteFilter,
     check_stable,
     default_filter_method,
-    filter_response,
-    tf_zoh_response,
     tustin,
+    tustin_response,
     zoh_filter,
     zoh_response,
 )
 
-__all__ = ["cancellation_filter", "cancellation_response", "full_response", "measured_response", "reduced_response"]
-
-def full_response(model: FullModel, f_hz, fs_hz: float, delay_s: float = 0.0, *,
-                  intersample: str = "zoh") -> np.ndarray:
-    """ZOH-sampled (or, for ``intersample="bl"``, continuous) response of the full model [m/N],
-    optionally delayed by ``delay_s``."""
-    f_hz = np.asarray(f_hz, dtype=float)
-    num, den = model.tf()
-    G = tf_zoh_response(num, den, f_hz, fs_hz) if intersample == "zoh" else model.response(f_hz)
-    return G * np.exp(-2j * np.pi * f_hz * delay_s)
-
-
-def reduced_response(model: ReducedModel, f_hz, fs_hz: float, *, intersample: str = "zoh") -> np.ndarray:
-    """ZOH-sampled (or continuous, "bl") response of 1/(m s^2 + b s + k) [m/N], as the ETFE."""
-    if intersample != "zoh":
-        return model.response(f_hz)
-    num, den = model.tf()
-    return tf_zoh_response(num, den, f_hz, fs_hz)
-
-
-def cancellation_response(model: ReducedModel, f_hz, fs_hz: float, *, intersample: str = "zoh") -> np.ndarray:
-    """What the cancellation subtracts, per unit force [m/N]: for a device log ("zoh") the response
-    of the Tustin filter's coefficients at the log's rate, x_hat[k] = lfilter(b, a, F)[k] (the filter
-    export writes and the loop runs); for band-limited data ("bl") the continuous model.
-
-    :func:`sysid.sampled.tustin_response` gives the same numbers to rounding from the map itself; the
-    fit without a full model keeps this form because its least squares (default tolerances) moves
-    by 1e-6 relative with the last bits of its residuals (a real closed-loop axis of ~100 kg: 99.5393 kg or 99.5392 kg).
-    """
-    if intersample != "zoh":
-        return model.response(f_hz)
-    return filter_response(*tustin(*model.tf(), fs_hz), f_hz, fs_hz)
-
+__all__ = ["cancellation_filter", "measured_response"]
 
 def measured_response(model: FullModel | ReducedModel, f_hz, fs_hz: float, *, chain: MeasurementChain,
                       output_kind: str = "position", intersample: str = "zoh",
@@ -63,22 +30,24 @@ def measured_response(model: FullModel | ReducedModel, f_hz, fs_hz: float, *, ch
     """The model as a log measures it through ``chain``, position-normalised like the ETFE [m/N].
 
     A reduced model whose filter is Tustin (``method``, default :func:`default_filter_method`) and
-    whose sensor has no high-pass or low-pass is the Tustin filter it runs as
-    (:func:`cancellation_response`); otherwise the exact sampled e^{-s tau} G(s) D(s) S(s) L(s) with
-    the sensor's derivative
-    (:func:`sysid.sampled.zoh_response`), divided by (j w)^n; for band-limited data the continuous
-    chain.
+    whose sensor adds nothing but its gain is the Tustin filter it runs as; otherwise the exact
+    sampled g e^{-s (tau + tau_s)} G(s) D(s) R(s) S(s) L(s) with the sensor's derivative
+    (:func:`sysid.sampled.zoh_response`), divided by (j w)^n; for band-limited data the continuous chain.
     """
     f_hz = np.asarray(f_hz, dtype=float)
     method = default_filter_method(chain) if method is None else method
-    if isinstance(model, ReducedModel) and method == "tustin" and not chain.has_sensor_dynamics:
-        return cancellation_response(model, f_hz, fs_hz, intersample=intersample)
+    plain = not chain.has_sensor_dynamics and chain.sensor_latency_s == 0
+    if isinstance(model, ReducedModel) and method == "tustin" and plain:
+        g = chain.polarity * chain.sensor_gain
+        if intersample != "zoh":
+            return g * model.response(f_hz)
+        return g * tustin_response(*model.tf(), f_hz, fs_hz)
     num, den = chain.apply(*model.tf(), sensor=True)
     if intersample != "zoh":
         s = 2j * np.pi * f_hz
-        return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * chain.delay_s)
+        return np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * chain.measured_delay_s)
     order = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
-    return zoh_response(num, den, f_hz, fs_hz, delay_s=chain.delay_s, output_order=order)
+    return zoh_response(num, den, f_hz, fs_hz, delay_s=chain.measured_delay_s, output_order=order)
 
 
 def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: MeasurementChain | None = None,
@@ -94,8 +63,9 @@ def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: Measureme
     fs_hz : float
         The loop rate [Hz].
     chain : MeasurementChain, optional
-        The delay and drive pole fitted with the model (the sensor's high-pass is never part of the
-        filter: it is in the identification's sensor, not in the loop's force path).
+        The chain fitted with the model; the filter carries its device factors (delay, drive pole,
+        roll-off), never the sensor's (gain, polarity, latency, high-pass, low-pass): they are the
+        identification's sensor, not the loop's force path.
     prewarp_hz : float, optional
         Tustin prewarp [Hz]; only for a model without delay and drive pole.
     include_delay : bool
@@ -137,14 +107,15 @@ def cancellation_filter(reduced: ReducedModel, fs_hz: float, *, chain: Measureme
         raise ParameterError(f"filter method {method!r}: expected one of {', '.join(CANCELLATION_METHODS)}")
     delay_s = chain.delay_s if include_delay else 0.0
     if method == "tustin":
-        if chain.delay_s != 0.0 or chain.drive_pole_hz is not None:
-            raise ParameterError("the Tustin filter is the bare 1/(m s^2 + b s + k); a model with a delay or a "
-                                 "drive pole runs as the exact sampled chain (method 'zoh')")
+        if chain.has_drive_dynamics:
+            raise ParameterError("the Tustin filter is the bare model; a model with a delay, a drive pole or a "
+                                 "roll-off runs as the exact sampled chain (method 'zoh')")
         b, a = tustin(*reduced.tf(), fs_hz, prewarp_hz=prewarp_hz)
         check_stable(b, a, where="cancellation filter")
-        return DiscreteFilter(b, a, fs_hz, method="tustin", prewarp_hz=prewarp_hz, reduced=reduced)
+        return DiscreteFilter(b, a, fs_hz, method="tustin", prewarp_hz=prewarp_hz, reduced=reduced,
+                              chain=MeasurementChain())
     if prewarp_hz is not None:
         raise ParameterError("prewarp_hz applies to the Tustin filter of a model without delay or drive pole; "
                              "this model's filter is the exact sampled chain (no prewarp)")
     num, den = chain.apply(*reduced.tf(), sensor=False)
-    return zoh_filter(num, den, fs_hz, delay_s=delay_s, reduced=reduced)
+    return zoh_filter(num, den, fs_hz, delay_s=delay_s, reduced=reduced, chain=chain.drive(include_delay=include_delay))

@@ -1,206 +1,203 @@
-"""Which chain factors the data support: a ladder of structures and an F test between them.
+"""Which factors the data support: one search for both models, one rule to choose.
 
-The reduced model is fitted with the rungs of :data:`REDUCED_LADDER` in order (the bare model,
-+ delay, + drive pole, and for a velocity or acceleration sensor + its AC coupling of order 1 or 2),
-each started from the best smaller nested fits (its new factor inactive) and from the delay grid of
-:mod:`sysid.identification.delay_start`. A larger structure replaces the one chosen so far when
+A search starts from the smallest structure (the plant alone, or with a delay when one is
+imposed) and climbs a ladder of factors, cheap ones first (:data:`REDUCED_RUNGS`,
+:data:`FULL_RUNGS`): delay, drive pole, the sensor's high-pass (order 2, then 1), the drive's
+roll-off, the sensor's low-pass, and for the cancellation model its antiresonance. Each rung fits
+the structure chosen so far with that factor added, started from the chosen fit with the factor
+nearly inactive and from the rung's own starts (the delay grid, or the full model's features). The
+rung is kept when the larger structure predicts held-out records better
+(:mod:`sysid.identification.heldout`):
 
-    F = ((chi2_small - chi2_big) / (dp / 2)) / (chi2_big / dof_big) > F_CRIT (30)
+    chi2_ho(bigger) <= (1 - MIN_IMPROVEMENT) chi2_ho(chosen),
 
-and it lowers chi2 by at least MIN_CHI2_DROP (5 %): the F test alone added a spurious
-high-pass to an actuator log (F ~ 100 for a 4.8 % drop), and a 1 % drop from a delay on a device
-without latency reached F = 38. Delays that exist give F of 1e5-1e7. The ladder stops early once
-a structure explains the data (chi_rms <= CHI_STOP) and at least three rungs were fitted.
+the one choice rule of both models (5 %: a factor must explain a twentieth of what the smaller
+structure leaves, on records the fit did not see). The search is one pass: every rung is tried
+once, in order, and it stops when the chosen structure predicts held-out records to their noise
+(chi2_ho <= 1/(1 - MIN_IMPROVEMENT): no larger structure could then improve on it by the rule).
 
-With ``delay=False`` the delay rungs are still fitted, but only as alternatives: a structure that
-cannot represent the data then has a significantly better alternative, which its verdict names.
-
-A sensor's low-pass (an anti-alias roll-off, :data:`LOWPASS_RUNGS`: order 2 or 1, with or without the
-drive pole, with each high-pass the sensor may have) is tried only after the ladder, and only when
-its best eligible structure still misses the data (not :func:`sysid.identification.verdicts.explains`,
-the verdict's own test: chi_rms > 2 unless the median says a few bins alone miss). Inside the band
-its lag looks like a longer delay and its droop like a stiffer mode, so without it such a log is
-fitted "poor" with the roll-off's group delay in the delay; on a log the ladder explains, nothing
-changes, not even the time it takes. The rungs start from the best nested fits with the low-pass
-ten times above the band (their response to 5e-5, :func:`extended`), from corners at 1 and 3 times
-the band's top, and from the delay grid with those corners divided out; they join the F test like
-any other rung. They stop once one explains the data (chi_rms <= CHI_STOP), order 2 (the usual
-anti-alias filter) before order 1. Unless a low-pass structure is chosen, its fits are dropped and
-the search's record (its alternatives, its F statistics) is the ladder's alone.
+Factors the user declared (``teleid fit --sensor``, ``--delay-ms``) are in the :class:`Context`
+and never fitted. A factor the user excluded (``--no-delay``) is still fitted, as an
+*alternative*: it cannot be chosen, but the verdict names it when it predicts better.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from sysid.errors import FitError
-from sysid.identification.chain_fit import ChainData, ChainFit, Structure, extended, f_statistic, fit_structure
-from sysid.identification.delay_start import reduced_starts
-from sysid.identification.verdicts import explains
+from sysid.identification.chain_fit import FACTORS, ChainData, ChainFit, Context, Structure, fit_structure
+from sysid.identification.heldout import HeldOut, held_out
 
-__all__ = ["CHI_STOP", "F_CRIT", "LOWPASS_RUNGS", "MIN_CHI2_DROP", "REDUCED_LADDER", "StructureSearch", "better",
-           "choose", "search_reduced"]
+__all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Search", "SearchPlan", "better",
+           "extended", "search"]
 
-F_CRIT = 30.0
-
-
-MIN_CHI2_DROP = 0.05
-
-
-CHI_STOP = 1.5
-
-
-REDUCED_LADDER = (
-    Structure(),
-    Structure(delay=True),
-    Structure(delay=True, pole=True),
-    Structure(delay=True, highpass=1),
-    Structure(delay=True, highpass=2),
-    Structure(delay=True, pole=True, highpass=1),
-    Structure(delay=True, pole=True, highpass=2),
-)
-
-
-LOWPASS_RUNGS = tuple(Structure(delay=True, pole=pole, highpass=hp, lowpass=lp)
-                      for lp in (2, 1) for pole in (False, True) for hp in (0, 1, 2))
-
-
-LOWPASS_CORNERS = (1.0, 3.0)  # starts of a low-pass inside the band's reach: these times its top
+MIN_IMPROVEMENT = 0.05
 
 
 @dataclass(frozen=True)
-class StructureSearch:
-    """The structures fitted (``fits``, in ladder order), which of them could be chosen
-    (``eligible``), and the choice."""
+class Rung:
+    """One factor the ladder tries, with its variants (the orders of a sensor filter), best kept."""
 
-    chosen: ChainFit
-    fits: tuple[ChainFit, ...]
-    eligible: tuple[bool, ...]
+    factor: str
+    orders: tuple[int, ...] = (1,)
 
-    def better_alternative(self) -> tuple[ChainFit, float] | None:
-        """A fitted structure that explains the data significantly better than the chosen one
-        (:func:`better`), with its F statistic; None when there is none."""
-        best = None
-        for fit in self.fits:
-            if fit is not self.chosen and better(fit, self.chosen):
-                F = f_statistic(self.chosen, fit)
-                if best is None or F > best[1]:
-                    best = (fit, F)
-        return best
-
-    def f_of(self, structure: Structure) -> float | None:
-        """F of ``structure``'s fit against the chosen one (None when it was not fitted)."""
-        for fit in self.fits:
-            if fit.structure == structure and fit is not self.chosen:
-                return f_statistic(self.chosen, fit) if fit.structure.n_params > self.chosen.structure.n_params \
-                    else f_statistic(fit, self.chosen)
-        return None
+    def structures(self, chosen: Structure) -> list[Structure]:
+        return [chosen.plus(self.factor, order) for order in self.orders]
 
 
-def better(big: ChainFit, small: ChainFit) -> bool:
-    """``big`` explains the data significantly better: F > F_CRIT and a chi2 at least 5 % lower."""
-    if big.structure.n_params < small.structure.n_params:
-        return False
-    return f_statistic(small, big) > F_CRIT and big.chi2 <= (1.0 - MIN_CHI2_DROP) * small.chi2
+REDUCED_RUNGS = (Rung("delay"), Rung("pole"), Rung("highpass", (2, 1)), Rung("rolloff"), Rung("lowpass", (2, 1)),
+                 Rung("antiresonance"))
 
 
-def search_reduced(data: ChainData, *, delay: bool | None = None, highpass: bool = False,
-                   bare: bool = True) -> StructureSearch:
-    """Fit the reduced ladder to ``data`` and choose a structure (module docstring).
+FULL_RUNGS = (Rung("delay"), Rung("pole"), Rung("highpass", (2, 1)), Rung("rolloff"), Rung("lowpass", (2, 1)))
 
-    Parameters
+
+@dataclass(frozen=True)
+class SearchPlan:
+    """What one search tries: the first structure, the rungs, which factors may be chosen, how each
+    structure is started and fitted.
+
+    Attributes
     ----------
-    data : ChainData
-        The band's usable bins.
-    delay : bool or None
-        None: the delay is added when the data support it; True: every structure has one (the
-        bare model is not tried); False: no chosen structure has one (the delay rung is fitted
-        only as the alternative the verdict tests).
-    highpass : bool
-        Try the sensor's AC coupling (velocity and acceleration sensors).
-    bare : bool
-        Try the bare model (compared as the Tustin filter it runs as).
-
-    Returns
-    -------
-    StructureSearch
+    first : Structure
+    rungs : sequence of Rung
+    excluded : frozenset of str
+        Factors fitted only as alternatives (never chosen).
+    starts : callable (structure, chosen fit or None) -> list of theta
+        The rung's own starts besides the chosen fit extended.
+    fit_options : dict
+        Keyword arguments of :func:`sysid.identification.chain_fit.fit_structure`.
     """
-    ladder = [s for s in REDUCED_LADDER if (highpass or not s.highpass) and (bare or not s.bare)]
-    if delay is True:
-        ladder = [s for s in ladder if s.delay]
-    elif delay is False:
-        ladder = [s for s in ladder if not s.delay] + [Structure(pole=True), Structure(delay=True)]
-    fits: list[ChainFit] = []
-    eligible: list[bool] = []
-    for structure in ladder:
-        is_eligible = delay is not False or not structure.delay
-        if is_eligible and len(fits) >= 3 and min(f.chi_rms for f, ok in zip(fits, eligible) if ok) <= CHI_STOP:
-            continue
-        nested = sorted((f for f in fits if f.structure.nests(structure)), key=lambda f: f.chi2)[:2]
-        starts = [extended(f, structure) for f in nested]
-        if structure.pole and nested and not nested[0].structure.pole:
-            # a pole inside or near the band, where its gradient is not lost (a delay takes up the
-            # lag of a pole that starts far above the band)
-            starts += [extended(nested[0], structure, pole_hz=nested[0].data.band_hz[1] * k) for k in (0.5, 2.0)]
-        if structure.highpass:
-            for corner in (data.f_hz[0] / 2, data.f_hz[0] / 6):
-                starts += reduced_starts(data, structure, highpass_hz=corner)
-        else:
-            starts += reduced_starts(data, structure)
-        try:
-            fits.append(fit_structure(data, structure, starts))
-        except FitError:
-            continue
-        eligible.append(is_eligible)
-    chosen = _choose(fits, eligible)
-    explained = any(explains(f.chi_rms, f.chi_median) for f, ok in zip(fits, eligible) if ok)
-    if delay is not False and not explained:
-        extra = _lowpass_fits(data, fits, highpass=highpass)
-        with_lowpass = _choose(fits + extra, eligible + [True] * len(extra))
-        if with_lowpass.structure.lowpass:  # else the search stays as it was, its record too
-            chosen, fits, eligible = with_lowpass, fits + extra, eligible + [True] * len(extra)
-    return StructureSearch(chosen=chosen, fits=tuple(fits), eligible=tuple(eligible))
+
+    first: Structure
+    rungs: Sequence[Rung]
+    starts: Callable[[Structure, ChainFit | None], list]
+    excluded: frozenset = frozenset()
+    fit_options: dict = field(default_factory=dict)
 
 
-def choose(fits, eligible) -> ChainFit | None:
-    """The smallest eligible structure of ``fits``, replaced by each larger one that is
-    :func:`better` (None when none is eligible); the rule of the reduced and the full ladder."""
-    candidates = sorted((f for f, ok in zip(fits, eligible, strict=True) if ok), key=lambda f: f.structure.n_params)
-    if not candidates:
-        return None
-    chosen = candidates[0]
-    for fit in candidates[1:]:
-        if better(fit, chosen):
-            chosen = fit
-    return chosen
+@dataclass(frozen=True)
+class Scored:
+    """A fit with its held-out figures."""
+
+    fit: ChainFit
+    heldout: HeldOut
+    eligible: bool
+
+    @property
+    def structure(self) -> Structure:
+        return self.fit.structure
 
 
-def _choose(fits: list[ChainFit], eligible: list[bool]) -> ChainFit:
-    chosen = choose(fits, eligible)
+@dataclass(frozen=True)
+class Search:
+    """The fits made (in ladder order) and the one chosen."""
+
+    chosen: Scored
+    tried: tuple[Scored, ...]
+
+    def better_alternative(self) -> Scored | None:
+        """The ineligible fit that predicts held-out records better than the chosen one by the rule
+        (the best such), None when there is none."""
+        alternatives = [s for s in self.tried if not s.eligible and better(s, self.chosen)]
+        return min(alternatives, key=lambda s: s.heldout.chi2, default=None)
+
+    def record(self) -> dict:
+        """structure label -> its held-out chi2, for the record (MODEL.json ``quality.tried``)."""
+        return {s.structure.label(): s.heldout.chi2 for s in self.tried}
+
+
+def better(big: Scored, small: Scored) -> bool:
+    """The one choice rule: ``big`` predicts held-out records at least MIN_IMPROVEMENT better."""
+    return big.heldout.chi2 <= (1.0 - MIN_IMPROVEMENT) * small.heldout.chi2
+
+
+def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
+    """Climb ``plan``'s ladder on ``data`` and choose (module docstring).
+
+    Raises
+    ------
+    FitError
+        The first structure cannot be fitted from any start.
+    """
+    chosen = _scored(data, context, plan, plan.first, None)
     if chosen is None:
-        raise FitError("the reduced-model fit did not converge for any structure")
-    return chosen
+        raise FitError(f"the {plan.first.label()} fit did not converge from any starting point")
+    tried = [chosen]
+    for rung in plan.rungs:
+        if chosen.heldout.chi2 <= 1.0 / (1.0 - MIN_IMPROVEMENT):
+            break  # predicts held-out records to their noise: no rung can be better by the rule
+        candidates = [s for s in (_scored(data, context, plan, st, chosen) for st in rung.structures(chosen.structure))
+                      if s is not None]
+        if not candidates:
+            continue
+        best = min(candidates, key=lambda s: s.heldout.chi2)
+        tried += candidates
+        if best.eligible and better(best, chosen):
+            chosen = best
+    return Search(chosen=chosen, tried=tuple(tried))
 
 
-def _lowpass_fits(data: ChainData, fits: list[ChainFit], *, highpass: bool) -> list[ChainFit]:
-    """The :data:`LOWPASS_RUNGS` fitted after the ladder's ``fits`` (module docstring)."""
-    f_hi = data.band_hz[1]
-    out: list[ChainFit] = []
-    for structure in LOWPASS_RUNGS:
-        if structure.highpass and not highpass:
+def _scored(data: ChainData, context: Context, plan: SearchPlan, structure: Structure,
+            chosen: Scored | None) -> Scored | None:
+    starts = ([extended(chosen.fit, structure)] if chosen is not None else []) + plan.starts(
+        structure, None if chosen is None else chosen.fit)
+    try:
+        fit = fit_structure(data, structure, context, starts, **plan.fit_options)
+    except FitError:
+        return None
+    eligible = not (set(structure.factors()) & plan.excluded)
+    return Scored(fit, held_out(fit), eligible)
+
+
+INACTIVE = {"pole": 100.0, "rolloff": 10.0, "lowpass": 10.0}  # a new factor starts this far above the band
+
+
+def extended(fit: ChainFit, structure: Structure, **start_hz: float) -> np.ndarray:
+    """A start for ``structure`` (``fit``'s with factors added) from ``fit``, its new factors nearly
+    inactive, or at the corners ``start_hz`` gives.
+
+    A new drive pole p starts a hundred times above the band with the delay shortened by its
+    low-frequency lag 1/(2 pi p) (a pole's phase is -w/p + O(w^3), its magnitude 1 - (w/p)^2/2,
+    so the start's response is the fit's to 5e-5); a roll-off or sensor low-pass ten times above
+    the band, the delay shortened by its lag 2 zeta/(2 pi f) (Butterworth: sqrt(2)/(2 pi f); order 1:
+    1/(2 pi f)); a sensor high-pass ten times below the band; an antiresonance on its leak's
+    corner (twice it: the bound) with the leak's damping, where the factor is nearly 1.
+    """
+    old = fit.structure
+    f_lo, f_hi = fit.data.band_hz
+    p_old, i_old = np.asarray(fit.theta, dtype=float), old.index()
+    theta = list(p_old[: old.n_plant])
+    lag = 0.0
+    values: dict[str, list[float]] = {}
+    for name in structure.factors():
+        if name in i_old:
+            n = len(FACTORS[name][0])
+            values[name] = list(p_old[i_old[name]:i_old[name] + n])
             continue
-        if any(f.chi_rms <= CHI_STOP for f in out):
-            break
-        nested = sorted((f for f in fits + out if f.structure.nests(structure)), key=lambda f: f.chi2)[:2]
-        starts = [extended(f, structure) for f in nested]
-        if nested:
-            starts += [extended(nested[0], structure, lowpass_hz=k * f_hi) for k in LOWPASS_CORNERS]
-        for k in LOWPASS_CORNERS:
-            corners = (data.f_hz[0] / 2, data.f_hz[0] / 6) if structure.highpass else (None,)
-            for corner in corners:
-                starts += reduced_starts(data, structure, highpass_hz=corner, lowpass_hz=k * f_hi, n_keep=2)
-        try:
-            out.append(fit_structure(data, structure, starts))
-        except FitError:
-            continue
-    return out
+        corner = start_hz.get(name)
+        if name == "delay":
+            values[name] = [0.0]
+        elif name == "pole":
+            p = corner or INACTIVE["pole"] * f_hi
+            values[name], lag = [np.log(p)], lag + 1.0 / (2 * np.pi * p)
+        elif name == "rolloff":
+            r = corner or INACTIVE["rolloff"] * f_hi
+            values[name], lag = [np.log(r), np.log(np.sqrt(0.5))], lag + np.sqrt(2.0) / (2 * np.pi * r)
+        elif name == "lowpass":
+            lp = corner or INACTIVE["lowpass"] * f_hi
+            values[name] = [np.log(lp)]
+            lag += (np.sqrt(2.0) if structure.lowpass == 2 else 1.0) / (2 * np.pi * lp)
+        elif name == "highpass":
+            values[name] = [np.log(corner or f_lo / 10)]
+        elif name == "antiresonance":
+            values[name] = [np.log(corner or 2 * fit.context.leak_hz), np.log(np.sqrt(0.5))]
+    if "delay" in values and "delay" in i_old:
+        values["delay"] = [max(values["delay"][0] - lag, 0.0)]
+    for name in structure.factors():
+        theta += values[name]
+    return np.array(theta, dtype=float)

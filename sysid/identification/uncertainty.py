@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.identification.chain_fit import ChainFit, model_response
+from sysid.identification.chain_fit import ChainFit, responses
 
 __all__ = ["ACF_THRESHOLD", "covariance", "jacobian", "propagated_sd"]
 
@@ -40,25 +40,23 @@ ACF_THRESHOLD = 0.2
 
 def jacobian(fit: ChainFit) -> tuple[np.ndarray, np.ndarray]:
     """(J, r): the Jacobian (2N x P, real rows then imaginary rows) of the weighted residual at the
-    solution (the weights it was found with, ``fit.weights``) by central differences, and the
-    residual."""
+    solution (the weights it was found with, ``fit.weights``) by central differences, all
+    evaluations in one batched call, and the residual."""
     d = fit.data
     w = d.weight(fit.weights)
-
-    def resid(theta):
-        r = (model_response(fit.structure, theta, d) - d.response) * w
-        return np.concatenate([r.real, r.imag])
-
-    r0 = resid(fit.theta)
-    J = np.empty((r0.size, fit.theta.size))
-    delay_index = fit.structure.n_plant if fit.structure.delay else -1
-    for i in range(fit.theta.size):
-        h = 1e-3 / d.fs_hz if i == delay_index else 1e-6 * max(1.0, abs(fit.theta[i]))
-        up, down = fit.theta.copy(), fit.theta.copy()
-        up[i] += h
-        down[i] = max(down[i] - h, 0.0) if i == delay_index else down[i] - h
-        J[:, i] = (resid(up) - resid(down)) / (up[i] - down[i])
-    return J, r0
+    theta = fit.theta
+    delay_index = fit.structure.index().get("delay", -1)
+    h = np.where(np.arange(theta.size) == delay_index, 1e-3 / fit.context.fs_hz, 1e-6 * np.maximum(1.0, np.abs(theta)))
+    up = theta[None, :] + np.diag(h)
+    down = theta[None, :] - np.diag(h)
+    if delay_index >= 0:
+        down[delay_index, delay_index] = max(down[delay_index, delay_index], 0.0)
+    rows = np.vstack([theta[None, :], up, down])
+    r = (responses(fit.structure, rows, d.f_hz, fit.context) - d.response[None, :]) * w[None, :]
+    width = (up - down)[np.arange(theta.size), np.arange(theta.size)]
+    dr = (r[1:theta.size + 1] - r[theta.size + 1:]) / width[:, None]
+    J = np.concatenate([dr.real, dr.imag], axis=1).T
+    return J, np.concatenate([r[0].real, r[0].imag])
 
 
 def covariance(fit: ChainFit) -> np.ndarray:

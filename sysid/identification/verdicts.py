@@ -3,25 +3,27 @@
 Every model teleid writes carries one of three verdicts (MODEL.json ``quality.verdict``):
 
 ``good``
-    The structure explains the data within their uncertainty and no alternative explains them
-    significantly better.
+    The model predicts records it was not fitted to (:mod:`sysid.identification.heldout`) as its
+    rule asks, and no structure the user excluded predicts them better.
 ``poor``
-    A model was fitted, but it misses the data by more than their noise, or a larger structure
-    explains them significantly better (which one is named): use it knowing that.
+    A model was fitted, but it does not (the reason names the figure, or the better structure):
+    use it knowing that.
 ``unsupported``
-    The data cannot support the model at all (too few usable bins, no coherence, no two-mass
-    signature for the full model).
+    The data cannot support the model at all (median coherence below 0.5, too few usable bins,
+    no two-mass signature for the full model).
 
-The statistics come from the ETFE with its own 1-sigma error sigma_k: chi_rms = sqrt(chi^2/dof)
-(~1 for a structure that explains the data; :class:`sysid.identification.chain_fit.ChainFit`),
-its robust twin chi_median, the F statistic of the best alternative structure
-(:mod:`sysid.identification.structure_search`) and the median coherence over the band. nrmse does
-not separate right from wrong structures (a fit with a delay left out reached 0.024); the misfit
-relative to the noise does (measured: correct fits chi 0.49-1.27 on 56 random simulated rigs,
-fits with the delay switched off chi >= 9.9 on clean rigs with latency >= 0.2 ms).
+The rules judge prediction of held-out records, not the misfit against the trials' spread: that
+spread is the noise of one deterministic excitation replayed, and leaves out every error common
+to all trials (smoothing, the leakage correction, the intersample behaviour, quantisation), so at
+a high signal-to-noise ratio every model misses it by many sigma. chi_rms against the spread stays
+in MODEL.json as a diagnostic, beside the estimate of the systematic error rho.
 
-The reduced model of a two-mass device is approximate by design (one mode for two), so no chi rule
-applies to it; its verdict is the cancellation's (:func:`cancellation_verdict`).
+The cancellation model (:func:`cancellation_verdict`) is judged as the filter that runs: the
+exported filter's prediction, through the sensor's own chain and nothing else, must attenuate the
+held-out records' motion around the mode by at least ``min_attenuation`` (default
+:data:`MIN_ATTENUATION`, ``teleid fit --min-attenuation``) and keep Eq. 6's sign. The full model
+(:func:`model_verdict`) must predict them within :data:`MAX_SYSTEMATIC` (5 %) of their motion
+beyond the noise.
 """
 
 from __future__ import annotations
@@ -31,27 +33,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
-    "CHI_GOOD",
-    "CHI_POOR",
-    "MAX_FULL_NRMSE",
+    "MAX_SYSTEMATIC",
     "MIN_ATTENUATION",
     "MIN_COHERENCE",
     "MIN_USABLE_COHERENCE",
     "SIGN_TOLERANCE",
     "Quality",
-    "attenuation_at_mode",
     "cancellation_verdict",
-    "explains",
     "median_coherence",
+    "model_verdict",
     "sign_check",
-    "structure_verdict",
 ]
-
-CHI_GOOD = 2.0  # chi_rms at or below: the structure explains the data
-
-
-CHI_POOR = 5.0  # chi_rms up to this passes when chi_median <= CHI_GOOD (a few bins with repeated errors)
-
 
 MIN_COHERENCE = 0.8  # median coherence over the band for a "good" model
 
@@ -59,13 +51,13 @@ MIN_COHERENCE = 0.8  # median coherence over the band for a "good" model
 MIN_USABLE_COHERENCE = 0.5  # below this median the band carries no information: "unsupported"
 
 
-MIN_ATTENUATION = 2.0  # the attenuation's lower bound at the mode for a "good" cancellation model
+MIN_ATTENUATION = 2.0  # the cancellation's held-out attenuation around the mode, by default
 
 
-SIGN_TOLERANCE = 0.05  # Re(Ghat/Gf) may exceed 1 by this much (2 sigma) before the sign rule fails
+MAX_SYSTEMATIC = 0.05  # a good full model's held-out relative error beyond the noise (rho)
 
 
-MAX_FULL_NRMSE = 0.3  # a two-mass structure misfitting more than this is refuted for the cancellation
+SIGN_TOLERANCE = 0.05  # Re(Ghat/G) may exceed 1 by this much (2 sigma) before the sign rule fails
 
 
 @dataclass(frozen=True)
@@ -75,14 +67,6 @@ class Quality:
     verdict: str
     reason: str
     numbers: dict = field(default_factory=dict)
-
-    def to_dict(self) -> dict:
-        return {"verdict": self.verdict, "reason": self.reason, **self.numbers}
-
-
-def explains(chi_rms: float, chi_median: float) -> bool:
-    """chi_rms <= CHI_GOOD, or chi_median <= CHI_GOOD with chi_rms <= CHI_POOR."""
-    return bool(chi_rms <= CHI_GOOD or (chi_median <= CHI_GOOD and chi_rms <= CHI_POOR))
 
 
 def median_coherence(coherence: np.ndarray) -> float | None:
@@ -112,68 +96,70 @@ def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndar
     return {"max_re_ratio": float(np.max(ratio.real)), "sign_violations": int(bad.sum()), "violating": bad}
 
 
-def attenuation_at_mode(f_hz, G, sigma, Ghat, f_res_hz: float, zeta: float) -> tuple[float, float]:
-    """(A, A_low) at the mode: the medians over its half-power band f_res (1 +- max(zeta, 0.02))
-    of |G| / |G - Ghat| and of the lower bound |G| / (|G - Ghat| + 2 sigma) (the 5 nearest bins
-    when fewer than 3 lie in that band)."""
-    f = np.asarray(f_hz)
-    near = np.abs(f / f_res_hz - 1.0) <= max(zeta, 0.02)
-    if near.sum() < 3:
-        near = np.zeros(f.size, dtype=bool)
-        near[np.argsort(np.abs(f - f_res_hz))[:5]] = True
-    err = np.abs(G[near] - Ghat[near])
-    return (float(np.median(np.abs(G[near]) / np.maximum(err, 1e-300))),
-            float(np.median(np.abs(G[near]) / (err + 2 * sigma[near]))))
-
-
-def cancellation_verdict(*, full_refuted: str | None, attenuation_low: float, sign_violations: int,
-                         coherence: float | None, numbers: dict) -> Quality:
-    """The verdict of a reduced model fitted against a two-mass full model.
-
-    "good" when the full model's structure is not refuted (``full_refuted`` is None, else the
-    reason it is), the attenuation's lower bound at the mode is at least MIN_ATTENUATION, the sign
-    rule holds on the smoothed ETFE (:func:`sign_check`) and the median coherence is at least
-    MIN_COHERENCE; "poor" otherwise, the first failing condition as the reason.
-    """
+def _unusable(coherence: float | None, numbers: dict) -> Quality | None:
     if coherence is not None and coherence < MIN_USABLE_COHERENCE:
         return Quality("unsupported", f"median coherence {coherence:.2f} in the band is below "
                                       f"{MIN_USABLE_COHERENCE}: the output is mostly not explained by the force",
                        numbers)
-    if full_refuted is not None:
-        return Quality("poor", f"the full model it is constrained by is refuted: {full_refuted}", numbers)
-    if attenuation_low < MIN_ATTENUATION:
-        return Quality("poor", f"the attenuation at the mode is only {attenuation_low:.2f} at 2 sigma "
-                               f"(at least {MIN_ATTENUATION:g} needed)", numbers)
+    return None
+
+
+def _alternative_words(alternative: tuple[str, float, float] | None) -> str | None:
+    if alternative is None:
+        return None
+    label, chi2_alt, chi2 = alternative
+    return (f"the {label} structure, which the options excluded, predicts held-out records better "
+            f"(held-out chi2 {chi2_alt:.3g} against {chi2:.3g})")
+
+
+def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATTENUATION, method: str,
+                         sign_violations: int, coherence: float | None,
+                         alternative: tuple[str, float, float] | None, numbers: dict) -> Quality:
+    """The verdict of a cancellation model, as the filter that runs (module docstring).
+
+    ``attenuation`` is the median over the held-out records of its attenuation around the mode
+    (``method`` says whether they were held out); ``alternative`` is (label, its held-out chi2, the
+    model's) of an excluded structure that predicts better, or None. "good" when the attenuation
+    reaches ``min_attenuation``, the sign rule holds (:func:`sign_check`), no alternative predicts
+    better and the median coherence is at least MIN_COHERENCE; "poor" otherwise, with the first
+    failing condition as the reason.
+    """
+    unusable = _unusable(coherence, numbers)
+    if unusable is not None:
+        return unusable
+    held = "held-out records" if method != "in-sample" else "its one record (in-sample: nothing to hold out)"
+    if not np.isfinite(attenuation) or attenuation < min_attenuation:
+        return Quality("poor", f"the filter attenuates the motion of {held} around the mode by only "
+                               f"{attenuation:.2f} (at least {min_attenuation:g} needed)", numbers)
     if sign_violations:
         return Quality("poor", f"Eq. 6's sign rule fails against the ETFE on {sign_violations} bin(s) "
                                f"(Re(Ghat/G) above 1 + {SIGN_TOLERANCE:g} at 2 sigma)", numbers)
+    words = _alternative_words(alternative)
+    if words is not None:
+        return Quality("poor", words, numbers)
     if coherence is not None and coherence < MIN_COHERENCE:
         return Quality("poor", f"median coherence {coherence:.2f} in the band is below {MIN_COHERENCE}", numbers)
-    return Quality("good", f"attenuates the mode by at least {attenuation_low:.2f} (2 sigma) without "
-                           "reversing Eq. 6's sign on the band", numbers)
+    return Quality("good", f"the filter attenuates the motion of {held} around the mode by {attenuation:.3g} "
+                           "without reversing Eq. 6's sign", numbers)
 
 
-def structure_verdict(*, what: str, chi_rms: float, chi_median: float, coherence: float | None,
-                      alternative: tuple[str, float] | None, numbers: dict) -> Quality:
-    """The verdict of a model that must explain the data: the reduced model of a single-mode
-    device, and the full model.
-
-    "good" when it explains them (:func:`explains`), no alternative structure explains them
-    significantly better (``alternative``: its label and F statistic) and the median coherence is
-    at least MIN_COHERENCE; "unsupported" when the median coherence is below 0.5; else "poor".
-    """
-    if coherence is not None and coherence < MIN_USABLE_COHERENCE:
-        return Quality("unsupported", f"median coherence {coherence:.2f} in the band is below "
-                                      f"{MIN_USABLE_COHERENCE}: the output is mostly not explained by the force",
-                       numbers)
-    if alternative is not None:
-        label, F = alternative
-        return Quality("poor", f"the {label} structure explains the data significantly better (F = {F:.3g} > 30)",
-                       numbers)
-    if not explains(chi_rms, chi_median):
-        return Quality("poor", f"the {what} misses the data by {chi_rms:.2f} times their uncertainty "
-                               f"(chi_rms; at most {CHI_GOOD:g} for a good model): the stated uncertainties "
+def model_verdict(*, what: str, systematic: float, method: str, coherence: float | None,
+                  alternative: tuple[str, float, float] | None, numbers: dict) -> Quality:
+    """The verdict of a model that must explain the data (the full model): "good" when its held-out
+    relative error beyond the noise ``systematic`` is at most MAX_SYSTEMATIC, no excluded structure
+    predicts better and the median coherence is at least MIN_COHERENCE; "unsupported" when the
+    median coherence is below 0.5; else "poor"."""
+    unusable = _unusable(coherence, numbers)
+    if unusable is not None:
+        return unusable
+    words = _alternative_words(alternative)
+    if words is not None:
+        return Quality("poor", words, numbers)
+    held = "held-out records" if method != "in-sample" else "its one record (in-sample)"
+    if not systematic <= MAX_SYSTEMATIC:
+        return Quality("poor", f"the {what} misses {held} by {100 * systematic:.3g} % beyond their noise "
+                               f"(at most {100 * MAX_SYSTEMATIC:g} % for a good model): the stated uncertainties "
                                "do not include this model error", numbers)
     if coherence is not None and coherence < MIN_COHERENCE:
         return Quality("poor", f"median coherence {coherence:.2f} in the band is below {MIN_COHERENCE}", numbers)
-    return Quality("good", f"explains the data within their uncertainty (chi_rms {chi_rms:.2f})", numbers)
+    return Quality("good", f"predicts {held} within {100 * systematic:.2g} % beyond their noise", numbers)

@@ -15,31 +15,39 @@ Schema ``teleid-model``, version 1 (written by :func:`model_document`, read by :
      "provenance": {...}}
 
 Both model sections may also carry the measurement chain the fit found between the force command
-and the logged output (:class:`sysid.models.MeasurementChain`): ``delay_s`` and
+and the logged output (:class:`sysid.models.MeasurementChain`), all optional (a model made by hand
+need not state them; absent, a factor is not there): the device's ``delay_s`` and
 ``delay_uncertainty_s`` [s], ``drive_pole_hz`` and ``drive_pole_uncertainty_hz`` (null: no drive
-pole), ``sensor_highpass`` and ``sensor_lowpass`` (each null or ``{"hz": F, "order": 1|2}``; a
-low-pass is the sensor's roll-off, never part of the filter), and ``quality.verdict`` (one of
-:data:`VERDICTS`) with ``quality.reason``. Files without these keys read as a model with no delay,
-no drive pole, a DC-coupled sensor without low-pass and no verdict (``None``: written by an older
-teleid).
+pole), ``drive_rolloff`` (null or ``{"hz": F, "damping_ratio": Z}``); the sensor's
+``sensor_highpass`` and ``sensor_lowpass`` (each null or ``{"hz": F, "order": 1|2}``),
+``sensor_latency_s``, ``sensor_gain`` and ``polarity`` (1 or -1), never part of the filter; and
+``quality.verdict`` (one of :data:`VERDICTS`) with ``quality.reason`` (absent: no verdict).
 
 ``teleid fit`` writes besides: ``structure`` (the fitted factors, e.g. ``"reduced+delay+pole"``),
-``delay_detected`` (the delay was added by the data's F test), ``quality.{chi_rms, chi_median,
-coherence_median, n_bins}`` and the verdict rule's own numbers (``alternative``, ``f_statistics``,
-``order_gain``, or for the cancellation rule ``attenuation_at_mode_low``, ``sign_violations``),
-``full.resonance_uncertainties_hz``, ``reduced.{resonance_uncertainty_hz,
-damping_ratio_uncertainty, band_reason}`` and ``full_verdict.{verdict, reason}``. They are kept in
+``delay_detected`` (the delay was added because held-out records showed it), ``chain_uncertainties``
+(1-sigma of every fitted chain parameter), ``at_bound`` (parameters the data pushed to a bound:
+name -> ``{"side", "bound"}``), ``heldout`` (the prediction of held-out records:
+``{method, n_records, chi2, chi2_ceiling, systematic, band_hz, attenuation, attenuation_median,
+ceiling, ceiling_median}``, :mod:`sysid.identification.heldout`), ``tried`` (every structure fitted,
+label -> its held-out chi2), ``quality.{chi_rms, chi_median, coherence_median, n_bins}`` and the
+verdict rule's own numbers (``order_gain``, ``sign_violations``), ``full.resonance_uncertainties_hz``,
+``reduced.{resonance_uncertainty_hz, damping_ratio_uncertainty, band_reason, antiresonance}``
+(``antiresonance``: null for Eq. 7, else ``{"hz", "damping_ratio", "leak_hz"}``, part of the filter),
+``full_verdict.{verdict, reason}``, and at the top ``sensor`` (what ``--sensor`` declared, or null)
+and ``polarity_source`` (``"declared"`` or ``"data"``). They are kept in
 :attr:`ModelFile.full_quality` / :attr:`ModelFile.reduced_quality` and :attr:`ModelFile.raw`.
 
 ``reduced.filter_method`` (``"tustin"`` or ``"zoh"``) is the discretisation the fit compared with
 the data and therefore the one of the exported filter
 (:func:`sysid.identification.sampled_models.cancellation_filter`): Tustin for the bare model, the
-exact sampled chain for a fitted delay (also one fitted at zero) or drive pole. Files without the
-key read as Tustin when the chain has neither delay nor drive pole, else the sampled chain.
+exact sampled chain for a fitted delay (also one fitted at zero), drive pole or roll-off. Absent (a
+model made by hand), Tustin when the filter carries no delay, drive pole or roll-off, else the
+sampled chain.
 
-The sections come from the results themselves (``FullFit.to_dict()``, ``ReducedFit.to_dict()``,
-``FrequencyResponse.to_dict()``); ``tuned_for_loop.prewarp_hz`` is the Tustin prewarp of the filter
-``teleid fit --loop`` tuned for, which ``teleid export`` compares with its own.
+This module is the one owner of the format: :func:`model_document` writes what ``teleid fit``
+found, :func:`model_dict` a minimal model made by hand, :func:`model_from_dict` reads both;
+``tuned_for_loop.prewarp_hz`` is the Tustin prewarp of the filter ``teleid fit --loop`` tuned for,
+which ``teleid export`` compares with its own.
 
 A model file may come from anywhere, so reading is defensive: every problem raises one
 :class:`~sysid.errors.InputError` whose one-line message names the file and the field
@@ -83,6 +91,7 @@ __all__ = [
     "LoopSpec",
     "ModelFile",
     "load_model",
+    "chain_dict",
     "model_dict",
     "model_document",
     "model_from_dict",
@@ -138,11 +147,11 @@ class ModelFile:
     resonances_hz : tuple of float
         The full model's resonances as written (ascending), else computed from its parameters.
     full_chain, reduced_chain : MeasurementChain
-        The delay, drive pole and sensor high-pass fitted with each model (none when absent).
+        The chain fitted with each model (no factor when absent).
     reduced_filter_method : {"tustin", "zoh"} or None
-        How the reduced model runs as the cancellation filter (``reduced.filter_method``; for files
-        without the key, "tustin" when the chain has neither delay nor drive pole, else "zoh").
-        None without a reduced model.
+        How the reduced model runs as the cancellation filter (``reduced.filter_method``; absent,
+        "tustin" when the filter carries no delay, drive pole or roll-off, else "zoh"). None without
+        a reduced model.
     full_verdict, reduced_verdict : str or None
         ``quality.verdict`` of each model (:data:`VERDICTS`); None when the file has none.
     full_quality, reduced_quality : dict
@@ -154,7 +163,7 @@ class ModelFile:
         The reduced model was tuned to a contact loop (``teleid fit --loop``) rather than fitted.
     tuned_prewarp_hz : float or None
         The Tustin prewarp of the filter that tuning evaluated (``reduced.tuned_for_loop.prewarp_hz``;
-        None without prewarp, and for files that predate the key): the filter to export.
+        None without prewarp): the filter to export.
     source : str
         The file name, for messages.
     raw : dict
@@ -182,11 +191,6 @@ class ModelFile:
     source: str = "model"
     units: dict = field(default_factory=lambda: dict(DEFAULT_UNITS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
-
-    @property
-    def full_delay_s(self) -> float:
-        """The delay fitted with the full model [s] (0 without one)."""
-        return self.full_chain.delay_s
 
     @property
     def structural_resonance_hz(self) -> float | None:
@@ -316,22 +320,37 @@ class _ReducedSection:
 
 
 def _chain(sec: dict, name: str, source: str) -> MeasurementChain:
-    """The section's measurement chain: delay_s, drive_pole_hz, sensor_highpass, sensor_lowpass (all
-    optional)."""
-    delay_s = 0.0
-    if sec.get("delay_s") is not None:
-        delay_s = _finite(sec["delay_s"], f"{name}.delay_s", source)
-        if not 0 <= delay_s < 1:
-            raise InputError(f"{source}: {name}.delay_s = {delay_s!r} must lie in [0, 1) s")
+    """The section's measurement chain (every key optional: absent, the factor is not there)."""
+    delays = {}
+    for key in ("delay_s", "sensor_latency_s"):
+        delays[key] = 0.0
+        if sec.get(key) is not None:
+            delays[key] = _finite(sec[key], f"{name}.{key}", source)
+            if not 0 <= delays[key] < 1:
+                raise InputError(f"{source}: {name}.{key} = {delays[key]!r} must lie in [0, 1) s")
     pole = None
     if sec.get("drive_pole_hz") is not None:
         pole = _positive(sec["drive_pole_hz"], f"{name}.drive_pole_hz", source)
+    rolloff_hz = rolloff_damping = None
+    if sec.get("drive_rolloff") is not None:
+        entry = _section(sec["drive_rolloff"], f"{name}.drive_rolloff", source)
+        for k in ("hz", "damping_ratio"):
+            if k not in entry:
+                raise InputError(f"{source}: missing key '{name}.drive_rolloff.{k}'")
+        rolloff_hz = _positive(entry["hz"], f"{name}.drive_rolloff.hz", source)
+        rolloff_damping = _positive(entry["damping_ratio"], f"{name}.drive_rolloff.damping_ratio", source)
+    polarity = 1
+    if sec.get("polarity") is not None:
+        polarity = check_choice(sec["polarity"], (1, -1), f"{source}: {name}.polarity", error=InputError)
+    gain = 1.0 if sec.get("sensor_gain") is None else _positive(sec["sensor_gain"], f"{name}.sensor_gain", source)
     hp_hz, hp_order = _sensor_filter(sec, f"{name}.sensor_highpass", "sensor_highpass", source, (None, 1))
     lp_hz, lp_order = _sensor_filter(sec, f"{name}.sensor_lowpass", "sensor_lowpass", source, (None, 2))
     if hp_hz is not None and lp_hz is not None and hp_hz >= lp_hz:
         raise InputError(f"{source}: {name}.sensor_highpass.hz = {hp_hz!r} must be below "
                          f"{name}.sensor_lowpass.hz = {lp_hz!r}")
-    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole, highpass_hz=hp_hz, highpass_order=hp_order,
+    return MeasurementChain(delay_s=delays["delay_s"], drive_pole_hz=pole, drive_rolloff_hz=rolloff_hz,
+                            drive_rolloff_damping=rolloff_damping, sensor_latency_s=delays["sensor_latency_s"],
+                            polarity=polarity, sensor_gain=gain, highpass_hz=hp_hz, highpass_order=hp_order,
                             lowpass_hz=lp_hz, lowpass_order=lp_order)
 
 
@@ -372,7 +391,15 @@ def _full_section(sec: dict, fs_hz: float, source: str) -> _FullSection:
 
 
 def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
-    model = ReducedModel(**_parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source))
+    zeros = {}
+    if sec.get("antiresonance") is not None:
+        entry = _section(sec["antiresonance"], "reduced.antiresonance", source)
+        for key, field_name in (("hz", "antiresonance_hz"), ("damping_ratio", "antiresonance_damping"),
+                                ("leak_hz", "leak_hz")):
+            if key not in entry:
+                raise InputError(f"{source}: missing key 'reduced.antiresonance.{key}'")
+            zeros[field_name] = _positive(entry[key], f"reduced.antiresonance.{key}", source)
+    model = ReducedModel(**_parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source), **zeros)
     band = _band(sec, "reduced", source, fs_hz)
     if sec.get("resonance_hz") is not None:
         _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
@@ -386,8 +413,8 @@ def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
         method = check_choice(sec["filter_method"], CANCELLATION_METHODS, f"{source}: reduced.filter_method",
                               error=InputError)
         if method == "tustin" and default_filter_method(chain) != "tustin":
-            raise InputError(f"{source}: reduced.filter_method is 'tustin' but the reduced model carries a delay or "
-                             "a drive pole, whose filter is the exact sampled chain ('zoh')")
+            raise InputError(f"{source}: reduced.filter_method is 'tustin' but the reduced model carries a delay, "
+                             "a drive pole or a roll-off, whose filter is the exact sampled chain ('zoh')")
     return _ReducedSection(model, band, tuning, chain, verdict, quality, method)
 
 
@@ -493,91 +520,165 @@ def _resonances(value, where: str, source: str) -> tuple[float, ...]:
     return out
 
 
-def model_dict(
-    full: FullModel | None,
-    reduced: ReducedModel | None,
-    *,
-    sample_rate_hz: float,
-    reduced_band_hz=None,
-    full_band_hz=None,
-    loop: LoopSpec | None = None,
-    provenance: dict | None = None,
-    full_chain: MeasurementChain | None = None,
-    reduced_chain: MeasurementChain | None = None,
-    full_verdict: str | None = None,
-    reduced_verdict: str | None = None,
-) -> dict:
+def model_dict(full: FullModel | None, reduced: ReducedModel | None, *, sample_rate_hz: float,
+               full_chain: MeasurementChain | None = None, reduced_chain: MeasurementChain | None = None,
+               full_verdict: str | None = None, reduced_verdict: str | None = None) -> dict:
     """A minimal MODEL.json object in the contract's layout (for tests and hand-made models).
 
     A chain and a verdict are written only when given (``quality.reason`` then says the model
-    was made by hand).
-
-    ``teleid fit`` writes richer files (uncertainties, quality); :func:`model_from_dict` accepts both.
+    was made by hand). ``teleid fit`` writes richer files (:func:`model_document`);
+    :func:`model_from_dict` accepts both.
     """
-    d: dict = {
-        "schema": MODEL_SCHEMA,
-        "schema_version": MODEL_SCHEMA_VERSION,
-        "units": dict(DEFAULT_UNITS),
-        "sample_rate_hz": float(sample_rate_hz),
-        "full": None,
-        "reduced": None,
-        "provenance": dict(provenance or {}),
-    }
+    d: dict = {"schema": MODEL_SCHEMA, "schema_version": MODEL_SCHEMA_VERSION, "units": dict(DEFAULT_UNITS),
+               "sample_rate_hz": float(sample_rate_hz), "full": None, "reduced": None, "provenance": {}}
     if full is not None:
-        d["full"] = {
-            "parameters": full.parameters(),
-            "uncertainties": {},
-            "resonances_hz": full.resonances_hz(),
-            "band_hz": None if full_band_hz is None else [float(v) for v in full_band_hz],
-            "quality": {},
-        }
+        d["full"] = {"parameters": full.parameters(), "uncertainties": {}, "resonances_hz": full.resonances_hz(),
+                     "band_hz": None, "quality": {}}
     if reduced is not None:
-        d["reduced"] = {
-            "parameters": reduced.parameters(),
-            "resonance_hz": reduced.resonance_hz,
-            "band_hz": None if reduced_band_hz is None else [float(v) for v in reduced_band_hz],
-            "tuned_for_loop": None,
-        }
+        d["reduced"] = {"parameters": reduced.parameters(), "resonance_hz": reduced.resonance_hz, "band_hz": None,
+                        "antiresonance": reduced.zeros, "tuned_for_loop": None}
     for key, chain, verdict in (("full", full_chain, full_verdict), ("reduced", reduced_chain, reduced_verdict)):
         if d[key] is None:
             continue
         if chain is not None:
-            d[key].update(chain.to_dict())
+            d[key].update(chain_dict(chain))
         if verdict is not None:
             d[key].setdefault("quality", {}).update({"verdict": verdict, "reason": "made by hand"})
-    if loop is not None:
-        d["loop"] = loop.to_dict()
     return d
 
 
-def model_document(fr, full, reduced, *, write_full: bool = True, loop: LoopSpec | None = None,
-                   provenance: dict, units: dict | None = None) -> dict:
-    """The MODEL.json object ``teleid fit`` writes (module docstring), from the results' own sections.
+def chain_dict(chain: MeasurementChain, fitted=None) -> dict:
+    """A model section's chain keys (module docstring); ``fitted`` (a
+    :class:`sysid.identification.fitted.FittedChain`) adds the uncertainties and what sits at a bound."""
+    sd = {} if fitted is None else fitted.uncertainties
+    d = {
+        "delay_s": float(chain.delay_s),
+        "delay_uncertainty_s": sd.get("delay_s"),
+        "drive_pole_hz": chain.drive_pole_hz,
+        "drive_pole_uncertainty_hz": sd.get("drive_pole_hz"),
+        "drive_rolloff": None if chain.drive_rolloff_hz is None else {"hz": chain.drive_rolloff_hz,
+                                                                      "damping_ratio": chain.drive_rolloff_damping},
+        "sensor_highpass": None if chain.highpass_hz is None else {"hz": chain.highpass_hz,
+                                                                   "order": chain.highpass_order},
+        "sensor_lowpass": None if chain.lowpass_hz is None else {"hz": chain.lowpass_hz, "order": chain.lowpass_order},
+        "sensor_latency_s": float(chain.sensor_latency_s),
+        "sensor_gain": float(chain.sensor_gain),
+        "polarity": int(chain.polarity),
+    }
+    if fitted is not None:
+        d.update({"structure": fitted.structure, "delay_detected": bool(fitted.delay_detected),
+                  "chain_uncertainties": dict(sd),
+                  "at_bound": {k: {"side": side, "bound": bound} for k, (side, bound) in fitted.at_bound.items()},
+                  "tried": dict(fitted.tried),
+                  "alternative": None if fitted.alternative is None else {
+                      "structure": fitted.alternative[0], "heldout_chi2": fitted.alternative[1]}})
+    return d
+
+
+def _heldout_dict(heldout) -> dict | None:
+    if heldout is None:
+        return None
+    return {"method": heldout.method, "n_records": heldout.n_records, "chi2": heldout.chi2,
+            "chi2_ceiling": heldout.chi2_ceiling, "systematic": heldout.systematic,
+            "band_hz": None if heldout.band_hz is None else list(heldout.band_hz),
+            "attenuation": list(heldout.attenuation), "attenuation_median": heldout.attenuation_median,
+            "ceiling": list(heldout.ceiling), "ceiling_median": heldout.ceiling_median}
+
+
+def _quality_dict(quality, **extra) -> dict:
+    out = dict(extra)
+    if quality is not None:
+        out.update({"verdict": quality.verdict, "reason": quality.reason, **quality.numbers})
+    return out
+
+
+def _full_dict(full) -> dict | None:
+    """MODEL.json's ``full`` section: None when the structure is unsupported (readers would use it)."""
+    if not full.structure_supported:
+        return None
+    return {
+        "parameters": full.model.parameters(),
+        "uncertainties": full.uncertainties,
+        "resonances_hz": list(full.resonances_hz),
+        "resonance_uncertainties_hz": list(full.resonance_uncertainties_hz),
+        "damping_ratios": list(full.damping_ratios),
+        "band_hz": list(full.band_hz),
+        **chain_dict(full.chain, full.fitted),
+        "heldout": _heldout_dict(full.heldout),
+        "quality": _quality_dict(full.quality, nrmse=full.nrmse, supported=bool(full.supported), message=full.message),
+    }
+
+
+def _full_verdict_dict(full, *, with_rejected_fit: bool) -> dict:
+    """MODEL.json's ``full_verdict``: the verdict and why, with a rejected fit for the record."""
+    reason = full.quality.reason if full.quality is not None else full.message
+    d: dict = {"verdict": full.verdict, "reason": reason, "supported": bool(full.supported), "message": full.message}
+    if with_rejected_fit and full.model is not None and not full.structure_supported:
+        d["rejected_fit"] = {"parameters": full.model.parameters(), "resonances_hz": list(full.resonances_hz),
+                             "nrmse": full.nrmse}
+    return d
+
+
+def _reduced_dict(reduced) -> dict:
+    """MODEL.json's ``reduced`` section."""
+    m = reduced.model
+    return {
+        "parameters": m.parameters(),
+        "uncertainties": reduced.uncertainties,
+        "resonance_hz": m.resonance_hz,
+        "resonance_uncertainty_hz": reduced.resonance_uncertainty_hz,
+        "damping_ratio": m.damping_ratio,
+        "damping_ratio_uncertainty": reduced.damping_ratio_uncertainty,
+        "antiresonance": m.zeros,
+        "band_hz": list(reduced.band_hz),
+        "band_reason": reduced.band_reason,
+        "filter_method": reduced.filter_method,
+        **chain_dict(reduced.chain, reduced.fitted),
+        "heldout": _heldout_dict(reduced.heldout),
+        # Eq. 6 keeps its sign on the band where Re(Ghat/Gf) < 1
+        "quality": _quality_dict(reduced.quality, nrmse=reduced.nrmse, max_overestimate=reduced.max_overestimate,
+                                 max_re_ratio=reduced.max_re_ratio, sign_limit=1.0 - reduced.sign_margin,
+                                 notes=list(reduced.notes)),
+        "tuned_for_loop": reduced.tuned_for_loop,
+    }
+
+
+def _etfe_dict(fr) -> dict:
+    """MODEL.json's ``etfe`` section: how the estimate was made, and its bins' extent."""
+    return {"estimator": fr.estimator, "smooth_bins": fr.smooth_bins, "log_smooth": fr.log_smooth,
+            "leakage": fr.leakage, "n_records": fr.n_trials, "n_bins": int(fr.f_hz.size),
+            "period_samples": fr.period_samples, "intersample": fr.intersample,
+            "f_hz": [float(fr.f_hz[0]), float(fr.f_hz[-1])]}
+
+
+def model_document(result, *, write_full: bool = True, loop: LoopSpec | None = None, provenance: dict,
+                   units: dict | None = None, sensor: dict | None = None) -> dict:
+    """The MODEL.json object ``teleid fit`` writes (module docstring).
 
     Parameters
     ----------
-    fr : FrequencyResponse
-        The ETFE (its ``to_dict()`` is the ``etfe`` section).
-    full : FullFit
-        The full fit; its verdict is always written, its model (``to_dict()``) when ``write_full``
-        and supported.
-    reduced : ReducedFit or None
-        The reduced fit (``to_dict()``), None when not fitted.
+    result : sysid.identification.identify.Identification
+        The ETFE (``fr``), the full fit (its verdict always written, its model when ``write_full``
+        and supported), the reduced fit (None: not fitted) and ``polarity_source``.
     loop : LoopSpec, optional
         The servo loop a model was tuned for.
     provenance : dict
     units : dict, optional
         From :func:`units_for_log`; default m and N.
+    sensor : dict, optional
+        What ``--sensor`` declared, as read.
     """
     doc = {
         "schema": MODEL_SCHEMA,
         "schema_version": MODEL_SCHEMA_VERSION,
         "units": dict(DEFAULT_UNITS) if units is None else units,
-        "sample_rate_hz": fr.sample_rate_hz,
-        "full": full.to_dict() if write_full else None,
-        "reduced": None if reduced is None else reduced.to_dict(),
-        "etfe": fr.to_dict(),
-        "full_verdict": full.verdict_dict(with_rejected_fit=write_full),
+        "sample_rate_hz": result.fr.sample_rate_hz,
+        "full": _full_dict(result.full) if write_full else None,
+        "reduced": None if result.reduced is None else _reduced_dict(result.reduced),
+        "etfe": _etfe_dict(result.fr),
+        "full_verdict": _full_verdict_dict(result.full, with_rejected_fit=write_full),
+        "sensor": sensor,
+        "polarity_source": result.polarity_source,
     }
     if loop is not None:
         doc["loop"] = loop.to_dict()

@@ -74,7 +74,8 @@ class Rig:
     output_kind : {"position", "velocity", "acceleration"}
         What the sensor measures: the motor's position, velocity or acceleration.
     sensor_gain : float
-        Logged units per SI unit of the measured quantity (e.g. 1/9.81 for an accelerometer in g).
+        Logged units per SI unit of the measured quantity (e.g. 1/9.81 for an accelerometer in g);
+        negative for a sensor (or drive) wired with the opposite polarity.
     highpass_hz, highpass_order : float or None, {1, 2}
         AC coupling of the sensor: s/(s + h) (order 1) or a 2nd-order Butterworth high-pass at h.
     lowpass_hz, lowpass_order : float or None, int
@@ -401,8 +402,9 @@ def _series(first, second):
 def _check_rig(rig: Rig) -> None:
     if not isinstance(rig.plant, (FullModel, ReducedModel)):
         raise ParameterError(f"plant = {rig.plant!r} is not a FullModel or ReducedModel")
-    for name in ("drive_gain", "sensor_gain"):
-        check_positive(getattr(rig, name), name)
+    check_positive(rig.drive_gain, "drive_gain")
+    if check_number(rig.sensor_gain, "sensor_gain") == 0:  # negative: the sensor's wiring reverses the sign
+        raise ParameterError(f"sensor_gain = {rig.sensor_gain!r} must not be zero")
     for name in ("drive_pole_hz", "force_limit_n", "highpass_hz", "lowpass_hz"):
         if getattr(rig, name) is not None:
             check_positive(getattr(rig, name), name)

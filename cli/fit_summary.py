@@ -1,0 +1,174 @@
+"""``teleid fit``'s terminal summary and warnings: the ETFE, the intersample choice, the chain's polarity,
+each model with its band, chain, held-out figures, 1-sigma uncertainties in the log's units (or
+"at its bound") and verdict in words."""
+
+from __future__ import annotations
+
+VERDICT_WORDS = {"good": "GOOD", "poor": "POOR (use with care)", "unsupported": "UNSUPPORTED"}
+
+FULL_UNITS = {"motor_mass": "mass", "handle_mass": "mass", "transmission_stiffness": "stiffness",
+              "user_stiffness": "stiffness", "transmission_damping": "damping", "user_damping": "damping"}
+
+
+def summary(result, fr, units: dict, outputs) -> str:
+    """The summary printed on stdout (module docstring)."""
+    periods = f" (periods of {fr.period_samples} samples)" if fr.period_samples else ""
+    lines = [
+        f"ETFE: {fr.n_trials} record(s){periods}, "
+        f"{fr.f_hz.size} bins {fr.f_hz[0]:.3g}-{fr.f_hz[-1]:.4g} Hz at {fr.sample_rate_hz:g} Hz, "
+        f"{fr.estimator}, smooth {fr.smooth_bins}{' (log)' if fr.log_smooth else ''}, leakage: {fr.leakage}",
+        f"intersample: {result.intersample.intersample} ({result.intersample.reason})",
+        _polarity_words(result),
+    ]
+    lines += _full_lines(result.full, units)
+    if result.reduced is not None:
+        lines += _reduced_lines(result.reduced, units)
+    lines.append("wrote " + ", ".join(str(p) for p in outputs if p is not None))
+    return "\n".join(lines)
+
+
+def warnings(result, which: str) -> list[str]:
+    """The ``warning:`` lines: a sign rule that fails, a model that is not good, a roll-off inside the
+    band taken as the device's."""
+    full, reduced = result.full, result.reduced
+    out = []
+    if reduced is not None:
+        out += [n for n in reduced.notes if "sign rule" in n]
+        if reduced.verdict in ("poor", "unsupported"):
+            out.append(f"the reduced model is {reduced.verdict}: {reduced.quality.reason}")
+        chain = reduced.chain
+        if chain.drive_rolloff_hz is not None and chain.drive_rolloff_hz <= 1.5 * reduced.band_hz[1]:
+            out.append(f"a roll-off at {chain.drive_rolloff_hz:.4g} Hz near the band is taken as the device's, and "
+                       "the exported filter carries it; if it is the sensor's (an anti-alias filter), declare it "
+                       "with --sensor (lowpass_hz, lowpass_order)")
+    if which in ("full", "both") and full.model is not None and full.verdict == "poor":
+        out.append(f"the full model is poor: {full.quality.reason}")
+    return out
+
+
+def _polarity_words(result) -> str:
+    sign = result.context.polarity
+    if result.polarity_source == "declared":
+        return f"polarity: {sign:+d} (declared by the sensor's gain)"
+    if sign < 0:
+        return ("polarity: -1 (from the data: the output moves against the force, the drive or the sensor is "
+                "wired the other way round; the filter predicts the device's own motion)")
+    return "polarity: +1 (from the data)"
+
+
+def _value(value: float, sd: float | None, unit: str, fmt: str = ".5g") -> str:
+    return f"{value:{fmt}}{'' if sd is None else f' +- {sd:.2g}'} {unit}".rstrip()
+
+
+def _bound_words(name: str, at_bound: dict, unit: str) -> str | None:
+    if name not in at_bound:
+        return None
+    side, bound = at_bound[name]
+    return f"at its {side} bound {bound:.4g} {unit}".rstrip()
+
+
+def _chain_words(fitted, units) -> str:
+    chain, sd, bound = fitted.chain, fitted.uncertainties, fitted.at_bound
+    t = units.get("time", "s")
+    parts = []
+
+    def entry(label, name, value, unit, scale=1.0):
+        words = _bound_words(name, bound, unit)
+        if words is None:
+            s = sd.get(name)
+            words = _value(value * scale, None if s is None else s * scale, unit, ".4g")
+        parts.append(f"{label} {words}")
+
+    if chain.delay_s > 0 or "delay_s" in bound:
+        entry("delay", "delay_s", chain.delay_s, f"m{t}", 1e3)
+        if fitted.delay_detected:
+            parts[-1] += " (held-out records show it)"
+    if chain.drive_pole_hz is not None:
+        entry("drive pole", "drive_pole_hz", chain.drive_pole_hz, "Hz")
+    if chain.drive_rolloff_hz is not None:
+        entry("drive roll-off", "drive_rolloff_hz", chain.drive_rolloff_hz, "Hz")
+        parts[-1] += f" (damping {chain.drive_rolloff_damping:.2f})"
+    if chain.highpass_hz is not None:
+        entry("sensor high-pass", "highpass_hz", chain.highpass_hz, "Hz")
+        parts[-1] += f" (order {chain.highpass_order})"
+    if chain.lowpass_hz is not None:
+        entry("sensor low-pass", "lowpass_hz", chain.lowpass_hz, "Hz")
+        parts[-1] += f" (order {chain.lowpass_order})"
+    if chain.sensor_latency_s > 0:
+        parts.append(f"sensor latency {chain.sensor_latency_s * 1e3:.4g} m{t} (declared)")
+    return "; ".join(parts) if parts else "no delay, drive pole, roll-off or sensor filter"
+
+
+def _heldout_words(heldout, what: str) -> str:
+    if heldout is None:
+        return ""
+    kind = "held-out" if heldout.method != "in-sample" else "in-sample (one record: nothing to hold out)"
+    if heldout.attenuation:
+        spread = f"{min(heldout.attenuation):.3g}-{max(heldout.attenuation):.3g}" if len(heldout.attenuation) > 1 \
+            else f"{heldout.attenuation[0]:.3g}"
+        ceiling = "" if not heldout.ceiling else f"; the other records' mean: {heldout.ceiling_median:.3g}"
+        lo, hi = heldout.band_hz
+        return (f"  {kind}: the exported filter attenuates {what} {lo:.4g}-{hi:.4g} Hz by "
+                f"{heldout.attenuation_median:.3g} (over {heldout.n_records} records: {spread}{ceiling})")
+    return (f"  {kind}: chi2 {heldout.chi2:.3g} per bin (the other records' mean: {heldout.chi2_ceiling:.3g}), "
+            f"systematic error {100 * heldout.systematic:.2g} %")
+
+
+def _full_lines(full, units) -> list[str]:
+    if full.model is None:
+        return [f"full model: not fitted: {full.message}"]
+    p, u = full.model.parameters(), full.uncertainties
+    sds = full.resonance_uncertainties_hz or (None,) * len(full.resonances_hz)
+    modes = ", ".join(f"{_value(f, s, 'Hz', '.4g')} (zeta {z:.3f})"
+                      for f, s, z in zip(full.resonances_hz, sds, full.damping_ratios, strict=True))
+    lines = [f"full model {full.band_hz[0]:.3g}-{full.band_hz[1]:.4g} Hz: modes {modes}; nrmse {full.nrmse:.3f}; "
+             + _quality_words(full.quality)]
+    if full.fitted is not None:
+        lines.append("  chain: " + _chain_words(full.fitted, units))
+    lines.append(_heldout_words(full.heldout, "held-out records"))
+    bound = {} if full.fitted is None else full.fitted.at_bound
+    for k in p:
+        words = _bound_words(k, bound, units.get(FULL_UNITS[k], ""))
+        lines.append(f"  {k:24s} " + (words if words is not None else f"{p[k]:12.5g} +- {u[k]:.2g} "
+                                       f"{units.get(FULL_UNITS[k], '')}"))
+    return [line for line in lines if line]
+
+
+def _reduced_lines(reduced, units) -> list[str]:
+    m, u = reduced.model, reduced.uncertainties
+    bound = reduced.fitted.at_bound
+    free = "resonance_hz" in bound or (reduced.resonance_uncertainty_hz is not None
+                                       and reduced.resonance_uncertainty_hz > 0.5 * m.resonance_hz)
+    if free:
+        mode = (f"a free mass of {_value(m.mass, u.get('mass'), units['mass'])} (no resonance in the band: "
+                "the stiffness is undetermined)")
+    else:
+        res_sd = reduced.resonance_uncertainty_hz
+        mode = f"resonance {_value(m.resonance_hz, res_sd, 'Hz', '.4g')}, zeta {m.damping_ratio:.3g}"
+    lines = [f"reduced model {reduced.band_hz[0]:.3g}-{reduced.band_hz[1]:.4g} Hz ({reduced.band_reason}): {mode}; "
+             f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f}; " + _quality_words(reduced.quality)]
+    lines.append(f"  m = {_value(m.mass, u['mass'], units['mass'])}, b = {_value(m.damping, u['damping'], units['damping'])}"
+                 f", k = {_value(m.stiffness, u['stiffness'], units['stiffness'])}")
+    if m.zeros is not None:
+        z = m.zeros
+        lines.append(f"  antiresonance {z['hz']:.4g} Hz (zeta {z['damping_ratio']:.3g}) and the mass line above it, "
+                     f"leaked below {z['leak_hz']:.3g} Hz: part of the filter")
+    lines.append("  chain: " + _chain_words(reduced.fitted, units))
+    lines.append(_heldout_words(reduced.heldout, "held-out records' motion around the mode"))
+    t = reduced.tuned_for_loop
+    if t:
+        lines.append(f"  tuned for {t['testbed']}: worst-case lambda_max {t['lambda_max_worst']:.3g} over "
+                     f"{t['grip_set']['n_grips']} grips (band fit {t['lambda_max_worst_band_fit']:.3g}, "
+                     f"no cancellation {t['lambda_max_worst_uncompensated']:.3g}); "
+                     f"nominal {t['lambda_max_nominal']:.3g}")
+        s = t["sign_rule"]
+        if not s["imposed"] and s["lambda_max_worst_sign_safe"] is not None:
+            lines.append(f"  Eq. 6 sign rule not imposed (max Re(Ghat/Gf) {s['max_re_ratio_nominal']:.2f}); "
+                         f"the sign-safe optimum reaches worst case {s['lambda_max_worst_sign_safe']:.3g}")
+    return [line for line in lines if line]
+
+
+def _quality_words(quality) -> str:
+    if quality is None:
+        return "no verdict"
+    return f"verdict {VERDICT_WORDS[quality.verdict]}: {quality.reason}"

@@ -1,0 +1,181 @@
+"""How well a model predicts a record it was not fitted to: leave one record out.
+
+The structure of both models is chosen, and the cancellation model judged, by prediction on data
+the fit did not see. With R >= 2 records (trials, or periods of a periodic excitation) each record
+r in turn is held out: the model is refitted to the other records and predicts r. The residual of
+the prediction, in the held-out record's own output spectrum,
+
+    e_r(k) = |X_r(k) - M_-r(f_k) U_r(k)|^2,
+
+(X_r, U_r the record's position-normalised output and force DFTs, :class:`sysid.frequency_response.
+RecordSpectra`), is compared with the output noise nu(k) = sum_r |X_r - G U_r|^2 / (R - 1) around
+the all-records estimate G (per bin: a group of c bins of the thinned ETFE leaves R c - 1 degrees of
+freedom around its one estimate; smoothed over 5 bins). Three figures come out:
+
+held-out chi2
+    mean over records and bins of e_r / nu: about 1 when the model predicts a new record to its
+    noise, whatever the trials' spread; the non-parametric ceiling is the same figure for the mean
+    of the other records' spectra as the prediction (about R/(R - 1): it carries their noise).
+systematic error rho
+    the model's relative error beyond the noise, estimated as a constant rho in e_r = nu + rho^2 |M U_r|^2
+    by weighted least squares over the bins (weights the inverse variance of e_r - nu, ~ |M U_r|^2 / nu^2,
+    times the log-frequency weights): where the data can show an error, what the trials' spread alone
+    cannot (and what a verdict must weigh).
+attenuation over a band
+    per held-out record, the median over the band's bins of sqrt(sum_w |X_r|^2 / sum_w e_r) (sums
+    over ``smooth`` neighbouring bins): by how much subtracting the prediction attenuates the
+    record's motion, |X| / |X - X_hat| of the paper's Fig. 11; with the other records' mean as the
+    prediction, the non-parametric ceiling.
+
+The refit to the other records is one Gauss-Newton step from the all-records solution: the other
+records' estimate differs from the all-records one by a fraction 1/R of one record's noise, well
+inside the linear range of the fit, so theta_-r = theta + J^+ w (G_-r - G) (J the weighted
+Jacobian, w the fit's weights, parameters at a bound held there). A test checks it against full
+refits. With one record there is nothing to hold out: the figures are then the in-sample ones
+(``method == "in-sample"``), said so wherever they are reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sysid.frequency_response import RecordSpectra
+from sysid.identification.bins import log_weights
+from sysid.identification.chain_fit import ChainFit, bounds, responses
+
+__all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "held_out", "prediction_scores"]
+
+NOISE_SMOOTH_BINS = 5  # the output noise's estimate is smoothed over this many bins
+
+
+@dataclass(frozen=True)
+class HeldOut:
+    """The held-out figures of one model (module docstring).
+
+    Attributes
+    ----------
+    method : {"leave-one-record-out", "in-sample"}
+    n_records : int
+    chi2, chi2_ceiling : float
+        Mean held-out chi2 per bin of the model and of the non-parametric prediction.
+    systematic : float
+        rho, the model's relative error beyond the noise.
+    band_hz : (lo, hi) or None
+        The band of the attenuations (None: not computed).
+    attenuation, ceiling : tuple of float
+        Per held-out record, the model's and the non-parametric attenuation over the band.
+    """
+
+    method: str
+    n_records: int
+    chi2: float
+    chi2_ceiling: float
+    systematic: float
+    band_hz: tuple[float, float] | None = None
+    attenuation: tuple[float, ...] = ()
+    ceiling: tuple[float, ...] = ()
+
+    @property
+    def attenuation_median(self) -> float:
+        return float(np.median(self.attenuation)) if self.attenuation else float("nan")
+
+    @property
+    def ceiling_median(self) -> float:
+        return float(np.median(self.ceiling)) if self.ceiling else float("nan")
+
+
+def held_out(fit: ChainFit, *, band_hz=None, smooth: int = 5) -> HeldOut:
+    """The held-out figures of ``fit`` (module docstring), the attenuations over ``band_hz`` when given."""
+    rec = fit.data.records
+    if rec is None or rec.n_records < 2:
+        return _in_sample(fit, band_hz, smooth)
+    return prediction_scores(rec, fit.data.f_hz, _fold_predictions(fit, rec), band_hz=band_hz, smooth=smooth)
+
+
+def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band_hz=None,
+                      smooth: int = 5) -> HeldOut:
+    """The figures of given predictions of each record, ``predictions`` (R, n) (or (n,): the same for all)."""
+    f = np.asarray(f_hz, dtype=float)
+    R = rec.n_records
+    M = np.broadcast_to(np.asarray(predictions), rec.sxu.shape)
+    G_all = rec.sxu.sum(axis=0) / rec.suu.sum(axis=0)
+    others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)
+    noise = _noise(rec, G_all)
+    e_model, e_np = _residual_power(rec, M), _residual_power(rec, others)
+    chi2 = float(np.mean(e_model / noise))  # per bin (a group's e and nu both grow with its count)
+    chi2_np = float(np.mean(e_np / noise))
+    signal = np.abs(M) ** 2 * rec.suu
+    w = log_weights(f)[None, :] * signal / noise**2  # inverse variance of e - nu, per decade
+    rho = float(np.sqrt(max(np.sum(w * (e_model - noise)) / max(np.sum(w * signal), 1e-300), 0.0)))
+    if band_hz is None:
+        return HeldOut("leave-one-record-out", R, chi2, chi2_np, rho)
+    return HeldOut("leave-one-record-out", R, chi2, chi2_np, rho, (float(band_hz[0]), float(band_hz[1])),
+                   _attenuations(rec.sxx, e_model, f, band_hz, smooth), _attenuations(rec.sxx, e_np, f, band_hz, smooth))
+
+
+def _fold_predictions(fit: ChainFit, rec: RecordSpectra) -> np.ndarray:
+    """M_-r at the fit's bins for every record r: one Gauss-Newton step each (module docstring)."""
+    from sysid.identification.uncertainty import jacobian
+
+    J, _ = jacobian(fit)
+    lb, ub = bounds(fit.structure, fit.data, fit.context)
+    free = ~((fit.theta - lb <= 1e-6 * np.maximum(1.0, np.abs(lb))) | (ub - fit.theta <= 1e-6 * np.maximum(1.0, np.abs(ub))))
+    w = fit.data.weight(fit.weights)
+    G_all = rec.sxu.sum(axis=0) / rec.suu.sum(axis=0)
+    others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)
+    shift = (others - G_all[None, :]) * w[None, :]
+    rhs = np.concatenate([shift.real, shift.imag], axis=1).T  # (2n, R)
+    thetas = np.tile(fit.theta, (rec.n_records, 1))
+    if free.any():
+        step = np.linalg.lstsq(J[:, free], rhs, rcond=None)[0]  # (P_free, R)
+        thetas[:, free] += step.T
+    thetas = np.clip(thetas, lb, ub)
+    return responses(fit.structure, thetas, fit.data.f_hz, fit.context)
+
+
+def _residual_power(rec: RecordSpectra, M: np.ndarray) -> np.ndarray:
+    """sum over each group of |X_r - M U_r|^2, per record (R, n), from the groups' sums."""
+    e = rec.sxx - 2.0 * np.real(np.conj(M) * rec.sxu) + np.abs(M) ** 2 * rec.suu
+    return np.maximum(e, 0.0)
+
+
+def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
+    """The output noise power per group, sum_r |X_r - G U_r|^2 / (R - 1), smoothed over bins."""
+    from sysid.identification.etfe import boxcar
+
+    # a group of c bins and R records leaves R c - 1 complex degrees of freedom around its one estimate
+    per_bin = _residual_power(rec, G_all[None, :]).sum(axis=0) / (rec.n_records * rec.counts - 1)
+    h = (NOISE_SMOOTH_BINS - 1) // 2
+    smoothed = boxcar(per_bin, np.full(per_bin.size, h)) * rec.counts
+    return np.maximum(smoothed, 1e-300)
+
+
+def _attenuations(sxx: np.ndarray, e: np.ndarray, f: np.ndarray, band_hz, smooth: int) -> tuple[float, ...]:
+    """Per record, the median over the band of sqrt(sum_w |X|^2 / sum_w e) over ``smooth`` bins."""
+    from sysid.identification.etfe import boxcar
+
+    sel = (f >= band_hz[0]) & (f <= band_hz[1])
+    if not sel.any():
+        return ()
+    h = np.full(f.size, max((smooth - 1) // 2, 1))
+    out = []
+    for r in range(sxx.shape[0]):
+        ratio = boxcar(sxx[r], h) / np.maximum(boxcar(e[r], h), 1e-300)
+        out.append(float(np.sqrt(np.median(ratio[sel]))))
+    return tuple(out)
+
+
+def _in_sample(fit: ChainFit, band_hz, smooth: int) -> HeldOut:
+    """One record: the fit's own chi2 per bin and its attenuation against the smoothed ETFE."""
+    G, M = fit.data.smoothed, fit.response()
+    resid = np.abs(fit.data.response - M) ** 2
+    rho = float(np.sqrt(np.sum(log_weights(fit.data.f_hz) * np.maximum(resid - fit.data.sigma**2, 0.0)
+                               / np.maximum(np.abs(M) ** 2, 1e-300)) / fit.data.f_hz.size))
+    if band_hz is None:
+        return HeldOut("in-sample", 1, fit.chi2 / fit.n_bins, float("nan"), rho)
+    sel = (fit.data.f_hz >= band_hz[0]) & (fit.data.f_hz <= band_hz[1])
+    A = float(np.median(np.abs(G[sel]) / np.maximum(np.abs(G[sel] - M[sel]), 1e-300))) if sel.any() else float("nan")
+    return HeldOut("in-sample", 1, fit.chi2 / fit.n_bins, float("nan"), rho, (float(band_hz[0]), float(band_hz[1])),
+                   (A,), ())
