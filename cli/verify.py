@@ -22,8 +22,8 @@ from cli.common import TestbedSource, echo_notes, force_option, log_options, plo
               help="Exit with status 1 when the data-based median attenuation over the fit band (or --band) is "
                    "below this.")
 @click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
-              help="Band of interest [Hz] (default: from the lowest frequency with data to the loop's crossover "
-                   "with --loop, else to the highest).")
+              help="Band of interest [Hz] (default: where the logs' coherence is at least 0.5, up to the loop's "
+                   "crossover with --loop, else in the fit band).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Force-feedback gain at which --loop reports gain and phase margins.")
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
@@ -40,14 +40,14 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
            smooth, without_delay, log_read, force):
     """Check the cancellation of MODEL.json against LOG files: attenuation from the model and the data.
 
-    Data-based: the exported filter's prediction is subtracted from each trial's logged output (a
-    velocity or acceleration log: the prediction as that sensor measures it) and the ETFE of what
-    remains is compared with the ETFE of the raw output. Model-based: the fitted full model
-    |Gf| / |Gf - Ghat|. Both are summarised over the band of interest and the fit band; every
+    Data-based (first): the exported filter's prediction, through the sensor's own chain and nothing
+    else, is subtracted from each trial's logged output and the ETFE of what remains is compared
+    with the ETFE of the raw output. Model-based: the fitted full model |Gf| / |Gf - Ghat|. Both are summarised over the band of interest and the fit band; every
     amplification and sign change in the band is a warning. Use held-out trials (not those the
     model was fitted to) for an honest figure.
     """
     from cli.common import command_line
+    from sysid.cancellation.verify import VerifyOptions
     from sysid.cancellation.verify import verify as run_verify
     from sysid.io.atomic import check_outputs, write_json_atomic
     from sysid.io.model_file import load_model
@@ -68,8 +68,9 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
 
         cancellation_filter = load_filter(filter_path)
     with working(f"verifying the cancellation on {rec.n_trials} trial(s)"):  # ETFEs, filter, loop: seconds
-        result = run_verify(mf, rec, band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz,
-                            smooth=smooth, cancellation_filter=cancellation_filter, include_delay=not without_delay)
+        result = run_verify(mf, rec, VerifyOptions(band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz,
+                                                   smooth=smooth, cancellation_filter=cancellation_filter,
+                                                   include_delay=not without_delay))
     checked = result.check_figures
     passed = None if min_attenuation is None else checked.data_median >= min_attenuation
     if json_path is not None:
@@ -109,14 +110,19 @@ def _summary(r, model, logs) -> None:
     click.echo(f"Cancellation of {model} on {len(logs)} log(s), {r.n_trials} trial(s), "
                f"{r.filter.sample_rate_hz:g} Hz")
     click.echo(f"  band {lo:.4g}-{hi:.4g} Hz ({r.band_source}), {r.n_band_bins} bins")
-    click.echo(f"  attenuation |Gf|/|Gf - Ghat|   min   median   at mode ({_fmt(r.structural_hz)} Hz)")
-    click.echo(f"    data                    {r.data_min:7.3g} {r.data_median:8.3g} {_fmt(r.data_at_mode):>9}")
-    click.echo(f"    model                   {r.model_min:7.3g} {r.model_median:8.3g} {_fmt(r.model_at_mode):>9}")
+    click.echo(f"  attenuation |X|/|X - X_hat|                  min   median   at mode ({_fmt(r.structural_hz)} Hz)")
+    click.echo(f"    the exported filter on the data  {r.data_min:9.3g} {r.data_median:8.3g} {_fmt(r.data_at_mode):>9}")
+    if r.model_median == r.model_median:  # not NaN: the file holds a full model
+        click.echo(f"    model (the fitted full model)    {r.model_min:9.3g} {r.model_median:8.3g} "
+                   f"{_fmt(r.model_at_mode):>9}")
+    else:
+        click.echo("    model: no full model (the data did not support two masses): not computed")
     fb = r.fit_band
     if fb is not None and not r.band_given:
+        model_words = (f"; model min {fb.model_min:.3g}, median {fb.model_median:.3g}"
+                       if fb.model_median == fb.model_median else "")
         click.echo(f"  fit band {fb.band_hz[0]:.4g}-{fb.band_hz[1]:.4g} Hz ({fb.source}), {fb.n_bins} bins: "
-                   f"data min {fb.data_min:.3g}, median {fb.data_median:.3g}; model min {fb.model_min:.3g}, "
-                   f"median {fb.model_median:.3g}")
+                   f"the exported filter on the data: min {fb.data_min:.3g}, median {fb.data_median:.3g}{model_words}")
     s = r.stability
     if s is not None:
         click.echo(f"  contact loop at {s.rate_hz:g} Hz, delay {s.delay_samples}: largest stable lambda "

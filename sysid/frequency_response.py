@@ -96,7 +96,7 @@ class FrequencyResponse:
     output_kind: str = "position"
     record_samples: int = 0  # samples per averaged record (bin spacing fs/record_samples)
     intersample: str = "zoh"  # "zoh": force held by a DAC (teleid logs); "bl": both sampled, band-limited
-    records: RecordSpectra | None = field(default=None, repr=False)
+    records: RecordSpectra | None = field(default=None, repr=False, compare=False)
 
     @property
     def df_hz(self) -> float:

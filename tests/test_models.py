@@ -26,15 +26,18 @@ def test_the_sensor_lowpass_is_the_butterworth_on_the_sensor_side_only(order):
     np.testing.assert_allclose(np.polyval(num, s) / np.polyval(den, s), MODEL.at(s) * D * S * L, rtol=1e-9)
     num, den = chain.apply(*MODEL.tf(), sensor=False)  # the cancellation filter's part
     np.testing.assert_allclose(np.polyval(num, s) / np.polyval(den, s), MODEL.at(s) * D, rtol=1e-12)
-    sn, sd = chain.sensor_tf()
-    np.testing.assert_allclose(np.polyval(sn, s) / np.polyval(sd, s), S * L, rtol=1e-9)
+    (hn, hd), (ln_, ld_) = chain.highpass_tf(), chain.lowpass_tf()
+    np.testing.assert_allclose(np.polyval(hn, s) / np.polyval(hd, s) * np.polyval(ln_, s) / np.polyval(ld_, s), S * L,
+                               rtol=1e-9)
     # -3 dB at the corner, whatever the order
     ln, ld = chain.lowpass_tf()
     corner = 2j * np.pi * 300.0
     assert abs(np.polyval(ln, corner) / np.polyval(ld, corner)) == pytest.approx(1 / np.sqrt(2), rel=1e-12)
     assert chain.has_sensor_dynamics and not MeasurementChain(delay_s=1e-3).has_sensor_dynamics
-    assert chain.to_dict()["sensor_lowpass"] == {"hz": 300.0, "order": order}
-    assert MeasurementChain().to_dict()["sensor_lowpass"] is None
+    from sysid.io.model_file import chain_dict
+
+    assert chain_dict(chain)["sensor_lowpass"] == {"hz": 300.0, "order": order}
+    assert chain_dict(MeasurementChain())["sensor_lowpass"] is None
 
 
 def test_a_chain_without_lowpass_applies_exactly_as_before():

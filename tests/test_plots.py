@@ -127,15 +127,15 @@ def test_only_sysid_plots_imports_matplotlib_and_only_inside_functions():
 @pytest.fixture(scope="module")
 def fig10_inputs(paper_fit):
     """The fixture's ETFE and fits, with both models on a dense log grid, as ``teleid fit`` makes them."""
-    from sysid.identification.sampled_models import cancellation_response, full_response
+    from sysid.identification.sampled_models import measured_response
 
     _, fr, full, reduced = paper_fit
     grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 600)
-    full_curve = plots.ModelCurve("full model", grid, full_response(full.model, grid, fr.sample_rate_hz,
-                                                                    full.delay_s, intersample=fr.intersample))
+    full_curve = plots.ModelCurve("full model", grid, measured_response(full.model, grid, fr.sample_rate_hz,
+                                                                        chain=full.chain, intersample=fr.intersample))
     red_curve = plots.ModelCurve("reduced (cancellation) model", grid,
-                                 cancellation_response(reduced.model, grid, fr.sample_rate_hz,
-                                                       intersample=fr.intersample))
+                                 measured_response(reduced.model, grid, fr.sample_rate_hz, chain=reduced.chain,
+                                                   intersample=fr.intersample, method=reduced.filter_method))
     bands = [("full-model fit band", full.band_hz), ("reduced-model fit band", reduced.band_hz)]
     return fr, full_curve, red_curve, bands
 
@@ -251,7 +251,7 @@ def test_display_phase_without_coherent_bins_is_wrapped():
 @pytest.fixture(scope="module")
 def verified():
     """``teleid verify --loop`` on the fixture's first trial with the true master and a mode-tuned filter."""
-    from sysid.cancellation.verify import verify
+    from sysid.cancellation.verify import VerifyOptions, verify
     from sysid.io.logs import read_log
     from sysid.io.model_file import model_dict, model_from_dict
     from sysid.io.recording import Recording
@@ -265,7 +265,7 @@ def verified():
     model = model_from_dict(model_dict(truth, red, sample_rate_hz=5000.0), source="MODEL.json")
     rec = read_log(DATA / "paper-testbed.h5")
     rec = Recording(trials=rec.trials[:1], sample_rate_hz=rec.sample_rate_hz)
-    return verify(model, rec, testbed=DEFAULT_TESTBED, lam=4.0), model
+    return verify(model, rec, VerifyOptions(testbed=DEFAULT_TESTBED, lam=4.0)), model
 
 
 @pytest.fixture(scope="module")

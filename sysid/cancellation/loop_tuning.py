@@ -166,7 +166,7 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     return replace(start, model=model, max_overestimate=max_overestimate, max_re_ratio=max_re_ratio,
                    sign_margin=SIGN_MARGIN, tuned_for_loop=info, quality=quality,
                    notes=("uncertainties and nrmse are those of the band fit",),
-                   resonance_uncertainty_hz=None, damping_ratio_uncertainty=None)
+                   resonance_uncertainty_hz=None, damping_ratio_uncertainty=None, heldout=None)
 
 
 @dataclass(frozen=True)

@@ -3,35 +3,34 @@
 Two estimates of the attenuation factor A(f) = |Gf| / |Gf - Ghat|, both in the sampled domain of
 the log (rate fs), so that model and data describe the same thing:
 
-Model-based
-    (Not computed, with a warning, when MODEL.json holds no full model.)
-    Gf is the fitted full model's zero-order-hold response at fs (:func:`model_responses`: the log
-    holds each force sample over a period and samples the position at the period's start), through
-    the fitted drive pole and, when the filter carries it, the fitted delay; Ghat is the
-    cancellation filter's own (b, a) (:func:`sysid.sampled.filter_response`).
-Data-based (as the paper does it)
+Data-based, the exported filter's (the figure reported first, as the paper's Fig. 11)
     For each trial, y_hat = lfilter(b, a, F) with the filter ``teleid export`` writes
-    (:func:`sysid.cancellation.filter_design.model_filter`), y_mu = y - y_hat (Eq. 5); then the ETFE of
-    y_mu and of the raw y with :func:`sysid.identification.etfe.etfe` (same estimator, smoothing and
-    leakage handling as the fit), and A = |ETFE(y)| / |ETFE(y_mu)| bin by bin. y is what the log
-    measures: for a position log without a sensor high-pass, the filter itself predicts it; for a
-    velocity or acceleration log, or a sensor with a high-pass, or a delay left out of the filter
-    (``--without-delay``), y_hat is the exact sampled prediction of the measurement,
-    e^{-s tau} s^n Ghat(s) D(s) S(s) (:func:`measurement_filter`), and both ETFEs are converted to
-    position as ``teleid fit`` converts them (divided by (j w)^n): the sensor's S and delay are in y
-    and in y_hat alike, so A is the loop's.
+    (:func:`sysid.cancellation.filter_design.model_filter`, or the FILTER.json given), passed
+    through the sensor's own chain and nothing else (:func:`measurement_filter`: its gain,
+    polarity, latency, high-pass and low-pass, and for a velocity or acceleration sensor its
+    derivative), y_mu = y - y_hat (Eq. 5); then the ETFE of y_mu and of the raw y with
+    :func:`sysid.identification.etfe.etfe` (same estimator, smoothing and leakage handling as the
+    fit), both converted to position as ``teleid fit`` converts them, and A = |ETFE(y)| / |ETFE(y_mu)|
+    bin by bin. The sensor's factors are in y and in y_hat alike, so A is the loop's.
+Model-based (secondary)
+    (Not computed, with a warning, when MODEL.json holds no full model.)
+    Gf is the fitted full model's exact zero-order-hold response at fs through its fitted drive
+    (:func:`model_responses`) and, when the filter carries it, its delay; Ghat is the cancellation
+    filter's own (b, a) (:func:`sysid.sampled.filter_response`).
 
 Both are summarised over the band of interest (minimum and median over the ETFE's bins in the band,
 so both use the same frequencies) and around the structural mode (median over the bins within
 +-5 % of it: one bin is noisy, the mode's peak is narrow); the same figures over the reduced model's
 fit band are reported separately (``fit_band``), the band where the model claims to work.
 
-Default band: from the lowest frequency with data to the internal loop's crossover with a testbed
-(``--loop``: the highest frequency where the standard or the cancelled loop reaches its stability
-limit, the Nyquist locus's negative-real-axis crossing, times 1.2), else to the highest frequency
-with data; never past 0.95 of Nyquist. The loop lives over that whole range: a model that is
+Default band: the bins where the logs' own coherence is at least 0.5 (MIN_BAND_COHERENCE: elsewhere
+the output is mostly not the force's doing, and an attenuation there measures noise) in a range:
+with a testbed (``--loop``), from the lowest frequency with data to the internal loop's crossover
+(the highest frequency where the standard or the cancelled loop reaches its stability limit, the
+Nyquist locus's negative-real-axis crossing, times 1.2), where the loop lives: a model that is
 accurate at its fit band and amplifies the loop elsewhere (near the antiresonance, where Gf is
-small and any Ghat is large) is caught there. Warnings name every frequency range in the band where
+small and any Ghat is large) is caught there; without one, the reduced model's fit band. Never past
+0.95 of Nyquist. Warnings name every frequency range in the band where
 
 * the cancellation over-estimates the response so that Eq. 6 changes sign:
   Re((Gf - Ghat)/Gf) < 0, i.e. the cancelled loop gain points the other way than the plain one;
@@ -40,7 +39,8 @@ small and any Ghat is large) is caught there. Warnings name every frequency rang
 Stability (with a testbed): lam_max of the discrete contact loop (:func:`sysid.teleoperation.internal_loop.lambda_max`)
 without and with cancellation (the filter discretised at the testbed's loop rate), their ratio,
 the gain and phase margins of both loops at a given lam, and the loop gains L1 themselves (for the
-loop-gain figure).
+loop-gain figure). The master is the full model, or the reduced one when the data did not support
+two masses.
 """
 
 from __future__ import annotations
@@ -62,11 +62,13 @@ __all__ = [
     "BAND_NYQUIST_FRACTION",
     "CROSSOVER_MARGIN",
     "DEFAULT_BAND_FACTORS",
+    "MIN_BAND_COHERENCE",
     "MODEL_GRID_POINTS",
     "MODE_WINDOW",
     "BandFigures",
     "LoopMargins",
     "StabilityReport",
+    "VerifyOptions",
     "VerifyResult",
     "attenuation",
     "cancelled_positions",
@@ -93,6 +95,9 @@ BAND_NYQUIST_FRACTION = 0.95
 
 
 MODEL_GRID_POINTS = 600
+
+
+MIN_BAND_COHERENCE = 0.5  # the default band's bins: where the logs' own coherence is at least this
 
 
 @dataclass(frozen=True)
@@ -252,59 +257,55 @@ def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz, *, include_delay
                     ) -> tuple[np.ndarray, np.ndarray]:
     """(Gf, Gf - Ghat) at ``f_hz`` in the filter's sampled domain.
 
-    Gf is sampled as the fit sampled it (zero-order hold, or the continuous response for a
-    band-limited input), through the fitted drive pole D(s) and, with ``include_delay``, the fitted
-    delay e^{-s tau}: the motion the loop's position reading shows, from which the filter's
-    prediction is subtracted (the sensor's high-pass is the identification's, not the loop's).
+    Gf is the fitted full model sampled as the fit sampled it (the exact zero-order hold of
+    e^{-s tau} Gf(s) D(s) R(s), :func:`sysid.sampled.zoh_response`, or the continuous response for a
+    band-limited input), through the fitted drive and, with ``include_delay``, the fitted delay:
+    the motion the loop's position reading shows, from which the filter's prediction is subtracted
+    (the sensor's factors are the identification's, not the loop's).
     """
-    from sysid.teleoperation.internal_loop import master_zoh_response
-
     if model.full is None:
         raise InputError(f"{model.source}: holds no full model (section 'full' is null); "
                          "the model-based attenuation needs one")
     f_hz = np.asarray(f_hz, dtype=float)
-    chain = model.full_chain
-    delay_s = chain.delay_s if include_delay else 0.0
-    fs = tf.sample_rate_hz
+    chain = model.full_chain.drive(include_delay=include_delay)
+    num, den = chain.apply(*model.full.tf(), sensor=False)
     if model.intersample != "zoh":
-        num, den = chain.apply(*model.full.tf(), sensor=False)
         s = 2j * np.pi * f_hz
-        Gf = np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * delay_s)
-    elif chain.drive_pole_hz is None:
-        Gf = master_zoh_response(model.full, f_hz, fs)
-        if delay_s:
-            Gf = Gf * np.exp(-2j * np.pi * f_hz * delay_s)
+        Gf = np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * chain.delay_s)
     else:
-        Gf = zoh_response(*chain.apply(*model.full.tf(), sensor=False), f_hz, fs, delay_s=delay_s)
+        Gf = zoh_response(num, den, f_hz, tf.sample_rate_hz, delay_s=chain.delay_s)
     return Gf, Gf - tf.response(f_hz)
 
 
 def measurement_filter(model: ModelFile, loop_filter: DiscreteFilter, output_kind: str) -> DiscreteFilter:
-    """The filter whose output is the cancellation's prediction as the log measures it.
+    """The filter whose output is the exported filter's prediction as the log measures it.
 
-    The loop filter itself for a position log whose sensor has no high-pass or low-pass, when the
-    filter carries the fitted delay (or there is none). Otherwise s^n Ghat(s) D(s) S(s) L(s) (n = 1
-    or 2 for a velocity or acceleration sensor, D the drive pole, S and L the sensor's fitted
-    high-pass and low-pass) discretised
-    as the loop filter is: with Tustin (the same prewarp) when the loop filter is Tustin and the
-    data have no delay it lacks, so that the data-based figure keeps the loop filter's own
-    discretisation error; else exactly, zero-order hold with the fitted delay tau
-    (:func:`sysid.sampled.zoh_filter`).
+    The prediction passes through the sensor's own chain and nothing else: its gain and polarity,
+    its latency, its high-pass and low-pass (declared with ``teleid fit --sensor``, or fitted outside
+    the fit band), and for a velocity or acceleration sensor its derivative s^n. A delay the filter
+    leaves out (``--without-delay``) is the sensor's by that statement, and is the sensor's latency
+    here. The loop filter itself is the prediction when the sensor adds nothing (a position log).
+    Otherwise g e^{-s (tau + tau_s)} s^n Ghat(s) D(s) R(s) S(s) L(s) is discretised as the loop
+    filter is: with Tustin (the same prewarp) when the loop filter is Tustin and the sensor has no
+    latency, so that the figure keeps the loop filter's own discretisation error; else exactly, the
+    zero-order hold with the delay (:func:`sysid.sampled.zoh_filter`).
     """
     assert model.reduced is not None
     chain = model.reduced_chain
+    if abs(loop_filter.delay_s - chain.delay_s) > 1e-12:
+        chain = chain.with_delay_as_sensor_latency()
     n = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
-    delay_in_filter = abs(loop_filter.delay_s - chain.delay_s) <= 1e-12
-    if n == 0 and not chain.has_sensor_dynamics and delay_in_filter:
+    plain = not chain.has_sensor_dynamics and chain.sensor_latency_s == 0 and chain.polarity * chain.sensor_gain == 1
+    if n == 0 and plain:
         return loop_filter
     num, den = chain.apply(*model.reduced.tf(), sensor=True)
     if n:
         num = np.polymul(num, np.r_[1.0, np.zeros(n)])
     fs = loop_filter.sample_rate_hz
-    if loop_filter.method == "tustin" and delay_in_filter:
+    if loop_filter.method == "tustin" and chain.sensor_latency_s == 0:
         b, a = tustin(num, den, fs, prewarp_hz=loop_filter.prewarp_hz)
         return DiscreteFilter(b, a, fs, method="tustin", prewarp_hz=loop_filter.prewarp_hz, reduced=model.reduced)
-    return zoh_filter(num, den, fs, delay_s=chain.delay_s, reduced=model.reduced)
+    return zoh_filter(num, den, fs, delay_s=chain.measured_delay_s, reduced=model.reduced)
 
 
 def sign_change(raw, cancelled) -> np.ndarray:
@@ -330,23 +331,29 @@ def _describe(ranges, limit: int = 4) -> str:
     return ", ".join(parts) + (f" and {more} more range(s)" if more > 0 else "")
 
 
-def default_band(model: ModelFile, fs_hz: float, *, limit_hz: Sequence[float | None] = (),
+def default_band(model: ModelFile, fs_hz: float, *, limit_hz: Sequence[float | None] | None = None,
                  f_data_hz: tuple[float, float] | None = None) -> tuple[tuple[float, float], str]:
-    """The band of interest and where it came from (module docstring).
+    """The range of the band of interest and where it came from (module docstring); the figures use
+    its bins where the logs' coherence is at least MIN_BAND_COHERENCE.
 
     Parameters
     ----------
     model : ModelFile
     fs_hz : float
         The logs' rate [Hz].
-    limit_hz : sequence of float
-        The loop's stability-limit frequencies (standard, cancelled) [Hz]; empty without a loop.
+    limit_hz : sequence of float, optional
+        The loop's stability-limit frequencies (standard, cancelled) [Hz]: with them the range runs
+        from the lowest frequency with data to the loop's crossover; without, it is the fit band
+        (:func:`fit_band`).
     f_data_hz : (lo, hi), optional
-        The lowest and highest frequencies with data; without, the fit band (:func:`fit_band`).
+        The lowest and highest frequencies with data.
     """
-    if f_data_hz is None:
-        return fit_band(model, fs_hz)
-    lo, hi = f_data_hz
+    if limit_hz is None:
+        (lo, hi), source = fit_band(model, fs_hz)
+        if f_data_hz is not None:
+            lo, hi = max(lo, f_data_hz[0]), min(hi, f_data_hz[1])
+        return (float(lo), float(hi)), f"the fit band ({source})"
+    lo, hi = f_data_hz if f_data_hz is not None else fit_band(model, fs_hz)[0]
     source = "from the lowest frequency with data"
     limits = [f for f in limit_hz if f is not None and np.isfinite(f) and f > 0]
     if limits:
@@ -357,7 +364,7 @@ def default_band(model: ModelFile, fs_hz: float, *, limit_hz: Sequence[float | N
         else:
             source += " to the highest (below the loop's crossover)"
     else:
-        source += " to the highest"
+        source += " to the highest (the loop never crosses over)"
     hi = min(hi, BAND_NYQUIST_FRACTION * fs_hz / 2)
     return (float(lo), float(hi)), source
 
@@ -391,8 +398,10 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
     """lam_max without and with cancellation on ``testbed``'s contact loop, and margins at ``lam``.
 
     The master is the fitted full model behind its fitted drive chain (its delay, unless
-    ``include_delay`` is False, and drive pole: a real rig's latency is in the internal loop as it
-    is in the filter); the testbed gives the slave, the wall, the loop's rate and delay. The filter
+    ``include_delay`` is False, drive pole and roll-off: a real rig's latency is in the internal
+    loop as it is in the filter), or, when the data did not support the two-mass structure, the
+    reduced model alone (one mass-spring-damper behind its chain); the testbed gives the slave, the
+    wall, the loop's rate and delay. The filter
     is the model's at the loop's rate (or ``cancellation_filter``). The report carries L1 of both
     loops on the grid ``f_hz`` for the loop-gain figure.
     """
@@ -405,8 +414,8 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
         margins,
     )
 
-    if model.full is None or model.reduced is None:
-        raise InputError(f"{model.source}: the loop analysis needs both the full and the reduced model")
+    if model.reduced is None:
+        raise InputError(f"{model.source}: the loop analysis needs the reduced model (the filter)")
     lam = check_positive(lam, "lam")
     fs = testbed.loop.rate_hz
     if cancellation_filter is None:
@@ -416,11 +425,11 @@ def stability(model: ModelFile, testbed, *, lam: float = 1.0, prewarp_hz: float 
         tf = cancellation_filter
     if f_hz is None:
         f_hz = default_grid(fs, n=20000)
-    fitted = model.full_chain
-    chain = MeasurementChain(delay_s=fitted.delay_s if include_delay else 0.0, drive_pole_hz=fitted.drive_pole_hz)
-    device = testbed_from_model(model.full, testbed, chain=chain, name="verify")
-    L_std = contact_loop_response(model.full, device, f_hz)
-    L_can = contact_loop_response(model.full, device, f_hz, compensation=Compensation(cancel_ba=tf.ba))
+    master, fitted = (model.full, model.full_chain) if model.full is not None else (model.reduced, model.reduced_chain)
+    chain = fitted.drive(include_delay=include_delay)
+    device = testbed_from_model(master, testbed, chain=chain, name="verify")
+    L_std = contact_loop_response(master, device, f_hz)
+    L_can = contact_loop_response(master, device, f_hz, compensation=Compensation(cancel_ba=tf.ba))
     lim_s = lambda_max_from_response(f_hz, L_std)
     lim_c = lambda_max_from_response(f_hz, L_can)
     ms, mc = margins(f_hz, L_std, lam), margins(f_hz, L_can, lam)
@@ -451,28 +460,12 @@ def _window_median(f_hz, values, centre_hz) -> float | None:
     return float(np.median(np.asarray(values)[sel]))
 
 
-def verify(
-    model: ModelFile,
-    recording,
-    *,
-    band_hz=None,
-    testbed=None,
-    lam: float = 1.0,
-    prewarp_hz: float | None = None,
-    smooth: int = 5,
-    cancellation_filter: DiscreteFilter | None = None,
-    include_delay: bool = True,
-) -> VerifyResult:
-    """Model- and data-based attenuation of the internal loop, with warnings and (optionally) stability.
+@dataclass(frozen=True)
+class VerifyOptions:
+    """What ``teleid verify`` lets the user choose.
 
-    Parameters
+    Attributes
     ----------
-    model : ModelFile
-        Needs the reduced model (the filter) and the full model (the model-based figure).
-    recording : sysid.io.recording.Recording
-        The logs: force [N] in; position [m], velocity or acceleration out (converted as the fit
-        converts them); all trials equally long. Held-out trials of the rig (not those the model
-        was fitted to) make an honest check.
     band_hz : (lo, hi), optional
         Overrides the default band (module docstring); lo < hi < Nyquist.
     testbed : sysid.testbed.Testbed, optional
@@ -490,6 +483,29 @@ def verify(
         testbed's loop rate, with ``testbed``); position logs only.
     include_delay : bool
         As ``teleid export --without-delay``: whether the filter carries the fitted delay.
+    """
+
+    band_hz: tuple[float, float] | None = None
+    testbed: object = None
+    lam: float = 1.0
+    prewarp_hz: float | None = None
+    smooth: int = 5
+    cancellation_filter: DiscreteFilter | None = None
+    include_delay: bool = True
+
+
+def verify(model: ModelFile, recording, options: VerifyOptions = VerifyOptions()) -> VerifyResult:
+    """Model- and data-based attenuation of the internal loop, with warnings and (optionally) stability.
+
+    Parameters
+    ----------
+    model : ModelFile
+        Needs the reduced model (the filter) and the full model (the model-based figure).
+    recording : sysid.io.recording.Recording
+        The logs: force [N] in; position [m], velocity or acceleration out (converted as the fit
+        converts them); all trials equally long. Held-out trials of the rig (not those the model
+        was fitted to) make an honest check.
+    options : VerifyOptions
 
     Returns
     -------
@@ -520,25 +536,35 @@ def verify(
     >>> [round(f) for f in result.fit_band.band_hz], bool(result.data_at_mode > 10)
     ([48, 108], True)
     """
-    fs = _checked_logs(model, recording, cancellation_filter)
-    if band_hz is not None:
-        band_hz = check_band(band_hz, fs)
-    tf = _filter_to_verify(model, fs, prewarp_hz, cancellation_filter, testbed, include_delay)
+    o = options
+    fs = _checked_logs(model, recording, o.cancellation_filter)
+    band_hz = None if o.band_hz is None else check_band(o.band_hz, fs)
+    tf = _filter_to_verify(model, fs, o.prewarp_hz, o.cancellation_filter, o.testbed, o.include_delay)
     stab = None
-    if testbed is not None:
-        stab, _ = stability(model, testbed, lam=lam, prewarp_hz=prewarp_hz, cancellation_filter=cancellation_filter,
-                            include_delay=include_delay)
-    cmp = _compared(model, recording, tf, measurement_filter(model, tf, recording.output_kind), smooth,
-                    include_delay)
+    if o.testbed is not None:
+        stab, _ = stability(model, o.testbed, lam=o.lam, prewarp_hz=o.prewarp_hz,
+                            cancellation_filter=o.cancellation_filter, include_delay=o.include_delay)
+    cmp = _compared(model, recording, tf, measurement_filter(model, tf, recording.output_kind), o.smooth,
+                    o.include_delay)
     band = _band_of_interest(model, cmp, band_hz, stab)
     return _result(model, cmp, band, tf, stab, n_trials=len(recording.trials))
 
 
 @dataclass(frozen=True)
 class _Band:
+    """A band of interest; ``coherent``: only its bins with coherence >= MIN_BAND_COHERENCE count."""
+
     hz: tuple[float, float]
     source: str
     given: bool = False
+    coherent: bool = False
+
+    def mask(self, cmp: _Comparison, band_hz=None) -> np.ndarray:
+        lo, hi = self.hz if band_hz is None else band_hz
+        sel = (cmp.f_hz >= lo) & (cmp.f_hz <= hi)
+        if self.coherent:
+            sel &= np.where(np.isfinite(cmp.coherence), cmp.coherence >= MIN_BAND_COHERENCE, True)
+        return sel
 
 
 @dataclass(frozen=True)
@@ -553,6 +579,7 @@ class _Comparison:
     model_raw: np.ndarray  # Gf (NaN without a full model)
     model_cancelled: np.ndarray  # Gf - Ghat
     include_delay: bool
+    coherence: np.ndarray  # of the raw ETFE
 
 
 def _checked_logs(model: ModelFile, recording, given: DiscreteFilter | None) -> float:
@@ -607,7 +634,7 @@ def _compared(model: ModelFile, recording, tf: DiscreteFilter, measured: Discret
     if not np.array_equal(raw.f_hz, can.f_hz):  # same force, same kept bins; guard anyway
         raise InputError("internal: ETFE bins of the raw and the cancelled outputs differ")
     Gf, Gc = _model_curves(model, tf, raw.f_hz, include_delay)
-    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc, include_delay)
+    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc, include_delay, raw.coherence)
 
 
 def _model_curves(model: ModelFile, tf: DiscreteFilter, f_hz, include_delay: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -619,31 +646,34 @@ def _model_curves(model: ModelFile, tf: DiscreteFilter, f_hz, include_delay: boo
 
 
 def _band_of_interest(model: ModelFile, cmp: _Comparison, band_hz, stab: StabilityReport | None) -> _Band:
-    """``--band`` if given, else :func:`default_band` over the ETFE's bins; at least 3 bins in it."""
+    """``--band`` if given, else :func:`default_band`'s range, its bins with coherence of at least
+    MIN_BAND_COHERENCE; at least 3 bins in it."""
     f = cmp.f_hz
     if band_hz is None:
-        limits = [] if stab is None else [stab.frequency_standard_hz, stab.frequency_cancellation_hz]
+        limits = None if stab is None else [stab.frequency_standard_hz, stab.frequency_cancellation_hz]
         (lo, hi), source = default_band(model, cmp.fs_hz, limit_hz=limits, f_data_hz=(float(f[0]), float(f[-1])))
-        band = _Band((lo, hi), source)
+        band = _Band((lo, hi), f"{source}, where the coherence is at least {MIN_BAND_COHERENCE:g}", coherent=True)
     else:
         band = _Band(band_hz, "--band", given=True)
-    _enough_bins(cmp, band.hz)
+    _enough_bins(cmp, band)
     return band
 
 
-def _enough_bins(cmp: _Comparison, band_hz) -> int:
+def _enough_bins(cmp: _Comparison, band: _Band) -> int:
     f = cmp.f_hz
-    n_in = int(np.sum((f >= band_hz[0]) & (f <= band_hz[1])))
+    n_in = int(band.mask(cmp).sum())
     if n_in < 3:
+        lo, hi = band.hz
+        coherent = f" with coherence of at least {MIN_BAND_COHERENCE:g}" if band.coherent else ""
         raise InputError(
-            f"only {n_in} ETFE bin(s) with input energy lie in the band {band_hz[0]:g}-{band_hz[1]:g} Hz "
-            f"(bins from {f[0]:.3g} to {f[-1]:.4g} Hz every {cmp.df_hz:.3g} Hz); widen the band or excite it"
+            f"only {n_in} ETFE bin(s) with input energy{coherent} lie in the band {lo:g}-{hi:g} Hz "
+            f"(bins from {f[0]:.3g} to {f[-1]:.4g} Hz every {cmp.df_hz:.3g} Hz); widen the band (--band) or excite it"
         )
     return n_in
 
 
-def _figures(cmp: _Comparison, att_model, att_data, band_hz, source: str, has_model: bool) -> BandFigures:
-    sel = (cmp.f_hz >= band_hz[0]) & (cmp.f_hz <= band_hz[1])
+def _figures(cmp: _Comparison, att_model, att_data, sel: np.ndarray, band_hz, source: str,
+             has_model: bool) -> BandFigures:
     nan = float("nan")
     return BandFigures(
         band_hz=(float(band_hz[0]), float(band_hz[1])), source=source,
@@ -658,20 +688,21 @@ def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter,
     """The attenuations summarised over the band, the fit band and at the mode, the warnings, the
     model on a grid."""
     lo, hi = band.hz
-    in_band = (cmp.f_hz >= lo) & (cmp.f_hz <= hi)
+    in_band = band.mask(cmp)
     fb = cmp.f_hz[in_band]
     att_model = attenuation(cmp.model_raw, cmp.model_cancelled)
     att_data = attenuation(cmp.data_raw, cmp.data_cancelled)
     f_mode = model.structural_resonance_hz
     mode_in_band = f_mode is not None and f_mode != 0 and lo <= f_mode <= hi
     has_model = model.full is not None
-    figures = _figures(cmp, att_model, att_data, band.hz, band.source, has_model)
+    figures = _figures(cmp, att_model, att_data, in_band, band.hz, band.source, has_model)
     fit = None
     try:
         fit_hz, fit_source = fit_band(model, cmp.fs_hz)
         fit_hz = (fit_hz[0], min(fit_hz[1], float(cmp.f_hz[-1])))
-        if np.sum((cmp.f_hz >= fit_hz[0]) & (cmp.f_hz <= fit_hz[1])) >= 3:
-            fit = _figures(cmp, att_model, att_data, fit_hz, fit_source, has_model)
+        sel = band.mask(cmp, fit_hz) if not band.given else (cmp.f_hz >= fit_hz[0]) & (cmp.f_hz <= fit_hz[1])
+        if sel.sum() >= 3:
+            fit = _figures(cmp, att_model, att_data, sel, fit_hz, fit_source, has_model)
     except InputError:  # no fit band and no resonance to centre one on
         fit = None
     grid = np.geomspace(max(cmp.f_hz[0], 0.1), min(cmp.f_hz[-1], cmp.fs_hz / 2 * 0.999), MODEL_GRID_POINTS)

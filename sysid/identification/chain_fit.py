@@ -73,11 +73,14 @@ ROBUST_FALLBACK_CHI = 5.0  # fit_structure(robust_first=True): above this chi_rm
 LEAK_FACTOR = 10.0  # the antiresonance factor's leak lies this factor below the band
 
 
+ANTIRESONANCE_RATIO = (0.05, 0.95)  # the antiresonance's bounds, times the mode's frequency
+
+
 # The chain's factors: name -> (parameters in theta, where it belongs). "device": the cancellation
 # filter carries it; "sensor": the identification's sensor, never in the filter; "model": the
 # filter's own class.
 FACTORS = {
-    "antiresonance": (("log antiresonance_hz", "log antiresonance_damping"), "model"),
+    "antiresonance": (("log antiresonance_ratio", "log antiresonance_damping"), "model"),
     "delay": (("delay_s",), "device"),
     "pole": (("log drive_pole_hz",), "device"),
     "rolloff": (("log drive_rolloff_hz", "log drive_rolloff_damping"), "device"),
@@ -156,7 +159,7 @@ class Structure:
         if self.antiresonance:
             i = self.index()["antiresonance"]
             leak = context.leak_hz if context is not None else None
-            zeros = {"antiresonance_hz": float(np.exp(p[i])), "antiresonance_damping": float(np.exp(p[i + 1])),
+            zeros = {"antiresonance_hz": float(f_r * np.exp(p[i])), "antiresonance_damping": float(np.exp(p[i + 1])),
                      "leak_hz": float(leak)}
         return ReducedModel.from_resonance(1.0 / g, f_r, zeta, **zeros)
 
@@ -215,6 +218,12 @@ class Context:
     delay_s: float = 0.0
     delay_known: bool = False
     leak_hz: float | None = None
+
+    @classmethod
+    def of(cls, fr: FrequencyResponse, **fixed) -> Context:
+        """The context of ``fr`` alone: its sampling, polarity +1, nothing declared (``fixed`` overrides)."""
+        return cls(fs_hz=fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=fr.intersample,
+                   **fixed)
 
     @property
     def bare(self) -> bool:
@@ -350,7 +359,7 @@ def _factored(structure: Structure, thetas: np.ndarray, context: Context) -> _Fa
                         np.zeros(B))
     if structure.antiresonance:
         i = idx["antiresonance"]
-        wz, zz = 2 * np.pi * np.exp(thetas[:, i]), np.exp(thetas[:, i + 1])
+        wz, zz = 2 * np.pi * np.exp(thetas[:, 1] + thetas[:, i]), np.exp(thetas[:, i + 1])
         wl = np.full(B, 2 * np.pi * context.leak_hz)
         out.times(np.stack([np.ones(B), 2 * zz * wz, wz * wz], axis=1), _pair(wl, np.full(B, np.sqrt(0.5))))
     out.delay_s = thetas[:, idx["delay"]].copy() if structure.delay else np.full(B, context.delay_s)
@@ -472,7 +481,9 @@ def bounds(structure: Structure, data: ChainData, context: Context) -> tuple[np.
     """Box bounds of theta, f_lo and f_hi the band's edges.
 
     The reduced mode between f_lo/20 and Nyquist, damping ratio 1e-3..5; the antiresonance between
-    twice its leak and f_hi, damping ratio 1e-3..2; the delay 0 .. min(5 ms, 200 periods); a drive
+    0.05 and 0.95 times the mode (theta holds the ratio: a two-mass device's antiresonance at its
+    motor lies below its structural mode, and a zero pair on the mode would cancel it), damping
+    ratio 1e-3..2; the delay 0 .. min(5 ms, 200 periods); a drive
     pole or roll-off between f_lo/4 and the larger of 2 fs and 200 f_hi (a fast amplifier's pole
     lies above Nyquist), the roll-off's damping ratio 0.2-0.95 (two distinct poles); the sensor's
     high-pass corner between 0.01 Hz and f_lo and its low-pass corner between f_hi and the larger of
@@ -486,9 +497,9 @@ def bounds(structure: Structure, data: ChainData, context: Context) -> tuple[np.
         lb[1], ub[1] = np.log(f_lo / 20), np.log(0.5 * context.fs_hz)
         lb[2], ub[2] = np.log(1e-3), np.log(5.0)
     for name, i in structure.index().items():
-        if name == "antiresonance":
-            lb[i:i + 2] = np.log(2 * context.leak_hz), np.log(1e-3)
-            ub[i:i + 2] = np.log(f_hi), np.log(2.0)
+        if name == "antiresonance":  # below the mode: the motor against the rest of the device
+            lb[i:i + 2] = np.log(ANTIRESONANCE_RATIO[0]), np.log(1e-3)
+            ub[i:i + 2] = np.log(ANTIRESONANCE_RATIO[1]), np.log(2.0)
         elif name == "delay":
             lb[i], ub[i] = 0.0, max_delay_s(context.fs_hz)
         elif name == "pole":

@@ -174,7 +174,8 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, con
     theta = [np.log(1.0 / m), np.log(np.sqrt(k / m) / (2 * np.pi)), np.log(zeta)]
     for name in structure.factors():
         if name == "antiresonance":
-            theta += [np.log(assumed["antiresonance"]), np.log(0.05)]
+            ratio = assumed["antiresonance"] / (np.sqrt(k / m) / (2 * np.pi))
+            theta += [np.log(np.clip(ratio, 0.06, 0.94)), np.log(0.05)]
         elif name == "delay":
             theta.append(max(tau, 0.0))
         elif name == "pole":

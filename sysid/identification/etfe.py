@@ -56,7 +56,7 @@ from sysid.identification.periodic import (
     periodic_run,
 )
 
-__all__ = ["FIT_MAX_BINS", "boxcar", "etfe", "etfe_from_recording", "thin_response"]
+__all__ = ["FIT_MAX_BINS", "boxcar", "etfe", "etfe_from_recording", "smoothed_like", "thin_response"]
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
@@ -69,6 +69,20 @@ def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
     lo = np.clip(i - h, 0, n)
     hi = np.clip(i + h + 1, 0, n)
     return (c[hi] - c[lo]) / (hi - lo)
+
+
+def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was: the boxcar of
+    magnitude and unwrapped phase for the paper's estimator, of the complex values for H1, over
+    ``fr``'s window. A model compared with the smoothed ETFE is smoothed likewise, so that the
+    window's bias at a sharp peak cancels from the comparison."""
+    v = np.asarray(values, dtype=complex)
+    f = np.asarray(f_hz, dtype=float)
+    h = _half_widths(f, fr.smooth_bins, fr.log_smooth)
+    if fr.estimator == "h1":  # sum X F* / sum |F|^2 over the window: weighted by the input's power
+        power = fr.input_power[np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)]
+        return (boxcar(v.real * power, h) + 1j * boxcar(v.imag * power, h)) / boxcar(power, h)
+    return boxcar(np.abs(v), h) * np.exp(1j * boxcar(np.unwrap(np.angle(v)), h))
 
 
 def _half_widths(f_hz: np.ndarray, smooth: int, log_smooth: bool) -> np.ndarray:

@@ -115,14 +115,16 @@ def unsupported(band_hz: tuple[float, float], message: str) -> FullFit:
                    message=message, quality=Quality("unsupported", message))
 
 
-def fit_full(fr: FrequencyResponse, context: Context, *, band=None, delay: bool | None = None) -> FullFit:
+def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None,
+             delay: bool | None = None) -> FullFit:
     """Fit the six physical parameters of the full model and the rig's chain to ``fr`` (module docstring).
 
     Parameters
     ----------
     fr : FrequencyResponse
-    context : Context
-        The chain's polarity and declared factors (:func:`sysid.identification.identify.identify`).
+    context : Context, optional
+        The chain's polarity and declared factors (:func:`sysid.identification.identify.identify`);
+        default :meth:`Context.of` ``fr`` (its sampling, polarity +1, nothing declared).
     band : (lo_hz, hi_hz), optional
         Fit band; default every usable bin (:func:`sysid.identification.bins.usable_bins`).
     delay : bool or None
@@ -151,6 +153,7 @@ def fit_full(fr: FrequencyResponse, context: Context, *, band=None, delay: bool 
     >>> full.structure_supported, [round(f, 1) for f in full.resonances_hz]
     (True, [3.0, 72.0])
     """
+    context = Context.of(fr) if context is None else context
     usable = usable_bins(fr)
     bins = fit_bins(fr, _default_band(fr, usable) if band is None else band, usable)
     features = _structural_features(bins)

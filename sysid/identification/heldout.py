@@ -29,8 +29,12 @@ attenuation over a band
 
 The refit to the other records is one Gauss-Newton step from the all-records solution: the other
 records' estimate differs from the all-records one by a fraction 1/R of one record's noise, well
-inside the linear range of the fit, so theta_-r = theta + J^+ w (G_-r - G) (J the weighted
-Jacobian, w the fit's weights, parameters at a bound held there). A test checks it against full
+inside the linear range of the fit, so dtheta_-r = J^+ w (G_-r - G) and M_-r = M + J dtheta_-r / w
+to the same order (J the weighted Jacobian, w the fit's weights, parameters at a bound held there,
+J^+ the pseudo-inverse of the column-scaled J without its singular values below 1e-6 of the
+largest). The prediction is taken to first order because a weakly determined direction (a pole far
+above the band, traded against the delay) may take a long step that changes the response hardly
+at all to first order and wildly beyond it. A test checks it against full
 refits. With one record there is nothing to hold out: the figures are then the in-sample ones
 (``method == "in-sample"``), said so wherever they are reported.
 """
@@ -43,11 +47,14 @@ import numpy as np
 
 from sysid.frequency_response import RecordSpectra
 from sysid.identification.bins import log_weights
-from sysid.identification.chain_fit import ChainFit, bounds, responses
+from sysid.identification.chain_fit import ChainFit, bounds
 
 __all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "held_out", "prediction_scores"]
 
 NOISE_SMOOTH_BINS = 5  # the output noise's estimate is smoothed over this many bins
+
+
+RCOND = 1e-6  # the Gauss-Newton step's pseudo-inverse: relative cutoff of the scaled Jacobian's singular values
 
 
 @dataclass(frozen=True)
@@ -116,7 +123,8 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
 
 
 def _fold_predictions(fit: ChainFit, rec: RecordSpectra) -> np.ndarray:
-    """M_-r at the fit's bins for every record r: one Gauss-Newton step each (module docstring)."""
+    """M_-r at the fit's bins for every record r: one Gauss-Newton step each (module docstring),
+    the prediction to first order, M + (dM/dtheta) dtheta_r."""
     from sysid.identification.uncertainty import jacobian
 
     J, _ = jacobian(fit)
@@ -127,12 +135,18 @@ def _fold_predictions(fit: ChainFit, rec: RecordSpectra) -> np.ndarray:
     others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)
     shift = (others - G_all[None, :]) * w[None, :]
     rhs = np.concatenate([shift.real, shift.imag], axis=1).T  # (2n, R)
-    thetas = np.tile(fit.theta, (rec.n_records, 1))
-    if free.any():
-        step = np.linalg.lstsq(J[:, free], rhs, rcond=None)[0]  # (P_free, R)
-        thetas[:, free] += step.T
-    thetas = np.clip(thetas, lb, ub)
-    return responses(fit.structure, thetas, fit.data.f_hz, fit.context)
+    M = fit.response()
+    if not free.any():
+        return np.tile(M, (rec.n_records, 1))
+    # Columns scaled to unit norm, singular values below RCOND of the largest dropped: a direction
+    # the response hardly depends on (a pole far above the band) is not moved by a record's noise.
+    Jf = J[:, free]
+    norms = np.linalg.norm(Jf, axis=0)
+    norms[norms == 0] = 1.0
+    step = np.linalg.lstsq(Jf / norms, rhs, rcond=RCOND)[0] / norms[:, None]  # (P_free, R)
+    change = (Jf @ step).T  # weighted, real rows then imaginary rows
+    n = M.size
+    return M[None, :] + (change[:, :n] + 1j * change[:, n:]) / w[None, :]
 
 
 def _residual_power(rec: RecordSpectra, M: np.ndarray) -> np.ndarray:
@@ -149,7 +163,8 @@ def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
     per_bin = _residual_power(rec, G_all[None, :]).sum(axis=0) / (rec.n_records * rec.counts - 1)
     h = (NOISE_SMOOTH_BINS - 1) // 2
     smoothed = boxcar(per_bin, np.full(per_bin.size, h)) * rec.counts
-    return np.maximum(smoothed, 1e-300)
+    # a noise-free (simulated) record: a floor of 1e-12 of the output's power keeps the ratios finite
+    return np.maximum(smoothed, 1e-12 * np.mean(rec.sxx, axis=0) + 1e-300)
 
 
 def _attenuations(sxx: np.ndarray, e: np.ndarray, f: np.ndarray, band_hz, smooth: int) -> tuple[float, ...]:

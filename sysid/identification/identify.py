@@ -24,7 +24,7 @@ from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import usable_bins
 from sysid.identification.band import dominant_mode, reduced_band
-from sysid.identification.chain_fit import OUTPUT_ORDER, ChainData, Context
+from sysid.identification.chain_fit import ChainData, Context
 from sysid.identification.delay_start import polarity
 from sysid.identification.full_fit import FullFit, fit_full, unsupported
 from sysid.identification.intersample import IntersampleChoice, choose_intersample
@@ -135,9 +135,8 @@ def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Ident
 def _context(fr: FrequencyResponse, options: FitOptions) -> tuple[Context, str]:
     """The fits' context: the log's sampling, the declared sensor and delay, and the polarity."""
     sensor = options.sensor if options.sensor is not None else MeasurementChain()
-    context = Context(fs_hz=fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=fr.intersample,
-                      sensor=sensor, delay_s=0.0 if options.delay_s is None else float(options.delay_s),
-                      delay_known=options.delay_s is not None)
+    context = Context.of(fr, sensor=sensor, delay_s=0.0 if options.delay_s is None else float(options.delay_s),
+                         delay_known=options.delay_s is not None)
     if options.polarity is not None:
         return replace(context, polarity=options.polarity), "declared"
     usable = usable_bins(fr)

@@ -53,6 +53,7 @@ from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandCho
 from sysid.identification.bins import NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms, usable_bins
 from sysid.identification.chain_fit import LEAK_FACTOR, OUTPUT_ORDER, ChainData, ChainFit, Context, Structure
 from sysid.identification.delay_start import reduced_starts
+from sysid.identification.etfe import smoothed_like
 from sysid.identification.fitted import FittedChain, fitted_chain
 from sysid.identification.full_fit import FullFit
 from sysid.identification.heldout import HeldOut, held_out, prediction_scores
@@ -151,7 +152,7 @@ class ReducedFit:
         return None if self.quality is None else self.quality.verdict
 
 
-def fit_reduced(fr: FrequencyResponse, context: Context, *, band=None, full: FullFit | None = None,
+def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=None, full: FullFit | None = None,
                 margin: float | None = None, delay: bool | None = None,
                 min_attenuation: float = MIN_ATTENUATION) -> ReducedFit:
     """Fit Ghat to ``fr`` with the measurement chain the data need (module docstring).
@@ -159,8 +160,8 @@ def fit_reduced(fr: FrequencyResponse, context: Context, *, band=None, full: Ful
     Parameters
     ----------
     fr : FrequencyResponse
-    context : Context
-        The chain's polarity and declared factors.
+    context : Context, optional
+        The chain's polarity and declared factors; default :meth:`Context.of` ``fr``.
     band : (lo_hz, hi_hz), optional
         Default around the mode (:func:`sysid.identification.band.reduced_band`).
     full : FullFit, optional
@@ -196,6 +197,7 @@ def fit_reduced(fr: FrequencyResponse, context: Context, *, band=None, full: Ful
     >>> [round(f) for f in red.band_hz], round(red.model.resonance_hz, 1), round(red.max_re_ratio, 3)
     ([58, 207], 72.6, 0.9)
     """
+    context = Context.of(fr) if context is None else context
     usable = usable_bins(fr)
     if band is None:
         choice = _default_band(full, fr, usable)
@@ -245,7 +247,7 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
     cov = covariance(fit)
     Gm = fit.response()
     heldout = held_out(fit, band_hz=_mode_band(data.f_hz, model.resonance_hz), smooth=fr.smooth_bins)
-    check = sign_check(data.smoothed, data.sigma / np.sqrt(max(fr.smooth_bins, 1)), Gm)
+    check = sign_check(data.smoothed, data.sigma / np.sqrt(max(fr.smooth_bins, 1)), smoothed_like(fr, data.f_hz, Gm))
     fitted = fitted_chain(fit, found, cov, delay)
     coherence = median_coherence(data.coherence)
     numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
@@ -466,7 +468,7 @@ def _cancellation_quality(bins: FitBins, fr: FrequencyResponse, heldout: HeldOut
     """:func:`sysid.identification.verdicts.cancellation_verdict` on the band's bins."""
     raw_sigma = np.maximum(np.interp(bins.f_hz, fr.f_hz, fr.uncertainty), 1e-9 * np.abs(bins.smoothed))
     coherence = median_coherence(np.interp(bins.f_hz, fr.f_hz, fr.coherence))
-    check = sign_check(bins.smoothed, raw_sigma / np.sqrt(max(fr.smooth_bins, 1)), Gm)
+    check = sign_check(bins.smoothed, raw_sigma / np.sqrt(max(fr.smooth_bins, 1)), smoothed_like(fr, bins.f_hz, Gm))
     numbers = {"sign_violations": check["sign_violations"], "max_re_ratio_etfe": check["max_re_ratio"],
                "coherence_median": coherence,
                "chi_rms": float(np.sqrt(np.mean(np.abs((Gm - bins.response) / raw_sigma) ** 2))),

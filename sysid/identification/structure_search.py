@@ -2,7 +2,7 @@
 
 A search starts from the smallest structure (the plant alone, or with a delay when one is
 imposed) and climbs a ladder of factors, cheap ones first (:data:`REDUCED_RUNGS`,
-:data:`FULL_RUNGS`): delay, drive pole, the sensor's high-pass (order 2, then 1), the drive's
+:data:`FULL_RUNGS`): delay, the sensor's high-pass (order 2, then 1), drive pole, the drive's
 roll-off, the sensor's low-pass, and for the cancellation model its antiresonance. Each rung fits
 the structure chosen so far with that factor added, started from the chosen fit with the factor
 nearly inactive and from the rung's own starts (the delay grid, or the full model's features). The
@@ -12,8 +12,10 @@ rung is kept when the larger structure predicts held-out records better
     chi2_ho(bigger) <= (1 - MIN_IMPROVEMENT) chi2_ho(chosen),
 
 the one choice rule of both models (5 %: a factor must explain a twentieth of what the smaller
-structure leaves, on records the fit did not see). The search is one pass: every rung is tried
-once, in order, and it stops when the chosen structure predicts held-out records to their noise
+structure leaves, on records the fit did not see). The ladder is climbed once, in order; the rungs
+it left out are tried once more on the structure it reached when it added a factor (one factor can
+hide another: a missing AC coupling hides a drive pole), until a sweep adds nothing. The search
+stops as soon as the chosen structure predicts held-out records to their noise
 (chi2_ho <= 1/(1 - MIN_IMPROVEMENT): no larger structure could then improve on it by the rule).
 
 Factors the user declared (``teleid fit --sensor``, ``--delay-ms``) are in the :class:`Context`
@@ -49,11 +51,11 @@ class Rung:
         return [chosen.plus(self.factor, order) for order in self.orders]
 
 
-REDUCED_RUNGS = (Rung("delay"), Rung("pole"), Rung("highpass", (2, 1)), Rung("rolloff"), Rung("lowpass", (2, 1)),
+REDUCED_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), Rung("lowpass", (2, 1)),
                  Rung("antiresonance"))
 
 
-FULL_RUNGS = (Rung("delay"), Rung("pole"), Rung("highpass", (2, 1)), Rung("rolloff"), Rung("lowpass", (2, 1)))
+FULL_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), Rung("lowpass", (2, 1)))
 
 
 @dataclass(frozen=True)
@@ -128,17 +130,23 @@ def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
     if chosen is None:
         raise FitError(f"the {plan.first.label()} fit did not converge from any starting point")
     tried = [chosen]
-    for rung in plan.rungs:
-        if chosen.heldout.chi2 <= 1.0 / (1.0 - MIN_IMPROVEMENT):
-            break  # predicts held-out records to their noise: no rung can be better by the rule
-        candidates = [s for s in (_scored(data, context, plan, st, chosen) for st in rung.structures(chosen.structure))
-                      if s is not None]
-        if not candidates:
-            continue
-        best = min(candidates, key=lambda s: s.heldout.chi2)
-        tried += candidates
-        if best.eligible and better(best, chosen):
-            chosen = best
+    remaining = list(plan.rungs)
+    while remaining:
+        left_out = []
+        for rung in remaining:
+            if chosen.heldout.chi2 <= 1.0 / (1.0 - MIN_IMPROVEMENT):
+                return Search(chosen=chosen, tried=tuple(tried))  # predicts to the noise: no rung can be better
+            candidates = [s for s in (_scored(data, context, plan, st, chosen)
+                                      for st in rung.structures(chosen.structure)) if s is not None]
+            best = min(candidates, key=lambda s: s.heldout.chi2, default=None)
+            tried += candidates
+            if best is not None and best.eligible and better(best, chosen):
+                chosen = best
+            else:
+                left_out.append(rung)
+        if len(left_out) == len(remaining):
+            break
+        remaining = left_out  # one factor can hide another: the rungs left out are tried once more
     return Search(chosen=chosen, tried=tuple(tried))
 
 
@@ -165,8 +173,8 @@ def extended(fit: ChainFit, structure: Structure, **start_hz: float) -> np.ndarr
     low-frequency lag 1/(2 pi p) (a pole's phase is -w/p + O(w^3), its magnitude 1 - (w/p)^2/2,
     so the start's response is the fit's to 5e-5); a roll-off or sensor low-pass ten times above
     the band, the delay shortened by its lag 2 zeta/(2 pi f) (Butterworth: sqrt(2)/(2 pi f); order 1:
-    1/(2 pi f)); a sensor high-pass ten times below the band; an antiresonance on its leak's
-    corner (twice it: the bound) with the leak's damping, where the factor is nearly 1.
+    1/(2 pi f)); a sensor high-pass ten times below the band; an antiresonance at the band's lower
+    edge (``start_hz``'s, as a ratio to the mode), damping 0.707.
     """
     old = fit.structure
     f_lo, f_hi = fit.data.band_hz
@@ -195,7 +203,8 @@ def extended(fit: ChainFit, structure: Structure, **start_hz: float) -> np.ndarr
         elif name == "highpass":
             values[name] = [np.log(corner or f_lo / 10)]
         elif name == "antiresonance":
-            values[name] = [np.log(corner or 2 * fit.context.leak_hz), np.log(np.sqrt(0.5))]
+            f_r = float(np.exp(p_old[1]))
+            values[name] = [np.log(np.clip((corner or f_lo) / f_r, 0.06, 0.94)), np.log(np.sqrt(0.5))]
     if "delay" in values and "delay" in i_old:
         values["delay"] = [max(values["delay"][0] - lag, 0.0)]
     for name in structure.factors():

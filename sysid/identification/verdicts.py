@@ -82,7 +82,9 @@ def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndar
     The cancelled internal loop keeps the sign of the uncancelled one where
     Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf) > 0. Against the smoothed ETFE, bin k violates the rule
     when Re(Ghat_k/G_k) - 2 sd_k > 1 + SIGN_TOLERANCE, sd_k = |Ghat_k| sigma_k / |G_k|^2 the
-    ratio's 1-sigma (the raw ETFE would flag friction's repeatable ripple on the backlash fixture).
+    ratio's 1-sigma (the raw ETFE would flag friction's repeatable ripple on the backlash fixture);
+    ``Ghat`` is the model smoothed as the ETFE was (:func:`sysid.identification.etfe.smoothed_like`),
+    so that the window's bias at a lightly damped peak does not read as an over-estimate.
 
     Returns
     -------

@@ -522,11 +522,11 @@ def _resonances(value, where: str, source: str) -> tuple[float, ...]:
 
 def model_dict(full: FullModel | None, reduced: ReducedModel | None, *, sample_rate_hz: float,
                full_chain: MeasurementChain | None = None, reduced_chain: MeasurementChain | None = None,
-               full_verdict: str | None = None, reduced_verdict: str | None = None) -> dict:
+               reduced_verdict: str | None = None, reduced_band_hz=None, loop: LoopSpec | None = None) -> dict:
     """A minimal MODEL.json object in the contract's layout (for tests and hand-made models).
 
-    A chain and a verdict are written only when given (``quality.reason`` then says the model
-    was made by hand). ``teleid fit`` writes richer files (:func:`model_document`);
+    A chain, a verdict and a band are written only when given (``quality.reason`` then says the
+    model was made by hand). ``teleid fit`` writes richer files (:func:`model_document`);
     :func:`model_from_dict` accepts both.
     """
     d: dict = {"schema": MODEL_SCHEMA, "schema_version": MODEL_SCHEMA_VERSION, "units": dict(DEFAULT_UNITS),
@@ -535,15 +535,18 @@ def model_dict(full: FullModel | None, reduced: ReducedModel | None, *, sample_r
         d["full"] = {"parameters": full.parameters(), "uncertainties": {}, "resonances_hz": full.resonances_hz(),
                      "band_hz": None, "quality": {}}
     if reduced is not None:
-        d["reduced"] = {"parameters": reduced.parameters(), "resonance_hz": reduced.resonance_hz, "band_hz": None,
+        d["reduced"] = {"parameters": reduced.parameters(), "resonance_hz": reduced.resonance_hz,
+                        "band_hz": None if reduced_band_hz is None else [float(v) for v in reduced_band_hz],
                         "antiresonance": reduced.zeros, "tuned_for_loop": None}
-    for key, chain, verdict in (("full", full_chain, full_verdict), ("reduced", reduced_chain, reduced_verdict)):
+    for key, chain, verdict in (("full", full_chain, None), ("reduced", reduced_chain, reduced_verdict)):
         if d[key] is None:
             continue
         if chain is not None:
             d[key].update(chain_dict(chain))
         if verdict is not None:
             d[key].setdefault("quality", {}).update({"verdict": verdict, "reason": "made by hand"})
+    if loop is not None:
+        d["loop"] = loop.to_dict()
     return d
 
 

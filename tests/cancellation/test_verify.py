@@ -10,6 +10,7 @@ from click.testing import CliRunner
 from cli.main import cli
 from sysid.cancellation.filter_design import discretize_reduced
 from sysid.cancellation.verify import (
+    VerifyOptions,
     attenuation,
     cancelled_positions,
     sign_change,
@@ -105,8 +106,9 @@ def test_model_attenuation_is_eq6_over_eq1_in_the_sampled_domain(ideal_log):
     f = res.f_hz
     Gf = master_zoh_response(TRUTH, f, FS)
     Gh = discretize_reduced(reduced(), FS).response(f)
-    # The same formula evaluated independently: equal to rounding.
-    np.testing.assert_allclose(res.attenuation_model, np.abs(Gf) / np.abs(Gf - Gh), rtol=1e-12)
+    # The same formula evaluated independently (matrix exponential here, partial fractions in
+    # verify): equal to rounding, 1e-10 after the subtraction of two nearly equal responses.
+    np.testing.assert_allclose(res.attenuation_model, np.abs(Gf) / np.abs(Gf - Gh), rtol=1e-10)
 
 
 def test_data_attenuation_equals_model_attenuation_on_noise_free_data(ideal_log):
@@ -117,7 +119,7 @@ def test_data_attenuation_equals_model_attenuation_on_noise_free_data(ideal_log)
     # residue is up to ~0.7 % of it: 1 % per bin. Medians average it out: 0.1 %.
     # (Above 100 Hz sysid.identification.etfe's estimate of this noise-free log is off by up to 6 % at 100-150 Hz
     # and 16 % at 150-200 Hz, with either leakage method, so the band stops at 100 Hz.)
-    res = verify(model_file(), ideal_log, band_hz=(20.0, 100.0), smooth=1)
+    res = verify(model_file(), ideal_log, VerifyOptions(band_hz=(20.0, 100.0), smooth=1))
     sel = (res.f_hz >= 20) & (res.f_hz <= 100)
     np.testing.assert_allclose(res.attenuation_data[sel], res.attenuation_model[sel], rtol=0.01)
     np.testing.assert_allclose(res.data_median, res.model_median, rtol=1e-3)
@@ -185,7 +187,7 @@ def test_fitted_model_on_fixture(tmp_path, fixture_log):
     model = tmp_path / "model.json"
     res = CliRunner().invoke(cli, ["fit", str(FIXTURE), "-o", str(model)])
     assert res.exit_code == 0, res.output
-    out = verify(load_model(model), fixture_log, testbed=DEFAULT_TESTBED)
+    out = verify(load_model(model), fixture_log, VerifyOptions(testbed=DEFAULT_TESTBED))
     assert out.data_at_mode >= 3.0, out.data_at_mode
     assert abs(out.model_at_mode / out.data_at_mode - 1) <= 0.20
     assert abs(out.model_median / out.data_median - 1) <= 0.20
@@ -211,7 +213,7 @@ def test_fitted_model_on_the_backlash_fixture(tmp_path):
 
 def test_warns_where_the_model_over_estimates_and_amplifies(ideal_log):
     # Half the motor mass: Ghat ~ 2 Gf at high frequency, so Gf - Ghat ~ -Gf: Eq. 6 changes sign.
-    res = verify(model_file(reduced(mass=0.5 * TRUTH.motor_mass)), ideal_log, band_hz=(100.0, 150.0))
+    res = verify(model_file(reduced(mass=0.5 * TRUTH.motor_mass)), ideal_log, VerifyOptions(band_hz=(100.0, 150.0)))
     text = " | ".join(res.warnings)
     assert "model: the cancellation over-estimates" in text and "data: the cancellation over-estimates" in text
     assert "Eq. 6 changes sign" in text
@@ -221,14 +223,14 @@ def test_warns_where_the_model_over_estimates_and_amplifies(ideal_log):
 
 def test_no_warnings_where_the_cancellation_works(ideal_log):
     modal = reduced(mass=TRUTH.motor_mass * (TRUTH.motor_mass + TRUTH.handle_mass) / TRUTH.handle_mass)
-    res = verify(model_file(modal), ideal_log, band_hz=(68.0, 110.0))
+    res = verify(model_file(modal), ideal_log, VerifyOptions(band_hz=(68.0, 110.0)))
     assert res.warnings == ()
     assert res.model_min > 1 and res.data_min > 1
 
 
 def test_amplification_warning_near_the_antiresonance(ideal_log):
     # Gf has a zero near 38 Hz (testbed docstring): any non-zero Ghat amplifies there.
-    res = verify(model_file(), ideal_log, band_hz=(30.0, 45.0))
+    res = verify(model_file(), ideal_log, VerifyOptions(band_hz=(30.0, 45.0)))
     assert any("amplifies the loop" in w and "Hz" in w for w in res.warnings)
     assert res.model_min < 1 and res.data_min < 1
 
@@ -236,21 +238,41 @@ def test_amplification_warning_near_the_antiresonance(ideal_log):
 # ----------------------------------------------------------------------------------------- bands
 
 
-def test_default_band_spans_the_data_or_ends_at_the_loops_crossover(ideal_log):
-    """Issue 12: the loop lives from the lowest frequency with data up to its crossover; the fit band's
-    figures are reported beside (the reduced model's band_hz, else [2/3, 3/2] x the mode)."""
+def test_default_band_is_where_the_logs_are_coherent_in_the_fit_band_or_up_to_the_loops_crossover(ideal_log):
+    """Without a loop the default band is the fit band (the reduced model's band_hz, else [2/3, 3/2] x
+    the mode); with one, from the lowest frequency with data up to the loop's crossover; either way
+    only its bins where the logs' coherence is at least 0.5 count."""
     res = verify(model_file(reduced_band_hz=[50.0, 150.0]), ideal_log)
-    assert res.band_hz == (res.f_hz[0], res.f_hz[-1]) and "lowest frequency with data" in res.band_source
+    assert res.band_hz == (50.0, 150.0) and "fit band" in res.band_source and "coherence" in res.band_source
     assert res.fit_band.band_hz == (50.0, 150.0) and "band_hz" in res.fit_band.source
     sel = (res.f_hz >= 50.0) & (res.f_hz <= 150.0)
     assert res.fit_band.data_median == pytest.approx(float(np.median(res.attenuation_data[sel])))
     res = verify(model_file(), ideal_log)
     np.testing.assert_allclose(res.fit_band.band_hz, (F_MODE * 2 / 3, F_MODE * 1.5), rtol=1e-12)
-    looped = verify(model_file(), ideal_log, testbed=DEFAULT_TESTBED)
+    looped = verify(model_file(), ideal_log, VerifyOptions(testbed=DEFAULT_TESTBED))
     s = looped.stability
     top = 1.2 * max(s.frequency_standard_hz, s.frequency_cancellation_hz)
     assert looped.band_hz == (res.f_hz[0], pytest.approx(top)) and "crossover" in looped.band_source
     assert looped.to_dict()["attenuation"]["fit_band"]["band_hz"] == list(res.fit_band.band_hz)
+
+
+def test_default_band_leaves_out_bins_the_force_does_not_explain(tmp_path):
+    """Output noise far above the response beyond 150 Hz: those bins' coherence is below 0.5 and the
+    default band's figures leave them out (the noise there would read as an attenuation near 1)."""
+    exc = swept_sine(SweepDesign())
+    F = np.tile(exc.force_n, (3, 1))
+    x = simulate_master(DEFAULT_TESTBED.ideal(), F, FS)
+    rng = np.random.default_rng(7)
+    from scipy.signal import butter, sosfilt
+
+    noise = sosfilt(butter(4, 150.0, "high", fs=FS, output="sos"), rng.normal(0.0, 2e-5, F.shape), axis=-1)
+    rec = Recording(tuple(Trial(f"t{i}", F[i], x[i] + noise[i]) for i in range(3)), FS)
+    res = verify(model_file(reduced_band_hz=[50.0, 200.0]), rec)
+    kept = res.n_band_bins
+    everything = int(np.sum((res.f_hz >= 50.0) & (res.f_hz <= 200.0)))
+    assert kept < everything
+    coherent = verify(model_file(reduced_band_hz=[50.0, 200.0]), rec, VerifyOptions(band_hz=(50.0, 200.0)))
+    assert coherent.n_band_bins == everything  # --band takes every bin
 
 
 def test_plain_fit_warns_of_the_amplification_near_the_antiresonance_by_default(tmp_path, fixture_log):
@@ -258,7 +280,7 @@ def test_plain_fit_warns_of_the_amplification_near_the_antiresonance_by_default(
     outside its fit band; the default band must see it (model and data alike)."""
     model = tmp_path / "model.json"
     assert CliRunner().invoke(cli, ["fit", str(FIXTURE), "-o", str(model)]).exit_code == 0
-    res = verify(load_model(model), fixture_log, testbed=DEFAULT_TESTBED)
+    res = verify(load_model(model), fixture_log, VerifyOptions(testbed=DEFAULT_TESTBED))
     for who in ("model", "data"):
         amp = next(w for w in res.warnings if w.startswith(f"{who}: the cancellation amplifies"))
         at = float(amp.split(" at ")[-1].split(" Hz")[0])
@@ -278,8 +300,8 @@ def test_velocity_log_gives_the_position_logs_attenuation(ideal_log):
     Ad, Bd, Cd, Dd, _ = cont2discrete((A, B[:, :1], np.array([[0.0, 1.0, 0.0, 0.0]]), np.zeros((1, 1))), 1 / FS)
     _, v, _ = dlsim((Ad, Bd, Cd, Dd, 1 / FS), F)
     vel = Recording((Trial("t1", F, v[:, 0]),), FS, output_kind="velocity")
-    pos = verify(model_file(), ideal_log, band_hz=(50.0, 100.0))
-    got = verify(model_file(), vel, band_hz=(50.0, 100.0))
+    pos = verify(model_file(), ideal_log, VerifyOptions(band_hz=(50.0, 100.0)))
+    got = verify(model_file(), vel, VerifyOptions(band_hz=(50.0, 100.0)))
     # 2 %: the two ETFEs differ by their leakage correction of an unsettled record (the velocity's
     # transient is not the position's), not by the cancellation.
     np.testing.assert_allclose(got.data_at_mode, pos.data_at_mode, rtol=0.02)
@@ -294,29 +316,30 @@ def test_velocity_log_gives_the_position_logs_attenuation(ideal_log):
                                             ((0.0, 50.0), "the lower edge must be positive")])
 def test_bad_bands_are_refused(ideal_log, band, fragment):
     with pytest.raises(ParameterError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
-        verify(model_file(), ideal_log, band_hz=band)
+        verify(model_file(), ideal_log, VerifyOptions(band_hz=band))
 
 
 def test_structural_mode_outside_the_band_is_a_warning(ideal_log):
-    res = verify(model_file(), ideal_log, band_hz=(100.0, 150.0))
+    res = verify(model_file(), ideal_log, VerifyOptions(band_hz=(100.0, 150.0)))
     assert any("structural resonance 71.99 Hz lies outside the band" in w for w in res.warnings)
     assert res.model_at_mode is None and res.data_at_mode is None
 
 
 def test_band_without_excitation_is_refused(ideal_log):
     with pytest.raises(InputError, match="bin"):
-        verify(model_file(), ideal_log, band_hz=(1000.0, 1001.0))
+        verify(model_file(), ideal_log, VerifyOptions(band_hz=(1000.0, 1001.0)))
 
 
 def test_models_without_a_section(ideal_log):
     # No full model: the data-based figures alone, with a warning; no loop analysis.
-    res = verify(model_file(full=None), ideal_log, band_hz=(50.0, 100.0))
-    full = verify(model_file(), ideal_log, band_hz=(50.0, 100.0))
+    res = verify(model_file(full=None), ideal_log, VerifyOptions(band_hz=(50.0, 100.0)))
+    full = verify(model_file(), ideal_log, VerifyOptions(band_hz=(50.0, 100.0)))
     assert res.data_median == full.data_median and np.isnan(res.model_median)
     assert res.to_dict()["attenuation"]["model_median"] is None
     assert any("no full model" in w for w in res.warnings)
-    with pytest.raises(InputError, match="needs both the full and the reduced model"):
-        verify(model_file(full=None), ideal_log, testbed=DEFAULT_TESTBED)
+    # the loop analysis then runs the reduced model as the device, one mass-spring-damper
+    looped = verify(model_file(full=None), ideal_log, VerifyOptions(testbed=DEFAULT_TESTBED))
+    assert np.isfinite(looped.stability.lambda_max_standard)
     d = model_dict(TRUTH, None, sample_rate_hz=FS)
     with pytest.raises(InputError, match="no reduced model"):
         verify(model_from_dict(d), ideal_log)
@@ -326,7 +349,7 @@ def test_models_without_a_section(ideal_log):
 
 
 def test_loop_stability_matches_sysid_loop(ideal_log):
-    res = verify(model_file(), ideal_log, testbed=DEFAULT_TESTBED, lam=1.0)
+    res = verify(model_file(), ideal_log, VerifyOptions(testbed=DEFAULT_TESTBED, lam=1.0))
     s = res.stability
     tf = discretize_reduced(reduced(), DEFAULT_TESTBED.loop.rate_hz)
     grid = default_grid(DEFAULT_TESTBED.loop.rate_hz, n=20000)  # verify's grid
@@ -358,14 +381,14 @@ def test_the_loop_runs_through_the_models_fitted_latency_and_drive_pole(ideal_lo
     mf = model_from_dict(model_dict(TRUTH, reduced(), sample_rate_hz=FS, full_chain=chain, reduced_chain=chain))
     grid = default_grid(DEFAULT_TESTBED.loop.rate_hz, n=20000)
     for include_delay, delay_s in ((True, 1.2e-3), (False, 0.0)):
-        res = verify(mf, ideal_log, testbed=DEFAULT_TESTBED, include_delay=include_delay)
+        res = verify(mf, ideal_log, VerifyOptions(testbed=DEFAULT_TESTBED, include_delay=include_delay))
         device = replace(DEFAULT_TESTBED, drive=DriveParams(pole_hz=400.0),
                          sensor=SensorParams(latency_s=delay_s) if delay_s else None)
         std = lambda_max(TRUTH, device, f_hz=grid).lambda_max
         assert res.stability.lambda_max_standard == pytest.approx(std, rel=1e-12)
     # the delay lowers the standard limit below the bare loop's
     bare = lambda_max(TRUTH, DEFAULT_TESTBED, f_hz=grid).lambda_max
-    assert verify(mf, ideal_log, testbed=DEFAULT_TESTBED).stability.lambda_max_standard < 0.9 * bare
+    assert verify(mf, ideal_log, VerifyOptions(testbed=DEFAULT_TESTBED)).stability.lambda_max_standard < 0.9 * bare
 
 
 # -------------------------------------------------------------------------------------------- CLI

@@ -12,14 +12,9 @@ from cli.main import cli
 from sysid.errors import InputError
 from sysid.identification.etfe import etfe, etfe_from_recording
 from sysid.identification.full_fit import fit_full
-from sysid.identification.sampled_models import (
-    cancellation_response,
-    full_response,
-    reduced_response,
-)
 from sysid.io.logs import read_log, write_log
 from sysid.models import FULL_PARAMETER_NAMES, ReducedModel
-from sysid.sampled import tf_zoh_response
+from sysid.sampled import tf_zoh_response, tustin_response, zoh_response
 from sysid.simulated_rig import simulate_master
 from sysid.teleoperation.internal_loop import master_zoh_response
 from sysid.testbed import DEFAULT_TESTBED
@@ -49,10 +44,11 @@ def test_paper_fixture_full_model(paper_fit):
 def test_backlash_fixture_resonances():
     path = DATA / "backlash.h5"
     full = fit_full(etfe_from_recording(read_log(path)))
-    # The two masses are in the data, but friction and backlash make a linear model miss them by
-    # far more than their noise (measured chi_rms 34): "poor", not "good", and so not supported.
+    # The two masses are in the data, but friction and backlash make a linear model miss held-out
+    # records by more than the 5 % a good model may (measured 9.0 %; chi_rms against the trials'
+    # spread 34): "poor", not "good", and so not supported.
     assert full.structure_supported and full.verdict == "poor" and not full.supported, full.message
-    assert full.quality.numbers["chi_rms"] > 2.0
+    assert full.heldout.systematic > 0.05 and full.quality.numbers["chi_rms"] > 2.0
     # Target: within 3 % with backlash and friction (measured -0.5 % and -1.5 %).
     np.testing.assert_allclose(full.resonances_hz, fixture_truth(path).resonances_hz(), rtol=0.03)
 
@@ -64,8 +60,8 @@ def test_zoh_convention_shows_as_half_a_sample(paper_fit):
     # model needs exactly that as a delay to explain it (measured 0.508 samples, the zero-latency
     # fixture's ZOH fit 0 samples); the modes then agree (measured 0.003 %).
     wrong = fit_full(replace(fr, intersample="bl"))
-    assert wrong.structure == "full+delay" and full.delay_s == 0.0
-    np.testing.assert_allclose(wrong.delay_s * FS, 0.5, atol=0.05)
+    assert wrong.structure == "full+delay" and full.chain.delay_s == 0.0
+    np.testing.assert_allclose(wrong.chain.delay_s * FS, 0.5, atol=0.05)
     np.testing.assert_allclose(wrong.resonances_hz, full.resonances_hz, rtol=1e-3)
 
 
@@ -145,10 +141,9 @@ def test_zoh_response_matches_state_space():
     m = DEFAULT_TESTBED.master_model()
     f = np.geomspace(0.1, 2400, 300)
     # Partial fractions vs matrix exponential: the same ZOH response to rounding (measured 2e-9).
-    np.testing.assert_allclose(full_response(m, f, FS), master_zoh_response(m, f, FS), rtol=1e-7)
+    np.testing.assert_allclose(zoh_response(*m.tf(), f, FS), master_zoh_response(m, f, FS), rtol=1e-7)
     num, den = ReducedModel(0.15, 4.7, 31000.0).tf()
-    np.testing.assert_allclose(tf_zoh_response(num, den, f, FS),
-                               reduced_response(ReducedModel(0.15, 4.7, 31000.0), f, FS), rtol=1e-12)
+    np.testing.assert_allclose(tf_zoh_response(num, den, f, FS), zoh_response(num, den, f, FS), rtol=1e-12)
 
 
 def test_cli_fit_then_verify_on_the_fixture(runner, tmp_path):
@@ -192,7 +187,7 @@ def test_delay_term_recovers_a_measurement_latency():
     # 2 samples = 0.4 ms. The delay shows mostly in the phase at the top of the sweep, where the
     # noise-free ETFE is still off by up to 5 % (untreatable transient, see test_etfe): recovered
     # to 10 % (measured 1.89 samples, 5 %), the resonances to 0.5 % (measured 0.04 %).
-    np.testing.assert_allclose(full.delay_s, lag / FS, rtol=0.1)
+    np.testing.assert_allclose(full.chain.delay_s, lag / FS, rtol=0.1)
     np.testing.assert_allclose(full.resonances_hz, tb.master_model().resonances_hz(), rtol=0.005)
 
 
@@ -257,7 +252,7 @@ def test_cli_loop_tuning_beats_the_band_fit_for_every_grip(runner, tmp_path):
     full = load_model(out).full
     f = np.geomspace(*d["reduced"]["band_hz"], 500)
     safe = ReducedModel(**s["sign_safe_parameters"])
-    assert np.max(np.real(cancellation_response(safe, f, FS) / master_zoh_response(full, f, FS))) <= s["limit"] + 1e-3
+    assert np.max(np.real(tustin_response(*safe.tf(), f, FS) / master_zoh_response(full, f, FS))) <= s["limit"] + 1e-3
 
 
 def _log(tmp_path, name, force, position):
@@ -391,48 +386,59 @@ def test_cli_realistic_rig_finds_its_chain(runner, tmp_path):
     assert full["delay_detected"] and full["quality"]["verdict"] == "good"
     assert (red["delay_s"], red["drive_pole_hz"]) == (full["delay_s"], full["drive_pole_hz"])
     assert red["quality"]["verdict"] == "good" and red["quality"]["rule"] == "cancellation (two-mass device)"
-    assert "intersample: zoh" in res.stdout and "detected from the phase" in res.stdout
+    assert "intersample: zoh" in res.stdout and "held-out records show it" in res.stdout
     assert "verdict GOOD" in res.stdout
 
 
-# ------------------------------------------------------------------------------ sensor low-pass
+# ------------------------------------------------------------------------------ an accelerometer
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("lowpass_hz", [300.0, None])
-def test_an_accelerometer_behind_an_anti_alias_lowpass_is_fitted_through_it(tmp_path, lowpass_hz):
-    # The realistic testbed logged by an accelerometer with 3 ms latency, AC-coupled at 20 Hz (order
-    # 2) and rolled off at 300 Hz (order 2); binary excitation, 10 trials, as `teleid fit` runs it.
-    # Without the low-pass factor the full fit found modes 1.0 and 17.5 Hz ("unsupported"), and the
-    # reduced one, fitted as a single mode, chi_rms 659 ("poor"), its delay 4.4 ms (the roll-off's
-    # lag) and a 50 Hz order-1 high-pass. Measured with it: full modes 2.85 and 71.99 Hz, delay
-    # 2.999 ms, pole 396 Hz, high-pass 19.7 Hz, low-pass 301 Hz (chi_rms 17.8: "poor"; the true
-    # model and chain score chi_rms 8.1 on these bins, median 1.03); reduced 72.17 Hz, "good".
-    # The same sensor without the roll-off (None) was "poor" too (full chi_rms 617, high-pass 2.4 Hz):
-    # the low-pass rung's starts find its basin, and its refit without the low-pass wins there
-    # (measured: modes 2.86 and 71.98 Hz, delay 3.000 ms, high-pass 19.7 Hz, no low-pass; reduced "good").
+def _accelerometer_log(tmp_path, lowpass_hz):
+    """The realistic testbed logged by an accelerometer with 3 ms latency, AC-coupled at 20 Hz (order
+    2), rolled off at ``lowpass_hz`` (order 2) or not; binary excitation, 10 trials."""
     tb = json.loads((DATA / "testbed-realistic.json").read_text())
     tb["sensor"].update(output_kind="acceleration", latency_s=0.003, highpass_hz=20.0, highpass_order=2)
     if lowpass_hz is not None:
         tb["sensor"].update(lowpass_hz=lowpass_hz, lowpass_order=2)
     (tmp_path / "tb.json").write_text(json.dumps(tb))
-    ex, log, out = (str(tmp_path / n) for n in ("ex.h5", "log.h5", "m.json"))
+    ex, log = str(tmp_path / "ex.h5"), str(tmp_path / "log.h5")
     for args in (["excite", "--shape", "binary", "-o", ex],
-                 ["record", "-e", ex, "--testbed", str(tmp_path / "tb.json"), "--trials", "10", "-o", log],
-                 ["fit", log, "-o", out]):
+                 ["record", "-e", ex, "--testbed", str(tmp_path / "tb.json"), "--trials", "10", "-o", log]):
         r = CliRunner().invoke(cli, args, catch_exceptions=False)
         assert r.exit_code == 0, r.output
-    assert ("sensor low-pass 301 Hz (order 2)" in r.output) == (lowpass_hz is not None)
-    doc = json.loads((tmp_path / "m.json").read_text())
+    return log, tb["sensor"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lowpass_hz", [300.0, None])
+def test_an_accelerometer_is_fitted_through_its_chain_declared_or_not(tmp_path, lowpass_hz):
+    # Undeclared, the reduced model (band 36-288 Hz) fits the AC coupling below its band and the
+    # roll-off above it as the sensor's, and is good within 3 % of the 72 Hz mode; the full model,
+    # whose band reaches down into the AC coupling, may not place a fitted corner there, so it is
+    # not "good" (the verdict says why) rather than fitted through a sensor filter inside its band.
+    # Declared with --sensor, both models are recovered within 3 % and the sensor stays out of the
+    # filter (its keys: the declared values).
+    log, sensor = _accelerometer_log(tmp_path, lowpass_hz)
+    out = str(tmp_path / "m.json")
+    r = CliRunner().invoke(cli, ["fit", log, "-o", out], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    red, full = json.loads((tmp_path / "m.json").read_text())["reduced"], json.loads((tmp_path / "m.json").read_text())
+    full = full["full"]
+    assert red["resonance_hz"] == pytest.approx(72.0, rel=0.03) and red["quality"]["verdict"] == "good"
+    lo, hi = red["band_hz"]
+    for key, inside in (("sensor_highpass", lambda hz: hz > lo), ("sensor_lowpass", lambda hz: hz < hi)):
+        assert red[key] is None or not inside(red[key]["hz"]), red[key]
+    assert full is None or full["quality"]["verdict"] != "good" or (
+        full["sensor_highpass"] is None or full["sensor_highpass"]["hz"] <= full["band_hz"][0])
+    (tmp_path / "sensor.json").write_text(json.dumps(sensor))
+    out = str(tmp_path / "declared.json")
+    r = CliRunner().invoke(cli, ["fit", log, "-o", out, "--sensor", str(tmp_path / "sensor.json")],
+                           catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    doc = json.loads((tmp_path / "declared.json").read_text())
     full, red = doc["full"], doc["reduced"]
-    # targets: the structural mode within 3 % in both models, the chain's factors within 10 %, the
-    # delay within 0.1 ms of the latency (no longer the latency plus the roll-off's group delay)
-    assert full["resonances_hz"][-1] == pytest.approx(72.0, rel=0.03)
-    assert red["resonance_hz"] == pytest.approx(72.0, rel=0.03)
-    if lowpass_hz is None:
-        assert full["sensor_lowpass"] is None
-    else:
-        assert full["sensor_lowpass"]["order"] == 2 and full["sensor_lowpass"]["hz"] == pytest.approx(300.0, rel=0.1)
-    assert full["sensor_highpass"]["order"] == 2 and full["sensor_highpass"]["hz"] == pytest.approx(20.0, rel=0.1)
-    assert abs(full["delay_s"] - 0.003) <= 1e-4
-    assert red["sensor_lowpass"] == full["sensor_lowpass"] and red["quality"]["verdict"] == "good"
+    assert full is not None and full["resonances_hz"][-1] == pytest.approx(72.0, rel=0.03)
+    assert red["resonance_hz"] == pytest.approx(72.0, rel=0.03) and red["quality"]["verdict"] == "good"
+    assert red["sensor_highpass"] == {"hz": 20.0, "order": 2} and red["sensor_latency_s"] == 0.003
+    assert doc["sensor"] == sensor and doc["polarity_source"] == "declared"
+    assert red["structure"].count("highpass") == 0  # declared, not fitted

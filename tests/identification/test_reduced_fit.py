@@ -8,7 +8,7 @@ from sysid.errors import FitError, ParameterError
 from sysid.identification.etfe import etfe, etfe_from_recording
 from sysid.identification.full_fit import fit_full
 from sysid.identification.reduced_fit import fit_reduced
-from sysid.identification.sampled_models import cancellation_response
+from sysid.sampled import tustin_response
 from sysid.io.logs import read_log
 from sysid.simulated_rig import simulate_master
 from sysid.teleoperation.internal_loop import master_zoh_response
@@ -24,7 +24,7 @@ def test_reduced_model_cancels_without_reversing_the_loop(paper_fit):
     np.testing.assert_allclose(red.band_hz, (0.8 * f_res, min(3 * f_res, fr.f_hz[-1])), rtol=0.01)
     f = np.geomspace(lo, hi, 2000)
     Gf = master_zoh_response(truth, f, FS)
-    Gh = cancellation_response(red.model, f, FS)  # the Tustin filter export writes
+    Gh = tustin_response(*red.model.tf(), f, FS)  # the Tustin filter export writes
     # Eq. 6: never above the TRUE response so that the cancelled loop gain changes sign,
     # Re(Ghat/Gf) <= 1 on the band; the fit keeps 0.9 against its full model (measured 0.900
     # against the truth; a |Gf - Ghat| <= 0.95|Gf| bound instead reaches 1.4, and verify warns at
@@ -35,7 +35,7 @@ def test_reduced_model_cancels_without_reversing_the_loop(paper_fit):
     assert np.median(at[np.abs(f - f_res) <= 0.05 * f_res]) > 3.0
     # Deliberately small below 10 Hz (measured <= 0.04 of |Gf| at 1-10 Hz).
     fl = np.geomspace(1, 10, 50)
-    assert np.all(np.abs(cancellation_response(red.model, fl, FS)) < 0.2 * np.abs(master_zoh_response(truth, fl, FS)))
+    assert np.all(np.abs(tustin_response(*red.model.tf(), fl, FS)) < 0.2 * np.abs(master_zoh_response(truth, fl, FS)))
 
 
 def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
@@ -56,7 +56,7 @@ def test_reduced_model_against_the_true_master_is_sign_safe_and_stabilising():
     red = fit_reduced(fr, full=exact)
     f = np.geomspace(*red.band_hz, 2000)
     Gf = master_zoh_response(truth, f, FS)
-    Gh = cancellation_response(red.model, f, FS)
+    Gh = tustin_response(*red.model.tf(), f, FS)
     # The constraint holds with its margin against the reference it was given (measured 0.9004:
     # the constraint is enforced on the fit's bins and a 200-point grid, this grid is finer).
     assert np.max(np.real(Gh / Gf)) < 0.905

@@ -1,61 +1,82 @@
-"""The structure search's sensor low-pass rung on single-mode rigs whose sensor rolls off.
+"""The structure search: its one choice rule, and a sensor roll-off inside the band, declared or not.
 
 The rigs are :func:`sysid.simulated_rig.random_rig`'s seeds 0-3 (position, acceleration, position and
 velocity sensors, latencies 0-2.4 ms, binary and log-sweep protocols), each given a 2nd-order
-Butterworth low-pass at three times its resonance: inside the band the reduced fit uses, where its
-lag would otherwise be taken for delay.
+Butterworth low-pass at three times its resonance: inside the band the reduced fit uses
+(0.5-4 x the resonance), where its lag would otherwise be taken for delay.
 """
 
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
 from sysid.identification.etfe import etfe, thin_response
-from sysid.identification.identify import identify
+from sysid.identification.identify import FitOptions, identify
+from sysid.identification.sampled_models import cancellation_filter
+from sysid.identification.structure_search import MIN_IMPROVEMENT, Scored, better
+from sysid.models import MeasurementChain
 from sysid.simulated_rig import random_rig, rig_truth
 
 SEEDS = range(4)
 
 
+def test_a_larger_structure_is_chosen_only_when_it_predicts_held_out_records_better():
+    from sysid.identification.heldout import HeldOut
+
+    def scored(chi2):
+        return Scored(fit=None, heldout=HeldOut("leave-one-record-out", 3, chi2, 1.5, 0.0), eligible=True)
+
+    small = scored(10.0)
+    assert better(scored(10.0 * (1 - MIN_IMPROVEMENT)), small)
+    assert not better(scored(10.0 * (1 - MIN_IMPROVEMENT) + 1e-9), small)
+
+
 @pytest.fixture(scope="module")
-def identified():
+def rolled_off():
+    """(case, fr) for each seed, its sensor rolled off at three times the resonance."""
     out = []
     for seed in SEEDS:
         case = random_rig(seed)
         rig = replace(case.rig, lowpass_hz=3 * case.truth.resonance_hz, lowpass_order=2)
         case = replace(case, rig=rig, truth=rig_truth(rig))
-        fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind=rig.output_kind,
-                                estimator="auto"))
-        out.append((case, identify(fr, model="reduced").reduced))
+        out.append((case, thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind=rig.output_kind,
+                                             estimator="auto"))))
     return out
 
 
 @pytest.mark.slow
-def test_a_sensor_lowpass_is_found_and_its_lag_is_not_taken_for_delay(identified):
-    # Targets as issue 11's (resonance within 3 %, delay within 0.1 ms, verdict good), the delay now
-    # the latency itself, plus the corner within 3 %. Measured on these 4: resonance <= 2e-5,
-    # corner <= 0.9 %, delay <= 5e-6 ms, chi_rms 1.08-1.21.
+def test_an_undeclared_roll_off_inside_the_band_is_the_devices_not_a_sensor_filter(rolled_off):
+    # No fitted sensor corner lies inside the band; the roll-off is taken as the device's (the filter
+    # carries it, and the summary warns), the mode stays within 3 % and the model good.
     failures = []
-    for case, red in identified:
-        errors = (red.model.resonance_hz / case.truth.resonance_hz - 1,
-                  red.chain.lowpass_hz / case.rig.lowpass_hz - 1 if red.chain.lowpass_hz else float("inf"),
-                  red.chain.delay_s - case.truth.latency_s)
-        print(case.seed, case.rig.output_kind, red.structure, [f"{e:+.2e}" for e in errors], red.verdict,
-              f"chi {red.quality.numbers['chi_rms']:.2f}")
-        if not ("lowpass2" in red.structure and abs(errors[0]) <= 0.03 and abs(errors[1]) <= 0.03
-                and abs(errors[2]) <= 1e-4 and red.verdict == "good"):
-            failures.append((case.seed, red.structure, errors, red.verdict))
+    for case, fr in rolled_off:
+        red = identify(fr, FitOptions(model="reduced")).reduced
+        lo, hi = red.band_hz
+        chain = red.chain
+        inside = (chain.lowpass_hz is not None and chain.lowpass_hz < hi) or (
+            chain.highpass_hz is not None and chain.highpass_hz > lo)
+        error = red.model.resonance_hz / case.truth.resonance_hz - 1
+        print(case.seed, red.structure, f"{error:+.2e}", red.verdict, red.heldout.attenuation_median)
+        if inside or abs(error) > 0.03 or red.verdict != "good":
+            failures.append((case.seed, red.structure, error, red.verdict))
     assert not failures, failures
 
 
-def test_the_lowpass_stays_out_of_the_cancellation_filter(identified):
-    from sysid.identification.sampled_models import cancellation_filter
-    from sysid.models import MeasurementChain
-
-    case, red = identified[0]
-    chain = red.chain
-    filt = cancellation_filter(red.model, case.fs_hz, chain=chain, method=red.filter_method)
-    without = MeasurementChain(delay_s=chain.delay_s, drive_pole_hz=chain.drive_pole_hz)
-    same = cancellation_filter(red.model, case.fs_hz, chain=without, method=red.filter_method)
-    assert chain.lowpass_hz is not None
-    assert list(filt.b) == list(same.b) and list(filt.a) == list(same.a)
+@pytest.mark.slow
+def test_a_declared_roll_off_is_recovered_and_left_out_of_the_filter(rolled_off):
+    # Declared with the sensor, the roll-off is held at its value (not fitted), the mode within 3 %,
+    # the delay within 0.1 ms of the latency, and the exported filter is the same with or without it.
+    failures = []
+    for case, fr in rolled_off:
+        sensor = MeasurementChain(lowpass_hz=case.rig.lowpass_hz, lowpass_order=2)
+        red = identify(fr, FitOptions(model="reduced", sensor=sensor)).reduced
+        error = red.model.resonance_hz / case.truth.resonance_hz - 1
+        delay_error = red.chain.delay_s - case.truth.latency_s
+        if not (red.chain.lowpass_hz == case.rig.lowpass_hz and "lowpass" not in red.structure
+                and abs(error) <= 0.03 and abs(delay_error) <= 1e-4 and red.verdict == "good"):
+            failures.append((case.seed, red.structure, error, delay_error, red.verdict))
+        filt = cancellation_filter(red.model, case.fs_hz, chain=red.chain, method=red.filter_method)
+        same = cancellation_filter(red.model, case.fs_hz, chain=red.chain.drive(), method=red.filter_method)
+        assert np.array_equal(filt.b, same.b) and np.array_equal(filt.a, same.a)
+    assert not failures, failures

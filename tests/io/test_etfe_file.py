@@ -16,7 +16,8 @@ from tests.conftest import FS, sweep
 
 
 def assert_same(a: FrequencyResponse, b: FrequencyResponse):
-    for f in fields(FrequencyResponse):
+    # the records' own spectra are the fits' (held-out prediction), not part of the ETFE file
+    for f in (f for f in fields(FrequencyResponse) if f.compare):
         x, y = getattr(a, f.name), getattr(b, f.name)
         if isinstance(x, np.ndarray):
             # HDF5 stores the doubles as they are: bit for bit, NaN coherence included.

@@ -11,19 +11,21 @@ from sysid.testbed import DEFAULT_TESTBED
 REDUCED = ReducedModel(0.12, 5.4, 24_500.0)
 
 
-def test_a_file_without_chain_or_verdict_reads_as_no_delay_no_pole_and_no_verdict():
+def test_a_model_made_by_hand_without_chain_or_verdict_reads_as_no_chain_and_no_verdict():
     mf = model_from_dict(model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0))
     assert mf.reduced_chain == MeasurementChain() and mf.full_chain == MeasurementChain()
-    assert mf.reduced_verdict is None and mf.full_verdict is None and mf.full_delay_s == 0.0
+    assert mf.reduced_verdict is None and mf.full_verdict is None
 
 
 def test_chain_and_verdict_round_trip():
-    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0, highpass_hz=0.5, highpass_order=2)
+    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0, drive_rolloff_hz=900.0, drive_rolloff_damping=0.5,
+                             sensor_latency_s=2e-4, polarity=-1, sensor_gain=0.1, highpass_hz=0.5, highpass_order=2,
+                             lowpass_hz=2000.0, lowpass_order=1)
     d = model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0, full_chain=chain,
-                   reduced_chain=MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0), full_verdict="poor",
-                   reduced_verdict="good")
+                   reduced_chain=MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0), reduced_verdict="good")
+    d["full"]["quality"] = {"verdict": "poor", "reason": "made by hand"}
     mf = model_from_dict(d)
-    assert mf.full_chain == chain and mf.full_delay_s == 1.2e-3
+    assert mf.full_chain == chain
     assert mf.reduced_chain == MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
     assert (mf.full_verdict, mf.reduced_verdict) == ("poor", "good")
     assert mf.reduced_quality["reason"] == "made by hand"
