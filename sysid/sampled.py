@@ -258,13 +258,16 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
     n = poles.shape[1]
     if num.shape[1] > n + 1:
         raise ParameterError(f"a numerator of degree {num.shape[1] - 1} over {n} poles is not proper")
-    _separate(poles)
+    gaps = poles[:, :, None] - poles[:, None, :]
+    gaps[:, np.arange(n), np.arange(n)] = np.inf
+    if n > 1 and np.min(np.abs(gaps).min(axis=2) / np.maximum(np.abs(poles), 1e-300)) < 1e-7:
+        _separate(poles)
+        gaps = poles[:, :, None] - poles[:, None, :]
+    gaps[:, np.arange(n), np.arange(n)] = 1.0
     feed = np.zeros(num.shape[0])
     if num.shape[1] == n + 1:  # biproper: split off the feed-through
         feed = num[:, 0] / lead
         num = num[:, 1:] - feed[:, None] * lead[:, None] * _poly_from_roots(poles)[:, 1:]
-    gaps = poles[:, :, None] - poles[:, None, :]
-    gaps[:, np.arange(n), np.arange(n)] = 1.0
     r = _polyval_rows(num, poles) / (lead[:, None] * np.prod(gaps, axis=2))
     g0 = np.real(num[:, -1] / (lead * np.prod(-poles, axis=1))) if num.shape[1] else np.zeros(num.shape[0])
     steps = np.asarray(delay_s, dtype=float).reshape(-1) * fs_hz
@@ -280,8 +283,11 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
     H = terms.sum(axis=1)
     H *= (1.0 - zi)[None, :]
     H += (feed + g0)[:, None]
-    whole, rows = np.unique(d, return_inverse=True)  # a Jacobian's rows share one or two delays
-    H *= np.exp(-1j * wT[None, :] * (whole + 1.0)[:, None])[rows.reshape(-1)]
+    if d.min() == d.max():
+        H *= np.exp(-1j * wT * (d[0] + 1.0))[None, :]
+    else:  # a Jacobian's rows share one or two delays
+        whole, rows = np.unique(d, return_inverse=True)
+        H *= np.exp(-1j * wT[None, :] * (whole + 1.0)[:, None])[rows.reshape(-1)]
     if output_order:
         H /= (1j * wT * fs_hz) ** output_order
     return H

@@ -150,6 +150,10 @@ class Structure:
         """This structure with the factor ``name`` (of ``order`` for a sensor filter)."""
         return replace(self, **{name: order if name in ("highpass", "lowpass") else True})
 
+    def minus(self, name: str) -> Structure:
+        """This structure without the factor ``name``."""
+        return replace(self, **{name: 0 if name in ("highpass", "lowpass") else False})
+
     def plant_model(self, theta, context: Context | None = None) -> ReducedModel | FullModel:
         p = np.asarray(theta, dtype=float)
         if self.plant == "full":
@@ -472,9 +476,15 @@ class ChainFit:
         return self.structure.chain(self.theta, self.context)
 
     def refit(self, data: ChainData, **options) -> ChainFit:
-        """This structure refitted on other bins, from this solution."""
-        return fit_structure(data, self.structure, self.context, [self.theta],
-                             **{"robust_first": self.weights == "robust", "max_starts": 1, **options})
+        """This structure refitted on other bins, from this solution (this solution on them when the
+        refit does not converge)."""
+        try:
+            return fit_structure(data, self.structure, self.context, [self.theta],
+                                 **{"robust_first": self.weights == "robust", "max_starts": 1, **options})
+        except FitError:
+            with np.errstate(all="ignore"):
+                M = responses(self.structure, self.theta, data.f_hz, self.context)[0]
+            return replace(self, data=data, chi2=float(np.sum(np.abs((M - data.response) / data.sigma) ** 2)))
 
 
 def bounds(structure: Structure, data: ChainData, context: Context) -> tuple[np.ndarray, np.ndarray]:
@@ -538,7 +548,7 @@ def max_delay_s(fs_hz: float) -> float:
 
 
 def fit_structure(data: ChainData, structure: Structure, context: Context, starts, *, robust_first: bool = False,
-                  max_nfev: int = 200, max_starts: int = 3) -> ChainFit:
+                  max_nfev: int = 200, max_starts: int = 3, polish: bool = True) -> ChainFit:
     """Weighted complex least squares of ``structure`` from the best of ``starts``.
 
     Parameters
@@ -557,6 +567,10 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
         not the noise, then decides, and the robust weights treat every decade alike).
     max_nfev : int
         Evaluations for the first start (a third, at least 40, for the others).
+    polish : bool
+        With ``robust_first``, polish with pure sigma (False: keep the robust solution, as the
+        structure search does: its comparisons are by held-out prediction, and the chosen structure
+        is refitted with both stages).
 
     Returns
     -------
@@ -589,7 +603,7 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
         if best is None:
             raise FitError(f"the {structure.label()} fit did not converge from any starting point")
         weights = "robust" if robust_first else "sigma"
-        if robust_first:
+        if robust_first and polish:
             polished = _solve(_Residual(structure, data, context, pure), best.x, (lb, ub), max_nfev)
             dof = max(data.f_hz.size - 0.5 * structure.n_params, 1.0)
             if polished is not None and 2 * polished.cost / dof <= ROBUST_FALLBACK_CHI**2:

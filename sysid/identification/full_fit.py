@@ -13,7 +13,7 @@ Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, o
 bin (:func:`sysid.identification.bins.usable_bins`; ``band``), each fit solved first with a 2 %
 floor on the ETFE's sigma and log-frequency weights (robust against a noisy structural band being
 traded for precise low-frequency bins), then with the ETFE's sigma alone. The search runs on at
-most 400 log-spaced bins, the chosen structure is then refitted on all of them. Its starts come from
+most 200 log-spaced bins, the chosen structure is then refitted on up to 500. Its starts come from
 features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2), the structural peak and
 the antiresonance of |G| w^2, and the low-frequency compliance 1/ku, which fix mm, km, mh, ku
 through the exact relations of the 4th-order model
@@ -61,7 +61,10 @@ MAX_SUPPORTED_NRMSE = 0.5
 MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
 
 
-SEARCH_MAX_BINS = 400  # the structures are compared on at most this many log-spaced bins
+SEARCH_MAX_BINS = 200  # the structures are compared on at most this many log-spaced bins
+
+
+FINAL_MAX_BINS = 500  # the chosen structure is refitted on at most this many
 
 
 @dataclass(frozen=True)
@@ -165,7 +168,7 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
     data = ChainData.from_response(fr, in_band, bins.band_hz)
     found = search(data.thinned(SEARCH_MAX_BINS), context, _plan(data, context, features, delay))
     chosen = found.chosen.fit
-    final = chosen if chosen.n_bins == data.f_hz.size else chosen.refit(data, max_nfev=150)
+    final = chosen.refit(data.thinned(FINAL_MAX_BINS), max_nfev=100)  # both weighting stages
     return _judged(final, found, bins, features, delay)
 
 
@@ -185,7 +188,7 @@ def _plan(data: ChainData, context: Context, features: _Features, delay: bool | 
     first = Structure("full", delay=delay is True and not context.delay_known)
     return SearchPlan(first=first, rungs=rungs, starts=starts,
                       excluded=frozenset({"delay"}) if delay is False else frozenset(),
-                      fit_options={"robust_first": True, "max_starts": 2, "max_nfev": 150})
+                      fit_options={"robust_first": True, "polish": False, "max_starts": 2, "max_nfev": 100})
 
 
 def _default_band(fr: FrequencyResponse, usable: np.ndarray) -> tuple[float, float]:
@@ -333,10 +336,13 @@ def _judged(fit: ChainFit, found, bins: FitBins, features: _Features, delay: boo
         fitted=fitted, heldout=heldout,
     )
     coherence = median_coherence(fit.data.coherence)
-    gain = _order_gain(fit)
+    doubts = _doubts(result)
+    gain = float("nan") if doubts else _order_gain(fit)  # the costly test only when the cheap ones pass
+    if gain < MIN_ORDER_GAIN:
+        doubts.append(f"a single mass-spring-damper explains the data almost as well (weighted error {gain:.2f}x "
+                      f"the two-mass model's, below {MIN_ORDER_GAIN:g}x)")
     numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
                "n_bins": fit.n_bins, "structure": fit.structure.label(), "order_gain": gain}
-    doubts = _doubts(result, gain)
     if doubts:
         message = "; ".join(doubts)
         return replace(result, supported=False, message=message, quality=Quality("unsupported", message, numbers))
@@ -347,8 +353,8 @@ def _judged(fit: ChainFit, found, bins: FitBins, features: _Features, delay: boo
                    message="fit supported by the data" if supported else quality.reason)
 
 
-def _doubts(fit: FullFit, gain: float) -> list[str]:
-    """Why the data do not support the fitted two-mass model (empty when they do)."""
+def _doubts(fit: FullFit) -> list[str]:
+    """Why the data do not support the fitted two-mass model, order test aside (empty when they do)."""
     assert fit.model is not None
     lo, hi = fit.band_hz
     res_hz = fit.resonances_hz
@@ -363,11 +369,6 @@ def _doubts(fit: FullFit, gain: float) -> list[str]:
     rel = np.array([fit.uncertainties[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
-    if gain < MIN_ORDER_GAIN:
-        messages.append(
-            f"a single mass-spring-damper explains the data almost as well (weighted error {gain:.2f}x the "
-            f"two-mass model's, below {MIN_ORDER_GAIN:g}x)"
-        )
     return messages
 
 

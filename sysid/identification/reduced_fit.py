@@ -90,7 +90,7 @@ MODE_WIDTH = 0.05  # ... over a Gaussian of this relative width in log frequency
 MODE_BAND = (0.8, 1.25)  # the verdict's band around the mode, times its resonance
 
 
-SEARCH_MAX_BINS = 400  # the search compares structures on at most this many log-spaced bins
+SEARCH_MAX_BINS = 300  # the search compares structures on at most this many log-spaced bins
 
 
 @dataclass(frozen=True)
@@ -283,25 +283,28 @@ def _plan(data: ChainData, context: Context, delay: bool | None) -> SearchPlan:
              and not (r.factor == "lowpass" and context.sensor.lowpass_hz is not None)]
 
     def starts(structure: Structure, chosen: ChainFit | None) -> list:
-        f_lo, f_hi = data.band_hz
-        out = []
-        for hp in ((f_lo / 2, f_lo / 6) if structure.highpass else (None,)):
-            for ro in ((0.7 * f_hi, 2 * f_hi) if structure.rolloff else (None,)):
-                for az in ((f_lo, 2 * f_lo) if structure.antiresonance else (None,)):
-                    out += reduced_starts(data, structure, context, n_keep=2,
-                                          assumed={"highpass": hp, "rolloff": ro, "antiresonance": az})
-        if structure.pole and chosen is not None and not chosen.structure.pole:
-            # a pole inside or near the band, where its gradient is not lost (a delay takes up the
-            # lag of a pole that starts far above the band)
-            from sysid.identification.structure_search import extended
+        """The delay grid for the first structure and the delay and pole rungs; a new sensor filter,
+        roll-off or antiresonance starts from the chosen fit at a few corners (its delay shortened by
+        the new factor's lag), where the grid would only repeat what the chosen fit knows."""
+        from sysid.identification.structure_search import extended
 
-            out += [extended(chosen, structure, pole=k * f_hi) for k in (0.5, 2.0)]
-        return out
+        f_lo, f_hi = data.band_hz
+        new = set(structure.factors()) - (set() if chosen is None else set(chosen.structure.factors()))
+        if chosen is None or new & {"delay", "pole"}:
+            out = reduced_starts(data, structure, context, n_keep=2)
+            if "pole" in new and chosen is not None:
+                # a pole inside or near the band, where its gradient is not lost (a delay takes up the
+                # lag of a pole that starts far above the band)
+                out += [extended(chosen, structure, pole=k * f_hi) for k in (0.5, 2.0)]
+            return out
+        corners = {"highpass": (f_lo / 2, f_lo / 6), "rolloff": (0.7 * f_hi, 2 * f_hi), "lowpass": (f_hi, 3 * f_hi),
+                   "antiresonance": (f_lo, 2 * f_lo)}
+        return [extended(chosen, structure, **{name: hz}) for name in new for hz in corners[name]]
 
     first = Structure(delay=delay is True and not context.delay_known)
     return SearchPlan(first=first, rungs=rungs, starts=starts,
                       excluded=frozenset({"delay"}) if delay is False else frozenset(),
-                      fit_options={"max_starts": 3, "max_nfev": 200})
+                      fit_options={"max_starts": 2, "max_nfev": 150})
 
 
 def _log_weights(f):

@@ -17,6 +17,8 @@ it left out are tried once more on the structure it reached when it added a fact
 hide another: a missing AC coupling hides a drive pole), until a sweep adds nothing. The search
 stops as soon as the chosen structure predicts held-out records to their noise
 (chi2_ho <= 1/(1 - MIN_IMPROVEMENT): no larger structure could then improve on it by the rule).
+Last, each factor of the chosen structure is taken out again, by the same rule, when the structure
+without it predicts as well (a factor taken on early can be made redundant by a later one).
 
 Factors the user declared (``teleid fit --sensor``, ``--delay-ms``) are in the :class:`Context`
 and never fitted. A factor the user excluded (``--no-delay``) is still fitted, as an
@@ -34,13 +36,16 @@ from sysid.errors import FitError
 from sysid.identification.chain_fit import FACTORS, ChainData, ChainFit, Context, Structure, fit_structure
 from sysid.identification.heldout import HeldOut, held_out
 
-__all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Search", "SearchPlan", "better",
-           "extended", "search"]
+__all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Scored", "Search", "SearchPlan", "better",
+           "extended", "search", "shrunk"]
 
 MIN_IMPROVEMENT = 0.05
 
 
-@dataclass(frozen=True)
+RUNG_MAX_NFEV = 60  # a rung started from the chosen fit converges in fewer when its factor helps
+
+
+@dataclass(frozen=True, eq=True)
 class Rung:
     """One factor the ladder tries, with its variants (the orders of a sensor filter), best kept."""
 
@@ -131,11 +136,16 @@ def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
         raise FitError(f"the {plan.first.label()} fit did not converge from any starting point")
     tried = [chosen]
     remaining = list(plan.rungs)
-    while remaining:
+    tried_on: dict[Rung, Structure] = {}  # the structure each rung was last tried on
+    while remaining and not _to_the_noise(chosen):
         left_out = []
         for rung in remaining:
-            if chosen.heldout.chi2 <= 1.0 / (1.0 - MIN_IMPROVEMENT):
-                return Search(chosen=chosen, tried=tuple(tried))  # predicts to the noise: no rung can be better
+            if _to_the_noise(chosen):
+                break
+            if tried_on.get(rung) == chosen.structure:
+                left_out.append(rung)
+                continue
+            tried_on[rung] = chosen.structure
             candidates = [s for s in (_scored(data, context, plan, st, chosen)
                                       for st in rung.structures(chosen.structure)) if s is not None]
             best = min(candidates, key=lambda s: s.heldout.chi2, default=None)
@@ -144,21 +154,97 @@ def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
                 chosen = best
             else:
                 left_out.append(rung)
-        if len(left_out) == len(remaining):
+        if all(tried_on.get(r) == chosen.structure for r in left_out):
             break
         remaining = left_out  # one factor can hide another: the rungs left out are tried once more
+    return _pruned(data, context, plan, chosen, tried)
+
+
+def _to_the_noise(chosen: Scored) -> bool:
+    """Held-out records predicted to their noise (the non-parametric prediction's chi2 less the
+    other records' own noise, R/(R - 1) of it; at most 1): no larger structure can be better by the rule."""
+    h = chosen.heldout
+    floor = 1.0
+    if h.n_records >= 2 and np.isfinite(h.chi2_ceiling):
+        floor = min(1.0, h.chi2_ceiling * (h.n_records - 1) / h.n_records)
+    return h.chi2 <= floor / (1.0 - MIN_IMPROVEMENT)
+
+
+def _pruned(data: ChainData, context: Context, plan: SearchPlan, chosen: Scored, tried: list) -> Search:
+    """The chosen structure without each factor a later one made redundant (a roll-off taken on while
+    the AC coupling was missing): a factor is dropped when the structure with it is no longer better
+    than the one without it by the rule, each removal refitted from the chosen solution."""
+    removed = True
+    while removed:
+        removed = False
+        for name in chosen.structure.factors():
+            if name in plan.first.factors():
+                continue  # imposed (a delay asked for)
+            smaller = chosen.structure.minus(name)
+            try:  # from a start next to its minimum when the factor was redundant: it converges fast
+                fit = fit_structure(data, smaller, context, [shrunk(chosen.fit, smaller)],
+                                    **{**plan.fit_options, "max_nfev": RUNG_MAX_NFEV // 2})
+            except FitError:
+                continue
+            candidate = Scored(fit, held_out(fit), not (set(smaller.factors()) & plan.excluded))
+            tried.append(candidate)
+            if candidate.eligible and not better(chosen, candidate):
+                chosen, removed = candidate, True
+                break
     return Search(chosen=chosen, tried=tuple(tried))
+
+
+def shrunk(fit: ChainFit, structure: Structure) -> np.ndarray:
+    """A start for ``structure`` (``fit``'s with factors removed) from ``fit``: its parameters, the
+    delay lengthened by the low-frequency lag of a removed pole, roll-off or low-pass (the inverse of
+    :func:`extended`)."""
+    old = fit.structure
+    p, idx = np.asarray(fit.theta, dtype=float), old.index()
+    chain = fit.chain
+    lag = 0.0
+    for name in set(old.factors()) - set(structure.factors()):
+        if name == "pole":
+            lag += 1.0 / (2 * np.pi * chain.drive_pole_hz)
+        elif name == "rolloff":
+            lag += 2 * chain.drive_rolloff_damping / (2 * np.pi * chain.drive_rolloff_hz)
+        elif name == "lowpass":
+            lag += (np.sqrt(2.0) if old.lowpass == 2 else 1.0) / (2 * np.pi * chain.lowpass_hz)
+    theta = list(p[: old.n_plant])
+    for name in structure.factors():
+        n = len(FACTORS[name][0])
+        values = list(p[idx[name]:idx[name] + n])
+        if name == "delay":
+            values = [values[0] + lag]
+        theta += values
+    return np.array(theta, dtype=float)
 
 
 def _scored(data: ChainData, context: Context, plan: SearchPlan, structure: Structure,
             chosen: Scored | None) -> Scored | None:
-    starts = ([extended(chosen.fit, structure)] if chosen is not None else []) + plan.starts(
-        structure, None if chosen is None else chosen.fit)
+    """``structure`` fitted and scored: from the chosen fit extended first, and from the rung's own
+    starts too unless that already makes it better by the rule (the common case is cheap)."""
+    eligible = not (set(structure.factors()) & plan.excluded)
+    first = None
+    if chosen is not None:
+        first = _fit_scored(data, context, plan, structure, [extended(chosen.fit, structure)], eligible,
+                            max_nfev=RUNG_MAX_NFEV)
+        if first is not None and better(first, chosen):
+            return first
+    found = _fit_scored(data, context, plan, structure, plan.starts(structure, None if chosen is None else chosen.fit),
+                        eligible)
+    candidates = [s for s in (first, found) if s is not None]
+    return min(candidates, key=lambda s: s.heldout.chi2, default=None)
+
+
+def _fit_scored(data: ChainData, context: Context, plan: SearchPlan, structure: Structure, starts: list,
+                eligible: bool, max_nfev: int | None = None) -> Scored | None:
+    if not starts:
+        return None
+    options = plan.fit_options if max_nfev is None else {**plan.fit_options, "max_nfev": max_nfev}
     try:
-        fit = fit_structure(data, structure, context, starts, **plan.fit_options)
+        fit = fit_structure(data, structure, context, starts, **options)
     except FitError:
         return None
-    eligible = not (set(structure.factors()) & plan.excluded)
     return Scored(fit, held_out(fit), eligible)
 
 
