@@ -18,7 +18,8 @@ The band is then (:func:`reduced_band`):
 
 * with a supported full model, BAND_LOW_FACTOR x f_res to BAND_HIGH_FACTOR x f_res (0.8-3: the
   sign-constrained fit's band, see :mod:`sysid.identification.reduced_fit`);
-* for a single mode, 0.5-2 x f_peak, where one mass-spring-damper holds;
+* for a single mode, 0.5-4 x f_peak, where one mass-spring-damper holds, or 0.8-3 x a structural
+  peak (an antiresonance below it: a two-mass device whose full model the data do not support);
 * without a resonance, the top decade of the usable data, where the crossover lies;
 
 each clipped to the usable bins and widened to at least an octave on the side that has room.
@@ -136,9 +137,11 @@ def reduced_band(fr: FrequencyResponse, usable: np.ndarray, mode: DominantMode, 
         return BandChoice((lo, hi), f"{BAND_LOW_FACTOR:g}-{BAND_HIGH_FACTOR:g} x the full model's structural "
                                     f"resonance {structural_hz:.4g} Hz (Eq. 6's sign rule holds there)")
     if mode.found:
-        lo, hi = _octave(SINGLE_MODE_FACTORS[0] * mode.frequency_hz, SINGLE_MODE_FACTORS[1] * mode.frequency_hz, f)
+        # a structural peak has its antiresonance below: the two-mass band keeps clear of it
+        factors = (BAND_LOW_FACTOR, BAND_HIGH_FACTOR) if mode.structural else SINGLE_MODE_FACTORS
+        lo, hi = _octave(factors[0] * mode.frequency_hz, factors[1] * mode.frequency_hz, f)
         kind = "structural peak (antiresonance below)" if mode.structural else "resonance peak"
-        return BandChoice((lo, hi), f"{SINGLE_MODE_FACTORS[0]:g}-{SINGLE_MODE_FACTORS[1]:g} x the dominant "
+        return BandChoice((lo, hi), f"{factors[0]:g}-{factors[1]:g} x the dominant "
                                     f"{kind} of |G| w^2 at {mode.frequency_hz:.4g} Hz")
     lo, hi = _octave(f[-1] / 10, f[-1], f)
     return BandChoice((lo, hi), "no resonance peak in |G| w^2: the top decade of the usable data, where the "

@@ -13,7 +13,7 @@ Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, o
 bin (:func:`sysid.identification.bins.usable_bins`; ``band``), each fit solved first with a 2 %
 floor on the ETFE's sigma and log-frequency weights (robust against a noisy structural band being
 traded for precise low-frequency bins), then with the ETFE's sigma alone. The search runs on at
-most 200 log-spaced bins, the chosen structure is then refitted on up to 500. Its starts come from
+most 200 log-spaced bins, the chosen structure is then refitted on all of them. Its starts come from
 features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2), the structural peak and
 the antiresonance of |G| w^2, and the low-frequency compliance 1/ku, which fix mm, km, mh, ku
 through the exact relations of the 4th-order model
@@ -62,9 +62,6 @@ MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error a
 
 
 SEARCH_MAX_BINS = 200  # the structures are compared on at most this many log-spaced bins
-
-
-FINAL_MAX_BINS = 500  # the chosen structure is refitted on at most this many
 
 
 @dataclass(frozen=True)
@@ -168,7 +165,9 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
     data = ChainData.from_response(fr, in_band, bins.band_hz)
     found = search(data.thinned(SEARCH_MAX_BINS), context, _plan(data, context, features, delay))
     chosen = found.chosen.fit
-    final = chosen.refit(data.thinned(FINAL_MAX_BINS), max_nfev=100)  # both weighting stages
+    # On every bin, both weighting stages: the uncertainties' HAC sandwich counts neighbouring bins as
+    # they are (on a log-spaced pick of them its 2-sigma missed 4 of 32 linear devices' modes).
+    final = chosen.refit(data, max_nfev=100)
     return _judged(final, found, bins, features, delay)
 
 

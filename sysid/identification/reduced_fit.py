@@ -52,7 +52,7 @@ from sysid.frequency_response import FrequencyResponse, RecordSpectra
 from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandChoice, dominant_mode, reduced_band
 from sysid.identification.bins import NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms, usable_bins
 from sysid.identification.chain_fit import LEAK_FACTOR, OUTPUT_ORDER, ChainData, ChainFit, Context, Structure
-from sysid.identification.delay_start import reduced_starts
+from sysid.identification.delay_start import rational_starts, reduced_starts
 from sysid.identification.etfe import smoothed_like
 from sysid.identification.fitted import FittedChain, fitted_chain
 from sysid.identification.full_fit import FullFit
@@ -299,7 +299,8 @@ def _plan(data: ChainData, context: Context, delay: bool | None) -> SearchPlan:
             return out
         corners = {"highpass": (f_lo / 2, f_lo / 6), "rolloff": (0.7 * f_hi, 2 * f_hi), "lowpass": (f_hi, 3 * f_hi),
                    "antiresonance": (f_lo, 2 * f_lo)}
-        return [extended(chosen, structure, **{name: hz}) for name in new for hz in corners[name]]
+        out = [extended(chosen, structure, **{name: hz}) for name in new for hz in corners[name]]
+        return out + rational_starts(data, structure, context)
 
     first = Structure(delay=delay is True and not context.delay_known)
     return SearchPlan(first=first, rungs=rungs, starts=starts,

@@ -17,8 +17,10 @@ it left out are tried once more on the structure it reached when it added a fact
 hide another: a missing AC coupling hides a drive pole), until a sweep adds nothing. The search
 stops as soon as the chosen structure predicts held-out records to their noise
 (chi2_ho <= 1/(1 - MIN_IMPROVEMENT): no larger structure could then improve on it by the rule).
-Last, each factor of the chosen structure is taken out again, by the same rule, when the structure
-without it predicts as well (a factor taken on early can be made redundant by a later one).
+When the ladder stalls above the noise, the structure with every factor it left out is tried too
+(factors that help only together). Last, each factor of the chosen structure is taken out again,
+by the same rule, when the structure without it predicts as well (a factor taken on early can be
+made redundant by a later one).
 
 Factors the user declared (``teleid fit --sensor``, ``--delay-ms``) are in the :class:`Context`
 and never fitted. A factor the user excluded (``--no-delay``) is still fitted, as an
@@ -157,7 +159,25 @@ def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
         if all(tried_on.get(r) == chosen.structure for r in left_out):
             break
         remaining = left_out  # one factor can hide another: the rungs left out are tried once more
+    if not _to_the_noise(chosen):
+        chosen = _everything(data, context, plan, chosen, tried)
     return _pruned(data, context, plan, chosen, tried)
+
+
+def _everything(data: ChainData, context: Context, plan: SearchPlan, chosen: Scored, tried: list) -> Scored:
+    """When the ladder stalls above the noise, the chosen structure with every factor it left out
+    (factors that help only together: a drive pole, a roll-off and the delay trading their lags),
+    each sensor filter's orders as variants; kept when better by the rule, then pruned."""
+    missing = [r for r in plan.rungs if not getattr(chosen.structure, r.factor)]
+    if not missing:
+        return chosen
+    variants = [chosen.structure]
+    for rung in missing:
+        variants = [v.plus(rung.factor, order) for v in variants for order in rung.orders]
+    candidates = [c for c in (_scored(data, context, plan, v, chosen) for v in variants) if c is not None]
+    tried += candidates
+    best = min(candidates, key=lambda c: c.heldout.chi2, default=None)
+    return best if best is not None and best.eligible and better(best, chosen) else chosen
 
 
 def _to_the_noise(chosen: Scored) -> bool:
@@ -222,13 +242,13 @@ def shrunk(fit: ChainFit, structure: Structure) -> np.ndarray:
 def _scored(data: ChainData, context: Context, plan: SearchPlan, structure: Structure,
             chosen: Scored | None) -> Scored | None:
     """``structure`` fitted and scored: from the chosen fit extended first, and from the rung's own
-    starts too unless that already makes it better by the rule (the common case is cheap)."""
+    starts too unless that already predicts held-out records to their noise."""
     eligible = not (set(structure.factors()) & plan.excluded)
     first = None
     if chosen is not None:
         first = _fit_scored(data, context, plan, structure, [extended(chosen.fit, structure)], eligible,
                             max_nfev=RUNG_MAX_NFEV)
-        if first is not None and better(first, chosen):
+        if first is not None and better(first, chosen) and _to_the_noise(first):
             return first
     found = _fit_scored(data, context, plan, structure, plan.starts(structure, None if chosen is None else chosen.fit),
                         eligible)

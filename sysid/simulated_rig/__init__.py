@@ -29,7 +29,7 @@ True
 
 from sysid.simulated_rig._chain import Rig, RigTruth, rig_from_testbed, rig_response, rig_truth, simulate_rig
 from sysid.simulated_rig._master import drift_signal, simulate_master
-from sysid.simulated_rig._random import EXCITATION_KINDS, RigCase, random_rig
+from sysid.simulated_rig._random import EXCITATION_KINDS, RigCase, random_accelerometer_rig, random_rig
 
 __all__ = [
     "EXCITATION_KINDS",
@@ -37,6 +37,7 @@ __all__ = [
     "RigCase",
     "RigTruth",
     "drift_signal",
+    "random_accelerometer_rig",
     "random_rig",
     "rig_from_testbed",
     "rig_response",

@@ -115,6 +115,58 @@ def random_rig(seed: int, *, plant: str = "single") -> RigCase:
                    f_hi_hz=f_hi, duration_s=duration, hold_samples=hold, periods=4, noise_rel=noise_rel, seed=seed)
 
 
+def random_accelerometer_rig(seed: int) -> RigCase:
+    """Draw a random rig like a commercial haptic master's accelerometer log (deterministic in ``seed``).
+
+    Notes
+    -----
+    At 5 kHz, five trials of 2 s of random binary drive (a new sign every sample, a new sequence
+    per trial), drawn log-uniform: the mode at 100-300 Hz, a single mass-spring-damper (damping
+    ratio 0.02-0.1, mass 10 g - 0.3 kg) or a two-mass master held by a hand (half the seeds); an
+    accelerometer AC-coupled at 10-30 Hz (order 1 or 2), rolled off by a 2nd-order Butterworth at
+    1.5-3 times the mode, with a latency of 1-4 ms; a drive pole at 0.7-2 times the mode; either
+    polarity (the sensor's gain negative on half); white output noise of 0.3-3 % of the noise-free
+    output's standard deviation.
+    """
+    rng = np.random.default_rng(10_000 + seed)
+
+    def log_uniform(lo: float, hi: float) -> float:
+        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+    fs, f_res = 5000.0, log_uniform(100.0, 300.0)
+    model: FullModel | ReducedModel
+    if rng.random() < 0.5:
+        mass, zeta = log_uniform(0.01, 0.3), log_uniform(0.02, 0.1)
+        k = mass * (2 * np.pi * f_res) ** 2
+        model = ReducedModel(mass, 2 * zeta * np.sqrt(k * mass), k)
+    else:
+        model = _two_mass_at(log_uniform, f_res)
+        f_res = model.modes()[-1].frequency_hz
+    rig = Rig(plant=model, drive_pole_hz=f_res * log_uniform(0.7, 2.0), latency_s=rng.uniform(1e-3, 4e-3),
+              output_kind="acceleration", sensor_gain=(1.0 if rng.random() < 0.5 else -1.0) / 9.81,
+              highpass_hz=log_uniform(10.0, 30.0), highpass_order=int(rng.choice([1, 2])),
+              lowpass_hz=f_res * log_uniform(1.5, 3.0), lowpass_order=2)
+    noise_rel = log_uniform(0.003, 0.03)
+    n, trials = int(2.0 * fs), 5
+    command = np.stack([random_binary_wave(n, 1, np.random.default_rng(20_000 + 97 * seed + i))
+                        for i in range(trials)])
+    rig = replace(rig, noise_rms=noise_rel * float(np.std(simulate_rig(rig, command, fs))))
+    return RigCase(rig=rig, truth=rig_truth(rig), fs_hz=fs, command_n=command, excitation="binary", f_lo_hz=0.0,
+                   f_hi_hz=fs / 2, duration_s=2.0, hold_samples=1, periods=0, noise_rel=noise_rel, seed=10_000 + seed)
+
+
+def _two_mass_at(log_uniform, f_struct: float) -> FullModel:
+    """A two-mass master held by a hand with its structural mode at ``f_struct``: mm 0.02-0.2 kg, mh
+    (0.5-3) mm, hand 100-1000 N/m, transmission damping ratio 0.02-0.06, hand's 0.2-0.6."""
+    mm = log_uniform(0.02, 0.2)
+    mh = mm * log_uniform(0.5, 3.0)
+    ku = log_uniform(100.0, 1000.0)
+    mu = mm * mh / (mm + mh)
+    km = mu * (2 * np.pi * f_struct) ** 2
+    zeta_s, zeta_h = log_uniform(0.02, 0.06), log_uniform(0.2, 0.6)
+    return FullModel(mm, mh, km, 2 * zeta_s * np.sqrt(km * mu), ku, 2 * zeta_h * np.sqrt(ku * (mm + mh)))
+
+
 def _random_protocol(kind: str, fs: float, duration: float, n_trials: int, f_lo: float, f_hi: float,
                      hold: int, rng: np.random.Generator) -> np.ndarray:
     n = round(duration * fs)

@@ -183,8 +183,9 @@ def test_without_delay_leaves_the_fitted_latency_out_of_the_device(tmp_path):
 
     chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
     model = tmp_path / "m.json"
-    model.write_text(json.dumps(model_dict(D.master_model(), None, sample_rate_hz=5000.0, full_chain=chain,
-                                           full_verdict="good")))
+    d = model_dict(D.master_model(), None, sample_rate_hz=5000.0, full_chain=chain)
+    d["full"]["quality"] = {"verdict": "good", "reason": "made by hand"}
+    model.write_text(json.dumps(d))
     for flag, delay_s in (((), 1.2e-3), (("--without-delay",), 0.0)):
         out = tmp_path / f"tb{len(flag)}.json"
         res = run("testbed", model, "-o", out, *flag)
