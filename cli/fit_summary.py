@@ -146,9 +146,11 @@ def _reduced_lines(reduced, units) -> list[str]:
         res_sd = reduced.resonance_uncertainty_hz
         mode = f"resonance {_value(m.resonance_hz, res_sd, 'Hz', '.4g')}, zeta {m.damping_ratio:.3g}"
     lines = [f"reduced model {reduced.band_hz[0]:.3g}-{reduced.band_hz[1]:.4g} Hz ({reduced.band_reason}): {mode}; "
-             f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f}; " + _quality_words(reduced.quality)]
-    lines.append(f"  m = {_value(m.mass, u['mass'], units['mass'])}, b = {_value(m.damping, u['damping'], units['damping'])}"
-                 f", k = {_value(m.stiffness, u['stiffness'], units['stiffness'])}")
+             f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f}; "
+             + _quality_words(reduced.quality)]
+    lines.append(f"  m = {_value(m.mass, u['mass'], units['mass'])}, "
+                 f"b = {_value(m.damping, u['damping'], units['damping'])}, "
+                 f"k = {_value(m.stiffness, u['stiffness'], units['stiffness'])}")
     if m.zeros is not None:
         z = m.zeros
         lines.append(f"  antiresonance {z['hz']:.4g} Hz (zeta {z['damping_ratio']:.3g}) and the mass line above it, "

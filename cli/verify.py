@@ -42,8 +42,9 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
 
     Data-based (first): the exported filter's prediction, through the sensor's own chain and nothing
     else, is subtracted from each trial's logged output and the ETFE of what remains is compared
-    with the ETFE of the raw output. Model-based: the fitted full model |Gf| / |Gf - Ghat|. Both are summarised over the band of interest and the fit band; every
-    amplification and sign change in the band is a warning. Use held-out trials (not those the
+    with the ETFE of the raw output. Model-based: the fitted full model |Gf| / |Gf - Ghat|. Both are
+    summarised over the band of interest and the fit band; every amplification and sign change in
+    the band is a warning. Use held-out trials (not those the
     model was fitted to) for an honest figure.
     """
     from cli.common import command_line

@@ -26,7 +26,8 @@ import numpy as np
 
 from sysid.errors import ParameterError
 
-__all__ = ["FULL_PARAMETER_NAMES", "REDUCED_PARAMETER_NAMES", "FullModel", "MeasurementChain", "Mode", "ReducedModel"]
+__all__ = ["FULL_PARAMETER_NAMES", "REDUCED_PARAMETER_NAMES", "Antiresonance", "FullModel", "MeasurementChain", "Mode",
+           "ReducedModel"]
 
 FULL_PARAMETER_NAMES = (
     "motor_mass",
@@ -133,43 +134,52 @@ class FullModel:
 
 
 @dataclass(frozen=True)
+class Antiresonance:
+    """The cancellation model's antiresonance factor (:class:`ReducedModel`): a zero pair at ``hz`` with
+    damping ratio ``damping_ratio``, over the leak's Butterworth pair at ``leak_hz``."""
+
+    hz: float
+    damping_ratio: float
+    leak_hz: float
+
+    def tf(self) -> tuple[np.ndarray, np.ndarray]:
+        wz, wl = 2 * np.pi * self.hz, 2 * np.pi * self.leak_hz
+        return (np.array([1.0, 2 * self.damping_ratio * wz, wz * wz]),
+                np.array([1.0, np.sqrt(2.0) * wl, wl * wl]))
+
+    def at(self, s):
+        (n2, n1, n0), (d2, d1, d0) = self.tf()
+        return (n2 * s * s + n1 * s + n0) / (d2 * s * s + d1 * s + d0)
+
+
+@dataclass(frozen=True)
 class ReducedModel:
     """Paper Eq. 7: Ghat_f(s) = 1/(m s^2 + b s + k); kg, N s/m, N/m.
 
     The cancellation model may carry more where the data show it: an antiresonance below the mode
     and the mass line above it (the motor against the rest of the device, as a two-mass master seen
-    at its motor), kept small below the band by a second-order leak at ``leak_hz`` instead of the
-    free mass's double integrator (the paper's model is "deliberately small below 10 Hz"):
+    at its motor), kept small below the band by a second-order leak instead of the free mass's
+    double integrator (the paper's model is "deliberately small below 10 Hz"):
 
         Ghat(s) = 1/(m s^2 + b s + k) * (s^2 + 2 zeta_z w_z s + w_z^2) / (s^2 + sqrt(2) w_l s + w_l^2),
 
-    w_z = 2 pi ``antiresonance_hz``, zeta_z = ``antiresonance_damping``, w_l = 2 pi ``leak_hz``. Above
-    the antiresonance the factor tends to 1, so the model's mass, damping and stiffness keep their
-    meaning at the mode; ``antiresonance_hz = None`` is Eq. 7 itself.
+    the factor :class:`Antiresonance` (w_z, zeta_z, w_l). Above the antiresonance the factor tends
+    to 1, so the model's mass, damping and stiffness keep their meaning at the mode;
+    ``antiresonance = None`` is Eq. 7 itself.
     """
 
     mass: float
     damping: float
     stiffness: float
-    antiresonance_hz: float | None = None
-    antiresonance_damping: float | None = None
-    leak_hz: float | None = None
-
-    def __post_init__(self) -> None:
-        parts = (self.antiresonance_hz, self.antiresonance_damping, self.leak_hz)
-        if any(v is None for v in parts) and not all(v is None for v in parts):
-            raise ParameterError("antiresonance_hz, antiresonance_damping and leak_hz come together (or none)")
+    antiresonance: Antiresonance | None = None
 
     @classmethod
-    def from_resonance(cls, mass, resonance_hz, damping_ratio, **zeros) -> ReducedModel:
+    def from_resonance(cls, mass, resonance_hz, damping_ratio, antiresonance: Antiresonance | None = None
+                       ) -> ReducedModel:
         """The model of mass m resonating at f_r with damping ratio zeta: k = m (2 pi f_r)^2,
         b = 2 zeta sqrt(k m) (the fits' parameters, positive by construction in log form)."""
         k = mass * (2 * np.pi * resonance_hz) ** 2
-        return cls(mass, 2 * damping_ratio * np.sqrt(k * mass), k, **zeros)
-
-    @property
-    def has_antiresonance(self) -> bool:
-        return self.antiresonance_hz is not None
+        return cls(mass, 2 * damping_ratio * np.sqrt(k * mass), k, antiresonance)
 
     def parameters(self) -> dict[str, float]:
         """mass, damping, stiffness (the mode's; :attr:`zeros` holds the antiresonance)."""
@@ -178,10 +188,9 @@ class ReducedModel:
     @property
     def zeros(self) -> dict | None:
         """``{"hz", "damping_ratio", "leak_hz"}`` of the antiresonance factor, None for Eq. 7."""
-        if self.antiresonance_hz is None:
-            return None
-        return {"hz": float(self.antiresonance_hz), "damping_ratio": float(self.antiresonance_damping),
-                "leak_hz": float(self.leak_hz)}
+        a = self.antiresonance
+        return None if a is None else {"hz": float(a.hz), "damping_ratio": float(a.damping_ratio),
+                                       "leak_hz": float(a.leak_hz)}
 
     def mode(self) -> ReducedModel:
         """Eq. 7 alone: the mode without the antiresonance factor."""
@@ -190,11 +199,10 @@ class ReducedModel:
     def tf(self) -> tuple[np.ndarray, np.ndarray]:
         """Numerator and denominator of Ghat(s) in descending powers of s."""
         den = np.array([self.mass, self.damping, self.stiffness], dtype=float)
-        if self.antiresonance_hz is None:
+        if self.antiresonance is None:
             return np.array([1.0]), den
-        wz, wl = 2 * np.pi * self.antiresonance_hz, 2 * np.pi * self.leak_hz
-        num = np.array([1.0, 2 * self.antiresonance_damping * wz, wz * wz])
-        return num, np.convolve(den, [1.0, np.sqrt(2.0) * wl, wl * wl])
+        num, leak = self.antiresonance.tf()
+        return num, np.convolve(den, leak)
 
     def response(self, f_hz) -> np.ndarray:
         """Complex Ghat(j 2 pi f) [m/N]."""
@@ -203,10 +211,7 @@ class ReducedModel:
     def at(self, s) -> np.ndarray:
         """Ghat(s) at complex s, e.g. a Tustin filter's warped frequencies (:func:`sysid.sampled.tustin_s`)."""
         g = 1.0 / ((self.mass * s + self.damping) * s + self.stiffness)
-        if self.antiresonance_hz is None:
-            return g
-        wz, wl = 2 * np.pi * self.antiresonance_hz, 2 * np.pi * self.leak_hz
-        return g * (s * s + 2 * self.antiresonance_damping * wz * s + wz * wz) / (s * s + np.sqrt(2.0) * wl * s + wl * wl)
+        return g if self.antiresonance is None else g * self.antiresonance.at(s)
 
     @property
     def resonance_hz(self) -> float:
@@ -309,7 +314,7 @@ class MeasurementChain:
         num, den = np.array([1.0]), np.array([1.0])
         if self.drive_pole_hz is not None:
             den = np.array([1.0 / (2 * np.pi * self.drive_pole_hz), 1.0])
-        if self.drive_rolloff_hz is not None:
+        if self.drive_rolloff_hz is not None and self.drive_rolloff_damping is not None:
             w = 2 * np.pi * self.drive_rolloff_hz
             num = num * w * w
             den = np.convolve(den, [1.0, 2 * self.drive_rolloff_damping * w, w * w])

@@ -31,12 +31,6 @@ MAX_PARAMETERS = 8
 # (none, twice, or not listing what they define). Each entry must still fail the rule: once its
 # module passes, the test below asks for the entry to be removed.
 ALL_NOT_YET_CONVERTED = {
-    "sysid/identification/__init__.py",  # lists 10 of its 18 modules
-    "sysid/identification/chain_fit.py",  # bounds, extended, f_statistic, max_delay_s, model_response unlisted
-    "sysid/identification/reduced_fit.py",  # lists BAND_HIGH_FACTOR and BAND_LOW_FACTOR, defined elsewhere
-    "sysid/simulated_rig/_chain.py",
-    "sysid/simulated_rig/_master.py",
-    "sysid/simulated_rig/_random.py",
     "sysid/teleoperation/__init__.py",
     "sysid/teleoperation/criterion.py",
     "sysid/teleoperation/internal_loop.py",
@@ -48,9 +42,6 @@ ALL_NOT_YET_CONVERTED = {
 # Functions of the identification, cancellation and teleoperation areas not yet converted to the
 # size rule ("path:qualified name"); each entry must still break it.
 FUNCTIONS_NOT_YET_CONVERTED = {
-    "sysid/cancellation/verify.py:verify",  # 9 parameters
-    "sysid/identification/etfe.py:etfe",  # 13 parameters
-    "sysid/io/model_file.py:model_dict",  # 11 parameters
     "sysid/teleoperation/simulate.py:simulate",  # 12 parameters
     "sysid/teleoperation/simulate.py:_plan",  # 11 parameters
     "sysid/teleoperation/simulate.py:_batch_run",  # 96 lines

@@ -24,7 +24,7 @@ from sysid.checks import check_rate
 from sysid.errors import InputError, ParameterError
 from sysid.identification.sampled_models import cancellation_filter
 from sysid.io.model_file import ModelFile
-from sysid.models import MeasurementChain, ReducedModel
+from sysid.models import ReducedModel
 from sysid.sampled import DiscreteFilter, tustin
 
 __all__ = ["ExportedFilter", "default_cancellation_filter", "discretize_reduced", "export_filter", "model_filter",

@@ -55,7 +55,6 @@ from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
-from sysid.models import MeasurementChain
 from sysid.sampled import DiscreteFilter, tustin, zoh_filter, zoh_response
 
 __all__ = [

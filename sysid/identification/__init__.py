@@ -4,14 +4,24 @@ and reduced fits. Import from the modules.
 """
 
 __all__ = [
+    "band",
     "bins",
+    "chain_fit",
+    "delay_start",
     "etfe",
     "excitation",
+    "fitted",
     "full_fit",
+    "heldout",
+    "identify",
+    "intersample",
     "leakage",
     "least_squares",
     "peaks",
     "periodic",
     "reduced_fit",
     "sampled_models",
+    "structure_search",
+    "uncertainty",
+    "verdicts",
 ]

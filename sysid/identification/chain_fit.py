@@ -36,7 +36,7 @@ import numpy as np
 
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
-from sysid.models import FullModel, MeasurementChain, ReducedModel
+from sysid.models import Antiresonance, FullModel, MeasurementChain, ReducedModel
 from sysid.sampled import modified_z_from_poles, tustin_s
 
 __all__ = [
@@ -148,24 +148,32 @@ class Structure:
 
     def plus(self, name: str, order: int = 1) -> Structure:
         """This structure with the factor ``name`` (of ``order`` for a sensor filter)."""
-        return replace(self, **{name: order if name in ("highpass", "lowpass") else True})
+        return self._with(name, order)
 
     def minus(self, name: str) -> Structure:
         """This structure without the factor ``name``."""
-        return replace(self, **{name: 0 if name in ("highpass", "lowpass") else False})
+        return self._with(name, 0)
+
+    def _with(self, name: str, order: int) -> Structure:
+        values = {f: getattr(self, f) for f in ("antiresonance", "delay", "pole", "rolloff", "highpass", "lowpass")}
+        if name not in values:
+            raise ValueError(f"no factor {name!r}")
+        values[name] = order if name in ("highpass", "lowpass") else bool(order)
+        return Structure(self.plant, bool(values["antiresonance"]), bool(values["delay"]), bool(values["pole"]),
+                         bool(values["rolloff"]), int(values["highpass"]), int(values["lowpass"]))
 
     def plant_model(self, theta, context: Context | None = None) -> ReducedModel | FullModel:
         p = np.asarray(theta, dtype=float)
         if self.plant == "full":
             return FullModel.from_vector(np.exp(p[:6]))
         g, f_r, zeta = np.exp(p[:3])
-        zeros = {}
+        zeros = None
         if self.antiresonance:
             i = self.index()["antiresonance"]
-            leak = context.leak_hz if context is not None else None
-            zeros = {"antiresonance_hz": float(f_r * np.exp(p[i])), "antiresonance_damping": float(np.exp(p[i + 1])),
-                     "leak_hz": float(leak)}
-        return ReducedModel.from_resonance(1.0 / g, f_r, zeta, **zeros)
+            if context is None or context.leak_hz is None:
+                raise ValueError("an antiresonance factor needs the context's leak_hz")
+            zeros = Antiresonance(float(f_r * np.exp(p[i])), float(np.exp(p[i + 1])), float(context.leak_hz))
+        return ReducedModel.from_resonance(1.0 / g, f_r, zeta, zeros)
 
     def chain(self, theta, context: Context) -> MeasurementChain:
         """The :class:`MeasurementChain` of ``theta``: the fitted factors with the context's fixed ones."""
@@ -364,7 +372,7 @@ def _factored(structure: Structure, thetas: np.ndarray, context: Context) -> _Fa
     if structure.antiresonance:
         i = idx["antiresonance"]
         wz, zz = 2 * np.pi * np.exp(thetas[:, 1] + thetas[:, i]), np.exp(thetas[:, i + 1])
-        wl = np.full(B, 2 * np.pi * context.leak_hz)
+        wl = np.full(B, 2 * np.pi * float(context.leak_hz or 0.0))
         out.times(np.stack([np.ones(B), 2 * zz * wz, wz * wz], axis=1), _pair(wl, np.full(B, np.sqrt(0.5))))
     out.delay_s = thetas[:, idx["delay"]].copy() if structure.delay else np.full(B, context.delay_s)
     if structure.pole:
@@ -581,7 +589,6 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
     FitError
         No start gave a finite solution.
     """
-    from scipy.optimize import least_squares
 
     lb, ub = bounds(structure, data, context)
     inner = np.where(np.isfinite(ub - lb), 1e-9 * (ub - lb), 0.0)  # strictly inside, as TRF wants

@@ -167,7 +167,7 @@ def _known(s: np.ndarray, structure: Structure, context: Context, assumed: dict)
         w = 2 * np.pi * assumed["rolloff"]
         out = out / (1 + np.sqrt(2.0) * s / w + (s / w) ** 2)
     if structure.antiresonance:
-        wz, wl = 2 * np.pi * assumed["antiresonance"], 2 * np.pi * context.leak_hz
+        wz, wl = 2 * np.pi * assumed["antiresonance"], 2 * np.pi * float(context.leak_hz or 0.0)
         out = out * (s * s + 0.1 * wz * s + wz * wz) / (s * s + np.sqrt(2.0) * wl * s + wl * wl)
     return out
 
@@ -238,7 +238,7 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, con
         elif name == "delay":
             theta.append(max(tau, 0.0))
         elif name == "pole":
-            theta.append(np.log(pole_hz))
+            theta.append(np.log(pole_hz if pole_hz is not None else 3 * f_hi))
         elif name == "rolloff":
             theta += [np.log(assumed["rolloff"]), np.log(np.sqrt(0.5))]
         elif name == "highpass":
@@ -267,7 +267,7 @@ def rational_starts(data: ChainData, structure: Structure, context: Context, *, 
     Y0 = G * np.exp(s * (half + context.sensor.sensor_latency_s)) / _known(s, plain, context, _assumed(d, plain,
                                                                                                      context, {}))
     if structure.antiresonance:  # its leak is known: divide it out, N then holds the zero pair
-        wl = 2 * np.pi * context.leak_hz
+        wl = 2 * np.pi * float(context.leak_hz or 0.0)
         Y0 = Y0 * (s * s + np.sqrt(2.0) * wl * s + wl * wl) / (s * s)
     weight = np.abs(Y0) / sigma
     den = 2 + int(structure.pole) + 2 * int(structure.rolloff) + structure.lowpass
@@ -299,7 +299,7 @@ def _factored_theta(a: np.ndarray, b: np.ndarray, tau: float, structure: Structu
         return None
     poles = np.where(poles.real >= 0, -np.conj(poles), poles)  # a linear fit's unstable root, mirrored
     pairs = sorted((p for p in poles if p.imag > 1e-9 * abs(p)), key=lambda p: abs(abs(p) - 2 * np.pi * f_peak))
-    reals = sorted((-p.real for p in poles if abs(p.imag) <= 1e-9 * abs(p)))
+    reals = sorted(-p.real for p in poles if abs(p.imag) <= 1e-9 * abs(p))
     f_lo, f_hi = data.band_hz
 
     def take_pair():

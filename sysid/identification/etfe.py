@@ -95,19 +95,19 @@ def _half_widths(f_hz: np.ndarray, smooth: int, log_smooth: bool) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Plan:
-    """The options of :func:`etfe`, checked."""
+    """The options of :func:`etfe` (its defaults), checked."""
 
     fs_hz: float
-    output_kind: str
-    estimator: str
-    smooth: int
-    log_smooth: bool
-    leakage: str
-    periodic: str | int | None
-    detrend: bool
-    min_input_fraction: float
-    min_records: int
-    intersample: str
+    output_kind: str = "position"
+    estimator: str = "etfe"
+    smooth: int = 5
+    log_smooth: bool = False
+    leakage: str = "transient"
+    periodic: str | int | None = "auto"
+    detrend: bool = False
+    min_input_fraction: float = 1e-4
+    min_records: int = 1
+    intersample: str = "zoh"
 
     def __post_init__(self):
         check_choice(self.estimator, (*ESTIMATORS, "auto"), "estimator")
@@ -160,22 +160,7 @@ class _Window:
     sums: list | None
 
 
-def etfe(
-    force_n,
-    output,
-    fs_hz: float,
-    *,
-    output_kind: str = "position",
-    estimator: str = "etfe",
-    smooth: int = 5,
-    log_smooth: bool = False,
-    leakage: str = "transient",
-    periodic: str | int | None = "auto",
-    detrend: bool = False,
-    min_input_fraction: float = 1e-4,
-    min_records: int = 1,
-    intersample: str = "zoh",
-) -> FrequencyResponse:
+def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     """Estimate the force -> position frequency response from one or more records.
 
     Parameters
@@ -185,6 +170,9 @@ def etfe(
         acceleration [m/s^2] sampled at kT).
     fs_hz : float
         Sample rate [Hz].
+
+    Other Parameters
+    ----------------
     output_kind : {"position", "velocity", "acceleration"}
         The estimate is converted to position by dividing by (j w)^1 or (j w)^2.
     estimator : {"etfe", "h1", "auto"}
@@ -259,8 +247,7 @@ def etfe(
     >>> round(float(fr.f_hz[near][np.argmax(H[near])]))
     72
     """
-    plan = _Plan(fs_hz, output_kind, estimator, smooth, log_smooth, leakage, periodic, detrend,
-                 min_input_fraction, min_records, intersample)
+    plan = _Plan(fs_hz, **options)
     forces, outputs = _records(force_n, output, detrend=plan.detrend)
     blocks = _blocks(forces, outputs, plan)
     if plan.estimator == "auto":

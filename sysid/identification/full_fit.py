@@ -33,7 +33,7 @@ data almost as well); else "good" when it predicts held-out records within 5 % b
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,7 +50,7 @@ from sysid.identification.uncertainty import covariance, propagated_sd
 from sysid.identification.verdicts import Quality, median_coherence, model_verdict
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
 
-__all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "FullFit", "fit_full"]
+__all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "SEARCH_MAX_BINS", "FullFit", "fit_full", "unsupported"]
 
 # Relative rms misfit above which the two-mass structure is "unsupported". Linear simulated devices
 # give 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model
@@ -159,8 +159,9 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
     features = _structural_features(bins)
     if features is None:
         lo, hi = bins.band_hz
-        return unsupported(bins.band_hz, f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no peak "
-                                         "with an antiresonance below it, so the data do not support the two-mass model")
+        return unsupported(bins.band_hz, f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no "
+                                         "peak with an antiresonance below it, so the data do not support the "
+                                         "two-mass model")
     in_band = usable & (fr.f_hz >= bins.band_hz[0]) & (fr.f_hz <= bins.band_hz[1])
     data = ChainData.from_response(fr, in_band, bins.band_hz)
     found = search(data.thinned(SEARCH_MAX_BINS), context, _plan(data, context, features, delay))

@@ -119,7 +119,8 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
     if band_hz is None:
         return HeldOut("leave-one-record-out", R, chi2, chi2_np, rho)
     return HeldOut("leave-one-record-out", R, chi2, chi2_np, rho, (float(band_hz[0]), float(band_hz[1])),
-                   _attenuations(rec.sxx, e_model, f, band_hz, smooth), _attenuations(rec.sxx, e_np, f, band_hz, smooth))
+                   _attenuations(rec.sxx, e_model, f, band_hz, smooth),
+                   _attenuations(rec.sxx, e_np, f, band_hz, smooth))
 
 
 def _fold_predictions(fit: ChainFit, rec: RecordSpectra) -> np.ndarray:
@@ -129,7 +130,8 @@ def _fold_predictions(fit: ChainFit, rec: RecordSpectra) -> np.ndarray:
 
     J, _ = jacobian(fit)
     lb, ub = bounds(fit.structure, fit.data, fit.context)
-    free = ~((fit.theta - lb <= 1e-6 * np.maximum(1.0, np.abs(lb))) | (ub - fit.theta <= 1e-6 * np.maximum(1.0, np.abs(ub))))
+    free = ~((fit.theta - lb <= 1e-6 * np.maximum(1.0, np.abs(lb)))
+             | (ub - fit.theta <= 1e-6 * np.maximum(1.0, np.abs(ub))))
     w = fit.data.weight(fit.weights)
     G_all = rec.sxu.sum(axis=0) / rec.suu.sum(axis=0)
     others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)

@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 from sysid.checks import check_choice
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
-from sysid.identification.bins import usable_bins
 from sysid.identification.band import dominant_mode, reduced_band
+from sysid.identification.bins import usable_bins
 from sysid.identification.chain_fit import ChainData, Context
 from sysid.identification.delay_start import polarity
 from sysid.identification.full_fit import FullFit, fit_full, unsupported

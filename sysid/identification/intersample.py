@@ -69,7 +69,6 @@ def choose_intersample(fr: FrequencyResponse, *, given: str | None = None) -> In
     mask = usable & (fr.f_hz >= band[0]) & (fr.f_hz <= band[1])
     if mask.sum() < MIN_FIT_BINS:
         return IntersampleChoice("zoh", "too few usable bins to tell; held, teleid's convention")
-    structure = Structure(delay=True)
     held = _fit(fr, mask, "zoh")
     if held is None:
         return IntersampleChoice("zoh", "no reduced fit to compare; held, teleid's convention")

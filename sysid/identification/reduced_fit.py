@@ -43,13 +43,14 @@ attenuate the held-out records' motion around the mode, 0.8-1.25 x its resonance
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
-from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandChoice, dominant_mode, reduced_band
+from sysid.identification.band import BandChoice, dominant_mode, reduced_band
 from sysid.identification.bins import NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms, usable_bins
 from sysid.identification.chain_fit import LEAK_FACTOR, OUTPUT_ORDER, ChainData, ChainFit, Context, Structure
 from sysid.identification.delay_start import rational_starts, reduced_starts
@@ -64,11 +65,10 @@ from sysid.models import REDUCED_PARAMETER_NAMES, MeasurementChain, ReducedModel
 from sysid.sampled import tustin_s, zoh_response
 
 __all__ = [
-    "BAND_HIGH_FACTOR",
-    "BAND_LOW_FACTOR",
     "MODE_BAND",
     "MODE_EMPHASIS",
     "MODE_WIDTH",
+    "SEARCH_MAX_BINS",
     "SIGN_MARGIN",
     "ReducedFit",
     "fit_reduced",
@@ -341,8 +341,8 @@ class _SignSafeProblem:
     """The constrained fit's fixed parts: the bins, the reference, the weights, the bounds."""
 
     G: np.ndarray  # the band's unsmoothed ETFE
-    measured_at_f: object  # ReducedModel -> its response as the log measures it, at the bins
-    filter_at_fc: object  # ReducedModel -> its filter's response on the constraint's grid
+    measured_at_f: Callable[[ReducedModel], np.ndarray]  # its response as the log measures it, at the bins
+    filter_at_fc: Callable[[ReducedModel], np.ndarray]  # its filter's response on the constraint's grid
     ref: np.ndarray  # the full model as a filter on that grid
     sw: np.ndarray  # weights
     bounds: list
@@ -468,7 +468,8 @@ def _chain_label(chain: MeasurementChain) -> str:
     return "+".join(parts)
 
 
-def _cancellation_quality(bins: FitBins, fr: FrequencyResponse, heldout: HeldOut, Gm, min_attenuation: float) -> Quality:
+def _cancellation_quality(bins: FitBins, fr: FrequencyResponse, heldout: HeldOut, Gm,
+                          min_attenuation: float) -> Quality:
     """:func:`sysid.identification.verdicts.cancellation_verdict` on the band's bins."""
     raw_sigma = np.maximum(np.interp(bins.f_hz, fr.f_hz, fr.uncertainty), 1e-9 * np.abs(bins.smoothed))
     coherence = median_coherence(np.interp(bins.f_hz, fr.f_hz, fr.coherence))

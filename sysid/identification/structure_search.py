@@ -220,15 +220,15 @@ def shrunk(fit: ChainFit, structure: Structure) -> np.ndarray:
     :func:`extended`)."""
     old = fit.structure
     p, idx = np.asarray(fit.theta, dtype=float), old.index()
-    chain = fit.chain
     lag = 0.0
     for name in set(old.factors()) - set(structure.factors()):
+        i = idx[name]
         if name == "pole":
-            lag += 1.0 / (2 * np.pi * chain.drive_pole_hz)
+            lag += 1.0 / (2 * np.pi * np.exp(p[i]))
         elif name == "rolloff":
-            lag += 2 * chain.drive_rolloff_damping / (2 * np.pi * chain.drive_rolloff_hz)
+            lag += 2 * np.exp(p[i + 1]) / (2 * np.pi * np.exp(p[i]))
         elif name == "lowpass":
-            lag += (np.sqrt(2.0) if old.lowpass == 2 else 1.0) / (2 * np.pi * chain.lowpass_hz)
+            lag += (np.sqrt(2.0) if old.lowpass == 2 else 1.0) / (2 * np.pi * np.exp(p[i]))
     theta = list(p[: old.n_plant])
     for name in structure.factors():
         n = len(FACTORS[name][0])

@@ -1,6 +1,7 @@
 """Every file format teleid reads or writes: one module per format holds its reader, its writer and its
 schema constant (logs, with ``matlab``, ``recording`` and ``hdf5``; ``excitation_file``, ``model_file``,
-``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``, ``trace_file``, ``testbed_file``), beside ``atomic`` (safe
+``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``, ``trace_file``, ``testbed_file``, ``sensor_file``),
+beside ``atomic`` (safe
 writes) and ``provenance``. Import from the modules.
 """
 
@@ -19,6 +20,7 @@ __all__ = [
     "provenance",
     "recording",
     "saturation",
+    "sensor_file",
     "testbed_file",
     "trace_file",
 ]

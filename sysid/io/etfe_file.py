@@ -127,7 +127,7 @@ def _frequency_response(h5, path: Path) -> FrequencyResponse:
         leakage=choice("leakage", (*LEAKAGE_METHODS, "periodic")),
         output_kind=choice("output_kind", OUTPUT_KINDS),
         intersample=choice("intersample", INTERSAMPLE),
-        **{key: _count(attrs, key, path) for key in _COUNTS},
+        **{key: _count(attrs, key, path) for key in _COUNTS},  # type: ignore[arg-type]
     )
     for name in ARRAYS:
         if getattr(fr, name).size != f_hz.size:

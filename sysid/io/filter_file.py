@@ -222,7 +222,7 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
             if key not in r:
                 raise InputError(f"{source}: missing key 'reduced.{key}'")
             vals[key] = _number(r[key], f"reduced.{key}", source)
-        reduced = ReducedModel(**vals)
+        reduced = ReducedModel(vals["mass"], vals["damping"], vals["stiffness"])
     chain = _carried_chain(d, fs, source)
     if d["method"] == "zoh" and prewarp is not None:
         raise InputError(f"{source}: prewarp_hz = {prewarp!r} with method 'zoh'; a prewarp belongs to a Tustin filter")

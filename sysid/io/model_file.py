@@ -75,6 +75,7 @@ from sysid.frequency_response import INTERSAMPLE
 from sysid.io.atomic import json_safe
 from sysid.models import (
     FULL_PARAMETER_NAMES,
+    Antiresonance,
     REDUCED_PARAMETER_NAMES,
     FullModel,
     MeasurementChain,
@@ -391,15 +392,16 @@ def _full_section(sec: dict, fs_hz: float, source: str) -> _FullSection:
 
 
 def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
-    zeros = {}
+    zeros = None
     if sec.get("antiresonance") is not None:
         entry = _section(sec["antiresonance"], "reduced.antiresonance", source)
-        for key, field_name in (("hz", "antiresonance_hz"), ("damping_ratio", "antiresonance_damping"),
-                                ("leak_hz", "leak_hz")):
+        values = []
+        for key in ("hz", "damping_ratio", "leak_hz"):
             if key not in entry:
                 raise InputError(f"{source}: missing key 'reduced.antiresonance.{key}'")
-            zeros[field_name] = _positive(entry[key], f"reduced.antiresonance.{key}", source)
-    model = ReducedModel(**_parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source), **zeros)
+            values.append(_positive(entry[key], f"reduced.antiresonance.{key}", source))
+        zeros = Antiresonance(*values)
+    model = ReducedModel(**_parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source), antiresonance=zeros)
     band = _band(sec, "reduced", source, fs_hz)
     if sec.get("resonance_hz") is not None:
         _finite(sec["resonance_hz"], "reduced.resonance_hz", source)

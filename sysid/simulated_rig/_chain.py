@@ -40,6 +40,8 @@ from sysid.sampled import zoh_matrices
 from sysid.simulated_rig._master import ModalChain, drift_signal, modal_form, quantize, run_modal, simulate_nonlinear
 from sysid.testbed import MAX_LATENCY_S, DriveParams, SensorParams, Testbed
 
+__all__ = ["Rig", "RigTruth", "rig_from_testbed", "rig_response", "rig_truth", "simulate_rig"]
+
 _DERIVATIVE = {"position": 0, "velocity": 1, "acceleration": 2}
 
 

@@ -34,6 +34,8 @@ from sysid.models import FullModel
 from sysid.sampled import zoh_matrices
 from sysid.testbed import Testbed
 
+__all__ = ["ModalChain", "drift_signal", "modal_form", "quantize", "run_modal", "simulate_master", "simulate_nonlinear"]
+
 
 def drift_signal(n: int, fs_hz: float, rms_m: float, rng: np.random.Generator | None) -> np.ndarray:
     """Slow voluntary motion: white noise through a 2nd-order Butterworth low-pass at 0.5 Hz, scaled

@@ -11,6 +11,8 @@ from sysid.models import FullModel, ReducedModel
 from sysid.simulated_rig._chain import Rig, RigTruth, rig_truth, simulate_rig
 from sysid.waveforms import multisine_bins, multisine_wave, random_binary_wave, random_phases, swept_sine_wave
 
+__all__ = ["EXCITATION_KINDS", "RigCase", "random_accelerometer_rig", "random_rig"]
+
 EXCITATION_KINDS = ("log", "linear", "binary", "multisine")  # the protocols random_rig draws
 
 

@@ -8,8 +8,8 @@ from sysid.errors import FitError, ParameterError
 from sysid.identification.etfe import etfe, etfe_from_recording
 from sysid.identification.full_fit import fit_full
 from sysid.identification.reduced_fit import fit_reduced
-from sysid.sampled import tustin_response
 from sysid.io.logs import read_log
+from sysid.sampled import tustin_response
 from sysid.simulated_rig import simulate_master
 from sysid.teleoperation.internal_loop import master_zoh_response
 from sysid.testbed import DEFAULT_TESTBED
