@@ -75,8 +75,8 @@ from sysid.frequency_response import INTERSAMPLE
 from sysid.io.atomic import json_safe
 from sysid.models import (
     FULL_PARAMETER_NAMES,
-    Antiresonance,
     REDUCED_PARAMETER_NAMES,
+    Antiresonance,
     FullModel,
     MeasurementChain,
     ReducedModel,
