@@ -16,7 +16,8 @@ def summary(result, fr, units: dict, outputs) -> str:
     lines = [
         f"ETFE: {fr.n_trials} record(s){periods}, "
         f"{fr.f_hz.size} bins {fr.f_hz[0]:.3g}-{fr.f_hz[-1]:.4g} Hz at {fr.sample_rate_hz:g} Hz, "
-        f"{fr.estimator}, smooth {fr.smooth_bins}{' (log)' if fr.log_smooth else ''}, leakage: {fr.leakage}",
+        f"{fr.estimator}, smooth {fr.smooth_bins}{' (log)' if fr.log_smooth else ''}, leakage: {fr.leakage}"
+        + (f"; it starts {fr.start_reason}" if fr.start_reason else ""),
         f"intersample: {result.intersample.intersample} ({result.intersample.reason})",
         _polarity_words(result),
     ]

@@ -75,6 +75,8 @@ class FrequencyResponse:
         Records averaged (trials times periods).
     records : RecordSpectra or None
         The records' own spectra (None where the estimate did not keep them).
+    start_reason : str
+        Why the kept bins start where they do (empty where not known).
     """
 
     f_hz: np.ndarray
@@ -97,6 +99,7 @@ class FrequencyResponse:
     record_samples: int = 0  # samples per averaged record (bin spacing fs/record_samples)
     intersample: str = "zoh"  # "zoh": force held by a DAC (teleid logs); "bl": both sampled, band-limited
     records: RecordSpectra | None = field(default=None, repr=False, compare=False)
+    start_reason: str = field(default="", compare=False)  # why the kept bins start where they do
 
     @property
     def df_hz(self) -> float:

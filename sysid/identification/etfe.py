@@ -147,6 +147,7 @@ class _Spectra:
     U: np.ndarray  # (records, bins)
     X: np.ndarray
     power: np.ndarray
+    start_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -363,6 +364,7 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
                        axis=0) / n_rec
         del distinct, ufut
         keep = _with_input_energy(power, plan.min_input_fraction)
+        energetic = keep.copy()
         window = _leakage_window(keep, n, blocks.leakage)
 
         def output_spectrum(i):
@@ -384,7 +386,19 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
     if f_hz.size < 3:
         raise InputError(f"only {f_hz.size} frequency bins carry input energy; at least 3 are needed")
     return _Spectra(f_hz=f_hz, U=_taken(Ub, keep), X=_taken(Xw_rows, keep[window.lo:window.hi]),
-                    power=power[keep])
+                    power=power[keep], start_reason=_start_reason(energetic, keep, f_hz[0], plan))
+
+
+def _start_reason(energetic: np.ndarray, keep: np.ndarray, f0_hz: float, plan: _Plan) -> str:
+    """Why the kept bins start where they do, in words for the summary."""
+    first = int(np.flatnonzero(keep)[0])
+    if first > int(np.flatnonzero(energetic)[0]):
+        return (f"below {f0_hz:.3g} Hz the record's transient cannot be told from the response (the force is "
+                "smooth in frequency there, as a sweep's end or a record ending mid-motion); whole periods of a "
+                "periodic excitation, or a tail of zero force (teleid excite --tail), keep those bins")
+    if first > 0:
+        return f"below {f0_hz:.3g} Hz the force carries less than {plan.min_input_fraction:g} of its peak power"
+    return "at the lowest bin above DC (one cycle per record)"
 
 
 def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
@@ -490,6 +504,7 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         record_samples=blocks.record_samples,
         intersample=plan.intersample,
         records=records,
+        start_reason=spectra.start_reason,
     )
 
 

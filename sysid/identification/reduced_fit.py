@@ -246,31 +246,44 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
     assert isinstance(model, ReducedModel)
     cov = covariance(fit)
     Gm = fit.response()
-    heldout = held_out(fit, band_hz=_mode_band(data.f_hz, model.resonance_hz), smooth=fr.smooth_bins)
+    mode_band = _mode_band(data.f_hz, model.resonance_hz)
+    heldout = held_out(fit, band_hz=mode_band, smooth=fr.smooth_bins)
     check = sign_check(data.smoothed, data.sigma / np.sqrt(max(fr.smooth_bins, 1)), smoothed_like(fr, data.f_hz, Gm))
+    at_mode = _violations_in(check, data.f_hz, mode_band)
     fitted = fitted_chain(fit, found, cov, delay)
     coherence = median_coherence(data.coherence)
     numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
-               "n_bins": fit.n_bins, "structure": fit.structure.label(), "sign_violations": check["sign_violations"]}
+               "n_bins": fit.n_bins, "structure": fit.structure.label(), "sign_violations": check["sign_violations"],
+               "sign_violations_at_mode": at_mode}
     quality = cancellation_verdict(attenuation=heldout.attenuation_median, min_attenuation=min_attenuation,
-                                   method=heldout.method, sign_violations=check["sign_violations"],
+                                   method=heldout.method, sign_violations=at_mode,
                                    coherence=coherence, alternative=fitted.alternative, numbers=numbers)
-    notes: list[str] = []
-    if check["sign_violations"]:
-        bad = data.f_hz[check["violating"]]
-        notes.append(f"Eq. 6's sign rule fails against the ETFE on {check['sign_violations']} bin(s) "
-                     f"({bad[0]:.4g}-{bad[-1]:.4g} Hz): the model over-estimates the response there beyond "
-                     "its uncertainty, and the cancelled loop changes sign")
+    notes = _sign_notes(check, data.f_hz)
     sd = _reduced_sd(fit, cov)
     return ReducedFit(
         model=model, uncertainties=sd["parameters"], band_hz=bins.band_hz,
         nrmse=relative_rms(Gm, data.response, np.abs(data.smoothed), bins.log_weight if bins.f_hz.size == data.f_hz.size
                            else _log_weights(data.f_hz)),
         max_overestimate=float(np.max(np.abs(1.0 - Gm / data.smoothed))), fitted=fitted,
-        max_re_ratio=check["max_re_ratio"], sign_margin=0.0, notes=tuple(notes),
+        max_re_ratio=check["max_re_ratio"], sign_margin=0.0, notes=notes,
         filter_method=fit.structure.filter_method(fit.context), resonance_uncertainty_hz=sd["resonance_hz"],
         damping_ratio_uncertainty=sd["damping_ratio"], quality=quality, heldout=heldout, band_reason=choice.reason,
     )
+
+
+def _violations_in(check: dict, f_hz: np.ndarray, band_hz) -> int:
+    """The sign rule's violations inside ``band_hz`` (the verdict's band around the mode)."""
+    return int(np.sum(check["violating"] & (f_hz >= band_hz[0]) & (f_hz <= band_hz[1])))
+
+
+def _sign_notes(check: dict, f_hz: np.ndarray) -> tuple[str, ...]:
+    """The sign rule's violations anywhere in the fit band, as a note (the verdict weighs those at the mode)."""
+    if not check["sign_violations"]:
+        return ()
+    bad = f_hz[check["violating"]]
+    return (f"Eq. 6's sign rule fails against the ETFE on {check['sign_violations']} bin(s) "
+            f"({bad[0]:.4g}-{bad[-1]:.4g} Hz): the model over-estimates the response there beyond "
+            "its uncertainty, and the cancelled loop changes sign",)
 
 
 def _plan(data: ChainData, context: Context, delay: bool | None) -> SearchPlan:
@@ -474,12 +487,14 @@ def _cancellation_quality(bins: FitBins, fr: FrequencyResponse, heldout: HeldOut
     raw_sigma = np.maximum(np.interp(bins.f_hz, fr.f_hz, fr.uncertainty), 1e-9 * np.abs(bins.smoothed))
     coherence = median_coherence(np.interp(bins.f_hz, fr.f_hz, fr.coherence))
     check = sign_check(bins.smoothed, raw_sigma / np.sqrt(max(fr.smooth_bins, 1)), smoothed_like(fr, bins.f_hz, Gm))
-    numbers = {"sign_violations": check["sign_violations"], "max_re_ratio_etfe": check["max_re_ratio"],
+    at_mode = _violations_in(check, bins.f_hz, heldout.band_hz or bins.band_hz)
+    numbers = {"sign_violations": check["sign_violations"], "sign_violations_at_mode": at_mode,
+               "max_re_ratio_etfe": check["max_re_ratio"],
                "coherence_median": coherence,
                "chi_rms": float(np.sqrt(np.mean(np.abs((Gm - bins.response) / raw_sigma) ** 2))),
                "n_bins": int(bins.f_hz.size), "rule": "cancellation (two-mass device)"}
     return cancellation_verdict(attenuation=heldout.attenuation_median, min_attenuation=min_attenuation,
-                                method=heldout.method, sign_violations=check["sign_violations"], coherence=coherence,
+                                method=heldout.method, sign_violations=at_mode, coherence=coherence,
                                 alternative=None, numbers=numbers)
 
 

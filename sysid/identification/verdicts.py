@@ -120,11 +120,12 @@ def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATT
     """The verdict of a cancellation model, as the filter that runs (module docstring).
 
     ``attenuation`` is the median over the held-out records of its attenuation around the mode
-    (``method`` says whether they were held out); ``alternative`` is (label, its held-out chi2, the
-    model's) of an excluded structure that predicts better, or None. "good" when the attenuation
-    reaches ``min_attenuation``, the sign rule holds (:func:`sign_check`), no alternative predicts
-    better and the median coherence is at least MIN_COHERENCE; "poor" otherwise, with the first
-    failing condition as the reason.
+    (``method`` says whether they were held out); ``sign_violations`` the bins around the mode where
+    Eq. 6's sign rule fails (:func:`sign_check`; elsewhere in the fit band they are a note);
+    ``alternative`` is (label, its held-out chi2, the model's) of an excluded structure that predicts
+    better, or None. "good" when the attenuation reaches ``min_attenuation``, the sign rule holds
+    around the mode, no alternative predicts better and the median coherence is at least
+    MIN_COHERENCE; "poor" otherwise, with the first failing condition as the reason.
     """
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
@@ -134,8 +135,8 @@ def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATT
         return Quality("poor", f"the filter attenuates the motion of {held} around the mode by only "
                                f"{attenuation:.2f} (at least {min_attenuation:g} needed)", numbers)
     if sign_violations:
-        return Quality("poor", f"Eq. 6's sign rule fails against the ETFE on {sign_violations} bin(s) "
-                               f"(Re(Ghat/G) above 1 + {SIGN_TOLERANCE:g} at 2 sigma)", numbers)
+        return Quality("poor", f"Eq. 6's sign rule fails against the ETFE around the mode on {sign_violations} "
+                               f"bin(s) (Re(Ghat/G) above 1 + {SIGN_TOLERANCE:g} at 2 sigma)", numbers)
     words = _alternative_words(alternative)
     if words is not None:
         return Quality("poor", words, numbers)

@@ -7,20 +7,23 @@ Schema ``teleid-filter``, version 1::
      "b": [b0, b1, b2], "a": [1.0, a1, a2],      # powers of z^-1, lfilter's convention
      "sos": [[b0, b1, b2, 1.0, a1, a2]],          # scipy.signal.sosfilt's convention
      "input": "force [N]", "output": "position [m]",
-     "reduced": {"mass": ..., "damping": ..., "stiffness": ...},
-     "delay_s": 0.0, "delay_samples": 0.0, "drive_pole_hz": null,
-     "chain": {"delay_s": ..., "drive_pole_hz": ..., "sensor_highpass": ..., "sensor_lowpass": ...,
+     "reduced": {"mass": ..., "damping": ..., "stiffness": ..., "antiresonance": null},
+     "delay_s": 0.0, "delay_samples": 0.0, "drive_pole_hz": null, "drive_rolloff": null,
+     "chain": {"delay_s": ..., "drive_pole_hz": ..., "drive_rolloff": ..., "sensor_latency_s": ...,
+               "polarity": 1, "sensor_gain": ..., "sensor_highpass": ..., "sensor_lowpass": ...,
                "delay_in_filter": true},
      "provenance": {...}}
 
 ``method`` is ``"tustin"`` (a bare reduced model, paper Sec. 6) or ``"zoh"`` (the exact
-zero-order-hold discretisation of a reduced model with a delay or a drive pole). ``delay_s`` and
-``drive_pole_hz`` are what the filter carries: the delay is inside ``b`` (``delay_samples`` =
-delay_s x sample_rate_hz: its whole samples are leading zeros of ``b`` beyond the one every
-prediction has, its fraction is in the other coefficients), so (b, a) keep lfilter's convention.
-``chain`` is the reduced model's measurement chain as fitted (the sensor's high-pass and low-pass
-are recorded there only: the filter never carries them), and whether its delay was put in
-the filter (``teleid export --without-delay`` leaves it out).
+zero-order-hold discretisation of a reduced model with a delay, a drive pole or a roll-off).
+``delay_s``, ``drive_pole_hz`` and ``drive_rolloff`` (null or ``{"hz", "damping_ratio"}``) are what
+the filter carries: the delay is inside ``b`` (``delay_samples`` = delay_s x sample_rate_hz: its
+whole samples are leading zeros of ``b`` beyond the one every prediction has, its fraction is in
+the other coefficients), so (b, a) keep lfilter's convention. ``reduced.antiresonance`` (null, or
+``{"hz", "damping_ratio", "leak_hz"}``) is the model's antiresonance factor, inside (b, a) too.
+``chain`` is the reduced model's measurement chain as fitted (the sensor's latency, gain,
+polarity, high-pass and low-pass are recorded there only: the filter never carries them), and
+whether its delay was put in the filter (``teleid export --without-delay`` leaves it out).
 
 The filter maps the applied motor force F[k] (N) to the predicted induced motor position
 x_hat[k] (m), x_hat = lfilter(b, a, F) (see :mod:`sysid.teleoperation.internal_loop` for the timing
@@ -36,7 +39,7 @@ import numpy as np
 from sysid.checks import check_choice, check_number, check_prewarp, check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import read_json, write_json_atomic
-from sysid.models import REDUCED_PARAMETER_NAMES, MeasurementChain, ReducedModel
+from sysid.models import REDUCED_PARAMETER_NAMES, Antiresonance, MeasurementChain, ReducedModel
 from sysid.sampled import DiscreteFilter, check_stable
 
 __all__ = [
@@ -89,13 +92,19 @@ def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, positio
         "sos": [[float(v) for v in row] for row in filter_sos(filt.b, filt.a)],
         "input": f"force [{force_unit}]",
         "output": f"position [{position_unit}]",
-        "reduced": None if filt.reduced is None else filt.reduced.parameters(),
+        "reduced": None if filt.reduced is None else {**filt.reduced.parameters(),
+                                                      "antiresonance": filt.reduced.zeros},
         "delay_s": float(carried.delay_s),
         "delay_samples": float(carried.delay_s * filt.sample_rate_hz),
         "drive_pole_hz": carried.drive_pole_hz,
+        "drive_rolloff": _rolloff(carried),
         "chain": {
             "delay_s": float(fitted.delay_s),
             "drive_pole_hz": fitted.drive_pole_hz,
+            "drive_rolloff": _rolloff(fitted),
+            "sensor_latency_s": float(fitted.sensor_latency_s),
+            "polarity": int(fitted.polarity),
+            "sensor_gain": float(fitted.sensor_gain),
             "sensor_highpass": None if fitted.highpass_hz is None else {"hz": fitted.highpass_hz,
                                                                         "order": fitted.highpass_order},
             "sensor_lowpass": None if fitted.lowpass_hz is None else {"hz": fitted.lowpass_hz,
@@ -104,6 +113,12 @@ def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, positio
         },
         "provenance": dict(provenance or {}),
     }
+
+
+def _rolloff(chain: MeasurementChain) -> dict | None:
+    if chain.drive_rolloff_hz is None:
+        return None
+    return {"hz": float(chain.drive_rolloff_hz), "damping_ratio": float(chain.drive_rolloff_damping or 0.0)}
 
 
 def filter_sos(b, a) -> np.ndarray:
@@ -222,7 +237,14 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
             if key not in r:
                 raise InputError(f"{source}: missing key 'reduced.{key}'")
             vals[key] = _number(r[key], f"reduced.{key}", source)
-        reduced = ReducedModel(vals["mass"], vals["damping"], vals["stiffness"])
+        zeros = None
+        if r.get("antiresonance") is not None:
+            z = r["antiresonance"]
+            if not isinstance(z, dict) or any(k not in z for k in ("hz", "damping_ratio", "leak_hz")):
+                raise InputError(f"{source}: reduced.antiresonance must be null or {{hz, damping_ratio, leak_hz}}")
+            zeros = Antiresonance(*(_positive(z[k], f"reduced.antiresonance.{k}", source)
+                                    for k in ("hz", "damping_ratio", "leak_hz")))
+        reduced = ReducedModel(vals["mass"], vals["damping"], vals["stiffness"], zeros)
     chain = _carried_chain(d, fs, source)
     if d["method"] == "zoh" and prewarp is not None:
         raise InputError(f"{source}: prewarp_hz = {prewarp!r} with method 'zoh'; a prewarp belongs to a Tustin filter")
@@ -238,9 +260,23 @@ def _carried_chain(d: dict, fs_hz: float, source: str) -> MeasurementChain | Non
     pole = None if d.get("drive_pole_hz") is None else _number(d["drive_pole_hz"], "drive_pole_hz", source)
     if pole is not None and pole <= 0:
         raise InputError(f"{source}: drive_pole_hz = {pole!r} must be positive")
-    if delay_s == 0.0 and pole is None:
+    rolloff = d.get("drive_rolloff")
+    hz = damping = None
+    if rolloff is not None:
+        if not isinstance(rolloff, dict) or any(k not in rolloff for k in ("hz", "damping_ratio")):
+            raise InputError(f"{source}: drive_rolloff must be null or {{hz, damping_ratio}}")
+        hz = _positive(rolloff["hz"], "drive_rolloff.hz", source)
+        damping = _positive(rolloff["damping_ratio"], "drive_rolloff.damping_ratio", source)
+    if delay_s == 0.0 and pole is None and hz is None:
         return None
-    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole)
+    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole, drive_rolloff_hz=hz, drive_rolloff_damping=damping)
+
+
+def _positive(v, where: str, source: str) -> float:
+    value = _number(v, where, source)
+    if value <= 0:
+        raise InputError(f"{source}: {where} = {value!r} must be positive")
+    return value
 
 
 def _number(v, where: str, source: str) -> float:

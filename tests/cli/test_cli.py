@@ -169,8 +169,9 @@ def test_export_and_testbed_share_one_accept_poor_gate(tmp_path):
                 "testbed": ("full", "a testbed from it may simulate another device")}
     for verdict in ("poor", "good"):
         model = tmp_path / f"{verdict}.json"
-        model.write_text(json.dumps(model_dict(truth, reduced_from_truth(truth), sample_rate_hz=5000.0,
-                                               full_verdict=verdict, reduced_verdict=verdict)))
+        d = model_dict(truth, reduced_from_truth(truth), sample_rate_hz=5000.0, reduced_verdict=verdict)
+        d["full"]["quality"] = {"verdict": verdict, "reason": "made by hand"}
+        model.write_text(json.dumps(d))
         for command, (section, risk) in commands.items():
             out = tmp_path / f"{command}-{verdict}.json"
             res = runner.invoke(cli, [command, str(model), "-o", str(out)])

@@ -127,7 +127,7 @@ def test_filter_json_round_trips(tmp_path):
     assert d == written
     assert d["schema"] == "teleid-filter" and d["schema_version"] == 1 and d["method"] == "tustin"
     assert d["prewarp_hz"] == 72.0 and d["sample_rate_hz"] == FS and d["a"][0] == 1.0
-    assert d["reduced"] == red.parameters()
+    assert d["reduced"] == {**red.parameters(), "antiresonance": None}
     filt = load_filter(tmp_path / "f.json")
     # JSON floats are written with repr: the coefficients come back bit for bit.
     np.testing.assert_array_equal(filt.b, tf.b)
@@ -379,7 +379,8 @@ def test_without_delay_leaves_the_fitted_delay_out_and_says_so(tmp_path):
     filt = load_filter(tmp_path / "f.json")
     f = np.geomspace(1.0, 1000.0, 200)
     np.testing.assert_allclose(filt.response(f), tf_zoh_response(*truth_reduced().tf(), f, 5000.0), rtol=1e-9)
-    assert d["chain"] == {"delay_s": 1.2e-3, "drive_pole_hz": None, "sensor_highpass": None, "sensor_lowpass": None,
+    assert d["chain"] == {"delay_s": 1.2e-3, "drive_pole_hz": None, "drive_rolloff": None, "sensor_latency_s": 0.0,
+                          "polarity": 1, "sensor_gain": 1.0, "sensor_highpass": None, "sensor_lowpass": None,
                           "delay_in_filter": False}
     assert "left out (--without-delay)" in res.output
     res = run("export", model, "-o", tmp_path / "g.json")

@@ -1,0 +1,91 @@
+"""The identification on rigs like a commercial haptic master's accelerometer log, judged as the filter
+that runs, on records it was not fitted to.
+
+:func:`sysid.simulated_rig.random_accelerometer_rig` draws them: a single mode or a two-mass master
+held by a hand, a drive pole near the mode, an accelerometer AC-coupled at 10-30 Hz and rolled off
+at 1.5-3 times the mode, 1-4 ms of latency, either polarity, random binary drive. Each rig is fitted
+as ``teleid fit`` fits it (no option), then its exported filter and the true device's reduced
+filter (the exact mode, or the two-mass device's structural mode as a reduced model, behind the true
+drive chain and seen through the true sensor) are both judged by ``teleid verify`` on three new
+trials, over 0.8-1.25 times the true mode.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from sysid.cancellation.filter_design import reduced_from_truth
+from sysid.cancellation.verify import VerifyOptions, verify
+from sysid.identification.etfe import etfe, thin_response
+from sysid.identification.identify import FitOptions, identify
+from sysid.io.model_file import model_dict, model_document, model_from_dict
+from sysid.io.recording import Recording, Trial
+from sysid.models import MeasurementChain, ReducedModel
+from sysid.simulated_rig import random_accelerometer_rig, simulate_rig
+from sysid.waveforms import random_binary_wave
+
+pytestmark = pytest.mark.slow  # 20 rigs, each fitted and verified
+
+SEEDS = range(20)
+
+
+def _held_out(case, seed: int) -> Recording:
+    n = case.command_n.shape[1]
+    F = np.stack([random_binary_wave(n, 1, np.random.default_rng(900_000 + 13 * seed + i)) for i in range(3)])
+    Y = simulate_rig(case.rig, F, case.fs_hz, rng=np.random.default_rng(800_000 + seed))
+    return Recording(tuple(Trial(f"h{i}", F[i], Y[i]) for i in range(3)), case.fs_hz, output_kind="acceleration")
+
+
+def _truth(case):
+    """The true device's reduced filter behind its drive, seen through its sensor, as a model file."""
+    rig = case.rig
+    red = rig.plant if isinstance(rig.plant, ReducedModel) else reduced_from_truth(rig.plant)
+    chain = MeasurementChain(delay_s=rig.latency_s, drive_pole_hz=rig.drive_pole_hz,
+                             polarity=1 if rig.sensor_gain > 0 else -1, sensor_gain=abs(rig.sensor_gain),
+                             highpass_hz=rig.highpass_hz, highpass_order=rig.highpass_order,
+                             lowpass_hz=rig.lowpass_hz, lowpass_order=rig.lowpass_order)
+    return model_from_dict(model_dict(None, red, sample_rate_hz=case.fs_hz, reduced_chain=chain))
+
+
+def _fitted(seed: int, delay):
+    case = random_accelerometer_rig(seed)
+    fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind="acceleration", estimator="auto"))
+    result = identify(fr, FitOptions(delay=delay))
+    model = model_from_dict(json.loads(json.dumps(model_document(result, provenance={}))))
+    return case, result.reduced, model
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    return [_fitted(seed, None) for seed in SEEDS]
+
+
+def test_the_exported_filter_predicts_held_out_trials_as_the_true_devices_does(fitted):
+    # Targets: on every rig the exported filter attenuates the held-out trials' motion around the mode
+    # at least 80 % as much as the true device's reduced filter does, no fitted sensor corner lies
+    # inside the fit band, and the verdict is good.
+    failures = []
+    for case, red, model in fitted:
+        held = _held_out(case, case.seed)
+        f0 = case.truth.resonance_hz
+        band = VerifyOptions(band_hz=(0.8 * f0, 1.25 * f0))
+        ours, true = verify(model, held, band).data_median, verify(_truth(case), held, band).data_median
+        lo, hi = red.band_hz
+        chain = red.chain
+        inside = (chain.highpass_hz is not None and chain.highpass_hz > lo) or (
+            chain.lowpass_hz is not None and chain.lowpass_hz < hi)
+        print(case.seed, type(case.rig.plant).__name__, f"{f0:.1f} Hz", red.structure, red.verdict,
+              f"{ours:.3g} / {true:.3g} = {ours / true:.2f}")
+        if ours < 0.8 * true or inside or red.verdict != "good":
+            failures.append((case.seed, red.structure, red.verdict, ours, true, inside))
+    assert not failures, failures
+
+
+def test_the_same_logs_fitted_without_their_delay_are_never_good():
+    failures = []
+    for seed in SEEDS:
+        _, red, _ = _fitted(seed, False)
+        if red.verdict == "good":
+            failures.append((seed, red.structure, red.quality.reason))
+    assert not failures, failures
