@@ -556,7 +556,7 @@ def max_delay_s(fs_hz: float) -> float:
 
 
 def fit_structure(data: ChainData, structure: Structure, context: Context, starts, *, robust_first: bool = False,
-                  max_nfev: int = 200, max_starts: int = 3, polish: bool = True) -> ChainFit:
+                  max_nfev: int = 200, max_starts: int = 3, polish: bool = True, tol: float = 1e-10) -> ChainFit:
     """Weighted complex least squares of ``structure`` from the best of ``starts``.
 
     Parameters
@@ -579,6 +579,9 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
         With ``robust_first``, polish with pure sigma (False: keep the robust solution, as the
         structure search does: its comparisons are by held-out prediction, and the chosen structure
         is refitted with both stages).
+    tol : float
+        ``least_squares``'s xtol and ftol (the search's comparisons need far less than the final
+        fit's 1e-10).
 
     Returns
     -------
@@ -604,14 +607,14 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
             starts = [starts[i] for i in order[:max_starts]]
         best = None
         for k, theta0 in enumerate(starts):
-            sol = _solve(first, theta0, (lb, ub), max_nfev if k == 0 else max(max_nfev // 3, 40))
+            sol = _solve(first, theta0, (lb, ub), max_nfev if k == 0 else max(max_nfev // 3, 40), tol)
             if sol is not None and (best is None or sol.cost < best.cost):
                 best = sol
         if best is None:
             raise FitError(f"the {structure.label()} fit did not converge from any starting point")
         weights = "robust" if robust_first else "sigma"
         if robust_first and polish:
-            polished = _solve(_Residual(structure, data, context, pure), best.x, (lb, ub), max_nfev)
+            polished = _solve(_Residual(structure, data, context, pure), best.x, (lb, ub), max_nfev, tol)
             dof = max(data.f_hz.size - 0.5 * structure.n_params, 1.0)
             if polished is not None and 2 * polished.cost / dof <= ROBUST_FALLBACK_CHI**2:
                 best, weights = polished, "sigma"
@@ -652,12 +655,13 @@ class _Residual:
         return self.structure.index().get("delay", -1)
 
 
-def _solve(residual: _Residual, theta0: np.ndarray, bounds_: tuple[np.ndarray, np.ndarray], max_nfev: int):
+def _solve(residual: _Residual, theta0: np.ndarray, bounds_: tuple[np.ndarray, np.ndarray], max_nfev: int,
+           tol: float = 1e-10):
     from scipy.optimize import least_squares
 
     try:
-        sol = least_squares(residual, theta0, jac=residual.jacobian, bounds=bounds_, x_scale="jac", xtol=1e-10,
-                            ftol=1e-10, max_nfev=max_nfev)
+        sol = least_squares(residual, theta0, jac=residual.jacobian, bounds=bounds_, x_scale="jac", xtol=tol,
+                            ftol=tol, max_nfev=max_nfev)
     except (ValueError, np.linalg.LinAlgError):
         return None
     return sol if np.isfinite(sol.cost) else None

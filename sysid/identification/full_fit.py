@@ -45,7 +45,7 @@ from sysid.identification.delay_start import reduced_starts
 from sysid.identification.fitted import FittedChain, fitted_chain
 from sysid.identification.heldout import HeldOut, held_out
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
-from sysid.identification.structure_search import FULL_RUNGS, SearchPlan, search
+from sysid.identification.structure_search import FULL_RUNGS, Scored, SearchPlan, search
 from sysid.identification.uncertainty import covariance, propagated_sd
 from sysid.identification.verdicts import Quality, median_coherence, model_verdict
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
@@ -185,10 +185,17 @@ def _plan(data: ChainData, context: Context, features: _Features, delay: bool | 
     def starts(structure: Structure, chosen: ChainFit | None) -> list:
         return _feature_starts(features, structure, chain_start, data)
 
+    def hopeless(chosen: Scored, tried: frozenset) -> bool:
+        """With its delay and drive pole tried, still missing the data by more than the two-mass
+        structure may (MAX_SUPPORTED_NRMSE): no sensor filter will make it supported."""
+        return {"delay", "pole"} <= (tried | {"delay"} if fixed_delay else tried) and \
+            chosen.heldout.systematic > MAX_SUPPORTED_NRMSE
+
     first = Structure("full", delay=delay is True and not context.delay_known)
     return SearchPlan(first=first, rungs=rungs, starts=starts,
                       excluded=frozenset({"delay"}) if delay is False else frozenset(),
-                      fit_options={"robust_first": True, "polish": False, "max_starts": 2, "max_nfev": 100})
+                      fit_options={"robust_first": True, "polish": False, "max_starts": 2, "max_nfev": 100},
+                      hopeless=hopeless)
 
 
 def _default_band(fr: FrequencyResponse, usable: np.ndarray) -> tuple[float, float]:

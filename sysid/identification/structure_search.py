@@ -47,6 +47,9 @@ MIN_IMPROVEMENT = 0.05
 RUNG_MAX_NFEV = 60  # a rung started from the chosen fit converges in fewer when its factor helps
 
 
+SEARCH_TOL = 1e-6  # the search's fits: its held-out comparisons need far less than the final fit's precision
+
+
 @dataclass(frozen=True, eq=True)
 class Rung:
     """One factor the ladder tries, with its variants (the orders of a sensor filter), best kept."""
@@ -80,6 +83,9 @@ class SearchPlan:
         The rung's own starts besides the chosen fit extended.
     fit_options : dict
         Keyword arguments of :func:`sysid.identification.chain_fit.fit_structure`.
+    hopeless : callable (chosen, factors tried) -> bool, optional
+        When true the search stops where it is (the model cannot be supported whatever else it
+        carries, and its verdict will say so).
     """
 
     first: Structure
@@ -87,6 +93,7 @@ class SearchPlan:
     starts: Callable[[Structure, ChainFit | None], list]
     excluded: frozenset = frozenset()
     fit_options: dict = field(default_factory=dict)
+    hopeless: Callable[[Scored, frozenset], bool] | None = None
 
 
 @dataclass(frozen=True)
@@ -156,6 +163,8 @@ def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
                 chosen = best
             else:
                 left_out.append(rung)
+            if plan.hopeless is not None and plan.hopeless(chosen, frozenset(r.factor for r in tried_on)):
+                return Search(chosen=chosen, tried=tuple(tried))
         if all(tried_on.get(r) == chosen.structure for r in left_out):
             break
         remaining = left_out  # one factor can hide another: the rungs left out are tried once more
@@ -203,7 +212,7 @@ def _pruned(data: ChainData, context: Context, plan: SearchPlan, chosen: Scored,
             smaller = chosen.structure.minus(name)
             try:  # from a start next to its minimum when the factor was redundant: it converges fast
                 fit = fit_structure(data, smaller, context, [shrunk(chosen.fit, smaller)],
-                                    **{**plan.fit_options, "max_nfev": RUNG_MAX_NFEV // 2})
+                                    **{**plan.fit_options, "max_nfev": RUNG_MAX_NFEV // 2, "tol": SEARCH_TOL})
             except FitError:
                 continue
             candidate = Scored(fit, held_out(fit), not (set(smaller.factors()) & plan.excluded))
@@ -260,7 +269,7 @@ def _fit_scored(data: ChainData, context: Context, plan: SearchPlan, structure: 
                 eligible: bool, max_nfev: int | None = None) -> Scored | None:
     if not starts:
         return None
-    options = plan.fit_options if max_nfev is None else {**plan.fit_options, "max_nfev": max_nfev}
+    options = {**plan.fit_options, "tol": SEARCH_TOL, **({} if max_nfev is None else {"max_nfev": max_nfev})}
     try:
         fit = fit_structure(data, structure, context, starts, **options)
     except FitError:
