@@ -24,6 +24,10 @@ Figures
 * ``teleid fit`` on a rig-size log: 3 trials x 4 s at 40 kHz of a linear chirp 0.5-1000 Hz
   recorded on ``data/testbed-realistic.json`` (velocity sensor, 1.2 ms latency, 400 Hz drive pole):
   fastest of ``RIG_RUNS``, target <= 2 s.
+* ``teleid fit`` on an accelerometer rig's log: 5 trials x 5 s at 5 kHz of random binary drive
+  recorded on ``benchmarks/accelerometer-rig.json`` (a 250 Hz two-mass master held by a hand, an
+  800 Hz drive pole, 2.5 ms of latency, an accelerometer wired with reversed polarity, AC-coupled
+  at 20 Hz and rolled off at 300 Hz): fastest of ``RIG_RUNS``, target <= 3 s.
 * ``teleid run-controller --sweep 1:40:1`` over the five compensators: <= 15 s.
 * One 3 s contact simulation through :mod:`sysid.teleoperation.simulate`: >= 50x faster than real time.
 * The Python controller's ``step``: median <= 20 us per call; the C header from ``teleid export
@@ -65,6 +69,8 @@ STEP_TARGET_US = 20.0
 C_STEPS = 1_000_000
 LONG_DURATION_S = 1800.0
 RIG_TARGET_S = 2.0
+ACCEL_TARGET_S = 3.0
+ACCEL_TESTBED = Path(__file__).resolve().parent / "accelerometer-rig.json"
 RIG_RUNS = 3
 TIMEOUT_S = 300.0
 
@@ -426,6 +432,43 @@ def fig_rig(out: Path, *, fit_ok: bool) -> list[Figure]:
                    f"{(red.get('quality') or {}).get('verdict')}")]
 
 
+def accel_log(out: Path) -> Path:
+    """The accelerometer rig's log: ``teleid excite`` (random binary, a new sign every sample, 5 s at
+    5 kHz) played on ``benchmarks/accelerometer-rig.json`` by ``teleid record`` (5 trials), cached."""
+    log = out / "accelerometer-5khz.h5"
+    if log.exists():
+        return log
+    exc = out / "accelerometer-5khz-excitation.h5"
+    for cmd in ([*teleid_cmd(), "excite", "-o", exc, "--rate", "5000", "--duration", "5", "--shape", "binary",
+                 "--f-start", "1", "--f-stop", "2000", "--hold", "1", "--force"],
+                [*teleid_cmd(), "record", "-e", exc, "-o", log, "--testbed", ACCEL_TESTBED, "--trials", "5",
+                 "--seed", "1", "--force"]):
+        r = run_timed(cmd)
+        if not r.ok:
+            raise RuntimeError(f"making the accelerometer log: {r.failure()}")
+    return log
+
+
+def fig_accel(out: Path, *, fit_ok: bool) -> list[Figure]:
+    """``teleid fit`` on the accelerometer rig's log, whole process."""
+    label, target = "teleid fit, accelerometer rig: 5 x 5 s at 5 kHz, polarity -1, 2.5 ms", f"<= {ACCEL_TARGET_S:g} s"
+    if not fit_ok:
+        return [Figure(label, NA, target)]
+    log = accel_log(out)
+    model = out / "accelerometer-5khz-model.json"
+    runs = [run_timed(fit_command([log], model)) for _ in range(RIG_RUNS)]
+    bad = [r for r in runs if not r.ok]
+    if bad:
+        return [Figure(label, "failed", target, False, bad[0].failure())]
+    r = min(runs, key=lambda r: r.wall_s)
+    red = json.loads(model.read_text()).get("reduced") or {}
+    return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= ACCEL_TARGET_S,
+                   f"{spread(runs)}; polarity {red.get('polarity')} (-1), delay "
+                   f"{1e3 * (red.get('delay_s') or float('nan')):.2f} ms (2.5), resonance "
+                   f"{red.get('resonance_hz') or float('nan'):.1f} Hz (250), verdict "
+                   f"{(red.get('quality') or {}).get('verdict')}")]
+
+
 def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None, str]:
     """FILTER.json and C header from ``teleid export`` of ``model`` (teleid fit's output), or, when
     the fit is not available, of a hand-made MODEL.json holding the baseline's reduced model."""
@@ -647,6 +690,7 @@ def main(argv=None) -> int:
     fit_rows, model = section("fit vs baseline", fig_fit_vs_baseline, out, csvs, fit_ok=fit_ok)
     rows += fit_rows
     rows += section("rig-size log", fig_rig, out, fit_ok=fit_ok)
+    rows += section("accelerometer rig", fig_accel, out, fit_ok=fit_ok)
     if not args.skip_long:
         rows += section("30-minute recording", fig_long, out, fit_ok=fit_ok)
     filt, header, note = section("export", filter_file, out, model)

@@ -16,6 +16,7 @@ drift apart:
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -275,22 +276,67 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
     phi = np.where(steps - d < 1e-9, 0.0, steps - d)
     lam = np.exp(poles * T)
     c = (r / poles) * np.exp(poles * T * (1.0 - phi)[:, None])
-    wT = 2 * np.pi * f * T
-    zi = np.exp(-1j * wT)
-    terms = lam[:, :, None] * zi[None, None, :]  # (B, n, N), in place from here: the fits' hot path
-    np.subtract(1.0, terms, out=terms)
-    np.divide(c[:, :, None], terms, out=terms)
-    H = terms.sum(axis=1)
-    H *= (1.0 - zi)[None, :]
+    grid = _unit_circle(f, fs_hz)
+    H = _partial_fractions(c, lam, grid)
+    H *= grid.one_minus_zi[None, :]
     H += (feed + g0)[:, None]
     if d.min() == d.max():
-        H *= np.exp(-1j * wT * (d[0] + 1.0))[None, :]
+        H *= grid.lag(d[0] + 1.0)[None, :]
     else:  # a Jacobian's rows share one or two delays
         whole, rows = np.unique(d, return_inverse=True)
-        H *= np.exp(-1j * wT[None, :] * (whole + 1.0)[:, None])[rows.reshape(-1)]
+        H *= np.stack([grid.lag(k + 1.0) for k in whole])[rows.reshape(-1)]
     if output_order:
-        H /= (1j * wT * fs_hz) ** output_order
+        H *= grid.integrator(output_order)[None, :]
     return H
+
+
+@dataclass
+class _UnitCircle:
+    """The powers of z^-1 = e^{-j w T} on one frequency grid that every model evaluated on it uses."""
+
+    wT: np.ndarray
+    fs_hz: float
+    zi: np.ndarray
+    zi2: np.ndarray
+    one_minus_zi: np.ndarray
+    _lags: dict = field(default_factory=dict)
+    _integrators: dict = field(default_factory=dict)
+
+    def lag(self, steps: float) -> np.ndarray:
+        """z^-steps."""
+        if steps not in self._lags:
+            self._lags[steps] = np.exp(-1j * self.wT * steps)
+        return self._lags[steps]
+
+    def integrator(self, order: int) -> np.ndarray:
+        """(j w)^-order, w in rad/s."""
+        if order not in self._integrators:
+            self._integrators[order] = 1.0 / (1j * self.wT * self.fs_hz) ** order
+        return self._integrators[order]
+
+
+_CIRCLES: dict = {}  # the fits evaluate thousands of models on one grid
+
+
+def _unit_circle(f: np.ndarray, fs_hz: float) -> _UnitCircle:
+    key = (f.tobytes(), float(fs_hz))
+    grid = _CIRCLES.get(key)
+    if grid is None:
+        wT = 2 * np.pi * f / fs_hz
+        zi = np.exp(-1j * wT)
+        grid = _UnitCircle(wT=wT, fs_hz=float(fs_hz), zi=zi, zi2=zi * zi, one_minus_zi=1.0 - zi)
+        if len(_CIRCLES) > 32:
+            _CIRCLES.clear()
+        _CIRCLES[key] = grid
+    return grid
+
+
+def _partial_fractions(c: np.ndarray, lam: np.ndarray, grid: _UnitCircle) -> np.ndarray:
+    """sum_i c_i / (1 - lam_i z^-1) on the grid, (B, N), in place: the fits' hot path."""
+    terms = lam[:, :, None] * grid.zi[None, None, :]
+    np.subtract(1.0, terms, out=terms)
+    np.divide(c[:, :, None], terms, out=terms)
+    return terms.sum(axis=1)
 
 
 def _separate(poles: np.ndarray) -> None:

@@ -24,8 +24,9 @@ runs as, the Tustin filter at the log's rate (paper Sec. 6); every other reduced
 as the exact sampled chain, and its fit compares exactly that.
 
 The fit minimises sum_k |w_k (M_k - G_k)|^2 over the bins it is given (w_k = 1/sigma_k, or the
-robust weights of :meth:`ChainData.weight`) by ``scipy.optimize.least_squares`` over bounded
-parameters, its Jacobian by forward differences evaluated in one batched call.
+robust weights of :meth:`ChainData.weight`) by Levenberg-Marquardt over bounded parameters
+(:func:`sysid.identification.least_squares.levenberg_marquardt`), its Jacobian by forward
+differences evaluated in one batched call.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import numpy as np
 
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
+from sysid.identification.least_squares import Solution, levenberg_marquardt
 from sysid.models import Antiresonance, FullModel, MeasurementChain, ReducedModel
 from sysid.sampled import modified_z_from_poles, tustin_s
 
@@ -212,6 +214,8 @@ class Context:
     intersample : {"zoh", "bl"}
     polarity : {1, -1}
         The chain's sign (found from the data, or declared).
+    polarity_known : bool
+        ``polarity`` is declared: the fits do not question it.
     sensor : MeasurementChain
         The sensor's declared factors: gain, latency, high-pass, low-pass (the device's fields unused).
     delay_s : float
@@ -226,6 +230,7 @@ class Context:
     output_order: int = 0
     intersample: str = "zoh"
     polarity: int = 1
+    polarity_known: bool = False
     sensor: MeasurementChain = field(default_factory=MeasurementChain)
     delay_s: float = 0.0
     delay_known: bool = False
@@ -443,6 +448,7 @@ class ChainFit:
     context: Context = field(repr=False)
     nfev: int = 0
     weights: str = "sigma"
+    converged: bool = True  # False: the solver stopped at its evaluation budget
 
     @property
     def n_bins(self) -> int:
@@ -580,7 +586,7 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
         structure search does: its comparisons are by held-out prediction, and the chosen structure
         is refitted with both stages).
     tol : float
-        ``least_squares``'s xtol and ftol (the search's comparisons need far less than the final
+        the solver's xtol and ftol (the search's comparisons need far less than the final
         fit's 1e-10).
 
     Returns
@@ -621,7 +627,7 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
     theta = best.x
     chi2 = float(np.sum(np.abs((responses(structure, theta, data.f_hz, context)[0] - data.response) / data.sigma) ** 2))
     return ChainFit(structure=structure, theta=theta, chi2=chi2, data=data, context=context, nfev=int(best.nfev),
-                    weights=weights)
+                    weights=weights, converged=bool(best.converged))
 
 
 class _Residual:
@@ -656,12 +662,9 @@ class _Residual:
 
 
 def _solve(residual: _Residual, theta0: np.ndarray, bounds_: tuple[np.ndarray, np.ndarray], max_nfev: int,
-           tol: float = 1e-10):
-    from scipy.optimize import least_squares
-
+           tol: float = 1e-10) -> Solution | None:
     try:
-        sol = least_squares(residual, theta0, jac=residual.jacobian, bounds=bounds_, x_scale="jac", xtol=tol,
-                            ftol=tol, max_nfev=max_nfev)
+        sol = levenberg_marquardt(residual, residual.jacobian, theta0, bounds_, max_nfev=max_nfev, xtol=tol, ftol=tol)
     except (ValueError, np.linalg.LinAlgError):
         return None
     return sol if np.isfinite(sol.cost) else None

@@ -49,7 +49,7 @@ def polarity(data: ChainData, context: Context) -> int:
     for sign in (1, -1):
         signed = replace(context, polarity=sign)
         best = np.inf
-        for structure in (Structure(delay=True), Structure(delay=True, pole=True)):
+        for structure in (Structure(delay=True), Structure(delay=True, pole=True), Structure(delay=True, rolloff=True)):
             try:
                 fit = fit_structure(d, structure, signed, reduced_starts(d, structure, signed, n_keep=2), max_starts=2,
                                     max_nfev=60)
@@ -125,28 +125,38 @@ def _delay_scan(d: ChainData, Y0: np.ndarray, weight: np.ndarray, num: int, den:
     s = 2j * np.pi * f
     out: dict[float, tuple[float, np.ndarray, np.ndarray]] = {}
 
-    def score(tau: float, passes: int) -> None:
-        if tau not in out:
-            Y = Y0 * np.exp(s * tau)
-            b, a = _levy(f, Y, weight, num, den, sk_iterations=passes)
-            M = np.exp(-s * tau) * np.polyval(b[::-1], s) / np.polyval(a[::-1], s)
-            out[tau] = (float(np.sum(np.abs((M - Y0) / sigma * np.abs(Y0 / G)) ** 2)), b, a)
+    def score(taus: np.ndarray, passes: int) -> None:
+        taus = np.array([t for t in dict.fromkeys(float(t) for t in taus) if t not in out])
+        if taus.size == 0:
+            return
+        shift = np.exp(s[None, :] * taus[:, None])
+        b, a = _levy(f, Y0[None, :] * shift, weight, num, den, sk_iterations=passes)
+        M = _polyval_ascending(b, s) / _polyval_ascending(a, s) / shift
+        costs = np.sum(np.abs((M - Y0[None, :]) / sigma * np.abs(Y0 / G)) ** 2, axis=1)
+        for i, tau in enumerate(taus):
+            out[float(tau)] = (float(costs[i]), b[i], a[i])
 
     if not scan:
-        score(context.delay_s, 2)
+        score(np.array([context.delay_s]), 2)
     else:
         step = COARSE_PHASE_RAD / (2 * np.pi * f[-1])
         taus = np.arange(0.0, max_delay_s(context.fs_hz) + step, step)
-        for t in taus:
-            score(float(t), 1)
+        score(taus, 1)
         costs = np.array([out[float(t)][0] for t in taus])
-        for i in _minima(costs)[:3]:
-            for t in np.linspace(max(taus[i] - step, 0.0), taus[i] + step, 11):
-                score(float(t), 2)
+        score(np.concatenate([np.linspace(max(taus[i] - step, 0.0), taus[i] + step, 11)
+                              for i in _minima(costs)[:3]]), 2)
     if len(_SCANS) > 16:
         _SCANS.clear()
     _SCANS[key] = (Y0[0], out)
     return out
+
+
+def _polyval_ascending(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """sum_j c[b, j] s^j for each row b of ``c`` (B, m): (B, N)."""
+    y = np.zeros((c.shape[0], s.size), dtype=complex)
+    for j in range(c.shape[1] - 1, -1, -1):
+        y = y * s[None, :] + c[:, j:j + 1]
+    return y
 
 
 def _known(s: np.ndarray, structure: Structure, context: Context, assumed: dict) -> np.ndarray:
@@ -181,26 +191,46 @@ def _minima(costs: np.ndarray) -> list[int]:
 
 def _levy(f, Y, weight, num_degree: int, den_degree: int, *, sk_iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Real coefficients (ascending powers of s) of N(s) = 1 + b_1 s + ... and D(s) minimising
-    sum |w (N - Y D) / D_prev|^2 (Levy, then Sanathanan-Koerner re-weighting)."""
+    sum |w (N - Y D) / D_prev|^2 (Levy, then Sanathanan-Koerner re-weighting), for each row of
+    ``Y`` (B, N) at once (one row: 1-D ``Y``, 1-D results)."""
+    if np.ndim(Y) == 1:
+        b, a = _levy(f, np.asarray(Y)[None, :], weight, num_degree, den_degree, sk_iterations=sk_iterations)
+        return b[0], a[0]
     s = 2j * np.pi * f
     w0 = 2 * np.pi * np.sqrt(f[0] * f[-1])  # s scaled to order one for conditioning
-    sn = s / w0
-    columns = np.stack([Y * sn**j for j in range(den_degree + 1)] + [-(sn**j) for j in range(1, num_degree + 1)],
-                       axis=1)
-    w = weight.astype(complex)
-    x = np.zeros(columns.shape[1])
+    powers = (s / w0)[:, None] ** np.arange(max(den_degree, num_degree) + 1)[None, :]  # (N, q)
+    columns = np.concatenate([Y[:, :, None] * powers[None, :, : den_degree + 1],
+                              np.broadcast_to(-powers[None, :, 1: num_degree + 1], (Y.shape[0], f.size, num_degree))],
+                             axis=2)  # (B, N, P)
+    w = np.broadcast_to(np.asarray(weight, dtype=float), Y.shape)
+    x = np.zeros(columns.shape[::2])
     for _ in range(sk_iterations + 1):
-        A = columns * w[:, None]
-        A_real = np.vstack([A.real, A.imag])
-        b_real = np.concatenate([w.real, w.imag])
-        norms = np.linalg.norm(A_real, axis=0)
-        norms[norms == 0] = 1.0
-        x = np.linalg.lstsq(A_real / norms, b_real, rcond=None)[0] / norms
-        D = columns[:, : den_degree + 1] @ x[: den_degree + 1] / np.where(Y == 0, 1, Y)
+        x = _weighted_solve(columns, w)
+        D = np.einsum("bnp,bp->bn", columns[:, :, : den_degree + 1], x[:, : den_degree + 1]) / np.where(Y == 0, 1, Y)
         w = weight / np.maximum(np.abs(D), 1e-300)
-    a = x[: den_degree + 1] / w0 ** np.arange(den_degree + 1)
-    b = np.concatenate([[1.0], x[den_degree + 1:] / w0 ** np.arange(1, num_degree + 1)])
+    a = x[:, : den_degree + 1] / w0 ** np.arange(den_degree + 1)
+    b = np.concatenate([np.ones((Y.shape[0], 1)), x[:, den_degree + 1:] / w0 ** np.arange(1, num_degree + 1)], axis=1)
     return b, a
+
+
+def _weighted_solve(columns: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """x minimising |w (columns x - 1)| for each row, real x, complex data (real and imaginary parts
+    stacked): QR of the column-scaled system, least squares where it is rank-deficient."""
+    A = columns * w[:, :, None]
+    A_real = np.concatenate([A.real, A.imag], axis=1)  # (B, 2N, P)
+    rhs = np.concatenate([w, np.zeros_like(w)], axis=1)
+    norms = np.linalg.norm(A_real, axis=1)
+    norms[norms == 0] = 1.0
+    A_real = A_real / norms[:, None, :]
+    Q, R = np.linalg.qr(A_real)
+    diag = np.abs(np.diagonal(R, axis1=1, axis2=2))
+    solid = diag.min(axis=1) > 1e-10 * diag.max(axis=1)
+    x = np.empty(norms.shape)
+    R[~solid] = np.eye(R.shape[1])
+    x[:] = np.linalg.solve(R, np.einsum("bnp,bn->bp", Q, rhs)[..., None])[..., 0]
+    for i in np.flatnonzero(~solid):
+        x[i] = np.linalg.lstsq(A_real[i], rhs[i], rcond=None)[0]
+    return x / norms
 
 
 def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, context: Context,

@@ -12,7 +12,9 @@ models from the same ETFE:
    model's reference; a full fit that cannot be made is recorded as unsupported with its reason,
    never an error of the whole identification (the reduced model does not depend on it);
 4. the reduced model (:func:`sysid.identification.reduced_fit.fit_reduced`): against the full model
-   when its two-mass structure is supported, else the search for a single mode.
+   when its two-mass structure is supported, else the search for a single mode; a search that
+   stops short of the noise runs with the other polarity too, and when that predicts held-out
+   records better its sign is the chain's, the full model fitted again with it.
 """
 
 from __future__ import annotations
@@ -129,6 +131,11 @@ def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Ident
         return Identification(fr, choice, full, None, context, source)
     reduced = fit_reduced(fr, context, band=options.band_hz, full=full, delay=delay,
                           min_attenuation=options.min_attenuation)
+    if reduced.chain.polarity != context.polarity:
+        # the reduced search's structure told the sign apart better than the test before the fits:
+        # the full model is fitted again with it
+        context = replace(context, polarity=reduced.chain.polarity)
+        full = _full_or_unsupported(fr, context, options, delay)
     return Identification(fr, choice, full, reduced, context, source)
 
 
@@ -138,7 +145,7 @@ def _context(fr: FrequencyResponse, options: FitOptions) -> tuple[Context, str]:
     context = Context.of(fr, sensor=sensor, delay_s=0.0 if options.delay_s is None else float(options.delay_s),
                          delay_known=options.delay_s is not None)
     if options.polarity is not None:
-        return replace(context, polarity=options.polarity), "declared"
+        return replace(context, polarity=options.polarity, polarity_known=True), "declared"
     usable = usable_bins(fr)
     band = reduced_band(fr, usable, dominant_mode(fr, usable)).band_hz if options.band_hz is None else options.band_hz
     sel = usable & (fr.f_hz >= band[0]) & (fr.f_hz <= band[1])

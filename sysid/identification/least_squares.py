@@ -1,12 +1,23 @@
-"""Weighted least squares from several starts, and 1-sigma parameter errors from the Jacobian.
+"""Bounded nonlinear least squares, and 1-sigma parameter errors from the Jacobian.
 
-Every fit of the identification goes through these: the full model (:mod:`sysid.identification.full_fit`,
-and its one-mode comparison), the reduced model without a full model, and the uncertainties of the
-constrained reduced fit (:mod:`sysid.identification.reduced_fit`), so the start selection and the
-covariance rule are the same for all of them.
+Every fit of the identification goes through these: the structures of the chain search
+(:mod:`sysid.identification.chain_fit`), and the uncertainties of the constrained reduced fit
+(:mod:`sysid.identification.reduced_fit`), so the solver and the covariance rule are the same for
+all of them.
 
 Notes
 -----
+:func:`levenberg_marquardt` is the Levenberg-Marquardt method in its trust-region form (More, *The
+Levenberg-Marquardt algorithm: implementation and theory*, 1978; MINPACK's lmder): the step is
+the Gauss-Newton one when it fits in the region, else the damped one exactly as long as the region,
+in variables scaled by the Jacobian's column norms, the region resized by the step's gain ratio.
+The bounds are kept by projection: a variable at a bound whose gradient points out of the box is
+held there for the step, and a step is clipped to the box before its gain ratio is taken. The
+stopping rules are ``scipy.optimize.least_squares``'s (ftol, xtol, gtol). The fits evaluate the
+residual and its finite-difference Jacobian in one batched call (every row a parameter vector),
+so a step costs two evaluations, and the solver keeps ``teleid fit`` free of ``scipy.optimize``'s
+import (0.6 s of the 2 s a rig-size fit may take).
+
 The covariance of the parameters theta at the solution is the Gauss-Newton one,
 
     cov(theta) = s^2 (J^T J)^+,   s^2 = |r|^2 / max(m - n, 1),
@@ -19,44 +30,130 @@ Identification*, 2nd ed., Sec. 7.2.5). For theta = log p, the error of p is p sd
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["best_of_starts", "central_jacobian", "standard_errors"]
+__all__ = ["Solution", "central_jacobian", "levenberg_marquardt", "standard_errors"]
 
 
-def best_of_starts(residuals: Callable[[np.ndarray], np.ndarray], starts: Iterable, **options):
-    """``scipy.optimize.least_squares`` from every start; the solution of lowest cost, or None.
+@dataclass(frozen=True)
+class Solution:
+    """A least-squares solution: ``x``, ``cost`` = |r|^2 / 2 there, the evaluations used, and
+    whether a stopping rule (rather than ``max_nfev``) ended it."""
+
+    x: np.ndarray
+    cost: float
+    nfev: int
+    njev: int
+    converged: bool
+
+
+def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: Callable[[np.ndarray], np.ndarray],
+                        x0, bounds: tuple[np.ndarray, np.ndarray], *, max_nfev: int = 200, xtol: float = 1e-10,
+                        ftol: float = 1e-10, gtol: float = 1e-10) -> Solution:
+    """Minimise |residual(x)|^2 / 2 over lb <= x <= ub from ``x0`` (module docstring).
 
     Parameters
     ----------
-    residuals : callable
-        theta -> real residual vector.
-    starts : iterable of array_like
-        Start points, tried in order; at equal cost the earlier wins.
-    **options
-        Passed to ``least_squares`` (``bounds``, ``max_nfev``, ``xtol``, ``ftol``); the variables are
-        scaled by the Jacobian (``x_scale="jac"``) unless given.
+    residual : callable
+        x -> real residual vector (m,).
+    jacobian : callable
+        x -> its Jacobian (m, n).
+    x0 : array_like
+        The start, clipped into the bounds.
+    bounds : (lb, ub)
+        Arrays of n bounds (+-inf for none).
+    max_nfev : int
+        Residual evaluations at most (the Jacobian's are counted apart, as ``njev``).
+    xtol, ftol, gtol : float
+        A step shorter than xtol (xtol + |x|), a cost decrease below ftol of the cost, or a scaled
+        gradient below gtol ends the search.
 
-    Returns
-    -------
-    scipy.optimize.OptimizeResult or None
-        None when every start failed (a ``ValueError`` or ``LinAlgError`` from the solver, e.g. a
-        residual that is not finite at the start).
+    Raises
+    ------
+    ValueError
+        The residual or the Jacobian is not finite at the start.
     """
-    from scipy.optimize import least_squares
+    lb, ub = (np.asarray(b, dtype=float) for b in bounds)
+    x = np.clip(np.asarray(x0, dtype=float), lb, ub)
+    r = np.asarray(residual(x), dtype=float)
+    J = np.asarray(jacobian(x), dtype=float)
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(J))):
+        raise ValueError("the residual is not finite at the start")
+    nfev, njev, cost = 1, 1, 0.5 * float(r @ r)
+    scale = _column_norms(J, np.zeros(x.size))
+    radius = float(np.linalg.norm(x * scale)) or 1.0
+    converged = False
+    while nfev < max_nfev and not converged:
+        g = J.T @ r
+        free = ~(((x <= lb) & (g > 0)) | ((x >= ub) & (g < 0)))
+        if not free.any() or np.max(np.abs(g[free] / scale[free])) <= gtol * max(cost, 1e-300) ** 0.5:
+            converged = True
+            break
+        U, S, Vt = np.linalg.svd(J[:, free] / scale[free], full_matrices=False)
+        projected = U.T @ r
+        while nfev < max_nfev:
+            scaled = _trust_region_step(S, Vt, projected, radius)
+            step = np.zeros(x.size)
+            step[free] = scaled / scale[free]
+            x_new = np.clip(x + step, lb, ub)
+            step = x_new - x
+            model = r + J @ step
+            predicted = cost - 0.5 * float(model @ model)
+            r_new = np.asarray(residual(x_new), dtype=float)
+            nfev += 1
+            cost_new = 0.5 * float(r_new @ r_new) if np.all(np.isfinite(r_new)) else np.inf
+            gain = (cost - cost_new) / predicted if predicted > 0 else -1.0
+            length = float(np.linalg.norm(step * scale))
+            if gain < 0.25:
+                radius = 0.25 * length
+            elif gain > 0.75 and length >= 0.95 * radius:
+                radius *= 2.0
+            small_step = float(np.linalg.norm(step)) <= xtol * (xtol + float(np.linalg.norm(x)))
+            if gain > 0:
+                converged = small_step or cost - cost_new <= ftol * cost
+                x, r, cost = x_new, r_new, cost_new
+                if not converged:
+                    J_new = np.asarray(jacobian(x), dtype=float)
+                    njev += 1
+                    if not np.all(np.isfinite(J_new)):
+                        converged = True
+                        break
+                    J, scale = J_new, _column_norms(J_new, scale)
+                break
+            if small_step or radius == 0.0:
+                converged = True
+                break
+    return Solution(x=x, cost=cost, nfev=nfev, njev=njev, converged=converged)
 
-    options.setdefault("x_scale", "jac")
-    best = None
-    for theta0 in starts:
-        try:
-            sol = least_squares(residuals, np.asarray(theta0, dtype=float), **options)
-        except (ValueError, np.linalg.LinAlgError):
-            continue
-        if best is None or sol.cost < best.cost:
-            best = sol
-    return best
+
+def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, radius: float) -> np.ndarray:
+    """The scaled step h minimising |J_s h + r| within |h| <= radius, from J_s = U S V^T and
+    projected = U^T r: the Gauss-Newton step when it fits (singular values below 1e-12 of the
+    largest ignored), else -V S p / (S^2 + mu) with mu > 0 solving |h(mu)| = radius (More-Hebden
+    Newton iterations on 1/|h(mu)| - 1/radius, which is nearly linear in mu)."""
+    keep = S > 1e-12 * S[0]
+    gauss_newton = -(Vt[keep].T @ (projected[keep] / S[keep]))
+    if float(np.linalg.norm(gauss_newton)) <= radius:
+        return gauss_newton
+    sp = S * projected
+    mu = 0.0
+    for _ in range(20):
+        h2 = sp / (S * S + mu)
+        norm = float(np.linalg.norm(h2))
+        if abs(norm - radius) <= 1e-3 * radius:
+            break
+        slope = float(np.sum(h2 * h2 / (S * S + mu))) / norm**3
+        mu = max(mu + (1.0 / radius - 1.0 / norm) / slope, 0.0)
+    return -(Vt.T @ (sp / (S * S + mu)))
+
+
+def _column_norms(J: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """The variables' scales: the largest column norm seen so far (zero columns: 1)."""
+    norms = np.maximum(np.linalg.norm(J, axis=0), previous)
+    return np.where(norms > 0, norms, 1.0)
 
 
 def standard_errors(jac, residuals) -> np.ndarray:

@@ -58,7 +58,7 @@ from sysid.identification.etfe import smoothed_like
 from sysid.identification.fitted import FittedChain, fitted_chain
 from sysid.identification.full_fit import FullFit
 from sysid.identification.heldout import HeldOut, held_out, prediction_scores
-from sysid.identification.structure_search import REDUCED_RUNGS, SearchPlan, search
+from sysid.identification.structure_search import REDUCED_RUNGS, SearchPlan, noise_floor, search
 from sysid.identification.uncertainty import covariance
 from sysid.identification.verdicts import MIN_ATTENUATION, Quality, cancellation_verdict, median_coherence, sign_check
 from sysid.models import REDUCED_PARAMETER_NAMES, MeasurementChain, ReducedModel
@@ -69,6 +69,7 @@ __all__ = [
     "MODE_EMPHASIS",
     "MODE_WIDTH",
     "SEARCH_MAX_BINS",
+    "SIGN_DOUBT",
     "SIGN_MARGIN",
     "ReducedFit",
     "fit_reduced",
@@ -91,6 +92,9 @@ MODE_BAND = (0.8, 1.25)  # the verdict's band around the mode, times its resonan
 
 
 SEARCH_MAX_BINS = 300  # the search compares structures on at most this many log-spaced bins
+
+
+SIGN_DOUBT = 2.0  # a choice with a held-out chi2 above this many times the noise floor is tried with the other sign
 
 
 @dataclass(frozen=True)
@@ -239,7 +243,17 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
     lo, hi = bins.band_hz
     data = ChainData.from_response(fr, usable & (fr.f_hz >= lo) & (fr.f_hz <= hi), bins.band_hz)
     context = replace(context, leak_hz=lo / LEAK_FACTOR)
-    found = search(data.thinned(SEARCH_MAX_BINS), context, _plan(data, context, delay))
+    thin = data.thinned(SEARCH_MAX_BINS)
+    found = search(thin, context, _plan(data, context, delay))
+    if not context.polarity_known and found.chosen.heldout.chi2 > SIGN_DOUBT * noise_floor(found.chosen.heldout):
+        # the polarity test before the fits compares a mode with a delay, a drive pole or a
+        # roll-off, which a sign flip can mimic where the chain holds more (an AC coupling and a
+        # roll-off both near the band): a search whose choice misses held-out records by more than
+        # their noise is run with the other sign too, and the one that predicts them better kept
+        other = replace(context, polarity=-context.polarity)
+        flipped = search(thin, other, _plan(data, other, delay))
+        if flipped.chosen.heldout.chi2 < found.chosen.heldout.chi2:
+            context, found = other, flipped
     fit = found.chosen.fit
     fit = fit if fit.n_bins == data.f_hz.size else fit.refit(data, max_nfev=100)
     model = fit.plant

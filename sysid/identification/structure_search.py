@@ -5,16 +5,17 @@ imposed) and climbs a ladder of factors, cheap ones first (:data:`REDUCED_RUNGS`
 :data:`FULL_RUNGS`): delay, the sensor's high-pass (order 2, then 1), drive pole, the drive's
 roll-off, the sensor's low-pass, and for the cancellation model its antiresonance. Each rung fits
 the structure chosen so far with that factor added, started from the chosen fit with the factor
-nearly inactive and from the rung's own starts (the delay grid, or the full model's features). The
-rung is kept when the larger structure predicts held-out records better
+nearly inactive and, when that does not win, from the rung's own starts (the delay grid, or the
+full model's features). The rung is kept when the larger structure predicts held-out records better
 (:mod:`sysid.identification.heldout`):
 
     chi2_ho(bigger) <= (1 - MIN_IMPROVEMENT) chi2_ho(chosen),
 
 the one choice rule of both models (5 %: a factor must explain a twentieth of what the smaller
-structure leaves, on records the fit did not see). The ladder is climbed once, in order; the rungs
-it left out are tried once more on the structure it reached when it added a factor (one factor can
-hide another: a missing AC coupling hides a drive pole), until a sweep adds nothing. The search
+structure leaves, on records the fit did not see). Whenever a rung is kept the ladder is climbed
+again from its cheapest rung, on the structure just reached (one factor can hide another: a missing
+drive pole hides an AC coupling, and a factor tried too early would be mimicked by a later one),
+each rung tried once on each structure, until no rung is kept. The search
 stops as soon as the chosen structure predicts held-out records to their noise
 (chi2_ho <= 1/(1 - MIN_IMPROVEMENT): no larger structure could then improve on it by the rule).
 When the ladder stalls above the noise, the structure with every factor it left out is tried too
@@ -39,7 +40,7 @@ from sysid.identification.chain_fit import FACTORS, ChainData, ChainFit, Context
 from sysid.identification.heldout import HeldOut, held_out
 
 __all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Scored", "Search", "SearchPlan", "better",
-           "extended", "search", "shrunk"]
+           "extended", "noise_floor", "search", "shrunk", "to_the_noise"]
 
 MIN_IMPROVEMENT = 0.05
 
@@ -58,7 +59,10 @@ class Rung:
     orders: tuple[int, ...] = (1,)
 
     def structures(self, chosen: Structure) -> list[Structure]:
-        return [chosen.plus(self.factor, order) for order in self.orders]
+        """``chosen`` with the factor added at each order, or, when it has the factor, at its other
+        orders (an order taken while other factors were missing is reconsidered once they are in)."""
+        present = getattr(chosen, self.factor)
+        return [chosen.plus(self.factor, order) for order in self.orders if not present or order != present]
 
 
 REDUCED_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), Rung("lowpass", (2, 1)),
@@ -144,31 +148,24 @@ def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
     if chosen is None:
         raise FitError(f"the {plan.first.label()} fit did not converge from any starting point")
     tried = [chosen]
-    remaining = list(plan.rungs)
     tried_on: dict[Rung, Structure] = {}  # the structure each rung was last tried on
-    while remaining and not _to_the_noise(chosen):
-        left_out = []
-        for rung in remaining:
-            if _to_the_noise(chosen):
-                break
-            if tried_on.get(rung) == chosen.structure:
-                left_out.append(rung)
+    climbing = True
+    while climbing and not to_the_noise(chosen):
+        climbing = False
+        for rung in plan.rungs:
+            structures = rung.structures(chosen.structure)
+            if not structures or tried_on.get(rung) == chosen.structure:
                 continue
             tried_on[rung] = chosen.structure
-            candidates = [s for s in (_scored(data, context, plan, st, chosen)
-                                      for st in rung.structures(chosen.structure)) if s is not None]
-            best = min(candidates, key=lambda s: s.heldout.chi2, default=None)
+            candidates = [s for s in (_scored(data, context, plan, st, chosen) for st in structures) if s is not None]
             tried += candidates
+            best = min(candidates, key=lambda s: s.heldout.chi2, default=None)
             if best is not None and best.eligible and better(best, chosen):
-                chosen = best
-            else:
-                left_out.append(rung)
-            if plan.hopeless is not None and plan.hopeless(chosen, frozenset(r.factor for r in tried_on)):
-                return Search(chosen=chosen, tried=tuple(tried))
-        if all(tried_on.get(r) == chosen.structure for r in left_out):
-            break
-        remaining = left_out  # one factor can hide another: the rungs left out are tried once more
-    if not _to_the_noise(chosen):
+                chosen, climbing = best, True
+                break  # the ladder again from its cheapest rung, on the structure just reached
+        if plan.hopeless is not None and plan.hopeless(chosen, frozenset(r.factor for r in tried_on)):
+            return Search(chosen=chosen, tried=tuple(tried))
+    if not to_the_noise(chosen):
         chosen = _everything(data, context, plan, chosen, tried)
     return _pruned(data, context, plan, chosen, tried)
 
@@ -176,27 +173,45 @@ def search(data: ChainData, context: Context, plan: SearchPlan) -> Search:
 def _everything(data: ChainData, context: Context, plan: SearchPlan, chosen: Scored, tried: list) -> Scored:
     """When the ladder stalls above the noise, the chosen structure with every factor it left out
     (factors that help only together: a drive pole, a roll-off and the delay trading their lags),
-    each sensor filter's orders as variants; kept when better by the rule, then pruned."""
+    each sensor filter at the order that predicted best on its own rung; kept when better by the
+    rule, then pruned."""
     missing = [r for r in plan.rungs if not getattr(chosen.structure, r.factor)]
     if not missing:
         return chosen
-    variants = [chosen.structure]
+    bigger = chosen.structure
     for rung in missing:
-        variants = [v.plus(rung.factor, order) for v in variants for order in rung.orders]
-    candidates = [c for c in (_scored(data, context, plan, v, chosen) for v in variants) if c is not None]
-    tried += candidates
-    best = min(candidates, key=lambda c: c.heldout.chi2, default=None)
-    return best if best is not None and best.eligible and better(best, chosen) else chosen
+        bigger = bigger.plus(rung.factor, _best_order(rung, tried))
+    if len(missing) == 1:
+        return chosen  # that is the last rung, already tried on the chosen structure
+    candidate = _scored(data, context, plan, bigger, chosen)
+    if candidate is None:
+        return chosen
+    tried.append(candidate)
+    return candidate if candidate.eligible and better(candidate, chosen) else chosen
 
 
-def _to_the_noise(chosen: Scored) -> bool:
-    """Held-out records predicted to their noise (the non-parametric prediction's chi2 less the
-    other records' own noise, R/(R - 1) of it; at most 1): no larger structure can be better by the rule."""
-    h = chosen.heldout
-    floor = 1.0
-    if h.n_records >= 2 and np.isfinite(h.chi2_ceiling):
-        floor = min(1.0, h.chi2_ceiling * (h.n_records - 1) / h.n_records)
-    return h.chi2 <= floor / (1.0 - MIN_IMPROVEMENT)
+def _best_order(rung: Rung, tried: list) -> int:
+    """The order of ``rung``'s factor whose fits predicted held-out records best (its first order
+    when none was fitted)."""
+    if len(rung.orders) == 1:
+        return rung.orders[0]
+    scores = {order: min((s.heldout.chi2 for s in tried if getattr(s.structure, rung.factor) == order),
+                         default=np.inf) for order in rung.orders}
+    return min(rung.orders, key=lambda order: scores[order])
+
+
+def noise_floor(heldout: HeldOut) -> float:
+    """The held-out chi2 of a model without error: the non-parametric prediction's less the other
+    records' own noise, R/(R - 1) of it; at most 1."""
+    if heldout.n_records >= 2 and np.isfinite(heldout.chi2_ceiling):
+        return min(1.0, heldout.chi2_ceiling * (heldout.n_records - 1) / heldout.n_records)
+    return 1.0
+
+
+def to_the_noise(chosen: Scored) -> bool:
+    """Held-out records predicted to their noise (:func:`noise_floor`): no larger structure can be
+    better by the rule."""
+    return chosen.heldout.chi2 <= noise_floor(chosen.heldout) / (1.0 - MIN_IMPROVEMENT)
 
 
 def _pruned(data: ChainData, context: Context, plan: SearchPlan, chosen: Scored, tried: list) -> Search:
@@ -251,14 +266,20 @@ def shrunk(fit: ChainFit, structure: Structure) -> np.ndarray:
 def _scored(data: ChainData, context: Context, plan: SearchPlan, structure: Structure,
             chosen: Scored | None) -> Scored | None:
     """``structure`` fitted and scored: from the chosen fit extended first, and from the rung's own
-    starts too unless that already predicts held-out records to their noise."""
+    starts only when that does not already beat the chosen fit by the rule (a factor that helps
+    from next to the chosen solution has been found; one that does not may need its own corner)."""
     eligible = not (set(structure.factors()) & plan.excluded)
     first = None
     if chosen is not None:
         first = _fit_scored(data, context, plan, structure, [extended(chosen.fit, structure)], eligible,
                             max_nfev=RUNG_MAX_NFEV)
-        if first is not None and better(first, chosen) and _to_the_noise(first):
-            return first
+        if first is not None and better(first, chosen):
+            if first.fit.converged:
+                return first
+            # a factor that helps but whose fit stopped on the way: converged before later rungs
+            # compensate for where it stopped
+            polished = _fit_scored(data, context, plan, structure, [first.fit.theta], eligible)
+            return polished if polished is not None and polished.heldout.chi2 < first.heldout.chi2 else first
     found = _fit_scored(data, context, plan, structure, plan.starts(structure, None if chosen is None else chosen.fit),
                         eligible)
     candidates = [s for s in (first, found) if s is not None]

@@ -73,8 +73,8 @@ def test_the_exported_filter_predicts_held_out_trials_as_the_true_devices_does(f
         ours, true = verify(model, held, band).data_median, verify(_truth(case), held, band).data_median
         lo, hi = red.band_hz
         chain = red.chain
-        inside = (chain.highpass_hz is not None and chain.highpass_hz > lo) or (
-            chain.lowpass_hz is not None and chain.lowpass_hz < hi)
+        inside = (chain.highpass_hz is not None and chain.highpass_hz > lo * (1 + 1e-9)) or (
+            chain.lowpass_hz is not None and chain.lowpass_hz < hi * (1 - 1e-9))  # at the band's edge: at its bound
         print(case.seed, type(case.rig.plant).__name__, f"{f0:.1f} Hz", red.structure, red.verdict,
               f"{ours:.3g} / {true:.3g} = {ours / true:.2f}")
         if ours < 0.8 * true or inside or red.verdict != "good":

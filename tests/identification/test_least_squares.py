@@ -4,22 +4,82 @@ import numpy as np
 import pytest
 
 from sysid.identification.least_squares import (
-    best_of_starts,
     central_jacobian,
+    levenberg_marquardt,
     standard_errors,
 )
 
+UNBOUNDED = (np.full(2, -np.inf), np.full(2, np.inf))
 
-def test_best_of_starts_keeps_the_lowest_cost_and_skips_failing_starts():
-    # (x^2 - 1)^2 has minima at x = +-1 and a local maximum at 0; a start at 0 stays there.
-    def resid(theta):
-        if theta[0] > 10:
-            raise ValueError("outside the model")  # a start the solver cannot use
-        return np.array([theta[0] ** 2 - 1.0, 0.1 * (theta[0] - 1.0)])
 
-    best = best_of_starts(resid, [[0.0], [20.0], [-2.0], [2.0]])
-    np.testing.assert_allclose(best.x, [1.0], atol=1e-6)  # the tilt 0.1 (x - 1) makes +1 the lower cost
-    assert best_of_starts(resid, [[20.0]]) is None
+def _rosenbrock(x):
+    return np.array([10.0 * (x[1] - x[0] ** 2), 1.0 - x[0]])
+
+
+def _rosenbrock_jacobian(x):
+    return np.array([[-20.0 * x[0], 10.0], [-1.0, 0.0]])
+
+
+def test_levenberg_marquardt_finds_rosenbrocks_minimum_from_the_classic_start():
+    # Rosenbrock's valley as least squares: the minimum (1, 1), cost 0, from (-1.2, 1) (More,
+    # Garbow & Hillstrom, ACM TOMS 7, 1981, problem 1).
+    sol = levenberg_marquardt(_rosenbrock, _rosenbrock_jacobian, [-1.2, 1.0], UNBOUNDED, max_nfev=200)
+    assert sol.converged
+    np.testing.assert_allclose(sol.x, [1.0, 1.0], atol=1e-8)
+    assert sol.cost < 1e-20
+
+
+def test_levenberg_marquardt_recovers_an_exponential_decay_exactly():
+    t = np.linspace(0.0, 2.0, 40)
+    y = 3.0 * np.exp(-1.7 * t)
+
+    def resid(p):
+        return p[0] * np.exp(-p[1] * t) - y
+
+    def jac(p):
+        e = np.exp(-p[1] * t)
+        return np.column_stack([e, -p[0] * t * e])
+
+    sol = levenberg_marquardt(resid, jac, [1.0, 0.2], UNBOUNDED)
+    np.testing.assert_allclose(sol.x, [3.0, 1.7], rtol=1e-9)
+
+
+def test_levenberg_marquardt_stops_on_an_active_bound_at_the_constrained_minimum():
+    # min (x0 - 3)^2 + (x1 + 1)^2 over 0 <= x <= 2: the box's corner nearest (3, -1), (2, 0),
+    # where both gradients point out of the box (the KKT point).
+    def resid(x):
+        return np.array([x[0] - 3.0, x[1] + 1.0])
+
+    sol = levenberg_marquardt(resid, lambda x: np.eye(2), [1.0, 1.0], (np.zeros(2), np.full(2, 2.0)))
+    np.testing.assert_allclose(sol.x, [2.0, 0.0], atol=1e-12)
+    assert sol.converged
+    assert sol.cost == pytest.approx(0.5 * (1.0 + 1.0))
+
+
+def test_levenberg_marquardt_never_leaves_the_bounds():
+    seen = []
+
+    def resid(x):
+        seen.append(x.copy())
+        return _rosenbrock(x)
+
+    lb, ub = np.array([-2.0, -0.5]), np.array([0.5, 0.4])
+    sol = levenberg_marquardt(resid, _rosenbrock_jacobian, [-1.2, 0.3], (lb, ub))
+    assert all(np.all(x >= lb) and np.all(x <= ub) for x in seen)
+    # the constrained minimum lies on x0 = sqrt(0.4) ~ 0.632 > 0.5: on the bound x0 = 0.5 the best
+    # x1 is 0.25, inside its box
+    np.testing.assert_allclose(sol.x, [0.5, 0.25], atol=1e-7)
+
+
+def test_levenberg_marquardt_refuses_a_start_where_the_residual_is_not_finite():
+    with pytest.raises(ValueError, match="not finite"):
+        levenberg_marquardt(lambda x: np.array([np.nan if x[0] < 0 else x[0]]), lambda x: np.ones((1, 1)), [-1.0],
+                            (np.array([-np.inf]), np.array([np.inf])))
+
+
+def test_levenberg_marquardt_stops_at_max_nfev():
+    sol = levenberg_marquardt(_rosenbrock, _rosenbrock_jacobian, [-1.2, 1.0], UNBOUNDED, max_nfev=3)
+    assert sol.nfev <= 3 and not sol.converged
 
 
 def test_standard_errors_are_those_of_linear_regression(rng):

@@ -131,9 +131,9 @@ def long_sweep_logs():
 
 def test_decimated_transient_estimate_matches_the_per_bin_one(long_sweep_logs, monkeypatch):
     F, x = long_sweep_logs
-    every = etfe(F, x, FS, smooth=1)  # 12,000 kept bins: every bin
-    monkeypatch.setattr(L, "LRM_ALL_BINS", 2000)
-    decim = etfe(F, x, FS, smooth=1)  # centres 0.2 % apart above bin 500, interpolated
+    decim = etfe(F, x, FS, smooth=1)  # 12,000 kept bins: centres 0.2 % apart above bin 500, interpolated
+    monkeypatch.setattr(L, "LRM_ALL_BINS", 10**6)
+    every = etfe(F, x, FS, smooth=1)  # every bin
     assert np.array_equal(every.f_hz, decim.f_hz)
     G = master_zoh_response(DEFAULT_TESTBED.master_model(), every.f_hz, FS)
     band = (every.f_hz >= 1) & (every.f_hz <= 150)
@@ -154,9 +154,8 @@ def test_bins_below_the_sweep_are_dropped(long_sweep_logs):
     assert fr.f_hz[0] >= 0.1
 
 
-def test_fit_on_the_thinned_long_sweep_finds_the_modes(long_sweep_logs, monkeypatch):
+def test_fit_on_the_thinned_long_sweep_finds_the_modes(long_sweep_logs):
     F, x = long_sweep_logs
-    monkeypatch.setattr(L, "LRM_ALL_BINS", 2000)
     fr = etfe(F, x, FS)
     thin = thin_response(fr)
     assert fr.f_hz.size > 10_000 and thin.f_hz.size <= E.FIT_MAX_BINS
