@@ -17,12 +17,17 @@ Periodic excitation (``periodic="auto"``)
 
 Bins are kept where the input has energy: mean |F(k)|^2 at least ``min_input_fraction`` of its
 maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible). With
-``leakage="transient"``, bins below the lowest one where the local model separates the response
-from the transient in every record are dropped too: there the input is smooth in frequency (the
+``leakage="transient"``, bins below the lowest one where, in every record, the local model
+separates the response from the transient or the transient is small (its end-slope term at most
+SMALL_TRANSIENT of the response) are dropped too: there the input is smooth in frequency (the
 last half-cycles of a long sweep act as a pulse whose spectrum is flat below the sweep's end
 frequency), the transient is largest, and nothing removes it (a 1800 s sweep to 0.1 Hz gave errors
 of 100-10^4 % below 0.1 Hz and 8 % at 0.1-0.2 Hz, where the spread over identical trials claimed
-1-5 %). On the paper's 3 s records every bin is separable (nothing is dropped).
+1-5 %; there the end-slope term is 60-100 % of the response). A linear up-chirp passes its low
+frequencies too fast for the local model to separate them, but ends with small, fast motion: its
+end-slope term is below 1e-3 of the response and those bins are kept (on a 4 s chirp 0.5-1000 Hz
+at 40 kHz, 0.35 % median error against the exact response from 1 Hz, as above 88 Hz where the
+local model separates). On the paper's 3 s records every bin is separable (nothing is dropped).
 """
 
 from __future__ import annotations
@@ -56,7 +61,10 @@ from sysid.identification.periodic import (
     periodic_run,
 )
 
-__all__ = ["FIT_MAX_BINS", "boxcar", "etfe", "etfe_from_recording", "smoothed_like", "thin_response"]
+__all__ = ["FIT_MAX_BINS", "SMALL_TRANSIENT", "boxcar", "etfe", "etfe_from_recording", "smoothed_like",
+           "thin_response"]
+
+SMALL_TRANSIENT = 1e-3  # a bin the local model cannot separate is kept when its end-slope term is below this
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
@@ -375,12 +383,12 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
         done = list(pool.map(output_spectrum, range(len(Yb))))
     Xw_rows = [x for x, _ in done]
     if blocks.leakage == "transient":
-        # Below the lowest bin where the local model separates G F from T in every record, the
-        # input is itself smooth (a sweep's end acting as a pulse below its last frequency), the
-        # transient, largest at low frequency, cannot be removed there, and those bins are dropped.
-        w_sum = sum(w for _, w in done)
-        full_w = np.flatnonzero(w_sum >= n_rec * (1 - 1e-12))
-        keep[: window.lo + (int(full_w[0]) if full_w.size else 0)] = False
+        # Below the lowest bin where every record's transient is either separated by the local
+        # model or small, the input is itself smooth (a sweep's end acting as a pulse below its
+        # last frequency), the transient, largest at low frequency, cannot be removed there, and
+        # those bins are dropped.
+        trusted = np.flatnonzero(np.all([t for _, t in done], axis=0))
+        keep[: window.lo + (int(trusted[0]) if trusted.size else 0)] = False
     del done
     f_hz = np.fft.rfftfreq(n, 1.0 / plan.fs_hz)[1 : nb + 1][keep]
     if f_hz.size < 3:
@@ -434,16 +442,19 @@ def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
 def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Window, leakage: str,
                      fs_hz: float) -> tuple[np.ndarray, np.ndarray | None]:
     """One record's output DFT on the window's bins with its leakage handled (module docstring),
-    and, for "transient", the local model's separability weight per bin."""
+    and, for "transient", whether each bin's transient is handled: separated by the local model, or
+    small (where it cannot separate, the end-slope term the cubic removed is at most
+    SMALL_TRANSIENT of the response: an up-sweep ending at its top frequency, where the record
+    ends with small, fast motion)."""
     lo, hi = window.lo, window.hi
     if leakage not in ("line", "transient"):
         return X[:, lo:hi], None
     x = line_removed_spectrum(y, window.n_bins, lo, hi, spectrum=X[0], sums=window.sums)
     if leakage == "line":
         return x[None, :], None
-    xh = x + hermite_minus_line_spectrum(y, fs_hz, lo, hi, sums=window.sums)
-    x, w_sep = transient_corrected(x, xh, u[lo:hi], lo + 1)
-    return x[None, :], w_sep
+    slope_term = hermite_minus_line_spectrum(y, fs_hz, lo, hi, sums=window.sums)
+    x, w_sep = transient_corrected(x, x + slope_term, u[lo:hi], lo + 1)
+    return x[None, :], (w_sep >= 1.0) | (np.abs(slope_term) <= SMALL_TRANSIENT * np.abs(x))
 
 
 def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyResponse:

@@ -50,8 +50,9 @@ import numpy as np
 
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
-from sysid.identification.band import BandChoice, dominant_mode, reduced_band
-from sysid.identification.bins import NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms, usable_bins
+from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandChoice, dominant_mode, reduced_band
+from sysid.identification.bins import (MIN_FIT_BINS, NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms,
+                                      usable_bins)
 from sysid.identification.chain_fit import LEAK_FACTOR, OUTPUT_ORDER, ChainData, ChainFit, Context, Structure
 from sysid.identification.delay_start import rational_starts, reduced_starts
 from sysid.identification.etfe import smoothed_like
@@ -91,7 +92,7 @@ MODE_WIDTH = 0.05  # ... over a Gaussian of this relative width in log frequency
 MODE_BAND = (0.8, 1.25)  # the verdict's band around the mode, times its resonance
 
 
-SEARCH_MAX_BINS = 300  # the search compares structures on at most this many log-spaced bins
+SEARCH_MAX_BINS = 150  # the search compares structures on at most this many log-spaced bins
 
 
 SIGN_DOUBT = 2.0  # a choice with a held-out chi2 above this many times the noise floor is tried with the other sign
@@ -212,7 +213,28 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
         assert full is not None
         return _fit_sign_safe(bins, fr, full, SIGN_MARGIN if margin is None else float(margin), choice,
                               min_attenuation)
+    if band is None:
+        choice = _around_the_mode(fr, usable, bins, choice, context)
+        bins = fit_bins(fr, choice.band_hz, usable)
     return _fit_single_mode(fr, bins, usable, choice, context, delay, min_attenuation)
+
+
+def _around_the_mode(fr: FrequencyResponse, usable: np.ndarray, bins: FitBins, choice: BandChoice,
+                     context: Context) -> BandChoice:
+    """The default band, or BAND_LOW_FACTOR-BAND_HIGH_FACTOR times the mode when the delay grid's
+    linear fit over it puts the mode below the band and the usable data reach the mode (no peak of
+    |G| w^2 gave the band: a mode less than an octave above the data's lowest bin is not taken
+    as a peak)."""
+    lo, hi = bins.band_hz
+    data = ChainData.from_response(fr, usable & (fr.f_hz >= lo) & (fr.f_hz <= hi), bins.band_hz)
+    starts = reduced_starts(data, Structure(delay=True), context, n_keep=1)
+    f_res = float(np.exp(starts[0][1])) if starts else np.inf
+    lo = BAND_LOW_FACTOR * f_res
+    if f_res >= bins.band_hz[0] or np.sum(usable & (fr.f_hz >= lo) & (fr.f_hz <= MODE_BAND[1] * f_res)) < MIN_FIT_BINS:
+        return choice
+    hi = min(BAND_HIGH_FACTOR * f_res, float(fr.f_hz[usable][-1]))
+    return BandChoice((lo, hi), f"{BAND_LOW_FACTOR:g}-{BAND_HIGH_FACTOR:g} x the mode at {f_res:.4g} Hz that a linear "
+                                f"fit over {bins.band_hz[0]:.4g}-{bins.band_hz[1]:.4g} Hz ({choice.reason}) puts below it")
 
 
 def _default_band(full: FullFit | None, fr: FrequencyResponse, usable: np.ndarray) -> BandChoice:
@@ -271,7 +293,8 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
                "sign_violations_at_mode": at_mode}
     quality = cancellation_verdict(attenuation=heldout.attenuation_median, min_attenuation=min_attenuation,
                                    method=heldout.method, sign_violations=at_mode,
-                                   coherence=coherence, alternative=fitted.alternative, numbers=numbers)
+                                   coherence=coherence, alternative=fitted.alternative, numbers=numbers,
+                                   outside=_mode_outside(data.f_hz, model.resonance_hz))
     notes = _sign_notes(check, data.f_hz)
     sd = _reduced_sd(fit, cov)
     return ReducedFit(
@@ -283,6 +306,16 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
         filter_method=fit.structure.filter_method(fit.context), resonance_uncertainty_hz=sd["resonance_hz"],
         damping_ratio_uncertainty=sd["damping_ratio"], quality=quality, heldout=heldout, band_reason=choice.reason,
     )
+
+
+def _mode_outside(f_hz: np.ndarray, f_res_hz: float) -> str | None:
+    """Words for a fitted mode outside the fit band's data (None when inside): the filter's
+    attenuation around the mode, where the internal loop crosses over, is then not measured."""
+    if f_hz[0] <= f_res_hz <= f_hz[-1]:
+        return None
+    return (f"the mode ({f_res_hz:.4g} Hz) lies outside the fit band's data ({f_hz[0]:.4g}-{f_hz[-1]:.4g} Hz): the "
+            "filter's attenuation around it is not measured; record data that reach "
+            f"{MODE_BAND[0] * f_res_hz:.3g}-{MODE_BAND[1] * f_res_hz:.3g} Hz, or give a --band over it")
 
 
 def _violations_in(check: dict, f_hz: np.ndarray, band_hz) -> int:

@@ -267,23 +267,22 @@ def _scored(data: ChainData, context: Context, plan: SearchPlan, structure: Stru
             chosen: Scored | None) -> Scored | None:
     """``structure`` fitted and scored: from the chosen fit extended first, and from the rung's own
     starts only when that does not already beat the chosen fit by the rule (a factor that helps
-    from next to the chosen solution has been found; one that does not may need its own corner)."""
+    from next to the chosen solution has been found; one that does not may need its own corner).
+    A rung's fits stop at RUNG_MAX_NFEV evaluations; the one kept is converged before later rungs
+    compensate for where it stopped."""
     eligible = not (set(structure.factors()) & plan.excluded)
-    first = None
-    if chosen is not None:
-        first = _fit_scored(data, context, plan, structure, [extended(chosen.fit, structure)], eligible,
+    if chosen is None:
+        return _fit_scored(data, context, plan, structure, plan.starts(structure, None), eligible)
+    first = _fit_scored(data, context, plan, structure, [extended(chosen.fit, structure)], eligible,
+                        max_nfev=RUNG_MAX_NFEV)
+    if first is None or not better(first, chosen):
+        found = _fit_scored(data, context, plan, structure, plan.starts(structure, chosen.fit), eligible,
                             max_nfev=RUNG_MAX_NFEV)
-        if first is not None and better(first, chosen):
-            if first.fit.converged:
-                return first
-            # a factor that helps but whose fit stopped on the way: converged before later rungs
-            # compensate for where it stopped
-            polished = _fit_scored(data, context, plan, structure, [first.fit.theta], eligible)
-            return polished if polished is not None and polished.heldout.chi2 < first.heldout.chi2 else first
-    found = _fit_scored(data, context, plan, structure, plan.starts(structure, None if chosen is None else chosen.fit),
-                        eligible)
-    candidates = [s for s in (first, found) if s is not None]
-    return min(candidates, key=lambda s: s.heldout.chi2, default=None)
+        first = min((s for s in (first, found) if s is not None), key=lambda s: s.heldout.chi2, default=None)
+    if first is None or first.fit.converged or not better(first, chosen):
+        return first
+    polished = _fit_scored(data, context, plan, structure, [first.fit.theta], eligible)
+    return polished if polished is not None and polished.heldout.chi2 < first.heldout.chi2 else first
 
 
 def _fit_scored(data: ChainData, context: Context, plan: SearchPlan, structure: Structure, starts: list,

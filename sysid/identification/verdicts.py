@@ -116,7 +116,8 @@ def _alternative_words(alternative: tuple[str, float, float] | None) -> str | No
 
 def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATTENUATION, method: str,
                          sign_violations: int, coherence: float | None,
-                         alternative: tuple[str, float, float] | None, numbers: dict) -> Quality:
+                         alternative: tuple[str, float, float] | None, numbers: dict,
+                         outside: str | None = None) -> Quality:
     """The verdict of a cancellation model, as the filter that runs (module docstring).
 
     ``attenuation`` is the median over the held-out records of its attenuation around the mode
@@ -125,11 +126,15 @@ def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATT
     ``alternative`` is (label, its held-out chi2, the model's) of an excluded structure that predicts
     better, or None. "good" when the attenuation reaches ``min_attenuation``, the sign rule holds
     around the mode, no alternative predicts better and the median coherence is at least
-    MIN_COHERENCE; "poor" otherwise, with the first failing condition as the reason.
+    MIN_COHERENCE; "poor" otherwise, with the first failing condition as the reason. ``outside``
+    (words) says the mode lies outside the fit band's data: the attenuation was not measured where
+    it matters, and the verdict is poor for that reason.
     """
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable
+    if outside is not None:
+        return Quality("poor", outside, numbers)
     held = "held-out records" if method != "in-sample" else "its one record (in-sample: nothing to hold out)"
     if not np.isfinite(attenuation) or attenuation < min_attenuation:
         return Quality("poor", f"the filter attenuates the motion of {held} around the mode by only "

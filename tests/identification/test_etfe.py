@@ -156,3 +156,36 @@ def test_recording_errors_name_the_file_and_trial(rng):
     # An error raised inside the estimator (too few records here) names the recording's files.
     with pytest.raises(InputError, match=r"^a\.h5: 1 record\(s\) to average, at least 2"):
         etfe_from_recording(Recording(trials=(good,), sample_rate_hz=FS, sources=("a.h5",)), min_records=2)
+
+
+def _linear_chirp_etfe(testbed, f_stop_hz):
+    fs = 5000.0
+    t = np.arange(int(4 * fs)) / fs
+    F = np.tile(chirp(t, 0.5, 4.0, f_stop_hz, method="linear"), (2, 1))
+    fr = etfe(F, simulate_master(testbed.ideal(), F, fs), fs, smooth=1)
+    G = master_zoh_response(testbed.ideal().master_model(), fr.f_hz, fs)
+    below = fr.f_hz < 0.8 * f_stop_hz
+    return fr, np.abs(fr.raw_response - G)[below] / np.abs(G[below])
+
+
+def test_an_up_chirps_low_bins_are_kept_where_its_transient_is_small():
+    # A linear chirp 0.5-1000 Hz in 4 s passes its low frequencies too fast for the local model to
+    # separate response from transient below 88 Hz; on the realistic testbed the record ends with
+    # small, fast motion (end-slope term below 1e-3 of the response from 57 Hz), so those bins are
+    # kept. Measured on the noise-free record: 0.44 % largest error against the exact response
+    # (4e-6 where the local model separates); the target is 0.5 %.
+    from sysid.testbed import bundled_testbed
+
+    fr, err = _linear_chirp_etfe(bundled_testbed("realistic"), 1000.0)
+    assert fr.f_hz[0] < 60.0
+    assert np.max(err) <= 5e-3
+
+
+def test_an_up_chirps_low_bins_are_dropped_where_its_transient_is_not():
+    # On the default testbed the hand's 3 Hz mode still rings at the record's end: its end-slope
+    # term is 2-9 % of the response below 44 Hz, where the local model cannot separate it (keeping
+    # those bins left errors of 2-4 %), so they are dropped, and the reason says why.
+    fr, err = _linear_chirp_etfe(DEFAULT_TESTBED, 500.0)
+    assert fr.f_hz[0] >= 40.0
+    assert np.max(err) <= 1e-4
+    assert "transient cannot be told" in fr.start_reason
