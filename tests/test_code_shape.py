@@ -27,26 +27,14 @@ MAX_FUNCTION_LINES = 80
 
 MAX_PARAMETERS = 8
 
-# Modules of the identification and teleoperation areas whose __all__ is not yet converted to the rule
+# Modules of the identification area whose __all__ is not yet converted to the rule
 # (none, twice, or not listing what they define). Each entry must still fail the rule: once its
 # module passes, the test below asks for the entry to be removed.
-ALL_NOT_YET_CONVERTED = {
-    "sysid/teleoperation/__init__.py",
-    "sysid/teleoperation/criterion.py",
-    "sysid/teleoperation/internal_loop.py",
-    "sysid/teleoperation/plant.py",
-    "sysid/teleoperation/scenarios.py",
-    "sysid/trace.py",
-}
+ALL_NOT_YET_CONVERTED: set[str] = set()
 
-# Functions of the identification, cancellation and teleoperation areas not yet converted to the
+# Functions not yet converted to the
 # size rule ("path:qualified name"); each entry must still break it.
-FUNCTIONS_NOT_YET_CONVERTED = {
-    "sysid/teleoperation/simulate.py:simulate",  # 12 parameters
-    "sysid/teleoperation/simulate.py:_plan",  # 11 parameters
-    "sysid/teleoperation/simulate.py:_batch_run",  # 96 lines
-    "sysid/teleoperation/simulate.py:_single_run",  # 146 lines
-}
+FUNCTIONS_NOT_YET_CONVERTED: set[str] = set()
 
 LIBRARY = sorted((ROOT / "sysid").rglob("*.py"))
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sysid.checks import check_choice
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
 from sysid.identification.least_squares import Solution, levenberg_marquardt
@@ -69,7 +70,7 @@ MAX_DELAY_S = 5e-3  # the delay searched: 0 .. 5 ms, and at most MAX_DELAY_SAMPL
 MAX_DELAY_SAMPLES = 200
 
 
-ROBUST_FALLBACK_CHI = 5.0  # fit_structure(robust_first=True): above this chi_rms the robust stage is kept
+ROBUST_FALLBACK_CHI = 5.0  # fit_structure(weights="robust+sigma"): above this chi_rms the robust stage is kept
 
 
 LEAK_FACTOR = 10.0  # the antiresonance factor's leak lies this factor below the band
@@ -494,7 +495,8 @@ class ChainFit:
         refit does not converge)."""
         try:
             return fit_structure(data, self.structure, self.context, [self.theta],
-                                 **{"robust_first": self.weights == "robust", "max_starts": 1, **options})
+                                 **{"weights": "robust+sigma" if self.weights == "robust" else "sigma", "max_starts": 1,
+                                    **options})
         except FitError:
             with np.errstate(all="ignore"):
                 M = responses(self.structure, self.theta, data.f_hz, self.context)[0]
@@ -561,8 +563,8 @@ def max_delay_s(fs_hz: float) -> float:
     return float(min(MAX_DELAY_S, MAX_DELAY_SAMPLES / fs_hz))
 
 
-def fit_structure(data: ChainData, structure: Structure, context: Context, starts, *, robust_first: bool = False,
-                  max_nfev: int = 200, max_starts: int = 3, polish: bool = True, tol: float = 1e-10) -> ChainFit:
+def fit_structure(data: ChainData, structure: Structure, context: Context, starts, *, weights: str = "sigma",
+                  max_nfev: int = 200, max_starts: int = 3, tol: float = 1e-10) -> ChainFit:
     """Weighted complex least squares of ``structure`` from the best of ``starts``.
 
     Parameters
@@ -573,18 +575,16 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
     starts : sequence of array_like
         Start vectors theta; the first (e.g. a smaller nested fit, extended) is always polished,
         then the others in the order of their initial cost, at most ``max_starts`` in all.
-    robust_first : bool
-        Solve first with a 2 % floor on sigma and log-frequency weights, then polish with pure
-        sigma from there: on low-SNR two-mass data a pure-sigma fit from the feature start can
-        trade the noisy structural band for the precise low-frequency bins. The polished solution
-        is kept when its chi_rms is at most ROBUST_FALLBACK_CHI, else the robust one (the misfit,
-        not the noise, then decides, and the robust weights treat every decade alike).
+    weights : {"sigma", "robust", "robust+sigma"}
+        "sigma": 1/sigma. "robust+sigma": solve first with a 2 % floor on sigma and log-frequency
+        weights, then polish with pure sigma from there: on low-SNR two-mass data a pure-sigma fit
+        from the feature start can trade the noisy structural band for the precise low-frequency
+        bins. The polished solution is kept when its chi_rms is at most ROBUST_FALLBACK_CHI, else
+        the robust one (the misfit, not the noise, then decides, and the robust weights treat every
+        decade alike). "robust": the first stage alone, as the structure search does (its
+        comparisons are by held-out prediction, and the chosen structure is refitted with both).
     max_nfev : int
         Evaluations for the first start (a third, at least 40, for the others).
-    polish : bool
-        With ``robust_first``, polish with pure sigma (False: keep the robust solution, as the
-        structure search does: its comparisons are by held-out prediction, and the chosen structure
-        is refitted with both stages).
     tol : float
         the solver's xtol and ftol (the search's comparisons need far less than the final
         fit's 1e-10).
@@ -605,7 +605,8 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
     if not starts:
         raise FitError(f"no start values for the {structure.label()} fit")
     pure = data.weight("sigma")
-    first = _Residual(structure, data, context, data.weight("robust") if robust_first else pure)
+    check_choice(weights, ("sigma", "robust", "robust+sigma"), "weights")
+    first = _Residual(structure, data, context, pure if weights == "sigma" else data.weight("robust"))
     with np.errstate(all="ignore"):
         if len(starts) > max_starts:
             c0 = first.costs(np.array(starts))
@@ -618,16 +619,16 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
                 best = sol
         if best is None:
             raise FitError(f"the {structure.label()} fit did not converge from any starting point")
-        weights = "robust" if robust_first else "sigma"
-        if robust_first and polish:
+        used = "sigma" if weights == "sigma" else "robust"
+        if weights == "robust+sigma":
             polished = _solve(_Residual(structure, data, context, pure), best.x, (lb, ub), max_nfev, tol)
             dof = max(data.f_hz.size - 0.5 * structure.n_params, 1.0)
             if polished is not None and 2 * polished.cost / dof <= ROBUST_FALLBACK_CHI**2:
-                best, weights = polished, "sigma"
+                best, used = polished, "sigma"
     theta = best.x
     chi2 = float(np.sum(np.abs((responses(structure, theta, data.f_hz, context)[0] - data.response) / data.sigma) ** 2))
     return ChainFit(structure=structure, theta=theta, chi2=chi2, data=data, context=context, nfev=int(best.nfev),
-                    weights=weights, converged=bool(best.converged))
+                    weights=used, converged=bool(best.converged))
 
 
 class _Residual:

@@ -194,7 +194,7 @@ def _plan(data: ChainData, context: Context, features: _Features, delay: bool | 
     first = Structure("full", delay=delay is True and not context.delay_known)
     return SearchPlan(first=first, rungs=rungs, starts=starts,
                       excluded=frozenset({"delay"}) if delay is False else frozenset(),
-                      fit_options={"robust_first": True, "polish": False, "max_starts": 2, "max_nfev": 100},
+                      fit_options={"weights": "robust", "max_starts": 2, "max_nfev": 100},
                       hopeless=hopeless)
 
 
@@ -406,8 +406,8 @@ def _single_mode(fit: ChainFit) -> ChainFit | None:
             for zeta in (0.03, 0.3):
                 starts.append(np.array([np.log(1 / mass), np.log(f_r), np.log(zeta), *chain_part]))
     try:
-        return fit_structure(fit.data, single, fit.context, starts, robust_first=fit.weights == "robust",
-                             max_starts=2, max_nfev=100)
+        return fit_structure(fit.data, single, fit.context, starts,
+                             weights="robust+sigma" if fit.weights == "robust" else "sigma", max_starts=2, max_nfev=100)
     except FitError:
         return None
 
