@@ -307,12 +307,14 @@ def measurement_filter(model: ModelFile, loop_filter: DiscreteFilter, output_kin
     return zoh_filter(num, den, fs, delay_s=chain.measured_delay_s, reduced=model.reduced)
 
 
-def sign_change(raw, cancelled) -> np.ndarray:
-    """Where Eq. 6 changes sign: Re((Gf - Ghat)/Gf) < 0 (the model over-estimates the response)."""
+def sign_change(raw, cancelled, sigma=0.0) -> np.ndarray:
+    """Where Eq. 6 changes sign: Re((Gf - Ghat)/Gf) < 0 (the model over-estimates the response),
+    by more than 2 ``sigma`` (the uncertainty of ``cancelled``; 0 for a model's curves): where the
+    cancelled response is at the data's noise its sign is the noise's, not the model's."""
     raw = np.asarray(raw)
     cancelled = np.asarray(cancelled)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.real(cancelled * np.conj(raw)) < 0
+        return np.real(cancelled * np.conj(raw)) / np.abs(raw) < -2.0 * np.asarray(sigma)
 
 
 def frequency_ranges(f_hz, mask) -> list[tuple[float, float]]:
@@ -579,6 +581,7 @@ class _Comparison:
     model_cancelled: np.ndarray  # Gf - Ghat
     include_delay: bool
     coherence: np.ndarray  # of the raw ETFE
+    cancelled_sigma: np.ndarray  # the uncertainty of data_cancelled
 
 
 def _checked_logs(model: ModelFile, recording, given: DiscreteFilter | None) -> float:
@@ -633,7 +636,8 @@ def _compared(model: ModelFile, recording, tf: DiscreteFilter, measured: Discret
     if not np.array_equal(raw.f_hz, can.f_hz):  # same force, same kept bins; guard anyway
         raise InputError("internal: ETFE bins of the raw and the cancelled outputs differ")
     Gf, Gc = _model_curves(model, tf, raw.f_hz, include_delay)
-    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc, include_delay, raw.coherence)
+    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc, include_delay, raw.coherence,
+                       can.uncertainty)
 
 
 def _model_curves(model: ModelFile, tf: DiscreteFilter, f_hz, include_delay: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -741,18 +745,18 @@ def _warnings(model: ModelFile, cmp: _Comparison, in_band: np.ndarray, band: _Ba
     """Where, anywhere in the band, the cancellation reverses Eq. 6 or amplifies (model, then data),
     a loop it destabilises, a structural mode outside the band (module docstring)."""
     warnings = []
-    checks = [("data", cmp.data_raw, cmp.data_cancelled)]
+    checks = [("data", cmp.data_raw, cmp.data_cancelled, cmp.cancelled_sigma[in_band])]
     if model.full is None:
         warnings.append(f"{model.source} holds no full model: the model-based figures are not computed")
     else:
-        checks.insert(0, ("model", cmp.model_raw, cmp.model_cancelled))
+        checks.insert(0, ("model", cmp.model_raw, cmp.model_cancelled, np.zeros(int(in_band.sum()))))
     fb = cmp.f_hz[in_band]
-    for who, raw, cancelled in checks:
-        over = frequency_ranges(fb, sign_change(raw[in_band], cancelled[in_band]))
+    for who, raw, cancelled, sigma in checks:
+        over = frequency_ranges(fb, sign_change(raw[in_band], cancelled[in_band], sigma))
         if over:
             warnings.append(
                 f"{who}: the cancellation over-estimates the response so that Eq. 6 changes sign "
-                f"(Re((Gf - Ghat)/Gf) < 0) at {_describe(over)}"
+                f"(Re((Gf - Ghat)/Gf) < 0{' beyond 2 sigma' if who == 'data' else ''}) at {_describe(over)}"
             )
         att = attenuation(raw, cancelled)[in_band]
         amp = frequency_ranges(fb, att < 1)

@@ -51,8 +51,7 @@ import numpy as np
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
 from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandChoice, dominant_mode, reduced_band
-from sysid.identification.bins import (MIN_FIT_BINS, NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms,
-                                      usable_bins)
+from sysid.identification.bins import MIN_FIT_BINS, NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms, usable_bins
 from sysid.identification.chain_fit import LEAK_FACTOR, OUTPUT_ORDER, ChainData, ChainFit, Context, Structure
 from sysid.identification.delay_start import rational_starts, reduced_starts
 from sysid.identification.etfe import smoothed_like
@@ -233,8 +232,9 @@ def _around_the_mode(fr: FrequencyResponse, usable: np.ndarray, bins: FitBins, c
     if f_res >= bins.band_hz[0] or np.sum(usable & (fr.f_hz >= lo) & (fr.f_hz <= MODE_BAND[1] * f_res)) < MIN_FIT_BINS:
         return choice
     hi = min(BAND_HIGH_FACTOR * f_res, float(fr.f_hz[usable][-1]))
+    first = f"{bins.band_hz[0]:.4g}-{bins.band_hz[1]:.4g} Hz ({choice.reason})"
     return BandChoice((lo, hi), f"{BAND_LOW_FACTOR:g}-{BAND_HIGH_FACTOR:g} x the mode at {f_res:.4g} Hz that a linear "
-                                f"fit over {bins.band_hz[0]:.4g}-{bins.band_hz[1]:.4g} Hz ({choice.reason}) puts below it")
+                                f"fit over {first} puts below it")
 
 
 def _default_band(full: FullFit | None, fr: FrequencyResponse, usable: np.ndarray) -> BandChoice:
@@ -428,7 +428,8 @@ def _fit_sign_safe(bins: FitBins, fr: FrequencyResponse, full: FullFit, margin: 
     heldout = _sign_safe_heldout(problem, fr, bins, theta, model, fr.smooth_bins)
     quality = _cancellation_quality(bins, fr, heldout, Gm, min_attenuation)
     chain = full.chain
-    fitted = FittedChain(chain=chain, structure=_chain_label(chain))
+    # the full fit's structure (its fitted factors; declared ones are the context's), on the reduced plant
+    fitted = FittedChain(chain=chain, structure="reduced" + full.structure.removeprefix("full"))
     return ReducedFit(model=model, uncertainties=_uncertainties(model, bins, problem.measured_at_f),
                       band_hz=bins.band_hz, nrmse=relative_rms(Gm, problem.G, bins.magnitude, bins.log_weight),
                       max_overestimate=float(np.max(np.abs(1.0 - ratio))), fitted=fitted, max_re_ratio=max_re,
@@ -515,17 +516,6 @@ def _band_records(fr: FrequencyResponse, bins: FitBins) -> RecordSpectra | None:
     if fr.records is None:
         return None
     return fr.records.subset(np.isin(fr.f_hz, bins.f_hz))
-
-
-def _chain_label(chain: MeasurementChain) -> str:
-    parts = ["reduced"] + (["delay"] if chain.delay_s > 0 else []) + (["pole"] if chain.drive_pole_hz else [])
-    if chain.drive_rolloff_hz:
-        parts.append("rolloff")
-    if chain.highpass_hz:
-        parts.append(f"highpass{chain.highpass_order}")
-    if chain.lowpass_hz:
-        parts.append(f"lowpass{chain.lowpass_order}")
-    return "+".join(parts)
 
 
 def _cancellation_quality(bins: FitBins, fr: FrequencyResponse, heldout: HeldOut, Gm,

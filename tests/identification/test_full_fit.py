@@ -117,6 +117,7 @@ def test_random_devices_resonances_within_3_percent(random_devices):
     assert max(errors) < 0.03, errors
 
 
+@pytest.mark.slow
 def test_random_devices_structural_mode_and_its_uncertainty(random_devices):
     # Issue 11: the structural resonance within 0.5 % on the devices without friction or backlash
     # (measured <= 0.0051 %), and the true resonances (both modes, every device) inside the reported

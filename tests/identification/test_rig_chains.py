@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sysid.identification.etfe import etfe, thin_response
-from sysid.identification.identify import identify
+from sysid.identification.identify import FitOptions, identify
 from sysid.identification.reduced_fit import fit_reduced
 from sysid.simulated_rig import random_rig
 
@@ -29,10 +29,10 @@ def identified():
         case = random_rig(seed)
         fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind=case.rig.output_kind,
                                 estimator="auto"))
-        result = identify(fr, model="reduced")
+        result = identify(fr, FitOptions(model="reduced"))
         off = None
         if case.truth.latency_s > 0:
-            off = fit_reduced(result.fr, full=result.full, delay=False)
+            off = fit_reduced(result.fr, result.context, full=result.full, delay=False)
         out.append((case, result, off))
     return out
 
@@ -107,7 +107,7 @@ def test_the_exported_filter_is_the_model_the_fit_compared(identified):
         assert filt.method == red.filter_method
         # rtol: the filter's coefficients come from a Vandermonde solve (measured <= 1e-9)
         np.testing.assert_allclose(filt.response(f), compared, rtol=1e-7)
-        doc = model_document(result.fr, result.full, red, write_full=False, provenance={})
+        doc = model_document(result, write_full=False, provenance={})
         mf = model_from_dict(doc)
         assert mf.reduced_chain == red.chain and mf.reduced_verdict == red.verdict
         assert mf.reduced_filter_method == red.filter_method
