@@ -129,6 +129,7 @@ def test_silverbox_snls_is_one_mode_and_its_resonance_moves_down(realdata):
     rec = read_log(realdata / "silverbox" / "SNLS80mV.mat", **SILVERBOX)
     fr = etfe_from_recording(rec, detrend=True, intersample="bl")
     full = fit_full(fr)
-    assert not full.supported and "single mass-spring-damper" in full.message
+    # rejected either way: no gain over one mode, or the second mode's masses undetermined
+    assert not full.supported and ("single mass-spring-damper" in full.message or "undetermined" in full.message)
     red = fit_reduced(fr, full=full)
     assert 67.0 <= red.model.resonance_hz <= 71.0

@@ -54,6 +54,7 @@ __all__ = [
     "at_bound",
     "bounds",
     "fit_structure",
+    "leak_start",
     "max_delay_s",
     "responses",
 ]
@@ -79,11 +80,14 @@ LEAK_FACTOR = 10.0  # the antiresonance factor's leak lies this factor below the
 ANTIRESONANCE_RATIO = (0.05, 0.95)  # the antiresonance's bounds, times the mode's frequency
 
 
+LEAK_RATIO = (0.01, 0.9)  # the leak's bounds, times the antiresonance's frequency (the hand's mode lies below it)
+
+
 # The chain's factors: name -> (parameters in theta, where it belongs). "device": the cancellation
 # filter carries it; "sensor": the identification's sensor, never in the filter; "model": the
 # filter's own class.
 FACTORS = {
-    "antiresonance": (("log antiresonance_ratio", "log antiresonance_damping"), "model"),
+    "antiresonance": (("log antiresonance_ratio", "log antiresonance_damping", "log leak_ratio"), "model"),
     "delay": (("delay_s",), "device"),
     "pole": (("log drive_pole_hz",), "device"),
     "rolloff": (("log drive_rolloff_hz", "log drive_rolloff_damping"), "device"),
@@ -175,7 +179,8 @@ class Structure:
             i = self.index()["antiresonance"]
             if context is None or context.leak_hz is None:
                 raise ValueError("an antiresonance factor needs the context's leak_hz")
-            zeros = Antiresonance(float(f_r * np.exp(p[i])), float(np.exp(p[i + 1])), float(context.leak_hz))
+            f_z = float(f_r * np.exp(p[i]))
+            zeros = Antiresonance(f_z, float(np.exp(p[i + 1])), f_z * float(np.exp(p[i + 2])))
         return ReducedModel.from_resonance(1.0 / g, f_r, zeta, zeros)
 
     def chain(self, theta, context: Context) -> MeasurementChain:
@@ -224,7 +229,7 @@ class Context:
     delay_known : bool
         ``delay_s`` is known (declared): no structure fits a delay.
     leak_hz : float or None
-        Where an antiresonance factor's leak lies (LEAK_FACTOR below the band).
+        Where an antiresonance factor's leak starts (LEAK_FACTOR below the band; the fit moves it).
     """
 
     fs_hz: float
@@ -378,7 +383,7 @@ def _factored(structure: Structure, thetas: np.ndarray, context: Context) -> _Fa
     if structure.antiresonance:
         i = idx["antiresonance"]
         wz, zz = 2 * np.pi * np.exp(thetas[:, 1] + thetas[:, i]), np.exp(thetas[:, i + 1])
-        wl = np.full(B, 2 * np.pi * float(context.leak_hz or 0.0))
+        wl = wz * np.exp(thetas[:, i + 2])
         out.times(np.stack([np.ones(B), 2 * zz * wz, wz * wz], axis=1), _pair(wl, np.full(B, np.sqrt(0.5))))
     out.delay_s = thetas[:, idx["delay"]].copy() if structure.delay else np.full(B, context.delay_s)
     if structure.pole:
@@ -506,26 +511,28 @@ class ChainFit:
 def bounds(structure: Structure, data: ChainData, context: Context) -> tuple[np.ndarray, np.ndarray]:
     """Box bounds of theta, f_lo and f_hi the band's edges.
 
-    The reduced mode between f_lo/20 and Nyquist, damping ratio 1e-3..5; the antiresonance between
-    0.05 and 0.95 times the mode (theta holds the ratio: a two-mass device's antiresonance at its
-    motor lies below its structural mode, and a zero pair on the mode would cancel it), damping
-    ratio 1e-3..2; the delay 0 .. min(5 ms, 200 periods); a drive
-    pole or roll-off between f_lo/4 and the larger of 2 fs and 200 f_hi (a fast amplifier's pole
-    lies above Nyquist), the roll-off's damping ratio 0.2-0.95 (two distinct poles); the sensor's
-    high-pass corner between 0.01 Hz and f_lo and its low-pass corner between f_hi and the larger of
-    2 fs and 200 f_hi: outside the band.
+    The reduced mode between f_lo/20 and f_hi (the band is chosen around the mode; a free mass's
+    lies below it, and above it a roll-off's pole pair would play the mode), damping ratio 1e-3..5;
+    the antiresonance between 0.05 and 0.95 times the mode (theta holds the ratio: a two-mass
+    device's antiresonance at its motor lies below its structural mode, and a zero pair on the mode
+    would cancel it), damping ratio 1e-3..2, its leak 0.01-0.9 times the antiresonance (the hand's
+    mode below it); the delay 0 .. min(5 ms, 200 periods); a drive pole or roll-off between f_lo/4
+    and the larger of 2 fs and 200 f_hi (a fast amplifier's pole lies above Nyquist), the
+    roll-off's damping ratio 0.2-0.95 (two distinct poles); the sensor's high-pass corner between
+    0.01 Hz and f_lo and its low-pass corner between f_hi and the larger of 2 fs and 200 f_hi:
+    outside the band.
     """
     n = structure.n_params
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     f_lo, f_hi = data.band_hz
     fast = np.log(max(2.0 * context.fs_hz, 200.0 * f_hi))
     if structure.plant == "reduced":
-        lb[1], ub[1] = np.log(f_lo / 20), np.log(0.5 * context.fs_hz)
+        lb[1], ub[1] = np.log(f_lo / 20), np.log(min(f_hi, 0.5 * context.fs_hz))
         lb[2], ub[2] = np.log(1e-3), np.log(5.0)
     for name, i in structure.index().items():
         if name == "antiresonance":  # below the mode: the motor against the rest of the device
-            lb[i:i + 2] = np.log(ANTIRESONANCE_RATIO[0]), np.log(1e-3)
-            ub[i:i + 2] = np.log(ANTIRESONANCE_RATIO[1]), np.log(2.0)
+            lb[i:i + 3] = np.log(ANTIRESONANCE_RATIO[0]), np.log(1e-3), np.log(LEAK_RATIO[0])
+            ub[i:i + 3] = np.log(ANTIRESONANCE_RATIO[1]), np.log(2.0), np.log(LEAK_RATIO[1])
         elif name == "delay":
             lb[i], ub[i] = 0.0, max_delay_s(context.fs_hz)
         elif name == "pole":
@@ -557,6 +564,12 @@ def at_bound(fit: ChainFit) -> dict[str, tuple[str, float]]:
 PLANT_NAMES = {"reduced": ("log inverse_mass", "log resonance_hz", "log damping_ratio"),
                "full": tuple(f"log {n}" for n in ("motor_mass", "handle_mass", "transmission_stiffness",
                                                   "transmission_damping", "user_stiffness", "user_damping"))}
+
+
+def leak_start(context: Context, antiresonance_hz: float) -> float:
+    """theta's log leak ratio that puts an antiresonance factor's leak at the context's leak_hz."""
+    ratio = float(context.leak_hz or 0.0) / antiresonance_hz
+    return float(np.log(np.clip(ratio, LEAK_RATIO[0] * 1.01, LEAK_RATIO[1] * 0.99)))
 
 
 def max_delay_s(fs_hz: float) -> float:

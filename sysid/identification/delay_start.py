@@ -25,7 +25,7 @@ from dataclasses import replace
 import numpy as np
 
 from sysid.errors import FitError
-from sysid.identification.chain_fit import ChainData, Context, Structure, max_delay_s
+from sysid.identification.chain_fit import ChainData, Context, Structure, leak_start, max_delay_s
 
 __all__ = ["COARSE_PHASE_RAD", "GRID_MAX_BINS", "polarity", "rational_starts", "reduced_starts"]
 
@@ -263,8 +263,9 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, data: ChainData, con
     theta = [np.log(1.0 / m), np.log(np.sqrt(k / m) / (2 * np.pi)), np.log(zeta)]
     for name in structure.factors():
         if name == "antiresonance":
-            ratio = assumed["antiresonance"] / (np.sqrt(k / m) / (2 * np.pi))
-            theta += [np.log(np.clip(ratio, 0.06, 0.94)), np.log(0.05)]
+            f_r = np.sqrt(k / m) / (2 * np.pi)
+            ratio = float(np.clip(assumed["antiresonance"] / f_r, 0.06, 0.94))
+            theta += [np.log(ratio), np.log(0.05), leak_start(context, ratio * f_r)]
         elif name == "delay":
             theta.append(max(tau, 0.0))
         elif name == "pole":
@@ -305,7 +306,7 @@ def rational_starts(data: ChainData, structure: Structure, context: Context, *, 
     fits = _delay_scan(d, Y0, weight, num, den, context, structure.delay)
     order = sorted(fits, key=lambda t: fits[t][0])
     f_peak = float(f[np.argmax(np.abs(d.smoothed) * f**2)])
-    thetas = [t for t in (_factored_theta(fits[tau][2], fits[tau][1], tau, structure, d, f_peak)
+    thetas = [t for t in (_factored_theta(fits[tau][2], fits[tau][1], tau, structure, d, f_peak, context)
                           for tau in _distinct(order, n_keep)) if t is not None]
     return _scaled(thetas, structure, d, context)
 
@@ -322,7 +323,7 @@ def _distinct(taus: list[float], n: int) -> list[float]:
 
 
 def _factored_theta(a: np.ndarray, b: np.ndarray, tau: float, structure: Structure, data: ChainData,
-                    f_peak: float) -> np.ndarray | None:
+                    f_peak: float, context: Context) -> np.ndarray | None:
     """theta of ``structure`` from D's and N's roots (:func:`rational_starts`), log(1/m) = 0 for now."""
     poles = np.roots(a[::-1])
     if poles.size == 0:
@@ -359,7 +360,8 @@ def _factored_theta(a: np.ndarray, b: np.ndarray, tau: float, structure: Structu
             zeros = np.roots(b[::-1])
             wz = float(np.sqrt(abs(np.prod(zeros)))) if zeros.size == 2 else 0.5 * w_mode
             zz = float(np.clip(-np.sum(zeros).real / (2 * wz), 1e-3, 2.0)) if zeros.size == 2 else 0.05
-            theta += [np.log(np.clip(wz / w_mode, 0.06, 0.94)), np.log(max(zz, 1e-3))]
+            ratio = float(np.clip(wz / w_mode, 0.06, 0.94))
+            theta += [np.log(ratio), np.log(max(zz, 1e-3)), leak_start(context, ratio * w_mode / (2 * np.pi))]
         elif name == "delay":
             theta.append(max(tau, 0.0))
         elif name == "pole":

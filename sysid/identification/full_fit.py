@@ -156,7 +156,7 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
     context = Context.of(fr) if context is None else context
     usable = usable_bins(fr)
     bins = fit_bins(fr, _default_band(fr, usable) if band is None else band, usable)
-    features = _structural_features(bins)
+    features = _structural_features(bins, context)
     if features is None:
         lo, hi = bins.band_hz
         return unsupported(bins.band_hz, f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no "
@@ -216,11 +216,13 @@ class _Features:
     compliance: float
 
 
-def _structural_features(bins: FitBins) -> _Features | None:
-    """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance; None
-    without a peak that has an antiresonance below it."""
+def _structural_features(bins: FitBins, context: Context) -> _Features | None:
+    """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance of the
+    device (the declared sensor's factors divided out); None without a peak that has an
+    antiresonance below it."""
     f = bins.f_hz
-    H = np.abs(bins.smoothed) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
+    G = bins.smoothed / _declared_sensor(context, f)
+    H = np.abs(G) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
     # Resample log H on a log-frequency grid (60 per decade) so peak tests do not depend on df.
     grid = np.geomspace(f[0], f[-1], max(int(60 * np.log10(f[-1] / f[0])), 8))
     logH = np.interp(np.log(grid), np.log(f), np.log(np.maximum(H, 1e-300)))
@@ -248,7 +250,16 @@ def _structural_features(bins: FitBins) -> _Features | None:
     low = f <= f[0] * 1.5
     return _Features(structural_hz=float(best[0]), antiresonance_hz=float(best[1]),
                      motor_mass=float(np.median(1.0 / H[top])),
-                     compliance=float(np.median(np.abs(bins.smoothed[low]))))
+                     compliance=float(np.median(np.abs(G[low]))))
+
+
+def _declared_sensor(context: Context, f_hz: np.ndarray) -> np.ndarray:
+    """The magnitude of what the user declared of the sensor at ``f_hz`` (its gain, high-pass and
+    low-pass; 1 where nothing is declared)."""
+    s = 2j * np.pi * np.asarray(f_hz, dtype=float)
+    sensor = context.sensor
+    num, den = sensor.apply(np.array([1.0]), np.array([1.0]), sensor=True)
+    return np.abs(np.polyval(num, s) / np.polyval(den, s))
 
 
 def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.ndarray:

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysid.errors import FitError
-from sysid.identification.chain_fit import FACTORS, ChainData, ChainFit, Context, Structure, fit_structure
+from sysid.identification.chain_fit import FACTORS, ChainData, ChainFit, Context, Structure, fit_structure, leak_start
 from sysid.identification.heldout import HeldOut, held_out
 
 __all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Scored", "Search", "SearchPlan", "better",
@@ -339,7 +339,8 @@ def extended(fit: ChainFit, structure: Structure, **start_hz: float) -> np.ndarr
             values[name] = [np.log(corner or f_lo / 10)]
         elif name == "antiresonance":
             f_r = float(np.exp(p_old[1]))
-            values[name] = [np.log(np.clip((corner or f_lo) / f_r, 0.06, 0.94)), np.log(np.sqrt(0.5))]
+            f_z = f_r * np.clip((corner or f_lo) / f_r, 0.06, 0.94)
+            values[name] = [np.log(f_z / f_r), np.log(np.sqrt(0.5)), leak_start(fit.context, f_z)]
     if "delay" in values and "delay" in i_old:
         values["delay"] = [max(values["delay"][0] - lag, 0.0)]
     for name in structure.factors():
