@@ -11,7 +11,7 @@ venv: $(STAMP)
 # The versions are the ones constraints.txt pins (make lock regenerates it); pip's own output shows
 # what is downloaded and installed, and the step is timed.
 $(STAMP): pyproject.toml constraints.txt
-	@echo "== creating $(VENV): teleid and numpy, scipy, click, matplotlib, h5py; pytest, hypothesis; ruff, mypy"
+	@echo "== creating $(VENV): teleid and numpy, scipy, click, matplotlib, h5py; pytest, hypothesis, pytest-xdist; ruff, mypy"
 	@echo "   (about 30-60 s on a fresh machine, downloads from PyPI; versions from constraints.txt)"
 	@start=$$(date +%s); \
 	$(PYTHON) -m venv $(VENV) && \
@@ -23,15 +23,16 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(BIN)/python -m cli.demo demo-out
 
-# The fast tier; the slow science checks (many random rigs, the demo end to end) are make test-slow.
+# The fast tier, on every core (pytest-xdist); the slow science checks (many random rigs, the demo end
+# to end) are make test-slow.
 test: $(STAMP)
 	@start=$$(date +%s); \
-	$(BIN)/python -m pytest -q -m "not slow" && \
+	$(BIN)/python -m pytest -q -n auto -m "not slow" && \
 	echo "== make test: $$(( $$(date +%s) - start )) s"
 
 test-slow: $(STAMP)
 	@start=$$(date +%s); \
-	$(BIN)/python -m pytest -q -m slow && \
+	$(BIN)/python -m pytest -q -n auto -m slow && \
 	echo "== make test-slow: $$(( $$(date +%s) - start )) s"
 
 lint: $(STAMP)
