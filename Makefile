@@ -23,16 +23,17 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(BIN)/python -m cli.demo demo-out
 
-# The fast tier, on every core (pytest-xdist); the slow science checks (many random rigs, the demo end
+# The fast tier, on every core (pytest-xdist, a test file per worker so that its fixtures are made
+# once); the slow science checks (many random rigs, the demo end
 # to end) are make test-slow.
 test: $(STAMP)
 	@start=$$(date +%s); \
-	$(BIN)/python -m pytest -q -n auto -m "not slow" && \
+	$(BIN)/python -m pytest -q -n auto --dist loadfile -m "not slow" && \
 	echo "== make test: $$(( $$(date +%s) - start )) s"
 
 test-slow: $(STAMP)
 	@start=$$(date +%s); \
-	$(BIN)/python -m pytest -q -n auto -m slow && \
+	$(BIN)/python -m pytest -q -n auto --dist loadfile -m slow && \
 	echo "== make test-slow: $$(( $$(date +%s) - start )) s"
 
 lint: $(STAMP)

@@ -66,13 +66,19 @@ def test_reduced_model_delay_and_verdict_on_random_rigs(identified):
     assert not failures, failures
 
 
-def test_a_structure_without_the_delay_is_never_good(identified):
-    # The same logs with the delay switched off, on every rig that has a latency: the structure
-    # cannot represent them and must not be called "good" (measured: "poor" on all 18, chi_rms
-    # 13.6-3750, the delay named as the better structure where the fit is otherwise close).
-    verdicts = [(case.seed, off.verdict, off.quality.reason) for case, _, off in identified if off is not None]
-    assert len(verdicts) >= 15
-    assert all(v != "good" for _, v, _ in verdicts), verdicts
+def test_a_structure_without_the_delay_is_good_only_where_it_predicts_as_well(identified):
+    # The same logs with the delay switched off, on every rig that has a latency. Where the lags of a
+    # drive pole, a roll-off and a low-pass above the band reproduce a short delay to the noise
+    # (measured on 4 of 18: 0.15-1 ms, held-out attenuation 185-1700) the model is right for the
+    # filter and may be good, but only when no delayed structure predicts held-out records better
+    # (else the verdict names the delay); the others are poor (measured 14 of 18).
+    offs = [(case, off) for case, _, off in identified if off is not None]
+    assert len(offs) >= 15
+    for case, off in offs:
+        if off.verdict == "good":
+            assert off.fitted.alternative is None, (case.seed, off.fitted.alternative)
+            assert case.truth.latency_s <= 1e-3, (case.seed, case.truth.latency_s)
+    assert sum(off.verdict != "good" for _, off in offs) >= 12
 
 
 def test_resonance_uncertainty_covers_the_error(identified):
@@ -111,6 +117,9 @@ def test_the_exported_filter_is_the_model_the_fit_compared(identified):
         mf = model_from_dict(doc)
         assert mf.reduced_chain == red.chain and mf.reduced_verdict == red.verdict
         assert mf.reduced_filter_method == red.filter_method
-        assert doc["reduced"]["quality"]["chi_rms"] > 0 and doc["reduced"]["delay_uncertainty_s"] > 0
+        # a delay at its bound has no uncertainty: at_bound names it with the bound instead
+        sd = doc["reduced"]["delay_uncertainty_s"]
+        assert doc["reduced"]["quality"]["chi_rms"] > 0
+        assert (sd is None and "delay_s" in doc["reduced"]["at_bound"]) or sd > 0
         checked += 1
     assert checked >= 5
