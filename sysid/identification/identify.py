@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from sysid.checks import check_choice
+from sysid.checks import check_band, check_choice
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import dominant_mode, reduced_band
@@ -119,6 +119,9 @@ def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Ident
     >>> round(result.reduced.model.resonance_hz, 1)
     72.1
     """
+    for name in ("band_hz", "full_band_hz"):
+        if getattr(options, name) is not None:
+            check_band(getattr(options, name), fr.sample_rate_hz, name, error=FitError)
     choice = choose_intersample(fr, given=options.intersample)
     if choice.intersample != fr.intersample:
         fr = replace(fr, intersample=choice.intersample)
