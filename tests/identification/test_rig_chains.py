@@ -117,9 +117,12 @@ def test_the_exported_filter_is_the_model_the_fit_compared(identified):
         mf = model_from_dict(doc)
         assert mf.reduced_chain == red.chain and mf.reduced_verdict == red.verdict
         assert mf.reduced_filter_method == red.filter_method
-        # a delay at its bound has no uncertainty: at_bound names it with the bound instead
-        sd = doc["reduced"]["delay_uncertainty_s"]
-        assert doc["reduced"]["quality"]["chi_rms"] > 0
-        assert (sd is None and "delay_s" in doc["reduced"]["at_bound"]) or sd > 0
+        # a delay not fitted, or at its bound, has no uncertainty (at_bound names the bound instead)
+        sd, red_doc = doc["reduced"]["delay_uncertainty_s"], doc["reduced"]
+        assert red_doc["quality"]["chi_rms"] > 0
+        if "+delay" in red_doc["structure"] and "delay_s" not in red_doc["at_bound"]:
+            assert sd > 0, (case.seed, red_doc["structure"])
+        else:
+            assert sd is None, (case.seed, red_doc["structure"], sd)
         checked += 1
     assert checked >= 5
