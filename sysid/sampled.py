@@ -28,6 +28,7 @@ __all__ = [
     "CANCELLATION_METHODS",
     "POLE_RADIUS_LIMIT",
     "DiscreteFilter",
+    "FactoredNumerator",
     "check_stable",
     "default_filter_method",
     "filter_response",
@@ -219,8 +220,8 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
 
     Parameters
     ----------
-    num : (B, m + 1) float
-        Numerators in descending powers of s (m <= n).
+    num : (B, m + 1) float, or FactoredNumerator
+        Numerators in descending powers of s (m <= n), or as factors.
     poles : (B, n) complex
         The distinct poles of each model (conjugate pairs complete), none at s = 0.
     lead : (B,) float
@@ -240,37 +241,35 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
     -----
     The residue form of :func:`zoh_response`'s Notes, with tau = (d + phi) T:
 
-        H(z) = z^-(d+1) [ D + G(0) + (1 - z^-1) sum_i (r_i / p_i) lam_i^(1-phi) / (1 - lam_i z^-1) ],
+        H(z) = z^-(d+1) [ G(0) + (1 - z^-1) sum_i (r_i / p_i) lam_i^(1-phi) / (1 - lam_i z^-1) ],
 
-    r_i = num(p_i) / (lead prod_{j != i} (p_i - p_j)) for the strictly proper part, D the
-    feed-through num_0 / lead of a biproper model, lam_i = e^{p_i T}. For phi = 0 it equals
+    r_i = num(p_i) / (lead prod_{j != i} (p_i - p_j)) the residues of the strictly proper part
+    (a biproper model's feed-through D is in G(0)), lam_i = e^{p_i T}. For phi = 0 it equals
     z^-d times the plain ZOH response (sum_i r_i/p_i = -G(0)), so one formula serves every delay.
     Two poles closer than 1e-7 of their size (a drive pole on a sensor's corner) would make the
     residues cancel each other; the second is moved by 2e-6 of its size (with its conjugate),
     which changes the response by about as much.
     """
-    num = np.atleast_2d(np.asarray(num, dtype=float))
+    numerator = num if isinstance(num, FactoredNumerator) else FactoredNumerator.of(num)
     poles = np.array(np.atleast_2d(poles), dtype=complex)
     lead = np.asarray(lead, dtype=float).reshape(-1)
     f = np.atleast_1d(np.asarray(f_hz, dtype=float))
     T = 1.0 / fs_hz
-    if output_order:
-        num = np.concatenate([num, np.zeros((num.shape[0], output_order))], axis=1)
     n = poles.shape[1]
-    if num.shape[1] > n + 1:
-        raise ParameterError(f"a numerator of degree {num.shape[1] - 1} over {n} poles is not proper")
+    if numerator.degree + output_order > n:
+        raise ParameterError(f"a numerator of degree {numerator.degree + output_order} over {n} poles is not proper")
     gaps = poles[:, :, None] - poles[:, None, :]
     gaps[:, np.arange(n), np.arange(n)] = np.inf
     if n > 1 and np.min(np.abs(gaps).min(axis=2) / np.maximum(np.abs(poles), 1e-300)) < 1e-7:
         _separate(poles)
         gaps = poles[:, :, None] - poles[:, None, :]
     gaps[:, np.arange(n), np.arange(n)] = 1.0
-    feed = np.zeros(num.shape[0])
-    if num.shape[1] == n + 1:  # biproper: split off the feed-through
-        feed = num[:, 0] / lead
-        num = num[:, 1:] - feed[:, None] * lead[:, None] * _poly_from_roots(poles)[:, 1:]
-    r = _polyval_rows(num, poles) / (lead[:, None] * np.prod(gaps, axis=2))
-    g0 = np.real(num[:, -1] / (lead * np.prod(-poles, axis=1))) if num.shape[1] else np.zeros(num.shape[0])
+    # the strictly proper part's residues are num(p_i) / (lead prod_{j != i} (p_i - p_j)) whether or
+    # not the model is biproper (its feed-through D lead prod (s - p_j) vanishes at the poles), and
+    # D + G_strict(0) = G(0)
+    at_poles = numerator.at(poles) * (poles**output_order if output_order else 1.0)
+    r = at_poles / (lead[:, None] * np.prod(gaps, axis=2))
+    dc = np.zeros(poles.shape[0]) if output_order else np.real(numerator.at_zero() / (lead * np.prod(-poles, axis=1)))
     steps = np.asarray(delay_s, dtype=float).reshape(-1) * fs_hz
     d = np.floor(steps + 1e-9)
     phi = np.where(steps - d < 1e-9, 0.0, steps - d)
@@ -279,7 +278,7 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
     grid = _unit_circle(f, fs_hz)
     H = _partial_fractions(c, lam, grid)
     H *= grid.one_minus_zi[None, :]
-    H += (feed + g0)[:, None]
+    H += dc[:, None]
     if d.min() == d.max():
         H *= grid.lag(d[0] + 1.0)[None, :]
     else:  # a Jacobian's rows share one or two delays
@@ -288,6 +287,40 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
     if output_order:
         H *= grid.integrator(output_order)[None, :]
     return H
+
+
+@dataclass(frozen=True)
+class FactoredNumerator:
+    """Numerators of a batch of models as gain * prod_k c_k(s), each c_k a (B, m_k) array of
+    descending coefficients: evaluated at the poles factor by factor, never multiplied out (the
+    fits know their numerators as factors: a mode's gain, an antiresonance, a sensor's s^n)."""
+
+    gain: np.ndarray  # (B,)
+    factors: tuple = ()
+
+    @classmethod
+    def of(cls, coefficients) -> FactoredNumerator:
+        """One numerator polynomial per row of ``coefficients`` (B, m + 1), descending."""
+        c = np.atleast_2d(np.asarray(coefficients, dtype=float))
+        return cls(np.ones(c.shape[0]), (c,))
+
+    @property
+    def degree(self) -> int:
+        return sum(c.shape[1] - 1 for c in self.factors)
+
+    def at(self, x: np.ndarray) -> np.ndarray:
+        """num_b(x_bj) for x of shape (B, n)."""
+        y = np.broadcast_to(self.gain[:, None], x.shape).astype(complex)
+        for c in self.factors:
+            y = y * _polyval_rows(c, x)
+        return y
+
+    def at_zero(self) -> np.ndarray:
+        """num_b(0), (B,)."""
+        out = self.gain.copy()
+        for c in self.factors:
+            out = out * c[:, -1]
+        return out
 
 
 @dataclass
@@ -357,15 +390,6 @@ def _separate(poles: np.ndarray) -> None:
             k = max(i, j)
             mates = np.flatnonzero(np.abs(poles[b] - np.conj(poles[b][k])) <= 1e-12 * np.abs(poles[b][k]))
             poles[b, [k, *[m for m in mates if m != k]]] *= 1.0 + 2e-6
-
-
-def _poly_from_roots(poles: np.ndarray) -> np.ndarray:
-    """Coefficients (descending, leading 1) of prod_i (s - p_i) for each row, real."""
-    out = np.ones((poles.shape[0], 1), dtype=complex)
-    for i in range(poles.shape[1]):
-        out = np.concatenate([out, np.zeros((poles.shape[0], 1))], axis=1) \
-            - np.concatenate([np.zeros((poles.shape[0], 1)), out * poles[:, i:i + 1]], axis=1)
-    return out.real
 
 
 def _polyval_rows(coefficients: np.ndarray, x: np.ndarray) -> np.ndarray:

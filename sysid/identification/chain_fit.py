@@ -40,7 +40,7 @@ from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
 from sysid.identification.least_squares import Solution, levenberg_marquardt
 from sysid.models import Antiresonance, FullModel, MeasurementChain, ReducedModel
-from sysid.sampled import modified_z_from_poles, tustin_s
+from sysid.sampled import FactoredNumerator, modified_z_from_poles, tustin_s
 
 __all__ = [
     "FACTORS",
@@ -53,6 +53,7 @@ __all__ = [
     "Structure",
     "at_bound",
     "bounds",
+    "by_initial_cost",
     "fit_structure",
     "leak_start",
     "max_delay_s",
@@ -332,33 +333,32 @@ def _pair(w: np.ndarray, zeta: np.ndarray) -> np.ndarray:
     return np.stack([w * (-zeta + root), w * (-zeta - root)], axis=1)
 
 
-def _polymul_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise products of polynomials (descending coefficients): (B, i) x (B, j) -> (B, i + j - 1)."""
-    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
-    for j in range(b.shape[1]):
-        out[:, j:j + a.shape[1]] += a * b[:, j:j + 1]
-    return out
-
-
 @dataclass
 class _Factored:
-    """A batch of rational functions num(s) / (lead prod (s - p)), with their delays."""
+    """A batch of rational functions num(s) / (lead prod (s - p)), with their delays; num as a gain
+    times polynomial factors (:class:`sysid.sampled.FactoredNumerator`)."""
 
-    num: np.ndarray  # (B, m)
+    gain: np.ndarray  # (B,)
     poles: list  # of (B, k) arrays
     lead: np.ndarray  # (B,)
     delay_s: np.ndarray  # (B,)
+    factors: list = field(default_factory=list)  # of (B, m) arrays
 
     def times(self, num: np.ndarray, poles: np.ndarray | None = None) -> None:
-        self.num = _polymul_rows(self.num, num)
+        if num.shape[1] == 1:
+            self.gain = self.gain * num[:, 0]
+        else:
+            self.factors.append(num)
         if poles is not None:
             self.poles.append(poles)
 
+    @property
+    def numerator(self) -> FactoredNumerator:
+        return FactoredNumerator(self.gain, tuple(self.factors))
+
     def continuous(self, s: np.ndarray) -> np.ndarray:
         P = np.concatenate(self.poles, axis=1)
-        num = np.zeros((self.num.shape[0], s.size), dtype=complex)
-        for k in range(self.num.shape[1]):
-            num = num * s[None, :] + self.num[:, k:k + 1]
+        num = self.numerator.at(np.broadcast_to(s[None, :], (self.gain.size, s.size)))
         den = self.lead[:, None] * np.prod(s[None, :, None] - P[:, None, :], axis=2)
         return num / den * np.exp(-s[None, :] * self.delay_s[:, None])
 
@@ -370,7 +370,7 @@ def _factored(structure: Structure, thetas: np.ndarray, context: Context) -> _Fa
     idx = structure.index()
     if structure.plant == "reduced":
         g, f_r, zeta = np.exp(thetas[:, 0]), np.exp(thetas[:, 1]), np.exp(thetas[:, 2])
-        out = _Factored(g[:, None], [_pair(2 * np.pi * f_r, zeta)], np.ones(B), np.zeros(B))
+        out = _Factored(g, [_pair(2 * np.pi * f_r, zeta)], np.ones(B), np.zeros(B))
     else:
         mm, mh, km, bm, ku, bu = np.exp(thetas[:, :6]).T
         den = np.stack([mm * mh, mm * (bm + bu) + mh * bm, mm * (km + ku) + mh * km + bm * bu,
@@ -378,8 +378,8 @@ def _factored(structure: Structure, thetas: np.ndarray, context: Context) -> _Fa
         companion = np.zeros((B, 4, 4))
         companion[:, 0, :] = -den[:, 1:] / den[:, :1]
         companion[:, 1:, :3] = np.eye(3)
-        out = _Factored(np.stack([mh, bm + bu, km + ku], axis=1), [np.linalg.eigvals(companion)], den[:, 0],
-                        np.zeros(B))
+        out = _Factored(np.ones(B), [np.linalg.eigvals(companion)], den[:, 0], np.zeros(B),
+                        [np.stack([mh, bm + bu, km + ku], axis=1)])
     if structure.antiresonance:
         i = idx["antiresonance"]
         wz, zz = 2 * np.pi * np.exp(thetas[:, 1] + thetas[:, i]), np.exp(thetas[:, i + 1])
@@ -412,7 +412,7 @@ def _factored(structure: Structure, thetas: np.ndarray, context: Context) -> _Fa
             out.times(w[:, None], -w[:, None] + 0j)
         else:
             out.times((w * w)[:, None], _pair(w, np.full(B, np.sqrt(0.5))))
-    out.num = out.num * (context.polarity * s.sensor_gain)
+    out.gain = out.gain * (context.polarity * s.sensor_gain)
     out.delay_s = out.delay_s + s.sensor_latency_s
     return out
 
@@ -432,7 +432,7 @@ def responses(structure: Structure, thetas, f_hz, context: Context) -> np.ndarra
     if context.intersample != "zoh":
         return fac.continuous(2j * np.pi * f)
     poles = np.concatenate(fac.poles, axis=1)
-    return modified_z_from_poles(fac.num, poles, fac.lead, f, context.fs_hz, np.maximum(fac.delay_s, 0.0),
+    return modified_z_from_poles(fac.numerator, poles, fac.lead, f, context.fs_hz, np.maximum(fac.delay_s, 0.0),
                                  output_order=context.output_order)
 
 
@@ -642,6 +642,19 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
     chi2 = float(np.sum(np.abs((responses(structure, theta, data.f_hz, context)[0] - data.response) / data.sigma) ** 2))
     return ChainFit(structure=structure, theta=theta, chi2=chi2, data=data, context=context, nfev=int(best.nfev),
                     weights=used, converged=bool(best.converged))
+
+
+def by_initial_cost(data: ChainData, structure: Structure, context: Context, starts, *,
+                    weights: str = "sigma") -> list[np.ndarray]:
+    """``starts`` (clipped into the bounds) in the order of their cost on ``data`` with ``weights``
+    (as :func:`fit_structure`'s first stage), lowest first."""
+    lb, ub = bounds(structure, data, context)
+    starts = [np.clip(np.asarray(t, dtype=float), lb, ub) for t in starts]
+    if len(starts) < 2:
+        return starts
+    with np.errstate(all="ignore"):
+        costs = _Residual(structure, data, context, data.weight(weights.split("+")[0])).costs(np.array(starts))
+    return [starts[i] for i in np.argsort(np.where(np.isfinite(costs), costs, np.inf), kind="stable")]
 
 
 class _Residual:

@@ -41,7 +41,7 @@ def polarity(data: ChainData, context: Context) -> int:
     cannot tell: a sign flip and the lags of a roll-off near the mode look alike at any one
     frequency; over the band, a causal model fits only the right sign (measured on 12 random
     accelerometer rigs: the wrong sign's held-out chi2 3-100 times the right one's)."""
-    from sysid.identification.chain_fit import fit_structure
+    from sysid.identification.chain_fit import by_initial_cost, fit_structure
     from sysid.identification.heldout import held_out
 
     d = data.thinned(GRID_MAX_BINS)
@@ -51,8 +51,8 @@ def polarity(data: ChainData, context: Context) -> int:
         best = np.inf
         for structure in (Structure(delay=True), Structure(delay=True, pole=True), Structure(delay=True, rolloff=True)):
             try:
-                fit = fit_structure(d, structure, signed, reduced_starts(d, structure, signed, n_keep=2), max_starts=2,
-                                    max_nfev=60)
+                starts = by_initial_cost(d, structure, signed, reduced_starts(d, structure, signed, n_keep=2))
+                fit = fit_structure(d, structure, signed, starts[:1], max_nfev=60)
             except FitError:
                 continue
             best = min(best, held_out(fit).chi2)

@@ -30,7 +30,7 @@ from sysid.identification.chain_fit import ChainData, Context
 from sysid.identification.delay_start import polarity
 from sysid.identification.full_fit import FullFit, fit_full, unsupported
 from sysid.identification.intersample import IntersampleChoice, choose_intersample
-from sysid.identification.reduced_fit import ReducedFit, fit_reduced
+from sysid.identification.reduced_fit import SEARCH_MAX_BINS, ReducedFit, fit_reduced
 from sysid.identification.verdicts import MIN_ATTENUATION
 from sysid.models import MeasurementChain
 
@@ -154,7 +154,9 @@ def _context(fr: FrequencyResponse, options: FitOptions) -> tuple[Context, str]:
     sel = usable & (fr.f_hz >= band[0]) & (fr.f_hz <= band[1])
     if sel.sum() < 8:
         return context, "data"
-    return replace(context, polarity=polarity(ChainData.from_response(fr, sel, band), context)), "data"
+    # on the search's bins: its delay and pole rungs then reuse the delay scans made here
+    data = ChainData.from_response(fr, sel, band).thinned(SEARCH_MAX_BINS)
+    return replace(context, polarity=polarity(data, context)), "data"
 
 
 def _full_or_unsupported(fr: FrequencyResponse, context: Context, options: FitOptions, delay) -> FullFit:

@@ -30,6 +30,7 @@ Identification*, 2nd ed., Sec. 7.2.5). For theta = log p, the error of p is p sd
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -84,7 +85,7 @@ def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: 
         raise ValueError("the residual is not finite at the start")
     nfev, njev, cost = 1, 1, 0.5 * float(r @ r)
     scale = _column_norms(J, np.zeros(x.size))
-    radius = float(np.linalg.norm(x * scale)) or 1.0
+    radius = _norm(x * scale) or 1.0
     converged = False
     while nfev < max_nfev and not converged:
         g = J.T @ r
@@ -106,12 +107,12 @@ def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: 
             nfev += 1
             cost_new = 0.5 * float(r_new @ r_new) if np.all(np.isfinite(r_new)) else np.inf
             gain = (cost - cost_new) / predicted if predicted > 0 else -1.0
-            length = float(np.linalg.norm(step * scale))
+            length = _norm(step * scale)
             if gain < 0.25:
                 radius = 0.25 * length
             elif gain > 0.75 and length >= 0.95 * radius:
                 radius *= 2.0
-            small_step = float(np.linalg.norm(step)) <= xtol * (xtol + float(np.linalg.norm(x)))
+            small_step = _norm(step) <= xtol * (xtol + _norm(x))
             if gain > 0:
                 converged = small_step or cost - cost_new <= ftol * cost
                 x, r, cost = x_new, r_new, cost_new
@@ -136,18 +137,23 @@ def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, rad
     Newton iterations on 1/|h(mu)| - 1/radius, which is nearly linear in mu)."""
     keep = S > 1e-12 * S[0]
     gauss_newton = -(Vt[keep].T @ (projected[keep] / S[keep]))
-    if float(np.linalg.norm(gauss_newton)) <= radius:
+    if _norm(gauss_newton) <= radius:
         return gauss_newton
     sp = S * projected
     mu = 0.0
     for _ in range(20):
         h2 = sp / (S * S + mu)
-        norm = float(np.linalg.norm(h2))
+        norm = _norm(h2)
         if abs(norm - radius) <= 1e-3 * radius:
             break
         slope = float(np.sum(h2 * h2 / (S * S + mu))) / norm**3
         mu = max(mu + (1.0 / radius - 1.0 / norm) / slope, 0.0)
     return -(Vt.T @ (sp / (S * S + mu)))
+
+
+def _norm(v: np.ndarray) -> float:
+    """|v| of a real vector (as numpy.linalg.norm computes it, without its dispatch)."""
+    return math.sqrt(float(v @ v))
 
 
 def _column_norms(J: np.ndarray, previous: np.ndarray) -> np.ndarray:

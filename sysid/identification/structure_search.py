@@ -36,7 +36,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysid.errors import FitError
-from sysid.identification.chain_fit import FACTORS, ChainData, ChainFit, Context, Structure, fit_structure, leak_start
+from sysid.identification.chain_fit import (
+    FACTORS,
+    ChainData,
+    ChainFit,
+    Context,
+    Structure,
+    by_initial_cost,
+    fit_structure,
+    leak_start,
+)
 from sysid.identification.heldout import HeldOut, held_out
 
 __all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Scored", "Search", "SearchPlan", "better",
@@ -53,23 +62,39 @@ SEARCH_TOL = 1e-6  # the search's fits: its held-out comparisons need far less t
 
 @dataclass(frozen=True, eq=True)
 class Rung:
-    """One factor the ladder tries, with its variants (the orders of a sensor filter), best kept."""
+    """One factor the ladder tries, with its variants (the orders of a sensor filter), best kept.
+
+    ``twins`` pairs an order with the device factor whose response it shares (a sensor's first-order
+    low-pass is a drive pole; its Butterworth pair a roll-off at damping 0.707): the data cannot tell
+    them apart, and the filter carries the device's but not the sensor's, so that order is tried only
+    on a structure that already has its twin. The first such lag the data show is the device's (the
+    exported filter carries it); a second can be the sensor's, or the user declares it (--sensor)."""
 
     factor: str
     orders: tuple[int, ...] = (1,)
+    twins: tuple[tuple[int, str], ...] = ()
 
     def structures(self, chosen: Structure) -> list[Structure]:
         """``chosen`` with the factor added at each order, or, when it has the factor, at its other
         orders (an order taken while other factors were missing is reconsidered once they are in)."""
         present = getattr(chosen, self.factor)
-        return [chosen.plus(self.factor, order) for order in self.orders if not present or order != present]
+        twins = dict(self.twins)
+        return [chosen.plus(self.factor, order) for order in self.orders
+                if (not present or order != present) and (order not in twins or getattr(chosen, twins[order]))]
+
+    def twin(self, structure: Structure) -> str | None:
+        """The device factor ``structure``'s order of this factor shares its response with (None: none)."""
+        return dict(self.twins).get(getattr(structure, self.factor))
 
 
-REDUCED_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), Rung("lowpass", (2, 1)),
+LOWPASS = Rung("lowpass", (2, 1), twins=((1, "pole"), (2, "rolloff")))
+
+
+REDUCED_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), LOWPASS,
                  Rung("antiresonance"))
 
 
-FULL_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), Rung("lowpass", (2, 1)))
+FULL_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), LOWPASS)
 
 
 @dataclass(frozen=True)
@@ -221,9 +246,10 @@ def _pruned(data: ChainData, context: Context, plan: SearchPlan, chosen: Scored,
     removed = True
     while removed:
         removed = False
+        twins = {r.twin(chosen.structure) for r in plan.rungs if getattr(chosen.structure, r.factor)}
         for name in chosen.structure.factors():
-            if name in plan.first.factors():
-                continue  # imposed (a delay asked for)
+            if name in plan.first.factors() or name in twins:
+                continue  # imposed (a delay asked for), or the device's twin of a sensor filter kept
             smaller = chosen.structure.minus(name)
             try:  # from a start next to its minimum when the factor was redundant: it converges fast
                 fit = fit_structure(data, smaller, context, [shrunk(chosen.fit, smaller)],
@@ -276,8 +302,11 @@ def _scored(data: ChainData, context: Context, plan: SearchPlan, structure: Stru
     first = _fit_scored(data, context, plan, structure, [extended(chosen.fit, structure)], eligible,
                         max_nfev=RUNG_MAX_NFEV)
     if first is None or not better(first, chosen):
+        # the delay grid's minima are distinct delays, each fitted; another factor's corners, the
+        # one that starts closest
+        grid = "delay" in set(structure.factors()) - set(chosen.structure.factors())
         found = _fit_scored(data, context, plan, structure, plan.starts(structure, chosen.fit), eligible,
-                            max_nfev=RUNG_MAX_NFEV)
+                            max_nfev=RUNG_MAX_NFEV, closest=not grid)
         first = min((s for s in (first, found) if s is not None), key=lambda s: s.heldout.chi2, default=None)
     if first is None or first.fit.converged or not better(first, chosen):
         return first
@@ -286,10 +315,14 @@ def _scored(data: ChainData, context: Context, plan: SearchPlan, structure: Stru
 
 
 def _fit_scored(data: ChainData, context: Context, plan: SearchPlan, structure: Structure, starts: list,
-                eligible: bool, max_nfev: int | None = None) -> Scored | None:
+                eligible: bool, max_nfev: int | None = None, closest: bool = False) -> Scored | None:
+    """``structure`` fitted from ``starts`` (``closest``: from the one with the lowest cost only)
+    and scored; None when no start converges."""
     if not starts:
         return None
     options = {**plan.fit_options, "tol": SEARCH_TOL, **({} if max_nfev is None else {"max_nfev": max_nfev})}
+    if closest:
+        starts = by_initial_cost(data, structure, context, starts, weights=options.get("weights", "sigma"))[:1]
     try:
         fit = fit_structure(data, structure, context, starts, **options)
     except FitError:
