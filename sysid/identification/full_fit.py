@@ -384,7 +384,8 @@ def _doubts(fit: FullFit) -> list[str]:
     if fit.nrmse > MAX_SUPPORTED_NRMSE:
         messages.append(f"normalised error {fit.nrmse:.2f} exceeds {MAX_SUPPORTED_NRMSE}")
     params = fit.model.vector()
-    rel = np.array([fit.uncertainties[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
+    with np.errstate(invalid="ignore", divide="ignore"):  # an undetermined parameter: inf / inf
+        rel = np.array([fit.uncertainties[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
     return messages
