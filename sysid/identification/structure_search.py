@@ -3,10 +3,11 @@
 A search starts from the smallest structure (the plant alone, or with a delay when one is
 imposed) and climbs a ladder of factors, cheap ones first (:data:`REDUCED_RUNGS`,
 :data:`FULL_RUNGS`): delay, the sensor's high-pass (order 2, then 1), drive pole, the drive's
-roll-off, the sensor's low-pass, and for the cancellation model its antiresonance. Each rung fits
-the structure chosen so far with that factor added, started from the chosen fit with the factor
-nearly inactive and, when that does not win, from the rung's own starts (the delay grid, or the
-full model's features). The rung is kept when the larger structure predicts held-out records better
+roll-off, the sensor's low-pass (only beside its device twin, :class:`Rung`), and for the
+cancellation model its antiresonance. Each rung fits the structure chosen so far with that factor
+added, started from the chosen fit with the factor nearly inactive and, when that does not win,
+from the rung's own start closest to the data (for the delay rung, from every minimum of the delay
+grid). The rung is kept when the larger structure predicts held-out records better
 (:mod:`sysid.identification.heldout`):
 
     chi2_ho(bigger) <= (1 - MIN_IMPROVEMENT) chi2_ho(chosen),
@@ -57,7 +58,7 @@ MIN_IMPROVEMENT = 0.05
 RUNG_MAX_NFEV = 60  # a rung started from the chosen fit converges in fewer when its factor helps
 
 
-SEARCH_TOL = 1e-6  # the search's fits: its held-out comparisons need far less than the final fit's precision
+SEARCH_TOL = 1e-5  # the search's fits: its held-out comparisons need far less than the final fit's precision
 
 
 @dataclass(frozen=True, eq=True)
