@@ -30,22 +30,11 @@ MAX_PARAMETERS = 8
 # Modules of the identification area whose __all__ is not yet converted to the rule
 # (none, twice, or not listing what they define). Each entry must still fail the rule: once its
 # module passes, the test below asks for the entry to be removed.
-ALL_NOT_YET_CONVERTED = {
-    "sysid/identification/__init__.py",  # lists 10 of its 18 modules
-    "sysid/identification/chain_fit.py",  # bounds, extended, f_statistic, max_delay_s, model_response unlisted
-    "sysid/identification/reduced_fit.py",  # lists BAND_HIGH_FACTOR and BAND_LOW_FACTOR, defined elsewhere
-    "sysid/simulated_rig/_chain.py",
-    "sysid/simulated_rig/_master.py",
-    "sysid/simulated_rig/_random.py",
-}
+ALL_NOT_YET_CONVERTED: set[str] = set()
 
-# Functions of the identification and cancellation areas not yet converted to the
+# Functions not yet converted to the
 # size rule ("path:qualified name"); each entry must still break it.
-FUNCTIONS_NOT_YET_CONVERTED = {
-    "sysid/cancellation/verify.py:verify",  # 9 parameters
-    "sysid/identification/etfe.py:etfe",  # 13 parameters
-    "sysid/io/model_file.py:model_dict",  # 11 parameters
-}
+FUNCTIONS_NOT_YET_CONVERTED: set[str] = set()
 
 LIBRARY = sorted((ROOT / "sysid").rglob("*.py"))
 

@@ -17,12 +17,17 @@ Periodic excitation (``periodic="auto"``)
 
 Bins are kept where the input has energy: mean |F(k)|^2 at least ``min_input_fraction`` of its
 maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible). With
-``leakage="transient"``, bins below the lowest one where the local model separates the response
-from the transient in every record are dropped too: there the input is smooth in frequency (the
+``leakage="transient"``, bins below the lowest one where, in every record, the local model
+separates the response from the transient or the transient is small (its end-slope term at most
+SMALL_TRANSIENT of the response) are dropped too: there the input is smooth in frequency (the
 last half-cycles of a long sweep act as a pulse whose spectrum is flat below the sweep's end
 frequency), the transient is largest, and nothing removes it (a 1800 s sweep to 0.1 Hz gave errors
 of 100-10^4 % below 0.1 Hz and 8 % at 0.1-0.2 Hz, where the spread over identical trials claimed
-1-5 %). On the paper's 3 s records every bin is separable (nothing is dropped).
+1-5 %; there the end-slope term is 60-100 % of the response). A linear up-chirp passes its low
+frequencies too fast for the local model to separate them, but ends with small, fast motion: its
+end-slope term is below 1e-3 of the response and those bins are kept (on a 4 s chirp 0.5-1000 Hz
+at 40 kHz, 0.35 % median error against the exact response from 1 Hz, as above 88 Hz where the
+local model separates). On the paper's 3 s records every bin is separable (nothing is dropped).
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from sysid.frequency_response import (
     INTERSAMPLE,
     LEAKAGE_METHODS,
     FrequencyResponse,
+    RecordSpectra,
 )
 from sysid.identification.leakage import (
     LRM_HALF_WIDTH,
@@ -55,7 +61,10 @@ from sysid.identification.periodic import (
     periodic_run,
 )
 
-__all__ = ["FIT_MAX_BINS", "boxcar", "etfe", "etfe_from_recording", "thin_response"]
+__all__ = ["FIT_MAX_BINS", "SMALL_TRANSIENT", "boxcar", "etfe", "etfe_from_recording", "smoothed_like",
+           "thin_response"]
+
+SMALL_TRANSIENT = 1e-3  # a bin the local model cannot separate is kept when its end-slope term is below this
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
@@ -70,6 +79,20 @@ def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
     return (c[hi] - c[lo]) / (hi - lo)
 
 
+def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was: the boxcar of
+    magnitude and unwrapped phase for the paper's estimator, of the complex values for H1, over
+    ``fr``'s window. A model compared with the smoothed ETFE is smoothed likewise, so that the
+    window's bias at a sharp peak cancels from the comparison."""
+    v = np.asarray(values, dtype=complex)
+    f = np.asarray(f_hz, dtype=float)
+    h = _half_widths(f, fr.smooth_bins, fr.log_smooth)
+    if fr.estimator == "h1":  # sum X F* / sum |F|^2 over the window: weighted by the input's power
+        power = fr.input_power[np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)]
+        return (boxcar(v.real * power, h) + 1j * boxcar(v.imag * power, h)) / boxcar(power, h)
+    return boxcar(np.abs(v), h) * np.exp(1j * boxcar(np.unwrap(np.angle(v)), h))
+
+
 def _half_widths(f_hz: np.ndarray, smooth: int, log_smooth: bool) -> np.ndarray:
     if not log_smooth:
         return np.full(f_hz.size, (smooth - 1) // 2)
@@ -80,19 +103,19 @@ def _half_widths(f_hz: np.ndarray, smooth: int, log_smooth: bool) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Plan:
-    """The options of :func:`etfe`, checked."""
+    """The options of :func:`etfe` (its defaults), checked."""
 
     fs_hz: float
-    output_kind: str
-    estimator: str
-    smooth: int
-    log_smooth: bool
-    leakage: str
-    periodic: str | int | None
-    detrend: bool
-    min_input_fraction: float
-    min_records: int
-    intersample: str
+    output_kind: str = "position"
+    estimator: str = "etfe"
+    smooth: int = 5
+    log_smooth: bool = False
+    leakage: str = "transient"
+    periodic: str | int | None = "auto"
+    detrend: bool = False
+    min_input_fraction: float = 1e-4
+    min_records: int = 1
+    intersample: str = "zoh"
 
     def __post_init__(self):
         check_choice(self.estimator, (*ESTIMATORS, "auto"), "estimator")
@@ -132,6 +155,7 @@ class _Spectra:
     U: np.ndarray  # (records, bins)
     X: np.ndarray
     power: np.ndarray
+    start_reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -145,22 +169,7 @@ class _Window:
     sums: list | None
 
 
-def etfe(
-    force_n,
-    output,
-    fs_hz: float,
-    *,
-    output_kind: str = "position",
-    estimator: str = "etfe",
-    smooth: int = 5,
-    log_smooth: bool = False,
-    leakage: str = "transient",
-    periodic: str | int | None = "auto",
-    detrend: bool = False,
-    min_input_fraction: float = 1e-4,
-    min_records: int = 1,
-    intersample: str = "zoh",
-) -> FrequencyResponse:
+def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     """Estimate the force -> position frequency response from one or more records.
 
     Parameters
@@ -170,6 +179,9 @@ def etfe(
         acceleration [m/s^2] sampled at kT).
     fs_hz : float
         Sample rate [Hz].
+
+    Other Parameters
+    ----------------
     output_kind : {"position", "velocity", "acceleration"}
         The estimate is converted to position by dividing by (j w)^1 or (j w)^2.
     estimator : {"etfe", "h1", "auto"}
@@ -244,8 +256,7 @@ def etfe(
     >>> round(float(fr.f_hz[near][np.argmax(H[near])]))
     72
     """
-    plan = _Plan(fs_hz, output_kind, estimator, smooth, log_smooth, leakage, periodic, detrend,
-                 min_input_fraction, min_records, intersample)
+    plan = _Plan(fs_hz, **options)
     forces, outputs = _records(force_n, output, detrend=plan.detrend)
     blocks = _blocks(forces, outputs, plan)
     if plan.estimator == "auto":
@@ -361,6 +372,7 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
                        axis=0) / n_rec
         del distinct, ufut
         keep = _with_input_energy(power, plan.min_input_fraction)
+        energetic = keep.copy()
         window = _leakage_window(keep, n, blocks.leakage)
 
         def output_spectrum(i):
@@ -371,18 +383,30 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
         done = list(pool.map(output_spectrum, range(len(Yb))))
     Xw_rows = [x for x, _ in done]
     if blocks.leakage == "transient":
-        # Below the lowest bin where the local model separates G F from T in every record, the
-        # input is itself smooth (a sweep's end acting as a pulse below its last frequency), the
-        # transient, largest at low frequency, cannot be removed there, and those bins are dropped.
-        w_sum = sum(w for _, w in done)
-        full_w = np.flatnonzero(w_sum >= n_rec * (1 - 1e-12))
-        keep[: window.lo + (int(full_w[0]) if full_w.size else 0)] = False
+        # Below the lowest bin where every record's transient is either separated by the local
+        # model or small, the input is itself smooth (a sweep's end acting as a pulse below its
+        # last frequency), the transient, largest at low frequency, cannot be removed there, and
+        # those bins are dropped.
+        trusted = np.flatnonzero(np.all([t for _, t in done], axis=0))
+        keep[: window.lo + (int(trusted[0]) if trusted.size else 0)] = False
     del done
     f_hz = np.fft.rfftfreq(n, 1.0 / plan.fs_hz)[1 : nb + 1][keep]
     if f_hz.size < 3:
         raise InputError(f"only {f_hz.size} frequency bins carry input energy; at least 3 are needed")
     return _Spectra(f_hz=f_hz, U=_taken(Ub, keep), X=_taken(Xw_rows, keep[window.lo:window.hi]),
-                    power=power[keep])
+                    power=power[keep], start_reason=_start_reason(energetic, keep, f_hz[0], plan))
+
+
+def _start_reason(energetic: np.ndarray, keep: np.ndarray, f0_hz: float, plan: _Plan) -> str:
+    """Why the kept bins start where they do, in words for the summary."""
+    first = int(np.flatnonzero(keep)[0])
+    if first > int(np.flatnonzero(energetic)[0]):
+        return (f"below {f0_hz:.3g} Hz the record's transient cannot be told from the response (the force is "
+                "smooth in frequency there, as a sweep's end or a record ending mid-motion); whole periods of a "
+                "periodic excitation, or a tail of zero force (teleid excite --tail), keep those bins")
+    if first > 0:
+        return f"below {f0_hz:.3g} Hz the force carries less than {plan.min_input_fraction:g} of its peak power"
+    return "at the lowest bin above DC (one cycle per record)"
 
 
 def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
@@ -418,16 +442,19 @@ def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
 def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Window, leakage: str,
                      fs_hz: float) -> tuple[np.ndarray, np.ndarray | None]:
     """One record's output DFT on the window's bins with its leakage handled (module docstring),
-    and, for "transient", the local model's separability weight per bin."""
+    and, for "transient", whether each bin's transient is handled: separated by the local model, or
+    small (where it cannot separate, the end-slope term the cubic removed is at most
+    SMALL_TRANSIENT of the response: an up-sweep ending at its top frequency, where the record
+    ends with small, fast motion)."""
     lo, hi = window.lo, window.hi
     if leakage not in ("line", "transient"):
         return X[:, lo:hi], None
     x = line_removed_spectrum(y, window.n_bins, lo, hi, spectrum=X[0], sums=window.sums)
     if leakage == "line":
         return x[None, :], None
-    xh = x + hermite_minus_line_spectrum(y, fs_hz, lo, hi, sums=window.sums)
-    x, w_sep = transient_corrected(x, xh, u[lo:hi], lo + 1)
-    return x[None, :], w_sep
+    slope_term = hermite_minus_line_spectrum(y, fs_hz, lo, hi, sums=window.sums)
+    x, w_sep = transient_corrected(x, x + slope_term, u[lo:hi], lo + 1)
+    return x[None, :], (w_sep >= 1.0) | (np.abs(slope_term) <= SMALL_TRANSIENT * np.abs(x))
 
 
 def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyResponse:
@@ -458,12 +485,15 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         mag = np.abs(h1)
         phase = np.unwrap(np.angle(h1))
     order = {"position": 0, "velocity": 1, "acceleration": 2}[plan.output_kind]
+    sxu, sxx = Xk * Uk.conj(), np.abs(Xk) ** 2
     if order:
         jw = (2j * np.pi * f_hz) ** order
         raw = raw / jw
         mag = mag / np.abs(jw)
         phase = phase - order * np.pi / 2
         uncertainty = uncertainty / np.abs(jw)
+        sxu, sxx = sxu / jw, sxx / np.abs(jw) ** 2
+    records = RecordSpectra(sxu=sxu, suu=np.abs(Uk) ** 2, sxx=sxx, counts=np.ones(f_hz.size, dtype=int))
     return FrequencyResponse(
         f_hz=f_hz,
         response=mag * np.exp(1j * phase),
@@ -484,6 +514,8 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         output_kind=plan.output_kind,
         record_samples=blocks.record_samples,
         intersample=plan.intersample,
+        records=records,
+        start_reason=spectra.start_reason,
     )
 
 
@@ -549,7 +581,8 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
     Per group g of n_g bins: f, raw_response, magnitude, phase, coherence and input power are the
     means over the group; the response is magnitude exp(j phase); the uncertainty is that of a
     mean of independent bins, sigma_g = sqrt(sum sigma_k^2) / n_g (output noise is independent
-    from bin to bin). Averaging a response over a relative width r biases it by about
+    from bin to bin); the records' spectra (:class:`sysid.frequency_response.RecordSpectra`) are
+    summed over the group. Averaging a response over a relative width r biases it by about
     (r / zeta)^2 / 24 of its value at a mode of damping ratio zeta (the curvature of a Lorentzian):
     with 2000 groups over 0.1-200 Hz, r = 0.38 %, i.e. 0.07 % at the default testbed's 72 Hz mode
     (zeta 0.03), far below the 1 % the fits must meet.
@@ -568,6 +601,12 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
         return np.add.reduceat(v, starts) / counts
 
     mag, phase = mean(fr.magnitude), mean(fr.phase)
+    records = fr.records
+    if records is not None:
+        def total(v):
+            return np.add.reduceat(v, starts, axis=-1)
+
+        records = RecordSpectra(total(records.sxu), total(records.suu), total(records.sxx), total(records.counts))
     return replace(
         fr,
         f_hz=mean(f),
@@ -578,6 +617,7 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
         coherence=mean(fr.coherence),
         raw_response=mean(fr.raw_response),
         input_power=mean(fr.input_power),
+        records=records,
     )
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sysid.identification.etfe import etfe, thin_response
-from sysid.identification.identify import identify
+from sysid.identification.identify import FitOptions, identify
 from sysid.identification.reduced_fit import fit_reduced
 from sysid.simulated_rig import random_rig
 
@@ -29,10 +29,10 @@ def identified():
         case = random_rig(seed)
         fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind=case.rig.output_kind,
                                 estimator="auto"))
-        result = identify(fr, model="reduced")
+        result = identify(fr, FitOptions(model="reduced"))
         off = None
         if case.truth.latency_s > 0:
-            off = fit_reduced(result.fr, full=result.full, delay=False)
+            off = fit_reduced(result.fr, result.context, full=result.full, delay=False)
         out.append((case, result, off))
     return out
 
@@ -66,13 +66,19 @@ def test_reduced_model_delay_and_verdict_on_random_rigs(identified):
     assert not failures, failures
 
 
-def test_a_structure_without_the_delay_is_never_good(identified):
-    # The same logs with the delay switched off, on every rig that has a latency: the structure
-    # cannot represent them and must not be called "good" (measured: "poor" on all 18, chi_rms
-    # 13.6-3750, the delay named as the better structure where the fit is otherwise close).
-    verdicts = [(case.seed, off.verdict, off.quality.reason) for case, _, off in identified if off is not None]
-    assert len(verdicts) >= 15
-    assert all(v != "good" for _, v, _ in verdicts), verdicts
+def test_a_structure_without_the_delay_is_good_only_where_it_predicts_as_well(identified):
+    # The same logs with the delay switched off, on every rig that has a latency. Where the lags of a
+    # drive pole, a roll-off and a low-pass above the band reproduce a short delay to the noise
+    # (measured on 4 of 18: 0.15-1 ms, held-out attenuation 185-1700) the model is right for the
+    # filter and may be good, but only when no delayed structure predicts held-out records better
+    # (else the verdict names the delay); the others are poor (measured 14 of 18).
+    offs = [(case, off) for case, _, off in identified if off is not None]
+    assert len(offs) >= 15
+    for case, off in offs:
+        if off.verdict == "good":
+            assert off.fitted.alternative is None, (case.seed, off.fitted.alternative)
+            assert case.truth.latency_s <= 1e-3, (case.seed, case.truth.latency_s)
+    assert sum(off.verdict != "good" for _, off in offs) >= 12
 
 
 def test_resonance_uncertainty_covers_the_error(identified):
@@ -107,10 +113,16 @@ def test_the_exported_filter_is_the_model_the_fit_compared(identified):
         assert filt.method == red.filter_method
         # rtol: the filter's coefficients come from a Vandermonde solve (measured <= 1e-9)
         np.testing.assert_allclose(filt.response(f), compared, rtol=1e-7)
-        doc = model_document(result.fr, result.full, red, write_full=False, provenance={})
+        doc = model_document(result, write_full=False, provenance={})
         mf = model_from_dict(doc)
         assert mf.reduced_chain == red.chain and mf.reduced_verdict == red.verdict
         assert mf.reduced_filter_method == red.filter_method
-        assert doc["reduced"]["quality"]["chi_rms"] > 0 and doc["reduced"]["delay_uncertainty_s"] > 0
+        # a delay not fitted, or at its bound, has no uncertainty (at_bound names the bound instead)
+        sd, red_doc = doc["reduced"]["delay_uncertainty_s"], doc["reduced"]
+        assert red_doc["quality"]["chi_rms"] > 0
+        if "+delay" in red_doc["structure"] and "delay_s" not in red_doc["at_bound"]:
+            assert sd > 0, (case.seed, red_doc["structure"])
+        else:
+            assert sd is None, (case.seed, red_doc["structure"], sd)
         checked += 1
     assert checked >= 5
