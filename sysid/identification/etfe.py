@@ -62,7 +62,7 @@ from sysid.identification.periodic import (
 )
 
 __all__ = ["FIT_MAX_BINS", "SMALL_TRANSIENT", "boxcar", "etfe", "etfe_from_recording", "smoothed_like",
-           "thin_response"]
+           "smoothed_model", "thin_response"]
 
 SMALL_TRANSIENT = 1e-3  # a bin the local model cannot separate is kept when its end-slope term is below this
 
@@ -91,6 +91,21 @@ def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -
         power = fr.input_power[np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)]
         return (boxcar(v.real * power, h) + 1j * boxcar(v.imag * power, h)) / boxcar(power, h)
     return boxcar(np.abs(v), h) * np.exp(1j * boxcar(np.unwrap(np.angle(v)), h))
+
+
+def smoothed_model(fr: FrequencyResponse, f_hz: np.ndarray, model) -> np.ndarray:
+    """A model's response at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was
+    (:func:`smoothed_like`), over ``fr``'s bins around them: the window of the ETFE's first and last
+    bins held data beyond them, so the model's holds the model there (a window that shrinks at a band's
+    edge reads the response's slope as an error of the model). ``model`` maps frequencies [Hz] to
+    the response."""
+    f = np.asarray(f_hz, dtype=float)
+    idx = np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)
+    h = _half_widths(fr.f_hz, fr.smooth_bins, fr.log_smooth)
+    lo = max(int(idx[0] - h[idx[0]]), 0)
+    hi = min(int(idx[-1] + h[idx[-1]]) + 1, fr.f_hz.size)
+    around = fr.f_hz[lo:hi]
+    return smoothed_like(fr, around, model(around))[idx - lo]
 
 
 def _half_widths(f_hz: np.ndarray, smooth: int, log_smooth: bool) -> np.ndarray:

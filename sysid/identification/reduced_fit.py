@@ -54,11 +54,11 @@ from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandCho
 from sysid.identification.bins import MIN_FIT_BINS, NO_CONVERGENCE_HINT, FitBins, fit_bins, relative_rms, usable_bins
 from sysid.identification.chain_fit import LEAK_FACTOR, OUTPUT_ORDER, ChainData, ChainFit, Context, Structure
 from sysid.identification.delay_start import rational_starts, reduced_starts
-from sysid.identification.etfe import smoothed_like
+from sysid.identification.etfe import smoothed_model
 from sysid.identification.fitted import FittedChain, fitted_chain
 from sysid.identification.full_fit import FullFit
 from sysid.identification.heldout import HeldOut, held_out, prediction_scores
-from sysid.identification.structure_search import REDUCED_RUNGS, SearchPlan, noise_floor, search
+from sysid.identification.structure_search import REDUCED_RUNGS, Search, SearchPlan, better, noise_floor, search
 from sysid.identification.uncertainty import covariance
 from sysid.identification.verdicts import MIN_ATTENUATION, Quality, cancellation_verdict, median_coherence, sign_check
 from sysid.models import REDUCED_PARAMETER_NAMES, MeasurementChain, ReducedModel
@@ -210,8 +210,15 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
     bins = fit_bins(fr, choice.band_hz, usable)
     if _two_mass(full):
         assert full is not None
-        return _fit_sign_safe(bins, fr, full, SIGN_MARGIN if margin is None else float(margin), choice,
+        safe = _fit_sign_safe(bins, fr, full, SIGN_MARGIN if margin is None else float(margin), choice,
                               min_attenuation)
+        if full.verdict == "good" or safe.verdict == "good":
+            return safe
+        # the reference the sign-safe fit is built against misses held-out records, and so does the
+        # reduced model made from it: the search for a single mode, judged on the data alone, is
+        # kept when it is good
+        single = _fit_single_mode(fr, bins, usable, choice, context, delay, min_attenuation)
+        return single if single.verdict == "good" else safe
     if band is None:
         choice = _around_the_mode(fr, usable, bins, choice, context)
         bins = fit_bins(fr, choice.band_hz, usable)
@@ -265,17 +272,7 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
     lo, hi = bins.band_hz
     data = ChainData.from_response(fr, usable & (fr.f_hz >= lo) & (fr.f_hz <= hi), bins.band_hz)
     context = replace(context, leak_hz=lo / LEAK_FACTOR)
-    thin = data.thinned(SEARCH_MAX_BINS)
-    found = search(thin, context, _plan(data, context, delay))
-    if not context.polarity_known and found.chosen.heldout.chi2 > SIGN_DOUBT * noise_floor(found.chosen.heldout):
-        # the polarity test before the fits compares a mode with a delay, a drive pole or a
-        # roll-off, which a sign flip can mimic where the chain holds more (an AC coupling and a
-        # roll-off both near the band): a search whose choice misses held-out records by more than
-        # their noise is run with the other sign too, and the one that predicts them better kept
-        other = replace(context, polarity=-context.polarity)
-        flipped = search(thin, other, _plan(data, other, delay))
-        if flipped.chosen.heldout.chi2 < found.chosen.heldout.chi2:
-            context, found = other, flipped
+    context, found = _searched(data, context, delay)
     fit = found.chosen.fit
     fit = fit if fit.n_bins == data.f_hz.size else fit.refit(data, max_nfev=100)
     model = fit.plant
@@ -284,7 +281,8 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
     Gm = fit.response()
     mode_band = _mode_band(data.f_hz, model.resonance_hz)
     heldout = held_out(fit, band_hz=mode_band, smooth=fr.smooth_bins)
-    check = sign_check(data.smoothed, data.sigma / np.sqrt(max(fr.smooth_bins, 1)), smoothed_like(fr, data.f_hz, Gm))
+    check = sign_check(data.smoothed, data.sigma / np.sqrt(max(fr.smooth_bins, 1)),
+                       smoothed_model(fr, data.f_hz, fit.response))
     at_mode = _violations_in(check, data.f_hz, mode_band)
     fitted = fitted_chain(fit, found, cov, delay)
     coherence = median_coherence(data.coherence)
@@ -306,6 +304,36 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
         filter_method=fit.structure.filter_method(fit.context), resonance_uncertainty_hz=sd["resonance_hz"],
         damping_ratio_uncertainty=sd["damping_ratio"], quality=quality, heldout=heldout, band_reason=choice.reason,
     )
+
+
+def _searched(data: ChainData, context: Context, delay: bool | None) -> tuple[Context, Search]:
+    """The search on the band's bins (thinned), run again where its choice misses held-out records
+    by more than SIGN_DOUBT times their noise: with the other sign, and from the mode with its
+    antiresonance; each kept when it predicts held-out records better by the search's rule."""
+    thin = data.thinned(SEARCH_MAX_BINS)
+    plan = _plan(data, context, delay)
+    found = search(thin, context, plan)
+    if not context.polarity_known and _doubtful(found):
+        # the polarity test before the fits compares a mode with a delay, a drive pole or a
+        # roll-off, which a sign flip can mimic where the chain holds more (an AC coupling and a
+        # roll-off both near the band)
+        other = replace(context, polarity=-context.polarity)
+        flipped = search(thin, other, _plan(data, other, delay))
+        if flipped.chosen.heldout.chi2 < found.chosen.heldout.chi2:
+            context, found, plan = other, flipped, _plan(data, other, delay)
+    if _doubtful(found) and any(r.factor == "antiresonance" for r in plan.rungs):
+        # a two-mass device's band: the bare mode the ladder starts from may settle on another mode
+        # or none, and every factor added to it fits that; from the mode with its antiresonance
+        # (the delay grid's start for both) the ladder finds the device's mode
+        again = search(thin, context, replace(plan, first=plan.first.plus("antiresonance", 1),
+                                              rungs=[r for r in plan.rungs if r.factor != "antiresonance"]))
+        if better(again.chosen, found.chosen):
+            found = again
+    return context, found
+
+
+def _doubtful(found: Search) -> bool:
+    return found.chosen.heldout.chi2 > SIGN_DOUBT * noise_floor(found.chosen.heldout)
 
 
 def _mode_outside(f_hz: np.ndarray, f_res_hz: float) -> str | None:
@@ -426,7 +454,9 @@ def _fit_sign_safe(bins: FitBins, fr: FrequencyResponse, full: FullFit, margin: 
         notes.append(f"no 1/(m s^2 + b s + k) keeps Re(Ghat/Gf) <= {1 - margin:g} on the band "
                      f"(closest: {max_re:.3f}); Eq. 6 changes sign somewhere on it")
     heldout = _sign_safe_heldout(problem, fr, bins, theta, model, fr.smooth_bins)
-    quality = _cancellation_quality(bins, fr, heldout, Gm, min_attenuation)
+    order = OUTPUT_ORDER[fr.output_kind]
+    quality = _cancellation_quality(bins, fr, heldout, lambda f: _as_measured(bins, f, full.chain, order)(model),
+                                    min_attenuation)
     chain = full.chain
     # the full fit's structure (its fitted factors; declared ones are the context's), on the reduced plant
     fitted = FittedChain(chain=chain, structure="reduced" + full.structure.removeprefix("full"))
@@ -518,12 +548,15 @@ def _band_records(fr: FrequencyResponse, bins: FitBins) -> RecordSpectra | None:
     return fr.records.subset(np.isin(fr.f_hz, bins.f_hz))
 
 
-def _cancellation_quality(bins: FitBins, fr: FrequencyResponse, heldout: HeldOut, Gm,
+def _cancellation_quality(bins: FitBins, fr: FrequencyResponse, heldout: HeldOut, measured,
                           min_attenuation: float) -> Quality:
-    """:func:`sysid.identification.verdicts.cancellation_verdict` on the band's bins."""
+    """:func:`sysid.identification.verdicts.cancellation_verdict` on the band's bins; ``measured``
+    maps frequencies [Hz] to the model as the log measures it."""
+    Gm = measured(bins.f_hz)
     raw_sigma = np.maximum(np.interp(bins.f_hz, fr.f_hz, fr.uncertainty), 1e-9 * np.abs(bins.smoothed))
     coherence = median_coherence(np.interp(bins.f_hz, fr.f_hz, fr.coherence))
-    check = sign_check(bins.smoothed, raw_sigma / np.sqrt(max(fr.smooth_bins, 1)), smoothed_like(fr, bins.f_hz, Gm))
+    check = sign_check(bins.smoothed, raw_sigma / np.sqrt(max(fr.smooth_bins, 1)),
+                       smoothed_model(fr, bins.f_hz, measured))
     at_mode = _violations_in(check, bins.f_hz, heldout.band_hz or bins.band_hz)
     numbers = {"sign_violations": check["sign_violations"], "sign_violations_at_mode": at_mode,
                "max_re_ratio_etfe": check["max_re_ratio"],

@@ -189,3 +189,23 @@ def test_an_up_chirps_low_bins_are_dropped_where_its_transient_is_not():
     assert fr.f_hz[0] >= 40.0
     assert np.max(err) <= 1e-4
     assert "transient cannot be told" in fr.start_reason
+
+
+def test_a_model_is_smoothed_as_the_etfe_was_up_to_the_bands_edges(ideal_logs):
+    # The ETFE's smoothing window at a band's first bin holds bins below the band; a model smoothed
+    # over the band's bins alone would shrink its window there and read the response's slope as an
+    # error (the sign check flagged right models at a band's edge on the antiresonance's flank).
+    # The model that is the raw estimate itself, smoothed as the ETFE was, is the ETFE exactly.
+    from sysid.identification.etfe import smoothed_like, smoothed_model
+
+    tb, F, x = ideal_logs
+    fr = etfe(F, x, FS, smooth=5)
+    band = _band(fr, 30.0, 60.0)  # from the antiresonance's steep flank
+    f = fr.f_hz[band]
+
+    def raw(f_hz):
+        return fr.raw_response[np.searchsorted(fr.f_hz, f_hz)]
+
+    np.testing.assert_allclose(smoothed_model(fr, f, raw), fr.response[band], rtol=1e-12)
+    shrunk = smoothed_like(fr, f, raw(f))
+    assert abs(shrunk[0] / fr.response[band][0] - 1) > 0.01  # what the shrunk window does there (measured 5.7 %)

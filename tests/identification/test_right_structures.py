@@ -62,8 +62,10 @@ def test_a_full_model_within_one_percent_of_the_truth_is_good(two_mass):
     assert all(r.full.verdict == "good" for _, r in close), [(c.seed, r.full.quality.reason) for c, r in close]
 
 
-@pytest.mark.xfail(strict=True, reason="measured 35 of 40: 5 two-mass devices' reduced models are poor (two with "
-                                       "the mode 2-3 times off, three that reverse Eq. 6's sign around the mode)")
 def test_right_models_are_good_on_95_percent_of_the_rigs(single, two_mass):
+    # Measured: 40 of 40 good, the reduced mode within 3.4 % of the two-mass devices' structural mode
+    # (median 0.2 %) and within 5e-5 of the single modes.
     good = sum(r.reduced.verdict == "good" for _, r in [*single, *two_mass])
     assert good >= 38, good
+    errors = [abs(r.reduced.model.resonance_hz / c.truth.resonance_hz - 1) for c, r in two_mass if r.reduced.verdict == "good"]
+    assert max(errors) <= 0.05, errors

@@ -80,3 +80,37 @@ def test_a_declared_roll_off_is_recovered_and_left_out_of_the_filter(rolled_off)
         same = cancellation_filter(red.model, case.fs_hz, chain=red.chain.drive(), method=red.filter_method)
         assert np.array_equal(filt.b, same.b) and np.array_equal(filt.a, same.a)
     assert not failures, failures
+
+
+def test_a_sensor_low_pass_is_tried_only_beside_its_device_twin():
+    # A first-order low-pass has a drive pole's response, a Butterworth pair a roll-off's at 0.707:
+    # the first such lag is the device's (the filter carries it), a sensor low-pass only a second.
+    from sysid.identification.chain_fit import Structure
+    from sysid.identification.structure_search import LOWPASS
+
+    assert LOWPASS.structures(Structure(delay=True)) == []
+    assert LOWPASS.structures(Structure(delay=True, pole=True)) == [Structure(delay=True, pole=True, lowpass=1)]
+    assert LOWPASS.structures(Structure(delay=True, rolloff=True)) == [Structure(delay=True, rolloff=True, lowpass=2)]
+
+
+def test_a_drive_pole_above_the_band_is_exported_as_the_devices():
+    # One mode at 80 Hz behind a 700 Hz drive pole and 0.6 ms, velocity sensor, three trials of a log
+    # sweep at 10 kHz: the pole lies above the fit band, where a sensor's low-pass would also be
+    # allowed, and has exactly its response. The exported filter must carry it.
+    from scipy.signal import chirp
+
+    from sysid.models import ReducedModel
+    from sysid.simulated_rig import Rig, simulate_rig
+
+    fs, m, f0 = 10000.0, 0.1, 80.0
+    k = m * (2 * np.pi * f0) ** 2
+    rig = Rig(plant=ReducedModel(mass=m, damping=2 * 0.05 * np.sqrt(k * m), stiffness=k), drive_pole_hz=700.0,
+              latency_s=6e-4, output_kind="velocity", noise_rms=2e-5)
+    t = np.arange(int(2.0 * fs)) / fs
+    command = np.tile(chirp(t, 5.0, t[-1], 1000.0, method="logarithmic"), (3, 1))
+    y = simulate_rig(rig, command, fs, rng=np.random.default_rng(3))
+    red = identify(thin_response(etfe(command, y, fs, output_kind="velocity"))).reduced
+    assert red.verdict == "good", red.quality.reason
+    assert red.band_hz[1] < 700.0
+    assert red.chain.lowpass_hz is None, red.structure
+    assert red.chain.drive_pole_hz == pytest.approx(700.0, rel=0.05), red.structure
