@@ -316,10 +316,11 @@ def _searched(data: ChainData, context: Context, delay: bool | None) -> tuple[Co
     if not context.polarity_known and _doubtful(found):
         # the polarity test before the fits compares a mode with a delay, a drive pole or a
         # roll-off, which a sign flip can mimic where the chain holds more (an AC coupling and a
-        # roll-off both near the band)
+        # roll-off both near the band). The sign is the data's, not the options': each sign is
+        # judged by the best prediction its search made, a structure the options exclude included
         other = replace(context, polarity=-context.polarity)
         flipped = search(thin, other, _plan(data, other, delay))
-        if flipped.chosen.heldout.chi2 < found.chosen.heldout.chi2:
+        if _best_prediction(flipped) < _best_prediction(found):
             context, found, plan = other, flipped, _plan(data, other, delay)
     if _doubtful(found) and any(r.factor == "antiresonance" for r in plan.rungs):
         # a two-mass device's band: the bare mode the ladder starts from may settle on another mode
@@ -330,6 +331,11 @@ def _searched(data: ChainData, context: Context, delay: bool | None) -> tuple[Co
         if better(again.chosen, found.chosen):
             found = again
     return context, found
+
+
+def _best_prediction(found: Search) -> float:
+    """The lowest held-out chi2 of the structures ``found`` fitted (those the options exclude too)."""
+    return min(s.heldout.chi2 for s in found.tried)
 
 
 def _doubtful(found: Search) -> bool:

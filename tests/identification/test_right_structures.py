@@ -67,5 +67,6 @@ def test_right_models_are_good_on_95_percent_of_the_rigs(single, two_mass):
     # (median 0.2 %) and within 5e-5 of the single modes.
     good = sum(r.reduced.verdict == "good" for _, r in [*single, *two_mass])
     assert good >= 38, good
-    errors = [abs(r.reduced.model.resonance_hz / c.truth.resonance_hz - 1) for c, r in two_mass if r.reduced.verdict == "good"]
+    errors = [abs(r.reduced.model.resonance_hz / c.truth.resonance_hz - 1)
+              for c, r in two_mass if r.reduced.verdict == "good"]
     assert max(errors) <= 0.05, errors
