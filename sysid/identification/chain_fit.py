@@ -275,6 +275,8 @@ class ChainData:
         The band the bins were taken from (the sensor filters' bounds).
     records : RecordSpectra or None
         The records' own spectra on these bins (held-out prediction, :mod:`sysid.identification.heldout`).
+    f_spread : (n,) float or None
+        The spread of the DFT frequencies each bin averages (a thinned ETFE), None: single bins.
     """
 
     f_hz: np.ndarray
@@ -284,6 +286,22 @@ class ChainData:
     coherence: np.ndarray
     band_hz: tuple[float, float]
     records: RecordSpectra | None = None
+    f_spread: np.ndarray | None = None
+
+    def model(self, structure: Structure, thetas, context: Context) -> np.ndarray:
+        """:func:`responses` at these bins as the bins hold the data: a thinned bin is the mean over
+        its group, so the model is the mean of its values at f -+ the group's spread (equal to the
+        group's mean to second order in the spread; the curvature of a mode makes the bias of the
+        plain value at f as large as a held-out trial's noise, on a filter that attenuates it a
+        thousandfold)."""
+        if self.f_spread is None or not np.any(self.f_spread > 0):
+            return responses(structure, thetas, self.f_hz, context)
+        n, wide = self.f_hz.size, np.flatnonzero(self.f_spread > 0)
+        f = self.f_hz - self.f_spread  # f itself for a single DFT bin
+        M = responses(structure, thetas, np.concatenate([f, self.f_hz[wide] + self.f_spread[wide]]), context)
+        out = M[:, :n]
+        out[:, wide] = 0.5 * (out[:, wide] + M[:, n:])
+        return out
 
     @classmethod
     def from_response(cls, fr: FrequencyResponse, mask: np.ndarray | None = None,
@@ -295,13 +313,15 @@ class ChainData:
         band = (float(f[0]), float(f[-1])) if band_hz is None else (float(band_hz[0]), float(band_hz[1]))
         return cls(f_hz=f, response=fr.raw_response[sel], sigma=sigma, smoothed=fr.response[sel],
                    coherence=fr.coherence[sel], band_hz=band,
-                   records=None if fr.records is None else fr.records.subset(sel))
+                   records=None if fr.records is None else fr.records.subset(sel),
+                   f_spread=None if fr.f_spread_hz is None else fr.f_spread_hz[sel])
 
     def subset(self, mask) -> ChainData:
         m = np.asarray(mask)
         return replace(self, f_hz=self.f_hz[m], response=self.response[m], sigma=self.sigma[m],
                        smoothed=self.smoothed[m], coherence=self.coherence[m],
-                       records=None if self.records is None else self.records.subset(m))
+                       records=None if self.records is None else self.records.subset(m),
+                       f_spread=None if self.f_spread is None else self.f_spread[m])
 
     def thinned(self, max_bins: int) -> ChainData:
         """At most ``max_bins`` bins, picked log-spaced (for the structure search, not the final fit)."""
@@ -477,7 +497,9 @@ class ChainFit:
         return float(np.sqrt(np.median(np.abs(self.normalised_residual()) ** 2) / np.log(2.0)))
 
     def response(self, f_hz=None) -> np.ndarray:
-        return responses(self.structure, self.theta, self.data.f_hz if f_hz is None else f_hz, self.context)[0]
+        if f_hz is None:
+            return self.data.model(self.structure, self.theta, self.context)[0]
+        return responses(self.structure, self.theta, f_hz, self.context)[0]
 
     def normalised_residual(self) -> np.ndarray:
         return (self.response() - self.data.response) / self.data.sigma
@@ -504,7 +526,7 @@ class ChainFit:
                                     **options})
         except FitError:
             with np.errstate(all="ignore"):
-                M = responses(self.structure, self.theta, data.f_hz, self.context)[0]
+                M = data.model(self.structure, self.theta, self.context)[0]
             return replace(self, data=data, chi2=float(np.sum(np.abs((M - data.response) / data.sigma) ** 2)))
 
 
@@ -639,7 +661,7 @@ def fit_structure(data: ChainData, structure: Structure, context: Context, start
             if polished is not None and 2 * polished.cost / dof <= ROBUST_FALLBACK_CHI**2:
                 best, used = polished, "sigma"
     theta = best.x
-    chi2 = float(np.sum(np.abs((responses(structure, theta, data.f_hz, context)[0] - data.response) / data.sigma) ** 2))
+    chi2 = float(np.sum(np.abs((data.model(structure, theta, context)[0] - data.response) / data.sigma) ** 2))
     return ChainFit(structure=structure, theta=theta, chi2=chi2, data=data, context=context, nfev=int(best.nfev),
                     weights=used, converged=bool(best.converged))
 
@@ -666,7 +688,7 @@ class _Residual:
         self._cache: tuple[bytes, np.ndarray] | None = None
 
     def complex(self, thetas: np.ndarray) -> np.ndarray:
-        M = responses(self.structure, thetas, self.data.f_hz, self.context)
+        M = self.data.model(self.structure, thetas, self.context)
         return (M - self.data.response[None, :]) * self.weight[None, :]
 
     def costs(self, thetas: np.ndarray) -> np.ndarray:

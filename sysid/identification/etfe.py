@@ -600,7 +600,9 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
     summed over the group. Averaging a response over a relative width r biases it by about
     (r / zeta)^2 / 24 of its value at a mode of damping ratio zeta (the curvature of a Lorentzian):
     with 2000 groups over 0.1-200 Hz, r = 0.38 %, i.e. 0.07 % at the default testbed's 72 Hz mode
-    (zeta 0.03), far below the 1 % the fits must meet.
+    (zeta 0.03), far below the 1 % the fits must meet, but as large as the noise of a held-out
+    trial where a filter attenuates it a thousandfold: the fits therefore compare each group with
+    their model averaged over it (``f_spread_hz``, :meth:`sysid.identification.chain_fit.ChainData.model`).
     """
     f = fr.f_hz
     if f.size <= max_bins:
@@ -622,9 +624,12 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
             return np.add.reduceat(v, starts, axis=-1)
 
         records = RecordSpectra(total(records.sxu), total(records.suu), total(records.sxx), total(records.counts))
+    f_mean = mean(f)
+    spread = np.sqrt(np.maximum(mean(f * f) - f_mean**2, 0.0))
     return replace(
         fr,
-        f_hz=mean(f),
+        f_hz=f_mean,
+        f_spread_hz=spread,
         response=mag * np.exp(1j * phase),
         magnitude=mag,
         phase=phase,

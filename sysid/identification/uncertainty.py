@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.identification.chain_fit import ChainFit, responses
+from sysid.identification.chain_fit import ChainFit
 
 __all__ = ["ACF_THRESHOLD", "covariance", "jacobian", "propagated_sd"]
 
@@ -53,7 +53,7 @@ def jacobian(fit: ChainFit) -> tuple[np.ndarray, np.ndarray]:
         down[delay_index, delay_index] = max(down[delay_index, delay_index], 0.0)
     rows = np.vstack([theta[None, :], up, down])
     with np.errstate(invalid="ignore", divide="ignore"):  # a degenerate model's steps: non-finite, undetermined
-        r = (responses(fit.structure, rows, d.f_hz, fit.context) - d.response[None, :]) * w[None, :]
+        r = (d.model(fit.structure, rows, fit.context) - d.response[None, :]) * w[None, :]
     width = (up - down)[np.arange(theta.size), np.arange(theta.size)]
     dr = (r[1:theta.size + 1] - r[theta.size + 1:]) / width[:, None]
     J = np.concatenate([dr.real, dr.imag], axis=1).T

@@ -63,10 +63,7 @@ def fitted():
 
 # Rigs on which the target is not reached, with what was measured: kept visible (a strict xfail
 # fails the day the rig passes) instead of left out of the property.
-KNOWN_MISSES = {
-    15: "0.69 of the true filter's attenuation (1044 against 1508): the right structure, its drive pole "
-        "0.8 % and its high-pass 0.3 % off the truth, an error the size of the held-out trials' noise",
-}
+KNOWN_MISSES: dict[int, str] = {}
 
 
 @pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.xfail(reason=KNOWN_MISSES[s], strict=True))
