@@ -324,13 +324,17 @@ class ChainData:
                        f_spread=None if self.f_spread is None else self.f_spread[m])
 
     def thinned(self, max_bins: int) -> ChainData:
-        """At most ``max_bins`` bins, picked log-spaced (for the structure search, not the final fit)."""
+        """At most ``max_bins`` bins, picked log-spaced, for the structure search, not the final fit.
+
+        The search's fits take the model at each bin's frequency (``f_spread`` dropped): they compare
+        structures, on which a group's curvature bias falls alike, and are the fits' cost; the final
+        fit on every bin averages the model over each group (:meth:`model`)."""
         if self.f_hz.size <= max_bins:
-            return self
+            return replace(self, f_spread=None)
         pick = np.unique(np.searchsorted(self.f_hz, np.geomspace(self.f_hz[0], self.f_hz[-1], max_bins)))
         keep = np.zeros(self.f_hz.size, dtype=bool)
         keep[np.clip(pick, 0, self.f_hz.size - 1)] = True
-        return self.subset(keep)
+        return replace(self.subset(keep), f_spread=None)
 
     def weight(self, kind: str) -> np.ndarray:
         """Per-bin weights of the residual: "sigma", 1/sigma_k; "robust", sqrt(w_k) /

@@ -274,7 +274,7 @@ def _fit_single_mode(fr: FrequencyResponse, bins: FitBins, usable: np.ndarray, c
     context = replace(context, leak_hz=lo / LEAK_FACTOR)
     context, found = _searched(data, context, delay)
     fit = found.chosen.fit
-    fit = fit if fit.n_bins == data.f_hz.size else fit.refit(data, max_nfev=100)
+    fit = fit.refit(data, max_nfev=100)  # on every bin of the band, thinned ones as their groups' means
     model = fit.plant
     assert isinstance(model, ReducedModel)
     cov = covariance(fit)
