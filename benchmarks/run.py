@@ -425,23 +425,28 @@ def rig_log(out: Path) -> Path:
     return log
 
 
-def fig_rig(out: Path, *, fit_ok: bool) -> list[Figure]:
-    """``teleid fit`` on the rig-size log, whole process."""
-    label, target = "teleid fit, rig-size log: 3 x 4 s at 40 kHz, velocity, 1.2 ms", f"<= {RIG_TARGET_S:g} s"
-    if not fit_ok:
-        return [Figure(label, NA, target)]
-    log = rig_log(out)
-    model = out / "rig-40khz-model.json"
+def timed_fit(label: str, target_s: float, log: Path, model: Path, describe) -> list[Figure]:
+    """``teleid fit`` on ``log`` RIG_RUNS times, whole process: the fastest, with ``describe`` (the
+    written model's reduced section -> words) in the notes."""
+    target = f"<= {target_s:g} s"
     runs = [run_timed(fit_command([log], model)) for _ in range(RIG_RUNS)]
     bad = [r for r in runs if not r.ok]
     if bad:
         return [Figure(label, "failed", target, False, bad[0].failure())]
     r = min(runs, key=lambda r: r.wall_s)
     red = json.loads(model.read_text()).get("reduced") or {}
-    return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= RIG_TARGET_S,
-                   f"{spread(runs)}; delay {1e3 * red.get('delay_s', float('nan')):.3f} ms (1.2), drive pole "
-                   f"{red.get('drive_pole_hz') or float('nan'):.0f} Hz (400), verdict "
-                   f"{(red.get('quality') or {}).get('verdict')}")]
+    return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= target_s, f"{spread(runs)}; {describe(red)}")]
+
+
+def fig_rig(out: Path, *, fit_ok: bool) -> list[Figure]:
+    """``teleid fit`` on the rig-size log, whole process."""
+    label = "teleid fit, rig-size log: 3 x 4 s at 40 kHz, velocity, 1.2 ms"
+    if not fit_ok:
+        return [Figure(label, NA, f"<= {RIG_TARGET_S:g} s")]
+    return timed_fit(label, RIG_TARGET_S, rig_log(out), out / "rig-40khz-model.json", lambda red: (
+        f"delay {1e3 * red.get('delay_s', float('nan')):.3f} ms (1.2), drive pole "
+        f"{red.get('drive_pole_hz') or float('nan'):.0f} Hz (400), verdict "
+        f"{(red.get('quality') or {}).get('verdict')}"))
 
 
 def accel_log(out: Path) -> Path:
@@ -463,22 +468,13 @@ def accel_log(out: Path) -> Path:
 
 def fig_accel(out: Path, *, fit_ok: bool) -> list[Figure]:
     """``teleid fit`` on the accelerometer rig's log, whole process."""
-    label, target = "teleid fit, accelerometer rig: 5 x 5 s at 5 kHz, polarity -1, 2.5 ms", f"<= {ACCEL_TARGET_S:g} s"
+    label = "teleid fit, accelerometer rig: 5 x 5 s at 5 kHz, polarity -1, 2.5 ms"
     if not fit_ok:
-        return [Figure(label, NA, target)]
-    log = accel_log(out)
-    model = out / "accelerometer-5khz-model.json"
-    runs = [run_timed(fit_command([log], model)) for _ in range(RIG_RUNS)]
-    bad = [r for r in runs if not r.ok]
-    if bad:
-        return [Figure(label, "failed", target, False, bad[0].failure())]
-    r = min(runs, key=lambda r: r.wall_s)
-    red = json.loads(model.read_text()).get("reduced") or {}
-    return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= ACCEL_TARGET_S,
-                   f"{spread(runs)}; polarity {red.get('polarity')} (-1), delay "
-                   f"{1e3 * (red.get('delay_s') or float('nan')):.2f} ms (2.5), resonance "
-                   f"{red.get('resonance_hz') or float('nan'):.1f} Hz (250), verdict "
-                   f"{(red.get('quality') or {}).get('verdict')}")]
+        return [Figure(label, NA, f"<= {ACCEL_TARGET_S:g} s")]
+    return timed_fit(label, ACCEL_TARGET_S, accel_log(out), out / "accelerometer-5khz-model.json", lambda red: (
+        f"polarity {red.get('polarity')} (-1), delay {1e3 * (red.get('delay_s') or float('nan')):.2f} ms (2.5), "
+        f"resonance {red.get('resonance_hz') or float('nan'):.1f} Hz (250), verdict "
+        f"{(red.get('quality') or {}).get('verdict')}"))
 
 
 def filter_file(out: Path, model: Path | None) -> tuple[Path | None, Path | None, str]:

@@ -45,7 +45,7 @@ from sysid.identification.delay_start import reduced_starts
 from sysid.identification.fitted import FittedChain, fitted_chain
 from sysid.identification.heldout import HeldOut, held_out
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
-from sysid.identification.structure_search import FULL_RUNGS, Scored, SearchPlan, search
+from sysid.identification.structure_search import FULL_RUNGS, Scored, SearchPlan, applicable, search
 from sysid.identification.uncertainty import covariance, propagated_sd
 from sysid.identification.verdicts import Quality, median_coherence, model_verdict
 from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
@@ -177,10 +177,7 @@ def _plan(data: ChainData, context: Context, features: _Features, delay: bool | 
     high-pass on a position sensor, none of what the context declares)."""
     chain_start = _chain_start(data, context, features)
     fixed_delay = delay is True or context.delay_known
-    rungs = [r for r in FULL_RUNGS
-             if not (r.factor == "delay" and fixed_delay)
-             and not (r.factor == "highpass" and (context.output_order == 0 or context.sensor.highpass_hz is not None))
-             and not (r.factor == "lowpass" and context.sensor.lowpass_hz is not None)]
+    rungs = applicable(FULL_RUNGS, context, delay)
 
     def starts(structure: Structure, chosen: ChainFit | None) -> list:
         return _feature_starts(features, structure, chain_start, data)

@@ -58,7 +58,15 @@ from sysid.identification.etfe import smoothed_model
 from sysid.identification.fitted import FittedChain, fitted_chain
 from sysid.identification.full_fit import FullFit
 from sysid.identification.heldout import HeldOut, held_out, prediction_scores
-from sysid.identification.structure_search import REDUCED_RUNGS, Search, SearchPlan, better, noise_floor, search
+from sysid.identification.structure_search import (
+    REDUCED_RUNGS,
+    Search,
+    SearchPlan,
+    applicable,
+    better,
+    noise_floor,
+    search,
+)
 from sysid.identification.uncertainty import covariance
 from sysid.identification.verdicts import MIN_ATTENUATION, Quality, cancellation_verdict, median_coherence, sign_check
 from sysid.models import REDUCED_PARAMETER_NAMES, MeasurementChain, ReducedModel
@@ -319,9 +327,10 @@ def _searched(data: ChainData, context: Context, delay: bool | None) -> tuple[Co
         # roll-off both near the band). The sign is the data's, not the options': each sign is
         # judged by the best prediction its search made, a structure the options exclude included
         other = replace(context, polarity=-context.polarity)
-        flipped = search(thin, other, _plan(data, other, delay))
+        other_plan = _plan(data, other, delay)
+        flipped = search(thin, other, other_plan)
         if _best_prediction(flipped) < _best_prediction(found):
-            context, found, plan = other, flipped, _plan(data, other, delay)
+            context, found, plan = other, flipped, other_plan
     if _doubtful(found) and any(r.factor == "antiresonance" for r in plan.rungs):
         # a two-mass device's band: the bare mode the ladder starts from may settle on another mode
         # or none, and every factor added to it fits that; from the mode with its antiresonance
@@ -370,11 +379,7 @@ def _sign_notes(check: dict, f_hz: np.ndarray) -> tuple[str, ...]:
 def _plan(data: ChainData, context: Context, delay: bool | None) -> SearchPlan:
     """The reduced model's ladder: bare or delayed first (``delay``), then :data:`REDUCED_RUNGS` (no
     sensor high-pass on a position sensor, none of what the context declares)."""
-    fixed_delay = delay is True or context.delay_known
-    rungs = [r for r in REDUCED_RUNGS
-             if not (r.factor == "delay" and fixed_delay)
-             and not (r.factor == "highpass" and (context.output_order == 0 or context.sensor.highpass_hz is not None))
-             and not (r.factor == "lowpass" and context.sensor.lowpass_hz is not None)]
+    rungs = applicable(REDUCED_RUNGS, context, delay)
 
     def starts(structure: Structure, chosen: ChainFit | None) -> list:
         """The delay grid for the first structure and the delay and pole rungs; a new sensor filter,

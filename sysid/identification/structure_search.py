@@ -49,8 +49,8 @@ from sysid.identification.chain_fit import (
 )
 from sysid.identification.heldout import HeldOut, held_out
 
-__all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Scored", "Search", "SearchPlan", "better",
-           "extended", "noise_floor", "search", "shrunk", "to_the_noise"]
+__all__ = ["FULL_RUNGS", "MIN_IMPROVEMENT", "REDUCED_RUNGS", "Rung", "Scored", "Search", "SearchPlan", "applicable",
+           "better", "extended", "noise_floor", "search", "shrunk", "to_the_noise"]
 
 MIN_IMPROVEMENT = 0.05
 
@@ -96,6 +96,16 @@ REDUCED_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("ro
 
 
 FULL_RUNGS = (Rung("delay"), Rung("highpass", (2, 1)), Rung("pole"), Rung("rolloff"), LOWPASS)
+
+
+def applicable(rungs: Sequence[Rung], context: Context, delay: bool | None) -> list[Rung]:
+    """The rungs a search on ``context`` climbs: no delay rung when the delay is imposed (``delay``
+    True) or declared, no sensor high-pass on a position sensor, none of what the context declares."""
+    fixed_delay = delay is True or context.delay_known
+    return [r for r in rungs
+            if not (r.factor == "delay" and fixed_delay)
+            and not (r.factor == "highpass" and (context.output_order == 0 or context.sensor.highpass_hz is not None))
+            and not (r.factor == "lowpass" and context.sensor.lowpass_hz is not None)]
 
 
 @dataclass(frozen=True)
