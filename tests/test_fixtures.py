@@ -39,7 +39,9 @@ def _run(runner, cmd: str, out, excitation=None):
 @pytest.mark.parametrize("name", ["paper-testbed.h5", "backlash.h5", "realistic-rig.h5"])
 def test_fixture_regenerates_identically(tmp_path, name, monkeypatch):
     """The log's record command on the excitation its excite command makes, both as data/README.md
-    gives them; the excitation and the log must equal the bundled files sample for sample."""
+    gives them; the excitation and the log must equal the bundled files sample for sample: the force
+    to its rounding (a sweep's phase reaches 1e3 rad, and numpy's SIMD sin rounds its last bit
+    differently on another CPU: 5.7e-14 of the amplitude), the quantised output exactly."""
     monkeypatch.chdir(ROOT)
     runner = CliRunner()
     by_output = {_output(c): c for c in COMMANDS}
@@ -48,13 +50,15 @@ def test_fixture_regenerates_identically(tmp_path, name, monkeypatch):
     excitation = args[args.index("-e") + 1]
     new_excitation = tmp_path / excitation.split("/")[-1]
     _run(runner, by_output[excitation], new_excitation)
-    np.testing.assert_array_equal(read_excitation(new_excitation).force_n, read_excitation(ROOT / excitation).force_n)
+    old_force = read_excitation(ROOT / excitation).force_n
+    np.testing.assert_allclose(read_excitation(new_excitation).force_n, old_force, rtol=0,
+                               atol=1e-12 * np.max(np.abs(old_force)))
     _run(runner, record, tmp_path / name, excitation=new_excitation)
     old, new = read_log(DATA / name), read_log(tmp_path / name)
     assert [t.name for t in old.trials] == [t.name for t in new.trials]
     assert old.output_kind == new.output_kind
     for a, b in zip(old.trials, new.trials):
-        np.testing.assert_array_equal(a.force, b.force)
+        np.testing.assert_allclose(a.force, b.force, rtol=0, atol=1e-12 * np.max(np.abs(a.force)))
         np.testing.assert_array_equal(a.output, b.output)
 
 

@@ -1,10 +1,15 @@
 """Every file format is unchanged by refactoring: MODEL.json, FILTER.json, the C header, verify's
 and run-controller's JSON, written on the fixtures, against the snapshots in tests/golden/.
 
-Keys, types, strings and the header's text must match exactly. Numbers must match to a relative
-1e-9: a refactor may reorder floating-point operations (one Tustin map instead of three, say), which
-moves the last bits of a coefficient and, through an optimiser, the fitted parameters by far less
-than their 1e-4 uncertainties; it must not change a result. A deliberate change of results
+Keys, types, strings and the header's text must match exactly. Numbers must match to what
+rounding alone can move them: a refactor may reorder floating-point operations (one Tustin map
+instead of three, say), and another CPU rounds differently (numpy's SIMD sin, OpenBLAS's kernels:
+the paper's sweep differs in its last bit on 107 of 15,000 samples between an AVX2 and an AVX-512
+machine). Through an optimiser stopped at a relative cost step of 1e-10 that moves a fitted
+parameter by up to 1e-6 of itself, far less than its 1e-3-1e-4 uncertainty (REL, 1e-5); the
+structure search's scores, from fits stopped at 1e-5, by up to 1e-5 (SEARCH_REL); a contact
+simulation that loses contact is a nonlinear, sensitive system, and its oscillation figures move by
+a few per cent (NONLINEAR_REL). A result must not change beyond these. A deliberate change of results
 regenerates the snapshots (``python -m tests.golden.outputs``) in the same commit, which says why.
 """
 
@@ -16,7 +21,21 @@ import pytest
 
 from tests.golden.outputs import FILES, GOLDEN, normalised, run_all
 
-REL = 1e-9
+REL = 1e-5
+
+
+SEARCH_REL = 1e-4  # the search's held-out scores ($.*.tried.*): its fits stop at a relative cost step of 1e-5
+
+
+NONLINEAR_REL = 0.1  # an unstable contact run's figures ($.failure.*) and the transparency of runs that bounce
+
+
+def _tolerance(where: str) -> float:
+    if ".tried." in where:
+        return SEARCH_REL
+    if where.startswith(("$.failure.", "$.transparency")):
+        return NONLINEAR_REL
+    return REL
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +58,7 @@ def _compare(a, b, where="$"):
         for i, (x, y) in enumerate(zip(a, b)):
             _compare(x, y, f"{where}[{i}]")
     elif isinstance(a, float) or isinstance(b, float):
-        assert math.isclose(a, b, rel_tol=REL, abs_tol=1e-300), f"{where}: {a!r} != {b!r}"
+        assert math.isclose(a, b, rel_tol=_tolerance(where), abs_tol=1e-300), f"{where}: {a!r} != {b!r}"
     elif isinstance(a, str) and isinstance(b, str) and re.search(r"\d\.\d", a):
         _compare_numbers_in_text(a, b, where)
     else:
