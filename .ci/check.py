@@ -84,7 +84,6 @@ def attenuation_truth(verify_path, model_path, testbed, log_path, rel_tol):
     from sysid.io.logs import read_log
     from sysid.io.model_file import load_model
     from sysid.io.testbed_file import load_testbed
-    from sysid.models import MeasurementChain
     from sysid.sampled import zoh_response
 
     a = json.loads(open(verify_path).read())["attenuation"]
@@ -93,11 +92,16 @@ def attenuation_truth(verify_path, model_path, testbed, log_path, rel_tol):
     f_bins = etfe_from_recording(rec).f_hz
     f = f_bins[np.abs(f_bins - a["structural_hz"]) <= MODE_WINDOW * a["structural_hz"]]
     n = {"position": 0, "velocity": 1, "acceleration": 2}[rec.output_kind]
-    chain = MeasurementChain(drive_pole_hz=tb.drive.pole_hz if tb.drive else None,
-                             highpass_hz=tb.sensor.highpass_hz if tb.sensor else None,
-                             highpass_order=tb.sensor.highpass_order if tb.sensor else 1)
-    H = zoh_response(*chain.apply(*tb.master_model().tf()), f, fs,
-                     delay_s=tb.sensor.latency_s if tb.sensor else 0.0, output_order=n)
+    # the testbed's true chain written out here, not taken from teleid's: drive pole, AC coupling
+    num, den = tb.master_model().tf()
+    if tb.drive is not None and tb.drive.pole_hz is not None:
+        den = np.convolve(den, [1.0 / (2 * np.pi * tb.drive.pole_hz), 1.0])
+    if tb.sensor is not None and tb.sensor.highpass_hz is not None:
+        w = 2 * np.pi * tb.sensor.highpass_hz
+        hp = ([1.0, 0.0], [1.0, w]) if tb.sensor.highpass_order == 1 else \
+            ([1.0, 0.0, 0.0], [1.0, np.sqrt(2) * w, w * w])
+        num, den = np.convolve(num, hp[0]), np.convolve(den, hp[1])
+    H = zoh_response(num, den, f, fs, delay_s=tb.sensor.latency_s if tb.sensor else 0.0, output_order=n)
     P = measurement_filter(model, model_filter(model, fs), rec.output_kind).response(f) / (2j * np.pi * f) ** n
     truth = float(np.median(np.abs(H) / np.abs(H - P)))
     data = a["data_at_mode"]

@@ -128,8 +128,10 @@ def _summary(mf, model, exported, without_delay, c_header_path, prefix, c_type, 
             steps = filt.delay_s * filt.sample_rate_hz
             click.echo(f"  delay {filt.delay_s * 1e3:.4g} ms = {steps:.4g} samples at {filt.sample_rate_hz:g} Hz, "
                        f"inside b ({int(steps + 1e-9) + 1} leading zeros, the fraction in the other coefficients)")
-    if chain.drive_pole_hz is not None:
-        click.echo(f"  drive pole {chain.drive_pole_hz:.4g} Hz")
+    for factor in filt.chain.factors if filt.chain is not None else ():
+        if factor.LABEL != "delay":
+            (_, value, unit, _), *_ = factor.shown()
+            click.echo(f"  {factor.TITLE} {value:.4g} {unit}")
     if filt.order <= 8:
         click.echo("  b = [" + ", ".join(f"{v:.10g}" for v in filt.b) + "]")
         click.echo("  a = [" + ", ".join(f"{v:.10g}" for v in filt.a) + "]")

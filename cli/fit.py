@@ -176,20 +176,19 @@ def _plot(plot_path, fr, result, rec) -> None:
     import numpy as np
 
     from sysid import plots
-    from sysid.identification.sampled_models import measured_response
 
     full, reduced = result.full, result.reduced
     # models on their own dense log grid, so a lightly damped peak is drawn, not sampled at the bins
     grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 800)
     curves = []
     if full.model is not None:
-        curves.append(plots.ModelCurve("full model", grid, measured_response(
-            full.model, grid, fr.sample_rate_hz, chain=full.chain, output_kind=fr.output_kind,
-            intersample=fr.intersample), supported=bool(full.supported), reason=full.message))
+        curves.append(plots.ModelCurve("full model", grid, full.chain.response(
+            full.model, grid, fr.sample_rate_hz, output_kind=fr.output_kind, intersample=fr.intersample),
+            supported=bool(full.supported), reason=full.message))
     if reduced is not None:
-        curves.append(plots.ModelCurve("reduced (cancellation) model", grid, measured_response(
-            reduced.model, grid, fr.sample_rate_hz, chain=reduced.chain, output_kind=fr.output_kind,
-            intersample=fr.intersample, method=reduced.filter_method)))
+        curves.append(plots.ModelCurve("reduced (cancellation) model", grid, reduced.chain.response(
+            reduced.model, grid, fr.sample_rate_hz, output_kind=fr.output_kind, intersample=fr.intersample,
+            method=reduced.filter_method)))
     bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
     if reduced is not None:
         bands.append(("reduced-model fit band", reduced.band_hz))

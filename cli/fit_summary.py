@@ -37,11 +37,11 @@ def warnings(result, which: str) -> list[str]:
         out += [n for n in reduced.notes if "sign rule" in n]
         if reduced.verdict in ("poor", "unsupported"):
             out.append(f"the reduced model is {reduced.verdict}: {reduced.quality.reason}")
-        chain = reduced.chain
-        if chain.drive_rolloff_hz is not None and chain.drive_rolloff_hz <= 1.5 * reduced.band_hz[1]:
-            out.append(f"a roll-off at {chain.drive_rolloff_hz:.4g} Hz near the band is taken as the device's, and "
-                       "the exported filter carries it; if it is the sensor's (an anti-alias filter), declare it "
-                       "with --sensor (lowpass_hz, lowpass_order)")
+        for factor in reduced.chain.factors:  # a device factor with a sensor twin, near the band
+            if factor.TWIN is not None and not factor.declared and factor.values()[0] <= 1.5 * reduced.band_hz[1]:
+                out.append(f"a {factor.TITLE} at {factor.values()[0]:.4g} Hz near the band is taken as the device's, "
+                           "and the exported filter carries it; if it is the sensor's (an anti-alias filter), "
+                           "declare it with --sensor (lowpass_hz, lowpass_order)")
     if which in ("full", "both") and full.model is not None and full.verdict == "poor":
         out.append(f"the full model is poor: {full.quality.reason}")
     return out
@@ -69,34 +69,24 @@ def _bound_words(name: str, at_bound: dict, unit: str) -> str | None:
 
 
 def _chain_words(fitted, units) -> str:
-    chain, sd, bound = fitted.chain, fitted.uncertainties, fitted.at_bound
+    """Each factor of the chain but its gain (the polarity has its own line): its headline value with
+    1-sigma or the bound it sits at, its other parameters in parentheses."""
+    sd, bound = fitted.uncertainties, fitted.at_bound
     t = units.get("time", "s")
     parts = []
-
-    def entry(label, name, value, unit, scale=1.0):
-        words = _bound_words(name, bound, unit)
+    for factor in fitted.chain.factors:
+        if factor.LABEL == "gain":
+            continue
+        (key, value, unit, _), *rest = factor.shown()
+        scale, unit = (1e3, f"m{t}") if unit == "s" else (1.0, unit)
+        words = _bound_words(key, bound, unit)
         if words is None:
-            s = sd.get(name)
+            s = sd.get(key)
             words = _value(value * scale, None if s is None else s * scale, unit, ".4g")
-        parts.append(f"{label} {words}")
-
-    if chain.delay_s > 0 or "delay_s" in bound:
-        entry("delay", "delay_s", chain.delay_s, f"m{t}", 1e3)
-        if fitted.delay_detected:
-            parts[-1] += " (held-out records show it)"
-    if chain.drive_pole_hz is not None:
-        entry("drive pole", "drive_pole_hz", chain.drive_pole_hz, "Hz")
-    if chain.drive_rolloff_hz is not None:
-        entry("drive roll-off", "drive_rolloff_hz", chain.drive_rolloff_hz, "Hz")
-        parts[-1] += f" (damping {chain.drive_rolloff_damping:.2f})"
-    if chain.highpass_hz is not None:
-        entry("sensor high-pass", "highpass_hz", chain.highpass_hz, "Hz")
-        parts[-1] += f" (order {chain.highpass_order})"
-    if chain.lowpass_hz is not None:
-        entry("sensor low-pass", "lowpass_hz", chain.lowpass_hz, "Hz")
-        parts[-1] += f" (order {chain.lowpass_order})"
-    if chain.sensor_latency_s > 0:
-        parts.append(f"sensor latency {chain.sensor_latency_s * 1e3:.4g} m{t} (declared)")
+        extra = [f"{label} {v:.3g}{' ' + u if u else ''}" for _, v, u, label in rest]
+        note = " (declared)" if factor.declared else (" (held-out records show it)" if factor.LABEL == "delay"
+                                                       and fitted.delay_detected else "")
+        parts.append(f"{factor.TITLE} {words}" + (f" ({', '.join(extra)})" if extra else "") + note)
     return "; ".join(parts) if parts else "no delay, drive pole, roll-off or sensor filter"
 
 
@@ -152,10 +142,6 @@ def _reduced_lines(reduced, units) -> list[str]:
     lines.append(f"  m = {_value(m.mass, u['mass'], units['mass'])}, "
                  f"b = {_value(m.damping, u['damping'], units['damping'])}, "
                  f"k = {_value(m.stiffness, u['stiffness'], units['stiffness'])}")
-    if m.zeros is not None:
-        z = m.zeros
-        lines.append(f"  antiresonance {z['hz']:.4g} Hz (zeta {z['damping_ratio']:.3g}) and the mass line above it, "
-                     f"leaked below {z['leak_hz']:.3g} Hz: part of the filter")
     lines.append("  chain: " + _chain_words(reduced.fitted, units))
     lines.append(_heldout_words(reduced.heldout, "held-out records' motion around the mode"))
     t = reduced.tuned_for_loop

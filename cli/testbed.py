@@ -53,7 +53,6 @@ def testbed(model, output, loop_path, name, accept_poor, without_delay, force):
     from sysid.io.model_file import load_model
     from sysid.io.provenance import provenance
     from sysid.io.testbed_file import load_loop, write_testbed
-    from sysid.models import MeasurementChain
     from sysid.teleoperation.device_testbed import simulation_notes, testbed_from_model
 
     check_outputs([output], force=force)
@@ -66,7 +65,7 @@ def testbed(model, output, loop_path, name, accept_poor, without_delay, force):
     warnings = verdict_gate(mf, which, accept_poor=accept_poor, risk="a testbed from it may simulate another device")
     loop = load_loop(loop_path)
     echo_notes(loop.notes)
-    chain = MeasurementChain(delay_s=0.0 if without_delay else fitted.delay_s, drive_pole_hz=fitted.drive_pole_hz)
+    chain = fitted.drive(include_delay=not without_delay)
     tb = testbed_from_model(device, loop.testbed, chain=chain, name=name or output.stem)
     warnings += simulation_notes(tb)
     source = {"model": str(model), "loop": str(loop_path), f"{which}_parameters": device.parameters(),
@@ -85,9 +84,10 @@ def testbed(model, output, loop_path, name, accept_poor, without_delay, force):
         click.echo(f"  motor {p.motor_mass:.4g} kg, handle and hand {p.handle_mass:.4g} kg, transmission "
                    f"{p.transmission_stiffness:.4g} N/m, {p.transmission_damping:.4g} N s/m; hand "
                    f"{tb.user.stiffness:.4g} N/m, {tb.user.damping:.4g} N s/m")
-    if fitted.delay_s or fitted.drive_pole_hz is not None:
-        parts = [] if without_delay or not fitted.delay_s else [f"latency {fitted.delay_s * 1e3:.4g} ms"]
-        parts += [] if fitted.drive_pole_hz is None else [f"drive pole {fitted.drive_pole_hz:.4g} Hz"]
+    drive = tb.drive_chain()
+    if fitted.delay_s or drive.factors:
+        parts = [f"{f.TITLE} {f.shown()[0][1] * (1e3 if f.shown()[0][2] == 's' else 1):.4g} "
+                 f"{'ms' if f.shown()[0][2] == 's' else f.shown()[0][2]}" for f in drive.factors]
         left = (f"; the fitted {fitted.delay_s * 1e3:.4g} ms delay left out (--without-delay)"
                 if without_delay and fitted.delay_s else "")
         click.echo(f"  drive chain: {', '.join(parts) or 'none'}{left}")

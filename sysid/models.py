@@ -22,14 +22,11 @@ spring k and the damper b from the hand's intended position xu: m xm'' = Ff - k 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sysid.errors import ParameterError
-
-__all__ = ["FULL_PARAMETER_NAMES", "REDUCED_PARAMETER_NAMES", "Antiresonance", "FullModel", "MeasurementChain", "Mode",
-           "ReducedModel"]
+__all__ = ["FULL_PARAMETER_NAMES", "REDUCED_PARAMETER_NAMES", "FullModel", "Mode", "ReducedModel"]
 
 FULL_PARAMETER_NAMES = (
     "motor_mass",
@@ -136,75 +133,30 @@ class FullModel:
 
 
 @dataclass(frozen=True)
-class Antiresonance:
-    """The cancellation model's antiresonance factor (:class:`ReducedModel`): a zero pair at ``hz`` with
-    damping ratio ``damping_ratio``, over the leak's Butterworth pair at ``leak_hz``."""
-
-    hz: float
-    damping_ratio: float
-    leak_hz: float
-
-    def tf(self) -> tuple[np.ndarray, np.ndarray]:
-        wz, wl = 2 * np.pi * self.hz, 2 * np.pi * self.leak_hz
-        return (np.array([1.0, 2 * self.damping_ratio * wz, wz * wz]),
-                np.array([1.0, np.sqrt(2.0) * wl, wl * wl]))
-
-    def at(self, s):
-        (n2, n1, n0), (d2, d1, d0) = self.tf()
-        return (n2 * s * s + n1 * s + n0) / (d2 * s * s + d1 * s + d0)
-
-
-@dataclass(frozen=True)
 class ReducedModel:
     """Paper Eq. 7: Ghat_f(s) = 1/(m s^2 + b s + k); kg, N s/m, N/m.
 
-    The cancellation model may carry more where the data show it: an antiresonance below the mode
-    and the mass line above it (the motor against the rest of the device, as a two-mass master seen
-    at its motor), kept small below the band by a second-order leak instead of the free mass's
-    double integrator (the paper's model is "deliberately small below 10 Hz"):
-
-        Ghat(s) = 1/(m s^2 + b s + k) * (s^2 + 2 zeta_z w_z s + w_z^2) / (s^2 + sqrt(2) w_l s + w_l^2),
-
-    the factor :class:`Antiresonance` (w_z, zeta_z, w_l). Above the antiresonance the factor tends
-    to 1, so the model's mass, damping and stiffness keep their meaning at the mode;
-    ``antiresonance = None`` is Eq. 7 itself.
+    What the cancellation model carries besides (an antiresonance below the mode, a delay, a drive
+    pole) is its chain's (:class:`sysid.chain.Chain`); this is the mode itself.
     """
 
     mass: float
     damping: float
     stiffness: float
-    antiresonance: Antiresonance | None = None
 
     @classmethod
-    def from_resonance(cls, mass, resonance_hz, damping_ratio, antiresonance: Antiresonance | None = None
-                       ) -> ReducedModel:
+    def from_resonance(cls, mass, resonance_hz, damping_ratio) -> ReducedModel:
         """The model of mass m resonating at f_r with damping ratio zeta: k = m (2 pi f_r)^2,
         b = 2 zeta sqrt(k m) (the fits' parameters, positive by construction in log form)."""
         k = mass * (2 * np.pi * resonance_hz) ** 2
-        return cls(mass, 2 * damping_ratio * np.sqrt(k * mass), k, antiresonance)
+        return cls(float(mass), float(2 * damping_ratio * np.sqrt(k * mass)), float(k))
 
     def parameters(self) -> dict[str, float]:
-        """mass, damping, stiffness (the mode's; :attr:`zeros` holds the antiresonance)."""
         return {"mass": float(self.mass), "damping": float(self.damping), "stiffness": float(self.stiffness)}
-
-    @property
-    def zeros(self) -> dict | None:
-        """``{"hz", "damping_ratio", "leak_hz"}`` of the antiresonance factor, None for Eq. 7."""
-        a = self.antiresonance
-        return None if a is None else {"hz": float(a.hz), "damping_ratio": float(a.damping_ratio),
-                                       "leak_hz": float(a.leak_hz)}
-
-    def mode(self) -> ReducedModel:
-        """Eq. 7 alone: the mode without the antiresonance factor."""
-        return ReducedModel(self.mass, self.damping, self.stiffness)
 
     def tf(self) -> tuple[np.ndarray, np.ndarray]:
         """Numerator and denominator of Ghat(s) in descending powers of s."""
-        den = np.array([self.mass, self.damping, self.stiffness], dtype=float)
-        if self.antiresonance is None:
-            return np.array([1.0]), den
-        num, leak = self.antiresonance.tf()
-        return num, np.convolve(den, leak)
+        return np.array([1.0]), np.array([self.mass, self.damping, self.stiffness], dtype=float)
 
     def response(self, f_hz) -> np.ndarray:
         """Complex Ghat(j 2 pi f) [m/N]."""
@@ -212,8 +164,7 @@ class ReducedModel:
 
     def at(self, s) -> np.ndarray:
         """Ghat(s) at complex s, e.g. a Tustin filter's warped frequencies (:func:`sysid.sampled.tustin_s`)."""
-        g = 1.0 / ((self.mass * s + self.damping) * s + self.stiffness)
-        return g if self.antiresonance is None else g * self.antiresonance.at(s)
+        return 1.0 / ((self.mass * s + self.damping) * s + self.stiffness)
 
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A, B, C, D) of the one-mode device (module docstring): state [xm, vm], inputs [Ff, xu, vu]
@@ -237,129 +188,3 @@ class ReducedModel:
         if self.stiffness <= 0:
             return float("inf")
         return float(self.damping / (2 * np.sqrt(self.stiffness * self.mass)))
-
-
-@dataclass(frozen=True)
-class MeasurementChain:
-    """What lies between the logged force command and the logged output, besides the device.
-
-    A real rig adds to Gf(s) a delay (computation, communication, a sensor's filtering), a drive
-    that does not turn the command into force at once, and a sensor that may measure velocity or
-    acceleration, be AC-coupled, roll off, have its own gain, sign and latency. The log then measures
-
-        H(s) = g e^{-s (tau + tau_s)} Gf(s) D(s) R(s) S(s) L(s) s^n,
-
-    sampled with the command held over each period, n = 0, 1, 2 for a position, velocity or
-    acceleration output. The factors, and where each belongs:
-
-    the device's (the cancellation filter carries them: every force the loop commands meets them)
-        tau = ``delay_s`` (a drive or loop latency; ``teleid export --without-delay`` says it is the
-        sensor's instead), D(s) = 1/(1 + s/(2 pi p)) the drive's pole ``drive_pole_hz``, and
-        R(s) = w_r^2/(s^2 + 2 zeta_r w_r s + w_r^2) a second-order roll-off ``drive_rolloff_hz``
-        with damping ``drive_rolloff_damping`` (an amplifier's, or any roll-off near the mode that
-        is not declared as the sensor's: the data cannot tell where a lag sits);
-    the sensor's (never in the filter: the loop reads its own encoder)
-        tau_s = ``sensor_latency_s``, g = ``polarity`` * ``sensor_gain`` (the wiring's sign and the
-        logged units per SI unit), S(s) = s/(s + 2 pi h) or a 2nd-order Butterworth high-pass at h =
-        ``highpass_hz`` (AC coupling), L(s) = 1/(1 + s/(2 pi l)) or a 2nd-order Butterworth
-        low-pass at l = ``lowpass_hz`` (an anti-alias roll-off).
-    """
-
-    delay_s: float = 0.0
-    drive_pole_hz: float | None = None
-    drive_rolloff_hz: float | None = None
-    drive_rolloff_damping: float | None = None
-    sensor_latency_s: float = 0.0
-    polarity: int = 1
-    sensor_gain: float = 1.0
-    highpass_hz: float | None = None
-    highpass_order: int = 1
-    lowpass_hz: float | None = None
-    lowpass_order: int = 2
-
-    def __post_init__(self) -> None:
-        for name in ("delay_s", "sensor_latency_s"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ParameterError(f"{name} = {v!r} must be finite and >= 0")
-        for name in ("drive_pole_hz", "drive_rolloff_hz", "drive_rolloff_damping", "highpass_hz", "lowpass_hz"):
-            v = getattr(self, name)
-            if v is not None and not (np.isfinite(v) and v > 0):
-                raise ParameterError(f"{name} = {v!r} must be positive (or None)")
-        if (self.drive_rolloff_hz is None) != (self.drive_rolloff_damping is None):
-            raise ParameterError("drive_rolloff_hz and drive_rolloff_damping come together (or neither)")
-        if self.polarity not in (1, -1):
-            raise ParameterError(f"polarity = {self.polarity!r} must be 1 or -1")
-        if not (np.isfinite(self.sensor_gain) and self.sensor_gain > 0):
-            raise ParameterError(f"sensor_gain = {self.sensor_gain!r} must be positive (the sign is the polarity)")
-        if self.highpass_order not in (1, 2):
-            raise ParameterError(f"highpass_order = {self.highpass_order!r} must be 1 or 2")
-        if self.lowpass_order not in (1, 2):
-            raise ParameterError(f"lowpass_order = {self.lowpass_order!r} must be 1 or 2")
-
-    @property
-    def measured_delay_s(self) -> float:
-        """The delay the log sees: the device's and the sensor's latency together [s]."""
-        return self.delay_s + self.sensor_latency_s
-
-    @property
-    def has_sensor_dynamics(self) -> bool:
-        """The sensor has a high-pass or a low-pass (S(s) L(s) is not 1)."""
-        return self.highpass_hz is not None or self.lowpass_hz is not None
-
-    @property
-    def has_drive_dynamics(self) -> bool:
-        """The filter carries more than the bare model: a delay, a drive pole or a roll-off."""
-        return self.delay_s > 0 or self.drive_pole_hz is not None or self.drive_rolloff_hz is not None
-
-    def drive(self, *, include_delay: bool = True) -> MeasurementChain:
-        """The device's factors alone, what the cancellation filter and the contact loop carry (the
-        delay only with ``include_delay``)."""
-        return MeasurementChain(delay_s=self.delay_s if include_delay else 0.0, drive_pole_hz=self.drive_pole_hz,
-                                drive_rolloff_hz=self.drive_rolloff_hz,
-                                drive_rolloff_damping=self.drive_rolloff_damping)
-
-    def with_delay_as_sensor_latency(self) -> MeasurementChain:
-        """The same log's chain with the device's delay declared the sensor's (``--without-delay``)."""
-        return replace(self, delay_s=0.0, sensor_latency_s=self.measured_delay_s)
-
-    def drive_tf(self) -> tuple[np.ndarray, np.ndarray]:
-        """D(s) R(s) as (num, den) in descending powers of s (1 without a drive pole or roll-off)."""
-        num, den = np.array([1.0]), np.array([1.0])
-        if self.drive_pole_hz is not None:
-            den = np.array([1.0 / (2 * np.pi * self.drive_pole_hz), 1.0])
-        if self.drive_rolloff_hz is not None and self.drive_rolloff_damping is not None:
-            w = 2 * np.pi * self.drive_rolloff_hz
-            num = num * w * w
-            den = np.convolve(den, [1.0, 2 * self.drive_rolloff_damping * w, w * w])
-        return num, den
-
-    def highpass_tf(self) -> tuple[np.ndarray, np.ndarray]:
-        """S(s) as (num, den) in descending powers of s (1 for a DC-coupled sensor)."""
-        if self.highpass_hz is None:
-            return np.array([1.0]), np.array([1.0])
-        w = 2 * np.pi * self.highpass_hz
-        if self.highpass_order == 1:
-            return np.array([1.0, 0.0]), np.array([1.0, w])
-        return np.array([1.0, 0.0, 0.0]), np.array([1.0, np.sqrt(2.0) * w, w * w])
-
-    def lowpass_tf(self) -> tuple[np.ndarray, np.ndarray]:
-        """L(s) as (num, den) in descending powers of s: w/(s + w) or the Butterworth
-        w^2/(s^2 + sqrt(2) w s + w^2), w = 2 pi l (1 without a low-pass)."""
-        if self.lowpass_hz is None:
-            return np.array([1.0]), np.array([1.0])
-        w = 2 * np.pi * self.lowpass_hz
-        if self.lowpass_order == 1:
-            return np.array([w]), np.array([1.0, w])
-        return np.array([w * w]), np.array([1.0, np.sqrt(2.0) * w, w * w])
-
-    def apply(self, num, den, *, sensor: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """(num, den) of the rational part G(s) D(s) R(s) [g S(s) L(s)] (the delays are kept separate;
-        ``sensor=False``: the device's factors only, as the filter carries them)."""
-        n, d = np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
-        parts = [self.drive_tf()] + ([self.highpass_tf(), self.lowpass_tf()] if sensor else [])
-        for fn, fd in parts:  # np.convolve is np.polymul without its poly1d overhead
-            n, d = np.convolve(n, fn), np.convolve(d, fd)
-        if sensor:
-            n = n * (self.polarity * self.sensor_gain)
-        return n, d

@@ -259,7 +259,7 @@ class ModelCurve:
         Frequencies [Hz], ascending; e.g. ``np.geomspace(fr.f_hz[0], fr.f_hz[-1], 600)``.
     response : (m,) array_like of complex or None
         The model's response at ``f_hz`` in the log's units (position per force), as the fit
-        compares it with the ETFE (e.g. :func:`sysid.identification.sampled_models.full_response`).
+        compares it with the ETFE (e.g. :meth:`sysid.chain.Chain.response`).
     supported : bool
         False: the data do not support the model; it is not drawn, and the legend says so.
     reason : str

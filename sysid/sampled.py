@@ -22,7 +22,7 @@ import numpy as np
 
 from sysid.checks import check_prewarp, check_rate
 from sysid.errors import ParameterError
-from sysid.models import MeasurementChain, ReducedModel
+from sysid.models import ReducedModel
 
 __all__ = [
     "CANCELLATION_METHODS",
@@ -30,7 +30,6 @@ __all__ = [
     "DiscreteFilter",
     "FactoredNumerator",
     "check_stable",
-    "default_filter_method",
     "filter_response",
     "float32_deviation",
     "lfilter_float32",
@@ -38,6 +37,7 @@ __all__ = [
     "ss_zoh_response",
     "tdf2_step",
     "tf_zoh_response",
+    "zoh_coefficients",
     "zoh_filter",
     "zoh_response",
     "tustin",
@@ -48,15 +48,8 @@ __all__ = [
 ]
 
 # How a reduced model becomes the filter the loop runs: "tustin" (paper Sec. 6) for the bare
-# 1/(m s^2 + b s + k), "zoh" (the exact sampled chain) when the fit compared the data with the
-# sampled chain (a delay, a drive pole or a sensor high-pass in the fitted structure).
+# 1/(m s^2 + b s + k), "zoh" (the exact sampled chain) otherwise (:attr:`sysid.chain.Chain.filter_method`).
 CANCELLATION_METHODS = ("tustin", "zoh")
-
-
-def default_filter_method(chain: MeasurementChain) -> str:
-    """The filter method of a model made by hand: "tustin" when the filter carries no delay, drive
-    pole or roll-off, else "zoh"."""
-    return "zoh" if chain.has_drive_dynamics else "tustin"
 
 
 # A pole this close to the unit circle counts as on it: its time constant (> 1e9 samples) makes the
@@ -273,10 +266,9 @@ def modified_z_from_poles(num, poles, lead, f_hz, fs_hz: float, delay_s, *, outp
     steps = np.asarray(delay_s, dtype=float).reshape(-1) * fs_hz
     d = np.floor(steps + 1e-9)
     phi = np.where(steps - d < 1e-9, 0.0, steps - d)
-    lam = np.exp(poles * T)
     c = (r / poles) * np.exp(poles * T * (1.0 - phi)[:, None])
     grid = _unit_circle(f, fs_hz)
-    H = _partial_fractions(c, lam, grid)
+    H = _partial_fractions(c, -np.expm1(poles * T), grid)
     H *= grid.one_minus_zi[None, :]
     H += dc[:, None]
     if d.min() == d.max():
@@ -357,17 +349,20 @@ def _unit_circle(f: np.ndarray, fs_hz: float) -> _UnitCircle:
     if grid is None:
         wT = 2 * np.pi * f / fs_hz
         zi = np.exp(-1j * wT)
-        grid = _UnitCircle(wT=wT, fs_hz=float(fs_hz), zi=zi, zi2=zi * zi, one_minus_zi=1.0 - zi)
+        grid = _UnitCircle(wT=wT, fs_hz=float(fs_hz), zi=zi, zi2=zi * zi, one_minus_zi=-np.expm1(-1j * wT))
         if len(_CIRCLES) > 32:
             _CIRCLES.clear()
         _CIRCLES[key] = grid
     return grid
 
 
-def _partial_fractions(c: np.ndarray, lam: np.ndarray, grid: _UnitCircle) -> np.ndarray:
-    """sum_i c_i / (1 - lam_i z^-1) on the grid, (B, N), in place: the fits' hot path."""
-    terms = lam[:, :, None] * grid.zi[None, None, :]
-    np.subtract(1.0, terms, out=terms)
+def _partial_fractions(c: np.ndarray, one_minus_lam: np.ndarray, grid: _UnitCircle) -> np.ndarray:
+    """sum_i c_i / (1 - lam_i z^-1) on the grid, (B, N), in place: the fits' hot path. The
+    denominator as (1 - z^-1) + z^-1 (1 - lam_i), both parts from expm1: a pole near z = 1 (a
+    lightly damped mode at a few Hz) and a low frequency make each small, and 1 - lam z^-1 formed
+    directly would lose their digits to cancellation."""
+    terms = one_minus_lam[:, :, None] * grid.zi[None, None, :]
+    np.add(terms, grid.one_minus_zi[None, None, :], out=terms)
     np.divide(c[:, :, None], terms, out=terms)
     return terms.sum(axis=1)
 
@@ -423,7 +418,7 @@ def _modified_z_response(num, den, f, T, d, phi) -> np.ndarray:
 
 
 def zoh_filter(num, den, fs_hz: float, *, delay_s: float = 0.0, reduced: ReducedModel | None = None,
-               chain: MeasurementChain | None = None) -> DiscreteFilter:
+               chain=None) -> DiscreteFilter:
     """The filter whose response is exactly :func:`zoh_response` (position output): (b, a) of the
     held input through e^{-s tau} G(s) sampled at kT - tau.
 
@@ -458,6 +453,11 @@ def zoh_filter(num, den, fs_hz: float, *, delay_s: float = 0.0, reduced: Reduced
         raise ParameterError(f"delay_s = {delay_s!r} must be finite and >= 0")
     num = np.atleast_1d(np.asarray(num, dtype=float))
     den = np.atleast_1d(np.asarray(den, dtype=float))
+    poles = np.roots(den)
+    trimmed = np.trim_zeros(num, "f")
+    if trimmed.size and _distinct_nonzero(poles):
+        b, a = zoh_coefficients(FactoredNumerator.of(trimmed[None, :]), poles, den[0], fs_hz, delay_s)
+        return DiscreteFilter(b, a, fs_hz, method="zoh", reduced=reduced, chain=chain)
     T = 1.0 / fs_hz
     steps = delay_s * fs_hz
     d = int(np.floor(steps + 1e-9))
@@ -484,6 +484,69 @@ def zoh_filter(num, den, fs_hz: float, *, delay_s: float = 0.0, reduced: Reduced
     b = np.concatenate([np.zeros(d + 1), coeffs])
     a = np.concatenate([a, np.zeros(b.size - a.size)])
     return DiscreteFilter(b, a, fs_hz, method="zoh", reduced=reduced, chain=chain)
+
+
+def _distinct_nonzero(poles: np.ndarray) -> bool:
+    """No pole at s = 0 and no two poles closer than 1e-6 of their size (the residue form holds)."""
+    if poles.size == 0:
+        return False
+    scale = max(float(np.max(np.abs(poles))), 1.0)
+    gaps = np.abs(poles[:, None] - poles[None, :]) + np.eye(poles.size) * np.inf
+    return bool(np.min(np.abs(poles)) > 1e-9 * scale and np.min(gaps) > 1e-6 * scale)
+
+
+def zoh_coefficients(numerator: FactoredNumerator, poles, lead: float, fs_hz: float,
+                     delay_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(b, a) of :func:`zoh_filter` from the model's poles (distinct, none at s = 0) and numerator.
+
+    Notes
+    -----
+    The residue form of :func:`modified_z_from_poles` with q = z^-1 and tau = (d + phi) T,
+
+        H = q^(d+1) [ G(0) + (1 - q) sum_i c_i / (1 - lam_i q) ],   c_i = (r_i / p_i) lam_i^(1 - phi),
+
+    over the common denominator a(q) = prod_i (1 - lam_i q):
+    b(q) = q^(d+1) [ G(0) a(q) + (1 - q) sum_i c_i prod_{j != i} (1 - lam_j q) ], products of factors
+    of |lam| < 1 only, never a polynomial expanded in s (whose roots a 6th-order chain loses to 1e-7).
+    """
+    # in extended precision (x87's 64-bit mantissa where the platform has it): the residues' sum
+    # cancels by as much as the filter's zeros lie near z = 1, and b holds what is left
+    p = np.asarray(poles, dtype=np.clongdouble).ravel()
+    n = p.size
+    T = np.longdouble(1.0) / np.longdouble(fs_hz)
+    steps = delay_s * fs_hz
+    d = int(np.floor(steps + 1e-9))
+    phi = np.longdouble(max(steps - d, 0.0) if steps - d >= 1e-9 else 0.0)
+    gaps = p[:, None] - p[None, :]
+    gaps[np.arange(n), np.arange(n)] = 1.0
+    at_poles = np.ones(n, dtype=np.clongdouble) * np.longdouble(numerator.gain[0])
+    at_zero = np.longdouble(numerator.gain[0])
+    for factor in numerator.factors:
+        coefficients = np.asarray(factor[0], dtype=np.longdouble)
+        at_poles = at_poles * np.polyval(coefficients, p)
+        at_zero = at_zero * coefficients[-1]
+    r = at_poles / (np.longdouble(lead) * np.prod(gaps, axis=1))
+    g0 = at_zero / (np.longdouble(lead) * np.prod(-p))
+    lam = np.exp(p * T)
+    c = (r / p) * np.exp(p * T * (1 - phi))
+
+    def product(roots) -> np.ndarray:  # prod (1 - lam q), ascending powers of q
+        out = np.ones(1, dtype=np.clongdouble)
+        for x in roots:
+            out = np.convolve(out, np.array([1.0, -x], dtype=np.clongdouble))
+        return out
+
+    a = product(lam)
+    inner = np.zeros(n, dtype=np.clongdouble)
+    for i in range(n):
+        inner += c[i] * product(np.delete(lam, i))
+    zero = np.zeros(1, dtype=np.clongdouble)
+    bracket = np.real(g0 * a + np.concatenate([inner, zero]) - np.concatenate([zero, inner])).astype(float)
+    a = np.real(a).astype(float)
+    if phi == 0.0 and numerator.degree < n:
+        bracket = bracket[:n]  # the q^n term of a strictly proper G at whole samples: zero to rounding
+    b = np.concatenate([np.zeros(d + 1), bracket])
+    return b, np.concatenate([a, np.zeros(b.size - a.size)])
 
 
 # ---------------------------------------------------------------------------------------- Tustin
@@ -754,8 +817,8 @@ class DiscreteFilter:
         The Tustin prewarp frequency [Hz], None without.
     reduced : ReducedModel, optional
         The continuous model it discretises, when known.
-    chain : MeasurementChain, optional
-        The delay and drive pole discretised with ``reduced`` (what the filter carries; None: none).
+    chain : sysid.chain.Chain, optional
+        The device factors discretised with ``reduced`` (what the filter carries; None: none).
 
     Notes
     -----
@@ -776,8 +839,7 @@ class DiscreteFilter:
     """
 
     def __init__(self, b, a, sample_rate_hz: float, *, method: str = "tustin",
-                 prewarp_hz: float | None = None, reduced: ReducedModel | None = None,
-                 chain: MeasurementChain | None = None):
+                 prewarp_hz: float | None = None, reduced: ReducedModel | None = None, chain=None):
         b = np.array(b, dtype=float)
         a = np.array(a, dtype=float)
         check_stable(b, a, where="filter")

@@ -41,9 +41,10 @@ from dataclasses import MISSING, asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+from sysid.chain import Chain, Delay, DrivePole
 from sysid.checks import OUTPUT_KINDS
 from sysid.errors import InputError
-from sysid.models import FullModel, MeasurementChain, ReducedModel
+from sysid.models import FullModel, ReducedModel
 
 __all__ = [
     "BUNDLED_TESTBEDS",
@@ -156,7 +157,7 @@ class Testbed:
             limit, where = self.drive.saturation, "drive.saturation"
         return limit, where
 
-    def drive_chain(self) -> MeasurementChain:
+    def drive_chain(self) -> Chain:
         """The delay and drive pole on the master's motor-force path, as the internal loop sees them.
 
         ``sensor.latency_s`` and ``drive.pole_hz`` (absent: none). In the loop force command -> motor
@@ -166,8 +167,9 @@ class Testbed:
         the contact simulation and its prediction put it before the drive. The sensor's kind, gain,
         filters and noise are the identification's sensor, not the loop's encoder.
         """
-        return MeasurementChain(delay_s=0.0 if self.sensor is None else self.sensor.latency_s,
-                                drive_pole_hz=None if self.drive is None else self.drive.pole_hz)
+        latency = 0.0 if self.sensor is None else self.sensor.latency_s
+        pole = None if self.drive is None else self.drive.pole_hz
+        return Chain(((Delay(latency),) if latency > 0 else ()) + ((DrivePole(pole),) if pole is not None else ()))
 
     @property
     def rigid(self) -> bool:

@@ -119,3 +119,16 @@ def paper_filter(paper_model) -> Path:
     assert res.exit_code == 0, res.output
     out.chmod(0o444)
     return out
+
+
+def chain_of(*, delay_s: float = 0.0, drive_pole_hz=None, highpass=None, lowpass=None, gain: float = 1.0):
+    """The :class:`sysid.chain.Chain` of a simulated rig's optional values (None or 0: no such factor);
+    ``highpass`` and ``lowpass`` are (corner [Hz], order) or None, ``gain`` signed."""
+    from sysid.chain import Chain, Delay, DrivePole, Gain, SensorHighpass, SensorLowpass
+
+    factors = [Delay(delay_s)] if delay_s else []
+    factors += [DrivePole(drive_pole_hz)] if drive_pole_hz is not None else []
+    factors += [SensorHighpass(*highpass)] if highpass is not None and highpass[0] is not None else []
+    factors += [SensorLowpass(*lowpass)] if lowpass is not None and lowpass[0] is not None else []
+    factors += [Gain(abs(gain), 1 if gain > 0 else -1)] if gain != 1.0 else []
+    return Chain(tuple(factors))

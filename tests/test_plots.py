@@ -127,15 +127,13 @@ def test_only_sysid_plots_imports_matplotlib_and_only_inside_functions():
 @pytest.fixture(scope="module")
 def fig10_inputs(paper_fit):
     """The fixture's ETFE and fits, with both models on a dense log grid, as ``teleid fit`` makes them."""
-    from sysid.identification.sampled_models import measured_response
-
     _, fr, full, reduced = paper_fit
     grid = np.geomspace(fr.f_hz[0], fr.f_hz[-1], 600)
-    full_curve = plots.ModelCurve("full model", grid, measured_response(full.model, grid, fr.sample_rate_hz,
-                                                                        chain=full.chain, intersample=fr.intersample))
+    full_curve = plots.ModelCurve("full model", grid, full.chain.response(full.model, grid, fr.sample_rate_hz,
+                                                                          intersample=fr.intersample))
     red_curve = plots.ModelCurve("reduced (cancellation) model", grid,
-                                 measured_response(reduced.model, grid, fr.sample_rate_hz, chain=reduced.chain,
-                                                   intersample=fr.intersample, method=reduced.filter_method))
+                                 reduced.chain.response(reduced.model, grid, fr.sample_rate_hz,
+                                                        intersample=fr.intersample, method=reduced.filter_method))
     bands = [("full-model fit band", full.band_hz), ("reduced-model fit band", reduced.band_hz)]
     return fr, full_curve, red_curve, bands
 

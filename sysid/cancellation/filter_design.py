@@ -1,6 +1,6 @@
 """Discretising the cancellation model for the servo loop (paper Sec. 6: "a Tustin approximation").
 
-Every filter here is :func:`sysid.identification.sampled_models.cancellation_filter`'s, the one
+Every filter here is :meth:`sysid.chain.Chain.filter`'s, the one
 discretisation the fits, ``teleid export``, ``teleid verify`` and the loop analysis share:
 
 * :func:`discretize_reduced`: a bare reduced model Ghat(s) = 1/(m s^2 + b s + k) (Eq. 7), Tustin;
@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sysid.chain import Chain, DrivePole
 from sysid.checks import check_rate
 from sysid.errors import InputError, ParameterError
-from sysid.identification.sampled_models import cancellation_filter
 from sysid.io.model_file import ModelFile
 from sysid.models import ReducedModel
 from sysid.sampled import DiscreteFilter, tustin
@@ -57,7 +57,7 @@ def discretize_reduced(
         A non-positive or non-finite parameter, a bad rate or prewarp frequency, or an unstable
         result.
     """
-    return cancellation_filter(reduced, fs_hz, prewarp_hz=prewarp_hz)
+    return Chain().filter(reduced, fs_hz, prewarp_hz=prewarp_hz)
 
 
 def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = None,
@@ -94,8 +94,9 @@ def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = N
     --------
     >>> from sysid.cancellation.filter_design import model_filter
     >>> from sysid.io.model_file import model_dict, model_from_dict
-    >>> from sysid.models import MeasurementChain, ReducedModel
-    >>> chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    >>> from sysid.chain import Chain, Delay, DrivePole
+    >>> from sysid.models import ReducedModel
+    >>> chain = Chain((Delay(1.2e-3), DrivePole(400.0)))
     >>> mf = model_from_dict(model_dict(None, ReducedModel(0.2, 5.0, 4e4), sample_rate_hz=40_000.0,
     ...                                 reduced_chain=chain))
     >>> [int((model_filter(mf, fs).b == 0).sum()) for fs in (40_000.0, 5_000.0)]  # 48 and 6 samples late
@@ -107,9 +108,8 @@ def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = N
         raise InputError(f"{model.source}: holds no reduced model (section 'reduced' is null); "
                          "refit with --model reduced or both")
     fs_hz = check_rate(fs_hz)
-    fitted = model.reduced_chain
-    return cancellation_filter(model.reduced, fs_hz, chain=fitted, prewarp_hz=prewarp_hz, include_delay=include_delay,
-                               method=model.reduced_filter_method)
+    return model.reduced_chain.filter(model.reduced, fs_hz, prewarp_hz=prewarp_hz, include_delay=include_delay,
+                                      method=model.reduced_filter_method)
 
 
 @dataclass(frozen=True)
@@ -228,14 +228,16 @@ def default_cancellation_filter(testbed) -> tuple[tuple, str]:
     :func:`reduced_from_truth` of the testbed's true master at the loop rate, as a perfect
     identification of the structural mode would export it: the Tustin map, or, when the testbed
     drives its master through a latency or a drive pole (:meth:`sysid.testbed.Testbed.drive_chain`),
-    the exact sampled chain :func:`sysid.identification.sampled_models.cancellation_filter` makes.
+    the exact sampled chain :meth:`sysid.chain.Chain.filter` makes.
     """
     red = reduced_from_truth(testbed.master_model())
     chain = testbed.drive_chain()
     params = f"m={red.mass:.4g} kg, b={red.damping:.4g} N s/m, k={red.stiffness:.4g} N/m"
-    if not chain.has_drive_dynamics:
+    if chain.filter_method == "tustin":
         desc = f"default (no --filter): Tustin of the testbed's true structural mode, {params}"
         return tustin_ba(red, testbed.loop.rate_hz), desc
-    filt = cancellation_filter(red, testbed.loop.rate_hz, chain=chain)
+    filt = chain.filter(red, testbed.loop.rate_hz)
+    pole = chain.get(DrivePole)
     return filt.ba, (f"default (no --filter): the testbed's true structural mode through its drive chain (delay "
-                     f"{chain.delay_s * 1e3:.4g} ms, drive pole {chain.drive_pole_hz or 'none'} Hz), ZOH, {params}")
+                     f"{chain.delay_s * 1e3:.4g} ms, drive pole {'none' if pole is None else f'{pole.values()[0]:g}'} "
+                     f"Hz), ZOH, {params}")

@@ -15,13 +15,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sysid.chain import Chain
 from sysid.checks import check_prewarp
 from sysid.errors import FitError
 from sysid.identification.full_fit import FullFit
 from sysid.identification.reduced_fit import SIGN_MARGIN, ReducedFit
 from sysid.identification.verdicts import Quality
-from sysid.models import FullModel, MeasurementChain, ReducedModel
-from sysid.sampled import tustin, tustin_s, zoh_response
+from sysid.models import FullModel, ReducedModel
+from sysid.sampled import tustin, tustin_s
 from sysid.teleoperation.internal_loop import (
     Compensation,
     default_grid,
@@ -183,12 +184,12 @@ class _ContactLoops:
     s_grid: np.ndarray  # tustin_s of grid and of f_band: where Ghat(s) is the exported filter's response
     s_band: np.ndarray
 
-    chain: MeasurementChain  # the reduced model's chain: the loop runs through it
+    chain: Chain  # the reduced model's chain: the loop runs through its drive, the filter carries it
     sampled: bool  # the filter is the exact sampled chain (method "zoh"), else Tustin
 
     @classmethod
     def evaluated(cls, testbed, grips: list[FullModel], master: FullModel, band_hz, prewarp_hz: float | None,
-                  n_grid: int, chain: MeasurementChain, sampled: bool) -> _ContactLoops:
+                  n_grid: int, chain: Chain, sampled: bool) -> _ContactLoops:
         rate = testbed.loop.rate_hz
         grid = default_grid(rate, n=n_grid)
         zi = np.exp(-2j * np.pi * grid / rate)
@@ -229,11 +230,13 @@ class _ContactLoops:
         return float(np.max(np.real(self.filter_at_band(model) / self.nominal)))
 
 
-def _chain_response(model: FullModel | ReducedModel, chain: MeasurementChain, f_hz, rate_hz: float) -> np.ndarray:
-    """e^{-s tau} G(s) D(s) sampled with the force held over each loop tick (the drive's delay and pole
-    act on every force the loop commands; the sensor's high-pass does not): the response of
-    :func:`sysid.identification.sampled_models.cancellation_filter` for a reduced model."""
-    return zoh_response(*chain.apply(*model.tf(), sensor=False), f_hz, rate_hz, delay_s=chain.delay_s)
+def _chain_response(model: FullModel | ReducedModel, chain: Chain, f_hz, rate_hz: float) -> np.ndarray:
+    """The model sampled with the force held over each loop tick through what acts on it: a master
+    (a full model) through the chain's drive (its delay, pole and roll-off act on every force the
+    loop commands), a reduced model through everything its filter carries
+    (:meth:`sysid.chain.Chain.filter`'s response)."""
+    path = chain.drive() if isinstance(model, FullModel) else chain.device()
+    return path.response(model, f_hz, rate_hz, sensor=False)
 
 
 def _grid_search(loops: _ContactLoops, start: ReducedFit, full: FullFit) -> list[tuple[float, float, tuple]]:

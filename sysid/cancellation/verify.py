@@ -51,11 +51,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sysid.cancellation.filter_design import model_filter
+from sysid.chain import Gain
 from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
-from sysid.sampled import DiscreteFilter, tustin, zoh_filter, zoh_response
+from sysid.sampled import DiscreteFilter, tustin, zoh_filter
 
 __all__ = [
     "BAND_NYQUIST_FRACTION",
@@ -257,7 +258,7 @@ def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz, *, include_delay
     """(Gf, Gf - Ghat) at ``f_hz`` in the filter's sampled domain.
 
     Gf is the fitted full model sampled as the fit sampled it (the exact zero-order hold of
-    e^{-s tau} Gf(s) D(s) R(s), :func:`sysid.sampled.zoh_response`, or the continuous response for a
+    e^{-s tau} Gf(s) D(s) R(s), :meth:`sysid.chain.Chain.response`, or the continuous response for a
     band-limited input), through the fitted drive and, with ``include_delay``, the fitted delay:
     the motion the loop's position reading shows, from which the filter's prediction is subtracted
     (the sensor's factors are the identification's, not the loop's).
@@ -267,12 +268,7 @@ def model_responses(model: ModelFile, tf: DiscreteFilter, f_hz, *, include_delay
                          "the model-based attenuation needs one")
     f_hz = np.asarray(f_hz, dtype=float)
     chain = model.full_chain.drive(include_delay=include_delay)
-    num, den = chain.apply(*model.full.tf(), sensor=False)
-    if model.intersample != "zoh":
-        s = 2j * np.pi * f_hz
-        Gf = np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * chain.delay_s)
-    else:
-        Gf = zoh_response(num, den, f_hz, tf.sample_rate_hz, delay_s=chain.delay_s)
+    Gf = chain.response(model.full, f_hz, tf.sample_rate_hz, intersample=model.intersample, sensor=False)
     return Gf, Gf - tf.response(f_hz)
 
 
@@ -292,16 +288,17 @@ def measurement_filter(model: ModelFile, loop_filter: DiscreteFilter, output_kin
     assert model.reduced is not None
     chain = model.reduced_chain
     if abs(loop_filter.delay_s - chain.delay_s) > 1e-12:
-        chain = chain.with_delay_as_sensor_latency()
+        chain = chain.delay_as_sensor_latency()
     n = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
-    plain = not chain.has_sensor_dynamics and chain.sensor_latency_s == 0 and chain.polarity * chain.sensor_gain == 1
+    plain = all(isinstance(f, Gain) and f.gain * f.polarity == 1 for f in chain.sensor().factors)
     if n == 0 and plain:
         return loop_filter
-    num, den = chain.apply(*model.reduced.tf(), sensor=True)
+    num, den = chain.tf(model.reduced, sensor=True)
     if n:
         num = np.polymul(num, np.r_[1.0, np.zeros(n)])
     fs = loop_filter.sample_rate_hz
-    if loop_filter.method == "tustin" and chain.sensor_latency_s == 0:
+    latency = chain.measured_delay_s - chain.delay_s
+    if loop_filter.method == "tustin" and latency == 0:
         b, a = tustin(num, den, fs, prewarp_hz=loop_filter.prewarp_hz)
         return DiscreteFilter(b, a, fs, method="tustin", prewarp_hz=loop_filter.prewarp_hz, reduced=model.reduced)
     return zoh_filter(num, den, fs, delay_s=chain.measured_delay_s, reduced=model.reduced)

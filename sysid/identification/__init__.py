@@ -1,16 +1,15 @@
 """Identifying the master from its logs (paper Sec. 5): the excitation, the ETFE (with ``leakage`` and
-``periodic``), the bins and weights a fit uses, the sampled models, the least squares, and the full
-and reduced fits. Import from the modules.
+``periodic``), the bins a fit uses, one fit of one structure (``fit``), its starts, the table of
+structures and its choice rule, the held-out prediction, and the full and reduced fits that
+``identify`` runs. Import from the modules.
 """
 
 __all__ = [
     "band",
     "bins",
-    "chain_fit",
-    "delay_start",
     "etfe",
     "excitation",
-    "fitted",
+    "fit",
     "full_fit",
     "heldout",
     "identify",
@@ -20,8 +19,8 @@ __all__ = [
     "peaks",
     "periodic",
     "reduced_fit",
-    "sampled_models",
-    "structure_search",
+    "starts",
+    "table",
     "uncertainty",
     "verdicts",
 ]

@@ -1,44 +1,46 @@
-"""Which ETFE bins a fit may use, and how they are weighted: shared by the full and the reduced fit.
+"""The ETFE bins a fit uses, in one container (:class:`Bins`), and which bins may be used.
 
-A fit compares a model with the unsmoothed trial mean ``raw_response`` over the trustworthy bins of
-its band (:func:`trusted_bins`, :func:`fit_bins`), each bin weighted by
-
-    w_k / (sigma_k^2 + (rho |G_k|)^2),
-
-sigma_k the ETFE's standard error, rho = :data:`MODEL_ERROR_FLOOR` a floor for model error (relative
-to the smoothed magnitude, so that a bin made small by noise gains no weight), and
-w_k = (f_{k+1} - f_{k-1}) / (2 f_k) (:func:`log_weights`) so that every decade weighs the same however
-many bins it has.
+A fit compares a model with the unsmoothed trial mean (``raw_response``) over the usable bins of its
+band (:func:`usable_bins`), each weighted by 1/sigma_k, sigma_k the ETFE's standard error; the
+robust weights (:meth:`Bins.weight`) add a floor rho |G_k| for model error (rho =
+:data:`MODEL_ERROR_FLOOR`, relative to the smoothed magnitude, so that a bin made small by noise
+gains no weight) and w_k = (f_{k+1} - f_{k-1}) / (2 f_k) (:func:`log_weights`), so that every
+decade weighs the same however many bins it has.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from sysid.checks import check_band
 from sysid.errors import FitError
-from sysid.frequency_response import FrequencyResponse
+from sysid.frequency_response import FrequencyResponse, RecordSpectra
 
 __all__ = [
     "MIN_FIT_BINS",
     "MODEL_ERROR_FLOOR",
     "NO_CONVERGENCE_HINT",
     "NO_DATA_HINT",
-    "FitBins",
-    "fit_bins",
+    "OUTPUT_ORDER",
+    "Bins",
     "log_weights",
     "relative_rms",
-    "select_bins",
     "trusted_bins",
     "usable_bins",
 ]
 
-MODEL_ERROR_FLOOR = 0.02  # rho: relative error floor of the weights
-
-
 MIN_FIT_BINS = 8
+
+
+MODEL_ERROR_FLOOR = 0.02  # rho of the robust weights
+
+
+SIGMA_FLOOR = 1e-9  # of |G|: a numerical floor only (noise-free data), far below any measured error
+
+
+OUTPUT_ORDER = {"position": 0, "velocity": 1, "acceleration": 2}
 
 
 NO_DATA_HINT = ("hint: the force must excite the band and the position must respond to it; raise the "
@@ -48,6 +50,12 @@ NO_DATA_HINT = ("hint: the force must excite the band and the position must resp
 
 NO_CONVERGENCE_HINT = ("hint: fit over a band where the response is well above the noise (--band / "
                        "--full-band), raise the excitation level, or fit --model reduced only")
+
+
+MIN_POWER_FRACTION = 1e-3  # usable_bins: input power against the median of the upper half
+
+
+MAX_FRACTION_OF_RATE = 0.45  # usable_bins: the highest usable bin, as a fraction of the sample rate
 
 
 def log_weights(f_hz: np.ndarray) -> np.ndarray:
@@ -72,35 +80,26 @@ def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
                  max_relative_uncertainty: float = 0.3) -> np.ndarray:
     """Bins whose estimate can be believed: coherence (where known) and standard error bounded,
     and, for a non-periodic record, at least 3 cycles in the record (bins k >= 3): below that the
-    transient and the response cannot be told apart (the local windows are one-sided and the
-    sweep reaches those frequencies only in its last cycles)."""
+    transient and the response cannot be told apart."""
     rel = fr.uncertainty / np.maximum(np.abs(fr.raw_response), 1e-300)
     ok = rel <= max_relative_uncertainty
-    coh = fr.coherence
-    ok &= np.where(np.isnan(coh), True, coh >= min_coherence)
+    ok &= np.where(np.isnan(fr.coherence), True, fr.coherence >= min_coherence)
     ok &= np.isfinite(fr.raw_response)
     if fr.leakage != "periodic" and fr.record_samples:
         ok &= fr.f_hz >= 3 * fr.df_hz * (1 - 1e-9)
     return ok
 
 
-MIN_POWER_FRACTION = 1e-3  # usable_bins: input power against the median of the upper half
-
-
-MAX_FRACTION_OF_RATE = 0.45  # usable_bins: the highest usable bin, as a fraction of the sample rate
-
-
 def usable_bins(fr: FrequencyResponse) -> np.ndarray:
-    """The bins that may steer a chain fit: :func:`trusted_bins` with input energy, below 0.45 fs.
+    """The bins that may steer a fit: :func:`trusted_bins` with input energy, below 0.45 fs.
 
-    Besides the trusted-bin rules (coherence >= 0.5 where defined, standard error <= 30 % of |G|,
-    at least 3 cycles per non-periodic record), a bin needs an input power of at least
-    :data:`MIN_POWER_FRACTION` of the median power of the better-excited half of the bins (a random
-    binary signal's spectral nulls, a sweep's unexcited ends, an AC-coupled sensor's dead band below
-    its corner, where the output is noise divided by a small input) and must lie below
-    :data:`MAX_FRACTION_OF_RATE` of the sample rate (an anti-alias filter's roll-off, the hold's
-    sinc null). A 30 % limit on the relative error, not 20 %: the antiresonance of a two-mass device
-    is small in |G| and noisy, and its bins are still where the full model's start comes from."""
+    A bin needs an input power of at least :data:`MIN_POWER_FRACTION` of the median power of the
+    better-excited half of the bins (a random binary signal's spectral nulls, a sweep's unexcited
+    ends, an AC-coupled sensor's dead band below its corner, where the output is noise divided by a
+    small input) and must lie below :data:`MAX_FRACTION_OF_RATE` of the sample rate (an anti-alias
+    filter's roll-off, the hold's sinc null). The 30 % limit on the relative error, not 20 %: the
+    antiresonance of a two-mass device is small in |G| and noisy, and its bins are still where the
+    full model's start comes from."""
     ok = trusted_bins(fr)
     power = fr.input_power
     ok &= power >= MIN_POWER_FRACTION * np.median(power[power >= np.quantile(power, 0.5)])
@@ -108,63 +107,114 @@ def usable_bins(fr: FrequencyResponse) -> np.ndarray:
     return ok
 
 
-def select_bins(fr: FrequencyResponse, band, trusted: np.ndarray) -> np.ndarray:
-    """The trusted bins inside ``band`` (a boolean mask); at least :data:`MIN_FIT_BINS` or FitError."""
-    lo, hi = band
-    sel = (fr.f_hz >= lo) & (fr.f_hz <= hi) & trusted
-    if sel.sum() < MIN_FIT_BINS:
-        in_band = int(((fr.f_hz >= lo) & (fr.f_hz <= hi)).sum())
-        raise FitError(
-            f"only {int(sel.sum())} trustworthy bins with input energy in {lo:g}-{hi:g} Hz "
-            f"({in_band} with energy; at least {MIN_FIT_BINS} needed): no excitation in the band?"
-        )
-    return sel
-
-
-
 @dataclass(frozen=True)
-class FitBins:
-    """What a fit sees of an ETFE over its band (module docstring).
+class Bins:
+    """The ETFE bins one fit uses (arrays of equal length), with the log's sampling.
 
     Attributes
     ----------
-    band_hz : (lo, hi)
-        The band, checked.
-    f_hz, response, smoothed, magnitude : (n,) arrays
-        Frequencies [Hz], unsmoothed (``raw_response``) and smoothed response [m/N] and the
-        smoothed magnitude of the selected bins.
+    f_hz : (n,) float
+    response : (n,) complex
+        The unsmoothed position-normalised ETFE (``raw_response``) [m/N].
     sigma : (n,) float
-        sqrt(sigma_k^2 + (rho |G_k|)^2), the denominator of the weights.
-    log_weight : (n,) float
-        :func:`log_weights` of ``f_hz``.
-    fs_hz : float
-    intersample : {"zoh", "bl"}
+        Its 1-sigma standard error (floored at 1e-9 |G| for noise-free data).
+    smoothed : (n,) complex
+        The smoothed ETFE (start values, peak tests, the sign rule).
+    coherence : (n,) float
+        NaN where undefined.
+    band_hz : (lo, hi)
+        The band the bins were taken from (the sensor filters' bounds).
+    fs_hz, intersample, output_order, smooth_bins
+        The log's sample rate, the force between samples, the sensor's derivative order, the
+        ETFE's smoothing window.
+    records : RecordSpectra or None
+        The records' own spectra on these bins (held-out prediction).
+    f_spread : (n,) float or None
+        The spread of the DFT frequencies each bin averages (a thinned ETFE); None: single bins.
     """
 
-    band_hz: tuple[float, float]
     f_hz: np.ndarray
     response: np.ndarray
-    smoothed: np.ndarray
-    magnitude: np.ndarray
     sigma: np.ndarray
-    log_weight: np.ndarray
+    smoothed: np.ndarray
+    coherence: np.ndarray
+    band_hz: tuple[float, float]
     fs_hz: float
-    intersample: str
+    intersample: str = "zoh"
+    output_order: int = 0
+    smooth_bins: int = 1
+    records: RecordSpectra | None = None
+    f_spread: np.ndarray | None = None
 
+    @classmethod
+    def of(cls, fr: FrequencyResponse, band_hz=None, usable: np.ndarray | None = None) -> Bins:
+        """The usable bins of ``fr`` in ``band_hz`` (default: every usable bin); FitError with fewer
+        than :data:`MIN_FIT_BINS`."""
+        ok = usable_bins(fr) if usable is None else np.asarray(usable, dtype=bool)
+        if band_hz is None:
+            band_hz = (float(fr.f_hz[ok][0]), float(fr.f_hz[ok][-1])) if ok.sum() else (0.0, 0.0)
+        if ok.sum() < MIN_FIT_BINS:
+            raise FitError(f"only {int(ok.sum())} usable bins in the ETFE (at least {MIN_FIT_BINS} needed); "
+                           f"{NO_DATA_HINT}")
+        lo, hi = check_band(band_hz, fr.sample_rate_hz)
+        sel = ok & (fr.f_hz >= lo) & (fr.f_hz <= hi)
+        if sel.sum() < MIN_FIT_BINS:
+            in_band = int(((fr.f_hz >= lo) & (fr.f_hz <= hi)).sum())
+            raise FitError(f"only {int(sel.sum())} trustworthy bins with input energy in {lo:g}-{hi:g} Hz "
+                           f"({in_band} with energy; at least {MIN_FIT_BINS} needed): no excitation in the band?")
+        return cls(f_hz=fr.f_hz[sel], response=fr.raw_response[sel],
+                   sigma=np.maximum(fr.uncertainty[sel], SIGMA_FLOOR * np.abs(fr.response[sel])),
+                   smoothed=fr.response[sel], coherence=fr.coherence[sel], band_hz=(lo, hi), fs_hz=fr.sample_rate_hz,
+                   intersample=fr.intersample, output_order=OUTPUT_ORDER[fr.output_kind],
+                   smooth_bins=max(fr.smooth_bins, 1),
+                   records=None if fr.records is None else fr.records.subset(sel),
+                   f_spread=None if fr.f_spread_hz is None else fr.f_spread_hz[sel])
 
-def fit_bins(fr: FrequencyResponse, band, trusted: np.ndarray | None = None) -> FitBins:
-    """The selected bins of ``fr`` in ``band`` (checked: 0 < lo < hi <= Nyquist) with their weights."""
-    band = check_band(band, fr.sample_rate_hz)
-    sel = select_bins(fr, band, trusted_bins(fr) if trusted is None else trusted)
-    f = fr.f_hz[sel]
-    return FitBins(
-        band_hz=band,
-        f_hz=f,
-        response=fr.raw_response[sel],
-        smoothed=fr.response[sel],
-        magnitude=fr.magnitude[sel],
-        sigma=np.sqrt(fr.uncertainty[sel] ** 2 + (MODEL_ERROR_FLOOR * fr.magnitude[sel]) ** 2),
-        log_weight=log_weights(f),
-        fs_hz=fr.sample_rate_hz,
-        intersample=fr.intersample,
-    )
+    @property
+    def n(self) -> int:
+        return int(self.f_hz.size)
+
+    @property
+    def log_weight(self) -> np.ndarray:
+        return log_weights(self.f_hz)
+
+    @property
+    def magnitude(self) -> np.ndarray:
+        return np.abs(self.smoothed)
+
+    @property
+    def floored_sigma(self) -> np.ndarray:
+        """sqrt(sigma^2 + (rho |G_smoothed|)^2): the error a model may make before it misfits."""
+        return np.sqrt(self.sigma**2 + (MODEL_ERROR_FLOOR * self.magnitude) ** 2)
+
+    def weight(self, kind: str) -> np.ndarray:
+        """Per-bin weights of the residual: "sigma", 1/sigma_k; "robust", sqrt(w_k) / sqrt(sigma_k^2 +
+        (rho |G_k|)^2) with the log-frequency weights w_k."""
+        if kind == "sigma":
+            return 1.0 / self.sigma
+        return np.sqrt(self.log_weight) / self.floored_sigma
+
+    def subset(self, mask, band_hz=None) -> Bins:
+        m = np.asarray(mask)
+        return replace(self, f_hz=self.f_hz[m], response=self.response[m], sigma=self.sigma[m],
+                       smoothed=self.smoothed[m], coherence=self.coherence[m],
+                       band_hz=self.band_hz if band_hz is None else (float(band_hz[0]), float(band_hz[1])),
+                       records=None if self.records is None else self.records.subset(m),
+                       f_spread=None if self.f_spread is None else self.f_spread[m])
+
+    def within(self, band_hz) -> Bins:
+        """The bins inside ``band_hz``, which becomes their band."""
+        return self.subset((self.f_hz >= band_hz[0]) & (self.f_hz <= band_hz[1]), band_hz)
+
+    def thinned(self, max_bins: int) -> Bins:
+        """At most ``max_bins`` bins, picked log-spaced, for comparing structures (not the final fit).
+
+        The comparisons take the model at each bin's frequency (``f_spread`` dropped): a group's
+        curvature bias falls alike on the structures compared; the final fit on every bin averages
+        the model over each group (:func:`sysid.identification.fit.responses`)."""
+        if self.n <= max_bins:
+            return replace(self, f_spread=None)
+        pick = np.unique(np.searchsorted(self.f_hz, np.geomspace(self.f_hz[0], self.f_hz[-1], max_bins)))
+        keep = np.zeros(self.n, dtype=bool)
+        keep[np.clip(pick, 0, self.n - 1)] = True
+        return replace(self.subset(keep), f_spread=None)

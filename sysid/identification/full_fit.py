@@ -1,34 +1,28 @@
 """Fit of the full master model to an ETFE (paper Sec. 5, Fig. 7a), with the rig's measurement chain.
 
-What differs from the reduced model (:mod:`sysid.identification.reduced_fit`) is said here; the
-search for the chain's factors, its choice rule and the held-out figures are the shared ones
-(:mod:`sysid.identification.structure_search`, :mod:`sysid.identification.heldout`).
-
 Sampling convention. The log records position[k] = xm(kT) before force[k] acts and the force is
 held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discretisation of its
-transfer function through the chain (:mod:`sysid.identification.chain_fit`), not Gf(jw). The
-parameters stay the continuous, physical ones; for band-limited data the continuous response.
+transfer function through the chain, not Gf(jw); the parameters stay the continuous, physical ones
+(for band-limited data the continuous response).
 
-Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, over every usable
-bin (:func:`sysid.identification.bins.usable_bins`; ``band``), each fit solved first with a 2 %
-floor on the ETFE's sigma and log-frequency weights (robust against a noisy structural band being
-traded for precise low-frequency bins), then with the ETFE's sigma alone. The search runs on at
-most 200 log-spaced bins, the chosen structure is then refitted on all of them. Its starts come from
-features that cannot be mistaken: the high-frequency asymptote 1/(mm w^2), the structural peak and
-the antiresonance of |G| w^2, and the low-frequency compliance 1/ku, which fix mm, km, mh, ku
-through the exact relations of the 4th-order model
+Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, over every usable bin
+(``band``). The table of structures (:mod:`sysid.identification.table`) is fitted on at most 200
+log-spaced bins with the robust weights (a noisy structural band is not traded for precise
+low-frequency bins); the chosen row is refitted on every bin, robust first and then with the ETFE's
+sigma. Its starts come from features that cannot be mistaken: the high-frequency asymptote
+1/(mm w^2), the structural peak and the antiresonance of |G| w^2, and the low-frequency compliance
+1/ku, which fix mm, km, mh, ku through the exact relations of the 4th-order model
 
     wa^2 = (km + ku)/mh,   w1^2 w2^2 = km ku/(mm mh),   w1^2 + w2^2 = wa^2 + km/mm,
 
 with a few damping ratios, and the chain's start values (delay, drive pole) from the delay grid on
-the structural band. When the data show no peak with an antiresonance below it, the model is
-reported as unsupported rather than fitted.
+the structural band. Without a peak that has an antiresonance below it the model is unsupported.
 
 Verdict (:mod:`sysid.identification.verdicts`): "unsupported" when the data do not show the two
 masses (no structural feature, fewer than two fitted modes, the structural mode outside the band,
-a mass or stiffness undetermined, or one mass-spring-damper with the same chain explaining the
-data almost as well); else "good" when it predicts held-out records within 5 % beyond their noise,
-"poor" when not. Only a "good" model is ``supported``.
+a mass or stiffness undetermined, or one mass-spring-damper with the same chain explaining the data
+almost as well); else "good" when it predicts held-out records within 5 % beyond their noise, "poor"
+when not. Only a "good" model is ``supported``.
 """
 
 from __future__ import annotations
@@ -37,18 +31,18 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sysid.chain import Chain, Delay, DrivePole, DriveRolloff, SensorHighpass, SensorLowpass
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
-from sysid.identification.bins import MIN_FIT_BINS, NO_DATA_HINT, FitBins, fit_bins, relative_rms, usable_bins
-from sysid.identification.chain_fit import ChainData, ChainFit, Context, Structure, fit_structure
-from sysid.identification.delay_start import reduced_starts
-from sysid.identification.fitted import FittedChain, fitted_chain
+from sysid.identification.bins import MIN_FIT_BINS, Bins, relative_rms, usable_bins
+from sysid.identification.fit import Context, Fit, Structure, fit_structure
 from sysid.identification.heldout import HeldOut, held_out
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
-from sysid.identification.structure_search import FULL_RUNGS, Scored, SearchPlan, applicable, search
+from sysid.identification.starts import DelayGrid
+from sysid.identification.table import FittedChain, Table, TablePlan, fit_table, fitted_chain, rows
 from sysid.identification.uncertainty import covariance, propagated_sd
 from sysid.identification.verdicts import Quality, median_coherence, model_verdict
-from sysid.models import FULL_PARAMETER_NAMES, FullModel, MeasurementChain
+from sysid.models import FULL_PARAMETER_NAMES, FullModel
 
 __all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "SEARCH_MAX_BINS", "FullFit", "fit_full", "unsupported"]
 
@@ -61,7 +55,7 @@ MAX_SUPPORTED_NRMSE = 0.5
 MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
 
 
-SEARCH_MAX_BINS = 200  # the structures are compared on at most this many log-spaced bins
+SEARCH_MAX_BINS = 200  # the table compares structures on at most this many log-spaced bins
 
 
 @dataclass(frozen=True)
@@ -71,8 +65,7 @@ class FullFit:
     ``supported`` is True only for a "good" model; :attr:`structure_supported` also for a "poor"
     one (the data show the two masses, but the fit misses them, e.g. friction and backlash).
     ``uncertainties`` are 1-sigma in the log's units, ``resonance_uncertainties_hz`` those of
-    ``resonances_hz``; ``fitted`` is the chain the data supported, with its uncertainties and the
-    structures tried.
+    ``resonances_hz``; ``fitted`` is the chain the data supported; ``fit`` the final fit.
     """
 
     model: FullModel | None
@@ -88,10 +81,11 @@ class FullFit:
     quality: Quality | None = None
     fitted: FittedChain | None = None
     heldout: HeldOut | None = None
+    fit: Fit | None = None
 
     @property
-    def chain(self) -> MeasurementChain:
-        return MeasurementChain() if self.fitted is None else self.fitted.chain
+    def chain(self) -> Chain:
+        return Chain() if self.fitted is None else self.fitted.chain
 
     @property
     def structure(self) -> str:
@@ -123,27 +117,20 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
     ----------
     fr : FrequencyResponse
     context : Context, optional
-        The chain's polarity and declared factors (:func:`sysid.identification.identify.identify`);
-        default :meth:`Context.of` ``fr`` (its sampling, polarity +1, nothing declared).
+        The log's sampling, the chain's polarity and the declared factors (default
+        :meth:`Context.of` ``fr``: polarity +1, nothing declared).
     band : (lo_hz, hi_hz), optional
-        Fit band; default every usable bin (:func:`sysid.identification.bins.usable_bins`).
+        Fit band; default every usable bin.
     delay : bool or None
-        None: a delay is added when held-out records show it; True: always; False: never (a
-        structure with a delay is then fitted as the alternative the verdict weighs).
-
-    Returns
-    -------
-    FullFit
-        ``model=None`` with the reason when the data show no structural resonance; otherwise the
-        fit with its verdict (``quality``).
+        None: the table's rows carry a delay where the data show one; True: always; False: never.
 
     Examples
     --------
     A noise-free log of the bundled testbed (modes at 3.0 and 72.0 Hz):
 
-    >>> from sysid.identification.chain_fit import Context
     >>> from sysid.identification.etfe import etfe
     >>> from sysid.identification.excitation import SweepDesign, swept_sine
+    >>> from sysid.identification.fit import Context
     >>> from sysid.identification.full_fit import fit_full
     >>> from sysid.simulated_rig import simulate_master
     >>> from sysid.testbed import DEFAULT_TESTBED
@@ -154,53 +141,30 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
     (True, [3.0, 72.0])
     """
     context = Context.of(fr) if context is None else context
-    usable = usable_bins(fr)
-    bins = fit_bins(fr, _default_band(fr, usable) if band is None else band, usable)
+    bins = Bins.of(fr, band, usable_bins(fr))
     features = _structural_features(bins, context)
     if features is None:
         lo, hi = bins.band_hz
         return unsupported(bins.band_hz, f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no "
                                          "peak with an antiresonance below it, so the data do not support the "
                                          "two-mass model")
-    in_band = usable & (fr.f_hz >= bins.band_hz[0]) & (fr.f_hz <= bins.band_hz[1])
-    data = ChainData.from_response(fr, in_band, bins.band_hz)
-    found = search(data.thinned(SEARCH_MAX_BINS), context, _plan(data, context, features, delay))
-    chosen = found.chosen.fit
+    table = fit_table(bins.thinned(SEARCH_MAX_BINS), context, _plan(bins, context, features, delay))
     # On every bin, both weighting stages: the uncertainties' HAC sandwich counts neighbouring bins as
     # they are (on a log-spaced pick of them its 2-sigma missed 4 of 32 linear devices' modes).
-    final = chosen.refit(data, max_nfev=100)
-    return _judged(final, found, bins, features, delay)
+    final = table.chosen.fit.refit(bins, max_nfev=100)
+    return _judged(final, table, features, delay)
 
 
-def _plan(data: ChainData, context: Context, features: _Features, delay: bool | None) -> SearchPlan:
-    """The full model's ladder: bare or delayed first (``delay``), then :data:`FULL_RUNGS` (no sensor
-    high-pass on a position sensor, none of what the context declares)."""
-    chain_start = _chain_start(data, context, features)
-    fixed_delay = delay is True or context.delay_known
-    rungs = applicable(FULL_RUNGS, context, delay)
+def _plan(bins: Bins, context: Context, features: _Features, delay: bool | None) -> TablePlan:
+    """The full model's table: the rows and the feature starts of each."""
+    chain_start = _chain_start(bins, context, features)
 
-    def starts(structure: Structure, chosen: ChainFit | None) -> list:
-        return _feature_starts(features, structure, chain_start, data)
+    def starts(row: Structure, subs: list, new: set) -> list:
+        return _feature_starts(features, row, chain_start, bins)
 
-    def hopeless(chosen: Scored, tried: frozenset) -> bool:
-        """With its delay and drive pole tried, still missing the data by more than the two-mass
-        structure may (MAX_SUPPORTED_NRMSE): no sensor filter will make it supported."""
-        return {"delay", "pole"} <= (tried | {"delay"} if fixed_delay else tried) and \
-            chosen.heldout.systematic > MAX_SUPPORTED_NRMSE
-
-    first = Structure("full", delay=delay is True and not context.delay_known)
-    return SearchPlan(first=first, rungs=rungs, starts=starts,
-                      excluded=frozenset({"delay"}) if delay is False else frozenset(),
-                      fit_options={"weights": "robust", "max_starts": 2, "max_nfev": 100},
-                      hopeless=hopeless)
-
-
-def _default_band(fr: FrequencyResponse, usable: np.ndarray) -> tuple[float, float]:
-    f_ok = fr.f_hz[usable]
-    if f_ok.size < MIN_FIT_BINS:
-        raise FitError(f"only {f_ok.size} usable bins in the ETFE (at least {MIN_FIT_BINS} needed); "
-                       f"{NO_DATA_HINT}")
-    return float(f_ok[0]), float(f_ok[-1])
+    return TablePlan(rows("full", context, delay=delay), starts,
+                     frozenset({Delay}) if delay is False else frozenset(),
+                     {"weights": "robust", "max_starts": 2, "max_nfev": 100})
 
 
 @dataclass(frozen=True)
@@ -213,12 +177,15 @@ class _Features:
     compliance: float
 
 
-def _structural_features(bins: FitBins, context: Context) -> _Features | None:
+def _structural_features(bins: Bins, context: Context) -> _Features | None:
     """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance of the
-    device (the declared sensor's factors divided out); None without a peak that has an
+    device (the fixed factors' magnitude divided out); None without a peak that has an
     antiresonance below it."""
     f = bins.f_hz
-    G = bins.smoothed / _declared_sensor(context, f)
+    fixed = np.ones(f.size)
+    for factor in context.fixed.factors:
+        fixed = fixed * np.abs(factor.response(f))
+    G = bins.smoothed / fixed
     H = np.abs(G) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
     # Resample log H on a log-frequency grid (60 per decade) so peak tests do not depend on df.
     grid = np.geomspace(f[0], f[-1], max(int(60 * np.log10(f[-1] / f[0])), 8))
@@ -233,30 +200,18 @@ def _structural_features(bins: FitBins, context: Context) -> _Features | None:
         lo = int(below[-1]) if below.size else 0
         cand = dips[(dips > lo) & (dips < p)]
         if cand.size == 0:
-            continue  # no antiresonance inside the band below this peak
-        a = int(cand[np.argmin(logH[cand])])
-        if logH[p] - logH[a] < PEAK_PROMINENCE:
             continue
-        best = (grid[p], grid[a])
-        break
+        a = int(cand[np.argmin(logH[cand])])
+        if logH[p] - logH[a] >= PEAK_PROMINENCE:
+            best = (grid[p], grid[a])
+            break
     if best is None:
         return None
     top = f >= max(2.0 * best[0], f[-1] / 1.5)
     if top.sum() < 3:
         top = f >= np.quantile(f, 0.8)
-    low = f <= f[0] * 1.5
     return _Features(structural_hz=float(best[0]), antiresonance_hz=float(best[1]),
-                     motor_mass=float(np.median(1.0 / H[top])),
-                     compliance=float(np.median(np.abs(G[low]))))
-
-
-def _declared_sensor(context: Context, f_hz: np.ndarray) -> np.ndarray:
-    """The magnitude of what the user declared of the sensor at ``f_hz`` (its gain, high-pass and
-    low-pass; 1 where nothing is declared)."""
-    s = 2j * np.pi * np.asarray(f_hz, dtype=float)
-    sensor = context.sensor
-    num, den = sensor.apply(np.array([1.0]), np.array([1.0]), sensor=True)
-    return np.abs(np.polyval(num, s) / np.polyval(den, s))
+                     motor_mass=float(np.median(1.0 / H[top])), compliance=float(np.median(np.abs(G[f <= f[0] * 1.5]))))
 
 
 def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.ndarray:
@@ -268,9 +223,7 @@ def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.
         mh = (km + ku) / wa**2
         w1sq = km * ku / (mm * mh * w2**2)
     mu = mm * mh / (mm + mh)
-    bm = 2 * zeta_s * np.sqrt(km * mu)
-    bu = 2 * zeta_h * np.sqrt(ku * (mm + mh))
-    return np.array([mm, mh, km, bm, ku, bu])
+    return np.array([mm, mh, km, 2 * zeta_s * np.sqrt(km * mu), ku, 2 * zeta_h * np.sqrt(ku * (mm + mh))])
 
 
 @dataclass(frozen=True)
@@ -282,49 +235,38 @@ class _ChainStart:
     highpass_hz: float
 
 
-def _chain_start(data: ChainData, context: Context, features: _Features) -> _ChainStart:
+def _chain_start(bins: Bins, context: Context, features: _Features) -> _ChainStart:
     """The delay and pole of the best delay-grid start of a reduced chain over 0.8-3 x the
     structural peak (one mode dominates there), the high-pass a quarter of the lowest bin."""
     f_s = features.structural_hz
-    near = (data.f_hz >= 0.8 * f_s) & (data.f_hz <= 3 * f_s)
-    pole_hz = 10 * data.band_hz[1]
-    tau = context.delay_s
+    near = (bins.f_hz >= 0.8 * f_s) & (bins.f_hz <= 3 * f_s)
+    pole_hz = 10 * bins.band_hz[1]
+    tau = context.fixed.delay_s
     if near.sum() >= MIN_FIT_BINS:
-        band = data.subset(near)
-        band = replace(band, band_hz=(float(band.f_hz[0]), float(band.f_hz[-1])))
-        starts = reduced_starts(band, Structure(delay=True), context, n_keep=1)
+        grid = DelayGrid(bins.subset(near, (float(bins.f_hz[near][0]), float(bins.f_hz[near][-1]))), context)
+        starts = grid.reduced_starts(Structure.of("reduced", Delay), n_keep=1)
         if starts:
             tau = float(starts[0][3])
-        with_pole = reduced_starts(band, Structure(delay=True, pole=True), context, n_keep=1)
+        with_pole = grid.reduced_starts(Structure.of("reduced", Delay, DrivePole), n_keep=1)
         if with_pole:
             pole_hz = float(np.exp(with_pole[0][4]))
-    return _ChainStart(delay_s=tau, pole_hz=pole_hz, highpass_hz=data.f_hz[0] / 4)
+    return _ChainStart(delay_s=tau, pole_hz=pole_hz, highpass_hz=float(bins.f_hz[0]) / 4)
 
 
-def _feature_starts(features: _Features, structure: Structure, start: _ChainStart, data: ChainData) -> list:
+def _feature_starts(features: _Features, structure: Structure, start: _ChainStart, bins: Bins) -> list:
     """The feature start (module docstring) for four damping guesses, with the chain's start values."""
-    f_lo, f_hi = data.band_hz
-    out = []
-    for zs in (0.02, 0.1):
-        for zh in (0.2, 0.6):
-            theta = list(np.log(_full_from_features(features.motor_mass, features.structural_hz,
-                                                    features.antiresonance_hz, features.compliance, zs, zh)))
-            for name in structure.factors():
-                if name == "delay":
-                    theta.append(start.delay_s)
-                elif name == "pole":
-                    theta.append(np.log(start.pole_hz))
-                elif name == "rolloff":
-                    theta += [np.log(2 * features.structural_hz), np.log(np.sqrt(0.5))]
-                elif name == "highpass":
-                    theta.append(np.log(min(start.highpass_hz, f_lo)))
-                elif name == "lowpass":
-                    theta.append(np.log(10 * f_hi))
-            out.append(np.array(theta))
-    return out
+    f_lo, f_hi = bins.band_hz
+    values = {Delay: [start.delay_s], DrivePole: [start.pole_hz],
+              DriveRolloff: [2 * features.structural_hz, np.sqrt(0.5)],
+              SensorHighpass: [min(start.highpass_hz, f_lo)], SensorLowpass: [10 * f_hi]}
+    chain = [x for spec in structure.specs
+             for x in spec.kind.theta_of(np.array([values[spec.kind]]), np.array([np.nan]))[0]]
+    return [np.array([*np.log(_full_from_features(features.motor_mass, features.structural_hz,
+                                                  features.antiresonance_hz, features.compliance, zs, zh)), *chain])
+            for zs in (0.02, 0.1) for zh in (0.2, 0.6)]
 
 
-def _judged(fit: ChainFit, found, bins: FitBins, features: _Features, delay: bool | None) -> FullFit:
+def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> FullFit:
     """The final fit with its uncertainties, held-out figures and verdict (module docstring)."""
     model = fit.plant
     assert isinstance(model, FullModel)
@@ -332,37 +274,34 @@ def _judged(fit: ChainFit, found, bins: FitBins, features: _Features, delay: boo
     sd_theta = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     params = model.vector()
     modes = model.modes()
-    n_modes = len(modes)
 
     def mode_frequencies(theta):
         m = FullModel.from_vector(np.exp(theta[:6])).modes()
-        return [x.frequency_hz for x in m] if len(m) == n_modes else [np.nan] * n_modes
+        return [x.frequency_hz for x in m] if len(m) == len(modes) else [np.nan] * len(modes)
 
-    resonance_sd = propagated_sd(mode_frequencies, fit.theta, cov) if n_modes else np.zeros(0)
-    Gm = fit.response(bins.f_hz)
-    heldout = held_out(fit)
-    fitted = fitted_chain(fit, found, cov, delay)
+    resonance_sd = propagated_sd(mode_frequencies, fit.theta, cov) if modes else np.zeros(0)
+    bins = fit.bins
     result = FullFit(
         model=model, uncertainties={n: float(params[k] * sd_theta[k]) for k, n in enumerate(FULL_PARAMETER_NAMES)},
-        band_hz=bins.band_hz, nrmse=relative_rms(Gm, bins.response, bins.magnitude, bins.log_weight),
+        band_hz=bins.band_hz, nrmse=relative_rms(fit.response(), bins.response, bins.magnitude, bins.log_weight),
         supported=True, message="fit supported by the data",
         resonances_hz=tuple(m.frequency_hz for m in modes), damping_ratios=tuple(m.damping_ratio for m in modes),
         antiresonance_hz=features.antiresonance_hz, resonance_uncertainties_hz=tuple(float(v) for v in resonance_sd),
-        fitted=fitted, heldout=heldout,
-    )
-    coherence = median_coherence(fit.data.coherence)
+        fitted=fitted_chain(fit, table, cov, delay), heldout=held_out(fit), fit=fit)
+    coherence = median_coherence(bins.coherence)
     doubts = _doubts(result)
     gain = float("nan") if doubts else _order_gain(fit)  # the costly test only when the cheap ones pass
     if gain < MIN_ORDER_GAIN:
         doubts.append(f"a single mass-spring-damper explains the data almost as well (weighted error {gain:.2f}x "
                       f"the two-mass model's, below {MIN_ORDER_GAIN:g}x)")
     numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
-               "n_bins": fit.n_bins, "structure": fit.structure.label(), "order_gain": gain}
+               "n_bins": bins.n, "structure": fit.structure.label(), "order_gain": gain}
     if doubts:
         message = "; ".join(doubts)
         return replace(result, supported=False, message=message, quality=Quality("unsupported", message, numbers))
-    quality = model_verdict(what="full model", systematic=heldout.systematic, method=heldout.method,
-                            coherence=coherence, alternative=fitted.alternative, numbers=numbers)
+    assert result.heldout is not None and result.fitted is not None
+    quality = model_verdict(what="full model", systematic=result.heldout.systematic, method=result.heldout.method,
+                            coherence=coherence, alternative=result.fitted.alternative, numbers=numbers)
     supported = quality.verdict == "good"
     return replace(result, supported=supported, quality=quality,
                    message="fit supported by the data" if supported else quality.reason)
@@ -372,12 +311,11 @@ def _doubts(fit: FullFit) -> list[str]:
     """Why the data do not support the fitted two-mass model, order test aside (empty when they do)."""
     assert fit.model is not None
     lo, hi = fit.band_hz
-    res_hz = fit.resonances_hz
     messages = []
-    if len(res_hz) < 2:
+    if len(fit.resonances_hz) < 2:
         messages.append("the fitted model has fewer than two resonant modes")
-    elif not (lo <= res_hz[-1] <= hi):
-        messages.append(f"the fitted structural resonance {res_hz[-1]:.4g} Hz lies outside the band")
+    elif not (lo <= fit.resonances_hz[-1] <= hi):
+        messages.append(f"the fitted structural resonance {fit.resonances_hz[-1]:.4g} Hz lies outside the band")
     if fit.nrmse > MAX_SUPPORTED_NRMSE:
         messages.append(f"normalised error {fit.nrmse:.2f} exceeds {MAX_SUPPORTED_NRMSE}")
     params = fit.model.vector()
@@ -388,48 +326,29 @@ def _doubts(fit: FullFit) -> list[str]:
     return messages
 
 
-def _order_gain(fit: ChainFit) -> float:
+def _order_gain(fit: Fit) -> float:
     """The weighted squared error of one mass-spring-damper with the same chain factors over the
     same bins, over the two-mass model's (the weights the two-mass solution was found with): the
-    second mode must explain clearly more (MIN_ORDER_GAIN), else it is not in the data (e.g. a
-    one-mode device whose low-frequency noise the extra mode absorbs)."""
-    single = _single_mode(fit)
-    if single is None:
-        return np.inf
-    w = fit.data.weight(fit.weights)
-    cost = float(np.sum(np.abs((single.response() - fit.data.response) * w) ** 2))
-    return cost / max(fit.cost, 1e-300)
-
-
-def _single_mode(fit: ChainFit) -> ChainFit | None:
-    """One mode with the full fit's chain factors, fitted as the full fit was (same weights); a bare
-    full model is compared with the sampled single mode with a delay (not its Tustin filter)."""
-    s = fit.structure
-    single = Structure("reduced", delay=True, pole=s.pole, rolloff=s.rolloff, highpass=s.highpass, lowpass=s.lowpass)
+    second mode must explain clearly more (MIN_ORDER_GAIN), else it is not in the data. A bare full
+    model is compared with the sampled single mode with a delay (not its Tustin filter)."""
+    specs = tuple(s for s in fit.structure.specs if s.kind is not Delay)
+    single = Structure("reduced", specs)
+    single = single if fit.context.delay_known else single.plus(Delay)
     plant = fit.plant
     assert isinstance(plant, FullModel)
-    chain_part = list(_chain_params(fit, single))
-    starts = []
-    for mass in (plant.motor_mass, plant.motor_mass + plant.handle_mass):
-        for f_r in (fit.data.band_hz[0] * 2, np.sqrt(plant.transmission_stiffness / plant.motor_mass) / (2 * np.pi)):
-            for zeta in (0.03, 0.3):
-                starts.append(np.array([np.log(1 / mass), np.log(f_r), np.log(zeta), *chain_part]))
+    chain_part = []
+    full_slices = {s.kind: sl for s, sl in fit.structure.slices()}
+    for spec, _ in single.slices():
+        sl = full_slices.get(spec.kind)
+        chain_part += list(fit.theta[sl]) if sl is not None else [max(fit.context.fixed.delay_s, 1e-9)]
+    f_struct = np.sqrt(plant.transmission_stiffness / plant.motor_mass) / (2 * np.pi)
+    starts = [np.array([np.log(1 / mass), np.log(f_r), np.log(zeta), *chain_part])
+              for mass in (plant.motor_mass, plant.motor_mass + plant.handle_mass)
+              for f_r in (fit.bins.band_hz[0] * 2, f_struct) for zeta in (0.03, 0.3)]
     try:
-        return fit_structure(fit.data, single, fit.context, starts,
-                             weights="robust+sigma" if fit.weights == "robust" else "sigma", max_starts=2, max_nfev=100)
+        one = fit_structure(fit.bins, single, fit.context, starts,
+                            weights="robust+sigma" if fit.weights == "robust" else "sigma", max_starts=2, max_nfev=100)
     except FitError:
-        return None
-
-
-def _chain_params(fit: ChainFit, single: Structure) -> np.ndarray:
-    """The full fit's chain parameters laid out for ``single`` (its delay 1e-9 s when it had none)."""
-    idx = fit.structure.index()
-    out = []
-    for name in single.factors():
-        if name == "delay":
-            out.append(fit.theta[idx["delay"]] if "delay" in idx else max(fit.context.delay_s, 1e-9))
-        else:
-            n = 2 if name == "rolloff" else 1
-            out += list(fit.theta[idx[name]:idx[name] + n])
-    return np.array(out, dtype=float)
-
+        return np.inf
+    w = fit.bins.weight(fit.weights)
+    return float(np.sum(np.abs((one.response() - fit.bins.response) * w) ** 2)) / max(fit.cost, 1e-300)

@@ -47,9 +47,9 @@ import numpy as np
 
 from sysid.frequency_response import RecordSpectra
 from sysid.identification.bins import log_weights
-from sysid.identification.chain_fit import ChainFit, bounds
+from sysid.identification.fit import Fit, bounds
 
-__all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "held_out", "prediction_scores"]
+__all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "fold_predictions", "held_out", "prediction_scores"]
 
 NOISE_SMOOTH_BINS = 5  # the output noise's estimate is smoothed over this many bins
 
@@ -93,12 +93,19 @@ class HeldOut:
         return float(np.median(self.ceiling)) if self.ceiling else float("nan")
 
 
-def held_out(fit: ChainFit, *, band_hz=None, smooth: int = 5) -> HeldOut:
+def held_out(fit: Fit, *, band_hz=None, smooth: int = 5) -> HeldOut:
     """The held-out figures of ``fit`` (module docstring), the attenuations over ``band_hz`` when given."""
-    rec = fit.data.records
+    from sysid.identification.uncertainty import jacobian
+
+    rec = fit.bins.records
     if rec is None or rec.n_records < 2:
         return _in_sample(fit, band_hz, smooth)
-    return prediction_scores(rec, fit.data.f_hz, _fold_predictions(fit, rec), band_hz=band_hz, smooth=smooth)
+    J, _ = jacobian(fit)
+    lb, ub = bounds(fit.structure, fit.bins, fit.context)
+    free = ~((fit.theta - lb <= 1e-6 * np.maximum(1.0, np.abs(lb)))
+             | (ub - fit.theta <= 1e-6 * np.maximum(1.0, np.abs(ub))))
+    predictions = fold_predictions(J[:, free], fit.bins.weight(fit.weights), fit.response(), rec)
+    return prediction_scores(rec, fit.bins.f_hz, predictions, band_hz=band_hz, smooth=smooth)
 
 
 def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band_hz=None,
@@ -123,30 +130,22 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
                    _attenuations(rec.sxx, e_np, f, band_hz, smooth))
 
 
-def _fold_predictions(fit: ChainFit, rec: RecordSpectra) -> np.ndarray:
-    """M_-r at the fit's bins for every record r: one Gauss-Newton step each (module docstring),
-    the prediction to first order, M + (dM/dtheta) dtheta_r."""
-    from sysid.identification.uncertainty import jacobian
-
-    J, _ = jacobian(fit)
-    lb, ub = bounds(fit.structure, fit.data, fit.context)
-    free = ~((fit.theta - lb <= 1e-6 * np.maximum(1.0, np.abs(lb)))
-             | (ub - fit.theta <= 1e-6 * np.maximum(1.0, np.abs(ub))))
-    w = fit.data.weight(fit.weights)
+def fold_predictions(J: np.ndarray, w: np.ndarray, M: np.ndarray, rec: RecordSpectra) -> np.ndarray:
+    """M_-r at the bins for every record r: one Gauss-Newton step each (module docstring), the
+    prediction to first order, M + (dM/dtheta) dtheta_r; ``J`` the weighted Jacobian (2n, P) of the
+    parameters free to move (real rows then imaginary rows), ``w`` the weights, ``M`` the model."""
     G_all = rec.sxu.sum(axis=0) / rec.suu.sum(axis=0)
     others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)
     shift = (others - G_all[None, :]) * w[None, :]
     rhs = np.concatenate([shift.real, shift.imag], axis=1).T  # (2n, R)
-    M = fit.response()
-    if not free.any():
+    if J.shape[1] == 0:
         return np.tile(M, (rec.n_records, 1))
     # Columns scaled to unit norm, singular values below RCOND of the largest dropped: a direction
     # the response hardly depends on (a pole far above the band) is not moved by a record's noise.
-    Jf = J[:, free]
-    norms = np.linalg.norm(Jf, axis=0)
+    norms = np.linalg.norm(J, axis=0)
     norms[norms == 0] = 1.0
-    step = np.linalg.lstsq(Jf / norms, rhs, rcond=RCOND)[0] / norms[:, None]  # (P_free, R)
-    change = (Jf @ step).T  # weighted, real rows then imaginary rows
+    step = np.linalg.lstsq(J / norms, rhs, rcond=RCOND)[0] / norms[:, None]  # (P_free, R)
+    change = (J @ step).T  # weighted, real rows then imaginary rows
     n = M.size
     return M[None, :] + (change[:, :n] + 1j * change[:, n:]) / w[None, :]
 
@@ -184,15 +183,15 @@ def _attenuations(sxx: np.ndarray, e: np.ndarray, f: np.ndarray, band_hz, smooth
     return tuple(out)
 
 
-def _in_sample(fit: ChainFit, band_hz, smooth: int) -> HeldOut:
+def _in_sample(fit: Fit, band_hz, smooth: int) -> HeldOut:
     """One record: the fit's own chi2 per bin and its attenuation against the smoothed ETFE."""
-    G, M = fit.data.smoothed, fit.response()
-    resid = np.abs(fit.data.response - M) ** 2
-    rho = float(np.sqrt(np.sum(log_weights(fit.data.f_hz) * np.maximum(resid - fit.data.sigma**2, 0.0)
-                               / np.maximum(np.abs(M) ** 2, 1e-300)) / fit.data.f_hz.size))
+    G, M, f = fit.bins.smoothed, fit.response(), fit.bins.f_hz
+    resid = np.abs(fit.bins.response - M) ** 2
+    rho = float(np.sqrt(np.sum(log_weights(f) * np.maximum(resid - fit.bins.sigma**2, 0.0)
+                               / np.maximum(np.abs(M) ** 2, 1e-300)) / f.size))
     if band_hz is None:
-        return HeldOut("in-sample", 1, fit.chi2 / fit.n_bins, float("nan"), rho)
-    sel = (fit.data.f_hz >= band_hz[0]) & (fit.data.f_hz <= band_hz[1])
+        return HeldOut("in-sample", 1, fit.chi2 / fit.bins.n, float("nan"), rho)
+    sel = (f >= band_hz[0]) & (f <= band_hz[1])
     A = float(np.median(np.abs(G[sel]) / np.maximum(np.abs(G[sel] - M[sel]), 1e-300))) if sel.any() else float("nan")
-    return HeldOut("in-sample", 1, fit.chi2 / fit.n_bins, float("nan"), rho, (float(band_hz[0]), float(band_hz[1])),
+    return HeldOut("in-sample", 1, fit.chi2 / fit.bins.n, float("nan"), rho, (float(band_hz[0]), float(band_hz[1])),
                    (A,), ())

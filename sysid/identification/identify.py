@@ -6,33 +6,29 @@ models from the same ETFE:
 
 1. the intersample behaviour of the force, given or from the data
    (:func:`sysid.identification.intersample.choose_intersample`);
-2. what the user knows of the chain (:class:`FitOptions`: a declared sensor, a fixed delay) and the
-   chain's polarity, declared or read from the data (:func:`sysid.identification.delay_start.polarity`);
+2. what the user knows of the chain (:class:`FitOptions`: a declared sensor, a known delay) and the
+   chain's polarity, declared or read from the data (:func:`sysid.identification.reduced_fit.polarity`);
 3. the full model (:func:`sysid.identification.full_fit.fit_full`), when asked for or as the reduced
-   model's reference; a full fit that cannot be made is recorded as unsupported with its reason,
-   never an error of the whole identification (the reduced model does not depend on it);
-4. the reduced model (:func:`sysid.identification.reduced_fit.fit_reduced`): against the full model
-   when its two-mass structure is supported, else the search for a single mode; a search that
-   stops short of the noise runs with the other polarity too, and when that predicts held-out
-   records better its sign is the chain's, the full model fitted again with it.
+   model's reference; a full fit that cannot be made is recorded as unsupported with its reason;
+4. the reduced model (:func:`sysid.identification.reduced_fit.fit_reduced`); when its table's second
+   run finds the other sign, the full model is fitted again with it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from sysid.chain import Chain, Delay
 from sysid.checks import check_band, check_choice
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import dominant_mode, reduced_band
-from sysid.identification.bins import usable_bins
-from sysid.identification.chain_fit import ChainData, Context
-from sysid.identification.delay_start import polarity
+from sysid.identification.bins import OUTPUT_ORDER, Bins, usable_bins
+from sysid.identification.fit import Context
 from sysid.identification.full_fit import FullFit, fit_full, unsupported
 from sysid.identification.intersample import IntersampleChoice, choose_intersample
-from sysid.identification.reduced_fit import SEARCH_MAX_BINS, ReducedFit, fit_reduced
+from sysid.identification.reduced_fit import ReducedFit, fit_reduced, polarity
 from sysid.identification.verdicts import MIN_ATTENUATION
-from sysid.models import MeasurementChain
 
 __all__ = ["FitOptions", "Identification", "identify"]
 
@@ -47,12 +43,12 @@ class FitOptions:
     band_hz, full_band_hz : (lo, hi) or None
         The reduced and the full model's bands (default from the data).
     delay : bool or None
-        None: each model gets a delay when held-out records show it; True: always; False: never.
+        None: each model's table leaves the delay free; True: always; False: never.
     delay_s : float or None
         The device's delay, known (``--delay-ms``): held fixed, not fitted.
     intersample : {"zoh", "bl"} or None
         Given; default chosen from the data.
-    sensor : MeasurementChain or None
+    sensor : Chain or None
         The sensor's declared factors (``--sensor``): gain, latency, high-pass, low-pass held fixed.
     polarity : {1, -1} or None
         The chain's sign, declared (a negative sensor gain); None: read from the data.
@@ -66,7 +62,7 @@ class FitOptions:
     delay: bool | None = None
     delay_s: float | None = None
     intersample: str | None = None
-    sensor: MeasurementChain | None = None
+    sensor: Chain | None = None
     polarity: int | None = None
     min_attenuation: float = MIN_ATTENUATION
 
@@ -92,16 +88,6 @@ class Identification:
 def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Identification:
     """Fit the models ``teleid fit`` writes (module docstring).
 
-    Parameters
-    ----------
-    fr : FrequencyResponse
-        The ETFE (thinned for fitting: :func:`sysid.identification.etfe.thin_response`).
-    options : FitOptions
-
-    Returns
-    -------
-    Identification
-
     Raises
     ------
     FitError
@@ -123,8 +109,7 @@ def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Ident
         if getattr(options, name) is not None:
             check_band(getattr(options, name), fr.sample_rate_hz, name, error=FitError)
     choice = choose_intersample(fr, given=options.intersample)
-    if choice.intersample != fr.intersample:
-        fr = replace(fr, intersample=choice.intersample)
+    fr = replace(fr, intersample=choice.intersample)
     context, source = _context(fr, options)
     delay = None if options.delay_s is not None else options.delay
     full = _full_or_unsupported(fr, context, options, delay)
@@ -134,29 +119,28 @@ def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Ident
         return Identification(fr, choice, full, None, context, source)
     reduced = fit_reduced(fr, context, band=options.band_hz, full=full, delay=delay,
                           min_attenuation=options.min_attenuation)
-    if reduced.chain.polarity != context.polarity:
-        # the reduced search's structure told the sign apart better than the test before the fits:
-        # the full model is fitted again with it
-        context = replace(context, polarity=reduced.chain.polarity)
+    if reduced.chain.polarity != context.polarity:  # the reduced table's second run found the other sign
+        context = context.with_polarity(reduced.chain.polarity)
         full = _full_or_unsupported(fr, context, options, delay)
     return Identification(fr, choice, full, reduced, context, source)
 
 
 def _context(fr: FrequencyResponse, options: FitOptions) -> tuple[Context, str]:
     """The fits' context: the log's sampling, the declared sensor and delay, and the polarity."""
-    sensor = options.sensor if options.sensor is not None else MeasurementChain()
-    context = Context.of(fr, sensor=sensor, delay_s=0.0 if options.delay_s is None else float(options.delay_s),
-                         delay_known=options.delay_s is not None)
+    fixed = Chain() if options.sensor is None else options.sensor
+    if options.delay_s is not None and options.delay_s > 0:
+        fixed = fixed.with_factor(Delay(float(options.delay_s), declared=True))
+    context = Context(fr.sample_rate_hz, OUTPUT_ORDER[fr.output_kind], fr.intersample, fixed=fixed,
+                      delay_known=options.delay_s is not None)
     if options.polarity is not None:
-        return replace(context, polarity=options.polarity, polarity_known=True), "declared"
+        return replace(context.with_polarity(options.polarity), polarity_known=True), "declared"
     usable = usable_bins(fr)
     band = reduced_band(fr, usable, dominant_mode(fr, usable)).band_hz if options.band_hz is None else options.band_hz
-    sel = usable & (fr.f_hz >= band[0]) & (fr.f_hz <= band[1])
-    if sel.sum() < 8:
+    try:
+        bins = Bins.of(fr, band, usable)
+    except FitError:
         return context, "data"
-    # on the search's bins: its delay and pole rungs then reuse the delay scans made here
-    data = ChainData.from_response(fr, sel, band).thinned(SEARCH_MAX_BINS)
-    return replace(context, polarity=polarity(data, context)), "data"
+    return context.with_polarity(polarity(bins, context)), "data"
 
 
 def _full_or_unsupported(fr: FrequencyResponse, context: Context, options: FitOptions, delay) -> FullFit:

@@ -17,7 +17,7 @@ at 610 Hz: 76.7 Hz held, 72.7 Hz band-limited).
    band-limited model by half a sample at least, so the band-limited assumption is chosen only
    when the held model's delay sits at zero, the band-limited fit's delay is below a quarter of a
    sample (data that lead what a hold can give) and it predicts held-out records better by the
-   search's rule (:data:`sysid.identification.structure_search.MIN_IMPROVEMENT`). Anything else is
+   table's rule (:data:`sysid.identification.table.MIN_IMPROVEMENT`). Anything else is
    held, the convention of teleid's logs.
 """
 
@@ -25,14 +25,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from sysid.chain import Delay
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import dominant_mode, reduced_band
-from sysid.identification.bins import MIN_FIT_BINS, usable_bins
-from sysid.identification.chain_fit import OUTPUT_ORDER, ChainData, ChainFit, Context, Structure, fit_structure
-from sysid.identification.delay_start import reduced_starts
+from sysid.identification.bins import MIN_FIT_BINS, OUTPUT_ORDER, Bins, usable_bins
+from sysid.identification.fit import Context, Fit, Structure, fit_structure
 from sysid.identification.heldout import held_out
-from sysid.identification.structure_search import MIN_IMPROVEMENT
+from sysid.identification.starts import DelayGrid
+from sysid.identification.table import MIN_IMPROVEMENT
 
 __all__ = ["NYQUIST_POWER_FRACTION", "IntersampleChoice", "choose_intersample"]
 
@@ -87,12 +88,13 @@ def choose_intersample(fr: FrequencyResponse, *, given: str | None = None) -> In
     return IntersampleChoice("zoh", "a held force explains the data as well as a band-limited one")
 
 
-def _fit(fr: FrequencyResponse, mask, intersample: str) -> ChainFit | None:
+def _fit(fr: FrequencyResponse, mask, intersample: str) -> Fit | None:
     """The reduced model with a delay over the band's bins, the force held or band-limited."""
-    structure = Structure(delay=True)
-    data = ChainData.from_response(replace(fr, intersample=intersample), mask).thinned(TEST_MAX_BINS)
+    structure = Structure.of("reduced", Delay)
+    bins = Bins.of(replace(fr, intersample=intersample), None, mask).thinned(TEST_MAX_BINS)
     context = Context(fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=intersample)
     try:
-        return fit_structure(data, structure, context, reduced_starts(data, structure, context, n_keep=1), max_nfev=60)
+        return fit_structure(bins, structure, context, DelayGrid(bins, context).reduced_starts(structure, n_keep=1),
+                             max_nfev=60)
     except FitError:
         return None

@@ -31,21 +31,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from sysid.identification.chain_fit import ChainFit
+from sysid.chain import Delay
+from sysid.identification.fit import Fit, responses
 
-__all__ = ["ACF_THRESHOLD", "covariance", "jacobian", "propagated_sd"]
+__all__ = ["ACF_THRESHOLD", "covariance", "jacobian", "propagated_sd", "sandwich"]
 
 ACF_THRESHOLD = 0.2
 
 
-def jacobian(fit: ChainFit) -> tuple[np.ndarray, np.ndarray]:
+def jacobian(fit: Fit) -> tuple[np.ndarray, np.ndarray]:
     """(J, r): the Jacobian (2N x P, real rows then imaginary rows) of the weighted residual at the
     solution (the weights it was found with, ``fit.weights``) by central differences, all
     evaluations in one batched call, and the residual."""
-    d = fit.data
+    d = fit.bins
     w = d.weight(fit.weights)
     theta = fit.theta
-    delay_index = fit.structure.index().get("delay", -1)
+    delay_index = next((sl.start for s, sl in fit.structure.slices() if s.kind is Delay), -1)
     h = np.where(np.arange(theta.size) == delay_index, 1e-3 / fit.context.fs_hz, 1e-6 * np.maximum(1.0, np.abs(theta)))
     up = theta[None, :] + np.diag(h)
     down = theta[None, :] - np.diag(h)
@@ -53,24 +54,32 @@ def jacobian(fit: ChainFit) -> tuple[np.ndarray, np.ndarray]:
         down[delay_index, delay_index] = max(down[delay_index, delay_index], 0.0)
     rows = np.vstack([theta[None, :], up, down])
     with np.errstate(invalid="ignore", divide="ignore"):  # a degenerate model's steps: non-finite, undetermined
-        r = (d.model(fit.structure, rows, fit.context) - d.response[None, :]) * w[None, :]
+        r = (responses(fit.structure, rows, d.f_hz, fit.context, d.f_spread) - d.response[None, :]) * w[None, :]
     width = (up - down)[np.arange(theta.size), np.arange(theta.size)]
     dr = (r[1:theta.size + 1] - r[theta.size + 1:]) / width[:, None]
     J = np.concatenate([dr.real, dr.imag], axis=1).T
     return J, np.concatenate([r[0].real, r[0].imag])
 
 
-def covariance(fit: ChainFit) -> np.ndarray:
+def covariance(fit: Fit) -> np.ndarray:
     """The covariance of ``fit.theta`` (module docstring)."""
     J, r = jacobian(fit)
-    N = fit.n_bins
+    return sandwich(J, r, fit.dof)
+
+
+def sandwich(J: np.ndarray, r: np.ndarray, dof: float, *, lag: int | None = None) -> np.ndarray:
+    """The HAC covariance of the module docstring for the Jacobian ``J`` (2N, P) of the weighted
+    residual ``r`` (2N,), real rows then imaginary rows, with ``dof`` degrees of freedom; ``lag``
+    (default from the residual's autocorrelation) 0 for a residual that is a deliberate misfit,
+    whose runs are the model's design, not evidence counted twice (the sign-safe reduced fit)."""
+    N = r.size // 2
     try:
         JtJ_inv = np.linalg.pinv(J.T @ J)
     except np.linalg.LinAlgError:
         return np.full((J.shape[1], J.shape[1]), np.inf)
-    base = JtJ_inv * max(1.0, float(r @ r) / fit.dof)
+    base = JtJ_inv * max(1.0, float(r @ r) / dof)
     scores = J[:N] * r[:N, None] + J[N:] * r[N:, None]
-    lag = _bartlett_lag(r[:N] + 1j * r[N:])
+    lag = _bartlett_lag(r[:N] + 1j * r[N:]) if lag is None else lag
     omega = scores.T @ scores
     for lag_l in range(1, min(lag, N - 1) + 1):
         cross = scores[:-lag_l].T @ scores[lag_l:]

@@ -12,6 +12,7 @@ import re
 
 import numpy as np
 
+from sysid.chain import DrivePole
 from sysid.errors import ParameterError
 from sysid.io.atomic import write_text_atomic
 from sysid.sampled import DiscreteFilter, check_stable
@@ -163,10 +164,11 @@ def _comment_lines(filt: DiscreteFilter, name: str, c_type: str, float_deviation
         f" * Sample rate: {_c_double(fs)} Hz",
         f" * Method: {method}, prewarp: {'none' if prewarp is None else _c_double(prewarp) + ' Hz'}",
     ]
-    if chain is not None and (chain.delay_s > 0 or chain.drive_pole_hz is not None):
+    pole = None if chain is None else chain.get(DrivePole)
+    if chain is not None and (chain.delay_s > 0 or pole is not None):
         lines.append(f" * Delay carried: {_c_double(filt.delay_s)} s = {filt.delay_s * fs:.6g} samples (leading "
                      "zeros of b and its fraction); drive pole: "
-                     + ("none" if chain.drive_pole_hz is None else f"{_c_double(chain.drive_pole_hz)} Hz"))
+                     + ("none" if pole is None else f"{_c_double(pole.values()[0])} Hz"))
     if reduced is not None:
         lines += [
             " * Reduced model Ghat(s) = 1 / (m s^2 + b s + k):",

@@ -36,10 +36,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from sysid.chain import Antiresonance, Chain, Delay, DrivePole, DriveRolloff
 from sysid.checks import check_choice, check_number, check_prewarp, check_rate
-from sysid.errors import InputError
+from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import read_json, write_json_atomic
-from sysid.models import REDUCED_PARAMETER_NAMES, Antiresonance, MeasurementChain, ReducedModel
+from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
 from sysid.sampled import DiscreteFilter, check_stable
 
 __all__ = [
@@ -73,14 +74,16 @@ MAX_FILTER_BYTES = 1024 * 1024
 
 
 def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, position_unit: str = "m",
-                force_unit: str = "N", model_chain: MeasurementChain | None = None) -> dict:
+                force_unit: str = "N", model_chain: Chain | None = None) -> dict:
     """The FILTER.json object for a cancellation filter (module docstring); ``input`` and ``output``
     name the units of the model it came from (m and N unless the log said otherwise), ``reduced`` is
     the filter's own model, ``model_chain`` the chain fitted with it (default: what the filter
     carries)."""
     check_stable(filt.b, filt.a, where="cancellation filter")
-    carried = filt.chain or MeasurementChain()
+    carried = filt.chain or Chain()
     fitted = carried if model_chain is None else model_chain
+    keys = carried.to_dict()
+    chain = {k: v for k, v in fitted.to_dict().items() if k != Antiresonance.KEY}
     return {
         "schema": FILTER_SCHEMA,
         "schema_version": FILTER_SCHEMA_VERSION,
@@ -93,32 +96,14 @@ def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, positio
         "input": f"force [{force_unit}]",
         "output": f"position [{position_unit}]",
         "reduced": None if filt.reduced is None else {**filt.reduced.parameters(),
-                                                      "antiresonance": filt.reduced.zeros},
+                                                      "antiresonance": keys[Antiresonance.KEY]},
         "delay_s": float(carried.delay_s),
         "delay_samples": float(carried.delay_s * filt.sample_rate_hz),
-        "drive_pole_hz": carried.drive_pole_hz,
-        "drive_rolloff": _rolloff(carried),
-        "chain": {
-            "delay_s": float(fitted.delay_s),
-            "drive_pole_hz": fitted.drive_pole_hz,
-            "drive_rolloff": _rolloff(fitted),
-            "sensor_latency_s": float(fitted.sensor_latency_s),
-            "polarity": int(fitted.polarity),
-            "sensor_gain": float(fitted.sensor_gain),
-            "sensor_highpass": None if fitted.highpass_hz is None else {"hz": fitted.highpass_hz,
-                                                                        "order": fitted.highpass_order},
-            "sensor_lowpass": None if fitted.lowpass_hz is None else {"hz": fitted.lowpass_hz,
-                                                                      "order": fitted.lowpass_order},
-            "delay_in_filter": bool(carried.delay_s > 0 or fitted.delay_s == 0),
-        },
+        "drive_pole_hz": keys[DrivePole.KEY],
+        "drive_rolloff": keys[DriveRolloff.KEY],
+        "chain": {**chain, "delay_in_filter": bool(carried.delay_s > 0 or fitted.delay_s == 0)},
         "provenance": dict(provenance or {}),
     }
-
-
-def _rolloff(chain: MeasurementChain) -> dict | None:
-    if chain.drive_rolloff_hz is None:
-        return None
-    return {"hz": float(chain.drive_rolloff_hz), "damping_ratio": float(chain.drive_rolloff_damping or 0.0)}
 
 
 def filter_sos(b, a) -> np.ndarray:
@@ -167,7 +152,7 @@ def filter_sos(b, a) -> np.ndarray:
 
 
 def write_filter(path, filt: DiscreteFilter, *, provenance: dict | None = None, force: bool = False,
-                 position_unit: str = "m", force_unit: str = "N", model_chain: MeasurementChain | None = None) -> dict:
+                 position_unit: str = "m", force_unit: str = "N", model_chain: Chain | None = None) -> dict:
     """Write FILTER.json atomically (:func:`filter_dict`); return the object written."""
     d = filter_dict(filt, provenance=provenance, position_unit=position_unit, force_unit=force_unit,
                     model_chain=model_chain)
@@ -237,39 +222,31 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
             if key not in r:
                 raise InputError(f"{source}: missing key 'reduced.{key}'")
             vals[key] = _number(r[key], f"reduced.{key}", source)
-        zeros = None
-        if r.get("antiresonance") is not None:
-            z = r["antiresonance"]
-            if not isinstance(z, dict) or any(k not in z for k in ("hz", "damping_ratio", "leak_hz")):
-                raise InputError(f"{source}: reduced.antiresonance must be null or {{hz, damping_ratio, leak_hz}}")
-            zeros = Antiresonance(*(_positive(z[k], f"reduced.antiresonance.{k}", source)
-                                    for k in ("hz", "damping_ratio", "leak_hz")))
-        reduced = ReducedModel(vals["mass"], vals["damping"], vals["stiffness"], zeros)
+        reduced = ReducedModel(vals["mass"], vals["damping"], vals["stiffness"])
     chain = _carried_chain(d, fs, source)
     if d["method"] == "zoh" and prewarp is not None:
         raise InputError(f"{source}: prewarp_hz = {prewarp!r} with method 'zoh'; a prewarp belongs to a Tustin filter")
     return DiscreteFilter(b, a, fs, method=d["method"], prewarp_hz=prewarp, reduced=reduced, chain=chain)
 
 
-def _carried_chain(d: dict, fs_hz: float, source: str) -> MeasurementChain | None:
-    """``delay_s`` and ``drive_pole_hz`` (null: none) as the chain the filter carries, None without."""
+def _carried_chain(d: dict, fs_hz: float, source: str) -> Chain | None:
+    """The device factors the filter carries (``delay_s``, ``drive_pole_hz``, ``drive_rolloff``,
+    ``reduced.antiresonance``; null: none), None without any."""
     delay_s = _number(d["delay_s"], "delay_s", source)
     if not 0.0 <= delay_s < (MAX_ORDER + 1) / fs_hz:
         raise InputError(f"{source}: delay_s = {delay_s!r} must lie in [0, {(MAX_ORDER + 1) / fs_hz:g}) s "
                          f"({MAX_ORDER + 1} samples)")
-    pole = None if d.get("drive_pole_hz") is None else _number(d["drive_pole_hz"], "drive_pole_hz", source)
-    if pole is not None and pole <= 0:
-        raise InputError(f"{source}: drive_pole_hz = {pole!r} must be positive")
-    rolloff = d.get("drive_rolloff")
-    hz = damping = None
-    if rolloff is not None:
-        if not isinstance(rolloff, dict) or any(k not in rolloff for k in ("hz", "damping_ratio")):
-            raise InputError(f"{source}: drive_rolloff must be null or {{hz, damping_ratio}}")
-        hz = _positive(rolloff["hz"], "drive_rolloff.hz", source)
-        damping = _positive(rolloff["damping_ratio"], "drive_rolloff.damping_ratio", source)
-    if delay_s == 0.0 and pole is None and hz is None:
-        return None
-    return MeasurementChain(delay_s=delay_s, drive_pole_hz=pole, drive_rolloff_hz=hz, drive_rolloff_damping=damping)
+    if d.get("drive_pole_hz") is not None:
+        _number(d["drive_pole_hz"], "drive_pole_hz", source)
+    reduced = d["reduced"] if isinstance(d.get("reduced"), dict) else {}
+    keys = {DrivePole.KEY: d.get("drive_pole_hz"), DriveRolloff.KEY: d.get("drive_rolloff"),
+            Antiresonance.KEY: reduced.get(Antiresonance.KEY)}
+    try:
+        factors = [Antiresonance.from_keys(keys, "reduced."), DrivePole.from_keys(keys), DriveRolloff.from_keys(keys)]
+    except ParameterError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    chain = Chain(tuple(f for f in factors if f is not None) + ((Delay(delay_s),) if delay_s > 0 else ()))
+    return chain if chain.factors else None
 
 
 def _positive(v, where: str, source: str) -> float:

@@ -15,7 +15,7 @@ Schema ``teleid-model``, version 1 (written by :func:`model_document`, read by :
      "provenance": {...}}
 
 Both model sections may also carry the measurement chain the fit found between the force command
-and the logged output (:class:`sysid.models.MeasurementChain`), all optional (a model made by hand
+and the logged output (:class:`sysid.chain.Chain`), all optional (a model made by hand
 need not state them; absent, a factor is not there): the device's ``delay_s`` and
 ``delay_uncertainty_s`` [s], ``drive_pole_hz`` and ``drive_pole_uncertainty_hz`` (null: no drive
 pole), ``drive_rolloff`` (null or ``{"hz": F, "damping_ratio": Z}``); the sensor's
@@ -62,6 +62,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sysid.chain import Chain
 from sysid.checks import (
     check_band,
     check_choice,
@@ -70,18 +71,11 @@ from sysid.checks import (
     check_prewarp,
     check_rate,
 )
-from sysid.errors import InputError
+from sysid.errors import InputError, ParameterError
 from sysid.frequency_response import INTERSAMPLE
 from sysid.io.atomic import json_safe
-from sysid.models import (
-    FULL_PARAMETER_NAMES,
-    REDUCED_PARAMETER_NAMES,
-    Antiresonance,
-    FullModel,
-    MeasurementChain,
-    ReducedModel,
-)
-from sysid.sampled import CANCELLATION_METHODS, default_filter_method
+from sysid.models import FULL_PARAMETER_NAMES, REDUCED_PARAMETER_NAMES, FullModel, ReducedModel
+from sysid.sampled import CANCELLATION_METHODS
 
 __all__ = [
     "DEFAULT_UNITS",
@@ -147,8 +141,9 @@ class ModelFile:
         The bands each model was fitted over [Hz].
     resonances_hz : tuple of float
         The full model's resonances as written (ascending), else computed from its parameters.
-    full_chain, reduced_chain : MeasurementChain
-        The chain fitted with each model (no factor when absent).
+    full_chain, reduced_chain : Chain
+        The chain fitted with each model (no factor when absent; the reduced model's antiresonance
+        is its chain's).
     reduced_filter_method : {"tustin", "zoh"} or None
         How the reduced model runs as the cancellation filter (``reduced.filter_method``; absent,
         "tustin" when the filter carries no delay, drive pole or roll-off, else "zoh"). None without
@@ -179,8 +174,8 @@ class ModelFile:
     full_band_hz: tuple[float, float] | None = None
     reduced_band_hz: tuple[float, float] | None = None
     resonances_hz: tuple[float, ...] = ()
-    full_chain: MeasurementChain = field(default_factory=MeasurementChain)
-    reduced_chain: MeasurementChain = field(default_factory=MeasurementChain)
+    full_chain: Chain = field(default_factory=Chain)
+    reduced_chain: Chain = field(default_factory=Chain)
     reduced_filter_method: str | None = None
     full_verdict: str | None = None
     reduced_verdict: str | None = None
@@ -284,8 +279,8 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         full_band_hz=full_band,
         reduced_band_hz=reduced_band,
         resonances_hz=() if full is None else full.resonances_hz,
-        full_chain=MeasurementChain() if full is None else full.chain,
-        reduced_chain=MeasurementChain() if reduced is None else reduced.chain,
+        full_chain=Chain() if full is None else full.chain,
+        reduced_chain=Chain() if reduced is None else reduced.chain,
         reduced_filter_method=None if reduced is None else reduced.filter_method,
         full_verdict=None if full is None else full.verdict,
         reduced_verdict=None if reduced is None else reduced.verdict,
@@ -304,7 +299,7 @@ class _FullSection:
     model: FullModel
     band_hz: tuple[float, float] | None
     resonances_hz: tuple[float, ...]
-    chain: MeasurementChain
+    chain: Chain
     verdict: str | None
     quality: dict
 
@@ -314,58 +309,18 @@ class _ReducedSection:
     model: ReducedModel
     band_hz: tuple[float, float] | None
     tuning: dict | None
-    chain: MeasurementChain
+    chain: Chain
     verdict: str | None
     quality: dict
     filter_method: str
 
 
-def _chain(sec: dict, name: str, source: str) -> MeasurementChain:
+def _chain(sec: dict, name: str, source: str) -> Chain:
     """The section's measurement chain (every key optional: absent, the factor is not there)."""
-    delays = {}
-    for key in ("delay_s", "sensor_latency_s"):
-        delays[key] = 0.0
-        if sec.get(key) is not None:
-            delays[key] = _finite(sec[key], f"{name}.{key}", source)
-            if not 0 <= delays[key] < 1:
-                raise InputError(f"{source}: {name}.{key} = {delays[key]!r} must lie in [0, 1) s")
-    pole = None
-    if sec.get("drive_pole_hz") is not None:
-        pole = _positive(sec["drive_pole_hz"], f"{name}.drive_pole_hz", source)
-    rolloff_hz = rolloff_damping = None
-    if sec.get("drive_rolloff") is not None:
-        entry = _section(sec["drive_rolloff"], f"{name}.drive_rolloff", source)
-        for k in ("hz", "damping_ratio"):
-            if k not in entry:
-                raise InputError(f"{source}: missing key '{name}.drive_rolloff.{k}'")
-        rolloff_hz = _positive(entry["hz"], f"{name}.drive_rolloff.hz", source)
-        rolloff_damping = _positive(entry["damping_ratio"], f"{name}.drive_rolloff.damping_ratio", source)
-    polarity = 1
-    if sec.get("polarity") is not None:
-        polarity = check_choice(sec["polarity"], (1, -1), f"{source}: {name}.polarity", error=InputError)
-    gain = 1.0 if sec.get("sensor_gain") is None else _positive(sec["sensor_gain"], f"{name}.sensor_gain", source)
-    hp_hz, hp_order = _sensor_filter(sec, f"{name}.sensor_highpass", "sensor_highpass", source, (None, 1))
-    lp_hz, lp_order = _sensor_filter(sec, f"{name}.sensor_lowpass", "sensor_lowpass", source, (None, 2))
-    if hp_hz is not None and lp_hz is not None and hp_hz >= lp_hz:
-        raise InputError(f"{source}: {name}.sensor_highpass.hz = {hp_hz!r} must be below "
-                         f"{name}.sensor_lowpass.hz = {lp_hz!r}")
-    return MeasurementChain(delay_s=delays["delay_s"], drive_pole_hz=pole, drive_rolloff_hz=rolloff_hz,
-                            drive_rolloff_damping=rolloff_damping, sensor_latency_s=delays["sensor_latency_s"],
-                            polarity=polarity, sensor_gain=gain, highpass_hz=hp_hz, highpass_order=hp_order,
-                            lowpass_hz=lp_hz, lowpass_order=lp_order)
-
-
-def _sensor_filter(sec: dict, where: str, key: str, source: str,
-                   default: tuple[None, int]) -> tuple[float | None, int]:
-    """(corner [Hz], order) of a ``{"hz": F, "order": 1|2}`` entry, ``default`` when null or absent."""
-    if sec.get(key) is None:
-        return default
-    entry = _section(sec[key], where, source)
-    for k in ("hz", "order"):
-        if k not in entry:
-            raise InputError(f"{source}: missing key '{where}.{k}'")
-    return (_positive(entry["hz"], f"{where}.hz", source),
-            check_choice(entry["order"], (1, 2), f"{source}: {where}.order", error=InputError))
+    try:
+        return Chain.from_dict(sec, where=f"{name}.")
+    except ParameterError as exc:
+        raise InputError(f"{source}: {exc}") from None
 
 
 def _quality(sec: dict, name: str, source: str) -> tuple[str | None, dict]:
@@ -392,16 +347,7 @@ def _full_section(sec: dict, fs_hz: float, source: str) -> _FullSection:
 
 
 def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
-    zeros = None
-    if sec.get("antiresonance") is not None:
-        entry = _section(sec["antiresonance"], "reduced.antiresonance", source)
-        values = []
-        for key in ("hz", "damping_ratio", "leak_hz"):
-            if key not in entry:
-                raise InputError(f"{source}: missing key 'reduced.antiresonance.{key}'")
-            values.append(_positive(entry[key], f"reduced.antiresonance.{key}", source))
-        zeros = Antiresonance(*values)
-    model = ReducedModel(**_parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source), antiresonance=zeros)
+    model = ReducedModel(**_parameters(sec, "reduced", REDUCED_PARAMETER_NAMES, source))
     band = _band(sec, "reduced", source, fs_hz)
     if sec.get("resonance_hz") is not None:
         _finite(sec["resonance_hz"], "reduced.resonance_hz", source)
@@ -410,13 +356,14 @@ def _reduced_section(sec: dict, fs_hz: float, source: str) -> _ReducedSection:
         tuning = _section(sec["tuned_for_loop"], "reduced.tuned_for_loop", source)
     verdict, quality = _quality(sec, "reduced", source)
     chain = _chain(sec, "reduced", source)
-    method = default_filter_method(chain)
+    method = chain.device().filter_method  # a model made by hand: the filter's own chain decides
     if sec.get("filter_method") is not None:
         method = check_choice(sec["filter_method"], CANCELLATION_METHODS, f"{source}: reduced.filter_method",
                               error=InputError)
-        if method == "tustin" and default_filter_method(chain) != "tustin":
-            raise InputError(f"{source}: reduced.filter_method is 'tustin' but the reduced model carries a delay, "
-                             "a drive pole or a roll-off, whose filter is the exact sampled chain ('zoh')")
+        if method == "tustin" and chain.device().factors:
+            raise InputError(f"{source}: reduced.filter_method is 'tustin' but the reduced model carries a delay, a "
+                             f"drive pole, a roll-off or an antiresonance ({', '.join(chain.device().labels())}), "
+                             "whose filter is the exact sampled chain ('zoh')")
     return _ReducedSection(model, band, tuning, chain, verdict, quality, method)
 
 
@@ -523,7 +470,7 @@ def _resonances(value, where: str, source: str) -> tuple[float, ...]:
 
 
 def model_dict(full: FullModel | None, reduced: ReducedModel | None, *, sample_rate_hz: float,
-               full_chain: MeasurementChain | None = None, reduced_chain: MeasurementChain | None = None,
+               full_chain: Chain | None = None, reduced_chain: Chain | None = None,
                reduced_verdict: str | None = None, reduced_band_hz=None, loop: LoopSpec | None = None) -> dict:
     """A minimal MODEL.json object in the contract's layout (for tests and hand-made models).
 
@@ -539,7 +486,7 @@ def model_dict(full: FullModel | None, reduced: ReducedModel | None, *, sample_r
     if reduced is not None:
         d["reduced"] = {"parameters": reduced.parameters(), "resonance_hz": reduced.resonance_hz,
                         "band_hz": None if reduced_band_hz is None else [float(v) for v in reduced_band_hz],
-                        "antiresonance": reduced.zeros, "tuned_for_loop": None}
+                        "tuned_for_loop": None}
     for key, chain, verdict in (("full", full_chain, None), ("reduced", reduced_chain, reduced_verdict)):
         if d[key] is None:
             continue
@@ -552,29 +499,18 @@ def model_dict(full: FullModel | None, reduced: ReducedModel | None, *, sample_r
     return d
 
 
-def chain_dict(chain: MeasurementChain, fitted=None) -> dict:
+def chain_dict(chain: Chain, fitted=None) -> dict:
     """A model section's chain keys (module docstring); ``fitted`` (a
-    :class:`sysid.identification.fitted.FittedChain`) adds the uncertainties and what sits at a bound."""
+    :class:`sysid.identification.table.FittedChain`) adds the uncertainties, what sits at a bound
+    and the table of structures (``tried``: label -> held-out chi2; ``table``: its rows as scored)."""
     sd = {} if fitted is None else fitted.uncertainties
-    d = {
-        "delay_s": float(chain.delay_s),
-        "delay_uncertainty_s": sd.get("delay_s"),
-        "drive_pole_hz": chain.drive_pole_hz,
-        "drive_pole_uncertainty_hz": sd.get("drive_pole_hz"),
-        "drive_rolloff": None if chain.drive_rolloff_hz is None else {"hz": chain.drive_rolloff_hz,
-                                                                      "damping_ratio": chain.drive_rolloff_damping},
-        "sensor_highpass": None if chain.highpass_hz is None else {"hz": chain.highpass_hz,
-                                                                   "order": chain.highpass_order},
-        "sensor_lowpass": None if chain.lowpass_hz is None else {"hz": chain.lowpass_hz, "order": chain.lowpass_order},
-        "sensor_latency_s": float(chain.sensor_latency_s),
-        "sensor_gain": float(chain.sensor_gain),
-        "polarity": int(chain.polarity),
-    }
+    d = chain.to_dict()
+    d.update({"delay_uncertainty_s": sd.get("delay_s"), "drive_pole_uncertainty_hz": sd.get("drive_pole_hz")})
     if fitted is not None:
         d.update({"structure": fitted.structure, "delay_detected": bool(fitted.delay_detected),
                   "chain_uncertainties": dict(sd),
                   "at_bound": {k: {"side": side, "bound": bound} for k, (side, bound) in fitted.at_bound.items()},
-                  "tried": dict(fitted.tried),
+                  "tried": dict(fitted.tried), "table": [dict(row) for row in fitted.explain],
                   "alternative": None if fitted.alternative is None else {
                       "structure": fitted.alternative[0], "heldout_chi2": fitted.alternative[1]}})
     return d
@@ -634,7 +570,6 @@ def _reduced_dict(reduced) -> dict:
         "resonance_uncertainty_hz": reduced.resonance_uncertainty_hz,
         "damping_ratio": m.damping_ratio,
         "damping_ratio_uncertainty": reduced.damping_ratio_uncertainty,
-        "antiresonance": m.zeros,
         "band_hz": list(reduced.band_hz),
         "band_reason": reduced.band_reason,
         "filter_method": reduced.filter_method,

@@ -19,9 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from sysid.chain import Chain, Factor, Gain, SensorHighpass, SensorLatency, SensorLowpass
 from sysid.errors import InputError
 from sysid.io.atomic import read_json
-from sysid.models import MeasurementChain
 
 __all__ = ["MAX_SENSOR_BYTES", "DeclaredSensor", "load_sensor", "sensor_from_dict"]
 
@@ -34,8 +34,8 @@ class DeclaredSensor:
 
     Attributes
     ----------
-    chain : MeasurementChain
-        The sensor's factors (gain as a magnitude, latency, high-pass, low-pass).
+    chain : Chain
+        The sensor's factors, declared (gain as a magnitude, latency, high-pass, low-pass).
     polarity : {1, -1} or None
         The sign of a declared gain; None when no gain was declared (then read from the data).
     output_kind : str or None
@@ -44,7 +44,7 @@ class DeclaredSensor:
         The object as read (MODEL.json ``sensor``).
     """
 
-    chain: MeasurementChain
+    chain: Chain
     polarity: int | None
     output_kind: str | None
     raw: dict
@@ -66,8 +66,13 @@ def sensor_from_dict(d, *, source: str = "sensor") -> DeclaredSensor:
     if params.lowpass_hz is not None and params.lowpass_order not in (1, 2):
         raise InputError(f"{source}: lowpass_order = {params.lowpass_order} is not fitted through (1 or 2 only)")
     gain = d.get("gain")
-    chain = MeasurementChain(sensor_latency_s=params.latency_s, sensor_gain=abs(params.gain),
-                             highpass_hz=params.highpass_hz, highpass_order=params.highpass_order,
-                             lowpass_hz=params.lowpass_hz, lowpass_order=params.lowpass_order)
+    factors: list[Factor] = [Gain(abs(params.gain), declared=True)] if abs(params.gain) != 1.0 else []
+    if params.latency_s > 0:
+        factors.append(SensorLatency(params.latency_s, declared=True))
+    if params.highpass_hz is not None:
+        factors.append(SensorHighpass(params.highpass_hz, params.highpass_order, declared=True))
+    if params.lowpass_hz is not None:
+        factors.append(SensorLowpass(params.lowpass_hz, params.lowpass_order, declared=True))
+    chain = Chain(tuple(factors))
     return DeclaredSensor(chain=chain, polarity=None if gain is None else (1 if gain > 0 else -1),
                           output_kind=d.get("output_kind"), raw=dict(d))

@@ -49,7 +49,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from sysid.models import FullModel, MeasurementChain, ReducedModel
+from sysid.chain import Chain, DrivePole
+from sysid.models import FullModel, ReducedModel
 from sysid.testbed import DriveParams, SensorParams, Testbed
 
 __all__ = ["FILTER_RESONANCE_TOLERANCE", "filter_device_mismatch", "simulation_notes",
@@ -61,7 +62,7 @@ __all__ = ["FILTER_RESONANCE_TOLERANCE", "filter_device_mismatch", "simulation_n
 FILTER_RESONANCE_TOLERANCE = 0.15
 
 
-def testbed_from_model(full: FullModel | ReducedModel, loop: Testbed, *, chain: MeasurementChain | None = None,
+def testbed_from_model(full: FullModel | ReducedModel, loop: Testbed, *, chain: Chain | None = None,
                        name: str = "fitted") -> Testbed:
     """The testbed whose master and hand are ``full`` and whose slave, wall and loop are ``loop``'s.
 
@@ -73,7 +74,7 @@ def testbed_from_model(full: FullModel | ReducedModel, loop: Testbed, *, chain: 
     loop : Testbed
         Gives ``slave``, ``environment``, ``loop`` and the unfitted master properties (encoder, DAC,
         actuator noise, force limit, the hand's drift); e.g. :func:`sysid.io.testbed_file.load_loop`'s.
-    chain : MeasurementChain, optional
+    chain : Chain, optional
         The fitted delay and drive pole, written as ``sensor.latency_s`` and ``drive.pole_hz``
         (played by ``teleid record``, and on the master's motor-force path of the contact
         simulation and its prediction: :meth:`sysid.testbed.Testbed.drive_chain`).
@@ -107,8 +108,9 @@ def testbed_from_model(full: FullModel | ReducedModel, loop: Testbed, *, chain: 
                          transmission_stiffness=p["transmission_stiffness"],
                          transmission_damping=p["transmission_damping"], coulomb_friction=0.0, backlash=0.0)
         user = replace(loop.user, stiffness=p["user_stiffness"], damping=p["user_damping"], mass=0.0)
-    chain = chain or MeasurementChain()
-    drive = None if chain.drive_pole_hz is None else DriveParams(pole_hz=chain.drive_pole_hz)
+    chain = chain or Chain()
+    pole = chain.get(DrivePole)
+    drive = None if pole is None else DriveParams(pole_hz=float(pole.values()[0]))
     sensor = None if chain.delay_s == 0 else SensorParams(latency_s=chain.delay_s)
     return Testbed(master=master, user=user, slave=loop.slave, environment=loop.environment, loop=loop.loop,
                    name=name, drive=drive, sensor=sensor)

@@ -35,8 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sysid.models import FullModel, MeasurementChain, ReducedModel
-from sysid.sampled import filter_response, ss_zoh_response, z_at, zoh_response
+from sysid.chain import Chain
+from sysid.models import FullModel, ReducedModel
+from sysid.sampled import filter_response, ss_zoh_response, z_at
 from sysid.teleoperation.compensators import STANDARD, Compensation
 from sysid.testbed import EnvironmentParams, LoopParams, SlaveParams, Testbed
 
@@ -44,22 +45,17 @@ __all__ = ["Margins", "StabilityLimit", "contact_loop_response", "default_grid",
            "lambda_max_from_response", "margins", "master_zoh_response", "slave_contact_response"]
 
 
-def master_zoh_response(model: FullModel | ReducedModel, f_hz, fs_hz, *,
-                        chain: MeasurementChain | None = None) -> np.ndarray:
+def master_zoh_response(model: FullModel | ReducedModel, f_hz, fs_hz, *, chain: Chain | None = None) -> np.ndarray:
     """Gf_zoh(e^{jwT}): sampled motor position per unit of held force command [m/N].
 
     ``model`` is the two-mass master with the hand, or a master with one mode (a
     :class:`~sysid.models.ReducedModel` as a device: the mass held by the hand's spring and damper).
 
-    With a ``chain`` that has a delay tau or a drive pole p, the exact sampled response of
-    e^{-s tau} Gf(s) D(s), D(s) = 1/(1 + s/(2 pi p)) (:func:`sysid.sampled.zoh_response`, the chain of
-    the exported cancellation filter and of the simulated drive,
-    :func:`sysid.teleoperation.plant.drive_chain`); the sensor's high-pass is not on this path.
+    Through the device factors of ``chain`` (a delay tau, a drive pole p: e^{-s tau} Gf(s) D(s), the
+    chain of the exported cancellation filter and of the simulated drive), exactly sampled
+    (:meth:`sysid.chain.Chain.response`); the sensor's factors are not on this path.
     """
-    if chain is not None and (chain.delay_s > 0 or chain.drive_pole_hz is not None):
-        return zoh_response(*chain.apply(*model.tf(), sensor=False), f_hz, fs_hz, delay_s=chain.delay_s)
-    A, B, C, D = model.state_space()
-    return ss_zoh_response(A, B[:, :1], C, D[:, :1], f_hz, fs_hz)[:, 0, 0]
+    return (chain or Chain()).response(model, np.atleast_1d(f_hz), fs_hz, sensor=False)
 
 
 def slave_contact_response(

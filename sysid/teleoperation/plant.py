@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from sysid.chain import DrivePole
 from sysid.sampled import zoh_matrices
 from sysid.testbed import Testbed
 
@@ -176,8 +177,9 @@ def plant_matrices(testbed: Testbed, period_s: float, substeps: int) -> PlantMat
     Ad, Bd = zoh_matrices(A, B, period_s)
     chain = None
     drive = testbed.drive_chain()
-    if drive.delay_s > 0 or drive.drive_pole_hz is not None:
-        chain = drive_chain(A, B, period_s, delay_s=drive.delay_s, pole_hz=drive.drive_pole_hz)
+    if drive.factors:
+        pole = drive.get(DrivePole)
+        chain = drive_chain(A, B, period_s, delay_s=drive.delay_s, pole_hz=None if pole is None else pole.values()[0])
     ms, ke, be = testbed.slave.mass, testbed.environment.stiffness, testbed.environment.damping
     slave = slave_matrices(ms, ke, be, period_s)
     slave_sub = slave_matrices(ms, ke, be, period_s / substeps)

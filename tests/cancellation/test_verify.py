@@ -30,7 +30,7 @@ from sysid.teleoperation.internal_loop import (
     master_zoh_response,
 )
 from sysid.testbed import DEFAULT_TESTBED
-from tests.conftest import DATA
+from tests.conftest import DATA, chain_of
 
 FIXTURE = DATA / "paper-testbed.h5"
 TESTBED_JSON = DATA / "testbed.json"
@@ -374,10 +374,10 @@ def test_the_loop_runs_through_the_models_fitted_latency_and_drive_pole(ideal_lo
     --without-delay leaves the delay out of both."""
     from dataclasses import replace
 
-    from sysid.models import MeasurementChain
+    from sysid.chain import Chain, Delay, DrivePole
     from sysid.testbed import DriveParams, SensorParams
 
-    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    chain = Chain((DrivePole(400.0), Delay(1.2e-3)))
     mf = model_from_dict(model_dict(TRUTH, reduced(), sample_rate_hz=FS, full_chain=chain, reduced_chain=chain))
     grid = default_grid(DEFAULT_TESTBED.loop.rate_hz, n=20000)
     for include_delay, delay_s in ((True, 1.2e-3), (False, 0.0)):
@@ -499,18 +499,16 @@ def _truth_attenuation_at_mode(testbed, result, output_kind: str, prediction) ->
     """|H| / |H - P| at the mode (median over the bins within +-5 %), independent of the data: H the testbed's true
     response as its log measures it (zero-order hold, drive pole, latency, sensor high-pass; divided
     by (j w)^n), P the prediction verify subtracted, as the same sensor measures it."""
-    from sysid.models import MeasurementChain
     from sysid.sampled import zoh_response
 
     fs = result.filter.sample_rate_hz
     f_mode = result.structural_hz
     f = result.f_hz[np.abs(result.f_hz - f_mode) <= 0.05 * f_mode]  # the bins verify's figure is the median of
     drive, sensor = testbed.drive, testbed.sensor
-    chain = MeasurementChain(drive_pole_hz=None if drive is None else drive.pole_hz,
-                             highpass_hz=None if sensor is None else sensor.highpass_hz,
-                             highpass_order=1 if sensor is None else sensor.highpass_order)
+    chain = chain_of(drive_pole_hz=None if drive is None else drive.pole_hz,
+                     highpass=None if sensor is None else (sensor.highpass_hz, sensor.highpass_order))
     n = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
-    H = zoh_response(*chain.apply(*testbed.master_model().tf()), f, fs,
+    H = zoh_response(*chain.tf(testbed.master_model()), f, fs,
                      delay_s=0.0 if sensor is None else sensor.latency_s, output_order=n)
     return float(np.median(np.abs(H) / np.abs(H - prediction(f))))
 

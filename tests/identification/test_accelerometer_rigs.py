@@ -17,13 +17,15 @@ import pytest
 
 from sysid.cancellation.filter_design import reduced_from_truth
 from sysid.cancellation.verify import VerifyOptions, verify
+from sysid.chain import SensorHighpass, SensorLowpass
 from sysid.identification.etfe import etfe, thin_response
 from sysid.identification.identify import FitOptions, identify
 from sysid.io.model_file import model_dict, model_document, model_from_dict
 from sysid.io.recording import Recording, Trial
-from sysid.models import MeasurementChain, ReducedModel
+from sysid.models import ReducedModel
 from sysid.simulated_rig import random_accelerometer_rig, simulate_rig
 from sysid.waveforms import random_binary_wave
+from tests.conftest import chain_of
 
 pytestmark = pytest.mark.slow  # 20 rigs, each fitted and verified
 
@@ -41,10 +43,9 @@ def _truth(case):
     """The true device's reduced filter behind its drive, seen through its sensor, as a model file."""
     rig = case.rig
     red = rig.plant if isinstance(rig.plant, ReducedModel) else reduced_from_truth(rig.plant)
-    chain = MeasurementChain(delay_s=rig.latency_s, drive_pole_hz=rig.drive_pole_hz,
-                             polarity=1 if rig.sensor_gain > 0 else -1, sensor_gain=abs(rig.sensor_gain),
-                             highpass_hz=rig.highpass_hz, highpass_order=rig.highpass_order,
-                             lowpass_hz=rig.lowpass_hz, lowpass_order=rig.lowpass_order)
+    chain = chain_of(delay_s=rig.latency_s, drive_pole_hz=rig.drive_pole_hz,
+                     highpass=(rig.highpass_hz, rig.highpass_order), lowpass=(rig.lowpass_hz, rig.lowpass_order),
+                     gain=rig.sensor_gain)
     return model_from_dict(model_dict(None, red, sample_rate_hz=case.fs_hz, reduced_chain=chain))
 
 
@@ -78,14 +79,13 @@ def test_the_exported_filter_predicts_held_out_trials_as_the_true_devices_does(f
     band = VerifyOptions(band_hz=(0.8 * f0, 1.25 * f0))
     ours, true = verify(model, held, band).data_median, verify(_truth(case), held, band).data_median
     lo, hi = red.band_hz
-    chain = red.chain
+    hp, lp = red.chain.get(SensorHighpass), red.chain.get(SensorLowpass)
     # a corner at the band's edge is at its bound, not inside
-    inside = (chain.highpass_hz is not None and chain.highpass_hz > lo * (1 + 1e-9)) or (
-        chain.lowpass_hz is not None and chain.lowpass_hz < hi * (1 - 1e-9))
+    inside = (hp is not None and hp.hz > lo * (1 + 1e-9)) or (lp is not None and lp.hz < hi * (1 - 1e-9))
     print(case.seed, type(case.rig.plant).__name__, f"{f0:.1f} Hz", red.structure, red.verdict,
           f"{ours:.3g} / {true:.3g} = {ours / true:.2f}")
     assert red.verdict == "good", red.quality.reason
-    assert not inside, chain
+    assert not inside, red.chain
     assert ours >= 0.8 * true, (red.structure, ours, true)
 
 

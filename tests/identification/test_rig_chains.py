@@ -95,8 +95,7 @@ def test_resonance_uncertainty_covers_the_error(identified):
 def test_the_exported_filter_is_the_model_the_fit_compared(identified):
     # fit, export and verify cannot drift: for a position output (no sensor dynamics) the reduced
     # model as the fit compared it with the ETFE is, to rounding, the response of the filter
-    # cancellation_filter makes from MODEL.json's chain; and the chain survives the file.
-    from sysid.identification.sampled_models import cancellation_filter, measured_response
+    # Chain.filter makes from MODEL.json's chain; and the chain survives the file.
     from sysid.io.model_file import model_document, model_from_dict
 
     checked = 0
@@ -107,15 +106,14 @@ def test_the_exported_filter_is_the_model_the_fit_compared(identified):
         # a fitted delay, pole or high-pass (also a delay fitted at zero) is the exact sampled chain
         assert red.filter_method == ("tustin" if red.structure == "reduced" else "zoh"), red.structure
         f = np.geomspace(*red.band_hz, 50)
-        compared = measured_response(red.model, f, case.fs_hz, chain=red.chain, output_kind="position",
-                                     method=red.filter_method)
-        filt = cancellation_filter(red.model, case.fs_hz, chain=red.chain, method=red.filter_method)
+        compared = red.chain.response(red.model, f, case.fs_hz, output_kind="position", method=red.filter_method)
+        filt = red.chain.filter(red.model, case.fs_hz, method=red.filter_method)
         assert filt.method == red.filter_method
         # rtol: the filter's coefficients come from a Vandermonde solve (measured <= 1e-9)
         np.testing.assert_allclose(filt.response(f), compared, rtol=1e-7)
         doc = model_document(result, write_full=False, provenance={})
         mf = model_from_dict(doc)
-        assert mf.reduced_chain == red.chain and mf.reduced_verdict == red.verdict
+        assert mf.reduced_chain.to_dict() == red.chain.to_dict() and mf.reduced_verdict == red.verdict
         assert mf.reduced_filter_method == red.filter_method
         # a delay not fitted, or at its bound, has no uncertainty (at_bound names the bound instead)
         sd, red_doc = doc["reduced"]["delay_uncertainty_s"], doc["reduced"]

@@ -1,15 +1,16 @@
 """A thinned ETFE bin is the mean over its group of DFT bins (:func:`sysid.identification.etfe.thin_response`):
-the fits compare it with their model averaged over the same group (:meth:`ChainData.model`), not with
-the model at the group's mean frequency, whose bias at a lightly damped mode is as large as the noise
-of a held-out trial on a filter that attenuates it a thousandfold."""
+the fits compare it with their model averaged over the same group (``responses(..., f_spread)``), not
+with the model at the group's mean frequency, whose bias at a lightly damped mode is as large as the
+noise of a held-out trial on a filter that attenuates it a thousandfold."""
 
 import numpy as np
 import pytest
 
-from sysid.identification.chain_fit import ChainData, Context, Structure, responses
+from sysid.chain import Delay
+from sysid.identification.fit import Context, Structure, responses
 
 CONTEXT = Context(fs_hz=5000.0)
-DELAYED = Structure(delay=True)
+DELAYED = Structure.of("reduced", Delay)
 THETA = np.array([np.log(1 / 0.02), np.log(170.0), np.log(0.034), 1.5e-3])  # 170 Hz, zeta 0.034, 1.5 ms
 
 
@@ -23,9 +24,7 @@ def test_the_model_of_a_thinned_bin_is_its_groups_mean(n, corrected, plain):
     members = 150.0 + df * np.arange(n)[None, :] + df * n * np.arange(40)[:, None]
     exact = responses(DELAYED, THETA, members.ravel(), CONTEXT)[0].reshape(members.shape).mean(axis=1)
     f, spread = members.mean(axis=1), members.std(axis=1)
-    data = ChainData(f_hz=f, response=exact, sigma=np.abs(exact), smoothed=exact, coherence=np.ones(f.size),
-                     band_hz=(f[0], f[-1]), f_spread=spread)
-    assert np.max(np.abs(data.model(DELAYED, THETA, CONTEXT)[0] / exact - 1)) <= corrected
+    assert np.max(np.abs(responses(DELAYED, THETA, f, CONTEXT, spread)[0] / exact - 1)) <= corrected
     assert np.max(np.abs(responses(DELAYED, THETA, f, CONTEXT)[0] / exact - 1)) >= plain
 
 
@@ -33,9 +32,7 @@ def test_a_bin_of_one_dft_bin_is_the_model_at_its_frequency():
     f = np.linspace(150.0, 250.0, 50)
     spread = np.where(np.arange(f.size) % 2 == 0, 0.0, 0.2)  # every other bin thinned
     exact = responses(DELAYED, THETA, f, CONTEXT)[0]
-    data = ChainData(f_hz=f, response=exact, sigma=np.abs(exact), smoothed=exact, coherence=np.ones(f.size),
-                     band_hz=(f[0], f[-1]), f_spread=spread)
-    model = data.model(DELAYED, THETA, CONTEXT)[0]
+    model = responses(DELAYED, THETA, f, CONTEXT, spread)[0]
     np.testing.assert_array_equal(model[spread == 0], exact[spread == 0])
     assert np.all(model[spread > 0] != exact[spread > 0])
 

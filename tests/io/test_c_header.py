@@ -190,11 +190,11 @@ def _model_file(path: Path, reduced: ReducedModel, **kw) -> Path:
 def test_two_headers_with_different_prefixes_compile_together_and_each_runs_its_own_filter(tmp_path, rng):
     """Two axes in one program: with one name for everything, the second header would be
     skipped by its include guard and the second axis would run the first axis's coefficients."""
-    from sysid.models import MeasurementChain
+    from sysid.chain import Chain, Delay, DrivePole
 
     x_model = _model_file(tmp_path / "x.json", truth_reduced())
     y_model = _model_file(tmp_path / "y.json", ReducedModel(0.3, 8.0, 9.0e4),
-                          reduced_chain=MeasurementChain(delay_s=0.9e-3, drive_pole_hz=300.0))
+                          reduced_chain=Chain((DrivePole(300.0), Delay(0.9e-3))))
     for model, name in ((x_model, "axis_x"), (y_model, "axis-y")):
         res = CliRunner().invoke(cli, ["export", str(model), "-o", str(tmp_path / f"{name}.json"),
                                        "--c-header", str(tmp_path / f"{name}.h")])

@@ -13,7 +13,7 @@ from sysid.cancellation.filter_design import discretize_reduced
 from sysid.errors import InputError
 from sysid.io.filter_file import filter_dict, load_filter, write_filter
 from sysid.io.model_file import LoopSpec, load_model, model_dict
-from sysid.models import MeasurementChain, ReducedModel
+from sysid.models import ReducedModel
 from sysid.sampled import DiscreteFilter
 from sysid.testbed import DEFAULT_TESTBED
 
@@ -315,10 +315,10 @@ def test_export_cli_refuses_an_existing_header_before_writing_anything(tmp_path)
 
 
 def _chain_model(path: Path, fs_hz: float, chain=None) -> Path:
-    from sysid.models import MeasurementChain
+    from sysid.chain import Chain
 
     d = model_dict(DEFAULT_TESTBED.master_model(), truth_reduced(), sample_rate_hz=fs_hz, reduced_verdict="good",
-                   reduced_chain=chain or MeasurementChain())
+                   reduced_chain=chain or Chain())
     path.write_text(json.dumps(d))
     return path
 
@@ -327,10 +327,10 @@ def _chain_model(path: Path, fs_hz: float, chain=None) -> Path:
 def test_a_40_khz_model_exports_at_40_khz_and_at_the_rate_asked(tmp_path, delayed):
     """The default rate is the log's (40 kHz), not 5 kHz; --loop-rate re-discretises the continuous
     model (and re-expresses a fitted delay) at its rate."""
-    from sysid.models import MeasurementChain
+    from sysid.chain import Chain, Delay, DrivePole
     from sysid.sampled import tustin_response, zoh_response
 
-    chain = MeasurementChain(delay_s=1.23e-3, drive_pole_hz=400.0) if delayed else None
+    chain = Chain((DrivePole(400.0), Delay(1.23e-3))) if delayed else None
     model = _chain_model(tmp_path / "m.json", 40_000.0, chain)
     red = truth_reduced()
     for args, fs in (((), 40_000.0), (("--loop-rate", 5000), 5000.0)):
@@ -344,7 +344,7 @@ def test_a_40_khz_model_exports_at_40_khz_and_at_the_rate_asked(tmp_path, delaye
         if delayed:
             # The exact sampled chain: within 1 % of the continuous e^{-s tau} Ghat(s) D(s) sampled with
             # the force held (required); it is exact to rounding (1e-8 below).
-            num, den = chain.apply(*red.tf(), sensor=False)
+            num, den = chain.tf(red, sensor=False)
             ref = zoh_response(num, den, f, fs, delay_s=chain.delay_s)
             assert filt.method == "zoh" and abs(filt.delay_s - 1.23e-3) < 1e-15
             assert int(np.flatnonzero(filt.b)[0]) == int(1.23e-3 * fs + 1e-9) + 1
@@ -366,10 +366,10 @@ def test_a_40_khz_model_exports_at_40_khz_and_at_the_rate_asked(tmp_path, delaye
 
 
 def test_without_delay_leaves_the_fitted_delay_out_and_says_so(tmp_path):
-    from sysid.models import MeasurementChain
+    from sysid.chain import Chain, Delay
     from sysid.sampled import tf_zoh_response
 
-    model = _chain_model(tmp_path / "m.json", 5000.0, MeasurementChain(delay_s=1.2e-3))
+    model = _chain_model(tmp_path / "m.json", 5000.0, Chain((Delay(1.2e-3),)))
     res = run("export", model, "-o", tmp_path / "f.json", "--without-delay")
     assert res.exit_code == 0, res.output
     d = json.loads((tmp_path / "f.json").read_text())
@@ -393,9 +393,9 @@ def test_a_long_delay_at_a_high_rate_fits_the_file(tmp_path):
     """3 ms at 40 kHz: 120 samples of delay in b; the file reads back. A whole number of samples
     leaves no fraction: b is z^-121 times the plain ZOH numerator of the third-order chain (two
     coefficients), order 123."""
-    from sysid.models import MeasurementChain
+    from sysid.chain import Chain, Delay, DrivePole
 
-    model = _chain_model(tmp_path / "m.json", 40_000.0, MeasurementChain(delay_s=3e-3, drive_pole_hz=400.0))
+    model = _chain_model(tmp_path / "m.json", 40_000.0, Chain((DrivePole(400.0), Delay(3e-3))))
     assert run("export", model, "-o", tmp_path / "f.json").exit_code == 0
     filt = load_filter(tmp_path / "f.json")
     assert filt.order == 123 and int(np.flatnonzero(filt.b)[0]) == 121
@@ -421,10 +421,10 @@ def test_export_refuses_a_model_that_is_not_good_unless_accept_poor(tmp_path, ve
 def test_mat_file_has_the_json_filter(tmp_path):
     from scipy.io import loadmat
 
+    from sysid.chain import Chain, Delay, DrivePole
     from sysid.io.filter_mat import read_filter_mat
-    from sysid.models import MeasurementChain
 
-    model = _chain_model(tmp_path / "m.json", 5000.0, MeasurementChain(delay_s=0.5e-3, drive_pole_hz=500.0))
+    model = _chain_model(tmp_path / "m.json", 5000.0, Chain((DrivePole(500.0), Delay(0.5e-3))))
     res = run("export", model, "-o", tmp_path / "f.json", "--mat", tmp_path / "f.mat")
     assert res.exit_code == 0, res.output
     d = json.loads((tmp_path / "f.json").read_text())
@@ -482,10 +482,11 @@ def test_sections_keep_a_tiny_first_coefficient_and_run_as_b_and_a(delay_samples
     advance the filter by a sample, and the file must read back."""
     from scipy.signal import lfilter, sosfilt
 
+    from sysid.chain import Chain, DrivePole
     from sysid.io.filter_file import filter_dict, filter_from_dict, filter_sos
     from sysid.sampled import zoh_filter
 
-    num, den = MeasurementChain(drive_pole_hz=400.0).apply(*truth_reduced().tf(), sensor=False)
+    num, den = Chain((DrivePole(400.0),)).tf(truth_reduced(), sensor=False)
     filt = zoh_filter(num, den, fs_hz, delay_s=delay_samples / fs_hz, reduced=truth_reduced())
     sos = filter_sos(filt.b, filt.a)
     force = rng.standard_normal(20_000)

@@ -3,9 +3,10 @@ bad value refused with the field named."""
 
 import pytest
 
+from sysid.chain import Chain, Delay, DrivePole, DriveRolloff, Gain, SensorHighpass, SensorLatency, SensorLowpass
 from sysid.errors import InputError
 from sysid.io.model_file import model_dict, model_from_dict
-from sysid.models import MeasurementChain, ReducedModel
+from sysid.models import ReducedModel
 from sysid.testbed import DEFAULT_TESTBED
 
 REDUCED = ReducedModel(0.12, 5.4, 24_500.0)
@@ -13,29 +14,28 @@ REDUCED = ReducedModel(0.12, 5.4, 24_500.0)
 
 def test_a_model_made_by_hand_without_chain_or_verdict_reads_as_no_chain_and_no_verdict():
     mf = model_from_dict(model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0))
-    assert mf.reduced_chain == MeasurementChain() and mf.full_chain == MeasurementChain()
+    assert mf.reduced_chain == Chain() and mf.full_chain == Chain()
     assert mf.reduced_verdict is None and mf.full_verdict is None
 
 
 def test_chain_and_verdict_round_trip():
-    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0, drive_rolloff_hz=900.0, drive_rolloff_damping=0.5,
-                             sensor_latency_s=2e-4, polarity=-1, sensor_gain=0.1, highpass_hz=0.5, highpass_order=2,
-                             lowpass_hz=2000.0, lowpass_order=1)
+    chain = Chain((DrivePole(400.0), Delay(1.2e-3), DriveRolloff(900.0, 0.5), SensorHighpass(0.5, 2),
+                   SensorLowpass(2000.0, 1), SensorLatency(2e-4), Gain(0.1, -1)))
     d = model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0, full_chain=chain,
-                   reduced_chain=MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0), reduced_verdict="good")
+                   reduced_chain=Chain((DrivePole(400.0), Delay(1.2e-3))), reduced_verdict="good")
     d["full"]["quality"] = {"verdict": "poor", "reason": "made by hand"}
     mf = model_from_dict(d)
     assert mf.full_chain == chain
-    assert mf.reduced_chain == MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    assert mf.reduced_chain == Chain((DrivePole(400.0), Delay(1.2e-3)))
     assert (mf.full_verdict, mf.reduced_verdict) == ("poor", "good")
     assert mf.reduced_quality["reason"] == "made by hand"
 
 
 @pytest.mark.parametrize("chain, expected", [
-    (MeasurementChain(), "tustin"),
-    (MeasurementChain(highpass_hz=0.5), "tustin"),
-    (MeasurementChain(delay_s=1e-3), "zoh"),
-    (MeasurementChain(drive_pole_hz=400.0), "zoh"),
+    (Chain(), "tustin"),
+    (Chain((SensorHighpass(0.5, 1),)), "tustin"),
+    (Chain((Delay(1e-3),)), "zoh"),
+    (Chain((DrivePole(400.0),)), "zoh"),
 ])
 def test_a_file_without_filter_method_reads_it_from_the_chain(chain, expected):
     mf = model_from_dict(model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=chain))
@@ -46,7 +46,7 @@ def test_filter_method_is_read_and_a_tustin_filter_with_a_delay_is_refused():
     d = model_dict(None, REDUCED, sample_rate_hz=5000.0)
     d["reduced"]["filter_method"] = "zoh"  # a delay fitted at zero: the sampled chain all the same
     assert model_from_dict(d).reduced_filter_method == "zoh"
-    d = model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=MeasurementChain(delay_s=1e-3))
+    d = model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=Chain((Delay(1e-3),)))
     d["reduced"]["filter_method"] = "tustin"
     with pytest.raises(InputError, match="reduced.filter_method is 'tustin' but the reduced model carries a delay"):
         model_from_dict(d)
@@ -72,27 +72,26 @@ def test_bad_chain_or_verdict_values_are_refused_naming_the_field(key, value, me
 def test_the_chain_factors_multiply_the_model():
     import numpy as np
 
-    chain = MeasurementChain(drive_pole_hz=100.0, highpass_hz=2.0, highpass_order=1)
-    num, den = chain.apply(*REDUCED.tf())
+    chain = Chain((DrivePole(100.0), SensorHighpass(2.0, 1)))
+    num, den = chain.tf(REDUCED)
     s = 2j * np.pi * 30.0
     expected = REDUCED.at(s) / (1 + s / (2 * np.pi * 100.0)) * s / (s + 2 * np.pi * 2.0)
     assert np.isclose(np.polyval(num, s) / np.polyval(den, s), expected, rtol=1e-12)
-    num, den = chain.apply(*REDUCED.tf(), sensor=False)
+    num, den = chain.tf(REDUCED, sensor=False)
     assert np.isclose(np.polyval(num, s) / np.polyval(den, s), REDUCED.at(s) / (1 + s / (2 * np.pi * 100.0)))
 
 
 def test_the_sensor_lowpass_round_trips_and_an_older_file_reads_as_none():
-    chain = MeasurementChain(delay_s=3e-3, drive_pole_hz=400.0, highpass_hz=20.0, highpass_order=2,
-                             lowpass_hz=300.0, lowpass_order=2)
+    chain = Chain((DrivePole(400.0), Delay(3e-3), SensorHighpass(20.0, 2), SensorLowpass(300.0, 2)))
     d = model_dict(DEFAULT_TESTBED.master_model(), REDUCED, sample_rate_hz=5000.0, full_chain=chain,
-                   reduced_chain=MeasurementChain(lowpass_hz=800.0, lowpass_order=1))
+                   reduced_chain=Chain((SensorLowpass(800.0, 1),)))
     assert d["full"]["sensor_lowpass"] == {"hz": 300.0, "order": 2}
     mf = model_from_dict(d)
-    assert mf.full_chain == chain and mf.reduced_chain == MeasurementChain(lowpass_hz=800.0, lowpass_order=1)
+    assert mf.full_chain == chain and mf.reduced_chain == Chain((SensorLowpass(800.0, 1),))
     # a low-pass is the sensor's, so like the high-pass it does not make the filter the sampled chain
     assert mf.reduced_filter_method == "tustin"
     del d["full"]["sensor_lowpass"]
-    assert model_from_dict(d).full_chain.lowpass_hz is None
+    assert model_from_dict(d).full_chain.get(SensorLowpass) is None
 
 
 @pytest.mark.parametrize("value, message", [
@@ -103,7 +102,7 @@ def test_the_sensor_lowpass_round_trips_and_an_older_file_reads_as_none():
     ([300.0, 2], "reduced.sensor_lowpass"),
 ])
 def test_a_bad_sensor_lowpass_is_refused_naming_the_field(value, message):
-    d = model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=MeasurementChain(highpass_hz=0.5))
+    d = model_dict(None, REDUCED, sample_rate_hz=5000.0, reduced_chain=Chain((SensorHighpass(0.5, 1),)))
     d["reduced"]["sensor_lowpass"] = value
     with pytest.raises(InputError, match=message):
         model_from_dict(d, source="m.json")

@@ -9,16 +9,17 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
+from sysid.chain import Chain, Delay, DrivePole
 from sysid.identification.excitation import SweepDesign, swept_sine
 from sysid.io.logs import write_log
 from sysid.io.testbed_file import load_testbed, write_testbed
-from sysid.models import MeasurementChain, ReducedModel
+from sysid.models import ReducedModel
 from sysid.simulated_rig import simulate_master
 from sysid.teleoperation.device_testbed import filter_device_mismatch, simulation_notes, testbed_from_model
 from sysid.teleoperation.internal_loop import lambda_max
 from sysid.testbed import BUNDLED_TESTBEDS, DriveParams
 from sysid.testbed import DEFAULT_TESTBED as D
-from tests.conftest import DATA
+from tests.conftest import DATA, chain_of
 
 # Three devices of different modes beside the bundled one (structural 72 Hz, hand 3 Hz), all with
 # the bundled slave, wall and loop.
@@ -41,12 +42,12 @@ def run(*args):
 def test_the_testbed_of_a_fitted_model_is_that_model_with_the_loops_slave_and_wall():
     fitted = replace(D.master_model(), motor_mass=0.2, transmission_stiffness=30000.0)
     loop = replace(D, slave=replace(D.slave, mass=0.05), loop=replace(D.loop, rate_hz=8000.0))
-    tb = testbed_from_model(fitted, loop, chain=MeasurementChain(delay_s=1e-3, drive_pole_hz=300.0))
+    tb = testbed_from_model(fitted, loop, chain=Chain((DrivePole(300.0), Delay(1e-3))))
     assert tb.master_model() == fitted  # the masses line up: handle_mass includes the hand, user.mass = 0
     assert tb.master.handle_mass == fitted.handle_mass and tb.user.mass == 0.0
     assert (tb.slave, tb.environment, tb.loop) == (loop.slave, loop.environment, loop.loop)
     assert tb.drive.pole_hz == 300.0 and tb.sensor.latency_s == 1e-3
-    assert tb.drive_chain() == MeasurementChain(delay_s=1e-3, drive_pole_hz=300.0)
+    assert tb.drive_chain() == Chain((DrivePole(300.0), Delay(1e-3)))
     assert simulation_notes(tb) == []  # the delay and the pole are simulated and predicted
     assert "drive gain of 2" in simulation_notes(replace(tb, drive=DriveParams(pole_hz=300.0, gain=2.0)))[0]
 
@@ -131,7 +132,6 @@ def test_fit_testbed_run_controller_on_a_device_behind_a_latency_and_a_drive_pol
     The true device is data/testbed-realistic.json without its 5 N drive saturation (the fitted
     testbed has the loop file's 20 N), so that both loops are the same linear loop.
     """
-    from sysid.identification.sampled_models import cancellation_filter
     from sysid.io.model_file import load_model
     from sysid.teleoperation.compensators import Compensation
 
@@ -140,7 +140,7 @@ def test_fit_testbed_run_controller_on_a_device_behind_a_latency_and_a_drive_pol
     res = run("testbed", model, "-o", fitted_tb, "--loop", "default")
     assert "warning" not in res.output, res.output
     fitted = load_testbed(fitted_tb)
-    assert fitted.drive_chain().delay_s > 1e-3 and fitted.drive_chain().drive_pole_hz is not None
+    assert fitted.drive_chain().delay_s > 1e-3 and fitted.drive_chain().get(DrivePole) is not None
     true = replace(BUNDLED_TESTBEDS["realistic"], drive=DriveParams(pole_hz=400.0))
     write_testbed(true_tb, true)
     sweeps = {}
@@ -169,7 +169,7 @@ def test_fit_testbed_run_controller_on_a_device_behind_a_latency_and_a_drive_pol
     mf = load_model(model)
     fs = fitted.loop.rate_hz
     limits = {keep: lambda_max(fitted.master_model(), fitted, compensation=Compensation(
-        cancel_ba=cancellation_filter(mf.reduced, fs, chain=mf.full_chain, include_delay=keep, method="zoh").ba
+        cancel_ba=mf.full_chain.filter(mf.reduced, fs, include_delay=keep, method="zoh").ba
     )).lambda_max for keep in (True, False)}
     assert limits[True] > 1.2 * limits[False], limits
     print(f"chained: predicted {predicted}, simulated {simulated}; the fitted filter with and without "
@@ -181,7 +181,7 @@ def test_without_delay_leaves_the_fitted_latency_out_of_the_device(tmp_path):
     drive pole and drops the delay, and says so."""
     from sysid.io.model_file import model_dict
 
-    chain = MeasurementChain(delay_s=1.2e-3, drive_pole_hz=400.0)
+    chain = Chain((DrivePole(400.0), Delay(1.2e-3)))
     model = tmp_path / "m.json"
     d = model_dict(D.master_model(), None, sample_rate_hz=5000.0, full_chain=chain)
     d["full"]["quality"] = {"verdict": "good", "reason": "made by hand"}
@@ -190,7 +190,7 @@ def test_without_delay_leaves_the_fitted_latency_out_of_the_device(tmp_path):
         out = tmp_path / f"tb{len(flag)}.json"
         res = run("testbed", model, "-o", out, *flag)
         tb = load_testbed(out)
-        assert tb.drive_chain() == MeasurementChain(delay_s=delay_s, drive_pole_hz=400.0)
+        assert tb.drive_chain() == chain_of(delay_s=delay_s, drive_pole_hz=400.0)
         assert json.loads(out.read_text())["source"]["include_delay"] is (not flag)
         assert ("delay left out (--without-delay)" in res.output) is bool(flag)
 
@@ -198,7 +198,7 @@ def test_without_delay_leaves_the_fitted_latency_out_of_the_device(tmp_path):
 # A device with one mode behind a latency and a drive pole, as `teleid fit` would find it when its
 # data do not support the two-mass structure: 0.3 kg at 85 Hz, damping ratio 0.03.
 ONE_MASS = ReducedModel.from_resonance(0.3, 85.0, 0.03)
-ONE_MASS_CHAIN = MeasurementChain(delay_s=0.4e-3, drive_pole_hz=600.0)
+ONE_MASS_CHAIN = Chain((DrivePole(600.0), Delay(0.4e-3)))
 
 
 def test_a_reduced_only_model_gives_a_one_mass_testbed_whose_standard_limit_is_predicted(tmp_path):
@@ -251,7 +251,7 @@ def test_the_one_mass_loop_a_verify_would_predict():
     tb = testbed_from_model(ONE_MASS, D, chain=ONE_MASS_CHAIN)
     f = default_grid(tb.loop.rate_hz, n=2000)[1:-1]
     L = contact_loop_response(tb.master_model(), tb, f)
-    Gf = zoh_response(*ONE_MASS_CHAIN.apply(*ONE_MASS.tf(), sensor=False), f, 5000.0, delay_s=ONE_MASS_CHAIN.delay_s)
+    Gf = zoh_response(*ONE_MASS_CHAIN.tf(ONE_MASS, sensor=False), f, 5000.0, delay_s=ONE_MASS_CHAIN.delay_s)
     expected = Gf * z_at(f, 5000.0) ** -tb.loop.delay_samples * slave_contact_response(tb.slave, tb.environment,
                                                                                         tb.loop, f)
     # 1e-8: the modified z-transform's residues against the ZOH matrices (1e-10 in practice)

@@ -142,17 +142,19 @@ def test_cancelling_a_softer_hand_than_the_users_is_a_static_instability():
 def test_the_contact_loop_sees_the_master_through_the_testbeds_drive_chain():
     from dataclasses import replace
 
-    from sysid.models import MeasurementChain
+    from sysid.chain import Chain, Delay, DrivePole
     from sysid.sampled import zoh_response
     from sysid.teleoperation.internal_loop import contact_loop_response
     from sysid.testbed import DriveParams, SensorParams
 
     tb = replace(DEFAULT_TESTBED, drive=DriveParams(pole_hz=400.0), sensor=SensorParams(latency_s=0.00123))
     m = tb.master_model()
-    chain = MeasurementChain(delay_s=0.00123, drive_pole_hz=400.0)
+    chain = Chain((DrivePole(400.0), Delay(0.00123)))
     assert tb.drive_chain() == chain
-    Gf = zoh_response(*chain.apply(*m.tf(), sensor=False), F, FS, delay_s=0.00123)
-    np.testing.assert_allclose(master_zoh_response(m, F, FS, chain=chain), Gf, rtol=1e-12)
+    Gf = zoh_response(*chain.tf(m, sensor=False), F, FS, delay_s=0.00123)
+    # rtol: the chain's own poles against np.roots of their expanded product (the 3 Hz hand mode's
+    # pair within 4e-3 of z = 1 carries the roots' rounding; measured 1e-10)
+    np.testing.assert_allclose(master_zoh_response(m, F, FS, chain=chain), Gf, rtol=1e-9)
     # L1 is linear in Gf (standard controller): the chained loop over the bare one is Gf_chain / Gf.
     ratio = contact_loop_response(m, tb, F) / contact_loop_response(m, DEFAULT_TESTBED, F)
     np.testing.assert_allclose(ratio, Gf / master_zoh_response(m, F, FS), rtol=1e-9)

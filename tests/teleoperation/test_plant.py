@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from sysid.models import MeasurementChain
 from sysid.sampled import z_at, zoh_response
 from sysid.teleoperation.plant import drive_chain
 from sysid.testbed import DEFAULT_TESTBED
+from tests.conftest import chain_of
 
 FS = 5000.0
 F = np.geomspace(0.5, FS / 2 * 0.999, 300)
@@ -32,8 +32,8 @@ def test_the_drive_chain_is_the_zoh_response_of_the_delayed_master_through_the_p
     master = DEFAULT_TESTBED.master_model()
     A, B, _, _ = master.state_space()
     chain = drive_chain(A, B, 1 / FS, delay_s=delay_s, pole_hz=pole_hz)
-    mc = MeasurementChain(delay_s=delay_s, drive_pole_hz=pole_hz)
-    expected = zoh_response(*mc.apply(*master.tf(), sensor=False), F, FS, delay_s=delay_s)
+    mc = chain_of(delay_s=delay_s, drive_pole_hz=pole_hz)
+    expected = zoh_response(*mc.tf(master, sensor=False), F, FS, delay_s=delay_s)
     # Two routes to the exact sampled e^{-s tau} Gf(s) D(s): sub-stepped ZOH matrices solved at each z,
     # and the modified z-transform's residues; 1e-8 covers the residue form's rounding near the 3 Hz
     # hand mode (poles within 4e-3 of z = 1; the match is 1e-9 in practice).

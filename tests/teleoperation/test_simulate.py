@@ -290,7 +290,7 @@ def test_the_simulated_master_is_the_chained_zoh_response_to_the_commanded_force
     record = ("master_position_m", "feedback_force_n")
     anchor = simulate(tb, lam=0.0, compensation=comp, scenario=sc, record=record)["master_position_m"][0]
     chain = tb.drive_chain()
-    filt = zoh_filter(*chain.apply(*tb.master_model().tf(), sensor=False), FS, delay_s=chain.delay_s)
+    filt = zoh_filter(*chain.tf(tb.master_model(), sensor=False), FS, delay_s=chain.delay_s)
     for lam in (3.0, np.array([3.0, 8.0])):
         tr = simulate(tb, lam=lam, compensation=comp, scenario=sc, record=record)
         for r in range(tr["master_position_m"].shape[0]):

@@ -1,0 +1,312 @@
+"""Which factors the data support: a table of structures, every row fitted, one rule to choose.
+
+The rows (:func:`rows`) are the plant with every combination of the factors that apply:
+
+=======================  ======================================================================
+factor                   applies
+=======================  ======================================================================
+delay                    in every row but the bare one when the options leave it free (a delay
+                         the data do not show lands on its lower bound, 0); in every row with
+                         ``--delay``; in none when declared (``--delay-ms``); with ``--no-delay``
+                         the delayed rows are fitted as alternatives that are never chosen
+drive pole, roll-off     each, or both
+sensor high-pass 1 or 2  velocity and acceleration sensors, unless ``--sensor`` declares one
+sensor low-pass          never fitted: a first-order low-pass has a drive pole's response and a
+                         Butterworth pair a roll-off's at damping 0.707, so the data cannot tell it
+                         from its device twin; a lag the data show is fitted as the device's (the
+                         filter carries it), and the user who knows the sensor declares its low-pass
+antiresonance            the reduced model, unless the data show one resonance peak with no
+                         antiresonance below it (a two-mass device seen at its motor has one)
+=======================  ======================================================================
+
+Each row is fitted once (:func:`fit_table`), simplest rows first, from deterministic starts: the
+solution of every row it extends by one factor, with that factor nearly inactive (so a row starts
+as well as the best of its sub-rows), and, for a factor none of its sub-rows has, the row's own
+starts where a local solver would not reach it from there (the delay grid's minima, the factor
+at a few corners); the starts are ranked by their cost on the data, the best solved (the best two
+when the row has its own). Every row is scored by one method, the prediction of held-out records
+(:mod:`sysid.identification.heldout`), and one rule chooses (:func:`choose`): the simplest row
+(fewest parameters) whose held-out chi2 is within the noise of the best,
+
+    chi2_ho(row) <= max(chi2_ho(best), noise floor) / (1 - MIN_IMPROVEMENT),
+
+MIN_IMPROVEMENT = 5 %: a larger row is taken only when it predicts records the fit did not see
+better by a twentieth than every simpler one. The printed table (``teleid fit --explain``,
+MODEL.json ``tried``) is enough to predict the choice.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from itertools import product
+
+import numpy as np
+
+from sysid.chain import Antiresonance, Chain, Delay, DrivePole, DriveRolloff, Factor, SensorHighpass
+from sysid.errors import FitError
+from sysid.identification.bins import Bins
+from sysid.identification.fit import Context, Fit, Spec, Structure, by_initial_cost, fit_structure
+from sysid.identification.heldout import HeldOut, held_out
+
+__all__ = ["LADDER", "MIN_IMPROVEMENT", "SEARCH_TOL", "FittedChain", "Scored", "Table", "TablePlan", "choose",
+           "extended", "fit_table", "fitted_chain", "noise_floor", "rows"]
+
+MIN_IMPROVEMENT = 0.05
+
+
+SEARCH_TOL = 1e-5  # the rows' fits: the comparisons need far less than the final fit's precision
+
+
+OWN_MAX_NFEV = 120  # a row started from its own starts (a sub-row's solution converges in fewer)
+
+
+LADDER: tuple[type[Factor], ...] = (Delay, SensorHighpass, DrivePole, DriveRolloff, Antiresonance)
+
+
+_LAGS = ((), (DrivePole,), (DriveRolloff,), (DrivePole, DriveRolloff))
+
+
+def rows(plant: str, context: Context, *, delay: bool | None, antiresonance: bool = False) -> list[Structure]:
+    """The table's rows for ``plant`` in ``context`` (module docstring), simplest first.
+
+    ``delay``: None leaves it free, True imposes it, False excludes it (the delayed rows are then
+    alternatives: see :class:`TablePlan`)."""
+    declared_delay = context.delay_known
+    highpass = (0,) if context.output_order == 0 or context.declares(SensorHighpass) else (0, 2, 1)
+    with_delay = (False,) if declared_delay else (True,) if delay is not False else (False, True)
+    out = [] if delay is True and not declared_delay else [Structure(plant)]
+    for anti, lags, hp, d in product((False, True) if antiresonance else (False,), _LAGS, highpass, with_delay):
+        specs = [Spec(k) for k in lags] + ([Spec(Delay)] if d else []) + ([Spec(Antiresonance)] if anti else [])
+        specs += [Spec(SensorHighpass, hp)] if hp else []
+        if specs:
+            out.append(Structure(plant, tuple(specs)))
+    return sorted(dict.fromkeys(out), key=lambda s: (len(s.specs), s.n_params))
+
+
+@dataclass(frozen=True)
+class Scored:
+    """A row fitted, with its held-out figures; ``eligible`` False for an alternative the options
+    exclude (fitted, never chosen)."""
+
+    fit: Fit
+    heldout: HeldOut
+    eligible: bool = True
+
+    @property
+    def structure(self) -> Structure:
+        return self.fit.structure
+
+    @property
+    def chi2(self) -> float:
+        return self.heldout.chi2
+
+
+@dataclass(frozen=True)
+class Table:
+    """Every row fitted (in the order fitted) and the one chosen."""
+
+    scored: tuple[Scored, ...]
+    chosen: Scored
+
+    def better_alternative(self) -> Scored | None:
+        """The best ineligible row that predicts held-out records better than the chosen one by the
+        rule, None when there is none."""
+        alternatives = [s for s in self.scored if not s.eligible
+                        and s.chi2 <= (1.0 - MIN_IMPROVEMENT) * self.chosen.chi2]
+        return min(alternatives, key=lambda s: s.chi2, default=None)
+
+    def record(self) -> dict:
+        """structure label -> its held-out chi2 (MODEL.json ``tried``)."""
+        return {s.structure.label(): s.chi2 for s in self.scored}
+
+    def best_prediction(self) -> float:
+        return min(s.chi2 for s in self.scored)
+
+    def explain(self) -> list[dict]:
+        """The scored table for ``teleid fit --explain``: one row per structure, as the rule reads it."""
+        return [{"structure": s.structure.label(), "parameters": s.structure.n_params, "heldout_chi2": s.chi2,
+                 "noise_floor": noise_floor(s.heldout), "eligible": s.eligible, "chosen": s is self.chosen}
+                for s in self.scored]
+
+
+def noise_floor(heldout: HeldOut) -> float:
+    """The held-out chi2 of a model without error: the non-parametric prediction's less the other
+    records' own noise, R/(R - 1) of it; at most 1."""
+    if heldout.n_records >= 2 and np.isfinite(heldout.chi2_ceiling):
+        return min(1.0, heldout.chi2_ceiling * (heldout.n_records - 1) / heldout.n_records)
+    return 1.0
+
+
+def choose(scored: Sequence[Scored]) -> Scored:
+    """The one rule (module docstring): the simplest eligible row within the noise of the best."""
+    eligible = [s for s in scored if s.eligible] or list(scored)
+    best = min(s.chi2 for s in eligible)
+    near = [s for s in eligible if s.chi2 <= max(best, noise_floor(s.heldout)) / (1.0 - MIN_IMPROVEMENT)]
+    return min(near, key=lambda s: (s.structure.n_params, s.chi2))
+
+
+@dataclass(frozen=True)
+class TablePlan:
+    """How one table is fitted.
+
+    Attributes
+    ----------
+    rows : sequence of Structure
+    starts : callable (row, sub-rows, new factors) -> list of theta
+        The row's own deterministic starts besides its sub-rows' (the fitted rows it extends by one
+        factor, best first; none for the first row), for the factors none of them has.
+    excluded : frozenset of factor kinds
+        Rows with these are alternatives, never chosen.
+    fit_options : dict
+        Keyword arguments of :func:`sysid.identification.fit.fit_structure` (``max_starts``: how
+        many of the ranked starts are solved).
+    """
+
+    rows: Sequence[Structure]
+    starts: Callable[[Structure, list, set], list]
+    excluded: frozenset = frozenset()
+    fit_options: dict = field(default_factory=dict)
+
+
+def _sub_rows(row: Structure, fitted: dict) -> list[Fit]:
+    """The fitted rows ``row`` extends by one factor, in :data:`LADDER`'s order of the factor removed
+    last first."""
+    kinds = sorted((s.kind for s in row.specs), key=lambda k: -LADDER.index(k) if k in LADDER else 0)
+    return [f for f in (fitted.get(row.minus(k)) for k in kinds) if f is not None]
+
+
+def fit_table(bins: Bins, context: Context, plan: TablePlan, *, already: Sequence[Scored] = ()) -> Table:
+    """Fit and score every row of ``plan`` on ``bins`` (rows in ``already`` are taken as fitted) and choose.
+
+    Raises
+    ------
+    FitError
+        No row could be fitted.
+    """
+    done = {s.structure: s for s in already}
+    fitted = {st: s.fit for st, s in done.items()}
+    scored = []
+    for row in plan.rows:
+        s = done.get(row) or _scored(bins, context, plan, row, fitted)
+        if s is not None:
+            fitted[row] = s.fit
+            scored.append(s)
+    if not scored:
+        raise FitError(f"none of the {len(plan.rows)} structures could be fitted from any starting point")
+    return Table(tuple(scored), choose(scored))
+
+
+def _scored(bins: Bins, context: Context, plan: TablePlan, row: Structure, fitted: dict) -> Scored | None:
+    subs = _sub_rows(row, fitted)
+    new = {s.kind for s in row.specs} - {s.kind for f in subs for s in f.structure.specs}
+    own = plan.starts(row, subs, new)
+    starts = by_initial_cost(bins, row, context, [extended(f, row) for f in subs] + own,
+                             weights=plan.fit_options.get("weights", "sigma"))
+    try:
+        fit = fit_structure(bins, row, context, starts, **{"tol": SEARCH_TOL, **plan.fit_options,
+                                                             **({"max_starts": 2, "max_nfev": OWN_MAX_NFEV} if own
+                                                                else {"max_starts": 1})})
+    except FitError:
+        return None
+    return Scored(fit, held_out(fit), not any(row.get(k) for k in plan.excluded))
+
+
+INACTIVE_ANTIRESONANCE_RATIO = (0.06, 0.94)
+
+
+def extended(fit: Fit, structure: Structure, **corner_hz: float) -> np.ndarray:
+    """A start for ``structure`` (``fit``'s with factors added) from ``fit``: its parameters, each new
+    factor nearly inactive (:meth:`sysid.chain.Factor.inactive`) or at the corner ``corner_hz`` names
+    (by the factor's label), the delay shortened by the new lags' low-frequency group delay
+    (a pole's phase is -w/p + O(w^3): the start's response is the fit's to second order)."""
+    old = fit.structure
+    p_old = np.asarray(fit.theta, dtype=float)
+    f_mode = float(np.exp(p_old[1])) if old.plant == "reduced" else float("nan")
+    theta = list(p_old[: old.n_plant])
+    lag = 0.0
+    values: dict = {}
+    old_slices = {s.kind: sl for s, sl in old.slices()}
+    for spec, _ in structure.slices():
+        if spec.kind in old_slices:
+            values[spec.kind] = list(p_old[old_slices[spec.kind]])
+            continue
+        v = spec.kind.inactive(fit.bins.band_hz, spec.order)
+        corner = corner_hz.get(spec.kind.LABEL)
+        if corner is not None:
+            v = v.copy()
+            v[0] = corner
+        if spec.kind is Antiresonance:
+            ratio = np.clip(v[0] / f_mode, *INACTIVE_ANTIRESONANCE_RATIO)
+            v = np.array([ratio * f_mode, v[1], max(float(fit.context.leak_hz or v[2]), 1e-6)])
+            v[2] = v[0] * np.clip(v[2] / v[0], 0.0101, 0.891)
+        lag += spec.kind.lag_s(v, spec.order)
+        values[spec.kind] = list(spec.kind.theta_of(v[None, :], np.array([f_mode]))[0])
+    if Delay in values and Delay in old_slices:
+        values[Delay] = [max(values[Delay][0] - lag, 0.0)]
+    for spec, _ in structure.slices():
+        theta += values[spec.kind]
+    return np.array(theta, dtype=float)
+
+
+@dataclass(frozen=True)
+class FittedChain:
+    """The chain a table chose, as both models report it.
+
+    Attributes
+    ----------
+    chain : Chain
+        The fitted factors with the fixed (declared) ones.
+    structure : str
+        The chosen row's label ("reduced+delay+pole", ...).
+    uncertainties : dict
+        1-sigma of each fitted factor's parameter in its own unit (``delay_s`` [s], ``drive_pole_hz``,
+        ``drive_rolloff_hz``, ``highpass_hz``, ``lowpass_hz`` [Hz], the damping and the antiresonance's
+        ratios); a parameter at a bound has none (it is in ``at_bound``).
+    at_bound : dict
+        name -> (``"lower"`` or ``"upper"``, the bound): parameters the data pushed to a bound.
+    delay_detected : bool
+        The delay is in the row because the options left it free, and exceeds 3 sigma.
+    alternative : (label, held-out chi2, the chosen one's) or None
+        A row the options excluded that predicts held-out records better.
+    tried : dict
+        Every row fitted, label -> its held-out chi2.
+    explain : tuple of dict
+        The scored table (:meth:`Table.explain`).
+    """
+
+    chain: Chain
+    structure: str
+    uncertainties: dict = field(default_factory=dict)
+    at_bound: dict = field(default_factory=dict)
+    delay_detected: bool = False
+    alternative: tuple[str, float, float] | None = None
+    tried: dict = field(default_factory=dict)
+    explain: tuple = ()
+
+
+def fitted_chain(fit: Fit, table: Table | None, cov: np.ndarray, delay: bool | None) -> FittedChain:
+    """The :class:`FittedChain` of the final ``fit`` of ``table`` (None: no table) with the covariance
+    ``cov`` of its theta; ``delay`` the delay option (None: from the data)."""
+    from sysid.identification.fit import at_bound
+
+    bound = at_bound(fit)
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    out = {}
+    for spec, sl in fit.structure.slices():
+        for k, pname in enumerate(spec.kind.NAMES):
+            key = pname.removeprefix("log ")
+            if key not in bound:
+                i = sl.start + k
+                out[key] = float(sd[i]) if not pname.startswith("log ") else float(np.exp(fit.theta[i]) * sd[i])
+    chain = fit.chain
+    detected = bool(fit.structure.get(Delay) and delay is None and "delay_s" in out
+                    and chain.delay_s > 3 * out["delay_s"])
+    alternative, tried, explain = None, {}, ()  # type: tuple[str, float, float] | None, dict, tuple
+    if table is not None:
+        alt = table.better_alternative()
+        if alt is not None:
+            alternative = (alt.structure.label(), alt.chi2, table.chosen.chi2)
+        tried, explain = table.record(), tuple(table.explain())
+    return FittedChain(chain=chain, structure=fit.structure.label(), uncertainties=out, at_bound=bound,
+                       delay_detected=detected, alternative=alternative, tried=tried, explain=explain)
