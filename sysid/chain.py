@@ -83,7 +83,19 @@ def max_delay_s(fs_hz: float) -> float:
 def _pair(w: np.ndarray, zeta: np.ndarray) -> np.ndarray:
     """The poles (B, 2) of s^2 + 2 zeta w s + w^2 (a complex pair, or two real poles for zeta > 1)."""
     root = np.sqrt(np.asarray(zeta * zeta - 1.0, dtype=complex))
-    return np.stack([w * (-zeta + root), w * (-zeta - root)], axis=1)
+    out = np.empty((np.size(w), 2), dtype=complex)
+    out[:, 0] = w * (root - zeta)
+    out[:, 1] = -w * (root + zeta)
+    return out
+
+
+def _columns(*values) -> np.ndarray:
+    """(B, k) of k columns, each an array (B,) or a scalar."""
+    B = max(np.size(v) for v in values)
+    out = np.empty((B, len(values)))
+    for k, v in enumerate(values):
+        out[:, k] = v
+    return out
 
 
 # ----------------------------------------------------------------------------- the batch form
@@ -156,13 +168,13 @@ def two_mass_part(p: np.ndarray) -> Factored:
     """Fig. 7a for rows (mm, mh, km, bm, ku, bu) of ``p`` (B, 6) (:class:`sysid.models.FullModel`)."""
     mm, mh, km, bm, ku, bu = p.T
     B = p.shape[0]
-    den = np.stack([mm * mh, mm * (bm + bu) + mh * bm, mm * (km + ku) + mh * km + bm * bu, bm * ku + km * bu,
-                    km * ku], axis=1)
+    den = _columns(mm * mh, mm * (bm + bu) + mh * bm, mm * (km + ku) + mh * km + bm * bu, bm * ku + km * bu,
+                   km * ku)
     companion = np.zeros((B, 4, 4))
     companion[:, 0, :] = -den[:, 1:] / den[:, :1]
     companion[:, 1:, :3] = np.eye(3)
     return Factored(np.ones(B), [np.linalg.eigvals(companion)], den[:, 0], np.zeros(B),
-                    [np.stack([mh, bm + bu, km + ku], axis=1)])
+                    [_columns(mh, bm + bu, km + ku)])
 
 
 def plant_part(model: ReducedModel | FullModel) -> Factored:
@@ -565,6 +577,9 @@ class _SensorFilter(Factor):
         return cls(float(v[0]), int(order), declared=declared)
 
 
+_HIGHPASS_NUM = {1: np.array([1.0, 0.0]), 2: np.array([1.0, 0.0, 0.0])}  # s and s^2
+
+
 @dataclass(frozen=True)
 class SensorHighpass(_SensorFilter):
     """The sensor's AC coupling: s/(s + w) or the Butterworth s^2/(s^2 + sqrt2 w s + w^2), w = 2 pi hz."""
@@ -579,8 +594,8 @@ class SensorHighpass(_SensorFilter):
         w = 2 * np.pi * v[:, 0]
         B = w.size
         if order == 1:
-            return {"num": np.stack([np.ones(B), np.zeros(B)], axis=1), "poles": -w[:, None] + 0j}
-        return {"num": np.stack([np.ones(B), np.zeros(B), np.zeros(B)], axis=1),
+            return {"num": np.broadcast_to(_HIGHPASS_NUM[1], (B, 2)), "poles": -w[:, None] + 0j}
+        return {"num": np.broadcast_to(_HIGHPASS_NUM[2], (B, 3)),
                 "poles": _pair(w, np.full(B, SQRT_HALF))}
 
     @classmethod
@@ -663,7 +678,7 @@ class Antiresonance(Factor):
     @classmethod
     def part(cls, v, order=1):
         wz, zz, wl = 2 * np.pi * v[:, 0], v[:, 1], 2 * np.pi * v[:, 2]
-        return {"num": np.stack([np.ones(wz.size), 2 * zz * wz, wz * wz], axis=1),
+        return {"num": _columns(1.0, 2 * zz * wz, wz * wz),
                 "poles": _pair(wl, np.full(wl.size, SQRT_HALF))}
 
     def to_keys(self):
@@ -680,13 +695,13 @@ class Antiresonance(Factor):
     @classmethod
     def theta_of(cls, v, mode_hz):
         v = np.atleast_2d(v)
-        return np.stack([np.log(v[:, 0] / mode_hz), np.log(v[:, 1]), np.log(v[:, 2] / v[:, 0])], axis=1)
+        return _columns(np.log(v[:, 0] / mode_hz), np.log(v[:, 1]), np.log(v[:, 2] / v[:, 0]))
 
     @classmethod
     def values_of(cls, theta, mode_hz):
         theta = np.atleast_2d(theta)
         hz = mode_hz * np.exp(theta[:, 0])
-        return np.stack([hz, np.exp(theta[:, 1]), hz * np.exp(theta[:, 2])], axis=1)
+        return _columns(hz, np.exp(theta[:, 1]), hz * np.exp(theta[:, 2]))
 
     @classmethod
     def bounds(cls, band_hz, fs_hz, order=1):

@@ -80,6 +80,11 @@ class Structure:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "specs", tuple(sorted(self.specs)))
+        out, i = [], 3 if self.plant == "reduced" else 6
+        for s in self.specs:
+            out.append((s, slice(i, i + s.n_params)))
+            i += s.n_params
+        object.__setattr__(self, "_slices", tuple(out))
 
     @classmethod
     def of(cls, plant: str, *specs: tuple[type[Factor], int] | type[Factor]) -> Structure:
@@ -109,13 +114,9 @@ class Structure:
     def minus(self, kind: type[Factor]) -> Structure:
         return Structure(self.plant, tuple(s for s in self.specs if s.kind is not kind))
 
-    def slices(self) -> list[tuple[Spec, slice]]:
+    def slices(self) -> tuple[tuple[Spec, slice], ...]:
         """Each spec with the slice of theta that holds its parameters."""
-        out, i = [], self.n_plant
-        for s in self.specs:
-            out.append((s, slice(i, i + s.n_params)))
-            i += s.n_params
-        return out
+        return self._slices  # type: ignore[attr-defined]
 
     def names(self) -> list[str]:
         return list(PLANT_NAMES[self.plant]) + [n for s in self.specs for n in s.kind.NAMES]
@@ -170,6 +171,9 @@ class Context:
     delay_known: bool = False
     leak_hz: float | None = None
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fixed_parts", tuple(f.own_part() for f in self.fixed.factors))
+
     @classmethod
     def of(cls, fr, **fixed) -> Context:
         """The context of a frequency response alone: its sampling, polarity +1, nothing declared."""
@@ -191,11 +195,8 @@ class Context:
 
 def _fixed_part(context: Context, B: int) -> list[dict]:
     """The fixed factors' parts, broadcast to B rows."""
-    out = []
-    for f in context.fixed.factors:
-        part = f.own_part()
-        out.append({k: (np.broadcast_to(v, (B, *np.shape(v)[1:])) if np.ndim(v) == 2 else v) for k, v in part.items()})
-    return out
+    return [{k: (np.broadcast_to(v, (B, *np.shape(v)[1:])) if np.ndim(v) == 2 else v) for k, v in part.items()}
+            for part in context.fixed_parts]
 
 
 def responses(structure: Structure, thetas, f_hz, context: Context, f_spread=None) -> np.ndarray:
@@ -355,6 +356,14 @@ def _solve(residual: _Residual, theta0, box, max_nfev: int, tol: float):
     return sol if np.isfinite(sol.cost) else None
 
 
+def _raced(residual: _Residual, starts: list, box, race: int, max_nfev: int, tol: float):
+    """Each start solved for ``race`` evaluations, the two lowest then to ``max_nfev`` in all; the best."""
+    heats = [sol for sol in (_solve(residual, t, box, race, tol) for t in starts) if sol is not None]
+    finals = [sol if sol.converged else (_solve(residual, sol.x, box, max_nfev - race, tol) or sol)
+              for sol in sorted(heats, key=lambda sol: sol.cost)[:2]]
+    return min(finals, key=lambda sol: sol.cost, default=None)
+
+
 def by_initial_cost(bins: Bins, structure: Structure, context: Context, starts, *,
                     weights: str = "sigma") -> list[np.ndarray]:
     """``starts`` (clipped into the bounds) in the order of their cost with ``weights``, lowest first."""
@@ -368,7 +377,7 @@ def by_initial_cost(bins: Bins, structure: Structure, context: Context, starts, 
 
 
 def fit_structure(bins: Bins, structure: Structure, context: Context, starts, *, weights: str = "sigma",
-                  max_nfev: int = 200, max_starts: int = 3, tol: float = 1e-10) -> Fit:
+                  max_nfev: int = 200, max_starts: int = 3, tol: float = 1e-10, race: int = 0) -> Fit:
     """Weighted complex least squares of ``structure`` from the best of ``starts``.
 
     Parameters
@@ -383,6 +392,11 @@ def fit_structure(bins: Bins, structure: Structure, context: Context, starts, *,
         solution is kept when its chi_rms is at most ROBUST_FALLBACK_CHI, else the robust one.
     max_nfev : int
         Evaluations for the first start (a third, at least 40, for the others).
+    race : int
+        With more than two starts, each first solved for ``race`` evaluations and the two lowest
+        then to ``max_nfev`` (0: as above). Which basin a start lies in shows after a few steps, not
+        in its initial cost (a factor added to another sub-row's solution can start far worse and
+        end far better).
     tol : float
         The solver's xtol and ftol (comparisons of structures need far less than the final 1e-10).
 
@@ -402,8 +416,8 @@ def fit_structure(bins: Bins, structure: Structure, context: Context, starts, *,
             c0 = first.costs(np.array(starts))
             order = [0] + [i for i in np.argsort(c0, kind="stable") if i != 0]
             starts = [starts[i] for i in order[:max_starts]]
-        best = None
-        for k, theta0 in enumerate(starts):
+        best = _raced(first, starts, (lb, ub), race, max_nfev, tol) if race and len(starts) > 2 else None
+        for k, theta0 in enumerate(starts if best is None else []):
             sol = _solve(first, theta0, (lb, ub), max_nfev if k == 0 else max(max_nfev // 3, 40), tol)
             if sol is not None and (best is None or sol.cost < best.cost):
                 best = sol

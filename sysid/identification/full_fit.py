@@ -302,9 +302,40 @@ def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> 
     assert result.heldout is not None and result.fitted is not None
     quality = model_verdict(what="full model", systematic=result.heldout.systematic, method=result.heldout.method,
                             coherence=coherence, alternative=result.fitted.alternative, numbers=numbers)
+    unresolved = _unresolved_hand_mode(result)
+    if unresolved is not None and quality.verdict == "good":
+        quality = Quality("poor", unresolved, {**numbers, "hand_mode_resolved": False})
     supported = quality.verdict == "good"
     return replace(result, supported=supported, quality=quality,
                    message="fit supported by the data" if supported else quality.reason)
+
+
+MIN_MODE_BINS = 5  # usable bins across the hand's half-power band, above an AC coupling, to resolve it
+
+
+def _unresolved_hand_mode(full: FullFit) -> str | None:
+    """Words for a hand's mode the data do not resolve (None when they do): fewer than MIN_MODE_BINS
+    usable bins across its half-power band f1 (1 -+ zeta1), or part of that band below the sensor's
+    AC coupling (fitted or declared), where the coupling and the mode trade their low-frequency
+    slopes. The model's prediction of the band's data may still be good; its hand, the low mode a
+    testbed of it simulates, is then an extrapolation."""
+    assert full.fit is not None
+    f1, z1 = full.resonances_hz[0], full.damping_ratios[0]
+    lo, hi = f1 * max(1.0 - z1, 0.1), f1 * (1.0 + z1)
+    hp = full.chain.get(SensorHighpass)
+    corner = 0.0 if hp is None else hp.hz
+    f = full.fit.bins.f_hz
+    n = int(np.sum((f >= max(lo, corner)) & (f <= hi)))
+    if n >= MIN_MODE_BINS and lo >= corner:
+        return None
+    needs = [f"at least {MIN_MODE_BINS} usable bins in {lo:.3g}-{hi:.3g} Hz (bin spacing {(hi - lo) / MIN_MODE_BINS:.3g} "
+             f"Hz or finer: records of {MIN_MODE_BINS / (hi - lo):.3g} s or longer, excited down to {lo:.3g} Hz)"]
+    if f[0] > lo:
+        needs.append(f"the usable data start at {f[0]:.3g} Hz")
+    if corner > lo:
+        needs.append(f"a sensor AC-coupled below {lo:.3g} Hz (here {corner:.3g} Hz)")
+    return (f"the hand's mode ({f1:.3g} Hz, zeta {z1:.2f}) is not resolved by the data ({n} usable bin(s) of its "
+            f"half-power band): it is an extrapolation; it needs " + "; ".join(needs))
 
 
 def _doubts(fit: FullFit) -> list[str]:

@@ -20,19 +20,24 @@ antiresonance            the reduced model, unless the data show one resonance p
 =======================  ======================================================================
 
 Each row is fitted once (:func:`fit_table`), simplest rows first, from deterministic starts: the
-solution of every row it extends by one factor, with that factor nearly inactive (so a row starts
-as well as the best of its sub-rows), and, for a factor none of its sub-rows has, the row's own
-starts where a local solver would not reach it from there (the delay grid's minima, the factor
-at a few corners); the starts are ranked by their cost on the data, the best solved (the best two
-when the row has its own). Every row is scored by one method, the prediction of held-out records
+solution of every row it extends by one factor, with that factor nearly inactive, and, for a
+factor none of its sub-rows has, the row's own starts where a local solver would not reach it from
+there (the delay grid's minima, the factor at a few corners). The parent's start (the row without
+the factor it adds last, in the order delay, high-pass, pole, roll-off, antiresonance) gives the
+factor whose own starts are tried. Every sub-row's start and the closest to the data of the own
+starts race a few solver steps, the two ahead are solved, and the better solution is the row's.
+Which basin a row reaches depends on the factor added last, so no one order of adding them (a
+ladder) decides it, and the basin shows after a few steps, not in a start's initial cost. Every row is scored by one method, the prediction of held-out records
 (:mod:`sysid.identification.heldout`), and one rule chooses (:func:`choose`): the simplest row
 (fewest parameters) whose held-out chi2 is within the noise of the best,
 
     chi2_ho(row) <= max(chi2_ho(best), noise floor) / (1 - MIN_IMPROVEMENT),
 
 MIN_IMPROVEMENT = 5 %: a larger row is taken only when it predicts records the fit did not see
-better by a twentieth than every simpler one. The printed table (``teleid fit --explain``,
-MODEL.json ``tried``) is enough to predict the choice.
+better by a twentieth than every simpler one. The rows are fitted in the order of their parameter
+count; once a row predicts held-out records to their noise, the rows with more parameters are not
+fitted (none of them could be chosen) and the table lists them as skipped. The printed table
+(``teleid fit --explain``, MODEL.json ``table``) is enough to predict the choice.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ from sysid.identification.fit import Context, Fit, Spec, Structure, by_initial_c
 from sysid.identification.heldout import HeldOut, held_out
 
 __all__ = ["LADDER", "MIN_IMPROVEMENT", "SEARCH_TOL", "FittedChain", "Scored", "Table", "TablePlan", "choose",
-           "extended", "fit_table", "fitted_chain", "noise_floor", "rows"]
+           "extended", "fit_table", "fitted_chain", "noise_floor", "rows", "to_the_noise"]
 
 MIN_IMPROVEMENT = 0.05
 
@@ -58,7 +63,7 @@ MIN_IMPROVEMENT = 0.05
 SEARCH_TOL = 1e-5  # the rows' fits: the comparisons need far less than the final fit's precision
 
 
-OWN_MAX_NFEV = 120  # a row started from its own starts (a sub-row's solution converges in fewer)
+RACE_NFEV = 12  # a row's starts race this many evaluations; the two ahead are solved
 
 
 LADDER: tuple[type[Factor], ...] = (Delay, SensorHighpass, DrivePole, DriveRolloff, Antiresonance)
@@ -81,7 +86,7 @@ def rows(plant: str, context: Context, *, delay: bool | None, antiresonance: boo
         specs += [Spec(SensorHighpass, hp)] if hp else []
         if specs:
             out.append(Structure(plant, tuple(specs)))
-    return sorted(dict.fromkeys(out), key=lambda s: (len(s.specs), s.n_params))
+    return sorted(dict.fromkeys(out), key=lambda s: (s.n_params, len(s.specs), s.label()))
 
 
 @dataclass(frozen=True)
@@ -104,10 +109,12 @@ class Scored:
 
 @dataclass(frozen=True)
 class Table:
-    """Every row fitted (in the order fitted) and the one chosen."""
+    """Every row fitted (in the order fitted), the one chosen, and the rows not fitted because a
+    simpler row already predicted to the noise."""
 
     scored: tuple[Scored, ...]
     chosen: Scored
+    skipped: tuple[Structure, ...] = ()
 
     def better_alternative(self) -> Scored | None:
         """The best ineligible row that predicts held-out records better than the chosen one by the
@@ -127,7 +134,10 @@ class Table:
         """The scored table for ``teleid fit --explain``: one row per structure, as the rule reads it."""
         return [{"structure": s.structure.label(), "parameters": s.structure.n_params, "heldout_chi2": s.chi2,
                  "noise_floor": noise_floor(s.heldout), "eligible": s.eligible, "chosen": s is self.chosen}
-                for s in self.scored]
+                for s in self.scored] + [{"structure": r.label(), "parameters": r.n_params, "heldout_chi2": None,
+                                          "noise_floor": None, "eligible": False, "chosen": False,
+                                          "skipped": "a row with fewer parameters predicts to the noise"}
+                                         for r in self.skipped]
 
 
 def noise_floor(heldout: HeldOut) -> float:
@@ -136,6 +146,11 @@ def noise_floor(heldout: HeldOut) -> float:
     if heldout.n_records >= 2 and np.isfinite(heldout.chi2_ceiling):
         return min(1.0, heldout.chi2_ceiling * (heldout.n_records - 1) / heldout.n_records)
     return 1.0
+
+
+def to_the_noise(s: Scored) -> bool:
+    """Held-out records predicted to their noise: no larger row can be within it and simpler."""
+    return s.chi2 <= noise_floor(s.heldout) / (1.0 - MIN_IMPROVEMENT)
 
 
 def choose(scored: Sequence[Scored]) -> Scored:
@@ -155,7 +170,7 @@ class TablePlan:
     rows : sequence of Structure
     starts : callable (row, sub-rows, new factors) -> list of theta
         The row's own deterministic starts besides its sub-rows' (the fitted rows it extends by one
-        factor, best first; none for the first row), for the factors none of them has.
+        factor, its parent first; none for the first row), for the factor it adds to its parent.
     excluded : frozenset of factor kinds
         Rows with these are alternatives, never chosen.
     fit_options : dict
@@ -186,27 +201,32 @@ def fit_table(bins: Bins, context: Context, plan: TablePlan, *, already: Sequenc
     """
     done = {s.structure: s for s in already}
     fitted = {st: s.fit for st, s in done.items()}
-    scored = []
+    scored: list[Scored] = []
     for row in plan.rows:
+        if any(s.eligible and to_the_noise(s) and s.structure.n_params < row.n_params for s in scored):
+            break  # a simpler row predicts to the noise: the rule could not choose this one or any after it
         s = done.get(row) or _scored(bins, context, plan, row, fitted)
         if s is not None:
             fitted[row] = s.fit
             scored.append(s)
     if not scored:
         raise FitError(f"none of the {len(plan.rows)} structures could be fitted from any starting point")
-    return Table(tuple(scored), choose(scored))
+    return Table(tuple(scored), choose(scored), skipped=tuple(r for r in plan.rows if r not in fitted))
 
 
 def _scored(bins: Bins, context: Context, plan: TablePlan, row: Structure, fitted: dict) -> Scored | None:
+    """``row`` fitted from each of its sub-rows' solutions extended (which basin a row reaches
+    depends on the factor added last: a ladder's order would decide it) and from the closest of its
+    own starts for the factor it adds to its parent; the best solution kept."""
     subs = _sub_rows(row, fitted)
-    new = {s.kind for s in row.specs} - {s.kind for f in subs for s in f.structure.specs}
-    own = plan.starts(row, subs, new)
-    starts = by_initial_cost(bins, row, context, [extended(f, row) for f in subs] + own,
-                             weights=plan.fit_options.get("weights", "sigma"))
+    parent = subs[0] if subs else None
+    new = {s.kind for s in row.specs} - (set() if parent is None else {s.kind for s in parent.structure.specs})
+    own = by_initial_cost(bins, row, context, plan.starts(row, subs, new),
+                          weights=plan.fit_options.get("weights", "sigma"))
+    starts = [extended(f, row) for f in subs] + own[:1 if subs else 2]
     try:
         fit = fit_structure(bins, row, context, starts, **{"tol": SEARCH_TOL, **plan.fit_options,
-                                                             **({"max_starts": 2, "max_nfev": OWN_MAX_NFEV} if own
-                                                                else {"max_starts": 1})})
+                                                             "max_starts": len(starts), "race": RACE_NFEV})
     except FitError:
         return None
     return Scored(fit, held_out(fit), not any(row.get(k) for k in plan.excluded))
