@@ -105,6 +105,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     fit_options = FitOptions(model=which, band_hz=band_hz, full_band_hz=full_band_hz, delay=delay,
                              delay_s=None if delay_ms is None else delay_ms * 1e-3, intersample=intersample,
                              sensor=None if sensor is None else sensor.chain,
+                             settled=frozenset() if sensor is None else sensor.settled,
                              polarity=None if sensor is None else sensor.polarity, min_attenuation=min_attenuation)
     # The fits see at most ~2000 log-spaced bin groups (the same bins for records up to that many
     # kept bins): their cost does not grow with the record's length. --etfe-out, --plot: all bins.

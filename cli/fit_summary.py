@@ -12,7 +12,8 @@ FULL_UNITS = {"motor_mass": "mass", "handle_mass": "mass", "transmission_stiffne
 
 def summary(result, fr, units: dict, outputs) -> str:
     """The summary printed on stdout (module docstring)."""
-    periods = f" (periods of {fr.period_samples} samples)" if fr.period_samples else ""
+    periods = f" (periods of {fr.period_samples} samples)" if fr.period_samples else \
+        " (the halves of one trial, so that one can be held out)" if fr.halves else ""
     lines = [
         f"ETFE: {fr.n_trials} record(s){periods}, "
         f"{fr.f_hz.size} bins {fr.f_hz[0]:.3g}-{fr.f_hz[-1]:.4g} Hz at {fr.sample_rate_hz:g} Hz, "
@@ -23,7 +24,7 @@ def summary(result, fr, units: dict, outputs) -> str:
     ]
     lines += _full_lines(result.full, units)
     if result.reduced is not None:
-        lines += _reduced_lines(result.reduced, units)
+        lines += _reduced_lines(result.reduced, units, result.context.settled)
     lines.append("wrote " + ", ".join(str(p) for p in outputs if p is not None))
     return "\n".join(lines)
 
@@ -37,11 +38,12 @@ def warnings(result, which: str) -> list[str]:
         out += [n for n in reduced.notes if "sign rule" in n]
         if reduced.verdict in ("poor", "unsupported"):
             out.append(f"the reduced model is {reduced.verdict}: {reduced.quality.reason}")
-        for factor in reduced.chain.factors:  # a device factor with a sensor twin, near the band
-            if factor.TWIN is not None and not factor.declared and factor.values()[0] <= 1.5 * reduced.band_hz[1]:
-                out.append(f"a {factor.TITLE} at {factor.values()[0]:.4g} Hz near the band is taken as the device's, "
-                           "and the exported filter carries it; if it is the sensor's (an anti-alias filter), "
-                           "declare it with --sensor (lowpass_hz, lowpass_order)")
+        moved = reduced.chain.ambiguous(result.context.settled)
+        if moved and reduced.heldout is not None and len(reduced.heldout.readings) > 1:
+            out.append(f"the {', '.join(f.TITLE for f in moved)} may be the sensor's or the device's: the attenuation "
+                       f"is {min(a for _, a in reduced.heldout.readings):.3g} under the worse reading, "
+                       f"{reduced.heldout.readings[0][1]:.3g} as fitted; settle it with --sensor "
+                       f"({', '.join(sorted({f.SETTLED_BY for f in moved}))})")
     if which in ("full", "both") and full.model is not None and full.verdict == "poor":
         out.append(f"the full model is poor: {full.quality.reason}")
     return out
@@ -93,16 +95,40 @@ def _chain_words(fitted, units) -> str:
 def _heldout_words(heldout, what: str) -> str:
     if heldout is None:
         return ""
-    kind = "held-out" if heldout.method != "in-sample" else "in-sample (one record: nothing to hold out)"
-    if heldout.attenuation:
-        spread = f"{min(heldout.attenuation):.3g}-{max(heldout.attenuation):.3g}" if len(heldout.attenuation) > 1 \
-            else f"{heldout.attenuation[0]:.3g}"
-        ceiling = "" if not heldout.ceiling else f"; the other records' mean: {heldout.ceiling_median:.3g}"
+    kind = "held-out" if heldout.method != "in-sample" else "in-sample (one record: nothing held out)"
+    if heldout.band_hz is not None and heldout.estimator is not None:
+        est = heldout.estimator
         lo, hi = heldout.band_hz
-        return (f"  {kind}: the exported filter attenuates {what} {lo:.4g}-{hi:.4g} Hz by "
-                f"{heldout.attenuation_median:.3g} (over {heldout.n_records} records: {spread}{ceiling})")
+        figure = f"{'noise-limited: at least ' if heldout.noise_limited else ''}{heldout.attenuation:.3g}"
+        each = ", ".join(f"{a:.3g}" for a in heldout.per_record)
+        return (f"  {kind}: the exported filter attenuates {what} {lo:.4g}-{hi:.4g} Hz by {figure} (H1 over "
+                f"{heldout.n_records} record(s) at {est.resolution_hz:.3g} Hz, {est.averages:.0f} averages; noise "
+                f"ceiling {heldout.ceiling:.3g}; each record: {each})")
     return (f"  {kind}: chi2 {heldout.chi2:.3g} per bin (the other records' mean: {heldout.chi2_ceiling:.3g}), "
             f"systematic error {100 * heldout.systematic:.2g} %")
+
+
+def split_lines(chain, settled, band_hz, readings) -> list[str]:
+    """The factors whose role the data cannot tell, each with its magnitude and phase over the band
+    and the SENSOR.json key that settles it, and the attenuation under every reading (verify prints
+    the same)."""
+    moved = chain.ambiguous(settled)
+    if not moved or len(readings) < 2:
+        return []
+    lines = ["  not settled: which of these factors are the sensor's (the loop's encoder does not see them, the "
+             "filter leaves them out) and which the device's:"]
+    for f in moved:
+        inf = f.influence(band_hz)
+        (_, value, unit, _), *_ = f.shown()
+        mag, phase = inf["magnitude_db"], inf["phase_deg"]
+        lines.append(f"    the {f.TITLE} ({value:.4g} {unit}, fitted as the {'sensor' if f.ROLE == 'sensor' else 'device'}'s):"
+                     f" {mag[0]:+.2g} to {mag[1]:+.2g} dB, {phase[0]:+.3g} to {phase[1]:+.3g} deg over "
+                     f"{band_hz[0]:.4g}-{band_hz[1]:.4g} Hz; settle it with --sensor SENSOR.json giving "
+                     f"\"{f.SETTLED_BY}\" (its value, or null: none in the sensor)")
+    worse = min(readings, key=lambda r: r[1])
+    lines.append("    attenuation " + "; ".join(f"{label}: {a:.3g}" for label, a in readings)
+                 + f" (the figures above are the worse reading's: {worse[0]})")
+    return lines
 
 
 def _full_lines(full, units) -> list[str]:
@@ -116,6 +142,9 @@ def _full_lines(full, units) -> list[str]:
              + _quality_words(full.quality)]
     if full.fitted is not None:
         lines.append("  chain: " + _chain_words(full.fitted, units))
+    numbers = {} if full.quality is None else full.quality.numbers
+    if numbers.get("hand_mode_resolved") is False:
+        lines.append(f"  {numbers['hand_mode']}")
     lines.append(_heldout_words(full.heldout, "held-out records"))
     bound = {} if full.fitted is None else full.fitted.at_bound
     for k in p:
@@ -125,7 +154,7 @@ def _full_lines(full, units) -> list[str]:
     return [line for line in lines if line]
 
 
-def _reduced_lines(reduced, units) -> list[str]:
+def _reduced_lines(reduced, units, settled) -> list[str]:
     m, u = reduced.model, reduced.uncertainties
     bound = reduced.fitted.at_bound
     free = "resonance_hz" in bound or (reduced.resonance_uncertainty_hz is not None
@@ -144,6 +173,8 @@ def _reduced_lines(reduced, units) -> list[str]:
                  f"k = {_value(m.stiffness, u['stiffness'], units['stiffness'])}")
     lines.append("  chain: " + _chain_words(reduced.fitted, units))
     lines.append(_heldout_words(reduced.heldout, "held-out records' motion around the mode"))
+    if reduced.heldout is not None and reduced.heldout.band_hz is not None:
+        lines += split_lines(reduced.chain, settled, reduced.heldout.band_hz, reduced.heldout.readings)
     t = reduced.tuned_for_loop
     if t:
         lines.append(f"  tuned for {t['testbed']}: worst-case lambda_max {t['lambda_max_worst']:.3g} over "

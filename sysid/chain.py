@@ -57,6 +57,7 @@ __all__ = [
     "Factor",
     "Factored",
     "Gain",
+    "Reading",
     "SensorHighpass",
     "SensorLatency",
     "SensorLowpass",
@@ -204,6 +205,9 @@ class Factor:
         1-sigma in MODEL.json ``chain_uncertainties``.
     TWIN : (kind name, order) or None
         The factor of the other role with the same response (order None: any).
+    SETTLED_BY : str
+        The SENSOR.json key whose presence settles the factor's role (``teleid fit --sensor``:
+        a value declares the sensor's, null says the sensor has none); empty: nothing to settle.
     """
 
     LABEL: ClassVar[str] = ""
@@ -212,6 +216,7 @@ class Factor:
     KEY: ClassVar[str] = ""
     NAMES: ClassVar[tuple[str, ...]] = ()
     TWIN: ClassVar[tuple[str, int | None] | None] = None
+    SETTLED_BY: ClassVar[str] = ""
     declared: bool = field(default=False, kw_only=True, compare=False)
 
     # -- values and response
@@ -425,6 +430,7 @@ class SensorLatency(_DelayFactor):
 
     LABEL: ClassVar[str] = "latency"
     TITLE: ClassVar[str] = "sensor latency"
+    SETTLED_BY: ClassVar[str] = "latency_s"
     ROLE: ClassVar[str] = "sensor"
     KEY: ClassVar[str] = "sensor_latency_s"
     NAMES: ClassVar[tuple[str, ...]] = ("sensor_latency_s",)
@@ -436,6 +442,7 @@ class DrivePole(Factor):
 
     LABEL: ClassVar[str] = "pole"
     TITLE: ClassVar[str] = "drive pole"
+    SETTLED_BY: ClassVar[str] = "lowpass_hz"
     KEY: ClassVar[str] = "drive_pole_hz"
     NAMES: ClassVar[tuple[str, ...]] = ("log drive_pole_hz",)
     TWIN: ClassVar[tuple[str, int | None] | None] = ("lowpass", 1)
@@ -486,6 +493,7 @@ class DriveRolloff(Factor):
 
     LABEL: ClassVar[str] = "rolloff"
     TITLE: ClassVar[str] = "drive roll-off"
+    SETTLED_BY: ClassVar[str] = "lowpass_hz"
     KEY: ClassVar[str] = "drive_rolloff"
     NAMES: ClassVar[tuple[str, ...]] = ("log drive_rolloff_hz", "log drive_rolloff_damping")
     TWIN: ClassVar[tuple[str, int | None] | None] = ("lowpass", 2)
@@ -586,6 +594,7 @@ class SensorHighpass(_SensorFilter):
 
     LABEL: ClassVar[str] = "highpass"
     TITLE: ClassVar[str] = "sensor high-pass"
+    SETTLED_BY: ClassVar[str] = "highpass_hz"
     KEY: ClassVar[str] = "sensor_highpass"
     NAMES: ClassVar[tuple[str, ...]] = ("log highpass_hz",)
 
@@ -613,6 +622,7 @@ class SensorLowpass(_SensorFilter):
 
     LABEL: ClassVar[str] = "lowpass"
     TITLE: ClassVar[str] = "sensor low-pass"
+    SETTLED_BY: ClassVar[str] = "lowpass_hz"
     KEY: ClassVar[str] = "sensor_lowpass"
     NAMES: ClassVar[tuple[str, ...]] = ("log lowpass_hz",)
     filter_order: int = 2
@@ -780,6 +790,32 @@ F = TypeVar("F", bound=Factor)
 
 
 @dataclass(frozen=True)
+class Reading:
+    """One reading of a chain's split between the device and the sensor: ``moved`` are the factors
+    read in the other role than fitted. A sensor factor read as the device's is a shape the loop's
+    encoder sees too and the exported filter leaves out; a device factor read as the sensor's is a
+    shape the loop never sees and the filter carries. Against a measured output X and the filter's
+    prediction as the fitted chain measures it, X_hat, the loop's attenuation under the reading is
+    |X| / |X - m X_hat| with m = :meth:`multiplier`."""
+
+    moved: tuple[Factor, ...] = ()
+
+    def label(self) -> str:
+        if not self.moved:
+            return "as fitted"
+        return ", ".join(f"the {f.TITLE} as the {'device' if f.ROLE == 'sensor' else 'sensor'}'s" for f in self.moved)
+
+    def multiplier(self, f_hz) -> np.ndarray:
+        """The product over ``moved`` of each factor's response (a device factor read as the
+        sensor's) or its inverse (a sensor factor read as the device's)."""
+        m = np.ones(np.size(f_hz), dtype=complex)
+        for f in self.moved:
+            h = f.response(f_hz)
+            m = m * (h if f.ROLE != "sensor" else 1.0 / h)
+        return m
+
+
+@dataclass(frozen=True)
 class Chain:
     """A measurement chain: at most one factor of each kind, kept in the canonical order
     (:data:`FACTOR_KINDS`).
@@ -868,6 +904,19 @@ class Chain:
     def delay_as_sensor_latency(self) -> Chain:
         """The same log's chain with the device's delay declared the sensor's (``--without-delay``)."""
         return self.without(Delay, SensorLatency).with_factor(SensorLatency(self.measured_delay_s))
+
+    def ambiguous(self, settled: frozenset = frozenset()) -> tuple[Factor, ...]:
+        """The fitted factors whose role the data cannot tell (:class:`Reading`): a sensor filter or
+        latency, and a device factor with a sensor twin (a drive pole, a roll-off), unless declared
+        or settled by their SENSOR.json key (:attr:`Factor.SETTLED_BY`) in ``settled``."""
+        return tuple(f for f in self.factors
+                     if f.SETTLED_BY and not f.declared and f.SETTLED_BY not in settled)
+
+    def readings(self, settled: frozenset = frozenset()) -> tuple[Reading, ...]:
+        """As fitted, each ambiguous factor in the other role, and all of them at once (when two or more)."""
+        moved = self.ambiguous(settled)
+        out = [Reading(())] + [Reading((f,)) for f in moved]
+        return tuple(out + ([Reading(moved)] if len(moved) > 1 else []))
 
     # -- the one response
     def factored(self, model: ReducedModel | FullModel, *, sensor: bool = True) -> Factored:

@@ -100,6 +100,7 @@ class FrequencyResponse:
     intersample: str = "zoh"  # "zoh": force held by a DAC (teleid logs); "bl": both sampled, band-limited
     records: RecordSpectra | None = field(default=None, repr=False, compare=False)
     start_reason: str = field(default="", compare=False)  # why the kept bins start where they do
+    halves: bool = False  # the records are the two halves of one trial (nothing else to hold out)
     # the spread (standard deviation) of the DFT frequencies a thinned bin averages, None: unthinned
     f_spread_hz: np.ndarray | None = field(default=None, repr=False, compare=False)
 

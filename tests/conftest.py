@@ -132,3 +132,15 @@ def chain_of(*, delay_s: float = 0.0, drive_pole_hz=None, highpass=None, lowpass
     factors += [SensorLowpass(*lowpass)] if lowpass is not None and lowpass[0] is not None else []
     factors += [Gain(abs(gain), 1 if gain > 0 else -1)] if gain != 1.0 else []
     return Chain(tuple(factors))
+
+
+def known_sensor(rig):
+    """What a user who knows ``rig``'s sensor declares (``teleid fit --sensor``): its high-pass and
+    low-pass (each a value or none: the keys are given either way), not its gain (the polarity is
+    the data's), as (chain of declared factors, settled keys) for :class:`FitOptions`."""
+    from dataclasses import replace
+
+    from sysid.chain import Chain
+
+    sensor = chain_of(highpass=(rig.highpass_hz, rig.highpass_order), lowpass=(rig.lowpass_hz, rig.lowpass_order))
+    return Chain(tuple(replace(f, declared=True) for f in sensor.factors)), frozenset({"highpass_hz", "lowpass_hz"})

@@ -241,3 +241,35 @@ def test_no_library_function_is_over_80_lines_or_8_parameters(path):
     assert not stale, f"{stale} now keep the limits: remove them from FUNCTIONS_NOT_YET_CONVERTED"
     problems = [f"{name}: {what}" for name, what in sorted(found.items()) if name not in waiting]
     assert not problems, "\n".join(problems)
+
+
+# ------------------------------------------------------------------------- the identification
+
+IDENTIFICATION = ROOT / "sysid" / "identification"
+
+MAX_IDENTIFICATION_FUNCTION_LINES = 60
+
+MAX_IDENTIFY_LINES = 40
+
+MAX_IDENTIFICATION_LINES = 4000
+
+
+def test_no_identification_function_is_over_60_lines():
+    long = {}
+    for path in sorted(IDENTIFICATION.glob("*.py")):
+        for name, node in _functions(ast.parse(path.read_text())):
+            if function_lines(node) > MAX_IDENTIFICATION_FUNCTION_LINES:
+                long[f"{_rel(path, ROOT)}:{name}"] = function_lines(node)
+    assert not long, f"over {MAX_IDENTIFICATION_FUNCTION_LINES} lines (docstring excluded): {long}"
+
+
+def test_identify_reads_as_the_pipeline():
+    tree = ast.parse((IDENTIFICATION / "identify.py").read_text())
+    (node,) = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "identify"]
+    assert function_lines(node) <= MAX_IDENTIFY_LINES
+
+
+def test_the_identification_is_at_most_4000_lines():
+    """Every line counts here: code, docstrings, comments and blank lines."""
+    total = sum(len(p.read_text().splitlines()) for p in IDENTIFICATION.rglob("*.py"))
+    assert total <= MAX_IDENTIFICATION_LINES, f"sysid/identification is {total} lines"

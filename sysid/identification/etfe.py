@@ -61,7 +61,7 @@ from sysid.identification.periodic import (
     periodic_run,
 )
 
-__all__ = ["FIT_MAX_BINS", "SMALL_TRANSIENT", "boxcar", "etfe", "etfe_from_recording", "smoothed_like",
+__all__ = ["FIT_MAX_BINS", "HALF_SHARE", "SMALL_TRANSIENT", "boxcar", "etfe", "etfe_from_recording", "smoothed_like",
            "smoothed_model", "thin_response"]
 
 SMALL_TRANSIENT = 1e-3  # a bin the local model cannot separate is kept when its end-slope term is below this
@@ -152,6 +152,7 @@ class _Blocks:
     period: int  # samples per period, 0 when not periodic
     n_periods: int  # periods per trial averaged
     leakage: str  # "periodic", or the plan's method for a non-periodic record
+    halves: bool = False  # one trial, split into its two halves
 
     @property
     def n_records(self) -> int:
@@ -319,12 +320,33 @@ def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
             Yb.append(row_y[a0:a0 + cnt * P].reshape(cnt, P))
         blocks = _Blocks(Fb, Yb, period=found[0][0], n_periods=sum(blk.shape[0] for blk in Fb) // len(F),
                          leakage="periodic")
+    elif len(F) == 1 and _stationary(F[0]):  # one record: its halves, so that one can be held out
+        n = F[0].size // 2
+        blocks = _Blocks([F[0][: 2 * n].reshape(2, n)], [Y[0][: 2 * n].reshape(2, n)], period=0, n_periods=0,
+                         leakage=plan.leakage, halves=True)
     else:
         blocks = _Blocks([row[None, :] for row in F], [row[None, :] for row in Y], period=0, n_periods=0,
                          leakage=plan.leakage)
     if blocks.n_records < plan.min_records:
         raise InputError(f"{blocks.n_records} record(s) to average, at least {plan.min_records} needed")
     return blocks
+
+
+HALF_SHARE = 0.1  # a half's least share of the two halves' input power, at 90 % of the excited bins
+
+
+def _stationary(force: np.ndarray) -> bool:
+    """Whether the halves of one record excite the same bins (a random or multisine drive does; a
+    sweep does not): at 90 % of the bins with input energy, each half carries at least HALF_SHARE
+    of the two halves' power (periodograms smoothed over 9 bins)."""
+    n = force.size // 2
+    if n < 64:
+        return False
+    a, b = (boxcar(np.abs(np.fft.rfft(h)) ** 2, np.full(n // 2 + 1, 4)) for h in (force[:n], force[n:2 * n]))
+    total = a + b
+    energetic = total > 1e-3 * total.max()
+    share = np.minimum(a, b)[energetic] / total[energetic]
+    return bool(np.mean(share >= HALF_SHARE) >= 0.9)
 
 
 def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int, int, int]]:
@@ -531,6 +553,7 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         intersample=plan.intersample,
         records=records,
         start_reason=spectra.start_reason,
+        halves=blocks.halves,
     )
 
 

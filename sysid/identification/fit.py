@@ -161,6 +161,9 @@ class Context:
         The device's delay is declared (``--delay-ms``; in ``fixed`` unless zero): no row fits one.
     leak_hz : float or None
         Where an antiresonance factor's leak starts (a decade below the band; the fit moves it).
+    settled : frozenset of str
+        The SENSOR.json keys ``--sensor`` gives (:attr:`sysid.chain.Factor.SETTLED_BY`), with a
+        value or null: no row fits a sensor factor they settle, no reading questions its role.
     """
 
     fs_hz: float
@@ -170,6 +173,7 @@ class Context:
     polarity_known: bool = False
     delay_known: bool = False
     leak_hz: float | None = None
+    settled: frozenset = frozenset()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fixed_parts", tuple(f.own_part() for f in self.fixed.factors))
@@ -190,7 +194,7 @@ class Context:
         return replace(self, fixed=self.fixed.with_factor(Gain(self.fixed.sensor_gain, sign)))
 
     def declares(self, kind: type[Factor]) -> bool:
-        return self.fixed.get(kind) is not None
+        return self.fixed.get(kind) is not None or (kind.ROLE == "sensor" and kind.SETTLED_BY in self.settled)
 
 
 def _fixed_part(context: Context, B: int) -> list[dict]:

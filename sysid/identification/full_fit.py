@@ -36,7 +36,7 @@ from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import MIN_FIT_BINS, Bins, relative_rms, usable_bins
 from sysid.identification.fit import Context, Fit, Structure, fit_structure
-from sysid.identification.heldout import HeldOut, held_out
+from sysid.identification.heldout import HeldOut, held_out, systematic_scale
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
 from sysid.identification.starts import DelayGrid
 from sysid.identification.table import FittedChain, Table, TablePlan, fit_table, fitted_chain, rows
@@ -270,7 +270,9 @@ def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> 
     """The final fit with its uncertainties, held-out figures and verdict (module docstring)."""
     model = fit.plant
     assert isinstance(model, FullModel)
-    cov = covariance(fit)
+    heldout = held_out(fit)
+    scale = systematic_scale(heldout)
+    cov = covariance(fit) * scale**2
     sd_theta = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     params = model.vector()
     modes = model.modes()
@@ -287,9 +289,9 @@ def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> 
         supported=True, message="fit supported by the data",
         resonances_hz=tuple(m.frequency_hz for m in modes), damping_ratios=tuple(m.damping_ratio for m in modes),
         antiresonance_hz=features.antiresonance_hz, resonance_uncertainties_hz=tuple(float(v) for v in resonance_sd),
-        fitted=fitted_chain(fit, table, cov, delay), heldout=held_out(fit), fit=fit)
+        fitted=fitted_chain(fit, table, cov, delay), heldout=heldout, fit=fit)
     coherence = median_coherence(bins.coherence)
-    doubts = _doubts(result)
+    doubts = _doubts(result, scale)
     gain = float("nan") if doubts else _order_gain(fit)  # the costly test only when the cheap ones pass
     if gain < MIN_ORDER_GAIN:
         doubts.append(f"a single mass-spring-damper explains the data almost as well (weighted error {gain:.2f}x "
@@ -302,9 +304,12 @@ def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> 
     assert result.heldout is not None and result.fitted is not None
     quality = model_verdict(what="full model", systematic=result.heldout.systematic, method=result.heldout.method,
                             coherence=coherence, alternative=result.fitted.alternative, numbers=numbers)
-    unresolved = _unresolved_hand_mode(result)
-    if unresolved is not None and quality.verdict == "good":
-        quality = Quality("poor", unresolved, {**numbers, "hand_mode_resolved": False})
+    hand = _hand_mode(result)
+    quality = replace(quality, numbers={**quality.numbers, "hand_mode_resolved": hand.resolved,
+                                        "hand_mode": hand.words})
+    if hand.extrapolated and quality.verdict == "good":  # no usable bin reaches the mode: a guess
+        quality = replace(quality, verdict="poor", reason=f"{hand.words}: the usable data lie above it, the "
+                                                          "model's hand is an extrapolation")
     supported = quality.verdict == "good"
     return replace(result, supported=supported, quality=quality,
                    message="fit supported by the data" if supported else quality.reason)
@@ -313,12 +318,19 @@ def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> 
 MIN_MODE_BINS = 5  # usable bins across the hand's half-power band, above an AC coupling, to resolve it
 
 
-def _unresolved_hand_mode(full: FullFit) -> str | None:
-    """Words for a hand's mode the data do not resolve (None when they do): fewer than MIN_MODE_BINS
-    usable bins across its half-power band f1 (1 -+ zeta1), or part of that band below the sensor's
-    AC coupling (fitted or declared), where the coupling and the mode trade their low-frequency
-    slopes. The model's prediction of the band's data may still be good; its hand, the low mode a
-    testbed of it simulates, is then an extrapolation."""
+@dataclass(frozen=True)
+class _HandMode:
+    """What the data show of the full model's low (hand) mode: whether their usable bins reach it at
+    all (below it none: the mode is extrapolated), whether they resolve it (MIN_MODE_BINS across its
+    half-power band f1 (1 -+ zeta1), that band above the sensor's AC coupling), and words naming
+    what would resolve it."""
+
+    extrapolated: bool
+    resolved: bool
+    words: str
+
+
+def _hand_mode(full: FullFit) -> _HandMode:
     assert full.fit is not None
     f1, z1 = full.resonances_hz[0], full.damping_ratios[0]
     lo, hi = f1 * max(1.0 - z1, 0.1), f1 * (1.0 + z1)
@@ -326,20 +338,23 @@ def _unresolved_hand_mode(full: FullFit) -> str | None:
     corner = 0.0 if hp is None else hp.hz
     f = full.fit.bins.f_hz
     n = int(np.sum((f >= max(lo, corner)) & (f <= hi)))
-    if n >= MIN_MODE_BINS and lo >= corner:
-        return None
+    resolved = n >= MIN_MODE_BINS and lo >= corner
     needs = [f"at least {MIN_MODE_BINS} usable bins in {lo:.3g}-{hi:.3g} Hz (bin spacing {(hi - lo) / MIN_MODE_BINS:.3g} "
              f"Hz or finer: records of {MIN_MODE_BINS / (hi - lo):.3g} s or longer, excited down to {lo:.3g} Hz)"]
     if f[0] > lo:
         needs.append(f"the usable data start at {f[0]:.3g} Hz")
     if corner > lo:
         needs.append(f"a sensor AC-coupled below {lo:.3g} Hz (here {corner:.3g} Hz)")
-    return (f"the hand's mode ({f1:.3g} Hz, zeta {z1:.2f}) is not resolved by the data ({n} usable bin(s) of its "
-            f"half-power band): it is an extrapolation; it needs " + "; ".join(needs))
+    words = (f"the hand's mode ({f1:.3g} Hz, zeta {z1:.2f}) is {'' if resolved else 'not '}resolved by the data ({n} "
+             f"usable bin(s) of its half-power band)" + ("" if resolved else "; it would need " + "; ".join(needs)))
+    return _HandMode(extrapolated=bool(f[0] > f1), resolved=resolved, words=words)
 
 
-def _doubts(fit: FullFit) -> list[str]:
-    """Why the data do not support the fitted two-mass model, order test aside (empty when they do)."""
+def _doubts(fit: FullFit, scale: float = 1.0) -> list[str]:
+    """Why the data do not support the fitted two-mass model, order test aside (empty when they do);
+    ``scale`` the factor of :func:`sysid.identification.heldout.systematic_scale` in its 1-sigma: a
+    parameter is undetermined by the data's information (the 1-sigma without it), not by the model's
+    error elsewhere in the band."""
     assert fit.model is not None
     lo, hi = fit.band_hz
     messages = []
@@ -351,7 +366,7 @@ def _doubts(fit: FullFit) -> list[str]:
         messages.append(f"normalised error {fit.nrmse:.2f} exceeds {MAX_SUPPORTED_NRMSE}")
     params = fit.model.vector()
     with np.errstate(invalid="ignore", divide="ignore"):  # an undetermined parameter: inf / inf
-        rel = np.array([fit.uncertainties[n] / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
+        rel = np.array([fit.uncertainties[n] / scale / params[i] for i, n in enumerate(FULL_PARAMETER_NAMES)])
     if not np.all(np.isfinite(rel)) or rel[[0, 1, 2, 4]].max() > 0.5:
         messages.append("masses or stiffnesses are undetermined (relative uncertainty above 50 %)")
     return messages

@@ -22,10 +22,13 @@ systematic error rho
     times the log-frequency weights): where the data can show an error, what the trials' spread alone
     cannot (and what a verdict must weigh).
 attenuation over a band
-    per held-out record, the median over the band's bins of sqrt(sum_w |X_r|^2 / sum_w e_r) (sums
-    over ``smooth`` neighbouring bins): by how much subtracting the prediction attenuates the
-    record's motion, |X| / |X - X_hat| of the paper's Fig. 11; with the other records' mean as the
-    prediction, the non-parametric ceiling.
+    |X| / |X - X_hat| of the paper's Fig. 11, X_hat each record's prediction by the model refitted
+    to the others: H1 of the outputs and of the residuals summed over the held-out records and over
+    bands of the resolution the mode needs (:func:`sysid.attenuation.banded`, the estimator
+    ``teleid verify`` uses on logs), the median over the band; beside it the noise ceiling (what a
+    perfect model scores with this estimator on these records), each record's own figure, and the
+    figure under every reading of the chain's split (:class:`sysid.chain.Reading`), the worse one
+    the headline.
 
 The refit to the other records is one Gauss-Newton step from the all-records solution: the other
 records' estimate differs from the all-records one by a fraction 1/R of one record's noise, well
@@ -36,20 +39,24 @@ largest). The prediction is taken to first order because a weakly determined dir
 above the band, traded against the delay) may take a long step that changes the response hardly
 at all to first order and wildly beyond it. A test checks it against full
 refits. With one record there is nothing to hold out: the figures are then the in-sample ones
-(``method == "in-sample"``), said so wherever they are reported.
+(``method == "in-sample"``), said so wherever they are reported, and no verdict on them is good.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sysid.attenuation import BAND_ESTIMATES, NOISE_LIMITED, Estimator, banded
+from sysid.chain import Reading
 from sysid.frequency_response import RecordSpectra
 from sysid.identification.bins import log_weights
 from sysid.identification.fit import Fit, bounds
 
-__all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "fold_predictions", "held_out", "prediction_scores"]
+__all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "attenuations", "fold_predictions", "held_out", "noise_floor",
+           "prediction_scores", "systematic_scale"]
 
 NOISE_SMOOTH_BINS = 5  # the output noise's estimate is smoothed over this many bins
 
@@ -71,8 +78,15 @@ class HeldOut:
         rho, the model's relative error beyond the noise.
     band_hz : (lo, hi) or None
         The band of the attenuations (None: not computed).
-    attenuation, ceiling : tuple of float
-        Per held-out record, the model's and the non-parametric attenuation over the band.
+    attenuation : float
+        Over the band, pooled over the held-out records, under the worse reading (the headline).
+    ceiling : float
+        The noise ceiling of that figure.
+    per_record : tuple of float
+        Each held-out record's own figure (the worse reading).
+    readings : tuple of (label, float)
+        The pooled figure under each reading, "as fitted" first.
+    estimator : Estimator or None
     """
 
     method: str
@@ -81,35 +95,58 @@ class HeldOut:
     chi2_ceiling: float
     systematic: float
     band_hz: tuple[float, float] | None = None
-    attenuation: tuple[float, ...] = ()
-    ceiling: tuple[float, ...] = ()
+    attenuation: float = float("nan")
+    ceiling: float = float("nan")
+    per_record: tuple[float, ...] = ()
+    readings: tuple[tuple[str, float], ...] = ()
+    estimator: Estimator | None = None
 
     @property
-    def attenuation_median(self) -> float:
-        return float(np.median(self.attenuation)) if self.attenuation else float("nan")
+    def noise_limited(self) -> bool:
+        return bool(np.isfinite(self.ceiling) and self.attenuation >= NOISE_LIMITED * self.ceiling)
 
     @property
-    def ceiling_median(self) -> float:
-        return float(np.median(self.ceiling)) if self.ceiling else float("nan")
+    def worse_reading(self) -> str:
+        return min(self.readings, key=lambda r: r[1])[0] if self.readings else "as fitted"
 
 
-def held_out(fit: Fit, *, band_hz=None, smooth: int = 5) -> HeldOut:
-    """The held-out figures of ``fit`` (module docstring), the attenuations over ``band_hz`` when given."""
+def noise_floor(heldout: HeldOut) -> float:
+    """The held-out chi2 of a model without error: the non-parametric prediction's less the other
+    records' own noise, R/(R - 1) of it; at most 1."""
+    if heldout.n_records >= 2 and np.isfinite(heldout.chi2_ceiling):
+        return min(1.0, heldout.chi2_ceiling * (heldout.n_records - 1) / heldout.n_records)
+    return 1.0
+
+
+def systematic_scale(heldout: HeldOut) -> float:
+    """The factor on a fit's 1-sigma for the systematic error held-out records show: the square root
+    of the held-out chi2 over its noise floor, at least 1 (1 with nothing held out)."""
+    if heldout.method == "in-sample" or not np.isfinite(heldout.chi2):
+        return 1.0
+    return float(np.sqrt(max(1.0, heldout.chi2 / noise_floor(heldout))))
+
+
+def held_out(fit: Fit, *, band_hz=None, resolution_hz: float | None = None, readings: Sequence[Reading] = ()
+             ) -> HeldOut:
+    """The held-out figures of ``fit`` (module docstring), the attenuations over ``band_hz`` when
+    given, at ``resolution_hz`` (default: a twentieth of the band), under ``readings`` (default:
+    as fitted)."""
     from sysid.identification.uncertainty import jacobian
 
     rec = fit.bins.records
     if rec is None or rec.n_records < 2:
-        return _in_sample(fit, band_hz, smooth)
+        return _in_sample(fit, band_hz, resolution_hz, readings)
     J, _ = jacobian(fit)
     lb, ub = bounds(fit.structure, fit.bins, fit.context)
     free = ~((fit.theta - lb <= 1e-6 * np.maximum(1.0, np.abs(lb)))
              | (ub - fit.theta <= 1e-6 * np.maximum(1.0, np.abs(ub))))
     predictions = fold_predictions(J[:, free], fit.bins.weight(fit.weights), fit.response(), rec)
-    return prediction_scores(rec, fit.bins.f_hz, predictions, band_hz=band_hz, smooth=smooth)
+    return prediction_scores(rec, fit.bins.f_hz, predictions, band_hz=band_hz, resolution_hz=resolution_hz,
+                             readings=readings)
 
 
 def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band_hz=None,
-                      smooth: int = 5) -> HeldOut:
+                      resolution_hz: float | None = None, readings: Sequence[Reading] = ()) -> HeldOut:
     """The figures of given predictions of each record, ``predictions`` (R, n) (or (n,): the same for all)."""
     f = np.asarray(f_hz, dtype=float)
     R = rec.n_records
@@ -123,11 +160,29 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
     signal = np.abs(M) ** 2 * rec.suu
     w = log_weights(f)[None, :] * signal / noise**2  # inverse variance of e - nu, per decade
     rho = float(np.sqrt(max(np.sum(w * (e_model - noise)) / max(np.sum(w * signal), 1e-300), 0.0)))
-    if band_hz is None:
-        return HeldOut("leave-one-record-out", R, chi2, chi2_np, rho)
-    return HeldOut("leave-one-record-out", R, chi2, chi2_np, rho, (float(band_hz[0]), float(band_hz[1])),
-                   _attenuations(rec.sxx, e_model, f, band_hz, smooth),
-                   _attenuations(rec.sxx, e_np, f, band_hz, smooth))
+    out = HeldOut("leave-one-record-out", R, chi2, chi2_np, rho)
+    return out if band_hz is None else attenuations(out, rec, f, M, band_hz, resolution_hz, readings)
+
+
+def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarray, band_hz,
+                 resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
+    """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``
+    (module docstring)."""
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    resolution = resolution_hz or (hi - lo) / BAND_ESTIMATES
+    readings = tuple(readings) or (Reading(),)
+    residuals = [rec.sxu - M * r.multiplier(f)[None, :] * rec.suu for r in readings]
+    pooled = banded(f, rec.sxu, rec.suu, rec.sxx, rec.counts, residuals, (lo, hi), resolution)
+    if pooled.f_hz.size == 0:
+        return scores
+    figures = [float(np.median(pooled.attenuation(i))) for i in range(len(readings))]
+    worst = int(np.argmin(figures))
+    per_record = tuple(float(np.median(banded(f, rec.sxu[r:r + 1], rec.suu[r:r + 1], rec.sxx[r:r + 1], rec.counts,
+                                              [residuals[worst][r:r + 1]], (lo, hi), resolution).attenuation()))
+                       for r in range(rec.n_records))
+    return replace(scores, band_hz=(lo, hi), attenuation=figures[worst], ceiling=float(np.median(pooled.ceiling())),
+                   per_record=per_record, readings=tuple(zip([r.label() for r in readings], figures, strict=True)),
+                   estimator=pooled.estimator)
 
 
 def fold_predictions(J: np.ndarray, w: np.ndarray, M: np.ndarray, rec: RecordSpectra) -> np.ndarray:
@@ -168,30 +223,14 @@ def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
     return np.maximum(smoothed, 1e-12 * np.mean(rec.sxx, axis=0) + 1e-300)
 
 
-def _attenuations(sxx: np.ndarray, e: np.ndarray, f: np.ndarray, band_hz, smooth: int) -> tuple[float, ...]:
-    """Per record, the median over the band of sqrt(sum_w |X|^2 / sum_w e) over ``smooth`` bins."""
-    from sysid.identification.etfe import boxcar
-
-    sel = (f >= band_hz[0]) & (f <= band_hz[1])
-    if not sel.any():
-        return ()
-    h = np.full(f.size, max((smooth - 1) // 2, 1))
-    out = []
-    for r in range(sxx.shape[0]):
-        ratio = boxcar(sxx[r], h) / np.maximum(boxcar(e[r], h), 1e-300)
-        out.append(float(np.sqrt(np.median(ratio[sel]))))
-    return tuple(out)
-
-
-def _in_sample(fit: Fit, band_hz, smooth: int) -> HeldOut:
-    """One record: the fit's own chi2 per bin and its attenuation against the smoothed ETFE."""
+def _in_sample(fit: Fit, band_hz, resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
+    """One record: the fit's own chi2 per bin and its attenuation of that record."""
     G, M, f = fit.bins.smoothed, fit.response(), fit.bins.f_hz
     resid = np.abs(fit.bins.response - M) ** 2
     rho = float(np.sqrt(np.sum(log_weights(f) * np.maximum(resid - fit.bins.sigma**2, 0.0)
                                / np.maximum(np.abs(M) ** 2, 1e-300)) / f.size))
-    if band_hz is None:
-        return HeldOut("in-sample", 1, fit.chi2 / fit.bins.n, float("nan"), rho)
-    sel = (f >= band_hz[0]) & (f <= band_hz[1])
-    A = float(np.median(np.abs(G[sel]) / np.maximum(np.abs(G[sel] - M[sel]), 1e-300))) if sel.any() else float("nan")
-    return HeldOut("in-sample", 1, fit.chi2 / fit.bins.n, float("nan"), rho, (float(band_hz[0]), float(band_hz[1])),
-                   (A,), ())
+    out = HeldOut("in-sample", 1, fit.chi2 / fit.bins.n, float("nan"), rho)
+    rec = fit.bins.records
+    if band_hz is None or rec is None:
+        return out
+    return attenuations(out, rec, f, M[None, :], band_hz, resolution_hz, readings)

@@ -50,6 +50,8 @@ class FitOptions:
         Given; default chosen from the data.
     sensor : Chain or None
         The sensor's declared factors (``--sensor``): gain, latency, high-pass, low-pass held fixed.
+    settled : frozenset of str
+        The SENSOR.json keys ``--sensor`` gives (:attr:`sysid.io.sensor_file.DeclaredSensor.settled`).
     polarity : {1, -1} or None
         The chain's sign, declared (a negative sensor gain); None: read from the data.
     min_attenuation : float
@@ -63,6 +65,7 @@ class FitOptions:
     delay_s: float | None = None
     intersample: str | None = None
     sensor: Chain | None = None
+    settled: frozenset = frozenset()
     polarity: int | None = None
     min_attenuation: float = MIN_ATTENUATION
 
@@ -131,7 +134,7 @@ def _context(fr: FrequencyResponse, options: FitOptions) -> tuple[Context, str]:
     if options.delay_s is not None and options.delay_s > 0:
         fixed = fixed.with_factor(Delay(float(options.delay_s), declared=True))
     context = Context(fr.sample_rate_hz, OUTPUT_ORDER[fr.output_kind], fr.intersample, fixed=fixed,
-                      delay_known=options.delay_s is not None)
+                      delay_known=options.delay_s is not None, settled=frozenset(options.settled))
     if options.polarity is not None:
         return replace(context.with_polarity(options.polarity), polarity_known=True), "declared"
     usable = usable_bins(fr)

@@ -48,12 +48,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sysid.attenuation import resolution_hz
 from sysid.chain import (
     Antiresonance,
     Chain,
     Delay,
     DrivePole,
     DriveRolloff,
+    Reading,
     SensorHighpass,
 )
 from sysid.errors import FitError
@@ -63,7 +65,15 @@ from sysid.identification.bins import MIN_FIT_BINS, NO_CONVERGENCE_HINT, Bins, r
 from sysid.identification.etfe import smoothed_model
 from sysid.identification.fit import Context, Fit, Structure, by_initial_cost, responses
 from sysid.identification.full_fit import FullFit
-from sysid.identification.heldout import HeldOut, fold_predictions, prediction_scores
+from sysid.identification.heldout import (
+    HeldOut,
+    attenuations,
+    fold_predictions,
+    held_out,
+    noise_floor,
+    prediction_scores,
+    systematic_scale,
+)
 from sysid.identification.starts import DelayGrid
 from sysid.identification.table import (
     FittedChain,
@@ -72,7 +82,6 @@ from sysid.identification.table import (
     extended,
     fit_table,
     fitted_chain,
-    noise_floor,
     rows,
 )
 from sysid.identification.uncertainty import covariance, sandwich
@@ -210,7 +219,8 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
     if _two_mass(full):
         assert full is not None
         safe = _fit_sign_safe(Bins.of(fr, choice.band_hz, usable), fr, full,
-                              SIGN_MARGIN if margin is None else float(margin), choice, min_attenuation)
+                              SIGN_MARGIN if margin is None else float(margin), choice, min_attenuation,
+                              context.settled)
         if full.verdict == "good" or safe.verdict == "good":
             return safe
         single = _fit_single_mode(fr, usable, choice, context, delay, min_attenuation)
@@ -283,10 +293,18 @@ def polarity(bins: Bins, context: Context) -> int:
     return -1 if best[-1] < best[1] else 1
 
 
-def _antiresonance_applies(fr: FrequencyResponse, usable: np.ndarray) -> bool:
-    """The antiresonance rows: unless the data show one resonance peak with no antiresonance below it."""
+HIDDEN_ANTIRESONANCE = 1 / 3  # data starting above this fraction of the peak may hide an antiresonance
+
+
+def _antiresonance_applies(fr: FrequencyResponse, usable: np.ndarray, context: Context) -> bool:
+    """The antiresonance rows: unless the data show one resonance peak and no antiresonance below
+    it, down to a third of the peak (a hand's mode below the data still bends the band), through a
+    sensor without an undeclared high-pass (whose roll-off would hide the dip)."""
     mode = dominant_mode(fr, usable)
-    return mode.structural or not mode.found
+    if not mode.found or mode.structural:
+        return True
+    hidden = fr.f_hz[usable][0] > HIDDEN_ANTIRESONANCE * mode.frequency_hz
+    return hidden or (context.output_order > 0 and not context.declares(SensorHighpass))
 
 
 def _fit_single_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoice, context: Context,
@@ -294,27 +312,22 @@ def _fit_single_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoi
     """The table over the band's usable bins, its held-out figures, the sign check and the verdict."""
     bins = Bins.of(fr, choice.band_hz, usable)
     context = replace(context, leak_hz=bins.band_hz[0] / LEAK_FACTOR)
-    context, table = _tabled(bins, context, delay, _antiresonance_applies(fr, usable))
+    context, table = _tabled(bins, context, delay, _antiresonance_applies(fr, usable, context))
     fit = table.chosen.fit.refit(bins, max_nfev=100)  # on every bin, thinned ones as their groups' means
     model = fit.plant
     assert isinstance(model, ReducedModel)
-    cov = covariance(fit)
     mode_band = _mode_band(bins.f_hz, model.resonance_hz)
-    from sysid.identification.heldout import held_out
-
-    heldout = held_out(fit, band_hz=mode_band, smooth=fr.smooth_bins)
+    heldout = held_out(fit, band_hz=mode_band, resolution_hz=resolution_hz(mode_band, model.resonance_hz,
+                                                                           model.damping_ratio),
+                       readings=fit.chain.readings(context.settled))
+    cov = covariance(fit) * systematic_scale(heldout) ** 2
     check = sign_check(bins.smoothed, bins.sigma / np.sqrt(bins.smooth_bins),
-                       smoothed_model(fr, bins.f_hz, fit.response))
-    at_mode = _violations_in(check, bins.f_hz, mode_band)
+                       smoothed_model(fr, bins.f_hz, fit.response), min_attenuation)
     fitted = fitted_chain(fit, table, cov, delay)
-    coherence = median_coherence(bins.coherence)
-    numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "coherence_median": coherence,
-               "n_bins": bins.n, "structure": fit.structure.label(), "sign_violations": check["sign_violations"],
-               "sign_violations_at_mode": at_mode}
-    quality = cancellation_verdict(attenuation=heldout.attenuation_median, min_attenuation=min_attenuation,
-                                   method=heldout.method, sign_violations=at_mode, coherence=coherence,
-                                   alternative=fitted.alternative, numbers=numbers,
-                                   outside=_mode_outside(bins.f_hz, model.resonance_hz))
+    numbers = {"chi_rms": fit.chi_rms, "chi_median": fit.chi_median, "n_bins": bins.n,
+               "structure": fit.structure.label(), "sign_violations": check["sign_violations"]}
+    quality = _cancellation_quality(bins, heldout, check, min_attenuation, numbers, fitted.alternative,
+                                    _mode_outside(bins.f_hz, model.resonance_hz))
     sd = _reduced_sd(fit, cov)
     Gm = fit.response()
     return ReducedFit(
@@ -518,7 +531,7 @@ def _weighted_jacobian(function, theta: np.ndarray, w: np.ndarray, step: float =
 
 
 def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: float, choice: BandChoice,
-                   min_attenuation: float) -> ReducedFit:
+                   min_attenuation: float, settled: frozenset) -> ReducedFit:
     """The constrained fit of the module docstring, reference Gf the full model with its chain."""
     problem = _sign_safe_problem(bins, full, margin)
     theta, feasible = _solve_sign_safe(problem)
@@ -528,11 +541,15 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
     max_re = float(np.max(ratio.real))
     notes = () if feasible else (f"no 1/(m s^2 + b s + k) keeps Re(Ghat/Gf) <= {1 - margin:g} on the band "
                                  f"(closest: {max_re:.3f}); Eq. 6 changes sign somewhere on it",)
-    heldout = _sign_safe_heldout(problem, theta, model, fr.smooth_bins)
+    heldout = _sign_safe_heldout(problem, theta, model, full.chain.readings(settled))
     chain_fn = Context(bins.fs_hz, bins.output_order, bins.intersample, fixed=full.chain)
-    quality = _cancellation_quality(bins, fr, heldout,
-                                    lambda f: responses(Structure("reduced"), _reduced_theta(theta), f, chain_fn)[0],
-                                    min_attenuation)
+    measured = lambda f: responses(Structure("reduced"), _reduced_theta(theta), f, chain_fn)[0]  # noqa: E731
+    check = sign_check(bins.smoothed, bins.sigma / np.sqrt(bins.smooth_bins), smoothed_model(fr, bins.f_hz, measured),
+                       min_attenuation)
+    chi_rms = float(np.sqrt(np.mean(np.abs((measured(bins.f_hz) - bins.response) / bins.sigma) ** 2)))
+    quality = _cancellation_quality(bins, heldout, check, min_attenuation,
+                                    {"sign_violations": check["sign_violations"], "chi_rms": chi_rms, "n_bins": bins.n,
+                                     "rule": "cancellation (two-mass device)"})
     # the full fit's structure (its fitted factors; declared ones are the context's), on the reduced plant
     fitted = FittedChain(chain=full.chain, structure="reduced" + full.structure.removeprefix("full"))
     sd = _sign_safe_sd(problem, theta, model)
@@ -544,16 +561,17 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
                       quality=quality, heldout=heldout, band_reason=choice.reason)
 
 
-def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedModel, smooth: int) -> HeldOut:
+def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedModel,
+                       readings: tuple[Reading, ...]) -> HeldOut:
     """Each held-out record predicted by the Gauss-Newton step of the held-out module, confined to
     the constraints active at the solution (a refit to the other records stays on them)."""
     bins, rec = problem.bins, problem.bins.records
     band = _mode_band(bins.f_hz, model.resonance_hz)
+    resolution = resolution_hz(band, model.resonance_hz, model.damping_ratio)
     M = problem.measured(theta)[0]
     if rec is None or rec.n_records < 2:
-        A = np.abs(bins.smoothed) / np.maximum(np.abs(bins.smoothed - M), 1e-300)
-        sel = (bins.f_hz >= band[0]) & (bins.f_hz <= band[1])
-        return HeldOut("in-sample", 1, float("nan"), float("nan"), float("nan"), band, (float(np.median(A[sel])),))
+        one = HeldOut("in-sample", 1, float("nan"), float("nan"), float("nan"))
+        return one if rec is None else attenuations(one, rec, bins.f_hz, M[None, :], band, resolution, readings)
     J = _weighted_jacobian(problem.measured, theta, problem.sw)
     slack = _slack(problem, theta)
     active = np.flatnonzero(slack <= 1e-6 * max(1.0, problem.margin))
@@ -562,7 +580,8 @@ def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: Redu
         _, s, vt = np.linalg.svd(A)
         rank = int(np.sum(s > 1e-9 * s[0])) if s.size else 0
         J = J @ vt[rank:].T  # the directions that keep the active constraints
-    return prediction_scores(rec, bins.f_hz, fold_predictions(J, problem.sw, M, rec), band_hz=band, smooth=smooth)
+    return prediction_scores(rec, bins.f_hz, fold_predictions(J, problem.sw, M, rec), band_hz=band,
+                             resolution_hz=resolution, readings=readings)
 
 
 def _sign_safe_sd(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedModel) -> dict:
@@ -583,18 +602,15 @@ def _sign_safe_sd(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedMo
     return out
 
 
-def _cancellation_quality(bins: Bins, fr: FrequencyResponse, heldout: HeldOut, measured, min_attenuation: float
-                          ) -> Quality:
-    """:func:`sysid.identification.verdicts.cancellation_verdict` on the band's bins; ``measured``
-    maps frequencies [Hz] to the model as the log measures it."""
-    Gm = measured(bins.f_hz)
+def _cancellation_quality(bins: Bins, heldout: HeldOut, check: dict, min_attenuation: float, numbers: dict,
+                          alternative=None, outside: str | None = None) -> Quality:
+    """:func:`sysid.identification.verdicts.cancellation_verdict` on the band's bins, the sign rule's
+    violations counted around the mode (elsewhere in the fit band they are a note)."""
     coherence = median_coherence(bins.coherence)
-    check = sign_check(bins.smoothed, bins.sigma / np.sqrt(bins.smooth_bins), smoothed_model(fr, bins.f_hz, measured))
     at_mode = _violations_in(check, bins.f_hz, heldout.band_hz or bins.band_hz)
-    numbers = {"sign_violations": check["sign_violations"], "sign_violations_at_mode": at_mode,
-               "max_re_ratio_etfe": check["max_re_ratio"], "coherence_median": coherence,
-               "chi_rms": float(np.sqrt(np.mean(np.abs((Gm - bins.response) / bins.sigma) ** 2))),
-               "n_bins": bins.n, "rule": "cancellation (two-mass device)"}
-    return cancellation_verdict(attenuation=heldout.attenuation_median, min_attenuation=min_attenuation,
+    numbers = {**numbers, "coherence_median": coherence, "sign_violations_at_mode": at_mode,
+               "max_re_ratio_etfe": check["max_re_ratio"], "worse_reading": heldout.worse_reading}
+    return cancellation_verdict(attenuation=heldout.attenuation, min_attenuation=min_attenuation,
                                 method=heldout.method, sign_violations=at_mode, coherence=coherence,
-                                alternative=None, numbers=numbers)
+                                alternative=alternative, numbers=numbers, outside=outside,
+                                reading=heldout.worse_reading)

@@ -52,10 +52,10 @@ from sysid.chain import Antiresonance, Chain, Delay, DrivePole, DriveRolloff, Fa
 from sysid.errors import FitError
 from sysid.identification.bins import Bins
 from sysid.identification.fit import Context, Fit, Spec, Structure, by_initial_cost, fit_structure
-from sysid.identification.heldout import HeldOut, held_out
+from sysid.identification.heldout import HeldOut, held_out, noise_floor
 
 __all__ = ["LADDER", "MIN_IMPROVEMENT", "SEARCH_TOL", "FittedChain", "Scored", "Table", "TablePlan", "choose",
-           "extended", "fit_table", "fitted_chain", "noise_floor", "rows", "to_the_noise"]
+           "extended", "fit_table", "fitted_chain", "rows", "to_the_noise"]
 
 MIN_IMPROVEMENT = 0.05
 
@@ -138,14 +138,6 @@ class Table:
                                           "noise_floor": None, "eligible": False, "chosen": False,
                                           "skipped": "a row with fewer parameters predicts to the noise"}
                                          for r in self.skipped]
-
-
-def noise_floor(heldout: HeldOut) -> float:
-    """The held-out chi2 of a model without error: the non-parametric prediction's less the other
-    records' own noise, R/(R - 1) of it; at most 1."""
-    if heldout.n_records >= 2 and np.isfinite(heldout.chi2_ceiling):
-        return min(1.0, heldout.chi2_ceiling * (heldout.n_records - 1) / heldout.n_records)
-    return 1.0
 
 
 def to_the_noise(s: Scored) -> bool:

@@ -21,7 +21,9 @@ in MODEL.json as a diagnostic, beside the estimate of the systematic error rho.
 The cancellation model (:func:`cancellation_verdict`) is judged as the filter that runs: the
 exported filter's prediction, through the sensor's own chain and nothing else, must attenuate the
 held-out records' motion around the mode by at least ``min_attenuation`` (default
-:data:`MIN_ATTENUATION`, ``teleid fit --min-attenuation``) and keep Eq. 6's sign. The full model
+:data:`MIN_ATTENUATION`, ``teleid fit --min-attenuation``) under the worse reading of the chain's
+split, and nowhere around the mode over-estimate the response so far that Eq. 6's reversed sign
+costs that attenuation. Nothing held out (one record that cannot be split) is never good. The full model
 (:func:`model_verdict`) must predict them within :data:`MAX_SYSTEMATIC` (5 %) of their motion
 beyond the noise.
 """
@@ -37,7 +39,6 @@ __all__ = [
     "MIN_ATTENUATION",
     "MIN_COHERENCE",
     "MIN_USABLE_COHERENCE",
-    "SIGN_TOLERANCE",
     "Quality",
     "cancellation_verdict",
     "median_coherence",
@@ -57,9 +58,6 @@ MIN_ATTENUATION = 2.0  # the cancellation's held-out attenuation around the mode
 MAX_SYSTEMATIC = 0.05  # a good full model's held-out relative error beyond the noise (rho)
 
 
-SIGN_TOLERANCE = 0.05  # Re(Ghat/G) may exceed 1 by this much (2 sigma) before the sign rule fails
-
-
 @dataclass(frozen=True)
 class Quality:
     """A verdict, its reason in words, and the numbers it rests on (MODEL.json ``quality``)."""
@@ -76,15 +74,19 @@ def median_coherence(coherence: np.ndarray) -> float | None:
     return float(np.median(c)) if c.size else None
 
 
-def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndarray) -> dict:
-    """Eq. 6's sign rule checked against the ETFE with its uncertainty.
+def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndarray,
+               min_attenuation: float = MIN_ATTENUATION) -> dict:
+    """Eq. 6's sign rule, counted where an over-estimate costs.
 
     The cancelled internal loop keeps the sign of the uncancelled one where
-    Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf) > 0. Against the smoothed ETFE, bin k violates the rule
-    when Re(Ghat_k/G_k) - 2 sd_k > 1 + SIGN_TOLERANCE, sd_k = |Ghat_k| sigma_k / |G_k|^2 the
-    ratio's 1-sigma (the raw ETFE would flag friction's repeatable ripple on the backlash fixture);
-    ``Ghat`` is the model smoothed as the ETFE was (:func:`sysid.identification.etfe.smoothed_like`),
-    so that the window's bias at a lightly damped peak does not read as an over-estimate.
+    Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf) > 0. A model that over-estimates the response a little
+    reverses it and still attenuates the loop: a 5 % over-estimate is an attenuation of 20 there.
+    Bin k of the smoothed ETFE violates the rule where the over-estimate costs the attenuation the
+    verdict asks for: Re(Ghat_k/G_k) > 1 and |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``,
+    sd_k = |Ghat_k| sigma_k / |G_k|^2 the ratio's 1-sigma; ``Ghat`` is the model smoothed as the ETFE
+    was (:func:`sysid.identification.etfe.smoothed_like`), so that the window's bias at a lightly
+    damped peak does not read as an over-estimate. An exact model fails it by chance only where
+    its noise alone exceeds 1/min_attenuation + 2 sigma.
 
     Returns
     -------
@@ -94,7 +96,7 @@ def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndar
     """
     ratio = Ghat / G_smoothed
     sd = np.abs(Ghat) * sigma_smoothed / np.abs(G_smoothed) ** 2
-    bad = ratio.real - 2 * sd > 1.0 + SIGN_TOLERANCE
+    bad = (ratio.real > 1.0) & (np.abs(1.0 - ratio) - 2 * sd > 1.0 / min_attenuation)
     return {"max_re_ratio": float(np.max(ratio.real)), "sign_violations": int(bad.sum()), "violating": bad}
 
 
@@ -117,38 +119,43 @@ def _alternative_words(alternative: tuple[str, float, float] | None) -> str | No
 def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATTENUATION, method: str,
                          sign_violations: int, coherence: float | None,
                          alternative: tuple[str, float, float] | None, numbers: dict,
-                         outside: str | None = None) -> Quality:
+                         outside: str | None = None, reading: str = "as fitted") -> Quality:
     """The verdict of a cancellation model, as the filter that runs (module docstring).
 
-    ``attenuation`` is the median over the held-out records of its attenuation around the mode
-    (``method`` says whether they were held out); ``sign_violations`` the bins around the mode where
-    Eq. 6's sign rule fails (:func:`sign_check`; elsewhere in the fit band they are a note);
-    ``alternative`` is (label, its held-out chi2, the model's) of an excluded structure that predicts
-    better, or None. "good" when the attenuation reaches ``min_attenuation``, the sign rule holds
-    around the mode, no alternative predicts better and the median coherence is at least
-    MIN_COHERENCE; "poor" otherwise, with the first failing condition as the reason. ``outside``
-    (words) says the mode lies outside the fit band's data: the attenuation was not measured where
-    it matters, and the verdict is poor for that reason.
+    ``attenuation`` is its attenuation of the held-out records around the mode under ``reading``,
+    the worse reading of the chain's split (:class:`sysid.chain.Reading`); ``method`` says whether
+    they were held out; ``sign_violations`` the bins around the mode where Eq. 6's sign rule fails
+    (:func:`sign_check`); ``alternative`` is (label, its held-out chi2, the model's) of an excluded
+    structure that predicts better, or None. "good" when records were held out, the attenuation
+    reaches ``min_attenuation``, the sign rule holds around the mode, no alternative predicts
+    better and the median coherence is at least MIN_COHERENCE; "poor" otherwise, with the first
+    failing condition as the reason. ``outside`` (words) says the mode lies outside the fit band's
+    data: the attenuation was not measured where it matters, and the verdict is poor for that reason.
     """
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable
     if outside is not None:
         return Quality("poor", outside, numbers)
-    held = "held-out records" if method != "in-sample" else "its one record (in-sample: nothing to hold out)"
+    under = "" if reading == "as fitted" else f" under the worse reading of the chain's split ({reading})"
+    if method == "in-sample":
+        return Quality("poor", f"nothing was held out: one record, which could not be split into halves that "
+                               f"excite the same bins (in-sample attenuation {attenuation:.3g}{under}); record "
+                               "two or more trials", numbers)
     if not np.isfinite(attenuation) or attenuation < min_attenuation:
-        return Quality("poor", f"the filter attenuates the motion of {held} around the mode by only "
-                               f"{attenuation:.2f} (at least {min_attenuation:g} needed)", numbers)
+        return Quality("poor", f"the filter attenuates the motion of held-out records around the mode by only "
+                               f"{attenuation:.3g}{under} (at least {min_attenuation:g} needed)", numbers)
     if sign_violations:
         return Quality("poor", f"Eq. 6's sign rule fails against the ETFE around the mode on {sign_violations} "
-                               f"bin(s) (Re(Ghat/G) above 1 + {SIGN_TOLERANCE:g} at 2 sigma)", numbers)
+                               f"bin(s): the model over-estimates the response there so far (beyond 2 sigma) that "
+                               f"the attenuation falls below {min_attenuation:g}", numbers)
     words = _alternative_words(alternative)
     if words is not None:
         return Quality("poor", words, numbers)
     if coherence is not None and coherence < MIN_COHERENCE:
         return Quality("poor", f"median coherence {coherence:.2f} in the band is below {MIN_COHERENCE}", numbers)
-    return Quality("good", f"the filter attenuates the motion of {held} around the mode by {attenuation:.3g} "
-                           "without reversing Eq. 6's sign", numbers)
+    return Quality("good", f"the filter attenuates the motion of held-out records around the mode by "
+                           f"{attenuation:.3g}{under}, its over-estimates nowhere costing that", numbers)
 
 
 def model_verdict(*, what: str, systematic: float, method: str, coherence: float | None,
@@ -163,7 +170,10 @@ def model_verdict(*, what: str, systematic: float, method: str, coherence: float
     words = _alternative_words(alternative)
     if words is not None:
         return Quality("poor", words, numbers)
-    held = "held-out records" if method != "in-sample" else "its one record (in-sample)"
+    if method == "in-sample":
+        return Quality("poor", f"nothing was held out (one record; in-sample error {100 * systematic:.3g} % "
+                               "beyond its noise): record two or more trials", numbers)
+    held = "held-out records"
     if not systematic <= MAX_SYSTEMATIC:
         return Quality("poor", f"the {what} misses {held} by {100 * systematic:.3g} % beyond their noise "
                                f"(at most {100 * MAX_SYSTEMATIC:g} % for a good model): the stated uncertainties "

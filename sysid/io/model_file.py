@@ -28,7 +28,10 @@ pole), ``drive_rolloff`` (null or ``{"hz": F, "damping_ratio": Z}``); the sensor
 (1-sigma of every fitted chain parameter), ``at_bound`` (parameters the data pushed to a bound:
 name -> ``{"side", "bound"}``), ``heldout`` (the prediction of held-out records:
 ``{method, n_records, chi2, chi2_ceiling, systematic, band_hz, attenuation, attenuation_median,
-ceiling, ceiling_median}``, :mod:`sysid.identification.heldout`), ``tried`` (every structure fitted,
+ceiling, ceiling_median, noise_limited, readings, estimator}``, :mod:`sysid.identification.heldout`:
+``attenuation_median`` the headline, pooled over the held-out records under the worse reading,
+``attenuation`` each record's own, ``ceiling_median`` the noise ceiling, ``readings`` every
+reading's ``{reading, attenuation_median}``, ``estimator`` ``{method, resolution_hz, averages}``), ``tried`` (every structure fitted,
 label -> its held-out chi2), ``quality.{chi_rms, chi_median, coherence_median, n_bins}`` and the
 verdict rule's own numbers (``order_gain``, ``sign_violations``), ``full.resonance_uncertainties_hz``,
 ``reduced.{resonance_uncertainty_hz, damping_ratio_uncertainty, band_reason, antiresonance}``
@@ -187,6 +190,15 @@ class ModelFile:
     source: str = "model"
     units: dict = field(default_factory=lambda: dict(DEFAULT_UNITS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def settled(self) -> frozenset:
+        """The SENSOR.json keys the fit was given (MODEL.json ``sensor``): the factors whose role they
+        settle (:meth:`sysid.chain.Chain.readings`) are not questioned."""
+        from sysid.io.sensor_file import SETTLING_KEYS
+
+        sensor = self.raw.get("sensor") or {}
+        return frozenset(k for k in SETTLING_KEYS if k in sensor)
 
     @property
     def structural_resonance_hz(self) -> float | None:
@@ -522,8 +534,11 @@ def _heldout_dict(heldout) -> dict | None:
     return {"method": heldout.method, "n_records": heldout.n_records, "chi2": heldout.chi2,
             "chi2_ceiling": heldout.chi2_ceiling, "systematic": heldout.systematic,
             "band_hz": None if heldout.band_hz is None else list(heldout.band_hz),
-            "attenuation": list(heldout.attenuation), "attenuation_median": heldout.attenuation_median,
-            "ceiling": list(heldout.ceiling), "ceiling_median": heldout.ceiling_median}
+            "attenuation": list(heldout.per_record), "attenuation_median": heldout.attenuation,
+            "ceiling": [heldout.ceiling] if heldout.band_hz is not None else [], "ceiling_median": heldout.ceiling,
+            "noise_limited": heldout.noise_limited,
+            "readings": [{"reading": label, "attenuation_median": a} for label, a in heldout.readings],
+            "estimator": None if heldout.estimator is None else heldout.estimator.to_dict()}
 
 
 def _quality_dict(quality, **extra) -> dict:

@@ -6,7 +6,9 @@ negative for a sensor or drive wired the other way round), ``highpass_hz`` and `
 (AC coupling, order 1 or 2), ``lowpass_hz`` and ``lowpass_order`` (a Butterworth roll-off, order 1
 or 2 here), ``latency_s`` (the sensor's own delay, never the filter's); ``noise`` and
 ``resolution`` describe a simulated sensor and are not used by a fit. What is declared is held
-fixed, not fitted, and stays out of the cancellation filter; a declared ``gain`` also declares the
+fixed, not fitted, and stays out of the cancellation filter; a key given as null declares that
+the sensor has no such factor (``"highpass_hz": null``: DC-coupled; ``"lowpass_hz": null``: a
+drive pole or roll-off the fit finds is the device's); a declared ``gain`` also declares the
 polarity (its sign), and puts the model's parameters in SI units.
 
 Example: an accelerometer logged in g, AC-coupled at 20 Hz, with a 300 Hz anti-alias filter and
@@ -23,9 +25,13 @@ from sysid.chain import Chain, Factor, Gain, SensorHighpass, SensorLatency, Sens
 from sysid.errors import InputError
 from sysid.io.atomic import read_json
 
-__all__ = ["MAX_SENSOR_BYTES", "DeclaredSensor", "load_sensor", "sensor_from_dict"]
+__all__ = ["MAX_SENSOR_BYTES", "SETTLING_KEYS", "DeclaredSensor", "load_sensor", "sensor_from_dict"]
 
 MAX_SENSOR_BYTES = 64 * 1024
+
+
+# the keys that settle a factor's role (sysid.chain.Factor.SETTLED_BY): given, with a value or null
+SETTLING_KEYS = ("highpass_hz", "lowpass_hz", "latency_s")
 
 
 @dataclass(frozen=True)
@@ -48,6 +54,11 @@ class DeclaredSensor:
     polarity: int | None
     output_kind: str | None
     raw: dict
+
+    @property
+    def settled(self) -> frozenset:
+        """The SETTLING_KEYS the file gives, with a value or null (none there)."""
+        return frozenset(key for key in SETTLING_KEYS if key in self.raw)
 
 
 def load_sensor(path: Path | str) -> DeclaredSensor:

@@ -4,7 +4,9 @@ that runs, on records it was not fitted to.
 :func:`sysid.simulated_rig.random_accelerometer_rig` draws them: a single mode or a two-mass master
 held by a hand, a drive pole near the mode, an accelerometer AC-coupled at 10-30 Hz and rolled off
 at 1.5-3 times the mode, 1-4 ms of latency, either polarity, random binary drive. Each rig is fitted
-as ``teleid fit`` fits it (no option), then its exported filter and the true device's reduced
+as ``teleid fit`` fits it with its sensor's high-pass and low-pass declared, as a user who knows
+the accelerometer declares them (``--sensor``; undeclared, the verdict takes the worse reading of
+which factors are the sensor's, tests/identification/test_sensor_split.py), then its exported filter and the true device's reduced
 filter (the exact mode, or the two-mass device's structural mode as a reduced model, behind the true
 drive chain and seen through the true sensor) are both judged by ``teleid verify`` on three new
 trials, over 0.8-1.25 times the true mode.
@@ -25,7 +27,7 @@ from sysid.io.recording import Recording, Trial
 from sysid.models import ReducedModel
 from sysid.simulated_rig import random_accelerometer_rig, simulate_rig
 from sysid.waveforms import random_binary_wave
-from tests.conftest import chain_of
+from tests.conftest import chain_of, known_sensor
 
 pytestmark = pytest.mark.slow  # 20 rigs, each fitted and verified
 
@@ -52,7 +54,8 @@ def _truth(case):
 def _fitted(seed: int, delay):
     case = random_accelerometer_rig(seed)
     fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind="acceleration", estimator="auto"))
-    result = identify(fr, FitOptions(delay=delay))
+    sensor, settled = known_sensor(case.rig)
+    result = identify(fr, FitOptions(delay=delay, sensor=sensor, settled=settled))
     model = model_from_dict(json.loads(json.dumps(model_document(result, provenance={}))))
     return case, result.reduced, model
 
@@ -72,15 +75,16 @@ KNOWN_MISSES: dict[int, str] = {}
 def test_the_exported_filter_predicts_held_out_trials_as_the_true_devices_does(fitted, seed):
     # Targets: on every rig the exported filter attenuates the held-out trials' motion around the mode
     # at least 80 % as much as the true device's reduced filter does, no fitted sensor corner lies
-    # inside the fit band, and the verdict is good.
+    # inside the fit band (declared ones are the sensor's), and the verdict is good.
     case, red, model = fitted[seed]
     held = _held_out(case, case.seed)
     f0 = case.truth.resonance_hz
     band = VerifyOptions(band_hz=(0.8 * f0, 1.25 * f0))
     ours, true = verify(model, held, band).data_median, verify(_truth(case), held, band).data_median
     lo, hi = red.band_hz
-    hp, lp = red.chain.get(SensorHighpass), red.chain.get(SensorLowpass)
-    # a corner at the band's edge is at its bound, not inside
+    hp, lp = (f if f is not None and not f.declared else None
+              for f in (red.chain.get(SensorHighpass), red.chain.get(SensorLowpass)))
+    # a fitted corner at the band's edge is at its bound, not inside (declared ones are given)
     inside = (hp is not None and hp.hz > lo * (1 + 1e-9)) or (lp is not None and lp.hz < hi * (1 - 1e-9))
     print(case.seed, type(case.rig.plant).__name__, f"{f0:.1f} Hz", red.structure, red.verdict,
           f"{ours:.3g} / {true:.3g} = {ours / true:.2f}")

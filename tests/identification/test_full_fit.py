@@ -414,7 +414,8 @@ def _accelerometer_log(tmp_path, lowpass_hz):
 @pytest.mark.parametrize("lowpass_hz", [300.0, None])
 def test_an_accelerometer_is_fitted_through_its_chain_declared_or_not(tmp_path, lowpass_hz):
     # Undeclared, the reduced model (band 36-288 Hz) fits the AC coupling below its band and the
-    # roll-off above it as the sensor's, and is good within 3 % of the 72 Hz mode; the full model,
+    # roll-off above it, within 3 % of the 72 Hz mode, and says which factors' role the data cannot
+    # tell, with the attenuation under each reading (its verdict the worse reading's); the full model,
     # whose band reaches down into the AC coupling, may not place a fitted corner there, so it is
     # not "good" (the verdict says why) rather than fitted through a sensor filter inside its band.
     # Declared with --sensor, both models are recovered within 3 % and the sensor stays out of the
@@ -425,7 +426,11 @@ def test_an_accelerometer_is_fitted_through_its_chain_declared_or_not(tmp_path, 
     assert r.exit_code == 0, r.output
     red, full = json.loads((tmp_path / "m.json").read_text())["reduced"], json.loads((tmp_path / "m.json").read_text())
     full = full["full"]
-    assert red["resonance_hz"] == pytest.approx(72.0, rel=0.03) and red["quality"]["verdict"] == "good"
+    assert red["resonance_hz"] == pytest.approx(72.0, rel=0.03)
+    readings = [r["attenuation_median"] for r in red["heldout"]["readings"]]
+    assert red["heldout"]["attenuation_median"] == min(readings)
+    assert red["quality"]["verdict"] != "good" or min(readings) >= 2.0
+    assert len(readings) == 1 or "settle it with --sensor" in r.output
     lo, hi = red["band_hz"]
     for key, inside in (("sensor_highpass", lambda hz: hz > lo), ("sensor_lowpass", lambda hz: hz < hi)):
         assert red[key] is None or not inside(red[key]["hz"]), red[key]

@@ -13,9 +13,12 @@ from sysid.identification.etfe import etfe, thin_response
 from sysid.identification.identify import identify
 from sysid.simulated_rig import random_rig, simulate_rig
 
-pytestmark = pytest.mark.slow  # 40 rigs simulated and fitted
+pytestmark = pytest.mark.slow  # 68 rigs simulated and fitted
 
 SEEDS = range(20)
+
+
+TWO_MASS_SEEDS = range(48)
 
 
 def _identified(seed: int, plant: str):
@@ -34,7 +37,7 @@ def single():
 
 @pytest.fixture(scope="module")
 def two_mass():
-    return [_identified(seed, "two-mass") for seed in SEEDS]
+    return [_identified(seed, "two-mass") for seed in TWO_MASS_SEEDS]
 
 
 def _report(cases):
@@ -54,19 +57,62 @@ def test_single_mode_devices_are_good_and_right(single):
 
 
 def test_a_full_model_within_one_percent_of_the_truth_is_good(two_mass):
-    # Measured: 5 of the 20 full models reach 1 % on both modes (0.0016-0.4 %); all 5 are good.
+    # A full model within 1 % of both modes is good where the data resolve its hand's mode; where
+    # they do not (a right answer from one bin of its half-power band), it is poor and says which
+    # bins it would need: nothing in the data could have told it right from the wrong ones.
     _report(two_mass)
     close = [(c, r) for c, r in two_mass if r.full.model is not None and len(r.full.resonances_hz) == 2
              and np.max(np.abs(np.array(r.full.resonances_hz) / np.array(c.rig.plant.resonances_hz()) - 1)) <= 0.01]
-    assert len(close) >= 4
-    assert all(r.full.verdict == "good" for _, r in close), [(c.seed, r.full.quality.reason) for c, r in close]
+    resolved = [(c, r) for c, r in close if all(_resolved(c, r, m) for m in c.rig.plant.modes())]
+    assert len(resolved) >= 4
+    assert all(r.full.verdict == "good" for _, r in resolved), [(c.seed, r.full.quality.reason) for c, r in resolved]
+    assert all("would need" in r.full.quality.reason for _, r in close if r.full.verdict != "good")
 
 
 def test_right_models_are_good_on_95_percent_of_the_rigs(single, two_mass):
     # Measured: 40 of 40 good, the reduced mode within 3.4 % of the two-mass devices' structural mode
     # (median 0.2 %) and within 5e-5 of the single modes.
-    good = sum(r.reduced.verdict == "good" for _, r in [*single, *two_mass])
-    assert good >= 38, good
+    cases = [*single, *two_mass[:20]]
+    good = sum(r.reduced.verdict == "good" for _, r in cases)
+    assert good >= 38, [(c.seed, r.reduced.structure, r.reduced.quality.reason) for c, r in cases
+                        if r.reduced.verdict != "good"]
     errors = [abs(r.reduced.model.resonance_hz / c.truth.resonance_hz - 1)
               for c, r in two_mass if r.reduced.verdict == "good"]
     assert max(errors) <= 0.05, errors
+
+
+def _resolved(case, result, mode) -> bool:
+    """The protocol resolves ``mode`` of the true device: at least 5 usable bins across its half-power
+    band f (1 -+ zeta), that band above the sensor's AC coupling."""
+    from sysid.identification.bins import usable_bins
+
+    lo, hi = mode.frequency_hz * (1 - mode.damping_ratio), mode.frequency_hz * (1 + mode.damping_ratio)
+    f = result.fr.f_hz[usable_bins(result.fr)]
+    corner = case.rig.highpass_hz or 0.0
+    return bool(np.sum((f >= max(lo, corner)) & (f <= hi)) >= 5 and lo >= corner)
+
+
+def test_the_full_model_where_the_data_carry_it(two_mass):
+    # Wherever the protocol resolves the hand's mode and the structural one, both modes within 3 %
+    # in at least 90 % of the rigs; a full model is good only with its modes within 2 sigma of the
+    # truth; where its hand's mode is not resolved the verdict's numbers say which bins it needs.
+    resolved, good_off, unsaid = [], [], []
+    for case, result in two_mass:
+        full, modes = result.full, case.rig.plant.modes()
+        errors = (np.abs(np.array(full.resonances_hz) / [m.frequency_hz for m in modes] - 1)
+                  if full.model is not None and len(full.resonances_hz) == 2 else None)
+        if all(_resolved(case, result, m) for m in modes):
+            resolved.append((case.seed, None if errors is None else float(errors.max()), full.verdict))
+        if full.verdict == "good":
+            z = np.abs(np.array(full.resonances_hz) - [m.frequency_hz for m in modes]) / full.resonance_uncertainties_hz
+            if z.max() > 2:
+                good_off.append((case.seed, np.round(z, 2)))
+        if full.model is not None and full.quality.numbers.get("hand_mode_resolved") is False \
+                and "would need" not in full.quality.numbers.get("hand_mode", ""):
+            unsaid.append(case.seed)
+    print("resolved:", resolved)
+    right = [seed for seed, err, _ in resolved if err is not None and err <= 0.03]
+    assert len(resolved) >= 8, resolved  # the property is not vacuous
+    assert len(right) >= 0.9 * len(resolved), resolved
+    assert not good_off, good_off
+    assert not unsaid, unsaid

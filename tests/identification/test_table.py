@@ -123,7 +123,7 @@ def test_an_undeclared_roll_off_inside_the_band_is_the_devices_not_a_sensor_filt
         hp = red.chain.get(SensorHighpass)
         inside = red.chain.get(SensorLowpass) is not None or (hp is not None and hp.hz > lo)
         error = red.model.resonance_hz / case.truth.resonance_hz - 1
-        print(case.seed, red.structure, f"{error:+.2e}", red.verdict, red.heldout.attenuation_median)
+        print(case.seed, red.structure, f"{error:+.2e}", red.verdict, red.heldout.attenuation)
         if inside or abs(error) > 0.03 or red.verdict != "good":
             failures.append((case.seed, red.structure, error, red.verdict))
     assert not failures, failures

@@ -1,0 +1,189 @@
+"""The attenuation a cancellation achieves, measured as an independent check measures it.
+
+A(f) = |X(f)| / |X(f) - X_hat(f)|, the paper's Fig. 11: the motion X the output shows and what
+is left of it once the filter's prediction X_hat is subtracted. Both come from H1 estimates,
+cross-spectrum over auto-spectrum, averaged over records and over frequency at a resolution the
+band needs (:func:`resolution_hz`: a tenth of the mode's half-power width, 2 zeta f / 10), not
+the record's: a raw record's bins carry their own noise, and A computed on them measures that
+noise. The noise left in the cancelled estimate is uncorrelated with the force, so it shrinks as
+1 / sqrt(averages) and A tends to the filter's own figure.
+
+Two forms of one estimator:
+
+:func:`welch`
+    Logs in the time domain (``teleid verify``): scipy's Welch cross- and auto-spectra with Hann
+    segments of 1 / resolution, 50 % overlap, summed over the records.
+:func:`banded`
+    Record spectra already computed (``teleid fit``'s held-out records): the DFT bins summed over
+    bands of the resolution's width and over the records.
+
+The noise ceiling is what a perfect model scores with the same estimator on the same records: with
+K effective averages and the raw output's coherence g^2, the noise in the cancelled estimate E has
+E|E|^2 = |X|^2 (1 - g^2) / (g^2 K) (Bendat and Piersol, Sec. 9.2), |E| is Rayleigh-distributed,
+and the median of |X| / |E| is sqrt(K g^2 / ((1 - g^2) ln 2)). A figure within
+:data:`NOISE_LIMITED` of the ceiling is reported as a lower bound.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "BAND_ESTIMATES",
+    "MIN_AVERAGES",
+    "NOISE_LIMITED",
+    "RESOLUTION_PER_WIDTH",
+    "Averaged",
+    "Estimator",
+    "attenuation",
+    "banded",
+    "resolution_hz",
+    "welch",
+]
+
+RESOLUTION_PER_WIDTH = 0.1  # the estimate's resolution, as a fraction of the mode's half-power width
+
+
+BAND_ESTIMATES = 20  # without a mode, the band holds this many estimates
+
+
+MIN_AVERAGES = 4  # the Welch segments are shortened until the records give at least this many
+
+
+NOISE_LIMITED = 0.8  # a figure above this fraction of its ceiling is reported as "at least"
+
+
+HANN_HALF_OVERLAP = 1.0 + 2.0 / 36.0  # variance factor: Hann segments at 50 % overlap correlate by 1/6
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """How the spectra were averaged (verify's and fit's JSON ``estimator``)."""
+
+    method: str
+    resolution_hz: float
+    averages: float  # effective number of averages per estimate (the median over the band)
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "resolution_hz": float(self.resolution_hz), "averages": float(self.averages)}
+
+
+def resolution_hz(band_hz: Sequence[float], mode_hz: float | None = None, damping_ratio: float | None = None) -> float:
+    """The resolution an attenuation over ``band_hz`` needs: a tenth of the mode's half-power width
+    2 zeta f when the mode is known, never coarser than a twentieth of the band."""
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    out = (hi - lo) / BAND_ESTIMATES
+    if mode_hz is not None and damping_ratio is not None and np.isfinite(mode_hz * damping_ratio) \
+            and mode_hz * damping_ratio > 0:
+        out = min(out, RESOLUTION_PER_WIDTH * 2.0 * damping_ratio * mode_hz)
+    return float(out)
+
+
+def attenuation(raw, cancelled) -> np.ndarray:
+    """A = |raw| / |cancelled| (inf where the cancellation is perfect)."""
+    raw = np.abs(np.asarray(raw))
+    cancelled = np.abs(np.asarray(cancelled))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(cancelled > 0, raw / np.where(cancelled > 0, cancelled, 1.0), np.inf)
+
+
+@dataclass(frozen=True)
+class Averaged:
+    """H1 estimates on one grid: the raw output's and each cancelled output's, with the raw output's
+    coherence and the effective number of averages of each estimate.
+
+    Attributes
+    ----------
+    f_hz : (n,)
+    raw : (n,) complex
+        H1 of the output.
+    cancelled : (k, n) complex
+        H1 of each cancelled output (the output less a prediction).
+    coherence : (n,)
+        Of the raw output.
+    averages : (n,)
+    estimator : Estimator
+    """
+
+    f_hz: np.ndarray
+    raw: np.ndarray
+    cancelled: np.ndarray
+    coherence: np.ndarray
+    averages: np.ndarray
+    estimator: Estimator
+
+    def attenuation(self, i: int = 0) -> np.ndarray:
+        return attenuation(self.raw, self.cancelled[i])
+
+    def ceiling(self) -> np.ndarray:
+        """Per estimate, the median attenuation a perfect model reaches (module docstring)."""
+        g2 = np.clip(self.coherence, 0.0, 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.sqrt(self.averages * g2 / ((1.0 - g2) * np.log(2.0)))
+
+
+def _segment(n: int, records: int, fs_hz: float, resolution: float) -> int:
+    """Welch's segment length: 1 / resolution, at most the record, shortened until the records
+    give MIN_AVERAGES segments."""
+    nperseg = int(min(n, max(8, round(fs_hz / resolution))))
+    while nperseg > 8 and records * (1 + (n - nperseg) // (nperseg - nperseg // 2)) < MIN_AVERAGES:
+        nperseg = int(nperseg * 0.8)
+    return nperseg
+
+
+def welch(force, outputs: Sequence, fs_hz: float, resolution: float) -> Averaged:
+    """H1 of ``outputs[0]`` (raw) and of each further output (cancelled) against ``force``, all (R, n),
+    from Welch spectra (Hann, 50 % overlap, scipy's defaults otherwise) summed over the R records."""
+    from scipy.signal import csd, welch as psd
+
+    F = np.atleast_2d(np.asarray(force, dtype=float))
+    Y = [np.atleast_2d(np.asarray(y, dtype=float)) for y in outputs]
+    R, n = F.shape
+    nperseg = _segment(n, R, fs_hz, resolution)
+    f, puu = psd(F, fs=fs_hz, nperseg=nperseg, axis=-1)
+    puu = puu.sum(axis=0)
+    cross = [csd(F, y, fs=fs_hz, nperseg=nperseg, axis=-1)[1].sum(axis=0) for y in Y]
+    pyy = psd(Y[0], fs=fs_hz, nperseg=nperseg, axis=-1)[1].sum(axis=0)
+    segments = 1 + (n - nperseg) // (nperseg - nperseg // 2)
+    k = R * segments / (HANN_HALF_OVERLAP if segments > 1 else 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coherence = np.abs(cross[0]) ** 2 / (puu * pyy)
+        h1 = [c / puu for c in cross]
+    estimator = Estimator("welch-h1", fs_hz / nperseg, k)
+    return Averaged(f, h1[0], np.array(h1[1:]), coherence, np.full(f.size, k), estimator)
+
+
+def banded(f_hz, sxu, suu, sxx, counts, residuals: Sequence, band_hz: Sequence[float], resolution: float
+           ) -> Averaged:
+    """H1 over bands of width ``resolution`` across ``band_hz`` from record spectra: ``sxu``, ``suu``,
+    ``sxx`` (R, n) the records' sums over each bin (or group of ``counts`` bins) of X U*, |U|^2 and
+    |X|^2, ``residuals`` each (R, n) the sums of (X - X_hat) U* of one prediction; every band's
+    estimate sums its bins over the records. Bands without a bin are left out."""
+    f = np.asarray(f_hz, dtype=float)
+    lo, hi = float(band_hz[0]), float(band_hz[1])
+    sel = (f >= lo) & (f <= hi)
+    spacing = float(np.min(np.diff(f))) if f.size > 1 else resolution
+    width = max(resolution, spacing)
+    index = np.floor((f[sel] - lo) / width).astype(int)
+    bands, inverse = np.unique(index, return_inverse=True)
+
+    def summed(a):
+        a = np.asarray(a)[..., sel].sum(axis=0) if np.ndim(a) == 2 else np.asarray(a)[sel]
+        out = np.zeros(bands.size, dtype=a.dtype)
+        np.add.at(out, inverse, a)
+        return out
+
+    s_xu, s_uu, s_xx = summed(sxu), summed(suu), summed(sxx)
+    n_avg = summed(np.broadcast_to(np.asarray(counts, dtype=float), np.shape(suu)))
+    centre = np.zeros(bands.size)
+    np.add.at(centre, inverse, f[sel])
+    centre /= np.bincount(inverse)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coherence = np.abs(s_xu) ** 2 / (s_uu * s_xx)
+        raw = s_xu / s_uu
+        cancelled = np.array([summed(r) / s_uu for r in residuals])
+    estimator = Estimator("band-averaged-h1", width, float(np.median(n_avg)) if n_avg.size else 0.0)
+    return Averaged(centre, raw, cancelled, coherence, n_avg, estimator)
