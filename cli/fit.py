@@ -57,9 +57,11 @@ from .common import (
 @click.option("--etfe-out", "etfe_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
 @plot_option("Write the paper's Fig. 10 (png, pdf or svg, from the extension).")
+@click.option("--explain", is_flag=True,
+              help="Print each model's table of structures: every row fitted, its held-out chi2, the one chosen.")
 @force_option
 def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, prewarp_hz, which, log_read,
-        sensor_path, delay, delay_ms, min_attenuation, detrend, intersample, etfe_path, plot_path, force):
+        sensor_path, delay, delay_ms, min_attenuation, detrend, intersample, etfe_path, plot_path, explain, force):
     """Estimate the master's frequency response from LOG files and fit its models (paper Sec. 5).
 
     The ETFE is the paper's: per trial DFT(position)/DFT(force), averaged in the complex domain,
@@ -148,9 +150,11 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     if plot_path is not None:
         with working(f"drawing {plot_path}"):  # every bin of a long log
             _plot(plot_path, fr, result, rec)
-    from cli.fit_summary import summary, warnings
+    from cli.fit_summary import explain_lines, summary, warnings
 
     click.echo(summary(result, fr, doc["units"], [out, etfe_path, plot_path]))
+    if explain:
+        click.echo("\n".join(explain_lines(result)))
     for text in warnings(result, which):
         click.echo(f"warning: {text}", err=True)
 

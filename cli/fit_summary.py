@@ -192,3 +192,29 @@ def _quality_words(quality) -> str:
     if quality is None:
         return "no verdict"
     return f"verdict {VERDICT_WORDS[quality.verdict]}: {quality.reason}"
+
+
+def explain_lines(result) -> list[str]:
+    """``teleid fit --explain``: each model's table of structures as the rule read it (MODEL.json
+    ``table``): every row fitted with its parameters and held-out chi2, the noise floor, the row
+    chosen, the rows not fitted because a simpler one predicted to the noise."""
+    from sysid.identification.table import MIN_IMPROVEMENT
+
+    lines = []
+    for name, fit in (("full", result.full), ("reduced", result.reduced)):
+        rows = () if fit is None or fit.fitted is None else fit.fitted.explain
+        if not rows:
+            if fit is not None and fit.fitted is not None:
+                lines.append(f"{name} model: no table (fitted through the full model's chain, {fit.fitted.structure})")
+            continue
+        floor = next((r["noise_floor"] for r in rows if r["noise_floor"] is not None), float("nan"))
+        lines.append(f"{name} model's table: the simplest row whose held-out chi2 is within {100 * MIN_IMPROVEMENT:g} % "
+                     f"of the best, or of the noise floor {floor:.3g}, is chosen")
+        lines.append(f"  {'parameters':>10}  {'structure':<46} {'held-out chi2':>14}")
+        for r in rows:
+            chi2 = "skipped" if r["heldout_chi2"] is None else f"{r['heldout_chi2']:.4g}"
+            mark = "  <- chosen" if r["chosen"] else ("  (excluded by the options)" if not r["eligible"]
+                                                     and r["heldout_chi2"] is not None else "")
+            lines.append(f"  {r['parameters']:>10}  {r['structure']:<46} {chi2:>14}{mark}")
+    return lines
+

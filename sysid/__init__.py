@@ -5,7 +5,7 @@ teleoperation", ASME IMECE 2004. The package is layered; a module imports only f
 a lower one:
 
 * base: ``errors``, ``checks``, ``models`` (Fig. 7), ``chain`` (the measurement chain's factors and
-  the one response), ``coupled`` (an N-axis master), ``sampled`` (ZOH and Tustin, discrete filters),
+  the one response), ``attenuation`` (the averaged-H1 estimate of a cancellation's attenuation), ``coupled`` (an N-axis master), ``sampled`` (ZOH and Tustin, discrete filters),
   ``frequency_response``, ``trace``, ``testbed``, ``waveforms``, ``simulated_rig``;
 * ``io``: every file format (logs, MODEL.json, FILTER.json, the C header, ETFE, TRACE, testbeds);
 * ``identification`` (Sec. 5: excitation, ETFE, the fits) and ``teleoperation`` (Sec. 2-3, 6: the
@@ -16,6 +16,7 @@ a lower one:
 
 __all__ = [
     "__version__",
+    "attenuation",
     "cancellation",
     "chain",
     "checks",

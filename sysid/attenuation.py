@@ -37,6 +37,7 @@ __all__ = [
     "NOISE_LIMITED",
     "RESOLUTION_PER_WIDTH",
     "Averaged",
+    "Banded",
     "Estimator",
     "attenuation",
     "banded",
@@ -156,34 +157,79 @@ def welch(force, outputs: Sequence, fs_hz: float, resolution: float) -> Averaged
     return Averaged(f, h1[0], np.array(h1[1:]), coherence, np.full(f.size, k), estimator)
 
 
+@dataclass(frozen=True)
+class Banded:
+    """Record spectra summed over bands of one width: per record r and band j the sums of X U*,
+    |U|^2 and |X|^2 and of each prediction's residual (X - X_hat) U*, and the bins summed.
+
+    :meth:`pooled` sums the records too: H1 over every record, the estimate of one prediction that
+    serves all of them (a filter on held-out logs). :meth:`held_out` keeps each record's own: where
+    each record is predicted by a model fitted to the others, their residuals must not be summed
+    (to first order the folds' deviations from the all-records model sum to zero, and the pooled
+    figure is the in-sample one); the figure combines the records' estimates by their power.
+    """
+
+    f_hz: np.ndarray  # (nb,) the bands' mean bin frequency
+    s_xu: np.ndarray  # (R, nb)
+    s_uu: np.ndarray  # (R, nb)
+    s_xx: np.ndarray  # (R, nb)
+    s_res: np.ndarray  # (k, R, nb)
+    bins: np.ndarray  # (nb,) bins per band and record
+    resolution_hz: float
+
+    def pooled(self) -> Averaged:
+        xu, uu, xx = self.s_xu.sum(axis=0), self.s_uu.sum(axis=0), self.s_xx.sum(axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            coherence = np.abs(xu) ** 2 / (uu * xx)
+            cancelled = self.s_res.sum(axis=1) / uu
+        averages = self.bins * self.s_xu.shape[0]
+        estimator = Estimator("band-averaged-h1", self.resolution_hz, float(np.median(averages)) if averages.size else 0.0)
+        return Averaged(self.f_hz, xu / uu, cancelled, coherence, averages.astype(float), estimator)
+
+    def held_out(self, i: int = 0) -> np.ndarray:
+        """Per band, sqrt(sum_r |S_xu,r|^2 / sum_r |S_res,r|^2): each record's H1 of its output over
+        that of its residual, the records weighted by their power."""
+        return attenuation(np.sqrt(np.sum(np.abs(self.s_xu) ** 2, axis=0)),
+                           np.sqrt(np.sum(np.abs(self.s_res[i]) ** 2, axis=0)))
+
+    def held_out_ceiling(self) -> np.ndarray:
+        """Per band, the median :meth:`held_out` of a perfect model: each record's residual is its noise,
+        of relative power (1 - g^2) / (g^2 c) for c bins (g^2 the records' pooled coherence); the
+        ratio of the sums over R records has the median of R over a Gamma(R) variable
+        (R - 1/3 + 0.0232/R, Wilson and Hilferty)."""
+        pooled = self.pooled()
+        g2 = np.clip(pooled.coherence, 0.0, 1.0)
+        R = self.s_xu.shape[0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.sqrt(self.bins * g2 / (1.0 - g2) * R / (R - 1.0 / 3.0 + 0.0232 / R))
+
+    @property
+    def estimator(self) -> Estimator:
+        return Estimator("band-averaged-h1, per held-out record", self.resolution_hz,
+                         float(np.median(self.bins)) if self.bins.size else 0.0)
+
+
 def banded(f_hz, sxu, suu, sxx, counts, residuals: Sequence, band_hz: Sequence[float], resolution: float
-           ) -> Averaged:
-    """H1 over bands of width ``resolution`` across ``band_hz`` from record spectra: ``sxu``, ``suu``,
+           ) -> Banded:
+    """Record spectra summed over bands of width ``resolution`` across ``band_hz``: ``sxu``, ``suu``,
     ``sxx`` (R, n) the records' sums over each bin (or group of ``counts`` bins) of X U*, |U|^2 and
-    |X|^2, ``residuals`` each (R, n) the sums of (X - X_hat) U* of one prediction; every band's
-    estimate sums its bins over the records. Bands without a bin are left out."""
+    |X|^2, ``residuals`` each (R, n) the sums of (X - X_hat) U* of one prediction. Bands without a
+    bin are left out."""
     f = np.asarray(f_hz, dtype=float)
     lo, hi = float(band_hz[0]), float(band_hz[1])
     sel = (f >= lo) & (f <= hi)
     spacing = float(np.min(np.diff(f))) if f.size > 1 else resolution
     width = max(resolution, spacing)
-    index = np.floor((f[sel] - lo) / width).astype(int)
-    bands, inverse = np.unique(index, return_inverse=True)
+    bands, inverse = np.unique(np.floor((f[sel] - lo) / width).astype(int), return_inverse=True)
 
     def summed(a):
-        a = np.asarray(a)[..., sel].sum(axis=0) if np.ndim(a) == 2 else np.asarray(a)[sel]
-        out = np.zeros(bands.size, dtype=a.dtype)
-        np.add.at(out, inverse, a)
+        a = np.atleast_2d(np.asarray(a))[:, sel]
+        out = np.zeros((a.shape[0], bands.size), dtype=a.dtype)
+        for r in range(a.shape[0]):
+            np.add.at(out[r], inverse, a[r])
         return out
 
-    s_xu, s_uu, s_xx = summed(sxu), summed(suu), summed(sxx)
-    n_avg = summed(np.broadcast_to(np.asarray(counts, dtype=float), np.shape(suu)))
-    centre = np.zeros(bands.size)
-    np.add.at(centre, inverse, f[sel])
-    centre /= np.bincount(inverse)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        coherence = np.abs(s_xu) ** 2 / (s_uu * s_xx)
-        raw = s_xu / s_uu
-        cancelled = np.array([summed(r) / s_uu for r in residuals])
-    estimator = Estimator("band-averaged-h1", width, float(np.median(n_avg)) if n_avg.size else 0.0)
-    return Averaged(centre, raw, cancelled, coherence, n_avg, estimator)
+    counts = summed(np.asarray(counts, dtype=float))[0]
+    centre = summed(f)[0] / np.bincount(inverse, minlength=bands.size)
+    return Banded(centre, summed(sxu), summed(suu), summed(sxx), np.array([summed(r) for r in residuals]),
+                  counts, width)

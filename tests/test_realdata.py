@@ -86,8 +86,12 @@ def test_cli_silverbox_through_the_generic_flags_chooses_the_intersample_from_da
     assert abs(d["reduced"]["resonance_hz"] - 72.0) <= 2.0
     assert d["reduced"]["resonance_hz"] == silverbox_bl["reduced"]["resonance_hz"]
     # A nonlinear (Duffing) device averaged over 9 periods: one linear mode misses it by far more
-    # than the noise (measured chi_rms 279), which the verdict says instead of calling it good.
-    assert d["reduced"]["quality"]["verdict"] == "poor"
+    # than the noise (measured held-out chi2 ~5900 per bin), yet as a filter it attenuates every
+    # held-out period around the mode alike (measured 4.6-4.8): the verdict judges the filter by
+    # that consequence, and the misfit widens the stated uncertainties instead.
+    held = d["reduced"]["heldout"]
+    assert held["chi2"] > 100 and d["reduced"]["quality"]["verdict"] == "good"
+    assert min(held["attenuation"]) >= 2.0 and held["attenuation_median"] >= 2.0
 
 
 def test_cli_silverbox_without_flags_is_refused_for_want_of_a_rate(realdata, tmp_path):

@@ -37,7 +37,7 @@ from sysid.identification.bins import Bins
 from sysid.identification.least_squares import levenberg_marquardt
 from sysid.models import FullModel, ReducedModel
 
-__all__ = ["PLANT_NAMES", "Context", "Fit", "Spec", "Structure", "at_bound", "bounds", "by_initial_cost",
+__all__ = ["PLANT_NAMES", "Context", "Fit", "Solve", "Spec", "Structure", "at_bound", "bounds", "by_initial_cost",
            "fit_structure", "responses"]
 
 PLANT_NAMES = {"reduced": ("log inverse_mass", "log resonance_hz", "log damping_ratio"),
@@ -299,13 +299,13 @@ class Fit:
     def chain(self) -> Chain:
         return self.structure.factors(self.theta, self.context)
 
-    def refit(self, bins: Bins, **options) -> Fit:
+    def refit(self, bins: Bins, max_nfev: int = 200) -> Fit:
         """This structure refitted on other bins from this solution (this solution on them when the
         refit does not converge)."""
         try:
             return fit_structure(bins, self.structure, self.context, [self.theta],
-                                 **{"weights": "robust+sigma" if self.weights == "robust" else "sigma", "max_starts": 1,
-                                    **options})
+                                 weights="robust+sigma" if self.weights == "robust" else "sigma",
+                                 solve=Solve(max_nfev=max_nfev, max_starts=1))
         except FitError:
             with np.errstate(all="ignore"):
                 M = responses(self.structure, self.theta, bins.f_hz, self.context, bins.f_spread)[0]
@@ -380,29 +380,46 @@ def by_initial_cost(bins: Bins, structure: Structure, context: Context, starts, 
     return [starts[i] for i in np.argsort(np.where(np.isfinite(costs), costs, np.inf), kind="stable")]
 
 
+@dataclass(frozen=True)
+class Solve:
+    """How hard :func:`fit_structure` works.
+
+    Attributes
+    ----------
+    max_nfev : int
+        Evaluations for the first start (a third, at least 40, for the others).
+    max_starts : int
+        The starts solved: the first, then the others in the order of their initial cost.
+    tol : float
+        The solver's xtol and ftol (comparisons of structures need far less than the final 1e-10).
+    race : int
+        With more than two starts, each first solved for ``race`` evaluations and the two lowest
+        then to ``max_nfev`` (0: as above). Which basin a start lies in shows after a few steps, not
+        in its initial cost (a factor added to another sub-row's solution can start far worse and
+        end far better).
+    """
+
+    max_nfev: int = 200
+    max_starts: int = 3
+    tol: float = 1e-10
+    race: int = 0
+
+
 def fit_structure(bins: Bins, structure: Structure, context: Context, starts, *, weights: str = "sigma",
-                  max_nfev: int = 200, max_starts: int = 3, tol: float = 1e-10, race: int = 0) -> Fit:
+                  solve: Solve = Solve()) -> Fit:
     """Weighted complex least squares of ``structure`` from the best of ``starts``.
 
     Parameters
     ----------
     starts : sequence of array_like
         Start vectors theta; the first (e.g. a nested fit, extended) is always solved, then the
-        others in the order of their initial cost, at most ``max_starts`` in all.
+        others in the order of their initial cost, at most ``solve.max_starts`` in all.
     weights : {"sigma", "robust", "robust+sigma"}
         "sigma": 1/sigma. "robust": the robust weights. "robust+sigma": solved first with the robust
         weights, then polished with pure sigma from there (on low-SNR two-mass data a pure-sigma fit
         can trade the noisy structural band for the precise low-frequency bins); the polished
         solution is kept when its chi_rms is at most ROBUST_FALLBACK_CHI, else the robust one.
-    max_nfev : int
-        Evaluations for the first start (a third, at least 40, for the others).
-    race : int
-        With more than two starts, each first solved for ``race`` evaluations and the two lowest
-        then to ``max_nfev`` (0: as above). Which basin a start lies in shows after a few steps, not
-        in its initial cost (a factor added to another sub-row's solution can start far worse and
-        end far better).
-    tol : float
-        The solver's xtol and ftol (comparisons of structures need far less than the final 1e-10).
+    solve : Solve
 
     Raises
     ------
@@ -415,12 +432,13 @@ def fit_structure(bins: Bins, structure: Structure, context: Context, starts, *,
     if not starts:
         raise FitError(f"no start values for the {structure.label()} fit")
     first = _Residual(structure, bins, context, bins.weight("sigma" if weights == "sigma" else "robust"))
+    max_nfev, tol = solve.max_nfev, solve.tol
     with np.errstate(all="ignore"):
-        if len(starts) > max_starts:
+        if len(starts) > solve.max_starts:
             c0 = first.costs(np.array(starts))
             order = [0] + [i for i in np.argsort(c0, kind="stable") if i != 0]
-            starts = [starts[i] for i in order[:max_starts]]
-        best = _raced(first, starts, (lb, ub), race, max_nfev, tol) if race and len(starts) > 2 else None
+            starts = [starts[i] for i in order[:solve.max_starts]]
+        best = _raced(first, starts, (lb, ub), solve.race, max_nfev, tol) if solve.race and len(starts) > 2 else None
         for k, theta0 in enumerate(starts if best is None else []):
             sol = _solve(first, theta0, (lb, ub), max_nfev if k == 0 else max(max_nfev // 3, 40), tol)
             if sol is not None and (best is None or sol.cost < best.cost):

@@ -35,7 +35,7 @@ from sysid.chain import Chain, Delay, DrivePole, DriveRolloff, SensorHighpass, S
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import MIN_FIT_BINS, Bins, relative_rms, usable_bins
-from sysid.identification.fit import Context, Fit, Structure, fit_structure
+from sysid.identification.fit import Context, Fit, Solve, Structure, fit_structure
 from sysid.identification.heldout import HeldOut, held_out, systematic_scale
 from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
 from sysid.identification.starts import DelayGrid
@@ -164,7 +164,7 @@ def _plan(bins: Bins, context: Context, features: _Features, delay: bool | None)
 
     return TablePlan(rows("full", context, delay=delay), starts,
                      frozenset({Delay}) if delay is False else frozenset(),
-                     {"weights": "robust", "max_starts": 2, "max_nfev": 100})
+                     weights="robust", max_nfev=100)
 
 
 @dataclass(frozen=True)
@@ -393,7 +393,8 @@ def _order_gain(fit: Fit) -> float:
               for f_r in (fit.bins.band_hz[0] * 2, f_struct) for zeta in (0.03, 0.3)]
     try:
         one = fit_structure(fit.bins, single, fit.context, starts,
-                            weights="robust+sigma" if fit.weights == "robust" else "sigma", max_starts=2, max_nfev=100)
+                            weights="robust+sigma" if fit.weights == "robust" else "sigma",
+                            solve=Solve(max_nfev=100, max_starts=2))
     except FitError:
         return np.inf
     w = fit.bins.weight(fit.weights)

@@ -23,12 +23,13 @@ systematic error rho
     cannot (and what a verdict must weigh).
 attenuation over a band
     |X| / |X - X_hat| of the paper's Fig. 11, X_hat each record's prediction by the model refitted
-    to the others: H1 of the outputs and of the residuals summed over the held-out records and over
-    bands of the resolution the mode needs (:func:`sysid.attenuation.banded`, the estimator
-    ``teleid verify`` uses on logs), the median over the band; beside it the noise ceiling (what a
-    perfect model scores with this estimator on these records), each record's own figure, and the
-    figure under every reading of the chain's split (:class:`sysid.chain.Reading`), the worse one
-    the headline.
+    to the others: each record's H1 of its output and of its residual, averaged over bands of the
+    resolution the mode needs (:func:`sysid.attenuation.banded`, the estimator ``teleid verify``
+    uses on logs), the records combined by power (their residuals are not summed: the folds'
+    deviations would cancel), the median over the band; beside it the noise ceiling (what a perfect
+    model scores with this estimator on these records), each record's own figure, and the figure
+    under every reading of the chain's split (:class:`sysid.chain.Reading`), the worse one the
+    headline.
 
 The refit to the other records is one Gauss-Newton step from the all-records solution: the other
 records' estimate differs from the all-records one by a fraction 1/R of one record's noise, well
@@ -49,7 +50,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sysid.attenuation import BAND_ESTIMATES, NOISE_LIMITED, Estimator, banded
+from sysid.attenuation import BAND_ESTIMATES, NOISE_LIMITED, Estimator, attenuation, banded
 from sysid.chain import Reading
 from sysid.frequency_response import RecordSpectra
 from sysid.identification.bins import log_weights
@@ -167,22 +168,23 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
 def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarray, band_hz,
                  resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
     """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``
-    (module docstring)."""
+    (module docstring): each record's band-averaged H1 against its own prediction
+    (:meth:`sysid.attenuation.Banded.held_out`)."""
     lo, hi = float(band_hz[0]), float(band_hz[1])
     resolution = resolution_hz or (hi - lo) / BAND_ESTIMATES
     readings = tuple(readings) or (Reading(),)
     residuals = [rec.sxu - M * r.multiplier(f)[None, :] * rec.suu for r in readings]
-    pooled = banded(f, rec.sxu, rec.suu, rec.sxx, rec.counts, residuals, (lo, hi), resolution)
-    if pooled.f_hz.size == 0:
+    bands = banded(f, rec.sxu, rec.suu, rec.sxx, rec.counts, residuals, (lo, hi), resolution)
+    if bands.f_hz.size == 0:
         return scores
-    figures = [float(np.median(pooled.attenuation(i))) for i in range(len(readings))]
+    figures = [float(np.median(bands.held_out(i))) for i in range(len(readings))]
     worst = int(np.argmin(figures))
-    per_record = tuple(float(np.median(banded(f, rec.sxu[r:r + 1], rec.suu[r:r + 1], rec.sxx[r:r + 1], rec.counts,
-                                              [residuals[worst][r:r + 1]], (lo, hi), resolution).attenuation()))
+    per_record = tuple(float(np.median(attenuation(np.abs(bands.s_xu[r]), np.abs(bands.s_res[worst, r]))))
                        for r in range(rec.n_records))
-    return replace(scores, band_hz=(lo, hi), attenuation=figures[worst], ceiling=float(np.median(pooled.ceiling())),
-                   per_record=per_record, readings=tuple(zip([r.label() for r in readings], figures, strict=True)),
-                   estimator=pooled.estimator)
+    return replace(scores, band_hz=(lo, hi), attenuation=figures[worst],
+                   ceiling=float(np.median(bands.held_out_ceiling())), per_record=per_record,
+                   readings=tuple(zip([r.label() for r in readings], figures, strict=True)),
+                   estimator=bands.estimator)
 
 
 def fold_predictions(J: np.ndarray, w: np.ndarray, M: np.ndarray, rec: RecordSpectra) -> np.ndarray:

@@ -30,7 +30,7 @@ from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import dominant_mode, reduced_band
 from sysid.identification.bins import MIN_FIT_BINS, OUTPUT_ORDER, Bins, usable_bins
-from sysid.identification.fit import Context, Fit, Structure, fit_structure
+from sysid.identification.fit import Context, Fit, Solve, Structure, fit_structure
 from sysid.identification.heldout import held_out
 from sysid.identification.starts import DelayGrid
 from sysid.identification.table import MIN_IMPROVEMENT
@@ -95,6 +95,6 @@ def _fit(fr: FrequencyResponse, mask, intersample: str) -> Fit | None:
     context = Context(fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=intersample)
     try:
         return fit_structure(bins, structure, context, DelayGrid(bins, context).reduced_starts(structure, n_keep=1),
-                             max_nfev=60)
+                             solve=Solve(max_nfev=60))
     except FitError:
         return None

@@ -286,7 +286,7 @@ def polarity(bins: Bins, context: Context) -> int:
             return by_initial_cost(thin, row, signed, grid.reduced_starts(row, n_keep=2))[:1]
 
         try:
-            best[sign] = fit_table(thin, signed, TablePlan(core, starts, fit_options={"max_nfev": 60, "max_starts": 1})
+            best[sign] = fit_table(thin, signed, TablePlan(core, starts, max_nfev=60)
                                    ).best_prediction()
         except FitError:
             best[sign] = np.inf
@@ -390,7 +390,7 @@ def _plan(bins: Bins, context: Context, delay: bool | None, antiresonance: bool)
 
     excluded = frozenset({Delay}) if delay is False else frozenset()
     return TablePlan(rows("reduced", context, delay=delay, antiresonance=antiresonance), starts, excluded,
-                     {"max_starts": 2, "max_nfev": 60})
+                     max_nfev=60)
 
 
 def _reduced_sd(fit: Fit, cov: np.ndarray) -> dict:
@@ -610,7 +610,5 @@ def _cancellation_quality(bins: Bins, heldout: HeldOut, check: dict, min_attenua
     at_mode = _violations_in(check, bins.f_hz, heldout.band_hz or bins.band_hz)
     numbers = {**numbers, "coherence_median": coherence, "sign_violations_at_mode": at_mode,
                "max_re_ratio_etfe": check["max_re_ratio"], "worse_reading": heldout.worse_reading}
-    return cancellation_verdict(attenuation=heldout.attenuation, min_attenuation=min_attenuation,
-                                method=heldout.method, sign_violations=at_mode, coherence=coherence,
-                                alternative=alternative, numbers=numbers, outside=outside,
-                                reading=heldout.worse_reading)
+    return cancellation_verdict(heldout=heldout, min_attenuation=min_attenuation, sign_violations=at_mode,
+                                coherence=coherence, alternative=alternative, numbers=numbers, outside=outside)

@@ -51,7 +51,7 @@ import numpy as np
 from sysid.chain import Antiresonance, Chain, Delay, DrivePole, DriveRolloff, Factor, SensorHighpass
 from sysid.errors import FitError
 from sysid.identification.bins import Bins
-from sysid.identification.fit import Context, Fit, Spec, Structure, by_initial_cost, fit_structure
+from sysid.identification.fit import Context, Fit, Solve, Spec, Structure, by_initial_cost, fit_structure
 from sysid.identification.heldout import HeldOut, held_out, noise_floor
 
 __all__ = ["LADDER", "MIN_IMPROVEMENT", "SEARCH_TOL", "FittedChain", "Scored", "Table", "TablePlan", "choose",
@@ -165,15 +165,17 @@ class TablePlan:
         factor, its parent first; none for the first row), for the factor it adds to its parent.
     excluded : frozenset of factor kinds
         Rows with these are alternatives, never chosen.
-    fit_options : dict
-        Keyword arguments of :func:`sysid.identification.fit.fit_structure` (``max_starts``: how
-        many of the ranked starts are solved).
+    weights : str
+        The fits' weights (:func:`sysid.identification.fit.fit_structure`).
+    max_nfev : int
+        Each row's evaluations (its starts race RACE_NFEV of them first).
     """
 
     rows: Sequence[Structure]
     starts: Callable[[Structure, list, set], list]
     excluded: frozenset = frozenset()
-    fit_options: dict = field(default_factory=dict)
+    weights: str = "sigma"
+    max_nfev: int = 200
 
 
 def _sub_rows(row: Structure, fitted: dict) -> list[Fit]:
@@ -213,12 +215,11 @@ def _scored(bins: Bins, context: Context, plan: TablePlan, row: Structure, fitte
     subs = _sub_rows(row, fitted)
     parent = subs[0] if subs else None
     new = {s.kind for s in row.specs} - (set() if parent is None else {s.kind for s in parent.structure.specs})
-    own = by_initial_cost(bins, row, context, plan.starts(row, subs, new),
-                          weights=plan.fit_options.get("weights", "sigma"))
+    own = by_initial_cost(bins, row, context, plan.starts(row, subs, new), weights=plan.weights)
     starts = [extended(f, row) for f in subs] + own[:1 if subs else 2]
     try:
-        fit = fit_structure(bins, row, context, starts, **{"tol": SEARCH_TOL, **plan.fit_options,
-                                                             "max_starts": len(starts), "race": RACE_NFEV})
+        fit = fit_structure(bins, row, context, starts, weights=plan.weights,
+                            solve=Solve(max_nfev=plan.max_nfev, max_starts=len(starts), tol=SEARCH_TOL, race=RACE_NFEV))
     except FitError:
         return None
     return Scored(fit, held_out(fit), not any(row.get(k) for k in plan.excluded))

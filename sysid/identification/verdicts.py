@@ -116,15 +116,14 @@ def _alternative_words(alternative: tuple[str, float, float] | None) -> str | No
             f"(held-out chi2 {chi2_alt:.3g} against {chi2:.3g})")
 
 
-def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATTENUATION, method: str,
-                         sign_violations: int, coherence: float | None,
-                         alternative: tuple[str, float, float] | None, numbers: dict,
-                         outside: str | None = None, reading: str = "as fitted") -> Quality:
+def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, sign_violations: int,
+                         coherence: float | None, alternative: tuple[str, float, float] | None, numbers: dict,
+                         outside: str | None = None) -> Quality:
     """The verdict of a cancellation model, as the filter that runs (module docstring).
 
-    ``attenuation`` is its attenuation of the held-out records around the mode under ``reading``,
-    the worse reading of the chain's split (:class:`sysid.chain.Reading`); ``method`` says whether
-    they were held out; ``sign_violations`` the bins around the mode where Eq. 6's sign rule fails
+    ``heldout`` (:class:`sysid.identification.heldout.HeldOut`) holds its attenuation of the held-out
+    records around the mode under the worse reading of the chain's split (:class:`sysid.chain.Reading`),
+    and whether they were held out; ``sign_violations`` the bins around the mode where Eq. 6's sign rule fails
     (:func:`sign_check`); ``alternative`` is (label, its held-out chi2, the model's) of an excluded
     structure that predicts better, or None. "good" when records were held out, the attenuation
     reaches ``min_attenuation``, the sign rule holds around the mode, no alternative predicts
@@ -137,8 +136,9 @@ def cancellation_verdict(*, attenuation: float, min_attenuation: float = MIN_ATT
         return unusable
     if outside is not None:
         return Quality("poor", outside, numbers)
+    attenuation, reading = heldout.attenuation, heldout.worse_reading
     under = "" if reading == "as fitted" else f" under the worse reading of the chain's split ({reading})"
-    if method == "in-sample":
+    if heldout.method == "in-sample":
         return Quality("poor", f"nothing was held out: one record, which could not be split into halves that "
                                f"excite the same bins (in-sample attenuation {attenuation:.3g}{under}); record "
                                "two or more trials", numbers)
