@@ -47,6 +47,31 @@ def plot_option(help_text: str):
                         help=help_text)
 
 
+def check_band_option(ctx, param, value):
+    """The callback of a ``LO HI`` band option [Hz]: positive and not empty, checked while the command
+    line is parsed (a usage error, exit status 2); the upper edge is checked against the logs'
+    Nyquist frequency once they are read (:func:`check_band_nyquist`)."""
+    if value is None:
+        return None
+    from sysid.checks import check_band
+    from sysid.errors import ParameterError
+
+    try:
+        return check_band(value, float("inf"), param.opts[0])
+    except ParameterError as exc:
+        raise click.UsageError(str(exc), ctx=ctx) from None
+
+
+def check_band_nyquist(band_hz, fs_hz: float, option: str):
+    """``band_hz`` (None passes) below the Nyquist frequency of logs sampled at ``fs_hz``, else a
+    ParameterError naming the option (a usage error)."""
+    if band_hz is None:
+        return None
+    from sysid.checks import check_band
+
+    return check_band(band_hz, fs_hz, option)
+
+
 def verdict_gate(model, section: str, *, accept_poor: bool, risk: str) -> list[str]:
     """The ``--accept-poor`` gate: refuse a model whose ``quality.verdict`` is not ``good``.
 

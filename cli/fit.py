@@ -9,6 +9,8 @@ import click
 
 from .common import (
     TestbedSource,
+    check_band_nyquist,
+    check_band_option,
     command_line,
     echo_notes,
     force_option,
@@ -30,9 +32,10 @@ from .common import (
               help="etfe: the paper's mean of DFT ratios; h1: cross- over auto-spectrum; auto: etfe when every "
                    "trial plays the same force, else h1.")
 @click.option("--log-smooth", is_flag=True, help="Smooth over a constant relative bandwidth (SMOOTH % of f).")
-@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
+@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI", callback=check_band_option,
               help="Fit band of the reduced model [Hz] (default: around the structural mode).")
 @click.option("--full-band", "full_band_hz", type=(float, float), default=None, metavar="LO HI",
+              callback=check_band_option,
               help="Fit band of the full model [Hz] (default: every trustworthy bin).")
 @click.option("--loop", "loop_path", type=TestbedSource(), default=None, metavar="LOOP.json|NAME",
               help="Loop file (slave, environment, loop) or a bundled testbed's name (default, backlash, "
@@ -93,6 +96,8 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     sensor = _declared_sensor(sensor_path, log_read)
     rec = read_logs(logs, log_read)
+    check_band_nyquist(band_hz, rec.sample_rate_hz, "--band")
+    check_band_nyquist(full_band_hz, rec.sample_rate_hz, "--full-band")
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     with working("estimating the frequency response"):
         fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))

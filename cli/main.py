@@ -1,30 +1,43 @@
 """The ``teleid`` command group: lazy loading of subcommands and conversion of errors in one place.
 
 Subcommand modules are imported only when that subcommand runs (or when ``--help`` lists them, which
-imports no scientific library), so ``teleid --help`` stays instant. Project errors become a one-line
-``Error: ...`` on stderr with exit status 1; ``--debug`` shows the traceback instead. Every command
-runs inside :func:`sysid.io.atomic.all_or_nothing`: its outputs land together or not at all, and
-Ctrl-C ends it with one line and exit status 130 (the shell's convention for SIGINT).
+imports no scientific library), so ``teleid --help`` stays instant. The error contract, one line on
+stderr each (``--debug`` shows the traceback instead):
+
+* exit status 2, ``Error: <message>``: a usage error, the command line asks for what cannot be done
+  as asked: an unknown or missing option, a bad option value or an empty range
+  (:class:`~sysid.errors.ParameterError`), an input file that does not exist;
+* exit status 1, ``Error: <file>: <problem>``: the files do not allow the work: bad data in an
+  input (:class:`~sysid.errors.InputError`), a fit the data cannot carry, an output that exists
+  (without ``--force``), a write that fails;
+* exit status 130, ``Interrupted: no output was written.``: Ctrl-C (SIGINT) before the outputs
+  landed. Every command runs inside :func:`sysid.io.atomic.all_or_nothing`: its outputs land
+  together or not at all; from the moment they landed SIGINT is ignored, so a command interrupted
+  after that exits 0 with every output complete.
 """
 
 from __future__ import annotations
 
 import importlib
+import sys
 
 import click
 
 from sysid import __version__
 
-# name -> "module:function"; the modules import numpy/scipy/h5py/matplotlib inside the command.
+# name -> "module:function", in the pipeline's order (the order `teleid --help` lists them); the
+# modules import numpy/scipy/h5py/matplotlib inside the command.
 COMMANDS = {
     "excite": "cli.excite:excite",
     "record": "cli.record:record",
     "fit": "cli.fit:fit",
     "verify": "cli.verify:verify",
     "export": "cli.export:export",
-    "run-controller": "cli.run_controller:run_controller",
     "testbed": "cli.testbed:testbed",
+    "run-controller": "cli.run_controller:run_controller",
 }
+
+INTERRUPTED = "Interrupted: no output was written."
 
 
 def one_line(exc: BaseException) -> str:
@@ -33,6 +46,50 @@ def one_line(exc: BaseException) -> str:
 
 
 class LazyGroup(click.Group):
+    """The command group: subcommands imported when used, every error one line (module docstring)."""
+
+    _landing = None  # the running command's sysid.io.atomic.Landing
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        """click's ``main`` with the module docstring's error contract in standalone mode (click's
+        own handling, which prints the usage block before a usage error, is left to callers that
+        pass ``standalone_mode=False``)."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        debug = "--debug" in (sys.argv[1:] if args is None else list(args))
+        code = 0
+        self._landing = None
+        try:
+            try:
+                rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+                code = rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
+            except click.exceptions.NoArgsIsHelpError as exc:
+                exc.show()
+                code = exc.exit_code
+            except click.ClickException as exc:
+                if debug:
+                    raise
+                click.echo(f"Error: {one_line(exc.format_message())}", err=True)
+                code = exc.exit_code
+            except click.Abort:  # Ctrl-C outside a command's own handling (while parsing, say)
+                code = self._interrupted()
+            except KeyboardInterrupt:
+                code = self._interrupted()
+            sys.exit(code)
+        except KeyboardInterrupt:  # arriving while the message above is printed: the code stands
+            sys.exit(code or self._interrupted(quiet=True))
+        finally:
+            if self._landing is not None:
+                self._landing.release()
+
+    def _interrupted(self, *, quiet: bool = False) -> int:
+        """Exit status of a Ctrl-C: 0 once the outputs have landed, else 130 with the message."""
+        if self._landing is not None and self._landing.landed:
+            return 0
+        if not quiet:
+            click.echo(INTERRUPTED, err=True)
+        return 130
+
     def parse_args(self, ctx, args):
         from cli.common import ARGV_META_KEY
 
@@ -40,7 +97,7 @@ class LazyGroup(click.Group):
         return super().parse_args(ctx, args)
 
     def list_commands(self, ctx):
-        return sorted(COMMANDS)
+        return list(COMMANDS)
 
     def get_command(self, ctx, name):
         target = COMMANDS.get(name)
@@ -56,14 +113,15 @@ class LazyGroup(click.Group):
         return getattr(module, attr)
 
     def invoke(self, ctx):
-        from sysid.errors import TeleidError
+        from sysid.errors import OutputExistsError, ParameterError, TeleidError
         from sysid.io.atomic import all_or_nothing
 
         try:
             # A command's outputs land together when it succeeds, or none of them (sysid.io.atomic). A
             # deliberate exit after the work (verify --min-attenuation failing its check) still lands them.
             deliberate = None
-            with all_or_nothing():
+            with all_or_nothing(hold_sigint=True) as landing:
+                self._landing = landing
                 try:
                     result = super().invoke(ctx)
                 except click.exceptions.Exit as exc:
@@ -74,13 +132,16 @@ class LazyGroup(click.Group):
         except KeyboardInterrupt:
             if ctx.params.get("debug"):
                 raise
-            click.echo("Interrupted: no output was written.", err=True)
-            ctx.exit(130)
+            ctx.exit(self._interrupted())
+        except (click.ClickException, click.exceptions.Exit, click.Abort):
+            raise
         except TeleidError as exc:
             if ctx.params.get("debug"):
                 raise
             click.echo(f"Error: {one_line(exc)}", err=True)
-            ctx.exit(1)
+            # A value outside its range is the command line's fault (usage, 2); an output that exists
+            # and bad data are the files' (1).
+            ctx.exit(2 if isinstance(exc, ParameterError) and not isinstance(exc, OutputExistsError) else 1)
         except OSError as exc:  # e.g. permission denied or disk full while writing an output
             if ctx.params.get("debug"):
                 raise

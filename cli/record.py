@@ -13,17 +13,19 @@ from pathlib import Path
 
 import click
 
-from .common import command_line, force_option, plot_option, working
+from .common import TestbedSource, command_line, force_option, plot_option, working
 
 
 @click.command()
-@click.option("-e", "--excitation", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Excitation file from `teleid excite`.")
+@click.option("-e", "--excitation", type=click.Path(exists=True, dir_okay=False, path_type=Path), required=True,
+              metavar="SWEEP.h5", help="Excitation file from `teleid excite`.")
 @click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Log file to write (.h5).")
-@click.option("--testbed", type=click.Path(dir_okay=False, path_type=Path),
-              help="Testbed JSON (default: the bundled one); its drive and sensor sections, if any, set the chain.")
-@click.option("--trials", type=click.IntRange(1, 1000), default=3, show_default=True)
+              metavar="LOG.h5", help="Log file to write (.h5).")
+@click.option("--testbed", type=TestbedSource(), default=None, metavar="TESTBED.json|NAME",
+              help="Testbed file or a bundled testbed's name: default, backlash, realistic (default: default); "
+                   "its drive and sensor sections, if any, set the measurement chain.")
+@click.option("--trials", type=click.IntRange(1, 1000), default=3, show_default=True,
+              help="Trials to record: the excitation played that many times, each with its own noise.")
 @click.option("--seed", type=click.IntRange(0), default=1, show_default=True, help="Seed of the noise and drift.")
 @click.option("--ideal", is_flag=True,
               help="Switch off every non-ideality (noise, quantisation, friction, backlash, drift).")

@@ -6,7 +6,17 @@ from pathlib import Path
 
 import click
 
-from cli.common import TestbedSource, echo_notes, force_option, log_options, plot_option, read_logs, working
+from cli.common import (
+    TestbedSource,
+    check_band_nyquist,
+    check_band_option,
+    echo_notes,
+    force_option,
+    log_options,
+    plot_option,
+    read_logs,
+    working,
+)
 
 
 @click.command()
@@ -21,7 +31,7 @@ from cli.common import TestbedSource, echo_notes, force_option, log_options, plo
 @click.option("--min-attenuation", "min_attenuation", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Exit with status 1 when the data-based median attenuation over the fit band (or --band) is "
                    "below this.")
-@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
+@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI", callback=check_band_option,
               help="Band of interest [Hz] (default: where the logs' coherence is at least 0.5, up to the loop's "
                    "crossover with --loop, else in the fit band).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
@@ -58,6 +68,7 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     check_outputs([json_path, plot_path], force=force)
     mf = load_model(model)
     rec = read_logs(logs, log_read)
+    check_band_nyquist(band_hz, rec.sample_rate_hz, "--band")
     testbed = None
     if loop_path is not None:
         loop_file = load_loop(loop_path)

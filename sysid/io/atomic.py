@@ -31,6 +31,7 @@ from sysid.errors import InputError, NumericalError, OutputExistsError
 
 __all__ = [
     "TMP_PREFIX",
+    "Landing",
     "all_or_nothing",
     "check_outputs",
     "json_safe",
@@ -96,13 +97,45 @@ def check_outputs(paths: Iterable[Path | str | None], *, force: bool) -> None:
             raise InputError(f"{path}: output directory {path.parent} does not exist")
 
 
+class Landing:
+    """What :func:`all_or_nothing` yields: whether the block's outputs have landed.
+
+    Attributes
+    ----------
+    landed : bool
+        Every output of the block was renamed into place (also True for a block that wrote none
+        and ended without an exception).
+    sigint_handler
+        With ``hold_sigint``: the SIGINT handler to restore (:meth:`release`) once the caller is
+        done; None otherwise, or before the outputs landed.
+    """
+
+    def __init__(self) -> None:
+        self.landed = False
+        self.sigint_handler = None
+
+    def release(self) -> None:
+        """Restore the SIGINT handler a ``hold_sigint`` block left ignored (nothing otherwise)."""
+        previous, self.sigint_handler = self.sigint_handler, None
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
 @contextmanager
-def all_or_nothing():
+def all_or_nothing(*, hold_sigint: bool = False):
     """Outputs written inside the block land together when it ends without an exception, and none of
     them when it raises (KeyboardInterrupt included). A nested block joins the outer one.
 
     While the finished outputs are renamed into place SIGINT is ignored (in the main thread), so
-    an interrupt cannot leave some of them in place.
+    an interrupt cannot leave some of them in place. With ``hold_sigint`` it stays ignored after
+    they landed, until the caller calls :meth:`Landing.release` on the yielded object: ``teleid``
+    does so as it exits, so that a Ctrl-C after its outputs landed cannot turn a finished command
+    into an interrupted one.
+
+    Yields
+    ------
+    Landing
+        Its ``landed`` says, after the block, whether the outputs are in place.
 
     Examples
     --------
@@ -119,25 +152,26 @@ def all_or_nothing():
     >>> list(d.iterdir())
     []
     """
+    landing = Landing()
     if _PENDING.get() is not None:
-        yield
+        yield landing
+        landing.landed = True
         return
     pending: list[tuple[Path, Path]] = []
     token = _PENDING.set(pending)
     try:
-        yield
-    except BaseException:
-        _remove(pending)
-        raise
-    finally:
-        _PENDING.reset(token)
-    with _sigint_ignored():
-        try:
+        yield landing
+        # The renames run with SIGINT ignored; an interrupt before that point is handled by the
+        # ``finally`` below, which removes every temporary file still waiting.
+        with _sigint_ignored(hold=hold_sigint) as previous:
             for tmp, path in pending:
                 os.replace(tmp, path)
-        except BaseException:
+            landing.landed = True
+            landing.sigint_handler = previous if hold_sigint else None
+    finally:
+        _PENDING.reset(token)
+        if not landing.landed:
             _remove(pending)
-            raise
 
 
 def write_with(path: Path | str, writer: Callable, *, force: bool = False) -> None:
@@ -155,30 +189,31 @@ def write_with(path: Path | str, writer: Callable, *, force: bool = False) -> No
     path = Path(path)
     if path.exists() and not force:
         raise OutputExistsError(f"{path}: output exists; use --force to overwrite it")
-    tmp = _temporary_beside(path)
+    tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}{path.suffix}")
+    pending = _PENDING.get()
+    entry = (tmp, path)
+    if pending is not None:
+        pending.append(entry)  # before the file exists: an interrupt from here on removes it
     try:
+        _create_beside(tmp, path)
         with open(tmp, "w+b") as fh:
             writer(fh)
             fh.flush()
             os.fsync(fh.fileno())  # the data are on disk before a name points at them
+        if pending is None:
+            os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
+        if pending is not None and entry in pending:
+            pending.remove(entry)
         raise
-    pending = _PENDING.get()
-    if pending is None:
-        os.replace(tmp, path)
-    else:
-        pending.append((tmp, path))
 
 
-def _temporary_beside(path: Path) -> Path:
-    """A new empty file in ``path``'s directory with the mode open() would give ``path`` (the old
-    file's when it exists)."""
-    tmp = path.with_name(f"{TMP_PREFIX}{secrets.token_hex(8)}{path.suffix}")
+def _create_beside(tmp: Path, path: Path) -> None:
+    """Create ``tmp`` empty, with the mode open() would give ``path`` (the old file's when it exists)."""
     os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     if path.exists():
         os.chmod(tmp, stat.S_IMODE(path.stat().st_mode))
-    return tmp
 
 
 def _remove(pending: list[tuple[Path, Path]]) -> None:
@@ -187,15 +222,20 @@ def _remove(pending: list[tuple[Path, Path]]) -> None:
 
 
 @contextmanager
-def _sigint_ignored():
+def _sigint_ignored(*, hold: bool = False):
+    """SIGINT ignored inside the block (main thread only); yields the previous handler. With
+    ``hold`` it is not restored at the end: the caller restores it (:meth:`Landing.release`)."""
     if threading.current_thread() is not threading.main_thread():
-        yield
+        yield None
         return
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    restore = True
     try:
-        yield
+        yield previous
+        restore = not hold
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if restore:
+            signal.signal(signal.SIGINT, previous)
 
 
 def write_text_atomic(path: Path | str, text: str, *, force: bool = False) -> None:

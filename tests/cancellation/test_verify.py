@@ -435,10 +435,10 @@ def test_cli_refuses_existing_outputs_and_bad_band_before_work(tmp_path, short_l
     res = run("verify", model, short_log, "--json", js)
     assert res.exit_code == 1 and "exists" in res.output and js.read_text() == "{}"
     res = run("verify", model, short_log, "--band", 80, 40, "--json", tmp_path / "w.json")
-    assert res.exit_code == 1 and "band_hz = (80, 40) Hz is empty: the upper edge must exceed the lower" in res.output
+    assert res.exit_code == 2 and "--band = (80, 40) Hz is empty: the upper edge must exceed the lower" in res.output
     assert not (tmp_path / "w.json").exists()
     res = run("verify", model, short_log, "--band", 40, 2600)
-    assert res.exit_code == 1 and "Nyquist (2500 Hz)" in res.output
+    assert res.exit_code == 2 and "Nyquist (2500 Hz)" in res.output  # bad option values: usage errors
 
 
 def test_cli_refuses_an_exported_filter_on_a_velocity_log(tmp_path):
@@ -466,7 +466,7 @@ def test_cli_verifies_an_exported_filter_and_checks_its_rate(tmp_path, short_log
     assert res.exit_code == 1 and "filter runs at 4000 Hz but the logs at 5000 Hz" in res.output
     assert run("export", model, "-o", filt, "--force").exit_code == 0
     res = run("verify", model, short_log, "--filter", filt, "--prewarp-hz", 72)
-    assert res.exit_code == 1 and "not both" in res.output
+    assert res.exit_code == 2 and "not both" in res.output  # a usage error
 
 
 def test_log_without_excitation_is_refused_naming_the_file(tmp_path):

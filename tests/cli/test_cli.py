@@ -33,18 +33,25 @@ def test_help_lists_commands_without_heavy_imports():
 
 
 def test_project_error_is_one_line_without_traceback(tmp_path):
-    r = CliRunner().invoke(cli, ["record", "-e", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "o.h5")])
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not HDF5")
+    r = CliRunner().invoke(cli, ["record", "-e", str(bad), "-o", str(tmp_path / "o.h5")])
     assert r.exit_code == 1
     assert r.output.strip().count("\n") == 0
-    assert r.output.startswith("Error: ") and "missing.h5: no such file" in r.output
+    assert r.output.startswith(f"Error: {bad}: ")
     assert "Traceback" not in r.output
     assert not (tmp_path / "o.h5").exists()
+    r = CliRunner().invoke(cli, ["record", "-e", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "o.h5")])
+    assert r.exit_code == 2 and r.output.strip().count("\n") == 0  # a missing input: a usage error
+    assert r.output.startswith("Error: ") and "missing.h5" in r.output
 
 
 def test_debug_shows_the_exception(tmp_path):
-    r = CliRunner().invoke(cli, ["--debug", "record", "-e", str(tmp_path / "missing.h5"), "-o", str(tmp_path / "o.h5")])
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not HDF5")
+    r = CliRunner().invoke(cli, ["--debug", "record", "-e", str(bad), "-o", str(tmp_path / "o.h5")])
     assert r.exit_code != 0 and r.exception is not None
-    assert "no such file" in str(r.exception)
+    assert str(bad) in str(r.exception)
 
 
 def test_usage_error_exit_status_2(tmp_path):

@@ -1,8 +1,9 @@
 """Every command survives the catalogue of bad inputs with a clean one-line error.
 
 For each command and each kind of input it reads, a bad file (or value) is put in that slot while
-the other inputs are good. The command must exit with status 1 (2 for a usage error), print one line
-``Error: ...`` naming the file at fault, show no traceback, and create no output file.
+the other inputs are good. The command must exit with status 1 (2 for a usage error: a file that
+does not exist, a value out of range), print one line ``Error: ...`` naming the file at fault, show
+no traceback, and create no output file.
 """
 
 from __future__ import annotations
@@ -239,18 +240,15 @@ PARAMS = [
 
 
 def _assert_clean_error(result, out, must_name=None, status=1):
-    """One line ``Error: ...`` and exit 1; or click's usage error (exit 2), whose last line is the
-    ``Error: ...`` after the usage hint (a missing file named on the command line is one)."""
+    """One line ``Error: ...``, exit 1 for bad data or 2 for a usage error (a missing file named on
+    the command line is one)."""
     text = result.output.strip()
     assert result.exit_code in (status, 2), f"exit {result.exit_code}: {result.output}"
     assert "Traceback" not in result.output
     lines = text.splitlines()
     last = lines[-1]
     assert last.startswith("Error: "), text
-    if result.exit_code == 2:
-        assert lines[0].startswith("Usage: "), text
-    else:
-        assert len(lines) == 1, f"more than one line: {text}"
+    assert len(lines) == 1, f"more than one line: {text}"
     if must_name is not None:
         assert str(must_name) in last or must_name.name in last, last
     assert not list(out.iterdir()), f"outputs written: {list(out.iterdir())}"

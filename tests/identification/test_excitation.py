@@ -118,7 +118,7 @@ def test_cli_refuses_bad_values_without_output(tmp_path):
     runner = CliRunner()
     out = tmp_path / "exc.h5"
     r = runner.invoke(cli, ["excite", "-o", str(out), "--f-start", "4000"])
-    assert r.exit_code == 1
+    assert r.exit_code == 2  # a value out of range: a usage error
     assert "Error: f_start_hz = 4000 must be below Nyquist (2500 Hz" in r.output
     assert not out.exists()
 

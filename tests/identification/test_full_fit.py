@@ -270,7 +270,9 @@ def _log(tmp_path, name, force, position):
 def test_cli_bad_bands(runner, tmp_path, args, message):
     out = tmp_path / "m.json"
     res = runner.invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(out), *args])
-    assert res.exit_code == 1 and "Error:" in res.output and message in res.output, res.output
+    # an empty band or one above Nyquist is a bad option value (a usage error); one without data, the data's
+    assert res.exit_code == (1 if message == "no excitation" else 2) and "Error:" in res.output and message in res.output, \
+        res.output
     assert not out.exists()
 
 

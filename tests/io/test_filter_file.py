@@ -281,7 +281,7 @@ def test_export_cli_refuses_prewarp_outside_range(tmp_path, prewarp):
     model = write_model(tmp_path / "m.json")
     out = tmp_path / "f.json"
     res = run("export", model, "-o", out, "--prewarp-hz", prewarp)
-    assert res.exit_code == 1
+    assert res.exit_code == 2  # a value out of range: a usage error
     assert res.output.startswith(f"Error: prewarp_hz = {float(prewarp)!r} must be")
     if float(prewarp) >= 2500:
         assert "Nyquist (2500 Hz" in res.output

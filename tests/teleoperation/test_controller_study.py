@@ -78,7 +78,7 @@ def test_a_communication_delay_is_simulated_and_predicted_in_whole_ticks(tmp_pat
     res = CliRunner().invoke(cli, ["run-controller", "--delay-sweep", "0:5:5"])
     assert res.exit_code == 2 and "--delay-sweep needs --sweep" in res.output
     res = CliRunner().invoke(cli, ["run-controller", "--sweep", "1:4:1", "--delay-sweep", "5:0:1"])
-    assert res.exit_code == 1 and "0 <= LO <= HI" in res.output
+    assert res.exit_code == 2 and "0 <= LO <= HI" in res.output  # an empty range is a usage error
 
 
 def test_a_results_file_of_another_schema_is_refused(tmp_path):
