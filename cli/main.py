@@ -49,6 +49,17 @@ class LazyGroup(click.Group):
     """The command group: subcommands imported when used, every error one line (module docstring)."""
 
     _landing = None  # the running command's sysid.io.atomic.Landing
+    _as_program = False  # called as the program (cli()): the process ends when main returns
+
+    def __call__(self, *args, **kwargs):
+        """``cli()``, the program's entry: SIGINT stays ignored from the moment the outputs landed
+        to the process's exit (its interpreter's shutdown included), where ``cli.main(...)`` called
+        as a function (click's test runner) restores the handler when it returns."""
+        self._as_program = True
+        try:
+            return self.main(*args, **kwargs)
+        finally:
+            self._as_program = False
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         """click's ``main`` with the module docstring's error contract in standalone mode (click's
@@ -79,7 +90,7 @@ class LazyGroup(click.Group):
         except KeyboardInterrupt:  # arriving while the message above is printed: the code stands
             sys.exit(code or self._interrupted(quiet=True))
         finally:
-            if self._landing is not None:
+            if self._landing is not None and not self._as_program:
                 self._landing.release()
 
     def _interrupted(self, *, quiet: bool = False) -> int:

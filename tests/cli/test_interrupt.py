@@ -1,5 +1,6 @@
-"""All or nothing: a command's outputs land together or not at all; Ctrl-C (SIGINT) ends it with one
-line and exit status 130, leaving none of them."""
+"""All or nothing: a command's outputs land together or not at all; Ctrl-C (SIGINT) before they
+landed ends it with one line and exit status 130, leaving none of them; after they landed it exits 0
+with every output complete."""
 
 import os
 import signal
@@ -114,6 +115,65 @@ def test_sigint_during_the_fit_exits_130_and_leaves_no_model_etfe_or_figure(tmp_
     assert stderr.rstrip().endswith(MESSAGE)
     assert not any(p.exists() for p in outs), [p.name for p in tmp_path.iterdir()]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([sweep.name, log.name])
+
+# When the interrupt arrives, as a share of a whole run of the same command measured just before.
+FIT_FRACTIONS = (0.5, 0.65, 0.8, 0.9, 0.98)
+
+
+def _complete(paths) -> bool:
+    """Every output of ``fit -o --etfe-out --plot`` whole: the JSON parses, the HDF5 file opens with
+    its datasets, the PNG ends with its IEND chunk."""
+    import json
+
+    import h5py
+
+    model, etfe, png = paths
+    json.loads(model.read_text())
+    with h5py.File(etfe, "r") as h5:
+        assert h5["f_hz"].shape == h5["response"].shape
+    return png.read_bytes().endswith(b"IEND\xaeB`\x82")
+
+
+@pytest.mark.slow
+def test_sigint_at_50_to_98_percent_of_a_fit_leaves_all_outputs_or_none(tmp_path):
+    """Real SIGINTs sent to ``teleid fit LOG -o --etfe-out --plot`` at several shares of its measured
+    run time: each run either exits 130 with the message and leaves nothing (no temporary file
+    either), or exits 0 with every output complete (the interrupt came after they landed)."""
+    teleid = [sys.executable, "-c", "from cli.main import cli; cli()"]
+
+    def start(d):
+        outs = [d / "m.json", d / "e.h5", d / "f.png"]
+        args = ["fit", str(ROOT / "data" / "paper-testbed.h5"), "-o", str(outs[0]), "--etfe-out", str(outs[1]),
+                "--plot", str(outs[2])]
+        proc = subprocess.Popen([*teleid, *args], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        return proc, outs
+
+    whole = tmp_path / "whole"
+    whole.mkdir()
+    t0 = time.monotonic()
+    proc, outs = start(whole)
+    _, err = proc.communicate(timeout=300)
+    run_s = time.monotonic() - t0
+    assert proc.returncode == 0 and _complete(outs), err.decode()
+    outcomes = []
+    for share in FIT_FRACTIONS:
+        d = tmp_path / f"at-{share:g}"
+        d.mkdir()
+        proc, outs = start(d)
+        time.sleep(share * run_s)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=300)
+        stderr, left = err.decode(), sorted(p.name for p in d.iterdir())
+        if proc.returncode == 130:
+            assert stderr.rstrip().endswith(MESSAGE), stderr
+            assert left == [], (share, left)
+        else:
+            assert proc.returncode == 0, (share, proc.returncode, stderr)
+            assert left == sorted(p.name for p in outs) and _complete(outs), (share, left)
+        outcomes.append((share, proc.returncode))
+    print(f"fit run {run_s:.2f} s; SIGINT at share -> exit status: {outcomes}")
+
 
 def test_the_spinner_shows_only_for_long_steps(monkeypatch, capsys):
     from cli.common import working
