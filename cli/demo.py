@@ -70,7 +70,7 @@ def main(outdir: str) -> None:
     # Fig. 12 as the paper compares: the standard controller at its limit, cancellation at three times
     # that (run-controller's default gains without --lambda)
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", "standard,cancellation",
-         "-o", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
+         "--trace", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--sweep", "1:40:1",
          "--json", o("sweep.json"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", DELAY_COMPENSATORS,

@@ -142,17 +142,23 @@ def _cancellation(filter_path, testbed, names):
               help="Hz, low-pass of the force filter (default 60).")
 @click.option("--transparency-lambda", type=click.FloatRange(min=0, min_open=True), default=4.0,
               show_default=True, help="The common gain of the transparency table.")
+@click.option("--price/--no-price", default=True, show_default=True,
+              help="Measure and report the price at contact and the transparency (printed, and in --json); "
+                   "--no-price saves their runs (about 2 s).")
 @click.option("--seed", type=int, default=1, show_default=True, help="Seed of sensor and actuator noise.")
-@click.option("-o", "--output", "trace_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="TRACE.h5 (with --lambda).")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), help="Results as JSON.")
+@click.option("-o", "--output", "--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
+              metavar="RESULTS.json",
+              help="The results (the printed report: limits, verdicts, the price) as JSON (--json is the same "
+                   "option). A name ending in .h5 is the trace, the old meaning of -o (use --trace).")
+@click.option("--trace", "trace_path", type=click.Path(dir_okay=False, path_type=Path), metavar="TRACE.h5",
+              help="Single runs: every run's signals, tick by tick, as HDF5.")
 @plot_option("Fig. 12 (single runs): slave position at contact, each compensator at its gain; with --sweep: "
              "the stable gains, predicted beside simulated, the transparency and, with --delay-sweep, the "
              "stable gain against the delay (png, pdf or svg).")
 @force_option
 def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, sweep_text, comm_delay_ms, delay_text,
                    mu, duration, approach_speed, press_depth, wall, damping, command_cutoff, force_cutoff,
-                   transparency_lambda, seed, trace_path, json_path, plot_path, force):
+                   transparency_lambda, price, seed, trace_path, json_path, plot_path, force):
     """Run the teleoperator at hard contact with each compensator.
 
     Single runs (--lambda, --lambdas, or the default gains): one run per compensator (trace, Fig. 12).
@@ -169,10 +175,11 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
     from sysid.teleoperation.controller_study import StudyRequest, Tunings, run_study, study_ticks
     from sysid.teleoperation.scenarios import ContactScenario
 
+    json_path, trace_path = _outputs(json_path, trace_path)
     if sum(v is not None for v in (lam, lambdas_text, sweep_text)) > 1:
         raise click.UsageError("give at most one of --lambda L, --lambdas NAME=L,... and --sweep LO:HI:STEP")
     if sweep_text is not None and trace_path is not None:
-        raise click.UsageError("-o/--output (TRACE.h5) goes with single runs, not with --sweep")
+        raise click.UsageError("--trace (TRACE.h5) goes with single runs, not with --sweep")
     if delay_text is not None and sweep_text is None:
         raise click.UsageError("--delay-sweep needs --sweep LO:HI:STEP: the gains to try at each delay")
     names = _parse_compensators(compensators)
@@ -194,7 +201,7 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
     request = StudyRequest(compensators=names, gains=gains, sweep=sweep, delay_sweep_ms=delays,
                            comm_delay_ms=comm_delay_ms, mu=mu, scenario=scenario, bilateral=bilateral, tunings=tunings,
                            transparency_lambda=transparency_lambda, seed=seed,
-                           measure_transparency=json_path is not None or (plot_path is not None and sweep is not None))
+                           measure_transparency=price)
     cancellation = _cancellation(filter_path, testbed, names)
     if cancellation is not None:
         click.echo(f"cancellation filter: {cancellation.description}")
@@ -228,6 +235,17 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
                       "testbed": str(testbed_path) if testbed_path else "default"}
         write_study(json_path, result, provenance=provenance, force=force)
         click.echo(f"results: {json_path}")
+
+
+def _outputs(json_path, trace_path):
+    """(results JSON, trace): ``-o NAME.h5`` is the trace, as -o was before it named the results."""
+    if json_path is not None and json_path.suffix.lower() in (".h5", ".hdf5"):
+        if trace_path is not None:
+            raise click.UsageError(f"-o {json_path} is the old spelling of --trace; give only --trace")
+        click.echo(f"warning: -o {json_path}: an HDF5 name is taken as the trace, the old meaning of -o; write "
+                   f"--trace {json_path} (-o names the results JSON)", err=True)
+        return None, json_path
+    return json_path, trace_path
 
 
 def _fmt(v, spec: str = ".3g") -> str:
