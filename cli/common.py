@@ -152,18 +152,43 @@ LOG_POSITION_UNITS = ("m", "rad", "V")
 LOG_FORCE_UNITS = ("N", "N m", "V", "A")
 
 
+class ForceConstantType(click.ParamType):
+    """A drive's force constant, ``2.5`` or ``2.5 N/A`` (``N/V``): newtons per unit of a force in A or
+    V (:func:`sysid.io.units.parse_force_constant`); anything else is a usage error."""
+
+    name = "force constant"
+
+    def convert(self, value, param, ctx):
+        from sysid.errors import ParameterError
+        from sysid.io.units import ForceConstant, parse_force_constant
+
+        if isinstance(value, ForceConstant):
+            return value
+        try:
+            return parse_force_constant(value)
+        except ParameterError as exc:
+            self.fail(str(exc), param, ctx)
+
+
+def force_constant_option(help_text: str):
+    """``--force-constant K`` (stored as ``force_constant``, default None) of type :class:`ForceConstantType`."""
+    return click.option("--force-constant", "force_constant", type=ForceConstantType(), default=None,
+                        metavar="N/A|N/V", help=help_text)
+
+
 def log_options(func):
     """The options that say how to read foreign logs (CSV, MATLAB), shared by every command that
     reads logs: ``--input-column``, ``--output-column``, ``--output-kind``, ``--position-unit``,
-    ``--force-unit``, ``--rate`` and ``--force-limit``. The command receives them as one dict
-    ``log_read`` of :func:`sysid.io.logs.read_log`'s keyword arguments."""
+    ``--force-unit``, ``--rate``, ``--force-limit`` and ``--force-constant``. The command receives
+    them as one dict ``log_read`` of :func:`sysid.io.logs.read_log`'s keyword arguments and
+    ``force_constant`` (:func:`read_logs` applies it)."""
 
     @functools.wraps(func)
     def command(*args, input_name, output_name, output_kind, position_unit, force_unit, rate_hz, force_limit,
-                **kwargs):
+                force_constant, **kwargs):
         kwargs["log_read"] = {"input_name": input_name, "output_name": output_name, "output_kind": output_kind,
                               "rate_hz": rate_hz, "position_unit": position_unit, "force_unit": force_unit,
-                              "force_limit": force_limit}
+                              "force_limit": force_limit, "force_constant": force_constant}
         return func(*args, **kwargs)
 
     for option in reversed((
@@ -182,8 +207,10 @@ def log_options(func):
         click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
                      help="Sample rate [Hz] of logs without a time column; overrides one that is there."),
         click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
-                     help="The drive's force limit: a log that exceeds it is refused, a flat top below it "
-                          "is accepted with a warning."),
+                     help="The drive's force limit, in the log's force unit: a log that exceeds it is refused, a "
+                          "flat top below it is accepted with a warning."),
+        force_constant_option("The drive's force constant for logs whose force is a current (A) or a voltage (V), "
+                              "e.g. '2.5 N/A': the force is taken as K times the logged value, in N."),
     )):
         command = option(command)
     return command
@@ -191,11 +218,21 @@ def log_options(func):
 
 def read_logs(paths, log_read: dict):
     """:func:`sysid.io.logs.read_log` with the options of :func:`log_options`; the reader's warnings
-    are printed, one ``warning: <text>`` line each, on stderr."""
+    are printed, one ``warning: <text>`` line each, on stderr. With ``--force-constant`` a force in A
+    or V becomes N (:func:`sysid.io.units.recording_in_newtons`), and a note says so; a log already
+    in N keeps its force (the constant may convert a model or a filter instead)."""
     from sysid.io.logs import read_log
 
-    recording = read_log(list(paths), **log_read)
+    options = {k: v for k, v in log_read.items() if k != "force_constant"}
+    recording = read_log(list(paths), **options)
     echo_warnings(recording)
+    k = log_read.get("force_constant")
+    if k is not None and recording.force_unit != "N":
+        from sysid.io.units import recording_in_newtons
+
+        unit = recording.force_unit
+        recording = recording_in_newtons(recording, k)
+        echo_notes([f"the logs' force in {unit} is taken in N with the force constant {k.text(unit)}"])
     return recording
 
 

@@ -41,8 +41,9 @@ def export(model, output, loop_rate_hz, old_rate_hz, prewarp_hz, without_delay, 
     """Write the cancellation filter of MODEL.json (and optionally a C header and a MATLAB file).
 
     The filter maps the applied motor force [N] to the predicted induced motor position [m]
-    (lfilter convention, a[0] = 1; other units if the model's log had them, named in the file's
-    input and output); subtract its output from the measured position before commanding the slave
+    (lfilter convention, a[0] = 1; the model's units when its log had others, named in the file's
+    units, input and output and the header's comments); subtract its output from the measured position
+    before commanding the slave
     (Eq. 5). A bare reduced model is discretised with Tustin (paper Sec. 6); one fitted with a delay
     or a drive pole with the exact zero-order hold of that chain, the delay inside b.
     """
@@ -98,7 +99,7 @@ def export(model, output, loop_rate_hz, old_rate_hz, prewarp_hz, without_delay, 
                 warnings.append(f"in float the filter deviates from the double one by {deviation[1]:.2g} of its "
                                 "largest output over a random force: use --c-type double")
         write_c_header(c_header_path, c_header(filt, model_source=str(model), provenance=prov, prefix=prefix,
-                                               c_type=c_type, float_deviation=deviation), force=force)
+                                               c_type=c_type, float_deviation=deviation, units=u), force=force)
     if mat_path is not None:
         from sysid.io.filter_mat import write_filter_mat
 

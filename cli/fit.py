@@ -76,7 +76,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.identification.etfe import etfe_from_recording, thin_response
     from sysid.identification.identify import FitOptions, identify
     from sysid.io.atomic import check_outputs, write_json_atomic
-    from sysid.io.model_file import LoopSpec, model_document, units_for_log
+    from sysid.io.model_file import LoopSpec, model_document
     from sysid.io.provenance import provenance
 
     check_outputs([out, etfe_path, plot_path], force=force)
@@ -98,6 +98,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     rec = read_logs(logs, log_read)
     check_band_nyquist(band_hz, rec.sample_rate_hz, "--band")
     check_band_nyquist(full_band_hz, rec.sample_rate_hz, "--full-band")
+    units = _model_units(rec, sensor, log_read, logs, testbed is not None)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     with working("estimating the frequency response"):
         fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))
@@ -137,26 +138,45 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
                                str(sensor_path), "min_attenuation": min_attenuation, "intersample": fr.intersample,
                                "intersample_reason": result.intersample.reason, "input": log_read["input_name"],
                                "output": log_read["output_name"], "output_kind": rec.output_kind,
-                               "rate_hz": log_read["rate_hz"]})
+                               "rate_hz": log_read["rate_hz"],
+                               "force_constant": None if log_read["force_constant"] is None else
+                               log_read["force_constant"].n_per_unit})
     loop = None if testbed is None else LoopSpec(testbed.loop.rate_hz, testbed.loop.delay_samples)
-    units = units_for_log(rec.position_unit, rec.force_unit) if sensor is None or sensor.polarity is None \
-        else units_for_log("m", rec.force_unit)
     doc = model_document(result, write_full=which in ("full", "both"), loop=loop, provenance=prov, units=units,
                          sensor=None if sensor is None else sensor.raw)
     if etfe_path is not None:
         from sysid.io.etfe_file import write_etfe
 
         write_etfe(etfe_path, fr, attrs={"tool_version": doc["provenance"]["tool_version"],
-                                         "command": doc["provenance"]["command"]}, force=force)
+                                         "command": doc["provenance"]["command"]}, force=force,
+                   position_unit=units["position"], force_unit=units["force"])
     write_json_atomic(out, doc, force=force)
     if plot_path is not None:
         with working(f"drawing {plot_path}"):  # every bin of a long log
-            _plot(plot_path, fr, result, rec)
+            _plot(plot_path, fr, result, (units["position"], units["force"]))
     from cli.fit_summary import summary, warnings
 
     click.echo(summary(result, fr, doc["units"], [out, etfe_path, plot_path]))
     for text in warnings(result, which):
         click.echo(f"warning: {text}", err=True)
+
+
+def _model_units(rec, sensor, log_read: dict, logs, with_loop: bool) -> dict:
+    """MODEL.json's ``units``: the log's (in m with a declared sensor gain, which converts the logged
+    output to metres). ``--force-constant`` must have converted something, and ``--loop`` needs the
+    loop's m and N (its slave and wall are in them)."""
+    from sysid.errors import ParameterError
+    from sysid.io.model_file import units_for_log
+    from sysid.io.units import require_loop_units
+
+    if log_read["force_constant"] is not None and rec.force_unit == "N" \
+            and "force_converted_from" not in rec.attrs:
+        raise ParameterError("--force-constant converts a force in A or V to N; the logs' force is in N already")
+    position = rec.position_unit if sensor is None or sensor.polarity is None else "m"
+    units = units_for_log(position, rec.force_unit)
+    if with_loop:
+        require_loop_units(units, ", ".join(str(p) for p in logs), "the loop --loop tunes for")
+    return units
 
 
 def _declared_sensor(sensor_path, log_read: dict):
@@ -176,7 +196,7 @@ def _declared_sensor(sensor_path, log_read: dict):
     return sensor
 
 
-def _plot(plot_path, fr, result, rec) -> None:
+def _plot(plot_path, fr, result, units) -> None:
     """Fig. 10: the ETFE with the fitted models and their bands, written to ``plot_path``."""
     import numpy as np
 
@@ -198,4 +218,4 @@ def _plot(plot_path, fr, result, rec) -> None:
     bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
     if reduced is not None:
         bands.append(("reduced-model fit band", reduced.band_hz))
-    plots.save(plots.fit_plot(fr, curves, units=(rec.position_unit, rec.force_unit), bands=bands), plot_path)
+    plots.save(plots.fit_plot(fr, curves, units=units, bands=bands), plot_path)

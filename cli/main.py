@@ -18,6 +18,7 @@ stderr each (``--debug`` shows the traceback instead):
 
 from __future__ import annotations
 
+import errno
 import importlib
 import sys
 
@@ -154,7 +155,7 @@ class LazyGroup(click.Group):
             # and bad data are the files' (1).
             ctx.exit(2 if isinstance(exc, ParameterError) and not isinstance(exc, OutputExistsError) else 1)
         except OSError as exc:  # e.g. permission denied or disk full while writing an output
-            if ctx.params.get("debug"):
+            if ctx.params.get("debug") or exc.errno == errno.EPIPE:  # a closed pipe: click ends quietly
                 raise
             name = getattr(exc, "filename", None)
             where = f"{name}: " if name else ""

@@ -6,7 +6,15 @@ from pathlib import Path
 
 import click
 
-from cli.common import TestbedSource, command_line, force_option, plot_option, progress_bar, working
+from cli.common import (
+    TestbedSource,
+    command_line,
+    force_constant_option,
+    force_option,
+    plot_option,
+    progress_bar,
+    working,
+)
 from sysid.teleoperation.compensators import COMPENSATORS
 
 # sysid.teleoperation.compensators imports no numpy, so the help text costs nothing at import time.
@@ -78,7 +86,27 @@ def _parse_lambdas(text: str, names) -> dict:
     return out
 
 
-def _cancellation(filter_path, testbed, names):
+def _filter_in_newtons(filter_path, k):
+    """FILTER.json's filter from N to m, the simulator's units: converted by the force constant when
+    its force is in A or V, else refused naming both units."""
+    from sysid.errors import ParameterError
+    from sysid.io.filter_file import load_filter_file
+    from sysid.io.units import filter_in_newtons, require_loop_units
+
+    ff = load_filter_file(filter_path)
+    units, filt = ff.units, ff.filter
+    if k is not None:
+        if units["force"] == "N":
+            raise ParameterError(f"--force-constant converts a filter whose force is in A or V; {filter_path} is in N")
+        filt = filter_in_newtons(filt, units, k, ff.source)
+        click.echo(f"note: {filter_path}: the filter's input in {units['force']} is taken in N with the force "
+                   f"constant {k.text(units['force'])}", err=True)
+        units = {**units, "force": "N"}
+    require_loop_units(units, str(filter_path), "the simulated loop's force command")
+    return filt
+
+
+def _cancellation(filter_path, testbed, names, force_constant=None):
     """The :class:`~sysid.teleoperation.controller_study.CancellationFilter` the compensators need:
     the file's, or the default from the testbed's truth; None when none cancels."""
     from sysid.errors import InputError, ParameterError
@@ -93,9 +121,7 @@ def _cancellation(filter_path, testbed, names):
 
         ba, desc = default_cancellation_filter(testbed)
         return CancellationFilter(ba, desc)
-    from sysid.io.filter_file import load_filter
-
-    filt = load_filter(filter_path)
+    filt = _filter_in_newtons(filter_path, force_constant)
     fs = testbed.loop.rate_hz
     if abs(filt.sample_rate_hz - fs) > 1e-9 * fs:
         raise InputError(f"{filter_path}: sample_rate_hz = {filt.sample_rate_hz} differs from the loop rate {fs} Hz")
@@ -108,6 +134,8 @@ def _cancellation(filter_path, testbed, names):
                    "realistic (default: default).")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Cancellation filter FILTER.json from `teleid export`.")
+@force_constant_option("The drive's force constant for a --filter whose input is a current (A) or a voltage (V), "
+                       "e.g. '2.5 N/A' (a filter in other units is refused).")
 @click.option("--compensators", default="all", show_default=True,
               help="Comma-separated list of: " + COMPENSATOR_HELP + " (all: every one).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True),
@@ -156,7 +184,7 @@ def _cancellation(filter_path, testbed, names):
              "the stable gains, predicted beside simulated, the transparency and, with --delay-sweep, the "
              "stable gain against the delay (png, pdf or svg).")
 @force_option
-def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, sweep_text, comm_delay_ms, delay_text,
+def run_controller(testbed_path, filter_path, force_constant, compensators, lam, lambdas_text, sweep_text, comm_delay_ms, delay_text,
                    mu, duration, approach_speed, press_depth, wall, damping, command_cutoff, force_cutoff,
                    transparency_lambda, price, seed, trace_path, json_path, plot_path, force):
     """Run the teleoperator at hard contact with each compensator.
@@ -202,7 +230,9 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
                            comm_delay_ms=comm_delay_ms, mu=mu, scenario=scenario, bilateral=bilateral, tunings=tunings,
                            transparency_lambda=transparency_lambda, seed=seed,
                            measure_transparency=price)
-    cancellation = _cancellation(filter_path, testbed, names)
+    if force_constant is not None and filter_path is None:
+        raise click.UsageError("--force-constant converts --filter's input; it needs --filter")
+    cancellation = _cancellation(filter_path, testbed, names, force_constant)
     if cancellation is not None:
         click.echo(f"cancellation filter: {cancellation.description}")
     runs = len(names) * (1 if sweep is None else len(sweep))

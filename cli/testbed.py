@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from cli.common import TestbedSource, echo_notes, force_option, verdict_gate
+from cli.common import TestbedSource, echo_notes, force_constant_option, force_option, verdict_gate
 
 _MAPPING = {
     "full": "master.handle_mass = the fitted handle_mass (handle and hand), user.mass = 0; master_model() is the "
@@ -24,6 +24,22 @@ def _unsupported(mf) -> str:
     return "no reason given"
 
 
+def _in_newtons(mf, k):
+    """The model in the testbed's units: converted by the force constant, or refused naming both units."""
+    from sysid.errors import ParameterError
+    from sysid.io.units import model_in_newtons, require_loop_units
+
+    if k is not None:
+        if mf.units.get("force") == "N":
+            raise ParameterError(f"--force-constant converts a model whose force is in A or V; {mf.source} is in N")
+        given = mf.units.get("force")
+        mf = model_in_newtons(mf, k)
+        click.echo(f"note: {mf.source}: the model's force in {given} is taken in N with the force constant "
+                   f"{k.text(given)}; its parameters are multiplied by {k.n_per_unit:g}", err=True)
+    require_loop_units(mf.units, mf.source, "a testbed")
+    return mf
+
+
 @click.command()
 @click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=Path),
@@ -32,13 +48,16 @@ def _unsupported(mf) -> str:
               metavar="LOOP.json|NAME",
               help="Slave, wall, loop rate and delay (a loop file or a bundled testbed's name).")
 @click.option("--name", default=None, help="The testbed's name (default: the output file's stem).")
+@force_constant_option("The drive's force constant for a model fitted to logs whose force is a current (A) or a "
+                       "voltage (V), e.g. '2.5 N/A': its masses, stiffnesses and dampings are multiplied by it, "
+                       "into the testbed's kg, N/m and N s/m (a model in other units is refused).")
 @click.option("--accept-poor", is_flag=True,
               help="Use a model whose quality.verdict is not 'good' (or that has none), with a warning.")
 @click.option("--without-delay", is_flag=True,
               help="Leave the fitted delay out of the device: a latency of the identification's own sensor, "
                    "which the loop's encoder does not have (as export --without-delay).")
 @force_option
-def testbed(model, output, loop_path, name, accept_poor, without_delay, force):
+def testbed(model, output, loop_path, name, force_constant, accept_poor, without_delay, force):
     """Write TESTBED.json: the master and hand of MODEL.json's fitted full model, the loop of LOOP.json.
 
     `teleid run-controller --testbed TESTBED.json` then simulates the identified device. The masses
@@ -57,7 +76,7 @@ def testbed(model, output, loop_path, name, accept_poor, without_delay, force):
     from sysid.teleoperation.device_testbed import simulation_notes, testbed_from_model
 
     check_outputs([output], force=force)
-    mf = load_model(model)
+    mf = _in_newtons(load_model(model), force_constant)
     device, fitted, which = (mf.full, mf.full_chain, "full") if mf.full is not None else \
         (mf.reduced, mf.reduced_chain, "reduced")
     notes = [] if mf.full is not None else [f"{model} holds no full model: the two-mass structure was not supported "
@@ -71,6 +90,7 @@ def testbed(model, output, loop_path, name, accept_poor, without_delay, force):
     warnings += simulation_notes(tb)
     source = {"model": str(model), "loop": str(loop_path), f"{which}_parameters": device.parameters(),
               "mapping": _MAPPING[which], "include_delay": not without_delay,
+              "force_constant_n_per_unit": None if force_constant is None else force_constant.n_per_unit,
               "provenance": provenance(command_line(), model=str(model), loop=str(loop_path))}
     write_testbed(output, tb, extra={"source": source}, force=force)
     for text in notes:

@@ -74,11 +74,8 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         loop_file = load_loop(loop_path)
         echo_notes(loop_file.notes)
         testbed = loop_file.testbed
-    cancellation_filter = None
-    if filter_path is not None:
-        from sysid.io.filter_file import load_filter
-
-        cancellation_filter = load_filter(filter_path)
+    mf, cancellation_filter = _in_the_logs_units(mf, filter_path, rec, log_read["force_constant"],
+                                                 with_loop=testbed is not None)
     with working(f"verifying the cancellation on {rec.n_trials} trial(s)"):  # ETFEs, filter, loop: seconds
         result = run_verify(mf, rec, VerifyOptions(band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz,
                                                    smooth=smooth, cancellation_filter=cancellation_filter,
@@ -90,6 +87,8 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         d["check"] = None if min_attenuation is None else {"min_attenuation": min_attenuation, "passed": passed,
                                                            "band_hz": list(checked.band_hz),
                                                            "data_median": checked.data_median}
+        d["units"] = {"position": rec.position_unit, "force": rec.force_unit, "frequency": "Hz",
+                      "attenuation": "1", "lambda": "1"}
         d["provenance"] = provenance(command_line(), model=str(model), logs=[str(p) for p in logs],
                                      loop=None if loop_path is None else str(loop_path),
                                      filter=None if filter_path is None else str(filter_path))
@@ -112,6 +111,43 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         click.get_current_context().exit(1)
     if passed:
         click.echo(f"PASS: data-based median attenuation {checked.data_median:.3g} {where} >= {min_attenuation:g}")
+
+
+def _in_the_logs_units(mf, filter_path, rec, k, *, with_loop: bool):
+    """The model (and ``--filter``'s filter) in the logs' units, converted by ``--force-constant`` where
+    one of them is in A or V and the others in N, else refused naming both units; with ``--loop`` in
+    the loop's m and N as well."""
+    from sysid.errors import ParameterError
+    from sysid.io.units import filter_in_newtons, model_in_newtons, require_loop_units, same_units
+
+    converted = "force_converted_from" in rec.attrs
+    if k is not None and mf.units.get("force") != "N":
+        unit = mf.units.get("force")
+        mf = model_in_newtons(mf, k)
+        converted = True
+        echo_notes([f"{mf.source}: the model's force in {unit} is taken in N with the force constant {k.text(unit)}"])
+    logs = {"position": rec.position_unit, "force": rec.force_unit}
+    # A declared sensor gain converts the logged output to the model's metres (fit --sensor).
+    declared = isinstance(mf.raw.get("sensor"), dict) and mf.raw["sensor"].get("gain") is not None
+    same_units(mf.units, logs, f"{mf.source} and the logs", keys=("force",) if declared else ("position", "force"))
+    if with_loop:
+        require_loop_units(mf.units, mf.source, "the contact loop (--loop)")
+    if filter_path is None:
+        if k is not None and not converted:
+            raise ParameterError("--force-constant converts a force in A or V to N; the model and the logs are in N")
+        return mf, None
+    from sysid.io.filter_file import load_filter_file
+
+    ff = load_filter_file(filter_path)
+    filt = ff.filter
+    if k is not None and ff.units["force"] != "N":
+        filt, converted = filter_in_newtons(filt, ff.units, k, ff.source), True
+    units = {**ff.units, "force": "N"} if filt is not ff.filter else ff.units
+    same_units(units, logs, f"{filter_path} and the logs")
+    if k is not None and not converted:
+        raise ParameterError("--force-constant converts a force in A or V to N; the model, the filter and the logs "
+                             "are in N")
+    return mf, filt
 
 
 def _fmt(v) -> str:

@@ -2,7 +2,9 @@
 
 It stands in for the paper's pair of Impulse Engine joysticks (Sec. 5, Fig. 8). The parameter file
 (``data/testbed.json``) is a contract: sections ``master``, ``user``, ``slave``, ``environment``,
-``loop`` with the keys below, in SI units for a linear axis (kg, N/m, N s/m, m, N). The master is
+``loop`` with the keys below, in SI units for a linear axis (kg, N/m, N s/m, m, N; an optional
+``units`` section, :data:`TESTBED_UNITS`, says so, and a file whose ``units`` say otherwise is
+refused: the simulator does not convert). The master is
 simulated by :mod:`sysid.simulated_rig`, the closed loop by :mod:`sysid.teleoperation.simulate`.
 
 Two optional sections put the master behind a measurement chain like a real rig's (absent: the
@@ -50,6 +52,7 @@ __all__ = [
     "DEFAULT_TESTBED",
     "MAX_LATENCY_S",
     "TESTBED_SCHEMA",
+    "TESTBED_UNITS",
     "DriveParams",
     "EnvironmentParams",
     "LoopParams",
@@ -64,6 +67,10 @@ __all__ = [
 ]
 
 TESTBED_SCHEMA = "teleid-testbed"
+
+# The units of every testbed (and loop) file and of the simulator: a linear axis in SI units.
+TESTBED_UNITS = {"position": "m", "force": "N", "mass": "kg", "stiffness": "N/m", "damping": "N s/m",
+                 "frequency": "Hz", "time": "s"}
 
 MAX_LATENCY_S = 1.0  # s; a measurement latency is milliseconds, a second is a mistake in the units
 
@@ -311,6 +318,7 @@ def testbed_from_dict(d: dict, *, source: str = "testbed") -> Testbed:
     schema = d.get("schema", TESTBED_SCHEMA)
     if schema != TESTBED_SCHEMA:
         raise InputError(f"{source}: schema is {schema!r}, expected {TESTBED_SCHEMA!r}")
+    _check_units(d.get("units"), source)
     sections = {}
     for section, cls in _SECTIONS.items():
         raw = d.get(section)
@@ -352,6 +360,20 @@ def testbed_from_dict(d: dict, *, source: str = "testbed") -> Testbed:
     name = d.get("name", Path(source).stem)
     return Testbed(**sections, name=str(name)[:200], drive=_drive_from_dict(d.get("drive"), source),
                    sensor=_sensor_from_dict(d.get("sensor"), source))
+
+
+def _check_units(units, source: str) -> None:
+    """A testbed's optional ``units`` section: each unit it names must be :data:`TESTBED_UNITS`'s."""
+    if units is None:
+        return
+    if not isinstance(units, dict):
+        raise InputError(f"{source}: units must be an object ({', '.join(TESTBED_UNITS)})")
+    for key, value in units.items():
+        want = TESTBED_UNITS.get(key)
+        if want is not None and value != want:
+            raise InputError(f"{source}: units.{key}: the {key} is in {str(value):.40}, but a testbed is in {want} (SI "
+                             "units of a linear axis); convert the file (teleid testbed --force-constant does for "
+                             "a fitted model)")
 
 
 def _check_rigid(raw: dict, values: dict, source: str) -> None:

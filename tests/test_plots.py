@@ -335,12 +335,14 @@ def test_verify_plots_a_velocity_log_in_its_own_units(tmp_path, monkeypatch):
     from cli.main import cli
     from sysid.cancellation.filter_design import reduced_from_truth
     from sysid.io.logs import read_log
-    from sysid.io.model_file import model_dict
+    from sysid.io.model_file import model_dict, units_for_log
     from sysid.testbed import DEFAULT_TESTBED
 
     truth = DEFAULT_TESTBED.master_model()
     model = tmp_path / "model.json"
-    model.write_text(json.dumps(model_dict(truth, reduced_from_truth(truth), sample_rate_hz=5000.0)))
+    doc = model_dict(truth, reduced_from_truth(truth), sample_rate_hz=5000.0)
+    doc["units"] = units_for_log("m", "A")  # a model of the current-driven rig (a model in N is refused)
+    model.write_text(json.dumps(doc))
     rec = read_log(DATA / "realistic-rig.h5")
     logs = []
     for trial in rec.trials:

@@ -1,7 +1,9 @@
 """Every file format teleid reads or writes: one module per format holds its reader, its writer and its
 schema constant (logs, with ``matlab``, ``recording`` and ``hdf5``; ``excitation_file``, ``model_file``,
 ``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``, ``trace_file``, ``study_file``, ``testbed_file``,
-``sensor_file``), beside ``atomic`` (safe writes) and ``provenance``. Import from the modules.
+``sensor_file``), beside ``atomic`` (safe writes), ``provenance`` and ``units`` (the units files carry,
+checked where they meet, and the force constant that converts a current or a voltage to newtons).
+Import from the modules.
 """
 
 __all__ = [
@@ -23,4 +25,5 @@ __all__ = [
     "study_file",
     "testbed_file",
     "trace_file",
+    "units",
 ]

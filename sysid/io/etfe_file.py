@@ -6,7 +6,10 @@ Schema ``teleid-etfe``, version 1. Root attributes ``schema``, ``schema_version`
 ``intersample``: the fields of :class:`~sysid.frequency_response.FrequencyResponse`) plus provenance;
 1-D datasets over the kept bins, each with a ``unit``: ``f_hz`` [Hz], ``response`` and
 ``raw_response`` (complex) [m/N], ``magnitude`` [m/N], ``phase`` [rad], ``uncertainty`` [m/N],
-``coherence`` [1] and ``input_power`` [N^2]. Every attribute and dataset is required.
+``coherence`` [1] and ``input_power`` [N^2], in the log's units where they are others (root
+attributes ``position_unit`` and ``force_unit``; the response is position per force, ``V/A`` say,
+the input power force squared). Every attribute and dataset is required (the two units default to
+m and N).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from sysid.frequency_response import (
 )
 from sysid.io.hdf5 import float_attr, open_checked, safe_dataset, str_attr
 
-__all__ = ["ARRAYS", "ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "UNITS", "read_etfe", "write_etfe"]
+__all__ = ["ARRAYS", "ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "UNITS", "dataset_units", "read_etfe", "write_etfe"]
 
 ETFE_SCHEMA = "teleid-etfe"
 
@@ -43,12 +46,25 @@ ARRAYS = tuple(UNITS)  # the datasets, one per array field of FrequencyResponse
 _COUNTS = ("smooth_bins", "n_trials", "n_periods", "period_samples", "record_samples")  # whole numbers
 
 
-def write_etfe(path, fr: FrequencyResponse, *, attrs: dict | None = None, force: bool = False) -> None:
+def dataset_units(position_unit: str = "m", force_unit: str = "N") -> dict[str, str]:
+    """The ``unit`` of each dataset for a response from ``force_unit`` to ``position_unit``."""
+    def wrap(u: str) -> str:
+        return f"({u})" if " " in u or "/" in u else u
+
+    ratio = f"{wrap(position_unit)}/{wrap(force_unit)}"
+    return {**UNITS, **{k: ratio for k in ("response", "raw_response", "magnitude", "uncertainty")},
+            "input_power": f"{wrap(force_unit)}^2"}
+
+
+def write_etfe(path, fr: FrequencyResponse, *, attrs: dict | None = None, force: bool = False,
+               position_unit: str = "m", force_unit: str = "N") -> None:
     """Write ``fr`` atomically as a ``teleid-etfe`` HDF5 file (module docstring); ``attrs`` (provenance)
-    become root attributes and may not override the schema's."""
+    become root attributes and may not override the schema's; the units are the log's (the model's)."""
     import h5py
 
     from sysid.io.atomic import write_with
+
+    units = dataset_units(position_unit, force_unit)
 
     def writer(tmp):
         with h5py.File(tmp, "w") as h5:
@@ -60,9 +76,11 @@ def write_etfe(path, fr: FrequencyResponse, *, attrs: dict | None = None, force:
             for key in ("estimator", "leakage", "output_kind", "intersample"):
                 h5.attrs[key] = getattr(fr, key)
             h5.attrs["log_smooth"] = fr.log_smooth
+            h5.attrs["position_unit"] = position_unit
+            h5.attrs["force_unit"] = force_unit
             for key in _COUNTS:
                 h5.attrs[key] = getattr(fr, key)
-            for name, unit in UNITS.items():
+            for name, unit in units.items():
                 h5.create_dataset(name, data=getattr(fr, name)).attrs["unit"] = unit
 
     write_with(path, writer, force=force)

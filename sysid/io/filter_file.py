@@ -6,7 +6,7 @@ Schema ``teleid-filter``, version 1::
      "method": "tustin", "prewarp_hz": null,
      "b": [b0, b1, b2], "a": [1.0, a1, a2],      # powers of z^-1, lfilter's convention
      "sos": [[b0, b1, b2, 1.0, a1, a2]],          # scipy.signal.sosfilt's convention
-     "input": "force [N]", "output": "position [m]",
+     "input": "force [N]", "output": "position [m]", "units": {"force": "N", "position": "m"},
      "reduced": {"mass": ..., "damping": ..., "stiffness": ..., "antiresonance": null},
      "delay_s": 0.0, "delay_samples": 0.0, "drive_pole_hz": null, "drive_rolloff": null,
      "chain": {"delay_s": ..., "drive_pole_hz": ..., "drive_rolloff": ..., "sensor_latency_s": ...,
@@ -26,13 +26,17 @@ polarity, high-pass and low-pass are recorded there only: the filter never carri
 whether its delay was put in the filter (``teleid export --without-delay`` leaves it out).
 
 The filter maps the applied motor force F[k] (N) to the predicted induced motor position
-x_hat[k] (m), x_hat = lfilter(b, a, F) (see :mod:`sysid.teleoperation.internal_loop` for the timing
+x_hat[k] (m), x_hat = lfilter(b, a, F), or the model's units as ``units`` says (``input`` and
+``output`` say the same in words; a file without ``units`` is read from them, else in N and m) (see :mod:`sysid.teleoperation.internal_loop` for the timing
 convention). :func:`load_filter` validates everything it reads (schema, finite numbers, a[0] = 1,
 poles inside the unit circle) and returns a :class:`sysid.sampled.DiscreteFilter`, which steps the
 same recursion as the C header of :mod:`sysid.io.c_header`.
 """
 
 from __future__ import annotations
+
+import re
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -49,9 +53,12 @@ __all__ = [
     "MAX_FILTER_BYTES",
     "MAX_ORDER",
     "METHODS",
+    "FilterFile",
     "filter_dict",
     "filter_from_dict",
+    "filter_units",
     "load_filter",
+    "load_filter_file",
     "write_filter",
 ]
 
@@ -92,6 +99,7 @@ def filter_dict(filt: DiscreteFilter, *, provenance: dict | None = None, positio
         "sos": [[float(v) for v in row] for row in filter_sos(filt.b, filt.a)],
         "input": f"force [{force_unit}]",
         "output": f"position [{position_unit}]",
+        "units": {"force": force_unit, "position": position_unit},
         "reduced": None if filt.reduced is None else {**filt.reduced.parameters(),
                                                       "antiresonance": filt.reduced.zeros},
         "delay_s": float(carried.delay_s),
@@ -201,6 +209,46 @@ def load_filter(path) -> DiscreteFilter:
     """
     d = read_json(path, what="filter", max_bytes=MAX_FILTER_BYTES)
     return filter_from_dict(d, source=str(path))
+
+
+@dataclass(frozen=True)
+class FilterFile:
+    """A validated FILTER.json: the filter and the units it maps between (``force``, ``position``)."""
+
+    filter: DiscreteFilter
+    units: dict
+    source: str
+
+
+def load_filter_file(path) -> FilterFile:
+    """:func:`load_filter` with the file's units (:func:`filter_units`)."""
+    d = read_json(path, what="filter", max_bytes=MAX_FILTER_BYTES)
+    return FilterFile(filter_from_dict(d, source=str(path)), filter_units(d, source=str(path)), str(path))
+
+
+_BRACKETED = re.compile(r"^\s*(?:force|position)\s*\[([^\]]{1,32})\]\s*$")
+
+
+def filter_units(d: dict, *, source: str = "filter") -> dict:
+    """``{"force": F, "position": X}`` of a parsed FILTER.json: its ``units``; in a file without them,
+    the units in brackets of ``input`` and ``output`` (``"force [A]"``); else N and m."""
+    units = {"force": "N", "position": "m"}
+    given = d.get("units")
+    if given is not None:
+        if not isinstance(given, dict):
+            raise InputError(f"{source}: units must be an object {{force, position}}")
+        for key in units:
+            value = given.get(key, units[key])
+            if not (isinstance(value, str) and 0 < len(value) <= 32 and value.isprintable()):
+                raise InputError(f"{source}: units.{key} = {value!r:.40} must be a short printable string")
+            units[key] = value
+        return units
+    for key, field_name in (("force", "input"), ("position", "output")):
+        text = d.get(field_name)
+        m = _BRACKETED.match(text) if isinstance(text, str) else None
+        if m is not None:
+            units[key] = m.group(1).strip()
+    return units
 
 
 def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:

@@ -11,7 +11,8 @@ force_cutoff_hz}), ``comm_delay_ms`` and ``comm_delay_samples`` (the communicati
 as simulated: whole ticks), ``criterion`` (the stability criterion in words),
 ``predicted_lambda_max`` and ``predicted_frequency_hz`` ({compensator: value}; null for the
 passivity compensators, which have no linear prediction), ``notes`` and ``warnings`` (lists of
-text).
+text), and ``units`` (:data:`STUDY_UNITS`: the gains are dimensionless, N of force fed back per N
+sensed; positions in m, forces in N, times in s, energies in J).
 
 A sweep (``--sweep``): ``sweep`` ({lo, hi, step, n}), ``lambda_max`` ({compensator: the largest
 stable gain below the first unstable one}), ``lambda_max_censored`` ({compensator: true when every
@@ -44,7 +45,8 @@ from typing import Any
 from sysid.errors import InputError
 from sysid.io.atomic import json_safe, read_json, write_json_atomic
 
-__all__ = ["MAX_STUDY_BYTES", "STUDY_SCHEMA", "STUDY_SCHEMA_VERSION", "read_study", "study_dict", "write_study"]
+__all__ = ["MAX_STUDY_BYTES", "STUDY_SCHEMA", "STUDY_SCHEMA_VERSION", "STUDY_UNITS", "read_study", "study_dict",
+           "write_study"]
 
 STUDY_SCHEMA = "teleid-controller-study"
 
@@ -53,6 +55,11 @@ STUDY_SCHEMA_VERSION = 1
 
 
 MAX_STUDY_BYTES = 64 * 1024 * 1024  # a study is kilobytes (a long delay sweep: a few hundred)
+
+
+# The units of a study's figures (the simulator's: a linear axis in SI units).
+STUDY_UNITS = {"lambda": "1", "mu": "1", "position": "m", "force": "N", "time": "s", "frequency": "Hz",
+               "energy": "J", "force_error_rms": "1", "share": "1"}
 
 
 def study_dict(result: Any, provenance: dict) -> dict:
@@ -76,7 +83,7 @@ def study_dict(result: Any, provenance: dict) -> dict:
                "comm_delay_samples": tb.loop.comm_delay_samples, "criterion": result.criterion,
                "predicted_lambda_max": {nm: _lim(result, nm, "lambda_max") for nm in names},
                "predicted_frequency_hz": {nm: _lim(result, nm, "frequency_hz") for nm in names},
-               "notes": list(result.notes), "warnings": list(result.warnings)}
+               "notes": list(result.notes), "warnings": list(result.warnings), "units": dict(STUDY_UNITS)}
     d.update(_sweep_dict(result) if result.sweep is not None else _runs_dict(result))
     if result.delay_sweep is not None:
         d.update(_delay_dict(result))

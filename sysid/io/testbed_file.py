@@ -147,10 +147,12 @@ def load_loop(source: Path | str) -> LoopFile:
 
 def write_testbed(path, testbed: Testbed, *, extra: dict | None = None, force: bool = False) -> dict:
     """Write ``testbed`` as TESTBED.json atomically (``extra`` adds top-level keys, e.g. where it came
-    from); return the object written. :func:`load_testbed` reads it back to the same testbed."""
+    from), with its ``units`` (:data:`sysid.testbed.TESTBED_UNITS`); return the object written.
+    :func:`load_testbed` reads it back to the same testbed."""
     from sysid.io.atomic import write_json_atomic
+    from sysid.testbed import TESTBED_UNITS
 
-    d = testbed.to_dict()
+    d = {**testbed.to_dict(), "units": dict(TESTBED_UNITS)}
     d.update(extra or {})
     write_json_atomic(path, d, force=force)
     return d

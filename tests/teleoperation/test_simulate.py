@@ -180,12 +180,12 @@ def test_cli_sweep_json_contract(tmp_path):
 @pytest.mark.parametrize("args, code, text", [
     (["--lambda", "3", "--sweep", "1:4:1"], 2, "at most one of"),
     (["--lambdas", "standard=3", "--lambda", "3"], 2, "at most one of"),
-    (["--lambdas", "standard=3", "--compensators", "standard,cancellation"], 1, "no gain for cancellation"),
-    (["--lambdas", "standard=-3", "--compensators", "standard"], 1, "a positive gain"),
-    (["--lambdas", "damping=3", "--compensators", "standard"], 1, "not among the compensators run"),
-    (["--sweep", "1:4"], 1, "LO:HI:STEP"),
-    (["--sweep", "5:1:1"], 1, "LO <= HI"),
-    (["--lambda", "3", "--compensators", "standard,bogus"], 1, "not one of"),
+    (["--lambdas", "standard=3", "--compensators", "standard,cancellation"], 2, "no gain for cancellation"),
+    (["--lambdas", "standard=-3", "--compensators", "standard"], 2, "a positive gain"),
+    (["--lambdas", "damping=3", "--compensators", "standard"], 2, "not among the compensators run"),
+    (["--sweep", "1:4"], 2, "LO:HI:STEP"),
+    (["--sweep", "5:1:1"], 2, "LO <= HI"),
+    (["--lambda", "3", "--compensators", "standard,bogus"], 2, "not one of"),
 ])
 def test_cli_refuses_bad_options(args, code, text):
     from click.testing import CliRunner
