@@ -156,9 +156,28 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
             _plot(plot_path, fr, result, (units["position"], units["force"]))
     from cli.fit_summary import summary, warnings
 
-    click.echo(summary(result, fr, doc["units"], [out, etfe_path, plot_path]))
+    click.echo(summary(result, fr, doc["units"], [out, etfe_path, plot_path],
+                       amplification=_amplification(doc, fr, out)))
     for text in warnings(result, which):
         click.echo(f"warning: {text}", err=True)
+
+
+def _amplification(doc: dict, fr, out):
+    """Where the filter export writes amplifies the fitted full model outside the band its verdict
+    judged (:func:`sysid.cancellation.amplification.amplification_outside`), over the ETFE's bins with
+    coherence of at least 0.5 (those verify's band is taken from); None without both models."""
+    import numpy as np
+
+    reduced = doc.get("reduced") or {}
+    band = (reduced.get("heldout") or {}).get("band_hz")
+    if doc.get("full") is None or band is None:
+        return None
+    from sysid.cancellation.amplification import amplification_outside
+    from sysid.io.model_file import model_from_dict
+
+    with np.errstate(invalid="ignore"):
+        keep = ~(np.asarray(fr.coherence, dtype=float) < 0.5)
+    return amplification_outside(model_from_dict(doc, source=str(out)), np.asarray(fr.f_hz)[keep], band)
 
 
 def _model_units(rec, sensor, log_read: dict, logs, with_loop: bool) -> dict:

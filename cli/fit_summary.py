@@ -1,6 +1,13 @@
 """``teleid fit``'s terminal summary and warnings: the ETFE, the intersample choice, the chain's polarity,
 each model with its band, chain, held-out figures, 1-sigma uncertainties in the log's units (or
-"at its bound") and verdict in words."""
+"at its bound") and verdict in words.
+
+The summary agrees with itself: a quantity the data do not determine (1-sigma above half its value,
+or a mode that is not in the band) is printed as undetermined, never as a number; an unsupported
+full model prints its reason, not a parameter table; the reduced model's verdict says what was
+judged (the exported filter on held-out records around the mode, with or without a loop) and, where
+the same filter amplifies the fitted device elsewhere (what ``verify --loop`` judges), says so; the
+held-out figures name their noise ceiling."""
 
 from __future__ import annotations
 
@@ -10,8 +17,14 @@ FULL_UNITS = {"motor_mass": "mass", "handle_mass": "mass", "transmission_stiffne
               "user_stiffness": "stiffness", "transmission_damping": "damping", "user_damping": "damping"}
 
 
-def summary(result, fr, units: dict, outputs) -> str:
-    """The summary printed on stdout (module docstring)."""
+# A parameter whose 1-sigma exceeds this share of its value is undetermined (the full fit's rule).
+UNDETERMINED = 0.5
+
+
+def summary(result, fr, units: dict, outputs, *, amplification=None) -> str:
+    """The summary printed on stdout (module docstring); ``amplification`` is
+    :func:`sysid.cancellation.amplification.amplification_outside` of the exported filter (None: none
+    found, or no full model to look with)."""
     periods = f" (periods of {fr.period_samples} samples)" if fr.period_samples else ""
     lines = [
         f"ETFE: {fr.n_trials} record(s){periods}, "
@@ -23,7 +36,7 @@ def summary(result, fr, units: dict, outputs) -> str:
     ]
     lines += _full_lines(result.full, units)
     if result.reduced is not None:
-        lines += _reduced_lines(result.reduced, units)
+        lines += _reduced_lines(result.reduced, units, amplification)
     lines.append("wrote " + ", ".join(str(p) for p in outputs if p is not None))
     return "\n".join(lines)
 
@@ -36,7 +49,7 @@ def warnings(result, which: str) -> list[str]:
     if reduced is not None:
         out += [n for n in reduced.notes if "sign rule" in n]
         if reduced.verdict in ("poor", "unsupported"):
-            out.append(f"the reduced model is {reduced.verdict}: {reduced.quality.reason}")
+            out.append(f"the reduced model is {reduced.verdict}: {_reduced_reason(reduced)}")
         chain = reduced.chain
         if chain.drive_rolloff_hz is not None and chain.drive_rolloff_hz <= 1.5 * reduced.band_hz[1]:
             out.append(f"a roll-off at {chain.drive_rolloff_hz:.4g} Hz near the band is taken as the device's, and "
@@ -57,7 +70,14 @@ def _polarity_words(result) -> str:
     return "polarity: +1 (from the data)"
 
 
+def _undetermined(value: float, sd: float | None) -> bool:
+    return sd is not None and not (abs(sd) <= UNDETERMINED * abs(value))
+
+
 def _value(value: float, sd: float | None, unit: str, fmt: str = ".5g") -> str:
+    """``value +- sd unit``, or ``undetermined`` when the data do not determine it (:data:`UNDETERMINED`)."""
+    if _undetermined(value, sd):
+        return "undetermined"
     return f"{value:{fmt}}{'' if sd is None else f' +- {sd:.2g}'} {unit}".rstrip()
 
 
@@ -101,26 +121,32 @@ def _chain_words(fitted, units) -> str:
 
 
 def _heldout_words(heldout, what: str) -> str:
+    """The held-out figures with their noise ceiling: what the mean of the other records attains as the
+    prediction of each one (trial-to-trial noise alone), the most any model can reach."""
     if heldout is None:
         return ""
     kind = "held-out" if heldout.method != "in-sample" else "in-sample (one record: nothing to hold out)"
     if heldout.attenuation:
         spread = f"{min(heldout.attenuation):.3g}-{max(heldout.attenuation):.3g}" if len(heldout.attenuation) > 1 \
             else f"{heldout.attenuation[0]:.3g}"
-        ceiling = "" if not heldout.ceiling else f"; the other records' mean: {heldout.ceiling_median:.3g}"
+        ceiling = "" if not heldout.ceiling else (f"; noise ceiling {heldout.ceiling_median:.3g}, the other records' "
+                                                  "mean as the prediction")
         lo, hi = heldout.band_hz
         return (f"  {kind}: the exported filter attenuates {what} {lo:.4g}-{hi:.4g} Hz by "
                 f"{heldout.attenuation_median:.3g} (over {heldout.n_records} records: {spread}{ceiling})")
-    return (f"  {kind}: chi2 {heldout.chi2:.3g} per bin (the other records' mean: {heldout.chi2_ceiling:.3g}), "
-            f"systematic error {100 * heldout.systematic:.2g} %")
+    return (f"  {kind}: chi2 {heldout.chi2:.3g} per bin (noise ceiling {heldout.chi2_ceiling:.3g}, the other "
+            f"records' mean as the prediction), systematic error {100 * heldout.systematic:.2g} %")
 
 
 def _full_lines(full, units) -> list[str]:
     if full.model is None:
         return [f"full model: not fitted: {full.message}"]
+    if not full.structure_supported:
+        return [f"full model {full.band_hz[0]:.3g}-{full.band_hz[1]:.4g} Hz: " + _quality_words(full.quality)
+                + "; no parameters (the rejected fit is MODEL.json's full_verdict.rejected_fit)"]
     p, u = full.model.parameters(), full.uncertainties
     sds = full.resonance_uncertainties_hz or (None,) * len(full.resonances_hz)
-    modes = ", ".join(f"{_value(f, s, 'Hz', '.4g')} (zeta {z:.3f})"
+    modes = ", ".join(f"{_value(f, s, 'Hz', '.4g')}" + ("" if _undetermined(f, s) else f" (zeta {z:.3f})")
                       for f, s, z in zip(full.resonances_hz, sds, full.damping_ratios, strict=True))
     lines = [f"full model {full.band_hz[0]:.3g}-{full.band_hz[1]:.4g} Hz: modes {modes}; nrmse {full.nrmse:.3f}; "
              + _quality_words(full.quality)]
@@ -129,35 +155,75 @@ def _full_lines(full, units) -> list[str]:
     lines.append(_heldout_words(full.heldout, "held-out records"))
     bound = {} if full.fitted is None else full.fitted.at_bound
     for k in p:
-        words = _bound_words(k, bound, units.get(FULL_UNITS[k], ""))
-        lines.append(f"  {k:24s} " + (words if words is not None else f"{p[k]:12.5g} +- {u[k]:.2g} "
-                                       f"{units.get(FULL_UNITS[k], '')}"))
+        unit = units.get(FULL_UNITS[k], "")
+        words = _bound_words(k, bound, unit)
+        lines.append(f"  {k:24s} " + (words if words is not None else _value(p[k], u.get(k), unit, "12.5g")))
     return [line for line in lines if line]
 
 
-def _reduced_lines(reduced, units) -> list[str]:
+def _mode_undetermined(reduced) -> bool:
+    """No resonance in the reduced model's band: at its bound, or its 1-sigma above half its value."""
+    sd = reduced.resonance_uncertainty_hz
+    return "resonance_hz" in reduced.fitted.at_bound or (sd is not None and sd > UNDETERMINED
+                                                          * reduced.model.resonance_hz)
+
+
+def _reduced_reason(reduced) -> str:
+    """The verdict's reason; for a mode the data do not determine that lies outside the band (where
+    the fit's reason names the estimate's frequency), in words without that number."""
+    lo, hi = reduced.band_hz
+    if _mode_undetermined(reduced) and reduced.verdict == "poor" and not lo <= reduced.model.resonance_hz <= hi:
+        return ("there is no resonance in the fit band (the stiffness and the mode are undetermined), so the filter's "
+                "attenuation around a mode cannot be measured; record data that reach the mode, or give a --band "
+                "over it")
+    return reduced.quality.reason
+
+
+def _judged_words(reduced, amplification) -> list[str]:
+    """What the reduced model's verdict judged, and where ``verify --loop`` would judge otherwise."""
+    h, t = reduced.heldout, reduced.tuned_for_loop
+    if h is None or h.band_hz is None:
+        return []
+    lo, hi = h.band_hz
+    loop = (f"tuned for the loop of {t['testbed']}" if t else "without a loop (verify --loop judges the loop's band)")
+    if _mode_undetermined(reduced):
+        lines = [f"  judged: no mode to judge the filter around (the mode is undetermined); the held-out figures are "
+                 f"over {lo:.4g}-{hi:.4g} Hz, a band its estimate sets, {loop}"]
+    else:
+        lines = [f"  judged: the exported filter on held-out records around the mode, {lo:.4g}-{hi:.4g} Hz, {loop}"]
+    if amplification is not None:
+        ranges = ", ".join(f"{a:.4g}-{b:.4g} Hz" if a != b else f"{a:.4g} Hz" for a, b in amplification.ranges_hz[:3])
+        lines.append(f"  outside it the filter amplifies the fitted full model's motion at {ranges} (down to "
+                     f"{amplification.worst:.2g}, a {1 / amplification.worst:.2g}-fold amplification, at "
+                     f"{amplification.worst_hz:.4g} Hz): verify --loop, which judges the band where the loop "
+                     "lives, will warn of it there")
+    return lines
+
+
+def _reduced_lines(reduced, units, amplification=None) -> list[str]:
     m, u = reduced.model, reduced.uncertainties
-    bound = reduced.fitted.at_bound
-    free = "resonance_hz" in bound or (reduced.resonance_uncertainty_hz is not None
-                                       and reduced.resonance_uncertainty_hz > 0.5 * m.resonance_hz)
+    free = _mode_undetermined(reduced)
     if free:
-        mode = (f"a free mass of {_value(m.mass, u.get('mass'), units['mass'])} (no resonance in the band: "
-                "the stiffness is undetermined)")
+        mode = (f"a free mass of {_value(m.mass, u.get('mass'), units['mass'])} (no resonance in the band: the "
+                "stiffness and the mode are undetermined)")
     else:
         res_sd = reduced.resonance_uncertainty_hz
         mode = f"resonance {_value(m.resonance_hz, res_sd, 'Hz', '.4g')}, zeta {m.damping_ratio:.3g}"
+    verdict = "no verdict" if reduced.quality is None else \
+        f"verdict {VERDICT_WORDS[reduced.quality.verdict]}: {_reduced_reason(reduced)}"
     lines = [f"reduced model {reduced.band_hz[0]:.3g}-{reduced.band_hz[1]:.4g} Hz ({reduced.band_reason}): {mode}; "
-             f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f}; "
-             + _quality_words(reduced.quality)]
+             f"nrmse {reduced.nrmse:.3f}, max Re(Ghat/Gf) {reduced.max_re_ratio:.3f}; " + verdict]
+    lines += _judged_words(reduced, amplification)
+    stiffness = "undetermined" if free else _value(m.stiffness, u['stiffness'], units['stiffness'])
     lines.append(f"  m = {_value(m.mass, u['mass'], units['mass'])}, "
                  f"b = {_value(m.damping, u['damping'], units['damping'])}, "
-                 f"k = {_value(m.stiffness, u['stiffness'], units['stiffness'])}")
+                 f"k = {stiffness}")
     if m.zeros is not None:
         z = m.zeros
         lines.append(f"  antiresonance {z['hz']:.4g} Hz (zeta {z['damping_ratio']:.3g}) and the mass line above it, "
                      f"leaked below {z['leak_hz']:.3g} Hz: part of the filter")
     lines.append("  chain: " + _chain_words(reduced.fitted, units))
-    lines.append(_heldout_words(reduced.heldout, "held-out records' motion around the mode"))
+    lines.append(_heldout_words(reduced.heldout, "held-out records' motion" + ("" if free else " around the mode")))
     t = reduced.tuned_for_loop
     if t:
         lines.append(f"  tuned for {t['testbed']}: worst-case lambda_max {t['lambda_max_worst']:.3g} over "

@@ -100,7 +100,7 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
             save(cancellation_plot(result, units=(rec.position_unit, rec.force_unit), output_kind=rec.output_kind),
                  plot_path)
 
-    _summary(result, model, logs)
+    _summary(result, model, logs, mf)
     where = f"over {checked.band_hz[0]:.4g}-{checked.band_hz[1]:.4g} Hz ({checked.source})"
     if passed is False:
         click.echo(
@@ -154,11 +154,29 @@ def _fmt(v) -> str:
     return "n/a" if v is None else f"{v:.3g}"
 
 
-def _summary(r, model, logs) -> None:
+def _fit_judgement(mf, band_hz) -> str | None:
+    """How the fit's verdict relates to this band: it judged the filter around the mode only (MODEL.json
+    ``reduced.heldout.band_hz``), so a warning over a wider band (the loop's) does not contradict it."""
+    reduced = mf.raw.get("reduced") if isinstance(mf.raw, dict) else None
+    judged = ((reduced or {}).get("heldout") or {}).get("band_hz")
+    verdict = ((reduced or {}).get("quality") or {}).get("verdict")
+    if not judged or verdict is None:
+        return None
+    lo, hi = judged
+    if band_hz[0] >= lo and band_hz[1] <= hi:
+        return None
+    return (f"  the fit judged the filter {verdict} around the mode only ({lo:.4g}-{hi:.4g} Hz, MODEL.json "
+            "reduced.heldout.band_hz); this band is wider, so what it finds beyond that does not contradict the fit")
+
+
+def _summary(r, model, logs, mf) -> None:
     lo, hi = r.band_hz
     click.echo(f"Cancellation of {model} on {len(logs)} log(s), {r.n_trials} trial(s), "
                f"{r.filter.sample_rate_hz:g} Hz")
     click.echo(f"  band {lo:.4g}-{hi:.4g} Hz ({r.band_source}), {r.n_band_bins} bins")
+    judged = _fit_judgement(mf, r.band_hz)
+    if judged:
+        click.echo(judged)
     click.echo(f"  attenuation |X|/|X - X_hat|                  min   median   at mode ({_fmt(r.structural_hz)} Hz)")
     click.echo(f"    the exported filter on the data  {r.data_min:9.3g} {r.data_median:8.3g} {_fmt(r.data_at_mode):>9}")
     if r.model_median == r.model_median:  # not NaN: the file holds a full model
