@@ -184,7 +184,8 @@ def _cancellation(filter_path, testbed, names, force_constant=None):
              "the stable gains, predicted beside simulated, the transparency and, with --delay-sweep, the "
              "stable gain against the delay (png, pdf or svg).")
 @force_option
-def run_controller(testbed_path, filter_path, force_constant, compensators, lam, lambdas_text, sweep_text, comm_delay_ms, delay_text,
+def run_controller(testbed_path, filter_path, force_constant, compensators, lam, lambdas_text, sweep_text,
+                   comm_delay_ms, delay_text,
                    mu, duration, approach_speed, press_depth, wall, damping, command_cutoff, force_cutoff,
                    transparency_lambda, price, seed, trace_path, json_path, plot_path, force):
     """Run the teleoperator at hard contact with each compensator.

@@ -27,7 +27,8 @@ whether its delay was put in the filter (``teleid export --without-delay`` leave
 
 The filter maps the applied motor force F[k] (N) to the predicted induced motor position
 x_hat[k] (m), x_hat = lfilter(b, a, F), or the model's units as ``units`` says (``input`` and
-``output`` say the same in words; a file without ``units`` is read from them, else in N and m) (see :mod:`sysid.teleoperation.internal_loop` for the timing
+``output`` say the same in words; a file without ``units`` is read from them, else in N and m)
+(see :mod:`sysid.teleoperation.internal_loop` for the timing
 convention). :func:`load_filter` validates everything it reads (schema, finite numbers, a[0] = 1,
 poles inside the unit circle) and returns a :class:`sysid.sampled.DiscreteFilter`, which steps the
 same recursion as the C header of :mod:`sysid.io.c_header`.

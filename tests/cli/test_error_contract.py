@@ -55,7 +55,8 @@ def _cases(f) -> dict[str, dict[str, list]]:
                    "data": [([f["garbage_json"], "-o", o + ".json"], f["garbage_json"])]},
         "testbed": {"usage": [[f["missing"], "-o", o + ".json"], [f["model"], "-o", o + ".json", "--loop", "nowhere"]],
                     "data": [([f["garbage_json"], "-o", o + ".json"], f["garbage_json"])]},
-        "run-controller": {"usage": [["--filter", f["missing"], "--lambda", "2"], ["--wall", "sideways", "--lambda", "2"],
+        "run-controller": {"usage": [["--filter", f["missing"], "--lambda", "2"],
+                                     ["--wall", "sideways", "--lambda", "2"],
                                      ["--sweep", "5:1:1"], ["--sweep", "1:2:1", "--delay-sweep", "5:1:1"]],
                            "data": [(["--testbed", f["garbage_json"], "--lambda", "2"], f["garbage_json"])]},
     }

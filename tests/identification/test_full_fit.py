@@ -271,8 +271,8 @@ def test_cli_bad_bands(runner, tmp_path, args, message):
     out = tmp_path / "m.json"
     res = runner.invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(out), *args])
     # an empty band or one above Nyquist is a bad option value (a usage error); one without data, the data's
-    assert res.exit_code == (1 if message == "no excitation" else 2) and "Error:" in res.output and message in res.output, \
-        res.output
+    code = 1 if message == "no excitation" else 2
+    assert res.exit_code == code and "Error:" in res.output and message in res.output, res.output
     assert not out.exists()
 
 
