@@ -72,7 +72,7 @@ def main(outdir: str) -> None:
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", "standard,cancellation",
          "--trace", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--sweep", "1:40:1",
-         "--json", o("sweep.json"), *f])
+         "--json", o("sweep.json"), "--plot", o("sweep.png"), *f])
     run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", DELAY_COMPENSATORS,
          "--sweep", DELAY_GAINS, "--delay-sweep", DELAYS_MS, "--duration", DELAY_DURATION_S,
          "--json", o("sweep-delay.json"), "--plot", o("sweep-delay.png"), *f])

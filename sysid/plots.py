@@ -3,8 +3,14 @@
 Functions take result objects or arrays the library already produced, never compute identification
 results themselves, and return a :class:`matplotlib.figure.Figure`; the CLI saves it with
 :func:`save`, whose format follows the file's extension (png, pdf or svg). The figures are not
-registered with pyplot (no GUI, no global state; PNG is rendered by Agg). Axes carry units, Bode
-plots use log frequency, and log axes carry plain tick labels (6, 20, 100, 0.5).
+registered with pyplot (no GUI, no global state; PNG is rendered by Agg). Axes carry units (the
+log's, as the caller passes them), Bode plots use log frequency, and log axes carry plain tick
+labels (6, 20, 100, 0.5) at every decade and, where the axis has room, at 2 and 5 between them.
+Legends stand beside their axes, where they cover no data, bar or label; the figures of the gain
+sweep put every figure and failure under their bars for the same reason. Titles and legend swatches
+say what is drawn: Fig. 12 compares with and without cancellation only when both are drawn, and
+no translucent shade is drawn over another (the fit bands: the narrowest shaded, the others marked
+at their edges).
 
 The paper's figures (Kuchenbecker & Niemeyer, IMECE 2004):
 
@@ -147,28 +153,90 @@ def _plain(x: float) -> str:
     return f"{x:g}"
 
 
+# Labels on a log axis: every decade; between decades 2 and 5 where the axis has room for them, and
+# every integer mantissa where it has room for those (the room: the distance from 1 to 2, or from 9
+# to 10, in a decade exceeds 1.35 labels with a gap, measured in the axis's own font).
+_LOG_LABELS = ((1.0,), (1.0, 2.0, 5.0), tuple(float(m) for m in range(1, 10)))
+
+
+def _log_label_room(axis) -> tuple[float, ...]:
+    """The mantissas labelled on the log ``axis`` (:data:`_LOG_LABELS`), from its length and font."""
+    import math
+
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.textpath import TextToPath
+
+    ax = axis.axes
+    lo, hi = sorted(axis.get_view_interval())
+    if not (lo > 0 and hi > lo and math.isfinite(hi / lo)):
+        return _LOG_LABELS[0]
+    decades = math.log10(hi / lo)
+    box = ax.get_position() if ax.figure is None else ax.get_window_extent()
+    length = box.width if axis is ax.xaxis else box.height
+    per_decade = length / decades
+    import matplotlib
+
+    # the tick labels' own size (asking the axis for its labels would call this formatter again)
+    size_pt = FontProperties(size=matplotlib.rcParams["xtick.labelsize" if axis is ax.xaxis
+                                                      else "ytick.labelsize"]).get_size_in_points()
+    dpi = ax.figure.dpi if ax.figure is not None else 100.0
+    if axis is ax.xaxis:
+        widest = max((_plain(10.0 ** k) for k in range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)),
+                     key=len)
+        text_pt = TextToPath().get_text_width_height_descent(widest, FontProperties(size=size_pt), ismath=False)[0]
+    else:
+        text_pt = size_pt  # a line of text is its size tall
+    size_px = text_pt * dpi / 72.0
+    room = 1.35 * size_px + 3.6
+    if math.log10(10 / 9) * per_decade >= room:
+        return _LOG_LABELS[2]
+    if math.log10(2) * per_decade >= room:
+        return _LOG_LABELS[1]
+    return _LOG_LABELS[0]
+
+
 @functools.cache
 def _plain_log_formatter_class():
+    import math
+
     from matplotlib import ticker
 
-    class PlainLogFormatter(ticker.LogFormatter):
-        """matplotlib's choice of which log ticks to label, written as plain numbers (6, 20, 0.5)."""
+    class PlainLogFormatter(ticker.Formatter):
+        """Log tick labels as plain numbers (6, 20, 0.5): each decade, and between them where the axis
+        has room (:func:`_log_label_room`)."""
 
         def __call__(self, x, pos=None):
-            return _plain(x) if super().__call__(x, pos) else ""
+            if not (x > 0 and math.isfinite(x)):
+                return ""
+            exponent = math.floor(math.log10(x) + 1e-9)
+            mantissa = x / 10.0 ** exponent
+            shown = _log_label_room(self.axis)
+            return _plain(x) if any(abs(mantissa - m) <= 1e-6 * m for m in shown) else ""
 
     return PlainLogFormatter
 
 
 def _plain_log_ticks(ax, which: str = "xy") -> None:
-    """Plain tick labels on the log axes of ``ax`` (no 6x10^0), decades and, on short axes, minors."""
+    """Plain tick labels on the log axes of ``ax`` (no 6x10^0): a tick at every decade, labelled, and
+    labels between the decades where the axis has room."""
+    from matplotlib import ticker
+
     cls = _plain_log_formatter_class()
     for name in which:
         axis = ax.xaxis if name == "x" else ax.yaxis
         if axis.get_scale() != "log":
             continue
-        axis.set_major_formatter(cls(labelOnlyBase=False))
-        axis.set_minor_formatter(cls(labelOnlyBase=False))
+        axis.set_major_locator(ticker.LogLocator(base=10.0, numticks=100))
+        axis.set_minor_locator(ticker.LogLocator(base=10.0, subs=tuple(range(2, 10)), numticks=100))
+        axis.set_major_formatter(cls())
+        axis.set_minor_formatter(cls())
+
+
+def _beside(ax, *, handles=None, ncol: int = 1, fontsize: float = 7):
+    """The legend of ``ax`` beside it, right of the axes, where it covers no data, no bar and no label."""
+    kw = {} if handles is None else {"handles": handles}
+    return ax.legend(**kw, fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                     ncol=ncol)
 
 
 def _ratio_unit(numerator: str, denominator: str) -> str:
@@ -193,7 +261,7 @@ def _wrap_rad(x):
     return np.angle(np.exp(1j * np.asarray(x)))
 
 
-def _wrap_label(text: str, width: int = 64) -> str:
+def _wrap_label(text: str, width: int = 40) -> str:
     """Legend text broken into lines (a long reason must not widen the legend past its axes)."""
     return textwrap.fill(text, width, subsequent_indent="  ")
 
@@ -419,8 +487,9 @@ def fit_plot(
     db : bool
         Magnitude in dB re 1 position unit per force unit instead of absolute (log axis).
     bands : sequence of (str, (float, float))
-        Fit bands to shade, e.g. ``[("full-model fit band", full.band_hz),
-        ("reduced-model fit band", reduced.band_hz)]`` [Hz].
+        Fit bands, e.g. ``[("full-model fit band", full.band_hz), ("reduced-model fit band",
+        reduced.band_hz)]`` [Hz]: the narrowest shaded, each other one marked by dashed lines at its
+        edges (two translucent shades over each other would show a colour neither legend swatch has).
     coherence_threshold : float
         Bins below it are not unwrapped (:func:`display_phase_deg`, which states the rule).
     title : str
@@ -441,7 +510,7 @@ def fit_plot(
     models = _model_curves(curves, fr)
     bands = _check_bands(bands)
     if ax is None:
-        fig, axes = _figure((8, 8.5), 3, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.2]})
+        fig, axes = _figure((10.5, 8.5), 3, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2, 1.2]})
         a1, a2, a3 = axes[:, 0]
     else:
         a1, a2, a3 = _axes_from(ax, 3, "fit_plot")
@@ -458,24 +527,41 @@ def fit_plot(
                     label=f"ETFE, coherence < {coherence_threshold:g} (wrapped to within 180° of the curve)")
     extra = _draw_models(plot, a2, mag, models, f, ph, coherent)
     _coherence_panel(a3, fr.coherence, f, coherence_threshold)
-    for j, (label, (lo, hi)) in enumerate(bands):
-        for a in (a1, a2, a3):
-            a.axvspan(lo, hi, color=BAND_COLORS[j % len(BAND_COLORS)], alpha=0.12, lw=0, zorder=0,
-                      label=f"{label} {lo:.3g}-{hi:.4g} Hz" if a is a1 else None)
+    _draw_bands((a1, a2, a3), bands)
     a1.set_ylabel(f"magnitude |Xm/Ff| [dB re 1 {unit}]" if db else f"magnitude |Xm/Ff| [{unit}]")
     a1.set_title(title)
-    handles, _ = a1.get_legend_handles_labels()
-    a1.legend(handles=handles + extra, fontsize=7, loc="best")
+    handles, labels = a1.get_legend_handles_labels()
+    for handle, label in zip(handles, labels):
+        handle.set_label(_wrap_label(label))
+    _beside(a1, handles=handles + extra)
     a2.set_ylabel("phase of Xm/Ff [deg]")
-    a2.legend(fontsize=7, loc="best")
+    _beside(a2)
     _phase_ticks(a2)
     a3.set_ylabel("coherence [-]")
     a3.set_xlabel("frequency [Hz]")
-    a3.legend(fontsize=7, loc="lower left")
+    _beside(a3)
     for a in (a1, a2, a3):
         a.grid(True, which="both", lw=0.3, alpha=0.5)
         _plain_log_ticks(a)
     return fig
+
+
+def _draw_bands(axes, bands) -> None:
+    """The fit bands: the narrowest shaded (one translucent colour, never over another, so the shade is
+    its legend swatch), each wider one as dashed lines at its edges."""
+    order = sorted(range(len(bands)), key=lambda j: bands[j][1][1] - bands[j][1][0])
+    for rank, j in enumerate(order):
+        label, (lo, hi) = bands[j]
+        color = BAND_COLORS[j % len(BAND_COLORS)]
+        for a in axes:
+            shown = a is axes[0]
+            if rank == 0:
+                a.axvspan(lo, hi, color=color, alpha=0.15, lw=0, zorder=0,
+                          label=f"{label} {lo:.3g}-{hi:.4g} Hz (shaded)" if shown else None)
+            else:
+                a.axvline(lo, color=color, lw=1.2, ls="--", zorder=0.5,
+                          label=f"{label} {lo:.3g}-{hi:.4g} Hz (between the dashed lines)" if shown else None)
+                a.axvline(hi, color=color, lw=1.2, ls="--", zorder=0.5)
 
 
 def etfe_label(output_kind: str) -> str:
@@ -592,7 +678,7 @@ def cancellation_plot(result, *, units=("m", "N"), output_kind: str = "position"
     n = 4 if loop else 2
     if ax is None:
         ratios = [3, 2, 2, 1.5] if loop else [3, 2]
-        fig, axes = _figure((8, 10.5 if loop else 6.5), n, 1, sharex=True, gridspec_kw={"height_ratios": ratios})
+        fig, axes = _figure((10.5, 10.5 if loop else 6.5), n, 1, sharex=True, gridspec_kw={"height_ratios": ratios})
         panels = list(axes[:, 0])
     else:
         panels = _axes_from(ax, n, "cancellation_plot")
@@ -636,8 +722,10 @@ def cancellation_plot(result, *, units=("m", "N"), output_kind: str = "position"
                    r.stability)
     panels[-1].set_xlabel("frequency [Hz]")
     for a, extra in zip(panels, [extra1, extra2] + [[]] * (n - 2)):
-        handles, _ = a.get_legend_handles_labels()
-        a.legend(handles=handles + extra, fontsize=7, loc="best")
+        handles, labels = a.get_legend_handles_labels()
+        for handle, label in zip(handles, labels):
+            handle.set_label(_wrap_label(label))
+        _beside(a, handles=handles + extra)
         a.grid(True, which="both", lw=0.3, alpha=0.5)
         _plain_log_ticks(a)
     return fig
@@ -832,7 +920,7 @@ def contact_plot(trace, names, *, window_s: float | None = None, ax=None):
     wall = float(trace.wall_m)
     n = len(names)
     if ax is None:
-        fig, axes = _figure((8, 2.6 + 2.0 * n), 1 + n, 1, gridspec_kw={"height_ratios": [1.5] + [1] * n})
+        fig, axes = _figure((10.5, 2.6 + 2.0 * n), 1 + n, 1, gridspec_kw={"height_ratios": [1.5] + [1] * n})
         panels = list(axes[:, 0])
         for a in panels[2:]:  # each its own scale: a bounce in mm beside an oscillation in um
             a.sharex(panels[1])
@@ -859,7 +947,7 @@ def contact_plot(trace, names, *, window_s: float | None = None, ax=None):
         a.axvline(trace.hold_start_s, color="0.5", lw=0.7, ls=":", label="hand's path stops (hold)")
     a.set_xlabel("time [s]")
     a.set_ylabel("slave position - wall [mm]")
-    a.set_title("(a) Slave at hard contact, with and without cancellation (paper Fig. 12)", loc="left", fontsize=10)
+    a.set_title(f"(a) Slave at hard contact{_compared(names)} (paper Fig. 12)", loc="left", fontsize=10)
     for i, a in enumerate(panels[1:]):
         a.plot(t[hold], (xs[i, hold] - wall) * 1e6, lw=0.7, color=f"C{i}", label=label(i))
         a.axhline(0.0, color="k", lw=0.6, ls="--", label="wall (above: in contact)")
@@ -868,9 +956,19 @@ def contact_plot(trace, names, *, window_s: float | None = None, ax=None):
                     loc="left", fontsize=9)
     panels[-1].set_xlabel("time [s]")
     for a in panels:
-        a.legend(fontsize=7, loc="best")
+        _beside(a)
         a.grid(True, lw=0.3, alpha=0.5)
     return fig
+
+
+def _compared(names) -> str:
+    """What Fig. 12 compares, in its title: with and without cancellation only when both are drawn."""
+    cancels = [nm for nm in names if nm.startswith("cancellation")]
+    if cancels and len(cancels) < len(names):
+        return ", with and without cancellation"
+    if len(names) == 1:
+        return f", {names[0]}"
+    return ", " + ", ".join(names[:-1]) + f" and {names[-1]}"
 
 
 # ------------------------------------------------------------------------------------- gain sweep
@@ -901,7 +999,7 @@ def sweep_plot(result, *, ax=None):
     transp, delays = result.transparency, result.delay_sweep
     n_panels = 1 + (transp is not None) + (delays is not None)
     if ax is None:
-        fig, axes = _figure((max(7.0, 1.6 * len(names) + 2), 4.0 * n_panels), n_panels, 1)
+        fig, axes = _figure((max(9.5, 1.6 * len(names) + 4.5), 4.0 * n_panels + 0.5), n_panels, 1)
         panels = list(axes[:, 0])
     else:
         panels = _axes_from(ax, n_panels, "sweep_plot")
@@ -914,47 +1012,49 @@ def sweep_plot(result, *, ax=None):
     return fig
 
 
+def _limit_words(result, name: str) -> str:
+    """The tick label of a compensator in panel (a): its name, the simulated and predicted limits, and
+    how the first unstable gain failed (or that none of the sweep did)."""
+    res = result.sweep
+    sim, censored, fl = res.lambda_max[name], res.censored[name], res.failure.get(name)
+    if name not in result.predicted:
+        pred = "no linear prediction"
+    else:
+        p = result.predicted[name].lambda_max
+        pred = f"predicted {p:.3g}" if np.isfinite(p) else "predicted: no limit"
+    lines = [name, ("none stable" if not np.isfinite(sim) else f"{sim:.3g}{'+' if censored else ''}") + f" ({pred})"]
+    if fl is not None:
+        how = fl.mode + (f", {fl.frequency_hz:.0f} Hz" if np.isfinite(fl.frequency_hz) else "")
+        lines.append(f"fails at λ {fl.lam:g}: {how}")
+    elif censored:
+        lines.append(f"stable to the sweep's end ({res.lam_grid[-1]:g})")
+    return "\n".join(textwrap.fill(line, 22) for line in lines)
+
+
 def _limits_panel(a, result, names) -> None:
-    """Panel (a) of :func:`sweep_plot`: predicted beside simulated largest stable gain."""
+    """Panel (a) of :func:`sweep_plot`: predicted beside simulated largest stable gain; the figures and
+    how each first unstable gain failed are written under the bars (:func:`_limit_words`), where no
+    text can cover a bar."""
     res = result.sweep
     sim = np.array([res.lambda_max[nm] for nm in names], dtype=float)
     pred = np.array([result.predicted[nm].lambda_max if nm in result.predicted else np.nan for nm in names])
     x = np.arange(len(names))
     w = 0.38
-    marked = False
     top = np.nanmax(np.concatenate([sim, pred[np.isfinite(pred)], [f.lam for f in res.failure.values()], [1.0]]))
-    bp = a.bar(x - w / 2, np.where(np.isfinite(pred), pred, 0.0), w, color="0.75", hatch="//", edgecolor="0.4",
-               label="predicted (linear loop)")
-    bs = a.bar(x + w / 2, np.nan_to_num(sim, nan=0.0), w, color="C0",
-               label="simulated (largest stable gain of the sweep)")
-    a.bar_label(bp, [f"{v:.3g}" if np.isfinite(v) else "" for v in pred], label_type="center", fontsize=7)
-    a.bar_label(bs, [f"{v:.3g}" if np.isfinite(v) else "" for v in sim], label_type="center", fontsize=7,
-                color="w")
-    for i, nm in enumerate(names):
-        if nm not in result.predicted:
-            a.text(x[i] - w / 2, 0.02 * top, "nonlinear", rotation=90, ha="center", va="bottom", fontsize=7)
-        elif not np.isfinite(pred[i]):
-            a.text(x[i] - w / 2, 0.02 * top, "no limit", rotation=90, ha="center", va="bottom", fontsize=7)
-        if not np.isfinite(sim[i]):
-            a.text(x[i] + w / 2, 0.02 * top, "none stable", rotation=90, ha="center", va="bottom", fontsize=7)
-        elif res.censored[nm]:
-            a.annotate("stable to the sweep's end", (x[i] + w / 2, sim[i]), xytext=(0, 3),
-                       textcoords="offset points", ha="center", va="bottom", fontsize=7)
-        fl = res.failure.get(nm)
-        if fl is not None:
-            a.plot([x[i] + w / 2], [fl.lam], "x", color="C3", ms=7, mew=1.5,
-                   label=None if marked else "first unstable gain (failure mode, frequency)")
-            marked = True
-            how = fl.mode + (f", {fl.frequency_hz:.0f} Hz" if np.isfinite(fl.frequency_hz) else "")
-            a.annotate(f"λ {fl.lam:g}: {how}", (x[i] + w / 2, fl.lam), xytext=(0, 6),
-                       textcoords="offset points", ha="center", va="bottom", fontsize=7, color="C3")
+    a.bar(x - w / 2, np.where(np.isfinite(pred), pred, 0.0), w, color="0.75", hatch="//", edgecolor="0.4",
+          label="predicted (linear loop)")
+    a.bar(x + w / 2, np.nan_to_num(sim, nan=0.0), w, color="C0", label="simulated (largest stable gain of the sweep)")
+    failed = [(x[i] + w / 2, res.failure[nm].lam) for i, nm in enumerate(names) if nm in res.failure]
+    if failed:
+        fx, fy = zip(*failed)
+        a.plot(fx, fy, "x", color="C3", ms=7, mew=1.5, ls="none", label="first unstable gain (mode below the bars)")
     grid = res.lam_grid
     a.axhline(grid[-1], color="0.5", lw=0.7, ls=":", label=f"sweep {grid[0]:g} to {grid[-1]:g}")
-    a.set_xticks(x, names)
+    a.set_xticks(x, [_limit_words(result, nm) for nm in names], fontsize=7)
     a.set_ylim(0, 1.25 * top)
     a.set_ylabel("largest stable gain λmax [-]")
-    a.set_title("(a) Stable force-feedback gain per compensator", loc="left", fontsize=10)
-    a.legend(fontsize=7, loc="upper right")
+    a.set_title("(a) Stable force-feedback gain per compensator (simulated, predicted)", loc="left", fontsize=10)
+    _beside(a)
     a.grid(True, axis="y", lw=0.3, alpha=0.5)
 
 
@@ -974,9 +1074,11 @@ def _transparency_panel(b, transp, names, lam_t) -> None:
                 b.text(q, 0.0, "n/a", ha="center", va="bottom", fontsize=7)
     b.set_xticks(x, names)
     b.set_ylabel("share [%]")
-    b.set_ylim(0, 1.3 * max(100.0, b.get_ylim()[1]))
+    b.set_ylim(0, 1.1 * max(100.0, b.get_ylim()[1]))
     b.set_title(f"(b) Transparency at λ = {lam_t:g}", loc="left", fontsize=10)
-    b.legend(fontsize=7, loc="upper center", ncol=3)
+    for h in b.get_legend_handles_labels()[0]:
+        h.set_label(_wrap_label(h.get_label()))
+    _beside(b)
     b.grid(True, axis="y", lw=0.3, alpha=0.5)
 
 
@@ -1001,7 +1103,7 @@ def delay_plot(result, *, ax=None, label: str = ""):
     if ds is None:
         raise ParameterError("the study has no delay sweep: delay_plot draws run-controller --delay-sweep's result")
     if ax is None:
-        fig, axes = _figure((7.5, 4.5))
+        fig, axes = _figure((10.0, 4.5))
         ax = axes[0, 0]
     fig = ax.figure
     d = np.asarray(ds.delay_ms, dtype=float)
@@ -1023,6 +1125,6 @@ def delay_plot(result, *, ax=None, label: str = ""):
     _plain_log_ticks(ax, "y")
     ax.set_title(f"{label + ' ' if label else ''}Stable gain against the communication delay", loc="left",
                  fontsize=10)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside: the lines fill the axes
+    _beside(ax)  # beside: the lines fill the axes
     ax.grid(True, which="both", lw=0.3, alpha=0.5)
     return fig

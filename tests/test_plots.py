@@ -16,14 +16,16 @@ from sysid import plots
 from sysid.errors import ParameterError
 from sysid.frequency_response import FrequencyResponse
 from tests.conftest import DATA, ROOT
+from tests.figure_checks import figure_problems
 
 MAGIC = {"png": b"\x89PNG\r\n\x1a\n", "pdf": b"%PDF"}
 
 
 def _legend_texts(ax) -> list[str]:
+    """The legend's entries, each on one line (long entries are wrapped)."""
     legend = ax.get_legend()
     assert legend is not None, f"axes {ax.get_title()!r} has no legend"
-    return [t.get_text() for t in legend.get_texts()]
+    return [" ".join(t.get_text().split()) for t in legend.get_texts()]
 
 
 def _all_legend_text(fig) -> str:
@@ -476,20 +478,22 @@ def study():
 
 def test_sweep_plot_limits_failures_transparency_and_delays(study):
     fig = plots.sweep_plot(study)
+    assert figure_problems(fig) == []  # no label over a bar or a line, legends beside (tests/figure_checks.py)
     a, b, c = fig.axes
     names = list(study.names)
-    assert [t.get_text() for t in a.get_xticklabels()] == names
+    ticks = [" ".join(t.get_text().split()) for t in a.get_xticklabels()]
+    assert [t.get_text().split("\n")[0] for t in a.get_xticklabels()] == names
+    assert not a.texts  # every figure and failure is under its bars, where it covers none
     pred, sim = a.containers[0], a.containers[1]
     np.testing.assert_allclose([p.get_height() for p in pred][:2],
                                [study.predicted[n].lambda_max for n in names[:2]])
     assert pred[2].get_height() == 0  # passivity: no linear prediction ...
-    notes = [t.get_text() for t in a.texts]
-    assert "nonlinear" in notes  # ... and the bar says why
+    assert "(no linear prediction)" in ticks[2]  # ... and its label says so
     np.testing.assert_allclose([p.get_height() for p in sim], [study.sweep.lambda_max[n] for n in names])
     texts = _legend_texts(a)
     assert "predicted (linear loop)" in texts and any(t.startswith("simulated") for t in texts)
     for nm, fl in study.sweep.failure.items():
-        assert any(t.startswith(f"λ {fl.lam:g}: {fl.mode}") for t in notes), (nm, notes)
+        assert f"fails at λ {fl.lam:g}: {fl.mode}" in ticks[names.index(nm)], (nm, ticks)
     assert a.get_ylabel().endswith("[-]") and b.get_ylabel().endswith("[%]")
     assert "λ = 4" in b.get_title(loc="left") and len(_legend_texts(b)) == 3
     share = b.containers[1]  # felt high-frequency share, in percent
@@ -512,9 +516,10 @@ def test_sweep_plot_without_transparency_and_with_open_limits(study):
                     censored={**study.sweep.censored, "cancellation": True})
     predicted = {**study.predicted, "cancellation": replace(study.predicted["cancellation"], lambda_max=np.inf)}
     fig = plots.sweep_plot(replace(study, sweep=sweep, predicted=predicted, transparency=None, delay_sweep=None))
-    assert len(fig.axes) == 1
-    notes = [t.get_text() for t in fig.axes[0].texts]
-    assert {"none stable", "no limit", "stable to the sweep's end", "nonlinear"} <= set(notes)
+    assert len(fig.axes) == 1 and figure_problems(fig) == []
+    notes = " | ".join(" ".join(t.get_text().split()) for t in fig.axes[0].get_xticklabels())
+    for words in ("none stable", "predicted: no limit", "stable to the sweep's end", "no linear prediction"):
+        assert words in notes, (words, notes)
     with pytest.raises(ParameterError, match="no sweep"):
         plots.sweep_plot(replace(study, sweep=None))
     with pytest.raises(ParameterError, match="no delay sweep"):

@@ -8,10 +8,11 @@ import pytest
 import sysid.plots
 from cli import demo
 from sysid.testbed import DEFAULT_TESTBED
+from tests.figure_checks import figure_problems
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = ("excitation.png", "fig9-record.png", "fig10-fit.png", "fig11-cancellation.png", "fig12-contact.png",
-           "sweep-delay.png")
+           "sweep.png", "sweep-delay.png")
 
 
 def _axes_texts(fig) -> list[dict]:
@@ -21,7 +22,8 @@ def _axes_texts(fig) -> list[dict]:
         legend = a.get_legend()
         out.append({"xlabel": a.get_xlabel(), "ylabel": a.get_ylabel(),
                     "title": " ".join(a.get_title(loc) for loc in ("left", "center", "right")).strip(),
-                    "legend": None if legend is None else [t.get_text() for t in legend.get_texts()]})
+                    "legend": None if legend is None else [" ".join(t.get_text().split())
+                                                           for t in legend.get_texts()]})
     return out
 
 
@@ -32,15 +34,21 @@ def _record_figures(monkeypatch) -> dict[str, list[dict]]:
 
     def recording_save(fig, path):
         saved[Path(path).name] = _axes_texts(fig)
+        problems[Path(path).name] = figure_problems(fig)
         save(fig, path)
+
+    problems = saved["problems"] = {}
 
     monkeypatch.setattr(sysid.plots, "save", recording_save)
     return saved
 
 
 def _check_figures(out: Path, saved: dict[str, list[dict]]) -> None:
-    """The demo's figures exist, are PNGs, and carry the axes labels and legends they should."""
-    assert sorted(saved) == sorted(FIGURES)  # of the sweeps, only the delay sweep draws its figure
+    """The demo's figures exist, are PNGs, carry the axes labels and legends they should, and show
+    their content (no label over a bar, a labelled line or another label: tests/figure_checks.py)."""
+    problems = saved.pop("problems")
+    assert sorted(saved) == sorted(FIGURES)  # the plain sweep and the delay sweep draw their figures
+    assert problems == {name: [] for name in FIGURES}
     for name in FIGURES:
         data = (out / name).read_bytes()
         assert data.startswith(PNG_MAGIC) and len(data) > 10_000, name
@@ -60,7 +68,7 @@ def _check_figures(out: Path, saved: dict[str, list[dict]]) -> None:
         assert entry in mag["legend"], mag["legend"]
     for label, key in (("full-model fit band", "full"), ("reduced-model fit band", "reduced")):
         lo, hi = model[key]["band_hz"]
-        assert f"{label} {lo:.3g}-{hi:.4g} Hz" in mag["legend"], mag["legend"]
+        assert any(e.startswith(f"{label} {lo:.3g}-{hi:.4g} Hz") for e in mag["legend"]), mag["legend"]
     assert "full model" in phase["legend"] and "coherence" in coh["legend"]
 
     fig11 = saved["fig11-cancellation.png"]
