@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-slow lint bench lock clean
+.PHONY: venv demo test test-slow lint bench readme lock clean
 
 venv: $(STAMP)
 
@@ -37,11 +37,16 @@ test-slow: $(STAMP)
 	echo "== make test-slow: $$(( $$(date +%s) - start )) s"
 
 lint: $(STAMP)
-	$(BIN)/ruff check sysid cli tests benchmarks .ci
+	$(BIN)/ruff check sysid cli tests benchmarks tools .ci
 	$(BIN)/mypy
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run.py
+
+# The README's generated sections from the code and the recorded demo report and timings
+# (tools/readme.py measure records new ones: it runs .ci/run and make demo).
+readme: $(STAMP)
+	$(BIN)/python tools/readme.py update
 
 # Newest releases of every dependency and tool into constraints.txt, from a scratch environment.
 lock:

@@ -204,9 +204,9 @@ def log_options(func):
                      help="Unit of the output of CSV or MATLAB logs (default m; HDF5 logs declare theirs)."),
         click.option("--force-unit", type=click.Choice(LOG_FORCE_UNITS), default=None,
                      help="Unit of the input of CSV or MATLAB logs (default N; HDF5 logs declare theirs)."),
-        click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None,
+        click.option("--rate", "rate_hz", type=click.FloatRange(min=0, min_open=True), default=None, metavar="HZ",
                      help="Sample rate [Hz] of logs without a time column; overrides one that is there."),
-        click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
+        click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None, metavar="F",
                      help="The drive's force limit, in the log's force unit: a log that exceeds it is refused, a "
                           "flat top below it is accepted with a warning."),
         force_constant_option("The drive's force constant for logs whose force is a current (A) or a voltage (V), "

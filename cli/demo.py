@@ -16,6 +16,7 @@ import json
 import shlex
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from cli.main import cli
@@ -26,6 +27,9 @@ GRIP_STIFFNESS_SCALES = (0.5, 2.0)
 # and runs long enough to see a delayed loop's slow growth near its limit.
 DELAY_COMPENSATORS = "standard,cancellation,passivity,cancellation+passivity"
 DELAY_GAINS, DELAYS_MS, DELAY_DURATION_S = "0.5:25:0.5", "0:20:5", "6"
+
+# The linear compensators, on the wall that also pulls (the linear plant the predicted limits assume).
+BILATERAL_COMPENSATORS = "standard,cancellation,damping,command_filter,force_filter"
 
 
 def _grip_testbed(out: Path, scale: float) -> Path:
@@ -44,45 +48,89 @@ def run(args: list[str]) -> None:
     print("$ teleid " + " ".join(shlex.quote(a) for a in args), flush=True)
     t0 = time.perf_counter()
     try:
-        cli.main(args=args, prog_name="teleid", standalone_mode=False)
+        code = cli.main(args=args, prog_name="teleid", standalone_mode=False)
     except SystemExit as exc:  # click's ctx.exit inside a command
-        if exc.code not in (0, None):
-            raise SystemExit(f"demo step failed (exit {exc.code}): teleid {' '.join(args)}") from None
+        code = exc.code
+    if code not in (0, None):
+        raise SystemExit(f"demo step failed (exit {code}): teleid {' '.join(args)}")
     print(f"  ({time.perf_counter() - t0:.1f} s)\n", flush=True)
+
+
+@dataclass(frozen=True)
+class Step:
+    """One command of the demo: its arguments (file names relative to the output folder), what it
+    does and the paper's section; ``readme``: one of the README's pipeline rows (tools/readme.py)."""
+
+    args: tuple[str, ...]
+    what: str = ""
+    paper: str = ""
+    readme: bool = False
+
+
+# The outputs a step names, by the extensions the commands write (joined to the output folder).
+_OUTPUT_SUFFIXES = (".h5", ".csv", ".png", ".json", ".h")
+
+
+def steps() -> list[Step]:
+    """The demo's commands, in order, as a user types them in the output folder."""
+    tb = "default"  # the bundled testbed by name (data/testbed.json), as a user types it anywhere
+    grips = [Step(("run-controller", "--testbed", f"testbed-grip-x{scale:g}.json", "--filter", "filter-tuned.json",
+                   "--compensators", "standard,cancellation", "--sweep", "1:100:1", "--json",
+                   f"sweep-tuned-grip-x{scale:g}.json")) for scale in GRIP_STIFFNESS_SCALES]
+    return [
+        Step(("excite", "-o", "sweep.h5", "--csv", "sweep.csv", "--plot", "excitation.png"),
+             "design the excitation", "Sec. 5: 3 s swept sine, 200 -> 0.1 Hz, 5 kHz", True),
+        Step(("record", "-e", "sweep.h5", "-o", "log.h5", "--seed", "1", "--plot", "fig9-record.png"),
+             "play it on the device (or on the simulated testbed)", "Fig. 9", True),
+        Step(("fit", "log.h5", "-o", "model.json", "--etfe-out", "etfe.h5", "--plot", "fig10-fit.png"),
+             "ETFE and model fits", "Sec. 5, Fig. 7, 10, Eq. 7", True),
+        Step(("fit", "log.h5", "-o", "model-tuned.json", "--loop", tb),
+             "the reduced model tuned for the contact loop", "Eq. 6", True),
+        Step(("verify", "model.json", "log.h5", "--loop", tb, "-o", "verify.json", "--plot", "fig11-cancellation.png"),
+             "attenuation of the internal loop", "Fig. 11, Eq. 6", True),
+        Step(("verify", "model-tuned.json", "log.h5", "--loop", tb, "-o", "verify-tuned.json")),
+        Step(("export", "model.json", "-o", "filter.json", "--c-header", "teleid_cancel.h"),
+             "the cancellation filter for a real-time loop", "Sec. 6 (Tustin)", True),
+        Step(("export", "model-tuned.json", "-o", "filter-tuned.json", "--c-header", "teleid_cancel_tuned.h")),
+        Step(("testbed", "model.json", "-o", "testbed-fitted.json", "--loop", tb),
+             "a simulated testbed of your own device", "Fig. 7a", True),
+        # Fig. 12 as the paper compares: the standard controller at its limit, cancellation at three
+        # times that (run-controller's default gains without --lambda)
+        Step(("run-controller", "--testbed", tb, "--filter", "filter.json", "--compensators", "standard,cancellation",
+              "--trace", "trace.h5", "--plot", "fig12-contact.png"),
+             "the teleoperator at hard contact (the paper's gains)", "Sec. 6, Fig. 12", True),
+        Step(("run-controller", "--testbed", tb, "--filter", "filter.json", "--sweep", "1:40:1", "--json", "sweep.json",
+              "--plot", "sweep.png"), "the gain each stabiliser keeps at hard contact", "Sec. 2-3, 6", True),
+        Step(("run-controller", "--testbed", tb, "--filter", "filter.json", "--compensators", DELAY_COMPENSATORS,
+              "--sweep", DELAY_GAINS, "--delay-sweep", DELAYS_MS, "--duration", DELAY_DURATION_S,
+              "--json", "sweep-delay.json", "--plot", "sweep-delay.png"),
+             "the gain each stabiliser keeps over a network", "Sec. 2 (communication delay)", True),
+        Step(("run-controller", "--testbed", tb, "--filter", "filter-tuned.json", "--compensators",
+              "standard,cancellation", "--sweep", "1:200:2", "--json", "sweep-tuned.json")),
+        # the linear plant of the predicted limits: a wall that also pulls
+        Step(("run-controller", "--wall", "bilateral", "--testbed", tb, "--filter", "filter.json", "--compensators",
+              BILATERAL_COMPENSATORS, "--sweep", "1:40:1", "--no-price", "--json", "sweep-bilateral.json")),
+        Step(("run-controller", "--wall", "bilateral", "--testbed", tb, "--filter", "filter-tuned.json",
+              "--compensators", "cancellation", "--sweep", "1:200:2", "--no-price",
+              "--json", "sweep-tuned-bilateral.json")),
+        *grips,  # the tuned filter with the hand half and twice as stiff
+    ]
+
+
+def _in(out: Path, args) -> list[str]:
+    """A step's arguments with its file names in ``out``."""
+    return [str(out / a) if a.endswith(_OUTPUT_SUFFIXES) and "/" not in a else a for a in args]
 
 
 def main(outdir: str) -> None:
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
-    o = lambda name: str(out / name)  # noqa: E731
-    f = ["--force"]
-    tb = "default"  # the bundled testbed by name (data/testbed.json), as a user types it anywhere
-    run(["excite", "-o", o("sweep.h5"), "--csv", o("sweep.csv"), "--plot", o("excitation.png"), *f])
-    run(["record", "-e", o("sweep.h5"), "-o", o("log.h5"), "--seed", "1", "--plot", o("fig9-record.png"), *f])
-    run(["fit", o("log.h5"), "-o", o("model.json"), "--etfe-out", o("etfe.h5"), "--plot", o("fig10-fit.png"), *f])
-    run(["fit", o("log.h5"), "-o", o("model-tuned.json"), "--loop", tb, *f])
-    run(["verify", o("model.json"), o("log.h5"), "--loop", tb, "-o", o("verify.json"),
-         "--plot", o("fig11-cancellation.png"), *f])
-    run(["verify", o("model-tuned.json"), o("log.h5"), "--loop", tb, "-o", o("verify-tuned.json"), *f])
-    run(["export", o("model.json"), "-o", o("filter.json"), "--c-header", o("teleid_cancel.h"), *f])
-    run(["export", o("model-tuned.json"), "-o", o("filter-tuned.json"), "--c-header", o("teleid_cancel_tuned.h"),
-         *f])
-    # Fig. 12 as the paper compares: the standard controller at its limit, cancellation at three times
-    # that (run-controller's default gains without --lambda)
-    run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", "standard,cancellation",
-         "--trace", o("trace.h5"), "--plot", o("fig12-contact.png"), *f])
-    run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--sweep", "1:40:1",
-         "--json", o("sweep.json"), "--plot", o("sweep.png"), *f])
-    run(["run-controller", "--testbed", tb, "--filter", o("filter.json"), "--compensators", DELAY_COMPENSATORS,
-         "--sweep", DELAY_GAINS, "--delay-sweep", DELAYS_MS, "--duration", DELAY_DURATION_S,
-         "--json", o("sweep-delay.json"), "--plot", o("sweep-delay.png"), *f])
-    run(["run-controller", "--testbed", tb, "--filter", o("filter-tuned.json"), "--compensators",
-         "standard,cancellation", "--sweep", "1:200:2", "--json", o("sweep-tuned.json"), *f])
-    for scale in GRIP_STIFFNESS_SCALES:  # the tuned filter with the hand half and twice as stiff
-        grip = _grip_testbed(out, scale)
-        run(["run-controller", "--testbed", str(grip), "--filter", o("filter-tuned.json"), "--compensators",
-             "standard,cancellation", "--sweep", "1:100:1", "--json", o(f"sweep-tuned-grip-x{scale:g}.json"), *f])
-    report = write_report(out)
+    t0 = time.perf_counter()
+    for scale in GRIP_STIFFNESS_SCALES:
+        _grip_testbed(out, scale)
+    for step in steps():
+        run([*_in(out, step.args), "--force"])
+    report = write_report(out, duration_s=time.perf_counter() - t0)
     print(f"demo outputs are in {out.resolve()}/ (report: {report})")
 
 
@@ -97,7 +145,10 @@ def _load(path: Path) -> dict:
     return json.loads(path.read_text())
 
 
-def write_report(out: Path) -> Path:
+def write_report(out: Path, duration_s: float | None = None) -> Path:
+    """``report.md`` (the tables below) and ``report.json`` (:func:`report_data`: the same figures,
+    which tools/readme.py writes into the README); returns the path of report.md."""
+    (out / "report.json").write_text(json.dumps(report_data(out, duration_s), indent=1) + "\n")
     model = _load(out / "model.json")
     tuned = _load(out / "model-tuned.json")
     ver = _load(out / "verify.json")
@@ -187,12 +238,92 @@ def write_report(out: Path) -> Path:
               "- Fig. 10, ETFE with the full and the reduced model: `fig10-fit.png`",
               "- Fig. 11, raw and cancelled response: `fig11-cancellation.png`",
               "- Fig. 12, slave position at hard contact with and without cancellation: `fig12-contact.png`",
+              "- the stable gain of every stabiliser, predicted beside simulated, and its transparency: `sweep.png`",
               "", "Warnings from verify (every verify the demo runs, over its whole band):", ""]
     for name, v in (("plain fit", ver), ("tuned to loop", ver_t)):
         lines += [f"- {name}: {w}" for w in v.get("warnings", [])] or [f"- {name}: none"]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _limit(d: dict, comp: str) -> dict:
+    """A compensator's sweep figures: the simulated limit (and whether the sweep's top censors it), the
+    prediction and how its first unstable gain failed."""
+    f = d.get("failure", {}).get(comp)
+    how = None if not f else f["mode"] + (f", {f['frequency_hz']:.0f} Hz" if f.get("frequency_hz") is not None else "")
+    return {"simulated": d["lambda_max"].get(comp), "censored": bool(d["lambda_max_censored"].get(comp)),
+            "predicted": d["predicted_lambda_max"].get(comp), "fails_by": how, "sweep_top": d["sweep"]["hi"]}
+
+
+def _stabilisers(sweep: dict) -> dict:
+    """Per compensator of the plain sweep: its limit and the price it pays (README "Choosing a stabiliser")."""
+    out = {}
+    for comp in sweep["lambda_max"]:
+        at_lam = sweep.get("transparency_contact", {}).get(comp) or {}
+        at_max = sweep.get("transparency_at_lambda_max", {}).get(comp) or {}
+        t = sweep.get("transparency", {}).get(comp) or {}
+        out[comp] = {**_limit(sweep, comp), "force_error_at_lambda": at_lam.get("force_error_rms"),
+                     "force_error_at_max": at_max.get("force_error_rms"), "settling_at_max_s": at_max.get("settling_s"),
+                     "dissipated_at_max_j": at_max.get("dissipated_j"),
+                     "tracking_error": t.get("tracking_rms_error_ratio"), "tracking_lag_s": t.get("tracking_lag_s"),
+                     "displayed_hf_share": t.get("displayed_hf_share")}
+    return out
+
+
+def _identification(out: Path) -> dict:
+    """The fit against the testbed's truth: resonances and the parameters' worst relative errors."""
+    from sysid.testbed import DEFAULT_TESTBED
+
+    truth = DEFAULT_TESTBED.master_model()
+    model, tuned = _load(out / "model.json"), _load(out / "model-tuned.json")
+    full = model["full"]
+    errors = {k: abs(v / truth.parameters()[k] - 1) for k, v in full["parameters"].items()}
+    return {"resonances_hz": full["resonances_hz"], "truth_resonances_hz": list(truth.resonances_hz()),
+            "mass_stiffness_error": max(v for k, v in errors.items() if "damping" not in k),
+            "damping_error": max(v for k, v in errors.items() if "damping" in k),
+            "verdicts": [model["full"]["quality"]["verdict"], model["reduced"]["quality"]["verdict"],
+                         tuned["reduced"]["quality"]["verdict"]],
+            "reduced_band_hz": model["reduced"]["band_hz"], "judged_band_hz": model["reduced"]["heldout"]["band_hz"]}
+
+
+def report_data(out: Path, duration_s: float | None = None) -> dict:
+    """The demo's figures as data (``report.json``): what tools/readme.py writes into the README."""
+    import datetime
+
+    sweep, tuned, bilateral, tuned_bilateral = (_study(out / f"{n}.json") for n in (
+        "sweep", "sweep-tuned", "sweep-bilateral", "sweep-tuned-bilateral"))
+    ver, ver_t = _load(out / "verify.json"), _load(out / "verify-tuned.json")
+    limits = {}
+    for name, one, two, comp in (("standard", sweep, bilateral, "standard"),
+                                 ("cancellation (plain fit)", sweep, bilateral, "cancellation"),
+                                 ("cancellation (`fit --loop`)", tuned, tuned_bilateral, "cancellation"),
+                                 ("damping", sweep, bilateral, "damping"),
+                                 ("command filter", sweep, bilateral, "command_filter"),
+                                 ("force filter", sweep, bilateral, "force_filter")):
+        limits[name] = {**_limit(one, comp), "two_sided": _limit(two, comp)}
+    delay = _study(out / "sweep-delay.json")
+    grip_files = [(1.0, out / "sweep-tuned.json")] + [(scale, out / f"sweep-tuned-grip-x{scale:g}.json")
+                                                      for scale in GRIP_STIFFNESS_SCALES]
+    grips = {f"{scale:g}": {comp: _limit(_study(path), comp) for comp in ("standard", "cancellation")}
+             for scale, path in grip_files}
+    return {
+        "schema": "teleid-demo-report", "schema_version": 1,
+        "created": datetime.datetime.now(datetime.UTC).date().isoformat(),
+        "duration_s": duration_s,
+        "commands": [" ".join(shlex.quote(a) for a in ("teleid", *step.args)) for step in steps()],
+        "identification": _identification(out),
+        "verify": {name: {"attenuation": v["attenuation"], "stability": v.get("stability"),
+                          "warnings": v.get("warnings", [])} for name, v in (("plain", ver), ("tuned", ver_t))},
+        "limits": limits,
+        "stabilisers": _stabilisers(sweep),
+        "transparency_lambda": sweep.get("transparency_lambda"),
+        "delays": {"delays_ms": delay["delay_sweep"]["delays_ms"], "duration_s": delay["scenario"]["duration_s"],
+                   "top": delay["sweep"]["hi"], "lambda_max": delay["lambda_max_vs_delay"],
+                   "censored": delay["lambda_max_vs_delay_censored"],
+                   "predicted": delay["predicted_lambda_max_vs_delay"]},
+        "grips": grips,
+    }
 
 
 def _delay_lines(out: Path) -> list[str]:

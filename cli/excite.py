@@ -38,21 +38,26 @@ SHAPE_OPTIONS = {
 @click.option("--rate", type=float, default=5000.0, show_default=True, help="Sample (servo) rate [Hz].")
 @click.option("--amplitude", type=float, default=1.0, show_default=True, help="Force amplitude (peak) [N].")
 @click.option("--shape", type=click.Choice(["log", "linear", "binary", "multisine"]), default="log",
-              show_default=True)
-@click.option("--fade", type=float, default=None, help="Cosine taper at both ends of a sweep [s]  [default: 0.01]")
-@click.option("--tail", type=float, default=None,
+              show_default=True,
+              help="log or linear: a swept sine from --f-start to --f-stop (the paper's: log); binary: a random "
+                   "+-amplitude signal; multisine: whole periods of every harmonic in the band.")
+@click.option("--fade", type=float, default=None, metavar="S",
+              help="Cosine taper at both ends of a sweep [s]  [default: 0.01]")
+@click.option("--tail", type=float, default=None, metavar="S",
               help="Zero force appended to let the response settle [s]  [default: 0]")
-@click.option("--hold", type=int, default=None,
+@click.option("--hold", type=int, default=None, metavar="N",
               help="Binary: samples between sign decisions  [default: floor(rate / (8 f_hi))]")
-@click.option("--periods", type=int, default=None, help="Multisine: whole periods in --duration  [default: 4]")
+@click.option("--periods", type=int, default=None, metavar="N",
+              help="Multisine: whole periods in --duration  [default: 4]")
 @click.option("--phases", type=click.Choice(["random", "schroeder"]), default=None,
               help="Multisine phases: random, or Schroeder's low-crest-factor design (1970)  [default: random]")
-@click.option("--seed", type=click.IntRange(0), default=None, help="Binary and random multisine: seed  [default: 1]")
-@click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--seed", type=click.IntRange(0), default=None, metavar="N",
+              help="Binary and random multisine: seed  [default: 1]")
+@click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None, metavar="F",
               help="Warn when the peak force exceeds this drive limit [N].")
 @click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Excitation file (.h5).")
-@click.option("--csv", "csv_path", type=click.Path(dir_okay=False, path_type=Path),
+              metavar="SWEEP.h5", help="Excitation file (.h5).")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False, path_type=Path), metavar="SWEEP.csv",
               help="Also write a time,force table.")
 @plot_option("Plot the force against time (png, pdf or svg, from the extension).")
 @force_option

@@ -10,15 +10,16 @@ from cli.common import force_option, verdict_gate
 
 
 @click.command()
-@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path), metavar="MODEL.json")
 @click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="FILTER.json to write.")
+              metavar="FILTER.json", help="FILTER.json to write.")
 @click.option("--loop-rate", "loop_rate_hz", type=click.FloatRange(min=0, min_open=True), default=None, metavar="HZ",
               help="The real-time loop's rate [Hz] (default: the loop's rate for a model tuned with fit --loop, "
                    "else the log's sample rate). The continuous model is discretised at this rate.")
 @click.option("--rate", "old_rate_hz", type=click.FloatRange(min=0, min_open=True), default=None, metavar="HZ",
+              hidden=True,
               help="Deprecated name of --loop-rate (removed in the next release; in fit, --rate is the log's rate).")
-@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None, metavar="F",
               help="Prewarp the Tustin map at this frequency [Hz] (below Nyquist; models without delay or "
                    "drive pole).")
 @click.option("--without-delay", is_flag=True,
@@ -27,6 +28,7 @@ from cli.common import force_option, verdict_gate
 @click.option("--accept-poor", is_flag=True,
               help="Export a reduced model whose quality.verdict is not 'good' (or that has none), with a warning.")
 @click.option("--c-header", "c_header_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              metavar="HEADER.h",
               help="Also write a self-contained C99 header implementing the filter.")
 @click.option("--prefix", default=None, metavar="NAME",
               help="C prefix of the header's type, functions, macros and include guard (default: from the "
@@ -34,6 +36,7 @@ from cli.common import force_option, verdict_gate
 @click.option("--c-type", "c_type", type=click.Choice(["double", "float"]), default="double", show_default=True,
               help="The header's arithmetic; float for microcontrollers (its deviation from double is printed).")
 @click.option("--mat", "mat_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              metavar="FILTER.mat",
               help="Also write the filter as a MATLAB file (b, a, sos, rate, reduced parameters).")
 @force_option
 def export(model, output, loop_rate_hz, old_rate_hz, prewarp_hz, without_delay, accept_poor, c_header_path, prefix,

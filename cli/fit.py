@@ -22,7 +22,8 @@ from .common import (
 
 
 @click.command()
-@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="LOG...")
 @click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               metavar="MODEL.json",
               help="MODEL.json to write.")
@@ -40,9 +41,11 @@ from .common import (
 @click.option("--loop", "loop_path", type=TestbedSource(), default=None, metavar="LOOP.json|NAME",
               help="Loop file (slave, environment, loop) or a bundled testbed's name (default, backlash, "
                    "realistic): tune the reduced model for the largest worst-case stable force gain.")
-@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None, metavar="F",
               help="With --loop: tune for the filter `teleid export --prewarp-hz` will make [Hz].")
-@click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
+@click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True,
+              help="Which models to fit: the full two-mass model (Fig. 7a), the reduced cancellation model "
+                   "(Eq. 7), or both.")
 @log_options
 @click.option("--sensor", "sensor_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               metavar="SENSOR.json",
@@ -50,7 +53,7 @@ from .common import (
                    "highpass_hz/order, lowpass_hz/order, latency_s): held fixed, never in the filter.")
 @click.option("--delay/--no-delay", default=None,
               help="Always fit a delay, or never (default: when held-out records show one).")
-@click.option("--delay-ms", "delay_ms", type=click.FloatRange(min=0.0), default=None,
+@click.option("--delay-ms", "delay_ms", type=click.FloatRange(min=0.0), default=None, metavar="MS",
               help="The device's delay as you know it [ms]: held fixed, not fitted (the filter carries it).")
 @click.option("--min-attenuation", type=click.FloatRange(min=1.0), default=2.0, show_default=True,
               help="The held-out attenuation around the mode a cancellation model needs to be good.")
@@ -58,7 +61,7 @@ from .common import (
 @click.option("--intersample", type=click.Choice(["zoh", "bl"]), default=None,
               help="Force between samples: zoh = held by a DAC, bl = band-limited (default: chosen from the data).")
 @click.option("--etfe-out", "etfe_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
+              metavar="ETFE.h5", help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
 @plot_option("Write the paper's Fig. 10 (png, pdf or svg, from the extension).")
 @force_option
 def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, prewarp_hz, which, log_read,

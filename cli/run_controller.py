@@ -133,18 +133,20 @@ def _cancellation(filter_path, testbed, names, force_constant=None):
               help="Testbed file (e.g. from `teleid testbed`) or a bundled testbed's name: default, backlash, "
                    "realistic (default: default).")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              metavar="FILTER.json",
               help="Cancellation filter FILTER.json from `teleid export`.")
 @force_constant_option("The drive's force constant for a --filter whose input is a current (A) or a voltage (V), "
                        "e.g. '2.5 N/A' (a filter in other units is refused).")
-@click.option("--compensators", default="all", show_default=True,
+@click.option("--compensators", default="all", show_default=True, metavar="NAME,...",
               help="Comma-separated list of: " + COMPENSATOR_HELP + " (all: every one).")
-@click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True),
+@click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), metavar="L",
               help="One run per compensator at this force-feedback gain.")
 @click.option("--lambdas", "lambdas_text", metavar="NAME=L,...",
               help="One run per compensator, each at its own gain (e.g. standard=5,cancellation=15). Without "
                    "--lambda, --lambdas or --sweep: the standard at its predicted limit rounded down, every "
                    "other compensator at three times that (the paper's Fig. 12).")
-@click.option("--sweep", "sweep_text", help="LO:HI:STEP: find each compensator's largest stable gain.")
+@click.option("--sweep", "sweep_text", metavar="LO:HI:STEP",
+              help="Gains LO, LO + STEP, ... up to HI: find each compensator's largest stable gain.")
 @click.option("--comm-delay-ms", "comm_delay_ms", type=click.FloatRange(min=0), default=0.0, show_default=True,
               help="Communication delay each way between master and slave [ms], in whole servo ticks (a note "
                    "says when it is rounded); in the simulation and in the predicted limits.")
@@ -162,11 +164,11 @@ def _cancellation(filter_path, testbed, names, force_constant=None):
 @click.option("--wall", type=click.Choice(["unilateral", "bilateral"]), default="unilateral", show_default=True,
               help="unilateral: the wall only pushes (contact can be lost); bilateral: it also pulls, the "
                    "linear plant of the predicted limits (the slave then starts on the wall).")
-@click.option("--damping", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--damping", type=click.FloatRange(min=0, min_open=True), default=None, metavar="B",
               help="N s/m of local damping for the damping compensator (default 5).")
-@click.option("--command-cutoff", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--command-cutoff", type=click.FloatRange(min=0, min_open=True), default=None, metavar="HZ",
               help="Hz, low-pass of the command filter (default 60).")
-@click.option("--force-cutoff", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--force-cutoff", type=click.FloatRange(min=0, min_open=True), default=None, metavar="HZ",
               help="Hz, low-pass of the force filter (default 60).")
 @click.option("--transparency-lambda", type=click.FloatRange(min=0, min_open=True), default=4.0,
               show_default=True, help="The common gain of the transparency table.")

@@ -41,13 +41,13 @@ def _in_newtons(mf, k):
 
 
 @click.command()
-@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path), metavar="MODEL.json")
 @click.option("-o", "--output", "output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               metavar="TESTBED.json", help="Testbed file to write.")
 @click.option("--loop", "loop_path", type=TestbedSource(), default="default", show_default=True,
               metavar="LOOP.json|NAME",
               help="Slave, wall, loop rate and delay (a loop file or a bundled testbed's name).")
-@click.option("--name", default=None, help="The testbed's name (default: the output file's stem).")
+@click.option("--name", default=None, metavar="NAME", help="The testbed's name (default: the output file's stem).")
 @force_constant_option("The drive's force constant for a model fitted to logs whose force is a current (A) or a "
                        "voltage (V), e.g. '2.5 N/A': its masses, stiffnesses and dampings are multiplied by it, "
                        "into the testbed's kg, N/m and N s/m (a model in other units is refused).")

@@ -20,8 +20,9 @@ from cli.common import (
 
 
 @click.command()
-@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path), metavar="MODEL.json")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="LOG...")
 @click.option("--loop", "loop_path", type=TestbedSource(), default=None, metavar="LOOP.json|NAME",
               help="Loop file (slave, environment, loop) or a bundled testbed's name: also predict the contact "
                    "loop's stability (slave, wall, rate, delay).")
@@ -29,6 +30,7 @@ from cli.common import (
               metavar="VERIFY.json", help="Write the results as JSON (--json is the same option).")
 @plot_option("Write the paper's Fig. 11, with --loop also the loop gain (png, pdf or svg, from the extension).")
 @click.option("--min-attenuation", "min_attenuation", type=click.FloatRange(min=0, min_open=True), default=None,
+              metavar="X",
               help="Exit with status 1 when the data-based median attenuation over the fit band (or --band) is "
                    "below this.")
 @click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI", callback=check_band_option,
@@ -36,9 +38,10 @@ from cli.common import (
                    "crossover with --loop, else in the fit band).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Force-feedback gain at which --loop reports gain and phase margins.")
-@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None, metavar="F",
               help="Prewarp the Tustin map as `teleid export --prewarp-hz` does [Hz].")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              metavar="FILTER.json",
               help="Verify this exported FILTER.json instead of discretising the model (same rate as the logs).")
 @click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
               help="ETFE boxcar width [bins], as in `teleid fit`.")

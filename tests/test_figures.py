@@ -20,13 +20,13 @@ from tests.figure_checks import figure_problems
 
 @pytest.fixture
 def drawn(monkeypatch):
-    """file name -> the figure a command saved (and saves it, as the command would)."""
+    """file name -> the figure a command would save (drawn here by the checker, not written: writing
+    PNGs is tests/test_plots.py's and the demo test's)."""
     figures = {}
-    save = sysid.plots.save
 
     def recording(fig, path):
+        sysid.plots.check_plot_path(path)
         figures[Path(path).name] = fig
-        save(fig, path)
 
     monkeypatch.setattr(sysid.plots, "save", recording)
     return figures

@@ -1,6 +1,7 @@
 """``make demo``: the whole pipeline runs and its report states what the JSON files measured."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -130,6 +131,17 @@ def test_demo_writes_the_figures_and_a_report_that_follows_the_measurements(tmp_
         assert tb["user"]["stiffness"] == scale * DEFAULT_TESTBED.user.stiffness
         assert f"| x{scale:g} | {d['lambda_max']['standard']:.1f} | {d['lambda_max']['cancellation']:.1f}" in report
     assert "## Transparency" in report and "Warnings from verify" in report
+    # The README's tables are this demo's: tools/readme.py writes the same from this report.json as from
+    # the one it recorded (README.md itself is checked against the recorded one, tests/test_readme.py).
+    from tools import readme
+
+    fresh = readme.sections({"demo": json.loads((tmp_path / "report.json").read_text())})
+    recorded = readme.sections(readme.load_inputs())
+    for key in ("limits", "grips", "stabilisers", "delays", "pipeline"):
+        assert fresh[key] == recorded[key], f"the README's {key} table differs from today's demo: " \
+                                            "run python tools/readme.py record-demo demo-out"
+    undated = lambda text: re.sub(r"Measured \S+ with", "Measured with", text)  # noqa: E731
+    assert undated(fresh["results"]) == undated(recorded["results"])
     # Every verify's warnings are in the report, among them the plain fit's amplification near the
     # 38 Hz antiresonance.
     for name, file in (("plain fit", "verify.json"), ("tuned to loop", "verify-tuned.json")):
