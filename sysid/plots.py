@@ -1051,6 +1051,7 @@ def _limits_panel(a, result, names) -> None:
     grid = res.lam_grid
     a.axhline(grid[-1], color="0.5", lw=0.7, ls=":", label=f"sweep {grid[0]:g} to {grid[-1]:g}")
     a.set_xticks(x, [_limit_words(result, nm) for nm in names], fontsize=7)
+    a.set_xlabel("compensator: simulated limit (predicted), how the next gain fails")
     a.set_ylim(0, 1.25 * top)
     a.set_ylabel("largest stable gain λmax [-]")
     a.set_title("(a) Stable force-feedback gain per compensator (simulated, predicted)", loc="left", fontsize=10)
@@ -1073,6 +1074,7 @@ def _transparency_panel(b, transp, names, lam_t) -> None:
             if not np.isfinite(v):
                 b.text(q, 0.0, "n/a", ha="center", va="bottom", fontsize=7)
     b.set_xticks(x, names)
+    b.set_xlabel("compensator")
     b.set_ylabel("share [%]")
     b.set_ylim(0, 1.1 * max(100.0, b.get_ylim()[1]))
     b.set_title(f"(b) Transparency at λ = {lam_t:g}", loc="left", fontsize=10)
