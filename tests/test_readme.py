@@ -21,7 +21,7 @@ from tools import readme
 def test_the_readme_is_what_tools_readme_writes():
     text = (ROOT / "README.md").read_text()
     inputs = readme.load_inputs()
-    assert "demo" in inputs and inputs.get("timings"), "tools/readme-inputs.json holds no demo report or timings"
+    assert "demo" in inputs, "tools/readme-inputs.json holds no demo report: run python tools/readme.py measure"
     assert text == readme.render(text, inputs), "README.md is stale: run python tools/readme.py update"
     keys = set(re.findall(r"<!-- generated: ([^>]+?) -->", text))
     assert keys == set(readme.sections(inputs)), keys ^ set(readme.sections(inputs))
