@@ -176,10 +176,12 @@ def _cancellation(filter_path, testbed, names, force_constant=None):
               help="Measure and report the price at contact and the transparency (printed, and in --json); "
                    "--no-price saves their runs (about 2 s).")
 @click.option("--seed", type=int, default=1, show_default=True, help="Seed of sensor and actuator noise.")
-@click.option("-o", "--output", "--json", "json_path", type=click.Path(dir_okay=False, path_type=Path),
+@click.option("-o", "--output", "output_path", type=click.Path(dir_okay=False, path_type=Path),
               metavar="RESULTS.json",
-              help="The results (the printed report: limits, verdicts, the price) as JSON (--json is the same "
-                   "option). A name ending in .h5 is the trace, the old meaning of -o (use --trace).")
+              help="The main output: the results (the printed report: limits, verdicts, the price) as JSON, as "
+                   "--json writes them. A name ending in .h5 is the trace, the old meaning of -o (use --trace).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), metavar="RESULTS.json",
+              help="The results as JSON (the same file as -o).")
 @click.option("--trace", "trace_path", type=click.Path(dir_okay=False, path_type=Path), metavar="TRACE.h5",
               help="Single runs: every run's signals, tick by tick, as HDF5.")
 @plot_option("Fig. 12 (single runs): slave position at contact, each compensator at its gain; with --sweep: "
@@ -189,7 +191,7 @@ def _cancellation(filter_path, testbed, names, force_constant=None):
 def run_controller(testbed_path, filter_path, force_constant, compensators, lam, lambdas_text, sweep_text,
                    comm_delay_ms, delay_text,
                    mu, duration, approach_speed, press_depth, wall, damping, command_cutoff, force_cutoff,
-                   transparency_lambda, price, seed, trace_path, json_path, plot_path, force):
+                   transparency_lambda, price, seed, output_path, json_path, trace_path, plot_path, force):
     """Run the teleoperator at hard contact with each compensator.
 
     Single runs (--lambda, --lambdas, or the default gains): one run per compensator (trace, Fig. 12).
@@ -206,7 +208,7 @@ def run_controller(testbed_path, filter_path, force_constant, compensators, lam,
     from sysid.teleoperation.controller_study import StudyRequest, Tunings, run_study, study_ticks
     from sysid.teleoperation.scenarios import ContactScenario
 
-    json_path, trace_path = _outputs(json_path, trace_path)
+    json_path, trace_path = _outputs(output_path, json_path, trace_path)
     if sum(v is not None for v in (lam, lambdas_text, sweep_text)) > 1:
         raise click.UsageError("give at most one of --lambda L, --lambdas NAME=L,... and --sweep LO:HI:STEP")
     if sweep_text is not None and trace_path is not None:
@@ -270,15 +272,18 @@ def run_controller(testbed_path, filter_path, force_constant, compensators, lam,
         click.echo(f"results: {json_path}")
 
 
-def _outputs(json_path, trace_path):
-    """(results JSON, trace): ``-o NAME.h5`` is the trace, as -o was before it named the results."""
-    if json_path is not None and json_path.suffix.lower() in (".h5", ".hdf5"):
+def _outputs(output_path, json_path, trace_path):
+    """(results JSON, trace) of ``-o``, ``--json`` and ``--trace``: ``-o`` is the results JSON, and an
+    HDF5 name (``-o NAME.h5``) the trace, the old meaning of ``-o``, kept working with a warning."""
+    if output_path is not None and output_path.suffix.lower() in (".h5", ".hdf5"):
         if trace_path is not None:
-            raise click.UsageError(f"-o {json_path} is the old spelling of --trace; give only --trace")
-        click.echo(f"warning: -o {json_path}: an HDF5 name is taken as the trace, the old meaning of -o; write "
-                   f"--trace {json_path} (-o names the results JSON)", err=True)
-        return None, json_path
-    return json_path, trace_path
+            raise click.UsageError(f"-o {output_path} is the old spelling of --trace; give only --trace")
+        click.echo(f"warning: -o {output_path}: an HDF5 name is taken as the trace, the old meaning of -o; write "
+                   f"--trace {output_path} (-o names the results JSON)", err=True)
+        return json_path, output_path
+    if output_path is not None and json_path is not None and output_path != json_path:
+        raise click.UsageError(f"-o {output_path} and --json {json_path} both name the results JSON; give one")
+    return output_path or json_path, trace_path
 
 
 def _fmt(v, spec: str = ".3g") -> str:

@@ -48,8 +48,10 @@ def test_every_option_has_help_and_o_is_the_main_output(name):
     assert not missing, f"{name}: options without help text: {missing}"
     (out,) = [p for p in cmd.params if isinstance(p, click.Option) and "-o" in p.opts]
     assert "--output" in out.opts
-    if any(isinstance(p, click.Option) and "--json" in p.opts for p in cmd.params):
-        assert "--json" in out.opts  # where a command writes a report, it is its main output
+    json_options = [p for p in cmd.params if isinstance(p, click.Option) and "--json" in p.opts]
+    if json_options:  # where a command writes a report, it is its main output: -o and --json name one file
+        (report,) = json_options
+        assert report.metavar == out.metavar, (report.metavar, out.metavar)
 
 
 def test_the_help_lists_the_commands_in_pipeline_order():

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import os
 import re
 import subprocess
 import sys
@@ -236,9 +237,13 @@ def timings_text(timings: dict) -> str:
 
     dates = sorted({rec["measured"] for rec in timings.values()})
     when = dates[-1] if len(dates) == 1 else f"{dates[0]} to {dates[-1]}" if dates else "never"
+    loads = sorted({rec["load"] for rec in timings.values() if rec.get("load") is not None})
+    load = (f", the machine's 5-minute load average {loads[0]:g}" if len(loads) == 1 else
+            f", the machine's 5-minute load average {loads[0]:g}-{loads[-1]:g}" if loads else "")
     return (f"`make test` (the fast tier, both cores) took {t('make test')}, `make test-slow` {t('make test-slow')}, "
             f"`.ci/run` {t('.ci/run')} (each stage's time is printed) and `make demo` {t('make demo')} on this "
-            f"2-core machine (measured {when} by `python tools/readme.py measure`).")
+            f"shared 2-core machine (measured {when} by `python tools/readme.py measure`{load}; other sessions' "
+            "work on the same cores lengthens them).")
 
 
 # ----------------------------------------------------------------------------------------- README
@@ -276,7 +281,7 @@ def load_inputs() -> dict:
 
 
 def _save(inputs: dict) -> None:
-    INPUTS.write_text(json.dumps(inputs, indent=1, sort_keys=True) + "\n")
+    INPUTS.write_text(json.dumps(inputs, indent=1) + "\n")  # in the report's order: the tables' columns
     README.write_text(render(README.read_text(), inputs))
 
 
@@ -297,14 +302,16 @@ def _measure_ci(inputs: dict) -> None:
             found[m.group(1)] = int(m.group(2))
     if proc.wait() != 0:
         raise SystemExit(f".ci/run failed (exit {proc.returncode}): nothing recorded")
+    load = round(os.getloadavg()[1], 1)  # the 5-minute load average as .ci/run ends: the machine is shared
     for key, seconds in found.items():
-        inputs.setdefault("timings", {})[key] = {"s": seconds, "measured": _today()}
+        inputs.setdefault("timings", {})[key] = {"s": seconds, "measured": _today(), "load": load}
 
 
 def _measure_demo(inputs: dict) -> None:
     t0 = time.perf_counter()
     subprocess.run(["make", "demo"], cwd=ROOT, check=True)
-    inputs.setdefault("timings", {})["make demo"] = {"s": round(time.perf_counter() - t0), "measured": _today()}
+    inputs.setdefault("timings", {})["make demo"] = {"s": round(time.perf_counter() - t0), "measured": _today(),
+                                                     "load": round(os.getloadavg()[1], 1)}
     inputs["demo"] = json.loads((ROOT / "demo-out" / "report.json").read_text())
 
 
