@@ -274,12 +274,10 @@ def run_controller(testbed_path, filter_path, force_constant, compensators, lam,
 
 def _outputs(output_path, json_path, trace_path):
     """(results JSON, trace) of ``-o``, ``--json`` and ``--trace``: ``-o`` is the results JSON, and an
-    HDF5 name (``-o NAME.h5``) the trace, the old meaning of ``-o``, kept working with a warning."""
+    HDF5 name (``-o NAME.h5``) the trace, the old meaning of ``-o``, which keeps working."""
     if output_path is not None and output_path.suffix.lower() in (".h5", ".hdf5"):
         if trace_path is not None:
             raise click.UsageError(f"-o {output_path} is the old spelling of --trace; give only --trace")
-        click.echo(f"warning: -o {output_path}: an HDF5 name is taken as the trace, the old meaning of -o; write "
-                   f"--trace {output_path} (-o names the results JSON)", err=True)
         return json_path, output_path
     if output_path is not None and json_path is not None and output_path != json_path:
         raise click.UsageError(f"-o {output_path} and --json {json_path} both name the results JSON; give one")
