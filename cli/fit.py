@@ -9,6 +9,8 @@ import click
 
 from .common import (
     TestbedSource,
+    check_band_nyquist,
+    check_band_option,
     command_line,
     echo_notes,
     force_option,
@@ -20,7 +22,8 @@ from .common import (
 
 
 @click.command()
-@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="LOG...")
 @click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               metavar="MODEL.json",
               help="MODEL.json to write.")
@@ -30,16 +33,19 @@ from .common import (
               help="etfe: the paper's mean of DFT ratios; h1: cross- over auto-spectrum; auto: etfe when every "
                    "trial plays the same force, else h1.")
 @click.option("--log-smooth", is_flag=True, help="Smooth over a constant relative bandwidth (SMOOTH % of f).")
-@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
+@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI", callback=check_band_option,
               help="Fit band of the reduced model [Hz] (default: around the structural mode).")
 @click.option("--full-band", "full_band_hz", type=(float, float), default=None, metavar="LO HI",
+              callback=check_band_option,
               help="Fit band of the full model [Hz] (default: every trustworthy bin).")
 @click.option("--loop", "loop_path", type=TestbedSource(), default=None, metavar="LOOP.json|NAME",
               help="Loop file (slave, environment, loop) or a bundled testbed's name (default, backlash, "
                    "realistic): tune the reduced model for the largest worst-case stable force gain.")
-@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None, metavar="F",
               help="With --loop: tune for the filter `teleid export --prewarp-hz` will make [Hz].")
-@click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True)
+@click.option("--model", "which", type=click.Choice(["full", "reduced", "both"]), default="both", show_default=True,
+              help="Which models to fit: the full two-mass model (Fig. 7a), the reduced cancellation model "
+                   "(Eq. 7), or both.")
 @log_options
 @click.option("--sensor", "sensor_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               metavar="SENSOR.json",
@@ -47,7 +53,7 @@ from .common import (
                    "highpass_hz/order, lowpass_hz/order, latency_s): held fixed, never in the filter.")
 @click.option("--delay/--no-delay", default=None,
               help="Always fit a delay, or never (default: when held-out records show one).")
-@click.option("--delay-ms", "delay_ms", type=click.FloatRange(min=0.0), default=None,
+@click.option("--delay-ms", "delay_ms", type=click.FloatRange(min=0.0), default=None, metavar="MS",
               help="The device's delay as you know it [ms]: held fixed, not fitted (the filter carries it).")
 @click.option("--min-attenuation", type=click.FloatRange(min=1.0), default=2.0, show_default=True,
               help="The held-out attenuation around the mode a cancellation model needs to be good.")
@@ -55,7 +61,7 @@ from .common import (
 @click.option("--intersample", type=click.Choice(["zoh", "bl"]), default=None,
               help="Force between samples: zoh = held by a DAC, bl = band-limited (default: chosen from the data).")
 @click.option("--etfe-out", "etfe_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
+              metavar="ETFE.h5", help="Write the ETFE (f, complex response, magnitude, phase, uncertainty) as HDF5.")
 @plot_option("Write the paper's Fig. 10 (png, pdf or svg, from the extension).")
 @click.option("--explain", is_flag=True,
               help="Print each model's table of structures: every row fitted, its held-out chi2, the one chosen.")
@@ -75,7 +81,7 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from sysid.identification.etfe import etfe_from_recording, thin_response
     from sysid.identification.identify import FitOptions, identify
     from sysid.io.atomic import check_outputs, write_json_atomic
-    from sysid.io.model_file import LoopSpec, model_document, units_for_log
+    from sysid.io.model_file import LoopSpec, model_document
     from sysid.io.provenance import provenance
 
     check_outputs([out, etfe_path, plot_path], force=force)
@@ -95,6 +101,9 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     sensor = _declared_sensor(sensor_path, log_read)
     rec = read_logs(logs, log_read)
+    check_band_nyquist(band_hz, rec.sample_rate_hz, "--band")
+    check_band_nyquist(full_band_hz, rec.sample_rate_hz, "--full-band")
+    units = _model_units(rec, sensor, log_read, logs, testbed is not None)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     with working("estimating the frequency response"):
         fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))
@@ -135,28 +144,66 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
                                str(sensor_path), "min_attenuation": min_attenuation, "intersample": fr.intersample,
                                "intersample_reason": result.intersample.reason, "input": log_read["input_name"],
                                "output": log_read["output_name"], "output_kind": rec.output_kind,
-                               "rate_hz": log_read["rate_hz"]})
+                               "rate_hz": log_read["rate_hz"],
+                               "force_constant": None if log_read["force_constant"] is None else
+                               log_read["force_constant"].n_per_unit})
     loop = None if testbed is None else LoopSpec(testbed.loop.rate_hz, testbed.loop.delay_samples)
-    units = units_for_log(rec.position_unit, rec.force_unit) if sensor is None or sensor.polarity is None \
-        else units_for_log("m", rec.force_unit)
     doc = model_document(result, write_full=which in ("full", "both"), loop=loop, provenance=prov, units=units,
                          sensor=None if sensor is None else sensor.raw)
     if etfe_path is not None:
         from sysid.io.etfe_file import write_etfe
 
         write_etfe(etfe_path, fr, attrs={"tool_version": doc["provenance"]["tool_version"],
-                                         "command": doc["provenance"]["command"]}, force=force)
+                                         "command": doc["provenance"]["command"]}, force=force,
+                   position_unit=units["position"], force_unit=units["force"])
     write_json_atomic(out, doc, force=force)
     if plot_path is not None:
         with working(f"drawing {plot_path}"):  # every bin of a long log
-            _plot(plot_path, fr, result, rec)
+            _plot(plot_path, fr, result, (units["position"], units["force"]))
     from cli.fit_summary import explain_lines, summary, warnings
 
-    click.echo(summary(result, fr, doc["units"], [out, etfe_path, plot_path]))
+    click.echo(summary(result, fr, doc["units"], [out, etfe_path, plot_path],
+                       amplification=_amplification(doc, fr, out)))
     if explain:
         click.echo("\n".join(explain_lines(result)))
     for text in warnings(result, which):
         click.echo(f"warning: {text}", err=True)
+
+
+def _amplification(doc: dict, fr, out):
+    """Where the filter export writes amplifies the fitted full model outside the band its verdict
+    judged (:func:`sysid.cancellation.amplification.amplification_outside`), over the ETFE's bins with
+    coherence of at least 0.5 (those verify's band is taken from); None without both models."""
+    import numpy as np
+
+    reduced = doc.get("reduced") or {}
+    band = (reduced.get("heldout") or {}).get("band_hz")
+    if doc.get("full") is None or band is None:
+        return None
+    from sysid.cancellation.amplification import amplification_outside
+    from sysid.io.model_file import model_from_dict
+
+    with np.errstate(invalid="ignore"):
+        keep = ~(np.asarray(fr.coherence, dtype=float) < 0.5)
+    return amplification_outside(model_from_dict(doc, source=str(out)), np.asarray(fr.f_hz)[keep], band)
+
+
+def _model_units(rec, sensor, log_read: dict, logs, with_loop: bool) -> dict:
+    """MODEL.json's ``units``: the log's (in m with a declared sensor gain, which converts the logged
+    output to metres). ``--force-constant`` must have converted something, and ``--loop`` needs the
+    loop's m and N (its slave and wall are in them)."""
+    from sysid.errors import ParameterError
+    from sysid.io.model_file import units_for_log
+    from sysid.io.units import require_loop_units
+
+    if log_read["force_constant"] is not None and rec.force_unit == "N" \
+            and "force_converted_from" not in rec.attrs:
+        raise ParameterError("--force-constant converts a force in A or V to N; the logs' force is in N already")
+    position = rec.position_unit if sensor is None or sensor.polarity is None else "m"
+    units = units_for_log(position, rec.force_unit)
+    if with_loop:
+        require_loop_units(units, ", ".join(str(p) for p in logs), "the loop --loop tunes for")
+    return units
 
 
 def _declared_sensor(sensor_path, log_read: dict):
@@ -176,7 +223,7 @@ def _declared_sensor(sensor_path, log_read: dict):
     return sensor
 
 
-def _plot(plot_path, fr, result, rec) -> None:
+def _plot(plot_path, fr, result, units) -> None:
     """Fig. 10: the ETFE with the fitted models and their bands, written to ``plot_path``."""
     import numpy as np
 
@@ -197,4 +244,4 @@ def _plot(plot_path, fr, result, rec) -> None:
     bands = [("full-model fit band", full.band_hz)] if full.model is not None else []
     if reduced is not None:
         bands.append(("reduced-model fit band", reduced.band_hz))
-    plots.save(plots.fit_plot(fr, curves, units=(rec.position_unit, rec.force_unit), bands=bands), plot_path)
+    plots.save(plots.fit_plot(fr, curves, units=units, bands=bands), plot_path)

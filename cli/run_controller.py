@@ -6,7 +6,15 @@ from pathlib import Path
 
 import click
 
-from cli.common import TestbedSource, command_line, force_option, plot_option, progress_bar, working
+from cli.common import (
+    TestbedSource,
+    command_line,
+    force_constant_option,
+    force_option,
+    plot_option,
+    progress_bar,
+    working,
+)
 from sysid.teleoperation.compensators import COMPENSATORS
 
 # sysid.teleoperation.compensators imports no numpy, so the help text costs nothing at import time.
@@ -78,7 +86,27 @@ def _parse_lambdas(text: str, names) -> dict:
     return out
 
 
-def _cancellation(filter_path, testbed, names):
+def _filter_in_newtons(filter_path, k):
+    """FILTER.json's filter from N to m, the simulator's units: converted by the force constant when
+    its force is in A or V, else refused naming both units."""
+    from sysid.errors import ParameterError
+    from sysid.io.filter_file import load_filter_file
+    from sysid.io.units import filter_in_newtons, require_loop_units
+
+    ff = load_filter_file(filter_path)
+    units, filt = ff.units, ff.filter
+    if k is not None:
+        if units["force"] == "N":
+            raise ParameterError(f"--force-constant converts a filter whose force is in A or V; {filter_path} is in N")
+        filt = filter_in_newtons(filt, units, k, ff.source)
+        click.echo(f"note: {filter_path}: the filter's input in {units['force']} is taken in N with the force "
+                   f"constant {k.text(units['force'])}", err=True)
+        units = {**units, "force": "N"}
+    require_loop_units(units, str(filter_path), "the simulated loop's force command")
+    return filt
+
+
+def _cancellation(filter_path, testbed, names, force_constant=None):
     """The :class:`~sysid.teleoperation.controller_study.CancellationFilter` the compensators need:
     the file's, or the default from the testbed's truth; None when none cancels."""
     from sysid.errors import InputError, ParameterError
@@ -93,9 +121,7 @@ def _cancellation(filter_path, testbed, names):
 
         ba, desc = default_cancellation_filter(testbed)
         return CancellationFilter(ba, desc)
-    from sysid.io.filter_file import load_filter
-
-    filt = load_filter(filter_path)
+    filt = _filter_in_newtons(filter_path, force_constant)
     fs = testbed.loop.rate_hz
     if abs(filt.sample_rate_hz - fs) > 1e-9 * fs:
         raise InputError(f"{filter_path}: sample_rate_hz = {filt.sample_rate_hz} differs from the loop rate {fs} Hz")
@@ -107,16 +133,20 @@ def _cancellation(filter_path, testbed, names):
               help="Testbed file (e.g. from `teleid testbed`) or a bundled testbed's name: default, backlash, "
                    "realistic (default: default).")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
+              metavar="FILTER.json",
               help="Cancellation filter FILTER.json from `teleid export`.")
-@click.option("--compensators", default="all", show_default=True,
+@force_constant_option("The drive's force constant for a --filter whose input is a current (A) or a voltage (V), "
+                       "e.g. '2.5 N/A' (a filter in other units is refused).")
+@click.option("--compensators", default="all", show_default=True, metavar="NAME,...",
               help="Comma-separated list of: " + COMPENSATOR_HELP + " (all: every one).")
-@click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True),
+@click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), metavar="L",
               help="One run per compensator at this force-feedback gain.")
 @click.option("--lambdas", "lambdas_text", metavar="NAME=L,...",
               help="One run per compensator, each at its own gain (e.g. standard=5,cancellation=15). Without "
                    "--lambda, --lambdas or --sweep: the standard at its predicted limit rounded down, every "
                    "other compensator at three times that (the paper's Fig. 12).")
-@click.option("--sweep", "sweep_text", help="LO:HI:STEP: find each compensator's largest stable gain.")
+@click.option("--sweep", "sweep_text", metavar="LO:HI:STEP",
+              help="Gains LO, LO + STEP, ... up to HI: find each compensator's largest stable gain.")
 @click.option("--comm-delay-ms", "comm_delay_ms", type=click.FloatRange(min=0), default=0.0, show_default=True,
               help="Communication delay each way between master and slave [ms], in whole servo ticks (a note "
                    "says when it is rounded); in the simulation and in the predicted limits.")
@@ -134,25 +164,34 @@ def _cancellation(filter_path, testbed, names):
 @click.option("--wall", type=click.Choice(["unilateral", "bilateral"]), default="unilateral", show_default=True,
               help="unilateral: the wall only pushes (contact can be lost); bilateral: it also pulls, the "
                    "linear plant of the predicted limits (the slave then starts on the wall).")
-@click.option("--damping", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--damping", type=click.FloatRange(min=0, min_open=True), default=None, metavar="B",
               help="N s/m of local damping for the damping compensator (default 5).")
-@click.option("--command-cutoff", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--command-cutoff", type=click.FloatRange(min=0, min_open=True), default=None, metavar="HZ",
               help="Hz, low-pass of the command filter (default 60).")
-@click.option("--force-cutoff", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--force-cutoff", type=click.FloatRange(min=0, min_open=True), default=None, metavar="HZ",
               help="Hz, low-pass of the force filter (default 60).")
 @click.option("--transparency-lambda", type=click.FloatRange(min=0, min_open=True), default=4.0,
               show_default=True, help="The common gain of the transparency table.")
+@click.option("--price/--no-price", default=True, show_default=True,
+              help="Measure and report the price at contact and the transparency (printed, and in --json); "
+                   "--no-price saves their runs (about 2 s).")
 @click.option("--seed", type=int, default=1, show_default=True, help="Seed of sensor and actuator noise.")
-@click.option("-o", "--output", "trace_path", type=click.Path(dir_okay=False, path_type=Path),
-              help="TRACE.h5 (with --lambda).")
-@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), help="Results as JSON.")
+@click.option("-o", "--output", "output_path", type=click.Path(dir_okay=False, path_type=Path),
+              metavar="RESULTS.json",
+              help="The main output: the results (the printed report: limits, verdicts, the price) as JSON, as "
+                   "--json writes them. A name ending in .h5 is the trace, the old meaning of -o (use --trace).")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), metavar="RESULTS.json",
+              help="The results as JSON (the same file as -o).")
+@click.option("--trace", "trace_path", type=click.Path(dir_okay=False, path_type=Path), metavar="TRACE.h5",
+              help="Single runs: every run's signals, tick by tick, as HDF5.")
 @plot_option("Fig. 12 (single runs): slave position at contact, each compensator at its gain; with --sweep: "
              "the stable gains, predicted beside simulated, the transparency and, with --delay-sweep, the "
              "stable gain against the delay (png, pdf or svg).")
 @force_option
-def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, sweep_text, comm_delay_ms, delay_text,
+def run_controller(testbed_path, filter_path, force_constant, compensators, lam, lambdas_text, sweep_text,
+                   comm_delay_ms, delay_text,
                    mu, duration, approach_speed, press_depth, wall, damping, command_cutoff, force_cutoff,
-                   transparency_lambda, seed, trace_path, json_path, plot_path, force):
+                   transparency_lambda, price, seed, output_path, json_path, trace_path, plot_path, force):
     """Run the teleoperator at hard contact with each compensator.
 
     Single runs (--lambda, --lambdas, or the default gains): one run per compensator (trace, Fig. 12).
@@ -169,10 +208,11 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
     from sysid.teleoperation.controller_study import StudyRequest, Tunings, run_study, study_ticks
     from sysid.teleoperation.scenarios import ContactScenario
 
+    json_path, trace_path = _outputs(output_path, json_path, trace_path)
     if sum(v is not None for v in (lam, lambdas_text, sweep_text)) > 1:
         raise click.UsageError("give at most one of --lambda L, --lambdas NAME=L,... and --sweep LO:HI:STEP")
     if sweep_text is not None and trace_path is not None:
-        raise click.UsageError("-o/--output (TRACE.h5) goes with single runs, not with --sweep")
+        raise click.UsageError("--trace (TRACE.h5) goes with single runs, not with --sweep")
     if delay_text is not None and sweep_text is None:
         raise click.UsageError("--delay-sweep needs --sweep LO:HI:STEP: the gains to try at each delay")
     names = _parse_compensators(compensators)
@@ -194,8 +234,10 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
     request = StudyRequest(compensators=names, gains=gains, sweep=sweep, delay_sweep_ms=delays,
                            comm_delay_ms=comm_delay_ms, mu=mu, scenario=scenario, bilateral=bilateral, tunings=tunings,
                            transparency_lambda=transparency_lambda, seed=seed,
-                           measure_transparency=json_path is not None or (plot_path is not None and sweep is not None))
-    cancellation = _cancellation(filter_path, testbed, names)
+                           measure_transparency=price)
+    if force_constant is not None and filter_path is None:
+        raise click.UsageError("--force-constant converts --filter's input; it needs --filter")
+    cancellation = _cancellation(filter_path, testbed, names, force_constant)
     if cancellation is not None:
         click.echo(f"cancellation filter: {cancellation.description}")
     runs = len(names) * (1 if sweep is None else len(sweep))
@@ -228,6 +270,18 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
                       "testbed": str(testbed_path) if testbed_path else "default"}
         write_study(json_path, result, provenance=provenance, force=force)
         click.echo(f"results: {json_path}")
+
+
+def _outputs(output_path, json_path, trace_path):
+    """(results JSON, trace) of ``-o``, ``--json`` and ``--trace``: ``-o`` is the results JSON, and an
+    HDF5 name (``-o NAME.h5``) the trace, the old meaning of ``-o``, which keeps working."""
+    if output_path is not None and output_path.suffix.lower() in (".h5", ".hdf5"):
+        if trace_path is not None:
+            raise click.UsageError(f"-o {output_path} is the old spelling of --trace; give only --trace")
+        return json_path, output_path
+    if output_path is not None and json_path is not None and output_path != json_path:
+        raise click.UsageError(f"-o {output_path} and --json {json_path} both name the results JSON; give one")
+    return output_path or json_path, trace_path
 
 
 def _fmt(v, spec: str = ".3g") -> str:

@@ -6,12 +6,23 @@ from pathlib import Path
 
 import click
 
-from cli.common import TestbedSource, echo_notes, force_option, log_options, plot_option, read_logs, working
+from cli.common import (
+    TestbedSource,
+    check_band_nyquist,
+    check_band_option,
+    echo_notes,
+    force_option,
+    log_options,
+    plot_option,
+    read_logs,
+    working,
+)
 
 
 @click.command()
-@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path))
-@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("model", type=click.Path(exists=True, dir_okay=False, path_type=Path), metavar="MODEL.json")
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False, path_type=Path),
+                metavar="LOG...")
 @click.option("--loop", "loop_path", type=TestbedSource(), default=None, metavar="LOOP.json|NAME",
               help="Loop file (slave, environment, loop) or a bundled testbed's name: also predict the contact "
                    "loop's stability (slave, wall, rate, delay).")
@@ -19,16 +30,18 @@ from cli.common import TestbedSource, echo_notes, force_option, log_options, plo
               metavar="VERIFY.json", help="Write the results as JSON (--json is the same option).")
 @plot_option("Write the paper's Fig. 11, with --loop also the loop gain (png, pdf or svg, from the extension).")
 @click.option("--min-attenuation", "min_attenuation", type=click.FloatRange(min=0, min_open=True), default=None,
+              metavar="X",
               help="Exit with status 1 when the data-based median attenuation over the fit band (or --band) is "
                    "below this.")
-@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
+@click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI", callback=check_band_option,
               help="Band of interest [Hz] (default: where the logs' coherence is at least 0.5, up to the loop's "
                    "crossover with --loop, else in the fit band).")
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Force-feedback gain at which --loop reports gain and phase margins.")
-@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None,
+@click.option("--prewarp-hz", "prewarp_hz", type=float, default=None, metavar="F",
               help="Prewarp the Tustin map as `teleid export --prewarp-hz` does [Hz].")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              metavar="FILTER.json",
               help="Verify this exported FILTER.json instead of discretising the model (same rate as the logs).")
 @click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
               help="ETFE boxcar width [bins], as in `teleid fit`.")
@@ -58,16 +71,14 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     check_outputs([json_path, plot_path], force=force)
     mf = load_model(model)
     rec = read_logs(logs, log_read)
+    check_band_nyquist(band_hz, rec.sample_rate_hz, "--band")
     testbed = None
     if loop_path is not None:
         loop_file = load_loop(loop_path)
         echo_notes(loop_file.notes)
         testbed = loop_file.testbed
-    cancellation_filter = None
-    if filter_path is not None:
-        from sysid.io.filter_file import load_filter
-
-        cancellation_filter = load_filter(filter_path)
+    mf, cancellation_filter = _in_the_logs_units(mf, filter_path, rec, log_read["force_constant"],
+                                                 with_loop=testbed is not None)
     with working(f"verifying the cancellation on {rec.n_trials} trial(s)"):  # ETFEs, filter, loop: seconds
         result = run_verify(mf, rec, VerifyOptions(band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz,
                                                    smooth=smooth, cancellation_filter=cancellation_filter,
@@ -79,6 +90,8 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         d["check"] = None if min_attenuation is None else {"min_attenuation": min_attenuation, "passed": passed,
                                                            "band_hz": list(checked.band_hz),
                                                            "data_median": checked.data_median}
+        d["units"] = {"position": rec.position_unit, "force": rec.force_unit, "frequency": "Hz",
+                      "attenuation": "1", "lambda": "1"}
         d["provenance"] = provenance(command_line(), model=str(model), logs=[str(p) for p in logs],
                                      loop=None if loop_path is None else str(loop_path),
                                      filter=None if filter_path is None else str(filter_path))
@@ -90,7 +103,7 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
             save(cancellation_plot(result, units=(rec.position_unit, rec.force_unit), output_kind=rec.output_kind),
                  plot_path)
 
-    _summary(result, model, logs)
+    _summary(result, model, logs, mf)
     where = f"over {checked.band_hz[0]:.4g}-{checked.band_hz[1]:.4g} Hz ({checked.source})"
     if passed is False:
         click.echo(
@@ -103,15 +116,70 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         click.echo(f"PASS: data-based median attenuation {checked.data_median:.3g} {where} >= {min_attenuation:g}")
 
 
+def _in_the_logs_units(mf, filter_path, rec, k, *, with_loop: bool):
+    """The model (and ``--filter``'s filter) in the logs' units, converted by ``--force-constant`` where
+    one of them is in A or V and the others in N, else refused naming both units; with ``--loop`` in
+    the loop's m and N as well."""
+    from sysid.errors import ParameterError
+    from sysid.io.units import filter_in_newtons, model_in_newtons, require_loop_units, same_units
+
+    converted = "force_converted_from" in rec.attrs
+    if k is not None and mf.units.get("force") != "N":
+        unit = mf.units.get("force")
+        mf = model_in_newtons(mf, k)
+        converted = True
+        echo_notes([f"{mf.source}: the model's force in {unit} is taken in N with the force constant {k.text(unit)}"])
+    logs = {"position": rec.position_unit, "force": rec.force_unit}
+    # A declared sensor gain converts the logged output to the model's metres (fit --sensor).
+    declared = isinstance(mf.raw.get("sensor"), dict) and mf.raw["sensor"].get("gain") is not None
+    same_units(mf.units, logs, f"{mf.source} and the logs", keys=("force",) if declared else ("position", "force"))
+    if with_loop:
+        require_loop_units(mf.units, mf.source, "the contact loop (--loop)")
+    if filter_path is None:
+        if k is not None and not converted:
+            raise ParameterError("--force-constant converts a force in A or V to N; the model and the logs are in N")
+        return mf, None
+    from sysid.io.filter_file import load_filter_file
+
+    ff = load_filter_file(filter_path)
+    filt = ff.filter
+    if k is not None and ff.units["force"] != "N":
+        filt, converted = filter_in_newtons(filt, ff.units, k, ff.source), True
+    units = {**ff.units, "force": "N"} if filt is not ff.filter else ff.units
+    same_units(units, logs, f"{filter_path} and the logs")
+    if k is not None and not converted:
+        raise ParameterError("--force-constant converts a force in A or V to N; the model, the filter and the logs "
+                             "are in N")
+    return mf, filt
+
+
 def _fmt(v) -> str:
     return "n/a" if v is None else f"{v:.3g}"
 
 
-def _summary(r, model, logs) -> None:
+def _fit_judgement(mf, band_hz) -> str | None:
+    """How the fit's verdict relates to this band: it judged the filter around the mode only (MODEL.json
+    ``reduced.heldout.band_hz``), so a warning over a wider band (the loop's) does not contradict it."""
+    reduced = mf.raw.get("reduced") if isinstance(mf.raw, dict) else None
+    judged = ((reduced or {}).get("heldout") or {}).get("band_hz")
+    verdict = ((reduced or {}).get("quality") or {}).get("verdict")
+    if not judged or verdict is None:
+        return None
+    lo, hi = judged
+    if band_hz[0] >= lo and band_hz[1] <= hi:
+        return None
+    return (f"  the fit judged the filter {verdict} around the mode only ({lo:.4g}-{hi:.4g} Hz, MODEL.json "
+            "reduced.heldout.band_hz); this band is wider, so what it finds beyond that does not contradict the fit")
+
+
+def _summary(r, model, logs, mf) -> None:
     lo, hi = r.band_hz
     click.echo(f"Cancellation of {model} on {len(logs)} log(s), {r.n_trials} trial(s), "
                f"{r.filter.sample_rate_hz:g} Hz")
     click.echo(f"  band {lo:.4g}-{hi:.4g} Hz ({r.band_source}), {r.n_band_bins} bins")
+    judged = _fit_judgement(mf, r.band_hz)
+    if judged:
+        click.echo(judged)
     click.echo(f"  attenuation |X|/|X - X_hat|                  min   median   at mode ({_fmt(r.structural_hz)} Hz)")
     click.echo(f"    the exported filter on the data  {r.data_min:9.3g} {r.data_median:8.3g} {_fmt(r.data_at_mode):>9}")
     if r.model_median == r.model_median:  # not NaN: the file holds a full model

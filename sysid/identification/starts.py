@@ -237,6 +237,9 @@ def _mode_of(a: np.ndarray, structure: Structure, band_hz) -> tuple[float, float
     return a[2], a[1], a[0], 3 * band_hz[1]
 
 
+FREE_MASS_MODE = 0.25  # a start's mode, times the band's lower edge, where D(s) shows no spring
+
+
 def _theta(a: np.ndarray, tau: float, structure: Structure, bins: Bins, context: Context, assumed: dict) -> np.ndarray:
     """theta of a reduced ``structure`` from D(s) and the delay; the sign of D is the polarity's."""
     f_lo, f_hi = bins.band_hz
@@ -244,8 +247,8 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, bins: Bins, context:
     if m < 0:  # the polarity's sign (the context's is wrong): the mode's magnitude is what starts
         m, b, k = -m, -b, -k
     m = m if m != 0 else 1e-9
-    if k <= 0:
-        k = m * (2 * np.pi * np.sqrt(f_lo * f_hi)) ** 2
+    if k <= 0:  # no spring the band shows: a mass line, the mode well below the band
+        k = m * (2 * np.pi * FREE_MASS_MODE * f_lo) ** 2
     zeta = float(np.clip(b / (2 * np.sqrt(k * m)), 2e-3, 3.0)) if b > 0 else 0.05
     f_r = np.sqrt(k / m) / (2 * np.pi)
     theta = [np.log(1.0 / m), np.log(f_r), np.log(zeta)]

@@ -42,7 +42,7 @@ and ``polarity_source`` (``"declared"`` or ``"data"``). They are kept in
 
 ``reduced.filter_method`` (``"tustin"`` or ``"zoh"``) is the discretisation the fit compared with
 the data and therefore the one of the exported filter
-(:func:`sysid.identification.sampled_models.cancellation_filter`): Tustin for the bare model, the
+(:meth:`sysid.chain.Chain.filter`): Tustin for the bare model, the
 exact sampled chain for a fitted delay (also one fitted at zero), drive pole or roll-off. Absent (a
 model made by hand), Tustin when the filter carries no delay, drive pole or roll-off, else the
 sampled chain.
