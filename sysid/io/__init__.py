@@ -1,11 +1,13 @@
 """Every file format teleid reads or writes: one module per format holds its reader, its writer and its
-schema constant (logs, with ``matlab``, ``recording`` and ``hdf5``; ``excitation_file``, ``model_file``,
-``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``, ``trace_file``, ``study_file``, ``testbed_file``,
-``sensor_file``), beside ``atomic`` (safe writes) and ``provenance``. Import from the modules.
+schema constant (logs, with ``matlab``, ``recording``, ``hdf5`` and ``axis_log`` for N axes;
+``excitation_file``, ``model_file``, ``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``,
+``trace_file``, ``study_file``, ``testbed_file``, ``sensor_file``), beside ``atomic`` (safe writes)
+and ``provenance``. Import from the modules.
 """
 
 __all__ = [
     "atomic",
+    "axis_log",
     "c_header",
     "csv_table",
     "etfe_file",

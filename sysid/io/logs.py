@@ -19,6 +19,9 @@ CSV (``.csv``), one trial per file:
     fix), or from ``rate_hz``, which overrides the time column. Files whose rates agree within what
     their time bases fix are read at one rate (:func:`_common_rate`).
 MATLAB (``.mat``, v5 and v7.3): see :mod:`sysid.io.matlab`.
+N axes, every format: force and output as (samples, N) arrays, one column per axis (HDF5 root
+    attributes ``n_axes``, ``axis_names``, per-axis units; CSV columns ``force_x, force_y, ...``);
+    :mod:`sysid.io.axis_log`. A 1-D array is one axis.
 
 Every trial's force then passes :func:`sysid.io.saturation.check_drive` (a saturated drive is
 refused). Reading is defensive: a file someone hands us may be truncated, hostile or simply wrong.
@@ -38,6 +41,14 @@ import numpy as np
 from sysid.checks import OUTPUT_KINDS, check_choice, check_output_kind, check_positive, check_rate
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import write_with
+from sysid.io.axis_log import (
+    LogAxes,
+    axis_columns,
+    check_axis_pair,
+    default_axis_names,
+    joined_unit,
+    read_hdf5_axes,
+)
 from sysid.io.csv_table import TIME_UNITS, Table, column_key, declared_units, read_table
 from sysid.io.hdf5 import float_attr, hard_group, open_checked, safe_dataset, str_attr
 from sysid.io.recording import (
@@ -57,7 +68,7 @@ from sysid.io.recording import (
 )
 from sysid.io.saturation import check_drive
 
-__all__ = ["LOG_SCHEMA", "LOG_SCHEMA_VERSION", "read_log", "write_csv_trial", "write_log"]
+__all__ = ["LOG_SCHEMA", "LOG_SCHEMA_VERSION", "read_log", "write_axis_log", "write_csv_trial", "write_log"]
 
 LOG_SCHEMA = "teleid-log"
 
@@ -165,9 +176,11 @@ def _read_one(path: Path, options: _ReadOptions) -> Recording:
     if path.is_dir():
         raise InputError(f"{path}: is a directory, not a log file")
     suffix = path.suffix.lower()
+    declared: dict[str, str] | list[dict[str, str]]
     if suffix in (".h5", ".hdf5"):
         rec = _read_hdf5(path)
-        declared = {"position": rec.position_unit, "force": rec.force_unit}
+        declared = ({"position": rec.position_unit, "force": rec.force_unit} if not rec.axis_units else
+                    [{"position": x, "force": f} for x, f in rec.axis_units])
     elif suffix == ".csv":
         rec, declared = _read_csv(path, options)
     elif suffix == ".mat":
@@ -181,21 +194,31 @@ def _read_one(path: Path, options: _ReadOptions) -> Recording:
     return _with_units(rec, path, declared, options)
 
 
-def _with_units(rec: Recording, path: Path, declared: dict[str, str], options: _ReadOptions) -> Recording:
+def _with_units(rec: Recording, path: Path, declared: dict[str, str] | list[dict[str, str]],
+                options: _ReadOptions) -> Recording:
     """The units the file declares, else the options', else m and N; a contradiction is refused
-    (a log in rad fitted as metres would give a wrong model silently)."""
-    units = []
-    for name, given, default in (("position", options.position_unit, "m"), ("force", options.force_unit, "N")):
-        have = declared.get(name)
-        if given is not None and have is not None and given != have:
-            raise InputError(f"{path}: the log declares {name}_unit {have!r}, --{name}-unit says {given!r}")
-        units.append(have or given or default)
-    return replace(rec, position_unit=units[0], force_unit=units[1])
+    (a log in rad fitted as metres would give a wrong model silently). An N-axis file declares a
+    dict per axis."""
+    per_axis = []
+    for axis in (declared if isinstance(declared, list) else [declared]):
+        units = []
+        for name, given, default in (("position", options.position_unit, "m"), ("force", options.force_unit, "N")):
+            have = axis.get(name)
+            if given is not None and have is not None and given != have:
+                raise InputError(f"{path}: the log declares {name}_unit {have!r}, --{name}-unit says {given!r}")
+            units.append(have or given or default)
+        per_axis.append((units[0], units[1]))
+    if not isinstance(declared, list):
+        return replace(rec, position_unit=per_axis[0][0], force_unit=per_axis[0][1])
+    return replace(rec, position_unit=joined_unit([u[0] for u in per_axis]),
+                   force_unit=joined_unit([u[1] for u in per_axis]), axis_units=tuple(per_axis))
 
 
 def _checked_drive(rec: Recording, force_limit: float | None) -> Recording:
-    found = [w for t in rec.trials
-             for w in check_drive(t.force, f"{t.source}: trial {t.name}", force_limit=force_limit)]
+    found = [w for t in rec.trials for j, f in enumerate(t.force.reshape(len(t), -1).T)
+             for w in check_drive(f, f"{t.source}: trial {t.name}" + (f", axis {rec.axis_names[j]}"
+                                                                       if t.n_axes > 1 else ""),
+                                  force_limit=force_limit)]
     return replace(rec, warnings=(*rec.warnings, *found)) if found else rec
 
 
@@ -204,7 +227,7 @@ def _combine(parts: list[Recording]) -> Recording:
     common units and output kind."""
     first = parts[0]
     for rec in parts[1:]:
-        for key in ("output_kind", "position_unit", "force_unit"):
+        for key in ("output_kind", "position_unit", "force_unit", "n_axes", "axis_names", "axis_units"):
             if getattr(rec, key) != getattr(first, key):
                 raise InputError(
                     f"{_source(rec)}: {key} {getattr(rec, key)!r} differs from {getattr(first, key)!r} "
@@ -221,6 +244,8 @@ def _combine(parts: list[Recording]) -> Recording:
         attrs=dict(first.attrs),
         warnings=(*(w for rec in parts for w in rec.warnings), *note),
         rate_tolerance=tolerance,
+        axis_names=first.axis_names,
+        axis_units=first.axis_units,
     )
 
 
@@ -261,26 +286,35 @@ def _read_hdf5(path: Path) -> Recording:
     with open_checked(path, schema=LOG_SCHEMA, version=LOG_SCHEMA_VERSION) as h5:
         attrs = h5.attrs
         fs = check_rate(float_attr(attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
-        pos_unit = check_choice(str_attr(attrs, "position_unit", path), POSITION_UNITS, f"{path}: position_unit",
-                                error=InputError)
-        force_unit = check_choice(str_attr(attrs, "force_unit", path), FORCE_UNITS, f"{path}: force_unit",
-                                  error=InputError)
         kind = str_attr(attrs, "output_kind", path, default="position")
         check_output_kind(kind, f"{path}: output_kind", error=InputError)
         group = hard_group(h5, "trials", path)
         names = sorted(group.keys())
         if not names:
             raise InputError(f"{path}: group 'trials' holds no trials")
+        first = safe_dataset(hard_group(group, names[0], path, where=f"trials/{names[0]}"), "force", path,
+                             f"trials/{names[0]}", max_ndim=2)
+        axes = read_hdf5_axes(attrs, path, 1 if first.ndim == 1 else int(first.shape[1]))
+        if axes is None:
+            pos_units, force_units = [str_attr(attrs, "position_unit", path)], [str_attr(attrs, "force_unit", path)]
+        else:
+            pos_units, force_units = list(axes.position_units), list(axes.force_units)
+        pos_units = [check_choice(u, POSITION_UNITS, f"{path}: position_unit", error=InputError) for u in pos_units]
+        force_units = [check_choice(u, FORCE_UNITS, f"{path}: force_unit", error=InputError) for u in force_units]
         trials = []
         for name in names:
             where = f"trials/{name}"
             g = hard_group(group, name, path, where=where)
-            f_ds = safe_dataset(g, "force", path, where)
-            x_ds = safe_dataset(g, kind, path, where) if kind in g else safe_dataset(g, "position", path, where)
+            ndim = 1 if axes is None else 2
+            f_ds = safe_dataset(g, "force", path, where, max_ndim=ndim)
+            x_ds = safe_dataset(g, kind if kind in g else "position", path, where, max_ndim=ndim)
             out_name = x_ds.name.split("/")[-1]
             if f_ds.shape != x_ds.shape:
-                raise InputError(f"{path}: {where}: force has {f_ds.size} samples but {out_name} has {x_ds.size}")
-            force, out = check_pair(f_ds[()], x_ds[()], f"{path}: {where}", out_name)
+                raise InputError(f"{path}: {where}: force has {f_ds.size} samples but {out_name} has {x_ds.size}"
+                                 if axes is None else
+                                 f"{path}: {where}: force has shape {f_ds.shape} but {out_name} has {x_ds.shape}")
+            check = check_pair if axes is None else check_axis_pair
+            force, out = check(f_ds[()], x_ds[()], f"{path}: {where}", out_name)
             trials.append(Trial(name=str(name), force=force, output=out, source=str(path)))
         provenance = {}
         for k in ("tool_version", "command", "testbed", "seed", "created"):
@@ -290,21 +324,28 @@ def _read_hdf5(path: Path) -> Recording:
     return Recording(
         trials=tuple(trials),
         sample_rate_hz=fs,
-        position_unit=pos_unit,
-        force_unit=force_unit,
+        position_unit=joined_unit(pos_units),
+        force_unit=joined_unit(force_units),
         output_kind=kind,
         sources=(str(path),),
         attrs=provenance,
+        axis_names=() if axes is None else axes.names,
+        axis_units=() if axes is None else tuple(zip(pos_units, force_units, strict=True)),
     )
 
 
 # ------------------------------------------------------------------------------------------- CSV
 
 
-def _read_csv(path: Path, options: _ReadOptions) -> tuple[Recording, dict[str, str]]:
+def _read_csv(path: Path, options: _ReadOptions) -> tuple[Recording, dict[str, str] | list[dict[str, str]]]:
     """One trial from a CSV table (:mod:`sysid.io.csv_table`), with the units its header declares."""
     table = read_table(path)
     time_base = _csv_rate(path, table, time_name(table.keys, str(path)), options.rate_hz)
+    axes = axis_columns(table.keys, str(path), output_kind=options.output_kind,
+                        input_name=None if options.input_name is None else column_key(options.input_name),
+                        output_name=None if options.output_name is None else column_key(options.output_name))
+    if axes is not None:
+        return _read_csv_axes(path, table, axes, time_base)
     in_key, out_key, warnings = conventional_names(
         table.keys, str(path),
         input_name=column_key(options.input_name) if options.input_name else None,
@@ -323,6 +364,26 @@ def _read_csv(path: Path, options: _ReadOptions) -> tuple[Recording, dict[str, s
         rate_tolerance=time_base.rate_tolerance,
     )
     return rec, declared_units(table, in_key, out_key, kind, str(path))
+
+
+def _read_csv_axes(path: Path, table: Table, axes, time_base: TimeBase) -> tuple[Recording, list[dict[str, str]]]:
+    """One N-axis trial from a CSV table: a force and an output column per axis (:mod:`sysid.io.axis_log`)."""
+    for key in (*axes.inputs, *axes.outputs):
+        if key not in table.keys:
+            raise InputError(f"{path}: missing column {key!r} (header has {', '.join(table.keys)})")
+    force, out = check_axis_pair(np.column_stack([table.column(k) for k in axes.inputs]),
+                                 np.column_stack([table.column(k) for k in axes.outputs]), str(path), axes.output_kind)
+    rec = Recording(
+        trials=(Trial(name=path.stem, force=force, output=out, source=str(path)),),
+        sample_rate_hz=time_base.fs_hz,
+        output_kind=axes.output_kind,
+        sources=(str(path),),
+        warnings=time_base.warnings,
+        rate_tolerance=time_base.rate_tolerance,
+        axis_names=axes.names,
+    )
+    return rec, [declared_units(table, i, o, axes.output_kind, str(path))
+                 for i, o in zip(axes.inputs, axes.outputs, strict=True)]
 
 
 def _csv_rate(path: Path, table: Table, time_key: str | None, rate_hz: float | None) -> TimeBase:
@@ -354,9 +415,17 @@ def write_log(
     """Write trials ``{name: (force, output)}`` as a teleid HDF5 log, atomically.
 
     ``attrs`` (provenance) are stored as root attributes; they may not override the schema keys.
+    Force and output (samples, N) arrays make an N-axis log (:func:`write_axis_log`, the axes named
+    x, y, z or 1 .. N); ``position_unit`` and ``force_unit`` may then be one unit per axis.
     """
     import h5py
 
+    first = next(iter(trials.values()), None)
+    if first is not None and np.ndim(first[0]) == 2:
+        axes = LogAxes.of(int(np.shape(first[0])[1]), position_unit, force_unit)
+        write_axis_log(path, trials, axes, sample_rate_hz=sample_rate_hz, output_kind=output_kind, attrs=attrs,
+                       force=force)
+        return
     check_output_kind(output_kind)
     check_rate(sample_rate_hz, "sample_rate_hz")
     check_choice(position_unit, POSITION_UNITS, "position_unit")
@@ -388,12 +457,84 @@ def write_log(
     write_with(path, writer, force=force)
 
 
+def write_axis_log(path, trials: dict[str, tuple[np.ndarray, np.ndarray]], axes: LogAxes, *, sample_rate_hz: float,
+                   output_kind: str = "position", attrs: dict | None = None, force: bool = False) -> None:
+    """Write N-axis trials ``{name: (force, output)}``, each a (samples, N) array, as a teleid HDF5 log.
+
+    The format is :func:`write_log`'s with the root attributes ``n_axes``, ``axis_names`` and the
+    units of ``axes`` (one string when every axis shares it, else one per axis;
+    :mod:`sysid.io.axis_log`).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from sysid.io.axis_log import LogAxes
+    >>> from sysid.io.logs import read_log, write_axis_log
+    >>> path = Path(tempfile.mkdtemp()) / "three-axis.h5"
+    >>> f = np.random.default_rng(1).standard_normal((500, 3))
+    >>> write_axis_log(path, {"t1": (f, 1e-3 * f)}, LogAxes.of(3, ["m", "m", "rad"], ["N", "N", "N m"]),
+    ...                sample_rate_hz=5000.0)
+    >>> rec = read_log(path)
+    >>> rec.n_axes, rec.axis_names, rec.position_unit, rec.trials[0].force.shape
+    (3, ('x', 'y', 'z'), 'm,m,rad', (500, 3))
+    """
+    import h5py
+
+    check_output_kind(output_kind)
+    check_rate(sample_rate_hz, "sample_rate_hz")
+    for u in axes.position_units:
+        check_choice(u, POSITION_UNITS, "position_unit")
+    for u in axes.force_units:
+        check_choice(u, FORCE_UNITS, "force_unit")
+    checked = {}
+    for name, (f, x) in trials.items():
+        if not name or "/" in name or name in (".", ".."):
+            raise ParameterError(f"trial name {name!r} is not a valid HDF5 group name")
+        checked[name] = check_axis_pair(f, x, f"trial {name}", output_kind)
+        if checked[name][0].shape[1] != axes.n_axes:
+            raise ParameterError(f"trial {name} has {checked[name][0].shape[1]} axes, the log {axes.n_axes}")
+    per_s = {"position": "", "velocity": "/s", "acceleration": "/s^2"}[output_kind]
+
+    def unit_attr(units: tuple[str, ...]):
+        return units[0] if len(set(units)) == 1 else list(units)
+
+    def writer(tmp: Path) -> None:
+        with h5py.File(tmp, "w") as h5:
+            for k, v in (attrs or {}).items():
+                h5.attrs[k] = v
+            h5.attrs["schema"] = LOG_SCHEMA
+            h5.attrs["schema_version"] = LOG_SCHEMA_VERSION
+            h5.attrs["sample_rate_hz"] = float(sample_rate_hz)
+            h5.attrs["position_unit"] = unit_attr(axes.position_units)
+            h5.attrs["force_unit"] = unit_attr(axes.force_units)
+            h5.attrs["output_kind"] = output_kind
+            h5.attrs["n_axes"] = axes.n_axes
+            h5.attrs["axis_names"] = list(axes.names)
+            g = h5.create_group("trials")
+            for name, (f, x) in checked.items():
+                t = g.create_group(name)
+                t.create_dataset("force", data=f).attrs["unit"] = unit_attr(axes.force_units)
+                t.create_dataset(output_kind, data=x).attrs["unit"] = unit_attr(
+                    tuple(u + per_s for u in axes.position_units))
+
+    write_with(path, writer, force=force)
+
+
 def write_csv_trial(path, time_s, force_n, output, *, output_kind: str = "position", force: bool = False) -> None:
-    """Write one trial as a ``time,force,<output_kind>`` CSV table, atomically (round-trip precision)."""
+    """Write one trial as a ``time,force,<output_kind>`` CSV table, atomically (round-trip precision).
+
+    (samples, N) force and output make an N-axis table ``time,force_x,...,<output_kind>_x,...``
+    (the axes named x, y, z or 1 .. N).
+    """
     from sysid.io.atomic import write_text_atomic
 
     data = np.column_stack([time_s, force_n, output])
     lines = [f"time,force,{output_kind}"]
+    if np.ndim(force_n) == 2:
+        names = default_axis_names(int(np.shape(force_n)[1]))
+        lines = [",".join(["time", *(f"force_{a}" for a in names), *(f"{output_kind}_{a}" for a in names)])]
     lines.extend(",".join(repr(float(v)) for v in row) for row in data)
     write_text_atomic(path, "\n".join(lines) + "\n", force=force)
 

@@ -11,6 +11,9 @@ One file is one trial, read by the rules every foreign log follows (README.md, "
 * The sample rate comes from a variable named ``t`` or ``time`` (any case; in seconds, by
   :func:`sysid.io.recording.rate_from_time`), or from ``rate_hz``, which overrides it. A file
   with neither is refused, naming ``--rate``: a MAT file has no place for a rate.
+* N axes (:mod:`sysid.io.axis_log`): ``force`` and the output as (samples, N) matrices (an
+  (N, samples) matrix is read transposed), or N vectors named ``a,b,c`` by ``input_name`` and
+  ``output_name`` (or ``force_x, force_y, ...`` and ``position_x, ...`` found by name).
 * Nothing is recognised by a dataset's variable names, lengths or origin, and the reader states
   nothing about how the force behaved between samples (``attrs`` has no ``"intersample"``): that
   is decided from the data or by ``teleid fit --intersample``.
@@ -28,6 +31,7 @@ import numpy as np
 
 from sysid.checks import OUTPUT_KINDS, check_output_kind, check_rate
 from sysid.errors import InputError
+from sysid.io.axis_log import MAX_AXES, AxisColumns, axis_columns, check_axis_pair, default_axis_names
 from sysid.io.hdf5 import first_line, safe_dataset
 from sysid.io.recording import (
     MAX_SAMPLES,
@@ -82,17 +86,25 @@ def read_mat(path, *, input_name: str | None = None, output_name: str | None = N
     t_name = time_name(names, str(path), what="variable")
     if t_name is None and rate_hz is None:
         raise _no_rate(path)
+    axes = axis_columns(names, str(path), input_name=input_name, output_name=output_name, output_kind=output_kind)
+    if axes is not None:
+        return _read_axes(path, names, axes, t_name, rate_hz)
     input_name, output_name, warnings = conventional_names(names, str(path), input_name=input_name,
                                                            output_name=output_name, what="variable")
     wanted = _names_in(input_name) | _names_in(output_name) | ({t_name} if t_name else set())
     data = _load_v73(path, wanted) if v73 else _load_v5(path, wanted)
-    force = _variable(data, input_name, path, names)
-    out = _variable(data, output_name, path, names)
+    force = _variable(data, input_name, path, names, matrix=True)
+    out = _variable(data, output_name, path, names, matrix=True)
     if force.ndim == 0 or out.ndim == 0:
         raise InputError(f"{path}: {input_name!r} and {output_name!r} must be vectors, not scalars")
+    kind = output_kind or (output_name.lower() if output_name.lower() in OUTPUT_KINDS else "position")
+    if force.ndim == 2 or out.ndim == 2:  # N axes as (samples, N) matrices
+        n = force.shape[-1] if force.ndim == 2 else out.shape[-1]
+        axes = AxisColumns((input_name,) * n, (output_name,) * n, default_axis_names(n), kind)
+        return _axes_recording(path, axes, check_axis_pair(force, out, str(path), output_name),
+                               _rate(data, t_name, force.shape[0], rate_hz, path, names), warnings)
     force, out = check_pair(force, out, str(path), output_name)
     time_base = _rate(data, t_name, force.size, rate_hz, path, names)
-    kind = output_kind or (output_name.lower() if output_name.lower() in OUTPUT_KINDS else "position")
     return Recording(
         trials=(Trial(name=path.stem, force=force, output=out, source=str(path)),),
         sample_rate_hz=time_base.fs_hz,
@@ -101,6 +113,33 @@ def read_mat(path, *, input_name: str | None = None, output_name: str | None = N
         attrs={"input_name": input_name, "output_name": output_name},
         warnings=(*warnings, *time_base.warnings),
         rate_tolerance=time_base.rate_tolerance,
+    )
+
+
+def _read_axes(path: Path, names: list[str], axes: AxisColumns, t_name: str | None,
+               rate_hz: float | None) -> Recording:
+    """An N-axis trial from one vector per axis and kind (:func:`sysid.io.axis_log.axis_columns`)."""
+    wanted = {n for expr in (*axes.inputs, *axes.outputs) for n in _names_in(expr)} | ({t_name} if t_name else set())
+    data = _load_v73(path, wanted) if _is_hdf5(path) else _load_v5(path, wanted)
+    columns = [[_variable(data, e, path, names) for e in exprs] for exprs in (axes.inputs, axes.outputs)]
+    if any(c.ndim == 0 for group in columns for c in group):
+        raise InputError(f"{path}: the axes' variables must be vectors, not scalars")
+    if len({c.size for group in columns for c in group}) != 1:
+        raise InputError(f"{path}: the axes' variables {', '.join((*axes.inputs, *axes.outputs))} differ in length")
+    pair = check_axis_pair(np.column_stack(columns[0]), np.column_stack(columns[1]), str(path), axes.output_kind)
+    return _axes_recording(path, axes, pair, _rate(data, t_name, pair[0].shape[0], rate_hz, path, names), ())
+
+
+def _axes_recording(path: Path, axes: AxisColumns, pair, time_base: TimeBase, warnings) -> Recording:
+    return Recording(
+        trials=(Trial(name=path.stem, force=pair[0], output=pair[1], source=str(path)),),
+        sample_rate_hz=time_base.fs_hz,
+        output_kind=axes.output_kind,
+        sources=(str(path),),
+        attrs={"input_name": ",".join(axes.inputs), "output_name": ",".join(axes.outputs)},
+        warnings=(*warnings, *time_base.warnings),
+        rate_tolerance=time_base.rate_tolerance,
+        axis_names=axes.names,
     )
 
 
@@ -190,8 +229,9 @@ def _load_v73(path: Path, names: set[str]) -> dict:
     return out
 
 
-def _variable(data: dict, expr: str, path: Path, names: list[str]) -> np.ndarray:
-    """A variable, or the product of variables ``a*b*...`` (scalars broadcast)."""
+def _variable(data: dict, expr: str, path: Path, names: list[str], *, matrix: bool = False) -> np.ndarray:
+    """A variable, or the product of variables ``a*b*...`` (scalars broadcast); with ``matrix``, an
+    N-axis (samples, N) matrix too (an (N, samples) one transposed)."""
     value = None
     for name in (p.strip() for p in expr.split("*")):
         if name not in data:
@@ -200,9 +240,13 @@ def _variable(data: dict, expr: str, path: Path, names: list[str]) -> np.ndarray
         arr = np.asarray(data[name])
         if arr.dtype.kind not in "fiu":
             raise InputError(f"{path}: variable {name!r} has dtype {arr.dtype}, not numeric")
-        if arr.size != 1 and min(arr.shape) != 1:
-            raise InputError(f"{path}: variable {name!r} has shape {arr.shape}; expected a vector")
-        arr = arr.astype(float).reshape(-1) if arr.size != 1 else arr.astype(float).reshape(())
+        if matrix and arr.ndim == 2 and 2 <= min(arr.shape) <= MAX_AXES:
+            arr = arr.astype(float) if arr.shape[0] >= arr.shape[1] else arr.astype(float).T
+        elif arr.size != 1 and min(arr.shape) != 1:
+            raise InputError(f"{path}: variable {name!r} has shape {arr.shape}; expected a vector"
+                             + (f" or a (samples, N) matrix of 2 to {MAX_AXES} axes" if matrix else ""))
+        else:
+            arr = arr.astype(float).reshape(-1) if arr.size != 1 else arr.astype(float).reshape(())
         if value is not None and value.ndim and arr.ndim and value.size != arr.size:
             raise InputError(f"{path}: cannot multiply in {expr!r}: {name!r} has {arr.size} samples, "
                              f"the rest {value.size}")

@@ -120,10 +120,19 @@ class Trial:
     def __len__(self) -> int:
         return len(self.force)
 
+    @property
+    def n_axes(self) -> int:
+        """1 for 1-D force and output; N for (samples, N) arrays (:mod:`sysid.io.axis_log`)."""
+        return 1 if self.force.ndim == 1 else int(self.force.shape[1])
+
 
 @dataclass(frozen=True)
 class Recording:
     """The trials read from one or more files, with their common rate, units and output kind.
+
+    An N-axis recording's trials hold (samples, N) arrays, its ``axis_names`` and ``axis_units``
+    name each column; ``position_unit`` and ``force_unit`` are then the unit all axes share, or the
+    axes' units joined by commas.
 
     ``rate_tolerance`` is how well ``sample_rate_hz`` is known, relative: :data:`RATE_TOLERANCE`
     for a declared rate, a time column's :attr:`TimeBase.rate_tolerance` for a measured one.
@@ -140,10 +149,18 @@ class Recording:
     attrs: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     rate_tolerance: float = RATE_TOLERANCE
+    # N-axis logs (sysid.io.axis_log): each axis's name and (position unit, force unit); empty for one axis
+    axis_names: tuple[str, ...] = ()
+    axis_units: tuple[tuple[str, str], ...] = ()
 
     @property
     def n_trials(self) -> int:
         return len(self.trials)
+
+    @property
+    def n_axes(self) -> int:
+        """Axes of every trial: 1 for a one-axis log."""
+        return self.trials[0].n_axes if self.trials else 1
 
 
 def check_signal(values: np.ndarray, where: str) -> np.ndarray:
