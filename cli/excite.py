@@ -3,7 +3,10 @@
 ``--shape log|linear`` is the swept sine, ``binary`` a random binary signal, ``multisine`` whole
 periods of a multisine; for the last two ``--f-start`` and ``--f-stop`` are the band's edges, in
 either order. ``--force-limit`` warns, before the file is written, when the design's peak force
-exceeds what the drive it is meant for passes.
+exceeds what the drive it is meant for passes. ``--axes N`` plays the design on N axes: a sweep or a
+binary signal on one axis at a time (each segment followed by ``--tail``, 1 s by default, to come
+to rest), a multisine on every axis at once with Hadamard signs
+(:func:`sysid.identification.excitation.for_axes`).
 """
 
 from __future__ import annotations
@@ -50,6 +53,9 @@ SHAPE_OPTIONS = {
 @click.option("--seed", type=click.IntRange(0), default=None, help="Binary and random multisine: seed  [default: 1]")
 @click.option("--force-limit", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Warn when the peak force exceeds this drive limit [N].")
+@click.option("--axes", "n_axes", type=click.IntRange(1, 16), default=1, show_default=True,
+              help="Axes of the master: a sweep or binary signal is played on one axis at a time (each followed "
+                   "by --tail, default 1 s for N > 1), a multisine on all at once with Hadamard signs.")
 @click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Excitation file (.h5).")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False, path_type=Path),
@@ -57,9 +63,9 @@ SHAPE_OPTIONS = {
 @plot_option("Plot the force against time (png, pdf or svg, from the extension).")
 @force_option
 def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, hold, periods, phases, seed, force_limit,
-           out, csv_path, plot_path, force):
+           n_axes, out, csv_path, plot_path, force):
     """Design an excitation and write it as HDF5 (and optionally CSV)."""
-    from sysid.identification.excitation import peak_force_n
+    from sysid.identification.excitation import AXIS_SETTLE_S, for_axes, peak_force_n
     from sysid.io.atomic import check_outputs
     from sysid.io.excitation_file import write_excitation
     from sysid.io.provenance import provenance
@@ -68,9 +74,14 @@ def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, hold, 
     for name, value in given.items():
         if value is not None and shape not in SHAPE_OPTIONS[name]:
             raise click.UsageError(f"--{name} applies to --shape {' or '.join(SHAPE_OPTIONS[name])}, not {shape}")
+    if n_axes > 1 and tail is None and shape in SHAPE_OPTIONS["tail"]:
+        given["tail"] = AXIS_SETTLE_S  # each axis's segment comes to rest before the next starts
     design, make = _design(shape, f_start, f_stop, duration, rate, amplitude, given)
     check_outputs([out, csv_path, plot_path], force=force)
     exc = make(design)
+    one_axis = exc
+    if n_axes > 1:
+        exc = for_axes(exc, n_axes)
     peak = peak_force_n(exc)
     if force_limit is not None and peak > force_limit:
         click.echo(f"warning: the excitation's peak {peak:g} N exceeds --force-limit {force_limit:g} N; "
@@ -83,7 +94,7 @@ def excite(f_start, f_stop, duration, rate, amplitude, shape, fade, tail, hold, 
         from sysid import plots
 
         plots.save(plots.excitation_plot(exc), plot_path)
-    click.echo(f"wrote {out}: {_summary(exc)}")
+    click.echo(f"wrote {out}: {_summary(one_axis)}{_axes_summary(exc)}")
     for p in (csv_path, plot_path):
         if p is not None:
             click.echo(f"wrote {p}")
@@ -133,9 +144,28 @@ def _summary(exc) -> str:
             f" (+{d.tail_s:g} s tail) at {fs:g} Hz, {n} samples, amplitude {d.amplitude_n:g} N")
 
 
+def _axes_summary(exc) -> str:
+    if exc.n_axes == 1:
+        return ""
+    a = exc.attrs
+    if a["axis_layout"] == "hadamard":
+        return (f"; on {exc.n_axes} axes at once with the signs of a {a['hadamard_order']}x{a['hadamard_order']} "
+                f"Hadamard matrix, {a['hadamard_order']} segments of {a['segment_samples']} samples, "
+                f"{exc.force_n.shape[0]} in all")
+    return (f"; on {exc.n_axes} axes one at a time, {exc.n_axes} segments of {a['segment_samples']} samples, "
+            f"{exc.force_n.shape[0]} in all")
+
+
 def _write_force_csv(path, exc, *, force):
     from sysid.io.atomic import write_text_atomic
 
     t = exc.time_s
+    if exc.n_axes > 1:
+        from sysid.io.axis_log import default_axis_names
+
+        header = ",".join(["time", *(f"force_{a}" for a in default_axis_names(exc.n_axes))])
+        rows = [",".join(repr(v) for v in (ti, *fi)) for ti, fi in zip(t.tolist(), exc.force_n.tolist(), strict=True)]
+        write_text_atomic(path, "\n".join([header, *rows]) + "\n", force=force)
+        return
     lines = ["time,force"] + [f"{ti!r},{fi!r}" for ti, fi in zip(t.tolist(), exc.force_n.tolist(), strict=True)]
     write_text_atomic(path, "\n".join(lines) + "\n", force=force)

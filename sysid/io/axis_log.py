@@ -42,6 +42,7 @@ __all__ = [
     "LogAxes",
     "axis_columns",
     "check_axis_pair",
+    "check_axis_signal",
     "default_axis_names",
     "joined_unit",
     "read_hdf5_axes",
@@ -103,25 +104,28 @@ def split_names(name: str | None) -> list[str] | None:
     return parts
 
 
+def check_axis_signal(values, where: str) -> np.ndarray:
+    """Validate one N-axis signal: a (samples, N) numeric, finite array, 2 <= N <= MAX_AXES, enough
+    samples. Returns it as float64."""
+    arr = np.asarray(values)
+    if arr.ndim != 2 or not 2 <= arr.shape[1] <= MAX_AXES:
+        raise InputError(f"{where}: expected a (samples, N) array with 2 to {MAX_AXES} axes, got shape {arr.shape}")
+    if arr.dtype.kind not in "fiu":
+        raise InputError(f"{where}: expected numeric samples, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64, copy=False)
+    if arr.shape[0] < MIN_SAMPLES:
+        raise InputError(f"{where}: {arr.shape[0]} samples is too few (at least {MIN_SAMPLES} needed)")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        i, j = (int(v) for v in np.argwhere(bad)[0])
+        raise InputError(f"{where}: sample {i} of axis {j + 1} is {arr[i, j]} "
+                         "(NaN or infinite samples are not allowed)")
+    return arr
+
+
 def check_axis_pair(force, output, where: str, out_name: str) -> tuple[np.ndarray, np.ndarray]:
-    """Validate an N-axis trial: (samples, N) numeric, finite arrays of one shape, N >= 2, enough samples."""
-    arrays = []
-    for name, values in (("force", force), (out_name, output)):
-        arr = np.asarray(values)
-        if arr.ndim != 2 or not 2 <= arr.shape[1] <= MAX_AXES:
-            raise InputError(f"{where}/{name}: expected a (samples, N) array with 2 to {MAX_AXES} axes, "
-                             f"got shape {arr.shape}")
-        if arr.dtype.kind not in "fiu":
-            raise InputError(f"{where}/{name}: expected numeric samples, got dtype {arr.dtype}")
-        arr = arr.astype(np.float64, copy=False)
-        if arr.shape[0] < MIN_SAMPLES:
-            raise InputError(f"{where}/{name}: {arr.shape[0]} samples is too few (at least {MIN_SAMPLES} needed)")
-        bad = ~np.isfinite(arr)
-        if bad.any():
-            i, j = (int(v) for v in np.argwhere(bad)[0])
-            raise InputError(f"{where}/{name}: sample {i} of axis {j + 1} is {arr[i, j]} "
-                             "(NaN or infinite samples are not allowed)")
-        arrays.append(arr)
+    """Validate an N-axis trial: two signals (:func:`check_axis_signal`) of one shape."""
+    arrays = [check_axis_signal(force, f"{where}/force"), check_axis_signal(output, f"{where}/{out_name}")]
     if arrays[0].shape != arrays[1].shape:
         raise InputError(f"{where}: force has shape {arrays[0].shape} but {out_name} has {arrays[1].shape}")
     return arrays[0], arrays[1]

@@ -13,7 +13,14 @@ it, the values derived from the design, and provenance. ``shape`` says which des
   ``period_samples``, ``first_bin``, ``last_bin`` (every DFT bin of a period between them is
   excited), ``bin_spacing_hz``.
 
-A ``time,force`` CSV table is read too (the sample rate from its uniform time column).
+An excitation for N axes (``teleid excite --axes N``) holds ``force`` as a (samples, N) array,
+column j the force of axis j, with the root attributes ``n_axes``, ``axis_layout``
+(``"segments"``: the design played on one axis at a time; ``"hadamard"``: on every axis at once
+with Hadamard signs, one sign pattern per segment), ``segment_samples`` and ``hadamard_order``
+(:func:`sysid.identification.excitation.for_axes`).
+
+A ``time,force`` CSV table is read too (the sample rate from its uniform time column), and for N
+axes a ``time,force_x,force_y,...`` table.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import numpy as np
 from sysid.checks import check_rate
 from sysid.errors import InputError
 from sysid.io.atomic import write_with
+from sysid.io.axis_log import check_axis_signal
 from sysid.io.hdf5 import float_attr, open_checked, safe_dataset
 from sysid.io.recording import check_signal
 
@@ -45,7 +53,12 @@ class Excitation:
 
     @property
     def time_s(self) -> np.ndarray:
-        return np.arange(self.force_n.size) / self.sample_rate_hz
+        return np.arange(self.force_n.shape[0]) / self.sample_rate_hz
+
+    @property
+    def n_axes(self) -> int:
+        """1 for a 1-D force, N for a (samples, N) one."""
+        return 1 if self.force_n.ndim == 1 else int(self.force_n.shape[1])
 
 
 def write_excitation(path, exc: Excitation, *, attrs: dict | None = None, force: bool = False) -> None:
@@ -79,7 +92,12 @@ def read_excitation(path) -> Excitation:
         return _read_excitation_csv(path)
     with open_checked(path, schema=EXCITATION_SCHEMA, version=EXCITATION_SCHEMA_VERSION) as h5:
         fs = check_rate(float_attr(h5.attrs, "sample_rate_hz", path), f"{path}: sample_rate_hz", error=InputError)
-        force = check_signal(safe_dataset(h5, "force", path, "")[()], f"{path}: force")
+        multi = "n_axes" in h5.attrs
+        raw = safe_dataset(h5, "force", path, "", max_ndim=2 if multi else 1)[()]
+        force = check_axis_signal(raw, f"{path}: force") if multi else check_signal(raw, f"{path}: force")
+        if multi and force.shape[1] != float_attr(h5.attrs, "n_axes", path):
+            raise InputError(f"{path}: force has {force.shape[1]} columns, the root attribute n_axes says "
+                             f"{h5.attrs['n_axes']}")
         if not np.any(force):
             raise InputError(f"{path}: force is zero everywhere; there is nothing to play")
         attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h5.attrs.items()}
@@ -94,8 +112,13 @@ def _read_excitation_csv(path: Path) -> Excitation:
     except (ValueError, OSError) as exc:
         raise InputError(f"{path}: malformed CSV ({str(exc).splitlines()[0][:200]})") from None
     names = data.dtype.names or ()
-    if "time" not in names or "force" not in names:
-        raise InputError(f"{path}: an excitation table needs columns 'time' and 'force' (has {', '.join(names)})")
+    axes = [n for n in names if n.startswith("force_")]
+    if "time" not in names or ("force" not in names and len(axes) < 2):
+        raise InputError(f"{path}: an excitation table needs columns 'time' and 'force', or 'force_x', "
+                         f"'force_y', ... (has {', '.join(names)})")
     fs = uniform_rate(data["time"], f"{path}: column 'time'")
-    return Excitation(force_n=check_signal(data["force"], f"{path}: column 'force'"), sample_rate_hz=fs)
+    if "force" in names:
+        return Excitation(force_n=check_signal(data["force"], f"{path}: column 'force'"), sample_rate_hz=fs)
+    force = check_axis_signal(np.column_stack([data[n] for n in axes]), f"{path}: columns {', '.join(axes)}")
+    return Excitation(force_n=force, sample_rate_hz=fs, attrs={"n_axes": len(axes)})
 
