@@ -1,0 +1,551 @@
+"""The coupled reduced model of an N-axis master: G_hat(s) = (M s^2 + B s + K)^-1 behind each axis's chain.
+
+The paper's reduced model 1/(m s^2 + b s + k) (Eq. 7) becomes, for N coupled axes, the matrix
+:class:`sysid.coupled.CoupledModel`, with M, B, K symmetric positive definite, seen through a chain
+per axis (:class:`AxisChains`): the force of axis j acts tau_j late (a drive or loop latency, part
+of the filter); output i is read with a polarity and, where declared, a sensor gain and latency
+(never part of the filter). The log samples it as a held force does, so the model compared with
+the data is the exact zero-order-hold response with a fractional delay per entry
+(:func:`sampled_response`).
+
+The fit (:func:`fit_coupled`), a table scored by one rule as the one-axis search is:
+
+* start: the dynamic stiffness Z = G^-1 is linear in the matrices, Z(jw) = K - w^2 M + j w B,
+  so a linear least-squares fit of each entry, over a grid of one common delay, gives M, B, K
+  (projected onto the positive definite cone) and each axis's polarity (the sign that makes its
+  diagonal positive);
+* the rows ``diagonal``, ``coupled``, ``diagonal+delay``, ``coupled+delay`` are fitted by complex
+  least squares of the bin-by-bin H1 over the band, each residual divided by the entry's
+  uncertainty (with a 1 % floor of sqrt(|G_ii G_jj|)), M, B, K through their Cholesky factors;
+* each row is judged by how well it predicts records it was not fitted to (leave one record out,
+  the refit one Gauss-Newton step from the all-records solution, as
+  :mod:`sysid.identification.heldout` argues): the held-out chi^2 of the record's output spectrum,
+  e_r = sum_b |X_b - G_hat_-r U_b|^2 over the noise; a richer row is kept when it predicts at
+  least 5 % better;
+* the figure of the cancellation is the coupled loop's attenuation 1/sigma_max((G - G_hat) G^-1)
+  (:func:`coupled_attenuation`), G a held-out record's own H1, over the band and around the
+  modes (0.8-1.25 x each mode's frequency).
+
+Verdicts (:mod:`sysid.identification.verdicts`' words): ``unsupported`` when the median multiple
+coherence over the band is below 0.5 or the band holds fewer bins than parameters; ``poor`` when
+nothing could be held out (one record), a mode lies outside the data, a row the options excluded
+predicts better, the axes move where no logged force acts (segments that do not come to rest, an
+axis left out of the log), the held-out attenuation around the modes is below ``min_attenuation``
+or the median coherence is below 0.8; else ``good``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from sysid.coupled import CoupledModel
+from sysid.errors import FitError, ParameterError
+from sysid.identification.mimo_response import MatrixResponse, RecordSums
+
+__all__ = ["STRUCTURES", "AxisChains", "CoupledFit", "CoupledFitOptions", "HeldOutFigures", "coupled_attenuation",
+           "fit_coupled", "sampled_response"]
+
+STRUCTURES = ("diagonal", "coupled", "diagonal+delay", "coupled+delay")
+
+BETTER = 0.95  # a richer row is kept when its held-out chi2 is this fraction of the best's or less
+
+ERROR_FLOOR = 0.01  # of sqrt(|G_ii G_jj|), added to each entry's uncertainty
+
+MAX_DELAY_S = 0.02
+
+MODE_BAND = (0.8, 1.25)  # around each mode, where the verdict reads the attenuation
+
+MIN_COHERENCE, MIN_USABLE_COHERENCE, MIN_ATTENUATION = 0.8, 0.5, 2.0  # the one-axis rules' numbers
+
+# Segments: the motion outside the blocks, where no logged force acts, over the motion at rest at
+# the blocks' ends (MatrixResponse.quiet_motion; about 1 for a log of every axis). A third axis
+# coupled at -20 dB whose force the log leaves out gives about 5 with the paper's noise.
+MAX_QUIET_MOTION = 3.0
+
+
+@dataclass(frozen=True)
+class AxisChains:
+    """Each axis's chain: the input delay [s] (in the filter), the output's polarity (+-1), and the
+    declared sensor gain and latency [s] (never in the filter)."""
+
+    delays_s: tuple[float, ...]
+    polarity: tuple[int, ...]
+    sensor_gain: tuple[float, ...] = ()
+    sensor_latency_s: tuple[float, ...] = ()
+
+    @classmethod
+    def none(cls, n: int) -> AxisChains:
+        return cls((0.0,) * n, (1,) * n, (1.0,) * n, (0.0,) * n)
+
+
+def sampled_response(model: CoupledModel, f_hz, fs_hz: float, chains: AxisChains | None = None, *,
+                     output_kind: str = "position") -> np.ndarray:
+    """The log's view of ``model`` through ``chains``: (nf, N, N), position-normalised.
+
+    Notes
+    -----
+    With A = V diag(lambda) V^-1 (state [x, v]), mu = e^{lambda T}, and entry (i, j) delayed by
+    tau_ij = tau_j + latency_i = (d + eps) T, the held force of period k acts from kT + eps T, so
+
+        G_ij(z) = z^-d sum_n C_in R_nj (a1_n z^-1 + a2_n) / (z - mu_n),
+        a1 = (mu - e^{lambda (1 - eps) T}) / lambda,  a2 = (e^{lambda (1 - eps) T} - 1) / lambda,
+
+    R = V^-1 B (Franklin, Powell & Workman, *Digital Control of Dynamic Systems*, 3rd ed., Sec. 4.3.4,
+    the modified z-transform of a delayed zero-order hold); eps = 0 is :func:`sysid.sampled.ss_zoh_response`.
+    A velocity output reads v (C = [0 I]), an acceleration M^-1 (f - B v - K x) with the force held
+    before kT; each is divided by (j w)^n, as the ETFE is. Rows are multiplied by polarity and gain.
+    """
+    n = model.n_axes
+    chains = chains or AxisChains.none(n)
+    A, B, C, _ = model.state_space()
+    M_inv = np.linalg.inv(model.mass_matrix)
+    order = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
+    if order == 1:
+        C = np.hstack([np.zeros((n, n)), np.eye(n)])
+    elif order == 2:
+        C = A[n:]
+    T = 1.0 / fs_hz
+    f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+    z = np.exp(2j * np.pi * f * T)
+    lam, V = np.linalg.eig(A)
+    left, right = C @ V, np.linalg.solve(V, B)
+    latency = np.asarray(chains.sensor_latency_s or (0.0,) * n)
+    d, eps = np.divmod((np.asarray(chains.delays_s)[None, :] + latency[:, None]) / T, 1.0)
+    late = np.exp(lam[None, None, :] * (1.0 - eps[:, :, None]) * T)  # (N, N, 2N)
+    a1, a2 = (np.exp(lam * T) - late) / lam, (late - 1.0) / lam
+    coeff = left[:, None, :] * right.T[None, :, :]  # (N, N, 2N): C_in R_nj
+    pole = 1.0 / (z[:, None] - np.exp(lam * T)[None, :])  # (nf, 2N); |mu| < 1: the model is stable
+    g = (np.einsum("ijn,fn->fij", coeff * a1, pole) / z[:, None, None] + np.einsum("ijn,fn->fij", coeff * a2, pole))
+    if order == 2:  # the held force's direct feedthrough to the acceleration, one period late
+        g = g + M_inv[None] / z[:, None, None]
+    g = g * z[:, None, None] ** -d[None] / (2j * np.pi * f)[:, None, None] ** order
+    gain = np.asarray(chains.polarity, dtype=float) * np.asarray(chains.sensor_gain or (1.0,) * n)
+    return g * gain[None, :, None]
+
+
+def coupled_attenuation(G: np.ndarray, G_hat: np.ndarray) -> np.ndarray:
+    """1 / sigma_max((G - G_hat) G^-1) per bin: how much the coupled cancellation attenuates the
+    motion the loop's forces induce, in the worst direction (the paper's |G| / |G - G_hat|, Eq. 6)."""
+    E = np.swapaxes(np.linalg.solve(np.swapaxes(G, -1, -2), np.swapaxes(G - G_hat, -1, -2)), -1, -2)
+    return 1.0 / np.maximum(np.linalg.norm(E, ord=2, axis=(-2, -1)), 1e-300)
+
+
+@dataclass(frozen=True)
+class CoupledFitOptions:
+    """What ``teleid fit`` was told for an N-axis log.
+
+    ``band_hz`` None: 0.5 x the lowest to 4 x the highest peak of sigma_max(G) w^2. ``delay``: None
+    lets held-out prediction choose, True always, False never; ``delays_s`` declares each axis's
+    delay (held fixed). ``coupling`` False allows only the diagonal rows. ``polarity``,
+    ``sensor_gain``, ``sensor_latency_s`` declare the sensor per axis (polarity from the data when
+    None).
+    """
+
+    band_hz: tuple[float, float] | None = None
+    delay: bool | None = None
+    delays_s: tuple[float, ...] | None = None
+    coupling: bool = True
+    polarity: tuple[int, ...] | None = None
+    sensor_gain: tuple[float, ...] | None = None
+    sensor_latency_s: tuple[float, ...] | None = None
+    min_attenuation: float = MIN_ATTENUATION
+
+
+@dataclass(frozen=True)
+class HeldOutFigures:
+    """How a row predicts records it was not fitted to (or, with one record, in-sample)."""
+
+    method: str  # "leave-one-record-out" or "in-sample"
+    n_records: int
+    chi2: float
+    chi2_ceiling: float
+    attenuation_median: float  # median over records of the median over the band of 1/sigma_max(E)
+    attenuation_at_modes: float  # the same over 0.8-1.25 x each mode's frequency
+    attenuation_min: float
+    per_axis_attenuation: tuple[float, ...]  # each output's |X| / |X - X_hat| over the band, median
+
+
+@dataclass(frozen=True)
+class _Row:
+    structure: str
+    model: CoupledModel
+    chains: AxisChains
+    theta: np.ndarray
+    jac: np.ndarray  # the weighted residuals' Jacobian at theta
+    free: np.ndarray  # the parameters not held at a bound
+    cost: float
+    model_of: Callable[[np.ndarray], tuple[CoupledModel, AxisChains]] = field(repr=False, compare=False,
+                                                                              default=None)  # type: ignore[assignment]
+    heldout: HeldOutFigures = field(default=None)  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class CoupledFit:
+    """The coupled reduced model, its chain, how it was chosen and judged (MODEL.json ``reduced``)."""
+
+    model: CoupledModel
+    chains: AxisChains
+    structure: str
+    band_hz: tuple[float, float]
+    band_reason: str
+    heldout: HeldOutFigures
+    tried: dict[str, float]
+    verdict: str
+    reason: str
+    uncertainties: dict[str, np.ndarray] = field(default_factory=dict)
+    mode_uncertainties_hz: tuple[float, ...] = ()
+    delay_uncertainties_s: tuple[float, ...] = ()
+    polarity_source: str = "data"
+    coherence_median: float = float("nan")
+    n_bins: int = 0
+    alternative: str | None = None
+
+
+def fit_coupled(mr: MatrixResponse, options: CoupledFitOptions | None = None) -> CoupledFit:
+    """Fit the coupled reduced model to an N x N response and judge it (module docstring).
+
+    Raises
+    ------
+    FitError
+        No bin in the band, or no row could be fitted.
+    """
+    options = options or CoupledFitOptions()
+    n = mr.n_axes
+    for name in ("delays_s", "polarity", "sensor_gain", "sensor_latency_s"):
+        given = getattr(options, name)
+        if given is not None and len(given) != n:
+            raise ParameterError(f"{name} gives {len(given)} values for {n} axes")
+    band, band_reason = _band(mr, options.band_hz)
+    sel = (mr.f_hz >= band[0]) & (mr.f_hz <= band[1])
+    coherence = float(np.median(mr.coherence[sel])) if sel.any() else float("nan")
+    if sel.sum() * n * n * 2 < 3 * n * (n + 1) + n:
+        raise FitError(f"the band {band[0]:.4g}-{band[1]:.4g} Hz holds {int(sel.sum())} bins, too few for "
+                       f"the {n}-axis model; widen it (--band) or record longer")
+    data = _FitData.of(mr, sel, options)
+    rows = [_fit_row(data, s) for s in _rows(options)]
+    rows = [replace(r, heldout=_heldout(data, r)) for r in rows]
+    allowed = [r for r in rows if _allowed(r.structure, options)]
+    best = allowed[0]
+    for r in allowed[1:]:
+        if r.heldout.chi2 <= BETTER * best.heldout.chi2:
+            best = r
+    better = [r for r in rows if r not in allowed and r.heldout.chi2 <= BETTER * best.heldout.chi2]
+    alternative = better[0].structure if better else None  # the simplest that predicts better
+    verdict, reason = _verdict(best, coherence, band, mr, options.min_attenuation, alternative)
+    unc, modes_unc, delay_unc = _uncertainties(data, best)
+    return CoupledFit(model=best.model, chains=best.chains, structure=best.structure, band_hz=band,
+                      band_reason=band_reason, heldout=best.heldout, tried={r.structure: r.heldout.chi2 for r in rows},
+                      verdict=verdict, reason=reason, uncertainties=unc, mode_uncertainties_hz=modes_unc,
+                      delay_uncertainties_s=delay_unc,
+                      polarity_source="declared" if options.polarity is not None else "data",
+                      coherence_median=coherence, n_bins=int(sel.sum()), alternative=alternative)
+
+
+def _rows(options: CoupledFitOptions) -> list[str]:
+    if options.delays_s is not None:  # a declared delay is in every row
+        return ["diagonal+delay", "coupled+delay"]
+    return list(STRUCTURES)
+
+
+def _allowed(structure: str, options: CoupledFitOptions) -> bool:
+    coupled, delayed = structure.startswith("coupled"), structure.endswith("+delay")
+    if not options.coupling and coupled:
+        return False
+    return options.delay is None or options.delays_s is not None or options.delay == delayed
+
+
+def _band(mr: MatrixResponse, given) -> tuple[tuple[float, float], str]:
+    """The fit band and why: 0.5 x the lowest to 4 x the highest peak of sigma_max(G) w^2, within the data."""
+    lo_data, hi_data = float(mr.f_hz[0]), float(mr.f_hz[-1])
+    if given is not None:
+        lo, hi = sorted(float(v) for v in given)
+        if hi <= lo_data or lo >= hi_data:
+            raise FitError(f"--band {lo:g}-{hi:g} Hz lies outside the data ({lo_data:.4g}-{hi_data:.4g} Hz)")
+        return (max(lo, lo_data), min(hi, hi_data)), "given (--band)"
+    from scipy.signal import find_peaks
+
+    w2 = np.linalg.norm(mr.response, ord=2, axis=(1, 2)) * (2 * np.pi * mr.f_hz) ** 2
+    level = np.log(np.maximum(w2, 1e-300))
+    peaks, _ = find_peaks(level, prominence=np.log(2.0))
+    peaks = peaks[w2[peaks] >= w2[peaks].max() / 16] if peaks.size else peaks
+    if not peaks.size:
+        return (lo_data, hi_data), "no peak of sigma_max(G) w^2 stands out: every bin"
+    f_lo, f_hi = float(mr.f_hz[peaks].min()), float(mr.f_hz[peaks].max())
+    band = (max(0.5 * f_lo, lo_data), min(4.0 * f_hi, hi_data))
+    return band, f"0.5 x the lowest to 4 x the highest peak of sigma_max(G) w^2 ({f_lo:.4g}, {f_hi:.4g} Hz)"
+
+
+@dataclass(frozen=True)
+class _FitData:
+    """The band's bins and what every row's fit and held-out judging use."""
+
+    f_hz: np.ndarray
+    G: np.ndarray  # bin-by-bin H1 over all records
+    sigma: np.ndarray  # each entry's uncertainty with the floor
+    records: RecordSums
+    noise: np.ndarray  # (n, N) output noise power per block, from the records' spread
+    fs_hz: float
+    output_kind: str
+    options: CoupledFitOptions
+
+    @classmethod
+    def of(cls, mr: MatrixResponse, sel: np.ndarray, options: CoupledFitOptions) -> _FitData:
+        G = mr.raw_response[sel]
+        diag = np.abs(np.einsum("kii->ki", mr.response[sel]))
+        scale = np.sqrt(diag[:, :, None] * diag[:, None, :])
+        sigma = np.sqrt(mr.uncertainty[sel] ** 2 + (ERROR_FLOOR * scale) ** 2)
+        inv_diag = np.real(np.einsum("kjj->kj", np.linalg.inv(mr.records.suu[:, sel].sum(axis=0))))
+        noise = (mr.uncertainty[sel] ** 2 / inv_diag[:, None, :]).mean(axis=2)
+        return cls(mr.f_hz[sel], G, sigma, mr.records.subset(bins=np.flatnonzero(sel)), noise, mr.sample_rate_hz,
+                   mr.output_kind, options)
+
+
+class _Params:
+    """theta <-> (M, B, K, delays): each matrix D^1/2 L L^T D^1/2 (D its start's diagonal, L lower
+    triangular with a log diagonal; only the diagonal for the diagonal rows), then the free delays."""
+
+    def __init__(self, start: tuple[np.ndarray, ...], coupled: bool, free_delays: bool):
+        self.n = start[0].shape[0]
+        self.scale = [np.sqrt(np.diag(m)) for m in start]
+        self.coupled, self.free_delays = coupled, free_delays
+        self.tril = np.tril_indices(self.n) if coupled else (np.arange(self.n), np.arange(self.n))
+
+    def theta(self, mats, delays) -> np.ndarray:
+        parts = []
+        for m, s in zip(mats, self.scale, strict=True):
+            norm = m / np.outer(s, s) if self.coupled else np.diag(np.diag(m) / s**2)
+            L = np.linalg.cholesky(norm)
+            L[np.diag_indices(self.n)] = np.log(np.diag(L))
+            parts.append(L[self.tril])
+        # a delay is tau = (1e-3 p)^2: positive without bounds, so the fit can run unbounded
+        root = 1e3 * np.sqrt(np.clip(np.asarray(delays, dtype=float), 1e-6, MAX_DELAY_S))
+        return np.concatenate([*parts, root if self.free_delays else []])
+
+    def matrices(self, theta) -> tuple[list[np.ndarray], np.ndarray | None]:
+        k = len(self.tril[0])
+        mats = []
+        for i, s in enumerate(self.scale):
+            L = np.zeros((self.n, self.n))
+            L[self.tril] = theta[i * k:(i + 1) * k]
+            L[np.diag_indices(self.n)] = np.exp(np.clip(np.diag(L), -30.0, 30.0))  # a step far out stays finite
+            mats.append(np.outer(s, s) * (L @ L.T))
+        return mats, ((1e-3 * theta[3 * k:]) ** 2 if self.free_delays else None)
+
+
+def _fit_row(data: _FitData, structure: str) -> _Row:
+    """One row of the table: start, then least squares of the weighted complex residuals."""
+    from scipy.optimize import least_squares
+
+    coupled, delayed = structure.startswith("coupled"), structure.endswith("+delay")
+    opts = data.options
+    declared = np.asarray(opts.delays_s) if opts.delays_s is not None else None
+    mats, polarity, delay0 = _start(data, coupled, delayed, declared)
+    params = _Params(mats, coupled, delayed and declared is None)
+    n = data.G.shape[1]
+
+    def chains_for(delays) -> AxisChains:
+        d = declared if declared is not None else (delays if delays is not None else np.zeros(n))
+        return AxisChains(tuple(float(v) for v in d), polarity, opts.sensor_gain or (1.0,) * n,
+                          opts.sensor_latency_s or (0.0,) * n)
+
+    def model_of(theta):
+        (M, B, K), delays = params.matrices(theta)
+        return CoupledModel(M, B, K), chains_for(delays)
+
+    def residuals(theta):
+        try:
+            model, chains = model_of(theta)
+            with np.errstate(all="ignore"):  # a trial step far out: its residuals are replaced below
+                g = sampled_response(model, data.f_hz, data.fs_hz, chains, output_kind=data.output_kind)
+        except (ParameterError, np.linalg.LinAlgError):  # a trial step to matrices no longer definite
+            g = np.full(data.G.shape, np.nan)
+        r = (g - data.G) / data.sigma
+        r = np.concatenate([r.real.ravel(), r.imag.ravel()])
+        return np.where(np.isfinite(r), r, 1e8)
+
+    theta0 = params.theta(mats, np.full(n, delay0))
+    try:
+        sol = least_squares(residuals, theta0, x_scale="jac", method="lm", max_nfev=100 * (theta0.size + 1))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise FitError(f"the {structure} fit failed: {exc}") from None
+    model, chains = model_of(sol.x)
+    return _Row(structure, model, chains, sol.x, np.asarray(sol.jac), np.ones(sol.x.size, bool), float(2 * sol.cost),
+                model_of)
+
+
+def _start(data: _FitData, coupled: bool, delayed: bool, declared) -> tuple[tuple[np.ndarray, ...], tuple, float]:
+    """(M, B, K), the polarity and one common delay from the dynamic stiffness Z = G^-1 (module docstring)."""
+    n = data.G.shape[1]
+    w = 2 * np.pi * data.f_hz
+    opts = data.options
+    Z = np.linalg.inv(data.G)
+    latency = np.asarray(opts.sensor_latency_s or (0.0,) * n)
+    gain = np.asarray(opts.sensor_gain or (1.0,) * n) * np.asarray(opts.polarity or (1,) * n)
+    half = 0.5 / data.fs_hz  # the hold's half-sample delay
+
+    def corrected(delays):  # X^-1 = D Z L S, continuous
+        Dr = np.exp(-1j * w[:, None] * (np.asarray(delays) + half))[:, :, None]
+        return Dr * Z * np.exp(-1j * w[:, None] * latency)[:, None, :] * gain[None, None, :]
+
+    grid = ([np.asarray(declared)] if declared is not None else
+            [np.full(n, t) for t in np.arange(0.0, MAX_DELAY_S, 1e-4)] if delayed else [np.zeros(n)])
+    fits = [_stiffness_fit(corrected(d), w) for d in grid]
+    best = int(np.argmin([f[1] for f in fits]))
+    mats = fits[best][0]
+    polarity = opts.polarity
+    if polarity is None:
+        signs = np.sign(np.stack([np.diag(m) for m in mats]).sum(axis=0) + 1e-300)  # majority of M, B, K
+        polarity = tuple(int(s) if s != 0 else 1 for s in signs)
+        mats = _stiffness_fit(corrected(grid[best]) * np.asarray(polarity)[None, None, :], w)[0]
+    spd = tuple(_positive_definite(m, coupled) for m in mats)
+    return spd, tuple(polarity), float(np.mean(grid[best]))
+
+
+def _stiffness_fit(Zc: np.ndarray, w: np.ndarray) -> tuple[tuple[np.ndarray, ...], float]:
+    """Each entry's K - w^2 M + j w B by weighted linear least squares (the normal equations, every
+    entry at once); the matrices symmetrised, and the relative residual."""
+    diag = np.abs(np.einsum("kii->ki", Zc))
+    q = 1.0 / (diag[:, :, None] * diag[:, None, :])  # squared weights: each entry relative to its scale
+    w2 = (w**2)[:, None, None]
+    s0, s2, s4 = q.sum(0), (q * w2).sum(0), (q * w2**2).sum(0)
+    r0, r2 = (q * Zc.real).sum(0), (q * w2 * Zc.real).sum(0)
+    det = s0 * s4 - s2 * s2
+    K = (s4 * r0 - s2 * r2) / det
+    M = (s2 * r0 - s0 * r2) / det
+    B = (q * w[:, None, None] * Zc.imag).sum(0) / s2
+    fit = K[None] - w2 * M[None] + 1j * w[:, None, None] * B[None] - Zc
+    return tuple(0.5 * (X + X.T) for X in (M, B, K)), float(np.sum(q * np.abs(fit) ** 2))
+
+
+def _positive_definite(X: np.ndarray, coupled: bool) -> np.ndarray:
+    """The nearest symmetric matrix with eigenvalues at least 1e-3 of the largest (|diagonal| for the
+    diagonal rows)."""
+    if not coupled:
+        d = np.abs(np.diag(X))
+        return np.diag(np.maximum(d, 1e-3 * d.max() + 1e-300))
+    lam, V = np.linalg.eigh(X)
+    top = max(float(np.max(np.abs(lam))), 1e-300)
+    return (V * np.maximum(lam, 1e-3 * top)) @ V.T
+
+
+def _heldout(data: _FitData, row: _Row) -> HeldOutFigures:
+    """Leave one record out: the row refitted to the others (one Gauss-Newton step) predicts it."""
+    rec = data.records
+    n_rec = rec.n_records
+    G_hat = sampled_response(row.model, data.f_hz, data.fs_hz, row.chains, output_kind=data.output_kind)
+    if n_rec < 2:
+        predictions = [G_hat]
+        ceiling = [G_hat]
+    else:
+        J = row.jac[:, row.free]
+        pinv = _pinv(J)
+        ceiling = [rec.subset(records=np.delete(np.arange(n_rec), r)).response() for r in range(n_rec)]
+        predictions = []
+        for G_other in ceiling:
+            d = (G_other - data.G) / data.sigma
+            step = J @ (pinv @ np.concatenate([d.real.ravel(), d.imag.ravel()]))
+            half = step.size // 2
+            predictions.append(G_hat + (step[:half] + 1j * step[half:]).reshape(G_hat.shape) * data.sigma)
+    chi2 = [_chi2(rec, r, P, data.noise) for r, P in enumerate(predictions)]
+    chi2_ceiling = [_chi2(rec, r, P, data.noise) for r, P in enumerate(ceiling)]
+    own = rec.record_responses()
+    att = np.stack([coupled_attenuation(own[r], P) for r, P in enumerate(predictions)])  # (R, n)
+    modes = _mode_bins(row.model, data.f_hz)
+    per_bin = np.median(att, axis=0)
+    per_axis = np.median([_axis_attenuation(rec, r, P) for r, P in enumerate(predictions)], axis=0)
+    return HeldOutFigures(
+        method="leave-one-record-out" if n_rec >= 2 else "in-sample", n_records=n_rec,
+        chi2=float(np.mean(chi2)), chi2_ceiling=float(np.mean(chi2_ceiling)) if n_rec >= 2 else float("nan"),
+        attenuation_median=float(np.median(np.median(att, axis=1))),
+        attenuation_at_modes=float(np.median(np.median(att[:, modes], axis=1))) if modes.any() else float("nan"),
+        attenuation_min=float(np.min(per_bin)), per_axis_attenuation=tuple(float(v) for v in per_axis))
+
+
+def _pinv(J: np.ndarray) -> np.ndarray:
+    """J^+ through the column-scaled normal matrix, singular values below 1e-6 of the largest dropped."""
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    lam, V = np.linalg.eigh((J / scale).T @ (J / scale))
+    keep = lam > (1e-6) ** 2 * lam.max()
+    return ((V[:, keep] / lam[keep]) @ V[:, keep].T @ (J / scale).T) / scale[:, None]
+
+
+def _residual_power(rec: RecordSums, r: int, G: np.ndarray) -> np.ndarray:
+    """sum over record r's blocks of |X_b - G U_b|^2, per bin and output: (n, N)."""
+    cross = np.real(np.einsum("kij,kij->ki", G, rec.sxu[r].conj()))
+    quad = np.real(np.einsum("kij,kjl,kil->ki", G, rec.suu[r], G.conj()))
+    return np.maximum(rec.sxx[r] - 2 * cross + quad, 0.0)
+
+
+def _chi2(rec: RecordSums, r: int, G: np.ndarray, noise: np.ndarray) -> float:
+    return float(np.mean(_residual_power(rec, r, G) / (rec.blocks[r] * noise)))
+
+
+def _axis_attenuation(rec: RecordSums, r: int, G: np.ndarray) -> np.ndarray:
+    """Each output's |X| / |X - X_hat| over the band (sums over the bins), record r: (N,)."""
+    return np.sqrt(rec.sxx[r].sum(axis=0) / np.maximum(_residual_power(rec, r, G).sum(axis=0), 1e-300))
+
+
+def _mode_bins(model: CoupledModel, f_hz: np.ndarray) -> np.ndarray:
+    near = np.zeros(f_hz.size, bool)
+    for m in model.modes():
+        near |= (f_hz >= MODE_BAND[0] * m.frequency_hz) & (f_hz <= MODE_BAND[1] * m.frequency_hz)
+    return near
+
+
+def _verdict(row: _Row, coherence: float, band, mr: MatrixResponse, min_attenuation: float,
+             alternative: str | None) -> tuple[str, str]:
+    h = row.heldout
+    if not coherence >= MIN_USABLE_COHERENCE:
+        return "unsupported", (f"median multiple coherence {coherence:.2f} over the band is below "
+                               f"{MIN_USABLE_COHERENCE}: the forces do not explain the motion")
+    outside = [m.frequency_hz for m in row.model.modes() if not band[0] <= m.frequency_hz <= band[1]]
+    if len(row.model.modes()) < row.model.n_axes or outside:
+        where = f"at {', '.join(f'{f:.4g}' for f in outside)} Hz" if outside else "overdamped"
+        return "poor", f"a mode lies outside the fit band {band[0]:.4g}-{band[1]:.4g} Hz ({where})"
+    if mr.quiet_motion > MAX_QUIET_MOTION:
+        return "poor", (f"the axes move where no logged force acts ({mr.quiet_motion:.2g} times their motion "
+                        "at rest): a force the log does not hold moves them (log every axis)")
+    if h.n_records < 2:
+        return "poor", ("one record: nothing was held out, so the model's prediction is untested; record at "
+                        "least two trials (or whole periods of a multisine)")
+    if alternative is not None:
+        return "poor", f"the {alternative} structure, which the options excluded, predicts held-out records better"
+    if not h.attenuation_at_modes >= min_attenuation:
+        return "poor", (f"held-out coupled attenuation around the modes {h.attenuation_at_modes:.3g} is below "
+                        f"{min_attenuation:g}")
+    if coherence < MIN_COHERENCE:
+        return "poor", f"median multiple coherence {coherence:.2f} over the band is below {MIN_COHERENCE}"
+    return "good", (f"held-out coupled attenuation around the modes {h.attenuation_at_modes:.3g} >= "
+                    f"{min_attenuation:g}, {h.n_records} records")
+
+
+def _uncertainties(data: _FitData, row: _Row) -> tuple[dict[str, np.ndarray], tuple[float, ...], tuple[float, ...]]:
+    """1-sigma of M, B, K's entries, the modes' frequencies and the delays, from the fit's covariance
+    (J^T J)^-1 max(1, chi2/dof), propagated by finite differences."""
+    J = row.jac[:, row.free]
+    dof = max(J.shape[0] - J.shape[1], 1)
+    cov = _pinv(J) @ _pinv(J).T * max(1.0, row.cost / dof)
+
+    def figures(theta):
+        model, chains = row.model_of(theta)
+        freqs = [m.frequency_hz for m in model.modes()]
+        freqs = (freqs + [np.nan] * model.n_axes)[: model.n_axes]
+        return np.concatenate([model.mass_matrix.ravel(), model.damping_matrix.ravel(),
+                               model.stiffness_matrix.ravel(), freqs, chains.delays_s])
+
+    base = figures(row.theta)
+    D = np.zeros((base.size, J.shape[1]))
+    for c, p in enumerate(np.flatnonzero(row.free)):
+        h = 1e-6 * max(1.0, abs(row.theta[p]))
+        t = row.theta.copy()
+        t[p] += h
+        D[:, c] = (figures(t) - base) / h
+    sigma = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", D, cov, D), 0.0))
+    n = row.model.n_axes
+    mats = {name: sigma[i * n * n:(i + 1) * n * n].reshape(n, n)
+            for i, name in enumerate(("mass_matrix", "damping_matrix", "stiffness_matrix"))}
+    return mats, tuple(float(v) for v in sigma[3 * n * n:3 * n * n + n]), tuple(float(v) for v in sigma[-n:])
