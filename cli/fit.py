@@ -17,6 +17,7 @@ from .common import (
     read_logs,
     working,
 )
+from .fit_axes import DelayList
 
 
 @click.command()
@@ -47,8 +48,12 @@ from .common import (
                    "highpass_hz/order, lowpass_hz/order, latency_s): held fixed, never in the filter.")
 @click.option("--delay/--no-delay", default=None,
               help="Always fit a delay, or never (default: when held-out records show one).")
-@click.option("--delay-ms", "delay_ms", type=click.FloatRange(min=0.0), default=None,
-              help="The device's delay as you know it [ms]: held fixed, not fitted (the filter carries it).")
+@click.option("--delay-ms", "delay_ms", type=DelayList(), default=None,
+              help="The device's delay as you know it [ms]: held fixed, not fitted (the filter carries it); for an "
+                   "N-axis log one for every axis or one per axis (0.2,0.4,0.1).")
+@click.option("--axis", "axis", default=None, metavar="NAME",
+              help="Of an N-axis log played one axis at a time, fit this axis's own segment with the one-axis fit "
+                   "(its full two-mass model); without it an N-axis log gets the coupled fit.")
 @click.option("--min-attenuation", type=click.FloatRange(min=1.0), default=2.0, show_default=True,
               help="The held-out attenuation around the mode a cancellation model needs to be good.")
 @click.option("--detrend", is_flag=True, help="Remove each record's mean force and output first (offsets).")
@@ -59,14 +64,15 @@ from .common import (
 @plot_option("Write the paper's Fig. 10 (png, pdf or svg, from the extension).")
 @force_option
 def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_path, prewarp_hz, which, log_read,
-        sensor_path, delay, delay_ms, min_attenuation, detrend, intersample, etfe_path, plot_path, force):
+        sensor_path, delay, delay_ms, axis, min_attenuation, detrend, intersample, etfe_path, plot_path, force):
     """Estimate the master's frequency response from LOG files and fit its models (paper Sec. 5).
 
     The ETFE is the paper's: per trial DFT(position)/DFT(force), averaged in the complex domain,
     magnitude and phase smoothed by a boxcar, with the record's end-point leakage removed. The full
     model (Fig. 7a) and the reduced cancellation model (Eq. 7) are fitted to it, with the chain
     (delay, drive, sensor) the data support, chosen and judged by how well each predicts a record
-    it was not fitted to.
+    it was not fitted to. An N-axis log gets the N x N response and the coupled reduced model
+    (M s^2 + B s + K)^-1 instead (cli/fit_axes.py), unless --axis picks one axis.
     """
     from sysid.checks import check_prewarp
     from sysid.errors import FitError, InputError
@@ -93,6 +99,22 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
         raise click.UsageError("--prewarp-hz says which filter --loop tunes for; it needs --loop")
     sensor = _declared_sensor(sensor_path, log_read)
     rec = read_logs(logs, log_read)
+    if axis is not None:
+        from sysid.identification.mimo_response import axis_recording
+
+        rec = axis_recording(rec, axis)
+    elif rec.n_axes > 1:
+        from .fit_axes import fit_axes, refuse_one_axis_options
+
+        refuse_one_axis_options(click.get_current_context(), rec.n_axes)
+        smooth_given = click.get_current_context().get_parameter_source("smooth").name != "DEFAULT"
+        fit_axes(rec, logs=logs, out=out, etfe_path=etfe_path, force=force,
+                 settings={"smooth": smooth if smooth_given else None, "band_hz": band_hz, "delay": delay,
+                           "delay_ms": delay_ms, "min_attenuation": min_attenuation, "sensor": sensor,
+                           "sensor_path": sensor_path})
+        return
+    if isinstance(delay_ms, tuple):
+        raise click.UsageError("--delay-ms lists one delay per axis; this log has one axis")
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
     with working("estimating the frequency response"):
         fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))

@@ -38,7 +38,7 @@ import numpy as np
 from sysid.checks import check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
 
-__all__ = ["MatrixResponse", "RecordSums", "matrix_response", "matrix_response_from_recording"]
+__all__ = ["MatrixResponse", "RecordSums", "axis_recording", "matrix_response", "matrix_response_from_recording"]
 
 SAME_FORCE = 1e-3  # blocks whose forces differ by less than this (relative) repeat each other
 
@@ -131,7 +131,7 @@ def _h1(sxu: np.ndarray, suu: np.ndarray) -> np.ndarray:
     return np.swapaxes(np.linalg.solve(np.swapaxes(suu, -1, -2), np.swapaxes(sxu, -1, -2)), -1, -2)
 
 
-def matrix_response_from_recording(rec, *, smooth: int = 5) -> MatrixResponse:
+def matrix_response_from_recording(rec, *, smooth: int | None = None) -> MatrixResponse:
     """:func:`matrix_response` of an N-axis :class:`~sysid.io.recording.Recording` (every trial)."""
     if rec.n_axes < 2:
         raise InputError("the log has one axis: the one-axis ETFE (sysid.identification.etfe) estimates it")
@@ -140,13 +140,40 @@ def matrix_response_from_recording(rec, *, smooth: int = 5) -> MatrixResponse:
     return resp if not rec.axis_names else _named(resp, rec.axis_names)
 
 
+def axis_recording(rec, axis: str):
+    """One axis of an N-axis recording played one axis at a time: per trial, that axis's force and
+    output over its own segment (the block :func:`matrix_response` takes), as a one-axis recording
+    for the one-axis fit (its full two-mass model)."""
+    from dataclasses import replace
+
+    from sysid.io.recording import Trial
+
+    names = list(rec.axis_names) or [str(i + 1) for i in range(rec.n_axes)]
+    if axis not in names:
+        raise InputError(f"--axis {axis!r}: the log's axes are {', '.join(names)}")
+    j = names.index(axis)
+    starts, patterns, length, layout = _blocks([t.force for t in rec.trials])
+    if layout != "segments":
+        raise InputError(f"--axis {axis}: the force excites every axis at once ({layout}); one axis's own "
+                         "response needs a log played one axis at a time (teleid excite --axes N with a sweep)")
+    trials = []
+    for t, s, p in zip(rec.trials, starts, patterns, strict=True):
+        for b in s[p == j]:
+            trials.append(Trial(name=f"{t.name}-{axis}" if len(s[p == j]) == 1 else f"{t.name}-{axis}-{b}",
+                                force=t.force[b:b + length, j].copy(), output=t.output[b:b + length, j].copy(),
+                                source=t.source))
+    x_unit, f_unit = rec.axis_units[j] if rec.axis_units else (rec.position_unit, rec.force_unit)
+    return replace(rec, trials=tuple(trials), position_unit=x_unit, force_unit=f_unit, axis_names=(), axis_units=())
+
+
 def _named(resp: MatrixResponse, names) -> MatrixResponse:
     from dataclasses import replace
 
     return replace(resp, axis_names=tuple(names))
 
 
-def matrix_response(forces, outputs, fs_hz: float, *, output_kind: str = "position", smooth: int = 5) -> MatrixResponse:
+def matrix_response(forces, outputs, fs_hz: float, *, output_kind: str = "position",
+                    smooth: int | None = None) -> MatrixResponse:
     """Estimate G (N x N) from trials of N-axis force and output (module docstring).
 
     Parameters
@@ -156,8 +183,10 @@ def matrix_response(forces, outputs, fs_hz: float, *, output_kind: str = "positi
         acceleration, sampled before the force of that period acts).
     fs_hz : float
     output_kind : {"position", "velocity", "acceleration"}
-    smooth : int
-        Boxcar width over kept bins for ``response`` and the coherence (1: none).
+    smooth : int, optional
+        Boxcar width over kept bins for ``response`` and the coherence (1: none). None: 1 for a
+        periodic excitation (its bins, averaged over periods, lie a period's inverse apart, and a
+        window would flatten a lightly damped mode), 5 for segments (as for one axis).
 
     Returns
     -------
@@ -183,11 +212,12 @@ def matrix_response(forces, outputs, fs_hz: float, *, output_kind: str = "positi
     """
     fs = check_rate(fs_hz)
     check_output_kind(output_kind)
-    if int(smooth) != smooth or smooth < 1:
+    if smooth is not None and (int(smooth) != smooth or smooth < 1):
         raise ParameterError(f"smooth = {smooth!r} bins must be a whole number >= 1")
     forces = [np.asarray(f, dtype=float) for f in forces]
     outputs = [np.asarray(x, dtype=float) for x in outputs]
     starts, patterns, length, layout = _blocks(forces)
+    smooth = smooth if smooth is not None else 1 if layout == "periodic" else 5
     spectra, n_blocks = _record_spectra(forces, outputs, starts, patterns, length)
     f_hz = np.arange(spectra.sxu.shape[1]) * fs / length
     keep = _excited(spectra.suu.sum(axis=0))

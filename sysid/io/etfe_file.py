@@ -7,6 +7,14 @@ Schema ``teleid-etfe``, version 1. Root attributes ``schema``, ``schema_version`
 1-D datasets over the kept bins, each with a ``unit``: ``f_hz`` [Hz], ``response`` and
 ``raw_response`` (complex) [m/N], ``magnitude`` [m/N], ``phase`` [rad], ``uncertainty`` [m/N],
 ``coherence`` [1] and ``input_power`` [N^2]. Every attribute and dataset is required.
+
+N axes (:func:`write_matrix_etfe`): the same schema with the root attribute ``n_axes`` (N > 1),
+``axis_names``, ``estimator = "h1"``, ``layout`` (``"periodic"`` or ``"segments"``), ``smooth_bins``,
+``n_records``, ``n_blocks``, ``record_samples``, ``output_kind``; datasets ``f_hz`` (n),
+``response`` and ``raw_response`` (n, N, N) complex, entry [k, i, j] the motion of axis i per
+force on axis j, ``magnitude`` and ``phase`` (n, N, N), ``uncertainty`` (n, N, N) (1-sigma of
+each entry of ``raw_response``), ``coherence`` (n, N) (the multiple coherence of each output)
+and ``input_power`` (n, N).
 """
 
 from __future__ import annotations
@@ -25,7 +33,8 @@ from sysid.frequency_response import (
 )
 from sysid.io.hdf5 import float_attr, open_checked, safe_dataset, str_attr
 
-__all__ = ["ARRAYS", "ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "UNITS", "read_etfe", "write_etfe"]
+__all__ = ["ARRAYS", "ETFE_SCHEMA", "ETFE_SCHEMA_VERSION", "UNITS", "read_etfe", "read_matrix_etfe", "write_etfe",
+           "write_matrix_etfe"]
 
 ETFE_SCHEMA = "teleid-etfe"
 
@@ -140,3 +149,59 @@ def _count(attrs, key: str, path: Path) -> int:
     if v < 0 or v != int(v):
         raise InputError(f"{path}: root attribute {key!r} = {v!r} must be a whole number >= 0")
     return int(v)
+
+
+_MATRIX_COUNTS = ("smooth_bins", "n_records", "n_blocks", "record_samples")
+
+
+def write_matrix_etfe(path, mr, *, attrs: dict | None = None, force: bool = False) -> None:
+    """Write an N x N response (:class:`sysid.identification.mimo_response.MatrixResponse`)
+    atomically as a ``teleid-etfe`` file with ``n_axes`` (module docstring)."""
+    import h5py
+
+    from sysid.io.atomic import write_with
+
+    def writer(tmp):
+        with h5py.File(tmp, "w") as h5:
+            for k, v in (attrs or {}).items():
+                h5.attrs[k] = v
+            h5.attrs["schema"] = ETFE_SCHEMA
+            h5.attrs["schema_version"] = ETFE_SCHEMA_VERSION
+            h5.attrs["sample_rate_hz"] = mr.sample_rate_hz
+            h5.attrs["n_axes"] = mr.n_axes
+            h5.attrs["axis_names"] = list(mr.axis_names) or [str(i + 1) for i in range(mr.n_axes)]
+            h5.attrs["estimator"] = "h1"
+            h5.attrs["layout"] = mr.layout
+            h5.attrs["output_kind"] = mr.output_kind
+            h5.attrs["intersample"] = "zoh"
+            for key in _MATRIX_COUNTS:
+                h5.attrs[key] = int(getattr(mr, key))
+            data = {"f_hz": mr.f_hz, "response": mr.response, "raw_response": mr.raw_response,
+                    "magnitude": np.abs(mr.response), "phase": np.unwrap(np.angle(mr.response), axis=0),
+                    "uncertainty": mr.uncertainty, "coherence": mr.coherence, "input_power": mr.input_power}
+            for name, values in data.items():
+                h5.create_dataset(name, data=values).attrs["unit"] = UNITS[name]
+
+    write_with(path, writer, force=force)
+
+
+def read_matrix_etfe(path) -> dict:
+    """Read an N-axis ``teleid-etfe`` file: a dict of its datasets (``f_hz``, ``response``, ...) and
+    ``n_axes``, ``axis_names``, ``sample_rate_hz``, ``layout``; every shape checked."""
+    with open_checked(path, schema=ETFE_SCHEMA, version=ETFE_SCHEMA_VERSION) as h5:
+        path = Path(path)
+        if "n_axes" not in h5.attrs:
+            raise InputError(f"{path}: a one-axis ETFE (no n_axes); read it with read_etfe")
+        n = int(float_attr(h5.attrs, "n_axes", path))
+        out: dict = {"n_axes": n, "sample_rate_hz": float_attr(h5.attrs, "sample_rate_hz", path),
+                     "layout": str_attr(h5.attrs, "layout", path),
+                     "axis_names": [v.decode() if isinstance(v, bytes) else str(v) for v in h5.attrs["axis_names"]]}
+        for name in ARRAYS:
+            kinds = "c" if name in ("response", "raw_response") else "fiu"
+            out[name] = safe_dataset(h5, name, path, "", max_ndim=3, kinds=kinds)[()]
+    nf = out["f_hz"].shape[0]
+    for name in ARRAYS:
+        want = (nf,) if name == "f_hz" else (nf, n) if name in ("coherence", "input_power") else (nf, n, n)
+        if out[name].shape != want:
+            raise InputError(f"{path}: {name} has shape {out[name].shape}, expected {want}")
+    return out

@@ -62,6 +62,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from sysid.checks import (
     check_band,
     check_choice,
@@ -85,6 +87,12 @@ from sysid.sampled import CANCELLATION_METHODS, default_filter_method
 
 __all__ = [
     "DEFAULT_UNITS",
+    "CoupledModelFile",
+    "coupled_model_dict",
+    "coupled_model_document",
+    "coupled_model_from_dict",
+    "is_coupled_model",
+    "read_coupled_model",
     "MAX_MODEL_BYTES",
     "MODEL_SCHEMA",
     "MODEL_SCHEMA_VERSION",
@@ -254,6 +262,9 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
         raise InputError(
             f"{source}: schema_version {version!r} is not supported (expected {MODEL_SCHEMA_VERSION})"
         )
+    if is_coupled_model(d):
+        raise InputError(f"{source}: an {d['n_axes']}-axis coupled model; this command reads one-axis models "
+                         "(sysid.io.model_file.read_coupled_model reads it)")
     if "sample_rate_hz" not in d:
         raise InputError(f"{source}: missing key 'sample_rate_hz'")
     fs = check_rate(d["sample_rate_hz"], f"{source}: sample_rate_hz", error=InputError)
@@ -688,4 +699,229 @@ def model_document(result, *, write_full: bool = True, loop: LoopSpec | None = N
     if loop is not None:
         doc["loop"] = loop.to_dict()
     doc["provenance"] = provenance
+    return json_safe(doc)
+
+
+# -------------------------------------------------------------------------------- N-axis models
+#
+# A coupled MODEL.json (``teleid fit`` of an N-axis log) has the same schema and version, with
+# ``n_axes`` (N > 1), ``axis_names``, ``axis_units`` (each axis's position and force unit) and a
+# ``reduced`` section holding the coupled model (M s^2 + B s + K)^-1:
+#
+#     "reduced": {"mass_matrix", "damping_matrix", "stiffness_matrix": N x N in the log's SI units,
+#                 "modes": [{"frequency_hz", "damping_ratio", "shape", "frequency_uncertainty_hz"}],
+#                 "uncertainties": {"mass_matrix", "damping_matrix", "stiffness_matrix": N x N 1-sigma},
+#                 "structure", "filter_method": "zoh", "band_hz", "band_reason",
+#                 "chains": [{"axis", "delay_s", "delay_uncertainty_s", "polarity", "sensor_gain",
+#                             "sensor_latency_s"} per axis],
+#                 "heldout": {...}, "tried": {...}, "alternative", "quality": {"verdict", "reason", ...}}
+#
+# ``full`` is null (the coupled fit has no two-mass model; ``teleid fit --axis NAME`` fits one
+# axis's), with ``full_verdict`` saying so. :func:`load_model` refuses such a file by name;
+# :func:`read_coupled_model` reads it.
+
+
+@dataclass(frozen=True)
+class CoupledModelFile:
+    """A validated N-axis MODEL.json (:func:`read_coupled_model`).
+
+    Attributes
+    ----------
+    model : sysid.coupled.CoupledModel
+        M, B, K of the coupled reduced model.
+    delays_s : tuple of float
+        Each axis's input delay [s]: the drive or loop latency the filter carries (force j acts tau_j late).
+    polarity, sensor_gain, sensor_latency_s : tuple
+        Each output's sensor, never part of the filter.
+    axis_names, axis_units : tuple
+        Each axis's name and ``{"position", "force"}`` units.
+    sample_rate_hz, filter_method, band_hz, verdict, reason, output_kind, source, raw
+    """
+
+    model: object
+    delays_s: tuple[float, ...]
+    polarity: tuple[int, ...]
+    sensor_gain: tuple[float, ...]
+    sensor_latency_s: tuple[float, ...]
+    axis_names: tuple[str, ...]
+    axis_units: tuple[dict, ...]
+    sample_rate_hz: float
+    filter_method: str = "zoh"
+    band_hz: tuple[float, float] | None = None
+    verdict: str | None = None
+    reason: str = ""
+    output_kind: str = "position"
+    source: str = "model"
+    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_axes(self) -> int:
+        return len(self.axis_names)
+
+
+def is_coupled_model(d) -> bool:
+    """Whether a parsed MODEL.json holds an N-axis coupled model (``n_axes`` > 1)."""
+    n = d.get("n_axes", 1) if isinstance(d, dict) else 1
+    return isinstance(n, int) and not isinstance(n, bool) and n > 1
+
+
+def read_coupled_model(path: Path | str) -> CoupledModelFile:
+    """Read and validate an N-axis MODEL.json (the layout above).
+
+    Raises
+    ------
+    InputError
+        A one-axis model (use :func:`load_model`), a matrix of the wrong shape, not symmetric or
+        not positive definite, a chain per axis missing or out of range; the message names the
+        file and the key.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from sysid.coupled import CoupledModel
+    >>> from sysid.io.model_file import coupled_model_dict, read_coupled_model
+    >>> g = CoupledModel(np.diag([0.1, 0.1]), np.diag([2.0, 2.0]), [[2e4, -5e3], [-5e3, 2e4]])
+    >>> path = Path(tempfile.mkdtemp()) / "model.json"
+    >>> _ = path.write_text(json.dumps(coupled_model_dict(g, sample_rate_hz=5000.0, delays_s=[2e-4, 0.0])))
+    >>> mf = read_coupled_model(path)
+    >>> mf.n_axes, mf.delays_s, [round(m.frequency_hz, 1) for m in mf.model.modes()]
+    (2, (0.0002, 0.0), [61.6, 79.6])
+    """
+    from sysid.io.atomic import read_json
+
+    d = read_json(path, what="model", max_bytes=MAX_MODEL_BYTES)
+    return coupled_model_from_dict(d, source=str(path))
+
+
+def coupled_model_from_dict(d, *, source: str = "model") -> CoupledModelFile:
+    """Validate a parsed N-axis MODEL.json object; ``source`` names it in errors."""
+    from sysid.coupled import CoupledModel
+    from sysid.errors import ParameterError
+
+    if not isinstance(d, dict) or d.get("schema") != MODEL_SCHEMA or d.get("schema_version") != MODEL_SCHEMA_VERSION:
+        raise InputError(f"{source}: not a {MODEL_SCHEMA!r} file of schema_version {MODEL_SCHEMA_VERSION}")
+    if not is_coupled_model(d):
+        raise InputError(f"{source}: a one-axis model (no n_axes > 1); read it with load_model")
+    n = d["n_axes"]
+    fs = check_rate(d.get("sample_rate_hz"), f"{source}: sample_rate_hz", error=InputError)
+    sec = _section(d.get("reduced"), "reduced", source)
+    mats = []
+    for key in ("mass_matrix", "damping_matrix", "stiffness_matrix"):
+        try:
+            m = [[float(v) for v in row] for row in sec[key]]
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{source}: reduced.{key} must be an {n} x {n} matrix of numbers") from None
+        if len(m) != n or any(len(row) != n for row in m):
+            raise InputError(f"{source}: reduced.{key} must be {n} x {n} (n_axes)")
+        mats.append(np.array(m))
+    try:
+        model = CoupledModel(*mats)
+    except ParameterError as exc:
+        raise InputError(f"{source}: reduced: {exc}") from None
+    chains = sec.get("chains")
+    if not isinstance(chains, list) or len(chains) != n or not all(isinstance(c, dict) for c in chains):
+        raise InputError(f"{source}: reduced.chains must be a list of {n} objects, one per axis")
+    delays = tuple(check_number(c.get("delay_s", 0.0), f"{source}: reduced.chains[{i}].delay_s", error=InputError)
+                   for i, c in enumerate(chains))
+    if any(t < 0 for t in delays):
+        raise InputError(f"{source}: reduced.chains: a delay_s is negative ({min(delays)!r})")
+    polarity = tuple(int(c.get("polarity", 1)) for c in chains)
+    if any(p not in (1, -1) for p in polarity):
+        raise InputError(f"{source}: reduced.chains: polarity must be 1 or -1, got {polarity}")
+    names = d.get("axis_names") or [str(i + 1) for i in range(n)]
+    units = d.get("axis_units") or [{"position": "m", "force": "N"}] * n
+    if len(names) != n or len(units) != n:
+        raise InputError(f"{source}: axis_names and axis_units must name {n} axes")
+    band = sec.get("band_hz")
+    quality = sec.get("quality") or {}
+    etfe_sec: dict = d["etfe"] if isinstance(d.get("etfe"), dict) else {}
+    return CoupledModelFile(
+        model=model, delays_s=delays, polarity=polarity,
+        sensor_gain=tuple(float(c.get("sensor_gain", 1.0)) for c in chains),
+        sensor_latency_s=tuple(float(c.get("sensor_latency_s", 0.0)) for c in chains),
+        axis_names=tuple(str(v) for v in names), axis_units=tuple(dict(u) for u in units), sample_rate_hz=fs,
+        filter_method=str(sec.get("filter_method", "zoh")),
+        band_hz=None if band is None else (float(band[0]), float(band[1])),
+        verdict=quality.get("verdict"), reason=str(quality.get("reason", "")),
+        output_kind=str(etfe_sec.get("output_kind", "position")), source=source, raw=d)
+
+
+def coupled_model_dict(model, *, sample_rate_hz: float, delays_s=None, polarity=None, axis_names=None,
+                       verdict: str | None = None) -> dict:
+    """A minimal N-axis MODEL.json object (for tests and hand-made models): the matrices, each axis's
+    chain (delay, polarity), the modes; ``quality.reason`` says it was made by hand."""
+    n = model.n_axes
+    delays = [0.0] * n if delays_s is None else [float(v) for v in delays_s]
+    pol = [1] * n if polarity is None else [int(v) for v in polarity]
+    names = list(axis_names) if axis_names is not None else [str(i + 1) for i in range(n)]
+    reduced = {**_matrices_dict(model), "structure": "coupled" + ("+delay" if any(delays) else ""),
+               "filter_method": "zoh", "band_hz": None,
+               "chains": [{"axis": a, "delay_s": t, "polarity": p, "sensor_gain": 1.0, "sensor_latency_s": 0.0}
+                          for a, t, p in zip(names, delays, pol, strict=True)],
+               "quality": {} if verdict is None else {"verdict": verdict, "reason": "made by hand"}}
+    return json_safe({"schema": MODEL_SCHEMA, "schema_version": MODEL_SCHEMA_VERSION, "n_axes": n,
+                      "axis_names": names, "axis_units": [{"position": "m", "force": "N"}] * n,
+                      "units": dict(DEFAULT_UNITS), "sample_rate_hz": float(sample_rate_hz), "full": None,
+                      "reduced": reduced, "provenance": {}})
+
+
+def _matrices_dict(model) -> dict:
+    return {"mass_matrix": model.mass_matrix.tolist(), "damping_matrix": model.damping_matrix.tolist(),
+            "stiffness_matrix": model.stiffness_matrix.tolist(),
+            "modes": [{"frequency_hz": m.frequency_hz, "damping_ratio": m.damping_ratio, "shape": list(m.shape)}
+                      for m in model.modes()]}
+
+
+def coupled_model_document(fit, response, *, provenance: dict, axis_names, axis_units, sensor=None) -> dict:
+    """The N-axis MODEL.json ``teleid fit`` writes (layout above).
+
+    Parameters
+    ----------
+    fit : sysid.identification.coupled_fit.CoupledFit
+    response : sysid.identification.mimo_response.MatrixResponse
+    axis_names, axis_units : sequences of N
+        Each axis's name and (position unit, force unit).
+    sensor : dict, optional
+        What ``--sensor`` declared.
+    """
+    n = fit.model.n_axes
+    ch = fit.chains
+    modes = _matrices_dict(fit.model)["modes"]
+    for m, sd in zip(modes, fit.mode_uncertainties_hz, strict=False):
+        m["frequency_uncertainty_hz"] = sd
+    h = fit.heldout
+    reduced = {
+        **_matrices_dict(fit.model), "modes": modes,
+        "uncertainties": {k: np.asarray(v).tolist() for k, v in fit.uncertainties.items()},
+        "structure": fit.structure, "filter_method": "zoh", "band_hz": list(fit.band_hz),
+        "band_reason": fit.band_reason,
+        "chains": [{"axis": axis_names[i], "delay_s": ch.delays_s[i],
+                    "delay_uncertainty_s": fit.delay_uncertainties_s[i] if fit.structure.endswith("+delay")
+                    and fit.delay_uncertainties_s else None,
+                    "polarity": ch.polarity[i], "sensor_gain": ch.sensor_gain[i],
+                    "sensor_latency_s": ch.sensor_latency_s[i]} for i in range(n)],
+        "heldout": {"method": h.method, "n_records": h.n_records, "chi2": h.chi2, "chi2_ceiling": h.chi2_ceiling,
+                    "attenuation_median": h.attenuation_median, "attenuation_at_modes": h.attenuation_at_modes,
+                    "attenuation_min": h.attenuation_min, "per_axis_attenuation": list(h.per_axis_attenuation)},
+        "tried": dict(fit.tried), "alternative": fit.alternative,
+        "quality": {"verdict": fit.verdict, "reason": fit.reason, "coherence_median": fit.coherence_median,
+                    "n_bins": fit.n_bins, "quiet_motion": response.quiet_motion},
+    }
+    etfe = {"estimator": "h1", "layout": response.layout, "smooth_bins": response.smooth_bins,
+            "n_records": response.n_records, "n_blocks": response.n_blocks, "record_samples": response.record_samples,
+            "n_bins": int(response.f_hz.size), "f_hz": [float(response.f_hz[0]), float(response.f_hz[-1])],
+            "output_kind": response.output_kind, "intersample": "zoh"}
+    units = [{"position": x, "force": f} for x, f in axis_units]
+    shared = {u["position"] for u in units}, {u["force"] for u in units}
+    doc = {"schema": MODEL_SCHEMA, "schema_version": MODEL_SCHEMA_VERSION, "n_axes": n,
+           "axis_names": list(axis_names), "axis_units": units,
+           "units": units_for_log(*(s.pop() if len(s) == 1 else "mixed" for s in shared)),
+           "sample_rate_hz": response.sample_rate_hz, "full": None,
+           "full_verdict": {"verdict": "unsupported", "supported": False,
+                            "reason": "the coupled fit has no two-mass model",
+                            "message": "teleid fit --axis NAME fits one axis's full model from its segment"},
+           "reduced": reduced, "etfe": etfe, "sensor": sensor, "polarity_source": fit.polarity_source,
+           "provenance": provenance}
     return json_safe(doc)
