@@ -56,6 +56,16 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
     from sysid.io.testbed_file import load_loop
 
     check_outputs([json_path, plot_path], force=force)
+    from cli.verify_axes import coupled_model_or_none
+
+    coupled = coupled_model_or_none(model)
+    if coupled is not None:  # an N-axis model: per-axis and coupled attenuation (cli/verify_axes.py)
+        from cli.verify_axes import verify_axes
+
+        verify_axes(coupled, read_logs(logs, log_read), model=model, logs=logs, json_path=json_path, force=force,
+                    settings={"band_hz": band_hz, "include_delay": not without_delay, "smooth": smooth,
+                              "min_attenuation": min_attenuation})
+        return
     mf = load_model(model)
     rec = read_logs(logs, log_read)
     testbed = None

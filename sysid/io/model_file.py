@@ -263,7 +263,7 @@ def model_from_dict(d, *, source: str = "model") -> ModelFile:
             f"{source}: schema_version {version!r} is not supported (expected {MODEL_SCHEMA_VERSION})"
         )
     if is_coupled_model(d):
-        raise InputError(f"{source}: an {d['n_axes']}-axis coupled model; this command reads one-axis models "
+        raise InputError(f"{source}: a {d['n_axes']}-axis coupled model; this command reads one-axis models "
                          "(sysid.io.model_file.read_coupled_model reads it)")
     if "sample_rate_hz" not in d:
         raise InputError(f"{source}: missing key 'sample_rate_hz'")
