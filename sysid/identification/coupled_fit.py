@@ -50,6 +50,8 @@ __all__ = ["STRUCTURES", "AxisChains", "CoupledFit", "CoupledFitOptions", "HeldO
 
 STRUCTURES = ("diagonal", "coupled", "diagonal+delay", "coupled+delay")
 
+OUTPUT_ORDER = {"position": 0, "velocity": 1, "acceleration": 2}  # the derivative a sensor measures
+
 BETTER = 0.95  # a richer row is kept when its held-out chi2 is this fraction of the best's or less
 
 ERROR_FLOOR = 0.01  # of sqrt(|G_ii G_jj|), added to each entry's uncertainty
@@ -98,11 +100,18 @@ def sampled_response(model: CoupledModel, f_hz, fs_hz: float, chains: AxisChains
     A velocity output reads v (C = [0 I]), an acceleration M^-1 (f - B v - K x) with the force held
     before kT; each is divided by (j w)^n, as the ETFE is. Rows are multiplied by polarity and gain.
     """
-    n = model.n_axes
-    chains = chains or AxisChains.none(n)
-    A, B, C, _ = model.state_space()
-    M_inv = np.linalg.inv(model.mass_matrix)
-    order = {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
+    return _sampled((model.mass_matrix, model.damping_matrix, model.stiffness_matrix), f_hz, fs_hz,
+                    chains or AxisChains.none(model.n_axes), OUTPUT_ORDER[output_kind])
+
+
+def _sampled(mats, f_hz, fs_hz: float, chains: AxisChains, order: int) -> np.ndarray:
+    """:func:`sampled_response` of M, B, K (checked by the caller)."""
+    M, Bm, K = mats
+    n = M.shape[0]
+    M_inv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-M_inv @ K, -M_inv @ Bm]])
+    B = np.vstack([np.zeros((n, n)), M_inv])
+    C = np.hstack([np.eye(n), np.zeros((n, n))])
     if order == 1:
         C = np.hstack([np.zeros((n, n)), np.eye(n)])
     elif order == 2:
@@ -304,8 +313,9 @@ class _FitData:
 
 
 class _Params:
-    """theta <-> (M, B, K, delays): each matrix D^1/2 L L^T D^1/2 (D its start's diagonal, L lower
-    triangular with a log diagonal; only the diagonal for the diagonal rows), then the free delays."""
+    """theta <-> (M, B, K, delays): each matrix D^1/2 (L L^T + 1e-9 I) D^1/2 (D its start's diagonal,
+    L lower triangular with a log diagonal; only the diagonal for the diagonal rows), then the free
+    delays, each tau = (1e-3 p)^2."""
 
     def __init__(self, start: tuple[np.ndarray, ...], coupled: bool, free_delays: bool):
         self.n = start[0].shape[0]
@@ -331,7 +341,9 @@ class _Params:
             L = np.zeros((self.n, self.n))
             L[self.tril] = theta[i * k:(i + 1) * k]
             L[np.diag_indices(self.n)] = np.exp(np.clip(np.diag(L), -30.0, 30.0))  # a step far out stays finite
-            mats.append(np.outer(s, s) * (L @ L.T))
+            # a ridge of 1e-9 of the start's scale keeps the matrix definite to rounding where the data
+            # push a direction to zero (an undamped mode shape)
+            mats.append(np.outer(s, s) * (L @ L.T + 1e-9 * np.eye(self.n)))
         return mats, ((1e-3 * theta[3 * k:]) ** 2 if self.free_delays else None)
 
 
@@ -355,12 +367,14 @@ def _fit_row(data: _FitData, structure: str) -> _Row:
         (M, B, K), delays = params.matrices(theta)
         return CoupledModel(M, B, K), chains_for(delays)
 
+    order = OUTPUT_ORDER[data.output_kind]
+
     def residuals(theta):
+        mats, delays = params.matrices(theta)  # positive definite by construction
         try:
-            model, chains = model_of(theta)
             with np.errstate(all="ignore"):  # a trial step far out: its residuals are replaced below
-                g = sampled_response(model, data.f_hz, data.fs_hz, chains, output_kind=data.output_kind)
-        except (ParameterError, np.linalg.LinAlgError):  # a trial step to matrices no longer definite
+                g = _sampled(mats, data.f_hz, data.fs_hz, chains_for(delays), order)
+        except np.linalg.LinAlgError:
             g = np.full(data.G.shape, np.nan)
         r = (g - data.G) / data.sigma
         r = np.concatenate([r.real.ravel(), r.imag.ravel()])
@@ -368,7 +382,8 @@ def _fit_row(data: _FitData, structure: str) -> _Row:
 
     theta0 = params.theta(mats, np.full(n, delay0))
     try:
-        sol = least_squares(residuals, theta0, x_scale="jac", method="lm", max_nfev=100 * (theta0.size + 1))
+        sol = least_squares(residuals, theta0, x_scale="jac", method="lm", max_nfev=100 * (theta0.size + 1),
+                            ftol=1e-5, xtol=1e-6)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise FitError(f"the {structure} fit failed: {exc}") from None
     model, chains = model_of(sol.x)

@@ -40,8 +40,9 @@ class Device:
 
 
 def simulate(device: Device, force: np.ndarray, fs_hz: float, *, rng: np.random.Generator | None = None,
-             noise: dict | None = None) -> np.ndarray:
-    """The logged position (samples, N) of ``device`` played ``force`` (samples, N) at ``fs_hz``."""
+             noise: dict | None = None, output: str = "position") -> np.ndarray:
+    """The logged position (samples, N) of ``device`` played ``force`` (samples, N) at ``fs_hz``
+    (``output="velocity"``: the velocity, sampled as the position is, and rounded to the encoder's step in m/s)."""
     noise = PAPER_NOISE if noise is None else noise
     u = np.asarray(force, dtype=float)
     if noise["force_resolution"] > 0:
@@ -51,6 +52,8 @@ def simulate(device: Device, force: np.ndarray, fs_hz: float, *, rng: np.random.
         u = u + noise["actuator_noise"] * rng.standard_normal(u.shape)
     A, B, C, _ = device.model.state_space()
     n = device.n_axes
+    if output == "velocity":
+        C = np.hstack([np.zeros((n, n)), np.eye(n)])
     T = 1.0 / fs_hz
     delays = device.delays_s or (0.0,) * n
     Ad = zoh_matrices(A, B, T)[0]
