@@ -422,8 +422,9 @@ def _start(data: _FitData, coupled: bool, delayed: bool, declared) -> tuple[tupl
 def _stiffness_fit(Zc: np.ndarray, w: np.ndarray) -> tuple[tuple[np.ndarray, ...], float]:
     """Each entry's K - w^2 M + j w B by weighted linear least squares (the normal equations, every
     entry at once); the matrices symmetrised, and the relative residual."""
-    diag = np.abs(np.einsum("kii->ki", Zc))
-    q = 1.0 / (diag[:, :, None] * diag[:, None, :])  # squared weights: each entry relative to its scale
+    # squared weights: every entry relative to its bin's size of Z (a diagonal entry of Z crosses zero
+    # between the modes of a coupled device; the matrix's norm does not)
+    q = np.broadcast_to((1.0 / np.linalg.norm(Zc, ord=2, axis=(1, 2)) ** 2)[:, None, None], Zc.shape)
     w2 = (w**2)[:, None, None]
     s0, s2, s4 = q.sum(0), (q * w2).sum(0), (q * w2**2).sum(0)
     r0, r2 = (q * Zc.real).sum(0), (q * w2 * Zc.real).sum(0)
