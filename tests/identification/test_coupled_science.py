@@ -1,0 +1,96 @@
+"""The 3-axis science checks (slow tier): simulated masters coupled from -30 to -6 dB, the paper's noise and
+quantisation, both excitations (the paper's sweep on one axis at a time, a Hadamard multisine), three trials.
+
+Each device is the exact zero-order-hold simulation of a CoupledModel behind a random delay per axis
+(tests/identification/coupled_devices.py). Checked against the exact sampled response and the true modes:
+
+* the diagonal of G within 1 dB and 5 deg on 99 % of the 1-200 Hz bins (what misses is the sweep's
+  first 10 ms fade at 195-200 Hz); the off-diagonal entries above -30 dB of the diagonal within 3 dB
+  and 15 deg on 80 % of their bins, and on every bin (to 1 %) where the estimate's own 3 sigma is
+  inside that tolerance: above 100-150 Hz the paper's 1 N moves a -20 dB entry by less than an
+  encoder count, and the estimate says so (its relative 1-sigma is 15-100 % there);
+* the coupled model's mode frequencies within 1 %, its held-out coupled attenuation at least 80 % of
+  the true model's on the same held-out records, and its verdict good;
+* a diagonal-only model of a device coupled at -12 dB or more is never good.
+"""
+
+import numpy as np
+import pytest
+
+from sysid.identification.coupled_fit import AxisChains, CoupledFitOptions, coupled_attenuation, fit_coupled, \
+    sampled_response
+from sysid.identification.excitation import MultisineDesign, SweepDesign, for_axes, multisine, swept_sine
+from sysid.identification.mimo_response import matrix_response
+from tests.identification.coupled_devices import Device, coupled_device, simulate
+
+pytestmark = pytest.mark.slow
+
+FS = 5000.0
+LEVELS_DB = (-30.0, -20.0, -12.0, -9.0, -6.0)
+EXCITATIONS = {
+    "sweep": lambda: for_axes(swept_sine(SweepDesign(tail_s=1.0)), 3),  # the paper's, 1 s to settle
+    "multisine": lambda: for_axes(multisine(MultisineDesign(f_lo_hz=1.0, f_hi_hz=200.0, duration_s=4.0)), 3),
+}
+CASES = [(level, shape) for level in LEVELS_DB for shape in EXCITATIONS]
+
+
+def _case(level, shape):
+    rng = np.random.default_rng(int(1000 - 10 * level))
+    device = Device(coupled_device(level, rng=rng), delays_s=tuple(rng.uniform(0.0, 1e-3, 3)),
+                    polarity=(1, -1, 1) if level < -10 else (1, 1, 1))
+    force = EXCITATIONS[shape]().force_n
+    x = [simulate(device, force, FS, rng=rng) for _ in range(3)]
+    return device, matrix_response([force] * 3, x, FS)
+
+
+@pytest.fixture(scope="module")
+def cases():
+    out = {}
+    for level, shape in CASES:
+        device, mr = _case(level, shape)
+        out[level, shape] = (device, mr, fit_coupled(mr))
+    return out
+
+
+def _truth(device, f):
+    return sampled_response(device.model, f, FS, AxisChains(device.delays_s, device.polarity))
+
+
+@pytest.mark.parametrize(("level", "shape"), CASES)
+def test_the_response_matrix_is_within_the_tolerances(cases, level, shape):
+    device, mr, _ = cases[level, shape]
+    band = (mr.f_hz >= 1.0) & (mr.f_hz <= 200.0)
+    G, sigma, T = mr.response[band], mr.uncertainty[band], _truth(device, mr.f_hz[band])
+    db = np.abs(20 * np.log10(np.abs(G) / np.abs(T)))
+    deg = np.abs(np.degrees(np.angle(G / T)))
+    d = np.abs(np.einsum("kii->ki", T))
+    relative = np.abs(T) / np.sqrt(d[:, :, None] * d[:, None, :])
+    diag = np.broadcast_to(np.eye(3, dtype=bool), G.shape)
+    off = ~diag & (relative > 10 ** (-30 / 20))
+    assert np.mean((db <= 1.0) & (deg <= 5.0), where=diag) >= 0.99
+    within = (db <= 3.0) & (deg <= 15.0)
+    assert np.mean(within, where=off) >= 0.80
+    claimed = off & (3 * sigma <= 0.26 * np.abs(G))  # 3 dB and 15 deg are a relative error of about 0.26
+    assert np.mean(within, where=claimed) >= 0.99
+
+
+@pytest.mark.parametrize(("level", "shape"), CASES)
+def test_the_coupled_model_finds_the_modes_and_cancels_as_well_as_the_truth(cases, level, shape):
+    device, mr, fit = cases[level, shape]
+    assert fit.verdict == "good", fit.reason
+    true = [m.frequency_hz for m in device.model.modes()]
+    np.testing.assert_allclose([m.frequency_hz for m in fit.model.modes()], true, rtol=0.01)  # modes within 1 %
+    assert fit.chains.polarity == device.polarity
+    # the true model's held-out attenuation on the same records (each record's own H1, the fit band)
+    sel = (mr.f_hz >= fit.band_hz[0]) & (mr.f_hz <= fit.band_hz[1])
+    own = mr.records.subset(bins=np.flatnonzero(sel)).record_responses()
+    T = _truth(device, mr.f_hz[sel])
+    truth = np.median([np.median(coupled_attenuation(g, T)) for g in own])
+    assert fit.heldout.attenuation_median >= 0.8 * truth, (fit.heldout.attenuation_median, truth)
+
+
+@pytest.mark.parametrize("level", [lv for lv in LEVELS_DB if lv >= -12.0])
+def test_a_diagonal_model_of_a_strongly_coupled_device_is_never_good(cases, level):
+    _, mr, _ = cases[level, "sweep"]
+    diagonal = fit_coupled(mr, CoupledFitOptions(coupling=False))
+    assert diagonal.verdict != "good" and diagonal.structure.startswith("diagonal")
