@@ -133,6 +133,24 @@ class CoupledTestbed:
         n = self.n_axes
         return self.master_model().response(f_hz)[:, :n, :n]
 
+    def coupling_db(self, *, n_points: int = 2000) -> float:
+        """How strongly the axes are coupled [dB]: the largest off-diagonal peak of the motor response
+        against the diagonal's, over the structural band.
+
+        Notes
+        -----
+        max over i != j of max_f |G_ij| / sqrt(max_f |G_ii| max_f |G_jj|), f over 0.5 to 2 times the
+        N highest modes of :meth:`master_model` (where the cancellation filter works and the internal
+        loop crosses), log-spaced. 0 dB: an axis moves as much from another's force as from its own.
+        """
+        modes = [m.frequency_hz for m in self.master_model().modes()][-self.n_axes:]
+        f = np.geomspace(0.5 * min(modes), min(2.0 * max(modes), 0.45 * self.loop.rate_hz), n_points)
+        G = np.abs(self.motor_response(f)).max(axis=0)
+        d = np.sqrt(np.diag(G))
+        ratio = G / np.outer(d, d)
+        np.fill_diagonal(ratio, 0.0)
+        return float(20 * np.log10(ratio.max()))
+
     def drive_chains(self) -> tuple[MeasurementChain, ...]:
         """Each axis's latency and drive pole on its motor-force path (none without a drive section)."""
         n = self.n_axes
@@ -327,9 +345,32 @@ def _sym(diagonal, off: dict[tuple[int, int], float]) -> Matrix:
     return tuple(tuple(float(x) for x in row) for row in a)
 
 
-# The bundled 3-axis testbeds (data/testbed-3-axis.json, data/testbed-3-axis-strong.json; a test checks
-# the files against these values). See data/README.md for how they were chosen.
-BUNDLED_COUPLED_TESTBEDS: dict[str, CoupledTestbed] = {}
+def _three_axis(name: str, stiffness_coupling: float, damping_coupling: float) -> CoupledTestbed:
+    """The bundled three-axis master (data/README.md): the one-axis testbed's master and hand on each
+    axis, a little different per axis, coupled through the cable drives and the linkage's joints."""
+    kc, bc = stiffness_coupling, damping_coupling
+    master = CoupledMaster(
+        motor_mass=_sym([0.12, 0.10, 0.14], {}),
+        handle_mass=_sym([0.08, 0.08, 0.08], {}),
+        transmission_stiffness=_sym([18000.0, 15000.0, 21000.0], {(0, 1): -kc, (1, 2): -kc, (0, 2): -0.5 * kc}),
+        transmission_damping=_sym([1.0, 1.0, 1.0], {(0, 1): -bc, (1, 2): -bc}),
+        encoder_resolution=1e-6, actuator_noise=0.003, force_resolution=0.005, force_limit=20.0)
+    normal = np.array([1.0, 0.7, 0.5])
+    return CoupledTestbed(
+        master=master,
+        user=CoupledUser(stiffness=(160.0,) * 3, damping=(6.0,) * 3, mass=(0.25,) * 3, drift=5e-5),
+        slave=CoupledSlave(mass=(0.03,) * 3, kp=150.0, kd=0.1, force_sensor_noise=0.005, encoder_resolution=1e-6),
+        environment=CoupledEnvironment(stiffness=7500.0, damping=5.0, position=0.01,
+                                       normal=tuple(float(x) for x in normal / np.linalg.norm(normal))),
+        loop=LoopParams(rate_hz=5000.0, delay_samples=1), name=name)
+
+
+# The bundled N-axis testbeds by name, each the file data/testbed-NAME.json (a test checks the files
+# against these values); data/README.md says how they were chosen.
+BUNDLED_COUPLED_TESTBEDS: dict[str, CoupledTestbed] = {
+    "3-axis": _three_axis("3-axis", 100.0, 0.2),
+    "3-axis-strong": _three_axis("3-axis-strong", 300.0, 0.3),
+}
 
 
 def bundled_coupled_testbed(name: str) -> CoupledTestbed:

@@ -29,7 +29,7 @@ from sysid.errors import ParameterError
 from sysid.sampled import POLE_RADIUS_LIMIT, z_at, zoh_matrices
 
 __all__ = ["DiscreteStateSpace", "StateSpaceFilter", "check_ss_stable", "delay_split", "delayed_zoh",
-           "diagonal_system", "drive_augmented", "ss_response"]
+           "diagonal_system", "drive_augmented", "lsim_float32", "ss_float32_deviation", "ss_response"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -235,6 +235,50 @@ def diagonal_system(system: DiscreteStateSpace) -> DiscreteStateSpace:
         B[i * q:(i + 1) * q, i] = system.B[:, i]
         C[i, i * q:(i + 1) * q] = system.C[i]
     return DiscreteStateSpace(A, B, C, np.diag(np.diag(system.D)), system.sample_rate_hz)
+
+
+def lsim_float32(system: DiscreteStateSpace, u) -> np.ndarray:
+    """The system run from rest in single precision, as the generated C header with ``float`` runs it.
+
+    Notes
+    -----
+    Each output and each next state is the sum of its terms coefficient * value over the state's
+    entries, then the inputs', in that order, left to right, every coefficient, value, product and
+    sum rounded to IEEE float32 (C's evaluation with ``FLT_EVAL_METHOD == 0`` and no contraction into
+    fused multiply-adds, as :func:`sysid.sampled.lfilter_float32` assumes). The header leaves out the
+    zero coefficients; adding a zero product leaves a float32 sum unchanged, so the dense sum here
+    gives the same values. One Python step per sample, vectorised over the rows.
+    """
+    f32 = np.float32
+    M = np.hstack([system.A, system.B]).astype(f32)  # the next state's terms
+    N = np.hstack([system.C, system.D]).astype(f32)  # the output's
+    u32 = np.asarray(u, dtype=f32).reshape(-1, system.n_inputs)
+    x = np.zeros(system.n_states, dtype=f32)
+    y = np.empty((u32.shape[0], system.n_outputs), dtype=f32)
+    cols = M.shape[1]
+    for k in range(u32.shape[0]):
+        v = np.concatenate([x, u32[k]])
+        acc_y = np.zeros(system.n_outputs, dtype=f32)
+        acc_x = np.zeros(system.n_states, dtype=f32)
+        for j in range(cols):
+            acc_y = acc_y + N[:, j] * v[j]
+            acc_x = acc_x + M[:, j] * v[j]
+        y[k] = acc_y
+        x = acc_x
+    return y
+
+
+def ss_float32_deviation(system: DiscreteStateSpace, *, n_samples: int = 20_000, force_rms: float = 1.0,
+                         seed: int = 0) -> tuple[float, float]:
+    """Worst deviation of the single-precision run (:func:`lsim_float32`) from the double one over a
+    white Gaussian input of ``force_rms`` on every axis (seeded: the figure is reproducible);
+    (max |y_float - y_double|, that over max |y_double|)."""
+    u = force_rms * np.random.default_rng(seed).standard_normal((n_samples, system.n_inputs))
+    u = u.astype(np.float32).astype(float)
+    y64 = StateSpaceFilter(system).lsim(u)
+    dev = float(np.max(np.abs(lsim_float32(system, u).astype(float) - y64)))
+    peak = float(np.max(np.abs(y64)))
+    return dev, dev / peak if peak > 0 else float("inf")
 
 
 def check_ss_stable(A, *, where: str = "filter", error=ParameterError) -> np.ndarray:

@@ -16,8 +16,8 @@ from sysid.errors import ParameterError
 from sysid.io.atomic import write_text_atomic
 from sysid.sampled import DiscreteFilter, check_stable
 
-__all__ = ["C_TYPES", "c_header", "c_prefix", "check_prefix", "comment_safe", "deviation_text", "round_up",
-           "write_c_header"]
+__all__ = ["C_TYPES", "c_header", "c_literal", "c_prefix", "check_prefix", "comment_safe", "deviation_text",
+           "round_up", "write_c_header"]
 
 _UNSAFE = re.compile(r"[^\x20-\x7e]")
 
@@ -68,6 +68,14 @@ def _c_float(v: float) -> str:
 
 
 C_TYPES = ("double", "float")
+
+
+def c_literal(v: float, c_type: str = "double") -> str:
+    """``v`` as a C literal of ``c_type`` that reads back to exactly the value the header computes with:
+    the shortest round-trip double, or the shortest float (``f`` suffix) that reads back to float32(v)."""
+    if c_type not in C_TYPES:
+        raise ParameterError(f"c_type {c_type!r} is not one of {', '.join(C_TYPES)}")
+    return _c_double(v) if c_type == "double" else _c_float(v)
 
 
 def round_up(x: float, digits: int = 2) -> float:

@@ -212,6 +212,9 @@ def filter_from_dict(d, *, source: str = "filter") -> DiscreteFilter:
     version = d.get("schema_version")
     if isinstance(version, bool) or version != FILTER_SCHEMA_VERSION:
         raise InputError(f"{source}: schema_version {version!r} is not supported (expected {FILTER_SCHEMA_VERSION})")
+    if "state_space" in d:
+        raise InputError(f"{source}: is an N-axis filter (n_axes = {d.get('n_axes')!r}, a state_space); a one-axis "
+                         "loop needs b and a (sysid.io.coupled_filter_file reads it)")
     for key in ("sample_rate_hz", "method", "prewarp_hz", "b", "a", "delay_s", "drive_pole_hz"):
         if key not in d:
             raise InputError(f"{source}: missing key {key!r}")

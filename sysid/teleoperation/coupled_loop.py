@@ -46,7 +46,8 @@ from sysid.teleoperation.elementwise import ARRAYS
 from sysid.teleoperation.scenarios import DEFAULT_CONTACT, ContactScenario
 from sysid.trace import Trace
 
-__all__ = ["AXES_COMPENSATORS", "AxesCompensation", "AxesOptions", "AxesTrace", "simulate_axes"]
+__all__ = ["AXES_COMPENSATORS", "DEFAULT_AXES_OPTIONS", "AxesCompensation", "AxesOptions", "AxesTrace",
+           "simulate_axes"]
 
 # The compensators of an N-axis loop: none, the coupled filter, its diagonal alone.
 AXES_COMPENSATORS = ("standard", "cancellation", "per-axis")
@@ -69,6 +70,9 @@ class AxesOptions:
     bilateral: bool = False
     names: tuple[str, ...] | None = None
     substeps: int = 8
+
+
+DEFAULT_AXES_OPTIONS = AxesOptions()
 
 
 @dataclass(frozen=True)
@@ -122,7 +126,7 @@ class _Plan:
 
 def simulate_axes(testbed: CoupledTestbed, *, lam, compensation: AxesCompensation | Sequence[AxesCompensation],
                   scenario: ContactScenario = DEFAULT_CONTACT, rng: np.random.Generator | None = None,
-                  options: AxesOptions = AxesOptions()) -> AxesTrace:
+                  options: AxesOptions = DEFAULT_AXES_OPTIONS) -> AxesTrace:
     """Run a batch of N-axis closed loops on the testbed (module docstring).
 
     Parameters
