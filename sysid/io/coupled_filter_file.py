@@ -169,7 +169,7 @@ def _reduced(raw, n: int, source: str) -> CoupledModel | None:
         v = raw[key]
         if not isinstance(v, list) or len(v) != n or not all(isinstance(r, list) and len(r) == n for r in v):
             raise InputError(f"{source}: reduced.{key} must be an {n} x {n} matrix")
-        mats.append([[check_number(x, f"{source}: reduced.{key}", error=InputError) for x in r] for r in v])
+        mats.append(np.array([[check_number(x, f"{source}: reduced.{key}", error=InputError) for x in r] for r in v]))
     try:
         return CoupledModel(*mats)
     except ParameterError as exc:

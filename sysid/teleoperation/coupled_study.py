@@ -52,10 +52,12 @@ def axes_compensations(names, cancel: DiscreteStateSpace | None) -> dict[str, Ax
         if name not in AXES_COMPENSATORS:
             raise ParameterError(f"compensator {name!r} is not one of {', '.join(AXES_COMPENSATORS)} "
                                  "(the compensators of an N-axis loop)")
-        if name != "standard" and cancel is None:
+        if name == "standard":
+            out[name] = AxesCompensation()
+            continue
+        if cancel is None:
             raise ParameterError(f"the {name} compensator needs the coupled cancellation filter")
-        out[name] = AxesCompensation(None if name == "standard" else
-                                     cancel if name == "cancellation" else diagonal_system(cancel))
+        out[name] = AxesCompensation(cancel if name == "cancellation" else diagonal_system(cancel))
     return out
 
 
