@@ -5,8 +5,9 @@ teleoperation", ASME IMECE 2004. The package is layered; a module imports only f
 a lower one:
 
 * base: ``errors``, ``checks``, ``models`` (Fig. 7), ``coupled`` (an N-axis master), ``sampled`` (ZOH
-  and Tustin, discrete filters), ``frequency_response``, ``trace``, ``testbed``, ``waveforms``,
-  ``simulated_rig``;
+  and Tustin, discrete filters), ``state_space`` (discrete state-space systems, the N-axis ZOH),
+  ``frequency_response``, ``trace``, ``testbed``, ``coupled_testbed`` (an N-axis testbed),
+  ``waveforms``, ``simulated_rig``;
 * ``io``: every file format (logs, MODEL.json, FILTER.json, the C header, ETFE, TRACE, testbeds);
 * ``identification`` (Sec. 5: excitation, ETFE, the fits) and ``teleoperation`` (Sec. 2-3, 6: the
   internal loop, the controller, the simulator, gain sweeps), which never import each other;
@@ -19,6 +20,7 @@ __all__ = [
     "cancellation",
     "checks",
     "coupled",
+    "coupled_testbed",
     "errors",
     "frequency_response",
     "identification",
@@ -27,6 +29,7 @@ __all__ = [
     "plots",
     "sampled",
     "simulated_rig",
+    "state_space",
     "teleoperation",
     "testbed",
     "trace",

@@ -311,6 +311,9 @@ def testbed_from_dict(d: dict, *, source: str = "testbed") -> Testbed:
     schema = d.get("schema", TESTBED_SCHEMA)
     if schema != TESTBED_SCHEMA:
         raise InputError(f"{source}: schema is {schema!r}, expected {TESTBED_SCHEMA!r}")
+    if d.get("n_axes", 1) != 1:
+        raise InputError(f"{source}: is an N-axis testbed (n_axes = {d['n_axes']!r}); this takes a one-axis testbed "
+                         "(the N-axis one is read by sysid.io.coupled_testbed_file)")
     sections = {}
     for section, cls in _SECTIONS.items():
         raw = d.get(section)

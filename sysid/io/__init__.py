@@ -1,14 +1,18 @@
 """Every file format teleid reads or writes: one module per format holds its reader, its writer and its
 schema constant (logs, with ``matlab``, ``recording``, ``hdf5`` and ``axis_log`` for N axes;
 ``excitation_file``, ``model_file``, ``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``,
-``trace_file``, ``study_file``, ``testbed_file``, ``sensor_file``), beside ``atomic`` (safe writes)
-and ``provenance``. Import from the modules.
+``trace_file``, ``study_file``, ``testbed_file``, ``sensor_file``; for N axes ``coupled_filter_file``,
+``coupled_c_header``, ``coupled_testbed_file``), beside ``atomic`` (safe writes) and ``provenance``.
+Import from the modules.
 """
 
 __all__ = [
     "atomic",
     "axis_log",
     "c_header",
+    "coupled_c_header",
+    "coupled_filter_file",
+    "coupled_testbed_file",
     "csv_table",
     "etfe_file",
     "excitation_file",

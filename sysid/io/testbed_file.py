@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from sysid.coupled_testbed import BUNDLED_COUPLED_TESTBEDS
 from sysid.errors import InputError
 from sysid.testbed import (
     BUNDLED_TESTBEDS,
@@ -54,6 +55,10 @@ def testbed_source(value: Path | str) -> Path | str:
         return path
     if str(value) in BUNDLED_TESTBEDS:
         return str(value)
+    if str(value) in BUNDLED_COUPLED_TESTBEDS:
+        n = BUNDLED_COUPLED_TESTBEDS[str(value)].n_axes
+        raise InputError(f"{value!r} is a bundled {n}-axis testbed; this takes a one-axis testbed or loop "
+                         f"({', '.join(BUNDLED_TESTBEDS)}, or a file)")
     raise InputError(f"{value}: no such file, and not a bundled testbed ({', '.join(BUNDLED_TESTBEDS)})")
 
 

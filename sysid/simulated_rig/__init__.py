@@ -1,9 +1,12 @@
 """The simulated rigs the recorder plays an excitation on (``teleid record``).
 
-Two simulators share one exact modal recursion:
+Three simulators, the one-axis ones sharing one exact modal recursion:
 
 * :func:`simulate_master`, the bundled master held by a hand, logging its motor encoder (the
   testbed's ``master`` and ``user`` sections);
+* :func:`simulate_axes_master`, an N-axis master (:class:`~sysid.coupled_testbed.CoupledTestbed`)
+  held by a hand per axis, logging its N motor encoders, on the sampled system
+  :func:`axes_master_system` the N-axis contact loop runs too;
 * :func:`simulate_rig`, the same plant (or any :class:`~sysid.models.FullModel` or single mode)
   seen through a measurement chain like a real rig's: a drive with an amplifier pole, saturation,
   a velocity or acceleration sensor with AC coupling and roll-off, latency, noise. A
@@ -27,6 +30,7 @@ True
 (37.5, 0.275)
 """
 
+from sysid.simulated_rig._axes import axes_master_system, simulate_axes_master
 from sysid.simulated_rig._chain import Rig, RigTruth, rig_from_testbed, rig_response, rig_truth, simulate_rig
 from sysid.simulated_rig._master import drift_signal, simulate_master
 from sysid.simulated_rig._random import EXCITATION_KINDS, RigCase, random_accelerometer_rig, random_rig
@@ -36,12 +40,14 @@ __all__ = [
     "Rig",
     "RigCase",
     "RigTruth",
+    "axes_master_system",
     "drift_signal",
     "random_accelerometer_rig",
     "random_rig",
     "rig_from_testbed",
     "rig_response",
     "rig_truth",
+    "simulate_axes_master",
     "simulate_master",
     "simulate_rig",
 ]

@@ -4,8 +4,26 @@ The linear loop (``internal_loop``), the compensators and their controller (``co
 ``controller``, ``elementwise``), the simulated plant and its one tick loop (``plant``,
 ``scenarios``, ``simulate``), the stability criterion and the sweeps of stable gains
 (``criterion``, ``gain_sweep``), what a stabiliser costs (``transparency``), run-controller's study
-(``controller_study``), and the testbed of a fitted device (``device_testbed``).
+(``controller_study``), the testbed of a fitted device (``device_testbed``), and the N-axis loop: its
+plant, simulation, generalised Nyquist prediction and study (``coupled_plant``, ``coupled_loop``,
+``coupled_nyquist``, ``coupled_study``).
 """
 
-__all__ = ["compensators", "controller", "controller_study", "criterion", "device_testbed", "elementwise",
-           "gain_sweep", "internal_loop", "plant", "scenarios", "simulate", "transparency"]
+__all__ = [
+    "compensators",
+    "controller",
+    "controller_study",
+    "coupled_loop",
+    "coupled_nyquist",
+    "coupled_plant",
+    "coupled_study",
+    "criterion",
+    "device_testbed",
+    "elementwise",
+    "gain_sweep",
+    "internal_loop",
+    "plant",
+    "scenarios",
+    "simulate",
+    "transparency",
+]

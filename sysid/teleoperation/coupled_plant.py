@@ -31,31 +31,16 @@ import numpy as np
 
 from sysid.coupled_testbed import CoupledTestbed
 from sysid.sampled import zoh_matrices
-from sysid.state_space import DiscreteStateSpace, delayed_zoh, drive_augmented
+from sysid.simulated_rig import axes_master_system
+from sysid.state_space import DiscreteStateSpace, delayed_zoh
 
 __all__ = ["SlaveModes", "master_plant", "master_system", "slave_contact_system", "slave_modes", "slave_servo_system"]
 
 
-@lru_cache(maxsize=8)
 def master_plant(testbed: CoupledTestbed) -> DiscreteStateSpace:
-    """The sampled master with its drives, noise and anchor inputs (module docstring), memoised."""
-    n = testbed.n_axes
-    A, B, _, _ = testbed.master_model().state_space()  # state [x_m, x_h, v_m, v_h], inputs the 2N coordinates
-    chains = testbed.drive_chains()
-    B_force = B[:, :n]
-    Aa, B_cmd = drive_augmented(A, B_force, [c.drive_tf() for c in chains])
-    extra = Aa.shape[0] - A.shape[0]
-    pad = np.zeros((extra, n))
-    hand = B[:, n:]  # forces on the handle coordinates
-    B_noise = np.vstack([B_force, pad])
-    B_xu = np.vstack([hand @ np.diag(testbed.user.stiffness), pad])
-    B_vu = np.vstack([hand @ np.diag(testbed.user.damping), pad])
-    C = np.zeros((3 * n, Aa.shape[0]))
-    C[:n, :n] = np.eye(n)  # x_m
-    C[n:2 * n, n:2 * n] = np.eye(n)  # x_h
-    C[2 * n:, 3 * n:4 * n] = np.eye(n)  # v_h
-    delays = [c.delay_s for c in chains] + [0.0] * (3 * n)
-    return delayed_zoh(Aa, np.hstack([B_cmd, B_noise, B_xu, B_vu]), C, testbed.loop.rate_hz, delays)
+    """The sampled master with its drives, noise and anchor inputs at the loop rate (module docstring):
+    :func:`sysid.simulated_rig.axes_master_system`, the system ``teleid record`` plays too."""
+    return axes_master_system(testbed, testbed.loop.rate_hz)
 
 
 def master_system(testbed: CoupledTestbed) -> DiscreteStateSpace:

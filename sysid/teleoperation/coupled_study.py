@@ -42,7 +42,8 @@ from sysid.teleoperation.coupled_nyquist import CoupledLimit, coupled_limit
 from sysid.teleoperation.criterion import CRITERION_TEXT, ContactVerdict, Failure, contact_stable, failure_of
 from sysid.teleoperation.scenarios import DEFAULT_CONTACT, ContactScenario
 
-__all__ = ["AxesStudyRequest", "AxesStudyResult", "AxesSweep", "axes_compensations", "axes_sweep", "run_axes_study"]
+__all__ = ["DEFAULT_SWEEP", "AxesStudyRequest", "AxesStudyResult", "AxesSweep", "SweepSettings", "axes_compensations",
+           "axes_sweep", "run_axes_study"]
 
 
 def axes_compensations(names, cancel: DiscreteStateSpace | None) -> dict[str, AxesCompensation]:
@@ -92,28 +93,63 @@ class AxesSweep:
 
 
 @dataclass(frozen=True)
-class _Batch:
-    """What one batch of a sweep needs besides its gains: the testbed, the strike, the noise, the wall."""
+class SweepSettings:
+    """How :func:`axes_sweep` runs its batches.
 
-    testbed: CoupledTestbed
-    scenario: ContactScenario
-    seed: int
-    options: AxesOptions
-    progress: Callable[[int], object] | None
+    Attributes
+    ----------
+    scenario : ContactScenario
+        The strike; it must leave the criterion its window after the hold starts.
+    seed : int
+        Of the noise, the same for every batch.
+    options : AxesOptions
+        The position scale and the wall's kind.
+    refine, points : int
+        Rounds of narrowing each bracket, and gains tried inside it per round: the bracket shrinks
+        by points + 1 per round.
+    """
+
+    scenario: ContactScenario = DEFAULT_CONTACT
+    seed: int = 1
+    options: AxesOptions = DEFAULT_AXES_OPTIONS
+    refine: int = 3
+    points: int = 3
 
 
-def _judge(batch: _Batch, comps: list[AxesCompensation], lams: np.ndarray) -> tuple[AxesTrace, ContactVerdict]:
-    tr = simulate_axes(batch.testbed, lam=lams, compensation=comps, scenario=batch.scenario,
-                       rng=np.random.default_rng(batch.seed), options=batch.options)
-    if batch.progress is not None:
-        batch.progress(tr.time_s.size)
+DEFAULT_SWEEP = SweepSettings()
+
+
+@dataclass
+class _Brackets:
+    """Each compensator's last stable and first unstable gain so far, and how that one failed."""
+
+    lo: dict[str, float]
+    hi: dict[str, float]
+    failure: dict[str, Failure]
+
+    def update(self, name: str, gains: np.ndarray, stable: np.ndarray, trace: AxesTrace, verdict: ContactVerdict,
+               offset: int) -> None:
+        """The verdicts of ``gains`` (ascending, within the bracket) for ``name``, runs ``offset`` on."""
+        bad = np.flatnonzero(~stable)
+        first = int(bad[0]) if bad.size else gains.size
+        if first:
+            self.lo[name] = float(gains[first - 1])
+        if bad.size:
+            self.hi[name] = float(gains[first])
+            self.failure[name] = failure_of(trace.normal_trace(), verdict, offset + first)
+
+
+def _judge(testbed: CoupledTestbed, settings: SweepSettings, comps: list[AxesCompensation], lams: np.ndarray,
+           progress) -> tuple[AxesTrace, ContactVerdict]:
+    tr = simulate_axes(testbed, lam=lams, compensation=comps, scenario=settings.scenario,
+                       rng=np.random.default_rng(settings.seed), options=settings.options)
+    if progress is not None:
+        progress(tr.time_s.size)
     return tr, contact_stable(tr.normal_trace())
 
 
-def axes_sweep(testbed: CoupledTestbed, compensations: dict[str, AxesCompensation], lam_grid, *, refine: int = 3,
-               points: int = 3, scenario: ContactScenario = DEFAULT_CONTACT, seed: int = 1,
-               options: AxesOptions = DEFAULT_AXES_OPTIONS,
-               progress: Callable[[int], object] | None = None) -> AxesSweep:
+def axes_sweep(testbed: CoupledTestbed, compensations: dict[str, AxesCompensation], lam_grid, *,
+               settings: SweepSettings = DEFAULT_SWEEP, progress: Callable[[int], object] | None = None) -> AxesSweep:
     """Each compensator's largest stable gain (module docstring).
 
     Parameters
@@ -123,50 +159,34 @@ def axes_sweep(testbed: CoupledTestbed, compensations: dict[str, AxesCompensatio
         Name -> :class:`~sysid.teleoperation.coupled_loop.AxesCompensation`.
     lam_grid : array (n,)
         Gains, ascending.
-    refine, points : int
-        Rounds of narrowing each bracket, and gains tried inside it per round: the bracket shrinks
-        by points + 1 per round.
-    scenario : ContactScenario
-        The strike; it must leave the criterion its window after the hold starts.
-    seed : int
-        Of the noise, the same for every batch.
-    options : AxesOptions
+    settings : SweepSettings
+        The strike, the noise's seed, the wall, and the rounds of bisection.
     progress : callable, optional
         Called with the ticks of each batch as it finishes.
     """
-    scenario.check(for_criterion=True)
+    settings.scenario.check(for_criterion=True)
     grid = np.asarray(lam_grid, dtype=float)
     if grid.ndim != 1 or grid.size == 0 or np.any(np.diff(grid) <= 0) or grid[0] <= 0:
         raise ParameterError("the gain grid must be positive and ascending")
     names = tuple(compensations)
-    batch = _Batch(testbed, scenario, seed, options, progress)
-    tr, v = _judge(batch, [compensations[nm] for nm in names for _ in grid], np.tile(grid, len(names)))
+    tr, v = _judge(testbed, settings, [compensations[nm] for nm in names for _ in grid], np.tile(grid, len(names)),
+                   progress)
     stable = v.stable.reshape(len(names), grid.size)
-    lo, hi, fail = {}, {}, {}
+    br = _Brackets({nm: math.nan for nm in names}, {nm: math.inf for nm in names}, {})
     for i, nm in enumerate(names):
-        bad = np.flatnonzero(~stable[i])
-        first = int(bad[0]) if bad.size else grid.size
-        lo[nm] = float(grid[first - 1]) if first else math.nan
-        hi[nm] = float(grid[first]) if bad.size else math.inf
-        if bad.size:
-            fail[nm] = failure_of(tr.normal_trace(), v, i * grid.size + first)
-    for _ in range(refine):
-        open_ = [nm for nm in names if math.isfinite(lo[nm]) and math.isfinite(hi[nm])]
+        br.update(nm, grid, stable[i], tr, v, i * grid.size)
+    k = settings.points
+    for _ in range(settings.refine):
+        open_ = [nm for nm in names if math.isfinite(br.lo[nm]) and math.isfinite(br.hi[nm])]
         if not open_:
             break
-        tries = {nm: np.linspace(lo[nm], hi[nm], points + 2)[1:-1] for nm in open_}
-        lams = np.concatenate([tries[nm] for nm in open_])
-        tr, v = _judge(batch, [compensations[nm] for nm in open_ for _ in range(points)], lams)
-        for k, nm in enumerate(open_):
-            ok = v.stable[k * points:(k + 1) * points]
-            bad = np.flatnonzero(~ok)
-            first = int(bad[0]) if bad.size else points
-            if first:
-                lo[nm] = float(tries[nm][first - 1])
-            if bad.size:
-                hi[nm] = float(tries[nm][first])
-                fail[nm] = failure_of(tr.normal_trace(), v, k * points + first)
-    return AxesSweep(grid, names, stable, lo, hi, {nm: not math.isfinite(hi[nm]) for nm in names}, fail)
+        tries = {nm: np.linspace(br.lo[nm], br.hi[nm], k + 2)[1:-1] for nm in open_}
+        tr, v = _judge(testbed, settings, [compensations[nm] for nm in open_ for _ in range(k)],
+                       np.concatenate([tries[nm] for nm in open_]), progress)
+        for j, nm in enumerate(open_):
+            br.update(nm, tries[nm], v.stable[j * k:(j + 1) * k], tr, v, j * k)
+    return AxesSweep(grid, names, stable, br.lo, br.hi, {nm: not math.isfinite(br.hi[nm]) for nm in names},
+                     br.failure)
 
 
 @dataclass(frozen=True)
@@ -242,8 +262,8 @@ def run_axes_study(testbed: CoupledTestbed, request: AxesStudyRequest, *, cancel
                              testbed.coupling_db())
     options = AxesOptions(mu=request.mu, bilateral=request.bilateral)
     if request.sweep is not None:
-        sw = axes_sweep(testbed, comps, request.sweep, refine=request.refine, scenario=request.scenario,
-                        seed=request.seed, options=options, progress=progress)
+        settings = SweepSettings(scenario=request.scenario, seed=request.seed, options=options, refine=request.refine)
+        sw = axes_sweep(testbed, comps, request.sweep, settings=settings, progress=progress)
         return replace(result, sweep=sw)
     if request.gains is None:
         raise ParameterError("give the gains of single runs or a sweep")
