@@ -90,8 +90,13 @@ def verdict_gate(model, section: str, *, accept_poor: bool, risk: str) -> list[s
 BUNDLED_TESTBED_NAMES = ("default", "backlash", "realistic")
 
 
+# sysid.coupled_testbed.BUNDLED_COUPLED_TESTBEDS's names, the N-axis testbeds (a test checks they agree).
+BUNDLED_AXES_TESTBED_NAMES = ("3-axis", "3-axis-strong")
+
+
 class TestbedSource(click.ParamType):
-    """A testbed or loop file that exists, or the name of a bundled testbed (:data:`BUNDLED_TESTBED_NAMES`).
+    """A testbed or loop file that exists, or the name of a bundled testbed (:data:`BUNDLED_TESTBED_NAMES`,
+    and the N-axis :data:`BUNDLED_AXES_TESTBED_NAMES`, which the commands that take one-axis testbeds refuse).
 
     The value is a :class:`pathlib.Path` for a file, a str for a name (an existing file of that name
     wins); anything else is a usage error (exit status 2).
@@ -102,10 +107,10 @@ class TestbedSource(click.ParamType):
     def convert(self, value, param, ctx):
         if isinstance(value, Path) or Path(value).is_file():
             return Path(value)
-        if value in BUNDLED_TESTBED_NAMES:
+        if value in BUNDLED_TESTBED_NAMES or value in BUNDLED_AXES_TESTBED_NAMES:
             return str(value)
-        self.fail(f"{value!r} is neither an existing file nor a bundled testbed ({', '.join(BUNDLED_TESTBED_NAMES)})",
-                  param, ctx)
+        names = ", ".join(BUNDLED_TESTBED_NAMES + BUNDLED_AXES_TESTBED_NAMES)
+        self.fail(f"{value!r} is neither an existing file nor a bundled testbed ({names})", param, ctx)
 
 
 ARGV_META_KEY = "teleid.argv"

@@ -22,7 +22,9 @@ from .common import command_line, force_option, plot_option, working
 @click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="Log file to write (.h5).")
 @click.option("--testbed", type=click.Path(dir_okay=False, path_type=Path),
-              help="Testbed JSON (default: the bundled one); its drive and sensor sections, if any, set the chain.")
+              help="Testbed JSON or a bundled testbed's name (default: the bundled one); its drive and sensor "
+                   "sections, if any, set the chain. An N-axis testbed (3-axis, 3-axis-strong) plays an N-axis "
+                   "excitation.")
 @click.option("--trials", type=click.IntRange(1, 1000), default=3, show_default=True)
 @click.option("--seed", type=click.IntRange(0), default=1, show_default=True, help="Seed of the noise and drift.")
 @click.option("--ideal", is_flag=True,
@@ -30,10 +32,22 @@ from .common import command_line, force_option, plot_option, working
 @plot_option("The paper's Fig. 9 (png, pdf or svg, from the extension).")
 @force_option
 def record(excitation, out, testbed, trials, seed, ideal, plot_path, force):
-    """Play EXCITATION on the simulated master held by a hand and write a teleid log."""
+    """Play EXCITATION on the simulated master held by a hand and write a teleid log.
+
+    An N-axis testbed (3-axis, 3-axis-strong, or a file with n_axes) plays an N-axis excitation
+    (teleid excite --axes N) and writes an N-axis log.
+    """
     import json
 
     import numpy as np
+
+    from sysid.io.coupled_testbed_file import is_coupled_source
+
+    if is_coupled_source(testbed):
+        from cli.record_axes import record_axes
+
+        record_axes(excitation, out, testbed, trials, seed, ideal, plot_path, force)
+        return
 
     from sysid.io.atomic import check_outputs
     from sysid.io.excitation_file import read_excitation
@@ -46,6 +60,11 @@ def record(excitation, out, testbed, trials, seed, ideal, plot_path, force):
     if ideal:
         tb = tb.ideal()
     exc = read_excitation(excitation)
+    if exc.force_n.ndim != 1:
+        from sysid.errors import InputError
+
+        raise InputError(f"{excitation}: an excitation for {exc.force_n.shape[1]} axes; testbed {tb.name!r} has one "
+                         "(an N-axis testbed: --testbed 3-axis)")
     rig = rig_from_testbed(tb) if tb.has_chain else None
     if plot_path is not None and rig is not None and rig.output_kind != "position":
         raise click.UsageError(f"--plot draws the motor position (Fig. 9); testbed {tb.name!r} logs {rig.output_kind}")

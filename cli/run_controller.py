@@ -13,17 +13,17 @@ from sysid.teleoperation.compensators import COMPENSATORS
 COMPENSATOR_HELP = ", ".join(COMPENSATORS)
 
 
-def _parse_compensators(text: str) -> tuple[str, ...]:
+def _parse_compensators(text: str, known: tuple[str, ...] = COMPENSATORS) -> tuple[str, ...]:
     from sysid.errors import ParameterError
 
     if text == "all":
-        return COMPENSATORS
+        return known
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     if not names:
-        raise ParameterError("--compensators is empty; give a comma-separated list of " + COMPENSATOR_HELP)
+        raise ParameterError("--compensators is empty; give a comma-separated list of " + ", ".join(known))
     for nm in names:
-        if nm not in COMPENSATORS:
-            raise ParameterError(f"--compensators: {nm!r} is not one of {COMPENSATOR_HELP}")
+        if nm not in known:
+            raise ParameterError(f"--compensators: {nm!r} is not one of {', '.join(known)}")
     if len(set(names)) != len(names):
         raise ParameterError(f"--compensators names a compensator twice ({text})")
     return names
@@ -105,7 +105,9 @@ def _cancellation(filter_path, testbed, names):
 @click.command("run-controller")
 @click.option("--testbed", "testbed_path", type=TestbedSource(), metavar="TESTBED.json|NAME",
               help="Testbed file (e.g. from `teleid testbed`) or a bundled testbed's name: default, backlash, "
-                   "realistic (default: default).")
+                   "realistic (default: default), or the N-axis 3-axis, 3-axis-strong (compensators standard, "
+                   "cancellation: the coupled filter, per-axis: its diagonal alone; limits predicted by the "
+                   "generalised Nyquist criterion, beside each axis's one-axis prediction).")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path),
               help="Cancellation filter FILTER.json from `teleid export`.")
 @click.option("--compensators", default="all", show_default=True,
@@ -125,8 +127,9 @@ def _cancellation(filter_path, testbed, names):
                    "gains (JSON lambda_max_vs_delay, predicted_lambda_max_vs_delay; a panel of --plot).")
 @click.option("--mu", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Position scale.")
-@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=2.0, show_default=True,
-              help="Seconds simulated per run.")
+@click.option("--duration", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Seconds simulated per run (default 2; 3 on an N-axis testbed, where 2 s runs call the coupled "
+                   "cancellation's slowly decaying gains near its limit unstable).")
 @click.option("--approach-speed", type=click.FloatRange(min=0, min_open=True), default=0.03, show_default=True,
               help="m/s of the hand's intended path toward the wall.")
 @click.option("--press-depth", type=click.FloatRange(min=0, min_open=True), default=0.02, show_default=True,
@@ -175,11 +178,22 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
         raise click.UsageError("-o/--output (TRACE.h5) goes with single runs, not with --sweep")
     if delay_text is not None and sweep_text is None:
         raise click.UsageError("--delay-sweep needs --sweep LO:HI:STEP: the gains to try at each delay")
-    names = _parse_compensators(compensators)
+    from sysid.io.coupled_testbed_file import is_coupled_source
+
+    axes = is_coupled_source(testbed_path)
+    if axes:
+        from sysid.teleoperation.coupled_loop import AXES_COMPENSATORS
+    names = _parse_compensators(compensators, AXES_COMPENSATORS if axes else COMPENSATORS)
     gains = _parse_lambdas(lambdas_text, names) if lambdas_text is not None else None
     if lam is not None:
         gains = {nm: lam for nm in names}
     sweep = _parse_grid(sweep_text, "--sweep", zero=False, example="1:40:1") if sweep_text is not None else None
+    if axes:
+        from cli.run_controller_axes import run_axes_controller
+
+        run_axes_controller(click.get_current_context(), names, gains, sweep)
+        return
+    duration = 2.0 if duration is None else duration
     delays = _parse_grid(delay_text, "--delay-sweep", zero=True, example="0:20:5") if delay_text is not None else None
     check_outputs([trace_path, json_path, plot_path], force=force)
     testbed = load_testbed(testbed_path)

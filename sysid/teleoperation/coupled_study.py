@@ -224,6 +224,8 @@ class AxesStudyResult:
         The single runs, one per compensator.
     verdict : ContactVerdict or None
         The criterion on the single runs, when they are long enough for it.
+    criterion : str
+        The stability criterion in words (:mod:`sysid.teleoperation.criterion`).
     """
 
     request: AxesStudyRequest
@@ -234,6 +236,7 @@ class AxesStudyResult:
     sweep: AxesSweep | None = None
     trace: AxesTrace | None = None
     verdict: ContactVerdict | None = None
+    criterion: str = CRITERION_TEXT
 
     @property
     def names(self) -> tuple[str, ...]:
