@@ -126,6 +126,9 @@ def per_axis_limits(testbed: CoupledTestbed, f_hz, *, mu: float = 1.0, cancel: D
     lag = mu * zi ** (loop.delay_samples + 2 * loop.comm_delay_samples)
     out = []
     for i, ni in enumerate(testbed.normal):
+        if ni == 0.0:  # the axis moves along the wall: alone, it never presses on it
+            out.append(StabilityLimit(float("inf"), float("nan")))
+            continue
         slave = SlaveParams(mass=s.mass[i], kp=s.kp, kd=s.kd, force_sensor_noise=0.0)
         wall = EnvironmentParams(stiffness=e.stiffness * ni * ni, damping=e.damping * ni * ni, position=e.position)
         gs = slave_contact_response(slave, wall, loop, f)
