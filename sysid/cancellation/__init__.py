@@ -1,6 +1,7 @@
 """The cancellation filter (paper Sec. 4-6): its design (``filter_design``), its verification against
-logs and the contact loop (``verify``), tuning it to the loop (``loop_tuning``, ``fit --loop``), and
-the coupled filter of an N-axis master (``coupled_filter``). Import from the modules.
+logs and the contact loop (``verify``; ``coupled_verify`` for an N-axis model), tuning it to the loop
+(``loop_tuning``, ``fit --loop``), and the coupled filter of an N-axis master (``coupled_filter``).
+Import from the modules.
 """
 
-__all__ = ["coupled_filter", "filter_design", "loop_tuning", "verify"]
+__all__ = ["coupled_filter", "coupled_verify", "filter_design", "loop_tuning", "verify"]
