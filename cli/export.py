@@ -40,6 +40,10 @@ def export(model, output, loop_rate_hz, old_rate_hz, prewarp_hz, without_delay, 
            c_type, mat_path, force):
     """Write the cancellation filter of MODEL.json (and optionally a C header and a MATLAB file).
 
+    An N-axis MODEL.json (fit of an N-axis log) gives the coupled filter: FILTER.json's state_space
+    (A, B, C, D at the loop rate) and a C header whose step takes the N forces and writes the N
+    predicted positions.
+
     The filter maps the applied motor force [N] to the predicted induced motor position [m]
     (lfilter convention, a[0] = 1; other units if the model's log had them, named in the file's
     input and output); subtract its output from the measured position before commanding the slave
@@ -65,6 +69,14 @@ def export(model, output, loop_rate_hz, old_rate_hz, prewarp_hz, without_delay, 
         click.echo("warning: export --rate is deprecated and will be removed in the next release: use --loop-rate "
                    "(in fit, --rate is the log's sample rate)", err=True)
         loop_rate_hz = old_rate_hz
+    from sysid.io.atomic import read_json
+    from sysid.io.model_file import MAX_MODEL_BYTES, is_coupled_model
+
+    if is_coupled_model(read_json(model, what="model", max_bytes=MAX_MODEL_BYTES)):
+        from cli.export_axes import export_axes
+
+        export_axes(click.get_current_context(), loop_rate_hz)
+        return
     check_outputs([output, c_header_path, mat_path], force=force)
     if c_header_path is not None:
         prefix = check_prefix(prefix if prefix is not None else c_prefix(c_header_path.name))

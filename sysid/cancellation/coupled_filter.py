@@ -17,6 +17,8 @@ one axis the one-axis ZOH filter, :func:`sysid.sampled.zoh_filter`). It is a sta
 * :func:`per_axis_filter`: its diagonal alone, N one-axis filters that ignore the coupling (each
   predicts its own axis's induced motion exactly as the coupled filter does, and nothing of the
   others'): the per-axis cancellation the coupled one is compared with;
+* :func:`export_coupled_filter`: the filter ``teleid export`` writes of an N-axis MODEL.json, at the
+  rate it chooses (and why);
 * :func:`structural_model`: the coupled reduced model of a device's structural modes
   (:func:`sysid.cancellation.filter_design.reduced_from_truth` for N axes), and
   :func:`default_coupled_filter`, the filter a simulation of an N-axis testbed uses when none is given.
@@ -25,6 +27,7 @@ one axis the one-axis ZOH filter, :func:`sysid.sampled.zoh_filter`). It is a sta
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,10 +35,12 @@ from sysid.checks import check_rate
 from sysid.coupled import CoupledModel
 from sysid.coupled_testbed import CoupledTestbed
 from sysid.errors import ParameterError
+from sysid.io.model_file import CoupledModelFile
 from sysid.models import MeasurementChain
 from sysid.state_space import StateSpaceFilter, delayed_zoh, diagonal_system, drive_augmented
 
-__all__ = ["coupled_filter", "default_coupled_filter", "per_axis_filter", "structural_model"]
+__all__ = ["ExportedCoupledFilter", "coupled_filter", "default_coupled_filter", "export_coupled_filter",
+           "per_axis_filter", "structural_model"]
 
 
 def coupled_filter(model: CoupledModel, fs_hz: float, *, chains: Sequence[MeasurementChain] | None = None,
@@ -147,3 +152,29 @@ def default_coupled_filter(testbed: CoupledTestbed) -> tuple[StateSpaceFilter, s
     filt = coupled_filter(model, testbed.loop.rate_hz, chains=testbed.drive_chains())
     modes = ", ".join(f"{m.frequency_hz:.4g} Hz" for m in model.modes())
     return filt, f"default (no --filter): the testbed's true structural modes ({modes}), coupled, exact ZOH"
+
+
+@dataclass(frozen=True)
+class ExportedCoupledFilter:
+    """The filter ``teleid export`` writes of an N-axis MODEL.json (:func:`export_coupled_filter`):
+    the filter at the rate it runs at, and where that rate came from ("the loop rate given" or "the
+    log's sample rate")."""
+
+    filter: StateSpaceFilter
+    rate_source: str
+
+
+def export_coupled_filter(model: CoupledModelFile, *, loop_rate_hz: float | None = None,
+                          include_delay: bool = True) -> ExportedCoupledFilter:
+    """The coupled filter of an N-axis MODEL.json (``sysid.io.model_file.read_coupled_model``) for the
+    real-time loop: its coupled model through each axis's fitted delay (the sensor's factors are never
+    the filter's), at ``loop_rate_hz`` (default: the rate of the log it was fitted to)."""
+    if loop_rate_hz is not None:
+        rate_hz, source = check_rate(loop_rate_hz, "loop_rate_hz"), "the loop rate given"
+    else:
+        rate_hz, source = model.sample_rate_hz, "the log's sample rate"
+    chains = [MeasurementChain(delay_s=t) for t in model.delays_s]
+    if not isinstance(model.model, CoupledModel):
+        raise ParameterError(f"{model.source}: holds no coupled model")
+    return ExportedCoupledFilter(coupled_filter(model.model, rate_hz, chains=chains, include_delay=include_delay),
+                                 source)

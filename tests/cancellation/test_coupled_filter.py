@@ -137,3 +137,17 @@ def test_the_default_filter_carries_the_testbed_s_chains_and_cancels_the_structu
     # diagonal alone leaves the coupling's motion, which the strongly coupled device has in plenty.
     assert coupled.max() < 0.5, coupled.max()
     assert per_axis.max() > 1.0 > 0.5 > coupled.max(), per_axis.max()
+
+
+def test_the_exported_filter_is_the_model_the_coupled_fit_compared_with_the_data():
+    """The coupled fit judges its model by the sampled response a log of it shows
+    (sysid.identification.coupled_fit.sampled_response, its own residue form); the filter export
+    writes must be that response, or the fit's verdict says nothing about the filter."""
+    from sysid.identification.coupled_fit import AxisChains, sampled_response
+
+    model = coupled_model()
+    delays = (0.00123, 0.0, 0.0004)
+    chains = AxisChains(delays_s=delays, polarity=(1, 1, 1))
+    ref = sampled_response(model, F[1:], FS, chains)
+    got = coupled_filter(model, FS, chains=[MeasurementChain(delay_s=t) for t in delays]).response(F[1:])
+    np.testing.assert_allclose(got, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())

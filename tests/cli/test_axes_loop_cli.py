@@ -93,3 +93,44 @@ def test_one_axis_commands_name_an_n_axis_testbed_and_filter(tmp_path, data_dir)
     write_coupled_filter(path, default_coupled_filter(BUNDLED_COUPLED_TESTBEDS["3-axis"])[0])
     res = invoke("run-controller", "--filter", path, "--lambda", 2, "--duration", 1, "--compensators", "cancellation")
     assert res.exit_code == 1 and "is an N-axis filter" in res.output, res.output
+
+
+def _coupled_model_file(path, verdict="good"):
+    from sysid.coupled import CoupledModel
+    from sysid.io.model_file import coupled_model_dict
+
+    model = CoupledModel(np.diag([0.12, 0.10, 0.14]), [[2.0, -0.3, 0.0], [-0.3, 2.0, -0.3], [0.0, -0.3, 2.0]],
+                         [[18000.0, -300.0, -150.0], [-300.0, 15000.0, -300.0], [-150.0, -300.0, 21000.0]])
+    d = coupled_model_dict(model, sample_rate_hz=5000.0, delays_s=[0.00123, 0.0, 0.0004], verdict=verdict)
+    path.write_text(json.dumps(d))
+    return model
+
+
+def test_export_of_an_n_axis_model_writes_the_coupled_filter_and_its_header(tmp_path):
+    from sysid.cancellation.coupled_filter import coupled_filter
+    from sysid.io.coupled_filter_file import load_coupled_filter
+    from sysid.models import MeasurementChain
+
+    model = _coupled_model_file(tmp_path / "m.json")
+    res = invoke("export", tmp_path / "m.json", "-o", tmp_path / "f.json", "--c-header", tmp_path / "cancel3.h",
+                 "--loop-rate", 4000)
+    assert res.exit_code == 0, res.output
+    assert "3 axes" in res.output and "at 4000 Hz (the loop rate given)" in res.output
+    filt = load_coupled_filter(tmp_path / "f.json")
+    ref = coupled_filter(model, 4000.0, chains=[MeasurementChain(delay_s=t) for t in (0.00123, 0.0, 0.0004)])
+    np.testing.assert_array_equal(filt.system.A, ref.system.A)
+    np.testing.assert_array_equal(filt.system.B, ref.system.B)
+    assert "cancel3_step(cancel3_t *f, const double force[3], double x_hat[3])" in (tmp_path / "cancel3.h").read_text()
+    res = invoke("export", tmp_path / "m.json", "-o", tmp_path / "g.json", "--without-delay")
+    assert res.exit_code == 0 and [c.delay_s for c in load_coupled_filter(tmp_path / "g.json").chains] == [0.0] * 3
+
+
+def test_export_gates_a_poor_coupled_model_and_refuses_one_axis_outputs(tmp_path):
+    _coupled_model_file(tmp_path / "m.json", verdict="poor")
+    res = invoke("export", tmp_path / "m.json", "-o", tmp_path / "f.json")
+    assert res.exit_code == 1 and "--accept-poor" in res.output
+    res = invoke("export", tmp_path / "m.json", "-o", tmp_path / "f.json", "--accept-poor")
+    assert res.exit_code == 0 and "used because of --accept-poor" in res.output
+    for extra in (["--mat", tmp_path / "f.mat"], ["--prewarp-hz", 70]):
+        res = invoke("export", tmp_path / "m.json", "-o", tmp_path / "h.json", "--accept-poor", *extra)
+        assert res.exit_code == 2, res.output
