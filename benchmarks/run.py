@@ -32,6 +32,9 @@ Figures
 * One 3 s contact simulation through :mod:`sysid.teleoperation.simulate`: >= 50x faster than real time.
 * The Python controller's ``step``: median <= 20 us per call; the C header from ``teleid export
   --c-header`` compiled with ``cc -O2``: ns per step over a million steps.
+* The coupled (N = 3) C header from ``teleid export`` of an N-axis MODEL.json (the 3-axis-strong
+  testbed's structural model, without and with a 1.2 ms latency on every axis), ``cc -O2``: its step
+  (3 forces in, 3 predicted positions out) <= 1 us.
 """
 
 from __future__ import annotations
@@ -67,6 +70,7 @@ SWEEP_TARGET_S = 15.0
 REALTIME_TARGET = 50.0
 STEP_TARGET_US = 20.0
 C_STEPS = 1_000_000
+COUPLED_STEP_TARGET_NS = 1000.0
 LONG_DURATION_S = 1800.0
 RIG_TARGET_S = 2.0
 ACCEL_TARGET_S = 3.0
@@ -662,6 +666,94 @@ def fig_c_filter(header: Path | None, note: str) -> list[Figure]:
                    f"best of 7 x {C_STEPS:,} steps, data-dependent input; {note}".rstrip("; "))]
 
 
+COUPLED_C_DRIVER = r"""
+#include <stdio.h>
+#include <time.h>
+#include "cancel3.h"
+
+int main(void)
+{
+    enum { N = %d, REPS = 7 };
+    static double force[1024][3];
+    volatile double sink = 0.0;
+    double best = 1e30;
+    unsigned s = 12345u;
+    for (int i = 0; i < 1024; ++i) {
+        for (int j = 0; j < 3; ++j) {
+            s = 1664525u * s + 1013904223u;
+            force[i][j] = ((double)(s >> 8) / 16777216.0 - 0.5) * 2.0;
+        }
+    }
+    for (int r = 0; r < REPS; ++r) {
+        cancel3_t f;
+        struct timespec t0, t1;
+        double acc = 0.0, x_hat[3];
+        cancel3_init(&f);
+        clock_gettime(CLOCK_MONOTONIC, &t0);
+        for (long k = 0; k < N; ++k) {
+            cancel3_step(&f, force[k & 1023], x_hat);
+            acc += x_hat[0] + x_hat[1] + x_hat[2];
+        }
+        clock_gettime(CLOCK_MONOTONIC, &t1);
+        sink += acc;
+        double ns = ((t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec)) / N;
+        if (ns < best) best = ns;
+    }
+    printf("%%.3f\n", best);
+    return sink == 12345.678 ? 1 : 0;
+}
+"""
+
+
+def coupled_header(out: Path, delay_s: float) -> tuple[Path | None, str]:
+    """The C header ``teleid export`` writes of an N-axis MODEL.json: the 3-axis-strong testbed's
+    structural model with ``delay_s`` on every axis; (header, its state count) or (None, why not)."""
+    from sysid.cancellation.coupled_filter import structural_model
+    from sysid.coupled_testbed import BUNDLED_COUPLED_TESTBEDS
+    from sysid.io.model_file import coupled_model_dict
+
+    tb = BUNDLED_COUPLED_TESTBEDS["3-axis-strong"]
+    model = out / f"coupled-model-{delay_s * 1e3:g}ms.json"
+    d = coupled_model_dict(structural_model(tb.master_model(), 3), sample_rate_hz=tb.loop.rate_hz,
+                           delays_s=[delay_s] * 3, verdict="good")
+    model.write_text(json.dumps(d))
+    header = out / f"cancel3-{delay_s * 1e3:g}ms.h"
+    r = run_timed([*teleid_cmd(), "export", model, "-o", out / f"coupled-filter-{delay_s * 1e3:g}ms.json",
+                   "--c-header", header, "--prefix", "cancel3", "--force"])
+    if not r.ok:
+        return None, f"teleid export: {r.failure()}"
+    states = json.loads((out / f"coupled-filter-{delay_s * 1e3:g}ms.json").read_text())["state_space"]["A"]
+    return header, f"{len(states)} states"
+
+
+def fig_coupled_c_filter(out: Path, delays_s=(0.0, 0.0012)) -> list[Figure]:
+    """The coupled C header's step for N = 3, compiled as fig_c_filter compiles the one-axis header,
+    one row per latency on every axis."""
+    rows = []
+    cc = shutil.which("cc")
+    target = f"<= {COUPLED_STEP_TARGET_NS / 1e3:g} us"
+    for delay_s in delays_s:
+        label = f"coupled C filter step, N = 3, {delay_s * 1e3:g} ms latency per axis (cc -O2)"
+        header, what = coupled_header(out, delay_s)
+        if header is None or cc is None:
+            rows.append(Figure(label, NA, target, None, what if header is None else "no C compiler"))
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            tmp = Path(tmp)
+            shutil.copy(header, tmp / "cancel3.h")
+            (tmp / "driver.c").write_text(COUPLED_C_DRIVER % C_STEPS)
+            build = run_timed([cc, "-O2", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-o", tmp / "driver",
+                               tmp / "driver.c"])
+            r = run_timed([tmp / "driver"]) if build.ok else build
+        if not r.ok:
+            rows.append(Figure(label, "failed", target, None, r.failure()))
+            continue
+        ns = float(r.stdout.strip())
+        rows.append(Figure(label, f"{ns:.1f} ns", target, ns <= COUPLED_STEP_TARGET_NS,
+                           f"best of 7 x {C_STEPS:,} steps, data-dependent input; {what}"))
+    return rows
+
+
 # ----------------------------------------------------------------------------------------- table
 
 
@@ -719,6 +811,7 @@ def main(argv=None) -> int:
     rows += section("contact simulation, batch", fig_contact_batch, filt)
     rows += section("controller step", fig_step, filt)
     rows += section("C filter", fig_c_filter, header, note)
+    rows += section("coupled C filter", fig_coupled_c_filter, out)
 
     text = table(rows)
     print()

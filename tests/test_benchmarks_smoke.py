@@ -89,3 +89,11 @@ def test_c_filter_driver_compiles_and_times_an_exported_header(tmp_path):
     (row,) = run.fig_c_filter(header, "")
     assert row.measured.endswith(" ns"), row
     assert float(row.measured.split()[0]) > 0
+
+
+@pytest.mark.slow  # a teleid export process and a compile: seconds the fast tier need not spend twice
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_coupled_c_filter_driver_compiles_and_times_an_exported_n_axis_header(tmp_path):
+    (row,) = run.fig_coupled_c_filter(tmp_path, delays_s=(0.0012,))
+    assert row.measured.endswith(" ns") and row.note.endswith("24 states"), row
+    assert float(row.measured.split()[0]) > 0
