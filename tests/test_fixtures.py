@@ -24,7 +24,7 @@ def _output(cmd: str) -> str:
 def test_readme_names_a_command_for_each_fixture():
     outputs = {_output(c) for c in COMMANDS}
     assert {"data/paper-sweep.h5", "data/paper-testbed.h5", "data/backlash.h5", "data/realistic-multisine.h5",
-            "data/realistic-rig.h5"} <= outputs
+            "data/realistic-rig.h5", "data/3-axis-sweep.h5", "data/3-axis-testbed.h5"} <= outputs
 
 
 def _run(runner, cmd: str, out, excitation=None):
@@ -36,7 +36,7 @@ def _run(runner, cmd: str, out, excitation=None):
     assert r.exit_code == 0, r.output
 
 
-@pytest.mark.parametrize("name", ["paper-testbed.h5", "backlash.h5", "realistic-rig.h5"])
+@pytest.mark.parametrize("name", ["paper-testbed.h5", "backlash.h5", "realistic-rig.h5", "3-axis-testbed.h5"])
 def test_fixture_regenerates_identically(tmp_path, name, monkeypatch):
     """The log's record command on the excitation its excite command makes, both as data/README.md
     gives them; the excitation and the log must equal the bundled files sample for sample: the force

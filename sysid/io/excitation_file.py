@@ -78,7 +78,9 @@ def write_excitation(path, exc: Excitation, *, attrs: dict | None = None, force:
                         h5.attrs[k] = v
                 for k, v in (exc.attrs or {}).items():
                     h5.attrs[k] = v
-            h5.create_dataset("force", data=exc.force_n).attrs["unit"] = "N"
+            # N axes: gzip-compressed (a sweep played one axis at a time is mostly zeros)
+            packed = {"compression": "gzip", "compression_opts": 4, "shuffle": True} if exc.force_n.ndim == 2 else {}
+            h5.create_dataset("force", data=exc.force_n, **packed).attrs["unit"] = "N"
 
     write_with(path, writer, force=force)
 

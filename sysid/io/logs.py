@@ -463,7 +463,8 @@ def write_axis_log(path, trials: dict[str, tuple[np.ndarray, np.ndarray]], axes:
 
     The format is :func:`write_log`'s with the root attributes ``n_axes``, ``axis_names`` and the
     units of ``axes`` (one string when every axis shares it, else one per axis;
-    :mod:`sysid.io.axis_log`).
+    :mod:`sysid.io.axis_log`); the datasets are gzip-compressed (a log played one axis at a time is
+    mostly zero force, an encoder's counts repeat: about a quarter of the size).
 
     Examples
     --------
@@ -513,10 +514,11 @@ def write_axis_log(path, trials: dict[str, tuple[np.ndarray, np.ndarray]], axes:
             h5.attrs["n_axes"] = axes.n_axes
             h5.attrs["axis_names"] = list(axes.names)
             g = h5.create_group("trials")
+            packed = {"compression": "gzip", "compression_opts": 4, "shuffle": True}  # N axes of zeros and counts
             for name, (f, x) in checked.items():
                 t = g.create_group(name)
-                t.create_dataset("force", data=f).attrs["unit"] = unit_attr(axes.force_units)
-                t.create_dataset(output_kind, data=x).attrs["unit"] = unit_attr(
+                t.create_dataset("force", data=f, **packed).attrs["unit"] = unit_attr(axes.force_units)
+                t.create_dataset(output_kind, data=x, **packed).attrs["unit"] = unit_attr(
                     tuple(u + per_s for u in axes.position_units))
 
     write_with(path, writer, force=force)

@@ -17,8 +17,13 @@ Each device is the exact zero-order-hold simulation of a CoupledModel behind a r
 import numpy as np
 import pytest
 
-from sysid.identification.coupled_fit import AxisChains, CoupledFitOptions, coupled_attenuation, fit_coupled, \
-    sampled_response
+from sysid.identification.coupled_fit import (
+    AxisChains,
+    CoupledFitOptions,
+    coupled_attenuation,
+    fit_coupled,
+    sampled_response,
+)
 from sysid.identification.excitation import MultisineDesign, SweepDesign, for_axes, multisine, swept_sine
 from sysid.identification.mimo_response import matrix_response
 from tests.identification.coupled_devices import Device, coupled_device, simulate
@@ -94,3 +99,23 @@ def test_a_diagonal_model_of_a_strongly_coupled_device_is_never_good(cases, leve
     _, mr, _ = cases[level, "sweep"]
     diagonal = fit_coupled(mr, CoupledFitOptions(coupling=False))
     assert diagonal.verdict != "good" and diagonal.structure.startswith("diagonal")
+
+
+def test_the_bundled_3_axis_log_gives_a_good_coupled_model():
+    """data/3-axis-testbed.h5 (mimo-loop's 3-axis testbed: a two-mass master per axis, coupled, held by a
+    hand per axis): the reduced model of its structural modes is good and its filter attenuates the
+    induced motion around them at least twofold on the data."""
+    from sysid.cancellation.coupled_verify import verify_coupled
+    from sysid.identification.mimo_response import matrix_response_from_recording
+    from sysid.io.logs import read_log
+    from sysid.io.model_file import coupled_model_document, coupled_model_from_dict
+    from tests.conftest import DATA
+
+    rec = read_log(DATA / "3-axis-testbed.h5")
+    mr = matrix_response_from_recording(rec)
+    fit = fit_coupled(mr)
+    assert fit.verdict == "good", fit.reason
+    assert all(60.0 < m.frequency_hz < 85.0 for m in fit.model.modes())  # the structural modes, 70-74 Hz
+    doc = coupled_model_document(fit, mr, provenance={}, axis_names=rec.axis_names, axis_units=rec.axis_units)
+    report = verify_coupled(coupled_model_from_dict(doc), rec)
+    assert report.data.coupled_at_modes >= 2.0
