@@ -11,6 +11,10 @@ The N modes solve the quadratic eigenvalue problem det(M s^2 + B s + K) = 0, tak
 first-order form with state [x, v]: each complex pair s = w (-zeta +- j sqrt(1 - zeta^2)) is a mode
 of frequency w/(2 pi) and damping ratio zeta, its shape the position part of the eigenvector
 (normalised to unit length, the largest entry positive; real for proportional damping).
+
+A log samples the master as a held force does (:func:`coupled_zoh_response`, with a delay of any
+fraction of a period per entry); the cancellation of the coupled loop is judged by
+:func:`coupled_attenuation`, the paper's |G| / |G - G_hat| (Eq. 6) in the worst direction.
 """
 
 from __future__ import annotations
@@ -21,7 +25,10 @@ import numpy as np
 
 from sysid.errors import ParameterError
 
-__all__ = ["CoupledMode", "CoupledModel"]
+__all__ = ["CoupledMode", "CoupledModel", "coupled_attenuation", "coupled_zoh_response"]
+
+
+OUTPUT_ORDER = {"position": 0, "velocity": 1, "acceleration": 2}  # the derivative a sensor measures
 
 
 @dataclass(frozen=True)
@@ -87,6 +94,14 @@ class CoupledModel:
         """G_hat(j 2 pi f) [m/N]: shape (len(f), N, N), entry [k, i, j] the motion of axis i per force on axis j."""
         return self.at(2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float)))
 
+    def sampled_response(self, f_hz, fs_hz: float, *, delays_s=None, output_kind: str = "position") -> np.ndarray:
+        """The response a log sampled at ``fs_hz`` sees, force j acting ``delays_s[j]`` late
+        (:func:`coupled_zoh_response`); (nf, N, N), position-normalised."""
+        n = self.n_axes
+        delays = np.zeros((n, n)) if delays_s is None else np.broadcast_to(np.asarray(delays_s, float), (n, n))
+        return coupled_zoh_response((self.mass_matrix, self.damping_matrix, self.stiffness_matrix), f_hz, fs_hz,
+                                    delays, output_order=OUTPUT_ORDER[output_kind])
+
     def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(A, B, C, D) with state [x (N), v (N)], input the N forces, output the N positions."""
         n = self.n_axes
@@ -110,3 +125,61 @@ class CoupledModel:
             out.append(CoupledMode(float(abs(lam[k]) / (2 * np.pi)), float(-lam[k].real / abs(lam[k])),
                                    tuple(float(v) for v in real)))
         return sorted(out, key=lambda m: m.frequency_hz)
+
+
+def coupled_zoh_response(mats, f_hz, fs_hz: float, delays_s, *, output_order: int = 0) -> np.ndarray:
+    """The sampled response of (M s^2 + B s + K)^-1 with a held force and a delay per entry: (nf, N, N).
+
+    Parameters
+    ----------
+    mats : (M, B, K)
+        Positive definite (not checked: :class:`CoupledModel` checks them).
+    f_hz : array_like
+    fs_hz : float
+    delays_s : (N, N) array_like
+        tau_ij [s] >= 0 of entry (i, j): force j's delay plus output i's latency.
+    output_order : {0, 1, 2}
+        Position, velocity or acceleration sampled; the result is divided by (j w)^n, as an ETFE is.
+
+    Notes
+    -----
+    With A = V diag(lambda) V^-1 (state [x, v]), mu = e^{lambda T}, and tau_ij = (d + eps) T, the held
+    force of period k acts from kT + eps T, so
+
+        G_ij(z) = z^-d sum_n C_in R_nj (a1_n z^-1 + a2_n) / (z - mu_n),
+        a1 = (mu - e^{lambda (1 - eps) T}) / lambda,  a2 = (e^{lambda (1 - eps) T} - 1) / lambda,
+
+    R = V^-1 B, the modified z-transform of a delayed zero-order hold (Franklin, Powell & Workman,
+    *Digital Control of Dynamic Systems*, 3rd ed., Sec. 4.4.5). It is the response of
+    :func:`sysid.state_space.delayed_zoh`'s discrete system (a test holds them equal to 1e-12) in
+    residue form, 60 times faster: the form a fit evaluates thousands of times. eps = 0 is
+    :func:`sysid.sampled.ss_zoh_response`. A velocity output reads v (C = [0 I]), an acceleration
+    M^-1 (f - B v - K x) with the force held before kT.
+    """
+    M, Bm, K = (np.asarray(m, dtype=float) for m in mats)
+    n = M.shape[0]
+    M_inv = np.linalg.inv(M)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-M_inv @ K, -M_inv @ Bm]])
+    B = np.vstack([np.zeros((n, n)), M_inv])
+    C = (np.hstack([np.eye(n), np.zeros((n, n))]), np.hstack([np.zeros((n, n)), np.eye(n)]), A[n:])[output_order]
+    T = 1.0 / fs_hz
+    f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+    z = np.exp(2j * np.pi * f * T)
+    lam, V = np.linalg.eig(A)
+    d, eps = np.divmod(np.asarray(delays_s, dtype=float) / T, 1.0)
+    late = np.exp(lam[None, None, :] * (1.0 - eps[:, :, None]) * T)  # (N, N, 2N)
+    coeff = (C @ V)[:, None, :] * np.linalg.solve(V, B).T[None, :, :]  # C_in R_nj
+    pole = 1.0 / (z[:, None] - np.exp(lam * T)[None, :])  # (nf, 2N); |mu| < 1 for a stable model
+    g = (np.einsum("ijn,fn->fij", coeff * (np.exp(lam * T) - late) / lam, pole) / z[:, None, None]
+         + np.einsum("ijn,fn->fij", coeff * (late - 1.0) / lam, pole))
+    if output_order == 2:  # the held force's direct feedthrough to the acceleration, one period late
+        g = g + M_inv[None] / z[:, None, None]
+    return g * z[:, None, None] ** -d[None] / (2j * np.pi * f)[:, None, None] ** output_order
+
+
+def coupled_attenuation(G: np.ndarray, G_hat: np.ndarray) -> np.ndarray:
+    """1 / sigma_max((G - G_hat) G^-1) over the last two axes: how much a coupled cancellation
+    attenuates the motion the loop's forces induce (x = G f leaves (G - G_hat) f = E x), in the worst
+    direction: the paper's |G| / |G - G_hat| (Eq. 6) for N axes."""
+    E = np.swapaxes(np.linalg.solve(np.swapaxes(G, -1, -2), np.swapaxes(G - G_hat, -1, -2)), -1, -2)
+    return 1.0 / np.maximum(np.linalg.norm(E, ord=2, axis=(-2, -1)), 1e-300)

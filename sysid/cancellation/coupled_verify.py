@@ -31,8 +31,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from sysid.coupled import coupled_attenuation
 from sysid.errors import InputError
-from sysid.identification.coupled_fit import AxisChains, coupled_attenuation, sampled_response
+from sysid.identification.coupled_fit import AxisChains, sampled_response
 from sysid.identification.mimo_response import MatrixResponse, matrix_response_from_recording
 
 __all__ = ["AttenuationFigures", "CoupledVerification", "verify_coupled"]

@@ -41,16 +41,14 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sysid.coupled import CoupledModel
+from sysid.coupled import OUTPUT_ORDER, CoupledModel, coupled_attenuation, coupled_zoh_response
 from sysid.errors import FitError, ParameterError
 from sysid.identification.mimo_response import MatrixResponse, RecordSums
 
-__all__ = ["STRUCTURES", "AxisChains", "CoupledFit", "CoupledFitOptions", "HeldOutFigures", "coupled_attenuation",
-           "fit_coupled", "sampled_response"]
+__all__ = ["STRUCTURES", "AxisChains", "CoupledFit", "CoupledFitOptions", "HeldOutFigures", "fit_coupled",
+           "sampled_response"]
 
 STRUCTURES = ("diagonal", "coupled", "diagonal+delay", "coupled+delay")
-
-OUTPUT_ORDER = {"position": 0, "velocity": 1, "acceleration": 2}  # the derivative a sensor measures
 
 BETTER = 0.95  # a richer row is kept when its held-out chi2 is this fraction of the best's or less
 
@@ -87,59 +85,20 @@ def sampled_response(model: CoupledModel, f_hz, fs_hz: float, chains: AxisChains
                      output_kind: str = "position") -> np.ndarray:
     """The log's view of ``model`` through ``chains``: (nf, N, N), position-normalised.
 
-    Notes
-    -----
-    With A = V diag(lambda) V^-1 (state [x, v]), mu = e^{lambda T}, and entry (i, j) delayed by
-    tau_ij = tau_j + latency_i = (d + eps) T, the held force of period k acts from kT + eps T, so
-
-        G_ij(z) = z^-d sum_n C_in R_nj (a1_n z^-1 + a2_n) / (z - mu_n),
-        a1 = (mu - e^{lambda (1 - eps) T}) / lambda,  a2 = (e^{lambda (1 - eps) T} - 1) / lambda,
-
-    R = V^-1 B (Franklin, Powell & Workman, *Digital Control of Dynamic Systems*, 3rd ed., Sec. 4.3.4,
-    the modified z-transform of a delayed zero-order hold); eps = 0 is :func:`sysid.sampled.ss_zoh_response`.
-    A velocity output reads v (C = [0 I]), an acceleration M^-1 (f - B v - K x) with the force held
-    before kT; each is divided by (j w)^n, as the ETFE is. Rows are multiplied by polarity and gain.
+    Entry (i, j) is delayed by tau_j + latency_i (:func:`sysid.coupled.coupled_zoh_response`) and
+    row i scaled by its polarity and sensor gain.
     """
-    return _sampled((model.mass_matrix, model.damping_matrix, model.stiffness_matrix), f_hz, fs_hz,
-                    chains or AxisChains.none(model.n_axes), OUTPUT_ORDER[output_kind])
+    mats = (model.mass_matrix, model.damping_matrix, model.stiffness_matrix)
+    return _sampled(mats, f_hz, fs_hz, chains or AxisChains.none(model.n_axes), OUTPUT_ORDER[output_kind])
 
 
 def _sampled(mats, f_hz, fs_hz: float, chains: AxisChains, order: int) -> np.ndarray:
-    """:func:`sampled_response` of M, B, K (checked by the caller)."""
-    M, Bm, K = mats
-    n = M.shape[0]
-    M_inv = np.linalg.inv(M)
-    A = np.block([[np.zeros((n, n)), np.eye(n)], [-M_inv @ K, -M_inv @ Bm]])
-    B = np.vstack([np.zeros((n, n)), M_inv])
-    C = np.hstack([np.eye(n), np.zeros((n, n))])
-    if order == 1:
-        C = np.hstack([np.zeros((n, n)), np.eye(n)])
-    elif order == 2:
-        C = A[n:]
-    T = 1.0 / fs_hz
-    f = np.atleast_1d(np.asarray(f_hz, dtype=float))
-    z = np.exp(2j * np.pi * f * T)
-    lam, V = np.linalg.eig(A)
-    left, right = C @ V, np.linalg.solve(V, B)
+    n = mats[0].shape[0]
     latency = np.asarray(chains.sensor_latency_s or (0.0,) * n)
-    d, eps = np.divmod((np.asarray(chains.delays_s)[None, :] + latency[:, None]) / T, 1.0)
-    late = np.exp(lam[None, None, :] * (1.0 - eps[:, :, None]) * T)  # (N, N, 2N)
-    a1, a2 = (np.exp(lam * T) - late) / lam, (late - 1.0) / lam
-    coeff = left[:, None, :] * right.T[None, :, :]  # (N, N, 2N): C_in R_nj
-    pole = 1.0 / (z[:, None] - np.exp(lam * T)[None, :])  # (nf, 2N); |mu| < 1: the model is stable
-    g = (np.einsum("ijn,fn->fij", coeff * a1, pole) / z[:, None, None] + np.einsum("ijn,fn->fij", coeff * a2, pole))
-    if order == 2:  # the held force's direct feedthrough to the acceleration, one period late
-        g = g + M_inv[None] / z[:, None, None]
-    g = g * z[:, None, None] ** -d[None] / (2j * np.pi * f)[:, None, None] ** order
+    g = coupled_zoh_response(mats, f_hz, fs_hz, np.asarray(chains.delays_s)[None, :] + latency[:, None],
+                             output_order=order)
     gain = np.asarray(chains.polarity, dtype=float) * np.asarray(chains.sensor_gain or (1.0,) * n)
     return g * gain[None, :, None]
-
-
-def coupled_attenuation(G: np.ndarray, G_hat: np.ndarray) -> np.ndarray:
-    """1 / sigma_max((G - G_hat) G^-1) per bin: how much the coupled cancellation attenuates the
-    motion the loop's forces induce, in the worst direction (the paper's |G| / |G - G_hat|, Eq. 6)."""
-    E = np.swapaxes(np.linalg.solve(np.swapaxes(G, -1, -2), np.swapaxes(G - G_hat, -1, -2)), -1, -2)
-    return 1.0 / np.maximum(np.linalg.norm(E, ord=2, axis=(-2, -1)), 1e-300)
 
 
 @dataclass(frozen=True)

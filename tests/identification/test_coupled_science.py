@@ -17,13 +17,8 @@ Each device is the exact zero-order-hold simulation of a CoupledModel behind a r
 import numpy as np
 import pytest
 
-from sysid.identification.coupled_fit import (
-    AxisChains,
-    CoupledFitOptions,
-    coupled_attenuation,
-    fit_coupled,
-    sampled_response,
-)
+from sysid.coupled import coupled_attenuation
+from sysid.identification.coupled_fit import AxisChains, CoupledFitOptions, fit_coupled, sampled_response
 from sysid.identification.excitation import MultisineDesign, SweepDesign, for_axes, multisine, swept_sine
 from sysid.identification.mimo_response import matrix_response
 from tests.identification.coupled_devices import Device, coupled_device, simulate

@@ -35,6 +35,18 @@ def test_sampled_response_without_delay_is_the_zoh_state_space():
     np.testing.assert_allclose(g, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())  # two exact routes, rounding
 
 
+def test_the_residue_form_is_the_delayed_zoh_systems_response():
+    """sysid.coupled.coupled_zoh_response (the fit's) against sysid.state_space.delayed_zoh (the filter's
+    and the loop's): one sampled model, two forms; fractional delays per input of 1, 2.25 and 0.25 periods."""
+    from sysid.state_space import delayed_zoh
+
+    f = np.linspace(1.0, 2400.0, 300)
+    A, B, C, _ = DAMPED.state_space()
+    ref = delayed_zoh(A, B, C, FS, DELAYS).response(f)
+    np.testing.assert_allclose(DAMPED.sampled_response(f, FS, delays_s=DELAYS), ref, rtol=1e-9,
+                               atol=1e-12 * np.abs(ref).max())  # two exact forms: rounding
+
+
 @pytest.mark.parametrize(("kind", "order"), [("position", 0), ("velocity", 1), ("acceleration", 2)])
 def test_one_axis_with_a_fractional_delay_is_the_modified_z_transform(kind, order):
     """N = 1 against sysid.sampled.zoh_response, an independent implementation of the same sampling."""
