@@ -27,7 +27,7 @@ The fit (:func:`fit_coupled`), a table scored by one rule as the one-axis search
   modes (0.8-1.25 x each mode's frequency).
 
 Verdicts (:mod:`sysid.identification.verdicts`' words): ``unsupported`` when the median multiple
-coherence over the band is below 0.5 or the band holds fewer bins than parameters; ``poor`` when
+coherence over the band is below 0.5 (a band with fewer bins than parameters is refused); ``poor`` when
 nothing could be held out (one record), a mode lies outside the data, a row the options excluded
 predicts better, the axes move where no logged force acts (segments that do not come to rest, an
 axis left out of the log), the held-out attenuation around the modes is below ``min_attenuation``
@@ -143,7 +143,6 @@ class _Row:
     chains: AxisChains
     theta: np.ndarray
     jac: np.ndarray  # the weighted residuals' Jacobian at theta
-    free: np.ndarray  # the parameters not held at a bound
     cost: float
     model_of: Callable[[np.ndarray], tuple[CoupledModel, AxisChains]] = field(repr=False, compare=False,
                                                                               default=None)  # type: ignore[assignment]
@@ -346,8 +345,7 @@ def _fit_row(data: _FitData, structure: str) -> _Row:
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise FitError(f"the {structure} fit failed: {exc}") from None
     model, chains = model_of(sol.x)
-    return _Row(structure, model, chains, sol.x, np.asarray(sol.jac), np.ones(sol.x.size, bool), float(2 * sol.cost),
-                model_of)
+    return _Row(structure, model, chains, sol.x, np.asarray(sol.jac), float(2 * sol.cost), model_of)
 
 
 def _start(data: _FitData, coupled: bool, delayed: bool, declared) -> tuple[tuple[np.ndarray, ...], tuple, float]:
@@ -415,7 +413,7 @@ def _heldout(data: _FitData, row: _Row) -> HeldOutFigures:
         predictions = [G_hat]
         ceiling = [G_hat]
     else:
-        J = row.jac[:, row.free]
+        J = row.jac
         pinv = _pinv(J)
         ceiling = [rec.subset(records=np.delete(np.arange(n_rec), r)).response() for r in range(n_rec)]
         predictions = []
@@ -501,7 +499,7 @@ def _verdict(row: _Row, coherence: float, band, mr: MatrixResponse, min_attenuat
 def _uncertainties(data: _FitData, row: _Row) -> tuple[dict[str, np.ndarray], tuple[float, ...], tuple[float, ...]]:
     """1-sigma of M, B, K's entries, the modes' frequencies and the delays, from the fit's covariance
     (J^T J)^-1 max(1, chi2/dof), propagated by finite differences."""
-    J = row.jac[:, row.free]
+    J = row.jac
     dof = max(J.shape[0] - J.shape[1], 1)
     cov = _pinv(J) @ _pinv(J).T * max(1.0, row.cost / dof)
 
@@ -514,11 +512,11 @@ def _uncertainties(data: _FitData, row: _Row) -> tuple[dict[str, np.ndarray], tu
 
     base = figures(row.theta)
     D = np.zeros((base.size, J.shape[1]))
-    for c, p in enumerate(np.flatnonzero(row.free)):
+    for p in range(J.shape[1]):
         h = 1e-6 * max(1.0, abs(row.theta[p]))
         t = row.theta.copy()
         t[p] += h
-        D[:, c] = (figures(t) - base) / h
+        D[:, p] = (figures(t) - base) / h
     sigma = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", D, cov, D), 0.0))
     n = row.model.n_axes
     mats = {name: sigma[i * n * n:(i + 1) * n * n].reshape(n, n)

@@ -200,14 +200,16 @@ def matrix_response(forces, outputs, fs_hz: float, *, output_kind: str = "positi
 
     Examples
     --------
-    Two uncoupled unit gains: G is the identity.
+    Two uncoupled axes whose output is last period's force, x[k] = f[k - 1]: G = z^-1 I.
 
     >>> import numpy as np
     >>> from sysid.identification.excitation import MultisineDesign, for_axes, multisine
     >>> from sysid.identification.mimo_response import matrix_response
     >>> f = for_axes(multisine(MultisineDesign(f_lo_hz=10, f_hi_hz=100, duration_s=0.4, periods=4)), 2).force_n
-    >>> g = matrix_response([f], [f.copy()], 5000.0).raw_response
-    >>> bool(np.allclose(g, np.eye(2)))
+    >>> mr = matrix_response([f], [np.roll(f, 1, axis=0)], 5000.0)
+    >>> mr.layout, mr.n_records
+    ('periodic', 3)
+    >>> bool(np.allclose(mr.raw_response, np.exp(-2j * np.pi * mr.f_hz / 5000.0)[:, None, None] * np.eye(2)))
     True
     """
     fs = check_rate(fs_hz)
