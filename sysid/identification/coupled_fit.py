@@ -43,7 +43,7 @@ import numpy as np
 
 from sysid.coupled import OUTPUT_ORDER, CoupledModel, coupled_attenuation, coupled_zoh_response
 from sysid.errors import FitError, ParameterError
-from sysid.identification.mimo_response import MatrixResponse, RecordSums
+from sysid.identification.mimo_response import MatrixResponse, RecordSums, window_sums
 
 __all__ = ["STRUCTURES", "AxisChains", "CoupledFit", "CoupledFitOptions", "HeldOutFigures", "fit_coupled",
            "sampled_response"]
@@ -57,6 +57,26 @@ ERROR_FLOOR = 0.01  # of sqrt(|G_ii G_jj|), added to each entry's uncertainty
 MAX_DELAY_S = 0.02
 
 MODE_BAND = (0.8, 1.25)  # around each mode, where the verdict reads the attenuation
+
+# The fit weighs the bins at each axis's structural peak (the largest |G_ii| w^2) up to 1 + MODE_EMPHASIS
+# times more, over a Gaussian of relative width MODE_WIDTH in log frequency: the filter must be right
+# where the contact loop goes unstable (as the one-axis reduced fit's emphasis, which is 10). A
+# reduced model of a two-mass master cannot fit its whole band, and on the bundled 3-axis-strong
+# testbed's sweep log the fitted filter's stable gain was 4.1 (standard 4.1) without emphasis, 10.5
+# with 10 and 13.2 with 30 (teleid run-controller --sweep 2:40:1).
+MODE_EMPHASIS, MODE_WIDTH = 30.0, 0.05
+
+# Eq. 6's sign for N axes: along every wall direction n the cancelled loop keeps the sign of the
+# uncancelled one, Re(n^T G_hat n / n^T G n) < 1. The verdict allows 1 + SIGN_TOLERANCE at 3 sigma
+# around the modes (2 sigma for one axis; the largest of 80 directions' ratios needs the wider
+# allowance: at 2 sigma a right model failed on one bin of the 3 x 3 science checks' -12 dB sweep);
+# a fit that breaks it is refitted sign-safe, at most 1 - SIGN_MARGIN around the modes (the one-axis
+# reduced fit's margin against its full model).
+SIGN_TOLERANCE, SIGN_MARGIN, SIGN_PENALTY = 0.05, 0.1, 1e3
+
+# Wall directions n along which the master barely moves (|n^T G n| below this fraction of the bin's
+# largest) are left out of the sign rule: there the ratio is the noise's.
+SEEN = 0.1
 
 MIN_COHERENCE, MIN_USABLE_COHERENCE, MIN_ATTENUATION = 0.8, 0.5, 2.0  # the one-axis rules' numbers
 
@@ -144,6 +164,7 @@ class _Row:
     theta: np.ndarray
     jac: np.ndarray  # the weighted residuals' Jacobian at theta
     cost: float
+    sign_safe: bool
     model_of: Callable[[np.ndarray], tuple[CoupledModel, AxisChains]] = field(repr=False, compare=False,
                                                                               default=None)  # type: ignore[assignment]
     heldout: HeldOutFigures = field(default=None)  # type: ignore[assignment]
@@ -169,6 +190,7 @@ class CoupledFit:
     coherence_median: float = float("nan")
     n_bins: int = 0
     alternative: str | None = None
+    sign_safe: bool = False  # refitted under Eq. 6's sign rule (the plain fit over-estimated the master)
 
 
 def fit_coupled(mr: MatrixResponse, options: CoupledFitOptions | None = None) -> CoupledFit:
@@ -201,14 +223,19 @@ def fit_coupled(mr: MatrixResponse, options: CoupledFitOptions | None = None) ->
             best = r
     better = [r for r in rows if r not in allowed and r.heldout.chi2 <= BETTER * best.heldout.chi2]
     alternative = better[0].structure if better else None  # the simplest that predicts better
-    verdict, reason = _verdict(best, coherence, band, mr, options.min_attenuation, alternative)
+    violations = _sign_violations(best, data)
+    if violations:  # over-estimating the master along some wall: the fit made sign-safe, as for one axis
+        safe = _fit_row(data, best.structure, sign_bins=_mode_bins(best.model, data.f_hz), theta0=best.theta)
+        best, violations = replace(safe, heldout=_heldout(data, safe)), _sign_violations(safe, data)
+    verdict, reason = _verdict(best, coherence, band, mr, options.min_attenuation, alternative, violations)
     unc, modes_unc, delay_unc = _uncertainties(data, best)
     return CoupledFit(model=best.model, chains=best.chains, structure=best.structure, band_hz=band,
                       band_reason=band_reason, heldout=best.heldout, tried={r.structure: r.heldout.chi2 for r in rows},
                       verdict=verdict, reason=reason, uncertainties=unc, mode_uncertainties_hz=modes_unc,
                       delay_uncertainties_s=delay_unc,
                       polarity_source="declared" if options.polarity is not None else "data",
-                      coherence_median=coherence, n_bins=int(sel.sum()), alternative=alternative)
+                      coherence_median=coherence, n_bins=int(sel.sum()), alternative=alternative,
+                      sign_safe=best.sign_safe)
 
 
 def _rows(options: CoupledFitOptions) -> list[str]:
@@ -251,23 +278,36 @@ class _FitData:
 
     f_hz: np.ndarray
     G: np.ndarray  # bin-by-bin H1 over all records
-    sigma: np.ndarray  # each entry's uncertainty with the floor
+    smoothed: np.ndarray  # the smoothed response: the sign rule's reference
+    sigma: np.ndarray  # each entry's uncertainty with the floor, over the square root of the emphasis
+    emphasis: np.ndarray  # (n,) each bin's weight
     records: RecordSums
     noise: np.ndarray  # (n, N) output noise power per block, from the records' spread
     fs_hz: float
     output_kind: str
     options: CoupledFitOptions
+    smooth_bins: int = 1
+
+    def smoothed_like(self, G_hat: np.ndarray) -> np.ndarray:
+        """A model's response smoothed as ``smoothed`` was (H1 of the window's sums, G_hat S_uu per
+        bin): the window's bias at a lightly damped peak then cancels from a comparison."""
+        suu = self.records.suu.sum(axis=0)
+        num, den = window_sums(G_hat @ suu, self.smooth_bins), window_sums(suu, self.smooth_bins)
+        return np.swapaxes(np.linalg.solve(np.swapaxes(den, -1, -2), np.swapaxes(num, -1, -2)), -1, -2)
 
     @classmethod
     def of(cls, mr: MatrixResponse, sel: np.ndarray, options: CoupledFitOptions) -> _FitData:
         G = mr.raw_response[sel]
         diag = np.abs(np.einsum("kii->ki", mr.response[sel]))
         scale = np.sqrt(diag[:, :, None] * diag[:, None, :])
-        sigma = np.sqrt(mr.uncertainty[sel] ** 2 + (ERROR_FLOOR * scale) ** 2)
+        f = mr.f_hz[sel]
+        peaks = f[np.argmax(diag * (2 * np.pi * f[:, None]) ** 2, axis=0)]  # each axis's structural peak
+        emphasis = 1.0 + MODE_EMPHASIS * np.exp(-0.5 * (np.log(f[:, None] / peaks[None, :]) / MODE_WIDTH) ** 2).sum(1)
+        sigma = np.sqrt(mr.uncertainty[sel] ** 2 + (ERROR_FLOOR * scale) ** 2) / np.sqrt(emphasis)[:, None, None]
         inv_diag = np.real(np.einsum("kjj->kj", np.linalg.inv(mr.records.suu[:, sel].sum(axis=0))))
         noise = (mr.uncertainty[sel] ** 2 / inv_diag[:, None, :]).mean(axis=2)
-        return cls(mr.f_hz[sel], G, sigma, mr.records.subset(bins=np.flatnonzero(sel)), noise, mr.sample_rate_hz,
-                   mr.output_kind, options)
+        return cls(f, G, mr.response[sel], sigma, emphasis, mr.records.subset(bins=np.flatnonzero(sel)), noise,
+                   mr.sample_rate_hz, mr.output_kind, options, mr.smooth_bins)
 
 
 class _Params:
@@ -299,14 +339,18 @@ class _Params:
             L = np.zeros((self.n, self.n))
             L[self.tril] = theta[i * k:(i + 1) * k]
             L[np.diag_indices(self.n)] = np.exp(np.clip(np.diag(L), -30.0, 30.0))  # a step far out stays finite
-            # a ridge of 1e-9 of the start's scale keeps the matrix definite to rounding where the data
-            # push a direction to zero (an undamped mode shape)
-            mats.append(np.outer(s, s) * (L @ L.T + 1e-9 * np.eye(self.n)))
+            LL = L @ L.T
+            # a ridge of 1e-9 of its trace keeps the matrix definite to rounding where the data push a
+            # direction to zero (an undamped mode shape) or a trial step far out
+            mats.append(np.outer(s, s) * (LL + 1e-9 * np.trace(LL) * np.eye(self.n)))
         return mats, ((1e-3 * theta[3 * k:]) ** 2 if self.free_delays else None)
 
 
-def _fit_row(data: _FitData, structure: str) -> _Row:
-    """One row of the table: start, then least squares of the weighted complex residuals."""
+def _fit_row(data: _FitData, structure: str, *, sign_bins: np.ndarray | None = None, theta0=None) -> _Row:
+    """One row of the table: start (or ``theta0``), then least squares of the weighted complex
+    residuals; with ``sign_bins`` (a mask of the band's bins) sign-safe: a penalty wherever, on those
+    bins, max over wall directions of Re(n^T G_hat n / n^T G n) exceeds 1 - SIGN_MARGIN
+    (:func:`_sign_ratio`, G the smoothed response)."""
     from scipy.optimize import least_squares
 
     coupled, delayed = structure.startswith("coupled"), structure.endswith("+delay")
@@ -336,16 +380,20 @@ def _fit_row(data: _FitData, structure: str) -> _Row:
             g = np.full(data.G.shape, np.nan)
         r = (g - data.G) / data.sigma
         r = np.concatenate([r.real.ravel(), r.imag.ravel()])
+        if sign_bins is not None:  # each mode bin's excess over the margin, weighted far above the noise
+            excess = _sign_ratio(data.smoothed_like(g)[sign_bins], data.smoothed[sign_bins]) - 1 + SIGN_MARGIN
+            r = np.concatenate([r, SIGN_PENALTY * np.maximum(excess, 0.0)])
         return np.where(np.isfinite(r), r, 1e8)
 
-    theta0 = params.theta(mats, np.full(n, delay0))
+    theta0 = params.theta(mats, np.full(n, delay0)) if theta0 is None else np.asarray(theta0)
     try:
         sol = least_squares(residuals, theta0, x_scale="jac", method="lm", max_nfev=100 * (theta0.size + 1),
                             ftol=1e-5, xtol=1e-6)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise FitError(f"the {structure} fit failed: {exc}") from None
     model, chains = model_of(sol.x)
-    return _Row(structure, model, chains, sol.x, np.asarray(sol.jac), float(2 * sol.cost), model_of)
+    return _Row(structure, model, chains, sol.x, np.asarray(sol.jac), float(2 * sol.cost), sign_bins is not None,
+                model_of)
 
 
 def _start(data: _FitData, coupled: bool, delayed: bool, declared) -> tuple[tuple[np.ndarray, ...], tuple, float]:
@@ -415,12 +463,15 @@ def _heldout(data: _FitData, row: _Row) -> HeldOutFigures:
     else:
         J = row.jac
         pinv = _pinv(J)
+        m = 2 * data.G.size  # the data's rows (a sign-safe row has its penalty's below them)
         ceiling = [rec.subset(records=np.delete(np.arange(n_rec), r)).response() for r in range(n_rec)]
         predictions = []
         for G_other in ceiling:
             d = (G_other - data.G) / data.sigma
-            step = J @ (pinv @ np.concatenate([d.real.ravel(), d.imag.ravel()]))
-            half = step.size // 2
+            rhs = np.zeros(J.shape[0])
+            rhs[:m] = np.concatenate([d.real.ravel(), d.imag.ravel()])
+            step = (J @ (pinv @ rhs))[:m]
+            half = m // 2
             predictions.append(G_hat + (step[:half] + 1j * step[half:]).reshape(G_hat.shape) * data.sigma)
     chi2 = [_chi2(rec, r, P, data.noise) for r, P in enumerate(predictions)]
     chi2_ceiling = [_chi2(rec, r, P, data.noise) for r, P in enumerate(ceiling)]
@@ -470,7 +521,7 @@ def _mode_bins(model: CoupledModel, f_hz: np.ndarray) -> np.ndarray:
 
 
 def _verdict(row: _Row, coherence: float, band, mr: MatrixResponse, min_attenuation: float,
-             alternative: str | None) -> tuple[str, str]:
+             alternative: str | None, sign_violations: int) -> tuple[str, str]:
     h = row.heldout
     if not coherence >= MIN_USABLE_COHERENCE:
         return "unsupported", (f"median multiple coherence {coherence:.2f} over the band is below "
@@ -490,18 +541,29 @@ def _verdict(row: _Row, coherence: float, band, mr: MatrixResponse, min_attenuat
     if not h.attenuation_at_modes >= min_attenuation:
         return "poor", (f"held-out coupled attenuation around the modes {h.attenuation_at_modes:.3g} is below "
                         f"{min_attenuation:g}")
+    if sign_violations:
+        return "poor", (f"Eq. 6's sign rule fails around the modes on {sign_violations} bin(s): along some wall "
+                        f"direction n, Re(n^T G_hat n / n^T G n) exceeds 1 + {SIGN_TOLERANCE:g} at 3 sigma (the "
+                        "filter over-estimates the master there, even refitted sign-safe)")
     if coherence < MIN_COHERENCE:
         return "poor", f"median multiple coherence {coherence:.2f} over the band is below {MIN_COHERENCE}"
+    safe = ", refitted sign-safe" if row.sign_safe else ""
     return "good", (f"held-out coupled attenuation around the modes {h.attenuation_at_modes:.3g} >= "
-                    f"{min_attenuation:g}, {h.n_records} records")
+                    f"{min_attenuation:g}, {h.n_records} records, Eq. 6's sign kept along every wall{safe}")
 
 
 def _uncertainties(data: _FitData, row: _Row) -> tuple[dict[str, np.ndarray], tuple[float, ...], tuple[float, ...]]:
-    """1-sigma of M, B, K's entries, the modes' frequencies and the delays, from the fit's covariance
-    (J^T J)^-1 max(1, chi2/dof), propagated by finite differences."""
+    """1-sigma of M, B, K's entries, the modes' frequencies and the delays, propagated by finite
+    differences from the fit's covariance: the sandwich s^2 A W^2 A^T, A = J^+ over the data's rows
+    (J weighted by the emphasis w), s^2 = max(1, chi2/dof) of the unweighted residuals: the emphasis
+    shapes the estimate, not the noise."""
     J = row.jac
-    dof = max(J.shape[0] - J.shape[1], 1)
-    cov = _pinv(J) @ _pinv(J).T * max(1.0, row.cost / dof)
+    m = 2 * data.G.size
+    w2 = np.tile(np.repeat(data.emphasis, data.G[0].size), 2)
+    G_hat = sampled_response(row.model, data.f_hz, data.fs_hz, row.chains, output_kind=data.output_kind)
+    chi2 = float(np.sum(np.abs(G_hat - data.G) ** 2 / (data.sigma**2 * data.emphasis[:, None, None])))
+    A = _pinv(J)[:, :m]
+    cov = (A * w2) @ A.T * max(1.0, chi2 / max(m - J.shape[1], 1))
 
     def figures(theta):
         model, chains = row.model_of(theta)
@@ -522,3 +584,40 @@ def _uncertainties(data: _FitData, row: _Row) -> tuple[dict[str, np.ndarray], tu
     mats = {name: sigma[i * n * n:(i + 1) * n * n].reshape(n, n)
             for i, name in enumerate(("mass_matrix", "damping_matrix", "stiffness_matrix"))}
     return mats, tuple(float(v) for v in sigma[3 * n * n:3 * n * n + n]), tuple(float(v) for v in sigma[-n:])
+
+
+def _directions(n: int) -> np.ndarray:
+    """Unit wall normals: the axes, every pair's diagonals (e_i +- e_j)/sqrt 2, and 64 spread at random
+    (a fixed draw): where a wall's normal may point."""
+    dirs = [np.eye(n)]
+    for i in range(n):
+        for j in range(i + 1, n):
+            for sign in (1.0, -1.0):
+                v = np.zeros(n)
+                v[i], v[j] = 1.0, sign
+                dirs.append(v[None] / np.sqrt(2))
+    spread = np.random.default_rng(0).standard_normal((64, n))
+    dirs.append(spread / np.linalg.norm(spread, axis=1, keepdims=True))
+    return np.concatenate(dirs)
+
+
+def _sign_ratio(G_hat: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Per bin, max over wall directions n of Re(n^T G_hat n / n^T G n): above 1 the cancellation
+    reverses Eq. 6's sign for a wall along n."""
+    n = _directions(G.shape[1])
+    b = np.einsum("di,kij,dj->kd", n, G, n)
+    seen = np.abs(b) >= SEEN * np.abs(b).max(axis=1, keepdims=True)
+    return np.max(np.where(seen, (np.einsum("di,kij,dj->kd", n, G_hat, n) / b).real, -np.inf), axis=1)
+
+
+def _sign_violations(row: _Row, data: _FitData) -> int:
+    """Bins around the modes where the sign rule fails against the smoothed response at 3 sigma."""
+    G_hat = data.smoothed_like(sampled_response(row.model, data.f_hz, data.fs_hz, row.chains,
+                                                output_kind=data.output_kind))
+    n = _directions(G_hat.shape[1])
+    a, b = np.einsum("di,kij,dj->kd", n, G_hat, n), np.einsum("di,kij,dj->kd", n, data.smoothed, n)
+    sigma2 = (data.sigma**2 * data.emphasis[:, None, None]) / data.smooth_bins  # the smoothed response's
+    sd = np.abs(a) * np.sqrt(np.einsum("di,kij,dj->kd", n**2, sigma2, n**2)) / np.abs(b) ** 2
+    seen = np.abs(b) >= SEEN * np.abs(b).max(axis=1, keepdims=True)
+    bad = np.any(seen & ((a / b).real - 3 * sd > 1 + SIGN_TOLERANCE), axis=1)
+    return int(np.sum(bad & _mode_bins(row.model, data.f_hz)))

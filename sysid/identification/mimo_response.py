@@ -38,7 +38,8 @@ import numpy as np
 from sysid.checks import check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
 
-__all__ = ["MatrixResponse", "RecordSums", "axis_recording", "matrix_response", "matrix_response_from_recording"]
+__all__ = ["MatrixResponse", "RecordSums", "axis_recording", "matrix_response", "matrix_response_from_recording",
+           "window_sums"]
 
 SAME_FORCE = 1e-3  # blocks whose forces differ by less than this (relative) repeat each other
 
@@ -263,7 +264,7 @@ def _estimate(sums: RecordSums, f_hz, smooth: int, fs: float, length: int, layou
               n_blocks: int) -> MatrixResponse:
     sxu, suu, sxx = (a.sum(axis=0) for a in (sums.sxu, sums.suu, sums.sxx))
     raw = _h1(sxu, suu)
-    w_sxu, w_suu, w_sxx = (_window(a, smooth) for a in (sxu, suu, sxx))
+    w_sxu, w_suu, w_sxx = (window_sums(a, smooth) for a in (sxu, suu, sxx))
     smoothed = _h1(w_sxu, w_suu)
     explained = np.real(np.einsum("kij,kij->ki", smoothed, w_sxu.conj()))  # (G S_ux)_ii
     coherence = np.clip(explained / np.where(w_sxx > 0, w_sxx, np.inf), 0.0, 1.0)
@@ -272,12 +273,12 @@ def _estimate(sums: RecordSums, f_hz, smooth: int, fs: float, length: int, layou
     # The noise per block: the records' spread around the bin-by-bin fit, and the spread of the bins
     # around the window's fit (an error common to every record, the force's and the encoder's
     # quantisation of a replayed excitation, varies from bin to bin), whichever is larger.
-    w2_sxu, w2_suu, w2_sxx = (_window(a, width) for a in (sxu, suu, sxx))
+    w2_sxu, w2_suu, w2_sxx = (window_sums(a, width) for a in (sxu, suu, sxx))
     window_resid = w2_sxx - np.real(np.einsum("kij,kij->ki", _h1(w2_sxu, w2_suu), w2_sxu.conj()))
     sigma2 = np.maximum(window_resid, 0.0) / max(n_blocks * min(width, f_hz.size) - n, 1)
     if sums.n_records >= 2:
         resid = np.maximum(sxx - np.real(np.einsum("kij,kij->ki", raw, sxu.conj())), 0.0)
-        sigma2 = np.maximum(sigma2, _window(resid, width) / (width * max(n_blocks - n, 1)))
+        sigma2 = np.maximum(sigma2, window_sums(resid, width) / (width * max(n_blocks - n, 1)))
     inv_diag = np.real(np.diagonal(np.linalg.inv(suu), axis1=1, axis2=2))
     uncertainty = np.sqrt(sigma2[:, :, None] * inv_diag[:, None, :])
     power = np.real(np.diagonal(suu, axis1=1, axis2=2)) / max(n_blocks, 1)
@@ -287,8 +288,9 @@ def _estimate(sums: RecordSums, f_hz, smooth: int, fs: float, length: int, layou
                           n_blocks=n_blocks)
 
 
-def _window(a: np.ndarray, width: int) -> np.ndarray:
-    """Centred boxcar sums of ``width`` bins along axis 0, shrinking at the ends."""
+def window_sums(a: np.ndarray, width: int) -> np.ndarray:
+    """Centred boxcar sums of ``width`` bins along axis 0, shrinking at the ends (the smoothing window of
+    ``MatrixResponse.response``: H1 of the window's sums)."""
     h = (width - 1) // 2
     if h == 0:
         return a
