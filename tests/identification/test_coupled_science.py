@@ -11,7 +11,9 @@ Each device is the exact zero-order-hold simulation of a CoupledModel behind a r
   encoder count, and the estimate says so (its relative 1-sigma is 15-100 % there);
 * the coupled model's mode frequencies within 1 %, its held-out coupled attenuation at least 80 % of
   the true model's on the same held-out records, and its verdict good;
-* a diagonal-only model of a device coupled at -12 dB or more is never good.
+* a diagonal-only model of a device coupled at -12 or -6 dB is never good;
+* on the bundled testbeds (a two-mass master per axis held by a hand), the fitted coupled model is
+  good and its filter raises the contact loop's predicted stable gain.
 """
 
 import numpy as np
@@ -89,7 +91,7 @@ def test_the_coupled_model_finds_the_modes_and_cancels_as_well_as_the_truth(case
     assert fit.heldout.attenuation_median >= 0.8 * truth, (fit.heldout.attenuation_median, truth)
 
 
-@pytest.mark.parametrize("level", [lv for lv in LEVELS_DB if lv >= -12.0])
+@pytest.mark.parametrize("level", [-12.0, -6.0])
 def test_a_diagonal_model_of_a_strongly_coupled_device_is_never_good(cases, level):
     _, mr, _ = cases[level, "sweep"]
     diagonal = fit_coupled(mr, CoupledFitOptions(coupling=False))
@@ -114,3 +116,33 @@ def test_the_bundled_3_axis_log_gives_a_good_coupled_model():
     doc = coupled_model_document(fit, mr, provenance={}, axis_names=rec.axis_names, axis_units=rec.axis_units)
     report = verify_coupled(coupled_model_from_dict(doc), rec)
     assert report.data.coupled_at_modes >= 2.0
+
+
+def test_the_fitted_filter_raises_the_contact_loops_stable_gain():
+    """The pipeline on the strongly coupled bundled testbed (3-axis-strong, -8 dB; the paper's sweep one
+    axis at a time, three trials, record's simulator): the fitted coupled filter's predicted stable
+    gain (the generalised Nyquist criterion, sysid.teleoperation.coupled_nyquist.coupled_limit) is at
+    least 3 times the standard loop's and at least 1.5 times that of N one-axis filters (its diagonal). A reduced
+    model fitted evenly over its band over-estimates the master at its modes and lowered the gain
+    (3.0 against 4.3 on 3-axis-strong): the structural peaks' emphasis and the sign rule are what
+    this checks."""
+    from sysid.cancellation.coupled_filter import export_coupled_filter, per_axis_filter
+    from sysid.coupled_testbed import BUNDLED_COUPLED_TESTBEDS
+    from sysid.io.model_file import coupled_model_document, coupled_model_from_dict
+    from sysid.simulated_rig import simulate_axes_master
+    from sysid.teleoperation.coupled_nyquist import coupled_limit
+
+    tb = BUNDLED_COUPLED_TESTBEDS["3-axis-strong"]
+    force = EXCITATIONS["sweep"]().force_n
+    x = simulate_axes_master(tb, np.tile(force, (3, 1, 1)), FS, rng=np.random.default_rng(1))
+    mr = matrix_response([force] * 3, list(x), FS)
+    fit = fit_coupled(mr)
+    assert fit.verdict == "good", fit.reason
+    doc = coupled_model_document(fit, mr, provenance={}, axis_names=("x", "y", "z"), axis_units=(("m", "N"),) * 3)
+    filt = export_coupled_filter(coupled_model_from_dict(doc)).filter
+    standard = coupled_limit(tb).coupled.lambda_max
+    coupled = coupled_limit(tb, cancel=filt.system).coupled.lambda_max
+    per_axis = coupled_limit(tb, cancel=per_axis_filter(filt).system).coupled.lambda_max
+    assert tb.coupling_db() >= -10.0
+    assert coupled >= 3.0 * standard, (coupled, standard)
+    assert coupled >= 1.5 * per_axis, (coupled, per_axis)
