@@ -75,8 +75,9 @@ def coupled_filter(model: CoupledModel, fs_hz: float, *, chains: Sequence[Measur
     >>> filt = coupled_filter(g, 5000.0)
     >>> filt.system.n_states, filt.n_axes
     (4, 2)
-    >>> [round(float(v) * 1e6, 3) for v in filt.lsim([[1.0, 0.0]] * 3)[2]]  # um, two ticks after 1 N on axis 0
-    [3.96, 0.002]
+    >>> x = filt.lsim([[1.0, 0.0]] * 3)  # 1 N held on axis 0: axis 0 moves F t^2 / (2 m) at first
+    >>> [round(float(v) * 1e6, 3) for v in x[:, 0]], bool(0 < x[2, 1] < 1e-3 * x[2, 0])  # um; axis 1 a little
+    ([0.0, 0.2, 0.796], True)
     """
     if not isinstance(model, CoupledModel):
         raise ParameterError(f"coupled_filter needs a CoupledModel (got {type(model).__name__})")

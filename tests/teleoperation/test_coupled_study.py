@@ -16,7 +16,7 @@ from sysid.teleoperation.coupled_study import AxesStudyRequest, run_axes_study
 from sysid.teleoperation.scenarios import ContactScenario
 
 # 3 s runs: near the coupled cancellation's limit the impact's ringing decays slowly, and the criterion's
-# window of 2 s runs calls gains stable at 3 s unstable (the strong testbed: 22.4 at 2 s, 26.0 at 3 s
+# window of 2 s runs calls gains stable at 3 s unstable (the strong testbed on this grid: 22.4 at 2 s, 26.0 at 3 s
 # against 26.8 predicted).
 STRIKE = ContactScenario(duration_s=3.0)
 
