@@ -42,6 +42,9 @@ def run_axes_controller(ctx: click.Context, names: tuple[str, ...], gains: dict 
     tb = load_coupled_testbed(p["testbed_path"])
     fs = tb.loop.rate_hz
     delay = int(round(p["comm_delay_ms"] * fs / 1e3))
+    if abs(1e3 * delay / fs - p["comm_delay_ms"]) > 1e-9 * max(p["comm_delay_ms"], 1.0):
+        click.echo(f"note: communication delay {p['comm_delay_ms']:g} ms is {p['comm_delay_ms'] * fs / 1e3:g} ticks at "
+                   f"{fs:g} Hz: simulated and predicted as {delay} whole ticks ({1e3 * delay / fs:g} ms)")
     tb = replace(tb, loop=replace(tb.loop, comm_delay_samples=delay))
     bilateral = p["wall"] == "bilateral"
     duration = 3.0 if p["duration"] is None else p["duration"]

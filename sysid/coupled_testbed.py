@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 
 from sysid.coupled import CoupledModel
-from sysid.errors import InputError, ParameterError
+from sysid.errors import InputError
 from sysid.models import MeasurementChain
 from sysid.testbed import TESTBED_SCHEMA, LoopParams
 
@@ -376,5 +376,5 @@ BUNDLED_COUPLED_TESTBEDS: dict[str, CoupledTestbed] = {
 def bundled_coupled_testbed(name: str) -> CoupledTestbed:
     """The bundled N-axis testbed called ``name`` (:data:`BUNDLED_COUPLED_TESTBEDS`)."""
     if name not in BUNDLED_COUPLED_TESTBEDS:
-        raise ParameterError(f"{name!r} is not a bundled N-axis testbed ({', '.join(BUNDLED_COUPLED_TESTBEDS)})")
+        raise InputError(f"{name!r} is not a bundled N-axis testbed ({', '.join(BUNDLED_COUPLED_TESTBEDS)})")
     return BUNDLED_COUPLED_TESTBEDS[name]

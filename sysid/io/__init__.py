@@ -2,8 +2,8 @@
 schema constant (logs, with ``matlab``, ``recording``, ``hdf5`` and ``axis_log`` for N axes;
 ``excitation_file``, ``model_file``, ``filter_file``, ``filter_mat``, ``c_header``, ``etfe_file``,
 ``trace_file``, ``study_file``, ``testbed_file``, ``sensor_file``; for N axes ``coupled_filter_file``,
-``coupled_c_header``, ``coupled_testbed_file``, ``axes_study_file``), beside ``atomic`` (safe writes) and ``provenance``.
-Import from the modules.
+``coupled_c_header``, ``coupled_testbed_file``, ``axes_study_file``), beside ``atomic`` (safe writes)
+and ``provenance``. Import from the modules.
 """
 
 __all__ = [

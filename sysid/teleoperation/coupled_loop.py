@@ -34,7 +34,7 @@ the one-axis stability criterion (:func:`sysid.teleoperation.criterion.contact_s
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -92,12 +92,12 @@ class AxesTrace:
     hold_start_s: float
     rate_hz: float
     force_limit_n: float
-    fault: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     def normal_trace(self) -> Trace:
-        """The batch seen along the wall's normal, as the one-axis criterion reads a trace."""
+        """The batch seen along the wall's normal, as the one-axis criterion reads a trace (the N-axis
+        controller has no safe state: no run is faulted)."""
         runs = self.lam.size
-        fault = self.fault if self.fault.size else np.zeros(runs, dtype=bool)
+        fault = np.zeros(runs, dtype=bool)
         return Trace(time_s=self.time_s,
                      signals={"slave_position_m": self.normal_position_m, "feedback_force_n": self.peak_force_n,
                               "contact_force_n": self.contact_force_n},

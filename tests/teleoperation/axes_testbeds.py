@@ -9,12 +9,15 @@ from sysid.coupled_testbed import CoupledEnvironment, CoupledMaster, CoupledSlav
 from sysid.testbed import BUNDLED_TESTBEDS, Testbed
 
 
-def one_axis(name: str) -> Testbed:
-    """A bundled one-axis testbed without its drive's saturation (which the N-axis testbed does not model)."""
+def one_axis(name: str, comm_delay_samples: int = 0) -> Testbed:
+    """A bundled one-axis testbed without its drive's saturation (which the N-axis testbed does not model),
+    with a communication delay each way."""
     from dataclasses import replace
 
     tb = BUNDLED_TESTBEDS[name]
-    return tb if tb.drive is None else replace(tb, drive=replace(tb.drive, saturation=None))
+    if tb.drive is not None:
+        tb = replace(tb, drive=replace(tb.drive, saturation=None))
+    return replace(tb, loop=replace(tb.loop, comm_delay_samples=comm_delay_samples))
 
 
 def _diag(first: float, others: tuple[float, float]):

@@ -22,13 +22,14 @@ from tests.teleoperation.axes_testbeds import aligned, one_axis
 STRIKE = ContactScenario(approach_speed_m_s=0.05, press_depth_m=0.005, duration_s=1.2)
 
 
-@pytest.mark.parametrize("name", ["default", "realistic"])
-def test_on_an_axis_aligned_wall_it_is_the_one_axis_simulation(name):
-    """Axis 0 is the one-axis testbed (with its drive pole and latency for ``realistic``), the wall's
-    normal along it: the slave's position and the contact force are the one-axis simulation's, run by
-    run, with and without cancellation (the same filter on axis 0), through the strike and the press."""
-    tb1 = one_axis(name).ideal()
-    tb3 = aligned(one_axis(name)).ideal()
+@pytest.mark.parametrize("name, comm", [("default", 5), ("realistic", 0)])
+def test_on_an_axis_aligned_wall_it_is_the_one_axis_simulation(name, comm):
+    """Axis 0 is the one-axis testbed (with its drive pole and latency for ``realistic``, 1 ms of
+    communication delay each way for ``default``), the wall's normal along it: the slave's position and
+    the contact force are the one-axis simulation's, run by run, with and without cancellation (the
+    same filter on axis 0), through the strike and the press."""
+    tb1 = one_axis(name, comm).ideal()
+    tb3 = aligned(one_axis(name, comm)).ideal()
     red = ReducedModel(0.12, 1.2, 24_500.0)
     chain = tb1.drive_chain()
     one = zoh_filter(*chain.apply(*red.tf(), sensor=False), 5000.0, delay_s=chain.delay_s)

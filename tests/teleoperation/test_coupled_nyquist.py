@@ -34,14 +34,15 @@ def _filters(tb1, tb3):
     return Compensation(cancel_ba=one.ba), coupled_filter(diag, tb1.loop.rate_hz, chains=tb3.drive_chains()).system
 
 
-@pytest.mark.parametrize("name", ["default", "realistic"])
-def test_on_an_axis_aligned_wall_it_is_the_one_axis_prediction(name):
+@pytest.mark.parametrize("name, comm", [("default", 5), ("realistic", 0)])
+def test_on_an_axis_aligned_wall_it_is_the_one_axis_prediction(name, comm):
     """Uncoupled axes, the wall's normal along axis 0 (axis 0 the one-axis testbed, through its drive
-    pole and latency for ``realistic``): L has one non-zero eigenvalue, the one-axis L1."""
-    tb1 = one_axis(name)
+    pole and latency for ``realistic``, with 1 ms of communication delay each way for ``default``): L
+    has one non-zero eigenvalue, the one-axis L1."""
+    tb1 = one_axis(name, comm)
     tb3 = aligned(tb1)
     comp1, cancel3 = _filters(tb1, tb3)
-    f = default_grid(tb1.loop.rate_hz)
+    f = default_grid(tb1.loop.rate_hz, delay_samples=2 * comm)
     for comp, cancel in ((STANDARD, None), (comp1, cancel3)):
         L3 = loop_matrix(tb3, f, cancel=cancel)
         L1 = contact_loop_response(tb1.master_model(), tb1, f, compensation=comp)
