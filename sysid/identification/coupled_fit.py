@@ -54,7 +54,7 @@ BETTER = 0.95  # a richer row is kept when its held-out chi2 is this fraction of
 
 ERROR_FLOOR = 0.01  # of sqrt(|G_ii G_jj|), added to each entry's uncertainty
 
-MAX_DELAY_S = 0.02
+MAX_DELAY_S = 0.02  # a drive's or loop's latency: 100 ticks of a 5 kHz loop
 
 MODE_BAND = (0.8, 1.25)  # around each mode, where the verdict reads the attenuation
 
@@ -315,7 +315,7 @@ class _FitData:
 class _Params:
     """theta <-> (M, B, K, delays): each matrix D^1/2 (L L^T + 1e-9 I) D^1/2 (D its start's diagonal,
     L lower triangular with a log diagonal; only the diagonal for the diagonal rows), then the free
-    delays, each tau = (1e-3 p)^2."""
+    delays, each tau = MAX_DELAY_S sin^2 q."""
 
     def __init__(self, start: tuple[np.ndarray, ...], coupled: bool, free_delays: bool):
         self.n = start[0].shape[0]
@@ -330,9 +330,10 @@ class _Params:
             L = np.linalg.cholesky(norm)
             L[np.diag_indices(self.n)] = np.log(np.diag(L))
             parts.append(L[self.tril])
-        # a delay is tau = (1e-3 p)^2: positive without bounds, so the fit can run unbounded
-        root = 1e3 * np.sqrt(np.clip(np.asarray(delays, dtype=float), 1e-6, MAX_DELAY_S))
-        return np.concatenate([*parts, root if self.free_delays else []])
+        # a delay is tau = MAX_DELAY_S sin^2 q: within [0, MAX_DELAY_S] with q unbounded, so the fit runs
+        # unbounded
+        q = np.arcsin(np.sqrt(np.clip(np.asarray(delays, dtype=float) / MAX_DELAY_S, 1e-6, 1.0)))
+        return np.concatenate([*parts, q if self.free_delays else []])
 
     def matrices(self, theta) -> tuple[list[np.ndarray], np.ndarray | None]:
         k = len(self.tril[0])
@@ -345,7 +346,7 @@ class _Params:
             # a ridge of 1e-9 of its trace keeps the matrix definite to rounding where the data push a
             # direction to zero (an undamped mode shape) or a trial step far out
             mats.append(np.outer(s, s) * (LL + 1e-9 * np.trace(LL) * np.eye(self.n)))
-        return mats, ((1e-3 * theta[3 * k:]) ** 2 if self.free_delays else None)
+        return mats, (MAX_DELAY_S * np.sin(theta[3 * k:]) ** 2 if self.free_delays else None)
 
 
 def _fit_row(data: _FitData, structure: str, *, sign_bins: np.ndarray | None = None, theta0=None) -> _Row:

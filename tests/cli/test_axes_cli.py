@@ -87,3 +87,16 @@ def test_axis_fits_one_axis_segment_with_the_one_axis_fit(work):
     assert r.exit_code == 0, r.output
     mf = load_model(d / "y.json")
     assert mf.reduced is not None and mf.reduced.mass > 0
+
+
+def test_a_declared_sensor_is_held_and_a_wrong_sign_is_never_good(work):
+    """--sensor applies to every axis: a reversed polarity declared for a device wired +1 is held (not
+    read from the data), and the model it forces cannot be good."""
+    d, _, _ = work
+    (d / "sensor.json").write_text('{"gain": -1.0}')
+    r = run("fit", d / "log.h5", "-o", d / "reversed.json", "--sensor", d / "sensor.json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads((d / "reversed.json").read_text())
+    assert doc["polarity_source"] == "declared"
+    assert [c["polarity"] for c in doc["reduced"]["chains"]] == [-1, -1, -1]
+    assert doc["reduced"]["quality"]["verdict"] != "good"
