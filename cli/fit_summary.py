@@ -144,7 +144,8 @@ def split_lines(chain, settled, band_hz, readings) -> list[str]:
         inf = f.influence(band_hz)
         (_, value, unit, _), *_ = f.shown()
         mag, phase = inf["magnitude_db"], inf["phase_deg"]
-        lines.append(f"    the {f.TITLE} ({value:.4g} {unit}, fitted as the {'sensor' if f.ROLE == 'sensor' else 'device'}'s):"
+        role = "sensor" if f.ROLE == "sensor" else "device"
+        lines.append(f"    the {f.TITLE} ({value:.4g} {unit}, fitted as the {role}'s):"
                      f" {mag[0]:+.2g} to {mag[1]:+.2g} dB, {phase[0]:+.3g} to {phase[1]:+.3g} deg over "
                      f"{band_hz[0]:.4g}-{band_hz[1]:.4g} Hz; settle it with --sensor SENSOR.json giving "
                      f"\"{f.SETTLED_BY}\" (its value, or null: none in the sensor)")
@@ -274,7 +275,8 @@ def explain_lines(result) -> list[str]:
                 lines.append(f"{name} model: no table (fitted through the full model's chain, {fit.fitted.structure})")
             continue
         floor = next((r["noise_floor"] for r in rows if r["noise_floor"] is not None), float("nan"))
-        lines.append(f"{name} model's table: the simplest row whose held-out chi2 is within {100 * MIN_IMPROVEMENT:g} % "
+        lines.append(f"{name} model's table: the simplest row whose held-out chi2 is within "
+                     f"{100 * MIN_IMPROVEMENT:g} % "
                      f"of the best, or of the noise floor {floor:.3g}, is chosen")
         lines.append(f"  {'parameters':>10}  {'structure':<46} {'held-out chi2':>14}")
         for r in rows:

@@ -6,10 +6,12 @@ a lower one:
 
 * base: ``errors``, ``checks``, ``models`` (Fig. 7), ``chain`` (the measurement chain's factors and
   the one response), ``attenuation`` (the averaged-H1 estimate of a cancellation's attenuation),
-  ``coupled`` (an N-axis master), ``sampled`` (ZOH and Tustin, discrete filters),
-  ``frequency_response``, ``trace``, ``testbed``, ``waveforms``, ``simulated_rig``;
+  ``coupled`` (an N-axis master), ``sampled`` (ZOH and Tustin, discrete filters), ``state_space``
+  (discrete state-space systems, the N-axis ZOH), ``frequency_response``, ``trace``, ``testbed``,
+  ``coupled_testbed`` (an N-axis testbed), ``waveforms``, ``simulated_rig``;
 * ``io``: every file format (logs, MODEL.json, FILTER.json, the C header, ETFE, TRACE, testbeds);
-* ``identification`` (Sec. 5: excitation, ETFE, the fits) and ``teleoperation`` (Sec. 2-3, 6: the
+* ``identification`` (Sec. 5: excitation, ETFE, the fits), ``multiaxis`` (a master with N coupled
+  axes: its excitation, N x N response and coupled model) and ``teleoperation`` (Sec. 2-3, 6: the
   internal loop, the controller, the simulator, gain sweeps), which never import each other;
 * ``cancellation`` (Sec. 4-6: the filter, verify, loop tuning);
 * ``plots``; the command line is the separate package ``cli``.
@@ -22,14 +24,17 @@ __all__ = [
     "chain",
     "checks",
     "coupled",
+    "coupled_testbed",
     "errors",
     "frequency_response",
     "identification",
     "io",
     "models",
+    "multiaxis",
     "plots",
     "sampled",
     "simulated_rig",
+    "state_space",
     "teleoperation",
     "testbed",
     "trace",

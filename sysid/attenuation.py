@@ -138,7 +138,8 @@ def _segment(n: int, records: int, fs_hz: float, resolution: float) -> int:
 def welch(force, outputs: Sequence, fs_hz: float, resolution: float) -> Averaged:
     """H1 of ``outputs[0]`` (raw) and of each further output (cancelled) against ``force``, all (R, n),
     from Welch spectra (Hann, 50 % overlap, scipy's defaults otherwise) summed over the R records."""
-    from scipy.signal import csd, welch as psd
+    from scipy.signal import csd
+    from scipy.signal import welch as psd
 
     F = np.atleast_2d(np.asarray(force, dtype=float))
     Y = [np.atleast_2d(np.asarray(y, dtype=float)) for y in outputs]
@@ -183,7 +184,8 @@ class Banded:
             coherence = np.abs(xu) ** 2 / (uu * xx)
             cancelled = self.s_res.sum(axis=1) / uu
         averages = self.bins * self.s_xu.shape[0]
-        estimator = Estimator("band-averaged-h1", self.resolution_hz, float(np.median(averages)) if averages.size else 0.0)
+        typical = float(np.median(averages)) if averages.size else 0.0
+        estimator = Estimator("band-averaged-h1", self.resolution_hz, typical)
         return Averaged(self.f_hz, xu / uu, cancelled, coherence, averages.astype(float), estimator)
 
     def held_out(self, i: int = 0) -> np.ndarray:

@@ -946,10 +946,25 @@ class Chain:
         """(num, den) in descending powers of s of the rational part (delays apart): the model's own
         polynomials times each factor's (its part's gain and numerator over the monic polynomial of
         its poles); the bare model's are exactly ``model.tf()``."""
-        num, den = model.tf()
-        for f in self.factors:
-            if not (sensor or f.ROLE != "sensor"):
-                continue
+        return self.apply(*model.tf(), sensor=sensor)
+
+    def apply(self, num, den, *, sensor: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(num, den) in descending powers of s times this chain's rational factors (its sensor's only
+        with ``sensor``; delays apart)."""
+        fn, fd = self._polynomials(f for f in self.factors if sensor or f.ROLE != "sensor")
+        return np.real(np.convolve(num, fn)), np.convolve(den, fd)
+
+    def drive_tf(self) -> tuple[np.ndarray, np.ndarray]:
+        """(num, den) in descending powers of s of the drive's rational factors, D(s) R(s) (1 without
+        a drive pole or roll-off): what the drive does to a force before it acts, its delay apart."""
+        return self._polynomials(self.drive().factors)
+
+    @staticmethod
+    def _polynomials(factors) -> tuple[np.ndarray, np.ndarray]:
+        """The product of the factors' parts: their gains and numerators over the monic polynomials of
+        their poles (delays contribute nothing)."""
+        num, den = np.ones(1), np.ones(1)
+        for f in factors:
             part = f.own_part()
             fn = np.atleast_1d(part.get("gain", np.ones(1)))[0] * (part["num"][0] if "num" in part else np.ones(1))
             fd = np.real(np.poly(part["poles"][0])) if "poles" in part else np.ones(1)

@@ -20,11 +20,12 @@ SYSID_LAYERS = {
     "sysid": 0,
     "sysid.io": 1,
     "sysid.identification": 2,
+    "sysid.multiaxis": 2,
     "sysid.teleoperation": 2,
     "sysid.cancellation": 3,
     "sysid.plots": 4,
 }
-EXCLUSIVE = [("sysid.identification", "sysid.teleoperation")]
+EXCLUSIVE = [("sysid.identification", "sysid.teleoperation"), ("sysid.multiaxis", "sysid.teleoperation")]
 
 
 def _modules(root: Path, package: str) -> dict[str, Path]:

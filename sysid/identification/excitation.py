@@ -15,6 +15,8 @@ Rigs are also identified with broadband signals (the waveforms are :mod:`sysid.w
   teleid's ETFE recognises it as periodic (:mod:`sysid.identification.periodic`), drops the first
   period and averages the others without leakage.
 
+A master with N axes plays these designs through :func:`sysid.multiaxis.excitation.for_axes`.
+
 Every design is validated before a sample is made, and is written into the excitation file with
 the signal (:mod:`sysid.io.excitation_file`). Random designs are deterministic for their seed.
 

@@ -6,8 +6,7 @@ held by a hand, a drive pole near the mode, an accelerometer AC-coupled at 10-30
 at 1.5-3 times the mode, 1-4 ms of latency, either polarity, random binary drive. Each rig is fitted
 as ``teleid fit`` fits it with its sensor's high-pass and low-pass declared, as a user who knows
 the accelerometer declares them (``--sensor``; undeclared, the verdict takes the worse reading of
-which factors are the sensor's, tests/identification/test_sensor_split.py), then its exported filter and the true device's reduced
-filter (the exact mode, or the two-mass device's structural mode as a reduced model, behind the true
+which factors are the sensor's), then its exported filter and the true device's reduced filter (the exact mode, or the two-mass device's structural mode as a reduced model, behind the true
 drive chain and seen through the true sensor) are both judged by ``teleid verify`` on three new
 trials, over 0.8-1.25 times the true mode.
 """
