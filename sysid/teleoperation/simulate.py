@@ -128,7 +128,7 @@ def simulate(
     lam,
     compensation: Compensation | Sequence[Compensation] = STANDARD,
     scenario: Scenario | Sequence[Scenario] = DEFAULT_CONTACT,
-    rng: np.random.Generator | None = None,
+    rng: np.random.Generator | Sequence[np.random.Generator] | None = None,
     record: Sequence[str] = TRACE_SIGNALS,
     options: SimulationOptions = DEFAULT_OPTIONS,
     progress: Callable[[int], object] | None = None,
@@ -147,10 +147,12 @@ def simulate(
         The hand's intended path; a sequence gives each run its own (all of the same duration),
         e.g. the tracking and the contact runs of :func:`sysid.teleoperation.transparency.transparency`
         in one batch.
-    rng : numpy Generator
-        Source of sensor and actuator noise (required when the testbed has noise). Every run of a
-        batch sees the same noise sequences (common random numbers), so a run's result does not
-        depend on which other runs share its batch.
+    rng : numpy Generator, or a sequence of them (batch,)
+        Source of sensor and actuator noise (required when the testbed has noise). With one
+        generator every run of a batch sees the same noise sequences (common random numbers), so a
+        run's result does not depend on which other runs share its batch; a sequence gives each run
+        its own (a run with generator g is the run alone with g), e.g. several strikes with
+        independent noise at one gain.
     record : sequence of signal names
         Which of :data:`sysid.trace.TRACE_SIGNALS` to keep (a sweep keeps only what the criterion
         needs).
@@ -224,8 +226,8 @@ class _Plan:
     encoder_s: float  # slave encoder step [m]
     dac_n: float  # DAC step [N]
     force_limit_n: float  # the command's saturation [N]: the motor's, or the drive's if smaller
-    sensor_noise_n: np.ndarray | None  # (n,) force sensor noise, common to every run
-    actuator_noise_n: np.ndarray  # (n,) master actuator noise, common to every run (zeros: none)
+    sensor_noise_n: np.ndarray | None  # (n,) force sensor noise common to every run, or (n, runs)
+    actuator_noise_n: np.ndarray  # (n,) or (n, runs) master actuator noise (zeros: none)
     fault_at_tick: int | None
     bilateral: bool
     record: tuple[str, ...]
@@ -311,14 +313,15 @@ def _anchor(testbed: Testbed, scenarios: list[Scenario], n: int, T: float, optio
     return path.xu, path.vu_mid, path.anchor[:, :, None]
 
 
-def _plan(testbed: Testbed, lam, compensation, scenario, rng: np.random.Generator | None, record: Sequence[str],
+def _plan(testbed: Testbed, lam, compensation, scenario, rng, record: Sequence[str],
           options: SimulationOptions) -> _Plan:
     """Check every argument of :func:`simulate` and compute what its runs need."""
     scenarios: list[Scenario] = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
     lams, comps = _batch_of(lam, compensation)
     names = _check(scenarios, record, options, lams.size)
     master, slave, env = testbed.master, testbed.slave, testbed.environment
-    if (master.actuator_noise > 0 or slave.force_sensor_noise > 0) and rng is None:
+    rngs = _generators(rng, lams.size)
+    if (master.actuator_noise > 0 or slave.force_sensor_noise > 0) and rngs is None:
         raise ParameterError("simulate needs an rng for the testbed's sensor and actuator noise")
     fs = testbed.loop.rate_hz
     T = 1.0 / fs
@@ -328,9 +331,11 @@ def _plan(testbed: Testbed, lam, compensation, scenario, rng: np.random.Generato
     controllers = tuple(ControllerParams.from_testbed(testbed, lam=float(g), mu=options.mu, compensation=c)
                         for g, c in zip(lams, comps, strict=True))
     xu, vu_mid, anchor = _anchor(testbed, scenarios, n, T, options)
-    # Common random numbers: one sequence for every run of the batch (see simulate's rng).
-    sensor_noise = _noise(slave.force_sensor_noise, rng, n)
-    actuator_noise = _noise(master.actuator_noise, rng, n)
+    # Common random numbers with one generator (see simulate's rng); each generator draws the
+    # sensor's sequence, then the actuator's.
+    draws = None if rngs is None else [(_noise(slave.force_sensor_noise, g, n), _noise(master.actuator_noise, g, n))
+                                       for g in rngs]
+    sensor_noise, actuator_noise = (None, None) if draws is None else _columns(draws)
     return _Plan(
         n_runs=lams.size, n_ticks=n, rate_hz=fs, names=names, controllers=controllers,
         plant=_plant(testbed, T, options.substeps), xu=xu, vu_mid=vu_mid, anchor=anchor, xw=env.position,
@@ -343,12 +348,33 @@ def _plan(testbed: Testbed, lam, compensation, scenario, rng: np.random.Generato
     )
 
 
-def _noise(rms: float, rng: np.random.Generator | None, n: int) -> np.ndarray | None:
+def _generators(rng, n_runs: int) -> list[np.random.Generator] | None:
+    """simulate's ``rng`` as a list of one generator (shared by every run) or one per run; None: none."""
+    if rng is None:
+        return None
+    rngs = [rng] if isinstance(rng, np.random.Generator) else list(rng)
+    if len(rngs) not in (1, n_runs) or not all(isinstance(g, np.random.Generator) for g in rngs):
+        raise ParameterError(f"rng must be a numpy Generator or a sequence of one per run ({n_runs}); "
+                             f"got {len(rngs)} item(s)")
+    return rngs
+
+
+def _noise(rms: float, rng: np.random.Generator, n: int) -> np.ndarray | None:
     """White noise of ``rms`` over n ticks, or None without noise."""
     if rms == 0:
         return None
-    assert rng is not None  # checked by _plan
     return rms * rng.standard_normal(n)
+
+
+def _columns(draws: list) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(sensor, actuator) noise: a generator's (n,) sequences, or (n, runs) with one generator per run."""
+    if len(draws) == 1:
+        return draws[0]
+
+    def stacked(i: int) -> np.ndarray | None:
+        return None if draws[0][i] is None else np.stack([d[i] for d in draws], axis=1)
+
+    return stacked(0), stacked(1)
 
 
 class _Discard:
