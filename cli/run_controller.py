@@ -199,7 +199,8 @@ def run_controller(testbed_path, filter_path, compensators, lam, lambdas_text, s
     if cancellation is not None:
         click.echo(f"cancellation filter: {cancellation.description}")
     runs = len(names) * (1 if sweep is None else len(sweep))
-    with progress_bar(study_ticks(testbed, request), f"simulating {runs} run(s) of {duration:g} s") as bar:
+    with progress_bar(study_ticks(testbed, request, cancellation=cancellation),
+                      f"simulating {runs} run(s) of {duration:g} s") as bar:
         result = run_study(testbed, request, cancellation=cancellation, progress=bar.update)
     for text in result.notes:
         click.echo(f"note: {text}")
@@ -258,7 +259,7 @@ def _echo_runs(result) -> None:
     if v is None:
         sc = result.request.scenario
         click.echo(f"--duration {sc.duration_s} s ends before the criterion's window (hold from "
-                   f"{sc.hold_start_s:.2f} s + 1.0 s): no stability verdict")
+                   f"{sc.hold_start_s:.2f} s + {result.criterion_span_s:.3g} s): no stability verdict")
         return
     for i, nm in enumerate(names):
         p = result.predicted.get(nm)

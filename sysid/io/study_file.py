@@ -14,10 +14,16 @@ passivity compensators, which have no linear prediction), ``notes`` and ``warnin
 text).
 
 A sweep (``--sweep``): ``sweep`` ({lo, hi, step, n}), ``lambda_max`` ({compensator: the largest
-stable gain below the first unstable one}), ``lambda_max_censored`` ({compensator: true when every
-gain was stable}), ``stable`` ({compensator: [bool per gain]}) and ``failure`` ({compensator:
-{lambda, mode, frequency_hz, max_gap_m, oscillation_rms_m, saturated_share}} of its first unstable
-gain).
+gain stable in every strike below an unstable one, bisected between the grid's points,
+:mod:`sysid.teleoperation.limit_search`}), ``lambda_max_censored`` ({compensator: true when the
+grid's top was stable}), ``stable`` ({compensator: [bool per gain]}, the grid's strike) and
+``failure`` ({compensator: {lambda, mode, frequency_hz, max_gap_m, oscillation_rms_m,
+saturated_share, growth_rate_per_s}} of the unstable gain just above the limit); also
+``lambda_max_bracket`` ({compensator: [stable, unstable]}: the limit's bracket, null for an end
+not found), ``stable_again`` ({compensator: [gains stable in every strike above the bracket]}:
+stability not monotonic in the gain), ``growth_rate_per_s`` ({compensator: [the envelope's growth
+rate per gain]}) and ``search`` ({duration_s: the runs as simulated, crossing_hz: the slowest
+predicted crossing the criterion watched for, strikes, resolution}).
 
 Single runs: ``lambda`` (the common gain, or null), ``lambdas`` ({compensator: gain}), ``fault``,
 ``saturated_ticks``, ``stable`` ({compensator: bool, or null when the run is too short for the
@@ -25,8 +31,9 @@ criterion}) and, when long enough, ``max_gap_m`` and ``oscillation_rms_m``.
 
 A delay sweep (``--delay-sweep``): ``delay_sweep`` ({lo, hi, step, delays_ms, delay_samples}),
 ``lambda_max_vs_delay`` ({compensator: [[delay_ms, lambda_max], ...]}), ``lambda_max_vs_delay_censored``
-({compensator: [bool per delay]}) and ``predicted_lambda_max_vs_delay`` (the same shape, for the
-linear compensators).
+({compensator: [bool per delay]}), ``predicted_lambda_max_vs_delay`` (the same shape, for the
+linear compensators), ``lambda_max_vs_delay_stable_again`` ({compensator: [[delay_ms, [gains]],
+...]}) and, in ``delay_sweep``, ``duration_s`` (the runs as simulated at each delay).
 
 The price (with transparency): ``transparency_lambda``, ``transparency`` ({compensator:
 {tracking_rms_error_m, tracking_rms_error_ratio, tracking_lag_s, felt_hf_share,
@@ -103,8 +110,13 @@ def _sweep_dict(result) -> dict:
             "stable": {nm: [bool(s) for s in res.stable[i]] for i, nm in enumerate(names)},
             "failure": {nm: {"lambda": f.lam, "mode": f.mode, "frequency_hz": f.frequency_hz,
                              "max_gap_m": f.max_gap_m, "oscillation_rms_m": f.oscillation_rms_m,
-                             "saturated_share": f.saturated_share}
-                        for nm, f in res.failure.items()}}
+                             "saturated_share": f.saturated_share, "growth_rate_per_s": f.growth_rate_per_s}
+                        for nm, f in res.failure.items()},
+            "lambda_max_bracket": {nm: list(res.bracket[nm]) for nm in names},
+            "stable_again": {nm: list(res.stable_again[nm]) for nm in names},
+            "growth_rate_per_s": {nm: [float(r) for r in res.growth_rate_per_s[i]] for i, nm in enumerate(names)},
+            "search": {"duration_s": res.duration_s, "crossing_hz": res.crossing_hz, "strikes": res.strikes,
+                       "resolution": res.resolution}}
 
 
 def _runs_dict(result) -> dict:
@@ -126,11 +138,14 @@ def _runs_dict(result) -> dict:
 def _delay_dict(result) -> dict:
     ds, delays = result.delay_sweep, result.request.delay_sweep_ms
     ms = list(ds.delay_ms)
-    return {"delay_sweep": {**_grid(delays), "delays_ms": ms, "delay_samples": list(ds.delay_samples)},
+    return {"delay_sweep": {**_grid(delays), "delays_ms": ms, "delay_samples": list(ds.delay_samples),
+                            "duration_s": list(ds.duration_s)},
             "lambda_max_vs_delay": {nm: [[d, lam] for d, lam in zip(ms, v)] for nm, v in ds.lambda_max.items()},
             "lambda_max_vs_delay_censored": {nm: list(v) for nm, v in ds.censored.items()},
             "predicted_lambda_max_vs_delay": {nm: [[d, lam] for d, lam in zip(ms, v)]
-                                              for nm, v in ds.predicted.items()}}
+                                              for nm, v in ds.predicted.items()},
+            "lambda_max_vs_delay_stable_again": {nm: [[d, list(g)] for d, g in zip(ms, v)]
+                                                 for nm, v in ds.stable_again.items()}}
 
 
 def _figures(f) -> dict:

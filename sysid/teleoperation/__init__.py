@@ -3,9 +3,10 @@
 The linear loop (``internal_loop``), the compensators and their controller (``compensators``,
 ``controller``, ``elementwise``), the simulated plant and its one tick loop (``plant``,
 ``scenarios``, ``simulate``), the stability criterion and the sweeps of stable gains
-(``criterion``, ``gain_sweep``), what a stabiliser costs (``transparency``), run-controller's study
-(``controller_study``), and the testbed of a fitted device (``device_testbed``).
+(``criterion``, ``gain_sweep``, and the search between a grid's gains, ``limit_search``), what a
+stabiliser costs (``transparency``), run-controller's study (``controller_study``), and the testbed of
+a fitted device (``device_testbed``).
 """
 
 __all__ = ["compensators", "controller", "controller_study", "criterion", "device_testbed", "elementwise",
-           "gain_sweep", "internal_loop", "plant", "scenarios", "simulate", "transparency"]
+           "gain_sweep", "internal_loop", "limit_search", "plant", "scenarios", "simulate", "transparency"]

@@ -10,7 +10,10 @@
    (:func:`sysid.teleoperation.gain_sweep.predicted_limits`);
 3. either single runs, one per compensator at its own gain (the paper's Fig. 12: by default the
    standard controller at its predicted limit rounded down and every other compensator at three
-   times that), or the sweep of the gain grid (:func:`sysid.teleoperation.gain_sweep.sweep`);
+   times that), or the sweep of the gain grid (:func:`sysid.teleoperation.gain_sweep.sweep`: its
+   runs lengthened to what the criterion needs for the slowest crossing the linear loop predicts,
+   each limit bisected between the grid's points and confirmed in several strikes; a note says
+   when the runs were lengthened and where a compensator is stable again above its limit);
 4. with a list of delays, the sweep at each (:func:`sysid.teleoperation.gain_sweep.delay_sweep`);
 5. the price of each compensator (:mod:`sysid.teleoperation.transparency`): tracking and felt force
    at the common gain on the noise-free testbed, and the contact figures (force error, settling,
@@ -39,10 +42,26 @@ from sysid.teleoperation.compensators import (
     Compensation,
     compensation_for,
 )
-from sysid.teleoperation.criterion import CRITERION_TEXT, ContactVerdict, contact_stable
+from sysid.teleoperation.criterion import (
+    CRITERION_TEXT,
+    WINDOW_PERIODS,
+    ContactVerdict,
+    contact_stable,
+    criterion_span_s,
+    growth_floor_m,
+)
 from sysid.teleoperation.device_testbed import filter_device_mismatch, simulation_notes
-from sysid.teleoperation.gain_sweep import DelaySweep, SweepResult, delay_sweep, predicted_limits, sweep
+from sysid.teleoperation.gain_sweep import (
+    DelaySweep,
+    SweepResult,
+    criterion_crossing_hz,
+    criterion_scenario,
+    delay_sweep,
+    predicted_limits,
+    sweep,
+)
 from sysid.teleoperation.internal_loop import StabilityLimit
+from sysid.teleoperation.limit_search import max_rounds
 from sysid.teleoperation.scenarios import DEFAULT_CONTACT, ContactScenario
 from sysid.teleoperation.simulate import SimulationOptions, simulate
 from sysid.teleoperation.transparency import ContactFigures, Transparency, contact_figures, transparency
@@ -148,6 +167,9 @@ class StudyResult:
     contact_at_limit : dict or None
         Name -> ContactFigures at each compensator's largest stable gain of the sweep (the grid's
         top when the whole grid was stable; absent when none was).
+    crossing_hz : float or None
+        The slowest crossing the linear loop predicts for the compensators run, which sets the
+        criterion's band and window (:func:`sysid.teleoperation.gain_sweep.criterion_crossing_hz`).
     """
 
     request: StudyRequest
@@ -165,10 +187,16 @@ class StudyResult:
     transparency: dict[str, Transparency] | None = None
     contact: dict[str, ContactFigures] | None = None
     contact_at_limit: dict[str, ContactFigures] | None = None
+    crossing_hz: float | None = None
 
     @property
     def names(self) -> tuple[str, ...]:
         return self.request.compensators
+
+    @property
+    def criterion_span_s(self) -> float:
+        """What a run needs after the hold starts for the criterion's verdict [s]."""
+        return criterion_span_s(self.crossing_hz)
 
 
 def run_study(testbed: Testbed, request: StudyRequest, *, cancellation: CancellationFilter | None = None,
@@ -194,40 +222,54 @@ def run_study(testbed: Testbed, request: StudyRequest, *, cancellation: Cancella
     >>> request = StudyRequest(compensators=("standard", "passivity"), sweep=(4.0, 8.0), scenario=strike,
     ...                        measure_transparency=False)
     >>> result = run_study(DEFAULT_TESTBED, request)
-    >>> result.sweep.lambda_max["standard"], round(result.predicted["standard"].lambda_max, 2)
-    (4.0, 5.56)
+    >>> lo, hi = result.sweep.bracket["standard"]  # 4 stable, 8 not: bisected to 2 % between them
+    >>> 4.0 <= lo == result.sweep.lambda_max["standard"] < hi <= 1.02 * lo
+    True
+    >>> round(result.predicted["standard"].lambda_max, 2)
+    5.56
     >>> "passivity" in result.predicted  # a time-varying damper has no linear prediction
     False
     """
     tb, notes = _with_comm_delay(testbed, request.comm_delay_ms)
-    notes += _slow_growth_note(tb, request)
     comps, warnings = _compensations(tb, request, cancellation)
     predicted = predicted_limits(tb, comps, mu=request.mu)
     options = SimulationOptions(mu=request.mu, bilateral=request.bilateral)
-    result = StudyResult(request, tb, cancellation, tuple(notes), tuple(warnings), predicted)
+    result = StudyResult(request, tb, cancellation, tuple(notes), tuple(warnings), predicted,
+                         crossing_hz=criterion_crossing_hz(tb, comps, mu=request.mu))
     if request.sweep is not None:
         grid = np.asarray(request.sweep, dtype=float)
         res = sweep(tb, comps, grid, scenario=request.scenario, rng=np.random.default_rng(request.seed),
                     options=options, progress=progress)
-        result = replace(result, sweep=res)
+        more = _sweep_notes(request, res.duration_s, res.crossing_hz, {nm: res.stable_again[nm] for nm in res.names},
+                            res.bracket)
+        result = replace(result, sweep=res, criterion=res.criterion, notes=result.notes + tuple(more))
     else:
         result = _single_runs(result, comps, options, progress)
     if request.delay_sweep_ms is not None:
         delays, more = _delay_samples(request.delay_sweep_ms, tb.loop.rate_hz)
         ds = delay_sweep(tb, comps, np.asarray(request.sweep, dtype=float), delays, scenario=request.scenario,
                          seed=request.seed, options=options, progress=progress)
-        result = replace(result, delay_sweep=ds, notes=result.notes + tuple(more))
+        result = replace(result, delay_sweep=ds, notes=result.notes + tuple(more) + tuple(_delay_notes(request, ds)))
     if request.measure_transparency:
         result = _price(result, comps, options, progress)
     return result
 
 
-def study_ticks(testbed: Testbed, request: StudyRequest) -> int:
-    """How many ticks :func:`run_study` reports to its ``progress``: every batch counts its ticks once."""
+def study_ticks(testbed: Testbed, request: StudyRequest, *, cancellation: CancellationFilter | None = None) -> int:
+    """About how many ticks :func:`run_study` reports to its ``progress`` (``cancellation`` as
+    :func:`run_study` takes it): every batch counts its ticks once; a sweep's runs are lengthened
+    for the criterion as the sweep will, and its search between the grid's points is counted at its
+    most rounds without a failed confirmation (:func:`sysid.teleoperation.limit_search.max_rounds`)."""
     fs = testbed.loop.rate_hz
-    n = int(round(request.scenario.duration_s * fs))
-    delays = len(_delay_samples(request.delay_sweep_ms, fs)[0]) if request.delay_sweep_ms is not None else 0
-    ticks = (1 + delays) * n
+    ticks = int(round(request.scenario.duration_s * fs))
+    if request.sweep is not None:
+        tb, _ = _with_comm_delay(testbed, request.comm_delay_ms)
+        comps, _ = _compensations(tb, request, cancellation)
+        delays = _delay_samples(request.delay_sweep_ms, fs)[0] if request.delay_sweep_ms is not None else []
+        testbeds = [tb] + [replace(tb, loop=replace(tb.loop, comm_delay_samples=d)) for d in delays]
+        rounds = 1 + max_rounds(np.asarray(request.sweep, dtype=float))
+        ticks = sum(rounds * int(round(criterion_scenario(request.scenario, criterion_crossing_hz(
+            t, comps, mu=request.mu)).duration_s * fs)) for t in testbeds)
     if request.measure_transparency:  # the transparency batch (default scenarios) and the contact figures'
         lam = request.transparency_lambda
         ticks += int(round(DEFAULT_CONTACT.duration_s * fs))
@@ -261,19 +303,42 @@ def _with_comm_delay(testbed: Testbed, delay_ms: float) -> tuple[Testbed, list[s
     return tb, [] if note is None else [note]
 
 
-# Runs at least this long find the delayed loop's limit (measured on the bundled testbed's two-sided
-# wall at 5-20 ms each way: 2 s runs call gains up to 33 % above the linear limit stable, 6 s runs 7 %).
-DELAY_DURATION_S = 6.0
+def _lengthened(request: StudyRequest, duration_s: float, crossing_hz: float | None) -> str | None:
+    if duration_s <= request.scenario.duration_s:
+        return None
+    return (f"runs lengthened from {request.scenario.duration_s:g} s to {duration_s:g} s: the stability criterion "
+            f"watches {WINDOW_PERIODS} periods of the slowest crossing the linear loop predicts "
+            f"({crossing_hz:.3g} Hz) after the impact has settled, to tell a growing oscillation from a bounded one")
 
 
-def _slow_growth_note(tb: Testbed, request: StudyRequest) -> list[str]:
-    """A note when a sweep with a communication delay runs too briefly to see slow growth."""
-    delayed = tb.loop.comm_delay_samples > 0 or (request.delay_sweep_ms is not None and max(request.delay_sweep_ms) > 0)
-    if request.sweep is None or not delayed or request.scenario.duration_s >= DELAY_DURATION_S:
-        return []
-    return [f"with a communication delay the loop crosses at low frequency, where a gain just above the limit grows "
-            f"slowly: runs of {request.scenario.duration_s:g} s can call gains up to a third above the limit stable "
-            f"(--duration {DELAY_DURATION_S:g} finds it within 7 % on the bundled testbed)"]
+def _again(stable_again: dict, bracket: dict, where: str = "") -> list[str]:
+    """A note per compensator whose stability is not monotonic in the gain."""
+    return [f"{nm}{where}: stable again above its first unstable gain {bracket[nm][1]:.4g}, at "
+            + ", ".join(f"{g:.4g}" for g in gains) + " (the limit reported is the first one)"
+            for nm, gains in stable_again.items() if gains]
+
+
+def _sweep_notes(request: StudyRequest, duration_s: float, crossing_hz: float | None, stable_again: dict,
+                 bracket: dict) -> list[str]:
+    """The sweep's notes: its runs lengthened for the criterion, stability not monotonic in the gain."""
+    note = _lengthened(request, duration_s, crossing_hz)
+    return ([] if note is None else [note]) + _again(stable_again, bracket)
+
+
+def _delay_notes(request: StudyRequest, ds: DelaySweep) -> list[str]:
+    """The delay sweep's notes: the longest lengthening, and stability not monotonic in the gain."""
+    notes = []
+    if ds.duration_s and max(ds.duration_s) > request.scenario.duration_s:
+        notes.append(f"delay sweep: runs lengthened from {request.scenario.duration_s:g} s to "
+                     + ", ".join(f"{t:g} s at {d:g} ms" for d, t in zip(ds.delay_ms, ds.duration_s)
+                                 if t > request.scenario.duration_s)
+                     + f" (the criterion watches {WINDOW_PERIODS} periods of the slowest predicted crossing)")
+    for nm, per_delay in ds.stable_again.items():
+        for d, limit, gains in zip(ds.delay_ms, ds.lambda_max[nm], per_delay):
+            if gains:
+                notes.append(f"{nm} at {d:g} ms: stable again above its limit {limit:.4g}, at "
+                             + ", ".join(f"{g:.4g}" for g in gains))
+    return notes
 
 
 def _delay_samples(delays_ms, fs_hz: float) -> tuple[list[int], list[str]]:
@@ -328,8 +393,11 @@ def _single_runs(result: StudyResult, comps: dict[str, Compensation], options: S
     tr = simulate(result.testbed, lam=np.array([gains[nm] for nm in names]), compensation=[comps[nm] for nm in names],
                   scenario=request.scenario, rng=np.random.default_rng(request.seed),
                   options=replace(options, names=names), progress=progress)
-    verdict = contact_stable(tr) if request.scenario.long_enough else None
-    return replace(result, gains={nm: float(gains[nm]) for nm in names}, trace=tr, verdict=verdict)
+    long_enough = request.scenario.duration_s >= request.scenario.hold_start_s + result.criterion_span_s
+    floor = growth_floor_m(result.testbed.slave.encoder_resolution, result.testbed.master.encoder_resolution)
+    verdict = contact_stable(tr, crossing_hz=result.crossing_hz, floor_m=floor) if long_enough else None
+    return replace(result, gains={nm: float(gains[nm]) for nm in names}, trace=tr, verdict=verdict,
+                   criterion=CRITERION_TEXT if verdict is None else verdict.criterion)
 
 
 def _price(result: StudyResult, comps: dict[str, Compensation], options: SimulationOptions,
@@ -343,10 +411,11 @@ def _price(result: StudyResult, comps: dict[str, Compensation], options: Simulat
     if res is not None and at is not None and at.size:
         common = {nm: res.figures[nm][int(at[0])] for nm in names}
     else:
-        scenario = request.scenario if request.scenario.long_enough else DEFAULT_CONTACT
+        scenario = criterion_scenario(request.scenario if request.scenario.long_enough else DEFAULT_CONTACT,
+                                      result.crossing_hz)
         figures = contact_figures(tb, [(comps[nm], lam) for nm in names], scenario=scenario,
-                                  rng=np.random.default_rng(request.seed), options=options, progress=progress)
+                                  rng=np.random.default_rng(request.seed), options=options, progress=progress,
+                                  crossing_hz=result.crossing_hz)
         common = dict(zip(names, figures))
-    at_limit = None if res is None else {nm: res.figures[nm][int(np.searchsorted(res.lam_grid, g))]
-                                         for nm, g in res.lambda_max.items() if math.isfinite(g)}
+    at_limit = None if res is None else dict(res.figures_at_limit)
     return replace(result, transparency=tp, contact=common, contact_at_limit=at_limit)

@@ -20,7 +20,7 @@ import numpy as np
 
 from sysid.errors import ParameterError
 from sysid.teleoperation.compensators import Compensation
-from sysid.teleoperation.criterion import OSC_WINDOW_S, ContactVerdict, contact_stable
+from sysid.teleoperation.criterion import OSC_WINDOW_S, ContactVerdict, contact_stable, growth_floor_m
 from sysid.teleoperation.scenarios import DEFAULT_CONTACT, DEFAULT_TRACKING, ContactScenario, TrackingScenario
 from sysid.teleoperation.simulate import DEFAULT_OPTIONS, SimulationOptions, simulate
 from sysid.testbed import Testbed
@@ -161,6 +161,7 @@ def contact_figures(
     rng: np.random.Generator | None = None,
     options: SimulationOptions = DEFAULT_OPTIONS,
     progress: Callable[[int], object] | None = None,
+    crossing_hz: float | None = None,
 ) -> list[ContactFigures]:
     """Each (compensation, gain) of ``cases`` at hard contact, in one batch on the testbed as given.
 
@@ -176,6 +177,9 @@ def contact_figures(
         The position scale and the wall's kind.
     progress : callable, optional
         Called with the number of ticks done (one batch).
+    crossing_hz : float, optional
+        The slowest crossing the stability criterion watches for
+        (:func:`sysid.teleoperation.criterion.contact_stable`); the scenario must last long enough.
 
     Notes
     -----
@@ -197,7 +201,8 @@ def contact_figures(
     lam = np.array([g for _, g in cases], dtype=float)
     tr = simulate(testbed, lam=lam, compensation=[c for c, _ in cases], scenario=scenario, rng=rng,
                   record=CONTACT_SIGNALS, options=replace(options, names=None), progress=progress)
-    return contact_figures_of(testbed, tr, contact_stable(tr))
+    floor = growth_floor_m(testbed.slave.encoder_resolution, testbed.master.encoder_resolution)
+    return contact_figures_of(testbed, tr, contact_stable(tr, crossing_hz=crossing_hz, floor_m=floor))
 
 
 def contact_figures_of(testbed: Testbed, trace: Trace, verdict: ContactVerdict) -> list[ContactFigures]:

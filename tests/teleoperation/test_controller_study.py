@@ -43,7 +43,8 @@ def test_the_delay_sweep_json_has_the_stated_shape():
     assert p2 == pytest.approx(6.77, abs=0.01)
     assert d["delay_sweep"]["delay_samples"] == [0, 10]
     assert any("2.1 ms is 10.5 ticks" in note and "10 whole ticks (2 ms)" in note for note in d["notes"])
-    assert any("--duration 6" in note for note in d["notes"])  # 1.2 s runs are short for a delayed loop
+    # 10 ticks each way still cross at the structural mode (70 Hz): 1.2 s leave the criterion its window
+    assert d["delay_sweep"]["duration_s"] == [1.2, 1.2] and not any("lengthened" in note for note in d["notes"])
     assert d["predicted_lambda_max"]["passivity"] is None  # no linear prediction
 
 

@@ -146,9 +146,10 @@ def test_on_the_one_sided_wall_passivity_bounds_the_loop_and_with_cancellation_s
     oscillation of the structural loop (70-90 Hz) of 3-10 um rms: the loop puts out energy each cycle
     and the controller dissipates it a tick later, which keeps the observed energy at zero and the
     limit cycle alive (it dissipates watts: 3 J over the 2 s run at lambda 50). Measured on seed
-    20261213: largest stable gain 10, the first failure at 15 an 80 Hz oscillation of 3.3 um rms,
-    4.7-8.8 um rms from 20 to 100, the slave never more than 6.5 um off the wall; with cancellation
-    0.2 um rms at most."""
+    20261213: largest stable gain 14.06 (bisected between the grid's 10 and 15), the gain just above
+    it a bounded 80 Hz limit cycle of 3.0 um rms (neither growing nor decaying: 0.01 /s), 4.7-8.8 um
+    rms from 20 to 100, the slave never more than 6.5 um off the wall; with cancellation 0.2 um rms
+    at most."""
     grid = np.arange(5.0, 100.1, 5.0)
     comps = {nm: compensation_for(nm, FS, cancel_ba=CANCEL_BA) for nm in ("passivity", "cancellation+passivity")}
     res = sweep(TB, comps, grid, rng=rng)
@@ -160,7 +161,7 @@ def test_on_the_one_sided_wall_passivity_bounds_the_loop_and_with_cancellation_s
     assert not alone[late].any()
     assert np.all((res.oscillation_rms_m[0][late] > 3e-6) & (res.oscillation_rms_m[0][late] < 15e-6))
     fail = res.failure["passivity"]
-    assert fail.mode in ("oscillating", "motor saturated") and 60.0 <= fail.frequency_hz <= 100.0
+    assert fail.mode == "limit cycle" and 60.0 <= fail.frequency_hz <= 100.0
     tr = simulate(TB, lam=np.array([50.0, 100.0]), compensation=comps["passivity"], rng=np.random.default_rng(1))
     assert np.all(tr.dissipated_j > 0.5) and not tr.fault.any()
 

@@ -165,10 +165,15 @@ def test_cli_sweep_json_contract(tmp_path):
                                  "--json", str(out)])
     assert r.exit_code == 0, r.output
     d = json.loads(out.read_text())
-    assert d["lambda_max"]["standard"] == 4.0  # 4 stable, 6 unstable (predicted 5.56)
+    # 4 stable, 6 unstable (predicted 5.56): the limit bisected between them to 2 %, confirmed in every
+    # strike; the failure is the bracket's unstable end
+    lo, hi = d["lambda_max_bracket"]["standard"]
+    assert 4.0 <= lo == d["lambda_max"]["standard"] < hi <= 6.0 and hi - lo <= 0.02 * lo
+    assert d["stable"]["standard"] == [True, False] and d["stable_again"]["standard"] == []
+    assert d["search"]["strikes"] == 8 and d["search"]["duration_s"] == 2.0  # 16 periods of 74 Hz fit
     assert d["predicted_lambda_max"]["standard"] == pytest.approx(5.56, abs=0.01)
     assert "contact" in d["criterion"]
-    assert d["failure"]["standard"]["lambda"] == 6.0
+    assert d["failure"]["standard"]["lambda"] == hi
     assert d["failure"]["standard"]["mode"] in ("contact lost", "oscillating")
     assert 60 < d["failure"]["standard"]["frequency_hz"] < 85  # the structural mode's loop (73.9 Hz)
     assert set(d["transparency"]["standard"]) >= {"tracking_rms_error_m", "tracking_lag_s", "felt_hf_share"}
@@ -211,6 +216,22 @@ def test_a_run_alone_equals_the_same_run_in_a_batch(lam, bilateral):
         tol = 1e-6 if name.endswith("_n") else 1e-9
         np.testing.assert_allclose(x[0], two[name][0], atol=tol, err_msg=name)
     np.testing.assert_array_equal(one.saturated_ticks, two.saturated_ticks[:1])
+
+
+def test_each_run_of_a_batch_can_have_its_own_noise():
+    """With one generator per run, a run of the batch is the run alone with that generator: its own
+    sensor and actuator noise, whoever shares the batch (the strikes of a limit search,
+    sysid.teleoperation.limit_search). One generator for the batch gives every run the same noise."""
+    sc, lam = ContactScenario(duration_s=0.4), np.array([3.0, 3.0, 6.0])
+    batch = simulate(TB, lam=lam, scenario=sc, rng=[np.random.default_rng(s) for s in (1, 2, 1)])
+    for i, seed in enumerate((1, 2, 1)):
+        alone = simulate(TB, lam=lam[i], scenario=sc, rng=np.random.default_rng(seed))
+        for name, x in alone.signals.items():
+            tol = 1e-6 if name.endswith("_n") else 1e-9  # the steppers' order of sums, as above
+            np.testing.assert_allclose(batch[name][i], x[0], atol=tol, err_msg=f"run {i} {name}")
+    assert np.any(np.abs(batch["sensed_force_n"][0] - batch["sensed_force_n"][1]) > 1e-3)  # two noises
+    with pytest.raises(ParameterError, match="one per run"):
+        simulate(TB, lam=lam, scenario=sc, rng=[np.random.default_rng(1)] * 2)
 
 
 def quantized(x, step):
@@ -388,8 +409,9 @@ def test_dominant_frequency_of_a_sine_on_a_trend():
 def test_sweep_says_how_each_limit_is_reached(rng):
     """The standard loop fails as the linear analysis predicts, by an oscillation near the Nyquist
     crossing (73.9 Hz, by the structural mode); the cancellation of the true structural mode fails
-    on the unilateral wall by the make-and-break bounce at the hand's few hertz (measured 18, failing
-    at 20 by bouncing 9 mm at 5.4 Hz), which no linear loop shows: its Nyquist limit is 91, at 69 Hz."""
+    on the unilateral wall by the make-and-break bounce at the hand's few hertz (measured 16.0, stable
+    in 8 strikes, failing at 16.3 by bouncing 8 mm at 5.4 Hz), which no linear loop shows: its Nyquist
+    limit is 91, at 69 Hz."""
     cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
     comps = {"standard": compensation_for("standard", FS),
              "cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
@@ -409,7 +431,7 @@ def test_the_unilateral_limit_is_a_momentum_limit(rng):
     paper's momentum argument says, while the linear loop does not see it: a slave four times
     lighter on a wall four times softer (same contact mode, ke/ms, and damping ratio; ke >> kp keeps
     Fs/xc ~ kp) leaves the Nyquist limit within 3 % (measured 91.1 -> 90.6) and raises the simulated
-    one (measured 16 -> 30)."""
+    one (measured 16 -> 29)."""
     cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
     comps = {"cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
     light = replace(TB, slave=replace(TB.slave, mass=TB.slave.mass / 4),
