@@ -125,8 +125,9 @@ def strike_generators(testbed: Testbed, rng: np.random.Generator | None,
 def run_cases(plan: SearchPlan, cases: Sequence[tuple[str, float, int]]) -> Outcome:
     """Simulate (compensator, gain, strike) cases in one batch and judge them."""
     cases = tuple(cases)
-    gens = [g for g in (plan.strikes[s] for _, _, s in cases) if g is not None]
-    rng = [copy.deepcopy(g) for g in gens] if len(gens) == len(cases) else None
+    # One fresh copy of each strike's generator, shared by that strike's runs: one noise sequence each.
+    fresh = {s: copy.deepcopy(g) for s in {s for _, _, s in cases} if (g := plan.strikes[s]) is not None}
+    rng = [fresh[s] for _, _, s in cases] if len(fresh) == len({s for _, _, s in cases}) else None
     tr = simulate(plan.testbed, lam=np.array([g for _, g, _ in cases]),
                   compensation=[plan.compensations[nm] for nm, _, _ in cases], scenario=plan.scenario, rng=rng,
                   record=CONTACT_SIGNALS, options=plan.options, progress=plan.progress)

@@ -151,8 +151,8 @@ def simulate(
         Source of sensor and actuator noise (required when the testbed has noise). With one
         generator every run of a batch sees the same noise sequences (common random numbers), so a
         run's result does not depend on which other runs share its batch; a sequence gives each run
-        its own (a run with generator g is the run alone with g), e.g. several strikes with
-        independent noise at one gain.
+        its own (a run with generator g is the run alone with g; runs given the same generator
+        object share its noise), e.g. several strikes with independent noise at one gain.
     record : sequence of signal names
         Which of :data:`sysid.trace.TRACE_SIGNALS` to keep (a sweep keeps only what the criterion
         needs).
@@ -226,8 +226,9 @@ class _Plan:
     encoder_s: float  # slave encoder step [m]
     dac_n: float  # DAC step [N]
     force_limit_n: float  # the command's saturation [N]: the motor's, or the drive's if smaller
-    sensor_noise_n: np.ndarray | None  # (n,) force sensor noise common to every run, or (n, runs)
-    actuator_noise_n: np.ndarray  # (n,) or (n, runs) master actuator noise (zeros: none)
+    sensor_noise_n: np.ndarray | None  # (n,) force sensor noise common to every run, or (n, generators)
+    actuator_noise_n: np.ndarray  # (n,) or (n, generators) master actuator noise (zeros: none)
+    noise_of_run: np.ndarray | None  # (runs,): each run's column of the noises (None: one column for all)
     fault_at_tick: int | None
     bilateral: bool
     record: tuple[str, ...]
@@ -331,18 +332,20 @@ def _plan(testbed: Testbed, lam, compensation, scenario, rng, record: Sequence[s
     controllers = tuple(ControllerParams.from_testbed(testbed, lam=float(g), mu=options.mu, compensation=c)
                         for g, c in zip(lams, comps, strict=True))
     xu, vu_mid, anchor = _anchor(testbed, scenarios, n, T, options)
-    # Common random numbers with one generator (see simulate's rng); each generator draws the
-    # sensor's sequence, then the actuator's.
-    draws = None if rngs is None else [(_noise(slave.force_sensor_noise, g, n), _noise(master.actuator_noise, g, n))
-                                       for g in rngs]
-    sensor_noise, actuator_noise = (None, None) if draws is None else _columns(draws)
+    # Common random numbers with one generator (see simulate's rng); each distinct generator draws
+    # the sensor's sequence, then the actuator's, once.
+    distinct = [] if rngs is None else list({id(g): g for g in rngs}.values())
+    draws = [(_noise(slave.force_sensor_noise, g, n), _noise(master.actuator_noise, g, n)) for g in distinct]
+    sensor_noise, actuator_noise = _columns(draws) if draws else (None, None)
+    column = {id(g): i for i, g in enumerate(distinct)}
+    noise_of_run = None if rngs is None or len(distinct) < 2 else np.array([column[id(g)] for g in rngs])
     return _Plan(
         n_runs=lams.size, n_ticks=n, rate_hz=fs, names=names, controllers=controllers,
         plant=_plant(testbed, T, options.substeps), xu=xu, vu_mid=vu_mid, anchor=anchor, xw=env.position,
         ku=testbed.user.stiffness, bu=testbed.user.damping, mu=float(options.mu),
         encoder_m=master.encoder_resolution, encoder_s=slave.encoder_resolution, dac_n=master.force_resolution,
         force_limit_n=testbed.command_limit()[0], sensor_noise_n=sensor_noise,
-        actuator_noise_n=np.zeros(n) if actuator_noise is None else actuator_noise,
+        actuator_noise_n=np.zeros(n) if actuator_noise is None else actuator_noise, noise_of_run=noise_of_run,
         fault_at_tick=options.fault_at_tick, bilateral=options.bilateral, record=tuple(record),
         hold_start_s=max(getattr(sc, "hold_start_s", 0.0) for sc in scenarios),
     )
@@ -367,7 +370,7 @@ def _noise(rms: float, rng: np.random.Generator, n: int) -> np.ndarray | None:
 
 
 def _columns(draws: list) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """(sensor, actuator) noise: a generator's (n,) sequences, or (n, runs) with one generator per run."""
+    """(sensor, actuator) noise: a generator's (n,) sequences, or (n, generators) with several."""
     if len(draws) == 1:
         return draws[0]
 
@@ -375,6 +378,22 @@ def _columns(draws: list) -> tuple[np.ndarray | None, np.ndarray | None]:
         return None if draws[0][i] is None else np.stack([d[i] for d in draws], axis=1)
 
     return stacked(0), stacked(1)
+
+
+class _PerRun:
+    """A tick's noise for each run of a batch: the row of the generators' noises, taken at each
+    run's column (``noise[k]`` as for a shared (n,) sequence or an (n, runs) array)."""
+
+    def __init__(self, noise: np.ndarray, column_of_run: np.ndarray):
+        self.noise, self.column_of_run = noise, column_of_run
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self.noise[k, self.column_of_run]
+
+
+def _per_run(noise: np.ndarray | None, plan: _Plan):
+    """The noise as the tick loop and the plant index it: per run when the runs have several."""
+    return noise if noise is None or plan.noise_of_run is None else _PerRun(noise, plan.noise_of_run)
 
 
 class _Discard:
@@ -411,7 +430,7 @@ def _stepper(plan: _Plan, single: bool) -> Stepper:
         return float_stepper(plan.plant, plan.anchor[:, :, 0], plan.actuator_noise_n, xu0=xu0,
                              p0=plan.mu * xu0 - plan.xw, bilateral=plan.bilateral)
     p0 = np.broadcast_to(plan.mu * plan.xu[0] - plan.xw, (plan.n_runs,)).astype(float)
-    return array_stepper(plan.plant, plan.anchor, plan.actuator_noise_n, xu0=plan.xu[0], p0=p0,
+    return array_stepper(plan.plant, plan.anchor, _per_run(plan.actuator_noise_n, plan), xu0=plan.xu[0], p0=p0,
                          bilateral=plan.bilateral)
 
 
@@ -426,8 +445,9 @@ def _tick_loop(plan: _Plan, progress: Callable[[int], object] | None) -> _Run:
     n, d = plan.n_ticks, plan.controllers[0].delay_samples
     xw, hand = plan.xw, 2
     enc_m, enc_s, dac, flim = plan.encoder_m, plan.encoder_s, plan.dac_n, plan.force_limit_n
-    sn = None if plan.sensor_noise_n is None else (plan.sensor_noise_n.tolist() if single else plan.sensor_noise_n)
-    an = plan.actuator_noise_n.tolist() if single else plan.actuator_noise_n
+    sn = None if plan.sensor_noise_n is None else (plan.sensor_noise_n.tolist() if single
+                                                   else _per_run(plan.sensor_noise_n, plan))
+    an = plan.actuator_noise_n.tolist() if single else _per_run(plan.actuator_noise_n, plan)
     fault_at = -1 if plan.fault_at_tick is None else plan.fault_at_tick
     quantize, clip, step, master, slave = ops.quantize, ops.clip, ctrl.step, stepper.master, stepper.slave
     zero = 0.0 if single else np.zeros(plan.n_runs)

@@ -221,7 +221,8 @@ def test_a_run_alone_equals_the_same_run_in_a_batch(lam, bilateral):
 def test_each_run_of_a_batch_can_have_its_own_noise():
     """With one generator per run, a run of the batch is the run alone with that generator: its own
     sensor and actuator noise, whoever shares the batch (the strikes of a limit search,
-    sysid.teleoperation.limit_search). One generator for the batch gives every run the same noise."""
+    sysid.teleoperation.limit_search). Runs given one generator object share its noise, as every run
+    of a batch does with a single generator."""
     sc, lam = ContactScenario(duration_s=0.4), np.array([3.0, 3.0, 6.0])
     batch = simulate(TB, lam=lam, scenario=sc, rng=[np.random.default_rng(s) for s in (1, 2, 1)])
     for i, seed in enumerate((1, 2, 1)):
@@ -230,6 +231,9 @@ def test_each_run_of_a_batch_can_have_its_own_noise():
             tol = 1e-6 if name.endswith("_n") else 1e-9  # the steppers' order of sums, as above
             np.testing.assert_allclose(batch[name][i], x[0], atol=tol, err_msg=f"run {i} {name}")
     assert np.any(np.abs(batch["sensed_force_n"][0] - batch["sensed_force_n"][1]) > 1e-3)  # two noises
+    g = np.random.default_rng(2)
+    shared = simulate(TB, lam=np.full(3, 3.0), scenario=sc, rng=[g, np.random.default_rng(1), g])  # one generator twice
+    np.testing.assert_allclose(shared["sensed_force_n"][[0, 2]], batch["sensed_force_n"][[1, 1]], atol=1e-6)
     with pytest.raises(ParameterError, match="one per run"):
         simulate(TB, lam=lam, scenario=sc, rng=[np.random.default_rng(1)] * 2)
 
@@ -475,11 +479,12 @@ def test_cli_default_gains_are_the_papers_comparison_and_lambdas_sets_each(tmp_p
 @pytest.mark.slow
 def test_with_a_communication_delay_the_predicted_limit_is_the_simulated_one():
     """On the two-sided wall (the linear loop's plant), the standard and the cancellation loop's largest
-    stable gain with 0, 5, 10 and 20 ms each way, simulated (a geometric grid of 5 % steps), is the
-    Nyquist prediction with the delay within 20 %. The runs last 6 s: the delay moves the crossing to
-    low frequencies, where a gain just above the limit grows slowly, and 2 s runs call gains up to
-    33 % above it stable. (Measured: standard 5.74/5.56, 4.58/4.31, 2.33/2.18, 1.26/1.18;
-    cancellation 90.6/91.1, 4.33/4.16, 2.20/2.14, 1.26/1.18.)"""
+    stable gain with 0, 5, 10 and 20 ms each way, simulated (a geometric grid of 5 % steps, bisected
+    to 2 %), is the Nyquist prediction with the delay within 20 %. The delay moves the crossing to
+    low frequencies (4-5 Hz at 10-20 ms), where a gain just above the limit grows slowly; the runs last
+    6 s, longer than the 16 periods of the crossing the sweep would lengthen them to. (Measured:
+    standard 5.65/5.56, 4.37/4.31, 2.16/2.18, 1.14/1.18; cancellation 92.4/91.1, 4.21/4.16, 2.12/2.14,
+    1.14/1.17: within 4 %.)"""
     from sysid.teleoperation.gain_sweep import delay_sweep
 
     cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
