@@ -21,13 +21,16 @@ Figures
 * ``teleid fit`` on 30-minute, 5 kHz, 3-trial HDF5 logs, one a single 1800 s log sweep 200 -> 0.1 Hz
   (``teleid excite --duration 1800`` + ``teleid record``), one the paper's 3 s sweep repeated 600
   times (periodic): wall time <= 8 s, peak RSS <= 1.5 GB each.
-* ``teleid fit`` on a rig-size log: 3 trials x 4 s at 40 kHz of a linear chirp 0.5-1000 Hz
-  recorded on ``data/testbed-realistic.json`` (velocity sensor, 1.2 ms latency, 400 Hz drive pole):
-  fastest of ``RIG_RUNS``, target <= 2 s.
-* ``teleid fit`` on an accelerometer rig's log: 5 trials x 5 s at 5 kHz of random binary drive
-  recorded on ``benchmarks/accelerometer-rig.json`` (a 250 Hz two-mass master held by a hand, an
-  800 Hz drive pole, 2.5 ms of latency, an accelerometer wired with reversed polarity, AC-coupled
-  at 20 Hz and rolled off at 300 Hz): fastest of ``RIG_RUNS``, target <= 3 s.
+* ``teleid fit`` on a rig-size log, 3 trials x 4 s at 40 kHz of a linear chirp 0.5-1000 Hz
+  recorded on ``data/testbed-realistic.json`` (velocity sensor, 1.2 ms latency, 400 Hz drive pole),
+  and on an accelerometer rig's log, 5 trials x 5 s at 5 kHz of random binary drive recorded on
+  ``benchmarks/accelerometer-rig.json`` (a 250 Hz two-mass master held by a hand, an 800 Hz drive
+  pole, 2.5 ms of latency, an accelerometer wired with reversed polarity, AC-coupled at 20 Hz and
+  rolled off at 300 Hz), each against ``benchmarks/plain_rig_fit.py`` (the plain scipy script: CSV
+  read, Welch H1, one least-squares fit of one mode with a delay) on the same CSV trials, the two
+  interleaved, fastest of ``RIG_RUNS`` each: target ratio <= ``RIG_RATIO_TARGET`` (1.5). A ratio
+  to a reference timed in the same minutes does not move with the machine's speed, which an
+  absolute time in seconds did (this 2-core machine's speed varies by up to 1.9x over a day).
 * ``teleid run-controller --sweep 1:40:1`` over the five compensators: <= 15 s.
 * One 3 s contact simulation through :mod:`sysid.teleoperation.simulate`: >= 50x faster than real time.
 * The Python controller's ``step``: median <= 20 us per call; the C header from ``teleid export
@@ -55,6 +58,7 @@ if str(ROOT) not in sys.path:
 
 DEFAULT_OUT = ROOT / "bench-out"
 BASELINE = Path(__file__).resolve().parent / "baseline_fit.py"
+PLAIN_RIG_FIT = Path(__file__).resolve().parent / "plain_rig_fit.py"
 
 HELP_RUNS = 7
 FIT_RUNS = 5
@@ -68,10 +72,9 @@ REALTIME_TARGET = 50.0
 STEP_TARGET_US = 20.0
 C_STEPS = 1_000_000
 LONG_DURATION_S = 1800.0
-RIG_TARGET_S = 2.0
-ACCEL_TARGET_S = 3.0
+RIG_RATIO_TARGET = 1.5
 ACCEL_TESTBED = Path(__file__).resolve().parent / "accelerometer-rig.json"
-RIG_RUNS = 3
+RIG_RUNS = 5
 TIMEOUT_S = 300.0
 
 NA = "not available"
@@ -425,26 +428,42 @@ def rig_log(out: Path) -> Path:
     return log
 
 
-def timed_fit(label: str, target_s: float, log: Path, model: Path, describe) -> list[Figure]:
-    """``teleid fit`` on ``log`` RIG_RUNS times, whole process: the fastest, with ``describe`` (the
-    written model's reduced section -> words) in the notes."""
-    target = f"<= {target_s:g} s"
-    runs = [run_timed(fit_command([log], model)) for _ in range(RIG_RUNS)]
-    bad = [r for r in runs if not r.ok]
+def fit_against_plain(label: str, log: Path, out: Path, describe) -> list[Figure]:
+    """``teleid fit`` and ``benchmarks/plain_rig_fit.py`` on the same CSV trials of ``log``
+    (:func:`csv_trials`), interleaved, RIG_RUNS counted rounds after a warm-up round: the ratio of
+    the fastest times against RIG_RATIO_TARGET, with ``describe`` (the written model's reduced
+    section -> words) and the plain script's result in the notes."""
+    target = f"<= {RIG_RATIO_TARGET:g} x plain"
+    csvs = csv_trials(log, out)
+    model, plain_json = out / f"{log.stem}-model.json", out / f"{log.stem}-plain.json"
+    fit_cmd = fit_command(csvs, model)
+    plain_cmd = [sys.executable, str(PLAIN_RIG_FIT), *map(str, csvs), "-o", str(plain_json)]
+    fits, plains = [], []
+    for i in range(RIG_RUNS + 1):  # the first round warms caches and is not counted
+        p, f = run_timed(plain_cmd), run_timed(fit_cmd)
+        if i:
+            plains.append(p)
+            fits.append(f)
+    bad = [r for r in plains + fits if not r.ok]
     if bad:
         return [Figure(label, "failed", target, False, bad[0].failure())]
-    r = min(runs, key=lambda r: r.wall_s)
+    tf, tp = min(r.wall_s for r in fits), min(r.wall_s for r in plains)
+    ratio = tf / tp
     red = json.loads(model.read_text()).get("reduced") or {}
-    return [Figure(label, f"{r.wall_s:.2f} s", target, r.wall_s <= target_s, f"{spread(runs)}; {describe(red)}")]
+    ref = json.loads(plain_json.read_text())
+    cpu = min(r.cpu_s for r in fits) / min(r.cpu_s for r in plains)
+    return [Figure(label, f"{tf:.2f} s vs {tp:.2f} s = {ratio:.2f} x", target, ratio <= RIG_RATIO_TARGET,
+                   f"teleid {spread(fits)}; plain {spread(plains)}; CPU ratio {cpu:.2f}; teleid: {describe(red)}; "
+                   f"plain: {ref['resonance_hz']:.1f} Hz, delay {1e3 * ref['delay_s']:.3f} ms")]
 
 
 def fig_rig(out: Path, *, fit_ok: bool) -> list[Figure]:
-    """``teleid fit`` on the rig-size log, whole process."""
-    label = "teleid fit, rig-size log: 3 x 4 s at 40 kHz, velocity, 1.2 ms"
+    """``teleid fit`` on the rig-size log against the plain script, whole processes."""
+    label = "teleid fit / plain script, rig-size log: 3 x 4 s at 40 kHz, velocity, 1.2 ms"
     if not fit_ok:
-        return [Figure(label, NA, f"<= {RIG_TARGET_S:g} s")]
-    return timed_fit(label, RIG_TARGET_S, rig_log(out), out / "rig-40khz-model.json", lambda red: (
-        f"delay {1e3 * red.get('delay_s', float('nan')):.3f} ms (1.2), drive pole "
+        return [Figure(label, NA, f"<= {RIG_RATIO_TARGET:g} x plain")]
+    return fit_against_plain(label, rig_log(out), out, lambda red: (
+        f"delay {1e3 * (red.get('delay_s') or float('nan')):.3f} ms (1.2), drive pole "
         f"{red.get('drive_pole_hz') or float('nan'):.0f} Hz (400), verdict "
         f"{(red.get('quality') or {}).get('verdict')}"))
 
@@ -467,11 +486,11 @@ def accel_log(out: Path) -> Path:
 
 
 def fig_accel(out: Path, *, fit_ok: bool) -> list[Figure]:
-    """``teleid fit`` on the accelerometer rig's log, whole process."""
-    label = "teleid fit, accelerometer rig: 5 x 5 s at 5 kHz, polarity -1, 2.5 ms"
+    """``teleid fit`` on the accelerometer rig's log against the plain script, whole processes."""
+    label = "teleid fit / plain script, accelerometer rig: 5 x 5 s at 5 kHz, polarity -1, 2.5 ms"
     if not fit_ok:
-        return [Figure(label, NA, f"<= {ACCEL_TARGET_S:g} s")]
-    return timed_fit(label, ACCEL_TARGET_S, accel_log(out), out / "accelerometer-5khz-model.json", lambda red: (
+        return [Figure(label, NA, f"<= {RIG_RATIO_TARGET:g} x plain")]
+    return fit_against_plain(label, accel_log(out), out, lambda red: (
         f"polarity {red.get('polarity')} (-1), delay {1e3 * (red.get('delay_s') or float('nan')):.2f} ms (2.5), "
         f"resonance {red.get('resonance_hz') or float('nan'):.1f} Hz (250), verdict "
         f"{(red.get('quality') or {}).get('verdict')}"))

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from benchmarks import baseline_fit, run
+from benchmarks import baseline_fit, plain_rig_fit, run
 from sysid.identification.excitation import SweepDesign, swept_sine
 from sysid.io.logs import write_csv_trial
 from sysid.simulated_rig import simulate_master
@@ -54,6 +54,33 @@ def test_baseline_runs_on_a_tiny_input_and_finds_the_structural_mode(tiny_csvs, 
     a = np.asarray(result["filter"]["a"])
     assert a[0] == 1.0 and np.all(np.abs(np.roots(a)) < 1), "bilinear of a positive m, b, k is stable"
     assert "full-model resonances" in capsys.readouterr().out
+
+
+def test_the_plain_rig_fit_finds_one_mode_and_its_delay(tmp_path, rng):
+    """Two trials of random binary force through a velocity sensor on one mode (80 Hz, damping ratio
+    0.03) behind 1 ms: the plain script's one fit finds them. The reference the bench times teleid
+    against must do its job."""
+    from scipy.signal import cont2discrete, lfilter
+
+    fs, m, f0, zeta, delay = 5000.0, 0.1, 80.0, 0.03, 5  # delay in samples: 1 ms
+    w0 = 2 * np.pi * f0
+    bz, az, _ = cont2discrete(([1.0, 0.0], [m, 2 * zeta * m * w0, m * w0**2]), 1 / fs, method="zoh")
+    paths = []
+    for i in range(2):
+        force = np.where(rng.random(20000) < 0.5, -1.0, 1.0)
+        velocity = np.concatenate([np.zeros(delay), lfilter(np.ravel(bz), az, force)[:-delay]])
+        velocity += 1e-5 * rng.standard_normal(velocity.size)  # a sensor's noise
+        paths.append(tmp_path / f"t{i}.csv")
+        write_csv_trial(paths[-1], np.arange(force.size) / fs, force, velocity, output_kind="velocity")
+    out = tmp_path / "plain.json"
+    assert plain_rig_fit.main([*map(str, paths), "-o", str(out)]) == 0
+    got = json.loads(out.read_text())
+    # 0.5 %: a 2 Hz Welch resolution across a mode 5 Hz wide; the fit uses all its bins.
+    np.testing.assert_allclose(got["resonance_hz"], f0, rtol=0.005)
+    # The zero-order hold adds half a sample (0.1 ms) to the 1 ms, which a continuous model can only
+    # see as delay; 0.05 ms (a quarter sample) for the noise and the window's bias over the band.
+    np.testing.assert_allclose(got["delay_s"], 1e-3 + 0.5 / fs, atol=0.05e-3)
+    assert got["output_kind"] == "velocity" and got["mass"] > 0
 
 
 def test_run_timed_reports_the_childs_own_peak_memory_and_exit_status():
