@@ -178,8 +178,9 @@ def _band_hz(f_c: float) -> float:
     return min(OSC_BAND_HZ, f_c / 2)
 
 
-def criterion_text(crossing_hz: float | None = None) -> str:
-    """The stability criterion in words, for the band and window this slowest crossing sets."""
+def criterion_text(crossing_hz: float | None = None, floor_m: float = GROWTH_FLOOR_M) -> str:
+    """The stability criterion in words, for the band and window this slowest crossing sets and this
+    growth floor."""
     f_c = _crossing(crossing_hz)
     amp_s = max(OSC_WINDOW_S, AMPLITUDE_PERIODS / f_c)
     return (
@@ -187,8 +188,8 @@ def criterion_text(crossing_hz: float | None = None) -> str:
         f"{WINDOW_PERIODS} periods of the slowest crossing the linear loop predicts, {f_c:.3g} Hz), the slave never "
         f"separates from the wall by more than {GAP_TOL_M * 1e6:.0f} um (contact kept); its oscillation above "
         f"{_band_hz(f_c):.3g} Hz is not growing (the envelope, its rms per period of {f_c:.3g} Hz, grows by at most "
-        f"{GROWTH_RATE_TOL_PER_S:g} /s over the window, or not over both its halves, or stays below "
-        f"{GROWTH_FLOOR_M * 1e6:.1f} um); it has decayed (rms below {OSC_TOL_M * 1e6:.0f} um over the last "
+        f"{GROWTH_RATE_TOL_PER_S:g} /s over the window, or within {GROWTH_T:g} standard errors, or by less over "
+        f"either half, or stays below {floor_m * 1e6:.1f} um); it has decayed (rms below {OSC_TOL_M * 1e6:.0f} um over the last "
         f"{amp_s:.3g} s) or is decaying (the envelope falls by more than {GROWTH_RATE_TOL_PER_S:g} /s over the "
         f"window and its second half): an oscillation that neither grows nor decays is a limit cycle, stable "
         f"contact only below {OSC_TOL_M * 1e6:.0f} um; and the master's motor never reaches {SATURATION_SHARE:.0%} "
@@ -280,7 +281,7 @@ def contact_stable(trace: Trace, *, settle_s: float = SETTLE_S, gap_tol_m: float
                           oscillation_rms_m=np.where(ok_num, osc, np.inf),
                           growth_rate_per_s=np.where(ok_num, rate, np.nan), motion=motion,
                           saturated_share=sat_share, window_s=(i0 / fs, n / fs), crossing_hz=f_c, band_hz=band,
-                          criterion=criterion_text(f_c), gap_tol_m=gap_tol_m, osc_tol_m=osc_tol_m)
+                          criterion=criterion_text(f_c, floor_m), gap_tol_m=gap_tol_m, osc_tol_m=osc_tol_m)
 
 
 @dataclass(frozen=True)

@@ -39,5 +39,5 @@ def test_every_compensators_stable_gain_is_the_same_whichever_the_search(delay_m
         # 10 %: the figure the search is asked to reproduce; the bisection's resolution is 2 % and a
         # bounce's onset varies over 16-18 with the strike's noise (limit_search's module docstring).
         # A grid topped at 58 (step 3) against 60 for a compensator stable over both is 3.4 %.
-        np.testing.assert_allclose(found[name], found["step 1"], rtol=0.1,
-                                   err_msg=f"{delay_ms} ms, {name} against step 1: {dict(zip(COMPENSATORS, found[name]))}")
+        np.testing.assert_allclose(found[name], found["step 1"], rtol=0.1, err_msg=f"{delay_ms} ms, {name} "
+                                   f"against step 1: {dict(zip(COMPENSATORS, found[name]))}")
