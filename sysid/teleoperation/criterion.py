@@ -48,7 +48,7 @@ periods of that crossing (passivity and cancellation+passivity, lambda 3-60, fou
 amplitude wanders), by 0.13 /s over 12 and by 0.1 /s over 16, where none of those 464 runs met the
 growth clause. The verdicts are those of the run's physics, not of its length: a longer run refines
 the fitted rates but calls the same loops growing, bounded or decaying
-(``tests/teleoperation/test_search_independence.py``).
+(``tests/teleoperation/search_independence.py``).
 
 An unstable contact loop grows until the motor saturates and the slave bounces (millimetres), so
 clearly unstable runs fail (1) by two orders of magnitude; a clearly stable one decays to the
@@ -189,7 +189,8 @@ def criterion_text(crossing_hz: float | None = None, floor_m: float = GROWTH_FLO
         f"separates from the wall by more than {GAP_TOL_M * 1e6:.0f} um (contact kept); its oscillation above "
         f"{_band_hz(f_c):.3g} Hz is not growing (the envelope, its rms per period of {f_c:.3g} Hz, grows by at most "
         f"{GROWTH_RATE_TOL_PER_S:g} /s over the window, or within {GROWTH_T:g} standard errors, or by less over "
-        f"either half, or stays below {floor_m * 1e6:.1f} um); it has decayed (rms below {OSC_TOL_M * 1e6:.0f} um over the last "
+        f"either half, or stays below {floor_m * 1e6:.1f} um); it has decayed (rms below {OSC_TOL_M * 1e6:.0f} um "
+        f"over the last "
         f"{amp_s:.3g} s) or is decaying (the envelope falls by more than {GROWTH_RATE_TOL_PER_S:g} /s over the "
         f"window and its second half): an oscillation that neither grows nor decays is a limit cycle, stable "
         f"contact only below {OSC_TOL_M * 1e6:.0f} um; and the master's motor never reaches {SATURATION_SHARE:.0%} "

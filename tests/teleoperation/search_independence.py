@@ -1,6 +1,8 @@
 """A compensator's largest stable gain does not depend on how it was searched: a grid of step 1, one
 of step 3, and runs three times as long find it within 10 %, for every compensator at 0, 10 and
 20 ms of communication delay each way (sysid.teleoperation.gain_sweep, limit_search, criterion).
+The check is here; ``test_search_independence_{0,10,20}ms.py`` run it at each delay, in three files
+so that the slow tier's workers share them (about a minute of CPU each).
 
 Before the criterion told growth from a bounded oscillation and the sweep bisected between its
 grid's gains, the passivity controller's limit at 10 ms was 2, 40 or 55 depending on the search:
@@ -10,7 +12,6 @@ a 0.2 um ripple at lambda 3 ended the step-1 grid.
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
 from sysid.cancellation.filter_design import default_cancellation_filter
 from sysid.teleoperation.compensators import COMPENSATORS, compensation_for
@@ -24,9 +25,11 @@ SEARCHES = {"step 1": (np.arange(1.0, 60.01, 1.0), 2.0), "step 3": (np.arange(1.
             "6 s runs": (np.arange(1.0, 60.01, 1.0), 6.0)}
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("delay_ms", [0, 10, 20])
-def test_every_compensators_stable_gain_is_the_same_whichever_the_search(delay_ms):
+__all__ = ["assert_the_searches_agree"]
+
+
+def assert_the_searches_agree(delay_ms: float) -> None:
+    """Every compensator's stable gain at this delay from the three searches, within 10 %."""
     tb = replace(TB, loop=replace(TB.loop, comm_delay_samples=int(round(delay_ms * FS / 1e3))))
     cancel = default_cancellation_filter(TB)[0]
     comps = {nm: compensation_for(nm, FS, cancel_ba=cancel) for nm in COMPENSATORS}
