@@ -27,9 +27,10 @@ def test_the_delay_sweep_json_has_the_stated_shape():
     from sysid.teleoperation.scenarios import ContactScenario
 
     strike = ContactScenario(approach_speed_m_s=0.05, press_depth_m=0.005, duration_s=1.2)
-    request = StudyRequest(compensators=("standard", "passivity"), sweep=(2.0, 4.0, 6.0), delay_sweep_ms=(0.0, 2.1),
+    # The noise-free testbed (one strike) and gains 2 % apart: the grid is its own bracket, no search
+    request = StudyRequest(compensators=("standard", "passivity"), sweep=(2.0, 2.04), delay_sweep_ms=(0.0, 2.1),
                            scenario=strike, measure_transparency=False)
-    d = study_dict(run_study(DEFAULT_TESTBED, request), {"command": "test"})
+    d = study_dict(run_study(DEFAULT_TESTBED.ideal(), request), {"command": "test"})
     assert d["schema"] == STUDY_SCHEMA and d["comm_delay_samples"] == 0
     # {compensator: [[delay_ms, lambda_max], ...]}; 2.1 ms is 10.5 ticks at 5 kHz, simulated as 10 (2 ms)
     assert set(d["lambda_max_vs_delay"]) == {"standard", "passivity"}
