@@ -3,7 +3,7 @@
 The linear loop (``internal_loop``), the compensators and their controller (``compensators``,
 ``controller``, ``elementwise``), the simulated plant and its one tick loop (``plant``,
 ``scenarios``, ``simulate``), the stability criterion and the sweeps of stable gains
-(``criterion``, ``gain_sweep``), what a stabiliser costs (``transparency``), run-controller's study
+(``criterion``, ``gain_sweep``, and the search between a grid's gains, ``limit_search``), what a stabiliser costs (``transparency``), run-controller's study
 (``controller_study``), the testbed of a fitted device (``device_testbed``), and the N-axis loop: its
 plant, simulation, generalised Nyquist prediction and study (``coupled_plant``, ``coupled_loop``,
 ``coupled_nyquist``, ``coupled_study``).
@@ -22,6 +22,7 @@ __all__ = [
     "elementwise",
     "gain_sweep",
     "internal_loop",
+    "limit_search",
     "plant",
     "scenarios",
     "simulate",

@@ -165,10 +165,15 @@ def test_cli_sweep_json_contract(tmp_path):
                                  "--json", str(out)])
     assert r.exit_code == 0, r.output
     d = json.loads(out.read_text())
-    assert d["lambda_max"]["standard"] == 4.0  # 4 stable, 6 unstable (predicted 5.56)
+    # 4 stable, 6 unstable (predicted 5.56): the limit bisected between them to 2 %, confirmed in every
+    # strike; the failure is the bracket's unstable end
+    lo, hi = d["lambda_max_bracket"]["standard"]
+    assert 4.0 <= lo == d["lambda_max"]["standard"] < hi <= 6.0 and hi - lo <= 0.02 * lo
+    assert d["stable"]["standard"] == [True, False] and d["stable_again"]["standard"] == []
+    assert d["search"]["strikes"] == 8 and d["search"]["duration_s"] == 2.0  # 16 periods of 74 Hz fit
     assert d["predicted_lambda_max"]["standard"] == pytest.approx(5.56, abs=0.01)
     assert "contact" in d["criterion"]
-    assert d["failure"]["standard"]["lambda"] == 6.0
+    assert d["failure"]["standard"]["lambda"] == hi
     assert d["failure"]["standard"]["mode"] in ("contact lost", "oscillating")
     assert 60 < d["failure"]["standard"]["frequency_hz"] < 85  # the structural mode's loop (73.9 Hz)
     assert set(d["transparency"]["standard"]) >= {"tracking_rms_error_m", "tracking_lag_s", "felt_hf_share"}
@@ -211,6 +216,26 @@ def test_a_run_alone_equals_the_same_run_in_a_batch(lam, bilateral):
         tol = 1e-6 if name.endswith("_n") else 1e-9
         np.testing.assert_allclose(x[0], two[name][0], atol=tol, err_msg=name)
     np.testing.assert_array_equal(one.saturated_ticks, two.saturated_ticks[:1])
+
+
+def test_each_run_of_a_batch_can_have_its_own_noise():
+    """With one generator per run, a run of the batch is the run alone with that generator: its own
+    sensor and actuator noise, whoever shares the batch (the strikes of a limit search,
+    sysid.teleoperation.limit_search). Runs given one generator object share its noise, as every run
+    of a batch does with a single generator."""
+    sc, lam = ContactScenario(duration_s=0.4), np.array([3.0, 3.0, 6.0])
+    batch = simulate(TB, lam=lam, scenario=sc, rng=[np.random.default_rng(s) for s in (1, 2, 1)])
+    for i, seed in enumerate((1, 2, 1)):
+        alone = simulate(TB, lam=lam[i], scenario=sc, rng=np.random.default_rng(seed))
+        for name, x in alone.signals.items():
+            tol = 1e-6 if name.endswith("_n") else 1e-9  # the steppers' order of sums, as above
+            np.testing.assert_allclose(batch[name][i], x[0], atol=tol, err_msg=f"run {i} {name}")
+    assert np.any(np.abs(batch["sensed_force_n"][0] - batch["sensed_force_n"][1]) > 1e-3)  # two noises
+    g = np.random.default_rng(2)
+    shared = simulate(TB, lam=np.full(3, 3.0), scenario=sc, rng=[g, np.random.default_rng(1), g])  # one generator twice
+    np.testing.assert_allclose(shared["sensed_force_n"][[0, 2]], batch["sensed_force_n"][[1, 1]], atol=1e-6)
+    with pytest.raises(ParameterError, match="one per run"):
+        simulate(TB, lam=lam, scenario=sc, rng=[np.random.default_rng(1)] * 2)
 
 
 def quantized(x, step):
@@ -388,8 +413,9 @@ def test_dominant_frequency_of_a_sine_on_a_trend():
 def test_sweep_says_how_each_limit_is_reached(rng):
     """The standard loop fails as the linear analysis predicts, by an oscillation near the Nyquist
     crossing (73.9 Hz, by the structural mode); the cancellation of the true structural mode fails
-    on the unilateral wall by the make-and-break bounce at the hand's few hertz (measured 18, failing
-    at 20 by bouncing 9 mm at 5.4 Hz), which no linear loop shows: its Nyquist limit is 91, at 69 Hz."""
+    on the unilateral wall by the make-and-break bounce at the hand's few hertz (measured 16.0, stable
+    in 8 strikes, failing at 16.3 by bouncing 8 mm at 5.4 Hz), which no linear loop shows: its Nyquist
+    limit is 91, at 69 Hz."""
     cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
     comps = {"standard": compensation_for("standard", FS),
              "cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
@@ -409,7 +435,7 @@ def test_the_unilateral_limit_is_a_momentum_limit(rng):
     paper's momentum argument says, while the linear loop does not see it: a slave four times
     lighter on a wall four times softer (same contact mode, ke/ms, and damping ratio; ke >> kp keeps
     Fs/xc ~ kp) leaves the Nyquist limit within 3 % (measured 91.1 -> 90.6) and raises the simulated
-    one (measured 16 -> 30)."""
+    one (measured 16 -> 29)."""
     cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
     comps = {"cancellation": compensation_for("cancellation", FS, cancel_ba=cancel)}
     light = replace(TB, slave=replace(TB.slave, mass=TB.slave.mass / 4),
@@ -453,11 +479,12 @@ def test_cli_default_gains_are_the_papers_comparison_and_lambdas_sets_each(tmp_p
 @pytest.mark.slow
 def test_with_a_communication_delay_the_predicted_limit_is_the_simulated_one():
     """On the two-sided wall (the linear loop's plant), the standard and the cancellation loop's largest
-    stable gain with 0, 5, 10 and 20 ms each way, simulated (a geometric grid of 5 % steps), is the
-    Nyquist prediction with the delay within 20 %. The runs last 6 s: the delay moves the crossing to
-    low frequencies, where a gain just above the limit grows slowly, and 2 s runs call gains up to
-    33 % above it stable. (Measured: standard 5.74/5.56, 4.58/4.31, 2.33/2.18, 1.26/1.18;
-    cancellation 90.6/91.1, 4.33/4.16, 2.20/2.14, 1.26/1.18.)"""
+    stable gain with 0, 5, 10 and 20 ms each way, simulated (a geometric grid of 5 % steps, bisected
+    to 2 %), is the Nyquist prediction with the delay within 20 %. The delay moves the crossing to
+    low frequencies (4-5 Hz at 10-20 ms), where a gain just above the limit grows slowly; the runs last
+    6 s, longer than the 16 periods of the crossing the sweep would lengthen them to. (Measured:
+    standard 5.65/5.56, 4.37/4.31, 2.16/2.18, 1.14/1.18; cancellation 92.4/91.1, 4.21/4.16, 2.12/2.14,
+    1.14/1.17: within 4 %.)"""
     from sysid.teleoperation.gain_sweep import delay_sweep
 
     cancel = tustin_ba(reduced_from_truth(TB.master_model()), FS)
