@@ -84,12 +84,11 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     (M s^2 + B s + K)^-1 instead (cli/fit_axes.py), unless --axis picks one axis.
     """
     from sysid.checks import check_prewarp
-    from sysid.errors import FitError, InputError
-    from sysid.identification.etfe import etfe_from_recording, thin_response
-    from sysid.identification.identify import FitOptions, identify
+    from sysid.identification.identify import FitOptions
     from sysid.io.atomic import check_outputs, write_json_atomic
     from sysid.io.model_file import LoopSpec, model_document
     from sysid.io.provenance import provenance
+    from sysid.pipeline import LoopTuning, amplification, estimate, fit_models
 
     check_outputs([out, etfe_path, plot_path], force=force)
     if delay_ms is not None and delay is not None:
@@ -128,35 +127,17 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     check_band_nyquist(full_band_hz, rec.sample_rate_hz, "--full-band")
     units = _model_units(rec, sensor, log_read, logs, testbed is not None)
     options = {"smooth": smooth, "estimator": estimator, "log_smooth": log_smooth, "detrend": detrend}
-    with working("estimating the frequency response"):
-        fr = etfe_from_recording(rec, **options, **({} if intersample is None else {"intersample": intersample}))
     where = ", ".join(str(p) for p in logs)
-    if fr.n_trials * fr.smooth_bins < 2:
-        raise InputError(
-            f"{where}: too few records to average: {fr.n_trials} trial(s) of a non-periodic excitation with "
-            f"--smooth {fr.smooth_bins} leave no spread to estimate (record at least 2 trials or smooth)"
-        )
+    with working("estimating the frequency response"):
+        fr = estimate(rec, where=where, **options, **({} if intersample is None else {"intersample": intersample}))
     fit_options = FitOptions(model=which, band_hz=band_hz, full_band_hz=full_band_hz, delay=delay,
                              delay_s=None if delay_ms is None else delay_ms * 1e-3, intersample=intersample,
                              sensor=None if sensor is None else sensor.chain,
                              settled=frozenset() if sensor is None else sensor.settled,
                              polarity=None if sensor is None else sensor.polarity, min_attenuation=min_attenuation)
-    # The fits see at most ~2000 log-spaced bin groups (the same bins for records up to that many
-    # kept bins): their cost does not grow with the record's length. --etfe-out, --plot: all bins.
-    step = "fitting the models" + ("" if testbed is None else ", then tuning for the loop")
-    try:
-        with working(step):  # seconds; the loop's tuning adds several more
-            result = identify(thin_response(fr), fit_options)
-            if result.reduced is not None and testbed is not None:
-                if not result.full.structure_supported:
-                    raise FitError(f"--loop needs a full model whose structure the data support: {result.full.message}")
-                from sysid.cancellation.loop_tuning import tune_reduced_for_loop
-
-                result = replace(result, reduced=tune_reduced_for_loop(result.reduced, result.full, testbed,
-                                                                       testbed_path=str(loop_path),
-                                                                       prewarp_hz=prewarp_hz))
-    except FitError as exc:  # name the logs the data came from
-        raise FitError(f"{where}: {exc}") from None
+    loop_tuning = None if testbed is None else LoopTuning(testbed, str(loop_path), prewarp_hz)
+    with working("fitting the models" + ("" if testbed is None else ", then tuning for the loop")):
+        result = fit_models(fr, fit_options, loop=loop_tuning, where=where)
     if result.intersample.intersample != fr.intersample:
         fr = replace(fr, intersample=result.intersample.intersample)
 
@@ -186,29 +167,11 @@ def fit(logs, out, smooth, estimator, log_smooth, band_hz, full_band_hz, loop_pa
     from cli.fit_summary import explain_lines, summary, warnings
 
     click.echo(summary(result, fr, doc["units"], [out, etfe_path, plot_path],
-                       amplification=_amplification(doc, fr, out)))
+                       amplification=amplification(doc, fr, str(out))))
     if explain:
         click.echo("\n".join(explain_lines(result)))
     for text in warnings(result, which):
         click.echo(f"warning: {text}", err=True)
-
-
-def _amplification(doc: dict, fr, out):
-    """Where the filter export writes amplifies the fitted full model outside the band its verdict
-    judged (:func:`sysid.cancellation.amplification.amplification_outside`), over the ETFE's bins with
-    coherence of at least 0.5 (those verify's band is taken from); None without both models."""
-    import numpy as np
-
-    reduced = doc.get("reduced") or {}
-    band = (reduced.get("heldout") or {}).get("band_hz")
-    if doc.get("full") is None or band is None:
-        return None
-    from sysid.cancellation.amplification import amplification_outside
-    from sysid.io.model_file import model_from_dict
-
-    with np.errstate(invalid="ignore"):
-        keep = ~(np.asarray(fr.coherence, dtype=float) < 0.5)
-    return amplification_outside(model_from_dict(doc, source=str(out)), np.asarray(fr.f_hz)[keep], band)
 
 
 def _model_units(rec, sensor, log_read: dict, logs, with_loop: bool) -> dict:

@@ -14,7 +14,8 @@ a lower one:
   axes: its excitation, N x N response and coupled model) and ``teleoperation`` (Sec. 2-3, 6: the
   internal loop, the controller, the simulator, gain sweeps), which never import each other;
 * ``cancellation`` (Sec. 4-6: the filter, verify, loop tuning);
-* ``plots``; the command line is the separate package ``cli``.
+* ``plots`` and ``pipeline`` (``teleid fit``'s work as library calls); the command line is the
+  separate package ``cli``.
 """
 
 __all__ = [
@@ -31,6 +32,7 @@ __all__ = [
     "io",
     "models",
     "multiaxis",
+    "pipeline",
     "plots",
     "sampled",
     "simulated_rig",

@@ -24,6 +24,7 @@ SYSID_LAYERS = {
     "sysid.teleoperation": 2,
     "sysid.cancellation": 3,
     "sysid.plots": 4,
+    "sysid.pipeline": 4,
 }
 EXCLUSIVE = [("sysid.identification", "sysid.teleoperation"), ("sysid.multiaxis", "sysid.teleoperation")]
 
