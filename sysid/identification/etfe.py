@@ -322,8 +322,9 @@ def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
                          leakage="periodic")
     elif len(F) == 1 and _stationary(F[0]):  # one record: its halves, so that one can be held out
         n = F[0].size // 2
-        blocks = _Blocks([F[0][: 2 * n].reshape(2, n)], [Y[0][: 2 * n].reshape(2, n)], period=0, n_periods=0,
-                         leakage=plan.leakage, halves=True)
+        halves = [slice(0, n), slice(n, 2 * n)]
+        blocks = _Blocks([F[0][h][None, :] for h in halves], [Y[0][h][None, :] for h in halves], period=0,
+                         n_periods=0, leakage=plan.leakage, halves=True)
     else:
         blocks = _Blocks([row[None, :] for row in F], [row[None, :] for row in Y], period=0, n_periods=0,
                          leakage=plan.leakage)
