@@ -1,28 +1,19 @@
 """The reduced model's default band, from the data: around the dominant structural mode (paper Sec. 4).
 
-The mode is found in |G| w^2 (G the smoothed position-normalised ETFE), which tends to 1/m above
-the modes, so a resonance stands out as a peak whatever the excitation or the sensor was: sweeps
-up or down, linear or log, random binary, multisines and noise all give the same G. The curve is
-resampled to 60 points per decade over the usable bins (:func:`sysid.identification.bins.usable_bins`;
-grid points inside gaps wider than 10 % are not candidates), peaks need a prominence of ln 1.3, and
-the most prominent peak that has an antiresonance (a dip of prominence ln 1.6) below it and is
-itself ln 1.6 prominent is preferred: that is the structural mode of a two-mass device, while the
-hand's mode below it, measured against the deep antiresonance, is often the more prominent one.
-A peak must lie an octave above the lowest usable bin with at least 16 usable bins below it:
-near the bottom of the data drift and closed-loop effects make bumps that are not modes (a real closed-loop
-positioning axis shows one at 1.4 Hz, 9 times its lowest bin but with 4 bins below it, from its position controller),
-while an AC-coupled sensor's masked dead band can leave a real mode at 9 times the lowest usable
-bin with a hundred bins below it.
+The mode is found in |G| w^2 (G the smoothed position-normalised ETFE), which tends to 1/m above the
+modes, so a resonance is a peak whatever the excitation or sensor. The curve is resampled to 60
+points per decade over the usable bins (grid points in gaps wider than 10 % are not candidates);
+the most prominent peak with an antiresonance below it, both STRUCTURAL_PROMINENCE, is preferred:
+the structural mode of a two-mass device, where the hand's mode below it, measured against the
+deep antiresonance, is often the more prominent one. A peak must lie an octave above the lowest
+usable bin with MIN_BINS_BELOW_PEAK bins below it: drift and closed-loop effects make bumps there
+(a real positioning axis: one at 9 times its lowest bin with 4 bins below), while an AC-coupled
+sensor's dead band can leave a real mode at 9 times the lowest bin with a hundred below.
 
-The band is then (:func:`reduced_band`):
-
-* with a supported full model, BAND_LOW_FACTOR x f_res to BAND_HIGH_FACTOR x f_res (0.8-3: the
-  sign-constrained fit's band, see :mod:`sysid.identification.reduced_fit`);
-* for a single mode, 0.5-4 x f_peak, where one mass-spring-damper holds, or 0.8-3 x a structural
-  peak (an antiresonance below it: a two-mass device whose full model the data do not support);
-* without a resonance, the top decade of the usable data, where the crossover lies;
-
-each clipped to the usable bins and widened to at least an octave on the side that has room.
+The band (:func:`reduced_band`), clipped to the usable bins and widened to an octave where there
+is room: with a supported full model 0.8-3 x its structural resonance (the sign-constrained fit of
+:mod:`sysid.identification.reduced_fit`); for a single mode 0.5-4 x the peak, or 0.8-3 x a
+structural peak; without a resonance, the top decade of the data, where the crossover lies.
 """
 
 from __future__ import annotations
@@ -39,35 +30,19 @@ from sysid.identification.peaks import find_peaks
 __all__ = ["BAND_HIGH_FACTOR", "BAND_LOW_FACTOR", "BandChoice", "DominantMode", "dominant_mode", "reduced_band"]
 
 BAND_LOW_FACTOR = 0.8  # the sign-constrained band's edges, times the full model's structural resonance
-
-
 BAND_HIGH_FACTOR = 3.0
-
-
 SINGLE_MODE_FACTORS = (0.5, 4.0)  # a single mode's band, times its peak frequency
-
-
 MIN_BAND_RATIO = 2.0  # at least an octave
-
-
 PEAK_PROMINENCE = np.log(1.3)  # any peak of |G| w^2 on the log grid
-
-
 STRUCTURAL_PROMINENCE = np.log(1.6)  # a structural peak and the antiresonance below it
-
-
 MIN_PEAK_OVER_BOTTOM = 2.0  # a peak lies at least an octave above the lowest usable bin ...
-
-
 MIN_BINS_BELOW_PEAK = 16  # ... with at least this many usable bins below it
 
 
 @dataclass(frozen=True)
 class DominantMode:
-    """The dominant resonance of the ETFE (:func:`dominant_mode`).
-
-    ``frequency_hz`` is NaN when there is none; ``structural`` says whether an antiresonance lies
-    below it (a two-mass device's structural mode)."""
+    """The dominant resonance of the ETFE: ``frequency_hz`` NaN when there is none, ``structural``
+    when an antiresonance lies below it."""
 
     frequency_hz: float
     prominence: float
@@ -112,17 +87,8 @@ def dominant_mode(fr: FrequencyResponse, usable: np.ndarray) -> DominantMode:
 
 def reduced_band(fr: FrequencyResponse, usable: np.ndarray, mode: DominantMode, *,
                  structural_hz: float | None = None) -> BandChoice:
-    """The reduced model's default band (module docstring).
-
-    Parameters
-    ----------
-    fr : FrequencyResponse
-    usable : (n,) bool
-        The usable bins of ``fr``.
-    mode : DominantMode
-        From :func:`dominant_mode`.
-    structural_hz : float, optional
-        The supported full model's structural resonance: the sign-constrained band around it.
+    """The reduced model's default band (module docstring) over the ``usable`` bins, around
+    ``structural_hz`` when a supported full model gives it.
 
     Raises
     ------

@@ -3,9 +3,8 @@
 A fit compares a model with the unsmoothed trial mean (``raw_response``) over the usable bins of its
 band (:func:`usable_bins`), each weighted by 1/sigma_k, sigma_k the ETFE's standard error; the
 robust weights (:meth:`Bins.weight`) add a floor rho |G_k| for model error (rho =
-:data:`MODEL_ERROR_FLOOR`, relative to the smoothed magnitude, so that a bin made small by noise
-gains no weight) and w_k = (f_{k+1} - f_{k-1}) / (2 f_k) (:func:`log_weights`), so that every
-decade weighs the same however many bins it has.
+:data:`MODEL_ERROR_FLOOR`, of the smoothed magnitude, so that a bin made small by noise gains no
+weight) and the log-frequency weights (:func:`log_weights`), so that every decade weighs the same.
 """
 
 from __future__ import annotations
@@ -18,43 +17,19 @@ from sysid.checks import check_band
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse, RecordSpectra
 
-__all__ = [
-    "MIN_FIT_BINS",
-    "MODEL_ERROR_FLOOR",
-    "NO_CONVERGENCE_HINT",
-    "NO_DATA_HINT",
-    "OUTPUT_ORDER",
-    "Bins",
-    "log_weights",
-    "relative_rms",
-    "trusted_bins",
-    "usable_bins",
-]
+__all__ = ["MIN_FIT_BINS", "MODEL_ERROR_FLOOR", "NO_CONVERGENCE_HINT", "NO_DATA_HINT", "OUTPUT_ORDER", "Bins",
+           "log_weights", "relative_rms", "trusted_bins", "usable_bins"]
 
 MIN_FIT_BINS = 8
-
-
 MODEL_ERROR_FLOOR = 0.02  # rho of the robust weights
-
-
 SIGMA_FLOOR = 1e-9  # of |G|: a numerical floor only (noise-free data), far below any measured error
-
-
 OUTPUT_ORDER = {"position": 0, "velocity": 1, "acceleration": 2}
-
-
 NO_DATA_HINT = ("hint: the force must excite the band and the position must respond to it; raise the "
                 "excitation amplitude, lengthen the record or average more trials, or choose --band "
                 "where the input has energy")
-
-
 NO_CONVERGENCE_HINT = ("hint: fit over a band where the response is well above the noise (--band / "
                        "--full-band), raise the excitation level, or fit --model reduced only")
-
-
 MIN_POWER_FRACTION = 1e-3  # usable_bins: input power against the median of the upper half
-
-
 MAX_FRACTION_OF_RATE = 0.45  # usable_bins: the highest usable bin, as a fraction of the sample rate
 
 
@@ -93,13 +68,12 @@ def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
 def usable_bins(fr: FrequencyResponse) -> np.ndarray:
     """The bins that may steer a fit: :func:`trusted_bins` with input energy, below 0.45 fs.
 
-    A bin needs an input power of at least :data:`MIN_POWER_FRACTION` of the median power of the
-    better-excited half of the bins (a random binary signal's spectral nulls, a sweep's unexcited
-    ends, an AC-coupled sensor's dead band below its corner, where the output is noise divided by a
-    small input) and must lie below :data:`MAX_FRACTION_OF_RATE` of the sample rate (an anti-alias
-    filter's roll-off, the hold's sinc null). The 30 % limit on the relative error, not 20 %: the
-    antiresonance of a two-mass device is small in |G| and noisy, and its bins are still where the
-    full model's start comes from."""
+    A bin needs an input power of at least :data:`MIN_POWER_FRACTION` of the median of the
+    better-excited half (a random binary signal's nulls, a sweep's unexcited ends, an AC-coupled
+    sensor's dead band, where the output is noise over a small input) and must lie below
+    :data:`MAX_FRACTION_OF_RATE` of the sample rate (anti-alias roll-off, the hold's sinc null). The
+    relative error may reach 30 %: a two-mass device's antiresonance is small and noisy, and the full
+    model's start comes from it."""
     ok = trusted_bins(fr)
     power = fr.input_power
     ok &= power >= MIN_POWER_FRACTION * np.median(power[power >= np.quantile(power, 0.5)])
@@ -113,20 +87,13 @@ class Bins:
 
     Attributes
     ----------
-    f_hz : (n,) float
-    response : (n,) complex
-        The unsmoothed position-normalised ETFE (``raw_response``) [m/N].
-    sigma : (n,) float
-        Its 1-sigma standard error (floored at 1e-9 |G| for noise-free data).
-    smoothed : (n,) complex
-        The smoothed ETFE (start values, peak tests, the sign rule).
-    coherence : (n,) float
-        NaN where undefined.
+    response, sigma, smoothed : (n,) arrays
+        The unsmoothed position-normalised ETFE (``raw_response``) [m/N], its 1-sigma error
+        (floored at 1e-9 |G| for noise-free data), the smoothed ETFE (starts, peak tests, sign rule).
     band_hz : (lo, hi)
         The band the bins were taken from (the sensor filters' bounds).
-    fs_hz, intersample, output_order, smooth_bins
-        The log's sample rate, the force between samples, the sensor's derivative order, the
-        ETFE's smoothing window.
+    output_order, smooth_bins : int
+        The sensor's derivative order, the ETFE's smoothing window.
     records : RecordSpectra or None
         The records' own spectra on these bins (held-out prediction).
     f_spread : (n,) float or None
@@ -202,16 +169,9 @@ class Bins:
                        records=None if self.records is None else self.records.subset(m),
                        f_spread=None if self.f_spread is None else self.f_spread[m])
 
-    def within(self, band_hz) -> Bins:
-        """The bins inside ``band_hz``, which becomes their band."""
-        return self.subset((self.f_hz >= band_hz[0]) & (self.f_hz <= band_hz[1]), band_hz)
-
     def thinned(self, max_bins: int) -> Bins:
         """At most ``max_bins`` bins, picked log-spaced, for comparing structures (not the final fit).
-
-        The comparisons take the model at each bin's frequency (``f_spread`` dropped): a group's
-        curvature bias falls alike on the structures compared; the final fit on every bin averages
-        the model over each group (:func:`sysid.identification.fit.responses`)."""
+        ``f_spread`` is dropped: a group's curvature bias falls alike on the structures compared."""
         if self.n <= max_bins:
             return replace(self, f_spread=None)
         pick = np.unique(np.searchsorted(self.f_hz, np.geomspace(self.f_hz[0], self.f_hz[-1], max_bins)))

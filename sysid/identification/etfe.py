@@ -1,33 +1,26 @@
 """Empirical transfer function estimates (ETFE) from force -> motion logs (paper Sec. 5).
 
-The default is the paper's estimator: per trial, the DFT of the position divided by the DFT of the
-force; the trials averaged in the complex domain; magnitude and phase smoothed with a boxcar of
-``smooth`` bins. Two things are added because the paper's protocol needs them:
+The paper's estimator: per trial the DFT of the position over the DFT of the force, the trials
+averaged in the complex domain, magnitude and phase smoothed with a boxcar of ``smooth`` bins.
+Added because the paper's protocol needs them:
 
 Leakage of the non-periodic record (``leakage="transient"``, the default)
-    The record does not end in a steady state, so its DFT holds a transient term besides G F. The
-    end-point line is removed, the remaining transient estimated bin by bin by a local rational
-    model, or where that cannot separate it from G F, the end-slope cubic removed instead; then
-    the paper's ratio is formed (the derivation and the methods: :mod:`sysid.identification.leakage`).
-    ``leakage="line"`` removes the line only, ``"none"`` gives the paper's bare ratio.
+    The record does not end in a steady state, so its DFT holds a transient besides G F: the
+    end-point line is removed and the rest estimated bin by bin by a local rational model, or
+    where that cannot separate it, the end-slope cubic removed (:mod:`sysid.identification.leakage`).
+    ``"line"`` removes the line only, ``"none"`` gives the paper's bare ratio.
 
 Periodic excitation (``periodic="auto"``)
-    When the force repeats, every whole steady-state period after the first is one record, with
-    no leakage to remove (detection and its limits: :mod:`sysid.identification.periodic`).
+    When the force repeats, every whole period after the first is one record, with no leakage
+    (:mod:`sysid.identification.periodic`).
 
-Bins are kept where the input has energy: mean |F(k)|^2 at least ``min_input_fraction`` of its
-maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible). With
-``leakage="transient"``, bins below the lowest one where, in every record, the local model
-separates the response from the transient or the transient is small (its end-slope term at most
-SMALL_TRANSIENT of the response) are dropped too: there the input is smooth in frequency (the
-last half-cycles of a long sweep act as a pulse whose spectrum is flat below the sweep's end
-frequency), the transient is largest, and nothing removes it (a 1800 s sweep to 0.1 Hz gave errors
-of 100-10^4 % below 0.1 Hz and 8 % at 0.1-0.2 Hz, where the spread over identical trials claimed
-1-5 %; there the end-slope term is 60-100 % of the response). A linear up-chirp passes its low
-frequencies too fast for the local model to separate them, but ends with small, fast motion: its
-end-slope term is below 1e-3 of the response and those bins are kept (on a 4 s chirp 0.5-1000 Hz
-at 40 kHz, 0.35 % median error against the exact response from 1 Hz, as above 88 Hz where the
-local model separates). On the paper's 3 s records every bin is separable (nothing is dropped).
+Bins are kept where the mean input power is at least ``min_input_fraction`` of its maximum (as
+MATLAB's etfe). With ``leakage="transient"`` the bins below the lowest one where, in every record,
+the local model separates the transient or the transient is small (its end-slope term at most
+SMALL_TRANSIENT of the response) are dropped: there the input is smooth in frequency (a long
+sweep's last half-cycles act as a pulse), the transient largest and nothing removes it (a 1800 s
+sweep gave 8-10^4 % errors there where the trials' spread claimed 1-5 %). A linear up-chirp ends
+with small, fast motion, so its unseparated low bins pass the SMALL_TRANSIENT test and are kept.
 """
 
 from __future__ import annotations
@@ -38,13 +31,7 @@ import numpy as np
 
 from sysid.checks import check_choice, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
-from sysid.frequency_response import (
-    ESTIMATORS,
-    INTERSAMPLE,
-    LEAKAGE_METHODS,
-    FrequencyResponse,
-    RecordSpectra,
-)
+from sysid.frequency_response import ESTIMATORS, INTERSAMPLE, LEAKAGE_METHODS, FrequencyResponse, RecordSpectra
 from sysid.identification.leakage import (
     LRM_HALF_WIDTH,
     hermite_minus_line_spectrum,
@@ -65,6 +52,8 @@ __all__ = ["FIT_MAX_BINS", "HALF_SHARE", "SMALL_TRANSIENT", "boxcar", "etfe", "e
            "smoothed_model", "thin_response"]
 
 SMALL_TRANSIENT = 1e-3  # a bin the local model cannot separate is kept when its end-slope term is below this
+HALF_SHARE = 0.1  # a half's least share of the two halves' input power, at 90 % of the excited bins
+FIT_MAX_BINS = 2000  # thin_response: log-spaced groups over the kept band
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
@@ -80,10 +69,9 @@ def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
 
 
 def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was: the boxcar of
-    magnitude and unwrapped phase for the paper's estimator, of the complex values for H1, over
-    ``fr``'s window. A model compared with the smoothed ETFE is smoothed likewise, so that the
-    window's bias at a sharp peak cancels from the comparison."""
+    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was (magnitude and
+    unwrapped phase for the paper's estimator, complex values for H1), so that a model compared with
+    the smoothed ETFE carries the same window bias at a sharp peak."""
     v = np.asarray(values, dtype=complex)
     f = np.asarray(f_hz, dtype=float)
     h = _half_widths(f, fr.smooth_bins, fr.log_smooth)
@@ -94,11 +82,9 @@ def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -
 
 
 def smoothed_model(fr: FrequencyResponse, f_hz: np.ndarray, model) -> np.ndarray:
-    """A model's response at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was
-    (:func:`smoothed_like`), over ``fr``'s bins around them: the window of the ETFE's first and last
-    bins held data beyond them, so the model's holds the model there (a window that shrinks at a band's
-    edge reads the response's slope as an error of the model). ``model`` maps frequencies [Hz] to
-    the response."""
+    """``model`` (frequencies [Hz] -> response) at ``f_hz`` smoothed as ``fr.response`` was, evaluated
+    over ``fr``'s bins around them: the ETFE's window at a band's edge held data beyond it (a window
+    shrinking there would read the response's slope as the model's error)."""
     f = np.asarray(f_hz, dtype=float)
     idx = np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)
     h = _half_widths(fr.f_hz, fr.smooth_bins, fr.log_smooth)
@@ -176,8 +162,8 @@ class _Spectra:
 
 @dataclass(frozen=True)
 class _Window:
-    """The range of bins lo+1 .. hi the leakage removal works on (the kept bins and the local
-    model's half-windows around them), with their power sums (:func:`power_sums`)."""
+    """The bins lo+1 .. hi the leakage removal works on (the kept ones and the local model's
+    half-windows around them), with their power sums."""
 
     lo: int
     hi: int
@@ -201,23 +187,19 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     output_kind : {"position", "velocity", "acceleration"}
         The estimate is converted to position by dividing by (j w)^1 or (j w)^2.
     estimator : {"etfe", "h1", "auto"}
-        "etfe" (paper): mean over records of X/F, then boxcar of magnitude and phase.
-        "h1": sum X F* / sum |F|^2 over records and the smoothing window (cross over auto
-        spectrum), magnitude and phase not smoothed again; ``raw_response`` is the same sum over
-        records only (per bin). "auto": "etfe" when every record plays the same force (the two
-        then agree bin by bin), "h1" when the force differs from record to record (random
-        excitation: the mean of ratios is dominated by the records whose |F| is small at a bin,
-        and its spread overstates the error, which hides a missing factor of the model from the
-        structure test).
+        "etfe" (paper): mean over records of X/F, then boxcar of magnitude and phase. "h1":
+        sum X F* / sum |F|^2 over records and the window (``raw_response``: over records only).
+        "auto": "etfe" when every record plays the same force (the two then agree), "h1" when it
+        differs (random excitation: the mean of ratios is dominated by the records whose |F| is
+        small at a bin, and its spread overstates the error).
     smooth : int
-        Boxcar width in bins (odd numbers centre the window; 1 = no smoothing).
-    log_smooth : bool
-        Constant relative bandwidth instead: the window spans f (1 +- smooth/200).
+        Boxcar width in bins (odd numbers centre the window; 1 = no smoothing); with ``log_smooth``
+        the window spans f (1 +- smooth/200).
     leakage : {"transient", "line", "none"}
-        Handling of the non-periodic record (module docstring; :mod:`sysid.identification.leakage`).
+        Handling of the non-periodic record (module docstring).
     periodic : "auto", int or None
-        "auto" detects whole periods of the force (:func:`sysid.identification.periodic.detect_period`); an int
-        gives the period in samples; None treats each trial as one non-periodic record.
+        "auto" detects whole periods of the force; an int gives the period in samples; None treats
+        each trial as one non-periodic record.
     detrend : bool
         Remove each record's mean force and output first (offset errors of a voltage logger).
     min_input_fraction : float
@@ -225,11 +207,9 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     min_records : int
         Refuse fewer records (trials x periods) than this.
     intersample : {"zoh", "bl"}
-        How the force behaves between samples, recorded for the fit: "zoh" (held by the DAC over
-        the period, the teleid log convention: the ETFE then equals the ZOH-discretised response)
-        or "bl" (force and output sampled at the same instants from band-limited signals, as a
-        two-channel ADC behind matched anti-alias filters logs them: the ETFE then equals the
-        continuous response below Nyquist).
+        How the force behaves between samples, recorded for the fit: held by the DAC (teleid's
+        logs: the ETFE equals the ZOH-discretised response) or band-limited and sampled with the
+        output (two ADC channels behind matched anti-alias filters: the continuous response).
 
     Returns
     -------
@@ -237,21 +217,13 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
 
     Notes
     -----
-    Uncertainty (of ``raw_response``, per bin): with M >= 2 records the standard error of the
-    complex mean, s^2(k) = sum_r |G_r(k) - G(k)|^2 / (M (M - 1)); with one record the spread of
-    the raw ratio about its local mean stands in for the spread over records. Because output noise
-    is smooth in frequency and the input power P(k) is not, the estimate is regularised as
-    sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins (the error of a ratio is noise
-    over input). For "h1" with M >= 2 records the error is that of the least-squares ratio itself,
-    sigma^2(k) = <sum_r |X_r - H1 F_r|^2>(k) / ((M - 1) sum_r |F_r(k)|^2), the noise power smoothed
-    the same way: the spread of the ratios X_r/F_r overstates it where |F_r| varies from record to
-    record (random excitation: about 1.7x on random binary logs). Coherence:
-    |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
-
-    The stages, in the paper's order: check the options (:class:`_Plan`), take the records
-    (:func:`_records`), cut whole periods when the force repeats (:func:`_blocks`), transform and
-    keep the bins with input energy, the leakage removed per record (:func:`_kept_spectra`), then
-    average, smooth and convert to position (:func:`_estimate`).
+    The error of ``raw_response``: with M >= 2 records the standard error of the complex mean,
+    s^2(k) = sum_r |G_r(k) - G(k)|^2 / (M (M - 1)); with one record the spread of the raw ratio
+    about its local mean. Output noise is smooth in frequency and the input power P(k) is not, so
+    sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins. For "h1" with M >= 2 records
+    the least-squares error of the ratio itself, sigma^2(k) = <sum_r |X_r - H1 F_r|^2>(k) /
+    ((M - 1) sum_r |F_r(k)|^2) (the ratios' spread overstates it about 1.7x on random binary logs).
+    Coherence: |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
 
     Examples
     --------
@@ -281,15 +253,14 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
 
 
 def _same_force(blocks: _Blocks) -> bool:
-    """Every record plays the same force (a repeated sweep or multisine), so that the mean of the
-    ratios X_r/F_r and H1 = sum X_r F_r* / sum |F_r|^2 are the same estimate."""
+    """Every record plays the same force, so that the mean of X_r/F_r and H1 are the same estimate."""
     first = blocks.forces[0][0]
     return all(np.array_equal(row, first) for blk in blocks.forces for row in blk)
 
 
 def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """The force and output records as 1-D views of the caller's arrays (a 30-minute trial is 72 MB:
-    no stacked copy), checked finite and excited, their means removed with ``detrend``."""
+    """The records as 1-D views of the caller's arrays (a 30-minute trial is 72 MB: no stacked copy),
+    checked finite and excited, their means removed with ``detrend``."""
     F = _as_records(force_n, "force")
     Y = _as_records(output, "output")
     if len(F) != len(Y) or F[0].size != Y[0].size:
@@ -332,13 +303,9 @@ def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
     return blocks
 
 
-HALF_SHARE = 0.1  # a half's least share of the two halves' input power, at 90 % of the excited bins
-
-
 def _stationary(force: np.ndarray) -> bool:
-    """Whether the halves of one record excite the same bins (a random or multisine drive does; a
-    sweep does not): at 90 % of the bins with input energy, each half carries at least HALF_SHARE
-    of the two halves' power (periodograms smoothed over 9 bins)."""
+    """Whether the halves of one record excite the same bins (a random drive's do, a sweep's do not):
+    at 90 % of the excited bins each half carries HALF_SHARE of the power (periodograms over 9 bins)."""
     n = force.size // 2
     if n < 64:
         return False
@@ -350,12 +317,8 @@ def _stationary(force: np.ndarray) -> bool:
 
 
 def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int, int, int]]:
-    """(period, start, whole periods) per trial, or [] for a non-periodic excitation.
-
-    "auto": the candidate and its check come from the first trial
-    (:func:`sysid.identification.periodic.detect_period`); the other trials must repeat with the
-    same period over most of their length too (one pass each).
-    """
+    """(period, start, whole periods) per trial, or [] for a non-periodic excitation; with "auto" the
+    period is the first trial's, and the others must repeat with it over most of their length."""
     if periodic is None:
         return []
     if periodic == "auto":
@@ -372,22 +335,16 @@ def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int,
         return found
     period = int(periodic)
     if period < MIN_PERIOD_SAMPLES or period > F[0].size // 2:
-        raise ParameterError(
-            f"period {period} samples must be between {MIN_PERIOD_SAMPLES} and half the "
-            f"record ({F[0].size // 2})"
-        )
+        raise ParameterError(f"period {period} samples must be between {MIN_PERIOD_SAMPLES} and half the "
+                             f"record ({F[0].size // 2})")
     return [(period, 0, F[0].size // period) for _ in F]
 
 
 def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
-    """DFTs of every record, the bins with input energy, the leakage removed record by record.
-
-    All transforms (inputs first, then outputs) run on two threads: numpy's FFT releases the GIL
-    (30-minute trials: 0.6 s per transform). Trials that replay the same force (``teleid record``)
-    share one transform. While the outputs transform, the mean input power chooses the kept bins;
-    then each record's leakage is handled on the kept range only (:func:`_leakage_removed`).
-    DC and, for an even length, Nyquist (a real bin) are dropped: bins 1 .. (n - 1) // 2.
-    """
+    """DFTs of every record at bins 1 .. (n - 1) // 2, the bins with input energy, the leakage removed
+    record by record on the kept range. The transforms run on two threads (numpy's FFT releases the
+    GIL; 0.6 s each for a 30-minute trial), trials that replay one force share one, and the kept
+    bins are chosen while the outputs transform."""
     from concurrent.futures import ThreadPoolExecutor
 
     Fb, Yb, n_rec, n = blocks.forces, blocks.outputs, blocks.n_records, blocks.record_samples
@@ -408,7 +365,9 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
         power = np.sum([same.count(j) * np.sum(u.real**2 + u.imag**2, axis=0) for j, u in distinct.items()],
                        axis=0) / n_rec
         del distinct, ufut
-        keep = _with_input_energy(power, plan.min_input_fraction)
+        if power.size == 0 or power.max() == 0:
+            raise InputError("the force has no energy at any frequency above DC")
+        keep = power >= plan.min_input_fraction * power.max()
         energetic = keep.copy()
         window = _leakage_window(keep, n, blocks.leakage)
 
@@ -420,10 +379,7 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
         done = list(pool.map(output_spectrum, range(len(Yb))))
     Xw_rows = [x for x, _ in done]
     if blocks.leakage == "transient":
-        # Below the lowest bin where every record's transient is either separated by the local
-        # model or small, the input is itself smooth (a sweep's end acting as a pulse below its
-        # last frequency), the transient, largest at low frequency, cannot be removed there, and
-        # those bins are dropped.
+        # below the lowest bin where every record's transient is separated or small, nothing removes it
         trusted = np.flatnonzero(np.all([t for _, t in done], axis=0))
         keep[: window.lo + (int(trusted[0]) if trusted.size else 0)] = False
     del done
@@ -447,8 +403,8 @@ def _start_reason(energetic: np.ndarray, keep: np.ndarray, f0_hz: float, plan: _
 
 
 def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
-    """The masked columns of every block, stacked; each block is released from ``rows`` as it is
-    taken, so a long record's full spectra and their kept copies are not all held at once."""
+    """The masked columns of every block, stacked, each released from ``rows`` as it is taken (a long
+    record's spectra and their kept copies are not all held at once)."""
     parts = []
     while rows:
         parts.append(rows.pop(0)[:, mask])
@@ -458,13 +414,6 @@ def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
 def _dft_bins(block: np.ndarray, nb: int) -> np.ndarray:
     """DFT of each row at bins 1 .. nb."""
     return np.fft.rfft(block, axis=1)[:, 1 : nb + 1]
-
-
-def _with_input_energy(power: np.ndarray, min_input_fraction: float) -> np.ndarray:
-    """Bins whose mean input power is at least ``min_input_fraction`` of the largest."""
-    if power.size == 0 or power.max() == 0:
-        raise InputError("the force has no energy at any frequency above DC")
-    return power >= min_input_fraction * power.max()
 
 
 def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
@@ -478,11 +427,8 @@ def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
 
 def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Window, leakage: str,
                      fs_hz: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """One record's output DFT on the window's bins with its leakage handled (module docstring),
-    and, for "transient", whether each bin's transient is handled: separated by the local model, or
-    small (where it cannot separate, the end-slope term the cubic removed is at most
-    SMALL_TRANSIENT of the response: an up-sweep ending at its top frequency, where the record
-    ends with small, fast motion)."""
+    """One record's output DFT on the window's bins with its leakage handled and, for "transient",
+    whether each bin's transient is separated by the local model or small (SMALL_TRANSIENT)."""
     lo, hi = window.lo, window.hi
     if leakage not in ("line", "transient"):
         return X[:, lo:hi], None
@@ -495,8 +441,7 @@ def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Windo
 
 
 def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyResponse:
-    """The paper's average of X/F over records, smoothed, with its spread and coherence (:func:`etfe`'s
-    Notes), converted to position."""
+    """The average over records, smoothed, with its error and coherence (:func:`etfe`), in position."""
     f_hz, Uk, Xk, power, n_rec = spectra.f_hz, spectra.U, spectra.X, spectra.power, blocks.n_records
     h = _half_widths(f_hz, plan.smooth, plan.log_smooth)
     ratios = Xk / Uk
@@ -532,35 +477,17 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         sxu, sxx = sxu / jw, sxx / np.abs(jw) ** 2
     records = RecordSpectra(sxu=sxu, suu=np.abs(Uk) ** 2, sxx=sxx, counts=np.ones(f_hz.size, dtype=int))
     return FrequencyResponse(
-        f_hz=f_hz,
-        response=mag * np.exp(1j * phase),
-        magnitude=mag,
-        phase=phase,
-        uncertainty=uncertainty,
-        coherence=coherence,
-        raw_response=raw,
-        input_power=power,
-        n_trials=n_rec,
-        sample_rate_hz=plan.fs_hz,
-        estimator=plan.estimator,
-        smooth_bins=plan.smooth,
-        log_smooth=bool(plan.log_smooth),
-        leakage=blocks.leakage,
-        n_periods=blocks.n_periods,
-        period_samples=blocks.period,
-        output_kind=plan.output_kind,
-        record_samples=blocks.record_samples,
-        intersample=plan.intersample,
-        records=records,
-        start_reason=spectra.start_reason,
-        halves=blocks.halves,
-    )
+        f_hz=f_hz, response=mag * np.exp(1j * phase), magnitude=mag, phase=phase, uncertainty=uncertainty,
+        coherence=coherence, raw_response=raw, input_power=power, n_trials=n_rec, sample_rate_hz=plan.fs_hz,
+        estimator=plan.estimator, smooth_bins=plan.smooth, log_smooth=bool(plan.log_smooth), leakage=blocks.leakage,
+        n_periods=blocks.n_periods, period_samples=blocks.period, output_kind=plan.output_kind,
+        record_samples=blocks.record_samples, intersample=plan.intersample, records=records,
+        start_reason=spectra.start_reason, halves=blocks.halves)
 
 
 def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndarray, n_rec: int) -> np.ndarray:
-    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes). Output noise is smooth across bins, the
-    input power is not (multisine harmonics, sweep ripple): the noise power var(k) |F(k)|^2 is
-    estimated locally and divided by |F(k)|^2."""
+    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes): the noise power var(k) |F(k)|^2, smooth
+    across bins where |F(k)|^2 is not, estimated locally and divided by |F(k)|^2."""
     hv = np.maximum(h, 2)
     if n_rec >= 2:
         var = np.sum(np.abs(ratios - raw) ** 2, axis=0) / (n_rec * (n_rec - 1))
@@ -571,10 +498,8 @@ def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndar
 
 
 def etfe_from_recording(recording, **options) -> FrequencyResponse:
-    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording` (all trials equally long).
-
-    Errors about the data name the file(s) and, where one trial is at fault, the trial.
-    """
+    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording` (all equally long); errors
+    name the file(s) and, where one trial is at fault, the trial."""
     for t in recording.trials:
         if np.all(t.force == t.force[0]):
             where = f"{t.source}: trial {t.name}" if t.source else f"trial {t.name}"
@@ -583,49 +508,34 @@ def etfe_from_recording(recording, **options) -> FrequencyResponse:
     lengths = {len(t) for t in recording.trials}
     if len(lengths) != 1:
         each = ", ".join(f"{t.source + ': ' if t.source else ''}{t.name} {len(t)}" for t in recording.trials)
-        raise InputError(
-            f"trials have different lengths ({each} samples); the ETFE averages bins of equal "
-            "records (cut the logs to one length)"
-        )
+        raise InputError(f"trials have different lengths ({each} samples); the ETFE averages bins of equal "
+                         "records (cut the logs to one length)")
     try:
-        return etfe(
-            [t.force for t in recording.trials],
-            [t.output for t in recording.trials],
-            recording.sample_rate_hz,
-            output_kind=recording.output_kind,
-            **{"intersample": recording.attrs.get("intersample", "zoh"), **options},
-        )
+        return etfe([t.force for t in recording.trials], [t.output for t in recording.trials],
+                    recording.sample_rate_hz, output_kind=recording.output_kind,
+                    **{"intersample": recording.attrs.get("intersample", "zoh"), **options})
     except InputError as exc:
         if where and not str(exc).startswith(where):
             raise InputError(f"{where}: {exc}") from None
         raise
 
 
-FIT_MAX_BINS = 2000  # thin_response: log-spaced groups over the kept band
-
-
 def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> FrequencyResponse:
     """``fr`` averaged over at most ``max_bins`` log-spaced groups of adjacent bins, for fitting.
 
-    A 30-minute record at 5 kHz has 360,000 kept bins 1/1800 Hz apart: a least-squares fit on all
-    of them costs 1,400 evaluations x 360,000 bins (95 s) for the information of far fewer, since
-    the response changes over a fraction of a mode's bandwidth, not over 1/1800 Hz. The groups
-    have edges ``geomspace(f_min, f_max, max_bins + 1)``, so where bins are sparser than that
-    grid (every record up to ~2000 kept bins, e.g. the paper's 3 s protocol) each bin is its own
-    group and ``fr`` is returned unchanged.
+    A 30-minute record at 5 kHz has 360,000 kept bins, far more than the information a fit needs:
+    the response changes over a fraction of a mode's bandwidth, not over 1/1800 Hz. The groups have
+    edges ``geomspace(f_min, f_max, max_bins + 1)``; where bins are sparser (up to ~2000 kept bins,
+    the paper's 3 s protocol) each bin is its own group and ``fr`` is returned unchanged.
 
     Notes
     -----
-    Per group g of n_g bins: f, raw_response, magnitude, phase, coherence and input power are the
-    means over the group; the response is magnitude exp(j phase); the uncertainty is that of a
-    mean of independent bins, sigma_g = sqrt(sum sigma_k^2) / n_g (output noise is independent
-    from bin to bin); the records' spectra (:class:`sysid.frequency_response.RecordSpectra`) are
-    summed over the group. Averaging a response over a relative width r biases it by about
-    (r / zeta)^2 / 24 of its value at a mode of damping ratio zeta (the curvature of a Lorentzian):
-    with 2000 groups over 0.1-200 Hz, r = 0.38 %, i.e. 0.07 % at the default testbed's 72 Hz mode
-    (zeta 0.03), far below the 1 % the fits must meet, but as large as the noise of a held-out
-    trial where a filter attenuates it a thousandfold: the fits therefore compare each group with
-    their model averaged over it (``f_spread_hz``, :meth:`sysid.identification.chain_fit.ChainData.model`).
+    Per group of n_g bins: f, raw_response, magnitude, phase, coherence and input power are means;
+    the response is magnitude exp(j phase); sigma_g = sqrt(sum sigma_k^2) / n_g (independent noise);
+    the records' spectra are summed. Averaging over a relative width r biases a mode of damping
+    zeta by about (r / zeta)^2 / 24 (0.07 % at the testbed's 72 Hz mode), as large as a held-out
+    trial's noise where a filter attenuates it a thousandfold: the fits therefore compare each
+    group with their model averaged over it (``f_spread_hz``, :func:`sysid.identification.fit.responses`).
     """
     f = fr.f_hz
     if f.size <= max_bins:
@@ -649,24 +559,14 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
         records = RecordSpectra(total(records.sxu), total(records.suu), total(records.sxx), total(records.counts))
     f_mean = mean(f)
     spread = np.sqrt(np.maximum(mean(f * f) - f_mean**2, 0.0))
-    return replace(
-        fr,
-        f_hz=f_mean,
-        f_spread_hz=spread,
-        response=mag * np.exp(1j * phase),
-        magnitude=mag,
-        phase=phase,
-        uncertainty=np.sqrt(np.add.reduceat(fr.uncertainty**2, starts)) / counts,
-        coherence=mean(fr.coherence),
-        raw_response=mean(fr.raw_response),
-        input_power=mean(fr.input_power),
-        records=records,
-    )
+    return replace(fr, f_hz=f_mean, f_spread_hz=spread, response=mag * np.exp(1j * phase), magnitude=mag,
+                   phase=phase, uncertainty=np.sqrt(np.add.reduceat(fr.uncertainty**2, starts)) / counts,
+                   coherence=mean(fr.coherence), raw_response=mean(fr.raw_response),
+                   input_power=mean(fr.input_power), records=records)
 
 
 def _as_records(values, what: str) -> list[np.ndarray]:
-    """The records as a list of 1-D float64 arrays: views of the caller's arrays where they already
-    are float64 (rows of a 2-D array, or a sequence of 1-D arrays), never one stacked copy."""
+    """The records as 1-D float64 arrays, views of the caller's where they already are float64."""
     try:
         if isinstance(values, np.ndarray) or not isinstance(values, (list, tuple)):
             arr = np.atleast_2d(np.asarray(values, dtype=float))

@@ -1,22 +1,14 @@
 """Excitation design: the paper's swept sine (Sec. 5, Fig. 9), a random binary signal, a multisine.
 
-The paper's protocol: a 3 s swept sine from 200 Hz down to 0.1 Hz, played by the motor at the 5 kHz
-servo rate, the response logged by the motor encoder. The sweep is ``scipy.signal.chirp``; a short
-cosine taper at both ends avoids a force step at switch-on, and an optional tail of zero force lets the
-response settle so the record becomes (nearly) periodic for the DFT.
-
-Rigs are also identified with broadband signals (the waveforms are :mod:`sysid.waveforms`'):
-
-* :func:`random_binary` (:class:`BinaryDesign`): +-amplitude, a new random sign every
-  ``hold_samples``; its spectrum sinc^2(f h / fs) is within 0.22 dB of flat up to fs/(8 h), so the
-  default h = floor(fs / (8 f_hi)) covers the band [f_lo, f_hi].
-* :func:`multisine` (:class:`MultisineDesign`): every harmonic k fs/P of the period P inside
-  [f_lo, f_hi] with unit amplitude and random or Schroeder phases, ``periods`` whole periods, so
-  teleid's ETFE recognises it as periodic (:mod:`sysid.identification.periodic`), drops the first
-  period and averages the others without leakage.
-
-Every design is validated before a sample is made, and is written into the excitation file with
-the signal (:mod:`sysid.io.excitation_file`). Random designs are deterministic for their seed.
+The paper's protocol is a 3 s swept sine from 200 Hz down to 0.1 Hz at the 5 kHz servo rate
+(``scipy.signal.chirp``), with a short cosine taper at both ends against a force step and an
+optional tail of zero force that lets the response settle. Broadband designs (the waveforms are
+:mod:`sysid.waveforms`'): :func:`random_binary`, +-amplitude with a new random sign every
+``hold_samples`` (its sinc^2 spectrum is within 0.22 dB of flat up to fs/(8 h)), and
+:func:`multisine`, every harmonic of the period in the band, ``periods`` whole periods, which the
+ETFE averages per period (:mod:`sysid.identification.periodic`). Every design is validated before
+a sample is made and written into the excitation file with the signal
+(:mod:`sysid.io.excitation_file`); random designs are deterministic for their seed.
 
 Examples
 --------
@@ -51,28 +43,14 @@ from sysid.waveforms import (
     swept_sine_wave,
 )
 
-__all__ = [
-    "MIN_EXCITATION_SAMPLES",
-    "PHASES",
-    "SHAPES",
-    "BinaryDesign",
-    "MultisineDesign",
-    "SweepDesign",
-    "multisine",
-    "peak_force_n",
-    "random_binary",
-    "swept_sine",
-]
+__all__ = ["MIN_EXCITATION_SAMPLES", "PHASES", "SHAPES", "BinaryDesign", "MultisineDesign", "SweepDesign",
+           "multisine", "peak_force_n", "random_binary", "swept_sine"]
 
 MIN_EXCITATION_SAMPLES = 300  # "a few hundred": the shortest record a spectrum can be built from
-
-
 SHAPES = ("log", "linear")  # the swept sine's laws; "binary" and "multisine" are their own designs
-
 PHASES = ("random", "schroeder")
-
-# A random binary signal held for h samples has power sinc^2(f h / fs); at f h / fs = 1/8 that is
-# -0.22 dB, and it falls to -3 dB at 0.443: the band's top must stay below this.
+# A random binary signal held for h samples has power sinc^2(f h / fs): -0.22 dB at f h / fs = 1/8,
+# -3 dB at 0.443, where the band's top must stay below.
 BINARY_FLAT_FRACTION = 1 / 8
 BINARY_HALF_POWER_FRACTION = 0.443
 
@@ -125,10 +103,9 @@ def swept_sine(design: SweepDesign) -> Excitation:
 
     Notes
     -----
-    force(t) = A w(t) sin(phi(t)) for 0 <= t < duration, then ``tail_s`` of zeros, with phi from
-    ``scipy.signal.chirp`` (method "logarithmic": f(t) = f0 (f1/f0)^(t/t1); "linear":
-    f(t) = f0 + (f1 - f0) t/t1) and w a raised-cosine taper of length ``fade_s`` at both ends.
-    The sine phase (chirp's phi = -90 deg) makes the force start at zero.
+    force(t) = A w(t) sin(phi(t)) for 0 <= t < duration, then ``tail_s`` of zeros, phi from
+    ``scipy.signal.chirp`` ("logarithmic": f(t) = f0 (f1/f0)^(t/t1); "linear": f0 + (f1 - f0) t/t1),
+    w a raised-cosine taper of ``fade_s`` at both ends; the sine phase starts the force at zero.
 
     Examples
     --------
@@ -148,10 +125,7 @@ def swept_sine(design: SweepDesign) -> Excitation:
 
 @dataclass(frozen=True)
 class BinaryDesign:
-    """A random binary signal; frequencies in Hz, times in s, amplitude in N.
-
-    ``hold_samples`` None is chosen by :meth:`validate`: floor(fs / (8 f_hi)), at least 1.
-    """
+    """A random binary signal; Hz, s, N. ``hold_samples`` None: floor(fs / (8 f_hi)), at least 1."""
 
     f_lo_hz: float = 0.1
     f_hi_hz: float = 200.0
@@ -194,9 +168,8 @@ def random_binary(design: BinaryDesign) -> Excitation:
 
     Notes
     -----
-    force[k] = A s_j for j = floor(k / h), the signs s_j = +-1 equiprobable and independent
-    (``numpy.random.default_rng(seed)``), then ``tail_s`` of zeros. Its power spectrum is
-    A^2 h sinc^2(f h / fs) / fs (Ljung, *System Identification*, 2nd ed., Sec. 13.3).
+    force[k] = A s_j, j = floor(k / h), signs s_j = +-1 equiprobable and independent, then ``tail_s``
+    of zeros; power spectrum A^2 h sinc^2(f h / fs) / fs (Ljung, *System Identification*, Sec. 13.3).
     """
     design = design.validate()
     fs = design.sample_rate_hz
@@ -257,11 +230,9 @@ def multisine(design: MultisineDesign) -> Excitation:
     Notes
     -----
     One period of P samples is sum_k cos(2 pi k n / P + phi_k) over the bins k with k fs / P in
-    [f_lo, f_hi], scaled to peak amplitude A and repeated ``periods`` times, so the DFT of any
-    whole number of periods is zero off those bins. Phases: uniform random
-    (``numpy.random.default_rng(seed)``) or Schroeder's phi_k = -pi k (k - 1) / K (low crest factor).
-    ``attrs``: ``period_samples``, ``first_bin`` and ``last_bin`` (every bin between is excited),
-    ``bin_spacing_hz`` = fs / P.
+    [f_lo, f_hi], scaled to peak amplitude A and repeated ``periods`` times (its DFT over whole
+    periods is zero off those bins); phases uniform random or Schroeder's phi_k = -pi k (k - 1) / K.
+    ``attrs``: ``period_samples``, ``first_bin``, ``last_bin`` (every bin between excited), ``bin_spacing_hz``.
     """
     design.validate()
     bins = design.bins()

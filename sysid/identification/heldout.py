@@ -1,46 +1,29 @@
 """How well a model predicts a record it was not fitted to: leave one record out.
 
-The structure of both models is chosen, and the cancellation model judged, by prediction on data
-the fit did not see. With R >= 2 records (trials, or periods of a periodic excitation) each record
-r in turn is held out: the model is refitted to the other records and predicts r. The residual of
-the prediction, in the held-out record's own output spectrum,
+Both models' structures are chosen, and the cancellation model judged, by prediction on data the
+fit did not see. With R >= 2 records (trials, or periods) each record r is held out in turn: the
+model refitted to the others predicts it, with the residual in r's own output spectrum
 
-    e_r(k) = |X_r(k) - M_-r(f_k) U_r(k)|^2,
+    e_r(k) = |X_r(k) - M_-r(f_k) U_r(k)|^2
 
-(X_r, U_r the record's position-normalised output and force DFTs, :class:`sysid.frequency_response.
-RecordSpectra`), is compared with the output noise nu(k) = sum_r |X_r - G U_r|^2 / (R - 1) around
-the all-records estimate G (per bin: a group of c bins of the thinned ETFE leaves R c - 1 degrees of
-freedom around its one estimate; smoothed over 5 bins). Three figures come out:
+(X_r, U_r its position-normalised output and force DFTs, :class:`sysid.frequency_response.
+RecordSpectra`), against the output noise nu(k) = sum_r |X_r - G U_r|^2 / (R - 1) around the
+all-records estimate G (a thinned group of c bins leaves R c - 1 degrees of freedom; smoothed over
+NOISE_SMOOTH_BINS). The figures (:class:`HeldOut`): the held-out chi2, mean e_r / nu (about 1 for
+a model that predicts to the noise; its ceiling is the same figure for the mean of the other
+records, about R/(R - 1)); the systematic error rho of e_r = nu + rho^2 |M U_r|^2, weighted least
+squares over the bins; and the attenuation |X| / |X - X_hat| (paper Fig. 11) over a band, by the
+band-averaged H1 of each record's output and residual (:func:`sysid.attenuation.banded`, as
+``teleid verify``), the records combined by power (summed residuals of the folds would cancel),
+under every reading of the chain's split (:class:`sysid.chain.Reading`), the worse the headline.
 
-held-out chi2
-    mean over records and bins of e_r / nu: about 1 when the model predicts a new record to its
-    noise, whatever the trials' spread; the non-parametric ceiling is the same figure for the mean
-    of the other records' spectra as the prediction (about R/(R - 1): it carries their noise).
-systematic error rho
-    the model's relative error beyond the noise, estimated as a constant rho in e_r = nu + rho^2 |M U_r|^2
-    by weighted least squares over the bins (weights the inverse variance of e_r - nu, ~ |M U_r|^2 / nu^2,
-    times the log-frequency weights): where the data can show an error, what the trials' spread alone
-    cannot (and what a verdict must weigh).
-attenuation over a band
-    |X| / |X - X_hat| of the paper's Fig. 11, X_hat each record's prediction by the model refitted
-    to the others: each record's H1 of its output and of its residual, averaged over bands of the
-    resolution the mode needs (:func:`sysid.attenuation.banded`, the estimator ``teleid verify``
-    uses on logs), the records combined by power (their residuals are not summed: the folds'
-    deviations would cancel), the median over the band; beside it the noise ceiling (what a perfect
-    model scores with this estimator on these records), each record's own figure, and the figure
-    under every reading of the chain's split (:class:`sysid.chain.Reading`), the worse one the
-    headline.
-
-The refit to the other records is one Gauss-Newton step from the all-records solution: the other
-records' estimate differs from the all-records one by a fraction 1/R of one record's noise, well
-inside the linear range of the fit, so dtheta_-r = J^+ w (G_-r - G) and M_-r = M + J dtheta_-r / w
-to the same order (J the weighted Jacobian, w the fit's weights, parameters at a bound held there,
-J^+ the pseudo-inverse of the column-scaled J without its singular values below 1e-6 of the
-largest). The prediction is taken to first order because a weakly determined direction (a pole far
-above the band, traded against the delay) may take a long step that changes the response hardly
-at all to first order and wildly beyond it. A test checks it against full
-refits. With one record there is nothing to hold out: the figures are then the in-sample ones
-(``method == "in-sample"``), said so wherever they are reported, and no verdict on them is good.
+The refit is one Gauss-Newton step from the all-records solution, dtheta_-r = J^+ w (G_-r - G),
+M_-r = M + J dtheta_-r / w (J the weighted Jacobian, parameters at a bound held, J^+ the
+pseudo-inverse of the column-scaled J to RCOND): the other records' estimate differs from the
+all-records one by 1/R of one record's noise, well inside the linear range, and to first order a
+weakly determined direction (a pole far above the band, traded against the delay) cannot take a
+long step that changes the response wildly. With one record the figures are in-sample
+(``method == "in-sample"``), said so wherever reported, and no verdict on them is good.
 """
 
 from __future__ import annotations
@@ -60,8 +43,6 @@ __all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "attenuations", "fold_predictions", "
            "prediction_scores", "systematic_scale"]
 
 NOISE_SMOOTH_BINS = 5  # the output noise's estimate is smoothed over this many bins
-
-
 RCOND = 1e-6  # the Gauss-Newton step's pseudo-inverse: relative cutoff of the scaled Jacobian's singular values
 
 
@@ -72,22 +53,18 @@ class HeldOut:
     Attributes
     ----------
     method : {"leave-one-record-out", "in-sample"}
-    n_records : int
     chi2, chi2_ceiling : float
         Mean held-out chi2 per bin of the model and of the non-parametric prediction.
     systematic : float
         rho, the model's relative error beyond the noise.
     band_hz : (lo, hi) or None
         The band of the attenuations (None: not computed).
-    attenuation : float
-        Over the band, pooled over the held-out records, under the worse reading (the headline).
-    ceiling : float
-        The noise ceiling of that figure.
+    attenuation, ceiling : float
+        Over the band, pooled over the records, under the worse reading; its noise ceiling.
     per_record : tuple of float
         Each held-out record's own figure (the worse reading).
     readings : tuple of (label, float)
         The pooled figure under each reading, "as fitted" first.
-    estimator : Estimator or None
     """
 
     method: str
@@ -129,9 +106,8 @@ def systematic_scale(heldout: HeldOut) -> float:
 
 def held_out(fit: Fit, *, band_hz=None, resolution_hz: float | None = None, readings: Sequence[Reading] = ()
              ) -> HeldOut:
-    """The held-out figures of ``fit`` (module docstring), the attenuations over ``band_hz`` when
-    given, at ``resolution_hz`` (default: a twentieth of the band), under ``readings`` (default:
-    as fitted)."""
+    """The held-out figures of ``fit``, the attenuations over ``band_hz`` when given, at
+    ``resolution_hz`` (default: a twentieth of the band), under ``readings`` (default: as fitted)."""
     from sysid.identification.uncertainty import jacobian
 
     rec = fit.bins.records
@@ -167,9 +143,8 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
 
 def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarray, band_hz,
                  resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
-    """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``
-    (module docstring): each record's band-averaged H1 against its own prediction
-    (:meth:`sysid.attenuation.Banded.held_out`)."""
+    """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``: each
+    record's band-averaged H1 against its own prediction (:meth:`sysid.attenuation.Banded.held_out`)."""
     lo, hi = float(band_hz[0]), float(band_hz[1])
     resolution = resolution_hz or (hi - lo) / BAND_ESTIMATES
     readings = tuple(readings) or (Reading(),)
@@ -188,17 +163,16 @@ def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarr
 
 
 def fold_predictions(J: np.ndarray, w: np.ndarray, M: np.ndarray, rec: RecordSpectra) -> np.ndarray:
-    """M_-r at the bins for every record r: one Gauss-Newton step each (module docstring), the
-    prediction to first order, M + (dM/dtheta) dtheta_r; ``J`` the weighted Jacobian (2n, P) of the
-    parameters free to move (real rows then imaginary rows), ``w`` the weights, ``M`` the model."""
+    """M_-r at the bins for every record r, one Gauss-Newton step each, to first order; ``J`` the
+    weighted Jacobian (2n, P) of the parameters free to move (real rows, then imaginary), ``w`` the
+    weights, ``M`` the model."""
     G_all = rec.sxu.sum(axis=0) / rec.suu.sum(axis=0)
     others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)
     shift = (others - G_all[None, :]) * w[None, :]
     rhs = np.concatenate([shift.real, shift.imag], axis=1).T  # (2n, R)
     if J.shape[1] == 0:
         return np.tile(M, (rec.n_records, 1))
-    # Columns scaled to unit norm, singular values below RCOND of the largest dropped: a direction
-    # the response hardly depends on (a pole far above the band) is not moved by a record's noise.
+    # a direction the response hardly depends on (a pole far above the band) is not moved by noise
     norms = np.linalg.norm(J, axis=0)
     norms[norms == 0] = 1.0
     step = np.linalg.lstsq(J / norms, rhs, rcond=RCOND)[0] / norms[:, None]  # (P_free, R)
@@ -227,7 +201,7 @@ def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
 
 def _in_sample(fit: Fit, band_hz, resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
     """One record: the fit's own chi2 per bin and its attenuation of that record."""
-    G, M, f = fit.bins.smoothed, fit.response(), fit.bins.f_hz
+    M, f = fit.response(), fit.bins.f_hz
     resid = np.abs(fit.bins.response - M) ** 2
     rho = float(np.sqrt(np.sum(log_weights(f) * np.maximum(resid - fit.bins.sigma**2, 0.0)
                                / np.maximum(np.abs(M) ** 2, 1e-300)) / f.size))

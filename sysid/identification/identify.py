@@ -1,17 +1,9 @@
-"""The identification as ``teleid fit`` runs it: the intersample choice, the chain's polarity, the
-full model, the reduced model.
-
-One function, :func:`identify`, so that the command, the tests and a user's script get the same
-models from the same ETFE:
-
-1. the intersample behaviour of the force, given or from the data
-   (:func:`sysid.identification.intersample.choose_intersample`);
-2. what the user knows of the chain (:class:`FitOptions`: a declared sensor, a known delay) and the
-   chain's polarity, declared or read from the data (:func:`sysid.identification.reduced_fit.polarity`);
-3. the full model (:func:`sysid.identification.full_fit.fit_full`), when asked for or as the reduced
-   model's reference; a full fit that cannot be made is recorded as unsupported with its reason;
-4. the reduced model (:func:`sysid.identification.reduced_fit.fit_reduced`); when its table's second
-   run finds the other sign, the full model is fitted again with it.
+"""The identification as ``teleid fit`` runs it, one function (:func:`identify`) so that the command,
+the tests and a user's script get the same models from the same ETFE: the intersample choice
+(:mod:`sysid.identification.intersample`), the fits' context with the chain's polarity, declared or
+read from the data (:func:`sysid.identification.reduced_fit.polarity`), the full model (recorded as
+unsupported, with its reason, when it cannot be made), then the reduced model; when the reduced
+table's second run finds the other sign, the full model is fitted again with it.
 """
 
 from __future__ import annotations
@@ -39,7 +31,6 @@ class FitOptions:
 
     Attributes
     ----------
-    model : {"both", "full", "reduced"}
     band_hz, full_band_hz : (lo, hi) or None
         The reduced and the full model's bands (default from the data).
     delay : bool or None
@@ -49,9 +40,8 @@ class FitOptions:
     intersample : {"zoh", "bl"} or None
         Given; default chosen from the data.
     sensor : Chain or None
-        The sensor's declared factors (``--sensor``): gain, latency, high-pass, low-pass held fixed.
-    settled : frozenset of str
-        The SENSOR.json keys ``--sensor`` gives (:attr:`sysid.io.sensor_file.DeclaredSensor.settled`).
+        The sensor's declared factors (``--sensor``), held fixed; ``settled`` the SENSOR.json keys
+        it gives (:attr:`sysid.io.sensor_file.DeclaredSensor.settled`).
     polarity : {1, -1} or None
         The chain's sign, declared (a negative sensor gain); None: read from the data.
     min_attenuation : float

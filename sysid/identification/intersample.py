@@ -1,24 +1,18 @@
 """What the force did between its samples: held by a DAC (zero-order hold) or band-limited, from the data.
 
-A log of a held command (every teleid log, a rig's drive fed by a DAC) measures the ZOH-sampled
-response, which lags the continuous one by half a sample and more (:mod:`sysid.sampled`); a log
-of band-limited signals sampled together (both channels through the
-same anti-alias filters and ADC) measures the continuous response itself. Assuming the wrong
-one moves a resonance by several per cent at a few samples per period (measured on a real circuit
-at 610 Hz: 76.7 Hz held, 72.7 Hz band-limited).
-
-:func:`choose_intersample` decides from the data, in this order:
+A log of a held command measures the ZOH-sampled response, which lags the continuous one by half a
+sample and more (:mod:`sysid.sampled`); a log of band-limited signals sampled together measures the
+continuous response. Assuming the wrong one moves a resonance by several per cent at a few samples
+per period. :func:`choose_intersample` decides, in this order:
 
 1. ``given`` (``--intersample``) wins.
-2. A command with more than NYQUIST_POWER_FRACTION of its power above 0.4 fs is a digital sequence
-   played through a DAC (a band-limited signal has none there): held.
-3. Otherwise the reduced model with a delay is fitted over the band around the dominant mode both
-   ways (on at most 150 log-spaced bins: a test, not the fit). A held input lags the
-   band-limited model by half a sample at least, so the band-limited assumption is chosen only
-   when the held model's delay sits at zero, the band-limited fit's delay is below a quarter of a
-   sample (data that lead what a hold can give) and it predicts held-out records better by the
-   table's rule (:data:`sysid.identification.table.MIN_IMPROVEMENT`). Anything else is
-   held, the convention of teleid's logs.
+2. More than NYQUIST_POWER_FRACTION of the command's power above 0.4 fs: a digital sequence played
+   through a DAC, held.
+3. The reduced model with a delay is fitted both ways around the dominant mode. A held input lags
+   the band-limited model by at least half a sample, so band-limited is chosen only when the held
+   fit's delay is zero, the band-limited fit's is below a quarter sample and it predicts held-out
+   records better by the table's rule (:data:`sysid.identification.table.MIN_IMPROVEMENT`).
+   Anything else is held, the convention of teleid's logs.
 """
 
 from __future__ import annotations
@@ -38,8 +32,6 @@ from sysid.identification.table import MIN_IMPROVEMENT
 __all__ = ["NYQUIST_POWER_FRACTION", "IntersampleChoice", "choose_intersample"]
 
 NYQUIST_POWER_FRACTION = 1e-3
-
-
 TEST_MAX_BINS = 150  # the comparison's fits use at most this many log-spaced bins of the band
 
 

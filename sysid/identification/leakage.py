@@ -1,75 +1,43 @@
 """Leakage and transient removal for the ETFE of a non-periodic record (paper Sec. 5).
 
-The paper's sweep ends at 0.1 Hz with the master still moving, so the record is not a period of
-a steady state. For a linear system started at rest, the DFT of the record over bins k is exactly
+The paper's sweep ends with the master still moving. For a linear system started at rest the DFT
+of the record is exactly
 
     X(k) = G(z_k) F(k) + T(z_k),   T(z) = -sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N),
 
-where x_free is the free response that the record's final state would have produced after the
-end (its "tail"; Pintelon & Schoukens, System Identification, 2nd ed., Sec. 2.6 and 7.2). T is a
-rational function of z with the system's poles: smooth in frequency, and large (its leading term
-is the end-point jump x[N-1] - x[0] divided by 1 - z^-1), so the plain ratio X/F is swamped by it
-above ~10 Hz where F and G are small. The sweep's own spectrum is not smooth in the same way: its
-phase turns by 2 pi tau(f)/T_rec per bin (tau = the time the sweep passes f), so G F and T can be
-told apart locally. We therefore
+x_free the free response from the record's final state (Pintelon & Schoukens, System
+Identification, 2nd ed., Sec. 2.6, 7.2). T is rational in z with the system's poles, smooth in
+frequency and large (its leading term is the end-point jump over 1 - z^-1), so X/F is swamped by it
+above ~10 Hz; a sweep's own spectrum turns by 2 pi tau(f)/T_rec per bin, so G F and T can be told
+apart locally. Hence:
 
-1. subtract from the response the straight line through its end points, which removes the jump
-   (the 1/(1 - z^-1) term, the bulk of T) and leaves a continuous periodic extension;
-2. estimate what is left of T bin by bin with the local rational method (McKelvey & Guerin,
-   IFAC SYSID 2012; the LPM of Pintelon et al., MSSP 2010, with a local denominator so that it
-   follows lightly damped modes): on the 2R+1 bins around k, X(k+r) D(r) = N(r) F(k+r) + M(r)
-   with polynomials N, D of degree 2 and M of degree 1 in r (D(0) = 1), solved by linear
-   least squares; T(k) ~ M(0), applied only where the window can separate the two (see
-   :func:`local_rational_transient`; near the start of a sweep it cannot). Beyond
-   LRM_ALL_BINS kept bins it is solved at centres 0.2 % of frequency apart and interpolated
-   (:func:`transient_corrected`: T is smooth on that scale);
-3. where the local model cannot separate the two, use instead the record with the cubic that
-   also matches its end slopes removed (:func:`remove_hermite`: the slope jump's term
-   T/(1 - z^-1)^2, which dominates there for a device still coasting at the end);
-4. form the paper's ratio (X(k) - T_hat(k)) / F(k) per trial.
+1. the line through the record's end points is subtracted (the jump, the bulk of T);
+2. what is left of T is estimated bin by bin by the local rational method (McKelvey & Guerin,
+   IFAC SYSID 2012; the LPM of Pintelon et al., MSSP 2010, with a local denominator for lightly
+   damped modes): on the 2R+1 bins around k, X(k+r) D(r) = N(r) F(k+r) + M(r), N, D of degree 2,
+   M of degree 1, D(0) = 1, linear least squares, T(k) ~ M(0), where the window can separate the
+   two (:func:`local_rational_transient`);
+3. where it cannot, the cubic that also matches the end slopes is removed instead
+   (:func:`remove_hermite`: the slope jump's term, which dominates for a device still coasting);
+4. the ratio (X(k) - T_hat(k)) / F(k) is formed per trial (:func:`sysid.identification.etfe.etfe`).
 
-On a noise-free simulated log of the paper protocol this brings the error of the unsmoothed
-estimate from hundreds of % to at most 1.3 % between 1 and 150 Hz (tests/test_etfe.py); the
-steps change nothing for a record that already settles (T ~ 0). ``leakage="line"`` does
-step 1 only, ``"none"`` the paper's bare ratio.
-
-Steps 1-3 are here, on one record's samples or DFT bins (:func:`line_removed_spectrum` and
-:func:`hermite_minus_line_spectrum` give the DFTs of steps 1 and 3 in closed form, without
-a detrended copy); step 4 and the choice of ``leakage`` are :func:`sysid.identification.etfe.etfe`'s.
+On a noise-free log of the paper's protocol this takes the unsmoothed estimate's error from
+hundreds of % to at most 1.3 % between 1 and 150 Hz. :func:`line_removed_spectrum` and
+:func:`hermite_minus_line_spectrum` give the DFTs of steps 1 and 3 in closed form, without a copy.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = [
-    "LRM_ALL_BINS",
-    "LRM_DEGREE",
-    "LRM_HALF_WIDTH",
-    "LRM_RELATIVE_STEP",
-    "SEPARABLE_RHO",
-    "end_slopes",
-    "hermite_minus_line_spectrum",
-    "line_removed_spectrum",
-    "local_rational_transient",
-    "power_sums",
-    "remove_hermite",
-    "remove_line",
-    "transient_corrected",
-]
+__all__ = ["LRM_ALL_BINS", "LRM_DEGREE", "LRM_HALF_WIDTH", "LRM_RELATIVE_STEP", "SEPARABLE_RHO", "end_slopes",
+           "hermite_minus_line_spectrum", "line_removed_spectrum", "local_rational_transient", "power_sums",
+           "remove_hermite", "remove_line", "transient_corrected"]
 
 LRM_HALF_WIDTH = 6  # R: 13 bins per local window, 8 complex unknowns (N, D of degree 2, M of 1)
-
-
 LRM_DEGREE = 2
-
-
 SEPARABLE_RHO = (0.4, 0.6)  # local-model transient weight 0 below, 1 above (local_rational_transient)
-
-
 LRM_ALL_BINS = 1000  # up to this many bins the transient is estimated at every bin ...
-
-
 LRM_RELATIVE_STEP = 1.0 / 500  # ... beyond, at centres k (1 + 1/500)^i apart, interpolated between
 
 
@@ -97,12 +65,9 @@ def end_slopes(x: np.ndarray, fs_hz: float, *, window: int | None = None) -> tup
 
 
 def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
-    """Subtract the cubic that joins the records' end points with their end slopes.
-
-    After it the periodic extension of each record is continuous in value and slope, so the two
-    leading terms of the leakage, jump/(1 - z^-1) and slope jump T/(1 - z^-1)^2, are gone (the
-    second matters for a free mass still coasting at the end of the record).
-    """
+    """Subtract the cubic that joins the records' end points with their end slopes: the periodic
+    extension is then continuous in value and slope, and the leakage's jump/(1 - z^-1) and slope
+    jump T/(1 - z^-1)^2 terms are gone."""
     x = np.atleast_2d(np.asarray(x, dtype=float))
     n = x.shape[-1]
     s = np.arange(n) / (n - 1)
@@ -121,17 +86,14 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
                              chunk: int = 20000, with_weight: bool = False, at=None):
     """Estimate the transient T(k) in X(k) = G F(k) + T(k) by the local rational method.
 
-    On the bins k + r, |r| <= R (windows shifted inwards at the ends), solve in least squares
-    X D(r) = N(r) U + M(r) with N, D polynomials of ``degree`` and M of ``transient_degree`` in r/R
-    and D(0) = 1. T(k) = M(0), weighted by how well the window separates G U from T: the two are
-    told apart only where U is not itself close to a low-order polynomial over the window (a sweep
-    turns too slowly near its start), so with rho = the relative residual of U after a degree-2
-    polynomial fit over the window, the estimate is applied in full for rho >= 0.6, not at all for
-    rho <= 0.4 and linearly in between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves the noise
-    blow-ups near 100 Hz on noisy sweeps but leaves 2.5 % errors on noise-free cancelled records)
-    (``with_weight=True`` also returns that weight; the caller falls back to the end-slope cubic
-    where it is below 1). ``at`` (bin indices) evaluates only those window centres; the result then
-    has one value per entry of ``at``.
+    On the bins k + r, |r| <= R (windows shifted inwards at the ends), X D(r) = N(r) U + M(r) is
+    solved in least squares, N, D of ``degree`` and M of ``transient_degree`` in r/R, D(0) = 1, and
+    T(k) = M(0), weighted by how well the window separates G U from T: only where U is not itself
+    near a low-order polynomial (a sweep turns too slowly near its start). With rho the relative
+    residual of U after a degree-2 fit over the window, the weight is 0 for rho <= 0.4, 1 for
+    rho >= 0.6 and linear between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves noise blow-ups
+    near 100 Hz but leaves 2.5 % errors on noise-free records). ``with_weight`` also returns the
+    weight; ``at`` (bin indices) evaluates only those window centres.
     """
     nb = X.size
     R = half_width
@@ -181,10 +143,9 @@ def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
 
     Notes
     -----
-    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p with u_i = i/(n-1),
-    w^n = 1 and u^p - (u - h)^p = -sum_{q<p} C(p,q) u^q (-h)^{p-q}, h = 1/(n-1):
-    S_0 = 0 and S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w). No cancellation
-    beyond the terms' own size, so exact to rounding for records of any length.
+    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p, u_i = i/(n-1), w^n = 1:
+    S_0 = 0 and S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w), h = 1/(n-1), exact
+    to rounding for records of any length.
     """
     from math import comb
 
@@ -198,10 +159,9 @@ def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
 
 
 def line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None, sums=None) -> np.ndarray:
-    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi (index i is bin i + 1), without the copy:
-    DFT(x) minus the ramp's DFT (x[-1] - x[0]) S_1 (:func:`power_sums`; constants leave k != 0).
-    ``spectrum``: DFT(x) at bins 1 .. nb if already computed; ``sums``: :func:`power_sums` of
-    these bins (shared by records of one length)."""
+    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi without the copy: DFT(x) minus the ramp's,
+    (x[-1] - x[0]) S_1 (:func:`power_sums`). ``spectrum``: DFT(x) at bins 1 .. nb if already
+    computed; ``sums``: the power sums of these bins (shared by records of one length)."""
     n = x.size
     X = (np.fft.rfft(x)[1:] if spectrum is None else spectrum)[lo:hi]
     k = np.arange(lo + 1, hi + 1)
@@ -210,11 +170,9 @@ def line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=Non
 
 
 def hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, sums=None) -> np.ndarray:
-    """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi, in closed form.
-
-    The difference is the cubic dx (s - h01) - dur (v0 h10 + v1 h11) in s = i/(n-1) (see
-    :func:`remove_hermite`): coefficients c1 = dx - dur v0, c2 = -3 dx + dur (2 v0 + v1),
-    c3 = 2 dx - dur (v0 + v1), and its DFT is sum_p c_p S_p(k)."""
+    """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi: the cubic sum_p c_p s^p in
+    s = i/(n-1), c1 = dx - dur v0, c2 = -3 dx + dur (2 v0 + v1), c3 = 2 dx - dur (v0 + v1), whose DFT
+    is sum_p c_p S_p(k)."""
     n = x.size
     dur = (n - 1) / fs_hz
     v0, v1 = (float(v[0]) for v in end_slopes(x[None, :], fs_hz))
@@ -225,9 +183,8 @@ def hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, s
 
 
 def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
-    """Window centres for the transient of ``nbw`` bins starting at bin ``first_bin``: None (every
-    bin) up to LRM_ALL_BINS bins, else every bin k up to 1/LRM_RELATIVE_STEP and then bins about
-    k LRM_RELATIVE_STEP apart (the last bin included)."""
+    """Window centres for ``nbw`` bins from bin ``first_bin``: None (every bin) up to LRM_ALL_BINS,
+    else bins about k LRM_RELATIVE_STEP apart (every bin below 1/LRM_RELATIVE_STEP, the last included)."""
     if nbw <= LRM_ALL_BINS:
         return None
     out, i = [], 0
@@ -242,13 +199,10 @@ def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
 def transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin: int):
     """X - T_hat (module docstring, steps 2-3) on one record's bins, and the separability weight.
 
-    T is a rational function of z with the system's poles, so about a mode it changes over a
-    relative width of the mode's damping ratio: beyond LRM_ALL_BINS bins the local model is solved
-    at centres a relative 0.2 % of frequency apart (:func:`_lrm_centres`: 0.14 Hz at the default
-    testbed's 72 Hz mode, whose half-power half-width is 2.2 Hz) and T, T_h and the separability
-    weight are interpolated linearly between them (on four random accelerometer rigs, 5000 bins
-    each, the ETFE's error against the exact response changed by less than 0.1 % of its spread;
-    the cost drops fivefold). Shorter records (every fixture) use every bin."""
+    About a mode T changes over a relative width of the damping ratio, so beyond LRM_ALL_BINS bins
+    the local model is solved at centres 0.2 % of frequency apart (0.14 Hz at the testbed's 72 Hz
+    mode, half-power half-width 2.2 Hz) and interpolated: a fifth of the cost, the ETFE's error
+    changed by under 0.1 % of its spread."""
     at = _lrm_centres(x.size, first_bin)
     T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
     Th = local_rational_transient(xh, u, at=at)

@@ -1,31 +1,20 @@
 """Bounded nonlinear least squares, and 1-sigma parameter errors from the Jacobian.
 
-Every fit of the identification goes through these: the structures of the chain search
-(:mod:`sysid.identification.chain_fit`), and the uncertainties of the constrained reduced fit
-(:mod:`sysid.identification.reduced_fit`), so the solver and the covariance rule are the same for
-all of them.
-
 Notes
 -----
 :func:`levenberg_marquardt` is the Levenberg-Marquardt method in its trust-region form (More, *The
-Levenberg-Marquardt algorithm: implementation and theory*, 1978; MINPACK's lmder): the step is
-the Gauss-Newton one when it fits in the region, else the damped one exactly as long as the region,
-in variables scaled by the Jacobian's column norms, the region resized by the step's gain ratio.
-The bounds are kept by projection: a variable at a bound whose gradient points out of the box is
-held there for the step, and a step is clipped to the box before its gain ratio is taken. The
-stopping rules are ``scipy.optimize.least_squares``'s (ftol, xtol, gtol). The fits evaluate the
-residual and its finite-difference Jacobian in one batched call (every row a parameter vector),
-so a step costs two evaluations, and the solver keeps ``teleid fit`` free of ``scipy.optimize``'s
-import (0.6 s of the 2 s a rig-size fit may take).
+Levenberg-Marquardt algorithm: implementation and theory*, 1978; MINPACK's lmder): the Gauss-Newton
+step when it fits in the region, else the damped step as long as the region, in variables scaled by
+the Jacobian's column norms, the region resized by the step's gain ratio. Bounds are kept by
+projection: a variable at a bound whose gradient points out of the box is held for the step, and a
+step is clipped to the box before its gain ratio is taken. The stopping rules are
+``scipy.optimize.least_squares``'s (ftol, xtol, gtol). Having it here keeps ``teleid fit`` free of
+``scipy.optimize``'s import (0.6 s of a rig-size fit's 2 s).
 
-The covariance of the parameters theta at the solution is the Gauss-Newton one,
-
-    cov(theta) = s^2 (J^T J)^+,   s^2 = |r|^2 / max(m - n, 1),
-
-with J the m x n Jacobian of the residuals r (real and imaginary parts stacked) and s^2 the residual
-variance: the fits' weights are relative (a floor of 2 % of |G| besides the ETFE's spread), so the
-scale of the errors comes from the residuals themselves (Pintelon & Schoukens, *System
-Identification*, 2nd ed., Sec. 7.2.5). For theta = log p, the error of p is p sd(theta) to first order.
+:func:`standard_errors` is the Gauss-Newton covariance cov(theta) = s^2 (J^T J)^+, s^2 =
+|r|^2 / max(m - n, 1), J the m x n Jacobian of the residuals r (real and imaginary parts stacked):
+the weights are relative, so the scale of the errors comes from the residuals (Pintelon &
+Schoukens, *System Identification*, 2nd ed., Sec. 7.2.5).
 """
 
 from __future__ import annotations
@@ -54,16 +43,12 @@ class Solution:
 def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: Callable[[np.ndarray], np.ndarray],
                         x0, bounds: tuple[np.ndarray, np.ndarray], *, max_nfev: int = 200, xtol: float = 1e-10,
                         ftol: float = 1e-10, gtol: float = 1e-10) -> Solution:
-    """Minimise |residual(x)|^2 / 2 over lb <= x <= ub from ``x0`` (module docstring).
+    """Minimise |residual(x)|^2 / 2 over lb <= x <= ub from ``x0`` (clipped into the bounds).
 
     Parameters
     ----------
-    residual : callable
-        x -> real residual vector (m,).
-    jacobian : callable
-        x -> its Jacobian (m, n).
-    x0 : array_like
-        The start, clipped into the bounds.
+    residual, jacobian : callable
+        x -> the real residual (m,), x -> its Jacobian (m, n).
     bounds : (lb, ub)
         Arrays of n bounds (+-inf for none).
     max_nfev : int
@@ -131,10 +116,9 @@ def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: 
 
 
 def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, radius: float) -> np.ndarray:
-    """The scaled step h minimising |J_s h + r| within |h| <= radius, from J_s = U S V^T and
-    projected = U^T r: the Gauss-Newton step when it fits (singular values below 1e-12 of the
-    largest ignored), else -V S p / (S^2 + mu) with mu > 0 solving |h(mu)| = radius (More-Hebden
-    Newton iterations on 1/|h(mu)| - 1/radius, which is nearly linear in mu)."""
+    """The scaled step h minimising |J_s h + r| within |h| <= radius, J_s = U S V^T, projected = U^T r:
+    the Gauss-Newton step when it fits (singular values below 1e-12 of the largest ignored), else
+    -V S p / (S^2 + mu), mu solving |h(mu)| = radius by More-Hebden iterations on 1/|h| - 1/radius."""
     keep = S > 1e-12 * S[0]
     gauss_newton = -(Vt[keep].T @ (projected[keep] / S[keep]))
     if _norm(gauss_newton) <= radius:
@@ -163,10 +147,7 @@ def _column_norms(J: np.ndarray, previous: np.ndarray) -> np.ndarray:
 
 
 def standard_errors(jac, residuals) -> np.ndarray:
-    """1-sigma errors of the parameters: sqrt(diag(s^2 (J^T J)^+)) (module docstring).
-
-    A singular value decomposition that does not converge gives infinite errors (undetermined).
-    """
+    """1-sigma errors sqrt(diag(s^2 (J^T J)^+)) (module docstring); infinite where the SVD fails."""
     J = np.asarray(jac, dtype=float)
     r = np.asarray(residuals, dtype=float)
     dof = max(J.shape[0] - J.shape[1], 1)

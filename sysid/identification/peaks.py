@@ -12,17 +12,10 @@ PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|
 def find_peaks(x, *, prominence: float):
     """Local maxima of ``x`` with at least ``prominence``: ``(indices, {"prominences": ...})``.
 
-    The same answer as ``scipy.signal.find_peaks(x, prominence=prominence)`` (tests/
-    test_long_records.py checks it on random sequences), in numpy and plain loops over the few
-    hundred points of a log-frequency grid: importing scipy.signal costs ~0.9 s (it pulls in
-    scipy.stats), more than the rest of a fit of the paper's protocol.
-
-    Notes
-    -----
-    A peak is a sample above its left neighbour and not below its right one, a flat top counting
-    once at its middle (left + right) // 2. Its prominence is x[p] - max(min_left, min_right), the
-    minima taken over the stretches on either side up to the first sample higher than x[p] (or the
-    end); peaks with prominence >= ``prominence`` are kept.
+    The answer of ``scipy.signal.find_peaks(x, prominence=prominence)`` (a test checks it) without
+    importing scipy.signal, which costs ~0.9 s, more than the rest of a fit of the paper's protocol.
+    A flat top counts once, at its middle; a peak's prominence is x[p] minus the higher of the
+    minima on either side up to the first sample above x[p] (or the end).
     """
     x = np.asarray(x, dtype=float)
     n = x.size

@@ -1,62 +1,30 @@
 """Detection of a periodic excitation: whole periods of the force in one record (paper Sec. 5).
 
-When the force repeats with a period P (whole periods of a multisine), the segment of whole
-periods is found, the first period is dropped as the settling transient, and every remaining
-period is treated as one record (steady state: no leakage, no transient removal). The
-periods must cover at least 80 % of every trial (:func:`detect_period` says why); they are
-taken as views, ``trial[s:s + m P].reshape(m, P)``, never copied.
-
-A period P holds over a run of whole periods where |F[k+P] - F[k]| <= tolerance max|F - mean(F)|
-at every sample k of the run (:func:`periodic_run`); candidate periods are the peaks of the
-autocorrelation sum_k f[k] f[k+P] of the mean-removed start of the record, computed by FFT
-(:func:`detect_period`). Whole periods of a steady state have no transient term in their DFT, so
-the methods of :mod:`sysid.identification.leakage` are not needed for them. A broadband periodic section of a
-longer record is accepted too (a multisine section inside a longer test record).
-Dropping the first period and averaging the others as records is :func:`sysid.identification.etfe.etfe`'s
-(``periodic="auto"``).
+When the force repeats with a period P (a multisine), every whole period after the first (the
+settling transient) is one record, a steady state with no leakage to remove; the periods are taken
+as views, ``trial[s:s + m P].reshape(m, P)`` (the averaging is :func:`sysid.identification.etfe.etfe`'s).
+A period holds over a run where |F[k+P] - F[k]| <= PERIODIC_TOLERANCE max|F - mean(F)| at every
+sample (:func:`periodic_run`); the candidates are the peaks of the autocorrelation of the record's
+start (:func:`detect_period`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = [
-    "DETECT_PREFIX_SAMPLES",
-    "MIN_PARTIAL_COVERAGE",
-    "MIN_PARTIAL_HARMONICS",
-    "MIN_PERIODIC_COVERAGE",
-    "MIN_PERIODS",
-    "MIN_PERIOD_SAMPLES",
-    "PERIODIC_TOLERANCE",
-    "detect_period",
-    "periodic_run",
-]
+__all__ = ["DETECT_PREFIX_SAMPLES", "MIN_PARTIAL_COVERAGE", "MIN_PARTIAL_HARMONICS", "MIN_PERIODIC_COVERAGE",
+           "MIN_PERIODS", "MIN_PERIOD_SAMPLES", "PERIODIC_TOLERANCE", "detect_period", "periodic_run"]
 
 MIN_PERIODS = 3  # auto-detected periodic segments: one dropped as transient, >= 2 averaged
-
-
 MIN_PERIOD_SAMPLES = 32
-
-
 PERIODIC_TOLERANCE = 0.02  # |F[k+P] - F[k]| relative to the force's peak, over the segment
-
-
-# Whole periods must cover at least this fraction of the record (detect_period: a lead-in of up to
-# a fifth of the record, e.g. idle samples before a multisine starts, is allowed; local coincidences
-# of a slow sweep covered 0.1-0.7 % of a 30-minute record).
+# Whole periods must cover this much of the record: room for a lead-in, while a slow sweep's local
+# coincidences (it agrees with itself a cycle later where it changes slowly) cover 0.1-0.7 %.
 MIN_PERIODIC_COVERAGE = 0.8
-
-
-# A shorter periodic segment is accepted only when it is broadband, like one multisine section of a
-# longer test record (measured on a real one: 10 periods, 8.6 % of the file). A slow sweep
-# agrees with itself one cycle later too, but that "period" holds a single sinusoid; requiring
-# many excited harmonics tells the two apart.
+# A shorter segment is accepted when broadband, like a multisine section of a longer test record
+# (a real one: 10 periods, 8.6 % of the file); a slow sweep's "period" holds a single sinusoid.
 MIN_PARTIAL_COVERAGE = 0.05
-
-
 MIN_PARTIAL_HARMONICS = 8  # harmonics of the period within 20 dB of its strongest one
-
-
 DETECT_PREFIX_SAMPLES = 2**20  # candidate periods come from the autocorrelation of this prefix
 
 
@@ -81,28 +49,12 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
 
     Returns ``(period, start, n_periods)`` of the longest run of at least ``min_periods`` whole
     periods over which |F[k+P] - F[k]| stays below ``tolerance`` times the force's peak at every
-    sample, provided those periods cover at least ``min_coverage`` of the record; else
-    ``(0, 0, 0)``. Candidate periods are the strongest peaks of the autocorrelation of the first
-    ``prefix`` samples (lags from 32 samples to a third of the prefix); the best candidate whose
-    run reaches the end of the prefix is then checked, in one pass, over the whole record (a
-    30-minute record at 5 kHz: 0.3 s instead of 3.5 s of autocorrelation per trial). Periods
-    longer than a third of the prefix (70 s at 5 kHz) are therefore not detected.
-
-    Notes
-    -----
-    A shorter run (down to ``MIN_PARTIAL_COVERAGE`` of the record) is accepted when one period is
-    broadband (at least ``MIN_PARTIAL_HARMONICS`` harmonics within 20 dB of the strongest): a
-    multisine section of a longer test record.
-
-    The coverage rule is what makes the answer mean "this record is periodic": a slow sweep agrees
-    with itself one cycle later wherever it changes frequency slowly, so without it a 1800 s log
-    sweep was declared periodic with 9 "periods" of 951 samples covering 0.1 % of the record (and
-    the ETFE then used that 0.1 %). A periodic excitation is designed to fill the record; 80 %
-    leaves room for a lead-in (idle or settling samples before it starts) or a trailing partial
-    period, and the samples outside the periods are discarded, so below that the non-periodic
-    estimator, which uses every sample, is the better choice anyway. The agreement test is per
-    sample over the whole run (every period equals the next to ``tolerance`` of the peak), so a
-    candidate is accepted only if the repetition holds throughout, not on average.
+    sample, provided those periods cover ``min_coverage`` of the record (or MIN_PARTIAL_COVERAGE
+    with MIN_PARTIAL_HARMONICS excited harmonics); else ``(0, 0, 0)``. The candidates are the
+    strongest peaks of the autocorrelation of the first ``prefix`` samples (lags 32 .. a third of
+    it); the best whose run reaches the end of the prefix is checked over the whole record in one
+    pass (a 30-minute record: 0.3 s, not 3.5 s). Periods above a third of the prefix (70 s at 5 kHz)
+    are not detected.
     """
     f = np.asarray(force, dtype=float)
     n = f.size

@@ -1,30 +1,19 @@
 """Parameter uncertainties that cover the actual error: a heteroskedasticity- and autocorrelation-
 consistent (HAC) sandwich over the frequency bins, never below the Gauss-Newton one.
 
-The Gauss-Newton covariance (J^T J)^-1 s^2 treats every bin as an independent piece of evidence.
-Neighbouring bins of an ETFE are not: the leakage correction works on 13-bin windows, smoothing and
-thinning average neighbours, and a systematic misfit of the structure (friction, a second weak
-mode, the reduced model's intended misfit on a two-mass device) is the same over many bins. The
-residuals then come in runs, and the Gauss-Newton errors are too small by about the square root of
-a run's length (on three held-out simulated devices, 13 of 18 full-model parameter errors exceeded
-3 Gauss-Newton sigma). The sandwich
+Neighbouring ETFE bins are not independent evidence (the leakage correction's 13-bin windows,
+smoothing, thinning, and a systematic misfit that repeats over many bins), so the residuals come in
+runs and (J^T J)^-1 s^2 is too small by about the square root of a run's length. The sandwich
 
     cov = (J^T J)^-1 Omega (J^T J)^-1,   Omega = S_0 + sum_{l=1}^{L} (1 - l/(L+1)) (S_l + S_l^T),
     S_l = sum_k s_k s_{k+l}^T,   s_k = J_k^T r_k (the score of bin k, real and imaginary rows),
 
-with Bartlett weights (Newey & West, Econometrica 55, 1987) counts correlated bins for what they
-are. L is twice the first lag at which the autocorrelation of the normalised complex residual falls
-below 0.2, between 3 and N/4 bins. Where the sandwich's variance of a parameter is below the
-Gauss-Newton recipe's, (J^T J)^-1 max(1, chi2/dof) (white residuals, or a chance low estimate),
-its row and column are scaled up to it, which keeps the matrix positive semi-definite; the
-max(1, chi2/dof) is the model-misfit term (chi2 the weighted squared residual of the solution): a
-structure that leaves chi2 above its degrees of freedom widens every error by sqrt(chi2/dof).
-
-Measured on simulated rigs: 2-sigma coverage of the resonance 100 % on 30
-single-mode rigs; 100 % (structural) and 96 % (hand) on 28 two-mass devices, against 93 % and 89 %
-for the Gauss-Newton recipe and 57 % for a jackknife over trials, which cannot see errors common to
-all trials. No residual-based error covers a *wrong structure* (a delay left out): that case is the
-verdict's (:mod:`sysid.identification.verdicts`), not the error bars'.
+has Bartlett weights (Newey & West, Econometrica 55, 1987); L is twice the first lag at which the
+autocorrelation of the normalised complex residual falls below ACF_THRESHOLD, within 3..N/4 bins.
+A parameter's variance below the Gauss-Newton recipe's, (J^T J)^-1 max(1, chi2/dof), is scaled up
+to it (row and column, which keeps the matrix positive semi-definite). On simulated rigs its 2-sigma
+covers the resonances 96-100 % of the time, the Gauss-Newton one's 89-93 %. No residual-based error
+covers a wrong structure: that is the verdict's (:mod:`sysid.identification.verdicts`).
 """
 
 from __future__ import annotations
@@ -40,9 +29,8 @@ ACF_THRESHOLD = 0.2
 
 
 def jacobian(fit: Fit) -> tuple[np.ndarray, np.ndarray]:
-    """(J, r): the Jacobian (2N x P, real rows then imaginary rows) of the weighted residual at the
-    solution (the weights it was found with, ``fit.weights``) by central differences, all
-    evaluations in one batched call, and the residual."""
+    """(J, r): the central-difference Jacobian (2N x P, real rows then imaginary rows) of the residual
+    weighted as the solution was found (``fit.weights``), in one batched evaluation, and the residual."""
     d = fit.bins
     w = d.weight(fit.weights)
     theta = fit.theta
@@ -68,10 +56,9 @@ def covariance(fit: Fit) -> np.ndarray:
 
 
 def sandwich(J: np.ndarray, r: np.ndarray, dof: float, *, lag: int | None = None) -> np.ndarray:
-    """The HAC covariance of the module docstring for the Jacobian ``J`` (2N, P) of the weighted
-    residual ``r`` (2N,), real rows then imaginary rows, with ``dof`` degrees of freedom; ``lag``
-    (default from the residual's autocorrelation) 0 for a residual that is a deliberate misfit,
-    whose runs are the model's design, not evidence counted twice (the sign-safe reduced fit)."""
+    """The HAC covariance (module docstring) for the Jacobian ``J`` (2N, P) of the weighted residual
+    ``r`` (2N,), real rows then imaginary rows. ``lag`` (default from the residual) is 0 for a
+    deliberate misfit, whose runs are the model's design, not evidence counted twice."""
     N = r.size // 2
     try:
         JtJ_inv = np.linalg.pinv(J.T @ J)
@@ -103,8 +90,7 @@ def _bartlett_lag(z: np.ndarray) -> int:
 
 
 def propagated_sd(function, theta: np.ndarray, cov: np.ndarray, *, step: float = 1e-6) -> np.ndarray:
-    """1-sigma of each output of ``function(theta)`` (a vector) to first order, grad cov grad^T,
-    with forward differences of ``step`` in theta."""
+    """1-sigma of each output of ``function(theta)`` to first order, grad cov grad^T (forward differences)."""
     base = np.atleast_1d(np.asarray(function(theta), dtype=float))
     G = np.zeros((base.size, theta.size))
     for i in range(theta.size):

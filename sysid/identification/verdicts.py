@@ -1,31 +1,15 @@
-"""Quality verdicts: whether a fitted model can be trusted, and why, with the numbers it rests on.
+"""Quality verdicts: whether a fitted model can be trusted, why, and the numbers it rests on.
 
-Every model teleid writes carries one of three verdicts (MODEL.json ``quality.verdict``):
+Every model teleid writes carries one (MODEL.json ``quality.verdict``): ``good``, it predicts records
+it was not fitted to (:mod:`sysid.identification.heldout`) as its rule asks and no structure the user
+excluded predicts them better; ``poor``, fitted but not good (the reason names the figure or the
+better structure); ``unsupported``, the data cannot carry the model (median coherence below 0.5, too
+few usable bins, no two-mass signature for the full model).
 
-``good``
-    The model predicts records it was not fitted to (:mod:`sysid.identification.heldout`) as its
-    rule asks, and no structure the user excluded predicts them better.
-``poor``
-    A model was fitted, but it does not (the reason names the figure, or the better structure):
-    use it knowing that.
-``unsupported``
-    The data cannot support the model at all (median coherence below 0.5, too few usable bins,
-    no two-mass signature for the full model).
-
-The rules judge prediction of held-out records, not the misfit against the trials' spread: that
-spread is the noise of one deterministic excitation replayed, and leaves out every error common
-to all trials (smoothing, the leakage correction, the intersample behaviour, quantisation), so at
-a high signal-to-noise ratio every model misses it by many sigma. chi_rms against the spread stays
-in MODEL.json as a diagnostic, beside the estimate of the systematic error rho.
-
-The cancellation model (:func:`cancellation_verdict`) is judged as the filter that runs: the
-exported filter's prediction, through the sensor's own chain and nothing else, must attenuate the
-held-out records' motion around the mode by at least ``min_attenuation`` (default
-:data:`MIN_ATTENUATION`, ``teleid fit --min-attenuation``) under the worse reading of the chain's
-split, and nowhere around the mode over-estimate the response so far that Eq. 6's reversed sign
-costs that attenuation. Nothing held out (one record that cannot be split) is never good. The full model
-(:func:`model_verdict`) must predict them within :data:`MAX_SYSTEMATIC` (5 %) of their motion
-beyond the noise.
+The rules judge held-out prediction, not the misfit against the trials' spread: that spread is the
+noise of one excitation replayed and leaves out every error common to all trials (smoothing, the
+leakage correction, the intersample behaviour, quantisation), so at a high signal-to-noise ratio
+every model misses it by many sigma; chi_rms stays in MODEL.json as a diagnostic.
 """
 
 from __future__ import annotations
@@ -34,27 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = [
-    "MAX_SYSTEMATIC",
-    "MIN_ATTENUATION",
-    "MIN_COHERENCE",
-    "MIN_USABLE_COHERENCE",
-    "Quality",
-    "cancellation_verdict",
-    "median_coherence",
-    "model_verdict",
-    "sign_check",
-]
+__all__ = ["MAX_SYSTEMATIC", "MIN_ATTENUATION", "MIN_COHERENCE", "MIN_USABLE_COHERENCE", "Quality",
+           "cancellation_verdict", "median_coherence", "model_verdict", "sign_check"]
 
 MIN_COHERENCE = 0.8  # median coherence over the band for a "good" model
-
-
 MIN_USABLE_COHERENCE = 0.5  # below this median the band carries no information: "unsupported"
-
-
 MIN_ATTENUATION = 2.0  # the cancellation's held-out attenuation around the mode, by default
-
-
 MAX_SYSTEMATIC = 0.05  # a good full model's held-out relative error beyond the noise (rho)
 
 
@@ -78,15 +47,12 @@ def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndar
                min_attenuation: float = MIN_ATTENUATION) -> dict:
     """Eq. 6's sign rule, counted where an over-estimate costs.
 
-    The cancelled internal loop keeps the sign of the uncancelled one where
-    Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf) > 0. A model that over-estimates the response a little
-    reverses it and still attenuates the loop: a 5 % over-estimate is an attenuation of 20 there.
-    Bin k of the smoothed ETFE violates the rule where the over-estimate costs the attenuation the
-    verdict asks for: Re(Ghat_k/G_k) > 1 and |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``,
-    sd_k = |Ghat_k| sigma_k / |G_k|^2 the ratio's 1-sigma; ``Ghat`` is the model smoothed as the ETFE
-    was (:func:`sysid.identification.etfe.smoothed_like`), so that the window's bias at a lightly
-    damped peak does not read as an over-estimate. An exact model fails it by chance only where
-    its noise alone exceeds 1/min_attenuation + 2 sigma.
+    The cancelled loop keeps the uncancelled one's sign where 1 - Re(Ghat/Gf) > 0; a small
+    over-estimate reverses it and still attenuates (5 % over is an attenuation of 20). Bin k
+    violates the rule where Re(Ghat_k/G_k) > 1 and |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``,
+    sd_k = |Ghat_k| sigma_k / |G_k|^2 the ratio's 1-sigma. ``Ghat`` is the model smoothed as the ETFE
+    was (:func:`sysid.identification.etfe.smoothed_like`), so the window's bias at a sharp peak does
+    not read as an over-estimate.
 
     Returns
     -------
@@ -119,17 +85,15 @@ def _alternative_words(alternative: tuple[str, float, float] | None) -> str | No
 def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, sign_violations: int,
                          coherence: float | None, alternative: tuple[str, float, float] | None, numbers: dict,
                          outside: str | None = None) -> Quality:
-    """The verdict of a cancellation model, as the filter that runs (module docstring).
+    """The verdict of a cancellation model, judged as the filter that runs.
 
-    ``heldout`` (:class:`sysid.identification.heldout.HeldOut`) holds its attenuation of the held-out
-    records around the mode under the worse reading of the chain's split (:class:`sysid.chain.Reading`),
-    and whether they were held out; ``sign_violations`` the bins around the mode where Eq. 6's sign rule fails
-    (:func:`sign_check`); ``alternative`` is (label, its held-out chi2, the model's) of an excluded
-    structure that predicts better, or None. "good" when records were held out, the attenuation
-    reaches ``min_attenuation``, the sign rule holds around the mode, no alternative predicts
-    better and the median coherence is at least MIN_COHERENCE; "poor" otherwise, with the first
-    failing condition as the reason. ``outside`` (words) says the mode lies outside the fit band's
-    data: the attenuation was not measured where it matters, and the verdict is poor for that reason.
+    "good" when records were held out, the exported filter's prediction (through the sensor's own
+    chain) attenuates their motion around the mode by at least ``min_attenuation`` under the worse
+    reading of the chain's split (``heldout``, :class:`sysid.identification.heldout.HeldOut`), Eq. 6's
+    sign rule holds there (``sign_violations``, :func:`sign_check`), no excluded structure predicts
+    better (``alternative``: its label, its held-out chi2, the model's) and the median coherence is at
+    least MIN_COHERENCE; else "poor", the first failing condition the reason. ``outside`` (words): the
+    mode lies outside the fit band's data, so the attenuation was not measured where it matters.
     """
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
@@ -161,9 +125,9 @@ def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, s
 def model_verdict(*, what: str, systematic: float, method: str, coherence: float | None,
                   alternative: tuple[str, float, float] | None, numbers: dict) -> Quality:
     """The verdict of a model that must explain the data (the full model): "good" when its held-out
-    relative error beyond the noise ``systematic`` is at most MAX_SYSTEMATIC, no excluded structure
-    predicts better and the median coherence is at least MIN_COHERENCE; "unsupported" when the
-    median coherence is below 0.5; else "poor"."""
+    error beyond the noise ``systematic`` is at most MAX_SYSTEMATIC, no excluded structure predicts
+    better and the median coherence is at least MIN_COHERENCE; "unsupported" below a median
+    coherence of 0.5; else "poor"."""
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable
