@@ -1,19 +1,15 @@
 """The reduced model's default band, from the data: around the dominant structural mode (paper Sec. 4).
 
-The mode is found in |G| w^2 (G the smoothed position-normalised ETFE), which tends to 1/m above the
-modes, so a resonance is a peak whatever the excitation or sensor. The curve is resampled to 60
-points per decade over the usable bins (grid points in gaps wider than 10 % are not candidates);
-the most prominent peak with an antiresonance below it, both STRUCTURAL_PROMINENCE, is preferred:
-the structural mode of a two-mass device, where the hand's mode below it, measured against the
-deep antiresonance, is often the more prominent one. A peak must lie an octave above the lowest
-usable bin with MIN_BINS_BELOW_PEAK bins below it: drift and closed-loop effects make bumps there
-(a real positioning axis: one at 9 times its lowest bin with 4 bins below), while an AC-coupled
-sensor's dead band can leave a real mode at 9 times the lowest bin with a hundred below.
-
-The band (:func:`reduced_band`), clipped to the usable bins and widened to an octave where there
-is room: with a supported full model 0.8-3 x its structural resonance (the sign-constrained fit of
-:mod:`sysid.identification.reduced_fit`); for a single mode 0.5-4 x the peak, or 0.8-3 x a
-structural peak; without a resonance, the top decade of the data, where the crossover lies.
+The mode is a peak of |G| w^2 (G the smoothed position-normalised ETFE), which tends to 1/m above
+the modes whatever the excitation or sensor, resampled to 60 points per decade over the usable bins
+(not in gaps wider than 10 %). The most prominent peak with an antiresonance below it, both
+STRUCTURAL_PROMINENCE, is preferred: a two-mass device's structural mode (the hand's mode, seen
+against the deep antiresonance, is often more prominent). A peak lies an octave above the lowest
+usable bin with MIN_BINS_BELOW_PEAK bins below: drift and closed-loop effects make bumps there (a
+real positioning axis: 9 times its lowest bin, 4 bins below), an AC-coupled sensor can leave a real
+mode at 9 times the lowest bin with a hundred below. The band (:func:`reduced_band`), clipped to
+the usable bins and widened to an octave: 0.8-3 x a supported full model's structural resonance or
+a structural peak, 0.5-4 x a single mode's peak, or the top decade (the crossover) without one.
 """
 
 from __future__ import annotations
@@ -41,8 +37,7 @@ MIN_BINS_BELOW_PEAK = 16  # ... with at least this many usable bins below it
 
 @dataclass(frozen=True)
 class DominantMode:
-    """The dominant resonance of the ETFE: ``frequency_hz`` NaN when there is none, ``structural``
-    when an antiresonance lies below it."""
+    """The dominant resonance: ``frequency_hz`` NaN when none, ``structural`` with an antiresonance below."""
 
     frequency_hz: float
     prominence: float
@@ -87,14 +82,8 @@ def dominant_mode(fr: FrequencyResponse, usable: np.ndarray) -> DominantMode:
 
 def reduced_band(fr: FrequencyResponse, usable: np.ndarray, mode: DominantMode, *,
                  structural_hz: float | None = None) -> BandChoice:
-    """The reduced model's default band (module docstring) over the ``usable`` bins, around
-    ``structural_hz`` when a supported full model gives it.
-
-    Raises
-    ------
-    FitError
-        Fewer than :data:`MIN_FIT_BINS` usable bins.
-    """
+    """The reduced model's default band over the ``usable`` bins, around ``structural_hz`` when a
+    supported full model gives it; FitError with fewer than MIN_FIT_BINS usable bins."""
     f = fr.f_hz[usable]
     if f.size < MIN_FIT_BINS:
         raise FitError(f"only {f.size} usable bins in the ETFE (at least {MIN_FIT_BINS} needed); {NO_DATA_HINT}")
@@ -115,7 +104,7 @@ def reduced_band(fr: FrequencyResponse, usable: np.ndarray, mode: DominantMode, 
 
 
 def _octave(lo: float, hi: float, f: np.ndarray) -> tuple[float, float]:
-    """[lo, hi] clipped to the usable range [f[0], f[-1]], widened to MIN_BAND_RATIO where there is room."""
+    """[lo, hi] clipped to [f[0], f[-1]], widened to MIN_BAND_RATIO where there is room."""
     lo, hi = max(lo, float(f[0])), min(hi, float(f[-1]))
     if hi / lo < MIN_BAND_RATIO:
         if lo <= f[0] * (1 + 1e-9):

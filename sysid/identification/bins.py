@@ -1,10 +1,9 @@
 """The ETFE bins a fit uses, in one container (:class:`Bins`), and which bins may be used.
 
-A fit compares a model with the unsmoothed trial mean (``raw_response``) over the usable bins of its
-band (:func:`usable_bins`), each weighted by 1/sigma_k, sigma_k the ETFE's standard error; the
-robust weights (:meth:`Bins.weight`) add a floor rho |G_k| for model error (rho =
-:data:`MODEL_ERROR_FLOOR`, of the smoothed magnitude, so that a bin made small by noise gains no
-weight) and the log-frequency weights (:func:`log_weights`), so that every decade weighs the same.
+A fit compares a model with the unsmoothed trial mean (``raw_response``) over the usable bins of
+its band (:func:`usable_bins`), weighted by 1/sigma_k; the robust weights (:meth:`Bins.weight`) add
+a floor rho |G_k| for model error (rho = MODEL_ERROR_FLOOR of the smoothed magnitude, so that a bin
+made small by noise gains no weight) and log-frequency weights, so that every decade weighs the same.
 """
 
 from __future__ import annotations
@@ -53,9 +52,9 @@ def relative_rms(model, data, magnitude, w) -> float:
 
 def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
                  max_relative_uncertainty: float = 0.3) -> np.ndarray:
-    """Bins whose estimate can be believed: coherence (where known) and standard error bounded,
-    and, for a non-periodic record, at least 3 cycles in the record (bins k >= 3): below that the
-    transient and the response cannot be told apart."""
+    """Bins whose estimate can be believed: coherence (where known) and standard error bounded, and for
+    a non-periodic record at least 3 cycles in the record (below that the transient and the response
+    cannot be told apart)."""
     rel = fr.uncertainty / np.maximum(np.abs(fr.raw_response), 1e-300)
     ok = rel <= max_relative_uncertainty
     ok &= np.where(np.isnan(fr.coherence), True, fr.coherence >= min_coherence)
@@ -66,14 +65,11 @@ def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
 
 
 def usable_bins(fr: FrequencyResponse) -> np.ndarray:
-    """The bins that may steer a fit: :func:`trusted_bins` with input energy, below 0.45 fs.
-
-    A bin needs an input power of at least :data:`MIN_POWER_FRACTION` of the median of the
-    better-excited half (a random binary signal's nulls, a sweep's unexcited ends, an AC-coupled
-    sensor's dead band, where the output is noise over a small input) and must lie below
-    :data:`MAX_FRACTION_OF_RATE` of the sample rate (anti-alias roll-off, the hold's sinc null). The
-    relative error may reach 30 %: a two-mass device's antiresonance is small and noisy, and the full
-    model's start comes from it."""
+    """The bins that may steer a fit: :func:`trusted_bins` with an input power of MIN_POWER_FRACTION of
+    the better-excited half's median (not a random signal's nulls, a sweep's ends, an AC-coupled
+    sensor's dead band), below MAX_FRACTION_OF_RATE of the sample rate (anti-alias roll-off, the
+    hold's sinc null). The relative error may reach 30 %: the full model's start comes from the small,
+    noisy antiresonance."""
     ok = trusted_bins(fr)
     power = fr.input_power
     ok &= power >= MIN_POWER_FRACTION * np.median(power[power >= np.quantile(power, 0.5)])
@@ -83,40 +79,24 @@ def usable_bins(fr: FrequencyResponse) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Bins:
-    """The ETFE bins one fit uses (arrays of equal length), with the log's sampling.
-
-    Attributes
-    ----------
-    response, sigma, smoothed : (n,) arrays
-        The unsmoothed position-normalised ETFE (``raw_response``) [m/N], its 1-sigma error
-        (floored at 1e-9 |G| for noise-free data), the smoothed ETFE (starts, peak tests, sign rule).
-    band_hz : (lo, hi)
-        The band the bins were taken from (the sensor filters' bounds).
-    output_order, smooth_bins : int
-        The sensor's derivative order, the ETFE's smoothing window.
-    records : RecordSpectra or None
-        The records' own spectra on these bins (held-out prediction).
-    f_spread : (n,) float or None
-        The spread of the DFT frequencies each bin averages (a thinned ETFE); None: single bins.
-    """
+    """The ETFE bins one fit uses (arrays of equal length), with the log's sampling."""
 
     f_hz: np.ndarray
-    response: np.ndarray
-    sigma: np.ndarray
-    smoothed: np.ndarray
-    coherence: np.ndarray
-    band_hz: tuple[float, float]
+    response: np.ndarray  # the unsmoothed position-normalised ETFE [m/N]
+    sigma: np.ndarray  # its 1-sigma error, floored at SIGMA_FLOOR |G| for noise-free data
+    smoothed: np.ndarray  # the smoothed ETFE (starts, peak tests, the sign rule)
+    coherence: np.ndarray  # NaN where undefined
+    band_hz: tuple[float, float]  # the band the bins were taken from (the sensor filters' bounds)
     fs_hz: float
     intersample: str = "zoh"
-    output_order: int = 0
-    smooth_bins: int = 1
-    records: RecordSpectra | None = None
-    f_spread: np.ndarray | None = None
+    output_order: int = 0  # the sensor's derivative order
+    smooth_bins: int = 1  # the ETFE's smoothing window
+    records: RecordSpectra | None = None  # the records' own spectra (held-out prediction)
+    f_spread: np.ndarray | None = None  # the spread of the frequencies a thinned bin averages
 
     @classmethod
     def of(cls, fr: FrequencyResponse, band_hz=None, usable: np.ndarray | None = None) -> Bins:
-        """The usable bins of ``fr`` in ``band_hz`` (default: every usable bin); FitError with fewer
-        than :data:`MIN_FIT_BINS`."""
+        """The usable bins of ``fr`` in ``band_hz`` (default: all); FitError with fewer than MIN_FIT_BINS."""
         ok = usable_bins(fr) if usable is None else np.asarray(usable, dtype=bool)
         if band_hz is None:
             band_hz = (float(fr.f_hz[ok][0]), float(fr.f_hz[ok][-1])) if ok.sum() else (0.0, 0.0)
@@ -155,8 +135,8 @@ class Bins:
         return np.sqrt(self.sigma**2 + (MODEL_ERROR_FLOOR * self.magnitude) ** 2)
 
     def weight(self, kind: str) -> np.ndarray:
-        """Per-bin weights of the residual: "sigma", 1/sigma_k; "robust", sqrt(w_k) / sqrt(sigma_k^2 +
-        (rho |G_k|)^2) with the log-frequency weights w_k."""
+        """The residual's weights: "sigma", 1/sigma_k; "robust", sqrt(w_k) / sqrt(sigma_k^2 + (rho |G_k|)^2),
+        w_k the log-frequency weights."""
         if kind == "sigma":
             return 1.0 / self.sigma
         return np.sqrt(self.log_weight) / self.floored_sigma
@@ -170,8 +150,8 @@ class Bins:
                        f_spread=None if self.f_spread is None else self.f_spread[m])
 
     def thinned(self, max_bins: int) -> Bins:
-        """At most ``max_bins`` bins, picked log-spaced, for comparing structures (not the final fit).
-        ``f_spread`` is dropped: a group's curvature bias falls alike on the structures compared."""
+        """At most ``max_bins`` log-spaced bins for comparing structures, ``f_spread`` dropped (a group's
+        curvature bias falls alike on the structures compared)."""
         if self.n <= max_bins:
             return replace(self, f_spread=None)
         pick = np.unique(np.searchsorted(self.f_hz, np.geomspace(self.f_hz[0], self.f_hz[-1], max_bins)))

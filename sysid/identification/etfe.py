@@ -1,26 +1,17 @@
 """Empirical transfer function estimates (ETFE) from force -> motion logs (paper Sec. 5).
 
 The paper's estimator: per trial the DFT of the position over the DFT of the force, the trials
-averaged in the complex domain, magnitude and phase smoothed with a boxcar of ``smooth`` bins.
-Added because the paper's protocol needs them:
-
-Leakage of the non-periodic record (``leakage="transient"``, the default)
-    The record does not end in a steady state, so its DFT holds a transient besides G F: the
-    end-point line is removed and the rest estimated bin by bin by a local rational model, or
-    where that cannot separate it, the end-slope cubic removed (:mod:`sysid.identification.leakage`).
-    ``"line"`` removes the line only, ``"none"`` gives the paper's bare ratio.
-
-Periodic excitation (``periodic="auto"``)
-    When the force repeats, every whole period after the first is one record, with no leakage
-    (:mod:`sysid.identification.periodic`).
+averaged in the complex domain, magnitude and phase smoothed with a boxcar of ``smooth`` bins. The
+record's leakage is removed (``leakage="transient"``: the end-point line, then the rest by a local
+rational model or the end-slope cubic, :mod:`sysid.identification.leakage`; ``"line"``: the line
+only; ``"none"``: the paper's bare ratio), and a repeating force is averaged period by period
+(:mod:`sysid.identification.periodic`).
 
 Bins are kept where the mean input power is at least ``min_input_fraction`` of its maximum (as
-MATLAB's etfe). With ``leakage="transient"`` the bins below the lowest one where, in every record,
-the local model separates the transient or the transient is small (its end-slope term at most
-SMALL_TRANSIENT of the response) are dropped: there the input is smooth in frequency (a long
-sweep's last half-cycles act as a pulse), the transient largest and nothing removes it (a 1800 s
-sweep gave 8-10^4 % errors there where the trials' spread claimed 1-5 %). A linear up-chirp ends
-with small, fast motion, so its unseparated low bins pass the SMALL_TRANSIENT test and are kept.
+MATLAB's etfe does), and with ``"transient"`` from the lowest bin where, in every record, the local
+model separates the transient or its end-slope term is below SMALL_TRANSIENT of the response: below
+it the input is smooth in frequency (a long sweep's end acts as a pulse) and nothing removes the
+transient (a 1800 s sweep gave errors of 8-10^4 % there, its trials' spread 1-5 %).
 """
 
 from __future__ import annotations
@@ -69,9 +60,8 @@ def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
 
 
 def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was (magnitude and
-    unwrapped phase for the paper's estimator, complex values for H1), so that a model compared with
-    the smoothed ETFE carries the same window bias at a sharp peak."""
+    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was, so that a model
+    compared with the smoothed ETFE carries the same window bias at a sharp peak."""
     v = np.asarray(values, dtype=complex)
     f = np.asarray(f_hz, dtype=float)
     h = _half_widths(f, fr.smooth_bins, fr.log_smooth)
@@ -82,9 +72,8 @@ def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -
 
 
 def smoothed_model(fr: FrequencyResponse, f_hz: np.ndarray, model) -> np.ndarray:
-    """``model`` (frequencies [Hz] -> response) at ``f_hz`` smoothed as ``fr.response`` was, evaluated
-    over ``fr``'s bins around them: the ETFE's window at a band's edge held data beyond it (a window
-    shrinking there would read the response's slope as the model's error)."""
+    """``model`` (f [Hz] -> response) at ``f_hz`` smoothed as ``fr.response`` was, from ``fr``'s bins
+    around them (the ETFE's window at a band's edge held data beyond it)."""
     f = np.asarray(f_hz, dtype=float)
     idx = np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)
     h = _half_widths(fr.f_hz, fr.smooth_bins, fr.log_smooth)
@@ -162,8 +151,7 @@ class _Spectra:
 
 @dataclass(frozen=True)
 class _Window:
-    """The bins lo+1 .. hi the leakage removal works on (the kept ones and the local model's
-    half-windows around them), with their power sums."""
+    """The bins lo+1 .. hi the leakage removal works on, with their power sums."""
 
     lo: int
     hi: int
@@ -178,42 +166,28 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     ----------
     force_n, output : array (n,) or (n_trials, n), or sequences of equal-length 1-D arrays
         Force [N] (sample k held over [kT, (k+1)T)) and output (position [m], velocity [m/s] or
-        acceleration [m/s^2] sampled at kT).
-    fs_hz : float
-        Sample rate [Hz].
+        acceleration [m/s^2] sampled at kT, converted to position by dividing by (j w)^1 or (j w)^2).
 
     Other Parameters
     ----------------
     output_kind : {"position", "velocity", "acceleration"}
-        The estimate is converted to position by dividing by (j w)^1 or (j w)^2.
     estimator : {"etfe", "h1", "auto"}
-        "etfe" (paper): mean over records of X/F, then boxcar of magnitude and phase. "h1":
-        sum X F* / sum |F|^2 over records and the window (``raw_response``: over records only).
-        "auto": "etfe" when every record plays the same force (the two then agree), "h1" when it
-        differs (random excitation: the mean of ratios is dominated by the records whose |F| is
-        small at a bin, and its spread overstates the error).
-    smooth : int
-        Boxcar width in bins (odd numbers centre the window; 1 = no smoothing); with ``log_smooth``
-        the window spans f (1 +- smooth/200).
+        "etfe" (paper): the mean of X/F over records, then the boxcar of magnitude and phase. "h1":
+        sum X F* / sum |F|^2 over records and the window. "auto": "etfe" when every record plays the
+        same force (the two then agree), else "h1" (the mean of ratios is dominated by the records
+        whose |F| is small at a bin, and its spread overstates the error).
+    smooth, log_smooth : int, bool
+        Boxcar width in bins (1: none); with ``log_smooth`` the window spans f (1 +- smooth/200).
     leakage : {"transient", "line", "none"}
-        Handling of the non-periodic record (module docstring).
     periodic : "auto", int or None
-        "auto" detects whole periods of the force; an int gives the period in samples; None treats
-        each trial as one non-periodic record.
+        Detect whole periods of the force, give the period in samples, or treat each trial as one record.
     detrend : bool
         Remove each record's mean force and output first (offset errors of a voltage logger).
-    min_input_fraction : float
-        Keep bins whose mean input power is at least this fraction of the largest.
-    min_records : int
-        Refuse fewer records (trials x periods) than this.
+    min_input_fraction, min_records : float, int
+        Keep bins with this fraction of the largest input power; refuse fewer records than this.
     intersample : {"zoh", "bl"}
-        How the force behaves between samples, recorded for the fit: held by the DAC (teleid's
-        logs: the ETFE equals the ZOH-discretised response) or band-limited and sampled with the
-        output (two ADC channels behind matched anti-alias filters: the continuous response).
-
-    Returns
-    -------
-    FrequencyResponse
+        Recorded for the fit: the force held by a DAC (teleid's logs: the ZOH-discretised response) or
+        band-limited and sampled with the output (the continuous response).
 
     Notes
     -----
@@ -221,9 +195,8 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     s^2(k) = sum_r |G_r(k) - G(k)|^2 / (M (M - 1)); with one record the spread of the raw ratio
     about its local mean. Output noise is smooth in frequency and the input power P(k) is not, so
     sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins. For "h1" with M >= 2 records
-    the least-squares error of the ratio itself, sigma^2(k) = <sum_r |X_r - H1 F_r|^2>(k) /
-    ((M - 1) sum_r |F_r(k)|^2) (the ratios' spread overstates it about 1.7x on random binary logs).
-    Coherence: |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
+    the least-squares error of the ratio, sigma^2(k) = <sum_r |X_r - H1 F_r|^2>(k) / ((M - 1) sum_r
+    |F_r(k)|^2). Coherence: |sum X F*|^2 / (sum |X|^2 sum |F|^2), over records and window bins.
 
     Examples
     --------
@@ -253,14 +226,14 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
 
 
 def _same_force(blocks: _Blocks) -> bool:
-    """Every record plays the same force, so that the mean of X_r/F_r and H1 are the same estimate."""
+    """Every record plays the same force (the mean of X_r/F_r and H1 are then one estimate)."""
     first = blocks.forces[0][0]
     return all(np.array_equal(row, first) for blk in blocks.forces for row in blk)
 
 
 def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """The records as 1-D views of the caller's arrays (a 30-minute trial is 72 MB: no stacked copy),
-    checked finite and excited, their means removed with ``detrend``."""
+    """The records as 1-D views of the caller's arrays (no stacked copy), checked finite and excited,
+    their means removed with ``detrend``."""
     F = _as_records(force_n, "force")
     Y = _as_records(output, "output")
     if len(F) != len(Y) or F[0].size != Y[0].size:
@@ -277,8 +250,7 @@ def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[
 
 
 def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
-    """Every whole steady-state period after the first as a record when the force repeats
-    (:func:`_periods`), else each trial as one record."""
+    """Every whole period after the first as a record when the force repeats, else each trial."""
     found = _periods(F, plan.periodic)
     if found:
         # (m, P) views; the first period (settling transient) is dropped.
@@ -305,7 +277,7 @@ def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
 
 def _stationary(force: np.ndarray) -> bool:
     """Whether the halves of one record excite the same bins (a random drive's do, a sweep's do not):
-    at 90 % of the excited bins each half carries HALF_SHARE of the power (periodograms over 9 bins)."""
+    at 90 % of the excited bins each carries HALF_SHARE of the power."""
     n = force.size // 2
     if n < 64:
         return False
@@ -317,8 +289,8 @@ def _stationary(force: np.ndarray) -> bool:
 
 
 def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int, int, int]]:
-    """(period, start, whole periods) per trial, or [] for a non-periodic excitation; with "auto" the
-    period is the first trial's, and the others must repeat with it over most of their length."""
+    """(period, start, whole periods) per trial, or []; with "auto" the first trial's period, which the
+    others must repeat over most of their length."""
     if periodic is None:
         return []
     if periodic == "auto":
@@ -341,10 +313,9 @@ def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int,
 
 
 def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
-    """DFTs of every record at bins 1 .. (n - 1) // 2, the bins with input energy, the leakage removed
-    record by record on the kept range. The transforms run on two threads (numpy's FFT releases the
-    GIL; 0.6 s each for a 30-minute trial), trials that replay one force share one, and the kept
-    bins are chosen while the outputs transform."""
+    """DFTs of every record at bins 1 .. (n - 1) // 2, the bins with input energy, each record's leakage
+    removed on the kept range; the transforms run on two threads (numpy's FFT releases the GIL) and
+    trials that replay one force share one."""
     from concurrent.futures import ThreadPoolExecutor
 
     Fb, Yb, n_rec, n = blocks.forces, blocks.outputs, blocks.n_records, blocks.record_samples
@@ -403,8 +374,7 @@ def _start_reason(energetic: np.ndarray, keep: np.ndarray, f0_hz: float, plan: _
 
 
 def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
-    """The masked columns of every block, stacked, each released from ``rows`` as it is taken (a long
-    record's spectra and their kept copies are not all held at once)."""
+    """The masked columns of every block, stacked, each released from ``rows`` as it is taken."""
     parts = []
     while rows:
         parts.append(rows.pop(0)[:, mask])
@@ -412,7 +382,6 @@ def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
 
 
 def _dft_bins(block: np.ndarray, nb: int) -> np.ndarray:
-    """DFT of each row at bins 1 .. nb."""
     return np.fft.rfft(block, axis=1)[:, 1 : nb + 1]
 
 
@@ -427,8 +396,8 @@ def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
 
 def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Window, leakage: str,
                      fs_hz: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """One record's output DFT on the window's bins with its leakage handled and, for "transient",
-    whether each bin's transient is separated by the local model or small (SMALL_TRANSIENT)."""
+    """One record's output DFT on the window's bins, its leakage handled, and for "transient" whether
+    each bin's transient is separated or small."""
     lo, hi = window.lo, window.hi
     if leakage not in ("line", "transient"):
         return X[:, lo:hi], None
@@ -486,8 +455,8 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
 
 
 def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndarray, n_rec: int) -> np.ndarray:
-    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes): the noise power var(k) |F(k)|^2, smooth
-    across bins where |F(k)|^2 is not, estimated locally and divided by |F(k)|^2."""
+    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes): the noise power var(k) |F(k)|^2 estimated
+    locally, divided by |F(k)|^2."""
     hv = np.maximum(h, 2)
     if n_rec >= 2:
         var = np.sum(np.abs(ratios - raw) ** 2, axis=0) / (n_rec * (n_rec - 1))
@@ -498,8 +467,8 @@ def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndar
 
 
 def etfe_from_recording(recording, **options) -> FrequencyResponse:
-    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording` (all equally long); errors
-    name the file(s) and, where one trial is at fault, the trial."""
+    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording`, errors naming the file(s)
+    and the trial at fault."""
     for t in recording.trials:
         if np.all(t.force == t.force[0]):
             where = f"{t.source}: trial {t.name}" if t.source else f"trial {t.name}"
@@ -523,19 +492,17 @@ def etfe_from_recording(recording, **options) -> FrequencyResponse:
 def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> FrequencyResponse:
     """``fr`` averaged over at most ``max_bins`` log-spaced groups of adjacent bins, for fitting.
 
-    A 30-minute record at 5 kHz has 360,000 kept bins, far more than the information a fit needs:
-    the response changes over a fraction of a mode's bandwidth, not over 1/1800 Hz. The groups have
-    edges ``geomspace(f_min, f_max, max_bins + 1)``; where bins are sparser (up to ~2000 kept bins,
-    the paper's 3 s protocol) each bin is its own group and ``fr`` is returned unchanged.
+    A 30-minute record at 5 kHz has 360,000 kept bins, far more than a fit needs: the response changes
+    over a fraction of a mode's bandwidth, not over 1/1800 Hz. Where bins are sparser than the groups
+    (up to ~2000 kept bins, the paper's protocol) ``fr`` is returned unchanged.
 
     Notes
     -----
-    Per group of n_g bins: f, raw_response, magnitude, phase, coherence and input power are means;
-    the response is magnitude exp(j phase); sigma_g = sqrt(sum sigma_k^2) / n_g (independent noise);
-    the records' spectra are summed. Averaging over a relative width r biases a mode of damping
-    zeta by about (r / zeta)^2 / 24 (0.07 % at the testbed's 72 Hz mode), as large as a held-out
-    trial's noise where a filter attenuates it a thousandfold: the fits therefore compare each
-    group with their model averaged over it (``f_spread_hz``, :func:`sysid.identification.fit.responses`).
+    Per group of n_g bins the means of f, raw_response, magnitude, phase, coherence and input power,
+    sigma_g = sqrt(sum sigma_k^2) / n_g, the records' spectra summed. Averaging over a relative width
+    r biases a mode of damping zeta by about (r / zeta)^2 / 24 (0.07 % at the testbed's 72 Hz mode),
+    as much as a held-out trial's noise behind a filter that attenuates it a thousandfold: the fits
+    compare each group with their model averaged over it (``f_spread_hz``).
     """
     f = fr.f_hz
     if f.size <= max_bins:

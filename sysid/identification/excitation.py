@@ -1,14 +1,11 @@
 """Excitation design: the paper's swept sine (Sec. 5, Fig. 9), a random binary signal, a multisine.
 
-The paper's protocol is a 3 s swept sine from 200 Hz down to 0.1 Hz at the 5 kHz servo rate
-(``scipy.signal.chirp``), with a short cosine taper at both ends against a force step and an
-optional tail of zero force that lets the response settle. Broadband designs (the waveforms are
-:mod:`sysid.waveforms`'): :func:`random_binary`, +-amplitude with a new random sign every
-``hold_samples`` (its sinc^2 spectrum is within 0.22 dB of flat up to fs/(8 h)), and
-:func:`multisine`, every harmonic of the period in the band, ``periods`` whole periods, which the
-ETFE averages per period (:mod:`sysid.identification.periodic`). Every design is validated before
-a sample is made and written into the excitation file with the signal
-(:mod:`sysid.io.excitation_file`); random designs are deterministic for their seed.
+The paper's protocol is a 3 s swept sine from 200 Hz down to 0.1 Hz at the 5 kHz servo rate, with
+a cosine taper at both ends and an optional tail of zero force. :func:`random_binary` switches
+between +-amplitude every ``hold_samples``; :func:`multisine` plays every harmonic of its period in
+the band for whole periods, which the ETFE averages. Designs are validated before a sample is
+made and stored with the signal (:mod:`sysid.io.excitation_file`); random ones are deterministic
+for their seed.
 
 Examples
 --------
@@ -99,13 +96,9 @@ class SweepDesign:
 
 
 def swept_sine(design: SweepDesign) -> Excitation:
-    """Generate the swept sine of ``design``.
-
-    Notes
-    -----
-    force(t) = A w(t) sin(phi(t)) for 0 <= t < duration, then ``tail_s`` of zeros, phi from
-    ``scipy.signal.chirp`` ("logarithmic": f(t) = f0 (f1/f0)^(t/t1); "linear": f0 + (f1 - f0) t/t1),
-    w a raised-cosine taper of ``fade_s`` at both ends; the sine phase starts the force at zero.
+    """Generate the swept sine of ``design``: force(t) = A w(t) sin(phi(t)), then ``tail_s`` of zeros,
+    phi from ``scipy.signal.chirp`` (f(t) = f0 (f1/f0)^(t/t1), or linear), w a raised-cosine taper of
+    ``fade_s`` at both ends; the sine phase starts the force at zero.
 
     Examples
     --------
@@ -138,7 +131,7 @@ class BinaryDesign:
     shape: str = "binary"
 
     def validate(self) -> BinaryDesign:
-        """Check every parameter; return the design with ``hold_samples`` filled in."""
+        """Check every parameter; the design with ``hold_samples`` filled in."""
         fs = check_rate(self.sample_rate_hz, "sample_rate_hz")
         _check_band(self.f_lo_hz, self.f_hi_hz, fs)
         check_positive(self.amplitude_n, "amplitude_n")
@@ -164,13 +157,9 @@ class BinaryDesign:
 
 
 def random_binary(design: BinaryDesign) -> Excitation:
-    """Generate the random binary signal of ``design`` (deterministic for its seed).
-
-    Notes
-    -----
-    force[k] = A s_j, j = floor(k / h), signs s_j = +-1 equiprobable and independent, then ``tail_s``
-    of zeros; power spectrum A^2 h sinc^2(f h / fs) / fs (Ljung, *System Identification*, Sec. 13.3).
-    """
+    """Generate the random binary signal of ``design``: force[k] = A s_floor(k/h), independent
+    equiprobable signs, then ``tail_s`` of zeros; power spectrum A^2 h sinc^2(f h / fs) / fs (Ljung,
+    *System Identification*, Sec. 13.3)."""
     design = design.validate()
     fs = design.sample_rate_hz
     hold = design.hold_samples if design.hold_samples is not None else 1
@@ -225,15 +214,10 @@ class MultisineDesign:
 
 
 def multisine(design: MultisineDesign) -> Excitation:
-    """Generate the multisine of ``design``; its excited bins are recorded in ``attrs``.
-
-    Notes
-    -----
-    One period of P samples is sum_k cos(2 pi k n / P + phi_k) over the bins k with k fs / P in
-    [f_lo, f_hi], scaled to peak amplitude A and repeated ``periods`` times (its DFT over whole
-    periods is zero off those bins); phases uniform random or Schroeder's phi_k = -pi k (k - 1) / K.
-    ``attrs``: ``period_samples``, ``first_bin``, ``last_bin`` (every bin between excited), ``bin_spacing_hz``.
-    """
+    """Generate the multisine of ``design``: one period of P samples is sum_k cos(2 pi k n / P + phi_k)
+    over the bins with k fs / P in [f_lo, f_hi], scaled to peak amplitude A, repeated ``periods``
+    times; random or Schroeder's phases phi_k = -pi k (k - 1) / K. ``attrs``: ``period_samples``,
+    ``first_bin``, ``last_bin`` (every bin between excited), ``bin_spacing_hz``."""
     design.validate()
     bins = design.bins()
     phases = (schroeder_phases(bins.size) if design.phases == "schroeder"
@@ -247,7 +231,7 @@ def multisine(design: MultisineDesign) -> Excitation:
 
 
 def peak_force_n(exc: Excitation) -> float:
-    """The largest absolute force of an excitation [N] (what a drive's limit is compared with)."""
+    """The largest absolute force of an excitation [N]."""
     return float(np.max(np.abs(exc.force_n)))
 
 

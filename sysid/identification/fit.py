@@ -1,18 +1,15 @@
 """One structure fitted to one set of bins: the model and the chain's factors together.
 
-What the position-normalised ETFE measures is the plant through the chain
-(:mod:`sysid.chain`): the reduced model (Eq. 7) or the two-mass model of Fig. 7a, with the factors
-a :class:`Structure` fits and those a :class:`Context` holds fixed (the log's sampling, the chain's
-polarity, what the user declared with ``teleid fit --sensor`` and ``--delay-ms``). The bare reduced
-structure with nothing declared is compared in the form the cancellation runs as, the Tustin filter
-at the log's rate (paper Sec. 6); every other structure as the exact sampled chain.
-
-theta holds the plant's parameters (reduced: log 1/m, log f_r, log zeta; full: the logs of the six
-of Fig. 7a), then each factor's (:attr:`sysid.chain.Factor.NAMES`) in the canonical order. The fit
-minimises sum_k |w_k (M_k - G_k)|^2 over the bins (w_k = 1/sigma_k, or the robust weights of
-:meth:`sysid.identification.bins.Bins.weight`) by Levenberg-Marquardt over bounded parameters
-(:func:`sysid.identification.least_squares.levenberg_marquardt`), its Jacobian by forward
-differences in one batched evaluation of :func:`responses`.
+The ETFE measures the plant (the reduced model of Eq. 7 or the two-mass model of Fig. 7a) through
+the chain (:mod:`sysid.chain`): the factors a :class:`Structure` fits and those a :class:`Context`
+holds fixed. The bare reduced structure with nothing declared is compared as the Tustin filter the
+cancellation runs (paper Sec. 6), every other one as the exact sampled chain. theta holds the
+plant's parameters (reduced: log 1/m, log f_r, log zeta; full: the logs of Fig. 7a's six), then
+each factor's (:attr:`sysid.chain.Factor.NAMES`) in the canonical order. The fit minimises
+sum_k |w_k (M_k - G_k)|^2 (w_k = 1/sigma_k or the robust weights of
+:meth:`sysid.identification.bins.Bins.weight`) by bounded Levenberg-Marquardt
+(:mod:`sysid.identification.least_squares`), the Jacobian by forward differences in one batched
+evaluation of :func:`responses`.
 """
 
 from __future__ import annotations
@@ -21,17 +18,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sysid.chain import (
-    FACTOR_KINDS,
-    Chain,
-    Delay,
-    Factor,
-    Factored,
-    Gain,
-    evaluate,
-    mode_part,
-    two_mass_part,
-)
+from sysid.chain import FACTOR_KINDS, Chain, Delay, Factor, Factored, Gain, evaluate, mode_part, two_mass_part
 from sysid.errors import FitError
 from sysid.identification.bins import Bins
 from sysid.identification.least_squares import levenberg_marquardt
@@ -43,11 +30,7 @@ __all__ = ["PLANT_NAMES", "Context", "Fit", "Solve", "Spec", "Structure", "at_bo
 PLANT_NAMES = {"reduced": ("log inverse_mass", "log resonance_hz", "log damping_ratio"),
                "full": tuple(f"log {n}" for n in ("motor_mass", "handle_mass", "transmission_stiffness",
                                                   "transmission_damping", "user_stiffness", "user_damping"))}
-
-
 ROBUST_FALLBACK_CHI = 5.0  # fit_structure(weights="robust+sigma"): above this chi_rms the robust stage is kept
-
-
 _ORDER = {kind: i for i, kind in enumerate(FACTOR_KINDS)}
 
 
@@ -122,8 +105,7 @@ class Structure:
         return list(PLANT_NAMES[self.plant]) + [n for s in self.specs for n in s.kind.NAMES]
 
     def tustin(self, context: Context) -> bool:
-        """Compared as the Tustin filter: a bare reduced structure, nothing but a gain fixed (the one
-        discretisation rule, :attr:`sysid.chain.Chain.filter_method`)."""
+        """Compared as the Tustin filter: a bare reduced structure, nothing but a gain fixed."""
         return self.plant == "reduced" and self.bare and context.fixed.filter_method == "tustin" \
             and context.intersample == "zoh"
 
@@ -143,44 +125,23 @@ class Structure:
 
 @dataclass(frozen=True)
 class Context:
-    """What a fit holds fixed.
-
-    Attributes
-    ----------
-    fs_hz : float
-        The log's sample rate [Hz].
-    output_order : {0, 1, 2}
-        Position, velocity or acceleration output.
-    intersample : {"zoh", "bl"}
-    fixed : Chain
-        The declared factors (``--sensor``, ``--delay-ms``) and the :class:`sysid.chain.Gain` that
-        holds the sensor's gain and the chain's polarity.
-    polarity_known : bool
-        The polarity is declared: the fits do not question it.
-    delay_known : bool
-        The device's delay is declared (``--delay-ms``; in ``fixed`` unless zero): no row fits one.
-    leak_hz : float or None
-        Where an antiresonance factor's leak starts (a decade below the band; the fit moves it).
-    settled : frozenset of str
-        The SENSOR.json keys ``--sensor`` gives (:attr:`sysid.chain.Factor.SETTLED_BY`), with a
-        value or null: no row fits a sensor factor they settle, no reading questions its role.
-    """
+    """What a fit holds fixed: the log's sampling, the declared factors, the polarity."""
 
     fs_hz: float
-    output_order: int = 0
+    output_order: int = 0  # position, velocity or acceleration
     intersample: str = "zoh"
-    fixed: Chain = field(default_factory=Chain)
-    polarity_known: bool = False
-    delay_known: bool = False
-    leak_hz: float | None = None
-    settled: frozenset = frozenset()
+    fixed: Chain = field(default_factory=Chain)  # the declared factors and the Gain with the polarity
+    polarity_known: bool = False  # declared: the fits do not question it
+    delay_known: bool = False  # --delay-ms (in fixed unless zero): no row fits a delay
+    leak_hz: float | None = None  # an antiresonance's leak starts here (a decade below the band)
+    settled: frozenset = frozenset()  # SENSOR.json keys: no row fits, no reading questions, what they settle
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fixed_parts", tuple(f.own_part() for f in self.fixed.factors))
 
     @classmethod
     def of(cls, fr, **fixed) -> Context:
-        """The context of a frequency response alone: its sampling, polarity +1, nothing declared."""
+        """The context of a frequency response alone: polarity +1, nothing declared."""
         from sysid.identification.bins import OUTPUT_ORDER
 
         return cls(fs_hz=fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=fr.intersample,
@@ -197,18 +158,15 @@ class Context:
         return self.fixed.get(kind) is not None or (kind.ROLE == "sensor" and kind.SETTLED_BY in self.settled)
 
 
-def _fixed_part(context: Context, B: int) -> list[dict]:
-    """The fixed factors' parts, broadcast to B rows."""
+def _fixed_part(context: Context, B: int) -> list[dict]:  # broadcast to B rows
     return [{k: (np.broadcast_to(v, (B, *np.shape(v)[1:])) if np.ndim(v) == 2 else v) for k, v in part.items()}
             for part in context.fixed_parts]
 
 
 def responses(structure: Structure, thetas, f_hz, context: Context, f_spread=None) -> np.ndarray:
-    """The model of each row of ``thetas`` (B, P) at ``f_hz`` as the log measures it: (B, N)
-    (:func:`sysid.chain.evaluate`). With ``f_spread`` (a thinned bin's spread of frequencies) the
-    model is the mean of its values at f -+ the spread (the group's mean to second order in the
-    spread: the curvature of a mode makes the plain value at f biased by as much as a held-out
-    trial's noise, on a filter that attenuates it a thousandfold)."""
+    """The model of each row of ``thetas`` (B, P) at ``f_hz`` as the log measures it, (B, N); with
+    ``f_spread`` (a thinned bin's spread) the mean of its values at f -+ the spread, the group's mean
+    to second order."""
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
     f = np.asarray(f_hz, dtype=float)
     if f_spread is not None and np.any(f_spread > 0):
@@ -230,11 +188,9 @@ def responses(structure: Structure, thetas, f_hz, context: Context, f_spread=Non
 
 
 def bounds(structure: Structure, bins: Bins, context: Context) -> tuple[np.ndarray, np.ndarray]:
-    """Box bounds of theta: the plant's and each factor's own (:meth:`sysid.chain.Factor.bounds`).
-
-    The reduced mode lies between f_lo/20 and min(f_hi, fs/2) (the band is chosen around the mode; a
-    free mass's lies below it, and above it a roll-off's pole pair would play the mode), its damping
-    ratio 1e-3..5; the full model's parameters are free (positive by their logs)."""
+    """Box bounds of theta: each factor's own, the reduced mode's f_lo/20 .. min(f_hi, fs/2) (a free
+    mass's lies below the band; above it a roll-off's pole pair would play the mode), its damping
+    ratio 1e-3..5; the full model's parameters free."""
     n = structure.n_params
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     f_lo, f_hi = bins.band_hz
@@ -248,11 +204,8 @@ def bounds(structure: Structure, bins: Bins, context: Context) -> tuple[np.ndarr
 
 @dataclass(frozen=True)
 class Fit:
-    """One structure fitted to one set of bins (:func:`fit_structure`).
-
-    ``chi2`` is sum |M - G|^2 / sigma^2 with the ETFE's sigma; ``weights`` names the weights of the
-    solution ("sigma", or "robust"); ``converged`` is False when the solver stopped at its budget.
-    """
+    """One structure fitted to one set of bins: ``chi2`` = sum |M - G|^2 / sigma^2, ``weights`` those of
+    the solution, ``converged`` False when the solver hit its budget."""
 
     structure: Structure
     theta: np.ndarray
@@ -275,8 +228,8 @@ class Fit:
 
     @property
     def chi_median(self) -> float:
-        """sqrt(median |r/sigma|^2 / ln 2): chi_rms's robust twin (|r/sigma|^2 of a complex Gaussian
-        bin is exponential, median ln 2), blind to a few bins with errors that repeat in every trial."""
+        """sqrt(median |r/sigma|^2 / ln 2), chi_rms's robust twin, blind to a few bins with errors that
+        repeat in every trial."""
         r = (self.response() - self.bins.response) / self.bins.sigma
         return float(np.sqrt(np.median(np.abs(r) ** 2) / np.log(2.0)))
 
@@ -300,8 +253,7 @@ class Fit:
         return self.structure.factors(self.theta, self.context)
 
     def refit(self, bins: Bins, max_nfev: int = 200) -> Fit:
-        """This structure refitted on other bins from this solution (this solution on them when the
-        refit does not converge)."""
+        """This structure refitted on other bins from this solution (kept as it is when that fails)."""
         try:
             return fit_structure(bins, self.structure, self.context, [self.theta],
                                  weights="robust+sigma" if self.weights == "robust" else "sigma",
@@ -313,8 +265,7 @@ class Fit:
 
 
 def at_bound(fit: Fit) -> dict[str, tuple[str, float]]:
-    """The parameters of ``fit`` at (within 1e-6 of) a bound: name -> ("lower" or "upper", the bound),
-    in the parameter's own units (Hz, s, or a damping ratio)."""
+    """The parameters of ``fit`` within 1e-6 of a bound: name -> ("lower" or "upper", the bound)."""
     lb, ub = bounds(fit.structure, fit.bins, fit.context)
     out = {}
     for k, name in enumerate(fit.structure.names()):
@@ -325,8 +276,7 @@ def at_bound(fit: Fit) -> dict[str, tuple[str, float]]:
 
 
 class _Residual:
-    """The weighted residual (real and imaginary parts stacked) and its forward-difference Jacobian,
-    both from one batched evaluation of :func:`responses`."""
+    """The weighted residual (real and imaginary parts stacked) and its forward-difference Jacobian."""
 
     def __init__(self, structure: Structure, bins: Bins, context: Context, weight: np.ndarray):
         self.structure, self.bins, self.context, self.weight = structure, bins, context, weight
@@ -382,22 +332,10 @@ def by_initial_cost(bins: Bins, structure: Structure, context: Context, starts, 
 
 @dataclass(frozen=True)
 class Solve:
-    """How hard :func:`fit_structure` works.
-
-    Attributes
-    ----------
-    max_nfev : int
-        Evaluations for the first start (a third, at least 40, for the others).
-    max_starts : int
-        The starts solved: the first, then the others in the order of their initial cost.
-    tol : float
-        The solver's xtol and ftol (comparisons of structures need far less than the final 1e-10).
-    race : int
-        With more than two starts, each first solved for ``race`` evaluations and the two lowest
-        then to ``max_nfev`` (0: as above). Which basin a start lies in shows after a few steps, not
-        in its initial cost (a factor added to another sub-row's solution can start far worse and
-        end far better).
-    """
+    """How hard :func:`fit_structure` works: ``max_nfev`` for the first start (a third, at least 40, for
+    the others), ``max_starts`` solved in the order of their initial cost, the solver's ``tol``; with
+    ``race`` and more than two starts, each is first solved for ``race`` evaluations and the two
+    lowest then to ``max_nfev`` (a start's basin shows after a few steps, not in its cost)."""
 
     max_nfev: int = 200
     max_starts: int = 3
@@ -409,22 +347,11 @@ def fit_structure(bins: Bins, structure: Structure, context: Context, starts, *,
                   solve: Solve = Solve()) -> Fit:
     """Weighted complex least squares of ``structure`` from the best of ``starts``.
 
-    Parameters
-    ----------
-    starts : sequence of array_like
-        Start vectors theta; the first (e.g. a nested fit, extended) is always solved, then the
-        others in the order of their initial cost, at most ``solve.max_starts`` in all.
-    weights : {"sigma", "robust", "robust+sigma"}
-        "sigma": 1/sigma. "robust": the robust weights. "robust+sigma": solved first with the robust
-        weights, then polished with pure sigma from there (on low-SNR two-mass data a pure-sigma fit
-        can trade the noisy structural band for the precise low-frequency bins); the polished
-        solution is kept when its chi_rms is at most ROBUST_FALLBACK_CHI, else the robust one.
-    solve : Solve
-
-    Raises
-    ------
-    FitError
-        No start gave a finite solution.
+    The first start (e.g. a sub-row's fit, extended) is always solved, then the others in the order
+    of their initial cost. ``weights`` "robust+sigma": solved with the robust weights, then polished
+    with 1/sigma (on low-SNR two-mass data a pure-sigma fit can trade the noisy structural band for
+    the precise low-frequency bins), the polish kept when its chi_rms is at most ROBUST_FALLBACK_CHI.
+    FitError when no start gives a finite solution.
     """
     lb, ub = bounds(structure, bins, context)
     inner = np.where(np.isfinite(ub - lb), 1e-9 * (ub - lb), 0.0)

@@ -1,28 +1,20 @@
 """Fit of the full master model to an ETFE (paper Sec. 5, Fig. 7a), with the rig's measurement chain.
 
-Sampling convention. The log records position[k] = xm(kT) before force[k] acts and the force is
-held over [kT, (k+1)T), so the ETFE of the device is the zero-order-hold discretisation of its
-transfer function through the chain, not Gf(jw); the parameters stay the continuous, physical ones
-(for band-limited data the continuous response).
-
-Full model (Fig. 7a): six parameters p = exp(theta), positive by construction, over every usable bin
-(``band``). The table of structures (:mod:`sysid.identification.table`) is fitted on at most 200
-log-spaced bins with the robust weights (a noisy structural band is not traded for precise
-low-frequency bins); the chosen row is refitted on every bin, robust first and then with the ETFE's
-sigma. Its starts come from features that cannot be mistaken: the high-frequency asymptote
-1/(mm w^2), the structural peak and the antiresonance of |G| w^2, and the low-frequency compliance
-1/ku, which fix mm, km, mh, ku through the exact relations of the 4th-order model
+The log holds position[k] = xm(kT) before force[k] acts, the force held over [kT, (k+1)T): the
+ETFE is the ZOH discretisation through the chain, the parameters p = exp(theta) the continuous,
+physical six, positive by construction. The table of structures (:mod:`sysid.identification.table`)
+is fitted on SEARCH_MAX_BINS log-spaced bins with the robust weights (a noisy structural band is
+not traded for precise low-frequency bins), the chosen row refitted on every bin. The starts come
+from the high-frequency asymptote 1/(mm w^2), the structural peak and antiresonance of |G| w^2 and
+the low-frequency compliance 1/ku, through the 4th-order model's
 
     wa^2 = (km + ku)/mh,   w1^2 w2^2 = km ku/(mm mh),   w1^2 + w2^2 = wa^2 + km/mm,
 
-with a few damping ratios, and the chain's start values (delay, drive pole) from the delay grid on
-the structural band. Without a peak that has an antiresonance below it the model is unsupported.
-
-Verdict (:mod:`sysid.identification.verdicts`): "unsupported" when the data do not show the two
-masses (no structural feature, fewer than two fitted modes, the structural mode outside the band,
-a mass or stiffness undetermined, or one mass-spring-damper with the same chain explaining the data
-almost as well); else "good" when it predicts held-out records within 5 % beyond their noise, "poor"
-when not. Only a "good" model is ``supported``.
+and the chain's from the delay grid on the structural band. "unsupported" when the data do not
+show the two masses (no such peak, fewer than two modes, the structural one outside the band, a
+mass or stiffness undetermined, or one mass-spring-damper explaining them almost as well); else
+"good" when held-out records are predicted within 5 % beyond their noise and the usable data
+reach down to the hand's mode, "poor" when not (:mod:`sysid.identification.verdicts`).
 """
 
 from __future__ import annotations
@@ -46,27 +38,18 @@ from sysid.models import FULL_PARAMETER_NAMES, FullModel
 
 __all__ = ["MAX_SUPPORTED_NRMSE", "MIN_ORDER_GAIN", "SEARCH_MAX_BINS", "FullFit", "fit_full", "unsupported"]
 
-# Relative rms misfit above which the two-mass structure is "unsupported". Linear simulated devices
-# give 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %); a wrong model
-# order or a second unmodelled mode gives more.
+# Relative rms misfit above which the two-mass structure is "unsupported": linear simulated devices
+# give 0.01-0.05, friction and backlash 0.1-0.35 (the modes still right to 3 %).
 MAX_SUPPORTED_NRMSE = 0.5
-
-
 MIN_ORDER_GAIN = 3.0  # the two-mass model must cut the weighted squared error at least this much
-
-
 SEARCH_MAX_BINS = 200  # the table compares structures on at most this many log-spaced bins
+MIN_MODE_BINS = 5  # usable bins across the hand's half-power band, above an AC coupling, to resolve it
 
 
 @dataclass(frozen=True)
 class FullFit:
-    """Result of :func:`fit_full`.
-
-    ``supported`` is True only for a "good" model; :attr:`structure_supported` also for a "poor"
-    one (the data show the two masses, but the fit misses them, e.g. friction and backlash).
-    ``uncertainties`` are 1-sigma in the log's units, ``resonance_uncertainties_hz`` those of
-    ``resonances_hz``; ``fitted`` is the chain the data supported; ``fit`` the final fit.
-    """
+    """Result of :func:`fit_full`: ``supported`` only when "good", :attr:`structure_supported` also when
+    "poor" (two masses the fit misses, e.g. with friction or backlash); ``fitted`` the chain."""
 
     model: FullModel | None
     uncertainties: dict
@@ -99,7 +82,6 @@ class FullFit:
 
     @property
     def structure_supported(self) -> bool:
-        """The data show the two-mass structure (verdict "good" or "poor")."""
         return self.model is not None and self.verdict != "unsupported"
 
 
@@ -113,16 +95,8 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
              delay: bool | None = None) -> FullFit:
     """Fit the six physical parameters of the full model and the rig's chain to ``fr`` (module docstring).
 
-    Parameters
-    ----------
-    fr : FrequencyResponse
-    context : Context, optional
-        The log's sampling, the chain's polarity and the declared factors (default
-        :meth:`Context.of` ``fr``: polarity +1, nothing declared).
-    band : (lo_hz, hi_hz), optional
-        Fit band; default every usable bin.
-    delay : bool or None
-        None: the table's rows carry a delay where the data show one; True: always; False: never.
+    ``context`` defaults to :meth:`Context.of` ``fr``, ``band`` to every usable bin; ``delay`` None fits
+    a delay where the data show one, True always, False never.
 
     Examples
     --------
@@ -149,14 +123,11 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
                                          "peak with an antiresonance below it, so the data do not support the "
                                          "two-mass model")
     table = fit_table(bins.thinned(SEARCH_MAX_BINS), context, _plan(bins, context, features, delay))
-    # On every bin, both weighting stages: the uncertainties' HAC sandwich counts neighbouring bins as
-    # they are (on a log-spaced pick of them its 2-sigma missed 4 of 32 linear devices' modes).
     final = table.chosen.fit.refit(bins, max_nfev=100)
     return _judged(final, table, features, delay)
 
 
 def _plan(bins: Bins, context: Context, features: _Features, delay: bool | None) -> TablePlan:
-    """The full model's table: the rows and the feature starts of each."""
     chain_start = _chain_start(bins, context, features)
 
     def starts(row: Structure, subs: list, new: set) -> list:
@@ -169,7 +140,6 @@ def _plan(bins: Bins, context: Context, features: _Features, delay: bool | None)
 
 @dataclass(frozen=True)
 class _Features:
-    """What the start values are computed from (:func:`_structural_features`)."""
 
     structural_hz: float
     antiresonance_hz: float
@@ -178,9 +148,8 @@ class _Features:
 
 
 def _structural_features(bins: Bins, context: Context) -> _Features | None:
-    """Structural peak, antiresonance below it, high-frequency mass, low-frequency compliance of the
-    device (the fixed factors' magnitude divided out); None without a peak that has an
-    antiresonance below it."""
+    """Structural peak, the antiresonance below it, high-frequency mass and low-frequency compliance (the
+    fixed factors divided out); None without such a peak."""
     f = bins.f_hz
     fixed = np.ones(f.size)
     for factor in context.fixed.factors:
@@ -228,7 +197,7 @@ def _full_from_features(mm, f_struct, f_anti, compliance, zeta_s, zeta_h) -> np.
 
 @dataclass(frozen=True)
 class _ChainStart:
-    """The chain's start values: delay [s], drive pole [Hz], high-pass corner [Hz]."""
+    """Delay [s], drive pole [Hz], high-pass corner [Hz]."""
 
     delay_s: float
     pole_hz: float
@@ -236,8 +205,8 @@ class _ChainStart:
 
 
 def _chain_start(bins: Bins, context: Context, features: _Features) -> _ChainStart:
-    """The delay and pole of the best delay-grid start of a reduced chain over 0.8-3 x the
-    structural peak (one mode dominates there), the high-pass a quarter of the lowest bin."""
+    """The delay and pole of the delay grid's best reduced start over 0.8-3 x the structural peak (one
+    mode dominates there), the high-pass a quarter of the lowest bin."""
     f_s = features.structural_hz
     near = (bins.f_hz >= 0.8 * f_s) & (bins.f_hz <= 3 * f_s)
     pole_hz = 10 * bins.band_hz[1]
@@ -254,7 +223,7 @@ def _chain_start(bins: Bins, context: Context, features: _Features) -> _ChainSta
 
 
 def _feature_starts(features: _Features, structure: Structure, start: _ChainStart, bins: Bins) -> list:
-    """The feature start (module docstring) for four damping guesses, with the chain's start values."""
+    """The feature start for four damping guesses, with the chain's start values."""
     f_lo, f_hi = bins.band_hz
     values = {Delay: [start.delay_s], DrivePole: [start.pole_hz],
               DriveRolloff: [2 * features.structural_hz, np.sqrt(0.5)],
@@ -267,7 +236,7 @@ def _feature_starts(features: _Features, structure: Structure, start: _ChainStar
 
 
 def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> FullFit:
-    """The final fit with its uncertainties, held-out figures and verdict (module docstring)."""
+    """The final fit with its uncertainties, held-out figures and verdict."""
     model = fit.plant
     assert isinstance(model, FullModel)
     heldout = held_out(fit)
@@ -315,15 +284,10 @@ def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> 
                    message="fit supported by the data" if supported else quality.reason)
 
 
-MIN_MODE_BINS = 5  # usable bins across the hand's half-power band, above an AC coupling, to resolve it
-
-
 @dataclass(frozen=True)
 class _HandMode:
-    """What the data show of the full model's low (hand) mode: whether their usable bins reach it at
-    all (below it none: the mode is extrapolated), whether they resolve it (MIN_MODE_BINS across its
-    half-power band f1 (1 -+ zeta1), that band above the sensor's AC coupling), and words naming
-    what would resolve it."""
+    """Whether the usable bins reach down to the hand's mode, whether MIN_MODE_BINS of them resolve it
+    (across f1 (1 -+ zeta1), above the AC coupling), and words naming what would resolve it."""
 
     extrapolated: bool
     resolved: bool
@@ -339,8 +303,9 @@ def _hand_mode(full: FullFit) -> _HandMode:
     f = full.fit.bins.f_hz
     n = int(np.sum((f >= max(lo, corner)) & (f <= hi)))
     resolved = n >= MIN_MODE_BINS and lo >= corner
-    needs = [f"at least {MIN_MODE_BINS} usable bins in {lo:.3g}-{hi:.3g} Hz (bin spacing {(hi - lo) / MIN_MODE_BINS:.3g} "
-             f"Hz or finer: records of {MIN_MODE_BINS / (hi - lo):.3g} s or longer, excited down to {lo:.3g} Hz)"]
+    needs = [f"at least {MIN_MODE_BINS} usable bins in {lo:.3g}-{hi:.3g} Hz (bin spacing "
+             f"{(hi - lo) / MIN_MODE_BINS:.3g} Hz or finer: records of {MIN_MODE_BINS / (hi - lo):.3g} s or longer, "
+             f"excited down to {lo:.3g} Hz)"]
     if f[0] > lo:
         needs.append(f"the usable data start at {f[0]:.3g} Hz")
     if corner > lo:
@@ -351,10 +316,8 @@ def _hand_mode(full: FullFit) -> _HandMode:
 
 
 def _doubts(fit: FullFit, scale: float = 1.0) -> list[str]:
-    """Why the data do not support the fitted two-mass model, order test aside (empty when they do);
-    ``scale`` the factor of :func:`sysid.identification.heldout.systematic_scale` in its 1-sigma: a
-    parameter is undetermined by the data's information (the 1-sigma without it), not by the model's
-    error elsewhere in the band."""
+    """Why the data do not support the two-mass model, order test aside; a parameter is undetermined by
+    its 1-sigma without the held-out ``scale``, not by the model's error."""
     assert fit.model is not None
     lo, hi = fit.band_hz
     messages = []
@@ -373,10 +336,8 @@ def _doubts(fit: FullFit, scale: float = 1.0) -> list[str]:
 
 
 def _order_gain(fit: Fit) -> float:
-    """The weighted squared error of one mass-spring-damper with the same chain factors over the
-    same bins, over the two-mass model's (the weights the two-mass solution was found with): the
-    second mode must explain clearly more (MIN_ORDER_GAIN), else it is not in the data. A bare full
-    model is compared with the sampled single mode with a delay (not its Tustin filter)."""
+    """The weighted squared error of one mass-spring-damper with the same chain over the two-mass
+    model's (MIN_ORDER_GAIN); a bare full model is compared with the sampled mode with a delay."""
     specs = tuple(s for s in fit.structure.specs if s.kind is not Delay)
     single = Structure("reduced", specs)
     single = single if fit.context.delay_known else single.plus(Delay)

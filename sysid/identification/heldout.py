@@ -1,29 +1,21 @@
 """How well a model predicts a record it was not fitted to: leave one record out.
 
-Both models' structures are chosen, and the cancellation model judged, by prediction on data the
-fit did not see. With R >= 2 records (trials, or periods) each record r is held out in turn: the
-model refitted to the others predicts it, with the residual in r's own output spectrum
+Both models' structures are chosen, and the cancellation model judged, by prediction of data the
+fit did not see. With R >= 2 records (trials or periods) each record r is predicted by the model
+refitted to the others, its residual e_r(k) = |X_r(k) - M_-r(f_k) U_r(k)|^2 in r's own spectra
+(:class:`sysid.frequency_response.RecordSpectra`) against the output noise nu(k) = sum_r
+|X_r - G U_r|^2 / (R - 1) around the all-records G. The figures: the held-out chi2, mean e_r / nu
+(about 1 for a model that predicts to the noise; its ceiling, the other records' mean as the
+prediction, about R/(R - 1)); rho, the relative error beyond the noise in e_r = nu + rho^2 |M U_r|^2
+by weighted least squares; and the attenuation |X| / |X - X_hat| (Fig. 11) over a band, each
+record's band-averaged H1 against its own prediction (:func:`sysid.attenuation.banded`), records
+combined by power (summed fold residuals would cancel), under every reading of the chain's split.
 
-    e_r(k) = |X_r(k) - M_-r(f_k) U_r(k)|^2
-
-(X_r, U_r its position-normalised output and force DFTs, :class:`sysid.frequency_response.
-RecordSpectra`), against the output noise nu(k) = sum_r |X_r - G U_r|^2 / (R - 1) around the
-all-records estimate G (a thinned group of c bins leaves R c - 1 degrees of freedom; smoothed over
-NOISE_SMOOTH_BINS). The figures (:class:`HeldOut`): the held-out chi2, mean e_r / nu (about 1 for
-a model that predicts to the noise; its ceiling is the same figure for the mean of the other
-records, about R/(R - 1)); the systematic error rho of e_r = nu + rho^2 |M U_r|^2, weighted least
-squares over the bins; and the attenuation |X| / |X - X_hat| (paper Fig. 11) over a band, by the
-band-averaged H1 of each record's output and residual (:func:`sysid.attenuation.banded`, as
-``teleid verify``), the records combined by power (summed residuals of the folds would cancel),
-under every reading of the chain's split (:class:`sysid.chain.Reading`), the worse the headline.
-
-The refit is one Gauss-Newton step from the all-records solution, dtheta_-r = J^+ w (G_-r - G),
-M_-r = M + J dtheta_-r / w (J the weighted Jacobian, parameters at a bound held, J^+ the
-pseudo-inverse of the column-scaled J to RCOND): the other records' estimate differs from the
-all-records one by 1/R of one record's noise, well inside the linear range, and to first order a
-weakly determined direction (a pole far above the band, traded against the delay) cannot take a
-long step that changes the response wildly. With one record the figures are in-sample
-(``method == "in-sample"``), said so wherever reported, and no verdict on them is good.
+The refit is one Gauss-Newton step from the all-records solution, M_-r = M + J J^+ w (G_-r - G) / w
+(parameters at a bound held, J^+ of the column-scaled J to RCOND): the other records' estimate
+differs from G by 1/R of one record's noise, well inside the linear range, and to first order a
+weakly determined direction (a pole far above the band) cannot take a wild step. With one record
+the figures are in-sample (``method == "in-sample"``) and no verdict on them is good.
 """
 
 from __future__ import annotations
@@ -48,35 +40,18 @@ RCOND = 1e-6  # the Gauss-Newton step's pseudo-inverse: relative cutoff of the s
 
 @dataclass(frozen=True)
 class HeldOut:
-    """The held-out figures of one model (module docstring).
+    """The held-out figures of one model (module docstring)."""
 
-    Attributes
-    ----------
-    method : {"leave-one-record-out", "in-sample"}
-    chi2, chi2_ceiling : float
-        Mean held-out chi2 per bin of the model and of the non-parametric prediction.
-    systematic : float
-        rho, the model's relative error beyond the noise.
-    band_hz : (lo, hi) or None
-        The band of the attenuations (None: not computed).
-    attenuation, ceiling : float
-        Over the band, pooled over the records, under the worse reading; its noise ceiling.
-    per_record : tuple of float
-        Each held-out record's own figure (the worse reading).
-    readings : tuple of (label, float)
-        The pooled figure under each reading, "as fitted" first.
-    """
-
-    method: str
+    method: str  # "leave-one-record-out" or "in-sample"
     n_records: int
-    chi2: float
-    chi2_ceiling: float
-    systematic: float
-    band_hz: tuple[float, float] | None = None
-    attenuation: float = float("nan")
-    ceiling: float = float("nan")
-    per_record: tuple[float, ...] = ()
-    readings: tuple[tuple[str, float], ...] = ()
+    chi2: float  # mean per bin
+    chi2_ceiling: float  # of the non-parametric prediction
+    systematic: float  # rho
+    band_hz: tuple[float, float] | None = None  # of the attenuations (None: not computed)
+    attenuation: float = float("nan")  # pooled over the records, under the worse reading
+    ceiling: float = float("nan")  # its noise ceiling
+    per_record: tuple[float, ...] = ()  # each record's own (the worse reading)
+    readings: tuple[tuple[str, float], ...] = ()  # the pooled figure under each reading, "as fitted" first
     estimator: Estimator | None = None
 
     @property
@@ -89,16 +64,15 @@ class HeldOut:
 
 
 def noise_floor(heldout: HeldOut) -> float:
-    """The held-out chi2 of a model without error: the non-parametric prediction's less the other
-    records' own noise, R/(R - 1) of it; at most 1."""
+    """The held-out chi2 of an exact model: the ceiling less the other records' noise, at most 1."""
     if heldout.n_records >= 2 and np.isfinite(heldout.chi2_ceiling):
         return min(1.0, heldout.chi2_ceiling * (heldout.n_records - 1) / heldout.n_records)
     return 1.0
 
 
 def systematic_scale(heldout: HeldOut) -> float:
-    """The factor on a fit's 1-sigma for the systematic error held-out records show: the square root
-    of the held-out chi2 over its noise floor, at least 1 (1 with nothing held out)."""
+    """The factor on a fit's 1-sigma for the error held-out records show: sqrt(chi2 / noise floor), at
+    least 1."""
     if heldout.method == "in-sample" or not np.isfinite(heldout.chi2):
         return 1.0
     return float(np.sqrt(max(1.0, heldout.chi2 / noise_floor(heldout))))
@@ -106,8 +80,8 @@ def systematic_scale(heldout: HeldOut) -> float:
 
 def held_out(fit: Fit, *, band_hz=None, resolution_hz: float | None = None, readings: Sequence[Reading] = ()
              ) -> HeldOut:
-    """The held-out figures of ``fit``, the attenuations over ``band_hz`` when given, at
-    ``resolution_hz`` (default: a twentieth of the band), under ``readings`` (default: as fitted)."""
+    """The held-out figures of ``fit``, with the attenuations over ``band_hz`` at ``resolution_hz``
+    (default a twentieth of the band) under ``readings`` (default: as fitted)."""
     from sysid.identification.uncertainty import jacobian
 
     rec = fit.bins.records
@@ -143,8 +117,7 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
 
 def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarray, band_hz,
                  resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
-    """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``: each
-    record's band-averaged H1 against its own prediction (:meth:`sysid.attenuation.Banded.held_out`)."""
+    """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``."""
     lo, hi = float(band_hz[0]), float(band_hz[1])
     resolution = resolution_hz or (hi - lo) / BAND_ESTIMATES
     readings = tuple(readings) or (Reading(),)
@@ -163,9 +136,8 @@ def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarr
 
 
 def fold_predictions(J: np.ndarray, w: np.ndarray, M: np.ndarray, rec: RecordSpectra) -> np.ndarray:
-    """M_-r at the bins for every record r, one Gauss-Newton step each, to first order; ``J`` the
-    weighted Jacobian (2n, P) of the parameters free to move (real rows, then imaginary), ``w`` the
-    weights, ``M`` the model."""
+    """M_-r for every record r, one Gauss-Newton step each; ``J`` the weighted Jacobian (2n, P) of the
+    free parameters (real rows, then imaginary), ``w`` the weights, ``M`` the model."""
     G_all = rec.sxu.sum(axis=0) / rec.suu.sum(axis=0)
     others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)
     shift = (others - G_all[None, :]) * w[None, :]
@@ -188,7 +160,7 @@ def _residual_power(rec: RecordSpectra, M: np.ndarray) -> np.ndarray:
 
 
 def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
-    """The output noise power per group, sum_r |X_r - G U_r|^2 / (R - 1), smoothed over bins."""
+    """The output noise power per group, sum_r |X_r - G U_r|^2 / (R - 1), smoothed."""
     from sysid.identification.etfe import boxcar
 
     # a group of c bins and R records leaves R c - 1 complex degrees of freedom around its one estimate
@@ -200,7 +172,7 @@ def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
 
 
 def _in_sample(fit: Fit, band_hz, resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
-    """One record: the fit's own chi2 per bin and its attenuation of that record."""
+    """One record: the fit's own chi2 per bin and attenuation."""
     M, f = fit.response(), fit.bins.f_hz
     resid = np.abs(fit.bins.response - M) ** 2
     rho = float(np.sqrt(np.sum(log_weights(f) * np.maximum(resid - fit.bins.sigma**2, 0.0)

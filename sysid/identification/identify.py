@@ -1,10 +1,8 @@
 """The identification as ``teleid fit`` runs it, one function (:func:`identify`) so that the command,
-the tests and a user's script get the same models from the same ETFE: the intersample choice
-(:mod:`sysid.identification.intersample`), the fits' context with the chain's polarity, declared or
-read from the data (:func:`sysid.identification.reduced_fit.polarity`), the full model (recorded as
-unsupported, with its reason, when it cannot be made), then the reduced model; when the reduced
-table's second run finds the other sign, the full model is fitted again with it.
-"""
+the tests and a user's script get the same models from the same ETFE: the intersample choice, the
+fits' context with the chain's polarity (declared or read from the data), the full model
+(unsupported, with its reason, when it cannot be made), then the reduced model; when the reduced
+table's second run finds the other sign, the full model is fitted again with it."""
 
 from __future__ import annotations
 
@@ -27,37 +25,18 @@ __all__ = ["FitOptions", "Identification", "identify"]
 
 @dataclass(frozen=True)
 class FitOptions:
-    """What ``teleid fit`` lets the user say (all optional).
+    """What ``teleid fit`` lets the user say (all optional; None: from the data)."""
 
-    Attributes
-    ----------
-    band_hz, full_band_hz : (lo, hi) or None
-        The reduced and the full model's bands (default from the data).
-    delay : bool or None
-        None: each model's table leaves the delay free; True: always; False: never.
-    delay_s : float or None
-        The device's delay, known (``--delay-ms``): held fixed, not fitted.
-    intersample : {"zoh", "bl"} or None
-        Given; default chosen from the data.
-    sensor : Chain or None
-        The sensor's declared factors (``--sensor``), held fixed; ``settled`` the SENSOR.json keys
-        it gives (:attr:`sysid.io.sensor_file.DeclaredSensor.settled`).
-    polarity : {1, -1} or None
-        The chain's sign, declared (a negative sensor gain); None: read from the data.
-    min_attenuation : float
-        The cancellation model's held-out attenuation for a "good" verdict.
-    """
-
-    model: str = "both"
-    band_hz: tuple[float, float] | None = None
+    model: str = "both"  # "both", "full" or "reduced"
+    band_hz: tuple[float, float] | None = None  # the reduced model's band
     full_band_hz: tuple[float, float] | None = None
-    delay: bool | None = None
-    delay_s: float | None = None
-    intersample: str | None = None
-    sensor: Chain | None = None
-    settled: frozenset = frozenset()
-    polarity: int | None = None
-    min_attenuation: float = MIN_ATTENUATION
+    delay: bool | None = None  # None: each table leaves the delay free; True: always; False: never
+    delay_s: float | None = None  # the device's delay, known (--delay-ms): held fixed
+    intersample: str | None = None  # "zoh" or "bl"
+    sensor: Chain | None = None  # the sensor's declared factors (--sensor), held fixed
+    settled: frozenset = frozenset()  # the SENSOR.json keys --sensor gives
+    polarity: int | None = None  # the chain's sign, declared (a negative sensor gain)
+    min_attenuation: float = MIN_ATTENUATION  # the cancellation's held-out attenuation for "good"
 
     def __post_init__(self) -> None:
         check_choice(self.model, ("both", "full", "reduced"), "model")
@@ -81,11 +60,8 @@ class Identification:
 def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Identification:
     """Fit the models ``teleid fit`` writes (module docstring).
 
-    Raises
-    ------
-    FitError
-        The reduced model cannot be fitted; with ``model="full"``, the full model's structure is
-        not supported; a given ``full_band_hz`` cannot be fitted.
+    FitError when the reduced model cannot be fitted, with ``model="full"`` when the full model's
+    structure is not supported, and when a given ``full_band_hz`` cannot be fitted.
 
     Examples
     --------
@@ -119,7 +95,7 @@ def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Ident
 
 
 def _context(fr: FrequencyResponse, options: FitOptions) -> tuple[Context, str]:
-    """The fits' context: the log's sampling, the declared sensor and delay, and the polarity."""
+    """The fits' context: the log's sampling, the declared sensor and delay, the polarity."""
     fixed = Chain() if options.sensor is None else options.sensor
     if options.delay_s is not None and options.delay_s > 0:
         fixed = fixed.with_factor(Delay(float(options.delay_s), declared=True))

@@ -1,18 +1,13 @@
 """What the force did between its samples: held by a DAC (zero-order hold) or band-limited, from the data.
 
-A log of a held command measures the ZOH-sampled response, which lags the continuous one by half a
-sample and more (:mod:`sysid.sampled`); a log of band-limited signals sampled together measures the
-continuous response. Assuming the wrong one moves a resonance by several per cent at a few samples
-per period. :func:`choose_intersample` decides, in this order:
-
-1. ``given`` (``--intersample``) wins.
-2. More than NYQUIST_POWER_FRACTION of the command's power above 0.4 fs: a digital sequence played
-   through a DAC, held.
-3. The reduced model with a delay is fitted both ways around the dominant mode. A held input lags
-   the band-limited model by at least half a sample, so band-limited is chosen only when the held
-   fit's delay is zero, the band-limited fit's is below a quarter sample and it predicts held-out
-   records better by the table's rule (:data:`sysid.identification.table.MIN_IMPROVEMENT`).
-   Anything else is held, the convention of teleid's logs.
+A held command's log measures the ZOH-sampled response, half a sample and more behind the
+continuous one a band-limited log measures (:mod:`sysid.sampled`): the wrong assumption moves a
+resonance by several per cent at a few samples per period. :func:`choose_intersample`: ``given``
+wins; more than NYQUIST_POWER_FRACTION of the command's power above 0.4 fs is a digital sequence,
+held; else the reduced model with a delay is fitted both ways around the dominant mode, and since
+a held input lags by half a sample at least, band-limited is chosen only when the held fit's delay
+is zero, the band-limited one's below a quarter sample, and it predicts held-out records better by
+the table's rule. Anything else is held, teleid's convention.
 """
 
 from __future__ import annotations

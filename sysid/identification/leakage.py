@@ -1,29 +1,19 @@
 """Leakage and transient removal for the ETFE of a non-periodic record (paper Sec. 5).
 
-The paper's sweep ends with the master still moving. For a linear system started at rest the DFT
-of the record is exactly
+For a linear system started at rest the DFT of a record that ends mid-motion is exactly
 
     X(k) = G(z_k) F(k) + T(z_k),   T(z) = -sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N),
 
-x_free the free response from the record's final state (Pintelon & Schoukens, System
-Identification, 2nd ed., Sec. 2.6, 7.2). T is rational in z with the system's poles, smooth in
-frequency and large (its leading term is the end-point jump over 1 - z^-1), so X/F is swamped by it
-above ~10 Hz; a sweep's own spectrum turns by 2 pi tau(f)/T_rec per bin, so G F and T can be told
-apart locally. Hence:
-
-1. the line through the record's end points is subtracted (the jump, the bulk of T);
-2. what is left of T is estimated bin by bin by the local rational method (McKelvey & Guerin,
-   IFAC SYSID 2012; the LPM of Pintelon et al., MSSP 2010, with a local denominator for lightly
-   damped modes): on the 2R+1 bins around k, X(k+r) D(r) = N(r) F(k+r) + M(r), N, D of degree 2,
-   M of degree 1, D(0) = 1, linear least squares, T(k) ~ M(0), where the window can separate the
-   two (:func:`local_rational_transient`);
-3. where it cannot, the cubic that also matches the end slopes is removed instead
-   (:func:`remove_hermite`: the slope jump's term, which dominates for a device still coasting);
-4. the ratio (X(k) - T_hat(k)) / F(k) is formed per trial (:func:`sysid.identification.etfe.etfe`).
-
-On a noise-free log of the paper's protocol this takes the unsmoothed estimate's error from
-hundreds of % to at most 1.3 % between 1 and 150 Hz. :func:`line_removed_spectrum` and
-:func:`hermite_minus_line_spectrum` give the DFTs of steps 1 and 3 in closed form, without a copy.
+x_free the free response from the final state (Pintelon & Schoukens, System Identification, 2nd
+ed., Sec. 2.6, 7.2). T is rational in z, smooth in frequency and large (the end-point jump over
+1 - z^-1), while a sweep's spectrum turns by 2 pi tau(f)/T_rec per bin, so the two can be told
+apart locally: (1) the line through the end points is subtracted (the jump); (2) what is left of T
+is estimated bin by bin by the local rational method (McKelvey & Guerin, IFAC SYSID 2012; the LPM
+of Pintelon et al., MSSP 2010, with a local denominator): X(k+r) D(r) = N(r) F(k+r) + M(r) on the
+2R+1 bins around k, T(k) ~ M(0), where the window separates the two; (3) elsewhere the cubic that
+also matches the end slopes is removed (the slope jump's term, for a device still coasting); (4)
+:func:`sysid.identification.etfe.etfe` forms (X - T_hat) / F. On a noise-free log of the paper's
+protocol the unsmoothed error falls from hundreds of % to at most 1.3 % over 1-150 Hz.
 """
 
 from __future__ import annotations
@@ -65,9 +55,8 @@ def end_slopes(x: np.ndarray, fs_hz: float, *, window: int | None = None) -> tup
 
 
 def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
-    """Subtract the cubic that joins the records' end points with their end slopes: the periodic
-    extension is then continuous in value and slope, and the leakage's jump/(1 - z^-1) and slope
-    jump T/(1 - z^-1)^2 terms are gone."""
+    """Subtract the cubic joining the records' end points with their end slopes (the leakage's jump and
+    slope-jump terms)."""
     x = np.atleast_2d(np.asarray(x, dtype=float))
     n = x.shape[-1]
     s = np.arange(n) / (n - 1)
@@ -84,16 +73,15 @@ def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
 def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = LRM_HALF_WIDTH,
                              degree: int = LRM_DEGREE, transient_degree: int = 1,
                              chunk: int = 20000, with_weight: bool = False, at=None):
-    """Estimate the transient T(k) in X(k) = G F(k) + T(k) by the local rational method.
+    """The transient T(k) in X(k) = G F(k) + T(k) by the local rational method.
 
     On the bins k + r, |r| <= R (windows shifted inwards at the ends), X D(r) = N(r) U + M(r) is
-    solved in least squares, N, D of ``degree`` and M of ``transient_degree`` in r/R, D(0) = 1, and
-    T(k) = M(0), weighted by how well the window separates G U from T: only where U is not itself
-    near a low-order polynomial (a sweep turns too slowly near its start). With rho the relative
-    residual of U after a degree-2 fit over the window, the weight is 0 for rho <= 0.4, 1 for
-    rho >= 0.6 and linear between (``SEPARABLE_RHO``; a stricter (0.6, 0.8) halves noise blow-ups
-    near 100 Hz but leaves 2.5 % errors on noise-free records). ``with_weight`` also returns the
-    weight; ``at`` (bin indices) evaluates only those window centres.
+    solved in least squares (N, D of ``degree``, M of ``transient_degree`` in r/R, D(0) = 1), T(k) =
+    M(0), weighted by how well the window separates G U from T, which it cannot where U is itself near
+    a low-order polynomial (a sweep's slow start): with rho the relative residual of U after a
+    degree-2 fit, 0 for rho <= 0.4, 1 for rho >= 0.6, linear between (SEPARABLE_RHO; (0.6, 0.8) halves
+    noise blow-ups but leaves 2.5 % errors on noise-free records). ``with_weight`` also returns the
+    weight; ``at`` evaluates only those window centres.
     """
     nb = X.size
     R = half_width
@@ -143,9 +131,8 @@ def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
 
     Notes
     -----
-    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p, u_i = i/(n-1), w^n = 1:
-    S_0 = 0 and S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w), h = 1/(n-1), exact
-    to rounding for records of any length.
+    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p, u_i = i/(n-1): S_0 = 0,
+    S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w), h = 1/(n-1), exact to rounding.
     """
     from math import comb
 
@@ -159,9 +146,8 @@ def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
 
 
 def line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None, sums=None) -> np.ndarray:
-    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi without the copy: DFT(x) minus the ramp's,
-    (x[-1] - x[0]) S_1 (:func:`power_sums`). ``spectrum``: DFT(x) at bins 1 .. nb if already
-    computed; ``sums``: the power sums of these bins (shared by records of one length)."""
+    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi without the copy, DFT(x) - (x[-1] - x[0]) S_1;
+    ``spectrum`` DFT(x) at bins 1 .. nb if computed, ``sums`` the bins' power sums."""
     n = x.size
     X = (np.fft.rfft(x)[1:] if spectrum is None else spectrum)[lo:hi]
     k = np.arange(lo + 1, hi + 1)
@@ -170,9 +156,8 @@ def line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=Non
 
 
 def hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, sums=None) -> np.ndarray:
-    """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi: the cubic sum_p c_p s^p in
-    s = i/(n-1), c1 = dx - dur v0, c2 = -3 dx + dur (2 v0 + v1), c3 = 2 dx - dur (v0 + v1), whose DFT
-    is sum_p c_p S_p(k)."""
+    """DFT of remove_hermite(x) - remove_line(x) at bins lo+1 .. hi: sum_p c_p S_p(k), c1 = dx - dur v0,
+    c2 = -3 dx + dur (2 v0 + v1), c3 = 2 dx - dur (v0 + v1)."""
     n = x.size
     dur = (n - 1) / fs_hz
     v0, v1 = (float(v[0]) for v in end_slopes(x[None, :], fs_hz))
@@ -183,8 +168,8 @@ def hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, s
 
 
 def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
-    """Window centres for ``nbw`` bins from bin ``first_bin``: None (every bin) up to LRM_ALL_BINS,
-    else bins about k LRM_RELATIVE_STEP apart (every bin below 1/LRM_RELATIVE_STEP, the last included)."""
+    """Window centres for ``nbw`` bins from bin ``first_bin``: None (every bin) up to LRM_ALL_BINS, else
+    bins about k LRM_RELATIVE_STEP apart."""
     if nbw <= LRM_ALL_BINS:
         return None
     out, i = [], 0
@@ -197,12 +182,9 @@ def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
 
 
 def transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin: int):
-    """X - T_hat (module docstring, steps 2-3) on one record's bins, and the separability weight.
-
-    About a mode T changes over a relative width of the damping ratio, so beyond LRM_ALL_BINS bins
-    the local model is solved at centres 0.2 % of frequency apart (0.14 Hz at the testbed's 72 Hz
-    mode, half-power half-width 2.2 Hz) and interpolated: a fifth of the cost, the ETFE's error
-    changed by under 0.1 % of its spread."""
+    """X - T_hat (steps 2-3) on one record's bins, and the separability weight. T changes over a relative
+    width of a mode's damping, so beyond LRM_ALL_BINS bins the local model is solved at centres 0.2 %
+    apart and interpolated (a fifth of the cost; the error moves by under 0.1 % of its spread)."""
     at = _lrm_centres(x.size, first_bin)
     T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
     Th = local_rational_transient(xh, u, at=at)

@@ -1,20 +1,13 @@
 """Bounded nonlinear least squares, and 1-sigma parameter errors from the Jacobian.
 
-Notes
------
-:func:`levenberg_marquardt` is the Levenberg-Marquardt method in its trust-region form (More, *The
-Levenberg-Marquardt algorithm: implementation and theory*, 1978; MINPACK's lmder): the Gauss-Newton
-step when it fits in the region, else the damped step as long as the region, in variables scaled by
-the Jacobian's column norms, the region resized by the step's gain ratio. Bounds are kept by
-projection: a variable at a bound whose gradient points out of the box is held for the step, and a
-step is clipped to the box before its gain ratio is taken. The stopping rules are
-``scipy.optimize.least_squares``'s (ftol, xtol, gtol). Having it here keeps ``teleid fit`` free of
-``scipy.optimize``'s import (0.6 s of a rig-size fit's 2 s).
-
-:func:`standard_errors` is the Gauss-Newton covariance cov(theta) = s^2 (J^T J)^+, s^2 =
-|r|^2 / max(m - n, 1), J the m x n Jacobian of the residuals r (real and imaginary parts stacked):
-the weights are relative, so the scale of the errors comes from the residuals (Pintelon &
-Schoukens, *System Identification*, 2nd ed., Sec. 7.2.5).
+:func:`levenberg_marquardt` is Levenberg-Marquardt in its trust-region form (More, 1978; MINPACK's
+lmder): the Gauss-Newton step when it fits in the region, else the damped step as long as the
+region, in variables scaled by the Jacobian's column norms, the region resized by the step's gain
+ratio; a variable at a bound whose gradient points out of the box is held for the step, a step is
+clipped to the box; the stopping rules are ``scipy.optimize.least_squares``'s. Having it here keeps
+``teleid fit`` free of ``scipy.optimize``'s import (0.6 s of a rig-size fit's 2 s).
+:func:`standard_errors` is the Gauss-Newton covariance s^2 (J^T J)^+, s^2 = |r|^2 / max(m - n, 1)
+(Pintelon & Schoukens, *System Identification*, 2nd ed., Sec. 7.2.5).
 """
 
 from __future__ import annotations
@@ -30,8 +23,7 @@ __all__ = ["Solution", "central_jacobian", "levenberg_marquardt", "standard_erro
 
 @dataclass(frozen=True)
 class Solution:
-    """A least-squares solution: ``x``, ``cost`` = |r|^2 / 2 there, the evaluations used, and
-    whether a stopping rule (rather than ``max_nfev``) ended it."""
+    """``x``, ``cost`` = |r|^2 / 2 there, the evaluations, and whether a stopping rule ended it."""
 
     x: np.ndarray
     cost: float
@@ -43,24 +35,12 @@ class Solution:
 def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: Callable[[np.ndarray], np.ndarray],
                         x0, bounds: tuple[np.ndarray, np.ndarray], *, max_nfev: int = 200, xtol: float = 1e-10,
                         ftol: float = 1e-10, gtol: float = 1e-10) -> Solution:
-    """Minimise |residual(x)|^2 / 2 over lb <= x <= ub from ``x0`` (clipped into the bounds).
+    """Minimise |residual(x)|^2 / 2 over the box ``bounds`` = (lb, ub) from ``x0``.
 
-    Parameters
-    ----------
-    residual, jacobian : callable
-        x -> the real residual (m,), x -> its Jacobian (m, n).
-    bounds : (lb, ub)
-        Arrays of n bounds (+-inf for none).
-    max_nfev : int
-        Residual evaluations at most (the Jacobian's are counted apart, as ``njev``).
-    xtol, ftol, gtol : float
-        A step shorter than xtol (xtol + |x|), a cost decrease below ftol of the cost, or a scaled
-        gradient below gtol ends the search.
-
-    Raises
-    ------
-    ValueError
-        The residual or the Jacobian is not finite at the start.
+    ``residual`` maps x to the real residual (m,), ``jacobian`` to its (m, n) Jacobian; ``max_nfev``
+    counts residual evaluations; a step shorter than xtol (xtol + |x|), a cost decrease below ftol of
+    the cost, or a scaled gradient below gtol ends the search. ValueError when the residual or the
+    Jacobian is not finite at the start.
     """
     lb, ub = (np.asarray(b, dtype=float) for b in bounds)
     x = np.clip(np.asarray(x0, dtype=float), lb, ub)
@@ -116,9 +96,8 @@ def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: 
 
 
 def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, radius: float) -> np.ndarray:
-    """The scaled step h minimising |J_s h + r| within |h| <= radius, J_s = U S V^T, projected = U^T r:
-    the Gauss-Newton step when it fits (singular values below 1e-12 of the largest ignored), else
-    -V S p / (S^2 + mu), mu solving |h(mu)| = radius by More-Hebden iterations on 1/|h| - 1/radius."""
+    """The scaled step h minimising |J_s h + r| within |h| <= radius (J_s = U S V^T, projected = U^T r):
+    Gauss-Newton when it fits, else -V S p / (S^2 + mu), mu by More-Hebden iterations."""
     keep = S > 1e-12 * S[0]
     gauss_newton = -(Vt[keep].T @ (projected[keep] / S[keep]))
     if _norm(gauss_newton) <= radius:
@@ -136,7 +115,7 @@ def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, rad
 
 
 def _norm(v: np.ndarray) -> float:
-    """|v| of a real vector (as numpy.linalg.norm computes it, without its dispatch)."""
+    """|v| of a real vector, without numpy.linalg.norm's dispatch."""
     return math.sqrt(float(v @ v))
 
 
@@ -147,7 +126,7 @@ def _column_norms(J: np.ndarray, previous: np.ndarray) -> np.ndarray:
 
 
 def standard_errors(jac, residuals) -> np.ndarray:
-    """1-sigma errors sqrt(diag(s^2 (J^T J)^+)) (module docstring); infinite where the SVD fails."""
+    """1-sigma errors sqrt(diag(s^2 (J^T J)^+)); infinite where the SVD fails."""
     J = np.asarray(jac, dtype=float)
     r = np.asarray(residuals, dtype=float)
     dof = max(J.shape[0] - J.shape[1], 1)
@@ -159,7 +138,7 @@ def standard_errors(jac, residuals) -> np.ndarray:
 
 
 def central_jacobian(fun: Callable[[np.ndarray], np.ndarray], x, *, step: float = 1e-6) -> np.ndarray:
-    """Jacobian of ``fun`` at ``x`` by central differences, (fun(x + h e_i) - fun(x - h e_i)) / 2h."""
+    """Jacobian of ``fun`` at ``x`` by central differences."""
     x = np.asarray(x, dtype=float)
     columns = []
     for i in range(x.size):

@@ -1,11 +1,9 @@
 """Detection of a periodic excitation: whole periods of the force in one record (paper Sec. 5).
 
-When the force repeats with a period P (a multisine), every whole period after the first (the
-settling transient) is one record, a steady state with no leakage to remove; the periods are taken
-as views, ``trial[s:s + m P].reshape(m, P)`` (the averaging is :func:`sysid.identification.etfe.etfe`'s).
-A period holds over a run where |F[k+P] - F[k]| <= PERIODIC_TOLERANCE max|F - mean(F)| at every
-sample (:func:`periodic_run`); the candidates are the peaks of the autocorrelation of the record's
-start (:func:`detect_period`).
+Every whole period after the first (the settling transient) of a repeating force is one record, a
+steady state with no leakage, taken as a view ``trial[s:s + m P].reshape(m, P)``. A period holds
+over a run where |F[k+P] - F[k]| <= PERIODIC_TOLERANCE max|F - mean(F)| at every sample
+(:func:`periodic_run`); the candidates are the peaks of the autocorrelation (:func:`detect_period`).
 """
 
 from __future__ import annotations
@@ -29,8 +27,8 @@ DETECT_PREFIX_SAMPLES = 2**20  # candidate periods come from the autocorrelation
 
 
 def periodic_run(f: np.ndarray, period: int, atol: float) -> tuple[int, int]:
-    """Longest run of whole periods of ``period`` samples over which every sample of ``f`` agrees
-    with the one a period later to ``atol``: ``(start, n_periods)``, n_periods 0 when none."""
+    """The longest run of whole ``period``-sample periods over which ``f`` agrees with itself a period
+    later to ``atol``: ``(start, n_periods)``, n_periods 0 when none."""
     if period <= 0 or f.size <= period:
         return 0, 0
     ok = np.abs(f[period:] - f[:-period]) <= atol  # sample k agrees with k + P
@@ -45,17 +43,11 @@ def periodic_run(f: np.ndarray, period: int, atol: float) -> tuple[int, int]:
 def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
                   min_periods: int = MIN_PERIODS, min_coverage: float = MIN_PERIODIC_COVERAGE,
                   prefix: int = DETECT_PREFIX_SAMPLES) -> tuple[int, int, int]:
-    """Find whole periods of a repeating excitation in one record.
-
-    Returns ``(period, start, n_periods)`` of the longest run of at least ``min_periods`` whole
-    periods over which |F[k+P] - F[k]| stays below ``tolerance`` times the force's peak at every
-    sample, provided those periods cover ``min_coverage`` of the record (or MIN_PARTIAL_COVERAGE
-    with MIN_PARTIAL_HARMONICS excited harmonics); else ``(0, 0, 0)``. The candidates are the
-    strongest peaks of the autocorrelation of the first ``prefix`` samples (lags 32 .. a third of
-    it); the best whose run reaches the end of the prefix is checked over the whole record in one
-    pass (a 30-minute record: 0.3 s, not 3.5 s). Periods above a third of the prefix (70 s at 5 kHz)
-    are not detected.
-    """
+    """``(period, start, n_periods)`` of the longest run of at least ``min_periods`` whole periods over
+    which |F[k+P] - F[k]| stays below ``tolerance`` times the force's peak, covering ``min_coverage``
+    of the record (or MIN_PARTIAL_COVERAGE when broadband); else ``(0, 0, 0)``. The candidates are
+    the autocorrelation peaks of the first ``prefix`` samples (lags 32 .. a third of it, 70 s at 5 kHz);
+    the best whose run reaches the prefix's end is checked over the whole record in one pass."""
     f = np.asarray(force, dtype=float)
     n = f.size
     if n < min_periods * MIN_PERIOD_SAMPLES:

@@ -1,44 +1,26 @@
 """Fit of the reduced (cancellation) master model to an ETFE (paper Sec. 5, Fig. 7b, Eq. 6-7).
 
-Reduced model (Fig. 7b, Eq. 7): Ghat = 1/(m s^2 + b s + k), with the chain's factors the data show
-(an antiresonance, a delay, a drive pole or roll-off, the sensor's filters), fitted in the form it
-runs in: the filter :meth:`sysid.chain.Chain.filter` makes of it, seen through the sensor's own
-factors. Two fits, one for each kind of device:
+Ghat = 1/(m s^2 + b s + k) (Eq. 7) with the chain's factors the data show, fitted as the filter
+it runs as (:meth:`sysid.chain.Chain.filter`) seen through the sensor's own factors. For a single
+mode (or no supported full model): the table of structures (:mod:`sysid.identification.table`)
+over the band's usable bins (default 0.5-4 x the dominant peak of |G| w^2), the chosen row
+refitted on every bin. For a two-mass device: over 0.8-3 x the structural resonance, the full
+model's chain kept, by SLSQP
 
-Single mode, or no supported full model
-    The table of structures (:mod:`sysid.identification.table`) over the usable bins of the band
-    (default 0.5-4 x the dominant peak of |G| w^2, :mod:`sysid.identification.band`), weighted by
-    the ETFE's own sigma; the chosen row is refitted on every bin of the band.
+    min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
+    s.t. Re(Ghat_F(f_j) / Gf_F(f_j)) <= 1 - SIGN_MARGIN   for every f_j in the band,
 
-Two-mass device (a full model whose structure the data support)
-    Default band 0.8 to 3 times the structural resonance, the chain of the full model kept fixed,
-    weighted least squares emphasising the bins at the mode, subject to Eq. 6 keeping its sign on
-    the band (SLSQP),
+Ghat_T the model as the log measures it, w_k the log-frequency weights raised at the structural
+mode, Ghat_F and Gf_F the reduced and full models as filters with the same chain. With the
+cancellation the internal loop is L1 ~ (Gf - Ghat) z^-d Gs (Eq. 6): it keeps its sign where
+1 - Re(Ghat/Gf) > 0, and the margin covers the full model's error and a nonlinear device.
 
-        min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
-        s.t. Re(Ghat_F(f_j) / Gf_F(f_j)) <= 1 - SIGN_MARGIN   for every f_j in the band,
-
-    Ghat_T the model as the log measures it, G_k the unsmoothed ETFE, w_k the log-frequency weights
-    raised by a Gaussian in log frequency at the structural mode; Ghat_F and Gf_F the reduced and
-    the full model as filters with the same chain, so that the chain cancels from the ratio. Its
-    held-out records are predicted by the held-out module's Gauss-Newton step, confined to the
-    constraints active at the solution.
-
-The sign rule. With the cancellation the internal loop is L1 ~ (Gf - Ghat) z^-d Gs (Eq. 6); it
-keeps the sign of the uncancelled loop where 1 - Re(Ghat/Gf) > 0. SIGN_MARGIN = 10 % covers the
-full model's own error and a nonlinear device's departure from it.
-
-Two second runs, each for a named condition (and nothing else runs twice):
-
-1. The other polarity: when the polarity was read from the data and the table's choice misses
-   held-out records by more than SIGN_DOUBT times their noise, the table is fitted again with the
-   other sign; the sign whose table made the better prediction is the chain's.
-2. The single-mode table after the sign-safe fit, when neither it nor the full model is good: the
-   good one of the two is kept.
-
-Verdict (:func:`sysid.identification.verdicts.cancellation_verdict`): the filter's prediction must
-attenuate the held-out records' motion around the mode, 0.8-1.25 x its resonance (:data:`MODE_BAND`),
-by at least ``min_attenuation`` and keep Eq. 6's sign against the ETFE.
+Two second runs, and nothing else runs twice: when the polarity was read from the data and the
+table's choice misses held-out records by more than SIGN_DOUBT times their noise, the table with
+the other sign (the sign whose table predicted better is kept); when neither the sign-safe fit nor
+the full model is good, the single-mode table (kept when good). The verdict
+(:func:`sysid.identification.verdicts.cancellation_verdict`) weighs the held-out attenuation over
+:data:`MODE_BAND` x the resonance.
 """
 
 from __future__ import annotations
@@ -49,21 +31,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from sysid.attenuation import resolution_hz
-from sysid.chain import (
-    Antiresonance,
-    Chain,
-    Delay,
-    DrivePole,
-    DriveRolloff,
-    Reading,
-    SensorHighpass,
-)
+from sysid.chain import Antiresonance, Chain, Delay, DrivePole, DriveRolloff, Reading, SensorHighpass
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandChoice, dominant_mode, reduced_band
 from sysid.identification.bins import MIN_FIT_BINS, NO_CONVERGENCE_HINT, Bins, relative_rms, usable_bins
 from sysid.identification.etfe import smoothed_model
-from sysid.identification.fit import Context, Fit, Structure, by_initial_cost, responses
+from sysid.identification.fit import Context, Structure, by_initial_cost, responses
 from sysid.identification.full_fit import FullFit
 from sysid.identification.heldout import (
     HeldOut,
@@ -75,70 +49,35 @@ from sysid.identification.heldout import (
     systematic_scale,
 )
 from sysid.identification.starts import DelayGrid
-from sysid.identification.table import (
-    FittedChain,
-    Table,
-    TablePlan,
-    extended,
-    fit_table,
-    fitted_chain,
-    rows,
-)
+from sysid.identification.table import FittedChain, Table, TablePlan, extended, fit_table, fitted_chain, rows
 from sysid.identification.uncertainty import covariance, sandwich
 from sysid.identification.verdicts import MIN_ATTENUATION, Quality, cancellation_verdict, median_coherence, sign_check
-from sysid.models import REDUCED_PARAMETER_NAMES, ReducedModel
+from sysid.models import ReducedModel
 
 __all__ = ["LEAK_FACTOR", "MODE_BAND", "MODE_EMPHASIS", "MODE_WIDTH", "SEARCH_MAX_BINS", "SIGN_DOUBT", "SIGN_MARGIN",
            "ReducedFit", "fit_reduced", "polarity"]
 
-# Reduced model: Re(Ghat/Gf) <= 1 - SIGN_MARGIN on its band (Eq. 6 keeps its sign). Measured on the
-# fixtures (verify's data-based check, smoothed ETFE): 0.05 leaves sign changes in the data of
+# Re(Ghat/Gf) <= 1 - SIGN_MARGIN on the band: 0.05 leaves sign changes against the ETFE of
 # data/backlash.h5 at 58, 60 and 71-73 Hz; 0.1 leaves none on either fixture.
 SIGN_MARGIN = 0.1
-
-
 MODE_EMPHASIS = 10.0  # extra weight at the structural mode in the sign-safe fit ...
-
-
 MODE_WIDTH = 0.05  # ... over a Gaussian of this relative width in log frequency
-
-
 MODE_BAND = (0.8, 1.25)  # the verdict's band around the mode, times its resonance
-
-
 SEARCH_MAX_BINS = 150  # the table compares structures on at most this many log-spaced bins
-
-
 SIGN_DOUBT = 2.0  # a choice with a held-out chi2 above this many times the noise floor is tried with the other sign
-
-
 LEAK_FACTOR = 10.0  # an antiresonance factor's leak starts this factor below the band
+HIDDEN_ANTIRESONANCE = 1 / 3  # data starting above this fraction of the peak may hide an antiresonance
+# each new factor's own corners, times the band's lower edge (high-pass, antiresonance) or upper edge
+CORNERS = {SensorHighpass: (0.5, 1 / 6), DriveRolloff: (0.7, 2.0), Antiresonance: (1.0, 2.0)}
 
 
 @dataclass(frozen=True)
 class ReducedFit:
-    """Result of :func:`fit_reduced` (and of :func:`sysid.cancellation.loop_tuning.tune_reduced_for_loop`).
-
-    Attributes
-    ----------
-    model : ReducedModel
-    uncertainties : dict
-        1-sigma of mass, damping and stiffness, in the log's units.
-    band_hz : (lo, hi)
-    nrmse : float
-        Relative rms misfit over the band (log-frequency weighted).
-    max_overestimate, max_re_ratio : float
-        max |1 - Ghat/Gf| and max Re(Ghat/Gf) over the band against the sign rule's reference.
-    fitted : FittedChain
-        The chain fitted with the model (the filter is ``fitted.chain.filter(model, fs)``).
-    filter_method : {"tustin", "zoh"}
-        The discretisation the fit compared with the data, which the filter therefore uses.
-    resonance_uncertainty_hz, damping_ratio_uncertainty : float or None
-    quality : Quality or None
-    heldout : HeldOut or None
-        The held-out figures, the attenuations over the mode band.
-    band_reason : str
-    """
+    """Result of :func:`fit_reduced` (and of :func:`sysid.cancellation.loop_tuning.tune_reduced_for_loop`):
+    1-sigma ``uncertainties`` of mass, damping and stiffness; ``nrmse`` the log-weighted relative
+    misfit; ``max_overestimate`` and ``max_re_ratio`` max |1 - Ghat/Gf| and max Re(Ghat/Gf) over the
+    band; ``fitted`` the chain (the filter is ``fitted.chain.filter(model, fs)``); ``filter_method``
+    the discretisation compared with the data, which the filter uses."""
 
     model: ReducedModel
     uncertainties: dict
@@ -177,26 +116,20 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
 
     Parameters
     ----------
-    fr : FrequencyResponse
     context : Context, optional
-        The log's sampling, the chain's polarity and the declared factors (default
-        :meth:`Context.of` ``fr``).
+        The log's sampling, the polarity and the declared factors (default :meth:`Context.of` ``fr``).
     band : (lo_hz, hi_hz), optional
         Default around the mode (:func:`sysid.identification.band.reduced_band`).
     full : FullFit, optional
-        When its two-mass structure is supported it is the reference Gf of the sign constraint and
-        its chain is the reduced model's; otherwise the table for a single mode.
+        With a supported two-mass structure, the sign constraint's reference Gf and its chain.
     margin : float, optional
         The constraint is Re(Ghat/Gf) <= 1 - margin on the band; default SIGN_MARGIN.
     delay : bool or None
         None fits the delay where held-out records show it, True always, False never.
-    min_attenuation : float
-        The verdict's threshold (``teleid fit --min-attenuation``).
 
     Examples
     --------
-    A noise-free log of the bundled testbed (structural mode 72.0 Hz): the model is fitted over
-    0.8-3 times the mode and keeps Re(Ghat/Gf) at the limit 0.9 there.
+    A noise-free log of the bundled testbed: fitted over 0.8-3 x the 72 Hz mode, Re(Ghat/Gf) at 0.9.
 
     >>> from sysid.identification.etfe import etfe
     >>> from sysid.identification.excitation import SweepDesign, swept_sine
@@ -231,9 +164,8 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
 
 
 def _around_the_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoice, context: Context) -> BandChoice:
-    """The default band, or BAND_LOW_FACTOR-BAND_HIGH_FACTOR times the mode when the delay grid's
-    linear fit over it puts the mode below the band and the usable data reach the mode (no peak of
-    |G| w^2 gave the band: a mode less than an octave above the lowest bin is not taken as one)."""
+    """The default band, or BAND_LOW_FACTOR-BAND_HIGH_FACTOR x the mode when the delay grid's fit puts
+    the mode below the band and the usable data reach it (a mode near the lowest bin is no peak)."""
     bins = Bins.of(fr, choice.band_hz, usable)
     starts = DelayGrid(bins, context).reduced_starts(Structure.of("reduced", Delay), n_keep=1)
     f_res = float(np.exp(starts[0][1])) if starts else np.inf
@@ -252,7 +184,7 @@ def _default_band(full: FullFit | None, fr: FrequencyResponse, usable: np.ndarra
 
 
 def _two_mass(full: FullFit | None) -> bool:
-    """A full model whose two-mass structure the data support (its verdict good or poor)."""
+    """A full model whose two-mass structure the data support (verdict good or poor)."""
     return full is not None and full.model is not None and full.structure_supported and len(full.resonances_hz) >= 2
 
 
@@ -269,11 +201,8 @@ def _mode_band(f_hz: np.ndarray, f_res_hz: float) -> tuple[float, float]:
 
 
 def polarity(bins: Bins, context: Context) -> int:
-    """The sign of the chain: of +1 and -1, the one with which a mode with a delay (with a drive pole,
-    with a roll-off) predicts held-out records better. The delay grid's linear fits leave D's sign
-    free and cannot tell: a sign flip and the lags of a roll-off near the mode look alike at any one
-    frequency; over the band a causal model fits only the right sign (measured on 12 random
-    accelerometer rigs: the wrong sign's held-out chi2 3-100 times the right one's)."""
+    """The chain's sign: the one with which a mode with a delay (and a pole, or a roll-off) predicts
+    held-out records better (over a band only the right sign fits a causal model)."""
     thin = bins.thinned(SEARCH_MAX_BINS)
     core = [Structure.of("reduced", Delay), Structure.of("reduced", Delay, DrivePole),
             Structure.of("reduced", Delay, DriveRolloff)]
@@ -293,13 +222,9 @@ def polarity(bins: Bins, context: Context) -> int:
     return -1 if best[-1] < best[1] else 1
 
 
-HIDDEN_ANTIRESONANCE = 1 / 3  # data starting above this fraction of the peak may hide an antiresonance
-
-
 def _antiresonance_applies(fr: FrequencyResponse, usable: np.ndarray, context: Context) -> bool:
-    """The antiresonance rows: unless the data show one resonance peak and no antiresonance below
-    it, down to a third of the peak (a hand's mode below the data still bends the band), through a
-    sensor without an undeclared high-pass (whose roll-off would hide the dip)."""
+    """Unless the data show one peak with no antiresonance below it, down to HIDDEN_ANTIRESONANCE of the
+    peak, through a sensor with no undeclared high-pass (its roll-off would hide the dip)."""
     mode = dominant_mode(fr, usable)
     if not mode.found or mode.structural:
         return True
@@ -328,7 +253,7 @@ def _fit_single_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoi
                "structure": fit.structure.label(), "sign_violations": check["sign_violations"]}
     quality = _cancellation_quality(bins, heldout, check, min_attenuation, numbers, fitted.alternative,
                                     _mode_outside(bins.f_hz, model.resonance_hz))
-    sd = _reduced_sd(fit, cov)
+    sd = _reduced_sd(model, cov, -1.0)
     Gm = fit.response()
     return ReducedFit(
         model=model, uncertainties=sd["parameters"], band_hz=bins.band_hz,
@@ -340,7 +265,7 @@ def _fit_single_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoi
 
 
 def _tabled(bins: Bins, context: Context, delay: bool | None, antiresonance: bool) -> tuple[Context, Table]:
-    """The table on the band's bins (thinned), and second run 1 of the module docstring."""
+    """The table on the band's thinned bins, fitted again with the other sign when in doubt."""
     thin = bins.thinned(SEARCH_MAX_BINS)
     table = fit_table(thin, context, _plan(thin, context, delay, antiresonance))
     if not context.polarity_known and table.chosen.chi2 > SIGN_DOUBT * noise_floor(table.chosen.heldout):
@@ -354,23 +279,14 @@ def _tabled(bins: Bins, context: Context, delay: bool | None, antiresonance: boo
     return context, table
 
 
-CORNERS = {SensorHighpass: (0.5, 1 / 6), DriveRolloff: (0.7, 2.0), Antiresonance: (1.0, 2.0)}
-# each new factor's own corners, times the band's lower edge (high-pass, antiresonance) or upper edge
-
-
 def _plan(bins: Bins, context: Context, delay: bool | None, antiresonance: bool) -> TablePlan:
-    """The reduced table: the rows, and each row's own starts (:mod:`sysid.identification.table`)."""
     grid = DelayGrid(bins, context)
     f_lo, f_hi = bins.band_hz
 
     def starts(row: Structure, subs: list, new: set) -> list:
-        """The delay grid's minima for the first row and a new delay (its phase wraps: a local solver
-        finds the nearest wrap); a new pole also inside and near the band, where its gradient is not
-        lost; a new antiresonance from the grid with its zero pair, at two corners and with the
-        rational start of every factor at once (a bare mode settles on another mode or none, and a
-        factor added to it fits that), on every row with one (lags that trade with the delay then
-        start together, where adding them one at a time meets a local minimum); another new
-        factor at its corners."""
+        """The delay grid's minima for the first row and a new delay (its phase wraps); a new pole inside
+        and near the band; with an antiresonance the grid with its zeros and the rational start of every
+        factor at once; any other new factor at its corners."""
         parent = subs[0] if subs else None
         out: list = []
         if parent is None or Delay in new or row.get(Antiresonance):
@@ -393,27 +309,23 @@ def _plan(bins: Bins, context: Context, delay: bool | None, antiresonance: bool)
                      max_nfev=60)
 
 
-def _reduced_sd(fit: Fit, cov: np.ndarray) -> dict:
-    """1-sigma of (m, b, k), the resonance and the damping ratio from the covariance of
-    theta = (log 1/m, log f_r, log zeta, ...): with g = 1/m, log m = -log g, log k = -log g +
-    2 log f_r + c, log b = log zeta - log g + log f_r + c, so their variances are g cov g^T with
-    g = (-1, 0, 0), (-1, 2, 0), (-1, 1, 1)."""
-    model = fit.plant
-    rows_ = {"mass": (-1.0, 0.0, 0.0), "damping": (-1.0, 1.0, 1.0), "stiffness": (-1.0, 2.0, 0.0)}
+def _reduced_sd(model: ReducedModel, cov: np.ndarray, sign: float) -> dict:
+    """1-sigma of (m, b, k), the resonance and the damping ratio from the covariance of theta =
+    (sign log m, log f_r, log zeta, ...): log k = log m + 2 log f_r + c, log b = log m + log f_r +
+    log zeta + c."""
+    rows_ = {"mass": (sign, 0.0, 0.0), "damping": (sign, 1.0, 1.0), "stiffness": (sign, 2.0, 0.0)}
     plant = cov[:3, :3]
     out: dict = {"parameters": {}}
     for name, g in rows_.items():
         v = np.asarray(g)
         out["parameters"][name] = float(getattr(model, name) * np.sqrt(max(v @ plant @ v, 0.0)))
-    assert isinstance(model, ReducedModel)
     out["resonance_hz"] = float(model.resonance_hz * np.sqrt(max(cov[1, 1], 0.0)))
     out["damping_ratio"] = float(model.damping_ratio * np.sqrt(max(cov[2, 2], 0.0)))
     return out
 
 
 def _mode_outside(f_hz: np.ndarray, f_res_hz: float) -> str | None:
-    """Words for a fitted mode outside the fit band's data (None when inside): the filter's
-    attenuation around the mode, where the internal loop crosses over, is then not measured."""
+    """Words for a fitted mode outside the fit band's data, whose attenuation is not measured."""
     if f_hz[0] <= f_res_hz <= f_hz[-1]:
         return None
     return (f"the mode ({f_res_hz:.4g} Hz) lies outside the fit band's data ({f_hz[0]:.4g}-{f_hz[-1]:.4g} Hz): the "
@@ -421,13 +333,8 @@ def _mode_outside(f_hz: np.ndarray, f_res_hz: float) -> str | None:
             f"{MODE_BAND[0] * f_res_hz:.3g}-{MODE_BAND[1] * f_res_hz:.3g} Hz, or give a --band over it")
 
 
-def _violations_in(check: dict, f_hz: np.ndarray, band_hz) -> int:
-    """The sign rule's violations inside ``band_hz`` (the verdict's band around the mode)."""
-    return int(np.sum(check["violating"] & (f_hz >= band_hz[0]) & (f_hz <= band_hz[1])))
-
-
 def _sign_notes(check: dict, f_hz: np.ndarray) -> tuple[str, ...]:
-    """The sign rule's violations anywhere in the fit band, as a note (the verdict weighs those at the mode)."""
+    """The sign rule's violations anywhere in the band, as a note."""
     if not check["sign_violations"]:
         return ()
     bad = f_hz[check["violating"]]
@@ -498,9 +405,8 @@ def _solve_sign_safe(problem: _SignSafeProblem) -> tuple[np.ndarray, bool]:
         r = (problem.measured(theta)[0] - G) * problem.sw
         return float(np.sum(r.real**2 + r.imag**2)) / scale
 
-    # Three masses (the high-frequency asymptote's, and heavier: the sign rule wants Ghat below Gf
-    # above the mode) at the mode; on the fixtures all nine of (x1, x1.75, x3) x zeta (0.02, 0.1,
-    # 0.4) reached the same optimum, zeta 0.02 in the fewest iterations.
+    # The high-frequency asymptote's mass and heavier ones (the sign rule wants Ghat below Gf above the
+    # mode); on the fixtures every zeta 0.02-0.4 reached the same optimum, 0.02 in the fewest steps.
     best = None
     with np.errstate(all="ignore"):
         for k in (1.0, 1.0 / 0.57, 3.0):
@@ -522,7 +428,7 @@ def _solve_sign_safe(problem: _SignSafeProblem) -> tuple[np.ndarray, bool]:
 
 
 def _weighted_jacobian(function, theta: np.ndarray, w: np.ndarray, step: float = 1e-6) -> np.ndarray:
-    """(2n, P) central-difference Jacobian of w * function(theta) (real rows, then imaginary)."""
+    """(2n, P) central-difference Jacobian of w * function(theta), real rows then imaginary."""
     P = theta.size
     rows_ = np.vstack([theta + step * np.eye(P), theta - step * np.eye(P)])
     M = function(rows_) * w[None, :]
@@ -532,7 +438,7 @@ def _weighted_jacobian(function, theta: np.ndarray, w: np.ndarray, step: float =
 
 def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: float, choice: BandChoice,
                    min_attenuation: float, settled: frozenset) -> ReducedFit:
-    """The constrained fit of the module docstring, reference Gf the full model with its chain."""
+    """The constrained fit of the module docstring, its held-out figures and verdict."""
     problem = _sign_safe_problem(bins, full, margin)
     theta, feasible = _solve_sign_safe(problem)
     model = ReducedModel.from_resonance(*np.exp(theta))
@@ -552,7 +458,7 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
                                      "rule": "cancellation (two-mass device)"})
     # the full fit's structure (its fitted factors; declared ones are the context's), on the reduced plant
     fitted = FittedChain(chain=full.chain, structure="reduced" + full.structure.removeprefix("full"))
-    sd = _sign_safe_sd(problem, theta, model)
+    sd = _reduced_sd(model, _sign_safe_covariance(problem, theta), 1.0)
     return ReducedFit(model=model, uncertainties=sd["parameters"], band_hz=bins.band_hz,
                       nrmse=relative_rms(Gm, bins.response, bins.magnitude, bins.log_weight),
                       max_overestimate=float(np.max(np.abs(1.0 - ratio))), fitted=fitted, max_re_ratio=max_re,
@@ -563,8 +469,8 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
 
 def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedModel,
                        readings: tuple[Reading, ...]) -> HeldOut:
-    """Each held-out record predicted by the Gauss-Newton step of the held-out module, confined to
-    the constraints active at the solution (a refit to the other records stays on them)."""
+    """Each held-out record predicted by the held-out module's Gauss-Newton step, confined to the
+    constraints active at the solution."""
     bins, rec = problem.bins, problem.bins.records
     band = _mode_band(bins.f_hz, model.resonance_hz)
     resolution = resolution_hz(band, model.resonance_hz, model.damping_ratio)
@@ -584,30 +490,22 @@ def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: Redu
                              resolution_hz=resolution, readings=readings)
 
 
-def _sign_safe_sd(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedModel) -> dict:
-    """1-sigma of (m, b, k), the resonance and the damping ratio: the sandwich
-    (:func:`sysid.identification.uncertainty.sandwich`) of the unemphasised, unconstrained residual
-    in log(m, f_r, zeta), its lag 0: the constraint makes the residual a deliberate misfit in runs
-    over the band, which says nothing of how the records' noise moves the model."""
+def _sign_safe_covariance(problem: _SignSafeProblem, theta: np.ndarray) -> np.ndarray:
+    """The covariance of log(m, f_r, zeta): the sandwich of the unemphasised, unconstrained residual at
+    lag 0 (the constraint's misfit runs by design, not from the records' noise)."""
     bins = problem.bins
     w = np.sqrt(bins.log_weight) / bins.floored_sigma
     J = _weighted_jacobian(problem.measured, theta, w)
     r = (problem.measured(theta)[0] - bins.response) * w
-    cov = sandwich(J, np.concatenate([r.real, r.imag]), max(bins.n - 1.5, 1.0), lag=0)
-    rows_ = {"mass": (1.0, 0.0, 0.0), "damping": (1.0, 1.0, 1.0), "stiffness": (1.0, 2.0, 0.0)}
-    variances = {n: float(np.asarray(rows_[n]) @ cov @ np.asarray(rows_[n])) for n in REDUCED_PARAMETER_NAMES}
-    out: dict = {"parameters": {n: float(getattr(model, n) * np.sqrt(max(v, 0.0))) for n, v in variances.items()}}
-    out["resonance_hz"] = float(model.resonance_hz * np.sqrt(max(cov[1, 1], 0.0)))
-    out["damping_ratio"] = float(model.damping_ratio * np.sqrt(max(cov[2, 2], 0.0)))
-    return out
+    return sandwich(J, np.concatenate([r.real, r.imag]), max(bins.n - 1.5, 1.0), lag=0)
 
 
 def _cancellation_quality(bins: Bins, heldout: HeldOut, check: dict, min_attenuation: float, numbers: dict,
                           alternative=None, outside: str | None = None) -> Quality:
-    """:func:`sysid.identification.verdicts.cancellation_verdict` on the band's bins, the sign rule's
-    violations counted around the mode (elsewhere in the fit band they are a note)."""
+    """The cancellation verdict, the sign rule's violations counted around the mode."""
     coherence = median_coherence(bins.coherence)
-    at_mode = _violations_in(check, bins.f_hz, heldout.band_hz or bins.band_hz)
+    lo, hi = heldout.band_hz or bins.band_hz
+    at_mode = int(np.sum(check["violating"] & (bins.f_hz >= lo) & (bins.f_hz <= hi)))
     numbers = {**numbers, "coherence_median": coherence, "sign_violations_at_mode": at_mode,
                "max_re_ratio_etfe": check["max_re_ratio"], "worse_reading": heldout.worse_reading}
     return cancellation_verdict(heldout=heldout, min_attenuation=min_attenuation, sign_violations=at_mode,

@@ -1,20 +1,13 @@
 """Start values for a reduced structure: a grid over the delay, the denominator solved linearly at each.
 
 A delay's phase -w tau wraps many times over a band (1.2 ms at 1 kHz is 7.5 turns), so a local
-solver started at tau = 0 finds the nearest wrap, not the delay. Here tau runs over a grid
-0 .. tau_max with a step of ``COARSE_PHASE_RAD`` of phase at the band's top frequency; at each tau
-the ETFE with the delay, the zero-order hold's half sample and every factor assumed known divided
-out (the fixed factors, and the corners assumed for a high-pass, roll-off or antiresonance),
-Y = G e^{s (tau + T/2)} / F(s), is fitted by N(s)/D(s), D a quadratic (or a cubic: the mode times
-the drive pole) and N = 1 + b_1 s + b_2 s^2 (an antiresonance in the band, which the
-mode alone cannot follow and whose misfit would hide the delay), solved *linearly* from the equation
-error |w (N - Y D)| (Levy), re-weighted by 1/|D_prev| (Sanathanan-Koerner), w = |Y|/sigma. Each tau
-is scored by the output error of e^{-s tau} N/D against Y, the best three coarse minima are refined
-tenfold, and the best minima become starts, from the fit of 1/D alone at that tau.
-
-The linear solve leaves D's sign free, so a rig wired the other way round comes out with a negative
-mass; the chain's sign itself is told by nonlinear fits (:mod:`sysid.identification.table`).
-A :class:`DelayGrid` holds one band's scans, so the structures of one table share them.
+solver started at tau = 0 finds the nearest wrap. tau runs over a grid 0 .. tau_max, a step of
+COARSE_PHASE_RAD at the band's top; at each tau Y = G e^{s (tau + T/2)} / F(s) (the hold's half
+sample and every factor assumed known divided out) is fitted by N(s)/D(s), D the mode (times the
+drive pole), N = 1 + b_1 s + b_2 s^2 for an antiresonance, linearly from |w (N - Y D)| (Levy),
+re-weighted by 1/|D_prev| (Sanathanan-Koerner), w = |Y|/sigma. Each tau is scored by the output
+error of e^{-s tau} N/D, the three best coarse minima refined tenfold, the best minima the starts.
+D's sign is left free (a rig wired the other way gives a negative mass); the nonlinear fits tell it.
 """
 
 from __future__ import annotations
@@ -37,13 +30,11 @@ from sysid.identification.fit import Context, Structure, responses
 __all__ = ["COARSE_PHASE_RAD", "GRID_MAX_BINS", "DelayGrid"]
 
 COARSE_PHASE_RAD = 0.25  # grid step: this much phase at the band's top frequency
-
-
 GRID_MAX_BINS = 200  # the grid's fits use at most this many log-spaced bins
 
 
 class DelayGrid:
-    """The delay scans of one band and context, made once and shared by the structures fitted there."""
+    """The delay scans of one band and context, shared by the structures fitted there."""
 
     def __init__(self, bins: Bins, context: Context):
         self.bins, self.context = bins.thinned(GRID_MAX_BINS), context
@@ -56,9 +47,8 @@ class DelayGrid:
                 **{k: v for k, v in (given or {}).items() if v is not None}}
 
     def _known(self, structure: Structure, assumed: dict, kinds=(DriveRolloff, Antiresonance)) -> np.ndarray:
-        """The response of the fixed factors (their delays apart) and of the structure's assumed
-        factors of ``kinds``, at the grid's bins (a sensor high-pass, a decade below the band, bends
-        it little: the rows with and without one share their scans)."""
+        """The response of the fixed factors (their delays apart) and the structure's assumed factors of
+        ``kinds`` (not a high-pass: below the band it bends it little, and rows share their scans)."""
         f = self.bins.f_hz
         out = np.ones(f.size, dtype=complex)
         for factor in self.context.fixed.factors:
@@ -82,9 +72,7 @@ class DelayGrid:
         return self.bins.response * np.exp(s * (half + latency)) / known
 
     def scan(self, Y0: np.ndarray, num: int, den: int, delay: bool) -> dict:
-        """tau -> (cost, b, a) of N/D (degrees ``num``, ``den``) fitted linearly to Y0 e^{s tau}: a
-        coarse grid over 0 .. the largest delay, its three best minima refined tenfold; without
-        ``delay``, the context's delay alone (0, or the one declared)."""
+        """tau -> (cost, b, a) of N/D fitted linearly to Y0 e^{s tau} over the grid (or the context's delay)."""
         key = (Y0.tobytes(), num, den, delay)
         if key not in self._scans:
             self._scans[key] = _scan(self.bins, Y0, num, den, self.context, delay)
@@ -108,15 +96,10 @@ class DelayGrid:
         return out
 
     def rational_starts(self, structure: Structure, *, n_keep: int = 2) -> list:
-        """Starts for every factor of a reduced ``structure`` at once (its sensor high-pass, below the
-        band, bends it little: left to the mode, the rows with and without it share their scans): at
-        each delay of the grid the data are fitted by the rational N/D whose
-        degrees are the structure's own (D: the mode, the drive pole, the roll-off's pair, the
-        low-pass's poles; N: the antiresonance's zero pair), linearly; at the best delays D's roots
-        go to the factors (the pair nearest the peak of |G| w^2 to the mode, the others to the
-        roll-off or the low-pass, the real ones to the drive pole or a first-order low-pass), N's to
-        the antiresonance, and the mass is the least-squares gain of the exact sampled model. Lags
-        that trade off with the delay so start together."""
+        """Starts for every factor of a reduced ``structure`` at once, so that lags that trade with the
+        delay start together: at each delay N/D of the structure's own degrees is fitted linearly, and at
+        the best delays D's roots go to the factors (the pair nearest the peak of |G| w^2 to the mode,
+        other pairs to a roll-off or low-pass, real roots to a pole), N's to the antiresonance."""
         f = self.bins.f_hz
         s = 2j * np.pi * f
         Y0 = self._shifted(self._known(structure, self.assumed(structure), kinds=()))
@@ -163,7 +146,6 @@ def _scan(d: Bins, Y0: np.ndarray, num: int, den: int, context: Context, delay: 
 
 
 def _polyval_ascending(c: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """sum_j c[b, j] s^j for each row b of ``c`` (B, m): (B, N)."""
     y = np.zeros((c.shape[0], s.size), dtype=complex)
     for j in range(c.shape[1] - 1, -1, -1):
         y = y * s[None, :] + c[:, j:j + 1]
@@ -178,9 +160,8 @@ def _minima(costs: np.ndarray) -> list[int]:
 
 
 def _levy(f, Y, weight, num_degree: int, den_degree: int, *, sk_iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Real coefficients (ascending powers of s) of N(s) = 1 + b_1 s + ... and D(s) minimising
-    sum |w (N - Y D) / D_prev|^2 (Levy, then Sanathanan-Koerner re-weighting), for each row of
-    ``Y`` (B, N) at once (one row: 1-D ``Y``, 1-D results)."""
+    """Real coefficients (ascending powers of s) of N = 1 + b_1 s + ... and D minimising
+    sum |w (N - Y D) / D_prev|^2 (Levy, then Sanathanan-Koerner), for each row of ``Y`` (B, N)."""
     if np.ndim(Y) == 1:
         b, a = _levy(f, np.asarray(Y)[None, :], weight, num_degree, den_degree, sk_iterations=sk_iterations)
         return b[0], a[0]
@@ -202,8 +183,8 @@ def _levy(f, Y, weight, num_degree: int, den_degree: int, *, sk_iterations: int 
 
 
 def _weighted_solve(columns: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """x minimising |w (columns x - 1)| for each row, real x, complex data (real and imaginary parts
-    stacked): QR of the column-scaled system, least squares where it is rank-deficient."""
+    """Real x minimising |w (columns x - 1)| for each row: QR of the column-scaled system, least squares
+    where it is rank-deficient."""
     A = columns * w[:, :, None]
     A_real = np.concatenate([A.real, A.imag], axis=1)
     rhs = np.concatenate([w, np.zeros_like(w)], axis=1)
@@ -222,8 +203,8 @@ def _weighted_solve(columns: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _mode_of(a: np.ndarray, structure: Structure, band_hz) -> tuple[float, float, float, float | None]:
-    """(m, b, k, drive pole [Hz] or None) from D(s) = sum a_j s^j (ascending): the quadratic, or the
-    cubic factored into its real pole and the mode (a pole above the band without a clean factoring)."""
+    """(m, b, k, drive pole [Hz] or None) from D(s) = sum a_j s^j: the quadratic, or the cubic factored
+    into its real pole and the mode."""
     if structure.get(DrivePole) is None:
         return a[2], a[1], a[0], None
     roots = np.roots(a[::-1])
@@ -238,7 +219,7 @@ def _mode_of(a: np.ndarray, structure: Structure, band_hz) -> tuple[float, float
 
 
 def _theta(a: np.ndarray, tau: float, structure: Structure, bins: Bins, context: Context, assumed: dict) -> np.ndarray:
-    """theta of a reduced ``structure`` from D(s) and the delay; the sign of D is the polarity's."""
+    """theta of a reduced ``structure`` from D(s) and the delay (the mode's magnitude; D's sign dropped)."""
     f_lo, f_hi = bins.band_hz
     m, b, k, pole_hz = _mode_of(a, structure, bins.band_hz)
     if m < 0:  # the polarity's sign (the context's is wrong): the mode's magnitude is what starts
@@ -257,7 +238,7 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, bins: Bins, context:
 
 
 def _with_factors(theta: list, f_r: float, values: dict, structure: Structure, context: Context) -> np.ndarray:
-    """theta extended by each spec's absolute ``values`` (an antiresonance's leak at the context's)."""
+    """theta extended by each spec's ``values`` (an antiresonance's leak at the context's)."""
     from sysid.chain import LEAK_RATIO
 
     for spec in structure.specs:
@@ -282,7 +263,7 @@ def _distinct(taus: list[float], n: int) -> list[float]:
 
 def _factored_theta(a: np.ndarray, b: np.ndarray, tau: float, structure: Structure, bins: Bins, f_peak: float,
                     context: Context) -> np.ndarray | None:
-    """theta of ``structure`` from D's and N's roots (:meth:`DelayGrid.rational_starts`), log(1/m) = 0 for now."""
+    """theta of ``structure`` from D's and N's roots, log(1/m) = 0 for now."""
     poles = np.roots(a[::-1])
     if poles.size == 0:
         return None
@@ -330,8 +311,8 @@ def _factored_theta(a: np.ndarray, b: np.ndarray, tau: float, structure: Structu
 
 
 def _scaled(thetas: list, structure: Structure, bins: Bins, context: Context) -> list[np.ndarray]:
-    """Each theta with the gain log(1/m) that fits the exact sampled model best (least squares,
-    weights 1/sigma); a theta whose best gain is not positive is dropped (its polarity is wrong)."""
+    """Each theta with the least-squares gain log(1/m) of the exact sampled model, dropped where that
+    gain is not positive (the wrong polarity)."""
     if not thetas:
         return []
     T = np.array(thetas)

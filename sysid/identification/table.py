@@ -6,37 +6,29 @@ The rows (:func:`rows`) are the plant with every combination of the factors that
 factor                   applies
 =======================  ======================================================================
 delay                    in every row but the bare one when the options leave it free (a delay
-                         the data do not show lands on its lower bound, 0); in every row with
-                         ``--delay``; in none when declared (``--delay-ms``); with ``--no-delay``
-                         the delayed rows are fitted as alternatives that are never chosen
+                         the data do not show lands on 0); in every row with ``--delay``; in
+                         none when declared (``--delay-ms``); with ``--no-delay`` the delayed
+                         rows are fitted as alternatives that are never chosen
 drive pole, roll-off     each, or both
 sensor high-pass 1 or 2  velocity and acceleration sensors, unless ``--sensor`` declares one
-sensor low-pass          never fitted: a first-order low-pass has a drive pole's response and a
-                         Butterworth pair a roll-off's at damping 0.707, so the data cannot tell it
-                         from its device twin; a lag the data show is fitted as the device's (the
-                         filter carries it), and the user who knows the sensor declares its low-pass
+sensor low-pass          never fitted: its response is a drive pole's or a roll-off's, so a lag
+                         the data show is fitted as the device's (the filter carries it); a
+                         known sensor low-pass is declared (``--sensor``)
 antiresonance            the reduced model, unless the data show one resonance peak with no
-                         antiresonance below it (a two-mass device seen at its motor has one)
+                         antiresonance below it
 =======================  ======================================================================
 
-Each row is fitted once (:func:`fit_table`), simplest rows first, from deterministic starts: the
-solution of every row it extends by one factor, with that factor nearly inactive, and, for a
-factor none of its sub-rows has, the row's own starts where a local solver would not reach it from
-there (the delay grid's minima, the factor at a few corners). The parent's start (the row without
-the factor it adds last, in the order delay, high-pass, pole, roll-off, antiresonance) gives the
-factor whose own starts are tried. Every sub-row's start and the closest to the data of the own
-starts race a few solver steps, the two ahead are solved, and the better solution is the row's.
-Which basin a row reaches depends on the factor added last, so no one order of adding them (a
-ladder) decides it, and the basin shows after a few steps, not in a start's initial cost. Every row is scored by one method, the prediction of held-out records
-(:mod:`sysid.identification.heldout`), and one rule chooses (:func:`choose`): the simplest row
-(fewest parameters) whose held-out chi2 is within the noise of the best,
+Each row is fitted once (:func:`fit_table`), in the order of its parameter count, from the
+solutions of the rows it extends by one factor (that factor nearly inactive) and its own starts
+for the factor it adds to its parent (the row without its last factor in :data:`LADDER`); they
+race a few solver steps and the two ahead are solved (which basin a row reaches depends on the
+factor added last, and shows after a few steps, not in a start's cost). Every row is scored by
+the prediction of held-out records (:mod:`sysid.identification.heldout`), and one rule chooses
+(:func:`choose`) the simplest row within the noise of the best,
 
-    chi2_ho(row) <= max(chi2_ho(best), noise floor) / (1 - MIN_IMPROVEMENT),
+    chi2_ho(row) <= max(chi2_ho(best), noise floor) / (1 - MIN_IMPROVEMENT).
 
-MIN_IMPROVEMENT = 5 %: a larger row is taken only when it predicts records the fit did not see
-better by a twentieth than every simpler one. The rows are fitted in the order of their parameter
-count; once a row predicts held-out records to their noise, the rows with more parameters are not
-fitted (none of them could be chosen) and the table lists them as skipped. The printed table
+Once a row predicts to the noise, larger rows cannot be chosen and are skipped. The printed table
 (``teleid fit --explain``, MODEL.json ``table``) is enough to predict the choice.
 """
 
@@ -58,25 +50,16 @@ __all__ = ["LADDER", "MIN_IMPROVEMENT", "SEARCH_TOL", "FittedChain", "Scored", "
            "extended", "fit_table", "fitted_chain", "rows", "to_the_noise"]
 
 MIN_IMPROVEMENT = 0.05
-
-
 SEARCH_TOL = 1e-5  # the rows' fits: the comparisons need far less than the final fit's precision
-
-
 RACE_NFEV = 12  # a row's starts race this many evaluations; the two ahead are solved
-
-
 LADDER: tuple[type[Factor], ...] = (Delay, SensorHighpass, DrivePole, DriveRolloff, Antiresonance)
-
-
+INACTIVE_ANTIRESONANCE_RATIO = (0.06, 0.94)
 _LAGS = ((), (DrivePole,), (DriveRolloff,), (DrivePole, DriveRolloff))
 
 
 def rows(plant: str, context: Context, *, delay: bool | None, antiresonance: bool = False) -> list[Structure]:
-    """The table's rows for ``plant`` in ``context`` (module docstring), simplest first.
-
-    ``delay``: None leaves it free, True imposes it, False excludes it (the delayed rows are then
-    alternatives: see :class:`TablePlan`)."""
+    """The table's rows for ``plant``, simplest first; ``delay`` None leaves it free, True imposes it,
+    False makes the delayed rows alternatives."""
     declared_delay = context.delay_known
     highpass = (0,) if context.output_order == 0 or context.declares(SensorHighpass) else (0, 2, 1)
     with_delay = (False,) if declared_delay else (True,) if delay is not False else (False, True)
@@ -91,8 +74,7 @@ def rows(plant: str, context: Context, *, delay: bool | None, antiresonance: boo
 
 @dataclass(frozen=True)
 class Scored:
-    """A row fitted, with its held-out figures; ``eligible`` False for an alternative the options
-    exclude (fitted, never chosen)."""
+    """A row fitted, with its held-out figures; ``eligible`` False for an excluded alternative."""
 
     fit: Fit
     heldout: HeldOut
@@ -109,16 +91,14 @@ class Scored:
 
 @dataclass(frozen=True)
 class Table:
-    """Every row fitted (in the order fitted), the one chosen, and the rows not fitted because a
-    simpler row already predicted to the noise."""
+    """Every row fitted (in that order), the one chosen, and the rows skipped."""
 
     scored: tuple[Scored, ...]
     chosen: Scored
     skipped: tuple[Structure, ...] = ()
 
     def better_alternative(self) -> Scored | None:
-        """The best ineligible row that predicts held-out records better than the chosen one by the
-        rule, None when there is none."""
+        """The best ineligible row that predicts better than the chosen one by the rule."""
         alternatives = [s for s in self.scored if not s.eligible
                         and s.chi2 <= (1.0 - MIN_IMPROVEMENT) * self.chosen.chi2]
         return min(alternatives, key=lambda s: s.chi2, default=None)
@@ -131,7 +111,7 @@ class Table:
         return min(s.chi2 for s in self.scored)
 
     def explain(self) -> list[dict]:
-        """The scored table for ``teleid fit --explain``: one row per structure, as the rule reads it."""
+        """The scored table for ``teleid fit --explain``, one row per structure."""
         return [{"structure": s.structure.label(), "parameters": s.structure.n_params, "heldout_chi2": s.chi2,
                  "noise_floor": noise_floor(s.heldout), "eligible": s.eligible, "chosen": s is self.chosen}
                 for s in self.scored] + [{"structure": r.label(), "parameters": r.n_params, "heldout_chi2": None,
@@ -141,12 +121,12 @@ class Table:
 
 
 def to_the_noise(s: Scored) -> bool:
-    """Held-out records predicted to their noise: no larger row can be within it and simpler."""
+    """Held-out records predicted to their noise: no larger row can be chosen."""
     return s.chi2 <= noise_floor(s.heldout) / (1.0 - MIN_IMPROVEMENT)
 
 
 def choose(scored: Sequence[Scored]) -> Scored:
-    """The one rule (module docstring): the simplest eligible row within the noise of the best."""
+    """The one rule: the simplest eligible row within the noise of the best."""
     eligible = [s for s in scored if s.eligible] or list(scored)
     best = min(s.chi2 for s in eligible)
     near = [s for s in eligible if s.chi2 <= max(best, noise_floor(s.heldout)) / (1.0 - MIN_IMPROVEMENT)]
@@ -155,21 +135,9 @@ def choose(scored: Sequence[Scored]) -> Scored:
 
 @dataclass(frozen=True)
 class TablePlan:
-    """How one table is fitted.
-
-    Attributes
-    ----------
-    rows : sequence of Structure
-    starts : callable (row, sub-rows, new factors) -> list of theta
-        The row's own deterministic starts besides its sub-rows' (the fitted rows it extends by one
-        factor, its parent first; none for the first row), for the factor it adds to its parent.
-    excluded : frozenset of factor kinds
-        Rows with these are alternatives, never chosen.
-    weights : str
-        The fits' weights (:func:`sysid.identification.fit.fit_structure`).
-    max_nfev : int
-        Each row's evaluations (its starts race RACE_NFEV of them first).
-    """
+    """How one table is fitted: its rows; ``starts(row, sub_rows, new_kinds)``, the row's own starts for
+    the factor it adds to its parent (``sub_rows`` the fitted rows it extends, its parent first);
+    ``excluded`` factor kinds, whose rows are never chosen; the fits' weights and evaluations."""
 
     rows: Sequence[Structure]
     starts: Callable[[Structure, list, set], list]
@@ -179,20 +147,14 @@ class TablePlan:
 
 
 def _sub_rows(row: Structure, fitted: dict) -> list[Fit]:
-    """The fitted rows ``row`` extends by one factor, in :data:`LADDER`'s order of the factor removed
-    last first."""
+    """The fitted rows ``row`` extends by one factor, the one without its last LADDER factor first."""
     kinds = sorted((s.kind for s in row.specs), key=lambda k: -LADDER.index(k) if k in LADDER else 0)
     return [f for f in (fitted.get(row.minus(k)) for k in kinds) if f is not None]
 
 
 def fit_table(bins: Bins, context: Context, plan: TablePlan, *, already: Sequence[Scored] = ()) -> Table:
-    """Fit and score every row of ``plan`` on ``bins`` (rows in ``already`` are taken as fitted) and choose.
-
-    Raises
-    ------
-    FitError
-        No row could be fitted.
-    """
+    """Fit, score and choose from every row of ``plan`` on ``bins`` (those in ``already`` taken as
+    fitted); FitError when no row could be fitted."""
     done = {s.structure: s for s in already}
     fitted = {st: s.fit for st, s in done.items()}
     scored: list[Scored] = []
@@ -209,9 +171,7 @@ def fit_table(bins: Bins, context: Context, plan: TablePlan, *, already: Sequenc
 
 
 def _scored(bins: Bins, context: Context, plan: TablePlan, row: Structure, fitted: dict) -> Scored | None:
-    """``row`` fitted from each of its sub-rows' solutions extended (which basin a row reaches
-    depends on the factor added last: a ladder's order would decide it) and from the closest of its
-    own starts for the factor it adds to its parent; the best solution kept."""
+    """``row`` fitted from its sub-rows' solutions extended and the closest of its own starts."""
     subs = _sub_rows(row, fitted)
     parent = subs[0] if subs else None
     new = {s.kind for s in row.specs} - (set() if parent is None else {s.kind for s in parent.structure.specs})
@@ -225,14 +185,10 @@ def _scored(bins: Bins, context: Context, plan: TablePlan, row: Structure, fitte
     return Scored(fit, held_out(fit), not any(row.get(k) for k in plan.excluded))
 
 
-INACTIVE_ANTIRESONANCE_RATIO = (0.06, 0.94)
-
-
 def extended(fit: Fit, structure: Structure, **corner_hz: float) -> np.ndarray:
-    """A start for ``structure`` (``fit``'s with factors added) from ``fit``: its parameters, each new
-    factor nearly inactive (:meth:`sysid.chain.Factor.inactive`) or at the corner ``corner_hz`` names
-    (by the factor's label), the delay shortened by the new lags' low-frequency group delay
-    (a pole's phase is -w/p + O(w^3): the start's response is the fit's to second order)."""
+    """A start for ``structure`` from ``fit`` (a sub-row): each new factor nearly inactive or at the
+    corner ``corner_hz`` names by its label, the delay shortened by the new lags' low-frequency group
+    delay (a pole's phase is -w/p + O(w^3): the response is the fit's to second order)."""
     old = fit.structure
     p_old = np.asarray(fit.theta, dtype=float)
     f_mode = float(np.exp(p_old[1])) if old.plant == "reduced" else float("nan")
@@ -264,29 +220,12 @@ def extended(fit: Fit, structure: Structure, **corner_hz: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FittedChain:
-    """The chain a table chose, as both models report it.
-
-    Attributes
-    ----------
-    chain : Chain
-        The fitted factors with the fixed (declared) ones.
-    structure : str
-        The chosen row's label ("reduced+delay+pole", ...).
-    uncertainties : dict
-        1-sigma of each fitted factor's parameter in its own unit (``delay_s`` [s], ``drive_pole_hz``,
-        ``drive_rolloff_hz``, ``highpass_hz``, ``lowpass_hz`` [Hz], the damping and the antiresonance's
-        ratios); a parameter at a bound has none (it is in ``at_bound``).
-    at_bound : dict
-        name -> (``"lower"`` or ``"upper"``, the bound): parameters the data pushed to a bound.
-    delay_detected : bool
-        The delay is in the row because the options left it free, and exceeds 3 sigma.
-    alternative : (label, held-out chi2, the chosen one's) or None
-        A row the options excluded that predicts held-out records better.
-    tried : dict
-        Every row fitted, label -> its held-out chi2.
-    explain : tuple of dict
-        The scored table (:meth:`Table.explain`).
-    """
+    """The chain a table chose, as both models report it: ``structure`` the row's label; 1-sigma
+    ``uncertainties`` of the fitted factors' parameters in their own units (``delay_s`` [s], corners
+    [Hz], ratios), none for a parameter ``at_bound`` (name -> ("lower" or "upper", the bound));
+    ``delay_detected`` when the options left the delay free and it exceeds 3 sigma; ``alternative``
+    (label, held-out chi2, the chosen one's) of an excluded row that predicts better; ``tried`` and
+    ``explain`` the scored table."""
 
     chain: Chain
     structure: str
@@ -299,8 +238,7 @@ class FittedChain:
 
 
 def fitted_chain(fit: Fit, table: Table | None, cov: np.ndarray, delay: bool | None) -> FittedChain:
-    """The :class:`FittedChain` of the final ``fit`` of ``table`` (None: no table) with the covariance
-    ``cov`` of its theta; ``delay`` the delay option (None: from the data)."""
+    """The :class:`FittedChain` of the final ``fit`` of ``table`` (or None), ``cov`` its covariance."""
     from sysid.identification.fit import at_bound
 
     bound = at_bound(fit)

@@ -1,15 +1,11 @@
 """Quality verdicts: whether a fitted model can be trusted, why, and the numbers it rests on.
 
-Every model teleid writes carries one (MODEL.json ``quality.verdict``): ``good``, it predicts records
-it was not fitted to (:mod:`sysid.identification.heldout`) as its rule asks and no structure the user
-excluded predicts them better; ``poor``, fitted but not good (the reason names the figure or the
-better structure); ``unsupported``, the data cannot carry the model (median coherence below 0.5, too
-few usable bins, no two-mass signature for the full model).
-
-The rules judge held-out prediction, not the misfit against the trials' spread: that spread is the
-noise of one excitation replayed and leaves out every error common to all trials (smoothing, the
-leakage correction, the intersample behaviour, quantisation), so at a high signal-to-noise ratio
-every model misses it by many sigma; chi_rms stays in MODEL.json as a diagnostic.
+Every model carries one (MODEL.json ``quality``): ``good``, it predicts records it was not fitted
+to as its rule asks and no structure the user excluded predicts them better; ``poor``, fitted but
+not good (the reason names the figure); ``unsupported``, the data cannot carry the model. The rules
+judge held-out prediction, not the misfit against the trials' spread: that spread leaves out every
+error common to all trials (smoothing, leakage correction, intersample behaviour, quantisation),
+so at a high signal-to-noise ratio every model misses it by many sigma.
 """
 
 from __future__ import annotations
@@ -47,18 +43,11 @@ def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndar
                min_attenuation: float = MIN_ATTENUATION) -> dict:
     """Eq. 6's sign rule, counted where an over-estimate costs.
 
-    The cancelled loop keeps the uncancelled one's sign where 1 - Re(Ghat/Gf) > 0; a small
-    over-estimate reverses it and still attenuates (5 % over is an attenuation of 20). Bin k
-    violates the rule where Re(Ghat_k/G_k) > 1 and |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``,
-    sd_k = |Ghat_k| sigma_k / |G_k|^2 the ratio's 1-sigma. ``Ghat`` is the model smoothed as the ETFE
-    was (:func:`sysid.identification.etfe.smoothed_like`), so the window's bias at a sharp peak does
-    not read as an over-estimate.
-
-    Returns
-    -------
-    dict
-        ``max_re_ratio`` (max Re(Ghat/G)), ``sign_violations`` (the number of violating bins) and
-        ``violating`` (their mask).
+    The cancelled loop keeps its sign where 1 - Re(Ghat/Gf) > 0, and a small over-estimate still
+    attenuates it (5 % over: 20 times). Bin k violates the rule where Re(Ghat_k/G_k) > 1 and
+    |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``, sd_k = |Ghat_k| sigma_k / |G_k|^2; ``Ghat`` is
+    smoothed as the ETFE was, so the window's bias at a sharp peak is no over-estimate. Returns
+    ``max_re_ratio``, ``sign_violations`` (a count) and ``violating`` (the mask).
     """
     ratio = Ghat / G_smoothed
     sd = np.abs(Ghat) * sigma_smoothed / np.abs(G_smoothed) ** 2
@@ -85,16 +74,11 @@ def _alternative_words(alternative: tuple[str, float, float] | None) -> str | No
 def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, sign_violations: int,
                          coherence: float | None, alternative: tuple[str, float, float] | None, numbers: dict,
                          outside: str | None = None) -> Quality:
-    """The verdict of a cancellation model, judged as the filter that runs.
-
-    "good" when records were held out, the exported filter's prediction (through the sensor's own
-    chain) attenuates their motion around the mode by at least ``min_attenuation`` under the worse
-    reading of the chain's split (``heldout``, :class:`sysid.identification.heldout.HeldOut`), Eq. 6's
-    sign rule holds there (``sign_violations``, :func:`sign_check`), no excluded structure predicts
-    better (``alternative``: its label, its held-out chi2, the model's) and the median coherence is at
-    least MIN_COHERENCE; else "poor", the first failing condition the reason. ``outside`` (words): the
-    mode lies outside the fit band's data, so the attenuation was not measured where it matters.
-    """
+    """The verdict of a cancellation model, judged as the filter that runs: "good" when records were held
+    out, the filter attenuates their motion around the mode by ``min_attenuation`` under the worse
+    reading of the chain's split, Eq. 6's sign rule holds there, no excluded structure predicts better
+    (``alternative``: label, its held-out chi2, the model's) and the median coherence is MIN_COHERENCE;
+    else "poor", the first failing condition the reason. ``outside``: the mode lies outside the band's data."""
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable
@@ -124,10 +108,9 @@ def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, s
 
 def model_verdict(*, what: str, systematic: float, method: str, coherence: float | None,
                   alternative: tuple[str, float, float] | None, numbers: dict) -> Quality:
-    """The verdict of a model that must explain the data (the full model): "good" when its held-out
-    error beyond the noise ``systematic`` is at most MAX_SYSTEMATIC, no excluded structure predicts
-    better and the median coherence is at least MIN_COHERENCE; "unsupported" below a median
-    coherence of 0.5; else "poor"."""
+    """The full model's verdict: "good" when its held-out error beyond the noise is at most
+    MAX_SYSTEMATIC, no excluded structure predicts better and the median coherence is MIN_COHERENCE;
+    "unsupported" below MIN_USABLE_COHERENCE; else "poor"."""
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable
