@@ -4,23 +4,5 @@ structures and its choice rule, the held-out prediction, and the full and reduce
 ``identify`` runs. Import from the modules.
 """
 
-__all__ = [
-    "band",
-    "bins",
-    "etfe",
-    "excitation",
-    "fit",
-    "full_fit",
-    "heldout",
-    "identify",
-    "intersample",
-    "leakage",
-    "least_squares",
-    "peaks",
-    "periodic",
-    "reduced_fit",
-    "starts",
-    "table",
-    "uncertainty",
-    "verdicts",
-]
+__all__ = ["band", "bins", "etfe", "excitation", "fit", "full_fit", "heldout", "identify", "intersample", "leakage",
+           "least_squares", "peaks", "periodic", "reduced_fit", "starts", "table", "uncertainty", "verdicts"]

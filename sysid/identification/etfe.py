@@ -553,4 +553,3 @@ def _as_records(values, what: str) -> list[np.ndarray]:
     if rows[0].size < 2 * LRM_HALF_WIDTH + 8:
         raise InputError(f"{what}: {rows[0].size} samples per record is too few")
     return rows
-

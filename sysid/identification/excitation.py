@@ -264,4 +264,3 @@ def _check_length(duration_s, tail_s, fs_hz: float) -> None:
     total = n + round(tail_s * fs_hz)
     if total > MAX_SAMPLES:
         raise ParameterError(f"duration and tail give {total} samples, above the limit {MAX_SAMPLES}")
-

@@ -135,6 +135,7 @@ class Context:
     delay_known: bool = False  # --delay-ms (in fixed unless zero): no row fits a delay
     leak_hz: float | None = None  # an antiresonance's leak starts here (a decade below the band)
     settled: frozenset = frozenset()  # SENSOR.json keys: no row fits, no reading questions, what they settle
+    fixed_parts: tuple = field(init=False, repr=False, compare=False)  # the fixed factors' parts, once
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fixed_parts", tuple(f.own_part() for f in self.fixed.factors))
@@ -158,11 +159,6 @@ class Context:
         return self.fixed.get(kind) is not None or (kind.ROLE == "sensor" and kind.SETTLED_BY in self.settled)
 
 
-def _fixed_part(context: Context, B: int) -> list[dict]:  # broadcast to B rows
-    return [{k: (np.broadcast_to(v, (B, *np.shape(v)[1:])) if np.ndim(v) == 2 else v) for k, v in part.items()}
-            for part in context.fixed_parts]
-
-
 def responses(structure: Structure, thetas, f_hz, context: Context, f_spread=None) -> np.ndarray:
     """The model of each row of ``thetas`` (B, P) at ``f_hz`` as the log measures it, (B, N); with
     ``f_spread`` (a thinned bin's spread) the mean of its values at f -+ the spread, the group's mean
@@ -181,8 +177,9 @@ def responses(structure: Structure, thetas, f_hz, context: Context, f_spread=Non
     mode_hz = p[:, 1] if structure.plant == "reduced" else np.full(B, np.nan)
     for spec, sl in structure.slices():
         model.times(**spec.kind.part(spec.kind.values_of(thetas[:, sl], mode_hz), spec.order))
-    for part in _fixed_part(context, B):
-        model.times(**part)
+    for part in context.fixed_parts:  # the fixed factors, broadcast to B rows
+        model.times(**{k: (np.broadcast_to(v, (B, *np.shape(v)[1:])) if np.ndim(v) == 2 else v)
+                       for k, v in part.items()})
     return evaluate(model, f, context.fs_hz, intersample=context.intersample, output_order=context.output_order,
                     tustin_form=structure.tustin(context))
 

@@ -129,13 +129,9 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
 
 def _plan(bins: Bins, context: Context, features: _Features, delay: bool | None) -> TablePlan:
     chain_start = _chain_start(bins, context, features)
-
-    def starts(row: Structure, subs: list, new: set) -> list:
-        return _feature_starts(features, row, chain_start, bins)
-
-    return TablePlan(rows("full", context, delay=delay), starts,
-                     frozenset({Delay}) if delay is False else frozenset(),
-                     weights="robust", max_nfev=100)
+    return TablePlan(rows("full", context, delay=delay),
+                     lambda row, subs, new: _feature_starts(features, row, chain_start, bins),
+                     frozenset({Delay}) if delay is False else frozenset(), weights="robust", max_nfev=100)
 
 
 @dataclass(frozen=True)

@@ -198,4 +198,3 @@ def transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin:
     # Separable bins: line + local rational transient; elsewhere (the top of a sweep) the
     # end-slope cubic removes the next term of the leakage the local model cannot see.
     return w_sep * (x - T) + (1.0 - w_sep) * (xh - Th), w_sep
-

@@ -40,4 +40,3 @@ def find_peaks(x, *, prominence: float):
         prom[j] = x[p] - max(x[lo:p + 1].min(), x[p:hi].min())
     keep = prom >= prominence
     return peaks[keep], {"prominences": prom[keep]}
-

@@ -96,4 +96,3 @@ def detect_period(force: np.ndarray, *, tolerance: float = PERIODIC_TOLERANCE,
     if best[2] < min_periods or not enough(best[1], best[0], best[2], n):
         return 0, 0, 0
     return best
-

@@ -147,8 +147,11 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
     """
     context = Context.of(fr) if context is None else context
     usable = usable_bins(fr)
-    choice = _default_band(full, fr, usable) if band is None else BandChoice((float(band[0]), float(band[1])),
-                                                                             "given (--band)")
+    if band is None:
+        structural = full.resonances_hz[-1] if full is not None and _two_mass(full) else None
+        choice = reduced_band(fr, usable, dominant_mode(fr, usable), structural_hz=structural)
+    else:
+        choice = BandChoice((float(band[0]), float(band[1])), "given (--band)")
     if _two_mass(full):
         assert full is not None
         safe = _fit_sign_safe(Bins.of(fr, choice.band_hz, usable), fr, full,
@@ -176,11 +179,6 @@ def _around_the_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoi
     first = f"{bins.band_hz[0]:.4g}-{bins.band_hz[1]:.4g} Hz ({choice.reason})"
     return BandChoice((lo, hi), f"{BAND_LOW_FACTOR:g}-{BAND_HIGH_FACTOR:g} x the mode at {f_res:.4g} Hz that a linear "
                                 f"fit over {first} puts below it")
-
-
-def _default_band(full: FullFit | None, fr: FrequencyResponse, usable: np.ndarray) -> BandChoice:
-    structural = full.resonances_hz[-1] if full is not None and _two_mass(full) else None
-    return reduced_band(fr, usable, dominant_mode(fr, usable), structural_hz=structural)
 
 
 def _two_mass(full: FullFit | None) -> bool:

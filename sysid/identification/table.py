@@ -146,12 +146,6 @@ class TablePlan:
     max_nfev: int = 200
 
 
-def _sub_rows(row: Structure, fitted: dict) -> list[Fit]:
-    """The fitted rows ``row`` extends by one factor, the one without its last LADDER factor first."""
-    kinds = sorted((s.kind for s in row.specs), key=lambda k: -LADDER.index(k) if k in LADDER else 0)
-    return [f for f in (fitted.get(row.minus(k)) for k in kinds) if f is not None]
-
-
 def fit_table(bins: Bins, context: Context, plan: TablePlan, *, already: Sequence[Scored] = ()) -> Table:
     """Fit, score and choose from every row of ``plan`` on ``bins`` (those in ``already`` taken as
     fitted); FitError when no row could be fitted."""
@@ -172,7 +166,9 @@ def fit_table(bins: Bins, context: Context, plan: TablePlan, *, already: Sequenc
 
 def _scored(bins: Bins, context: Context, plan: TablePlan, row: Structure, fitted: dict) -> Scored | None:
     """``row`` fitted from its sub-rows' solutions extended and the closest of its own starts."""
-    subs = _sub_rows(row, fitted)
+    # the fitted rows it extends by one factor, the one without its last LADDER factor first
+    kinds = sorted((s.kind for s in row.specs), key=lambda k: -LADDER.index(k) if k in LADDER else 0)
+    subs = [f for f in (fitted.get(row.minus(k)) for k in kinds) if f is not None]
     parent = subs[0] if subs else None
     new = {s.kind for s in row.specs} - (set() if parent is None else {s.kind for s in parent.structure.specs})
     own = by_initial_cost(bins, row, context, plan.starts(row, subs, new), weights=plan.weights)
