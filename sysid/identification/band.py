@@ -1,15 +1,12 @@
 """The reduced model's default band, from the data: around the dominant structural mode (paper Sec. 4).
 
-The mode is a peak of |G| w^2 (G the smoothed position-normalised ETFE), which tends to 1/m above
-the modes whatever the excitation or sensor, resampled to 60 points per decade over the usable bins
-(not in gaps wider than 10 %). The most prominent peak with an antiresonance below it, both
-STRUCTURAL_PROMINENCE, is preferred: a two-mass device's structural mode (the hand's mode, seen
-against the deep antiresonance, is often more prominent). A peak lies an octave above the lowest
-usable bin with MIN_BINS_BELOW_PEAK bins below: drift and closed-loop effects make bumps there (a
-real positioning axis: 9 times its lowest bin, 4 bins below), an AC-coupled sensor can leave a real
-mode at 9 times the lowest bin with a hundred below. The band (:func:`reduced_band`), clipped to
-the usable bins and widened to an octave: 0.8-3 x a supported full model's structural resonance or
-a structural peak, 0.5-4 x a single mode's peak, or the top decade (the crossover) without one.
+The mode is a peak of |G| w^2 (the smoothed ETFE times w^2, 1/m above the modes whatever the
+excitation or sensor) on a log grid of 60 points per decade. The most prominent peak with an
+antiresonance below it is preferred (a two-mass device's structural mode; the hand's, seen against
+the deep antiresonance, is often more prominent). A peak lies an octave above the lowest usable
+bin with MIN_BINS_BELOW_PEAK bins below it: drift and closed-loop effects make bumps near the
+bottom (a real axis: 9 times its lowest bin, 4 bins below), while an AC-coupled sensor can leave a
+real mode at 9 times its lowest bin with a hundred below.
 """
 
 from __future__ import annotations
@@ -82,8 +79,8 @@ def dominant_mode(fr: FrequencyResponse, usable: np.ndarray) -> DominantMode:
 
 def reduced_band(fr: FrequencyResponse, usable: np.ndarray, mode: DominantMode, *,
                  structural_hz: float | None = None) -> BandChoice:
-    """The reduced model's default band over the ``usable`` bins, around ``structural_hz`` when a
-    supported full model gives it; FitError with fewer than MIN_FIT_BINS usable bins."""
+    """The band over the ``usable`` bins (0.8-3 x a structural mode, ``structural_hz`` when a supported full
+    model gives it; 0.5-4 x a single mode; else the top decade), at least an octave; FitError below MIN_FIT_BINS."""
     f = fr.f_hz[usable]
     if f.size < MIN_FIT_BINS:
         raise FitError(f"only {f.size} usable bins in the ETFE (at least {MIN_FIT_BINS} needed); {NO_DATA_HINT}")

@@ -52,9 +52,8 @@ def relative_rms(model, data, magnitude, w) -> float:
 
 def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
                  max_relative_uncertainty: float = 0.3) -> np.ndarray:
-    """Bins whose estimate can be believed: coherence (where known) and standard error bounded, and for
-    a non-periodic record at least 3 cycles in the record (below that the transient and the response
-    cannot be told apart)."""
+    """Bins with bounded coherence and standard error and, for a non-periodic record, 3 cycles in it
+    (below that the transient and the response cannot be told apart)."""
     rel = fr.uncertainty / np.maximum(np.abs(fr.raw_response), 1e-300)
     ok = rel <= max_relative_uncertainty
     ok &= np.where(np.isnan(fr.coherence), True, fr.coherence >= min_coherence)
@@ -135,8 +134,7 @@ class Bins:
         return np.sqrt(self.sigma**2 + (MODEL_ERROR_FLOOR * self.magnitude) ** 2)
 
     def weight(self, kind: str) -> np.ndarray:
-        """The residual's weights: "sigma", 1/sigma_k; "robust", sqrt(w_k) / sqrt(sigma_k^2 + (rho |G_k|)^2),
-        w_k the log-frequency weights."""
+        """The residual's weights: "sigma", 1/sigma_k; "robust", sqrt(w_k) / floored_sigma_k (w_k log-frequency)."""
         if kind == "sigma":
             return 1.0 / self.sigma
         return np.sqrt(self.log_weight) / self.floored_sigma
@@ -150,8 +148,7 @@ class Bins:
                        f_spread=None if self.f_spread is None else self.f_spread[m])
 
     def thinned(self, max_bins: int) -> Bins:
-        """At most ``max_bins`` log-spaced bins for comparing structures, ``f_spread`` dropped (a group's
-        curvature bias falls alike on the structures compared)."""
+        """At most ``max_bins`` log-spaced bins for comparing structures (``f_spread`` dropped)."""
         if self.n <= max_bins:
             return replace(self, f_spread=None)
         pick = np.unique(np.searchsorted(self.f_hz, np.geomspace(self.f_hz[0], self.f_hz[-1], max_bins)))

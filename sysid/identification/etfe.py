@@ -1,17 +1,11 @@
 """Empirical transfer function estimates (ETFE) from force -> motion logs (paper Sec. 5).
 
 The paper's estimator: per trial the DFT of the position over the DFT of the force, the trials
-averaged in the complex domain, magnitude and phase smoothed with a boxcar of ``smooth`` bins. The
-record's leakage is removed (``leakage="transient"``: the end-point line, then the rest by a local
-rational model or the end-slope cubic, :mod:`sysid.identification.leakage`; ``"line"``: the line
-only; ``"none"``: the paper's bare ratio), and a repeating force is averaged period by period
-(:mod:`sysid.identification.periodic`).
-
-Bins are kept where the mean input power is at least ``min_input_fraction`` of its maximum (as
-MATLAB's etfe does), and with ``"transient"`` from the lowest bin where, in every record, the local
-model separates the transient or its end-slope term is below SMALL_TRANSIENT of the response: below
-it the input is smooth in frequency (a long sweep's end acts as a pulse) and nothing removes the
-transient (a 1800 s sweep gave errors of 8-10^4 % there, its trials' spread 1-5 %).
+averaged in the complex domain, magnitude and phase smoothed with a boxcar of ``smooth`` bins; the
+record's leakage removed (:mod:`sysid.identification.leakage`), a repeating force averaged period
+by period (:mod:`sysid.identification.periodic`). Only bins with input energy are kept (as MATLAB's
+etfe does), from the lowest where every record's transient is separated or small (SMALL_TRANSIENT):
+below it nothing removes the transient (a 1800 s sweep: errors of 8-10^4 % there).
 """
 
 from __future__ import annotations
@@ -60,8 +54,7 @@ def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
 
 
 def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was, so that a model
-    compared with the smoothed ETFE carries the same window bias at a sharp peak."""
+    """``values`` at bins ``f_hz`` of ``fr`` smoothed as ``fr.response`` was (the same window bias)."""
     v = np.asarray(values, dtype=complex)
     f = np.asarray(f_hz, dtype=float)
     h = _half_widths(f, fr.smooth_bins, fr.log_smooth)
@@ -72,8 +65,7 @@ def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -
 
 
 def smoothed_model(fr: FrequencyResponse, f_hz: np.ndarray, model) -> np.ndarray:
-    """``model`` (f [Hz] -> response) at ``f_hz`` smoothed as ``fr.response`` was, from ``fr``'s bins
-    around them (the ETFE's window at a band's edge held data beyond it)."""
+    """``model`` (f [Hz] -> response) smoothed as ``fr.response`` was, from ``fr``'s bins around ``f_hz``."""
     f = np.asarray(f_hz, dtype=float)
     idx = np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)
     h = _half_widths(fr.f_hz, fr.smooth_bins, fr.log_smooth)
@@ -166,11 +158,10 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     ----------
     force_n, output : array (n,) or (n_trials, n), or sequences of equal-length 1-D arrays
         Force [N] (sample k held over [kT, (k+1)T)) and output (position [m], velocity [m/s] or
-        acceleration [m/s^2] sampled at kT, converted to position by dividing by (j w)^1 or (j w)^2).
+        acceleration [m/s^2] sampled at kT, ``output_kind``; divided by (j w)^1 or (j w)^2).
 
     Other Parameters
     ----------------
-    output_kind : {"position", "velocity", "acceleration"}
     estimator : {"etfe", "h1", "auto"}
         "etfe" (paper): the mean of X/F over records, then the boxcar of magnitude and phase. "h1":
         sum X F* / sum |F|^2 over records and the window. "auto": "etfe" when every record plays the
@@ -178,16 +169,12 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
         whose |F| is small at a bin, and its spread overstates the error).
     smooth, log_smooth : int, bool
         Boxcar width in bins (1: none); with ``log_smooth`` the window spans f (1 +- smooth/200).
-    leakage : {"transient", "line", "none"}
-    periodic : "auto", int or None
-        Detect whole periods of the force, give the period in samples, or treat each trial as one record.
-    detrend : bool
-        Remove each record's mean force and output first (offset errors of a voltage logger).
+    leakage, periodic, detrend
+        "transient", "line" or "none"; "auto", a period in samples, or None; remove each record's mean.
     min_input_fraction, min_records : float, int
         Keep bins with this fraction of the largest input power; refuse fewer records than this.
     intersample : {"zoh", "bl"}
-        Recorded for the fit: the force held by a DAC (teleid's logs: the ZOH-discretised response) or
-        band-limited and sampled with the output (the continuous response).
+        For the fit: the force held by a DAC, or band-limited and sampled with the output.
 
     Notes
     -----
@@ -232,8 +219,7 @@ def _same_force(blocks: _Blocks) -> bool:
 
 
 def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """The records as 1-D views of the caller's arrays (no stacked copy), checked finite and excited,
-    their means removed with ``detrend``."""
+    """The records as 1-D views of the caller's arrays, checked finite and excited, detrended if asked."""
     F = _as_records(force_n, "force")
     Y = _as_records(output, "output")
     if len(F) != len(Y) or F[0].size != Y[0].size:
@@ -276,8 +262,7 @@ def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
 
 
 def _stationary(force: np.ndarray) -> bool:
-    """Whether the halves of one record excite the same bins (a random drive's do, a sweep's do not):
-    at 90 % of the excited bins each carries HALF_SHARE of the power."""
+    """Whether the halves of one record excite the same bins (a random drive's do, a sweep's do not)."""
     n = force.size // 2
     if n < 64:
         return False
@@ -289,8 +274,7 @@ def _stationary(force: np.ndarray) -> bool:
 
 
 def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int, int, int]]:
-    """(period, start, whole periods) per trial, or []; with "auto" the first trial's period, which the
-    others must repeat over most of their length."""
+    """(period, start, whole periods) per trial, or [] for a non-periodic excitation."""
     if periodic is None:
         return []
     if periodic == "auto":
@@ -314,8 +298,7 @@ def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int,
 
 def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
     """DFTs of every record at bins 1 .. (n - 1) // 2, the bins with input energy, each record's leakage
-    removed on the kept range; the transforms run on two threads (numpy's FFT releases the GIL) and
-    trials that replay one force share one."""
+    removed there; two threads (numpy's FFT releases the GIL), one transform per distinct force."""
     from concurrent.futures import ThreadPoolExecutor
 
     Fb, Yb, n_rec, n = blocks.forces, blocks.outputs, blocks.n_records, blocks.record_samples
@@ -396,8 +379,7 @@ def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
 
 def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Window, leakage: str,
                      fs_hz: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """One record's output DFT on the window's bins, its leakage handled, and for "transient" whether
-    each bin's transient is separated or small."""
+    """One record's output DFT on the window, its leakage handled; for "transient" which bins are trusted."""
     lo, hi = window.lo, window.hi
     if leakage not in ("line", "transient"):
         return X[:, lo:hi], None
@@ -455,8 +437,7 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
 
 
 def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndarray, n_rec: int) -> np.ndarray:
-    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes): the noise power var(k) |F(k)|^2 estimated
-    locally, divided by |F(k)|^2."""
+    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes)."""
     hv = np.maximum(h, 2)
     if n_rec >= 2:
         var = np.sum(np.abs(ratios - raw) ** 2, axis=0) / (n_rec * (n_rec - 1))
@@ -467,8 +448,7 @@ def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndar
 
 
 def etfe_from_recording(recording, **options) -> FrequencyResponse:
-    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording`, errors naming the file(s)
-    and the trial at fault."""
+    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording`, errors naming the files."""
     for t in recording.trials:
         if np.all(t.force == t.force[0]):
             where = f"{t.source}: trial {t.name}" if t.source else f"trial {t.name}"
@@ -490,19 +470,15 @@ def etfe_from_recording(recording, **options) -> FrequencyResponse:
 
 
 def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> FrequencyResponse:
-    """``fr`` averaged over at most ``max_bins`` log-spaced groups of adjacent bins, for fitting.
-
-    A 30-minute record at 5 kHz has 360,000 kept bins, far more than a fit needs: the response changes
-    over a fraction of a mode's bandwidth, not over 1/1800 Hz. Where bins are sparser than the groups
-    (up to ~2000 kept bins, the paper's protocol) ``fr`` is returned unchanged.
+    """``fr`` averaged over at most ``max_bins`` log-spaced groups of adjacent bins, for fitting (a
+    30-minute record has 360,000 bins; up to ~2000, ``fr`` is returned unchanged).
 
     Notes
     -----
-    Per group of n_g bins the means of f, raw_response, magnitude, phase, coherence and input power,
-    sigma_g = sqrt(sum sigma_k^2) / n_g, the records' spectra summed. Averaging over a relative width
-    r biases a mode of damping zeta by about (r / zeta)^2 / 24 (0.07 % at the testbed's 72 Hz mode),
-    as much as a held-out trial's noise behind a filter that attenuates it a thousandfold: the fits
-    compare each group with their model averaged over it (``f_spread_hz``).
+    Per group: means of f, raw_response, magnitude, phase, coherence and input power, sigma_g =
+    sqrt(sum sigma_k^2) / n_g, the records' spectra summed. A group of relative width r biases a mode
+    of damping zeta by (r / zeta)^2 / 24, as much as a held-out trial's noise behind a filter that
+    attenuates it a thousandfold, so the fits average their model over each group (``f_spread_hz``).
     """
     f = fr.f_hz
     if f.size <= max_bins:

@@ -1,11 +1,8 @@
 """Excitation design: the paper's swept sine (Sec. 5, Fig. 9), a random binary signal, a multisine.
 
-The paper's protocol is a 3 s swept sine from 200 Hz down to 0.1 Hz at the 5 kHz servo rate, with
-a cosine taper at both ends and an optional tail of zero force. :func:`random_binary` switches
-between +-amplitude every ``hold_samples``; :func:`multisine` plays every harmonic of its period in
-the band for whole periods, which the ETFE averages. Designs are validated before a sample is
-made and stored with the signal (:mod:`sysid.io.excitation_file`); random ones are deterministic
-for their seed.
+The paper's protocol: a 3 s swept sine from 200 Hz down to 0.1 Hz at 5 kHz, tapered at both ends.
+Designs are validated before a sample is made and stored with the signal
+(:mod:`sysid.io.excitation_file`); random ones are deterministic for their seed.
 
 Examples
 --------
@@ -157,9 +154,8 @@ class BinaryDesign:
 
 
 def random_binary(design: BinaryDesign) -> Excitation:
-    """Generate the random binary signal of ``design``: force[k] = A s_floor(k/h), independent
-    equiprobable signs, then ``tail_s`` of zeros; power spectrum A^2 h sinc^2(f h / fs) / fs (Ljung,
-    *System Identification*, Sec. 13.3)."""
+    """The random binary signal of ``design``: force[k] = A s_floor(k/h), independent equiprobable signs,
+    power spectrum A^2 h sinc^2(f h / fs) / fs (Ljung, *System Identification*, Sec. 13.3)."""
     design = design.validate()
     fs = design.sample_rate_hz
     hold = design.hold_samples if design.hold_samples is not None else 1
@@ -214,10 +210,8 @@ class MultisineDesign:
 
 
 def multisine(design: MultisineDesign) -> Excitation:
-    """Generate the multisine of ``design``: one period of P samples is sum_k cos(2 pi k n / P + phi_k)
-    over the bins with k fs / P in [f_lo, f_hi], scaled to peak amplitude A, repeated ``periods``
-    times; random or Schroeder's phases phi_k = -pi k (k - 1) / K. ``attrs``: ``period_samples``,
-    ``first_bin``, ``last_bin`` (every bin between excited), ``bin_spacing_hz``."""
+    """The multisine of ``design``: a period sum_k cos(2 pi k n / P + phi_k) over the bins k fs / P in
+    the band, scaled to the peak amplitude, repeated; random or Schroeder phases -pi k (k - 1) / K."""
     design.validate()
     bins = design.bins()
     phases = (schroeder_phases(bins.size) if design.phases == "schroeder"

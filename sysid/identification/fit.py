@@ -1,15 +1,11 @@
 """One structure fitted to one set of bins: the model and the chain's factors together.
 
-The ETFE measures the plant (the reduced model of Eq. 7 or the two-mass model of Fig. 7a) through
-the chain (:mod:`sysid.chain`): the factors a :class:`Structure` fits and those a :class:`Context`
-holds fixed. The bare reduced structure with nothing declared is compared as the Tustin filter the
-cancellation runs (paper Sec. 6), every other one as the exact sampled chain. theta holds the
-plant's parameters (reduced: log 1/m, log f_r, log zeta; full: the logs of Fig. 7a's six), then
-each factor's (:attr:`sysid.chain.Factor.NAMES`) in the canonical order. The fit minimises
-sum_k |w_k (M_k - G_k)|^2 (w_k = 1/sigma_k or the robust weights of
-:meth:`sysid.identification.bins.Bins.weight`) by bounded Levenberg-Marquardt
-(:mod:`sysid.identification.least_squares`), the Jacobian by forward differences in one batched
-evaluation of :func:`responses`.
+The ETFE measures the plant (Eq. 7's reduced model or Fig. 7a's two masses) through the chain
+(:mod:`sysid.chain`): the factors a :class:`Structure` fits and those a :class:`Context` holds
+fixed. A bare reduced structure is compared as the Tustin filter the cancellation runs (Sec. 6),
+every other one as the exact sampled chain. theta holds the plant's parameters (reduced: log 1/m,
+log f_r, log zeta; full: the logs of the six), then each factor's. The fit minimises
+sum_k |w_k (M_k - G_k)|^2 by bounded Levenberg-Marquardt, the Jacobian by forward differences.
 """
 
 from __future__ import annotations
@@ -161,8 +157,7 @@ class Context:
 
 def responses(structure: Structure, thetas, f_hz, context: Context, f_spread=None) -> np.ndarray:
     """The model of each row of ``thetas`` (B, P) at ``f_hz`` as the log measures it, (B, N); with
-    ``f_spread`` (a thinned bin's spread) the mean of its values at f -+ the spread, the group's mean
-    to second order."""
+    ``f_spread`` the mean of its values at f -+ the spread (a thinned group's mean to second order)."""
     thetas = np.atleast_2d(np.asarray(thetas, dtype=float))
     f = np.asarray(f_hz, dtype=float)
     if f_spread is not None and np.any(f_spread > 0):
@@ -185,9 +180,8 @@ def responses(structure: Structure, thetas, f_hz, context: Context, f_spread=Non
 
 
 def bounds(structure: Structure, bins: Bins, context: Context) -> tuple[np.ndarray, np.ndarray]:
-    """Box bounds of theta: each factor's own, the reduced mode's f_lo/20 .. min(f_hi, fs/2) (a free
-    mass's lies below the band; above it a roll-off's pole pair would play the mode), its damping
-    ratio 1e-3..5; the full model's parameters free."""
+    """Box bounds of theta: each factor's own, the reduced mode's f_lo/20 .. min(f_hi, fs/2) (above, a
+    roll-off's pole pair would play it) and damping ratio 1e-3..5; the full model's free."""
     n = structure.n_params
     lb, ub = np.full(n, -np.inf), np.full(n, np.inf)
     f_lo, f_hi = bins.band_hz
@@ -201,8 +195,7 @@ def bounds(structure: Structure, bins: Bins, context: Context) -> tuple[np.ndarr
 
 @dataclass(frozen=True)
 class Fit:
-    """One structure fitted to one set of bins: ``chi2`` = sum |M - G|^2 / sigma^2, ``weights`` those of
-    the solution, ``converged`` False when the solver hit its budget."""
+    """One structure fitted to one set of bins; ``chi2`` = sum |M - G|^2 / sigma^2."""
 
     structure: Structure
     theta: np.ndarray
@@ -225,8 +218,7 @@ class Fit:
 
     @property
     def chi_median(self) -> float:
-        """sqrt(median |r/sigma|^2 / ln 2), chi_rms's robust twin, blind to a few bins with errors that
-        repeat in every trial."""
+        """sqrt(median |r/sigma|^2 / ln 2): chi_rms, blind to a few bins whose errors repeat in every trial."""
         r = (self.response() - self.bins.response) / self.bins.sigma
         return float(np.sqrt(np.median(np.abs(r) ** 2) / np.log(2.0)))
 
@@ -329,10 +321,9 @@ def by_initial_cost(bins: Bins, structure: Structure, context: Context, starts, 
 
 @dataclass(frozen=True)
 class Solve:
-    """How hard :func:`fit_structure` works: ``max_nfev`` for the first start (a third, at least 40, for
-    the others), ``max_starts`` solved in the order of their initial cost, the solver's ``tol``; with
-    ``race`` and more than two starts, each is first solved for ``race`` evaluations and the two
-    lowest then to ``max_nfev`` (a start's basin shows after a few steps, not in its cost)."""
+    """How hard :func:`fit_structure` works: evaluations for the first start (a third for the others),
+    how many starts, the tolerance; with ``race``, each start first gets ``race`` evaluations and the
+    two lowest go on (a start's basin shows after a few steps, not in its cost)."""
 
     max_nfev: int = 200
     max_starts: int = 3
@@ -342,14 +333,10 @@ class Solve:
 
 def fit_structure(bins: Bins, structure: Structure, context: Context, starts, *, weights: str = "sigma",
                   solve: Solve = Solve()) -> Fit:
-    """Weighted complex least squares of ``structure`` from the best of ``starts``.
-
-    The first start (e.g. a sub-row's fit, extended) is always solved, then the others in the order
-    of their initial cost. ``weights`` "robust+sigma": solved with the robust weights, then polished
-    with 1/sigma (on low-SNR two-mass data a pure-sigma fit can trade the noisy structural band for
-    the precise low-frequency bins), the polish kept when its chi_rms is at most ROBUST_FALLBACK_CHI.
-    FitError when no start gives a finite solution.
-    """
+    """Weighted complex least squares of ``structure`` from the best of ``starts`` (the first always
+    solved, the others in the order of their cost); FitError when none gives a finite solution.
+    ``weights`` "robust+sigma" polishes the robust solution with 1/sigma (alone, 1/sigma can trade a
+    noisy structural band for precise low bins), kept when its chi_rms is at most ROBUST_FALLBACK_CHI."""
     lb, ub = bounds(structure, bins, context)
     inner = np.where(np.isfinite(ub - lb), 1e-9 * (ub - lb), 0.0)
     starts = [np.clip(np.asarray(t, dtype=float), lb + inner, ub - inner) for t in starts]

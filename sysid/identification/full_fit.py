@@ -1,20 +1,13 @@
 """Fit of the full master model to an ETFE (paper Sec. 5, Fig. 7a), with the rig's measurement chain.
 
-The log holds position[k] = xm(kT) before force[k] acts, the force held over [kT, (k+1)T): the
-ETFE is the ZOH discretisation through the chain, the parameters p = exp(theta) the continuous,
-physical six, positive by construction. The table of structures (:mod:`sysid.identification.table`)
-is fitted on SEARCH_MAX_BINS log-spaced bins with the robust weights (a noisy structural band is
-not traded for precise low-frequency bins), the chosen row refitted on every bin. The starts come
-from the high-frequency asymptote 1/(mm w^2), the structural peak and antiresonance of |G| w^2 and
-the low-frequency compliance 1/ku, through the 4th-order model's
-
-    wa^2 = (km + ku)/mh,   w1^2 w2^2 = km ku/(mm mh),   w1^2 + w2^2 = wa^2 + km/mm,
-
-and the chain's from the delay grid on the structural band. "unsupported" when the data do not
-show the two masses (no such peak, fewer than two modes, the structural one outside the band, a
-mass or stiffness undetermined, or one mass-spring-damper explaining them almost as well); else
-"good" when held-out records are predicted within 5 % beyond their noise and the usable data
-reach down to the hand's mode, "poor" when not (:mod:`sysid.identification.verdicts`).
+The six physical parameters p = exp(theta), positive by construction, and the chain: the table of
+structures fitted on SEARCH_MAX_BINS log-spaced bins with the robust weights (a noisy structural
+band is not traded for precise low bins), the chosen row refitted on every bin. The starts: the
+high-frequency asymptote 1/(mm w^2), the structural peak and antiresonance of |G| w^2 and the
+compliance 1/ku, through wa^2 = (km + ku)/mh, w1^2 w2^2 = km ku/(mm mh), w1^2 + w2^2 = wa^2 + km/mm.
+"unsupported" when the data do not show two masses (:func:`_doubts`, :func:`_order_gain`), "good"
+when held-out records are predicted within 5 % beyond their noise and the usable data reach down
+to the hand's mode, else "poor".
 """
 
 from __future__ import annotations
@@ -49,7 +42,7 @@ MIN_MODE_BINS = 5  # usable bins across the hand's half-power band, above an AC 
 @dataclass(frozen=True)
 class FullFit:
     """Result of :func:`fit_full`: ``supported`` only when "good", :attr:`structure_supported` also when
-    "poor" (two masses the fit misses, e.g. with friction or backlash); ``fitted`` the chain."""
+    "poor" (two masses the fit misses, as with friction or backlash)."""
 
     model: FullModel | None
     uncertainties: dict
@@ -93,10 +86,8 @@ def unsupported(band_hz: tuple[float, float], message: str) -> FullFit:
 
 def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None,
              delay: bool | None = None) -> FullFit:
-    """Fit the six physical parameters of the full model and the rig's chain to ``fr`` (module docstring).
-
-    ``context`` defaults to :meth:`Context.of` ``fr``, ``band`` to every usable bin; ``delay`` None fits
-    a delay where the data show one, True always, False never.
+    """Fit the six physical parameters of the full model and the rig's chain to ``fr`` (module docstring);
+    ``band`` defaults to every usable bin, ``delay`` None fits a delay where the data show one.
 
     Examples
     --------
@@ -144,8 +135,7 @@ class _Features:
 
 
 def _structural_features(bins: Bins, context: Context) -> _Features | None:
-    """Structural peak, the antiresonance below it, high-frequency mass and low-frequency compliance (the
-    fixed factors divided out); None without such a peak."""
+    """Structural peak, antiresonance below it, mass and compliance (fixed factors divided out), or None."""
     f = bins.f_hz
     fixed = np.ones(f.size)
     for factor in context.fixed.factors:
@@ -201,8 +191,7 @@ class _ChainStart:
 
 
 def _chain_start(bins: Bins, context: Context, features: _Features) -> _ChainStart:
-    """The delay and pole of the delay grid's best reduced start over 0.8-3 x the structural peak (one
-    mode dominates there), the high-pass a quarter of the lowest bin."""
+    """The delay grid's delay and pole over 0.8-3 x the structural peak, the high-pass below the data."""
     f_s = features.structural_hz
     near = (bins.f_hz >= 0.8 * f_s) & (bins.f_hz <= 3 * f_s)
     pole_hz = 10 * bins.band_hz[1]
@@ -282,8 +271,7 @@ def _judged(fit: Fit, table: Table, features: _Features, delay: bool | None) -> 
 
 @dataclass(frozen=True)
 class _HandMode:
-    """Whether the usable bins reach down to the hand's mode, whether MIN_MODE_BINS of them resolve it
-    (across f1 (1 -+ zeta1), above the AC coupling), and words naming what would resolve it."""
+    """Whether the usable bins reach the hand's mode and resolve it, and words for what would."""
 
     extrapolated: bool
     resolved: bool
@@ -312,8 +300,8 @@ def _hand_mode(full: FullFit) -> _HandMode:
 
 
 def _doubts(fit: FullFit, scale: float = 1.0) -> list[str]:
-    """Why the data do not support the two-mass model, order test aside; a parameter is undetermined by
-    its 1-sigma without the held-out ``scale``, not by the model's error."""
+    """Why the data do not support the two-mass model, order test aside (a parameter is undetermined by
+    its 1-sigma without the held-out ``scale``)."""
     assert fit.model is not None
     lo, hi = fit.band_hz
     messages = []
@@ -332,8 +320,7 @@ def _doubts(fit: FullFit, scale: float = 1.0) -> list[str]:
 
 
 def _order_gain(fit: Fit) -> float:
-    """The weighted squared error of one mass-spring-damper with the same chain over the two-mass
-    model's (MIN_ORDER_GAIN); a bare full model is compared with the sampled mode with a delay."""
+    """One mass-spring-damper's weighted squared error with the same chain, over the two-mass model's."""
     specs = tuple(s for s in fit.structure.specs if s.kind is not Delay)
     single = Structure("reduced", specs)
     single = single if fit.context.delay_known else single.plus(Delay)

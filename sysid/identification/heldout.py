@@ -1,21 +1,16 @@
 """How well a model predicts a record it was not fitted to: leave one record out.
 
-Both models' structures are chosen, and the cancellation model judged, by prediction of data the
-fit did not see. With R >= 2 records (trials or periods) each record r is predicted by the model
-refitted to the others, its residual e_r(k) = |X_r(k) - M_-r(f_k) U_r(k)|^2 in r's own spectra
-(:class:`sysid.frequency_response.RecordSpectra`) against the output noise nu(k) = sum_r
-|X_r - G U_r|^2 / (R - 1) around the all-records G. The figures: the held-out chi2, mean e_r / nu
-(about 1 for a model that predicts to the noise; its ceiling, the other records' mean as the
-prediction, about R/(R - 1)); rho, the relative error beyond the noise in e_r = nu + rho^2 |M U_r|^2
-by weighted least squares; and the attenuation |X| / |X - X_hat| (Fig. 11) over a band, each
-record's band-averaged H1 against its own prediction (:func:`sysid.attenuation.banded`), records
-combined by power (summed fold residuals would cancel), under every reading of the chain's split.
+With R >= 2 records (trials or periods) each record r is predicted by the model refitted to the
+others, e_r(k) = |X_r(k) - M_-r(f_k) U_r(k)|^2 in r's own spectra, against the output noise
+nu(k) = sum_r |X_r - G U_r|^2 / (R - 1). The figures: the held-out chi2, mean e_r / nu (about 1
+at the noise; its ceiling, the other records' mean as prediction, about R/(R - 1)); rho of
+e_r = nu + rho^2 |M U_r|^2 by weighted least squares; the attenuation |X| / |X - X_hat| (Fig. 11)
+over a band from each record's band-averaged H1 (:func:`sysid.attenuation.banded`), records
+combined by power (summed fold residuals would cancel), under each reading of the chain's split.
 
-The refit is one Gauss-Newton step from the all-records solution, M_-r = M + J J^+ w (G_-r - G) / w
-(parameters at a bound held, J^+ of the column-scaled J to RCOND): the other records' estimate
-differs from G by 1/R of one record's noise, well inside the linear range, and to first order a
-weakly determined direction (a pole far above the band) cannot take a wild step. With one record
-the figures are in-sample (``method == "in-sample"``) and no verdict on them is good.
+The refit is one Gauss-Newton step, M_-r = M + J J^+ w (G_-r - G) / w (parameters at a bound held,
+J^+ to RCOND): G_-r differs from G by 1/R of a record's noise, well inside the linear range, and a
+weakly determined direction cannot take a wild step. One record gives in-sample figures, never good.
 """
 
 from __future__ import annotations
@@ -71,8 +66,7 @@ def noise_floor(heldout: HeldOut) -> float:
 
 
 def systematic_scale(heldout: HeldOut) -> float:
-    """The factor on a fit's 1-sigma for the error held-out records show: sqrt(chi2 / noise floor), at
-    least 1."""
+    """The factor on a fit's 1-sigma for the error held-out records show, sqrt(chi2 / noise floor) >= 1."""
     if heldout.method == "in-sample" or not np.isfinite(heldout.chi2):
         return 1.0
     return float(np.sqrt(max(1.0, heldout.chi2 / noise_floor(heldout))))
@@ -81,7 +75,7 @@ def systematic_scale(heldout: HeldOut) -> float:
 def held_out(fit: Fit, *, band_hz=None, resolution_hz: float | None = None, readings: Sequence[Reading] = ()
              ) -> HeldOut:
     """The held-out figures of ``fit``, with the attenuations over ``band_hz`` at ``resolution_hz``
-    (default a twentieth of the band) under ``readings`` (default: as fitted)."""
+    (default a twentieth of the band) under ``readings``."""
     from sysid.identification.uncertainty import jacobian
 
     rec = fit.bins.records
@@ -136,8 +130,7 @@ def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarr
 
 
 def fold_predictions(J: np.ndarray, w: np.ndarray, M: np.ndarray, rec: RecordSpectra) -> np.ndarray:
-    """M_-r for every record r, one Gauss-Newton step each; ``J`` the weighted Jacobian (2n, P) of the
-    free parameters (real rows, then imaginary), ``w`` the weights, ``M`` the model."""
+    """M_-r for every record r, one Gauss-Newton step each with the weighted Jacobian ``J`` (2n, P)."""
     G_all = rec.sxu.sum(axis=0) / rec.suu.sum(axis=0)
     others = (rec.sxu.sum(axis=0)[None, :] - rec.sxu) / (rec.suu.sum(axis=0)[None, :] - rec.suu)
     shift = (others - G_all[None, :]) * w[None, :]

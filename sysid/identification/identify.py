@@ -46,8 +46,7 @@ class FitOptions:
 
 @dataclass(frozen=True)
 class Identification:
-    """The models of one ETFE: ``fr`` carries the chosen intersample; ``reduced`` is None for
-    ``model="full"``; ``polarity_source`` is "declared" or "data"."""
+    """The models of one ETFE; ``reduced`` None for ``model="full"``, ``polarity_source`` "declared" or "data"."""
 
     fr: FrequencyResponse
     intersample: IntersampleChoice
@@ -58,10 +57,8 @@ class Identification:
 
 
 def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Identification:
-    """Fit the models ``teleid fit`` writes (module docstring).
-
-    FitError when the reduced model cannot be fitted, with ``model="full"`` when the full model's
-    structure is not supported, and when a given ``full_band_hz`` cannot be fitted.
+    """Fit the models ``teleid fit`` writes (module docstring); FitError when the reduced model cannot be
+    fitted, or with ``model="full"`` the full model's structure is not supported.
 
     Examples
     --------

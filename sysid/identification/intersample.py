@@ -2,12 +2,10 @@
 
 A held command's log measures the ZOH-sampled response, half a sample and more behind the
 continuous one a band-limited log measures (:mod:`sysid.sampled`): the wrong assumption moves a
-resonance by several per cent at a few samples per period. :func:`choose_intersample`: ``given``
-wins; more than NYQUIST_POWER_FRACTION of the command's power above 0.4 fs is a digital sequence,
-held; else the reduced model with a delay is fitted both ways around the dominant mode, and since
-a held input lags by half a sample at least, band-limited is chosen only when the held fit's delay
-is zero, the band-limited one's below a quarter sample, and it predicts held-out records better by
-the table's rule. Anything else is held, teleid's convention.
+resonance by several per cent. ``given`` wins; a command with NYQUIST_POWER_FRACTION of its power
+above 0.4 fs is a digital sequence, held; else band-limited only when the reduced model with a
+delay, fitted both ways, shows no held delay, a band-limited one below a quarter sample, and better
+held-out prediction by the table's rule. Anything else is held, teleid's convention.
 """
 
 from __future__ import annotations

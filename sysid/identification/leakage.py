@@ -1,19 +1,15 @@
 """Leakage and transient removal for the ETFE of a non-periodic record (paper Sec. 5).
 
-For a linear system started at rest the DFT of a record that ends mid-motion is exactly
+For a linear system at rest at the start the DFT of a record that ends mid-motion is exactly
 
-    X(k) = G(z_k) F(k) + T(z_k),   T(z) = -sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N),
+    X(k) = G(z_k) F(k) + T(z_k),   T(z) = -sum_{j>=0} x_free[N + j] z^-j,   z_k = exp(j 2 pi k/N)
 
-x_free the free response from the final state (Pintelon & Schoukens, System Identification, 2nd
-ed., Sec. 2.6, 7.2). T is rational in z, smooth in frequency and large (the end-point jump over
-1 - z^-1), while a sweep's spectrum turns by 2 pi tau(f)/T_rec per bin, so the two can be told
-apart locally: (1) the line through the end points is subtracted (the jump); (2) what is left of T
-is estimated bin by bin by the local rational method (McKelvey & Guerin, IFAC SYSID 2012; the LPM
-of Pintelon et al., MSSP 2010, with a local denominator): X(k+r) D(r) = N(r) F(k+r) + M(r) on the
-2R+1 bins around k, T(k) ~ M(0), where the window separates the two; (3) elsewhere the cubic that
-also matches the end slopes is removed (the slope jump's term, for a device still coasting); (4)
-:func:`sysid.identification.etfe.etfe` forms (X - T_hat) / F. On a noise-free log of the paper's
-protocol the unsmoothed error falls from hundreds of % to at most 1.3 % over 1-150 Hz.
+(Pintelon & Schoukens, System Identification, 2nd ed., Sec. 2.6, 7.2), T smooth and large, while a
+sweep's spectrum turns by 2 pi tau(f)/T_rec per bin. (1) The line through the end points is
+subtracted; (2) the rest of T is estimated bin by bin by the local rational method (McKelvey &
+Guerin, IFAC SYSID 2012), X(k+r) D(r) = N(r) F(k+r) + M(r) on 2R+1 bins, T(k) ~ M(0), where the
+window separates the two; (3) elsewhere the cubic that also matches the end slopes is removed.
+On a noise-free paper protocol the error falls from hundreds of % to at most 1.3 % over 1-150 Hz.
 """
 
 from __future__ import annotations
@@ -55,8 +51,7 @@ def end_slopes(x: np.ndarray, fs_hz: float, *, window: int | None = None) -> tup
 
 
 def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
-    """Subtract the cubic joining the records' end points with their end slopes (the leakage's jump and
-    slope-jump terms)."""
+    """Subtract the cubic joining the records' end points with their end slopes."""
     x = np.atleast_2d(np.asarray(x, dtype=float))
     n = x.shape[-1]
     s = np.arange(n) / (n - 1)
@@ -73,16 +68,10 @@ def remove_hermite(x: np.ndarray, fs_hz: float) -> np.ndarray:
 def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = LRM_HALF_WIDTH,
                              degree: int = LRM_DEGREE, transient_degree: int = 1,
                              chunk: int = 20000, with_weight: bool = False, at=None):
-    """The transient T(k) in X(k) = G F(k) + T(k) by the local rational method.
-
-    On the bins k + r, |r| <= R (windows shifted inwards at the ends), X D(r) = N(r) U + M(r) is
-    solved in least squares (N, D of ``degree``, M of ``transient_degree`` in r/R, D(0) = 1), T(k) =
-    M(0), weighted by how well the window separates G U from T, which it cannot where U is itself near
-    a low-order polynomial (a sweep's slow start): with rho the relative residual of U after a
-    degree-2 fit, 0 for rho <= 0.4, 1 for rho >= 0.6, linear between (SEPARABLE_RHO; (0.6, 0.8) halves
-    noise blow-ups but leaves 2.5 % errors on noise-free records). ``with_weight`` also returns the
-    weight; ``at`` evaluates only those window centres.
-    """
+    """T(k) in X(k) = G F(k) + T(k) by the local rational method: X D(r) = N(r) U + M(r) on the bins
+    k + r, |r| <= R, in least squares, T(k) = M(0), weighted by how well the window separates G U from
+    T, i.e. how far U is from a degree-2 polynomial (relative residual rho: weight 0 below 0.4, 1
+    above 0.6; (0.6, 0.8) halves noise blow-ups but leaves 2.5 % errors on noise-free records)."""
     nb = X.size
     R = half_width
     w = 2 * R + 1
@@ -127,13 +116,8 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
 
 
 def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
-    """S_p(k) = sum_{i<n} (i/(n-1))^p w^i, w = exp(-j 2 pi k/n), for p = 0..degree (bins k != 0).
-
-    Notes
-    -----
-    From (1 - w) S_p = sum_i [u_i^p - u_{i-1}^p] w^i + u_{-1}^p - u_{n-1}^p, u_i = i/(n-1): S_0 = 0,
-    S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w), h = 1/(n-1), exact to rounding.
-    """
+    """S_p(k) = sum_{i<n} (i/(n-1))^p w^i, w = exp(-j 2 pi k/n), p = 0..degree (k != 0), exactly: S_0 = 0,
+    S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w), h = 1/(n-1)."""
     from math import comb
 
     h = 1.0 / (n - 1)
@@ -146,8 +130,7 @@ def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
 
 
 def line_removed_spectrum(x: np.ndarray, nb: int, lo: int, hi: int, spectrum=None, sums=None) -> np.ndarray:
-    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi without the copy, DFT(x) - (x[-1] - x[0]) S_1;
-    ``spectrum`` DFT(x) at bins 1 .. nb if computed, ``sums`` the bins' power sums."""
+    """DFT of :func:`remove_line` (x) at bins lo+1 .. hi, DFT(x) - (x[-1] - x[0]) S_1, without the copy."""
     n = x.size
     X = (np.fft.rfft(x)[1:] if spectrum is None else spectrum)[lo:hi]
     k = np.arange(lo + 1, hi + 1)
@@ -168,8 +151,7 @@ def hermite_minus_line_spectrum(x: np.ndarray, fs_hz: float, lo: int, hi: int, s
 
 
 def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
-    """Window centres for ``nbw`` bins from bin ``first_bin``: None (every bin) up to LRM_ALL_BINS, else
-    bins about k LRM_RELATIVE_STEP apart."""
+    """Window centres: None (every bin) up to LRM_ALL_BINS, else bins k LRM_RELATIVE_STEP apart."""
     if nbw <= LRM_ALL_BINS:
         return None
     out, i = [], 0
@@ -182,9 +164,8 @@ def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
 
 
 def transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin: int):
-    """X - T_hat (steps 2-3) on one record's bins, and the separability weight. T changes over a relative
-    width of a mode's damping, so beyond LRM_ALL_BINS bins the local model is solved at centres 0.2 %
-    apart and interpolated (a fifth of the cost; the error moves by under 0.1 % of its spread)."""
+    """X - T_hat on one record's bins, and the separability weight; beyond LRM_ALL_BINS bins the local
+    model is solved 0.2 % apart and interpolated (T changes over a mode's relative width)."""
     at = _lrm_centres(x.size, first_bin)
     T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
     Th = local_rational_transient(xh, u, at=at)

@@ -1,13 +1,11 @@
 """Bounded nonlinear least squares, and 1-sigma parameter errors from the Jacobian.
 
-:func:`levenberg_marquardt` is Levenberg-Marquardt in its trust-region form (More, 1978; MINPACK's
-lmder): the Gauss-Newton step when it fits in the region, else the damped step as long as the
-region, in variables scaled by the Jacobian's column norms, the region resized by the step's gain
-ratio; a variable at a bound whose gradient points out of the box is held for the step, a step is
-clipped to the box; the stopping rules are ``scipy.optimize.least_squares``'s. Having it here keeps
-``teleid fit`` free of ``scipy.optimize``'s import (0.6 s of a rig-size fit's 2 s).
-:func:`standard_errors` is the Gauss-Newton covariance s^2 (J^T J)^+, s^2 = |r|^2 / max(m - n, 1)
-(Pintelon & Schoukens, *System Identification*, 2nd ed., Sec. 7.2.5).
+:func:`levenberg_marquardt` is the trust-region Levenberg-Marquardt method (More, 1978; MINPACK's
+lmder) in variables scaled by the Jacobian's column norms, a variable at a bound held while its
+gradient points out, each step clipped to the box; the stopping rules are
+``scipy.optimize.least_squares``'s, without its import (0.6 s of a rig-size fit's 2 s).
+:func:`standard_errors`: the Gauss-Newton s^2 (J^T J)^+, s^2 = |r|^2 / max(m - n, 1) (Pintelon &
+Schoukens, *System Identification*, 2nd ed., Sec. 7.2.5).
 """
 
 from __future__ import annotations
@@ -96,8 +94,7 @@ def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: 
 
 
 def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, radius: float) -> np.ndarray:
-    """The scaled step h minimising |J_s h + r| within |h| <= radius (J_s = U S V^T, projected = U^T r):
-    Gauss-Newton when it fits, else -V S p / (S^2 + mu), mu by More-Hebden iterations."""
+    """The scaled step minimising |J_s h + r| within ``radius``: Gauss-Newton, or damped (More-Hebden)."""
     keep = S > 1e-12 * S[0]
     gauss_newton = -(Vt[keep].T @ (projected[keep] / S[keep]))
     if _norm(gauss_newton) <= radius:

@@ -10,13 +10,8 @@ PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|
 
 
 def find_peaks(x, *, prominence: float):
-    """Local maxima of ``x`` with at least ``prominence``: ``(indices, {"prominences": ...})``.
-
-    The answer of ``scipy.signal.find_peaks(x, prominence=prominence)`` (a test checks it) without
-    importing scipy.signal, which costs ~0.9 s, more than the rest of a fit of the paper's protocol.
-    A flat top counts once, at its middle; a peak's prominence is x[p] minus the higher of the
-    minima on either side up to the first sample above x[p] (or the end).
-    """
+    """Local maxima of ``x`` with at least ``prominence``: ``(indices, {"prominences": ...})``, as
+    ``scipy.signal.find_peaks`` gives them (a test checks it), without its 0.9 s import."""
     x = np.asarray(x, dtype=float)
     n = x.size
     found: list[int] = []

@@ -1,9 +1,8 @@
 """Detection of a periodic excitation: whole periods of the force in one record (paper Sec. 5).
 
-Every whole period after the first (the settling transient) of a repeating force is one record, a
-steady state with no leakage, taken as a view ``trial[s:s + m P].reshape(m, P)``. A period holds
-over a run where |F[k+P] - F[k]| <= PERIODIC_TOLERANCE max|F - mean(F)| at every sample
-(:func:`periodic_run`); the candidates are the peaks of the autocorrelation (:func:`detect_period`).
+Every whole period after the first of a repeating force is one steady-state record, a view
+``trial[s:s + m P].reshape(m, P)``; a period holds where |F[k+P] - F[k]| <= PERIODIC_TOLERANCE
+max|F - mean(F)| at every sample (:func:`periodic_run`), the candidates from the autocorrelation.
 """
 
 from __future__ import annotations
@@ -27,8 +26,7 @@ DETECT_PREFIX_SAMPLES = 2**20  # candidate periods come from the autocorrelation
 
 
 def periodic_run(f: np.ndarray, period: int, atol: float) -> tuple[int, int]:
-    """The longest run of whole ``period``-sample periods over which ``f`` agrees with itself a period
-    later to ``atol``: ``(start, n_periods)``, n_periods 0 when none."""
+    """``(start, n_periods)`` of the longest run of whole periods agreeing to ``atol`` (0 periods: none)."""
     if period <= 0 or f.size <= period:
         return 0, 0
     ok = np.abs(f[period:] - f[:-period]) <= atol  # sample k agrees with k + P

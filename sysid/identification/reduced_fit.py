@@ -1,26 +1,17 @@
 """Fit of the reduced (cancellation) master model to an ETFE (paper Sec. 5, Fig. 7b, Eq. 6-7).
 
-Ghat = 1/(m s^2 + b s + k) (Eq. 7) with the chain's factors the data show, fitted as the filter
-it runs as (:meth:`sysid.chain.Chain.filter`) seen through the sensor's own factors. For a single
-mode (or no supported full model): the table of structures (:mod:`sysid.identification.table`)
-over the band's usable bins (default 0.5-4 x the dominant peak of |G| w^2), the chosen row
-refitted on every bin. For a two-mass device: over 0.8-3 x the structural resonance, the full
-model's chain kept, by SLSQP
+Ghat = 1/(m s^2 + b s + k) with the chain's factors the data show, fitted as the filter it runs
+as, seen through the sensor. A single mode: the table of structures over 0.5-4 x the peak of
+|G| w^2. A two-mass device: over 0.8-3 x the structural resonance, the full model's chain kept,
 
     min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
-    s.t. Re(Ghat_F(f_j) / Gf_F(f_j)) <= 1 - SIGN_MARGIN   for every f_j in the band,
+    s.t. Re(Ghat_F(f_j) / Gf_F(f_j)) <= 1 - SIGN_MARGIN   for every f_j in the band
 
-Ghat_T the model as the log measures it, w_k the log-frequency weights raised at the structural
-mode, Ghat_F and Gf_F the reduced and full models as filters with the same chain. With the
-cancellation the internal loop is L1 ~ (Gf - Ghat) z^-d Gs (Eq. 6): it keeps its sign where
-1 - Re(Ghat/Gf) > 0, and the margin covers the full model's error and a nonlinear device.
-
-Two second runs, and nothing else runs twice: when the polarity was read from the data and the
-table's choice misses held-out records by more than SIGN_DOUBT times their noise, the table with
-the other sign (the sign whose table predicted better is kept); when neither the sign-safe fit nor
-the full model is good, the single-mode table (kept when good). The verdict
-(:func:`sysid.identification.verdicts.cancellation_verdict`) weighs the held-out attenuation over
-:data:`MODE_BAND` x the resonance.
+(SLSQP; Ghat_T as the log measures it, w_k log weights raised at the mode, Ghat_F and Gf_F as
+filters): the cancelled loop (Gf - Ghat) z^-d Gs (Eq. 6) keeps its sign where 1 - Re(Ghat/Gf) > 0.
+Two second runs: the table with the other sign when the polarity was read from the data and the
+choice misses by SIGN_DOUBT times the noise; the single-mode table when neither the sign-safe fit
+nor the full model is good.
 """
 
 from __future__ import annotations
@@ -112,20 +103,9 @@ class ReducedFit:
 def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=None, full: FullFit | None = None,
                 margin: float | None = None, delay: bool | None = None,
                 min_attenuation: float = MIN_ATTENUATION) -> ReducedFit:
-    """Fit Ghat to ``fr`` with the chain the data need (module docstring).
-
-    Parameters
-    ----------
-    context : Context, optional
-        The log's sampling, the polarity and the declared factors (default :meth:`Context.of` ``fr``).
-    band : (lo_hz, hi_hz), optional
-        Default around the mode (:func:`sysid.identification.band.reduced_band`).
-    full : FullFit, optional
-        With a supported two-mass structure, the sign constraint's reference Gf and its chain.
-    margin : float, optional
-        The constraint is Re(Ghat/Gf) <= 1 - margin on the band; default SIGN_MARGIN.
-    delay : bool or None
-        None fits the delay where held-out records show it, True always, False never.
+    """Fit Ghat to ``fr`` with the chain the data need (module docstring); ``full``, when its two-mass
+    structure is supported, is the sign constraint's reference, ``margin`` the constraint's; ``delay``
+    None fits a delay where held-out records show one, True always, False never.
 
     Examples
     --------
@@ -167,8 +147,7 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
 
 
 def _around_the_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoice, context: Context) -> BandChoice:
-    """The default band, or BAND_LOW_FACTOR-BAND_HIGH_FACTOR x the mode when the delay grid's fit puts
-    the mode below the band and the usable data reach it (a mode near the lowest bin is no peak)."""
+    """The default band, or 0.8-3 x the mode when the delay grid puts it below the band and the data reach it."""
     bins = Bins.of(fr, choice.band_hz, usable)
     starts = DelayGrid(bins, context).reduced_starts(Structure.of("reduced", Delay), n_keep=1)
     f_res = float(np.exp(starts[0][1])) if starts else np.inf
@@ -199,8 +178,7 @@ def _mode_band(f_hz: np.ndarray, f_res_hz: float) -> tuple[float, float]:
 
 
 def polarity(bins: Bins, context: Context) -> int:
-    """The chain's sign: the one with which a mode with a delay (and a pole, or a roll-off) predicts
-    held-out records better (over a band only the right sign fits a causal model)."""
+    """The chain's sign: the one with which a mode with a delay (and a lag) predicts held-out records better."""
     thin = bins.thinned(SEARCH_MAX_BINS)
     core = [Structure.of("reduced", Delay), Structure.of("reduced", Delay, DrivePole),
             Structure.of("reduced", Delay, DriveRolloff)]
@@ -221,8 +199,7 @@ def polarity(bins: Bins, context: Context) -> int:
 
 
 def _antiresonance_applies(fr: FrequencyResponse, usable: np.ndarray, context: Context) -> bool:
-    """Unless the data show one peak with no antiresonance below it, down to HIDDEN_ANTIRESONANCE of the
-    peak, through a sensor with no undeclared high-pass (its roll-off would hide the dip)."""
+    """Unless one peak shows no antiresonance below it, down to HIDDEN_ANTIRESONANCE, and no high-pass hides it."""
     mode = dominant_mode(fr, usable)
     if not mode.found or mode.structural:
         return True
@@ -282,9 +259,8 @@ def _plan(bins: Bins, context: Context, delay: bool | None, antiresonance: bool)
     f_lo, f_hi = bins.band_hz
 
     def starts(row: Structure, subs: list, new: set) -> list:
-        """The delay grid's minima for the first row and a new delay (its phase wraps); a new pole inside
-        and near the band; with an antiresonance the grid with its zeros and the rational start of every
-        factor at once; any other new factor at its corners."""
+        """The grid's minima for the first row, a new delay and a row with an antiresonance (with the
+        rational start of every factor); a new pole, antiresonance, high-pass or roll-off at its corners."""
         parent = subs[0] if subs else None
         out: list = []
         if parent is None or Delay in new or row.get(Antiresonance):
@@ -308,9 +284,8 @@ def _plan(bins: Bins, context: Context, delay: bool | None, antiresonance: bool)
 
 
 def _reduced_sd(model: ReducedModel, cov: np.ndarray, sign: float) -> dict:
-    """1-sigma of (m, b, k), the resonance and the damping ratio from the covariance of theta =
-    (sign log m, log f_r, log zeta, ...): log k = log m + 2 log f_r + c, log b = log m + log f_r +
-    log zeta + c."""
+    """1-sigma of (m, b, k), the resonance and the damping ratio from the covariance of (sign log m,
+    log f_r, log zeta): log k = log m + 2 log f_r + c, log b = log m + log f_r + log zeta + c."""
     rows_ = {"mass": (sign, 0.0, 0.0), "damping": (sign, 1.0, 1.0), "stiffness": (sign, 2.0, 0.0)}
     plant = cov[:3, :3]
     out: dict = {"parameters": {}}
@@ -467,8 +442,7 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
 
 def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedModel,
                        readings: tuple[Reading, ...]) -> HeldOut:
-    """Each held-out record predicted by the held-out module's Gauss-Newton step, confined to the
-    constraints active at the solution."""
+    """Each held-out record predicted by the Gauss-Newton step, confined to the active constraints."""
     bins, rec = problem.bins, problem.bins.records
     band = _mode_band(bins.f_hz, model.resonance_hz)
     resolution = resolution_hz(band, model.resonance_hz, model.damping_ratio)
@@ -489,8 +463,8 @@ def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: Redu
 
 
 def _sign_safe_covariance(problem: _SignSafeProblem, theta: np.ndarray) -> np.ndarray:
-    """The covariance of log(m, f_r, zeta): the sandwich of the unemphasised, unconstrained residual at
-    lag 0 (the constraint's misfit runs by design, not from the records' noise)."""
+    """The sandwich of the unemphasised, unconstrained residual in log(m, f_r, zeta), lag 0: the
+    constraint's misfit runs by design, not from the records' noise."""
     bins = problem.bins
     w = np.sqrt(bins.log_weight) / bins.floored_sigma
     J = _weighted_jacobian(problem.measured, theta, w)

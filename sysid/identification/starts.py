@@ -1,13 +1,10 @@
 """Start values for a reduced structure: a grid over the delay, the denominator solved linearly at each.
 
-A delay's phase -w tau wraps many times over a band (1.2 ms at 1 kHz is 7.5 turns), so a local
-solver started at tau = 0 finds the nearest wrap. tau runs over a grid 0 .. tau_max, a step of
-COARSE_PHASE_RAD at the band's top; at each tau Y = G e^{s (tau + T/2)} / F(s) (the hold's half
-sample and every factor assumed known divided out) is fitted by N(s)/D(s), D the mode (times the
-drive pole), N = 1 + b_1 s + b_2 s^2 for an antiresonance, linearly from |w (N - Y D)| (Levy),
-re-weighted by 1/|D_prev| (Sanathanan-Koerner), w = |Y|/sigma. Each tau is scored by the output
-error of e^{-s tau} N/D, the three best coarse minima refined tenfold, the best minima the starts.
-D's sign is left free (a rig wired the other way gives a negative mass); the nonlinear fits tell it.
+A delay's phase wraps many times over a band (1.2 ms at 1 kHz: 7.5 turns), so a local solver
+from tau = 0 finds the nearest wrap. tau runs over a grid of COARSE_PHASE_RAD at the band's top;
+at each tau Y = G e^{s (tau + T/2)} / F(s) (the known factors divided out) is fitted by N(s)/D(s),
+linearly from |w (N - Y D)| (Levy) re-weighted by 1/|D_prev| (Sanathanan-Koerner), scored by the
+output error, the best coarse minima refined tenfold. D's sign is left free; the fits tell it.
 """
 
 from __future__ import annotations
@@ -47,8 +44,7 @@ class DelayGrid:
                 **{k: v for k, v in (given or {}).items() if v is not None}}
 
     def _known(self, structure: Structure, assumed: dict, kinds=(DriveRolloff, Antiresonance)) -> np.ndarray:
-        """The response of the fixed factors (their delays apart) and the structure's assumed factors of
-        ``kinds`` (not a high-pass: below the band it bends it little, and rows share their scans)."""
+        """The fixed factors' response (delays apart) and the structure's assumed factors of ``kinds``."""
         f = self.bins.f_hz
         out = np.ones(f.size, dtype=complex)
         for factor in self.context.fixed.factors:
@@ -96,10 +92,9 @@ class DelayGrid:
         return out
 
     def rational_starts(self, structure: Structure, *, n_keep: int = 2) -> list:
-        """Starts for every factor of a reduced ``structure`` at once, so that lags that trade with the
-        delay start together: at each delay N/D of the structure's own degrees is fitted linearly, and at
-        the best delays D's roots go to the factors (the pair nearest the peak of |G| w^2 to the mode,
-        other pairs to a roll-off or low-pass, real roots to a pole), N's to the antiresonance."""
+        """Starts for every factor of a reduced ``structure`` at once (lags that trade with the delay start
+        together): N/D of the structure's degrees at each delay, D's roots at the best delays to the
+        factors (the pair nearest the peak of |G| w^2 to the mode), N's to the antiresonance."""
         f = self.bins.f_hz
         s = 2j * np.pi * f
         Y0 = self._shifted(self._known(structure, self.assumed(structure), kinds=()))
@@ -160,8 +155,7 @@ def _minima(costs: np.ndarray) -> list[int]:
 
 
 def _levy(f, Y, weight, num_degree: int, den_degree: int, *, sk_iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Real coefficients (ascending powers of s) of N = 1 + b_1 s + ... and D minimising
-    sum |w (N - Y D) / D_prev|^2 (Levy, then Sanathanan-Koerner), for each row of ``Y`` (B, N)."""
+    """Real N = 1 + b_1 s + ... and D minimising sum |w (N - Y D) / D_prev|^2, for each row of ``Y``."""
     if np.ndim(Y) == 1:
         b, a = _levy(f, np.asarray(Y)[None, :], weight, num_degree, den_degree, sk_iterations=sk_iterations)
         return b[0], a[0]
@@ -183,8 +177,7 @@ def _levy(f, Y, weight, num_degree: int, den_degree: int, *, sk_iterations: int 
 
 
 def _weighted_solve(columns: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Real x minimising |w (columns x - 1)| for each row: QR of the column-scaled system, least squares
-    where it is rank-deficient."""
+    """Real x minimising |w (columns x - 1)| per row, by QR of the column-scaled system."""
     A = columns * w[:, :, None]
     A_real = np.concatenate([A.real, A.imag], axis=1)
     rhs = np.concatenate([w, np.zeros_like(w)], axis=1)
@@ -203,8 +196,7 @@ def _weighted_solve(columns: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def _mode_of(a: np.ndarray, structure: Structure, band_hz) -> tuple[float, float, float, float | None]:
-    """(m, b, k, drive pole [Hz] or None) from D(s) = sum a_j s^j: the quadratic, or the cubic factored
-    into its real pole and the mode."""
+    """(m, b, k, drive pole [Hz] or None) from D(s): the quadratic, or the cubic factored."""
     if structure.get(DrivePole) is None:
         return a[2], a[1], a[0], None
     roots = np.roots(a[::-1])
@@ -311,8 +303,7 @@ def _factored_theta(a: np.ndarray, b: np.ndarray, tau: float, structure: Structu
 
 
 def _scaled(thetas: list, structure: Structure, bins: Bins, context: Context) -> list[np.ndarray]:
-    """Each theta with the least-squares gain log(1/m) of the exact sampled model, dropped where that
-    gain is not positive (the wrong polarity)."""
+    """Each theta with its least-squares gain log(1/m), dropped where the gain is not positive."""
     if not thetas:
         return []
     T = np.array(thetas)

@@ -12,24 +12,15 @@ delay                    in every row but the bare one when the options leave it
 drive pole, roll-off     each, or both
 sensor high-pass 1 or 2  velocity and acceleration sensors, unless ``--sensor`` declares one
 sensor low-pass          never fitted: its response is a drive pole's or a roll-off's, so a lag
-                         the data show is fitted as the device's (the filter carries it); a
-                         known sensor low-pass is declared (``--sensor``)
+                         the data show is the device's; a known one is declared (``--sensor``)
 antiresonance            the reduced model, unless the data show one resonance peak with no
                          antiresonance below it
 =======================  ======================================================================
 
-Each row is fitted once (:func:`fit_table`), in the order of its parameter count, from the
-solutions of the rows it extends by one factor (that factor nearly inactive) and its own starts
-for the factor it adds to its parent (the row without its last factor in :data:`LADDER`); they
-race a few solver steps and the two ahead are solved (which basin a row reaches depends on the
-factor added last, and shows after a few steps, not in a start's cost). Every row is scored by
-the prediction of held-out records (:mod:`sysid.identification.heldout`), and one rule chooses
-(:func:`choose`) the simplest row within the noise of the best,
-
-    chi2_ho(row) <= max(chi2_ho(best), noise floor) / (1 - MIN_IMPROVEMENT).
-
-Once a row predicts to the noise, larger rows cannot be chosen and are skipped. The printed table
-(``teleid fit --explain``, MODEL.json ``table``) is enough to predict the choice.
+Rows are fitted by parameter count, each from the solutions of the rows it extends by one factor
+and its own starts, which race a few solver steps (a basin shows after a few steps, not in a
+start's cost). :func:`choose` takes the simplest row whose held-out chi2 is within
+max(best, noise floor) / (1 - MIN_IMPROVEMENT); rows larger than one at the noise are skipped.
 """
 
 from __future__ import annotations
@@ -58,8 +49,7 @@ _LAGS = ((), (DrivePole,), (DriveRolloff,), (DrivePole, DriveRolloff))
 
 
 def rows(plant: str, context: Context, *, delay: bool | None, antiresonance: bool = False) -> list[Structure]:
-    """The table's rows for ``plant``, simplest first; ``delay`` None leaves it free, True imposes it,
-    False makes the delayed rows alternatives."""
+    """The table's rows, simplest first; ``delay`` False makes the delayed rows alternatives."""
     declared_delay = context.delay_known
     highpass = (0,) if context.output_order == 0 or context.declares(SensorHighpass) else (0, 2, 1)
     with_delay = (False,) if declared_delay else (True,) if delay is not False else (False, True)
@@ -135,9 +125,8 @@ def choose(scored: Sequence[Scored]) -> Scored:
 
 @dataclass(frozen=True)
 class TablePlan:
-    """How one table is fitted: its rows; ``starts(row, sub_rows, new_kinds)``, the row's own starts for
-    the factor it adds to its parent (``sub_rows`` the fitted rows it extends, its parent first);
-    ``excluded`` factor kinds, whose rows are never chosen; the fits' weights and evaluations."""
+    """How one table is fitted: ``starts(row, sub_rows, new_kinds)`` the row's own starts (``sub_rows``
+    the fitted rows it extends, its parent first); rows with an ``excluded`` kind are never chosen."""
 
     rows: Sequence[Structure]
     starts: Callable[[Structure, list, set], list]
@@ -147,8 +136,7 @@ class TablePlan:
 
 
 def fit_table(bins: Bins, context: Context, plan: TablePlan, *, already: Sequence[Scored] = ()) -> Table:
-    """Fit, score and choose from every row of ``plan`` on ``bins`` (those in ``already`` taken as
-    fitted); FitError when no row could be fitted."""
+    """Fit, score and choose from every row of ``plan`` (those in ``already`` as fitted); FitError if none fits."""
     done = {s.structure: s for s in already}
     fitted = {st: s.fit for st, s in done.items()}
     scored: list[Scored] = []
@@ -182,9 +170,8 @@ def _scored(bins: Bins, context: Context, plan: TablePlan, row: Structure, fitte
 
 
 def extended(fit: Fit, structure: Structure, **corner_hz: float) -> np.ndarray:
-    """A start for ``structure`` from ``fit`` (a sub-row): each new factor nearly inactive or at the
-    corner ``corner_hz`` names by its label, the delay shortened by the new lags' low-frequency group
-    delay (a pole's phase is -w/p + O(w^3): the response is the fit's to second order)."""
+    """A start for ``structure`` from a sub-row's ``fit``: each new factor nearly inactive or at its
+    ``corner_hz``, the delay shortened by the new lags' group delay (the same response to second order)."""
     old = fit.structure
     p_old = np.asarray(fit.theta, dtype=float)
     f_mode = float(np.exp(p_old[1])) if old.plant == "reduced" else float("nan")

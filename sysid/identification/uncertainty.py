@@ -1,16 +1,14 @@
 """Parameter uncertainties that cover the actual error: a heteroskedasticity- and autocorrelation-
 consistent (HAC) sandwich over the frequency bins, never below the Gauss-Newton one.
 
-Neighbouring ETFE bins are not independent (the leakage windows, smoothing, thinning, a misfit that
-repeats), so the residuals come in runs and (J^T J)^-1 s^2 is too small. The sandwich
+Neighbouring ETFE bins are not independent (leakage windows, smoothing, a misfit that repeats), so
 
     cov = (J^T J)^-1 Omega (J^T J)^-1,   Omega = S_0 + sum_{l=1}^{L} (1 - l/(L+1)) (S_l + S_l^T),
     S_l = sum_k s_k s_{k+l}^T,   s_k = J_k^T r_k (the score of bin k, real and imaginary rows),
 
-has Bartlett weights (Newey & West, Econometrica 55, 1987), L twice the first lag where the
-residual's autocorrelation falls below ACF_THRESHOLD (3..N/4). A variance below the Gauss-Newton
-(J^T J)^-1 max(1, chi2/dof) is scaled up to it. On simulated rigs its 2-sigma covers the resonances
-96-100 % of the time, the Gauss-Newton one's 89-93 %; a wrong structure is the verdict's to catch.
+Bartlett weights (Newey & West, Econometrica 55, 1987), L twice the lag where the residual's
+autocorrelation falls below ACF_THRESHOLD, each variance at least (J^T J)^-1 max(1, chi2/dof). On
+simulated rigs its 2-sigma covers the resonances 96-100 % of the time, Gauss-Newton's 89-93 %.
 """
 
 from __future__ import annotations
@@ -26,8 +24,7 @@ ACF_THRESHOLD = 0.2
 
 
 def jacobian(fit: Fit) -> tuple[np.ndarray, np.ndarray]:
-    """(J, r): the central-difference Jacobian (2N x P, real rows then imaginary) of the residual weighted
-    as the solution was found, in one batched evaluation, and the residual."""
+    """(J, r): the central-difference Jacobian of the residual weighted as the fit was (2N x P), and r."""
     d = fit.bins
     w = d.weight(fit.weights)
     theta = fit.theta
@@ -53,8 +50,7 @@ def covariance(fit: Fit) -> np.ndarray:
 
 
 def sandwich(J: np.ndarray, r: np.ndarray, dof: float, *, lag: int | None = None) -> np.ndarray:
-    """The HAC covariance for the Jacobian ``J`` (2N, P) of the weighted residual ``r`` (2N,); ``lag`` 0
-    for a deliberate misfit, whose runs are the model's design, not evidence counted twice."""
+    """The HAC covariance of ``J`` (2N, P) and ``r`` (2N,); ``lag`` 0 for a deliberate misfit."""
     N = r.size // 2
     try:
         JtJ_inv = np.linalg.pinv(J.T @ J)

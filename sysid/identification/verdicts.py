@@ -1,11 +1,9 @@
 """Quality verdicts: whether a fitted model can be trusted, why, and the numbers it rests on.
 
-Every model carries one (MODEL.json ``quality``): ``good``, it predicts records it was not fitted
-to as its rule asks and no structure the user excluded predicts them better; ``poor``, fitted but
-not good (the reason names the figure); ``unsupported``, the data cannot carry the model. The rules
-judge held-out prediction, not the misfit against the trials' spread: that spread leaves out every
-error common to all trials (smoothing, leakage correction, intersample behaviour, quantisation),
-so at a high signal-to-noise ratio every model misses it by many sigma.
+``good``: the model predicts records it was not fitted to as its rule asks and no excluded
+structure predicts them better; ``poor``: fitted but not good; ``unsupported``: the data cannot
+carry it. The rules judge held-out prediction, not the misfit against the trials' spread, which
+leaves out every error common to all trials and which every model misses at a high SNR.
 """
 
 from __future__ import annotations
@@ -41,14 +39,10 @@ def median_coherence(coherence: np.ndarray) -> float | None:
 
 def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndarray,
                min_attenuation: float = MIN_ATTENUATION) -> dict:
-    """Eq. 6's sign rule, counted where an over-estimate costs.
-
-    The cancelled loop keeps its sign where 1 - Re(Ghat/Gf) > 0, and a small over-estimate still
-    attenuates it (5 % over: 20 times). Bin k violates the rule where Re(Ghat_k/G_k) > 1 and
-    |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``, sd_k = |Ghat_k| sigma_k / |G_k|^2; ``Ghat`` is
-    smoothed as the ETFE was, so the window's bias at a sharp peak is no over-estimate. Returns
-    ``max_re_ratio``, ``sign_violations`` (a count) and ``violating`` (the mask).
-    """
+    """Eq. 6's sign rule where an over-estimate costs (a small one still attenuates: 5 % over, 20 times):
+    bin k violates it where Re(Ghat_k/G_k) > 1 and |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``,
+    sd_k = |Ghat_k| sigma_k / |G_k|^2, ``Ghat`` smoothed as the ETFE was. Returns ``max_re_ratio``,
+    ``sign_violations`` (a count) and ``violating`` (the mask)."""
     ratio = Ghat / G_smoothed
     sd = np.abs(Ghat) * sigma_smoothed / np.abs(G_smoothed) ** 2
     bad = (ratio.real > 1.0) & (np.abs(1.0 - ratio) - 2 * sd > 1.0 / min_attenuation)
@@ -108,9 +102,8 @@ def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, s
 
 def model_verdict(*, what: str, systematic: float, method: str, coherence: float | None,
                   alternative: tuple[str, float, float] | None, numbers: dict) -> Quality:
-    """The full model's verdict: "good" when its held-out error beyond the noise is at most
-    MAX_SYSTEMATIC, no excluded structure predicts better and the median coherence is MIN_COHERENCE;
-    "unsupported" below MIN_USABLE_COHERENCE; else "poor"."""
+    """The full model's verdict: "good" when its held-out error beyond the noise is at most MAX_SYSTEMATIC
+    and nothing excluded predicts better at MIN_COHERENCE; "unsupported" at low coherence; else "poor"."""
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable
