@@ -18,7 +18,7 @@ import numpy as np
 from sysid.errors import FitError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import MIN_FIT_BINS, NO_DATA_HINT
-from sysid.identification.peaks import find_peaks
+from sysid.identification.peaks import find_peaks, log_grid
 
 __all__ = ["BAND_HIGH_FACTOR", "BAND_LOW_FACTOR", "BandChoice", "DominantMode", "dominant_mode", "reduced_band"]
 
@@ -60,8 +60,7 @@ def dominant_mode(fr: FrequencyResponse, usable: np.ndarray) -> DominantMode:
     if f.size < MIN_FIT_BINS or f[-1] <= f[0] * 1.5:
         return none
     H = np.abs(fr.response[usable]) * (2 * np.pi * f) ** 2
-    grid = np.geomspace(f[0], f[-1], max(int(60 * np.log10(f[-1] / f[0])), 8))
-    logH = np.interp(np.log(grid), np.log(f), np.log(np.maximum(H, 1e-300)))
+    grid, logH = log_grid(f, H)
     j = np.clip(np.searchsorted(f, grid), 1, f.size - 1)
     in_gap = (f[j] / f[j - 1]) > 1.1
     peaks, props = find_peaks(logH, prominence=PEAK_PROMINENCE)

@@ -52,8 +52,7 @@ def relative_rms(model, data, magnitude, w) -> float:
 
 def trusted_bins(fr: FrequencyResponse, *, min_coherence: float = 0.5,
                  max_relative_uncertainty: float = 0.3) -> np.ndarray:
-    """Bins with bounded coherence and standard error and, for a non-periodic record, 3 cycles in it
-    (below that the transient and the response cannot be told apart)."""
+    """Bins with bounded coherence and error and, unless periodic, 3 cycles in the record."""
     rel = fr.uncertainty / np.maximum(np.abs(fr.raw_response), 1e-300)
     ok = rel <= max_relative_uncertainty
     ok &= np.where(np.isnan(fr.coherence), True, fr.coherence >= min_coherence)

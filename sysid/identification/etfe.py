@@ -157,24 +157,19 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     Parameters
     ----------
     force_n, output : array (n,) or (n_trials, n), or sequences of equal-length 1-D arrays
-        Force [N] (sample k held over [kT, (k+1)T)) and output (position [m], velocity [m/s] or
-        acceleration [m/s^2] sampled at kT, ``output_kind``; divided by (j w)^1 or (j w)^2).
+        Force [N], held over [kT, (k+1)T), and the ``output_kind`` output at kT (position [m], velocity
+        [m/s] or acceleration [m/s^2], divided by (j w)^1 or (j w)^2).
 
     Other Parameters
     ----------------
     estimator : {"etfe", "h1", "auto"}
-        "etfe" (paper): the mean of X/F over records, then the boxcar of magnitude and phase. "h1":
-        sum X F* / sum |F|^2 over records and the window. "auto": "etfe" when every record plays the
-        same force (the two then agree), else "h1" (the mean of ratios is dominated by the records
-        whose |F| is small at a bin, and its spread overstates the error).
-    smooth, log_smooth : int, bool
-        Boxcar width in bins (1: none); with ``log_smooth`` the window spans f (1 +- smooth/200).
-    leakage, periodic, detrend
-        "transient", "line" or "none"; "auto", a period in samples, or None; remove each record's mean.
-    min_input_fraction, min_records : float, int
-        Keep bins with this fraction of the largest input power; refuse fewer records than this.
-    intersample : {"zoh", "bl"}
-        For the fit: the force held by a DAC, or band-limited and sampled with the output.
+        "etfe" (paper): the mean of X/F over records, then the boxcar of magnitude and phase; "h1":
+        sum X F* / sum |F|^2 over records and the window; "auto": "etfe" when every record plays the
+        same force, else "h1" (the mean of ratios is dominated by the records whose |F| is small).
+    smooth, log_smooth, leakage, periodic, detrend, min_input_fraction, min_records, intersample
+        The boxcar's bins (with ``log_smooth`` spanning f (1 +- smooth/200)); "transient", "line" or
+        "none"; "auto", a period in samples or None; remove each record's mean; the kept bins' least
+        input power (of the largest); the fewest records; the force held ("zoh") or band-limited ("bl").
 
     Notes
     -----
@@ -297,8 +292,7 @@ def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int,
 
 
 def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
-    """DFTs of every record at bins 1 .. (n - 1) // 2, the bins with input energy, each record's leakage
-    removed there; two threads (numpy's FFT releases the GIL), one transform per distinct force."""
+    """DFTs of every record (bins 1 .. (n - 1) // 2, two threads), the bins with input energy, the leakage removed."""
     from concurrent.futures import ThreadPoolExecutor
 
     Fb, Yb, n_rec, n = blocks.forces, blocks.outputs, blocks.n_records, blocks.record_samples

@@ -16,7 +16,7 @@ import numpy as np
 
 from sysid.chain import FACTOR_KINDS, Chain, Delay, Factor, Factored, Gain, evaluate, mode_part, two_mass_part
 from sysid.errors import FitError
-from sysid.identification.bins import Bins
+from sysid.identification.bins import OUTPUT_ORDER, Bins
 from sysid.identification.least_squares import levenberg_marquardt
 from sysid.models import FullModel, ReducedModel
 
@@ -139,8 +139,6 @@ class Context:
     @classmethod
     def of(cls, fr, **fixed) -> Context:
         """The context of a frequency response alone: polarity +1, nothing declared."""
-        from sysid.identification.bins import OUTPUT_ORDER
-
         return cls(fs_hz=fr.sample_rate_hz, output_order=OUTPUT_ORDER[fr.output_kind], intersample=fr.intersample,
                    **fixed)
 
@@ -269,8 +267,7 @@ class _Residual:
 
     def __init__(self, structure: Structure, bins: Bins, context: Context, weight: np.ndarray):
         self.structure, self.bins, self.context, self.weight = structure, bins, context, weight
-        delay = structure.get(Delay)
-        self.delay_index = -1 if delay is None else next(sl.start for s, sl in structure.slices() if s.kind is Delay)
+        self.delay_index = next((sl.start for s, sl in structure.slices() if s.kind is Delay), -1)
 
     def complex(self, thetas: np.ndarray) -> np.ndarray:
         M = responses(self.structure, thetas, self.bins.f_hz, self.context, self.bins.f_spread)
@@ -321,9 +318,8 @@ def by_initial_cost(bins: Bins, structure: Structure, context: Context, starts, 
 
 @dataclass(frozen=True)
 class Solve:
-    """How hard :func:`fit_structure` works: evaluations for the first start (a third for the others),
-    how many starts, the tolerance; with ``race``, each start first gets ``race`` evaluations and the
-    two lowest go on (a start's basin shows after a few steps, not in its cost)."""
+    """How hard :func:`fit_structure` works; with ``race``, each start first gets ``race`` evaluations and
+    the two lowest go on to ``max_nfev`` (a start's basin shows after a few steps, not in its cost)."""
 
     max_nfev: int = 200
     max_starts: int = 3

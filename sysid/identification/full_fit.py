@@ -22,7 +22,7 @@ from sysid.frequency_response import FrequencyResponse
 from sysid.identification.bins import MIN_FIT_BINS, Bins, relative_rms, usable_bins
 from sysid.identification.fit import Context, Fit, Solve, Structure, fit_structure
 from sysid.identification.heldout import HeldOut, held_out, systematic_scale
-from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks
+from sysid.identification.peaks import PEAK_PROMINENCE, find_peaks, log_grid
 from sysid.identification.starts import DelayGrid
 from sysid.identification.table import FittedChain, Table, TablePlan, fit_table, fitted_chain, rows
 from sysid.identification.uncertainty import covariance, propagated_sd
@@ -41,8 +41,7 @@ MIN_MODE_BINS = 5  # usable bins across the hand's half-power band, above an AC 
 
 @dataclass(frozen=True)
 class FullFit:
-    """Result of :func:`fit_full`: ``supported`` only when "good", :attr:`structure_supported` also when
-    "poor" (two masses the fit misses, as with friction or backlash)."""
+    """Result of :func:`fit_full`; :attr:`structure_supported` also when "poor" (as with friction or backlash)."""
 
     model: FullModel | None
     uncertainties: dict
@@ -113,16 +112,13 @@ def fit_full(fr: FrequencyResponse, context: Context | None = None, *, band=None
         return unsupported(bins.band_hz, f"no structural resonance in {lo:.3g}-{hi:.3g} Hz: |G| w^2 shows no "
                                          "peak with an antiresonance below it, so the data do not support the "
                                          "two-mass model")
-    table = fit_table(bins.thinned(SEARCH_MAX_BINS), context, _plan(bins, context, features, delay))
-    final = table.chosen.fit.refit(bins, max_nfev=100)
-    return _judged(final, table, features, delay)
-
-
-def _plan(bins: Bins, context: Context, features: _Features, delay: bool | None) -> TablePlan:
     chain_start = _chain_start(bins, context, features)
-    return TablePlan(rows("full", context, delay=delay),
+    plan = TablePlan(rows("full", context, delay=delay),
                      lambda row, subs, new: _feature_starts(features, row, chain_start, bins),
                      frozenset({Delay}) if delay is False else frozenset(), weights="robust", max_nfev=100)
+    table = fit_table(bins.thinned(SEARCH_MAX_BINS), context, plan)
+    final = table.chosen.fit.refit(bins, max_nfev=100)
+    return _judged(final, table, features, delay)
 
 
 @dataclass(frozen=True)
@@ -142,9 +138,7 @@ def _structural_features(bins: Bins, context: Context) -> _Features | None:
         fixed = fixed * np.abs(factor.response(f))
     G = bins.smoothed / fixed
     H = np.abs(G) * (2 * np.pi * f) ** 2  # -> 1/mm above the modes
-    # Resample log H on a log-frequency grid (60 per decade) so peak tests do not depend on df.
-    grid = np.geomspace(f[0], f[-1], max(int(60 * np.log10(f[-1] / f[0])), 8))
-    logH = np.interp(np.log(grid), np.log(f), np.log(np.maximum(H, 1e-300)))
+    grid, logH = log_grid(f, H)
     peaks, props = find_peaks(logH, prominence=PEAK_PROMINENCE)
     dips, _ = find_peaks(-logH, prominence=0.05)
     small, _ = find_peaks(logH, prominence=0.1)  # lesser humps, e.g. a heavily damped hand mode
@@ -300,8 +294,7 @@ def _hand_mode(full: FullFit) -> _HandMode:
 
 
 def _doubts(fit: FullFit, scale: float = 1.0) -> list[str]:
-    """Why the data do not support the two-mass model, order test aside (a parameter is undetermined by
-    its 1-sigma without the held-out ``scale``)."""
+    """Why the data do not support the two-mass model, the order test aside."""
     assert fit.model is not None
     lo, hi = fit.band_hz
     messages = []

@@ -24,7 +24,9 @@ from sysid.attenuation import BAND_ESTIMATES, NOISE_LIMITED, Estimator, attenuat
 from sysid.chain import Reading
 from sysid.frequency_response import RecordSpectra
 from sysid.identification.bins import log_weights
+from sysid.identification.etfe import boxcar
 from sysid.identification.fit import Fit, bounds
+from sysid.identification.uncertainty import jacobian
 
 __all__ = ["NOISE_SMOOTH_BINS", "HeldOut", "attenuations", "fold_predictions", "held_out", "noise_floor",
            "prediction_scores", "systematic_scale"]
@@ -74,10 +76,7 @@ def systematic_scale(heldout: HeldOut) -> float:
 
 def held_out(fit: Fit, *, band_hz=None, resolution_hz: float | None = None, readings: Sequence[Reading] = ()
              ) -> HeldOut:
-    """The held-out figures of ``fit``, with the attenuations over ``band_hz`` at ``resolution_hz``
-    (default a twentieth of the band) under ``readings``."""
-    from sysid.identification.uncertainty import jacobian
-
+    """The held-out figures of ``fit``, with the attenuations over ``band_hz`` under ``readings``."""
     rec = fit.bins.records
     if rec is None or rec.n_records < 2:
         return _in_sample(fit, band_hz, resolution_hz, readings)
@@ -154,8 +153,6 @@ def _residual_power(rec: RecordSpectra, M: np.ndarray) -> np.ndarray:
 
 def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
     """The output noise power per group, sum_r |X_r - G U_r|^2 / (R - 1), smoothed."""
-    from sysid.identification.etfe import boxcar
-
     # a group of c bins and R records leaves R c - 1 complex degrees of freedom around its one estimate
     per_bin = _residual_power(rec, G_all[None, :]).sum(axis=0) / (rec.n_records * rec.counts - 1)
     h = (NOISE_SMOOTH_BINS - 1) // 2

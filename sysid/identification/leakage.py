@@ -14,6 +14,8 @@ On a noise-free paper protocol the error falls from hundreds of % to at most 1.3
 
 from __future__ import annotations
 
+from math import comb
+
 import numpy as np
 
 __all__ = ["LRM_ALL_BINS", "LRM_DEGREE", "LRM_HALF_WIDTH", "LRM_RELATIVE_STEP", "SEPARABLE_RHO", "end_slopes",
@@ -36,8 +38,7 @@ def remove_line(x: np.ndarray) -> np.ndarray:
 
 
 def end_slopes(x: np.ndarray, fs_hz: float, *, window: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Slopes [unit/s] at the first and last sample of each record, from quadratic least-squares
-    fits over ``window`` samples at each end (default 2 ms, at least 8 samples)."""
+    """Slopes [unit/s] at each record's ends, from quadratic fits over ``window`` samples (default 2 ms)."""
     x = np.atleast_2d(np.asarray(x, dtype=float))
     w = window or max(8, int(round(0.002 * fs_hz)))
     w = min(w, x.shape[-1] // 4)
@@ -118,8 +119,6 @@ def local_rational_transient(X: np.ndarray, U: np.ndarray, *, half_width: int = 
 def power_sums(n: int, k: np.ndarray, degree: int) -> list[np.ndarray]:
     """S_p(k) = sum_{i<n} (i/(n-1))^p w^i, w = exp(-j 2 pi k/n), p = 0..degree (k != 0), exactly: S_0 = 0,
     S_p = (-sum_{q<p} C(p,q) (-h)^{p-q} S_q + (-h)^p - 1) / (1 - w), h = 1/(n-1)."""
-    from math import comb
-
     h = 1.0 / (n - 1)
     inv = 1.0 / (1.0 - np.exp(-2j * np.pi * np.asarray(k, dtype=float) / n))
     S = [np.zeros(np.size(k), dtype=complex)]
@@ -164,8 +163,7 @@ def _lrm_centres(nbw: int, first_bin: int) -> np.ndarray | None:
 
 
 def transient_corrected(x: np.ndarray, xh: np.ndarray, u: np.ndarray, first_bin: int):
-    """X - T_hat on one record's bins, and the separability weight; beyond LRM_ALL_BINS bins the local
-    model is solved 0.2 % apart and interpolated (T changes over a mode's relative width)."""
+    """X - T_hat and the separability weight (beyond LRM_ALL_BINS bins, solved 0.2 % apart)."""
     at = _lrm_centres(x.size, first_bin)
     T, w_sep = local_rational_transient(x, u, with_weight=True, at=at)
     Th = local_rational_transient(xh, u, at=at)

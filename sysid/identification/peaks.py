@@ -4,9 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PEAK_PROMINENCE", "find_peaks"]
+__all__ = ["PEAK_PROMINENCE", "find_peaks", "log_grid"]
 
 PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|G| w^2)
+
+
+def log_grid(f_hz: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """log ``values`` on 60 points per decade of ``f_hz``, so that peak tests do not depend on the bins."""
+    grid = np.geomspace(f_hz[0], f_hz[-1], max(int(60 * np.log10(f_hz[-1] / f_hz[0])), 8))
+    return grid, np.interp(np.log(grid), np.log(f_hz), np.log(np.maximum(values, 1e-300)))
 
 
 def find_peaks(x, *, prominence: float):

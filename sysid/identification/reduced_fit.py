@@ -64,23 +64,19 @@ CORNERS = {SensorHighpass: (0.5, 1 / 6), DriveRolloff: (0.7, 2.0), Antiresonance
 
 @dataclass(frozen=True)
 class ReducedFit:
-    """Result of :func:`fit_reduced` (and of :func:`sysid.cancellation.loop_tuning.tune_reduced_for_loop`):
-    1-sigma ``uncertainties`` of mass, damping and stiffness; ``nrmse`` the log-weighted relative
-    misfit; ``max_overestimate`` and ``max_re_ratio`` max |1 - Ghat/Gf| and max Re(Ghat/Gf) over the
-    band; ``fitted`` the chain (the filter is ``fitted.chain.filter(model, fs)``); ``filter_method``
-    the discretisation compared with the data, which the filter uses."""
+    """Result of :func:`fit_reduced` (and of :func:`sysid.cancellation.loop_tuning.tune_reduced_for_loop`)."""
 
     model: ReducedModel
-    uncertainties: dict
+    uncertainties: dict  # 1-sigma of mass, damping and stiffness
     band_hz: tuple[float, float]
-    nrmse: float
-    max_overestimate: float
-    fitted: FittedChain
-    max_re_ratio: float = float("nan")
+    nrmse: float  # the log-weighted relative misfit
+    max_overestimate: float  # max |1 - Ghat/Gf| over the band
+    fitted: FittedChain  # the chain: the filter is fitted.chain.filter(model, fs)
+    max_re_ratio: float = float("nan")  # max Re(Ghat/Gf) over the band
     sign_margin: float = SIGN_MARGIN
     tuned_for_loop: dict | None = None
     notes: tuple = field(default_factory=tuple)
-    filter_method: str = "tustin"
+    filter_method: str = "tustin"  # the discretisation compared with the data, which the filter uses
     resonance_uncertainty_hz: float | None = None
     damping_ratio_uncertainty: float | None = None
     quality: Quality | None = None
@@ -174,9 +170,6 @@ def _mode_band(f_hz: np.ndarray, f_res_hz: float) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-# ------------------------------------------------------------------------------------ single mode
-
-
 def polarity(bins: Bins, context: Context) -> int:
     """The chain's sign: the one with which a mode with a delay (and a lag) predicts held-out records better."""
     thin = bins.thinned(SEARCH_MAX_BINS)
@@ -191,8 +184,7 @@ def polarity(bins: Bins, context: Context) -> int:
             return by_initial_cost(thin, row, signed, grid.reduced_starts(row, n_keep=2))[:1]
 
         try:
-            best[sign] = fit_table(thin, signed, TablePlan(core, starts, max_nfev=60)
-                                   ).best_prediction()
+            best[sign] = fit_table(thin, signed, TablePlan(core, starts, max_nfev=60)).best_prediction()
         except FitError:
             best[sign] = np.inf
     return -1 if best[-1] < best[1] else 1
@@ -314,9 +306,6 @@ def _sign_notes(check: dict, f_hz: np.ndarray) -> tuple[str, ...]:
     return (f"Eq. 6's sign rule fails against the ETFE on {check['sign_violations']} bin(s) "
             f"({bad[0]:.4g}-{bad[-1]:.4g} Hz): the model over-estimates the response there beyond "
             "its uncertainty, and the cancelled loop changes sign",)
-
-
-# ------------------------------------------------------------------------------------ two masses
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from sysid.chain import (
+    LEAK_RATIO,
     Antiresonance,
     Delay,
     DrivePole,
@@ -93,8 +94,7 @@ class DelayGrid:
 
     def rational_starts(self, structure: Structure, *, n_keep: int = 2) -> list:
         """Starts for every factor of a reduced ``structure`` at once (lags that trade with the delay start
-        together): N/D of the structure's degrees at each delay, D's roots at the best delays to the
-        factors (the pair nearest the peak of |G| w^2 to the mode), N's to the antiresonance."""
+        together), from D's and N's roots at the best delays of the structure's own N/D."""
         f = self.bins.f_hz
         s = 2j * np.pi * f
         Y0 = self._shifted(self._known(structure, self.assumed(structure), kinds=()))
@@ -231,8 +231,6 @@ def _theta(a: np.ndarray, tau: float, structure: Structure, bins: Bins, context:
 
 def _with_factors(theta: list, f_r: float, values: dict, structure: Structure, context: Context) -> np.ndarray:
     """theta extended by each spec's ``values`` (an antiresonance's leak at the context's)."""
-    from sysid.chain import LEAK_RATIO
-
     for spec in structure.specs:
         v = np.array(values[spec.kind], dtype=float)
         if spec.kind is Antiresonance:

@@ -34,7 +34,7 @@ import numpy as np
 from sysid.chain import Antiresonance, Chain, Delay, DrivePole, DriveRolloff, Factor, SensorHighpass
 from sysid.errors import FitError
 from sysid.identification.bins import Bins
-from sysid.identification.fit import Context, Fit, Solve, Spec, Structure, by_initial_cost, fit_structure
+from sysid.identification.fit import Context, Fit, Solve, Spec, Structure, at_bound, by_initial_cost, fit_structure
 from sysid.identification.heldout import HeldOut, held_out, noise_floor
 
 __all__ = ["LADDER", "MIN_IMPROVEMENT", "SEARCH_TOL", "FittedChain", "Scored", "Table", "TablePlan", "choose",
@@ -203,27 +203,20 @@ def extended(fit: Fit, structure: Structure, **corner_hz: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class FittedChain:
-    """The chain a table chose, as both models report it: ``structure`` the row's label; 1-sigma
-    ``uncertainties`` of the fitted factors' parameters in their own units (``delay_s`` [s], corners
-    [Hz], ratios), none for a parameter ``at_bound`` (name -> ("lower" or "upper", the bound));
-    ``delay_detected`` when the options left the delay free and it exceeds 3 sigma; ``alternative``
-    (label, held-out chi2, the chosen one's) of an excluded row that predicts better; ``tried`` and
-    ``explain`` the scored table."""
+    """The chain a table chose, as both models report it."""
 
     chain: Chain
-    structure: str
-    uncertainties: dict = field(default_factory=dict)
-    at_bound: dict = field(default_factory=dict)
-    delay_detected: bool = False
-    alternative: tuple[str, float, float] | None = None
-    tried: dict = field(default_factory=dict)
-    explain: tuple = ()
+    structure: str  # the row's label
+    uncertainties: dict = field(default_factory=dict)  # 1-sigma of each fitted parameter in its unit, not at a bound
+    at_bound: dict = field(default_factory=dict)  # name -> ("lower" or "upper", the bound)
+    delay_detected: bool = False  # left free by the options, and above 3 sigma
+    alternative: tuple[str, float, float] | None = None  # an excluded row that predicts better: label, chi2s
+    tried: dict = field(default_factory=dict)  # label -> held-out chi2, every row fitted
+    explain: tuple = ()  # the scored table
 
 
 def fitted_chain(fit: Fit, table: Table | None, cov: np.ndarray, delay: bool | None) -> FittedChain:
     """The :class:`FittedChain` of the final ``fit`` of ``table`` (or None), ``cov`` its covariance."""
-    from sysid.identification.fit import at_bound
-
     bound = at_bound(fit)
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     out = {}
