@@ -47,7 +47,7 @@ class FullFit:
     uncertainties: dict
     band_hz: tuple[float, float]
     nrmse: float
-    supported: bool
+    supported: bool  # only when "good"
     message: str
     resonances_hz: tuple = ()
     damping_ratios: tuple = ()
