@@ -1,33 +1,11 @@
 """Empirical transfer function estimates (ETFE) from force -> motion logs (paper Sec. 5).
 
-The default is the paper's estimator: per trial, the DFT of the position divided by the DFT of the
-force; the trials averaged in the complex domain; magnitude and phase smoothed with a boxcar of
-``smooth`` bins. Two things are added because the paper's protocol needs them:
-
-Leakage of the non-periodic record (``leakage="transient"``, the default)
-    The record does not end in a steady state, so its DFT holds a transient term besides G F. The
-    end-point line is removed, the remaining transient estimated bin by bin by a local rational
-    model, or where that cannot separate it from G F, the end-slope cubic removed instead; then
-    the paper's ratio is formed (the derivation and the methods: :mod:`sysid.identification.leakage`).
-    ``leakage="line"`` removes the line only, ``"none"`` gives the paper's bare ratio.
-
-Periodic excitation (``periodic="auto"``)
-    When the force repeats, every whole steady-state period after the first is one record, with
-    no leakage to remove (detection and its limits: :mod:`sysid.identification.periodic`).
-
-Bins are kept where the input has energy: mean |F(k)|^2 at least ``min_input_fraction`` of its
-maximum (MATLAB's etfe likewise reports only where the input spectrum is not negligible). With
-``leakage="transient"``, bins below the lowest one where, in every record, the local model
-separates the response from the transient or the transient is small (its end-slope term at most
-SMALL_TRANSIENT of the response) are dropped too: there the input is smooth in frequency (the
-last half-cycles of a long sweep act as a pulse whose spectrum is flat below the sweep's end
-frequency), the transient is largest, and nothing removes it (a 1800 s sweep to 0.1 Hz gave errors
-of 100-10^4 % below 0.1 Hz and 8 % at 0.1-0.2 Hz, where the spread over identical trials claimed
-1-5 %; there the end-slope term is 60-100 % of the response). A linear up-chirp passes its low
-frequencies too fast for the local model to separate them, but ends with small, fast motion: its
-end-slope term is below 1e-3 of the response and those bins are kept (on a 4 s chirp 0.5-1000 Hz
-at 40 kHz, 0.35 % median error against the exact response from 1 Hz, as above 88 Hz where the
-local model separates). On the paper's 3 s records every bin is separable (nothing is dropped).
+The paper's estimator: per trial the DFT of the position over the DFT of the force, the trials
+averaged in the complex domain, magnitude and phase smoothed with a boxcar of ``smooth`` bins; the
+record's leakage removed (:mod:`sysid.identification.leakage`), a repeating force averaged period
+by period (:mod:`sysid.identification.periodic`). Only bins with input energy are kept (as MATLAB's
+etfe does), from the lowest where every record's transient is separated or small (SMALL_TRANSIENT):
+below it nothing removes the transient (a 1800 s sweep: errors of 8-10^4 % there).
 """
 
 from __future__ import annotations
@@ -38,13 +16,7 @@ import numpy as np
 
 from sysid.checks import check_choice, check_output_kind, check_rate
 from sysid.errors import InputError, ParameterError
-from sysid.frequency_response import (
-    ESTIMATORS,
-    INTERSAMPLE,
-    LEAKAGE_METHODS,
-    FrequencyResponse,
-    RecordSpectra,
-)
+from sysid.frequency_response import ESTIMATORS, INTERSAMPLE, LEAKAGE_METHODS, FrequencyResponse, RecordSpectra
 from sysid.identification.leakage import (
     LRM_HALF_WIDTH,
     hermite_minus_line_spectrum,
@@ -65,6 +37,8 @@ __all__ = ["FIT_MAX_BINS", "HALF_SHARE", "SMALL_TRANSIENT", "boxcar", "etfe", "e
            "smoothed_model", "thin_response"]
 
 SMALL_TRANSIENT = 1e-3  # a bin the local model cannot separate is kept when its end-slope term is below this
+HALF_SHARE = 0.1  # a half's least share of the two halves' input power, at 90 % of the excited bins
+FIT_MAX_BINS = 2000  # thin_response: log-spaced groups over the kept band
 
 
 def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
@@ -80,10 +54,7 @@ def boxcar(values: np.ndarray, half_widths) -> np.ndarray:
 
 
 def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """``values`` at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was: the boxcar of
-    magnitude and unwrapped phase for the paper's estimator, of the complex values for H1, over
-    ``fr``'s window. A model compared with the smoothed ETFE is smoothed likewise, so that the
-    window's bias at a sharp peak cancels from the comparison."""
+    """``values`` at bins ``f_hz`` of ``fr`` smoothed as ``fr.response`` was (the same window bias)."""
     v = np.asarray(values, dtype=complex)
     f = np.asarray(f_hz, dtype=float)
     h = _half_widths(f, fr.smooth_bins, fr.log_smooth)
@@ -94,11 +65,7 @@ def smoothed_like(fr: FrequencyResponse, f_hz: np.ndarray, values: np.ndarray) -
 
 
 def smoothed_model(fr: FrequencyResponse, f_hz: np.ndarray, model) -> np.ndarray:
-    """A model's response at ``f_hz`` (bins of ``fr``, ascending) smoothed as ``fr.response`` was
-    (:func:`smoothed_like`), over ``fr``'s bins around them: the window of the ETFE's first and last
-    bins held data beyond them, so the model's holds the model there (a window that shrinks at a band's
-    edge reads the response's slope as an error of the model). ``model`` maps frequencies [Hz] to
-    the response."""
+    """``model`` (f [Hz] -> response) smoothed as ``fr.response`` was, from ``fr``'s bins around ``f_hz``."""
     f = np.asarray(f_hz, dtype=float)
     idx = np.clip(np.searchsorted(fr.f_hz, f), 0, fr.f_hz.size - 1)
     h = _half_widths(fr.f_hz, fr.smooth_bins, fr.log_smooth)
@@ -176,8 +143,7 @@ class _Spectra:
 
 @dataclass(frozen=True)
 class _Window:
-    """The range of bins lo+1 .. hi the leakage removal works on (the kept bins and the local
-    model's half-windows around them), with their power sums (:func:`power_sums`)."""
+    """The bins lo+1 .. hi the leakage removal works on, with their power sums."""
 
     lo: int
     hi: int
@@ -191,67 +157,28 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
     Parameters
     ----------
     force_n, output : array (n,) or (n_trials, n), or sequences of equal-length 1-D arrays
-        Force [N] (sample k held over [kT, (k+1)T)) and output (position [m], velocity [m/s] or
-        acceleration [m/s^2] sampled at kT).
-    fs_hz : float
-        Sample rate [Hz].
+        Force [N], held over [kT, (k+1)T), and the ``output_kind`` output at kT (position [m], velocity
+        [m/s] or acceleration [m/s^2], divided by (j w)^1 or (j w)^2).
 
     Other Parameters
     ----------------
-    output_kind : {"position", "velocity", "acceleration"}
-        The estimate is converted to position by dividing by (j w)^1 or (j w)^2.
     estimator : {"etfe", "h1", "auto"}
-        "etfe" (paper): mean over records of X/F, then boxcar of magnitude and phase.
-        "h1": sum X F* / sum |F|^2 over records and the smoothing window (cross over auto
-        spectrum), magnitude and phase not smoothed again; ``raw_response`` is the same sum over
-        records only (per bin). "auto": "etfe" when every record plays the same force (the two
-        then agree bin by bin), "h1" when the force differs from record to record (random
-        excitation: the mean of ratios is dominated by the records whose |F| is small at a bin,
-        and its spread overstates the error, which hides a missing factor of the model from the
-        structure test).
-    smooth : int
-        Boxcar width in bins (odd numbers centre the window; 1 = no smoothing).
-    log_smooth : bool
-        Constant relative bandwidth instead: the window spans f (1 +- smooth/200).
-    leakage : {"transient", "line", "none"}
-        Handling of the non-periodic record (module docstring; :mod:`sysid.identification.leakage`).
-    periodic : "auto", int or None
-        "auto" detects whole periods of the force (:func:`sysid.identification.periodic.detect_period`); an int
-        gives the period in samples; None treats each trial as one non-periodic record.
-    detrend : bool
-        Remove each record's mean force and output first (offset errors of a voltage logger).
-    min_input_fraction : float
-        Keep bins whose mean input power is at least this fraction of the largest.
-    min_records : int
-        Refuse fewer records (trials x periods) than this.
-    intersample : {"zoh", "bl"}
-        How the force behaves between samples, recorded for the fit: "zoh" (held by the DAC over
-        the period, the teleid log convention: the ETFE then equals the ZOH-discretised response)
-        or "bl" (force and output sampled at the same instants from band-limited signals, as a
-        two-channel ADC behind matched anti-alias filters logs them: the ETFE then equals the
-        continuous response below Nyquist).
-
-    Returns
-    -------
-    FrequencyResponse
+        "etfe" (paper): the mean of X/F over records, then the boxcar of magnitude and phase; "h1":
+        sum X F* / sum |F|^2 over records and the window; "auto": "etfe" when every record plays the
+        same force, else "h1" (the mean of ratios is dominated by the records whose |F| is small).
+    smooth, log_smooth, leakage, periodic, detrend, min_input_fraction, min_records, intersample
+        The boxcar's bins (with ``log_smooth`` spanning f (1 +- smooth/200)); "transient", "line" or
+        "none"; "auto", a period in samples or None; remove each record's mean; the kept bins' least
+        input power (of the largest); the fewest records; the force held ("zoh") or band-limited ("bl").
 
     Notes
     -----
-    Uncertainty (of ``raw_response``, per bin): with M >= 2 records the standard error of the
-    complex mean, s^2(k) = sum_r |G_r(k) - G(k)|^2 / (M (M - 1)); with one record the spread of
-    the raw ratio about its local mean stands in for the spread over records. Because output noise
-    is smooth in frequency and the input power P(k) is not, the estimate is regularised as
-    sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins (the error of a ratio is noise
-    over input). For "h1" with M >= 2 records the error is that of the least-squares ratio itself,
-    sigma^2(k) = <sum_r |X_r - H1 F_r|^2>(k) / ((M - 1) sum_r |F_r(k)|^2), the noise power smoothed
-    the same way: the spread of the ratios X_r/F_r overstates it where |F_r| varies from record to
-    record (random excitation: about 1.7x on random binary logs). Coherence:
-    |sum X F*|^2 / (sum |X|^2 sum |F|^2), sums over records and window bins.
-
-    The stages, in the paper's order: check the options (:class:`_Plan`), take the records
-    (:func:`_records`), cut whole periods when the force repeats (:func:`_blocks`), transform and
-    keep the bins with input energy, the leakage removed per record (:func:`_kept_spectra`), then
-    average, smooth and convert to position (:func:`_estimate`).
+    The error of ``raw_response``: with M >= 2 records the standard error of the complex mean,
+    s^2(k) = sum_r |G_r(k) - G(k)|^2 / (M (M - 1)); with one record the spread of the raw ratio
+    about its local mean. Output noise is smooth in frequency and the input power P(k) is not, so
+    sigma^2(k) = <s^2 P>(k) / P(k), <.> a boxcar of at least 5 bins. For "h1" with M >= 2 records
+    the least-squares error of the ratio, sigma^2(k) = <sum_r |X_r - H1 F_r|^2>(k) / ((M - 1) sum_r
+    |F_r(k)|^2). Coherence: |sum X F*|^2 / (sum |X|^2 sum |F|^2), over records and window bins.
 
     Examples
     --------
@@ -281,15 +208,13 @@ def etfe(force_n, output, fs_hz: float, **options) -> FrequencyResponse:
 
 
 def _same_force(blocks: _Blocks) -> bool:
-    """Every record plays the same force (a repeated sweep or multisine), so that the mean of the
-    ratios X_r/F_r and H1 = sum X_r F_r* / sum |F_r|^2 are the same estimate."""
+    """Every record plays the same force (the mean of X_r/F_r and H1 are then one estimate)."""
     first = blocks.forces[0][0]
     return all(np.array_equal(row, first) for blk in blocks.forces for row in blk)
 
 
 def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """The force and output records as 1-D views of the caller's arrays (a 30-minute trial is 72 MB:
-    no stacked copy), checked finite and excited, their means removed with ``detrend``."""
+    """The records as 1-D views of the caller's arrays, checked finite and excited, detrended if asked."""
     F = _as_records(force_n, "force")
     Y = _as_records(output, "output")
     if len(F) != len(Y) or F[0].size != Y[0].size:
@@ -306,8 +231,7 @@ def _records(force_n, output, *, detrend: bool) -> tuple[list[np.ndarray], list[
 
 
 def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
-    """Every whole steady-state period after the first as a record when the force repeats
-    (:func:`_periods`), else each trial as one record."""
+    """Every whole period after the first as a record when the force repeats, else each trial."""
     found = _periods(F, plan.periodic)
     if found:
         # (m, P) views; the first period (settling transient) is dropped.
@@ -333,13 +257,8 @@ def _blocks(F: list[np.ndarray], Y: list[np.ndarray], plan: _Plan) -> _Blocks:
     return blocks
 
 
-HALF_SHARE = 0.1  # a half's least share of the two halves' input power, at 90 % of the excited bins
-
-
 def _stationary(force: np.ndarray) -> bool:
-    """Whether the halves of one record excite the same bins (a random or multisine drive does; a
-    sweep does not): at 90 % of the bins with input energy, each half carries at least HALF_SHARE
-    of the two halves' power (periodograms smoothed over 9 bins)."""
+    """Whether the halves of one record excite the same bins (a random drive's do, a sweep's do not)."""
     n = force.size // 2
     if n < 64:
         return False
@@ -351,12 +270,7 @@ def _stationary(force: np.ndarray) -> bool:
 
 
 def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int, int, int]]:
-    """(period, start, whole periods) per trial, or [] for a non-periodic excitation.
-
-    "auto": the candidate and its check come from the first trial
-    (:func:`sysid.identification.periodic.detect_period`); the other trials must repeat with the
-    same period over most of their length too (one pass each).
-    """
+    """(period, start, whole periods) per trial, or [] for a non-periodic excitation."""
     if periodic is None:
         return []
     if periodic == "auto":
@@ -373,22 +287,13 @@ def _periods(F: list[np.ndarray], periodic: str | int | None) -> list[tuple[int,
         return found
     period = int(periodic)
     if period < MIN_PERIOD_SAMPLES or period > F[0].size // 2:
-        raise ParameterError(
-            f"period {period} samples must be between {MIN_PERIOD_SAMPLES} and half the "
-            f"record ({F[0].size // 2})"
-        )
+        raise ParameterError(f"period {period} samples must be between {MIN_PERIOD_SAMPLES} and half the "
+                             f"record ({F[0].size // 2})")
     return [(period, 0, F[0].size // period) for _ in F]
 
 
 def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
-    """DFTs of every record, the bins with input energy, the leakage removed record by record.
-
-    All transforms (inputs first, then outputs) run on two threads: numpy's FFT releases the GIL
-    (30-minute trials: 0.6 s per transform). Trials that replay the same force (``teleid record``)
-    share one transform. While the outputs transform, the mean input power chooses the kept bins;
-    then each record's leakage is handled on the kept range only (:func:`_leakage_removed`).
-    DC and, for an even length, Nyquist (a real bin) are dropped: bins 1 .. (n - 1) // 2.
-    """
+    """DFTs of every record (bins 1 .. (n - 1) // 2, two threads), the bins with input energy, the leakage removed."""
     from concurrent.futures import ThreadPoolExecutor
 
     Fb, Yb, n_rec, n = blocks.forces, blocks.outputs, blocks.n_records, blocks.record_samples
@@ -409,7 +314,9 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
         power = np.sum([same.count(j) * np.sum(u.real**2 + u.imag**2, axis=0) for j, u in distinct.items()],
                        axis=0) / n_rec
         del distinct, ufut
-        keep = _with_input_energy(power, plan.min_input_fraction)
+        if power.size == 0 or power.max() == 0:
+            raise InputError("the force has no energy at any frequency above DC")
+        keep = power >= plan.min_input_fraction * power.max()
         energetic = keep.copy()
         window = _leakage_window(keep, n, blocks.leakage)
 
@@ -421,10 +328,7 @@ def _kept_spectra(blocks: _Blocks, plan: _Plan) -> _Spectra:
         done = list(pool.map(output_spectrum, range(len(Yb))))
     Xw_rows = [x for x, _ in done]
     if blocks.leakage == "transient":
-        # Below the lowest bin where every record's transient is either separated by the local
-        # model or small, the input is itself smooth (a sweep's end acting as a pulse below its
-        # last frequency), the transient, largest at low frequency, cannot be removed there, and
-        # those bins are dropped.
+        # below the lowest bin where every record's transient is separated or small, nothing removes it
         trusted = np.flatnonzero(np.all([t for _, t in done], axis=0))
         keep[: window.lo + (int(trusted[0]) if trusted.size else 0)] = False
     del done
@@ -448,8 +352,7 @@ def _start_reason(energetic: np.ndarray, keep: np.ndarray, f0_hz: float, plan: _
 
 
 def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
-    """The masked columns of every block, stacked; each block is released from ``rows`` as it is
-    taken, so a long record's full spectra and their kept copies are not all held at once."""
+    """The masked columns of every block, stacked, each released from ``rows`` as it is taken."""
     parts = []
     while rows:
         parts.append(rows.pop(0)[:, mask])
@@ -457,15 +360,7 @@ def _taken(rows: list[np.ndarray], mask: np.ndarray) -> np.ndarray:
 
 
 def _dft_bins(block: np.ndarray, nb: int) -> np.ndarray:
-    """DFT of each row at bins 1 .. nb."""
     return np.fft.rfft(block, axis=1)[:, 1 : nb + 1]
-
-
-def _with_input_energy(power: np.ndarray, min_input_fraction: float) -> np.ndarray:
-    """Bins whose mean input power is at least ``min_input_fraction`` of the largest."""
-    if power.size == 0 or power.max() == 0:
-        raise InputError("the force has no energy at any frequency above DC")
-    return power >= min_input_fraction * power.max()
 
 
 def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
@@ -479,11 +374,7 @@ def _leakage_window(keep: np.ndarray, n: int, leakage: str) -> _Window:
 
 def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Window, leakage: str,
                      fs_hz: float) -> tuple[np.ndarray, np.ndarray | None]:
-    """One record's output DFT on the window's bins with its leakage handled (module docstring),
-    and, for "transient", whether each bin's transient is handled: separated by the local model, or
-    small (where it cannot separate, the end-slope term the cubic removed is at most
-    SMALL_TRANSIENT of the response: an up-sweep ending at its top frequency, where the record
-    ends with small, fast motion)."""
+    """One record's output DFT on the window, its leakage handled; for "transient" which bins are trusted."""
     lo, hi = window.lo, window.hi
     if leakage not in ("line", "transient"):
         return X[:, lo:hi], None
@@ -496,8 +387,7 @@ def _leakage_removed(X: np.ndarray, y: np.ndarray, u: np.ndarray, window: _Windo
 
 
 def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyResponse:
-    """The paper's average of X/F over records, smoothed, with its spread and coherence (:func:`etfe`'s
-    Notes), converted to position."""
+    """The average over records, smoothed, with its error and coherence (:func:`etfe`), in position."""
     f_hz, Uk, Xk, power, n_rec = spectra.f_hz, spectra.U, spectra.X, spectra.power, blocks.n_records
     h = _half_widths(f_hz, plan.smooth, plan.log_smooth)
     ratios = Xk / Uk
@@ -533,35 +423,16 @@ def _estimate(spectra: _Spectra, blocks: _Blocks, plan: _Plan) -> FrequencyRespo
         sxu, sxx = sxu / jw, sxx / np.abs(jw) ** 2
     records = RecordSpectra(sxu=sxu, suu=np.abs(Uk) ** 2, sxx=sxx, counts=np.ones(f_hz.size, dtype=int))
     return FrequencyResponse(
-        f_hz=f_hz,
-        response=mag * np.exp(1j * phase),
-        magnitude=mag,
-        phase=phase,
-        uncertainty=uncertainty,
-        coherence=coherence,
-        raw_response=raw,
-        input_power=power,
-        n_trials=n_rec,
-        sample_rate_hz=plan.fs_hz,
-        estimator=plan.estimator,
-        smooth_bins=plan.smooth,
-        log_smooth=bool(plan.log_smooth),
-        leakage=blocks.leakage,
-        n_periods=blocks.n_periods,
-        period_samples=blocks.period,
-        output_kind=plan.output_kind,
-        record_samples=blocks.record_samples,
-        intersample=plan.intersample,
-        records=records,
-        start_reason=spectra.start_reason,
-        halves=blocks.halves,
-    )
+        f_hz=f_hz, response=mag * np.exp(1j * phase), magnitude=mag, phase=phase, uncertainty=uncertainty,
+        coherence=coherence, raw_response=raw, input_power=power, n_trials=n_rec, sample_rate_hz=plan.fs_hz,
+        estimator=plan.estimator, smooth_bins=plan.smooth, log_smooth=bool(plan.log_smooth), leakage=blocks.leakage,
+        n_periods=blocks.n_periods, period_samples=blocks.period, output_kind=plan.output_kind,
+        record_samples=blocks.record_samples, intersample=plan.intersample, records=records,
+        start_reason=spectra.start_reason, halves=blocks.halves)
 
 
 def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndarray, n_rec: int) -> np.ndarray:
-    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes). Output noise is smooth across bins, the
-    input power is not (multisine harmonics, sweep ripple): the noise power var(k) |F(k)|^2 is
-    estimated locally and divided by |F(k)|^2."""
+    """sigma^2 of ``raw`` per bin (:func:`etfe`'s Notes)."""
     hv = np.maximum(h, 2)
     if n_rec >= 2:
         var = np.sum(np.abs(ratios - raw) ** 2, axis=0) / (n_rec * (n_rec - 1))
@@ -572,10 +443,7 @@ def _variance(ratios: np.ndarray, raw: np.ndarray, power: np.ndarray, h: np.ndar
 
 
 def etfe_from_recording(recording, **options) -> FrequencyResponse:
-    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording` (all trials equally long).
-
-    Errors about the data name the file(s) and, where one trial is at fault, the trial.
-    """
+    """:func:`etfe` on the trials of a :class:`sysid.io.recording.Recording`, errors naming the files."""
     for t in recording.trials:
         if np.all(t.force == t.force[0]):
             where = f"{t.source}: trial {t.name}" if t.source else f"trial {t.name}"
@@ -584,49 +452,28 @@ def etfe_from_recording(recording, **options) -> FrequencyResponse:
     lengths = {len(t) for t in recording.trials}
     if len(lengths) != 1:
         each = ", ".join(f"{t.source + ': ' if t.source else ''}{t.name} {len(t)}" for t in recording.trials)
-        raise InputError(
-            f"trials have different lengths ({each} samples); the ETFE averages bins of equal "
-            "records (cut the logs to one length)"
-        )
+        raise InputError(f"trials have different lengths ({each} samples); the ETFE averages bins of equal "
+                         "records (cut the logs to one length)")
     try:
-        return etfe(
-            [t.force for t in recording.trials],
-            [t.output for t in recording.trials],
-            recording.sample_rate_hz,
-            output_kind=recording.output_kind,
-            **{"intersample": recording.attrs.get("intersample", "zoh"), **options},
-        )
+        return etfe([t.force for t in recording.trials], [t.output for t in recording.trials],
+                    recording.sample_rate_hz, output_kind=recording.output_kind,
+                    **{"intersample": recording.attrs.get("intersample", "zoh"), **options})
     except InputError as exc:
         if where and not str(exc).startswith(where):
             raise InputError(f"{where}: {exc}") from None
         raise
 
 
-FIT_MAX_BINS = 2000  # thin_response: log-spaced groups over the kept band
-
-
 def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> FrequencyResponse:
-    """``fr`` averaged over at most ``max_bins`` log-spaced groups of adjacent bins, for fitting.
-
-    A 30-minute record at 5 kHz has 360,000 kept bins 1/1800 Hz apart: a least-squares fit on all
-    of them costs 1,400 evaluations x 360,000 bins (95 s) for the information of far fewer, since
-    the response changes over a fraction of a mode's bandwidth, not over 1/1800 Hz. The groups
-    have edges ``geomspace(f_min, f_max, max_bins + 1)``, so where bins are sparser than that
-    grid (every record up to ~2000 kept bins, e.g. the paper's 3 s protocol) each bin is its own
-    group and ``fr`` is returned unchanged.
+    """``fr`` averaged over at most ``max_bins`` log-spaced groups of adjacent bins, for fitting (a
+    30-minute record has 360,000 bins; up to ~2000, ``fr`` is returned unchanged).
 
     Notes
     -----
-    Per group g of n_g bins: f, raw_response, magnitude, phase, coherence and input power are the
-    means over the group; the response is magnitude exp(j phase); the uncertainty is that of a
-    mean of independent bins, sigma_g = sqrt(sum sigma_k^2) / n_g (output noise is independent
-    from bin to bin); the records' spectra (:class:`sysid.frequency_response.RecordSpectra`) are
-    summed over the group. Averaging a response over a relative width r biases it by about
-    (r / zeta)^2 / 24 of its value at a mode of damping ratio zeta (the curvature of a Lorentzian):
-    with 2000 groups over 0.1-200 Hz, r = 0.38 %, i.e. 0.07 % at the default testbed's 72 Hz mode
-    (zeta 0.03), far below the 1 % the fits must meet, but as large as the noise of a held-out
-    trial where a filter attenuates it a thousandfold: the fits therefore compare each group with
-    their model averaged over it (``f_spread_hz``, :meth:`sysid.identification.chain_fit.ChainData.model`).
+    Per group: means of f, raw_response, magnitude, phase, coherence and input power, sigma_g =
+    sqrt(sum sigma_k^2) / n_g, the records' spectra summed. A group of relative width r biases a mode
+    of damping zeta by (r / zeta)^2 / 24, as much as a held-out trial's noise behind a filter that
+    attenuates it a thousandfold, so the fits average their model over each group (``f_spread_hz``).
     """
     f = fr.f_hz
     if f.size <= max_bins:
@@ -650,24 +497,14 @@ def thin_response(fr: FrequencyResponse, *, max_bins: int = FIT_MAX_BINS) -> Fre
         records = RecordSpectra(total(records.sxu), total(records.suu), total(records.sxx), total(records.counts))
     f_mean = mean(f)
     spread = np.sqrt(np.maximum(mean(f * f) - f_mean**2, 0.0))
-    return replace(
-        fr,
-        f_hz=f_mean,
-        f_spread_hz=spread,
-        response=mag * np.exp(1j * phase),
-        magnitude=mag,
-        phase=phase,
-        uncertainty=np.sqrt(np.add.reduceat(fr.uncertainty**2, starts)) / counts,
-        coherence=mean(fr.coherence),
-        raw_response=mean(fr.raw_response),
-        input_power=mean(fr.input_power),
-        records=records,
-    )
+    return replace(fr, f_hz=f_mean, f_spread_hz=spread, response=mag * np.exp(1j * phase), magnitude=mag,
+                   phase=phase, uncertainty=np.sqrt(np.add.reduceat(fr.uncertainty**2, starts)) / counts,
+                   coherence=mean(fr.coherence), raw_response=mean(fr.raw_response),
+                   input_power=mean(fr.input_power), records=records)
 
 
 def _as_records(values, what: str) -> list[np.ndarray]:
-    """The records as a list of 1-D float64 arrays: views of the caller's arrays where they already
-    are float64 (rows of a 2-D array, or a sequence of 1-D arrays), never one stacked copy."""
+    """The records as 1-D float64 arrays, views of the caller's where they already are float64."""
     try:
         if isinstance(values, np.ndarray) or not isinstance(values, (list, tuple)):
             arr = np.atleast_2d(np.asarray(values, dtype=float))
@@ -687,4 +524,3 @@ def _as_records(values, what: str) -> list[np.ndarray]:
     if rows[0].size < 2 * LRM_HALF_WIDTH + 8:
         raise InputError(f"{what}: {rows[0].size} samples per record is too few")
     return rows
-

@@ -1,24 +1,11 @@
 """What the force did between its samples: held by a DAC (zero-order hold) or band-limited, from the data.
 
-A log of a held command (every teleid log, a rig's drive fed by a DAC) measures the ZOH-sampled
-response, which lags the continuous one by half a sample and more (:mod:`sysid.sampled`); a log
-of band-limited signals sampled together (both channels through the
-same anti-alias filters and ADC) measures the continuous response itself. Assuming the wrong
-one moves a resonance by several per cent at a few samples per period (measured on a real circuit
-at 610 Hz: 76.7 Hz held, 72.7 Hz band-limited).
-
-:func:`choose_intersample` decides from the data, in this order:
-
-1. ``given`` (``--intersample``) wins.
-2. A command with more than NYQUIST_POWER_FRACTION of its power above 0.4 fs is a digital sequence
-   played through a DAC (a band-limited signal has none there): held.
-3. Otherwise the reduced model with a delay is fitted over the band around the dominant mode both
-   ways (on at most 150 log-spaced bins: a test, not the fit). A held input lags the
-   band-limited model by half a sample at least, so the band-limited assumption is chosen only
-   when the held model's delay sits at zero, the band-limited fit's delay is below a quarter of a
-   sample (data that lead what a hold can give) and it predicts held-out records better by the
-   table's rule (:data:`sysid.identification.table.MIN_IMPROVEMENT`). Anything else is
-   held, the convention of teleid's logs.
+A held command's log measures the ZOH-sampled response, half a sample and more behind the
+continuous one a band-limited log measures (:mod:`sysid.sampled`): the wrong assumption moves a
+resonance by several per cent. ``given`` wins; a command with NYQUIST_POWER_FRACTION of its power
+above 0.4 fs is a digital sequence, held; else band-limited only when the reduced model with a
+delay, fitted both ways, shows no held delay, a band-limited one below a quarter sample, and better
+held-out prediction by the table's rule. Anything else is held, teleid's convention.
 """
 
 from __future__ import annotations
@@ -38,8 +25,6 @@ from sysid.identification.table import MIN_IMPROVEMENT
 __all__ = ["NYQUIST_POWER_FRACTION", "IntersampleChoice", "choose_intersample"]
 
 NYQUIST_POWER_FRACTION = 1e-3
-
-
 TEST_MAX_BINS = 150  # the comparison's fits use at most this many log-spaced bins of the band
 
 

@@ -1,31 +1,11 @@
 """Bounded nonlinear least squares, and 1-sigma parameter errors from the Jacobian.
 
-Every fit of the identification goes through these: the structures of the chain search
-(:mod:`sysid.identification.chain_fit`), and the uncertainties of the constrained reduced fit
-(:mod:`sysid.identification.reduced_fit`), so the solver and the covariance rule are the same for
-all of them.
-
-Notes
------
-:func:`levenberg_marquardt` is the Levenberg-Marquardt method in its trust-region form (More, *The
-Levenberg-Marquardt algorithm: implementation and theory*, 1978; MINPACK's lmder): the step is
-the Gauss-Newton one when it fits in the region, else the damped one exactly as long as the region,
-in variables scaled by the Jacobian's column norms, the region resized by the step's gain ratio.
-The bounds are kept by projection: a variable at a bound whose gradient points out of the box is
-held there for the step, and a step is clipped to the box before its gain ratio is taken. The
-stopping rules are ``scipy.optimize.least_squares``'s (ftol, xtol, gtol). The fits evaluate the
-residual and its finite-difference Jacobian in one batched call (every row a parameter vector),
-so a step costs two evaluations, and the solver keeps ``teleid fit`` free of ``scipy.optimize``'s
-import (0.6 s of the 2 s a rig-size fit may take).
-
-The covariance of the parameters theta at the solution is the Gauss-Newton one,
-
-    cov(theta) = s^2 (J^T J)^+,   s^2 = |r|^2 / max(m - n, 1),
-
-with J the m x n Jacobian of the residuals r (real and imaginary parts stacked) and s^2 the residual
-variance: the fits' weights are relative (a floor of 2 % of |G| besides the ETFE's spread), so the
-scale of the errors comes from the residuals themselves (Pintelon & Schoukens, *System
-Identification*, 2nd ed., Sec. 7.2.5). For theta = log p, the error of p is p sd(theta) to first order.
+:func:`levenberg_marquardt` is the trust-region Levenberg-Marquardt method (More, 1978; MINPACK's
+lmder) in variables scaled by the Jacobian's column norms, a variable at a bound held while its
+gradient points out, each step clipped to the box; the stopping rules are
+``scipy.optimize.least_squares``'s, without its import (0.6 s of a rig-size fit's 2 s).
+:func:`standard_errors`: the Gauss-Newton s^2 (J^T J)^+, s^2 = |r|^2 / max(m - n, 1) (Pintelon &
+Schoukens, *System Identification*, 2nd ed., Sec. 7.2.5).
 """
 
 from __future__ import annotations
@@ -41,8 +21,7 @@ __all__ = ["Solution", "central_jacobian", "levenberg_marquardt", "standard_erro
 
 @dataclass(frozen=True)
 class Solution:
-    """A least-squares solution: ``x``, ``cost`` = |r|^2 / 2 there, the evaluations used, and
-    whether a stopping rule (rather than ``max_nfev``) ended it."""
+    """``x``, ``cost`` = |r|^2 / 2 there, the evaluations, and whether a stopping rule ended it."""
 
     x: np.ndarray
     cost: float
@@ -54,28 +33,12 @@ class Solution:
 def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: Callable[[np.ndarray], np.ndarray],
                         x0, bounds: tuple[np.ndarray, np.ndarray], *, max_nfev: int = 200, xtol: float = 1e-10,
                         ftol: float = 1e-10, gtol: float = 1e-10) -> Solution:
-    """Minimise |residual(x)|^2 / 2 over lb <= x <= ub from ``x0`` (module docstring).
+    """Minimise |residual(x)|^2 / 2 over the box ``bounds`` = (lb, ub) from ``x0``.
 
-    Parameters
-    ----------
-    residual : callable
-        x -> real residual vector (m,).
-    jacobian : callable
-        x -> its Jacobian (m, n).
-    x0 : array_like
-        The start, clipped into the bounds.
-    bounds : (lb, ub)
-        Arrays of n bounds (+-inf for none).
-    max_nfev : int
-        Residual evaluations at most (the Jacobian's are counted apart, as ``njev``).
-    xtol, ftol, gtol : float
-        A step shorter than xtol (xtol + |x|), a cost decrease below ftol of the cost, or a scaled
-        gradient below gtol ends the search.
-
-    Raises
-    ------
-    ValueError
-        The residual or the Jacobian is not finite at the start.
+    ``residual`` maps x to the real residual (m,), ``jacobian`` to its (m, n) Jacobian; ``max_nfev``
+    counts residual evaluations; a step shorter than xtol (xtol + |x|), a cost decrease below ftol of
+    the cost, or a scaled gradient below gtol ends the search. ValueError when the residual or the
+    Jacobian is not finite at the start.
     """
     lb, ub = (np.asarray(b, dtype=float) for b in bounds)
     x = np.clip(np.asarray(x0, dtype=float), lb, ub)
@@ -131,10 +94,7 @@ def levenberg_marquardt(residual: Callable[[np.ndarray], np.ndarray], jacobian: 
 
 
 def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, radius: float) -> np.ndarray:
-    """The scaled step h minimising |J_s h + r| within |h| <= radius, from J_s = U S V^T and
-    projected = U^T r: the Gauss-Newton step when it fits (singular values below 1e-12 of the
-    largest ignored), else -V S p / (S^2 + mu) with mu > 0 solving |h(mu)| = radius (More-Hebden
-    Newton iterations on 1/|h(mu)| - 1/radius, which is nearly linear in mu)."""
+    """The scaled step minimising |J_s h + r| within ``radius``: Gauss-Newton, or damped (More-Hebden)."""
     keep = S > 1e-12 * S[0]
     gauss_newton = -(Vt[keep].T @ (projected[keep] / S[keep]))
     if _norm(gauss_newton) <= radius:
@@ -152,7 +112,7 @@ def _trust_region_step(S: np.ndarray, Vt: np.ndarray, projected: np.ndarray, rad
 
 
 def _norm(v: np.ndarray) -> float:
-    """|v| of a real vector (as numpy.linalg.norm computes it, without its dispatch)."""
+    """|v| of a real vector, without numpy.linalg.norm's dispatch."""
     return math.sqrt(float(v @ v))
 
 
@@ -163,10 +123,7 @@ def _column_norms(J: np.ndarray, previous: np.ndarray) -> np.ndarray:
 
 
 def standard_errors(jac, residuals) -> np.ndarray:
-    """1-sigma errors of the parameters: sqrt(diag(s^2 (J^T J)^+)) (module docstring).
-
-    A singular value decomposition that does not converge gives infinite errors (undetermined).
-    """
+    """1-sigma errors sqrt(diag(s^2 (J^T J)^+)); infinite where the SVD fails."""
     J = np.asarray(jac, dtype=float)
     r = np.asarray(residuals, dtype=float)
     dof = max(J.shape[0] - J.shape[1], 1)
@@ -178,7 +135,7 @@ def standard_errors(jac, residuals) -> np.ndarray:
 
 
 def central_jacobian(fun: Callable[[np.ndarray], np.ndarray], x, *, step: float = 1e-6) -> np.ndarray:
-    """Jacobian of ``fun`` at ``x`` by central differences, (fun(x + h e_i) - fun(x - h e_i)) / 2h."""
+    """Jacobian of ``fun`` at ``x`` by central differences."""
     x = np.asarray(x, dtype=float)
     columns = []
     for i in range(x.size):

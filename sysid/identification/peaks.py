@@ -4,26 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["PEAK_PROMINENCE", "find_peaks"]
+__all__ = ["PEAK_PROMINENCE", "find_peaks", "log_grid"]
 
 PEAK_PROMINENCE = np.log(1.6)  # structural peak over the antiresonance in log(|G| w^2)
 
 
+def log_grid(f_hz: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """log ``values`` on 60 points per decade of ``f_hz``, so that peak tests do not depend on the bins."""
+    grid = np.geomspace(f_hz[0], f_hz[-1], max(int(60 * np.log10(f_hz[-1] / f_hz[0])), 8))
+    return grid, np.interp(np.log(grid), np.log(f_hz), np.log(np.maximum(values, 1e-300)))
+
+
 def find_peaks(x, *, prominence: float):
-    """Local maxima of ``x`` with at least ``prominence``: ``(indices, {"prominences": ...})``.
-
-    The same answer as ``scipy.signal.find_peaks(x, prominence=prominence)`` (tests/
-    test_long_records.py checks it on random sequences), in numpy and plain loops over the few
-    hundred points of a log-frequency grid: importing scipy.signal costs ~0.9 s (it pulls in
-    scipy.stats), more than the rest of a fit of the paper's protocol.
-
-    Notes
-    -----
-    A peak is a sample above its left neighbour and not below its right one, a flat top counting
-    once at its middle (left + right) // 2. Its prominence is x[p] - max(min_left, min_right), the
-    minima taken over the stretches on either side up to the first sample higher than x[p] (or the
-    end); peaks with prominence >= ``prominence`` are kept.
-    """
+    """Local maxima of ``x`` with at least ``prominence``: ``(indices, {"prominences": ...})``, as
+    ``scipy.signal.find_peaks`` gives them (a test checks it), without its 0.9 s import."""
     x = np.asarray(x, dtype=float)
     n = x.size
     found: list[int] = []
@@ -47,4 +41,3 @@ def find_peaks(x, *, prominence: float):
         prom[j] = x[p] - max(x[lo:p + 1].min(), x[p:hi].min())
     keep = prom >= prominence
     return peaks[keep], {"prominences": prom[keep]}
-

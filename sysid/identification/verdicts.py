@@ -1,31 +1,9 @@
-"""Quality verdicts: whether a fitted model can be trusted, and why, with the numbers it rests on.
+"""Quality verdicts: whether a fitted model can be trusted, why, and the numbers it rests on.
 
-Every model teleid writes carries one of three verdicts (MODEL.json ``quality.verdict``):
-
-``good``
-    The model predicts records it was not fitted to (:mod:`sysid.identification.heldout`) as its
-    rule asks, and no structure the user excluded predicts them better.
-``poor``
-    A model was fitted, but it does not (the reason names the figure, or the better structure):
-    use it knowing that.
-``unsupported``
-    The data cannot support the model at all (median coherence below 0.5, too few usable bins,
-    no two-mass signature for the full model).
-
-The rules judge prediction of held-out records, not the misfit against the trials' spread: that
-spread is the noise of one deterministic excitation replayed, and leaves out every error common
-to all trials (smoothing, the leakage correction, the intersample behaviour, quantisation), so at
-a high signal-to-noise ratio every model misses it by many sigma. chi_rms against the spread stays
-in MODEL.json as a diagnostic, beside the estimate of the systematic error rho.
-
-The cancellation model (:func:`cancellation_verdict`) is judged as the filter that runs: the
-exported filter's prediction, through the sensor's own chain and nothing else, must attenuate the
-held-out records' motion around the mode by at least ``min_attenuation`` (default
-:data:`MIN_ATTENUATION`, ``teleid fit --min-attenuation``) under the worse reading of the chain's
-split, and nowhere around the mode over-estimate the response so far that Eq. 6's reversed sign
-costs that attenuation. Nothing held out (one record that cannot be split) is never good. The full model
-(:func:`model_verdict`) must predict them within :data:`MAX_SYSTEMATIC` (5 %) of their motion
-beyond the noise.
+``good``: the model predicts records it was not fitted to as its rule asks and no excluded
+structure predicts them better; ``poor``: fitted but not good; ``unsupported``: the data cannot
+carry it. The rules judge held-out prediction, not the misfit against the trials' spread, which
+leaves out every error common to all trials and which every model misses at a high SNR.
 """
 
 from __future__ import annotations
@@ -34,27 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = [
-    "MAX_SYSTEMATIC",
-    "MIN_ATTENUATION",
-    "MIN_COHERENCE",
-    "MIN_USABLE_COHERENCE",
-    "Quality",
-    "cancellation_verdict",
-    "median_coherence",
-    "model_verdict",
-    "sign_check",
-]
+__all__ = ["MAX_SYSTEMATIC", "MIN_ATTENUATION", "MIN_COHERENCE", "MIN_USABLE_COHERENCE", "Quality",
+           "cancellation_verdict", "median_coherence", "model_verdict", "sign_check"]
 
 MIN_COHERENCE = 0.8  # median coherence over the band for a "good" model
-
-
 MIN_USABLE_COHERENCE = 0.5  # below this median the band carries no information: "unsupported"
-
-
 MIN_ATTENUATION = 2.0  # the cancellation's held-out attenuation around the mode, by default
-
-
 MAX_SYSTEMATIC = 0.05  # a good full model's held-out relative error beyond the noise (rho)
 
 
@@ -76,24 +39,10 @@ def median_coherence(coherence: np.ndarray) -> float | None:
 
 def sign_check(G_smoothed: np.ndarray, sigma_smoothed: np.ndarray, Ghat: np.ndarray,
                min_attenuation: float = MIN_ATTENUATION) -> dict:
-    """Eq. 6's sign rule, counted where an over-estimate costs.
-
-    The cancelled internal loop keeps the sign of the uncancelled one where
-    Re((Gf - Ghat)/Gf) = 1 - Re(Ghat/Gf) > 0. A model that over-estimates the response a little
-    reverses it and still attenuates the loop: a 5 % over-estimate is an attenuation of 20 there.
-    Bin k of the smoothed ETFE violates the rule where the over-estimate costs the attenuation the
-    verdict asks for: Re(Ghat_k/G_k) > 1 and |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``,
-    sd_k = |Ghat_k| sigma_k / |G_k|^2 the ratio's 1-sigma; ``Ghat`` is the model smoothed as the ETFE
-    was (:func:`sysid.identification.etfe.smoothed_like`), so that the window's bias at a lightly
-    damped peak does not read as an over-estimate. An exact model fails it by chance only where
-    its noise alone exceeds 1/min_attenuation + 2 sigma.
-
-    Returns
-    -------
-    dict
-        ``max_re_ratio`` (max Re(Ghat/G)), ``sign_violations`` (the number of violating bins) and
-        ``violating`` (their mask).
-    """
+    """Eq. 6's sign rule where an over-estimate costs (a small one still attenuates: 5 % over, 20 times):
+    bin k violates it where Re(Ghat_k/G_k) > 1 and |1 - Ghat_k/G_k| - 2 sd_k > 1/``min_attenuation``,
+    sd_k = |Ghat_k| sigma_k / |G_k|^2, ``Ghat`` smoothed as the ETFE was. Returns ``max_re_ratio``,
+    ``sign_violations`` (a count) and ``violating`` (the mask)."""
     ratio = Ghat / G_smoothed
     sd = np.abs(Ghat) * sigma_smoothed / np.abs(G_smoothed) ** 2
     bad = (ratio.real > 1.0) & (np.abs(1.0 - ratio) - 2 * sd > 1.0 / min_attenuation)
@@ -119,18 +68,11 @@ def _alternative_words(alternative: tuple[str, float, float] | None) -> str | No
 def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, sign_violations: int,
                          coherence: float | None, alternative: tuple[str, float, float] | None, numbers: dict,
                          outside: str | None = None) -> Quality:
-    """The verdict of a cancellation model, as the filter that runs (module docstring).
-
-    ``heldout`` (:class:`sysid.identification.heldout.HeldOut`) holds its attenuation of the held-out
-    records around the mode under the worse reading of the chain's split (:class:`sysid.chain.Reading`),
-    and whether they were held out; ``sign_violations`` the bins around the mode where Eq. 6's sign rule fails
-    (:func:`sign_check`); ``alternative`` is (label, its held-out chi2, the model's) of an excluded
-    structure that predicts better, or None. "good" when records were held out, the attenuation
-    reaches ``min_attenuation``, the sign rule holds around the mode, no alternative predicts
-    better and the median coherence is at least MIN_COHERENCE; "poor" otherwise, with the first
-    failing condition as the reason. ``outside`` (words) says the mode lies outside the fit band's
-    data: the attenuation was not measured where it matters, and the verdict is poor for that reason.
-    """
+    """The verdict of a cancellation model, judged as the filter that runs: "good" when records were held
+    out, the filter attenuates their motion around the mode by ``min_attenuation`` under the worse
+    reading of the chain's split, Eq. 6's sign rule holds there, no excluded structure predicts better
+    (``alternative``: label, its held-out chi2, the model's) and the median coherence is MIN_COHERENCE;
+    else "poor", the first failing condition the reason. ``outside``: the mode lies outside the band's data."""
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable
@@ -160,10 +102,8 @@ def cancellation_verdict(*, heldout, min_attenuation: float = MIN_ATTENUATION, s
 
 def model_verdict(*, what: str, systematic: float, method: str, coherence: float | None,
                   alternative: tuple[str, float, float] | None, numbers: dict) -> Quality:
-    """The verdict of a model that must explain the data (the full model): "good" when its held-out
-    relative error beyond the noise ``systematic`` is at most MAX_SYSTEMATIC, no excluded structure
-    predicts better and the median coherence is at least MIN_COHERENCE; "unsupported" when the
-    median coherence is below 0.5; else "poor"."""
+    """The full model's verdict: "good" when its held-out error beyond the noise is at most MAX_SYSTEMATIC
+    and nothing excluded predicts better at MIN_COHERENCE; "unsupported" at low coherence; else "poor"."""
     unusable = _unusable(coherence, numbers)
     if unusable is not None:
         return unusable

@@ -29,11 +29,12 @@ pole), ``drive_rolloff`` (null or ``{"hz": F, "damping_ratio": Z}``); the sensor
 name -> ``{"side", "bound"}``), ``heldout`` (the prediction of held-out records:
 ``{method, n_records, chi2, chi2_ceiling, systematic, band_hz, attenuation, attenuation_median,
 ceiling, ceiling_median, noise_limited, readings, estimator}``, :mod:`sysid.identification.heldout`:
-``attenuation_median`` the headline, pooled over the held-out records under the worse reading,
-``attenuation`` each record's own, ``ceiling_median`` the noise ceiling, ``readings`` every
-reading's ``{reading, attenuation_median}``, ``estimator`` ``{method, resolution_hz, averages}``),
-``tried`` (every structure fitted, label -> its held-out chi2), ``quality.{chi_rms, chi_median, coherence_median, n_bins}`` and the
-verdict rule's own numbers (``order_gain``, ``sign_violations``), ``full.resonance_uncertainties_hz``,
+``attenuation_median`` the headline, over the held-out records (each against its own fold model,
+combined by power) under the worse reading, ``attenuation`` each record's own, ``ceiling_median``
+the noise ceiling, ``readings`` every reading's ``{reading, attenuation_median}``, ``estimator``
+``{method, resolution_hz, averages}``), ``tried`` (every structure fitted, label -> its held-out
+chi2), ``quality.{chi_rms, chi_median, coherence_median, n_bins}`` and the verdict rule's own
+numbers (``order_gain``, ``sign_violations``), ``full.resonance_uncertainties_hz``,
 ``reduced.{resonance_uncertainty_hz, damping_ratio_uncertainty, band_reason, antiresonance}``
 (``antiresonance``: null for Eq. 7, else ``{"hz", "damping_ratio", "leak_hz"}``, part of the filter),
 ``full_verdict.{verdict, reason}``, and at the top ``sensor`` (what ``--sensor`` declared, or null)
