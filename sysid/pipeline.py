@@ -58,7 +58,8 @@ def fit_models(fr, options, *, loop: LoopTuning | None = None, where: str = "log
             from sysid.cancellation.loop_tuning import tune_reduced_for_loop
 
             result = replace(result, reduced=tune_reduced_for_loop(result.reduced, result.full, loop.testbed,
-                                                                   testbed_path=loop.path, prewarp_hz=loop.prewarp_hz))
+                                                                   testbed_path=loop.path, prewarp_hz=loop.prewarp_hz,
+                                                                   data=result.fr))
     except FitError as exc:
         raise FitError(f"{where}: {exc}") from None
     return result

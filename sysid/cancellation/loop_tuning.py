@@ -32,8 +32,8 @@ from sysid.teleoperation.internal_loop import (
     slave_contact_response,
 )
 
-__all__ = ["GRIP_DAMPING_SCALES", "GRIP_HAND_MASS_SCALES", "GRIP_STIFFNESS_SCALES", "LAMBDA_CAP", "grip_set",
-           "tune_reduced_for_loop"]
+__all__ = ["DATA_LAMBDA_TOLERANCE", "GRIP_DAMPING_SCALES", "GRIP_HAND_MASS_SCALES", "GRIP_STIFFNESS_SCALES",
+           "LAMBDA_CAP", "data_lambda_max", "grip_set", "tune_reduced_for_loop"]
 
 GRIP_STIFFNESS_SCALES = (0.5, 1.0, 2.0)
 
@@ -67,7 +67,7 @@ def grip_set(master: FullModel, hand_mass_kg: float) -> list[FullModel]:
 
 
 def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_path: str = "",
-                          prewarp_hz: float | None = None, n_grid: int = 2500) -> ReducedFit:
+                          prewarp_hz: float | None = None, n_grid: int = 2500, data=None) -> ReducedFit:
     """Choose (m, b, k) maximising the worst-case predicted stable force gain over :func:`grip_set`.
 
     The paper's "future work": the cancellation model is chosen for the loop it will run in rather
@@ -95,6 +95,11 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     the Nyquist limit over the 27 grips already guarantees. The tuned model therefore over-
     estimates |Gf| on the band (``teleid verify`` says so), and ``sign_rule`` in the result
     records this with the sign-safe alternative's numbers.
+
+    Its verdict counts the over-estimate where it costs the loop: with ``data`` (the ETFE the models
+    were fitted to) the nominal loop's stable gain is predicted once with the fitted master and once
+    with the data's response in its place (:func:`data_lambda_max`); where the data's residual
+    G - Ghat lowers it more than DATA_LAMBDA_TOLERANCE below the model's, the tuned model is poor.
     """
     if full is None or full.model is None or not full.structure_supported:
         raise FitError("--loop needs a full model whose two-mass structure the data support (the grips are "
@@ -155,6 +160,9 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
             "n_grips": len(grips),
         },
     }
+    if data is not None:
+        info["lambda_max_nominal_data"], info["lambda_max_nominal_model_on_data"] = data_lambda_max(
+            data, model, full, testbed, chain, prewarp_hz if not sampled else None)
     quality = None
     if start.quality is not None:
         # The band fit's verdict carries over (the tuning starts from its data and chain); the reason
@@ -164,10 +172,46 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
                           f"{len(grips)} grips, Eq. 6's sign rule not imposed (max Re(Ghat/Gf) {max_re_ratio:.3g}); "
                           f"the band fit it starts from: {start.quality.reason}",
                           {**start.quality.numbers, "band_fit_verdict": start.quality.verdict})
+        on_data, on_model = info.get("lambda_max_nominal_data"), info.get("lambda_max_nominal_model_on_data")
+        if on_data is not None and on_data < (1.0 - DATA_LAMBDA_TOLERANCE) * on_model:
+            quality = Quality("poor", f"the data's residual G - Ghat lowers the predicted stable gain of the nominal "
+                                      f"loop to {on_data:.3g} from the model's {on_model:.3g}: the tuned model over-"
+                                      "estimates the device where it costs the loop", quality.numbers)
     return replace(start, model=model, max_overestimate=max_overestimate, max_re_ratio=max_re_ratio,
                    sign_margin=SIGN_MARGIN, tuned_for_loop=info, quality=quality,
                    notes=("uncertainties and nrmse are those of the band fit",),
                    resonance_uncertainty_hz=None, damping_ratio_uncertainty=None, heldout=None)
+
+
+DATA_LAMBDA_TOLERANCE = 0.1  # the data's prediction may fall this far below the model's
+
+
+def data_lambda_max(data, model: ReducedModel, full: FullFit, testbed, chain: Chain,
+                    prewarp_hz: float | None) -> tuple[float, float]:
+    """The nominal contact loop's predicted stable gain with cancellation by ``model``, on the ETFE's
+    usable bins below Nyquist: (with the data's response as the master, with the fitted full model),
+    the same bins, slave and delay for both. The data's response is the device's as the loop meets
+    it: the ETFE over the fitted chain's sensor factors (its gain, polarity, filters, latency)."""
+    from sysid.identification.bins import usable_bins
+
+    rate = testbed.loop.rate_hz
+    keep = usable_bins(data) & (data.f_hz < 0.5 * rate)
+    f = data.f_hz[keep]
+    if f.size < 3:
+        return float("nan"), float("nan")
+    sensor = np.ones(f.size, dtype=complex)
+    for factor in full.chain.sensor().factors:
+        sensor = sensor * factor.response(f)
+    measured = data.response[keep] / sensor
+    fitted = _chain_response(full.model, full.chain, f, rate)
+    if chain.filter_method == "zoh":
+        Gh = _chain_response(model, chain, f, rate)
+    else:
+        Gh = model.at(tustin_s(f, rate, prewarp_hz=prewarp_hz))
+    Gs = slave_contact_response(testbed.slave, testbed.environment, testbed.loop, f)
+    Gs = Gs * np.exp(-2j * np.pi * f / rate) ** testbed.loop.delay_samples
+    return tuple(min(lambda_max_from_response(f, (G - Gh) * Gs).lambda_max, LAMBDA_CAP)  # type: ignore[return-value]
+                 for G in (measured, fitted))
 
 
 @dataclass(frozen=True)

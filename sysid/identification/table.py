@@ -42,7 +42,7 @@ __all__ = ["LADDER", "MIN_IMPROVEMENT", "SEARCH_TOL", "FittedChain", "Scored", "
 
 MIN_IMPROVEMENT = 0.05
 SEARCH_TOL = 1e-5  # the rows' fits: the comparisons need far less than the final fit's precision
-RACE_NFEV = 12  # a row's starts race this many evaluations; the two ahead are solved
+RACE_NFEV = 8  # a row's starts race this many evaluations; the two ahead are solved
 LADDER: tuple[type[Factor], ...] = (Delay, SensorHighpass, DrivePole, DriveRolloff, Antiresonance)
 INACTIVE_ANTIRESONANCE_RATIO = (0.06, 0.94)
 _LAGS = ((), (DrivePole,), (DriveRolloff,), (DrivePole, DriveRolloff))

@@ -89,3 +89,33 @@ def test_cli_refuses_a_prewarp_it_cannot_use_before_fitting(tmp_path, args, mess
     res = CliRunner().invoke(cli, ["fit", str(DATA / "paper-testbed.h5"), "-o", str(tmp_path / "m.json"), *args])
     assert res.exit_code in (1, 2) and message in res.output
     assert not (tmp_path / "m.json").exists()
+
+
+def test_the_tuned_verdict_weighs_what_the_datas_residual_does_to_the_loop(paper_fit, testbed):
+    """With the data the model was fitted to, the loop predicted through the data's response keeps the
+    model's stable gain (measured 84.25 against 84.37) and the verdict carries over; against the
+    response of a device whose structural mode lies 8 % lower (the tuned filter, which over-estimates
+    the master near its mode, now cuts the loop there), the data's prediction falls far below the
+    model's and the tuned model is poor."""
+    from dataclasses import replace
+
+    from sysid.identification.etfe import etfe_from_recording
+    from sysid.io.logs import read_log
+    from sysid.simulated_rig import simulate_master
+
+    _, fr, full, band_fit = paper_fit
+    tuned = tune_reduced_for_loop(band_fit, full, testbed, n_grid=N_GRID, data=fr)
+    t = tuned.tuned_for_loop
+    assert t["lambda_max_nominal_data"] >= 0.9 * t["lambda_max_nominal_model_on_data"]
+    assert tuned.quality.verdict == band_fit.quality.verdict == "good"
+
+    stiffer = replace(testbed, master=replace(testbed.master,
+                                              transmission_stiffness=0.85 * testbed.master.transmission_stiffness))
+    rec = read_log(DATA / "paper-testbed.h5")
+    F = np.array([tr.force for tr in rec.trials])
+    X = simulate_master(stiffer, F, rec.sample_rate_hz, rng=np.random.default_rng(0))
+    other = etfe_from_recording(replace(rec, trials=tuple(replace(tr, output=x) for tr, x in zip(rec.trials, X))))
+    worse = tune_reduced_for_loop(band_fit, full, testbed, n_grid=N_GRID, data=other)
+    w = worse.tuned_for_loop
+    assert w["lambda_max_nominal_data"] < 0.9 * w["lambda_max_nominal_model_on_data"]
+    assert worse.quality.verdict == "poor" and "lowers the predicted stable gain" in worse.quality.reason
