@@ -106,6 +106,8 @@ class Averaged:
         Of the raw output.
     averages : (n,)
     estimator : Estimator
+    input_power : (n,) or None
+        The force's auto-spectrum summed over the records (where the force has energy).
     """
 
     f_hz: np.ndarray
@@ -114,6 +116,7 @@ class Averaged:
     coherence: np.ndarray
     averages: np.ndarray
     estimator: Estimator
+    input_power: np.ndarray | None = None
 
     def attenuation(self, i: int = 0) -> np.ndarray:
         return attenuation(self.raw, self.cancelled[i])
@@ -153,7 +156,7 @@ def welch(force, outputs: Sequence, fs_hz: float, resolution: float) -> Averaged
         coherence = np.abs(cross[0]) ** 2 / (puu * pyy)
         h1 = [c / puu for c in cross]
     estimator = Estimator("welch-h1", fs_hz / nperseg, k)
-    return Averaged(f, h1[0], np.array(h1[1:]), coherence, np.full(f.size, k), estimator)
+    return Averaged(f, h1[0], np.array(h1[1:]), coherence, np.full(f.size, k), estimator, puu)
 
 
 def banded(f_hz, sxu, suu, sxx, counts, residuals: Sequence, band_hz: Sequence[float], resolution: float
@@ -186,4 +189,4 @@ def banded(f_hz, sxu, suu, sxx, counts, residuals: Sequence, band_hz: Sequence[f
         raw = s_xu / s_uu
         cancelled = np.array([summed(r) / s_uu for r in residuals])
     estimator = Estimator("band-averaged-h1", width, float(np.median(n_avg)) if n_avg.size else 0.0)
-    return Averaged(centre, raw, cancelled, coherence, n_avg, estimator)
+    return Averaged(centre, raw, cancelled, coherence, n_avg, estimator, s_uu)
