@@ -30,22 +30,28 @@ from cli.common import TestbedSource, echo_notes, force_option, log_options, plo
               help="Prewarp the Tustin map as `teleid export --prewarp-hz` does [Hz].")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               help="Verify this exported FILTER.json instead of discretising the model (same rate as the logs).")
-@click.option("--smooth", type=click.IntRange(min=1), default=5, show_default=True,
-              help="ETFE boxcar width [bins], as in `teleid fit`.")
+@click.option("--resolution-hz", "resolution_hz", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Resolution of the data's H1 estimate [Hz] (default: a tenth of the structural mode's "
+                   "half-power width, at most a twentieth of the band).")
+@click.option("--smooth", type=click.IntRange(min=1), default=None,
+              help="Accepted for existing command lines and changes nothing: the data's figure is a Welch H1 "
+                   "estimate at the resolution the band needs (--resolution-hz), not a smoothed ETFE.")
 @click.option("--without-delay", is_flag=True,
               help="Verify the filter `teleid export --without-delay` makes (the fitted delay left out).")
 @log_options
 @force_option
 def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_hz, lam, prewarp_hz, filter_path,
-           smooth, without_delay, log_read, force):
+           resolution_hz, smooth, without_delay, log_read, force):
     """Check the cancellation of MODEL.json against LOG files: attenuation from the model and the data.
 
     Data-based (first): the exported filter's prediction, through the sensor's own chain and nothing
-    else, is subtracted from each trial's logged output and the ETFE of what remains is compared
-    with the ETFE of the raw output. Model-based: the fitted full model |Gf| / |Gf - Ghat|. Both are
-    summarised over the band of interest and the fit band; every amplification and sign change in
-    the band is a warning. Use held-out trials (not those the
-    model was fitted to) for an honest figure.
+    else, is subtracted from each trial's logged output and the H1 estimate of what remains (Welch,
+    averaged over segments and trials at the resolution the band needs) is compared with that of the
+    raw output, beside the noise ceiling of that estimate. Model-based: the fitted full model
+    |Gf| / |Gf - Ghat|. Both are summarised over the band of interest and the fit band, under every
+    reading of a fitted factor the data cannot tell the sensor's from the device's (the worse one
+    is the headline); every amplification and sign change in the band is a warning. Use held-out
+    trials (not those the model was fitted to) for an honest figure.
     """
     from cli.common import command_line
     from sysid.cancellation.verify import VerifyOptions
@@ -70,7 +76,8 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
         cancellation_filter = load_filter(filter_path)
     with working(f"verifying the cancellation on {rec.n_trials} trial(s)"):  # ETFEs, filter, loop: seconds
         result = run_verify(mf, rec, VerifyOptions(band_hz=band_hz, testbed=testbed, lam=lam, prewarp_hz=prewarp_hz,
-                                                   smooth=smooth, cancellation_filter=cancellation_filter,
+                                                   resolution_hz=resolution_hz,
+                                                   cancellation_filter=cancellation_filter,
                                                    include_delay=not without_delay))
     checked = result.check_figures
     passed = None if min_attenuation is None else checked.data_median >= min_attenuation
@@ -90,8 +97,11 @@ def verify(model, logs, loop_path, json_path, plot_path, min_attenuation, band_h
             save(cancellation_plot(result, units=(rec.position_unit, rec.force_unit), output_kind=rec.output_kind),
                  plot_path)
 
-    _summary(result, model, logs)
-    where = f"over {checked.band_hz[0]:.4g}-{checked.band_hz[1]:.4g} Hz ({checked.source})"
+    _summary(result, mf, model, logs)
+    if smooth is not None:
+        click.echo(f"note: --smooth {smooth} changes nothing: verify's data figure is a Welch H1 estimate at "
+                   f"{result.estimator.resolution_hz:.3g} Hz (--resolution-hz), not a smoothed ETFE", err=True)
+    where = f"over {checked.band_hz[0]:.4g}-{checked.band_hz[1]:.4g} Hz ({checked.source}{_reading_words(checked)})"
     if passed is False:
         click.echo(
             f"FAIL: data-based median attenuation {checked.data_median:.3g} {where} is below --min-attenuation "
@@ -107,24 +117,50 @@ def _fmt(v) -> str:
     return "n/a" if v is None else f"{v:.3g}"
 
 
-def _summary(r, model, logs) -> None:
+def _reading_words(figures) -> str:
+    """", the worse reading: ..." when the chain's split has more than one reading."""
+    if len(figures.readings) < 2:
+        return ""
+    return ", the worse reading: " + min(figures.readings, key=lambda r: r.data_median).reading
+
+
+def _data_words(figures) -> str:
+    """The data's median with its noise ceiling, as a lower bound when within 20 % of it."""
+    bound = "noise-limited: at least " if figures.noise_limited else ""
+    return f"{bound}{figures.data_median:.3g} (noise ceiling {figures.ceiling_median:.3g})"
+
+
+def _summary(r, mf, model, logs) -> None:
+    from cli.fit_summary import split_lines
+
     lo, hi = r.band_hz
+    est = r.estimator
     click.echo(f"Cancellation of {model} on {len(logs)} log(s), {r.n_trials} trial(s), "
                f"{r.filter.sample_rate_hz:g} Hz")
     click.echo(f"  band {lo:.4g}-{hi:.4g} Hz ({r.band_source}), {r.n_band_bins} bins")
+    click.echo(f"  data estimate: Welch H1 at {est.resolution_hz:.3g} Hz, {est.averages:.0f} averages over the "
+               f"trials and their segments")
     click.echo(f"  attenuation |X|/|X - X_hat|                  min   median   at mode ({_fmt(r.structural_hz)} Hz)")
     click.echo(f"    the exported filter on the data  {r.data_min:9.3g} {r.data_median:8.3g} {_fmt(r.data_at_mode):>9}")
+    click.echo(f"    noise ceiling of the data's estimate   {r.ceiling_median:8.3g}   (a perfect filter's median on "
+               "these trials)")
+    if r.noise_limited:
+        click.echo(f"    noise-limited: at least {r.data_median:.3g} (within 20 % of the ceiling: more trials or a "
+                   "coarser resolution would show more)")
     if r.model_median == r.model_median:  # not NaN: the file holds a full model
         click.echo(f"    model (the fitted full model)    {r.model_min:9.3g} {r.model_median:8.3g} "
                    f"{_fmt(r.model_at_mode):>9}")
     else:
         click.echo("    model: no full model (the data did not support two masses): not computed")
+    for line in split_lines(mf.reduced_chain, mf.settled, r.band_hz, [(f.reading, f.data_median) for f in r.readings]):
+        click.echo(line)
     fb = r.fit_band
     if fb is not None and not r.band_given:
         model_words = (f"; model min {fb.model_min:.3g}, median {fb.model_median:.3g}"
                        if fb.model_median == fb.model_median else "")
         click.echo(f"  fit band {fb.band_hz[0]:.4g}-{fb.band_hz[1]:.4g} Hz ({fb.source}), {fb.n_bins} bins: "
-                   f"the exported filter on the data: min {fb.data_min:.3g}, median {fb.data_median:.3g}{model_words}")
+                   f"the exported filter on the data: min {fb.data_min:.3g}, median {_data_words(fb)}"
+                   f"{_reading_words(fb)}{model_words}")
     s = r.stability
     if s is not None:
         click.echo(f"  contact loop at {s.rate_hz:g} Hz, delay {s.delay_samples}: largest stable lambda "

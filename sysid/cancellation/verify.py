@@ -8,22 +8,38 @@ Data-based, the exported filter's (the figure reported first, as the paper's Fig
     (:func:`sysid.cancellation.filter_design.model_filter`, or the FILTER.json given), passed
     through the sensor's own chain and nothing else (:func:`measurement_filter`: its gain,
     polarity, latency, high-pass and low-pass, and for a velocity or acceleration sensor its
-    derivative), y_mu = y - y_hat (Eq. 5); then the ETFE of y_mu and of the raw y with
-    :func:`sysid.identification.etfe.etfe` (same estimator, smoothing and leakage handling as the
-    fit), both converted to position as ``teleid fit`` converts them, and A = |ETFE(y)| / |ETFE(y_mu)|
-    bin by bin. The sensor's factors are in y and in y_hat alike, so A is the loop's.
+    derivative), y_mu = y - y_hat (Eq. 5); then H1 of y and of y_mu against F, Welch's cross- over
+    auto-spectrum summed over the trials (:func:`sysid.attenuation.welch`, Hann segments at 50 %
+    overlap), at the resolution the band needs (:func:`sysid.attenuation.resolution_hz`: a tenth of
+    the structural mode's half-power width 2 zeta f, at most a twentieth of the band; the full
+    model's mode, else the reduced model's), not the record's: an unaveraged bin's own noise caps
+    the figure. The estimates where the force has energy (MIN_INPUT_FRACTION) are kept, converted
+    to position as ``teleid fit`` converts them (divided by (j w)^n), and A = |H1(y)| / |H1(y_mu)|.
+    The sensor's factors are in y and in y_hat alike, so A is the loop's. Beside it the noise
+    ceiling, the median attenuation a perfect filter reaches with this estimator on these trials
+    (:meth:`sysid.attenuation.Averaged.ceiling`); a figure within NOISE_LIMITED of it is a lower
+    bound ("noise-limited: at least").
+Readings of the chain's split (:meth:`sysid.chain.Chain.readings`)
+    A fitted sensor factor (high-pass, low-pass, latency) may be the device's, and a drive pole or
+    roll-off the sensor's, unless MODEL.json's ``sensor`` settles it. y_mu is the reading "as
+    fitted"; under reading r the prediction is m_r y_hat (:meth:`sysid.chain.Reading.multiplier`),
+    and since H1(y_hat) = M, the measurement filter's response,
+    H1(y - m_r y_hat) = H1(y_mu) - (m_r - 1) M, on the same Welch estimates. The model's Gf becomes
+    Gf / m_r (a sensor factor read as the device's is in the device's response, a device factor
+    read as the sensor's is not), Ghat stays. The headline figures, ``--min-attenuation``'s check
+    and the arrays are the worse reading's (the lowest data median over the band).
 Model-based (secondary)
     (Not computed, with a warning, when MODEL.json holds no full model.)
     Gf is the fitted full model's exact zero-order-hold response at fs through its fitted drive
     (:func:`model_responses`) and, when the filter carries it, its delay; Ghat is the cancellation
     filter's own (b, a) (:func:`sysid.sampled.filter_response`).
 
-Both are summarised over the band of interest (minimum and median over the ETFE's bins in the band,
-so both use the same frequencies) and around the structural mode (median over the bins within
-+-5 % of it: one bin is noisy, the mode's peak is narrow); the same figures over the reduced model's
-fit band are reported separately (``fit_band``), the band where the model claims to work.
+Both are summarised over the band of interest (minimum and median over the Welch estimates in the
+band, so both use the same frequencies) and around the structural mode (median over the estimates
+within +-5 % of it: the mode's peak is narrow); the same figures over the reduced model's fit band
+are reported separately (``fit_band``), the band where the model claims to work.
 
-Default band: the bins where the logs' own coherence is at least 0.5 (MIN_BAND_COHERENCE: elsewhere
+Default band: the estimates where the logs' own (Welch) coherence is at least 0.5 (MIN_BAND_COHERENCE: elsewhere
 the output is mostly not the force's doing, and an attenuation there measures noise) in a range:
 with a testbed (``--loop``), from the lowest frequency with data to the internal loop's crossover
 (the highest frequency where the standard or the cancelled loop reaches its stability limit, the
@@ -50,8 +66,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sysid.attenuation import NOISE_LIMITED, Averaged, Estimator, attenuation, resolution_hz, welch
 from sysid.cancellation.filter_design import model_filter
-from sysid.chain import Gain
+from sysid.chain import Gain, Reading
 from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
 from sysid.io.atomic import json_safe
@@ -63,14 +80,15 @@ __all__ = [
     "CROSSOVER_MARGIN",
     "DEFAULT_BAND_FACTORS",
     "MIN_BAND_COHERENCE",
+    "MIN_INPUT_FRACTION",
     "MODEL_GRID_POINTS",
     "MODE_WINDOW",
     "BandFigures",
     "LoopMargins",
     "StabilityReport",
     "VerifyOptions",
+    "ReadingFigures",
     "VerifyResult",
-    "attenuation",
     "cancelled_positions",
     "default_band",
     "fit_band",
@@ -97,7 +115,10 @@ BAND_NYQUIST_FRACTION = 0.95
 MODEL_GRID_POINTS = 600
 
 
-MIN_BAND_COHERENCE = 0.5  # the default band's bins: where the logs' own coherence is at least this
+MIN_BAND_COHERENCE = 0.5  # the default band's estimates: where the logs' own coherence is at least this
+
+
+MIN_INPUT_FRACTION = 1e-4  # estimates kept where the force's power is at least this of its peak (as the ETFE's bins)
 
 
 @dataclass(frozen=True)
@@ -145,8 +166,21 @@ class StabilityReport:
 
 
 @dataclass(frozen=True)
+class ReadingFigures:
+    """The medians over a band under one reading of the chain's split (:class:`sysid.chain.Reading`)."""
+
+    reading: str
+    data_median: float
+    model_median: float
+
+    def to_dict(self) -> dict:
+        return {"reading": self.reading, "data_median": self.data_median, "model_median": self.model_median}
+
+
+@dataclass(frozen=True)
 class BandFigures:
-    """The attenuation summarised over one band (the reduced model's fit band, in ``fit_band``)."""
+    """The attenuation summarised over one band (the reduced model's fit band, in ``fit_band``): the
+    worse reading's figures, the data's noise ceiling, and every reading's medians."""
 
     band_hz: tuple[float, float]
     source: str
@@ -155,23 +189,33 @@ class BandFigures:
     data_min: float
     data_median: float
     n_bins: int
+    ceiling_median: float = float("nan")
+    readings: tuple[ReadingFigures, ...] = ()
+
+    @property
+    def noise_limited(self) -> bool:
+        """The data figure is within NOISE_LIMITED of its ceiling: a lower bound."""
+        return bool(np.isfinite(self.ceiling_median) and self.data_median >= NOISE_LIMITED * self.ceiling_median)
 
     def to_dict(self) -> dict:
         return {"band_hz": [float(self.band_hz[0]), float(self.band_hz[1])], "band_source": self.source,
                 "model_min": self.model_min, "model_median": self.model_median, "data_min": self.data_min,
-                "data_median": self.data_median, "n_bins": int(self.n_bins)}
+                "data_median": self.data_median, "n_bins": int(self.n_bins),
+                "data_ceiling_median": self.ceiling_median, "noise_limited": self.noise_limited,
+                "readings": [r.to_dict() for r in self.readings]}
 
 
 @dataclass(frozen=True)
 class VerifyResult:
-    """Everything ``teleid verify`` reports and plots (arrays over the ETFE's bins unless noted)."""
+    """Everything ``teleid verify`` reports and plots (arrays over the Welch estimates unless noted;
+    those of the data and the model under the worse reading of the chain's split)."""
 
     band_hz: tuple[float, float]
     band_source: str
     structural_hz: float | None
     f_hz: np.ndarray
-    etfe_raw: np.ndarray  # smoothed ETFE of the logged position [m/N]
-    etfe_cancelled: np.ndarray  # smoothed ETFE of x - x_hat [m/N]
+    etfe_raw: np.ndarray  # Welch H1 of the logged output, as position [m/N]
+    etfe_cancelled: np.ndarray  # Welch H1 of y - y_hat, as position [m/N]
     model_raw: np.ndarray  # Gf_zoh at f_hz
     model_cancelled: np.ndarray  # Gf_zoh - Ghat at f_hz
     attenuation_data: np.ndarray
@@ -192,7 +236,20 @@ class VerifyResult:
     n_trials: int = 0
     fit_band: BandFigures | None = None  # the same figures over the reduced model's fit band
     band_given: bool = False  # the band is --band's
+    estimator: Estimator | None = None  # how the data's spectra were averaged
+    ceiling_median: float = float("nan")  # the data figure's noise ceiling over the band
+    readings: tuple[ReadingFigures, ...] = ()  # every reading's medians over the band, "as fitted" first
     extra: dict = field(default_factory=dict)
+
+    @property
+    def band_figures(self) -> BandFigures:
+        """The figures over the band of interest."""
+        return BandFigures(self.band_hz, self.band_source, self.model_min, self.model_median, self.data_min,
+                           self.data_median, self.n_band_bins, self.ceiling_median, self.readings)
+
+    @property
+    def noise_limited(self) -> bool:
+        return self.band_figures.noise_limited
 
     @property
     def check_figures(self) -> BandFigures:
@@ -201,8 +258,7 @@ class VerifyResult:
         is not meant to touch), else over the band."""
         if self.fit_band is not None and not self.band_given:
             return self.fit_band
-        return BandFigures(self.band_hz, self.band_source, self.model_min, self.model_median, self.data_min,
-                           self.data_median, self.n_band_bins)
+        return self.band_figures
 
     def to_dict(self) -> dict:
         """The ``--json`` object (README: ``attenuation``, ``warnings``, ``stability`` and more keys);
@@ -220,6 +276,10 @@ class VerifyResult:
             "mode_window": MODE_WINDOW,
             "n_bins": int(self.n_band_bins),
             "sample_rate_hz": float(self.filter.sample_rate_hz),
+            "estimator": None if self.estimator is None else self.estimator.to_dict(),
+            "data_ceiling_median": self.ceiling_median,
+            "noise_limited": self.noise_limited,
+            "readings": [r.to_dict() for r in self.readings],
         }
         d = {
             "attenuation": att,
@@ -234,14 +294,6 @@ class VerifyResult:
             d["stability"] = self.stability.to_dict()
         d.update(self.extra)
         return json_safe(d)
-
-
-def attenuation(raw, cancelled) -> np.ndarray:
-    """A = |raw| / |cancelled| (inf where the cancellation is perfect)."""
-    raw = np.abs(np.asarray(raw))
-    cancelled = np.abs(np.asarray(cancelled))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(cancelled > 0, raw / np.where(cancelled > 0, cancelled, 1.0), np.inf)
 
 
 def cancelled_positions(forces, positions, tf: DiscreteFilter) -> np.ndarray:
@@ -473,8 +525,10 @@ class VerifyOptions:
         Force-feedback gain at which margins are reported.
     prewarp_hz : float, optional
         Prewarp of the Tustin map, as given to ``teleid export``.
-    smooth : int
-        ETFE boxcar width in bins (as ``teleid fit --smooth``).
+    resolution_hz : float, optional
+        The data estimate's resolution [Hz] (default :func:`sysid.attenuation.resolution_hz` of the
+        band and the structural mode); Welch's segments are 1 / resolution long, or shorter where the
+        trials would give fewer than :data:`sysid.attenuation.MIN_AVERAGES` of them.
     cancellation_filter : DiscreteFilter, optional
         An exported filter (``teleid export``, :func:`sysid.io.filter_file.load_filter`) to verify instead
         of discretising the model's reduced model; its rate must be the logs' rate (and the
@@ -487,7 +541,7 @@ class VerifyOptions:
     testbed: object = None
     lam: float = 1.0
     prewarp_hz: float | None = None
-    smooth: int = 5
+    resolution_hz: float | None = None
     cancellation_filter: DiscreteFilter | None = None
     include_delay: bool = True
 
@@ -512,7 +566,8 @@ def verify(model: ModelFile, recording, options: VerifyOptions = VerifyOptions()
     Notes
     -----
     A(f) = |Gf(e^{jwT})| / |Gf(e^{jwT}) - Ghat(e^{jwT})| (Eq. 6 over Eq. 1 at equal mu, lam, Gs);
-    from data, A = |ETFE(y)| / |ETFE(y - y_hat)|. See the module docstring.
+    from data, A = |H1(y)| / |H1(y - y_hat)|, Welch's H1 at the resolution the band needs, under
+    every reading of the chain's split, the worse one reported. See the module docstring.
 
     Examples
     --------
@@ -542,9 +597,13 @@ def verify(model: ModelFile, recording, options: VerifyOptions = VerifyOptions()
     if o.testbed is not None:
         stab, _ = stability(model, o.testbed, lam=o.lam, prewarp_hz=o.prewarp_hz,
                             cancellation_filter=o.cancellation_filter, include_delay=o.include_delay)
-    cmp = _compared(model, recording, tf, measurement_filter(model, tf, recording.output_kind), o.smooth,
-                    o.include_delay)
-    band = _band_of_interest(model, cmp, band_hz, stab)
+    F = np.array([t.force for t in recording.trials])
+    Y = np.array([t.output for t in recording.trials])
+    band = _band_of_interest(model, fs, _excited_range(F, fs), band_hz, stab)
+    resolution = o.resolution_hz or resolution_hz(band.hz, *_structural_mode(model))
+    cmp = _compared(model, (F, Y, recording.output_kind), tf, measurement_filter(model, tf, recording.output_kind),
+                    check_positive(resolution, "resolution_hz"), o.include_delay)
+    _enough_bins(cmp, band)
     return _result(model, cmp, band, tf, stab, n_trials=len(recording.trials))
 
 
@@ -567,18 +626,21 @@ class _Band:
 
 @dataclass(frozen=True)
 class _Comparison:
-    """The ETFE's bins, with the data's and the model's response before and after cancellation."""
+    """The Welch estimates where the force has energy, with the data's and the model's response before
+    and after cancellation; the 2-D arrays have a row per reading of the chain's split."""
 
     fs_hz: float
     f_hz: np.ndarray
-    df_hz: float
-    data_raw: np.ndarray  # smoothed ETFE of y, as position
-    data_cancelled: np.ndarray  # smoothed ETFE of y - y_hat, as position
-    model_raw: np.ndarray  # Gf (NaN without a full model)
-    model_cancelled: np.ndarray  # Gf - Ghat
+    estimator: Estimator
+    readings: tuple[Reading, ...]  # "as fitted" first
+    data_raw: np.ndarray  # H1 of y, as position
+    data_cancelled: np.ndarray  # (readings, n): H1 of y - m y_hat, as position
+    model_raw: np.ndarray  # (readings, n): Gf under each reading (NaN without a full model)
+    model_cancelled: np.ndarray  # (readings, n): that less Ghat
     include_delay: bool
-    coherence: np.ndarray  # of the raw ETFE
-    cancelled_sigma: np.ndarray  # the uncertainty of data_cancelled
+    coherence: np.ndarray  # of the raw output
+    ceiling: np.ndarray  # per estimate, the median attenuation a perfect filter reaches
+    cancelled_sigma: np.ndarray  # the rms of the noise in data_cancelled (the same in every reading)
 
 
 def _checked_logs(model: ModelFile, recording, given: DiscreteFilter | None) -> float:
@@ -614,108 +676,147 @@ def _filter_to_verify(model: ModelFile, fs_hz: float, prewarp_hz: float | None,
     return given
 
 
-def _compared(model: ModelFile, recording, tf: DiscreteFilter, measured: DiscreteFilter, smooth: int,
+def _compared(model: ModelFile, logs: tuple, tf: DiscreteFilter, measured: DiscreteFilter, resolution: float,
               include_delay: bool) -> _Comparison:
-    """The paper's Fig. 11: the ETFE of the logged output and of y - lfilter(b, a, F) (Eq. 5) with the
-    measurement's filter, both as position, and the model's Gf and Gf - Ghat on the same bins."""
-    from sysid.identification.etfe import etfe
+    """The paper's Fig. 11 from Welch's H1 (module docstring): ``logs`` (force, output, output kind),
+    the output and y - lfilter(measured, F) (Eq. 5) at ``resolution``, the other readings by their
+    correction on the same estimates, all as position, and the model's Gf and Gf - Ghat there."""
+    F, Y, output_kind = logs
+    fs = measured.sample_rate_hz
+    est = welch(F, [Y, cancelled_positions(F, Y, measured)], fs, resolution)
+    keep = _excited(est, fs)
+    f = est.f_hz[keep]
+    readings = model.reduced_chain.readings(model.settled)
+    m = np.array([r.multiplier(f) for r in readings])
+    cancelled = est.cancelled[0][keep][None, :] - (m - 1.0) * measured.response(f)[None, :]
+    position = 1.0 / (2j * np.pi * f) ** {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
+    raw, g2, k = est.raw[keep], np.clip(est.coherence[keep], 0.0, 1.0), est.averages[keep]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sigma = np.abs(raw * position) * np.sqrt((1.0 - g2) / (g2 * k))  # Bendat and Piersol, Sec. 9.2
+    Gf = _device_response(model, tf, f, include_delay)[None, :] / m
+    return _Comparison(fs, f, est.estimator, readings, raw * position, cancelled * position[None, :], Gf,
+                       Gf - tf.response(f)[None, :], include_delay, est.coherence[keep], est.ceiling()[keep], sigma)
 
-    fs = float(recording.sample_rate_hz)
-    F = np.array([t.force for t in recording.trials])
-    Y = np.array([t.output for t in recording.trials])
-    options = {"smooth": smooth, "output_kind": recording.output_kind,
-               "intersample": recording.attrs.get("intersample", "zoh")}
-    try:
-        raw = etfe(F, Y, fs, **options)
-        can = etfe(F, cancelled_positions(F, Y, measured), fs, **options)
-    except InputError as exc:
-        raise InputError(f"{', '.join(recording.sources) or 'log'}: {exc}") from None
-    if not np.array_equal(raw.f_hz, can.f_hz):  # same force, same kept bins; guard anyway
-        raise InputError("internal: ETFE bins of the raw and the cancelled outputs differ")
-    Gf, Gc = _model_curves(model, tf, raw.f_hz, include_delay)
-    return _Comparison(fs, raw.f_hz, raw.df_hz, raw.response, can.response, Gf, Gc, include_delay, raw.coherence,
-                       can.uncertainty)
+
+def _excited(est: Averaged, fs_hz: float) -> np.ndarray:
+    """The estimates strictly between DC and Nyquist where the force's power is at least
+    MIN_INPUT_FRACTION of its peak."""
+    assert est.input_power is not None  # welch's
+    inside = (est.f_hz > 0) & (est.f_hz < fs_hz / 2)
+    power = np.where(inside, est.input_power, 0.0)
+    return inside & (power >= MIN_INPUT_FRACTION * power.max())
 
 
-def _model_curves(model: ModelFile, tf: DiscreteFilter, f_hz, include_delay: bool) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`model_responses`, or NaN where the file holds no full model."""
+def _excited_range(force, fs_hz: float) -> tuple[float, float]:
+    """The lowest and highest frequency where the trials' force has energy: the DFT bins above DC whose
+    mean power is at least MIN_INPUT_FRACTION of the largest."""
+    F = np.atleast_2d(np.asarray(force, dtype=float))
+    power = np.mean(np.abs(np.fft.rfft(F - F.mean(axis=-1, keepdims=True), axis=-1)[:, 1:]) ** 2, axis=0)
+    f = np.fft.rfftfreq(F.shape[-1], 1.0 / fs_hz)[1:]
+    excited = f[power >= MIN_INPUT_FRACTION * power.max()]
+    return float(excited[0]), float(excited[-1])
+
+
+def _structural_mode(model: ModelFile) -> tuple[float | None, float | None]:
+    """The structural (highest) mode's frequency [Hz] and damping ratio: the full model's, else the
+    reduced model's (None, None for a free mass)."""
+    if model.full is not None and model.full.modes():
+        mode = model.full.modes()[-1]
+        return mode.frequency_hz, mode.damping_ratio
+    red = model.reduced
+    if red is not None and red.stiffness > 0:
+        return red.resonance_hz, red.damping_ratio
+    return None, None
+
+
+def _device_response(model: ModelFile, tf: DiscreteFilter, f_hz, include_delay: bool) -> np.ndarray:
+    """Gf of :func:`model_responses`, or NaN where the file holds no full model."""
     if model.full is None:
-        nan = np.full(np.shape(f_hz), np.nan + 0j)
-        return nan, nan
-    return model_responses(model, tf, f_hz, include_delay=include_delay)
+        return np.full(np.shape(f_hz), np.nan + 0j)
+    return model_responses(model, tf, f_hz, include_delay=include_delay)[0]
 
 
-def _band_of_interest(model: ModelFile, cmp: _Comparison, band_hz, stab: StabilityReport | None) -> _Band:
-    """``--band`` if given, else :func:`default_band`'s range, its bins with coherence of at least
-    MIN_BAND_COHERENCE; at least 3 bins in it."""
-    f = cmp.f_hz
-    if band_hz is None:
-        limits = None if stab is None else [stab.frequency_standard_hz, stab.frequency_cancellation_hz]
-        (lo, hi), source = default_band(model, cmp.fs_hz, limit_hz=limits, f_data_hz=(float(f[0]), float(f[-1])))
-        band = _Band((lo, hi), f"{source}, where the coherence is at least {MIN_BAND_COHERENCE:g}", coherent=True)
-    else:
-        band = _Band(band_hz, "--band", given=True)
-    _enough_bins(cmp, band)
-    return band
+def _band_of_interest(model: ModelFile, fs_hz: float, f_data_hz: tuple[float, float], band_hz,
+                      stab: StabilityReport | None) -> _Band:
+    """``--band`` if given, else :func:`default_band`'s range over the frequencies with data, its
+    estimates with coherence of at least MIN_BAND_COHERENCE."""
+    if band_hz is not None:
+        return _Band(band_hz, "--band", given=True)
+    limits = None if stab is None else [stab.frequency_standard_hz, stab.frequency_cancellation_hz]
+    (lo, hi), source = default_band(model, fs_hz, limit_hz=limits, f_data_hz=f_data_hz)
+    return _Band((lo, hi), f"{source}, where the coherence is at least {MIN_BAND_COHERENCE:g}", coherent=True)
 
 
 def _enough_bins(cmp: _Comparison, band: _Band) -> int:
+    """At least 3 estimates in the band."""
     f = cmp.f_hz
     n_in = int(band.mask(cmp).sum())
     if n_in < 3:
         lo, hi = band.hz
         coherent = f" with coherence of at least {MIN_BAND_COHERENCE:g}" if band.coherent else ""
+        where = f"from {f[0]:.3g} to {f[-1]:.4g} Hz" if f.size else "none"
         raise InputError(
-            f"only {n_in} ETFE bin(s) with input energy{coherent} lie in the band {lo:g}-{hi:g} Hz "
-            f"(bins from {f[0]:.3g} to {f[-1]:.4g} Hz every {cmp.df_hz:.3g} Hz); widen the band (--band) or excite it"
+            f"only {n_in} H1 estimate bin(s) with input energy{coherent} lie in the band {lo:g}-{hi:g} Hz "
+            f"(bins {where} every {cmp.estimator.resolution_hz:.3g} Hz); widen the band (--band) or excite it"
         )
     return n_in
 
 
-def _figures(cmp: _Comparison, att_model, att_data, sel: np.ndarray, band_hz, source: str,
-             has_model: bool) -> BandFigures:
+def _figures(cmp: _Comparison, sel: np.ndarray, band_hz, source: str, has_model: bool) -> tuple[BandFigures, int]:
+    """The band's figures under the worse reading (the lowest data median), and that reading's row."""
     nan = float("nan")
-    return BandFigures(
+    data = attenuation(cmp.data_raw[None, :], cmp.data_cancelled)[:, sel]
+    model = attenuation(cmp.model_raw, cmp.model_cancelled)[:, sel]
+    data_medians = np.median(data, axis=1)
+    model_medians = np.median(model, axis=1) if has_model else np.full(len(cmp.readings), nan)
+    worse = int(np.argmin(data_medians))
+    readings = tuple(ReadingFigures(r.label(), float(d), float(m))
+                     for r, d, m in zip(cmp.readings, data_medians, model_medians, strict=True))
+    figures = BandFigures(
         band_hz=(float(band_hz[0]), float(band_hz[1])), source=source,
-        model_min=float(np.min(att_model[sel])) if has_model else nan,
-        model_median=float(np.median(att_model[sel])) if has_model else nan,
-        data_min=float(np.min(att_data[sel])), data_median=float(np.median(att_data[sel])), n_bins=int(sel.sum()),
+        model_min=float(np.min(model[worse])) if has_model else nan, model_median=float(model_medians[worse]),
+        data_min=float(np.min(data[worse])), data_median=float(data_medians[worse]), n_bins=int(sel.sum()),
+        ceiling_median=float(np.median(cmp.ceiling[sel])), readings=readings,
     )
+    return figures, worse
+
+
+def _fit_band_figures(model: ModelFile, cmp: _Comparison, band: _Band) -> BandFigures | None:
+    """The figures over the reduced model's fit band (None: no fit band, or under 3 estimates in it)."""
+    try:
+        fit_hz, fit_source = fit_band(model, cmp.fs_hz)
+    except InputError:  # no fit band and no resonance to centre one on
+        return None
+    fit_hz = (fit_hz[0], min(fit_hz[1], float(cmp.f_hz[-1])))
+    sel = band.mask(cmp, fit_hz) if not band.given else (cmp.f_hz >= fit_hz[0]) & (cmp.f_hz <= fit_hz[1])
+    if sel.sum() < 3:
+        return None
+    return _figures(cmp, sel, fit_hz, fit_source, model.full is not None)[0]
 
 
 def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter, stab: StabilityReport | None,
             *, n_trials: int) -> VerifyResult:
-    """The attenuations summarised over the band, the fit band and at the mode, the warnings, the
-    model on a grid."""
+    """The attenuations summarised over the band (the worse reading's arrays), the fit band and at the
+    mode, the warnings, the model on a grid."""
     lo, hi = band.hz
     in_band = band.mask(cmp)
     fb = cmp.f_hz[in_band]
-    att_model = attenuation(cmp.model_raw, cmp.model_cancelled)
-    att_data = attenuation(cmp.data_raw, cmp.data_cancelled)
+    figures, worse = _figures(cmp, in_band, band.hz, band.source, model.full is not None)
+    att_model = attenuation(cmp.model_raw[worse], cmp.model_cancelled[worse])
+    att_data = attenuation(cmp.data_raw, cmp.data_cancelled[worse])
     f_mode = model.structural_resonance_hz
     mode_in_band = f_mode is not None and f_mode != 0 and lo <= f_mode <= hi
-    has_model = model.full is not None
-    figures = _figures(cmp, att_model, att_data, in_band, band.hz, band.source, has_model)
-    fit = None
-    try:
-        fit_hz, fit_source = fit_band(model, cmp.fs_hz)
-        fit_hz = (fit_hz[0], min(fit_hz[1], float(cmp.f_hz[-1])))
-        sel = band.mask(cmp, fit_hz) if not band.given else (cmp.f_hz >= fit_hz[0]) & (cmp.f_hz <= fit_hz[1])
-        if sel.sum() >= 3:
-            fit = _figures(cmp, att_model, att_data, sel, fit_hz, fit_source, has_model)
-    except InputError:  # no fit band and no resonance to centre one on
-        fit = None
     grid = np.geomspace(max(cmp.f_hz[0], 0.1), min(cmp.f_hz[-1], cmp.fs_hz / 2 * 0.999), MODEL_GRID_POINTS)
-    g_raw, g_can = _model_curves(model, tf, grid, cmp.include_delay)
+    g_raw = _device_response(model, tf, grid, cmp.include_delay) / cmp.readings[worse].multiplier(grid)
     return VerifyResult(
         band_hz=(float(lo), float(hi)),
         band_source=band.source,
         structural_hz=f_mode,
         f_hz=cmp.f_hz,
         etfe_raw=cmp.data_raw,
-        etfe_cancelled=cmp.data_cancelled,
-        model_raw=cmp.model_raw,
-        model_cancelled=cmp.model_cancelled,
+        etfe_cancelled=cmp.data_cancelled[worse],
+        model_raw=cmp.model_raw[worse],
+        model_cancelled=cmp.model_cancelled[worse],
         attenuation_data=att_data,
         attenuation_model=att_model,
         model_min=figures.model_min,
@@ -728,25 +829,29 @@ def _result(model: ModelFile, cmp: _Comparison, band: _Band, tf: DiscreteFilter,
         filter=tf,
         model_f_hz=grid,
         model_raw_grid=g_raw,
-        model_cancelled_grid=g_can,
-        warnings=tuple(_warnings(model, cmp, in_band, band, stab)),
+        model_cancelled_grid=g_raw - tf.response(grid),
+        warnings=tuple(_warnings(model, cmp, worse, in_band, band, stab)),
         stability=stab,
         n_trials=n_trials,
-        fit_band=fit,
+        fit_band=_fit_band_figures(model, cmp, band),
         band_given=band.given,
+        estimator=cmp.estimator,
+        ceiling_median=figures.ceiling_median,
+        readings=figures.readings,
     )
 
 
-def _warnings(model: ModelFile, cmp: _Comparison, in_band: np.ndarray, band: _Band,
+def _warnings(model: ModelFile, cmp: _Comparison, worse: int, in_band: np.ndarray, band: _Band,
               stab: StabilityReport | None) -> list[str]:
-    """Where, anywhere in the band, the cancellation reverses Eq. 6 or amplifies (model, then data),
-    a loop it destabilises, a structural mode outside the band (module docstring)."""
+    """Where, anywhere in the band, the cancellation (under the reading ``worse``) reverses Eq. 6 or
+    amplifies (model, then data), a loop it destabilises, a structural mode outside the band (module
+    docstring)."""
     warnings = []
-    checks = [("data", cmp.data_raw, cmp.data_cancelled, cmp.cancelled_sigma[in_band])]
+    checks = [("data", cmp.data_raw, cmp.data_cancelled[worse], cmp.cancelled_sigma[in_band])]
     if model.full is None:
         warnings.append(f"{model.source} holds no full model: the model-based figures are not computed")
     else:
-        checks.insert(0, ("model", cmp.model_raw, cmp.model_cancelled, np.zeros(int(in_band.sum()))))
+        checks.insert(0, ("model", cmp.model_raw[worse], cmp.model_cancelled[worse], np.zeros(int(in_band.sum()))))
     fb = cmp.f_hz[in_band]
     for who, raw, cancelled, sigma in checks:
         over = frequency_ranges(fb, sign_change(raw[in_band], cancelled[in_band], sigma))

@@ -8,10 +8,10 @@ import pytest
 from click.testing import CliRunner
 
 from cli.main import cli
+from sysid.attenuation import attenuation
 from sysid.cancellation.filter_design import discretize_reduced
 from sysid.cancellation.verify import (
     VerifyOptions,
-    attenuation,
     cancelled_positions,
     sign_change,
     verify,
@@ -112,20 +112,22 @@ def test_model_attenuation_is_eq6_over_eq1_in_the_sampled_domain(ideal_log):
 
 
 def test_data_attenuation_equals_model_attenuation_on_noise_free_data(ideal_log):
-    # On an exact linear simulation (exact ZOH, no noise) the only difference is the ETFE's leakage
-    # residue. Unsmoothed (smooth=1, so the boxcar does not blur the narrow dip of |Gf - Ghat| next to
-    # the mode) the ETFE of the raw position is within 3e-5 of Gf_zoh over 10-100 Hz (measured);
-    # near the mode the cancelled response is ~8x smaller than the raw one, so the same absolute
-    # residue is up to ~0.7 % of it: 1 % per bin. Medians average it out: 0.1 %.
-    # (Above 100 Hz sysid.identification.etfe's estimate of this noise-free log is off by up to 6 % at 100-150 Hz
-    # and 16 % at 150-200 Hz, with either leakage method, so the band stops at 100 Hz.)
-    res = verify(model_file(), ideal_log, VerifyOptions(band_hz=(20.0, 100.0), smooth=1))
+    # On an exact linear simulation (exact ZOH, no noise) the only difference is the estimator's own:
+    # Welch's Hann segments weight the response to a sweep, which rings on after the sweep has
+    # passed a frequency, by the window's slope there. Measured on this one-trial log (1.17 s
+    # segments, 0.86 Hz): the raw H1 within 14 % of Gf_zoh per estimate over 20-100 Hz, the
+    # cancelled within 34 % (next to the mode, where |Gf - Ghat| rings longest), the attenuation
+    # per estimate within 16 %, its median estimate within 0.8 %; the band's median within 0.7 %
+    # and the median at the mode within 7 %.
+    res = verify(model_file(), ideal_log, VerifyOptions(band_hz=(20.0, 100.0)))
     sel = (res.f_hz >= 20) & (res.f_hz <= 100)
-    np.testing.assert_allclose(res.attenuation_data[sel], res.attenuation_model[sel], rtol=0.01)
-    np.testing.assert_allclose(res.data_median, res.model_median, rtol=1e-3)
-    np.testing.assert_allclose(res.data_at_mode, res.model_at_mode, rtol=5e-3)
-    # ... and the cancelled ETFE is Gf_zoh - Ghat itself, phase included, not just its magnitude.
-    np.testing.assert_allclose(res.etfe_cancelled[sel], res.model_cancelled[sel], rtol=0.01)
+    error = np.abs(res.attenuation_data[sel] / res.attenuation_model[sel] - 1)
+    assert np.median(error) <= 0.01 and np.max(error) <= 0.2, (np.median(error), np.max(error))
+    np.testing.assert_allclose(res.data_median, res.model_median, rtol=0.01)
+    np.testing.assert_allclose(res.data_at_mode, res.model_at_mode, rtol=0.1)
+    # ... and the cancelled estimate is Gf_zoh - Ghat itself, phase included, not just its magnitude
+    # (the median complex error measured: 1.8 %).
+    assert np.median(np.abs(res.etfe_cancelled[sel] / res.model_cancelled[sel] - 1)) <= 0.03
 
 
 def test_model_side_follows_the_fits_delay_and_intersample(ideal_log):
@@ -167,14 +169,19 @@ def test_perfect_cancellation_model_would_give_unbounded_attenuation():
 
 
 def test_fixture_attenuation_at_the_structural_mode_meets_the_paper(fixture_log):
-    """Target: data-based >= 3 at the structural mode (the paper's factor), model-based within 20 %.
+    """Target: data-based >= 3 at the structural mode (the paper's factor), model-based within 30 %
+    there and within 20 % over the band.
 
     Made with the truth-based cancellation model (motor mass, resonance at the structural mode,
-    zeta = 0.05); test_fitted_model_on_fixture checks the fitted one.
+    zeta = 0.05); test_fitted_model_on_fixture checks the fitted one. Measured: data 3.63 and model
+    4.63 at the mode, 3.24 and 3.38 over the band. At the mode the Welch estimate (0.55 Hz, 1.86 s
+    Hann segments) is low because the sweep passes 72 Hz 0.4 s into the first segment, on the
+    window's rising flank, and the cancelled response rings on under it (at 1 Hz resolution, on the
+    window's crest: 4.74 and 4.70).
     """
     res = verify(model_file(), fixture_log)
     assert res.data_at_mode >= 3.0, res.data_at_mode
-    assert abs(res.model_at_mode / res.data_at_mode - 1) <= 0.20
+    assert abs(res.model_at_mode / res.data_at_mode - 1) <= 0.30
     assert abs(res.model_median / res.data_median - 1) <= 0.20
     assert res.structural_hz == pytest.approx(F_MODE)
 
@@ -244,7 +251,10 @@ def test_default_band_is_where_the_logs_are_coherent_in_the_fit_band_or_up_to_th
     only its bins where the logs' coherence is at least 0.5 count."""
     res = verify(model_file(reduced_band_hz=[50.0, 150.0]), ideal_log)
     assert res.band_hz == (50.0, 150.0) and "fit band" in res.band_source and "coherence" in res.band_source
-    assert res.fit_band.band_hz == (50.0, 150.0) and "band_hz" in res.fit_band.source
+    # the fit band ends at the highest estimate with input energy (the sweep's first 0.1 s lies
+    # under the rising flank of Welch's first Hann segment: the estimates above 149 Hz carry less
+    # than MIN_INPUT_FRACTION of the force's peak power)
+    assert res.fit_band.band_hz == (50.0, min(150.0, res.f_hz[-1])) and "band_hz" in res.fit_band.source
     sel = (res.f_hz >= 50.0) & (res.f_hz <= 150.0)
     assert res.fit_band.data_median == pytest.approx(float(np.median(res.attenuation_data[sel])))
     res = verify(model_file(), ideal_log)
@@ -252,7 +262,9 @@ def test_default_band_is_where_the_logs_are_coherent_in_the_fit_band_or_up_to_th
     looped = verify(model_file(), ideal_log, VerifyOptions(testbed=DEFAULT_TESTBED))
     s = looped.stability
     top = 1.2 * max(s.frequency_standard_hz, s.frequency_cancellation_hz)
-    assert looped.band_hz == (res.f_hz[0], pytest.approx(top)) and "crossover" in looped.band_source
+    # from the lowest frequency the force excites: the 3 s record's first DFT bin, below the first estimate
+    assert looped.band_hz == (pytest.approx(FS / ideal_log.trials[0].force.size), pytest.approx(top))
+    assert looped.band_hz[0] < res.f_hz[0] and "crossover" in looped.band_source
     assert looped.to_dict()["attenuation"]["fit_band"]["band_hz"] == list(res.fit_band.band_hz)
 
 
@@ -333,7 +345,9 @@ def test_band_without_excitation_is_refused(ideal_log):
 def test_models_without_a_section(ideal_log):
     # No full model: the data-based figures alone, with a warning; no loop analysis.
     res = verify(model_file(full=None), ideal_log, VerifyOptions(band_hz=(50.0, 100.0)))
-    full = verify(model_file(), ideal_log, VerifyOptions(band_hz=(50.0, 100.0)))
+    # the same estimates (the resolution is the reduced model's mode's without a full model)
+    full = verify(model_file(), ideal_log, VerifyOptions(band_hz=(50.0, 100.0),
+                                                          resolution_hz=res.estimator.resolution_hz))
     assert res.data_median == full.data_median and np.isnan(res.model_median)
     assert res.to_dict()["attenuation"]["model_median"] is None
     assert any("no full model" in w for w in res.warnings)
