@@ -20,8 +20,17 @@ Two forms of one estimator:
 The noise ceiling is what a perfect model scores with the same estimator on the same records: with
 K effective averages and the raw output's coherence g^2, the noise in the cancelled estimate E has
 E|E|^2 = |X|^2 (1 - g^2) / (g^2 K) (Bendat and Piersol, Sec. 9.2), |E| is Rayleigh-distributed,
-and the median of |X| / |E| is sqrt(K g^2 / ((1 - g^2) ln 2)). A figure within
-:data:`NOISE_LIMITED` of the ceiling is reported as a lower bound.
+and the median of |X| / |E| is sqrt(K g^2 / ((1 - g^2) ln 2)). In terms of the output noise's
+auto-spectrum P_nn, E|E|^2 = P_nn / (K P_uu): :func:`welch` estimates P_nn from the first cancelled
+output, the part of it the force does not explain, because the raw output's incoherent part also
+holds the leakage of its deterministic response from segment to segment (the response to one
+segment's force rings on into the next), which a perfect filter removes with the rest: on a lightly
+damped mode at low noise that leakage, not the noise, set 1 - g^2 (16 times the noise's share, a
+ceiling 4 times too low). Over a band, each estimate's A_i = |X_i| / |E_i| has
+P(A_i <= a) = exp(-ln 2 c_i^2 / a^2) with c_i its ceiling, so the median a perfect model's band
+figure reaches is the a where the mean of those is 1/2 (:func:`median_ceiling`), above the median
+of the c_i when they spread (a mode's peak). A figure within :data:`NOISE_LIMITED` of the ceiling
+is reported as a lower bound.
 """
 
 from __future__ import annotations
@@ -40,6 +49,7 @@ __all__ = [
     "Estimator",
     "attenuation",
     "banded",
+    "median_ceiling",
     "resolution_hz",
     "welch",
 ]
@@ -108,6 +118,9 @@ class Averaged:
     estimator : Estimator
     input_power : (n,) or None
         The force's auto-spectrum summed over the records (where the force has energy).
+    noise_power : (n,) or None
+        The output noise's auto-spectrum summed over the records: the part of the first cancelled
+        output the force does not explain (None: the ceiling takes the raw output's coherence).
     """
 
     f_hz: np.ndarray
@@ -117,15 +130,44 @@ class Averaged:
     averages: np.ndarray
     estimator: Estimator
     input_power: np.ndarray | None = None
+    noise_power: np.ndarray | None = None
 
     def attenuation(self, i: int = 0) -> np.ndarray:
         return attenuation(self.raw, self.cancelled[i])
 
     def ceiling(self) -> np.ndarray:
         """Per estimate, the median attenuation a perfect model reaches (module docstring)."""
-        g2 = np.clip(self.coherence, 0.0, 1.0)
         with np.errstate(divide="ignore", invalid="ignore"):
+            if self.noise_power is not None and self.input_power is not None:
+                signal = np.abs(self.raw) ** 2 * self.input_power
+                return np.sqrt(self.averages * signal / (np.maximum(self.noise_power, 0.0) * np.log(2.0)))
+            g2 = np.clip(self.coherence, 0.0, 1.0)
             return np.sqrt(self.averages * g2 / ((1.0 - g2) * np.log(2.0)))
+
+
+def median_ceiling(ceilings) -> float:
+    """The median over a band of the attenuation a perfect model reaches, from each estimate's ceiling
+    c_i (:meth:`Averaged.ceiling`): the a with mean_i exp(-ln 2 c_i^2 / a^2) = 1/2 (module
+    docstring), by bisection in log a; inf when at most half the c_i are finite, nan without any."""
+    c = np.asarray(ceilings, dtype=float)
+    c = c[~np.isnan(c)]
+    finite = c[np.isfinite(c)]
+    if c.size == 0:
+        return float("nan")
+    if finite.size <= c.size / 2:
+        return float("inf")
+
+    def share_below(log_a: float) -> float:
+        with np.errstate(over="ignore"):
+            return float(np.sum(np.exp(-np.log(2.0) * (finite / np.exp(log_a)) ** 2)) / c.size)
+
+    lo, hi = np.log(max(finite.min(), 1e-300)), np.log(max(finite.max(), 1e-300))
+    while share_below(hi) < 0.5:
+        hi += np.log(2.0)
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if share_below(mid) < 0.5 else (lo, mid)
+    return float(np.exp(0.5 * (lo + hi)))
 
 
 def _segment(n: int, records: int, fs_hz: float, resolution: float) -> int:
@@ -150,13 +192,16 @@ def welch(force, outputs: Sequence, fs_hz: float, resolution: float) -> Averaged
     puu = puu.sum(axis=0)
     cross = [csd(F, y, fs=fs_hz, nperseg=nperseg, axis=-1)[1].sum(axis=0) for y in Y]
     pyy = psd(Y[0], fs=fs_hz, nperseg=nperseg, axis=-1)[1].sum(axis=0)
+    noise = None
+    if len(Y) > 1:  # the first cancelled output less what the force explains in it
+        noise = psd(Y[1], fs=fs_hz, nperseg=nperseg, axis=-1)[1].sum(axis=0) - np.abs(cross[1]) ** 2 / puu
     segments = 1 + (n - nperseg) // (nperseg - nperseg // 2)
     k = R * segments / (HANN_HALF_OVERLAP if segments > 1 else 1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         coherence = np.abs(cross[0]) ** 2 / (puu * pyy)
         h1 = [c / puu for c in cross]
     estimator = Estimator("welch-h1", fs_hz / nperseg, k)
-    return Averaged(f, h1[0], np.array(h1[1:]), coherence, np.full(f.size, k), estimator, puu)
+    return Averaged(f, h1[0], np.array(h1[1:]), coherence, np.full(f.size, k), estimator, puu, noise)
 
 
 def banded(f_hz, sxu, suu, sxx, counts, residuals: Sequence, band_hz: Sequence[float], resolution: float
