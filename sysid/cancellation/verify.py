@@ -17,7 +17,8 @@ Data-based, the exported filter's (the figure reported first, as the paper's Fig
     to position as ``teleid fit`` converts them (divided by (j w)^n), and A = |H1(y)| / |H1(y_mu)|.
     The sensor's factors are in y and in y_hat alike, so A is the loop's. Beside it the noise
     ceiling, the median attenuation a perfect filter reaches with this estimator on these trials
-    (:meth:`sysid.attenuation.Averaged.ceiling`); a figure within NOISE_LIMITED of it is a lower
+    (:func:`sysid.attenuation.median_ceiling` of :meth:`sysid.attenuation.Averaged.ceiling`, the
+    noise taken from the cancelled output); a figure within NOISE_LIMITED of it is a lower
     bound ("noise-limited: at least").
 Readings of the chain's split (:meth:`sysid.chain.Chain.readings`)
     A fitted sensor factor (high-pass, low-pass, latency) may be the device's, and a drive pole or
@@ -66,7 +67,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sysid.attenuation import NOISE_LIMITED, Averaged, Estimator, attenuation, resolution_hz, welch
+from sysid.attenuation import NOISE_LIMITED, Averaged, Estimator, attenuation, median_ceiling, resolution_hz, welch
 from sysid.cancellation.filter_design import model_filter
 from sysid.chain import Gain, Reading
 from sysid.checks import check_band, check_positive
@@ -690,12 +691,12 @@ def _compared(model: ModelFile, logs: tuple, tf: DiscreteFilter, measured: Discr
     m = np.array([r.multiplier(f) for r in readings])
     cancelled = est.cancelled[0][keep][None, :] - (m - 1.0) * measured.response(f)[None, :]
     position = 1.0 / (2j * np.pi * f) ** {"position": 0, "velocity": 1, "acceleration": 2}[output_kind]
-    raw, g2, k = est.raw[keep], np.clip(est.coherence[keep], 0.0, 1.0), est.averages[keep]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        sigma = np.abs(raw * position) * np.sqrt((1.0 - g2) / (g2 * k))  # Bendat and Piersol, Sec. 9.2
+    raw, ceiling = est.raw[keep], est.ceiling()[keep]
+    with np.errstate(divide="ignore", invalid="ignore"):  # the ceiling is |X| / (sigma sqrt(ln 2))
+        sigma = np.abs(raw * position) / (ceiling * np.sqrt(np.log(2.0)))
     Gf = _device_response(model, tf, f, include_delay)[None, :] / m
     return _Comparison(fs, f, est.estimator, readings, raw * position, cancelled * position[None, :], Gf,
-                       Gf - tf.response(f)[None, :], include_delay, est.coherence[keep], est.ceiling()[keep], sigma)
+                       Gf - tf.response(f)[None, :], include_delay, est.coherence[keep], ceiling, sigma)
 
 
 def _excited(est: Averaged, fs_hz: float) -> np.ndarray:
@@ -776,7 +777,7 @@ def _figures(cmp: _Comparison, sel: np.ndarray, band_hz, source: str, has_model:
         band_hz=(float(band_hz[0]), float(band_hz[1])), source=source,
         model_min=float(np.min(model[worse])) if has_model else nan, model_median=float(model_medians[worse]),
         data_min=float(np.min(data[worse])), data_median=float(data_medians[worse]), n_bins=int(sel.sum()),
-        ceiling_median=float(np.median(cmp.ceiling[sel])), readings=readings,
+        ceiling_median=median_ceiling(cmp.ceiling[sel]), readings=readings,
     )
     return figures, worse
 
