@@ -593,17 +593,17 @@ def verify(model: ModelFile, recording, options: VerifyOptions = VerifyOptions()
     o = options
     fs = _checked_logs(model, recording, o.cancellation_filter)
     band_hz = None if o.band_hz is None else check_band(o.band_hz, fs)
+    if o.resolution_hz is not None:
+        check_positive(o.resolution_hz, "resolution_hz")
     tf = _filter_to_verify(model, fs, o.prewarp_hz, o.cancellation_filter, o.testbed, o.include_delay)
     stab = None
     if o.testbed is not None:
         stab, _ = stability(model, o.testbed, lam=o.lam, prewarp_hz=o.prewarp_hz,
                             cancellation_filter=o.cancellation_filter, include_delay=o.include_delay)
-    F = np.array([t.force for t in recording.trials])
-    Y = np.array([t.output for t in recording.trials])
-    band = _band_of_interest(model, fs, _excited_range(F, fs), band_hz, stab)
+    band = _band_of_interest(model, fs, _excited_range(recording), band_hz, stab)
     resolution = o.resolution_hz or resolution_hz(band.hz, *_structural_mode(model))
-    cmp = _compared(model, (F, Y, recording.output_kind), tf, measurement_filter(model, tf, recording.output_kind),
-                    check_positive(resolution, "resolution_hz"), o.include_delay)
+    cmp = _compared(model, recording, tf, measurement_filter(model, tf, recording.output_kind), resolution,
+                    o.include_delay)
     _enough_bins(cmp, band)
     return _result(model, cmp, band, tf, stab, n_trials=len(recording.trials))
 
@@ -677,13 +677,19 @@ def _filter_to_verify(model: ModelFile, fs_hz: float, prewarp_hz: float | None,
     return given
 
 
-def _compared(model: ModelFile, logs: tuple, tf: DiscreteFilter, measured: DiscreteFilter, resolution: float,
+def _trials(recording) -> tuple[np.ndarray, np.ndarray]:
+    """The trials' force and output, (trials, n) each."""
+    return np.array([t.force for t in recording.trials]), np.array([t.output for t in recording.trials])
+
+
+def _compared(model: ModelFile, recording, tf: DiscreteFilter, measured: DiscreteFilter, resolution: float,
               include_delay: bool) -> _Comparison:
-    """The paper's Fig. 11 from Welch's H1 (module docstring): ``logs`` (force, output, output kind),
-    the output and y - lfilter(measured, F) (Eq. 5) at ``resolution``, the other readings by their
-    correction on the same estimates, all as position, and the model's Gf and Gf - Ghat there."""
-    F, Y, output_kind = logs
+    """The paper's Fig. 11 from Welch's H1 (module docstring): the logged output and
+    y - lfilter(measured, F) (Eq. 5) at ``resolution``, the other readings by their correction on
+    the same estimates, all as position, and the model's Gf and Gf - Ghat there."""
+    F, Y = _trials(recording)
     fs = measured.sample_rate_hz
+    output_kind = recording.output_kind
     est = welch(F, [Y, cancelled_positions(F, Y, measured)], fs, resolution)
     keep = _excited(est, fs)
     f = est.f_hz[keep]
@@ -708,10 +714,10 @@ def _excited(est: Averaged, fs_hz: float) -> np.ndarray:
     return inside & (power >= MIN_INPUT_FRACTION * power.max())
 
 
-def _excited_range(force, fs_hz: float) -> tuple[float, float]:
+def _excited_range(recording) -> tuple[float, float]:
     """The lowest and highest frequency where the trials' force has energy: the DFT bins above DC whose
     mean power is at least MIN_INPUT_FRACTION of the largest."""
-    F = np.atleast_2d(np.asarray(force, dtype=float))
+    F, fs_hz = _trials(recording)[0], float(recording.sample_rate_hz)
     power = np.mean(np.abs(np.fft.rfft(F - F.mean(axis=-1, keepdims=True), axis=-1)[:, 1:]) ** 2, axis=0)
     f = np.fft.rfftfreq(F.shape[-1], 1.0 / fs_hz)[1:]
     excited = f[power >= MIN_INPUT_FRACTION * power.max()]
