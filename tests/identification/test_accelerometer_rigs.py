@@ -48,7 +48,15 @@ def _truth(case):
     chain = chain_of(delay_s=rig.latency_s, drive_pole_hz=rig.drive_pole_hz,
                      highpass=(rig.highpass_hz, rig.highpass_order), lowpass=(rig.lowpass_hz, rig.lowpass_order),
                      gain=rig.sensor_gain)
-    return model_from_dict(model_dict(None, red, sample_rate_hz=case.fs_hz, reduced_chain=chain))
+    d = model_dict(None, red, sample_rate_hz=case.fs_hz, reduced_chain=chain)
+    return model_from_dict({**d, "sensor": _sensor_keys(rig)})
+
+
+def _sensor_keys(rig) -> dict:
+    """MODEL.json's ``sensor`` of a fit given the rig's known high-pass and low-pass (``--sensor``):
+    verify then reads the factors they settle as fitted, not under every reading."""
+    return {"highpass_hz": rig.highpass_hz, "highpass_order": rig.highpass_order, "lowpass_hz": rig.lowpass_hz,
+            "lowpass_order": rig.lowpass_order}
 
 
 def _fitted(seed: int, delay):
@@ -56,7 +64,8 @@ def _fitted(seed: int, delay):
     fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind="acceleration", estimator="auto"))
     sensor, settled = known_sensor(case.rig)
     result = identify(fr, FitOptions(delay=delay, sensor=sensor, settled=settled))
-    model = model_from_dict(json.loads(json.dumps(model_document(result, provenance={}))))
+    document = model_document(result, provenance={}, sensor=_sensor_keys(case.rig))
+    model = model_from_dict(json.loads(json.dumps(document)))
     return case, result.reduced, model
 
 
