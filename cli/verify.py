@@ -19,8 +19,8 @@ from cli.common import TestbedSource, echo_notes, force_option, log_options, plo
               metavar="VERIFY.json", help="Write the results as JSON (--json is the same option).")
 @plot_option("Write the paper's Fig. 11, with --loop also the loop gain (png, pdf or svg, from the extension).")
 @click.option("--min-attenuation", "min_attenuation", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Exit with status 1 when the data-based median attenuation over the fit band (or --band) is "
-                   "below this.")
+              help="Exit with status 1 when the data-based median attenuation over the fit band (or --band), "
+                   "under the worse reading of an unsettled sensor split, is below this.")
 @click.option("--band", "band_hz", type=(float, float), default=None, metavar="LO HI",
               help="Band of interest [Hz] (default: where the logs' coherence is at least 0.5, up to the loop's "
                    "crossover with --loop, else in the fit band).")
