@@ -10,7 +10,9 @@ Two simulators share one exact modal recursion:
   :class:`Rig` describes it; :func:`rig_from_testbed` derives one from a testbed that declares a
   ``drive`` or ``sensor`` section; :func:`rig_response` is its exact sampled frequency response
   (what an ideal ETFE converges to); :func:`random_rig` draws random rigs with a protocol for
-  property tests.
+  property tests (:func:`random_accelerometer_rig`, :func:`random_actuator_rig`: like two real
+  rigs' logs), :func:`with_unmodelled_dynamics` adds what a model leaves out (a second mode above
+  the band, a hardening spring).
 
 Examples
 --------
@@ -29,7 +31,15 @@ True
 
 from sysid.simulated_rig._chain import Rig, RigTruth, rig_from_testbed, rig_response, rig_truth, simulate_rig
 from sysid.simulated_rig._master import drift_signal, simulate_master
-from sysid.simulated_rig._random import EXCITATION_KINDS, RigCase, random_accelerometer_rig, random_rig
+from sysid.simulated_rig._random import (
+    EXCITATION_KINDS,
+    RigCase,
+    random_accelerometer_rig,
+    random_actuator_rig,
+    random_rig,
+    second_mode,
+    with_unmodelled_dynamics,
+)
 
 __all__ = [
     "EXCITATION_KINDS",
@@ -38,10 +48,13 @@ __all__ = [
     "RigTruth",
     "drift_signal",
     "random_accelerometer_rig",
+    "random_actuator_rig",
     "random_rig",
     "rig_from_testbed",
     "rig_response",
     "rig_truth",
+    "second_mode",
     "simulate_master",
     "simulate_rig",
+    "with_unmodelled_dynamics",
 ]

@@ -2,8 +2,8 @@
 
 Per trial, for the command u[k] (newtons of commanded force) held over each period::
 
-    u --DAC step, clip at +-force_limit_n--> drive gain g, pole p/(s+p) --> + actuator noise
-      --> plant (force -> position; hand drift) --> s^n (n = 0, 1, 2: position, velocity,
+    u --DAC step, clip at +-force_limit_n--> drive gain g, pole p/(s+p), roll-off --> + actuator noise
+      --> plant and its parallel modes (force -> position; hand drift) --> s^n (n = 0, 1, 2: position, velocity,
       acceleration) x sensor gain --> high-pass (s/(s+h), or 2nd-order Butterworth at h)
       --> low-pass (Butterworth, order q, corner l) --> latency tau --> + noise --> quantiser --> y[k]
 
@@ -23,12 +23,12 @@ exact for any real latency (no interpolation). The recursion runs in the modes o
 master; :func:`rig_response` evaluates the same discrete system at z = e^{j w T} by a direct
 solve, (Cd (z I - Ad)^-1 Bd + Dd) z^-(d+1). With Coulomb friction or backlash the master's RK4
 path is used, for a position output without drive pole or sensor filters, delayed by whole
-samples.
+samples. A rig with a hardening spring, or with Coulomb friction on a single mode, runs the
+linear chain in substeps with the nonlinear force as one more input (:mod:`._substeps`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,14 +36,12 @@ import numpy as np
 from sysid.checks import check_number, check_output_kind, check_positive, check_rate
 from sysid.errors import ParameterError
 from sysid.models import FullModel, ReducedModel
-from sysid.sampled import zoh_matrices
-from sysid.simulated_rig._master import ModalChain, drift_signal, modal_form, quantize, run_modal, simulate_nonlinear
+from sysid.simulated_rig._master import drift_signal, quantize, run_modal, simulate_nonlinear
+from sysid.simulated_rig._state_space import latency_steps, sampled_chain
+from sysid.simulated_rig._substeps import substepped_output
 from sysid.testbed import MAX_LATENCY_S, DriveParams, SensorParams, Testbed
 
 __all__ = ["Rig", "RigTruth", "rig_from_testbed", "rig_response", "rig_truth", "simulate_rig"]
-
-_DERIVATIVE = {"position": 0, "velocity": 1, "acceleration": 2}
-
 
 @dataclass(frozen=True)
 class Rig:
@@ -59,6 +57,9 @@ class Rig:
         lightly damped mode 1/(m s^2 + b s + k) without a hand.
     drive_pole_hz : float or None
         The amplifier's (coil's electrical) pole p: force = g p/(s + p) command.
+    drive_rolloff_hz, drive_rolloff_damping : float or None, float
+        A second-order roll-off of the drive, w^2/(s^2 + 2 zeta w s + w^2) with w = 2 pi hz (a
+        device factor: every force the loop commands passes it; default zeta 1/sqrt 2).
     drive_gain : float
         Force per newton of command, g (1 = a calibrated drive).
     force_limit_n : float or None
@@ -68,7 +69,15 @@ class Rig:
     actuator_noise_n : float
         White force noise at the motor [N rms].
     coulomb_friction_n, backlash_m : float
-        The master's nonlinearities (FullModel only; see :func:`simulate_master`).
+        The master's nonlinearities (see :func:`simulate_master`): Coulomb friction Fc tanh(v/1e-4
+        m/s) at the motor (any plant; on a single mode simulated in substeps, :mod:`._substeps`),
+        backlash in a two-mass master's transmission (FullModel only).
+    cubic_stiffness_n_per_m3 : float
+        The plant's spring hardens: its force k c + k3 c^3, c the spring's stretch (a single mode's
+        position, a two-mass master's xm - xh); simulated in substeps (:mod:`._substeps`).
+    parallel_modes : tuple of ReducedModel
+        Further modes of the device at the motor, each adding 1/(m s^2 + b s + k) to the plant's
+        force -> position (a higher mode that a fitted model leaves out); linear, in the response.
     drift_m : float
         The hand's slow voluntary motion [m rms] (FullModel only; :func:`drift_signal`).
     latency_s : float
@@ -106,14 +115,27 @@ class Rig:
     lowpass_order: int = 2
     noise_rms: float = 0.0
     resolution: float = 0.0
+    drive_rolloff_hz: float | None = None
+    drive_rolloff_damping: float = float(np.sqrt(0.5))
+    cubic_stiffness_n_per_m3: float = 0.0
+    parallel_modes: tuple[ReducedModel, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "parallel_modes", tuple(self.parallel_modes))
         _check_rig(self)
 
     @property
+    def substepped(self) -> bool:
+        """True when a hardening spring, or friction on a single mode, is simulated in substeps
+        (:mod:`._substeps`)."""
+        single = isinstance(self.plant, ReducedModel)
+        return self.cubic_stiffness_n_per_m3 > 0 or (self.coulomb_friction_n > 0 and single)
+
+    @property
     def nonlinear(self) -> bool:
-        """True when friction or backlash make the master nonlinear (the RK4 path)."""
-        return self.coulomb_friction_n > 0 or self.backlash_m > 0
+        """True when friction or backlash make the master nonlinear on the RK4 path (a two-mass
+        master without a hardening spring)."""
+        return (self.coulomb_friction_n > 0 or self.backlash_m > 0) and not self.substepped
 
 
 @dataclass(frozen=True)
@@ -201,7 +223,7 @@ def rig_response(rig: Rig, f_hz, fs_hz: float) -> np.ndarray:
     nonlinearities are not part of it.
     """
     fs = check_rate(fs_hz)
-    chain = _sampled_chain(rig, fs)
+    chain = sampled_chain(rig, fs)
     f = np.asarray(f_hz, dtype=float)
     z = np.exp(2j * np.pi * f.ravel() / fs)
     n = chain.Ad.shape[0]
@@ -271,10 +293,12 @@ def simulate_rig(rig: Rig, command_n, fs_hz: float, *, rng: np.random.Generator 
     draw = rng if rng is not None else np.random.default_rng(0)  # drawn from only when noisy, which needs rng
     applied = _applied_command(rig, command)
     disturbances = _disturbances(rig, command.shape, fs, draw)
-    if rig.nonlinear:
+    if rig.substepped:
+        y = substepped_output(rig, applied, disturbances, fs)
+    elif rig.nonlinear:
         y = _nonlinear_position(rig, applied, disturbances, fs, substeps)
     else:
-        modal = _sampled_chain(rig, fs).modal()
+        modal = sampled_chain(rig, fs).modal()
         y = np.stack([run_modal(modal, (applied[t],) + tuple(d[t] for d in disturbances))
                       for t in range(command.shape[0])])
     if rig.noise_rms > 0:
@@ -283,21 +307,6 @@ def simulate_rig(rig: Rig, command_n, fs_hz: float, *, rng: np.random.Generator 
 
 
 # ---------------------------------------------------------------------- the chain's stages
-
-
-@dataclass(frozen=True)
-class _SampledChain:
-    """y[k] = Cd x[k - lag] + Dd u[k - lag], x[k+1] = Ad x[k] + Bd u[k]; inputs (command, motor
-    force disturbance, hand anchor position, its velocity)."""
-
-    Ad: np.ndarray
-    Bd: np.ndarray
-    Cd: np.ndarray
-    Dd: np.ndarray
-    lag: int
-
-    def modal(self) -> ModalChain:
-        return modal_form(self.Ad, self.Bd, self.Cd, self.Dd, lag=self.lag)
 
 
 def _applied_command(rig: Rig, command: np.ndarray) -> np.ndarray:
@@ -324,94 +333,22 @@ def _nonlinear_position(rig: Rig, applied, disturbances, fs_hz: float, substeps:
     force_noise, xu, vu = disturbances
     force = rig.drive_gain * applied + force_noise
     x = simulate_nonlinear(rig.plant, rig.coulomb_friction_n, rig.backlash_m, force, xu, vu, 1.0 / fs_hz, substeps)
-    d = min(_latency_steps(rig.latency_s, fs_hz)[0], x.shape[1])
+    d = min(latency_steps(rig.latency_s, fs_hz)[0], x.shape[1])
     return rig.sensor_gain * np.concatenate([np.zeros((x.shape[0], d)), x[:, : x.shape[1] - d]], axis=1)
-
-
-def _latency_steps(latency_s: float, fs_hz: float) -> tuple[int, float]:
-    """tau fs = d + phi, d whole, 0 <= phi < 1 (a hair below a whole number counts as whole)."""
-    steps = latency_s * fs_hz
-    d = int(math.floor(steps + 1e-9))
-    return d, max(steps - d, 0.0)
-
-
-def _sampled_chain(rig: Rig, fs_hz: float) -> _SampledChain:
-    """The exact discretisation of the linear chain with its latency (module docstring)."""
-    A, B, C, D = _chain_state_space(rig)
-    T = 1.0 / fs_hz
-    d, phi = _latency_steps(rig.latency_s, fs_hz)
-    Ad, Bd = zoh_matrices(A, B, T)
-    Ap, Bp = zoh_matrices(A, B, (1.0 - phi) * T)  # the part of the period before the sample
-    return _SampledChain(Ad, Bd, C @ Ap, C @ Bp + D, d + 1)
-
-
-def _plant_state_space(plant: FullModel | ReducedModel):
-    """(A, B, C) of the plant with inputs (motor force, hand anchor position, its velocity)."""
-    if isinstance(plant, FullModel):
-        A, B, C, _ = plant.state_space()
-        return A, B, C
-    m, b, k = plant.mass, plant.damping, plant.stiffness
-    A = np.array([[0.0, 1.0], [-k / m, -b / m]])
-    B = np.array([[0.0, 0.0, 0.0], [1.0 / m, 0.0, 0.0]])
-    return A, B, np.array([[1.0, 0.0]])
-
-
-def _chain_state_space(rig: Rig):
-    """(A, B, C, D) of the linear chain, inputs (command, force disturbance, xu, vu), no latency."""
-    from scipy.signal import butter, tf2ss
-
-    A, B, C = _plant_state_space(rig.plant)
-    force_in = B[:, :1]
-    if rig.drive_pole_hz:
-        p = 2 * np.pi * rig.drive_pole_hz
-        n = A.shape[0]
-        A = np.block([[np.array([[-p]]), np.zeros((1, n))], [force_in, A]])
-        B = np.vstack([np.array([[p * rig.drive_gain, 0.0, 0.0, 0.0]]), np.hstack([np.zeros((n, 1)), B])])
-        C = np.hstack([np.zeros((1, 1)), C])
-    else:
-        B = np.hstack([rig.drive_gain * force_in, B])
-    D = np.zeros((1, B.shape[1]))
-    order = _DERIVATIVE[rig.output_kind]
-    if order >= 1:
-        CB = C @ B
-        if order == 2 and np.any(np.abs(CB) > 1e-12 * np.abs(C @ A @ B).max()):
-            raise ParameterError("an acceleration output needs a plant of relative degree >= 2")
-        C, D = C @ np.linalg.matrix_power(A, order), C @ np.linalg.matrix_power(A, order - 1) @ B
-    C, D = rig.sensor_gain * C, rig.sensor_gain * D
-    if rig.highpass_hz:
-        h = 2 * np.pi * rig.highpass_hz
-        if rig.highpass_order == 1:
-            filt = tf2ss([1.0, 0.0], [1.0, h])
-        else:
-            filt = tf2ss(*butter(2, h, "highpass", analog=True))
-        A, B, C, D = _series((A, B, C, D), filt)
-    if rig.lowpass_hz:
-        A, B, C, D = _series((A, B, C, D), tf2ss(*butter(rig.lowpass_order, 2 * np.pi * rig.lowpass_hz, analog=True)))
-    return A, B, C, D
-
-
-def _series(first, second):
-    """Series connection: the (single) output of ``first`` drives the SISO ``second``."""
-    A1, B1, C1, D1 = (np.atleast_2d(np.asarray(v, float)) for v in first)
-    A2, B2, C2, D2 = (np.atleast_2d(np.asarray(v, float)) for v in second)
-    n1, n2 = A1.shape[0], A2.shape[0]
-    A = np.block([[A1, np.zeros((n1, n2))], [B2 @ C1, A2]])
-    B = np.vstack([B1, B2 @ D1])
-    C = np.hstack([D2 @ C1, C2])
-    return A, B, C, D2 @ D1
 
 
 def _check_rig(rig: Rig) -> None:
     if not isinstance(rig.plant, (FullModel, ReducedModel)):
         raise ParameterError(f"plant = {rig.plant!r} is not a FullModel or ReducedModel")
     check_positive(rig.drive_gain, "drive_gain")
+    check_positive(rig.drive_rolloff_damping, "drive_rolloff_damping")
     if check_number(rig.sensor_gain, "sensor_gain") == 0:  # negative: the sensor's wiring reverses the sign
         raise ParameterError(f"sensor_gain = {rig.sensor_gain!r} must not be zero")
-    for name in ("drive_pole_hz", "force_limit_n", "highpass_hz", "lowpass_hz"):
+    for name in ("drive_pole_hz", "force_limit_n", "highpass_hz", "lowpass_hz", "drive_rolloff_hz"):
         if getattr(rig, name) is not None:
             check_positive(getattr(rig, name), name)
     for name in ("force_resolution_n", "actuator_noise_n", "coulomb_friction_n", "backlash_m", "drift_m",
-                 "latency_s", "noise_rms", "resolution"):
+                 "latency_s", "noise_rms", "resolution", "cubic_stiffness_n_per_m3"):
         if check_number(getattr(rig, name), name) < 0:
             raise ParameterError(f"{name} = {getattr(rig, name)!r} must not be negative")
     if rig.latency_s > MAX_LATENCY_S:
@@ -424,19 +361,26 @@ def _check_rig(rig: Rig) -> None:
     if rig.highpass_hz and rig.lowpass_hz and rig.highpass_hz >= rig.lowpass_hz:
         raise ParameterError(f"highpass_hz = {rig.highpass_hz!r} must be below lowpass_hz = {rig.lowpass_hz!r}")
     if not isinstance(rig.plant, FullModel):
-        for name in ("coulomb_friction_n", "backlash_m", "drift_m"):
+        for name in ("backlash_m", "drift_m"):
             if getattr(rig, name) > 0:
                 raise ParameterError(f"{name} = {getattr(rig, name)!r} needs a FullModel plant (a hand)")
+    for i, mode in enumerate(rig.parallel_modes):
+        if not isinstance(mode, ReducedModel):
+            raise ParameterError(f"parallel_modes[{i}] = {mode!r} is not a ReducedModel")
+    if rig.cubic_stiffness_n_per_m3 > 0 and rig.backlash_m > 0:
+        raise ParameterError(f"cubic_stiffness_n_per_m3 = {rig.cubic_stiffness_n_per_m3!r} and backlash_m = "
+                             f"{rig.backlash_m!r}: backlash is simulated without a hardening spring only")
 
 
 def _check_nonlinear_chain(rig: Rig, fs_hz: float) -> None:
     """The RK4 path simulates the position at the samples only: no continuous chain after it."""
-    extras = [name for name, on in (("drive_pole_hz", rig.drive_pole_hz), ("highpass_hz", rig.highpass_hz),
+    extras = [name for name, on in (("drive_pole_hz", rig.drive_pole_hz), ("drive_rolloff_hz", rig.drive_rolloff_hz),
+                                    ("parallel_modes", rig.parallel_modes), ("highpass_hz", rig.highpass_hz),
                                     ("lowpass_hz", rig.lowpass_hz), ("velocity or acceleration output",
                                                                      rig.output_kind != "position")) if on]
     if extras:
         raise ParameterError(f"with friction or backlash the rig simulates a position output without drive pole "
                              f"or sensor filters; this rig has {', '.join(extras)}")
-    if _latency_steps(rig.latency_s, fs_hz)[1] > 0:
+    if latency_steps(rig.latency_s, fs_hz)[1] > 0:
         raise ParameterError(f"latency_s = {rig.latency_s!r} is {rig.latency_s * fs_hz:g} samples at {fs_hz:g} Hz; "
                              "with friction or backlash only whole samples of latency are simulated")

@@ -9,9 +9,11 @@ import numpy as np
 from sysid.checks import check_choice
 from sysid.models import FullModel, ReducedModel
 from sysid.simulated_rig._chain import Rig, RigTruth, rig_truth, simulate_rig
+from sysid.simulated_rig._substeps import spring_stretch
 from sysid.waveforms import multisine_bins, multisine_wave, random_binary_wave, random_phases, swept_sine_wave
 
-__all__ = ["EXCITATION_KINDS", "RigCase", "random_accelerometer_rig", "random_rig"]
+__all__ = ["EXCITATION_KINDS", "RigCase", "random_accelerometer_rig", "random_actuator_rig", "random_rig",
+           "second_mode", "with_unmodelled_dynamics"]
 
 EXCITATION_KINDS = ("log", "linear", "binary", "multisine")  # the protocols random_rig draws
 
@@ -194,3 +196,89 @@ def _random_two_mass(log_uniform) -> FullModel:
     km = mu * (2 * np.pi * f_struct) ** 2  # the structural mode for ku << km
     zeta_s, zeta_h = log_uniform(0.01, 0.08), log_uniform(0.2, 0.6)
     return FullModel(mm, mh, km, 2 * zeta_s * np.sqrt(km * mu), ku, 2 * zeta_h * np.sqrt(ku * (mm + mh)))
+
+
+BAND_TOP = {"single": 4.0, "two-mass": 3.0}  # the reduced model's default band top, times the (structural) mode
+
+
+def second_mode(plant: FullModel | ReducedModel, f_hz: float, damping_ratio: float, *, at_hz: float,
+                level_db: float) -> ReducedModel:
+    """A mode at ``f_hz`` beside ``plant`` (:attr:`Rig.parallel_modes`) whose continuous response at
+    ``at_hz`` is ``level_db`` relative to the plant's there: |G2(at)| = 10^(level/20) |Gf(at)| with
+    G2 = 1/(m2 (w2^2 - w^2 + 2 j zeta w2 w)), which fixes its modal mass m2."""
+    w2, w = 2 * np.pi * f_hz, 2 * np.pi * at_hz
+    shape = abs(w2**2 - w**2 + 2j * damping_ratio * w2 * w)
+    m2 = 1.0 / (10 ** (level_db / 20) * abs(complex(plant.response(at_hz))) * shape)
+    return ReducedModel.from_resonance(m2, f_hz, damping_ratio)
+
+
+def with_unmodelled_dynamics(case: RigCase, *, above: float = 3.0, level_db: float = -30.0,
+                             cubic_fraction: float = 0.01) -> RigCase:
+    """``case`` with small dynamics a reduced or full model leaves out (deterministic in its seed).
+
+    Notes
+    -----
+    A second mode at ``above`` times the fit band's top f_top (the reduced model's default band top,
+    4 times a single mode, 3 times a two-mass device's structural mode, at most the protocol's
+    f_hi), damping ratio 0.01-0.05 (log-uniform), at ``level_db`` there (:func:`second_mode`: at
+    -30 dB it bends the band's top by 3 %, its mode by about 0.2 %); and a hardening spring, k3 with
+    k3 c_max^2 = ``cubic_fraction`` k, c_max the largest stretch of the linear device's spring over
+    the protocol (k the single mode's stiffness, the transmission's for two masses): nowhere in the
+    records does the cubic force exceed 1 % of the linear one (:func:`spring_stretch`; at the rms
+    stretch instead, a lightly damped mode's peak moves by more than its half-power width where a
+    sweep passes it, and the records' outputs change by 30-40 %).
+    The output noise is rescaled to the same fraction of the new rig's noise-free output.
+    """
+    rng = np.random.default_rng(30_000 + case.seed)
+    plant = case.rig.plant
+    single = isinstance(plant, ReducedModel)
+    f_top = min(BAND_TOP["single" if single else "two-mass"] * case.truth.resonance_hz, case.f_hi_hz)
+    extra = second_mode(plant, above * f_top, float(np.exp(rng.uniform(np.log(0.01), np.log(0.05)))), at_hz=f_top,
+                        level_db=level_db)
+    rig = replace(case.rig, parallel_modes=(*case.rig.parallel_modes, extra), noise_rms=0.0)
+    stretch = float(np.max(np.abs(spring_stretch(rig, case.command_n, case.fs_hz))))
+    k = plant.stiffness if single else plant.transmission_stiffness
+    rig = replace(rig, cubic_stiffness_n_per_m3=cubic_fraction * k / stretch**2)
+    clean = simulate_rig(rig, case.command_n, case.fs_hz)
+    rig = replace(rig, noise_rms=case.noise_rel * float(np.std(clean)))
+    return replace(case, rig=rig, truth=rig_truth(rig))
+
+
+def random_actuator_rig(seed: int) -> RigCase:
+    """Draw a rig like a 40 kHz electromagnetic actuator's velocity log (deterministic in ``seed``).
+
+    Notes
+    -----
+    At 40 kHz, five trials of 2 s of random binary drive (a new sign every round(fs / (8 f_hi))
+    samples, f_hi = 4 times the mode, a new sequence per trial), seen by a velocity sensor with a
+    2nd-order anti-alias low-pass at 8-15 kHz, 1.2 ms of latency; drawn log-uniform: a two-mass
+    device whose structural mode lies at 150-350 Hz (damping ratio 0.05-0.12) with its
+    antiresonance at 0.4-0.8 times it (the moving mass on a compliant mount: the mount's mode at
+    5-20 Hz, damping ratio 0.2-0.6), a drive pole at 2-6 times the mode on half the seeds; white
+    output noise of 0.3-3 % of the noise-free output's standard deviation.
+    """
+    rng = np.random.default_rng(40_000 + seed)
+
+    def log_uniform(lo: float, hi: float) -> float:
+        return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+    fs, f_struct, zeta_s = 40_000.0, log_uniform(150.0, 350.0), log_uniform(0.05, 0.12)
+    ratio, mm = log_uniform(0.4, 0.8), log_uniform(0.01, 0.1)
+    mh = mm * (1.0 / ratio**2 - 1.0)  # w_a / w_s ~ sqrt(mm / (mm + mh)) with a soft mount
+    mu = mm * mh / (mm + mh)
+    km = mu * (2 * np.pi * f_struct) ** 2
+    ku = (mm + mh) * (2 * np.pi * log_uniform(5.0, 20.0)) ** 2
+    bu = 2 * log_uniform(0.2, 0.6) * np.sqrt(ku * (mm + mh))
+    plant = FullModel(mm, mh, km, 2 * zeta_s * np.sqrt(km * mu), ku, bu)
+    pole = f_struct * log_uniform(2.0, 6.0) if rng.random() < 0.5 else None
+    rig = Rig(plant=plant, drive_pole_hz=pole, latency_s=1.2e-3, output_kind="velocity",
+              lowpass_hz=log_uniform(8000.0, 15_000.0), lowpass_order=2)
+    f_res = plant.modes()[-1].frequency_hz
+    f_hi = 4 * f_res
+    hold = int(max(1, round(fs / (8 * f_hi))))
+    noise_rel = log_uniform(0.003, 0.03)
+    n = int(2.0 * fs)
+    command = np.stack([random_binary_wave(n, hold, np.random.default_rng(50_000 + 97 * seed + i)) for i in range(5)])
+    rig = replace(rig, noise_rms=noise_rel * float(np.std(simulate_rig(rig, command, fs))))
+    return RigCase(rig=rig, truth=rig_truth(rig), fs_hz=fs, command_n=command, excitation="binary", f_lo_hz=0.0,
+                   f_hi_hz=f_hi, duration_s=2.0, hold_samples=hold, periods=0, noise_rel=noise_rel, seed=40_000 + seed)
