@@ -10,8 +10,8 @@ as, seen through the sensor. A single mode: the table of structures over 0.5-4 x
 (SLSQP; Ghat_T as the log measures it, w_k log weights raised at the mode, Ghat_F and Gf_F as
 filters): the cancelled loop (Gf - Ghat) z^-d Gs (Eq. 6) keeps its sign where 1 - Re(Ghat/Gf) > 0.
 Two second runs: the table with the other sign when the polarity was read from the data and the
-choice misses by SIGN_DOUBT times the noise; the single-mode table when neither the sign-safe fit
-nor the full model is good.
+choice misses by SIGN_DOUBT times the noise; the single-mode table when the sign-safe fit is not
+good (its choice replaces it when good).
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
         safe = _fit_sign_safe(Bins.of(fr, choice.band_hz, usable), fr, full,
                               SIGN_MARGIN if margin is None else float(margin), choice, min_attenuation,
                               context.settled)
-        if full.verdict == "good" or safe.verdict == "good":
+        if safe.verdict == "good":
             return safe
         single = _fit_single_mode(fr, usable, choice, context, delay, min_attenuation)
         return single if single.verdict == "good" else safe
