@@ -163,24 +163,29 @@ def tune_reduced_for_loop(start: ReducedFit, full: FullFit, testbed, *, testbed_
     if data is not None:
         info["lambda_max_nominal_data"], info["lambda_max_nominal_model_on_data"] = data_lambda_max(
             data, model, full, testbed, chain, prewarp_hz if not sampled else None)
-    quality = None
-    if start.quality is not None:
-        # The band fit's verdict carries over (the tuning starts from its data and chain); the reason
-        # says what the tuned model is, since its sign rule is not the band fit's.
-        quality = Quality(start.quality.verdict,
-                          f"tuned for the contact loop: worst-case lambda_max {info['lambda_max_worst']:.3g} over "
-                          f"{len(grips)} grips, Eq. 6's sign rule not imposed (max Re(Ghat/Gf) {max_re_ratio:.3g}); "
-                          f"the band fit it starts from: {start.quality.reason}",
-                          {**start.quality.numbers, "band_fit_verdict": start.quality.verdict})
-        on_data, on_model = info.get("lambda_max_nominal_data"), info.get("lambda_max_nominal_model_on_data")
-        if on_data is not None and on_data < (1.0 - DATA_LAMBDA_TOLERANCE) * on_model:
-            quality = Quality("poor", f"the data's residual G - Ghat lowers the predicted stable gain of the nominal "
-                                      f"loop to {on_data:.3g} from the model's {on_model:.3g}: the tuned model over-"
-                                      "estimates the device where it costs the loop", quality.numbers)
+    quality = _tuned_quality(start.quality, info, len(grips), max_re_ratio)
     return replace(start, model=model, max_overestimate=max_overestimate, max_re_ratio=max_re_ratio,
                    sign_margin=SIGN_MARGIN, tuned_for_loop=info, quality=quality,
                    notes=("uncertainties and nrmse are those of the band fit",),
                    resonance_uncertainty_hz=None, damping_ratio_uncertainty=None, heldout=None)
+
+
+def _tuned_quality(band_fit: Quality | None, info: dict, n_grips: int, max_re_ratio: float) -> Quality | None:
+    """The band fit's verdict carried over (the tuning starts from its data and chain), the reason
+    saying what the tuned model is; poor where the data's residual costs the nominal loop's gain."""
+    if band_fit is None:
+        return None
+    quality = Quality(band_fit.verdict,
+                      f"tuned for the contact loop: worst-case lambda_max {info['lambda_max_worst']:.3g} over "
+                      f"{n_grips} grips, Eq. 6's sign rule not imposed (max Re(Ghat/Gf) {max_re_ratio:.3g}); "
+                      f"the band fit it starts from: {band_fit.reason}",
+                      {**band_fit.numbers, "band_fit_verdict": band_fit.verdict})
+    on_data, on_model = info.get("lambda_max_nominal_data"), info.get("lambda_max_nominal_model_on_data")
+    if on_data is not None and on_model is not None and on_data < (1.0 - DATA_LAMBDA_TOLERANCE) * on_model:
+        quality = Quality("poor", f"the data's residual G - Ghat lowers the predicted stable gain of the nominal "
+                                  f"loop to {on_data:.3g} from the model's {on_model:.3g}: the tuned model over-"
+                                  "estimates the device where it costs the loop", quality.numbers)
+    return quality
 
 
 DATA_LAMBDA_TOLERANCE = 0.1  # the data's prediction may fall this far below the model's
@@ -203,6 +208,7 @@ def data_lambda_max(data, model: ReducedModel, full: FullFit, testbed, chain: Ch
     for factor in full.chain.sensor().factors:
         sensor = sensor * factor.response(f)
     measured = data.response[keep] / sensor
+    assert full.model is not None  # tune_reduced_for_loop's precondition
     fitted = _chain_response(full.model, full.chain, f, rate)
     if chain.filter_method == "zoh":
         Gh = _chain_response(model, chain, f, rate)

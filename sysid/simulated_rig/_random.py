@@ -237,7 +237,7 @@ def with_unmodelled_dynamics(case: RigCase, *, above: float = 3.0, level_db: flo
                         level_db=level_db)
     rig = replace(case.rig, parallel_modes=(*case.rig.parallel_modes, extra), noise_rms=0.0)
     stretch = float(np.max(np.abs(spring_stretch(rig, case.command_n, case.fs_hz))))
-    k = plant.stiffness if single else plant.transmission_stiffness
+    k = plant.stiffness if isinstance(plant, ReducedModel) else plant.transmission_stiffness
     rig = replace(rig, cubic_stiffness_n_per_m3=cubic_fraction * k / stretch**2)
     clean = simulate_rig(rig, case.command_n, case.fs_hz)
     rig = replace(rig, noise_rms=case.noise_rel * float(np.std(clean)))
