@@ -50,8 +50,11 @@ def test_what_verify_loop_warns_of_the_fit_says_with_the_same_figure(quick_start
     res = CliRunner().invoke(cli, ["verify", str(model), str(DATA / "paper-testbed.h5"), "--loop", "default"])
     assert res.exit_code == 0, res.output
     warned = [w for w in res.stderr.splitlines() if w.startswith("warning: model: the cancellation amplifies")]
-    assert len(warned) == 1 and f"(down to {m.group(1)}, " in warned[0] and f"at {m.group(2)} Hz)" in warned[0], \
-        (warned, m.groups())
+    assert len(warned) == 1 and f"(down to {m.group(1)}, " in warned[0], (warned, m.groups())
+    # the frequency to within a bin of verify's Welch grid (its model figures are on that grid, the
+    # fit's on the ETFE's bins): measured 37 Hz in the fit, 37.33 Hz in verify
+    at = re.search(r"amplification, at ([0-9.]+) Hz\)", warned[0])
+    assert at is not None and abs(float(at.group(1)) - float(m.group(2))) <= 0.6, (warned, m.groups())
     assert "the fit judged the filter good around the mode only" in res.stdout
 
 

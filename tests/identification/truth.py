@@ -22,6 +22,7 @@ import numpy as np
 
 from sysid.cancellation.filter_design import model_filter
 from sysid.chain import Chain, Delay, DrivePole, DriveRolloff, Factor
+from sysid.errors import ParameterError
 from sysid.io.model_file import ModelFile, model_document, model_from_dict
 from sysid.sampled import filter_response
 
@@ -55,8 +56,12 @@ def model_file(result) -> ModelFile:
 
 def true_attenuation(model: ModelFile, device, f_res_hz: float, fs_hz: float) -> float:
     """Median over 0.8-1.25 f_res of |G| / |G - H| (module docstring); ``device`` maps frequencies [Hz]
-    to the true device's response."""
+    to the true device's response; nan where ``teleid export`` refuses the filter (a pole the float64
+    coefficients put on or outside the unit circle): nothing runs, so nothing is attenuated."""
     f = np.linspace(MODE_BAND[0] * f_res_hz, MODE_BAND[1] * f_res_hz, 401)
-    filt = model_filter(model, fs_hz)
+    try:
+        filt = model_filter(model, fs_hz)
+    except ParameterError:
+        return float("nan")
     G = device(f)
     return float(np.median(np.abs(G) / np.abs(G - filter_response(filt.b, filt.a, f, fs_hz))))
