@@ -3,7 +3,11 @@
 The mode is a peak of |G| w^2 (the smoothed ETFE times w^2, 1/m above the modes whatever the
 excitation or sensor) on a log grid of 60 points per decade. The most prominent peak with an
 antiresonance below it is preferred (a two-mass device's structural mode; the hand's, seen against
-the deep antiresonance, is often more prominent). A peak lies an octave above the lowest usable
+the deep antiresonance, is often more prominent) when its peak reaches STRUCTURAL_LEVEL of the
+highest peak: a small mode above the device's (a second mode at -30 dB in |G| w^2) has a deep
+antiresonance below it too, the sum of two modes of opposite phase, but it is not the one the
+cancellation must capture. (Measured: on every two-mass rig and fixture the structural peak is the
+highest; such a second mode's peak is 0.42-0.07 of the device's.) A peak lies an octave above the lowest usable
 bin with MIN_BINS_BELOW_PEAK bins below it: drift and closed-loop effects make bumps near the
 bottom (a real axis: 9 times its lowest bin, 4 bins below), while an AC-coupled sensor can leave a
 real mode at 9 times its lowest bin with a hundred below.
@@ -28,6 +32,7 @@ SINGLE_MODE_FACTORS = (0.5, 4.0)  # a single mode's band, times its peak frequen
 MIN_BAND_RATIO = 2.0  # at least an octave
 PEAK_PROMINENCE = np.log(1.3)  # any peak of |G| w^2 on the log grid
 STRUCTURAL_PROMINENCE = np.log(1.6)  # a structural peak and the antiresonance below it
+STRUCTURAL_LEVEL = 0.7  # a structural peak preferred only where |G| w^2 reaches this share of the highest peak's
 MIN_PEAK_OVER_BOTTOM = 2.0  # a peak lies at least an octave above the lowest usable bin ...
 MIN_BINS_BELOW_PEAK = 16  # ... with at least this many usable bins below it
 
@@ -70,7 +75,8 @@ def dominant_mode(fr: FrequencyResponse, usable: np.ndarray) -> DominantMode:
     if peaks.size == 0:
         return none
     dips, _ = find_peaks(-logH, prominence=STRUCTURAL_PROMINENCE)
-    structural = np.array([bool(np.any(dips < p)) for p in peaks]) & (prominence >= STRUCTURAL_PROMINENCE)
+    structural = np.array([bool(np.any(dips < p)) for p in peaks]) & (prominence >= STRUCTURAL_PROMINENCE) \
+        & (logH[peaks] >= np.max(logH[peaks]) + np.log(STRUCTURAL_LEVEL))
     candidates = np.flatnonzero(structural) if structural.any() else np.arange(peaks.size)
     i = int(candidates[np.argmax(prominence[candidates])])
     return DominantMode(float(grid[peaks[i]]), float(prominence[i]), bool(structural[i]))
