@@ -21,7 +21,8 @@ from cli.common import force_option, verdict_gate
               help="Deprecated name of --loop-rate (removed in the next release; in fit, --rate is the log's rate).")
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None, metavar="F",
               help="Prewarp the Tustin map at this frequency [Hz] (below Nyquist; models without delay or "
-                   "drive pole).")
+                   "drive pole; 0: no prewarp). Default: at the model's resonance when it was fitted to a "
+                   "band-limited log (etfe.intersample bl), the tuning's for a model tuned with --loop, else none.")
 @click.option("--without-delay", is_flag=True,
               help="Leave the fitted delay out of the filter: it is the identification sensor's latency, which "
                    "the loop's encoder does not have (default: a drive or loop latency, kept).")

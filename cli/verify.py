@@ -39,7 +39,8 @@ from cli.common import (
 @click.option("--lambda", "lam", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
               help="Force-feedback gain at which --loop reports gain and phase margins.")
 @click.option("--prewarp-hz", "prewarp_hz", type=float, default=None, metavar="F",
-              help="Prewarp the Tustin map as `teleid export --prewarp-hz` does [Hz].")
+              help="Prewarp the Tustin map as `teleid export --prewarp-hz` does [Hz] (0: none; default: "
+                   "export's).")
 @click.option("--filter", "filter_path", type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
               metavar="FILTER.json",
               help="Verify this exported FILTER.json instead of discretising the model (same rate as the logs).")

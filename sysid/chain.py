@@ -815,6 +815,9 @@ class Reading:
         return m
 
 
+PREWARP_NYQUIST_SHARE = 0.9  # a default prewarp only for a mode below this share of Nyquist
+
+
 @dataclass(frozen=True)
 class Chain:
     """A measurement chain: at most one factor of each kind, kept in the canonical order
@@ -900,6 +903,16 @@ class Chain:
         gain, so the model is compared with the data as the Tustin filter it runs as; else "zoh",
         the exact sampled chain."""
         return "tustin" if all(isinstance(f, Gain) for f in self.factors) else "zoh"
+
+    def default_prewarp_hz(self, model: ReducedModel, fs_hz: float, intersample: str) -> float | None:
+        """The Tustin prewarp the filter takes unless told: at the model's resonance where the fit
+        compared the continuous response with a band-limited log (the map then keeps the mode where
+        the fit put it; unprewarped, it moves a mode at f by (fs/pi) atan(pi f/fs) - f), none where
+        it compared the Tustin filter itself with a held force, or for the exact sampled chain."""
+        if self.filter_method != "tustin" or intersample != "bl" or not model.resonances_hz():
+            return None
+        f = float(model.resonance_hz)
+        return f if f < PREWARP_NYQUIST_SHARE * fs_hz / 2 else None
 
     def delay_as_sensor_latency(self) -> Chain:
         """The same log's chain with the device's delay declared the sensor's (``--without-delay``)."""

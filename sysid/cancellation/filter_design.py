@@ -27,8 +27,8 @@ from sysid.io.model_file import ModelFile
 from sysid.models import ReducedModel
 from sysid.sampled import DiscreteFilter, tustin
 
-__all__ = ["ExportedFilter", "default_cancellation_filter", "discretize_reduced", "export_filter", "model_filter",
-           "reduced_from_truth", "tustin_ba"]
+__all__ = ["NO_PREWARP", "ExportedFilter", "default_cancellation_filter", "discretize_reduced", "export_filter",
+           "model_filter", "prewarp_for", "reduced_from_truth", "tustin_ba"]
 
 
 def discretize_reduced(
@@ -72,7 +72,10 @@ def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = N
     fs_hz : float
         The loop rate [Hz]; any rate (the continuous model is discretised there).
     prewarp_hz : float, optional
-        Tustin prewarp [Hz]; only for a filter without delay and drive pole.
+        Tustin prewarp [Hz]; only for a filter without delay and drive pole. Default
+        (:func:`prewarp_for`): the one a tuned model was tuned with, else at the resonance of a model
+        fitted to a band-limited log (:meth:`sysid.chain.Chain.default_prewarp_hz`); :data:`NO_PREWARP`
+        for none.
     include_delay : bool
         Carry the fitted delay (a drive or loop latency the real-time loop also has); False leaves it
         out (a latency of the identification's own sensor, which the loop's encoder does not have).
@@ -108,8 +111,22 @@ def model_filter(model: ModelFile, fs_hz: float, *, prewarp_hz: float | None = N
         raise InputError(f"{model.source}: holds no reduced model (section 'reduced' is null); "
                          "refit with --model reduced or both")
     fs_hz = check_rate(fs_hz)
-    return model.reduced_chain.filter(model.reduced, fs_hz, prewarp_hz=prewarp_hz, include_delay=include_delay,
-                                      method=model.reduced_filter_method)
+    return model.reduced_chain.filter(model.reduced, fs_hz, prewarp_hz=prewarp_for(model, fs_hz, prewarp_hz),
+                                      include_delay=include_delay, method=model.reduced_filter_method)
+
+
+NO_PREWARP = 0.0  # the prewarp_hz that asks for the Tustin map without prewarp (teleid export --prewarp-hz 0)
+
+
+def prewarp_for(model: ModelFile, fs_hz: float, prewarp_hz: float | None) -> float | None:
+    """The prewarp [Hz] of ``model``'s filter at ``fs_hz`` (None: none): ``prewarp_hz`` when given
+    (:data:`NO_PREWARP`: none), else the tuning's for a model tuned for a loop, else the chain's
+    default for the log the model was fitted to."""
+    if prewarp_hz is not None:
+        return None if prewarp_hz == NO_PREWARP else prewarp_hz
+    if model.tuned_for_loop or model.reduced is None:
+        return model.tuned_prewarp_hz
+    return model.reduced_chain.default_prewarp_hz(model.reduced, fs_hz, model.intersample)
 
 
 @dataclass(frozen=True)
@@ -167,7 +184,7 @@ def export_filter(model: ModelFile, *, loop_rate_hz: float | None = None, prewar
         rate_hz, source = model.loop.rate_hz, "the loop it was tuned for"
     else:
         rate_hz, source = model.sample_rate_hz, "the log's sample rate"
-    if prewarp_hz is not None and model.reduced_filter_method != "tustin":
+    if prewarp_hz not in (None, NO_PREWARP) and model.reduced_filter_method != "tustin":
         raise ParameterError(f"--prewarp-hz {prewarp_hz:g}: {model.source}'s reduced model was fitted as the exact "
                              "sampled chain (a delay or a drive pole; filter_method 'zoh'), which has no prewarp")
     filt = model_filter(model, rate_hz, prewarp_hz=prewarp_hz, include_delay=include_delay)

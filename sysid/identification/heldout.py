@@ -74,23 +74,26 @@ def systematic_scale(heldout: HeldOut) -> float:
     return float(np.sqrt(max(1.0, heldout.chi2 / noise_floor(heldout))))
 
 
-def held_out(fit: Fit, *, band_hz=None, resolution_hz: float | None = None, readings: Sequence[Reading] = ()
-             ) -> HeldOut:
-    """The held-out figures of ``fit``, with the attenuations over ``band_hz`` under ``readings``."""
+def held_out(fit: Fit, *, band_hz=None, resolution_hz: float | None = None, readings: Sequence[Reading] = (),
+             exported=None) -> HeldOut:
+    """The held-out figures of ``fit``, with the attenuations over ``band_hz`` under ``readings``
+    of the filter export writes: ``exported`` (n,) its response over the model's as fitted, per bin
+    (None: the same)."""
     rec = fit.bins.records
     if rec is None or rec.n_records < 2:
-        return _in_sample(fit, band_hz, resolution_hz, readings)
+        return _in_sample(fit, band_hz, resolution_hz, readings, exported)
     J, _ = jacobian(fit)
     lb, ub = bounds(fit.structure, fit.bins, fit.context)
     free = ~((fit.theta - lb <= 1e-6 * np.maximum(1.0, np.abs(lb)))
              | (ub - fit.theta <= 1e-6 * np.maximum(1.0, np.abs(ub))))
     predictions = fold_predictions(J[:, free], fit.bins.weight(fit.weights), fit.response(), rec)
     return prediction_scores(rec, fit.bins.f_hz, predictions, band_hz=band_hz, resolution_hz=resolution_hz,
-                             readings=readings)
+                             readings=readings, exported=exported)
 
 
 def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band_hz=None,
-                      resolution_hz: float | None = None, readings: Sequence[Reading] = ()) -> HeldOut:
+                      resolution_hz: float | None = None, readings: Sequence[Reading] = (),
+                      exported=None) -> HeldOut:
     """The figures of given predictions of each record, ``predictions`` (R, n) (or (n,): the same for all)."""
     f = np.asarray(f_hz, dtype=float)
     R = rec.n_records
@@ -105,12 +108,15 @@ def prediction_scores(rec: RecordSpectra, f_hz, predictions: np.ndarray, *, band
     w = log_weights(f)[None, :] * signal / noise**2  # inverse variance of e - nu, per decade
     rho = float(np.sqrt(max(np.sum(w * (e_model - noise)) / max(np.sum(w * signal), 1e-300), 0.0)))
     out = HeldOut("leave-one-record-out", R, chi2, chi2_np, rho)
-    return out if band_hz is None else attenuations(out, rec, f, M, band_hz, resolution_hz, readings)
+    return out if band_hz is None else attenuations(out, rec, f, M, band_hz, resolution_hz, readings, exported)
 
 
 def attenuations(scores: HeldOut, rec: RecordSpectra, f: np.ndarray, M: np.ndarray, band_hz,
-                 resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
-    """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``."""
+                 resolution_hz: float | None, readings: Sequence[Reading], exported=None) -> HeldOut:
+    """``scores`` with the attenuation figures of the predictions ``M`` (R, n) over ``band_hz``, each
+    carried over to the exported filter by ``exported`` (n,) where given."""
+    if exported is not None:
+        M = M * np.asarray(exported)[None, :]
     lo, hi = float(band_hz[0]), float(band_hz[1])
     resolution = resolution_hz or (hi - lo) / BAND_ESTIMATES
     readings = tuple(readings) or (Reading(),)
@@ -161,7 +167,8 @@ def _noise(rec: RecordSpectra, G_all: np.ndarray) -> np.ndarray:
     return np.maximum(smoothed, 1e-12 * np.mean(rec.sxx, axis=0) + 1e-300)
 
 
-def _in_sample(fit: Fit, band_hz, resolution_hz: float | None, readings: Sequence[Reading]) -> HeldOut:
+def _in_sample(fit: Fit, band_hz, resolution_hz: float | None, readings: Sequence[Reading], exported=None
+               ) -> HeldOut:
     """One record: the fit's own chi2 per bin and attenuation."""
     M, f = fit.response(), fit.bins.f_hz
     resid = np.abs(fit.bins.response - M) ** 2
@@ -171,4 +178,4 @@ def _in_sample(fit: Fit, band_hz, resolution_hz: float | None, readings: Sequenc
     rec = fit.bins.records
     if band_hz is None or rec is None:
         return out
-    return attenuations(out, rec, f, M[None, :], band_hz, resolution_hz, readings)
+    return attenuations(out, rec, f, M[None, :], band_hz, resolution_hz, readings, exported)

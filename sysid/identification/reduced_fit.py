@@ -23,7 +23,7 @@ import numpy as np
 
 from sysid.attenuation import resolution_hz
 from sysid.chain import Antiresonance, Chain, Delay, DrivePole, DriveRolloff, Reading, SensorHighpass
-from sysid.errors import FitError
+from sysid.errors import FitError, ParameterError
 from sysid.frequency_response import FrequencyResponse
 from sysid.identification.band import BAND_HIGH_FACTOR, BAND_LOW_FACTOR, BandChoice, dominant_mode, reduced_band
 from sysid.identification.bins import MIN_FIT_BINS, NO_CONVERGENCE_HINT, Bins, relative_rms, usable_bins
@@ -44,6 +44,7 @@ from sysid.identification.table import FittedChain, Table, TablePlan, extended, 
 from sysid.identification.uncertainty import covariance, sandwich
 from sysid.identification.verdicts import MIN_ATTENUATION, Quality, cancellation_verdict, median_coherence, sign_check
 from sysid.models import ReducedModel
+from sysid.sampled import filter_response
 
 __all__ = ["LEAK_FACTOR", "MODE_BAND", "MODE_EMPHASIS", "MODE_WIDTH", "SEARCH_MAX_BINS", "SIGN_DOUBT", "SIGN_MARGIN",
            "ReducedFit", "fit_reduced", "polarity"]
@@ -211,7 +212,7 @@ def _fit_single_mode(fr: FrequencyResponse, usable: np.ndarray, choice: BandChoi
     mode_band = _mode_band(bins.f_hz, model.resonance_hz)
     heldout = held_out(fit, band_hz=mode_band, resolution_hz=resolution_hz(mode_band, model.resonance_hz,
                                                                            model.damping_ratio),
-                       readings=fit.chain.readings(context.settled))
+                       readings=fit.chain.readings(context.settled), exported=_as_exported(fit.chain, model, bins))
     cov = covariance(fit) * systematic_scale(heldout) ** 2
     check = sign_check(bins.smoothed, bins.sigma / np.sqrt(bins.smooth_bins),
                        smoothed_model(fr, bins.f_hz, fit.response), min_attenuation)
@@ -409,7 +410,8 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
     max_re = float(np.max(ratio.real))
     notes = () if feasible else (f"no 1/(m s^2 + b s + k) keeps Re(Ghat/Gf) <= {1 - margin:g} on the band "
                                  f"(closest: {max_re:.3f}); Eq. 6 changes sign somewhere on it",)
-    heldout = _sign_safe_heldout(problem, theta, model, full.chain.readings(settled))
+    heldout = _sign_safe_heldout(problem, theta, model, full.chain.readings(settled),
+                                 _as_exported(full.chain, model, bins))
     chain_fn = Context(bins.fs_hz, bins.output_order, bins.intersample, fixed=full.chain)
     measured = lambda f: responses(Structure("reduced"), _reduced_theta(theta), f, chain_fn)[0]  # noqa: E731
     check = sign_check(bins.smoothed, bins.sigma / np.sqrt(bins.smooth_bins), smoothed_model(fr, bins.f_hz, measured),
@@ -430,7 +432,7 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
 
 
 def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: ReducedModel,
-                       readings: tuple[Reading, ...]) -> HeldOut:
+                       readings: tuple[Reading, ...], exported) -> HeldOut:
     """Each held-out record predicted by the Gauss-Newton step, confined to the active constraints."""
     bins, rec = problem.bins, problem.bins.records
     band = _mode_band(bins.f_hz, model.resonance_hz)
@@ -438,7 +440,8 @@ def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: Redu
     M = problem.measured(theta)[0]
     if rec is None or rec.n_records < 2:
         one = HeldOut("in-sample", 1, float("nan"), float("nan"), float("nan"))
-        return one if rec is None else attenuations(one, rec, bins.f_hz, M[None, :], band, resolution, readings)
+        return one if rec is None else attenuations(one, rec, bins.f_hz, M[None, :], band, resolution, readings,
+                                                    exported)
     J = _weighted_jacobian(problem.measured, theta, problem.sw)
     slack = _slack(problem, theta)
     active = np.flatnonzero(slack <= 1e-6 * max(1.0, problem.margin))
@@ -448,7 +451,22 @@ def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: Redu
         rank = int(np.sum(s > 1e-9 * s[0])) if s.size else 0
         J = J @ vt[rank:].T  # the directions that keep the active constraints
     return prediction_scores(rec, bins.f_hz, fold_predictions(J, problem.sw, M, rec), band_hz=band,
-                             resolution_hz=resolution, readings=readings)
+                             resolution_hz=resolution, readings=readings, exported=exported)
+
+
+def _as_exported(chain: Chain, model: ReducedModel, bins: Bins) -> np.ndarray | None:
+    """Per bin, the response of the filter export writes at the log's rate over the model's as the fit
+    compared it with the log: 1 where they are one (the Tustin form or the sampled chain, against a
+    held force), the Tustin map's warp or the hold against a band-limited log's continuous response.
+    None where export refuses the filter (it says why)."""
+    f, fs = bins.f_hz, bins.fs_hz
+    try:
+        filt = chain.filter(model, fs, prewarp_hz=chain.default_prewarp_hz(model, fs, bins.intersample))
+    except ParameterError:
+        return None
+    method = chain.filter_method if bins.intersample == "zoh" else "zoh"
+    fitted = chain.response(model, f, fs, intersample=bins.intersample, sensor=False, method=method)
+    return filter_response(filt.b, filt.a, f, fs) / fitted
 
 
 def _sign_safe_covariance(problem: _SignSafeProblem, theta: np.ndarray) -> np.ndarray:

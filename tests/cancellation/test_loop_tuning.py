@@ -58,7 +58,10 @@ def test_cli_records_the_prewarp_and_export_warns_when_it_differs(tmp_path):
     assert json.loads(model.read_text())["reduced"]["tuned_for_loop"]["prewarp_hz"] == 72.0
     res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "same.json"), "--prewarp-hz", "72"])
     assert res.exit_code == 0 and "warning" not in res.output
-    res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "plain.json")])
+    res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "default.json")])
+    assert res.exit_code == 0 and "warning" not in res.output  # by default the tuning's prewarp
+    assert json.loads((tmp_path / "default.json").read_text())["prewarp_hz"] == 72.0
+    res = runner.invoke(cli, ["export", str(model), "-o", str(tmp_path / "plain.json"), "--prewarp-hz", "0"])
     assert res.exit_code == 0, res.output
     assert ("warning: " + str(model) + " was tuned (fit --loop) for a Tustin filter prewarped at 72 Hz; this one "
             "is without prewarp") in res.output and "(export with --prewarp-hz 72)" in res.output

@@ -271,12 +271,14 @@ def test_export_filter_chooses_the_rate_once_and_says_why(tmp_path):
     tuned = load_model(tmp_path / "t.json")
     ok = export_filter(tuned, prewarp_hz=60.0)
     assert (ok.filter.sample_rate_hz, ok.rate_source, ok.warnings) == (2000.0, "the loop it was tuned for", ())
-    off = export_filter(tuned, loop_rate_hz=4000.0)
-    assert off.filter.sample_rate_hz == 4000.0 and len(off.warnings) == 2
+    same = export_filter(tuned, loop_rate_hz=4000.0)  # by default the prewarp the tuning checked
+    assert same.filter.prewarp_hz == 60.0 and len(same.warnings) == 1 and "for a loop at 2000 Hz" in same.warnings[0]
+    off = export_filter(tuned, loop_rate_hz=4000.0, prewarp_hz=0.0)  # NO_PREWARP
+    assert off.filter.sample_rate_hz == 4000.0 and off.filter.prewarp_hz is None and len(off.warnings) == 2
     assert "prewarped at 60 Hz" in off.warnings[0] and "for a loop at 2000 Hz" in off.warnings[1]
 
 
-@pytest.mark.parametrize("prewarp", ["2500", "3000", "0", "-1"])
+@pytest.mark.parametrize("prewarp", ["2500", "3000", "-1"])
 def test_export_cli_refuses_prewarp_outside_range(tmp_path, prewarp):
     model = write_model(tmp_path / "m.json")
     out = tmp_path / "f.json"
@@ -286,6 +288,14 @@ def test_export_cli_refuses_prewarp_outside_range(tmp_path, prewarp):
     if float(prewarp) >= 2500:
         assert "Nyquist (2500 Hz" in res.output
     assert not out.exists()
+
+
+def test_export_cli_prewarp_zero_is_none(tmp_path):
+    model = write_model(tmp_path / "m.json")
+    out = tmp_path / "f.json"
+    res = run("export", model, "-o", out, "--prewarp-hz", "0")
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["prewarp_hz"] is None
 
 
 def test_export_cli_refuses_bad_models_without_output(tmp_path):
