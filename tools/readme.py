@@ -116,8 +116,9 @@ def _num(v, spec: str = ".3g") -> str:
     return "-" if v is None else format(v, spec)
 
 
-def _lam(limit: dict, spec: str = "g") -> str:
-    """A simulated limit: ``17``, ``40+`` (stable to the sweep's top), ``-`` (none stable)."""
+def _lam(limit: dict, spec: str = ".3g") -> str:
+    """A simulated limit, bisected to 2 % (three digits): ``16.2``, ``40+`` (stable to the sweep's top),
+    ``-`` (none stable)."""
     v = limit["simulated"]
     return "-" if v is None else f"{v:{spec}}{'+' if limit['censored'] else ''}"
 
