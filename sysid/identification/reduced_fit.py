@@ -419,7 +419,8 @@ def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: flo
     chi_rms = float(np.sqrt(np.mean(np.abs((measured(bins.f_hz) - bins.response) / bins.sigma) ** 2)))
     quality = _cancellation_quality(bins, heldout, check, min_attenuation,
                                     {"sign_violations": check["sign_violations"], "chi_rms": chi_rms, "n_bins": bins.n,
-                                     "rule": "cancellation (two-mass device)"})
+                                     "rule": "cancellation (two-mass device)"},
+                                    outside=_mode_outside(bins.f_hz, model.resonance_hz))
     # the full fit's structure (its fitted factors; declared ones are the context's), on the reduced plant
     fitted = FittedChain(chain=full.chain, structure="reduced" + full.structure.removeprefix("full"))
     sd = _reduced_sd(model, _sign_safe_covariance(problem, theta), 1.0)
