@@ -14,6 +14,7 @@ from sysid.identification.etfe import etfe, thin_response
 from sysid.identification.identify import FitOptions, identify
 from sysid.identification.reduced_fit import fit_reduced
 from sysid.simulated_rig import random_rig
+from tests.conftest import known_sensor
 
 SEEDS = range(24)
 
@@ -29,7 +30,10 @@ def identified():
         case = random_rig(seed)
         fr = thin_response(etfe(case.command_n, case.run(), case.fs_hz, output_kind=case.rig.output_kind,
                                 estimator="auto"))
-        result = identify(fr, FitOptions(model="reduced"))
+        # the sensor declared as a user who knows it declares it (issue 24: undeclared, the verdict
+        # takes the worse reading of which factors are the sensor's)
+        sensor, settled = known_sensor(case.rig)
+        result = identify(fr, FitOptions(model="reduced", sensor=sensor, settled=settled))
         off = None
         if case.truth.latency_s > 0:
             off = fit_reduced(result.fr, result.context, full=result.full, delay=False)

@@ -19,6 +19,7 @@ from sysid.identification.heldout import HeldOut
 from sysid.identification.identify import FitOptions, identify
 from sysid.identification.table import MIN_IMPROVEMENT, Scored, choose, rows
 from sysid.simulated_rig import random_rig, rig_truth
+from tests.conftest import known_sensor
 
 SEEDS = range(4)
 
@@ -115,16 +116,22 @@ def rolled_off():
 @pytest.mark.slow
 def test_an_undeclared_roll_off_inside_the_band_is_the_devices_not_a_sensor_filter(rolled_off):
     # No fitted sensor corner lies inside the band; the roll-off is taken as the device's (the filter
-    # carries it, and the summary warns), the mode stays within 3 % and the model good.
+    # carries it, and the summary warns), the mode stays within 3 %.
     failures = []
     for case, fr in rolled_off:
-        red = identify(fr, FitOptions(model="reduced")).reduced
+        # the rig's own high-pass declared, the roll-off not (issue 24: so the verdict takes the worse
+        # reading of whether the fitted roll-off is the sensor's)
+        sensor, settled = known_sensor(replace(case.rig, lowpass_hz=None))
+        red = identify(fr, FitOptions(model="reduced", sensor=sensor, settled=settled - {"lowpass_hz"})).reduced
         lo, hi = red.band_hz
         hp = red.chain.get(SensorHighpass)
         inside = red.chain.get(SensorLowpass) is not None or (hp is not None and hp.hz > lo)
         error = red.model.resonance_hz / case.truth.resonance_hz - 1
         print(case.seed, red.structure, f"{error:+.2e}", red.verdict, red.heldout.attenuation)
-        if inside or abs(error) > 0.03 or red.verdict != "good":
+        # good, or poor under the worse reading of the split (issue 24: the fitted roll-off may be the
+        # sensor's, which the filter would leave out), which the reason names (measured: 3 of 20)
+        split = red.verdict != "good" and "worse reading" in red.quality.reason
+        if inside or abs(error) > 0.03 or not (red.verdict == "good" or split):
             failures.append((case.seed, red.structure, error, red.verdict))
     assert not failures, failures
 
@@ -135,8 +142,8 @@ def test_a_declared_roll_off_is_recovered_and_left_out_of_the_filter(rolled_off)
     # the delay within 0.1 ms of the latency, and the exported filter is the same with or without it.
     failures = []
     for case, fr in rolled_off:
-        sensor = Chain((SensorLowpass(case.rig.lowpass_hz, 2, declared=True),))
-        red = identify(fr, FitOptions(model="reduced", sensor=sensor)).reduced
+        sensor, settled = known_sensor(case.rig)  # the roll-off and the rig's high-pass, if any
+        red = identify(fr, FitOptions(model="reduced", sensor=sensor, settled=settled)).reduced
         error = red.model.resonance_hz / case.truth.resonance_hz - 1
         delay_error = red.chain.delay_s - case.truth.latency_s
         lp = red.chain.get(SensorLowpass)
