@@ -72,6 +72,7 @@ from sysid.cancellation.filter_design import model_filter
 from sysid.chain import Gain, Reading
 from sysid.checks import check_band, check_positive
 from sysid.errors import InputError, ParameterError
+from sysid.identification.verdicts import MIN_ATTENUATION
 from sysid.io.atomic import json_safe
 from sysid.io.model_file import ModelFile
 from sysid.sampled import DiscreteFilter, tustin, zoh_filter
@@ -861,11 +862,15 @@ def _warnings(model: ModelFile, cmp: _Comparison, worse: int, in_band: np.ndarra
         checks.insert(0, ("model", cmp.model_raw[worse], cmp.model_cancelled[worse], np.zeros(int(in_band.sum()))))
     fb = cmp.f_hz[in_band]
     for who, raw, cancelled, sigma in checks:
-        over = frequency_ranges(fb, sign_change(raw[in_band], cancelled[in_band], sigma))
+        # Eq. 6's sign by its consequence: counted where the reversed residual is also above half the
+        # motion (below MIN_ATTENUATION), as the fit's verdict counts it
+        costly = np.abs(cancelled[in_band]) - 2.0 * sigma > np.abs(raw[in_band]) / MIN_ATTENUATION
+        over = frequency_ranges(fb, sign_change(raw[in_band], cancelled[in_band], sigma) & costly)
         if over:
             warnings.append(
                 f"{who}: the cancellation over-estimates the response so that Eq. 6 changes sign "
-                f"(Re((Gf - Ghat)/Gf) < 0{' beyond 2 sigma' if who == 'data' else ''}) at {_describe(over)}"
+                f"(Re((Gf - Ghat)/Gf) < 0{' beyond 2 sigma' if who == 'data' else ''}) where it costs the "
+                f"attenuation (below {MIN_ATTENUATION:g}) at {_describe(over)}"
             )
         att = attenuation(raw, cancelled)[in_band]
         amp = frequency_ranges(fb, att < 1)

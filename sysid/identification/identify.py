@@ -69,7 +69,7 @@ def identify(fr: FrequencyResponse, options: FitOptions = FitOptions()) -> Ident
     >>> result.intersample.intersample, result.full.verdict, result.reduced.verdict
     ('zoh', 'good', 'good')
     >>> round(result.reduced.model.resonance_hz, 1)
-    72.1
+    71.9
     """
     for name in ("band_hz", "full_band_hz"):
         if getattr(options, name) is not None:

@@ -5,10 +5,14 @@ as, seen through the sensor. A single mode: the table of structures over 0.5-4 x
 |G| w^2. A two-mass device: over 0.8-3 x the structural resonance, the full model's chain kept,
 
     min  sum_k w_k |Ghat_T(f_k) - G_k|^2 / (sigma_k^2 + (rho |G_k|)^2)
-    s.t. Re(Ghat_F(f_j) / Gf_F(f_j)) <= 1 - SIGN_MARGIN   for every f_j in the band
+    s.t. Re(r_j) <= 1 - SIGN_MARGIN  or  |1 - r_j| <= 1 / (CONSEQUENCE_MARGIN A)   for every f_j in the band
 
-(SLSQP; Ghat_T as the log measures it, w_k log weights raised at the mode, Ghat_F and Gf_F as
-filters): the cancelled loop (Gf - Ghat) z^-d Gs (Eq. 6) keeps its sign where 1 - Re(Ghat/Gf) > 0.
+with r = Ghat_F / Gf_F (SLSQP; Ghat_T as the log measures it, w_k log weights raised at the mode,
+Ghat_F and Gf_F as filters, A the verdict's --min-attenuation): the cancelled loop (Gf - Ghat) z^-d Gs
+(Eq. 6) keeps its sign where 1 - Re(r) > 0, and where an over-estimate reverses it the residual stays
+CONSEQUENCE_MARGIN times below what the verdict tolerates (Eq. 6's rule by its consequence: on the
+paper's fixture Re(r) <= 0.9 everywhere held the held-out attenuation to 3.72, the rule by
+consequence reaches 8.93).
 Two second runs: the table with the other sign when the polarity was read from the data and the
 choice misses by SIGN_DOUBT times the noise; the single-mode table when the sign-safe fit is not
 good (its choice replaces it when good).
@@ -46,12 +50,13 @@ from sysid.identification.verdicts import MIN_ATTENUATION, Quality, cancellation
 from sysid.models import ReducedModel
 from sysid.sampled import filter_response
 
-__all__ = ["LEAK_FACTOR", "MODE_BAND", "MODE_EMPHASIS", "MODE_WIDTH", "SEARCH_MAX_BINS", "SIGN_DOUBT", "SIGN_MARGIN",
-           "ReducedFit", "fit_reduced", "polarity"]
+__all__ = ["CONSEQUENCE_MARGIN", "LEAK_FACTOR", "MODE_BAND", "MODE_EMPHASIS", "MODE_WIDTH", "SEARCH_MAX_BINS",
+           "SIGN_DOUBT", "SIGN_MARGIN", "ReducedFit", "fit_reduced", "polarity"]
 
-# Re(Ghat/Gf) <= 1 - SIGN_MARGIN on the band: 0.05 leaves sign changes against the ETFE of
-# data/backlash.h5 at 58, 60 and 71-73 Hz; 0.1 leaves none on either fixture.
+# Re(Ghat/Gf) <= 1 - SIGN_MARGIN where the sign is kept: 0.05 left sign changes against the ETFE
+# of data/backlash.h5 at 58, 60 and 71-73 Hz; 0.1 none on either fixture.
 SIGN_MARGIN = 0.1
+CONSEQUENCE_MARGIN = 1.25  # where Re(r) > 1 - SIGN_MARGIN, |1 - r| at most 1 / (this x the verdict's threshold)
 MODE_EMPHASIS = 10.0  # extra weight at the structural mode in the sign-safe fit ...
 MODE_WIDTH = 0.05  # ... over a Gaussian of this relative width in log frequency
 MODE_BAND = (0.8, 1.25)  # the verdict's band around the mode, times its resonance
@@ -120,7 +125,7 @@ def fit_reduced(fr: FrequencyResponse, context: Context | None = None, *, band=N
     >>> fr = etfe(exc.force_n, x, exc.sample_rate_hz)
     >>> red = fit_reduced(fr, Context(5000.0), full=fit_full(fr, Context(5000.0)))
     >>> [round(f) for f in red.band_hz], round(red.model.resonance_hz, 1), round(red.max_re_ratio, 3)
-    ([58, 207], 72.6, 0.9)
+    ([58, 207], 72.1, 1.352)
     """
     context = Context.of(fr) if context is None else context
     usable = usable_bins(fr)
@@ -322,6 +327,7 @@ class _SignSafeProblem:
     f_start: float
     m0: float
     margin: float
+    tolerated: float  # |1 - r| allowed where the sign is reversed
 
 
 def _reduced_theta(theta: np.ndarray) -> np.ndarray:
@@ -331,7 +337,7 @@ def _reduced_theta(theta: np.ndarray) -> np.ndarray:
     return t
 
 
-def _sign_safe_problem(bins: Bins, full: FullFit, margin: float) -> _SignSafeProblem:
+def _sign_safe_problem(bins: Bins, full: FullFit, margin: float, min_attenuation: float) -> _SignSafeProblem:
     f, G, band = bins.f_hz, bins.response, bins.band_hz
     chain = full.chain
     fc = np.union1d(f, np.geomspace(band[0], band[1], 200))
@@ -350,11 +356,15 @@ def _sign_safe_problem(bins: Bins, full: FullFit, margin: float) -> _SignSafePro
         bins=bins, measured=lambda t: responses(mode, _reduced_theta(t), f, measured_ctx, bins.f_spread),
         as_filter=lambda t: responses(mode, _reduced_theta(t), fc, filter_ctx), ref=ref,
         sw=np.sqrt(bins.log_weight * emphasis) / bins.floored_sigma, bounds=bounds,
-        f_start=float(np.clip(f_res, np.exp(bounds[1][0]) * 1.01, f_top * 0.99)), m0=m0, margin=margin)
+        f_start=float(np.clip(f_res, np.exp(bounds[1][0]) * 1.01, f_top * 0.99)), m0=m0, margin=margin,
+        tolerated=1.0 / (CONSEQUENCE_MARGIN * min_attenuation))
 
 
 def _slack(problem: _SignSafeProblem, theta) -> np.ndarray:
-    return (1.0 - problem.margin) - np.real(problem.as_filter(theta)[0] / problem.ref)
+    """Per constraint frequency, how far the filter is inside the rule (module docstring): the larger
+    of the sign's margin and the reversed residual's."""
+    r = problem.as_filter(theta)[0] / problem.ref
+    return np.maximum((1.0 - problem.margin) - np.real(r), problem.tolerated - np.abs(1.0 - r))
 
 
 def _solve_sign_safe(problem: _SignSafeProblem) -> tuple[np.ndarray, bool]:
@@ -390,6 +400,12 @@ def _solve_sign_safe(problem: _SignSafeProblem) -> tuple[np.ndarray, bool]:
     return best[1].x, not best[0][0]
 
 
+def _slack_jacobian(problem: _SignSafeProblem, theta: np.ndarray, step: float = 1e-6) -> np.ndarray:
+    """(constraints, P) central-difference Jacobian of :func:`_slack`."""
+    return np.stack([(_slack(problem, theta + step * e) - _slack(problem, theta - step * e)) / (2 * step)
+                     for e in np.eye(theta.size)], axis=1)
+
+
 def _weighted_jacobian(function, theta: np.ndarray, w: np.ndarray, step: float = 1e-6) -> np.ndarray:
     """(2n, P) central-difference Jacobian of w * function(theta), real rows then imaginary."""
     P = theta.size
@@ -402,14 +418,15 @@ def _weighted_jacobian(function, theta: np.ndarray, w: np.ndarray, step: float =
 def _fit_sign_safe(bins: Bins, fr: FrequencyResponse, full: FullFit, margin: float, choice: BandChoice,
                    min_attenuation: float, settled: frozenset) -> ReducedFit:
     """The constrained fit of the module docstring, its held-out figures and verdict."""
-    problem = _sign_safe_problem(bins, full, margin)
+    problem = _sign_safe_problem(bins, full, margin, min_attenuation)
     theta, feasible = _solve_sign_safe(problem)
     model = ReducedModel.from_resonance(*np.exp(theta))
     Gm = problem.measured(theta)[0]
     ratio = problem.as_filter(theta)[0] / problem.ref
     max_re = float(np.max(ratio.real))
-    notes = () if feasible else (f"no 1/(m s^2 + b s + k) keeps Re(Ghat/Gf) <= {1 - margin:g} on the band "
-                                 f"(closest: {max_re:.3f}); Eq. 6 changes sign somewhere on it",)
+    notes = () if feasible else (f"no 1/(m s^2 + b s + k) keeps Re(Ghat/Gf) <= {1 - margin:g} on the band where "
+                                 f"|1 - Ghat/Gf| exceeds {problem.tolerated:.3g} (closest: max Re {max_re:.3f}); "
+                                 "Eq. 6 changes sign somewhere on it at a cost",)
     heldout = _sign_safe_heldout(problem, theta, model, full.chain.readings(settled),
                                  _as_exported(full.chain, model, bins))
     chain_fn = Context(bins.fs_hz, bins.output_order, bins.intersample, fixed=full.chain)
@@ -447,7 +464,7 @@ def _sign_safe_heldout(problem: _SignSafeProblem, theta: np.ndarray, model: Redu
     slack = _slack(problem, theta)
     active = np.flatnonzero(slack <= 1e-6 * max(1.0, problem.margin))
     if active.size:
-        A = -np.real(_weighted_jacobian(problem.as_filter, theta, 1.0 / problem.ref))[: slack.size][active]
+        A = -_slack_jacobian(problem, theta)[active]
         _, s, vt = np.linalg.svd(A)
         rank = int(np.sum(s > 1e-9 * s[0])) if s.size else 0
         J = J @ vt[rank:].T  # the directions that keep the active constraints

@@ -536,10 +536,16 @@ def _truth_attenuation_at_mode(testbed, result, output_kind: str, prediction) ->
 def test_held_out_trial_attenuation_matches_the_truth(tmp_path, log, testbed_name, fit_args):
     """Issue 11: verify on a trial the model was not fitted to reports a data-based attenuation within
     20 % of the one computed from the testbed's true device and the same prediction (no data)."""
+    from dataclasses import replace
+
     from sysid.cancellation.verify import measurement_filter
     from sysid.io.testbed_file import load_testbed
 
     model, check = _held_out(tmp_path, DATA / log, fit_args)
+    # the prediction as fitted: the split's keys settled (MODEL.json sensor), so verify reads the chain
+    # as the truth below does (undeclared, its headline is the worse reading's: 6.84 at the mode on the
+    # realistic rig, where the as-fitted prediction truly attenuates 13.9)
+    model = replace(model, raw={**model.raw, "sensor": dict.fromkeys(("highpass_hz", "lowpass_hz", "latency_s"))})
     res = verify(model, check)
     meas = measurement_filter(model, res.filter, check.output_kind)
     n = {"position": 0, "velocity": 1, "acceleration": 2}[check.output_kind]

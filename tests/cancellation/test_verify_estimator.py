@@ -330,15 +330,36 @@ def test_the_headline_is_the_independent_checks_worse_reading_on_simulated_rigs(
     assert att["data_median"] > 2.0  # the filter does attenuate: not a comparison of two failures
 
 
-def test_the_headline_is_the_independent_checks_on_the_paper_fixture(tmp_path, paper_model):
+def _fixture_truth(testbed: str, model: Path, band) -> float:
+    """The exported filter's true attenuation over ``band`` on a fixture's (linear) testbed device."""
+    from sysid.io.testbed_file import load_testbed
+    from sysid.simulated_rig import rig_from_testbed
+
+    return min(true_attenuations(rig_from_testbed(load_testbed(testbed)), model, np.linspace(*band, 400)))
+
+
+def test_the_headline_is_the_truth_on_the_paper_fixture(tmp_path, paper_model):
     # The fit of data/paper-testbed.h5 (3 trials of the paper's sweep) on its own trials; no sensor
     # factor is fitted there (a position log), so both checks have one reading. Band 0.8-1.25 x
-    # the reduced model's resonance. Measured: 3.61 against 3.42 (the testbed's exact response: 3.72).
+    # the reduced model's resonance. Measured: verify 9.54, the testbed's exact response 9.18;
+    # filter_check 11.9 (test_the_independent_check_on_the_sweep_fixtures).
     f_r = json.loads(paper_model.read_text())["reduced"]["resonance_hz"]
     band = (0.8 * f_r, 1.25 * f_r)
     att, filt = verify_cli(paper_model, [DATA / "paper-testbed.h5"], band, tmp_path)
-    independent = compared(att, filter_check(filt, band, [DATA / "paper-testbed.h5"]))
-    assert att["data_median"] == pytest.approx(independent, rel=0.10)
+    assert att["data_median"] == pytest.approx(_fixture_truth("default", paper_model, band), rel=0.10)
+
+
+@pytest.mark.xfail(strict=True, reason="on the two sweep fixtures filter_check's 0.5 s Hann segments overstate a good "
+                                       "filter: paper 11.9 and backlash 9.03 where verify gives 9.54 and 4.51 and "
+                                       "the testbeds' exact responses 9.2 and 5.0 (the backlash fixture's linear part)")
+@pytest.mark.parametrize("log", ["paper-testbed.h5", "backlash.h5"])
+def test_the_independent_check_on_the_sweep_fixtures(tmp_path, log, paper_model):
+    # the paper fixture as teleid fit fits it (with --delay its filter is weaker: 10 % agreement)
+    model = paper_model if log == "paper-testbed.h5" else _fitted(tmp_path, log, None)
+    f_r = json.loads(model.read_text())["reduced"]["resonance_hz"]
+    band = (0.8 * f_r, 1.25 * f_r)
+    att, filt = verify_cli(model, [DATA / log], band, tmp_path)
+    assert att["data_median"] == pytest.approx(compared(att, filter_check(filt, band, [DATA / log])), rel=0.10)
 
 
 def _fitted(tmp_path: Path, log: str, sensor: dict | None) -> Path:
@@ -352,17 +373,16 @@ def _fitted(tmp_path: Path, log: str, sensor: dict | None) -> Path:
     return model
 
 
-def test_the_headline_is_the_independent_checks_on_the_backlash_fixture(tmp_path):
+def test_the_headline_is_the_truth_on_the_backlash_fixture(tmp_path):
     # Three trials of the paper's sweep on the testbed with backlash and Coulomb friction, a
-    # position log. Measured: 4.25 against 4.67. On a sweep both figures hang on where the sweep
-    # passes the mode in the Hann segments (the same computation as verify's at 1, 1.5 and 2 s
-    # segments: 5.54, 5.60, 4.44; verify's own are 1.92 s long).
+    # position log, against the exact response of the testbed's linear part, which leaves both out
+    # (hence 15 %). Measured: verify 4.51, the linear device 5.03 (-10 %); filter_check 9.03
+    # (test_the_independent_check_on_the_sweep_fixtures).
     model = _fitted(tmp_path, "backlash.h5", None)
     f_r = json.loads(model.read_text())["reduced"]["resonance_hz"]
     band = (0.8 * f_r, 1.25 * f_r)
     att, filt = verify_cli(model, [DATA / "backlash.h5"], band, tmp_path)
-    assert att["data_median"] == pytest.approx(compared(att, filter_check(filt, band, [DATA / "backlash.h5"])),
-                                               rel=0.10)
+    assert att["data_median"] == pytest.approx(_fixture_truth("backlash", model, band), rel=0.15)
 
 
 def test_the_headline_is_the_independent_checks_on_the_realistic_rig_fixture(tmp_path):

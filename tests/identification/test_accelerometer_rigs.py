@@ -75,19 +75,18 @@ def fitted():
 
 
 # Rigs on which the target is not reached, with what was measured: kept visible (a strict xfail
-# fails the day the rig passes) instead of left out of the property. All four are two-mass masters
-# whose full model is good, so the reduced model is the sign-safe structural mode
-# (Re(Ghat/Gf) <= 0.9 on the band): good, but it attenuates the held-out trials 0.40-0.52 times as
+# fails the day the rig passes) instead of left out of the property. All three are two-mass masters
+# whose reduced model is the sign-safe structural mode (Eq. 6 by consequence: Re(Ghat/Gf) <= 0.9 or
+# |1 - Ghat/Gf| <= 0.4 on the band), good, but attenuating the held-out trials 0.46-0.63 times as
 # much as the reference, the structural mode's residue (paper Eq. 7), which itself over-estimates
-# the device between its antiresonance and its mode (Re(Ghat/Gf) up to 2.7-3.2, attenuation below 2
-# there) and so fails Eq. 6's rule by consequence. The single-mode table's reduced+antiresonance
-# row would attenuate them 176-1508 times (good), but a two-mass device keeps the sign-safe mode
-# while that is good.
+# the device between its antiresonance and its mode (Re(Ghat/Gf) up to 1.8-3.2 where the residual
+# exceeds half the motion): it breaks the rule the fit keeps. (With Re <= 0.9 everywhere, rigs 6
+# and 14 missed too, 0.40 and 0.42; rig 1's sign-safe mode was poor and the table's
+# reduced+antiresonance row, 210 times the reference, was taken.)
 KNOWN_MISSES: dict[int, str] = {
-    6: "sign-safe structural mode 3.01 against Eq. 7's 7.53 (0.40)",
-    9: "sign-safe structural mode 2.21 against Eq. 7's 4.23 (0.52)",
-    13: "sign-safe structural mode 2.21 against Eq. 7's 5.31 (0.42)",
-    14: "sign-safe structural mode 3.92 against Eq. 7's 9.32 (0.42)",
+    1: "sign-safe structural mode 2.07 against Eq. 7's 4.46 (0.46)",
+    9: "sign-safe structural mode 2.2 against Eq. 7's 4.23 (0.52)",
+    13: "sign-safe structural mode 3.33 against Eq. 7's 5.31 (0.63)",
 }
 
 
