@@ -219,8 +219,8 @@ def results_text(demo: dict) -> str:
         f"{100 * i['mass_stiffness_error']:.2g} %, the dampings within {100 * i['damping_error']:.2g} %.",
         f"- **Cancellation** (plain fit, reduced model fitted over {lo:.3g}-{hi:.4g} Hz and judged around the mode, "
         f"{jlo:.3g}-{jhi:.3g} Hz): the data-based attenuation at the structural mode is {plain['data_at_mode']:.2g} "
-        f"(model-based {plain['model_at_mode']:.2g}), the paper's factor of three. `verify --loop` judges the band "
-        f"where the loop lives ({blo:.2g}-{bhi:.2g} Hz), and warns there (every warning of both fits is in "
+        f"(model-based {plain['model_at_mode']:.2g}; the paper's filter: a factor of three). `verify --loop` judges "
+        f"the band where the loop lives ({blo:.2g}-{bhi:.2g} Hz), and warns there (every warning of both fits is in "
         "the demo's report):",
     ]
     lines += [f"  - plain fit: {w}" for w in v["plain"]["warnings"]]
